@@ -1,0 +1,561 @@
+"""Exact symbolic design of structured residuals (paper eqs. 11, 16-23).
+
+For every residual a set ``B`` of faults it must be blind to is chosen (plus all
+disturbances).  Its row ``w`` on the primary residual ``e = y - G u`` lies in the
+left null space of ``N_B = [Gd, g_k for k in B]`` over the field of rational
+functions in ``s`` and the parameters.  The null space is computed exactly as a
+minimal-degree polynomial basis (:meth:`RationalAlgebra.left_minimal_basis`), a
+combination of basis rows sensitive to every other fault is chosen, and the row
+``[w, -w G]`` on ``[y; u]`` is divided by a stable polynomial so that the filter
+is proper and stable, also for unstable plants.
+
+Examples
+--------
+>>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+>>> m = TransferMatrixModel.from_strings([["K1/(T1*s + 1)"], ["K2/(T2*s + 1)"]],
+...                                      inputs=["u"], outputs=["y1", "y2"])
+>>> d = design_structured_residuals(m, normalize="paper")
+>>> d.W
+Matrix([
+[          0,            1],
+[          1,            0],
+[K2/(T2*s + 1), -K1/(T1*s + 1)]])
+>>> print(d.signature.table())
+    no fault  f_y1  f_y2  f_u
+r1         0     0     1    1
+r2         0     1     0    1
+r3         0     1     1    0
+"""
+
+from __future__ import annotations
+
+import cmath
+import math
+import random
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import reduce
+from numbers import Number
+from typing import Any
+
+import numpy as np
+import sympy as sp
+
+from .errors import DesignError, ModelError, StabilityWarning
+from .faults import Fault, make_faults
+from .model import TransferMatrixModel
+from .polyalg import RationalAlgebra, hurwitz
+from .signature import FaultSignature
+
+__all__ = ["design_structured_residuals", "ResidualDesign", "ResidualSpec"]
+
+
+@dataclass(frozen=True)
+class ResidualSpec:
+    """What one residual must do: faults it is blind to and faults it must see (None: all it can)."""
+
+    name: str
+    blind: frozenset[str]
+    required: frozenset[str] | None = None
+
+
+def _parse_structure(structure: Any, faults: list[str]) -> list[ResidualSpec]:
+    if structure is None:
+        return [ResidualSpec(f"r{i + 1}", frozenset({f})) for i, f in enumerate(faults)]
+    if isinstance(structure, np.ndarray):
+        structure = structure.tolist()
+    if isinstance(structure, (str, bytes)) or not isinstance(structure, Sequence) or len(structure) == 0:
+        raise DesignError("structure must be None, a 0/1 matrix (residuals x faults) or a list of fault-name sets")
+    first = structure[0]
+    if isinstance(first, (set, frozenset)) or (isinstance(first, (list, tuple)) and
+                                              (len(first) == 0 or all(isinstance(x, str) for x in first))):
+        specs = []
+        for i, blind in enumerate(structure):
+            if isinstance(blind, str) or not isinstance(blind, (set, frozenset, list, tuple)):
+                raise DesignError(f"structure[{i}] must be a set of fault names, got {blind!r}")
+            unknown = [b for b in blind if b not in faults]
+            if unknown:
+                raise DesignError(f"structure[{i}] names unknown faults {unknown}; the faults are {faults}")
+            specs.append(ResidualSpec(f"r{i + 1}", frozenset(blind)))
+        return specs
+    specs = []
+    for i, row in enumerate(structure):
+        if not isinstance(row, (list, tuple)) or len(row) != len(faults):
+            raise DesignError(f"structure row {i} must have {len(faults)} entries (one per fault {faults}), got {row!r}")
+        bits = []
+        for v in row:
+            if isinstance(v, (bool, np.bool_)) or (isinstance(v, (int, np.integer)) and v in (0, 1)):
+                bits.append(int(v))
+            else:
+                raise DesignError(f"structure row {i} entries must be 0 or 1, got {v!r}")
+        sens = frozenset(f for f, b in zip(faults, bits) if b)
+        if not sens:
+            raise DesignError(f"structure row {i} is all zeros: residual r{i + 1} would see no fault")
+        specs.append(ResidualSpec(f"r{i + 1}", frozenset(faults) - sens, sens))
+    return specs
+
+
+def _rational(x: Any, what: str) -> sp.Expr:
+    if isinstance(x, bool) or not isinstance(x, (Number, sp.Number)):
+        raise DesignError(f"{what}: expected a number, got {x!r}")
+    if isinstance(x, float):
+        if not math.isfinite(x):
+            raise DesignError(f"{what}: pole {x!r} is not finite")
+        return sp.Rational(repr(x))
+    return sp.nsimplify(x, rational=True)
+
+
+def _pole_factors(poles: Any, s: sp.Symbol) -> list[sp.Expr]:
+    """Monic real factors (degree 1 or 2) of the requested poles, in order."""
+    if isinstance(poles, (Number, sp.Number)) and not isinstance(poles, bool):
+        poles = [poles]
+    if isinstance(poles, (str, bytes)) or not isinstance(poles, Sequence) or len(poles) == 0:
+        raise DesignError(f"poles must be None, 'plant', a number or a list of numbers, got {poles!r}")
+    pending = list(poles)
+    factors = []
+    while pending:
+        p = pending.pop(0)
+        if isinstance(p, complex) or isinstance(p, sp.Expr) and not p.is_real:
+            pc = complex(p)
+            if not (math.isfinite(pc.real) and math.isfinite(pc.imag)):
+                raise DesignError(f"pole {p!r} is not finite")
+            if pc.imag == 0:
+                p = pc.real
+            else:
+                match = next((q for q in pending if isinstance(q, (complex, sp.Expr, Number)) and
+                              cmath.isclose(complex(q), pc.conjugate())), None)
+                if match is None:
+                    raise DesignError(f"complex pole {p!r} needs its conjugate {pc.conjugate()!r} in poles")
+                pending.remove(match)
+                if pc.real >= 0:
+                    raise DesignError(f"pole {p!r} is not stable: expected Re(p) < 0")
+                re, mod2 = _rational(pc.real, "pole"), _rational(abs(pc) ** 2, "pole")
+                factors.append(s**2 - 2 * re * s + mod2)
+                continue
+        r = _rational(p, "pole")
+        if not r < 0:
+            raise DesignError(f"pole {p!r} is not stable: expected a negative real part")
+        factors.append(s - r)
+    return factors
+
+
+@dataclass
+class _Row:
+    spec: ResidualSpec
+    basis_degrees: list[int]
+    w: list  # ring elements
+    Q: list  # field elements on [y; u]
+    order: int
+    sensitive: frozenset[str]
+
+
+@dataclass
+class ResidualDesign:
+    """The result of :func:`design_structured_residuals`.
+
+    Attributes
+    ----------
+    model : TransferMatrixModel
+    faults : tuple of str
+    residuals : tuple of str
+    W : sympy.ImmutableMatrix
+        ``nr x ny``: acts on the primary residual ``y - G u`` (paper eq. 11).
+    Q : sympy.ImmutableMatrix
+        ``nr x (ny + nu)``: the residual filter on ``[y; u]``; ``Q = [W, -W G]``.
+    Rf : sympy.ImmutableMatrix
+        ``nr x nf``: fault-to-residual transfer matrix ``W [g_1 ... g_nf]``.
+    Rd : sympy.ImmutableMatrix
+        ``nr x nd``: disturbance-to-residual matrix (identically zero).
+    specs : tuple of ResidualSpec
+        What each residual is blind to and must see.
+    minimal_indices : tuple of tuple of int
+        Row degrees of the minimal polynomial null-space basis of each residual.
+    orders : tuple of int
+        Degree of each residual filter row (its McMillan degree as a 1-row system).
+    """
+
+    model: TransferMatrixModel
+    faults: tuple[str, ...]
+    fault_columns: tuple[Fault, ...]
+    residuals: tuple[str, ...]
+    W: sp.ImmutableMatrix
+    Q: sp.ImmutableMatrix
+    Rf: sp.ImmutableMatrix
+    Rd: sp.ImmutableMatrix
+    specs: tuple[ResidualSpec, ...]
+    minimal_indices: tuple[tuple[int, ...], ...]
+    orders: tuple[int, ...]
+    normalize: str | None
+    poles: Any
+    _signature: FaultSignature | None = field(default=None, repr=False)
+
+    @property
+    def signature(self) -> FaultSignature:
+        """The exact structural fault signature: ``S[i, k] = 1`` iff ``Rf[i, k]`` is not identically 0."""
+        if self._signature is None:
+            M = [[0 if self.Rf[i, k] == 0 else 1 for k in range(len(self.faults))] for i in range(len(self.residuals))]
+            self._signature = FaultSignature(M, self.faults, self.residuals)
+        return self._signature
+
+    @property
+    def signals(self) -> tuple[sp.Symbol, ...]:
+        """Symbols of ``z = [y; u]`` named after the model's signals."""
+        return tuple(sp.Symbol(n) for n in (*self.model.outputs, *self.model.inputs))
+
+    def residual_equations(self, factor: bool = True) -> list[sp.Eq]:
+        """``r_i = Q_i [y; u]`` as sympy equations (paper eqs. 21-23).
+
+        Examples
+        --------
+        >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+        >>> m = TransferMatrixModel.from_strings([["K1/(T1*s + 1)"], ["K2/(T2*s + 1)"]])
+        >>> design_structured_residuals(m, normalize="paper").residual_equations()[0]
+        Eq(r1, -K2*u/(T2*s + 1) + y2)
+        """
+        z = self.signals
+        out = []
+        for i, r in enumerate(self.residuals):
+            terms = [(sp.factor(q) if factor else q) * zj for q, zj in zip(self.Q.row(i), z) if q != 0]
+            out.append(sp.Eq(sp.Symbol(r), sp.Add(*terms)))
+        return out
+
+    def verify(self) -> bool:
+        """Re-check the design exactly; raise :class:`DesignError` on any violation.
+
+        Checks ``Q [G; I] = 0``, ``Q [Gd; 0] = 0``, ``Rf = W [g_k]``, zero entries for
+        blind faults, non-zero entries for required faults, properness and stability.
+        """
+        m = self.model
+        alg = RationalAlgebra(m.s, m.parameters)
+        ny, nu = m.ny, m.nu
+        Q = [[alg.to_field(x) for x in self.Q.row(i)] for i in range(len(self.residuals))]
+        G = [[alg.to_field(x) for x in m.G.row(i)] for i in range(ny)]
+        Gd = [[alg.to_field(x) for x in m.Gd.row(i)] for i in range(ny)]
+        problems = []
+        for i, r in enumerate(self.residuals):
+            qy, qu = Q[i][:ny], Q[i][ny:]
+            for j in range(nu):
+                if sum((qy[k] * G[k][j] for k in range(ny)), alg.zero) + qu[j]:
+                    problems.append(f"{r} is not blind to input {m.inputs[j]}")
+            for j in range(m.nd):
+                if sum((qy[k] * Gd[k][j] for k in range(ny)), alg.zero):
+                    problems.append(f"{r} is not blind to disturbance {m.disturbances[j]}")
+            for k, f in enumerate(self.fault_columns):
+                rf = sum((qy[a] * alg.to_field(f.column[a]) for a in range(ny)), alg.zero)
+                if rf != alg.to_field(self.Rf[i, k]):
+                    problems.append(f"Rf[{r},{f.name}] differs from W g")
+                spec = self.specs[i]
+                if f.name in spec.blind and rf:
+                    problems.append(f"{r} must be blind to {f.name} but is not")
+                if spec.required is not None and f.name in spec.required and not rf:
+                    problems.append(f"{r} must see {f.name} but does not")
+            for j, q in enumerate(Q[i]):
+                if alg.s_degree(q.numer) > alg.s_degree(q.denom):
+                    problems.append(f"{r} entry {j} is improper")
+                if q and hurwitz(sp.Poly(alg.to_sympy(q.denom), m.s), m.s) is False:
+                    problems.append(f"{r} entry {j} has an unstable pole")
+        if problems:
+            raise DesignError("design verification failed: " + "; ".join(problems))
+        return True
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready description (strings for expressions)."""
+        return {
+            "model": self.model.name,
+            "inputs": list(self.model.inputs), "outputs": list(self.model.outputs),
+            "faults": list(self.faults), "residuals": list(self.residuals),
+            "W": [[str(x) for x in self.W.row(i)] for i in range(self.W.rows)],
+            "Q": [[str(x) for x in self.Q.row(i)] for i in range(self.Q.rows)],
+            "Rf": [[str(x) for x in self.Rf.row(i)] for i in range(self.Rf.rows)],
+            "equations": [f"{e.lhs} = {e.rhs}" for e in self.residual_equations()],
+            "blind_to": {sp_.name: sorted(sp_.blind) for sp_ in self.specs},
+            "signature": self.signature.to_dict(),
+            "orders": list(self.orders),
+            "normalize": self.normalize,
+        }
+
+    def latex(self) -> str:
+        """LaTeX of W and the residual equations."""
+        eqs = r" \\ ".join(f"{sp.latex(e.lhs)}^*(s) &= {sp.latex(e.rhs)}" for e in self.residual_equations())
+        return f"W = {sp.latex(sp.Matrix(self.W))}\n\\begin{{aligned}}{eqs}\\end{{aligned}}"
+
+    def _repr_latex_(self) -> str:
+        return f"$$\\displaystyle {self.latex()}$$"
+
+    def __str__(self) -> str:
+        lines = [f"Structured residuals for model {self.model.name!r} ({len(self.residuals)} residuals)"]
+        lines.append("W =")
+        lines.append(sp.pretty(sp.Matrix(self.W), use_unicode=False))
+        lines += [f"{e.lhs} = {e.rhs}" for e in self.residual_equations()]
+        lines.append(str(self.signature))
+        return "\n".join(lines)
+
+
+def design_structured_residuals(
+    model: TransferMatrixModel,
+    faults: Any = None,
+    structure: Any = None,
+    normalize: str | None = None,
+    poles: Any = None,
+) -> ResidualDesign:
+    """Design structured residuals ``r = Q [y; u] = W (y - G u)`` exactly.
+
+    Parameters
+    ----------
+    model : TransferMatrixModel
+    faults : None, list of names, or mapping name -> column
+        Default: a sensor fault on every output (``f_y1`` ...) and an actuator fault
+        on every input (``f_u`` ...).  A mapping adds process faults.
+    structure : None, 0/1 matrix, or list of fault-name sets
+        ``None``: one residual per fault, each blind to exactly that fault (paper
+        Tables 4/5).  A 0/1 matrix (residuals x faults, 1 = must be sensitive,
+        0 = must be blind).  A list of sets: faults each residual must be blind to
+        (it is made sensitive to every other fault it can see).
+    normalize : None or "paper"
+        ``None``: each filter row is its primitive polynomial row over a monic
+        stable denominator of the same degree, signed so that the first non-zero
+        entry has a positive leading coefficient.  ``"paper"``: ``W`` rows are the
+        minimal polynomial null vectors divided by the plant denominators of the
+        decoupled columns, which reproduces the paper's eqs. 18-23 (stable plants only).
+    poles : None, "plant", number or list of numbers
+        Filter poles for ``normalize=None``.  ``None``: all at ``s = -1`` (scale your
+        model or give poles matched to its bandwidth).  ``"plant"``: the plant's own
+        (stable) denominators.  Numbers: those poles, the first ``order`` of them per
+        residual (a single number is repeated).
+
+    Returns
+    -------
+    ResidualDesign
+
+    Raises
+    ------
+    DesignError
+        Infeasible structures (no residual exists, a required fault cannot be seen, a
+        fault no residual sees), unknown fault names, bad or unstable poles.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+    >>> m = TransferMatrixModel.from_strings([["2/(s - 1)"], ["1/(s + 2)"]])
+    >>> d = design_structured_residuals(m, poles=[-3])
+    >>> d.Q.row(2)
+    Matrix([[(s - 1)/(s + 3), (-2*s - 4)/(s + 3), 0]])
+    """
+    if not isinstance(model, TransferMatrixModel):
+        raise DesignError(f"model must be a TransferMatrixModel, got {type(model).__name__}")
+    if normalize not in (None, "paper"):
+        raise DesignError(f"normalize must be None or 'paper', got {normalize!r}")
+    if normalize == "paper" and poles not in (None, "plant"):
+        raise DesignError("normalize='paper' uses the plant's own denominators: leave poles=None (or 'plant')")
+    fault_list = make_faults(model, faults)
+    fault_names = [f.name for f in fault_list]
+    specs = _parse_structure(structure, fault_names)
+    s = model.s
+    ny, nu, nd = model.ny, model.nu, model.nd
+    if poles is not None and poles != "plant":
+        pole_factors = _pole_factors(poles, s)
+    else:
+        pole_factors = None
+    mode = "paper" if normalize == "paper" else ("plant" if poles == "plant" else "poles")
+
+    alg = RationalAlgebra(s, model.parameters)
+    G = [[alg.to_field(x) for x in model.G.row(i)] for i in range(ny)]
+    Gd_cols = [[alg.to_field(model.Gd[i, j]) for i in range(ny)] for j in range(nd)]
+    gcols = {f.name: [alg.to_field(f.column[i]) for i in range(ny)] for f in fault_list}
+    poly_gd = [alg.clear_column(c) for c in Gd_cols if any(c)]
+    poly_g = {k: alg.clear_column(c) for k, c in gcols.items()}
+    col_dens = {k: reduce(lambda a, b: a.lcm(b), (e.denom for e in c), alg.ring.one) for k, c in gcols.items()}
+    gd_dens = [reduce(lambda a, b: a.lcm(b), (e.denom for e in c), alg.ring.one) for c in Gd_cols]
+    plant_factors = None
+
+    rows: list[_Row] = []
+    for spec in specs:
+        blind_sorted = [f for f in fault_names if f in spec.blind]
+        cols = poly_gd + [poly_g[f] for f in blind_sorted]
+        basis = alg.left_minimal_basis(cols, ny)
+        if not basis:
+            what = ", ".join(blind_sorted) or "nothing"
+            extra = f" and the {nd} disturbance(s)" if nd else ""
+            raise DesignError(
+                f"residual {spec.name} cannot be blind to {what}{extra}: those columns have rank "
+                f"{alg.rank(cols)} = number of outputs {ny}, so no residual exists (it needs rank < {ny})")
+        bF = [[alg.poly(x) for x in vec] for _, vec in basis]
+        others = [f for f in fault_names if f not in spec.blind]
+        sens = {f: [sum((b[i] * gcols[f][i] for i in range(ny) if gcols[f][i]), alg.zero) for b in bF]
+                for f in others}
+        seeable = {f for f in others if any(sens[f])}
+        if spec.required is not None:
+            missing = sorted(spec.required - seeable, key=fault_names.index)
+            if missing:
+                raise DesignError(
+                    f"residual {spec.name} cannot see {', '.join(missing)} while blind to "
+                    f"{', '.join(blind_sorted) or 'nothing'}{' and the disturbances' if nd else ''}: "
+                    "every residual blind to those is blind to these as well")
+            target = [f for f in fault_names if f in spec.required]
+        else:
+            target = [f for f in fault_names if f in seeable]
+        alpha = _combine(sens, target, len(bF), spec.name)
+        w = [sum((a * vec[i] for a, (_, vec) in zip(alpha, basis) if a), alg.ring.zero) for i in range(ny)]
+        w = alg.primitive(w)
+        wF = [alg.poly(x) for x in w]
+        wG = [sum((wF[i] * G[i][j] for i in range(ny) if G[i][j]), alg.zero) for j in range(nu)]
+        if mode == "paper":
+            den = reduce(lambda a, b: a * b, [col_dens[f] for f in blind_sorted] + gd_dens, alg.ring.one)
+            denF = alg.poly(den)
+            Wrow = [x / denF for x in wF]
+            Qrow = Wrow + [-(x / denF) for x in wG]
+            order = max(alg.s_degree(q.denom) for q in Qrow)
+        else:
+            q = alg.clear_row(wF + [-x for x in wG])
+            order = max(alg.s_degree(x) for x in q)
+            if mode == "plant":
+                if plant_factors is None:
+                    plant_factors = _plant_factors(alg, model)
+                rowden = reduce(lambda a, b: a.lcm(b), (x.denom for x in wG), alg.ring.one)
+                mden = _choose_plant_factors(alg, rowden, plant_factors, order, spec.name)
+            else:
+                mden = _poles_denominator(alg, pole_factors, order, spec.name)
+            mF = alg.poly(mden) if not hasattr(mden, "numer") else mden
+            Qrow = [alg.poly(x) / mF for x in q]
+        if mode in ("paper", "plant"):
+            _check_stable(alg, [x.denom for x in Qrow], spec.name)
+        sensitive = frozenset(f for f in others if sum((a * v for a, v in zip(alpha, sens[f]) if a), alg.zero))
+        rows.append(_Row(spec, [d for d, _ in basis], w, Qrow, order, sensitive))
+
+    seen = set().union(*(r.sensitive for r in rows))
+    unseen = [f for f in fault_names if f not in seen]
+    if unseen:
+        raise DesignError(
+            f"fault(s) {', '.join(unseen)} undetectable: no residual of this structure can see them "
+            "(they act like a decoupled disturbance or input); remove them or change the structure")
+
+    def sym_row(vals: list) -> list[sp.Expr]:
+        return [alg.to_sympy(v) for v in vals]
+
+    Qm = sp.ImmutableMatrix([sym_row(r.Q) for r in rows])
+    Wm = Qm[:, :ny]
+    Rf = []
+    Rd = []
+    for r in rows:
+        qy = r.Q[:ny]
+        Rf.append(sym_row([sum((qy[i] * gcols[f][i] for i in range(ny) if gcols[f][i]), alg.zero) for f in fault_names]))
+        Rd.append(sym_row([sum((qy[i] * Gd_cols[j][i] for i in range(ny)), alg.zero) for j in range(nd)]))
+    return ResidualDesign(
+        model=model, faults=tuple(fault_names), fault_columns=tuple(fault_list),
+        residuals=tuple(r.spec.name for r in rows), W=sp.ImmutableMatrix(Wm), Q=Qm,
+        Rf=sp.ImmutableMatrix(Rf), Rd=sp.ImmutableMatrix(len(rows), nd, [x for row in Rd for x in row]),
+        specs=tuple(r.spec for r in rows), minimal_indices=tuple(tuple(r.basis_degrees) for r in rows),
+        orders=tuple(r.order for r in rows), normalize=normalize, poles=poles,
+    )
+
+
+def _combine(sens: dict[str, list], target: list[str], nb: int, rname: str) -> list[int]:
+    """Small integer coefficients of basis rows whose combination sees every target fault."""
+    chosen = []
+    covered: set[str] = set()
+    for j in range(nb):
+        new = {f for f in target if sens[f][j]} - covered
+        if new or (not target and not chosen):
+            chosen.append(j)
+            covered |= new
+    rng = random.Random(1234)
+    for attempt in range(200):
+        if attempt == 0:
+            alpha = [1 if j in chosen else 0 for j in range(nb)]
+        else:
+            alpha = [rng.choice([1, 2, 3, -1, -2]) if j in chosen else 0 for j in range(nb)]
+        if all(sum((a * v for a, v in zip(alpha, sens[f]) if a), sens[f][0] * 0) for f in target):
+            return alpha
+    raise DesignError(f"residual {rname}: no small-integer combination of null-space rows sees {target}")  # pragma: no cover
+
+
+def _poles_denominator(alg: RationalAlgebra, factors: list[sp.Expr] | None, order: int, rname: str):
+    s = alg.s
+    if order == 0:
+        return alg.ring.one
+    if factors is None:
+        return alg.ring.from_sympy((s + 1) ** order) if hasattr(alg.ring, "from_sympy") else alg.to_field((s + 1) ** order).numer
+    if len(factors) == 1 and sp.Poly(factors[0], s).degree() == 1:
+        chosen = [factors[0]] * order
+    else:
+        chosen, deg = [], 0
+        for f in factors:
+            if deg == order:
+                break
+            fd = sp.Poly(f, s).degree()
+            if deg + fd > order:
+                raise DesignError(f"residual {rname} has order {order}: the poles given split a complex pair at that order")
+            chosen.append(f)
+            deg += fd
+        if deg < order:
+            raise DesignError(f"residual {rname} has order {order} but only {deg} pole(s) were given: give at least {order}")
+    m = sp.Mul(*chosen)
+    el = alg.to_field(sp.expand(m))
+    return el
+
+
+def _plant_factors(alg: RationalAlgebra, model: TransferMatrixModel) -> list:
+    seen = []
+    for M in (model.G, model.Gd):
+        for e in M:
+            d = alg.to_field(e).denom
+            for f, mult in d.factor_list()[1]:
+                if alg.s_degree(f) >= 1:
+                    for _ in range(mult):
+                        seen.append(f)
+    uniq = []
+    for f in seen:
+        if f not in uniq and -f not in uniq:
+            uniq.append(f)
+    return uniq
+
+
+def _choose_plant_factors(alg: RationalAlgebra, rowden, pool: list, order: int, rname: str):
+    """Monic product of plant denominator factors of degree *order* (the row's own first)."""
+    if order == 0:
+        return alg.one
+    chosen = []
+    deg = 0
+    for f, mult in rowden.factor_list()[1] if rowden != alg.ring.one else []:
+        if alg.s_degree(f) >= 1:
+            for _ in range(mult):
+                chosen.append(f)
+                deg += alg.s_degree(f)
+    for f in pool:
+        if deg >= order:
+            break
+        if chosen.count(f) + chosen.count(-f) == 0 or True:
+            if deg + alg.s_degree(f) <= order:
+                chosen.append(f)
+                deg += alg.s_degree(f)
+    if deg != order:
+        raise DesignError(
+            f"residual {rname} has order {order} but the plant's denominators give {deg} suitable pole(s): "
+            "give poles explicitly")
+    m = alg.one
+    for f in chosen:
+        lc = alg.s_coeffs(f)[alg.s_degree(f)]
+        m = m * alg.poly(f) / alg.poly(alg.from_s_coeffs({0: lc}))
+    return m
+
+
+def _check_stable(alg: RationalAlgebra, dens: list, rname: str) -> None:
+    undecided = []
+    for d in dens:
+        if alg.s_degree(d) <= 0:
+            continue
+        verdict = hurwitz(sp.Poly(alg.to_sympy(d), alg.s), alg.s)
+        if verdict is False:
+            raise DesignError(
+                f"residual {rname}: the plant denominator {alg.to_sympy(d)} is not stable, so the plant's "
+                "own poles cannot be the filter's; use normalize=None with stable poles")
+        if verdict is None:
+            undecided.append(str(alg.to_sympy(d)))
+    if undecided:
+        warnings.warn(
+            f"residual {rname}: cannot prove {', '.join(sorted(set(undecided)))} stable for all parameter values "
+            "(declare the parameters positive); assuming they are", StabilityWarning, stacklevel=3)
+
+
+_ = ModelError

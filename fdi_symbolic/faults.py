@@ -1,0 +1,121 @@
+"""Additive faults of a transfer-matrix model (how each fault enters ``y``).
+
+* sensor fault on output *i*: the unit column ``e_i`` (named ``f_<output>``),
+* actuator fault on input *j*: the column ``G[:, j]`` (named ``f_<input>``),
+* process fault: any given ``ny x 1`` column.
+
+Examples
+--------
+>>> from fdi_symbolic import TransferMatrixModel
+>>> from fdi_symbolic.faults import make_faults
+>>> m = TransferMatrixModel.from_strings([["K1/(T1*s + 1)"], ["K2/(T2*s + 1)"]])
+>>> [f.name for f in make_faults(m)]
+['f_y1', 'f_y2', 'f_u']
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import sympy as sp
+
+from .errors import DesignError, ModelError
+from .model import TransferMatrixModel
+from .parsing import is_identifier, parse_rational
+
+__all__ = ["Fault", "default_faults", "make_faults"]
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One additive fault: its name, kind and the ``ny x 1`` column it enters ``y`` through."""
+
+    name: str
+    kind: str  # "sensor", "actuator" or "process"
+    column: sp.ImmutableMatrix
+    signal: str | None = None
+
+
+def default_faults(model: TransferMatrixModel) -> list[Fault]:
+    """A sensor fault on every output, then an actuator fault on every input."""
+    ny = model.ny
+    out = [Fault(f"f_{y}", "sensor", sp.ImmutableMatrix([[1 if k == i else 0] for k in range(ny)]), y)
+           for i, y in enumerate(model.outputs)]
+    out += [Fault(f"f_{u}", "actuator", sp.ImmutableMatrix(model.G[:, j]), u) for j, u in enumerate(model.inputs)]
+    return out
+
+
+def _column(model: TransferMatrixModel, name: str, spec: Any) -> sp.ImmutableMatrix:
+    if isinstance(spec, sp.MatrixBase):
+        entries = list(spec)
+        if spec.shape not in ((model.ny, 1), (1, model.ny)):
+            raise DesignError(f"fault {name!r}: column has shape {spec.shape}, expected ({model.ny}, 1)")
+    elif isinstance(spec, (list, tuple)):
+        entries = [e[0] if isinstance(e, (list, tuple)) and len(e) == 1 else e for e in spec]
+        if len(entries) != model.ny:
+            raise DesignError(f"fault {name!r}: column has {len(entries)} entries, expected {model.ny} (one per output)")
+    else:
+        raise DesignError(f"fault {name!r}: expected a column of {model.ny} entries, got {type(spec).__name__}")
+    table = {model.s.name: model.s, **{p.name: p for p in model.parameters}}
+    parsed = []
+    for i, e in enumerate(entries):
+        if isinstance(e, str):
+            e = parse_rational(e, model.s.name, dict(table), allow_new=False, where=f"fault {name!r}[{i}]")
+        parsed.append([e])
+    if all(sp.sympify(row[0]) == 0 for row in parsed):
+        raise DesignError(f"fault {name!r}: the column is zero, so the fault never reaches an output")
+    try:
+        # reuse the model's entry validation (rational, proper, real)
+        probe = TransferMatrixModel(parsed, s=model.s, outputs=model.outputs, inputs=["fault_input"])
+    except ModelError as exc:
+        raise DesignError(f"fault {name!r}: {exc}") from None
+    extra = set(probe.parameters) - set(model.parameters)
+    if extra:
+        raise DesignError(f"fault {name!r}: unknown names {sorted(map(str, extra))}; the model's parameters are "
+                          f"{[p.name for p in model.parameters]}")
+    return sp.ImmutableMatrix(probe.G)
+
+
+def make_faults(model: TransferMatrixModel, faults: Any = None) -> list[Fault]:
+    """Resolve the *faults* argument of the design.
+
+    Parameters
+    ----------
+    model : TransferMatrixModel
+    faults : None, sequence of str, or mapping
+        ``None``: :func:`default_faults`.  A sequence of names selects default faults
+        (``["f_y2", "f_u"]``).  A mapping ``name -> column`` defines faults; a value
+        may also be the name of a default fault.
+    """
+    defaults = {f.name: f for f in default_faults(model)}
+    if faults is None:
+        return list(defaults.values())
+    if isinstance(faults, str):
+        faults = [faults]
+    out: list[Fault] = []
+    if isinstance(faults, Mapping):
+        items = list(faults.items())
+    elif isinstance(faults, Sequence):
+        items = [(n, None) for n in faults]
+    else:
+        raise DesignError(f"faults must be None, a list of fault names or a mapping name -> column, got {type(faults).__name__}")
+    if not items:
+        raise DesignError("faults is empty: expected at least one fault")
+    for name, spec in items:
+        if not (isinstance(name, str) and is_identifier(name)):
+            raise DesignError(f"fault name {name!r} is not an identifier")
+        if spec is None or isinstance(spec, str) and spec in defaults:
+            key = name if spec is None else spec
+            if key not in defaults:
+                raise DesignError(f"unknown fault {key!r}; default faults are {list(defaults)} "
+                                  "(or give a mapping name -> column for process faults)")
+            f = defaults[key]
+            out.append(Fault(name, f.kind, f.column, f.signal))
+        else:
+            out.append(Fault(name, "process", _column(model, name, spec)))
+    names = [f.name for f in out]
+    if len(set(names)) != len(names):
+        raise DesignError(f"fault names {names} are not unique")
+    return out

@@ -1,0 +1,499 @@
+"""Rational transfer-matrix plant models: parsing and validation.
+
+A :class:`TransferMatrixModel` holds ``y(s) = G(s) u(s) + Gd(s) d(s)`` with every
+entry a proper rational function of the Laplace variable ``s`` and of real
+parameters (gains, time constants).  Models come from sympy matrices, from strings
+(parsed by the whitelist parser of :mod:`fdi_symbolic.parsing`), from
+python-control systems, or from TOML model files (``models/*.toml``).
+
+Examples
+--------
+>>> from fdi_symbolic import TransferMatrixModel
+>>> m = TransferMatrixModel.from_strings([["K1/(T1*s + 1)"], ["K2/(T2*s + 1)"]],
+...                                      inputs=["u"], outputs=["y1", "y2"])
+>>> m.shape, [str(p) for p in m.parameters]
+((2, 1), ['K1', 'K2', 'T1', 'T2'])
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import sympy as sp
+
+from .errors import ModelError, ParseError
+from .parsing import is_identifier, parse_rational
+
+__all__ = ["TransferMatrixModel"]
+
+_FILE_KEYS = {"name", "description", "laplace", "inputs", "outputs", "disturbances",
+              "parameters", "transfer", "design", "codegen", "simulation"}
+_PARAM_KEYS = {"value", "positive", "unit", "description", "source"}
+
+
+def _default_names(prefix: str, n: int) -> list[str]:
+    return [prefix] if n == 1 and prefix == "u" else [f"{prefix}{i + 1}" for i in range(n)]
+
+
+def _to_rational_number(x: Any, where: str) -> sp.Expr:
+    """Exact rational from a Python/sympy number (floats through their decimal repr)."""
+    if isinstance(x, bool):
+        raise ModelError(f"{where}: expected a number, got a bool")
+    if isinstance(x, float):
+        if not math.isfinite(x):
+            raise ModelError(f"{where}: non-finite number {x!r}")
+        return sp.Rational(repr(x))
+    return sp.nsimplify(x, rational=True)
+
+
+def _as_matrix(G: Any, what: str) -> sp.Matrix:
+    if isinstance(G, sp.MatrixBase):
+        return sp.Matrix(G)
+    if isinstance(G, (list, tuple)):
+        if len(G) == 0:
+            raise ModelError(f"{what} is empty: expected at least one row")
+        rows = []
+        for i, row in enumerate(G):
+            if isinstance(row, (str, bytes)) or not isinstance(row, (list, tuple)):
+                raise ModelError(
+                    f"{what} row {i} is {type(row).__name__}: expected a list of entries "
+                    "(a list of rows, e.g. [['1/(s+1)'], ['2/(s+3)']])"
+                )
+            rows.append(list(row))
+        widths = {len(r) for r in rows}
+        if len(widths) != 1:
+            raise ModelError(f"{what} rows have different lengths {sorted(widths)}: expected a rectangular matrix")
+        if widths == {0}:
+            raise ModelError(f"{what} has empty rows: expected at least one column")
+        return rows  # type: ignore[return-value]
+    raise ModelError(f"{what} must be a sympy Matrix or a list of rows, got {type(G).__name__}")
+
+
+class TransferMatrixModel:
+    """A plant ``y = G(s) u + Gd(s) d`` of proper rational transfer functions.
+
+    Parameters
+    ----------
+    G : sympy.Matrix or list of rows
+        ``ny x nu`` transfer matrix from the inputs to the outputs.  Entries are sympy
+        expressions or numbers (use :meth:`from_strings` for text).
+    inputs, outputs : sequence of str, optional
+        Signal names (default ``u`` / ``u1, u2, ...`` and ``y1, y2, ...``).
+    s : sympy.Symbol, optional
+        The Laplace variable (default: the free symbol named ``s``).
+    Gd : sympy.Matrix or list of rows, optional
+        ``ny x nd`` transfer matrix from the disturbances (always decoupled by the design).
+    disturbances : sequence of str, optional
+        Disturbance names (default ``d1, d2, ...``).
+    params : mapping, optional
+        Nominal parameter values ``{"K1": 336.0, ...}``.
+    name : str
+        Model name (an identifier; used for generated code).
+    description : str
+        Free text.
+
+    Raises
+    ------
+    ModelError
+        Non-rational or improper entries, bad names, shape mismatches, empty or zero ``G``.
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> s = sp.Symbol("s")
+    >>> TransferMatrixModel(sp.Matrix([[1/(s + 1)], [2/(s + 3)]])).outputs
+    ('y1', 'y2')
+    """
+
+    def __init__(
+        self,
+        G: Any,
+        inputs: Sequence[str] | None = None,
+        outputs: Sequence[str] | None = None,
+        s: sp.Symbol | None = None,
+        Gd: Any = None,
+        disturbances: Sequence[str] | None = None,
+        params: Mapping[str, float] | None = None,
+        name: str = "model",
+        description: str = "",
+        meta: Mapping[str, Any] | None = None,
+    ) -> None:
+        rows = _as_matrix(G, "G")
+        s = self._find_laplace(rows, Gd, s)
+        self.s: sp.Symbol = s
+        self.G: sp.ImmutableMatrix = self._validate_matrix(rows, "G")
+        ny, nu = self.G.shape
+        if Gd is None:
+            self.Gd: sp.ImmutableMatrix = sp.ImmutableMatrix.zeros(ny, 0)
+        else:
+            self.Gd = self._validate_matrix(_as_matrix(Gd, "Gd"), "Gd")
+            if self.Gd.shape[0] != ny:
+                raise ModelError(f"Gd has {self.Gd.shape[0]} rows but G has {ny}: expected one row per output")
+        if self.G.is_zero_matrix:
+            raise ModelError("G is identically zero: no input reaches any output, nothing to monitor")
+        nd = self.Gd.shape[1]
+        self.inputs = self._names(inputs, nu, "inputs", "u")
+        self.outputs = self._names(outputs, ny, "outputs", "y")
+        self.disturbances = self._names(disturbances, nd, "disturbances", "d")
+        if not (isinstance(name, str) and is_identifier(name)):
+            raise ModelError(f"model name {name!r} is not an identifier (letters, digits, '_', starting with a letter)")
+        self.name = name
+        self.description = str(description)
+        syms = (self.G.free_symbols | self.Gd.free_symbols) - {s}
+        self.parameters: tuple[sp.Symbol, ...] = tuple(sorted(syms, key=lambda x: x.name))
+        for p in self.parameters:
+            if not is_identifier(p.name):
+                raise ModelError(f"parameter name {p.name!r} is not an identifier")
+        signal_names = list(self.inputs) + list(self.outputs) + list(self.disturbances)
+        seen: dict[str, str] = {}
+        for kind, names in (("input", self.inputs), ("output", self.outputs), ("disturbance", self.disturbances),
+                            ("parameter", [p.name for p in self.parameters])):
+            for n in names:
+                if n == s.name:
+                    raise ModelError(f"{kind} name {n!r} clashes with the Laplace variable {s.name!r}")
+                if n in seen:
+                    raise ModelError(f"{kind} name {n!r} is already used as {seen[n]} name: names must be unique")
+                seen[n] = kind
+        del signal_names
+        self.nominal: dict[str, float] = self._validate_params(params or {})
+        self.meta: dict[str, Any] = dict(meta or {})
+
+    # ----------------------------------------------------------------- validation
+    @staticmethod
+    def _find_laplace(rows: Any, Gd: Any, s: sp.Symbol | None) -> sp.Symbol:
+        if s is not None:
+            if not isinstance(s, sp.Symbol):
+                raise ModelError(f"s must be a sympy Symbol, got {type(s).__name__}")
+            return s
+        found: set[sp.Symbol] = set()
+        for M in (rows, Gd):
+            if M is None:
+                continue
+            entries = M if isinstance(M, sp.MatrixBase) else [e for r in M for e in (r if isinstance(r, (list, tuple)) else [r])]
+            for e in entries:
+                if isinstance(e, sp.Basic):
+                    found |= {x for x in e.free_symbols if isinstance(x, sp.Symbol) and x.name == "s"}
+        if len(found) > 1:
+            raise ModelError("several different symbols are named 's': pass the Laplace variable explicitly as s=")
+        return found.pop() if found else sp.Symbol("s")
+
+    def _validate_entry(self, e: Any, where: str) -> sp.Expr:
+        s = self.s
+        if isinstance(e, (str, bytes)):
+            raise ModelError(f"{where} is a string {e!r}: use TransferMatrixModel.from_strings for text entries")
+        if isinstance(e, bool) or e is None:
+            raise ModelError(f"{where}: expected a rational function of {s}, got {e!r}")
+        if isinstance(e, (int, float)):
+            return _to_rational_number(e, where)
+        if not isinstance(e, sp.Expr):
+            raise ModelError(f"{where}: expected a sympy expression or a number, got {type(e).__name__}")
+        if e.has(sp.zoo, sp.oo, -sp.oo, sp.nan):
+            raise ModelError(f"{where} = {e} is infinite or undefined: expected a finite rational function")
+        if e.has(sp.Float):
+            e = sp.nsimplify(e, rational=True)
+        if e.has(sp.I):
+            raise ModelError(f"{where} = {e} has complex coefficients: expected real coefficients")
+        for x in e.free_symbols:
+            if not isinstance(x, sp.Symbol):
+                raise ModelError(f"{where} = {e}: {x} is not a plain symbol")
+        syms = sorted(e.free_symbols, key=str)
+        if not e.is_rational_function(*syms) or e.atoms(sp.Function) or e.has(sp.pi, sp.E):
+            raise ModelError(
+                f"{where} = {e} is not a rational function of {s} and the parameters "
+                "(no exp, sqrt, delays or non-integer powers)"
+            )
+        num, den = sp.fraction(sp.cancel(sp.together(e)))
+        if den == 0:
+            raise ModelError(f"{where} = {e} has a zero denominator")
+        dn = sp.Poly(num, s).degree() if num != 0 else -1
+        dd = sp.Poly(den, s).degree()
+        if dn > dd:
+            raise ModelError(
+                f"{where} = {e} is improper (numerator degree {dn} > denominator degree {dd} in {s}): "
+                "expected a proper transfer function"
+            )
+        return sp.cancel(num / den)
+
+    def _validate_matrix(self, rows: Any, what: str) -> sp.ImmutableMatrix:
+        if isinstance(rows, sp.MatrixBase):
+            if rows.rows == 0 or rows.cols == 0:
+                raise ModelError(f"{what} is empty ({rows.rows}x{rows.cols}): expected at least one row and column")
+            rows = rows.tolist()
+        out = [[self._validate_entry(e, f"{what}[{i},{j}]") for j, e in enumerate(r)] for i, r in enumerate(rows)]
+        return sp.ImmutableMatrix(out)
+
+    @staticmethod
+    def _names(names: Sequence[str] | None, n: int, what: str, prefix: str) -> tuple[str, ...]:
+        if names is None:
+            return tuple(_default_names(prefix, n))
+        if isinstance(names, str):
+            names = [names]
+        names = list(names)
+        if len(names) != n:
+            raise ModelError(f"{len(names)} {what} names given ({names}) but the matrix has {n}: expected {n}")
+        for nm in names:
+            if not is_identifier(nm):
+                raise ModelError(f"{what} name {nm!r} is not an identifier (letters, digits, '_', starting with a letter)")
+        if len(set(names)) != n:
+            raise ModelError(f"{what} names {names} are not unique")
+        return tuple(names)
+
+    def _validate_params(self, params: Mapping[str, float]) -> dict[str, float]:
+        if not isinstance(params, Mapping):
+            raise ModelError(f"params must be a mapping name -> value, got {type(params).__name__}")
+        known = {p.name for p in self.parameters}
+        out = {}
+        for k, v in params.items():
+            if k not in known:
+                raise ModelError(f"unknown parameter {k!r}; the model's parameters are {sorted(known)}")
+            try:
+                fv = float(v)
+            except (TypeError, ValueError):
+                raise ModelError(f"parameter {k!r} value {v!r} is not a number") from None
+            if not math.isfinite(fv):
+                raise ModelError(f"parameter {k!r} value {v!r} is not finite")
+            out[k] = fv
+        return out
+
+    # --------------------------------------------------------------- constructors
+    @classmethod
+    def from_strings(
+        cls,
+        G: Sequence[Sequence[str]],
+        inputs: Sequence[str] | None = None,
+        outputs: Sequence[str] | None = None,
+        laplace: str = "s",
+        Gd: Sequence[Sequence[str]] | None = None,
+        disturbances: Sequence[str] | None = None,
+        positive: Iterable[str] = (),
+        params: Mapping[str, float] | None = None,
+        parameters: Iterable[str] | None = None,
+        name: str = "model",
+        description: str = "",
+        meta: Mapping[str, Any] | None = None,
+    ) -> TransferMatrixModel:
+        """Build a model from strings such as ``"K1/(T1*s + 1)"``.
+
+        The strings are parsed by a whitelist parser (never ``eval``/``sympify``).
+        Every name other than the Laplace variable becomes a real parameter symbol;
+        names in *positive* become positive symbols.  When *parameters* is given,
+        any other name is refused.
+
+        Examples
+        --------
+        >>> m = TransferMatrixModel.from_strings([["2/(s - 1)"], ["1/(s + 2)"]])
+        >>> m.G
+        Matrix([
+        [2/(s - 1)],
+        [1/(s + 2)]])
+        """
+        if not is_identifier(laplace):
+            raise ModelError(f"Laplace variable name {laplace!r} is not an identifier")
+        positive = list(positive)
+        table: dict[str, sp.Symbol] = {laplace: sp.Symbol(laplace)}
+        declared = None if parameters is None else list(parameters)
+        for nm in positive + (declared or []):
+            if not is_identifier(nm):
+                raise ModelError(f"parameter name {nm!r} is not an identifier")
+            if nm == laplace:
+                raise ModelError(f"parameter name {nm!r} clashes with the Laplace variable")
+        for nm in set(positive) | set(declared or []):
+            table[nm] = sp.Symbol(nm, positive=True) if nm in positive else sp.Symbol(nm, real=True)
+
+        def parse_matrix(M: Any, what: str) -> list[list[sp.Expr]]:
+            rows = _as_matrix(M, what)
+            if isinstance(rows, sp.MatrixBase):
+                raise ModelError(f"{what}: from_strings expects a list of rows of strings")
+            out = []
+            for i, r in enumerate(rows):
+                row = []
+                for j, e in enumerate(r):
+                    where = f"{what}[{i},{j}]"
+                    if isinstance(e, (int, float)) and not isinstance(e, bool):
+                        e = repr(e)
+                    if not isinstance(e, str):
+                        raise ModelError(f"{where}: expected a string, got {type(e).__name__}")
+                    try:
+                        row.append(parse_rational(e, laplace, table, allow_new=declared is None, where=where))
+                    except ParseError:
+                        raise
+                out.append(row)
+            return out
+
+        Gm = parse_matrix(G, "G")
+        Gdm = None if Gd is None else parse_matrix(Gd, "Gd")
+        return cls(Gm, inputs=inputs, outputs=outputs, s=table[laplace], Gd=Gdm, disturbances=disturbances,
+                   params=params, name=name, description=description, meta=meta)
+
+    @classmethod
+    def from_control(
+        cls,
+        sys: Any,
+        inputs: Sequence[str] | None = None,
+        outputs: Sequence[str] | None = None,
+        name: str = "model",
+    ) -> TransferMatrixModel:
+        """Build a model from a python-control ``TransferFunction`` or ``StateSpace``.
+
+        Coefficients become exact rationals through their decimal representation.
+
+        Examples
+        --------
+        >>> import control
+        >>> m = TransferMatrixModel.from_control(control.tf([2], [1, 3]))
+        >>> m.G[0, 0]
+        2/(s + 3)
+        """
+        import control
+        import numpy as np
+
+        if isinstance(sys, control.StateSpace):
+            sys = control.ss2tf(sys)
+        if not isinstance(sys, control.TransferFunction):
+            raise ModelError(f"expected a control.TransferFunction or control.StateSpace, got {type(sys).__name__}")
+        if sys.dt not in (0, None) and sys.dt is not False:
+            raise ModelError(f"expected a continuous-time system, got dt={sys.dt}")
+        s = sp.Symbol("s")
+        rows = []
+        for i in range(sys.noutputs):
+            row = []
+            for j in range(sys.ninputs):
+                num = np.atleast_1d(np.asarray(sys.num[i][j], dtype=float))
+                den = np.atleast_1d(np.asarray(sys.den[i][j], dtype=float))
+                if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))):
+                    raise ModelError(f"G[{i},{j}] has non-finite coefficients")
+                where = f"G[{i},{j}]"
+                n = sum(_to_rational_number(float(c), where) * s ** k for k, c in enumerate(num[::-1]))
+                d = sum(_to_rational_number(float(c), where) * s ** k for k, c in enumerate(den[::-1]))
+                if d == 0:
+                    raise ModelError(f"{where} has a zero denominator")
+                row.append(n / d)
+            rows.append(row)
+        in_names = inputs if inputs is not None else (
+            list(sys.input_labels) if all(is_identifier(x) for x in sys.input_labels) and sys.ninputs > 1 else None)
+        out_names = outputs if outputs is not None else None
+        return cls(rows, inputs=in_names, outputs=out_names, s=s, name=name)
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> TransferMatrixModel:
+        """Read a TOML model file (see ``models/servo.toml`` and the README).
+
+        Examples
+        --------
+        >>> m = TransferMatrixModel.from_file("models/servo.toml")
+        >>> m.name, m.outputs
+        ('servo', ('y1', 'y2'))
+        """
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise ModelError(f"model file {str(path)!r} not found") from None
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise ModelError(f"model file {str(path)!r} is not valid TOML: {exc}") from None
+        return cls.from_dict(data, where=str(path))
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], where: str = "model") -> TransferMatrixModel:
+        """Build a model from the parsed contents of a model file."""
+        if not isinstance(data, Mapping):
+            raise ModelError(f"{where}: expected a table of keys")
+        unknown = set(data) - _FILE_KEYS
+        if unknown:
+            raise ModelError(f"{where}: unknown keys {sorted(unknown)}; allowed: {sorted(_FILE_KEYS)}")
+        transfer = data.get("transfer")
+        if not isinstance(transfer, Mapping) or "G" not in transfer:
+            raise ModelError(f"{where}: missing [transfer] table with the matrix G")
+        bad = set(transfer) - {"G", "Gd"}
+        if bad:
+            raise ModelError(f"{where}: unknown keys {sorted(bad)} in [transfer]; allowed: ['G', 'Gd']")
+        params_tbl = data.get("parameters", {})
+        if not isinstance(params_tbl, Mapping):
+            raise ModelError(f"{where}: [parameters] must be a table")
+        positive, nominal, info = [], {}, {}
+        for pname, spec in params_tbl.items():
+            if isinstance(spec, Mapping):
+                bad = set(spec) - _PARAM_KEYS
+                if bad:
+                    raise ModelError(f"{where}: parameter {pname!r} has unknown keys {sorted(bad)}; allowed: {sorted(_PARAM_KEYS)}")
+                if spec.get("positive", False):
+                    positive.append(pname)
+                if "value" in spec:
+                    nominal[pname] = spec["value"]
+                info[pname] = {k: v for k, v in spec.items() if k in ("unit", "description", "source")}
+            elif isinstance(spec, (int, float)) and not isinstance(spec, bool):
+                nominal[pname] = spec
+            else:
+                raise ModelError(f"{where}: parameter {pname!r} must be a number or a table with 'value'")
+        meta = {k: data[k] for k in ("design", "codegen", "simulation") if k in data}
+        meta["parameter_info"] = info
+        try:
+            return cls.from_strings(
+                transfer["G"], inputs=data.get("inputs"), outputs=data.get("outputs"),
+                laplace=data.get("laplace", "s"), Gd=transfer.get("Gd"),
+                disturbances=data.get("disturbances"), positive=positive, params=nominal,
+                parameters=list(params_tbl) if params_tbl else None,
+                name=data.get("name", "model"), description=data.get("description", ""), meta=meta,
+            )
+        except ModelError as exc:
+            raise type(exc)(f"{where}: {exc}") from None
+
+    # ------------------------------------------------------------------- queries
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(ny, nu)``."""
+        return tuple(self.G.shape)  # type: ignore[return-value]
+
+    @property
+    def ny(self) -> int:
+        return self.G.shape[0]
+
+    @property
+    def nu(self) -> int:
+        return self.G.shape[1]
+
+    @property
+    def nd(self) -> int:
+        return self.Gd.shape[1]
+
+    def parameter(self, name: str) -> sp.Symbol:
+        """The parameter symbol called *name* (``ModelError`` when unknown)."""
+        for p in self.parameters:
+            if p.name == name:
+                return p
+        raise ModelError(f"unknown parameter {name!r}; the model's parameters are {[p.name for p in self.parameters]}")
+
+    def substitute(self, params: Mapping[str, float] | None = None) -> TransferMatrixModel:
+        """A numeric copy with *params* (default: the nominal values) substituted.
+
+        Examples
+        --------
+        >>> m = TransferMatrixModel.from_strings([["K/(T*s + 1)"]], params={"K": 2, "T": 0.5})
+        >>> m.substitute().G[0, 0]
+        4/(s + 2)
+        """
+        values = dict(self.nominal)
+        values.update(self._validate_params(params or {}))
+        sub = {self.parameter(k): _to_rational_number(v, k) for k, v in values.items()}
+        G = self.G.subs(sub)
+        Gd = self.Gd.subs(sub) if self.nd else None
+        rest = {k: v for k, v in self.nominal.items() if k not in values}
+        return TransferMatrixModel(G.applyfunc(sp.cancel), self.inputs, self.outputs, self.s,
+                                   None if Gd is None else Gd.applyfunc(sp.cancel), self.disturbances,
+                                   rest, self.name, self.description, self.meta)
+
+    def __repr__(self) -> str:
+        return (f"TransferMatrixModel(name={self.name!r}, ny={self.ny}, nu={self.nu}, nd={self.nd}, "
+                f"inputs={list(self.inputs)}, outputs={list(self.outputs)}, "
+                f"parameters={[p.name for p in self.parameters]})")
+
+    def _repr_latex_(self) -> str:
+        lhs = sp.latex(sp.Matrix([sp.Symbol(o) for o in self.outputs]))
+        rhs = sp.latex(sp.Matrix(self.G)) + sp.latex(sp.Matrix([sp.Symbol(i) for i in self.inputs]))
+        if self.nd:
+            rhs += " + " + sp.latex(sp.Matrix(self.Gd)) + sp.latex(sp.Matrix([sp.Symbol(d) for d in self.disturbances]))
+        return f"$${lhs} = {rhs}$$"

@@ -1,0 +1,182 @@
+"""Fault-signature tables and their isolability (paper Tables 1-5).
+
+A signature (structure) matrix ``S`` has one row per residual and one column per
+fault; ``S[i, k] = 1`` when residual *i* reacts to fault *k*.  With the all-zero
+"no fault" column added, the paper calls a table
+
+* **strongly isolating** when every two columns differ in at least two residuals
+  (one wrong residual bit cannot turn one diagnosis into another),
+* **weakly isolating** when all columns differ but some only in one residual,
+* **not isolating** when two columns are equal (indistinguishable faults).
+
+This module depends on nothing but numpy; a design hands it its 0/1 matrix.
+
+Examples
+--------
+>>> from fdi_symbolic import FaultSignature
+>>> t5 = FaultSignature([[0, 1, 1], [1, 0, 1], [1, 1, 0]], ["f_y1", "f_y2", "f_u"], ["r1", "r2", "r3"])
+>>> t5.isolability(), t5.min_distance()
+('strong', 2)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from itertools import combinations
+from typing import Any
+
+import numpy as np
+
+from .errors import SignatureError
+
+__all__ = ["FaultSignature", "NO_FAULT"]
+
+NO_FAULT = "no fault"
+
+
+class FaultSignature:
+    """A binary fault-signature table.
+
+    Parameters
+    ----------
+    matrix : array_like of 0/1
+        ``nr x nf``: rows are residuals, columns faults.
+    faults : sequence of str
+        Fault names (one per column).
+    residuals : sequence of str, optional
+        Residual names (default ``r1, r2, ...``).
+
+    Examples
+    --------
+    >>> t2 = FaultSignature([[1, 0, 0, 1], [0, 1, 1, 1]], ["f1", "f2", "f3", "f4"])
+    >>> t2.isolability(), t2.indistinguishable_pairs()
+    ('none', [('f2', 'f3')])
+    """
+
+    def __init__(self, matrix: Any, faults: Sequence[str], residuals: Sequence[str] | None = None) -> None:
+        try:
+            M = np.array(matrix, dtype=object)
+        except Exception as exc:  # pragma: no cover - numpy rarely fails here
+            raise SignatureError(f"signature matrix is not an array: {exc}") from None
+        if M.ndim != 2 or M.shape[0] == 0 or M.shape[1] == 0:
+            raise SignatureError(f"signature matrix must be 2-D and non-empty (residuals x faults), got shape {M.shape}")
+        for v in M.flat:
+            if isinstance(v, bool) or (isinstance(v, (int, np.integer)) and v in (0, 1)) or (
+                    isinstance(v, (float, np.floating)) and v in (0.0, 1.0)) or isinstance(v, np.bool_):
+                continue
+            raise SignatureError(f"signature entries must be 0 or 1, got {v!r}")
+        self.matrix = M.astype(np.int8)
+        nr, nf = self.matrix.shape
+        faults = [faults] if isinstance(faults, str) else list(faults)
+        if len(faults) != nf:
+            raise SignatureError(f"{len(faults)} fault names for {nf} columns: expected {nf}")
+        residuals = [f"r{i + 1}" for i in range(nr)] if residuals is None else list(residuals)
+        if len(residuals) != nr:
+            raise SignatureError(f"{len(residuals)} residual names for {nr} rows: expected {nr}")
+        for what, names in (("fault", faults), ("residual", residuals)):
+            for n in names:
+                if not isinstance(n, str) or not n or n == NO_FAULT:
+                    raise SignatureError(f"{what} name {n!r} is not a valid name")
+            if len(set(names)) != len(names):
+                raise SignatureError(f"{what} names {names} are not unique")
+        self.faults: tuple[str, ...] = tuple(faults)
+        self.residuals: tuple[str, ...] = tuple(residuals)
+
+    @classmethod
+    def from_design(cls, design: Any) -> FaultSignature:
+        """The signature of a :class:`~fdi_symbolic.design.ResidualDesign`."""
+        return design.signature
+
+    # ---------------------------------------------------------------- queries
+    def _index(self, fault: str) -> int:
+        try:
+            return self.faults.index(fault)
+        except ValueError:
+            raise SignatureError(f"unknown fault {fault!r}; the table's faults are {list(self.faults)}") from None
+
+    def column(self, fault: str) -> tuple[int, ...]:
+        """The binary pattern a fault produces (``no fault`` gives zeros)."""
+        if fault == NO_FAULT:
+            return (0,) * len(self.residuals)
+        return tuple(int(v) for v in self.matrix[:, self._index(fault)])
+
+    def is_detectable(self, fault: str) -> bool:
+        """True when at least one residual reacts to *fault*."""
+        return any(self.column(fault))
+
+    def _columns(self) -> list[tuple[str, tuple[int, ...]]]:
+        return [(NO_FAULT, self.column(NO_FAULT))] + [(f, self.column(f)) for f in self.faults]
+
+    def distance(self, a: str, b: str) -> int:
+        """Number of residuals in which the patterns of *a* and *b* differ."""
+        ca, cb = self.column(a), self.column(b)
+        return sum(x != y for x, y in zip(ca, cb))
+
+    def indistinguishable_pairs(self) -> list[tuple[str, str]]:
+        """Pairs of columns (``no fault`` included) with identical patterns."""
+        cols = self._columns()
+        return [(a, b) for (a, ca), (b, cb) in combinations(cols, 2) if ca == cb]
+
+    def min_distance(self) -> int:
+        """Smallest Hamming distance between two columns, ``no fault`` included."""
+        cols = self._columns()
+        return min(sum(x != y for x, y in zip(ca, cb)) for (_, ca), (_, cb) in combinations(cols, 2))
+
+    def isolability(self) -> str:
+        """``"strong"``, ``"weak"`` or ``"none"`` in the paper's sense."""
+        d = self.min_distance()
+        return "strong" if d >= 2 else ("weak" if d == 1 else "none")
+
+    def diagnose(self, flags: Sequence[int]) -> str:
+        """The fault whose column equals the binary residual vector, ``"no fault"``, or ``"unknown"``.
+
+        With indistinguishable faults the names are joined with ``"|"``.
+
+        Examples
+        --------
+        >>> FaultSignature([[0, 1, 1], [1, 0, 1], [1, 1, 0]], ["f_y1", "f_y2", "f_u"]).diagnose([1, 0, 1])
+        'f_y2'
+        """
+        flags = tuple(int(bool(v)) for v in flags)
+        if len(flags) != len(self.residuals):
+            raise SignatureError(f"{len(flags)} flags for {len(self.residuals)} residuals")
+        hits = [name for name, col in self._columns() if col == flags]
+        return "|".join(hits) if hits else "unknown"
+
+    # ---------------------------------------------------------------- display
+    def table(self) -> str:
+        """Plain-text table with a ``no fault`` column, like the paper's Tables 1-5."""
+        header = ["", NO_FAULT, *self.faults]
+        rows = [[r, "0", *(str(int(v)) for v in self.matrix[i])] for i, r in enumerate(self.residuals)]
+        widths = [max(len(x[c]) for x in [header, *rows]) for c in range(len(header))]
+        line = lambda cells: "  ".join(c.rjust(w) if k else c.ljust(w) for k, (c, w) in enumerate(zip(cells, widths)))  # noqa: E731
+        return "\n".join([line(header), *(line(r) for r in rows)])
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"faults": list(self.faults), "residuals": list(self.residuals),
+                "matrix": self.matrix.tolist(), "isolability": self.isolability(),
+                "min_distance": self.min_distance()}
+
+    def __str__(self) -> str:
+        return f"{self.table()}\nisolability: {self.isolability()} (min distance {self.min_distance()})"
+
+    def __repr__(self) -> str:
+        return f"FaultSignature(matrix={self.matrix.tolist()}, faults={list(self.faults)}, residuals={list(self.residuals)})"
+
+    def __eq__(self, other: object) -> bool:
+        return (isinstance(other, FaultSignature) and self.faults == other.faults
+                and self.residuals == other.residuals and np.array_equal(self.matrix, other.matrix))
+
+    def __hash__(self) -> int:
+        return hash((self.faults, self.residuals, self.matrix.tobytes()))
+
+    def _repr_html_(self) -> str:
+        head = "".join(f"<th>{h}</th>" for h in ["", NO_FAULT, *self.faults])
+        body = ""
+        for i, r in enumerate(self.residuals):
+            cells = "".join(
+                f'<td style="background:{"#f4a6a6" if v else "#e8f4e8"};text-align:center">{int(v)}</td>'
+                for v in [0, *self.matrix[i]])
+            body += f"<tr><th>{r}</th>{cells}</tr>"
+        verdict = f"<p>isolability: <b>{self.isolability()}</b> (min distance {self.min_distance()})</p>"
+        return f"<table><tr>{head}</tr>{body}</table>{verdict}"
