@@ -4,14 +4,14 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: all venv test demo lint bench codegen clean
+.PHONY: all venv test demo lint bench clean
 
 all: test
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[dev]'
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -28,8 +28,6 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/run.py
 
-codegen: $(STAMP)
-	$(VENV)/bin/fdi-symbolic codegen-all models generated
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis out build *.egg-info

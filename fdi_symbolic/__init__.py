@@ -1,10 +1,15 @@
 """fdi-symbolic: exact symbolic design of structured residuals for fault detection and isolation."""
 
 from .errors import DesignError, FDIError, ModelError, ParseError, SignatureError, StabilityWarning
+from .design import ResidualDesign, design_structured_residuals
 from .model import TransferMatrixModel
+from .signature import FaultSignature
 
 __all__ = [
     "TransferMatrixModel",
+    "design_structured_residuals",
+    "ResidualDesign",
+    "FaultSignature",
     "FDIError",
     "ModelError",
     "ParseError",

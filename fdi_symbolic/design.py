@@ -106,10 +106,13 @@ def _rational(x: Any, what: str) -> sp.Expr:
     return sp.nsimplify(x, rational=True)
 
 
-def _pole_factors(poles: Any, s: sp.Symbol) -> list[sp.Expr]:
-    """Monic real factors (degree 1 or 2) of the requested poles, in order."""
+def _pole_factors(poles: Any, s: sp.Symbol) -> tuple[list[sp.Expr], bool]:
+    """Monic real factors (degree 1 or 2) of the requested poles, in order, and whether to repeat them."""
     if isinstance(poles, (Number, sp.Number)) and not isinstance(poles, bool):
-        poles = [poles]
+        if isinstance(poles, complex) and poles.imag != 0:
+            raise DesignError(f"a single pole {poles!r} must be real (complex poles come in conjugate pairs)")
+        factors, _ = _pole_factors([poles.real if isinstance(poles, complex) else poles], s)
+        return factors, True
     if isinstance(poles, (str, bytes)) or not isinstance(poles, Sequence) or len(poles) == 0:
         raise DesignError(f"poles must be None, 'plant', a number or a list of numbers, got {poles!r}")
     pending = list(poles)
@@ -137,7 +140,7 @@ def _pole_factors(poles: Any, s: sp.Symbol) -> list[sp.Expr]:
         if not r < 0:
             raise DesignError(f"pole {p!r} is not stable: expected a negative real part")
         factors.append(s - r)
-    return factors
+    return factors, False
 
 
 @dataclass
@@ -470,29 +473,30 @@ def _combine(sens: dict[str, list], target: list[str], nb: int, rname: str) -> l
     raise DesignError(f"residual {rname}: no small-integer combination of null-space rows sees {target}")  # pragma: no cover
 
 
-def _poles_denominator(alg: RationalAlgebra, factors: list[sp.Expr] | None, order: int, rname: str):
+def _poles_denominator(alg: RationalAlgebra, factors: tuple[list[sp.Expr], bool] | None, order: int, rname: str):
+    """Monic stable polynomial of degree *order*: (s+1)^order by default, else from the given poles.
+
+    Given poles are used in order; a complex pair that does not fit the remaining degree is skipped.
+    """
     s = alg.s
     if order == 0:
-        return alg.ring.one
+        return alg.one
     if factors is None:
-        return alg.ring.from_sympy((s + 1) ** order) if hasattr(alg.ring, "from_sympy") else alg.to_field((s + 1) ** order).numer
-    if len(factors) == 1 and sp.Poly(factors[0], s).degree() == 1:
-        chosen = [factors[0]] * order
+        return alg.to_field(sp.expand((s + 1) ** order))
+    pool, repeat = factors
+    if repeat:
+        chosen = pool * order
     else:
         chosen, deg = [], 0
-        for f in factors:
-            if deg == order:
-                break
+        for f in pool:
             fd = sp.Poly(f, s).degree()
-            if deg + fd > order:
-                raise DesignError(f"residual {rname} has order {order}: the poles given split a complex pair at that order")
-            chosen.append(f)
-            deg += fd
+            if deg + fd <= order:
+                chosen.append(f)
+                deg += fd
         if deg < order:
-            raise DesignError(f"residual {rname} has order {order} but only {deg} pole(s) were given: give at least {order}")
-    m = sp.Mul(*chosen)
-    el = alg.to_field(sp.expand(m))
-    return el
+            raise DesignError(f"residual {rname} has order {order} but only {deg} pole(s) of the {len(pool)} "
+                              f"given fit: give at least {order} poles (or a single number to repeat)")
+    return alg.to_field(sp.expand(sp.Mul(*chosen)))
 
 
 def _plant_factors(alg: RationalAlgebra, model: TransferMatrixModel) -> list:

@@ -62,7 +62,10 @@ def _column(model: TransferMatrixModel, name: str, spec: Any) -> sp.ImmutableMat
     parsed = []
     for i, e in enumerate(entries):
         if isinstance(e, str):
-            e = parse_rational(e, model.s.name, dict(table), allow_new=False, where=f"fault {name!r}[{i}]")
+            try:
+                e = parse_rational(e, model.s.name, dict(table), allow_new=False, where=f"fault {name!r}[{i}]")
+            except ModelError as exc:
+                raise DesignError(str(exc)) from None
         parsed.append([e])
     if all(sp.sympify(row[0]) == 0 for row in parsed):
         raise DesignError(f"fault {name!r}: the column is zero, so the fault never reaches an output")

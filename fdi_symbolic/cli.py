@@ -1,0 +1,99 @@
+"""Command-line interface: ``fdi-symbolic design|demo ...``.
+
+Examples
+--------
+>>> from fdi_symbolic.cli import main
+>>> main(["design", "models/servo.toml"])  # doctest: +ELLIPSIS
+Structured residuals for model 'servo' (3 residuals)
+...
+0
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from .design import design_structured_residuals
+from .errors import FDIError
+from .model import TransferMatrixModel
+
+__all__ = ["main"]
+
+DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "servo.toml"
+
+
+def _parse_poles(text: str | None):
+    if text is None:
+        return None
+    if text == "plant":
+        return "plant"
+    try:
+        return [complex(x) if "j" in x else float(x) for x in text.split(",")]
+    except ValueError:
+        raise FDIError(f"--poles must be 'plant' or comma-separated numbers, got {text!r}") from None
+
+
+def _design_from_args(args: argparse.Namespace):
+    model = TransferMatrixModel.from_file(args.model)
+    cfg = model.meta.get("design", {})
+    normalize = cfg.get("normalize") if args.normalize is None else (None if args.normalize == "none" else args.normalize)
+    poles = _parse_poles(args.poles) if args.poles is not None else cfg.get("poles")
+    return design_structured_residuals(model, normalize=normalize, poles=poles)
+
+
+def _cmd_design(args: argparse.Namespace) -> int:
+    design = _design_from_args(args)
+    if args.json:
+        print(json.dumps(design.to_dict(), indent=2))
+    elif args.latex:
+        print(design.latex())
+        print()
+        print(design.signature.table())
+    else:
+        print(design)
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    args.normalize, args.poles = None, None
+    design = _design_from_args(args)
+    print(design)
+    design.verify()
+    print("exact decoupling verified: Q [G; I] = 0 and blind entries of Rf are zero")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="fdi-symbolic", description="Structured residuals for fault detection and isolation")
+    sub = p.add_subparsers(dest="command", required=True)
+    d = sub.add_parser("design", help="design structured residuals for a model file and print W, equations, signature")
+    d.add_argument("model", help="model file (TOML), e.g. models/servo.toml")
+    fmt = d.add_mutually_exclusive_group()
+    fmt.add_argument("--latex", action="store_true", help="print LaTeX")
+    fmt.add_argument("--json", action="store_true", help="print JSON")
+    d.add_argument("--normalize", choices=["paper", "none"], help="override the file's [design] normalize")
+    d.add_argument("--poles", help="'plant' or comma-separated filter poles, e.g. -5,-5")
+    d.set_defaults(func=_cmd_design)
+    demo = sub.add_parser("demo", help="the end-to-end demonstration on the paper's servo")
+    demo.add_argument("--model", default=str(DEFAULT_MODEL), help="model file (default: models/servo.toml)")
+    demo.set_defaults(func=_cmd_demo)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit status (2 on a user error, with a one-line message)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except FDIError as exc:
+        print(f"fdi-symbolic: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

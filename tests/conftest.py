@@ -1,0 +1,22 @@
+import sympy as sp
+import pytest
+
+from fdi_symbolic import TransferMatrixModel
+
+
+@pytest.fixture
+def paper_model():
+    """The paper's single-input two-output model, eqs. (12)-(13), with symbolic parameters."""
+    return TransferMatrixModel.from_strings(
+        [["K1/(T1*s + 1)"], ["K2/(T2*s + 1)"]], inputs=["u"], outputs=["y1", "y2"]
+    )
+
+
+@pytest.fixture
+def paper_symbols(paper_model):
+    m = paper_model
+    return (m.s, *(m.parameter(n) for n in ("K1", "K2", "T1", "T2")))
+
+
+def is_zero(expr) -> bool:
+    return sp.simplify(expr) == 0
