@@ -1,7 +1,7 @@
 """fdi-symbolic: exact symbolic design of structured residuals for fault detection and isolation."""
 
-from .errors import DesignError, FDIError, ModelError, ParseError, SignatureError, StabilityWarning
 from .design import ResidualDesign, design_structured_residuals
+from .errors import DesignError, FDIError, ModelError, ParseError, SignatureError, StabilityWarning
 from .model import TransferMatrixModel
 from .signature import FaultSignature
 

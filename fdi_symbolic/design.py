@@ -13,7 +13,8 @@ Examples
 --------
 >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
 >>> m = TransferMatrixModel.from_strings([["K1/(T1*s + 1)"], ["K2/(T2*s + 1)"]],
-...                                      inputs=["u"], outputs=["y1", "y2"])
+...                                      inputs=["u"], outputs=["y1", "y2"],
+...                                      positive=["K1", "K2", "T1", "T2"])
 >>> d = design_structured_residuals(m, normalize="paper")
 >>> d.W
 Matrix([
@@ -42,7 +43,7 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
-from .errors import DesignError, ModelError, StabilityWarning
+from .errors import DesignError, StabilityWarning
 from .faults import Fault, make_faults
 from .model import TransferMatrixModel
 from .polyalg import RationalAlgebra, hurwitz
@@ -212,7 +213,7 @@ class ResidualDesign:
         Examples
         --------
         >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
-        >>> m = TransferMatrixModel.from_strings([["K1/(T1*s + 1)"], ["K2/(T2*s + 1)"]])
+        >>> m = TransferMatrixModel.from_file("models/servo.toml")
         >>> design_structured_residuals(m, normalize="paper").residual_equations()[0]
         Eq(r1, -K2*u/(T2*s + 1) + y2)
         """
@@ -373,6 +374,7 @@ def design_structured_residuals(
     plant_factors = None
 
     rows: list[_Row] = []
+    undecided: set[str] = set()
     for spec in specs:
         blind_sorted = [f for f in fault_names if f in spec.blind]
         cols = poly_gd + [poly_g[f] for f in blind_sorted]
@@ -422,10 +424,14 @@ def design_structured_residuals(
             mF = alg.poly(mden) if not hasattr(mden, "numer") else mden
             Qrow = [alg.poly(x) / mF for x in q]
         if mode in ("paper", "plant"):
-            _check_stable(alg, [x.denom for x in Qrow], spec.name)
+            undecided |= _check_stable(alg, [x.denom for x in Qrow], spec.name)
         sensitive = frozenset(f for f in others if sum((a * v for a, v in zip(alpha, sens[f]) if a), alg.zero))
         rows.append(_Row(spec, [d for d, _ in basis], w, Qrow, order, sensitive))
 
+    if undecided:
+        warnings.warn(
+            f"cannot prove the plant denominators {', '.join(sorted(undecided))} stable for all parameter values "
+            "(declare the parameters positive); assuming they are", StabilityWarning, stacklevel=2)
     seen = set().union(*(r.sensitive for r in rows))
     unseen = [f for f in fault_names if f not in seen]
     if unseen:
@@ -544,8 +550,9 @@ def _choose_plant_factors(alg: RationalAlgebra, rowden, pool: list, order: int, 
     return m
 
 
-def _check_stable(alg: RationalAlgebra, dens: list, rname: str) -> None:
-    undecided = []
+def _check_stable(alg: RationalAlgebra, dens: list, rname: str) -> set[str]:
+    """Raise on a provably unstable denominator; return those that cannot be decided."""
+    undecided = set()
     for d in dens:
         if alg.s_degree(d) <= 0:
             continue
@@ -555,11 +562,7 @@ def _check_stable(alg: RationalAlgebra, dens: list, rname: str) -> None:
                 f"residual {rname}: the plant denominator {alg.to_sympy(d)} is not stable, so the plant's "
                 "own poles cannot be the filter's; use normalize=None with stable poles")
         if verdict is None:
-            undecided.append(str(alg.to_sympy(d)))
-    if undecided:
-        warnings.warn(
-            f"residual {rname}: cannot prove {', '.join(sorted(set(undecided)))} stable for all parameter values "
-            "(declare the parameters positive); assuming they are", StabilityWarning, stacklevel=3)
+            undecided.add(str(alg.to_sympy(d)))
+    return undecided
 
 
-_ = ModelError

@@ -419,7 +419,8 @@ class TransferMatrixModel:
             if isinstance(spec, Mapping):
                 bad = set(spec) - _PARAM_KEYS
                 if bad:
-                    raise ModelError(f"{where}: parameter {pname!r} has unknown keys {sorted(bad)}; allowed: {sorted(_PARAM_KEYS)}")
+                    raise ModelError(f"{where}: parameter {pname!r} has unknown keys {sorted(bad)}; "
+                                     f"allowed: {sorted(_PARAM_KEYS)}")
                 if spec.get("positive", False):
                     positive.append(pname)
                 if "value" in spec:

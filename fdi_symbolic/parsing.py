@@ -223,7 +223,7 @@ def parse_rational(
     >>> parse_rational("exp(-s)")
     Traceback (most recent call last):
     ...
-    fdi_symbolic.errors.ParseError: expression: function call 'exp'(...) at position 0 is not allowed: entries must be rational functions of the Laplace variable in 'exp(-s)'
+    fdi_symbolic.errors.ParseError: expression: function call 'exp'(...) at position 0 is not allowed: ...
     """
     if not isinstance(text, str):
         raise ParseError(f"{where}: expected a string, got {type(text).__name__}")

@@ -149,7 +149,7 @@ class RationalAlgebra:
     def leading_sign(self, p) -> int:
         """Sign of the numeric coefficient of the leading term in s (then params)."""
         k = self.s_degree(p)
-        best = max((m for m in p.monoms() if m[0] == k))
+        best = max(m for m in p.monoms() if m[0] == k)
         return 1 if p[best] > 0 else -1
 
     # ------------------------------------------------------------------ null space

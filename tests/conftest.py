@@ -1,5 +1,5 @@
-import sympy as sp
 import pytest
+import sympy as sp
 
 from fdi_symbolic import TransferMatrixModel
 

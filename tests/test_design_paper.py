@@ -3,14 +3,16 @@
 import pytest
 import sympy as sp
 
-from fdi_symbolic import FaultSignature, TransferMatrixModel, design_structured_residuals
+from fdi_symbolic import FaultSignature, StabilityWarning, TransferMatrixModel, design_structured_residuals
 
 from .conftest import is_zero
 
 
 @pytest.fixture
 def paper_design(paper_model):
-    return design_structured_residuals(paper_model, normalize="paper")
+    # real (not positive) symbols: stability of T s + 1 is unprovable, which is warned about
+    with pytest.warns(StabilityWarning):
+        return design_structured_residuals(paper_model, normalize="paper")
 
 
 def test_eq18_19_20_rows_of_W(paper_design, paper_symbols):

@@ -1,0 +1,48 @@
+"""The command-line interface."""
+
+import json
+import subprocess
+import sys
+
+from fdi_symbolic.cli import main
+
+
+def test_design_text(capsys):
+    assert main(["design", "models/servo.toml"]) == 0
+    out = capsys.readouterr().out
+    assert "r3 = -K1*y2/(T1*s + 1) + K2*y1/(T2*s + 1)" in out
+    assert "isolability: strong" in out
+
+
+def test_design_json(capsys):
+    assert main(["design", "models/servo.toml", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["W"][0] == ["0", "1"] and data["signature"]["isolability"] == "strong"
+    assert data["faults"] == ["f_y1", "f_y2", "f_u"]
+
+
+def test_design_latex(capsys):
+    assert main(["design", "models/servo.toml", "--latex"]) == 0
+    out = capsys.readouterr().out
+    assert "\\frac{K_{2}}{T_{2} s + 1}" in out
+
+
+def test_design_poles_override(capsys):
+    assert main(["design", "models/servo.toml", "--normalize", "none", "--poles", "-5"]) == 0
+    assert "s + 5" in capsys.readouterr().out
+
+
+def test_errors_are_one_line(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[transfer]\nG = [['exp(-s)']]\n")
+    assert main(["design", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("fdi-symbolic: error:") and "function call 'exp'" in err
+    assert main(["design", "models/missing.toml"]) == 2
+    assert main(["design", "models/servo.toml", "--normalize", "none", "--poles", "abc"]) == 2
+
+
+def test_console_script_runs():
+    r = subprocess.run([sys.executable, "-m", "fdi_symbolic.cli", "design", "models/servo.toml"],
+                       capture_output=True, text=True, check=True)
+    assert "no fault" in r.stdout

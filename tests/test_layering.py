@@ -1,0 +1,36 @@
+"""Lower layers never import higher ones (data flows one way)."""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+# lowest first; a module may import only modules listed before it
+ORDER = ["errors", "parsing", "model", "polyalg", "signature", "faults", "design", "cli"]
+PKG = Path(__file__).resolve().parent.parent / "fdi_symbolic"
+
+
+def _imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text())
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level == 1 and node.module:
+            out.add(node.module.split(".")[0])
+        elif isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("fdi_symbolic."):
+            out.add(node.module.split(".")[1])
+    return out
+
+
+def test_every_module_is_placed():
+    mods = {p.stem for p in PKG.glob("*.py")} - {"__init__", "__main__"}
+    assert mods <= set(ORDER), f"place new modules in ORDER: {sorted(mods - set(ORDER))}"
+
+
+@pytest.mark.parametrize("name", ORDER)
+def test_no_upward_imports(name):
+    path = PKG / f"{name}.py"
+    if not path.exists():
+        pytest.skip("not written yet")
+    allowed = set(ORDER[: ORDER.index(name)])
+    bad = _imports(path) - allowed
+    assert not bad, f"{name} imports higher layers {sorted(bad)}"
