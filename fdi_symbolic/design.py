@@ -35,7 +35,7 @@ import math
 import random
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import reduce
 from numbers import Number
 from typing import Any
@@ -154,14 +154,17 @@ class _Row:
     sensitive: frozenset[str]
 
 
-@dataclass
 class ResidualDesign:
     """The result of :func:`design_structured_residuals`.
+
+    The design is held exactly as elements of the field ``ZZ(s, params)``; the sympy
+    matrices below are built from them on first access.
 
     Attributes
     ----------
     model : TransferMatrixModel
     faults : tuple of str
+    fault_columns : tuple of Fault
     residuals : tuple of str
     W : sympy.ImmutableMatrix
         ``nr x ny``: acts on the primary residual ``y - G u`` (paper eq. 11).
@@ -179,28 +182,56 @@ class ResidualDesign:
         Degree of each residual filter row (its McMillan degree as a 1-row system).
     """
 
-    model: TransferMatrixModel
-    faults: tuple[str, ...]
-    fault_columns: tuple[Fault, ...]
-    residuals: tuple[str, ...]
-    W: sp.ImmutableMatrix
-    Q: sp.ImmutableMatrix
-    Rf: sp.ImmutableMatrix
-    Rd: sp.ImmutableMatrix
-    specs: tuple[ResidualSpec, ...]
-    minimal_indices: tuple[tuple[int, ...], ...]
-    orders: tuple[int, ...]
-    normalize: str | None
-    poles: Any
-    _signature: FaultSignature | None = field(default=None, repr=False)
+    def __init__(self, model, faults, fault_columns, residuals, specs, minimal_indices, orders,
+                 normalize, poles, algebra, Q_rows, Rf_rows, Rd_rows) -> None:
+        self.model: TransferMatrixModel = model
+        self.faults: tuple[str, ...] = tuple(faults)
+        self.fault_columns: tuple[Fault, ...] = tuple(fault_columns)
+        self.residuals: tuple[str, ...] = tuple(residuals)
+        self.specs: tuple[ResidualSpec, ...] = tuple(specs)
+        self.minimal_indices: tuple[tuple[int, ...], ...] = tuple(minimal_indices)
+        self.orders: tuple[int, ...] = tuple(orders)
+        self.normalize = normalize
+        self.poles = poles
+        self.algebra: RationalAlgebra = algebra
+        self.Q_rows = Q_rows      # field elements, one list per residual
+        self.Rf_rows = Rf_rows
+        self.Rd_rows = Rd_rows
+        self._cache: dict[str, Any] = {}
+
+    def _matrix(self, key: str, rows: list, ncols: int) -> sp.ImmutableMatrix:
+        if key not in self._cache:
+            to = self.algebra.to_sympy
+            self._cache[key] = sp.ImmutableMatrix(len(rows), ncols, [to(x) for row in rows for x in row])
+        return self._cache[key]
+
+    @property
+    def Q(self) -> sp.ImmutableMatrix:
+        return self._matrix("Q", self.Q_rows, self.model.ny + self.model.nu)
+
+    @property
+    def W(self) -> sp.ImmutableMatrix:
+        return self._matrix("W", [r[: self.model.ny] for r in self.Q_rows], self.model.ny)
+
+    @property
+    def Rf(self) -> sp.ImmutableMatrix:
+        return self._matrix("Rf", self.Rf_rows, len(self.faults))
+
+    @property
+    def Rd(self) -> sp.ImmutableMatrix:
+        return self._matrix("Rd", self.Rd_rows, self.model.nd)
 
     @property
     def signature(self) -> FaultSignature:
         """The exact structural fault signature: ``S[i, k] = 1`` iff ``Rf[i, k]`` is not identically 0."""
-        if self._signature is None:
-            M = [[0 if self.Rf[i, k] == 0 else 1 for k in range(len(self.faults))] for i in range(len(self.residuals))]
-            self._signature = FaultSignature(M, self.faults, self.residuals)
-        return self._signature
+        if "signature" not in self._cache:
+            M = [[1 if x else 0 for x in row] for row in self.Rf_rows]
+            self._cache["signature"] = FaultSignature(M, self.faults, self.residuals)
+        return self._cache["signature"]
+
+    def __repr__(self) -> str:
+        return (f"ResidualDesign(model={self.model.name!r}, residuals={list(self.residuals)}, "
+                f"faults={list(self.faults)}, orders={list(self.orders)}, isolability={self.signature.isolability()!r})")
 
     @property
     def signals(self) -> tuple[sp.Symbol, ...]:
@@ -240,13 +271,13 @@ class ResidualDesign:
         for i, r in enumerate(self.residuals):
             qy, qu = Q[i][:ny], Q[i][ny:]
             for j in range(nu):
-                if sum((qy[k] * G[k][j] for k in range(ny)), alg.zero) + qu[j]:
+                if alg.dot(qy, [G[k][j] for k in range(ny)]) + qu[j]:
                     problems.append(f"{r} is not blind to input {m.inputs[j]}")
             for j in range(m.nd):
-                if sum((qy[k] * Gd[k][j] for k in range(ny)), alg.zero):
+                if alg.dot(qy, [Gd[k][j] for k in range(ny)]):
                     problems.append(f"{r} is not blind to disturbance {m.disturbances[j]}")
             for k, f in enumerate(self.fault_columns):
-                rf = sum((qy[a] * alg.to_field(f.column[a]) for a in range(ny)), alg.zero)
+                rf = alg.dot(qy, [alg.to_field(f.column[a]) for a in range(ny)])
                 if rf != alg.to_field(self.Rf[i, k]):
                     problems.append(f"Rf[{r},{f.name}] differs from W g")
                 spec = self.specs[i]
@@ -387,8 +418,7 @@ def design_structured_residuals(
                 f"{alg.rank(cols)} = number of outputs {ny}, so no residual exists (it needs rank < {ny})")
         bF = [[alg.poly(x) for x in vec] for _, vec in basis]
         others = [f for f in fault_names if f not in spec.blind]
-        sens = {f: [sum((b[i] * gcols[f][i] for i in range(ny) if gcols[f][i]), alg.zero) for b in bF]
-                for f in others}
+        sens = {f: [alg.dot(b, gcols[f]) for b in bF] for f in others}
         seeable = {f for f in others if any(sens[f])}
         if spec.required is not None:
             missing = sorted(spec.required - seeable, key=fault_names.index)
@@ -404,7 +434,7 @@ def design_structured_residuals(
         w = [sum((a * vec[i] for a, (_, vec) in zip(alpha, basis) if a), alg.ring.zero) for i in range(ny)]
         w = alg.primitive(w)
         wF = [alg.poly(x) for x in w]
-        wG = [sum((wF[i] * G[i][j] for i in range(ny) if G[i][j]), alg.zero) for j in range(nu)]
+        wG = [alg.dot(wF, [G[i][j] for i in range(ny)]) for j in range(nu)]
         if mode == "paper":
             den = reduce(lambda a, b: a * b, [col_dens[f] for f in blind_sorted] + gd_dens, alg.ring.one)
             denF = alg.poly(den)
@@ -439,24 +469,26 @@ def design_structured_residuals(
             f"fault(s) {', '.join(unseen)} undetectable: no residual of this structure can see them "
             "(they act like a decoupled disturbance or input); remove them or change the structure")
 
-    def sym_row(vals: list) -> list[sp.Expr]:
-        return [alg.to_sympy(v) for v in vals]
-
-    Qm = sp.ImmutableMatrix([sym_row(r.Q) for r in rows])
-    Wm = Qm[:, :ny]
-    Rf = []
-    Rd = []
+    Rf, Rd = [], []
     for r in rows:
         qy = r.Q[:ny]
-        Rf.append(sym_row([sum((qy[i] * gcols[f][i] for i in range(ny) if gcols[f][i]), alg.zero) for f in fault_names]))
-        Rd.append(sym_row([sum((qy[i] * Gd_cols[j][i] for i in range(ny)), alg.zero) for j in range(nd)]))
+        Rf.append([_fault_response(alg, model, r.Q, f, gcols[f.name]) for f in fault_list])
+        Rd.append([alg.dot(qy, c) for c in Gd_cols])
     return ResidualDesign(
-        model=model, faults=tuple(fault_names), fault_columns=tuple(fault_list),
-        residuals=tuple(r.spec.name for r in rows), W=sp.ImmutableMatrix(Wm), Q=Qm,
-        Rf=sp.ImmutableMatrix(Rf), Rd=sp.ImmutableMatrix(len(rows), nd, [x for row in Rd for x in row]),
-        specs=tuple(r.spec for r in rows), minimal_indices=tuple(tuple(r.basis_degrees) for r in rows),
-        orders=tuple(r.order for r in rows), normalize=normalize, poles=poles,
+        model=model, faults=fault_names, fault_columns=fault_list, residuals=[r.spec.name for r in rows],
+        specs=[r.spec for r in rows], minimal_indices=[tuple(r.basis_degrees) for r in rows],
+        orders=[r.order for r in rows], normalize=normalize, poles=poles,
+        algebra=alg, Q_rows=[r.Q for r in rows], Rf_rows=Rf, Rd_rows=Rd,
     )
+
+
+def _fault_response(alg: RationalAlgebra, model: TransferMatrixModel, Qrow: list, fault: Fault, col: list):
+    """``W g`` for one fault: a sensor fault reads ``Q_y[i]``, an actuator fault ``-Q_u[j]`` (as ``Q_u = -W G``)."""
+    if fault.kind == "sensor":
+        return Qrow[model.outputs.index(fault.signal)]
+    if fault.kind == "actuator":
+        return -Qrow[model.ny + model.inputs.index(fault.signal)]
+    return alg.dot(Qrow[: model.ny], col)
 
 
 def _combine(sens: dict[str, list], target: list[str], nb: int, rname: str) -> list[int]:

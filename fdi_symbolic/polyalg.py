@@ -79,6 +79,20 @@ class RationalAlgebra:
     def frac(self, num, den):
         return self.field.new(num, den)
 
+    def dot(self, xs: Sequence, ys: Sequence):
+        """``sum(x * y)`` over the field with one common denominator and a single cancellation."""
+        terms = [(x.numer * y.numer, x.denom * y.denom) for x, y in zip(xs, ys) if x and y]
+        if not terms:
+            return self.zero
+        L = terms[0][1]
+        for _, d in terms[1:]:
+            if d != L:
+                L = L.lcm(d)
+        num = self.ring.zero
+        for n, d in terms:
+            num += n if d == L else n * L.exquo(d)
+        return self.field.new(num, L)
+
     # ------------------------------------------------------------------ polynomial
     def s_degree(self, p) -> int:
         """Degree in s of a ring element (-1 for zero)."""
