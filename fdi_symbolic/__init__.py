@@ -1,8 +1,9 @@
 """fdi-symbolic: exact symbolic design of structured residuals for fault detection and isolation."""
 
 from .design import ResidualDesign, design_structured_residuals
-from .errors import DesignError, FDIError, ModelError, ParseError, SignatureError, StabilityWarning
+from .errors import DesignError, FDIError, ModelError, ParseError, RealizationError, SignatureError, StabilityWarning
 from .model import TransferMatrixModel
+from .realize import DiscreteResidualFilter, realize
 from .signature import FaultSignature
 
 __all__ = [
@@ -10,6 +11,9 @@ __all__ = [
     "design_structured_residuals",
     "ResidualDesign",
     "FaultSignature",
+    "realize",
+    "DiscreteResidualFilter",
+    "RealizationError",
     "FDIError",
     "ModelError",
     "ParseError",

@@ -20,6 +20,7 @@ from pathlib import Path
 from .design import design_structured_residuals
 from .errors import FDIError
 from .model import TransferMatrixModel
+from .realize import realize
 
 __all__ = ["main"]
 
@@ -60,10 +61,16 @@ def _cmd_design(args: argparse.Namespace) -> int:
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     args.normalize, args.poles = None, None
+    print("Paper section V: structured residuals of the servo model (eqs. 18-23, Table 5)\n")
     design = _design_from_args(args)
     print(design)
     design.verify()
     print("exact decoupling verified: Q [G; I] = 0 and blind entries of Rf are zero")
+    model = design.model
+    cfg = model.meta.get("codegen", {})
+    filt = realize(design, Ts=float(cfg.get("Ts", 0.001)), method=cfg.get("method", "tustin"))
+    print(f"minimal joint realization at the nominal parameters: {filt}")
+    print(f"  spectral radius {filt.spectral_radius():.6f} (stable: {filt.spectral_radius() < 1})")
     return 0
 
 

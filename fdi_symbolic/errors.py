@@ -20,6 +20,7 @@ __all__ = [
     "DesignError",
     "SignatureError",
     "StabilityWarning",
+    "RealizationError",
 ]
 
 
@@ -45,3 +46,7 @@ class SignatureError(FDIError, ValueError):
 
 class StabilityWarning(UserWarning):
     """Stability of a filter could not be proven for all parameter values."""
+
+
+class RealizationError(FDIError, ValueError):
+    """A design cannot be realized or discretized (unbound parameters, bad Ts, unstable filter)."""

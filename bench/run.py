@@ -1,0 +1,132 @@
+"""Benchmarks: ``make bench`` writes bench/results.md.
+
+Design of structured residuals for growing models, numeric and symbolic, with the
+sympy ``Matrix.nullspace`` of the same blind columns as the baseline in the same run.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import platform
+import random
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import sympy as sp
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from fdi_symbolic import TransferMatrixModel, design_structured_residuals  # noqa: E402
+from fdi_symbolic.polyalg import RationalAlgebra  # noqa: E402
+
+warnings.simplefilter("ignore")
+OUT = ROOT / "bench" / "results.md"
+s = sp.Symbol("s")
+
+
+def numeric_model(ny: int, nu: int, seed: int = 0) -> TransferMatrixModel:
+    rng = random.Random(seed)
+    G = [[sp.Integer(rng.randint(1, 9)) / (s + rng.randint(1, 40)) for _ in range(nu)] for _ in range(ny)]
+    return TransferMatrixModel(G)
+
+
+def symbolic_model(ny: int, nu: int) -> TransferMatrixModel:
+    names = [f"{c}{i}{j}" for c in "KT" for i in range(1, ny + 1) for j in range(1, nu + 1)]
+    G = [[f"K{i}{j}/(T{i}{j}*s + 1)" for j in range(1, nu + 1)] for i in range(1, ny + 1)]
+    return TransferMatrixModel.from_strings(G, positive=names)
+
+
+def best_of(fn, repeat: int = 3) -> float:
+    best = float("inf")
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def _sympy_nullspace(G: sp.Matrix) -> None:
+    nu = G.shape[1]
+    sp.Matrix.vstack(G, sp.eye(nu)).T.nullspace()
+
+
+def timed(target, args, limit_s: float = 20.0) -> float | None:
+    """Wall time of ``target(*args)`` in a child process, None when it passes *limit_s*."""
+    ctx = multiprocessing.get_context("fork")
+    p = ctx.Process(target=target, args=args)
+    t = time.perf_counter()
+    p.start()
+    p.join(limit_s)
+    if p.is_alive():
+        p.terminate()
+        p.join()
+        return None
+    return time.perf_counter() - t
+
+
+def _ours_nullspace(model: TransferMatrixModel) -> None:
+    """Our minimal polynomial basis of the left null space of [G; I] (DomainMatrix, exact)."""
+    alg = RationalAlgebra(model.s, model.parameters)
+    ny, nu = model.shape
+    cols = []
+    for j in range(nu):
+        col = [alg.to_field(model.G[i, j]) for i in range(ny)] + [alg.one if k == j else alg.zero for k in range(nu)]
+        cols.append(alg.clear_column(col))
+    alg.left_minimal_basis(cols, ny + nu)
+
+
+def main() -> None:
+    rows = []
+    servo = TransferMatrixModel.from_file(ROOT / "models" / "servo.toml")
+    cases = [("paper servo (symbolic)", servo, dict(normalize="paper"), 0.05)]
+    for ny, nu in [(2, 1), (3, 2), (4, 2), (6, 3), (8, 4), (10, 5)]:
+        cases.append((f"{ny}x{nu} numeric", numeric_model(ny, nu), dict(poles=-1), 2.0 if (ny, nu) == (10, 5) else None))
+    for ny, nu in [(2, 1), (3, 2), (4, 2)]:
+        cases.append((f"{ny}x{nu} symbolic K,T per entry", symbolic_model(ny, nu), {}, 5.0 if (ny, nu) == (4, 2) else None))
+    for name, model, kw, target in cases:
+        def run(model=model, kw=kw):
+            d = design_structured_residuals(model, **kw)
+            d.signature  # noqa: B018
+            return d
+        d = run()
+        t = best_of(run, 3 if model.ny <= 6 else 1)
+        ours = timed(_ours_nullspace, (model,))
+        base = timed(_sympy_nullspace, (sp.Matrix(model.G),))
+        if ours and base:
+            ratio = f"{base / ours:.1f}x"
+        elif ours:
+            ratio = f"> {20.0 / ours:.0f}x"
+        else:
+            ratio = "-"
+        ok = "" if target is None else ("met" if t <= target else "MISSED")
+        stopped = "> 20000 (stopped)"
+        rows.append((name, len(d.residuals), max(d.orders), f"{t * 1e3:.1f}", f"{ours * 1e3:.0f}" if ours else stopped,
+                     f"{base * 1e3:.0f}" if base else stopped, ratio,
+                     f"< {target * 1e3:.0f} ms {ok}" if target else ""))
+        print(rows[-1], flush=True)
+    lines = [
+        "# Benchmarks",
+        "",
+        f"Machine: {platform.machine()}, Python {platform.python_version()}, sympy {sp.__version__}.",
+        "",
+        "## Design (`design_structured_residuals`: minimal basis, properness, signature)",
+        "",
+        "Whole design: best of 3 runs (1 for 8x4 and larger).  Null space alone: the left null space of [G; I]",
+        "(every residual generator), ours = minimal polynomial basis with DomainMatrix, baseline = sympy",
+        "`Matrix.nullspace` in the same run, each in a child process (stopped after 20 s, wall time including",
+        "the fork); ratio = baseline / ours.",
+        "",
+        "| model | residuals | max filter order | whole design [ms] | null space, ours [ms] | null space, "
+        "Matrix.nullspace [ms] | ratio | target (whole design) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    OUT.write_text("\n".join(lines) + "\n")
+    print(f"wrote {OUT}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,126 @@
+"""Minimal joint realization and discretization (issue 3, first part)."""
+
+import control
+import numpy as np
+import pytest
+import scipy.signal as sig
+
+from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+from fdi_symbolic.errors import RealizationError
+from fdi_symbolic.realize import realize
+
+DISTINCT = {"K1": 300.0, "T1": 0.5, "K2": 310.0, "T2": 0.6}
+
+
+@pytest.fixture(scope="module")
+def servo():
+    m = TransferMatrixModel.from_file("models/servo.toml")
+    return m, design_structured_residuals(m, normalize="paper")
+
+
+def _exact_Q(design, values, s_value):
+    m = design.model
+    sub = {m.parameter(k): v for k, v in values.items()}
+    sub[m.s] = s_value
+    return np.array(design.Q.subs(sub).evalf(), dtype=complex)
+
+
+def test_mcmillan_degree_paper(servo):
+    """residual-math.md section 6: poles -1/T1, -1/T2 each with a rank-2 residue -> 4 states;
+    T1 = T2 -> one pole with a rank-2 residue -> 2 states (one realization per residual would use 4)."""
+    m, d = servo
+    assert realize(d, params=DISTINCT, Ts=1e-3).nx == 4
+    assert realize(d, params={**DISTINCT, "T2": 0.5}, Ts=1e-3).nx == 2
+
+
+@pytest.mark.parametrize("w", [0.01, 1.0, 7.0, 200.0])
+def test_continuous_realization_matches_transfer_matrix(servo, w):
+    m, d = servo
+    f = realize(d, params=DISTINCT, Ts=1e-3)
+    A, B, C, D = f.continuous
+    H = C @ np.linalg.solve(1j * w * np.eye(A.shape[0]) - A, B) + D
+    assert np.allclose(H, _exact_Q(d, DISTINCT, 1j * w), rtol=1e-10, atol=1e-10)
+
+
+@pytest.mark.parametrize("method, scipy_method", [("tustin", "bilinear"), ("zoh", "zoh")])
+def test_discretization_agrees_with_scipy_and_control(servo, method, scipy_method):
+    m, d = servo
+    f = realize(d, params=DISTINCT, Ts=1e-3, method=method)
+    A, B, C, D = f.continuous
+    Ad, Bd, Cd, Dd, _ = sig.cont2discrete((A, B, C, D), 1e-3, method=scipy_method)
+    assert np.allclose(f.A, Ad) and np.allclose(f.B, Bd) and np.allclose(f.C, Cd) and np.allclose(f.D, Dd)
+    sd = control.sample_system(control.ss(A, B, C, D), 1e-3, method=method)
+    for w in (0.5, 30.0):
+        z = np.exp(1j * w * 1e-3)
+        Hf = f.C @ np.linalg.solve(z * np.eye(f.nx) - f.A, f.B) + f.D
+        assert np.allclose(Hf, sd(z), rtol=1e-9, atol=1e-9)
+
+
+def test_tustin_equals_exact_bilinear_substitution(servo):
+    m, d = servo
+    Ts = 1e-3
+    f = realize(d, params=DISTINCT, Ts=Ts)
+    z = np.exp(1j * 2.0 * Ts)
+    s_equiv = 2 / Ts * (z - 1) / (z + 1)
+    Hf = f.C @ np.linalg.solve(z * np.eye(f.nx) - f.A, f.B) + f.D
+    assert np.allclose(Hf, _exact_Q(d, DISTINCT, s_equiv), rtol=1e-9, atol=1e-9)
+
+
+def test_simulate_equals_dlsim(servo):
+    m, d = servo
+    f = realize(d, params=DISTINCT, Ts=1e-3)
+    rng = np.random.default_rng(0)
+    Z = rng.normal(size=(2000, 3))
+    _, R, _ = sig.dlsim((f.A, f.B, f.C, f.D, f.Ts), Z)
+    assert np.allclose(f.simulate(Z), R, rtol=1e-10, atol=1e-10)
+
+
+def test_unstable_plant_filter_is_realized_stable():
+    m = TransferMatrixModel.from_strings([["2/(s - 1)"], ["1/(s + 2)"]])
+    d = design_structured_residuals(m, poles=[-3])
+    f = realize(d, Ts=0.01)
+    assert f.spectral_radius() < 1
+    # blind to u: a pure input gives no r3 (the plant output is consistent with it)
+    t = np.arange(0, 2, 0.01)
+    u = np.sin(3 * t)
+    y1 = control.forced_response(control.tf([2], [1, -1]), t, u).outputs
+    y2 = control.forced_response(control.tf([1], [1, 2]), t, u).outputs
+    R = f.simulate(np.column_stack([y1, y2, u]))
+    assert np.max(np.abs(R[:, 2])) < 1e-2 * np.max(np.abs(y1))
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(Ts=0.0), "Ts must be a positive"),
+        (dict(Ts=-1e-3), "Ts must be a positive"),
+        (dict(Ts=float("nan")), "Ts must be a positive"),
+        (dict(method="euler"), "method must be one of"),
+        (dict(params={"K9": 1.0}), "unknown parameter 'K9'"),
+        (dict(params={"K1": float("inf")}), "not finite"),
+        (dict(params={"K1": "big"}), "not a number"),
+    ],
+)
+def test_bad_realize_arguments(servo, kwargs, match):
+    m, d = servo
+    with pytest.raises(RealizationError, match=match):
+        realize(d, **kwargs)
+
+
+def test_unbound_parameters():
+    m = TransferMatrixModel.from_strings([["K/(T*s + 1)"], ["1/(s + 2)"]], positive=["K", "T"])
+    d = design_structured_residuals(m)
+    with pytest.raises(RealizationError, match="unbound parameters \\['K', 'T'\\]"):
+        realize(d, Ts=1e-3)
+    assert realize(d, params={"K": 2.0, "T": 0.5}, Ts=1e-3).nx >= 1
+    with pytest.raises(RealizationError, match="must be a ResidualDesign"):
+        realize("design", Ts=1e-3)  # type: ignore[arg-type]
+
+
+def test_simulate_validates_data(servo):
+    m, d = servo
+    f = realize(d, params=DISTINCT, Ts=1e-3)
+    with pytest.raises(RealizationError, match="shape"):
+        f.simulate(np.zeros((10, 2)))
+    with pytest.raises(RealizationError, match="NaN"):
+        f.simulate(np.full((3, 3), np.nan))
