@@ -46,6 +46,7 @@ import sympy as sp
 from .errors import DesignError, StabilityWarning
 from .faults import Fault, make_faults
 from .model import TransferMatrixModel
+from .parsing import exact_number
 from .polyalg import RationalAlgebra, hurwitz
 from .signature import FaultSignature
 
@@ -98,13 +99,7 @@ def _parse_structure(structure: Any, faults: list[str]) -> list[ResidualSpec]:
 
 
 def _rational(x: Any, what: str) -> sp.Expr:
-    if isinstance(x, bool) or not isinstance(x, (Number, sp.Number)):
-        raise DesignError(f"{what}: expected a number, got {x!r}")
-    if isinstance(x, float):
-        if not math.isfinite(x):
-            raise DesignError(f"{what}: pole {x!r} is not finite")
-        return sp.Rational(repr(x))
-    return sp.nsimplify(x, rational=True)
+    return exact_number(x, what, DesignError)
 
 
 def _pole_factors(poles: Any, s: sp.Symbol) -> tuple[list[sp.Expr], bool]:
@@ -567,10 +562,9 @@ def _choose_plant_factors(alg: RationalAlgebra, rowden, pool: list, order: int, 
     for f in pool:
         if deg >= order:
             break
-        if chosen.count(f) + chosen.count(-f) == 0 or True:
-            if deg + alg.s_degree(f) <= order:
-                chosen.append(f)
-                deg += alg.s_degree(f)
+        if deg + alg.s_degree(f) <= order:
+            chosen.append(f)
+            deg += alg.s_degree(f)
     if deg != order:
         raise DesignError(
             f"residual {rname} has order {order} but the plant's denominators give {deg} suitable pole(s): "

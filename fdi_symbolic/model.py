@@ -26,7 +26,7 @@ from typing import Any
 import sympy as sp
 
 from .errors import ModelError, ParseError
-from .parsing import is_identifier, parse_rational
+from .parsing import exact_number, is_identifier, parse_rational
 
 __all__ = ["TransferMatrixModel"]
 
@@ -40,14 +40,7 @@ def _default_names(prefix: str, n: int) -> list[str]:
 
 
 def _to_rational_number(x: Any, where: str) -> sp.Expr:
-    """Exact rational from a Python/sympy number (floats through their decimal repr)."""
-    if isinstance(x, bool):
-        raise ModelError(f"{where}: expected a number, got a bool")
-    if isinstance(x, float):
-        if not math.isfinite(x):
-            raise ModelError(f"{where}: non-finite number {x!r}")
-        return sp.Rational(repr(x))
-    return sp.nsimplify(x, rational=True)
+    return exact_number(x, where, ModelError)
 
 
 def _as_matrix(G: Any, what: str) -> sp.Matrix:
@@ -159,7 +152,7 @@ class TransferMatrixModel:
                     raise ModelError(f"{kind} name {n!r} is already used as {seen[n]} name: names must be unique")
                 seen[n] = kind
         del signal_names
-        self.nominal: dict[str, float] = self._validate_params(params or {})
+        self.nominal: dict[str, float] = self.validate_params(params or {})
         self.meta: dict[str, Any] = dict(meta or {})
 
     # ----------------------------------------------------------------- validation
@@ -242,7 +235,14 @@ class TransferMatrixModel:
             raise ModelError(f"{what} names {names} are not unique")
         return tuple(names)
 
-    def _validate_params(self, params: Mapping[str, float]) -> dict[str, float]:
+    def validate_params(self, params: Mapping[str, float]) -> dict[str, float]:
+        """Check a ``{name: value}`` mapping against the model's parameters; return float values.
+
+        Examples
+        --------
+        >>> TransferMatrixModel.from_strings([["K/(s + 1)"]]).validate_params({"K": 2})
+        {'K': 2.0}
+        """
         if not isinstance(params, Mapping):
             raise ModelError(f"params must be a mapping name -> value, got {type(params).__name__}")
         known = {p.name for p in self.parameters}
@@ -478,7 +478,7 @@ class TransferMatrixModel:
         4/(s + 2)
         """
         values = dict(self.nominal)
-        values.update(self._validate_params(params or {}))
+        values.update(self.validate_params(params or {}))
         sub = {self.parameter(k): _to_rational_number(v, k) for k, v in values.items()}
         G = self.G.subs(sub)
         Gd = self.Gd.subs(sub) if self.nd else None

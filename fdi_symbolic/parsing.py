@@ -30,7 +30,7 @@ import sympy as sp
 
 from .errors import ParseError
 
-__all__ = ["parse_rational", "is_identifier", "MAX_LENGTH"]
+__all__ = ["parse_rational", "is_identifier", "exact_number", "MAX_LENGTH"]
 
 MAX_LENGTH = 10_000
 _MAX_DEPTH = 64
@@ -57,6 +57,30 @@ def is_identifier(name: object) -> bool:
     (True, False, False)
     """
     return isinstance(name, str) and bool(_IDENT.match(name))
+
+
+def exact_number(x: object, where: str, error: type[Exception] = ParseError) -> sp.Expr:
+    """Exact rational of a Python or sympy number; floats go through their decimal repr (0.1 -> 1/10).
+
+    Raises *error* for bools, non-numbers and non-finite values.
+
+    Examples
+    --------
+    >>> exact_number(0.1, "x"), exact_number(3, "x")
+    (1/10, 3)
+    """
+    import math
+    from numbers import Number
+
+    if isinstance(x, bool) or not isinstance(x, (Number, sp.Number)):
+        raise error(f"{where}: expected a number, got {x!r}")
+    if isinstance(x, float):
+        if not math.isfinite(x):
+            raise error(f"{where}: non-finite number {x!r}")
+        return sp.Rational(repr(x))
+    if isinstance(x, sp.Number) and not x.is_finite:
+        raise error(f"{where}: non-finite number {x!r}")
+    return sp.nsimplify(x, rational=True)
 
 
 def _tokenize(text: str, where: str) -> list[tuple[str, str, int]]:

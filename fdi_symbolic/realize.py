@@ -33,7 +33,7 @@ import scipy.linalg as sla
 from scipy.signal import cont2discrete
 
 from .design import ResidualDesign
-from .errors import RealizationError
+from .errors import ModelError, RealizationError
 
 __all__ = ["realize", "DiscreteResidualFilter", "continuous_realization", "minimal_realization"]
 
@@ -253,19 +253,10 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
     model = design.model
     values = dict(model.nominal)
     if params is not None:
-        if not isinstance(params, Mapping):
-            raise RealizationError(f"params must be a mapping name -> value, got {type(params).__name__}")
-        known = {p.name for p in model.parameters}
-        for k, v in params.items():
-            if k not in known:
-                raise RealizationError(f"unknown parameter {k!r}; the model's parameters are {sorted(known)}")
-            try:
-                fv = float(v)
-            except (TypeError, ValueError):
-                raise RealizationError(f"parameter {k!r} value {v!r} is not a number") from None
-            if not math.isfinite(fv):
-                raise RealizationError(f"parameter {k!r} value {v!r} is not finite")
-            values[k] = fv
+        try:
+            values.update(model.validate_params(params))
+        except ModelError as exc:
+            raise RealizationError(str(exc)) from None
     missing = [p.name for p in model.parameters if p.name not in values]
     if missing:
         raise RealizationError(f"unbound parameters {missing}: give their values in params")

@@ -109,7 +109,7 @@ def test_three_output_plant_with_disturbance():
         (dict(faults=[]), "empty"),
         (dict(normalize="fancy"), "normalize must be"),
         (dict(poles=[1.0]), "not stable"),
-        (dict(poles=[float("nan")]), "not finite"),
+        (dict(poles=[float("nan")]), "non-finite"),
         (dict(poles=[-1 + 1j]), "needs its conjugate"),
         (dict(poles="fast"), "poles must be"),
         (dict(normalize="paper", poles=[-2]), "leave poles=None"),
