@@ -97,7 +97,7 @@ def test_paper_design_from_model_file():
 
 
 # Tables 1-3 of the paper (columns f1.., rows r1..); the "no fault" column is implicit.
-TABLE1 = [[0, 1, 0, 1][1:], [0, 0, 1, 1][1:]]      # weak isolation: f1, f2 differ from "no fault" in one residual
+TABLE1 = [[1, 0, 1], [0, 1, 1]]                  # weak isolation: f1, f2 differ from "no fault" in one residual
 TABLE2 = [[1, 0, 0, 1], [0, 1, 1, 1]]             # f2 and f3 indistinguishable
 TABLE3 = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]        # dedicated residuals: weak
 
