@@ -446,7 +446,7 @@ def design_structured_residuals(
                 mden = _choose_plant_factors(alg, rowden, plant_factors, order, spec.name)
             else:
                 mden = _poles_denominator(alg, pole_factors, order, spec.name)
-            mF = alg.poly(mden) if not hasattr(mden, "numer") else mden
+            mF = mden  # a field element (monic stable polynomial)
             Qrow = [alg.poly(x) / mF for x in q]
         if mode in ("paper", "plant"):
             undecided |= _check_stable(alg, [x.denom for x in Qrow], spec.name)
