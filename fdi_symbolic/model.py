@@ -141,7 +141,6 @@ class TransferMatrixModel:
         for p in self.parameters:
             if not is_identifier(p.name):
                 raise ModelError(f"parameter name {p.name!r} is not an identifier")
-        signal_names = list(self.inputs) + list(self.outputs) + list(self.disturbances)
         seen: dict[str, str] = {}
         for kind, names in (("input", self.inputs), ("output", self.outputs), ("disturbance", self.disturbances),
                             ("parameter", [p.name for p in self.parameters])):
@@ -151,7 +150,6 @@ class TransferMatrixModel:
                 if n in seen:
                     raise ModelError(f"{kind} name {n!r} is already used as {seen[n]} name: names must be unique")
                 seen[n] = kind
-        del signal_names
         self.nominal: dict[str, float] = self.validate_params(params or {})
         self.meta: dict[str, Any] = dict(meta or {})
 

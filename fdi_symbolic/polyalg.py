@@ -70,7 +70,7 @@ class RationalAlgebra:
         """Convert a field or ring element back to a sympy expression."""
         if hasattr(el, "numer") and hasattr(el, "denom"):
             return self.F.to_sympy(el)
-        return self.ring.to_sympy(el) if hasattr(self.ring, "to_sympy") else el.as_expr()
+        return el.as_expr()
 
     def poly(self, p):
         """A ring element as a field element."""

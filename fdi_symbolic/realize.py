@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
+import sympy as sp
 from scipy.signal import cont2discrete
 
 from .design import ResidualDesign
@@ -112,8 +113,6 @@ def _numeric_rows(design: ResidualDesign, values: Mapping[str, float]) -> list[l
     """Each entry of Q as (numerator, denominator) float coefficient arrays (highest power first)."""
     alg = design.algebra
     s = alg.s
-    import sympy as sp
-
     sub = {p: sp.Rational(repr(float(values[p.name]))) for p in design.model.parameters}
     rows = []
     for row in design.Q_rows:
