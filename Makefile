@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: all venv test demo lint bench clean
+.PHONY: all venv test demo lint bench codegen clean
 
 all: test
 
@@ -28,6 +28,9 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/run.py
 
+
+codegen: $(STAMP)
+	$(VENV)/bin/fdi-symbolic codegen-all models generated
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis out build *.egg-info

@@ -17,6 +17,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from .codegen import LANGS, emit
 from .design import design_structured_residuals
 from .errors import FDIError
 from .model import TransferMatrixModel
@@ -74,6 +75,42 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _generate(model_path: str | Path, out: str | Path | None, Ts: float | None, method: str | None,
+              name: str | None, langs: tuple[str, ...]) -> list[Path]:
+    model = TransferMatrixModel.from_file(model_path)
+    cfg = model.meta.get("codegen", {})
+    dcfg = model.meta.get("design", {})
+    design = design_structured_residuals(model, normalize=dcfg.get("normalize"), poles=dcfg.get("poles"))
+    Ts = float(cfg.get("Ts", 0.001)) if Ts is None else Ts
+    method = cfg.get("method", "tustin") if method is None else method
+    filt = realize(design, params=model.nominal, Ts=Ts, method=method)
+    name = name or model.name
+    out = Path("generated") / name if out is None else Path(out)
+    return emit(filt, out, name, langs)
+
+
+def _cmd_codegen(args: argparse.Namespace) -> int:
+    langs = tuple(x.strip() for x in args.langs.split(",") if x.strip())
+    paths = _generate(args.model, args.out, args.Ts, args.method, args.name, langs)
+    for p in paths:
+        print(p)
+    return 0
+
+
+def _cmd_codegen_all(args: argparse.Namespace) -> int:
+    models = sorted(Path(args.models).glob("*.toml"))
+    if not models:
+        raise FDIError(f"no model files (*.toml) in {args.models!r}")
+    for path in models:
+        model = TransferMatrixModel.from_file(path)
+        if "codegen" not in model.meta:
+            print(f"skipping {path} (no [codegen] table)")
+            continue
+        for p in _generate(path, Path(args.out) / model.name, None, None, None, LANGS):
+            print(p)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fdi-symbolic", description="Structured residuals for fault detection and isolation")
     sub = p.add_subparsers(dest="command", required=True)
@@ -85,6 +122,18 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--normalize", choices=["paper", "none"], help="override the file's [design] normalize")
     d.add_argument("--poles", help="'plant' or comma-separated filter poles, e.g. -5,-5")
     d.set_defaults(func=_cmd_design)
+    cg = sub.add_parser("codegen", help="emit C and Python residual filters for a model file")
+    cg.add_argument("model", help="model file (TOML)")
+    cg.add_argument("--Ts", type=float, help="sample time in s (default: the file's [codegen] Ts, else 0.001)")
+    cg.add_argument("--method", choices=["tustin", "zoh"], help="discretization (default: the file's, else tustin)")
+    cg.add_argument("--out", help="output folder (default: generated/<name>)")
+    cg.add_argument("--name", help="identifier for files and C symbols (default: the model name)")
+    cg.add_argument("--langs", default="c,python", help="comma-separated subset of c,python")
+    cg.set_defaults(func=_cmd_codegen)
+    cga = sub.add_parser("codegen-all", help="regenerate OUT/<name>/ for every models/*.toml with a [codegen] table")
+    cga.add_argument("models", help="folder of model files")
+    cga.add_argument("out", help="output folder (e.g. generated)")
+    cga.set_defaults(func=_cmd_codegen_all)
     demo = sub.add_parser("demo", help="the end-to-end demonstration on the paper's servo")
     demo.add_argument("--model", default=str(DEFAULT_MODEL), help="model file (default: models/servo.toml)")
     demo.set_defaults(func=_cmd_demo)

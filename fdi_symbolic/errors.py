@@ -21,6 +21,7 @@ __all__ = [
     "SignatureError",
     "StabilityWarning",
     "RealizationError",
+    "CodegenError",
 ]
 
 
@@ -50,3 +51,7 @@ class StabilityWarning(UserWarning):
 
 class RealizationError(FDIError, ValueError):
     """A design cannot be realized or discretized (unbound parameters, bad Ts, unstable filter)."""
+
+
+class CodegenError(FDIError, ValueError):
+    """Code cannot be generated (unsafe name, unwritable output, failed compile)."""

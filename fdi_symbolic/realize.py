@@ -3,11 +3,12 @@
 :func:`realize` turns a :class:`~fdi_symbolic.design.ResidualDesign` into one joint
 discrete-time filter ``x[k+1] = A x[k] + B z[k]``, ``r[k] = C x[k] + D z[k]`` on
 ``z = [y; u]`` producing all residuals at once.  The continuous-time realization is
-built column by column (controllable form of each column's common denominator) and
-then reduced to a minimal one (its order is the McMillan degree of ``Q(s)``) by
-removing the unobservable and uncontrollable subspaces with orthogonal bases (no
-powers of ``A``).  Discretization is Tustin (bilinear) or zero-order hold, as in
-``scipy.signal.cont2discrete``.
+built exactly over the rationals at the given parameter values, column by column
+(controllable form of each column's common denominator), then reduced to a minimal
+one (its order is the McMillan degree of ``Q(s)``) by exact observable and
+controllable projections.  Tustin is applied exactly (scipy's bilinear formulas in
+rational arithmetic), so generated code is bit-for-bit reproducible; zero-order
+hold uses ``scipy.signal.cont2discrete`` on the float matrices.
 
 Examples
 --------
@@ -29,9 +30,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import scipy.linalg as sla
 import sympy as sp
 from scipy.signal import cont2discrete
+from sympy import QQ
+from sympy.polys.matrices import DomainMatrix
 
 from .design import ResidualDesign
 from .errors import ModelError, RealizationError
@@ -104,121 +106,173 @@ class DiscreteResidualFilter:
             x = A @ x + B @ z
         return R
 
+    @property
+    def name(self) -> str:
+        """The model name (used for generated code)."""
+        return self.design.model.name if self.design is not None else "filter"
+
+    def to_casadi(self):
+        """``casadi.Function("residual_step", [x, z], [x_next, r])`` built from SX (no callbacks).
+
+        Zero entries of ``A, B, C, D`` are dropped, so the generated code touches only the non-zero terms.
+        """
+        import casadi as ca
+
+        x = ca.SX.sym("x", self.nx)
+        z = ca.SX.sym("z", self.nz)
+        x_next = _sx_affine(self.A, self.B, x, z)
+        r = _sx_affine(self.C, self.D, x, z)
+        return ca.Function("residual_step", [x, z], [x_next, r], ["x", "z"], ["x_next", "r"])
+
+    def to_casadi_batch(self, N: int):
+        """``mapaccum`` of :meth:`to_casadi` over *N* samples: ``(x0, Z[nz x N]) -> (X[nx x N], R[nr x N])``.
+
+        Feed long records chunk by chunk (build it for N of about 10**3-10**4, not for a whole record).
+        """
+        if isinstance(N, bool) or not isinstance(N, int) or N < 1:
+            raise RealizationError(f"N must be a positive integer, got {N!r}")
+        return self.to_casadi().mapaccum("residual_batch", N, 1)
+
     def __repr__(self) -> str:
         return (f"DiscreteResidualFilter(nx={self.nx}, nz={self.nz} {list(self.inputs)}, nr={self.nr} "
                 f"{list(self.residuals)}, Ts={self.Ts}, method={self.method!r})")
 
 
-def _numeric_rows(design: ResidualDesign, values: Mapping[str, float]) -> list[list[tuple[np.ndarray, np.ndarray]]]:
-    """Each entry of Q as (numerator, denominator) float coefficient arrays (highest power first)."""
-    alg = design.algebra
-    s = alg.s
+def _sx_affine(M: np.ndarray, N: np.ndarray, x, z):
+    """``M x + N z`` as SX, summing only the non-zero terms (in a fixed order)."""
+    import casadi as ca
+
+    rows = []
+    for i in range(M.shape[0]):
+        terms = [float(M[i, j]) * x[j] for j in range(M.shape[1]) if M[i, j] != 0]
+        terms += [float(N[i, j]) * z[j] for j in range(N.shape[1]) if N[i, j] != 0]
+        acc = ca.SX(0)
+        for k, term in enumerate(terms):
+            acc = term if k == 0 else acc + term
+        rows.append(acc)
+    return ca.vertcat(*rows) if rows else ca.SX(0, 1)
+
+
+def _exact_rows(design: ResidualDesign, values: Mapping[str, float]) -> list[list[tuple[sp.Poly, sp.Poly]]]:
+    """Each entry of Q at the parameter values as exact (numerator, monic denominator) Polys over QQ."""
+    s = design.algebra.s
     sub = {p: sp.Rational(repr(float(values[p.name]))) for p in design.model.parameters}
     rows = []
     for row in design.Q_rows:
         out = []
         for q in row:
             if not q:
-                out.append((np.zeros(1), np.ones(1)))
+                out.append((sp.Poly(0, s, domain="QQ"), sp.Poly(1, s, domain="QQ")))
                 continue
-            num = sp.Poly(q.numer.as_expr().subs(sub), s)
-            den = sp.Poly(q.denom.as_expr().subs(sub), s)
-            g = sp.gcd(num, den)
-            num, den = sp.div(num, g)[0], sp.div(den, g)[0]
-            if den.is_zero or den.degree() < num.degree():
-                raise RealizationError(f"entry of Q becomes improper or undefined for these parameter values: {values}")
+            num = sp.Poly(q.numer.as_expr().subs(sub), s, domain="QQ")
+            den = sp.Poly(q.denom.as_expr().subs(sub), s, domain="QQ")
+            if den.is_zero:
+                raise RealizationError(f"an entry of Q has a zero denominator for the parameter values {dict(values)}")
+            g = num.gcd(den)
+            num, den = num.quo(g), den.quo(g)
+            if den.degree() < num.degree():
+                raise RealizationError(f"an entry of Q becomes improper for the parameter values {dict(values)}")
             lc = den.LC()
-            out.append((np.array([float(c / lc) for c in num.all_coeffs()]),
-                        np.array([float(c / lc) for c in den.all_coeffs()])))
+            out.append((num.quo_ground(lc), den.quo_ground(lc)))
         rows.append(out)
     return rows
 
 
-def continuous_realization(rows: list[list[tuple[np.ndarray, np.ndarray]]]) -> tuple[np.ndarray, ...]:
-    """Column-wise controllable-form realization (not minimal) of a numeric rational matrix."""
+def _dm(rows: list[list], shape: tuple[int, int]) -> DomainMatrix:
+    return DomainMatrix([[QQ.convert(v) for v in r] for r in rows], shape, QQ)
+
+
+def continuous_realization(rows: list[list[tuple[sp.Poly, sp.Poly]]]) -> tuple[DomainMatrix, ...]:
+    """Exact column-wise controllable-form realization (not minimal) of a rational matrix over QQ."""
     nr, nz = len(rows), len(rows[0])
-    blocks_A, blocks_B, blocks_C, D = [], [], [], np.zeros((nr, nz))
+    blocks = []
+    D = [[QQ(0)] * nz for _ in range(nr)]
     for j in range(nz):
-        dens = [rows[i][j][1] for i in range(nr)]
-        common = np.array([1.0])
-        for d in dens:  # numeric lcm through products of distinct monic factors (exact inputs are cancelled)
-            common = _poly_lcm(common, d)
-        n = len(common) - 1
-        Aj = np.zeros((n, n))
-        if n:
-            Aj[0, :] = -common[1:]
-            Aj[1:, :-1] = np.eye(n - 1)
-        Bj = np.zeros((n, 1))
-        if n:
-            Bj[0, 0] = 1.0
-        Cj = np.zeros((nr, n))
+        common = rows[0][j][1]
+        for i in range(1, nr):
+            common = common.lcm(rows[i][j][1])
+        common = common.monic()
+        c = [QQ.convert(x) for x in common.all_coeffs()]  # highest power first, c[0] = 1
+        n = len(c) - 1
+        Cj = [[QQ(0)] * n for _ in range(nr)]
         for i in range(nr):
             num, den = rows[i][j]
-            full = np.polymul(num, np.polydiv(common, den)[0])  # numerator over the common denominator
-            full = np.concatenate([np.zeros(max(0, n + 1 - len(full))), full])[-(n + 1):]
-            D[i, j] = full[0]
-            Cj[i, :] = full[1:] - full[0] * common[1:]
-        blocks_A.append(Aj)
-        blocks_B.append(Bj)
-        blocks_C.append(Cj)
-    A = sla.block_diag(*blocks_A) if any(b.size for b in blocks_A) else np.zeros((0, 0))
-    B = sla.block_diag(*blocks_B) if A.size else np.zeros((0, nz))
-    if A.size:
-        B = B.reshape(A.shape[0], nz)
-    C = np.hstack([c for c in blocks_C]) if A.size else np.zeros((nr, 0))
-    return A, B, C, D
+            full = (num * common.quo(den)).all_coeffs()
+            full = [QQ(0)] * (n + 1 - len(full)) + [QQ.convert(x) for x in full]
+            D[i][j] = full[0]
+            for k in range(n):
+                Cj[i][k] = full[k + 1] - full[0] * c[k + 1]
+        blocks.append((n, c, Cj))
+    n = sum(b[0] for b in blocks)
+    A = [[QQ(0)] * n for _ in range(n)]
+    B = [[QQ(0)] * nz for _ in range(n)]
+    C = [[QQ(0)] * n for _ in range(nr)]
+    off = 0
+    for j, (nj, c, Cj) in enumerate(blocks):
+        for k in range(nj):
+            A[off][off + k] = -c[k + 1]
+            if k:
+                A[off + k][off + k - 1] = QQ(1)
+            for i in range(nr):
+                C[i][off + k] = Cj[i][k]
+        if nj:
+            B[off][j] = QQ(1)
+        off += nj
+    return _dm(A, (n, n)), _dm(B, (n, nz)), _dm(C, (nr, n)), _dm(D, (nr, nz))
 
 
-def _poly_lcm(a: np.ndarray, b: np.ndarray, tol: float = 1e-9) -> np.ndarray:
-    """lcm of two monic real polynomials through their roots (grouped with a tolerance)."""
-    ra, rb = list(np.roots(a)), list(np.roots(b))
-    out = list(ra)
-    pool = list(ra)
-    for r in rb:
-        match = next((k for k, x in enumerate(pool) if abs(x - r) <= tol * max(1.0, abs(r))), None)
-        if match is None:
-            out.append(r)
-        else:
-            pool.pop(match)
-    return np.real(np.poly(out)) if out else np.array([1.0])
+def _row_basis(M: DomainMatrix) -> DomainMatrix:
+    rref, pivots = M.rref()
+    return rref[: len(pivots), :] if pivots else DomainMatrix.zeros((0, M.shape[1]), QQ)
 
 
-def _orth_null(M: np.ndarray, tol: float) -> np.ndarray:
-    if M.size == 0:
-        return np.eye(M.shape[1])
-    u, sv, vt = np.linalg.svd(M)
-    rank = int(np.sum(sv > tol * max(1.0, sv[0] if sv.size else 1.0)))
-    return vt[rank:].T
-
-
-def _unobservable_basis(A: np.ndarray, C: np.ndarray, tol: float) -> np.ndarray:
+def _observable_part(A: DomainMatrix, B: DomainMatrix, C: DomainMatrix):
+    """Exact observable quotient: R spans the row space of the observability matrix, A_r = R A R^+."""
     n = A.shape[0]
-    K = _orth_null(C, tol)
-    for _ in range(n):
-        if K.shape[1] == 0:
-            return K
-        P = np.eye(n) - K @ K.T
-        inner = _orth_null(P @ A @ K, tol)
-        if inner.shape[1] == K.shape[1]:
-            return K
-        K = np.linalg.qr(K @ inner)[0] if inner.shape[1] else np.zeros((n, 0))
-    return K
-
-
-def _reduce_unobservable(A, B, C, tol):
-    n = A.shape[0]
-    K = _unobservable_basis(A, C, tol)
-    if K.shape[1] == 0:
+    if n == 0:
         return A, B, C
-    V = _orth_null(K.T, 1e-12) if K.shape[1] < n else np.zeros((n, 0))
-    return V.T @ A @ V, V.T @ B, C @ V
+    blocks, Mk = [], C
+    for _ in range(n):
+        blocks.append(Mk)
+        Mk = Mk * A
+    O = blocks[0].vstack(*blocks[1:]) if len(blocks) > 1 else blocks[0]
+    R = _row_basis(O)
+    r = R.shape[0]
+    if r == n:
+        return A, B, C
+    if r == 0:
+        return DomainMatrix.zeros((0, 0), QQ), DomainMatrix.zeros((0, B.shape[1]), QQ), DomainMatrix.zeros((C.shape[0], 0), QQ)
+    Rp = R.transpose() * (R * R.transpose()).inv()
+    return R * A * Rp, R * B, C * Rp
 
 
-def minimal_realization(A, B, C, D, tol: float = 1e-8):
-    """Remove unobservable, then uncontrollable, subspaces (orthogonal bases, no powers of A)."""
-    A, B, C = _reduce_unobservable(A, B, C, tol)
-    At, Ct, Bt = _reduce_unobservable(A.T, C.T, B.T, tol)
-    return At.T, Bt.T, Ct.T, D
+def minimal_realization(A: DomainMatrix, B: DomainMatrix, C: DomainMatrix, D: DomainMatrix):
+    """Exact minimal realization over QQ: observable quotient, then controllable part (by duality)."""
+    A, B, C = _observable_part(A, B, C)
+    At, Ct, Bt = _observable_part(A.transpose(), C.transpose(), B.transpose())
+    return At.transpose(), Bt.transpose(), Ct.transpose(), D
+
+
+def _tustin_exact(A, B, C, D, Ts: sp.Rational):
+    """scipy's bilinear formulas (alpha = 1/2) in exact rational arithmetic."""
+    n = A.shape[0]
+    I = DomainMatrix.eye(n, QQ)
+    h = QQ.convert(Ts) / 2
+    ima_inv = (I - A * h).inv()
+    Ad = ima_inv * (I + A * h)
+    Bd = ima_inv * B * QQ.convert(Ts)
+    Cd = C * ima_inv
+    Dd = D + C * Bd * QQ(1, 2)
+    return Ad, Bd, Cd, Dd
+
+
+def _to_float(M: DomainMatrix) -> np.ndarray:
+    rows, cols = M.shape
+    out = np.zeros((rows, cols))
+    for i, row in enumerate(M.to_list()):
+        for j, v in enumerate(row):
+            out[i, j] = float(v.numerator) / float(v.denominator) if v else 0.0
+    return out
 
 
 def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, Ts: float = 0.001,
@@ -259,12 +313,14 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
     missing = [p.name for p in model.parameters if p.name not in values]
     if missing:
         raise RealizationError(f"unbound parameters {missing}: give their values in params")
-    rows = _numeric_rows(design, values)
-    Ac, Bc, Cc, Dc = minimal_realization(*continuous_realization(rows))
+    exact = minimal_realization(*continuous_realization(_exact_rows(design, values)))
+    Ac, Bc, Cc, Dc = (_to_float(M) for M in exact)
     if Ac.size and np.max(np.real(np.linalg.eigvals(Ac))) >= 0:
         raise RealizationError("the residual filter is not stable for these parameter values "
                                f"(continuous poles {np.linalg.eigvals(Ac)})")
-    if Ac.size:
+    if Ac.size and method == "tustin":
+        Ad, Bd, Cd, Dd = (_to_float(M) for M in _tustin_exact(*exact, sp.Rational(repr(float(Ts)))))
+    elif Ac.size:
         Ad, Bd, Cd, Dd, _ = cont2discrete((Ac, Bc, Cc, Dc), Ts, method=METHODS[method])
     else:
         Ad, Bd, Cd, Dd = Ac, Bc.reshape(0, Dc.shape[1]), Cc.reshape(Dc.shape[0], 0), Dc

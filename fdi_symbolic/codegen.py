@@ -1,0 +1,386 @@
+"""Code generation: C (through CasADi's CodeGenerator) and standalone Python residual filters.
+
+:func:`emit` writes, into ``outdir``:
+
+* ``<name>.c`` — the CasADi-generated step function plus a small wrapper:
+  ``<name>_reset``, ``<name>_step`` and the batch loop ``<name>_run`` (C99, no heap, no mutable globals),
+* ``<name>.h`` — the hand-readable header (sizes, parameter struct, functions),
+* ``<name>.py`` — a standalone module (standard library only; numpy arrays are accepted and returned),
+* ``manifest.json`` — model, parameters, Ts, method, residual equations, signature, content hashes.
+
+All files are written into a temporary folder beside ``outdir`` which then replaces ``outdir`` in one rename, so
+a failure leaves the previous output untouched and never a half-written file.
+
+Examples
+--------
+>>> import tempfile, pathlib
+>>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+>>> from fdi_symbolic.codegen import emit
+>>> m = TransferMatrixModel.from_file("models/servo.toml")
+>>> filt = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+>>> out = pathlib.Path(tempfile.mkdtemp()) / "servo"
+>>> sorted(p.name for p in emit(filt, out, "servo"))
+['manifest.json', 'servo.c', 'servo.h', 'servo.py']
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import shutil
+import tempfile
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+
+from .errors import CodegenError
+from .realize import DiscreteResidualFilter
+
+__all__ = ["emit", "c_source", "c_header", "python_source", "safe_name", "LANGS"]
+
+LANGS = ("c", "python")
+_C_KEYWORDS = {
+    "auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else", "enum", "extern",
+    "float", "for", "goto", "if", "inline", "int", "long", "register", "restrict", "return", "short", "signed",
+    "sizeof", "static", "struct", "switch", "typedef", "union", "unsigned", "void", "volatile", "while", "main",
+}
+_PY_KEYWORDS = {"False", "None", "True", "and", "as", "assert", "async", "await", "break", "class", "continue",
+                "def", "del", "elif", "else", "except", "finally", "for", "from", "global", "if", "import", "in",
+                "is", "lambda", "nonlocal", "not", "or", "pass", "raise", "return", "try", "while", "with", "yield"}
+
+
+def safe_name(name: object) -> str:
+    """Return *name* when it is a safe C and Python identifier, else raise :class:`CodegenError`.
+
+    Examples
+    --------
+    >>> safe_name("servo")
+    'servo'
+    """
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]{0,62}", name):
+        raise CodegenError(f"name {name!r} is not a safe identifier: use letters, digits and '_', starting with a letter")
+    if name in _C_KEYWORDS or name in _PY_KEYWORDS or name.startswith("casadi"):
+        raise CodegenError(f"name {name!r} is a reserved word in C or Python")
+    return name
+
+
+def _num(v: float) -> str:
+    r = repr(float(v))
+    return r if ("." in r or "e" in r or "n" in r) else r + ".0"
+
+
+def _check_filter(filt: DiscreteResidualFilter) -> None:
+    if not isinstance(filt, DiscreteResidualFilter):
+        raise CodegenError(f"expected a DiscreteResidualFilter, got {type(filt).__name__}")
+    for what, M in (("A", filt.A), ("B", filt.B), ("C", filt.C), ("D", filt.D)):
+        if not np.all(np.isfinite(M)):
+            raise CodegenError(f"filter matrix {what} holds NaN or inf")
+
+
+def c_source(filt: DiscreteResidualFilter, name: str) -> str:
+    """The C translation unit: CasADi-generated code for the step plus the wrapper functions."""
+    import casadi as ca
+
+    _check_filter(filt)
+    name = safe_name(name)
+    N = name.upper()
+    f = filt.to_casadi()
+    f = ca.Function(f"{name}_casadi_step", [f.sx_in(0), f.sx_in(1)], f.call([f.sx_in(0), f.sx_in(1)]),
+                    ["x", "z"], ["x_next", "r"])
+    cg = ca.CodeGenerator(f"{name}_casadi", {"with_header": False, "casadi_real": "double",
+                                              "casadi_int": "long long int", "with_mem": False})
+    cg.add(f)
+    casadi_code = cg.dump()
+    sz_w = int(f.sz_w())
+    sz_iw = int(f.sz_iw())
+    wrapper = f"""
+/* ------------------------------------------------------------------------------------------------ */
+/* fdi-symbolic wrapper: see {name}.h. C99, no heap allocation, no mutable globals.                   */
+#include "{name}.h"
+
+void {name}_reset(double *x)
+{{
+    int i;
+    for (i = 0; i < {N}_NX; ++i) x[i] = 0.0;
+}}
+
+int {name}_step(double *x, const double *z, const double *p, double *r)
+{{
+    const casadi_real *arg[2];
+    casadi_real *res[2];
+    casadi_real xn[{N}_NX + 1];
+    casadi_real w[{sz_w} + 1];
+    long long int iw[{sz_iw} + 1];
+    int i;
+    (void)p;
+    for (i = 0; i < {N}_NZ; ++i) {{
+        if (!isfinite(z[i])) {{
+            for (i = 0; i < {N}_NR; ++i) r[i] = NAN;
+            return 1;
+        }}
+    }}
+    arg[0] = x;
+    arg[1] = z;
+    res[0] = xn;
+    res[1] = r;
+    casadi_f0(arg, res, iw, w, 0);
+    for (i = 0; i < {N}_NX; ++i) x[i] = xn[i];
+    return 0;
+}}
+
+int {name}_run(double *x, const double *Z, long n, const double *p, double *R)
+{{
+    long k;
+    int bad = 0;
+    for (k = 0; k < n; ++k) bad += {name}_step(x, Z + k * {N}_NZ, p, R + k * {N}_NR) != 0;
+    return bad;
+}}
+"""
+    head = f"/* Residual filter '{name}' generated by fdi-symbolic from model '{filt.name}'. Do not edit. */\n"
+    return head + casadi_code + wrapper
+
+
+def c_header(filt: DiscreteResidualFilter, name: str) -> str:
+    """The hand-readable header ``<name>.h``."""
+    _check_filter(filt)
+    name = safe_name(name)
+    N = name.upper()
+    params = filt.params
+    fields = "\n".join(f"    double {k};" for k in params) or "    double unused;"
+    init = ", ".join(_num(v) for v in params.values()) or "0.0"
+    zdoc = ", ".join(filt.inputs)
+    rdoc = ", ".join(filt.residuals)
+    return f"""/* Residual filter '{name}' generated by fdi-symbolic. Do not edit.
+ *
+ * x[k+1] = A x[k] + B z[k],  r[k] = C x[k] + D z[k],  Ts = {_num(filt.Ts)} s ({filt.method})
+ * z = [{zdoc}]   (measured outputs, then inputs, in the model's units)
+ * r = [{rdoc}]
+ *
+ * Usage:  double x[{N}_NX]; {name}_reset(x);  every sample: {name}_step(x, z, NULL, r);
+ * The parameters are baked into the code ({N}_NP = 0): pass p = NULL.
+ */
+#ifndef {N}_H
+#define {N}_H
+
+#ifdef __cplusplus
+extern "C" {{
+#endif
+
+#define {N}_NX {filt.nx}   /* filter states */
+#define {N}_NZ {filt.nz}   /* inputs z = [y; u] per sample */
+#define {N}_NR {filt.nr}   /* residuals per sample */
+#define {N}_NP 0   /* runtime parameters (0: baked in) */
+#define {N}_TS {_num(filt.Ts)}
+
+/* The parameter values the code was generated with (for reference; baked in). */
+typedef struct {{
+{fields}
+}} {name}_params;
+#define {N}_PARAMS_DEFAULT {{ {init} }}
+
+/* Set the state to zero (call before the first sample). */
+void {name}_reset(double *x);
+
+/* One sample: updates x ({N}_NX) in place and writes r ({N}_NR) from z ({N}_NZ).
+ * Returns 0; returns 1 (r set to NaN, x unchanged) when z holds NaN or inf. */
+int {name}_step(double *x, const double *z, const double *p, double *r);
+
+/* n samples: Z is n x {N}_NZ and R is n x {N}_NR, row-major. Returns the number of non-finite samples. */
+int {name}_run(double *x, const double *Z, long n, const double *p, double *R);
+
+#ifdef __cplusplus
+}}
+#endif
+
+#endif /* {N}_H */
+"""
+
+
+def _py_affine(M: np.ndarray, N: np.ndarray, xs: list[str], zs: list[str]) -> list[str]:
+    out = []
+    for i in range(M.shape[0]):
+        terms = [(M[i, j], xs[j]) for j in range(M.shape[1]) if M[i, j] != 0]
+        terms += [(N[i, j], zs[j]) for j in range(N.shape[1]) if N[i, j] != 0]
+        if not terms:
+            out.append("0.0")
+            continue
+        parts = [v if c == 1.0 else f"{_num(c)} * {v}" for c, v in terms]
+        out.append(" + ".join(parts))
+    return out
+
+
+def python_source(filt: DiscreteResidualFilter, name: str) -> str:
+    """A standalone Python module (standard library only) with ``ResidualFilter``."""
+    _check_filter(filt)
+    name = safe_name(name)
+    nx, nz, nr = filt.nx, filt.nz, filt.nr
+    xs = [f"x{i}" for i in range(nx)]
+    zs = [f"z{i}" for i in range(nz)]
+    rexpr = _py_affine(filt.C, filt.D, xs, zs)
+    xexpr = _py_affine(filt.A, filt.B, xs, zs)
+    zt = ", ".join(zs) + ("," if nz == 1 else "")
+    xt = ", ".join(xs) + ("," if nx == 1 else "")
+    fin = " and ".join(f"isfinite({z})" for z in zs)
+    rtuple = "(" + ", ".join(rexpr) + ("," if nr == 1 else "") + ")"
+    xupd = f"            {xt} = {', '.join(xexpr)}{',' if nx == 1 else ''}\n" if nx else ""
+    xload = f"        {xt} = self.x\n" if nx else ""
+    xstore = f"        self.x = [{', '.join(xs)}]\n" if nx else ""
+    params = {k: float(v) for k, v in filt.params.items()}
+    return f'''"""Residual filter '{name}' generated by fdi-symbolic from model '{filt.name}'. Do not edit.
+
+x[k+1] = A x[k] + B z[k],  r[k] = C x[k] + D z[k],  Ts = {_num(filt.Ts)} s ({filt.method}).
+z = {list(filt.inputs)}; r = {list(filt.residuals)}.
+Needs only the standard library; numpy arrays are accepted by run() and returned as numpy arrays.
+
+>>> f = ResidualFilter()
+>>> len(f.step([0.0] * NZ)) == NR
+True
+"""
+
+from math import isfinite, nan
+
+NX = {nx}
+NZ = {nz}
+NR = {nr}
+TS = {_num(filt.Ts)}
+METHOD = {filt.method!r}
+INPUTS = {tuple(filt.inputs)!r}
+RESIDUALS = {tuple(filt.residuals)!r}
+PARAMS = {params!r}
+
+__all__ = ["ResidualFilter", "NX", "NZ", "NR", "TS", "INPUTS", "RESIDUALS", "PARAMS"]
+
+
+class ResidualFilter:
+    """Streaming residuals: step(z) for one sample, run(Z) for a record (N x NZ), reset()."""
+
+    def __init__(self, params=None):
+        if params is not None:
+            unknown = set(params) - set(PARAMS)
+            if unknown:
+                raise ValueError(f"unknown parameters {{sorted(unknown)}}; this filter's parameters are {{sorted(PARAMS)}}")
+            changed = [k for k, v in params.items() if float(v) != PARAMS[k]]
+            if changed:
+                raise ValueError(f"parameters {{changed}} are baked into this filter; regenerate it for new values")
+        self.reset()
+
+    def reset(self):
+        """Zero the filter state."""
+        self.x = [0.0] * NX
+
+    def step(self, z):
+        """Residuals of one sample z (NZ values); NaN residuals and an unchanged state for non-finite z."""
+        if len(z) != NZ:
+            raise ValueError(f"z must have {{NZ}} values {{list(INPUTS)}}, got {{len(z)}}")
+        {zt} = (float(v) for v in z)
+        if not ({fin}):
+            return [nan] * NR
+{xload.replace("        ", "        ", 1)}        r = {rtuple}
+{xupd.replace("            ", "        ", 1)}{xstore}        return list(r)
+
+    def run(self, Z):
+        """Residuals of a whole record Z (N x NZ, rows are samples); returns N x NR."""
+        rows = Z.tolist() if hasattr(Z, "tolist") else Z
+        out = []
+        append = out.append
+        bad = (nan,) * NR
+{xload}        for row in rows:
+            if len(row) != NZ:
+                raise ValueError(f"each row of Z must have {{NZ}} values {{list(INPUTS)}}, got {{len(row)}}")
+            {zt} = row
+            if not ({fin}):
+                append(bad)
+                continue
+            append({rtuple})
+{xupd}{xstore}        if hasattr(Z, "tolist"):
+            import numpy
+
+            return numpy.array(out, dtype=float).reshape(len(out), NR)
+        return [list(r) for r in out]
+'''
+
+
+def _manifest(filt: DiscreteResidualFilter, name: str, files: dict[str, str]) -> str:
+    import casadi as ca
+
+    design = filt.design
+    info = {
+        "name": name,
+        "generator": "fdi-symbolic",
+        "casadi": ca.__version__,
+        "model": filt.name,
+        "inputs": list(filt.inputs),
+        "residuals": list(filt.residuals),
+        "parameters": {k: float(v) for k, v in filt.params.items()},
+        "runtime_parameters": [],
+        "Ts": float(filt.Ts),
+        "method": filt.method,
+        "nx": filt.nx, "nz": filt.nz, "nr": filt.nr,
+        "A": filt.A.tolist(), "B": filt.B.tolist(), "C": filt.C.tolist(), "D": filt.D.tolist(),
+        "sha256": {k: hashlib.sha256(v.encode()).hexdigest() for k, v in sorted(files.items())},
+    }
+    if design is not None:
+        info["residual_equations"] = [f"{e.lhs} = {e.rhs}" for e in design.residual_equations()]
+        info["faults"] = list(design.faults)
+        info["signature"] = design.signature.to_dict()
+        info["signature_table"] = design.signature.table().splitlines()
+        info["normalize"] = design.normalize
+    return json.dumps(info, indent=2, sort_keys=False) + "\n"
+
+
+def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | None = None,
+         langs: Iterable[str] = LANGS) -> list[Path]:
+    """Write the generated filter into *outdir* atomically; return the written paths.
+
+    Parameters
+    ----------
+    filt : DiscreteResidualFilter
+    outdir : path
+        Target folder (replaced as a whole).
+    name : str, optional
+        Identifier for files and C symbols (default: the model name).
+    langs : iterable of {"c", "python"}
+    """
+    _check_filter(filt)
+    name = safe_name(filt.name if name is None else name)
+    langs = tuple(langs)
+    bad = [x for x in langs if x not in LANGS]
+    if bad or not langs:
+        raise CodegenError(f"langs must be a non-empty subset of {list(LANGS)}, got {list(langs)}")
+    files: dict[str, str] = {}
+    if "c" in langs:
+        files[f"{name}.c"] = c_source(filt, name)
+        files[f"{name}.h"] = c_header(filt, name)
+    if "python" in langs:
+        files[f"{name}.py"] = python_source(filt, name)
+    files["manifest.json"] = _manifest(filt, name, files)
+    out = Path(outdir)
+    parent = out.parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=parent))
+    except OSError as exc:
+        raise CodegenError(f"cannot write into {str(parent)!r}: {exc}") from None
+    backup = None
+    try:
+        for fname, text in files.items():
+            with open(tmp / fname, "w", encoding="utf-8", newline="\n") as fh:
+                fh.write(text)
+        os.chmod(tmp, 0o755)
+        if out.exists():
+            if not out.is_dir():
+                raise CodegenError(f"{str(out)!r} exists and is not a folder")
+            backup = parent / f".{out.name}.old-{os.getpid()}"
+            os.replace(out, backup)
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if backup is not None and not out.exists():
+            os.replace(backup, out)
+        raise
+    if backup is not None:
+        shutil.rmtree(backup, ignore_errors=True)
+    return [out / f for f in files]
