@@ -1,0 +1,287 @@
+"""Generated code: C compiled with the system compiler, the standalone Python module, atomic emission."""
+
+import ctypes
+import importlib.util
+import shutil
+import subprocess
+from pathlib import Path
+
+import casadi as ca
+import control
+import numpy as np
+import pytest
+import scipy.signal as sig
+
+from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+from fdi_symbolic.cli import main
+from fdi_symbolic.codegen import emit, safe_name
+from fdi_symbolic.errors import CodegenError
+
+ROOT = Path(__file__).resolve().parent.parent
+CC = shutil.which("cc") or shutil.which("gcc")
+needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler")
+DISTINCT = {"K1": 300.0, "T1": 0.5, "K2": 310.0, "T2": 0.6}
+
+
+@pytest.fixture(scope="module")
+def servo_design():
+    m = TransferMatrixModel.from_file(ROOT / "models" / "servo.toml")
+    return design_structured_residuals(m, normalize="paper")
+
+
+@pytest.fixture(scope="module")
+def filt(servo_design):
+    return realize(servo_design, params=DISTINCT, Ts=1e-3)
+
+
+@pytest.fixture(scope="module")
+def emitted(filt, tmp_path_factory):
+    out = tmp_path_factory.mktemp("gen") / "servo4"
+    emit(filt, out, "servo4")
+    return out
+
+
+def _load_py(path: Path):
+    spec = importlib.util.spec_from_file_location(path.stem + "_generated", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _compile_shared(src_dir: Path, name: str, extra=()) -> ctypes.CDLL:
+    lib = src_dir / f"lib{name}.so"
+    subprocess.run([CC, "-O2", "-Wall", "-Werror", "-std=c99", "-shared", "-fPIC", *extra,
+                    str(src_dir / f"{name}.c"), "-o", str(lib), "-lm"], check=True, capture_output=True)
+    dll = ctypes.CDLL(str(lib))
+    P = ctypes.POINTER(ctypes.c_double)
+    dll[f"{name}_run"].argtypes = [P, P, ctypes.c_long, P, P]
+    dll[f"{name}_run"].restype = ctypes.c_int
+    dll[f"{name}_step"].argtypes = [P, P, P, P]
+    dll[f"{name}_step"].restype = ctypes.c_int
+    return dll
+
+
+def _ptr(a):
+    return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+
+
+def _c_run(dll, name, Z, nx, nr):
+    Z = np.ascontiguousarray(Z, dtype=float)
+    x = np.zeros(nx)
+    R = np.empty((Z.shape[0], nr))
+    bad = dll[f"{name}_run"](_ptr(x), _ptr(Z), Z.shape[0], None, _ptr(R))
+    return R, x, bad
+
+
+def test_casadi_function_matches_simulate(filt):
+    F = filt.to_casadi()
+    assert F.name() == "residual_step" and F.n_in() == 2 and F.n_out() == 2
+    rng = np.random.default_rng(1)
+    Z = rng.normal(size=(300, 3))
+    x = np.zeros(filt.nx)
+    R = []
+    for z in Z:
+        x_next, r = F(x, z)
+        R.append(np.asarray(r).ravel())
+        x = np.asarray(x_next).ravel()
+    assert np.allclose(np.array(R), filt.simulate(Z), rtol=1e-12, atol=1e-9)
+    batch = filt.to_casadi_batch(100)
+    Xs, Rs = batch(np.zeros(filt.nx), Z[:100].T)
+    assert np.allclose(np.asarray(Rs).T, filt.simulate(Z[:100]), rtol=1e-12, atol=1e-9)
+    assert isinstance(batch, ca.Function)
+
+
+@needs_cc
+def test_c_equals_dlsim_over_1e5_samples(filt, emitted):
+    dll = _compile_shared(emitted, "servo4")
+    rng = np.random.default_rng(2)
+    Z = rng.normal(size=(100_000, 3)) * [30.0, 30.0, 0.01]
+    R, x, bad = _c_run(dll, "servo4", Z, filt.nx, filt.nr)
+    assert bad == 0
+    _, Rd, Xd = sig.dlsim((filt.A, filt.B, filt.C, filt.D, filt.Ts), Z)
+    scale = np.max(np.abs(Rd), axis=0)
+    assert np.max(np.abs(R - Rd) / scale) < 1e-10          # documented: 1e-10 of each residual's range
+
+
+@needs_cc
+def test_c_follows_the_continuous_filter(servo_design, tmp_path):
+    """Tustin at a fine Ts against the continuous-time response of Q(s) (lsim of the continuous realization)."""
+    Ts = 1e-4
+    f = realize(servo_design, params=DISTINCT, Ts=Ts)
+    emit(f, tmp_path / "fine", "fine")
+    dll = _compile_shared(tmp_path / "fine", "fine")
+    t = np.arange(0, 5, Ts)
+    Z = np.column_stack([np.sin(2 * t) * 20, np.cos(3 * t) * 25, 0.01 * np.sin(t)])
+    R, _, _ = _c_run(dll, "fine", Z, f.nx, f.nr)
+    Ac, Bc, Cc, Dc = f.continuous
+    Rc = control.forced_response(control.ss(Ac, Bc, Cc, Dc), t, Z.T).outputs.T
+    assert np.max(np.abs(R - Rc)) / np.max(np.abs(Rc)) < 1e-3   # documented: 0.1 % at Ts = 0.1 ms
+
+
+@needs_cc
+def test_python_module_equals_c(filt, emitted):
+    dll = _compile_shared(emitted, "servo4")
+    mod = _load_py(emitted / "servo4.py")
+    rng = np.random.default_rng(3)
+    Z = rng.normal(size=(20_000, 3)) * [30.0, 30.0, 0.01]
+    Rc, xc, _ = _c_run(dll, "servo4", Z, filt.nx, filt.nr)
+    f = mod.ResidualFilter()
+    Rp = f.run(Z)
+    scale = np.max(np.abs(Rc), axis=0)
+    assert np.max(np.abs(Rp - Rc) / np.maximum(np.abs(Rc), 1e-6 * scale)) <= 1e-9
+    assert np.allclose(f.x, xc, rtol=1e-9)
+    g = mod.ResidualFilter()
+    assert np.allclose([g.step(z) for z in Z[:50]], Rc[:50], rtol=1e-9, atol=1e-12)
+    assert mod.NX == filt.nx and mod.INPUTS == ("y1", "y2", "u")
+
+
+def test_python_module_rejects_bad_input(emitted):
+    mod = _load_py(emitted / "servo4.py")
+    f = mod.ResidualFilter()
+    x_before = list(f.x)
+    assert all(np.isnan(f.step([np.nan, 0.0, 0.0])))
+    assert f.x == x_before
+    with pytest.raises(ValueError, match="3 values"):
+        f.step([1.0, 2.0])
+    with pytest.raises(ValueError, match="unknown parameters"):
+        mod.ResidualFilter({"K9": 1.0})
+    with pytest.raises(ValueError, match="baked into"):
+        mod.ResidualFilter({"K1": 1.0})
+
+
+@needs_cc
+def test_c_nonfinite_input_is_flagged_and_does_not_poison(filt, emitted):
+    dll = _compile_shared(emitted, "servo4")
+    Z = np.ones((10, 3))
+    Z[4, 1] = np.nan
+    Z[6, 0] = np.inf
+    R, x, bad = _c_run(dll, "servo4", Z, filt.nx, filt.nr)
+    assert bad == 2
+    assert np.all(np.isnan(R[4])) and np.all(np.isnan(R[6]))
+    assert np.all(np.isfinite(R[[0, 1, 2, 3, 5, 7, 8, 9]])) and np.all(np.isfinite(x))
+    good = np.delete(Z, [4, 6], axis=0)
+    assert np.allclose(np.delete(R, [4, 6], axis=0), filt.simulate(good), rtol=1e-12, atol=1e-9)
+
+
+HARNESS = r"""
+#include <math.h>
+#include <stdio.h>
+#include "servo4.h"
+int main(void) {
+    double x[SERVO4_NX], z[SERVO4_NZ], r[SERVO4_NR], Z[64 * SERVO4_NZ], R[64 * SERVO4_NR];
+    unsigned long long s = 12345;
+    long k; int i, bad = 0;
+    servo4_reset(x);
+    for (k = 0; k < 200000; ++k) {
+        for (i = 0; i < SERVO4_NZ; ++i) { s = s * 6364136223846793005ULL + 1442695040888963407ULL;
+                                          z[i] = ((double)(s >> 11) / 9007199254740992.0 - 0.5) * 60.0; }
+        bad += servo4_step(x, z, NULL, r);
+    }
+    for (i = 0; i < 64 * SERVO4_NZ; ++i) Z[i] = (double)i;
+    Z[7] = NAN;
+    bad += servo4_run(x, Z, 64, NULL, R);
+    for (i = 0; i < SERVO4_NX; ++i) if (!isfinite(x[i])) return 3;
+    printf("bad=%d\n", bad);
+    return bad == 1 ? 0 : 2;
+}
+"""
+
+
+@needs_cc
+def test_sanitizers_report_nothing(emitted, tmp_path):
+    (tmp_path / "h.c").write_text(HARNESS)
+    exe = tmp_path / "h"
+    build = subprocess.run([CC, "-O1", "-g", "-std=c99", "-Wall", "-Werror", "-fsanitize=address,undefined",
+                            "-fno-sanitize-recover=all", f"-I{emitted}", str(tmp_path / "h.c"),
+                            str(emitted / "servo4.c"), "-o", str(exe), "-lm"], capture_output=True, text=True)
+    if build.returncode != 0 and "sanitize" in build.stderr:
+        pytest.skip("compiler without sanitizer runtime")
+    assert build.returncode == 0, build.stderr
+    run = subprocess.run([str(exe)], capture_output=True, text=True, env={"ASAN_OPTIONS": "detect_leaks=1"})
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.strip() == "bad=1"
+    assert "runtime error" not in run.stderr and "AddressSanitizer" not in run.stderr
+
+
+def test_emit_is_deterministic(filt, tmp_path):
+    a = emit(filt, tmp_path / "a", "servo4")
+    b = emit(filt, tmp_path / "b", "servo4")
+    assert [p.read_bytes() for p in a] == [p.read_bytes() for p in b]
+
+
+def test_committed_generated_equals_fresh_codegen(tmp_path):
+    assert main(["codegen-all", str(ROOT / "models"), str(tmp_path)]) == 0
+    committed = ROOT / "generated"
+    fresh = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.is_file())
+    assert fresh, "codegen produced nothing"
+    assert fresh == sorted(p.relative_to(committed) for p in committed.rglob("*") if p.is_file()), \
+        "generated/ has other files than `make codegen` produces"
+    for rel in fresh:
+        assert (tmp_path / rel).read_bytes() == (committed / rel).read_bytes(), \
+            f"generated/{rel} differs from a fresh `make codegen`: run it and commit generated/"
+
+
+def test_manifest_contents(emitted):
+    import hashlib
+    import json
+
+    man = json.loads((emitted / "manifest.json").read_text())
+    assert man["Ts"] == 1e-3 and man["method"] == "tustin" and man["parameters"]["K1"] == 300.0
+    assert man["signature"]["isolability"] == "strong" and len(man["residual_equations"]) == 3
+    for fname, digest in man["sha256"].items():
+        assert hashlib.sha256((emitted / fname).read_bytes()).hexdigest() == digest
+
+
+def test_failed_emit_leaves_previous_output(filt, tmp_path, monkeypatch):
+    out = tmp_path / "keep"
+    emit(filt, out, "servo4")
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    import fdi_symbolic.codegen as cg
+
+    def boom(*a, **k):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(cg, "_manifest", boom)
+    with pytest.raises(RuntimeError, match="disk full"):
+        emit(filt, out, "servo4")
+    real_open = open
+    calls = {"n": 0}
+
+    def failing_open(path, *a, **k):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise OSError("no space left")
+        return real_open(path, *a, **k)
+
+    monkeypatch.undo()
+    monkeypatch.setattr("builtins.open", failing_open)
+    with pytest.raises(OSError, match="no space"):
+        emit(filt, out, "servo4")
+    monkeypatch.undo()
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert [p.name for p in tmp_path.iterdir()] == ["keep"]      # no temporary folders left
+
+
+@pytest.mark.parametrize("name", ["my filter", "1abc", "int", "casadi_x", "a-b", "", "x" * 80, "import"])
+def test_unsafe_names_refused(filt, tmp_path, name):
+    with pytest.raises(CodegenError, match="not a safe identifier|reserved"):
+        emit(filt, tmp_path / "x", name)
+    assert not (tmp_path / "x").exists()
+
+
+def test_bad_emit_arguments(filt, tmp_path):
+    with pytest.raises(CodegenError, match="langs"):
+        emit(filt, tmp_path / "x", "ok", langs=("fortran",))
+    with pytest.raises(CodegenError, match="DiscreteResidualFilter"):
+        emit("filter", tmp_path / "x", "ok")  # type: ignore[arg-type]
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(CodegenError, match="not a folder"):
+        emit(filt, tmp_path / "file", "ok")
+    assert safe_name("servo_2") == "servo_2"
+
+
+def test_cli_codegen(tmp_path, capsys):
+    assert main(["codegen", str(ROOT / "models" / "servo.toml"), "--Ts", "0.002", "--out", str(tmp_path / "s")]) == 0
+    assert (tmp_path / "s" / "servo.h").read_text().count("#define SERVO_TS 0.002") == 1
+    assert main(["codegen", str(ROOT / "models" / "servo.toml"), "--Ts", "-1", "--out", str(tmp_path / "t")]) == 2
+    assert not (tmp_path / "t").exists()
