@@ -30,6 +30,7 @@ import json
 import os
 import re
 import shutil
+import subprocess
 import tempfile
 from collections.abc import Iterable
 from pathlib import Path
@@ -39,7 +40,7 @@ import numpy as np
 from .errors import CodegenError
 from .realize import DiscreteResidualFilter
 
-__all__ = ["emit", "c_source", "c_header", "python_source", "safe_name", "LANGS"]
+__all__ = ["emit", "c_source", "c_header", "python_source", "safe_name", "LANGS", "CompiledFilter", "compile_filter"]
 
 LANGS = ("c", "python")
 _C_KEYWORDS = {
@@ -384,3 +385,118 @@ def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | No
     if backup is not None:
         shutil.rmtree(backup, ignore_errors=True)
     return [out / f for f in files]
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("FDI_SYMBOLIC_CACHE")
+    return Path(base) if base else Path.home() / ".cache" / "fdi-symbolic"
+
+
+def _compiler() -> str | None:
+    for cc in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if cc and shutil.which(cc):
+            return shutil.which(cc)
+    return None
+
+
+class CompiledFilter:
+    """The generated C batch loop called from Python through ctypes, compiled on first use.
+
+    The shared library is cached under ``$FDI_SYMBOLIC_CACHE`` (default ``~/.cache/fdi-symbolic``), keyed by
+    the hash of the C source.  Without a C compiler (or with ``use_c=False``) the same interface runs on
+    ``scipy.signal.dlsim`` instead; ``backend`` says which is in use.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> filt = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+    >>> cf = CompiledFilter(filt)
+    >>> cf.run(np.zeros((5, 3))).shape
+    (5, 3)
+    """
+
+    def __init__(self, filt: DiscreteResidualFilter, name: str = "fdi_filter", use_c: bool = True) -> None:
+        _check_filter(filt)
+        self.filt = filt
+        self.name = safe_name(name)
+        self.nx, self.nz, self.nr = filt.nx, filt.nz, filt.nr
+        self.x = np.zeros(self.nx)
+        self._dll = None
+        self.backend = "scipy"
+        cc = _compiler() if use_c else None
+        if cc is not None:
+            try:
+                self._dll = self._build(cc)
+                self.backend = "c"
+            except (OSError, subprocess.CalledProcessError):  # pragma: no cover - broken toolchains
+                self._dll = None
+
+    def _build(self, cc: str):
+        import ctypes
+
+        src = c_source(self.filt, self.name)
+        hdr = c_header(self.filt, self.name)
+        key = hashlib.sha256((src + hdr).encode()).hexdigest()[:20]
+        cache = _cache_dir()
+        cache.mkdir(parents=True, exist_ok=True)
+        lib = cache / f"lib{self.name}_{key}.so"
+        if not lib.exists():
+            work = Path(tempfile.mkdtemp(prefix=".build-", dir=cache))
+            try:
+                (work / f"{self.name}.c").write_text(src)
+                (work / f"{self.name}.h").write_text(hdr)
+                subprocess.run([cc, "-O2", "-std=c99", "-shared", "-fPIC", str(work / f"{self.name}.c"),
+                                "-o", str(work / "lib.so"), "-lm"], check=True, capture_output=True)
+                os.replace(work / "lib.so", lib)
+            finally:
+                shutil.rmtree(work, ignore_errors=True)
+        dll = ctypes.CDLL(str(lib))
+        P = ctypes.POINTER(ctypes.c_double)
+        fn = dll[f"{self.name}_run"]
+        fn.argtypes = [P, P, ctypes.c_long, P, P]
+        fn.restype = ctypes.c_int
+        self._run_c = fn
+        self._P = P
+        return dll
+
+    def reset(self) -> None:
+        """Zero the state."""
+        self.x = np.zeros(self.nx)
+
+    def run(self, Z) -> np.ndarray:
+        """Residuals of a record ``Z`` (N x nz); the state carries over between calls.
+
+        Rows holding NaN or inf give NaN residuals and leave the state unchanged.
+        """
+        Z = np.ascontiguousarray(Z, dtype=float)
+        if Z.ndim != 2 or Z.shape[1] != self.nz:
+            raise CodegenError(f"Z must have shape (N, {self.nz}) (columns {list(self.filt.inputs)}), got {Z.shape}")
+        R = np.empty((Z.shape[0], self.nr))
+        if self._dll is not None:
+            P = self._P
+            self._run_c(self.x.ctypes.data_as(P), Z.ctypes.data_as(P), Z.shape[0], None, R.ctypes.data_as(P))
+            return R
+        from scipy.signal import dlsim
+
+        good = np.all(np.isfinite(Z), axis=1)
+        R[~good] = np.nan
+        if good.any():
+            f = self.filt
+            if f.nx:
+                _, Rg, X = dlsim((f.A, f.B, f.C, f.D, f.Ts), Z[good], x0=self.x)
+                self.x = f.A @ X[-1] + f.B @ Z[good][-1]
+            else:
+                Rg = Z[good] @ f.D.T
+            R[good] = np.asarray(Rg).reshape(-1, self.nr)
+        return R
+
+    def step(self, z) -> np.ndarray:
+        """Residuals of one sample."""
+        return self.run(np.asarray(z, dtype=float).reshape(1, self.nz))[0]
+
+
+def compile_filter(filt: DiscreteResidualFilter, use_c: bool = True) -> CompiledFilter:
+    """Shorthand for :class:`CompiledFilter` (compiled C batch loop, scipy fallback)."""
+    return CompiledFilter(filt, use_c=use_c)

@@ -285,3 +285,25 @@ def test_cli_codegen(tmp_path, capsys):
     assert (tmp_path / "s" / "servo.h").read_text().count("#define SERVO_TS 0.002") == 1
     assert main(["codegen", str(ROOT / "models" / "servo.toml"), "--Ts", "-1", "--out", str(tmp_path / "t")]) == 2
     assert not (tmp_path / "t").exists()
+
+
+@pytest.mark.parametrize("use_c", [True, False])
+def test_compiled_filter_backends_agree(filt, use_c, tmp_path, monkeypatch):
+    from fdi_symbolic.codegen import compile_filter
+
+    monkeypatch.setenv("FDI_SYMBOLIC_CACHE", str(tmp_path))
+    cf = compile_filter(filt, use_c=use_c)
+    assert cf.backend == ("c" if (use_c and CC) else "scipy")
+    rng = np.random.default_rng(5)
+    Z = rng.normal(size=(3000, 3)) * [30.0, 30.0, 0.01]
+    Z[100, 2] = np.nan
+    R1 = cf.run(Z[:1500])
+    R2 = cf.run(Z[1500:])          # state carries over between chunks
+    ref = filt.simulate(np.delete(Z, 100, axis=0))
+    got = np.delete(np.vstack([R1, R2]), 100, axis=0)
+    assert np.all(np.isnan(R1[100]))
+    assert np.allclose(got, ref, rtol=1e-9, atol=1e-9)
+    cf.reset()
+    assert np.allclose(cf.step(Z[0]), ref[0])
+    with pytest.raises(CodegenError, match="shape"):
+        cf.run(np.zeros((3, 2)))
