@@ -18,6 +18,7 @@ import sympy as sp
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
 
 from fdi_symbolic import TransferMatrixModel, design_structured_residuals  # noqa: E402
 from fdi_symbolic.polyalg import RationalAlgebra  # noqa: E402
@@ -124,6 +125,9 @@ def main() -> None:
         "|---|---|---|---|---|---|---|---|",
     ]
     lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    import filters  # bench/filters.py: the residual-filter speed table
+
+    lines += [""] + filters.run()
     OUT.write_text("\n".join(lines) + "\n")
     print(f"wrote {OUT}")
 

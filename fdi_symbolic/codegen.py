@@ -95,12 +95,27 @@ def c_source(filt: DiscreteResidualFilter, name: str) -> str:
                                               "casadi_int": "long long int", "with_mem": False})
     cg.add(f)
     casadi_code = cg.dump()
+    kernel = "static int casadi_f0("
+    if casadi_code.count(kernel) != 1:  # pragma: no cover - guards against a CasADi format change
+        raise CodegenError("unexpected CasADi code layout: cannot find the step kernel")
+    casadi_code = casadi_code.replace(kernel, f"{N}_INLINE_KERNEL int casadi_f0(")
+    inline_kernel = (f"#if defined(__GNUC__) || defined(__clang__)\n#define {N}_INLINE_KERNEL static inline "
+                     f"__attribute__((always_inline))\n#else\n#define {N}_INLINE_KERNEL static inline\n#endif\n")
+    casadi_code = inline_kernel + casadi_code
     sz_w = int(f.sz_w())
     sz_iw = int(f.sz_iw())
+    finite = " + ".join(f"(z[{i}] - z[{i}])" for i in range(filt.nz)) or "0.0"
     wrapper = f"""
 /* ------------------------------------------------------------------------------------------------ */
 /* fdi-symbolic wrapper: see {name}.h. C99, no heap allocation, no mutable globals.                   */
 #include "{name}.h"
+
+/* Inline the CasADi kernel into the loops (its pointer checks then fold away). */
+#if defined(__GNUC__) || defined(__clang__)
+#define {N}_INLINE static inline __attribute__((always_inline))
+#else
+#define {N}_INLINE static inline
+#endif
 
 void {name}_reset(double *x)
 {{
@@ -108,7 +123,7 @@ void {name}_reset(double *x)
     for (i = 0; i < {N}_NX; ++i) x[i] = 0.0;
 }}
 
-int {name}_step(double *x, const double *z, const double *p, double *r)
+{N}_INLINE int {name}_core(double *x, const double *z, double *r)
 {{
     const casadi_real *arg[2];
     casadi_real *res[2];
@@ -116,12 +131,14 @@ int {name}_step(double *x, const double *z, const double *p, double *r)
     casadi_real w[{sz_w} + 1];
     long long int iw[{sz_iw} + 1];
     int i;
-    (void)p;
-    for (i = 0; i < {N}_NZ; ++i) {{
-        if (!isfinite(z[i])) {{
-            for (i = 0; i < {N}_NR; ++i) r[i] = NAN;
-            return 1;
-        }}
+#if defined(__GNUC__) || defined(__clang__)
+    if (x == 0 || z == 0 || r == 0) __builtin_unreachable();   /* lets the kernel's null checks fold */
+#endif
+    /* x - x is 0 for finite x and NaN for NaN or +-inf: one test for the whole sample */
+    double t = {finite};
+    if (t != t) {{
+        for (i = 0; i < {N}_NR; ++i) r[i] = NAN;
+        return 1;
     }}
     arg[0] = x;
     arg[1] = z;
@@ -132,11 +149,18 @@ int {name}_step(double *x, const double *z, const double *p, double *r)
     return 0;
 }}
 
+int {name}_step(double *x, const double *z, const double *p, double *r)
+{{
+    (void)p;
+    return {name}_core(x, z, r);
+}}
+
 int {name}_run(double *x, const double *Z, long n, const double *p, double *R)
 {{
     long k;
     int bad = 0;
-    for (k = 0; k < n; ++k) bad += {name}_step(x, Z + k * {N}_NZ, p, R + k * {N}_NR) != 0;
+    (void)p;
+    for (k = 0; k < n; ++k) bad += {name}_core(x, Z + k * {N}_NZ, R + k * {N}_NR);
     return bad;
 }}
 """
