@@ -122,7 +122,6 @@ def run() -> list[str]:
     work = Path(tempfile.mkdtemp())
     emit(filt, work, "servo")
     (work / "hand.c").write_text(hand_written_c(filt))
-    rows = []
     c_results = {}
     for variant in ("none", "hand", "checked", "casadi"):
         (work / f"drv_{variant}.c").write_text(driver(filt, variant))

@@ -69,21 +69,22 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     print("exact decoupling verified: Q [G; I] = 0 and blind entries of Rf are zero")
     model = design.model
     cfg = model.meta.get("codegen", {})
-    filt = realize(design, Ts=float(cfg.get("Ts", 0.001)), method=cfg.get("method", "tustin"))
+    filt = realize(design, params=model.nominal, Ts=float(cfg.get("Ts", 0.001)), method=cfg.get("method", "tustin"))
     print(f"minimal joint realization at the nominal parameters: {filt}")
     print(f"  spectral radius {filt.spectral_radius():.6f} (stable: {filt.spectral_radius() < 1})")
     return 0
 
 
 def _generate(model_path: str | Path, out: str | Path | None, Ts: float | None, method: str | None,
-              name: str | None, langs: tuple[str, ...]) -> list[Path]:
+              name: str | None, langs: tuple[str, ...], runtime: bool | None = None) -> list[Path]:
     model = TransferMatrixModel.from_file(model_path)
     cfg = model.meta.get("codegen", {})
     dcfg = model.meta.get("design", {})
     design = design_structured_residuals(model, normalize=dcfg.get("normalize"), poles=dcfg.get("poles"))
     Ts = float(cfg.get("Ts", 0.001)) if Ts is None else Ts
     method = cfg.get("method", "tustin") if method is None else method
-    filt = realize(design, params=model.nominal, Ts=Ts, method=method)
+    runtime = bool(cfg.get("runtime_parameters", False)) if runtime is None else runtime
+    filt = realize(design, params=None if runtime else model.nominal, Ts=Ts, method=method)
     name = name or model.name
     out = Path("generated") / name if out is None else Path(out)
     return emit(filt, out, name, langs)
@@ -91,7 +92,8 @@ def _generate(model_path: str | Path, out: str | Path | None, Ts: float | None, 
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
     langs = tuple(x.strip() for x in args.langs.split(",") if x.strip())
-    paths = _generate(args.model, args.out, args.Ts, args.method, args.name, langs)
+    paths = _generate(args.model, args.out, args.Ts, args.method, args.name, langs,
+                      True if args.runtime_parameters else None)
     for p in paths:
         print(p)
     return 0
@@ -129,6 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
     cg.add_argument("--out", help="output folder (default: generated/<name>)")
     cg.add_argument("--name", help="identifier for files and C symbols (default: the model name)")
     cg.add_argument("--langs", default="c,python", help="comma-separated subset of c,python")
+    cg.add_argument("--runtime-parameters", action="store_true",
+                    help="keep the model parameters as runtime inputs of the generated code (Tustin only)")
     cg.set_defaults(func=_cmd_codegen)
     cga = sub.add_parser("codegen-all", help="regenerate OUT/<name>/ for every models/*.toml with a [codegen] table")
     cga.add_argument("models", help="folder of model files")

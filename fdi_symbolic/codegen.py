@@ -76,35 +76,116 @@ def _num(v: float) -> str:
 def _check_filter(filt: DiscreteResidualFilter) -> None:
     if not isinstance(filt, DiscreteResidualFilter):
         raise CodegenError(f"expected a DiscreteResidualFilter, got {type(filt).__name__}")
+    if filt.runtime_parameters:
+        return
     for what, M in (("A", filt.A), ("B", filt.B), ("C", filt.C), ("D", filt.D)):
         if not np.all(np.isfinite(M)):
             raise CodegenError(f"filter matrix {what} holds NaN or inf")
 
 
+def _coefficients(filt: DiscreteResidualFilter):
+    """Runtime-parameter filters: SX of the non-zero coefficients of [A B; C D] as functions of p."""
+    import casadi as ca
+
+    from .realize import sympy_to_sx
+
+    p = ca.SX.sym("p", len(filt.runtime_parameters))
+    table = {n: p[k] for k, n in enumerate(filt.runtime_parameters)}
+    entries = filt.coefficient_entries()
+    mats = dict(zip("ABCD", filt.symbolic))
+    exprs = [sympy_to_sx(mats[m][i, j], table) for m, i, j in entries]
+    return p, entries, exprs
+
+
+def _coefficient_grid(filt: DiscreteResidualFilter, fill) -> dict[str, list[list]]:
+    """A, B, C, D as nested lists with ``fill(k)`` at the k-th non-zero coefficient and 0 elsewhere."""
+    grids = {m: [[0] * M.shape[1] for _ in range(M.shape[0])] for m, M in zip("ABCD", filt.symbolic)}
+    for k, (m, i, j) in enumerate(filt.coefficient_entries()):
+        grids[m][i][j] = fill(k)
+    return grids
+
+
+def _casadi_functions(filt: DiscreteResidualFilter, name: str):
+    """(step kernel, coefficient function or None)."""
+    import casadi as ca
+
+    from .realize import _sx_affine
+
+    if not filt.runtime_parameters:
+        f = filt.to_casadi()
+        step = ca.Function(f"{name}_casadi_step", [f.sx_in(0), f.sx_in(1)], f.call([f.sx_in(0), f.sx_in(1)]),
+                           ["x", "z"], ["x_next", "r"])
+        return step, None
+    x = ca.SX.sym("x", filt.nx)
+    z = ca.SX.sym("z", filt.nz)
+    p, entries, exprs = _coefficients(filt)
+    c = ca.SX.sym("c", len(entries))
+    g = _coefficient_grid(filt, lambda k: c[k])
+    step = ca.Function(f"{name}_casadi_step", [x, z, c],
+                       [_sx_affine(g["A"], g["B"], x, z), _sx_affine(g["C"], g["D"], x, z)],
+                       ["x", "z", "c"], ["x_next", "r"])
+    coeffs = ca.Function(f"{name}_casadi_coeffs", [p], [ca.vertcat(*exprs) if exprs else ca.SX(0, 1)], ["p"], ["c"])
+    return step, coeffs
+
+
 def c_source(filt: DiscreteResidualFilter, name: str) -> str:
-    """The C translation unit: CasADi-generated code for the step plus the wrapper functions."""
+    """The C translation unit: CasADi-generated kernels plus the wrapper functions of ``<name>.h``."""
     import casadi as ca
 
     _check_filter(filt)
     name = safe_name(name)
     N = name.upper()
-    f = filt.to_casadi()
-    f = ca.Function(f"{name}_casadi_step", [f.sx_in(0), f.sx_in(1)], f.call([f.sx_in(0), f.sx_in(1)]),
-                    ["x", "z"], ["x_next", "r"])
+    step, coeffs = _casadi_functions(filt, name)
     cg = ca.CodeGenerator(f"{name}_casadi", {"with_header": False, "casadi_real": "double",
                                               "casadi_int": "long long int", "with_mem": False})
-    cg.add(f)
+    cg.add(step)
+    if coeffs is not None:
+        cg.add(coeffs)
     casadi_code = cg.dump()
-    kernel = "static int casadi_f0("
-    if casadi_code.count(kernel) != 1:  # pragma: no cover - guards against a CasADi format change
-        raise CodegenError("unexpected CasADi code layout: cannot find the step kernel")
-    casadi_code = casadi_code.replace(kernel, f"{N}_INLINE_KERNEL int casadi_f0(")
+    for k in range(2 if coeffs is not None else 1):
+        kernel = f"static int casadi_f{k}("
+        if casadi_code.count(kernel) != 1:  # pragma: no cover - guards against a CasADi format change
+            raise CodegenError("unexpected CasADi code layout: cannot find the generated kernels")
+        casadi_code = casadi_code.replace(kernel, f"{N}_INLINE_KERNEL int casadi_f{k}(")
     inline_kernel = (f"#if defined(__GNUC__) || defined(__clang__)\n#define {N}_INLINE_KERNEL static inline "
                      f"__attribute__((always_inline))\n#else\n#define {N}_INLINE_KERNEL static inline\n#endif\n")
     casadi_code = inline_kernel + casadi_code
-    sz_w = int(f.sz_w())
-    sz_iw = int(f.sz_iw())
+    sz_w = max(int(step.sz_w()), int(coeffs.sz_w()) if coeffs is not None else 0)
+    sz_iw = max(int(step.sz_iw()), int(coeffs.sz_iw()) if coeffs is not None else 0)
     finite = " + ".join(f"(z[{i}] - z[{i}])" for i in range(filt.nz)) or "0.0"
+    if coeffs is None:
+        c_arg, c_set, c_param = "", "", ""
+        step_body = f"    (void)p;\n    return {name}_core(x, z, r);"
+        run_prep = "    (void)p;\n"
+        run_call = f"{name}_core(x, Z + k * {N}_NZ, R + k * {N}_NR)"
+    else:
+        defaults = ", ".join(_num(filt.params.get(n, float("nan"))) for n in filt.runtime_parameters)
+        c_arg = ", const double *c"
+        c_set = "\n    arg[2] = c;"
+        c_param = f"""
+static const double {name}_default_p[{N}_NP] = {{ {defaults} }};
+
+int {name}_coefficients(const double *p, double *c)
+{{
+    const casadi_real *arg[1];
+    casadi_real *res[1];
+    casadi_real w[{sz_w} + 1];
+    long long int iw[{sz_iw} + 1];
+    int i;
+    arg[0] = p ? p : {name}_default_p;
+    res[0] = c;
+    casadi_f1(arg, res, iw, w, 0);
+    for (i = 0; i < {N}_NC; ++i) if (!isfinite(c[i])) return 2;
+    return 0;
+}}
+"""
+        step_body = (f"    double c[{N}_NC + 1];\n    if ({name}_coefficients(p, c)) {{\n        int i;\n"
+                     f"        for (i = 0; i < {N}_NR; ++i) r[i] = NAN;\n        return 2;\n    }}\n"
+                     f"    return {name}_core(x, z, c, r);")
+        run_prep = (f"    double c[{N}_NC + 1];\n    if ({name}_coefficients(p, c)) {{\n"
+                    f"        for (k = 0; k < n * {N}_NR; ++k) R[k] = NAN;\n        return (int)n;\n    }}\n")
+        run_call = f"{name}_core(x, Z + k * {N}_NZ, c, R + k * {N}_NR)"
+    n_args = 3 if coeffs is not None else 2
     wrapper = f"""
 /* ------------------------------------------------------------------------------------------------ */
 /* fdi-symbolic wrapper: see {name}.h. C99, no heap allocation, no mutable globals.                   */
@@ -116,16 +197,16 @@ def c_source(filt: DiscreteResidualFilter, name: str) -> str:
 #else
 #define {N}_INLINE static inline
 #endif
-
+{c_param}
 void {name}_reset(double *x)
 {{
     int i;
     for (i = 0; i < {N}_NX; ++i) x[i] = 0.0;
 }}
 
-{N}_INLINE int {name}_core(double *x, const double *z, double *r)
+{N}_INLINE int {name}_core(double *x, const double *z{c_arg}, double *r)
 {{
-    const casadi_real *arg[2];
+    const casadi_real *arg[{n_args}];
     casadi_real *res[2];
     casadi_real xn[{N}_NX + 1];
     casadi_real w[{sz_w} + 1];
@@ -141,7 +222,7 @@ void {name}_reset(double *x)
         return 1;
     }}
     arg[0] = x;
-    arg[1] = z;
+    arg[1] = z;{c_set}
     res[0] = xn;
     res[1] = r;
     casadi_f0(arg, res, iw, w, 0);
@@ -151,16 +232,14 @@ void {name}_reset(double *x)
 
 int {name}_step(double *x, const double *z, const double *p, double *r)
 {{
-    (void)p;
-    return {name}_core(x, z, r);
+{step_body}
 }}
 
 int {name}_run(double *x, const double *Z, long n, const double *p, double *R)
 {{
     long k;
     int bad = 0;
-    (void)p;
-    for (k = 0; k < n; ++k) bad += {name}_core(x, Z + k * {N}_NZ, R + k * {N}_NR);
+{run_prep}    for (k = 0; k < n; ++k) bad += {run_call} != 0;
     return bad;
 }}
 """
@@ -173,19 +252,35 @@ def c_header(filt: DiscreteResidualFilter, name: str) -> str:
     _check_filter(filt)
     name = safe_name(name)
     N = name.upper()
-    params = filt.params
-    fields = "\n".join(f"    double {k};" for k in params) or "    double unused;"
-    init = ", ".join(_num(v) for v in params.values()) or "0.0"
+    runtime = bool(filt.runtime_parameters)
+    names = list(filt.runtime_parameters) if runtime else list(filt.params)
+    fields = "\n".join(f"    double {k};" for k in names) or "    double unused;"
+    init = ", ".join(_num(filt.params.get(k, float("nan"))) for k in names) or "0.0"
     zdoc = ", ".join(filt.inputs)
     rdoc = ", ".join(filt.residuals)
+    if runtime:
+        nc = len(filt.coefficient_entries())
+        np_ = len(names)
+        pdoc = (f" * Runtime parameters p = [{', '.join(names)}] ({N}_NP values, the fields of {name}_params in order):\n"
+                f" * pass p (an array, or a {name}_params cast to const double *), or NULL for the defaults.\n"
+                f" * {name}_run evaluates the coefficients once per call, {name}_step on every call.")
+        extra = (f"\n/* The {N}_NC non-zero coefficients of [A B; C D] for parameters p (NULL: defaults).\n"
+                 f" * Returns 0, or 2 when a coefficient is not finite for these parameters. */\n"
+                 f"int {name}_coefficients(const double *p, double *c);\n")
+        what = "defaults of the runtime parameters"
+    else:
+        nc = np_ = 0
+        pdoc = f" * The parameters are baked into the code ({N}_NP = 0): pass p = NULL."
+        extra = ""
+        what = "the values baked into the code"
     return f"""/* Residual filter '{name}' generated by fdi-symbolic. Do not edit.
  *
  * x[k+1] = A x[k] + B z[k],  r[k] = C x[k] + D z[k],  Ts = {_num(filt.Ts)} s ({filt.method})
  * z = [{zdoc}]   (measured outputs, then inputs, in the model's units)
  * r = [{rdoc}]
  *
- * Usage:  double x[{N}_NX]; {name}_reset(x);  every sample: {name}_step(x, z, NULL, r);
- * The parameters are baked into the code ({N}_NP = 0): pass p = NULL.
+ * Usage:  double x[{N}_NX]; {name}_reset(x);  every sample: {name}_step(x, z, p, r);
+{pdoc}
  */
 #ifndef {N}_H
 #define {N}_H
@@ -197,10 +292,11 @@ extern "C" {{
 #define {N}_NX {filt.nx}   /* filter states */
 #define {N}_NZ {filt.nz}   /* inputs z = [y; u] per sample */
 #define {N}_NR {filt.nr}   /* residuals per sample */
-#define {N}_NP 0   /* runtime parameters (0: baked in) */
+#define {N}_NP {np_}   /* runtime parameters (0: baked in) */
+#define {N}_NC {nc}   /* coefficients computed from the parameters (0: baked in) */
 #define {N}_TS {_num(filt.Ts)}
 
-/* The parameter values the code was generated with (for reference; baked in). */
+/* Parameter values: {what}. */
 typedef struct {{
 {fields}
 }} {name}_params;
@@ -215,7 +311,7 @@ int {name}_step(double *x, const double *z, const double *p, double *r);
 
 /* n samples: Z is n x {N}_NZ and R is n x {N}_NR, row-major. Returns the number of non-finite samples. */
 int {name}_run(double *x, const double *Z, long n, const double *p, double *R);
-
+{extra}
 #ifdef __cplusplus
 }}
 #endif
@@ -224,28 +320,85 @@ int {name}_run(double *x, const double *Z, long n, const double *p, double *R);
 """
 
 
-def _py_affine(M: np.ndarray, N: np.ndarray, xs: list[str], zs: list[str]) -> list[str]:
+def _py_affine(M, N, xs: list[str], zs: list[str]) -> list[str]:
+    """Python source of ``M x + N z`` over the non-zero terms; entries are floats or coefficient names."""
     out = []
-    for i in range(M.shape[0]):
-        terms = [(M[i, j], xs[j]) for j in range(M.shape[1]) if M[i, j] != 0]
-        terms += [(N[i, j], zs[j]) for j in range(N.shape[1]) if N[i, j] != 0]
+    for i in range(len(M)):
+        terms = [(M[i][j], xs[j]) for j in range(len(M[i])) if M[i][j] != 0]
+        terms += [(N[i][j], zs[j]) for j in range(len(N[i])) if N[i][j] != 0]
         if not terms:
             out.append("0.0")
             continue
-        parts = [v if c == 1.0 else f"{_num(c)} * {v}" for c, v in terms]
+        parts = []
+        for c, v in terms:
+            if isinstance(c, str):
+                parts.append(f"{c} * {v}")
+            else:
+                parts.append(v if c == 1.0 else f"{_num(c)} * {v}")
         out.append(" + ".join(parts))
     return out
 
 
+_PY_INIT_BAKED = '''        if params is not None:
+            unknown = set(params) - set(PARAMS)
+            if unknown:
+                raise ValueError(f"unknown parameters {sorted(unknown)}; this filter's parameters are {sorted(PARAMS)}")
+            changed = [k for k, v in params.items() if float(v) != PARAMS[k]]
+            if changed:
+                raise ValueError(f"parameters {changed} are baked into this filter; regenerate it for new values")
+        self.c = ()
+        self.params = dict(PARAMS)
+'''
+
+_PY_INIT_RUNTIME = '''        values = dict(PARAMS)
+        if params is not None:
+            unknown = set(params) - set(PARAMETERS)
+            if unknown:
+                raise ValueError(f"unknown parameters {sorted(unknown)}; this filter's parameters are {list(PARAMETERS)}")
+            values.update({k: float(v) for k, v in params.items()})
+        missing = [k for k in PARAMETERS if k not in values]
+        if missing:
+            raise ValueError(f"parameters {missing} have no values: pass them in params")
+        try:
+            self.c = coefficients(**{k: values[k] for k in PARAMETERS})
+        except ZeroDivisionError:
+            raise ValueError(f"the filter is undefined for the parameters {values}") from None
+        if not all(isfinite(v) for v in self.c):
+            raise ValueError(f"the filter is undefined for the parameters {values}")
+        self.params = values
+'''
+
+
 def python_source(filt: DiscreteResidualFilter, name: str) -> str:
     """A standalone Python module (standard library only) with ``ResidualFilter``."""
+    import sympy as sp
+
     _check_filter(filt)
     name = safe_name(name)
     nx, nz, nr = filt.nx, filt.nz, filt.nr
+    runtime = bool(filt.runtime_parameters)
     xs = [f"x{i}" for i in range(nx)]
     zs = [f"z{i}" for i in range(nz)]
-    rexpr = _py_affine(filt.C, filt.D, xs, zs)
-    xexpr = _py_affine(filt.A, filt.B, xs, zs)
+    pnames = list(filt.runtime_parameters)
+    if runtime:
+        entries = filt.coefficient_entries()
+        g = _coefficient_grid(filt, lambda k: f"c{k}")
+        A, B, C, D = g["A"], g["B"], g["C"], g["D"]
+        symmats = dict(zip("ABCD", filt.symbolic))
+        exprs = [sp.pycode(sp.sympify(symmats[m][i, j])) for m, i, j in entries]
+        cnames = [f"c{k}" for k in range(len(entries))]
+        comma = "," if len(exprs) == 1 else ""
+        coeff_fn = (f"\n\n\ndef coefficients({', '.join(pnames)}):\n"
+                    f'    """The non-zero coefficients of [A B; C D] for these parameter values."""\n'
+                    f"    return ({', '.join(exprs)}{comma})\n")
+        init = _PY_INIT_RUNTIME
+        pdoc = f"Runtime parameters {pnames} (defaults in PARAMS)."
+    else:
+        A, B, C, D = (M.tolist() for M in (filt.A, filt.B, filt.C, filt.D))
+        cnames, coeff_fn, init = [], "", _PY_INIT_BAKED
+        pdoc = "Parameters baked in (PARAMS)."
+    rexpr = _py_affine(C, D, xs, zs)
+    xexpr = _py_affine(A, B, xs, zs)
     zt = ", ".join(zs) + ("," if nz == 1 else "")
     xt = ", ".join(xs) + ("," if nx == 1 else "")
     fin = " and ".join(f"isfinite({z})" for z in zs)
@@ -253,11 +406,13 @@ def python_source(filt: DiscreteResidualFilter, name: str) -> str:
     xupd = f"            {xt} = {', '.join(xexpr)}{',' if nx == 1 else ''}\n" if nx else ""
     xload = f"        {xt} = self.x\n" if nx else ""
     xstore = f"        self.x = [{', '.join(xs)}]\n" if nx else ""
+    cload = f"        {', '.join(cnames)}{',' if len(cnames) == 1 else ''} = self.c\n" if cnames else ""
     params = {k: float(v) for k, v in filt.params.items()}
     return f'''"""Residual filter '{name}' generated by fdi-symbolic from model '{filt.name}'. Do not edit.
 
 x[k+1] = A x[k] + B z[k],  r[k] = C x[k] + D z[k],  Ts = {_num(filt.Ts)} s ({filt.method}).
 z = {list(filt.inputs)}; r = {list(filt.residuals)}.
+{pdoc}
 Needs only the standard library; numpy arrays are accepted by run() and returned as numpy arrays.
 
 >>> f = ResidualFilter()
@@ -274,23 +429,17 @@ TS = {_num(filt.Ts)}
 METHOD = {filt.method!r}
 INPUTS = {tuple(filt.inputs)!r}
 RESIDUALS = {tuple(filt.residuals)!r}
+PARAMETERS = {tuple(pnames)!r}
 PARAMS = {params!r}
 
-__all__ = ["ResidualFilter", "NX", "NZ", "NR", "TS", "INPUTS", "RESIDUALS", "PARAMS"]
+__all__ = ["ResidualFilter", "NX", "NZ", "NR", "TS", "INPUTS", "RESIDUALS", "PARAMETERS", "PARAMS"]{coeff_fn}
 
 
 class ResidualFilter:
     """Streaming residuals: step(z) for one sample, run(Z) for a record (N x NZ), reset()."""
 
     def __init__(self, params=None):
-        if params is not None:
-            unknown = set(params) - set(PARAMS)
-            if unknown:
-                raise ValueError(f"unknown parameters {{sorted(unknown)}}; this filter's parameters are {{sorted(PARAMS)}}")
-            changed = [k for k, v in params.items() if float(v) != PARAMS[k]]
-            if changed:
-                raise ValueError(f"parameters {{changed}} are baked into this filter; regenerate it for new values")
-        self.reset()
+{init}        self.reset()
 
     def reset(self):
         """Zero the filter state."""
@@ -303,7 +452,7 @@ class ResidualFilter:
         {zt} = (float(v) for v in z)
         if not ({fin}):
             return [nan] * NR
-{xload.replace("        ", "        ", 1)}        r = {rtuple}
+{cload}{xload}        r = {rtuple}
 {xupd.replace("            ", "        ", 1)}{xstore}        return list(r)
 
     def run(self, Z):
@@ -312,7 +461,7 @@ class ResidualFilter:
         out = []
         append = out.append
         bad = (nan,) * NR
-{xload}        for row in rows:
+{cload}{xload}        for row in rows:
             if len(row) != NZ:
                 raise ValueError(f"each row of Z must have {{NZ}} values {{list(INPUTS)}}, got {{len(row)}}")
             {zt} = row
@@ -340,7 +489,7 @@ def _manifest(filt: DiscreteResidualFilter, name: str, files: dict[str, str]) ->
         "inputs": list(filt.inputs),
         "residuals": list(filt.residuals),
         "parameters": {k: float(v) for k, v in filt.params.items()},
-        "runtime_parameters": [],
+        "runtime_parameters": list(filt.runtime_parameters),
         "Ts": float(filt.Ts),
         "method": filt.method,
         "nx": filt.nx, "nz": filt.nz, "nr": filt.nr,

@@ -38,7 +38,7 @@ from sympy.polys.matrices import DomainMatrix
 from .design import ResidualDesign
 from .errors import ModelError, RealizationError
 
-__all__ = ["realize", "DiscreteResidualFilter", "continuous_realization", "minimal_realization"]
+__all__ = ["realize", "DiscreteResidualFilter", "continuous_realization", "minimal_realization", "sympy_to_sx"]
 
 METHODS = {"tustin": "bilinear", "zoh": "zoh"}
 
@@ -75,6 +75,36 @@ class DiscreteResidualFilter:
     params: dict[str, float]
     continuous: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
     design: ResidualDesign | None = field(default=None, repr=False)
+    runtime_parameters: tuple[str, ...] = ()
+    symbolic: tuple[sp.Matrix, sp.Matrix, sp.Matrix, sp.Matrix] | None = field(default=None, repr=False)
+
+    @property
+    def numeric(self) -> bool:
+        """False when the matrices hold NaN because runtime parameters have no values (use :meth:`at`)."""
+        return bool(np.all(np.isfinite(self.A)) and np.all(np.isfinite(self.D)))
+
+    def at(self, params: Mapping[str, float] | None = None) -> DiscreteResidualFilter:
+        """A numeric copy of a filter with runtime parameters, at *params* (default: the nominal values)."""
+        if not self.runtime_parameters:
+            if params:
+                raise RealizationError("this filter has its parameters baked in; realize the design again")
+            return self
+        values = _bind(self.design.model, params, self.params)
+        mats = _evaluate(self.symbolic, self.design.model, values)
+        return DiscreteResidualFilter(*mats, self.Ts, self.method, self.inputs, self.residuals, values,
+                                      self.continuous, self.design)
+
+    def coefficient_entries(self) -> list[tuple[str, int, int]]:
+        """Structurally non-zero entries of A, B, C, D (those the generated code computes)."""
+        mats = self.symbolic if self.symbolic is not None else (self.A, self.B, self.C, self.D)
+        out = []
+        for name, M in zip("ABCD", mats):
+            rows, cols = M.shape
+            for i in range(rows):
+                for j in range(cols):
+                    if M[i, j] != 0:
+                        out.append((name, i, j))
+        return out
 
     @property
     def nx(self) -> int:
@@ -93,6 +123,8 @@ class DiscreteResidualFilter:
 
     def simulate(self, Z: Any, x0: Any = None) -> np.ndarray:
         """Residuals of a whole record ``Z`` (N x nz) from state *x0* (default zero)."""
+        if not self.numeric:
+            raise RealizationError(f"runtime parameters {list(self.runtime_parameters)} have no values: use .at(params)")
         Z = np.asarray(Z, dtype=float)
         if Z.ndim != 2 or Z.shape[1] != self.nz:
             raise RealizationError(f"Z must have shape (N, {self.nz}) (columns {list(self.inputs)}), got {Z.shape}")
@@ -120,9 +152,17 @@ class DiscreteResidualFilter:
 
         x = ca.SX.sym("x", self.nx)
         z = ca.SX.sym("z", self.nz)
-        x_next = _sx_affine(self.A, self.B, x, z)
-        r = _sx_affine(self.C, self.D, x, z)
-        return ca.Function("residual_step", [x, z], [x_next, r], ["x", "z"], ["x_next", "r"])
+        if not self.runtime_parameters:
+            x_next = _sx_affine(self.A, self.B, x, z)
+            r = _sx_affine(self.C, self.D, x, z)
+            return ca.Function("residual_step", [x, z], [x_next, r], ["x", "z"], ["x_next", "r"])
+        p = ca.SX.sym("p", len(self.runtime_parameters))
+        table = {name: p[k] for k, name in enumerate(self.runtime_parameters)}
+        A, B, C, D = ([[sympy_to_sx(M[i, j], table) for j in range(M.shape[1])] for i in range(M.shape[0])]
+                      for M in self.symbolic)
+        x_next = _sx_affine(A, B, x, z)
+        r = _sx_affine(C, D, x, z)
+        return ca.Function("residual_step", [x, z, p], [x_next, r], ["x", "z", "p"], ["x_next", "r"])
 
     def to_casadi_batch(self, N: int):
         """``mapaccum`` of :meth:`to_casadi` over *N* samples: ``(x0, Z[nz x N]) -> (X[nx x N], R[nr x N])``.
@@ -138,14 +178,24 @@ class DiscreteResidualFilter:
                 f"{list(self.residuals)}, Ts={self.Ts}, method={self.method!r})")
 
 
-def _sx_affine(M: np.ndarray, N: np.ndarray, x, z):
-    """``M x + N z`` as SX, summing only the non-zero terms (in a fixed order)."""
+def _sx_affine(M, N, x, z):
+    """``M x + N z`` as SX, summing only the non-zero terms (in a fixed order).
+
+    Entries are numbers (baked in) or SX expressions (runtime parameters).
+    """
     import casadi as ca
 
+    def coef(v):
+        return float(v) if isinstance(v, (int, float, np.floating)) else v
+
+    def nz(v):
+        return (v != 0) if isinstance(v, (int, float, np.floating)) else not (isinstance(v, ca.SX) and v.is_zero())
+
     rows = []
-    for i in range(M.shape[0]):
-        terms = [float(M[i, j]) * x[j] for j in range(M.shape[1]) if M[i, j] != 0]
-        terms += [float(N[i, j]) * z[j] for j in range(N.shape[1]) if N[i, j] != 0]
+    nrow = len(M)
+    for i in range(nrow):
+        terms = [coef(M[i][j]) * x[j] for j in range(len(M[i])) if nz(M[i][j])]
+        terms += [coef(N[i][j]) * z[j] for j in range(len(N[i])) if nz(N[i][j])]
         acc = ca.SX(0)
         for k, term in enumerate(terms):
             acc = term if k == 0 else acc + term
@@ -153,19 +203,79 @@ def _sx_affine(M: np.ndarray, N: np.ndarray, x, z):
     return ca.vertcat(*rows) if rows else ca.SX(0, 1)
 
 
-def _exact_rows(design: ResidualDesign, values: Mapping[str, float]) -> list[list[tuple[sp.Poly, sp.Poly]]]:
-    """Each entry of Q at the parameter values as exact (numerator, monic denominator) Polys over QQ."""
+def sympy_to_sx(expr: sp.Expr, table: dict):
+    """Convert a rational sympy expression in named symbols to CasADi SX (no callbacks, no eval)."""
+    import casadi as ca
+
+    expr = sp.sympify(expr)
+    if expr.is_Number:
+        return ca.SX(float(expr))
+    if expr.is_Symbol:
+        if expr.name not in table:
+            raise RealizationError(f"unknown symbol {expr.name!r} in a filter coefficient")
+        return table[expr.name]
+    args = [sympy_to_sx(a, table) for a in expr.args]
+    if expr.is_Add:
+        out = args[0]
+        for a in args[1:]:
+            out = out + a
+        return out
+    if expr.is_Mul:
+        out = args[0]
+        for a in args[1:]:
+            out = out * a
+        return out
+    if expr.is_Pow and expr.exp.is_Integer:
+        n = int(expr.exp)
+        base = args[0]
+        return ca.power(base, n) if n >= 0 else 1 / ca.power(base, -n)
+    raise RealizationError(f"cannot convert {expr} to CasADi: not a rational expression")
+
+
+def _bind(model, params: Mapping[str, float] | None, defaults: Mapping[str, float]) -> dict[str, float]:
+    values = dict(defaults)
+    if params is not None:
+        try:
+            values.update(model.validate_params(params))
+        except ModelError as exc:
+            raise RealizationError(str(exc)) from None
+    missing = [p.name for p in model.parameters if p.name not in values]
+    if missing:
+        raise RealizationError(f"unbound parameters {missing}: give their values in params")
+    return values
+
+
+def _evaluate(mats, model, values: Mapping[str, float]) -> tuple[np.ndarray, ...]:
+    sub = {p: sp.Rational(repr(float(values[p.name]))) for p in model.parameters}
+    out = []
+    for M in mats:
+        arr = np.zeros(M.shape)
+        for i in range(M.shape[0]):
+            for j in range(M.shape[1]):
+                v = sp.sympify(M[i, j]).subs(sub)
+                if not v.is_finite:
+                    raise RealizationError(f"a filter coefficient is undefined at the parameter values {dict(values)}")
+                arr[i, j] = float(v)
+        out.append(arr)
+    return tuple(out)
+
+
+def _exact_rows(design: ResidualDesign, values: Mapping[str, float] | None, dom=QQ) -> list[list[tuple[sp.Poly, sp.Poly]]]:
+    """Each entry of Q as exact (numerator, monic denominator) Polys in s over *dom*.
+
+    With *values*, the parameters are substituted (``dom = QQ``); without, *dom* is ``QQ(params)``.
+    """
     s = design.algebra.s
-    sub = {p: sp.Rational(repr(float(values[p.name]))) for p in design.model.parameters}
+    sub = {} if values is None else {p: sp.Rational(repr(float(values[p.name]))) for p in design.model.parameters}
     rows = []
     for row in design.Q_rows:
         out = []
         for q in row:
             if not q:
-                out.append((sp.Poly(0, s, domain="QQ"), sp.Poly(1, s, domain="QQ")))
+                out.append((sp.Poly(0, s, domain=dom), sp.Poly(1, s, domain=dom)))
                 continue
-            num = sp.Poly(q.numer.as_expr().subs(sub), s, domain="QQ")
-            den = sp.Poly(q.denom.as_expr().subs(sub), s, domain="QQ")
+            num = sp.Poly(q.numer.as_expr().subs(sub), s, domain=dom)
+            den = sp.Poly(q.denom.as_expr().subs(sub), s, domain=dom)
             if den.is_zero:
                 raise RealizationError(f"an entry of Q has a zero denominator for the parameter values {dict(values)}")
             g = num.gcd(den)
@@ -178,14 +288,15 @@ def _exact_rows(design: ResidualDesign, values: Mapping[str, float]) -> list[lis
     return rows
 
 
-def _dm(rows: list[list], shape: tuple[int, int]) -> DomainMatrix:
-    return DomainMatrix([[QQ.convert(v) for v in r] for r in rows], shape, QQ)
+def _dm(rows: list[list], shape: tuple[int, int], dom=QQ) -> DomainMatrix:
+    return DomainMatrix([[dom.convert(v) for v in r] for r in rows], shape, dom)
 
 
-def continuous_realization(rows: list[list[tuple[sp.Poly, sp.Poly]]]) -> tuple[DomainMatrix, ...]:
-    """Exact column-wise controllable-form realization (not minimal) of a rational matrix over QQ."""
+def continuous_realization(rows: list[list[tuple[sp.Poly, sp.Poly]]], dom=QQ) -> tuple[DomainMatrix, ...]:
+    """Exact column-wise controllable-form realization (not minimal) of a rational matrix over *dom*."""
     nr, nz = len(rows), len(rows[0])
     blocks = []
+    QQ = dom  # noqa: N806 - the field the realization lives in
     D = [[QQ(0)] * nz for _ in range(nr)]
     for j in range(nz):
         common = rows[0][j][1]
@@ -218,12 +329,12 @@ def continuous_realization(rows: list[list[tuple[sp.Poly, sp.Poly]]]) -> tuple[D
         if nj:
             B[off][j] = QQ(1)
         off += nj
-    return _dm(A, (n, n)), _dm(B, (n, nz)), _dm(C, (nr, n)), _dm(D, (nr, nz))
+    return _dm(A, (n, n), dom), _dm(B, (n, nz), dom), _dm(C, (nr, n), dom), _dm(D, (nr, nz), dom)
 
 
 def _row_basis(M: DomainMatrix) -> DomainMatrix:
     rref, pivots = M.rref()
-    return rref[: len(pivots), :] if pivots else DomainMatrix.zeros((0, M.shape[1]), QQ)
+    return rref[: len(pivots), :] if pivots else DomainMatrix.zeros((0, M.shape[1]), M.domain)
 
 
 def _observable_part(A: DomainMatrix, B: DomainMatrix, C: DomainMatrix):
@@ -241,7 +352,8 @@ def _observable_part(A: DomainMatrix, B: DomainMatrix, C: DomainMatrix):
     if r == n:
         return A, B, C
     if r == 0:
-        return DomainMatrix.zeros((0, 0), QQ), DomainMatrix.zeros((0, B.shape[1]), QQ), DomainMatrix.zeros((C.shape[0], 0), QQ)
+        K = A.domain
+        return DomainMatrix.zeros((0, 0), K), DomainMatrix.zeros((0, B.shape[1]), K), DomainMatrix.zeros((C.shape[0], 0), K)
     Rp = R.transpose() * (R * R.transpose()).inv()
     return R * A * Rp, R * B, C * Rp
 
@@ -256,13 +368,14 @@ def minimal_realization(A: DomainMatrix, B: DomainMatrix, C: DomainMatrix, D: Do
 def _tustin_exact(A, B, C, D, Ts: sp.Rational):
     """scipy's bilinear formulas (alpha = 1/2) in exact rational arithmetic."""
     n = A.shape[0]
-    I = DomainMatrix.eye(n, QQ)
-    h = QQ.convert(Ts) / 2
+    K = A.domain
+    I = DomainMatrix.eye(n, K)
+    h = K.convert(Ts) / 2
     ima_inv = (I - A * h).inv()
     Ad = ima_inv * (I + A * h)
-    Bd = ima_inv * B * QQ.convert(Ts)
+    Bd = ima_inv * B * K.convert(Ts)
     Cd = C * ima_inv
-    Dd = D + C * Bd * QQ(1, 2)
+    Dd = D + C * Bd * (K.one / 2)
     return Ad, Bd, Cd, Dd
 
 
@@ -283,7 +396,10 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
     ----------
     design : ResidualDesign
     params : mapping, optional
-        Values of every model parameter (missing ones fall back to the model's nominal values).
+        Values of the model parameters (missing ones fall back to the model's nominal values): they are
+        baked into the filter.  ``None`` keeps every parameter symbolic: the filter's coefficients are then
+        rational functions of the parameters, evaluated at runtime by the generated code (Tustin only), so a
+        re-identified plant needs no regeneration.
     Ts : float
         Sample time, > 0.
     method : {"tustin", "zoh"}
@@ -304,15 +420,9 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
     if method not in METHODS:
         raise RealizationError(f"method must be one of {sorted(METHODS)}, got {method!r}")
     model = design.model
-    values = dict(model.nominal)
-    if params is not None:
-        try:
-            values.update(model.validate_params(params))
-        except ModelError as exc:
-            raise RealizationError(str(exc)) from None
-    missing = [p.name for p in model.parameters if p.name not in values]
-    if missing:
-        raise RealizationError(f"unbound parameters {missing}: give their values in params")
+    if params is None and model.parameters:
+        return _realize_symbolic(design, float(Ts), method)
+    values = _bind(model, params, model.nominal)
     exact = minimal_realization(*continuous_realization(_exact_rows(design, values)))
     Ac, Bc, Cc, Dc = (_to_float(M) for M in exact)
     if Ac.size and np.max(np.real(np.linalg.eigvals(Ac))) >= 0:
@@ -327,3 +437,29 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
     z = (*model.outputs, *model.inputs)
     return DiscreteResidualFilter(np.asarray(Ad), np.asarray(Bd), np.asarray(Cd), np.asarray(Dd), float(Ts), method,
                                   z, design.residuals, values, (Ac, Bc, Cc, Dc), design)
+
+
+def _realize_symbolic(design: ResidualDesign, Ts: float, method: str) -> DiscreteResidualFilter:
+    """Generic minimal realization over QQ(params) and exact Tustin, coefficients left symbolic."""
+    model = design.model
+    if method != "tustin":
+        raise RealizationError(f"method {method!r} needs numeric parameters (the matrix exponential is not rational): "
+                               "give params, or use method='tustin' for runtime parameters")
+    K = QQ.frac_field(*model.parameters)
+    exact = minimal_realization(*continuous_realization(_exact_rows(design, None, K), K), )
+    disc = _tustin_exact(*exact, sp.Rational(repr(Ts))) if exact[0].shape[0] else exact
+    to_sym = [sp.Matrix(M.shape[0], M.shape[1], [K.to_sympy(v) for row in M.to_list() for v in row]) for M in disc]
+    cont = [sp.Matrix(M.shape[0], M.shape[1], [K.to_sympy(v) for row in M.to_list() for v in row]) for M in exact]
+    names = tuple(p.name for p in model.parameters)
+    values = dict(model.nominal)
+    if all(n in values for n in names):
+        Ad, Bd, Cd, Dd = _evaluate(to_sym, model, values)
+        Ac, Bc, Cc, Dc = _evaluate(cont, model, values)
+        if Ac.size and np.max(np.real(np.linalg.eigvals(Ac))) >= 0:
+            raise RealizationError("the residual filter is not stable at the nominal parameter values")
+    else:
+        Ad, Bd, Cd, Dd = (np.full(M.shape, np.nan) for M in to_sym)
+        Ac, Bc, Cc, Dc = (np.full(M.shape, np.nan) for M in cont)
+    z = (*model.outputs, *model.inputs)
+    return DiscreteResidualFilter(Ad, Bd, Cd, Dd, Ts, method, z, design.residuals, values, (Ac, Bc, Cc, Dc),
+                                  design, runtime_parameters=names, symbolic=tuple(to_sym))

@@ -307,3 +307,35 @@ def test_compiled_filter_backends_agree(filt, use_c, tmp_path, monkeypatch):
     assert np.allclose(cf.step(Z[0]), ref[0])
     with pytest.raises(CodegenError, match="shape"):
         cf.run(np.zeros((3, 2)))
+
+
+@needs_cc
+def test_runtime_parameter_code_matches_numeric_realization(servo_design, tmp_path):
+    """C and Python generated with runtime parameters: values passed at run time, no regeneration."""
+    f = realize(servo_design, Ts=1e-3)
+    emit(f, tmp_path / "rt", "servo_rt")
+    header = (tmp_path / "rt" / "servo_rt.h").read_text()
+    assert "#define SERVO_RT_NP 4" in header
+    dll = _compile_shared(tmp_path / "rt", "servo_rt")
+    rng = np.random.default_rng(7)
+    Z = rng.normal(size=(5000, 3)) * [30.0, 30.0, 0.01]
+    p = np.array([DISTINCT[k] for k in f.runtime_parameters])
+    x = np.zeros(f.nx)
+    R = np.empty((Z.shape[0], f.nr))
+    Zc = np.ascontiguousarray(Z)
+    assert dll["servo_rt_run"](_ptr(x), _ptr(Zc), Z.shape[0], _ptr(p), _ptr(R)) == 0
+    ref = realize(servo_design, params=DISTINCT, Ts=1e-3).simulate(Z)
+    assert np.allclose(R, ref, rtol=1e-9, atol=1e-9 * np.max(np.abs(ref)))
+    R0, _, _ = _c_run(dll, "servo_rt", Z, f.nx, f.nr)          # p = NULL: the nominal defaults
+    assert np.allclose(R0, f.simulate(Z), rtol=1e-9, atol=1e-9 * np.max(np.abs(R0)))
+    mod = _load_py(tmp_path / "rt" / "servo_rt.py")
+    Rp = mod.ResidualFilter(DISTINCT).run(Z)
+    assert np.allclose(Rp, R, rtol=1e-9, atol=1e-9 * np.max(np.abs(R)))
+    with pytest.raises(ValueError, match="unknown parameters"):
+        mod.ResidualFilter({"K9": 1.0})
+    with pytest.raises(ValueError, match="undefined"):
+        mod.ResidualFilter({**DISTINCT, "T2": -0.0005})      # 2000 T2 + 1 = 0: a zero denominator
+    bad = np.array([DISTINCT["K1"], DISTINCT["K2"], DISTINCT["T1"], -0.0005])
+    x = np.zeros(f.nx)
+    assert dll["servo_rt_run"](_ptr(x), _ptr(Zc), 10, _ptr(bad), _ptr(R)) == 10
+    assert np.all(np.isnan(R[:10]))

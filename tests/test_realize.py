@@ -111,7 +111,7 @@ def test_unbound_parameters():
     m = TransferMatrixModel.from_strings([["K/(T*s + 1)"], ["1/(s + 2)"]], positive=["K", "T"])
     d = design_structured_residuals(m)
     with pytest.raises(RealizationError, match="unbound parameters \\['K', 'T'\\]"):
-        realize(d, Ts=1e-3)
+        realize(d, params={}, Ts=1e-3)
     assert realize(d, params={"K": 2.0, "T": 0.5}, Ts=1e-3).nx >= 1
     with pytest.raises(RealizationError, match="must be a ResidualDesign"):
         realize("design", Ts=1e-3)  # type: ignore[arg-type]
@@ -124,3 +124,31 @@ def test_simulate_validates_data(servo):
         f.simulate(np.zeros((10, 2)))
     with pytest.raises(RealizationError, match="NaN"):
         f.simulate(np.full((3, 3), np.nan))
+
+
+def test_runtime_parameters_stay_symbolic():
+    """params=None keeps K, T symbolic: the coefficients are rational functions evaluated later."""
+    m = TransferMatrixModel.from_strings([["K/(T*s + 1)"], ["1/(s + 2)"]], positive=["K", "T"])
+    d = design_structured_residuals(m, poles=-3)
+    f = realize(d, Ts=1e-3)
+    assert f.runtime_parameters == ("K", "T") and not f.numeric
+    assert set().union(*(M.free_symbols for M in f.symbolic)) == {m.parameter('K'), m.parameter('T')}
+    with pytest.raises(RealizationError, match="have no values"):
+        f.simulate(np.zeros((3, 3)))
+    g = f.at({"K": 2.0, "T": 0.5})
+    h = realize(d, params={"K": 2.0, "T": 0.5}, Ts=1e-3)
+    Z = np.random.default_rng(0).normal(size=(400, 3))
+    assert np.allclose(g.simulate(Z), h.simulate(Z), rtol=1e-10, atol=1e-10)
+    with pytest.raises(RealizationError, match="needs numeric parameters"):
+        realize(d, Ts=1e-3, method="zoh")
+    with pytest.raises(RealizationError, match="unbound parameters"):
+        f.at({"K": 2.0})
+
+
+def test_runtime_parameters_generic_mcmillan_degree(servo):
+    """Generic minimality over QQ(K1, K2, T1, T2): 4 states, although T1 = T2 at the nominal values needs 2."""
+    m, d = servo
+    f = realize(d, Ts=1e-3)
+    assert f.nx == 4 and f.numeric                     # evaluated at the model file's nominal values
+    Z = np.random.default_rng(1).normal(size=(300, 3))
+    assert np.allclose(f.simulate(Z), realize(d, params=m.nominal, Ts=1e-3).simulate(Z), rtol=1e-9, atol=1e-9)

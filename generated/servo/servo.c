@@ -230,6 +230,6 @@ int servo_run(double *x, const double *Z, long n, const double *p, double *R)
     long k;
     int bad = 0;
     (void)p;
-    for (k = 0; k < n; ++k) bad += servo_core(x, Z + k * SERVO_NZ, R + k * SERVO_NR);
+    for (k = 0; k < n; ++k) bad += servo_core(x, Z + k * SERVO_NZ, R + k * SERVO_NR) != 0;
     return bad;
 }

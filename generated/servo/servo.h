@@ -4,7 +4,7 @@
  * z = [y1, y2, u]   (measured outputs, then inputs, in the model's units)
  * r = [r1, r2, r3]
  *
- * Usage:  double x[SERVO_NX]; servo_reset(x);  every sample: servo_step(x, z, NULL, r);
+ * Usage:  double x[SERVO_NX]; servo_reset(x);  every sample: servo_step(x, z, p, r);
  * The parameters are baked into the code (SERVO_NP = 0): pass p = NULL.
  */
 #ifndef SERVO_H
@@ -18,9 +18,10 @@ extern "C" {
 #define SERVO_NZ 3   /* inputs z = [y; u] per sample */
 #define SERVO_NR 3   /* residuals per sample */
 #define SERVO_NP 0   /* runtime parameters (0: baked in) */
+#define SERVO_NC 0   /* coefficients computed from the parameters (0: baked in) */
 #define SERVO_TS 0.001
 
-/* The parameter values the code was generated with (for reference; baked in). */
+/* Parameter values: the values baked into the code. */
 typedef struct {
     double K1;
     double T1;

@@ -2,6 +2,7 @@
 
 x[k+1] = A x[k] + B z[k],  r[k] = C x[k] + D z[k],  Ts = 0.001 s (tustin).
 z = ['y1', 'y2', 'u']; r = ['r1', 'r2', 'r3'].
+Parameters baked in (PARAMS).
 Needs only the standard library; numpy arrays are accepted by run() and returned as numpy arrays.
 
 >>> f = ResidualFilter()
@@ -18,9 +19,10 @@ TS = 0.001
 METHOD = 'tustin'
 INPUTS = ('y1', 'y2', 'u')
 RESIDUALS = ('r1', 'r2', 'r3')
+PARAMETERS = ()
 PARAMS = {'K1': 3209.7, 'T1': 0.788, 'K2': 3209.7, 'T2': 0.788}
 
-__all__ = ["ResidualFilter", "NX", "NZ", "NR", "TS", "INPUTS", "RESIDUALS", "PARAMS"]
+__all__ = ["ResidualFilter", "NX", "NZ", "NR", "TS", "INPUTS", "RESIDUALS", "PARAMETERS", "PARAMS"]
 
 
 class ResidualFilter:
@@ -34,6 +36,8 @@ class ResidualFilter:
             changed = [k for k, v in params.items() if float(v) != PARAMS[k]]
             if changed:
                 raise ValueError(f"parameters {changed} are baked into this filter; regenerate it for new values")
+        self.c = ()
+        self.params = dict(PARAMS)
         self.reset()
 
     def reset(self):
