@@ -201,7 +201,7 @@ def run() -> list[str]:
     ir = lambda v: f"{v:.1f}" if v else "-"  # noqa: E731
     table = [
         ("hand-written C loop over the non-zero terms (baseline)", f"{hand_ns:.2f}", "1.00", ir(hand_ir), ""),
-        ("hand-written C loop with the same NaN/inf test per sample", f"{checked_ns:.2f}", ratio(checked_ns),
+        ("hand-written C loop with a NaN/inf test of z per sample", f"{checked_ns:.2f}", ratio(checked_ns),
          ir(checked_ir), ""),
         ("CasADi-generated step in the C batch loop (`servo_run`)", f"{casadi_ns:.2f}", ratio(casadi_ns), ir(casadi_ir),
          f"instructions <= 1.2x baseline: {'met' if casadi_ir and hand_ir and casadi_ir <= 1.2 * hand_ir else 'MISSED'}"

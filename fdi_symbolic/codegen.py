@@ -152,7 +152,13 @@ def c_source(filt: DiscreteResidualFilter, name: str) -> str:
     casadi_code = inline_kernel + casadi_code
     sz_w = max(int(step.sz_w()), int(coeffs.sz_w()) if coeffs is not None else 0)
     sz_iw = max(int(step.sz_iw()), int(coeffs.sz_iw()) if coeffs is not None else 0)
-    finite = " + ".join(f"(z[{i}] - z[{i}])" for i in range(filt.nz)) or "0.0"
+    # One NaN/inf test per sample, after the kernel: x - x is 0 for finite x and NaN for NaN or +-inf.  A
+    # non-finite input reaches the new state through every non-zero column of B, so testing the new state covers
+    # those inputs (and overflow); inputs that reach no state are tested directly.
+    Bnz = filt.symbolic[1] if filt.runtime_parameters else filt.B
+    reach = [any(Bnz[i, j] != 0 for i in range(filt.nx)) for j in range(filt.nz)]
+    terms = [f"(xn[{i}] - xn[{i}])" for i in range(filt.nx)] + [f"(z[{j}] - z[{j}])" for j in range(filt.nz) if not reach[j]]
+    finite = " + ".join(terms) or "0.0"
     if coeffs is None:
         c_arg, c_set, c_param = "", "", ""
         step_body = f"    (void)p;\n    return {name}_core(x, z, r);"
@@ -215,17 +221,17 @@ void {name}_reset(double *x)
 #if defined(__GNUC__) || defined(__clang__)
     if (x == 0 || z == 0 || r == 0) __builtin_unreachable();   /* lets the kernel's null checks fold */
 #endif
-    /* x - x is 0 for finite x and NaN for NaN or +-inf: one test for the whole sample */
-    double t = {finite};
-    if (t != t) {{
-        for (i = 0; i < {N}_NR; ++i) r[i] = NAN;
-        return 1;
-    }}
+    double t;
     arg[0] = x;
     arg[1] = z;{c_set}
     res[0] = xn;
     res[1] = r;
     casadi_f0(arg, res, iw, w, 0);
+    t = {finite};   /* NaN when z held NaN or inf (see codegen.py) */
+    if (t != t) {{
+        for (i = 0; i < {N}_NR; ++i) r[i] = NAN;
+        return 1;
+    }}
     for (i = 0; i < {N}_NX; ++i) x[i] = xn[i];
     return 0;
 }}

@@ -110,8 +110,10 @@ def test_c_follows_the_continuous_filter(servo_design, tmp_path):
     f = realize(servo_design, params=DISTINCT, Ts=Ts)
     emit(f, tmp_path / "fine", "fine")
     dll = _compile_shared(tmp_path / "fine", "fine")
-    t = np.arange(0, 5, Ts)
-    Z = np.column_stack([np.sin(2 * t) * 20, np.cos(3 * t) * 25, 0.01 * np.sin(t)])
+    t = np.arange(0, 10, Ts)                                    # 1e5 samples
+    rng = np.random.default_rng(11)
+    w, ph = rng.uniform(0.2, 20.0, size=(3, 6)), rng.uniform(0, 2 * np.pi, size=(3, 6))
+    Z = np.column_stack([np.sin(np.outer(t, w[i]) + ph[i]).sum(axis=1) for i in range(3)]) * [20.0, 25.0, 0.01]
     R, _, _ = _c_run(dll, "fine", Z, f.nx, f.nr)
     Ac, Bc, Cc, Dc = f.continuous
     Rc = control.forced_response(control.ss(Ac, Bc, Cc, Dc), t, Z.T).outputs.T
@@ -339,3 +341,32 @@ def test_runtime_parameter_code_matches_numeric_realization(servo_design, tmp_pa
     x = np.zeros(f.nx)
     assert dll["servo_rt_run"](_ptr(x), _ptr(Zc), 10, _ptr(bad), _ptr(R)) == 10
     assert np.all(np.isnan(R[:10]))
+
+
+@needs_cc
+def test_static_filter_without_states(tmp_path):
+    """Varga 2017 Example 5.10 (triplex): static residuals, NX = 0; every input is tested directly."""
+    m = TransferMatrixModel.from_strings([["1/(s+1)"]] * 3, Gd=[["1/(s+2)"]] * 3)
+    d = design_structured_residuals(m, faults=["f_y1", "f_y2", "f_y3"], structure=[{"f_y1"}, {"f_y2"}, {"f_y3"}])
+    f = realize(d, Ts=1e-3)
+    assert f.nx == 0
+    emit(f, tmp_path / "tri", "triplex")
+    dll = _compile_shared(tmp_path / "tri", "triplex")
+    Z = np.array([[1.0, 2.0, 4.0, 0.0], [1.0, np.inf, 4.0, 0.0]])
+    R, x, bad = _c_run(dll, "triplex", Z, 0, 3)
+    assert bad == 1 and np.allclose(R[0], [-2.0, -3.0, -1.0]) and np.all(np.isnan(R[1]))
+    mod = _load_py(tmp_path / "tri" / "triplex.py")
+    assert np.allclose(mod.ResidualFilter().run(Z[:1]), R[:1])
+
+
+@needs_cc
+def test_readme_c_example_compiles_and_runs(tmp_path):
+    text = (ROOT / "README.md").read_text()
+    block = text.split("```c\n", 1)[1].split("```", 1)[0]
+    (tmp_path / "main.c").write_text(block)
+    exe = tmp_path / "main"
+    subprocess.run([CC, "-O2", "-std=c99", "-Wall", "-Werror", f"-I{ROOT / 'generated' / 'servo'}", str(tmp_path / "main.c"),
+                    str(ROOT / "generated" / "servo" / "servo.c"), "-o", str(exe), "-lm"], check=True)
+    out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout
+    r1, r2, r3 = (float(v.split("=")[1]) for v in out.strip().split("  "))
+    assert abs(r1) > 4 and abs(r2) < 0.1 and abs(r3) > 4        # the tacho fault lights r1 and r3 (Table 5)

@@ -204,17 +204,17 @@ SERVO_INLINE int servo_core(double *x, const double *z, double *r)
 #if defined(__GNUC__) || defined(__clang__)
     if (x == 0 || z == 0 || r == 0) __builtin_unreachable();   /* lets the kernel's null checks fold */
 #endif
-    /* x - x is 0 for finite x and NaN for NaN or +-inf: one test for the whole sample */
-    double t = (z[0] - z[0]) + (z[1] - z[1]) + (z[2] - z[2]);
-    if (t != t) {
-        for (i = 0; i < SERVO_NR; ++i) r[i] = NAN;
-        return 1;
-    }
+    double t;
     arg[0] = x;
     arg[1] = z;
     res[0] = xn;
     res[1] = r;
     casadi_f0(arg, res, iw, w, 0);
+    t = (xn[0] - xn[0]) + (xn[1] - xn[1]);   /* NaN when z held NaN or inf (see codegen.py) */
+    if (t != t) {
+        for (i = 0; i < SERVO_NR; ++i) r[i] = NAN;
+        return 1;
+    }
     for (i = 0; i < SERVO_NX; ++i) x[i] = xn[i];
     return 0;
 }
