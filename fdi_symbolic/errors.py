@@ -22,6 +22,7 @@ __all__ = [
     "StabilityWarning",
     "RealizationError",
     "CodegenError",
+    "SimulationError",
 ]
 
 
@@ -55,3 +56,7 @@ class RealizationError(FDIError, ValueError):
 
 class CodegenError(FDIError, ValueError):
     """Code cannot be generated (unsafe name, unwritable output, failed compile)."""
+
+
+class SimulationError(FDIError, ValueError):
+    """A simulation, record or monitoring request is malformed (faults, times, shapes, data)."""

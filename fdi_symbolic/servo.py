@@ -1,0 +1,648 @@
+"""Simulation of the Inteco modular servo of the paper (sections VI-VII).
+
+A DC motor driven by PWM (``u`` in [-1, 1] scales ``v_max = 24 V``) with armature resistance and inductance,
+back-EMF, inertia, viscous and Coulomb friction and an optional magnetic-brake load, measured by an
+incremental encoder (4096 pulses per revolution, speed from the counts over a window) and a tachogenerator
+(gain error, noise), in closed loop with the paper's PI controller on the tachogenerator reading.
+
+The armature/rotor dynamics are linear between friction events, so each sample is integrated exactly (zero-order
+hold of the voltage and of the friction torque, ``scipy.linalg.expm``), which handles the 0.37 ms electrical time
+constant at Ts = 1 ms without sub-steps.  Coulomb friction sticks the rotor when the driving torque cannot
+overcome it.  Many runs are simulated at once, vectorized over runs (``simulate_many``).
+
+Examples
+--------
+>>> from fdi_symbolic.servo import simulate, SensorOffset
+>>> rec = simulate(duration=2.0, faults=[SensorOffset("tacho", 5.0, 1.0)], seed=1)
+>>> rec.t.shape, rec.fault_labels[-1]
+((2000,), 'f_y2')
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.linalg as sla
+
+from .errors import SimulationError
+
+__all__ = [
+    "ServoParams", "Record", "simulate", "simulate_many", "identify", "identification_run", "IdentifiedModel",
+    "SensorOffset", "SensorDrift", "SensorGain", "SensorStuck", "SensorDropout", "ActuatorGain", "ActuatorOffset",
+    "MagneticDisturbance", "SENSORS", "FAULT_NAMES", "RPM_PER_RAD_S",
+]
+
+RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
+SENSORS = {"encoder": "f_y1", "tacho": "f_y2"}
+FAULT_NAMES = ("f_y1", "f_y2", "f_u")
+
+
+@dataclass(frozen=True)
+class ServoParams:
+    """Physical parameters of the simulated rig (SI units unless stated).
+
+    Sources: motor data of the Inteco modular servo (MSS) manual as summarized in the issue
+    (R, L, k, J, b, v_max, 4096-pulse encoder) and the paper (PI gains, 30 rpm reference); the Coulomb friction,
+    tachogenerator tolerance/noise and encoder window are assumptions of this simulation, chosen so that the
+    linear model is exact at one operating point only (as on the rig).
+    """
+
+    R: float = 2.71                # armature resistance [ohm]
+    L: float = 1.0e-3              # armature inductance [H]  (electrical time constant L/R = 0.37 ms)
+    k: float = 0.053               # back-EMF = torque constant [V s/rad] = [N m/A]
+    J: float = 1.1e-3              # rotor + inertia module [kg m^2]
+    b: float = 3.6e-4              # viscous friction [N m s/rad]
+    coulomb: float = 2.0e-3        # Coulomb friction torque [N m] (assumed; dead zone of the PWM)
+    brake_damping: float = 0.0     # magnetic brake as extra viscous damping [N m s/rad] (0: brake off)
+    brake_torque: float = 0.0      # magnetic brake constant load torque [N m]
+    v_max: float = 24.0            # PWM full-scale voltage [V]
+    pulses: int = 4096             # encoder pulses per revolution
+    encoder_window: float = 0.02   # speed from counts over this window [s] (quantum 60/(4096 W) = 0.73 rpm)
+    tacho_gain: float = 1.0        # tachogenerator gain (1 = exact; a tolerance of +-1 % is typical)
+    tacho_noise: float = 0.2       # tachogenerator noise standard deviation [rpm]
+    Kp: float = 0.06               # PI controller on the tacho reading (paper section VII) [1/rpm]
+    Ki: float = 0.03               # [1/(rpm s)]
+    reference: float = 30.0        # speed reference [rpm]
+
+    def steady_gain_rpm(self) -> float:
+        """Linear steady-state gain from PWM to speed without Coulomb friction [rpm per unit PWM]."""
+        bt = self.b + self.brake_damping
+        return self.k * self.v_max / (self.R * bt + self.k**2) * RPM_PER_RAD_S
+
+    def time_constant(self) -> float:
+        """Mechanical time constant of the linear model [s]."""
+        bt = self.b + self.brake_damping
+        return self.J * self.R / (self.R * bt + self.k**2)
+
+    def friction_offset(self) -> float:
+        """PWM that just balances the Coulomb friction at standstill (the dead zone half-width)."""
+        return self.R * (self.coulomb + self.brake_torque) / (self.k * self.v_max)
+
+    def validate(self) -> ServoParams:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise SimulationError(f"servo parameter {f.name} = {v!r} is not a finite number")
+            if f.name in ("R", "L", "k", "J", "v_max", "pulses", "encoder_window", "tacho_gain") and v <= 0:
+                raise SimulationError(f"servo parameter {f.name} = {v!r} must be positive")
+            if f.name in ("b", "coulomb", "brake_damping", "brake_torque", "tacho_noise") and v < 0:
+                raise SimulationError(f"servo parameter {f.name} = {v!r} must not be negative")
+        return self
+
+
+# ----------------------------------------------------------------------------------------------- faults
+def _check_time(t0: Any, what: str) -> float:
+    if isinstance(t0, bool) or not isinstance(t0, (int, float)) or not math.isfinite(t0) or t0 < 0:
+        raise SimulationError(f"{what}: onset time t0 = {t0!r} must be a finite number >= 0 s")
+    return float(t0)
+
+
+def _check_value(v: Any, what: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise SimulationError(f"{what} = {v!r} must be a finite number")
+    return float(v)
+
+
+def _check_sensor(sensor: Any) -> str:
+    if sensor not in SENSORS:
+        raise SimulationError(f"unknown sensor {sensor!r}; expected one of {sorted(SENSORS)}")
+    return sensor
+
+
+class _Fault:
+    """Base of the fault classes (each has an onset time ``t0`` in s and the fault name it causes)."""
+
+    t0: float
+
+    @property
+    def fault(self) -> str:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+
+@dataclass(frozen=True, init=False)
+class SensorOffset(_Fault):
+    """Additive offset of ``size`` rpm on a sensor from ``t0`` (the paper's +5 rpm tacho fault at 15 s)."""
+
+    sensor: str
+    size: float
+    t0: float = 15.0
+
+    def __init__(self, sensor: str, size: float, t0: float = 15.0) -> None:
+        object.__setattr__(self, "sensor", _check_sensor(sensor))
+        object.__setattr__(self, "size", _check_value(size, "SensorOffset size"))
+        object.__setattr__(self, "t0", _check_time(t0, "SensorOffset"))
+
+    @property
+    def fault(self) -> str:
+        return SENSORS[self.sensor]
+
+
+@dataclass(frozen=True, init=False)
+class SensorDrift(_Fault):
+    """Drift of ``rate`` rpm/s on a sensor from ``t0``."""
+
+    sensor: str
+    rate: float
+    t0: float = 15.0
+
+    def __init__(self, sensor: str, rate: float, t0: float = 15.0) -> None:
+        object.__setattr__(self, "sensor", _check_sensor(sensor))
+        object.__setattr__(self, "rate", _check_value(rate, "SensorDrift rate"))
+        object.__setattr__(self, "t0", _check_time(t0, "SensorDrift"))
+
+    @property
+    def fault(self) -> str:
+        return SENSORS[self.sensor]
+
+
+@dataclass(frozen=True, init=False)
+class SensorGain(_Fault):
+    """Sensor gain multiplied by ``factor`` from ``t0``."""
+
+    sensor: str
+    factor: float
+    t0: float = 15.0
+
+    def __init__(self, sensor: str, factor: float, t0: float = 15.0) -> None:
+        object.__setattr__(self, "sensor", _check_sensor(sensor))
+        object.__setattr__(self, "factor", _check_value(factor, "SensorGain factor"))
+        object.__setattr__(self, "t0", _check_time(t0, "SensorGain"))
+
+    @property
+    def fault(self) -> str:
+        return SENSORS[self.sensor]
+
+
+@dataclass(frozen=True, init=False)
+class SensorStuck(_Fault):
+    """Sensor output frozen at its value at ``t0``."""
+
+    sensor: str
+    t0: float = 15.0
+
+    def __init__(self, sensor: str, t0: float = 15.0) -> None:
+        object.__setattr__(self, "sensor", _check_sensor(sensor))
+        object.__setattr__(self, "t0", _check_time(t0, "SensorStuck"))
+
+    @property
+    def fault(self) -> str:
+        return SENSORS[self.sensor]
+
+
+@dataclass(frozen=True, init=False)
+class SensorDropout(_Fault):
+    """Sensor output drops to zero from ``t0``."""
+
+    sensor: str
+    t0: float = 15.0
+
+    def __init__(self, sensor: str, t0: float = 15.0) -> None:
+        object.__setattr__(self, "sensor", _check_sensor(sensor))
+        object.__setattr__(self, "t0", _check_time(t0, "SensorDropout"))
+
+    @property
+    def fault(self) -> str:
+        return SENSORS[self.sensor]
+
+
+@dataclass(frozen=True, init=False)
+class ActuatorGain(_Fault):
+    """The applied PWM is the commanded one times ``factor`` from ``t0`` (gain loss: factor < 1)."""
+
+    factor: float
+    t0: float = 15.0
+
+    def __init__(self, factor: float, t0: float = 15.0) -> None:
+        object.__setattr__(self, "factor", _check_value(factor, "ActuatorGain factor"))
+        object.__setattr__(self, "t0", _check_time(t0, "ActuatorGain"))
+
+    @property
+    def fault(self) -> str:
+        return "f_u"
+
+
+@dataclass(frozen=True, init=False)
+class ActuatorOffset(_Fault):
+    """PWM offset from ``t0``; ``size`` in rpm of steady speed (converted with the linear gain of the rig)."""
+
+    size: float
+    t0: float = 15.0
+
+    def __init__(self, size: float, t0: float = 15.0) -> None:
+        object.__setattr__(self, "size", _check_value(size, "ActuatorOffset size"))
+        object.__setattr__(self, "t0", _check_time(t0, "ActuatorOffset"))
+
+    @property
+    def fault(self) -> str:
+        return "f_u"
+
+
+@dataclass(frozen=True, init=False)
+class MagneticDisturbance(_Fault):
+    """External magnetic field corrupting the tacho reading from ``t0``: ``size * (0.6 + 0.4 sin(2 pi 5 t))`` rpm.
+
+    It enters exactly like a tacho fault (``f_y2``): experiment 1 isolates it as such; a model bank that only
+    knows a constant offset is fooled by it (issue 5).
+    """
+
+    size: float
+    t0: float = 15.0
+
+    def __init__(self, size: float, t0: float = 15.0) -> None:
+        object.__setattr__(self, "size", _check_value(size, "MagneticDisturbance size"))
+        object.__setattr__(self, "t0", _check_time(t0, "MagneticDisturbance"))
+
+    @property
+    def fault(self) -> str:
+        return "f_y2"
+
+
+FAULT_TYPES = (SensorOffset, SensorDrift, SensorGain, SensorStuck, SensorDropout, ActuatorGain, ActuatorOffset,
+               MagneticDisturbance)
+
+
+# ----------------------------------------------------------------------------------------------- record
+@dataclass
+class Record:
+    """A recorded (simulated) run: time, commanded PWM, both speeds in rpm, reference, true fault labels."""
+
+    t: np.ndarray
+    u: np.ndarray
+    y_encoder: np.ndarray
+    y_tacho: np.ndarray
+    reference: np.ndarray
+    fault_labels: np.ndarray
+    Ts: float = 0.001
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        n = len(self.t)
+        for name in ("u", "y_encoder", "y_tacho", "reference", "fault_labels"):
+            if len(getattr(self, name)) != n:
+                raise SimulationError(f"record column {name} has {len(getattr(self, name))} samples, t has {n}")
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @property
+    def fault_onset(self) -> float | None:
+        """Time of the first sample with a true fault, or None."""
+        idx = np.flatnonzero(self.fault_labels != "no fault")
+        return float(self.t[idx[0]]) if idx.size else None
+
+    def z(self, u_offset: float = 0.0) -> np.ndarray:
+        """Residual-filter input ``[y1, y2, u - u_offset]`` (N x 3)."""
+        return np.column_stack([self.y_encoder, self.y_tacho, self.u - u_offset])
+
+    def to_csv(self, path: str | Path) -> Path:
+        """Write the record as CSV (one row per sample)."""
+        path = Path(path)
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["t", "u", "y_encoder", "y_tacho", "reference", "fault_label"])
+            for row in zip(self.t, self.u, self.y_encoder, self.y_tacho, self.reference, self.fault_labels):
+                w.writerow([repr(float(v)) for v in row[:5]] + [row[5]])
+        return path
+
+    @classmethod
+    def from_csv(cls, path: str | Path) -> Record:
+        """Read a record written by :meth:`to_csv` (checks the header, numbers and time step)."""
+        path = Path(path)
+        try:
+            with open(path, newline="") as fh:
+                rows = list(csv.reader(fh))
+        except FileNotFoundError:
+            raise SimulationError(f"record file {str(path)!r} not found") from None
+        if not rows or rows[0] != ["t", "u", "y_encoder", "y_tacho", "reference", "fault_label"]:
+            raise SimulationError(f"{str(path)!r} is not a record CSV (unexpected header)")
+        try:
+            data = np.array([[float(v) for v in r[:5]] for r in rows[1:]], dtype=float).reshape(-1, 5)
+        except (ValueError, IndexError):
+            raise SimulationError(f"{str(path)!r}: non-numeric or missing values") from None
+        labels = np.array([r[5] for r in rows[1:]], dtype=object)
+        Ts = float(np.median(np.diff(data[:, 0]))) if len(data) > 1 else 0.001
+        return cls(data[:, 0], data[:, 1], data[:, 2], data[:, 3], data[:, 4], labels, Ts)
+
+
+# ----------------------------------------------------------------------------------------------- simulation
+def _discretize(p: ServoParams, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact ZOH of x = [i, w, theta] with inputs [v, load torque]."""
+    bt = p.b + p.brake_damping
+    A = np.array([[-p.R / p.L, -p.k / p.L, 0.0], [p.k / p.J, -bt / p.J, 0.0], [0.0, 1.0, 0.0]])
+    B = np.array([[1.0 / p.L, 0.0], [0.0, -1.0 / p.J], [0.0, 0.0]])
+    M = np.zeros((5, 5))
+    M[:3, :3], M[:3, 3:] = A * Ts, B * Ts
+    E = sla.expm(M)
+    return E[:3, :3], E[:3, 3:]
+
+
+_BIG = 1e30  # "never" for onset times inside the compiled step (finite, so t - t0 stays finite)
+_P_NAMES = ("tacho_gain",
+            "t_off", "t_off_t0", "t_drift", "t_drift_t0", "t_gain", "t_gain_t0", "t_stuck_t0", "t_drop_t0",
+            "e_off", "e_off_t0", "e_drift", "e_drift_t0", "e_gain", "e_gain_t0", "e_stuck_t0", "e_drop_t0",
+            "a_gain", "a_gain_t0", "a_off", "a_off_t0", "mag", "mag_t0")
+
+
+def _fault_vector(faults: Sequence[Any], p: ServoParams, tacho_gain: float) -> tuple[np.ndarray, str, float]:
+    """Per-run parameter vector of the compiled step, the run's fault label and its onset time."""
+    v = dict.fromkeys(_P_NAMES, 0.0)
+    for k in _P_NAMES:
+        if k.endswith("_t0"):
+            v[k] = _BIG
+        elif k.endswith("gain"):
+            v[k] = 1.0
+    v["tacho_gain"] = tacho_gain
+    seen = set()
+    for f in faults:
+        if not isinstance(f, FAULT_TYPES):
+            raise SimulationError(f"unknown fault {f!r}; expected one of {[c.__name__ for c in FAULT_TYPES]}")
+        slot = (type(f).__name__, getattr(f, "sensor", None))
+        if slot in seen:
+            raise SimulationError(f"two {slot[0]} faults on the same channel in one run: combine them into one")
+        seen.add(slot)
+        ch = {"tacho": "t", "encoder": "e"}.get(getattr(f, "sensor", ""), "")
+        if isinstance(f, SensorOffset):
+            v[f"{ch}_off"], v[f"{ch}_off_t0"] = f.size, f.t0
+        elif isinstance(f, SensorDrift):
+            v[f"{ch}_drift"], v[f"{ch}_drift_t0"] = f.rate, f.t0
+        elif isinstance(f, SensorGain):
+            v[f"{ch}_gain"], v[f"{ch}_gain_t0"] = f.factor, f.t0
+        elif isinstance(f, SensorStuck):
+            v[f"{ch}_stuck_t0"] = f.t0
+        elif isinstance(f, SensorDropout):
+            v[f"{ch}_drop_t0"] = f.t0
+        elif isinstance(f, ActuatorGain):
+            v["a_gain"], v["a_gain_t0"] = f.factor, f.t0
+        elif isinstance(f, ActuatorOffset):
+            v["a_off"], v["a_off_t0"] = f.size / p.steady_gain_rpm(), f.t0
+        else:
+            v["mag"], v["mag_t0"] = f.size, f.t0
+    if faults:
+        names = sorted({f.fault for f in faults})
+        return np.array([v[k] for k in _P_NAMES]), "+".join(names), min(f.t0 for f in faults)
+    return np.array([v[k] for k in _P_NAMES]), "no fault", math.inf
+
+
+_CHUNK = 1000
+_STEP_CACHE: dict = {}
+
+
+def _have_compiler() -> bool:
+    import shutil
+
+    return shutil.which("cc") is not None or shutil.which("gcc") is not None
+
+
+def _compiled_step(p: ServoParams, Ts: float, n: int, jit: bool = False):
+    """CasADi SX step of the closed loop, ``mapaccum`` over *n* samples and expanded to one SX graph.
+
+    State: [i, w, theta, integrator, held tacho, held encoder, encoder count history (window)].
+    Per-sample inputs: [t, tacho noise, reference].  Outputs: [u commanded, y_encoder, y_tacho].
+    """
+    key = (p, Ts, n, jit)
+    if key in _STEP_CACHE:
+        return _STEP_CACHE[key]
+    import casadi as ca
+
+    nw = max(1, int(round(p.encoder_window / Ts)))
+    Ad, Bd = _discretize(p, Ts)
+    x = ca.SX.sym("x", 6 + nw)
+    w_in = ca.SX.sym("w", 3)
+    P = ca.SX.sym("P", len(_P_NAMES))
+    q = {name: P[k] for k, name in enumerate(_P_NAMES)}
+    t, noise, ref = w_in[0], w_in[1], w_in[2]
+    i_a, w, th, xi, held_t, held_e = x[0], x[1], x[2], x[3], x[4], x[5]
+    hist = [x[6 + k] for k in range(nw)]
+    on = lambda t0: t >= t0  # noqa: E731
+
+    def sensor(y, ch, held):
+        meas = ca.if_else(on(q[f"{ch}_gain_t0"]), q[f"{ch}_gain"], 1.0) * y
+        meas = meas + ca.if_else(on(q[f"{ch}_off_t0"]), q[f"{ch}_off"], 0.0)
+        meas = meas + ca.if_else(on(q[f"{ch}_drift_t0"]), q[f"{ch}_drift"] * (t - q[f"{ch}_drift_t0"]), 0.0)
+        meas = ca.if_else(on(q[f"{ch}_drop_t0"]), 0.0, meas)
+        held_new = ca.if_else(on(q[f"{ch}_stuck_t0"]), held, meas)
+        return held_new, held_new
+
+    counts = ca.floor(th * (p.pulses / (2 * math.pi)))
+    ye_raw = (counts - hist[0]) * (60.0 / (p.pulses * nw * Ts))
+    yt_raw = q["tacho_gain"] * w * RPM_PER_RAD_S + noise
+    yt_raw = yt_raw + ca.if_else(on(q["mag_t0"]), q["mag"] * (0.6 + 0.4 * ca.sin(2 * math.pi * 5.0 * t)), 0.0)
+    yt, held_t_new = sensor(yt_raw, "t", held_t)
+    ye, held_e_new = sensor(ye_raw, "e", held_e)
+    e = ref - yt
+    u_unsat = p.Kp * e + xi
+    u = ca.fmin(ca.fmax(u_unsat, -1.0), 1.0)
+    xi_new = ca.if_else(u_unsat == u, xi + p.Ki * e * Ts, xi)
+    ua = ca.if_else(on(q["a_gain_t0"]), q["a_gain"], 1.0) * u + ca.if_else(on(q["a_off_t0"]), q["a_off"], 0.0)
+    v = ca.fmin(ca.fmax(ua, -1.0), 1.0) * p.v_max
+    Tc = p.coulomb + p.brake_torque
+    drive = p.k * i_a
+    moving = ca.fabs(w) >= 1e-9
+    sticking = ca.logic_and(ca.logic_not(moving), ca.fabs(drive) <= Tc)
+    fr = ca.if_else(moving, Tc * ca.sign(w), ca.fmin(ca.fmax(drive, -Tc), Tc))
+    xs = [i_a, w, th]
+    nxt = [sum(Ad[r, c] * xs[c] for c in range(3)) + Bd[r, 0] * v + Bd[r, 1] * fr for r in range(3)]
+    crossed = ca.logic_and(moving, ca.sign(nxt[1]) != ca.sign(w))
+    w_next = ca.if_else(ca.logic_or(crossed, sticking), 0.0, nxt[1])
+    x_next = ca.vertcat(nxt[0], w_next, nxt[2], xi_new, held_t_new, held_e_new, *hist[1:], counts)
+    step = ca.Function("servo_step", [x, w_in, P], [x_next, ca.vertcat(u, ye, yt)])
+    acc = step.mapaccum("servo_chunk", n)
+    if jit:
+        X, W, PP = ca.MX.sym("x", x.shape[0]), ca.MX.sym("W", 3, n), ca.MX.sym("P", P.shape[0])
+        acc = ca.Function("servo_chunk_c", [X, W, PP], acc(X, W, PP),
+                          {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}})
+    else:
+        acc = acc.expand()
+    _STEP_CACHE[key] = (acc, 6 + nw)
+    return _STEP_CACHE[key]
+
+
+_JIT = True  # compile the chunk with the system C compiler through CasADi's JIT (else CasADi's SX VM)
+
+
+def _run_one(p: ServoParams, Ts: float, n: int, ref: np.ndarray, noise: np.ndarray, P: np.ndarray) -> np.ndarray:
+    t = np.arange(n) * Ts
+    W = np.vstack([t, noise, ref])
+    out = np.empty((3, n))
+    chunk, nx = _compiled_step(p, Ts, _CHUNK, jit=_JIT and _have_compiler())
+    x = np.zeros(nx)
+    k = 0
+    while k + _CHUNK <= n:
+        X, Y = chunk(x, W[:, k:k + _CHUNK], P)
+        out[:, k:k + _CHUNK] = np.asarray(Y)
+        x = np.asarray(X[:, -1]).ravel()
+        k += _CHUNK
+    if k < n:
+        rest, _ = _compiled_step(p, Ts, n - k)
+        X, Y = rest(x, W[:, k:], P)
+        out[:, k:] = np.asarray(Y)
+    return out
+
+
+def simulate_many(n_runs: int, duration: float = 30.0, Ts: float = 0.001, faults: Sequence[Sequence[Any]] | None = None,
+                  seeds: Sequence[int] | None = None, params: ServoParams | None = None,
+                  reference: Any = None, tacho_gains: Sequence[float] | None = None) -> list[Record]:
+    """Simulate *n_runs* closed-loop runs (each with its own faults, seed and tacho gain).
+
+    The closed loop is one CasADi SX step (no Python per sample), ``mapaccum``-ed over chunks of 1000 samples
+    and compiled with the system C compiler through CasADi's JIT when one exists (else run by CasADi's VM).
+
+    Parameters
+    ----------
+    n_runs : int
+    duration, Ts : float
+        Seconds; Ts is the controller and sensor sample time.
+    faults : sequence (one per run) of sequences of fault objects, optional
+    seeds : sequence of int, optional
+        One seed per run (default 0, 1, ...): the tacho noise of a run depends on its seed only.
+    params : ServoParams, optional
+    reference : None, float, or callable ``t -> rpm`` (vectorized over a time array)
+    tacho_gains : per-run tachogenerator gain (model error), optional
+    """
+    if isinstance(n_runs, bool) or not isinstance(n_runs, int) or n_runs < 1:
+        raise SimulationError(f"n_runs must be a positive integer, got {n_runs!r}")
+    for what, v in (("duration", duration), ("Ts", Ts)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            raise SimulationError(f"{what} must be a positive finite number of seconds, got {v!r}")
+    n = int(round(duration / Ts))
+    if n < 2:
+        raise SimulationError(f"duration {duration} s holds fewer than 2 samples of Ts = {Ts} s")
+    p = (params or ServoParams()).validate()
+    if not isinstance(p, ServoParams):
+        raise SimulationError(f"params must be ServoParams, got {type(p).__name__}")
+    faults = [()] * n_runs if faults is None else [tuple(f) for f in faults]
+    if len(faults) != n_runs:
+        raise SimulationError(f"{len(faults)} fault lists for {n_runs} runs")
+    seeds = list(range(n_runs)) if seeds is None else list(seeds)
+    if len(seeds) != n_runs or not all(isinstance(s, (int, np.integer)) and not isinstance(s, bool) for s in seeds):
+        raise SimulationError(f"seeds must be {n_runs} integers")
+    t = np.arange(n) * Ts
+    if reference is None:
+        ref = np.full(n, p.reference)
+    elif callable(reference):
+        ref = np.asarray(reference(t), dtype=float).reshape(n)
+    else:
+        ref = np.full(n, _check_value(reference, "reference"))
+    if not np.all(np.isfinite(ref)):
+        raise SimulationError("reference holds NaN or inf")
+    gains = np.full(n_runs, p.tacho_gain) if tacho_gains is None else np.asarray(tacho_gains, dtype=float)
+    if gains.shape != (n_runs,) or not np.all(np.isfinite(gains)) or np.any(gains <= 0):
+        raise SimulationError(f"tacho_gains must be {n_runs} positive finite numbers")
+    records = []
+    for m in range(n_runs):
+        P, label, onset = _fault_vector(faults[m], p, float(gains[m]))
+        noise = np.random.default_rng(int(seeds[m])).standard_normal(n) * p.tacho_noise
+        out = _run_one(p, float(Ts), n, ref, noise, P)
+        labels = np.where(t >= onset, label, "no fault").astype(object)
+        records.append(Record(t.copy(), out[0], out[1], out[2], ref.copy(), labels, float(Ts),
+                              {"seed": int(seeds[m]), "faults": [repr(f) for f in faults[m]]}))
+    return records
+
+
+def simulate(duration: float = 30.0, Ts: float = 0.001, faults: Sequence[Any] = (), seed: int = 0,
+             params: ServoParams | None = None, reference: Any = None) -> Record:
+    """Simulate one closed-loop run of the servo (the paper's scenario by default: 30 rpm for 30 s).
+
+    Parameters
+    ----------
+    duration, Ts : float
+    faults : sequence of fault objects (``SensorOffset("tacho", 5.0, 15.0)`` ...)
+    seed : int
+        Seed of the tachogenerator noise.
+    params : ServoParams, optional
+    reference : None, float or callable ``t -> rpm``
+    """
+    if isinstance(faults, _Fault):
+        faults = [faults]
+    return simulate_many(1, duration, Ts, [tuple(faults)], [seed], params, reference)[0]
+
+
+# ----------------------------------------------------------------------------------------------- identification
+@dataclass(frozen=True)
+class IdentifiedModel:
+    """First-order models ``y_i = K_i / (T_i s + 1) (u - u0)`` of both sensors, fitted by output error.
+
+    ``u0`` is the PWM that balances Coulomb friction at positive speed: with it the linear model is exact at
+    every positive operating point (Coulomb friction is a constant torque there), not at one only.
+    """
+
+    K1: float
+    T1: float
+    K2: float
+    T2: float
+    u0: float
+    rms_encoder: float
+    rms_tacho: float
+
+    @property
+    def params(self) -> dict[str, float]:
+        """``{"K1", "T1", "K2", "T2"}`` for the design model (models/servo.toml)."""
+        return {"K1": self.K1, "T1": self.T1, "K2": self.K2, "T2": self.T2}
+
+
+def identification_run(duration: float = 60.0, Ts: float = 0.001, seed: int = 1000,
+                       params: ServoParams | None = None) -> Record:
+    """A fault-free run with reference steps across the operating range (10-50 rpm) that excites the loop."""
+    levels = np.array([10.0, 30.0, 50.0, 20.0, 40.0, 15.0, 45.0, 25.0, 35.0, 12.0])
+    step = duration / len(levels)
+
+    def ref(t):
+        return levels[np.minimum((t // step).astype(int), len(levels) - 1)]
+
+    return simulate(duration, Ts, (), seed, params, reference=ref)
+
+
+def _fit_first_order(u: np.ndarray, y: np.ndarray, Ts: float) -> tuple[float, float, float, float]:
+    from scipy.optimize import least_squares
+
+    # equation-error (ARX) start: y[k+1] = a y[k] + b u[k] + c
+    X = np.column_stack([y[:-1], u[:-1], np.ones(len(u) - 1)])
+    a, b, c = np.linalg.lstsq(X, y[1:], rcond=None)[0]
+    a = float(np.clip(a, 1e-6, 1 - 1e-9))
+    K0 = b / (1 - a)
+    T0 = -Ts / math.log(a)
+    u00 = -c / b if b else 0.0
+
+    def sim(theta):
+        K, T, u0 = theta
+        ad = math.exp(-Ts / T)
+        bd = K * (1 - ad)
+        from scipy.signal import lfilter
+
+        out = lfilter([0.0, bd], [1.0, -ad], u - u0, zi=[ad * y[0]])[0]
+        return out + 0.0
+
+    def res(theta):
+        return sim(theta) - y
+
+    fit = least_squares(res, x0=[K0, max(T0, 1e-3), u00], bounds=([1.0, 1e-3, -0.5], [1e5, 100.0, 0.5]),
+                        x_scale=[max(abs(K0), 1.0), max(T0, 1e-3), 0.01])
+    K, T, u0 = fit.x
+    return float(K), float(T), float(u0), float(np.sqrt(np.mean(fit.fun**2)))
+
+
+def identify(record: Record, skip: float = 1.0) -> IdentifiedModel:
+    """Fit ``K/(T s + 1)`` models of both sensors to a fault-free record (output-error fit with scipy).
+
+    The first *skip* seconds (start from standstill, where the rotor sticks) are left out.
+    """
+    if not isinstance(record, Record):
+        raise SimulationError(f"identify needs a Record, got {type(record).__name__}")
+    if np.any(record.fault_labels != "no fault"):
+        raise SimulationError("identify needs a fault-free record")
+    k0 = int(round(skip / record.Ts))
+    u = record.u[k0:]
+    if len(u) < 100:
+        raise SimulationError("record too short to identify a model (need at least 100 samples after skip)")
+    for name in ("u", "y_encoder", "y_tacho"):
+        if not np.all(np.isfinite(getattr(record, name)[k0:])):
+            raise SimulationError(f"record column {name} holds NaN or inf")
+    K1, T1, u01, e1 = _fit_first_order(u, record.y_encoder[k0:], record.Ts)
+    K2, T2, u02, e2 = _fit_first_order(u, record.y_tacho[k0:], record.Ts)
+    return IdentifiedModel(K1, T1, K2, T2, 0.5 * (u01 + u02), e1, e2)
