@@ -2,6 +2,7 @@
 
 from .design import ResidualDesign, design_structured_residuals
 from .errors import DesignError, FDIError, ModelError, ParseError, RealizationError, SignatureError, StabilityWarning
+from .experiments import experiment1
 from .model import TransferMatrixModel
 from .realize import DiscreteResidualFilter, realize
 from .signature import FaultSignature
@@ -12,6 +13,7 @@ __all__ = [
     "ResidualDesign",
     "FaultSignature",
     "realize",
+    "experiment1",
     "DiscreteResidualFilter",
     "RealizationError",
     "FDIError",

@@ -61,18 +61,37 @@ def _cmd_design(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
+    from .experiments import experiment1, save_figures
+    from .servo import ActuatorGain, SensorOffset
+
     args.normalize, args.poles = None, None
     print("Paper section V: structured residuals of the servo model (eqs. 18-23, Table 5)\n")
     design = _design_from_args(args)
     print(design)
     design.verify()
-    print("exact decoupling verified: Q [G; I] = 0 and blind entries of Rf are zero")
-    model = design.model
-    cfg = model.meta.get("codegen", {})
-    filt = realize(design, params=model.nominal, Ts=float(cfg.get("Ts", 0.001)), method=cfg.get("method", "tustin"))
-    print(f"minimal joint realization at the nominal parameters: {filt}")
-    print(f"  spectral radius {filt.spectral_radius():.6f} (stable: {filt.spectral_radius() < 1})")
-    return 0
+    print("exact decoupling verified: Q [G; I] = 0 and blind entries of Rf are zero\n")
+    print("Paper section VII, experiment 1 on the simulated servo (30 rpm, fault at t = 15 s)")
+    res = experiment1([SensorOffset("tacho", 5.0, 15.0)], duration=30.0, seed=args.seed)
+    setup = res.extra["setup"]
+    idm = setup.identified
+    print(f"  identified: K1 = {idm.K1:.1f}, T1 = {idm.T1:.3f} s (encoder), K2 = {idm.K2:.1f}, T2 = {idm.T2:.3f} s "
+          f"(tacho), friction PWM u0 = {idm.u0:.5f}")
+    print(f"  filter: {setup.filter}")
+    print(f"  thresholds: {', '.join(f'{v:.3g}' for v in setup.thresholds)}")
+    out = Path(args.out)
+    paths = save_figures(res, out, "experiment1_tacho_offset")
+    fired = [n for n, f in zip(res.residual_names, res.flags[-1]) if f]
+    print(f"  tacho +5 rpm offset: {res.summary()}; residuals firing at the end: {', '.join(fired) or 'none'}")
+    ok = res.isolated == "f_y2" and fired == ["r1", "r3"]
+    for label, faults, expect in (("encoder +5 rpm offset", [SensorOffset("encoder", 5.0, 15.0)], "f_y1"),
+                                  ("actuator gain 0.8", [ActuatorGain(0.8, 15.0)], "f_u")):
+        r = experiment1(faults, duration=30.0, seed=args.seed)
+        paths += save_figures(r, out, "experiment1_" + label.split()[0])
+        print(f"  {label}: {r.summary()}")
+        ok = ok and r.isolated == expect
+    print(f"figures: {len(paths)} files in {out}/")
+    print("all faults isolated as the signature predicts" if ok else "ISOLATION MISMATCH")
+    return 0 if ok else 1
 
 
 def _generate(model_path: str | Path, out: str | Path | None, Ts: float | None, method: str | None,
@@ -140,6 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
     cga.set_defaults(func=_cmd_codegen_all)
     demo = sub.add_parser("demo", help="the end-to-end demonstration on the paper's servo")
     demo.add_argument("--model", default=str(DEFAULT_MODEL), help="model file (default: models/servo.toml)")
+    demo.add_argument("--out", default="out", help="folder for the figures (default: out)")
+    demo.add_argument("--seed", type=int, default=0, help="noise seed of the scenario runs")
     demo.set_defaults(func=_cmd_demo)
     return p
 

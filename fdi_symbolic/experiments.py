@@ -1,0 +1,172 @@
+"""The paper's experiments end to end on the simulated servo.
+
+:func:`experiment1` (hardware + analytical redundancy, paper section VII): identify first-order models of the
+encoder and tachogenerator channels from an identification run, design the paper's three structured residuals
+(eqs. 21-23) from the identified model, compile them, calibrate thresholds on fault-free runs, then simulate the
+scenario (30 rpm, fault at 15 s) and run the monitor.
+
+Examples
+--------
+>>> from fdi_symbolic import experiment1
+>>> from fdi_symbolic.servo import SensorOffset
+>>> res = experiment1([SensorOffset("tacho", 5.0, 15.0)], duration=20.0)
+>>> res.isolated
+'f_y2'
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .design import ResidualDesign, design_structured_residuals
+from .errors import SimulationError
+from .model import TransferMatrixModel
+from .realize import DiscreteResidualFilter, realize
+from .runtime import MonitorResult, ResidualMonitor, calibrate_thresholds
+from .servo import IdentifiedModel, ServoParams, identification_run, identify, simulate, simulate_many
+
+__all__ = ["experiment1", "Experiment1Setup", "setup_experiment1", "servo_model", "save_figures"]
+
+CALIBRATION_SEEDS = (5000, 5001, 5002, 5003)
+
+
+def servo_model() -> TransferMatrixModel:
+    """The paper's SITO model (eqs. 12-13) with positive symbolic K1, T1, K2, T2 (as in models/servo.toml)."""
+    return TransferMatrixModel.from_strings([["K1/(T1*s + 1)"], ["K2/(T2*s + 1)"]], inputs=["u"],
+                                            outputs=["y1", "y2"], positive=["K1", "K2", "T1", "T2"], name="servo")
+
+
+@dataclass(frozen=True)
+class Experiment1Setup:
+    """Everything experiment 1 derives before the scenario runs (cached per Ts and plant parameters)."""
+
+    identified: IdentifiedModel
+    design: ResidualDesign
+    filter: DiscreteResidualFilter
+    thresholds: np.ndarray
+    z_offset: tuple[float, float, float]
+    mask: float
+
+    def monitor(self, debounce: tuple[int, int] | None = None) -> ResidualMonitor:
+        return ResidualMonitor(self.filter, self.thresholds, mask=self.mask, z_offset=self.z_offset, debounce=debounce)
+
+
+@functools.lru_cache(maxsize=16)
+def setup_experiment1(Ts: float = 0.001, params: ServoParams | None = None, margin: float = 1.5,
+                      mask: float = 3.0) -> Experiment1Setup:
+    """Identify, design, realize and calibrate (cached).
+
+    Thresholds are ``margin`` times the largest fault-free residual over runs at the nominal 30 rpm and at the
+    operating points a fault moves the speed to (+-25 %: 22.5 and 37.5 rpm), so the model error that Coulomb
+    friction leaves away from the identified operating point is covered.
+    """
+    ident = identify(identification_run(Ts=Ts, params=params))
+    design = design_structured_residuals(servo_model(), normalize="paper")
+    filt = realize(design, params=ident.params, Ts=Ts)
+    off = (0.0, 0.0, ident.u0)
+    cal = simulate_many(2, 30.0, Ts, seeds=list(CALIBRATION_SEEDS[:2]), params=params)
+    cal += [simulate(30.0, Ts, (), CALIBRATION_SEEDS[2], params, reference=22.5),
+            simulate(30.0, Ts, (), CALIBRATION_SEEDS[3], params, reference=37.5)]
+    th = calibrate_thresholds(filt, cal, margin=margin, mask=mask, z_offset=off)
+    return Experiment1Setup(ident, design, filt, th, off, mask)
+
+
+def experiment1(faults: Sequence[Any] = (), duration: float = 30.0, Ts: float = 0.001, seed: int = 0,
+                params: ServoParams | None = None, debounce: tuple[int, int] | None = None,
+                tacho_gain: float | None = None) -> MonitorResult:
+    """Paper experiment 1: encoder + tachogenerator with a model, on the simulated servo.
+
+    Parameters
+    ----------
+    faults : sequence of fault objects from :mod:`fdi_symbolic.servo`
+    duration, Ts : float
+    seed : int
+        Noise seed of the scenario run (calibration uses other seeds).
+    params : ServoParams, optional
+        The simulated plant (the design model is always identified from data of this plant).
+    debounce : (k, n), optional
+    tacho_gain : float, optional
+        Tachogenerator gain of the scenario run only (model error against the identified model).
+
+    Returns
+    -------
+    MonitorResult
+        ``.detection_time``, ``.isolated``, ``.false_alarm_count``, ``.record``, ``.residuals``, ``.flags``;
+        ``.extra["setup"]`` holds the :class:`Experiment1Setup`.
+    """
+    if isinstance(faults, (str, bytes)) or not isinstance(faults, Sequence):
+        faults = [faults]
+    setup = setup_experiment1(float(Ts), params)
+    gains = None if tacho_gain is None else [tacho_gain]
+    rec = simulate_many(1, duration, Ts, [tuple(faults)], [seed], params, tacho_gains=gains)[0]
+    res = setup.monitor(debounce).run(rec)
+    res.extra["setup"] = setup
+    return res
+
+
+def save_figures(result: MonitorResult, outdir: str | Path, prefix: str = "experiment1") -> list[Path]:
+    """Figures like the paper's Figs. 5-8: sensor outputs, control signal, residuals, binary residuals."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rec = result.record
+    if rec is None:
+        raise SimulationError("save_figures needs a result computed from a Record")
+    out = Path(outdir)
+    out.mkdir(parents=True, exist_ok=True)
+    t = rec.t
+    paths = []
+
+    def save(fig, name):
+        fig.tight_layout()
+        p = out / f"{prefix}_{name}.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+
+    fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    ax[0].plot(t, rec.y_encoder, lw=0.8)
+    ax[0].set_ylabel("encoder [rpm]")
+    ax[1].plot(t, rec.y_tacho, lw=0.8, color="tab:orange")
+    ax[1].set_ylabel("tachogenerator [rpm]")
+    ax[1].set_xlabel("t [s]")
+    for a in ax:
+        a.plot(t, rec.reference, "k--", lw=0.7)
+        a.grid(alpha=0.3)
+    ax[0].set_title("Fig. 5: outputs of the system")
+    save(fig, "fig5_outputs")
+    fig, ax = plt.subplots(figsize=(8, 3))
+    ax.plot(t, rec.u, lw=0.6)
+    ax.set_ylabel("PWM u")
+    ax.set_xlabel("t [s]")
+    ax.set_title("Fig. 6: control signal")
+    ax.grid(alpha=0.3)
+    save(fig, "fig6_control")
+    nr = result.residuals.shape[1]
+    fig, ax = plt.subplots(nr, 1, figsize=(8, 1.8 * nr + 1), sharex=True)
+    for i in range(nr):
+        ax[i].plot(t, result.residuals[:, i], lw=0.6)
+        for s in (-1, 1):
+            ax[i].axhline(s * result.thresholds[i], color="r", lw=0.7, ls=":")
+        ax[i].set_ylabel(result.residual_names[i] + "*")
+        ax[i].grid(alpha=0.3)
+    ax[0].set_title("Fig. 7: structured residuals (eqs. 21-23) with thresholds")
+    ax[-1].set_xlabel("t [s]")
+    save(fig, "fig7_residuals")
+    fig, ax = plt.subplots(nr, 1, figsize=(8, 1.4 * nr + 1), sharex=True)
+    for i in range(nr):
+        ax[i].step(t, result.flags[:, i], where="post", lw=0.8)
+        ax[i].set_ylim(-0.2, 1.2)
+        ax[i].set_ylabel(result.residual_names[i] + "*")
+    ax[0].set_title(f"Fig. 8: binary residuals (eq. 10); isolated: {result.isolated}")
+    ax[-1].set_xlabel("t [s]")
+    save(fig, "fig8_binary")
+    return paths
