@@ -128,6 +128,9 @@ def main() -> None:
     import filters  # bench/filters.py: the residual-filter speed table
 
     lines += [""] + filters.run()
+    import runtime_bench  # bench/runtime_bench.py: simulator and monitor speed
+
+    lines += [""] + runtime_bench.run()
     OUT.write_text("\n".join(lines) + "\n")
     print(f"wrote {OUT}")
 

@@ -40,8 +40,8 @@ __all__ = ["ResidualMonitor", "MonitorStep", "MonitorResult", "calibrate_thresho
 class MonitorStep:
     """One online sample: residuals, binary flags (eq. 10), the decision, and whether the sample was valid."""
 
-    residuals: np.ndarray
-    flags: np.ndarray
+    residuals: tuple[float, ...]
+    flags: tuple[int, ...]
     decision: str
     valid: bool
 
@@ -146,43 +146,75 @@ class ResidualMonitor:
         if off.shape != (self.nz,) or not np.all(np.isfinite(off)):
             raise SimulationError(f"z_offset must be {self.nz} finite numbers")
         self.z_offset = off
-        self._A, self._B, self._C, self._D = filter.A, filter.B, filter.C, filter.D
+        # sparse rows for the online step: plain Python floats are faster than numpy at this size
+        nx = filter.nx
+
+        def rows(M, N):
+            return [[(j, float(M[i, j])) for j in range(M.shape[1]) if M[i, j] != 0]
+                    + [(nx + j, float(N[i, j])) for j in range(N.shape[1]) if N[i, j] != 0] for i in range(M.shape[0])]
+        self._xrows = rows(filter.A, filter.B)
+        self._rrows = rows(filter.C, filter.D)
+        self._th = [float(v) for v in self.thresholds]
+        self._off = [float(v) for v in self.z_offset]
+        self._decisions: dict[tuple, str] = {}
+        self._zeros = (0,) * self.nr
         self._compiled: CompiledFilter | None = None
         self.reset()
 
     # ------------------------------------------------------------------ online
     def reset(self) -> None:
         """Zero the filter state, the sample counter and the debounce history."""
-        self.x = np.zeros(self.filter.nx)
+        self.x = [0.0] * self.filter.nx
         self.k = 0
         self._hist: deque = deque(maxlen=self.debounce[1] if self.debounce else 1)
 
-    def _decide(self, raw: np.ndarray) -> np.ndarray:
-        if self.debounce is None:
-            return raw
-        self._hist.append(raw)
-        return (np.sum(self._hist, axis=0) >= self.debounce[0]).astype(np.int8)
+    def _diagnose(self, flags: tuple) -> str:
+        d = self._decisions.get(flags)
+        if d is None:
+            d = self._decisions[flags] = self.signature.diagnose(flags)
+        return d
 
     def step(self, y: Sequence[float], u: Sequence[float]) -> MonitorStep:
         """One sample of outputs *y* and inputs *u*; returns residuals, flags and the decision.
 
         A sample holding NaN or inf gives NaN residuals, no new flags and an unchanged filter state.
         """
-        z = np.concatenate([np.asarray(y, dtype=float).reshape(-1), np.asarray(u, dtype=float).reshape(-1)])
-        if z.shape != (self.nz,):
+        z = [*y, *u]
+        if len(z) != self.nz:
             raise SimulationError(f"y and u must hold {self.nz} values together ({list(self.filter.inputs)}), "
-                                  f"got {z.size}")
+                                  f"got {len(z)}")
         t = self.k * self.Ts
         self.k += 1
-        if not np.all(np.isfinite(z)):
-            flags = np.zeros(self.nr, dtype=np.int8)
-            return MonitorStep(np.full(self.nr, np.nan), flags, self.signature.diagnose(flags), False)
-        z = z - self.z_offset
-        r = self._C @ self.x + self._D @ z
-        self.x = self._A @ self.x + self._B @ z
-        raw = (np.abs(r) > self.thresholds).astype(np.int8) if t >= self.mask else np.zeros(self.nr, np.int8)
-        flags = self._decide(raw)
-        return MonitorStep(r, flags, self.signature.diagnose(flags), True)
+        try:
+            z = [float(v) - o for v, o in zip(z, self._off)]
+        except (TypeError, ValueError):
+            raise SimulationError(f"y and u must be numbers, got {list(y)!r}, {list(u)!r}") from None
+        if not all(math.isfinite(v) for v in z):
+            flags = (0,) * self.nr
+            return MonitorStep((math.nan,) * self.nr, flags, self._diagnose(flags), False)
+        v = self.x + z       # [x; z]: one vector, the rows hold (index, coefficient) pairs over it
+        r = []
+        for row in self._rrows:
+            acc = 0.0
+            for j, c in row:
+                acc += c * v[j]
+            r.append(acc)
+        xn = []
+        for row in self._xrows:
+            acc = 0.0
+            for j, c in row:
+                acc += c * v[j]
+            xn.append(acc)
+        self.x = xn
+        if t >= self.mask:
+            raw = tuple([1 if abs(a) > th else 0 for a, th in zip(r, self._th)])
+        else:
+            raw = self._zeros
+        if self.debounce is not None:
+            self._hist.append(raw)
+            k = self.debounce[0]
+            raw = tuple(int(sum(col) >= k) for col in zip(*self._hist))
+        return MonitorStep(tuple(r), raw, self._diagnose(raw), True)
 
     # ------------------------------------------------------------------ offline
     def residuals(self, Z: np.ndarray) -> np.ndarray:

@@ -402,39 +402,32 @@ def _have_compiler() -> bool:
 def _compiled_step(p: ServoParams, Ts: float, n: int, jit: bool = False):
     """CasADi SX step of the closed loop, ``mapaccum`` over *n* samples and expanded to one SX graph.
 
-    State: [i, w, theta, integrator, held tacho, held encoder, encoder count history (window)].
-    Per-sample inputs: [t, tacho noise, reference].  Outputs: [u commanded, y_encoder, y_tacho].
+    State: [i, w, theta, integrator, last tacho reading (held by a stuck fault)].
+    Per-sample inputs: [t, tacho noise, reference].  Outputs: [u commanded, encoder counts, y_tacho].
     """
     key = (p, Ts, n, jit)
     if key in _STEP_CACHE:
         return _STEP_CACHE[key]
     import casadi as ca
 
-    nw = max(1, int(round(p.encoder_window / Ts)))
     Ad, Bd = _discretize(p, Ts)
-    x = ca.SX.sym("x", 6 + nw)
+    x = ca.SX.sym("x", 5)
     w_in = ca.SX.sym("w", 3)
     P = ca.SX.sym("P", len(_P_NAMES))
     q = {name: P[k] for k, name in enumerate(_P_NAMES)}
     t, noise, ref = w_in[0], w_in[1], w_in[2]
-    i_a, w, th, xi, held_t, held_e = x[0], x[1], x[2], x[3], x[4], x[5]
-    hist = [x[6 + k] for k in range(nw)]
+    i_a, w, th, xi, held_t = x[0], x[1], x[2], x[3], x[4]
     on = lambda t0: t >= t0  # noqa: E731
 
-    def sensor(y, ch, held):
-        meas = ca.if_else(on(q[f"{ch}_gain_t0"]), q[f"{ch}_gain"], 1.0) * y
-        meas = meas + ca.if_else(on(q[f"{ch}_off_t0"]), q[f"{ch}_off"], 0.0)
-        meas = meas + ca.if_else(on(q[f"{ch}_drift_t0"]), q[f"{ch}_drift"] * (t - q[f"{ch}_drift_t0"]), 0.0)
-        meas = ca.if_else(on(q[f"{ch}_drop_t0"]), 0.0, meas)
-        held_new = ca.if_else(on(q[f"{ch}_stuck_t0"]), held, meas)
-        return held_new, held_new
-
-    counts = ca.floor(th * (p.pulses / (2 * math.pi)))
-    ye_raw = (counts - hist[0]) * (60.0 / (p.pulses * nw * Ts))
-    yt_raw = q["tacho_gain"] * w * RPM_PER_RAD_S + noise
-    yt_raw = yt_raw + ca.if_else(on(q["mag_t0"]), q["mag"] * (0.6 + 0.4 * ca.sin(2 * math.pi * 5.0 * t)), 0.0)
-    yt, held_t_new = sensor(yt_raw, "t", held_t)
-    ye, held_e_new = sensor(ye_raw, "e", held_e)
+    # tachogenerator (in the loop): gain, noise, magnetic field, then the sensor faults
+    yt = q["tacho_gain"] * w * RPM_PER_RAD_S + noise
+    yt = yt + ca.if_else(on(q["mag_t0"]), q["mag"] * (0.6 + 0.4 * ca.sin(2 * math.pi * 5.0 * t)), 0.0)
+    yt = ca.if_else(on(q["t_gain_t0"]), q["t_gain"], 1.0) * yt
+    yt = yt + ca.if_else(on(q["t_off_t0"]), q["t_off"], 0.0)
+    yt = yt + ca.if_else(on(q["t_drift_t0"]), q["t_drift"] * (t - q["t_drift_t0"]), 0.0)
+    yt = ca.if_else(on(q["t_drop_t0"]), 0.0, yt)
+    yt = ca.if_else(on(q["t_stuck_t0"]), held_t, yt)
+    counts = ca.floor(th * (p.pulses / (2 * math.pi)))      # the encoder is read after the run (not in the loop)
     e = ref - yt
     u_unsat = p.Kp * e + xi
     u = ca.fmin(ca.fmax(u_unsat, -1.0), 1.0)
@@ -450,17 +443,34 @@ def _compiled_step(p: ServoParams, Ts: float, n: int, jit: bool = False):
     nxt = [sum(Ad[r, c] * xs[c] for c in range(3)) + Bd[r, 0] * v + Bd[r, 1] * fr for r in range(3)]
     crossed = ca.logic_and(moving, ca.sign(nxt[1]) != ca.sign(w))
     w_next = ca.if_else(ca.logic_or(crossed, sticking), 0.0, nxt[1])
-    x_next = ca.vertcat(nxt[0], w_next, nxt[2], xi_new, held_t_new, held_e_new, *hist[1:], counts)
+    x_next = ca.vertcat(nxt[0], w_next, nxt[2], xi_new, yt)
+    ye = counts
     step = ca.Function("servo_step", [x, w_in, P], [x_next, ca.vertcat(u, ye, yt)])
     acc = step.mapaccum("servo_chunk", n)
-    if jit:
-        X, W, PP = ca.MX.sym("x", x.shape[0]), ca.MX.sym("W", 3, n), ca.MX.sym("P", P.shape[0])
-        acc = ca.Function("servo_chunk_c", [X, W, PP], acc(X, W, PP),
-                          {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}})
-    else:
+    X, W, PP = ca.MX.sym("x", x.shape[0]), ca.MX.sym("W", 3, n), ca.MX.sym("P", P.shape[0])
+    Xs, Ys = acc(X, W, PP)
+    opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}} if jit else {}
+    acc = ca.Function("servo_chunk_c", [X, W, PP], [Xs[:, -1], Ys], opts)   # only the final state comes back
+    if not jit:
         acc = acc.expand()
-    _STEP_CACHE[key] = (acc, 6 + nw)
+    _STEP_CACHE[key] = (acc, 5)
     return _STEP_CACHE[key]
+
+
+def _encoder(counts: np.ndarray, t: np.ndarray, p: ServoParams, Ts: float, q: dict) -> np.ndarray:
+    """Encoder speed from the counts over the window (rotor at rest before t = 0), then the encoder faults."""
+    nw = max(1, int(round(p.encoder_window / Ts)))
+    past = np.concatenate([np.zeros(nw), counts[:-nw]]) if len(counts) > nw else np.zeros_like(counts)
+    y = (counts - past) * (60.0 / (p.pulses * nw * Ts))
+    y = np.where(t >= q["e_gain_t0"], q["e_gain"], 1.0) * y
+    y = y + np.where(t >= q["e_off_t0"], q["e_off"], 0.0)
+    y = y + np.where(t >= q["e_drift_t0"], q["e_drift"] * (t - q["e_drift_t0"]), 0.0)
+    y = np.where(t >= q["e_drop_t0"], 0.0, y)
+    stuck = t >= q["e_stuck_t0"]
+    if stuck.any():
+        k = int(np.argmax(stuck))
+        y[stuck] = y[k - 1] if k > 0 else 0.0
+    return y
 
 
 _JIT = True  # compile the chunk with the system C compiler through CasADi's JIT (else CasADi's SX VM)
@@ -475,13 +485,13 @@ def _run_one(p: ServoParams, Ts: float, n: int, ref: np.ndarray, noise: np.ndarr
     k = 0
     while k + _CHUNK <= n:
         X, Y = chunk(x, W[:, k:k + _CHUNK], P)
-        out[:, k:k + _CHUNK] = np.asarray(Y)
-        x = np.asarray(X[:, -1]).ravel()
+        out[:, k:k + _CHUNK] = Y.full()
+        x = X.full().ravel()
         k += _CHUNK
     if k < n:
         rest, _ = _compiled_step(p, Ts, n - k)
         X, Y = rest(x, W[:, k:], P)
-        out[:, k:] = np.asarray(Y)
+        out[:, k:] = Y.full()
     return out
 
 
@@ -539,6 +549,7 @@ def simulate_many(n_runs: int, duration: float = 30.0, Ts: float = 0.001, faults
         P, label, onset = _fault_vector(faults[m], p, float(gains[m]))
         noise = np.random.default_rng(int(seeds[m])).standard_normal(n) * p.tacho_noise
         out = _run_one(p, float(Ts), n, ref, noise, P)
+        out[1] = _encoder(out[1], t, p, Ts, dict(zip(_P_NAMES, P)))
         labels = np.where(t >= onset, label, "no fault").astype(object)
         records.append(Record(t.copy(), out[0], out[1], out[2], ref.copy(), labels, float(Ts),
                               {"seed": int(seeds[m]), "faults": [repr(f) for f in faults[m]]}))

@@ -46,3 +46,12 @@ def test_console_script_runs():
     r = subprocess.run([sys.executable, "-m", "fdi_symbolic.cli", "design", "models/servo.toml"],
                        capture_output=True, text=True, check=True)
     assert "no fault" in r.stdout
+
+
+def test_demo_runs_experiment1_end_to_end(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "tacho +5 rpm offset: detected" in out and "isolated: f_y2" in out
+    assert "residuals firing at the end: r1, r3" in out
+    assert "all faults isolated as the signature predicts" in out
+    assert len(list(tmp_path.glob("*.png"))) == 12

@@ -1,0 +1,67 @@
+"""Simulator and monitor speed (issue 4): samples per second and the ratio to real time at Ts = 1 ms."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from fdi_symbolic.experiments import setup_experiment1  # noqa: E402
+from fdi_symbolic.servo import simulate, simulate_many  # noqa: E402
+
+
+def run() -> list[str]:
+    Ts = 0.001
+    simulate(duration=1.0)                       # build (and compile) the step once
+    t = time.perf_counter()
+    simulate(duration=30.0)
+    single = 30_000 / (time.perf_counter() - t)
+    t = time.perf_counter()
+    recs = simulate_many(20, duration=30.0, seeds=list(range(20)))
+    many = 20 * 30_000 / (time.perf_counter() - t)
+    setup = setup_experiment1()
+    mon = setup.monitor()
+    rec = recs[0]
+    mon.run(rec)
+    Zbig = np.vstack([r.z() for r in recs])      # 6e5 samples
+    best = float("inf")
+    for _ in range(5):
+        t = time.perf_counter()
+        mon.residuals(Zbig)
+        best = min(best, time.perf_counter() - t)
+    batch_res = Zbig.shape[0] / best
+    t = time.perf_counter()
+    for r in recs[:5]:
+        mon.run(r)
+    batch_run = 5 * 30_000 / (time.perf_counter() - t)
+    mon.reset()
+    n = 20_000
+    t = time.perf_counter()
+    for a, b, c in zip(rec.y_encoder[:n], rec.y_tacho[:n], rec.u[:n]):
+        mon.step((a, b), (c,))
+    step_us = (time.perf_counter() - t) / n * 1e6
+    rt = 1.0 / Ts
+    rows = [
+        ("simulator, one 30 s run", f"{single:,.0f}", f"{single / rt:,.0f}x", ">= 1e6 samples/s: " + ("met" if single >= 1e6 else "MISSED")),
+        ("simulator, 20 runs of 30 s", f"{many:,.0f}", f"{many / rt:,.0f}x", ">= 1e6 samples/s: " + ("met" if many >= 1e6 else "MISSED")),
+        ("monitor residuals, compiled C batch (6e5 samples)", f"{batch_res:,.0f}", f"{batch_res / rt:,.0f}x",
+         ">= 1e7 samples/s: " + ("met" if batch_res >= 1e7 else "MISSED")),
+        ("monitor run() with flags and decisions (30 s records)", f"{batch_run:,.0f}", f"{batch_run / rt:,.0f}x", ""),
+        ("monitor step() from Python, per sample", f"{1e6 / step_us:,.0f}", f"{1e3 / step_us:,.0f}x",
+         f"<= 20 us: {'met' if step_us <= 20 else 'MISSED'} ({step_us:.1f} us)"),
+    ]
+    lines = ["## Simulator and runtime monitor (experiment 1 setup, Ts = 1 ms)", "",
+             "| what | samples/s | x real time | target |", "|---|---|---|---|"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    for r in rows:
+        print(r, flush=True)
+    return lines
+
+
+if __name__ == "__main__":
+    print("\n".join(run()))

@@ -1,0 +1,150 @@
+"""The runtime monitor and experiment 1 on the simulated servo (paper sections VII, Figs. 5-8)."""
+
+import numpy as np
+import pytest
+
+from fdi_symbolic import FaultSignature, TransferMatrixModel, design_structured_residuals, experiment1, realize
+from fdi_symbolic.errors import SimulationError
+from fdi_symbolic.experiments import setup_experiment1
+from fdi_symbolic.runtime import ResidualMonitor, calibrate_thresholds
+from fdi_symbolic.servo import (
+    ActuatorGain,
+    MagneticDisturbance,
+    SensorDropout,
+    SensorGain,
+    SensorOffset,
+    SensorStuck,
+    simulate,
+    simulate_many,
+)
+
+
+@pytest.fixture(scope="module")
+def setup():
+    return setup_experiment1()
+
+
+def test_twenty_fault_free_runs_give_no_false_alarm(setup):
+    recs = simulate_many(20, duration=30.0, seeds=list(range(100, 120)))
+    mon = setup.monitor()
+    for rec in recs:
+        res = mon.run(rec)
+        assert res.false_alarm_count == 0 and res.isolated == "no fault" and res.detection_time is None
+
+
+# detection-time bounds stated for the paper-size faults (documented in the README)
+@pytest.mark.parametrize(
+    "fault, expected, within",
+    [
+        (SensorOffset("tacho", 5.0, 15.0), "f_y2", 0.05),       # the paper's fault
+        (SensorOffset("encoder", 5.0, 15.0), "f_y1", 0.05),
+        (ActuatorGain(0.8, 15.0), "f_u", 0.5),
+        (SensorGain("tacho", 1.25, 15.0), "f_y2", 0.05),         # moves the speed by 25 %
+        (SensorDropout("encoder", 15.0), "f_y1", 0.05),
+        (MagneticDisturbance(5.0, 15.0), "f_y2", 0.05),
+    ],
+)
+def test_faults_are_detected_and_isolated(fault, expected, within):
+    res = experiment1([fault], duration=25.0, seed=7)
+    assert res.isolated == expected
+    assert res.false_alarm_count == 0
+    assert res.detection_time is not None and 0 <= res.detection_time <= within
+
+
+def test_tacho_fault_pattern_matches_table5():
+    """r1 and r3 fire, r2 stays silent (Fig. 8), for as long as the fault lasts."""
+    res = experiment1([SensorOffset("tacho", 5.0, 15.0)], duration=30.0, seed=0)
+    after = res.t >= 16.0
+    assert np.all(res.flags[after][:, 0] == 1) and np.all(res.flags[after][:, 2] == 1)
+    assert np.mean(res.flags[after][:, 1]) < 0.01
+    assert np.all(res.flags[res.t < 3.0] == 0)                   # the 3 s mask
+
+
+def test_online_step_equals_batch_run(setup):
+    rec = simulate(duration=6.0, faults=[SensorOffset("tacho", 5.0, 4.0)], seed=9)
+    mon = setup.monitor()
+    batch = mon.run(rec)
+    mon.reset()
+    steps = [mon.step([a, b], [c]) for a, b, c in zip(rec.y_encoder, rec.y_tacho, rec.u)]
+    R = np.array([s.residuals for s in steps])
+    assert np.allclose(R, batch.residuals, rtol=1e-9, atol=1e-9 * np.max(np.abs(R), axis=0))
+    assert [s.decision for s in steps] == list(batch.decisions)
+
+
+def test_nonfinite_samples_are_flagged_and_do_not_poison(setup):
+    rec = simulate(duration=6.0, seed=10)
+    rec.y_tacho[4000] = np.nan
+    rec.u[4500] = np.inf
+    res = setup.monitor().run(rec)
+    assert res.invalid_samples == 2 and res.false_alarm_count == 0
+    assert np.all(np.isfinite(res.residuals[4501:]))
+    mon = setup.monitor()
+    for k in range(3):
+        mon.step([30.0, 30.0], [0.0136])
+    out = mon.step([np.nan, 30.0], [0.0])
+    assert not out.valid and np.all(np.isnan(out.residuals)) and np.all(np.isfinite(mon.x))
+
+
+def test_debounce_trades_detection_time_for_false_alarms(setup):
+    rec = simulate(duration=20.0, faults=[SensorOffset("tacho", 5.0, 15.0)], seed=11)
+    plain = setup.monitor().run(rec)
+    slow = setup.monitor(debounce=(20, 25)).run(rec)
+    assert slow.isolated == "f_y2"
+    assert slow.detection_time >= plain.detection_time + 0.019
+
+
+def test_calibrated_thresholds_cover_calibration_runs():
+    m = TransferMatrixModel.from_file("models/servo.toml")
+    f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=1e-3)
+    recs = simulate_many(2, duration=5.0, seeds=[1, 2])
+    th = calibrate_thresholds(f, recs, margin=1.0, mask=2.0)
+    th2 = calibrate_thresholds(f, recs, margin=1.0, quantile=0.5, mask=2.0)
+    assert np.all(th2 < th)
+    mon = ResidualMonitor(f, th * 1.0001, mask=2.0)
+    assert all(mon.run(r).false_alarm_count == 0 for r in recs)
+
+
+def test_unknown_pattern_is_reported_as_unknown():
+    sig = FaultSignature([[0, 1, 1], [1, 0, 1], [1, 1, 0]], ["f_y1", "f_y2", "f_u"])
+    m = TransferMatrixModel.from_file("models/servo.toml")
+    f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=1e-3)
+    mon = ResidualMonitor(f, [1.0, 1.0, 1e9], mask=0.0, signature=sig)
+    assert mon.step([5.0, 0.0], [0.0]).decision == "unknown"     # only r2 fires: no column matches
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(thresholds=[1.0, 1.0]), "2 thresholds for 3 residuals"),
+        (dict(thresholds=[1.0, -1.0, 1.0]), "positive finite"),
+        (dict(thresholds=1.0, mask=-1.0), "mask must be"),
+        (dict(thresholds=1.0, debounce=(3, 2)), "debounce must be"),
+        (dict(thresholds=1.0, z_offset=[0.0]), "z_offset must be 3"),
+    ],
+)
+def test_bad_monitor_arguments(setup, kwargs, match):
+    with pytest.raises(SimulationError, match=match):
+        ResidualMonitor(setup.filter, **kwargs)
+
+
+def test_bad_data_shapes(setup):
+    mon = setup.monitor()
+    with pytest.raises(SimulationError, match="hold 3 values"):
+        mon.step([1.0], [0.0])
+    with pytest.raises(SimulationError, match="must be a Record or an"):
+        mon.run(np.zeros((5, 2)))
+    with pytest.raises(SimulationError, match="fault-free"):
+        calibrate_thresholds(setup.filter, [simulate(duration=1.0, faults=[SensorOffset("tacho", 1, 0.5)])])
+    m = TransferMatrixModel.from_file("models/servo.toml")
+    sym = realize(design_structured_residuals(m, normalize="paper"), Ts=1e-3)
+    sym_free = realize(design_structured_residuals(TransferMatrixModel.from_strings(
+        [["K/(s+1)"], ["1/(s+2)"]]), poles=-3), Ts=1e-3)
+    assert sym.numeric
+    with pytest.raises(SimulationError, match="runtime parameters"):
+        ResidualMonitor(sym_free, 1.0)
+
+
+def test_stuck_encoder_at_a_regulated_speed_is_invisible(setup):
+    """A limit of every residual scheme: frozen at the value it should read, the encoder stays consistent."""
+    rec = simulate(duration=25.0, faults=[SensorStuck("encoder", 15.0)], seed=7)
+    assert setup.monitor().run(rec).isolated == "no fault"

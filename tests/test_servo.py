@@ -1,0 +1,155 @@
+"""The simulated servo: physics, sensors, faults, records, identification."""
+
+import math
+
+import numpy as np
+import pytest
+
+from fdi_symbolic.errors import SimulationError
+from fdi_symbolic.servo import (
+    RPM_PER_RAD_S,
+    ActuatorGain,
+    ActuatorOffset,
+    MagneticDisturbance,
+    Record,
+    SensorDrift,
+    SensorDropout,
+    SensorGain,
+    SensorOffset,
+    SensorStuck,
+    ServoParams,
+    identification_run,
+    identify,
+    simulate,
+    simulate_many,
+)
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    return simulate(duration=20.0, seed=3)
+
+
+def test_steady_state_speed_matches_the_physics(nominal):
+    """At steady state k i = b w + Tc and v = R i + k w, so u = (R (b w + Tc)/k + k w) / v_max."""
+    p = ServoParams()
+    k0 = 10_000
+    w = np.mean(nominal.y_encoder[k0:]) / RPM_PER_RAD_S
+    u_expected = (p.R * (p.b * w + p.coulomb) / p.k + p.k * w) / p.v_max
+    assert np.mean(nominal.y_encoder[k0:]) == pytest.approx(30.0, abs=0.1)       # the PI loop tracks 30 rpm
+    assert np.mean(nominal.u[k0:]) == pytest.approx(u_expected, rel=0.02)
+
+
+def test_open_loop_time_constant_and_gain():
+    """Linear model of the rig without Coulomb friction: K = k v_max / (R b + k^2), T = J R / (R b + k^2)."""
+    p = ServoParams()
+    assert p.steady_gain_rpm() == pytest.approx(0.053 * 24 / (2.71 * 3.6e-4 + 0.053**2) * 60 / (2 * math.pi))
+    assert p.time_constant() == pytest.approx(1.1e-3 * 2.71 / (2.71 * 3.6e-4 + 0.053**2))
+    # closed loop with Kp = 0 and Ki = 0 is open loop at u = 0: the rotor stays still (Coulomb friction holds it)
+    still = simulate(duration=1.0, params=ServoParams(Kp=0.0, Ki=0.0))
+    assert np.all(still.y_encoder == 0.0)
+
+
+def test_identification_recovers_the_linear_model():
+    """Output-error fit on reference steps (10-50 rpm): K, T within a few % of the physics, u0 = friction PWM."""
+    p = ServoParams()
+    m = identify(identification_run(duration=40.0))
+    assert m.K2 == pytest.approx(p.steady_gain_rpm(), rel=0.03)
+    assert m.T2 == pytest.approx(p.time_constant(), rel=0.05)
+    assert m.K1 == pytest.approx(p.steady_gain_rpm(), rel=0.03)
+    assert m.T1 == pytest.approx(p.time_constant(), rel=0.08)       # the encoder window adds a small lag
+    assert m.u0 == pytest.approx(p.friction_offset(), rel=0.05)
+
+
+def test_encoder_quantization_step(nominal):
+    """Speed from counts over a 20 ms window: steps of 60 / (4096 * 0.02) = 0.732 rpm."""
+    q = 60.0 / (4096 * 0.02)
+    steps = np.unique(np.round(np.diff(np.unique(nominal.y_encoder)), 9))
+    assert steps[0] == pytest.approx(q)
+    assert np.allclose(nominal.y_encoder / q, np.round(nominal.y_encoder / q))
+
+
+def test_tacho_offset_moves_the_real_speed():
+    """Paper Figs. 5/6: the PI loop follows the faulty tacho, so the encoder (true speed) drops by the offset."""
+    r = simulate(duration=25.0, faults=[SensorOffset("tacho", 5.0, 15.0)], seed=1)
+    before = np.mean(r.y_encoder[10_000:15_000])
+    after = np.mean(r.y_encoder[20_000:])
+    assert before == pytest.approx(30.0, abs=0.2) and after == pytest.approx(25.0, abs=0.2)
+    assert np.mean(r.y_tacho[20_000:]) == pytest.approx(30.0, abs=0.1)
+    assert r.fault_labels[14_999] == "no fault" and r.fault_labels[15_000] == "f_y2"
+    assert r.fault_onset == pytest.approx(15.0)
+
+
+@pytest.mark.parametrize(
+    "fault, check",
+    [
+        (SensorDrift("encoder", 2.0, 10.0), lambda r: np.mean(r.y_encoder[-500:]) == pytest.approx(30 + 2 * 4.75, abs=0.5)),
+        (SensorGain("encoder", 0.5, 10.0), lambda r: np.mean(r.y_encoder[-500:]) == pytest.approx(15.0, abs=0.5)),
+        (SensorStuck("encoder", 10.0), lambda r: np.ptp(r.y_encoder[10_001:]) == 0.0),
+        (SensorDropout("encoder", 10.0), lambda r: np.all(r.y_encoder[10_000:] == 0.0)),
+        (SensorDropout("tacho", 10.0), lambda r: np.mean(r.u[-500:]) > 0.5),         # the loop runs away
+        (ActuatorGain(0.5, 10.0), lambda r: np.mean(r.u[-2000:]) > 1.8 * np.mean(r.u[8000:10_000]) - 0.005),
+        (ActuatorOffset(10.0, 10.0), lambda r: np.mean(r.u[-2000:]) < np.mean(r.u[8000:10_000])),
+        (MagneticDisturbance(5.0, 10.0), lambda r: np.mean(r.y_encoder[-2000:]) == pytest.approx(27.0, abs=0.3)),
+    ],
+)
+def test_fault_effects(fault, check):
+    r = simulate(duration=15.0, faults=[fault], seed=2)
+    assert check(r)
+    assert r.fault_labels[-1] == fault.fault
+
+
+def test_reproducible_and_seed_dependent():
+    a = simulate(duration=2.0, seed=4)
+    b = simulate(duration=2.0, seed=4)
+    c = simulate(duration=2.0, seed=5)
+    assert np.array_equal(a.y_tacho, b.y_tacho) and not np.array_equal(a.y_tacho, c.y_tacho)
+    many = simulate_many(2, duration=2.0, seeds=[4, 5])
+    assert np.array_equal(many[0].y_tacho, a.y_tacho) and np.array_equal(many[1].y_tacho, c.y_tacho)
+
+
+def test_csv_round_trip(tmp_path):
+    r = simulate(duration=0.5, faults=[SensorOffset("tacho", 5.0, 0.25)], seed=6)
+    p = r.to_csv(tmp_path / "r.csv")
+    back = Record.from_csv(p)
+    for name in ("t", "u", "y_encoder", "y_tacho", "reference"):
+        assert np.array_equal(getattr(back, name), getattr(r, name))
+    assert list(back.fault_labels) == list(r.fault_labels)
+    assert back.Ts == pytest.approx(0.001)
+    (tmp_path / "bad.csv").write_text("a,b\n1,2\n")
+    with pytest.raises(SimulationError, match="not a record CSV"):
+        Record.from_csv(tmp_path / "bad.csv")
+    with pytest.raises(SimulationError, match="not found"):
+        Record.from_csv(tmp_path / "none.csv")
+
+
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda: SensorOffset("hall", 5.0, 1.0), "unknown sensor 'hall'"),
+        (lambda: SensorOffset("tacho", 5.0, -1.0), "t0 = -1.0 must be a finite number >= 0"),
+        (lambda: SensorOffset("tacho", float("nan"), 1.0), "size = nan must be a finite"),
+        (lambda: SensorDrift("tacho", float("inf")), "rate = inf"),
+        (lambda: ActuatorGain("half"), "factor = 'half'"),
+        (lambda: simulate(duration=-1.0), "duration must be a positive"),
+        (lambda: simulate(Ts=0.0), "Ts must be a positive"),
+        (lambda: simulate(duration=0.001), "fewer than 2 samples"),
+        (lambda: simulate(duration=1.0, faults=["f_y2"]), "unknown fault 'f_y2'"),
+        (lambda: simulate(duration=1.0, faults=[SensorOffset("tacho", 1, 0), SensorOffset("tacho", 2, 0)]), "two SensorOffset"),
+        (lambda: simulate(duration=1.0, reference=float("nan")), "reference = nan"),
+        (lambda: simulate(duration=1.0, params=ServoParams(R=-1.0)), "R = -1.0 must be positive"),
+        (lambda: simulate_many(0), "n_runs must be a positive integer"),
+        (lambda: simulate_many(2, duration=1.0, seeds=[1]), "seeds must be 2 integers"),
+        (lambda: simulate_many(1, duration=1.0, tacho_gains=[0.0]), "tacho_gains"),
+        (lambda: identify("record"), "needs a Record"),
+        (lambda: identify(simulate(duration=2.0, faults=[SensorOffset("tacho", 5, 1)])), "fault-free"),
+    ],
+)
+def test_bad_input_raises(call, match):
+    with pytest.raises(SimulationError, match=match):
+        call()
+
+
+def test_record_shape_mismatch():
+    with pytest.raises(SimulationError, match="record column u"):
+        Record(np.zeros(3), np.zeros(2), np.zeros(3), np.zeros(3), np.zeros(3), np.array(["no fault"] * 3))
