@@ -46,9 +46,12 @@ def run() -> list[str]:
         mon.step((a, b), (c,))
     step_us = (time.perf_counter() - t) / n * 1e6
     rt = 1.0 / Ts
+    def target(v, lim):
+        return f">= {lim:.0e} samples/s: " + ("met" if v >= lim else "MISSED")
+
     rows = [
-        ("simulator, one 30 s run", f"{single:,.0f}", f"{single / rt:,.0f}x", ">= 1e6 samples/s: " + ("met" if single >= 1e6 else "MISSED")),
-        ("simulator, 20 runs of 30 s", f"{many:,.0f}", f"{many / rt:,.0f}x", ">= 1e6 samples/s: " + ("met" if many >= 1e6 else "MISSED")),
+        ("simulator, one 30 s run", f"{single:,.0f}", f"{single / rt:,.0f}x", target(single, 1e6)),
+        ("simulator, 20 runs of 30 s", f"{many:,.0f}", f"{many / rt:,.0f}x", target(many, 1e6)),
         ("monitor residuals, compiled C batch (6e5 samples)", f"{batch_res:,.0f}", f"{batch_res / rt:,.0f}x",
          ">= 1e7 samples/s: " + ("met" if batch_res >= 1e7 else "MISSED")),
         ("monitor run() with flags and decisions (30 s records)", f"{batch_run:,.0f}", f"{batch_run / rt:,.0f}x", ""),

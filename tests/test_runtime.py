@@ -79,7 +79,7 @@ def test_nonfinite_samples_are_flagged_and_do_not_poison(setup):
     assert res.invalid_samples == 2 and res.false_alarm_count == 0
     assert np.all(np.isfinite(res.residuals[4501:]))
     mon = setup.monitor()
-    for k in range(3):
+    for _ in range(3):
         mon.step([30.0, 30.0], [0.0136])
     out = mon.step([np.nan, 30.0], [0.0])
     assert not out.valid and np.all(np.isnan(out.residuals)) and np.all(np.isfinite(mon.x))
