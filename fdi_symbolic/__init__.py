@@ -2,7 +2,7 @@
 
 from .design import ResidualDesign, design_structured_residuals
 from .errors import DesignError, FDIError, ModelError, ParseError, RealizationError, SignatureError, StabilityWarning
-from .experiments import experiment1
+from .experiments import experiment1, experiment2
 from .model import TransferMatrixModel
 from .realize import DiscreteResidualFilter, realize
 from .signature import FaultSignature
@@ -14,6 +14,7 @@ __all__ = [
     "FaultSignature",
     "realize",
     "experiment1",
+    "experiment2",
     "DiscreteResidualFilter",
     "RealizationError",
     "FDIError",

@@ -27,19 +27,28 @@ import numpy as np
 from .design import ResidualDesign, design_structured_residuals
 from .errors import SimulationError
 from .model import TransferMatrixModel
+from .modelbank import ModelBank
 from .realize import DiscreteResidualFilter, realize
 from .runtime import MonitorResult, ResidualMonitor, calibrate_thresholds
-from .servo import IdentifiedModel, ServoParams, identification_run, identify, simulate, simulate_many
+from .servo import IdentifiedModel, SensorOffset, ServoParams, identification_run, identify, simulate, simulate_many
 
-__all__ = ["experiment1", "Experiment1Setup", "setup_experiment1", "servo_model", "save_figures"]
+DEFAULT_MODES = {"nominal": None, "tacho_offset_5rpm": SensorOffset("tacho", 5.0, 0.0)}
+
+__all__ = ["save_bank_figures", "experiment1", "experiment2", "Experiment1Setup", "setup_experiment1", "setup_experiment2", "servo_model",
+           "save_figures", "DEFAULT_MODES"]
 
 CALIBRATION_SEEDS = (5000, 5001, 5002, 5003)
 
 
 def servo_model() -> TransferMatrixModel:
-    """The paper's SITO model (eqs. 12-13) with positive symbolic K1, T1, K2, T2 (as in models/servo.toml)."""
+    """The paper's SITO model (eqs. 12-13) with positive symbolic K1, T1, K2, T2 (as in models/servo.toml).
+
+    Nominal values: the linear gain and time constant of the simulated rig (``ServoParams``).
+    """
+    K, T = ServoParams().steady_gain_rpm(), ServoParams().time_constant()
     return TransferMatrixModel.from_strings([["K1/(T1*s + 1)"], ["K2/(T2*s + 1)"]], inputs=["u"],
-                                            outputs=["y1", "y2"], positive=["K1", "K2", "T1", "T2"], name="servo")
+                                            outputs=["y1", "y2"], positive=["K1", "K2", "T1", "T2"], name="servo",
+                                            params={"K1": K, "T1": T, "K2": K, "T2": T})
 
 
 @dataclass(frozen=True)
@@ -108,6 +117,78 @@ def experiment1(faults: Sequence[Any] = (), duration: float = 30.0, Ts: float = 
     res = setup.monitor(debounce).run(rec)
     res.extra["setup"] = setup
     return res
+
+
+@functools.lru_cache(maxsize=16)
+def setup_experiment2(Ts: float = 0.001, params: ServoParams | None = None, margin: float = 1.5,
+                      mask: float = 3.0) -> ModelBank:
+    """The model bank of experiment 2 (fault-free and +5 rpm tacho offset modes), identified and calibrated."""
+    ident = setup_experiment1(Ts, params, margin, mask).identified
+    bank = ModelBank(servo_model(), DEFAULT_MODES, params=ident.params, Ts=Ts, mask=mask, u_offset=ident.u0)
+    cal = simulate_many(2, 30.0, Ts, seeds=list(CALIBRATION_SEEDS[:2]), params=params)
+    cal += [simulate(30.0, Ts, (), CALIBRATION_SEEDS[2], params, reference=22.5),
+            simulate(30.0, Ts, (), CALIBRATION_SEEDS[3], params, reference=37.5)]
+    bank.calibrate(cal, margin=margin)
+    return bank
+
+
+def experiment2(faults: Sequence[Any] = (), duration: float = 30.0, Ts: float = 0.001, seed: int = 0,
+                params: ServoParams | None = None, tacho_gain: float | None = None) -> MonitorResult:
+    """Paper experiment 2: the tachogenerator only, with a bank of two models (fault-free, +5 rpm offset).
+
+    ``.isolated`` is a fault name (``"no fault"``, ``"f_y2"``) or ``"unknown"`` (no single mode consistent);
+    ``.extra["modes"]`` holds the per-sample mode decisions.
+    """
+    if isinstance(faults, (str, bytes)) or not isinstance(faults, Sequence):
+        faults = [faults]
+    bank = setup_experiment2(float(Ts), params)
+    gains = None if tacho_gain is None else [tacho_gain]
+    rec = simulate_many(1, duration, Ts, [tuple(faults)], [seed], params, tacho_gains=gains)[0]
+    res = bank.run(rec)
+    res.extra["bank"] = bank
+    return res
+
+
+def save_bank_figures(result: MonitorResult, outdir: str | Path, prefix: str = "experiment2") -> list[Path]:
+    """Figures like the paper's Figs. 10-12: system and model outputs, residuals, binary residuals."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rec, bank = result.record, result.extra["bank"]
+    out = Path(outdir)
+    out.mkdir(parents=True, exist_ok=True)
+    t = rec.t
+    paths = []
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    ax.plot(t, rec.y_tacho, lw=0.6, label="system (tacho)")
+    for i, m in enumerate(bank.modes):
+        ax.plot(t, rec.y_tacho - result.residuals[:, i], lw=1.0, label=f"model: {m}")
+    ax.plot(t, rec.reference, "k--", lw=0.7, label="reference")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("speed [rpm]")
+    ax.legend(fontsize=8)
+    ax.set_title("Fig. 10: output of the system and of the two models")
+    fig.tight_layout()
+    paths.append(out / f"{prefix}_fig10_models.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    n = len(bank.modes)
+    for title, data, name in (("Fig. 11: residuals y - y_hat_i", result.residuals, "fig11_residuals"),
+                              ("Fig. 12: binary residuals", result.flags, "fig12_binary")):
+        fig, ax = plt.subplots(n, 1, figsize=(8, 1.8 * n + 1), sharex=True)
+        for i, m in enumerate(bank.modes):
+            ax[i].plot(t, data[:, i], lw=0.7) if name.endswith("residuals") else ax[i].step(t, data[:, i], where="post")
+            ax[i].set_ylabel(m, fontsize=8)
+            ax[i].grid(alpha=0.3)
+        ax[0].set_title(title)
+        ax[-1].set_xlabel("t [s]")
+        fig.tight_layout()
+        paths.append(out / f"{prefix}_{name}.png")
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+    return paths
 
 
 def save_figures(result: MonitorResult, outdir: str | Path, prefix: str = "experiment1") -> list[Path]:

@@ -33,7 +33,7 @@ from .errors import SimulationError
 from .realize import DiscreteResidualFilter
 from .signature import NO_FAULT, FaultSignature
 
-__all__ = ["ResidualMonitor", "MonitorStep", "MonitorResult", "calibrate_thresholds"]
+__all__ = ["ResidualMonitor", "MonitorStep", "MonitorResult", "calibrate_thresholds", "summarize"]
 
 
 @dataclass
@@ -224,51 +224,67 @@ class ResidualMonitor:
         self._compiled.reset()
         return self._compiled.run(np.asarray(Z, dtype=float) - self.z_offset)
 
-    def run(self, record: Any) -> MonitorResult:
-        """A whole record: a :class:`~fdi_symbolic.servo.Record` (its ``z()`` columns) or an ``N x nz`` array."""
+    def _unpack(self, record: Any) -> tuple[np.ndarray, np.ndarray, float | None, Any]:
         if hasattr(record, "y_encoder") and hasattr(record, "t"):
-            Z = record.z()
-            t = np.asarray(record.t, dtype=float)
-            onset = record.fault_onset
-        else:
-            Z = np.asarray(record, dtype=float)
-            if Z.ndim != 2 or Z.shape[1] != self.nz:
-                raise SimulationError(f"record must be a Record or an (N, {self.nz}) array, got shape {Z.shape}")
-            t = np.arange(Z.shape[0]) * self.Ts
-            onset = None
-            record = None
-        R = self.residuals(Z)
+            return self.z_of(record), np.asarray(record.t, dtype=float), record.fault_onset, record
+        Z = np.asarray(record, dtype=float)
+        if Z.ndim != 2 or Z.shape[1] != self.nz:
+            raise SimulationError(f"record must be a Record or an (N, {self.nz}) array, got shape {Z.shape}")
+        return Z, np.arange(Z.shape[0]) * self.Ts, None, None
+
+    def z_of(self, record: Any) -> np.ndarray:
+        """The filter input ``z`` of a servo record (``[y1, y2, u]``); subclasses map other layouts."""
+        return record.z()
+
+    def flags(self, R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Binary flags (eq. 10, mask, debounce) of residuals ``R`` at times ``t``; and which samples were valid."""
         valid = np.all(np.isfinite(R), axis=1)
         raw = (np.abs(np.nan_to_num(R, nan=0.0)) > self.thresholds) & valid[:, None] & (t >= self.mask)[:, None]
-        if self.debounce is not None:
-            k, n = self.debounce
-            c = np.cumsum(np.vstack([np.zeros((1, self.nr)), raw]), axis=0)
-            window = c[1:] - c[np.maximum(np.arange(1, len(raw) + 1) - n, 0)]
-            flags = (window >= k).astype(np.int8)
-        else:
-            flags = raw.astype(np.int8)
-        codes = flags @ (1 << np.arange(self.nr))
+        if self.debounce is None:
+            return raw.astype(np.int8), valid
+        k, n = self.debounce
+        c = np.cumsum(np.vstack([np.zeros((1, self.nr)), raw]), axis=0)
+        window = c[1:] - c[np.maximum(np.arange(1, len(raw) + 1) - n, 0)]
+        return (window >= k).astype(np.int8), valid
+
+    def decisions(self, flags: np.ndarray) -> np.ndarray:
+        """The signature's decision for every row of *flags*."""
+        codes = flags.astype(np.int64) @ (1 << np.arange(self.nr))
         table = {int(c): self.signature.diagnose([(int(c) >> i) & 1 for i in range(self.nr)]) for c in np.unique(codes)}
-        decisions = np.array([table[int(c)] for c in codes], dtype=object) if len(codes) else np.array([], dtype=object)
-        alarm = flags.any(axis=1)
-        before = alarm if onset is None else alarm & (t < onset)
-        false_alarms = _rising_edges(before)
-        after = alarm if onset is None else alarm & (t >= onset)
-        idx = np.flatnonzero(after)
-        if idx.size:
-            detected_at = float(t[idx[0]])
-            detection_time = None if onset is None else detected_at - onset
-            labels, counts = np.unique(decisions[idx[0]:][alarm[idx[0]:]], return_counts=True)
-            isolated = str(labels[np.argmax(counts)])
-        else:
-            detected_at, detection_time, isolated = None, None, NO_FAULT
-        return MonitorResult(t, R, flags, decisions, self.thresholds.copy(), detection_time, detected_at, isolated,
-                             false_alarms, int(np.sum(~valid)), record, tuple(self.signature.residuals))
+        return np.array([table[int(c)] for c in codes], dtype=object)
+
+    def run(self, record: Any) -> MonitorResult:
+        """A whole record: a :class:`~fdi_symbolic.servo.Record` or an ``N x nz`` array of ``z``."""
+        Z, t, onset, record = self._unpack(record)
+        R = self.residuals(Z)
+        flags, valid = self.flags(R, t)
+        decisions = self.decisions(flags)
+        return summarize(t, R, flags, decisions, valid, onset, self.thresholds, record, tuple(self.signature.residuals))
+
+
+def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.ndarray, valid: np.ndarray,
+              onset: float | None, thresholds: np.ndarray, record: Any = None,
+              names: tuple[str, ...] = ()) -> MonitorResult:
+    """Detection time, isolated fault and false alarms from per-sample decisions (an alarm: not ``"no fault"``)."""
+    alarm = decisions != NO_FAULT
+    before = alarm if onset is None else alarm & (t < onset)
+    false_alarms = _rising_edges(before)
+    after = alarm if onset is None else alarm & (t >= onset)
+    idx = np.flatnonzero(after)
+    if idx.size:
+        detected_at = float(t[idx[0]])
+        detection_time = None if onset is None else detected_at - onset
+        labels, counts = np.unique(decisions[idx[0]:][alarm[idx[0]:]].astype(str), return_counts=True)
+        isolated = str(labels[np.argmax(counts)])
+    else:
+        detected_at, detection_time, isolated = None, None, NO_FAULT
+    return MonitorResult(t, R, flags, decisions, np.asarray(thresholds).copy(), detection_time, detected_at, isolated,
+                         false_alarms, int(np.sum(~valid)), record, names)
 
 
 def calibrate_thresholds(filter: DiscreteResidualFilter, records: Sequence[Any], margin: float = 1.5,
                          quantile: float | None = None, mask: float = 3.0, z_offset: Sequence[float] | None = None,
-                         floor: float = 0.0) -> np.ndarray:
+                         floor: float = 0.0, z_of: Any = None) -> np.ndarray:
     """Thresholds from fault-free records: ``margin * max |r_i|`` (or the given quantile) after the mask.
 
     Parameters
@@ -296,7 +312,7 @@ def calibrate_thresholds(filter: DiscreteResidualFilter, records: Sequence[Any],
     for rec in records:
         if np.any(np.asarray(rec.fault_labels) != NO_FAULT):
             raise SimulationError("calibration records must be fault-free")
-        R = mon.residuals(rec.z())
+        R = mon.residuals(z_of(rec) if z_of is not None else rec.z())
         keep = (np.asarray(rec.t) >= mask) & np.all(np.isfinite(R), axis=1)
         samples.append(np.abs(R[keep]))
     A = np.vstack(samples)
