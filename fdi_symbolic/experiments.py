@@ -34,8 +34,8 @@ from .servo import IdentifiedModel, SensorOffset, ServoParams, identification_ru
 
 DEFAULT_MODES = {"nominal": None, "tacho_offset_5rpm": SensorOffset("tacho", 5.0, 0.0)}
 
-__all__ = ["save_bank_figures", "experiment1", "experiment2", "Experiment1Setup", "setup_experiment1", "setup_experiment2", "servo_model",
-           "save_figures", "DEFAULT_MODES"]
+__all__ = ["experiment1", "experiment2", "Experiment1Setup", "setup_experiment1", "setup_experiment2", "servo_model",
+           "save_figures", "save_bank_figures", "DEFAULT_MODES"]
 
 CALIBRATION_SEEDS = (5000, 5001, 5002, 5003)
 
