@@ -280,6 +280,7 @@ class Record:
     fault_labels: np.ndarray
     Ts: float = 0.001
     meta: dict = field(default_factory=dict)
+    speed: np.ndarray | None = None     # true rotor speed in rpm (simulation only; not saved to CSV)
 
     def __post_init__(self) -> None:
         n = len(self.t)
@@ -346,10 +347,13 @@ _BIG = 1e30  # "never" for onset times inside the compiled step (finite, so t - 
 _P_NAMES = ("tacho_gain",
             "t_off", "t_off_t0", "t_drift", "t_drift_t0", "t_gain", "t_gain_t0", "t_stuck_t0", "t_drop_t0",
             "e_off", "e_off_t0", "e_drift", "e_drift_t0", "e_gain", "e_gain_t0", "e_stuck_t0", "e_drop_t0",
-            "a_gain", "a_gain_t0", "a_off", "a_off_t0", "mag", "mag_t0")
+            "a_gain", "a_gain_t0", "a_off", "a_off_t0", "mag", "mag_t0",
+            *(f"Ad{r}{c}" for r in range(3) for c in range(3)), *(f"Bd{r}{c}" for r in range(3) for c in range(2)))
+_PLANT_FIELDS = ("R", "L", "k", "J", "b", "brake_damping")   # per-run plant values (enter through Ad, Bd)
 
 
-def _fault_vector(faults: Sequence[Any], p: ServoParams, tacho_gain: float) -> tuple[np.ndarray, str, float]:
+def _fault_vector(faults: Sequence[Any], p: ServoParams, tacho_gain: float, Ts: float = 0.001,
+                  plant: ServoParams | None = None) -> tuple[np.ndarray, str, float]:
     """Per-run parameter vector of the compiled step, the run's fault label and its onset time."""
     v = dict.fromkeys(_P_NAMES, 0.0)
     for k in _P_NAMES:
@@ -358,6 +362,12 @@ def _fault_vector(faults: Sequence[Any], p: ServoParams, tacho_gain: float) -> t
         elif k.endswith("gain"):
             v[k] = 1.0
     v["tacho_gain"] = tacho_gain
+    Ad, Bd = _discretize(plant or p, Ts)
+    for r in range(3):
+        for c in range(3):
+            v[f"Ad{r}{c}"] = Ad[r, c]
+        for c in range(2):
+            v[f"Bd{r}{c}"] = Bd[r, c]
     seen = set()
     for f in faults:
         if not isinstance(f, FAULT_TYPES):
@@ -410,7 +420,6 @@ def _compiled_step(p: ServoParams, Ts: float, n: int, jit: bool = False):
         return _STEP_CACHE[key]
     import casadi as ca
 
-    Ad, Bd = _discretize(p, Ts)
     x = ca.SX.sym("x", 5)
     w_in = ca.SX.sym("w", 3)
     P = ca.SX.sym("P", len(_P_NAMES))
@@ -440,12 +449,12 @@ def _compiled_step(p: ServoParams, Ts: float, n: int, jit: bool = False):
     sticking = ca.logic_and(ca.logic_not(moving), ca.fabs(drive) <= Tc)
     fr = ca.if_else(moving, Tc * ca.sign(w), ca.fmin(ca.fmax(drive, -Tc), Tc))
     xs = [i_a, w, th]
-    nxt = [sum(Ad[r, c] * xs[c] for c in range(3)) + Bd[r, 0] * v + Bd[r, 1] * fr for r in range(3)]
+    nxt = [sum(q[f"Ad{r}{c}"] * xs[c] for c in range(3)) + q[f"Bd{r}0"] * v + q[f"Bd{r}1"] * fr for r in range(3)]
     crossed = ca.logic_and(moving, ca.sign(nxt[1]) != ca.sign(w))
     w_next = ca.if_else(ca.logic_or(crossed, sticking), 0.0, nxt[1])
     x_next = ca.vertcat(nxt[0], w_next, nxt[2], xi_new, yt)
     ye = counts
-    step = ca.Function("servo_step", [x, w_in, P], [x_next, ca.vertcat(u, ye, yt)])
+    step = ca.Function("servo_step", [x, w_in, P], [x_next, ca.vertcat(u, ye, yt, w * RPM_PER_RAD_S)])
     acc = step.mapaccum("servo_chunk", n)
     X, W, PP = ca.MX.sym("x", x.shape[0]), ca.MX.sym("W", 3, n), ca.MX.sym("P", P.shape[0])
     Xs, Ys = acc(X, W, PP)
@@ -479,7 +488,7 @@ _JIT = True  # compile the chunk with the system C compiler through CasADi's JIT
 def _run_one(p: ServoParams, Ts: float, n: int, ref: np.ndarray, noise: np.ndarray, P: np.ndarray) -> np.ndarray:
     t = np.arange(n) * Ts
     W = np.vstack([t, noise, ref])
-    out = np.empty((3, n))
+    out = np.empty((4, n))
     chunk, nx = _compiled_step(p, Ts, _CHUNK, jit=_JIT and _have_compiler())
     x = np.zeros(nx)
     k = 0
@@ -497,7 +506,8 @@ def _run_one(p: ServoParams, Ts: float, n: int, ref: np.ndarray, noise: np.ndarr
 
 def simulate_many(n_runs: int, duration: float = 30.0, Ts: float = 0.001, faults: Sequence[Sequence[Any]] | None = None,
                   seeds: Sequence[int] | None = None, params: ServoParams | None = None,
-                  reference: Any = None, tacho_gains: Sequence[float] | None = None) -> list[Record]:
+                  reference: Any = None, tacho_gains: Sequence[float] | None = None,
+                  plants: Sequence[ServoParams] | None = None, noise_scales: Sequence[float] | None = None) -> list[Record]:
     """Simulate *n_runs* closed-loop runs (each with its own faults, seed and tacho gain).
 
     The closed loop is one CasADi SX step (no Python per sample), ``mapaccum``-ed over chunks of 1000 samples
@@ -514,6 +524,8 @@ def simulate_many(n_runs: int, duration: float = 30.0, Ts: float = 0.001, faults
     params : ServoParams, optional
     reference : None, float, or callable ``t -> rpm`` (vectorized over a time array)
     tacho_gains : per-run tachogenerator gain (model error), optional
+    plants : per-run ServoParams differing from *params* only in R, L, k, J, b, brake_damping (model error), optional
+    noise_scales : per-run factor on the tacho noise, optional
     """
     if isinstance(n_runs, bool) or not isinstance(n_runs, int) or n_runs < 1:
         raise SimulationError(f"n_runs must be a positive integer, got {n_runs!r}")
@@ -544,15 +556,28 @@ def simulate_many(n_runs: int, duration: float = 30.0, Ts: float = 0.001, faults
     gains = np.full(n_runs, p.tacho_gain) if tacho_gains is None else np.asarray(tacho_gains, dtype=float)
     if gains.shape != (n_runs,) or not np.all(np.isfinite(gains)) or np.any(gains <= 0):
         raise SimulationError(f"tacho_gains must be {n_runs} positive finite numbers")
+    plants = [p] * n_runs if plants is None else list(plants)
+    if len(plants) != n_runs:
+        raise SimulationError(f"{len(plants)} plants for {n_runs} runs")
+    for q in plants:
+        if not isinstance(q, ServoParams):
+            raise SimulationError(f"plants must be ServoParams, got {type(q).__name__}")
+        q.validate()
+        other = [f.name for f in fields(ServoParams) if f.name not in _PLANT_FIELDS and getattr(q, f.name) != getattr(p, f.name)]
+        if other:
+            raise SimulationError(f"per-run plants may differ only in {list(_PLANT_FIELDS)}, not in {other}")
+    scales = np.ones(n_runs) if noise_scales is None else np.asarray(noise_scales, dtype=float)
+    if scales.shape != (n_runs,) or not np.all(np.isfinite(scales)) or np.any(scales < 0):
+        raise SimulationError(f"noise_scales must be {n_runs} finite numbers >= 0")
     records = []
     for m in range(n_runs):
-        P, label, onset = _fault_vector(faults[m], p, float(gains[m]))
-        noise = np.random.default_rng(int(seeds[m])).standard_normal(n) * p.tacho_noise
+        P, label, onset = _fault_vector(faults[m], p, float(gains[m]), float(Ts), plants[m])
+        noise = np.random.default_rng(int(seeds[m])).standard_normal(n) * (p.tacho_noise * scales[m])
         out = _run_one(p, float(Ts), n, ref, noise, P)
         out[1] = _encoder(out[1], t, p, Ts, dict(zip(_P_NAMES, P)))
         labels = np.where(t >= onset, label, "no fault").astype(object)
         records.append(Record(t.copy(), out[0], out[1], out[2], ref.copy(), labels, float(Ts),
-                              {"seed": int(seeds[m]), "faults": [repr(f) for f in faults[m]]}))
+                              {"seed": int(seeds[m]), "faults": [repr(f) for f in faults[m]]}, out[3].copy()))
     return records
 
 
