@@ -132,6 +132,25 @@ def _cmd_codegen_all(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from .evaluate import run_campaign
+
+    res = run_campaign(runs=args.runs, seed=args.seed, duration=args.duration, scheduler=args.scheduler,
+                       progress=not args.no_progress, workers=args.workers)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "campaign.md").write_text(res.to_markdown())
+    res.to_csv(out / "campaign.csv")
+    res.runs.to_csv(out / "campaign_runs.csv", index=False)
+    paths = res.plot(out)
+    print(res.to_markdown())
+    print(f"wrote {out / 'campaign.md'}, {out / 'campaign.csv'}, {out / 'campaign_runs.csv'} and {len(paths)} plots")
+    errors = int(res.summary["errors"].sum())
+    if errors:
+        print(f"{errors} run(s) failed: see the error column of campaign_runs.csv")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fdi-symbolic", description="Structured residuals for fault detection and isolation")
     sub = p.add_subparsers(dest="command", required=True)
@@ -157,6 +176,15 @@ def build_parser() -> argparse.ArgumentParser:
     cga.add_argument("models", help="folder of model files")
     cga.add_argument("out", help="output folder (e.g. generated)")
     cga.set_defaults(func=_cmd_codegen_all)
+    cmp_ = sub.add_parser("compare", help="Monte-Carlo comparison of hardware+model, model-bank and triplex-vote")
+    cmp_.add_argument("--runs", type=int, default=1000, help="total runs, spread over the scenarios (default 1000)")
+    cmp_.add_argument("--seed", type=int, default=0)
+    cmp_.add_argument("--duration", type=float, default=30.0, help="seconds per run (default 30)")
+    cmp_.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786 (default: local cores)")
+    cmp_.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
+    cmp_.add_argument("--out", default="out", help="folder for the table and plots (default: out)")
+    cmp_.add_argument("--no-progress", action="store_true", help="no progress bar")
+    cmp_.set_defaults(func=_cmd_compare)
     demo = sub.add_parser("demo", help="the end-to-end demonstration on the paper's servo")
     demo.add_argument("--model", default=str(DEFAULT_MODEL), help="model file (default: models/servo.toml)")
     demo.add_argument("--out", default="out", help="folder for the figures (default: out)")

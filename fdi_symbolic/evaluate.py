@@ -1,0 +1,423 @@
+"""Monte-Carlo comparison of hardware and analytical redundancy (the paper's question, answered with numbers).
+
+Schemes, all on the same simulated runs:
+
+* ``"hardware+model"`` — paper experiment 1: encoder + tachogenerator with the model (3 structured residuals),
+* ``"model-bank"`` — paper experiment 2: tachogenerator only, with a bank of two models,
+* ``"triplex-vote"`` — pure hardware redundancy: three identical tachogenerators, 2-out-of-3 voting.
+
+Scenarios vary the fault type and size, its onset, the noise level and the model error (the plant's mechanical
+parameters and tacho gain away from the identified design model).  :func:`run_campaign` runs them locally on all
+cores or on a Dask cluster and returns per-run rows and a per-(scheme, scenario) summary with the paper's quality
+factors: false alarms per hour, missed detections, mean and 95th-percentile detection time, correct isolation,
+and the number of sensors.
+
+Examples
+--------
+>>> from fdi_symbolic.evaluate import Scenario, run_campaign
+>>> res = run_campaign([Scenario("no_fault")], runs=2, duration=10.0, progress=False, workers=1)
+>>> res.summary[["scheme", "false_alarm_rate"]].to_dict("records")[0]
+{'scheme': 'hardware+model', 'false_alarm_rate': 0.0}
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import SimulationError
+from .servo import (
+    ActuatorGain,
+    ActuatorOffset,
+    MagneticDisturbance,
+    SensorDrift,
+    SensorDropout,
+    SensorGain,
+    SensorOffset,
+    SensorStuck,
+    ServoParams,
+    simulate_many,
+)
+from .signature import NO_FAULT
+
+__all__ = ["Scenario", "default_scenarios", "run_campaign", "CampaignResult", "SCHEMES", "SENSORS_PER_SCHEME"]
+
+SCHEMES = ("hardware+model", "model-bank", "triplex-vote")
+SENSORS_PER_SCHEME = {"hardware+model": 2, "model-bank": 1, "triplex-vote": 3}
+# relative sensor cost (a tachogenerator = 1; an optical incremental encoder = 1.5): an assumption, stated
+COST_PER_SCHEME = {"hardware+model": 2.5, "model-bank": 1.0, "triplex-vote": 3.0}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One Monte-Carlo scenario.
+
+    Parameters
+    ----------
+    name : str
+    faults : tuple of fault objects (their ``t0`` is the nominal onset; runs draw it within +-``onset_spread``)
+    model_error : float
+        Relative spread of the plant's J, b and k and of the tacho gain away from the design model (0.1 = +-10 %).
+    noise : float
+        Factor on the tachogenerator noise.
+    onset_spread : float
+        Seconds: each run moves the onset uniformly within +-onset_spread.
+    """
+
+    name: str
+    faults: tuple = ()
+    model_error: float = 0.0
+    noise: float = 1.0
+    onset_spread: float = 3.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise SimulationError(f"scenario name must be a non-empty string, got {self.name!r}")
+        object.__setattr__(self, "faults", tuple(self.faults))
+        for what, v in (("model_error", self.model_error), ("noise", self.noise), ("onset_spread", self.onset_spread)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise SimulationError(f"scenario {self.name!r}: {what} = {v!r} must be a finite number >= 0")
+        if self.model_error >= 0.5:
+            raise SimulationError(f"scenario {self.name!r}: model_error {self.model_error} must be below 0.5")
+
+    @property
+    def truth(self) -> str:
+        """The fault name a correct isolation reports (``"no fault"`` for a fault-free scenario)."""
+        names = sorted({f.fault for f in self.faults})
+        return "+".join(names) if names else NO_FAULT
+
+    @property
+    def size(self) -> float | None:
+        f = self.faults[0] if self.faults else None
+        for attr in ("size", "rate", "factor"):
+            if f is not None and hasattr(f, attr):
+                return float(getattr(f, attr))
+        return None
+
+
+def default_scenarios() -> list[Scenario]:
+    """The campaign of issue 5: fault types and sizes, noise levels and model errors."""
+    t0 = 15.0
+    sc = [Scenario("no_fault"), Scenario("no_fault_noise2", noise=2.0), Scenario("no_fault_model10", model_error=0.1),
+          Scenario("no_fault_model20", model_error=0.2)]
+    for size in (2.0, 5.0, 10.0):
+        sc.append(Scenario(f"tacho_offset_{size:g}rpm", (SensorOffset("tacho", size, t0),)))
+    sc += [
+        Scenario("tacho_offset_5rpm_model10", (SensorOffset("tacho", 5.0, t0),), model_error=0.1),
+        Scenario("tacho_drift_1rpm_s", (SensorDrift("tacho", 1.0, t0),)),
+        Scenario("tacho_gain_1.25", (SensorGain("tacho", 1.25, t0),)),
+        Scenario("tacho_stuck", (SensorStuck("tacho", t0),)),
+        Scenario("tacho_dropout", (SensorDropout("tacho", t0),)),
+        Scenario("encoder_offset_5rpm", (SensorOffset("encoder", 5.0, t0),)),
+        Scenario("actuator_gain_0.8", (ActuatorGain(0.8, t0),)),
+        Scenario("actuator_offset_5rpm", (ActuatorOffset(5.0, t0),)),
+        Scenario("magnetic_5rpm", (MagneticDisturbance(5.0, t0),)),
+    ]
+    return sc
+
+
+def _seed(base: int, scenario: str, run: int) -> int:
+    h = hashlib.sha256(f"{base}/{scenario}/{run}".encode()).digest()
+    return int.from_bytes(h[:4], "little")
+
+
+def _shift(fault: Any, dt: float) -> Any:
+    return dataclasses.replace(fault, t0=max(0.0, fault.t0 + dt)) if hasattr(fault, "t0") else fault
+
+
+def _triplex(rec: Any, seed: int, faults: Sequence[Any], mask: float, threshold: float, noise: float,
+             p: ServoParams) -> tuple[str, float | None, int, float, float]:
+    """Three tachos (the first is the loop's, with the faults); 2-out-of-3 voting against the median.
+
+    Faults act on tacho 1 only, except a magnetic field, which acts on all three (identical sensors, one field).
+    """
+    rng = np.random.default_rng(seed ^ 0x5EED)
+    n = len(rec.t)
+    extra = [rec.speed + rng.standard_normal(n) * p.tacho_noise * noise for _ in range(2)]
+    mag = next((f for f in faults if isinstance(f, MagneticDisturbance)), None)
+    if mag is not None:
+        field_ = np.where(rec.t >= mag.t0, mag.size * (0.6 + 0.4 * np.sin(2 * math.pi * 5.0 * rec.t)), 0.0)
+        extra = [e + field_ for e in extra]
+    Y = np.column_stack([rec.y_tacho, *extra])
+    med = np.median(Y, axis=1)
+    dev = np.abs(Y - med[:, None])
+    flags = (dev > threshold) & (rec.t >= mask)[:, None]
+    single = flags.sum(axis=1) == 1
+    decisions = np.where(~flags.any(axis=1), NO_FAULT, np.where(single & flags[:, 0], "f_y2", "unknown")).astype(object)
+    from .runtime import summarize
+
+    res = summarize(rec.t, dev, flags.astype(np.int8), decisions, np.ones(n, bool), rec.fault_onset,
+                    np.full(3, threshold))
+    onset = rec.fault_onset
+    pre = rec.t < (onset if onset is not None else np.inf)
+    pre &= rec.t >= mask
+    post = (rec.t >= onset) if onset is not None else np.zeros(n, bool)
+    pre_peak = float(np.max(dev[pre]) / threshold) if pre.any() else 0.0
+    post_peak = float(np.max(dev[post]) / threshold) if post.any() else 0.0
+    return res.isolated, res.detection_time, res.false_alarm_count, pre_peak, post_peak
+
+
+def _peaks(res: Any, mask: float) -> tuple[float, float]:
+    """Largest |r_i| / theta_i before the onset (after the mask) and after it: for the threshold sweep."""
+    R = np.abs(np.nan_to_num(res.residuals)) / res.thresholds
+    onset = res.record.fault_onset if res.record is not None else None
+    t = res.t
+    pre = (t >= mask) & (t < (onset if onset is not None else np.inf))
+    post = (t >= onset) if onset is not None else np.zeros(len(t), bool)
+    if res.extra.get("bank") is not None:
+        # a bank "fires" when the fault-free mode's residual leaves its band
+        R = R[:, :1]
+    return (float(R[pre].max()) if pre.any() else 0.0, float(R[post].max()) if post.any() else 0.0)
+
+
+def _run_task(task: tuple) -> list[dict]:
+    """One run of one scenario for every scheme (executed in a worker process or on a Dask worker)."""
+    scenario, run, seed, duration, Ts, schemes = task
+    from .experiments import setup_experiment1, setup_experiment2
+
+    rng = np.random.default_rng(seed)
+    dt = rng.uniform(-scenario.onset_spread, scenario.onset_spread) if scenario.faults else 0.0
+    faults = tuple(_shift(f, dt) for f in scenario.faults)
+    p = ServoParams()
+    e = scenario.model_error
+    plant, gain = p, 1.0
+    if e > 0:
+        fJ, fb, fk, fg = rng.uniform(1 - e, 1 + e, size=4)
+        plant = dataclasses.replace(p, J=p.J * fJ, b=p.b * fb, k=p.k * fk)
+        gain = float(fg)
+    rows = []
+    base = {"scenario": scenario.name, "run": run, "seed": seed, "truth": scenario.truth,
+            "onset": (faults[0].t0 if faults else None), "size": scenario.size}
+    try:
+        rec = simulate_many(1, duration, Ts, [faults], [seed], p, tacho_gains=[gain], plants=[plant],
+                            noise_scales=[scenario.noise])[0]
+    except Exception as exc:  # a failing scenario is reported, not dropped
+        return [{**base, "scheme": s, "error": f"{type(exc).__name__}: {exc}"} for s in schemes]
+    fault_free_s = max(0.0, (rec.fault_onset if rec.fault_onset is not None else duration) - 3.0)
+    for s in schemes:
+        row = {**base, "scheme": s, "error": "", "fault_free_s": fault_free_s}
+        try:
+            if s == "hardware+model":
+                res = setup_experiment1(Ts).monitor().run(rec)
+                pre, post = _peaks(res, 3.0)
+                row.update(isolated=res.isolated, detection_time=res.detection_time,
+                           false_alarms=res.false_alarm_count, pre_peak=pre, post_peak=post)
+            elif s == "model-bank":
+                bank = setup_experiment2(Ts)
+                res = bank.run(rec)
+                res.extra["bank"] = bank
+                pre, post = _peaks(res, 3.0)
+                row.update(isolated=res.isolated, detection_time=res.detection_time,
+                           false_alarms=res.false_alarm_count, pre_peak=pre, post_peak=post)
+            elif s == "triplex-vote":
+                iso, det, fa, pre, post = _triplex(rec, seed, faults, 3.0, _TRIPLEX_THRESHOLD, scenario.noise, p)
+                row.update(isolated=iso, detection_time=det, false_alarms=fa, pre_peak=pre, post_peak=post)
+            else:
+                raise SimulationError(f"unknown scheme {s!r}")
+        except Exception as exc:
+            row["error"] = f"{type(exc).__name__}: {exc}"
+        rows.append(row)
+    return rows
+
+
+# 2-out-of-3 voting threshold on |tacho_i - median| in rpm: 1.5 x the largest fault-free deviation seen on this
+# simulation's 0.2 rpm tacho noise (about 0.8 rpm), rounded up
+_TRIPLEX_THRESHOLD = 1.2
+
+
+def _run_chunk(tasks: list[tuple]) -> list[dict]:
+    out = []
+    for task in tasks:
+        out.extend(_run_task(task))
+    return out
+
+
+@dataclass
+class CampaignResult:
+    """``.runs`` (one row per run and scheme) and ``.summary`` (one row per scheme and scenario), pandas DataFrames."""
+
+    runs: Any
+    summary: Any
+    meta: dict = field(default_factory=dict)
+
+    def to_markdown(self) -> str:
+        cols = ["scheme", "scenario", "runs", "false_alarm_rate", "missed_detection_rate", "mean_detection_time",
+                "p95_detection_time", "isolation_rate", "sensors", "cost", "errors"]
+        df = self.summary[cols]
+        lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+        for _, r in df.iterrows():
+            cells = []
+            for c in cols:
+                v = r[c]
+                if isinstance(v, float):
+                    cells.append("-" if math.isnan(v) else f"{v:.3g}")
+                else:
+                    cells.append(str(v))
+            lines.append("| " + " | ".join(cells) + " |")
+        return "\n".join(lines) + "\n"
+
+    def to_csv(self, path: str | Path) -> Path:
+        path = Path(path)
+        self.summary.to_csv(path, index=False)
+        return path
+
+    def plot(self, outdir: str | Path) -> list[Path]:
+        """Detection time versus fault size, and a ROC-like threshold sweep, per scheme."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        out = Path(outdir)
+        out.mkdir(parents=True, exist_ok=True)
+        paths = []
+        runs = self.runs[self.runs["error"] == ""]
+        sized = runs[runs["scenario"].str.startswith("tacho_offset_") & ~runs["scenario"].str.contains("model")]
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for s, g in sized.groupby("scheme"):
+            agg = g.groupby("size")["detection_time"].mean()
+            ax.plot(agg.index, agg.values * 1e3, "o-", label=s)
+        ax.set_xlabel("tacho offset [rpm]")
+        ax.set_ylabel("mean detection time [ms]")
+        ax.set_title("Detection time vs fault size")
+        if ax.get_lines():
+            ax.legend()
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        paths.append(out / "campaign_detection_time_vs_size.png")
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+        fig, ax = plt.subplots(figsize=(6, 4))
+        lam = np.geomspace(0.3, 5.0, 40)
+        for s, g in runs.groupby("scheme"):
+            free = g[g["truth"] == NO_FAULT]["pre_peak"].to_numpy(dtype=float)
+            faulty = g[g["truth"] != NO_FAULT]["post_peak"].to_numpy(dtype=float)
+            if not len(free) or not len(faulty):
+                continue
+            fa = [np.mean(free > v) for v in lam]
+            det = [np.mean(faulty > v) for v in lam]
+            ax.plot(fa, det, ".-", label=s)
+        ax.set_xlabel("fraction of fault-free runs with a false alarm")
+        ax.set_ylabel("fraction of faulty runs detected")
+        ax.set_title("Threshold sweep (thresholds x 0.3 ... 5)")
+        if ax.get_lines():
+            ax.legend()
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        paths.append(out / "campaign_threshold_sweep.png")
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+        return paths
+
+
+def _summarize(rows: list[dict], duration: float):
+    import pandas as pd
+
+    df = pd.DataFrame(rows)
+    for c in ("isolated", "detection_time", "false_alarms", "pre_peak", "post_peak", "fault_free_s"):
+        if c not in df:
+            df[c] = np.nan
+    df = df.sort_values(["scheme", "scenario", "run"], kind="stable").reset_index(drop=True)
+    out = []
+    for (scheme, scen), g in df.groupby(["scheme", "scenario"], sort=True):
+        ok = g[g["error"] == ""]
+        truth = g["truth"].iloc[0]
+        hours = ok["fault_free_s"].sum() / 3600.0
+        fa_rate = float(ok["false_alarms"].sum() / hours) if hours > 0 else float("nan")
+        faulty = truth != NO_FAULT
+        det = ok["detection_time"].dropna().astype(float)
+        missed = float(ok["detection_time"].isna().mean()) if faulty and len(ok) else float("nan")
+        iso = float((ok["isolated"] == truth).mean()) if len(ok) else float("nan")
+        out.append({
+            "scheme": scheme, "scenario": scen, "runs": len(g), "errors": int((g["error"] != "").sum()),
+            "false_alarm_rate": fa_rate, "missed_detection_rate": missed,
+            "mean_detection_time": float(det.mean()) if faulty and len(det) else float("nan"),
+            "p95_detection_time": float(np.percentile(det, 95)) if faulty and len(det) else float("nan"),
+            "isolation_rate": iso, "sensors": SENSORS_PER_SCHEME.get(scheme, 0), "cost": COST_PER_SCHEME.get(scheme, 0.0),
+        })
+    return df, pd.DataFrame(out)
+
+
+def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[str] = SCHEMES, runs: int = 100,
+                 seed: int = 0, duration: float = 30.0, scheduler: str | Any | None = None, progress: bool = True,
+                 workers: int | None = None, Ts: float = 0.001) -> CampaignResult:
+    """Monte-Carlo campaign: *runs* runs in total, spread evenly over the scenarios, each run seen by every scheme.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario, optional
+        Default :func:`default_scenarios`.
+    schemes : subset of ``("hardware+model", "model-bank", "triplex-vote")``
+    runs : int
+        Total number of runs (at least one per scenario).
+    seed : int
+        Base seed: the same seed gives an identical table, locally or on a cluster.
+    duration, Ts : float
+    scheduler : None, "local", a ``tcp://host:port`` address or a ``distributed.Client``
+        ``None``/``"local"``: a process pool over *workers* cores (default all).
+    progress : bool
+        A tqdm progress bar.
+    """
+    scenarios = default_scenarios() if scenarios is None else list(scenarios)
+    if not scenarios or not all(isinstance(s, Scenario) for s in scenarios):
+        raise SimulationError("scenarios must be a non-empty sequence of Scenario")
+    if len({s.name for s in scenarios}) != len(scenarios):
+        raise SimulationError("scenario names must be unique")
+    schemes = tuple(schemes)
+    bad = [s for s in schemes if s not in SCHEMES]
+    if bad or not schemes:
+        raise SimulationError(f"unknown schemes {bad}; expected a subset of {list(SCHEMES)}")
+    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+        raise SimulationError(f"runs must be a positive integer, got {runs!r}")
+    if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not (duration > 3.0):
+        raise SimulationError(f"duration must be more than the 3 s mask, got {duration!r}")
+    per = max(1, math.ceil(runs / len(scenarios)))
+    tasks = [(sc, r, _seed(seed, sc.name, r), float(duration), float(Ts), schemes) for sc in scenarios for r in range(per)]
+    chunks = [tasks[i:i + 10] for i in range(0, len(tasks), 10)]
+    rows: list[dict] = []
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(tasks), desc="campaign runs", unit="run")
+    if scheduler is None or scheduler == "local":
+        n = workers or os.cpu_count() or 1
+        if n == 1:
+            for ch in chunks:
+                rows.extend(_run_chunk(ch))
+                if bar:
+                    bar.update(len(ch))
+        else:
+            import multiprocessing as mp
+
+            with mp.get_context("spawn").Pool(n) as pool:
+                for ch, out in zip(chunks, pool.imap(_run_chunk, chunks)):
+                    rows.extend(out)
+                    if bar:
+                        bar.update(len(ch))
+    else:
+        from distributed import Client, as_completed
+
+        client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
+        try:
+            futures = client.map(_run_chunk, chunks, pure=False)
+            for fut in as_completed(futures):
+                rows.extend(fut.result())
+                if bar:
+                    bar.update(10)
+        finally:
+            if not isinstance(scheduler, Client):
+                client.close()
+    if bar:
+        bar.close()
+    df, summary = _summarize(rows, duration)
+    return CampaignResult(df, summary, {"runs_per_scenario": per, "seed": seed, "duration": duration,
+                                        "schemes": list(schemes), "scenarios": [s.name for s in scenarios]})

@@ -1,0 +1,117 @@
+"""The comparison campaign: metrics on cases with a known answer, reproducibility, Dask equals local."""
+
+import math
+
+import numpy as np
+import pytest
+
+from fdi_symbolic.errors import SimulationError
+from fdi_symbolic.evaluate import Scenario, default_scenarios, run_campaign
+from fdi_symbolic.servo import MagneticDisturbance, SensorOffset
+
+SMALL = [Scenario("no_fault"), Scenario("huge_offset", (SensorOffset("tacho", 15.0, 8.0),), onset_spread=1.0),
+         Scenario("magnetic", (MagneticDisturbance(5.0, 8.0),), onset_spread=1.0)]
+
+
+@pytest.fixture(scope="module")
+def small():
+    return run_campaign(SMALL, runs=6, duration=14.0, progress=False, workers=1, seed=3)
+
+
+def _row(res, scheme, scenario):
+    s = res.summary
+    return s[(s.scheme == scheme) & (s.scenario == scenario)].iloc[0]
+
+
+def test_no_fault_gives_no_detections(small):
+    for scheme in ("hardware+model", "model-bank", "triplex-vote"):
+        r = _row(small, scheme, "no_fault")
+        assert r.false_alarm_rate == 0.0 and r.isolation_rate == 1.0 and r.errors == 0
+        assert math.isnan(r.missed_detection_rate)
+
+
+def test_huge_offset_is_always_detected(small):
+    for scheme in ("hardware+model", "model-bank", "triplex-vote"):
+        r = _row(small, scheme, "huge_offset")
+        assert r.missed_detection_rate == 0.0 and r.mean_detection_time < 0.05
+    assert _row(small, "hardware+model", "huge_offset").isolation_rate == 1.0
+    assert _row(small, "triplex-vote", "huge_offset").isolation_rate == 1.0
+    assert _row(small, "model-bank", "huge_offset").isolation_rate == 0.0      # outside the bank: "unknown"
+
+
+def test_common_mode_field_defeats_identical_sensors(small):
+    """Three identical tachos see one magnetic field alike: voting misses it; diverse sensors do not."""
+    assert _row(small, "triplex-vote", "magnetic").missed_detection_rate == 1.0
+    assert _row(small, "hardware+model", "magnetic").isolation_rate == 1.0
+
+
+def test_sensor_counts_and_run_rows(small):
+    assert dict(zip(small.summary.scheme, small.summary.sensors)) == {"hardware+model": 2, "model-bank": 1,
+                                                                     "triplex-vote": 3}
+    assert len(small.runs) == 3 * 2 * 3
+    assert "| scheme | scenario |" in small.to_markdown()
+
+
+def test_same_seed_same_table_and_other_seed_differs(small):
+    again = run_campaign(SMALL, runs=6, duration=14.0, progress=False, workers=1, seed=3)
+    cols = ["scheme", "scenario", "isolated", "detection_time", "false_alarms", "onset"]
+    assert again.runs[cols].equals(small.runs[cols])
+    other = run_campaign(SMALL[1:2], runs=2, duration=14.0, progress=False, workers=1, seed=4)
+    assert not np.allclose(other.runs["onset"].to_numpy(dtype=float),
+                           small.runs[small.runs.scenario == "huge_offset"]["onset"].to_numpy(dtype=float)[:6])
+
+
+def test_process_pool_equals_serial(small):
+    pooled = run_campaign(SMALL, runs=6, duration=14.0, progress=False, workers=2, seed=3)
+    cols = ["scheme", "scenario", "run", "isolated", "detection_time", "false_alarms"]
+    assert pooled.runs[cols].equals(small.runs[cols])
+
+
+def test_dask_local_cluster_equals_local_run(small):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        remote = run_campaign(SMALL, runs=6, duration=14.0, progress=False, seed=3, scheduler=client)
+    cols = ["scheme", "scenario", "run", "isolated", "detection_time", "false_alarms"]
+    assert remote.runs[cols].equals(small.runs[cols])
+    assert remote.summary.equals(small.summary)
+
+
+def test_failing_scenario_is_reported_not_dropped():
+    bad = Scenario("bad", (SensorOffset("tacho", 5.0, 8.0), SensorOffset("tacho", 1.0, 9.0)))
+    res = run_campaign([bad], runs=1, duration=12.0, progress=False, workers=1)
+    assert int(res.summary["errors"].sum()) == 3 and "two SensorOffset" in res.runs["error"].iloc[0]
+
+
+def test_plots(small, tmp_path):
+    paths = small.plot(tmp_path)
+    assert len(paths) == 2 and all(p.stat().st_size > 1000 for p in paths)
+
+
+def test_default_scenarios_cover_the_list():
+    names = {s.name for s in default_scenarios()}
+    for key in ("no_fault", "tacho_offset_5rpm", "tacho_drift", "tacho_gain", "tacho_stuck", "encoder", "actuator",
+                "magnetic", "model10", "noise2"):
+        assert any(key in n for n in names), key
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(scenarios=[]), "non-empty"),
+        (dict(scenarios=[Scenario("a"), Scenario("a")]), "unique"),
+        (dict(schemes=("magic",)), "unknown schemes"),
+        (dict(runs=0), "positive integer"),
+        (dict(duration=2.0), "more than the 3 s mask"),
+    ],
+)
+def test_bad_campaign_arguments(kwargs, match):
+    with pytest.raises(SimulationError, match=match):
+        run_campaign(**{"scenarios": SMALL[:1], "progress": False, **kwargs})
+
+
+def test_bad_scenarios():
+    with pytest.raises(SimulationError, match="model_error"):
+        Scenario("x", model_error=-0.1)
+    with pytest.raises(SimulationError, match="below 0.5"):
+        Scenario("x", model_error=0.7)
