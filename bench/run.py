@@ -131,6 +131,9 @@ def main() -> None:
     import runtime_bench  # bench/runtime_bench.py: simulator and monitor speed
 
     lines += [""] + runtime_bench.run()
+    import campaign_bench  # bench/campaign_bench.py: 1000-run campaign on all cores
+
+    lines += [""] + campaign_bench.run()
     OUT.write_text("\n".join(lines) + "\n")
     print(f"wrote {OUT}")
 

@@ -229,8 +229,8 @@ def _run_task(task: tuple) -> list[dict]:
 
 
 # 2-out-of-3 voting threshold on |tacho_i - median| in rpm: 1.5 x the largest fault-free deviation seen on this
-# simulation's 0.2 rpm tacho noise (about 0.8 rpm), rounded up
-_TRIPLEX_THRESHOLD = 1.2
+# simulation's 0.2 rpm tacho noise (about 1 rpm)
+_TRIPLEX_THRESHOLD = 1.5
 
 
 def _run_chunk(tasks: list[tuple]) -> list[dict]:
@@ -242,14 +242,21 @@ def _run_chunk(tasks: list[tuple]) -> list[dict]:
 
 @dataclass
 class CampaignResult:
-    """``.runs`` (one row per run and scheme) and ``.summary`` (one row per scheme and scenario), pandas DataFrames."""
+    """``.runs`` (one row per run and scheme) and ``.summary`` (one row per scheme and scenario), pandas DataFrames.
+
+    Summary columns: ``false_alarm_rate`` (alarm onsets per hour of fault-free operation after the mask, no
+    debounce), ``false_alarm_run_rate`` (fraction of runs with at least one), ``missed_detection_rate``,
+    ``mean_detection_time`` and ``p95_detection_time`` (s, detected runs), ``isolation_rate`` (isolated == the
+    true fault; for fault-free scenarios: "no fault"), ``sensors``, ``cost`` (tacho = 1, encoder = 1.5), ``errors``.
+    """
 
     runs: Any
     summary: Any
     meta: dict = field(default_factory=dict)
 
     def to_markdown(self) -> str:
-        cols = ["scheme", "scenario", "runs", "false_alarm_rate", "missed_detection_rate", "mean_detection_time",
+        cols = ["scheme", "scenario", "runs", "false_alarm_rate", "false_alarm_run_rate", "missed_detection_rate",
+                "mean_detection_time",
                 "p95_detection_time", "isolation_rate", "sensors", "cost", "errors"]
         df = self.summary[cols]
         lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
@@ -338,7 +345,9 @@ def _summarize(rows: list[dict], duration: float):
         iso = float((ok["isolated"] == truth).mean()) if len(ok) else float("nan")
         out.append({
             "scheme": scheme, "scenario": scen, "runs": len(g), "errors": int((g["error"] != "").sum()),
-            "false_alarm_rate": fa_rate, "missed_detection_rate": missed,
+            "false_alarm_rate": fa_rate,
+            "false_alarm_run_rate": float((ok["false_alarms"] > 0).mean()) if len(ok) else float("nan"),
+            "missed_detection_rate": missed,
             "mean_detection_time": float(det.mean()) if faulty and len(det) else float("nan"),
             "p95_detection_time": float(np.percentile(det, 95)) if faulty and len(det) else float("nan"),
             "isolation_rate": iso, "sensors": SENSORS_PER_SCHEME.get(scheme, 0), "cost": COST_PER_SCHEME.get(scheme, 0.0),
