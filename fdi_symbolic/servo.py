@@ -20,8 +20,10 @@ Examples
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -403,6 +405,39 @@ _CHUNK = 1000
 _STEP_CACHE: dict = {}
 
 
+_JIT_DIR: list[str] = []
+
+
+@contextlib.contextmanager
+def _jit_workdir():
+    """Point CasADi's JIT scratch files (C source, object, library) at a private temporary folder, not the cwd."""
+    import atexit
+    import shutil
+    import tempfile
+
+    import casadi as ca
+
+    if not _JIT_DIR:
+        d = tempfile.mkdtemp(prefix="fdi-symbolic-jit-")
+
+        def cleanup() -> None:
+            _STEP_CACHE.clear()          # CasADi removes its own scratch files when the functions go
+            import gc
+
+            gc.collect()
+            shutil.rmtree(d, ignore_errors=True)
+
+        atexit.register(cleanup)
+        _JIT_DIR.append(d)
+    previous = ca.GlobalOptions.getTempWorkDir() if hasattr(ca.GlobalOptions, "getTempWorkDir") else None
+    ca.GlobalOptions.setTempWorkDir(_JIT_DIR[0] + os.sep)
+    try:
+        yield
+    finally:
+        if previous is not None:
+            ca.GlobalOptions.setTempWorkDir(previous)
+
+
 def _have_compiler() -> bool:
     import shutil
 
@@ -458,8 +493,12 @@ def _compiled_step(p: ServoParams, Ts: float, n: int, jit: bool = False):
     acc = step.mapaccum("servo_chunk", n)
     X, W, PP = ca.MX.sym("x", x.shape[0]), ca.MX.sym("W", 3, n), ca.MX.sym("P", P.shape[0])
     Xs, Ys = acc(X, W, PP)
-    opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}} if jit else {}
-    acc = ca.Function("servo_chunk_c", [X, W, PP], [Xs[:, -1], Ys], opts)   # only the final state comes back
+    if jit:
+        opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}}
+        with _jit_workdir():
+            acc = ca.Function("servo_chunk_c", [X, W, PP], [Xs[:, -1], Ys], opts)   # only the final state back
+    else:
+        acc = ca.Function("servo_chunk_c", [X, W, PP], [Xs[:, -1], Ys])
     if not jit:
         acc = acc.expand()
     _STEP_CACHE[key] = (acc, 5)
