@@ -292,16 +292,8 @@ class CampaignResult:
         for s, g in sized.groupby("scheme"):
             agg = g.groupby("size")["detection_time"].mean()
             ax.plot(agg.index, agg.values * 1e3, "o-", label=s)
-        ax.set_xlabel("tacho offset [rpm]")
-        ax.set_ylabel("mean detection time [ms]")
-        ax.set_title("Detection time vs fault size")
-        if ax.get_lines():
-            ax.legend()
-        ax.grid(alpha=0.3)
-        fig.tight_layout()
-        paths.append(out / "campaign_detection_time_vs_size.png")
-        fig.savefig(paths[-1], dpi=110)
-        plt.close(fig)
+        paths.append(_finish(fig, ax, "tacho offset [rpm]", "mean detection time [ms]", "Detection time vs fault size",
+                             out / "campaign_detection_time_vs_size.png"))
         fig, ax = plt.subplots(figsize=(6, 4))
         lam = np.geomspace(0.3, 5.0, 40)
         for s, g in runs.groupby("scheme"):
@@ -312,17 +304,24 @@ class CampaignResult:
             fa = [np.mean(free > v) for v in lam]
             det = [np.mean(faulty > v) for v in lam]
             ax.plot(fa, det, ".-", label=s)
-        ax.set_xlabel("fraction of fault-free runs with a false alarm")
-        ax.set_ylabel("fraction of faulty runs detected")
-        ax.set_title("Threshold sweep (thresholds x 0.3 ... 5)")
-        if ax.get_lines():
-            ax.legend()
-        ax.grid(alpha=0.3)
-        fig.tight_layout()
-        paths.append(out / "campaign_threshold_sweep.png")
-        fig.savefig(paths[-1], dpi=110)
-        plt.close(fig)
+        paths.append(_finish(fig, ax, "fraction of fault-free runs with a false alarm", "fraction of faulty runs detected",
+                             "Threshold sweep (thresholds x 0.3 ... 5)", out / "campaign_threshold_sweep.png"))
         return paths
+
+
+def _finish(fig, ax, xlabel: str, ylabel: str, title: str, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    if ax.get_lines():
+        ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def _summarize(rows: list[dict], duration: float):

@@ -89,6 +89,16 @@ def _as_thresholds(thresholds: Any, nr: int) -> np.ndarray:
     return th
 
 
+def _sparse_rows(rows: list, v: list) -> list[float]:
+    out = []
+    for row in rows:
+        acc = 0.0
+        for j, c in row:
+            acc += c * v[j]
+        out.append(acc)
+    return out
+
+
 def _rising_edges(a: np.ndarray) -> int:
     a = a.astype(np.int8)
     return int(np.sum(np.diff(np.concatenate([[0], a])) == 1))
@@ -193,19 +203,8 @@ class ResidualMonitor:
             flags = (0,) * self.nr
             return MonitorStep((math.nan,) * self.nr, flags, self._diagnose(flags), False)
         v = self.x + z       # [x; z]: one vector, the rows hold (index, coefficient) pairs over it
-        r = []
-        for row in self._rrows:
-            acc = 0.0
-            for j, c in row:
-                acc += c * v[j]
-            r.append(acc)
-        xn = []
-        for row in self._xrows:
-            acc = 0.0
-            for j, c in row:
-                acc += c * v[j]
-            xn.append(acc)
-        self.x = xn
+        r = _sparse_rows(self._rrows, v)
+        self.x = _sparse_rows(self._xrows, v)
         if t >= self.mask:
             raw = tuple([1 if abs(a) > th else 0 for a, th in zip(r, self._th)])
         else:
