@@ -44,6 +44,7 @@ from .servo import (
     SensorOffset,
     SensorStuck,
     ServoParams,
+    magnetic_field,
     simulate_many,
 )
 from .signature import NO_FAULT
@@ -144,7 +145,7 @@ def _triplex(rec: Any, seed: int, faults: Sequence[Any], mask: float, threshold:
     extra = [rec.speed + rng.standard_normal(n) * p.tacho_noise * noise for _ in range(2)]
     mag = next((f for f in faults if isinstance(f, MagneticDisturbance)), None)
     if mag is not None:
-        field_ = np.where(rec.t >= mag.t0, mag.size * (0.6 + 0.4 * np.sin(2 * math.pi * 5.0 * rec.t)), 0.0)
+        field_ = magnetic_field(rec.t, mag.size, mag.t0)
         extra = [e + field_ for e in extra]
     Y = np.column_stack([rec.y_tacho, *extra])
     med = np.median(Y, axis=1)

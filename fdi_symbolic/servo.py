@@ -265,6 +265,11 @@ class MagneticDisturbance(_Fault):
         return "f_y2"
 
 
+def magnetic_field(t: np.ndarray, size: float, t0: float) -> np.ndarray:
+    """The tacho corruption of :class:`MagneticDisturbance`: ``size * (0.6 + 0.4 sin(2 pi 5 t))`` from ``t0``."""
+    return np.where(t >= t0, size * (0.6 + 0.4 * np.sin(2 * math.pi * 5.0 * t)), 0.0)
+
+
 FAULT_TYPES = (SensorOffset, SensorDrift, SensorGain, SensorStuck, SensorDropout, ActuatorGain, ActuatorOffset,
                MagneticDisturbance)
 
@@ -412,7 +417,6 @@ _JIT_DIR: list[str] = []
 def _jit_workdir():
     """Point CasADi's JIT scratch files (C source, object, library) at a private temporary folder, not the cwd."""
     import atexit
-    import shutil
     import tempfile
 
     import casadi as ca
@@ -425,7 +429,8 @@ def _jit_workdir():
             import gc
 
             gc.collect()
-            shutil.rmtree(d, ignore_errors=True)
+            with contextlib.suppress(OSError):
+                os.rmdir(d)              # only if CasADi has already removed everything in it
 
         atexit.register(cleanup)
         _JIT_DIR.append(d)
@@ -465,7 +470,7 @@ def _compiled_step(p: ServoParams, Ts: float, n: int, jit: bool = False):
 
     # tachogenerator (in the loop): gain, noise, magnetic field, then the sensor faults
     yt = q["tacho_gain"] * w * RPM_PER_RAD_S + noise
-    yt = yt + ca.if_else(on(q["mag_t0"]), q["mag"] * (0.6 + 0.4 * ca.sin(2 * math.pi * 5.0 * t)), 0.0)
+    # (the magnetic field is added to the noise input outside: see magnetic_field)
     yt = ca.if_else(on(q["t_gain_t0"]), q["t_gain"], 1.0) * yt
     yt = yt + ca.if_else(on(q["t_off_t0"]), q["t_off"], 0.0)
     yt = yt + ca.if_else(on(q["t_drift_t0"]), q["t_drift"] * (t - q["t_drift_t0"]), 0.0)
@@ -524,22 +529,34 @@ def _encoder(counts: np.ndarray, t: np.ndarray, p: ServoParams, Ts: float, q: di
 _JIT = True  # compile the chunk with the system C compiler through CasADi's JIT (else CasADi's SX VM)
 
 
-def _run_one(p: ServoParams, Ts: float, n: int, ref: np.ndarray, noise: np.ndarray, P: np.ndarray) -> np.ndarray:
+_BATCH = 16   # runs evaluated together by one mapped call (amortizes the numpy <-> CasADi conversions)
+
+
+def _mapped(p: ServoParams, Ts: float, n: int, runs: int, jit: bool):
+    key = ("map", p, Ts, n, runs, jit)
+    if key not in _STEP_CACHE:
+        f, nx = _compiled_step(p, Ts, n, jit)
+        _STEP_CACHE[key] = (f.map(runs) if runs > 1 else f, nx)
+    return _STEP_CACHE[key]
+
+
+def _run_batch(p: ServoParams, Ts: float, n: int, ref: np.ndarray, noises: np.ndarray, Ps: np.ndarray) -> np.ndarray:
+    """Closed-loop outputs of B runs at once: noises (B x n), Ps (npar x B) -> (B, 4, n)."""
+    B = noises.shape[0]
     t = np.arange(n) * Ts
-    W = np.vstack([t, noise, ref])
-    out = np.empty((4, n))
-    chunk, nx = _compiled_step(p, Ts, _CHUNK, jit=_JIT and _have_compiler())
-    x = np.zeros(nx)
+    out = np.empty((B, 4, n))
+    jit = _JIT and _have_compiler()
+    x = np.zeros((5, B))
     k = 0
-    while k + _CHUNK <= n:
-        X, Y = chunk(x, W[:, k:k + _CHUNK], P)
-        out[:, k:k + _CHUNK] = Y.full()
-        x = X.full().ravel()
-        k += _CHUNK
-    if k < n:
-        rest, _ = _compiled_step(p, Ts, n - k)
-        X, Y = rest(x, W[:, k:], P)
-        out[:, k:] = Y.full()
+    while k < n:
+        m = _CHUNK if k + _CHUNK <= n else n - k
+        f, _ = _mapped(p, Ts, m, B, jit and m == _CHUNK)
+        W = np.hstack([np.vstack([t[k:k + m], noises[b, k:k + m], ref[k:k + m]]) for b in range(B)])
+        X, Y = f(x, W, Ps)
+        Y = Y.full().reshape(4, B, m)   # mapped outputs are concatenated horizontally, run by run
+        out[:, :, k:k + m] = Y.transpose(1, 0, 2)
+        x = X.full().reshape(5, B)
+        k += m
     return out
 
 
@@ -609,14 +626,27 @@ def simulate_many(n_runs: int, duration: float = 30.0, Ts: float = 0.001, faults
     if scales.shape != (n_runs,) or not np.all(np.isfinite(scales)) or np.any(scales < 0):
         raise SimulationError(f"noise_scales must be {n_runs} finite numbers >= 0")
     records = []
+    Ps, labels_, onsets, noises = [], [], [], []
     for m in range(n_runs):
         P, label, onset = _fault_vector(faults[m], p, float(gains[m]), float(Ts), plants[m])
         noise = np.random.default_rng(int(seeds[m])).standard_normal(n) * (p.tacho_noise * scales[m])
-        out = _run_one(p, float(Ts), n, ref, noise, P)
-        out[1] = _encoder(out[1], t, p, Ts, dict(zip(_P_NAMES, P)))
-        labels = np.where(t >= onset, label, "no fault").astype(object)
-        records.append(Record(t.copy(), out[0], out[1], out[2], ref.copy(), labels, float(Ts),
-                              {"seed": int(seeds[m]), "faults": [repr(f) for f in faults[m]]}, out[3].copy()))
+        q = dict(zip(_P_NAMES, P))
+        if q["mag_t0"] < _BIG:
+            noise = noise + magnetic_field(t, q["mag"], q["mag_t0"])
+        Ps.append(P)
+        labels_.append(label)
+        onsets.append(onset)
+        noises.append(noise)
+    for b0 in range(0, n_runs, _BATCH):
+        idx = list(range(b0, min(n_runs, b0 + _BATCH)))
+        outs = _run_batch(p, float(Ts), n, ref, np.vstack([noises[m] for m in idx]),
+                          np.column_stack([Ps[m] for m in idx]))
+        for j, m in enumerate(idx):
+            out = outs[j]
+            ye = _encoder(out[1], t, p, Ts, dict(zip(_P_NAMES, Ps[m])))
+            labels = np.where(t >= onsets[m], labels_[m], "no fault").astype(object)
+            records.append(Record(t.copy(), out[0].copy(), ye, out[2].copy(), ref.copy(), labels, float(Ts),
+                                  {"seed": int(seeds[m]), "faults": [repr(f) for f in faults[m]]}, out[3].copy()))
     return records
 
 
