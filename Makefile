@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: all venv test demo lint bench codegen clean
+.PHONY: all venv test demo lint bench codegen notebooks lab clean
 
 all: test
 
@@ -16,8 +16,16 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
+# the whole suite; it includes the notebooks (tests/test_notebooks.py), which `make notebooks` runs alone
 test: $(STAMP)
 	$(PY) -m pytest
+
+notebooks: $(STAMP)
+	$(PY) -m pytest tests/test_notebooks.py
+
+lab: $(STAMP)
+	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[dev,notebooks]'
+	$(VENV)/bin/jupyter lab notebooks
 
 demo: $(STAMP)
 	$(VENV)/bin/fdi-symbolic demo

@@ -56,8 +56,26 @@ def _cmd_design(args: argparse.Namespace) -> int:
         print()
         print(design.signature.table())
     else:
-        print(design)
+        text = str(design).split("\n    no fault")[0]
+        print(text)
+        _print_signature(design.signature)
     return 0
+
+
+def _print_signature(sig) -> None:
+    """The signature table as a rich table (plain text when stdout is not a terminal)."""
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title="fault signature", show_lines=False)
+    table.add_column("")
+    for name in ("no fault", *sig.faults):
+        table.add_column(name, justify="center")
+    for i, r in enumerate(sig.residuals):
+        table.add_row(r, "0", *(("[bold red]1[/]" if v else "0") for v in sig.matrix[i]))
+    console = Console(highlight=False)
+    console.print(table)
+    console.print(f"isolability: {sig.isolability()} (min distance {sig.min_distance()})")
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:

@@ -313,6 +313,11 @@ class ResidualDesign:
     def _repr_latex_(self) -> str:
         return f"$$\\displaystyle {self.latex()}$$"
 
+    def _repr_html_(self) -> str:
+        eqs = "".join(f"<li>$${sp.latex(e.lhs)}^*(s) = {sp.latex(e.rhs)}$$</li>" for e in self.residual_equations())
+        return (f"<p><b>Structured residuals</b> for model <code>{self.model.name}</code>: "
+                f"$$W = {sp.latex(sp.Matrix(self.W))}$$</p><ul>{eqs}</ul>{self.signature._repr_html_()}")
+
     def __str__(self) -> str:
         lines = [f"Structured residuals for model {self.model.name!r} ({len(self.residuals)} residuals)"]
         lines.append("W =")

@@ -173,6 +173,20 @@ class DiscreteResidualFilter:
             raise RealizationError(f"N must be a positive integer, got {N!r}")
         return self.to_casadi().mapaccum("residual_batch", N, 1)
 
+    def _repr_html_(self) -> str:
+        kind = (f"runtime parameters {', '.join(self.runtime_parameters)}" if self.runtime_parameters
+                else "parameters baked in")
+        rows = "".join(f"<tr><th>{n}</th><td>{M.shape[0]} x {M.shape[1]}</td></tr>"
+                       for n, M in zip("ABCD", (self.A, self.B, self.C, self.D)))
+        return (f"<p><b>DiscreteResidualFilter</b> {self.name}: {self.nx} states, z = [{', '.join(self.inputs)}] "
+                f"&rarr; r = [{', '.join(self.residuals)}], Ts = {self.Ts} s ({self.method}), {kind}, "
+                f"spectral radius {self.spectral_radius() if self.numeric else float('nan'):.6f}</p>"
+                f"<table>{rows}</table>")
+
+    def __str__(self) -> str:
+        with np.printoptions(precision=6, suppress=False):
+            return (f"{self!r}\nA =\n{self.A}\nB =\n{self.B}\nC =\n{self.C}\nD =\n{self.D}")
+
     def __repr__(self) -> str:
         return (f"DiscreteResidualFilter(nx={self.nx}, nz={self.nz} {list(self.inputs)}, nr={self.nr} "
                 f"{list(self.residuals)}, Ts={self.Ts}, method={self.method!r})")

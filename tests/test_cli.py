@@ -55,3 +55,16 @@ def test_demo_runs_experiment1_end_to_end(tmp_path, capsys):
     assert "residuals firing at the end: r1, r3" in out
     assert "all faults isolated as the signature predicts" in out
     assert len(list(tmp_path.glob("*.png"))) == 12
+
+
+def test_notebook_displays():
+    from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+
+    m = TransferMatrixModel.from_file("models/servo.toml")
+    d = design_structured_residuals(m, normalize="paper")
+    html = d._repr_html_()
+    assert "Structured residuals" in html and "<table>" in html and "strong" in html
+    assert d._repr_latex_().startswith("$$")
+    f = realize(d, params=m.nominal, Ts=1e-3)
+    assert "2 states" in f._repr_html_() and "A =" in str(f)
+    assert "runtime parameters K1" in realize(d, Ts=1e-3)._repr_html_()
