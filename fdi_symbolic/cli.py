@@ -212,7 +212,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the CLI; returns the exit status (2 on a user error, with a one-line message)."""
+    """Run the CLI; returns the exit status (2 on a user error, with a one-line message).
+
+    Examples
+    --------
+    >>> main(["design", "models/servo.toml", "--json"])  # doctest: +ELLIPSIS
+    {...
+    0
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -129,7 +129,16 @@ def _casadi_functions(filt: DiscreteResidualFilter, name: str):
 
 
 def c_source(filt: DiscreteResidualFilter, name: str) -> str:
-    """The C translation unit: CasADi-generated kernels plus the wrapper functions of ``<name>.h``."""
+    """The C translation unit: CasADi-generated kernels plus the wrapper functions of ``<name>.h``.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+    >>> "int servo_run(" in c_source(f, "servo")
+    True
+    """
     import casadi as ca
 
     _check_filter(filt)
@@ -254,7 +263,16 @@ int {name}_run(double *x, const double *Z, long n, const double *p, double *R)
 
 
 def c_header(filt: DiscreteResidualFilter, name: str) -> str:
-    """The hand-readable header ``<name>.h``."""
+    """The hand-readable header ``<name>.h``.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+    >>> "#define SERVO_NX 2" in c_header(f, "servo")
+    True
+    """
     _check_filter(filt)
     name = safe_name(name)
     N = name.upper()
@@ -376,7 +394,16 @@ _PY_INIT_RUNTIME = '''        values = dict(PARAMS)
 
 
 def python_source(filt: DiscreteResidualFilter, name: str) -> str:
-    """A standalone Python module (standard library only) with ``ResidualFilter``."""
+    """A standalone Python module (standard library only) with ``ResidualFilter``.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+    >>> "class ResidualFilter" in python_source(f, "servo")
+    True
+    """
     import sympy as sp
 
     _check_filter(filt)
@@ -523,6 +550,15 @@ def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | No
     name : str, optional
         Identifier for files and C symbols (default: the model name).
     langs : iterable of {"c", "python"}
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+    >>> [p.name for p in emit(f, pathlib.Path(tempfile.mkdtemp()) / "s", "servo", langs=("python",))]
+    ['servo.py', 'manifest.json']
     """
     _check_filter(filt)
     name = safe_name(filt.name if name is None else name)
@@ -677,5 +713,15 @@ class CompiledFilter:
 
 
 def compile_filter(filt: DiscreteResidualFilter, use_c: bool = True) -> CompiledFilter:
-    """Shorthand for :class:`CompiledFilter` (compiled C batch loop, scipy fallback)."""
+    """Shorthand for :class:`CompiledFilter` (compiled C batch loop, scipy fallback).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+    >>> compile_filter(f).run(np.ones((2, 3))).shape
+    (2, 3)
+    """
     return CompiledFilter(filt, use_c=use_c)

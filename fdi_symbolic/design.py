@@ -55,7 +55,13 @@ __all__ = ["design_structured_residuals", "ResidualDesign", "ResidualSpec"]
 
 @dataclass(frozen=True)
 class ResidualSpec:
-    """What one residual must do: faults it is blind to and faults it must see (None: all it can)."""
+    """What one residual must do: faults it is blind to and faults it must see (None: all it can).
+
+    Examples
+    --------
+    >>> ResidualSpec("r1", frozenset({"f_y1"})).blind
+    frozenset({'f_y1'})
+    """
 
     name: str
     blind: frozenset[str]
@@ -175,6 +181,13 @@ class ResidualDesign:
         Row degrees of the minimal polynomial null-space basis of each residual.
     orders : tuple of int
         Degree of each residual filter row (its McMillan degree as a 1-row system).
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+    >>> d = design_structured_residuals(TransferMatrixModel.from_file("models/servo.toml"), normalize="paper")
+    >>> d.residuals, d.orders, d.signature.isolability()
+    (('r1', 'r2', 'r3'), (1, 1, 2), 'strong')
     """
 
     def __init__(self, model, faults, fault_columns, residuals, specs, minimal_indices, orders,
@@ -440,7 +453,7 @@ def design_structured_residuals(
             denF = alg.poly(den)
             Wrow = [x / denF for x in wF]
             Qrow = Wrow + [-(x / denF) for x in wG]
-            order = max(alg.s_degree(q.denom) for q in Qrow)
+            order = alg.s_degree(reduce(lambda a, b: a.lcm(b), (q.denom for q in Qrow), alg.ring.one))
         else:
             q = alg.clear_row(wF + [-x for x in wG])
             order = max(alg.s_degree(x) for x in q)

@@ -27,36 +27,99 @@ __all__ = [
 
 
 class FDIError(Exception):
-    """Base class of every fdi-symbolic error."""
+    """Base class of every fdi-symbolic error.
+
+    Examples
+    --------
+    >>> from fdi_symbolic.errors import FDIError, ModelError
+    >>> issubclass(ModelError, FDIError)
+    True
+    """
 
 
 class ModelError(FDIError, ValueError):
-    """A transfer-matrix model is malformed (shape, names, entries, file)."""
+    """A transfer-matrix model is malformed (shape, names, entries, file).
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel
+    >>> try:
+    ...     TransferMatrixModel.from_strings([["s^2/(s+1)"]])
+    ... except ModelError as exc:
+    ...     print(type(exc).__name__)
+    ModelError
+    """
 
 
 class ParseError(ModelError):
-    """A model string is not a rational expression of the allowed grammar."""
+    """A model string is not a rational expression of the allowed grammar.
+
+    Examples
+    --------
+    >>> from fdi_symbolic.parsing import parse_rational
+    >>> try:
+    ...     parse_rational("exp(-s)")
+    ... except ParseError:
+    ...     print("refused")
+    refused
+    """
 
 
 class DesignError(FDIError, ValueError):
-    """A residual specification cannot be met (infeasible, unknown fault, bad poles)."""
+    """A residual specification cannot be met (infeasible, unknown fault, bad poles).
+
+    Examples
+    --------
+    >>> issubclass(DesignError, ValueError)
+    True
+    """
 
 
 class SignatureError(FDIError, ValueError):
-    """A fault-signature table is malformed (shape, names, non-binary entries)."""
+    """A fault-signature table is malformed (shape, names, non-binary entries).
+
+    Examples
+    --------
+    >>> issubclass(SignatureError, ValueError)
+    True
+    """
 
 
 class StabilityWarning(UserWarning):
-    """Stability of a filter could not be proven for all parameter values."""
+    """Stability of a filter could not be proven for all parameter values.
+
+    Examples
+    --------
+    >>> issubclass(StabilityWarning, UserWarning)
+    True
+    """
 
 
 class RealizationError(FDIError, ValueError):
-    """A design cannot be realized or discretized (unbound parameters, bad Ts, unstable filter)."""
+    """A design cannot be realized or discretized (unbound parameters, bad Ts, unstable filter).
+
+    Examples
+    --------
+    >>> issubclass(RealizationError, ValueError)
+    True
+    """
 
 
 class CodegenError(FDIError, ValueError):
-    """Code cannot be generated (unsafe name, unwritable output, failed compile)."""
+    """Code cannot be generated (unsafe name, unwritable output, failed compile).
+
+    Examples
+    --------
+    >>> issubclass(CodegenError, ValueError)
+    True
+    """
 
 
 class SimulationError(FDIError, ValueError):
-    """A simulation, record or monitoring request is malformed (faults, times, shapes, data)."""
+    """A simulation, record or monitoring request is malformed (faults, times, shapes, data).
+
+    Examples
+    --------
+    >>> issubclass(SimulationError, ValueError)
+    True
+    """

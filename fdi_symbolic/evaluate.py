@@ -71,6 +71,12 @@ class Scenario:
         Factor on the tachogenerator noise.
     onset_spread : float
         Seconds: each run moves the onset uniformly within +-onset_spread.
+
+    Examples
+    --------
+    >>> from fdi_symbolic.servo import SensorOffset
+    >>> Scenario("tacho", (SensorOffset("tacho", 5.0, 15.0),)).truth
+    'f_y2'
     """
 
     name: str
@@ -105,7 +111,13 @@ class Scenario:
 
 
 def default_scenarios() -> list[Scenario]:
-    """The campaign of issue 5: fault types and sizes, noise levels and model errors."""
+    """The campaign of issue 5: fault types and sizes, noise levels and model errors.
+
+    Examples
+    --------
+    >>> len(default_scenarios())
+    16
+    """
     t0 = 15.0
     sc = [Scenario("no_fault"), Scenario("no_fault_noise2", noise=2.0), Scenario("no_fault_model10", model_error=0.1),
           Scenario("no_fault_model20", model_error=0.2)]
@@ -249,6 +261,13 @@ class CampaignResult:
     debounce), ``false_alarm_run_rate`` (fraction of runs with at least one), ``missed_detection_rate``,
     ``mean_detection_time`` and ``p95_detection_time`` (s, detected runs), ``isolation_rate`` (isolated == the
     true fault; for fault-free scenarios: "no fault"), ``sensors``, ``cost`` (tacho = 1, encoder = 1.5), ``errors``.
+
+    Examples
+    --------
+    >>> res = run_campaign([Scenario("no_fault")], runs=1, duration=6.0, schemes=("triplex-vote",),
+    ...                    progress=False, workers=1)
+    >>> res.to_markdown().splitlines()[0].startswith("| scheme")
+    True
     """
 
     runs: Any
@@ -374,6 +393,12 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
         ``None``/``"local"``: a process pool over *workers* cores (default all).
     progress : bool
         A tqdm progress bar.
+
+    Examples
+    --------
+    >>> res = run_campaign([Scenario("no_fault")], runs=1, duration=6.0, progress=False, workers=1)
+    >>> list(res.summary.scheme)
+    ['hardware+model', 'model-bank', 'triplex-vote']
     """
     scenarios = default_scenarios() if scenarios is None else list(scenarios)
     if not scenarios or not all(isinstance(s, Scenario) for s in scenarios):

@@ -44,6 +44,11 @@ def servo_model() -> TransferMatrixModel:
     """The paper's SITO model (eqs. 12-13) with positive symbolic K1, T1, K2, T2 (as in models/servo.toml).
 
     Nominal values: the linear gain and time constant of the simulated rig (``ServoParams``).
+
+    Examples
+    --------
+    >>> servo_model().outputs
+    ('y1', 'y2')
     """
     K, T = ServoParams().steady_gain_rpm(), ServoParams().time_constant()
     return TransferMatrixModel.from_strings([["K1/(T1*s + 1)"], ["K2/(T2*s + 1)"]], inputs=["u"],
@@ -53,7 +58,13 @@ def servo_model() -> TransferMatrixModel:
 
 @dataclass(frozen=True)
 class Experiment1Setup:
-    """Everything experiment 1 derives before the scenario runs (cached per Ts and plant parameters)."""
+    """Everything experiment 1 derives before the scenario runs (cached per Ts and plant parameters).
+
+    Examples
+    --------
+    >>> setup_experiment1().filter.nx
+    4
+    """
 
     identified: IdentifiedModel
     design: ResidualDesign
@@ -74,6 +85,11 @@ def setup_experiment1(Ts: float = 0.001, params: ServoParams | None = None, marg
     Thresholds are ``margin`` times the largest fault-free residual over runs at the nominal 30 rpm and at the
     operating points a fault moves the speed to (+-25 %: 22.5 and 37.5 rpm), so the model error that Coulomb
     friction leaves away from the identified operating point is covered.
+
+    Examples
+    --------
+    >>> round(setup_experiment1().identified.T2, 2)
+    0.79
     """
     ident = identify(identification_run(Ts=Ts, params=params))
     design = design_structured_residuals(servo_model(), normalize="paper")
@@ -108,6 +124,12 @@ def experiment1(faults: Sequence[Any] = (), duration: float = 30.0, Ts: float = 
     MonitorResult
         ``.detection_time``, ``.isolated``, ``.false_alarm_count``, ``.record``, ``.residuals``, ``.flags``;
         ``.extra["setup"]`` holds the :class:`Experiment1Setup`.
+
+    Examples
+    --------
+    >>> from fdi_symbolic.servo import ActuatorGain
+    >>> experiment1([ActuatorGain(0.8, 5.0)], duration=8.0).isolated
+    'f_u'
     """
     if isinstance(faults, (str, bytes)) or not isinstance(faults, Sequence):
         faults = [faults]
@@ -122,7 +144,13 @@ def experiment1(faults: Sequence[Any] = (), duration: float = 30.0, Ts: float = 
 @functools.lru_cache(maxsize=16)
 def setup_experiment2(Ts: float = 0.001, params: ServoParams | None = None, margin: float = 1.5,
                       mask: float = 3.0) -> ModelBank:
-    """The model bank of experiment 2 (fault-free and +5 rpm tacho offset modes), identified and calibrated."""
+    """The model bank of experiment 2 (fault-free and +5 rpm tacho offset modes), identified and calibrated.
+
+    Examples
+    --------
+    >>> setup_experiment2().modes
+    ('nominal', 'tacho_offset_5rpm')
+    """
     ident = setup_experiment1(Ts, params, margin, mask).identified
     bank = ModelBank(servo_model(), DEFAULT_MODES, params=ident.params, Ts=Ts, mask=mask, u_offset=ident.u0)
     cal = simulate_many(2, 30.0, Ts, seeds=list(CALIBRATION_SEEDS[:2]), params=params)
@@ -138,6 +166,12 @@ def experiment2(faults: Sequence[Any] = (), duration: float = 30.0, Ts: float = 
 
     ``.isolated`` is a fault name (``"no fault"``, ``"f_y2"``) or ``"unknown"`` (no single mode consistent);
     ``.extra["modes"]`` holds the per-sample mode decisions.
+
+    Examples
+    --------
+    >>> from fdi_symbolic.servo import SensorOffset
+    >>> experiment2([SensorOffset("tacho", 5.0, 5.0)], duration=8.0).isolated
+    'f_y2'
     """
     if isinstance(faults, (str, bytes)) or not isinstance(faults, Sequence):
         faults = [faults]
@@ -150,7 +184,14 @@ def experiment2(faults: Sequence[Any] = (), duration: float = 30.0, Ts: float = 
 
 
 def save_bank_figures(result: MonitorResult, outdir: str | Path, prefix: str = "experiment2") -> list[Path]:
-    """Figures like the paper's Figs. 10-12: system and model outputs, residuals, binary residuals."""
+    """Figures like the paper's Figs. 10-12: system and model outputs, residuals, binary residuals.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> len(save_bank_figures(experiment2(duration=4.0), tempfile.mkdtemp()))
+    3
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -192,7 +233,14 @@ def save_bank_figures(result: MonitorResult, outdir: str | Path, prefix: str = "
 
 
 def save_figures(result: MonitorResult, outdir: str | Path, prefix: str = "experiment1") -> list[Path]:
-    """Figures like the paper's Figs. 5-8: sensor outputs, control signal, residuals, binary residuals."""
+    """Figures like the paper's Figs. 5-8: sensor outputs, control signal, residuals, binary residuals.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> len(save_figures(experiment1(duration=4.0), tempfile.mkdtemp()))
+    4
+    """
     import matplotlib
 
     matplotlib.use("Agg")

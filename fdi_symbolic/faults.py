@@ -30,7 +30,15 @@ __all__ = ["Fault", "default_faults", "make_faults"]
 
 @dataclass(frozen=True)
 class Fault:
-    """One additive fault: its name, kind and the ``ny x 1`` column it enters ``y`` through."""
+    """One additive fault: its name, kind and the ``ny x 1`` column it enters ``y`` through.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel
+    >>> f = default_faults(TransferMatrixModel.from_strings([["1/(s+1)"]]))[0]
+    >>> f.name, f.kind
+    ('f_y1', 'sensor')
+    """
 
     name: str
     kind: str  # "sensor", "actuator" or "process"
@@ -39,7 +47,14 @@ class Fault:
 
 
 def default_faults(model: TransferMatrixModel) -> list[Fault]:
-    """A sensor fault on every output, then an actuator fault on every input."""
+    """A sensor fault on every output, then an actuator fault on every input.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel
+    >>> [f.name for f in default_faults(TransferMatrixModel.from_strings([["1/(s+1)", "1/(s+2)"]]))]
+    ['f_y1', 'f_u1', 'f_u2']
+    """
     ny = model.ny
     out = [Fault(f"f_{y}", "sensor", sp.ImmutableMatrix([[1 if k == i else 0] for k in range(ny)]), y)
            for i, y in enumerate(model.outputs)]
@@ -91,6 +106,13 @@ def make_faults(model: TransferMatrixModel, faults: Any = None) -> list[Fault]:
         ``None``: :func:`default_faults`.  A sequence of names selects default faults
         (``["f_y2", "f_u"]``).  A mapping ``name -> column`` defines faults; a value
         may also be the name of a default fault.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel
+    >>> m = TransferMatrixModel.from_strings([["1/(s+1)"], ["1/(s+2)"]])
+    >>> [f.kind for f in make_faults(m, {"leak": ["1", "0"], "f_u": "f_u"})]
+    ['process', 'actuator']
     """
     defaults = {f.name: f for f in default_faults(model)}
     if faults is None:

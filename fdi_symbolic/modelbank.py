@@ -66,6 +66,14 @@ class ModelBank:
         Initial masking in seconds (the paper: 3 s).
     u_offset : float
         Subtracted from ``u`` (e.g. the identified friction PWM).
+
+    Examples
+    --------
+    >>> from fdi_symbolic.experiments import servo_model
+    >>> from fdi_symbolic.servo import SensorOffset
+    >>> bank = ModelBank(servo_model(), {"nominal": None, "offset": SensorOffset("tacho", 5.0, 0.0)})
+    >>> bank.modes, bank.filter.nz
+    (('nominal', 'offset'), 4)
     """
 
     def __init__(self, model: TransferMatrixModel, modes: Mapping[str, Any], output: str = "y2",

@@ -44,6 +44,14 @@ class RationalAlgebra:
         The Laplace variable (first generator).
     params : sequence of sympy.Symbol
         The model parameters.
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> s = sp.Symbol("s")
+    >>> alg = RationalAlgebra(s)
+    >>> alg.to_sympy(alg.to_field(1 / (s + 1)) * alg.to_field(s + 1))
+    1
     """
 
     def __init__(self, s: sp.Symbol, params: Sequence[sp.Symbol] = ()) -> None:

@@ -62,6 +62,14 @@ class DiscreteResidualFilter:
         Parameter values used.
     continuous : tuple of numpy.ndarray
         The minimal continuous-time ``(A, B, C, D)`` it was discretized from.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+    >>> f.nx, f.nz, f.nr, f.spectral_radius() < 1
+    (2, 3, 3, True)
     """
 
     A: np.ndarray
@@ -218,7 +226,15 @@ def _sx_affine(M, N, x, z):
 
 
 def sympy_to_sx(expr: sp.Expr, table: dict):
-    """Convert a rational sympy expression in named symbols to CasADi SX (no callbacks, no eval)."""
+    """Convert a rational sympy expression in named symbols to CasADi SX (no callbacks, no eval).
+
+    Examples
+    --------
+    >>> import casadi as ca, sympy as sp
+    >>> K = ca.SX.sym("K")
+    >>> float(ca.Function("f", [K], [sympy_to_sx(sp.Symbol("K") ** 2 / 2, {"K": K})])(3.0))
+    4.5
+    """
     import casadi as ca
 
     expr = sp.sympify(expr)
@@ -307,7 +323,16 @@ def _dm(rows: list[list], shape: tuple[int, int], dom=QQ) -> DomainMatrix:
 
 
 def continuous_realization(rows: list[list[tuple[sp.Poly, sp.Poly]]], dom=QQ) -> tuple[DomainMatrix, ...]:
-    """Exact column-wise controllable-form realization (not minimal) of a rational matrix over *dom*."""
+    """Exact column-wise controllable-form realization (not minimal) of a rational matrix over *dom*.
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> s = sp.Symbol("s")
+    >>> A, B, C, D = continuous_realization([[(sp.Poly(2, s, domain="QQ"), sp.Poly(s + 3, s, domain="QQ"))]])
+    >>> A.to_Matrix(), C.to_Matrix()
+    (Matrix([[-3]]), Matrix([[2]]))
+    """
     nr, nz = len(rows), len(rows[0])
     blocks = []
     QQ = dom  # noqa: N806 - the field the realization lives in
@@ -373,7 +398,17 @@ def _observable_part(A: DomainMatrix, B: DomainMatrix, C: DomainMatrix):
 
 
 def minimal_realization(A: DomainMatrix, B: DomainMatrix, C: DomainMatrix, D: DomainMatrix):
-    """Exact minimal realization over QQ: observable quotient, then controllable part (by duality)."""
+    """Exact minimal realization over QQ: observable quotient, then controllable part (by duality).
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> s = sp.Symbol("s")
+    >>> one = (sp.Poly(1, s, domain="QQ"), sp.Poly(s + 1, s, domain="QQ"))
+    >>> A, B, C, D = minimal_realization(*continuous_realization([[one, one]]))
+    >>> A.shape                       # two columns with the same pole: one state
+    (1, 1)
+    """
     A, B, C = _observable_part(A, B, C)
     At, Ct, Bt = _observable_part(A.transpose(), C.transpose(), B.transpose())
     return At.transpose(), Bt.transpose(), Ct.transpose(), D
@@ -426,6 +461,16 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
     ------
     RealizationError
         Unbound parameters, non-finite values, ``Ts <= 0``, unknown method, an unstable filter.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> d = design_structured_residuals(m, normalize="paper")
+    >>> realize(d, params=m.nominal, Ts=0.001, method="zoh").nx
+    2
+    >>> realize(d, Ts=0.001).runtime_parameters     # params=None: symbolic, evaluated at run time
+    ('K1', 'K2', 'T1', 'T2')
     """
     if not isinstance(design, ResidualDesign):
         raise RealizationError(f"design must be a ResidualDesign, got {type(design).__name__}")

@@ -38,7 +38,13 @@ __all__ = ["ResidualMonitor", "MonitorStep", "MonitorResult", "calibrate_thresho
 
 @dataclass
 class MonitorStep:
-    """One online sample: residuals, binary flags (eq. 10), the decision, and whether the sample was valid."""
+    """One online sample: residuals, binary flags (eq. 10), the decision, and whether the sample was valid.
+
+    Examples
+    --------
+    >>> MonitorStep((0.1, 2.0), (0, 1), "f_y1", True).decision
+    'f_y1'
+    """
 
     residuals: tuple[float, ...]
     flags: tuple[int, ...]
@@ -54,6 +60,12 @@ class MonitorResult:
     alarm, or, for a record without a fault, None.  ``isolated`` is the decision that the alarmed samples after
     the first detection agree on most (``"no fault"`` when nothing fired).  ``false_alarm_count`` counts alarm
     onsets before the true fault (anywhere, for a fault-free record).
+
+    Examples
+    --------
+    >>> from fdi_symbolic import experiment1
+    >>> experiment1(duration=5.0).isolated
+    'no fault'
     """
 
     t: np.ndarray
@@ -122,6 +134,15 @@ class ResidualMonitor:
     z_offset : sequence of float, optional
         Subtracted from ``z = [y; u]`` before filtering (an operating-point correction, e.g. the PWM that
         balances Coulomb friction).
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+    >>> mon = ResidualMonitor(f, thresholds=[1.0, 1.0, 1.0], mask=0.0, debounce=(1, 2))
+    >>> mon.step([5.0, 0.0], [0.0]).decision
+    'f_y1'
     """
 
     def __init__(self, filter: DiscreteResidualFilter, thresholds: Any, mask: float = 3.0,
@@ -264,7 +285,17 @@ class ResidualMonitor:
 def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.ndarray, valid: np.ndarray,
               onset: float | None, thresholds: np.ndarray, record: Any = None,
               names: tuple[str, ...] = ()) -> MonitorResult:
-    """Detection time, isolated fault and false alarms from per-sample decisions (an alarm: not ``"no fault"``)."""
+    """Detection time, isolated fault and false alarms from per-sample decisions (an alarm: not ``"no fault"``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t = np.arange(4) * 1.0
+    >>> res = summarize(t, np.zeros((4, 1)), np.zeros((4, 1)), np.array(["no fault", "no fault", "f", "f"], dtype=object),
+    ...                 np.ones(4, bool), 2.0, np.ones(1))
+    >>> res.detection_time, res.isolated
+    (0.0, 'f')
+    """
     alarm = decisions != NO_FAULT
     before = alarm if onset is None else alarm & (t < onset)
     false_alarms = _rising_edges(before)
@@ -298,6 +329,15 @@ def calibrate_thresholds(filter: DiscreteResidualFilter, records: Sequence[Any],
         As for :class:`ResidualMonitor`.
     floor : float
         Smallest threshold.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> from fdi_symbolic.servo import simulate
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+    >>> calibrate_thresholds(f, [simulate(duration=4.0)], mask=3.0).shape
+    (3,)
     """
     if not records:
         raise SimulationError("calibrate_thresholds needs at least one fault-free record")

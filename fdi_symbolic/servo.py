@@ -53,6 +53,11 @@ class ServoParams:
     (R, L, k, J, b, v_max, 4096-pulse encoder) and the paper (PI gains, 30 rpm reference); the Coulomb friction,
     tachogenerator tolerance/noise and encoder window are assumptions of this simulation, chosen so that the
     linear model is exact at one operating point only (as on the rig).
+
+    Examples
+    --------
+    >>> round(ServoParams().steady_gain_rpm(), 1), round(ServoParams().time_constant(), 3)
+    (3209.5, 0.788)
     """
 
     R: float = 2.71                # armature resistance [ohm]
@@ -129,7 +134,13 @@ class _Fault:
 
 @dataclass(frozen=True, init=False)
 class SensorOffset(_Fault):
-    """Additive offset of ``size`` rpm on a sensor from ``t0`` (the paper's +5 rpm tacho fault at 15 s)."""
+    """Additive offset of ``size`` rpm on a sensor from ``t0`` (the paper's +5 rpm tacho fault at 15 s).
+
+    Examples
+    --------
+    >>> SensorOffset("tacho", 5.0, 15.0).fault
+    'f_y2'
+    """
 
     sensor: str
     size: float
@@ -147,7 +158,13 @@ class SensorOffset(_Fault):
 
 @dataclass(frozen=True, init=False)
 class SensorDrift(_Fault):
-    """Drift of ``rate`` rpm/s on a sensor from ``t0``."""
+    """Drift of ``rate`` rpm/s on a sensor from ``t0``.
+
+    Examples
+    --------
+    >>> SensorDrift("encoder", 1.0).fault
+    'f_y1'
+    """
 
     sensor: str
     rate: float
@@ -165,7 +182,13 @@ class SensorDrift(_Fault):
 
 @dataclass(frozen=True, init=False)
 class SensorGain(_Fault):
-    """Sensor gain multiplied by ``factor`` from ``t0``."""
+    """Sensor gain multiplied by ``factor`` from ``t0``.
+
+    Examples
+    --------
+    >>> SensorGain("tacho", 1.25).factor
+    1.25
+    """
 
     sensor: str
     factor: float
@@ -183,7 +206,13 @@ class SensorGain(_Fault):
 
 @dataclass(frozen=True, init=False)
 class SensorStuck(_Fault):
-    """Sensor output frozen at its value at ``t0``."""
+    """Sensor output frozen at its value at ``t0``.
+
+    Examples
+    --------
+    >>> SensorStuck("tacho", 20.0).t0
+    20.0
+    """
 
     sensor: str
     t0: float = 15.0
@@ -199,7 +228,13 @@ class SensorStuck(_Fault):
 
 @dataclass(frozen=True, init=False)
 class SensorDropout(_Fault):
-    """Sensor output drops to zero from ``t0``."""
+    """Sensor output drops to zero from ``t0``.
+
+    Examples
+    --------
+    >>> SensorDropout("encoder").fault
+    'f_y1'
+    """
 
     sensor: str
     t0: float = 15.0
@@ -215,7 +250,13 @@ class SensorDropout(_Fault):
 
 @dataclass(frozen=True, init=False)
 class ActuatorGain(_Fault):
-    """The applied PWM is the commanded one times ``factor`` from ``t0`` (gain loss: factor < 1)."""
+    """The applied PWM is the commanded one times ``factor`` from ``t0`` (gain loss: factor < 1).
+
+    Examples
+    --------
+    >>> ActuatorGain(0.8).fault
+    'f_u'
+    """
 
     factor: float
     t0: float = 15.0
@@ -231,7 +272,13 @@ class ActuatorGain(_Fault):
 
 @dataclass(frozen=True, init=False)
 class ActuatorOffset(_Fault):
-    """PWM offset from ``t0``; ``size`` in rpm of steady speed (converted with the linear gain of the rig)."""
+    """PWM offset from ``t0``; ``size`` in rpm of steady speed (converted with the linear gain of the rig).
+
+    Examples
+    --------
+    >>> ActuatorOffset(5.0).fault
+    'f_u'
+    """
 
     size: float
     t0: float = 15.0
@@ -251,6 +298,11 @@ class MagneticDisturbance(_Fault):
 
     It enters exactly like a tacho fault (``f_y2``): experiment 1 isolates it as such; a model bank that only
     knows a constant offset is fooled by it (issue 5).
+
+    Examples
+    --------
+    >>> MagneticDisturbance(5.0).fault
+    'f_y2'
     """
 
     size: float
@@ -277,7 +329,14 @@ FAULT_TYPES = (SensorOffset, SensorDrift, SensorGain, SensorStuck, SensorDropout
 # ----------------------------------------------------------------------------------------------- record
 @dataclass
 class Record:
-    """A recorded (simulated) run: time, commanded PWM, both speeds in rpm, reference, true fault labels."""
+    """A recorded (simulated) run: time, commanded PWM, both speeds in rpm, reference, true fault labels.
+
+    Examples
+    --------
+    >>> rec = simulate(duration=1.0)
+    >>> len(rec), rec.z().shape, rec.fault_onset is None
+    (1000, (1000, 3), True)
+    """
 
     t: np.ndarray
     u: np.ndarray
@@ -582,6 +641,12 @@ def simulate_many(n_runs: int, duration: float = 30.0, Ts: float = 0.001, faults
     tacho_gains : per-run tachogenerator gain (model error), optional
     plants : per-run ServoParams differing from *params* only in R, L, k, J, b, brake_damping (model error), optional
     noise_scales : per-run factor on the tacho noise, optional
+
+    Examples
+    --------
+    >>> recs = simulate_many(2, duration=1.0, seeds=[1, 2])
+    >>> [r.meta["seed"] for r in recs]
+    [1, 2]
     """
     if isinstance(n_runs, bool) or not isinstance(n_runs, int) or n_runs < 1:
         raise SimulationError(f"n_runs must be a positive integer, got {n_runs!r}")
@@ -662,6 +727,12 @@ def simulate(duration: float = 30.0, Ts: float = 0.001, faults: Sequence[Any] = 
         Seed of the tachogenerator noise.
     params : ServoParams, optional
     reference : None, float or callable ``t -> rpm``
+
+    Examples
+    --------
+    >>> rec = simulate(duration=3.0, faults=[SensorOffset("tacho", 5.0, 1.0)])
+    >>> rec.fault_labels[999], rec.fault_labels[1000]
+    ('no fault', 'f_y2')
     """
     if isinstance(faults, _Fault):
         faults = [faults]
@@ -675,6 +746,11 @@ class IdentifiedModel:
 
     ``u0`` is the PWM that balances Coulomb friction at positive speed: with it the linear model is exact at
     every positive operating point (Coulomb friction is a constant torque there), not at one only.
+
+    Examples
+    --------
+    >>> IdentifiedModel(3200.0, 0.8, 3210.0, 0.79, 0.004, 0.7, 0.2).params["K2"]
+    3210.0
     """
 
     K1: float
@@ -693,7 +769,14 @@ class IdentifiedModel:
 
 def identification_run(duration: float = 60.0, Ts: float = 0.001, seed: int = 1000,
                        params: ServoParams | None = None) -> Record:
-    """A fault-free run with reference steps across the operating range (10-50 rpm) that excites the loop."""
+    """A fault-free run with reference steps across the operating range (10-50 rpm) that excites the loop.
+
+    Examples
+    --------
+    >>> rec = identification_run(duration=10.0)
+    >>> sorted(set(rec.reference.tolist()))[:3]
+    [10.0, 12.0, 15.0]
+    """
     levels = np.array([10.0, 30.0, 50.0, 20.0, 40.0, 15.0, 45.0, 25.0, 35.0, 12.0])
     step = duration / len(levels)
 
@@ -736,6 +819,12 @@ def identify(record: Record, skip: float = 1.0) -> IdentifiedModel:
     """Fit ``K/(T s + 1)`` models of both sensors to a fault-free record (output-error fit with scipy).
 
     The first *skip* seconds (start from standstill, where the rotor sticks) are left out.
+
+    Examples
+    --------
+    >>> m = identify(identification_run(duration=20.0))
+    >>> abs(m.T2 - ServoParams().time_constant()) < 0.05
+    True
     """
     if not isinstance(record, Record):
         raise SimulationError(f"identify needs a Record, got {type(record).__name__}")
