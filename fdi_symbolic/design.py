@@ -419,7 +419,10 @@ def design_structured_residuals(
 
     rows: list[_Row] = []
     undecided: set[str] = set()
-    for spec in specs:
+    from tqdm.auto import tqdm
+
+    # a progress bar for big designs (ten residuals or more)
+    for spec in tqdm(specs, desc="residuals", unit="residual", disable=len(specs) < 10, leave=False):
         blind_sorted = [f for f in fault_names if f in spec.blind]
         cols = poly_gd + [poly_g[f] for f in blind_sorted]
         basis = alg.left_minimal_basis(cols, ny)

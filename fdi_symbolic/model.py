@@ -31,7 +31,7 @@ from .parsing import exact_number, is_identifier, parse_rational
 __all__ = ["TransferMatrixModel"]
 
 _FILE_KEYS = {"name", "description", "laplace", "inputs", "outputs", "disturbances",
-              "parameters", "transfer", "design", "codegen", "simulation"}
+              "parameters", "transfer", "design", "codegen"}
 _PARAM_KEYS = {"value", "positive", "unit", "description", "source"}
 
 
@@ -428,7 +428,7 @@ class TransferMatrixModel:
                 nominal[pname] = spec
             else:
                 raise ModelError(f"{where}: parameter {pname!r} must be a number or a table with 'value'")
-        meta = {k: data[k] for k in ("design", "codegen", "simulation") if k in data}
+        meta = {k: data[k] for k in ("design", "codegen") if k in data}
         meta["parameter_info"] = info
         try:
             return cls.from_strings(
