@@ -8,8 +8,9 @@
 * ``<name>.py`` — a standalone module (standard library only; numpy arrays are accepted and returned),
 * ``manifest.json`` — model, parameters, Ts, method, residual equations, signature, content hashes.
 
-All files are written into a temporary folder beside ``outdir`` which then replaces ``outdir`` in one rename, so
-a failure leaves the previous output untouched and never a half-written file.
+Each file is written to a hidden temporary file in ``outdir`` and renamed over its target only when all of them
+are complete (:func:`fdi_symbolic.files.write_files`): a failure leaves the previous output untouched and never a
+half-written file, and any other file in ``outdir`` is left alone.
 
 Examples
 --------
@@ -38,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import CodegenError
+from .files import write_files
 from .realize import DiscreteResidualFilter
 
 __all__ = ["emit", "c_source", "c_header", "python_source", "safe_name", "LANGS", "CompiledFilter", "compile_filter"]
@@ -546,7 +548,8 @@ def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | No
     ----------
     filt : DiscreteResidualFilter
     outdir : path
-        Target folder (replaced as a whole).
+        Target folder (created if needed).  Only ``<name>.c``, ``<name>.h``, ``<name>.py`` and ``manifest.json``
+        are replaced, each atomically; other files in the folder are left alone.
     name : str, optional
         Identifier for files and C symbols (default: the model name).
     langs : iterable of {"c", "python"}
@@ -573,33 +576,7 @@ def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | No
     if "python" in langs:
         files[f"{name}.py"] = python_source(filt, name)
     files["manifest.json"] = _manifest(filt, name, files)
-    out = Path(outdir)
-    parent = out.parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=parent))
-    except OSError as exc:
-        raise CodegenError(f"cannot write into {str(parent)!r}: {exc}") from None
-    backup = None
-    try:
-        for fname, text in files.items():
-            with open(tmp / fname, "w", encoding="utf-8", newline="\n") as fh:
-                fh.write(text)
-        os.chmod(tmp, 0o755)
-        if out.exists():
-            if not out.is_dir():
-                raise CodegenError(f"{str(out)!r} exists and is not a folder")
-            backup = parent / f".{out.name}.old-{os.getpid()}"
-            os.replace(out, backup)
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        if backup is not None and not out.exists():
-            os.replace(backup, out)
-        raise
-    if backup is not None:
-        shutil.rmtree(backup, ignore_errors=True)
-    return [out / f for f in files]
+    return write_files(outdir, files, CodegenError)
 
 
 def _cache_dir() -> Path:

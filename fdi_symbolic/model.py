@@ -26,13 +26,22 @@ from typing import Any
 import sympy as sp
 
 from .errors import ModelError, ParseError
+from .files import MAX_MODEL_FILE_BYTES, read_text
 from .parsing import exact_number, is_identifier, parse_rational
 
-__all__ = ["TransferMatrixModel"]
+__all__ = ["TransferMatrixModel", "TS_RANGE", "DEFAULT_SIGNAL_LIMIT"]
 
 _FILE_KEYS = {"name", "description", "laplace", "inputs", "outputs", "disturbances",
-              "parameters", "transfer", "design", "codegen"}
+              "parameters", "transfer", "design", "codegen", "signals"}
 _PARAM_KEYS = {"value", "positive", "unit", "description", "source"}
+_SIGNAL_KEYS = {"min", "max", "unit", "description"}
+_DESIGN_KEYS = {"normalize", "poles"}
+_CODEGEN_KEYS = {"Ts", "method", "runtime_parameters"}
+#: sample times a model file may ask for, in seconds
+TS_RANGE = (1e-7, 3600.0)
+#: default plausible range of every signal (in its own units) where the model file declares none: finite values
+#: beyond it are a fault of that signal, not data (see ResidualMonitor)
+DEFAULT_SIGNAL_LIMIT = 1e12
 
 
 def _default_names(prefix: str, n: int) -> list[str]:
@@ -64,6 +73,69 @@ def _as_matrix(G: Any, what: str) -> sp.Matrix:
             raise ModelError(f"{what} has empty rows: expected at least one column")
         return rows  # type: ignore[return-value]
     raise ModelError(f"{what} must be a sympy Matrix or a list of rows, got {type(G).__name__}")
+
+
+def _file_number(v: Any, where: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ModelError(f"{where} = {v!r} must be a number")
+    if not math.isfinite(float(v)):
+        raise ModelError(f"{where} = {v!r} must be finite")
+    return float(v)
+
+
+def _check_table(tbl: Any, name: str, keys: set[str], where: str) -> Mapping[str, Any]:
+    if tbl is None:
+        return {}
+    if not isinstance(tbl, Mapping):
+        raise ModelError(f"{where}: [{name}] must be a table, got {tbl!r}")
+    bad = set(tbl) - keys
+    if bad:
+        raise ModelError(f"{where}: unknown keys {sorted(bad)} in [{name}]; allowed: {sorted(keys)}")
+    return tbl
+
+
+def _check_design_table(tbl: Any, where: str) -> None:
+    tbl = _check_table(tbl, "design", _DESIGN_KEYS, where)
+    if "normalize" in tbl and tbl["normalize"] not in ("paper", "none"):
+        raise ModelError(f"{where}: [design] normalize = {tbl['normalize']!r} must be \"paper\" or \"none\"")
+    if "poles" in tbl:
+        poles = tbl["poles"]
+        items = poles if isinstance(poles, list) else [poles]
+        if poles != "plant" and (not items or not all(isinstance(p, (int, float)) and not isinstance(p, bool)
+                                                      and math.isfinite(p) for p in items)):
+            raise ModelError(f"{where}: [design] poles = {poles!r} must be \"plant\", a number or a non-empty list of "
+                             "finite numbers (real poles, each < 0)")
+        if poles != "plant" and any(p >= 0 for p in items):
+            raise ModelError(f"{where}: [design] poles = {poles!r}: every pole must be negative (a stable filter)")
+
+
+def _check_codegen_table(tbl: Any, where: str) -> None:
+    tbl = _check_table(tbl, "codegen", _CODEGEN_KEYS, where)
+    if "Ts" in tbl:
+        Ts = _file_number(tbl["Ts"], f"{where}: [codegen] Ts")
+        if not TS_RANGE[0] <= Ts <= TS_RANGE[1]:
+            raise ModelError(f"{where}: [codegen] Ts = {tbl['Ts']!r} s is outside {TS_RANGE[0]:g} ... {TS_RANGE[1]:g} s")
+    if "method" in tbl and tbl["method"] not in ("tustin", "zoh"):
+        raise ModelError(f"{where}: [codegen] method = {tbl['method']!r} must be \"tustin\" or \"zoh\"")
+    if "runtime_parameters" in tbl and not isinstance(tbl["runtime_parameters"], bool):
+        raise ModelError(f"{where}: [codegen] runtime_parameters = {tbl['runtime_parameters']!r} must be true or false")
+
+
+def _signal_table(tbl: Any, where: str) -> dict[str, tuple[float, float]]:
+    if tbl is None:
+        return {}
+    if not isinstance(tbl, Mapping):
+        raise ModelError(f"{where}: [signals] must be a table of signal tables, e.g. [signals.y1] min = -10, max = 10")
+    out = {}
+    for name, spec in tbl.items():
+        _check_table(spec, f"signals.{name}", _SIGNAL_KEYS, where)
+        lo = _file_number(spec.get("min", -DEFAULT_SIGNAL_LIMIT), f"{where}: [signals.{name}] min")
+        hi = _file_number(spec.get("max", DEFAULT_SIGNAL_LIMIT), f"{where}: [signals.{name}] max")
+        for k in ("unit", "description"):
+            if k in spec and not isinstance(spec[k], str):
+                raise ModelError(f"{where}: [signals.{name}] {k} = {spec[k]!r} must be a string")
+        out[name] = (lo, hi)
+    return out
 
 
 class TransferMatrixModel:
@@ -152,6 +224,8 @@ class TransferMatrixModel:
                 seen[n] = kind
         self.nominal: dict[str, float] = self.validate_params(params or {})
         self.meta: dict[str, Any] = dict(meta or {})
+        self.signal_ranges: dict[str, tuple[float, float]] = {
+            n: (-DEFAULT_SIGNAL_LIMIT, DEFAULT_SIGNAL_LIMIT) for n in (*self.outputs, *self.inputs)}
 
     # ----------------------------------------------------------------- validation
     @staticmethod
@@ -223,6 +297,8 @@ class TransferMatrixModel:
             return tuple(_default_names(prefix, n))
         if isinstance(names, str):
             names = [names]
+        if not isinstance(names, (list, tuple)):
+            raise ModelError(f"{what} must be a list of names, got {type(names).__name__} {names!r}")
         names = list(names)
         if len(names) != n:
             raise ModelError(f"{len(names)} {what} names given ({names}) but the matrix has {n}: expected {n}")
@@ -256,6 +332,33 @@ class TransferMatrixModel:
                 raise ModelError(f"parameter {k!r} value {v!r} is not finite")
             out[k] = fv
         return out
+
+    def set_signal_ranges(self, ranges: Mapping[str, Sequence[float]]) -> None:
+        """Declare the plausible range ``(min, max)`` of measured outputs and inputs, in their own units.
+
+        A finite value outside its range is a fault of that signal (the monitor reports it), not data.  Signals
+        not named keep the default ``+-DEFAULT_SIGNAL_LIMIT`` (1e12).
+
+        Examples
+        --------
+        >>> m = TransferMatrixModel.from_strings([["1/(s + 1)"]], outputs=["y"])
+        >>> m.set_signal_ranges({"y": (-10, 10)})
+        >>> m.signal_ranges["y"]
+        (-10.0, 10.0)
+        """
+        if not isinstance(ranges, Mapping):
+            raise ModelError(f"signal ranges must be a mapping name -> (min, max), got {type(ranges).__name__}")
+        new = dict(self.signal_ranges)
+        for name, rng in ranges.items():
+            if name not in new:
+                raise ModelError(f"signal range for unknown signal {name!r}; the signals are {list(new)}")
+            if isinstance(rng, (str, bytes)) or not isinstance(rng, Sequence) or len(rng) != 2:
+                raise ModelError(f"signal {name!r}: range must be (min, max), got {rng!r}")
+            lo, hi = (_file_number(v, f"signal {name!r} range") for v in rng)
+            if not lo < hi:
+                raise ModelError(f"signal {name!r}: range min {lo:g} must be below max {hi:g}")
+            new[name] = (lo, hi)
+        self.signal_ranges = new
 
     # --------------------------------------------------------------- constructors
     @classmethod
@@ -386,12 +489,10 @@ class TransferMatrixModel:
         >>> m.name, m.outputs
         ('servo', ('y1', 'y2'))
         """
-        path = Path(path)
+        text = read_text(path, "model file", MAX_MODEL_FILE_BYTES, ModelError)
         try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise ModelError(f"model file {str(path)!r} not found") from None
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            data = tomllib.loads(text)
+        except (tomllib.TOMLDecodeError, RecursionError) as exc:
             raise ModelError(f"model file {str(path)!r} is not valid TOML: {exc}") from None
         return cls.from_dict(data, where=str(path))
 
@@ -412,6 +513,13 @@ class TransferMatrixModel:
         params_tbl = data.get("parameters", {})
         if not isinstance(params_tbl, Mapping):
             raise ModelError(f"{where}: [parameters] must be a table")
+        for key in ("name", "description", "laplace"):
+            if key in data and not isinstance(data[key], str):
+                raise ModelError(f"{where}: {key} = {data[key]!r} must be a string")
+        for key in ("inputs", "outputs", "disturbances"):
+            v = data.get(key)
+            if v is not None and not (isinstance(v, list) and all(isinstance(x, str) for x in v)):
+                raise ModelError(f"{where}: {key} = {v!r} must be a list of names, e.g. {key} = [\"a\", \"b\"]")
         positive, nominal, info = [], {}, {}
         for pname, spec in params_tbl.items():
             if isinstance(spec, Mapping):
@@ -419,27 +527,41 @@ class TransferMatrixModel:
                 if bad:
                     raise ModelError(f"{where}: parameter {pname!r} has unknown keys {sorted(bad)}; "
                                      f"allowed: {sorted(_PARAM_KEYS)}")
-                if spec.get("positive", False):
+                pos = spec.get("positive", False)
+                if not isinstance(pos, bool):
+                    raise ModelError(f"{where}: parameter {pname!r}: positive = {pos!r} must be true or false")
+                if pos:
                     positive.append(pname)
                 if "value" in spec:
-                    nominal[pname] = spec["value"]
+                    nominal[pname] = _file_number(spec["value"], f"{where}: parameter {pname!r} value")
+                    if pos and not nominal[pname] > 0:
+                        raise ModelError(f"{where}: parameter {pname!r} is declared positive but its value is "
+                                         f"{spec['value']!r}")
+                for k in ("unit", "description", "source"):
+                    if k in spec and not isinstance(spec[k], str):
+                        raise ModelError(f"{where}: parameter {pname!r}: {k} = {spec[k]!r} must be a string")
                 info[pname] = {k: v for k, v in spec.items() if k in ("unit", "description", "source")}
             elif isinstance(spec, (int, float)) and not isinstance(spec, bool):
-                nominal[pname] = spec
+                nominal[pname] = _file_number(spec, f"{where}: parameter {pname!r}")
             else:
-                raise ModelError(f"{where}: parameter {pname!r} must be a number or a table with 'value'")
-        meta = {k: data[k] for k in ("design", "codegen") if k in data}
+                raise ModelError(f"{where}: parameter {pname!r} must be a number or a table with 'value', got {spec!r}")
+        _check_design_table(data.get("design"), where)
+        _check_codegen_table(data.get("codegen"), where)
+        signals = _signal_table(data.get("signals"), where)
+        meta = {k: dict(data[k]) for k in ("design", "codegen") if k in data}
         meta["parameter_info"] = info
         try:
-            return cls.from_strings(
+            model = cls.from_strings(
                 transfer["G"], inputs=data.get("inputs"), outputs=data.get("outputs"),
                 laplace=data.get("laplace", "s"), Gd=transfer.get("Gd"),
                 disturbances=data.get("disturbances"), positive=positive, params=nominal,
                 parameters=list(params_tbl) if params_tbl else None,
                 name=data.get("name", "model"), description=data.get("description", ""), meta=meta,
             )
+            model.set_signal_ranges(signals)
         except ModelError as exc:
             raise type(exc)(f"{where}: {exc}") from None
+        return model
 
     # ------------------------------------------------------------------- queries
     @property
@@ -481,9 +603,11 @@ class TransferMatrixModel:
         G = self.G.subs(sub)
         Gd = self.Gd.subs(sub) if self.nd else None
         rest = {k: v for k, v in self.nominal.items() if k not in values}
-        return TransferMatrixModel(G.applyfunc(sp.cancel), self.inputs, self.outputs, self.s,
-                                   None if Gd is None else Gd.applyfunc(sp.cancel), self.disturbances,
-                                   rest, self.name, self.description, self.meta)
+        out = TransferMatrixModel(G.applyfunc(sp.cancel), self.inputs, self.outputs, self.s,
+                                  None if Gd is None else Gd.applyfunc(sp.cancel), self.disturbances,
+                                  rest, self.name, self.description, self.meta)
+        out.signal_ranges = dict(self.signal_ranges)
+        return out
 
     def __repr__(self) -> str:
         return (f"TransferMatrixModel(name={self.name!r}, ny={self.ny}, nu={self.nu}, nd={self.nd}, "

@@ -10,9 +10,19 @@ expression itself from a closed grammar::
     power  := atom (("^" | "**") unary)?        exponent: an integer constant
     atom   := NUMBER | NAME | "(" expr ")"
 
-Names are identifiers (``[A-Za-z][A-Za-z0-9_]*``); a name followed by ``(`` is a
+Names are identifiers (``[A-Za-z][A-Za-z0-9_]*``, ASCII); a name followed by ``(`` is a
 function call and is refused, as is any other character.  Numbers are decimal
-(``3``, ``0.25``, ``1e-3``) and become exact rationals.
+(``3``, ``0.25``, ``1e-3``, ASCII digits) and become exact rationals.  ``nan``, ``inf`` and
+their spellings are refused: an entry must be a finite rational function.
+
+Limits.  A short string must not make the parser (or the exact algebra after it) run for
+minutes or exhaust memory, so before it builds any sub-expression the parser bounds what
+that sub-expression becomes once it is brought over a common denominator and expanded:
+the total degree of its numerator and denominator (``MAX_DEGREE``), their number of terms
+(``MAX_TERMS``) and the size of their coefficients in bits (``MAX_BITS``, a bound on the
+sum of the absolute values of the coefficients).  Nesting is limited to ``MAX_DEPTH`` levels,
+exponents to ``MAX_EXPONENT`` and the text to ``MAX_LENGTH`` characters.  Each refusal names
+the limit that was hit.
 
 Examples
 --------
@@ -23,6 +33,7 @@ K1/(T1*s + 1)
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Callable
 
@@ -30,20 +41,107 @@ import sympy as sp
 
 from .errors import ParseError
 
-__all__ = ["parse_rational", "is_identifier", "exact_number", "MAX_LENGTH"]
+__all__ = ["parse_rational", "is_identifier", "exact_number", "MAX_LENGTH", "MAX_DEPTH", "MAX_EXPONENT",
+           "MAX_DEGREE", "MAX_TERMS", "MAX_BITS", "RESERVED_NAMES"]
 
 MAX_LENGTH = 10_000
-_MAX_DEPTH = 64
-_MAX_EXPONENT = 64
+MAX_DEPTH = 64
+MAX_EXPONENT = 64
+MAX_DEGREE = 100        # total degree of an entry's numerator or denominator
+MAX_TERMS = 5_000       # terms of an entry's expanded numerator or denominator
+MAX_BITS = 2_048        # coefficient size: about 616 decimal digits
+#: names that would stand for a non-finite number; refused as parameter names (case-insensitive)
+RESERVED_NAMES = frozenset({"nan", "inf", "infinity", "oo", "zoo"})
 
 _TOKEN = re.compile(
-    r"\s*(?:"
-    r"(?P<num>(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)"
+    r"[ \t\r\n]*(?:"
+    r"(?P<num>(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?)"
     r"|(?P<name>[A-Za-z_][A-Za-z0-9_]*)"
     r"|(?P<op>\*\*|[-+*/^()])"
     r")"
 )
-_IDENT = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")
+_IDENT = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z", re.ASCII)
+_LOG2_10 = math.log2(10)
+
+
+class _Poly:
+    """Bounds on an expanded polynomial: total degree, variables, number of terms, log2 of the coefficient 1-norm."""
+
+    __slots__ = ("deg", "vars", "terms", "bits")
+
+    def __init__(self, deg: int, vars: frozenset, terms: int, bits: float) -> None:
+        self.deg, self.vars, self.terms, self.bits = deg, vars, terms, bits
+
+    @staticmethod
+    def _cap_terms(t: float, vars: frozenset, deg: int) -> int:
+        return int(min(t, math.comb(len(vars) + deg, len(vars))))
+
+    def mul(self, o: _Poly) -> _Poly:
+        v, d = self.vars | o.vars, self.deg + o.deg
+        _check_degree(d)
+        return _Poly(d, v, self._cap_terms(self.terms * o.terms, v, d), self.bits + o.bits)
+
+    def add(self, o: _Poly) -> _Poly:
+        v, d = self.vars | o.vars, max(self.deg, o.deg)
+        hi, lo = max(self.bits, o.bits), min(self.bits, o.bits)
+        return _Poly(d, v, self._cap_terms(self.terms + o.terms, v, d), hi + math.log2(1 + 2.0 ** (lo - hi)))
+
+    def pow(self, k: int) -> _Poly:
+        d = self.deg * k
+        _check_degree(d)
+        t = math.inf if k * math.log2(max(self.terms, 1)) > 60 else self.terms ** k
+        return _Poly(d, self.vars, self._cap_terms(t, self.vars, d), self.bits * k)
+
+
+_ONE = _Poly(0, frozenset(), 1, 0.0)
+
+
+def _check_degree(d: int) -> None:
+    if d > MAX_DEGREE:
+        raise _LimitHit(f"the total degree would reach {d}, above the limit of {MAX_DEGREE}")
+
+
+class _LimitHit(Exception):
+    pass
+
+
+class _Size:
+    """Bounds on a rational expression brought over a common denominator: numerator and denominator."""
+
+    __slots__ = ("num", "den")
+
+    def __init__(self, num: _Poly, den: _Poly = _ONE) -> None:
+        self.num, self.den = num, den
+        for p in (num, den):
+            if p.terms > MAX_TERMS:
+                raise _LimitHit(f"an expanded numerator or denominator would have {p.terms} terms, "
+                                f"above the limit of {MAX_TERMS}")
+            if p.bits > MAX_BITS:
+                raise _LimitHit(f"coefficients would need {p.bits:.0f} bits, above the limit of {MAX_BITS} "
+                                f"(about {int(MAX_BITS / _LOG2_10)} decimal digits)")
+
+    def add(self, o: _Size) -> _Size:
+        return _Size(self.num.mul(o.den).add(o.num.mul(self.den)), self.den.mul(o.den))
+
+    def mul(self, o: _Size) -> _Size:
+        return _Size(self.num.mul(o.num), self.den.mul(o.den))
+
+    def div(self, o: _Size) -> _Size:
+        return _Size(self.num.mul(o.den), self.den.mul(o.num))
+
+    def pow(self, k: int) -> _Size:
+        return _Size(self.num.pow(k), self.den.pow(k)) if k >= 0 else _Size(self.den.pow(-k), self.num.pow(-k))
+
+
+def _number_bits(token: str) -> float:
+    """Bits of numerator and denominator of a decimal literal, from its text alone (nothing is built)."""
+    mant, _, exp = token.lower().partition("e")
+    whole, _, frac = mant.partition(".")
+    digits = len((whole + frac).lstrip("0")) or 1
+    if len(exp.lstrip("+-")) > 9:
+        return math.inf
+    e = int(exp) if exp else 0
+    return (digits + abs(e - len(frac))) * _LOG2_10 + 1
 
 
 def is_identifier(name: object) -> bool:
@@ -102,6 +200,8 @@ def _tokenize(text: str, where: str) -> list[tuple[str, str, int]]:
 
 
 class _Parser:
+    """Recursive descent over the tokens; every method returns ``(expression, size bounds)``."""
+
     def __init__(self, text: str, where: str, make_symbol: Callable[[str], sp.Symbol]):
         self.text = text
         self.where = where
@@ -111,7 +211,7 @@ class _Parser:
         self.make_symbol = make_symbol
 
     def error(self, msg: str) -> ParseError:
-        return ParseError(f"{self.where}: {msg} in {self.text!r}")
+        return ParseError(f"{self.where}: {msg} in {_short(self.text)!r}")
 
     def peek(self) -> tuple[str, str, int] | None:
         return self.tokens[self.i] if self.i < len(self.tokens) else None
@@ -127,10 +227,18 @@ class _Parser:
         tok = self.peek()
         return tok is not None and tok[0] == "op" and tok[1] in ops
 
+    def enter(self) -> None:
+        self.depth += 1
+        if self.depth > MAX_DEPTH:
+            raise self.error(f"expression nested deeper than the limit of {MAX_DEPTH} levels")
+
     def parse(self) -> sp.Expr:
         if not self.tokens:
             raise self.error("empty expression")
-        expr = self.expr()
+        try:
+            expr, _ = self.expr()
+        except _LimitHit as exc:
+            raise self.error(f"expression too large: {exc}") from None
         if self.peek() is not None:
             kind, val, pos = self.peek()
             if kind in ("name", "num") or val == "(":
@@ -138,62 +246,70 @@ class _Parser:
             raise self.error(f"unexpected {val!r} at position {pos}")
         return expr
 
-    def expr(self) -> sp.Expr:
-        self.depth += 1
-        if self.depth > _MAX_DEPTH:
-            raise self.error(f"expression nested deeper than {_MAX_DEPTH} levels")
-        out = self.term()
+    def expr(self) -> tuple[sp.Expr, _Size]:
+        self.enter()
+        out, size = self.term()
         while self.is_op("+", "-"):
             op = self.take()[1]
-            rhs = self.term()
+            rhs, rsize = self.term()
+            size = size.add(rsize)
             out = out + rhs if op == "+" else out - rhs
+        self.depth -= 1
+        return out, size
+
+    def term(self) -> tuple[sp.Expr, _Size]:
+        out, size = self.unary()
+        while self.is_op("*", "/"):
+            op = self.take()[1]
+            rhs, rsize = self.unary()
+            if op == "*":
+                size = size.mul(rsize)
+                out = out * rhs
+            else:
+                if rhs == 0 or (not rhs.is_number and sp.cancel(rhs) == 0):
+                    raise self.error("division by zero (the divisor is identically zero)")
+                size = size.div(rsize)
+                out = out / rhs
+        return out, size
+
+    def unary(self) -> tuple[sp.Expr, _Size]:
+        self.enter()
+        if self.is_op("+", "-"):
+            op = self.take()[1]
+            val, size = self.unary()
+            out = (-val if op == "-" else val), size
+        else:
+            out = self.power()
         self.depth -= 1
         return out
 
-    def term(self) -> sp.Expr:
-        out = self.unary()
-        while self.is_op("*", "/"):
-            op = self.take()[1]
-            rhs = self.unary()
-            if op == "*":
-                out = out * rhs
-            else:
-                if rhs == 0:
-                    raise self.error("division by zero")
-                out = out / rhs
-        return out
-
-    def unary(self) -> sp.Expr:
-        if self.is_op("+", "-"):
-            op = self.take()[1]
-            self.depth += 1
-            if self.depth > _MAX_DEPTH:
-                raise self.error(f"expression nested deeper than {_MAX_DEPTH} levels")
-            val = self.unary()
-            self.depth -= 1
-            return -val if op == "-" else val
-        return self.power()
-
-    def power(self) -> sp.Expr:
-        base = self.atom()
+    def power(self) -> tuple[sp.Expr, _Size]:
+        base, size = self.atom()
         if self.is_op("^", "**"):
             self.take()
-            exp = self.unary()
+            exp, _ = self.unary()
             if not (exp.is_Integer):
                 raise self.error(
-                    f"exponent {exp} is not an integer constant: entries must be rational functions"
+                    f"exponent {_short(str(exp))} is not an integer constant: entries must be rational functions"
                 )
-            if abs(int(exp)) > _MAX_EXPONENT:
-                raise self.error(f"exponent {exp} exceeds the limit of {_MAX_EXPONENT}")
+            if abs(int(exp)) > MAX_EXPONENT:
+                raise self.error(f"exponent {_short(str(exp))} exceeds the limit of {MAX_EXPONENT}")
             if base == 0 and exp < 0:
                 raise self.error("division by zero")
-            return base ** int(exp)
-        return base
+            k = int(exp)
+            return base ** k, size.pow(k)
+        return base, size
 
-    def atom(self) -> sp.Expr:
+    def atom(self) -> tuple[sp.Expr, _Size]:
         kind, val, pos = self.take()
         if kind == "num":
-            return sp.Rational(val)
+            bits = _number_bits(val)
+            if bits > MAX_BITS:
+                raise self.error(f"number {_short(val)!r} at position {pos} is too large or too precise "
+                                 f"(limit {MAX_BITS} bits, about {int(MAX_BITS / _LOG2_10)} decimal digits)")
+            q = sp.Rational(val)
+            return q, _Size(_Poly(0, frozenset(), 1, math.log2(max(abs(q.p), 1))),
+                            _Poly(0, frozenset(), 1, math.log2(q.q)))
         if kind == "name":
             if self.is_op("("):
                 raise self.error(
@@ -202,7 +318,11 @@ class _Parser:
                 )
             if not is_identifier(val):
                 raise self.error(f"name {val!r} at position {pos} is not allowed (names start with a letter)")
-            return self.make_symbol(val)
+            if val.lower() in RESERVED_NAMES:
+                raise self.error(f"{val!r} at position {pos} is not a finite number: entries must be finite "
+                                 "rational functions (nan and inf are not allowed)")
+            sym = self.make_symbol(val)
+            return sym, _Size(_Poly(1, frozenset([val]), 1, 0.0))
         if val == "(":
             inner = self.expr()
             if not self.is_op(")"):
@@ -210,6 +330,10 @@ class _Parser:
             self.take()
             return inner
         raise self.error(f"unexpected {val!r} at position {pos}")
+
+
+def _short(text: str, n: int = 80) -> str:
+    return text if len(text) <= n else text[:n] + "..."
 
 
 def parse_rational(
@@ -252,7 +376,7 @@ def parse_rational(
     if not isinstance(text, str):
         raise ParseError(f"{where}: expected a string, got {type(text).__name__}")
     if len(text) > MAX_LENGTH:
-        raise ParseError(f"{where}: expression longer than {MAX_LENGTH} characters")
+        raise ParseError(f"{where}: expression of {len(text)} characters is longer than the limit of {MAX_LENGTH}")
     table = symbols if symbols is not None else {}
     if laplace not in table:
         table[laplace] = sp.Symbol(laplace)

@@ -2,6 +2,7 @@
 
 import ctypes
 import importlib.util
+import os
 import shutil
 import subprocess
 from pathlib import Path
@@ -246,22 +247,34 @@ def test_failed_emit_leaves_previous_output(filt, tmp_path, monkeypatch):
     monkeypatch.setattr(cg, "_manifest", boom)
     with pytest.raises(RuntimeError, match="disk full"):
         emit(filt, out, "servo4")
-    real_open = open
+    import fdi_symbolic.files as files
+
+    real_fdopen = os.fdopen
     calls = {"n": 0}
 
-    def failing_open(path, *a, **k):
+    def failing_fdopen(fd, *a, **k):
         calls["n"] += 1
         if calls["n"] == 2:
-            raise OSError("no space left")
-        return real_open(path, *a, **k)
+            os.close(fd)
+            raise OSError(28, "No space left on device")
+        return real_fdopen(fd, *a, **k)
 
     monkeypatch.undo()
-    monkeypatch.setattr("builtins.open", failing_open)
-    with pytest.raises(OSError, match="no space"):
+    monkeypatch.setattr(files.os, "fdopen", failing_fdopen)
+    with pytest.raises(CodegenError, match="No space left.*previous files are unchanged"):
         emit(filt, out, "servo4")
     monkeypatch.undo()
-    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
-    assert [p.name for p in tmp_path.iterdir()] == ["keep"]      # no temporary folders left
+
+    def interrupted_fdopen(fd, *a, **k):
+        os.close(fd)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(files.os, "fdopen", interrupted_fdopen)
+    with pytest.raises(KeyboardInterrupt):
+        emit(filt, out, "servo4")
+    monkeypatch.undo()
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before    # no hidden temporary files either
+    assert [p.name for p in tmp_path.iterdir()] == ["keep"]
 
 
 @pytest.mark.parametrize("name", ["my filter", "1abc", "int", "casadi_x", "a-b", "", "x" * 80, "import"])
