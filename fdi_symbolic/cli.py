@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -20,7 +22,8 @@ from pathlib import Path
 from .codegen import LANGS, emit
 from .design import design_structured_residuals
 from .errors import FDIError
-from .model import TransferMatrixModel
+from .files import writable_dir
+from .model import TS_RANGE, TransferMatrixModel
 from .realize import realize
 
 __all__ = ["main"]
@@ -39,12 +42,30 @@ def _parse_poles(text: str | None):
         raise FDIError(f"--poles must be 'plant' or comma-separated numbers, got {text!r}") from None
 
 
+def _normalize(value: str | None) -> str | None:
+    return None if value in (None, "none") else value
+
+
 def _design_from_args(args: argparse.Namespace):
     model = TransferMatrixModel.from_file(args.model)
     cfg = model.meta.get("design", {})
-    normalize = cfg.get("normalize") if args.normalize is None else (None if args.normalize == "none" else args.normalize)
+    normalize = _normalize(cfg.get("normalize") if args.normalize is None else args.normalize)
     poles = _parse_poles(args.poles) if args.poles is not None else cfg.get("poles")
     return design_structured_residuals(model, normalize=normalize, poles=poles)
+
+
+def _number(kind: type, lo: float | None = None, hi: float | None = None, what: str = "value"):
+    """An argparse type: a finite number of *kind* within [lo, hi]."""
+    def conv(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {'an integer' if kind is int else 'a number'}, got {text!r}") from None
+        if not math.isfinite(v) or (lo is not None and v < lo) or (hi is not None and v > hi):
+            rng = f"{lo:g} ... {hi:g}" if hi is not None else f">= {lo:g}"
+            raise argparse.ArgumentTypeError(f"{what} must be a finite number in {rng}, got {text!r}")
+        return v
+    return conv
 
 
 def _cmd_design(args: argparse.Namespace) -> int:
@@ -82,6 +103,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from .experiments import experiment1, save_figures
     from .servo import ActuatorGain, SensorOffset
 
+    writable_dir(args.out, "--out folder")
     args.normalize, args.poles = None, None
     print("Paper section V: structured residuals of the servo model (eqs. 18-23, Table 5)\n")
     design = _design_from_args(args)
@@ -114,21 +136,29 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def _generate(model_path: str | Path, out: str | Path | None, Ts: float | None, method: str | None,
               name: str | None, langs: tuple[str, ...], runtime: bool | None = None) -> list[Path]:
-    model = TransferMatrixModel.from_file(model_path)
+    model = TransferMatrixModel.from_file(model_path) if not isinstance(model_path, TransferMatrixModel) else model_path
     cfg = model.meta.get("codegen", {})
     dcfg = model.meta.get("design", {})
-    design = design_structured_residuals(model, normalize=dcfg.get("normalize"), poles=dcfg.get("poles"))
+    name = name or model.name
+    out = Path("generated") / name if out is None else Path(out)
+    writable_dir(out, "output folder")
+    design = design_structured_residuals(model, normalize=_normalize(dcfg.get("normalize")), poles=dcfg.get("poles"))
     Ts = float(cfg.get("Ts", 0.001)) if Ts is None else Ts
     method = cfg.get("method", "tustin") if method is None else method
     runtime = bool(cfg.get("runtime_parameters", False)) if runtime is None else runtime
     filt = realize(design, params=None if runtime else model.nominal, Ts=Ts, method=method)
-    name = name or model.name
-    out = Path("generated") / name if out is None else Path(out)
     return emit(filt, out, name, langs)
 
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
     langs = tuple(x.strip() for x in args.langs.split(",") if x.strip())
+    bad = [x for x in langs if x not in LANGS]
+    if bad or not langs:
+        raise FDIError(f"--langs must be a comma-separated subset of {','.join(LANGS)}, got {args.langs!r}")
+    if args.name is not None:
+        from .codegen import safe_name
+
+        safe_name(args.name)
     paths = _generate(args.model, args.out, args.Ts, args.method, args.name, langs,
                       True if args.runtime_parameters else None)
     for p in paths:
@@ -137,15 +167,26 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
 
 
 def _cmd_codegen_all(args: argparse.Namespace) -> int:
-    models = sorted(Path(args.models).glob("*.toml"))
-    if not models:
+    folder = Path(args.models)
+    if not folder.is_dir():
+        raise FDIError(f"models folder {args.models!r} is not a folder")
+    paths = sorted(folder.glob("*.toml"))
+    if not paths:
         raise FDIError(f"no model files (*.toml) in {args.models!r}")
-    for path in models:
+    models, seen = [], {}
+    for path in paths:      # read and check every file before writing anything
         model = TransferMatrixModel.from_file(path)
         if "codegen" not in model.meta:
             print(f"skipping {path} (no [codegen] table)")
             continue
-        for p in _generate(path, Path(args.out) / model.name, None, None, None, LANGS):
+        if model.name in seen:
+            raise FDIError(f"{path} and {seen[model.name]} both have name = {model.name!r}: each model needs its own "
+                           f"name (it names the output folder {Path(args.out) / model.name})")
+        seen[model.name] = path
+        models.append(model)
+    writable_dir(args.out, "output folder")
+    for model in models:
+        for p in _generate(model, Path(args.out) / model.name, None, None, None, LANGS):
             print(p)
     return 0
 
@@ -153,10 +194,9 @@ def _cmd_codegen_all(args: argparse.Namespace) -> int:
 def _cmd_compare(args: argparse.Namespace) -> int:
     from .evaluate import run_campaign
 
+    out = writable_dir(args.out, "--out folder")
     res = run_campaign(runs=args.runs, seed=args.seed, duration=args.duration, scheduler=args.scheduler,
                        progress=not args.no_progress, workers=args.workers)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     (out / "campaign.md").write_text(res.to_markdown())
     res.to_csv(out / "campaign.csv")
     res.runs.to_csv(out / "campaign_runs.csv", index=False)
@@ -165,13 +205,27 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     print(f"wrote {out / 'campaign.md'}, {out / 'campaign.csv'}, {out / 'campaign_runs.csv'} and {len(paths)} plots")
     errors = int(res.summary["errors"].sum())
     if errors:
-        print(f"{errors} run(s) failed: see the error column of campaign_runs.csv")
+        print(f"fdi-symbolic: error: {errors} run(s) failed: see the error column of {out / 'campaign_runs.csv'}",
+              file=sys.stderr)
+        return 1
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with the CLI's error contract: one line ``fdi-symbolic: error: ...`` and exit status 2."""
+
+    def error(self, message: str):  # type: ignore[override]
+        print(f"fdi-symbolic: error: {_one_line(message)} (see {self.prog} --help)", file=sys.stderr)
+        sys.exit(2)
+
+
+def _one_line(text: object) -> str:
+    return " ".join(str(text).split())
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="fdi-symbolic", description="Structured residuals for fault detection and isolation")
-    sub = p.add_subparsers(dest="command", required=True)
+    p = _Parser(prog="fdi-symbolic", description="Structured residuals for fault detection and isolation")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     d = sub.add_parser("design", help="design structured residuals for a model file and print W, equations, signature")
     d.add_argument("model", help="model file (TOML), e.g. models/servo.toml")
     fmt = d.add_mutually_exclusive_group()
@@ -182,7 +236,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.set_defaults(func=_cmd_design)
     cg = sub.add_parser("codegen", help="emit C and Python residual filters for a model file")
     cg.add_argument("model", help="model file (TOML)")
-    cg.add_argument("--Ts", type=float, help="sample time in s (default: the file's [codegen] Ts, else 0.001)")
+    cg.add_argument("--Ts", type=_number(float, *TS_RANGE, what="--Ts"), help="sample time in s (default: the file's [codegen] Ts, else 0.001)")
     cg.add_argument("--method", choices=["tustin", "zoh"], help="discretization (default: the file's, else tustin)")
     cg.add_argument("--out", help="output folder (default: generated/<name>)")
     cg.add_argument("--name", help="identifier for files and C symbols (default: the model name)")
@@ -195,18 +249,18 @@ def build_parser() -> argparse.ArgumentParser:
     cga.add_argument("out", help="output folder (e.g. generated)")
     cga.set_defaults(func=_cmd_codegen_all)
     cmp_ = sub.add_parser("compare", help="Monte-Carlo comparison of hardware+model, model-bank and triplex-vote")
-    cmp_.add_argument("--runs", type=int, default=1000, help="total runs, spread over the scenarios (default 1000)")
-    cmp_.add_argument("--seed", type=int, default=0)
-    cmp_.add_argument("--duration", type=float, default=30.0, help="seconds per run (default 30)")
+    cmp_.add_argument("--runs", type=_number(int, 1, 10_000_000, what="--runs"), default=1000, help="total runs, spread over the scenarios (default 1000)")
+    cmp_.add_argument("--seed", type=_number(int, 0, 2**32 - 1, what="--seed"), default=0)
+    cmp_.add_argument("--duration", type=_number(float, 3.001, 3600.0, what="--duration"), default=30.0, help="seconds per run (default 30)")
     cmp_.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786 (default: local cores)")
-    cmp_.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
+    cmp_.add_argument("--workers", type=_number(int, 1, 1024, what="--workers"), help="local worker processes (default: all cores)")
     cmp_.add_argument("--out", default="out", help="folder for the table and plots (default: out)")
     cmp_.add_argument("--no-progress", action="store_true", help="no progress bar")
     cmp_.set_defaults(func=_cmd_compare)
     demo = sub.add_parser("demo", help="the end-to-end demonstration on the paper's servo")
     demo.add_argument("--model", default=str(DEFAULT_MODEL), help="model file (default: models/servo.toml)")
     demo.add_argument("--out", default="out", help="folder for the figures (default: out)")
-    demo.add_argument("--seed", type=int, default=0, help="noise seed of the scenario runs")
+    demo.add_argument("--seed", type=_number(int, 0, 2**32 - 1, what="--seed"), default=0, help="noise seed of the scenario runs")
     demo.set_defaults(func=_cmd_demo)
     return p
 
@@ -221,12 +275,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     0
     """
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:       # --help, or a usage error already reported on one line
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     try:
         return args.func(args)
     except FDIError as exc:
-        print(f"fdi-symbolic: error: {exc}", file=sys.stderr)
-        return 2
+        return _fail(exc)
+    except OSError as exc:
+        return _fail(f"{exc.strerror or exc}" + (f": {exc.filename!r}" if exc.filename else ""))
+    except (MemoryError, RecursionError) as exc:
+        return _fail(f"input too large for this machine ({type(exc).__name__}); see the README's Limits")
+    except KeyboardInterrupt:
+        return _fail("interrupted", 130)
+    except Exception as exc:
+        if os.environ.get("FDI_SYMBOLIC_DEBUG"):
+            raise
+        return _fail(f"internal error {type(exc).__name__}: {exc} (please report it; FDI_SYMBOLIC_DEBUG=1 shows the "
+                     "traceback)", 1)
+
+
+def _fail(exc: object, status: int = 2) -> int:
+    print(f"fdi-symbolic: error: {_one_line(exc)}", file=sys.stderr)
+    return status
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -28,10 +28,12 @@ from __future__ import annotations
 
 import hashlib
 import json
+import keyword
 import os
 import re
 import shutil
 import subprocess
+import sys
 import tempfile
 from collections.abc import Iterable
 from pathlib import Path
@@ -50,6 +52,27 @@ _C_KEYWORDS = {
     "float", "for", "goto", "if", "inline", "int", "long", "register", "restrict", "return", "short", "signed",
     "sizeof", "static", "struct", "switch", "typedef", "union", "unsigned", "void", "volatile", "while", "main",
 }
+# C++ keywords too: the header is included from C++ (extern "C")
+_CXX_KEYWORDS = {"alignas", "alignof", "and", "and_eq", "asm", "bitand", "bitor", "bool", "catch", "char16_t", "char32_t",
+                 "char8_t", "class", "compl", "concept", "consteval", "constexpr", "constinit", "const_cast", "co_await",
+                 "co_return", "co_yield", "decltype", "delete", "dynamic_cast", "explicit", "export", "false", "friend",
+                 "mutable", "namespace", "new", "noexcept", "not", "not_eq", "nullptr", "operator", "or", "or_eq",
+                 "private", "protected", "public", "reinterpret_cast", "requires", "static_assert", "static_cast",
+                 "template", "this", "thread_local", "throw", "true", "try", "typeid", "typename", "typeof", "using",
+                 "virtual", "wchar_t", "xor", "xor_eq"}
+# object-like macros of the C headers the generated code includes (math.h, stddef.h, errno.h, limits.h, float.h ...)
+_C_MACROS = {"NAN", "INFINITY", "HUGE_VAL", "HUGE_VALF", "HUGE_VALL", "NULL", "EOF", "MATH_ERRNO", "MATH_ERREXCEPT",
+             "math_errhandling", "errno", "stdin", "stdout", "stderr", "assert", "offsetof", "I", "complex",
+             "imaginary", "isfinite", "isnan", "isinf", "signbit", "fpclassify", "isnormal", "unix", "linux", "i386"}
+_C_MACRO_PREFIX = re.compile(r"(FP_|M_|E[A-Z0-9]|INT|UINT|LONG|ULONG|LLONG|ULLONG|SHRT|USHRT|CHAR|SCHAR|UCHAR|DBL_|FLT_|"
+                             r"LDBL_|SIZE_|PTRDIFF_|WCHAR_|SIG|CASADI|casadi)")
+# C standard and common POSIX headers: a generated <name>.h must not shadow one of them
+_C_HEADERS = {"assert", "complex", "ctype", "errno", "fenv", "float", "inttypes", "iso646", "limits", "locale", "math",
+              "setjmp", "signal", "stdalign", "stdarg", "stdatomic", "stdbit", "stdbool", "stdckdint", "stddef",
+              "stdint", "stdio", "stdlib", "stdnoreturn", "string", "tgmath", "threads", "time", "uchar", "wchar",
+              "wctype", "unistd", "fcntl", "pthread", "dlfcn", "strings", "sched", "semaphore", "poll", "termios",
+              "dirent", "glob", "libgen", "regex", "syslog", "utime", "alloca", "malloc", "memory", "features",
+              "endian", "byteswap", "elf", "link", "casadi"}
 _PY_KEYWORDS = {"False", "None", "True", "and", "as", "assert", "async", "await", "break", "class", "continue",
                 "def", "del", "elif", "else", "except", "finally", "for", "from", "global", "if", "import", "in",
                 "is", "lambda", "nonlocal", "not", "or", "pass", "raise", "return", "try", "while", "with", "yield"}
@@ -65,9 +88,42 @@ def safe_name(name: object) -> str:
     """
     if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]{0,62}", name):
         raise CodegenError(f"name {name!r} is not a safe identifier: use letters, digits and '_', starting with a letter")
-    if name in _C_KEYWORDS or name in _PY_KEYWORDS or name.startswith("casadi"):
-        raise CodegenError(f"name {name!r} is a reserved word in C or Python")
+    if name in _C_KEYWORDS or name in _PY_KEYWORDS or name in _CXX_KEYWORDS or name.startswith("casadi"):
+        raise CodegenError(f"name {name!r} is a reserved word in C, C++ or Python")
+    if name.lower() in _C_HEADERS or name in sys.stdlib_module_names or name in _C_MACROS:
+        raise CodegenError(f"name {name!r} would shadow the standard C header <{name}.h> or the Python module "
+                           f"{name!r}: choose another name (e.g. {name}_fdi)")
     return name
+
+
+def _identifiers(names: Iterable[str], taken: Iterable[str] = ()) -> dict[str, str]:
+    """C and Python identifiers for parameter names: a name that is a keyword or macro in C, C++ or Python, or
+    that a C header may define, gets a trailing ``_`` (repeated until unique).
+
+    Examples
+    --------
+    >>> _identifiers(["K1", "int", "NAN", "lambda"])
+    {'K1': 'K1', 'int': 'int_', 'NAN': 'NAN_', 'lambda': 'lambda_'}
+    """
+    used = set(taken)
+    out = {}
+    for n in names:
+        ident = n
+        reserved = (n in _C_KEYWORDS or n in _CXX_KEYWORDS or n in _PY_KEYWORDS or keyword.issoftkeyword(n)
+                    or n in _C_MACROS or n.isupper() and len(n) > 2 and _C_MACRO_PREFIX.match(n) is not None
+                    or n.startswith("casadi") or n in ("nan", "inf", "isfinite", "coefficients"))
+        if reserved:
+            ident = n + "_"
+        while ident in used:
+            ident += "_"
+        used.add(ident)
+        out[n] = ident
+    return out
+
+
+def _c_num(v: float) -> str:
+    """A C literal; NaN (a runtime parameter without a default) is ``NAN`` from <math.h>."""
+    return "NAN" if v != v else _num(v)
 
 
 def _num(v: float) -> str:
@@ -86,7 +142,8 @@ def _check_filter(filt: DiscreteResidualFilter) -> None:
 
 
 def _coefficients(filt: DiscreteResidualFilter):
-    """Runtime-parameter filters: SX of the non-zero coefficients of [A B; C D] as functions of p."""
+    """Runtime-parameter filters: SX of the non-zero coefficients of [A B; C D] and of the characteristic
+    polynomial of A (monic, highest power first, leading 1 left out), as functions of p."""
     import casadi as ca
 
     from .realize import sympy_to_sx
@@ -96,7 +153,27 @@ def _coefficients(filt: DiscreteResidualFilter):
     entries = filt.coefficient_entries()
     mats = dict(zip("ABCD", filt.symbolic))
     exprs = [sympy_to_sx(mats[m][i, j], table) for m, i, j in entries]
-    return p, entries, exprs
+    charpoly = [sympy_to_sx(a, table) for a in _charpoly(filt)[1:]]
+    return p, entries, exprs, charpoly
+
+
+def _charpoly(filt: DiscreteResidualFilter) -> list:
+    """Exact characteristic polynomial of the symbolic A(p) (sympy expressions, highest power first, monic)."""
+    import sympy as sp
+    from sympy.polys.matrices import DomainMatrix
+
+    A = filt.symbolic[0]
+    if A.shape[0] == 0:
+        return [sp.Integer(1)]
+    dm = DomainMatrix.from_Matrix(sp.Matrix(A))
+    return [sp.cancel(dm.domain.to_sympy(c)) for c in dm.charpoly()]
+
+
+def _positive_indices(filt: DiscreteResidualFilter) -> list[int]:
+    """Indices of the runtime parameters declared positive in the model."""
+    if filt.design is None:
+        return []
+    return [k for k, n in enumerate(filt.runtime_parameters) if filt.design.model.parameter(n).is_positive]
 
 
 def _coefficient_grid(filt: DiscreteResidualFilter, fill) -> dict[str, list[list]]:
@@ -120,13 +197,15 @@ def _casadi_functions(filt: DiscreteResidualFilter, name: str):
         return step, None
     x = ca.SX.sym("x", filt.nx)
     z = ca.SX.sym("z", filt.nz)
-    p, entries, exprs = _coefficients(filt)
+    p, entries, exprs, charpoly = _coefficients(filt)
     c = ca.SX.sym("c", len(entries))
     g = _coefficient_grid(filt, lambda k: c[k])
     step = ca.Function(f"{name}_casadi_step", [x, z, c],
                        [_sx_affine(g["A"], g["B"], x, z), _sx_affine(g["C"], g["D"], x, z)],
                        ["x", "z", "c"], ["x_next", "r"])
-    coeffs = ca.Function(f"{name}_casadi_coeffs", [p], [ca.vertcat(*exprs) if exprs else ca.SX(0, 1)], ["p"], ["c"])
+    coeffs = ca.Function(f"{name}_casadi_coeffs", [p], [ca.vertcat(*exprs) if exprs else ca.SX(0, 1),
+                                                          ca.vertcat(*charpoly) if charpoly else ca.SX(0, 1)],
+                         ["p"], ["c", "a"])
     return step, coeffs
 
 
@@ -176,28 +255,53 @@ def c_source(filt: DiscreteResidualFilter, name: str) -> str:
         run_prep = "    (void)p;\n"
         run_call = f"{name}_core(x, Z + k * {N}_NZ, R + k * {N}_NR)"
     else:
-        defaults = ", ".join(_num(filt.params.get(n, float("nan"))) for n in filt.runtime_parameters)
+        defaults = ", ".join(_c_num(filt.params.get(n, float("nan"))) for n in filt.runtime_parameters)
         c_arg = ", const double *c"
         c_set = "\n    arg[2] = c;"
+        sign_checks = "".join(f"    if (!(pp[{k}] > 0.0)) return 3;   /* {filt.runtime_parameters[k]} is declared positive */\n"
+                              for k in _positive_indices(filt))
         c_param = f"""
 static const double {name}_default_p[{N}_NP] = {{ {defaults} }};
+
+/* 1 when every root of z^n + a[1] z^(n-1) + ... + a[n] lies strictly inside the unit circle (Schur-Cohn-Jury
+ * step-down recursion on the characteristic polynomial of A), else 0. */
+static int {name}_schur_stable(const double *a)
+{{
+    double b[{N}_NX + 1], c[{N}_NX + 1];
+    int i, m;
+    b[0] = 1.0;
+    for (i = 1; i <= {N}_NX; ++i) b[i] = a[i - 1];
+    for (m = {N}_NX; m >= 1; --m) {{
+        double k = b[m] / b[0];
+        if (!(fabs(k) < 1.0)) return 0;
+        for (i = 0; i < m; ++i) c[i] = b[i] - k * b[m - i];
+        for (i = 0; i < m; ++i) b[i] = c[i] / c[0];
+    }}
+    return 1;
+}}
 
 int {name}_coefficients(const double *p, double *c)
 {{
     const casadi_real *arg[1];
-    casadi_real *res[1];
+    casadi_real *res[2];
+    casadi_real a[{N}_NX + 1];
     casadi_real w[{sz_w} + 1];
     long long int iw[{sz_iw} + 1];
+    const double *pp = p ? p : {name}_default_p;
     int i;
-    arg[0] = p ? p : {name}_default_p;
+    for (i = 0; i < {N}_NP; ++i) if (!isfinite(pp[i])) return 2;
+{sign_checks}    arg[0] = pp;
     res[0] = c;
+    res[1] = a;
     casadi_f1(arg, res, iw, w, 0);
     for (i = 0; i < {N}_NC; ++i) if (!isfinite(c[i])) return 2;
+    for (i = 0; i < {N}_NX; ++i) if (!isfinite(a[i])) return 2;
+    if (!{name}_schur_stable(a)) return 4;
     return 0;
 }}
 """
-        step_body = (f"    double c[{N}_NC + 1];\n    if ({name}_coefficients(p, c)) {{\n        int i;\n"
-                     f"        for (i = 0; i < {N}_NR; ++i) r[i] = NAN;\n        return 2;\n    }}\n"
+        step_body = (f"    double c[{N}_NC + 1];\n    int e = {name}_coefficients(p, c);\n    if (e) {{\n        int i;\n"
+                     f"        for (i = 0; i < {N}_NR; ++i) r[i] = NAN;\n        return e;\n    }}\n"
                      f"    return {name}_core(x, z, c, r);")
         run_prep = (f"    double c[{N}_NC + 1];\n    if ({name}_coefficients(p, c)) {{\n"
                     f"        for (k = 0; k < n * {N}_NR; ++k) R[k] = NAN;\n        return (int)n;\n    }}\n")
@@ -280,8 +384,13 @@ def c_header(filt: DiscreteResidualFilter, name: str) -> str:
     N = name.upper()
     runtime = bool(filt.runtime_parameters)
     names = list(filt.runtime_parameters) if runtime else list(filt.params)
-    fields = "\n".join(f"    double {k};" for k in names) or "    double unused;"
-    init = ", ".join(_num(filt.params.get(k, float("nan"))) for k in names) or "0.0"
+    ident = _identifiers(names, ("unused",))
+    fields = "\n".join(f"    double {ident[k]};" + (f"   /* {k} */" if ident[k] != k else "") for k in names) \
+        or "    double unused;"
+    values = [filt.params.get(k, float("nan")) for k in names]
+    init = ", ".join(_c_num(v) for v in values) or "0.0"
+    math_h = "#include <math.h>   /* NAN: runtime parameters without a default value */\n\n" \
+        if any(v != v for v in values) else ""
     zdoc = ", ".join(filt.inputs)
     rdoc = ", ".join(filt.residuals)
     if runtime:
@@ -291,7 +400,10 @@ def c_header(filt: DiscreteResidualFilter, name: str) -> str:
                 f" * pass p (an array, or a {name}_params cast to const double *), or NULL for the defaults.\n"
                 f" * {name}_run evaluates the coefficients once per call, {name}_step on every call.")
         extra = (f"\n/* The {N}_NC non-zero coefficients of [A B; C D] for parameters p (NULL: defaults).\n"
-                 f" * Returns 0, or 2 when a coefficient is not finite for these parameters. */\n"
+                 f" * Returns 0; 2 when a parameter or a coefficient is not finite; 3 when a parameter declared\n"
+                 f" * positive in the model is not; 4 when the filter would be unstable for these parameters\n"
+                 f" * (Schur-Cohn-Jury test of det(zI - A)). {name}_step returns the same code and {name}_run\n"
+                 f" * returns n (r set to NaN) when the coefficients are refused. */\n"
                  f"int {name}_coefficients(const double *p, double *c);\n")
         what = "defaults of the runtime parameters"
     else:
@@ -311,7 +423,7 @@ def c_header(filt: DiscreteResidualFilter, name: str) -> str:
 #ifndef {N}_H
 #define {N}_H
 
-#ifdef __cplusplus
+{math_h}#ifdef __cplusplus
 extern "C" {{
 #endif
 
@@ -385,13 +497,39 @@ _PY_INIT_RUNTIME = '''        values = dict(PARAMS)
         missing = [k for k in PARAMETERS if k not in values]
         if missing:
             raise ValueError(f"parameters {missing} have no values: pass them in params")
+        bad = [k for k in PARAMETERS if not isfinite(values[k])]
+        if bad:
+            raise ValueError(f"parameters {bad} are not finite: {values}")
+        bad = [k for k in POSITIVE if not values[k] > 0]
+        if bad:
+            raise ValueError(f"parameters {bad} are declared positive in the model: got {values}")
+        p = [values[k] for k in PARAMETERS]
         try:
-            self.c = coefficients(**{k: values[k] for k in PARAMETERS})
-        except ZeroDivisionError:
+            self.c = coefficients(*p)
+            a = characteristic_polynomial(*p)
+        except (ZeroDivisionError, OverflowError):
             raise ValueError(f"the filter is undefined for the parameters {values}") from None
-        if not all(isfinite(v) for v in self.c):
+        if not all(isfinite(v) for v in self.c + a):
             raise ValueError(f"the filter is undefined for the parameters {values}")
+        if not schur_stable(a):
+            raise ValueError(f"the filter is unstable for the parameters {values} (a pole on or outside the unit circle)")
         self.params = values
+'''
+
+
+_PY_SCHUR = '''
+
+def schur_stable(a):
+    """True when every root of z^n + a[0] z^(n-1) + ... + a[n-1] lies strictly inside the unit circle
+    (Schur-Cohn-Jury step-down recursion)."""
+    b = [1.0, *a]
+    for m in range(len(a), 0, -1):
+        k = b[m] / b[0]
+        if not abs(k) < 1.0:
+            return False
+        c = [b[i] - k * b[m - i] for i in range(m)]
+        b = [v / c[0] for v in c]
+    return True
 '''
 
 
@@ -420,12 +558,24 @@ def python_source(filt: DiscreteResidualFilter, name: str) -> str:
         g = _coefficient_grid(filt, lambda k: f"c{k}")
         A, B, C, D = g["A"], g["B"], g["C"], g["D"]
         symmats = dict(zip("ABCD", filt.symbolic))
-        exprs = [sp.pycode(sp.sympify(symmats[m][i, j])) for m, i, j in entries]
+        ident = _identifiers(pnames, [f"c{k}" for k in range(len(entries))] + ["a"])
+        rename = {sym: sp.Symbol(ident[sym.name]) for M in filt.symbolic for sym in M.free_symbols}
+
+        def code(e) -> str:
+            return sp.pycode(sp.sympify(e).xreplace(rename))
+        exprs = [code(symmats[m][i, j]) for m, i, j in entries]
         cnames = [f"c{k}" for k in range(len(entries))]
         comma = "," if len(exprs) == 1 else ""
-        coeff_fn = (f"\n\n\ndef coefficients({', '.join(pnames)}):\n"
-                    f'    """The non-zero coefficients of [A B; C D] for these parameter values."""\n'
-                    f"    return ({', '.join(exprs)}{comma})\n")
+        args = ", ".join(ident[n] for n in pnames)
+        cp = [code(a) for a in _charpoly(filt)[1:]]
+        coeff_fn = (f"\n\n\ndef coefficients({args}):\n"
+                    f'    """The non-zero coefficients of [A B; C D] for these parameter values (in PARAMETERS order)."""\n'
+                    f"    return ({', '.join(exprs)}{comma})\n"
+                    f"\n\ndef characteristic_polynomial({args}):\n"
+                    f'    """a[1..NX] of det(zI - A) = z^NX + a[1] z^(NX-1) + ... + a[NX]."""\n'
+                    f"    return ({', '.join(cp)}{',' if len(cp) == 1 else ''})\n"
+                    f"\n\nPOSITIVE = {tuple(pnames[k] for k in _positive_indices(filt))!r}\n"
+                    + _PY_SCHUR)
         init = _PY_INIT_RUNTIME
         pdoc = f"Runtime parameters {pnames} (defaults in PARAMS)."
     else:
@@ -584,6 +734,31 @@ def _cache_dir() -> Path:
     return Path(base) if base else Path.home() / ".cache" / "fdi-symbolic"
 
 
+def _private_cache() -> Path:
+    """The cache folder, created with mode 0700; refused when another user owns it or others may write to it."""
+    cache = _cache_dir()
+    try:
+        cache.mkdir(mode=0o700, parents=True, exist_ok=True)
+        st = os.stat(cache)
+        if hasattr(os, "getuid") and st.st_uid != os.getuid():
+            raise CodegenError(f"compiled-filter cache {str(cache)!r} belongs to another user: set FDI_SYMBOLIC_CACHE "
+                               "to a folder of your own")
+        if st.st_mode & 0o077:
+            os.chmod(cache, 0o700)
+    except OSError as exc:
+        raise CodegenError(f"compiled-filter cache {str(cache)!r} is not usable: {exc.strerror or exc}") from None
+    return cache
+
+
+def _verified(lib: Path, stamp: Path) -> bool:
+    """True when *lib* exists and its SHA-256 equals the one recorded beside it when it was built."""
+    try:
+        recorded = stamp.read_text().strip()
+        return hashlib.sha256(lib.read_bytes()).hexdigest() == recorded
+    except OSError:
+        return False
+
+
 def _compiler() -> str | None:
     for cc in (os.environ.get("CC"), "cc", "gcc", "clang"):
         if cc and shutil.which(cc):
@@ -594,8 +769,9 @@ def _compiler() -> str | None:
 class CompiledFilter:
     """The generated C batch loop called from Python through ctypes, compiled on first use.
 
-    The shared library is cached under ``$FDI_SYMBOLIC_CACHE`` (default ``~/.cache/fdi-symbolic``), keyed by
-    the hash of the C source.  Without a C compiler (or with ``use_c=False``) the same interface runs on
+    The shared library is cached under ``$FDI_SYMBOLIC_CACHE`` (default ``~/.cache/fdi-symbolic``, a folder of
+    mode 0700 owned by the user), keyed by the hash of the C source; the SHA-256 of the library is recorded
+    beside it and checked before every load, and a library that does not match is rebuilt.  Without a C compiler (or with ``use_c=False``) the same interface runs on
     ``scipy.signal.dlsim`` instead; ``backend`` says which is in use.
 
     Examples
@@ -631,19 +807,24 @@ class CompiledFilter:
         src = c_source(self.filt, self.name)
         hdr = c_header(self.filt, self.name)
         key = hashlib.sha256((src + hdr).encode()).hexdigest()[:20]
-        cache = _cache_dir()
-        cache.mkdir(parents=True, exist_ok=True)
+        cache = _private_cache()
         lib = cache / f"lib{self.name}_{key}.so"
-        if not lib.exists():
+        stamp = lib.with_suffix(".so.sha256")
+        if not _verified(lib, stamp):
             work = Path(tempfile.mkdtemp(prefix=".build-", dir=cache))
             try:
                 (work / f"{self.name}.c").write_text(src)
                 (work / f"{self.name}.h").write_text(hdr)
                 subprocess.run([cc, "-O2", "-std=c99", "-shared", "-fPIC", str(work / f"{self.name}.c"),
                                 "-o", str(work / "lib.so"), "-lm"], check=True, capture_output=True)
+                digest = hashlib.sha256((work / "lib.so").read_bytes()).hexdigest()
+                (work / "lib.sha256").write_text(digest + "\n")
                 os.replace(work / "lib.so", lib)
+                os.replace(work / "lib.sha256", stamp)
             finally:
                 shutil.rmtree(work, ignore_errors=True)
+            if not _verified(lib, stamp):  # pragma: no cover - a concurrent writer in our own private folder
+                raise CodegenError(f"compiled filter {str(lib)!r} does not match its recorded hash")
         dll = ctypes.CDLL(str(lib))
         P = ctypes.POINTER(ctypes.c_double)
         fn = dll[f"{self.name}_run"]

@@ -498,6 +498,19 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
                                   z, design.residuals, values, (Ac, Bc, Cc, Dc), design)
 
 
+#: largest non-minimal realization that runtime-parameter realization reduces exactly over QQ(params); above it the
+#: column-wise realization is kept (same transfer function and poles, a few more states)
+SYMBOLIC_REDUCTION_MAX_STATES = 6
+
+
+def _generic_point(model) -> dict[str, float]:
+    """Nominal values where given, else fixed 'random' rationals (positive for positive parameters)."""
+    out = {}
+    for k, p in enumerate(model.parameters):
+        out[p.name] = model.nominal.get(p.name, (1.0 + 0.37 * (k + 1)) * (1 if p.is_positive else -1) ** k)
+    return out
+
+
 def _realize_symbolic(design: ResidualDesign, Ts: float, method: str) -> DiscreteResidualFilter:
     """Generic minimal realization over QQ(params) and exact Tustin, coefficients left symbolic."""
     model = design.model
@@ -505,7 +518,18 @@ def _realize_symbolic(design: ResidualDesign, Ts: float, method: str) -> Discret
         raise RealizationError(f"method {method!r} needs numeric parameters (the matrix exponential is not rational): "
                                "give params, or use method='tustin' for runtime parameters")
     K = QQ.frac_field(*model.parameters)
-    exact = minimal_realization(*continuous_realization(_exact_rows(design, None, K), K), )
+    full = continuous_realization(_exact_rows(design, None, K), K)
+    n_full = full[0].shape[0]
+    # the McMillan degree, from an exact realization at a (generic) rational point: cheap over QQ
+    n_min = minimal_realization(*continuous_realization(_exact_rows(design, _generic_point(model))))[0].shape[0]
+    if n_full == n_min:
+        exact = full
+    elif n_full <= SYMBOLIC_REDUCTION_MAX_STATES:
+        exact = minimal_realization(*full)
+    else:
+        # the exact reduction over QQ(params) swells beyond practical sizes: keep the column-wise realization, which
+        # has the same transfer function and only the filter's own (stable) poles, with n_full - n_min extra states
+        exact = full
     disc = _tustin_exact(*exact, sp.Rational(repr(Ts))) if exact[0].shape[0] else exact
     to_sym = [sp.Matrix(M.shape[0], M.shape[1], [K.to_sympy(v) for row in M.to_list() for v in row]) for M in disc]
     cont = [sp.Matrix(M.shape[0], M.shape[1], [K.to_sympy(v) for row in M.to_list() for v in row]) for M in exact]

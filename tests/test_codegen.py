@@ -348,7 +348,7 @@ def test_runtime_parameter_code_matches_numeric_realization(servo_design, tmp_pa
     assert np.allclose(Rp, R, rtol=1e-9, atol=1e-9 * np.max(np.abs(R)))
     with pytest.raises(ValueError, match="unknown parameters"):
         mod.ResidualFilter({"K9": 1.0})
-    with pytest.raises(ValueError, match="undefined"):
+    with pytest.raises(ValueError, match="undefined|declared positive"):
         mod.ResidualFilter({**DISTINCT, "T2": -0.0005})      # 2000 T2 + 1 = 0: a zero denominator
     bad = np.array([DISTINCT["K1"], DISTINCT["K2"], DISTINCT["T1"], -0.0005])
     x = np.zeros(f.nx)
