@@ -153,20 +153,38 @@ def _coefficients(filt: DiscreteResidualFilter):
     entries = filt.coefficient_entries()
     mats = dict(zip("ABCD", filt.symbolic))
     exprs = [sympy_to_sx(mats[m][i, j], table) for m, i, j in entries]
-    charpoly = [sympy_to_sx(a, table) for a in _charpoly(filt)[1:]]
-    return p, entries, exprs, charpoly
+    factors = _stability_factors(filt)
+    charpoly = [sympy_to_sx(a, table) for f in factors for a in f]
+    return p, entries, exprs, charpoly, [len(f) for f in factors]
 
 
-def _charpoly(filt: DiscreteResidualFilter) -> list:
-    """Exact characteristic polynomial of the symbolic A(p) (sympy expressions, highest power first, monic)."""
+def _stability_factors(filt: DiscreteResidualFilter) -> list[list]:
+    """The square-free factors of det(zI - A(p)) that depend on the parameters, each monic, as lists of sympy
+    coefficients (highest power first, the leading 1 left out).
+
+    A Schur test on the whole characteristic polynomial is ill-conditioned when poles repeat (a pole of multiplicity
+    m moves by eps^(1/m) under rounding, across the unit circle for filters with poles near z = 1); on square-free
+    factors it is not.  Factors without parameters are checked here, once.
+    """
     import sympy as sp
     from sympy.polys.matrices import DomainMatrix
 
     A = filt.symbolic[0]
     if A.shape[0] == 0:
-        return [sp.Integer(1)]
+        return []
     dm = DomainMatrix.from_Matrix(sp.Matrix(A))
-    return [sp.cancel(dm.domain.to_sympy(c)) for c in dm.charpoly()]
+    z = sp.Dummy("z")
+    poly = sp.Poly(sum(dm.domain.to_sympy(c) * z ** k for k, c in enumerate(reversed(dm.charpoly()))), z)
+    out = []
+    for f, _ in poly.sqf_list()[1]:
+        coeffs = [sp.cancel(c / f.LC()) for c in f.all_coeffs()][1:]
+        if all(c.is_number for c in coeffs):
+            roots = np.roots([1.0, *[float(c) for c in coeffs]]) if coeffs else []
+            if len(roots) and np.max(np.abs(roots)) >= 1:  # pragma: no cover - realize() refuses unstable filters
+                raise CodegenError("the filter has a pole on or outside the unit circle for every parameter value")
+            continue
+        out.append(coeffs)
+    return out
 
 
 def _positive_indices(filt: DiscreteResidualFilter) -> list[int]:
@@ -197,7 +215,7 @@ def _casadi_functions(filt: DiscreteResidualFilter, name: str):
         return step, None
     x = ca.SX.sym("x", filt.nx)
     z = ca.SX.sym("z", filt.nz)
-    p, entries, exprs, charpoly = _coefficients(filt)
+    p, entries, exprs, charpoly, _ = _coefficients(filt)
     c = ca.SX.sym("c", len(entries))
     g = _coefficient_grid(filt, lambda k: c[k])
     step = ca.Function(f"{name}_casadi_step", [x, z, c],
@@ -207,6 +225,26 @@ def _casadi_functions(filt: DiscreteResidualFilter, name: str):
                                                           ca.vertcat(*charpoly) if charpoly else ca.SX(0, 1)],
                          ["p"], ["c", "a"])
     return step, coeffs
+
+
+_C_SCHUR = """/* 1 when every root of z^n + a[0] z^(n-1) + ... + a[n-1] lies strictly inside the unit circle (Schur-Cohn-Jury
+ * step-down recursion), else 0.  Applied to each parameter-dependent square-free factor of det(zI - A). */
+static int {name}_schur_stable(const double *a, int n)
+{
+    double b[{N}_NX + 1], c[{N}_NX + 1];
+    int i, m;
+    b[0] = 1.0;
+    for (i = 1; i <= n; ++i) b[i] = a[i - 1];
+    for (m = n; m >= 1; --m) {
+        double k = b[m] / b[0];
+        if (!(fabs(k) < 1.0)) return 0;
+        for (i = 0; i < m; ++i) c[i] = b[i] - k * b[m - i];
+        for (i = 0; i < m; ++i) b[i] = c[i] / c[0];
+    }
+    return 1;
+}
+
+"""
 
 
 def c_source(filt: DiscreteResidualFilter, name: str) -> str:
@@ -260,31 +298,21 @@ def c_source(filt: DiscreteResidualFilter, name: str) -> str:
         c_set = "\n    arg[2] = c;"
         sign_checks = "".join(f"    if (!(pp[{k}] > 0.0)) return 3;   /* {filt.runtime_parameters[k]} is declared positive */\n"
                               for k in _positive_indices(filt))
+        degrees = _coefficients(filt)[4]
+        na = max(sum(degrees), 1)
+        schur_fn = _C_SCHUR.replace("{name}", name).replace("{N}", N) if degrees else ""
+        stab_checks, off = "", 0
+        for deg in degrees:
+            stab_checks += f"    if (!{name}_schur_stable(a + {off}, {deg})) return 4;\n"
+            off += deg
         c_param = f"""
 static const double {name}_default_p[{N}_NP] = {{ {defaults} }};
 
-/* 1 when every root of z^n + a[1] z^(n-1) + ... + a[n] lies strictly inside the unit circle (Schur-Cohn-Jury
- * step-down recursion on the characteristic polynomial of A), else 0. */
-static int {name}_schur_stable(const double *a)
-{{
-    double b[{N}_NX + 1], c[{N}_NX + 1];
-    int i, m;
-    b[0] = 1.0;
-    for (i = 1; i <= {N}_NX; ++i) b[i] = a[i - 1];
-    for (m = {N}_NX; m >= 1; --m) {{
-        double k = b[m] / b[0];
-        if (!(fabs(k) < 1.0)) return 0;
-        for (i = 0; i < m; ++i) c[i] = b[i] - k * b[m - i];
-        for (i = 0; i < m; ++i) b[i] = c[i] / c[0];
-    }}
-    return 1;
-}}
-
-int {name}_coefficients(const double *p, double *c)
+{schur_fn}int {name}_coefficients(const double *p, double *c)
 {{
     const casadi_real *arg[1];
     casadi_real *res[2];
-    casadi_real a[{N}_NX + 1];
+    casadi_real a[{na} + 1];
     casadi_real w[{sz_w} + 1];
     long long int iw[{sz_iw} + 1];
     const double *pp = p ? p : {name}_default_p;
@@ -295,9 +323,8 @@ int {name}_coefficients(const double *p, double *c)
     res[1] = a;
     casadi_f1(arg, res, iw, w, 0);
     for (i = 0; i < {N}_NC; ++i) if (!isfinite(c[i])) return 2;
-    for (i = 0; i < {N}_NX; ++i) if (!isfinite(a[i])) return 2;
-    if (!{name}_schur_stable(a)) return 4;
-    return 0;
+    for (i = 0; i < {sum(degrees)}; ++i) if (!isfinite(a[i])) return 2;
+{stab_checks}    return 0;
 }}
 """
         step_body = (f"    double c[{N}_NC + 1];\n    int e = {name}_coefficients(p, c);\n    if (e) {{\n        int i;\n"
@@ -506,12 +533,12 @@ _PY_INIT_RUNTIME = '''        values = dict(PARAMS)
         p = [values[k] for k in PARAMETERS]
         try:
             self.c = coefficients(*p)
-            a = characteristic_polynomial(*p)
+            factors = stability_factors(*p)
         except (ZeroDivisionError, OverflowError):
             raise ValueError(f"the filter is undefined for the parameters {values}") from None
-        if not all(isfinite(v) for v in self.c + a):
+        if not all(isfinite(v) for v in self.c + tuple(a for f in factors for a in f)):
             raise ValueError(f"the filter is undefined for the parameters {values}")
-        if not schur_stable(a):
+        if not all(schur_stable(f) for f in factors):
             raise ValueError(f"the filter is unstable for the parameters {values} (a pole on or outside the unit circle)")
         self.params = values
 '''
@@ -567,12 +594,14 @@ def python_source(filt: DiscreteResidualFilter, name: str) -> str:
         cnames = [f"c{k}" for k in range(len(entries))]
         comma = "," if len(exprs) == 1 else ""
         args = ", ".join(ident[n] for n in pnames)
-        cp = [code(a) for a in _charpoly(filt)[1:]]
+        factors = _stability_factors(filt)
+        cp = ["(" + "".join(code(a) + ", " for a in f) + ")" for f in factors]
         coeff_fn = (f"\n\n\ndef coefficients({args}):\n"
                     f'    """The non-zero coefficients of [A B; C D] for these parameter values (in PARAMETERS order)."""\n'
                     f"    return ({', '.join(exprs)}{comma})\n"
-                    f"\n\ndef characteristic_polynomial({args}):\n"
-                    f'    """a[1..NX] of det(zI - A) = z^NX + a[1] z^(NX-1) + ... + a[NX]."""\n'
+                    f"\n\ndef stability_factors({args}):\n"
+                    f'    """The parameter-dependent square-free factors of det(zI - A), monic: (a0, a1, ...) for\n'
+                    f'    z^n + a0 z^(n-1) + ... (factors without parameters were checked when the code was generated)."""\n'
                     f"    return ({', '.join(cp)}{',' if len(cp) == 1 else ''})\n"
                     f"\n\nPOSITIVE = {tuple(pnames[k] for k in _positive_indices(filt))!r}\n"
                     + _PY_SCHUR)

@@ -22,10 +22,13 @@ Examples
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import math
 import os
+import re
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,6 +38,7 @@ import numpy as np
 
 from .errors import SimulationError
 from .servo import (
+    FAULT_TYPES,
     ActuatorGain,
     ActuatorOffset,
     MagneticDisturbance,
@@ -52,6 +56,8 @@ from .signature import NO_FAULT
 __all__ = ["Scenario", "default_scenarios", "run_campaign", "CampaignResult", "SCHEMES", "SENSORS_PER_SCHEME"]
 
 SCHEMES = ("hardware+model", "model-bank", "triplex-vote")
+#: longest run a campaign simulates, in seconds (an hour at 1 ms is 3.6 million samples per run)
+MAX_DURATION = 3600.0
 SENSORS_PER_SCHEME = {"hardware+model": 2, "model-bank": 1, "triplex-vote": 3}
 # relative sensor cost (a tachogenerator = 1; an optical incremental encoder = 1.5): an assumption, stated
 COST_PER_SCHEME = {"hardware+model": 2.5, "model-bank": 1.0, "triplex-vote": 3.0}
@@ -88,7 +94,13 @@ class Scenario:
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
             raise SimulationError(f"scenario name must be a non-empty string, got {self.name!r}")
+        if isinstance(self.faults, (str, bytes)) or not hasattr(self.faults, "__iter__"):
+            raise SimulationError(f"scenario {self.name!r}: faults must be a sequence of fault objects, got {self.faults!r}")
         object.__setattr__(self, "faults", tuple(self.faults))
+        for f in self.faults:
+            if not isinstance(f, FAULT_TYPES):
+                raise SimulationError(f"scenario {self.name!r}: {f!r} is not a fault; expected one of "
+                                      f"{[c.__name__ for c in FAULT_TYPES]}")
         for what, v in (("model_error", self.model_error), ("noise", self.noise), ("onset_spread", self.onset_spread)):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise SimulationError(f"scenario {self.name!r}: {what} = {v!r} must be a finite number >= 0")
@@ -220,12 +232,14 @@ def _run_task(task: tuple) -> list[dict]:
         try:
             if s == "hardware+model":
                 res = setup_experiment1(Ts).monitor().run(rec)
+                _check_samples(res)
                 pre, post = _peaks(res, 3.0)
                 row.update(isolated=res.isolated, detection_time=res.detection_time,
                            false_alarms=res.false_alarm_count, pre_peak=pre, post_peak=post)
             elif s == "model-bank":
                 bank = setup_experiment2(Ts)
                 res = bank.run(rec)
+                _check_samples(res)
                 res.extra["bank"] = bank
                 pre, post = _peaks(res, 3.0)
                 row.update(isolated=res.isolated, detection_time=res.detection_time,
@@ -239,6 +253,11 @@ def _run_task(task: tuple) -> list[dict]:
             row["error"] = f"{type(exc).__name__}: {exc}"
         rows.append(row)
     return rows
+
+
+def _check_samples(res: Any) -> None:
+    if res.invalid_samples >= len(res.t):
+        raise SimulationError(f"every one of the {len(res.t)} samples was invalid (non-finite data or residuals)")
 
 
 # 2-out-of-3 voting threshold on |tacho_i - median| in rpm: 1.5 x the largest fault-free deviation seen on this
@@ -374,6 +393,92 @@ def _summarize(rows: list[dict], duration: float):
     return df, pd.DataFrame(out)
 
 
+@contextlib.contextmanager
+def _main_hidden():
+    """Start worker processes without the user's ``__main__``.
+
+    The spawn start method re-runs the main script in every worker unless it is guarded by
+    ``if __name__ == "__main__":``, and it cannot re-run a script read from stdin at all: the workers then die
+    and are started again for ever.  The campaign's workers need nothing from ``__main__`` (tasks and faults are
+    fdi_symbolic objects), so the main module's file and spec are hidden while the workers start.
+    """
+    main = sys.modules.get("__main__")
+    saved = {k: main.__dict__[k] for k in ("__file__", "__spec__") if main is not None and k in main.__dict__}
+    try:
+        if main is not None:
+            main.__dict__.pop("__file__", None)
+            main.__dict__["__spec__"] = None
+        yield
+    finally:
+        if main is not None:
+            main.__dict__.pop("__spec__", None)
+            main.__dict__.update(saved)
+
+
+def _pool_map(fn: Any, items: list, n: int):
+    """``(item, fn(item))`` in order, over *n* spawned worker processes; a worker that dies fails the campaign at once."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    pool = ProcessPoolExecutor(n, mp_context=mp.get_context("spawn"))
+    try:
+        with _main_hidden():     # the executor starts its processes during these submits
+            futures = [pool.submit(fn, it) for it in items]
+        for it, f in zip(items, futures):
+            yield it, f.result()
+    except BrokenProcessPool:
+        raise SimulationError("a campaign worker process died (out of memory, or killed); run again with workers=1 "
+                              "to see why") from None
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+_ADDRESS = re.compile(r"(tcp|tls)://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):([0-9]{1,5})\Z")
+
+
+def _dask_client(scheduler: Any, timeout: float = 5.0):
+    """(client, owned): a ``distributed.Client`` as given, or connected to the ``tcp://host:port`` address after
+    checking that a Dask scheduler answers there (a short raw probe first: a non-Dask service on the port would
+    make the client read garbage as a message length)."""
+    from distributed import Client
+
+    if isinstance(scheduler, Client):
+        return scheduler, False
+    if not isinstance(scheduler, str):
+        raise SimulationError(f"scheduler must be None, 'local', a 'tcp://host:port' address or a distributed.Client, "
+                              f"got {type(scheduler).__name__}")
+    m = _ADDRESS.match(scheduler)
+    if m is None or not 0 < int(m.group(3)) < 65536:
+        raise SimulationError(f"scheduler address {scheduler!r} is not of the form tcp://host:port")
+    _probe_scheduler(m.group(2).strip("[]"), int(m.group(3)), scheduler, timeout)
+    try:
+        return Client(scheduler, timeout=timeout), True
+    except (OSError, TimeoutError) as exc:
+        raise SimulationError(f"cannot connect to the Dask scheduler at {scheduler}: {exc}") from None
+
+
+def _probe_scheduler(host: str, port: int, address: str, timeout: float) -> None:
+    """A Dask scheduler greets a new connection with a handshake whose first 8 bytes are its length (small)."""
+    import socket
+    import struct
+
+    try:
+        with socket.create_connection((host, port), timeout=timeout) as sock:
+            head = b""
+            while len(head) < 8:
+                chunk = sock.recv(8 - len(head))
+                if not chunk:
+                    break
+                head += chunk
+    except TimeoutError:
+        raise SimulationError(f"no Dask scheduler answered at {address} within {timeout:g} s") from None
+    except OSError as exc:
+        raise SimulationError(f"cannot connect to the Dask scheduler at {address}: {exc.strerror or exc}") from None
+    if len(head) < 8 or not 0 < struct.unpack("<Q", head)[0] < (1 << 20):
+        raise SimulationError(f"the service at {address} is not a Dask scheduler (unexpected greeting {head[:8]!r})")
+
+
 def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[str] = SCHEMES, runs: int = 100,
                  seed: int = 0, duration: float = 30.0, scheduler: str | Any | None = None, progress: bool = True,
                  workers: int | None = None, Ts: float = 0.001) -> CampaignResult:
@@ -411,44 +516,48 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
         raise SimulationError(f"unknown schemes {bad}; expected a subset of {list(SCHEMES)}")
     if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
         raise SimulationError(f"runs must be a positive integer, got {runs!r}")
-    if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not (duration > 3.0):
-        raise SimulationError(f"duration must be more than the 3 s mask, got {duration!r}")
+    if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not (3.0 < duration <= MAX_DURATION):
+        raise SimulationError(f"duration must be a number of seconds above the 3 s mask and at most {MAX_DURATION:g}, "
+                              f"got {duration!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise SimulationError(f"seed must be an integer >= 0, got {seed!r}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise SimulationError(f"workers must be a positive integer, got {workers!r}")
+    if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not (1e-5 <= Ts <= 0.1):
+        raise SimulationError(f"Ts must be a sample time in 1e-5 ... 0.1 s, got {Ts!r}")
     per = max(1, math.ceil(runs / len(scenarios)))
     tasks = [(sc, r, _seed(seed, sc.name, r), float(duration), float(Ts), schemes) for sc in scenarios for r in range(per)]
     chunks = [tasks[i:i + 10] for i in range(0, len(tasks), 10)]
     rows: list[dict] = []
+    client, own = (None, False) if scheduler is None or scheduler == "local" else _dask_client(scheduler)
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
         bar = tqdm(total=len(tasks), desc="campaign runs", unit="run")
     if scheduler is None or scheduler == "local":
-        n = workers or os.cpu_count() or 1
+        n = min(workers or os.cpu_count() or 1, len(chunks))
         if n == 1:
             for ch in chunks:
                 rows.extend(_run_chunk(ch))
                 if bar:
                     bar.update(len(ch))
         else:
-            import multiprocessing as mp
-
-            with mp.get_context("spawn").Pool(n) as pool:
-                for ch, out in zip(chunks, pool.imap(_run_chunk, chunks)):
-                    rows.extend(out)
-                    if bar:
-                        bar.update(len(ch))
+            for ch, out in _pool_map(_run_chunk, chunks, n):
+                rows.extend(out)
+                if bar:
+                    bar.update(len(ch))
     else:
-        from distributed import Client, as_completed
-
-        client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
         try:
+            from distributed import as_completed
+
             futures = client.map(_run_chunk, chunks, pure=False)
             for fut in as_completed(futures):
                 rows.extend(fut.result())
                 if bar:
                     bar.update(10)
         finally:
-            if not isinstance(scheduler, Client):
+            if own:
                 client.close()
     if bar:
         bar.close()

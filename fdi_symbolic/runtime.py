@@ -31,7 +31,10 @@ import numpy as np
 from .codegen import CompiledFilter
 from .errors import SimulationError
 from .realize import DiscreteResidualFilter
+from .model import DEFAULT_SIGNAL_LIMIT
 from .signature import NO_FAULT, FaultSignature
+
+UNKNOWN = "unknown"
 
 __all__ = ["ResidualMonitor", "MonitorStep", "MonitorResult", "calibrate_thresholds", "summarize"]
 
@@ -111,6 +114,18 @@ def _sparse_rows(rows: list, v: list) -> list[float]:
     return out
 
 
+def _as_data(Z: Any, nz: int, names: list[str]) -> np.ndarray:
+    """``Z`` as a float (N, nz) array; ragged, non-numeric or wrongly shaped data is a SimulationError."""
+    try:
+        A = np.asarray(Z, dtype=float)
+    except (TypeError, ValueError):
+        raise SimulationError(f"data must be an (N, {nz}) array of numbers (columns {names}); got ragged or "
+                              "non-numeric values") from None
+    if A.ndim != 2 or A.shape[1] != nz:
+        raise SimulationError(f"data must be an (N, {nz}) array (columns {names}), got shape {A.shape}")
+    return A
+
+
 def _rising_edges(a: np.ndarray) -> int:
     a = a.astype(np.int8)
     return int(np.sum(np.diff(np.concatenate([[0], a])) == 1))
@@ -134,6 +149,12 @@ class ResidualMonitor:
     z_offset : sequence of float, optional
         Subtracted from ``z = [y; u]`` before filtering (an operating-point correction, e.g. the PWM that
         balances Coulomb friction).
+    ranges : mapping name -> (min, max), optional
+        Plausible range of each signal of ``z`` in its own units (default: the model's ``signal_ranges``, from the
+        model file's ``[signals]`` table, else +-1e12).  A finite sample outside its range is not data but a
+        fault: the sample is kept out of the filter (its state is unchanged) and the decision names the sensor
+        fault of that signal (``f_<signal>``) when exactly one measured output is out of range and the signature
+        has that fault, else ``"unknown"``.  Finite data whose residuals overflow is likewise ``"unknown"``.
 
     Examples
     --------
@@ -147,7 +168,7 @@ class ResidualMonitor:
 
     def __init__(self, filter: DiscreteResidualFilter, thresholds: Any, mask: float = 3.0,
                  signature: FaultSignature | None = None, debounce: tuple[int, int] | None = None,
-                 z_offset: Sequence[float] | None = None) -> None:
+                 z_offset: Sequence[float] | None = None, ranges: Any = None) -> None:
         if not isinstance(filter, DiscreteResidualFilter):
             raise SimulationError(f"filter must be a DiscreteResidualFilter, got {type(filter).__name__}")
         if not filter.numeric:
@@ -177,6 +198,8 @@ class ResidualMonitor:
         if off.shape != (self.nz,) or not np.all(np.isfinite(off)):
             raise SimulationError(f"z_offset must be {self.nz} finite numbers")
         self.z_offset = off
+        self.lo, self.hi = self._ranges(filter, ranges)
+        self._out_of_range: dict[tuple, str] = {}
         # sparse rows for the online step: plain Python floats are faster than numpy at this size
         nx = filter.nx
 
@@ -191,6 +214,51 @@ class ResidualMonitor:
         self._zeros = (0,) * self.nr
         self._compiled: CompiledFilter | None = None
         self.reset()
+
+    def _ranges(self, filter: DiscreteResidualFilter, ranges: Any) -> tuple[np.ndarray, np.ndarray]:
+        declared = dict(getattr(getattr(filter.design, "model", None), "signal_ranges", {}) or {})
+        if ranges is not None:
+            if not isinstance(ranges, dict):
+                raise SimulationError(f"ranges must be a mapping signal name -> (min, max), got {type(ranges).__name__}")
+            unknown = set(ranges) - set(filter.inputs)
+            if unknown:
+                raise SimulationError(f"ranges for unknown signals {sorted(unknown)}; the signals are {list(filter.inputs)}")
+            declared.update(ranges)
+        lo = np.full(self.nz, -DEFAULT_SIGNAL_LIMIT)
+        hi = np.full(self.nz, DEFAULT_SIGNAL_LIMIT)
+        for j, name in enumerate(filter.inputs):
+            if name in declared:
+                try:
+                    a, b = (float(v) for v in declared[name])
+                except (TypeError, ValueError):
+                    raise SimulationError(f"range of {name!r} must be (min, max), got {declared[name]!r}") from None
+                if not (math.isfinite(a) and math.isfinite(b) and a < b):
+                    raise SimulationError(f"range of {name!r} must be finite with min < max, got {declared[name]!r}")
+                lo[j], hi[j] = a, b
+        return lo, hi
+
+    def _absurd(self, bad: tuple) -> str:
+        """The decision for a sample whose signals *bad* (a 0/1 tuple over z) are out of range."""
+        d = self._out_of_range.get(bad)
+        if d is None:
+            model = getattr(self.filter.design, "model", None)
+            ny = model.ny if model is not None else self.nz
+            names = [self.filter.inputs[j] for j, b in enumerate(bad) if b]
+            fault = f"f_{names[0]}" if len(names) == 1 else None
+            single_output = len(names) == 1 and bad.index(1) < ny
+            d = fault if single_output and fault in self.signature.faults else UNKNOWN
+            self._out_of_range[bad] = d
+        return d
+
+    def screen(self, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rows of ``Z`` with a finite value outside its range: a 0/1 matrix (N x nz) of the culprits, and a copy of
+        ``Z`` with those rows set to NaN (so that they leave the filter state alone)."""
+        finite = np.isfinite(Z)
+        bad = finite & ((Z < self.lo) | (Z > self.hi))
+        if bad.any():
+            Z = Z.copy()
+            Z[bad.any(axis=1)] = np.nan
+        return bad, Z
 
     # ------------------------------------------------------------------ online
     def reset(self) -> None:
@@ -214,18 +282,27 @@ class ResidualMonitor:
         if len(z) != self.nz:
             raise SimulationError(f"y and u must hold {self.nz} values together ({list(self.filter.inputs)}), "
                                   f"got {len(z)}")
-        t = self.k * self.Ts
-        self.k += 1
         try:
-            z = [float(v) - o for v, o in zip(z, self._off)]
+            raw_z = [float(v) for v in z]
         except (TypeError, ValueError):
             raise SimulationError(f"y and u must be numbers, got {list(y)!r}, {list(u)!r}") from None
+        t = self.k * self.Ts
+        self.k += 1
+        z = [v - o for v, o in zip(raw_z, self._off)]
         if not all(math.isfinite(v) for v in z):
             flags = (0,) * self.nr
-            return MonitorStep((math.nan,) * self.nr, flags, self._diagnose(flags), False)
+            bad = tuple(int(math.isfinite(v) and not lo <= v <= hi) for v, lo, hi in zip(raw_z, self.lo, self.hi))
+            return MonitorStep((math.nan,) * self.nr, flags, self._absurd(bad) if any(bad) else self._diagnose(flags),
+                               False)
+        bad = tuple(int(not lo <= v <= hi) for v, lo, hi in zip(raw_z, self.lo, self.hi))
+        if any(bad):
+            return MonitorStep((math.nan,) * self.nr, self._zeros, self._absurd(bad), False)
         v = self.x + z       # [x; z]: one vector, the rows hold (index, coefficient) pairs over it
         r = _sparse_rows(self._rrows, v)
-        self.x = _sparse_rows(self._xrows, v)
+        x = _sparse_rows(self._xrows, v)
+        if not all(math.isfinite(a) for a in r) or not all(math.isfinite(a) for a in x):
+            return MonitorStep((math.nan,) * self.nr, self._zeros, UNKNOWN, False)   # overflow: an alarm, not a gap
+        self.x = x
         if t >= self.mask:
             raw = tuple([1 if abs(a) > th else 0 for a, th in zip(r, self._th)])
         else:
@@ -239,17 +316,17 @@ class ResidualMonitor:
     # ------------------------------------------------------------------ offline
     def residuals(self, Z: np.ndarray) -> np.ndarray:
         """Residuals of a record ``Z`` (N x nz) from a zero state, through the compiled C batch loop."""
+        Z = _as_data(Z, self.nz, list(self.filter.inputs))
         if self._compiled is None:
             self._compiled = CompiledFilter(self.filter)
         self._compiled.reset()
-        return self._compiled.run(np.asarray(Z, dtype=float) - self.z_offset)
+        return self._compiled.run(Z - self.z_offset)
 
     def _unpack(self, record: Any) -> tuple[np.ndarray, np.ndarray, float | None, Any]:
         if hasattr(record, "y_encoder") and hasattr(record, "t"):
-            return self.z_of(record), np.asarray(record.t, dtype=float), record.fault_onset, record
-        Z = np.asarray(record, dtype=float)
-        if Z.ndim != 2 or Z.shape[1] != self.nz:
-            raise SimulationError(f"record must be a Record or an (N, {self.nz}) array, got shape {Z.shape}")
+            return (_as_data(self.z_of(record), self.nz, list(self.filter.inputs)), np.asarray(record.t, dtype=float),
+                    record.fault_onset, record)
+        Z = _as_data(record, self.nz, list(self.filter.inputs))
         return Z, np.arange(Z.shape[0]) * self.Ts, None, None
 
     def z_of(self, record: Any) -> np.ndarray:
@@ -276,9 +353,15 @@ class ResidualMonitor:
     def run(self, record: Any) -> MonitorResult:
         """A whole record: a :class:`~fdi_symbolic.servo.Record` or an ``N x nz`` array of ``z``."""
         Z, t, onset, record = self._unpack(record)
-        R = self.residuals(Z)
+        bad, Zs = self.screen(Z)
+        R = self.residuals(Zs)
         flags, valid = self.flags(R, t)
         decisions = self.decisions(flags)
+        rows = np.flatnonzero(bad.any(axis=1))
+        for i in rows:
+            decisions[i] = self._absurd(tuple(int(b) for b in bad[i]))
+        overflow = np.flatnonzero(~valid & np.all(np.isfinite(Zs), axis=1))   # finite data, non-finite residuals
+        decisions[overflow] = UNKNOWN
         return summarize(t, R, flags, decisions, valid, onset, self.thresholds, record, tuple(self.signature.residuals))
 
 

@@ -379,22 +379,54 @@ class Record:
 
     @classmethod
     def from_csv(cls, path: str | Path) -> Record:
-        """Read a record written by :meth:`to_csv` (checks the header, numbers and time step)."""
-        path = Path(path)
+        """Read a record written by :meth:`to_csv`.
+
+        Checks the header, that every row has the six fields, that the five numeric columns are numbers and the
+        time stamps finite and strictly increasing; the file must be a regular UTF-8 file of at most
+        ``MAX_RECORD_FILE_BYTES`` (1 GiB).  Signal values may be NaN or inf (a sensor gap is data).
+        """
+        import io
+
+        from .files import MAX_RECORD_FILE_BYTES, read_text
+
+        name = str(path)
+        text = read_text(path, "record file", MAX_RECORD_FILE_BYTES, SimulationError)
+        header = ["t", "u", "y_encoder", "y_tacho", "reference", "fault_label"]
         try:
-            with open(path, newline="") as fh:
-                rows = list(csv.reader(fh))
-        except FileNotFoundError:
-            raise SimulationError(f"record file {str(path)!r} not found") from None
-        if not rows or rows[0] != ["t", "u", "y_encoder", "y_tacho", "reference", "fault_label"]:
-            raise SimulationError(f"{str(path)!r} is not a record CSV (unexpected header)")
+            rows = list(csv.reader(io.StringIO(text, newline="")))
+        except csv.Error as exc:
+            raise SimulationError(f"{name!r} is not a valid CSV file: {exc}") from None
+        if not rows or rows[0] != header:
+            raise SimulationError(f"{name!r} is not a record CSV (unexpected header): expected {','.join(header)}")
+        body = rows[1:]
+        for k, r in enumerate(body):
+            if len(r) != 6:
+                what = "missing fields" if len(r) < 6 else "extra fields"
+                raise SimulationError(f"{name!r} line {k + 2}: {what}, expected 6 fields, got {len(r)}")
         try:
-            data = np.array([[float(v) for v in r[:5]] for r in rows[1:]], dtype=float).reshape(-1, 5)
-        except (ValueError, IndexError):
-            raise SimulationError(f"{str(path)!r}: non-numeric or missing values") from None
-        labels = np.array([r[5] for r in rows[1:]], dtype=object)
-        Ts = float(np.median(np.diff(data[:, 0]))) if len(data) > 1 else 0.001
-        return cls(data[:, 0], data[:, 1], data[:, 2], data[:, 3], data[:, 4], labels, Ts)
+            data = np.array([[float(v) for v in r[:5]] for r in body], dtype=float).reshape(-1, 5)
+        except ValueError:
+            bad = next(k for k, r in enumerate(body) if not all(_is_float(v) for v in r[:5]))
+            raise SimulationError(f"{name!r} line {bad + 2}: non-numeric value in {body[bad][:5]}") from None
+        t = data[:, 0]
+        if not np.all(np.isfinite(t)):
+            k = int(np.flatnonzero(~np.isfinite(t))[0])
+            raise SimulationError(f"{name!r} line {k + 2}: time stamp {t[k]!r} is not finite")
+        if len(t) > 1 and not np.all(np.diff(t) > 0):
+            k = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
+            raise SimulationError(f"{name!r} line {k + 2}: time stamps must be strictly increasing "
+                                  f"({t[k - 1]!r} then {t[k]!r})")
+        labels = np.array([r[5] for r in body], dtype=object)
+        Ts = float(np.median(np.diff(t))) if len(t) > 1 else 0.001
+        return cls(t, data[:, 1], data[:, 2], data[:, 3], data[:, 4], labels, Ts)
+
+
+def _is_float(v: str) -> bool:
+    try:
+        float(v)
+    except ValueError:
+        return False
+    return True
 
 
 # ----------------------------------------------------------------------------------------------- simulation

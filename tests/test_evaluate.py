@@ -102,7 +102,7 @@ def test_default_scenarios_cover_the_list():
         (dict(scenarios=[Scenario("a"), Scenario("a")]), "unique"),
         (dict(schemes=("magic",)), "unknown schemes"),
         (dict(runs=0), "positive integer"),
-        (dict(duration=2.0), "more than the 3 s mask"),
+        (dict(duration=2.0), "above the 3 s mask"),
     ],
 )
 def test_bad_campaign_arguments(kwargs, match):

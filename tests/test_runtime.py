@@ -131,7 +131,7 @@ def test_bad_data_shapes(setup):
     mon = setup.monitor()
     with pytest.raises(SimulationError, match="hold 3 values"):
         mon.step([1.0], [0.0])
-    with pytest.raises(SimulationError, match="must be a Record or an"):
+    with pytest.raises(SimulationError, match="must be an \\(N, 3\\) array"):
         mon.run(np.zeros((5, 2)))
     with pytest.raises(SimulationError, match="fault-free"):
         calibrate_thresholds(setup.filter, [simulate(duration=1.0, faults=[SensorOffset("tacho", 1, 0.5)])])
