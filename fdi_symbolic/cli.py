@@ -236,7 +236,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.set_defaults(func=_cmd_design)
     cg = sub.add_parser("codegen", help="emit C and Python residual filters for a model file")
     cg.add_argument("model", help="model file (TOML)")
-    cg.add_argument("--Ts", type=_number(float, *TS_RANGE, what="--Ts"), help="sample time in s (default: the file's [codegen] Ts, else 0.001)")
+    cg.add_argument("--Ts", type=_number(float, *TS_RANGE, what="--Ts"),
+                    help="sample time in s (default: the file's [codegen] Ts, else 0.001)")
     cg.add_argument("--method", choices=["tustin", "zoh"], help="discretization (default: the file's, else tustin)")
     cg.add_argument("--out", help="output folder (default: generated/<name>)")
     cg.add_argument("--name", help="identifier for files and C symbols (default: the model name)")
@@ -249,11 +250,14 @@ def build_parser() -> argparse.ArgumentParser:
     cga.add_argument("out", help="output folder (e.g. generated)")
     cga.set_defaults(func=_cmd_codegen_all)
     cmp_ = sub.add_parser("compare", help="Monte-Carlo comparison of hardware+model, model-bank and triplex-vote")
-    cmp_.add_argument("--runs", type=_number(int, 1, 10_000_000, what="--runs"), default=1000, help="total runs, spread over the scenarios (default 1000)")
+    cmp_.add_argument("--runs", type=_number(int, 1, 10_000_000, what="--runs"), default=1000,
+                      help="total runs, spread over the scenarios (default 1000)")
     cmp_.add_argument("--seed", type=_number(int, 0, 2**32 - 1, what="--seed"), default=0)
-    cmp_.add_argument("--duration", type=_number(float, 3.001, 3600.0, what="--duration"), default=30.0, help="seconds per run (default 30)")
+    cmp_.add_argument("--duration", type=_number(float, 3.001, 3600.0, what="--duration"), default=30.0,
+                      help="seconds per run (default 30)")
     cmp_.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786 (default: local cores)")
-    cmp_.add_argument("--workers", type=_number(int, 1, 1024, what="--workers"), help="local worker processes (default: all cores)")
+    cmp_.add_argument("--workers", type=_number(int, 1, 1024, what="--workers"),
+                      help="local worker processes (default: all cores)")
     cmp_.add_argument("--out", default="out", help="folder for the table and plots (default: out)")
     cmp_.add_argument("--no-progress", action="store_true", help="no progress bar")
     cmp_.set_defaults(func=_cmd_compare)

@@ -800,7 +800,8 @@ class CompiledFilter:
 
     The shared library is cached under ``$FDI_SYMBOLIC_CACHE`` (default ``~/.cache/fdi-symbolic``, a folder of
     mode 0700 owned by the user), keyed by the hash of the C source; the SHA-256 of the library is recorded
-    beside it and checked before every load, and a library that does not match is rebuilt.  Without a C compiler (or with ``use_c=False``) the same interface runs on
+    beside it and checked before every load, and a library that does not match is rebuilt.  Without a C compiler
+    (or with ``use_c=False``) the same interface runs on
     ``scipy.signal.dlsim`` instead; ``backend`` says which is in use.
 
     Examples

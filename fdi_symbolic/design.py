@@ -145,6 +145,19 @@ def _pole_factors(poles: Any, s: sp.Symbol) -> tuple[list[sp.Expr], bool]:
     return factors, False
 
 
+#: W is drawn as a matrix up to this many entries; larger ones are summarized
+_MAX_PRETTY_ENTRIES = 64
+#: entries are shown factored up to this degree (factoring a degree-40 entry takes seconds)
+_MAX_FACTOR_DEGREE = 12
+
+
+def _factor_small(q: sp.Expr) -> sp.Expr:
+    num, den = sp.fraction(q)
+    syms = q.free_symbols
+    deg = max((sp.Poly(e, *syms).total_degree() for e in (num, den) if syms), default=0)
+    return sp.factor(q) if deg <= _MAX_FACTOR_DEGREE else q
+
+
 @dataclass
 class _Row:
     spec: ResidualSpec
@@ -259,7 +272,7 @@ class ResidualDesign:
         z = self.signals
         out = []
         for i, r in enumerate(self.residuals):
-            terms = [(sp.factor(q) if factor else q) * zj for q, zj in zip(self.Q.row(i), z) if q != 0]
+            terms = [(_factor_small(q) if factor else q) * zj for q, zj in zip(self.Q.row(i), z) if q != 0]
             out.append(sp.Eq(sp.Symbol(r), sp.Add(*terms)))
         return out
 
@@ -333,8 +346,12 @@ class ResidualDesign:
 
     def __str__(self) -> str:
         lines = [f"Structured residuals for model {self.model.name!r} ({len(self.residuals)} residuals)"]
-        lines.append("W =")
-        lines.append(sp.pretty(sp.Matrix(self.W), use_unicode=False))
+        W = sp.Matrix(self.W)
+        if W.rows * W.cols <= _MAX_PRETTY_ENTRIES:
+            lines.append("W =")
+            lines.append(sp.pretty(W, use_unicode=False))
+        else:
+            lines.append(f"W = ({W.rows} x {W.cols} matrix, too large to display: see design.W or --json)")
         lines += [f"{e.lhs} = {e.rhs}" for e in self.residual_equations()]
         lines.append(str(self.signature))
         return "\n".join(lines)

@@ -437,6 +437,21 @@ def _to_float(M: DomainMatrix) -> np.ndarray:
     return out
 
 
+#: smallest |pole| * Ts accepted: below it the discrete filter's poles round to z = 1 and its input gains to
+#: nothing, so the residuals would stop responding
+MIN_POLE_TS = 1e-9
+
+
+def _check_sampling(Ac: np.ndarray, Ts: float) -> None:
+    if not Ac.size:
+        return
+    slow = float(np.min(np.abs(np.linalg.eigvals(Ac))))
+    if slow * Ts < MIN_POLE_TS:
+        raise RealizationError(f"Ts = {Ts:g} s is too small for the filter's slowest pole ({slow:.3g} rad/s): "
+                               f"|pole| * Ts = {slow * Ts:.3g} < {MIN_POLE_TS:g}, the discrete coefficients would lose "
+                               f"all precision; use Ts >= {MIN_POLE_TS / slow:.3g} s")
+
+
 def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, Ts: float = 0.001,
             method: str = "tustin") -> DiscreteResidualFilter:
     """Minimal joint discrete-time realization of all residual filters of *design*.
@@ -487,6 +502,7 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
     if Ac.size and np.max(np.real(np.linalg.eigvals(Ac))) >= 0:
         raise RealizationError("the residual filter is not stable for these parameter values "
                                f"(continuous poles {np.linalg.eigvals(Ac)})")
+    _check_sampling(Ac, Ts)
     if Ac.size and method == "tustin":
         Ad, Bd, Cd, Dd = (_to_float(M) for M in _tustin_exact(*exact, sp.Rational(repr(float(Ts)))))
     elif Ac.size:
@@ -540,6 +556,7 @@ def _realize_symbolic(design: ResidualDesign, Ts: float, method: str) -> Discret
         Ac, Bc, Cc, Dc = _evaluate(cont, model, values)
         if Ac.size and np.max(np.real(np.linalg.eigvals(Ac))) >= 0:
             raise RealizationError("the residual filter is not stable at the nominal parameter values")
+        _check_sampling(Ac, Ts)
     else:
         Ad, Bd, Cd, Dd = (np.full(M.shape, np.nan) for M in to_sym)
         Ac, Bc, Cc, Dc = (np.full(M.shape, np.nan) for M in cont)

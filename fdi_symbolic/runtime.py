@@ -30,8 +30,8 @@ import numpy as np
 
 from .codegen import CompiledFilter
 from .errors import SimulationError
-from .realize import DiscreteResidualFilter
 from .model import DEFAULT_SIGNAL_LIMIT
+from .realize import DiscreteResidualFilter
 from .signature import NO_FAULT, FaultSignature
 
 UNKNOWN = "unknown"

@@ -28,7 +28,7 @@ from fdi_symbolic.cli import main
 from fdi_symbolic.codegen import CompiledFilter, _identifiers, emit, safe_name
 from fdi_symbolic.errors import CodegenError, FDIError, ModelError, ParseError, SimulationError, StabilityWarning
 from fdi_symbolic.evaluate import Scenario, run_campaign
-from fdi_symbolic.files import read_text, write_files
+from fdi_symbolic.files import read_text
 from fdi_symbolic.parsing import MAX_BITS, MAX_DEGREE, MAX_TERMS, parse_rational
 from fdi_symbolic.runtime import ResidualMonitor
 from fdi_symbolic.servo import Record, SensorOffset, simulate
@@ -685,3 +685,18 @@ def _load(path: Path):
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+def test_tiny_sample_time_refused(servo_filter):
+    from fdi_symbolic.errors import RealizationError
+
+    design = servo_filter.design
+    for params in (design.model.nominal, None):
+        with pytest.raises(RealizationError, match="too small for the filter's slowest pole"):
+            realize(design, params=params, Ts=1e-300)
+
+
+def test_large_design_is_summarized_not_drawn():
+    m = TransferMatrixModel.from_strings([[f"1/(s+{k})"] for k in range(1, 10)])
+    text = str(design_structured_residuals(m))
+    assert "W = (10 x 9 matrix, too large to display" in text and "r10 = " in text
