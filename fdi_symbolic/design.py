@@ -108,6 +108,16 @@ def _rational(x: Any, what: str) -> sp.Expr:
     return exact_number(x, what, DesignError)
 
 
+#: filter poles are accepted with magnitudes in this range (rad/s)
+POLE_RANGE = (1e-6, 1e8)
+
+
+def _check_pole_size(p: Any, mag: float) -> None:
+    if not POLE_RANGE[0] <= mag <= POLE_RANGE[1]:
+        raise DesignError(f"pole {p!r} has magnitude {mag:.3g} rad/s, outside {POLE_RANGE[0]:g} ... {POLE_RANGE[1]:g} "
+                          "rad/s: scale the model's time unit instead")
+
+
 def _pole_factors(poles: Any, s: sp.Symbol) -> tuple[list[sp.Expr], bool]:
     """Monic real factors (degree 1 or 2) of the requested poles, in order, and whether to repeat them."""
     if isinstance(poles, (Number, sp.Number)) and not isinstance(poles, bool):
@@ -135,12 +145,14 @@ def _pole_factors(poles: Any, s: sp.Symbol) -> tuple[list[sp.Expr], bool]:
                 pending.remove(match)
                 if pc.real >= 0:
                     raise DesignError(f"pole {p!r} is not stable: expected Re(p) < 0")
+                _check_pole_size(p, abs(pc))
                 re, mod2 = _rational(pc.real, "pole"), _rational(abs(pc) ** 2, "pole")
                 factors.append(s**2 - 2 * re * s + mod2)
                 continue
         r = _rational(p, "pole")
         if not r < 0:
             raise DesignError(f"pole {p!r} is not stable: expected a negative real part")
+        _check_pole_size(p, abs(float(r)))
         factors.append(s - r)
     return factors, False
 

@@ -27,7 +27,7 @@ import sympy as sp
 
 from .errors import ModelError, ParseError
 from .files import MAX_MODEL_FILE_BYTES, read_text
-from .parsing import exact_number, is_identifier, parse_rational
+from .parsing import RESERVED_NAMES, exact_number, is_identifier, parse_rational
 
 __all__ = ["TransferMatrixModel", "TS_RANGE", "DEFAULT_SIGNAL_LIMIT"]
 
@@ -305,6 +305,8 @@ class TransferMatrixModel:
         for nm in names:
             if not is_identifier(nm):
                 raise ModelError(f"{what} name {nm!r} is not an identifier (letters, digits, '_', starting with a letter)")
+            if nm.lower() in RESERVED_NAMES:
+                raise ModelError(f"{what} name {nm!r} is reserved (it reads as a non-finite number)")
         if len(set(names)) != n:
             raise ModelError(f"{what} names {names} are not unique")
         return tuple(names)
@@ -400,6 +402,8 @@ class TransferMatrixModel:
         for nm in positive + (declared or []):
             if not is_identifier(nm):
                 raise ModelError(f"parameter name {nm!r} is not an identifier")
+            if nm.lower() in RESERVED_NAMES:
+                raise ModelError(f"parameter name {nm!r} is reserved (it reads as a non-finite number)")
             if nm == laplace:
                 raise ModelError(f"parameter name {nm!r} clashes with the Laplace variable")
         for nm in set(positive) | set(declared or []):
