@@ -434,7 +434,7 @@ AWKWARD = ["int", "NULL", "lambda", "double", "class", "HUGE_VAL", "EOF", "errno
 
 @needs_cc
 @pytest.mark.parametrize("runtime", [False, True])
-@pytest.mark.parametrize("chunk", range(4))
+@pytest.mark.parametrize("chunk", range(5))
 def test_awkward_parameter_names_compile_and_import(tmp_path, runtime, chunk):
     names = AWKWARD[4 * chunk: 4 * chunk + 4]
     terms = " + ".join(f"{n}" for n in names)
