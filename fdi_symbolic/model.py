@@ -33,8 +33,8 @@ __all__ = ["TransferMatrixModel", "TS_RANGE", "DEFAULT_SIGNAL_LIMIT"]
 
 _FILE_KEYS = {"name", "description", "laplace", "inputs", "outputs", "disturbances",
               "parameters", "transfer", "design", "codegen", "signals"}
-_PARAM_KEYS = {"value", "positive", "unit", "description", "source"}
-_SIGNAL_KEYS = {"min", "max", "unit", "description"}
+_PARAM_KEYS = {"value", "positive", "unit", "description", "source", "uncertainty", "min", "max"}
+_SIGNAL_KEYS = {"min", "max", "unit", "description", "noise", "offset"}
 _DESIGN_KEYS = {"normalize", "poles"}
 _CODEGEN_KEYS = {"Ts", "method", "runtime_parameters"}
 #: sample times a model file may ask for, in seconds
@@ -121,21 +121,56 @@ def _check_codegen_table(tbl: Any, where: str) -> None:
         raise ModelError(f"{where}: [codegen] runtime_parameters = {tbl['runtime_parameters']!r} must be true or false")
 
 
-def _signal_table(tbl: Any, where: str) -> dict[str, tuple[float, float]]:
+def _signal_table(tbl: Any, where: str) -> tuple[dict[str, tuple[float, float]], dict[str, float], dict[str, float]]:
+    """(ranges, noise sigmas, input-offset bounds) from the [signals] table."""
     if tbl is None:
-        return {}
+        return {}, {}, {}
     if not isinstance(tbl, Mapping):
         raise ModelError(f"{where}: [signals] must be a table of signal tables, e.g. [signals.y1] min = -10, max = 10")
-    out = {}
+    out, noise, offsets = {}, {}, {}
     for name, spec in tbl.items():
         _check_table(spec, f"signals.{name}", _SIGNAL_KEYS, where)
+        for key, dest in (("noise", noise), ("offset", offsets)):
+            if key in spec:
+                v = _file_number(spec[key], f"{where}: [signals.{name}] {key}")
+                if v < 0:
+                    raise ModelError(f"{where}: [signals.{name}] {key} = {v!r} must be >= 0")
+                dest[name] = v
         lo = _file_number(spec.get("min", -DEFAULT_SIGNAL_LIMIT), f"{where}: [signals.{name}] min")
         hi = _file_number(spec.get("max", DEFAULT_SIGNAL_LIMIT), f"{where}: [signals.{name}] max")
         for k in ("unit", "description"):
             if k in spec and not isinstance(spec[k], str):
                 raise ModelError(f"{where}: [signals.{name}] {k} = {spec[k]!r} must be a string")
-        out[name] = (lo, hi)
-    return out
+        if "min" in spec or "max" in spec:
+            out[name] = (lo, hi)
+    return out, noise, offsets
+
+
+def _bounds_of(name: str, value: float | None, spec: Mapping[str, Any], positive: bool, where: str) -> tuple | None:
+    """The declared interval of a parameter: ``uncertainty = r`` (relative, value * (1 +- r)) or ``min``/``max``."""
+    has_rel, has_abs = "uncertainty" in spec, "min" in spec or "max" in spec
+    if not (has_rel or has_abs):
+        return None
+    if value is None:
+        raise ModelError(f"{where}: parameter {name!r} declares an uncertainty but no value")
+    if has_rel and has_abs:
+        raise ModelError(f"{where}: parameter {name!r}: give either uncertainty (relative) or min/max, not both")
+    if has_rel:
+        r = _file_number(spec["uncertainty"], f"{where}: parameter {name!r} uncertainty")
+        if not 0 <= r < 1:
+            raise ModelError(f"{where}: parameter {name!r}: uncertainty = {r!r} must be a fraction in [0, 1) "
+                             "(0.1 = +-10 %)")
+        lo, hi = sorted((value * (1 - r), value * (1 + r)))
+    else:
+        if not ("min" in spec and "max" in spec):
+            raise ModelError(f"{where}: parameter {name!r}: give both min and max")
+        lo = _file_number(spec["min"], f"{where}: parameter {name!r} min")
+        hi = _file_number(spec["max"], f"{where}: parameter {name!r} max")
+        if not lo <= value <= hi:
+            raise ModelError(f"{where}: parameter {name!r}: expected min <= value <= max, got {lo!r}, {value!r}, {hi!r}")
+    if positive and not lo > 0:
+        raise ModelError(f"{where}: parameter {name!r} is declared positive but its interval reaches {lo!r}")
+    return (lo, hi)
 
 
 class TransferMatrixModel:
@@ -226,6 +261,9 @@ class TransferMatrixModel:
         self.meta: dict[str, Any] = dict(meta or {})
         self.signal_ranges: dict[str, tuple[float, float]] = {
             n: (-DEFAULT_SIGNAL_LIMIT, DEFAULT_SIGNAL_LIMIT) for n in (*self.outputs, *self.inputs)}
+        self.parameter_bounds: dict[str, tuple[float, float]] = {}
+        self.noise: dict[str, float] = {}
+        self.input_offsets: dict[str, float] = {}
 
     # ----------------------------------------------------------------- validation
     @staticmethod
@@ -361,6 +399,58 @@ class TransferMatrixModel:
                 raise ModelError(f"signal {name!r}: range min {lo:g} must be below max {hi:g}")
             new[name] = (lo, hi)
         self.signal_ranges = new
+
+    def declare_uncertainty(self, parameters: Mapping[str, Any] | None = None, noise: Mapping[str, float] | None = None,
+                            input_offsets: Mapping[str, float] | None = None) -> None:
+        """Declare what is known about the plant beyond its nominal model.
+
+        Parameters
+        ----------
+        parameters : mapping name -> r or (min, max)
+            A relative bound ``r`` (``0.1`` = the nominal value +-10 %) or an interval that contains the nominal
+            value.  Parameters declared positive must stay positive.
+        noise : mapping output name -> sigma
+            Standard deviation of each sensor's noise, in the output's units.
+        input_offsets : mapping input name -> bound
+            Bound on an unknown additive offset of each input (e.g. a friction-balancing PWM known to +-b).
+
+        Examples
+        --------
+        >>> m = TransferMatrixModel.from_strings([["K/(T*s + 1)"]], params={"K": 2.0, "T": 0.5}, positive=["K", "T"])
+        >>> m.declare_uncertainty(parameters={"K": 0.1, "T": (0.4, 0.6)}, noise={"y1": 0.2})
+        >>> m.parameter_bounds
+        {'K': (1.8, 2.2), 'T': (0.4, 0.6)}
+        """
+        new_bounds = dict(self.parameter_bounds)
+        for name, spec in (parameters or {}).items():
+            sym = self.parameter(name)
+            if name not in self.nominal:
+                raise ModelError(f"parameter {name!r} has no nominal value: an uncertainty needs one")
+            v = self.nominal[name]
+            if isinstance(spec, (int, float)) and not isinstance(spec, bool):
+                b = _bounds_of(name, v, {"uncertainty": spec}, bool(sym.is_positive), "uncertainty")
+            elif isinstance(spec, Sequence) and not isinstance(spec, (str, bytes)) and len(spec) == 2:
+                b = _bounds_of(name, v, {"min": spec[0], "max": spec[1]}, bool(sym.is_positive), "uncertainty")
+            else:
+                raise ModelError(f"uncertainty of {name!r} must be a fraction or (min, max), got {spec!r}")
+            new_bounds[name] = b
+        new_noise = dict(self.noise)
+        for name, sigma in (noise or {}).items():
+            if name not in self.outputs:
+                raise ModelError(f"noise for {name!r}: expected one of the outputs {list(self.outputs)}")
+            v = _file_number(sigma, f"noise of {name!r}")
+            if v < 0:
+                raise ModelError(f"noise of {name!r} = {v!r} must be >= 0")
+            new_noise[name] = v
+        new_off = dict(self.input_offsets)
+        for name, bound in (input_offsets or {}).items():
+            if name not in self.inputs:
+                raise ModelError(f"input offset for {name!r}: expected one of the inputs {list(self.inputs)}")
+            v = _file_number(bound, f"input offset of {name!r}")
+            if v < 0:
+                raise ModelError(f"input offset of {name!r} = {v!r} must be >= 0")
+            new_off[name] = v
+        self.parameter_bounds, self.noise, self.input_offsets = new_bounds, new_noise, new_off
 
     # --------------------------------------------------------------- constructors
     @classmethod
@@ -524,7 +614,7 @@ class TransferMatrixModel:
             v = data.get(key)
             if v is not None and not (isinstance(v, list) and all(isinstance(x, str) for x in v)):
                 raise ModelError(f"{where}: {key} = {v!r} must be a list of names, e.g. {key} = [\"a\", \"b\"]")
-        positive, nominal, info = [], {}, {}
+        positive, nominal, info, bounds = [], {}, {}, {}
         for pname, spec in params_tbl.items():
             if isinstance(spec, Mapping):
                 bad = set(spec) - _PARAM_KEYS
@@ -545,13 +635,16 @@ class TransferMatrixModel:
                     if k in spec and not isinstance(spec[k], str):
                         raise ModelError(f"{where}: parameter {pname!r}: {k} = {spec[k]!r} must be a string")
                 info[pname] = {k: v for k, v in spec.items() if k in ("unit", "description", "source")}
+                b = _bounds_of(pname, nominal.get(pname), spec, pos, where)
+                if b is not None:
+                    bounds[pname] = b
             elif isinstance(spec, (int, float)) and not isinstance(spec, bool):
                 nominal[pname] = _file_number(spec, f"{where}: parameter {pname!r}")
             else:
                 raise ModelError(f"{where}: parameter {pname!r} must be a number or a table with 'value', got {spec!r}")
         _check_design_table(data.get("design"), where)
         _check_codegen_table(data.get("codegen"), where)
-        signals = _signal_table(data.get("signals"), where)
+        signals, noise, offsets = _signal_table(data.get("signals"), where)
         meta = {k: dict(data[k]) for k in ("design", "codegen") if k in data}
         meta["parameter_info"] = info
         try:
@@ -563,6 +656,7 @@ class TransferMatrixModel:
                 name=data.get("name", "model"), description=data.get("description", ""), meta=meta,
             )
             model.set_signal_ranges(signals)
+            model.declare_uncertainty(parameters=bounds, noise=noise, input_offsets=offsets)
         except ModelError as exc:
             raise type(exc)(f"{where}: {exc}") from None
         return model
@@ -611,6 +705,8 @@ class TransferMatrixModel:
                                   None if Gd is None else Gd.applyfunc(sp.cancel), self.disturbances,
                                   rest, self.name, self.description, self.meta)
         out.signal_ranges = dict(self.signal_ranges)
+        out.parameter_bounds = {k: v for k, v in self.parameter_bounds.items() if k not in values}
+        out.noise, out.input_offsets = dict(self.noise), dict(self.input_offsets)
         return out
 
     def __repr__(self) -> str:

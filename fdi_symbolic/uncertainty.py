@@ -1,0 +1,146 @@
+"""Model error: how a plant that differs from its model moves the residuals, derived exactly.
+
+A design on the nominal parameters ``theta0`` filters the measurements with ``Q(theta0) = [W, -W G(theta0)]``.
+On a fault-free plant ``y = G(theta) u`` the residual is then not zero but the *model-error response*
+
+    r_delta = W(theta0) [G(theta) - G(theta0)] u,
+
+and its first-order part is ``sum_k (theta_k - theta0_k) S_k(s) u`` with the sensitivity transfer functions
+
+    S_k(s) = W(theta0) dG/dtheta_k (theta0)         (nr x nu, one per parameter).
+
+They are computed here with exact symbolic differentiation.  A residual whose every ``S_k`` is identically zero for
+a parameter is immune to that parameter's error to every order (its ``W G(theta)`` does not depend on it), which
+:func:`immune_parameters` checks exactly on ``W(theta0) G(theta)`` itself, not only on the derivative.
+
+Examples
+--------
+>>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+>>> m = TransferMatrixModel.from_file("models/servo_physical.toml")
+>>> d = design_structured_residuals(m, normalize="paper")
+>>> sorted(immune_parameters(d)["r3"])          # the sensor comparison does not see J, b, k or R
+['J', 'R', 'b', 'k', 'vmax']
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+
+import sympy as sp
+
+from .design import ResidualDesign
+from .errors import DesignError
+from .parsing import exact_number
+
+__all__ = ["model_error_response", "sensitivities", "immune_parameters"]
+
+
+def _check(design: ResidualDesign) -> None:
+    if not isinstance(design, ResidualDesign):
+        raise DesignError(f"design must be a ResidualDesign, got {type(design).__name__}")
+
+
+def _nominal(design: ResidualDesign, params: Mapping[str, float] | None) -> dict[sp.Symbol, sp.Expr]:
+    model = design.model
+    values = dict(model.nominal)
+    if params is not None:
+        if not isinstance(params, Mapping):
+            raise DesignError(f"params must be a mapping name -> value, got {type(params).__name__}")
+        values.update(model.validate_params(params))
+    missing = [p.name for p in model.parameters if p.name not in values]
+    if missing:
+        raise DesignError(f"parameters {missing} have no nominal value: give them in params")
+    return {model.parameter(k): exact_number(v, f"parameter {k!r}", DesignError) for k, v in values.items()}
+
+
+def _parameters(design: ResidualDesign, names: Iterable[str] | None) -> list[sp.Symbol]:
+    model = design.model
+    if names is None:
+        return list(model.parameters)
+    if isinstance(names, str):
+        names = [names]
+    out = []
+    for n in names:
+        try:
+            out.append(model.parameter(n))
+        except Exception:
+            raise DesignError(f"unknown parameter {n!r}; the model's parameters are "
+                              f"{[p.name for p in model.parameters]}") from None
+    return out
+
+
+def model_error_response(design: ResidualDesign, params: Mapping[str, float] | None = None) -> sp.Matrix:
+    """``W(theta0) G(theta) - W(theta0) G(theta0)`` (nr x nu): residuals of a fault-free plant ``theta`` per input.
+
+    The plant parameters stay symbols; the filter is at the nominal values (or *params*).
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+    >>> m = TransferMatrixModel.from_strings([["K/(s + 1)"], ["1/(s + 2)"]], params={"K": 2.0})
+    >>> d = design_structured_residuals(m, poles=[-3])
+    >>> d.residuals, [sp.factor(e) for e in model_error_response(d)]
+    (('r1', 'r2', 'r3'), [0, (K - 2)/(s + 3), (K - 2)/(s + 3)])
+    """
+    _check(design)
+    nominal = _nominal(design, params)
+    model = design.model
+    W0 = sp.Matrix(design.W).subs(nominal)
+    G = sp.Matrix(model.G)
+    return (W0 * (G - G.subs(nominal))).applyfunc(sp.cancel)
+
+
+def sensitivities(design: ResidualDesign, parameters: Iterable[str] | None = None,
+                  params: Mapping[str, float] | None = None) -> dict[str, sp.Matrix]:
+    """``{name: S_k(s)}``: ``W(theta0) dG/dtheta_k (theta0)``, an nr x nu matrix of transfer functions in ``s``.
+
+    Parameters
+    ----------
+    design : ResidualDesign
+    parameters : iterable of str, optional
+        Which parameters (default: all of the model's).
+    params : mapping, optional
+        Nominal values overriding the model's.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+    >>> m = TransferMatrixModel.from_strings([["K/(s + 1)"], ["1/(s + 2)"]], params={"K": 2.0})
+    >>> d = design_structured_residuals(m, poles=[-3])
+    >>> sensitivities(d)["K"].T
+    Matrix([[0, 1/(s + 3), 1/(s + 3)]])
+    """
+    _check(design)
+    syms = _parameters(design, parameters)
+    nominal = _nominal(design, params)
+    W0 = sp.Matrix(design.W).subs(nominal)
+    G = sp.Matrix(design.model.G)
+    return {p.name: (W0 * G.diff(p).subs(nominal)).applyfunc(sp.cancel) for p in syms}
+
+
+def immune_parameters(design: ResidualDesign, params: Mapping[str, float] | None = None) -> dict[str, set[str]]:
+    """``{residual: parameters whose error it cannot see}``, exactly.
+
+    A residual is immune to parameter ``theta_k`` when ``W(theta0) G(theta)`` with every other parameter at its
+    nominal value does not depend on ``theta_k`` at all: no error of that parameter alone, of any size, moves
+    the fault-free residual.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> sorted(immune_parameters(design_structured_residuals(m, normalize="paper"))["r1"])
+    ['K1', 'T1']
+    """
+    _check(design)
+    nominal = _nominal(design, params)
+    W0 = sp.Matrix(design.W).subs(nominal)
+    G = sp.Matrix(design.model.G)
+    out: dict[str, set[str]] = {r: set() for r in design.residuals}
+    for p in design.model.parameters:
+        others = {q: v for q, v in nominal.items() if q != p}
+        WG = (W0 * G.subs(others)).applyfunc(sp.cancel)
+        for i, r in enumerate(design.residuals):
+            if not any(e.has(p) for e in WG.row(i)):
+                out[r].add(p.name)
+    return out
