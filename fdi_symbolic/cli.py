@@ -70,6 +70,8 @@ def _number(kind: type, lo: float | None = None, hi: float | None = None, what: 
 
 def _cmd_design(args: argparse.Namespace) -> int:
     design = _design_from_args(args)
+    if args.uncertainty:
+        return _print_uncertainty(design, args)
     if args.json:
         print(json.dumps(design.to_dict(), indent=2))
     elif args.latex:
@@ -80,6 +82,63 @@ def _cmd_design(args: argparse.Namespace) -> int:
         text = str(design).split("\n    no fault")[0]
         print(text)
         _print_signature(design.signature)
+    return 0
+
+
+def _operating_point_arg(text: str | None, inputs: Sequence[str]) -> dict[str, float]:
+    if not text:
+        return {}
+    out = {}
+    for part in text.split(","):
+        name, eq, value = part.partition("=")
+        name = name.strip()
+        if not eq or name not in inputs:
+            raise FDIError(f"--operating-point must be NAME=VALUE pairs over the inputs {list(inputs)}, got {text!r}")
+        try:
+            out[name] = float(value)
+        except ValueError:
+            raise FDIError(f"--operating-point {name}: {value!r} is not a number") from None
+        if not math.isfinite(out[name]):
+            raise FDIError(f"--operating-point {name}: {value!r} is not finite")
+    return out
+
+
+def _print_uncertainty(design, args: argparse.Namespace) -> int:
+    """Noise thresholds for a stated false-alarm rate, model-error bounds at an operating point, smallest faults."""
+    from .thresholds import minimal_detectable_faults, model_error_bound, noise_thresholds, residual_noise_std
+
+    model = design.model
+    missing = [y for y in model.outputs if y not in model.noise]
+    if missing:
+        raise FDIError(f"no sensor noise declared for {missing}: add [signals.NAME] noise = sigma to the model file")
+    Ts = args.Ts if args.Ts is not None else model.meta.get("codegen", {}).get("Ts")
+    if Ts is None:
+        raise FDIError("no sample time: give --Ts or a [codegen] Ts in the model file")
+    u = _operating_point_arg(args.operating_point, model.inputs)
+    filt = realize(design, params=model.nominal, Ts=float(Ts))
+    std = residual_noise_std(filt, model.noise)
+    th_noise = noise_thresholds(filt, model.noise, args.false_alarms)
+    bound = model_error_bound(design, u)
+    robust = th_noise + bound
+    op = ", ".join(f"{k} = {u.get(k, 0.0):g}" for k in model.inputs)
+    print(f"Thresholds of model {model.name!r}: Ts = {float(Ts):g} s, at most {args.false_alarms:g} false alarms per "
+          f"hour from noise, operating point {op}")
+    declared = ", ".join(f"{k} in [{lo:g}, {hi:g}]" for k, (lo, hi) in sorted(model.parameter_bounds.items()))
+    print(f"declared parameter box: {declared or 'none (nominal plant only)'}")
+    print(f"sensor noise: {', '.join(f'{k} {v:g}' for k, v in model.noise.items())}"
+          + (f"; input offsets: {', '.join(f'{k} +-{v:g}' for k, v in model.input_offsets.items())}"
+             if model.input_offsets else ""))
+    print()
+    print(f"{'residual':<10}{'noise std':>12}{'noise thr.':>14}{'model error':>14}{'robust thr.':>14}")
+    for i, r in enumerate(design.residuals):
+        print(f"{r:<10}{std[i]:>12.4g}{th_noise[i]:>14.4g}{bound[i]:>14.4g}{robust[i]:>14.4g}")
+    print()
+    print("smallest step fault that crosses the robust thresholds for certain at steady state (in the fault's units):")
+    table = minimal_detectable_faults(design, robust)
+    print(f"{'fault':<12}{'detected':>12}{'isolated':>12}")
+    for f, row in table.items():
+        print(f"{f:<12}{row['detect']:>12.4g}{row['isolate']:>12.4g}")
+    print("(model error: steady state only, maximum over the vertices and a grid of the declared box)")
     return 0
 
 
@@ -233,6 +292,14 @@ def build_parser() -> argparse.ArgumentParser:
     fmt.add_argument("--json", action="store_true", help="print JSON")
     d.add_argument("--normalize", choices=["paper", "none"], help="override the file's [design] normalize")
     d.add_argument("--poles", help="'plant' or comma-separated filter poles, e.g. -5,-5")
+    d.add_argument("--uncertainty", action="store_true",
+                   help="thresholds from the declared noise and a false-alarm rate, model-error bounds over the declared "
+                        "parameter box, and the smallest detectable faults")
+    d.add_argument("--false-alarms", type=_number(float, 1e-9, 1e9, what="--false-alarms"), default=0.1,
+                   help="with --uncertainty: false alarms per hour from noise (default 0.1)")
+    d.add_argument("--operating-point", help="with --uncertainty: constant inputs, e.g. u=0.0136 (default: all 0)")
+    d.add_argument("--Ts", type=_number(float, *TS_RANGE, what="--Ts"),
+                   help="with --uncertainty: sample time in s (default: the file's [codegen] Ts)")
     d.set_defaults(func=_cmd_design)
     cg = sub.add_parser("codegen", help="emit C and Python residual filters for a model file")
     cg.add_argument("model", help="model file (TOML)")

@@ -7,7 +7,7 @@ import pytest
 
 # lowest first; a module may import only modules listed before it
 ORDER = ["errors", "files", "parsing", "model", "polyalg", "signature", "faults", "design", "uncertainty",
-         "realize", "codegen", "servo",
+         "realize", "thresholds", "codegen", "servo",
          "runtime", "modelbank", "experiments", "evaluate", "cli"]
 PKG = Path(__file__).resolve().parent.parent / "fdi_symbolic"
 
