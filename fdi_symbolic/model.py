@@ -146,6 +146,20 @@ def _signal_table(tbl: Any, where: str) -> tuple[dict[str, tuple[float, float]],
     return out, noise, offsets
 
 
+def _nonnegative_by_name(old: Mapping[str, float], new: Mapping[str, Any] | None, allowed: Sequence[str],
+                         what: str, kind: str) -> dict[str, float]:
+    """*old* updated with the values of *new*, each a finite number >= 0 named after one of *allowed*."""
+    out = dict(old)
+    for name, value in (new or {}).items():
+        if name not in allowed:
+            raise ModelError(f"{what} for {name!r}: expected one of the {kind} {list(allowed)}")
+        v = _file_number(value, f"{what} of {name!r}")
+        if v < 0:
+            raise ModelError(f"{what} of {name!r} = {v!r} must be >= 0")
+        out[name] = v
+    return out
+
+
 def _bounds_of(name: str, value: float | None, spec: Mapping[str, Any], positive: bool, where: str) -> tuple | None:
     """The declared interval of a parameter: ``uncertainty = r`` (relative, value * (1 +- r)) or ``min``/``max``."""
     has_rel, has_abs = "uncertainty" in spec, "min" in spec or "max" in spec
@@ -434,22 +448,8 @@ class TransferMatrixModel:
             else:
                 raise ModelError(f"uncertainty of {name!r} must be a fraction or (min, max), got {spec!r}")
             new_bounds[name] = b
-        new_noise = dict(self.noise)
-        for name, sigma in (noise or {}).items():
-            if name not in self.outputs:
-                raise ModelError(f"noise for {name!r}: expected one of the outputs {list(self.outputs)}")
-            v = _file_number(sigma, f"noise of {name!r}")
-            if v < 0:
-                raise ModelError(f"noise of {name!r} = {v!r} must be >= 0")
-            new_noise[name] = v
-        new_off = dict(self.input_offsets)
-        for name, bound in (input_offsets or {}).items():
-            if name not in self.inputs:
-                raise ModelError(f"input offset for {name!r}: expected one of the inputs {list(self.inputs)}")
-            v = _file_number(bound, f"input offset of {name!r}")
-            if v < 0:
-                raise ModelError(f"input offset of {name!r} = {v!r} must be >= 0")
-            new_off[name] = v
+        new_noise = _nonnegative_by_name(self.noise, noise, self.outputs, "noise", "outputs")
+        new_off = _nonnegative_by_name(self.input_offsets, input_offsets, self.inputs, "input offset", "inputs")
         self.parameter_bounds, self.noise, self.input_offsets = new_bounds, new_noise, new_off
 
     # --------------------------------------------------------------- constructors

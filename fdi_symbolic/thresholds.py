@@ -89,26 +89,34 @@ def noise_gains(filt: DiscreteResidualFilter) -> np.ndarray:
     return out
 
 
-def _sigma_vector(filt: DiscreteResidualFilter, sigma: Any) -> np.ndarray:
-    names = _outputs(filt)
-    if isinstance(sigma, Mapping):
-        unknown = set(sigma) - set(names)
+def _named_vector(values: Any, names: list[str], what: str, kind: str, error: type[Exception],
+                  default: float | None = None) -> np.ndarray:
+    """Finite floats, one per name, from a mapping (missing names take *default*) or a sequence in *names* order."""
+    if isinstance(values, Mapping):
+        unknown = set(values) - set(names)
         if unknown:
-            raise SimulationError(f"noise given for unknown outputs {sorted(unknown)}; the outputs are {names}")
-        missing = [n for n in names if n not in sigma]
-        if missing:
-            raise SimulationError(f"no noise level for outputs {missing}: declare [signals.NAME] noise or pass it")
-        vals = [sigma[n] for n in names]
+            raise error(f"{what} given for unknown {kind} {sorted(unknown)}; the {kind} are {names}")
+        missing = [n for n in names if n not in values]
+        if missing and default is None:
+            raise error(f"no {what} for {kind} {missing}: give one for each")
+        vals = [values.get(n, default) for n in names]
     else:
-        vals = list(np.atleast_1d(sigma)) if not isinstance(sigma, (str, bytes)) else [sigma]
+        vals = list(np.atleast_1d(values)) if not isinstance(values, (str, bytes)) else [values]
         if len(vals) != len(names):
-            raise SimulationError(f"{len(vals)} noise levels for {len(names)} outputs {names}")
+            raise error(f"{len(vals)} values of {what} for {len(names)} {kind} {names}")
     try:
         out = np.array([float(v) for v in vals])
     except (TypeError, ValueError):
-        raise SimulationError(f"noise levels must be numbers, got {vals!r}") from None
-    if not np.all(np.isfinite(out)) or np.any(out < 0):
-        raise SimulationError(f"noise levels must be finite and >= 0, got {out.tolist()}")
+        raise error(f"{what} must be numbers, got {vals!r}") from None
+    if not np.all(np.isfinite(out)):
+        raise error(f"{what} must be finite, got {out.tolist()}")
+    return out
+
+
+def _sigma_vector(filt: DiscreteResidualFilter, sigma: Any) -> np.ndarray:
+    out = _named_vector(sigma, _outputs(filt), "noise level", "outputs", SimulationError)
+    if np.any(out < 0):
+        raise SimulationError(f"noise levels must be >= 0, got {out.tolist()}")
     return out
 
 
@@ -197,23 +205,7 @@ def _check_design(design: Any) -> ResidualDesign:
 
 
 def _operating_point(design: ResidualDesign, u: Any) -> np.ndarray:
-    names = list(design.model.inputs)
-    if isinstance(u, Mapping):
-        unknown = set(u) - set(names)
-        if unknown:
-            raise DesignError(f"operating point for unknown inputs {sorted(unknown)}; the inputs are {names}")
-        vals = [u.get(n, 0.0) for n in names]
-    else:
-        vals = list(np.atleast_1d(u))
-    if len(vals) != len(names):
-        raise DesignError(f"the operating point needs {len(names)} input values {names}, got {len(vals)}")
-    try:
-        out = np.array([float(v) for v in vals])
-    except (TypeError, ValueError):
-        raise DesignError(f"operating-point inputs must be numbers, got {vals!r}") from None
-    if not np.all(np.isfinite(out)):
-        raise DesignError("operating-point inputs must be finite")
-    return out
+    return _named_vector(u, list(design.model.inputs), "operating-point inputs", "inputs", DesignError, default=0.0)
 
 
 def model_error_bound(design: ResidualDesign, u: Any, params: Mapping[str, float] | None = None) -> np.ndarray:

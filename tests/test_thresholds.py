@@ -137,8 +137,8 @@ def test_minimal_detectable_faults(servo):
 
 @pytest.mark.parametrize("call, match", [
     (lambda f, d: noise_gains("filter"), "DiscreteResidualFilter"),
-    (lambda f, d: residual_noise_std(f, [0.1]), "2 outputs"),
-    (lambda f, d: residual_noise_std(f, {"y1": 0.1}), "no noise level for outputs \\['y2'\\]"),
+    (lambda f, d: residual_noise_std(f, [0.1]), "for 2 outputs"),
+    (lambda f, d: residual_noise_std(f, {"y1": 0.1}), "no noise level for outputs"),
     (lambda f, d: residual_noise_std(f, {"y1": 0.1, "y2": 0.1, "y9": 1}), "unknown outputs"),
     (lambda f, d: residual_noise_std(f, [0.1, -1.0]), ">= 0"),
     (lambda f, d: residual_noise_std(f, [0.1, "a"]), "numbers"),
@@ -147,7 +147,7 @@ def test_minimal_detectable_faults(servo):
     (lambda f, d: estimate_noise([[1.0, 2.0]] * 5), "N >= 10"),
     (lambda f, d: estimate_noise(np.full((20, 1), np.nan)), "NaN"),
     (lambda f, d: estimate_noise([["a"]] * 20), "numbers"),
-    (lambda f, d: model_error_bound(d, [1.0, 2.0]), "needs 1 input"),
+    (lambda f, d: model_error_bound(d, [1.0, 2.0]), "for 1 inputs"),
     (lambda f, d: model_error_bound(d, {"w": 1.0}), "unknown inputs"),
     (lambda f, d: model_error_bound(d, [float("nan")]), "finite"),
     (lambda f, d: minimal_detectable_faults(d, [1.0, 1.0]), "3 positive finite"),
