@@ -60,9 +60,15 @@ class MonitorResult:
     """A whole record through the monitor.
 
     ``detection_time`` is the delay in seconds from the true fault onset (from the record's labels) to the first
-    alarm, or, for a record without a fault, None.  ``isolated`` is the decision that the alarmed samples after
-    the first detection agree on most (``"no fault"`` when nothing fired).  ``false_alarm_count`` counts alarm
-    onsets before the true fault (anywhere, for a fault-free record).
+    alarm, or, for a record without a fault, None.  ``first_decision`` is the decision at that first alarm (what a
+    supervisor acting at once would act on).  ``candidates`` is the set of faults of the final decision (the last
+    alarmed sample's: ``{"f_y1", "f_y2"}`` for ``"f_y1|f_y2"``, empty for ``"no fault"`` and ``"unknown"``).
+    ``isolated`` is the decision that the alarmed samples after the first detection agree on most (``"no fault"``
+    when nothing fired), except that it is never a single fault when the final candidate set holds several: then it
+    is that set.  ``isolation_time`` is the delay from the onset (from the first alarm, for a record without labels)
+    to the first sample from which every alarmed sample names the final single fault; None when the final decision
+    is not a single fault.  ``false_alarm_count`` counts alarm onsets before the true fault (anywhere, for a
+    fault-free record).
 
     Examples
     --------
@@ -84,12 +90,17 @@ class MonitorResult:
     record: Any = None
     residual_names: tuple[str, ...] = ()
     extra: dict = field(default_factory=dict)
+    candidates: frozenset = frozenset()
+    isolation_time: float | None = None
+    first_decision: str | None = None
 
     def summary(self) -> str:
         det = "not detected" if self.detected_at is None else (
             f"detected at t = {self.detected_at:.3f} s" + (f" ({self.detection_time * 1e3:.0f} ms after the onset)"
                                                            if self.detection_time is not None else ""))
-        return (f"{det}; isolated: {self.isolated}; false alarms: {self.false_alarm_count}; "
+        iso = "" if self.isolation_time is None else f" (final from +{self.isolation_time * 1e3:.0f} ms)"
+        first = "" if self.first_decision in (None, self.isolated) else f"; first decision: {self.first_decision}"
+        return (f"{det}; isolated: {self.isolated}{iso}{first}; false alarms: {self.false_alarm_count}; "
                 f"invalid samples: {self.invalid_samples}")
 
 
@@ -384,15 +395,28 @@ def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.nda
     false_alarms = _rising_edges(before)
     after = alarm if onset is None else alarm & (t >= onset)
     idx = np.flatnonzero(after)
+    candidates: frozenset = frozenset()
+    isolation_time = first = None
     if idx.size:
         detected_at = float(t[idx[0]])
         detection_time = None if onset is None else detected_at - onset
+        first = str(decisions[idx[0]])
         labels, counts = np.unique(decisions[idx[0]:][alarm[idx[0]:]].astype(str), return_counts=True)
         isolated = str(labels[np.argmax(counts)])
+        final = str(decisions[idx[-1]])
+        candidates = frozenset() if final in (NO_FAULT, UNKNOWN) else frozenset(final.split("|"))
+        if len(candidates) > 1:
+            isolated = final
+        if len(candidates) == 1:
+            other = np.flatnonzero(after & (decisions != final))
+            k = idx[0] if not other.size else int(np.searchsorted(idx, other[-1], side="right"))
+            if k < idx.size:
+                isolation_time = float(t[idx[k]]) - (onset if onset is not None else detected_at)
     else:
         detected_at, detection_time, isolated = None, None, NO_FAULT
     return MonitorResult(t, R, flags, decisions, np.asarray(thresholds).copy(), detection_time, detected_at, isolated,
-                         false_alarms, int(np.sum(~valid)), record, names)
+                         false_alarms, int(np.sum(~valid)), record, names, candidates=candidates,
+                         isolation_time=isolation_time, first_decision=first)
 
 
 def calibrate_thresholds(filter: DiscreteResidualFilter, records: Sequence[Any], margin: float = 1.5,

@@ -148,3 +148,28 @@ def test_stuck_encoder_at_a_regulated_speed_is_invisible(setup):
     """A limit of every residual scheme: frozen at the value it should read, the encoder stays consistent."""
     rec = simulate(duration=25.0, faults=[SensorStuck("encoder", 15.0)], seed=7)
     assert setup.monitor().run(rec).isolated == "no fault"
+
+
+def test_first_decision_isolation_time_and_candidates():
+    """The tacho offset is detected at once but first read as 'unknown' (r3 lags r1); the final single fault f_y2
+    holds from about 20 ms on. The summary says both, so a supervisor sees the transient."""
+    from fdi_symbolic import experiment1
+
+    res = experiment1([SensorOffset("tacho", 5.0, 15.0)], duration=20.0)
+    assert res.candidates == frozenset({"f_y2"}) and res.isolated == "f_y2"
+    assert res.first_decision == "unknown" and res.detection_time == pytest.approx(0.0)
+    assert 0.0 < res.isolation_time < 0.2
+    after = res.decisions[(res.t >= 15.0) & (res.t < 15.0 + res.isolation_time)]
+    assert set(after) - {"f_y2"}                      # something else was decided before the isolation time
+    assert "first decision: unknown" in res.summary() and "final from +" in res.summary()
+
+
+def test_indistinguishable_faults_give_a_candidate_set():
+    import numpy as np
+
+    from fdi_symbolic.runtime import summarize
+
+    t = np.arange(6) * 1.0
+    dec = np.array(["no fault", "no fault", "f_a|f_b", "f_a", "f_a|f_b", "f_a|f_b"], dtype=object)
+    res = summarize(t, np.zeros((6, 1)), np.zeros((6, 1)), dec, np.ones(6, bool), 2.0, np.ones(1))
+    assert res.candidates == frozenset({"f_a", "f_b"}) and res.isolated == "f_a|f_b" and res.isolation_time is None
