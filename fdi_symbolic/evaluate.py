@@ -159,7 +159,7 @@ def _shift(fault: Any, dt: float) -> Any:
 
 
 def _triplex(rec: Any, seed: int, faults: Sequence[Any], mask: float, threshold: float, noise: float,
-             p: ServoParams) -> tuple[str, float | None, int, float, float]:
+             p: ServoParams) -> tuple[Any, float, float]:
     """Three tachos (the first is the loop's, with the faults); 2-out-of-3 voting against the median.
 
     Faults act on tacho 1 only, except a magnetic field, which acts on all three (identical sensors, one field).
@@ -180,14 +180,34 @@ def _triplex(rec: Any, seed: int, faults: Sequence[Any], mask: float, threshold:
     from .runtime import summarize
 
     res = summarize(rec.t, dev, flags.astype(np.int8), decisions, np.ones(n, bool), rec.fault_onset,
-                    np.full(3, threshold))
+                    np.full(3, threshold), rec)
     onset = rec.fault_onset
     pre = rec.t < (onset if onset is not None else np.inf)
     pre &= rec.t >= mask
     post = (rec.t >= onset) if onset is not None else np.zeros(n, bool)
     pre_peak = float(np.max(dev[pre]) / threshold) if pre.any() else 0.0
     post_peak = float(np.max(dev[post]) / threshold) if post.any() else 0.0
-    return res.isolated, res.detection_time, res.false_alarm_count, pre_peak, post_peak
+    return res, pre_peak, post_peak
+
+
+def _single_fault(decision: str) -> bool:
+    return decision not in (NO_FAULT, "unknown") and "|" not in decision
+
+
+def _result_row(res: Any, truth: str, pre: float, post: float) -> dict:
+    """The per-run columns of one scheme's MonitorResult.
+
+    ``wrong_decision``: some sample after the onset named a single fault other than the true one (what a supervisor
+    acting on every decision could have been misled by, even for one sample).
+    """
+    onset = res.record.fault_onset if res.record is not None else None
+    wrong = False
+    if truth != NO_FAULT and onset is not None:
+        after = {str(d) for d in np.unique(res.decisions[res.t >= onset].astype(str))}
+        wrong = any(_single_fault(d) and d != truth for d in after)
+    return dict(isolated=res.isolated, detection_time=res.detection_time, false_alarms=res.false_alarm_count,
+                pre_peak=pre, post_peak=post, first_decision=res.first_decision, isolation_time=res.isolation_time,
+                n_candidates=len(res.candidates), wrong_decision=wrong)
 
 
 def _peaks(res: Any, mask: float) -> tuple[float, float]:
@@ -234,19 +254,17 @@ def _run_task(task: tuple) -> list[dict]:
                 res = setup_experiment1(Ts).monitor().run(rec)
                 _check_samples(res)
                 pre, post = _peaks(res, 3.0)
-                row.update(isolated=res.isolated, detection_time=res.detection_time,
-                           false_alarms=res.false_alarm_count, pre_peak=pre, post_peak=post)
+                row.update(_result_row(res, scenario.truth, pre, post))
             elif s == "model-bank":
                 bank = setup_experiment2(Ts)
                 res = bank.run(rec)
                 _check_samples(res)
                 res.extra["bank"] = bank
                 pre, post = _peaks(res, 3.0)
-                row.update(isolated=res.isolated, detection_time=res.detection_time,
-                           false_alarms=res.false_alarm_count, pre_peak=pre, post_peak=post)
+                row.update(_result_row(res, scenario.truth, pre, post))
             elif s == "triplex-vote":
-                iso, det, fa, pre, post = _triplex(rec, seed, faults, 3.0, _TRIPLEX_THRESHOLD, scenario.noise, p)
-                row.update(isolated=iso, detection_time=det, false_alarms=fa, pre_peak=pre, post_peak=post)
+                res, pre, post = _triplex(rec, seed, faults, 3.0, _TRIPLEX_THRESHOLD, scenario.noise, p)
+                row.update(_result_row(res, scenario.truth, pre, post))
             else:
                 raise SimulationError(f"unknown scheme {s!r}")
         except Exception as exc:
@@ -279,7 +297,11 @@ class CampaignResult:
     Summary columns: ``false_alarm_rate`` (alarm onsets per hour of fault-free operation after the mask, no
     debounce), ``false_alarm_run_rate`` (fraction of runs with at least one), ``missed_detection_rate``,
     ``mean_detection_time`` and ``p95_detection_time`` (s, detected runs), ``isolation_rate`` (isolated == the
-    true fault; for fault-free scenarios: "no fault"), ``sensors``, ``cost`` (tacho = 1, encoder = 1.5), ``errors``.
+    true fault; for fault-free scenarios: "no fault"), ``mean_isolation_time`` (s from the onset until the decision
+    stays the final single fault), ``wrong_isolation_rate`` (runs whose isolation is a single fault other than the
+    true one), ``wrong_decision_run_rate`` (runs in which any sample after the onset named a single wrong fault),
+    ``mean_candidates`` (size of the final candidate set, detected runs), ``sensors``, ``cost`` (tacho = 1,
+    encoder = 1.5), ``errors``.
 
     Examples
     --------
@@ -295,8 +317,8 @@ class CampaignResult:
 
     def to_markdown(self) -> str:
         cols = ["scheme", "scenario", "runs", "false_alarm_rate", "false_alarm_run_rate", "missed_detection_rate",
-                "mean_detection_time",
-                "p95_detection_time", "isolation_rate", "sensors", "cost", "errors"]
+                "mean_detection_time", "p95_detection_time", "isolation_rate", "mean_isolation_time",
+                "wrong_isolation_rate", "wrong_decision_run_rate", "mean_candidates", "sensors", "cost", "errors"]
         df = self.summary[cols]
         lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
         for _, r in df.iterrows():
@@ -367,7 +389,8 @@ def _summarize(rows: list[dict], duration: float):
     import pandas as pd
 
     df = pd.DataFrame(rows)
-    for c in ("isolated", "detection_time", "false_alarms", "pre_peak", "post_peak", "fault_free_s"):
+    for c in ("isolated", "detection_time", "false_alarms", "pre_peak", "post_peak", "fault_free_s", "first_decision",
+              "isolation_time", "n_candidates", "wrong_decision"):
         if c not in df:
             df[c] = np.nan
     df = df.sort_values(["scheme", "scenario", "run"], kind="stable").reset_index(drop=True)
@@ -389,6 +412,13 @@ def _summarize(rows: list[dict], duration: float):
             "mean_detection_time": float(det.mean()) if faulty and len(det) else float("nan"),
             "p95_detection_time": float(np.percentile(det, 95)) if faulty and len(det) else float("nan"),
             "isolation_rate": iso, "sensors": SENSORS_PER_SCHEME.get(scheme, 0), "cost": COST_PER_SCHEME.get(scheme, 0.0),
+            "wrong_isolation_rate": float(np.mean([_single_fault(str(d)) and d != truth for d in ok["isolated"]]))
+            if faulty and len(ok) else float("nan"),
+            "wrong_decision_run_rate": float(ok["wrong_decision"].astype(bool).mean()) if faulty and len(ok) else float("nan"),
+            "mean_candidates": float(ok.loc[ok["detection_time"].notna(), "n_candidates"].mean())
+            if faulty and ok["detection_time"].notna().any() else float("nan"),
+            "mean_isolation_time": float(ok["isolation_time"].dropna().astype(float).mean())
+            if faulty and ok["isolation_time"].notna().any() else float("nan"),
         })
     return df, pd.DataFrame(out)
 

@@ -409,7 +409,7 @@ def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.nda
             isolated = final
         if len(candidates) == 1:
             other = np.flatnonzero(after & (decisions != final))
-            k = idx[0] if not other.size else int(np.searchsorted(idx, other[-1], side="right"))
+            k = 0 if not other.size else int(np.searchsorted(idx, other[-1], side="right"))
             if k < idx.size:
                 isolation_time = float(t[idx[k]]) - (onset if onset is not None else detected_at)
     else:

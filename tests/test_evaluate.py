@@ -115,3 +115,15 @@ def test_bad_scenarios():
         Scenario("x", model_error=-0.1)
     with pytest.raises(SimulationError, match="below 0.5"):
         Scenario("x", model_error=0.7)
+
+
+def test_campaign_reports_wrong_single_fault_decisions():
+    """The paper's tacho offset: isolated correctly, but the transient names f_u for some milliseconds in every
+    run (issue 10): the campaign measures it instead of hiding it in the majority vote."""
+    res = run_campaign([Scenario("tacho", (SensorOffset("tacho", 5.0, 10.0),), onset_spread=0.0)], runs=2,
+                       duration=14.0, progress=False, workers=1, schemes=("hardware+model", "model-bank"))
+    s = res.summary.set_index("scheme")
+    assert s.loc["hardware+model", "isolation_rate"] == 1.0 and s.loc["hardware+model", "wrong_isolation_rate"] == 0.0
+    assert s.loc["hardware+model", "wrong_decision_run_rate"] == 1.0
+    assert 0.0 < s.loc["hardware+model", "mean_isolation_time"] < 0.2
+    assert s.loc["model-bank", "wrong_decision_run_rate"] == 0.0 and s.loc["model-bank", "mean_candidates"] == 1.0

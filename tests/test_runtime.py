@@ -173,3 +173,14 @@ def test_indistinguishable_faults_give_a_candidate_set():
     dec = np.array(["no fault", "no fault", "f_a|f_b", "f_a", "f_a|f_b", "f_a|f_b"], dtype=object)
     res = summarize(t, np.zeros((6, 1)), np.zeros((6, 1)), dec, np.ones(6, bool), 2.0, np.ones(1))
     assert res.candidates == frozenset({"f_a", "f_b"}) and res.isolated == "f_a|f_b" and res.isolation_time is None
+
+
+def test_isolation_time_when_the_first_alarm_is_already_final():
+    import numpy as np
+
+    from fdi_symbolic.runtime import summarize
+
+    t = np.arange(6) * 1.0
+    dec = np.array(["no fault", "no fault", "no fault", "f_a", "f_a", "f_a"], dtype=object)
+    res = summarize(t, np.zeros((6, 1)), np.zeros((6, 1)), dec, np.ones(6, bool), 2.0, np.ones(1))
+    assert res.isolation_time == 1.0 and res.detection_time == 1.0 and res.first_decision == "f_a"
