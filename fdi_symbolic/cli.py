@@ -188,9 +188,47 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         paths += save_figures(r, out, "experiment1_" + label.split()[0])
         print(f"  {label}: {r.summary()}")
         ok = ok and r.isolated == expect
+    ok = _demo_adaptive(args, out, paths) and ok
     print(f"figures: {len(paths)} files in {out}/")
     print("all faults isolated as the signature predicts" if ok else "ISOLATION MISMATCH")
     return 0 if ok else 1
+
+
+def _demo_adaptive(args: argparse.Namespace, out: Path, paths: list) -> bool:
+    """Issue 10's demonstration: the physical model with declared uncertainty on a rig 10 % off, moving reference."""
+    import dataclasses
+
+    import numpy as np
+
+    from .experiments import experiment1, save_robust_figure
+    from .servo import SensorOffset, ServoParams
+
+    p = ServoParams()
+    plant = dataclasses.replace(p, J=p.J * 1.1, b=p.b * 0.9, k=p.k * 1.08)
+
+    def reference(t):
+        t = np.asarray(t)
+        return 20.0 + 20.0 * (t > 8) - 10.0 * (t > 12)
+
+    print("\nRobust evaluation (models/servo_physical.toml: J, b, k +-10 %, tacho gain +-1 %), on a rig with J +10 %, "
+          "b -10 %, k +8 %,\nreference 20 -> 40 -> 30 rpm:")
+    fixed = experiment1(duration=30.0, seed=args.seed, plant=plant, reference=reference)
+    free = experiment1(duration=30.0, seed=args.seed, plant=plant, reference=reference, evaluation="adaptive")
+    print(f"  fault-free, paper's fixed thresholds: {fixed.false_alarm_count} false alarms; adaptive thresholds: "
+          f"{free.false_alarm_count}")
+    ok = free.false_alarm_count == 0
+    for size in (30.0, 10.0):
+        res = experiment1([SensorOffset("tacho", size, 18.0)], duration=30.0, seed=args.seed, plant=plant,
+                          reference=reference, evaluation="adaptive")
+        seen = sorted(set(res.decisions[res.t >= 18.0].astype(str)) - {"no fault"})
+        print(f"  tacho +{size:g} rpm at 18 s, adaptive: {res.summary()}; decisions after the onset: {', '.join(seen)}")
+        ok = ok and res.false_alarm_count == 0 and not ({"f_y1", "f_u"} & set(seen))
+        if size == 30.0:
+            ok = ok and res.isolated == "f_y2"
+            paths.append(save_robust_figure(res, out, "experiment1_adaptive_tacho30"))
+    print("  (a 10 rpm tacho offset hides inside the +-10 % model error of r1: only r3, which compares the sensors, "
+          "sees it, so the answer is 'one of the two sensors')")
+    return ok
 
 
 def _generate(model_path: str | Path, out: str | Path | None, Ts: float | None, method: str | None,

@@ -35,7 +35,8 @@ from .servo import IdentifiedModel, SensorOffset, ServoParams, identification_ru
 DEFAULT_MODES = {"nominal": None, "tacho_offset_5rpm": SensorOffset("tacho", 5.0, 0.0)}
 
 __all__ = ["experiment1", "experiment2", "Experiment1Setup", "setup_experiment1", "setup_experiment2", "servo_model",
-           "save_figures", "save_bank_figures", "DEFAULT_MODES"]
+           "save_figures", "save_bank_figures", "save_robust_figure", "DEFAULT_MODES", "RobustSetup", "setup_robust",
+           "EVALUATIONS"]
 
 CALIBRATION_SEEDS = (5000, 5001, 5002, 5003)
 
@@ -102,9 +103,74 @@ def setup_experiment1(Ts: float = 0.001, params: ServoParams | None = None, marg
     return Experiment1Setup(ident, design, filt, th, off, mask)
 
 
+PHYSICAL_MODEL = Path(__file__).resolve().parent.parent / "models" / "servo_physical.toml"
+EVALUATIONS = ("fixed", "fixed-robust", "adaptive")
+#: the reference profile the fixed-robust thresholds must hold over (rpm)
+PROFILE_RPM = (10.0, 50.0)
+
+
+@dataclass(frozen=True)
+class RobustSetup:
+    """Experiment 1 with the physical model and its declared uncertainty (issue 10).
+
+    ``thresholds`` are the noise part (0.1 false alarms per hour from the declared sensor noise), ``envelope`` the
+    model-error bound ``J(t)``, ``robust`` one constant threshold per residual that covers the whole declared box
+    over the whole 10-50 rpm profile (``"fixed-robust"``).
+
+    Examples
+    --------
+    >>> setup_robust().design.model.name
+    'servo_physical'
+    """
+
+    design: ResidualDesign
+    filter: DiscreteResidualFilter
+    thresholds: np.ndarray
+    envelope: Any
+    robust: np.ndarray
+    z_offset: tuple[float, float, float]
+    mask: float
+
+    def monitor(self, evaluation: str = "adaptive") -> ResidualMonitor:
+        """The adaptive monitor (noise thresholds and J(t)), or the fixed-robust one (constant robust thresholds)."""
+        if evaluation == "adaptive":
+            return ResidualMonitor(self.filter, self.thresholds, mask=self.mask, z_offset=self.z_offset,
+                                   upper=self.envelope)
+        return ResidualMonitor(self.filter, self.robust, mask=self.mask, z_offset=self.z_offset)
+
+
+@functools.lru_cache(maxsize=8)
+def setup_robust(Ts: float = 0.001, params: ServoParams | None = None, false_alarms_per_hour: float = 0.1,
+                 mask: float = 3.0) -> RobustSetup:
+    """Design, realize and set thresholds from ``models/servo_physical.toml`` (cached).
+
+    The nominal values are those of the design rig *params* (its R, k, J, b, supply voltage and tacho gain); the
+    declared uncertainty is the model file's.
+
+    Examples
+    --------
+    >>> s = setup_robust()
+    >>> bool(s.robust[0] > s.thresholds[0])
+    True
+    """
+    from .thresholds import ModelErrorEnvelope, noise_thresholds
+
+    p = (params or ServoParams()).validate()
+    model = TransferMatrixModel.from_file(PHYSICAL_MODEL)
+    model.nominal.update({"R": p.R, "k": p.k, "J": p.J, "b": p.b, "vmax": p.v_max, "gt": p.tacho_gain, "ge": 1.0})
+    design = design_structured_residuals(model, normalize="paper")
+    filt = realize(design, params=model.nominal, Ts=Ts)
+    th = noise_thresholds(filt, model.noise, false_alarms_per_hour)
+    env = ModelErrorEnvelope(design, Ts)
+    u_max = PROFILE_RPM[1] / p.steady_gain_rpm() + p.friction_offset()
+    robust = th + env.offset + env.gain @ np.array([u_max])
+    return RobustSetup(design, filt, th, env, robust, (0.0, 0.0, p.friction_offset()), mask)
+
+
 def experiment1(faults: Sequence[Any] = (), duration: float = 30.0, Ts: float = 0.001, seed: int = 0,
                 params: ServoParams | None = None, debounce: tuple[int, int] | None = None,
-                tacho_gain: float | None = None) -> MonitorResult:
+                tacho_gain: float | None = None, evaluation: str = "fixed", plant: ServoParams | None = None,
+                reference: Any = None) -> MonitorResult:
     """Paper experiment 1: encoder + tachogenerator with a model, on the simulated servo.
 
     Parameters
@@ -114,16 +180,26 @@ def experiment1(faults: Sequence[Any] = (), duration: float = 30.0, Ts: float = 
     seed : int
         Noise seed of the scenario run (calibration uses other seeds).
     params : ServoParams, optional
-        The simulated plant (the design model is always identified from data of this plant).
+        The design rig (the identified model, or the physical model's nominal values, come from it).
     debounce : (k, n), optional
     tacho_gain : float, optional
         Tachogenerator gain of the scenario run only (model error against the identified model).
+    evaluation : {"fixed", "fixed-robust", "adaptive"}
+        ``"fixed"``: the paper's lumped model identified from data, thresholds 1.5 x the largest fault-free
+        residual (as before).  ``"fixed-robust"``: the physical model (``models/servo_physical.toml``), one
+        constant threshold per residual large enough for its whole declared uncertainty over the 10-50 rpm
+        profile.  ``"adaptive"``: the physical model with noise thresholds for 0.1 false alarms per hour and the
+        model-error bound J(t) from the input: residuals are 0, 1 or undecided, decisions are candidate sets.
+    plant : ServoParams, optional
+        The simulated rig when it differs from the design rig (default: *params*).
+    reference : None, float or callable ``t -> rpm``
+        Speed reference of the scenario run (default: 30 rpm).
 
     Returns
     -------
     MonitorResult
-        ``.detection_time``, ``.isolated``, ``.false_alarm_count``, ``.record``, ``.residuals``, ``.flags``;
-        ``.extra["setup"]`` holds the :class:`Experiment1Setup`.
+        ``.detection_time``, ``.isolated``, ``.candidates``, ``.isolation_time``, ``.first_decision``,
+        ``.false_alarm_count``, ``.record``, ``.residuals``, ``.flags``; ``.extra["setup"]`` holds the setup.
 
     Examples
     --------
@@ -133,11 +209,25 @@ def experiment1(faults: Sequence[Any] = (), duration: float = 30.0, Ts: float = 
     """
     if isinstance(faults, (str, bytes)) or not isinstance(faults, Sequence):
         faults = [faults]
-    setup = setup_experiment1(float(Ts), params)
+    if evaluation not in EVALUATIONS:
+        raise SimulationError(f"evaluation must be one of {list(EVALUATIONS)}, got {evaluation!r}")
+    if plant is not None and not isinstance(plant, ServoParams):
+        raise SimulationError(f"plant must be a ServoParams, got {type(plant).__name__}")
     gains = None if tacho_gain is None else [tacho_gain]
-    rec = simulate_many(1, duration, Ts, [tuple(faults)], [seed], params, tacho_gains=gains)[0]
-    res = setup.monitor(debounce).run(rec)
+    plants = None if plant is None else [plant.validate()]
+    if evaluation == "fixed":
+        setup: Any = setup_experiment1(float(Ts), params)
+        mon = setup.monitor(debounce)
+    else:
+        if debounce is not None:
+            raise SimulationError("debounce applies to evaluation='fixed' only")
+        setup = setup_robust(float(Ts), params)
+        mon = setup.monitor(evaluation)
+    rec = simulate_many(1, duration, Ts, [tuple(faults)], [seed], params, reference=reference, tacho_gains=gains,
+                        plants=plants)[0]
+    res = mon.run(rec)
     res.extra["setup"] = setup
+    res.extra["evaluation"] = evaluation
     return res
 
 
@@ -299,3 +389,75 @@ def save_figures(result: MonitorResult, outdir: str | Path, prefix: str = "exper
     ax[-1].set_xlabel("t [s]")
     save(fig, "fig8_binary")
     return paths
+
+
+def save_robust_figure(result: MonitorResult, outdir: str | Path, prefix: str = "experiment1_adaptive") -> Path:
+    """Residuals against their noise thresholds and robust thresholds ``theta_i + J_i(t)``, with the decisions.
+
+    Each residual is drawn in rpm of the sensor fault it sees first (divided by the steady-state gain of ``Rf``), so
+    that the paper-normalized sensor comparison r3 reads in rpm too; the fault onset is marked.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from fdi_symbolic.servo import SensorOffset
+    >>> res = experiment1([SensorOffset("tacho", 30.0, 4.0)], duration=6.0, evaluation="adaptive")
+    >>> save_robust_figure(res, tempfile.mkdtemp()).name
+    'experiment1_adaptive_thresholds.png'
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import sympy as sp
+
+    rec = result.record
+    up = result.extra.get("upper_thresholds")
+    if rec is None or up is None:
+        raise SimulationError("save_robust_figure needs an adaptive result computed from a Record")
+    design = result.extra["setup"].design
+    model = design.model
+    Rf0 = sp.Matrix(design.Rf).subs({model.parameter(k): v for k, v in model.nominal.items()}).subs(model.s, 0)
+    t = rec.t
+    nr = result.residuals.shape[1]
+    fig, ax = plt.subplots(nr + 1, 1, figsize=(9, 2.0 * nr + 2.4), sharex=True)
+    onset = rec.fault_onset
+    mask = result.extra["setup"].mask
+    for i in range(nr):
+        j = next(k for k in range(Rf0.cols) if Rf0[i, k] != 0)
+        scale = abs(float(Rf0[i, j]))
+        ax[i].plot(t, result.residuals[:, i] / scale, lw=0.6, label=f"{result.residual_names[i]}")
+        ax[i].plot(t, up[:, i] / scale, "r--", lw=0.9, label="robust threshold (noise + model error J(t))")
+        ax[i].plot(t, -up[:, i] / scale, "r--", lw=0.9)
+        for sgn in (-1, 1):
+            ax[i].axhline(sgn * result.thresholds[i] / scale, color="0.4", lw=0.7, ls=":",
+                          label="noise threshold (0.1 false alarms/h)" if sgn == 1 else None)
+        ax[i].set_ylabel(f"{result.residual_names[i]} [rpm of {design.faults[j]}]")
+        live = t >= mask
+        top = 1.15 * max(np.max(up[live, i]) / scale, np.nanmax(np.abs(result.residuals[live, i])) / scale, 1e-12)
+        ax[i].set_ylim(-top, top)
+        ax[i].grid(alpha=0.3)
+        ax[i].legend(loc="upper left", fontsize=7, ncol=3)
+    labels = sorted(set(result.decisions.astype(str)), key=lambda d: (d != "no fault", "|" in d, d))
+    code = {d: k for k, d in enumerate(labels)}
+    ax[-1].step(t, [code[str(d)] for d in result.decisions], where="post", lw=0.9)
+    ax[-1].set_yticks(range(len(labels)), labels)
+    ax[-1].set_ylabel("decision")
+    ax[-1].set_xlabel("t [s]")
+    ax[-1].grid(alpha=0.3)
+    for a in ax:
+        a.axvspan(0, mask, color="0.9", zorder=0)
+        if onset is not None:
+            a.axvline(onset, color="k", lw=0.8, ls="-.")
+    ax[-1].annotate("mask (no decisions)", (mask / 2, 0), ha="center", xytext=(0, 6), textcoords="offset points",
+                    fontsize=8)
+    if onset is not None:
+        ax[0].annotate("fault onset", (onset, 0), xytext=(4, 4), textcoords="offset points", fontsize=8)
+    ax[0].set_title("Adaptive evaluation: residuals, noise thresholds and model-error-robust thresholds")
+    fig.tight_layout()
+    out = Path(outdir)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"{prefix}_thresholds.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -166,6 +166,21 @@ class ResidualMonitor:
         fault: the sample is kept out of the filter (its state is unchanged) and the decision names the sensor
         fault of that signal (``f_<signal>``) when exactly one measured output is out of range and the signature
         has that fault, else ``"unknown"``.  Finite data whose residuals overflow is likewise ``"unknown"``.
+    upper : sequence of float or ModelErrorEnvelope, optional
+        Robust thresholds: constant ones (each >= its threshold), or a
+        :class:`~fdi_symbolic.thresholds.ModelErrorEnvelope` whose bound ``J(t)`` from the inputs is added to the
+        thresholds (``thresholds`` is then the noise part).  A residual is 1 above its robust threshold; 0 below its
+        threshold only where the robust threshold equals it (no model-error band: a band can hide a fault's effect
+        as well as produce one, so a quiet residual with a band rules nothing out); undecided otherwise.
+        Undecided residuals are don't-cares of the isolation.  Default: none (every residual 0 or 1).
+    response_times : array (residuals x faults), optional
+        Seconds a residual that sees a fault may take to respond to it (default: from the design's ``Rf``, see
+        :func:`~fdi_symbolic.thresholds.response_times`).
+
+    Decisions are set-valued: the faults whose signature is consistent with the residuals (a residual at 1 must see
+    the fault; a residual at 0 must be blind to it, or still within its response time since the alarm began),
+    written in signature order and joined by ``"|"``; ``"unknown"`` when no fault is consistent, ``"no fault"``
+    when no residual is at 1.  A single fault is named only when the data rule out every other one.
 
     Examples
     --------
@@ -179,7 +194,8 @@ class ResidualMonitor:
 
     def __init__(self, filter: DiscreteResidualFilter, thresholds: Any, mask: float = 3.0,
                  signature: FaultSignature | None = None, debounce: tuple[int, int] | None = None,
-                 z_offset: Sequence[float] | None = None, ranges: Any = None) -> None:
+                 z_offset: Sequence[float] | None = None, ranges: Any = None, upper: Any = None,
+                 response_times: Any = None) -> None:
         if not isinstance(filter, DiscreteResidualFilter):
             raise SimulationError(f"filter must be a DiscreteResidualFilter, got {type(filter).__name__}")
         if not filter.numeric:
@@ -205,7 +221,10 @@ class ResidualMonitor:
                 raise SimulationError(f"debounce must be (k, n) with 1 <= k <= n, got {debounce!r}")
             debounce = (int(debounce[0]), int(debounce[1]))
         self.debounce = debounce
-        off = np.zeros(self.nz) if z_offset is None else np.asarray(z_offset, dtype=float).reshape(-1)
+        try:
+            off = np.zeros(self.nz) if z_offset is None else np.asarray(z_offset, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise SimulationError(f"z_offset must be {self.nz} finite numbers, got {z_offset!r}") from None
         if off.shape != (self.nz,) or not np.all(np.isfinite(off)):
             raise SimulationError(f"z_offset must be {self.nz} finite numbers")
         self.z_offset = off
@@ -224,6 +243,10 @@ class ResidualMonitor:
         self._decisions: dict[tuple, str] = {}
         self._zeros = (0,) * self.nr
         self._compiled: CompiledFilter | None = None
+        self.upper = self._upper(upper)
+        self.response_times = self._response_times(response_times)
+        self._S = self.signature.matrix.astype(bool)
+        self._set_cache: dict[tuple, str] = {}
         self.reset()
 
     def _ranges(self, filter: DiscreteResidualFilter, ranges: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -247,6 +270,84 @@ class ResidualMonitor:
                     raise SimulationError(f"range of {name!r} must be finite with min < max, got {declared[name]!r}")
                 lo[j], hi[j] = a, b
         return lo, hi
+
+    def _upper(self, upper: Any) -> Any:
+        from .thresholds import ModelErrorEnvelope
+
+        if upper is None:
+            return None
+        if isinstance(upper, ModelErrorEnvelope):
+            nu = self.nz - (self.filter.design.model.ny if self.filter.design is not None else 0)
+            if upper.gain.shape != (self.nr, nu):
+                raise SimulationError(f"the envelope bounds {upper.gain.shape[0]} residuals of {upper.gain.shape[1]} "
+                                      f"inputs; this filter has {self.nr} residuals and {nu} inputs")
+            return upper
+        up = _as_thresholds(upper, self.nr)
+        if np.any(up < self.thresholds):
+            raise SimulationError(f"upper thresholds {up.tolist()} must not be below the thresholds "
+                                  f"{self.thresholds.tolist()}")
+        return up
+
+    def _response_times(self, rt: Any) -> np.ndarray:
+        from .thresholds import response_times
+
+        shape = self.signature.matrix.shape
+        if rt is None:
+            design = self.filter.design
+            if design is None or tuple(design.faults) != tuple(self.signature.faults) \
+                    or tuple(design.residuals) != tuple(self.signature.residuals):
+                return np.zeros(shape)
+            key = ("response_times", tuple(sorted(self.filter.params.items())))
+            if key not in design._cache:
+                design._cache[key] = response_times(design, self.filter.params)
+            return design._cache[key]
+        arr = np.asarray(rt, dtype=float)
+        if arr.shape != shape or np.any(np.isnan(arr)) or np.any(arr < 0):
+            raise SimulationError(f"response_times must be a {shape[0]} x {shape[1]} array of seconds >= 0")
+        return arr
+
+    def _set_names(self, consistent: np.ndarray) -> str:
+        key = tuple(bool(v) for v in consistent)
+        d = self._set_cache.get(key)
+        if d is None:
+            names = [f for f, c in zip(self.signature.faults, key) if c]
+            d = self._set_cache[key] = "|".join(names) if names else UNKNOWN
+        return d
+
+    def set_decisions(self, state: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Set-valued decisions (see the class) of residual states (N x nr: 0, 1, or 2 = undecided) at times t."""
+        state = np.asarray(state)
+        n = state.shape[0]
+        out = np.full(n, NO_FAULT, dtype=object)
+        alarm = (state == 1).any(axis=1)
+        idx = np.flatnonzero(alarm)
+        if not idx.size:
+            return out
+        start = alarm & ~np.concatenate([[False], alarm[:-1]])
+        ep = np.maximum.accumulate(np.where(start, np.arange(n), 0))[idx]
+        elapsed = np.asarray(t, dtype=float)[idx] - np.asarray(t, dtype=float)[ep]
+        S = self._S
+        for lo in range(0, idx.size, 20000):        # chunks bound the (samples x residuals x faults) temporaries
+            sl = slice(lo, lo + 20000)
+            st = state[idx[sl]]
+            pending = elapsed[sl, None, None] < self.response_times[None]
+            bad = ((st == 1)[:, :, None] & ~S[None]) | ((st == 0)[:, :, None] & S[None] & ~pending)
+            cons = ~bad.any(axis=1)
+            codes, inv = np.unique(cons, axis=0, return_inverse=True)
+            names = np.array([self._set_names(c) for c in codes], dtype=object)
+            out[idx[sl]] = names[np.asarray(inv).reshape(-1)]
+        return out
+
+    def upper_thresholds(self, Z: np.ndarray) -> np.ndarray | None:
+        """Robust thresholds per sample (N x nr) for the filter input ``Z``, or None without ``upper``."""
+        from .thresholds import ModelErrorEnvelope
+
+        if self.upper is None:
+            return None
+        if isinstance(self.upper, ModelErrorEnvelope):
+            ny = self.nz - self.upper.gain.shape[1]
+            return self.thresholds[None, :] + self.upper.bound(Z[:, ny:] - self.z_offset[ny:])
+        return np.broadcast_to(self.upper, (Z.shape[0], self.nr))
 
     def _absurd(self, bad: tuple) -> str:
         """The decision for a sample whose signals *bad* (a 0/1 tuple over z) are out of range."""
@@ -277,6 +378,9 @@ class ResidualMonitor:
         self.x = [0.0] * self.filter.nx
         self.k = 0
         self._hist: deque = deque(maxlen=self.debounce[1] if self.debounce else 1)
+        self._hist_hi: deque = deque(maxlen=self.debounce[1] if self.debounce else 1)
+        self._episode: float | None = None      # time of the first sample of the current alarm
+        self._env_state = self.upper.online() if hasattr(self.upper, "online") else None
 
     def _diagnose(self, flags: tuple) -> str:
         d = self._decisions.get(flags)
@@ -318,11 +422,45 @@ class ResidualMonitor:
             raw = tuple([1 if abs(a) > th else 0 for a, th in zip(r, self._th)])
         else:
             raw = self._zeros
-        if self.debounce is not None:
-            self._hist.append(raw)
-            k = self.debounce[0]
-            raw = tuple(int(sum(col) >= k) for col in zip(*self._hist))
-        return MonitorStep(tuple(r), raw, self._diagnose(raw), True)
+        raw = self._debounced(self._hist, raw)
+        state = raw
+        up = self._upper_now(z)
+        if up is not None:
+            hi = tuple([1 if abs(a) > th else 0 for a, th in zip(r, up)]) if t >= self.mask else self._zeros
+            hi = self._debounced(self._hist_hi, hi)
+            state = tuple(1 if h else (0 if not lo and u <= th else 2)
+                          for h, lo, u, th in zip(hi, raw, up, self._th))
+        return MonitorStep(tuple(r), raw, self._decide(state, t), True)
+
+    def _debounced(self, hist: deque, raw: tuple) -> tuple:
+        if self.debounce is None:
+            return raw
+        hist.append(raw)
+        k = self.debounce[0]
+        return tuple(int(sum(col) >= k) for col in zip(*hist))
+
+    def _upper_now(self, z: list[float]) -> list[float] | None:
+        """The robust thresholds for this sample (online twin of :meth:`upper_thresholds`)."""
+        if self.upper is None:
+            return None
+        if self._env_state is None:
+            return list(self.upper)
+        ny = self.nz - self.upper.gain.shape[1]
+        J = self._env_state.update(z[ny:])
+        return [float(a + b) for a, b in zip(self._th, J)]
+
+    def _decide(self, state: tuple, t: float) -> str:
+        """The set-valued decision of one sample (online twin of :meth:`set_decisions`)."""
+        if 1 not in state:
+            self._episode = None
+            return NO_FAULT
+        if self._episode is None:
+            self._episode = t
+        elapsed = t - self._episode
+        pending = elapsed < self.response_times
+        st = np.array(state)
+        bad = ((st == 1)[:, None] & ~self._S) | ((st == 0)[:, None] & self._S & ~pending)
+        return self._set_names(~bad.any(axis=0))
 
     # ------------------------------------------------------------------ offline
     def residuals(self, Z: np.ndarray) -> np.ndarray:
@@ -344,10 +482,13 @@ class ResidualMonitor:
         """The filter input ``z`` of a servo record (``[y1, y2, u]``); subclasses map other layouts."""
         return record.z()
 
-    def flags(self, R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Binary flags (eq. 10, mask, debounce) of residuals ``R`` at times ``t``; and which samples were valid."""
+    def flags(self, R: np.ndarray, t: np.ndarray, thresholds: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """Binary flags (eq. 10, mask, debounce) of residuals ``R`` at times ``t``; and which samples were valid.
+
+        *thresholds* (per residual, or per sample and residual) defaults to the monitor's."""
+        th = self.thresholds if thresholds is None else thresholds
         valid = np.all(np.isfinite(R), axis=1)
-        raw = (np.abs(np.nan_to_num(R, nan=0.0)) > self.thresholds) & valid[:, None] & (t >= self.mask)[:, None]
+        raw = (np.abs(np.nan_to_num(R, nan=0.0)) > th) & valid[:, None] & (t >= self.mask)[:, None]
         if self.debounce is None:
             return raw.astype(np.int8), valid
         k, n = self.debounce
@@ -367,13 +508,26 @@ class ResidualMonitor:
         bad, Zs = self.screen(Z)
         R = self.residuals(Zs)
         flags, valid = self.flags(R, t)
-        decisions = self.decisions(flags)
+        up = self.upper_thresholds(Zs)
+        if up is None:
+            state = flags
+        else:
+            high, _ = self.flags(R, t, up)
+            # below the noise threshold rules a fault out only where the model-error band is empty: otherwise the
+            # band can hide the fault's effect as well as produce one
+            zero = (flags == 0) & (np.asarray(up) <= self.thresholds[None, :])
+            state = np.where(high == 1, 1, np.where(zero, 0, 2)).astype(np.int8)
+        decisions = self.set_decisions(state, t)
         rows = np.flatnonzero(bad.any(axis=1))
         for i in rows:
             decisions[i] = self._absurd(tuple(int(b) for b in bad[i]))
         overflow = np.flatnonzero(~valid & np.all(np.isfinite(Zs), axis=1))   # finite data, non-finite residuals
         decisions[overflow] = UNKNOWN
-        return summarize(t, R, flags, decisions, valid, onset, self.thresholds, record, tuple(self.signature.residuals))
+        res = summarize(t, R, flags, decisions, valid, onset, self.thresholds, record, tuple(self.signature.residuals))
+        if up is not None:
+            res.extra["upper_thresholds"] = np.asarray(up)
+            res.extra["states"] = state
+        return res
 
 
 def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.ndarray, valid: np.ndarray,

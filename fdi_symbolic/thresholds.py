@@ -41,7 +41,7 @@ from .errors import DesignError, SimulationError
 from .realize import DiscreteResidualFilter
 
 __all__ = ["noise_gains", "residual_noise_std", "noise_thresholds", "estimate_noise", "model_error_bound",
-           "minimal_detectable_faults", "GRID_POINTS"]
+           "minimal_detectable_faults", "ModelErrorEnvelope", "response_times", "GRID_POINTS"]
 
 #: points per parameter of the grid that model_error_bound adds to the vertices of the parameter box
 GRID_POINTS = 5
@@ -294,4 +294,252 @@ def minimal_detectable_faults(design: ResidualDesign, thresholds: Any,
         row["detect"] = min(seen) if seen else math.inf
         row["isolate"] = max(seen) if seen else math.inf
         out[f] = row
+    return out
+
+
+class ModelErrorEnvelope:
+    """A time-varying bound on the model-error part of every residual, from the inputs: ``J(t)``.
+
+    For a plant ``theta`` in the declared box the fault-free residual is ``r_i = sum_j (e_ij,theta * u_j)``, with
+    ``e_ij,theta`` the impulse response of ``W(theta0) [G(theta) - G(theta0)]`` (discretized with Tustin at the
+    filter's sample time).  With ``ebar_ij(k) = max over theta |e_ij,theta(k)|`` (vertices and a grid of the box,
+    as in :func:`model_error_bound`), ``|r_i(t)| <= sum_j sum_k ebar_ij(k) |u_j(t - k)|``.  The envelope is then
+    dominated by one exponential, ``ebar_ij(k) <= c_ij rho_ij^k`` (``rho`` a little above the slowest discrete pole
+    of the box, ``c`` the smallest constant that covers the computed envelope) or, for the double poles a model
+    error of a filtered residual has, by ``c_ij (k + 1) rho_ij^k`` (whichever bound is smaller), so that
+
+        J_i(t) = offset_i + sum_j c_ij s_ij(t),    s_ij = |u_j| filtered by 1 / (1 - rho_ij z^-1)^order_ij,
+
+    one or two first-order filters per input that the online monitor runs at no cost, and the offline run computes
+    identically.  It covers the transient after any input change and decays with the plant.
+    ``offset`` is the steady effect of the declared input offsets; ``gain = c / (1 - rho)^order`` is the bound per
+    unit constant input.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> m.declare_uncertainty(parameters={"K2": 0.1})
+    >>> env = ModelErrorEnvelope(design_structured_residuals(m, normalize="paper"), Ts=0.001)
+    >>> [round(float(g)) for g in env.gain[:, 0]]    # r1 = y2 - G2 u: 10 % of K2 = 321 rpm per unit u
+    [321, 0, 1034695]
+    """
+
+    def __init__(self, design: ResidualDesign, Ts: float, params: Mapping[str, float] | None = None,
+                 max_horizon: int = 200_000) -> None:
+        from .uncertainty import model_error_response
+
+        design = _check_design(design)
+        if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not (math.isfinite(Ts) and Ts > 0):
+            raise DesignError(f"Ts must be a positive number of seconds, got {Ts!r}")
+        model = design.model
+        s = model.s
+        resp = model_error_response(design, params)
+        bounds = dict(model.parameter_bounds)
+        free = {x for e in resp for x in e.free_symbols} - {s}
+        syms = [model.parameter(k) for k in sorted(bounds) if model.parameter(k) in free]
+        nominal = {model.parameter(k): v for k, v in model.nominal.items()}
+        resp = resp.subs({p: v for p, v in nominal.items() if p not in syms})
+        nr, nu = resp.shape
+        self.Ts = float(Ts)
+        self.coef = np.zeros((nr, nu))
+        self.rho = np.zeros((nr, nu))
+        self.order = np.ones((nr, nu), dtype=int)
+        if syms:
+            n = GRID_POINTS if GRID_POINTS ** len(syms) <= _MAX_GRID else max(2, int(_MAX_GRID ** (1 / len(syms))))
+            axes = [np.unique(np.concatenate([np.linspace(*bounds[p.name], n), bounds[p.name]])) for p in syms]
+            points = list(itertools.product(*axes))
+            for i in range(nr):
+                for j in range(nu):
+                    e = sp.cancel(resp[i, j])
+                    if e == 0:
+                        continue
+                    num, den = sp.fraction(e)
+                    fn = sp.lambdify(syms, sp.Poly(num, s).all_coeffs(), "numpy")
+                    fd = sp.lambdify(syms, sp.Poly(den, s).all_coeffs(), "numpy")
+                    envs, slowest = [], 0.0
+                    for pt in points:
+                        b = np.array(fn(*pt), dtype=float).reshape(-1)
+                        a = np.array(fd(*pt), dtype=float).reshape(-1)
+                        if not np.any(b):
+                            continue
+                        bd, ad = _tustin_tf(b, a, self.Ts)
+                        if len(ad) > 1:
+                            slowest = max(slowest, float(np.max(np.abs(np.roots(ad)))))
+                        envs.append(_impulse(bd, ad, max_horizon))
+                    if not envs:
+                        continue
+                    if not slowest < 1:
+                        raise DesignError(f"the model-error response of {design.residuals[i]} is not stable for every "
+                                          "plant in the declared box: narrow the parameter bounds")
+                    L = max(len(h) for h in envs)
+                    env = np.max([np.pad(np.abs(h), (0, L - len(h))) for h in envs], axis=0)
+                    self.coef[i, j], self.rho[i, j], self.order[i, j] = _dominate(env, slowest)
+        self.gain = self.coef / (1.0 - self.rho) ** self.order
+        offsets = np.array([model.input_offsets.get(x, 0.0) for x in model.inputs])
+        self.offset = np.zeros(nr)
+        if np.any(offsets):
+            Q0 = (sp.Matrix(design.W).subs(nominal) * sp.Matrix(model.G).subs(nominal)).subs(s, 0)
+            self.offset = np.abs(np.array(Q0.evalf(), dtype=float)) @ offsets
+        self.inputs = tuple(model.inputs)
+
+    def bound(self, U: Any) -> np.ndarray:
+        """``J(t)`` (N x nr) for the inputs ``U`` (N x nu) of a record, from a zero past."""
+        from scipy.signal import lfilter
+
+        try:
+            A = np.abs(np.asarray(U, dtype=float).reshape(len(U), -1))
+        except (TypeError, ValueError):
+            raise SimulationError("U must be an N x inputs array of numbers") from None
+        if A.shape[1] != self.gain.shape[1]:
+            raise SimulationError(f"U must have {self.gain.shape[1]} columns {list(self.inputs)}, got {A.shape[1]}")
+        A = np.nan_to_num(A, nan=0.0, posinf=0.0)
+        out = np.tile(self.offset, (A.shape[0], 1))
+        for i in range(self.coef.shape[0]):
+            for j in range(self.coef.shape[1]):
+                if self.coef[i, j]:
+                    x = A[:, j]
+                    for _ in range(self.order[i, j]):
+                        x = lfilter([1.0], [1.0, -self.rho[i, j]], x)
+                    out[:, i] += self.coef[i, j] * x
+        return out
+
+    def online(self) -> _EnvelopeState:
+        """A state for sample-by-sample evaluation (equal to :meth:`bound` on the same inputs)."""
+        return _EnvelopeState(self)
+
+
+class _EnvelopeState:
+    def __init__(self, env: ModelErrorEnvelope) -> None:
+        self.env = env
+        self.s1 = np.zeros_like(env.coef)
+        self.s2 = np.zeros_like(env.coef)
+
+    def update(self, u: Sequence[float]) -> np.ndarray:
+        a = np.abs(np.nan_to_num(np.asarray(u, dtype=float), nan=0.0, posinf=0.0))
+        rho = self.env.rho
+        self.s1 = rho * self.s1 + a[None, :]
+        self.s2 = rho * self.s2 + self.s1
+        s = np.where(self.env.order == 2, self.s2, self.s1)
+        return self.env.offset + np.sum(self.env.coef * s, axis=1)
+
+
+def _dominate(env: np.ndarray, slowest: float) -> tuple[float, float, int]:
+    """(c, rho, order) with env(k) <= c rho^k (order 1) or c (k + 1) rho^k (order 2) on the whole envelope, with the
+    smallest steady-state sum c / (1 - rho)^order; rho is a little above the slowest pole so the bound keeps
+    decaying faster than the envelope beyond its computed length."""
+    k = np.arange(env.size)
+    if slowest <= 0:
+        return float(env[0]), 0.0, 1
+    best, best_total = (math.inf, 0.0, 1), math.inf
+    for order in (1, 2):
+        for q in (0.8, 0.9, 0.95, 0.98, 0.99, 0.995, 0.999):
+            rho = slowest ** q
+            with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+                basis = np.power(rho, k) * (k + 1 if order == 2 else 1)
+                ratio = np.where(env > 0, env / basis, 0.0)
+            if not np.all(np.isfinite(ratio)):
+                continue
+            peak = int(np.argmax(ratio))
+            if peak > 0.9 * env.size:     # still rising at the end: not a bound beyond it
+                continue
+            total = float(ratio[peak]) / (1.0 - rho) ** order
+            if total < best_total:
+                best, best_total = (float(ratio[peak]), rho, order), total
+    if not math.isfinite(best_total):  # pragma: no cover - an envelope that no candidate dominates
+        raise DesignError("cannot bound the model-error envelope by a decaying exponential: narrow the parameter box")
+    return best
+
+
+def _tustin_tf(b: np.ndarray, a: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """b(s)/a(s) (highest power first) with s = (2/Ts)(z - 1)/(z + 1), as polynomials in z (highest power first).
+
+    Done on the polynomials directly: scipy's cont2discrete goes through a state space and back, which loses a small
+    numerator to cancellation (a model-error response can be 1e-12 of its denominator's scale)."""
+    n = len(a) - 1
+    b = np.concatenate([np.zeros(n + 1 - len(b)), b])
+    zm1, zp1 = np.array([1.0, -1.0]), np.array([1.0, 1.0])
+    num, den = np.zeros(n + 1), np.zeros(n + 1)
+    for k in range(n + 1):                     # coefficient of s^(n-k)
+        p = n - k
+        term = np.array([(2.0 / Ts) ** p])
+        for _ in range(p):
+            term = np.polymul(term, zm1)
+        for _ in range(n - p):
+            term = np.polymul(term, zp1)
+        num += b[k] * term
+        den += a[k] * term
+    return num / den[0], den / den[0]
+
+
+def _impulse(b: np.ndarray, a: np.ndarray, max_horizon: int) -> np.ndarray:
+    """Impulse response of b/a (discrete, highest power first) until it has decayed to 1e-9 of its peak."""
+    from scipy.signal import lfilter
+
+    n = 1024
+    while True:
+        x = np.zeros(n)
+        x[0] = 1.0
+        h = lfilter(b, a, x)
+        peak = np.max(np.abs(h)) if h.size else 0.0
+        tail = np.max(np.abs(h[-n // 8:])) if h.size else 0.0
+        if peak == 0 or tail <= 1e-9 * peak or n >= max_horizon:
+            nz = np.flatnonzero(np.abs(h) > 1e-9 * peak) if peak else np.array([0])
+            return h[: int(nz[-1]) + 1] if nz.size else h[:1]
+        n = min(4 * n, max_horizon)
+
+
+def response_times(design: ResidualDesign, params: Mapping[str, float] | None = None,
+                   level: float = 0.95) -> np.ndarray:
+    """``nr x nf`` seconds: when each residual's response to a step of each fault it sees has settled within
+    ``1 - level`` of its final value (for a response that returns to zero: when it peaks), exactly from ``Rf``.
+
+    A residual that sees a fault may still read zero until this time after the onset; the monitor uses it to keep
+    such faults among the candidates.  Static responses give 0.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+    >>> d = design_structured_residuals(TransferMatrixModel.from_file("models/servo.toml"), normalize="paper")
+    >>> response_times(d).round(2)        # r1 sees f_y2 at once; the first-order channels settle in 3 T = 2.36 s
+    array([[0.  , 0.  , 2.36],
+           [0.  , 0.  , 2.36],
+           [2.36, 2.36, 0.  ]])
+    """
+    from scipy.signal import step
+
+    design = _check_design(design)
+    if not 0 < level < 1:
+        raise DesignError(f"level must be in (0, 1), got {level!r}")
+    model = design.model
+    values = dict(model.nominal)
+    if params:
+        values.update(model.validate_params(params))
+    sub = {model.parameter(k): v for k, v in values.items()}
+    Rf = sp.Matrix(design.Rf).subs(sub)
+    s = model.s
+    out = np.zeros(Rf.shape)
+    for i in range(Rf.rows):
+        for j in range(Rf.cols):
+            e = sp.cancel(Rf[i, j])
+            if e == 0 or not e.has(s):
+                continue
+            num, den = sp.fraction(e)
+            b = np.array(sp.Poly(num, s).all_coeffs(), dtype=float)
+            a = np.array(sp.Poly(den, s).all_coeffs(), dtype=float)
+            poles = np.roots(a)
+            if poles.size == 0:
+                continue
+            slow = float(np.min(np.abs(np.real(poles))))
+            if not slow > 0:
+                out[i, j] = math.inf
+                continue
+            T = np.linspace(0, 20 / slow, 20001)
+            _, y = step((b, a), T=T)
+            final = y[-1]
+            if abs(final) > 1e-12 * max(np.max(np.abs(y)), 1e-300):
+                outside = np.flatnonzero(np.abs(y - final) > (1 - level) * abs(final))
+                out[i, j] = float(T[outside[-1] + 1]) if outside.size and outside[-1] + 1 < T.size else 0.0
+            else:
+                out[i, j] = float(T[int(np.argmax(np.abs(y)))])
     return out

@@ -108,8 +108,12 @@ def test_unknown_pattern_is_reported_as_unknown():
     sig = FaultSignature([[0, 1, 1], [1, 0, 1], [1, 1, 0]], ["f_y1", "f_y2", "f_u"])
     m = TransferMatrixModel.from_file("models/servo.toml")
     f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=1e-3)
-    mon = ResidualMonitor(f, [1.0, 1.0, 1e9], mask=0.0, signature=sig)
+    mon = ResidualMonitor(f, [1.0, 1.0, 1e9], mask=0.0, signature=sig, response_times=np.zeros((3, 3)))
     assert mon.step([5.0, 0.0], [0.0]).decision == "unknown"     # only r2 fires: no column matches
+    # with the design's response times, r1 and r3 (first-order, 2.36 s) may not have responded yet: both faults that
+    # r2 sees stay candidates, and no single one is named
+    mon = ResidualMonitor(f, [1.0, 1.0, 1e9], mask=0.0, signature=sig)
+    assert mon.step([5.0, 0.0], [0.0]).decision == "f_y1|f_u"
 
 
 @pytest.mark.parametrize(
@@ -151,17 +155,17 @@ def test_stuck_encoder_at_a_regulated_speed_is_invisible(setup):
 
 
 def test_first_decision_isolation_time_and_candidates():
-    """The tacho offset is detected at once but first read as 'unknown' (r3 lags r1); the final single fault f_y2
-    holds from about 20 ms on. The summary says both, so a supervisor sees the transient."""
+    """The tacho offset is detected at once; while r3 (a filtered comparison) has not responded yet the decision is
+    the candidate set f_y2|f_u, not a single fault; the final single fault f_y2 holds from about 20 ms on."""
     from fdi_symbolic import experiment1
 
     res = experiment1([SensorOffset("tacho", 5.0, 15.0)], duration=20.0)
     assert res.candidates == frozenset({"f_y2"}) and res.isolated == "f_y2"
-    assert res.first_decision == "unknown" and res.detection_time == pytest.approx(0.0)
+    assert res.first_decision == "f_y2|f_u" and res.detection_time == pytest.approx(0.0)
     assert 0.0 < res.isolation_time < 0.2
     after = res.decisions[(res.t >= 15.0) & (res.t < 15.0 + res.isolation_time)]
     assert set(after) - {"f_y2"}                      # something else was decided before the isolation time
-    assert "first decision: unknown" in res.summary() and "final from +" in res.summary()
+    assert "first decision: f_y2|f_u" in res.summary() and "final from +" in res.summary()
 
 
 def test_indistinguishable_faults_give_a_candidate_set():

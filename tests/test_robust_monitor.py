@@ -1,0 +1,170 @@
+"""Issue 10, third part: the model-error envelope J(t), three-valued residuals and set-valued isolation.
+
+The worked example is the physical servo model (J, b, k +-10 %, tacho gain +-1 %) monitoring a simulated rig whose
+J, b and k are 10 %, -10 % and 8 % off the model: the plant the paper's fixed thresholds cannot stand.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+import sympy as sp
+from scipy.signal import cont2discrete, lfilter
+
+from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+from fdi_symbolic.errors import SimulationError
+from fdi_symbolic.runtime import ResidualMonitor
+from fdi_symbolic.servo import SensorOffset, ServoParams, simulate_many
+from fdi_symbolic.thresholds import ModelErrorEnvelope, _tustin_tf, noise_thresholds
+
+ROOT = Path(__file__).resolve().parent.parent
+SINGLE = {"f_y1", "f_y2", "f_u"}
+
+
+@pytest.fixture(scope="module")
+def setup():
+    m = TransferMatrixModel.from_file(ROOT / "models" / "servo_physical.toml")
+    d = design_structured_residuals(m, normalize="paper")
+    f = realize(d, params=m.nominal, Ts=1e-3)
+    return m, d, f, noise_thresholds(f, m.noise, 0.1), ModelErrorEnvelope(d, 1e-3)
+
+
+def _monitor(setup, **kw):
+    _, _, f, th, env = setup
+    return ResidualMonitor(f, th, mask=3.0, z_offset=[0.0, 0.0, ServoParams().friction_offset()], upper=env, **kw)
+
+
+def _run(faults, seed=0):
+    p = ServoParams()
+    plant = dataclasses.replace(p, J=p.J * 1.1, b=p.b * 0.9, k=p.k * 1.08)
+    return simulate_many(1, 30.0, 1e-3, [faults], [seed], p, plants=[plant])[0]
+
+
+def test_tustin_of_polynomials_matches_scipy_where_scipy_is_accurate():
+    b, a = np.array([2.0, 1.0]), np.array([1.0, 3.0, 2.0])
+    bd, ad, _ = cont2discrete((b, a), 0.01, method="bilinear")
+    ours = _tustin_tf(b, a, 0.01)
+    assert np.allclose(ours[0], np.ravel(bd)) and np.allclose(ours[1], np.ravel(ad))
+    # and keeps a tiny numerator that scipy's state-space round trip loses
+    tiny = _tustin_tf(np.array([-1.2e14]), np.array([8.9e24, 2.3e25, 1.4e25]), 1e-3)
+    assert tiny[0].sum() / tiny[1].sum() == pytest.approx(-1.2e14 / 1.4e25, rel=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_envelope_covers_every_plant_in_the_box(setup, seed):
+    """Linear plants drawn in the declared box, driven by steps and ramps: |r(t)| <= J(t) at every sample."""
+    m, d, f, _, env = setup
+    rng = np.random.default_rng(seed)
+    n = 8000
+    t = np.arange(n) * 1e-3
+    u = 0.01 + 0.01 * (t > 1) - 0.015 * (t > 4) + 0.002 * t + 0.002 * rng.standard_normal(n)
+    theta = {k: rng.uniform(*m.parameter_bounds[k]) for k in m.parameter_bounds}
+    values = {**m.nominal, **theta}
+    Y = []
+    for i in range(m.ny):
+        g = sp.cancel(m.G[i, 0].subs({m.parameter(k): sp.Rational(repr(v)) for k, v in values.items()}))
+        num, den = sp.fraction(g)
+        bd, ad = _tustin_tf(np.array(sp.Poly(num, m.s).all_coeffs(), float),
+                            np.array(sp.Poly(den, m.s).all_coeffs(), float), 1e-3)
+        Y.append(lfilter(bd, ad, u))
+    R = f.simulate(np.column_stack([*Y, u]))
+    J = env.bound(u[:, None])
+    assert np.all(np.abs(R) <= J * (1 + 1e-9) + 1e-300)
+    assert np.max(np.abs(R[:, 0]) / J[:, 0]) > 0.05            # and not absurdly loose
+
+
+def test_online_step_equals_offline_run(setup):
+    rec = _run([SensorOffset("tacho", 30.0, 5.0)])
+    n = 9000
+    mon = _monitor(setup)
+    res = mon.run(rec.z()[:n])
+    mon.reset()
+    online = [mon.step(z[:2], z[2:]).decision for z in rec.z()[:n]]
+    assert online == list(res.decisions)
+
+
+def test_fault_free_plant_ten_percent_off_gives_no_alarm(setup):
+    _, _, f, th, _ = setup
+    rec = _run([])
+    assert _monitor(setup).run(rec).false_alarm_count == 0
+    fixed = ResidualMonitor(f, th, mask=3.0, z_offset=[0.0, 0.0, ServoParams().friction_offset()]).run(rec)
+    assert fixed.false_alarm_count > 10                   # the noise thresholds alone do not stand the model error
+
+
+@pytest.mark.parametrize("sensor, size, truth", [("tacho", 30.0, "f_y2"), ("encoder", 30.0, "f_y1")])
+def test_large_sensor_faults_isolated_and_never_misnamed(setup, sensor, size, truth):
+    res = _monitor(setup).run(_run([SensorOffset(sensor, size, 15.0)]))
+    assert res.isolated == truth and res.candidates == frozenset({truth}) and res.false_alarm_count == 0
+    assert res.detection_time < 0.05 and res.isolation_time < 0.2
+    after = set(res.decisions[res.t >= 15.0].astype(str))
+    assert not (after & (SINGLE - {truth}))               # no sample names another single fault
+
+
+def test_small_tacho_offset_is_reported_as_one_of_the_sensors(setup):
+    """5 rpm at 30 rpm: only r3 (immune to J, b, k) can see it above the +-10 % model error, and r3 compares the two
+    sensors, so the data say 'a sensor', and the monitor says f_y1|f_y2 instead of guessing."""
+    res = _monitor(setup).run(_run([SensorOffset("tacho", 5.0, 15.0)]))
+    assert res.detection_time is not None and res.detection_time < 1.0 and res.false_alarm_count == 0
+    after = set(res.decisions[res.t >= 15.0].astype(str))
+    assert "f_y1|f_y2" in after and not (after & {"f_y1", "f_u"})
+    assert res.first_decision == "f_y1|f_y2"
+
+
+def test_constant_upper_thresholds_and_bad_arguments(setup):
+    _, _, f, th, env = setup
+    mon = ResidualMonitor(f, th, mask=0.0, upper=th * 10)
+    s = mon.step([th[1] * 3, 0.0], [0.0])                 # r2 between the thresholds: undecided, no alarm
+    assert s.decision == "no fault"
+    assert mon.step([th[1] * 30, 0.0], [0.0]).decision != "no fault"
+    with pytest.raises(SimulationError, match="must not be below"):
+        ResidualMonitor(f, th, upper=th / 2)
+    with pytest.raises(SimulationError, match="response_times must be a 3 x 3"):
+        ResidualMonitor(f, th, response_times=np.zeros((2, 3)))
+    other = TransferMatrixModel.from_strings([["1/(s+1)", "1/(s+2)"], ["1/(s+3)", "1/(s+4)"]],
+                                             params={})
+    other.declare_uncertainty()
+    with pytest.raises(SimulationError, match="z_offset must be 3 finite numbers"):
+        ResidualMonitor(f, th, z_offset=[ServoParams().friction_offset, 0.0, 0.0])
+
+
+def _moving_reference(t):
+    t = np.asarray(t)
+    return 20.0 + 20.0 * (t > 10) - 10.0 * (t > 20)
+
+
+@pytest.fixture(scope="module")
+def off_plant():
+    p = ServoParams()
+    return dataclasses.replace(p, J=p.J * 1.1, b=p.b * 0.9, k=p.k * 1.08)
+
+
+def test_experiment1_evaluations_on_a_plant_ten_percent_off(off_plant):
+    """Setpoint steps 20 -> 40 -> 30 rpm on a rig 10 % off its model: the paper's fixed thresholds false-alarm,
+    the robust ones do not, and the robust monitors isolate a tacho fault without naming another fault."""
+    from fdi_symbolic import experiment1
+
+    fixed = experiment1(duration=30.0, plant=off_plant, reference=_moving_reference)
+    assert fixed.false_alarm_count > 0
+    for ev in ("fixed-robust", "adaptive"):
+        free = experiment1(duration=30.0, plant=off_plant, reference=_moving_reference, evaluation=ev)
+        assert free.false_alarm_count == 0 and free.isolated == "no fault"
+        res = experiment1([SensorOffset("tacho", 30.0, 15.0)], duration=30.0, plant=off_plant,
+                          reference=_moving_reference, evaluation=ev)
+        assert res.isolated == "f_y2" and res.candidates == frozenset({"f_y2"}) and res.detection_time < 0.05
+        assert not (set(res.decisions[res.t >= 15.0].astype(str)) & {"f_y1", "f_u"})
+        assert res.extra["evaluation"] == ev
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(evaluation="robust"), "evaluation must be one of"),
+    (dict(plant="heavy"), "plant must be a ServoParams"),
+    (dict(evaluation="adaptive", debounce=(2, 3)), "debounce applies"),
+])
+def test_experiment1_bad_evaluation_arguments(kwargs, match):
+    from fdi_symbolic import experiment1
+
+    with pytest.raises(SimulationError, match=match):
+        experiment1(duration=4.0, **kwargs)
