@@ -14,17 +14,21 @@ from fdi_symbolic.evaluate import run_campaign  # noqa: E402
 
 
 def run(runs: int = 1000) -> list[str]:
-    t = time.perf_counter()
-    res = run_campaign(runs=runs, progress=False)
-    wall = time.perf_counter() - t
-    n = int(res.summary["runs"].sum()) // len(res.meta["schemes"])
-    samples = n * 30_000
-    ok = "met" if (runs < 1000 or wall < 120) else "MISSED"
     lines = ["## Comparison campaign (`run_campaign`, default scenarios, 3 schemes per run)", "",
-             "| runs | cores | wall [s] | runs/s | simulated samples/s | target |", "|---|---|---|---|---|---|",
-             f"| {n} | {os.cpu_count()} | {wall:.1f} | {n / wall:.1f} | {samples / wall:,.0f} | "
-             f"1000 runs < 120 s: {ok} |"]
-    print(lines[-1], flush=True)
+             "| evaluations of hardware+model | runs | cores | wall [s] | runs/s | simulated samples/s | ratio | target |",
+             "|---|---|---|---|---|---|---|---|"]
+    base = None
+    for evaluations in (("fixed",), ("fixed", "fixed-robust", "adaptive")):
+        t = time.perf_counter()
+        res = run_campaign(runs=runs, progress=False, evaluations=evaluations)
+        wall = time.perf_counter() - t
+        n = len(res.runs[["scenario", "run"]].drop_duplicates())
+        samples = n * 30_000
+        base = base or wall
+        ok = "met" if (runs < 1000 or wall < 120) else "MISSED"
+        lines.append(f"| {', '.join(evaluations)} | {n} | {os.cpu_count()} | {wall:.1f} | {n / wall:.1f} | "
+                     f"{samples / wall:,.0f} | {wall / base:.2f} | 1000 runs < 120 s: {ok} |")
+        print(lines[-1], flush=True)
     return lines
 
 

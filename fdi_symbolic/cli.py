@@ -289,11 +289,18 @@ def _cmd_codegen_all(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from .evaluate import run_campaign
+    from .evaluate import default_scenarios, robust_scenarios, run_campaign
+    from .experiments import EVALUATIONS
 
+    evaluations = tuple(x.strip() for x in args.evaluations.split(",") if x.strip())
+    bad = [x for x in evaluations if x not in EVALUATIONS]
+    if bad or not evaluations:
+        raise FDIError(f"--evaluations must be a comma-separated subset of {','.join(EVALUATIONS)}, "
+                       f"got {args.evaluations!r}")
     out = writable_dir(args.out, "--out folder")
-    res = run_campaign(runs=args.runs, seed=args.seed, duration=args.duration, scheduler=args.scheduler,
-                       progress=not args.no_progress, workers=args.workers)
+    scenarios = robust_scenarios() if args.scenarios == "robust" else default_scenarios()
+    res = run_campaign(scenarios, runs=args.runs, seed=args.seed, duration=args.duration, scheduler=args.scheduler,
+                       progress=not args.no_progress, workers=args.workers, evaluations=evaluations)
     (out / "campaign.md").write_text(res.to_markdown())
     res.to_csv(out / "campaign.csv")
     res.runs.to_csv(out / "campaign_runs.csv", index=False)
@@ -365,6 +372,11 @@ def build_parser() -> argparse.ArgumentParser:
                       help="local worker processes (default: all cores)")
     cmp_.add_argument("--out", default="out", help="folder for the table and plots (default: out)")
     cmp_.add_argument("--no-progress", action="store_true", help="no progress bar")
+    cmp_.add_argument("--evaluations", default="fixed,fixed-robust,adaptive",
+                      help="how hardware+model evaluates its residuals (default: all three)")
+    cmp_.add_argument("--scenarios", choices=["default", "robust"], default="default",
+                      help="default: the paper's fault and model-error scenarios; robust: plants inside "
+                           "servo_physical.toml's declared set on a 10-50 rpm step/ramp profile")
     cmp_.set_defaults(func=_cmd_compare)
     demo = sub.add_parser("demo", help="the end-to-end demonstration on the paper's servo")
     demo.add_argument("--model", default=str(DEFAULT_MODEL), help="model file (default: models/servo.toml)")

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import hashlib
 import math
 import os
@@ -37,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from .errors import SimulationError
+from .experiments import EVALUATIONS
 from .servo import (
     FAULT_TYPES,
     ActuatorGain,
@@ -72,7 +74,8 @@ class Scenario:
     name : str
     faults : tuple of fault objects (their ``t0`` is the nominal onset; runs draw it within +-``onset_spread``)
     model_error : float
-        Relative spread of the plant's J, b and k and of the tacho gain away from the design model (0.1 = +-10 %).
+        Relative spread of the plant's J, b and k away from the design model (0.1 = +-10 %), and of the tacho gain
+        unless *tacho_error* is given.
     noise : float
         Factor on the tachogenerator noise.
     onset_spread : float
@@ -90,6 +93,8 @@ class Scenario:
     model_error: float = 0.0
     noise: float = 1.0
     onset_spread: float = 3.0
+    reference: Any = None
+    tacho_error: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -106,6 +111,10 @@ class Scenario:
                 raise SimulationError(f"scenario {self.name!r}: {what} = {v!r} must be a finite number >= 0")
         if self.model_error >= 0.5:
             raise SimulationError(f"scenario {self.name!r}: model_error {self.model_error} must be below 0.5")
+        te = self.tacho_error
+        if te is not None and (isinstance(te, bool) or not isinstance(te, (int, float)) or not 0 <= te < 0.5):
+            raise SimulationError(f"scenario {self.name!r}: tacho_error = {te!r} must be a number in [0, 0.5)")
+        object.__setattr__(self, "reference", _check_reference(self.reference, self.name))
 
     @property
     def truth(self) -> str:
@@ -120,6 +129,79 @@ class Scenario:
             if f is not None and hasattr(f, attr):
                 return float(getattr(f, attr))
         return None
+
+
+def _check_reference(ref: Any, name: str) -> Any:
+    """None, a speed in rpm, or breakpoints ((t, rpm), ...) interpolated linearly (a repeated time is a step)."""
+    if ref is None:
+        return None
+    if isinstance(ref, (int, float)) and not isinstance(ref, bool):
+        if not math.isfinite(ref):
+            raise SimulationError(f"scenario {name!r}: reference {ref!r} must be finite")
+        return float(ref)
+    try:
+        pts = tuple((float(t), float(v)) for t, v in ref)
+    except (TypeError, ValueError):
+        raise SimulationError(f"scenario {name!r}: reference must be None, a speed or ((t, rpm), ...) points, "
+                              f"got {ref!r}") from None
+    ts = [q[0] for q in pts]
+    if not pts or not all(math.isfinite(x) for q in pts for x in q) or any(b < a for a, b in zip(ts, ts[1:])):
+        raise SimulationError(f"scenario {name!r}: reference points must be finite with non-decreasing times")
+    return pts
+
+
+def _reference_function(ref: Any) -> Any:
+    if ref is None or isinstance(ref, float):
+        return ref
+    return _Profile(np.array([q[0] for q in ref]), np.array([q[1] for q in ref]))
+
+
+class _Profile:
+    """A picklable piecewise-linear reference ``t -> rpm``; at a repeated time the later value holds from then on.
+
+    Examples
+    --------
+    >>> _Profile(np.array([0.0, 1.0, 1.0, 2.0]), np.array([10.0, 10.0, 30.0, 40.0]))(np.array([0.5, 1.0, 1.5]))
+    array([10., 30., 35.])
+    """
+
+    def __init__(self, ts: np.ndarray, vs: np.ndarray) -> None:
+        self.ts, self.vs = ts, vs
+
+    def __call__(self, t: Any) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        k = np.clip(np.searchsorted(self.ts, t, side="right"), 1, len(self.ts) - 1)
+        t0, t1, v0, v1 = self.ts[k - 1], self.ts[k], self.vs[k - 1], self.vs[k]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            w = np.where(t1 > t0, (t - t0) / (t1 - t0), 1.0)
+        out = v0 + np.clip(w, 0.0, 1.0) * (v1 - v0)
+        return np.where(t >= self.ts[-1], self.vs[-1], np.where(t < self.ts[0], self.vs[0], out))
+
+
+#: steps and ramps between 10 and 50 rpm (issue 10's campaign profile)
+STEP_RAMP_PROFILE = ((0.0, 30.0), (6.0, 30.0), (6.0, 10.0), (9.0, 10.0), (12.0, 50.0), (16.0, 50.0), (16.0, 20.0),
+                     (22.0, 40.0), (1e9, 40.0))
+
+
+def robust_scenarios() -> list[Scenario]:
+    """Issue 10's campaign: plants inside the declared set of ``models/servo_physical.toml`` (J, b, k +-10 %,
+    tacho gain +-1 %), the 10-50 rpm step and ramp profile, noise x1 and x2 (sigma estimated at commissioning).
+
+    Examples
+    --------
+    >>> [s.name for s in robust_scenarios()][:2]
+    ['robust_no_fault', 'robust_no_fault_noise2']
+    """
+    kw: dict[str, Any] = dict(model_error=0.1, tacho_error=0.01, reference=STEP_RAMP_PROFILE)
+    t0 = 15.0
+    return [
+        Scenario("robust_no_fault", **kw), Scenario("robust_no_fault_noise2", noise=2.0, **kw),
+        Scenario("robust_tacho_offset_30rpm", (SensorOffset("tacho", 30.0, t0),), **kw),
+        Scenario("robust_tacho_offset_10rpm", (SensorOffset("tacho", 10.0, t0),), **kw),
+        Scenario("robust_encoder_offset_30rpm", (SensorOffset("encoder", 30.0, t0),), **kw),
+        Scenario("robust_actuator_gain_0.5", (ActuatorGain(0.5, t0),), **kw),
+        Scenario("robust_tacho_offset_30rpm_noise2", (SensorOffset("tacho", 30.0, t0),), noise=2.0, **kw),
+    ]
 
 
 def default_scenarios() -> list[Scenario]:
@@ -225,8 +307,8 @@ def _peaks(res: Any, mask: float) -> tuple[float, float]:
 
 def _run_task(task: tuple) -> list[dict]:
     """One run of one scenario for every scheme (executed in a worker process or on a Dask worker)."""
-    scenario, run, seed, duration, Ts, schemes = task
-    from .experiments import setup_experiment1, setup_experiment2
+    scenario, run, seed, duration, Ts, schemes, evaluations = task
+    from .experiments import setup_experiment1, setup_experiment2, setup_robust
 
     rng = np.random.default_rng(seed)
     dt = rng.uniform(-scenario.onset_spread, scenario.onset_spread) if scenario.faults else 0.0
@@ -234,24 +316,32 @@ def _run_task(task: tuple) -> list[dict]:
     p = ServoParams()
     e = scenario.model_error
     plant, gain = p, 1.0
-    if e > 0:
+    if e > 0 or scenario.tacho_error:
         fJ, fb, fk, fg = rng.uniform(1 - e, 1 + e, size=4)
         plant = dataclasses.replace(p, J=p.J * fJ, b=p.b * fb, k=p.k * fk)
         gain = float(fg)
+        if scenario.tacho_error is not None:     # the same draw, scaled to the tacho's own spread
+            te = scenario.tacho_error
+            gain = 1.0 + (fg - 1.0) / e * te if e > 0 else float(rng.uniform(1 - te, 1 + te))
     rows = []
     base = {"scenario": scenario.name, "run": run, "seed": seed, "truth": scenario.truth,
             "onset": (faults[0].t0 if faults else None), "size": scenario.size}
     try:
-        rec = simulate_many(1, duration, Ts, [faults], [seed], p, tacho_gains=[gain], plants=[plant],
-                            noise_scales=[scenario.noise])[0]
+        rec = simulate_many(1, duration, Ts, [faults], [seed], p, reference=_reference_function(scenario.reference),
+                            tacho_gains=[gain], plants=[plant], noise_scales=[scenario.noise])[0]
     except Exception as exc:  # a failing scenario is reported, not dropped
         return [{**base, "scheme": s, "error": f"{type(exc).__name__}: {exc}"} for s in schemes]
     fault_free_s = max(0.0, (rec.fault_onset if rec.fault_onset is not None else duration) - 3.0)
-    for s in schemes:
-        row = {**base, "scheme": s, "error": "", "fault_free_s": fault_free_s}
+    jobs = [(s, ev) for s in schemes for ev in (evaluations if s == "hardware+model" else ("fixed",))]
+    for s, ev in jobs:
+        row = {**base, "scheme": s, "evaluation": ev, "error": "", "fault_free_s": fault_free_s}
         try:
             if s == "hardware+model":
-                res = setup_experiment1(Ts).monitor().run(rec)
+                if ev == "fixed":
+                    mon = setup_experiment1(Ts).monitor()
+                else:
+                    mon = setup_robust(Ts, noise_sigma=_commissioned_sigma(scenario.noise, Ts)).monitor(ev)
+                res = mon.run(rec)
                 _check_samples(res)
                 pre, post = _peaks(res, 3.0)
                 row.update(_result_row(res, scenario.truth, pre, post))
@@ -281,6 +371,18 @@ def _check_samples(res: Any) -> None:
 # 2-out-of-3 voting threshold on |tacho_i - median| in rpm: 1.5 x the largest fault-free deviation seen on this
 # simulation's 0.2 rpm tacho noise (about 1 rpm)
 _TRIPLEX_THRESHOLD = 1.5
+
+
+@functools.lru_cache(maxsize=8)
+def _commissioned_sigma(noise: float, Ts: float) -> tuple[float, float]:
+    """Sensor noise estimated from a fault-free commissioning run at this noise level (steps between 20 and 40 rpm)."""
+    from .thresholds import estimate_noise
+
+    rec = simulate_many(1, 20.0, Ts, [()], [777], ServoParams(), reference=_Profile(
+        np.array([0.0, 10.0, 10.0, 1e9]), np.array([20.0, 20.0, 40.0, 40.0])), noise_scales=[noise])[0]
+    live = rec.t >= 3.0
+    sig = estimate_noise(np.column_stack([rec.y_encoder[live], rec.y_tacho[live]]))
+    return float(sig[0]), float(sig[1])
 
 
 def _run_chunk(tasks: list[tuple]) -> list[dict]:
@@ -316,7 +418,7 @@ class CampaignResult:
     meta: dict = field(default_factory=dict)
 
     def to_markdown(self) -> str:
-        cols = ["scheme", "scenario", "runs", "false_alarm_rate", "false_alarm_run_rate", "missed_detection_rate",
+        cols = ["scheme", "evaluation", "scenario", "runs", "false_alarm_rate", "false_alarm_run_rate", "missed_detection_rate",
                 "mean_detection_time", "p95_detection_time", "isolation_rate", "mean_isolation_time",
                 "wrong_isolation_rate", "wrong_decision_run_rate", "mean_candidates", "sensors", "cost", "errors"]
         df = self.summary[cols]
@@ -350,14 +452,14 @@ class CampaignResult:
         runs = self.runs[self.runs["error"] == ""]
         sized = runs[runs["scenario"].str.startswith("tacho_offset_") & ~runs["scenario"].str.contains("model")]
         fig, ax = plt.subplots(figsize=(6, 4))
-        for s, g in sized.groupby("scheme"):
+        for s, g in sized.groupby(_label(sized)):
             agg = g.groupby("size")["detection_time"].mean()
             ax.plot(agg.index, agg.values * 1e3, "o-", label=s)
         paths.append(_finish(fig, ax, "tacho offset [rpm]", "mean detection time [ms]", "Detection time vs fault size",
                              out / "campaign_detection_time_vs_size.png"))
         fig, ax = plt.subplots(figsize=(6, 4))
         lam = np.geomspace(0.3, 5.0, 40)
-        for s, g in runs.groupby("scheme"):
+        for s, g in runs.groupby(_label(runs)):
             free = g[g["truth"] == NO_FAULT]["pre_peak"].to_numpy(dtype=float)
             faulty = g[g["truth"] != NO_FAULT]["post_peak"].to_numpy(dtype=float)
             if not len(free) or not len(faulty):
@@ -368,6 +470,14 @@ class CampaignResult:
         paths.append(_finish(fig, ax, "fraction of fault-free runs with a false alarm", "fraction of faulty runs detected",
                              "Threshold sweep (thresholds x 0.3 ... 5)", out / "campaign_threshold_sweep.png"))
         return paths
+
+
+def _label(df):
+    """Scheme names for the legends, with the evaluation when it is not the scheme's own ("fixed")."""
+    ev = df["evaluation"] if "evaluation" in df else None
+    if ev is None:
+        return df["scheme"]
+    return df["scheme"].where(ev == "fixed", df["scheme"] + " (" + ev.astype(str) + ")")
 
 
 def _finish(fig, ax, xlabel: str, ylabel: str, title: str, path: Path) -> Path:
@@ -393,9 +503,12 @@ def _summarize(rows: list[dict], duration: float):
               "isolation_time", "n_candidates", "wrong_decision"):
         if c not in df:
             df[c] = np.nan
-    df = df.sort_values(["scheme", "scenario", "run"], kind="stable").reset_index(drop=True)
+    if "evaluation" not in df:
+        df["evaluation"] = "fixed"
+    df["evaluation"] = df["evaluation"].fillna("fixed")
+    df = df.sort_values(["scheme", "evaluation", "scenario", "run"], kind="stable").reset_index(drop=True)
     out = []
-    for (scheme, scen), g in df.groupby(["scheme", "scenario"], sort=True):
+    for (scheme, evaluation, scen), g in df.groupby(["scheme", "evaluation", "scenario"], sort=True):
         ok = g[g["error"] == ""]
         truth = g["truth"].iloc[0]
         hours = ok["fault_free_s"].sum() / 3600.0
@@ -405,7 +518,8 @@ def _summarize(rows: list[dict], duration: float):
         missed = float(ok["detection_time"].isna().mean()) if faulty and len(ok) else float("nan")
         iso = float((ok["isolated"] == truth).mean()) if len(ok) else float("nan")
         out.append({
-            "scheme": scheme, "scenario": scen, "runs": len(g), "errors": int((g["error"] != "").sum()),
+            "scheme": scheme, "evaluation": evaluation, "scenario": scen, "runs": len(g),
+            "errors": int((g["error"] != "").sum()),
             "false_alarm_rate": fa_rate,
             "false_alarm_run_rate": float((ok["false_alarms"] > 0).mean()) if len(ok) else float("nan"),
             "missed_detection_rate": missed,
@@ -511,7 +625,8 @@ def _probe_scheduler(host: str, port: int, address: str, timeout: float) -> None
 
 def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[str] = SCHEMES, runs: int = 100,
                  seed: int = 0, duration: float = 30.0, scheduler: str | Any | None = None, progress: bool = True,
-                 workers: int | None = None, Ts: float = 0.001) -> CampaignResult:
+                 workers: int | None = None, Ts: float = 0.001,
+                 evaluations: Sequence[str] = ("fixed", "fixed-robust", "adaptive")) -> CampaignResult:
     """Monte-Carlo campaign: *runs* runs in total, spread evenly over the scenarios, each run seen by every scheme.
 
     Parameters
@@ -528,12 +643,17 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
         ``None``/``"local"``: a process pool over *workers* cores (default all).
     progress : bool
         A tqdm progress bar.
+    evaluations : subset of ``("fixed", "fixed-robust", "adaptive")``
+        How the hardware+model scheme evaluates its residuals (see :func:`~fdi_symbolic.experiments.experiment1`);
+        each is a row of the summary (column ``evaluation``).  The other schemes have their own thresholds
+        (``evaluation = "fixed"``).
 
     Examples
     --------
     >>> res = run_campaign([Scenario("no_fault")], runs=1, duration=6.0, progress=False, workers=1)
-    >>> list(res.summary.scheme)
-    ['hardware+model', 'model-bank', 'triplex-vote']
+    >>> list(zip(res.summary.scheme, res.summary.evaluation))       # doctest: +NORMALIZE_WHITESPACE
+    [('hardware+model', 'adaptive'), ('hardware+model', 'fixed'), ('hardware+model', 'fixed-robust'),
+     ('model-bank', 'fixed'), ('triplex-vote', 'fixed')]
     """
     scenarios = default_scenarios() if scenarios is None else list(scenarios)
     if not scenarios or not all(isinstance(s, Scenario) for s in scenarios):
@@ -541,6 +661,10 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
     if len({s.name for s in scenarios}) != len(scenarios):
         raise SimulationError("scenario names must be unique")
     schemes = tuple(schemes)
+    evaluations = tuple(evaluations) if not isinstance(evaluations, str) else (evaluations,)
+    bad_ev = [e for e in evaluations if e not in EVALUATIONS]
+    if bad_ev or not evaluations:
+        raise SimulationError(f"unknown evaluations {bad_ev}; expected a subset of {list(EVALUATIONS)}")
     bad = [s for s in schemes if s not in SCHEMES]
     if bad or not schemes:
         raise SimulationError(f"unknown schemes {bad}; expected a subset of {list(SCHEMES)}")
@@ -556,7 +680,8 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
     if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not (1e-5 <= Ts <= 0.1):
         raise SimulationError(f"Ts must be a sample time in 1e-5 ... 0.1 s, got {Ts!r}")
     per = max(1, math.ceil(runs / len(scenarios)))
-    tasks = [(sc, r, _seed(seed, sc.name, r), float(duration), float(Ts), schemes) for sc in scenarios for r in range(per)]
+    tasks = [(sc, r, _seed(seed, sc.name, r), float(duration), float(Ts), schemes, evaluations)
+             for sc in scenarios for r in range(per)]
     chunks = [tasks[i:i + 10] for i in range(0, len(tasks), 10)]
     rows: list[dict] = []
     client, own = (None, False) if scheduler is None or scheduler == "local" else _dask_client(scheduler)

@@ -141,11 +141,12 @@ class RobustSetup:
 
 @functools.lru_cache(maxsize=8)
 def setup_robust(Ts: float = 0.001, params: ServoParams | None = None, false_alarms_per_hour: float = 0.1,
-                 mask: float = 3.0) -> RobustSetup:
+                 mask: float = 3.0, noise_sigma: tuple[float, float] | None = None) -> RobustSetup:
     """Design, realize and set thresholds from ``models/servo_physical.toml`` (cached).
 
     The nominal values are those of the design rig *params* (its R, k, J, b, supply voltage and tacho gain); the
-    declared uncertainty is the model file's.
+    declared uncertainty is the model file's.  *noise_sigma* ``(encoder, tacho)`` replaces the declared sensor
+    noise (e.g. estimated at commissioning with :func:`~fdi_symbolic.thresholds.estimate_noise`).
 
     Examples
     --------
@@ -160,7 +161,8 @@ def setup_robust(Ts: float = 0.001, params: ServoParams | None = None, false_ala
     model.nominal.update({"R": p.R, "k": p.k, "J": p.J, "b": p.b, "vmax": p.v_max, "gt": p.tacho_gain, "ge": 1.0})
     design = design_structured_residuals(model, normalize="paper")
     filt = realize(design, params=model.nominal, Ts=Ts)
-    th = noise_thresholds(filt, model.noise, false_alarms_per_hour)
+    sigma = dict(model.noise) if noise_sigma is None else {"y1": float(noise_sigma[0]), "y2": float(noise_sigma[1])}
+    th = noise_thresholds(filt, sigma, false_alarms_per_hour)
     env = ModelErrorEnvelope(design, Ts)
     u_max = PROFILE_RPM[1] / p.steady_gain_rpm() + p.friction_offset()
     robust = th + env.offset + env.gain @ np.array([u_max])

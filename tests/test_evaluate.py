@@ -15,7 +15,8 @@ SMALL = [Scenario("no_fault"), Scenario("huge_offset", (SensorOffset("tacho", 15
 
 @pytest.fixture(scope="module")
 def small():
-    return run_campaign(SMALL, runs=6, duration=14.0, progress=False, workers=1, seed=3)
+    """The paper's schemes as they were: the fixed evaluation (the robust ones have their own tests)."""
+    return run_campaign(SMALL, runs=6, duration=14.0, progress=False, workers=1, seed=3, evaluations=("fixed",))
 
 
 def _row(res, scheme, scenario):
@@ -49,20 +50,20 @@ def test_sensor_counts_and_run_rows(small):
     assert dict(zip(small.summary.scheme, small.summary.sensors)) == {"hardware+model": 2, "model-bank": 1,
                                                                      "triplex-vote": 3}
     assert len(small.runs) == 3 * 2 * 3
-    assert "| scheme | scenario |" in small.to_markdown()
+    assert "| scheme | evaluation | scenario |" in small.to_markdown()
 
 
 def test_same_seed_same_table_and_other_seed_differs(small):
-    again = run_campaign(SMALL, runs=6, duration=14.0, progress=False, workers=1, seed=3)
+    again = run_campaign(SMALL, runs=6, duration=14.0, progress=False, workers=1, seed=3, evaluations=("fixed",))
     cols = ["scheme", "scenario", "isolated", "detection_time", "false_alarms", "onset"]
     assert again.runs[cols].equals(small.runs[cols])
-    other = run_campaign(SMALL[1:2], runs=2, duration=14.0, progress=False, workers=1, seed=4)
+    other = run_campaign(SMALL[1:2], runs=2, duration=14.0, progress=False, workers=1, seed=4, evaluations=("fixed",))
     assert not np.allclose(other.runs["onset"].to_numpy(dtype=float),
                            small.runs[small.runs.scenario == "huge_offset"]["onset"].to_numpy(dtype=float)[:6])
 
 
 def test_process_pool_equals_serial(small):
-    pooled = run_campaign(SMALL, runs=6, duration=14.0, progress=False, workers=2, seed=3)
+    pooled = run_campaign(SMALL, runs=6, duration=14.0, progress=False, workers=2, seed=3, evaluations=("fixed",))
     cols = ["scheme", "scenario", "run", "isolated", "detection_time", "false_alarms"]
     assert pooled.runs[cols].equals(small.runs[cols])
 
@@ -71,7 +72,8 @@ def test_dask_local_cluster_equals_local_run(small):
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                                   dashboard_address=None) as cluster, distributed.Client(cluster) as client:
-        remote = run_campaign(SMALL, runs=6, duration=14.0, progress=False, seed=3, scheduler=client)
+        remote = run_campaign(SMALL, runs=6, duration=14.0, progress=False, seed=3, scheduler=client,
+                              evaluations=("fixed",))
     cols = ["scheme", "scenario", "run", "isolated", "detection_time", "false_alarms"]
     assert remote.runs[cols].equals(small.runs[cols])
     assert remote.summary.equals(small.summary)
@@ -121,9 +123,54 @@ def test_campaign_reports_wrong_single_fault_decisions():
     """The paper's tacho offset: isolated correctly, but the transient names f_u for some milliseconds in every
     run (issue 10): the campaign measures it instead of hiding it in the majority vote."""
     res = run_campaign([Scenario("tacho", (SensorOffset("tacho", 5.0, 10.0),), onset_spread=0.0)], runs=2,
-                       duration=14.0, progress=False, workers=1, schemes=("hardware+model", "model-bank"))
+                       duration=14.0, progress=False, workers=1, schemes=("hardware+model", "model-bank"),
+                       evaluations=("fixed",))
     s = res.summary.set_index("scheme")
     assert s.loc["hardware+model", "isolation_rate"] == 1.0 and s.loc["hardware+model", "wrong_isolation_rate"] == 0.0
     assert s.loc["hardware+model", "wrong_decision_run_rate"] == 1.0
     assert 0.0 < s.loc["hardware+model", "mean_isolation_time"] < 0.2
     assert s.loc["model-bank", "wrong_decision_run_rate"] == 0.0 and s.loc["model-bank", "mean_candidates"] == 1.0
+
+
+def test_robust_campaign_evaluations():
+    """Issue 10's campaign in miniature: plants inside the declared set on the 10-50 rpm profile. The paper's
+    fixed thresholds false-alarm in every run; the robust evaluations never do, and never name a wrong fault."""
+    from fdi_symbolic.evaluate import robust_scenarios
+
+    pick = {s.name: s for s in robust_scenarios()}
+    scen = [pick["robust_no_fault_noise2"], pick["robust_tacho_offset_30rpm"]]
+    res = run_campaign(scen, runs=2, duration=24.0, progress=False, workers=1, schemes=("hardware+model",))
+    s = res.summary.set_index(["evaluation", "scenario"])
+    assert s.loc[("fixed", "robust_no_fault_noise2"), "false_alarm_run_rate"] == 1.0
+    for ev in ("fixed-robust", "adaptive"):
+        assert s.loc[(ev, "robust_no_fault_noise2"), "false_alarm_run_rate"] == 0.0
+        assert s.loc[(ev, "robust_tacho_offset_30rpm"), "wrong_decision_run_rate"] == 0.0
+        assert s.loc[(ev, "robust_tacho_offset_30rpm"), "missed_detection_rate"] == 0.0
+    assert s.loc[("adaptive", "robust_tacho_offset_30rpm"), "isolation_rate"] == 1.0
+    assert set(res.summary["evaluation"]) == {"fixed", "fixed-robust", "adaptive"}
+    assert res.to_markdown().startswith("| scheme | evaluation | scenario |")
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(reference="fast"), "reference must be None"),
+    (dict(reference=((1.0, 10.0), (0.0, 20.0))), "non-decreasing"),
+    (dict(reference=float("inf")), "finite"),
+    (dict(tacho_error=0.7), "tacho_error"),
+])
+def test_bad_scenario_references(kwargs, match):
+    with pytest.raises(SimulationError, match=match):
+        Scenario("x", **kwargs)
+
+
+def test_unknown_evaluation_refused():
+    with pytest.raises(SimulationError, match="unknown evaluations"):
+        run_campaign([Scenario("no_fault")], runs=1, progress=False, evaluations=("magic",))
+
+
+def test_profile_reference_steps_and_ramps():
+    from fdi_symbolic.evaluate import STEP_RAMP_PROFILE, _reference_function
+
+    f = _reference_function(Scenario("p", reference=STEP_RAMP_PROFILE).reference)
+    v = f(np.array([0.0, 5.9, 6.0, 8.0, 10.5, 12.0, 15.0, 16.0, 19.0, 29.0]))
+    assert np.allclose(v, [30, 30, 10, 10, 30, 50, 50, 20, 30, 40])
+    assert v.min() >= 10 and v.max() <= 50

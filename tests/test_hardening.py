@@ -643,6 +643,8 @@ CLI_ROWS = [
     (lambda d: ["compare", "--runs", "1", "--duration", "4", "--scheduler", "localhost", "--out", str(d / "o")],
      "tcp://host:port"),
     (lambda d: ["demo", "--seed", "x"], "--seed"),
+    (lambda d: ["compare", "--evaluations", "fast", "--out", str(d / "o")], "--evaluations"),
+    (lambda d: ["compare", "--scenarios", "all"], "invalid choice"),
 ]
 
 
