@@ -1,4 +1,4 @@
-"""Writes the four notebooks (outputs stripped).  Run: python notebooks/build_notebooks.py"""
+"""Writes the notebooks (outputs stripped).  Run: python notebooks/build_notebooks.py"""
 
 from pathlib import Path
 
@@ -72,7 +72,7 @@ NB3 = [
     "             Scenario(\"tacho_offset_10rpm\", (SensorOffset(\"tacho\", 10.0, 8.0),)),\n"
     "             Scenario(\"actuator_gain_0.8\", (ActuatorGain(0.8, 8.0),)),\n"
     "             Scenario(\"magnetic_5rpm\", (MagneticDisturbance(5.0, 8.0),))]\n"
-    "camp = run_campaign(scenarios, runs=12, duration=15.0, workers=1, progress=True)\n"
+    "camp = run_campaign(scenarios, runs=12, duration=15.0, workers=1, progress=True, evaluations=(\"fixed\",))\n"
     "display(Markdown(camp.to_markdown()))",
     "for p in camp.plot(\"out\"):\n    display(Image(filename=str(p)))",
     "md:## The threshold trade-off\n\nScaling all thresholds trades detection against false alarms; the sweep "
@@ -113,7 +113,62 @@ NB4 = [
     "assert np.allclose(R_c, R_py, rtol=1e-9, atol=1e-6) and np.allclose(R_c, R_rt, rtol=1e-9, atol=1e-6)",
 ]
 
+NB5 = [
+    "md:# 5. Thresholds that hold on a real plant\n\nThe physical servo model (`models/servo_physical.toml`) declares "
+    "what a datasheet knows: J, b and k within +-10 %, the tacho gain within +-1 %, sensor noise, the friction PWM "
+    "to +-0.0005. From it: exact model-error sensitivities, thresholds for a stated false-alarm rate, the smallest "
+    "faults that can be detected and isolated, and an adaptive monitor that never names a fault the data cannot "
+    "tell apart.",
+    "import dataclasses\nimport numpy as np\nimport matplotlib.pyplot as plt\n"
+    "from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize, experiment1\n"
+    "from fdi_symbolic.uncertainty import immune_parameters, sensitivities\n"
+    "from fdi_symbolic.thresholds import noise_thresholds, model_error_bound, minimal_detectable_faults\n"
+    "from fdi_symbolic.experiments import save_robust_figure\nfrom fdi_symbolic.servo import SensorOffset, ServoParams\n\n"
+    "m = TransferMatrixModel.from_file(\"../models/servo_physical.toml\")\nd = design_structured_residuals(m, normalize=\"paper\")\n"
+    "for eq in d.residual_equations():\n    display(eq)",
+    "md:## Which residual sees which model error\n\nExactly: `W(theta0) G(theta)` with one parameter free at a time. "
+    "The sensor comparison r3 (blind to the actuator fault) does not depend on J, b, k, R or vmax at all.",
+    "imm = immune_parameters(d)\nfor r, ps in imm.items():\n    print(r, \"is immune to\", sorted(ps))\n"
+    "assert {\"J\", \"b\", \"k\"} <= imm[\"r3\"]\nsensitivities(d, [\"J\", \"gt\"])[\"J\"]",
+    "md:## Thresholds at 30 rpm: noise for 0.1 false alarms per hour, plus the model error of the declared box",
+    "f = realize(d, params=m.nominal, Ts=1e-3)\nu30 = 30 / ServoParams().steady_gain_rpm()\n"
+    "th = noise_thresholds(f, m.noise, 0.1)\nbound = model_error_bound(d, [u30])\nrobust = th + bound\n"
+    "for i, r in enumerate(d.residuals):\n    print(f\"{r}: noise {th[i]:.3g}, model error {bound[i]:.3g}, robust {robust[i]:.3g}\")\n"
+    "table = minimal_detectable_faults(d, robust)\nfor fault, row in table.items():\n"
+    "    print(f\"{fault}: detected from {row['detect']:.3g}, isolated from {row['isolate']:.3g}\")",
+    "md:## The smallest tacho offset against the size of the model uncertainty (J, b, k +-x, tacho gain +-1 %)",
+    "sizes = [0.0, 0.025, 0.05, 0.1, 0.15, 0.2]\ndetect, isolate = [], []\nfor x in sizes:\n"
+    "    mx = TransferMatrixModel.from_file(\"../models/servo_physical.toml\")\n"
+    "    mx.declare_uncertainty(parameters={k: max(x, 1e-12) for k in (\"J\", \"b\", \"k\")})\n"
+    "    dx = design_structured_residuals(mx, normalize=\"paper\")\n"
+    "    t = minimal_detectable_faults(dx, th + model_error_bound(dx, [u30]))[\"f_y2\"]\n"
+    "    detect.append(t[\"detect\"]); isolate.append(t[\"isolate\"])\n"
+    "fig, ax = plt.subplots(figsize=(6, 3.5))\nax.plot(np.array(sizes) * 100, detect, \"o-\", label=\"detected (r3, the sensor comparison)\")\n"
+    "ax.plot(np.array(sizes) * 100, isolate, \"s-\", label=\"isolated as f_y2 (r1 must fire too)\")\n"
+    "ax.set_xlabel(\"uncertainty of J, b, k [+- %]\"); ax.set_ylabel(\"smallest tacho offset [rpm]\")\n"
+    "ax.set_title(\"Steady state at 30 rpm, 0.1 false alarms per hour\"); ax.grid(alpha=0.3); ax.legend(); fig.tight_layout()\n"
+    "assert detect[-1] < 1.0 and isolate[-1] > isolate[0]",
+    "md:## The adaptive monitor through setpoint steps, on a rig 10 % off its model",
+    "p = ServoParams()\nplant = dataclasses.replace(p, J=p.J * 1.1, b=p.b * 0.9, k=p.k * 1.08)\n"
+    "ref = lambda t: 20.0 + 20.0 * (np.asarray(t) > 8) - 10.0 * (np.asarray(t) > 12)\n"
+    "fixed = experiment1(duration=30.0, plant=plant, reference=ref)\n"
+    "adaptive = experiment1(duration=30.0, plant=plant, reference=ref, evaluation=\"adaptive\")\n"
+    "print(\"fault-free: fixed thresholds\", fixed.false_alarm_count, \"false alarms; adaptive\", adaptive.false_alarm_count)\n"
+    "res = experiment1([SensorOffset(\"tacho\", 30.0, 18.0)], duration=30.0, plant=plant, reference=ref, evaluation=\"adaptive\")\n"
+    "print(res.summary())\nfrom IPython.display import Image\nImage(filename=str(save_robust_figure(res, \"../out\")))",
+    "md:## What a +-20 % model can and cannot isolate\n\nAt 30 rpm with J, b, k within +-20 %:",
+    "m20 = TransferMatrixModel.from_file(\"../models/servo_physical.toml\")\n"
+    "m20.declare_uncertainty(parameters={\"J\": 0.2, \"b\": 0.2, \"k\": 0.2})\nd20 = design_structured_residuals(m20, normalize=\"paper\")\n"
+    "t20 = minimal_detectable_faults(d20, th + model_error_bound(d20, [u30]))\n"
+    "for fault, row in t20.items():\n    print(f\"{fault}: detected from {row['detect']:.3g}, told apart from the others from {row['isolate']:.3g}\")",
+    "md:Read as a control engineer: a sensor fault of a few tenths of an rpm is *detected* at once, since r3 "
+    "compares the two sensors and no plant error reaches it. Telling *which* sensor failed needs r1 or r2, the "
+    "model residuals, to rise above the +-20 % plant error. Below that size the honest answer is the set "
+    "`f_y1|f_y2`, and that is what the adaptive monitor reports. An actuator fault is seen only through the model "
+    "residuals, so it must be larger than the plant error to be detected at all.",
+]
+
 for name, cells in (("01_design_walkthrough", NB1), ("02_paper_reproduction", NB2),
-                    ("03_hardware_vs_analytical", NB3), ("04_codegen", NB4)):
+                    ("03_hardware_vs_analytical", NB3), ("04_codegen", NB4), ("05_robust_thresholds", NB5)):
     nbf.write(nb(cells), HERE / f"{name}.ipynb")
     print("wrote", name)
