@@ -37,6 +37,7 @@ import sys
 import tempfile
 from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -691,6 +692,130 @@ class ResidualFilter:
 '''
 
 
+def _threshold_spec(filt: DiscreteResidualFilter, thresholds: Any, envelope: Any) -> dict | None:
+    """Validated constants of the robust thresholds J = noise + offset + sum_j c_ij s_ij (or None)."""
+    if thresholds is None:
+        if envelope is not None:
+            raise CodegenError("an envelope needs the noise thresholds it is added to: pass thresholds=")
+        return None
+    th = np.asarray(thresholds, dtype=float).reshape(-1)
+    if th.size != filt.nr or not np.all(np.isfinite(th)) or np.any(th <= 0):
+        raise CodegenError(f"thresholds must be {filt.nr} positive finite numbers, got {th.tolist()}")
+    ny = len(filt.design.model.outputs) if filt.design is not None else filt.nz
+    nu = filt.nz - ny
+    if envelope is None:
+        c, rho, order, offset = np.zeros((filt.nr, nu)), np.zeros((filt.nr, nu)), np.ones((filt.nr, nu), int), \
+            np.zeros(filt.nr)
+    else:
+        if not all(hasattr(envelope, a) for a in ("coef", "rho", "order", "offset")):
+            raise CodegenError(f"envelope must be a ModelErrorEnvelope, got {type(envelope).__name__}")
+        c, rho, order, offset = (np.asarray(envelope.coef, float), np.asarray(envelope.rho, float),
+                                 np.asarray(envelope.order, int), np.asarray(envelope.offset, float))
+        if c.shape != (filt.nr, nu):
+            raise CodegenError(f"the envelope bounds {c.shape[0]} residuals of {c.shape[1]} inputs; the filter has "
+                               f"{filt.nr} residuals and {nu} inputs")
+        if abs(float(envelope.Ts) - filt.Ts) > 1e-12 * filt.Ts:
+            raise CodegenError(f"the envelope was computed for Ts = {envelope.Ts:g} s, the filter has {filt.Ts:g} s")
+    return {"noise": th, "offset": offset, "c": c, "rho": rho, "order": order, "ny": ny, "nu": nu}
+
+
+def _c_thresholds(spec: dict, name: str) -> tuple[str, str]:
+    """(C definitions, header declarations) of <name>_thresholds_reset / <name>_thresholds."""
+    N = name.upper()
+    nr, nu = spec["c"].shape
+
+    def arr(v):
+        return ", ".join(_num(x) for x in np.ravel(v))
+    c_text = f"""
+/* Robust thresholds (fdi_symbolic.thresholds): J = noise + offset + sum_j c_ij s_ij, s_ij = |u_j| through
+ * 1 / (1 - rho_ij z^-1)^order_ij.  A residual is at 1 above J, undecided between noise and J. */
+static const double {name}_th_noise[{nr}] = {{ {arr(spec["noise"])} }};
+static const double {name}_th_offset[{nr}] = {{ {arr(spec["offset"])} }};
+static const double {name}_th_c[{nr * nu}] = {{ {arr(spec["c"])} }};
+static const double {name}_th_rho[{nr * nu}] = {{ {arr(spec["rho"])} }};
+static const int {name}_th_order[{nr * nu}] = {{ {", ".join(str(int(x)) for x in np.ravel(spec["order"]))} }};
+
+void {name}_thresholds_reset(double *s)
+{{
+    int i;
+    for (i = 0; i < {N}_NS; ++i) s[i] = 0.0;
+}}
+
+void {name}_thresholds(double *s, const double *z, double *J)
+{{
+    int i, j;
+    for (i = 0; i < {N}_NR; ++i) {{
+        double acc = {name}_th_noise[i] + {name}_th_offset[i];
+        for (j = 0; j < {nu}; ++j) {{
+            int k = i * {nu} + j;
+            double a = fabs(z[{spec["ny"]} + j]);
+            if (!isfinite(a)) a = 0.0;
+            s[2 * k] = {name}_th_rho[k] * s[2 * k] + a;
+            s[2 * k + 1] = {name}_th_rho[k] * s[2 * k + 1] + s[2 * k];
+            acc += {name}_th_c[k] * ({name}_th_order[k] == 2 ? s[2 * k + 1] : s[2 * k]);
+        }}
+        J[i] = acc;
+    }}
+}}
+"""
+    h_text = f"""
+/* Robust thresholds for every residual, sample by sample, from the inputs in z (same z as {name}_step):
+ * J ({N}_NR values) = noise threshold + model-error bound.  s holds {N}_NS doubles of state. */
+#define {N}_NS {2 * nr * nu}
+void {name}_thresholds_reset(double *s);
+void {name}_thresholds(double *s, const double *z, double *J);
+"""
+    return c_text, h_text
+
+
+def _py_thresholds(spec: dict) -> str:
+    nr, nu = spec["c"].shape
+    lists = {k: [[float(v) for v in row] for row in spec[k]] for k in ("c", "rho")}
+    return f'''
+
+
+TH_NOISE = {[float(v) for v in spec["noise"]]!r}
+TH_OFFSET = {[float(v) for v in spec["offset"]]!r}
+TH_C = {lists["c"]!r}
+TH_RHO = {lists["rho"]!r}
+TH_ORDER = {[[int(v) for v in row] for row in spec["order"]]!r}
+TH_NY = {spec["ny"]}
+
+
+class Thresholds:
+    """Robust thresholds J (noise + model-error bound) per sample, from the inputs of z (as ResidualFilter.step)."""
+
+    def __init__(self):
+        self.reset()
+
+    def reset(self):
+        """Zero the envelope state."""
+        self.s1 = [[0.0] * {nu} for _ in range({nr})]
+        self.s2 = [[0.0] * {nu} for _ in range({nr})]
+
+    def step(self, z):
+        """J for one sample z (NZ values); non-finite inputs count as 0."""
+        out = []
+        for i in range({nr}):
+            acc = TH_NOISE[i] + TH_OFFSET[i]
+            for j in range({nu}):
+                a = abs(float(z[TH_NY + j]))
+                if not isfinite(a):
+                    a = 0.0
+                rho = TH_RHO[i][j]
+                self.s1[i][j] = rho * self.s1[i][j] + a
+                self.s2[i][j] = rho * self.s2[i][j] + self.s1[i][j]
+                acc += TH_C[i][j] * (self.s2[i][j] if TH_ORDER[i][j] == 2 else self.s1[i][j])
+            out.append(acc)
+        return out
+
+    def run(self, Z):
+        """J for a whole record (N x NZ)."""
+        rows = Z.tolist() if hasattr(Z, "tolist") else Z
+        return [self.step(z) for z in rows]
+'''
+
+
 def _manifest(filt: DiscreteResidualFilter, name: str, files: dict[str, str]) -> str:
     import casadi as ca
 
@@ -720,7 +845,7 @@ def _manifest(filt: DiscreteResidualFilter, name: str, files: dict[str, str]) ->
 
 
 def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | None = None,
-         langs: Iterable[str] = LANGS) -> list[Path]:
+         langs: Iterable[str] = LANGS, thresholds: Any = None, envelope: Any = None) -> list[Path]:
     """Write the generated filter into *outdir* atomically; return the written paths.
 
     Parameters
@@ -732,6 +857,11 @@ def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | No
     name : str, optional
         Identifier for files and C symbols (default: the model name).
     langs : iterable of {"c", "python"}
+    thresholds : sequence of float, optional
+        Noise thresholds (one per residual): with them the code also computes the robust thresholds
+        ``J = thresholds + model-error bound`` sample by sample (C ``<name>_thresholds``, Python ``Thresholds``).
+    envelope : ModelErrorEnvelope, optional
+        The model-error bound (:class:`fdi_symbolic.thresholds.ModelErrorEnvelope`); without it J = thresholds.
 
     Examples
     --------
@@ -748,12 +878,19 @@ def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | No
     bad = [x for x in langs if x not in LANGS]
     if bad or not langs:
         raise CodegenError(f"langs must be a non-empty subset of {list(LANGS)}, got {list(langs)}")
+    spec = _threshold_spec(filt, thresholds, envelope)
     files: dict[str, str] = {}
     if "c" in langs:
-        files[f"{name}.c"] = c_source(filt, name)
-        files[f"{name}.h"] = c_header(filt, name)
+        c_text, h_text = c_source(filt, name), c_header(filt, name)
+        if spec is not None:
+            c_th, h_th = _c_thresholds(spec, name)
+            c_text += c_th
+            end = f"\n#ifdef __cplusplus\n}}\n#endif\n\n#endif /* {name.upper()}_H */\n"
+            h_text = h_text[: -len(end)] + h_th + end if h_text.endswith(end) else h_text + h_th
+        files[f"{name}.c"] = c_text
+        files[f"{name}.h"] = h_text
     if "python" in langs:
-        files[f"{name}.py"] = python_source(filt, name)
+        files[f"{name}.py"] = python_source(filt, name) + (_py_thresholds(spec) if spec is not None else "")
     files["manifest.json"] = _manifest(filt, name, files)
     return write_files(outdir, files, CodegenError)
 

@@ -168,3 +168,57 @@ def test_experiment1_bad_evaluation_arguments(kwargs, match):
 
     with pytest.raises(SimulationError, match=match):
         experiment1(duration=4.0, **kwargs)
+
+
+@pytest.mark.skipif(__import__("shutil").which("cc") is None, reason="no C compiler")
+def test_generated_code_computes_the_robust_thresholds(setup, tmp_path):
+    """emit(..., thresholds=, envelope=): C <name>_thresholds and the Python Thresholds class give the monitor's
+    J(t) + noise thresholds sample by sample, so an embedded target gets the thresholds with the residuals."""
+    import ctypes
+    import importlib.util
+    import subprocess
+
+    from fdi_symbolic.codegen import emit
+
+    m, d, f, th, env = setup
+    emit(f, tmp_path, "srvrob", thresholds=th, envelope=env)
+    header = (tmp_path / "srvrob.h").read_text()
+    assert "void srvrob_thresholds(double *s, const double *z, double *J);" in header and "#define SRVROB_NS 6" in header
+    lib_path = tmp_path / "libsrvrob.so"
+    subprocess.run(["cc", "-O2", "-std=c99", "-Wall", "-Werror", "-shared", "-fPIC", str(tmp_path / "srvrob.c"),
+                    "-o", str(lib_path), "-lm"], check=True, capture_output=True)
+    lib = ctypes.CDLL(str(lib_path))
+    P = ctypes.POINTER(ctypes.c_double)
+    rec = _run([SensorOffset("tacho", 30.0, 5.0)])
+    mon = _monitor(setup)
+    Z = rec.z()[:7000] - mon.z_offset
+    expect = mon.upper_thresholds(Z + mon.z_offset)
+    s = np.zeros(6)
+    J = np.zeros(3)
+    got = np.empty_like(expect)
+    for k, z in enumerate(np.ascontiguousarray(Z)):
+        zz = np.ascontiguousarray(z)
+        lib.srvrob_thresholds(s.ctypes.data_as(P), zz.ctypes.data_as(P), J.ctypes.data_as(P))
+        got[k] = J
+    assert np.allclose(got, expect, rtol=1e-10, atol=0)
+    spec = importlib.util.spec_from_file_location("srvrob_gen", tmp_path / "srvrob.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert np.allclose(np.array(mod.Thresholds().run(Z[:2000])), expect[:2000], rtol=1e-10, atol=0)
+
+
+def test_emit_threshold_arguments_checked(setup, tmp_path):
+    from fdi_symbolic.codegen import emit
+    from fdi_symbolic.errors import CodegenError
+
+    _, d, f, th, env = setup
+    with pytest.raises(CodegenError, match="needs the noise thresholds"):
+        emit(f, tmp_path, "x1", envelope=env)
+    with pytest.raises(CodegenError, match="3 positive finite"):
+        emit(f, tmp_path, "x2", thresholds=[1.0, 2.0])
+    with pytest.raises(CodegenError, match="ModelErrorEnvelope"):
+        emit(f, tmp_path, "x3", thresholds=th, envelope="wide")
+    other = realize(d, params=d.model.nominal, Ts=2e-3)
+    with pytest.raises(CodegenError, match="Ts"):
+        emit(other, tmp_path, "x4", thresholds=th, envelope=env)
+    assert list(tmp_path.iterdir()) == []
