@@ -125,6 +125,17 @@ def _sparse_rows(rows: list, v: list) -> list[float]:
     return out
 
 
+def _columns(data: Any, names: Sequence[str]) -> Any:
+    """A mapping of named columns (dict, pandas DataFrame) in the filter's signal order; anything else as it is."""
+    if hasattr(data, "keys") and not isinstance(data, np.ndarray):
+        keys = list(data.keys())
+        missing = [n for n in names if n not in keys]
+        if missing:
+            raise SimulationError(f"data has no columns {missing}; expected the signals {list(names)}, got {keys}")
+        return np.column_stack([np.asarray(data[n], dtype=float) for n in names])
+    return data
+
+
 def _as_data(Z: Any, nz: int, names: list[str]) -> np.ndarray:
     """``Z`` as a float (N, nz) array; ragged, non-numeric or wrongly shaped data is a SimulationError."""
     try:
@@ -475,7 +486,7 @@ class ResidualMonitor:
         if hasattr(record, "y_encoder") and hasattr(record, "t"):
             return (_as_data(self.z_of(record), self.nz, list(self.filter.inputs)), np.asarray(record.t, dtype=float),
                     record.fault_onset, record)
-        Z = _as_data(record, self.nz, list(self.filter.inputs))
+        Z = _as_data(_columns(record, self.filter.inputs), self.nz, list(self.filter.inputs))
         return Z, np.arange(Z.shape[0]) * self.Ts, None, None
 
     def z_of(self, record: Any) -> np.ndarray:
@@ -581,7 +592,8 @@ def calibrate_thresholds(filter: DiscreteResidualFilter, records: Sequence[Any],
     Parameters
     ----------
     filter : DiscreteResidualFilter
-    records : sequence of Record (fault-free)
+    records : sequence of Record, (N, nz) arrays or mappings of named columns (fault-free; arrays and mappings
+        are taken as sampled at the filter's Ts from t = 0)
     margin : float
         Multiplies the statistic (>= 1 keeps the calibration records below threshold).
     quantile : float in (0, 1], optional
@@ -610,10 +622,15 @@ def calibrate_thresholds(filter: DiscreteResidualFilter, records: Sequence[Any],
         np.ones((filter.nr, 1), dtype=int), ["any"], list(filter.residuals)), z_offset=z_offset)
     samples = []
     for rec in records:
-        if np.any(np.asarray(rec.fault_labels) != NO_FAULT):
-            raise SimulationError("calibration records must be fault-free")
-        R = mon.residuals(z_of(rec) if z_of is not None else rec.z())
-        keep = (np.asarray(rec.t) >= mask) & np.all(np.isfinite(R), axis=1)
+        if hasattr(rec, "fault_labels"):
+            if np.any(np.asarray(rec.fault_labels) != NO_FAULT):
+                raise SimulationError("calibration records must be fault-free")
+            Z, t = (z_of(rec) if z_of is not None else rec.z()), np.asarray(rec.t)
+        else:       # an (N, nz) array or a mapping of named columns, sampled at the filter's Ts, fault-free
+            Z = _as_data(_columns(rec, filter.inputs), filter.nz, list(filter.inputs))
+            t = np.arange(Z.shape[0]) * filter.Ts
+        R = mon.residuals(Z)
+        keep = (t >= mask) & np.all(np.isfinite(R), axis=1)
         samples.append(np.abs(R[keep]))
     A = np.vstack(samples)
     if A.size == 0:

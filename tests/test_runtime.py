@@ -188,3 +188,30 @@ def test_isolation_time_when_the_first_alarm_is_already_final():
     dec = np.array(["no fault", "no fault", "no fault", "f_a", "f_a", "f_a"], dtype=object)
     res = summarize(t, np.zeros((6, 1)), np.zeros((6, 1)), dec, np.ones(6, bool), 2.0, np.ones(1))
     assert res.isolation_time == 1.0 and res.detection_time == 1.0 and res.first_decision == "f_a"
+
+
+def test_any_plant_records_as_arrays_and_named_columns():
+    """A plant that is not the servo: calibrate from arrays, run on a dict of named columns (pandas works alike)."""
+    import numpy as np
+    import pandas as pd
+
+    from fdi_symbolic.runtime import calibrate_thresholds
+
+    m = TransferMatrixModel.from_strings([["2/(s + 1)"], ["1/(s + 3)"]], outputs=["p", "q"], inputs=["v"])
+    f = realize(design_structured_residuals(m, poles=-4), params={}, Ts=0.01)
+    rng = np.random.default_rng(0)
+    n = 3000
+    v = np.sin(np.arange(n) * 0.01)
+    from scipy.signal import lsim
+
+    tt = np.arange(n) * 0.01
+    p = lsim(([2.0], [1.0, 1.0]), v, tt)[1] + 0.01 * rng.standard_normal(n)
+    q = lsim(([1.0], [1.0, 3.0]), v, tt)[1] + 0.01 * rng.standard_normal(n)
+    th = calibrate_thresholds(f, [np.column_stack([p, q, v])], mask=1.0, margin=2.0)
+    mon = ResidualMonitor(f, th, mask=1.0)
+    assert mon.run({"p": p, "q": q, "v": v}).false_alarm_count == 0
+    faulty = pd.DataFrame({"v": v, "q": q, "p": p + 1.0 * (tt > 20)})
+    res = mon.run(faulty)
+    assert res.candidates == frozenset({"f_p"}) and res.detected_at == pytest.approx(20.01, abs=0.05)
+    with pytest.raises(SimulationError, match="no columns \\['v'\\]"):
+        mon.run({"p": p, "q": q})
