@@ -161,7 +161,14 @@ def setup_robust(Ts: float = 0.001, params: ServoParams | None = None, false_ala
     model.nominal.update({"R": p.R, "k": p.k, "J": p.J, "b": p.b, "vmax": p.v_max, "gt": p.tacho_gain, "ge": 1.0})
     design = design_structured_residuals(model, normalize="paper")
     filt = realize(design, params=model.nominal, Ts=Ts)
-    sigma = dict(model.noise) if noise_sigma is None else {"y1": float(noise_sigma[0]), "y2": float(noise_sigma[1])}
+    if noise_sigma is not None:
+        try:
+            enc, tach = (float(v) for v in noise_sigma)
+        except (TypeError, ValueError):
+            raise SimulationError(f"noise_sigma must be (encoder, tacho) standard deviations, got {noise_sigma!r}") from None
+        if not (np.isfinite(enc) and np.isfinite(tach) and enc > 0 and tach > 0):
+            raise SimulationError(f"noise_sigma must be two positive finite numbers, got {noise_sigma!r}")
+    sigma = dict(model.noise) if noise_sigma is None else {"y1": enc, "y2": tach}
     th = noise_thresholds(filt, sigma, false_alarms_per_hour)
     env = ModelErrorEnvelope(design, Ts)
     u_max = PROFILE_RPM[1] / p.steady_gain_rpm() + p.friction_offset()

@@ -257,6 +257,15 @@ def model_error_bound(design: ResidualDesign, u: Any, params: Mapping[str, float
     return out
 
 
+def _numeric_Rf(design: ResidualDesign, params: Mapping[str, float] | None) -> sp.Matrix:
+    """Rf at the nominal parameter values (updated by *params*)."""
+    model = design.model
+    values = dict(model.nominal)
+    if params:
+        values.update(model.validate_params(params))
+    return sp.Matrix(design.Rf).subs({model.parameter(k): v for k, v in values.items()})
+
+
 def minimal_detectable_faults(design: ResidualDesign, thresholds: Any,
                               params: Mapping[str, float] | None = None) -> dict[str, dict[str, float]]:
     """``{fault: {residual: size}}``: the smallest constant (step) fault that makes each residual cross its
@@ -278,11 +287,7 @@ def minimal_detectable_faults(design: ResidualDesign, thresholds: Any,
     if th.size != nr or not np.all(np.isfinite(th)) or np.any(th <= 0):
         raise DesignError(f"thresholds must be {nr} positive finite numbers, got {th.tolist()}")
     model = design.model
-    values = dict(model.nominal)
-    if params:
-        values.update(model.validate_params(params))
-    sub = {model.parameter(k): v for k, v in values.items()}
-    Rf0 = sp.Matrix(design.Rf).subs(sub).subs(model.s, 0)
+    Rf0 = _numeric_Rf(design, params).subs(model.s, 0)
     sig = design.signature.matrix
     out: dict[str, dict[str, float]] = {}
     for j, f in enumerate(design.faults):
@@ -512,11 +517,7 @@ def response_times(design: ResidualDesign, params: Mapping[str, float] | None = 
     if not 0 < level < 1:
         raise DesignError(f"level must be in (0, 1), got {level!r}")
     model = design.model
-    values = dict(model.nominal)
-    if params:
-        values.update(model.validate_params(params))
-    sub = {model.parameter(k): v for k, v in values.items()}
-    Rf = sp.Matrix(design.Rf).subs(sub)
+    Rf = _numeric_Rf(design, params)
     s = model.s
     out = np.zeros(Rf.shape)
     for i in range(Rf.rows):
