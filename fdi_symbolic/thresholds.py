@@ -45,6 +45,8 @@ __all__ = ["noise_gains", "residual_noise_std", "noise_thresholds", "estimate_no
 
 #: points per parameter of the grid that model_error_bound adds to the vertices of the parameter box
 GRID_POINTS = 5
+#: quasi-random interior points the model-error envelope adds to the vertices and the grid
+RANDOM_POINTS = 256
 _MAX_GRID = 20_000
 
 
@@ -307,8 +309,10 @@ class ModelErrorEnvelope:
 
     For a plant ``theta`` in the declared box the fault-free residual is ``r_i = sum_j (e_ij,theta * u_j)``, with
     ``e_ij,theta`` the impulse response of ``W(theta0) [G(theta) - G(theta0)]`` (discretized with Tustin at the
-    filter's sample time).  With ``ebar_ij(k) = max over theta |e_ij,theta(k)|`` (vertices and a grid of the box,
-    as in :func:`model_error_bound`), ``|r_i(t)| <= sum_j sum_k ebar_ij(k) |u_j(t - k)|``.  The envelope is then
+    filter's sample time).  With ``ebar_ij(k) = max over theta |e_ij,theta(k)|`` (taken over the vertices, a grid
+    of the box as in :func:`model_error_bound` and 256 Sobol points inside it: a sampled maximum, exact where the
+    response is monotone in each parameter, not a proof in general), ``|r_i(t)| <= sum_j sum_k ebar_ij(k)
+    |u_j(t - k)|``.  The envelope is then
     dominated by one exponential, ``ebar_ij(k) <= c_ij rho_ij^k`` (``rho`` a little above the slowest discrete pole
     of the box, ``c`` the smallest constant that covers the computed envelope) or, for the double poles a model
     error of a filtered residual has, by ``c_ij (k + 1) rho_ij^k`` (whichever bound is smaller), so that
@@ -354,6 +358,12 @@ class ModelErrorEnvelope:
             n = GRID_POINTS if GRID_POINTS ** len(syms) <= _MAX_GRID else max(2, int(_MAX_GRID ** (1 / len(syms))))
             axes = [np.unique(np.concatenate([np.linspace(*bounds[p.name], n), bounds[p.name]])) for p in syms]
             points = list(itertools.product(*axes))
+            # plus quasi-random interior points (a Sobol sequence), for envelopes whose maximum falls between the grid
+            from scipy.stats import qmc
+
+            lo = np.array([bounds[p.name][0] for p in syms])
+            hi = np.array([bounds[p.name][1] for p in syms])
+            points += [tuple(x) for x in qmc.scale(qmc.Sobol(len(syms), seed=0).random(RANDOM_POINTS), lo, hi)]
             for i in range(nr):
                 for j in range(nu):
                     e = sp.cancel(resp[i, j])
