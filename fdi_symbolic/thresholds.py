@@ -331,7 +331,7 @@ class ModelErrorEnvelope:
     >>> m.declare_uncertainty(parameters={"K2": 0.1})
     >>> env = ModelErrorEnvelope(design_structured_residuals(m, normalize="paper"), Ts=0.001)
     >>> [round(float(g)) for g in env.gain[:, 0]]    # r1 = y2 - G2 u: 10 % of K2 = 321 rpm per unit u
-    [321, 0, 1034695]
+    [321, 0, 1031273]
     """
 
     def __init__(self, design: ResidualDesign, Ts: float, params: Mapping[str, float] | None = None,
@@ -378,10 +378,9 @@ class ModelErrorEnvelope:
                         a = np.array(fd(*pt), dtype=float).reshape(-1)
                         if not np.any(b):
                             continue
-                        bd, ad = _tustin_tf(b, a, self.Ts)
-                        if len(ad) > 1:
-                            slowest = max(slowest, float(np.max(np.abs(np.roots(ad)))))
-                        envs.append(_impulse(bd, ad, max_horizon))
+                        sos, radius = _tustin_sos(b, a, self.Ts)
+                        slowest = max(slowest, radius)
+                        envs.append(_impulse(sos, max_horizon))
                     if not envs:
                         continue
                     if not slowest < 1:
@@ -487,15 +486,28 @@ def _tustin_tf(b: np.ndarray, a: np.ndarray, Ts: float) -> tuple[np.ndarray, np.
     return num / den[0], den / den[0]
 
 
-def _impulse(b: np.ndarray, a: np.ndarray, max_horizon: int) -> np.ndarray:
-    """Impulse response of b/a (discrete, highest power first) until it has decayed to 1e-9 of its peak."""
-    from scipy.signal import lfilter
+def _tustin_sos(b: np.ndarray, a: np.ndarray, Ts: float) -> tuple[np.ndarray, float]:
+    """Tustin of b(s)/a(s) as second-order sections (through poles, zeros and gain: well conditioned even for
+    repeated poles near z = 1, where polynomial coefficients in z lose every digit), and the largest pole modulus."""
+    from scipy.signal import bilinear_zpk, zpk2sos
+
+    b = np.trim_zeros(np.asarray(b, dtype=float), "f")
+    a = np.asarray(a, dtype=float)
+    z, p, k = np.roots(b), np.roots(a), b[0] / a[0]
+    zd, pd, kd = bilinear_zpk(z, p, k, 1.0 / Ts)
+    radius = float(np.max(np.abs(pd))) if pd.size else 0.0
+    return zpk2sos(zd, pd, kd), radius
+
+
+def _impulse(sos: np.ndarray, max_horizon: int) -> np.ndarray:
+    """Impulse response of the sections *sos* until it has decayed to 1e-9 of its peak."""
+    from scipy.signal import sosfilt
 
     n = 1024
     while True:
         x = np.zeros(n)
         x[0] = 1.0
-        h = lfilter(b, a, x)
+        h = sosfilt(sos, x)
         peak = np.max(np.abs(h)) if h.size else 0.0
         tail = np.max(np.abs(h[-n // 8:])) if h.size else 0.0
         if peak == 0 or tail <= 1e-9 * peak or n >= max_horizon:

@@ -222,3 +222,28 @@ def test_emit_threshold_arguments_checked(setup, tmp_path):
     with pytest.raises(CodegenError, match="Ts"):
         emit(other, tmp_path, "x4", thresholds=th, envelope=env)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_envelope_for_a_three_tank_plant():
+    """A 3x2 plant (three tanks, two pumps) whose default residuals have triple filter poles near z = 1 and a slow
+    plant pole: the envelope is built through poles and zeros (polynomial coefficients in z lose every digit here
+    and once reported an unstable response), and the adaptive monitor stays quiet on the nominal plant."""
+    from tests.test_hardening import THREE_TANK, THREE_TANK_D
+
+    text = THREE_TANK.replace("/D", "/" + THREE_TANK_D)
+    text = text.replace("[parameters.c13]\nvalue = 0.5", "[parameters.c13]\nvalue = 0.5\nuncertainty = 0.1")
+    text = text.replace("[transfer]", "[signals.h1]\nnoise = 0.01\n[signals.h2]\nnoise = 0.01\n[signals.h3]\n"
+                                      "noise = 0.01\n[transfer]")
+    import tempfile
+
+    path = Path(tempfile.mkdtemp()) / "tanks.toml"
+    path.write_text(text)
+    m = TransferMatrixModel.from_file(path)
+    d = design_structured_residuals(m)
+    f = realize(d, params=m.nominal, Ts=0.01)
+    env = ModelErrorEnvelope(d, 0.01)
+    assert np.all(np.isfinite(env.gain)) and np.all(env.rho < 1) and env.gain.max() > 0
+    mon = ResidualMonitor(f, noise_thresholds(f, m.noise, 0.1), mask=5.0, upper=env)
+    Z = np.zeros((3000, 5))
+    Z[:, 3], Z[:, 4] = 0.1, 0.05
+    assert mon.run(Z).false_alarm_count == 0
