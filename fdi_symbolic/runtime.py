@@ -258,6 +258,9 @@ class ResidualMonitor:
         self.response_times = self._response_times(response_times)
         self._S = self.signature.matrix.astype(bool)
         self._set_cache: dict[tuple, str] = {}
+        self._online_cache: dict[tuple, str] = {}
+        self._rt_levels = sorted({float(v) for v in np.ravel(self.response_times) if v > 0})
+        self._lo, self._hi = [float(v) for v in self.lo], [float(v) for v in self.hi]
         self.reset()
 
     def _ranges(self, filter: DiscreteResidualFilter, ranges: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -420,8 +423,8 @@ class ResidualMonitor:
             bad = tuple(int(math.isfinite(v) and not lo <= v <= hi) for v, lo, hi in zip(raw_z, self.lo, self.hi))
             return MonitorStep((math.nan,) * self.nr, flags, self._absurd(bad) if any(bad) else self._diagnose(flags),
                                False)
-        bad = tuple(int(not lo <= v <= hi) for v, lo, hi in zip(raw_z, self.lo, self.hi))
-        if any(bad):
+        if not all(lo <= v <= hi for v, lo, hi in zip(raw_z, self._lo, self._hi)):
+            bad = tuple(int(not lo <= v <= hi) for v, lo, hi in zip(raw_z, self._lo, self._hi))
             return MonitorStep((math.nan,) * self.nr, self._zeros, self._absurd(bad), False)
         v = self.x + z       # [x; z]: one vector, the rows hold (index, coefficient) pairs over it
         r = _sparse_rows(self._rrows, v)
@@ -468,10 +471,15 @@ class ResidualMonitor:
         if self._episode is None:
             self._episode = t
         elapsed = t - self._episode
-        pending = elapsed < self.response_times
-        st = np.array(state)
-        bad = ((st == 1)[:, None] & ~self._S) | ((st == 0)[:, None] & self._S & ~pending)
-        return self._set_names(~bad.any(axis=0))
+        # the decision depends on the state and on which response times have passed: cache on both
+        key = (state, sum(1 for rt in self._rt_levels if elapsed >= rt))
+        d = self._online_cache.get(key)
+        if d is None:
+            pending = elapsed < self.response_times
+            st = np.array(state)
+            bad = ((st == 1)[:, None] & ~self._S) | ((st == 0)[:, None] & self._S & ~pending)
+            d = self._online_cache[key] = self._set_names(~bad.any(axis=0))
+        return d
 
     # ------------------------------------------------------------------ offline
     def residuals(self, Z: np.ndarray) -> np.ndarray:
