@@ -336,27 +336,22 @@ def _run_task(task: tuple) -> list[dict]:
     for s, ev in jobs:
         row = {**base, "scheme": s, "evaluation": ev, "error": "", "fault_free_s": fault_free_s}
         try:
-            if s == "hardware+model":
-                if ev == "fixed":
-                    mon = setup_experiment1(Ts).monitor()
-                else:
-                    mon = setup_robust(Ts, noise_sigma=_commissioned_sigma(scenario.noise, Ts)).monitor(ev)
-                res = mon.run(rec)
-                _check_samples(res)
-                pre, post = _peaks(res, 3.0)
-                row.update(_result_row(res, scenario.truth, pre, post))
-            elif s == "model-bank":
-                bank = setup_experiment2(Ts)
-                res = bank.run(rec)
-                _check_samples(res)
-                res.extra["bank"] = bank
-                pre, post = _peaks(res, 3.0)
-                row.update(_result_row(res, scenario.truth, pre, post))
-            elif s == "triplex-vote":
+            if s == "triplex-vote":
                 res, pre, post = _triplex(rec, seed, faults, 3.0, _TRIPLEX_THRESHOLD, scenario.noise, p)
-                row.update(_result_row(res, scenario.truth, pre, post))
             else:
-                raise SimulationError(f"unknown scheme {s!r}")
+                if s == "hardware+model":
+                    mon = setup_experiment1(Ts).monitor() if ev == "fixed" else \
+                        setup_robust(Ts, noise_sigma=_commissioned_sigma(scenario.noise, Ts)).monitor(ev)
+                    res = mon.run(rec)
+                elif s == "model-bank":
+                    bank = setup_experiment2(Ts)
+                    res = bank.run(rec)
+                    res.extra["bank"] = bank
+                else:
+                    raise SimulationError(f"unknown scheme {s!r}")
+                _check_samples(res)
+                pre, post = _peaks(res, 3.0)
+            row.update(_result_row(res, scenario.truth, pre, post))
         except Exception as exc:
             row["error"] = f"{type(exc).__name__}: {exc}"
         rows.append(row)

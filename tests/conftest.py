@@ -1,7 +1,18 @@
+from pathlib import Path
+
 import pytest
 import sympy as sp
 
 from fdi_symbolic import TransferMatrixModel
+
+
+def patched_model_file(folder: Path, base: Path, old: str, new: str) -> Path:
+    """A copy of the model file *base* in *folder* with the first *old* replaced by *new* (which must be there)."""
+    text = Path(base).read_text()
+    assert old in text, old
+    p = Path(folder) / f"m{abs(hash((str(base), old, new)))}.toml"
+    p.write_text(text.replace(old, new, 1))
+    return p
 
 
 @pytest.fixture

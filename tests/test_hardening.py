@@ -32,6 +32,7 @@ from fdi_symbolic.files import read_text
 from fdi_symbolic.parsing import MAX_BITS, MAX_DEGREE, MAX_TERMS, parse_rational
 from fdi_symbolic.runtime import ResidualMonitor
 from fdi_symbolic.servo import Record, SensorOffset, simulate
+from tests.conftest import patched_model_file
 
 ROOT = Path(__file__).resolve().parent.parent
 SERVO = ROOT / "models" / "servo.toml"
@@ -418,13 +419,8 @@ def test_csv_round_trip(tmp_path):
     (("[signals.u]\nmin = -1.0", "[signals.u]\nlow = -1.0"), "unknown keys \\['low'\\] in \\[signals.u\\]"),
 ])
 def test_strict_model_file(tmp_path, patch, match):
-    old, new = patch
-    text = SERVO.read_text()
-    assert old in text, old
-    p = tmp_path / "m.toml"
-    p.write_text(text.replace(old, new, 1))
     with pytest.raises(ModelError, match=match):
-        TransferMatrixModel.from_file(p)
+        TransferMatrixModel.from_file(patched_model_file(tmp_path, SERVO, *patch))
 
 
 # ------------------------------------------------------------------------------------------ 5. generated code
@@ -592,9 +588,7 @@ def test_scenario_accepts_faults():
 
 # ------------------------------------------------------------------------------------------ the CLI walk
 def _model_with(tmp_path: Path, old: str, new: str) -> str:
-    p = tmp_path / f"m{abs(hash((old, new)))}.toml"
-    p.write_text(SERVO.read_text().replace(old, new, 1))
-    return str(p)
+    return str(patched_model_file(tmp_path, SERVO, old, new))
 
 
 CLI_ROWS = [

@@ -11,6 +11,7 @@ import sympy as sp
 from fdi_symbolic import TransferMatrixModel, design_structured_residuals
 from fdi_symbolic.errors import DesignError, ModelError
 from fdi_symbolic.uncertainty import immune_parameters, model_error_response, sensitivities
+from tests.conftest import patched_model_file
 
 ROOT = Path(__file__).resolve().parent.parent
 PHYSICAL = ROOT / "models" / "servo_physical.toml"
@@ -115,12 +116,8 @@ def test_bad_uncertainty_declarations(kwargs, match):
     ("offset = 0.0005", "offset = true", "must be a number"),
 ])
 def test_bad_uncertainty_in_model_files(tmp_path, old, new, match):
-    text = PHYSICAL.read_text()
-    assert old in text, old
-    p = tmp_path / "m.toml"
-    p.write_text(text.replace(old, new, 1))
     with pytest.raises(ModelError, match=match):
-        TransferMatrixModel.from_file(p)
+        TransferMatrixModel.from_file(patched_model_file(tmp_path, PHYSICAL, old, new))
 
 
 def test_sensitivity_arguments_checked(physical):
