@@ -217,17 +217,18 @@ def _demo_adaptive(args: argparse.Namespace, out: Path, paths: list) -> bool:
     print(f"  fault-free, paper's fixed thresholds: {fixed.false_alarm_count} false alarms; adaptive thresholds: "
           f"{free.false_alarm_count}")
     ok = free.false_alarm_count == 0
-    for size in (30.0, 10.0):
+    for size in (10.0, 5.0):
         res = experiment1([SensorOffset("tacho", size, 18.0)], duration=30.0, seed=args.seed, plant=plant,
                           reference=reference, evaluation="adaptive")
         seen = sorted(set(res.decisions[res.t >= 18.0].astype(str)) - {"no fault"})
         print(f"  tacho +{size:g} rpm at 18 s, adaptive: {res.summary()}; decisions after the onset: {', '.join(seen)}")
         ok = ok and res.false_alarm_count == 0 and not ({"f_y1", "f_u"} & set(seen))
-        if size == 30.0:
+        if size == 10.0:
             ok = ok and res.isolated == "f_y2"
-            paths.append(save_robust_figure(res, out, "experiment1_adaptive_tacho30"))
-    print("  (a 10 rpm tacho offset hides inside the +-10 % model error of r1: only r3, which compares the sensors, "
-          "sees it, so the answer is 'one of the two sensors')")
+            paths.append(save_robust_figure(res, out, "experiment1_adaptive_tacho10"))
+    print("  (J(t) provably covers every plant in the declared box; a 5 rpm tacho offset is at times inside the model "
+          "error of r1,\n  so only r3, which compares the sensors, is sure of it, and the answer is then 'one of "
+          "the two sensors')")
     return ok
 
 

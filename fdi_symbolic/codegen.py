@@ -703,12 +703,23 @@ def _threshold_spec(filt: DiscreteResidualFilter, thresholds: Any, envelope: Any
         raise CodegenError(f"thresholds must be {filt.nr} positive finite numbers, got {th.tolist()}")
     ny = len(filt.design.model.outputs) if filt.design is not None else filt.nz
     nu = filt.nz - ny
+    if getattr(envelope, "uses_outputs", False):
+        if tuple(envelope.inputs) != tuple(filt.inputs) or len(envelope.residuals) != filt.nr:
+            raise CodegenError(f"the model-error bound is for signals {list(envelope.inputs)} and "
+                               f"{len(envelope.residuals)} residuals; the filter has {list(filt.inputs)} and {filt.nr}")
+        if abs(float(envelope.Ts) - filt.Ts) > 1e-12 * filt.Ts:
+            raise CodegenError(f"the model-error bound was computed for Ts = {envelope.Ts:g} s, the filter has "
+                               f"{filt.Ts:g} s")
+        mats = {k: np.asarray(getattr(envelope, k), float) for k in ("A", "B", "C", "D", "weights", "offset")}
+        if not all(np.all(np.isfinite(v)) for v in mats.values()):
+            raise CodegenError("the model-error bound holds non-finite coefficients")
+        return {"kind": "bound", "noise": th, "ny": ny, "nu": nu, **mats}
     if envelope is None:
         c, rho, order, offset = np.zeros((filt.nr, nu)), np.zeros((filt.nr, nu)), np.ones((filt.nr, nu), int), \
             np.zeros(filt.nr)
     else:
         if not all(hasattr(envelope, a) for a in ("coef", "rho", "order", "offset")):
-            raise CodegenError(f"envelope must be a ModelErrorEnvelope, got {type(envelope).__name__}")
+            raise CodegenError(f"envelope must be a ModelErrorEnvelope or ModelErrorBound, got {type(envelope).__name__}")
         c, rho, order, offset = (np.asarray(envelope.coef, float), np.asarray(envelope.rho, float),
                                  np.asarray(envelope.order, int), np.asarray(envelope.offset, float))
         if c.shape != (filt.nr, nu):
@@ -716,11 +727,123 @@ def _threshold_spec(filt: DiscreteResidualFilter, thresholds: Any, envelope: Any
                                f"{filt.nr} residuals and {nu} inputs")
         if abs(float(envelope.Ts) - filt.Ts) > 1e-12 * filt.Ts:
             raise CodegenError(f"the envelope was computed for Ts = {envelope.Ts:g} s, the filter has {filt.Ts:g} s")
-    return {"noise": th, "offset": offset, "c": c, "rho": rho, "order": order, "ny": ny, "nu": nu}
+    return {"kind": "envelope", "noise": th, "offset": offset, "c": c, "rho": rho, "order": order, "ny": ny, "nu": nu}
+
+
+def _c_bound(spec: dict, name: str) -> tuple[str, str]:
+    """(C definitions, header declarations) of the thresholds from a ModelErrorBound (filters of z, then |.|)."""
+    N = name.upper()
+    A, B, C, D, Wt = spec["A"], spec["B"], spec["C"], spec["D"], spec["weights"]
+    nx, nz = B.shape
+    m, nr = C.shape[0], Wt.shape[0]
+    ns = max(nx, 1)
+
+    def arr(v):
+        vals = np.ravel(v)
+        return ", ".join(_num(x) for x in vals) if vals.size else "0.0"
+    c_text = f"""
+/* Robust thresholds (fdi_symbolic.modelerror.ModelErrorBound): J = noise + offset + W |phi|, with phi = C s + D z
+ * and s+ = A s + B z: fixed filters of the measured z whose weighted magnitudes bound the fault-free residual of
+ * every plant in the declared parameter box.  A residual is at 1 above J, undecided between noise and J. */
+static const double {name}_th_noise[{nr}] = {{ {arr(spec["noise"])} }};
+static const double {name}_th_offset[{nr}] = {{ {arr(spec["offset"])} }};
+static const double {name}_th_A[{max(nx * nx, 1)}] = {{ {arr(A)} }};
+static const double {name}_th_B[{max(nx * nz, 1)}] = {{ {arr(B)} }};
+static const double {name}_th_C[{max(m * nx, 1)}] = {{ {arr(C)} }};
+static const double {name}_th_D[{max(m * nz, 1)}] = {{ {arr(D)} }};
+static const double {name}_th_W[{max(nr * m, 1)}] = {{ {arr(Wt)} }};
+
+void {name}_thresholds_reset(double *s)
+{{
+    int i;
+    for (i = 0; i < {N}_NS; ++i) s[i] = 0.0;
+}}
+
+void {name}_thresholds(double *s, const double *z, double *J)
+{{
+    double zz[{nz}], xn[{ns}];
+    int i, j, t;
+    for (j = 0; j < {nz}; ++j) zz[j] = isfinite(z[j]) ? z[j] : 0.0;
+    for (i = 0; i < {nr}; ++i) J[i] = {name}_th_noise[i] + {name}_th_offset[i];
+    for (t = 0; t < {m}; ++t) {{
+        double phi = 0.0;
+        for (j = 0; j < {nx}; ++j) phi += {name}_th_C[t * {nx} + j] * s[j];
+        for (j = 0; j < {nz}; ++j) phi += {name}_th_D[t * {nz} + j] * zz[j];
+        phi = fabs(phi);
+        for (i = 0; i < {nr}; ++i) J[i] += {name}_th_W[i * {m} + t] * phi;
+    }}
+    for (i = 0; i < {nx}; ++i) {{
+        double acc = 0.0;
+        for (j = 0; j < {nx}; ++j) acc += {name}_th_A[i * {nx} + j] * s[j];
+        for (j = 0; j < {nz}; ++j) acc += {name}_th_B[i * {nz} + j] * zz[j];
+        xn[i] = acc;
+    }}
+    for (i = 0; i < {nx}; ++i) s[i] = xn[i];
+}}
+"""
+    h_text = f"""
+/* Robust thresholds for every residual, sample by sample, from z (same z as {name}_step):
+ * J ({N}_NR values) = noise threshold + model-error bound.  s holds {N}_NS doubles of state. */
+#define {N}_NS {ns}
+void {name}_thresholds_reset(double *s);
+void {name}_thresholds(double *s, const double *z, double *J);
+"""
+    return c_text, h_text
+
+
+def _py_bound(spec: dict) -> str:
+    A, B, C, D, Wt = spec["A"], spec["B"], spec["C"], spec["D"], spec["weights"]
+    nx, nz = B.shape
+    m, nr = C.shape[0], Wt.shape[0]
+
+    def lists(M):
+        return [[float(v) for v in row] for row in M]
+    return f'''
+
+
+TH_NOISE = {[float(v) for v in spec["noise"]]!r}
+TH_OFFSET = {[float(v) for v in spec["offset"]]!r}
+TH_A = {lists(A)!r}
+TH_B = {lists(B)!r}
+TH_C = {lists(C)!r}
+TH_D = {lists(D)!r}
+TH_W = {lists(Wt)!r}
+
+
+class Thresholds:
+    """Robust thresholds J (noise + model-error bound) per sample, from z (as ResidualFilter.step)."""
+
+    def __init__(self):
+        self.reset()
+
+    def reset(self):
+        """Zero the bound's filter state."""
+        self.s = [0.0] * {nx}
+
+    def step(self, z):
+        """J for one sample z (NZ values); non-finite values count as 0."""
+        zz = [float(v) if isfinite(float(v)) else 0.0 for v in z]
+        out = [TH_NOISE[i] + TH_OFFSET[i] for i in range({nr})]
+        for t in range({m}):
+            phi = sum(c * x for c, x in zip(TH_C[t], self.s)) + sum(d * v for d, v in zip(TH_D[t], zz))
+            phi = abs(phi)
+            for i in range({nr}):
+                out[i] += TH_W[i][t] * phi
+        self.s = [sum(a * x for a, x in zip(TH_A[i], self.s)) + sum(b * v for b, v in zip(TH_B[i], zz))
+                  for i in range({nx})]
+        return out
+
+    def run(self, Z):
+        """J for a whole record (N x NZ)."""
+        rows = Z.tolist() if hasattr(Z, "tolist") else Z
+        return [self.step(z) for z in rows]
+'''
 
 
 def _c_thresholds(spec: dict, name: str) -> tuple[str, str]:
     """(C definitions, header declarations) of <name>_thresholds_reset / <name>_thresholds."""
+    if spec["kind"] == "bound":
+        return _c_bound(spec, name)
     N = name.upper()
     nr, nu = spec["c"].shape
 
@@ -769,6 +892,8 @@ void {name}_thresholds(double *s, const double *z, double *J);
 
 
 def _py_thresholds(spec: dict) -> str:
+    if spec["kind"] == "bound":
+        return _py_bound(spec)
     nr, nu = spec["c"].shape
     lists = {k: [[float(v) for v in row] for row in spec[k]] for k in ("c", "rho")}
     return f'''
@@ -860,8 +985,10 @@ def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | No
     thresholds : sequence of float, optional
         Noise thresholds (one per residual): with them the code also computes the robust thresholds
         ``J = thresholds + model-error bound`` sample by sample (C ``<name>_thresholds``, Python ``Thresholds``).
-    envelope : ModelErrorEnvelope, optional
-        The model-error bound (:class:`fdi_symbolic.thresholds.ModelErrorEnvelope`); without it J = thresholds.
+    envelope : ModelErrorBound or ModelErrorEnvelope, optional
+        The model-error bound: :class:`fdi_symbolic.modelerror.ModelErrorBound` (from z, provable over the declared
+        box) or :class:`fdi_symbolic.thresholds.ModelErrorEnvelope` (from the inputs, sampled); without it
+        J = thresholds.
 
     Examples
     --------

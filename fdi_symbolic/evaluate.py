@@ -179,6 +179,8 @@ class _Profile:
 
 
 #: steps and ramps between 10 and 50 rpm (issue 10's campaign profile)
+#: an onset inside the profile's 10 rpm phase (6-9 s)
+LOW_SPEED_ONSET = 6.5
 STEP_RAMP_PROFILE = ((0.0, 30.0), (6.0, 30.0), (6.0, 10.0), (9.0, 10.0), (12.0, 50.0), (16.0, 50.0), (16.0, 20.0),
                      (22.0, 40.0), (1e9, 40.0))
 
@@ -198,8 +200,13 @@ def robust_scenarios() -> list[Scenario]:
         Scenario("robust_no_fault", **kw), Scenario("robust_no_fault_noise2", noise=2.0, **kw),
         Scenario("robust_tacho_offset_30rpm", (SensorOffset("tacho", 30.0, t0),), **kw),
         Scenario("robust_tacho_offset_10rpm", (SensorOffset("tacho", 10.0, t0),), **kw),
+        Scenario("robust_tacho_offset_5rpm", (SensorOffset("tacho", 5.0, t0),), **kw),
         Scenario("robust_encoder_offset_30rpm", (SensorOffset("encoder", 30.0, t0),), **kw),
+        Scenario("robust_encoder_offset_5rpm", (SensorOffset("encoder", 5.0, t0),), **kw),
         Scenario("robust_actuator_gain_0.5", (ActuatorGain(0.5, t0),), **kw),
+        Scenario("robust_actuator_gain_0.6", (ActuatorGain(0.6, t0),), **kw),
+        # the profile is at 10 rpm from 6 s to 9 s: a gain loss there moves u, and so the residuals, least
+        Scenario("robust_actuator_gain_0.6_low_speed", (ActuatorGain(0.6, LOW_SPEED_ONSET),), **kw),
         Scenario("robust_tacho_offset_30rpm_noise2", (SensorOffset("tacho", 30.0, t0),), noise=2.0, **kw),
     ]
 

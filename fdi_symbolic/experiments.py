@@ -113,9 +113,11 @@ PROFILE_RPM = (10.0, 50.0)
 class RobustSetup:
     """Experiment 1 with the physical model and its declared uncertainty (issue 10).
 
-    ``thresholds`` are the noise part (0.1 false alarms per hour from the declared sensor noise), ``envelope`` the
-    model-error bound ``J(t)``, ``robust`` one constant threshold per residual that covers the whole declared box
-    over the whole 10-50 rpm profile (``"fixed-robust"``).
+    ``bound`` is the model-error bound ``J(t)`` that provably covers every plant in the declared box
+    (:class:`~fdi_symbolic.modelerror.ModelErrorBound`, from the measured u and y), ``thresholds`` the noise part
+    for 0.1 false alarms per hour from the declared sensor noise (including the noise that ``bound`` picks up from
+    the measured outputs); ``envelope`` the input-only impulse-response envelope and ``robust`` one constant threshold
+    per residual from it that covers the declared box over the whole 10-50 rpm profile (``"fixed-robust"``).
 
     Examples
     --------
@@ -130,12 +132,13 @@ class RobustSetup:
     robust: np.ndarray
     z_offset: tuple[float, float, float]
     mask: float
+    bound: Any = None
 
     def monitor(self, evaluation: str = "adaptive") -> ResidualMonitor:
         """The adaptive monitor (noise thresholds and J(t)), or the fixed-robust one (constant robust thresholds)."""
         if evaluation == "adaptive":
             return ResidualMonitor(self.filter, self.thresholds, mask=self.mask, z_offset=self.z_offset,
-                                   upper=self.envelope)
+                                   upper=self.bound if self.bound is not None else self.envelope)
         return ResidualMonitor(self.filter, self.robust, mask=self.mask, z_offset=self.z_offset)
 
 
@@ -144,9 +147,9 @@ def setup_robust(Ts: float = 0.001, params: ServoParams | None = None, false_ala
                  mask: float = 3.0, noise_sigma: tuple[float, float] | None = None) -> RobustSetup:
     """Design, realize and set thresholds from ``models/servo_physical.toml`` (cached).
 
-    The nominal values are those of the design rig *params* (its R, k, J, b, supply voltage and tacho gain); the
-    declared uncertainty is the model file's.  *noise_sigma* ``(encoder, tacho)`` replaces the declared sensor
-    noise (e.g. estimated at commissioning with :func:`~fdi_symbolic.thresholds.estimate_noise`).
+    The nominal values are those of the design rig *params* (its R, k, J, b, supply voltage, tacho gain and encoder
+    window); the declared uncertainty is the model file's.  *noise_sigma* ``(encoder, tacho)`` replaces the declared
+    sensor noise (e.g. estimated at commissioning with :func:`~fdi_symbolic.thresholds.estimate_noise`).
 
     Examples
     --------
@@ -154,13 +157,10 @@ def setup_robust(Ts: float = 0.001, params: ServoParams | None = None, false_ala
     >>> bool(s.robust[0] > s.thresholds[0])
     True
     """
-    from .thresholds import ModelErrorEnvelope, noise_thresholds
+    from .thresholds import noise_thresholds
 
     p = (params or ServoParams()).validate()
-    model = TransferMatrixModel.from_file(PHYSICAL_MODEL)
-    model.nominal.update({"R": p.R, "k": p.k, "J": p.J, "b": p.b, "vmax": p.v_max, "gt": p.tacho_gain, "ge": 1.0})
-    design = design_structured_residuals(model, normalize="paper")
-    filt = realize(design, params=model.nominal, Ts=Ts)
+    model, design, filt, bound, env = _robust_parts(float(Ts), p)
     if noise_sigma is not None:
         try:
             enc, tach = (float(v) for v in noise_sigma)
@@ -169,11 +169,25 @@ def setup_robust(Ts: float = 0.001, params: ServoParams | None = None, false_ala
         if not (np.isfinite(enc) and np.isfinite(tach) and enc > 0 and tach > 0):
             raise SimulationError(f"noise_sigma must be two positive finite numbers, got {noise_sigma!r}")
     sigma = dict(model.noise) if noise_sigma is None else {"y1": enc, "y2": tach}
-    th = noise_thresholds(filt, sigma, false_alarms_per_hour)
-    env = ModelErrorEnvelope(design, Ts)
+    th = noise_thresholds(filt, sigma, false_alarms_per_hour, allowance=bound.noise_terms(sigma))
     u_max = PROFILE_RPM[1] / p.steady_gain_rpm() + p.friction_offset()
-    robust = th + env.offset + env.gain @ np.array([u_max])
-    return RobustSetup(design, filt, th, env, robust, (0.0, 0.0, p.friction_offset()), mask)
+    robust = noise_thresholds(filt, sigma, false_alarms_per_hour) + env.offset + env.gain @ np.array([u_max])
+    return RobustSetup(design, filt, th, env, robust, (0.0, 0.0, p.friction_offset()), mask, bound)
+
+
+@functools.lru_cache(maxsize=4)
+def _robust_parts(Ts: float, p: ServoParams) -> tuple:
+    """The physical model at the rig's values, its design, filter, model-error bound and envelope (cached: the
+    envelope samples the box and takes seconds)."""
+    from .modelerror import ModelErrorBound
+    from .thresholds import ModelErrorEnvelope
+
+    model = TransferMatrixModel.from_file(PHYSICAL_MODEL)
+    model.nominal.update({"R": p.R, "k": p.k, "J": p.J, "b": p.b, "vmax": p.v_max, "gt": p.tacho_gain, "ge": 1.0,
+                          "W": p.encoder_window})
+    design = design_structured_residuals(model, normalize="paper")
+    filt = realize(design, params=model.nominal, Ts=Ts)
+    return model, design, filt, ModelErrorBound(design, Ts), ModelErrorEnvelope(design, Ts)
 
 
 def experiment1(faults: Sequence[Any] = (), duration: float = 30.0, Ts: float = 0.001, seed: int = 0,

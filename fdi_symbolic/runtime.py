@@ -290,6 +290,15 @@ class ResidualMonitor:
 
         if upper is None:
             return None
+        if getattr(upper, "uses_outputs", False):
+            if tuple(upper.inputs) != tuple(self.filter.inputs) or len(upper.residuals) != self.nr:
+                raise SimulationError(f"the model-error bound is for signals {list(upper.inputs)} and "
+                                      f"{len(upper.residuals)} residuals; this filter has {list(self.filter.inputs)} "
+                                      f"and {self.nr}")
+            if abs(float(upper.Ts) - self.filter.Ts) > 1e-12 * self.filter.Ts:
+                raise SimulationError(f"the model-error bound was computed for Ts = {upper.Ts:g} s, the filter has "
+                                      f"{self.filter.Ts:g} s")
+            return upper
         if isinstance(upper, ModelErrorEnvelope):
             nu = self.nz - (self.filter.design.model.ny if self.filter.design is not None else 0)
             if upper.gain.shape != (self.nr, nu):
@@ -358,6 +367,8 @@ class ResidualMonitor:
 
         if self.upper is None:
             return None
+        if getattr(self.upper, "uses_outputs", False):
+            return self.thresholds[None, :] + self.upper.bound(Z - self.z_offset)
         if isinstance(self.upper, ModelErrorEnvelope):
             ny = self.nz - self.upper.gain.shape[1]
             return self.thresholds[None, :] + self.upper.bound(Z[:, ny:] - self.z_offset[ny:])
@@ -459,8 +470,10 @@ class ResidualMonitor:
             return None
         if self._env_state is None:
             return list(self.upper)
-        ny = self.nz - self.upper.gain.shape[1]
-        J = self._env_state.update(z[ny:])
+        if getattr(self.upper, "uses_outputs", False):
+            J = self._env_state.update(z)
+        else:
+            J = self._env_state.update(z[self.nz - self.upper.gain.shape[1]:])
         return [float(a + b) for a, b in zip(self._th, J)]
 
     def _decide(self, state: tuple, t: float) -> str:

@@ -38,15 +38,16 @@ import sympy as sp
 
 from .design import ResidualDesign
 from .errors import DesignError, SimulationError
+from .intervals import interval_range
 from .realize import DiscreteResidualFilter
 
 __all__ = ["noise_gains", "residual_noise_std", "noise_thresholds", "estimate_noise", "model_error_bound",
            "minimal_detectable_faults", "ModelErrorEnvelope", "response_times", "GRID_POINTS"]
 
-#: points per parameter of the grid that model_error_bound adds to the vertices of the parameter box
-GRID_POINTS = 5
+#: points per parameter of the grid that the model-error envelope adds to the vertices of the parameter box
+GRID_POINTS = 3
 #: quasi-random interior points the model-error envelope adds to the vertices and the grid
-RANDOM_POINTS = 256
+RANDOM_POINTS = 64
 _MAX_GRID = 20_000
 
 
@@ -138,8 +139,21 @@ def residual_noise_std(filt: DiscreteResidualFilter, sigma: Any) -> np.ndarray:
     return np.sqrt((g ** 2) @ (s ** 2))
 
 
-def noise_thresholds(filt: DiscreteResidualFilter, sigma: Any, false_alarms_per_hour: float) -> np.ndarray:
+def noise_thresholds(filt: DiscreteResidualFilter, sigma: Any, false_alarms_per_hour: float,
+                     allowance: Any = None) -> np.ndarray:
     """Thresholds whose expected false-alarm onsets per hour are at most *false_alarms_per_hour* (see the module).
+
+    Parameters
+    ----------
+    filt : DiscreteResidualFilter
+    sigma : mapping or sequence
+        White-noise standard deviation per measured output.
+    false_alarms_per_hour : float
+    allowance : array, optional
+        ``nr x m`` standard deviations of further Gaussian terms each residual's test must stand (the noise a
+        :class:`~fdi_symbolic.modelerror.ModelErrorBound` picks up from the measured outputs:
+        ``bound.noise_terms(sigma)``).  Residual ``i`` then gets ``z (std(r_i) + sum_t allowance_it)``, and the
+        union bound counts one event per residual and per non-zero term, so the stated rate still holds.
 
     Examples
     --------
@@ -157,8 +171,19 @@ def noise_thresholds(filt: DiscreteResidualFilter, sigma: Any, false_alarms_per_
     if isinstance(lam, bool) or not isinstance(lam, (int, float)) or not (math.isfinite(lam) and lam > 0):
         raise SimulationError(f"false_alarms_per_hour must be a positive number, got {lam!r}")
     std = residual_noise_std(filt, sigma)
+    events = filt.nr
+    if allowance is not None:
+        try:
+            extra = np.asarray(allowance, dtype=float)
+        except (TypeError, ValueError):
+            raise SimulationError("allowance must be an nr x terms array of standard deviations") from None
+        if extra.ndim != 2 or extra.shape[0] != filt.nr or not np.all(np.isfinite(extra)) or np.any(extra < 0):
+            raise SimulationError(f"allowance must be a {filt.nr} x terms array of standard deviations >= 0, "
+                                  f"got shape {extra.shape}")
+        std = std + extra.sum(axis=1)
+        events += int(np.count_nonzero(extra))
     samples_per_hour = 3600.0 / filt.Ts
-    p = min(lam / (samples_per_hour * filt.nr), 1.0)
+    p = min(lam / (samples_per_hour * events), 1.0)
     z = float(norm.isf(p / 2.0))
     return np.maximum(std * z, np.finfo(float).tiny)   # no absolute floor: residuals have any scale
 
@@ -214,12 +239,12 @@ def model_error_bound(design: ResidualDesign, u: Any, params: Mapping[str, float
     """Largest steady-state ``|r_i|`` of a fault-free plant in the declared parameter box, at constant inputs *u*.
 
     The steady-state residual is ``W(theta0, 0) [G(theta, 0) - G(theta0, 0)] u``, a rational function of the
-    parameters (exact, from the symbolic design).  Its maximum over the box ``model.parameter_bounds`` is taken over
-    every vertex and a grid of ``GRID_POINTS`` per parameter (at most 20000 points).  This is the exact maximum
-    when the function is monotone in each parameter over the box (gains and time constants of first-order
-    channels, products and quotients of positive parameters); for other shapes it is the grid's maximum.  Only the
-    static gain matters at steady state: time constants drop out, transients are not bounded here.  Plus the
-    effect of the declared input offsets, ``|W(theta0, 0) G(theta0, 0)| offsets``.
+    parameters (exact, from the symbolic design).  Its largest magnitude over the box ``model.parameter_bounds`` is
+    enclosed by interval arithmetic (:func:`fdi_symbolic.intervals.interval_range`): a bound for every plant in the
+    box, exact where the function is monotone in each parameter (gains of first-order channels, products and
+    quotients of positive parameters).  Only the static gain matters at steady state: time constants drop out,
+    transients are not bounded here (:class:`~fdi_symbolic.modelerror.ModelErrorBound` bounds them).  Plus the
+    effect of the declared input offsets, ``max over the box |W(theta0, 0) G(theta, 0)| offsets``.
 
     Examples
     --------
@@ -243,19 +268,22 @@ def model_error_bound(design: ResidualDesign, u: Any, params: Mapping[str, float
     nominal = {model.parameter(k): v for k, v in model.nominal.items()}
     rest = {p: v for p, v in nominal.items() if p not in syms}
     static = resp.subs(rest) * sp.Matrix(u0.tolist())
+    box = {p: bounds[p.name] for p in syms}
     out = np.zeros(design.W.shape[0])
-    if syms:
-        n = GRID_POINTS if GRID_POINTS ** len(syms) <= _MAX_GRID else max(2, int(_MAX_GRID ** (1 / len(syms))))
-        axes = [np.unique(np.concatenate([np.linspace(*bounds[p.name], n), bounds[p.name]])) for p in syms]
-        f = sp.lambdify(syms, list(static), "numpy")
-        for point in itertools.product(*axes):
-            vals = np.abs(np.array(f(*point), dtype=float).reshape(-1))
-            out = np.maximum(out, vals)
+    for i, e in enumerate(static):
+        e = sp.cancel(e)
+        if e != 0:
+            lo, hi = interval_range(e, box) if e.free_symbols else (float(e), float(e))
+            out[i] = max(abs(lo), abs(hi))
     offsets = np.array([model.input_offsets.get(n, 0.0) for n in model.inputs])
     if np.any(offsets):
-        Q0 = sp.Matrix(design.W).subs(nominal) * sp.Matrix(model.G).subs(nominal)
-        gain = np.abs(np.array(Q0.subs(s, 0).evalf(), dtype=float))
-        out = out + gain @ offsets
+        WG = (sp.Matrix(design.W).subs(nominal) * sp.Matrix(model.G).subs(rest)).subs(s, 0)
+        for i in range(WG.rows):
+            for j in range(WG.cols):
+                e = sp.cancel(WG[i, j])
+                if offsets[j] and e != 0:
+                    lo, hi = interval_range(e, box) if e.free_symbols else (float(e), float(e))
+                    out[i] += max(abs(lo), abs(hi)) * offsets[j]
     return out
 
 
@@ -310,8 +338,9 @@ class ModelErrorEnvelope:
     For a plant ``theta`` in the declared box the fault-free residual is ``r_i = sum_j (e_ij,theta * u_j)``, with
     ``e_ij,theta`` the impulse response of ``W(theta0) [G(theta) - G(theta0)]`` (discretized with Tustin at the
     filter's sample time).  With ``ebar_ij(k) = max over theta |e_ij,theta(k)|`` (taken over the vertices, a grid
-    of the box as in :func:`model_error_bound` and 256 Sobol points inside it: a sampled maximum, exact where the
-    response is monotone in each parameter, not a proof in general), ``|r_i(t)| <= sum_j sum_k ebar_ij(k)
+    of the box (``GRID_POINTS`` per parameter) and ``RANDOM_POINTS`` Sobol points inside it: a sampled maximum, exact
+    where the response is monotone in each parameter, not a proof in general; the provable bound is
+    :class:`~fdi_symbolic.modelerror.ModelErrorBound`), ``|r_i(t)| <= sum_j sum_k ebar_ij(k)
     |u_j(t - k)|``.  The envelope is then
     dominated by one exponential, ``ebar_ij(k) <= c_ij rho_ij^k`` (``rho`` a little above the slowest discrete pole
     of the box, ``c`` the smallest constant that covers the computed envelope) or, for the double poles a model

@@ -174,3 +174,19 @@ def test_profile_reference_steps_and_ramps():
     v = f(np.array([0.0, 5.9, 6.0, 8.0, 10.5, 12.0, 15.0, 16.0, 19.0, 29.0]))
     assert np.allclose(v, [30, 30, 10, 10, 30, 50, 50, 20, 30, 40])
     assert v.min() >= 10 and v.max() <= 50
+
+
+def test_adaptive_detects_half_the_gain_loss_of_fixed_robust_after_a_low_speed_onset():
+    """Issue 10: a PWM gain loss starting in the profile's 10 rpm phase.  Measured with 20 runs per size (README):
+    the smallest loss detected in >= 95 % of runs is 0.15 adaptive, 0.4 fixed-robust.  Here 4 runs per case:
+    a 0.2 loss is detected by the adaptive monitor in every run and missed by the fixed-robust one in every run."""
+    from fdi_symbolic.evaluate import LOW_SPEED_ONSET, STEP_RAMP_PROFILE, Scenario
+    from fdi_symbolic.servo import ActuatorGain
+
+    kw = dict(model_error=0.1, tacho_error=0.01, reference=STEP_RAMP_PROFILE)
+    scen = [Scenario("gain_0.8_low", (ActuatorGain(0.8, LOW_SPEED_ONSET),), **kw)]
+    res = run_campaign(scen, schemes=("hardware+model",), runs=4, progress=False, workers=2,
+                       evaluations=("fixed-robust", "adaptive"))
+    s = res.summary.set_index("evaluation")
+    assert s.loc["adaptive", "missed_detection_rate"] == 0.0 and s.loc["fixed-robust", "missed_detection_rate"] == 1.0
+    assert s.loc["adaptive", "wrong_decision_run_rate"] == 0.0 and s.loc["adaptive", "false_alarm_run_rate"] == 0.0

@@ -143,7 +143,12 @@ def off_plant():
 
 def test_experiment1_evaluations_on_a_plant_ten_percent_off(off_plant):
     """Setpoint steps 20 -> 40 -> 30 rpm on a rig 10 % off its model: the paper's fixed thresholds false-alarm,
-    the robust ones do not, and the robust monitors isolate a tacho fault without naming another fault."""
+    the robust ones do not, and the robust monitors isolate a tacho fault without naming another fault.
+
+    From t = 20 s the reference is 30 rpm and the tacho reads 30 rpm too much: the loop stalls the motor, and at
+    standstill Coulomb friction holds it (stiction), which no linear model with a constant friction offset
+    describes.  The adaptive monitor, whose bound is tight, then finds the data consistent with no single fault
+    and says "unknown" rather than a name; the fixed-robust thresholds are loose enough to keep "f_y2"."""
     from fdi_symbolic import experiment1
 
     fixed = experiment1(duration=30.0, plant=off_plant, reference=_moving_reference)
@@ -153,8 +158,13 @@ def test_experiment1_evaluations_on_a_plant_ten_percent_off(off_plant):
         assert free.false_alarm_count == 0 and free.isolated == "no fault"
         res = experiment1([SensorOffset("tacho", 30.0, 15.0)], duration=30.0, plant=off_plant,
                           reference=_moving_reference, evaluation=ev)
-        assert res.isolated == "f_y2" and res.candidates == frozenset({"f_y2"}) and res.detection_time < 0.05
+        moving = (res.t >= 15.5) & (res.t < 20.0)
+        assert set(res.decisions[moving].astype(str)) == {"f_y2"} and res.detection_time < 0.05
         assert not (set(res.decisions[res.t >= 15.0].astype(str)) & {"f_y1", "f_u"})
+        if ev == "fixed-robust":
+            assert res.isolated == "f_y2" and res.candidates == frozenset({"f_y2"})
+        else:
+            assert res.isolated in ("f_y2", "unknown")
         assert res.extra["evaluation"] == ev
 
 

@@ -167,9 +167,10 @@ def test_cli_uncertainty_table(capsys):
     out = capsys.readouterr().out
     assert "declared parameter box: J in [0.00099, 0.00121]" in out
     rows = {line.split()[0]: line.split()[1:] for line in out.splitlines() if line.startswith(("r1 ", "r3 ", "f_y2 "))}
-    assert float(rows["r1"][2]) == pytest.approx(5.576, rel=1e-3)      # +-10 % plant at 43.6 rpm: 5.6 rpm
-    # r3 compares the sensors: only the tacho gain's 1 % reaches it, so it detects a 0.51 rpm tacho offset
-    assert float(rows["f_y2"][0]) == pytest.approx(0.5134, rel=1e-3) and float(rows["f_y2"][1]) > 6
+    # +-10 % plant at 43.6 rpm: 3.97 rpm, plus the +-0.0005 PWM offset through the largest gain in the box (3502)
+    assert float(rows["r1"][2]) == pytest.approx(5.722, rel=1e-3)
+    # r3 compares the sensors: only the tacho gain's 1 % reaches it, so it detects a 0.58 rpm tacho offset
+    assert float(rows["f_y2"][0]) == pytest.approx(0.5765, rel=1e-3) and float(rows["f_y2"][1]) > 6
 
 
 @pytest.mark.parametrize("argv, match", [

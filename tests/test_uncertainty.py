@@ -50,7 +50,7 @@ def test_sensor_comparison_is_immune_to_plant_error(physical):
     assert d.signature.matrix[2].tolist() == [1, 1, 0]          # r3 is blind to f_u
     imm = immune_parameters(d)
     assert imm["r3"] == {"J", "b", "k", "R", "vmax"}
-    assert imm["r1"] == {"ge"} and imm["r2"] == {"gt"}
+    assert imm["r1"] == {"ge", "W"} and imm["r2"] == {"gt"}       # the tacho residual does not see the encoder
     S = sensitivities(d, ["J", "b", "k", "gt"])
     for p in ("J", "b", "k"):
         assert sp.simplify(S[p][2, 0]) == 0

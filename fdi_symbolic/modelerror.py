@@ -1,0 +1,362 @@
+"""A model-error bound that provably covers every plant in the declared box: ``J(t)`` from measured u and y.
+
+For a design on the nominal parameters ``theta0``, residual ``i`` filters the outputs with the row ``q_i(s)`` of
+``W(theta0)`` and the inputs with ``-q_i G(theta0)``.  Write ``xi_i = q_i y`` (the filtered outputs, a signal the
+monitor can compute) and, exactly with sympy, ``q_i G(theta) = n_i(theta, s) / d_i(theta, s)`` over one
+denominator per residual (``n_i`` a row over the inputs).  On a fault-free plant ``theta`` the outputs satisfy
+``d_i(theta) xi_i = n_i(theta) (u + delta)`` (``delta`` the input offsets, ``|delta_m| <= offset_m``), and the
+residual ``r_i = xi_i - n_i(theta0)/d_i(theta0) u`` obeys, with ``dhat = d_i(theta0)``, ``Dn = n_i(theta) -
+n_i(theta0)``, ``Dd = d_i(theta) - d_i(theta0)``:
+
+    dhat r_i = Dn u - Dd xi_i + n_i(theta) delta,
+
+an identity, not an approximation.  Expanding ``Dn`` and ``Dd`` in powers of ``s`` gives
+
+    r_i = sum_jm Dn_mj(theta) phi_mj - sum_j Dd_j(theta) psi_j + (offset term),
+    phi_mj = s^j / dhat u_m,   psi_j = s^j / dhat xi_i,
+
+fixed, stable filters of the measured signals, and coefficients that are rational functions of theta.  Hence, for
+every theta in the box,
+
+    |r_i(t)| <= offset_i + sum_jm w_mj |phi_mj(t)| + sum_j v_j |psi_j(t)| = J_i(t),
+
+with ``w``, ``v`` upper bounds of ``|Dn_mj(theta)|``, ``|Dd_j(theta)|`` over the box.  These are computed by
+interval arithmetic with outward rounding on a grid of sub-boxes: an enclosure of the range, so the bound is safe
+for *every* plant in the box, not only the sampled ones (``inner`` holds the largest values actually reached at the
+vertices and sub-box centres, to show how tight the enclosure is).  The offset term is
+``sum_mj max|n_mj(theta)| l1(s^j / dhat) offset_m`` (the l1 norm of the discrete impulse response bounds the
+response to any input bounded by ``offset_m``).  ``d_i`` is normalized by its lowest non-vanishing coefficient in
+``s`` (the static one, for a plant without integrators), so the uncertain coefficients are the physical gain and
+time constants and their intervals stay tight.
+
+What it relies on: the plant between samples behaves as its Tustin discretization at ``Ts`` (the same approximation
+the residual filter makes; realize the filter with ``method="tustin"``), and it starts at rest with the filters (the
+monitor's mask covers the start).  Sensor noise on ``y`` enters ``psi`` too: :meth:`ModelErrorBound.noise_terms`
+gives the standard deviation it adds to each residual's test, which
+:func:`~fdi_symbolic.thresholds.noise_thresholds` takes as ``allowance``.
+
+Examples
+--------
+>>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+>>> m = TransferMatrixModel.from_file("models/servo_physical.toml")
+>>> b = ModelErrorBound(design_structured_residuals(m, normalize="paper"), Ts=0.001)
+>>> b.terms[0]                     # r1 = y2 - K u/(T s + 1): the error of the gain K and of the time constant T
+['s^0/d u', 's^1/d xi']
+>>> [round(float(w), 3) for w in b.weights[0, :2]]       # |K - K0| <= 292 rpm per unit u, |T - T0| <= 0.252 s
+[291.982, 0.252]
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import sympy as sp
+from sympy import QQ
+
+from .design import ResidualDesign
+from .errors import DesignError, SimulationError
+from .intervals import MAX_BOXES, interval_range
+from .realize import _to_float, _tustin_exact, continuous_realization, minimal_realization
+
+__all__ = ["ModelErrorBound"]
+
+
+# -------------------------------------------------------------------------------------------------- the bound
+def _coeffs(expr: sp.Expr, s: sp.Symbol) -> list[sp.Expr]:
+    """Coefficients of the polynomial *expr* in s, lowest power first."""
+    return list(reversed(sp.Poly(expr, s).all_coeffs()))
+
+
+def _hurwitz(p: sp.Poly) -> bool:
+    if p.degree() <= 0:
+        return True
+    roots = np.roots([float(c) for c in p.all_coeffs()])
+    return bool(np.all(roots.real < 0))
+
+
+class ModelErrorBound:
+    """A bound ``J_i(t)`` on the fault-free residuals of every plant in the declared box (see the module).
+
+    Parameters
+    ----------
+    design : ResidualDesign
+        A design whose model declares parameter bounds (``model.declare_uncertainty`` or the model file).
+    Ts : float
+        Sample time of the residual filter (realized with Tustin).
+    params : mapping, optional
+        Nominal values overriding the model's (the filter's design point).
+    max_boxes : int
+        Sub-boxes for the interval enclosures (more: tighter, slower).
+
+    Attributes
+    ----------
+    terms : list of list of str
+        Per residual, the signals its bound filters, e.g. ``"s^1/d u"`` or ``"s^1/d xi"``.
+    weights : numpy.ndarray
+        ``nr x m``: the bound on each term's coefficient error (``J = offset + weights @ |phi|``).
+    inner : numpy.ndarray
+        ``nr x m``: the largest coefficient error actually reached at the vertices and sub-box centres.
+    offset : numpy.ndarray
+        ``nr``: the bound on the response to the declared input offsets.
+    A, B, C, D : numpy.ndarray
+        The discrete filters ``phi = C x + D z``, ``x+ = A x + B z`` on ``z = [y; u]``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+    >>> m = TransferMatrixModel.from_strings([["K/(s + 1)"], ["1/(s + 2)"]], params={"K": 2.0})
+    >>> m.declare_uncertainty(parameters={"K": 0.1})
+    >>> b = ModelErrorBound(design_structured_residuals(m, poles=[-3]), Ts=0.01)
+    >>> b.terms                           # r1 = y2 - u/(s + 2) does not see K
+    [[], ['s^0/d u'], ['s^0/d u']]
+    >>> J = b.bound(np.column_stack([np.zeros(800), np.zeros(800), np.ones(800)]))   # u = 1
+    >>> [round(float(v), 4) for v in J[-1]]       # r2 = (K - 2)/(s + 3) u: at most 0.2 / 3 at steady state
+    [0.0, 0.0667, 0.0667]
+    """
+
+    uses_outputs = True
+
+    def __init__(self, design: ResidualDesign, Ts: float, params: Mapping[str, float] | None = None,
+                 max_boxes: int = MAX_BOXES) -> None:
+        from .uncertainty import _nominal
+
+        if not isinstance(design, ResidualDesign):
+            raise DesignError(f"design must be a ResidualDesign, got {type(design).__name__}")
+        if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not (math.isfinite(Ts) and Ts > 0):
+            raise DesignError(f"Ts must be a positive number of seconds, got {Ts!r}")
+        if isinstance(max_boxes, bool) or not isinstance(max_boxes, int) or max_boxes < 1:
+            raise DesignError(f"max_boxes must be a positive integer, got {max_boxes!r}")
+        model = design.model
+        s = model.s
+        nominal = _nominal(design, params)
+        bounds = {model.parameter(k): v for k, v in model.parameter_bounds.items()}
+        fixed = {p: v for p, v in nominal.items() if p not in bounds}
+        W0 = sp.Matrix(design.W).subs(nominal)
+        G = sp.Matrix(model.G).subs(fixed)
+        ny, nu = model.ny, model.nu
+        self.Ts = float(Ts)
+        self._ny = ny
+        self.inputs = tuple(model.outputs) + tuple(model.inputs)
+        self.residuals = tuple(design.residuals)
+        offsets = [float(model.input_offsets.get(x, 0.0)) for x in model.inputs]
+        rows: list[list[tuple[sp.Poly, sp.Poly]]] = []      # one per term, over z = [y; u]
+        owner: list[int] = []
+        weights: list[float] = []
+        inner: list[float] = []
+        self.terms: list[list[str]] = [[] for _ in design.residuals]
+        offset_terms: list[tuple[int, int, float, int, sp.Poly]] = []  # (residual, input, max |n_mj|, j, dhat)
+        zero = sp.Poly(0, s, domain=QQ)
+        one = sp.Poly(1, s, domain=QQ)
+        for i, rname in enumerate(design.residuals):
+            q = [sp.cancel(W0[i, l]) for l in range(ny)]
+            T = [sp.cancel(sum((q[l] * G[l, m] for l in range(ny)), sp.Integer(0))) for m in range(nu)]
+            if not any(e.free_symbols & set(bounds) for e in T) and not any(offsets):
+                continue
+            fr = [sp.fraction(e) for e in T]
+            d = sp.Integer(1)
+            for _, den in fr:
+                d = sp.lcm(d, den)
+            n_m = [sp.cancel(num * d / den) for num, den in fr]
+            dc, nc = _coeffs(d, s), [_coeffs(e, s) if e != 0 else [] for e in n_m]
+            norm = self._normalizer(dc, bounds, rname)
+            dc = [sp.cancel(c / norm) for c in dc]
+            nc = [[sp.cancel(c / norm) for c in row] for row in nc]
+            dhat_c = [sp.nsimplify(c.subs(nominal)) for c in dc]
+            dhat = sp.Poly(list(reversed(dhat_c)), s, domain=QQ)
+            deg = dhat.degree()
+            if deg != len(dc) - 1 or any(len(row) > deg + 1 for row in nc):
+                raise DesignError(f"cannot bound the model error of {rname}: its plant degree changes inside the box")
+            if not _hurwitz(dhat):
+                raise DesignError(f"the model-error response of {rname} is not stable for every plant in the declared "
+                                  "box: it cannot be bounded")
+            qp = [sp.fraction(sp.cancel(e)) for e in q]
+            point = {p: sp.Rational(repr(float(v))) for p, v in nominal.items() if p in bounds}
+
+            def add(coef, col_polys, label, i=i, point=point):
+                c0 = coef.subs(point)
+                if sp.cancel(coef - c0) == 0:
+                    return
+                lo, hi = interval_range(coef, bounds, max_boxes)   # the coefficient's own range: no cancellation
+                c0 = float(c0)
+                rows.append(col_polys)
+                owner.append(i)
+                weights.append(max(abs(lo - c0), abs(hi - c0)) * (1 + 4 * np.finfo(float).eps))
+                inner.append(_sampled_max(coef - c0, bounds, max_boxes))
+                self.terms[i].append(label)
+
+            for m in range(nu):
+                for j, c in enumerate(nc[m]):
+                    polys = [(zero, one)] * (ny + nu)
+                    polys[ny + m] = (sp.Poly(s ** j, s, domain=QQ), dhat)
+                    add(c, polys, f"s^{j}/d {model.inputs[m]}")
+                    if offsets[m]:
+                        lo, hi = interval_range(c, bounds, max_boxes)
+                        offset_terms.append((i, m, max(abs(lo), abs(hi)), j, dhat))
+            for j, c in enumerate(dc):
+                polys = [(zero, one)] * (ny + nu)
+                for l in range(ny):
+                    num, den = qp[l]
+                    if num == 0:
+                        continue
+                    nn = sp.Poly(num * s ** j, s, domain=QQ)
+                    dd = sp.Poly(den, s, domain=QQ) * dhat
+                    g = nn.gcd(dd)
+                    nn, dd = nn.quo(g), dd.quo(g)
+                    if nn.degree() > dd.degree():
+                        raise DesignError(f"cannot bound the model error of {rname}: s^{j} q/d is improper")
+                    polys[l] = (nn, dd)
+                add(-c, polys, f"s^{j}/d xi")
+        nr = len(design.residuals)
+        m = len(rows)
+        self.weights = np.zeros((nr, m))
+        self.inner = np.zeros((nr, m))
+        for t, (i, w, v) in enumerate(zip(owner, weights, inner)):
+            self.weights[i, t], self.inner[i, t] = w, v
+        if m:
+            rows_q = [[(nn.quo_ground(dd.LC()), dd.monic()) for nn, dd in row] for row in rows]
+            Ac, Bc, Cc, Dc = minimal_realization(*continuous_realization(rows_q))
+            Ad, Bd, Cd, Dd = _tustin_exact(Ac, Bc, Cc, Dc, sp.Rational(repr(self.Ts)))
+            self.A, self.B, self.C, self.D = (_to_float(M) for M in (Ad, Bd, Cd, Dd))
+        else:
+            self.A, self.B = np.zeros((0, 0)), np.zeros((0, ny + nu))
+            self.C, self.D = np.zeros((0, 0)), np.zeros((0, ny + nu))
+        self.offset = np.zeros(nr)
+        for i, mcol, nmax, j, dhat in offset_terms:
+            self.offset[i] += nmax * _l1(sp.Poly(s ** j, s, domain=QQ), dhat, self.Ts) * offsets[mcol]
+        self._sos = self._sections(rows)
+
+    @staticmethod
+    def _normalizer(dc: list[sp.Expr], bounds: Mapping[sp.Symbol, tuple[float, float]], rname: str) -> sp.Expr:
+        """The lowest-power coefficient of d that keeps its sign over the box (then the highest)."""
+        order = [c for c in dc if c != 0]
+        for c in (order[0], order[-1]):
+            if not c.free_symbols:
+                return c
+            try:
+                lo, hi = interval_range(c, bounds, 64)
+            except DesignError:
+                continue
+            if lo > 0 or hi < 0:
+                return c
+        raise DesignError(f"cannot bound the model error of {rname}: its denominator may vanish inside the box")
+
+    def _sections(self, rows: list[list[tuple[sp.Poly, sp.Poly]]]) -> list[list[Any]]:
+        """Per term and column of z, the Tustin second-order sections of the exact entry (None where zero)."""
+        from .thresholds import _tustin_sos
+
+        out = []
+        for row in rows:
+            secs = []
+            for num, den in row:
+                if num.is_zero:
+                    secs.append(None)
+                    continue
+                b = np.array([float(c) for c in num.all_coeffs()])
+                a = np.array([float(c) for c in den.all_coeffs()])
+                secs.append(_tustin_sos(b, a, self.Ts)[0] if den.degree() > 0 else float(b[0] / a[0]))
+            out.append(secs)
+        return out
+
+    # ------------------------------------------------------------------------------------------------- evaluation
+    def _check_Z(self, Z: Any) -> np.ndarray:
+        try:
+            Z = np.asarray(Z, dtype=float)
+        except (TypeError, ValueError):
+            raise SimulationError("Z must be an N x signals array of numbers") from None
+        if Z.ndim != 2 or Z.shape[1] != len(self.inputs):
+            raise SimulationError(f"Z must have shape (N, {len(self.inputs)}) (columns {list(self.inputs)}), "
+                                  f"got {Z.shape}")
+        return np.nan_to_num(Z, nan=0.0, posinf=0.0, neginf=0.0)
+
+    def phi(self, Z: Any) -> np.ndarray:
+        """The filtered signals ``phi`` (N x terms) of a record ``Z = [y, u]`` (N x nz), from rest."""
+        from scipy.signal import sosfilt
+
+        Z = self._check_Z(Z)
+        out = np.zeros((Z.shape[0], self.C.shape[0]))
+        for t, row in enumerate(self._sos):
+            for j, sec in enumerate(row):
+                if sec is None:
+                    continue
+                out[:, t] += sec * Z[:, j] if isinstance(sec, float) else sosfilt(sec, Z[:, j])
+        return out
+
+    def bound(self, Z: Any) -> np.ndarray:
+        """``J(t) - noise`` (N x nr): the model-error bound for a record ``Z = [y, u]`` (filter input), from rest."""
+        return self.offset[None, :] + np.abs(self.phi(Z)) @ self.weights.T
+
+    def online(self) -> _BoundState:
+        """A state for sample-by-sample evaluation (equal to :meth:`bound` on the same record)."""
+        return _BoundState(self)
+
+    def noise_terms(self, sigma: Any) -> np.ndarray:
+        """``nr x terms``: the standard deviation that white sensor noise *sigma* (per output) adds to each weighted
+        term (the terms on filtered outputs see the noise too); pass it to ``noise_thresholds(..., allowance=)``.
+
+        Examples
+        --------
+        >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+        >>> m = TransferMatrixModel.from_file("models/servo_physical.toml")
+        >>> b = ModelErrorBound(design_structured_residuals(m, normalize="paper"), Ts=0.001)
+        >>> [round(float(v), 3) for v in b.noise_terms(m.noise).sum(axis=1)]  # r1: T's error times the tacho
+        [0.064, 0.103, 0.0]
+        """
+        from scipy.linalg import solve_discrete_lyapunov
+
+        from .thresholds import _named_vector
+
+        ny = self._ny
+        names = list(self.inputs[:ny])
+        sig = _named_vector(sigma, names, "noise level", "outputs", SimulationError)
+        if np.any(sig < 0):
+            raise SimulationError(f"noise levels must be >= 0, got {sig.tolist()}")
+        var = np.zeros(self.C.shape[0])
+        for j in range(ny):
+            b = self.B[:, j:j + 1]
+            P = solve_discrete_lyapunov(self.A, b @ b.T) if self.A.size else np.zeros((0, 0))
+            var += sig[j] ** 2 * (np.einsum("ik,kl,il->i", self.C, P, self.C) + self.D[:, j] ** 2)
+        return self.weights * np.sqrt(np.maximum(var, 0.0))[None, :]
+
+    def __repr__(self) -> str:
+        return (f"ModelErrorBound({len(self.residuals)} residuals, {self.C.shape[0]} terms, {self.A.shape[0]} states, "
+                f"Ts={self.Ts:g})")
+
+
+class _BoundState:
+    def __init__(self, b: ModelErrorBound) -> None:
+        self.b = b
+        self.x = np.zeros(b.A.shape[0])
+
+    def update(self, z: Sequence[float]) -> np.ndarray:
+        b = self.b
+        z = np.nan_to_num(np.asarray(z, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
+        phi = b.C @ self.x + b.D @ z
+        self.x = b.A @ self.x + b.B @ z
+        return b.offset + b.weights @ np.abs(phi)
+
+
+def _sampled_max(expr: sp.Expr, bounds: Mapping[sp.Symbol, tuple[float, float]], max_boxes: int) -> float:
+    """max |expr| at the vertices and a grid of interior points of the box (a value actually reached)."""
+    syms = [p for p in bounds if p in expr.free_symbols]
+    if not syms:
+        return abs(float(expr))
+    per = max(2, min(9, int(max_boxes ** (1.0 / len(syms))) + 1))
+    f = sp.lambdify(syms, expr, "numpy")
+    axes = [np.linspace(*bounds[p], per) for p in syms]
+    pts = np.meshgrid(*axes, indexing="ij")
+    return float(np.max(np.abs(np.asarray(f(*[g.reshape(-1) for g in pts]), dtype=float))))
+
+
+def _l1(num: sp.Poly, den: sp.Poly, Ts: float) -> float:
+    """The l1 norm of the Tustin discretization of num/den (impulse response summed until it has decayed)."""
+    from .thresholds import _impulse, _tustin_sos
+
+    b = np.array([float(c) for c in num.all_coeffs()])
+    a = np.array([float(c) for c in den.all_coeffs()])
+    sos, _ = _tustin_sos(b, a, Ts)
+    return float(np.sum(np.abs(_impulse(sos, 10_000_000))))
+

@@ -1,0 +1,288 @@
+"""Issue 10, point 3: a model-error bound that provably covers every plant in the declared box.
+
+``ModelErrorBound`` rests on the identity ``dhat r = (n(theta) - n0) u - (d(theta) - d0) xi`` (module docstring of
+``fdi_symbolic.modelerror``) and on interval enclosures of the coefficient errors.  These tests check the identity
+on linear plants at every corner of the box and inside it (where the bound must hold with equality up to rounding
+at the worst corner: it is tight), the enclosures against dense sampling, the online/offline/generated-code twins,
+and the errors.
+"""
+
+from __future__ import annotations
+
+import itertools
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import sympy as sp
+from scipy.signal import lfilter
+
+from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+from fdi_symbolic.errors import DesignError, SimulationError
+from fdi_symbolic.intervals import interval_range
+from fdi_symbolic.modelerror import ModelErrorBound
+from fdi_symbolic.runtime import ResidualMonitor
+from fdi_symbolic.thresholds import _tustin_tf, noise_thresholds
+
+ROOT = Path(__file__).resolve().parent.parent
+TS = 1e-3
+
+
+@pytest.fixture(scope="module")
+def physical():
+    m = TransferMatrixModel.from_file(ROOT / "models" / "servo_physical.toml")
+    d = design_structured_residuals(m, normalize="paper")
+    f = realize(d, params=m.nominal, Ts=TS)
+    return m, d, f, ModelErrorBound(d, TS)
+
+
+def _plant_outputs(m, values, u, Ts=TS):
+    """Outputs of the linear plant at *values*, discretized with Tustin (the plant class the bound covers)."""
+    Y = []
+    for i in range(m.ny):
+        g = sp.cancel(m.G[i, 0].subs({m.parameter(k): sp.Rational(repr(v)) for k, v in values.items()}))
+        num, den = sp.fraction(g)
+        b, a = _tustin_tf(np.array(sp.Poly(num, m.s).all_coeffs(), float),
+                          np.array(sp.Poly(den, m.s).all_coeffs(), float), Ts)
+        Y.append(lfilter(b, a, u))
+    return Y
+
+
+def _input(seed, n=6000):
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * TS
+    return 0.01 + 0.01 * (t > 1) - 0.015 * (t > 3) + 0.003 * t + 0.002 * rng.standard_normal(n)
+
+
+def test_bound_covers_every_corner_and_is_attained(physical):
+    """At all 16 corners of the (J, b, k, gt) box |r| <= J(t) at every sample, and at the worst corner the
+    bound is reached (ratio 1 up to rounding): the enclosure is exact because each coefficient is monotone."""
+    m, _, f, b = physical
+    u = _input(0)
+    names = sorted(m.parameter_bounds)
+    worst = np.zeros(3)
+    for corner in itertools.product(*[m.parameter_bounds[k] for k in names]):
+        values = {**m.nominal, **dict(zip(names, corner))}
+        Z = np.column_stack([*_plant_outputs(m, values, u), u])
+        R = f.simulate(Z)
+        J = b.bound(Z) - b.offset
+        assert np.all(np.abs(R) <= J * (1 + 1e-9) + 1e-300)
+        worst = np.maximum(worst, np.max(np.abs(R) / np.maximum(J, 1e-300), axis=0))
+    assert worst[0] > 0.999 and worst[1] > 0.999            # r1, r2: the gain corner makes the bound an equality
+    assert worst[2] > 0.1                                     # r3 (tacho gain only): not absurdly loose
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_bound_covers_plants_inside_the_box(physical, seed):
+    m, _, f, b = physical
+    rng = np.random.default_rng(100 + seed)
+    u = _input(seed)
+    values = {**m.nominal, **{k: rng.uniform(*m.parameter_bounds[k]) for k in m.parameter_bounds}}
+    Z = np.column_stack([*_plant_outputs(m, values, u), u])
+    assert np.all(np.abs(f.simulate(Z)) <= (b.bound(Z) - b.offset) * (1 + 1e-9) + 1e-300)
+
+
+def test_input_offset_term_covers_an_offset_plant(physical):
+    """The plant sees u + delta with |delta| = the declared 0.0005: the offset term covers it."""
+    m, _, f, b = physical
+    u = _input(5)
+    for delta in (-0.0005, 0.0005):
+        names = sorted(m.parameter_bounds)
+        for corner in [tuple(m.parameter_bounds[k][0] for k in names), tuple(m.parameter_bounds[k][1] for k in names)]:
+            values = {**m.nominal, **dict(zip(names, corner))}
+            Z = np.column_stack([*_plant_outputs(m, values, u + delta), u])
+            assert np.all(np.abs(f.simulate(Z)) <= b.bound(Z) * (1 + 1e-9))
+    assert b.offset[0] > 0 and b.offset[2] < 1e-3 * b.offset[0]   # r3 does not use u: the offset barely reaches it
+
+
+def test_sensor_comparison_bound_is_the_tacho_gain_only(physical):
+    """r3 is immune to J, b, k: its bound holds only terms of the tacho gain's 1 % (and vanishes without it)."""
+    m, d, _, b = physical
+    assert b.terms[0] == ["s^0/d u", "s^1/d xi"] and b.terms[1][0] == "s^0/d u"
+    text = (ROOT / "models" / "servo_physical.toml").read_text()
+    text = text.replace("uncertainty = 0.01\n", "").replace("offset = 0.0005", "offset = 0.0")
+    path = Path(__import__("tempfile").mkdtemp()) / "exact_tacho.toml"
+    path.write_text(text)
+    m2 = TransferMatrixModel.from_file(path)
+    assert "gt" not in m2.parameter_bounds
+    b2 = ModelErrorBound(design_structured_residuals(m2, normalize="paper"), TS)
+    assert b2.terms[2] == [] and not np.any(b2.weights[2]) and b2.offset[2] == 0
+
+
+def test_weights_enclose_the_sampled_values(physical):
+    """The enclosure is never below a value actually reached; where the coefficient is monotone in every
+    parameter (the gains and time constants of r1 and r2) it equals it."""
+    _, _, _, b = physical
+    assert np.all(b.weights >= b.inner)
+    assert np.all(b.weights[:2] <= b.inner[:2] * (1 + 1e-9) + 1e-300)
+
+
+@pytest.mark.parametrize("expr, box", [
+    ("x/(x + y)", {"x": (1.0, 2.0), "y": (1.0, 2.0)}),
+    ("x*y - x**2 + 3", {"x": (-1.0, 2.0), "y": (0.5, 1.5)}),
+    ("(x - y)**2/(1 + x**2)", {"x": (-2.0, 1.0), "y": (-1.0, 1.0)}),
+    ("9549296585513721/1000000000000000*x*y/(x**2 + 2/3*y)", {"x": (0.04, 0.06), "y": (3e-4, 4e-4)}),
+])
+def test_interval_range_encloses_dense_samples(expr, box):
+    syms = {k: sp.Symbol(k) for k in box}
+    e = sp.sympify(expr, locals=syms)
+    bounds = {syms[k]: v for k, v in box.items()}
+    lo, hi = interval_range(e, bounds)
+    grid = np.meshgrid(*[np.linspace(*box[k], 201) for k in box], indexing="ij")
+    vals = sp.lambdify(list(syms.values()), e, "numpy")(*grid)
+    assert lo <= vals.min() and vals.max() <= hi
+    assert hi - lo <= 1.2 * (vals.max() - vals.min()) + 1e-12        # and tight
+
+
+def test_interval_range_refuses_a_pole_in_the_box():
+    x = sp.Symbol("x")
+    with pytest.raises(DesignError, match="pole inside the parameter box"):
+        interval_range(1 / x, {x: (-1.0, 1.0)})
+
+
+def test_online_equals_offline_and_monitor_uses_it(physical):
+    m, _, f, b = physical
+    u = _input(7, 3000)
+    Z = np.column_stack([*_plant_outputs(m, m.nominal, u), u])
+    st = b.online()
+    online = np.array([st.update(z) for z in Z])
+    assert np.allclose(online, b.bound(Z), rtol=1e-9, atol=0)
+    th = noise_thresholds(f, m.noise, 0.1, allowance=b.noise_terms(m.noise))
+    mon = ResidualMonitor(f, th, mask=0.5, upper=b)
+    assert np.allclose(mon.upper_thresholds(Z), th + b.bound(Z), rtol=1e-12)
+    res = mon.run(Z)
+    mon.reset()
+    assert [mon.step(z[:2], z[2:]).decision for z in Z] == list(res.decisions)
+
+
+def test_noise_allowance_raises_thresholds_and_counts_events(physical):
+    m, _, f, b = physical
+    plain = noise_thresholds(f, m.noise, 0.1)
+    extra = b.noise_terms(m.noise)
+    th = noise_thresholds(f, m.noise, 0.1, allowance=extra)
+    assert np.all(th >= plain) and th[0] > plain[0] * 1.2           # r1's bound filters a derivative of the tacho
+    with pytest.raises(SimulationError, match="allowance must be a 3 x terms"):
+        noise_thresholds(f, m.noise, 0.1, allowance=np.ones(3))
+    with pytest.raises(SimulationError, match="allowance must be a 3 x terms"):
+        noise_thresholds(f, m.noise, 0.1, allowance=-extra - 1)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(Ts=0.0), "Ts must be a positive number"),
+    (dict(Ts=True), "Ts must be a positive number"),
+    (dict(max_boxes=0), "max_boxes must be a positive integer"),
+])
+def test_bad_arguments(physical, kwargs, match):
+    _, d, _, _ = physical
+    args = {"Ts": TS, **kwargs}
+    with pytest.raises(DesignError, match=match):
+        ModelErrorBound(d, **args)
+    with pytest.raises(DesignError, match="ResidualDesign"):
+        ModelErrorBound("design", TS)
+
+
+def test_integrator_cancelled_by_the_filter_is_bounded():
+    """An uncertain gain before an integrator: the stable filter has a zero at s = 0, so the model error is a
+    stable response and the bound exists."""
+    m = TransferMatrixModel.from_strings([["K/(s*(s + 1))"], ["1/(s + 1)"]], params={"K": 2.0})
+    m.declare_uncertainty(parameters={"K": 0.1})
+    b = ModelErrorBound(design_structured_residuals(m, poles=[-2, -3]), 0.01)
+    assert b.terms == [[], ["s^0/d u"], ["s^0/d u"]]
+
+
+def test_unstable_plant_error_cannot_be_bounded():
+    """An unstable pole whose place is uncertain: the filter cancels it only at the nominal value, so any other
+    plant in the box gives a growing model error; no bound exists and the error says so."""
+    m = TransferMatrixModel.from_strings([["1/(s - a)"], ["1/(s + 1)"]], params={"a": 1.0})
+    m.declare_uncertainty(parameters={"a": 0.1})
+    d = design_structured_residuals(m, poles=[-2, -3])
+    with pytest.raises(DesignError, match="not stable for every plant"):
+        ModelErrorBound(d, 0.01)
+
+
+def test_monitor_and_codegen_refuse_a_mismatched_bound(physical, tmp_path):
+    from fdi_symbolic.codegen import emit
+    from fdi_symbolic.errors import CodegenError
+
+    m, d, f, b = physical
+    th = noise_thresholds(f, m.noise, 0.1)
+    other = realize(d, params=m.nominal, Ts=2e-3)
+    with pytest.raises(SimulationError, match="computed for Ts = 0.001"):
+        ResidualMonitor(other, noise_thresholds(other, m.noise, 0.1), upper=b)
+    with pytest.raises(CodegenError, match="computed for Ts = 0.001"):
+        emit(other, tmp_path / "x", "x", thresholds=th, envelope=b)
+    assert not (tmp_path / "x").exists()
+
+
+def test_three_tank_plant_bound():
+    """Any plant: three tanks with an uncertain outflow coefficient, nominal plant quiet, corners covered."""
+    from tests.test_hardening import THREE_TANK, THREE_TANK_D
+
+    text = THREE_TANK.replace("/D", "/" + THREE_TANK_D)
+    text = text.replace("[parameters.c13]\nvalue = 0.5", "[parameters.c13]\nvalue = 0.5\nuncertainty = 0.1")
+    path = Path(__import__("tempfile").mkdtemp()) / "tanks.toml"
+    path.write_text(text)
+    m = TransferMatrixModel.from_file(path)
+    d = design_structured_residuals(m)
+    Ts = 0.5
+    f = realize(d, params=m.nominal, Ts=Ts)
+    b = ModelErrorBound(d, Ts)
+    n = 4000
+    U = np.column_stack([0.1 + 0.05 * (np.arange(n) > 1000), 0.05 * np.ones(n)])
+    for c in m.parameter_bounds["c13"]:
+        values = {**m.nominal, "c13": c}
+        G = m.G.subs({m.parameter(k): sp.Rational(repr(v)) for k, v in values.items()})
+        Y = np.zeros((n, m.ny))
+        for i in range(m.ny):
+            for j in range(m.nu):
+                num, den = sp.fraction(sp.cancel(G[i, j]))
+                if num == 0:
+                    continue
+                bb, aa = _tustin_tf(np.array(sp.Poly(num, m.s).all_coeffs(), float),
+                                    np.array(sp.Poly(den, m.s).all_coeffs(), float), Ts)
+                Y[:, i] += lfilter(bb, aa, U[:, j])
+        Z = np.column_stack([Y, U])
+        R = f.simulate(Z)
+        J = b.bound(Z)
+        assert np.all(np.abs(R) <= J * (1 + 1e-6) + 1e-12)
+
+
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
+def test_generated_code_with_the_bound_equals_the_monitor(physical, tmp_path):
+    """emit(..., envelope=ModelErrorBound): the C thresholds (built with ASan/UBSan) and the Python Thresholds class
+    give the monitor's noise + J(t) within 1e-9, sample by sample, NaN samples included."""
+    import importlib.util
+
+    from fdi_symbolic.codegen import emit
+
+    m, _, f, b = physical
+    th = noise_thresholds(f, m.noise, 0.1, allowance=b.noise_terms(m.noise))
+    emit(f, tmp_path, "srvbnd", thresholds=th, envelope=b)
+    u = _input(3, 4000)
+    Z = np.column_stack([*_plant_outputs(m, m.nominal, u), u])
+    Z[1000, 1] = np.nan
+    expect = th + b.bound(Z)
+    spec = importlib.util.spec_from_file_location("srvbnd_gen", tmp_path / "srvbnd.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert np.allclose(np.array(mod.Thresholds().run(Z[:1500])), expect[:1500], rtol=1e-9, atol=0)
+    main = tmp_path / "main.c"
+    main.write_text('#include <stdio.h>\n#include <stdlib.h>\n#include "srvbnd.h"\nint main(void) {\n'
+                    "  double s[SRVBND_NS], z[3], J[3]; srvbnd_thresholds_reset(s);\n"
+                    '  while (scanf("%lf %lf %lf", &z[0], &z[1], &z[2]) == 3) {\n'
+                    '    srvbnd_thresholds(s, z, J); printf("%.17g %.17g %.17g\\n", J[0], J[1], J[2]); }\n'
+                    "  return 0; }\n")
+    exe = tmp_path / "bnd"
+    build = subprocess.run(["cc", "-O1", "-g", "-std=c99", "-Wall", "-Werror", "-fsanitize=address,undefined",
+                            "-fno-sanitize-recover=all", str(main), str(tmp_path / "srvbnd.c"), "-I", str(tmp_path),
+                            "-o", str(exe), "-lm"], capture_output=True, text=True)
+    if build.returncode and "sanitize" in build.stderr:
+        pytest.skip(f"no sanitizer runtime: {build.stderr[-200:]}")
+    assert build.returncode == 0, build.stderr
+    text = "\n".join(" ".join("nan" if np.isnan(v) else repr(float(v)) for v in z) for z in Z) + "\n"
+    run = subprocess.run([str(exe)], input=text, capture_output=True, text=True, check=True)
+    got = np.array([[float(v) for v in line.split()] for line in run.stdout.splitlines()])
+    assert got.shape == expect.shape and np.allclose(got, expect, rtol=1e-9, atol=0)
+    assert "srvbnd_thresholds" in (tmp_path / "srvbnd.h").read_text()
