@@ -11,7 +11,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from fdi_symbolic.experiments import setup_experiment1  # noqa: E402
+from fdi_symbolic.experiments import setup_experiment1, setup_robust  # noqa: E402
 from fdi_symbolic.servo import simulate, simulate_many  # noqa: E402
 
 
@@ -45,6 +45,18 @@ def run() -> list[str]:
     for a, b, c in zip(rec.y_encoder[:n], rec.y_tacho[:n], rec.u[:n]):
         mon.step((a, b), (c,))
     step_us = (time.perf_counter() - t) / n * 1e6
+    # the adaptive monitor (physical model, provable model-error bound J(t) from u and y) on the same record
+    amon = setup_robust().monitor("adaptive")
+    amon.run(rec)
+    t = time.perf_counter()
+    for r in recs[:5]:
+        amon.run(r)
+    adaptive_run = 5 * 30_000 / (time.perf_counter() - t)
+    amon.reset()
+    t = time.perf_counter()
+    for a, b, c in zip(rec.y_encoder[:n], rec.y_tacho[:n], rec.u[:n]):
+        amon.step((a, b), (c,))
+    adaptive_us = (time.perf_counter() - t) / n * 1e6
     rt = 1.0 / Ts
     def target(v, lim):
         return f">= {lim:.0e} samples/s: " + ("met" if v >= lim else "MISSED")
@@ -57,6 +69,11 @@ def run() -> list[str]:
         ("monitor run() with flags and decisions (30 s records)", f"{batch_run:,.0f}", f"{batch_run / rt:,.0f}x", ""),
         ("monitor step() from Python, per sample", f"{1e6 / step_us:,.0f}", f"{1e3 / step_us:,.0f}x",
          f"<= 20 us: {'met' if step_us <= 20 else 'MISSED'} ({step_us:.1f} us)"),
+        ("adaptive monitor run() (noise + J(t) from u and y)", f"{adaptive_run:,.0f}", f"{adaptive_run / rt:,.0f}x",
+         f"{batch_run / adaptive_run:.2f}x the fixed run()"),
+        ("adaptive monitor step() from Python, per sample", f"{1e6 / adaptive_us:,.0f}", f"{1e3 / adaptive_us:,.0f}x",
+         f"<= 20 us: {'met' if adaptive_us <= 20 else 'MISSED'} ({adaptive_us:.1f} us, "
+         f"{adaptive_us / step_us:.2f}x the fixed step)"),
     ]
     lines = ["## Simulator and runtime monitor (experiment 1 setup, Ts = 1 ms)", "",
              "| what | samples/s | x real time | target |", "|---|---|---|---|"]

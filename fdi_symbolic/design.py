@@ -43,14 +43,18 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
-from .errors import DesignError, StabilityWarning
+from .errors import DesignError, StabilityWarning, StructureWarning
 from .faults import Fault, make_faults
 from .model import TransferMatrixModel
 from .parsing import exact_number
 from .polyalg import RationalAlgebra, hurwitz
 from .signature import FaultSignature
 
-__all__ = ["design_structured_residuals", "ResidualDesign", "ResidualSpec"]
+__all__ = ["design_structured_residuals", "ResidualDesign", "ResidualSpec", "GENERATOR_MAX_SIGNALS"]
+
+#: up to this many signals (outputs + inputs) the residual-generator space's minimal basis is computed and every
+#: residual is of least order; beyond, the primary-residual row ``[w, -w G]`` is used (``least_orders`` is None)
+GENERATOR_MAX_SIGNALS = 16
 
 
 @dataclass(frozen=True)
@@ -178,6 +182,8 @@ class _Row:
     Q: list  # field elements on [y; u]
     order: int
     sensitive: frozenset[str]
+    generator_degrees: list[int]
+    least: int
 
 
 class ResidualDesign:
@@ -203,9 +209,21 @@ class ResidualDesign:
     specs : tuple of ResidualSpec
         What each residual is blind to and must see.
     minimal_indices : tuple of tuple of int
-        Row degrees of the minimal polynomial null-space basis of each residual.
+        Per residual, the left minimal indices of ``N_B = [Gd, g_k (k blind)]``: the row degrees of the minimal
+        polynomial basis of the rows ``w`` on the primary residual ``y - G u`` (the paper's eqs. 16-20).
+    generator_indices : tuple of tuple of int
+        Per residual, the left minimal indices of ``[[G, Gd, G_B], [I, 0, 0]]`` (Varga's formulation): the row
+        degrees of a minimal polynomial basis of every residual generator ``[Q_y, Q_u]`` on ``[y; u]`` blind to
+        the disturbances and to ``B``.  Each is the McMillan order of that basis row as a filter.
     orders : tuple of int
-        Degree of each residual filter row (its McMillan degree as a 1-row system).
+        Degree of each residual filter row (its McMillan degree as a 1-row system).  With ``normalize=None`` it
+        is the least order, ``least_orders``; ``normalize="paper"`` keeps the paper's rows, which can be higher.
+    least_orders : tuple of int
+        The least McMillan order of a residual that meets each specification's structure (the smallest basis
+        degree at which generator rows see every fault the residual must see).  A fault column with unstable
+        poles that the row does not cancel needs more: ``orders`` then exceeds it by their number, since those
+        poles become zeros of the filter so that ``Rf`` is stable.  ``None`` for a model with more than
+        ``GENERATOR_MAX_SIGNALS`` outputs and inputs, whose rows are the primary-residual rows ``[w, -w G]``.
 
     Examples
     --------
@@ -216,7 +234,7 @@ class ResidualDesign:
     """
 
     def __init__(self, model, faults, fault_columns, residuals, specs, minimal_indices, orders,
-                 normalize, poles, algebra, Q_rows, Rf_rows, Rd_rows) -> None:
+                 normalize, poles, algebra, Q_rows, Rf_rows, Rd_rows, generator_indices=(), least_orders=()) -> None:
         self.model: TransferMatrixModel = model
         self.faults: tuple[str, ...] = tuple(faults)
         self.fault_columns: tuple[Fault, ...] = tuple(fault_columns)
@@ -224,6 +242,8 @@ class ResidualDesign:
         self.specs: tuple[ResidualSpec, ...] = tuple(specs)
         self.minimal_indices: tuple[tuple[int, ...], ...] = tuple(minimal_indices)
         self.orders: tuple[int, ...] = tuple(orders)
+        self.generator_indices: tuple[tuple[int, ...], ...] = tuple(generator_indices)
+        self.least_orders: tuple[int, ...] = tuple(least_orders)
         self.normalize = normalize
         self.poles = poles
         self.algebra: RationalAlgebra = algebra
@@ -292,7 +312,7 @@ class ResidualDesign:
         """Re-check the design exactly; raise :class:`DesignError` on any violation.
 
         Checks ``Q [G; I] = 0``, ``Q [Gd; 0] = 0``, ``Rf = W [g_k]``, zero entries for
-        blind faults, non-zero entries for required faults, properness and stability.
+        blind faults, non-zero entries for required faults, properness and stability of ``Q`` and of ``Rf``.
         """
         m = self.model
         alg = RationalAlgebra(m.s, m.parameters)
@@ -318,6 +338,10 @@ class ResidualDesign:
                     problems.append(f"{r} must be blind to {f.name} but is not")
                 if spec.required is not None and f.name in spec.required and not rf:
                     problems.append(f"{r} must see {f.name} but does not")
+                if rf and alg.s_degree(rf.numer) > alg.s_degree(rf.denom):
+                    problems.append(f"Rf[{r},{f.name}] is improper")
+                if rf and hurwitz(sp.Poly(alg.to_sympy(rf.denom), m.s), m.s) is False:
+                    problems.append(f"Rf[{r},{f.name}] has an unstable pole")
             for j, q in enumerate(Q[i]):
                 if alg.s_degree(q.numer) > alg.s_degree(q.denom):
                     problems.append(f"{r} entry {j} is improper")
@@ -446,6 +470,13 @@ def design_structured_residuals(
     gd_dens = [reduce(lambda a, b: a.lcm(b), (e.denom for e in c), alg.ring.one) for c in Gd_cols]
     plant_factors = None
 
+    # Varga's formulation: every residual generator Q = [Q_y, Q_u] on [y; u] is a left null vector of
+    # [[G, Gd, G_B], [I, 0, 0]]; the minimal basis of that space gives residuals of least McMillan order
+    ident = [[alg.one if k == j else alg.zero for k in range(nu)] for j in range(nu)]
+    stack_g = [alg.clear_column([G[i][j] for i in range(ny)] + ident[j]) for j in range(nu)]
+    stack_gd = [alg.clear_column(list(c) + [alg.zero] * nu) for c in Gd_cols if any(c)]
+    stack_f = {k: alg.clear_column(list(c) + [alg.zero] * nu) for k, c in gcols.items() if any(c)}
+
     rows: list[_Row] = []
     undecided: set[str] = set()
     from tqdm.auto import tqdm
@@ -475,9 +506,22 @@ def design_structured_residuals(
             target = [f for f in fault_names if f in spec.required]
         else:
             target = [f for f in fault_names if f in seeable]
+        # the residual-generator space: its minimal basis, and the least order this specification admits
         alpha = _combine(sens, target, len(bF), spec.name)
         w = [sum((a * vec[i] for a, (_, vec) in zip(alpha, basis) if a), alg.ring.zero) for i in range(ny)]
         w = alg.primitive(w)
+        if ny + nu <= GENERATOR_MAX_SIGNALS:
+            gen = alg.left_minimal_basis(stack_g + stack_gd + [stack_f[f] for f in blind_sorted if f in stack_f],
+                                         ny + nu)
+            gsens = {f.name: [_row_response(alg, model, vec, f, gcols[f.name]) for _, vec in gen]
+                     for f in fault_list if f.name in others}
+            least = _least_order(gen, gsens, target)
+        else:   # too many signals for the generator basis: the primary-residual row [w, -w G], not proven least
+            wr = [alg.poly(x) for x in w]
+            q0 = alg.clear_row(wr + [-alg.dot(wr, [G[i][j] for i in range(ny)]) for j in range(nu)])
+            gen = [(max(alg.s_degree(x) for x in q0), q0)]
+            gsens = {f.name: [_row_response(alg, model, q0, f, gcols[f.name])] for f in fault_list if f.name in others}
+            least = None
         wF = [alg.poly(x) for x in w]
         wG = [alg.dot(wF, [G[i][j] for i in range(ny)]) for j in range(nu)]
         if mode == "paper":
@@ -487,11 +531,16 @@ def design_structured_residuals(
             Qrow = Wrow + [-(x / denF) for x in wG]
             order = alg.s_degree(reduce(lambda a, b: a.lcm(b), (q.denom for q in Qrow), alg.ring.one))
         else:
-            q = alg.clear_row(wF + [-x for x in wG])
-            order = max(alg.s_degree(x) for x in q)
+            # least order: combine the generator basis rows of lowest degree that see every target fault
+            galpha = _combine(gsens, target, len(gen), spec.name)
+            v = [sum((a * vec[i] for a, (_, vec) in zip(galpha, gen) if a), alg.ring.zero) for i in range(ny + nu)]
+            q = alg.primitive(v)
+            q, order = _stable_internal_form(alg, model, q, [(f, gcols[f.name]) for f in fault_list])
+            w = q[:ny]
             if mode == "plant":
                 if plant_factors is None:
                     plant_factors = _plant_factors(alg, model)
+                # the plant poles this residual decouples (from the primary-residual row w) come first
                 rowden = reduce(lambda a, b: a.lcm(b), (x.denom for x in wG), alg.ring.one)
                 mden = _choose_plant_factors(alg, rowden, plant_factors, order, spec.name)
             else:
@@ -500,8 +549,11 @@ def design_structured_residuals(
             Qrow = [alg.poly(x) / mF for x in q]
         if mode in ("paper", "plant"):
             undecided |= _check_stable(alg, [x.denom for x in Qrow], spec.name)
-        sensitive = frozenset(f for f in others if sum((a * v for a, v in zip(alpha, sens[f]) if a), alg.zero))
-        rows.append(_Row(spec, [d for d, _ in basis], w, Qrow, order, sensitive))
+        if mode == "paper":
+            sensitive = frozenset(f for f in others if sum((a * v for a, v in zip(alpha, sens[f]) if a), alg.zero))
+        else:
+            sensitive = frozenset(f for f in others if sum((a * v for a, v in zip(galpha, gsens[f]) if a), alg.zero))
+        rows.append(_Row(spec, [d for d, _ in basis], w, Qrow, order, sensitive, [d for d, _ in gen], least))
 
     if undecided:
         warnings.warn(
@@ -510,19 +562,32 @@ def design_structured_residuals(
     seen = set().union(*(r.sensitive for r in rows))
     unseen = [f for f in fault_names if f not in seen]
     if unseen:
-        raise DesignError(
-            f"fault(s) {', '.join(unseen)} undetectable: no residual of this structure can see them "
-            "(they act like a decoupled disturbance or input); remove them or change the structure")
+        gd_rank = alg.rank(poly_gd)
+        truly = [f for f in unseen if alg.rank(poly_gd + [poly_g[f]]) == gd_rank]
+        if truly:
+            raise DesignError(
+                f"fault(s) {', '.join(truly)} undetectable: no residual can see them "
+                "(they act like a decoupled disturbance or input); remove them or change the structure")
+        warnings.warn(f"fault(s) {', '.join(unseen)} are seen by no residual of this structure, although they are "
+                      "detectable (a residual blind only to the disturbances sees them): the signature cannot "
+                      "detect them", StructureWarning, stacklevel=2)
 
     Rf, Rd = [], []
     for r in rows:
         qy = r.Q[:ny]
         Rf.append([_fault_response(alg, model, r.Q, f, gcols[f.name]) for f in fault_list])
         Rd.append([alg.dot(qy, c) for c in Gd_cols])
+        if mode == "paper":
+            for f, rf in zip(fault_names, Rf[-1]):
+                if rf and hurwitz(sp.Poly(alg.to_sympy(rf.denom), s), s) is False:
+                    raise DesignError(f"residual {r.spec.name}: its response to {f} is unstable with the paper's "
+                                      "normalization (the fault column has poles the row does not cancel); use "
+                                      "normalize=None, which stabilises [Q, Rf] jointly")
     return ResidualDesign(
         model=model, faults=fault_names, fault_columns=fault_list, residuals=[r.spec.name for r in rows],
         specs=[r.spec for r in rows], minimal_indices=[tuple(r.basis_degrees) for r in rows],
         orders=[r.order for r in rows], normalize=normalize, poles=poles,
+        generator_indices=[tuple(r.generator_degrees) for r in rows], least_orders=[r.least for r in rows],
         algebra=alg, Q_rows=[r.Q for r in rows], Rf_rows=Rf, Rd_rows=Rd,
     )
 
@@ -534,6 +599,62 @@ def _fault_response(alg: RationalAlgebra, model: TransferMatrixModel, Qrow: list
     if fault.kind == "actuator":
         return -Qrow[model.ny + model.inputs.index(fault.signal)]
     return alg.dot(Qrow[: model.ny], col)
+
+
+def _row_response(alg: RationalAlgebra, model: TransferMatrixModel, q: list, fault: Fault, col: list):
+    """The fault response ``q_y g`` of a polynomial generator row *q* on ``[y; u]``: a sensor fault reads ``q_y[i]``
+    and an actuator fault ``-q_u[j]`` (``q_y G + q_u = 0``) without any product; a process fault takes the dot."""
+    if fault.kind == "sensor":
+        return alg.poly(q[model.outputs.index(fault.signal)])
+    if fault.kind == "actuator":
+        return -alg.poly(q[model.ny + model.inputs.index(fault.signal)])
+    return alg.dot([alg.poly(x) for x in q[: model.ny]], col)
+
+
+def _stable_internal_form(alg: RationalAlgebra, model: TransferMatrixModel, q: list,
+                          faults: list) -> tuple[list, int]:
+    """The polynomial generator row *q* and the order of its filter, so that ``[Q, Rf] = [q, q_y g_f] / e`` is
+    proper and stable for a stable ``e`` of that order.
+
+    ``q`` is polynomial, so ``Q = q / e`` is stable for any stable ``e``; the fault responses ``q_y g_f / e``
+    keep the poles of ``g_f`` that ``q_y`` does not cancel.  Their unstable factors multiply ``q`` (the
+    internal form ``[Q, Rf]`` is then stabilised jointly), and the order is raised to the largest excess
+    of numerator over denominator degree of the fault responses (an improper fault column, a fault entering
+    through ``s``, is then seen through a proper filter).
+    """
+    unstable = alg.ring.one
+    process = [(f, col) for f, col in faults if f.kind not in ("sensor", "actuator")]   # the others read q itself
+    for f, col in process:
+        rf = _row_response(alg, model, q, f, col)
+        if not rf or alg.s_degree(rf.denom) <= 0:
+            continue
+        for fac, mult in rf.denom.factor_list()[1]:
+            if alg.s_degree(fac) >= 1 and hurwitz(sp.Poly(alg.to_sympy(fac), alg.s), alg.s) is False:
+                unstable = unstable * fac ** mult
+    if unstable != alg.ring.one:
+        q = [x * unstable for x in q]       # a common factor on purpose: its zeros cancel the poles of Rf
+    order = max(alg.s_degree(x) for x in q)
+    for f, col in process:
+        rf = _row_response(alg, model, q, f, col)
+        if rf:
+            order = max(order, alg.s_degree(rf.numer) - alg.s_degree(rf.denom))
+    return q, order
+
+
+def _least_order(gen: list, gsens: dict[str, list], target: list[str]) -> int:
+    """The least degree of a combination of the (degree-sorted) minimal basis rows *gen* that sees every target
+    fault: by the predictable-degree property of a minimal basis, the degree of ``sum a_k(s) v_k`` is the largest
+    ``deg a_k + deg v_k``, and a generic constant combination of rows sees a fault as soon as one row does."""
+    need = set(target)
+    order = gen[0][0] if gen else 0
+    for j, (deg, _) in enumerate(gen):
+        covered = {f for f in need if gsens[f][j]}
+        if covered:
+            order = max(order, deg)
+            need -= covered
+        if not need:
+            break
+    return order
 
 
 def _combine(sens: dict[str, list], target: list[str], nb: int, rname: str) -> list[int]:

@@ -20,6 +20,7 @@ __all__ = [
     "DesignError",
     "SignatureError",
     "StabilityWarning",
+    "StructureWarning",
     "RealizationError",
     "CodegenError",
     "SimulationError",
@@ -91,6 +92,16 @@ class StabilityWarning(UserWarning):
     Examples
     --------
     >>> issubclass(StabilityWarning, UserWarning)
+    True
+    """
+
+
+class StructureWarning(UserWarning):
+    """A requested structure leaves a detectable fault unseen by every residual (legitimate, but worth knowing).
+
+    Examples
+    --------
+    >>> issubclass(StructureWarning, UserWarning)
     True
     """
 

@@ -289,6 +289,23 @@ class ModelErrorBound:
         """``J(t) - noise`` (N x nr): the model-error bound for a record ``Z = [y, u]`` (filter input), from rest."""
         return self.offset[None, :] + np.abs(self.phi(Z)) @ self.weights.T
 
+    def as_filter(self):
+        """The filters ``phi`` as a :class:`~fdi_symbolic.realize.DiscreteResidualFilter` on ``z = [y; u]`` (one
+        output per term), for the compiled batch loop of the runtime.
+
+        Examples
+        --------
+        >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+        >>> m = TransferMatrixModel.from_file("models/servo_physical.toml")
+        >>> ModelErrorBound(design_structured_residuals(m, normalize="paper"), Ts=0.001).as_filter().nr
+        11
+        """
+        from .realize import DiscreteResidualFilter
+
+        names = tuple(f"phi{t + 1}" for t in range(self.C.shape[0]))
+        empty = (np.zeros((0, 0)), np.zeros((0, self.B.shape[1])), np.zeros((len(names), 0)), self.D)
+        return DiscreteResidualFilter(self.A, self.B, self.C, self.D, self.Ts, "tustin", self.inputs, names, {}, empty)
+
     def online(self) -> _BoundState:
         """A state for sample-by-sample evaluation (equal to :meth:`bound` on the same record)."""
         return _BoundState(self)
@@ -327,16 +344,24 @@ class ModelErrorBound:
 
 
 class _BoundState:
+    """Sample-by-sample twin of :meth:`ModelErrorBound.bound`: ``[phi; x+] = [[C, D], [A, B]] [x; z]`` in one
+    product."""
+
     def __init__(self, b: ModelErrorBound) -> None:
         self.b = b
-        self.x = np.zeros(b.A.shape[0])
+        self.m = b.C.shape[0]
+        self.M = np.block([[b.C, b.D], [b.A, b.B]]) if b.A.size else np.hstack([b.C, b.D])
+        self.v = np.zeros(b.A.shape[0] + b.B.shape[1])
+        self.nx = b.A.shape[0]
 
     def update(self, z: Sequence[float]) -> np.ndarray:
-        b = self.b
-        z = np.nan_to_num(np.asarray(z, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
-        phi = b.C @ self.x + b.D @ z
-        self.x = b.A @ self.x + b.B @ z
-        return b.offset + b.weights @ np.abs(phi)
+        v = self.v
+        v[self.nx:] = z
+        if not math.isfinite(float(v[self.nx:].sum())):      # non-finite values count as 0, as in bound()
+            v[self.nx:] = np.nan_to_num(v[self.nx:], nan=0.0, posinf=0.0, neginf=0.0)
+        w = self.M @ v
+        v[:self.nx] = w[self.m:]
+        return self.b.offset + self.b.weights @ np.abs(w[:self.m])
 
 
 def _sampled_max(expr: sp.Expr, bounds: Mapping[sp.Symbol, tuple[float, float]], max_boxes: int) -> float:

@@ -255,6 +255,7 @@ class ResidualMonitor:
         self._zeros = (0,) * self.nr
         self._compiled: CompiledFilter | None = None
         self.upper = self._upper(upper)
+        self._bound_filter = None
         self.response_times = self._response_times(response_times)
         self._S = self.signature.matrix.astype(bool)
         self._set_cache: dict[tuple, str] = {}
@@ -368,7 +369,14 @@ class ResidualMonitor:
         if self.upper is None:
             return None
         if getattr(self.upper, "uses_outputs", False):
-            return self.thresholds[None, :] + self.upper.bound(Z - self.z_offset)
+            if not self.upper.C.shape[0]:
+                return self.thresholds[None, :] + self.upper.offset[None, :]
+            if self._bound_filter is None:      # the bound's filters through the compiled C batch loop
+                self._bound_filter = CompiledFilter(self.upper.as_filter(), name="fdi_bound")
+            self._bound_filter.reset()
+            Zc = np.nan_to_num(Z - self.z_offset, nan=0.0, posinf=0.0, neginf=0.0)
+            phi = self._bound_filter.run(Zc)
+            return self.thresholds[None, :] + self.upper.offset[None, :] + np.abs(phi) @ self.upper.weights.T
         if isinstance(self.upper, ModelErrorEnvelope):
             ny = self.nz - self.upper.gain.shape[1]
             return self.thresholds[None, :] + self.upper.bound(Z[:, ny:] - self.z_offset[ny:])

@@ -349,7 +349,9 @@ class ModelErrorEnvelope:
         J_i(t) = offset_i + sum_j c_ij s_ij(t),    s_ij = |u_j| filtered by 1 / (1 - rho_ij z^-1)^order_ij,
 
     one or two first-order filters per input that the online monitor runs at no cost, and the offline run computes
-    identically.  It covers the transient after any input change and decays with the plant.
+    identically.  ``points="vertices"`` samples the 2^n vertices only: enough where the response is monotone in
+    each parameter (what :func:`fdi_symbolic.intervals.interval_range` shows when its enclosure equals the
+    vertices' values), and many times faster.  It covers the transient after any input change and decays with the plant.
     ``offset`` is the steady effect of the declared input offsets; ``gain = c / (1 - rho)^order`` is the bound per
     unit constant input.
 
@@ -364,10 +366,12 @@ class ModelErrorEnvelope:
     """
 
     def __init__(self, design: ResidualDesign, Ts: float, params: Mapping[str, float] | None = None,
-                 max_horizon: int = 200_000) -> None:
+                 max_horizon: int = 200_000, points: str = "box") -> None:
         from .uncertainty import model_error_response
 
         design = _check_design(design)
+        if points not in ("box", "vertices"):
+            raise DesignError(f"points must be 'box' (vertices, grid and Sobol points) or 'vertices', got {points!r}")
         if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not (math.isfinite(Ts) and Ts > 0):
             raise DesignError(f"Ts must be a positive number of seconds, got {Ts!r}")
         model = design.model
@@ -386,13 +390,16 @@ class ModelErrorEnvelope:
         if syms:
             n = GRID_POINTS if GRID_POINTS ** len(syms) <= _MAX_GRID else max(2, int(_MAX_GRID ** (1 / len(syms))))
             axes = [np.unique(np.concatenate([np.linspace(*bounds[p.name], n), bounds[p.name]])) for p in syms]
-            points = list(itertools.product(*axes))
-            # plus quasi-random interior points (a Sobol sequence), for envelopes whose maximum falls between the grid
-            from scipy.stats import qmc
+            if points == "vertices":
+                pts = list(itertools.product(*[bounds[p.name] for p in syms]))
+            else:
+                pts = list(itertools.product(*axes))
+                # plus quasi-random interior points (a Sobol sequence), for envelopes whose maximum falls between
+                from scipy.stats import qmc
 
-            lo = np.array([bounds[p.name][0] for p in syms])
-            hi = np.array([bounds[p.name][1] for p in syms])
-            points += [tuple(x) for x in qmc.scale(qmc.Sobol(len(syms), seed=0).random(RANDOM_POINTS), lo, hi)]
+                lo = np.array([bounds[p.name][0] for p in syms])
+                hi = np.array([bounds[p.name][1] for p in syms])
+                pts += [tuple(x) for x in qmc.scale(qmc.Sobol(len(syms), seed=0).random(RANDOM_POINTS), lo, hi)]
             for i in range(nr):
                 for j in range(nu):
                     e = sp.cancel(resp[i, j])
@@ -402,7 +409,7 @@ class ModelErrorEnvelope:
                     fn = sp.lambdify(syms, sp.Poly(num, s).all_coeffs(), "numpy")
                     fd = sp.lambdify(syms, sp.Poly(den, s).all_coeffs(), "numpy")
                     envs, slowest = [], 0.0
-                    for pt in points:
+                    for pt in pts:
                         b = np.array(fn(*pt), dtype=float).reshape(-1)
                         a = np.array(fd(*pt), dtype=float).reshape(-1)
                         if not np.any(b):

@@ -148,13 +148,20 @@ NB5 = [
     "ax.set_xlabel(\"uncertainty of J, b, k [+- %]\"); ax.set_ylabel(\"smallest tacho offset [rpm]\")\n"
     "ax.set_title(\"Steady state at 30 rpm, 0.1 false alarms per hour\"); ax.grid(alpha=0.3); ax.legend(); fig.tight_layout()\n"
     "assert detect[-1] < 1.0 and isolate[-1] > isolate[0]",
-    "md:## The adaptive monitor through setpoint steps, on a rig 10 % off its model",
+    "md:## The adaptive monitor through setpoint steps, on a rig 10 % off its model\n\n"
+    "The adaptive threshold is `noise + J(t)`, with `J(t)` from `ModelErrorBound`: fixed filters of the measured u "
+    "and y whose weighted magnitudes bound the fault-free residual of *every* plant in the declared box (an exact "
+    "identity plus interval enclosures of the coefficient errors, not a sampled maximum). `weights` are the bounds, "
+    "`inner` the largest values reached in the box: equal where a coefficient is monotone in the parameters.",
     "p = ServoParams()\nplant = dataclasses.replace(p, J=p.J * 1.1, b=p.b * 0.9, k=p.k * 1.08)\n"
     "ref = lambda t: 20.0 + 20.0 * (np.asarray(t) > 8) - 10.0 * (np.asarray(t) > 12)\n"
     "fixed = experiment1(duration=30.0, plant=plant, reference=ref)\n"
     "adaptive = experiment1(duration=30.0, plant=plant, reference=ref, evaluation=\"adaptive\")\n"
     "print(\"fault-free: fixed thresholds\", fixed.false_alarm_count, \"false alarms; adaptive\", adaptive.false_alarm_count)\n"
-    "res = experiment1([SensorOffset(\"tacho\", 30.0, 18.0)], duration=30.0, plant=plant, reference=ref, evaluation=\"adaptive\")\n"
+    "bnd = adaptive.extra[\"setup\"].bound\n"
+    "for r, terms, w, v in zip(d.residuals, bnd.terms, bnd.weights, bnd.inner):\n"
+    "    print(r, terms, \"bound\", [f\"{x:.3g}\" for x in w if x], \"reached\", [f\"{x:.3g}\" for x in v if x])\n"
+    "res = experiment1([SensorOffset(\"tacho\", 10.0, 18.0)], duration=30.0, plant=plant, reference=ref, evaluation=\"adaptive\")\n"
     "print(res.summary())\nfrom IPython.display import Image\nImage(filename=str(save_robust_figure(res, \"../out\")))",
     "md:## What a +-20 % model can and cannot isolate\n\nAt 30 rpm with J, b, k within +-20 %:",
     "m20 = TransferMatrixModel.from_file(\"../models/servo_physical.toml\")\n"

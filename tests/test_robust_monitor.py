@@ -254,6 +254,15 @@ def test_envelope_for_a_three_tank_plant():
     env = ModelErrorEnvelope(d, 0.01)
     assert np.all(np.isfinite(env.gain)) and np.all(env.rho < 1) and env.gain.max() > 0
     mon = ResidualMonitor(f, noise_thresholds(f, m.noise, 0.1), mask=5.0, upper=env)
-    Z = np.zeros((3000, 5))
-    Z[:, 3], Z[:, 4] = 0.1, 0.05
-    assert mon.run(Z).false_alarm_count == 0
+    n = 3000
+    U = np.column_stack([np.full(n, 0.1), np.full(n, 0.05)])
+    G = m.G.subs({m.parameter(k): sp.Rational(repr(v)) for k, v in m.nominal.items()})
+    Y = np.zeros((n, m.ny))
+    for i in range(m.ny):                                 # the nominal plant's outputs (Tustin, as the filter)
+        for j in range(m.nu):
+            num, den = sp.fraction(sp.cancel(G[i, j]))
+            if num != 0:
+                b, a = _tustin_tf(np.array(sp.Poly(num, m.s).all_coeffs(), float),
+                                  np.array(sp.Poly(den, m.s).all_coeffs(), float), 0.01)
+                Y[:, i] += lfilter(b, a, U[:, j])
+    assert mon.run(np.column_stack([Y, U])).false_alarm_count == 0

@@ -1,0 +1,137 @@
+"""Issue 11, points 1-3: least-order residuals, stable fault responses, structures that leave a fault unseen.
+
+Least order follows Varga, *Solving Fault Diagnosis Problems* (Springer, 2017), section 5.2: every residual
+generator ``Q = [Q_y, Q_u]`` is a left null vector of ``[[G, Gd], [I, 0]]`` (plus the columns of the faults it must
+be blind to), and a minimal polynomial basis of that space gives filters of least McMillan order.
+"""
+
+from __future__ import annotations
+
+import itertools
+import warnings
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+from fdi_symbolic.errors import DesignError, StructureWarning
+
+s = sp.Symbol("s")
+
+
+def test_least_order_when_the_plant_has_control_inputs():
+    """The issue's reproducer: two outputs of one input through the same dynamics.  2 y1 - y2 is a static parity
+    relation (order 0) that sees f_y1; the primary-residual row y1 - G1 u is of order 2."""
+    m = TransferMatrixModel(sp.Matrix([[1 / ((s + 1) * (s + 2))], [2 / ((s + 1) * (s + 2))]]))
+    d = design_structured_residuals(m, faults=["f_y1"], structure=[[1]])
+    assert d.orders == (0,) and d.least_orders == (0,)
+    assert d.Q.tolist() == [[2, -1, 0]]
+    assert d.generator_indices == ((0, 2),)              # minimal indices of [[G], [I]]: a static and a 2nd-order row
+    assert d.minimal_indices == ((0, 0),)                # of N_B = [] (nothing blind): the identity's rows
+    assert d.verify()
+    paper = design_structured_residuals(m, faults=["f_y1"], structure=[[1]], normalize="paper")
+    assert paper.orders == (2,) and paper.least_orders == (0,)     # the paper's row is kept, its excess reported
+
+
+def test_paper_design_keeps_eqs_18_to_23_and_reports_least_orders():
+    m = TransferMatrixModel.from_file("models/servo.toml")
+    d = design_structured_residuals(m, normalize="paper")
+    K1, K2, T1, T2 = (m.parameter(n) for n in ("K1", "K2", "T1", "T2"))
+    assert sp.simplify(d.W[2, 0] - K2 / (T2 * s + 1)) == 0 and sp.simplify(d.W[2, 1] + K1 / (T1 * s + 1)) == 0
+    assert d.orders == (1, 1, 2) and d.least_orders == (1, 1, 1)   # r3 = K2 (T1 s+1) y1 - K1 (T2 s+1) y2: order 1
+    default = design_structured_residuals(m)
+    assert default.orders == (1, 1, 1)
+
+
+def test_unstable_fault_mode_is_stabilised_jointly():
+    """The issue's reproducer: a process fault exciting an unstable mode not driven by u.  The residual's zero
+    at s = 1 cancels it, so Rf is stable; verify() checks Rf too."""
+    m = TransferMatrixModel(sp.Matrix([[1 / (s + 1)], [1 / (s + 2)]]))
+    d = design_structured_residuals(m, faults={"f": [1 / (s - 1), 0]}, structure=[[1]])
+    assert sp.simplify(d.Rf[0, 0] - 1 / (s + 1)) == 0
+    assert d.orders == (2,) and d.least_orders == (1,)
+    assert d.verify()
+    for q in d.Q:
+        assert all(sp.re(p) < 0 for p in sp.roots(sp.Poly(sp.fraction(sp.cancel(q))[1], s), multiple=True))
+    with pytest.raises(DesignError, match="response to f is unstable with the paper's normalization"):
+        design_structured_residuals(m, faults={"f": [1 / (s - 1), 0]}, structure=[[1]], normalize="paper")
+
+
+def test_verify_rejects_an_unstable_fault_response():
+    m = TransferMatrixModel(sp.Matrix([[1 / (s + 1)], [1 / (s + 2)]]))
+    d = design_structured_residuals(m, faults={"f": [1 / (s - 1), 0]}, structure=[[1]])
+    d.Q_rows[0] = [d.algebra.to_field(x) for x in (1, 0, -1 / (s + 1))]     # the unstabilised row
+    d._cache.clear()
+    d.Rf_rows[0] = [d.algebra.to_field(1 / (s - 1))]
+    with pytest.raises(DesignError, match=r"Rf\[r1,f\] has an unstable pole"):
+        d.verify()
+
+
+def test_structure_leaving_a_detectable_fault_unseen_warns():
+    """One residual with a given row is a legitimate design: the unseen (but detectable) fault is a warning."""
+    m = TransferMatrixModel.from_file("models/servo.toml")
+    with pytest.warns(StructureWarning, match="f_y2 are seen by no residual"):
+        d = design_structured_residuals(m, structure=[[1, 0, 1]])
+    assert d.signature.matrix.tolist() == [[1, 0, 1]] and d.verify()
+
+
+def test_truly_undetectable_fault_still_refused():
+    g = [["1/(s+1)"], ["1/(s+2)"], ["1/(s+3)"]]
+    m = TransferMatrixModel.from_strings(g, Gd=g)          # the disturbance enters exactly like u
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(DesignError, match="f_u undetectable"):
+            design_structured_residuals(m, faults=["f_y1", "f_u"])
+
+
+# ---------------------------------------------------------------------------------------- least order, checked
+def _generators_of_degree(G: sp.Matrix, blind_cols: list[sp.Matrix], deg: int) -> list[sp.Matrix]:
+    """A basis (over QQ) of the polynomial rows of degree <= deg on [y; u] that annihilate [[G, B], [I, 0]]:
+    solved directly from the coefficients, independently of the library's polynomial algebra."""
+    ny, nu = G.shape
+    cols = [sp.Matrix.vstack(G[:, j], sp.eye(nu)[:, j]) for j in range(nu)]
+    cols += [sp.Matrix.vstack(c, sp.zeros(nu, 1)) for c in blind_cols]
+    n = ny + nu
+    coeffs = sp.symbols(f"c0:{n * (deg + 1)}")
+    row = [sum(coeffs[k * n + i] * s ** k for k in range(deg + 1)) for i in range(n)]
+    eqs = []
+    for c in cols:
+        num = sp.together(sum(row[i] * c[i] for i in range(n)))
+        eqs += sp.Poly(sp.fraction(num)[0], s).all_coeffs()
+    A = sp.Matrix([[sp.diff(e, x) for x in coeffs] for e in eqs]) if eqs else sp.zeros(0, len(coeffs))
+    return [sp.Matrix([[sum(v[k * n + i] * s ** k for k in range(deg + 1)) for i in range(n)]]) for v in A.nullspace()]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_chosen_order_is_the_least_over_all_generators(seed):
+    """Random stable 2x1 and 3x1 plants, a residual that must see f_y1 (and f_y3) and be blind to f_y2: no
+    polynomial generator row of lower degree sees all of them (checked by solving for every row of that degree),
+    and the design's row has exactly the degree it reports."""
+    rng = np.random.default_rng(seed)
+    ny = 2 + seed % 2
+    entries = []
+    for _ in range(ny):
+        a, b = (int(x) for x in rng.integers(1, 4, 2))
+        k = int(rng.integers(1, 3))
+        entries.append([k / ((s + a) * (s + b)) if rng.random() < 0.5 else k / (s + a)])
+    G = sp.Matrix(entries)
+    m = TransferMatrixModel(G)
+    structure = [[1, 0] + [0] * (ny - 2)] if ny == 2 else [[1, 0, 1]]
+    faults = [f"f_y{i + 1}" for i in range(ny)]
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", StructureWarning)     # f_y2 is seen by no residual: on purpose
+            d = design_structured_residuals(m, faults=faults, structure=structure, poles=-4)
+    except DesignError:
+        pytest.skip("specification infeasible for this draw")
+    order = d.orders[0]
+    assert order == d.least_orders[0] and d.verify()
+    blind = [sp.eye(ny)[:, j] for j, v in enumerate(structure[0]) if v == 0]
+    targets = [j for j, v in enumerate(structure[0]) if v == 1]       # sensor fault f_yj reads entry j of v
+    for deg in range(order):
+        rows = _generators_of_degree(G, blind, deg)
+        # a generic combination of the rows of this degree sees f_yj iff one of them does: not all targets at once
+        assert not all(any(v[j] != 0 for v in rows) for j in targets)
+    for combo in itertools.islice(_generators_of_degree(G, blind, order), 8):
+        assert all(sp.Poly(x, s).degree() <= order for x in combo if x != 0)
