@@ -583,6 +583,10 @@ def design_structured_residuals(
                     raise DesignError(f"residual {r.spec.name}: its response to {f} is unstable with the paper's "
                                       "normalization (the fault column has poles the row does not cancel); use "
                                       "normalize=None, which stabilises [Q, Rf] jointly")
+                if rf and alg.s_degree(rf.numer) > alg.s_degree(rf.denom):
+                    raise DesignError(f"residual {r.spec.name}: its response to {f} is improper with the paper's "
+                                      "normalization (the fault enters through s); use normalize=None, which "
+                                      "raises the filter's order until it is proper")
     return ResidualDesign(
         model=model, faults=fault_names, fault_columns=fault_list, residuals=[r.spec.name for r in rows],
         specs=[r.spec for r in rows], minimal_indices=[tuple(r.basis_degrees) for r in rows],

@@ -84,16 +84,32 @@ def _column(model: TransferMatrixModel, name: str, spec: Any) -> sp.ImmutableMat
         parsed.append([e])
     if all(sp.sympify(row[0]) == 0 for row in parsed):
         raise DesignError(f"fault {name!r}: the column is zero, so the fault never reaches an output")
+    # a fault column may be improper (a fault entering through s): the design then filters it into a proper
+    # response; the entries are validated (rational, real) over (s + 1)^excess and multiplied back
+    s = model.s
+    excess = 0
+    for i, row in enumerate(parsed):
+        e = sp.sympify(row[0])
+        if isinstance(e, sp.Expr) and e.is_rational_function(*sorted(e.free_symbols, key=str)) and e != 0:
+            num, den = sp.fraction(sp.cancel(sp.together(e)))
+            if num.has(s) or den.has(s):
+                excess = max(excess, sp.Poly(num, s).degree() - sp.Poly(den, s).degree())
+    scale = (s + 1) ** excess if excess > 0 else sp.Integer(1)
     try:
-        # reuse the model's entry validation (rational, proper, real)
-        probe = TransferMatrixModel(parsed, s=model.s, outputs=model.outputs, inputs=["fault_input"])
+        # reuse the model's entry validation (rational, real)
+        probe = TransferMatrixModel([[sp.sympify(r[0]) / scale if not isinstance(r[0], (int, float)) else
+                                      sp.nsimplify(r[0]) / scale] for r in parsed],
+                                    s=s, outputs=model.outputs, inputs=["fault_input"])
     except ModelError as exc:
-        raise DesignError(f"fault {name!r}: {exc}") from None
+        msg = str(exc)
+        for i in range(model.ny):
+            msg = msg.replace(f"G[{i},0]", f"entry {i} ({model.outputs[i]})")
+        raise DesignError(f"fault {name!r}: {msg}") from None
     extra = set(probe.parameters) - set(model.parameters)
     if extra:
         raise DesignError(f"fault {name!r}: unknown names {sorted(map(str, extra))}; the model's parameters are "
                           f"{[p.name for p in model.parameters]}")
-    return sp.ImmutableMatrix(probe.G)
+    return sp.ImmutableMatrix(probe.G.applyfunc(lambda e: sp.cancel(e * scale)))
 
 
 def make_faults(model: TransferMatrixModel, faults: Any = None) -> list[Fault]:

@@ -187,6 +187,37 @@ def _bounds_of(name: str, value: float | None, spec: Mapping[str, Any], positive
     return (lo, hi)
 
 
+def _exact_matrix(M: Any, what: str) -> sp.Matrix:
+    """A state-space matrix with exact entries (numbers as rationals, sympy expressions kept), validated."""
+    try:
+        import numpy as np
+
+        if isinstance(M, np.ndarray):
+            M = M.tolist()
+        rows = M.tolist() if isinstance(M, sp.MatrixBase) else [list(r) for r in M]
+    except TypeError:
+        raise ModelError(f"{what} must be a matrix (a list of rows), got {type(M).__name__}") from None
+    if not rows or not all(isinstance(r, list) for r in rows) or len({len(r) for r in rows}) != 1:
+        raise ModelError(f"{what} must be a non-empty rectangular matrix (a list of equal-length rows)")
+    out = []
+    for i, r in enumerate(rows):
+        row = []
+        for j, e in enumerate(r):
+            where = f"{what}[{i},{j}]"
+            if isinstance(e, bool) or isinstance(e, (str, bytes)) or e is None:
+                raise ModelError(f"{where}: expected a number or a sympy expression, got {e!r}")
+            if isinstance(e, (int, float)) or type(e).__module__ == "numpy":
+                row.append(_to_rational_number(float(e) if not isinstance(e, int) else e, where))
+            elif isinstance(e, sp.Expr):
+                if e.has(sp.zoo, sp.oo, -sp.oo, sp.nan) or e.has(sp.I):
+                    raise ModelError(f"{where} = {e}: expected a finite real number or expression")
+                row.append(sp.nsimplify(e, rational=True) if e.has(sp.Float) else e)
+            else:
+                raise ModelError(f"{where}: expected a number or a sympy expression, got {type(e).__name__}")
+        out.append(row)
+    return sp.Matrix(out)
+
+
 class TransferMatrixModel:
     """A plant ``y = G(s) u + Gd(s) d`` of proper rational transfer functions.
 
@@ -547,7 +578,17 @@ class TransferMatrixModel:
         import numpy as np
 
         if isinstance(sys, control.StateSpace):
-            sys = control.ss2tf(sys)
+            if sys.dt not in (0, None) and sys.dt is not False:
+                raise ModelError(f"expected a continuous-time system, got dt={sys.dt}")
+            # exactly through the state space (floating-point ss2tf turns round-off into structure)
+            labels_ok = all(is_identifier(x) for x in (*sys.input_labels, *sys.output_labels))
+            sys_name = getattr(sys, "name", "") or ""
+            return cls.from_statespace(
+                np.asarray(sys.A, dtype=float), np.asarray(sys.B, dtype=float), np.asarray(sys.C, dtype=float),
+                np.asarray(sys.D, dtype=float),
+                inputs=inputs if inputs is not None else (list(sys.input_labels) if labels_ok else None),
+                outputs=outputs if outputs is not None else (list(sys.output_labels) if labels_ok else None),
+                name=name if name != "model" or not is_identifier(sys_name) else sys_name)
         if not isinstance(sys, control.TransferFunction):
             raise ModelError(f"expected a control.TransferFunction or control.StateSpace, got {type(sys).__name__}")
         if sys.dt not in (0, None) and sys.dt is not False:
@@ -572,6 +613,76 @@ class TransferMatrixModel:
             list(sys.input_labels) if all(is_identifier(x) for x in sys.input_labels) and sys.ninputs > 1 else None)
         out_names = outputs if outputs is not None else None
         return cls(rows, inputs=in_names, outputs=out_names, s=s, name=name)
+
+    @classmethod
+    def from_statespace(
+        cls,
+        A: Any,
+        B: Any,
+        C: Any,
+        D: Any = None,
+        E: Any = None,
+        Bd: Any = None,
+        Dd: Any = None,
+        inputs: Sequence[str] | None = None,
+        outputs: Sequence[str] | None = None,
+        disturbances: Sequence[str] | None = None,
+        params: Mapping[str, float] | None = None,
+        name: str = "model",
+        s: sp.Symbol | None = None,
+    ) -> TransferMatrixModel:
+        """A model from a (descriptor) state space ``E x' = A x + B u + Bd d``, ``y = C x + D u + Dd d``, exactly.
+
+        ``G(s) = C (s E - A)^-1 B + D`` (and ``Gd`` from ``Bd``, ``Dd``) is computed in exact arithmetic: integer,
+        rational and symbolic entries stay exact, floats become the rationals of their decimal representation.
+        ``E`` defaults to the identity; a singular ``E`` (a descriptor system) is allowed as long as the pencil
+        ``s E - A`` is regular and the resulting ``G`` is proper.
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> K, T = sp.symbols("K T", positive=True)
+        >>> TransferMatrixModel.from_statespace([[-1 / T]], [[K / T]], [[1], [2]]).G.T
+        Matrix([[K/(T*s + 1), 2*K/(T*s + 1)]])
+        """
+        mats = {}
+        for key, M in (("A", A), ("B", B), ("C", C)):
+            mats[key] = _exact_matrix(M, key)
+        n = mats["A"].rows
+        if mats["A"].cols != n:
+            raise ModelError(f"A must be square, got {mats['A'].rows}x{mats['A'].cols}")
+        if mats["B"].rows != n:
+            raise ModelError(f"B has {mats['B'].rows} rows, expected {n} (one per state of A)")
+        if mats["C"].cols != n:
+            raise ModelError(f"C has {mats['C'].cols} columns, expected {n} (one per state of A)")
+        p, m = mats["C"].rows, mats["B"].cols
+        Dm = sp.zeros(p, m) if D is None else _exact_matrix(D, "D")
+        if Dm.shape != (p, m):
+            raise ModelError(f"D has shape {Dm.shape}, expected ({p}, {m}) (outputs x inputs)")
+        Em = sp.eye(n) if E is None else _exact_matrix(E, "E")
+        if Em.shape != (n, n):
+            raise ModelError(f"E has shape {Em.shape}, expected ({n}, {n})")
+        s = s if s is not None else sp.Symbol("s")
+        pencil = s * Em - mats["A"]
+        det = sp.expand(pencil.det(method="berkowitz"))
+        if det == 0:
+            raise ModelError("the pencil s E - A is singular for every s: the descriptor system has no unique solution")
+        adj = pencil.adjugate(method="berkowitz")
+
+        def transfer(Bm: sp.Matrix, Dx: sp.Matrix) -> list[list[sp.Expr]]:
+            N = mats["C"] * adj * Bm
+            return [[sp.cancel(N[i, j] / det + Dx[i, j]) for j in range(Bm.cols)] for i in range(p)]
+        Gd = None
+        if Bd is not None or Dd is not None:
+            Bdm = _exact_matrix(Bd, "Bd") if Bd is not None else None
+            nd = Bdm.cols if Bdm is not None else _exact_matrix(Dd, "Dd").cols
+            Bdm = Bdm if Bdm is not None else sp.zeros(n, nd)
+            Ddm = _exact_matrix(Dd, "Dd") if Dd is not None else sp.zeros(p, nd)
+            if Bdm.rows != n or Ddm.shape != (p, Bdm.cols):
+                raise ModelError(f"Bd must be {n} x nd and Dd {p} x nd, got {Bdm.shape} and {Ddm.shape}")
+            Gd = transfer(Bdm, Ddm)
+        return cls(transfer(mats["B"], Dm), inputs=inputs, outputs=outputs, s=s, Gd=Gd, disturbances=disturbances,
+                   params=params, name=name)
 
     @classmethod
     def from_file(cls, path: str | Path) -> TransferMatrixModel:

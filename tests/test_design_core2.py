@@ -135,3 +135,77 @@ def test_chosen_order_is_the_least_over_all_generators(seed):
         assert not all(any(v[j] != 0 for v in rows) for j in targets)
     for combo in itertools.islice(_generators_of_degree(G, blind, order), 8):
         assert all(sp.Poly(x, s).degree() <= order for x in combo if x != 0)
+
+
+def test_improper_fault_column_gets_a_proper_response():
+    """A process fault entering through s (a rate fault): the column is improper, the residual's response to it
+    is made proper by raising the filter's order; the paper's normalization refuses it by name."""
+    m = TransferMatrixModel(sp.Matrix([[1 / (s + 1)], [1 / (s + 2)]]))
+    d = design_structured_residuals(m, faults={"f": [s, 0]}, structure=[[1]])
+    assert sp.simplify(d.Rf[0, 0] - s / (s + 1)) == 0 and d.orders == (2,) and d.verify()
+    with pytest.raises(DesignError, match="response to f is improper with the paper's normalization"):
+        design_structured_residuals(m, faults={"f": [s, 0]}, structure=[[1]], normalize="paper")
+
+
+@pytest.mark.parametrize("column, match", [
+    (["exp(s)", "0"], r"fault 'f'\[0\]: function call 'exp'"),
+    (["1/(s+1)", "sqrt(s)"], r"fault 'f'\[1\]: function call 'sqrt'"),
+    ([sp.I * s, 0], r"fault 'f': entry 0 \(y1\) .* complex coefficients"),
+])
+def test_bad_fault_columns_name_the_fault(column, match):
+    m = TransferMatrixModel(sp.Matrix([[1 / (s + 1)], [1 / (s + 2)]]))
+    with pytest.raises(DesignError, match=match):
+        design_structured_residuals(m, faults={"f": column})
+
+
+# ---------------------------------------------------------------------------------- state-space models
+def test_from_statespace_symbolic_is_exact():
+    K, T = sp.symbols("K T", positive=True)
+    m = TransferMatrixModel.from_statespace([[-1 / T]], [[K / T]], [[1], [2]])
+    assert sp.simplify(m.G[0, 0] - K / (T * m.s + 1)) == 0 and sp.simplify(m.G[1, 0] - 2 * K / (T * m.s + 1)) == 0
+    assert m.parameters == (K, T)
+
+
+def test_from_statespace_descriptor_with_an_algebraic_state():
+    """E = diag(1, 0): x2 = u is algebraic, so y = x1 + x2 has a feedthrough: G = 1/(s+1) + 1 = (s+2)/(s+1)."""
+    m = TransferMatrixModel.from_statespace([[-1, 0], [0, -1]], [[1], [1]], [[1, 1]], E=[[1, 0], [0, 0]])
+    assert sp.simplify(m.G[0, 0] - (m.s + 2) / (m.s + 1)) == 0
+
+
+def test_from_statespace_disturbance_input():
+    m = TransferMatrixModel.from_statespace([[-2]], [[1]], [[1], [1]], Bd=[[3]], Dd=[[0], [1]])
+    assert sp.simplify(m.Gd[0, 0] - 3 / (m.s + 2)) == 0 and sp.simplify(m.Gd[1, 0] - (3 / (m.s + 2) + 1)) == 0
+
+
+def test_from_control_statespace_is_exact_and_keeps_names():
+    """A 3-state, 2x2 plant with decimal coefficients: through floating-point ss2tf the transfer functions carry
+    round-off that the design reads as structure (orders 3, 3, 5, 5); the exact conversion gives 3, 3, 2, 2."""
+    import control
+
+    A = np.array([[-0.3, 1.7, 0], [0, -1.1, 0.4], [0.2, 0, -2.3]])
+    B = np.array([[1.0, 0], [0, 0.5], [0.3, 1]])
+    C = np.array([[1.0, 0, 0], [0, 1, 1]])
+    sys = control.ss(A, B, C, np.zeros((2, 2)), inputs=["q1", "q2"], outputs=["h1", "h2"], name="tank")
+    m = TransferMatrixModel.from_control(sys)
+    assert m.name == "tank" and m.outputs == ("h1", "h2") and m.inputs == ("q1", "q2")
+    G = (sp.Matrix(C) * (m.s * sp.eye(3) - sp.Matrix(A).applyfunc(sp.nsimplify)).inv()
+         * sp.Matrix(B).applyfunc(sp.nsimplify))
+    assert all(sp.simplify(a - sp.nsimplify(b)) == 0 for a, b in zip(m.G, G.applyfunc(sp.nsimplify)))
+    assert design_structured_residuals(m).orders == (3, 3, 2, 2)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(A=[[1, 2]], B=[[1]], C=[[1]]), "A must be square"),
+    (dict(A=[[0]], B=[[1], [2]], C=[[1]]), "B has 2 rows, expected 1"),
+    (dict(A=[[0]], B=[[1]], C=[[1, 2]]), "C has 2 columns, expected 1"),
+    (dict(A=[[0]], B=[[1]], C=[[1]], D=[[1, 2]]), r"D has shape \(1, 2\), expected \(1, 1\)"),
+    (dict(A=[[0]], B=[[1]], C=[[1]], E=[[0]]), "pencil s E - A is singular"),
+    (dict(A=[[float("nan")]], B=[[1]], C=[[1]]), r"A\[0,0\]: non-finite"),
+    (dict(A=[["x"]], B=[[1]], C=[[1]]), r"A\[0,0\]: expected a number or a sympy expression"),
+    (dict(A=[[1, 0], [0, 1]], B=[[0], [1]], C=[[1, 0]], E=[[0, 1], [0, 0]]), "improper"),    # G = -s
+])
+def test_from_statespace_bad_input(kwargs, match):
+    from fdi_symbolic.errors import ModelError
+
+    with pytest.raises(ModelError, match=match):
+        TransferMatrixModel.from_statespace(**kwargs)
