@@ -88,7 +88,7 @@ def _column(model: TransferMatrixModel, name: str, spec: Any) -> sp.ImmutableMat
     # response; the entries are validated (rational, real) over (s + 1)^excess and multiplied back
     s = model.s
     excess = 0
-    for i, row in enumerate(parsed):
+    for row in parsed:
         e = sp.sympify(row[0])
         if isinstance(e, sp.Expr) and e.is_rational_function(*sorted(e.free_symbols, key=str)) and e != 0:
             num, den = sp.fraction(sp.cancel(sp.together(e)))
