@@ -131,6 +131,9 @@ def main() -> None:
     import runtime_bench  # bench/runtime_bench.py: simulator and monitor speed
 
     lines += [""] + runtime_bench.run()
+    import structures_bench  # bench/structures_bench.py: achievable structures against one design per pattern
+
+    lines += [""] + structures_bench.run()
     import campaign_bench  # bench/campaign_bench.py: 1000-run campaign on all cores
 
     lines += [""] + campaign_bench.run()

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from .codegen import LANGS, emit
 from .design import design_structured_residuals
-from .errors import FDIError
+from .errors import DesignError, FDIError
 from .files import writable_dir
 from .model import TS_RANGE, TransferMatrixModel
 from .realize import realize
@@ -66,6 +66,24 @@ def _number(kind: type, lo: float | None = None, hi: float | None = None, what: 
             raise argparse.ArgumentTypeError(f"{what} must be a finite number in {rng}, got {text!r}")
         return v
     return conv
+
+
+def _cmd_structures(args: argparse.Namespace) -> int:
+    from .structures import achievable_structures, choose_structure
+
+    model = TransferMatrixModel.from_file(args.model)
+    table = achievable_structures(model)
+    print(f"achievable signature rows of {model.name} (1 = the residual sees the fault; exact ranks):")
+    print(table.table())
+    for iso in ("strong", "weak"):
+        try:
+            chosen = choose_structure(model, iso)
+        except DesignError:
+            print(f"{iso} isolability: not achievable with these faults")
+            continue
+        rows = "; ".join(" ".join(str(v) for v in r) for r in chosen)
+        print(f"smallest structure with {iso} isolability ({len(chosen)} residuals): {rows}")
+    return 0
 
 
 def _cmd_design(args: argparse.Namespace) -> int:
@@ -347,6 +365,10 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--Ts", type=_number(float, *TS_RANGE, what="--Ts"),
                    help="with --uncertainty: sample time in s (default: the file's [codegen] Ts)")
     d.set_defaults(func=_cmd_design)
+    st = sub.add_parser("structures", help="every achievable signature row of a model file, and the smallest "
+                                           "structures with strong and weak isolability")
+    st.add_argument("model", help="model file (TOML)")
+    st.set_defaults(func=_cmd_structures)
     cg = sub.add_parser("codegen", help="emit C and Python residual filters for a model file")
     cg.add_argument("model", help="model file (TOML)")
     cg.add_argument("--Ts", type=_number(float, *TS_RANGE, what="--Ts"),

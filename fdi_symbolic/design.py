@@ -49,6 +49,7 @@ from .model import TransferMatrixModel
 from .parsing import exact_number
 from .polyalg import RationalAlgebra, hurwitz
 from .signature import FaultSignature
+from .structures import _least_order, _row_response, choose_structure
 
 __all__ = ["design_structured_residuals", "ResidualDesign", "ResidualSpec", "GENERATOR_MAX_SIGNALS"]
 
@@ -408,9 +409,11 @@ def design_structured_residuals(
     faults : None, list of names, or mapping name -> column
         Default: a sensor fault on every output (``f_y1`` ...) and an actuator fault
         on every input (``f_u`` ...).  A mapping adds process faults.
-    structure : None, 0/1 matrix, or list of fault-name sets
+    structure : None, "strong", "weak", 0/1 matrix, or list of fault-name sets
         ``None``: one residual per fault, each blind to exactly that fault (paper
-        Tables 4/5).  A 0/1 matrix (residuals x faults, 1 = must be sensitive,
+        Tables 4/5).  ``"strong"`` / ``"weak"``: the smallest set of achievable rows with that
+        isolability and least total order (:func:`~fdi_symbolic.structures.choose_structure`).
+        A 0/1 matrix (residuals x faults, 1 = must be sensitive,
         0 = must be blind).  A list of sets: faults each residual must be blind to
         (it is made sensitive to every other fault it can see).
     normalize : None or "paper"
@@ -451,6 +454,11 @@ def design_structured_residuals(
         raise DesignError("normalize='paper' uses the plant's own denominators: leave poles=None (or 'plant')")
     fault_list = make_faults(model, faults)
     fault_names = [f.name for f in fault_list]
+    if isinstance(structure, str):
+        if structure not in ("strong", "weak"):
+            raise DesignError(f"structure must be 'strong', 'weak', None, a 0/1 matrix (residuals x faults) or a list "
+                              f"of fault-name sets, got {structure!r}")
+        structure = choose_structure(model, structure, faults)
     specs = _parse_structure(structure, fault_names)
     s = model.s
     ny, nu, nd = model.ny, model.nu, model.nd
@@ -605,16 +613,6 @@ def _fault_response(alg: RationalAlgebra, model: TransferMatrixModel, Qrow: list
     return alg.dot(Qrow[: model.ny], col)
 
 
-def _row_response(alg: RationalAlgebra, model: TransferMatrixModel, q: list, fault: Fault, col: list):
-    """The fault response ``q_y g`` of a polynomial generator row *q* on ``[y; u]``: a sensor fault reads ``q_y[i]``
-    and an actuator fault ``-q_u[j]`` (``q_y G + q_u = 0``) without any product; a process fault takes the dot."""
-    if fault.kind == "sensor":
-        return alg.poly(q[model.outputs.index(fault.signal)])
-    if fault.kind == "actuator":
-        return -alg.poly(q[model.ny + model.inputs.index(fault.signal)])
-    return alg.dot([alg.poly(x) for x in q[: model.ny]], col)
-
-
 def _stable_internal_form(alg: RationalAlgebra, model: TransferMatrixModel, q: list,
                           faults: list) -> tuple[list, int]:
     """The polynomial generator row *q* and the order of its filter, so that ``[Q, Rf] = [q, q_y g_f] / e`` is
@@ -643,22 +641,6 @@ def _stable_internal_form(alg: RationalAlgebra, model: TransferMatrixModel, q: l
         if rf:
             order = max(order, alg.s_degree(rf.numer) - alg.s_degree(rf.denom))
     return q, order
-
-
-def _least_order(gen: list, gsens: dict[str, list], target: list[str]) -> int:
-    """The least degree of a combination of the (degree-sorted) minimal basis rows *gen* that sees every target
-    fault: by the predictable-degree property of a minimal basis, the degree of ``sum a_k(s) v_k`` is the largest
-    ``deg a_k + deg v_k``, and a generic constant combination of rows sees a fault as soon as one row does."""
-    need = set(target)
-    order = gen[0][0] if gen else 0
-    for j, (deg, _) in enumerate(gen):
-        covered = {f for f in need if gsens[f][j]}
-        if covered:
-            order = max(order, deg)
-            need -= covered
-        if not need:
-            break
-    return order
 
 
 def _combine(sens: dict[str, list], target: list[str], nb: int, rname: str) -> list[int]:

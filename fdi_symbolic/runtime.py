@@ -177,10 +177,11 @@ class ResidualMonitor:
         fault: the sample is kept out of the filter (its state is unchanged) and the decision names the sensor
         fault of that signal (``f_<signal>``) when exactly one measured output is out of range and the signature
         has that fault, else ``"unknown"``.  Finite data whose residuals overflow is likewise ``"unknown"``.
-    upper : sequence of float or ModelErrorEnvelope, optional
-        Robust thresholds: constant ones (each >= its threshold), or a
-        :class:`~fdi_symbolic.thresholds.ModelErrorEnvelope` whose bound ``J(t)`` from the inputs is added to the
-        thresholds (``thresholds`` is then the noise part).  A residual is 1 above its robust threshold; 0 below its
+    upper : sequence of float, ModelErrorBound or ModelErrorEnvelope, optional
+        Robust thresholds: constant ones (each >= its threshold), a
+        :class:`~fdi_symbolic.modelerror.ModelErrorBound` (provable, from the measured ``z``) or a
+        :class:`~fdi_symbolic.thresholds.ModelErrorEnvelope` (sampled, from the inputs) whose bound ``J(t)`` is
+        added to the thresholds (``thresholds`` is then the noise part).  A residual is 1 above its robust threshold; 0 below its
         threshold only where the robust threshold equals it (no model-error band: a band can hide a fault's effect
         as well as produce one, so a quiet residual with a band rules nothing out); undecided otherwise.
         Undecided residuals are don't-cares of the isolation.  Default: none (every residual 0 or 1).

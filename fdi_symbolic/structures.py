@@ -1,0 +1,236 @@
+"""Achievable fault-signature rows and the choice of a structure (what FDITools' fdigenspec / fdisspec do, exactly).
+
+A residual blind to a fault set ``B`` (and to the disturbances) exists when ``rank [Gd, G_B] < ny``; it then sees
+exactly the faults ``f`` with ``rank [Gd, G_B, g_f] > rank [Gd, G_B]`` (a generic combination of the null-space
+rows sees every fault some row sees).  So every achievable 0/1 row is the pattern of "seeable" faults of some blind
+set, and enumerating the blind sets by their ranks, without designing anything, gives all of them.  For each row
+the number of independent residuals is ``ny - rank [Gd, G_B]`` and the least order comes from the minimal basis of
+the residual-generator space ``[[G, Gd, G_B], [I, 0, 0]]`` (as :func:`~fdi_symbolic.design.design_structured_residuals` does).
+
+Ranks are exact ranks over ``QQ(s, parameters)``: the matrices are evaluated at two random rational points and the
+larger rank is taken.  Evaluation can only lower a rank, and it lowers it only on a proper algebraic subset, so the
+generic rank is found unless both points fall on it (probability zero for points drawn from a large range); the
+least orders are then computed symbolically.
+
+Examples
+--------
+>>> from fdi_symbolic import TransferMatrixModel
+>>> t = achievable_structures(TransferMatrixModel.from_file("models/servo.toml"))
+>>> [r.pattern for r in t.rows]                 # f_y1 f_y2 f_u: the paper's three rows and the full one
+[(0, 1, 1), (1, 0, 1), (1, 1, 0), (1, 1, 1)]
+"""
+
+from __future__ import annotations
+
+import itertools
+import random
+from dataclasses import dataclass
+from typing import Any
+
+import sympy as sp
+from sympy import QQ
+from sympy.polys.matrices import DomainMatrix
+
+from .errors import DesignError
+from .faults import Fault, make_faults
+from .model import TransferMatrixModel
+from .polyalg import RationalAlgebra
+from .signature import FaultSignature
+
+__all__ = ["achievable_structures", "choose_structure", "AchievableRow", "StructureTable", "MAX_STRUCTURE_FAULTS"]
+
+#: faults up to which all 2^nf blind sets are enumerated
+MAX_STRUCTURE_FAULTS = 16
+
+
+@dataclass(frozen=True)
+class AchievableRow:
+    """One achievable signature row: ``pattern`` over the faults (1 = sees), the blind set, the number of
+    independent residuals with this row, and the least McMillan order of one of them.
+
+    Examples
+    --------
+    >>> AchievableRow((0, 1), frozenset({"f_a"}), 1, 0).pattern
+    (0, 1)
+    """
+
+    pattern: tuple[int, ...]
+    blind: frozenset[str]
+    count: int
+    least_order: int
+
+
+@dataclass(frozen=True)
+class StructureTable:
+    """All achievable rows of a model, as a table.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel
+    >>> print(achievable_structures(TransferMatrixModel.from_file("models/servo.toml")).table())
+    f_y1 f_y2 f_u   residuals  least order
+       0    1   1           1            1
+       1    0   1           1            1
+       1    1   0           1            1
+       1    1   1           2            1
+    """
+
+    faults: tuple[str, ...]
+    rows: tuple[AchievableRow, ...]
+
+    def table(self) -> str:
+        """A plain-text table, one line per achievable row."""
+        w = [max(len(f), 1) for f in self.faults]
+        head = " ".join(f"{f:>{k}}" for f, k in zip(self.faults, w)) + f"{'residuals':>12}{'least order':>13}"
+        lines = [head]
+        for r in self.rows:
+            lines.append(" ".join(f"{v:>{k}}" for v, k in zip(r.pattern, w)) + f"{r.count:>12}{r.least_order:>13}")
+        return "\n".join(lines)
+
+    def __str__(self) -> str:
+        return self.table()
+
+    def matrix(self) -> list[list[int]]:
+        """The rows as a 0/1 matrix (rows x faults)."""
+        return [list(r.pattern) for r in self.rows]
+
+
+def _row_response(alg: RationalAlgebra, model: TransferMatrixModel, q: list, fault: Fault, col: list):
+    """The fault response ``q_y g`` of a polynomial generator row *q* on ``[y; u]``: a sensor fault reads ``q_y[i]``
+    and an actuator fault ``-q_u[j]`` (``q_y G + q_u = 0``) without any product; a process fault takes the dot."""
+    if fault.kind == "sensor":
+        return alg.poly(q[model.outputs.index(fault.signal)])
+    if fault.kind == "actuator":
+        return -alg.poly(q[model.ny + model.inputs.index(fault.signal)])
+    return alg.dot([alg.poly(x) for x in q[: model.ny]], col)
+
+
+def _least_order(gen: list, gsens: dict[str, list], target: list[str]) -> int:
+    """The least degree of a combination of the (degree-sorted) minimal basis rows *gen* that sees every target
+    fault: by the predictable-degree property of a minimal basis, the degree of ``sum a_k(s) v_k`` is the largest
+    ``deg a_k + deg v_k``, and a generic constant combination of rows sees a fault as soon as one row does."""
+    need = set(target)
+    order = gen[0][0] if gen else 0
+    for j, (deg, _) in enumerate(gen):
+        covered = {f for f in need if gsens[f][j]}
+        if covered:
+            order = max(order, deg)
+            need -= covered
+        if not need:
+            break
+    return order
+
+
+def _evaluator(alg: RationalAlgebra, model: TransferMatrixModel, seed: int):
+    rng = random.Random(seed)
+    point = {model.s: sp.Rational(rng.randint(10_000, 10_000_000), rng.randint(1, 9_999))}
+    for p in model.parameters:
+        point[p] = sp.Rational(rng.randint(1, 10_000_000), rng.randint(1, 9_999))
+
+    def value(x) -> Any:
+        return QQ.convert(sp.Rational(alg.to_sympy(x).subs(point)))
+    return value
+
+
+def _rank(cols: list[list], ny: int) -> int:
+    if not cols:
+        return 0
+    M = DomainMatrix([[c[i] for c in cols] for i in range(ny)], (ny, len(cols)), QQ)
+    return M.rank()
+
+
+def achievable_structures(model: TransferMatrixModel, faults: Any = None) -> StructureTable:
+    """Every 0/1 row an exact residual can realize (see the module), with its count and least order.
+
+    Parameters
+    ----------
+    model : TransferMatrixModel
+    faults : as in :func:`~fdi_symbolic.design.design_structured_residuals`
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel
+    >>> m = TransferMatrixModel.from_strings([["1/(s+1)"]] * 3)
+    >>> t = achievable_structures(m, faults=["f_y1", "f_y2", "f_y3"])
+    >>> [(r.pattern, r.least_order) for r in t.rows if sum(r.pattern) == 2]     # y_i - y_j: static comparisons
+    [((0, 1, 1), 0), ((1, 0, 1), 0), ((1, 1, 0), 0)]
+    """
+    if not isinstance(model, TransferMatrixModel):
+        raise DesignError(f"model must be a TransferMatrixModel, got {type(model).__name__}")
+    fault_list = make_faults(model, faults)
+    names = [f.name for f in fault_list]
+    if len(names) > MAX_STRUCTURE_FAULTS:
+        raise DesignError(f"{len(names)} faults give 2^{len(names)} blind sets; at most {MAX_STRUCTURE_FAULTS} "
+                          "are enumerated: choose the faults to compare")
+    ny, nu = model.ny, model.nu
+    alg = RationalAlgebra(model.s, model.parameters)
+    G = [[alg.to_field(x) for x in model.G.row(i)] for i in range(ny)]
+    gd = [[alg.to_field(model.Gd[i, j]) for i in range(ny)] for j in range(model.nd)]
+    gcols = {f.name: [alg.to_field(f.column[i]) for i in range(ny)] for f in fault_list}
+    evals = [_evaluator(alg, model, seed) for seed in (1, 2)]
+    num = [{k: [[ev(x) for x in c] for c in v] for k, v in (("gd", gd), *((f, [gcols[f]]) for f in names))}
+           for ev in evals]
+
+    def rank(blind: tuple[str, ...], extra: str | None = None) -> int:
+        out = 0
+        for tab in num:
+            cols = list(tab["gd"]) + [tab[f][0] for f in blind] + ([tab[extra][0]] if extra else [])
+            out = max(out, _rank(cols, ny))
+        return out
+
+    found: dict[tuple[int, ...], tuple[frozenset[str], int]] = {}
+    for k in range(len(names) + 1):
+        for blind in itertools.combinations(names, k):
+            rb = rank(blind)
+            if rb >= ny:
+                continue
+            seen = tuple(0 if f in blind else int(rank(blind, f) > rb) for f in names)
+            if not any(seen) or seen in found:
+                continue
+            found[seen] = (frozenset(f for f, v in zip(names, seen) if not v), ny - rb)
+    ident = [[alg.one if c == j else alg.zero for c in range(nu)] for j in range(nu)]
+    stack_g = [alg.clear_column([G[i][j] for i in range(ny)] + ident[j]) for j in range(nu)]
+    stack_gd = [alg.clear_column(list(c) + [alg.zero] * nu) for c in gd if any(c)]
+    rows = []
+    for pattern, (blind, count) in found.items():
+        cols = stack_g + stack_gd + [alg.clear_column(list(gcols[f]) + [alg.zero] * nu) for f in names if f in blind]
+        gen = alg.left_minimal_basis(cols, ny + nu)
+        target = [f for f, v in zip(names, pattern) if v]
+        gsens = {f.name: [_row_response(alg, model, vec, f, gcols[f.name]) for _, vec in gen]
+                 for f in fault_list if f.name in target}
+        rows.append(AchievableRow(pattern, blind, count, _least_order(gen, gsens, target)))
+    rows.sort(key=lambda r: (sum(r.pattern), r.pattern))
+    return StructureTable(tuple(names), tuple(rows))
+
+
+def choose_structure(model: TransferMatrixModel, isolability: str = "strong", faults: Any = None,
+                     max_rows: int = 8) -> list[list[int]]:
+    """A smallest set of achievable rows whose signature has the requested *isolability* (the paper's sense:
+    ``"weak"`` every two columns, "no fault" included, differ; ``"strong"`` they differ in at least two rows),
+    with the least total order among the smallest sets.  Returns the 0/1 structure (rows x faults).
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel
+    >>> choose_structure(TransferMatrixModel.from_file("models/servo.toml"))        # the paper's Table 5
+    [[0, 1, 1], [1, 0, 1], [1, 1, 0]]
+    """
+    if isolability not in ("weak", "strong"):
+        raise DesignError(f"isolability must be 'weak' or 'strong', got {isolability!r}")
+    if isinstance(max_rows, bool) or not isinstance(max_rows, int) or max_rows < 1:
+        raise DesignError(f"max_rows must be a positive integer, got {max_rows!r}")
+    table = achievable_structures(model, faults)
+    need = {"weak": ("weak", "strong"), "strong": ("strong",)}[isolability]
+    rows = list(table.rows)
+    for k in range(1, min(max_rows, len(rows)) + 1):
+        best = None
+        for combo in itertools.combinations(range(len(rows)), k):
+            M = [list(rows[i].pattern) for i in combo]
+            if FaultSignature(M, table.faults, [f"r{j + 1}" for j in range(k)]).isolability() in need:
+                cost = sum(rows[i].least_order for i in combo)
+                if best is None or cost < best[0]:
+                    best = (cost, M)
+        if best is not None:
+            return best[1]
+    raise DesignError(f"no structure of at most {max_rows} achievable rows gives {isolability} isolability of "
+                      f"{list(table.faults)}; the achievable rows are:\n{table.table()}")
