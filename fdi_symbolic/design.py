@@ -280,8 +280,48 @@ class ResidualDesign:
         """The exact structural fault signature: ``S[i, k] = 1`` iff ``Rf[i, k]`` is not identically 0."""
         if "signature" not in self._cache:
             M = [[1 if x else 0 for x in row] for row in self.Rf_rows]
-            self._cache["signature"] = FaultSignature(M, self.faults, self.residuals)
+            P = self._nonzero_at(sp.Integer(0))
+            self._cache["signature"] = FaultSignature(M, self.faults, self.residuals, persistent=P)
         return self._cache["signature"]
+
+    def _nonzero_at(self, s0: sp.Expr) -> list[list[int]]:
+        """0/1: ``Rf(s0) != 0`` identically in the parameters (a pole at s0 counts as seen)."""
+        out = []
+        for row in self.Rf_rows:
+            vals = []
+            for x in row:
+                if not x:
+                    vals.append(0)
+                    continue
+                e = sp.cancel(self.algebra.to_sympy(x))
+                num, den = sp.fraction(e)
+                vals.append(1 if sp.expand(den.subs(self.model.s, s0)) == 0
+                            or sp.expand(num.subs(self.model.s, s0)) != 0 else 0)
+            out.append(vals)
+        return out
+
+    def signature_at(self, s0: Any) -> FaultSignature:
+        """The signature of faults at the complex frequency *s0* (``Rf(s0) != 0``): ``0`` for steps, ``sp.I * w``
+        for a sinusoid of ``w`` rad/s.  Strong detectability in Varga's sense at that frequency.
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+        >>> s = sp.Symbol("s")
+        >>> m = TransferMatrixModel(sp.Matrix([[1/(s + 1)], [1/(s + 2)]]))
+        >>> d = design_structured_residuals(m, faults={"rate": [s/(s + 3), 0]}, structure=[[1]])
+        >>> d.signature_at(0).matrix.tolist(), d.signature_at(sp.I).matrix.tolist()    # a rate fault: no steps
+        ([[0]], [[1]])
+        """
+        try:
+            s0 = sp.nsimplify(sp.sympify(s0))
+        except (sp.SympifyError, TypeError, ValueError):
+            raise DesignError(f"s0 must be a number (0, or I*w for a sinusoid), got {s0!r}") from None
+        if not s0.is_number or s0.has(sp.zoo, sp.oo, sp.nan):
+            raise DesignError(f"s0 must be a finite number, got {s0!r}")
+        P = self._nonzero_at(s0)
+        return FaultSignature(P, self.faults, self.residuals, persistent=P)
 
     def __repr__(self) -> str:
         return (f"ResidualDesign(model={self.model.name!r}, residuals={list(self.residuals)}, "

@@ -70,6 +70,8 @@ def _as_matrix(G: Any, what: str) -> sp.Matrix:
         if len(widths) != 1:
             raise ModelError(f"{what} rows have different lengths {sorted(widths)}: expected a rectangular matrix")
         if widths == {0}:
+            if what == "G":                   # a model without control inputs: G is ny x 0
+                return sp.zeros(len(rows), 0)
             raise ModelError(f"{what} has empty rows: expected at least one column")
         return rows  # type: ignore[return-value]
     raise ModelError(f"{what} must be a sympy Matrix or a list of rows, got {type(G).__name__}")
@@ -278,7 +280,10 @@ class TransferMatrixModel:
             self.Gd = self._validate_matrix(_as_matrix(Gd, "Gd"), "Gd")
             if self.Gd.shape[0] != ny:
                 raise ModelError(f"Gd has {self.Gd.shape[0]} rows but G has {ny}: expected one row per output")
-        if self.G.is_zero_matrix:
+        if nu == 0 and inputs is None:
+            raise ModelError("G has empty rows (no control inputs): a model without inputs must say so with "
+                             "inputs=[] (or inputs = [] in the model file)")
+        if nu and self.G.is_zero_matrix:
             raise ModelError("G is identically zero: no input reaches any output, nothing to monitor")
         nd = self.Gd.shape[1]
         self.inputs = self._names(inputs, nu, "inputs", "u")
@@ -368,6 +373,8 @@ class TransferMatrixModel:
 
     def _validate_matrix(self, rows: Any, what: str) -> sp.ImmutableMatrix:
         if isinstance(rows, sp.MatrixBase):
+            if what == "G" and rows.rows > 0 and rows.cols == 0:
+                return sp.ImmutableMatrix.zeros(rows.rows, 0)      # no control inputs (fault-only / autonomous)
             if rows.rows == 0 or rows.cols == 0:
                 raise ModelError(f"{what} is empty ({rows.rows}x{rows.cols}): expected at least one row and column")
             rows = rows.tolist()
@@ -533,6 +540,8 @@ class TransferMatrixModel:
         def parse_matrix(M: Any, what: str) -> list[list[sp.Expr]]:
             rows = _as_matrix(M, what)
             if isinstance(rows, sp.MatrixBase):
+                if what == "G" and rows.cols == 0 and isinstance(M, (list, tuple)):
+                    return [[] for _ in range(rows.rows)]           # no control inputs
                 raise ModelError(f"{what}: from_strings expects a list of rows of strings")
             out = []
             for i, r in enumerate(rows):

@@ -45,15 +45,23 @@ class FaultSignature:
         Fault names (one per column).
     residuals : sequence of str, optional
         Residual names (default ``r1, r2, ...``).
+    persistent : array_like of 0/1, optional
+        ``nr x nf``: the entries that persist for a step (constant) fault, ``Rf(0) != 0`` (strong detectability at
+        frequency 0).  An entry in ``matrix`` but not here sees a step fault only transiently; the table marks it
+        ``1*`` and ``isolability(frequency=0)`` uses this matrix.  Default: every entry persists.
 
     Examples
     --------
     >>> t2 = FaultSignature([[1, 0, 0, 1], [0, 1, 1, 1]], ["f1", "f2", "f3", "f4"])
     >>> t2.isolability(), t2.indistinguishable_pairs()
     ('none', [('f2', 'f3')])
+    >>> t = FaultSignature([[1, 1], [0, 1]], ["fa", "fb"], persistent=[[1, 0], [0, 1]])
+    >>> t.isolability(), t.isolability(frequency=0)     # r1 sees a step of fb only while it settles
+    ('weak', 'weak')
     """
 
-    def __init__(self, matrix: Any, faults: Sequence[str], residuals: Sequence[str] | None = None) -> None:
+    def __init__(self, matrix: Any, faults: Sequence[str], residuals: Sequence[str] | None = None,
+                 persistent: Any = None) -> None:
         try:
             M = np.array(matrix, dtype=object)
         except Exception as exc:  # pragma: no cover - numpy rarely fails here
@@ -81,6 +89,15 @@ class FaultSignature:
                 raise SignatureError(f"{what} names {names} are not unique")
         self.faults: tuple[str, ...] = tuple(faults)
         self.residuals: tuple[str, ...] = tuple(residuals)
+        if persistent is None:
+            self.persistent = self.matrix.copy()
+        else:
+            P = np.array(persistent)
+            if P.shape != self.matrix.shape or not np.all(np.isin(P, (0, 1))):
+                raise SignatureError(f"persistent must be a 0/1 matrix of shape {self.matrix.shape}")
+            if np.any(P.astype(np.int8) > self.matrix):
+                raise SignatureError("persistent entries must be a subset of the signature's entries")
+            self.persistent = P.astype(np.int8)
 
     @classmethod
     def from_design(cls, design: Any) -> FaultSignature:
@@ -122,9 +139,18 @@ class FaultSignature:
         cols = self._columns()
         return min(sum(x != y for x, y in zip(ca, cb)) for (_, ca), (_, cb) in combinations(cols, 2))
 
-    def isolability(self) -> str:
-        """``"strong"``, ``"weak"`` or ``"none"`` in the paper's sense."""
-        d = self.min_distance()
+    def isolability(self, frequency: float | None = None) -> str:
+        """``"strong"``, ``"weak"`` or ``"none"`` in the paper's sense.
+
+        ``frequency=0``: for constant (step) faults, from the entries that persist (``Rf(0) != 0``).
+        """
+        if frequency is None:
+            d = self.min_distance()
+        elif frequency == 0 and not isinstance(frequency, bool):
+            d = FaultSignature(self.persistent, self.faults, self.residuals).min_distance()
+        else:
+            raise SignatureError(f"frequency must be None or 0 (other frequencies: design.signature_at(s0)), "
+                                 f"got {frequency!r}")
         return "strong" if d >= 2 else ("weak" if d == 1 else "none")
 
     def diagnose(self, flags: Sequence[int]) -> str:
@@ -147,10 +173,14 @@ class FaultSignature:
     def table(self) -> str:
         """Plain-text table with a ``no fault`` column, like the paper's Tables 1-5."""
         header = ["", NO_FAULT, *self.faults]
-        rows = [[r, "0", *(str(int(v)) for v in self.matrix[i])] for i, r in enumerate(self.residuals)]
+        rows = [[r, "0", *(("1*" if v and not p else str(int(v))) for v, p in zip(self.matrix[i], self.persistent[i]))]
+                for i, r in enumerate(self.residuals)]
         widths = [max(len(x[c]) for x in [header, *rows]) for c in range(len(header))]
         line = lambda cells: "  ".join(c.rjust(w) if k else c.ljust(w) for k, (c, w) in enumerate(zip(cells, widths)))  # noqa: E731
-        return "\n".join([line(header), *(line(r) for r in rows)])
+        out = [line(header), *(line(r) for r in rows)]
+        if np.any(self.matrix != self.persistent):
+            out.append("1* = seen only transiently by a step fault (Rf(0) = 0)")
+        return "\n".join(out)
 
     def to_dict(self) -> dict[str, Any]:
         return {"faults": list(self.faults), "residuals": list(self.residuals),

@@ -38,6 +38,8 @@ NB1 = [
     "m3 = TransferMatrixModel.from_strings([[\"2/(s + 1)\"], [\"1/(s + 2)\"], [\"3/(s + 3)\"]],\n"
     "                                      Gd=[[\"1/(s + 1)\"], [\"0\"], [\"1/(s + 4)\"]])\n"
     "d3 = design_structured_residuals(m3, poles=-5)\nassert d3.verify() and all(x == 0 for x in d3.Rd)\nd3",
+    "md:## Which signature rows are achievable, and the least order of each\n\n`achievable_structures` enumerates the blind sets by exact ranks (no design per pattern): every 0/1 row an exact residual can realize, how many independent residuals have it, and the least McMillan order. `choose_structure` picks the smallest set with the requested isolability; `structure=\"strong\"` designs it. `least_orders` shows what the paper's rows cost: its r3 is of order 2 where order 1 suffices.",
+    "from fdi_symbolic.structures import achievable_structures, choose_structure\nprint(achievable_structures(m).table())\nprint(\"strong:\", choose_structure(m, \"strong\"), \" weak:\", choose_structure(m, \"weak\"))\nds = design_structured_residuals(m, structure=\"strong\")\nprint(\"paper orders\", d.orders, \"least\", d.least_orders, \"- structure='strong' orders\", ds.orders)\nassert ds.signature.isolability() == \"strong\" and ds.orders == d.least_orders",
 ]
 
 NB2 = [

@@ -209,3 +209,65 @@ def test_from_statespace_bad_input(kwargs, match):
 
     with pytest.raises(ModelError, match=match):
         TransferMatrixModel.from_statespace(**kwargs)
+
+
+# ------------------------------------------------------------------- strong detectability at a frequency
+def test_rate_fault_is_seen_only_transiently_by_steps():
+    """A fault entering through s/(s+3) (a rate): Rf(0) = 0, so a step of it fades from the residual. The signature
+    marks the entry 1*, isolability(frequency=0) answers for constant faults, signature_at(I w) for sinusoids."""
+    from fdi_symbolic.errors import SignatureError
+
+    m = TransferMatrixModel(sp.Matrix([[1 / (s + 1)], [1 / (s + 2)]]))
+    d = design_structured_residuals(m, faults={"rate": [s / (s + 3), 0], "f_y2": "f_y2"},
+                                    structure=[[1, 1], [1, 0]])
+    sig = d.signature
+    assert sig.matrix.tolist() == [[1, 1], [1, 0]] and sig.persistent.tolist() == [[0, 1], [0, 0]]
+    assert "1*" in sig.table() and "Rf(0) = 0" in sig.table()
+    assert sig.isolability() == "weak" and sig.isolability(frequency=0) == "none"   # a step of rate looks like none
+    assert d.signature_at(0).matrix.tolist() == [[0, 1], [0, 0]]
+    assert d.signature_at(sp.I * 2).matrix.tolist() == [[1, 1], [1, 0]]
+    with pytest.raises(SignatureError, match="frequency must be None or 0"):
+        sig.isolability(frequency=1.0)
+    with pytest.raises(DesignError, match="s0 must be a finite number"):
+        d.signature_at(sp.oo)
+
+
+def test_paper_signature_persists_for_steps():
+    d = design_structured_residuals(TransferMatrixModel.from_file("models/servo.toml"), normalize="paper")
+    assert d.signature.isolability(frequency=0) == "strong" and "1*" not in d.signature.table()
+
+
+# --------------------------------------------------------------------------- models without control inputs
+def test_model_without_inputs_triplex_level_sensors(tmp_path):
+    """nu = 0: three level sensors of one tank driven only by an unmeasured inflow (a disturbance).  The residuals
+    are the sensor comparisons; they realize, generate code and monitor like any other."""
+    from fdi_symbolic import realize
+    from fdi_symbolic.codegen import emit
+    from fdi_symbolic.runtime import ResidualMonitor
+
+    m = TransferMatrixModel(sp.zeros(3, 0), inputs=[], outputs=["h1", "h2", "h3"], Gd=sp.Matrix([[1 / (s + 1)]] * 3))
+    assert (m.ny, m.nu, m.inputs) == (3, 0, ())
+    d = design_structured_residuals(m, structure=[[0, 1, 1], [1, 0, 1], [1, 1, 0]])
+    assert d.faults == ("f_h1", "f_h2", "f_h3") and d.Q.tolist() == [[0, 1, -1], [1, 0, -1], [1, -1, 0]]
+    assert d.verify() and d.orders == (0, 0, 0)
+    f = realize(d, Ts=0.01)
+    assert f.nz == 3 and f.nx == 0
+    assert [p.name for p in emit(f, tmp_path, "tri")] == ["tri.c", "tri.h", "tri.py", "manifest.json"]
+    Y = np.zeros((100, 3))
+    Y[50:, 1] = 1.0
+    mon = ResidualMonitor(f, [0.1, 0.1, 0.1], mask=0.0)
+    assert mon.run(Y).isolated == "f_h2" and mon.step([0.0, 0.0, 0.0], []).decision == "no fault"
+
+
+def test_model_file_without_inputs(tmp_path):
+    from fdi_symbolic.errors import ModelError
+
+    path = tmp_path / "level.toml"
+    path.write_text('name = "level"\ninputs = []\noutputs = ["h1", "h2", "h3"]\n[transfer]\nG = [[], [], []]\n'
+                    'Gd = [["1/(s+2)"], ["1/(s+2)"], ["2/(s+2)"]]\n')
+    m = TransferMatrixModel.from_file(path)
+    assert m.nu == 0 and m.G.shape == (3, 0)
+    d = design_structured_residuals(m, structure=[[0, 1, 1], [1, 0, 1], [1, 1, 0]])
+    assert d.Q.tolist() == [[0, 2, -1], [2, 0, -1], [1, -1, 0]]
+    with pytest.raises(ModelError, match="must say so with inputs=\\[\\]"):
+        TransferMatrixModel(sp.zeros(3, 0))
