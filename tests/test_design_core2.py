@@ -271,3 +271,50 @@ def test_model_file_without_inputs(tmp_path):
     assert d.Q.tolist() == [[0, 2, -1], [2, 0, -1], [1, -1, 0]]
     with pytest.raises(ModelError, match="must say so with inputs=\\[\\]"):
         TransferMatrixModel(sp.zeros(3, 0))
+
+
+# ------------------------------------------------------------------------------ Varga's book examples
+@pytest.mark.parametrize("example, G, Q, Rf", [
+    # Varga, Solving Fault Diagnosis Problems (2017), Example 5.3 (FaultDetectionTools.jl Examples/Ex5_3.jl):
+    # stable plant, efdsyn with sdeg = -3, rdim = 1: a first-order filter with its pole at -3
+    ("5.3", [["(s+1)/(s+2)"], ["(s+2)/(s+3)"]],
+     [0, 1, -(s + 2) / (s + 3)], [(s + 2) / (s + 3), 1]),
+    # Example 5.4 (Examples/Ex5_4.jl): the same with an unstable plant; [Q1 Rf1] by a stable left coprime
+    # factorization with stability degree -3: still one pole at -3, and the unstable plant pole s = 3 is a zero
+    # of the filter
+    ("5.4", [["(s+1)/(s-2)"], ["(s+2)/(s-3)"]],
+     [0, (s - 3) / (s + 3), -(s + 2) / (s + 3)], [(s + 2) / (s + 3), (s - 3) / (s + 3)]),
+])
+def test_varga_efdp_examples(example, G, Q, Rf):
+    """Exact fault detection with a disturbance on y1: Gd = [(s-1)/(s+2); 0], faults Gf = [Gu, [0; 1]] (the
+    actuator and the second sensor).  The least-order residual, normalized as in the book (Rf[0, 0](inf) = 1),
+    reproduces the published Q and Rf exactly."""
+    m = TransferMatrixModel.from_strings(G, Gd=[["(s-1)/(s+2)"], ["0"]])
+    d = design_structured_residuals(m, faults=["f_u", "f_y2"], structure=[[1, 1]], poles=-3)
+    assert d.orders == (1,) == d.least_orders and d.generator_indices == ((1,),)
+    assert all(sp.simplify(a - b) == 0 for a, b in zip(d.Q, Q))
+    assert all(sp.simplify(a - b) == 0 for a, b in zip(d.Rf, Rf))
+    assert d.signature.matrix.tolist() == [[1, 1]] and d.verify()
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_rf_stable_whenever_verify_passes(seed):
+    """Random 2x1 plants with a process fault whose column has a random (possibly unstable) pole: whenever the
+    design is feasible and verify() passes, every entry of Rf has its poles in the open left half plane
+    (checked here with sympy's roots, independently of verify)."""
+    rng = np.random.default_rng(50 + seed)
+    a, b = (int(x) for x in rng.integers(1, 5, 2))
+    p = int(rng.integers(-3, 4))
+    G = sp.Matrix([[1 / (s + a)], [2 / (s + b)]])
+    m = TransferMatrixModel(G)
+    col = [1 / (s - p), 0] if seed % 2 else [0, (s + 1) / ((s - p) * (s + 2))]
+    try:
+        other = "f_y2" if seed % 2 else "f_y1"          # r1 is blind to the sensor the fault does not enter
+        d = design_structured_residuals(m, faults={"f": col, other: other}, structure=[[1, 0], [1, 1]], poles=-2)
+    except DesignError:
+        pytest.skip("infeasible draw")
+    assert d.verify()
+    for e in d.Rf:
+        if e != 0:
+            den = sp.fraction(sp.cancel(e))[1]
+            assert all(sp.re(r) < 0 for r in sp.roots(sp.Poly(den, s), multiple=True)), (e, p)
