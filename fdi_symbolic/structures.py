@@ -7,10 +7,9 @@ set, and enumerating the blind sets by their ranks, without designing anything, 
 the number of independent residuals is ``ny - rank [Gd, G_B]`` and the least order comes from the minimal basis of
 the residual-generator space ``[[G, Gd, G_B], [I, 0, 0]]`` (as :func:`~fdi_symbolic.design.design_structured_residuals` does).
 
-Ranks are exact ranks over ``QQ(s, parameters)``: the matrices are evaluated at two random rational points and the
-larger rank is taken.  Evaluation can only lower a rank, and it lowers it only on a proper algebraic subset, so the
-generic rank is found unless both points fall on it (probability zero for points drawn from a large range); the
-least orders are then computed symbolically.
+Ranks are exact ranks over ``QQ(s, parameters)``.  To be fast they are first taken at two random rational points
+(evaluation can only lower a rank): a full rank found there is the exact rank; a lower one is confirmed by the exact
+symbolic rank.  The least orders are computed symbolically.
 
 Examples
 --------
@@ -171,11 +170,18 @@ def achievable_structures(model: TransferMatrixModel, faults: Any = None) -> Str
     num = [{k: [[ev(x) for x in c] for c in v] for k, v in (("gd", gd), *((f, [gcols[f]]) for f in names))}
            for ev in evals]
 
+    poly_cols = {"gd": [alg.clear_column(c) for c in gd if any(c)],
+                 **{f: alg.clear_column(gcols[f]) for f in names if any(gcols[f])}}
+
     def rank(blind: tuple[str, ...], extra: str | None = None) -> int:
         out = 0
         for tab in num:
             cols = list(tab["gd"]) + [tab[f][0] for f in blind] + ([tab[extra][0]] if extra else [])
             out = max(out, _rank(cols, ny))
+        ncols = len(gd) + len(blind) + (1 if extra else 0)
+        if out < min(ny, ncols):         # a rank below full may be a point's drop: confirm it exactly
+            cols = list(poly_cols["gd"]) + [poly_cols[f] for f in (*blind, *((extra,) if extra else ())) if f in poly_cols]
+            out = alg.rank(cols)
         return out
 
     found: dict[tuple[int, ...], tuple[frozenset[str], int]] = {}
