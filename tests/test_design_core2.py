@@ -318,3 +318,21 @@ def test_rf_stable_whenever_verify_passes(seed):
         if e != 0:
             den = sp.fraction(sp.cancel(e))[1]
             assert all(sp.re(r) < 0 for r in sp.roots(sp.Poly(den, s), multiple=True)), (e, p)
+
+
+def test_generated_filter_is_the_least_order_one(tmp_path):
+    """The code generator emits what the design chose: the reproducer's static parity relation has no state, and
+    the three-tank default design (orders 3, 3, 3, 1, 1 before this issue) realizes in at most 2+2+1+1+1 states."""
+    from fdi_symbolic import realize
+    from fdi_symbolic.codegen import emit
+    from tests.test_hardening import THREE_TANK, THREE_TANK_D
+
+    m = TransferMatrixModel(sp.Matrix([[1 / ((s + 1) * (s + 2))], [2 / ((s + 1) * (s + 2))]]))
+    f = realize(design_structured_residuals(m, faults=["f_y1"], structure=[[1]]), Ts=0.01)
+    assert f.nx == 0 and "tri" not in [p.stem for p in emit(f, tmp_path / "a", "parity")]
+    path = tmp_path / "tanks.toml"
+    path.write_text(THREE_TANK.replace("/D", "/" + THREE_TANK_D))
+    tanks = TransferMatrixModel.from_file(path)
+    d = design_structured_residuals(tanks)
+    assert d.orders == (2, 2, 1, 1, 1) == d.least_orders
+    assert realize(d, params=tanks.nominal, Ts=1.0).nx <= 7
