@@ -15,6 +15,7 @@ import argparse
 import json
 import math
 import os
+import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -335,7 +336,14 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse with the CLI's error contract: one line ``fdi-symbolic: error: ...`` and exit status 2."""
+    """argparse with the CLI's error contract: one line ``fdi-symbolic: error: ...`` and exit status 2.
+
+    Values that look like negative numbers or lists of them (``--poles -5,-5``) are values, not options.
+    """
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        self._negative_number_matcher = re.compile(r"^-\d*\.?\d+(e[-+]?\d+)?(,\s*-?\d*\.?\d+(e[-+]?\d+)?)*$")
 
     def error(self, message: str):  # type: ignore[override]
         print(f"fdi-symbolic: error: {_one_line(message)} (see {self.prog} --help)", file=sys.stderr)

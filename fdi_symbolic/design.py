@@ -300,6 +300,41 @@ class ResidualDesign:
             out.append(vals)
         return out
 
+    def to_control(self, params: Any = None) -> Any:
+        """The residual generator ``Q(s)`` as a python-control ``TransferFunction`` on ``[y; u]`` (continuous time),
+        at the nominal parameter values updated by *params*: for ``bode``, ``step_response``, ``forced_response``.
+
+        Examples
+        --------
+        >>> import control
+        >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+        >>> d = design_structured_residuals(TransferMatrixModel.from_file("models/servo.toml"), normalize="paper")
+        >>> Q = d.to_control()
+        >>> Q.noutputs, Q.ninputs, round(float(control.dcgain(Q)[0, 2]), 1)     # r1 = y2 - K2/(T2 s+1) u
+        (3, 3, -3209.7)
+        """
+        import control
+
+        values = dict(self.model.nominal)
+        if params:
+            values.update(self.model.validate_params(params))
+        missing = [p.name for p in self.model.parameters if p.name not in values]
+        if missing:
+            raise DesignError(f"parameters {missing} have no value: give them in params")
+        sub = {self.model.parameter(k): sp.Rational(repr(float(v))) for k, v in values.items()}
+        s = self.model.s
+        nums, dens = [], []
+        for i in range(self.Q.rows):
+            nrow, drow = [], []
+            for j in range(self.Q.cols):
+                num, den = sp.fraction(sp.cancel(sp.sympify(self.Q[i, j]).subs(sub)))
+                nrow.append([float(c) for c in sp.Poly(num, s).all_coeffs()])
+                drow.append([float(c) for c in sp.Poly(den, s).all_coeffs()])
+            nums.append(nrow)
+            dens.append(drow)
+        return control.tf(nums, dens, inputs=[str(x) for x in self.signals], outputs=list(self.residuals),
+                          name=f"{self.model.name}_residuals")
+
     def signature_at(self, s0: Any) -> FaultSignature:
         """The signature of faults at the complex frequency *s0* (``Rf(s0) != 0``): ``0`` for steps, ``sp.I * w``
         for a sinusoid of ``w`` rad/s.  Strong detectability in Varga's sense at that frequency.
@@ -440,6 +475,7 @@ def design_structured_residuals(
     structure: Any = None,
     normalize: str | None = None,
     poles: Any = None,
+    extra_faults: Any = None,
 ) -> ResidualDesign:
     """Design structured residuals ``r = Q [y; u] = W (y - G u)`` exactly.
 
@@ -448,7 +484,9 @@ def design_structured_residuals(
     model : TransferMatrixModel
     faults : None, list of names, or mapping name -> column
         Default: a sensor fault on every output (``f_y1`` ...) and an actuator fault
-        on every input (``f_u`` ...).  A mapping adds process faults.
+        on every input (``f_u`` ...).  A list selects some of those; a mapping defines the
+        faults and **replaces** the defaults (a value may name a default fault: ``{"f_u": "f_u",
+        "leak": [...]}``).
     structure : None, "strong", "weak", 0/1 matrix, or list of fault-name sets
         ``None``: one residual per fault, each blind to exactly that fault (paper
         Tables 4/5).  ``"strong"`` / ``"weak"``: the smallest set of achievable rows with that
@@ -467,6 +505,10 @@ def design_structured_residuals(
         model or give poles matched to its bandwidth).  ``"plant"``: the plant's own
         (stable) denominators.  Numbers: those poles, the first ``order`` of them per
         residual (a single number is repeated).
+
+    extra_faults : mapping name -> column, optional
+        Process faults **added** to *faults* (to the defaults when *faults* is None): one call keeps
+        every sensor and actuator fault and adds, say, a leak.
 
     Returns
     -------
@@ -492,13 +534,13 @@ def design_structured_residuals(
         raise DesignError(f"normalize must be None or 'paper', got {normalize!r}")
     if normalize == "paper" and poles not in (None, "plant"):
         raise DesignError("normalize='paper' uses the plant's own denominators: leave poles=None (or 'plant')")
-    fault_list = make_faults(model, faults)
+    fault_list = make_faults(model, faults, extra_faults)
     fault_names = [f.name for f in fault_list]
     if isinstance(structure, str):
         if structure not in ("strong", "weak"):
             raise DesignError(f"structure must be 'strong', 'weak', None, a 0/1 matrix (residuals x faults) or a list "
                               f"of fault-name sets, got {structure!r}")
-        structure = choose_structure(model, structure, faults)
+        structure = choose_structure(model, structure, faults, extra_faults=extra_faults)
     specs = _parse_structure(structure, fault_names)
     s = model.s
     ny, nu, nd = model.ny, model.nu, model.nd

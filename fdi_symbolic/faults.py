@@ -112,7 +112,7 @@ def _column(model: TransferMatrixModel, name: str, spec: Any) -> sp.ImmutableMat
     return sp.ImmutableMatrix(probe.G.applyfunc(lambda e: sp.cancel(e * scale)))
 
 
-def make_faults(model: TransferMatrixModel, faults: Any = None) -> list[Fault]:
+def make_faults(model: TransferMatrixModel, faults: Any = None, extra: Mapping[str, Any] | None = None) -> list[Fault]:
     """Resolve the *faults* argument of the design.
 
     Parameters
@@ -120,8 +120,11 @@ def make_faults(model: TransferMatrixModel, faults: Any = None) -> list[Fault]:
     model : TransferMatrixModel
     faults : None, sequence of str, or mapping
         ``None``: :func:`default_faults`.  A sequence of names selects default faults
-        (``["f_y2", "f_u"]``).  A mapping ``name -> column`` defines faults; a value
-        may also be the name of a default fault.
+        (``["f_y2", "f_u"]``).  A mapping ``name -> column`` defines *the* faults (it replaces
+        the defaults); a value may also be the name of a default fault.
+    extra : mapping, optional
+        Process faults ``name -> column`` added to the faults above (to the defaults when
+        *faults* is None): the one call that keeps the sensor and actuator faults.
 
     Examples
     --------
@@ -129,10 +132,12 @@ def make_faults(model: TransferMatrixModel, faults: Any = None) -> list[Fault]:
     >>> m = TransferMatrixModel.from_strings([["1/(s+1)"], ["1/(s+2)"]])
     >>> [f.kind for f in make_faults(m, {"leak": ["1", "0"], "f_u": "f_u"})]
     ['process', 'actuator']
+    >>> [f.name for f in make_faults(m, extra={"leak": ["1", "0"]})]
+    ['f_y1', 'f_y2', 'f_u', 'leak']
     """
     defaults = {f.name: f for f in default_faults(model)}
     if faults is None:
-        return list(defaults.values())
+        faults = list(defaults)
     if isinstance(faults, str):
         faults = [faults]
     out: list[Fault] = []
@@ -155,6 +160,13 @@ def make_faults(model: TransferMatrixModel, faults: Any = None) -> list[Fault]:
             f = defaults[key]
             out.append(Fault(name, f.kind, f.column, f.signal))
         else:
+            out.append(Fault(name, "process", _column(model, name, spec)))
+    if extra is not None:
+        if not isinstance(extra, Mapping) or not extra:
+            raise DesignError("extra faults must be a non-empty mapping name -> column")
+        for name, spec in extra.items():
+            if not (isinstance(name, str) and is_identifier(name)):
+                raise DesignError(f"fault name {name!r} is not an identifier")
             out.append(Fault(name, "process", _column(model, name, spec)))
     names = [f.name for f in out]
     if len(set(names)) != len(names):

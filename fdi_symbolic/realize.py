@@ -146,6 +146,25 @@ class DiscreteResidualFilter:
             x = A @ x + B @ z
         return R
 
+    def to_control(self) -> Any:
+        """The discrete filter as a python-control ``StateSpace`` with ``dt = Ts`` and the signal names.
+
+        Examples
+        --------
+        >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+        >>> m = TransferMatrixModel.from_file("models/servo.toml")
+        >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+        >>> sys = f.to_control()
+        >>> sys.dt, sys.input_labels, sys.output_labels
+        (0.001, ['y1', 'y2', 'u'], ['r1', 'r2', 'r3'])
+        """
+        import control
+
+        if not self.numeric:
+            raise RealizationError(f"runtime parameters {list(self.runtime_parameters)} have no values: use .at(params)")
+        return control.ss(self.A, self.B, self.C, self.D, self.Ts, inputs=list(self.inputs),
+                          outputs=list(self.residuals), name=f"{self.name}_filter")
+
     @property
     def name(self) -> str:
         """The model name (used for generated code)."""

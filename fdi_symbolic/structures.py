@@ -138,13 +138,13 @@ def _rank(cols: list[list], ny: int) -> int:
     return M.rank()
 
 
-def achievable_structures(model: TransferMatrixModel, faults: Any = None) -> StructureTable:
+def achievable_structures(model: TransferMatrixModel, faults: Any = None, extra_faults: Any = None) -> StructureTable:
     """Every 0/1 row an exact residual can realize (see the module), with its count and least order.
 
     Parameters
     ----------
     model : TransferMatrixModel
-    faults : as in :func:`~fdi_symbolic.design.design_structured_residuals`
+    faults, extra_faults : as in :func:`~fdi_symbolic.design.design_structured_residuals`
 
     Examples
     --------
@@ -156,7 +156,7 @@ def achievable_structures(model: TransferMatrixModel, faults: Any = None) -> Str
     """
     if not isinstance(model, TransferMatrixModel):
         raise DesignError(f"model must be a TransferMatrixModel, got {type(model).__name__}")
-    fault_list = make_faults(model, faults)
+    fault_list = make_faults(model, faults, extra_faults)
     names = [f.name for f in fault_list]
     if len(names) > MAX_STRUCTURE_FAULTS:
         raise DesignError(f"{len(names)} faults give 2^{len(names)} blind sets; at most {MAX_STRUCTURE_FAULTS} "
@@ -210,7 +210,7 @@ def achievable_structures(model: TransferMatrixModel, faults: Any = None) -> Str
 
 
 def choose_structure(model: TransferMatrixModel, isolability: str = "strong", faults: Any = None,
-                     max_rows: int = 8) -> list[list[int]]:
+                     max_rows: int = 8, extra_faults: Any = None) -> list[list[int]]:
     """A smallest set of achievable rows whose signature has the requested *isolability* (the paper's sense:
     ``"weak"`` every two columns, "no fault" included, differ; ``"strong"`` they differ in at least two rows),
     with the least total order among the smallest sets.  Returns the 0/1 structure (rows x faults).
@@ -225,7 +225,7 @@ def choose_structure(model: TransferMatrixModel, isolability: str = "strong", fa
         raise DesignError(f"isolability must be 'weak' or 'strong', got {isolability!r}")
     if isinstance(max_rows, bool) or not isinstance(max_rows, int) or max_rows < 1:
         raise DesignError(f"max_rows must be a positive integer, got {max_rows!r}")
-    table = achievable_structures(model, faults)
+    table = achievable_structures(model, faults, extra_faults)
     need = {"weak": ("weak", "strong"), "strong": ("strong",)}[isolability]
     rows = list(table.rows)
     for k in range(1, min(max_rows, len(rows)) + 1):

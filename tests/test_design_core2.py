@@ -336,3 +336,38 @@ def test_generated_filter_is_the_least_order_one(tmp_path):
     d = design_structured_residuals(tanks)
     assert d.orders == (2, 2, 1, 1, 1) == d.least_orders
     assert realize(d, params=tanks.nominal, Ts=1.0).nx <= 7
+
+
+# ------------------------------------------------------------------------- issue 12 pieces done early
+def test_extra_faults_add_process_faults_to_the_defaults():
+    m = TransferMatrixModel.from_strings([["1/(s+1)"], ["1/(s+2)"], ["1/(s+3)"]])
+    d = design_structured_residuals(m, extra_faults={"leak": ["1/(s+1)", "0", "0"]}, poles=-2)
+    assert d.faults == ("f_y1", "f_y2", "f_y3", "f_u", "leak") and d.verify()
+    only = design_structured_residuals(m, faults={"leak": ["1/(s+1)", "0", "0"], "f_y2": "f_y2"}, poles=-2)
+    assert only.faults == ("leak", "f_y2")                      # a mapping replaces the defaults, as documented
+    with pytest.raises(DesignError, match="not unique"):
+        design_structured_residuals(m, extra_faults={"f_u": ["1", "0", "0"]})
+
+
+def test_residual_generator_and_filter_as_python_control_systems():
+    import control
+
+    m = TransferMatrixModel.from_file("models/servo.toml")
+    d = design_structured_residuals(m, normalize="paper")
+    Q = d.to_control()
+    assert Q.input_labels == ["y1", "y2", "u"] and Q.output_labels == ["r1", "r2", "r3"]
+    assert float(control.dcgain(Q)[0, 1]) == pytest.approx(1.0)           # r1 = y2 - G2 u
+    from fdi_symbolic import realize
+
+    f = realize(d, params=m.nominal, Ts=0.001)
+    sys = f.to_control()
+    assert sys.dt == 0.001 and np.allclose(control.dcgain(sys), control.dcgain(Q), rtol=1e-6)
+    t, y = control.step_response(sys[0, 2], T=np.arange(0, 5, 0.001))
+    assert y[-1] == pytest.approx(float(control.dcgain(Q)[0, 2]), rel=1e-2)
+
+
+def test_cli_poles_with_a_leading_minus(capsys):
+    from fdi_symbolic.cli import main
+
+    assert main(["design", "models/servo.toml", "--normalize", "none", "--poles", "-5,-5"]) == 0
+    assert "s + 5" in capsys.readouterr().out
