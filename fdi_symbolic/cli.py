@@ -101,6 +101,8 @@ def _cmd_design(args: argparse.Namespace) -> int:
         text = str(design).split("\n    no fault")[0]
         print(text)
         _print_signature(design.signature)
+        for line in design.summary_lines():
+            print(line)
     return 0
 
 

@@ -37,6 +37,7 @@ import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import reduce
+from itertools import combinations
 from numbers import Number
 from typing import Any
 
@@ -466,7 +467,55 @@ class ResidualDesign:
             lines.append(f"W = ({W.rows} x {W.cols} matrix, too large to display: see design.W or --json)")
         lines += [f"{e.lhs} = {e.rhs}" for e in self.residual_equations()]
         lines.append(str(self.signature))
+        lines += self.summary_lines()
         return "\n".join(lines)
+
+    def duplicates(self) -> list[tuple[str, str]]:
+        """Pairs of residuals whose filters are proportional (the same residual twice, up to a filter factor).
+
+        Examples
+        --------
+        >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+        >>> m = TransferMatrixModel.from_strings([["1/(s+1)"], ["1/(s+2)"], ["1/(s+3)"]])
+        >>> d = design_structured_residuals(m, extra_faults={"leak": ["1/(s+1)", "0", "0"]}, poles=-2)
+        >>> d.duplicates()                  # blind to the leak, which enters like f_y1: r5 is r1 again
+        [('r1', 'r5')]
+        """
+        out = []
+        for i in range(len(self.residuals)):
+            a = self.Q_rows[i]
+            k = next((n for n, x in enumerate(a) if x), None)
+            if k is None:
+                continue
+            for j in range(i + 1, len(self.residuals)):
+                b = self.Q_rows[j]
+                c = b[k] / a[k]
+                if c and all(y == c * x for x, y in zip(a, b)):
+                    out.append((self.residuals[i], self.residuals[j]))
+        return out
+
+    def summary_lines(self) -> list[str]:
+        """What each residual is blind to and its order, the duplicate residuals, and the fault pairs the
+        signature cannot tell apart (when isolability is not strong)."""
+        lines = []
+        least = self.least_orders or (None,) * len(self.residuals)
+        for r, spec, order, lo in zip(self.residuals, self.specs, self.orders, least):
+            blind = ", ".join(f for f in self.faults if f in spec.blind) or "no fault"
+            extra = "" if lo is None or lo == order else f" (least order {lo})"
+            lines.append(f"{r}: blind to {blind}{' and the disturbances' if self.model.nd else ''}; order {order}{extra}")
+        dup = self.duplicates()
+        if dup:
+            lines.append("duplicate residuals: " + ", ".join(f"{a} = {b}" for a, b in dup))
+        if self.signature.isolability() != "strong":
+            dist = [(a[0], b[0], sum(x != y for x, y in zip(a[1], b[1])))
+                    for a, b in combinations(self.signature._columns(), 2)]
+            same = [(a, b) for a, b, n in dist if n == 0]
+            if same:
+                lines.append("indistinguishable: " + ", ".join(f"{a} / {b}" for a, b in same))
+            weak = [(a, b) for a, b, n in dist if n == 1]
+            if weak:
+                lines.append("told apart by one residual only: " + ", ".join(f"{a} / {b}" for a, b in weak))
+        return lines
 
 
 def design_structured_residuals(

@@ -371,3 +371,20 @@ def test_cli_poles_with_a_leading_minus(capsys):
 
     assert main(["design", "models/servo.toml", "--normalize", "none", "--poles", "-5,-5"]) == 0
     assert "s + 5" in capsys.readouterr().out
+
+
+def test_design_summary_names_blind_sets_duplicates_and_indistinguishable_faults(tmp_path, capsys):
+    """A leak that enters exactly like the y1 sensor fault: the residual blind to it is r1 again, and the two
+    faults cannot be told apart; the summary (repr and CLI) says so instead of only 'isolability: none'."""
+    m = TransferMatrixModel.from_strings([["1/(s+1)"], ["1/(s+2)"], ["1/(s+3)"]])
+    d = design_structured_residuals(m, extra_faults={"leak": ["1/(s+1)", "0", "0"]}, poles=-2)
+    lines = d.summary_lines()
+    assert lines[0] == "r1: blind to f_y1; order 1" and "r5: blind to leak; order 1" in lines
+    assert "duplicate residuals: r1 = r5" in lines and "indistinguishable: f_y1 / leak" in lines
+    assert "duplicate residuals: r1 = r5" in str(d)
+    paper = design_structured_residuals(TransferMatrixModel.from_file("models/servo.toml"), normalize="paper")
+    assert paper.summary_lines()[2] == "r3: blind to f_u; order 2 (least order 1)" and paper.duplicates() == []
+    from fdi_symbolic.cli import main
+
+    assert main(["design", "models/servo.toml"]) == 0
+    assert "r3: blind to f_u; order 2 (least order 1)" in capsys.readouterr().out
