@@ -96,7 +96,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
     elif args.latex:
         print(design.latex())
         print()
-        print(design.signature.table())
+        print(design.signature_latex())
     else:
         text = str(design).split("\n    no fault")[0]
         print(text)

@@ -57,6 +57,8 @@ __all__ = ["design_structured_residuals", "ResidualDesign", "ResidualSpec", "GEN
 #: up to this many signals (outputs + inputs) the residual-generator space's minimal basis is computed and every
 #: residual is of least order; beyond, the primary-residual row ``[w, -w G]`` is used (``least_orders`` is None)
 GENERATOR_MAX_SIGNALS = 16
+#: residual equations longer than this are summarized in the text form of a design
+_MAX_EQUATION_CHARS = 2000
 
 
 @dataclass(frozen=True)
@@ -449,6 +451,29 @@ class ResidualDesign:
         eqs = r" \\ ".join(f"{sp.latex(e.lhs)}^*(s) &= {sp.latex(e.rhs)}" for e in self.residual_equations())
         return f"W = {sp.latex(sp.Matrix(self.W))}\n\\begin{{aligned}}{eqs}\\end{{aligned}}"
 
+    def signature_latex(self) -> str:
+        """The fault-signature table as a LaTeX ``tabular`` (with the "no fault" column, transient entries 1*).
+
+        Examples
+        --------
+        >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+        >>> d = design_structured_residuals(TransferMatrixModel.from_file("models/servo.toml"), normalize="paper")
+        >>> print(d.signature_latex().splitlines()[2])
+        & no fault & $f_{y1}$ & $f_{y2}$ & $f_{u}$ \\\\
+        """
+        sig = self.signature
+
+        def name(f: str) -> str:
+            head, _, tail = f.partition("_")
+            return f"${head}_{{{tail}}}$" if tail else f"${f}$"
+        lines = [r"\begin{tabular}{l" + "c" * (len(sig.faults) + 1) + "}", r"\hline",
+                 "& no fault & " + " & ".join(name(f) for f in sig.faults) + r" \\", r"\hline"]
+        for i, r in enumerate(sig.residuals):
+            cells = [("1*" if v and not p else str(int(v))) for v, p in zip(sig.matrix[i], sig.persistent[i])]
+            lines.append(f"${r[0]}_{{{r[1:]}}}$ & 0 & " + " & ".join(cells) + r" \\")
+        lines += [r"\hline", r"\end{tabular}"]
+        return "\n".join(lines)
+
     def _repr_latex_(self) -> str:
         return f"$$\\displaystyle {self.latex()}$$"
 
@@ -465,7 +490,11 @@ class ResidualDesign:
             lines.append(sp.pretty(W, use_unicode=False))
         else:
             lines.append(f"W = ({W.rows} x {W.cols} matrix, too large to display: see design.W or --json)")
-        lines += [f"{e.lhs} = {e.rhs}" for e in self.residual_equations()]
+        for e in self.residual_equations():
+            text = f"{e.lhs} = {e.rhs}"
+            lines.append(text if len(text) <= _MAX_EQUATION_CHARS else
+                         f"{e.lhs} = (an expression of {len(text)} characters: see design.residual_equations(), "
+                         "--latex or --json)")
         lines.append(str(self.signature))
         lines += self.summary_lines()
         return "\n".join(lines)

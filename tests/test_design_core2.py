@@ -388,3 +388,20 @@ def test_design_summary_names_blind_sets_duplicates_and_indistinguishable_faults
 
     assert main(["design", "models/servo.toml"]) == 0
     assert "r3: blind to f_u; order 2 (least order 1)" in capsys.readouterr().out
+
+
+def test_long_equations_are_summarized_and_latex_has_a_signature_table(tmp_path, capsys, monkeypatch):
+    import fdi_symbolic.design as design_module
+    from fdi_symbolic.cli import main
+    from tests.test_hardening import THREE_TANK, THREE_TANK_D
+
+    monkeypatch.setattr(design_module, "_MAX_EQUATION_CHARS", 500)     # the tanks' r4, r5 are about 590 long
+
+    path = tmp_path / "tanks.toml"
+    path.write_text(THREE_TANK.replace("/D", "/" + THREE_TANK_D))
+    assert main(["design", str(path), "--normalize", "paper"]) == 0
+    out = capsys.readouterr().out
+    assert max(len(line) for line in out.splitlines()) < 600 and "characters: see design.residual_equations()" in out
+    assert main(["design", "models/servo.toml", "--latex"]) == 0
+    out = capsys.readouterr().out
+    assert r"\begin{tabular}" in out and r"$r_{1}$ & 0 & 0 & 1 & 1 \\" in out
