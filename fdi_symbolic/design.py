@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
-from .errors import DesignError, StabilityWarning, StructureWarning
+from .errors import DesignError, StabilityWarning, StructureWarning, TimeScaleWarning
 from .faults import Fault, make_faults
 from .model import TransferMatrixModel
 from .parsing import exact_number
@@ -238,7 +238,8 @@ class ResidualDesign:
     """
 
     def __init__(self, model, faults, fault_columns, residuals, specs, minimal_indices, orders,
-                 normalize, poles, algebra, Q_rows, Rf_rows, Rd_rows, generator_indices=(), least_orders=()) -> None:
+                 normalize, poles, algebra, Q_rows, Rf_rows, Rd_rows, generator_indices=(), least_orders=(),
+                 pole_note=None) -> None:
         self.model: TransferMatrixModel = model
         self.faults: tuple[str, ...] = tuple(faults)
         self.fault_columns: tuple[Fault, ...] = tuple(fault_columns)
@@ -248,6 +249,7 @@ class ResidualDesign:
         self.orders: tuple[int, ...] = tuple(orders)
         self.generator_indices: tuple[tuple[int, ...], ...] = tuple(generator_indices)
         self.least_orders: tuple[int, ...] = tuple(least_orders)
+        self.pole_note: str | None = pole_note
         self.normalize = normalize
         self.poles = poles
         self.algebra: RationalAlgebra = algebra
@@ -526,7 +528,7 @@ class ResidualDesign:
     def summary_lines(self) -> list[str]:
         """What each residual is blind to and its order, the duplicate residuals, and the fault pairs the
         signature cannot tell apart (when isolability is not strong)."""
-        lines = []
+        lines = [self.pole_note] if self.pole_note and any(self.orders) else []
         least = self.least_orders or (None,) * len(self.residuals)
         for r, spec, order, lo in zip(self.residuals, self.specs, self.orders, least):
             blind = ", ".join(f for f in self.faults if f in spec.blind) or "no fault"
@@ -579,8 +581,9 @@ def design_structured_residuals(
         minimal polynomial null vectors divided by the plant denominators of the
         decoupled columns, which reproduces the paper's eqs. 18-23 (stable plants only).
     poles : None, "plant", number or list of numbers
-        Filter poles for ``normalize=None``.  ``None``: all at ``s = -1`` (scale your
-        model or give poles matched to its bandwidth).  ``"plant"``: the plant's own
+        Filter poles for ``normalize=None``.  ``None``: all at the plant's slowest stable pole
+        (at the nominal values; ``s = -1`` without them), said in ``design.pole_note``; given
+        poles more than 100 times away from it give a ``TimeScaleWarning``.  ``"plant"``: the plant's own
         (stable) denominators.  Numbers: those poles, the first ``order`` of them per
         residual (a single number is repeated).
 
@@ -622,11 +625,24 @@ def design_structured_residuals(
     specs = _parse_structure(structure, fault_names)
     s = model.s
     ny, nu, nd = model.ny, model.nu, model.nd
+    pole_note = None
     if poles is not None and poles != "plant":
         pole_factors = _pole_factors(poles, s)
     else:
         pole_factors = None
     mode = "paper" if normalize == "paper" else ("plant" if poles == "plant" else "poles")
+    if mode == "poles" and poles is None:
+        a, pole_note = _default_pole(model)
+        pole_factors = ([s + a], True)
+    elif mode == "poles" and pole_factors is not None:
+        a, why = _default_pole(model)
+        if "slowest stable pole" in why:
+            given = [abs(complex(r)) for f in pole_factors[0] for r in sp.Poly(f, s).all_roots()]
+            far = [g for g in given if g > 100 * float(a) or g < float(a) / 100]
+            if far:
+                warnings.warn(f"filter poles of magnitude {', '.join(f'{g:g}' for g in far)} rad/s are more than 100 "
+                              f"times away from the plant's slowest stable pole ({float(a):g} rad/s): faults may "
+                              "hide in the filter's time scale", TimeScaleWarning, stacklevel=2)
 
     alg = RationalAlgebra(s, model.parameters)
     G = [[alg.to_field(x) for x in model.G.row(i)] for i in range(ny)]
@@ -760,6 +776,7 @@ def design_structured_residuals(
         specs=[r.spec for r in rows], minimal_indices=[tuple(r.basis_degrees) for r in rows],
         orders=[r.order for r in rows], normalize=normalize, poles=poles,
         generator_indices=[tuple(r.generator_degrees) for r in rows], least_orders=[r.least for r in rows],
+        pole_note=pole_note,
         algebra=alg, Q_rows=[r.Q for r in rows], Rf_rows=Rf, Rd_rows=Rd,
     )
 
@@ -821,6 +838,27 @@ def _combine(sens: dict[str, list], target: list[str], nb: int, rname: str) -> l
         if all(sum((a * v for a, v in zip(alpha, sens[f]) if a), sens[f][0] * 0) for f in target):
             return alpha
     raise DesignError(f"residual {rname}: no small-integer combination of null-space rows sees {target}")  # pragma: no cover
+
+
+def _default_pole(model: TransferMatrixModel) -> tuple[sp.Rational, str]:
+    """The filter pole that follows the plant: at the plant's slowest stable pole (at the nominal parameter values),
+    rounded to 3 significant digits, so that a filter is as fast as the plant and no faster; ``s = -1`` when the
+    plant has no stable pole or parameters without values."""
+    s = model.s
+    values = {model.parameter(k): sp.Rational(repr(float(v))) for k, v in model.nominal.items()}
+    mags = []
+    for e in list(model.G) + list(model.Gd):
+        den = sp.fraction(sp.cancel(sp.sympify(e).subs(values)))[1]
+        if den.free_symbols - {s}:
+            return sp.Integer(1), "filter poles at s = -1 (the plant has parameters without nominal values)"
+        if sp.Poly(den, s).degree() < 1:
+            continue
+        roots = np.roots([float(c) for c in sp.Poly(den, s).all_coeffs()])
+        mags += [abs(r) for r in roots if r.real < -1e-12]
+    if not mags:
+        return sp.Integer(1), "filter poles at s = -1 (the plant has no stable pole to follow)"
+    a = sp.Rational(f"{min(mags):.3g}")
+    return a, f"filter poles at s = -{float(a):g} (the plant's slowest stable pole; pass poles= to choose)"
 
 
 def _poles_denominator(alg: RationalAlgebra, factors: tuple[list[sp.Expr], bool] | None, order: int, rname: str):

@@ -21,6 +21,7 @@ __all__ = [
     "SignatureError",
     "StabilityWarning",
     "StructureWarning",
+    "TimeScaleWarning",
     "RealizationError",
     "CodegenError",
     "SimulationError",
@@ -102,6 +103,16 @@ class StructureWarning(UserWarning):
     Examples
     --------
     >>> issubclass(StructureWarning, UserWarning)
+    True
+    """
+
+
+class TimeScaleWarning(UserWarning):
+    """Given filter poles are far from the plant's time scale (faults may hide in the filter's dynamics).
+
+    Examples
+    --------
+    >>> issubclass(TimeScaleWarning, UserWarning)
     True
     """
 

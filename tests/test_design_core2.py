@@ -405,3 +405,25 @@ def test_long_equations_are_summarized_and_latex_has_a_signature_table(tmp_path,
     assert main(["design", "models/servo.toml", "--latex"]) == 0
     out = capsys.readouterr().out
     assert r"\begin{tabular}" in out and r"$r_{1}$ & 0 & 0 & 1 & 1 \\" in out
+
+
+def test_default_poles_follow_the_plant_and_far_poles_warn(tmp_path):
+    """Issue 12, point 1: the tanks' time constants are near 90 s; the default filter poles now sit at the
+    plant's slowest stable pole (0.0454 rad/s) instead of s = -1, said in pole_note; poles far from the plant's
+    time scale give a TimeScaleWarning.  A symbolic model without values keeps s = -1 (and says why)."""
+    from fdi_symbolic.errors import TimeScaleWarning
+    from tests.test_hardening import THREE_TANK, THREE_TANK_D
+
+    path = tmp_path / "tanks.toml"
+    path.write_text(THREE_TANK.replace("/D", "/" + THREE_TANK_D))
+    tanks = TransferMatrixModel.from_file(path)
+    d = design_structured_residuals(tanks)
+    assert d.pole_note.startswith("filter poles at s = -0.0454 (the plant's slowest stable pole")
+    assert d.summary_lines()[0] == d.pole_note
+    den = sp.fraction(sp.cancel(d.Q[0, 1]))[1]
+    assert all(abs(complex(r) + 0.0454) < 1e-9 for r in sp.Poly(den, s).all_roots())
+    with pytest.warns(TimeScaleWarning, match="more than 100 times away"):
+        design_structured_residuals(tanks, poles=-5)
+    sym = design_structured_residuals(TransferMatrixModel.from_strings([["K/(T*s+1)"], ["1/(s+2)"]],
+                                                                       positive=["K", "T"]))
+    assert "s = -1 (the plant has parameters without nominal values)" in sym.pole_note

@@ -246,7 +246,7 @@ def test_three_tank_plant_bound():
         Z = np.column_stack([Y, U])
         R = f.simulate(Z)
         J = b.bound(Z)
-        assert np.all(np.abs(R) <= J * (1 + 1e-6) + 1e-12)
+        assert np.all(np.abs(R) <= J * (1 + 1e-6) + 1e-9 * np.abs(R).max())    # floor: round-off of the simulation
 
 
 @pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
