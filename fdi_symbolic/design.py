@@ -653,6 +653,7 @@ def design_structured_residuals(
     col_dens = {k: reduce(lambda a, b: a.lcm(b), (e.denom for e in c), alg.ring.one) for k, c in gcols.items()}
     gd_dens = [reduce(lambda a, b: a.lcm(b), (e.denom for e in c), alg.ring.one) for c in Gd_cols]
     plant_factors = None
+    plant_fill = None
 
     # Varga's formulation: every residual generator Q = [Q_y, Q_u] on [y; u] is a left null vector of
     # [[G, Gd, G_B], [I, 0, 0]]; the minimal basis of that space gives residuals of least McMillan order
@@ -726,7 +727,10 @@ def design_structured_residuals(
                     plant_factors = _plant_factors(alg, model)
                 # the plant poles this residual decouples (from the primary-residual row w) come first
                 rowden = reduce(lambda a, b: a.lcm(b), (x.denom for x in wG), alg.ring.one)
-                mden = _choose_plant_factors(alg, rowden, plant_factors, order, spec.name)
+                if plant_fill is None:
+                    a, why = _default_pole(model)
+                    plant_fill = a if "slowest stable pole" in why else False
+                mden = _choose_plant_factors(alg, rowden, plant_factors, order, spec.name, plant_fill or None)
             else:
                 mden = _poles_denominator(alg, pole_factors, order, spec.name)
             mF = mden  # a field element (monic stable polynomial)
@@ -903,7 +907,7 @@ def _plant_factors(alg: RationalAlgebra, model: TransferMatrixModel) -> list:
     return uniq
 
 
-def _choose_plant_factors(alg: RationalAlgebra, rowden, pool: list, order: int, rname: str):
+def _choose_plant_factors(alg: RationalAlgebra, rowden, pool: list, order: int, rname: str, fill: Any = None):
     """Monic product of plant denominator factors of degree *order* (the row's own first)."""
     if order == 0:
         return alg.one
@@ -912,22 +916,27 @@ def _choose_plant_factors(alg: RationalAlgebra, rowden, pool: list, order: int, 
     for f, mult in rowden.factor_list()[1] if rowden != alg.ring.one else []:
         if alg.s_degree(f) >= 1:
             for _ in range(mult):
-                chosen.append(f)
-                deg += alg.s_degree(f)
+                if deg + alg.s_degree(f) <= order:        # a factor of higher degree than the row cannot be used
+                    chosen.append(f)
+                    deg += alg.s_degree(f)
     for f in pool:
         if deg >= order:
             break
         if deg + alg.s_degree(f) <= order:
             chosen.append(f)
             deg += alg.s_degree(f)
-    if deg != order:
-        raise DesignError(
-            f"residual {rname} has order {order} but the plant's denominators give {deg} suitable pole(s): "
-            "give poles explicitly")
     m = alg.one
     for f in chosen:
         lc = alg.s_coeffs(f)[alg.s_degree(f)]
         m = m * alg.poly(f) / alg.poly(alg.from_s_coeffs({0: lc}))
+    if deg < order:
+        # the plant's factors do not fill the order (an irreducible cubic for a second-order row): the rest of the
+        # poles at the plant's slowest stable pole
+        if fill is None:
+            raise DesignError(
+                f"residual {rname} has order {order} but the plant's denominators give {deg} suitable pole(s) and "
+                "the plant has no numeric stable pole to repeat: give poles explicitly")
+        m = m * alg.to_field(sp.expand((alg.s + fill) ** (order - deg)))
     return m
 
 

@@ -427,3 +427,18 @@ def test_default_poles_follow_the_plant_and_far_poles_warn(tmp_path):
     sym = design_structured_residuals(TransferMatrixModel.from_strings([["K/(T*s+1)"], ["1/(s+2)"]],
                                                                        positive=["K", "T"]))
     assert "s = -1 (the plant has parameters without nominal values)" in sym.pole_note
+
+
+def test_plant_poles_on_an_irreducible_cubic(tmp_path):
+    """Issue 12: poles="plant" failed on the tanks ("0 suitable pole(s)"): their common denominator is an
+    irreducible cubic, of higher degree than the rows.  The rows now take the plant factors that fit and the rest
+    at the plant's slowest stable pole."""
+    from tests.test_hardening import THREE_TANK, THREE_TANK_D
+
+    path = tmp_path / "tanks.toml"
+    path.write_text(THREE_TANK.replace("/D", "/" + THREE_TANK_D))
+    d = design_structured_residuals(TransferMatrixModel.from_file(path), poles="plant")
+    assert d.orders == (2, 2, 1, 1, 1) and d.verify()
+    for q in d.Q:
+        den = sp.fraction(sp.cancel(q))[1]
+        assert sp.Poly(den, s).degree() <= 2
