@@ -91,6 +91,14 @@ def _cmd_design(args: argparse.Namespace) -> int:
     design = _design_from_args(args)
     if args.uncertainty:
         return _print_uncertainty(design, args)
+    if args.gains:
+        from .gains import gains_report
+
+        Ts = args.Ts if args.Ts is not None else design.model.meta.get("codegen", {}).get("Ts")
+        if Ts is None:
+            raise FDIError("no sample time for the noise gains: give --Ts or a [codegen] Ts in the model file")
+        print(gains_report(design, float(Ts), false_alarms_per_hour=args.false_alarms).table())
+        return 0
     if args.json:
         print(json.dumps(design.to_dict(), indent=2))
     elif args.latex:
@@ -159,7 +167,7 @@ def _print_uncertainty(design, args: argparse.Namespace) -> int:
     print(f"{'fault':<12}{'detected':>12}{'isolated':>12}")
     for f, row in table.items():
         print(f"{f:<12}{row['detect']:>12.4g}{row['isolate']:>12.4g}")
-    print("(model error: steady state only, maximum over the vertices and a grid of the declared box)")
+    print("(model error: steady state only, an interval enclosure over the declared box)")
     return 0
 
 
@@ -369,11 +377,13 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--uncertainty", action="store_true",
                    help="thresholds from the declared noise and a false-alarm rate, model-error bounds over the declared "
                         "parameter box, and the smallest detectable faults")
+    d.add_argument("--gains", action="store_true",
+                   help="DC and peak fault gains, sensor noise gains and the smallest fault each residual sees")
     d.add_argument("--false-alarms", type=_number(float, 1e-9, 1e9, what="--false-alarms"), default=0.1,
-                   help="with --uncertainty: false alarms per hour from noise (default 0.1)")
+                   help="with --uncertainty or --gains: false alarms per hour from noise (default 0.1)")
     d.add_argument("--operating-point", help="with --uncertainty: constant inputs, e.g. u=0.0136 (default: all 0)")
     d.add_argument("--Ts", type=_number(float, *TS_RANGE, what="--Ts"),
-                   help="with --uncertainty: sample time in s (default: the file's [codegen] Ts)")
+                   help="with --uncertainty or --gains: sample time in s (default: the file's [codegen] Ts)")
     d.set_defaults(func=_cmd_design)
     st = sub.add_parser("structures", help="every achievable signature row of a model file, and the smallest "
                                            "structures with strong and weak isolability")

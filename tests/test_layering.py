@@ -8,7 +8,7 @@ import pytest
 # lowest first; a module may import only modules listed before it
 ORDER = ["errors", "files", "parsing", "model", "polyalg", "intervals", "signature", "faults", "structures", "design",
          "uncertainty",
-         "realize", "thresholds", "modelerror", "codegen", "servo",
+         "realize", "thresholds", "gains", "modelerror", "codegen", "servo",
          "runtime", "modelbank", "experiments", "evaluate", "cli"]
 PKG = Path(__file__).resolve().parent.parent / "fdi_symbolic"
 
