@@ -49,10 +49,12 @@ def _normalize(value: str | None) -> str | None:
 
 def _design_from_args(args: argparse.Namespace):
     model = TransferMatrixModel.from_file(args.model)
-    cfg = model.meta.get("design", {})
-    normalize = _normalize(cfg.get("normalize") if args.normalize is None else args.normalize)
-    poles = _parse_poles(args.poles) if args.poles is not None else cfg.get("poles")
-    return design_structured_residuals(model, normalize=normalize, poles=poles)
+    opts = model.design_options()          # the file's [design]: faults, process faults, structure, poles
+    if args.normalize is not None:
+        opts["normalize"] = _normalize(args.normalize)
+    if args.poles is not None:
+        opts["poles"] = _parse_poles(args.poles)
+    return design_structured_residuals(model, **opts)
 
 
 def _number(kind: type, lo: float | None = None, hi: float | None = None, what: str = "value"):
@@ -265,11 +267,10 @@ def _generate(model_path: str | Path, out: str | Path | None, Ts: float | None, 
               name: str | None, langs: tuple[str, ...], runtime: bool | None = None) -> list[Path]:
     model = TransferMatrixModel.from_file(model_path) if not isinstance(model_path, TransferMatrixModel) else model_path
     cfg = model.meta.get("codegen", {})
-    dcfg = model.meta.get("design", {})
     name = name or model.name
     out = Path("generated") / name if out is None else Path(out)
     writable_dir(out, "output folder")
-    design = design_structured_residuals(model, normalize=_normalize(dcfg.get("normalize")), poles=dcfg.get("poles"))
+    design = design_structured_residuals(model, **model.design_options())
     Ts = float(cfg.get("Ts", 0.001)) if Ts is None else Ts
     method = cfg.get("method", "tustin") if method is None else method
     runtime = bool(cfg.get("runtime_parameters", False)) if runtime is None else runtime

@@ -35,7 +35,7 @@ _FILE_KEYS = {"name", "description", "laplace", "inputs", "outputs", "disturbanc
               "parameters", "transfer", "design", "codegen", "signals"}
 _PARAM_KEYS = {"value", "positive", "unit", "description", "source", "uncertainty", "min", "max"}
 _SIGNAL_KEYS = {"min", "max", "unit", "description", "noise", "offset"}
-_DESIGN_KEYS = {"normalize", "poles"}
+_DESIGN_KEYS = {"normalize", "poles", "faults", "process_faults", "structure"}
 _CODEGEN_KEYS = {"Ts", "method", "runtime_parameters"}
 #: sample times a model file may ask for, in seconds
 TS_RANGE = (1e-7, 3600.0)
@@ -109,6 +109,27 @@ def _check_design_table(tbl: Any, where: str) -> None:
                              "finite numbers (real poles, each < 0)")
         if poles != "plant" and any(p >= 0 for p in items):
             raise ModelError(f"{where}: [design] poles = {poles!r}: every pole must be negative (a stable filter)")
+    if "faults" in tbl:
+        f = tbl["faults"]
+        if not isinstance(f, list) or not f or not all(isinstance(x, str) and x for x in f):
+            raise ModelError(f"{where}: [design] faults = {f!r} must be a non-empty list of fault names, "
+                             'e.g. ["f_h1", "f_q1"]')
+    if "process_faults" in tbl:
+        pf = tbl["process_faults"]
+        if not isinstance(pf, dict) or not pf or not all(
+                isinstance(v, list) and v and all(isinstance(e, (str, int, float)) and not isinstance(e, bool) for e in v)
+                for v in pf.values()):
+            raise ModelError(f"{where}: [design] process_faults must be a table name = [one entry per output], "
+                             'e.g. leak = ["1/(Ar*s)", "0", "0"]')
+    if "structure" in tbl:
+        st = tbl["structure"]
+        ok = st in ("strong", "weak") or (
+            isinstance(st, list) and st and all(isinstance(r, list) for r in st) and (
+                all(all(v in (0, 1) and not isinstance(v, bool) for v in r) and r for r in st)
+                or all(all(isinstance(v, str) for v in r) for r in st)))
+        if not ok:
+            raise ModelError(f"{where}: [design] structure = {st!r} must be \"strong\", \"weak\", a 0/1 matrix "
+                             "(residuals x faults) or a list of blind fault-name lists")
 
 
 def _check_codegen_table(tbl: Any, where: str) -> None:
@@ -798,6 +819,33 @@ class TransferMatrixModel:
     @property
     def nd(self) -> int:
         return self.Gd.shape[1]
+
+    def design_options(self) -> dict[str, Any]:
+        """The ``[design]`` table of the model file as keyword arguments of
+        :func:`~fdi_symbolic.design.design_structured_residuals` (``normalize``, ``poles``, ``faults``,
+        ``extra_faults`` from ``process_faults``, ``structure``; blind sets given as lists become sets).
+
+        Examples
+        --------
+        >>> TransferMatrixModel.from_file("models/servo.toml").design_options()
+        {'normalize': 'paper'}
+        """
+        cfg = dict(self.meta.get("design", {}))
+        out: dict[str, Any] = {}
+        if "normalize" in cfg:
+            out["normalize"] = None if cfg["normalize"] == "none" else cfg["normalize"]
+        if "poles" in cfg:
+            out["poles"] = cfg["poles"]
+        if "faults" in cfg:
+            out["faults"] = list(cfg["faults"])
+        if "process_faults" in cfg:
+            out["extra_faults"] = {k: [str(e) for e in v] for k, v in cfg["process_faults"].items()}
+        if "structure" in cfg:
+            st = cfg["structure"]
+            if isinstance(st, list) and st and isinstance(st[0], list) and (not st[0] or isinstance(st[0][0], str)):
+                st = [set(r) for r in st]
+            out["structure"] = st
+        return out
 
     def parameter(self, name: str) -> sp.Symbol:
         """The parameter symbol called *name* (``ModelError`` when unknown)."""

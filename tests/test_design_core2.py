@@ -442,3 +442,49 @@ def test_plant_poles_on_an_irreducible_cubic(tmp_path):
     for q in d.Q:
         den = sp.fraction(sp.cancel(q))[1]
         assert sp.Poly(den, s).degree() <= 2
+
+
+# ------------------------------------------------------------------------ the design in the model file
+_TRIPLE = '''name = "triple"
+inputs = ["u"]
+outputs = ["y1", "y2", "y3"]
+[transfer]
+G = [["1/(s+1)"], ["1/(s+2)"], ["1/(s+3)"]]
+[design]
+poles = -2
+'''
+
+
+def test_design_table_gives_faults_process_faults_and_structure(tmp_path, capsys):
+    from fdi_symbolic.cli import main
+
+    path = tmp_path / "triple.toml"
+    path.write_text(_TRIPLE + 'faults = ["f_y1", "f_y2"]\nstructure = [["f_y1"], ["f_y2"], ["leak"]]\n'
+                              '[design.process_faults]\nleak = ["0", "0", "1/(s+4)"]\n')
+    m = TransferMatrixModel.from_file(path)
+    opts = m.design_options()
+    assert opts == {"poles": -2, "faults": ["f_y1", "f_y2"], "extra_faults": {"leak": ["0", "0", "1/(s+4)"]},
+                    "structure": [{"f_y1"}, {"f_y2"}, {"leak"}]}
+    d = design_structured_residuals(m, **opts)
+    assert d.faults == ("f_y1", "f_y2", "leak") and d.signature.isolability() == "strong"
+    assert main(["design", str(path)]) == 0
+    assert "r3: blind to leak; order" in capsys.readouterr().out
+    path.write_text(_TRIPLE + 'structure = "strong"\n')
+    assert design_structured_residuals(TransferMatrixModel.from_file(path),
+                                       **TransferMatrixModel.from_file(path).design_options()
+                                       ).signature.isolability() == "strong"
+
+
+@pytest.mark.parametrize("extra, match", [
+    ('faults = "f_y1"\n', "faults = 'f_y1' must be a non-empty list"),
+    ('structure = "best"\n', "structure = 'best' must be"),
+    ('structure = [[1, 2]]\n', r"structure = \[\[1, 2\]\] must be"),
+    ('[design.process_faults]\nleak = "1"\n', "process_faults must be a table"),
+])
+def test_bad_design_tables(tmp_path, extra, match):
+    from fdi_symbolic.errors import ModelError
+
+    path = tmp_path / "bad.toml"
+    path.write_text(_TRIPLE + extra)
+    with pytest.raises(ModelError, match=match):
+        TransferMatrixModel.from_file(path)
