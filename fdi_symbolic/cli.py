@@ -264,13 +264,14 @@ def _demo_adaptive(args: argparse.Namespace, out: Path, paths: list) -> bool:
 
 
 def _generate(model_path: str | Path, out: str | Path | None, Ts: float | None, method: str | None,
-              name: str | None, langs: tuple[str, ...], runtime: bool | None = None) -> list[Path]:
+              name: str | None, langs: tuple[str, ...], runtime: bool | None = None,
+              overrides: dict | None = None) -> list[Path]:
     model = TransferMatrixModel.from_file(model_path) if not isinstance(model_path, TransferMatrixModel) else model_path
     cfg = model.meta.get("codegen", {})
     name = name or model.name
     out = Path("generated") / name if out is None else Path(out)
     writable_dir(out, "output folder")
-    design = design_structured_residuals(model, **model.design_options())
+    design = design_structured_residuals(model, **{**model.design_options(), **(overrides or {})})
     Ts = float(cfg.get("Ts", 0.001)) if Ts is None else Ts
     method = cfg.get("method", "tustin") if method is None else method
     runtime = bool(cfg.get("runtime_parameters", False)) if runtime is None else runtime
@@ -287,8 +288,13 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
         from .codegen import safe_name
 
         safe_name(args.name)
+    overrides: dict = {}
+    if args.normalize is not None:
+        overrides["normalize"] = _normalize(args.normalize)
+    if args.poles is not None:
+        overrides["poles"] = _parse_poles(args.poles)
     paths = _generate(args.model, args.out, args.Ts, args.method, args.name, langs,
-                      True if args.runtime_parameters else None)
+                      True if args.runtime_parameters else None, overrides)
     for p in paths:
         print(p)
     return 0
@@ -400,6 +406,8 @@ def build_parser() -> argparse.ArgumentParser:
     cg.add_argument("--langs", default="c,python", help="comma-separated subset of c,python")
     cg.add_argument("--runtime-parameters", action="store_true",
                     help="keep the model parameters as runtime inputs of the generated code (Tustin only)")
+    cg.add_argument("--normalize", choices=["paper", "none"], help="override the file's [design] normalize")
+    cg.add_argument("--poles", help="'plant' or comma-separated filter poles, e.g. -5,-5 (as for design)")
     cg.set_defaults(func=_cmd_codegen)
     cga = sub.add_parser("codegen-all", help="regenerate OUT/<name>/ for every models/*.toml with a [codegen] table")
     cga.add_argument("models", help="folder of model files")

@@ -488,3 +488,14 @@ def test_bad_design_tables(tmp_path, extra, match):
     path.write_text(_TRIPLE + extra)
     with pytest.raises(ModelError, match=match):
         TransferMatrixModel.from_file(path)
+
+
+def test_codegen_takes_the_design_options(tmp_path, capsys):
+    import json
+
+    from fdi_symbolic.cli import main
+
+    assert main(["codegen", "models/servo.toml", "--normalize", "none", "--poles", "-5", "--out",
+                 str(tmp_path / "g"), "--langs", "python"]) == 0
+    info = json.loads((tmp_path / "g" / "manifest.json").read_text())
+    assert info["normalize"] is None and any("s + 5" in e for e in info["residual_equations"])
