@@ -360,7 +360,8 @@ class _Parser(argparse.ArgumentParser):
 
     def __init__(self, *args: object, **kwargs: object) -> None:
         super().__init__(*args, **kwargs)  # type: ignore[arg-type]
-        self._negative_number_matcher = re.compile(r"^-\d*\.?\d+(e[-+]?\d+)?(,\s*-?\d*\.?\d+(e[-+]?\d+)?)*$")
+        # anything that starts like a negative number is a value; its own parser says what is wrong with it
+        self._negative_number_matcher = re.compile(r"^-\.?\d")
 
     def error(self, message: str):  # type: ignore[override]
         print(f"fdi-symbolic: error: {_one_line(message)} (see {self.prog} --help)", file=sys.stderr)

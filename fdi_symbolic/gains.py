@@ -23,12 +23,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import sympy as sp
 
 from .design import ResidualDesign
 from .errors import DesignError
 from .realize import realize
-from .thresholds import _numeric_Rf, noise_gains, noise_thresholds
+from .thresholds import _float_tf, _numeric_Rf, noise_gains, noise_thresholds
 
 __all__ = ["gains_report", "GainsReport"]
 
@@ -141,12 +140,10 @@ def gains_report(design: ResidualDesign, Ts: float, sigma: Any = None, false_ala
     dc, peak, wpk = np.zeros((nr, nf)), np.zeros((nr, nf)), np.zeros((nr, nf))
     for i in range(nr):
         for j in range(nf):
-            e = sp.cancel(Rf[i, j])
-            if e == 0:
+            tf = _float_tf(Rf[i, j], s)
+            if tf is None:
                 continue
-            num, den = sp.fraction(e)
-            b = np.array([float(c) for c in sp.Poly(num, s).all_coeffs()])
-            a = np.array([float(c) for c in sp.Poly(den, s).all_coeffs()])
+            b, a = tf
             dc[i, j] = abs(b[-1] / a[-1]) if a[-1] != 0 else math.inf
             peak[i, j], wpk[i, j] = _peak(b, a)
     filt = realize(design, params=values, Ts=float(Ts))

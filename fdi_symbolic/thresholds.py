@@ -287,6 +287,16 @@ def model_error_bound(design: ResidualDesign, u: Any, params: Mapping[str, float
     return out
 
 
+def _float_tf(e: sp.Expr, s: sp.Symbol) -> tuple[np.ndarray, np.ndarray] | None:
+    """A numeric rational entry as float (numerator, denominator) coefficients, highest power first; None for 0."""
+    e = sp.cancel(e)
+    if e == 0:
+        return None
+    num, den = sp.fraction(e)
+    return (np.array([float(c) for c in sp.Poly(num, s).all_coeffs()]),
+            np.array([float(c) for c in sp.Poly(den, s).all_coeffs()]))
+
+
 def _numeric_Rf(design: ResidualDesign, params: Mapping[str, float] | None) -> sp.Matrix:
     """Rf at the nominal parameter values (updated by *params*)."""
     model = design.model
@@ -580,12 +590,10 @@ def response_times(design: ResidualDesign, params: Mapping[str, float] | None = 
     out = np.zeros(Rf.shape)
     for i in range(Rf.rows):
         for j in range(Rf.cols):
-            e = sp.cancel(Rf[i, j])
-            if e == 0 or not e.has(s):
+            tf = _float_tf(Rf[i, j], s)
+            if tf is None:
                 continue
-            num, den = sp.fraction(e)
-            b = np.array(sp.Poly(num, s).all_coeffs(), dtype=float)
-            a = np.array(sp.Poly(den, s).all_coeffs(), dtype=float)
+            b, a = tf
             poles = np.roots(a)
             if poles.size == 0:
                 continue
