@@ -47,14 +47,26 @@ def _normalize(value: str | None) -> str | None:
     return None if value in (None, "none") else value
 
 
+def _cli_options(model: TransferMatrixModel, args: argparse.Namespace) -> dict:
+    """The design keywords of the CLI: the file's [design] (faults, process faults, structure, poles, scaling)
+    overridden by --normalize, --poles and --scaling.  The CLI's default scaling is "dc" (each residual in the units of
+    the first fault it sees), except with normalize = "paper", which stays exactly the paper's."""
+    opts = model.design_options()
+    if getattr(args, "normalize", None) is not None:
+        opts["normalize"] = _normalize(args.normalize)
+    if getattr(args, "poles", None) is not None:
+        opts["poles"] = _parse_poles(args.poles)
+    scaling = getattr(args, "scaling", None)
+    if scaling is not None:
+        opts["scaling"] = None if scaling == "none" else scaling
+    elif "scaling" not in opts:
+        opts["scaling"] = None if opts.get("normalize") == "paper" else "dc"
+    return opts
+
+
 def _design_from_args(args: argparse.Namespace):
     model = TransferMatrixModel.from_file(args.model)
-    opts = model.design_options()          # the file's [design]: faults, process faults, structure, poles
-    if args.normalize is not None:
-        opts["normalize"] = _normalize(args.normalize)
-    if args.poles is not None:
-        opts["poles"] = _parse_poles(args.poles)
-    return design_structured_residuals(model, **opts)
+    return design_structured_residuals(model, **_cli_options(model, args))
 
 
 def _number(kind: type, lo: float | None = None, hi: float | None = None, what: str = "value"):
@@ -113,6 +125,11 @@ def _cmd_design(args: argparse.Namespace) -> int:
         _print_signature(design.signature)
         for line in design.summary_lines():
             print(line)
+        gains = design.fault_gain_lines()
+        if gains:
+            print()
+            print("\n".join(gains))
+            print("(design --gains adds the sensor noise gains and the smallest fault each residual sees)")
     return 0
 
 
@@ -265,13 +282,13 @@ def _demo_adaptive(args: argparse.Namespace, out: Path, paths: list) -> bool:
 
 def _generate(model_path: str | Path, out: str | Path | None, Ts: float | None, method: str | None,
               name: str | None, langs: tuple[str, ...], runtime: bool | None = None,
-              overrides: dict | None = None) -> list[Path]:
+              args: argparse.Namespace | None = None) -> list[Path]:
     model = TransferMatrixModel.from_file(model_path) if not isinstance(model_path, TransferMatrixModel) else model_path
     cfg = model.meta.get("codegen", {})
     name = name or model.name
     out = Path("generated") / name if out is None else Path(out)
     writable_dir(out, "output folder")
-    design = design_structured_residuals(model, **{**model.design_options(), **(overrides or {})})
+    design = design_structured_residuals(model, **_cli_options(model, args or argparse.Namespace()))
     Ts = float(cfg.get("Ts", 0.001)) if Ts is None else Ts
     method = cfg.get("method", "tustin") if method is None else method
     runtime = bool(cfg.get("runtime_parameters", False)) if runtime is None else runtime
@@ -288,13 +305,8 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
         from .codegen import safe_name
 
         safe_name(args.name)
-    overrides: dict = {}
-    if args.normalize is not None:
-        overrides["normalize"] = _normalize(args.normalize)
-    if args.poles is not None:
-        overrides["poles"] = _parse_poles(args.poles)
     paths = _generate(args.model, args.out, args.Ts, args.method, args.name, langs,
-                      True if args.runtime_parameters else None, overrides)
+                      True if args.runtime_parameters else None, args)
     for p in paths:
         print(p)
     return 0
@@ -382,6 +394,9 @@ def build_parser() -> argparse.ArgumentParser:
     fmt.add_argument("--json", action="store_true", help="print JSON")
     d.add_argument("--normalize", choices=["paper", "none"], help="override the file's [design] normalize")
     d.add_argument("--poles", help="'plant' or comma-separated filter poles, e.g. -5,-5")
+    d.add_argument("--scaling", choices=["dc", "none"],
+                   help="dc: each residual in the units of the first fault it sees (unit DC gain; the default, except with "
+                        "normalize = paper); none: as normalized")
     d.add_argument("--uncertainty", action="store_true",
                    help="thresholds from the declared noise and a false-alarm rate, model-error bounds over the declared "
                         "parameter box, and the smallest detectable faults")
@@ -409,6 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="keep the model parameters as runtime inputs of the generated code (Tustin only)")
     cg.add_argument("--normalize", choices=["paper", "none"], help="override the file's [design] normalize")
     cg.add_argument("--poles", help="'plant' or comma-separated filter poles, e.g. -5,-5 (as for design)")
+    cg.add_argument("--scaling", choices=["dc", "none"], help="as for design (default dc, none with normalize = paper)")
     cg.set_defaults(func=_cmd_codegen)
     cga = sub.add_parser("codegen-all", help="regenerate OUT/<name>/ for every models/*.toml with a [codegen] table")
     cga.add_argument("models", help="folder of model files")

@@ -31,10 +31,11 @@ r3         0     1     1    0
 from __future__ import annotations
 
 import cmath
+import html
 import math
 import random
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import reduce
 from itertools import combinations
@@ -131,10 +132,16 @@ def _pole_factors(poles: Any, s: sp.Symbol) -> tuple[list[sp.Expr], bool]:
     if isinstance(poles, (Number, sp.Number)) and not isinstance(poles, bool):
         if isinstance(poles, complex) and poles.imag != 0:
             raise DesignError(f"a single pole {poles!r} must be real (complex poles come in conjugate pairs)")
-        factors, _ = _pole_factors([poles.real if isinstance(poles, complex) else poles], s)
-        return factors, True
+        return _list_factors([poles.real if isinstance(poles, complex) else poles], s), True
     if isinstance(poles, (str, bytes)) or not isinstance(poles, Sequence) or len(poles) == 0:
         raise DesignError(f"poles must be None, 'plant', a number or a list of numbers, got {poles!r}")
+    if len(poles) == 1 and not (isinstance(poles[0], complex) and poles[0].imag):
+        return _pole_factors(poles[0], s)       # one rule: a single pole, bare or in a list, is repeated
+    return _list_factors(poles, s), False
+
+
+def _list_factors(poles: Sequence, s: sp.Symbol) -> list[sp.Expr]:
+    """Monic real factors of a list of poles, conjugate pairs joined into quadratics."""
     pending = list(poles)
     factors = []
     while pending:
@@ -162,7 +169,7 @@ def _pole_factors(poles: Any, s: sp.Symbol) -> tuple[list[sp.Expr], bool]:
             raise DesignError(f"pole {p!r} is not stable: expected a negative real part")
         _check_pole_size(p, abs(float(r)))
         factors.append(s - r)
-    return factors, False
+    return factors
 
 
 #: W is drawn as a matrix up to this many entries; larger ones are summarized
@@ -222,6 +229,8 @@ class ResidualDesign:
     orders : tuple of int
         Degree of each residual filter row (its McMillan degree as a 1-row system).  With ``normalize=None`` it
         is the least order, ``least_orders``; ``normalize="paper"`` keeps the paper's rows, which can be higher.
+    scaled_to : tuple of str or None
+        With ``scaling``: the fault whose units each residual reads (unit DC gain from it); None where unscaled.
     least_orders : tuple of int
         The least McMillan order of a residual that meets each specification's structure (the smallest basis
         degree at which generator rows see every fault the residual must see).  A fault column with unstable
@@ -239,7 +248,7 @@ class ResidualDesign:
 
     def __init__(self, model, faults, fault_columns, residuals, specs, minimal_indices, orders,
                  normalize, poles, algebra, Q_rows, Rf_rows, Rd_rows, generator_indices=(), least_orders=(),
-                 pole_note=None) -> None:
+                 pole_note=None, scaling=None, scaled_to=None) -> None:
         self.model: TransferMatrixModel = model
         self.faults: tuple[str, ...] = tuple(faults)
         self.fault_columns: tuple[Fault, ...] = tuple(fault_columns)
@@ -250,6 +259,8 @@ class ResidualDesign:
         self.generator_indices: tuple[tuple[int, ...], ...] = tuple(generator_indices)
         self.least_orders: tuple[int, ...] = tuple(least_orders)
         self.pole_note: str | None = pole_note
+        self.scaling = scaling
+        self.scaled_to: tuple[str | None, ...] = tuple(scaled_to or (None,) * len(residuals))
         self.normalize = normalize
         self.poles = poles
         self.algebra: RationalAlgebra = algebra
@@ -446,6 +457,7 @@ class ResidualDesign:
             "signature": self.signature.to_dict(),
             "orders": list(self.orders),
             "normalize": self.normalize,
+            "scaled_to": {r: f for r, f in zip(self.residuals, self.scaled_to) if f},
         }
 
     def latex(self) -> str:
@@ -482,7 +494,8 @@ class ResidualDesign:
     def _repr_html_(self) -> str:
         eqs = "".join(f"<li>$${sp.latex(e.lhs)}^*(s) = {sp.latex(e.rhs)}$$</li>" for e in self.residual_equations())
         return (f"<p><b>Structured residuals</b> for model <code>{self.model.name}</code>: "
-                f"$$W = {sp.latex(sp.Matrix(self.W))}$$</p><ul>{eqs}</ul>{self.signature._repr_html_()}")
+                f"$$W = {sp.latex(sp.Matrix(self.W))}$$</p><ul>{eqs}</ul>{self.signature._repr_html_()}"
+                + "<pre>" + html.escape("\n".join(self.summary_lines() + [""] + self.fault_gain_lines())) + "</pre>")
 
     def __str__(self) -> str:
         lines = [f"Structured residuals for model {self.model.name!r} ({len(self.residuals)} residuals)"]
@@ -499,7 +512,56 @@ class ResidualDesign:
                          "--latex or --json)")
         lines.append(str(self.signature))
         lines += self.summary_lines()
-        return "\n".join(lines)
+        gains = self.fault_gain_lines()
+        return "\n".join(lines + ([""] + gains if gains else []))
+
+    def fault_gains(self, params: Mapping[str, float] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(dc, peak, peak_frequency)``: per residual and fault, ``|Rf(0)|``, ``max_w |Rf(jw)|`` and the frequency
+        of that peak in rad/s (0: at DC, ``inf``: at high frequency), at the nominal parameters updated by *params*.
+
+        Examples
+        --------
+        >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+        >>> d = design_structured_residuals(TransferMatrixModel.from_file("models/servo.toml"), normalize="paper")
+        >>> dc, peak, w = d.fault_gains()
+        >>> float(dc[0, 1]), float(peak[0, 1]), float(w[0, 1])      # r1 = y2 - G2 u reads the tacho offset 1:1
+        (1.0, 1.0, 0.0)
+        """
+        values = dict(self.model.nominal)
+        if params:
+            values.update(self.model.validate_params(params))
+        missing = [p.name for p in self.model.parameters if p.name not in values]
+        if missing:
+            raise DesignError(f"parameters {missing} have no value: give them (params=, or value = in the model file)")
+        Rf = _numeric_Rf(self, values)
+        nr, nf = Rf.shape
+        dc, peak, wpk = np.zeros((nr, nf)), np.zeros((nr, nf)), np.zeros((nr, nf))
+        for i in range(nr):
+            for j in range(nf):
+                tf = _float_tf(Rf[i, j], self.model.s)
+                if tf is None:
+                    continue
+                b, a = tf
+                dc[i, j] = abs(b[-1] / a[-1]) if a[-1] != 0 else math.inf
+                peak[i, j], wpk[i, j] = _peak(b, a)
+        return dc, peak, wpk
+
+    def fault_gain_lines(self) -> list[str]:
+        """The table of fault gains ``|Rf|`` (DC / peak at rad/s) at the nominal parameters, as text lines (empty
+        when a parameter has no value).
+
+        Examples
+        --------
+        >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+        >>> d = design_structured_residuals(TransferMatrixModel.from_file("models/servo.toml"), normalize="paper")
+        >>> print(d.fault_gain_lines()[0])
+        fault gains |Rf| (DC / peak at rad/s):
+        """
+        try:
+            dc, peak, wpk = self.fault_gains()
+        except DesignError:
+            return []
+        return _gain_table(self.residuals, self.faults, dc, peak, wpk)
 
     def duplicates(self) -> list[tuple[str, str]]:
         """Pairs of residuals whose filters are proportional (the same residual twice, up to a filter factor).
@@ -534,6 +596,14 @@ class ResidualDesign:
             blind = ", ".join(f for f in self.faults if f in spec.blind) or "no fault"
             extra = "" if lo is None or lo == order else f" (least order {lo})"
             lines.append(f"{r}: blind to {blind}{' and the disturbances' if self.model.nd else ''}; order {order}{extra}")
+        if self.scaling is not None:
+            units = self.model.units
+            read = []
+            for r, f in zip(self.residuals, self.scaled_to):
+                col = next((c for c in self.fault_columns if c.name == f), None)
+                unit = units.get(col.signal, "") if col is not None and col.signal else ""
+                read.append(f"{r} in {f}" + (f" [{unit}]" if unit else "") if f else f"{r} unscaled (no steady effect)")
+            lines.append("scaled to unit DC gain: " + ", ".join(read))
         dup = self.duplicates()
         if dup:
             lines.append("duplicate residuals: " + ", ".join(f"{a} = {b}" for a, b in dup))
@@ -556,6 +626,7 @@ def design_structured_residuals(
     normalize: str | None = None,
     poles: Any = None,
     extra_faults: Any = None,
+    scaling: Any = None,
 ) -> ResidualDesign:
     """Design structured residuals ``r = Q [y; u] = W (y - G u)`` exactly.
 
@@ -585,11 +656,18 @@ def design_structured_residuals(
         (at the nominal values; ``s = -1`` without them), said in ``design.pole_note``; given
         poles more than 100 times away from it give a ``TimeScaleWarning``.  ``"plant"``: the plant's own
         (stable) denominators.  Numbers: those poles, the first ``order`` of them per
-        residual (a single number is repeated).
+        residual; a single pole (a number or a one-element list) is repeated, several must cover each order.
 
     extra_faults : mapping name -> column, optional
         Process faults **added** to *faults* (to the defaults when *faults* is None): one call keeps
         every sensor and actuator fault and adds, say, a leak.
+    scaling : None, "dc" or mapping residual -> fault name
+        ``None``: the rows as normalized.  ``"dc"``: each residual is divided by the DC gain of ``Rf`` from the
+        first fault it must see whose DC gain is not zero, so that it reads that fault in its own units (a sensor
+        offset of 1 m moves it by 1 m at steady state); the factor is exact (a rational function of the
+        parameters), so ``W``, ``Q`` and ``Rf`` stay exact and the signature does not change.  A mapping names the
+        fault per residual (``{"r1": "f_y2"}``; the others as for ``"dc"``).  ``design.scaled_to`` says which fault
+        each residual reads.
 
     Returns
     -------
@@ -615,6 +693,8 @@ def design_structured_residuals(
         raise DesignError(f"normalize must be None or 'paper', got {normalize!r}")
     if normalize == "paper" and poles not in (None, "plant"):
         raise DesignError("normalize='paper' uses the plant's own denominators: leave poles=None (or 'plant')")
+    if not (scaling is None or scaling == "dc" or isinstance(scaling, Mapping)):
+        raise DesignError(f"scaling must be None, 'dc' or a mapping residual -> fault name, got {scaling!r}")
     fault_list = make_faults(model, faults, extra_faults)
     fault_names = [f.name for f in fault_list]
     if isinstance(structure, str):
@@ -743,6 +823,13 @@ def design_structured_residuals(
             sensitive = frozenset(f for f in others if sum((a * v for a, v in zip(galpha, gsens[f]) if a), alg.zero))
         rows.append(_Row(spec, [d for d, _ in basis], w, Qrow, order, sensitive, [d for d, _ in gen], least))
 
+    order_bound = model.meta.get("mcmillan_degree")
+    high = [f"{r.spec.name} ({r.order})" for r in rows if order_bound is not None and r.order > order_bound]
+    if high and all(f.kind != "process" for f in fault_list):
+        warnings.warn(f"residual order above the plant's McMillan degree {order_bound}: {', '.join(high)}; round-off in "
+                      "the model's coefficients may have become structure (convert a state space exactly with "
+                      "from_statespace, or clean a transfer function with from_control(..., tol=...))",
+                      StructureWarning, stacklevel=2)
     if undecided:
         warnings.warn(
             f"cannot prove the plant denominators {', '.join(sorted(undecided))} stable for all parameter values "
@@ -770,19 +857,120 @@ def design_structured_residuals(
                 if rf and hurwitz(sp.Poly(alg.to_sympy(rf.denom), s), s) is False:
                     raise DesignError(f"residual {r.spec.name}: its response to {f} is unstable with the paper's "
                                       "normalization (the fault column has poles the row does not cancel); use "
-                                      "normalize=None, which stabilises [Q, Rf] jointly")
+                                      "normalize=None (--normalize none), which stabilises [Q, Rf] jointly")
                 if rf and alg.s_degree(rf.numer) > alg.s_degree(rf.denom):
                     raise DesignError(f"residual {r.spec.name}: its response to {f} is improper with the paper's "
-                                      "normalization (the fault enters through s); use normalize=None, which "
+                                      "normalization (the fault enters through s); use normalize=None (--normalize none), which "
                                       "raises the filter's order until it is proper")
+    scaled_to = _scale_rows(alg, rows, Rf, Rd, fault_names, scaling) if scaling is not None else [None] * len(rows)
     return ResidualDesign(
         model=model, faults=fault_names, fault_columns=fault_list, residuals=[r.spec.name for r in rows],
         specs=[r.spec for r in rows], minimal_indices=[tuple(r.basis_degrees) for r in rows],
         orders=[r.order for r in rows], normalize=normalize, poles=poles,
         generator_indices=[tuple(r.generator_degrees) for r in rows], least_orders=[r.least for r in rows],
-        pole_note=pole_note,
+        pole_note=pole_note, scaling=scaling, scaled_to=scaled_to,
         algebra=alg, Q_rows=[r.Q for r in rows], Rf_rows=Rf, Rd_rows=Rd,
     )
+
+
+def _dc_value(alg: RationalAlgebra, x):
+    """``x(0)`` of a field element as a field element, or None when it is 0 or infinite (a pole at s = 0)."""
+    if not x:
+        return None
+    n0 = alg.s_coeffs(x.numer).get(0)
+    d0 = alg.s_coeffs(x.denom).get(0)
+    if not n0 or not d0:
+        return None
+    return alg.frac(alg.from_s_coeffs({0: n0}), alg.from_s_coeffs({0: d0}))
+
+
+def _scale_rows(alg: RationalAlgebra, rows: list, Rf: list, Rd: list, fault_names: list, scaling: Any) -> list:
+    """Divide each residual (in place) by the DC gain of ``Rf`` from the fault it is to read; return those faults."""
+    names = [r.spec.name for r in rows]
+    chosen = dict(scaling) if isinstance(scaling, Mapping) else {}
+    unknown = [k for k in chosen if k not in names]
+    if unknown:
+        raise DesignError(f"scaling names unknown residuals {unknown}; the residuals are {names}")
+    out = []
+    for i, r in enumerate(rows):
+        if r.spec.name in chosen:
+            f = chosen[r.spec.name]
+            if f not in fault_names:
+                raise DesignError(f"scaling: {r.spec.name} is to read {f!r}, which is not a fault; the faults are "
+                                  f"{fault_names}")
+            gain = _dc_value(alg, Rf[i][fault_names.index(f)])
+            if gain is None:
+                raise DesignError(f"scaling: {r.spec.name} cannot read {f} in its units: the DC gain of Rf from it "
+                                  "is zero (the residual is blind to it, or sees only its changes)")
+            order = [f]
+        else:
+            must = r.spec.required if r.spec.required is not None else r.sensitive
+            order = [f for f in fault_names if f in must] + [f for f in fault_names if f in r.sensitive]
+            gain = None
+        for f in order:
+            gain = _dc_value(alg, Rf[i][fault_names.index(f)])
+            if gain is not None:
+                break
+        if gain is None:                 # no fault with a steady effect: left as normalized
+            out.append(None)
+            continue
+        c = alg.one / gain
+        r.Q = [c * x for x in r.Q]
+        Rf[i] = [c * x for x in Rf[i]]
+        Rd[i] = [c * x for x in Rd[i]]
+        out.append(f)
+    return out
+
+
+def _float_tf(e: sp.Expr, s: sp.Symbol) -> tuple[np.ndarray, np.ndarray] | None:
+    """A numeric rational entry as float (numerator, denominator) coefficients, highest power first; None for 0."""
+    e = sp.cancel(e)
+    if e == 0:
+        return None
+    num, den = sp.fraction(e)
+    return (np.array([float(c) for c in sp.Poly(num, s).all_coeffs()]),
+            np.array([float(c) for c in sp.Poly(den, s).all_coeffs()]))
+
+
+def _numeric_Rf(design: ResidualDesign, params: Mapping[str, float] | None) -> sp.Matrix:
+    """Rf at the nominal parameter values (updated by *params*)."""
+    model = design.model
+    values = dict(model.nominal)
+    if params:
+        values.update(model.validate_params(params))
+    return sp.Matrix(design.Rf).subs({model.parameter(k): v for k, v in values.items()})
+
+
+def _peak(num: np.ndarray, den: np.ndarray) -> tuple[float, float]:
+    """``max_w |num/den (jw)|`` and its frequency (``inf`` for the gain at infinity, 0 for DC) over a log grid
+    three decades beyond the poles and zeros."""
+    from scipy.signal import freqs
+
+    roots = np.concatenate([np.roots(num) if num.size > 1 else [], np.roots(den) if den.size > 1 else []])
+    mags = np.abs(roots[np.abs(roots) > 0]) if roots.size else np.array([1.0])
+    lo, hi = (mags.min() / 1e3, mags.max() * 1e3) if mags.size else (1e-3, 1e3)
+    w = np.logspace(np.log10(lo), np.log10(hi), 4000)
+    _, h = freqs(num, den, worN=w)
+    k = int(np.argmax(np.abs(h)))
+    dc = abs(num[-1] / den[-1]) if den[-1] != 0 else math.inf
+    inf_gain = abs(num[0] / den[0]) if num.size == den.size else 0.0
+    best = (dc, 0.0)                                  # ties go to the lowest frequency
+    for cand in ((abs(h[k]), float(w[k])), (inf_gain, math.inf)):
+        if cand[0] > best[0] * (1 + 1e-9):
+            best = cand
+    return float(best[0]), float(best[1])
+
+
+def _gain_table(residuals: Sequence[str], faults: Sequence[str], dc: np.ndarray, peak: np.ndarray,
+                wpk: np.ndarray) -> list[str]:
+    """Text lines of the fault-gain table (DC / peak at rad/s per residual and fault)."""
+    cells = [[(f"{dc[i, j]:.4g} / {peak[i, j]:.4g} @ {wpk[i, j]:.3g}" if peak[i, j] else "-")
+              for j in range(len(faults))] for i in range(len(residuals))]
+    cw = max(10, *(len(f) + 2 for f in faults), *(len(c) + 2 for row in cells for c in row))
+    lines = ["fault gains |Rf| (DC / peak at rad/s):", f"{'':<10}" + "".join(f"{f:>{cw}}" for f in faults)]
+    for r, row in zip(residuals, cells):
+        lines.append(f"{r:<10}" + "".join(c.rjust(cw) for c in row))
+    return lines
 
 
 def _fault_response(alg: RationalAlgebra, model: TransferMatrixModel, Qrow: list, fault: Fault, col: list):
@@ -887,7 +1075,7 @@ def _poles_denominator(alg: RationalAlgebra, factors: tuple[list[sp.Expr], bool]
                 deg += fd
         if deg < order:
             raise DesignError(f"residual {rname} has order {order} but only {deg} pole(s) of the {len(pool)} "
-                              f"given fit: give at least {order} poles (or a single number to repeat)")
+                              f"given fit: give at least {order} poles (or a single pole, which is repeated)")
     return alg.to_field(sp.expand(sp.Mul(*chosen)))
 
 
@@ -950,7 +1138,7 @@ def _check_stable(alg: RationalAlgebra, dens: list, rname: str) -> set[str]:
         if verdict is False:
             raise DesignError(
                 f"residual {rname}: the plant denominator {alg.to_sympy(d)} is not stable, so the plant's "
-                "own poles cannot be the filter's; use normalize=None with stable poles")
+                "own poles cannot be the filter's; use normalize=None (--normalize none) with stable poles")
         if verdict is None:
             undecided.add(str(alg.to_sympy(d)))
     return undecided

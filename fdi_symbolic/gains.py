@@ -24,10 +24,10 @@ from typing import Any
 
 import numpy as np
 
-from .design import ResidualDesign
+from .design import ResidualDesign, _gain_table
 from .errors import DesignError
 from .realize import realize
-from .thresholds import _float_tf, _numeric_Rf, noise_gains, noise_thresholds
+from .thresholds import noise_gains, noise_thresholds
 
 __all__ = ["gains_report", "GainsReport"]
 
@@ -58,12 +58,7 @@ class GainsReport:
     def table(self) -> str:
         """Plain-text tables: fault gains, noise gains, smallest faults seen."""
         w = max(10, *(len(f) + 2 for f in self.faults))
-        cells = [[(f"{self.dc[i, j]:.4g} / {self.peak[i, j]:.4g} @ {self.peak_frequency[i, j]:.3g}"
-                   if self.peak[i, j] else "-") for j in range(len(self.faults))] for i in range(len(self.residuals))]
-        cw = max(w, *(len(c) + 2 for row in cells for c in row))
-        lines = ["fault gains |Rf| (DC / peak at rad/s):", f"{'':<10}" + "".join(f"{f:>{cw}}" for f in self.faults)]
-        for r, row in zip(self.residuals, cells):
-            lines.append(f"{r:<10}" + "".join(c.rjust(cw) for c in row))
+        lines = _gain_table(self.residuals, self.faults, self.dc, self.peak, self.peak_frequency)
         lines += ["", f"noise gains (H2 norm of the filter from each sensor, Ts = {self.Ts:g} s):",
                   f"{'':<10}" + "".join(f"{y:>12}" for y in self.outputs)]
         for i, r in enumerate(self.residuals):
@@ -79,24 +74,6 @@ class GainsReport:
 
     def __str__(self) -> str:
         return self.table()
-
-
-def _peak(num: np.ndarray, den: np.ndarray) -> tuple[float, float]:
-    from scipy.signal import freqs
-
-    roots = np.concatenate([np.roots(num) if num.size > 1 else [], np.roots(den) if den.size > 1 else []])
-    mags = np.abs(roots[np.abs(roots) > 0]) if roots.size else np.array([1.0])
-    lo, hi = (mags.min() / 1e3, mags.max() * 1e3) if mags.size else (1e-3, 1e3)
-    w = np.logspace(np.log10(lo), np.log10(hi), 4000)
-    _, h = freqs(num, den, worN=w)
-    k = int(np.argmax(np.abs(h)))
-    dc = abs(num[-1] / den[-1]) if den[-1] != 0 else math.inf
-    inf_gain = abs(num[0] / den[0]) if num.size == den.size else 0.0
-    best = (dc, 0.0)                                  # ties go to the lowest frequency
-    for cand in ((abs(h[k]), float(w[k])), (inf_gain, math.inf)):
-        if cand[0] > best[0] * (1 + 1e-9):
-            best = cand
-    return float(best[0]), float(best[1])
 
 
 def gains_report(design: ResidualDesign, Ts: float, sigma: Any = None, false_alarms_per_hour: float = 0.1,
@@ -134,18 +111,7 @@ def gains_report(design: ResidualDesign, Ts: float, sigma: Any = None, false_ala
     missing = [p.name for p in model.parameters if p.name not in values]
     if missing:
         raise DesignError(f"parameters {missing} have no value: give them in params or in the model file")
-    Rf = _numeric_Rf(design, values)
-    s = model.s
-    nr, nf = Rf.shape
-    dc, peak, wpk = np.zeros((nr, nf)), np.zeros((nr, nf)), np.zeros((nr, nf))
-    for i in range(nr):
-        for j in range(nf):
-            tf = _float_tf(Rf[i, j], s)
-            if tf is None:
-                continue
-            b, a = tf
-            dc[i, j] = abs(b[-1] / a[-1]) if a[-1] != 0 else math.inf
-            peak[i, j], wpk[i, j] = _peak(b, a)
+    dc, peak, wpk = design.fault_gains(values)
     filt = realize(design, params=values, Ts=float(Ts))
     noise = noise_gains(filt)
     sig = model.noise if sigma is None else sigma

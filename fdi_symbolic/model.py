@@ -28,6 +28,7 @@ import sympy as sp
 from .errors import ModelError, ParseError
 from .files import MAX_MODEL_FILE_BYTES, read_text
 from .parsing import RESERVED_NAMES, exact_number, is_identifier, parse_rational
+from .roundoff import DEFAULT_TOL, clean_transfer_matrix, mcmillan_degree
 
 __all__ = ["TransferMatrixModel", "TS_RANGE", "DEFAULT_SIGNAL_LIMIT"]
 
@@ -35,7 +36,7 @@ _FILE_KEYS = {"name", "description", "laplace", "inputs", "outputs", "disturbanc
               "parameters", "transfer", "design", "codegen", "signals"}
 _PARAM_KEYS = {"value", "positive", "unit", "description", "source", "uncertainty", "min", "max"}
 _SIGNAL_KEYS = {"min", "max", "unit", "description", "noise", "offset"}
-_DESIGN_KEYS = {"normalize", "poles", "faults", "process_faults", "structure"}
+_DESIGN_KEYS = {"normalize", "poles", "scaling", "faults", "process_faults", "structure"}
 _CODEGEN_KEYS = {"Ts", "method", "runtime_parameters"}
 #: sample times a model file may ask for, in seconds
 TS_RANGE = (1e-7, 3600.0)
@@ -50,6 +51,11 @@ def _default_names(prefix: str, n: int) -> list[str]:
 
 def _to_rational_number(x: Any, where: str) -> sp.Expr:
     return exact_number(x, where, ModelError)
+
+
+def _exact_poly(coeffs: Sequence[Any], s: sp.Symbol) -> sp.Expr:
+    """The polynomial with these fraction coefficients (highest power first)."""
+    return sum((sp.Rational(c.numerator, c.denominator) * s**k for k, c in enumerate(coeffs[::-1])), sp.Integer(0))
 
 
 def _as_matrix(G: Any, what: str) -> sp.Matrix:
@@ -100,6 +106,9 @@ def _check_design_table(tbl: Any, where: str) -> None:
     tbl = _check_table(tbl, "design", _DESIGN_KEYS, where)
     if "normalize" in tbl and tbl["normalize"] not in ("paper", "none"):
         raise ModelError(f"{where}: [design] normalize = {tbl['normalize']!r} must be \"paper\" or \"none\"")
+    if "scaling" in tbl and tbl["scaling"] not in ("dc", "none"):
+        raise ModelError(f"{where}: [design] scaling = {tbl['scaling']!r} must be \"dc\" (each residual in the units "
+                         "of the first fault it sees) or \"none\"")
     if "poles" in tbl:
         poles = tbl["poles"]
         items = poles if isinstance(poles, list) else [poles]
@@ -592,10 +601,25 @@ class TransferMatrixModel:
         inputs: Sequence[str] | None = None,
         outputs: Sequence[str] | None = None,
         name: str = "model",
+        tol: float | None = DEFAULT_TOL,
+        discrete: str | None = None,
     ) -> TransferMatrixModel:
-        """Build a model from a python-control ``TransferFunction`` or ``StateSpace``.
+        """Build a model from a python-control ``TransferFunction`` or ``StateSpace``, keeping the signal names and
+        the system's name (python-control's default names ``u[0]`` are not identifiers: those become ``u1`` ...).
 
-        Coefficients become exact rationals through their decimal representation.
+        A ``StateSpace`` is converted exactly through :meth:`from_statespace` (floats become the rationals of their
+        decimal representation); no round-off enters.  A ``TransferFunction``'s coefficients may carry round-off
+        (from ``ss2tf``, say): with *tol* (relative, default ``1e-9``) tiny coefficients are dropped, poles and zeros
+        closer than ``sqrt(tol)`` cancel and shared poles are made equal (:mod:`fdi_symbolic.roundoff`) before the
+        entries become exact; ``tol=None`` takes the coefficients as they are.  ``meta["mcmillan_degree"]`` records
+        the system's order (the numerical McMillan degree of a transfer function, the state dimension of a state
+        space): a residual of higher order gives a ``StructureWarning``.
+
+        A **discrete-time** system (``dt > 0``) is refused unless ``discrete="tustin"``: the design's stability and
+        properness tests and the realization are continuous-time, so the model becomes its exact continuous-time
+        Tustin equivalent ``G(s) = Gd((2 + s Ts)/(2 - s Ts))``, and ``meta["codegen"]`` holds ``Ts = dt`` and
+        ``method = "tustin"``: realized that way, the filter acts on the discrete plant exactly.  A pole at
+        ``z = -1`` has no such equivalent and is refused.
 
         Examples
         --------
@@ -607,24 +631,37 @@ class TransferMatrixModel:
         import control
         import numpy as np
 
+        if not isinstance(sys, (control.StateSpace, control.TransferFunction)):
+            raise ModelError(f"expected a control.TransferFunction or control.StateSpace, got {type(sys).__name__}")
+        if discrete not in (None, "tustin"):
+            raise ModelError(f"discrete must be None or 'tustin', got {discrete!r}")
+        if sys.dt not in (0, None) and sys.dt is not False:
+            if discrete is None:
+                raise ModelError(
+                    f"the system is discrete-time (dt={sys.dt}): the design's stability and properness tests and the "
+                    "realization are continuous-time; pass discrete='tustin' to design on its exact continuous-time "
+                    "Tustin equivalent (realized with the same Ts by Tustin, the filter acts on the discrete plant "
+                    "exactly), or give the continuous-time model")
+            if sys.dt is True or not (isinstance(sys.dt, (int, float)) and math.isfinite(sys.dt) and sys.dt > 0):
+                raise ModelError(f"dt={sys.dt!r}: a discrete-time system needs its sample time in seconds")
+            labels = dict(inputs=sys.input_labels, outputs=sys.output_labels, name=getattr(sys, "name", None))
+            as_z = (control.ss(sys.A, sys.B, sys.C, sys.D, **labels) if isinstance(sys, control.StateSpace)
+                    else control.tf(sys.num, sys.den, **labels))       # the same system, its variable read as z
+            return cls._from_tustin(cls.from_control(as_z, inputs, outputs, name, tol), float(sys.dt), tol)
         if isinstance(sys, control.StateSpace):
-            if sys.dt not in (0, None) and sys.dt is not False:
-                raise ModelError(f"expected a continuous-time system, got dt={sys.dt}")
             # exactly through the state space (floating-point ss2tf turns round-off into structure)
             labels_ok = all(is_identifier(x) for x in (*sys.input_labels, *sys.output_labels))
             sys_name = getattr(sys, "name", "") or ""
-            return cls.from_statespace(
+            model = cls.from_statespace(
                 np.asarray(sys.A, dtype=float), np.asarray(sys.B, dtype=float), np.asarray(sys.C, dtype=float),
                 np.asarray(sys.D, dtype=float),
                 inputs=inputs if inputs is not None else (list(sys.input_labels) if labels_ok else None),
                 outputs=outputs if outputs is not None else (list(sys.output_labels) if labels_ok else None),
                 name=name if name != "model" or not is_identifier(sys_name) else sys_name)
-        if not isinstance(sys, control.TransferFunction):
-            raise ModelError(f"expected a control.TransferFunction or control.StateSpace, got {type(sys).__name__}")
-        if sys.dt not in (0, None) and sys.dt is not False:
-            raise ModelError(f"expected a continuous-time system, got dt={sys.dt}")
+            model.meta["mcmillan_degree"] = int(sys.nstates)
+            return model
         s = sp.Symbol("s")
-        rows = []
+        entries = []
         for i in range(sys.noutputs):
             row = []
             for j in range(sys.ninputs):
@@ -632,17 +669,66 @@ class TransferMatrixModel:
                 den = np.atleast_1d(np.asarray(sys.den[i][j], dtype=float))
                 if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))):
                     raise ModelError(f"G[{i},{j}] has non-finite coefficients")
+                if not np.any(den):
+                    raise ModelError(f"G[{i},{j}] has a zero denominator")
+                if np.any(num) and np.trim_zeros(num, "f").size > np.trim_zeros(den, "f").size:
+                    raise ModelError(f"G[{i},{j}] is improper: numerator degree above denominator degree")
+                row.append((num, den))
+            entries.append(row)
+        cleaned = clean_transfer_matrix(entries, tol) if tol is not None else None
+        rows = []
+        for i, row in enumerate(entries):
+            out_row = []
+            for j, (num, den) in enumerate(row):
                 where = f"G[{i},{j}]"
+                if cleaned is not None:
+                    e = cleaned[i][j]
+                    out_row.append(sp.Integer(0) if e is None else _exact_poly(e[0], s) / _exact_poly(e[1], s))
+                    continue
                 n = sum(_to_rational_number(float(c), where) * s ** k for k, c in enumerate(num[::-1]))
                 d = sum(_to_rational_number(float(c), where) * s ** k for k, c in enumerate(den[::-1]))
-                if d == 0:
-                    raise ModelError(f"{where} has a zero denominator")
-                row.append(n / d)
-            rows.append(row)
-        in_names = inputs if inputs is not None else (
-            list(sys.input_labels) if all(is_identifier(x) for x in sys.input_labels) and sys.ninputs > 1 else None)
-        out_names = outputs if outputs is not None else None
-        return cls(rows, inputs=in_names, outputs=out_names, s=s, name=name)
+                out_row.append(n / d)
+            rows.append(out_row)
+        labels_ok = all(is_identifier(x) for x in (*sys.input_labels, *sys.output_labels))
+        in_names = inputs if inputs is not None else (list(sys.input_labels) if labels_ok else None)
+        out_names = outputs if outputs is not None else (list(sys.output_labels) if labels_ok else None)
+        sys_name = getattr(sys, "name", "") or ""
+        model = cls(rows, inputs=in_names, outputs=out_names, s=s,
+                    name=name if name != "model" or not is_identifier(sys_name) else sys_name)
+        model.meta["mcmillan_degree"] = mcmillan_degree(entries)
+        return model
+
+    @classmethod
+    def _from_tustin(cls, zmodel: TransferMatrixModel, Ts: float, tol: float | None) -> TransferMatrixModel:
+        """The continuous-time Tustin equivalent of a model whose variable stands for ``z`` (its float coefficients,
+        from c2d, cleaned of round-off with *tol* first: a (z + 1) factor must stay one)."""
+        import numpy as np
+
+        s, T = zmodel.s, sp.Rational(repr(Ts))
+        Gz = zmodel.G
+        if tol is not None:
+            entries = [[tuple(np.array([float(c) for c in sp.Poly(x, s).all_coeffs()])
+                              for x in sp.fraction(sp.cancel(zmodel.G[i, j]))) for j in range(zmodel.nu)]
+                       for i in range(zmodel.ny)]
+            cleaned = clean_transfer_matrix(entries, tol)
+            Gz = sp.Matrix(zmodel.ny, zmodel.nu, [0 if e is None else _exact_poly(e[0], s) / _exact_poly(e[1], s)
+                                                  for row in cleaned for e in row])
+        G = []
+        for i in range(zmodel.ny):
+            row = []
+            for j in range(zmodel.nu):
+                e = sp.cancel(Gz[i, j].subs(s, (2 + s * T) / (2 - s * T)))
+                num, den = sp.fraction(e)
+                if e != 0 and sp.Poly(num, s).degree() > sp.Poly(den, s).degree():
+                    raise ModelError(f"G[{i},{j}] has a pole at z = -1 (the Nyquist frequency): it has no "
+                                     "continuous-time Tustin equivalent")
+                row.append(e)
+            G.append(row)
+        model = cls(G, inputs=zmodel.inputs, outputs=zmodel.outputs, s=s, name=zmodel.name)
+        model.meta.update(zmodel.meta)
+        model.meta["codegen"] = {"Ts": Ts, "method": "tustin"}
+        model.meta["discrete_Ts"] = Ts
+        return model
 
     @classmethod
     def from_statespace(
@@ -751,6 +837,11 @@ class TransferMatrixModel:
         for key in ("name", "description", "laplace"):
             if key in data and not isinstance(data[key], str):
                 raise ModelError(f"{where}: {key} = {data[key]!r} must be a string")
+        if data.get("laplace") == "z":
+            raise ModelError(f"{where}: laplace = \"z\": discrete-time models are not read from model files (the design "
+                             "and realization are continuous-time); give the continuous-time model, or in Python "
+                             "TransferMatrixModel.from_control(sys_z, discrete=\"tustin\") for its exact Tustin "
+                             "equivalent")
         for key in ("inputs", "outputs", "disturbances"):
             v = data.get(key)
             if v is not None and not (isinstance(v, list) and all(isinstance(x, str) for x in v)):
@@ -788,12 +879,16 @@ class TransferMatrixModel:
         signals, noise, offsets = _signal_table(data.get("signals"), where)
         meta = {k: dict(data[k]) for k in ("design", "codegen") if k in data}
         meta["parameter_info"] = info
+        units = {n: spec["unit"] for n, spec in (data.get("signals") or {}).items()
+                 if isinstance(spec, Mapping) and isinstance(spec.get("unit"), str)}
+        if units:
+            meta["signal_units"] = units
         try:
             model = cls.from_strings(
                 transfer["G"], inputs=data.get("inputs"), outputs=data.get("outputs"),
                 laplace=data.get("laplace", "s"), Gd=transfer.get("Gd"),
                 disturbances=data.get("disturbances"), positive=positive, params=nominal,
-                parameters=list(params_tbl) if params_tbl else None,
+                parameters=list(params_tbl),
                 name=data.get("name", "model"), description=data.get("description", ""), meta=meta,
             )
             model.set_signal_ranges(signals)
@@ -807,6 +902,17 @@ class TransferMatrixModel:
     def shape(self) -> tuple[int, int]:
         """``(ny, nu)``."""
         return tuple(self.G.shape)  # type: ignore[return-value]
+
+    @property
+    def units(self) -> dict[str, str]:
+        """The units of the signals the model file declares (``[signals.NAME] unit``), by signal name.
+
+        Examples
+        --------
+        >>> TransferMatrixModel.from_file("models/three_tank.toml").units["h1"]
+        'm'
+        """
+        return dict(self.meta.get("signal_units", {}))
 
     @property
     def ny(self) -> int:
@@ -836,6 +942,8 @@ class TransferMatrixModel:
             out["normalize"] = None if cfg["normalize"] == "none" else cfg["normalize"]
         if "poles" in cfg:
             out["poles"] = cfg["poles"]
+        if "scaling" in cfg:
+            out["scaling"] = None if cfg["scaling"] == "none" else cfg["scaling"]
         if "faults" in cfg:
             out["faults"] = list(cfg["faults"])
         if "process_faults" in cfg:

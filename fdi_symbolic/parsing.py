@@ -386,7 +386,8 @@ def parse_rational(
             return table[name]
         if not allow_new:
             known = ", ".join(sorted(k for k in table if k != laplace)) or "none"
-            raise ParseError(f"{where}: unknown name {name!r}; declared parameters: {known}")
+            raise ParseError(f"{where}: unknown name {name!r}; declared parameters: {known} (declare it: "
+                             f"[parameters.{name}] in a model file, parameters= in Python)")
         sym = sp.Symbol(name, real=True)
         table[name] = sym
         return sym

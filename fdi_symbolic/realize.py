@@ -290,7 +290,8 @@ def _bind(model, params: Mapping[str, float] | None, defaults: Mapping[str, floa
             raise RealizationError(str(exc)) from None
     missing = [p.name for p in model.parameters if p.name not in values]
     if missing:
-        raise RealizationError(f"unbound parameters {missing}: give their values in params")
+        raise RealizationError(f"unbound parameters {missing}: give their values (params= in Python, value = in the "
+                               "model file's [parameters])")
     return values
 
 

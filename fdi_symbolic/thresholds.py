@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
-from .design import ResidualDesign
+from .design import ResidualDesign, _float_tf, _numeric_Rf
 from .errors import DesignError, SimulationError
 from .intervals import interval_range
 from .realize import DiscreteResidualFilter
@@ -285,25 +285,6 @@ def model_error_bound(design: ResidualDesign, u: Any, params: Mapping[str, float
                     lo, hi = interval_range(e, box) if e.free_symbols else (float(e), float(e))
                     out[i] += max(abs(lo), abs(hi)) * offsets[j]
     return out
-
-
-def _float_tf(e: sp.Expr, s: sp.Symbol) -> tuple[np.ndarray, np.ndarray] | None:
-    """A numeric rational entry as float (numerator, denominator) coefficients, highest power first; None for 0."""
-    e = sp.cancel(e)
-    if e == 0:
-        return None
-    num, den = sp.fraction(e)
-    return (np.array([float(c) for c in sp.Poly(num, s).all_coeffs()]),
-            np.array([float(c) for c in sp.Poly(den, s).all_coeffs()]))
-
-
-def _numeric_Rf(design: ResidualDesign, params: Mapping[str, float] | None) -> sp.Matrix:
-    """Rf at the nominal parameter values (updated by *params*)."""
-    model = design.model
-    values = dict(model.nominal)
-    if params:
-        values.update(model.validate_params(params))
-    return sp.Matrix(design.Rf).subs({model.parameter(k): v for k, v in values.items()})
 
 
 def minimal_detectable_faults(design: ResidualDesign, thresholds: Any,

@@ -194,6 +194,51 @@ def test_from_control_statespace_is_exact_and_keeps_names():
     assert design_structured_residuals(m).orders == (3, 3, 2, 2)
 
 
+def test_from_control_transfer_function_cleans_roundoff():
+    """Issue 12 point 4: the same plant through floating-point ss2tf.  Taken as it is (tol=None) the round-off is
+    structure: orders 3, 3, 5, 5 above the McMillan degree 3, and a StructureWarning says so.  Cleaned (the default
+    tol = 1e-9: tiny coefficients dropped, near pole/zero pairs cancelled, coefficients the simplest rationals within
+    tol) the model is exactly C (sI - A)^-1 B again, the orders are 3, 3, 2, 2 and the names are kept."""
+    import warnings
+
+    import control
+
+    from fdi_symbolic.errors import StructureWarning
+
+    A = np.array([[-0.3, 1.7, 0], [0, -1.1, 0.4], [0.2, 0, -2.3]])
+    B = np.array([[1.0, 0], [0, 0.5], [0.3, 1]])
+    C = np.array([[1.0, 0, 0], [0, 1, 1]])
+    tf = control.ss2tf(control.ss(A, B, C, np.zeros((2, 2))))
+    tf = control.tf(tf.num, tf.den, inputs=["q1", "q2"], outputs=["h1", "h2"], name="tank")
+    raw = TransferMatrixModel.from_control(tf, tol=None)
+    assert raw.meta["mcmillan_degree"] == 3
+    with pytest.warns(StructureWarning, match="above the plant's McMillan degree 3"):
+        assert max(design_structured_residuals(raw).orders) > 3
+    m = TransferMatrixModel.from_control(tf)
+    assert m.name == "tank" and m.outputs == ("h1", "h2") and m.inputs == ("q1", "q2")
+    G = (sp.Matrix(C) * (m.s * sp.eye(3) - sp.Matrix(A).applyfunc(sp.nsimplify)).inv()
+         * sp.Matrix(B).applyfunc(sp.nsimplify))
+    assert all(sp.simplify(a - b) == 0 for a, b in zip(m.G, G))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", StructureWarning)
+        assert design_structured_residuals(m).orders == (3, 3, 2, 2)
+
+
+def test_roundoff_cleaning_cancels_near_pole_zero_pairs():
+    from fdi_symbolic.errors import ModelError
+    from fdi_symbolic.roundoff import clean_transfer_matrix, mcmillan_degree
+
+    # (s + 1.0000000001)(s + 3) / ((s + 1)(s + 2)(s + 3)): both pairs cancel, 1/(s + 2) is left
+    num, den = np.poly([-1.0000000001, -3.0]), np.poly([-1.0, -2.0, -3.0])
+    n, d, changed = clean_transfer_matrix([[(num, den)]])[0][0]
+    assert (n, d, changed) == ([1], [1, 2], True)
+    n, d, changed = clean_transfer_matrix([[(np.array([1.0, 1.1]), np.array([1.0, 3.0, 2.0]))]])[0][0]
+    assert not changed and d == [1, 3, 2]              # a zero at -1.1 is not a pole at -1
+    assert mcmillan_degree([[(num, den)]]) == 1
+    with pytest.raises(ModelError, match="tol must be"):
+        clean_transfer_matrix([[(num, den)]], tol=0.5)
+
+
 @pytest.mark.parametrize("kwargs, match", [
     (dict(A=[[1, 2]], B=[[1]], C=[[1]]), "A must be square"),
     (dict(A=[[0]], B=[[1], [2]], C=[[1]]), "B has 2 rows, expected 1"),

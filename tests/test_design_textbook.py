@@ -136,11 +136,13 @@ def test_undetectable_fault_is_reported():
 
 
 def test_too_few_poles():
-    m = TransferMatrixModel.from_strings([["1/(s+1)"], ["1/((s+2)*(s+3))"]])
-    with pytest.raises(DesignError, match="only 1 pole"):
-        design_structured_residuals(m, poles=[-2])              # a list is used as given, not repeated
-    d = design_structured_residuals(m, poles=-4)                # a bare number is repeated
-    assert max(d.orders) >= 2 and d.verify()
+    m = TransferMatrixModel.from_strings([["1/(s+1)"], ["1/((s+2)*(s+3)*(s+4))"]])
+    with pytest.raises(DesignError, match="only 2 pole"):
+        design_structured_residuals(m, poles=[-2, -5])          # several poles are used as given, not repeated
+    d = design_structured_residuals(m, poles=-4)                # a single pole is repeated ...
+    assert max(d.orders) >= 3 and d.verify()
+    d1 = design_structured_residuals(m, poles=[-4])             # ... bare or in a list (TOML poles = [-4]): one rule
+    assert d1.Q == d.Q
 
 
 def test_complex_poles_and_plant_poles():

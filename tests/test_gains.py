@@ -33,6 +33,19 @@ def test_servo_gains_are_the_papers_rows(servo):
     assert g.smallest[0, 1] == pytest.approx(th[0]) and math.isinf(g.smallest[0, 0])
 
 
+def test_fault_gains_in_the_design_printout(servo):
+    """The fault-gain table is part of ``str(design)`` (and the notebooks' HTML): r3 sees f_y1 through K2."""
+    m, d = servo
+    text = str(d)
+    assert "fault gains |Rf| (DC / peak at rad/s):" in text
+    row = next(x for x in text.splitlines() if x.startswith("r3 ") and "@" in x)
+    assert f"{m.nominal['K2']:.4g} / {m.nominal['K2']:.4g} @ 0" in row and row.rstrip().endswith("-")
+    assert "fault gains" in d._repr_html_()
+    s = sp.Symbol("s")
+    free = design_structured_residuals(TransferMatrixModel(sp.Matrix([[sp.Symbol("k") / (s + 1)], [1 / (s + 2)]])))
+    assert free.fault_gain_lines() == []                  # no value for k: no numbers to show
+
+
 def test_peak_gain_of_a_resonant_response():
     """A fault through a lightly damped pair: the peak is near the resonance, far above the DC gain."""
     s = sp.Symbol("s")

@@ -331,7 +331,7 @@ def test_three_tank_runtime_parameter_codegen_is_fast_and_correct(tmp_path):
     assert main(["codegen", str(path), "--out", str(tmp_path / "gen")]) == 0
     assert time.perf_counter() - t < 60.0
     m = TransferMatrixModel.from_file(path)
-    d = design_structured_residuals(m)
+    d = design_structured_residuals(m, scaling="dc")          # the CLI's default scaling
     ref = realize(d, params=m.nominal, Ts=0.01)
     lib = _compile(tmp_path / "gen", "threetank")
     rng = np.random.default_rng(3)

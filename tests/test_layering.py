@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 # lowest first; a module may import only modules listed before it
-ORDER = ["errors", "files", "parsing", "model", "polyalg", "intervals", "signature", "faults", "structures", "design",
+ORDER = ["errors", "files", "parsing", "roundoff", "model", "polyalg", "intervals", "signature", "faults", "structures", "design",
          "uncertainty",
          "realize", "thresholds", "gains", "modelerror", "codegen", "servo",
          "runtime", "modelbank", "experiments", "evaluate", "cli"]

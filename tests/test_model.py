@@ -131,7 +131,58 @@ def test_missing_file():
 
 
 def test_from_control_rejects_discrete_and_other_types():
-    with pytest.raises(ModelError, match="continuous-time"):
+    with pytest.raises(ModelError, match=r"discrete-time \(dt=0.1\).*pass discrete='tustin'"):
         TransferMatrixModel.from_control(control.tf([1], [1, 0.5], 0.1))
     with pytest.raises(ModelError, match="expected a control.TransferFunction"):
         TransferMatrixModel.from_control("1/(s+1)")
+
+
+def test_discrete_plant_through_its_exact_tustin_equivalent():
+    """Issue 12 point 8: a discrete-time plant (here the Tustin images at Ts = 0.1 s of 2/(s+1) and 1/(s+4), as a
+    transfer function and as a state space) designs on its exact continuous-time Tustin equivalent; realized at the
+    same Ts by Tustin, the filter's residuals on the discrete plant's own output are zero to round-off."""
+    import numpy as np
+    from scipy.signal import lfilter
+
+    from fdi_symbolic import design_structured_residuals, realize
+
+    s = sp.Symbol("s")
+    d1 = control.c2d(control.tf([2.0], [1.0, 1.0]), 0.1, "tustin")
+    d2 = control.c2d(control.tf([1.0], [1.0, 4.0]), 0.1, "tustin")
+    dz = control.tf([[d1.num[0][0]], [d2.num[0][0]]], [[d1.den[0][0]], [d2.den[0][0]]], 0.1,
+                    inputs=["u"], outputs=["y1", "y2"], name="plant")
+    m = TransferMatrixModel.from_control(dz, discrete="tustin")
+    assert list(m.G) == [2 / (s + 1), 1 / (s + 4)] and m.meta["codegen"] == {"Ts": 0.1, "method": "tustin"}
+    ssz = control.c2d(control.ss([[-1.0, 0], [0, -4.0]], [[1.0], [1.0]], [[2.0, 0], [0, 1.0]], [[0], [0]]), 0.1,
+                      "tustin")
+    assert list(TransferMatrixModel.from_control(ssz, discrete="tustin").G) == [2 / (s + 1), 1 / (s + 4)]
+    f = realize(design_structured_residuals(m), Ts=0.1, method="tustin")
+    u = np.random.default_rng(0).normal(size=400)
+    Y = np.column_stack([lfilter(dz.num[i][0], dz.den[i][0], u) for i in range(2)])
+    assert np.abs(f.simulate(np.column_stack([Y, u]))).max() < 1e-12
+    with pytest.raises(ModelError, match="pole at z = -1"):
+        TransferMatrixModel.from_control(control.tf([1], [1, 1], 0.1), discrete="tustin")
+    with pytest.raises(ModelError, match="discrete must be"):
+        TransferMatrixModel.from_control(dz, discrete="zoh")
+
+
+def test_model_file_names_must_be_declared(tmp_path):
+    """Issue 12 point 7: a model file without [parameters] cannot use a parameter it never declares (the README's
+    rule), and the message says where to declare it."""
+    p = tmp_path / "m.toml"
+    p.write_text('inputs = ["u"]\noutputs = ["y1", "y2"]\n[transfer]\nG = [["K/(T*s+1)"], ["1/(s+1)"]]\n')
+    with pytest.raises(ModelError, match=r"unknown name 'K'; declared parameters: none .*\[parameters.K\]"):
+        TransferMatrixModel.from_file(p)
+
+
+def test_model_file_signal_units():
+    m = TransferMatrixModel.from_file("models/three_tank.toml")
+    assert m.units == {"h1": "m", "h2": "m", "h3": "m", "q1": "m^3/s", "q2": "m^3/s"}
+    assert TransferMatrixModel.from_strings([["1/(s+1)"]]).units == {}
+
+
+def test_model_file_refuses_a_discrete_variable(tmp_path):
+    p = tmp_path / "z.toml"
+    p.write_text('laplace = "z"\n[transfer]\nG = [["1/(z - 0.5)"]]\n')
+    with pytest.raises(ModelError, match='laplace = "z": discrete-time models are not read from model files'):
+        TransferMatrixModel.from_file(p)
