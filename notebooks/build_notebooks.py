@@ -37,9 +37,40 @@ NB1 = [
     "filter poles are chosen (here at -5) so that every filter is proper and stable.",
     "m3 = TransferMatrixModel.from_strings([[\"2/(s + 1)\"], [\"1/(s + 2)\"], [\"3/(s + 3)\"]],\n"
     "                                      Gd=[[\"1/(s + 1)\"], [\"0\"], [\"1/(s + 4)\"]])\n"
-    "d3 = design_structured_residuals(m3, poles=-5)\nassert d3.verify() and all(x == 0 for x in d3.Rd)\nd3",
+    "d3 = design_structured_residuals(m3, poles=-5, scaling=\"dc\")\nassert d3.verify() and all(x == 0 for x in d3.Rd)\nd3",
     "md:## Which signature rows are achievable, and the least order of each\n\n`achievable_structures` enumerates the blind sets by exact ranks (no design per pattern): every 0/1 row an exact residual can realize, how many independent residuals have it, and the least McMillan order. `choose_structure` picks the smallest set with the requested isolability; `structure=\"strong\"` designs it. `least_orders` shows what the paper's rows cost: its r3 is of order 2 where order 1 suffices.",
     "from fdi_symbolic.structures import achievable_structures, choose_structure\nprint(achievable_structures(m).table())\nprint(\"strong:\", choose_structure(m, \"strong\"), \" weak:\", choose_structure(m, \"weak\"))\nds = design_structured_residuals(m, structure=\"strong\")\nprint(\"paper orders\", d.orders, \"least\", d.least_orders, \"- structure='strong' orders\", ds.orders)\nassert ds.signature.isolability() == \"strong\" and ds.orders == d.least_orders",
+    "md:## Gains: how strongly each residual sees each fault and each sensor's noise\n\nDC and peak gain of `Rf`, "
+    "the noise gain of each sensor (H2 norm of the discrete filter at Ts = 1 ms, at the paper's identified parameter values) and, at the servo's sensor noise and "
+    "0.1 false alarms per hour, the smallest step fault each residual sees for certain (`fdi-symbolic design MODEL "
+    "--gains` prints the same).",
+    "from fdi_symbolic.gains import gains_report\nservo = TransferMatrixModel.from_file(\"../models/servo.toml\")   "
+    "# the same model with the identified values\n"
+    "g = gains_report(design_structured_residuals(servo, normalize=\"paper\"), Ts=0.001, sigma={\"y1\": 0.21, \"y2\": 0.2})\n"
+    "print(g.table())\nassert abs(g.dc[0, 1] - 1) < 1e-12      # r1 = y2 - G2 u reads a tacho offset 1:1",
+    "md:## Your own plant: from the model file to generated code, with the defaults\n\n`models/three_tank.toml`: "
+    "three tanks in a row, two pumps, three level sensors, an unmeasured inflow into tank 3 (a disturbance), time "
+    "constants near 90 s. Nothing below is tuned: the filter poles follow the plant's slowest pole, every residual "
+    "is scaled to read the first fault it sees in that fault's units (`scaling=\"dc\"`, the CLI's default too), "
+    "the inflow is decoupled, and the summary says what the tanks cannot do (a tank's sensor and its pump look alike).",
+    "tanks = TransferMatrixModel.from_file(\"../models/three_tank.toml\")\n"
+    "dt = design_structured_residuals(tanks, **tanks.design_options(), scaling=\"dc\")\n"
+    "print(\"\\n\".join(dt.summary_lines()))\nprint()\nprint(\"\\n\".join(dt.fault_gain_lines()))\n"
+    "assert dt.verify() and dt.scaled_to[1] == \"f_h1\"",
+    "md:The gains at a sample time of 0.5 s and the declared 2 mm sensor noise: the smallest level offset each "
+    "residual sees for certain, in metres.",
+    "print(gains_report(dt, Ts=0.5).table())",
+    "md:Realize at Ts = 0.5 s, generate C and Python, and run the generated Python filter on a record with a 1 cm "
+    "offset of the h1 sensor from t = 600 s: r2 and r3, which read f_h1 in metres, settle at 0.01.",
+    "import importlib.util, tempfile\nfrom pathlib import Path\nimport numpy as np\n"
+    "from fdi_symbolic import realize\nfrom fdi_symbolic.codegen import emit\n\n"
+    "ft = realize(dt, params=tanks.nominal, Ts=0.5)\nout = Path(tempfile.mkdtemp())\n"
+    "print([p.name for p in emit(ft, out, \"three_tank\")])\n"
+    "spec = importlib.util.spec_from_file_location(\"three_tank_gen\", out / \"three_tank.py\")\n"
+    "gen = importlib.util.module_from_spec(spec); spec.loader.exec_module(gen)\n"
+    "t = np.arange(4000) * 0.5\nZ = np.zeros((len(t), 5)); Z[t >= 600, 0] = 0.01      # h1 reads 1 cm high, "
+    "inputs at 0\nR = gen.ResidualFilter().run(Z)\nprint(\"residuals at the end [m]:\", R[-1].round(5))\n"
+    "assert np.allclose(R, ft.simulate(Z), atol=1e-12) and abs(R[-1, 1] - 0.01) < 1e-6",
 ]
 
 NB2 = [
@@ -179,5 +210,11 @@ NB5 = [
 
 for name, cells in (("01_design_walkthrough", NB1), ("02_paper_reproduction", NB2),
                     ("03_hardware_vs_analytical", NB3), ("04_codegen", NB4), ("05_robust_thresholds", NB5)):
-    nbf.write(nb(cells), HERE / f"{name}.ipynb")
+    book, path = nb(cells), HERE / f"{name}.ipynb"
+    if path.exists():               # keep the ids of unchanged cells: small diffs
+        old = {c.source: c.get("id") for c in nbf.read(path, as_version=4).cells}
+        for c in book.cells:
+            if old.get(c.source):
+                c["id"] = old[c.source]
+    nbf.write(book, path)
     print("wrote", name)
