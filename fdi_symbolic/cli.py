@@ -338,7 +338,7 @@ def _cmd_codegen_all(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from .evaluate import default_scenarios, robust_scenarios, run_campaign
+    from .evaluate import default_scenarios, late_scenarios, robust_scenarios, run_campaign
     from .experiments import EVALUATIONS
 
     evaluations = tuple(x.strip() for x in args.evaluations.split(",") if x.strip())
@@ -348,6 +348,19 @@ def _cmd_compare(args: argparse.Namespace) -> int:
                        f"got {args.evaluations!r}")
     out = writable_dir(args.out, "--out folder")
     scenarios = robust_scenarios() if args.scenarios == "robust" else default_scenarios()
+    late = dict(late_scenarios(scenarios, args.duration))
+    if late:
+        print(f"fdi-symbolic: warning: leaving out {len(late)} scenario(s) whose fault onsets fall after the end of the "
+              f"{args.duration:g} s run: {', '.join(f'{n} (up to {t:g} s)' for n, t in late.items())}; give "
+              f"--duration {math.ceil(max(late.values())) + 10} or more to run them", file=sys.stderr)
+        scenarios = [sc for sc in scenarios if sc.name not in late]
+        if not any(sc.faults for sc in scenarios):
+            raise FDIError(f"every fault scenario starts after the end of the {args.duration:g} s run: give a longer "
+                           "--duration")
+    per = math.ceil(args.runs / len(scenarios))
+    if per * len(scenarios) != args.runs:
+        print(f"note: {args.runs} runs over {len(scenarios)} scenarios: {per} per scenario, {per * len(scenarios)} "
+              "runs in all", file=sys.stderr)
     res = run_campaign(scenarios, runs=args.runs, seed=args.seed, duration=args.duration, scheduler=args.scheduler,
                        progress=not args.no_progress, workers=args.workers, evaluations=evaluations)
     (out / "campaign.md").write_text(res.to_markdown())

@@ -316,6 +316,16 @@ class ResidualDesign:
             out.append(vals)
         return out
 
+    def _values(self, params: Any = None) -> dict[str, float]:
+        """The nominal parameter values updated by *params*; DesignError when one has no value."""
+        values = dict(self.model.nominal)
+        if params:
+            values.update(self.model.validate_params(params))
+        missing = [p.name for p in self.model.parameters if p.name not in values]
+        if missing:
+            raise DesignError(f"parameters {missing} have no value: give them (params=, or value = in the model file)")
+        return values
+
     def to_control(self, params: Any = None) -> Any:
         """The residual generator ``Q(s)`` as a python-control ``TransferFunction`` on ``[y; u]`` (continuous time),
         at the nominal parameter values updated by *params*: for ``bode``, ``step_response``, ``forced_response``.
@@ -331,12 +341,7 @@ class ResidualDesign:
         """
         import control
 
-        values = dict(self.model.nominal)
-        if params:
-            values.update(self.model.validate_params(params))
-        missing = [p.name for p in self.model.parameters if p.name not in values]
-        if missing:
-            raise DesignError(f"parameters {missing} have no value: give them in params")
+        values = self._values(params)
         sub = {self.model.parameter(k): sp.Rational(repr(float(v))) for k, v in values.items()}
         s = self.model.s
         nums, dens = [], []
@@ -527,12 +532,7 @@ class ResidualDesign:
         >>> float(dc[0, 1]), float(peak[0, 1]), float(w[0, 1])      # r1 = y2 - G2 u reads the tacho offset 1:1
         (1.0, 1.0, 0.0)
         """
-        values = dict(self.model.nominal)
-        if params:
-            values.update(self.model.validate_params(params))
-        missing = [p.name for p in self.model.parameters if p.name not in values]
-        if missing:
-            raise DesignError(f"parameters {missing} have no value: give them (params=, or value = in the model file)")
+        values = self._values(params)
         Rf = _numeric_Rf(self, values)
         nr, nf = Rf.shape
         dc, peak, wpk = np.zeros((nr, nf)), np.zeros((nr, nf)), np.zeros((nr, nf))

@@ -625,6 +625,25 @@ def _probe_scheduler(host: str, port: int, address: str, timeout: float) -> None
         raise SimulationError(f"the service at {address} is not a Dask scheduler (unexpected greeting {head[:8]!r})")
 
 
+def late_scenarios(scenarios: Sequence[Scenario], duration: float) -> list[tuple[str, float]]:
+    """``(name, latest onset)`` of the scenarios whose fault onsets (nominal onset + ``onset_spread``) can fall at or
+    after the end of a run of *duration* seconds: those faults could not be seen at all.
+
+    Examples
+    --------
+    >>> from fdi_symbolic.servo import SensorOffset
+    >>> late_scenarios([Scenario("tacho", (SensorOffset("tacho", 5.0, 15.0),))], duration=10.0)
+    [('tacho', 18.0)]
+    """
+    out = []
+    for sc in scenarios:
+        if sc.faults:
+            latest = max(float(f.t0) for f in sc.faults) + float(sc.onset_spread)
+            if latest >= duration:
+                out.append((sc.name, latest))
+    return out
+
+
 def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[str] = SCHEMES, runs: int = 100,
                  seed: int = 0, duration: float = 30.0, scheduler: str | Any | None = None, progress: bool = True,
                  workers: int | None = None, Ts: float = 0.001,
@@ -681,6 +700,11 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
         raise SimulationError(f"workers must be a positive integer, got {workers!r}")
     if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not (1e-5 <= Ts <= 0.1):
         raise SimulationError(f"Ts must be a sample time in 1e-5 ... 0.1 s, got {Ts!r}")
+    late = late_scenarios(scenarios, duration)
+    if late:
+        raise SimulationError(f"fault onsets after the end of the {float(duration):g} s run (onset + spread): "
+                              + ", ".join(f"{n} (up to {t:g} s)" for n, t in late)
+                              + "; lengthen the duration or move the onsets, or every such fault counts as missed")
     per = max(1, math.ceil(runs / len(scenarios)))
     tasks = [(sc, r, _seed(seed, sc.name, r), float(duration), float(Ts), schemes, evaluations)
              for sc in scenarios for r in range(per)]
@@ -719,5 +743,6 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
     if bar:
         bar.close()
     df, summary = _summarize(rows, duration)
-    return CampaignResult(df, summary, {"runs_per_scenario": per, "seed": seed, "duration": duration,
+    return CampaignResult(df, summary, {"runs_per_scenario": per, "runs_requested": runs,
+                                        "runs_total": per * len(scenarios), "seed": seed, "duration": duration,
                                         "schemes": list(schemes), "scenarios": [s.name for s in scenarios]})

@@ -105,12 +105,7 @@ def gains_report(design: ResidualDesign, Ts: float, sigma: Any = None, false_ala
     if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not (math.isfinite(Ts) and Ts > 0):
         raise DesignError(f"Ts must be a positive number of seconds, got {Ts!r}")
     model = design.model
-    values = dict(model.nominal)
-    if params:
-        values.update(model.validate_params(params))
-    missing = [p.name for p in model.parameters if p.name not in values]
-    if missing:
-        raise DesignError(f"parameters {missing} have no value: give them in params or in the model file")
+    values = design._values(params)
     dc, peak, wpk = design.fault_gains(values)
     filt = realize(design, params=values, Ts=float(Ts))
     noise = noise_gains(filt)

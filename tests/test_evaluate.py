@@ -112,6 +112,19 @@ def test_bad_campaign_arguments(kwargs, match):
         run_campaign(**{"scenarios": SMALL[:1], "progress": False, **kwargs})
 
 
+def test_onsets_after_the_end_are_refused_and_the_cli_says_so(capsys):
+    """Issue 13 point 5: a 10 s run cannot see a fault that starts at 15 +- 3 s; the API refuses, the CLI leaves those
+    scenarios out with a warning (or fails when none is left) and says when runs are rounded up."""
+    from fdi_symbolic.cli import main
+
+    late = Scenario("tacho", (SensorOffset("tacho", 5.0, 15.0),))
+    with pytest.raises(SimulationError, match=r"onsets after the end of the 10 s run .*tacho \(up to 18 s\)"):
+        run_campaign([late], runs=1, duration=10.0, progress=False)
+    assert main(["compare", "--duration", "10", "--runs", "3", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "leaving out 12 scenario(s)" in err and "every fault scenario starts after the end" in err
+
+
 def test_bad_scenarios():
     with pytest.raises(SimulationError, match="model_error"):
         Scenario("x", model_error=-0.1)
