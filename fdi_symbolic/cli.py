@@ -350,17 +350,14 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     scenarios = robust_scenarios() if args.scenarios == "robust" else default_scenarios()
     late = dict(late_scenarios(scenarios, args.duration))
     if late:
+        need = math.ceil(max(late.values())) + 10
+        if not any(sc.faults for sc in scenarios if sc.name not in late):
+            raise FDIError(f"every fault scenario starts after the end of the {args.duration:g} s run (onsets up to "
+                           f"{max(late.values()):g} s): give --duration {need} or more")
         print(f"fdi-symbolic: warning: leaving out {len(late)} scenario(s) whose fault onsets fall after the end of the "
               f"{args.duration:g} s run: {', '.join(f'{n} (up to {t:g} s)' for n, t in late.items())}; give "
-              f"--duration {math.ceil(max(late.values())) + 10} or more to run them", file=sys.stderr)
+              f"--duration {need} or more to run them", file=sys.stderr)
         scenarios = [sc for sc in scenarios if sc.name not in late]
-        if not any(sc.faults for sc in scenarios):
-            raise FDIError(f"every fault scenario starts after the end of the {args.duration:g} s run: give a longer "
-                           "--duration")
-    per = math.ceil(args.runs / len(scenarios))
-    if per * len(scenarios) != args.runs:
-        print(f"note: {args.runs} runs over {len(scenarios)} scenarios: {per} per scenario, {per * len(scenarios)} "
-              "runs in all", file=sys.stderr)
     res = run_campaign(scenarios, runs=args.runs, seed=args.seed, duration=args.duration, scheduler=args.scheduler,
                        progress=not args.no_progress, workers=args.workers, evaluations=evaluations)
     (out / "campaign.md").write_text(res.to_markdown())
@@ -369,6 +366,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     paths = res.plot(out)
     print(res.to_markdown())
     print(f"wrote {out / 'campaign.md'}, {out / 'campaign.csv'}, {out / 'campaign_runs.csv'} and {len(paths)} plots")
+    per = res.meta["runs_per_scenario"]
+    if res.meta["runs_total"] != args.runs:
+        print(f"note: --runs {args.runs} over {len(scenarios)} scenarios was rounded up to {per} per scenario, "
+              f"{res.meta['runs_total']} runs in all")
     errors = int(res.summary["errors"].sum())
     if errors:
         print(f"fdi-symbolic: error: {errors} run(s) failed: see the error column of {out / 'campaign_runs.csv'}",

@@ -33,11 +33,12 @@ from .roundoff import DEFAULT_TOL, clean_transfer_matrix, mcmillan_degree
 __all__ = ["TransferMatrixModel", "TS_RANGE", "DEFAULT_SIGNAL_LIMIT"]
 
 _FILE_KEYS = {"name", "description", "laplace", "inputs", "outputs", "disturbances",
-              "parameters", "transfer", "design", "codegen", "signals"}
+              "parameters", "transfer", "design", "codegen", "runtime", "signals"}
 _PARAM_KEYS = {"value", "positive", "unit", "description", "source", "uncertainty", "min", "max"}
 _SIGNAL_KEYS = {"min", "max", "unit", "description", "noise", "offset"}
 _DESIGN_KEYS = {"normalize", "poles", "scaling", "faults", "process_faults", "structure"}
 _CODEGEN_KEYS = {"Ts", "method", "runtime_parameters"}
+_RUNTIME_KEYS = {"Ts", "mask", "operating_point"}
 #: sample times a model file may ask for, in seconds
 TS_RANGE = (1e-7, 3600.0)
 #: default plausible range of every signal (in its own units) where the model file declares none: finite values
@@ -151,6 +152,25 @@ def _check_codegen_table(tbl: Any, where: str) -> None:
         raise ModelError(f"{where}: [codegen] method = {tbl['method']!r} must be \"tustin\" or \"zoh\"")
     if "runtime_parameters" in tbl and not isinstance(tbl["runtime_parameters"], bool):
         raise ModelError(f"{where}: [codegen] runtime_parameters = {tbl['runtime_parameters']!r} must be true or false")
+
+
+def _check_runtime_table(tbl: Any, where: str) -> None:
+    tbl = _check_table(tbl, "runtime", _RUNTIME_KEYS, where)
+    if "Ts" in tbl:
+        Ts = _file_number(tbl["Ts"], f"{where}: [runtime] Ts")
+        if not TS_RANGE[0] <= Ts <= TS_RANGE[1]:
+            raise ModelError(f"{where}: [runtime] Ts = {tbl['Ts']!r} s is outside {TS_RANGE[0]:g} ... {TS_RANGE[1]:g} s")
+    if "mask" in tbl:
+        mask = _file_number(tbl["mask"], f"{where}: [runtime] mask")
+        if mask < 0:
+            raise ModelError(f"{where}: [runtime] mask = {tbl['mask']!r} must be >= 0 seconds")
+    if "operating_point" in tbl:
+        op = tbl["operating_point"]
+        if not isinstance(op, Mapping) or not op:
+            raise ModelError(f"{where}: [runtime] operating_point must be a table signal = value, e.g. "
+                             "operating_point = { u = 0.0043 }")
+        for k, v in op.items():
+            _file_number(v, f"{where}: [runtime] operating_point.{k}")
 
 
 def _signal_table(tbl: Any, where: str) -> tuple[dict[str, tuple[float, float]], dict[str, float], dict[str, float]]:
@@ -876,8 +896,9 @@ class TransferMatrixModel:
                 raise ModelError(f"{where}: parameter {pname!r} must be a number or a table with 'value', got {spec!r}")
         _check_design_table(data.get("design"), where)
         _check_codegen_table(data.get("codegen"), where)
+        _check_runtime_table(data.get("runtime"), where)
         signals, noise, offsets = _signal_table(data.get("signals"), where)
-        meta = {k: dict(data[k]) for k in ("design", "codegen") if k in data}
+        meta = {k: dict(data[k]) for k in ("design", "codegen", "runtime") if k in data}
         meta["parameter_info"] = info
         units = {n: spec["unit"] for n, spec in (data.get("signals") or {}).items()
                  if isinstance(spec, Mapping) and isinstance(spec.get("unit"), str)}
@@ -891,6 +912,11 @@ class TransferMatrixModel:
                 parameters=list(params_tbl),
                 name=data.get("name", "model"), description=data.get("description", ""), meta=meta,
             )
+            op = meta.get("runtime", {}).get("operating_point", {})
+            unknown = [k for k in op if k not in (*model.outputs, *model.inputs)]
+            if unknown:
+                raise ModelError(f"[runtime] operating_point names unknown signals {unknown}; the signals are "
+                                 f"{[*model.outputs, *model.inputs]}")
             model.set_signal_ranges(signals)
             model.declare_uncertainty(parameters=bounds, noise=noise, input_offsets=offsets)
         except ModelError as exc:
@@ -902,6 +928,44 @@ class TransferMatrixModel:
     def shape(self) -> tuple[int, int]:
         """``(ny, nu)``."""
         return tuple(self.G.shape)  # type: ignore[return-value]
+
+    @property
+    def sample_time(self) -> float | None:
+        """The monitor's sample time: the model file's ``[runtime] Ts``, else its ``[codegen] Ts``, else None.
+
+        Examples
+        --------
+        >>> TransferMatrixModel.from_file("models/servo.toml").sample_time
+        0.001
+        """
+        for table in ("runtime", "codegen"):
+            if "Ts" in self.meta.get(table, {}):
+                return float(self.meta[table]["Ts"])
+        return None
+
+    @property
+    def mask(self) -> float | None:
+        """Seconds from the start during which the monitor raises no flag (``[runtime] mask``), or None.
+
+        Examples
+        --------
+        >>> TransferMatrixModel.from_file("models/servo.toml").mask
+        3.0
+        """
+        m = self.meta.get("runtime", {}).get("mask")
+        return None if m is None else float(m)
+
+    @property
+    def operating_point(self) -> dict[str, float]:
+        """The values the linear model is taken about (``[runtime] operating_point``), subtracted from the measured
+        signals before filtering: e.g. the PWM that balances the servo's Coulomb friction.
+
+        Examples
+        --------
+        >>> TransferMatrixModel.from_file("models/servo.toml").operating_point
+        {'u': 0.00426}
+        """
+        return {k: float(v) for k, v in self.meta.get("runtime", {}).get("operating_point", {}).items()}
 
     @property
     def units(self) -> dict[str, str]:

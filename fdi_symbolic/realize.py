@@ -129,6 +129,23 @@ class DiscreteResidualFilter:
     def spectral_radius(self) -> float:
         return float(max(abs(np.linalg.eigvals(self.A)))) if self.nx else 0.0
 
+    @property
+    def settling_time(self) -> float:
+        """Seconds until the filter's transients from rest have decayed to 1 %: ``4.6`` time constants of its
+        slowest pole (0 for a static filter), what a monitor's start-up mask must cover.
+
+        Examples
+        --------
+        >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+        >>> m = TransferMatrixModel.from_file("models/servo.toml")
+        >>> round(realize(design_structured_residuals(m, normalize="paper"), params=m.nominal).settling_time, 2)
+        3.63
+        """
+        if not self.numeric or self.nx == 0:
+            return 0.0
+        rho = float(np.max(np.abs(np.linalg.eigvals(self.A))))
+        return 0.0 if rho == 0 else float(-math.log(100.0) * self.Ts / math.log(rho))
+
     def simulate(self, Z: Any, x0: Any = None) -> np.ndarray:
         """Residuals of a whole record ``Z`` (N x nz) from state *x0* (default zero)."""
         if not self.numeric:
@@ -472,7 +489,7 @@ def _check_sampling(Ac: np.ndarray, Ts: float) -> None:
                                f"all precision; use Ts >= {MIN_POLE_TS / slow:.3g} s")
 
 
-def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, Ts: float = 0.001,
+def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, Ts: float | None = None,
             method: str = "tustin") -> DiscreteResidualFilter:
     """Minimal joint discrete-time realization of all residual filters of *design*.
 
@@ -484,8 +501,9 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
         baked into the filter.  ``None`` keeps every parameter symbolic: the filter's coefficients are then
         rational functions of the parameters, evaluated at runtime by the generated code (Tustin only), so a
         re-identified plant needs no regeneration.
-    Ts : float
-        Sample time, > 0.
+    Ts : float, optional
+        Sample time in seconds, > 0.  Default: the model file's ``[runtime] Ts``, else its ``[codegen] Ts``; a model
+        without either needs it (there is no sample time that fits every plant).
     method : {"tustin", "zoh"}
 
     Returns
@@ -509,6 +527,11 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
     """
     if not isinstance(design, ResidualDesign):
         raise RealizationError(f"design must be a ResidualDesign, got {type(design).__name__}")
+    if Ts is None:
+        Ts = design.model.sample_time
+        if Ts is None:
+            raise RealizationError(f"model {design.model.name!r} has no sample time: give Ts= (seconds), or [runtime] "
+                                   "Ts in the model file")
     if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not math.isfinite(Ts) or Ts <= 0:
         raise RealizationError(f"Ts must be a positive finite number of seconds, got {Ts!r}")
     if method not in METHODS:

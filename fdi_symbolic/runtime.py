@@ -148,6 +148,31 @@ def _as_data(Z: Any, nz: int, names: list[str]) -> np.ndarray:
     return A
 
 
+def _model_of(filter: DiscreteResidualFilter) -> Any:
+    return getattr(getattr(filter, "design", None), "model", None)
+
+
+def _mask_of(filter: DiscreteResidualFilter, mask: Any) -> float:
+    """*mask*, else the model file's ``[runtime] mask``; an error that says the filter's settling time otherwise."""
+    if mask is None:
+        model = _model_of(filter)
+        mask = None if model is None else model.mask
+        if mask is None:
+            raise SimulationError(
+                f"no mask: give mask= (seconds from the start without flags, while the filters settle; this filter "
+                f"settles to 1 % in {filter.settling_time:.3g} s) or [runtime] mask in the model file")
+    if isinstance(mask, bool) or not isinstance(mask, (int, float)) or not math.isfinite(mask) or mask < 0:
+        raise SimulationError(f"mask must be a finite number of seconds >= 0, got {mask!r}")
+    return float(mask)
+
+
+def _operating_point(filter: DiscreteResidualFilter) -> np.ndarray:
+    """The model file's ``[runtime] operating_point`` as a vector over the filter's inputs ``z``."""
+    model = _model_of(filter)
+    op = {} if model is None else model.operating_point
+    return np.array([op.get(name, 0.0) for name in filter.inputs], dtype=float)
+
+
 def _rising_edges(a: np.ndarray) -> int:
     a = a.astype(np.int8)
     return int(np.sum(np.diff(np.concatenate([[0], a])) == 1))
@@ -162,15 +187,16 @@ class ResidualMonitor:
         A numeric filter (``realize(..., params=...)``).
     thresholds : float or sequence of float
         ``theta_i`` of eq. 10 (one per residual, or one for all); see :func:`calibrate_thresholds`.
-    mask : float
-        Seconds from the start during which no flag is raised (the paper: 3 s).
+    mask : float, optional
+        Seconds from the start during which no flag is raised (the paper: 3 s).  Default: the model file's
+        ``[runtime] mask``; without one it must be given (the error says how long this filter takes to settle).
     signature : FaultSignature, optional
         Default: the design's signature.
     debounce : (k, n), optional
         A flag is raised when ``|r_i| > theta_i`` in at least k of the last n samples.
     z_offset : sequence of float, optional
         Subtracted from ``z = [y; u]`` before filtering (an operating-point correction, e.g. the PWM that
-        balances Coulomb friction).
+        balances Coulomb friction).  Default: the model file's ``[runtime] operating_point`` (0 for the others).
     ranges : mapping name -> (min, max), optional
         Plausible range of each signal of ``z`` in its own units (default: the model's ``signal_ranges``, from the
         model file's ``[signals]`` table, else +-1e12).  A finite sample outside its range is not data but a
@@ -204,7 +230,7 @@ class ResidualMonitor:
     'f_y1'
     """
 
-    def __init__(self, filter: DiscreteResidualFilter, thresholds: Any, mask: float = 3.0,
+    def __init__(self, filter: DiscreteResidualFilter, thresholds: Any, mask: float | None = None,
                  signature: FaultSignature | None = None, debounce: tuple[int, int] | None = None,
                  z_offset: Sequence[float] | None = None, ranges: Any = None, upper: Any = None,
                  response_times: Any = None) -> None:
@@ -215,9 +241,7 @@ class ResidualMonitor:
         self.filter = filter
         self.nz, self.nr, self.Ts = filter.nz, filter.nr, filter.Ts
         self.thresholds = _as_thresholds(thresholds, self.nr)
-        if isinstance(mask, bool) or not isinstance(mask, (int, float)) or not math.isfinite(mask) or mask < 0:
-            raise SimulationError(f"mask must be a finite number of seconds >= 0, got {mask!r}")
-        self.mask = float(mask)
+        self.mask = _mask_of(filter, mask)
         if signature is None:
             if filter.design is None:
                 raise SimulationError("no signature: pass signature= (the filter has no design)")
@@ -233,8 +257,10 @@ class ResidualMonitor:
                 raise SimulationError(f"debounce must be (k, n) with 1 <= k <= n, got {debounce!r}")
             debounce = (int(debounce[0]), int(debounce[1]))
         self.debounce = debounce
+        if z_offset is None:
+            z_offset = _operating_point(filter)
         try:
-            off = np.zeros(self.nz) if z_offset is None else np.asarray(z_offset, dtype=float).reshape(-1)
+            off = np.asarray(z_offset, dtype=float).reshape(-1)
         except (TypeError, ValueError):
             raise SimulationError(f"z_offset must be {self.nz} finite numbers, got {z_offset!r}") from None
         if off.shape != (self.nz,) or not np.all(np.isfinite(off)):
@@ -615,7 +641,8 @@ def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.nda
 
 
 def calibrate_thresholds(filter: DiscreteResidualFilter, records: Sequence[Any], margin: float = 1.5,
-                         quantile: float | None = None, mask: float = 3.0, z_offset: Sequence[float] | None = None,
+                         quantile: float | None = None, mask: float | None = None,
+                         z_offset: Sequence[float] | None = None,
                          floor: float = 0.0, z_of: Any = None) -> np.ndarray:
     """Thresholds from fault-free records: ``margin * max |r_i|`` (or the given quantile) after the mask.
 
@@ -650,6 +677,7 @@ def calibrate_thresholds(filter: DiscreteResidualFilter, records: Sequence[Any],
         raise SimulationError(f"quantile must be in (0, 1], got {quantile!r}")
     mon = ResidualMonitor(filter, thresholds=1.0, mask=mask, signature=FaultSignature(
         np.ones((filter.nr, 1), dtype=int), ["any"], list(filter.residuals)), z_offset=z_offset)
+    mask = mon.mask
     samples = []
     for rec in records:
         if hasattr(rec, "fault_labels"):

@@ -136,14 +136,20 @@ NB4 = [
     "subprocess.run([\"cc\", \"-O2\", \"-std=c99\", \"-shared\", \"-fPIC\", str(out / \"servo.c\"), \"-o\", "
     "str(out / \"libservo.so\"), \"-lm\"], check=True)\nlib = ctypes.CDLL(str(out / \"libservo.so\"))\n"
     "P = ctypes.POINTER(ctypes.c_double)\nlib.servo_run.argtypes = [P, P, ctypes.c_long, P, P]\n\n"
-    "rec = simulate(duration=20.0, faults=[SensorOffset(\"tacho\", 5.0, 15.0)], seed=1)\nZ = np.ascontiguousarray(rec.z())\n"
+    "rec = simulate(duration=20.0, faults=[SensorOffset(\"tacho\", 5.0, 15.0)], seed=1)\n"
+    "# the model is linear about the PWM that balances the Coulomb friction ([runtime] operating_point in the model\n"
+    "# file): subtract it, or r1 = r2 = -K u0 = -13.7 rpm with no fault\n"
+    "print(\"operating point:\", m.operating_point)\nZ = np.ascontiguousarray(rec.z() - [0.0, 0.0, m.operating_point[\"u\"]])\n"
     "x = np.zeros(filt.nx); R_c = np.empty((len(Z), filt.nr))\n"
     "lib.servo_run(x.ctypes.data_as(P), Z.ctypes.data_as(P), len(Z), None, R_c.ctypes.data_as(P))\nR_c[-3:]",
     "import importlib.util\nspec = importlib.util.spec_from_file_location(\"servo_gen\", out / \"servo.py\")\n"
     "mod = importlib.util.module_from_spec(spec); spec.loader.exec_module(mod)\nR_py = mod.ResidualFilter().run(Z)\n"
-    "R_rt = ResidualMonitor(filt, thresholds=1.0).run(Z).residuals\n"
+    "R_rt = ResidualMonitor(filt, thresholds=1.0, z_offset=[0.0, 0.0, 0.0]).run(Z).residuals   # Z is already offset\n"
     "print(\"C vs Python module:\", np.max(np.abs(R_c - R_py)), \" C vs runtime:\", np.max(np.abs(R_c - R_rt)))\n"
-    "assert np.allclose(R_c, R_py, rtol=1e-9, atol=1e-6) and np.allclose(R_c, R_rt, rtol=1e-9, atol=1e-6)",
+    "assert np.allclose(R_c, R_py, rtol=1e-9, atol=1e-6) and np.allclose(R_c, R_rt, rtol=1e-9, atol=1e-6)\n"
+    "t = rec.t\nprint(\"mean residuals 5-15 s (no fault) [rpm]:\", R_c[(t > 5) & (t < 15)].mean(axis=0).round(2))\n"
+    "print(\"mean residuals 18-20 s (tacho +5 rpm) [rpm]:\", R_c[t > 18].mean(axis=0).round(2))\n"
+    "assert np.all(np.abs(R_c[(t > 5) & (t < 15), :2].mean(axis=0)) < 1.0)",
 ]
 
 NB5 = [

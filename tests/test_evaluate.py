@@ -81,7 +81,7 @@ def test_dask_local_cluster_equals_local_run(small):
 
 def test_failing_scenario_is_reported_not_dropped():
     bad = Scenario("bad", (SensorOffset("tacho", 5.0, 8.0), SensorOffset("tacho", 1.0, 9.0)))
-    res = run_campaign([bad], runs=1, duration=12.0, progress=False, workers=1)
+    res = run_campaign([bad], runs=1, duration=13.0, progress=False, workers=1)
     assert int(res.summary["errors"].sum()) == 3 and "two SensorOffset" in res.runs["error"].iloc[0]
 
 
@@ -122,7 +122,7 @@ def test_onsets_after_the_end_are_refused_and_the_cli_says_so(capsys):
         run_campaign([late], runs=1, duration=10.0, progress=False)
     assert main(["compare", "--duration", "10", "--runs", "3", "--no-progress"]) == 2
     err = capsys.readouterr().err
-    assert "leaving out 12 scenario(s)" in err and "every fault scenario starts after the end" in err
+    assert err.count("\n") == 1 and "every fault scenario starts after the end of the 10 s run" in err
 
 
 def test_bad_scenarios():

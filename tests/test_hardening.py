@@ -634,7 +634,7 @@ CLI_ROWS = [
     (lambda d: ["compare", "--duration", "inf"], "--duration"),
     (lambda d: ["compare", "--duration", "2"], "--duration"),
     (lambda d: ["compare", "--seed", "-1"], "--seed"),
-    (lambda d: ["compare", "--runs", "1", "--duration", "4", "--scheduler", "localhost", "--out", str(d / "o")],
+    (lambda d: ["compare", "--runs", "1", "--duration", "30", "--scheduler", "localhost", "--out", str(d / "o")],
      "tcp://host:port"),
     (lambda d: ["demo", "--seed", "x"], "--seed"),
     (lambda d: ["compare", "--evaluations", "fast", "--out", str(d / "o")], "--evaluations"),

@@ -210,7 +210,7 @@ def test_monitor_and_codegen_refuse_a_mismatched_bound(physical, tmp_path):
     th = noise_thresholds(f, m.noise, 0.1)
     other = realize(d, params=m.nominal, Ts=2e-3)
     with pytest.raises(SimulationError, match="computed for Ts = 0.001"):
-        ResidualMonitor(other, noise_thresholds(other, m.noise, 0.1), upper=b)
+        ResidualMonitor(other, noise_thresholds(other, m.noise, 0.1), mask=0.0, upper=b)
     with pytest.raises(CodegenError, match="computed for Ts = 0.001"):
         emit(other, tmp_path / "x", "x", thresholds=th, envelope=b)
     assert not (tmp_path / "x").exists()

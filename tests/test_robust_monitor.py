@@ -120,14 +120,14 @@ def test_constant_upper_thresholds_and_bad_arguments(setup):
     assert s.decision == "no fault"
     assert mon.step([th[1] * 30, 0.0], [0.0]).decision != "no fault"
     with pytest.raises(SimulationError, match="must not be below"):
-        ResidualMonitor(f, th, upper=th / 2)
+        ResidualMonitor(f, th, mask=0.0, upper=th / 2)
     with pytest.raises(SimulationError, match="response_times must be a 3 x 3"):
-        ResidualMonitor(f, th, response_times=np.zeros((2, 3)))
+        ResidualMonitor(f, th, mask=0.0, response_times=np.zeros((2, 3)))
     other = TransferMatrixModel.from_strings([["1/(s+1)", "1/(s+2)"], ["1/(s+3)", "1/(s+4)"]],
                                              params={})
     other.declare_uncertainty()
     with pytest.raises(SimulationError, match="z_offset must be 3 finite numbers"):
-        ResidualMonitor(f, th, z_offset=[ServoParams().friction_offset, 0.0, 0.0])
+        ResidualMonitor(f, th, mask=0.0, z_offset=[ServoParams().friction_offset, 0.0, 0.0])
 
 
 def _moving_reference(t):

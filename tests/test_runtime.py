@@ -122,8 +122,9 @@ def test_unknown_pattern_is_reported_as_unknown():
         (dict(thresholds=[1.0, 1.0]), "2 thresholds for 3 residuals"),
         (dict(thresholds=[1.0, -1.0, 1.0]), "positive finite"),
         (dict(thresholds=1.0, mask=-1.0), "mask must be"),
-        (dict(thresholds=1.0, debounce=(3, 2)), "debounce must be"),
-        (dict(thresholds=1.0, z_offset=[0.0]), "z_offset must be 3"),
+        (dict(thresholds=1.0, mask=1.0, debounce=(3, 2)), "debounce must be"),
+        (dict(thresholds=1.0, mask=1.0, z_offset=[0.0]), "z_offset must be 3"),
+        (dict(thresholds=1.0), r"no mask: give mask= .*settles to 1 % in 3.\d+ s"),   # no servo constant by default
     ],
 )
 def test_bad_monitor_arguments(setup, kwargs, match):
@@ -138,7 +139,7 @@ def test_bad_data_shapes(setup):
     with pytest.raises(SimulationError, match="must be an \\(N, 3\\) array"):
         mon.run(np.zeros((5, 2)))
     with pytest.raises(SimulationError, match="fault-free"):
-        calibrate_thresholds(setup.filter, [simulate(duration=1.0, faults=[SensorOffset("tacho", 1, 0.5)])])
+        calibrate_thresholds(setup.filter, [simulate(duration=1.0, faults=[SensorOffset("tacho", 1, 0.5)])], mask=0.5)
     m = TransferMatrixModel.from_file("models/servo.toml")
     sym = realize(design_structured_residuals(m, normalize="paper"), Ts=1e-3)
     sym_free = realize(design_structured_residuals(TransferMatrixModel.from_strings(
