@@ -472,6 +472,8 @@ class TransferMatrixModel:
                 raise ModelError(f"parameter {k!r} value {v!r} is not a number") from None
             if not math.isfinite(fv):
                 raise ModelError(f"parameter {k!r} value {v!r} is not finite")
+            if fv <= 0 and any(p.name == k and p.is_positive for p in self.parameters):
+                raise ModelError(f"parameter {k!r} is declared positive, got {v!r}")
             out[k] = fv
         return out
 

@@ -32,6 +32,7 @@ from .codegen import CompiledFilter
 from .errors import SimulationError
 from .model import DEFAULT_SIGNAL_LIMIT
 from .realize import DiscreteResidualFilter
+from .records import Record
 from .signature import NO_FAULT, FaultSignature
 
 UNKNOWN = "unknown"
@@ -93,6 +94,7 @@ class MonitorResult:
     candidates: frozenset = frozenset()
     isolation_time: float | None = None
     first_decision: str | None = None
+    labelled: bool = True
 
     def summary(self) -> str:
         det = "not detected" if self.detected_at is None else (
@@ -100,8 +102,10 @@ class MonitorResult:
                                                            if self.detection_time is not None else ""))
         iso = "" if self.isolation_time is None else f" (final from +{self.isolation_time * 1e3:.0f} ms)"
         first = "" if self.first_decision in (None, self.isolated) else f"; first decision: {self.first_decision}"
-        return (f"{det}; isolated: {self.isolated}{iso}{first}; false alarms: {self.false_alarm_count}; "
-                f"invalid samples: {self.invalid_samples}")
+        alarms = (f"false alarms: {self.false_alarm_count}" if self.labelled else
+                  f"alarm onsets: {self.false_alarm_count} (the data carry no fault labels: false alarms cannot be "
+                  "told from the fault)")
+        return f"{det}; isolated: {self.isolated}{iso}{first}; {alarms}; invalid samples: {self.invalid_samples}"
 
 
 def _as_thresholds(thresholds: Any, nr: int) -> np.ndarray:
@@ -171,6 +175,13 @@ def _operating_point(filter: DiscreteResidualFilter) -> np.ndarray:
     model = _model_of(filter)
     op = {} if model is None else model.operating_point
     return np.array([op.get(name, 0.0) for name in filter.inputs], dtype=float)
+
+
+def _check_rate(record: Record, Ts: float) -> None:
+    """A record sampled at another rate than the filter would be read at the wrong time scale."""
+    if record.Ts is not None and abs(record.Ts - Ts) > 1e-6 * Ts:
+        raise SimulationError(f"the record is sampled every {record.Ts:g} s, the filter every {Ts:g} s: realize the "
+                              "filter at the record's sample time")
 
 
 def _rising_edges(a: np.ndarray) -> int:
@@ -539,6 +550,10 @@ class ResidualMonitor:
         return self._compiled.run(Z - self.z_offset)
 
     def _unpack(self, record: Any) -> tuple[np.ndarray, np.ndarray, float | None, Any]:
+        if isinstance(record, Record):
+            _check_rate(record, self.Ts)
+            return (_as_data(record.z(self.filter.inputs), self.nz, list(self.filter.inputs)), record.t,
+                    record.fault_onset, record)
         if hasattr(record, "y_encoder") and hasattr(record, "t"):
             return (_as_data(self.z_of(record), self.nz, list(self.filter.inputs)), np.asarray(record.t, dtype=float),
                     record.fault_onset, record)
@@ -570,7 +585,9 @@ class ResidualMonitor:
         return np.array([table[int(c)] for c in codes], dtype=object)
 
     def run(self, record: Any) -> MonitorResult:
-        """A whole record: a :class:`~fdi_symbolic.servo.Record` or an ``N x nz`` array of ``z``."""
+        """A whole record: a :class:`~fdi_symbolic.records.Record` (any plant; its columns picked by name, its fault
+        labels giving the onset), a :class:`~fdi_symbolic.servo.Record`, or an ``N x nz`` array of ``z`` (sampled
+        at the filter's Ts from t = 0, without labels: every alarm is then counted, none can be called false)."""
         Z, t, onset, record = self._unpack(record)
         bad, Zs = self.screen(Z)
         R = self.residuals(Zs)
@@ -591,6 +608,7 @@ class ResidualMonitor:
         overflow = np.flatnonzero(~valid & np.all(np.isfinite(Zs), axis=1))   # finite data, non-finite residuals
         decisions[overflow] = UNKNOWN
         res = summarize(t, R, flags, decisions, valid, onset, self.thresholds, record, tuple(self.signature.residuals))
+        res.labelled = record is not None
         if up is not None:
             res.extra["upper_thresholds"] = np.asarray(up)
             res.extra["states"] = state
@@ -649,8 +667,9 @@ def calibrate_thresholds(filter: DiscreteResidualFilter, records: Sequence[Any],
     Parameters
     ----------
     filter : DiscreteResidualFilter
-    records : sequence of Record, (N, nz) arrays or mappings of named columns (fault-free; arrays and mappings
-        are taken as sampled at the filter's Ts from t = 0)
+    records : sequence of records (:class:`~fdi_symbolic.records.Record` of any plant, or the servo's), (N, nz)
+        arrays or mappings of named columns (fault-free; arrays and mappings are taken as sampled at the filter's Ts
+        from t = 0)
     margin : float
         Multiplies the statistic (>= 1 keeps the calibration records below threshold).
     quantile : float in (0, 1], optional
@@ -680,7 +699,12 @@ def calibrate_thresholds(filter: DiscreteResidualFilter, records: Sequence[Any],
     mask = mon.mask
     samples = []
     for rec in records:
-        if hasattr(rec, "fault_labels"):
+        if isinstance(rec, Record):
+            if np.any(rec.fault_labels != NO_FAULT):
+                raise SimulationError("calibration records must be fault-free")
+            _check_rate(rec, filter.Ts)
+            Z, t = _as_data(rec.z(filter.inputs), filter.nz, list(filter.inputs)), rec.t
+        elif hasattr(rec, "fault_labels"):
             if np.any(np.asarray(rec.fault_labels) != NO_FAULT):
                 raise SimulationError("calibration records must be fault-free")
             Z, t = (z_of(rec) if z_of is not None else rec.z()), np.asarray(rec.t)

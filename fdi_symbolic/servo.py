@@ -33,6 +33,20 @@ import numpy as np
 import scipy.linalg as sla
 
 from .errors import SimulationError
+from .injection import (
+    ActuatorGain,
+    ActuatorOffset,
+    SensorDrift,
+    SensorDropout,
+    SensorGain,
+    SensorOffset,
+    SensorStuck,
+    _check_time,
+    _check_value,
+    _Fault,
+    register_sensor_aliases,
+    sensor_output,
+)
 
 __all__ = [
     "ServoParams", "Record", "simulate", "simulate_many", "identify", "identification_run", "IdentifiedModel",
@@ -104,192 +118,18 @@ class ServoParams:
 
 
 # ----------------------------------------------------------------------------------------------- faults
-def _check_time(t0: Any, what: str) -> float:
-    if isinstance(t0, bool) or not isinstance(t0, (int, float)) or not math.isfinite(t0) or t0 < 0:
-        raise SimulationError(f"{what}: onset time t0 = {t0!r} must be a finite number >= 0 s")
-    return float(t0)
+# the fault classes are every plant's (fdi_symbolic.injection); the servo names its outputs y1, y2 after the sensors
+register_sensor_aliases({"encoder": "y1", "tacho": "y2"})
+_CHANNELS = {"y1": "e", "y2": "t"}
 
 
-def _check_value(v: Any, what: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise SimulationError(f"{what} = {v!r} must be a finite number")
-    return float(v)
-
-
-def _check_sensor(sensor: Any) -> str:
-    if sensor not in SENSORS:
-        raise SimulationError(f"unknown sensor {sensor!r}; expected one of {sorted(SENSORS)}")
-    return sensor
-
-
-class _Fault:
-    """Base of the fault classes (each has an onset time ``t0`` in s and the fault name it causes)."""
-
-    t0: float
-
-    @property
-    def fault(self) -> str:  # pragma: no cover - overridden
-        raise NotImplementedError
-
-
-@dataclass(frozen=True, init=False)
-class SensorOffset(_Fault):
-    """Additive offset of ``size`` rpm on a sensor from ``t0`` (the paper's +5 rpm tacho fault at 15 s).
-
-    Examples
-    --------
-    >>> SensorOffset("tacho", 5.0, 15.0).fault
-    'f_y2'
-    """
-
-    sensor: str
-    size: float
-    t0: float = 15.0
-
-    def __init__(self, sensor: str, size: float, t0: float = 15.0) -> None:
-        object.__setattr__(self, "sensor", _check_sensor(sensor))
-        object.__setattr__(self, "size", _check_value(size, "SensorOffset size"))
-        object.__setattr__(self, "t0", _check_time(t0, "SensorOffset"))
-
-    @property
-    def fault(self) -> str:
-        return SENSORS[self.sensor]
-
-
-@dataclass(frozen=True, init=False)
-class SensorDrift(_Fault):
-    """Drift of ``rate`` rpm/s on a sensor from ``t0``.
-
-    Examples
-    --------
-    >>> SensorDrift("encoder", 1.0).fault
-    'f_y1'
-    """
-
-    sensor: str
-    rate: float
-    t0: float = 15.0
-
-    def __init__(self, sensor: str, rate: float, t0: float = 15.0) -> None:
-        object.__setattr__(self, "sensor", _check_sensor(sensor))
-        object.__setattr__(self, "rate", _check_value(rate, "SensorDrift rate"))
-        object.__setattr__(self, "t0", _check_time(t0, "SensorDrift"))
-
-    @property
-    def fault(self) -> str:
-        return SENSORS[self.sensor]
-
-
-@dataclass(frozen=True, init=False)
-class SensorGain(_Fault):
-    """Sensor gain multiplied by ``factor`` from ``t0``.
-
-    Examples
-    --------
-    >>> SensorGain("tacho", 1.25).factor
-    1.25
-    """
-
-    sensor: str
-    factor: float
-    t0: float = 15.0
-
-    def __init__(self, sensor: str, factor: float, t0: float = 15.0) -> None:
-        object.__setattr__(self, "sensor", _check_sensor(sensor))
-        object.__setattr__(self, "factor", _check_value(factor, "SensorGain factor"))
-        object.__setattr__(self, "t0", _check_time(t0, "SensorGain"))
-
-    @property
-    def fault(self) -> str:
-        return SENSORS[self.sensor]
-
-
-@dataclass(frozen=True, init=False)
-class SensorStuck(_Fault):
-    """Sensor output frozen at its value at ``t0``.
-
-    Examples
-    --------
-    >>> SensorStuck("tacho", 20.0).t0
-    20.0
-    """
-
-    sensor: str
-    t0: float = 15.0
-
-    def __init__(self, sensor: str, t0: float = 15.0) -> None:
-        object.__setattr__(self, "sensor", _check_sensor(sensor))
-        object.__setattr__(self, "t0", _check_time(t0, "SensorStuck"))
-
-    @property
-    def fault(self) -> str:
-        return SENSORS[self.sensor]
-
-
-@dataclass(frozen=True, init=False)
-class SensorDropout(_Fault):
-    """Sensor output drops to zero from ``t0``.
-
-    Examples
-    --------
-    >>> SensorDropout("encoder").fault
-    'f_y1'
-    """
-
-    sensor: str
-    t0: float = 15.0
-
-    def __init__(self, sensor: str, t0: float = 15.0) -> None:
-        object.__setattr__(self, "sensor", _check_sensor(sensor))
-        object.__setattr__(self, "t0", _check_time(t0, "SensorDropout"))
-
-    @property
-    def fault(self) -> str:
-        return SENSORS[self.sensor]
-
-
-@dataclass(frozen=True, init=False)
-class ActuatorGain(_Fault):
-    """The applied PWM is the commanded one times ``factor`` from ``t0`` (gain loss: factor < 1).
-
-    Examples
-    --------
-    >>> ActuatorGain(0.8).fault
-    'f_u'
-    """
-
-    factor: float
-    t0: float = 15.0
-
-    def __init__(self, factor: float, t0: float = 15.0) -> None:
-        object.__setattr__(self, "factor", _check_value(factor, "ActuatorGain factor"))
-        object.__setattr__(self, "t0", _check_time(t0, "ActuatorGain"))
-
-    @property
-    def fault(self) -> str:
-        return "f_u"
-
-
-@dataclass(frozen=True, init=False)
-class ActuatorOffset(_Fault):
-    """PWM offset from ``t0``; ``size`` in rpm of steady speed (converted with the linear gain of the rig).
-
-    Examples
-    --------
-    >>> ActuatorOffset(5.0).fault
-    'f_u'
-    """
-
-    size: float
-    t0: float = 15.0
-
-    def __init__(self, size: float, t0: float = 15.0) -> None:
-        object.__setattr__(self, "size", _check_value(size, "ActuatorOffset size"))
-        object.__setattr__(self, "t0", _check_time(t0, "ActuatorOffset"))
-
-    @property
-    def fault(self) -> str:
-        return "f_u"
+def _channel(f: Any) -> str:
+    """The servo's sensor channel of a sensor fault ("e" encoder / y1, "t" tacho / y2)."""
+    ch = _CHANNELS.get(sensor_output(f.sensor))
+    if ch is None:
+        raise SimulationError(f"{type(f).__name__} on {f.sensor!r}: the servo's sensors are 'encoder' (y1) and "
+                              "'tacho' (y2)")
+    return ch
 
 
 @dataclass(frozen=True, init=False)
@@ -470,11 +310,13 @@ def _fault_vector(faults: Sequence[Any], p: ServoParams, tacho_gain: float, Ts: 
     for f in faults:
         if not isinstance(f, FAULT_TYPES):
             raise SimulationError(f"unknown fault {f!r}; expected one of {[c.__name__ for c in FAULT_TYPES]}")
-        slot = (type(f).__name__, getattr(f, "sensor", None))
+        slot = (type(f).__name__, sensor_output(f.sensor) if hasattr(f, "sensor") else None)
         if slot in seen:
             raise SimulationError(f"two {slot[0]} faults on the same channel in one run: combine them into one")
         seen.add(slot)
-        ch = {"tacho": "t", "encoder": "e"}.get(getattr(f, "sensor", ""), "")
+        ch = _channel(f) if hasattr(f, "sensor") else ""
+        if isinstance(f, (ActuatorGain, ActuatorOffset)) and f.input != "u":
+            raise SimulationError(f"{type(f).__name__} on {f.input!r}: the servo's only input is 'u' (the PWM)")
         if isinstance(f, SensorOffset):
             v[f"{ch}_off"], v[f"{ch}_off_t0"] = f.size, f.t0
         elif isinstance(f, SensorDrift):

@@ -6,9 +6,10 @@ from pathlib import Path
 import pytest
 
 # lowest first; a module may import only modules listed before it
-ORDER = ["errors", "files", "parsing", "roundoff", "model", "polyalg", "intervals", "signature", "faults", "structures", "design",
+ORDER = ["errors", "files", "parsing", "records", "injection", "roundoff", "model", "polyalg", "intervals", "signature",
+         "faults", "structures", "design",
          "uncertainty",
-         "realize", "thresholds", "gains", "modelerror", "codegen", "servo",
+         "realize", "plant", "thresholds", "gains", "modelerror", "codegen", "servo",
          "runtime", "modelbank", "experiments", "evaluate", "cli"]
 PKG = Path(__file__).resolve().parent.parent / "fdi_symbolic"
 

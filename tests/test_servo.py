@@ -126,11 +126,12 @@ def test_csv_round_trip(tmp_path):
 @pytest.mark.parametrize(
     "call, match",
     [
-        (lambda: SensorOffset("hall", 5.0, 1.0), "unknown sensor 'hall'"),
+        (lambda: simulate(duration=1.0, faults=[SensorOffset("hall", 5.0, 0.5)]), "the servo's sensors are 'encoder'"),
+        (lambda: SensorOffset("2y", 5.0, 1.0), "not a signal name"),
         (lambda: SensorOffset("tacho", 5.0, -1.0), "t0 = -1.0 must be a finite number >= 0"),
         (lambda: SensorOffset("tacho", float("nan"), 1.0), "size = nan must be a finite"),
-        (lambda: SensorDrift("tacho", float("inf")), "rate = inf"),
-        (lambda: ActuatorGain("half"), "factor = 'half'"),
+        (lambda: SensorDrift("tacho", float("inf"), 1.0), "rate = inf"),
+        (lambda: ActuatorGain("half", 1.0), "factor = 'half'"),
         (lambda: simulate(duration=-1.0), "duration must be a positive"),
         (lambda: simulate(Ts=0.0), "Ts must be a positive"),
         (lambda: simulate(duration=0.001), "fewer than 2 samples"),

@@ -1,0 +1,278 @@
+"""Faults a simulator injects into a plant, for any model: each names the signal it corrupts and its onset ``t0``.
+
+Sensor faults take an output name (``SensorOffset("h1", 0.01, t0=600.0)``), actuator faults an input name
+(``ActuatorGain(0.5, t0=100.0, input="q1")``), and a :class:`ProcessFault` gives its own column (how a step of its
+size enters the outputs, like a design's ``extra_faults``).  Each fault's ``fault`` is the name of the design fault
+it causes (``f_<signal>``, or the process fault's name), which is the record's fault label.  A plant may register
+aliases for its outputs: the servo names its ``y1``/``y2`` ``"encoder"``/``"tacho"`` (:func:`register_sensor_aliases`).
+
+Examples
+--------
+>>> SensorOffset("h1", 0.01, 600.0).fault, ActuatorGain(0.5, 100.0, input="q2").fault
+('f_h1', 'f_q2')
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from .errors import SimulationError
+from .parsing import is_identifier
+
+__all__ = ["SensorOffset", "SensorDrift", "SensorGain", "SensorStuck", "SensorDropout", "ActuatorGain",
+           "ActuatorOffset", "ProcessFault", "register_sensor_aliases", "sensor_output", "GENERIC_FAULTS"]
+
+#: alias -> output name, registered by plants that name their sensors (the servo: encoder -> y1, tacho -> y2)
+_ALIASES: dict[str, str] = {}
+
+
+def register_sensor_aliases(aliases: Mapping[str, str]) -> None:
+    """Let faults name a plant's outputs by these aliases (``{"tacho": "y2"}``): the fault label is then that of the
+    output (``f_y2``).
+
+    Examples
+    --------
+    >>> register_sensor_aliases({"tacho": "y2"})
+    >>> SensorStuck("tacho", 1.0).fault
+    'f_y2'
+    """
+    for k, v in aliases.items():
+        if not (is_identifier(k) and is_identifier(v)):
+            raise SimulationError(f"sensor alias {k!r} -> {v!r}: both must be signal names")
+        if _ALIASES.get(k, v) != v:
+            raise SimulationError(f"sensor alias {k!r} already names output {_ALIASES[k]!r}")
+    _ALIASES.update(aliases)
+
+
+def sensor_output(sensor: str) -> str:
+    """The output a sensor name stands for (itself unless it is a registered alias).
+
+    Examples
+    --------
+    >>> sensor_output("h1")
+    'h1'
+    """
+    return _ALIASES.get(sensor, sensor)
+
+
+def _check_time(t0: Any, what: str) -> float:
+    if isinstance(t0, bool) or not isinstance(t0, (int, float)) or not math.isfinite(t0) or t0 < 0:
+        raise SimulationError(f"{what}: onset time t0 = {t0!r} must be a finite number >= 0 s")
+    return float(t0)
+
+
+def _check_value(v: Any, what: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise SimulationError(f"{what} = {v!r} must be a finite number")
+    return float(v)
+
+
+def _check_signal(name: Any, what: str) -> str:
+    if not (isinstance(name, str) and is_identifier(name)):
+        raise SimulationError(f"{what}: {name!r} is not a signal name (an output or input of the model, e.g. 'y1')")
+    return name
+
+
+class _Fault:
+    """Base of the fault classes (each has an onset time ``t0`` in s and the fault name it causes)."""
+
+    t0: float
+
+    @property
+    def fault(self) -> str:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+
+class _SensorFault(_Fault):
+    sensor: str
+
+    @property
+    def fault(self) -> str:
+        return f"f_{sensor_output(self.sensor)}"
+
+    @property
+    def output(self) -> str:
+        """The output this fault corrupts."""
+        return sensor_output(self.sensor)
+
+
+@dataclass(frozen=True, init=False)
+class SensorOffset(_SensorFault):
+    """Additive offset of ``size`` (the output's units) on a sensor from ``t0``.
+
+    Examples
+    --------
+    >>> SensorOffset("y2", 5.0, 15.0).fault
+    'f_y2'
+    """
+
+    sensor: str
+    size: float
+    t0: float
+
+    def __init__(self, sensor: str, size: float, t0: float) -> None:
+        object.__setattr__(self, "sensor", _check_signal(sensor, "SensorOffset sensor"))
+        object.__setattr__(self, "size", _check_value(size, "SensorOffset size"))
+        object.__setattr__(self, "t0", _check_time(t0, "SensorOffset"))
+
+
+@dataclass(frozen=True, init=False)
+class SensorDrift(_SensorFault):
+    """Drift of ``rate`` (output units per second) on a sensor from ``t0``.
+
+    Examples
+    --------
+    >>> SensorDrift("h3", 0.001, 10.0).fault
+    'f_h3'
+    """
+
+    sensor: str
+    rate: float
+    t0: float
+
+    def __init__(self, sensor: str, rate: float, t0: float) -> None:
+        object.__setattr__(self, "sensor", _check_signal(sensor, "SensorDrift sensor"))
+        object.__setattr__(self, "rate", _check_value(rate, "SensorDrift rate"))
+        object.__setattr__(self, "t0", _check_time(t0, "SensorDrift"))
+
+
+@dataclass(frozen=True, init=False)
+class SensorGain(_SensorFault):
+    """Sensor gain multiplied by ``factor`` from ``t0``.
+
+    Examples
+    --------
+    >>> SensorGain("y1", 1.25, 15.0).factor
+    1.25
+    """
+
+    sensor: str
+    factor: float
+    t0: float
+
+    def __init__(self, sensor: str, factor: float, t0: float) -> None:
+        object.__setattr__(self, "sensor", _check_signal(sensor, "SensorGain sensor"))
+        object.__setattr__(self, "factor", _check_value(factor, "SensorGain factor"))
+        object.__setattr__(self, "t0", _check_time(t0, "SensorGain"))
+
+
+@dataclass(frozen=True, init=False)
+class SensorStuck(_SensorFault):
+    """Sensor output frozen at its value at ``t0``.
+
+    Examples
+    --------
+    >>> SensorStuck("y1", 20.0).t0
+    20.0
+    """
+
+    sensor: str
+    t0: float
+
+    def __init__(self, sensor: str, t0: float) -> None:
+        object.__setattr__(self, "sensor", _check_signal(sensor, "SensorStuck sensor"))
+        object.__setattr__(self, "t0", _check_time(t0, "SensorStuck"))
+
+
+@dataclass(frozen=True, init=False)
+class SensorDropout(_SensorFault):
+    """Sensor output drops to zero from ``t0``.
+
+    Examples
+    --------
+    >>> SensorDropout("y1", 3.0).fault
+    'f_y1'
+    """
+
+    sensor: str
+    t0: float
+
+    def __init__(self, sensor: str, t0: float) -> None:
+        object.__setattr__(self, "sensor", _check_signal(sensor, "SensorDropout sensor"))
+        object.__setattr__(self, "t0", _check_time(t0, "SensorDropout"))
+
+
+@dataclass(frozen=True, init=False)
+class ActuatorGain(_Fault):
+    """The applied input is the commanded one times ``factor`` from ``t0`` (gain loss: factor < 1).
+
+    Examples
+    --------
+    >>> ActuatorGain(0.8, 15.0).fault                       # the input "u" (the default name of a single input)
+    'f_u'
+    """
+
+    factor: float
+    t0: float
+    input: str = "u"
+
+    def __init__(self, factor: float, t0: float, input: str = "u") -> None:
+        object.__setattr__(self, "factor", _check_value(factor, "ActuatorGain factor"))
+        object.__setattr__(self, "t0", _check_time(t0, "ActuatorGain"))
+        object.__setattr__(self, "input", _check_signal(input, "ActuatorGain input"))
+
+    @property
+    def fault(self) -> str:
+        return f"f_{self.input}"
+
+
+@dataclass(frozen=True, init=False)
+class ActuatorOffset(_Fault):
+    """An additive offset of ``size`` on the applied input from ``t0``, in the input's units (the servo's own
+    simulator reads it in rpm of steady speed, converted with the rig's gain: its historical unit).
+
+    Examples
+    --------
+    >>> ActuatorOffset(0.002, 50.0, input="q1").fault
+    'f_q1'
+    """
+
+    size: float
+    t0: float
+    input: str = "u"
+
+    def __init__(self, size: float, t0: float, input: str = "u") -> None:
+        object.__setattr__(self, "size", _check_value(size, "ActuatorOffset size"))
+        object.__setattr__(self, "t0", _check_time(t0, "ActuatorOffset"))
+        object.__setattr__(self, "input", _check_signal(input, "ActuatorOffset input"))
+
+    @property
+    def fault(self) -> str:
+        return f"f_{self.input}"
+
+
+@dataclass(frozen=True, init=False)
+class ProcessFault(_Fault):
+    """A process fault named *name*: a step of ``size`` from ``t0`` entering the outputs through *column* (one
+    transfer-function entry per output, strings or sympy expressions, as a design's ``extra_faults``).
+
+    Examples
+    --------
+    >>> ProcessFault("leak", ["-1/(1.5*s + 0.5)", "0", "0"], 0.001, 300.0).fault
+    'leak'
+    """
+
+    name: str
+    column: tuple
+    size: float
+    t0: float
+
+    def __init__(self, name: str, column: Sequence[Any], size: float, t0: float) -> None:
+        object.__setattr__(self, "name", _check_signal(name, "ProcessFault name"))
+        if isinstance(column, (str, bytes)) or not isinstance(column, Sequence) or not column:
+            raise SimulationError(f"ProcessFault {name!r}: column must be a list with one entry per output")
+        object.__setattr__(self, "column", tuple(column))
+        object.__setattr__(self, "size", _check_value(size, "ProcessFault size"))
+        object.__setattr__(self, "t0", _check_time(t0, "ProcessFault"))
+
+    @property
+    def fault(self) -> str:
+        return self.name
+
+
+#: the fault classes every plant's simulator understands
+GENERIC_FAULTS = (SensorOffset, SensorDrift, SensorGain, SensorStuck, SensorDropout, ActuatorGain, ActuatorOffset,
+                  ProcessFault)

@@ -1,0 +1,275 @@
+"""A linear simulator for any model: the plant of a model file as an engineer's own test rig.
+
+:func:`simulate_model` realizes ``[G, Gd, g_process]`` at the parameter values exactly (minimal realization over the
+rationals, :mod:`fdi_symbolic.realize`), discretizes it exactly for inputs held between samples (zero-order hold,
+the matrix exponential), and runs it on given inputs, disturbances and the faults of :mod:`fdi_symbolic.injection`:
+sensor faults corrupt the readings, actuator faults the applied inputs (the record keeps the commanded ones, which
+is what a monitor sees), process faults enter through their own columns.  Sensor noise is white and Gaussian, per
+output.  The result is a :class:`~fdi_symbolic.records.Record` labelled with the faults active at each sample.
+
+The plant starts at rest (``x = 0``, the model's operating point) unless ``start="steady"``, which starts it at the
+steady state of the first input sample (stable plants).
+
+Examples
+--------
+>>> import numpy as np
+>>> from fdi_symbolic import TransferMatrixModel
+>>> from fdi_symbolic.injection import SensorOffset
+>>> m = TransferMatrixModel.from_strings([["2/(s + 1)"], ["1/(s + 2)"]])
+>>> rec = simulate_model(m, np.ones((2000, 1)), Ts=0.01, faults=[SensorOffset("y1", 0.5, 10.0)], noise=0)
+>>> round(float(rec.y[-1, 0]), 3), rec.fault_labels[-1], rec.fault_onset     # 2 at steady state, + 0.5
+(2.5, 'f_y1', 10.0)
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import sympy as sp
+from sympy import QQ
+
+from .errors import FDIError, SimulationError
+from .faults import make_faults
+from .injection import (
+    GENERIC_FAULTS,
+    ActuatorGain,
+    ActuatorOffset,
+    ProcessFault,
+    SensorDrift,
+    SensorDropout,
+    SensorGain,
+    SensorOffset,
+    SensorStuck,
+    sensor_output,
+)
+from .model import TransferMatrixModel
+from .realize import _to_float, continuous_realization, minimal_realization
+from .records import NO_FAULT_LABEL, Record
+
+__all__ = ["simulate_model", "discrete_plant"]
+
+
+def _values(model: TransferMatrixModel, params: Mapping[str, float] | None) -> dict[str, float]:
+    values = dict(model.nominal)
+    if params:
+        try:
+            values.update(model.validate_params(params))
+        except FDIError as exc:
+            raise SimulationError(str(exc)) from None
+    missing = [p.name for p in model.parameters if p.name not in values]
+    if missing:
+        raise SimulationError(f"parameters {missing} have no value: give them (params=, or value = in the model file)")
+    return values
+
+
+def discrete_plant(model: TransferMatrixModel, Ts: float, params: Mapping[str, float] | None = None,
+                   columns: Sequence[Sequence[Any]] = ()) -> tuple[np.ndarray, ...]:
+    """``(A, B, C, D)``: the zero-order-hold discretization at *Ts* of a minimal realization of ``[G, Gd, columns]``
+    at the parameter values (nominal, updated by *params*); its inputs are ``u``, then ``d``, then one per column.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel
+    >>> A, B, C, D = discrete_plant(TransferMatrixModel.from_strings([["1/(s + 1)"]]), Ts=0.1)
+    >>> round(float(A[0, 0]), 6)                       # exp(-0.1)
+    0.904837
+    """
+    from scipy.signal import cont2discrete
+
+    if not isinstance(model, TransferMatrixModel):
+        raise SimulationError(f"model must be a TransferMatrixModel, got {type(model).__name__}")
+    values = _values(model, params)
+    sub = {model.parameter(k): sp.Rational(repr(float(v))) for k, v in values.items()}
+    s = model.s
+    M = sp.Matrix.hstack(*(m for m in (model.G, model.Gd) if m.cols), *(sp.Matrix(list(c)) for c in columns)) \
+        if (model.nu or model.nd or columns) else sp.zeros(model.ny, 0)
+    if M.cols == 0:
+        return np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((model.ny, 0)), np.zeros((model.ny, 0))
+    rows = []
+    for i in range(M.rows):
+        row = []
+        for j in range(M.cols):
+            num, den = sp.fraction(sp.cancel(sp.sympify(M[i, j]).subs(sub)))
+            pn, pd = sp.Poly(num, s, domain=QQ), sp.Poly(den, s, domain=QQ)
+            if pd.is_zero or pn.degree() > pd.degree():
+                raise SimulationError(f"entry [{i},{j}] of the plant is undefined or improper at {values}")
+            lc = pd.LC()
+            row.append((pn.quo_ground(lc), pd.quo_ground(lc)))
+        rows.append(row)
+    Ac, Bc, Cc, Dc = (_to_float(X) for X in minimal_realization(*continuous_realization(rows)))
+    if Ac.size == 0:
+        return np.zeros((0, 0)), np.zeros((0, M.cols)), np.zeros((M.rows, 0)), Dc
+    Ad, Bd, Cd, Dd, _ = cont2discrete((Ac, Bc, Cc, Dc), float(Ts), method="zoh")
+    return np.asarray(Ad), np.asarray(Bd), np.asarray(Cd), np.asarray(Dd)
+
+
+def _array(x: Any, n: int | None, cols: int, what: str) -> np.ndarray:
+    try:
+        a = np.asarray(x, dtype=float)
+    except (TypeError, ValueError):
+        raise SimulationError(f"{what} must be an array of numbers") from None
+    if a.ndim == 1 and cols == 1:
+        a = a[:, None]
+    if a.ndim != 2 or a.shape[1] != cols or (n is not None and a.shape[0] != n):
+        want = f"({'N' if n is None else n}, {cols})"
+        raise SimulationError(f"{what} must be an {want} array, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise SimulationError(f"{what} must be finite (NaN or inf in the inputs of a simulation)")
+    return a
+
+
+def _sigmas(model: TransferMatrixModel, noise: Any) -> np.ndarray:
+    if noise is None:
+        return np.array([model.noise.get(y, 0.0) for y in model.outputs])
+    if isinstance(noise, Mapping):
+        unknown = [k for k in noise if k not in model.outputs]
+        if unknown:
+            raise SimulationError(f"noise names unknown outputs {unknown}; the outputs are {list(model.outputs)}")
+        sig = np.array([noise.get(y, 0.0) for y in model.outputs], dtype=float)
+    else:
+        try:
+            sig = np.broadcast_to(np.asarray(noise, dtype=float), (model.ny,)).copy()
+        except (TypeError, ValueError):
+            raise SimulationError(f"noise must be None, a number, {model.ny} numbers or a mapping output -> sigma, "
+                                  f"got {noise!r}") from None
+    if not np.all(np.isfinite(sig)) or np.any(sig < 0):
+        raise SimulationError(f"noise standard deviations must be finite and >= 0, got {sig.tolist()}")
+    return sig
+
+
+def _check_faults(model: TransferMatrixModel, faults: Sequence[Any]) -> list[Any]:
+    if isinstance(faults, (str, bytes)) or not isinstance(faults, Sequence):
+        raise SimulationError(f"faults must be a list of fault objects, got {faults!r}")
+    seen = set()
+    for f in faults:
+        if not isinstance(f, GENERIC_FAULTS):
+            raise SimulationError(f"unknown fault {f!r}; expected one of {[c.__name__ for c in GENERIC_FAULTS]}")
+        if hasattr(f, "sensor") and sensor_output(f.sensor) not in model.outputs:
+            raise SimulationError(f"{type(f).__name__} on {f.sensor!r}: not an output of model {model.name!r} "
+                                  f"(outputs {list(model.outputs)})")
+        if isinstance(f, (ActuatorGain, ActuatorOffset)) and f.input not in model.inputs:
+            raise SimulationError(f"{type(f).__name__} on {f.input!r}: not an input of model {model.name!r} "
+                                  f"(inputs {list(model.inputs)})")
+        if isinstance(f, ProcessFault) and len(f.column) != model.ny:
+            raise SimulationError(f"ProcessFault {f.name!r}: column has {len(f.column)} entries, the model "
+                                  f"{model.ny} outputs")
+        slot = (type(f).__name__, getattr(f, "output", None) or getattr(f, "input", None) or getattr(f, "name", None))
+        if slot in seen:
+            raise SimulationError(f"two {slot[0]} faults on {slot[1]!r} in one run: combine them into one")
+        seen.add(slot)
+    return list(faults)
+
+
+def simulate_model(model: TransferMatrixModel, u: Any, Ts: float | None = None, faults: Sequence[Any] = (),
+                   noise: Any = None, disturbances: Any = None, seed: int = 0,
+                   params: Mapping[str, float] | None = None, start: str = "rest") -> Record:
+    """Simulate the model's plant on inputs *u* (``N x nu``) sampled every *Ts* seconds; see the module.
+
+    Parameters
+    ----------
+    model : TransferMatrixModel
+    u : array (N, nu)
+        Commanded inputs, held between samples (for ``nu = 0``: an ``(N, 0)`` array).
+    Ts : float, optional
+        Sample time in seconds (default: the model's ``[runtime] Ts``).
+    faults : sequence of :mod:`fdi_symbolic.injection` faults
+    noise : None, number, sequence or mapping output -> sigma
+        Sensor noise standard deviations (default: the model's declared ``[signals] noise``; 0 for none).
+    disturbances : array (N, nd), optional
+        The model's disturbance inputs (default 0).
+    seed : int
+    params : mapping, optional
+        The plant's parameter values (default: nominal): a plant that differs from the design model.
+    start : "rest" or "steady"
+
+    Returns
+    -------
+    Record
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fdi_symbolic import TransferMatrixModel
+    >>> from fdi_symbolic.injection import ActuatorGain
+    >>> m = TransferMatrixModel.from_strings([["1/(s + 1)"]])
+    >>> rec = simulate_model(m, np.ones((1000, 1)), Ts=0.01, faults=[ActuatorGain(0.5, 5.0)], noise=0)
+    >>> round(float(rec.y[-1, 0]), 2), float(rec.u[-1, 0])   # half the gain; the record keeps the command
+    (0.5, 1.0)
+    """
+    if not isinstance(model, TransferMatrixModel):
+        raise SimulationError(f"model must be a TransferMatrixModel, got {type(model).__name__}")
+    if Ts is None:
+        Ts = model.sample_time
+        if Ts is None:
+            raise SimulationError(f"model {model.name!r} has no sample time: give Ts= or [runtime] Ts in the model file")
+    if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not math.isfinite(Ts) or Ts <= 0:
+        raise SimulationError(f"Ts must be a positive number of seconds, got {Ts!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise SimulationError(f"seed must be an integer >= 0, got {seed!r}")
+    if start not in ("rest", "steady"):
+        raise SimulationError(f"start must be 'rest' or 'steady', got {start!r}")
+    U = _array(u, None, model.nu, "u")
+    N = U.shape[0]
+    if N < 2:
+        raise SimulationError(f"u has {N} samples: a simulation needs at least 2")
+    Dist = np.zeros((N, model.nd)) if disturbances is None else _array(disturbances, N, model.nd, "disturbances")
+    faults = _check_faults(model, faults)
+    sig = _sigmas(model, noise)
+    process = [f for f in faults if isinstance(f, ProcessFault)]
+    try:
+        columns = [list(make_faults(model, {f.name: list(f.column)})[0].column) for f in process]
+    except FDIError as exc:
+        raise SimulationError(f"process fault column: {exc}") from None
+    A, B, C, D = discrete_plant(model, float(Ts), params, columns)
+    t = np.arange(N) * float(Ts)
+    applied = U.copy()
+    for f in faults:
+        if isinstance(f, ActuatorGain):
+            j = model.inputs.index(f.input)
+            applied[t >= f.t0, j] *= f.factor
+        elif isinstance(f, ActuatorOffset):
+            j = model.inputs.index(f.input)
+            applied[t >= f.t0, j] += f.size
+    P = np.column_stack([np.where(t >= f.t0, f.size, 0.0) for f in process]) if process else np.zeros((N, 0))
+    W = np.column_stack([applied, Dist, P])
+    n = A.shape[0]
+    x = np.zeros(n)
+    if start == "steady" and n:
+        try:
+            x = np.linalg.solve(np.eye(n) - A, B @ W[0])
+        except np.linalg.LinAlgError:
+            raise SimulationError("start='steady' needs a plant without integrators (I - A is singular)") from None
+    Y = np.empty((N, model.ny))
+    BW = W @ B.T if n else np.zeros((N, 0))
+    for k in range(N):
+        Y[k] = C @ x
+        x = A @ x + BW[k]
+    Y += W @ D.T
+    rng = np.random.default_rng(seed)
+    Y += rng.standard_normal(Y.shape) * sig
+    for f in faults:
+        if not hasattr(f, "sensor"):
+            continue
+        i = model.outputs.index(f.output)
+        on = t >= f.t0
+        if isinstance(f, SensorOffset):
+            Y[on, i] += f.size
+        elif isinstance(f, SensorDrift):
+            Y[on, i] += f.rate * (t[on] - f.t0)
+        elif isinstance(f, SensorGain):
+            Y[on, i] *= f.factor
+        elif isinstance(f, SensorStuck):
+            k0 = int(np.argmax(on)) if on.any() else None
+            if k0 is not None:
+                Y[on, i] = Y[k0, i]
+        elif isinstance(f, SensorDropout):
+            Y[on, i] = 0.0
+    labels = np.full(N, NO_FAULT_LABEL, dtype=object)
+    for t0 in sorted({f.t0 for f in faults}):         # the label changes only at the onsets
+        labels[t >= t0] = "+".join(sorted({f.fault for f in faults if f.t0 <= t0}))
+    return Record(t, Y, U, model.outputs, model.inputs, labels,
+                  meta={"model": model.name, "Ts": float(Ts), "seed": seed, "faults": [repr(f) for f in faults],
+                        "params": dict(params or {})})

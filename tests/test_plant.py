@@ -1,0 +1,143 @@
+"""Issue 13 points 1-2: records and a linear simulator for any model, and the monitor on an engineer's own plant
+(the three tanks of models/three_tank.toml: three level sensors, two pumps, ~90 s time constants, an unmeasured
+inflow as a disturbance)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+from fdi_symbolic.errors import SimulationError
+from fdi_symbolic.injection import (
+    ActuatorGain,
+    ActuatorOffset,
+    ProcessFault,
+    SensorDrift,
+    SensorDropout,
+    SensorGain,
+    SensorOffset,
+    SensorStuck,
+)
+from fdi_symbolic.plant import simulate_model
+from fdi_symbolic.records import Record
+from fdi_symbolic.runtime import ResidualMonitor, calibrate_thresholds
+
+
+@pytest.fixture(scope="module")
+def tanks():
+    m = TransferMatrixModel.from_file("models/three_tank.toml")
+    f = realize(design_structured_residuals(m), params=m.nominal)          # Ts from [runtime]
+    n = 2400                                                                 # 20 minutes at 0.5 s
+    t = np.arange(n) * 0.5
+    U = np.column_stack([0.02 + 0.01 * (t > 300), np.full(n, 0.01)])          # a pump step at 300 s
+    q3 = (0.005 * (t > 150))[:, None]                                         # the unmeasured inflow steps at 150 s
+    return m, f, t, U, q3
+
+
+def test_three_tank_monitor_detects_and_isolates_a_level_offset(tanks):
+    """Calibrated from a fault-free array record (not a servo record), with the mask and sample time of the model
+    file: no false alarm in 20 fault-free minutes, a 1 cm offset of the h3 sensor isolated as f_h3, and one of the
+    h1 sensor reported as the candidate set {f_h1, f_q1} (a tank's sensor and pump look alike), never as one
+    wrong fault."""
+    m, f, t, U, q3 = tanks
+    assert f.Ts == 0.5 and m.mask == 120.0
+    th = calibrate_thresholds(f, [simulate_model(m, U, disturbances=q3, seed=1).z()])
+    mon = ResidualMonitor(f, th)
+    free = mon.run(simulate_model(m, U, disturbances=q3, seed=2))
+    assert free.false_alarm_count == 0 and free.isolated == "no fault"
+    rec = simulate_model(m, U, faults=[SensorOffset("h3", 0.01, 600.0)], disturbances=q3, seed=3)
+    assert rec.fault_onset == 600.0 and rec.fault_labels[-1] == "f_h3"
+    res = mon.run(rec)
+    assert res.isolated == "f_h3" and res.false_alarm_count == 0 and res.detection_time < 30.0
+    singles = {d for d in res.decisions.astype(str) if d not in ("no fault", "unknown") and "|" not in d}
+    assert singles == {"f_h3"}
+    res1 = mon.run(simulate_model(m, U, faults=[SensorOffset("h1", 0.01, 600.0)], disturbances=q3, seed=4))
+    assert res1.candidates == {"f_h1", "f_q1"} and res1.false_alarm_count == 0
+    assert all("f_h1" in d.split("|") for d in res1.decisions[t >= 700].astype(str) if d != "no fault")
+
+
+def test_unlabelled_arrays_do_not_call_the_fault_a_false_alarm(tanks):
+    m, f, t, U, q3 = tanks
+    th = calibrate_thresholds(f, [simulate_model(m, U, disturbances=q3, seed=1)])
+    rec = simulate_model(m, U, faults=[SensorOffset("h3", 0.01, 600.0)], disturbances=q3, seed=3)
+    text = ResidualMonitor(f, th).run(rec.z()).summary()
+    assert "alarm onsets" in text and "carry no fault labels" in text and "false alarms" not in text.split(";")[2]
+
+
+def test_zero_order_hold_is_exact_and_faults_act_as_named():
+    m = TransferMatrixModel.from_strings([["2/(s + 1)", "0"], ["1/(s + 2)", "1/(s + 1)"]], inputs=["a", "b"])
+    Ts, n = 0.1, 400
+    t = np.arange(n) * Ts
+    U = np.ones((n, 2))
+    rec = simulate_model(m, U, Ts=Ts, noise=0)
+    assert np.allclose(rec.y[:, 0], 2 * (1 - np.exp(-t)), atol=1e-12)          # a step through ZOH: exact
+    base = rec.y
+    cases = [
+        (SensorDrift("y1", 0.5, 10.0), lambda y: np.allclose(y[t >= 10, 0] - base[t >= 10, 0], 0.5 * (t[t >= 10] - 10))),
+        (SensorGain("y2", 2.0, 10.0), lambda y: np.allclose(y[t >= 10, 1], 2 * base[t >= 10, 1])),
+        (SensorStuck("y1", 10.0), lambda y: np.all(y[t >= 10, 0] == base[t == 10, 0])),
+        (SensorDropout("y2", 10.0), lambda y: np.all(y[t >= 10, 1] == 0)),
+        (ActuatorGain(0.0, 10.0, input="b"), lambda y: abs(y[-1, 1] - 0.5) < 1e-6),          # only a's 1/(s+2) left
+        (ActuatorOffset(1.0, 10.0, input="a"), lambda y: abs(y[-1, 0] - 4.0) < 1e-6),
+        (ProcessFault("leak", ["0", "-1/(s + 3)"], 3.0, 10.0), lambda y: abs(y[-1, 1] - (base[-1, 1] - 1)) < 1e-6),
+    ]
+    for fault, ok in cases:
+        r = simulate_model(m, U, Ts=Ts, faults=[fault], noise=0)
+        assert ok(r.y), fault
+        assert r.fault_labels[-1] == fault.fault and r.fault_labels[0] == "no fault"
+    assert np.all(rec.u == U)                                                    # the record keeps the command
+    noisy = simulate_model(m, U, Ts=Ts, noise={"y2": 0.1}, seed=5)
+    assert np.all(noisy.y[:, 0] == base[:, 0]) and 0.08 < np.std(noisy.y[:, 1] - base[:, 1]) < 0.12
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(faults=[SensorOffset("h9", 0.01, 1.0)]), "not an output of model 'three_tank'"),
+    (dict(faults=[ActuatorGain(0.5, 1.0)]), r"'u': not an input of model 'three_tank' \(inputs \['q1', 'q2'\]\)"),
+    (dict(faults=[SensorOffset("h1", 0.01, 1.0), SensorOffset("h1", 0.02, 2.0)]), "two SensorOffset faults on 'h1'"),
+    (dict(faults=[ProcessFault("leak", ["1/s"], 1.0, 1.0)]), "column has 1 entries, the model 3 outputs"),
+    (dict(faults=["f_h1"]), "unknown fault 'f_h1'"),
+    (dict(u=np.zeros((10, 3))), r"u must be an \(N, 2\) array"),
+    (dict(u=np.full((10, 2), np.nan)), "must be finite"),
+    (dict(noise={"x": 1.0}), "noise names unknown outputs"),
+    (dict(noise=-1.0), "finite and >= 0"),
+    (dict(disturbances=np.zeros((5, 1))), r"disturbances must be an \(10, 1\) array"),
+    (dict(Ts=0.0), "Ts must be a positive"),
+    (dict(start="hot"), "start must be"),
+    (dict(params={"Ar": -1.0}), "parameter .Ar. is declared positive"),
+])
+def test_simulate_model_bad_input(kwargs, match):
+    m = TransferMatrixModel.from_file("models/three_tank.toml")
+    args = {"u": np.zeros((10, 2)), **kwargs}
+    with pytest.raises(SimulationError, match=match):
+        simulate_model(m, **args)
+
+
+def test_record_conversions_and_strict_csv(tmp_path):
+    rec = Record.from_array(np.arange(12.0).reshape(4, 3), Ts=0.5, outputs=["h1", "h2"], inputs=["q1"],
+                            fault_labels=["no fault", "no fault", "f_h1", "f_h1"])
+    back = Record.from_csv(rec.to_csv(tmp_path / "r.csv"), ["h1", "h2"], ["q1"])
+    assert np.array_equal(back.z(), rec.z()) and list(back.fault_labels) == list(rec.fault_labels)
+    df = rec.to_frame()
+    assert list(df.columns) == ["t", "h1", "h2", "q1", "fault_label"]
+    again = Record.from_frame(df[["q1", "t", "h2", "h1", "fault_label"]], ["h1", "h2"], ["q1"])   # any column order
+    assert np.array_equal(again.z(), rec.z()) and again.fault_onset == 1.0
+    bad = [("t,h1,q1\n0,1,2\n", "lacks \\['h2'\\]"), ("t,h1,h2,q1\n0,1,2\n", "3 fields, expected 4"),
+           ("t,h1,h2,q1\n0,1,x,2\n", "non-numeric"), ("t,h1,h2,q1\n1,1,2,3\n1,1,2,3\n", "strictly increasing"),
+           ("t,h1,h1,h2,q1\n0,1,1,2,3\n", "repeats \\['h1'\\]"), ("t,h1,h2,q1\nnan,1,2,3\n", "not finite")]
+    for k, (text, match) in enumerate(bad):
+        p = tmp_path / f"bad{k}.csv"
+        p.write_text(text)
+        with pytest.raises(SimulationError, match=match):
+            Record.from_csv(p, ["h1", "h2"], ["q1"])
+    with pytest.raises(SimulationError, match="no signal"):
+        rec.z(["h3"])
+    with pytest.raises(SimulationError, match="not signal names"):
+        Record.from_array(np.zeros((2, 2)), 1.0, ["h 1"], ["q1"])
+
+
+def test_monitor_refuses_a_record_at_another_rate(tanks):
+    m, f, t, U, q3 = tanks
+    rec = simulate_model(m, U[:100], Ts=1.0, disturbances=q3[:100])
+    with pytest.raises(SimulationError, match="sampled every 1 s, the filter every 0.5 s"):
+        ResidualMonitor(f, 1.0).run(rec)
