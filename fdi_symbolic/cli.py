@@ -223,7 +223,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     idm = setup.identified
     print(f"  identified: K1 = {idm.K1:.1f}, T1 = {idm.T1:.3f} s (encoder), K2 = {idm.K2:.1f}, T2 = {idm.T2:.3f} s "
           f"(tacho), friction PWM u0 = {idm.u0:.5f}")
-    print(f"  filter: {setup.filter}")
+    print(f"  filter: {setup.filter!r}")
     print(f"  thresholds: {', '.join(f'{v:.3g}' for v in setup.thresholds)}")
     out = Path(args.out)
     paths = save_figures(res, out, "experiment1_tacho_offset")

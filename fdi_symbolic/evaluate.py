@@ -39,6 +39,7 @@ import numpy as np
 
 from .errors import SimulationError
 from .experiments import EVALUATIONS
+from .injection import GENERIC_FAULTS
 from .servo import (
     FAULT_TYPES,
     ActuatorGain,
@@ -55,7 +56,8 @@ from .servo import (
 )
 from .signature import NO_FAULT
 
-__all__ = ["Scenario", "default_scenarios", "run_campaign", "CampaignResult", "SCHEMES", "SENSORS_PER_SCHEME"]
+__all__ = ["Scenario", "default_scenarios", "run_campaign", "run_model_campaign", "late_scenarios", "CampaignResult",
+           "SCHEMES", "SENSORS_PER_SCHEME"]
 
 SCHEMES = ("hardware+model", "model-bank", "triplex-vote")
 #: longest run a campaign simulates, in seconds (an hour at 1 ms is 3.6 million samples per run)
@@ -103,9 +105,9 @@ class Scenario:
             raise SimulationError(f"scenario {self.name!r}: faults must be a sequence of fault objects, got {self.faults!r}")
         object.__setattr__(self, "faults", tuple(self.faults))
         for f in self.faults:
-            if not isinstance(f, FAULT_TYPES):
+            if not isinstance(f, FAULT_TYPES + GENERIC_FAULTS):
                 raise SimulationError(f"scenario {self.name!r}: {f!r} is not a fault; expected one of "
-                                      f"{[c.__name__ for c in FAULT_TYPES]}")
+                                      f"{sorted({c.__name__ for c in FAULT_TYPES + GENERIC_FAULTS})}")
         for what, v in (("model_error", self.model_error), ("noise", self.noise), ("onset_spread", self.onset_spread)):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise SimulationError(f"scenario {self.name!r}: {what} = {v!r} must be a finite number >= 0")
@@ -625,6 +627,34 @@ def _probe_scheduler(host: str, port: int, address: str, timeout: float) -> None
         raise SimulationError(f"the service at {address} is not a Dask scheduler (unexpected greeting {head[:8]!r})")
 
 
+class _LineProgress:
+    """Progress for a log file or pipe: a plain line at every tenth, no carriage-return frames."""
+
+    def __init__(self, total: int, desc: str, stream: Any) -> None:
+        self.total, self.desc, self.stream, self.done, self.shown = total, desc, stream, 0, 0
+
+    def update(self, n: int) -> None:
+        self.done = min(self.total, self.done + n)
+        tenth = self.done * 10 // max(self.total, 1)
+        if tenth > self.shown:
+            self.shown = tenth
+            print(f"{self.desc}: {self.done}/{self.total}", file=self.stream, flush=True)
+
+    def close(self) -> None:
+        pass
+
+
+def _progress_bar(total: int, desc: str) -> Any:
+    """tqdm in a terminal or a notebook (a widget), plain lines otherwise."""
+    import sys
+
+    if "ipykernel" in sys.modules or sys.stderr.isatty():
+        from tqdm.auto import tqdm
+
+        return tqdm(total=total, desc=desc, unit="run")
+    return _LineProgress(total, desc, sys.stderr)
+
+
 def late_scenarios(scenarios: Sequence[Scenario], duration: float) -> list[tuple[str, float]]:
     """``(name, latest onset)`` of the scenarios whose fault onsets (nominal onset + ``onset_spread``) can fall at or
     after the end of a run of *duration* seconds: those faults could not be seen at all.
@@ -644,10 +674,130 @@ def late_scenarios(scenarios: Sequence[Scenario], duration: float) -> list[tuple
     return out
 
 
+#: the scheme of a campaign on an engineer's own model: its structured residuals
+MODEL_SCHEME = "structured-residuals"
+
+
+def _signals_over(names: Sequence[str], given: Any, t: np.ndarray, what: str) -> np.ndarray:
+    """An (N, len(names)) array from *given* (an array, or a function of the time vector); zeros for None."""
+    if given is None:
+        return np.zeros((len(t), len(names)))
+    U = given(t) if callable(given) else given
+    try:
+        return np.asarray(U, dtype=float).reshape(len(t), len(names))
+    except (TypeError, ValueError):
+        raise SimulationError(f"{what} must give an ({len(t)}, {len(names)}) array of {list(names)} (an array, or a "
+                              "function of the time vector)") from None
+
+
+def _model_run(model: Any, mon: Any, scenario: Scenario, run: int, seed: int, duration: float, inputs: Any,
+               disturbances: Any) -> dict:
+    """One run of one scenario on the model's own plant (simulate_model), through its monitor."""
+    from .plant import simulate_model
+
+    rng = np.random.default_rng(seed)
+    dt = rng.uniform(-scenario.onset_spread, scenario.onset_spread) if scenario.faults else 0.0
+    faults = tuple(_shift(f, dt) for f in scenario.faults)
+    e = scenario.model_error
+    params = {k: v * float(rng.uniform(1 - e, 1 + e)) for k, v in model.nominal.items()} if e > 0 else None
+    Ts = mon.Ts
+    t = np.arange(int(round(duration / Ts))) * Ts
+    base = {"scenario": scenario.name, "run": run, "seed": seed, "truth": scenario.truth,
+            "onset": (faults[0].t0 if faults else None), "size": scenario.size, "scheme": MODEL_SCHEME,
+            "evaluation": "fixed", "error": ""}
+    try:
+        noise = {k: v * scenario.noise for k, v in model.noise.items()}
+        rec = simulate_model(model, _signals_over(model.inputs, inputs, t, "inputs"), Ts, faults, noise,
+                             _signals_over(model.disturbances, disturbances, t, "disturbances"), seed, params)
+        res = mon.run(rec)
+        _check_samples(res)
+        pre, post = _peaks(res, mon.mask)
+    except Exception as exc:  # a failing scenario is reported, not dropped
+        return {**base, "error": f"{type(exc).__name__}: {exc}"}
+    onset = rec.fault_onset if rec.fault_onset is not None else duration
+    return {**base, "fault_free_s": max(0.0, onset - mon.mask), **_result_row(res, scenario.truth, pre, post)}
+
+
+def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 100, seed: int = 0,
+                       duration: float | None = None, inputs: Any = None, disturbances: Any = None,
+                       thresholds: Any = None, margin: float = 1.5, progress: bool = True) -> CampaignResult:
+    """A Monte-Carlo campaign on an engineer's own model: its default design (the model file's ``[design]``, residuals
+    in the units of the faults they read), realized at the model's ``[runtime] Ts``, with its ``[runtime] mask``,
+    run on :func:`~fdi_symbolic.plant.simulate_model` records of every scenario.
+
+    Each run draws the fault onsets within ``+-onset_spread``, every parameter with a nominal value within
+    ``+-model_error`` of it (a plant that differs from the design model), and sensor noise of ``noise`` times the
+    model's declared ``[signals] noise``.  Thresholds are *thresholds*, or ``margin`` times the largest fault-free
+    residual of a nominal run (seed 0 of the campaign's seed stream, as in the paper's experiment 1).  The runs are
+    simulated in this process (a linear plant simulates a 20-minute run in milliseconds).
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel
+    >>> from fdi_symbolic.injection import SensorOffset
+    >>> m = TransferMatrixModel.from_file("models/three_tank.toml")
+    >>> res = run_model_campaign(m, [Scenario("h3_1cm", (SensorOffset("h3", 0.01, 600.0),), onset_spread=60.0)],
+    ...                          runs=2, duration=1200.0, progress=False)
+    >>> res.summary[["scenario", "missed_detection_rate", "isolation_rate"]].values.tolist()
+    [['h3_1cm', 0.0, 1.0]]
+    """
+    from .design import design_structured_residuals
+    from .model import TransferMatrixModel
+    from .plant import simulate_model
+    from .realize import realize
+    from .runtime import ResidualMonitor, calibrate_thresholds
+
+    if not isinstance(model, TransferMatrixModel):
+        raise SimulationError(f"model must be a TransferMatrixModel, got {type(model).__name__}")
+    scenarios = list(scenarios)
+    if not scenarios or not all(isinstance(s, Scenario) for s in scenarios):
+        raise SimulationError("scenarios must be a non-empty sequence of Scenario")
+    if len({s.name for s in scenarios}) != len(scenarios):
+        raise SimulationError("scenario names must be unique")
+    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+        raise SimulationError(f"runs must be a positive integer, got {runs!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise SimulationError(f"seed must be an integer >= 0, got {seed!r}")
+    opts = {"scaling": "dc", **model.design_options()}
+    filt = realize(design_structured_residuals(model, **opts), params=model.nominal)
+    mask = ResidualMonitor(filt, 1.0).mask          # the model's [runtime] mask, or the error that asks for one
+    if duration is None:
+        raise SimulationError("duration: give the seconds of each run")
+    if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not (mask < duration <= 1e7):
+        raise SimulationError(f"duration must be a number of seconds above the {mask:g} s mask, got {duration!r}")
+    late = late_scenarios(scenarios, duration)
+    if late:
+        raise SimulationError(f"fault onsets after the end of the {float(duration):g} s run (onset + spread): "
+                              + ", ".join(f"{n} (up to {t:g} s)" for n, t in late))
+    if thresholds is None:
+        t = np.arange(int(round(duration / filt.Ts))) * filt.Ts
+        cal = simulate_model(model, _signals_over(model.inputs, inputs, t, "inputs"), filt.Ts, (), dict(model.noise),
+                             _signals_over(model.disturbances, disturbances, t, "disturbances"),
+                             _seed(seed, "calibration", 0))
+        thresholds = calibrate_thresholds(filt, [cal], margin=margin)
+    mon = ResidualMonitor(filt, thresholds)
+    per = max(1, math.ceil(runs / len(scenarios)))
+    bar = _progress_bar(per * len(scenarios), "campaign runs") if progress else None
+    rows = []
+    for sc in scenarios:
+        for r in range(per):
+            rows.append(_model_run(model, mon, sc, r, _seed(seed, sc.name, r), float(duration), inputs, disturbances))
+            if bar:
+                bar.update(1)
+    if bar:
+        bar.close()
+    df, summary = _summarize(rows, duration)
+    return CampaignResult(df, summary, {"runs_per_scenario": per, "runs_requested": runs,
+                                        "runs_total": per * len(scenarios), "seed": seed, "duration": duration,
+                                        "schemes": [MODEL_SCHEME], "scenarios": [s.name for s in scenarios],
+                                        "model": model.name, "thresholds": np.asarray(thresholds).tolist()})
+
+
 def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[str] = SCHEMES, runs: int = 100,
                  seed: int = 0, duration: float = 30.0, scheduler: str | Any | None = None, progress: bool = True,
                  workers: int | None = None, Ts: float = 0.001,
-                 evaluations: Sequence[str] = ("fixed", "fixed-robust", "adaptive")) -> CampaignResult:
+                 evaluations: Sequence[str] = ("fixed", "fixed-robust", "adaptive"), model: Any = None,
+                 **model_options: Any) -> CampaignResult:
     """Monte-Carlo campaign: *runs* runs in total, spread evenly over the scenarios, each run seen by every scheme.
 
     Parameters
@@ -668,6 +818,9 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
         How the hardware+model scheme evaluates its residuals (see :func:`~fdi_symbolic.experiments.experiment1`);
         each is a row of the summary (column ``evaluation``).  The other schemes have their own thresholds
         (``evaluation = "fixed"``).
+    model : TransferMatrixModel, optional
+        A campaign on this model's own plant instead of the servo: :func:`run_model_campaign` (with
+        *model_options*: ``inputs``, ``disturbances``, ``thresholds``, ``margin``).
 
     Examples
     --------
@@ -676,6 +829,13 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
     [('hardware+model', 'adaptive'), ('hardware+model', 'fixed'), ('hardware+model', 'fixed-robust'),
      ('model-bank', 'fixed'), ('triplex-vote', 'fixed')]
     """
+    if model is not None:              # an engineer's own plant: its structured residuals on simulate_model records
+        if scenarios is None:
+            raise SimulationError("a campaign on a model needs its scenarios (the servo's default ones name its sensors)")
+        return run_model_campaign(model, scenarios, runs=runs, seed=seed, duration=duration, progress=progress,
+                                  **model_options)
+    if model_options:
+        raise SimulationError(f"unexpected arguments {sorted(model_options)} (they belong to a campaign on a model=)")
     scenarios = default_scenarios() if scenarios is None else list(scenarios)
     if not scenarios or not all(isinstance(s, Scenario) for s in scenarios):
         raise SimulationError("scenarios must be a non-empty sequence of Scenario")
@@ -713,9 +873,7 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
     client, own = (None, False) if scheduler is None or scheduler == "local" else _dask_client(scheduler)
     bar = None
     if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=len(tasks), desc="campaign runs", unit="run")
+        bar = _progress_bar(len(tasks), "campaign runs")
     if scheduler is None or scheduler == "local":
         n = min(workers or os.cpu_count() or 1, len(chunks))
         if n == 1:

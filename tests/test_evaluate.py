@@ -125,6 +125,14 @@ def test_onsets_after_the_end_are_refused_and_the_cli_says_so(capsys):
     assert err.count("\n") == 1 and "every fault scenario starts after the end of the 10 s run" in err
 
 
+def test_progress_without_a_terminal_writes_lines_not_frames(capsys):
+    """Issue 13 point 5: in a log file (stderr not a terminal) progress is a plain line per tenth, no carriage
+    returns."""
+    run_campaign([Scenario("no_fault")], runs=3, duration=4.0, schemes=("triplex-vote",), workers=1)
+    err = capsys.readouterr().err
+    assert "\r" not in err and "campaign runs: 3/3" in err.splitlines()
+
+
 def test_bad_scenarios():
     with pytest.raises(SimulationError, match="model_error"):
         Scenario("x", model_error=-0.1)
