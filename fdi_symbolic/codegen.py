@@ -1128,6 +1128,29 @@ class CompiledFilter:
         self._P = P
         return dll
 
+    @classmethod
+    def shared(cls, filt: DiscreteResidualFilter) -> CompiledFilter:
+        """A CompiledFilter of *filt* that reuses the library already built for this filter object (generating the
+        C source costs milliseconds: a campaign builds many monitors on a few filters); its own state.
+
+        Examples
+        --------
+        >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+        >>> m = TransferMatrixModel.from_file("models/servo.toml")
+        >>> filt = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+        >>> a, b = CompiledFilter.shared(filt), CompiledFilter.shared(filt)
+        >>> a is not b and a._dll is b._dll
+        True
+        """
+        base = filt.__dict__.get("_compiled_base")
+        if base is None:
+            base = cls(filt)
+            filt.__dict__["_compiled_base"] = base
+        new = cls.__new__(cls)
+        new.__dict__.update(base.__dict__)
+        new.x = np.zeros(base.nx)
+        return new
+
     def reset(self) -> None:
         """Zero the state."""
         self.x = np.zeros(self.nx)

@@ -40,6 +40,7 @@ import numpy as np
 from .errors import SimulationError
 from .experiments import EVALUATIONS
 from .injection import GENERIC_FAULTS
+from .runtime import _factorize
 from .servo import (
     FAULT_TYPES,
     ActuatorGain,
@@ -294,7 +295,7 @@ def _result_row(res: Any, truth: str, pre: float, post: float) -> dict:
     onset = res.record.fault_onset if res.record is not None else None
     wrong = False
     if truth != NO_FAULT and onset is not None:
-        after = {str(d) for d in np.unique(res.decisions[res.t >= onset].astype(str))}
+        after = set(_factorize(res.decisions[res.t >= onset])[1])
         wrong = any(_single_fault(d) and d != truth for d in after)
     return dict(isolated=res.isolated, detection_time=res.detection_time, false_alarms=res.false_alarm_count,
                 pre_peak=pre, post_peak=post, first_decision=res.first_decision, isolation_time=res.isolation_time,

@@ -36,7 +36,7 @@ from .errors import DesignError, SimulationError
 from .model import TransferMatrixModel
 from .parsing import exact_number, is_identifier
 from .realize import DiscreteResidualFilter, realize
-from .runtime import MonitorResult, ResidualMonitor, calibrate_thresholds, summarize
+from .runtime import MonitorResult, ResidualMonitor, _factorize, calibrate_thresholds, summarize
 from .servo import SENSORS, ActuatorGain, ActuatorOffset, SensorGain, SensorOffset
 from .signature import NO_FAULT, FaultSignature
 
@@ -171,8 +171,9 @@ class ModelBank:
         R = mon.residuals(Z)
         flags, valid = mon.flags(R, t)
         modes = mon.decisions(flags)
-        mapped = np.array([self.mode_faults.get(m, "unknown") if m != NO_FAULT else "unknown" for m in modes],
-                          dtype=object)
+        codes, names = _factorize(modes)
+        mapped = np.array([self.mode_faults.get(m, "unknown") if m != NO_FAULT else "unknown" for m in names],
+                          dtype=object)[codes]
         mapped[t < self.mask] = NO_FAULT
         res = summarize(t, R, flags, mapped, valid, record.fault_onset, self.thresholds, record,
                         tuple(self.design.residuals))

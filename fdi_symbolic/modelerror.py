@@ -302,9 +302,14 @@ class ModelErrorBound:
         """
         from .realize import DiscreteResidualFilter
 
-        names = tuple(f"phi{t + 1}" for t in range(self.C.shape[0]))
-        empty = (np.zeros((0, 0)), np.zeros((0, self.B.shape[1])), np.zeros((len(names), 0)), self.D)
-        return DiscreteResidualFilter(self.A, self.B, self.C, self.D, self.Ts, "tustin", self.inputs, names, {}, empty)
+        cached = self.__dict__.get("_as_filter")
+        if cached is None:                  # one filter object per bound: its compiled loop is built once
+            names = tuple(f"phi{t + 1}" for t in range(self.C.shape[0]))
+            empty = (np.zeros((0, 0)), np.zeros((0, self.B.shape[1])), np.zeros((len(names), 0)), self.D)
+            cached = DiscreteResidualFilter(self.A, self.B, self.C, self.D, self.Ts, "tustin", self.inputs, names, {},
+                                            empty)
+            self.__dict__["_as_filter"] = cached
+        return cached
 
     def online(self) -> _BoundState:
         """A state for sample-by-sample evaluation (equal to :meth:`bound` on the same record)."""

@@ -267,7 +267,8 @@ def simulate_model(model: TransferMatrixModel, u: Any, Ts: float | None = None, 
                 Y[on, i] = Y[k0, i]
         elif isinstance(f, SensorDropout):
             Y[on, i] = 0.0
-    labels = np.full(N, NO_FAULT_LABEL, dtype=object)
+    labels = np.empty(N, dtype=object)
+    labels[:] = NO_FAULT_LABEL
     for t0 in sorted({f.t0 for f in faults}):         # the label changes only at the onsets
         labels[t >= t0] = "+".join(sorted({f.fault for f in faults if f.t0 <= t0}))
     return Record(t, Y, U, model.outputs, model.inputs, labels,

@@ -177,6 +177,22 @@ def _operating_point(filter: DiscreteResidualFilter) -> np.ndarray:
     return np.array([op.get(name, 0.0) for name in filter.inputs], dtype=float)
 
 
+def _factorize(decisions: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """Integer codes of a decision array and the decisions they stand for (hash-based: a record's decisions are a
+    handful of strings repeated, and comparing object arrays string by string is slow)."""
+    import pandas as pd
+
+    codes, uniques = pd.factorize(np.asarray(decisions, dtype=object))
+    return codes.astype(np.intp), [str(u) for u in uniques]
+
+
+def _fill(n: int, value: str) -> np.ndarray:
+    """An object array of *n* copies of *value* (``np.full`` is ten times slower for objects)."""
+    out = np.empty(n, dtype=object)
+    out[:] = value
+    return out
+
+
 def _check_rate(record: Record, Ts: float) -> None:
     """A record sampled at another rate than the filter would be read at the wrong time scale."""
     if record.Ts is not None and abs(record.Ts - Ts) > 1e-6 * Ts:
@@ -380,7 +396,7 @@ class ResidualMonitor:
         """Set-valued decisions (see the class) of residual states (N x nr: 0, 1, or 2 = undecided) at times t."""
         state = np.asarray(state)
         n = state.shape[0]
-        out = np.full(n, NO_FAULT, dtype=object)
+        out = _fill(n, NO_FAULT)
         alarm = (state == 1).any(axis=1)
         idx = np.flatnonzero(alarm)
         if not idx.size:
@@ -395,8 +411,10 @@ class ResidualMonitor:
             pending = elapsed[sl, None, None] < self.response_times[None]
             bad = ((st == 1)[:, :, None] & ~S[None]) | ((st == 0)[:, :, None] & S[None] & ~pending)
             cons = ~bad.any(axis=1)
-            codes, inv = np.unique(cons, axis=0, return_inverse=True)
-            names = np.array([self._set_names(c) for c in codes], dtype=object)
+            keys = cons.astype(np.int64) @ (1 << np.arange(cons.shape[1], dtype=np.int64)) if cons.shape[1] < 63 \
+                else np.unique(cons, axis=0, return_inverse=True)[1].reshape(-1)
+            uniq, first, inv = np.unique(keys, return_index=True, return_inverse=True)
+            names = np.array([self._set_names(cons[k]) for k in first], dtype=object)
             out[idx[sl]] = names[np.asarray(inv).reshape(-1)]
         return out
 
@@ -410,7 +428,7 @@ class ResidualMonitor:
             if not self.upper.C.shape[0]:
                 return self.thresholds[None, :] + self.upper.offset[None, :]
             if self._bound_filter is None:      # the bound's filters through the compiled C batch loop
-                self._bound_filter = CompiledFilter(self.upper.as_filter(), name="fdi_bound")
+                self._bound_filter = CompiledFilter.shared(self.upper.as_filter())
             self._bound_filter.reset()
             Zc = np.nan_to_num(Z - self.z_offset, nan=0.0, posinf=0.0, neginf=0.0)
             phi = self._bound_filter.run(Zc)
@@ -545,7 +563,7 @@ class ResidualMonitor:
         """Residuals of a record ``Z`` (N x nz) from a zero state, through the compiled C batch loop."""
         Z = _as_data(Z, self.nz, list(self.filter.inputs))
         if self._compiled is None:
-            self._compiled = CompiledFilter(self.filter)
+            self._compiled = CompiledFilter.shared(self.filter)
         self._compiled.reset()
         return self._compiled.run(Z - self.z_offset)
 
@@ -581,8 +599,10 @@ class ResidualMonitor:
     def decisions(self, flags: np.ndarray) -> np.ndarray:
         """The signature's decision for every row of *flags*."""
         codes = flags.astype(np.int64) @ (1 << np.arange(self.nr))
-        table = {int(c): self.signature.diagnose([(int(c) >> i) & 1 for i in range(self.nr)]) for c in np.unique(codes)}
-        return np.array([table[int(c)] for c in codes], dtype=object)
+        uniq, inv = np.unique(codes, return_inverse=True)
+        names = np.array([self.signature.diagnose([(int(c) >> i) & 1 for i in range(self.nr)]) for c in uniq],
+                         dtype=object)
+        return names[np.asarray(inv).reshape(-1)]
 
     def run(self, record: Any) -> MonitorResult:
         """A whole record: a :class:`~fdi_symbolic.records.Record` (any plant; its columns picked by name, its fault
@@ -629,7 +649,9 @@ def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.nda
     >>> res.detection_time, res.isolated
     (0.0, 'f')
     """
-    alarm = decisions != NO_FAULT
+    codes, labels = _factorize(decisions)
+    none = labels.index(NO_FAULT) if NO_FAULT in labels else -1
+    alarm = codes != none
     before = alarm if onset is None else alarm & (t < onset)
     false_alarms = _rising_edges(before)
     after = alarm if onset is None else alarm & (t >= onset)
@@ -639,15 +661,18 @@ def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.nda
     if idx.size:
         detected_at = float(t[idx[0]])
         detection_time = None if onset is None else detected_at - onset
-        first = str(decisions[idx[0]])
-        labels, counts = np.unique(decisions[idx[0]:][alarm[idx[0]:]].astype(str), return_counts=True)
-        isolated = str(labels[np.argmax(counts)])
-        final = str(decisions[idx[-1]])
+        first = labels[codes[idx[0]]]
+        tail = codes[idx[0]:][alarm[idx[0]:]]
+        counts = np.bincount(tail, minlength=len(labels))
+        best = counts.max()          # the most frequent decision; ties go to the first in sorted order, as np.unique's
+        isolated = min(lab for lab, c in zip(labels, counts) if c == best)
+        final_code = codes[idx[-1]]
+        final = labels[final_code]
         candidates = frozenset() if final in (NO_FAULT, UNKNOWN) else frozenset(final.split("|"))
         if len(candidates) > 1:
             isolated = final
         if len(candidates) == 1:
-            other = np.flatnonzero(after & (decisions != final))
+            other = np.flatnonzero(after & (codes != final_code))
             k = 0 if not other.size else int(np.searchsorted(idx, other[-1], side="right"))
             if k < idx.size:
                 isolation_time = float(t[idx[k]]) - (onset if onset is not None else detected_at)

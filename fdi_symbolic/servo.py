@@ -200,8 +200,12 @@ class Record:
     @property
     def fault_onset(self) -> float | None:
         """Time of the first sample with a true fault, or None."""
-        idx = np.flatnonzero(self.fault_labels != "no fault")
-        return float(self.t[idx[0]]) if idx.size else None
+        key = (id(self.fault_labels), len(self.fault_labels))
+        cached = self.__dict__.get("_onset")
+        if cached is None or cached[0] != key:        # (comparing an object array is slow: once per label array)
+            idx = np.flatnonzero(self.fault_labels != "no fault")
+            self.__dict__["_onset"] = cached = (key, float(self.t[idx[0]]) if idx.size else None)
+        return cached[1]
 
     def z(self, u_offset: float = 0.0) -> np.ndarray:
         """Residual-filter input ``[y1, y2, u - u_offset]`` (N x 3)."""
@@ -382,13 +386,13 @@ def _have_compiler() -> bool:
     return shutil.which("cc") is not None or shutil.which("gcc") is not None
 
 
-def _compiled_step(p: ServoParams, Ts: float, n: int, jit: bool = False):
-    """CasADi SX step of the closed loop, ``mapaccum`` over *n* samples and expanded to one SX graph.
+def _step_function(p: ServoParams, Ts: float):
+    """The CasADi SX step of the closed loop: ``servo_step(x, w, P) -> (x_next, y)``.
 
     State: [i, w, theta, integrator, last tacho reading (held by a stuck fault)].
-    Per-sample inputs: [t, tacho noise, reference].  Outputs: [u commanded, encoder counts, y_tacho].
+    Per-sample inputs: [t, tacho noise, reference].  Outputs: [u commanded, encoder counts, y_tacho, speed].
     """
-    key = (p, Ts, n, jit)
+    key = ("step", p, Ts)
     if key in _STEP_CACHE:
         return _STEP_CACHE[key]
     import casadi as ca
@@ -428,6 +432,20 @@ def _compiled_step(p: ServoParams, Ts: float, n: int, jit: bool = False):
     x_next = ca.vertcat(nxt[0], w_next, nxt[2], xi_new, yt)
     ye = counts
     step = ca.Function("servo_step", [x, w_in, P], [x_next, ca.vertcat(u, ye, yt, w * RPM_PER_RAD_S)])
+    _STEP_CACHE[key] = step
+    return step
+
+
+def _compiled_step(p: ServoParams, Ts: float, n: int, jit: bool = False):
+    """The step ``mapaccum``-ed over *n* samples, through CasADi's JIT or expanded for its VM (the simulator before
+    the C batch loop; kept for machines without a C compiler and as the reference of the tests)."""
+    key = (p, Ts, n, jit)
+    if key in _STEP_CACHE:
+        return _STEP_CACHE[key]
+    import casadi as ca
+
+    step = _step_function(p, Ts)
+    x, P = ca.SX.sym("x", 5), ca.SX.sym("P", len(_P_NAMES))
     acc = step.mapaccum("servo_chunk", n)
     X, W, PP = ca.MX.sym("x", x.shape[0]), ca.MX.sym("W", 3, n), ca.MX.sym("P", P.shape[0])
     Xs, Ys = acc(X, W, PP)
@@ -448,10 +466,14 @@ def _encoder(counts: np.ndarray, t: np.ndarray, p: ServoParams, Ts: float, q: di
     nw = max(1, int(round(p.encoder_window / Ts)))
     past = np.concatenate([np.zeros(nw), counts[:-nw]]) if len(counts) > nw else np.zeros_like(counts)
     y = (counts - past) * (60.0 / (p.pulses * nw * Ts))
-    y = np.where(t >= q["e_gain_t0"], q["e_gain"], 1.0) * y
-    y = y + np.where(t >= q["e_off_t0"], q["e_off"], 0.0)
-    y = y + np.where(t >= q["e_drift_t0"], q["e_drift"] * (t - q["e_drift_t0"]), 0.0)
-    y = np.where(t >= q["e_drop_t0"], 0.0, y)
+    if q["e_gain_t0"] < _BIG:           # (each fault only where it is: most runs have none on the encoder)
+        y = np.where(t >= q["e_gain_t0"], q["e_gain"], 1.0) * y
+    if q["e_off_t0"] < _BIG:
+        y = y + np.where(t >= q["e_off_t0"], q["e_off"], 0.0)
+    if q["e_drift_t0"] < _BIG:
+        y = y + np.where(t >= q["e_drift_t0"], q["e_drift"] * (t - q["e_drift_t0"]), 0.0)
+    if q["e_drop_t0"] < _BIG:
+        y = np.where(t >= q["e_drop_t0"], 0.0, y)
     stuck = t >= q["e_stuck_t0"]
     if stuck.any():
         k = int(np.argmax(stuck))
@@ -460,6 +482,90 @@ def _encoder(counts: np.ndarray, t: np.ndarray, p: ServoParams, Ts: float, q: di
 
 
 _JIT = True  # compile the chunk with the system C compiler through CasADi's JIT (else CasADi's SX VM)
+#: the simulator's backend: "c" (the generated C batch loop over runs and samples, compiled once and cached),
+#: "jit" (CasADi's JIT of a mapaccum, the earlier simulator) or "vm" (CasADi's virtual machine, no compiler)
+BACKEND = "c"
+
+_C_DRIVER = """
+#include <string.h>
+int servo_sim_run(long runs, long n, const double *t, const double *ref, const double *noise, const double *P,
+                  double *out) {
+    double x[5], xn[5], y[4], wv[3];
+    const double *arg[3];
+    double *res[2];
+    long long int iw[SZ_IW + 1];
+    double w[SZ_W + 1];
+    for (long r = 0; r < runs; ++r) {
+        memset(x, 0, sizeof x);
+        for (long k = 0; k < n; ++k) {
+            wv[0] = t[k]; wv[1] = noise[r * n + k]; wv[2] = ref[k];
+            arg[0] = x; arg[1] = wv; arg[2] = P + r * NP;
+            res[0] = xn; res[1] = y;
+            if (casadi_f0(arg, res, iw, w, 0)) return 1;
+            for (int j = 0; j < 4; ++j) out[(r * 4 + j) * n + k] = y[j];
+            memcpy(x, xn, sizeof x);
+        }
+    }
+    return 0;
+}
+"""
+
+
+def _c_simulator(p: ServoParams, Ts: float):
+    """The closed-loop step generated as C (CasADi's code generator, as the residual filters are) inside a batch loop
+    over runs and samples, compiled once per (parameters, Ts) and cached like :class:`~fdi_symbolic.codegen.
+    CompiledFilter`; None without a C compiler."""
+    key = ("c", p, Ts)
+    if key in _STEP_CACHE:
+        return _STEP_CACHE[key]
+    import ctypes
+    import hashlib
+    import shutil
+    import subprocess
+    import tempfile
+
+    import casadi as ca
+
+    from .codegen import _compiler, _private_cache, _verified
+
+    cc = _compiler()
+    if cc is None:
+        _STEP_CACHE[key] = None
+        return None
+    step = _step_function(p, Ts)
+    cg = ca.CodeGenerator("servo_sim", {"with_header": False, "casadi_real": "double",
+                                        "casadi_int": "long long int", "with_mem": False})
+    cg.add(step)
+    src = (cg.dump().replace("static int casadi_f0(", "static inline int casadi_f0(")
+           + _C_DRIVER.replace("SZ_IW", str(int(step.sz_iw()))).replace("SZ_W", str(int(step.sz_w())))
+           .replace("NP", str(len(_P_NAMES))))
+    digest = hashlib.sha256(src.encode()).hexdigest()[:20]
+    cache = _private_cache()
+    lib = cache / f"libservo_sim_{digest}.so"
+    stamp = lib.with_suffix(".so.sha256")
+    if not _verified(lib, stamp):
+        work = Path(tempfile.mkdtemp(prefix=".build-", dir=cache))
+        try:
+            (work / "servo_sim.c").write_text(src)
+            subprocess.run([cc, "-O2", "-std=c99", "-shared", "-fPIC", str(work / "servo_sim.c"), "-o",
+                            str(work / "lib.so"), "-lm"], check=True, capture_output=True)
+            (work / "lib.sha256").write_text(hashlib.sha256((work / "lib.so").read_bytes()).hexdigest() + "\n")
+            os.replace(work / "lib.so", lib)
+            os.replace(work / "lib.sha256", stamp)
+        except (OSError, subprocess.CalledProcessError):  # pragma: no cover - a broken toolchain: the JIT path
+            _STEP_CACHE[key] = None
+            return None
+        finally:
+            shutil.rmtree(work, ignore_errors=True)
+        if not _verified(lib, stamp):  # pragma: no cover - a concurrent writer in our own private folder
+            raise SimulationError(f"compiled simulator {str(lib)!r} does not match its recorded hash")
+    dll = ctypes.CDLL(str(lib))
+    fn = dll["servo_sim_run"]
+    D = ctypes.POINTER(ctypes.c_double)
+    fn.argtypes = [ctypes.c_long, ctypes.c_long, D, D, D, D, D]
+    fn.restype = ctypes.c_int
+    _STEP_CACHE[key] = (dll, fn, D)
+    return _STEP_CACHE[key]
 
 
 _BATCH = 16   # runs evaluated together by one mapped call (amortizes the numpy <-> CasADi conversions)
@@ -477,8 +583,19 @@ def _run_batch(p: ServoParams, Ts: float, n: int, ref: np.ndarray, noises: np.nd
     """Closed-loop outputs of B runs at once: noises (B x n), Ps (npar x B) -> (B, 4, n)."""
     B = noises.shape[0]
     t = np.arange(n) * Ts
+    sim = _c_simulator(p, Ts) if BACKEND == "c" else None
+    if sim is not None:
+        _, fn, D = sim
+        out = np.empty((B, 4, n))
+        T, R = np.ascontiguousarray(t), np.ascontiguousarray(ref, dtype=float)
+        Nz = np.ascontiguousarray(noises, dtype=float)
+        PP = np.ascontiguousarray(Ps.T, dtype=float)          # run by run
+        if fn(B, n, T.ctypes.data_as(D), R.ctypes.data_as(D), Nz.ctypes.data_as(D), PP.ctypes.data_as(D),
+              out.ctypes.data_as(D)):  # pragma: no cover - the step has no failure mode
+            raise SimulationError("the compiled simulator failed")
+        return out
     out = np.empty((B, 4, n))
-    jit = _JIT and _have_compiler()
+    jit = _JIT and _have_compiler() and BACKEND != "vm"
     x = np.zeros((5, B))
     k = 0
     while k < n:
@@ -583,9 +700,10 @@ def simulate_many(n_runs: int, duration: float = 30.0, Ts: float = 0.001, faults
         for j, m in enumerate(idx):
             out = outs[j]
             ye = _encoder(out[1], t, p, Ts, dict(zip(_P_NAMES, Ps[m])))
-            labels = np.where(t >= onsets[m], labels_[m], "no fault").astype(object)
-            records.append(Record(t.copy(), out[0].copy(), ye, out[2].copy(), ref.copy(), labels, float(Ts),
-                                  {"seed": int(seeds[m]), "faults": [repr(f) for f in faults[m]]}, out[3].copy()))
+            k0 = int(np.searchsorted(t, onsets[m])) if math.isfinite(onsets[m]) else n
+            labels = np.repeat(np.array(["no fault", labels_[m]], dtype=object), [k0, n - k0])   # fast for objects
+            records.append(Record(t.copy(), out[0], ye, out[2], ref.copy(), labels, float(Ts),   # rows of a fresh buffer
+                                  {"seed": int(seeds[m]), "faults": [repr(f) for f in faults[m]]}, out[3]))
     return records
 
 

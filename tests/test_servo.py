@@ -154,3 +154,33 @@ def test_bad_input_raises(call, match):
 def test_record_shape_mismatch():
     with pytest.raises(SimulationError, match="record column u"):
         Record(np.zeros(3), np.zeros(2), np.zeros(3), np.zeros(3), np.zeros(3), np.array(["no fault"] * 3))
+
+
+def test_c_simulator_equals_the_jit_simulator():
+    """Issue 13 point 3: the closed loop generated as C in a batch loop gives the records of the earlier CasADi JIT
+    mapaccum simulator on the same seeds (to 1e-9), with every kind of fault, and a campaign gives the same table."""
+    import fdi_symbolic.servo as sv
+    from fdi_symbolic.evaluate import Scenario, run_campaign
+    from fdi_symbolic.servo import ActuatorGain, ActuatorOffset, MagneticDisturbance, SensorDrift, SensorStuck
+
+    if sv._c_simulator(sv.ServoParams().validate(), 0.001) is None:
+        pytest.skip("no C compiler")
+    faults = [[SensorOffset("tacho", 5.0, 1.0)], [SensorDrift("encoder", 2.0, 1.5)], [SensorStuck("tacho", 1.0)],
+              [ActuatorGain(0.7, 1.2), ActuatorOffset(3.0, 1.4)], [MagneticDisturbance(4.0, 1.0)], []]
+    kw = dict(duration=3.0, faults=faults, seeds=[11, 12, 13, 14, 15, 16], tacho_gains=[1.0, 1.01, 0.99, 1.0, 1.0, 1.02])
+    old = sv.BACKEND
+    try:
+        sv.BACKEND = "jit"
+        ref = sv.simulate_many(6, **kw)
+        sc = [Scenario("t5", (SensorOffset("tacho", 5.0, 5.0),), onset_spread=1.0), Scenario("free")]
+        table_jit = run_campaign(sc, runs=4, duration=8.0, progress=False, workers=1, evaluations=("fixed",)).to_markdown()
+        sv.BACKEND = "c"
+        new = sv.simulate_many(6, **kw)
+        table_c = run_campaign(sc, runs=4, duration=8.0, progress=False, workers=1, evaluations=("fixed",)).to_markdown()
+    finally:
+        sv.BACKEND = old
+    for a, b in zip(ref, new):
+        for name in ("u", "y_encoder", "y_tacho", "speed"):
+            assert np.allclose(getattr(a, name), getattr(b, name), rtol=0, atol=1e-9), name
+        assert list(a.fault_labels) == list(b.fault_labels)
+    assert table_c == table_jit
