@@ -1,4 +1,7 @@
-"""Campaign speed (issue 5): 1,000 runs of 30 s at Ts = 1 ms (3e7 samples) on all cores, every scheme."""
+"""Campaign speed (issues 5, 13): 1,000 runs of 30 s at Ts = 1 ms (3e7 samples) on all cores, every scheme.
+
+Issue 13's target: the three schemes (hardware+model with its fixed thresholds, the model bank, triplex voting) in
+under 15 s; with hardware+model's robust evaluations as well, the earlier 120 s target."""
 
 from __future__ import annotations
 
@@ -25,9 +28,10 @@ def run(runs: int = 1000) -> list[str]:
         n = len(res.runs[["scenario", "run"]].drop_duplicates())
         samples = n * 30_000
         base = base or wall
-        ok = "met" if (runs < 1000 or wall < 120) else "MISSED"
+        limit = 15 if evaluations == ("fixed",) else 120
+        ok = "met" if (runs < 1000 or wall < limit) else "MISSED"
         lines.append(f"| {', '.join(evaluations)} | {n} | {os.cpu_count()} | {wall:.1f} | {n / wall:.1f} | "
-                     f"{samples / wall:,.0f} | {wall / base:.2f} | 1000 runs < 120 s: {ok} |")
+                     f"{samples / wall:,.0f} | {wall / base:.2f} | 1000 runs < {limit} s: {ok} |")
         print(lines[-1], flush=True)
     return lines
 

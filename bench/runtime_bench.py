@@ -15,15 +15,28 @@ from fdi_symbolic.experiments import setup_experiment1, setup_robust  # noqa: E4
 from fdi_symbolic.servo import simulate, simulate_many  # noqa: E402
 
 
+def _timed(fn) -> float:
+    t = time.perf_counter()
+    fn()
+    return time.perf_counter() - t
+
+
 def run() -> list[str]:
+    import fdi_symbolic.servo as sv
+
     Ts = 0.001
-    simulate(duration=1.0)                       # build (and compile) the step once
-    t = time.perf_counter()
-    simulate(duration=30.0)
-    single = 30_000 / (time.perf_counter() - t)
-    t = time.perf_counter()
+
+    def speeds(backend: str) -> tuple[float, float]:
+        """Best of 5 one-run and of 3 twenty-run simulations, in samples/s."""
+        sv.BACKEND = backend
+        simulate(duration=1.0)                   # build (and compile) the step once
+        one = min(_timed(lambda: simulate(duration=30.0)) for _ in range(5))
+        twenty = min(_timed(lambda: simulate_many(20, duration=30.0, seeds=list(range(20)))) for _ in range(3))
+        return 30_000 / one, 20 * 30_000 / twenty
+
+    jit_single, jit_many = speeds("jit")         # the earlier simulator (CasADi JIT of a mapaccum), same run
+    single, many = speeds("c")
     recs = simulate_many(20, duration=30.0, seeds=list(range(20)))
-    many = 20 * 30_000 / (time.perf_counter() - t)
     setup = setup_experiment1()
     mon = setup.monitor()
     rec = recs[0]
@@ -62,8 +75,14 @@ def run() -> list[str]:
         return f">= {lim:.0e} samples/s: " + ("met" if v >= lim else "MISSED")
 
     rows = [
-        ("simulator, one 30 s run", f"{single:,.0f}", f"{single / rt:,.0f}x", target(single, 1e6)),
-        ("simulator, 20 runs of 30 s", f"{many:,.0f}", f"{many / rt:,.0f}x", target(many, 1e6)),
+        ("simulator (CasADi JIT mapaccum, the baseline), one 30 s run", f"{jit_single:,.0f}",
+         f"{jit_single / rt:,.0f}x", ""),
+        ("simulator (generated C batch loop), one 30 s run", f"{single:,.0f}", f"{single / rt:,.0f}x",
+         f">= 10x the baseline: {'met' if single >= 10 * jit_single else 'MISSED'} ({single / jit_single:.1f}x)"),
+        ("simulator (CasADi JIT mapaccum, the baseline), 20 runs of 30 s", f"{jit_many:,.0f}", f"{jit_many / rt:,.0f}x",
+         ""),
+        ("simulator (generated C batch loop), 20 runs of 30 s", f"{many:,.0f}", f"{many / rt:,.0f}x",
+         f"{many / jit_many:.1f}x the baseline"),
         ("monitor residuals, compiled C batch (6e5 samples)", f"{batch_res:,.0f}", f"{batch_res / rt:,.0f}x",
          ">= 1e7 samples/s: " + ("met" if batch_res >= 1e7 else "MISSED")),
         ("monitor run() with flags and decisions (30 s records)", f"{batch_run:,.0f}", f"{batch_run / rt:,.0f}x", ""),

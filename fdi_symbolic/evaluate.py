@@ -52,6 +52,7 @@ from .servo import (
     SensorOffset,
     SensorStuck,
     ServoParams,
+    _c_simulator,
     magnetic_field,
     simulate_many,
 )
@@ -263,16 +264,18 @@ def _triplex(rec: Any, seed: int, faults: Sequence[Any], mask: float, threshold:
     if mag is not None:
         field_ = magnetic_field(rec.t, mag.size, mag.t0)
         extra = [e + field_ for e in extra]
-    Y = np.column_stack([rec.y_tacho, *extra])
-    med = np.median(Y, axis=1)
-    dev = np.abs(Y - med[:, None])
+    a, b, c = rec.y_tacho, extra[0], extra[1]
+    med = np.maximum(np.minimum(a, b), np.minimum(np.maximum(a, b), c))      # the median of three, elementwise
+    dev = np.abs(np.column_stack([a, b, c]) - med[:, None])
     flags = (dev > threshold) & (rec.t >= mask)[:, None]
     single = flags.sum(axis=1) == 1
-    decisions = np.where(~flags.any(axis=1), NO_FAULT, np.where(single & flags[:, 0], "f_y2", "unknown")).astype(object)
+    labels = [NO_FAULT, "f_y2", "unknown"]
+    codes = np.where(~flags.any(axis=1), 0, np.where(single & flags[:, 0], 1, 2)).astype(np.intp)
+    decisions = np.array(labels, dtype=object)[codes]
     from .runtime import summarize
 
     res = summarize(rec.t, dev, flags.astype(np.int8), decisions, np.ones(n, bool), rec.fault_onset,
-                    np.full(3, threshold), rec)
+                    np.full(3, threshold), rec, coded=(codes, labels))
     onset = rec.fault_onset
     pre = rec.t < (onset if onset is not None else np.inf)
     pre &= rec.t >= mask
@@ -295,7 +298,8 @@ def _result_row(res: Any, truth: str, pre: float, post: float) -> dict:
     onset = res.record.fault_onset if res.record is not None else None
     wrong = False
     if truth != NO_FAULT and onset is not None:
-        after = set(_factorize(res.decisions[res.t >= onset])[1])
+        codes, labels = res.extra.get("decision_codes") or _factorize(res.decisions)
+        after = {labels[c] for c in np.unique(codes[res.t >= onset])}
         wrong = any(_single_fault(d) and d != truth for d in after)
     return dict(isolated=res.isolated, detection_time=res.detection_time, false_alarms=res.false_alarm_count,
                 pre_peak=pre, post_peak=post, first_decision=res.first_decision, isolation_time=res.isolation_time,
@@ -390,10 +394,17 @@ def _commissioned_sigma(noise: float, Ts: float) -> tuple[float, float]:
     return float(sig[0]), float(sig[1])
 
 
-def _run_chunk(tasks: list[tuple]) -> list[dict]:
+def _run_chunk(tasks: list[tuple], blas_threads: int | None = 1) -> list[dict]:
+    """The runs of a chunk; in a worker, with one BLAS thread (two workers each spinning two OpenBLAS threads on
+    two cores made the parallel campaign slower than the serial one)."""
+    import contextlib
+
+    from threadpoolctl import threadpool_limits
+
     out = []
-    for task in tasks:
-        out.extend(_run_task(task))
+    with threadpool_limits(blas_threads) if blas_threads else contextlib.nullcontext():
+        for task in tasks:
+            out.extend(_run_task(task))
     return out
 
 
@@ -564,13 +575,31 @@ def _main_hidden():
             main.__dict__.update(saved)
 
 
+def _warm(scenarios: Sequence[Scenario], schemes: Sequence[str], evaluations: Sequence[str], Ts: float) -> None:
+    """Build in this process what every run needs (setups, compiled loops), so that forked workers inherit it."""
+    from .experiments import setup_experiment1, setup_experiment2, setup_robust
+
+    if "hardware+model" in schemes:
+        setup_experiment1(Ts).monitor().residuals(np.zeros((2, 3)))
+        if set(evaluations) - {"fixed"}:
+            for noise in sorted({sc.noise for sc in scenarios}):
+                for ev in set(evaluations) - {"fixed"}:
+                    setup_robust(Ts, noise_sigma=_commissioned_sigma(noise, Ts)).monitor(ev).run(np.zeros((2, 3)))
+    if "model-bank" in schemes:
+        setup_experiment2(Ts)
+    _c_simulator(ServoParams().validate(), Ts)
+
+
 def _pool_map(fn: Any, items: list, n: int):
     """``(item, fn(item))`` in order, over *n* spawned worker processes; a worker that dies fails the campaign at once."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
     from concurrent.futures.process import BrokenProcessPool
 
-    pool = ProcessPoolExecutor(n, mp_context=mp.get_context("spawn"))
+    # fork where the platform has it: the workers inherit the setups the parent built (_warm), instead of each
+    # identifying, calibrating and compiling them again; spawn elsewhere
+    method = "fork" if "fork" in mp.get_all_start_methods() and sys.platform.startswith("linux") else "spawn"
+    pool = ProcessPoolExecutor(n, mp_context=mp.get_context(method))
     try:
         with _main_hidden():     # the executor starts its processes during these submits
             futures = [pool.submit(fn, it) for it in items]
@@ -879,10 +908,11 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
         n = min(workers or os.cpu_count() or 1, len(chunks))
         if n == 1:
             for ch in chunks:
-                rows.extend(_run_chunk(ch))
+                rows.extend(_run_chunk(ch, blas_threads=None))
                 if bar:
                     bar.update(len(ch))
         else:
+            _warm(scenarios, schemes, evaluations, float(Ts))
             for ch, out in _pool_map(_run_chunk, chunks, n):
                 rows.extend(out)
                 if bar:

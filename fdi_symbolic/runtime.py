@@ -394,29 +394,46 @@ class ResidualMonitor:
 
     def set_decisions(self, state: np.ndarray, t: np.ndarray) -> np.ndarray:
         """Set-valued decisions (see the class) of residual states (N x nr: 0, 1, or 2 = undecided) at times t."""
+        codes, labels = self._decision_codes(state, t)
+        return np.array(labels, dtype=object)[codes]
+
+    def _decision_codes(self, state: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, list[str]]:
+        """:meth:`set_decisions` as integer codes into a list of distinct decisions (code 0: ``"no fault"``)."""
         state = np.asarray(state)
         n = state.shape[0]
-        out = _fill(n, NO_FAULT)
+        codes = np.zeros(n, dtype=np.intp)
+        labels = [NO_FAULT]
         alarm = (state == 1).any(axis=1)
         idx = np.flatnonzero(alarm)
         if not idx.size:
-            return out
+            return codes, labels
         start = alarm & ~np.concatenate([[False], alarm[:-1]])
         ep = np.maximum.accumulate(np.where(start, np.arange(n), 0))[idx]
         elapsed = np.asarray(t, dtype=float)[idx] - np.asarray(t, dtype=float)[ep]
+        # the decision depends on the residual states and on which response times have passed since the alarm
+        # began: both take few values, so decide once per distinct (states, passed) pair
+        levels = np.asarray(self._rt_levels, dtype=float)
+        passed = np.searchsorted(levels, elapsed, side="right")
+        st = state[idx].astype(np.int64)
+        code = st @ (3 ** np.arange(self.nr, dtype=np.int64)) if self.nr < 39 else \
+            np.unique(st, axis=0, return_inverse=True)[1].reshape(-1)
+        keys = code * (len(levels) + 1) + passed
+        uniq, first, inv = np.unique(keys, return_index=True, return_inverse=True)
         S = self._S
-        for lo in range(0, idx.size, 20000):        # chunks bound the (samples x residuals x faults) temporaries
-            sl = slice(lo, lo + 20000)
-            st = state[idx[sl]]
-            pending = elapsed[sl, None, None] < self.response_times[None]
-            bad = ((st == 1)[:, :, None] & ~S[None]) | ((st == 0)[:, :, None] & S[None] & ~pending)
-            cons = ~bad.any(axis=1)
-            keys = cons.astype(np.int64) @ (1 << np.arange(cons.shape[1], dtype=np.int64)) if cons.shape[1] < 63 \
-                else np.unique(cons, axis=0, return_inverse=True)[1].reshape(-1)
-            uniq, first, inv = np.unique(keys, return_index=True, return_inverse=True)
-            names = np.array([self._set_names(cons[k]) for k in first], dtype=object)
-            out[idx[sl]] = names[np.asarray(inv).reshape(-1)]
-        return out
+        index = {NO_FAULT: 0}
+        of_key = np.empty(len(first), dtype=np.intp)
+        for j, k in enumerate(first):
+            e = levels[passed[k] - 1] if passed[k] > 0 else 0.0        # a representative elapsed time
+            row = st[k]
+            pending = e < self.response_times
+            bad = ((row == 1)[:, None] & ~S) | ((row == 0)[:, None] & S & ~pending)
+            name = self._set_names(~bad.any(axis=0))
+            if name not in index:
+                index[name] = len(labels)
+                labels.append(name)
+            of_key[j] = index[name]
+        codes[idx] = of_key[np.asarray(inv).reshape(-1)]
+        return codes, labels
 
     def upper_thresholds(self, Z: np.ndarray) -> np.ndarray | None:
         """Robust thresholds per sample (N x nr) for the filter input ``Z``, or None without ``upper``."""
@@ -621,13 +638,21 @@ class ResidualMonitor:
             # band can hide the fault's effect as well as produce one
             zero = (flags == 0) & (np.asarray(up) <= self.thresholds[None, :])
             state = np.where(high == 1, 1, np.where(zero, 0, 2)).astype(np.int8)
-        decisions = self.set_decisions(state, t)
+        codes, labels = self._decision_codes(state, t)
+
+        def code_of(name: str) -> int:
+            if name not in labels:
+                labels.append(name)
+            return labels.index(name)
         rows = np.flatnonzero(bad.any(axis=1))
         for i in rows:
-            decisions[i] = self._absurd(tuple(int(b) for b in bad[i]))
+            codes[i] = code_of(self._absurd(tuple(int(b) for b in bad[i])))
         overflow = np.flatnonzero(~valid & np.all(np.isfinite(Zs), axis=1))   # finite data, non-finite residuals
-        decisions[overflow] = UNKNOWN
-        res = summarize(t, R, flags, decisions, valid, onset, self.thresholds, record, tuple(self.signature.residuals))
+        if overflow.size:
+            codes[overflow] = code_of(UNKNOWN)
+        decisions = np.array(labels, dtype=object)[codes]
+        res = summarize(t, R, flags, decisions, valid, onset, self.thresholds, record, tuple(self.signature.residuals),
+                        coded=(codes, labels))
         res.labelled = record is not None
         if up is not None:
             res.extra["upper_thresholds"] = np.asarray(up)
@@ -637,7 +662,7 @@ class ResidualMonitor:
 
 def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.ndarray, valid: np.ndarray,
               onset: float | None, thresholds: np.ndarray, record: Any = None,
-              names: tuple[str, ...] = ()) -> MonitorResult:
+              names: tuple[str, ...] = (), coded: tuple[np.ndarray, list[str]] | None = None) -> MonitorResult:
     """Detection time, isolated fault and false alarms from per-sample decisions (an alarm: not ``"no fault"``).
 
     Examples
@@ -649,7 +674,7 @@ def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.nda
     >>> res.detection_time, res.isolated
     (0.0, 'f')
     """
-    codes, labels = _factorize(decisions)
+    codes, labels = coded if coded is not None else _factorize(decisions)   # (codes into distinct labels)
     none = labels.index(NO_FAULT) if NO_FAULT in labels else -1
     alarm = codes != none
     before = alarm if onset is None else alarm & (t < onset)
@@ -678,9 +703,11 @@ def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.nda
                 isolation_time = float(t[idx[k]]) - (onset if onset is not None else detected_at)
     else:
         detected_at, detection_time, isolated = None, None, NO_FAULT
-    return MonitorResult(t, R, flags, decisions, np.asarray(thresholds).copy(), detection_time, detected_at, isolated,
-                         false_alarms, int(np.sum(~valid)), record, names, candidates=candidates,
-                         isolation_time=isolation_time, first_decision=first)
+    res = MonitorResult(t, R, flags, decisions, np.asarray(thresholds).copy(), detection_time, detected_at, isolated,
+                        false_alarms, int(np.sum(~valid)), record, names, candidates=candidates,
+                        isolation_time=isolation_time, first_decision=first)
+    res.extra["decision_codes"] = (codes, labels)
+    return res
 
 
 def calibrate_thresholds(filter: DiscreteResidualFilter, records: Sequence[Any], margin: float = 1.5,
