@@ -337,6 +337,33 @@ def _cmd_codegen_all(args: argparse.Namespace) -> int:
     return 0
 
 
+def _false_alarm_hours(args: argparse.Namespace, evaluations: tuple, out: Path) -> int:
+    """``compare --hours H``: H hours of fault-free operation per scheme, the false-alarm rate per hour with its
+    exact 95 % Poisson interval."""
+    from .evaluate import Scenario, false_alarm_rates, run_campaign
+
+    live = args.duration - 3.0                      # fault-free seconds per run, after the 3 s mask
+    runs = max(1, math.ceil(args.hours * 3600.0 / live))
+    res = run_campaign([Scenario("no_fault")], runs=runs, seed=args.seed, duration=args.duration,
+                       scheduler=args.scheduler, progress=not args.no_progress, workers=args.workers,
+                       evaluations=evaluations)
+    rates = false_alarm_rates(res)
+    rates.to_csv(out / "false_alarms.csv", index=False)
+    res.runs.to_csv(out / "false_alarm_runs.csv", index=False)
+    print(f"false alarms in {runs} fault-free runs of {args.duration:g} s ({runs * live / 3600:.1f} hours after the "
+          "3 s mask) per scheme:")
+    print(f"{'scheme':<16}{'evaluation':<14}{'false alarms':>14}{'hours':>9}{'per hour':>11}  95 % interval (Poisson)")
+    for _, r in rates.iterrows():
+        print(f"{r['scheme']:<16}{r['evaluation']:<14}{int(r['false_alarms']):>14}{r['hours']:>9.1f}"
+              f"{r['rate_per_hour']:>11.3g}  [{r['ci_low']:.3g}, {r['ci_high']:.3g}]")
+    print(f"wrote {out / 'false_alarms.csv'} and {out / 'false_alarm_runs.csv'}")
+    errors = int((res.runs["error"] != "").sum())
+    if errors:
+        print(f"fdi-symbolic: error: {errors} run(s) failed: see {out / 'false_alarm_runs.csv'}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def _cmd_compare(args: argparse.Namespace) -> int:
     from .evaluate import default_scenarios, late_scenarios, robust_scenarios, run_campaign
     from .experiments import EVALUATIONS
@@ -347,6 +374,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         raise FDIError(f"--evaluations must be a comma-separated subset of {','.join(EVALUATIONS)}, "
                        f"got {args.evaluations!r}")
     out = writable_dir(args.out, "--out folder")
+    if args.hours is not None:
+        return _false_alarm_hours(args, evaluations, out)
     scenarios = robust_scenarios() if args.scenarios == "robust" else default_scenarios()
     late = dict(late_scenarios(scenarios, args.duration))
     if late:
@@ -455,6 +484,9 @@ def build_parser() -> argparse.ArgumentParser:
                       help="local worker processes (default: all cores)")
     cmp_.add_argument("--out", default="out", help="folder for the table and plots (default: out)")
     cmp_.add_argument("--no-progress", action="store_true", help="no progress bar")
+    cmp_.add_argument("--hours", type=_number(float, 0.001, 1e6, what="--hours"),
+                      help="instead of the scenarios: this many hours of fault-free operation, for the false-alarm "
+                           "rate per hour of every scheme with its 95 %% Poisson interval (100 hours: a few minutes)")
     cmp_.add_argument("--evaluations", default="fixed,fixed-robust,adaptive",
                       help="how hardware+model evaluates its residuals (default: all three)")
     cmp_.add_argument("--scenarios", choices=["default", "robust"], default="default",

@@ -59,6 +59,7 @@ from .servo import (
 from .signature import NO_FAULT
 
 __all__ = ["Scenario", "default_scenarios", "run_campaign", "run_model_campaign", "late_scenarios", "CampaignResult",
+           "false_alarm_rates",
            "SCHEMES", "SENSORS_PER_SCHEME"]
 
 SCHEMES = ("hardware+model", "model-bank", "triplex-vote")
@@ -683,6 +684,38 @@ def _progress_bar(total: int, desc: str) -> Any:
 
         return tqdm(total=total, desc=desc, unit="run")
     return _LineProgress(total, desc, sys.stderr)
+
+
+def false_alarm_rates(result: CampaignResult, confidence: float = 0.95) -> Any:
+    """Per scheme and evaluation: false alarms, fault-free hours, the rate per hour and its exact (Garwood) Poisson
+    confidence interval, over every run of the campaign (fault-free time: after the mask and before any onset).
+
+    Examples
+    --------
+    >>> res = run_campaign([Scenario("no_fault")], runs=2, duration=6.0, schemes=("triplex-vote",), progress=False,
+    ...                    workers=1)
+    >>> false_alarm_rates(res)[["scheme", "false_alarms", "hours"]].values.tolist()
+    [['triplex-vote', 0, 0.00166...]]
+    """
+    import pandas as pd
+    from scipy.stats import chi2
+
+    if not isinstance(result, CampaignResult):
+        raise SimulationError(f"result must be a CampaignResult, got {type(result).__name__}")
+    if not 0 < confidence < 1:
+        raise SimulationError(f"confidence must be in (0, 1), got {confidence!r}")
+    a = 1 - confidence
+    out = []
+    df = result.runs[result.runs["error"] == ""]
+    for (scheme, evaluation), g in df.groupby(["scheme", "evaluation"], sort=True):
+        k = int(g["false_alarms"].sum())
+        hours = float(g["fault_free_s"].sum()) / 3600.0
+        lo = 0.0 if k == 0 else chi2.ppf(a / 2, 2 * k) / 2
+        hi = chi2.ppf(1 - a / 2, 2 * k + 2) / 2
+        out.append({"scheme": scheme, "evaluation": evaluation, "false_alarms": k, "hours": hours,
+                    "rate_per_hour": k / hours if hours else float("nan"),
+                    "ci_low": lo / hours if hours else float("nan"), "ci_high": hi / hours if hours else float("nan")})
+    return pd.DataFrame(out)
 
 
 def late_scenarios(scenarios: Sequence[Scenario], duration: float) -> list[tuple[str, float]]:

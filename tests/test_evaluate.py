@@ -211,3 +211,19 @@ def test_adaptive_detects_half_the_gain_loss_of_fixed_robust_after_a_low_speed_o
     s = res.summary.set_index("evaluation")
     assert s.loc["adaptive", "missed_detection_rate"] == 0.0 and s.loc["fixed-robust", "missed_detection_rate"] == 1.0
     assert s.loc["adaptive", "wrong_decision_run_rate"] == 0.0 and s.loc["adaptive", "false_alarm_run_rate"] == 0.0
+
+
+def test_compare_hours_gives_false_alarm_rates_with_poisson_intervals(tmp_path, capsys):
+    """Issue 13 point 3: ``compare --hours H`` runs H hours of fault-free operation; the interval is Garwood's exact
+    Poisson interval (for 0 alarms in T hours: [0, 3.689 / T] at 95 %)."""
+    from fdi_symbolic.cli import main
+    from fdi_symbolic.evaluate import false_alarm_rates
+
+    assert main(["compare", "--hours", "0.01", "--duration", "6", "--evaluations", "fixed", "--no-progress",
+                 "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "false alarms in 12 fault-free runs of 6 s (0.0 hours" in out and "triplex-vote" in out
+    res = run_campaign([Scenario("no_fault")], runs=4, duration=6.0, schemes=("triplex-vote",), progress=False,
+                       workers=1)
+    r = false_alarm_rates(res).iloc[0]
+    assert r["false_alarms"] == 0 and r["ci_low"] == 0.0 and r["ci_high"] == pytest.approx(3.6889 / r["hours"], rel=1e-4)
