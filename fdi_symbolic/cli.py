@@ -236,10 +236,23 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         paths += save_figures(r, out, "experiment1_" + label.split()[0])
         print(f"  {label}: {r.summary()}")
         ok = ok and r.isolated == expect
+    ok = _demo_bank(args, out, paths) and ok
     ok = _demo_adaptive(args, out, paths) and ok
     print(f"figures: {len(paths)} files in {out}/")
     print("all faults isolated as the signature predicts" if ok else "ISOLATION MISMATCH")
     return 0 if ok else 1
+
+
+def _demo_bank(args: argparse.Namespace, out: Path, paths: list) -> bool:
+    """Paper section VII, experiment 2: the tachogenerator alone with a bank of two models (Figs. 10-12)."""
+    from .experiments import experiment2, save_bank_figures
+    from .servo import SensorOffset
+
+    print("\nPaper section VII, experiment 2: tachogenerator only, a bank of two models (nominal, tacho +5 rpm)")
+    res = experiment2([SensorOffset("tacho", 5.0, 15.0)], duration=30.0, seed=args.seed)
+    paths += save_bank_figures(res, out, "experiment2_tacho_offset")
+    print(f"  tacho +5 rpm offset: {res.summary()}")
+    return res.isolated == "f_y2"
 
 
 def _demo_adaptive(args: argparse.Namespace, out: Path, paths: list) -> bool:
@@ -389,11 +402,15 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         scenarios = [sc for sc in scenarios if sc.name not in late]
     res = run_campaign(scenarios, runs=args.runs, seed=args.seed, duration=args.duration, scheduler=args.scheduler,
                        progress=not args.no_progress, workers=args.workers, evaluations=evaluations)
-    (out / "campaign.md").write_text(res.to_markdown())
+    (out / "campaign.md").write_text("## Which scheme wins where\n\n" + res.winners_markdown() + "\n\n## Every scenario\n\n"
+                                     + res.to_markdown() + "\n")
     res.to_csv(out / "campaign.csv")
     res.runs.to_csv(out / "campaign_runs.csv", index=False)
     paths = res.plot(out)
     print(res.to_markdown())
+    print()
+    print("which scheme wins where (the winner in bold):")
+    print(res.winners_markdown())
     print(f"wrote {out / 'campaign.md'}, {out / 'campaign.csv'}, {out / 'campaign_runs.csv'} and {len(paths)} plots")
     per = res.meta["runs_per_scenario"]
     if res.meta["runs_total"] != args.runs:

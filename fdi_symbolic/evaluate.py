@@ -59,7 +59,7 @@ from .servo import (
 from .signature import NO_FAULT
 
 __all__ = ["Scenario", "default_scenarios", "run_campaign", "run_model_campaign", "late_scenarios", "CampaignResult",
-           "false_alarm_rates",
+           "false_alarm_rates", "scenario_class",
            "SCHEMES", "SENSORS_PER_SCHEME"]
 
 SCHEMES = ("hardware+model", "model-bank", "triplex-vote")
@@ -456,8 +456,58 @@ class CampaignResult:
         self.summary.to_csv(path, index=False)
         return path
 
+    def winners(self) -> Any:
+        """Which scheme wins where: per scenario class, every scheme's isolation rate, mean detection time and
+        false-alarm rate (units in the column names), and the winner: among the schemes with at most
+        ``WIN_MAX_FALSE_ALARMS`` false alarms per hour (all, when none has so few), the highest isolation rate, then
+        the fewest false alarms, then the fastest detection.
+
+        Examples
+        --------
+        >>> res = run_campaign([Scenario("no_fault")], runs=1, duration=6.0, schemes=("triplex-vote",),
+        ...                    progress=False, workers=1)
+        >>> list(res.winners().columns)[:3]
+        ['scenario class', 'scheme', 'isolation rate [%]']
+        """
+        import pandas as pd
+
+        s = self.summary.copy()
+        s["label"] = _label(s)
+        s["class"] = s["scenario"].map(scenario_class)
+        rows = []
+        for cls, g in s.groupby("class", sort=True):
+            for lab, h in g.groupby("label", sort=True):
+                rows.append({"scenario class": cls, "scheme": lab,
+                             "isolation rate [%]": 100 * float(h["isolation_rate"].mean()),
+                             "mean detection time [ms]": 1e3 * float(h["mean_detection_time"].mean()),
+                             "false alarms [1/h]": float(h["false_alarm_rate"].mean())})
+        df = pd.DataFrame(rows)
+        if df.empty:
+            return df
+        df["wins"] = False
+        for _, g in df.groupby("scenario class"):
+            fa = g["false alarms [1/h]"].fillna(np.inf)
+            key = g.assign(noisy=fa > WIN_MAX_FALSE_ALARMS, fa=fa, dt=g["mean detection time [ms]"].fillna(np.inf))
+            best = key.sort_values(["noisy", "isolation rate [%]", "fa", "dt"],
+                                   ascending=[True, False, True, True]).index[0]
+            df.loc[best, "wins"] = True
+        return df
+
+    def winners_markdown(self) -> str:
+        """:meth:`winners` as a Markdown table (the winner of each class in bold)."""
+        df = self.winners()
+        cols = [c for c in df.columns if c != "wins"]
+        lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+        for _, r in df.iterrows():
+            cells = [f"{r[c]:.3g}" if isinstance(r[c], float) else str(r[c]) for c in cols]
+            if r["wins"]:
+                cells[1] = f"**{cells[1]}**"
+            lines.append("| " + " | ".join(cells) + " |")
+        return "\n".join(lines)
+
     def plot(self, outdir: str | Path) -> list[Path]:
-        """Detection time versus fault size, and a ROC-like threshold sweep, per scheme."""
+        """Detection and isolation time against the tacho offset (log scale, per scheme), and the threshold sweep
+        per scenario class (false-alarm runs against detected runs as every threshold is scaled by 0.3 ... 5)."""
         import matplotlib
 
         matplotlib.use("Agg")
@@ -467,26 +517,76 @@ class CampaignResult:
         out.mkdir(parents=True, exist_ok=True)
         paths = []
         runs = self.runs[self.runs["error"] == ""]
-        sized = runs[runs["scenario"].str.startswith("tacho_offset_") & ~runs["scenario"].str.contains("model")]
-        fig, ax = plt.subplots(figsize=(6, 4))
-        for s, g in sized.groupby(_label(sized)):
-            agg = g.groupby("size")["detection_time"].mean()
-            ax.plot(agg.index, agg.values * 1e3, "o-", label=s)
-        paths.append(_finish(fig, ax, "tacho offset [rpm]", "mean detection time [ms]", "Detection time vs fault size",
-                             out / "campaign_detection_time_vs_size.png"))
-        fig, ax = plt.subplots(figsize=(6, 4))
+        sized = runs[runs["scenario"].str.contains("tacho_offset_") & ~runs["scenario"].str.contains("model|noise")]
+        fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+        colors = {s: f"C{k}" for k, s in enumerate(sorted(set(_label(runs))))}     # one colour per scheme
+        for ax, col, what in ((axes[0], "detection_time", "detection"), (axes[1], "isolation_time", "isolation")):
+            for s, g in sized.groupby(_label(sized)):
+                agg = g.groupby("size")[col].mean().dropna()
+                if len(agg):
+                    ax.plot(agg.index, agg.values * 1e3, "o-", label=s, color=colors[s])
+            ax.set_yscale("symlog", linthresh=1.0)        # log above 1 ms; a detection at the onset sample is 0
+            ax.set_xlabel("tacho offset [rpm]")
+            ax.set_title(f"mean {what} time after the onset")
+            ax.grid(alpha=0.3, which="both")
+            if ax.get_lines():
+                ax.legend(fontsize=7)
+        axes[0].set_ylabel("time after the fault onset [ms] (log above 1 ms)")
+        fig.suptitle("Detection and isolation time against fault size (tacho offsets, no model error)")
+        fig.tight_layout()
+        paths.append(out / "campaign_detection_time_vs_size.png")
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
         lam = np.geomspace(0.3, 5.0, 40)
-        for s, g in runs.groupby(_label(runs)):
-            free = g[g["truth"] == NO_FAULT]["pre_peak"].to_numpy(dtype=float)
-            faulty = g[g["truth"] != NO_FAULT]["post_peak"].to_numpy(dtype=float)
-            if not len(free) or not len(faulty):
-                continue
-            fa = [np.mean(free > v) for v in lam]
-            det = [np.mean(faulty > v) for v in lam]
-            ax.plot(fa, det, ".-", label=s)
-        paths.append(_finish(fig, ax, "fraction of fault-free runs with a false alarm", "fraction of faulty runs detected",
-                             "Threshold sweep (thresholds x 0.3 ... 5)", out / "campaign_threshold_sweep.png"))
+        classes = sorted({scenario_class(s) for s in runs["scenario"]} - {"fault-free"})
+        free_all = runs[runs["truth"] == NO_FAULT]
+        n = max(1, len(classes))
+        fig, axes = plt.subplots(1, n, figsize=(3.6 * n + 1, 3.8), sharey=True, squeeze=False)
+        for ax, cls in zip(axes[0], classes):
+            faulty_all = runs[(runs["truth"] != NO_FAULT) & (runs["scenario"].map(scenario_class) == cls)]
+            for s in sorted(set(_label(runs))):
+                free = free_all[_label(free_all) == s]["pre_peak"].to_numpy(dtype=float)
+                faulty = faulty_all[_label(faulty_all) == s]["post_peak"].to_numpy(dtype=float)
+                if not len(free) or not len(faulty):
+                    continue
+                ax.plot([np.mean(free > v) for v in lam], [np.mean(faulty > v) for v in lam], ".-", ms=3,
+                        label=f"{s}", color=colors[s])
+            ax.set_title(f"scenario class: {cls}", fontsize=9)
+            ax.set_xlabel("fault-free runs with a false alarm [-]")
+            ax.grid(alpha=0.3)
+            if ax.get_lines():
+                ax.legend(fontsize=6, title=cls, title_fontsize=7)
+        axes[0][0].set_ylabel("faulty runs detected [-]")
+        fig.suptitle("Threshold sweep per scenario class (every threshold x 0.3 ... 5)")
+        fig.tight_layout()
+        paths.append(out / "campaign_threshold_sweep.png")
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
         return paths
+
+
+#: false alarms per hour above which a scheme cannot win a scenario class (an operator stops trusting it)
+WIN_MAX_FALSE_ALARMS = 1.0
+
+
+def scenario_class(name: str) -> str:
+    """The class of a scenario, from its name: fault-free, model error, tacho, encoder, actuator or magnetic faults.
+
+    Examples
+    --------
+    >>> scenario_class("tacho_offset_5rpm_model10"), scenario_class("robust_actuator_gain_0.6")
+    ('model error', 'actuator faults')
+    """
+    n = name.removeprefix("robust_")
+    if n.startswith("no_fault") or n.startswith("fault_free"):
+        return "fault-free" if "model" not in n else "model error"
+    if "model" in n:
+        return "model error"
+    for key, cls in (("tacho", "tacho faults"), ("encoder", "encoder faults"), ("actuator", "actuator faults"),
+                     ("magnetic", "magnetic field")):
+        if n.startswith(key):
+            return cls
+    return "other"
 
 
 def _label(df):

@@ -54,7 +54,8 @@ def servo_model() -> TransferMatrixModel:
     K, T = ServoParams().steady_gain_rpm(), ServoParams().time_constant()
     return TransferMatrixModel.from_strings([["K1/(T1*s + 1)"], ["K2/(T2*s + 1)"]], inputs=["u"],
                                             outputs=["y1", "y2"], positive=["K1", "K2", "T1", "T2"], name="servo",
-                                            params={"K1": K, "T1": T, "K2": K, "T2": T})
+                                            params={"K1": K, "T1": T, "K2": K, "T2": T},
+                                            meta={"signal_units": {"y1": "rpm", "y2": "rpm", "u": "PWM"}})
 
 
 @dataclass(frozen=True)
@@ -300,8 +301,58 @@ def experiment2(faults: Sequence[Any] = (), duration: float = 30.0, Ts: float = 
     return res
 
 
+def _mark_time(ax: Any, onset: float | None, mask: float, first: bool = False) -> None:
+    """Shade the start-up mask and mark the fault onset (legend entries on the *first* axis only)."""
+    ax.axvspan(0, mask, color="0.88", zorder=0, label=f"mask ({mask:g} s, no flags)" if first else None)
+    if onset is not None:
+        ax.axvline(onset, color="k", lw=0.9, ls="-.", label=f"fault onset ({onset:g} s)" if first else None)
+
+
+def _post_mask_ylim(ax: Any, t: np.ndarray, ys: Sequence[np.ndarray], mask: float) -> None:
+    """Scale the axis to the data after the mask (the start-up transient would flatten everything else)."""
+    live = t >= mask
+    vals = np.concatenate([np.asarray(y, dtype=float)[live] for y in ys]) if live.any() else np.zeros(1)
+    vals = vals[np.isfinite(vals)]
+    if vals.size:
+        lo, hi = float(vals.min()), float(vals.max())
+        pad = 0.12 * (hi - lo) or max(abs(hi), 1.0) * 0.12
+        ax.set_ylim(lo - pad, hi + pad)
+
+
+def _decision_strip(ax: Any, t: np.ndarray, decisions: np.ndarray) -> None:
+    """The decision over time as a categorical step plot: "no fault" at the bottom, sets above single faults."""
+    labels = sorted(set(decisions.astype(str)), key=lambda d: (d != "no fault", "|" in d, d))
+    code = {d: k for k, d in enumerate(labels)}
+    ax.step(t, [code[str(d)] for d in decisions], where="post", lw=0.9, color="tab:purple")
+    ax.set_yticks(range(len(labels)), labels, fontsize=7)
+    ax.set_ylim(-0.5, len(labels) - 0.5)
+    ax.set_ylabel("decision")
+    ax.grid(alpha=0.3)
+
+
+def _residual_units(design: Any) -> list[tuple[float, str]]:
+    """Per residual: the DC gain of Rf from the first fault it sees at steady state, and that reading's unit label
+    (``"rpm of f_y2"``), so every residual is drawn in the units of a fault it reads."""
+    import sympy as sp
+
+    model = design.model
+    Rf0 = sp.Matrix(design.Rf).subs({model.parameter(k): v for k, v in model.nominal.items()}).subs(model.s, 0)
+    units = model.units
+    out = []
+    for i in range(Rf0.rows):
+        j = next((k for k in range(Rf0.cols) if Rf0[i, k] != 0), None)
+        if j is None:
+            out.append((1.0, "as designed"))
+            continue
+        col = design.fault_columns[j]
+        unit = units.get(col.signal, "") if col.signal else ""
+        out.append((abs(float(Rf0[i, j])), f"{unit} of {design.faults[j]}" if unit else f"units of {design.faults[j]}"))
+    return out
+
+
 def save_bank_figures(result: MonitorResult, outdir: str | Path, prefix: str = "experiment2") -> list[Path]:
-    """Figures like the paper's Figs. 10-12: system and model outputs, residuals, binary residuals.
+    """Figures like the paper's Figs. 10-12: system and model outputs, residuals with their thresholds, binary
+    residuals with the decision over time; the mask shaded and the fault onset marked on each.
 
     Examples
     --------
@@ -318,39 +369,64 @@ def save_bank_figures(result: MonitorResult, outdir: str | Path, prefix: str = "
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     t = rec.t
+    onset, mask = rec.fault_onset, bank.mask
     paths = []
+
+    def save(fig, name):
+        fig.tight_layout()
+        paths.append(out / f"{prefix}_{name}.png")
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+
     fig, ax = plt.subplots(figsize=(8, 3.5))
     ax.plot(t, rec.y_tacho, lw=0.6, label="system (tacho)")
     for i, m in enumerate(bank.modes):
         ax.plot(t, rec.y_tacho - result.residuals[:, i], lw=1.0, label=f"model: {m}")
     ax.plot(t, rec.reference, "k--", lw=0.7, label="reference")
+    _mark_time(ax, onset, mask, first=True)
+    _post_mask_ylim(ax, t, [rec.y_tacho, rec.reference], mask)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("speed [rpm]")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7, ncol=3, loc="lower right")
+    ax.grid(alpha=0.3)
     ax.set_title("Fig. 10: output of the system and of the two models")
-    fig.tight_layout()
-    paths.append(out / f"{prefix}_fig10_models.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    save(fig, "fig10_models")
     n = len(bank.modes)
-    for title, data, name in (("Fig. 11: residuals y - y_hat_i", result.residuals, "fig11_residuals"),
-                              ("Fig. 12: binary residuals", result.flags, "fig12_binary")):
-        fig, ax = plt.subplots(n, 1, figsize=(8, 1.8 * n + 1), sharex=True)
-        for i, m in enumerate(bank.modes):
-            ax[i].plot(t, data[:, i], lw=0.7) if name.endswith("residuals") else ax[i].step(t, data[:, i], where="post")
-            ax[i].set_ylabel(m, fontsize=8)
-            ax[i].grid(alpha=0.3)
-        ax[0].set_title(title)
-        ax[-1].set_xlabel("t [s]")
-        fig.tight_layout()
-        paths.append(out / f"{prefix}_{name}.png")
-        fig.savefig(paths[-1], dpi=110)
-        plt.close(fig)
+    fig, ax = plt.subplots(n, 1, figsize=(8, 1.9 * n + 1), sharex=True)
+    for i, m in enumerate(bank.modes):
+        ax[i].plot(t, result.residuals[:, i], lw=0.6, label=f"y - y_hat ({m})")
+        for s in (-1, 1):
+            ax[i].axhline(s * result.thresholds[i], color="r", lw=0.8, ls=":",
+                          label=f"threshold +-{result.thresholds[i]:.3g} rpm" if s == 1 else None)
+        _mark_time(ax[i], onset, mask, first=i == 0)
+        _post_mask_ylim(ax[i], t, [result.residuals[:, i], np.full(len(t), result.thresholds[i]),
+                                   np.full(len(t), -result.thresholds[i])], mask)
+        ax[i].set_ylabel(f"r ({m}) [rpm]", fontsize=8)
+        ax[i].grid(alpha=0.3)
+        ax[i].legend(fontsize=7, loc="upper left", ncol=4)
+    ax[0].set_title("Fig. 11: residuals y - y_hat_i of the model bank")
+    ax[-1].set_xlabel("t [s]")
+    save(fig, "fig11_residuals")
+    fig, ax = plt.subplots(n + 1, 1, figsize=(8, 1.4 * n + 2.2), sharex=True)
+    for i, m in enumerate(bank.modes):
+        ax[i].step(t, result.flags[:, i], where="post", lw=0.8)
+        ax[i].set_ylim(-0.2, 1.2)
+        ax[i].set_yticks([0, 1])
+        ax[i].set_ylabel(f"flag ({m})", fontsize=8)
+        _mark_time(ax[i], onset, mask, first=i == 0)
+    ax[0].legend(fontsize=7, loc="upper left")
+    _decision_strip(ax[-1], t, result.decisions)
+    _mark_time(ax[-1], onset, mask)
+    ax[0].set_title(f"Fig. 12: binary residuals (|r| > threshold) and the decision; isolated: {result.isolated}")
+    ax[-1].set_xlabel("t [s]")
+    save(fig, "fig12_binary")
     return paths
 
 
 def save_figures(result: MonitorResult, outdir: str | Path, prefix: str = "experiment1") -> list[Path]:
-    """Figures like the paper's Figs. 5-8: sensor outputs, control signal, residuals, binary residuals.
+    """Figures like the paper's Figs. 5-8: sensor outputs, control signal, residuals with their thresholds (each in
+    the units of the fault it reads first), binary residuals with the decision over time; the mask shaded and the
+    fault onset marked on each.
 
     Examples
     --------
@@ -369,6 +445,9 @@ def save_figures(result: MonitorResult, outdir: str | Path, prefix: str = "exper
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     t = rec.t
+    setup = result.extra.get("setup")
+    mask = float(getattr(setup, "mask", 0.0))
+    onset = rec.fault_onset
     paths = []
 
     def save(fig, name):
@@ -379,40 +458,57 @@ def save_figures(result: MonitorResult, outdir: str | Path, prefix: str = "exper
         paths.append(p)
 
     fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-    ax[0].plot(t, rec.y_encoder, lw=0.8)
+    ax[0].plot(t, rec.y_encoder, lw=0.8, label="encoder y1")
     ax[0].set_ylabel("encoder [rpm]")
-    ax[1].plot(t, rec.y_tacho, lw=0.8, color="tab:orange")
+    ax[1].plot(t, rec.y_tacho, lw=0.8, color="tab:orange", label="tachogenerator y2")
     ax[1].set_ylabel("tachogenerator [rpm]")
     ax[1].set_xlabel("t [s]")
-    for a in ax:
-        a.plot(t, rec.reference, "k--", lw=0.7)
+    for k, a in enumerate(ax):
+        a.plot(t, rec.reference, "k--", lw=0.7, label="reference")
+        _mark_time(a, onset, mask, first=k == 0)
+        _post_mask_ylim(a, t, [rec.y_encoder if k == 0 else rec.y_tacho, rec.reference], mask)
         a.grid(alpha=0.3)
+        a.legend(fontsize=7, loc="lower right", ncol=4)
     ax[0].set_title("Fig. 5: outputs of the system")
     save(fig, "fig5_outputs")
     fig, ax = plt.subplots(figsize=(8, 3))
-    ax.plot(t, rec.u, lw=0.6)
-    ax.set_ylabel("PWM u")
+    ax.plot(t, rec.u, lw=0.6, label="PWM u (commanded)")
+    _mark_time(ax, onset, mask, first=True)
+    _post_mask_ylim(ax, t, [rec.u], mask)
+    ax.set_ylabel("PWM duty cycle u [-]")
     ax.set_xlabel("t [s]")
     ax.set_title("Fig. 6: control signal")
+    ax.legend(fontsize=7, loc="lower right", ncol=3)
     ax.grid(alpha=0.3)
     save(fig, "fig6_control")
     nr = result.residuals.shape[1]
-    fig, ax = plt.subplots(nr, 1, figsize=(8, 1.8 * nr + 1), sharex=True)
+    scales = _residual_units(setup.design) if setup is not None else [(1.0, "as designed")] * nr
+    fig, ax = plt.subplots(nr, 1, figsize=(8, 1.9 * nr + 1), sharex=True)
     for i in range(nr):
-        ax[i].plot(t, result.residuals[:, i], lw=0.6)
+        sc, unit = scales[i]
+        th = result.thresholds[i] / sc
+        ax[i].plot(t, result.residuals[:, i] / sc, lw=0.6, label=f"{result.residual_names[i]}*")
         for s in (-1, 1):
-            ax[i].axhline(s * result.thresholds[i], color="r", lw=0.7, ls=":")
-        ax[i].set_ylabel(result.residual_names[i] + "*")
+            ax[i].axhline(s * th, color="r", lw=0.8, ls=":", label=f"threshold +-{th:.3g}" if s == 1 else None)
+        _mark_time(ax[i], onset, mask, first=i == 0)
+        _post_mask_ylim(ax[i], t, [result.residuals[:, i] / sc, np.full(len(t), th), np.full(len(t), -th)], mask)
+        ax[i].set_ylabel(f"{result.residual_names[i]}* [{unit}]", fontsize=8)
         ax[i].grid(alpha=0.3)
-    ax[0].set_title("Fig. 7: structured residuals (eqs. 21-23) with thresholds")
+        ax[i].legend(fontsize=7, loc="upper left", ncol=4)
+    ax[0].set_title("Fig. 7: structured residuals (eqs. 21-23), each in the units of the fault it reads first")
     ax[-1].set_xlabel("t [s]")
     save(fig, "fig7_residuals")
-    fig, ax = plt.subplots(nr, 1, figsize=(8, 1.4 * nr + 1), sharex=True)
+    fig, ax = plt.subplots(nr + 1, 1, figsize=(8, 1.3 * nr + 2.2), sharex=True)
     for i in range(nr):
         ax[i].step(t, result.flags[:, i], where="post", lw=0.8)
         ax[i].set_ylim(-0.2, 1.2)
-        ax[i].set_ylabel(result.residual_names[i] + "*")
-    ax[0].set_title(f"Fig. 8: binary residuals (eq. 10); isolated: {result.isolated}")
+        ax[i].set_yticks([0, 1])
+        ax[i].set_ylabel(result.residual_names[i] + "* flag", fontsize=8)
+        _mark_time(ax[i], onset, mask, first=i == 0)
+    ax[0].legend(fontsize=7, loc="upper left")
+    _decision_strip(ax[-1], t, result.decisions)
+    _mark_time(ax[-1], onset, mask)
+    ax[0].set_title(f"Fig. 8: binary residuals (eq. 10) and the decision over time; isolated: {result.isolated}")
     ax[-1].set_xlabel("t [s]")
     save(fig, "fig8_binary")
     return paths

@@ -227,3 +227,16 @@ def test_compare_hours_gives_false_alarm_rates_with_poisson_intervals(tmp_path, 
                        workers=1)
     r = false_alarm_rates(res).iloc[0]
     assert r["false_alarms"] == 0 and r["ci_low"] == 0.0 and r["ci_high"] == pytest.approx(3.6889 / r["hours"], rel=1e-4)
+
+
+def test_scenario_classes_and_winners(small):
+    """Issue 13 point 4: the "which scheme wins where" table names its units and one winner per class."""
+    from fdi_symbolic.evaluate import scenario_class
+
+    assert [scenario_class(n) for n in ("no_fault", "tacho_offset_5rpm", "tacho_offset_5rpm_model10",
+                                        "robust_encoder_offset_5rpm", "magnetic_5rpm", "actuator_gain_0.8")] == \
+        ["fault-free", "tacho faults", "model error", "encoder faults", "magnetic field", "actuator faults"]
+    w = small.winners()
+    assert {"isolation rate [%]", "mean detection time [ms]", "false alarms [1/h]"} <= set(w.columns)
+    assert (w.groupby("scenario class")["wins"].sum() == 1).all()
+    assert "**" in small.winners_markdown()
