@@ -96,30 +96,58 @@ NB2 = [
 ]
 
 NB3 = [
-    "md:# 3. Hardware versus analytical redundancy: a small campaign\n\nThe same simulated runs seen by three "
-    "schemes: hardware+model (exp. 1), model-bank (exp. 2) and triplex-vote (three identical tachos).",
+    "md:# 3. Hardware versus analytical redundancy: a campaign\n\nThe same simulated runs seen by three "
+    "schemes: hardware+model (exp. 1, the paper's fixed thresholds), model-bank (exp. 2) and triplex-vote (three "
+    "identical tachos). 30 runs per scenario (240 in all, a few seconds with the compiled simulator): enough for "
+    "rates to 1/30, not for rare events (`fdi-symbolic compare --hours H` measures false alarms per hour).",
     "from IPython.display import Image, Markdown, display\nfrom fdi_symbolic.evaluate import Scenario, run_campaign\n"
     "from fdi_symbolic.servo import ActuatorGain, MagneticDisturbance, SensorOffset\n\n"
     "scenarios = [Scenario(\"no_fault\"), Scenario(\"tacho_offset_2rpm\", (SensorOffset(\"tacho\", 2.0, 8.0),)),\n"
     "             Scenario(\"tacho_offset_5rpm\", (SensorOffset(\"tacho\", 5.0, 8.0),)),\n"
     "             Scenario(\"tacho_offset_10rpm\", (SensorOffset(\"tacho\", 10.0, 8.0),)),\n"
     "             Scenario(\"actuator_gain_0.8\", (ActuatorGain(0.8, 8.0),)),\n"
-    "             Scenario(\"magnetic_5rpm\", (MagneticDisturbance(5.0, 8.0),))]\n"
-    "camp = run_campaign(scenarios, runs=12, duration=15.0, workers=1, progress=True, evaluations=(\"fixed\",))\n"
+    "             Scenario(\"magnetic_5rpm\", (MagneticDisturbance(5.0, 8.0),)),\n"
+    "             # model error: the rig's J, b, k within +-10 % (the tachos exact), then also the loop tacho's gain\n"
+    "             Scenario(\"no_fault_plant_error_10\", model_error=0.1, tacho_error=0.0),\n"
+    "             Scenario(\"no_fault_tacho_gain_error_10\", model_error=0.1)]\n"
+    "camp = run_campaign(scenarios, runs=240, duration=15.0, workers=1, progress=True, evaluations=(\"fixed\",))\n"
+    "display(Markdown(camp.winners_markdown()))",
     "display(Markdown(camp.to_markdown()))",
     "for p in camp.plot(\"out\"):\n    display(Image(filename=str(p)))",
     "md:## The threshold trade-off\n\nScaling all thresholds trades detection against false alarms; the sweep "
-    "above reads it from the largest normalized residual of every run before and after the fault onset.",
+    "above reads it from the largest normalized residual of every run before and after the fault onset, per "
+    "scenario class.",
+    "md:## What the table says (the sentences below are computed from it)",
     "s = camp.summary.set_index([\"scheme\", \"scenario\"])\n"
+    "fa = lambda sch, sc: 100 * s.loc[(sch, sc), \"false_alarm_run_rate\"]\n"
+    "wrong = lambda sch, sc: 100 * s.loc[(sch, sc), \"wrong_decision_run_rate\"]\n"
+    "lines = [\n"
+    "    f\"* Triplex voting needs no model: with the plant +-10 % off it raised a false alarm in \"\n"
+    "    f\"{fa('triplex-vote', 'no_fault_plant_error_10'):.0f} % of the runs (hardware+model with the paper's fixed \"\n"
+    "    f\"thresholds: {fa('hardware+model', 'no_fault_plant_error_10'):.0f} %). It is not robust to a tacho whose gain \"\n"
+    "    f\"differs from its two twins: {fa('triplex-vote', 'no_fault_tacho_gain_error_10'):.0f} % false-alarm runs.\",\n"
+    "    f\"* Triplex voting is blind to actuator faults (missed: \"\n"
+    "    f\"{100 * s.loc[('triplex-vote', 'actuator_gain_0.8'), 'missed_detection_rate']:.0f} %) and to a magnetic field \"\n"
+    "    f\"that hits all three tachos alike (missed: \"\n"
+    "    f\"{100 * s.loc[('triplex-vote', 'magnetic_5rpm'), 'missed_detection_rate']:.0f} %).\",\n"
+    "    f\"* Hardware+model isolates the magnetic field as a tacho fault in \"\n"
+    "    f\"{100 * s.loc[('hardware+model', 'magnetic_5rpm'), 'isolation_rate']:.0f} % of the runs, but with the paper's \"\n"
+    "    f\"fixed thresholds it names a wrong single fault for a moment after a 5 rpm tacho offset in \"\n"
+    "    f\"{wrong('hardware+model', 'tacho_offset_5rpm'):.0f} % of the runs: the PI controller's kick at the onset moves \"\n"
+    "    f\"the PWM, the encoder residual r2 crosses its fixed threshold through model error, and r1 + r2 read as f_u. \"\n"
+    "    f\"The robust evaluations (notebook 5) treat such a residual as undecided instead.\",\n"
+    "]\n"
+    "display(Markdown(\"\\n\".join(lines)))\n"
     "assert s.loc[(\"triplex-vote\", \"magnetic_5rpm\"), \"missed_detection_rate\"] == 1.0\n"
     "assert s.loc[(\"hardware+model\", \"magnetic_5rpm\"), \"isolation_rate\"] == 1.0\n"
-    "s[[\"missed_detection_rate\", \"isolation_rate\", \"sensors\"]]",
+    "assert fa(\"triplex-vote\", \"no_fault_plant_error_10\") < fa(\"triplex-vote\", \"no_fault_tacho_gain_error_10\")",
     "md:## When each scheme is the right buy\n\n* **Encoder + tachogenerator + model** (2 diverse sensors): isolates "
-    "sensor and actuator faults and survives common-mode disturbances; the choice when the loop must keep "
-    "running on a healthy sensor.\n* **Model bank** (1 sensor): cheapest; right when the faults to expect are few "
-    "and known in advance, and a shutdown on 'unknown' is acceptable.\n* **Triplex voting** (3 identical sensors): "
-    "no model needed and robust to model error, but blind to actuator faults and to disturbances that hit all "
-    "three sensors alike.",
+    "sensor and actuator faults and survives common-mode disturbances; it needs thresholds that cover the model "
+    "error (notebook 5) before its single-fault decisions can be acted on at once.\n* **Model bank** (1 sensor): "
+    "cheapest; right when the faults to expect are few and known in advance, and a shutdown on 'unknown' is "
+    "acceptable.\n* **Triplex voting** (3 identical sensors): no model of the plant needed, so plant model error "
+    "does not matter; but the three sensors must agree with each other (a gain mismatch is an alarm), and it is "
+    "blind to actuator faults and to disturbances that hit all three sensors alike.",
 ]
 
 NB4 = [
