@@ -1059,6 +1059,40 @@ def _compiler() -> str | None:
     return None
 
 
+def compile_cached(cc: str, files: dict[str, str], main: str, stem: str, what: str) -> Path:
+    """A shared library built from *files* (name -> text; *main* is the C file to compile) in the private cache,
+    keyed by the hash of the sources; the library's SHA-256 is recorded beside it and checked before every use, and a
+    library that does not match is rebuilt.  Raises ``OSError``/``CalledProcessError`` for a broken toolchain.
+
+    Examples
+    --------
+    >>> cc = _compiler()
+    >>> lib = compile_cached(cc, {"k.c": "int k(void) { return 7; }"}, "k.c", "k", "doc example") if cc else None
+    >>> lib is None or lib.name.startswith("libk_")
+    True
+    """
+    key = hashlib.sha256("".join(files[k] for k in sorted(files)).encode()).hexdigest()[:20]
+    cache = _private_cache()
+    lib = cache / f"lib{stem}_{key}.so"
+    stamp = lib.with_suffix(".so.sha256")
+    if not _verified(lib, stamp):
+        work = Path(tempfile.mkdtemp(prefix=".build-", dir=cache))
+        try:
+            for name, text in files.items():
+                (work / name).write_text(text)
+            subprocess.run([cc, "-O2", "-std=c99", "-shared", "-fPIC", str(work / main), "-o", str(work / "lib.so"),
+                            "-lm"], check=True, capture_output=True)
+            digest = hashlib.sha256((work / "lib.so").read_bytes()).hexdigest()
+            (work / "lib.sha256").write_text(digest + "\n")
+            os.replace(work / "lib.so", lib)
+            os.replace(work / "lib.sha256", stamp)
+        finally:
+            shutil.rmtree(work, ignore_errors=True)
+        if not _verified(lib, stamp):  # pragma: no cover - a concurrent writer in our own private folder
+            raise CodegenError(f"{what} {str(lib)!r} does not match its recorded hash")
+    return lib
+
+
 class CompiledFilter:
     """The generated C batch loop called from Python through ctypes, compiled on first use.
 
@@ -1100,25 +1134,8 @@ class CompiledFilter:
 
         src = c_source(self.filt, self.name)
         hdr = c_header(self.filt, self.name)
-        key = hashlib.sha256((src + hdr).encode()).hexdigest()[:20]
-        cache = _private_cache()
-        lib = cache / f"lib{self.name}_{key}.so"
-        stamp = lib.with_suffix(".so.sha256")
-        if not _verified(lib, stamp):
-            work = Path(tempfile.mkdtemp(prefix=".build-", dir=cache))
-            try:
-                (work / f"{self.name}.c").write_text(src)
-                (work / f"{self.name}.h").write_text(hdr)
-                subprocess.run([cc, "-O2", "-std=c99", "-shared", "-fPIC", str(work / f"{self.name}.c"),
-                                "-o", str(work / "lib.so"), "-lm"], check=True, capture_output=True)
-                digest = hashlib.sha256((work / "lib.so").read_bytes()).hexdigest()
-                (work / "lib.sha256").write_text(digest + "\n")
-                os.replace(work / "lib.so", lib)
-                os.replace(work / "lib.sha256", stamp)
-            finally:
-                shutil.rmtree(work, ignore_errors=True)
-            if not _verified(lib, stamp):  # pragma: no cover - a concurrent writer in our own private folder
-                raise CodegenError(f"compiled filter {str(lib)!r} does not match its recorded hash")
+        lib = compile_cached(cc, {f"{self.name}.c": src, f"{self.name}.h": hdr}, f"{self.name}.c", self.name,
+                             "compiled filter")
         dll = ctypes.CDLL(str(lib))
         P = ctypes.POINTER(ctypes.c_double)
         fn = dll[f"{self.name}_run"]

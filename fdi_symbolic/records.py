@@ -30,7 +30,7 @@ from .errors import SimulationError
 from .files import MAX_RECORD_FILE_BYTES, read_text
 from .parsing import is_identifier
 
-__all__ = ["Record", "NO_FAULT_LABEL"]
+__all__ = ["Record", "NO_FAULT_LABEL", "check_csv_time"]
 
 #: the label of a fault-free sample
 NO_FAULT_LABEL = "no fault"
@@ -44,6 +44,22 @@ def _names(names: Any, what: str) -> tuple[str, ...]:
     if bad:
         raise SimulationError(f"{what}: {bad} are not signal names (identifiers such as y1 or q_in)")
     return out
+
+
+def check_csv_time(t: np.ndarray, name: str) -> None:
+    """Time stamps read from a CSV file must be finite and strictly increasing (the error names the line).
+
+    Examples
+    --------
+    >>> check_csv_time(np.array([0.0, 0.5]), "r.csv")
+    """
+    if not np.all(np.isfinite(t)):
+        k = int(np.flatnonzero(~np.isfinite(t))[0])
+        raise SimulationError(f"{name!r} line {k + 2}: time stamp {t[k]!r} is not finite")
+    if len(t) > 1 and not np.all(np.diff(t) > 0):
+        k = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
+        raise SimulationError(f"{name!r} line {k + 2}: time stamps must be strictly increasing "
+                              f"({t[k - 1]!r} then {t[k]!r})")
 
 
 @dataclass
@@ -265,12 +281,6 @@ class Record:
                 raise SimulationError(f"{name!r} line {k + 2}: non-numeric value in {[r[i] for i in idx]}") from None
         labels = np.array([r[lab] for r in body], dtype=object) if lab is not None else None
         t = data[:, 0]
-        if not np.all(np.isfinite(t)):
-            k = int(np.flatnonzero(~np.isfinite(t))[0])
-            raise SimulationError(f"{name!r} line {k + 2}: time stamp {t[k]!r} is not finite")
-        if len(t) > 1 and not np.all(np.diff(t) > 0):
-            k = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
-            raise SimulationError(f"{name!r} line {k + 2}: time stamps must be strictly increasing "
-                                  f"({t[k - 1]!r} then {t[k]!r})")
+        check_csv_time(t, name)
         ny = len(outputs)
         return cls(t, data[:, 1:1 + ny], data[:, 1 + ny:], outputs, inputs, labels)

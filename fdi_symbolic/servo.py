@@ -47,6 +47,7 @@ from .injection import (
     register_sensor_aliases,
     sensor_output,
 )
+from .records import check_csv_time
 
 __all__ = [
     "ServoParams", "Record", "simulate", "simulate_many", "identify", "identification_run", "IdentifiedModel",
@@ -253,13 +254,7 @@ class Record:
             bad = next(k for k, r in enumerate(body) if not all(_is_float(v) for v in r[:5]))
             raise SimulationError(f"{name!r} line {bad + 2}: non-numeric value in {body[bad][:5]}") from None
         t = data[:, 0]
-        if not np.all(np.isfinite(t)):
-            k = int(np.flatnonzero(~np.isfinite(t))[0])
-            raise SimulationError(f"{name!r} line {k + 2}: time stamp {t[k]!r} is not finite")
-        if len(t) > 1 and not np.all(np.diff(t) > 0):
-            k = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
-            raise SimulationError(f"{name!r} line {k + 2}: time stamps must be strictly increasing "
-                                  f"({t[k - 1]!r} then {t[k]!r})")
+        check_csv_time(t, name)
         labels = np.array([r[5] for r in body], dtype=object)
         Ts = float(np.median(np.diff(t))) if len(t) > 1 else 0.001
         return cls(t, data[:, 1], data[:, 2], data[:, 3], data[:, 4], labels, Ts)
@@ -519,14 +514,11 @@ def _c_simulator(p: ServoParams, Ts: float):
     if key in _STEP_CACHE:
         return _STEP_CACHE[key]
     import ctypes
-    import hashlib
-    import shutil
     import subprocess
-    import tempfile
 
     import casadi as ca
 
-    from .codegen import _compiler, _private_cache, _verified
+    from .codegen import _compiler, compile_cached
 
     cc = _compiler()
     if cc is None:
@@ -539,26 +531,11 @@ def _c_simulator(p: ServoParams, Ts: float):
     src = (cg.dump().replace("static int casadi_f0(", "static inline int casadi_f0(")
            + _C_DRIVER.replace("SZ_IW", str(int(step.sz_iw()))).replace("SZ_W", str(int(step.sz_w())))
            .replace("NP", str(len(_P_NAMES))))
-    digest = hashlib.sha256(src.encode()).hexdigest()[:20]
-    cache = _private_cache()
-    lib = cache / f"libservo_sim_{digest}.so"
-    stamp = lib.with_suffix(".so.sha256")
-    if not _verified(lib, stamp):
-        work = Path(tempfile.mkdtemp(prefix=".build-", dir=cache))
-        try:
-            (work / "servo_sim.c").write_text(src)
-            subprocess.run([cc, "-O2", "-std=c99", "-shared", "-fPIC", str(work / "servo_sim.c"), "-o",
-                            str(work / "lib.so"), "-lm"], check=True, capture_output=True)
-            (work / "lib.sha256").write_text(hashlib.sha256((work / "lib.so").read_bytes()).hexdigest() + "\n")
-            os.replace(work / "lib.so", lib)
-            os.replace(work / "lib.sha256", stamp)
-        except (OSError, subprocess.CalledProcessError):  # pragma: no cover - a broken toolchain: the JIT path
-            _STEP_CACHE[key] = None
-            return None
-        finally:
-            shutil.rmtree(work, ignore_errors=True)
-        if not _verified(lib, stamp):  # pragma: no cover - a concurrent writer in our own private folder
-            raise SimulationError(f"compiled simulator {str(lib)!r} does not match its recorded hash")
+    try:
+        lib = compile_cached(cc, {"servo_sim.c": src}, "servo_sim.c", "servo_sim", "compiled simulator")
+    except (OSError, subprocess.CalledProcessError):  # pragma: no cover - a broken toolchain: the JIT path
+        _STEP_CACHE[key] = None
+        return None
     dll = ctypes.CDLL(str(lib))
     fn = dll["servo_sim_run"]
     D = ctypes.POINTER(ctypes.c_double)
