@@ -384,7 +384,8 @@ def save_bank_figures(result: MonitorResult, outdir: str | Path, prefix: str = "
         ax.plot(t, rec.y_tacho - result.residuals[:, i], lw=1.0, label=f"model: {m}")
     ax.plot(t, rec.reference, "k--", lw=0.7, label="reference")
     _mark_time(ax, onset, mask, first=True)
-    _post_mask_ylim(ax, t, [rec.y_tacho, rec.reference], mask)
+    _post_mask_ylim(ax, t, [rec.y_tacho, rec.reference] + [rec.y_tacho - result.residuals[:, i]
+                                                          for i in range(len(bank.modes))], mask)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("speed [rpm]")
     ax.legend(fontsize=7, ncol=3, loc="lower right")

@@ -556,10 +556,11 @@ def _mapped(p: ServoParams, Ts: float, n: int, runs: int, jit: bool):
     return _STEP_CACHE[key]
 
 
-def _run_batch(p: ServoParams, Ts: float, n: int, ref: np.ndarray, noises: np.ndarray, Ps: np.ndarray) -> np.ndarray:
+def _run_batch(p: ServoParams, Ts: float, n: int, ref: np.ndarray, noises: np.ndarray, Ps: np.ndarray,
+               t: np.ndarray | None = None) -> np.ndarray:
     """Closed-loop outputs of B runs at once: noises (B x n), Ps (npar x B) -> (B, 4, n)."""
     B = noises.shape[0]
-    t = np.arange(n) * Ts
+    t = np.arange(n) * Ts if t is None else t
     sim = _c_simulator(p, Ts) if BACKEND == "c" else None
     if sim is not None:
         _, fn, D = sim
@@ -672,8 +673,8 @@ def simulate_many(n_runs: int, duration: float = 30.0, Ts: float = 0.001, faults
         noises.append(noise)
     for b0 in range(0, n_runs, _BATCH):
         idx = list(range(b0, min(n_runs, b0 + _BATCH)))
-        outs = _run_batch(p, float(Ts), n, ref, np.vstack([noises[m] for m in idx]),
-                          np.column_stack([Ps[m] for m in idx]))
+        outs = _run_batch(p, float(Ts), n, ref, noises[idx[0]][None, :] if len(idx) == 1 else
+                          np.vstack([noises[m] for m in idx]), np.column_stack([Ps[m] for m in idx]), t)
         for j, m in enumerate(idx):
             out = outs[j]
             ye = _encoder(out[1], t, p, Ts, dict(zip(_P_NAMES, Ps[m])))
