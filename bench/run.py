@@ -40,15 +40,6 @@ def symbolic_model(ny: int, nu: int) -> TransferMatrixModel:
     return TransferMatrixModel.from_strings(G, positive=names)
 
 
-def best_of(fn, repeat: int = 3) -> float:
-    best = float("inf")
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t)
-    return best
-
-
 def _sympy_nullspace(G: sp.Matrix) -> None:
     nu = G.shape[1]
     sp.Matrix.vstack(G, sp.eye(nu)).T.nullspace()
@@ -66,6 +57,36 @@ def timed(target, args, limit_s: float = 20.0) -> float | None:
         p.join()
         return None
     return time.perf_counter() - t
+
+
+#: a whole design that takes longer is stopped and reported as such
+DESIGN_LIMIT_S = 60.0
+
+
+def _design_child(model, kw, repeat, conn) -> None:
+    best = float("inf")
+    for _ in range(repeat):
+        t = time.perf_counter()
+        d = design_structured_residuals(model, **kw)
+        d.signature  # noqa: B018
+        best = min(best, time.perf_counter() - t)
+    conn.send((best, (len(d.residuals), max(d.orders))))
+
+
+def _design_timed(model, kw, repeat):
+    """(best wall time of *repeat* designs, (residuals, max order)) from a child process; (None, None) when it
+    passes DESIGN_LIMIT_S."""
+    ctx = multiprocessing.get_context("fork")
+    recv, send = ctx.Pipe(duplex=False)
+    p = ctx.Process(target=_design_child, args=(model, kw, repeat, send))
+    p.start()
+    if recv.poll(DESIGN_LIMIT_S * repeat):
+        best, info = recv.recv()
+        p.join()
+        return best, info
+    p.terminate()
+    p.join()
+    return None, None
 
 
 def _ours_nullspace(model: TransferMatrixModel) -> None:
@@ -88,12 +109,9 @@ def main() -> None:
     for ny, nu in [(2, 1), (3, 2), (4, 2)]:
         cases.append((f"{ny}x{nu} symbolic K,T per entry", symbolic_model(ny, nu), {}, 5.0 if (ny, nu) == (4, 2) else None))
     for name, model, kw, target in cases:
-        def run(model=model, kw=kw):
-            d = design_structured_residuals(model, **kw)
-            d.signature  # noqa: B018
-            return d
-        d = run()
-        t = best_of(run, 3 if model.ny <= 6 else 1)
+        # the whole design in a child process, stopped after DESIGN_LIMIT_S: a case that has grown slow must not
+        # stop the other benchmarks
+        t, d = _design_timed(model, kw, 3 if model.ny <= 6 else 1)
         ours = timed(_ours_nullspace, (model,))
         base = timed(_sympy_nullspace, (sp.Matrix(model.G),))
         if ours and base:
@@ -102,9 +120,10 @@ def main() -> None:
             ratio = f"> {20.0 / ours:.0f}x"
         else:
             ratio = "-"
-        ok = "" if target is None else ("met" if t <= target else "MISSED")
+        ok = "" if target is None else ("met" if t is not None and t <= target else "MISSED")
         stopped = "> 20000 (stopped)"
-        rows.append((name, len(d.residuals), max(d.orders), f"{t * 1e3:.1f}", f"{ours * 1e3:.0f}" if ours else stopped,
+        whole = f"{t * 1e3:.1f}" if t is not None else f"> {DESIGN_LIMIT_S * 1e3:.0f} (stopped)"
+        rows.append((name, d[0] if d else "-", d[1] if d else "-", whole, f"{ours * 1e3:.0f}" if ours else stopped,
                      f"{base * 1e3:.0f}" if base else stopped, ratio,
                      f"< {target * 1e3:.0f} ms {ok}" if target else ""))
         print(rows[-1], flush=True)
@@ -115,7 +134,8 @@ def main() -> None:
         "",
         "## Design (`design_structured_residuals`: minimal basis, properness, signature)",
         "",
-        "Whole design: best of 3 runs (1 for 8x4 and larger).  Null space alone: the left null space of [G; I]",
+        "Whole design: best of 3 runs (1 for 8x4 and larger), in a child process stopped after 60 s per run.",
+        "Null space alone: the left null space of [G; I]",
         "(every residual generator), ours = minimal polynomial basis with DomainMatrix, baseline = sympy",
         "`Matrix.nullspace` in the same run, each in a child process (stopped after 20 s, wall time including",
         "the fork); ratio = baseline / ours.",

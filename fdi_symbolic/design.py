@@ -34,6 +34,7 @@ import cmath
 import html
 import math
 import random
+import sys
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -746,8 +747,9 @@ def design_structured_residuals(
     undecided: set[str] = set()
     from tqdm.auto import tqdm
 
-    # a progress bar for big designs (ten residuals or more)
-    for spec in tqdm(specs, desc="residuals", unit="residual", disable=len(specs) < 10, leave=False):
+    # a progress bar for big designs (ten residuals or more), in a terminal or a notebook (no frames in a log)
+    shown = len(specs) >= 10 and ("ipykernel" in sys.modules or sys.stderr.isatty())
+    for spec in tqdm(specs, desc="residuals", unit="residual", disable=not shown, leave=False):
         blind_sorted = [f for f in fault_names if f in spec.blind]
         cols = poly_gd + [poly_g[f] for f in blind_sorted]
         basis = alg.left_minimal_basis(cols, ny)
