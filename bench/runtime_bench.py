@@ -97,6 +97,9 @@ def run() -> list[str]:
     lines = ["## Simulator and runtime monitor (experiment 1 setup, Ts = 1 ms)", "",
              "| what | samples/s | x real time | target |", "|---|---|---|---|"]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
+    lines += ["", "(The baseline runs the same Python around its step loop (noise, plant discretization, encoder, labels),",
+              "which issue 13 made faster as well, so the ratio is that of the step loops; the simulator at the start of",
+              "issue 13 ran 1.48-1.70 M samples/s for one run on this machine, and the issue quoted 0.97 M.)"]
     for r in rows:
         print(r, flush=True)
     return lines

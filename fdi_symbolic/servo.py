@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import functools
 import math
 import os
 from collections.abc import Sequence
@@ -270,10 +271,14 @@ def _is_float(v: str) -> bool:
 
 # ----------------------------------------------------------------------------------------------- simulation
 def _discretize(p: ServoParams, Ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact ZOH of x = [i, w, theta] with inputs [v, load torque]."""
-    bt = p.b + p.brake_damping
-    A = np.array([[-p.R / p.L, -p.k / p.L, 0.0], [p.k / p.J, -bt / p.J, 0.0], [0.0, 1.0, 0.0]])
-    B = np.array([[1.0 / p.L, 0.0], [0.0, -1.0 / p.J], [0.0, 0.0]])
+    """Exact ZOH of x = [i, w, theta] with inputs [v, load torque] (cached per plant and Ts)."""
+    return _discretize_cached(p.R, p.L, p.k, p.J, p.b + p.brake_damping, float(Ts))
+
+
+@functools.lru_cache(maxsize=256)
+def _discretize_cached(R: float, L: float, k: float, J: float, bt: float, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    A = np.array([[-R / L, -k / L, 0.0], [k / J, -bt / J, 0.0], [0.0, 1.0, 0.0]])
+    B = np.array([[1.0 / L, 0.0], [0.0, -1.0 / J], [0.0, 0.0]])
     M = np.zeros((5, 5))
     M[:3, :3], M[:3, 3:] = A * Ts, B * Ts
     E = sla.expm(M)
@@ -456,11 +461,21 @@ def _compiled_step(p: ServoParams, Ts: float, n: int, jit: bool = False):
     return _STEP_CACHE[key]
 
 
-def _encoder(counts: np.ndarray, t: np.ndarray, p: ServoParams, Ts: float, q: dict) -> np.ndarray:
-    """Encoder speed from the counts over the window (rotor at rest before t = 0), then the encoder faults."""
+def _encoder_window(p: ServoParams, Ts: float) -> tuple[int, float]:
+    """Samples in the encoder's speed window, and rpm per count difference over it."""
     nw = max(1, int(round(p.encoder_window / Ts)))
-    past = np.concatenate([np.zeros(nw), counts[:-nw]]) if len(counts) > nw else np.zeros_like(counts)
-    y = (counts - past) * (60.0 / (p.pulses * nw * Ts))
+    return nw, 60.0 / (p.pulses * nw * Ts)
+
+
+def _encoder(counts: np.ndarray, t: np.ndarray, p: ServoParams, Ts: float, q: dict, speed: bool = False) -> np.ndarray:
+    """Encoder speed from the counts over the window (rotor at rest before t = 0), then the encoder faults
+    (*speed*: the window's speed is given already, by the compiled loop)."""
+    if speed:
+        y = counts
+    else:
+        nw, scale = _encoder_window(p, Ts)
+        past = np.concatenate([np.zeros(nw), counts[:-nw]]) if len(counts) > nw else np.zeros_like(counts)
+        y = (counts - past) * scale
     if q["e_gain_t0"] < _BIG:           # (each fault only where it is: most runs have none on the encoder)
         y = np.where(t >= q["e_gain_t0"], q["e_gain"], 1.0) * y
     if q["e_off_t0"] < _BIG:
@@ -485,18 +500,22 @@ _C_DRIVER = """
 #include <string.h>
 int servo_sim_run(long runs, long n, const double *t, const double *ref, const double *noise, const double *P,
                   double *out) {
-    double x[5], xn[5], y[4], wv[3];
+    double x[5], xn[5], y[4], wv[3], ring[NW];
     const double *arg[3];
     double *res[2];
     long long int iw[SZ_IW + 1];
     double w[SZ_W + 1];
     for (long r = 0; r < runs; ++r) {
         memset(x, 0, sizeof x);
+        memset(ring, 0, sizeof ring);       /* the encoder counts of the last NW samples (at rest before t = 0) */
         for (long k = 0; k < n; ++k) {
             wv[0] = t[k]; wv[1] = noise[r * n + k]; wv[2] = ref[k];
             arg[0] = x; arg[1] = wv; arg[2] = P + r * NP;
             res[0] = xn; res[1] = y;
             if (casadi_f0(arg, res, iw, w, 0)) return 1;
+            double past = ring[k % NW];
+            ring[k % NW] = y[1];
+            y[1] = (y[1] - past) * SCALE;   /* encoder speed from the counts over the window */
             for (int j = 0; j < 4; ++j) out[(r * 4 + j) * n + k] = y[j];
             memcpy(x, xn, sizeof x);
         }
@@ -525,12 +544,13 @@ def _c_simulator(p: ServoParams, Ts: float):
         _STEP_CACHE[key] = None
         return None
     step = _step_function(p, Ts)
+    nw, scale = _encoder_window(p, Ts)
     cg = ca.CodeGenerator("servo_sim", {"with_header": False, "casadi_real": "double",
                                         "casadi_int": "long long int", "with_mem": False})
     cg.add(step)
     src = (cg.dump().replace("static int casadi_f0(", "static inline int casadi_f0(")
            + _C_DRIVER.replace("SZ_IW", str(int(step.sz_iw()))).replace("SZ_W", str(int(step.sz_w())))
-           .replace("NP", str(len(_P_NAMES))))
+           .replace("NP", str(len(_P_NAMES))).replace("NW", str(nw)).replace("SCALE", repr(scale)))
     try:
         lib = compile_cached(cc, {"servo_sim.c": src}, "servo_sim.c", "servo_sim", "compiled simulator")
     except (OSError, subprocess.CalledProcessError):  # pragma: no cover - a broken toolchain: the JIT path
@@ -558,7 +578,8 @@ def _mapped(p: ServoParams, Ts: float, n: int, runs: int, jit: bool):
 
 def _run_batch(p: ServoParams, Ts: float, n: int, ref: np.ndarray, noises: np.ndarray, Ps: np.ndarray,
                t: np.ndarray | None = None) -> np.ndarray:
-    """Closed-loop outputs of B runs at once: noises (B x n), Ps (npar x B) -> (B, 4, n)."""
+    """Closed-loop outputs of B runs at once: noises (B x n), Ps (npar x B) -> (B, 4, n), and whether row 1 is the
+    encoder's window speed (the compiled loop) rather than its counts."""
     B = noises.shape[0]
     t = np.arange(n) * Ts if t is None else t
     sim = _c_simulator(p, Ts) if BACKEND == "c" else None
@@ -571,7 +592,7 @@ def _run_batch(p: ServoParams, Ts: float, n: int, ref: np.ndarray, noises: np.nd
         if fn(B, n, T.ctypes.data_as(D), R.ctypes.data_as(D), Nz.ctypes.data_as(D), PP.ctypes.data_as(D),
               out.ctypes.data_as(D)):  # pragma: no cover - the step has no failure mode
             raise SimulationError("the compiled simulator failed")
-        return out
+        return out, True
     out = np.empty((B, 4, n))
     jit = _JIT and _have_compiler() and BACKEND != "vm"
     x = np.zeros((5, B))
@@ -585,7 +606,7 @@ def _run_batch(p: ServoParams, Ts: float, n: int, ref: np.ndarray, noises: np.nd
         out[:, :, k:k + m] = Y.transpose(1, 0, 2)
         x = X.full().reshape(5, B)
         k += m
-    return out
+    return out, False
 
 
 def simulate_many(n_runs: int, duration: float = 30.0, Ts: float = 0.001, faults: Sequence[Sequence[Any]] | None = None,
@@ -673,11 +694,11 @@ def simulate_many(n_runs: int, duration: float = 30.0, Ts: float = 0.001, faults
         noises.append(noise)
     for b0 in range(0, n_runs, _BATCH):
         idx = list(range(b0, min(n_runs, b0 + _BATCH)))
-        outs = _run_batch(p, float(Ts), n, ref, noises[idx[0]][None, :] if len(idx) == 1 else
+        outs, speed = _run_batch(p, float(Ts), n, ref, noises[idx[0]][None, :] if len(idx) == 1 else
                           np.vstack([noises[m] for m in idx]), np.column_stack([Ps[m] for m in idx]), t)
         for j, m in enumerate(idx):
             out = outs[j]
-            ye = _encoder(out[1], t, p, Ts, dict(zip(_P_NAMES, Ps[m])))
+            ye = _encoder(out[1], t, p, Ts, dict(zip(_P_NAMES, Ps[m])), speed)
             k0 = int(np.searchsorted(t, onsets[m])) if math.isfinite(onsets[m]) else n
             labels = np.repeat(np.array(["no fault", labels_[m]], dtype=object), [k0, n - k0])   # fast for objects
             records.append(Record(t.copy(), out[0], ye, out[2], ref.copy(), labels, float(Ts),   # rows of a fresh buffer
