@@ -319,10 +319,7 @@ class ResidualDesign:
 
     def _values(self, params: Any = None) -> dict[str, float]:
         """The nominal parameter values updated by *params*; DesignError when one has no value."""
-        values = dict(self.model.nominal)
-        if params:
-            values.update(self.model.validate_params(params))
-        missing = [p.name for p in self.model.parameters if p.name not in values]
+        values, missing = self.model.parameter_values(params or None)
         if missing:
             raise DesignError(f"parameters {missing} have no value: give them (params=, or value = in the model file)")
         return values

@@ -881,6 +881,28 @@ def _model_run(model: Any, mon: Any, scenario: Scenario, run: int, seed: int, du
     return {**base, "fault_free_s": max(0.0, onset - mon.mask), **_result_row(res, scenario.truth, pre, post)}
 
 
+def _check_campaign(scenarios: Any, runs: Any, seed: Any) -> list[Scenario]:
+    """The checks every campaign makes of its scenarios, run count and seed; the scenarios as a list."""
+    scenarios = list(scenarios)
+    if not scenarios or not all(isinstance(s, Scenario) for s in scenarios):
+        raise SimulationError("scenarios must be a non-empty sequence of Scenario")
+    if len({s.name for s in scenarios}) != len(scenarios):
+        raise SimulationError("scenario names must be unique")
+    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+        raise SimulationError(f"runs must be a positive integer, got {runs!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise SimulationError(f"seed must be an integer >= 0, got {seed!r}")
+    return scenarios
+
+
+def _refuse_late(scenarios: Sequence[Scenario], duration: float) -> None:
+    late = late_scenarios(scenarios, duration)
+    if late:
+        raise SimulationError(f"fault onsets after the end of the {float(duration):g} s run (onset + spread): "
+                              + ", ".join(f"{n} (up to {t:g} s)" for n, t in late)
+                              + "; lengthen the duration or move the onsets, or every such fault counts as missed")
+
+
 def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 100, seed: int = 0,
                        duration: float | None = None, inputs: Any = None, disturbances: Any = None,
                        thresholds: Any = None, margin: float = 1.5, progress: bool = True) -> CampaignResult:
@@ -912,15 +934,7 @@ def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 10
 
     if not isinstance(model, TransferMatrixModel):
         raise SimulationError(f"model must be a TransferMatrixModel, got {type(model).__name__}")
-    scenarios = list(scenarios)
-    if not scenarios or not all(isinstance(s, Scenario) for s in scenarios):
-        raise SimulationError("scenarios must be a non-empty sequence of Scenario")
-    if len({s.name for s in scenarios}) != len(scenarios):
-        raise SimulationError("scenario names must be unique")
-    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
-        raise SimulationError(f"runs must be a positive integer, got {runs!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise SimulationError(f"seed must be an integer >= 0, got {seed!r}")
+    scenarios = _check_campaign(scenarios, runs, seed)
     opts = {"scaling": "dc", **model.design_options()}
     filt = realize(design_structured_residuals(model, **opts), params=model.nominal)
     mask = ResidualMonitor(filt, 1.0).mask          # the model's [runtime] mask, or the error that asks for one
@@ -928,10 +942,7 @@ def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 10
         raise SimulationError("duration: give the seconds of each run")
     if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not (mask < duration <= 1e7):
         raise SimulationError(f"duration must be a number of seconds above the {mask:g} s mask, got {duration!r}")
-    late = late_scenarios(scenarios, duration)
-    if late:
-        raise SimulationError(f"fault onsets after the end of the {float(duration):g} s run (onset + spread): "
-                              + ", ".join(f"{n} (up to {t:g} s)" for n, t in late))
+    _refuse_late(scenarios, duration)
     if thresholds is None:
         t = np.arange(int(round(duration / filt.Ts))) * filt.Ts
         cal = simulate_model(model, _signals_over(model.inputs, inputs, t, "inputs"), filt.Ts, (), dict(model.noise),
@@ -999,11 +1010,7 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
                                   **model_options)
     if model_options:
         raise SimulationError(f"unexpected arguments {sorted(model_options)} (they belong to a campaign on a model=)")
-    scenarios = default_scenarios() if scenarios is None else list(scenarios)
-    if not scenarios or not all(isinstance(s, Scenario) for s in scenarios):
-        raise SimulationError("scenarios must be a non-empty sequence of Scenario")
-    if len({s.name for s in scenarios}) != len(scenarios):
-        raise SimulationError("scenario names must be unique")
+    scenarios = _check_campaign(default_scenarios() if scenarios is None else scenarios, runs, seed)
     schemes = tuple(schemes)
     evaluations = tuple(evaluations) if not isinstance(evaluations, str) else (evaluations,)
     bad_ev = [e for e in evaluations if e not in EVALUATIONS]
@@ -1012,22 +1019,14 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
     bad = [s for s in schemes if s not in SCHEMES]
     if bad or not schemes:
         raise SimulationError(f"unknown schemes {bad}; expected a subset of {list(SCHEMES)}")
-    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
-        raise SimulationError(f"runs must be a positive integer, got {runs!r}")
     if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not (3.0 < duration <= MAX_DURATION):
         raise SimulationError(f"duration must be a number of seconds above the 3 s mask and at most {MAX_DURATION:g}, "
                               f"got {duration!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise SimulationError(f"seed must be an integer >= 0, got {seed!r}")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise SimulationError(f"workers must be a positive integer, got {workers!r}")
     if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not (1e-5 <= Ts <= 0.1):
         raise SimulationError(f"Ts must be a sample time in 1e-5 ... 0.1 s, got {Ts!r}")
-    late = late_scenarios(scenarios, duration)
-    if late:
-        raise SimulationError(f"fault onsets after the end of the {float(duration):g} s run (onset + spread): "
-                              + ", ".join(f"{n} (up to {t:g} s)" for n, t in late)
-                              + "; lengthen the duration or move the onsets, or every such fault counts as missed")
+    _refuse_late(scenarios, duration)
     per = max(1, math.ceil(runs / len(scenarios)))
     tasks = [(sc, r, _seed(seed, sc.name, r), float(duration), float(Ts), schemes, evaluations)
              for sc in scenarios for r in range(per)]

@@ -330,6 +330,33 @@ def _decision_strip(ax: Any, t: np.ndarray, decisions: np.ndarray) -> None:
     ax.grid(alpha=0.3)
 
 
+def _residual_panel(ax: Any, t: np.ndarray, r: np.ndarray, th: float, label: str, ylabel: str, unit: str,
+                    onset: float | None, mask: float, first: bool) -> None:
+    """One residual against its named thresholds +-th, scaled to the range after the mask."""
+    ax.plot(t, r, lw=0.6, label=label)
+    for s in (-1, 1):
+        ax.axhline(s * th, color="r", lw=0.8, ls=":", label=f"threshold +-{th:.3g}{unit}" if s == 1 else None)
+    _mark_time(ax, onset, mask, first=first)
+    _post_mask_ylim(ax, t, [r, np.full(len(t), th), np.full(len(t), -th)], mask)
+    ax.set_ylabel(ylabel, fontsize=8)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left", ncol=4)
+
+
+def _binary_panels(ax: Any, t: np.ndarray, result: MonitorResult, names: Sequence[str], onset: float | None,
+                   mask: float) -> None:
+    """The binary residuals on ax[:-1] and the decision strip on ax[-1], mask and onset marked on each."""
+    for i, name in enumerate(names):
+        ax[i].step(t, result.flags[:, i], where="post", lw=0.8)
+        ax[i].set_ylim(-0.2, 1.2)
+        ax[i].set_yticks([0, 1])
+        ax[i].set_ylabel(name, fontsize=8)
+        _mark_time(ax[i], onset, mask, first=i == 0)
+    ax[0].legend(fontsize=7, loc="upper left")
+    _decision_strip(ax[-1], t, result.decisions)
+    _mark_time(ax[-1], onset, mask)
+
+
 def _residual_units(design: Any) -> list[tuple[float, str]]:
     """Per residual: the DC gain of Rf from the first fault it sees at steady state, and that reading's unit label
     (``"rpm of f_y2"``), so every residual is drawn in the units of a fault it reads."""
@@ -395,29 +422,13 @@ def save_bank_figures(result: MonitorResult, outdir: str | Path, prefix: str = "
     n = len(bank.modes)
     fig, ax = plt.subplots(n, 1, figsize=(8, 1.9 * n + 1), sharex=True)
     for i, m in enumerate(bank.modes):
-        ax[i].plot(t, result.residuals[:, i], lw=0.6, label=f"y - y_hat ({m})")
-        for s in (-1, 1):
-            ax[i].axhline(s * result.thresholds[i], color="r", lw=0.8, ls=":",
-                          label=f"threshold +-{result.thresholds[i]:.3g} rpm" if s == 1 else None)
-        _mark_time(ax[i], onset, mask, first=i == 0)
-        _post_mask_ylim(ax[i], t, [result.residuals[:, i], np.full(len(t), result.thresholds[i]),
-                                   np.full(len(t), -result.thresholds[i])], mask)
-        ax[i].set_ylabel(f"r ({m}) [rpm]", fontsize=8)
-        ax[i].grid(alpha=0.3)
-        ax[i].legend(fontsize=7, loc="upper left", ncol=4)
+        _residual_panel(ax[i], t, result.residuals[:, i], result.thresholds[i], f"y - y_hat ({m})",
+                        f"r ({m}) [rpm]", " rpm", onset, mask, i == 0)
     ax[0].set_title("Fig. 11: residuals y - y_hat_i of the model bank")
     ax[-1].set_xlabel("t [s]")
     save(fig, "fig11_residuals")
     fig, ax = plt.subplots(n + 1, 1, figsize=(8, 1.4 * n + 2.2), sharex=True)
-    for i, m in enumerate(bank.modes):
-        ax[i].step(t, result.flags[:, i], where="post", lw=0.8)
-        ax[i].set_ylim(-0.2, 1.2)
-        ax[i].set_yticks([0, 1])
-        ax[i].set_ylabel(f"flag ({m})", fontsize=8)
-        _mark_time(ax[i], onset, mask, first=i == 0)
-    ax[0].legend(fontsize=7, loc="upper left")
-    _decision_strip(ax[-1], t, result.decisions)
-    _mark_time(ax[-1], onset, mask)
+    _binary_panels(ax, t, result, [f"flag ({m})" for m in bank.modes], onset, mask)
     ax[0].set_title(f"Fig. 12: binary residuals (|r| > threshold) and the decision; isolated: {result.isolated}")
     ax[-1].set_xlabel("t [s]")
     save(fig, "fig12_binary")
@@ -487,28 +498,14 @@ def save_figures(result: MonitorResult, outdir: str | Path, prefix: str = "exper
     fig, ax = plt.subplots(nr, 1, figsize=(8, 1.9 * nr + 1), sharex=True)
     for i in range(nr):
         sc, unit = scales[i]
-        th = result.thresholds[i] / sc
-        ax[i].plot(t, result.residuals[:, i] / sc, lw=0.6, label=f"{result.residual_names[i]}*")
-        for s in (-1, 1):
-            ax[i].axhline(s * th, color="r", lw=0.8, ls=":", label=f"threshold +-{th:.3g}" if s == 1 else None)
-        _mark_time(ax[i], onset, mask, first=i == 0)
-        _post_mask_ylim(ax[i], t, [result.residuals[:, i] / sc, np.full(len(t), th), np.full(len(t), -th)], mask)
-        ax[i].set_ylabel(f"{result.residual_names[i]}* [{unit}]", fontsize=8)
-        ax[i].grid(alpha=0.3)
-        ax[i].legend(fontsize=7, loc="upper left", ncol=4)
+        _residual_panel(ax[i], t, result.residuals[:, i] / sc, result.thresholds[i] / sc,
+                        f"{result.residual_names[i]}*", f"{result.residual_names[i]}* [{unit}]", "", onset, mask,
+                        i == 0)
     ax[0].set_title("Fig. 7: structured residuals (eqs. 21-23), each in the units of the fault it reads first")
     ax[-1].set_xlabel("t [s]")
     save(fig, "fig7_residuals")
     fig, ax = plt.subplots(nr + 1, 1, figsize=(8, 1.3 * nr + 2.2), sharex=True)
-    for i in range(nr):
-        ax[i].step(t, result.flags[:, i], where="post", lw=0.8)
-        ax[i].set_ylim(-0.2, 1.2)
-        ax[i].set_yticks([0, 1])
-        ax[i].set_ylabel(result.residual_names[i] + "* flag", fontsize=8)
-        _mark_time(ax[i], onset, mask, first=i == 0)
-    ax[0].legend(fontsize=7, loc="upper left")
-    _decision_strip(ax[-1], t, result.decisions)
-    _mark_time(ax[-1], onset, mask)
+    _binary_panels(ax, t, result, [f"{name}* flag" for name in result.residual_names], onset, mask)
     ax[0].set_title(f"Fig. 8: binary residuals (eq. 10) and the decision over time; isolated: {result.isolated}")
     ax[-1].set_xlabel("t [s]")
     save(fig, "fig8_binary")

@@ -477,6 +477,21 @@ class TransferMatrixModel:
             out[k] = fv
         return out
 
+    def parameter_values(self, params: Mapping[str, float] | None = None,
+                         defaults: Mapping[str, float] | None = None) -> tuple[dict[str, float], list[str]]:
+        """``(values, missing)``: *defaults* (the nominal values) updated by the checked *params*, and the names of
+        the parameters still without a value (each caller says, in its own error, where to give them).
+
+        Examples
+        --------
+        >>> TransferMatrixModel.from_strings([["K/(T*s + 1)"]], params={"K": 2}).parameter_values({"K": 3})
+        ({'K': 3.0}, ['T'])
+        """
+        values = dict(self.nominal if defaults is None else defaults)
+        if params is not None:
+            values.update(self.validate_params(params))
+        return values, [p.name for p in self.parameters if p.name not in values]
+
     def set_signal_ranges(self, ranges: Mapping[str, Sequence[float]]) -> None:
         """Declare the plausible range ``(min, max)`` of measured outputs and inputs, in their own units.
 

@@ -47,19 +47,16 @@ from .injection import (
 )
 from .model import TransferMatrixModel
 from .realize import _to_float, continuous_realization, minimal_realization
-from .records import NO_FAULT_LABEL, Record
+from .records import Record, fill_labels
 
 __all__ = ["simulate_model", "discrete_plant"]
 
 
 def _values(model: TransferMatrixModel, params: Mapping[str, float] | None) -> dict[str, float]:
-    values = dict(model.nominal)
-    if params:
-        try:
-            values.update(model.validate_params(params))
-        except FDIError as exc:
-            raise SimulationError(str(exc)) from None
-    missing = [p.name for p in model.parameters if p.name not in values]
+    try:
+        values, missing = model.parameter_values(params or None)
+    except FDIError as exc:
+        raise SimulationError(str(exc)) from None
     if missing:
         raise SimulationError(f"parameters {missing} have no value: give them (params=, or value = in the model file)")
     return values
@@ -267,8 +264,7 @@ def simulate_model(model: TransferMatrixModel, u: Any, Ts: float | None = None, 
                 Y[on, i] = Y[k0, i]
         elif isinstance(f, SensorDropout):
             Y[on, i] = 0.0
-    labels = np.empty(N, dtype=object)
-    labels[:] = NO_FAULT_LABEL
+    labels = fill_labels(N)
     for t0 in sorted({f.t0 for f in faults}):         # the label changes only at the onsets
         labels[t >= t0] = "+".join(sorted({f.fault for f in faults if f.t0 <= t0}))
     return Record(t, Y, U, model.outputs, model.inputs, labels,

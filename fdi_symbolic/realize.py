@@ -299,13 +299,10 @@ def sympy_to_sx(expr: sp.Expr, table: dict):
 
 
 def _bind(model, params: Mapping[str, float] | None, defaults: Mapping[str, float]) -> dict[str, float]:
-    values = dict(defaults)
-    if params is not None:
-        try:
-            values.update(model.validate_params(params))
-        except ModelError as exc:
-            raise RealizationError(str(exc)) from None
-    missing = [p.name for p in model.parameters if p.name not in values]
+    try:
+        values, missing = model.parameter_values(params, defaults)
+    except ModelError as exc:
+        raise RealizationError(str(exc)) from None
     if missing:
         raise RealizationError(f"unbound parameters {missing}: give their values (params= in Python, value = in the "
                                "model file's [parameters])")

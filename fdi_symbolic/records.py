@@ -30,7 +30,7 @@ from .errors import SimulationError
 from .files import MAX_RECORD_FILE_BYTES, read_text
 from .parsing import is_identifier
 
-__all__ = ["Record", "NO_FAULT_LABEL", "check_csv_time"]
+__all__ = ["Record", "NO_FAULT_LABEL", "check_csv_time", "fill_labels"]
 
 #: the label of a fault-free sample
 NO_FAULT_LABEL = "no fault"
@@ -43,6 +43,19 @@ def _names(names: Any, what: str) -> tuple[str, ...]:
     bad = [n for n in out if not (isinstance(n, str) and is_identifier(n))]
     if bad:
         raise SimulationError(f"{what}: {bad} are not signal names (identifiers such as y1 or q_in)")
+    return out
+
+
+def fill_labels(n: int, value: str = NO_FAULT_LABEL) -> np.ndarray:
+    """An object array of *n* copies of *value* (``np.full`` is ten times slower for objects).
+
+    Examples
+    --------
+    >>> fill_labels(2).tolist()
+    ['no fault', 'no fault']
+    """
+    out = np.empty(n, dtype=object)
+    out[:] = value
     return out
 
 
@@ -104,8 +117,7 @@ class Record:
             raise SimulationError(f"record time stamps must be strictly increasing (sample {k}: {self.t[k - 1]!r} then "
                                   f"{self.t[k]!r})")
         if self.fault_labels is None:
-            self.fault_labels = np.empty(n, dtype=object)
-            self.fault_labels[:] = NO_FAULT_LABEL           # (np.full is ten times slower for objects)
+            self.fault_labels = fill_labels(n)
         self.fault_labels = np.asarray(self.fault_labels, dtype=object).reshape(-1)
         if len(self.fault_labels) != n:
             raise SimulationError(f"fault_labels has {len(self.fault_labels)} entries, t has {n}")

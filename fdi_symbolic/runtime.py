@@ -186,13 +186,6 @@ def _factorize(decisions: np.ndarray) -> tuple[np.ndarray, list[str]]:
     return codes.astype(np.intp), [str(u) for u in uniques]
 
 
-def _fill(n: int, value: str) -> np.ndarray:
-    """An object array of *n* copies of *value* (``np.full`` is ten times slower for objects)."""
-    out = np.empty(n, dtype=object)
-    out[:] = value
-    return out
-
-
 def _check_rate(record: Record, Ts: float) -> None:
     """A record sampled at another rate than the filter would be read at the wrong time scale."""
     if record.Ts is not None and abs(record.Ts - Ts) > 1e-6 * Ts:

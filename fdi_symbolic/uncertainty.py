@@ -42,12 +42,9 @@ def _check(design: ResidualDesign) -> None:
 
 def _nominal(design: ResidualDesign, params: Mapping[str, float] | None) -> dict[sp.Symbol, sp.Expr]:
     model = design.model
-    values = dict(model.nominal)
-    if params is not None:
-        if not isinstance(params, Mapping):
-            raise DesignError(f"params must be a mapping name -> value, got {type(params).__name__}")
-        values.update(model.validate_params(params))
-    missing = [p.name for p in model.parameters if p.name not in values]
+    if params is not None and not isinstance(params, Mapping):
+        raise DesignError(f"params must be a mapping name -> value, got {type(params).__name__}")
+    values, missing = model.parameter_values(params)
     if missing:
         raise DesignError(f"parameters {missing} have no nominal value: give them in params")
     return {model.parameter(k): exact_number(v, f"parameter {k!r}", DesignError) for k, v in values.items()}
