@@ -457,10 +457,10 @@ class CampaignResult:
         return path
 
     def winners(self) -> Any:
-        """Which scheme wins where: per scenario class, every scheme's isolation rate, mean detection time and
-        false-alarm rate (units in the column names), and the winner: among the schemes with at most
-        ``WIN_MAX_FALSE_ALARMS`` false alarms per hour (all, when none has so few), the highest isolation rate, then
-        the fewest false alarms, then the fastest detection.
+        """Which scheme wins where: per scenario class (a scenario whose name names no class is its own class),
+        every scheme's isolation rate, mean detection time and false-alarm rate (units in the column names), and
+        the winner: among the schemes with at most ``WIN_MAX_FALSE_ALARMS`` false alarms per hour (all, when none
+        has so few), the highest isolation rate, then the fewest false alarms, then the fastest detection.
 
         Examples
         --------
@@ -473,7 +473,7 @@ class CampaignResult:
 
         s = self.summary.copy()
         s["label"] = _label(s)
-        s["class"] = s["scenario"].map(scenario_class)
+        s["class"] = [c if c != "other" else n for n, c in zip(s["scenario"], s["scenario"].map(scenario_class))]
         rows = []
         for cls, g in s.groupby("class", sort=True):
             for lab, h in g.groupby("label", sort=True):
