@@ -484,10 +484,11 @@ def _encoder(counts: np.ndarray, t: np.ndarray, p: ServoParams, Ts: float, q: di
         y = y + np.where(t >= q["e_drift_t0"], q["e_drift"] * (t - q["e_drift_t0"]), 0.0)
     if q["e_drop_t0"] < _BIG:
         y = np.where(t >= q["e_drop_t0"], 0.0, y)
-    stuck = t >= q["e_stuck_t0"]
-    if stuck.any():
-        k = int(np.argmax(stuck))
-        y[stuck] = y[k - 1] if k > 0 else 0.0
+    if q["e_stuck_t0"] < _BIG:
+        stuck = t >= q["e_stuck_t0"]
+        if stuck.any():
+            k = int(np.argmax(stuck))
+            y[stuck] = y[k - 1] if k > 0 else 0.0
     return y
 
 
@@ -525,6 +526,16 @@ int servo_sim_run(long runs, long n, const double *t, const double *ref, const d
 """
 
 
+def _inline_helpers(src: str) -> str:
+    """CasADi's generated step with its helpers (fmin, fmax, fabs, sign) static inline, so the compiler inlines
+    them instead of calling each through the shared library's PLT, and fmin/fmax as comparisons instead of libm
+    calls: the simulator's signals are finite (its inputs are checked), where the two agree exactly."""
+    src = src.replace("static int casadi_f0(", "static inline int casadi_f0(")
+    for h in ("fmax", "fmin", "fabs", "sign"):
+        src = src.replace(f"\ncasadi_real casadi_{h}(", f"\nstatic inline casadi_real casadi_{h}(")
+    return src.replace("return fmax(x, y);", "return x>y ? x : y;").replace("return fmin(x, y);", "return x<y ? x : y;")
+
+
 def _c_simulator(p: ServoParams, Ts: float):
     """The closed-loop step generated as C (CasADi's code generator, as the residual filters are) inside a batch loop
     over runs and samples, compiled once per (parameters, Ts) and cached like :class:`~fdi_symbolic.codegen.
@@ -548,7 +559,7 @@ def _c_simulator(p: ServoParams, Ts: float):
     cg = ca.CodeGenerator("servo_sim", {"with_header": False, "casadi_real": "double",
                                         "casadi_int": "long long int", "with_mem": False})
     cg.add(step)
-    src = (cg.dump().replace("static int casadi_f0(", "static inline int casadi_f0(")
+    src = (_inline_helpers(cg.dump())
            + _C_DRIVER.replace("SZ_IW", str(int(step.sz_iw()))).replace("SZ_W", str(int(step.sz_w())))
            .replace("NP", str(len(_P_NAMES))).replace("NW", str(nw)).replace("SCALE", repr(scale)))
     try:
@@ -659,7 +670,7 @@ def simulate_many(n_runs: int, duration: float = 30.0, Ts: float = 0.001, faults
     if reference is None:
         ref = np.full(n, p.reference)
     elif callable(reference):
-        ref = np.asarray(reference(t), dtype=float).reshape(n)
+        ref = np.array(reference(t), dtype=float).reshape(n)   # a copy: the record owns it
     else:
         ref = np.full(n, _check_value(reference, "reference"))
     if not np.all(np.isfinite(ref)):
@@ -673,6 +684,8 @@ def simulate_many(n_runs: int, duration: float = 30.0, Ts: float = 0.001, faults
     for q in plants:
         if not isinstance(q, ServoParams):
             raise SimulationError(f"plants must be ServoParams, got {type(q).__name__}")
+        if q is p:                      # the common case: checked above
+            continue
         q.validate()
         other = [f.name for f in fields(ServoParams) if f.name not in _PLANT_FIELDS and getattr(q, f.name) != getattr(p, f.name)]
         if other:
@@ -684,7 +697,8 @@ def simulate_many(n_runs: int, duration: float = 30.0, Ts: float = 0.001, faults
     Ps, labels_, onsets, noises = [], [], [], []
     for m in range(n_runs):
         P, label, onset = _fault_vector(faults[m], p, float(gains[m]), float(Ts), plants[m])
-        noise = np.random.default_rng(int(seeds[m])).standard_normal(n) * (p.tacho_noise * scales[m])
+        noise = np.random.default_rng(int(seeds[m])).standard_normal(n)
+        noise *= p.tacho_noise * scales[m]
         q = dict(zip(_P_NAMES, P))
         if q["mag_t0"] < _BIG:
             noise = noise + magnetic_field(t, q["mag"], q["mag_t0"])
@@ -700,8 +714,11 @@ def simulate_many(n_runs: int, duration: float = 30.0, Ts: float = 0.001, faults
             out = outs[j]
             ye = _encoder(out[1], t, p, Ts, dict(zip(_P_NAMES, Ps[m])), speed)
             k0 = int(np.searchsorted(t, onsets[m])) if math.isfinite(onsets[m]) else n
-            labels = np.repeat(np.array(["no fault", labels_[m]], dtype=object), [k0, n - k0])   # fast for objects
-            records.append(Record(t.copy(), out[0], ye, out[2], ref.copy(), labels, float(Ts),   # rows of a fresh buffer
+            labels = np.empty(n, dtype=object)
+            labels[:k0], labels[k0:] = "no fault", labels_[m]
+            own = n_runs == 1            # one record owns the time and reference arrays; several get copies
+            records.append(Record(t if own else t.copy(), out[0], ye, out[2], ref if own else ref.copy(), labels,
+                                  float(Ts),   # the outputs: rows of a fresh buffer
                                   {"seed": int(seeds[m]), "faults": [repr(f) for f in faults[m]]}, out[3]))
     return records
 
