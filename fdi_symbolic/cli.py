@@ -305,8 +305,16 @@ def _generate(model_path: str | Path, out: str | Path | None, Ts: float | None, 
     Ts = float(cfg.get("Ts", 0.001)) if Ts is None else Ts
     method = cfg.get("method", "tustin") if method is None else method
     runtime = bool(cfg.get("runtime_parameters", False)) if runtime is None else runtime
+    precision = getattr(args, "precision", None) or cfg.get("precision", "double")
+    if precision not in ("double", "single"):
+        raise FDIError(f"precision must be 'double' or 'single' ([codegen] precision or --precision), got {precision!r}")
     filt = realize(design, params=None if runtime else model.nominal, Ts=Ts, method=method)
-    return emit(filt, out, name, langs)
+    report = None
+    if precision == "single":
+        from .accuracy import standard_report
+
+        report = standard_report(model, filt, "single")     # what single precision costs, stated in the header
+    return emit(filt, out, name, langs, precision=precision, accuracy=report)
 
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
@@ -485,6 +493,9 @@ def build_parser() -> argparse.ArgumentParser:
     cg.add_argument("--normalize", choices=["paper", "none"], help="override the file's [design] normalize")
     cg.add_argument("--poles", help="'plant' or comma-separated filter poles, e.g. -5,-5 (as for design)")
     cg.add_argument("--scaling", choices=["dc", "none"], help="as for design (default dc, none with normalize = paper)")
+    cg.add_argument("--precision", choices=["double", "single"],
+                    help="arithmetic of the generated code (default: the file's [codegen] precision, else double); "
+                         "single: float everywhere, for microcontrollers with a single-precision FPU")
     cg.set_defaults(func=_cmd_codegen)
     cga = sub.add_parser("codegen-all", help="regenerate OUT/<name>/ for every models/*.toml with a [codegen] table")
     cga.add_argument("models", help="folder of model files")

@@ -43,6 +43,7 @@ import numpy as np
 
 from .errors import CodegenError
 from .files import write_files
+from .precision import check_precision, delta_form, float32_literal
 from .realize import DiscreteResidualFilter
 
 __all__ = ["emit", "c_source", "c_header", "python_source", "safe_name", "LANGS", "CompiledFilter", "compile_filter"]
@@ -122,9 +123,37 @@ def _identifiers(names: Iterable[str], taken: Iterable[str] = ()) -> dict[str, s
     return out
 
 
-def _c_num(v: float) -> str:
-    """A C literal; NaN (a runtime parameter without a default) is ``NAN`` from <math.h>."""
+def _c_num(v: float, precision: str = "double") -> str:
+    """A C literal (``f``-suffixed binary32 in single precision); NaN (a runtime parameter without a default) is
+    ``NAN`` from <math.h>."""
+    if precision == "single":
+        return float32_literal(v)
     return "NAN" if v != v else _num(v)
+
+
+def _c_real(precision: str) -> tuple[str, str, str]:
+    """(C type, literal suffix, math-function suffix) of a precision."""
+    return ("float", "f", "f") if precision == "single" else ("double", "", "")
+
+
+_F_LITERAL = re.compile(r"(?<![\w.])(\d+\.\d*(?:[eE][+-]?\d+)?|\d+[eE][+-]?\d+)(?![\w.])")
+_KERNEL_SIG = re.compile(r"(int casadi_f\d+\(const casadi_real\*\* arg, casadi_real\*\* res, casadi_int\* iw, "
+                         r"casadi_real\* w, int mem\) \{)\n")
+
+
+def _tidy_casadi(code: str, precision: str) -> str:
+    """CasADi's generated code made warning-free under ``-Wall -Wextra -Wconversion -Wdouble-promotion`` (the
+    kernels' unused work arguments are cast to void) and, in single precision, with every floating constant of the
+    kernels written as the nearest binary32 with an ``f`` suffix (no double arithmetic anywhere)."""
+    code = _KERNEL_SIG.sub(lambda m: m.group(1) + "\n  (void)arg; (void)res; (void)iw; (void)w; (void)mem;\n", code)
+    code = re.sub(r"(void \w+_release\(int mem\) \{)\n\}", r"\1\n  (void)mem;\n}", code)
+    if precision == "single":
+        lines = code.split("\n")
+        for k, line in enumerate(lines):
+            if re.match(r"\s+a\d+=", line):
+                lines[k] = _F_LITERAL.sub(lambda m: float32_literal(float(m.group(1))), line)
+        code = "\n".join(lines)
+    return code
 
 
 def _num(v: float) -> str:
@@ -170,6 +199,7 @@ def _stability_factors(filt: DiscreteResidualFilter) -> list[list]:
     import sympy as sp
     from sympy.polys.matrices import DomainMatrix
 
+    filt = filt.__dict__.get("_direct", filt)        # the poles are those of the direct form's A
     A = filt.symbolic[0]
     if A.shape[0] == 0:
         return []
@@ -203,24 +233,69 @@ def _coefficient_grid(filt: DiscreteResidualFilter, fill) -> dict[str, list[list
     return grids
 
 
-def _casadi_functions(filt: DiscreteResidualFilter, name: str):
-    """(step kernel, coefficient function or None)."""
+def _affine_terms(M, N, group: bool) -> list[list[tuple[float, list[tuple[int, str, int]]]]]:
+    """The terms of each row of ``M x + N z`` in the order the code computes them: ``(coefficient, [(sign, "x" or
+    "z", index), ...])``, the x terms first.  With *group*, inputs whose coefficients are equal or opposite share
+    one product, ``c * (z_a - z_b)``: a residual that compares two sensors then rounds their difference (exact when
+    they are close) instead of two large products whose rounding errors, the same sample after sample for a slowly
+    varying signal, would add up in the filter state."""
+    rows = []
+    for i in range(len(M)):
+        terms = [(float(M[i][j]), [(1, "x", j)]) for j in range(len(M[i])) if M[i][j] != 0]
+        zs = [(float(N[i][j]), j) for j in range(len(N[i])) if N[i][j] != 0]
+        if group:
+            while zs:
+                c, j = zs.pop(0)
+                members = [(1, "z", j)]
+                for other in [t for t in zs if abs(t[0]) == abs(c)]:
+                    members.append((1 if other[0] == c else -1, "z", other[1]))
+                    zs.remove(other)
+                terms.append((c, members))
+        else:
+            terms += [(c, [(1, "z", j)]) for c, j in zs]
+        rows.append(terms)
+    return rows
+
+
+def _sx_terms(rows, x, z):
+    """SX of the rows of :func:`_affine_terms`."""
+    import casadi as ca
+
+    out = []
+    for terms in rows:
+        acc = None
+        for c, members in terms:
+            v = None
+            for sign, kind, j in members:
+                s = x[j] if kind == "x" else z[j]
+                v = (s if sign > 0 else -s) if v is None else (v + s if sign > 0 else v - s)
+            term = v if c == 1.0 else c * v
+            acc = term if acc is None else acc + term
+        out.append(ca.SX(0) if acc is None else acc)
+    return ca.vertcat(*out) if out else ca.SX(0, 1)
+
+
+def _casadi_functions(filt: DiscreteResidualFilter, name: str, delta: bool = False, group: bool = False):
+    """(step kernel, coefficient function or None); *delta*: the filter's A is A - I and the kernel computes
+    x + (A x + B z); *group*: equal and opposite input coefficients share one product (:func:`_affine_terms`)."""
     import casadi as ca
 
     from .realize import _sx_affine
 
     if not filt.runtime_parameters:
-        f = filt.to_casadi()
-        step = ca.Function(f"{name}_casadi_step", [f.sx_in(0), f.sx_in(1)], f.call([f.sx_in(0), f.sx_in(1)]),
-                           ["x", "z"], ["x_next", "r"])
+        x, z = ca.SX.sym("x", filt.nx), ca.SX.sym("z", filt.nz)
+        xn = _sx_terms(_affine_terms(filt.A.tolist(), filt.B.tolist(), group), x, z)
+        r = _sx_terms(_affine_terms(filt.C.tolist(), filt.D.tolist(), group), x, z)
+        step = ca.Function(f"{name}_casadi_step", [x, z], [x + xn if delta else xn, r], ["x", "z"], ["x_next", "r"])
         return step, None
     x = ca.SX.sym("x", filt.nx)
     z = ca.SX.sym("z", filt.nz)
     p, entries, exprs, charpoly, _ = _coefficients(filt)
     c = ca.SX.sym("c", len(entries))
     g = _coefficient_grid(filt, lambda k: c[k])
+    xn = _sx_affine(g["A"], g["B"], x, z)
     step = ca.Function(f"{name}_casadi_step", [x, z, c],
-                       [_sx_affine(g["A"], g["B"], x, z), _sx_affine(g["C"], g["D"], x, z)],
+                       [x + xn if delta else xn, _sx_affine(g["C"], g["D"], x, z)],
                        ["x", "z", "c"], ["x_next", "r"])
     coeffs = ca.Function(f"{name}_casadi_coeffs", [p], [ca.vertcat(*exprs) if exprs else ca.SX(0, 1),
                                                           ca.vertcat(*charpoly) if charpoly else ca.SX(0, 1)],
@@ -248,8 +323,13 @@ static int {name}_schur_stable(const double *a, int n)
 """
 
 
-def c_source(filt: DiscreteResidualFilter, name: str) -> str:
+def c_source(filt: DiscreteResidualFilter, name: str, precision: str = "double", form: str | None = None) -> str:
     """The C translation unit: CasADi-generated kernels plus the wrapper functions of ``<name>.h``.
+
+    *precision* ``"single"`` makes every array, constant and operation ``float`` (no double arithmetic; the
+    ``casadi_real`` of CasADi's code is ``float``); *form* ``"delta"`` (the default in single precision) computes
+    ``x + ((A - I) x + B z)``, ``"direct"`` (the default in double) ``A x + B z``
+    (:mod:`fdi_symbolic.precision`).
 
     Examples
     --------
@@ -263,14 +343,17 @@ def c_source(filt: DiscreteResidualFilter, name: str) -> str:
 
     _check_filter(filt)
     name = safe_name(name)
+    precision, form = _check_form(filt, precision, form)
+    R, F, M = _c_real(precision)
     N = name.upper()
-    step, coeffs = _casadi_functions(filt, name)
-    cg = ca.CodeGenerator(f"{name}_casadi", {"with_header": False, "casadi_real": "double",
+    filt = filt if form == "direct" else delta_form(filt)
+    step, coeffs = _casadi_functions(filt, name, delta=form == "delta", group=precision == "single")
+    cg = ca.CodeGenerator(f"{name}_casadi", {"with_header": False, "casadi_real": R,
                                               "casadi_int": "long long int", "with_mem": False})
     cg.add(step)
     if coeffs is not None:
         cg.add(coeffs)
-    casadi_code = cg.dump()
+    casadi_code = _tidy_casadi(cg.dump(), precision)
     for k in range(2 if coeffs is not None else 1):
         kernel = f"static int casadi_f{k}("
         if casadi_code.count(kernel) != 1:  # pragma: no cover - guards against a CasADi format change
@@ -335,6 +418,11 @@ static const double {name}_default_p[{N}_NP] = {{ {defaults} }};
                     f"        for (k = 0; k < n * {N}_NR; ++k) R[k] = NAN;\n        return (int)n;\n    }}\n")
         run_call = f"{name}_core(x, Z + k * {N}_NZ, c, R + k * {N}_NR)"
     n_args = 3 if coeffs is not None else 2
+    if form == "compensated":       # x + d with Kahan's carry: x[0..n) the states, x[n..2n) their carries
+        update = (f"    for (i = 0; i < {filt.nx}; ++i) {{\n        {R} y = xn[i] - x[{filt.nx} + i];\n"
+                  f"        {R} s = x[i] + y;\n        x[{filt.nx} + i] = (s - x[i]) - y;\n        x[i] = s;\n    }}")
+    else:
+        update = f"    for (i = 0; i < {N}_NX; ++i) x[i] = xn[i];"
     wrapper = f"""
 /* ------------------------------------------------------------------------------------------------ */
 /* fdi-symbolic wrapper: see {name}.h. C99, no heap allocation, no mutable globals.                   */
@@ -347,13 +435,13 @@ static const double {name}_default_p[{N}_NP] = {{ {defaults} }};
 #define {N}_INLINE static inline
 #endif
 {c_param}
-void {name}_reset(double *x)
+void {name}_reset({R} *x)
 {{
     int i;
-    for (i = 0; i < {N}_NX; ++i) x[i] = 0.0;
+    for (i = 0; i < {N}_NX; ++i) x[i] = 0.0{F};
 }}
 
-{N}_INLINE int {name}_core(double *x, const double *z{c_arg}, double *r)
+{N}_INLINE int {name}_core({R} *x, const {R} *z{c_arg}, {R} *r)
 {{
     const casadi_real *arg[{n_args}];
     casadi_real *res[2];
@@ -364,7 +452,7 @@ void {name}_reset(double *x)
 #if defined(__GNUC__) || defined(__clang__)
     if (x == 0 || z == 0 || r == 0) __builtin_unreachable();   /* lets the kernel's null checks fold */
 #endif
-    double t;
+    {R} t;
     arg[0] = x;
     arg[1] = z;{c_set}
     res[0] = xn;
@@ -375,16 +463,16 @@ void {name}_reset(double *x)
         for (i = 0; i < {N}_NR; ++i) r[i] = NAN;
         return 1;
     }}
-    for (i = 0; i < {N}_NX; ++i) x[i] = xn[i];
+{update}
     return 0;
 }}
 
-int {name}_step(double *x, const double *z, const double *p, double *r)
+int {name}_step({R} *x, const {R} *z, const {R} *p, {R} *r)
 {{
 {step_body}
 }}
 
-int {name}_run(double *x, const double *Z, long n, const double *p, double *R)
+int {name}_run({R} *x, const {R} *Z, long n, const {R} *p, {R} *R)
 {{
     long k;
     int bad = 0;
@@ -396,8 +484,19 @@ int {name}_run(double *x, const double *Z, long n, const double *p, double *R)
     return head + casadi_code + wrapper
 
 
-def c_header(filt: DiscreteResidualFilter, name: str) -> str:
-    """The hand-readable header ``<name>.h``.
+def _check_form(filt: DiscreteResidualFilter, precision: object, form: object) -> tuple[str, str]:
+    """Validated (precision, form) for this filter: single precision needs the parameters baked in."""
+    precision, form = check_precision(precision, form)
+    if precision == "single" and filt.runtime_parameters:
+        raise CodegenError("single precision needs the parameters baked in: computing the coefficients from "
+                           f"{list(filt.runtime_parameters)} in float on the target loses the digits of poles near "
+                           "z = 1; generate without --runtime-parameters (regenerate for new values), or use double")
+    return precision, form
+
+
+def c_header(filt: DiscreteResidualFilter, name: str, precision: str = "double", form: str | None = None,
+             accuracy: str = "") -> str:
+    """The hand-readable header ``<name>.h`` (*accuracy*: lines on the rounding error, written into its comment).
 
     Examples
     --------
@@ -409,14 +508,16 @@ def c_header(filt: DiscreteResidualFilter, name: str) -> str:
     """
     _check_filter(filt)
     name = safe_name(name)
+    precision, form = _check_form(filt, precision, form)
+    R, F, _ = _c_real(precision)
     N = name.upper()
     runtime = bool(filt.runtime_parameters)
     names = list(filt.runtime_parameters) if runtime else list(filt.params)
     ident = _identifiers(names, ("unused",))
-    fields = "\n".join(f"    double {ident[k]};" + (f"   /* {k} */" if ident[k] != k else "") for k in names) \
-        or "    double unused;"
+    fields = "\n".join(f"    {R} {ident[k]};" + (f"   /* {k} */" if ident[k] != k else "") for k in names) \
+        or f"    {R} unused;"
     values = [filt.params.get(k, float("nan")) for k in names]
-    init = ", ".join(_c_num(v) for v in values) or "0.0"
+    init = ", ".join(_c_num(v, precision) for v in values) or f"0.0{F}"
     math_h = "#include <math.h>   /* NAN: runtime parameters without a default value */\n\n" \
         if any(v != v for v in values) else ""
     zdoc = ", ".join(filt.inputs)
@@ -439,15 +540,28 @@ def c_header(filt: DiscreteResidualFilter, name: str) -> str:
         pdoc = f" * The parameters are baked into the code ({N}_NP = 0): pass p = NULL."
         extra = ""
         what = "the values baked into the code"
+    if form == "compensated":
+        law = ("x[k+1] = x[k] + ((A - I) x[k] + B z[k]) (delta form; the addition carries its rounding error, Kahan),\n"
+               " * r[k] = C x[k] + D z[k]")
+    elif form == "delta":
+        law = "x[k+1] = x[k] + ((A - I) x[k] + B z[k]) (delta form),  r[k] = C x[k] + D z[k]"
+    else:
+        law = "x[k+1] = A x[k] + B z[k],  r[k] = C x[k] + D z[k]"
+    prec = ("single precision (IEEE binary32 float): every array, constant and operation is float"
+            if precision == "single" else "double precision")
+    acc = "".join(f" * {line}\n" if line else " *\n" for line in accuracy.splitlines())
+    nx_doc = (f"{2 * filt.nx}   /* filter states, then their carries */" if form == "compensated"
+              else f"{filt.nx}   /* filter states */")
     return f"""/* Residual filter '{name}' generated by fdi-symbolic. Do not edit.
  *
- * x[k+1] = A x[k] + B z[k],  r[k] = C x[k] + D z[k],  Ts = {_num(filt.Ts)} s ({filt.method})
+ * {law}
+ * Ts = {_num(filt.Ts)} s ({filt.method}), {prec}
  * z = [{zdoc}]   (measured outputs, then inputs, in the model's units)
  * r = [{rdoc}]
  *
- * Usage:  double x[{N}_NX]; {name}_reset(x);  every sample: {name}_step(x, z, p, r);
+ * Usage:  {name}_real x[{N}_NX]; {name}_reset(x);  every sample: {name}_step(x, z, p, r);
 {pdoc}
- */
+{acc} */
 #ifndef {N}_H
 #define {N}_H
 
@@ -455,12 +569,14 @@ def c_header(filt: DiscreteResidualFilter, name: str) -> str:
 extern "C" {{
 #endif
 
-#define {N}_NX {filt.nx}   /* filter states */
+#define {N}_NX {nx_doc}
 #define {N}_NZ {filt.nz}   /* inputs z = [y; u] per sample */
 #define {N}_NR {filt.nr}   /* residuals per sample */
 #define {N}_NP {np_}   /* runtime parameters (0: baked in) */
 #define {N}_NC {nc}   /* coefficients computed from the parameters (0: baked in) */
-#define {N}_TS {_num(filt.Ts)}
+#define {N}_TS {_c_num(filt.Ts, precision)}
+#define {N}_SINGLE {int(precision == "single")}   /* 1: float arithmetic, 0: double */
+typedef {R} {name}_real;
 
 /* Parameter values: {what}. */
 typedef struct {{
@@ -469,14 +585,14 @@ typedef struct {{
 #define {N}_PARAMS_DEFAULT {{ {init} }}
 
 /* Set the state to zero (call before the first sample). */
-void {name}_reset(double *x);
+void {name}_reset({R} *x);
 
 /* One sample: updates x ({N}_NX) in place and writes r ({N}_NR) from z ({N}_NZ).
  * Returns 0; returns 1 (r set to NaN, x unchanged) when z holds NaN or inf. */
-int {name}_step(double *x, const double *z, const double *p, double *r);
+int {name}_step({R} *x, const {R} *z, const {R} *p, {R} *r);
 
 /* n samples: Z is n x {N}_NZ and R is n x {N}_NR, row-major. Returns the number of non-finite samples. */
-int {name}_run(double *x, const double *Z, long n, const double *p, double *R);
+int {name}_run({R} *x, const {R} *Z, long n, const {R} *p, {R} *R);
 {extra}
 #ifdef __cplusplus
 }}
@@ -486,22 +602,31 @@ int {name}_run(double *x, const double *Z, long n, const double *p, double *R);
 """
 
 
-def _py_affine(M, N, xs: list[str], zs: list[str]) -> list[str]:
-    """Python source of ``M x + N z`` over the non-zero terms; entries are floats or coefficient names."""
+def _py_affine(M, N, xs: list[str], zs: list[str], single: bool = False) -> list[str]:
+    """Python source of ``M x + N z`` over the non-zero terms, in the C code's order; entries are floats or
+    coefficient names (*single*: constants as numpy float32 and equal and opposite input coefficients grouped, as
+    the single-precision C computes them, so the arithmetic is bit for bit the same)."""
+    if any(isinstance(v, str) for row in [*M, *N] for v in row):
+        out = []
+        for i in range(len(M)):
+            terms = [(M[i][j], xs[j]) for j in range(len(M[i])) if M[i][j] != 0]
+            terms += [(N[i][j], zs[j]) for j in range(len(N[i])) if N[i][j] != 0]
+            parts = [f"{c} * {v}" if isinstance(c, str) else (v if c == 1.0 else f"{_num(c)} * {v}") for c, v in terms]
+            out.append(" + ".join(parts) if parts else "0.0")
+        return out
     out = []
-    for i in range(len(M)):
-        terms = [(M[i][j], xs[j]) for j in range(len(M[i])) if M[i][j] != 0]
-        terms += [(N[i][j], zs[j]) for j in range(len(N[i])) if N[i][j] != 0]
-        if not terms:
-            out.append("0.0")
-            continue
+    for terms in _affine_terms(M, N, single):
         parts = []
-        for c, v in terms:
-            if isinstance(c, str):
-                parts.append(f"{c} * {v}")
-            else:
-                parts.append(v if c == 1.0 else f"{_num(c)} * {v}")
-        out.append(" + ".join(parts))
+        for c, members in terms:
+            v = ""
+            for k, (sign, kind, j) in enumerate(members):
+                name = xs[j] if kind == "x" else zs[j]
+                v = (name if sign > 0 else f"-{name}") if k == 0 else v + (f" + {name}" if sign > 0 else f" - {name}")
+            if len(members) > 1:
+                v = f"({v})"
+            lit = f"F({str(np.float32(c))})" if single else _num(c)
+            parts.append(v if c == 1.0 else f"{lit} * {v}")
+        out.append(" + ".join(parts) if parts else ("F(0.0)" if single else "0.0"))
     return out
 
 
@@ -561,8 +686,11 @@ def schur_stable(a):
 '''
 
 
-def python_source(filt: DiscreteResidualFilter, name: str) -> str:
+def python_source(filt: DiscreteResidualFilter, name: str, precision: str = "double", form: str | None = None) -> str:
     """A standalone Python module (standard library only) with ``ResidualFilter``.
+
+    In single precision it emulates the generated C exactly: every value is a numpy ``float32`` and every operation
+    is the C code's, in its order (the module then needs numpy).
 
     Examples
     --------
@@ -576,6 +704,9 @@ def python_source(filt: DiscreteResidualFilter, name: str) -> str:
 
     _check_filter(filt)
     name = safe_name(name)
+    precision, form = _check_form(filt, precision, form)
+    single = precision == "single"
+    filt = filt if form == "direct" else delta_form(filt)
     nx, nz, nr = filt.nx, filt.nz, filt.nr
     runtime = bool(filt.runtime_parameters)
     xs = [f"x{i}" for i in range(nx)]
@@ -612,32 +743,55 @@ def python_source(filt: DiscreteResidualFilter, name: str) -> str:
         A, B, C, D = (M.tolist() for M in (filt.A, filt.B, filt.C, filt.D))
         cnames, coeff_fn, init = [], "", _PY_INIT_BAKED
         pdoc = "Parameters baked in (PARAMS)."
-    rexpr = _py_affine(C, D, xs, zs)
-    xexpr = _py_affine(A, B, xs, zs)
+    rexpr = _py_affine(C, D, xs, zs, single)
+    xexpr = _py_affine(A, B, xs, zs, single)
+    if form == "delta":
+        xexpr = [f"{xs[i]} + ({e})" for i, e in enumerate(xexpr)]
     zt = ", ".join(zs) + ("," if nz == 1 else "")
-    xt = ", ".join(xs) + ("," if nx == 1 else "")
+    es = [f"e{i}" for i in range(nx)] if form == "compensated" else []      # Kahan's carries, after the states
+    xt = ", ".join(xs + es) + ("," if nx + len(es) == 1 else "")
     fin = " and ".join(f"isfinite({z})" for z in zs)
     rtuple = "(" + ", ".join(rexpr) + ("," if nr == 1 else "") + ")"
-    xupd = f"            {xt} = {', '.join(xexpr)}{',' if nx == 1 else ''}\n" if nx else ""
+
+    def update(indent: str) -> str:
+        if not nx:
+            return ""
+        if form != "compensated":
+            return f"{indent}{', '.join(xs)}{',' if nx == 1 else ''} = {', '.join(xexpr)}{',' if nx == 1 else ''}\n"
+        ds = [f"d{i}" for i in range(nx)]
+        out = f"{indent}{', '.join(ds)}{',' if nx == 1 else ''} = {', '.join(xexpr)}{',' if nx == 1 else ''}\n"
+        for i in range(nx):
+            out += f"{indent}y = d{i} - e{i}; s = x{i} + y; e{i} = (s - x{i}) - y; x{i} = s\n"
+        return out
+    xupd = update("            ")
+    xupd_step = update("        ")
     xload = f"        {xt} = self.x\n" if nx else ""
-    xstore = f"        self.x = [{', '.join(xs)}]\n" if nx else ""
+    xstore = f"        self.x = [{', '.join(xs + es)}]\n" if nx else ""
     cload = f"        {', '.join(cnames)}{',' if len(cnames) == 1 else ''} = self.c\n" if cnames else ""
     params = {k: float(v) for k, v in filt.params.items()}
+    law = ("x[k+1] = x[k] + ((A - I) x[k] + B z[k]) (delta form)" if form == "delta" else "x[k+1] = A x[k] + B z[k]")
+    if single:
+        prec = ("Single precision: every value is a numpy float32 and every operation that of the generated C, in "
+                "its order,\nso the results are those of the C code bit for bit (this module needs numpy).\n")
+        imports = "from math import isfinite, nan\n\nfrom numpy import float32 as F\n"
+        conv, zero, rdtype = "F(v)", "F(0.0)", "numpy.float32"
+    else:
+        prec = "Needs only the standard library; numpy arrays are accepted by run() and returned as numpy arrays.\n"
+        imports = "from math import isfinite, nan\n"
+        conv, zero, rdtype = "float(v)", "0.0", "float"
     return f'''"""Residual filter '{name}' generated by fdi-symbolic from model '{filt.name}'. Do not edit.
 
-x[k+1] = A x[k] + B z[k],  r[k] = C x[k] + D z[k],  Ts = {_num(filt.Ts)} s ({filt.method}).
+{law},  r[k] = C x[k] + D z[k],  Ts = {_num(filt.Ts)} s ({filt.method}).
 z = {list(filt.inputs)}; r = {list(filt.residuals)}.
 {pdoc}
-Needs only the standard library; numpy arrays are accepted by run() and returned as numpy arrays.
-
+{prec}
 >>> f = ResidualFilter()
 >>> len(f.step([0.0] * NZ)) == NR
 True
 """
 
-from math import isfinite, nan
-
-NX = {nx}
+{imports}
+NX = {nx + len(es)}{"  # the states, then their carries (compensated summation)" if es else ""}
 NZ = {nz}
 NR = {nr}
 TS = {_num(filt.Ts)}
@@ -646,6 +800,8 @@ INPUTS = {tuple(filt.inputs)!r}
 RESIDUALS = {tuple(filt.residuals)!r}
 PARAMETERS = {tuple(pnames)!r}
 PARAMS = {params!r}
+PRECISION = {precision!r}
+FORM = {form!r}
 
 __all__ = ["ResidualFilter", "NX", "NZ", "NR", "TS", "INPUTS", "RESIDUALS", "PARAMETERS", "PARAMS"]{coeff_fn}
 
@@ -658,17 +814,17 @@ class ResidualFilter:
 
     def reset(self):
         """Zero the filter state."""
-        self.x = [0.0] * NX
+        self.x = [{zero}] * NX
 
     def step(self, z):
         """Residuals of one sample z (NZ values); NaN residuals and an unchanged state for non-finite z."""
         if len(z) != NZ:
             raise ValueError(f"z must have {{NZ}} values {{list(INPUTS)}}, got {{len(z)}}")
-        {zt} = (float(v) for v in z)
+        {zt} = ({conv} for v in z)
         if not ({fin}):
             return [nan] * NR
 {cload}{xload}        r = {rtuple}
-{xupd.replace("            ", "        ", 1)}{xstore}        return list(r)
+{xupd_step}{xstore}        return list(r)
 
     def run(self, Z):
         """Residuals of a whole record Z (N x NZ, rows are samples); returns N x NR."""
@@ -679,7 +835,7 @@ class ResidualFilter:
 {cload}{xload}        for row in rows:
             if len(row) != NZ:
                 raise ValueError(f"each row of Z must have {{NZ}} values {{list(INPUTS)}}, got {{len(row)}}")
-            {zt} = row
+            {zt} = ({conv} for v in row)
             if not ({fin}):
                 append(bad)
                 continue
@@ -687,7 +843,7 @@ class ResidualFilter:
 {xupd}{xstore}        if hasattr(Z, "tolist"):
             import numpy
 
-            return numpy.array(out, dtype=float).reshape(len(out), NR)
+            return numpy.array(out, dtype={rdtype}).reshape(len(out), NR)
         return [list(r) for r in out]
 '''
 
@@ -730,84 +886,103 @@ def _threshold_spec(filt: DiscreteResidualFilter, thresholds: Any, envelope: Any
     return {"kind": "envelope", "noise": th, "offset": offset, "c": c, "rho": rho, "order": order, "ny": ny, "nu": nu}
 
 
-def _c_bound(spec: dict, name: str) -> tuple[str, str]:
-    """(C definitions, header declarations) of the thresholds from a ModelErrorBound (filters of z, then |.|)."""
+def _c_bound(spec: dict, name: str, precision: str = "double") -> tuple[str, str]:
+    """(C definitions, header declarations) of the thresholds from a ModelErrorBound (filters of z, then |.|); in
+    single precision in float and in delta form (s + ((A - I) s + B z)), as the residual filter."""
     N = name.upper()
+    R, F, M = _c_real(precision)
+    single = precision == "single"
     A, B, C, D, Wt = spec["A"], spec["B"], spec["C"], spec["D"], spec["weights"]
     nx, nz = B.shape
     m, nr = C.shape[0], Wt.shape[0]
     ns = max(nx, 1)
+    Ak = A - np.eye(nx) if single else A
 
     def arr(v):
         vals = np.ravel(v)
-        return ", ".join(_num(x) for x in vals) if vals.size else "0.0"
+        return ", ".join(_c_num(x, precision) for x in vals) if vals.size else f"0.0{F}"
+    start = "s[i]" if single else f"0.0{F}"
+    law = "s+ = s + ((A - I) s + B z) (delta form)" if single else "s+ = A s + B z"
     c_text = f"""
 /* Robust thresholds (fdi_symbolic.modelerror.ModelErrorBound): J = noise + offset + W |phi|, with phi = C s + D z
- * and s+ = A s + B z: fixed filters of the measured z whose weighted magnitudes bound the fault-free residual of
+ * and {law}: fixed filters of the measured z whose weighted magnitudes bound the fault-free residual of
  * every plant in the declared parameter box.  A residual is at 1 above J, undecided between noise and J. */
-static const double {name}_th_noise[{nr}] = {{ {arr(spec["noise"])} }};
-static const double {name}_th_offset[{nr}] = {{ {arr(spec["offset"])} }};
-static const double {name}_th_A[{max(nx * nx, 1)}] = {{ {arr(A)} }};
-static const double {name}_th_B[{max(nx * nz, 1)}] = {{ {arr(B)} }};
-static const double {name}_th_C[{max(m * nx, 1)}] = {{ {arr(C)} }};
-static const double {name}_th_D[{max(m * nz, 1)}] = {{ {arr(D)} }};
-static const double {name}_th_W[{max(nr * m, 1)}] = {{ {arr(Wt)} }};
+static const {R} {name}_th_noise[{nr}] = {{ {arr(spec["noise"])} }};
+static const {R} {name}_th_offset[{nr}] = {{ {arr(spec["offset"])} }};
+static const {R} {name}_th_A[{max(nx * nx, 1)}] = {{ {arr(Ak)} }};
+static const {R} {name}_th_B[{max(nx * nz, 1)}] = {{ {arr(B)} }};
+static const {R} {name}_th_C[{max(m * nx, 1)}] = {{ {arr(C)} }};
+static const {R} {name}_th_D[{max(m * nz, 1)}] = {{ {arr(D)} }};
+static const {R} {name}_th_W[{max(nr * m, 1)}] = {{ {arr(Wt)} }};
 
-void {name}_thresholds_reset(double *s)
+void {name}_thresholds_reset({R} *s)
 {{
     int i;
-    for (i = 0; i < {N}_NS; ++i) s[i] = 0.0;
+    for (i = 0; i < {N}_NS; ++i) s[i] = 0.0{F};
 }}
 
-void {name}_thresholds(double *s, const double *z, double *J)
+void {name}_thresholds({R} *s, const {R} *z, {R} *J)
 {{
-    double zz[{nz}], xn[{ns}];
+    {R} zz[{nz}], xn[{ns}];
     int i, j, t;
-    for (j = 0; j < {nz}; ++j) zz[j] = isfinite(z[j]) ? z[j] : 0.0;
+    for (j = 0; j < {nz}; ++j) zz[j] = isfinite(z[j]) ? z[j] : 0.0{F};
     for (i = 0; i < {nr}; ++i) J[i] = {name}_th_noise[i] + {name}_th_offset[i];
     for (t = 0; t < {m}; ++t) {{
-        double phi = 0.0;
+        {R} phi = 0.0{F};
         for (j = 0; j < {nx}; ++j) phi += {name}_th_C[t * {nx} + j] * s[j];
         for (j = 0; j < {nz}; ++j) phi += {name}_th_D[t * {nz} + j] * zz[j];
-        phi = fabs(phi);
+        phi = fabs{M}(phi);
         for (i = 0; i < {nr}; ++i) J[i] += {name}_th_W[i * {m} + t] * phi;
     }}
     for (i = 0; i < {nx}; ++i) {{
-        double acc = 0.0;
+        {R} acc = 0.0{F};
         for (j = 0; j < {nx}; ++j) acc += {name}_th_A[i * {nx} + j] * s[j];
         for (j = 0; j < {nz}; ++j) acc += {name}_th_B[i * {nz} + j] * zz[j];
-        xn[i] = acc;
+        xn[i] = {start} + acc;
     }}
     for (i = 0; i < {nx}; ++i) s[i] = xn[i];
 }}
-"""
+""".replace("xn[i] = 0.0 + acc;", "xn[i] = acc;")
     h_text = f"""
 /* Robust thresholds for every residual, sample by sample, from z (same z as {name}_step):
- * J ({N}_NR values) = noise threshold + model-error bound.  s holds {N}_NS doubles of state. */
+ * J ({N}_NR values) = noise threshold + model-error bound.  s holds {N}_NS values of state. */
 #define {N}_NS {ns}
-void {name}_thresholds_reset(double *s);
-void {name}_thresholds(double *s, const double *z, double *J);
+void {name}_thresholds_reset({R} *s);
+void {name}_thresholds({R} *s, const {R} *z, {R} *J);
 """
     return c_text, h_text
 
 
-def _py_bound(spec: dict) -> str:
+def _py_consts(single: bool) -> tuple[str, str]:
+    """(how a list of constants is written, the zero) in the Python thresholds of a precision."""
+    return ("[F(v) for v in {}]", "F(0.0)") if single else ("{}", "0.0")
+
+
+def _py_bound(spec: dict, precision: str = "double") -> str:
+    single = precision == "single"
     A, B, C, D, Wt = spec["A"], spec["B"], spec["C"], spec["D"], spec["weights"]
     nx, nz = B.shape
     m, nr = C.shape[0], Wt.shape[0]
+    wrap, zero = _py_consts(single)
+    Ak = A - np.eye(nx) if single else A
 
     def lists(M):
-        return [[float(v) for v in row] for row in M]
+        return "[" + ", ".join(wrap.format([float(v) for v in row]) for row in M) + "]"
+
+    def vec(v):
+        return wrap.format([float(x) for x in v])
+    start = "self.s[i]" if single else None
+    conv = "F(v)" if single else "float(v)"
     return f'''
 
 
-TH_NOISE = {[float(v) for v in spec["noise"]]!r}
-TH_OFFSET = {[float(v) for v in spec["offset"]]!r}
-TH_A = {lists(A)!r}
-TH_B = {lists(B)!r}
-TH_C = {lists(C)!r}
-TH_D = {lists(D)!r}
-TH_W = {lists(Wt)!r}
+TH_NOISE = {vec(spec["noise"])}
+TH_OFFSET = {vec(spec["offset"])}
+TH_A = {lists(Ak)}
+TH_B = {lists(B)}
+TH_C = {lists(C)}
+TH_D = {lists(D)}
+TH_W = {lists(Wt)}
 
 
 class Thresholds:
@@ -818,19 +993,30 @@ class Thresholds:
 
     def reset(self):
         """Zero the bound's filter state."""
-        self.s = [0.0] * {nx}
+        self.s = [{zero}] * {nx}
 
     def step(self, z):
         """J for one sample z (NZ values); non-finite values count as 0."""
-        zz = [float(v) if isfinite(float(v)) else 0.0 for v in z]
+        zz = [{conv} if isfinite(float(v)) else {zero} for v in z]
         out = [TH_NOISE[i] + TH_OFFSET[i] for i in range({nr})]
         for t in range({m}):
-            phi = sum(c * x for c, x in zip(TH_C[t], self.s)) + sum(d * v for d, v in zip(TH_D[t], zz))
+            phi = {zero}
+            for c, x in zip(TH_C[t], self.s):
+                phi += c * x
+            for d, v in zip(TH_D[t], zz):
+                phi += d * v
             phi = abs(phi)
             for i in range({nr}):
                 out[i] += TH_W[i][t] * phi
-        self.s = [sum(a * x for a, x in zip(TH_A[i], self.s)) + sum(b * v for b, v in zip(TH_B[i], zz))
-                  for i in range({nx})]
+        new = []
+        for i in range({nx}):
+            acc = {zero}
+            for a, x in zip(TH_A[i], self.s):
+                acc += a * x
+            for b, v in zip(TH_B[i], zz):
+                acc += b * v
+            new.append({start + " + acc" if start else "acc"})
+        self.s = new
         return out
 
     def run(self, Z):
@@ -840,41 +1026,52 @@ class Thresholds:
 '''
 
 
-def _c_thresholds(spec: dict, name: str) -> tuple[str, str]:
+def _c_thresholds(spec: dict, name: str, precision: str = "double") -> tuple[str, str]:
     """(C definitions, header declarations) of <name>_thresholds_reset / <name>_thresholds."""
     if spec["kind"] == "bound":
-        return _c_bound(spec, name)
+        return _c_bound(spec, name, precision)
     N = name.upper()
+    R, F, M = _c_real(precision)
+    single = precision == "single"
     nr, nu = spec["c"].shape
 
     def arr(v):
-        return ", ".join(_num(x) for x in np.ravel(v))
+        return ", ".join(_c_num(x, precision) for x in np.ravel(v))
+    if single:      # delta form: s + ((rho - 1) s + a), rho - 1 stored
+        rec1 = f"s[2 * k] = s[2 * k] + ({name}_th_rho[k] * s[2 * k] + a);"
+        rec2 = f"s[2 * k + 1] = s[2 * k + 1] + ({name}_th_rho[k] * s[2 * k + 1] + s[2 * k]);"
+        rho, what = spec["rho"] - 1.0, "rho_ij - 1 (delta form)"
+    else:
+        rec1 = f"s[2 * k] = {name}_th_rho[k] * s[2 * k] + a;"
+        rec2 = f"s[2 * k + 1] = {name}_th_rho[k] * s[2 * k + 1] + s[2 * k];"
+        rho, what = spec["rho"], "rho_ij"
     c_text = f"""
 /* Robust thresholds (fdi_symbolic.thresholds): J = noise + offset + sum_j c_ij s_ij, s_ij = |u_j| through
- * 1 / (1 - rho_ij z^-1)^order_ij.  A residual is at 1 above J, undecided between noise and J. */
-static const double {name}_th_noise[{nr}] = {{ {arr(spec["noise"])} }};
-static const double {name}_th_offset[{nr}] = {{ {arr(spec["offset"])} }};
-static const double {name}_th_c[{nr * nu}] = {{ {arr(spec["c"])} }};
-static const double {name}_th_rho[{nr * nu}] = {{ {arr(spec["rho"])} }};
+ * 1 / (1 - rho_ij z^-1)^order_ij ({name}_th_rho holds {what}).  A residual is at 1 above J, undecided between
+ * noise and J. */
+static const {R} {name}_th_noise[{nr}] = {{ {arr(spec["noise"])} }};
+static const {R} {name}_th_offset[{nr}] = {{ {arr(spec["offset"])} }};
+static const {R} {name}_th_c[{nr * nu}] = {{ {arr(spec["c"])} }};
+static const {R} {name}_th_rho[{nr * nu}] = {{ {arr(rho)} }};
 static const int {name}_th_order[{nr * nu}] = {{ {", ".join(str(int(x)) for x in np.ravel(spec["order"]))} }};
 
-void {name}_thresholds_reset(double *s)
+void {name}_thresholds_reset({R} *s)
 {{
     int i;
-    for (i = 0; i < {N}_NS; ++i) s[i] = 0.0;
+    for (i = 0; i < {N}_NS; ++i) s[i] = 0.0{F};
 }}
 
-void {name}_thresholds(double *s, const double *z, double *J)
+void {name}_thresholds({R} *s, const {R} *z, {R} *J)
 {{
     int i, j;
     for (i = 0; i < {N}_NR; ++i) {{
-        double acc = {name}_th_noise[i] + {name}_th_offset[i];
+        {R} acc = {name}_th_noise[i] + {name}_th_offset[i];
         for (j = 0; j < {nu}; ++j) {{
             int k = i * {nu} + j;
-            double a = fabs(z[{spec["ny"]} + j]);
-            if (!isfinite(a)) a = 0.0;
-            s[2 * k] = {name}_th_rho[k] * s[2 * k] + a;
-            s[2 * k + 1] = {name}_th_rho[k] * s[2 * k + 1] + s[2 * k];
+            {R} a = fabs{M}(z[{spec["ny"]} + j]);
+            if (!isfinite(a)) a = 0.0{F};
+            {rec1}
+            {rec2}
             acc += {name}_th_c[k] * ({name}_th_order[k] == 2 ? s[2 * k + 1] : s[2 * k]);
         }}
         J[i] = acc;
@@ -883,26 +1080,38 @@ void {name}_thresholds(double *s, const double *z, double *J)
 """
     h_text = f"""
 /* Robust thresholds for every residual, sample by sample, from the inputs in z (same z as {name}_step):
- * J ({N}_NR values) = noise threshold + model-error bound.  s holds {N}_NS doubles of state. */
+ * J ({N}_NR values) = noise threshold + model-error bound.  s holds {N}_NS values of state. */
 #define {N}_NS {2 * nr * nu}
-void {name}_thresholds_reset(double *s);
-void {name}_thresholds(double *s, const double *z, double *J);
+void {name}_thresholds_reset({R} *s);
+void {name}_thresholds({R} *s, const {R} *z, {R} *J);
 """
     return c_text, h_text
 
 
-def _py_thresholds(spec: dict) -> str:
+def _py_thresholds(spec: dict, precision: str = "double") -> str:
     if spec["kind"] == "bound":
-        return _py_bound(spec)
+        return _py_bound(spec, precision)
+    single = precision == "single"
     nr, nu = spec["c"].shape
-    lists = {k: [[float(v) for v in row] for row in spec[k]] for k in ("c", "rho")}
+    wrap, zero = _py_consts(single)
+    rho = spec["rho"] - 1.0 if single else spec["rho"]
+
+    def lists(M):
+        return "[" + ", ".join(wrap.format([float(v) for v in row]) for row in M) + "]"
+    if single:
+        rec1 = "self.s1[i][j] = self.s1[i][j] + (rho * self.s1[i][j] + a)"
+        rec2 = "self.s2[i][j] = self.s2[i][j] + (rho * self.s2[i][j] + self.s1[i][j])"
+    else:
+        rec1 = "self.s1[i][j] = rho * self.s1[i][j] + a"
+        rec2 = "self.s2[i][j] = rho * self.s2[i][j] + self.s1[i][j]"
+    conv = "F(z[TH_NY + j])" if single else "float(z[TH_NY + j])"
     return f'''
 
 
-TH_NOISE = {[float(v) for v in spec["noise"]]!r}
-TH_OFFSET = {[float(v) for v in spec["offset"]]!r}
-TH_C = {lists["c"]!r}
-TH_RHO = {lists["rho"]!r}
+TH_NOISE = {wrap.format([float(v) for v in spec["noise"]])}
+TH_OFFSET = {wrap.format([float(v) for v in spec["offset"]])}
+TH_C = {lists(spec["c"])}
+TH_RHO = {lists(rho)}{"  # rho - 1 (delta form)" if single else ""}
 TH_ORDER = {[[int(v) for v in row] for row in spec["order"]]!r}
 TH_NY = {spec["ny"]}
 
@@ -915,8 +1124,8 @@ class Thresholds:
 
     def reset(self):
         """Zero the envelope state."""
-        self.s1 = [[0.0] * {nu} for _ in range({nr})]
-        self.s2 = [[0.0] * {nu} for _ in range({nr})]
+        self.s1 = [[{zero}] * {nu} for _ in range({nr})]
+        self.s2 = [[{zero}] * {nu} for _ in range({nr})]
 
     def step(self, z):
         """J for one sample z (NZ values); non-finite inputs count as 0."""
@@ -924,12 +1133,12 @@ class Thresholds:
         for i in range({nr}):
             acc = TH_NOISE[i] + TH_OFFSET[i]
             for j in range({nu}):
-                a = abs(float(z[TH_NY + j]))
+                a = abs({conv})
                 if not isfinite(a):
-                    a = 0.0
+                    a = {zero}
                 rho = TH_RHO[i][j]
-                self.s1[i][j] = rho * self.s1[i][j] + a
-                self.s2[i][j] = rho * self.s2[i][j] + self.s1[i][j]
+                {rec1}
+                {rec2}
                 acc += TH_C[i][j] * (self.s2[i][j] if TH_ORDER[i][j] == 2 else self.s1[i][j])
             out.append(acc)
         return out
@@ -941,7 +1150,7 @@ class Thresholds:
 '''
 
 
-def _manifest(filt: DiscreteResidualFilter, name: str, files: dict[str, str]) -> str:
+def _manifest(filt: DiscreteResidualFilter, name: str, files: dict[str, str], extra: dict | None = None) -> str:
     import casadi as ca
 
     design = filt.design
@@ -958,6 +1167,7 @@ def _manifest(filt: DiscreteResidualFilter, name: str, files: dict[str, str]) ->
         "method": filt.method,
         "nx": filt.nx, "nz": filt.nz, "nr": filt.nr,
         "A": filt.A.tolist(), "B": filt.B.tolist(), "C": filt.C.tolist(), "D": filt.D.tolist(),
+        **(extra or {}),
         "sha256": {k: hashlib.sha256(v.encode()).hexdigest() for k, v in sorted(files.items())},
     }
     if design is not None:
@@ -970,7 +1180,8 @@ def _manifest(filt: DiscreteResidualFilter, name: str, files: dict[str, str]) ->
 
 
 def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | None = None,
-         langs: Iterable[str] = LANGS, thresholds: Any = None, envelope: Any = None) -> list[Path]:
+         langs: Iterable[str] = LANGS, thresholds: Any = None, envelope: Any = None, precision: str = "double",
+         form: str | None = None, accuracy: Any = None) -> list[Path]:
     """Write the generated filter into *outdir* atomically; return the written paths.
 
     Parameters
@@ -989,6 +1200,15 @@ def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | No
         The model-error bound: :class:`fdi_symbolic.modelerror.ModelErrorBound` (from z, provable over the declared
         box) or :class:`fdi_symbolic.thresholds.ModelErrorEnvelope` (from the inputs, sampled); without it
         J = thresholds.
+    precision : {"double", "single"}
+        The arithmetic of the C code (``float`` everywhere in single precision) and of the Python module (numpy
+        float32 in single precision, bit for bit the C code's).
+    form : {"direct", "delta", "compensated"}, optional
+        The realization the code computes (default: compensated in single, direct in double precision; see
+        :mod:`fdi_symbolic.precision`).
+    accuracy : PrecisionReport, optional
+        The measured cost of the precision (:func:`fdi_symbolic.accuracy.measure_precision`): stated in the header
+        and the manifest.
 
     Examples
     --------
@@ -1005,20 +1225,31 @@ def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | No
     bad = [x for x in langs if x not in LANGS]
     if bad or not langs:
         raise CodegenError(f"langs must be a non-empty subset of {list(LANGS)}, got {list(langs)}")
+    precision, form = _check_form(filt, precision, form)
     spec = _threshold_spec(filt, thresholds, envelope)
+    if accuracy is not None and not (hasattr(accuracy, "lines") and getattr(accuracy, "form", None) == form
+                                     and getattr(accuracy, "precision", None) == precision):
+        raise CodegenError(f"accuracy must be the PrecisionReport of this precision ({precision}) and form ({form})")
+    note = "\n".join(accuracy.lines()) if accuracy is not None else ""
     files: dict[str, str] = {}
     if "c" in langs:
-        c_text, h_text = c_source(filt, name), c_header(filt, name)
+        c_text, h_text = c_source(filt, name, precision, form), c_header(filt, name, precision, form, note)
         if spec is not None:
-            c_th, h_th = _c_thresholds(spec, name)
+            c_th, h_th = _c_thresholds(spec, name, precision)
             c_text += c_th
             end = f"\n#ifdef __cplusplus\n}}\n#endif\n\n#endif /* {name.upper()}_H */\n"
             h_text = h_text[: -len(end)] + h_th + end if h_text.endswith(end) else h_text + h_th
         files[f"{name}.c"] = c_text
         files[f"{name}.h"] = h_text
     if "python" in langs:
-        files[f"{name}.py"] = python_source(filt, name) + (_py_thresholds(spec) if spec is not None else "")
-    files["manifest.json"] = _manifest(filt, name, files)
+        files[f"{name}.py"] = (python_source(filt, name, precision, form)
+                               + (_py_thresholds(spec, precision) if spec is not None else ""))
+    measured = None if accuracy is None else {
+        "samples": accuracy.samples,
+        "thresholds": {r: float(f"{v:.3g}") for r, v in zip(filt.residuals, accuracy.thresholds)},
+        "worst_fraction_of_threshold_at_most": {r: v for r, v in zip(filt.residuals, accuracy.bounds())}}
+    files["manifest.json"] = _manifest(filt, name, files, {"precision": precision, "form": form,
+                                                           "measured_precision": measured})
     return write_files(outdir, files, CodegenError)
 
 
@@ -1113,14 +1344,18 @@ class CompiledFilter:
     (5, 3)
     """
 
-    def __init__(self, filt: DiscreteResidualFilter, name: str = "fdi_filter", use_c: bool = True) -> None:
+    def __init__(self, filt: DiscreteResidualFilter, name: str = "fdi_filter", use_c: bool = True,
+                 precision: str = "double", form: str | None = None) -> None:
         _check_filter(filt)
+        self.precision, self.form = _check_form(filt, precision, form)
         self.filt = filt
         self.name = safe_name(name)
-        self.nx, self.nz, self.nr = filt.nx, filt.nz, filt.nr
-        self.x = np.zeros(self.nx)
+        self.nx, self.nz, self.nr = filt.nx * (2 if self.form == "compensated" else 1), filt.nz, filt.nr
+        self._dtype = np.float32 if self.precision == "single" else np.float64
+        self.x = np.zeros(self.nx, dtype=self._dtype)
         self._dll = None
-        self.backend = "scipy"
+        self._emulated = None
+        self.backend = "scipy" if self.precision == "double" else "python"
         cc = _compiler() if use_c else None
         if cc is not None:
             try:
@@ -1132,12 +1367,12 @@ class CompiledFilter:
     def _build(self, cc: str):
         import ctypes
 
-        src = c_source(self.filt, self.name)
-        hdr = c_header(self.filt, self.name)
+        src = c_source(self.filt, self.name, self.precision, self.form)
+        hdr = c_header(self.filt, self.name, self.precision, self.form)
         lib = compile_cached(cc, {f"{self.name}.c": src, f"{self.name}.h": hdr}, f"{self.name}.c", self.name,
                              "compiled filter")
         dll = ctypes.CDLL(str(lib))
-        P = ctypes.POINTER(ctypes.c_double)
+        P = ctypes.POINTER(ctypes.c_float if self.precision == "single" else ctypes.c_double)
         fn = dll[f"{self.name}_run"]
         fn.argtypes = [P, P, ctypes.c_long, P, P]
         fn.restype = ctypes.c_int
@@ -1165,26 +1400,36 @@ class CompiledFilter:
             filt.__dict__["_compiled_base"] = base
         new = cls.__new__(cls)
         new.__dict__.update(base.__dict__)
-        new.x = np.zeros(base.nx)
+        new.x = np.zeros(base.nx, dtype=base._dtype)
         return new
 
     def reset(self) -> None:
         """Zero the state."""
-        self.x = np.zeros(self.nx)
+        self.x = np.zeros(self.nx, dtype=self._dtype)
 
     def run(self, Z) -> np.ndarray:
         """Residuals of a record ``Z`` (N x nz); the state carries over between calls.
 
         Rows holding NaN or inf give NaN residuals and leave the state unchanged.
         """
-        Z = np.ascontiguousarray(Z, dtype=float)
+        Z = np.ascontiguousarray(Z, dtype=self._dtype)
         if Z.ndim != 2 or Z.shape[1] != self.nz:
             raise CodegenError(f"Z must have shape (N, {self.nz}) (columns {list(self.filt.inputs)}), got {Z.shape}")
-        R = np.empty((Z.shape[0], self.nr))
+        R = np.empty((Z.shape[0], self.nr), dtype=self._dtype)
         if self._dll is not None:
             P = self._P
             self._run_c(self.x.ctypes.data_as(P), Z.ctypes.data_as(P), Z.shape[0], None, R.ctypes.data_as(P))
             return R
+        if self.precision == "single":      # no compiler: the generated Python module, float32 bit for bit
+            if self._emulated is None:
+                space: dict = {}
+                exec(compile(python_source(self.filt, self.name, "single", self.form), f"<{self.name}.py>", "exec"),
+                     space)   # our own generated code, not user text
+                self._emulated = space["ResidualFilter"]()
+            self._emulated.x = [np.float32(v) for v in self.x]
+            R = self._emulated.run(Z) if len(Z) else R
+            self.x = np.array(self._emulated.x, dtype=np.float32)
+            return np.asarray(R, dtype=np.float32).reshape(-1, self.nr)
         from scipy.signal import dlsim
 
         good = np.all(np.isfinite(Z), axis=1)
@@ -1201,7 +1446,7 @@ class CompiledFilter:
 
     def step(self, z) -> np.ndarray:
         """Residuals of one sample."""
-        return self.run(np.asarray(z, dtype=float).reshape(1, self.nz))[0]
+        return self.run(np.asarray(z, dtype=self._dtype).reshape(1, self.nz))[0]
 
 
 def compile_filter(filt: DiscreteResidualFilter, use_c: bool = True) -> CompiledFilter:

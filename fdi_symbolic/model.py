@@ -37,7 +37,7 @@ _FILE_KEYS = {"name", "description", "laplace", "inputs", "outputs", "disturbanc
 _PARAM_KEYS = {"value", "positive", "unit", "description", "source", "uncertainty", "min", "max"}
 _SIGNAL_KEYS = {"min", "max", "unit", "description", "noise", "offset"}
 _DESIGN_KEYS = {"normalize", "poles", "scaling", "faults", "process_faults", "structure"}
-_CODEGEN_KEYS = {"Ts", "method", "runtime_parameters"}
+_CODEGEN_KEYS = {"Ts", "method", "runtime_parameters", "precision"}
 _RUNTIME_KEYS = {"Ts", "mask", "operating_point"}
 #: sample times a model file may ask for, in seconds
 TS_RANGE = (1e-7, 3600.0)
@@ -152,6 +152,11 @@ def _check_codegen_table(tbl: Any, where: str) -> None:
         raise ModelError(f"{where}: [codegen] method = {tbl['method']!r} must be \"tustin\" or \"zoh\"")
     if "runtime_parameters" in tbl and not isinstance(tbl["runtime_parameters"], bool):
         raise ModelError(f"{where}: [codegen] runtime_parameters = {tbl['runtime_parameters']!r} must be true or false")
+    if "precision" in tbl and tbl["precision"] not in ("double", "single"):
+        raise ModelError(f"{where}: [codegen] precision = {tbl['precision']!r} must be \"double\" or \"single\"")
+    if tbl.get("precision") == "single" and tbl.get("runtime_parameters"):
+        raise ModelError(f"{where}: [codegen] precision = \"single\" needs the parameters baked in "
+                         "(runtime_parameters = false): computing the coefficients in float loses poles near z = 1")
 
 
 def _check_runtime_table(tbl: Any, where: str) -> None:

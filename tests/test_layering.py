@@ -9,8 +9,8 @@ import pytest
 ORDER = ["errors", "files", "parsing", "records", "injection", "roundoff", "model", "polyalg", "intervals", "signature",
          "faults", "structures", "design",
          "uncertainty",
-         "realize", "plant", "thresholds", "gains", "modelerror", "codegen", "servo",
-         "runtime", "modelbank", "experiments", "evaluate", "cli"]
+         "realize", "precision", "plant", "thresholds", "gains", "modelerror", "codegen", "servo",
+         "runtime", "accuracy", "modelbank", "experiments", "evaluate", "cli"]
 PKG = Path(__file__).resolve().parent.parent / "fdi_symbolic"
 
 

@@ -57,6 +57,7 @@ static const casadi_int casadi_s1[3] = {3, 1, 1};
 
 /* servo_casadi_step:(x[2],z[3])->(x_next[2],r[3]) */
 SERVO_INLINE_KERNEL int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
   a0=9.9873176918199114e-01;
   a1=arg[0]? arg[0][0] : 0;
@@ -108,6 +109,7 @@ CASADI_SYMBOL_EXPORT int servo_casadi_step_checkout(void) {
 }
 
 CASADI_SYMBOL_EXPORT void servo_casadi_step_release(int mem) {
+  (void)mem;
 }
 
 CASADI_SYMBOL_EXPORT void servo_casadi_step_incref(void) {

@@ -21,6 +21,8 @@ INPUTS = ('y1', 'y2', 'u')
 RESIDUALS = ('r1', 'r2', 'r3')
 PARAMETERS = ()
 PARAMS = {'K1': 3209.7, 'T1': 0.788, 'K2': 3209.7, 'T2': 0.788}
+PRECISION = 'double'
+FORM = 'direct'
 
 __all__ = ["ResidualFilter", "NX", "NZ", "NR", "TS", "INPUTS", "RESIDUALS", "PARAMETERS", "PARAMS"]
 
@@ -67,7 +69,7 @@ class ResidualFilter:
         for row in rows:
             if len(row) != NZ:
                 raise ValueError(f"each row of Z must have {NZ} values {list(INPUTS)}, got {len(row)}")
-            z0, z1, z2 = row
+            z0, z1, z2 = (float(v) for v in row)
             if not (isfinite(z0) and isfinite(z1) and isfinite(z2)):
                 append(bad)
                 continue

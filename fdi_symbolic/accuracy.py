@@ -1,0 +1,254 @@
+"""Accuracy of generated filters in single precision, measured against double precision on long records.
+
+:func:`measure_precision` runs the filter as the generated single-precision C computes it (compiled, or the
+generated Python module's float32 emulation, bit for bit the same) and in double precision on the same record, and
+reports the worst difference of each residual, absolute and as a fraction of its threshold.
+:func:`precision_record` makes the standard record for any model: the plant simulated (exact ZOH) for 10**6
+samples with its inputs stepping between random levels of their declared range, the declared sensor noise, and a
+sensor offset on every output in turn, so the residuals see steps, noise and faults.
+
+Examples
+--------
+>>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+>>> m = TransferMatrixModel.from_file("models/servo.toml")
+>>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+>>> Z, faultfree = precision_record(m, f, n=20_000)
+>>> rep = measure_precision(f, Z, thresholds=[1.5, 1.4, 500.0])
+>>> bool((rep.fraction < 1e-3).all())
+True
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .codegen import CompiledFilter
+from .errors import CodegenError
+from .injection import SensorOffset
+from .model import DEFAULT_SIGNAL_LIMIT, TransferMatrixModel
+from .plant import simulate_model
+from .precision import check_precision
+from .realize import DiscreteResidualFilter
+
+__all__ = ["PrecisionReport", "measure_precision", "precision_record", "settling_samples", "standard_report"]
+
+
+@dataclass(frozen=True)
+class PrecisionReport:
+    """Worst difference between the single-precision and the double-precision residuals of one record.
+
+    Attributes
+    ----------
+    precision, form : str
+    samples : int
+    worst : numpy.ndarray
+        Worst ``|r_single - r_double|`` of each residual (its own units).
+    thresholds : numpy.ndarray
+    fraction : numpy.ndarray
+        ``worst / thresholds``.
+    residuals : tuple of str
+    backend : str
+        ``"c"`` (the compiled single-precision C) or ``"python"`` (the generated module's float32 emulation).
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+    >>> Z, _ = precision_record(m, f, n=5_000)
+    >>> measure_precision(f, Z, [1.5, 1.4, 500.0]).samples
+    5000
+    """
+
+    precision: str
+    form: str
+    samples: int
+    worst: np.ndarray
+    thresholds: np.ndarray
+    fraction: np.ndarray
+    residuals: tuple[str, ...]
+    backend: str
+
+    def bounds(self) -> list[float]:
+        """Each residual's worst fraction of its threshold rounded up to 1, 2 or 5 x 10**k (what the header states).
+
+        Examples
+        --------
+        >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+        >>> m = TransferMatrixModel.from_file("models/servo.toml")
+        >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+        >>> Z, _ = precision_record(m, f, n=5_000)
+        >>> all(b >= v for b, v in zip(measure_precision(f, Z, [1.5, 1.4, 500.0]).bounds(), [0, 0, 0]))
+        True
+        """
+        return [_ceil125(float(v)) for v in self.fraction]
+
+    def lines(self) -> list[str]:
+        """The report as text lines (for a generated header).
+
+        Examples
+        --------
+        >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+        >>> m = TransferMatrixModel.from_file("models/servo.toml")
+        >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+        >>> Z, _ = precision_record(m, f, n=5_000)
+        >>> measure_precision(f, Z, [1.5, 1.4, 500.0]).lines()[0].startswith("Measured")
+        True
+        """
+        return [f"Measured against double precision on {self.samples:,} samples of steps, noise and sensor offsets "
+                f"({self.form} form, fdi_symbolic.accuracy):",
+                "  worst |r single - r double| as a fraction of the threshold: "
+                + ", ".join(f"{r}: <= {v:.0e}" for r, v in zip(self.residuals, self.bounds())),
+                "  (thresholds " + ", ".join(f"{r} {v:.3g}" for r, v in zip(self.residuals, self.thresholds)) + ")"]
+
+
+def _ceil125(v: float) -> float:
+    """The smallest of 1, 2, 5 x 10**k at or above *v* (a stated bound that small changes do not flip)."""
+    if not v > 0:
+        return 0.0
+    e = math.floor(math.log10(v))
+    for m in (1, 2, 5, 10):
+        if m * 10.0 ** e >= v * (1 - 1e-12):
+            return m * 10.0 ** e
+    return 10.0 ** (e + 1)  # pragma: no cover
+
+
+def measure_precision(filt: DiscreteResidualFilter, Z: Any, thresholds: Any, precision: str = "single",
+                      form: str | None = None, use_c: bool = True) -> PrecisionReport:
+    """Worst difference between the residuals computed in *precision* (and *form*) and in double precision.
+
+    Parameters
+    ----------
+    filt : DiscreteResidualFilter
+    Z : array (N, nz)
+        The record (``z = [y; u]`` as the filter takes it), finite.
+    thresholds : sequence of nr positive numbers
+    precision, form : as for :func:`fdi_symbolic.codegen.emit`
+    use_c : bool
+        Compile the generated C when a compiler exists (else the generated Python module's float32 emulation).
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+    >>> Z, _ = precision_record(m, f, n=5_000)
+    >>> measure_precision(f, Z, [1.5, 1.4, 500.0], form="direct").form
+    'direct'
+    """
+    precision, form = check_precision(precision, form)
+    if not isinstance(filt, DiscreteResidualFilter) or not filt.numeric:
+        raise CodegenError("measure_precision needs a numeric DiscreteResidualFilter")
+    try:
+        Z = np.asarray(Z, dtype=float)
+    except (TypeError, ValueError):
+        raise CodegenError("Z must be a numeric (N, nz) array") from None
+    if Z.ndim != 2 or Z.shape[1] != filt.nz or Z.shape[0] < 1:
+        raise CodegenError(f"Z must have shape (N, {filt.nz}) (columns {list(filt.inputs)}), got {Z.shape}")
+    if not np.all(np.isfinite(Z)):
+        raise CodegenError("Z holds NaN or inf: measure the precision on a finite record")
+    th = np.asarray(thresholds, dtype=float).reshape(-1)
+    if th.shape != (filt.nr,) or not np.all(np.isfinite(th)) or np.any(th <= 0):
+        raise CodegenError(f"thresholds must be {filt.nr} positive finite numbers, got {th.tolist()}")
+    ref = CompiledFilter(filt, use_c=use_c).run(Z)
+    low = CompiledFilter(filt, use_c=use_c, precision=precision, form=form)
+    R = low.run(Z).astype(float)
+    worst = np.max(np.abs(R - ref), axis=0)
+    return PrecisionReport(precision, form, int(Z.shape[0]), worst, th, worst / th, tuple(filt.residuals),
+                           low.backend)
+
+
+def standard_report(model: TransferMatrixModel, filt: DiscreteResidualFilter, precision: str = "single",
+                    form: str | None = None, n: int = 1_000_000, margin: float = 1.5) -> PrecisionReport:
+    """:func:`measure_precision` on :func:`precision_record`, with thresholds calibrated on the record's fault-free
+    half (``margin`` times the largest ``|r|`` in double precision once the filter has settled), as a monitor
+    would calibrate them.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+    >>> standard_report(m, f, n=30_000).samples
+    30000
+    """
+    Z, ok = precision_record(model, filt, n)
+    ok[: min(settling_samples(filt), n // 4)] = False
+    R = CompiledFilter(filt).run(Z)
+    th = margin * np.max(np.abs(R[ok]), axis=0)
+    th = np.where(th > 0, th, 1.0)
+    return measure_precision(filt, Z, th, precision, form)
+
+
+def settling_samples(filt: DiscreteResidualFilter) -> int:
+    """Samples for the slowest mode of the filter to decay to 1e-3 (at least 1).
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> settling_samples(realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001))
+    5444
+    """
+    rho = float(max(abs(np.linalg.eigvals(filt.A)))) if filt.nx else 0.0
+    return 1 if rho <= 0 else max(1, int(math.ceil(math.log(1e-3) / math.log(rho))))
+
+
+def precision_record(model: TransferMatrixModel, filt: DiscreteResidualFilter, n: int = 1_000_000,
+                     seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The standard record of :func:`measure_precision` for *model*: ``(Z, fault_free)``.
+
+    Each input steps between random levels of its declared ``[signals]`` range (about the operating point, +-1
+    where none is declared) every two settling times of the filter; the outputs carry the declared sensor noise;
+    from the middle of the record on, each output in turn has an offset of ten noise sigmas (of 1 % of its range
+    where no noise is declared).  ``fault_free`` is a boolean mask of the samples before the first fault.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+    >>> Z, ok = precision_record(m, f, n=10_000)
+    >>> Z.shape, int(ok.sum())
+    ((10000, 3), 5000)
+    """
+    if not isinstance(model, TransferMatrixModel):
+        raise CodegenError(f"model must be a TransferMatrixModel, got {type(model).__name__}")
+    if isinstance(n, bool) or not isinstance(n, int) or n < 100:
+        raise CodegenError(f"n must be an integer >= 100, got {n!r}")
+    if tuple(filt.inputs) != (*model.outputs, *model.inputs):
+        raise CodegenError(f"the filter's inputs {list(filt.inputs)} are not the model's outputs and inputs")
+    rng = np.random.default_rng(seed)
+    seg = max(10, 2 * settling_samples(filt))
+    op = model.operating_point
+    U = np.empty((n, model.nu))
+    for j, name in enumerate(model.inputs):
+        lo, hi = model.signal_ranges.get(name, (-DEFAULT_SIGNAL_LIMIT, DEFAULT_SIGNAL_LIMIT))
+        if max(abs(lo), abs(hi)) >= DEFAULT_SIGNAL_LIMIT:
+            c = float(op.get(name, 0.0))
+            lo, hi = c - 1.0, c + 1.0
+        levels = rng.uniform(lo, hi, size=n // seg + 1)
+        U[:, j] = np.repeat(levels, seg)[:n]
+    Ts = filt.Ts
+    half = n // 2
+    faults = []
+    per = max(1, (n - half) // max(len(model.outputs), 1))
+    sig = model.noise
+    for i, name in enumerate(model.outputs):
+        lo, hi = model.signal_ranges.get(name, (-1.0, 1.0))
+        size = 10.0 * sig[name] if sig.get(name) else 0.01 * min(hi - lo, 2 * DEFAULT_SIGNAL_LIMIT)
+        faults.append(SensorOffset(name, float(size), t0=(half + i * per) * Ts))
+    rec = simulate_model(model, U, Ts=Ts, faults=faults[:1], seed=seed)
+    Y = rec.y.copy()
+    for i, f in enumerate(faults[1:], start=1):      # one output at a time: the offset moves on, the last one stays
+        k0 = half + i * per
+        Y[k0:, i] += f.size
+        Y[k0:, i - 1] -= faults[i - 1].size
+    Z = np.hstack([Y, rec.u])
+    fault_free = np.zeros(n, dtype=bool)
+    fault_free[:half] = True
+    return Z, fault_free
