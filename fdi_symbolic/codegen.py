@@ -128,7 +128,7 @@ def _c_num(v: float, precision: str = "double") -> str:
     ``NAN`` from <math.h>."""
     if precision == "single":
         return float32_literal(v)
-    return "NAN" if v != v else _num(v)
+    return "(double)NAN" if v != v else _num(v)      # NAN is a float: the cast keeps -Wdouble-promotion quiet
 
 
 def _c_real(precision: str) -> tuple[str, str, str]:
@@ -412,10 +412,10 @@ static const double {name}_default_p[{N}_NP] = {{ {defaults} }};
 }}
 """
         step_body = (f"    double c[{N}_NC + 1];\n    int e = {name}_coefficients(p, c);\n    if (e) {{\n        int i;\n"
-                     f"        for (i = 0; i < {N}_NR; ++i) r[i] = NAN;\n        return e;\n    }}\n"
+                     f"        for (i = 0; i < {N}_NR; ++i) r[i] = (double)NAN;\n        return e;\n    }}\n"
                      f"    return {name}_core(x, z, c, r);")
         run_prep = (f"    double c[{N}_NC + 1];\n    if ({name}_coefficients(p, c)) {{\n"
-                    f"        for (k = 0; k < n * {N}_NR; ++k) R[k] = NAN;\n        return (int)n;\n    }}\n")
+                    f"        for (k = 0; k < n * {N}_NR; ++k) R[k] = (double)NAN;\n        return (int)n;\n    }}\n")
         run_call = f"{name}_core(x, Z + k * {N}_NZ, c, R + k * {N}_NR)"
     n_args = 3 if coeffs is not None else 2
     if form == "compensated":       # x + d with Kahan's carry: x[0..n) the states, x[n..2n) their carries
@@ -460,7 +460,7 @@ void {name}_reset({R} *x)
     casadi_f0(arg, res, iw, w, 0);
     t = {finite};   /* NaN when z held NaN or inf (see codegen.py) */
     if (t != t) {{
-        for (i = 0; i < {N}_NR; ++i) r[i] = NAN;
+        for (i = 0; i < {N}_NR; ++i) r[i] = {"NAN" if precision == "single" else "(double)NAN"};
         return 1;
     }}
 {update}

@@ -214,7 +214,7 @@ SERVO_INLINE int servo_core(double *x, const double *z, double *r)
     casadi_f0(arg, res, iw, w, 0);
     t = (xn[0] - xn[0]) + (xn[1] - xn[1]);   /* NaN when z held NaN or inf (see codegen.py) */
     if (t != t) {
-        for (i = 0; i < SERVO_NR; ++i) r[i] = NAN;
+        for (i = 0; i < SERVO_NR; ++i) r[i] = (double)NAN;
         return 1;
     }
     for (i = 0; i < SERVO_NX; ++i) x[i] = xn[i];
