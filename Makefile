@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: all venv test demo lint bench codegen notebooks lab clean
+.PHONY: all venv test demo lint bench codegen embedded notebooks lab clean
 
 all: test
 
@@ -39,6 +39,14 @@ bench: $(STAMP)
 
 codegen: $(STAMP)
 	$(VENV)/bin/fdi-symbolic codegen-all models generated
+
+# every generated filter in single precision, cross-built for a Cortex-M4F beside a hand-written float loop
+# (size, stack, calls, instructions per sample on QEMU, accuracy): a table in bench/results.md.  Installs Debian's
+# gcc-arm-none-eabi and qemu-system-arm when they are missing and apt-get can; without them it says so.
+embedded: $(STAMP)
+	@command -v arm-none-eabi-gcc >/dev/null || { command -v apt-get >/dev/null && [ "$$(id -u)" = 0 ] && \
+	  apt-get install -y -q gcc-arm-none-eabi qemu-system-arm >/dev/null; } || true
+	$(PY) bench/embedded.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis out build *.egg-info

@@ -467,7 +467,7 @@ def test_runtime_parameter_without_value_builds(tmp_path):
     m = TransferMatrixModel.from_strings([["K/(s + 2)"], ["1/(s + 3)"]], params={})
     filt = realize(design_structured_residuals(m), params=None, Ts=0.01)
     emit(filt, tmp_path, "noval")
-    assert "{ NAN }" in (tmp_path / "noval.h").read_text()
+    assert "{ (double)NAN }" in (tmp_path / "noval.h").read_text()
     lib = _compile(tmp_path, "noval")
     c = np.zeros(64)
     assert lib.noval_coefficients(None, _p(c)) == 2                  # no default value: not finite

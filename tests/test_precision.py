@@ -281,3 +281,17 @@ def test_measure_precision_validates(servo, Z, th, match):
 def test_python_source_single_mentions_numpy(servo):
     src = python_source(servo[1], "srv", "single")
     assert "from numpy import float32 as F" in src and "PRECISION = 'single'" in src
+
+
+@pytest.mark.skipif(ARM is None and CC is None, reason="no C compiler")
+def test_readme_interrupt_example_compiles(servo, tmp_path):
+    """The README's 1 kHz SysTick handler, against the single-precision servo, under the strict flags (for the
+    Cortex-M4F when its toolchain is installed, else for the host)."""
+    text = (ROOT / "README.md").read_text()
+    block = text[text.index("A 1 kHz timer interrupt"):]
+    code = block[block.index("```c\n") + 5: block.index("\n```", block.index("```c\n"))]
+    emit(servo[1], tmp_path, "servo", precision="single", langs=("c",))
+    (tmp_path / "isr.c").write_text(code + "\n")
+    cc, arch = (ARM, ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]) if ARM else (CC, [])
+    r = _strict_build(cc, tmp_path / "isr.c", tmp_path / "isr.o", [*arch, "-I", str(tmp_path)])
+    assert r.returncode == 0, r.stderr
