@@ -76,7 +76,7 @@ def float32_literal(v: float) -> str:
     Examples
     --------
     >>> float32_literal(0.9987317691819911), float32_literal(3.0), float32_literal(float("nan"))
-    ('0.99873173f', '3.0f', 'NAN')
+    ('0.9987318f', '3.0f', 'NAN')
     """
     v = float(v)
     if v != v:
