@@ -28,9 +28,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from fdi_symbolic import TransferMatrixModel  # noqa: E402
-from fdi_symbolic.accuracy import measure_precision, precision_record, settling_samples  # noqa: E402
-from fdi_symbolic.cli import _generate  # noqa: E402
-from fdi_symbolic.codegen import CompiledFilter  # noqa: E402
+from fdi_symbolic.accuracy import calibrated_record, measure_precision  # noqa: E402
+from fdi_symbolic.cli import _generate, codegen_filter  # noqa: E402
 from fdi_symbolic.precision import float32_literal  # noqa: E402
 
 OUT = ROOT / "bench" / "results.md"
@@ -207,23 +206,16 @@ def main() -> int:
         if "codegen" not in model.meta:
             continue
         gen = work / model.name
-        _generate(model, gen, None, None, None, ("c",), args=argparse.Namespace(precision="single"))
-        from fdi_symbolic import design_structured_residuals, realize
-        from fdi_symbolic.cli import _cli_options
-
-        design = design_structured_residuals(model, **_cli_options(model, argparse.Namespace()))
-        cfg = model.meta["codegen"]
-        filt = realize(design, params=model.nominal, Ts=float(cfg.get("Ts", 0.001)), method=cfg.get("method", "tustin"))
+        single = argparse.Namespace(precision="single")
+        _generate(model, gen, None, None, None, ("c",), args=single)
+        filt, _ = codegen_filter(model, runtime=False, args=single)
         hand = work / f"{model.name}_hand.c"
         hand.write_text(hand_loop(filt, f"{model.name}_hand"))
         ours = cross(gen / f"{model.name}.c", work, model.name, 2 * filt.nx, filt.nz, filt.nr, qemu)
         base = cross(hand, work, f"{model.name}_hand", filt.nx, filt.nz, filt.nr, qemu)
         # accuracy on the standard record, thresholds as the generated header states them
-        Z, ok = precision_record(model, filt)
-        ok[: settling_samples(filt)] = False
-        R = CompiledFilter(filt).run(Z)
-        th = 1.5 * np.max(np.abs(R[ok]), axis=0)
-        gen_acc = measure_precision(filt, Z, th).fraction.max()
+        Z, th, R = calibrated_record(model, filt)
+        gen_acc = measure_precision(filt, Z, th, reference=R).fraction.max()
         lib = work / f"lib{model.name}_hand.so"
         subprocess.run(["gcc", "-O2", "-std=c99", "-shared", "-fPIC", str(hand), "-o", str(lib)], check=True)
         fn = ctypes.CDLL(str(lib))[f"{model.name}_hand_run"]

@@ -34,7 +34,8 @@ from .plant import simulate_model
 from .precision import check_precision
 from .realize import DiscreteResidualFilter
 
-__all__ = ["PrecisionReport", "measure_precision", "precision_record", "settling_samples", "standard_report"]
+__all__ = ["PrecisionReport", "calibrated_record", "measure_precision", "precision_record", "settling_samples",
+           "standard_report"]
 
 
 @dataclass(frozen=True)
@@ -118,7 +119,7 @@ def _ceil125(v: float) -> float:
 
 
 def measure_precision(filt: DiscreteResidualFilter, Z: Any, thresholds: Any, precision: str = "single",
-                      form: str | None = None, use_c: bool = True) -> PrecisionReport:
+                      form: str | None = None, use_c: bool = True, reference: Any = None) -> PrecisionReport:
     """Worst difference between the residuals computed in *precision* (and *form*) and in double precision.
 
     Parameters
@@ -130,6 +131,8 @@ def measure_precision(filt: DiscreteResidualFilter, Z: Any, thresholds: Any, pre
     precision, form : as for :func:`fdi_symbolic.codegen.emit`
     use_c : bool
         Compile the generated C when a compiler exists (else the generated Python module's float32 emulation).
+    reference : array (N, nr), optional
+        The double-precision residuals of *Z*, when the caller has them already.
 
     Examples
     --------
@@ -154,7 +157,12 @@ def measure_precision(filt: DiscreteResidualFilter, Z: Any, thresholds: Any, pre
     th = np.asarray(thresholds, dtype=float).reshape(-1)
     if th.shape != (filt.nr,) or not np.all(np.isfinite(th)) or np.any(th <= 0):
         raise CodegenError(f"thresholds must be {filt.nr} positive finite numbers, got {th.tolist()}")
-    ref = CompiledFilter(filt, use_c=use_c).run(Z)
+    if reference is None:
+        ref = CompiledFilter(filt, use_c=use_c).run(Z)
+    else:
+        ref = np.asarray(reference, dtype=float)
+        if ref.shape != (Z.shape[0], filt.nr):
+            raise CodegenError(f"reference must have shape {(Z.shape[0], filt.nr)}, got {ref.shape}")
     low = CompiledFilter(filt, use_c=use_c, precision=precision, form=form)
     R = low.run(Z).astype(float)
     worst = np.max(np.abs(R - ref), axis=0)
@@ -162,11 +170,31 @@ def measure_precision(filt: DiscreteResidualFilter, Z: Any, thresholds: Any, pre
                            low.backend)
 
 
+def calibrated_record(model: TransferMatrixModel, filt: DiscreteResidualFilter, n: int = 1_000_000,
+                      margin: float = 1.5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(Z, thresholds, R)``: :func:`precision_record`, thresholds calibrated on its fault-free half (``margin``
+    times the largest ``|r|`` once the filter has settled, as a monitor would calibrate them) and the
+    double-precision residuals ``R``.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+    >>> Z, th, R = calibrated_record(m, f, n=30_000)
+    >>> R.shape, bool((th > 0).all())
+    ((30000, 3), True)
+    """
+    Z, ok = precision_record(model, filt, n)
+    ok[: min(settling_samples(filt), n // 4)] = False
+    R = CompiledFilter(filt).run(Z)
+    th = margin * np.max(np.abs(R[ok]), axis=0)
+    return Z, np.where(th > 0, th, 1.0), R
+
+
 def standard_report(model: TransferMatrixModel, filt: DiscreteResidualFilter, precision: str = "single",
                     form: str | None = None, n: int = 1_000_000, margin: float = 1.5) -> PrecisionReport:
-    """:func:`measure_precision` on :func:`precision_record`, with thresholds calibrated on the record's fault-free
-    half (``margin`` times the largest ``|r|`` in double precision once the filter has settled), as a monitor
-    would calibrate them.
+    """:func:`measure_precision` on :func:`calibrated_record` (the thresholds calibrated on its fault-free half).
 
     Examples
     --------
@@ -176,12 +204,8 @@ def standard_report(model: TransferMatrixModel, filt: DiscreteResidualFilter, pr
     >>> standard_report(m, f, n=30_000).samples
     30000
     """
-    Z, ok = precision_record(model, filt, n)
-    ok[: min(settling_samples(filt), n // 4)] = False
-    R = CompiledFilter(filt).run(Z)
-    th = margin * np.max(np.abs(R[ok]), axis=0)
-    th = np.where(th > 0, th, 1.0)
-    return measure_precision(filt, Z, th, precision, form)
+    Z, th, R = calibrated_record(model, filt, n, margin)
+    return measure_precision(filt, Z, th, precision, form, reference=R)
 
 
 def settling_samples(filt: DiscreteResidualFilter) -> int:

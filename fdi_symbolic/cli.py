@@ -25,6 +25,7 @@ from .design import design_structured_residuals
 from .errors import DesignError, FDIError
 from .files import writable_dir
 from .model import TS_RANGE, TransferMatrixModel
+from .precision import PRECISIONS
 from .realize import realize
 
 __all__ = ["main"]
@@ -293,22 +294,39 @@ def _demo_adaptive(args: argparse.Namespace, out: Path, paths: list) -> bool:
     return ok
 
 
-def _generate(model_path: str | Path, out: str | Path | None, Ts: float | None, method: str | None,
-              name: str | None, langs: tuple[str, ...], runtime: bool | None = None,
-              args: argparse.Namespace | None = None) -> list[Path]:
-    model = TransferMatrixModel.from_file(model_path) if not isinstance(model_path, TransferMatrixModel) else model_path
+def codegen_filter(model: TransferMatrixModel, Ts: float | None = None, method: str | None = None,
+                   runtime: bool | None = None, args: argparse.Namespace | None = None):
+    """The filter ``codegen`` emits for *model*, and its precision: the design with the file's (or the CLI's)
+    options, realized with ``[codegen] Ts, method, runtime_parameters``; the precision from ``--precision`` or
+    ``[codegen] precision`` (default double).
+
+    Examples
+    --------
+    >>> m = TransferMatrixModel.from_file("models/three_tank.toml")
+    >>> filt, precision = codegen_filter(m)
+    >>> filt.Ts, precision
+    (0.5, 'single')
+    """
     cfg = model.meta.get("codegen", {})
-    name = name or model.name
-    out = Path("generated") / name if out is None else Path(out)
-    writable_dir(out, "output folder")
     design = design_structured_residuals(model, **_cli_options(model, args or argparse.Namespace()))
     Ts = float(cfg.get("Ts", 0.001)) if Ts is None else Ts
     method = cfg.get("method", "tustin") if method is None else method
     runtime = bool(cfg.get("runtime_parameters", False)) if runtime is None else runtime
     precision = getattr(args, "precision", None) or cfg.get("precision", "double")
-    if precision not in ("double", "single"):
-        raise FDIError(f"precision must be 'double' or 'single' ([codegen] precision or --precision), got {precision!r}")
-    filt = realize(design, params=None if runtime else model.nominal, Ts=Ts, method=method)
+    if precision not in PRECISIONS:
+        raise FDIError(f"precision must be one of {list(PRECISIONS)} ([codegen] precision or --precision), "
+                       f"got {precision!r}")
+    return realize(design, params=None if runtime else model.nominal, Ts=Ts, method=method), precision
+
+
+def _generate(model_path: str | Path, out: str | Path | None, Ts: float | None, method: str | None,
+              name: str | None, langs: tuple[str, ...], runtime: bool | None = None,
+              args: argparse.Namespace | None = None) -> list[Path]:
+    model = TransferMatrixModel.from_file(model_path) if not isinstance(model_path, TransferMatrixModel) else model_path
+    name = name or model.name
+    out = Path("generated") / name if out is None else Path(out)
+    writable_dir(out, "output folder")
+    filt, precision = codegen_filter(model, Ts, method, runtime, args)
     report = None
     if precision == "single":
         from .accuracy import standard_report
@@ -493,7 +511,7 @@ def build_parser() -> argparse.ArgumentParser:
     cg.add_argument("--normalize", choices=["paper", "none"], help="override the file's [design] normalize")
     cg.add_argument("--poles", help="'plant' or comma-separated filter poles, e.g. -5,-5 (as for design)")
     cg.add_argument("--scaling", choices=["dc", "none"], help="as for design (default dc, none with normalize = paper)")
-    cg.add_argument("--precision", choices=["double", "single"],
+    cg.add_argument("--precision", choices=PRECISIONS,
                     help="arithmetic of the generated code (default: the file's [codegen] precision, else double); "
                          "single: float everywhere, for microcontrollers with a single-precision FPU")
     cg.set_defaults(func=_cmd_codegen)

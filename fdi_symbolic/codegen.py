@@ -233,59 +233,18 @@ def _coefficient_grid(filt: DiscreteResidualFilter, fill) -> dict[str, list[list
     return grids
 
 
-def _affine_terms(M, N, group: bool) -> list[list[tuple[float, list[tuple[int, str, int]]]]]:
-    """The terms of each row of ``M x + N z`` in the order the code computes them: ``(coefficient, [(sign, "x" or
-    "z", index), ...])``, the x terms first.  With *group*, inputs whose coefficients are equal or opposite share
-    one product, ``c * (z_a - z_b)``: a residual that compares two sensors then rounds their difference (exact when
-    they are close) instead of two large products whose rounding errors, the same sample after sample for a slowly
-    varying signal, would add up in the filter state."""
-    rows = []
-    for i in range(len(M)):
-        terms = [(float(M[i][j]), [(1, "x", j)]) for j in range(len(M[i])) if M[i][j] != 0]
-        zs = [(float(N[i][j]), j) for j in range(len(N[i])) if N[i][j] != 0]
-        if group:
-            while zs:
-                c, j = zs.pop(0)
-                members = [(1, "z", j)]
-                for other in [t for t in zs if abs(t[0]) == abs(c)]:
-                    members.append((1 if other[0] == c else -1, "z", other[1]))
-                    zs.remove(other)
-                terms.append((c, members))
-        else:
-            terms += [(c, [(1, "z", j)]) for c, j in zs]
-        rows.append(terms)
-    return rows
-
-
-def _sx_terms(rows, x, z):
-    """SX of the rows of :func:`_affine_terms`."""
-    import casadi as ca
-
-    out = []
-    for terms in rows:
-        acc = None
-        for c, members in terms:
-            v = None
-            for sign, kind, j in members:
-                s = x[j] if kind == "x" else z[j]
-                v = (s if sign > 0 else -s) if v is None else (v + s if sign > 0 else v - s)
-            term = v if c == 1.0 else c * v
-            acc = term if acc is None else acc + term
-        out.append(ca.SX(0) if acc is None else acc)
-    return ca.vertcat(*out) if out else ca.SX(0, 1)
-
-
 def _casadi_functions(filt: DiscreteResidualFilter, name: str, delta: bool = False, group: bool = False):
     """(step kernel, coefficient function or None); *delta*: the filter's A is A - I and the kernel computes
-    x + (A x + B z); *group*: equal and opposite input coefficients share one product (:func:`_affine_terms`)."""
+    x + (A x + B z); *group*: equal and opposite input coefficients share one product
+    (:func:`~fdi_symbolic.realize.affine_terms`)."""
     import casadi as ca
 
     from .realize import _sx_affine
 
     if not filt.runtime_parameters:
         x, z = ca.SX.sym("x", filt.nx), ca.SX.sym("z", filt.nz)
-        xn = _sx_terms(_affine_terms(filt.A.tolist(), filt.B.tolist(), group), x, z)
-        r = _sx_terms(_affine_terms(filt.C.tolist(), filt.D.tolist(), group), x, z)
+        xn = _sx_affine(filt.A.tolist(), filt.B.tolist(), x, z, group)
+        r = _sx_affine(filt.C.tolist(), filt.D.tolist(), x, z, group)
         step = ca.Function(f"{name}_casadi_step", [x, z], [x + xn if delta else xn, r], ["x", "z"], ["x_next", "r"])
         return step, None
     x = ca.SX.sym("x", filt.nx)
@@ -344,7 +303,7 @@ def c_source(filt: DiscreteResidualFilter, name: str, precision: str = "double",
     _check_filter(filt)
     name = safe_name(name)
     precision, form = _check_form(filt, precision, form)
-    R, F, M = _c_real(precision)
+    R, F, _ = _c_real(precision)
     N = name.upper()
     filt = filt if form == "direct" else delta_form(filt)
     step, coeffs = _casadi_functions(filt, name, delta=form == "delta", group=precision == "single")
@@ -603,19 +562,13 @@ int {name}_run({R} *x, const {R} *Z, long n, const {R} *p, {R} *R);
 
 
 def _py_affine(M, N, xs: list[str], zs: list[str], single: bool = False) -> list[str]:
-    """Python source of ``M x + N z`` over the non-zero terms, in the C code's order; entries are floats or
-    coefficient names (*single*: constants as numpy float32 and equal and opposite input coefficients grouped, as
-    the single-precision C computes them, so the arithmetic is bit for bit the same)."""
-    if any(isinstance(v, str) for row in [*M, *N] for v in row):
-        out = []
-        for i in range(len(M)):
-            terms = [(M[i][j], xs[j]) for j in range(len(M[i])) if M[i][j] != 0]
-            terms += [(N[i][j], zs[j]) for j in range(len(N[i])) if N[i][j] != 0]
-            parts = [f"{c} * {v}" if isinstance(c, str) else (v if c == 1.0 else f"{_num(c)} * {v}") for c, v in terms]
-            out.append(" + ".join(parts) if parts else "0.0")
-        return out
+    """Python source of ``M x + N z`` over the terms of :func:`~fdi_symbolic.realize.affine_terms`, in the C code's
+    order; entries are floats or coefficient names (*single*: constants as numpy float32 and equal and opposite
+    input coefficients grouped, as the single-precision C computes them, so the arithmetic is bit for bit the same)."""
+    from .realize import affine_terms
+
     out = []
-    for terms in _affine_terms(M, N, single):
+    for terms in affine_terms(M, N, single):
         parts = []
         for c, members in terms:
             v = ""
@@ -624,8 +577,11 @@ def _py_affine(M, N, xs: list[str], zs: list[str], single: bool = False) -> list
                 v = (name if sign > 0 else f"-{name}") if k == 0 else v + (f" + {name}" if sign > 0 else f" - {name}")
             if len(members) > 1:
                 v = f"({v})"
-            lit = f"F({str(np.float32(c))})" if single else _num(c)
-            parts.append(v if c == 1.0 else f"{lit} * {v}")
+            if isinstance(c, str):
+                parts.append(f"{c} * {v}")
+            else:
+                lit = f"F({str(np.float32(c))})" if single else _num(c)
+                parts.append(v if c == 1.0 else f"{lit} * {v}")
         out.append(" + ".join(parts) if parts else ("F(0.0)" if single else "0.0"))
     return out
 

@@ -6,7 +6,7 @@ form ``x[k+1] = A x[k] + B z[k]`` single precision then stores ``A`` with an err
 with ``Ad = A - I`` stores the small differences themselves and keeps only the rounding of each step.
 
 Two more things matter in single precision: an input entering with equal and opposite coefficients (a residual that
-compares two sensors) is subtracted before it is multiplied (see ``codegen._affine_terms``), and the delta form's
+compares two sensors) is subtracted before it is multiplied (see :func:`fdi_symbolic.realize.affine_terms`), and the delta form's
 addition ``x + d`` loses ``u |x|`` per sample, a bias that the filter integrates over its time constant; the
 ``compensated`` form (the default in single precision) carries that rounding error to the next sample (Kahan's
 compensated summation).  :mod:`fdi_symbolic.accuracy` measures what each form costs on long records.
@@ -33,7 +33,7 @@ import sympy as sp
 from .errors import CodegenError
 from .realize import DiscreteResidualFilter
 
-__all__ = ["PRECISIONS", "FORMS", "check_precision", "float32_literal", "delta_form", "unit_roundoff"]
+__all__ = ["PRECISIONS", "FORMS", "check_precision", "float32_literal", "delta_form"]
 
 PRECISIONS = ("double", "single")
 #: "direct": x+ = A x + B z; "delta": x+ = x + ((A - I) x + B z); "compensated": the delta form whose addition
@@ -57,17 +57,6 @@ def check_precision(precision: object, form: object = None) -> tuple[str, str]:
     if form not in FORMS:
         raise CodegenError(f"form must be one of {list(FORMS)}, got {form!r}")
     return str(precision), str(form)
-
-
-def unit_roundoff(precision: str) -> float:
-    """Half the machine epsilon: 2**-24 in single, 2**-53 in double precision.
-
-    Examples
-    --------
-    >>> unit_roundoff("single") == 2.0 ** -24
-    True
-    """
-    return 2.0 ** -24 if check_precision(precision)[0] == "single" else 2.0 ** -53
 
 
 def float32_literal(v: float) -> str:

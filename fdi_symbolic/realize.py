@@ -38,7 +38,7 @@ from sympy.polys.matrices import DomainMatrix
 from .design import ResidualDesign
 from .errors import ModelError, RealizationError
 
-__all__ = ["realize", "DiscreteResidualFilter", "continuous_realization", "minimal_realization", "sympy_to_sx"]
+__all__ = ["realize", "DiscreteResidualFilter", "continuous_realization", "minimal_realization", "sympy_to_sx", "affine_terms"]
 
 METHODS = {"tustin": "bilinear", "zoh": "zoh"}
 
@@ -236,29 +236,66 @@ class DiscreteResidualFilter:
                 f"{list(self.residuals)}, Ts={self.Ts}, method={self.method!r})")
 
 
-def _sx_affine(M, N, x, z):
-    """``M x + N z`` as SX, summing only the non-zero terms (in a fixed order).
+def affine_terms(M, N, group: bool = False) -> list[list[tuple[Any, list[tuple[int, str, int]]]]]:
+    """The terms of each row of ``M x + N z`` in the order generated code computes them: ``(coefficient,
+    [(sign, "x" or "z", index), ...])``, the x terms first, zero entries left out.
+
+    Entries are numbers (baked in) or symbolic coefficients (CasADi SX or names, for runtime parameters).  With
+    *group* (numbers only), inputs whose coefficients are equal or opposite share one product, ``c * (z_a - z_b)``:
+    a residual that compares two sensors then rounds their difference (exact when they are close) instead of two
+    large products whose rounding errors, the same sample after sample for a slowly varying signal, add up in the
+    filter state (what single precision needs; see :mod:`fdi_symbolic.precision`).
+
+    Examples
+    --------
+    >>> affine_terms([[0.5]], [[2.0, -2.0]], group=True)
+    [[(0.5, [(1, 'x', 0)]), (2.0, [(1, 'z', 0), (-1, 'z', 1)])]]
+    """
+    import casadi as ca
+
+    def number(v) -> bool:
+        return isinstance(v, (int, float, np.floating))
+
+    def nonzero(v) -> bool:
+        return (v != 0) if number(v) else not (isinstance(v, ca.SX) and v.is_zero())
+
+    def coef(v):
+        return float(v) if number(v) else v
+    rows = []
+    for i in range(len(M)):
+        terms = [(coef(M[i][j]), [(1, "x", j)]) for j in range(len(M[i])) if nonzero(M[i][j])]
+        zs = [(coef(N[i][j]), j) for j in range(len(N[i])) if nonzero(N[i][j])]
+        while zs:
+            c, j = zs.pop(0)
+            members = [(1, "z", j)]
+            if group and number(c):
+                for other in [t for t in zs if number(t[0]) and abs(t[0]) == abs(c)]:
+                    members.append((1 if other[0] == c else -1, "z", other[1]))
+                    zs.remove(other)
+            terms.append((c, members))
+        rows.append(terms)
+    return rows
+
+
+def _sx_affine(M, N, x, z, group: bool = False):
+    """``M x + N z`` as SX over the terms of :func:`affine_terms` (in their fixed order).
 
     Entries are numbers (baked in) or SX expressions (runtime parameters).
     """
     import casadi as ca
 
-    def coef(v):
-        return float(v) if isinstance(v, (int, float, np.floating)) else v
-
-    def nz(v):
-        return (v != 0) if isinstance(v, (int, float, np.floating)) else not (isinstance(v, ca.SX) and v.is_zero())
-
-    rows = []
-    nrow = len(M)
-    for i in range(nrow):
-        terms = [coef(M[i][j]) * x[j] for j in range(len(M[i])) if nz(M[i][j])]
-        terms += [coef(N[i][j]) * z[j] for j in range(len(N[i])) if nz(N[i][j])]
-        acc = ca.SX(0)
-        for k, term in enumerate(terms):
-            acc = term if k == 0 else acc + term
-        rows.append(acc)
-    return ca.vertcat(*rows) if rows else ca.SX(0, 1)
+    out = []
+    for terms in affine_terms(M, N, group):
+        acc = None
+        for c, members in terms:
+            v = None
+            for sign, kind, j in members:
+                e = x[j] if kind == "x" else z[j]
+                v = (e if sign > 0 else -e) if v is None else (v + e if sign > 0 else v - e)
+            term = v if isinstance(c, float) and c == 1.0 else c * v
+            acc = term if acc is None else acc + term
+        out.append(ca.SX(0) if acc is None else acc)
+    return ca.vertcat(*out) if out else ca.SX(0, 1)
 
 
 def sympy_to_sx(expr: sp.Expr, table: dict):
