@@ -30,6 +30,7 @@ sys.path.insert(0, str(ROOT))
 from fdi_symbolic import TransferMatrixModel  # noqa: E402
 from fdi_symbolic.accuracy import calibrated_record, measure_precision  # noqa: E402
 from fdi_symbolic.cli import _generate, codegen_filter  # noqa: E402
+from fdi_symbolic.files import write_file  # noqa: E402
 from fdi_symbolic.precision import float32_literal  # noqa: E402
 
 OUT = ROOT / "bench" / "results.md"
@@ -138,9 +139,9 @@ def cross(src: Path, work: Path, name: str, nxs: int, nz: int, nr: int, qemu: st
 def _instructions(obj: Path, work: Path, name: str, nxs: int, nz: int, nr: int, qemu: str) -> float | None:
     """Instructions executed per sample inside ``<name>_step`` (QEMU's in_asm and exec traces, 100 samples)."""
     board = work / f"board_{obj.stem}.c"
-    board.write_text(BOARD.replace("STEP", f"{name}_step").replace("NXS", str(nxs)).replace("NZ", str(nz))
-                     .replace("NR", str(nr)))
-    (work / "link.ld").write_text(LINK)
+    write_file(board, BOARD.replace("STEP", f"{name}_step").replace("NXS", str(nxs)).replace("NZ", str(nz))
+               .replace("NR", str(nr)))
+    write_file(work / "link.ld", LINK)
     elf = work / f"{obj.stem}.elf"
     r = _run(["arm-none-eabi-gcc", "-O2", *ARCH, "-nostdlib", "-nostartfiles", "-T", str(work / "link.ld"),
               str(board), str(obj), "-o", str(elf)])
@@ -210,7 +211,7 @@ def main() -> int:
         _generate(model, gen, None, None, None, ("c",), args=single)
         filt, _ = codegen_filter(model, runtime=False, args=single)
         hand = work / f"{model.name}_hand.c"
-        hand.write_text(hand_loop(filt, f"{model.name}_hand"))
+        write_file(hand, hand_loop(filt, f"{model.name}_hand"))
         ours = cross(gen / f"{model.name}.c", work, model.name, 2 * filt.nx, filt.nz, filt.nr, qemu)
         base = cross(hand, work, f"{model.name}_hand", filt.nx, filt.nz, filt.nr, qemu)
         # accuracy on the standard record, thresholds as the generated header states them
@@ -249,7 +250,7 @@ def main() -> int:
             text = text[:a] + "\n".join(table) + (text[b:] if b >= 0 else "")
         else:
             text = text.rstrip("\n") + "\n\n" + "\n".join(table)
-        OUT.write_text(text if text.endswith("\n") else text + "\n")
+        write_file(OUT, text if text.endswith("\n") else text + "\n")
         print(f"wrote {OUT}")
     shutil.rmtree(work, ignore_errors=True)
     return 0

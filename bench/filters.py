@@ -24,6 +24,7 @@ sys.path.insert(0, str(ROOT))
 
 from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize  # noqa: E402
 from fdi_symbolic.codegen import compile_filter, emit  # noqa: E402
+from fdi_symbolic.files import write_file  # noqa: E402
 
 N_C = 1_000_000
 
@@ -121,10 +122,10 @@ def run() -> list[str]:
     filt = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
     work = Path(tempfile.mkdtemp())
     emit(filt, work, "servo")
-    (work / "hand.c").write_text(hand_written_c(filt))
+    write_file(work / "hand.c", hand_written_c(filt))
     c_results = {}
     for variant in ("none", "hand", "checked", "casadi"):
-        (work / f"drv_{variant}.c").write_text(driver(filt, variant))
+        write_file(work / f"drv_{variant}.c", driver(filt, variant))
         exe = work / f"bench_{variant}"
         subprocess.run(["cc", "-O2", "-std=c99", f"-I{work}", str(work / f"drv_{variant}.c"), str(work / "servo.c"),
                         str(work / "hand.c"), "-o", str(exe), "-lm"], check=True)

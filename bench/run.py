@@ -21,6 +21,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
 from fdi_symbolic import TransferMatrixModel, design_structured_residuals  # noqa: E402
+from fdi_symbolic.files import write_file  # noqa: E402
 from fdi_symbolic.polyalg import RationalAlgebra  # noqa: E402
 
 warnings.simplefilter("ignore")
@@ -157,7 +158,7 @@ def main() -> None:
     import campaign_bench  # bench/campaign_bench.py: 1000-run campaign on all cores
 
     lines += [""] + campaign_bench.run()
-    OUT.write_text("\n".join(lines) + "\n")
+    write_file(OUT, "\n".join(lines) + "\n")
     print(f"wrote {OUT}")
 
 

@@ -20,10 +20,10 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from .codegen import LANGS, emit
+from .codegen import LANGS, generated_files
 from .design import design_structured_residuals
-from .errors import DesignError, FDIError
-from .files import writable_dir
+from .errors import CodegenError, DesignError, FDIError
+from .files import writable_dir, write_file_sets, write_files
 from .model import TS_RANGE, TransferMatrixModel
 from .precision import PRECISIONS
 from .realize import realize
@@ -322,17 +322,27 @@ def codegen_filter(model: TransferMatrixModel, Ts: float | None = None, method: 
 def _generate(model_path: str | Path, out: str | Path | None, Ts: float | None, method: str | None,
               name: str | None, langs: tuple[str, ...], runtime: bool | None = None,
               args: argparse.Namespace | None = None) -> list[Path]:
+    out, files = _generated(model_path, out, Ts, method, name, langs, runtime, args)
+    return write_files(out, files, CodegenError)
+
+
+def _generated(model_path: str | Path | TransferMatrixModel, out: str | Path | None, Ts: float | None,
+               method: str | None, name: str | None, langs: tuple[str, ...], runtime: bool | None = None,
+               args: argparse.Namespace | None = None) -> tuple[Path, dict[str, str]]:
+    """The output folder and the files ``codegen`` writes there (nothing written yet); a folder the CLI names
+    itself (``generated/<name>``) must not be a symbolic link."""
     model = TransferMatrixModel.from_file(model_path) if not isinstance(model_path, TransferMatrixModel) else model_path
     name = name or model.name
+    named_here = out is None
     out = Path("generated") / name if out is None else Path(out)
-    writable_dir(out, "output folder")
+    writable_dir(out, "output folder", link=not named_here)
     filt, precision = codegen_filter(model, Ts, method, runtime, args)
     report = None
     if precision == "single":
         from .accuracy import standard_report
 
         report = standard_report(model, filt, "single")     # what single precision costs, stated in the header
-    return emit(filt, out, name, langs, precision=precision, accuracy=report)
+    return out, generated_files(filt, name, langs, precision=precision, accuracy=report)
 
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
@@ -370,9 +380,11 @@ def _cmd_codegen_all(args: argparse.Namespace) -> int:
         seen[model.name] = path
         models.append(model)
     writable_dir(args.out, "output folder")
-    for model in models:
-        for p in _generate(model, Path(args.out) / model.name, None, None, None, LANGS):
-            print(p)
+    for model in models:        # folders the CLI names itself: a link there is refused before anything is computed
+        writable_dir(Path(args.out) / model.name, "output folder", link=False)
+    sets = dict(_generated(model, Path(args.out) / model.name, None, None, None, LANGS) for model in models)
+    for p in write_file_sets(sets, CodegenError):  # every model's folder at once: all new, or all as they were
+        print(p)
     return 0
 
 
@@ -387,8 +399,8 @@ def _false_alarm_hours(args: argparse.Namespace, evaluations: tuple, out: Path) 
                        scheduler=args.scheduler, progress=not args.no_progress, workers=args.workers,
                        evaluations=evaluations)
     rates = false_alarm_rates(res)
-    rates.to_csv(out / "false_alarms.csv", index=False)
-    res.runs.to_csv(out / "false_alarm_runs.csv", index=False)
+    write_files(out, {"false_alarms.csv": rates.to_csv(index=False),
+                      "false_alarm_runs.csv": res.runs.to_csv(index=False)})
     print(f"false alarms in {runs} fault-free runs of {args.duration:g} s ({runs * live / 3600:.1f} hours after the "
           "3 s mask) per scheme:")
     print(f"{'scheme':<16}{'evaluation':<14}{'false alarms':>14}{'hours':>9}{'per hour':>11}  95 % interval (Poisson)")
@@ -428,10 +440,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         scenarios = [sc for sc in scenarios if sc.name not in late]
     res = run_campaign(scenarios, runs=args.runs, seed=args.seed, duration=args.duration, scheduler=args.scheduler,
                        progress=not args.no_progress, workers=args.workers, evaluations=evaluations)
-    (out / "campaign.md").write_text("## Which scheme wins where\n\n" + res.winners_markdown() + "\n\n## Every scenario\n\n"
-                                     + res.to_markdown() + "\n")
-    res.to_csv(out / "campaign.csv")
-    res.runs.to_csv(out / "campaign_runs.csv", index=False)
+    write_files(out, {"campaign.md": "## Which scheme wins where\n\n" + res.winners_markdown()
+                      + "\n\n## Every scenario\n\n" + res.to_markdown() + "\n",
+                      "campaign.csv": res.summary.to_csv(index=False),
+                      "campaign_runs.csv": res.runs.to_csv(index=False)})
     paths = res.plot(out)
     print(res.to_markdown())
     print()

@@ -32,6 +32,7 @@ import keyword
 import os
 import re
 import shutil
+import stat
 import subprocess
 import sys
 import tempfile
@@ -46,7 +47,8 @@ from .files import write_files
 from .precision import check_precision, delta_form, float32_literal
 from .realize import DiscreteResidualFilter
 
-__all__ = ["emit", "c_source", "c_header", "python_source", "safe_name", "LANGS", "CompiledFilter", "compile_filter"]
+__all__ = ["emit", "generated_files", "c_source", "c_header", "python_source", "safe_name", "LANGS", "CompiledFilter",
+           "compile_filter"]
 
 LANGS = ("c", "python")
 _C_KEYWORDS = {
@@ -1138,7 +1140,10 @@ def _manifest(filt: DiscreteResidualFilter, name: str, files: dict[str, str], ex
 def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | None = None,
          langs: Iterable[str] = LANGS, thresholds: Any = None, envelope: Any = None, precision: str = "double",
          form: str | None = None, accuracy: Any = None) -> list[Path]:
-    """Write the generated filter into *outdir* atomically; return the written paths.
+    """Write the generated filter into *outdir* as one set, atomically; return the written paths.
+
+    The files (:func:`generated_files`) are staged as hidden temporary files and swapped in together: a failure
+    part-way restores the files already replaced, so *outdir* holds the previous set or the new one, never a mix.
 
     Parameters
     ----------
@@ -1175,6 +1180,23 @@ def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | No
     >>> [p.name for p in emit(f, pathlib.Path(tempfile.mkdtemp()) / "s", "servo", langs=("python",))]
     ['servo.py', 'manifest.json']
     """
+    return write_files(outdir, generated_files(filt, name, langs, thresholds, envelope, precision, form, accuracy),
+                       CodegenError)
+
+
+def generated_files(filt: DiscreteResidualFilter, name: str | None = None, langs: Iterable[str] = LANGS,
+                    thresholds: Any = None, envelope: Any = None, precision: str = "double", form: str | None = None,
+                    accuracy: Any = None) -> dict[str, str]:
+    """The files :func:`emit` writes, as ``{file name: text}``, without writing anything (same arguments).
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+    >>> list(generated_files(f, "servo", langs=("c",)))
+    ['servo.c', 'servo.h', 'manifest.json']
+    """
     _check_filter(filt)
     name = safe_name(filt.name if name is None else name)
     langs = tuple(langs)
@@ -1206,7 +1228,7 @@ def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | No
         "worst_fraction_of_threshold_at_most": {r: v for r, v in zip(filt.residuals, accuracy.bounds())}}
     files["manifest.json"] = _manifest(filt, name, files, {"precision": precision, "form": form,
                                                            "measured_precision": measured})
-    return write_files(outdir, files, CodegenError)
+    return files
 
 
 def _cache_dir() -> Path:
@@ -1215,18 +1237,41 @@ def _cache_dir() -> Path:
 
 
 def _private_cache() -> Path:
-    """The cache folder, created with mode 0700; refused when another user owns it or others may write to it."""
-    cache = _cache_dir()
+    """The compiled-filter cache: ``$FDI_SYMBOLIC_CACHE`` (default ``~/.cache/fdi-symbolic``) itself when it is
+    created now (mode 0700) or is already private (the user's, no access for group or others); inside an existing
+    folder that others may use (``/tmp``, a shared project folder), the private subfolder ``fdi-symbolic-<uid>`` of
+    it, created with mode 0700.  The mode of an existing folder is never changed; a subfolder that is a link,
+    another user's or open to others is refused.
+    """
+    base = _cache_dir()
+    uid = os.getuid() if hasattr(os, "getuid") else None
     try:
-        cache.mkdir(mode=0o700, parents=True, exist_ok=True)
-        st = os.stat(cache)
-        if hasattr(os, "getuid") and st.st_uid != os.getuid():
-            raise CodegenError(f"compiled-filter cache {str(cache)!r} belongs to another user: set FDI_SYMBOLIC_CACHE "
-                               "to a folder of your own")
-        if st.st_mode & 0o077:
+        try:
+            base.mkdir(mode=0o700, parents=True)
+            os.chmod(base, 0o700)          # a folder made now, whatever the umask
+            return base
+        except FileExistsError:
+            pass
+        st = os.stat(base)
+        if not stat.S_ISDIR(st.st_mode):
+            raise CodegenError(f"compiled-filter cache {str(base)!r} is not a folder: set FDI_SYMBOLIC_CACHE to a "
+                               "folder of your own")
+        if uid is None or (st.st_uid == uid and not st.st_mode & 0o077):
+            return base
+        cache = base / f"fdi-symbolic-{uid}"      # a shared folder: a private one inside it, its mode left alone
+        try:
+            cache.mkdir(mode=0o700)
             os.chmod(cache, 0o700)
+        except FileExistsError:
+            pass
+        st = os.lstat(cache)
+        if not stat.S_ISDIR(st.st_mode) or st.st_uid != uid or st.st_mode & 0o077:
+            what = ("is not a folder" if not stat.S_ISDIR(st.st_mode) else "belongs to another user"
+                    if st.st_uid != uid else f"is open to others (mode {stat.S_IMODE(st.st_mode):04o})")
+            raise CodegenError(f"compiled-filter cache {str(cache)!r} (the private folder inside the shared "
+                               f"{str(base)!r}) {what}: remove it, or set FDI_SYMBOLIC_CACHE to a folder of your own")
     except OSError as exc:
-        raise CodegenError(f"compiled-filter cache {str(cache)!r} is not usable: {exc.strerror or exc}") from None
+        raise CodegenError(f"compiled-filter cache {str(base)!r} is not usable: {exc.strerror or exc}") from None
     return cache
 
 
@@ -1265,12 +1310,11 @@ def compile_cached(cc: str, files: dict[str, str], main: str, stem: str, what: s
     if not _verified(lib, stamp):
         work = Path(tempfile.mkdtemp(prefix=".build-", dir=cache))
         try:
-            for name, text in files.items():
-                (work / name).write_text(text)
+            write_files(work, files, CodegenError)
             subprocess.run([cc, "-O2", "-std=c99", "-shared", "-fPIC", str(work / main), "-o", str(work / "lib.so"),
                             "-lm"], check=True, capture_output=True)
             digest = hashlib.sha256((work / "lib.so").read_bytes()).hexdigest()
-            (work / "lib.sha256").write_text(digest + "\n")
+            write_files(work, {"lib.sha256": digest + "\n"}, CodegenError)
             os.replace(work / "lib.so", lib)
             os.replace(work / "lib.sha256", stamp)
         finally:
@@ -1284,9 +1328,9 @@ class CompiledFilter:
     """The generated C batch loop called from Python through ctypes, compiled on first use.
 
     The shared library is cached under ``$FDI_SYMBOLIC_CACHE`` (default ``~/.cache/fdi-symbolic``, a folder of
-    mode 0700 owned by the user), keyed by the hash of the C source; the SHA-256 of the library is recorded
-    beside it and checked before every load, and a library that does not match is rebuilt.  Without a C compiler
-    (or with ``use_c=False``) the same interface runs on
+    mode 0700 owned by the user; in a folder others may use, a private subfolder of it), keyed by the hash of the C
+    source; the SHA-256 of the library is recorded beside it and checked before every load, and a library that does
+    not match is rebuilt.  Without a C compiler (or with ``use_c=False``) the same interface runs on
     ``scipy.signal.dlsim`` instead; ``backend`` says which is in use.
 
     Examples

@@ -39,6 +39,7 @@ import numpy as np
 
 from .errors import SimulationError
 from .experiments import EVALUATIONS
+from .files import save_figure, writable_dir, write_file
 from .injection import GENERIC_FAULTS
 from .runtime import _factorize
 from .servo import (
@@ -452,9 +453,8 @@ class CampaignResult:
         return "\n".join(lines) + "\n"
 
     def to_csv(self, path: str | Path) -> Path:
-        path = Path(path)
-        self.summary.to_csv(path, index=False)
-        return path
+        """Write :attr:`summary` as CSV, atomically (a link at *path* is replaced, never written through)."""
+        return write_file(path, self.summary.to_csv(index=False), SimulationError)
 
     def winners(self) -> Any:
         """Which scheme wins where: per scenario class (a scenario whose name names no class is its own class),
@@ -513,8 +513,7 @@ class CampaignResult:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        out = Path(outdir)
-        out.mkdir(parents=True, exist_ok=True)
+        out = writable_dir(outdir, "output folder", SimulationError)
         paths = []
         runs = self.runs[self.runs["error"] == ""]
         sized = runs[runs["scenario"].str.contains("tacho_offset_") & ~runs["scenario"].str.contains("model|noise")]
@@ -534,8 +533,7 @@ class CampaignResult:
         axes[0].set_ylabel("time after the fault onset [ms] (log above 1 ms)")
         fig.suptitle("Detection and isolation time against fault size (tacho offsets, no model error)")
         fig.tight_layout()
-        paths.append(out / "campaign_detection_time_vs_size.png")
-        fig.savefig(paths[-1], dpi=110)
+        paths.append(save_figure(fig, out / "campaign_detection_time_vs_size.png", 110, SimulationError))
         plt.close(fig)
         lam = np.geomspace(0.3, 5.0, 40)
         classes = sorted({scenario_class(s) for s in runs["scenario"]} - {"fault-free"})
@@ -559,8 +557,7 @@ class CampaignResult:
         axes[0][0].set_ylabel("faulty runs detected [-]")
         fig.suptitle("Threshold sweep per scenario class (every threshold x 0.3 ... 5)")
         fig.tight_layout()
-        paths.append(out / "campaign_threshold_sweep.png")
-        fig.savefig(paths[-1], dpi=110)
+        paths.append(save_figure(fig, out / "campaign_threshold_sweep.png", 110, SimulationError))
         plt.close(fig)
         return paths
 
@@ -607,7 +604,7 @@ def _finish(fig, ax, xlabel: str, ylabel: str, title: str, path: Path) -> Path:
         ax.legend()
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, 110, SimulationError)
     plt.close(fig)
     return path
 

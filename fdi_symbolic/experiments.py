@@ -26,6 +26,7 @@ import numpy as np
 
 from .design import ResidualDesign, design_structured_residuals
 from .errors import SimulationError
+from .files import save_figure, writable_dir
 from .model import TransferMatrixModel
 from .modelbank import ModelBank
 from .realize import DiscreteResidualFilter, realize
@@ -393,16 +394,14 @@ def save_bank_figures(result: MonitorResult, outdir: str | Path, prefix: str = "
     import matplotlib.pyplot as plt
 
     rec, bank = result.record, result.extra["bank"]
-    out = Path(outdir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = writable_dir(outdir, "output folder", SimulationError)
     t = rec.t
     onset, mask = rec.fault_onset, bank.mask
     paths = []
 
     def save(fig, name):
         fig.tight_layout()
-        paths.append(out / f"{prefix}_{name}.png")
-        fig.savefig(paths[-1], dpi=110)
+        paths.append(save_figure(fig, out / f"{prefix}_{name}.png", 110, SimulationError))
         plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(8, 3.5))
@@ -454,8 +453,7 @@ def save_figures(result: MonitorResult, outdir: str | Path, prefix: str = "exper
     rec = result.record
     if rec is None:
         raise SimulationError("save_figures needs a result computed from a Record")
-    out = Path(outdir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = writable_dir(outdir, "output folder", SimulationError)
     t = rec.t
     setup = result.extra.get("setup")
     mask = float(getattr(setup, "mask", 0.0))
@@ -464,8 +462,7 @@ def save_figures(result: MonitorResult, outdir: str | Path, prefix: str = "exper
 
     def save(fig, name):
         fig.tight_layout()
-        p = out / f"{prefix}_{name}.png"
-        fig.savefig(p, dpi=110)
+        p = save_figure(fig, out / f"{prefix}_{name}.png", 110, SimulationError)
         plt.close(fig)
         paths.append(p)
 
@@ -576,9 +573,7 @@ def save_robust_figure(result: MonitorResult, outdir: str | Path, prefix: str = 
         ax[0].annotate("fault onset", (onset, 0), xytext=(4, 4), textcoords="offset points", fontsize=8)
     ax[0].set_title("Adaptive evaluation: residuals, noise thresholds and model-error-robust thresholds")
     fig.tight_layout()
-    out = Path(outdir)
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / f"{prefix}_thresholds.png"
-    fig.savefig(path, dpi=110)
+    out = writable_dir(outdir, "output folder", SimulationError)
+    path = save_figure(fig, out / f"{prefix}_thresholds.png", 110, SimulationError)
     plt.close(fig)
     return path

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from .errors import SimulationError
-from .files import MAX_RECORD_FILE_BYTES, read_text
+from .files import MAX_RECORD_FILE_BYTES, read_text, write_file
 from .parsing import is_identifier
 
 __all__ = ["Record", "NO_FAULT_LABEL", "check_csv_time", "fill_labels"]
@@ -239,14 +239,14 @@ class Record:
 
     def to_csv(self, path: str | Path) -> Path:
         """Write the record as CSV: ``t, <outputs>, <inputs>, fault_label`` (a row per sample, exact floats)."""
-        path = Path(path)
-        with open(path, "w", newline="") as fh:
+        def rows(fh) -> None:
             w = csv.writer(fh)
             w.writerow(["t", *self.outputs, *self.inputs, "fault_label"])
             for k in range(len(self.t)):
                 w.writerow([repr(float(self.t[k])), *(repr(float(v)) for v in self.y[k]),
                             *(repr(float(v)) for v in self.u[k]), self.fault_labels[k]])
-        return path
+
+        return write_file(path, rows, SimulationError)      # atomic; a link at *path* is replaced, not followed
 
     @classmethod
     def from_csv(cls, path: str | Path, outputs: Sequence[str], inputs: Sequence[str]) -> Record:

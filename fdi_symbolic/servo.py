@@ -34,6 +34,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from .errors import SimulationError
+from .files import write_file
 from .injection import (
     ActuatorGain,
     ActuatorOffset,
@@ -215,13 +216,13 @@ class Record:
 
     def to_csv(self, path: str | Path) -> Path:
         """Write the record as CSV (one row per sample)."""
-        path = Path(path)
-        with open(path, "w", newline="") as fh:
+        def rows(fh) -> None:
             w = csv.writer(fh)
             w.writerow(["t", "u", "y_encoder", "y_tacho", "reference", "fault_label"])
             for row in zip(self.t, self.u, self.y_encoder, self.y_tacho, self.reference, self.fault_labels):
                 w.writerow([repr(float(v)) for v in row[:5]] + [row[5]])
-        return path
+
+        return write_file(path, rows, SimulationError)      # atomic; a link at *path* is replaced, not followed
 
     @classmethod
     def from_csv(cls, path: str | Path) -> Record:

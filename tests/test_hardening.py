@@ -536,9 +536,10 @@ def test_compiled_filter_cache_is_verified(servo_filter, tmp_path, monkeypatch):
     cf = CompiledFilter(servo_filter, name="vf")                   # rebuilt, not loaded
     assert libs[0].read_bytes()[:4] == b"\x7fELF" and b"not the library" not in libs[0].read_bytes()
     assert cf.backend == "c" and cf.run(np.zeros((3, 3))).shape == (3, 3)
-    cache.chmod(0o777)
-    CompiledFilter(servo_filter, name="vf")
-    assert (os.stat(cache).st_mode & 0o777) == 0o700
+    cache.chmod(0o777)                                             # opened to others: its mode is left alone,
+    CompiledFilter(servo_filter, name="vf")                        # the libraries go to a private subfolder
+    assert (os.stat(cache).st_mode & 0o777) == 0o777
+    assert (os.stat(cache / f"fdi-symbolic-{os.getuid()}").st_mode & 0o777) == 0o700
 
 
 # ------------------------------------------------------------------------------------------ 6. absurd data
