@@ -1266,7 +1266,8 @@ def _private_cache() -> Path:
             pass
         st = os.lstat(cache)
         if not stat.S_ISDIR(st.st_mode) or st.st_uid != uid or st.st_mode & 0o077:
-            what = ("is not a folder" if not stat.S_ISDIR(st.st_mode) else "belongs to another user"
+            what = ("is a symbolic link" if stat.S_ISLNK(st.st_mode) else "is not a folder"
+                    if not stat.S_ISDIR(st.st_mode) else "belongs to another user"
                     if st.st_uid != uid else f"is open to others (mode {stat.S_IMODE(st.st_mode):04o})")
             raise CodegenError(f"compiled-filter cache {str(cache)!r} (the private folder inside the shared "
                                f"{str(base)!r}) {what}: remove it, or set FDI_SYMBOLIC_CACHE to a folder of your own")

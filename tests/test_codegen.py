@@ -277,6 +277,94 @@ def test_failed_emit_leaves_previous_output(filt, tmp_path, monkeypatch):
     assert [p.name for p in tmp_path.iterdir()] == ["keep"]
 
 
+def _failing_on_call(n, exc):
+    """os.replace that raises *exc* on its n-th call (the roll-back's own calls succeed)."""
+    real, calls = os.replace, {"n": 0}
+
+    def replace(*a, **k):
+        calls["n"] += 1
+        if calls["n"] == n:
+            raise exc
+        return real(*a, **k)
+
+    return replace
+
+
+def _tree(folder: Path) -> dict:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize("exc, match", [(OSError(1, "Operation not permitted"), "not permitted.*previous files are "
+                                         "unchanged"), (KeyboardInterrupt(), None)])
+def test_failure_in_the_middle_of_a_codegen_write_restores_the_previous_set(filt, tmp_path, monkeypatch, exc, match):
+    """The swap fails on the 3rd file (an immutable servo.py, a full disk, Ctrl-C): the two files already replaced
+    are put back, so the folder holds the old set, not new .c/.h beside the old .py and manifest; the same across
+    the folders of codegen-all (the failure in the second model's folder restores the first's)."""
+    import fdi_symbolic.files as files
+
+    out = tmp_path / "keep"
+    emit(filt, out, "servo4")
+    before = _tree(out)
+    other = realize(filt.design, params=DISTINCT, Ts=1e-2)
+    monkeypatch.setattr(files.os, "replace", _failing_on_call(3, exc))
+    with pytest.raises(type(exc) if isinstance(exc, KeyboardInterrupt) else CodegenError, match=match):
+        emit(other, out, "servo4")
+    monkeypatch.undo()
+    assert _tree(out) == before                     # every file the old one, no temporary or backup left
+    models = tmp_path / "models"
+    models.mkdir()
+    text = (ROOT / "models" / "servo.toml").read_text()
+    (models / "a.toml").write_text(text)
+    (models / "b.toml").write_text(text.replace('name = "servo"', 'name = "servo_b"', 1))
+    assert main(["codegen-all", str(models), str(tmp_path / "gen")]) == 0
+    before = _tree(tmp_path / "gen")
+    for m in ("a", "b"):
+        (models / f"{m}.toml").write_text((models / f"{m}.toml").read_text().replace("Ts = 0.001", "Ts = 0.002"))
+    monkeypatch.setattr(files.os, "replace", _failing_on_call(6, exc))     # the 2nd file of the 2nd folder
+    assert main(["codegen-all", str(models), str(tmp_path / "gen")]) == (130 if isinstance(exc, KeyboardInterrupt) else 2)
+    monkeypatch.undo()
+    assert _tree(tmp_path / "gen") == before
+    assert main(["codegen-all", str(models), str(tmp_path / "gen")]) == 0
+    assert "SERVO_B_TS 0.002" in (tmp_path / "gen" / "servo_b" / "servo_b.h").read_text()
+
+
+@pytest.mark.parametrize("mode", [0o755, 0o777, 0o1777, 0o750])
+def test_compile_cache_never_changes_an_existing_folders_mode(tmp_path, monkeypatch, mode):
+    """FDI_SYMBOLIC_CACHE naming an existing folder others may use: a private subfolder inside it, its mode kept."""
+    import stat
+
+    from fdi_symbolic.codegen import _private_cache, compile_cached
+
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    shared.chmod(mode)
+    monkeypatch.setenv("FDI_SYMBOLIC_CACHE", str(shared))
+    cache = _private_cache()
+    assert stat.S_IMODE(os.stat(shared).st_mode) == mode
+    assert cache == shared / f"fdi-symbolic-{os.getuid()}" and stat.S_IMODE(os.stat(cache).st_mode) == 0o700
+    if CC:
+        assert compile_cached(CC, {"k.c": "int k(void) { return 7; }"}, "k.c", "k", "test").parent == cache
+    assert stat.S_IMODE(os.stat(shared).st_mode) == mode
+    own = tmp_path / "own"                              # the user's private folder is the cache itself
+    own.mkdir(mode=0o700)
+    monkeypatch.setenv("FDI_SYMBOLIC_CACHE", str(own))
+    assert _private_cache() == own
+    monkeypatch.setenv("FDI_SYMBOLIC_CACHE", str(tmp_path / "new" / "cache"))     # made now: 0700, used itself
+    assert _private_cache() == tmp_path / "new" / "cache"
+    assert stat.S_IMODE(os.stat(tmp_path / "new" / "cache").st_mode) == 0o700
+    monkeypatch.setenv("FDI_SYMBOLIC_CACHE", str(shared))
+    shutil.rmtree(cache)
+    cache.symlink_to(own)                               # planted by someone else in the shared folder
+    with pytest.raises(CodegenError, match="is a symbolic link"):
+        _private_cache()
+    cache.unlink()
+    cache.mkdir(mode=0o755)
+    cache.chmod(0o755)
+    with pytest.raises(CodegenError, match="open to others"):
+        _private_cache()
+    assert stat.S_IMODE(os.stat(cache).st_mode) == 0o755
+
+
 @pytest.mark.parametrize("name", ["my filter", "1abc", "int", "casadi_x", "a-b", "", "x" * 80, "import"])
 def test_unsafe_names_refused(filt, tmp_path, name):
     with pytest.raises(CodegenError, match="not a safe identifier|reserved"):
