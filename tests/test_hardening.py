@@ -121,6 +121,73 @@ def test_demo_and_compare_check_out_first(tmp_path, capsys, cmd):
     assert err.startswith("fdi-symbolic: error:") and "not a folder" in err and err.count("\n") == 1
 
 
+def _link_outputs(tmp_path, writer):
+    """Write *writer*'s output into a folder where another user planted links to the victim's files."""
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    (victim / "data.csv").write_text("the victim's data")
+    out = tmp_path / "out"
+    out.mkdir()
+    if writer == "compare":
+        names = ["false_alarms.csv", "false_alarm_runs.csv"]
+        for n in names:
+            (out / n).symlink_to(victim / "data.csv")
+        assert main(["compare", "--hours", "0.001", "--duration", "4", "--workers", "1", "--no-progress",
+                     "--evaluations", "fixed", "--out", str(out)]) == 0
+    elif writer == "demo figures":
+        from fdi_symbolic.experiments import experiment1, save_figures
+
+        names = ["experiment1_tacho_offset_fig5_outputs.png", "experiment1_tacho_offset_fig7_residuals.png"]
+        for n in names:
+            (out / n).symlink_to(victim / "data.csv")
+        save_figures(experiment1(duration=4.0), out, "experiment1_tacho_offset")
+    elif writer == "records":
+        from fdi_symbolic.records import Record as GenericRecord
+
+        names = ["servo.csv", "generic.csv"]
+        for n in names:
+            (out / n).symlink_to(victim / "data.csv")
+        rec = simulate(duration=0.05)
+        rec.to_csv(out / "servo.csv")
+        GenericRecord(rec.t, rec.z()[:, :2], rec.z()[:, 2:], ("y1", "y2"), ("u",)).to_csv(out / "generic.csv")
+    else:  # codegen: a link at a generated name, and a link as the folder codegen-all names itself
+        names = ["servo.h"]
+        (out / "servo.h").symlink_to(victim / "data.csv")
+        assert main(["codegen", str(SERVO), "--out", str(out)]) == 0
+        models = tmp_path / "models"
+        models.mkdir()
+        shutil.copy(SERVO, models)
+        (tmp_path / "gen").mkdir()
+        (tmp_path / "gen" / "servo").symlink_to(victim)
+        assert main(["codegen-all", str(models), str(tmp_path / "gen")]) == 2
+        assert sorted(p.name for p in victim.iterdir()) == ["data.csv"]
+    return victim, out, names
+
+
+@pytest.mark.parametrize("writer", ["compare", "demo figures", "records", "codegen", "every writer in the source"])
+def test_outputs_replace_planted_links_and_never_write_through_them(tmp_path, capsys, writer):
+    """Issue 20, item 4: a link ``out/false_alarms.csv -> ~/victim`` in a shared folder is replaced by the new
+    regular file; the victim is never written.  Every writer of the package and the benchmarks uses files.py."""
+    if writer == "every writer in the source":
+        import re
+
+        raw = re.compile(r"\.write_text\(|\.write_bytes\(|\bopen\([^)]*[\"'][wax]b?\+?[\"']|savefig\((?!buf\b)"
+                         r"|(?<!def )\bto_csv\((?!index=|self)|np\.save|json\.dump\(|shutil\.copy")
+        bad = [f"{p.relative_to(ROOT)}:{k}: {line.strip()}" for p in [*(ROOT / "fdi_symbolic").glob("*.py"),
+                                                                      *(ROOT / "bench").glob("*.py")]
+               if p.name != "files.py" for k, line in enumerate(p.read_text().splitlines(), 1)
+               if raw.search(line.split("#")[0]) and ">>>" not in line]
+        assert not bad, "files written without fdi_symbolic.files:\n" + "\n".join(bad)
+        return
+    victim, out, names = _link_outputs(tmp_path, writer)
+    assert (victim / "data.csv").read_text() == "the victim's data"
+    for n in names:
+        assert not (out / n).is_symlink() and (out / n).stat().st_size > 0
+    assert not [p.name for p in out.iterdir() if p.name.startswith(".")]      # no temporary or backup left
+    if writer == "codegen":
+        assert "is a symbolic link" in capsys.readouterr().err
+
+
 # ------------------------------------------------------------------------------------------ 2. bounded work
 @pytest.mark.parametrize("text, match", [
     ("((((2^64)^64)^64)^64)^64", "bits"),
