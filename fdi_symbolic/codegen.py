@@ -1320,6 +1320,27 @@ class CompiledFilter:
             except (OSError, subprocess.CalledProcessError):  # pragma: no cover - broken toolchains
                 self._dll = None
 
+    #: what a pickle or ``copy.deepcopy`` leaves out (ctypes handles): rebuilt from the filter on load
+    _UNPICKLED = ("_dll", "_run_c", "_P", "_emulated")
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k not in self._UNPICKLED}
+
+    def __setstate__(self, state: dict) -> None:
+        """Load the library again from the cache (compiled if it is not there; the scipy or Python path where no
+        compiler is), with the state ``x`` as it was."""
+        self.__dict__.update(state)
+        self._dll = None
+        self._emulated = None
+        if self.backend == "c":
+            cc = _compiler()
+            try:
+                if cc is None:
+                    raise OSError("no C compiler")
+                self._dll = self._build(cc)
+            except (OSError, subprocess.CalledProcessError):   # another machine without a toolchain
+                self.backend = "scipy" if self.precision == "double" else "python"
+
     def _build(self, cc: str):
         import ctypes
 

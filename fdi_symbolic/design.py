@@ -270,6 +270,28 @@ class ResidualDesign:
         self.Rd_rows = Rd_rows
         self._cache: dict[str, Any] = {}
 
+    #: the attributes that hold elements of the algebra's field (sympy's rings do not pickle)
+    _FIELD_ROWS = ("Q_rows", "Rf_rows", "Rd_rows")
+
+    def __getstate__(self) -> dict:
+        """Plain data for pickle and ``copy.deepcopy``: the field elements as integer coefficient dicts
+        (:meth:`RationalAlgebra.dump`), the algebra as its generators; both are rebuilt exactly on load."""
+        state = dict(self.__dict__)
+        alg = self.algebra
+        for key in self._FIELD_ROWS:
+            state[key] = [[alg.dump(x) for x in row] for row in state[key]]
+        state["algebra"] = (alg.s, alg.params)
+        state["_cache"] = dict(self._cache)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        state = dict(state)
+        alg = RationalAlgebra(*state["algebra"])
+        state["algebra"] = alg
+        for key in self._FIELD_ROWS:
+            state[key] = [[alg.load(x) for x in row] for row in state[key]]
+        self.__dict__.update(state)
+
     def _matrix(self, key: str, rows: list, ncols: int) -> sp.ImmutableMatrix:
         if key not in self._cache:
             to = self.algebra.to_sympy

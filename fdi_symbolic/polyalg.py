@@ -69,7 +69,39 @@ class RationalAlgebra:
         self.zero = self.field.zero
         self.one = self.field.one
 
+    def __reduce__(self):
+        # sympy's rings and fields do not pickle (PolyRing.__getstate__ raises): rebuild them from the generators
+        return (RationalAlgebra, (self.s, self.params))
+
     # ---------------------------------------------------------------- conversion
+    def dump(self, el) -> tuple:
+        """A field or ring element as plain data that pickles: ``(numerator, denominator)`` dicts of exponent
+        tuples to integers (denominator None for a ring element).  :meth:`load` is its inverse.
+
+        Examples
+        --------
+        >>> import pickle, sympy as sp
+        >>> s = sp.Symbol("s")
+        >>> alg = RationalAlgebra(s)
+        >>> x = alg.to_field((s + 2) / (3*s - 1))
+        >>> alg.load(pickle.loads(pickle.dumps(alg.dump(x)))) == x
+        True
+        """
+        def terms(p) -> dict:
+            return {tuple(int(e) for e in m): int(c) for m, c in p.terms()}
+
+        if hasattr(el, "numer") and hasattr(el, "denom"):
+            return (terms(el.numer), terms(el.denom))
+        return (terms(el), None)
+
+    def load(self, data: tuple):
+        """The element written by :meth:`dump`, in this algebra's field (or ring)."""
+        num, den = data
+        n = self.ring.from_dict(dict(num)) if num else self.ring.zero
+        if den is None:
+            return n
+        return self.field.raw_new(n, self.ring.from_dict(dict(den)))
+
     def to_field(self, expr: sp.Expr):
         """Convert a sympy expression to a field element."""
         return self.F.from_sympy(sp.sympify(expr))

@@ -86,6 +86,10 @@ class DiscreteResidualFilter:
     runtime_parameters: tuple[str, ...] = ()
     symbolic: tuple[sp.Matrix, sp.Matrix, sp.Matrix, sp.Matrix] | None = field(default=None, repr=False)
 
+    def __getstate__(self) -> dict:
+        # the compiled library a CompiledFilter.shared keeps on the filter is a ctypes handle: built again on use
+        return {k: v for k, v in self.__dict__.items() if k != "_compiled_base"}
+
     @property
     def numeric(self) -> bool:
         """False when the matrices hold NaN because runtime parameters have no values (use :meth:`at`)."""

@@ -311,6 +311,12 @@ class ResidualMonitor:
         self._lo, self._hi = [float(v) for v in self.lo], [float(v) for v in self.hi]
         self.reset()
 
+    def __getstate__(self) -> dict:
+        # the compiled filters are ctypes handles, made again on first use (CompiledFilter.shared)
+        state = dict(self.__dict__)
+        state["_compiled"] = state["_bound_filter"] = None
+        return state
+
     def _ranges(self, filter: DiscreteResidualFilter, ranges: Any) -> tuple[np.ndarray, np.ndarray]:
         declared = dict(getattr(getattr(filter.design, "model", None), "signal_ranges", {}) or {})
         if ranges is not None:

@@ -383,3 +383,29 @@ def test_readme_c_example_compiles_and_runs(tmp_path):
     out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout
     r1, r2, r3 = (float(v.split("=")[1]) for v in out.strip().split("  "))
     assert abs(r1) > 4 and abs(r2) < 0.1 and abs(r3) > 4        # the tacho fault lights r1 and r3 (Table 5)
+
+
+@pytest.mark.parametrize("precision", ["double", "single"])
+@pytest.mark.parametrize("use_c", [True, False])
+def test_compiled_filter_pickles_and_deep_copies_with_its_state(filt, precision, use_c):
+    """Issue 20 item 11: a CompiledFilter (a ctypes library) round-trips through pickle and deepcopy in the middle
+    of a record: the copy loads the library again (same backend) and continues from the same state with the same
+    outputs, bit for bit."""
+    import copy
+    import pickle
+
+    from fdi_symbolic.codegen import CompiledFilter
+
+    if use_c and CC is None:
+        pytest.skip("no C compiler")
+    Z = np.random.default_rng(5).normal(size=(400, 3))
+    cf = CompiledFilter(filt, use_c=use_c, precision=precision)
+    cf.run(Z[:200])
+    copies = [pickle.loads(pickle.dumps(cf)), copy.deepcopy(cf)]
+    want = cf.run(Z[200:])
+    for c in copies:
+        assert c.backend == cf.backend == ("c" if use_c else "scipy" if precision == "double" else "python")
+        assert np.array_equal(c.run(Z[200:]), want)
+        c.reset()
+        cf.reset()
+        assert np.array_equal(c.run(Z), cf.run(Z))

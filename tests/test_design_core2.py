@@ -544,3 +544,40 @@ def test_codegen_takes_the_design_options(tmp_path, capsys):
                  str(tmp_path / "g"), "--langs", "python"]) == 0
     info = json.loads((tmp_path / "g" / "manifest.json").read_text())
     assert info["normalize"] is None and any("s + 5" in e for e in info["residual_equations"])
+
+
+def _pickle_and_deepcopy(obj):
+    import copy
+    import pickle
+
+    return [pickle.loads(pickle.dumps(obj)), copy.deepcopy(obj)]
+
+
+@pytest.mark.parametrize("which", ["servo", "three_tank", "symbolic"])
+def test_design_pickles_and_deep_copies_with_the_same_residuals(which):
+    """Issue 20 item 11: sympy's rings do not pickle (RuntimeError from PolyRing.__getstate__); a design round-trips
+    through pickle and deepcopy, and the copy holds working field elements that give the same residuals and the
+    same realization (Dask, multiprocessing, notebook caches)."""
+    from fdi_symbolic import realize
+
+    if which == "symbolic":
+        m = TransferMatrixModel.from_strings([["K1/(T1*s + 1)"], ["K2/(T2*s + 1)"]], positive=["K1", "K2", "T1", "T2"])
+    else:
+        m = TransferMatrixModel.from_file(f"models/{which}.toml")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        d = design_structured_residuals(m, scaling="dc", **({} if which == "symbolic" else m.design_options()))
+    for c in _pickle_and_deepcopy(d):
+        assert c is not d and c.algebra is not d.algebra
+        assert c.residual_equations() == d.residual_equations()
+        assert c.Q == d.Q and c.Rf == d.Rf and c.Rd == d.Rd
+        assert c.Q_rows == d.Q_rows and c.Rf_rows == d.Rf_rows          # exact field elements, numerator and denominator
+        assert c.signature.table() == d.signature.table() and c.verify()
+        assert c.algebra.to_sympy(c.Q_rows[0][0] * 2) == 2 * d.Q[0, 0]   # elements of the rebuilt field work
+        if which == "symbolic":
+            f0, f1 = (realize(x, params=None, Ts=1e-3) for x in (d, c))
+            assert f0.symbolic == f1.symbolic
+        else:
+            Ts = 1e-3 if which == "servo" else 1.0
+            f0, f1 = (realize(x, params=m.nominal, Ts=Ts) for x in (d, c))
+            assert all(np.array_equal(a, b) for a, b in zip((f0.A, f0.B, f0.C, f0.D), (f1.A, f1.B, f1.C, f1.D)))

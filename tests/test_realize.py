@@ -152,3 +152,28 @@ def test_runtime_parameters_generic_mcmillan_degree(servo):
     assert f.nx == 4 and f.numeric                     # evaluated at the model file's nominal values
     Z = np.random.default_rng(1).normal(size=(300, 3))
     assert np.allclose(f.simulate(Z), realize(d, params=m.nominal, Ts=1e-3).simulate(Z), rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("runtime", [False, True])
+def test_filter_pickles_and_deep_copies_with_the_same_outputs(servo, runtime):
+    """Issue 20 item 11: a filter (with its design, and after CompiledFilter.shared has cached a ctypes library on
+    it) round-trips through pickle and deepcopy; the copy gives the same residuals on a record, and a copy with
+    runtime parameters binds them like the original."""
+    import copy
+    import pickle
+
+    from fdi_symbolic.codegen import CompiledFilter
+
+    m, d = servo
+    f = realize(d, params=None if runtime else DISTINCT, Ts=1e-3)
+    g = f.at(DISTINCT) if runtime else f
+    Z = np.random.default_rng(3).normal(size=(300, 3))
+    CompiledFilter.shared(g).run(Z)                   # leaves a compiled library on the filter object
+    for c in (pickle.loads(pickle.dumps(f)), copy.deepcopy(f)):
+        assert c.runtime_parameters == f.runtime_parameters and c.inputs == f.inputs and c.Ts == f.Ts
+        assert c.design.residual_equations() == d.residual_equations()
+        h = c.at(DISTINCT) if runtime else c
+        assert np.array_equal(h.simulate(Z), g.simulate(Z))
+        assert np.array_equal(CompiledFilter.shared(h).run(Z), CompiledFilter(g).run(Z))
+        if runtime:
+            assert c.symbolic == f.symbolic

@@ -216,3 +216,30 @@ def test_any_plant_records_as_arrays_and_named_columns():
     assert res.candidates == frozenset({"f_p"}) and res.detected_at == pytest.approx(20.01, abs=0.05)
     with pytest.raises(SimulationError, match="no columns \\['v'\\]"):
         mon.run({"p": p, "q": q})
+
+
+def test_monitor_pickles_and_deep_copies_mid_record(setup):
+    """Issue 20 item 11: a monitor that has run a record (its compiled filter, a ctypes library, in use) and is in
+    the middle of an online record round-trips through pickle and deepcopy; the copy continues the online record
+    with the same residuals and decisions, and runs a whole record with the same result."""
+    import copy
+    import pickle
+
+    rec = simulate(duration=5.0, faults=[SensorOffset("tacho", 5.0, 3.5)], seed=12)
+    mon = setup.monitor()
+    batch = mon.run(rec)
+    mon.reset()
+    z = list(zip(rec.y_encoder, rec.y_tacho, rec.u))
+    half = len(z) // 2
+    for a, b, c in z[:half]:
+        mon.step([a, b], [c])
+    copies = [pickle.loads(pickle.dumps(mon)), copy.deepcopy(mon)]
+    rest = [(a, b, c) for a, b, c in z[half:]]
+    want = [mon.step([a, b], [c]) for a, b, c in rest]
+    for cp in copies:
+        got = [cp.step([a, b], [c]) for a, b, c in rest]
+        assert [s.decision for s in got] == [s.decision for s in want]
+        assert np.array_equal(np.array([s.residuals for s in got]), np.array([s.residuals for s in want]))
+        res = cp.run(rec)
+        assert np.array_equal(res.residuals, batch.residuals) and list(res.decisions) == list(batch.decisions)
+        assert res.isolated == batch.isolated == "f_y2"
