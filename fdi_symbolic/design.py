@@ -34,7 +34,6 @@ import cmath
 import html
 import math
 import random
-import sys
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -51,14 +50,26 @@ from .faults import Fault, make_faults
 from .model import TransferMatrixModel
 from .parsing import exact_number
 from .polyalg import RationalAlgebra, hurwitz
+from .progress import progress as _progress
 from .signature import FaultSignature
 from .structures import _least_order, _row_response, choose_structure
 
-__all__ = ["design_structured_residuals", "ResidualDesign", "ResidualSpec", "GENERATOR_MAX_SIGNALS"]
+__all__ = ["design_structured_residuals", "ResidualDesign", "ResidualSpec", "GENERATOR_MAX_SIGNALS",
+           "GENERATOR_MAX_INPUTS", "MAX_OUTPUTS", "MAX_INPUTS", "MAX_FAULTS", "MAX_RESIDUALS"]
 
 #: up to this many signals (outputs + inputs) the residual-generator space's minimal basis is computed and every
 #: residual is of least order; beyond, the primary-residual row ``[w, -w G]`` is used (``least_orders`` is None)
 GENERATOR_MAX_SIGNALS = 16
+#: ... and up to this many inputs: the generator basis's cost grows steeply with them (2 outputs, 2-core machine:
+#: 10 inputs 4 s, 11 inputs 17 s, 12 inputs 33 s, 13 inputs over 3 minutes); beyond, the primary-residual rows
+GENERATOR_MAX_INPUTS = 10
+#: sizes beyond which a design is refused at once: its cost grows like the fourth to fifth power of the outputs
+#: (one residual per fault, 2-core machine: 32 outputs 10 s, 40 outputs 39 s, 48 outputs 65 s) and linearly in the
+#: residuals (the servo: 0.07 s each; 400 rows took 29 s); symbolic parameters cost far more (a bar shows the rest)
+MAX_OUTPUTS = 32
+MAX_INPUTS = 32
+MAX_FAULTS = 64
+MAX_RESIDUALS = 64
 #: residual equations longer than this are summarized in the text form of a design
 _MAX_EQUATION_CHARS = 2000
 
@@ -78,7 +89,16 @@ class ResidualSpec:
     required: frozenset[str] | None = None
 
 
+def _check_size(what: str, n: int, limit: int, name: str) -> None:
+    if n > limit:
+        raise DesignError(f"{n} {what}: at most {limit} are designed ({name}), because the exact design's time grows "
+                          "steeply with them (32 outputs take about 10 s, 48 about a minute); split the model, or "
+                          "choose the faults and residuals to design")
+
+
 def _parse_structure(structure: Any, faults: list[str]) -> list[ResidualSpec]:
+    if isinstance(structure, (list, tuple, np.ndarray)):
+        _check_size("residuals in the structure", len(structure), MAX_RESIDUALS, "design.MAX_RESIDUALS")
     if structure is None:
         return [ResidualSpec(f"r{i + 1}", frozenset({f})) for i, f in enumerate(faults)]
     if isinstance(structure, np.ndarray):
@@ -237,7 +257,8 @@ class ResidualDesign:
         degree at which generator rows see every fault the residual must see).  A fault column with unstable
         poles that the row does not cancel needs more: ``orders`` then exceeds it by their number, since those
         poles become zeros of the filter so that ``Rf`` is stable.  ``None`` for a model with more than
-        ``GENERATOR_MAX_SIGNALS`` outputs and inputs, whose rows are the primary-residual rows ``[w, -w G]``.
+        ``GENERATOR_MAX_SIGNALS`` outputs and inputs or more than ``GENERATOR_MAX_INPUTS`` inputs, whose rows are the
+        primary-residual rows ``[w, -w G]``.
 
     Examples
     --------
@@ -647,6 +668,7 @@ def design_structured_residuals(
     poles: Any = None,
     extra_faults: Any = None,
     scaling: Any = None,
+    progress: bool | None = None,
 ) -> ResidualDesign:
     """Design structured residuals ``r = Q [y; u] = W (y - G u)`` exactly.
 
@@ -688,6 +710,9 @@ def design_structured_residuals(
         parameters), so ``W``, ``Q`` and ``Rf`` stay exact and the signature does not change.  A mapping names the
         fault per residual (``{"r1": "f_y2"}``; the others as for ``"dc"``).  ``design.scaled_to`` says which fault
         each residual reads.
+    progress : bool or None
+        A bar on stderr with the time left, one step per residual: ``None`` in a terminal or a notebook for designs
+        of ten residuals or more; ``True`` always (plain lines with an estimate in a log or a pipe); ``False`` never.
 
     Returns
     -------
@@ -697,7 +722,8 @@ def design_structured_residuals(
     ------
     DesignError
         Infeasible structures (no residual exists, a required fault cannot be seen, a
-        fault no residual sees), unknown fault names, bad or unstable poles.
+        fault no residual sees), unknown fault names, bad or unstable poles; models or structures beyond
+        ``MAX_OUTPUTS``, ``MAX_INPUTS``, ``MAX_FAULTS``, ``MAX_RESIDUALS`` (refused before any work).
 
     Examples
     --------
@@ -715,8 +741,15 @@ def design_structured_residuals(
         raise DesignError("normalize='paper' uses the plant's own denominators: leave poles=None (or 'plant')")
     if not (scaling is None or scaling == "dc" or isinstance(scaling, Mapping)):
         raise DesignError(f"scaling must be None, 'dc' or a mapping residual -> fault name, got {scaling!r}")
+    if progress is not None and not isinstance(progress, bool):
+        raise DesignError(f"progress must be True, False or None, got {progress!r}")
+    _check_size("outputs", model.ny, MAX_OUTPUTS, "design.MAX_OUTPUTS")
+    _check_size("inputs", model.nu, MAX_INPUTS, "design.MAX_INPUTS")
     fault_list = make_faults(model, faults, extra_faults)
     fault_names = [f.name for f in fault_list]
+    _check_size("faults", len(fault_names), MAX_FAULTS, "design.MAX_FAULTS")
+    if structure is None:
+        _check_size("residuals (one per fault)", len(fault_names), MAX_RESIDUALS, "design.MAX_RESIDUALS")
     if isinstance(structure, str):
         if structure not in ("strong", "weak"):
             raise DesignError(f"structure must be 'strong', 'weak', None, a 0/1 matrix (residuals x faults) or a list "
@@ -764,11 +797,10 @@ def design_structured_residuals(
 
     rows: list[_Row] = []
     undecided: set[str] = set()
-    from tqdm.auto import tqdm
-
-    # a progress bar for big designs (ten residuals or more), in a terminal or a notebook (no frames in a log)
-    shown = len(specs) >= 10 and ("ipykernel" in sys.modules or sys.stderr.isatty())
-    for spec in tqdm(specs, desc="residuals", unit="residual", disable=not shown, leave=False):
+    # a progress bar for big designs (ten residuals or more), in a terminal or a notebook (no frames in a log);
+    # plain lines with the time left when asked
+    shown = progress if progress is not None else (False if len(specs) < 10 else None)
+    for spec in _progress(specs, len(specs), "design", "residual", show=shown):
         blind_sorted = [f for f in fault_names if f in spec.blind]
         cols = poly_gd + [poly_g[f] for f in blind_sorted]
         basis = alg.left_minimal_basis(cols, ny)
@@ -796,7 +828,7 @@ def design_structured_residuals(
         alpha = _combine(sens, target, len(bF), spec.name)
         w = [sum((a * vec[i] for a, (_, vec) in zip(alpha, basis) if a), alg.ring.zero) for i in range(ny)]
         w = alg.primitive(w)
-        if ny + nu <= GENERATOR_MAX_SIGNALS:
+        if ny + nu <= GENERATOR_MAX_SIGNALS and nu <= GENERATOR_MAX_INPUTS:
             gen = alg.left_minimal_basis(stack_g + stack_gd + [stack_f[f] for f in blind_sorted if f in stack_f],
                                          ny + nu)
             gsens = {f.name: [_row_response(alg, model, vec, f, gcols[f.name]) for _, vec in gen]

@@ -37,8 +37,10 @@ from sympy.polys.matrices import DomainMatrix
 
 from .design import ResidualDesign
 from .errors import ModelError, RealizationError
+from .progress import note as _note
 
-__all__ = ["realize", "DiscreteResidualFilter", "continuous_realization", "minimal_realization", "sympy_to_sx", "affine_terms"]
+__all__ = ["realize", "DiscreteResidualFilter", "continuous_realization", "minimal_realization", "sympy_to_sx", "affine_terms",
+           "MAX_REALIZATION_STATES"]
 
 METHODS = {"tustin": "bilinear", "zoh": "zoh"}
 
@@ -527,8 +529,33 @@ def _check_sampling(Ac: np.ndarray, Ts: float) -> None:
                                f"all precision; use Ts >= {MIN_POLE_TS / slow:.3g} s")
 
 
+#: largest column-wise realization (the sum of the degrees of each input's common denominator, the McMillan degree's
+#: upper bound) that is reduced exactly: the exact reduction's cost grows like the sixth power of the states (2-core
+#: machine, ``[1/(s+1)^n; 1/(s+2)]``: 30 states 2 s, 42 states 14 s, 48 states 32 s, 96 states hours)
+MAX_REALIZATION_STATES = 40
+#: from this many states on, a line on stderr says how long the reduction may take (in a terminal, or when asked)
+_NOTE_STATES = 24
+
+
+def _reduction_seconds(n: int) -> float:
+    """The worst time measured for the exact reduction of *n* states (2-core machine), for the progress line."""
+    return 32.0 * (n / 48) ** 6
+
+
+def _check_states(full: tuple, progress: bool | None) -> None:
+    n = full[0].shape[0]
+    if n > MAX_REALIZATION_STATES:
+        raise RealizationError(
+            f"the residual filters need a realization of {n} states before reduction: at most "
+            f"{MAX_REALIZATION_STATES} are reduced exactly (realize.MAX_REALIZATION_STATES), because the exact "
+            f"reduction's time grows like the sixth power of the states (48 states take about 30 s, {n} about "
+            f"{_reduction_seconds(n):.0f} s); lower the plant's order or design fewer residuals")
+    if n >= _NOTE_STATES:
+        _note(f"realize: reducing {n} states exactly (up to about {_reduction_seconds(n):.0f} s)", show=progress)
+
+
 def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, Ts: float | None = None,
-            method: str = "tustin") -> DiscreteResidualFilter:
+            method: str = "tustin", progress: bool | None = None) -> DiscreteResidualFilter:
     """Minimal joint discrete-time realization of all residual filters of *design*.
 
     Parameters
@@ -543,6 +570,9 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
         Sample time in seconds, > 0.  Default: the model file's ``[runtime] Ts``, else its ``[codegen] Ts``; a model
         without either needs it (there is no sample time that fits every plant).
     method : {"tustin", "zoh"}
+    progress : bool or None
+        A line on stderr before a long exact reduction (24 states or more) with an estimate of its time: ``None`` in
+        a terminal or a notebook, ``True`` always, ``False`` never.
 
     Returns
     -------
@@ -551,7 +581,8 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
     Raises
     ------
     RealizationError
-        Unbound parameters, non-finite values, ``Ts <= 0``, unknown method, an unstable filter.
+        Unbound parameters, non-finite values, ``Ts <= 0``, unknown method, an unstable filter; a realization of
+        more than ``MAX_REALIZATION_STATES`` states before reduction (refused before it is reduced).
 
     Examples
     --------
@@ -574,11 +605,15 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
         raise RealizationError(f"Ts must be a positive finite number of seconds, got {Ts!r}")
     if method not in METHODS:
         raise RealizationError(f"method must be one of {sorted(METHODS)}, got {method!r}")
+    if progress is not None and not isinstance(progress, bool):
+        raise RealizationError(f"progress must be True, False or None, got {progress!r}")
     model = design.model
     if params is None and model.parameters:
-        return _realize_symbolic(design, float(Ts), method)
+        return _realize_symbolic(design, float(Ts), method, progress)
     values = _bind(model, params, model.nominal)
-    exact = minimal_realization(*continuous_realization(_exact_rows(design, values)))
+    full = continuous_realization(_exact_rows(design, values))
+    _check_states(full, progress)
+    exact = minimal_realization(*full)
     Ac, Bc, Cc, Dc = (_to_float(M) for M in exact)
     if Ac.size and np.max(np.real(np.linalg.eigvals(Ac))) >= 0:
         raise RealizationError("the residual filter is not stable for these parameter values "
@@ -608,7 +643,8 @@ def _generic_point(model) -> dict[str, float]:
     return out
 
 
-def _realize_symbolic(design: ResidualDesign, Ts: float, method: str) -> DiscreteResidualFilter:
+def _realize_symbolic(design: ResidualDesign, Ts: float, method: str, progress: bool | None = None
+                      ) -> DiscreteResidualFilter:
     """Generic minimal realization over QQ(params) and exact Tustin, coefficients left symbolic."""
     model = design.model
     if method != "tustin":
@@ -616,6 +652,7 @@ def _realize_symbolic(design: ResidualDesign, Ts: float, method: str) -> Discret
                                "give params, or use method='tustin' for runtime parameters")
     K = QQ.frac_field(*model.parameters)
     full = continuous_realization(_exact_rows(design, None, K), K)
+    _check_states(full, progress)
     n_full = full[0].shape[0]
     # the McMillan degree, from an exact realization at a (generic) rational point: cheap over QQ
     n_min = minimal_realization(*continuous_realization(_exact_rows(design, _generic_point(model))))[0].shape[0]

@@ -581,3 +581,47 @@ def test_design_pickles_and_deep_copies_with_the_same_residuals(which):
             Ts = 1e-3 if which == "servo" else 1.0
             f0, f1 = (realize(x, params=m.nominal, Ts=Ts) for x in (d, c))
             assert all(np.array_equal(a, b) for a, b in zip((f0.A, f0.B, f0.C, f0.D), (f1.A, f1.B, f1.C, f1.D)))
+
+
+def _wide(nu):
+    return TransferMatrixModel(sp.Matrix([[1 / (s + j + 1) for j in range(nu)]]))
+
+
+@pytest.mark.parametrize(
+    "make, kwargs, match",
+    [
+        (lambda: TransferMatrixModel(sp.Matrix([[1 / (s + i + 1)] for i in range(33)])), {},
+         r"33 outputs: at most 32 are designed \(design.MAX_OUTPUTS\), because the exact design's time grows"),
+        (lambda: _wide(33), {}, r"33 inputs: at most 32 .*design.MAX_INPUTS"),
+        (lambda: TransferMatrixModel(sp.Matrix([[1 / (s + 1)], [1 / (s + 2)]])),
+         {"faults": {f"p{i}": [1 / (s + i + 1), 0] for i in range(65)}}, r"65 faults: at most 64 .*design.MAX_FAULTS"),
+        (lambda: TransferMatrixModel.from_file("models/servo.toml"), {"structure": [["f_y1"]] * 65},
+         r"65 residuals in the structure: at most 64 .*design.MAX_RESIDUALS"),
+        (lambda: TransferMatrixModel.from_file("models/servo.toml"), {"structure": [[0, 1, 1]] * 5000},
+         r"5000 residuals in the structure: at most 64"),
+    ],
+)
+def test_design_refuses_sizes_beyond_its_limits_at_once(make, kwargs, match):
+    """Issue 20 item 10: models and structures beyond the stated sizes are refused before any work, with one
+    DesignError naming the limit and why (48 outputs took a minute; 400 structure rows 29 s; 200 outputs hours)."""
+    m = make()
+    with pytest.raises(DesignError, match=match):
+        design_structured_residuals(m, **kwargs)
+
+
+def test_many_inputs_use_the_primary_residual_rows_and_a_long_design_reports_progress(capfd):
+    """Issue 20 item 10: the generator basis is skipped beyond design.GENERATOR_MAX_INPUTS inputs (2 x 12: 33 s
+    before, about 1 s now; least_orders None as beyond GENERATOR_MAX_SIGNALS), and progress=True writes plain lines
+    with the time left on stderr in a log (nothing without it)."""
+    from fdi_symbolic.design import GENERATOR_MAX_INPUTS
+
+    m = TransferMatrixModel(sp.Matrix([[1 / (s + i + j + 1) for j in range(GENERATOR_MAX_INPUTS + 2)]
+                                       for i in range(2)]))
+    d = design_structured_residuals(m, progress=True)
+    assert d.least_orders == (None,) * len(d.residuals) and d.verify()
+    err = capfd.readouterr().err.splitlines()
+    assert err[-1].startswith(f"design: {len(d.residuals)}/{len(d.residuals)} residuals") and "s left" in err[-1]
+    design_structured_residuals(TransferMatrixModel.from_file("models/servo.toml"))
+    assert capfd.readouterr().err == ""
+    with pytest.raises(DesignError, match="progress must be True, False or None"):
+        design_structured_residuals(m, progress="yes")

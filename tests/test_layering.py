@@ -6,7 +6,8 @@ from pathlib import Path
 import pytest
 
 # lowest first; a module may import only modules listed before it
-ORDER = ["errors", "files", "parsing", "records", "injection", "roundoff", "model", "polyalg", "intervals", "signature",
+ORDER = ["errors", "progress",
+         "files", "parsing", "records", "injection", "roundoff", "model", "polyalg", "intervals", "signature",
          "faults", "structures", "design",
          "uncertainty",
          "realize", "precision", "plant", "thresholds", "gains", "modelerror", "codegen", "servo",

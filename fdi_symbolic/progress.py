@@ -1,0 +1,85 @@
+"""Progress of long computations on stderr: a tqdm bar in a terminal or a notebook, plain lines when asked.
+
+A bar (with its estimate of the time left) is drawn where someone watches: stderr a terminal, or a Jupyter kernel.
+In a log or a pipe nothing is written unless asked (``show=True``); then a plain line at every tenth, with the
+elapsed time and an estimate of the time left, and no carriage-return frames.
+
+Examples
+--------
+>>> import io
+>>> out = io.StringIO()
+>>> list(progress(range(4), 4, "residuals", show=True, stream=out))
+[0, 1, 2, 3]
+>>> out.getvalue().splitlines()[-1].startswith("residuals: 4/4")
+True
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Iterable, Iterator
+from typing import TextIO
+
+__all__ = ["interactive", "progress", "note"]
+
+
+def interactive() -> bool:
+    """Whether someone watches stderr: a terminal, or a Jupyter kernel (a widget)."""
+    return "ipykernel" in sys.modules or bool(getattr(sys.stderr, "isatty", lambda: False)())
+
+
+def _lines(items: Iterable, total: int, desc: str, unit: str, stream: TextIO) -> Iterator:
+    start = time.perf_counter()
+    shown = 0
+    done = 0
+    for item in items:
+        yield item
+        done += 1
+        tenth = done * 10 // max(total, 1)
+        if tenth > shown:
+            shown = tenth
+            spent = time.perf_counter() - start
+            left = spent / done * (total - done)
+            print(f"{desc}: {done}/{total} {unit}s, {spent:.1f} s, about {left:.0f} s left", file=stream, flush=True)
+
+
+def progress(items: Iterable, total: int, desc: str, unit: str = "item", show: bool | None = None,
+             stream: TextIO | None = None) -> Iterable:
+    """*items*, reporting progress as they are consumed.
+
+    Parameters
+    ----------
+    items : iterable
+    total : int
+        How many there are (for the estimate).
+    desc, unit : str
+        What is being done, and what one item is.
+    show : bool or None
+        ``None``: a bar where someone watches (:func:`interactive`), nothing otherwise; ``True``: a bar there, plain
+        lines with an estimate otherwise; ``False``: nothing.
+    stream : file, optional
+        Where plain lines go (default stderr).
+    """
+    if show is False or (show is None and not interactive()):
+        return items
+    if stream is None and interactive():
+        from tqdm.auto import tqdm
+
+        return tqdm(items, total=total, desc=desc, unit=unit, leave=False)
+    return _lines(items, total, desc, unit, stream or sys.stderr)
+
+
+def note(message: str, show: bool | None = None, stream: TextIO | None = None) -> None:
+    """One line on stderr (before a long step that has no parts to count), where someone watches or when asked.
+
+    Examples
+    --------
+    >>> import io
+    >>> out = io.StringIO()
+    >>> note("reducing 40 states (about 10 s)", show=True, stream=out); out.getvalue()
+    'reducing 40 states (about 10 s)\\n'
+    """
+    if show is False or (show is None and not interactive()):
+        return
+    print(message, file=stream or sys.stderr, flush=True)
