@@ -25,7 +25,13 @@ __all__ = ["interactive", "progress", "note"]
 
 
 def interactive() -> bool:
-    """Whether someone watches stderr: a terminal, or a Jupyter kernel (a widget)."""
+    """Whether someone watches stderr: a terminal, or a Jupyter kernel (a widget).
+
+    Examples
+    --------
+    >>> isinstance(interactive(), bool)
+    True
+    """
     return "ipykernel" in sys.modules or bool(getattr(sys.stderr, "isatty", lambda: False)())
 
 
@@ -60,6 +66,17 @@ def progress(items: Iterable, total: int, desc: str, unit: str = "item", show: b
         lines with an estimate otherwise; ``False``: nothing.
     stream : file, optional
         Where plain lines go (default stderr).
+
+    Examples
+    --------
+    >>> import io
+    >>> out = io.StringIO()
+    >>> sum(progress(range(20), 20, "runs", unit="run", show=True, stream=out))
+    190
+    >>> len(out.getvalue().splitlines()), out.getvalue().splitlines()[0].startswith("runs: 2/20 runs, ")
+    (10, True)
+    >>> list(progress([1, 2], 2, "runs", show=False))
+    [1, 2]
     """
     if show is False or (show is None and not interactive()):
         return items
