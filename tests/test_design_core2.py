@@ -544,3 +544,84 @@ def test_codegen_takes_the_design_options(tmp_path, capsys):
                  str(tmp_path / "g"), "--langs", "python"]) == 0
     info = json.loads((tmp_path / "g" / "manifest.json").read_text())
     assert info["normalize"] is None and any("s + 5" in e for e in info["residual_equations"])
+
+
+def _pickle_and_deepcopy(obj):
+    import copy
+    import pickle
+
+    return [pickle.loads(pickle.dumps(obj)), copy.deepcopy(obj)]
+
+
+@pytest.mark.parametrize("which", ["servo", "three_tank", "symbolic"])
+def test_design_pickles_and_deep_copies_with_the_same_residuals(which):
+    """Issue 20 item 11: sympy's rings do not pickle (RuntimeError from PolyRing.__getstate__); a design round-trips
+    through pickle and deepcopy, and the copy holds working field elements that give the same residuals and the
+    same realization (Dask, multiprocessing, notebook caches)."""
+    from fdi_symbolic import realize
+
+    if which == "symbolic":
+        m = TransferMatrixModel.from_strings([["K1/(T1*s + 1)"], ["K2/(T2*s + 1)"]], positive=["K1", "K2", "T1", "T2"])
+    else:
+        m = TransferMatrixModel.from_file(f"models/{which}.toml")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        d = design_structured_residuals(m, scaling="dc", **({} if which == "symbolic" else m.design_options()))
+    for c in _pickle_and_deepcopy(d):
+        assert c is not d and c.algebra is not d.algebra
+        assert c.residual_equations() == d.residual_equations()
+        assert c.Q == d.Q and c.Rf == d.Rf and c.Rd == d.Rd
+        assert c.Q_rows == d.Q_rows and c.Rf_rows == d.Rf_rows          # exact field elements, numerator and denominator
+        assert c.signature.table() == d.signature.table() and c.verify()
+        assert c.algebra.to_sympy(c.Q_rows[0][0] * 2) == 2 * d.Q[0, 0]   # elements of the rebuilt field work
+        if which == "symbolic":
+            f0, f1 = (realize(x, params=None, Ts=1e-3) for x in (d, c))
+            assert f0.symbolic == f1.symbolic
+        else:
+            Ts = 1e-3 if which == "servo" else 1.0
+            f0, f1 = (realize(x, params=m.nominal, Ts=Ts) for x in (d, c))
+            assert all(np.array_equal(a, b) for a, b in zip((f0.A, f0.B, f0.C, f0.D), (f1.A, f1.B, f1.C, f1.D)))
+
+
+def _wide(nu):
+    return TransferMatrixModel(sp.Matrix([[1 / (s + j + 1) for j in range(nu)]]))
+
+
+@pytest.mark.parametrize(
+    "make, kwargs, match",
+    [
+        (lambda: TransferMatrixModel(sp.Matrix([[1 / (s + i + 1)] for i in range(33)])), {},
+         r"33 outputs: at most 32 are designed \(design.MAX_OUTPUTS\), because the exact design's time grows"),
+        (lambda: _wide(33), {}, r"33 inputs: at most 32 .*design.MAX_INPUTS"),
+        (lambda: TransferMatrixModel(sp.Matrix([[1 / (s + 1)], [1 / (s + 2)]])),
+         {"faults": {f"p{i}": [1 / (s + i + 1), 0] for i in range(65)}}, r"65 faults: at most 64 .*design.MAX_FAULTS"),
+        (lambda: TransferMatrixModel.from_file("models/servo.toml"), {"structure": [["f_y1"]] * 65},
+         r"65 residuals in the structure: at most 64 .*design.MAX_RESIDUALS"),
+        (lambda: TransferMatrixModel.from_file("models/servo.toml"), {"structure": [[0, 1, 1]] * 5000},
+         r"5000 residuals in the structure: at most 64"),
+    ],
+)
+def test_design_refuses_sizes_beyond_its_limits_at_once(make, kwargs, match):
+    """Issue 20 item 10: models and structures beyond the stated sizes are refused before any work, with one
+    DesignError naming the limit and why (48 outputs took a minute; 400 structure rows 29 s; 200 outputs hours)."""
+    m = make()
+    with pytest.raises(DesignError, match=match):
+        design_structured_residuals(m, **kwargs)
+
+
+def test_many_inputs_use_the_primary_residual_rows_and_a_long_design_reports_progress(capfd):
+    """Issue 20 item 10: the generator basis is skipped beyond design.GENERATOR_MAX_INPUTS inputs (2 x 12: 33 s
+    before, about 1 s now; least_orders None as beyond GENERATOR_MAX_SIGNALS), and progress=True writes plain lines
+    with the time left on stderr in a log (nothing without it)."""
+    from fdi_symbolic.design import GENERATOR_MAX_INPUTS
+
+    m = TransferMatrixModel(sp.Matrix([[1 / (s + i + j + 1) for j in range(GENERATOR_MAX_INPUTS + 2)]
+                                       for i in range(2)]))
+    d = design_structured_residuals(m, progress=True)
+    assert d.least_orders == (None,) * len(d.residuals) and d.verify()
+    err = capfd.readouterr().err.splitlines()
+    assert err[-1].startswith(f"design: {len(d.residuals)}/{len(d.residuals)} residuals") and "s left" in err[-1]
+    design_structured_residuals(TransferMatrixModel.from_file("models/servo.toml"))
+    assert capfd.readouterr().err == ""
+    with pytest.raises(DesignError, match="progress must be True, False or None"):
+        design_structured_residuals(m, progress="yes")

@@ -152,3 +152,50 @@ def test_runtime_parameters_generic_mcmillan_degree(servo):
     assert f.nx == 4 and f.numeric                     # evaluated at the model file's nominal values
     Z = np.random.default_rng(1).normal(size=(300, 3))
     assert np.allclose(f.simulate(Z), realize(d, params=m.nominal, Ts=1e-3).simulate(Z), rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("runtime", [False, True])
+def test_filter_pickles_and_deep_copies_with_the_same_outputs(servo, runtime):
+    """Issue 20 item 11: a filter (with its design, and after CompiledFilter.shared has cached a ctypes library on
+    it) round-trips through pickle and deepcopy; the copy gives the same residuals on a record, and a copy with
+    runtime parameters binds them like the original."""
+    import copy
+    import pickle
+
+    from fdi_symbolic.codegen import CompiledFilter
+
+    m, d = servo
+    f = realize(d, params=None if runtime else DISTINCT, Ts=1e-3)
+    g = f.at(DISTINCT) if runtime else f
+    Z = np.random.default_rng(3).normal(size=(300, 3))
+    CompiledFilter.shared(g).run(Z)                   # leaves a compiled library on the filter object
+    for c in (pickle.loads(pickle.dumps(f)), copy.deepcopy(f)):
+        assert c.runtime_parameters == f.runtime_parameters and c.inputs == f.inputs and c.Ts == f.Ts
+        assert c.design.residual_equations() == d.residual_equations()
+        h = c.at(DISTINCT) if runtime else c
+        assert np.array_equal(h.simulate(Z), g.simulate(Z))
+        assert np.array_equal(CompiledFilter.shared(h).run(Z), CompiledFilter(g).run(Z))
+        if runtime:
+            assert c.symbolic == f.symbolic
+
+
+@pytest.mark.parametrize("entry, params", [("1/(s+1)^14", {}), ("K/(s+1)^14", None), ("1/s^64", {})])
+def test_realization_beyond_its_state_limit_is_refused_before_the_reduction(entry, params):
+    """Issue 20 item 10: a realization of more than realize.MAX_REALIZATION_STATES states before reduction is
+    refused at once with the limit and why (the exact reduction of 48 states took 32 s, 96 hours), with numeric
+    and runtime parameters; codegen goes through realize."""
+    m = TransferMatrixModel.from_strings([[entry], ["1/(s + 2)"]], positive=["K"] if "K" in entry else ())
+    d = design_structured_residuals(m)
+    with pytest.raises(RealizationError, match=r"realization of \d+ states before reduction: at most 40 are reduced "
+                                                r"exactly \(realize.MAX_REALIZATION_STATES\), because"):
+        realize(d, params=params, Ts=1e-3)
+
+
+def test_long_reduction_says_so_on_stderr_when_asked(capfd):
+    """Issue 20 item 10: from 24 states on, progress=True writes one line with the estimated time first."""
+    m = TransferMatrixModel.from_strings([["1/(s+1)^8"], ["1/(s + 2)"]])
+    f = realize(design_structured_residuals(m), params={}, Ts=1e-3, progress=True)
+    assert f.nx == 16
+    assert capfd.readouterr().err.startswith("realize: reducing 24 states exactly (up to about")
+    with pytest.raises(RealizationError, match="progress must be"):
+        realize(design_structured_residuals(m), params={}, Ts=1e-3, progress=1)
