@@ -23,13 +23,18 @@ import stat
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
+from typing import BinaryIO
 
 from .errors import FDIError
 
-__all__ = ["read_text", "write_files", "writable_dir", "MAX_MODEL_FILE_BYTES", "MAX_RECORD_FILE_BYTES"]
+__all__ = ["read_text", "open_binary", "write_files", "writable_dir", "MAX_MODEL_FILE_BYTES", "MAX_RECORD_FILE_BYTES",
+           "MAX_RECORD_ARRAY_BYTES"]
 
 MAX_MODEL_FILE_BYTES = 1 << 20          # 1 MiB: a model file is a few kB
 MAX_RECORD_FILE_BYTES = 1 << 30         # 1 GiB: about 10 million samples of a 6-column CSV record
+#: memory of the arrays a record CSV is read into (float64 per numeric column and row, a label pointer per row):
+#: checked from the file's line count before the values are read; the reader peaks at a small multiple of it
+MAX_RECORD_ARRAY_BYTES = 1 << 30
 
 
 def _mib(n: int) -> str:
@@ -79,6 +84,46 @@ def read_text(path: str | os.PathLike, what: str, limit: int, error: type[Except
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise error(f"{what} {name!r} is not UTF-8 text (byte {exc.start}: {data[exc.start:exc.start + 1]!r})") from None
+
+
+def open_binary(path: str | os.PathLike, what: str, limit: int, error: type[Exception] = FDIError) -> BinaryIO:
+    """The regular file *path* opened for binary reading, after the checks of :func:`read_text` (a regular file of at
+    most *limit* bytes); for readers that stream a large file instead of holding its text.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> p = pathlib.Path(tempfile.mkdtemp()) / "a.csv"
+    >>> _ = p.write_text("t\\n0\\n")
+    >>> with open_binary(p, "record file", 100) as fh:
+    ...     fh.read()
+    b't\\n0\\n'
+    """
+    try:
+        p = Path(path)
+    except TypeError:
+        raise error(f"{what}: expected a file path, got {type(path).__name__}") from None
+    name = str(p)
+    try:
+        st = os.stat(p)
+    except FileNotFoundError:
+        raise error(f"{what} {name!r} not found") from None
+    except OSError as exc:
+        raise error(f"{what} {name!r} cannot be read: {exc.strerror or exc}") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise error(f"{what} {name!r} is not a regular file ({_kind(st.st_mode)}): expected a text file")
+    if st.st_size > limit:
+        raise error(f"{what} {name!r} is {_mib(st.st_size)}: the limit is {_mib(limit)}")
+    try:
+        # O_NONBLOCK: if the path was swapped for a FIFO since the stat, opening it must not block
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except OSError as exc:
+        raise error(f"{what} {name!r} cannot be read: {exc.strerror or exc}") from None
+    fh = os.fdopen(fd, "rb")
+    if not stat.S_ISREG(os.fstat(fh.fileno()).st_mode):
+        fh.close()
+        raise error(f"{what} {name!r} is not a regular file: expected a text file")
+    return fh
 
 
 def _kind(mode: int) -> str:

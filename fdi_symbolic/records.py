@@ -19,6 +19,9 @@ from __future__ import annotations
 import csv
 import io
 import math
+import sys
+import warnings
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,10 +30,10 @@ from typing import Any
 import numpy as np
 
 from .errors import SimulationError
-from .files import MAX_RECORD_FILE_BYTES, read_text
+from .files import MAX_RECORD_ARRAY_BYTES, MAX_RECORD_FILE_BYTES, open_binary
 from .parsing import is_identifier
 
-__all__ = ["Record", "NO_FAULT_LABEL", "check_csv_time", "fill_labels"]
+__all__ = ["Record", "NO_FAULT_LABEL", "check_csv_time", "fill_labels", "read_csv_columns"]
 
 #: the label of a fault-free sample
 NO_FAULT_LABEL = "no fault"
@@ -73,6 +76,122 @@ def check_csv_time(t: np.ndarray, name: str) -> None:
         k = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
         raise SimulationError(f"{name!r} line {k + 2}: time stamps must be strictly increasing "
                               f"({t[k - 1]!r} then {t[k]!r})")
+
+
+def _mib(n: float) -> str:
+    return f"{n / (1 << 20):.4g} MiB"
+
+
+def read_csv_columns(path: str | Path, columns: Sequence[str], label: str | None = "fault_label",
+                     header: Sequence[str] | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    """The numeric *columns* of a record CSV as an ``(N, len(columns))`` float64 array, and its *label* column.
+
+    Strict: a regular UTF-8 file of at most ``MAX_RECORD_FILE_BYTES``; a header holding every name of *columns*
+    once (exactly *header* when given); every row as many fields as the header; every field of *columns* a number
+    (NaN and inf allowed; time stamps are the caller's to check).  Blank lines are skipped.  The arrays' memory
+    (8 bytes per numeric field and row, 8 per label) is estimated from the file's line count and checked against
+    ``MAX_RECORD_ARRAY_BYTES`` before any value is read; the values are read column-wise by numpy's C reader
+    (peak memory a small multiple of the arrays, not of the text), labels shared between equal rows.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> p = pathlib.Path(tempfile.mkdtemp()) / "r.csv"
+    >>> _ = p.write_text("t,note,y,fault_label\\n0,a,1.5,no fault\\n0.5,b,nan,f_y\\n")
+    >>> data, labels = read_csv_columns(p, ["t", "y"])
+    >>> data.tolist(), labels.tolist()
+    ([[0.0, 1.5], [0.5, nan]], ['no fault', 'f_y'])
+    """
+    name = str(path)
+    columns = list(columns)
+    with open_binary(path, "record file", MAX_RECORD_FILE_BYTES, SimulationError) as fb:
+        lines = 0
+        while block := fb.read(1 << 20):
+            lines += block.count(b"\n")
+        fb.seek(0)
+        fh = io.TextIOWrapper(fb, encoding="utf-8", errors="strict", newline="")
+        try:
+            try:
+                head = next(csv.reader(fh), None)
+            except csv.Error as exc:
+                raise SimulationError(f"{name!r} is not a valid CSV file: {exc}") from None
+            if head is None:
+                raise SimulationError(f"{name!r} is empty: expected a header {','.join(header or columns)}")
+            _check_header(name, head, columns, header)
+            idx = [head.index(c) for c in columns]
+            lab = head.index(label) if label is not None and label in head else None
+            per_row = 8 * len(columns) + (8 if lab is not None else 0)
+            need = (lines + 1) * per_row
+            if need > MAX_RECORD_ARRAY_BYTES:
+                raise SimulationError(f"{name!r}: about {lines} rows of {len(columns)} numbers would need "
+                                      f"{_mib(need)} of memory; the limit is {_mib(MAX_RECORD_ARRAY_BYTES)} "
+                                      "(MAX_RECORD_ARRAY_BYTES): split the record")
+            numeric = set(idx)
+            fields = [("f8" if k in numeric else "O" if k == lab else "U1") for k in range(len(head))]
+            dtype = np.dtype([(f"c{k}", f) for k, f in enumerate(fields)])
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", UserWarning)      # "input contained no data"
+                    table = np.loadtxt(fh, dtype=dtype, delimiter=",", quotechar='"', comments=None, ndmin=1,
+                                       converters={lab: sys.intern} if lab is not None else None)
+            except UnicodeDecodeError:
+                raise
+            except ValueError:
+                pass
+            else:
+                data = np.empty((len(table), len(columns)))
+                for j, k in enumerate(idx):
+                    data[:, j] = table[f"c{k}"]
+                labels = table[f"c{lab}"].copy() if lab is not None else None
+                return data, labels
+        except UnicodeDecodeError as exc:
+            raise SimulationError(f"record file {name!r} is not UTF-8 text ({exc.reason})") from None
+        finally:
+            fh.detach()
+    _locate_csv_error(path, head, idx)          # the fast reader refused the file: find the line, say why
+    raise SimulationError(f"{name!r} is not a valid record CSV")
+
+
+def _check_header(name: str, head: list[str], columns: list[str], exact: Sequence[str] | None) -> None:
+    """Linear in the header's length (a set and a Counter, not a count per column)."""
+    if exact is not None:
+        if head != list(exact):
+            raise SimulationError(f"{name!r} is not a record CSV (unexpected header): expected {','.join(exact)}")
+        return
+    have = set(head)
+    missing = [c for c in columns if c not in have]
+    dup = sorted(c for c, n in Counter(head).items() if n > 1)
+    if missing or dup:
+        shown = head if len(head) <= 50 else [*head[:50], f"... ({len(head)} columns)"]
+        raise SimulationError(f"{name!r}: header {shown} " + (f"lacks {missing}" if missing else f"repeats {dup[:20]}")
+                              + f"; expected {columns}")
+
+
+def _locate_csv_error(path: str | Path, head: list[str], idx: list[int]) -> None:
+    """Stream the file row by row (constant memory) and raise the first field-count or number error, by line."""
+    name = str(path)
+    with open_binary(path, "record file", MAX_RECORD_FILE_BYTES, SimulationError) as fb:
+        fh = io.TextIOWrapper(fb, encoding="utf-8", errors="strict", newline="")
+        try:
+            rows = csv.reader(fh)
+            next(rows)
+            n = len(head)
+            for k, r in enumerate(rows):
+                if not r:
+                    continue
+                if len(r) != n:
+                    raise SimulationError(f"{name!r} line {k + 2}: {len(r)} fields, expected {n} fields "
+                                          f"({'fields missing' if len(r) < n else 'extra fields'})")
+                try:
+                    [float(r[i]) for i in idx]
+                except ValueError:
+                    raise SimulationError(f"{name!r} line {k + 2}: non-numeric value in {[r[i] for i in idx]}") from None
+        except csv.Error as exc:
+            raise SimulationError(f"{name!r} is not a valid CSV file: {exc}") from None
+        except UnicodeDecodeError as exc:
+            raise SimulationError(f"record file {name!r} is not UTF-8 text ({exc.reason})") from None
+        finally:
+            fh.detach()
 
 
 @dataclass
@@ -266,32 +385,7 @@ class Record:
         """
         outputs, inputs = _names(outputs, "outputs"), _names(inputs, "inputs")
         name = str(path)
-        text = read_text(path, "record file", MAX_RECORD_FILE_BYTES, SimulationError)
-        try:
-            rows = list(csv.reader(io.StringIO(text, newline="")))
-        except csv.Error as exc:
-            raise SimulationError(f"{name!r} is not a valid CSV file: {exc}") from None
-        if not rows:
-            raise SimulationError(f"{name!r} is empty: expected a header t,{','.join((*outputs, *inputs))}")
-        header = rows[0]
-        need = ["t", *outputs, *inputs]
-        missing = [c for c in need if c not in header]
-        dup = sorted({c for c in header if header.count(c) > 1})
-        if missing or dup:
-            raise SimulationError(f"{name!r}: header {header} " + (f"lacks {missing}" if missing else
-                                                                     f"repeats {dup}") + f"; expected {need}")
-        idx = [header.index(c) for c in need]
-        lab = header.index("fault_label") if "fault_label" in header else None
-        body = rows[1:]
-        data = np.empty((len(body), len(need)))
-        for k, r in enumerate(body):
-            if len(r) != len(header):
-                raise SimulationError(f"{name!r} line {k + 2}: {len(r)} fields, expected {len(header)}")
-            try:
-                data[k] = [float(r[i]) for i in idx]
-            except ValueError:
-                raise SimulationError(f"{name!r} line {k + 2}: non-numeric value in {[r[i] for i in idx]}") from None
-        labels = np.array([r[lab] for r in body], dtype=object) if lab is not None else None
+        data, labels = read_csv_columns(path, ["t", *outputs, *inputs])
         t = data[:, 0]
         check_csv_time(t, name)
         ny = len(outputs)

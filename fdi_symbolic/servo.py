@@ -231,42 +231,15 @@ class Record:
         time stamps finite and strictly increasing; the file must be a regular UTF-8 file of at most
         ``MAX_RECORD_FILE_BYTES`` (1 GiB).  Signal values may be NaN or inf (a sensor gap is data).
         """
-        import io
-
-        from .files import MAX_RECORD_FILE_BYTES, read_text
+        from .records import read_csv_columns
 
         name = str(path)
-        text = read_text(path, "record file", MAX_RECORD_FILE_BYTES, SimulationError)
         header = ["t", "u", "y_encoder", "y_tacho", "reference", "fault_label"]
-        try:
-            rows = list(csv.reader(io.StringIO(text, newline="")))
-        except csv.Error as exc:
-            raise SimulationError(f"{name!r} is not a valid CSV file: {exc}") from None
-        if not rows or rows[0] != header:
-            raise SimulationError(f"{name!r} is not a record CSV (unexpected header): expected {','.join(header)}")
-        body = rows[1:]
-        for k, r in enumerate(body):
-            if len(r) != 6:
-                what = "missing fields" if len(r) < 6 else "extra fields"
-                raise SimulationError(f"{name!r} line {k + 2}: {what}, expected 6 fields, got {len(r)}")
-        try:
-            data = np.array([[float(v) for v in r[:5]] for r in body], dtype=float).reshape(-1, 5)
-        except ValueError:
-            bad = next(k for k, r in enumerate(body) if not all(_is_float(v) for v in r[:5]))
-            raise SimulationError(f"{name!r} line {bad + 2}: non-numeric value in {body[bad][:5]}") from None
+        data, labels = read_csv_columns(path, header[:5], header=header)
         t = data[:, 0]
         check_csv_time(t, name)
-        labels = np.array([r[5] for r in body], dtype=object)
         Ts = float(np.median(np.diff(t))) if len(t) > 1 else 0.001
         return cls(t, data[:, 1], data[:, 2], data[:, 3], data[:, 4], labels, Ts)
-
-
-def _is_float(v: str) -> bool:
-    try:
-        float(v)
-    except ValueError:
-        return False
-    return True
 
 
 # ----------------------------------------------------------------------------------------------- simulation

@@ -172,3 +172,44 @@ def test_campaign_on_the_tanks():
         run_campaign(model=m, duration=t_end)
     with pytest.raises(SimulationError, match="onsets after the end"):
         run_campaign(sc, **{**kw, "duration": 500.0})
+
+
+def test_wide_csv_header_is_checked_in_linear_time(tmp_path):
+    # 20000 columns: a count per column (quadratic) took many seconds; a Counter takes milliseconds
+    cols = ["t", "h1", "q1"] + [f"extra_column_{k}" for k in range(20000)]
+    dup = tmp_path / "dup.csv"
+    dup.write_text(",".join(cols) + ",q1\n")
+    with pytest.raises(SimulationError, match=r"20004 columns.*repeats \[.q1.\]"):
+        Record.from_csv(dup, ["h1"], ["q1"])
+    ok = tmp_path / "ok.csv"
+    ok.write_text(",".join(cols) + "\n" + ",".join(["0"] * len(cols)) + "\n" + ",".join(["1"] * len(cols)) + "\n")
+    assert Record.from_csv(ok, ["h1"], ["q1"]).z().tolist() == [[0.0, 0.0], [1.0, 1.0]]
+
+
+def test_csv_record_beyond_the_memory_limit_is_refused_before_reading(tmp_path, monkeypatch):
+    import fdi_symbolic.records as records
+
+    rec = Record.from_array(np.ones((1000, 3)), Ts=0.5, outputs=["h1", "h2"], inputs=["q1"])
+    p = rec.to_csv(tmp_path / "r.csv")
+    monkeypatch.setattr(records, "MAX_RECORD_ARRAY_BYTES", 10_000)
+    with pytest.raises(SimulationError, match=r"about 1001 rows of 4 numbers would need 0.03.* MiB of memory; the limit "
+                                              r"is 0.009537 MiB \(MAX_RECORD_ARRAY_BYTES\)"):
+        Record.from_csv(p, ["h1", "h2"], ["q1"])
+
+
+def test_csv_reader_memory_is_a_small_multiple_of_the_arrays(tmp_path):
+    import tracemalloc
+
+    n = 20000
+    rec = Record.from_array(np.random.default_rng(0).standard_normal((n, 3)), Ts=0.5, outputs=["h1", "h2"],
+                            inputs=["q1"])
+    p = rec.to_csv(tmp_path / "r.csv")
+    arrays = n * (4 * 8 + 8)                       # t, h1, h2, q1 as float64 and a label pointer per row
+    tracemalloc.start()
+    try:
+        back = Record.from_csv(p, ["h1", "h2"], ["q1"])
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert np.array_equal(back.z(), rec.z()) and list(back.fault_labels) == list(rec.fault_labels)
+    assert peak < 4 * arrays, (peak, arrays, p.stat().st_size)       # the text-and-lists reader: about 30 x
