@@ -376,15 +376,31 @@ def _cmd_codegen_all(args: argparse.Namespace) -> int:
     return 0
 
 
+def _workers(args: argparse.Namespace) -> int | None:
+    """``--workers`` within the cores and the memory (a note on stderr when lowered); None for a Dask scheduler."""
+    from .evaluate import campaign_workers
+
+    if args.scheduler not in (None, "local"):
+        return args.workers
+    n, note = campaign_workers(args.workers, int(round(args.duration / 0.001)))
+    if note:
+        print(f"fdi-symbolic: note: {note}", file=sys.stderr)
+    return n if args.workers is not None else None
+
+
 def _false_alarm_hours(args: argparse.Namespace, evaluations: tuple, out: Path) -> int:
     """``compare --hours H``: H hours of fault-free operation per scheme, the false-alarm rate per hour with its
     exact 95 % Poisson interval."""
-    from .evaluate import Scenario, false_alarm_rates, run_campaign
+    from .evaluate import MAX_CAMPAIGN_RUNS, Scenario, false_alarm_rates, run_campaign
 
     live = args.duration - 3.0                      # fault-free seconds per run, after the 3 s mask
     runs = max(1, math.ceil(args.hours * 3600.0 / live))
+    if runs > MAX_CAMPAIGN_RUNS:
+        raise FDIError(f"--hours {args.hours:g} needs {runs} runs of {args.duration:g} s, above the limit of "
+                       f"{MAX_CAMPAIGN_RUNS} runs per campaign (evaluate.MAX_CAMPAIGN_RUNS): at most "
+                       f"{MAX_CAMPAIGN_RUNS * live / 3600:.0f} hours with --duration {args.duration:g}")
     res = run_campaign([Scenario("no_fault")], runs=runs, seed=args.seed, duration=args.duration,
-                       scheduler=args.scheduler, progress=not args.no_progress, workers=args.workers,
+                       scheduler=args.scheduler, progress=not args.no_progress, workers=_workers(args),
                        evaluations=evaluations)
     rates = false_alarm_rates(res)
     rates.to_csv(out / "false_alarms.csv", index=False)
@@ -427,7 +443,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
               f"--duration {need} or more to run them", file=sys.stderr)
         scenarios = [sc for sc in scenarios if sc.name not in late]
     res = run_campaign(scenarios, runs=args.runs, seed=args.seed, duration=args.duration, scheduler=args.scheduler,
-                       progress=not args.no_progress, workers=args.workers, evaluations=evaluations)
+                       progress=not args.no_progress, workers=_workers(args), evaluations=evaluations)
     (out / "campaign.md").write_text("## Which scheme wins where\n\n" + res.winners_markdown() + "\n\n## Every scenario\n\n"
                                      + res.to_markdown() + "\n")
     res.to_csv(out / "campaign.csv")
@@ -520,7 +536,7 @@ def build_parser() -> argparse.ArgumentParser:
     cga.add_argument("out", help="output folder (e.g. generated)")
     cga.set_defaults(func=_cmd_codegen_all)
     cmp_ = sub.add_parser("compare", help="Monte-Carlo comparison of hardware+model, model-bank and triplex-vote")
-    cmp_.add_argument("--runs", type=_number(int, 1, 10_000_000, what="--runs"), default=1000,
+    cmp_.add_argument("--runs", type=_number(int, 1, 1_000_000, what="--runs"), default=1000,      # MAX_CAMPAIGN_RUNS
                       help="total runs, spread over the scenarios (default 1000)")
     cmp_.add_argument("--seed", type=_number(int, 0, 2**32 - 1, what="--seed"), default=0)
     cmp_.add_argument("--duration", type=_number(float, 3.001, 3600.0, what="--duration"), default=30.0,

@@ -22,6 +22,7 @@ __all__ = [
     "StabilityWarning",
     "StructureWarning",
     "TimeScaleWarning",
+    "CampaignWarning",
     "RealizationError",
     "CodegenError",
     "SimulationError",
@@ -113,6 +114,16 @@ class TimeScaleWarning(UserWarning):
     Examples
     --------
     >>> issubclass(TimeScaleWarning, UserWarning)
+    True
+    """
+
+
+class CampaignWarning(UserWarning):
+    """A campaign runs with less than was asked (fewer worker processes than requested: cores or memory).
+
+    Examples
+    --------
+    >>> issubclass(CampaignWarning, UserWarning)
     True
     """
 

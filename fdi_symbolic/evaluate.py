@@ -26,18 +26,23 @@ import contextlib
 import dataclasses
 import functools
 import hashlib
+import itertools
 import math
 import os
 import re
 import sys
-from collections.abc import Sequence
+import threading
+import time
+import warnings
+from collections import deque
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .errors import SimulationError
+from .errors import CampaignWarning, SimulationError
 from .experiments import EVALUATIONS
 from .injection import GENERIC_FAULTS
 from .runtime import _factorize
@@ -59,12 +64,27 @@ from .servo import (
 from .signature import NO_FAULT
 
 __all__ = ["Scenario", "default_scenarios", "run_campaign", "run_model_campaign", "late_scenarios", "CampaignResult",
-           "false_alarm_rates", "scenario_class",
-           "SCHEMES", "SENSORS_PER_SCHEME"]
+           "false_alarm_rates", "scenario_class", "campaign_workers",
+           "SCHEMES", "SENSORS_PER_SCHEME", "MAX_CAMPAIGN_RUNS", "MAX_CAMPAIGN_SAMPLES", "MAX_RUN_SAMPLES"]
 
 SCHEMES = ("hardware+model", "model-bank", "triplex-vote")
 #: longest run a campaign simulates, in seconds (an hour at 1 ms is 3.6 million samples per run)
 MAX_DURATION = 3600.0
+#: most runs of one campaign: every run's result rows (about 4 kB for the servo's five scheme/evaluation rows) are held
+#: in memory until the summary, about 4 GB at this bound
+MAX_CAMPAIGN_RUNS = 1_000_000
+#: most samples simulated in one campaign (runs x duration / Ts): about a week of one core at the servo's measured
+#: 2e5 samples per second and core
+MAX_CAMPAIGN_SAMPLES = 10**11
+#: most samples of one run: a worker holds a run's record, residuals and decisions (about 400 bytes per sample for the
+#: servo's schemes), 4 GB at this bound
+MAX_RUN_SAMPLES = 10**7
+#: memory of one campaign worker process: a forked worker's own pages, then bytes per sample of the run it holds
+WORKER_BASE_BYTES = 64 << 20
+WORKER_BYTES_PER_SAMPLE = 400
+#: runs per task sent to a worker, and tasks in flight per worker (the rest are built as earlier ones finish)
+_CHUNK = 10
+_IN_FLIGHT_PER_WORKER = 4
 SENSORS_PER_SCHEME = {"hardware+model": 2, "model-bank": 1, "triplex-vote": 3}
 # relative sensor cost (a tachogenerator = 1; an optical incremental encoder = 1.5): an assumption, stated
 COST_PER_SCHEME = {"hardware+model": 2.5, "model-bank": 1.0, "triplex-vote": 3.0}
@@ -691,8 +711,58 @@ def _warm(scenarios: Sequence[Scenario], schemes: Sequence[str], evaluations: Se
     _c_simulator(ServoParams().validate(), Ts)
 
 
-def _pool_map(fn: Any, items: list, n: int):
-    """``(item, fn(item))`` in order, over *n* spawned worker processes; a worker that dies fails the campaign at once."""
+def _batches(items: Iterable, size: int) -> Iterator[list]:
+    """Lists of *size* consecutive items (the last one shorter), built lazily.
+
+    Examples
+    --------
+    >>> list(_batches(range(5), 2))
+    [[0, 1], [2, 3], [4]]
+    """
+    it = iter(items)
+    while batch := list(itertools.islice(it, size)):
+        yield batch
+
+
+PR_SET_PDEATHSIG = 1          # linux/prctl.h
+
+
+def _worker_init(parent: int) -> None:
+    """First thing in every campaign worker: end with the parent process, however it ends (SIGKILL included).
+
+    On Linux the kernel kills the worker when its parent dies (``prctl(PR_SET_PDEATHSIG, SIGKILL)``); the parent may
+    have died before that call, so the parent's pid is checked right after it.  Elsewhere, or when prctl is not
+    available, a daemon thread exits the worker as soon as its parent pid changes (the orphan is re-parented).
+    """
+    if os.getppid() != parent:
+        os._exit(1)
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+            import signal
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            if libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0:
+                if os.getppid() != parent:
+                    os._exit(1)
+                return
+        except (OSError, AttributeError):
+            pass
+    threading.Thread(target=_watch_parent, args=(parent,), name="fdi-symbolic-parent-watch", daemon=True).start()
+
+
+def _watch_parent(parent: int, period: float = 0.5) -> None:
+    while os.getppid() == parent:
+        time.sleep(period)
+    os._exit(1)
+
+
+def _pool_map(fn: Any, items: Iterable, n: int):
+    """``(item, fn(item))`` in order, over *n* worker processes; a worker that dies fails the campaign at once.
+
+    At most ``_IN_FLIGHT_PER_WORKER * n`` items are submitted ahead of the results (items are taken from *items* as
+    earlier ones finish); the workers end with this process, however it ends (:func:`_worker_init`).
+    """
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
     from concurrent.futures.process import BrokenProcessPool
@@ -700,12 +770,23 @@ def _pool_map(fn: Any, items: list, n: int):
     # fork where the platform has it: the workers inherit the setups the parent built (_warm), instead of each
     # identifying, calibrating and compiling them again; spawn elsewhere
     method = "fork" if "fork" in mp.get_all_start_methods() and sys.platform.startswith("linux") else "spawn"
-    pool = ProcessPoolExecutor(n, mp_context=mp.get_context(method))
-    try:
+    pool = ProcessPoolExecutor(n, mp_context=mp.get_context(method), initializer=_worker_init,
+                               initargs=(os.getpid(),))
+    it = iter(items)
+    pending: deque = deque()
+
+    def submit(count: int) -> None:
         with _main_hidden():     # the executor starts its processes during these submits
-            futures = [pool.submit(fn, it) for it in items]
-        for it, f in zip(items, futures):
-            yield it, f.result()
+            for item in itertools.islice(it, count):
+                pending.append((item, pool.submit(fn, item)))
+
+    try:
+        submit(_IN_FLIGHT_PER_WORKER * n)
+        while pending:
+            item, f = pending.popleft()
+            out = f.result()
+            submit(1)
+            yield item, out
     except BrokenProcessPool:
         raise SimulationError("a campaign worker process died (out of memory, or killed); run again with workers=1 "
                               "to see why") from None
@@ -881,6 +962,72 @@ def _model_run(model: Any, mon: Any, scenario: Scenario, run: int, seed: int, du
     return {**base, "fault_free_s": max(0.0, onset - mon.mask), **_result_row(res, scenario.truth, pre, post)}
 
 
+def _check_size(per: int, n_scenarios: int, duration: float, Ts: float) -> int:
+    """Refuse a campaign beyond MAX_RUN_SAMPLES or MAX_CAMPAIGN_SAMPLES before any work; the samples of one run."""
+    total = per * n_scenarios
+    samples = int(round(duration / Ts))
+    if samples > MAX_RUN_SAMPLES:
+        raise SimulationError(f"a run of {duration:g} s at Ts = {Ts:g} s has {samples} samples, above the limit of "
+                              f"{MAX_RUN_SAMPLES} (evaluate.MAX_RUN_SAMPLES: about {WORKER_BYTES_PER_SAMPLE} bytes per "
+                              "sample in memory); shorten the duration or lengthen Ts")
+    if total * samples > MAX_CAMPAIGN_SAMPLES:
+        raise SimulationError(f"{total} runs of {samples} samples ({total * samples:.3g} samples) are above the limit "
+                              f"of {MAX_CAMPAIGN_SAMPLES:.0e} samples per campaign (evaluate.MAX_CAMPAIGN_SAMPLES: "
+                              "about a week of one core); fewer or shorter runs")
+    return samples
+
+
+def _cores() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def _available_memory() -> int | None:
+    """Bytes of memory available to new processes (MemAvailable on Linux), or None when unknown."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def campaign_workers(workers: int | None, samples_per_run: int) -> tuple[int, str]:
+    """Local worker processes for a campaign: *workers* (default: all cores), at most the cores and as many as the
+    available memory holds (``WORKER_BASE_BYTES`` + ``WORKER_BYTES_PER_SAMPLE`` per sample of a run, within 80 % of
+    the available memory); and a note when the request was lowered ("" otherwise).
+
+    Examples
+    --------
+    >>> n, note = campaign_workers(1, 30_000)
+    >>> n, note
+    (1, '')
+    """
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise SimulationError(f"workers must be a positive integer, got {workers!r}")
+    cores = _cores()
+    want = cores if workers is None else workers
+    per_worker = WORKER_BASE_BYTES + WORKER_BYTES_PER_SAMPLE * max(0, int(samples_per_run))
+    avail = _available_memory()
+    by_memory = max(1, int(0.8 * avail) // per_worker) if avail is not None else want
+    n = max(1, min(want, cores, by_memory))
+    if workers is None or n >= workers:
+        return n, ""
+    why = []
+    if n == cores and workers > cores:
+        why.append(f"{cores} cores")
+    if n == by_memory and avail is not None:
+        why.append(f"{avail / 2**30:.1f} GiB of available memory at about {per_worker / 2**20:.0f} MiB per worker")
+    return n, f"workers = {workers} lowered to {n} ({' and '.join(why)})"
+
+
 def _check_campaign(scenarios: Any, runs: Any, seed: Any) -> list[Scenario]:
     """The checks every campaign makes of its scenarios, run count and seed; the scenarios as a list."""
     scenarios = list(scenarios)
@@ -890,6 +1037,11 @@ def _check_campaign(scenarios: Any, runs: Any, seed: Any) -> list[Scenario]:
         raise SimulationError("scenario names must be unique")
     if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
         raise SimulationError(f"runs must be a positive integer, got {runs!r}")
+    total = max(1, math.ceil(runs / len(scenarios))) * len(scenarios)
+    if total > MAX_CAMPAIGN_RUNS:
+        raise SimulationError(f"runs = {runs} ({total} over {len(scenarios)} scenario(s)) is above the limit of "
+                              f"{MAX_CAMPAIGN_RUNS} runs per campaign (evaluate.MAX_CAMPAIGN_RUNS: every run's result "
+                              "rows are held in memory); split the campaign over seeds")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise SimulationError(f"seed must be an integer >= 0, got {seed!r}")
     return scenarios
@@ -943,6 +1095,8 @@ def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 10
     if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not (mask < duration <= 1e7):
         raise SimulationError(f"duration must be a number of seconds above the {mask:g} s mask, got {duration!r}")
     _refuse_late(scenarios, duration)
+    per = max(1, math.ceil(runs / len(scenarios)))
+    _check_size(per, len(scenarios), float(duration), float(filt.Ts))
     if thresholds is None:
         t = np.arange(int(round(duration / filt.Ts))) * filt.Ts
         cal = simulate_model(model, _signals_over(model.inputs, inputs, t, "inputs"), filt.Ts, (), dict(model.noise),
@@ -950,7 +1104,6 @@ def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 10
                              _seed(seed, "calibration", 0))
         thresholds = calibrate_thresholds(filt, [cal], margin=margin)
     mon = ResidualMonitor(filt, thresholds)
-    per = max(1, math.ceil(runs / len(scenarios)))
     bar = _progress_bar(per * len(scenarios), "campaign runs") if progress else None
     rows = []
     for sc in scenarios:
@@ -1028,16 +1181,26 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
         raise SimulationError(f"Ts must be a sample time in 1e-5 ... 0.1 s, got {Ts!r}")
     _refuse_late(scenarios, duration)
     per = max(1, math.ceil(runs / len(scenarios)))
-    tasks = [(sc, r, _seed(seed, sc.name, r), float(duration), float(Ts), schemes, evaluations)
-             for sc in scenarios for r in range(per)]
-    chunks = [tasks[i:i + 10] for i in range(0, len(tasks), 10)]
+    samples = _check_size(per, len(scenarios), float(duration), float(Ts))
+    total = per * len(scenarios)
+    # built as the pool takes them, never all at once
+    tasks = ((sc, r, _seed(seed, sc.name, r), float(duration), float(Ts), schemes, evaluations)
+             for sc in scenarios for r in range(per))
+    chunks = _batches(tasks, _CHUNK)
+    n_chunks = math.ceil(total / _CHUNK)
     rows: list[dict] = []
-    client, own = (None, False) if scheduler is None or scheduler == "local" else _dask_client(scheduler)
+    local = scheduler is None or scheduler == "local"
+    n = 1
+    if local:
+        n, note = campaign_workers(workers, samples)
+        if note:
+            warnings.warn(note, CampaignWarning, stacklevel=2)
+        n = min(n, n_chunks)
+    client, own = (None, False) if local else _dask_client(scheduler)
     bar = None
     if progress:
-        bar = _progress_bar(len(tasks), "campaign runs")
-    if scheduler is None or scheduler == "local":
-        n = min(workers or os.cpu_count() or 1, len(chunks))
+        bar = _progress_bar(total, "campaign runs")
+    if local:
         if n == 1:
             for ch in chunks:
                 rows.extend(_run_chunk(ch, blas_threads=None))
@@ -1053,11 +1216,23 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
         try:
             from distributed import as_completed
 
-            futures = client.map(_run_chunk, chunks, pure=False)
-            for fut in as_completed(futures):
+            window = max(64, _IN_FLIGHT_PER_WORKER * len(client.scheduler_info().get("workers", {})))
+            sizes = {}
+            first = []
+            for ch in itertools.islice(chunks, window):
+                fut = client.submit(_run_chunk, ch, pure=False)
+                sizes[fut.key] = len(ch)
+                first.append(fut)
+            pending = as_completed(first)
+            for fut in pending:
                 rows.extend(fut.result())
                 if bar:
-                    bar.update(10)
+                    bar.update(sizes.pop(fut.key))
+                nxt = next(chunks, None)
+                if nxt is not None:
+                    new = client.submit(_run_chunk, nxt, pure=False)
+                    sizes[new.key] = len(nxt)
+                    pending.add(new)
         finally:
             if own:
                 client.close()

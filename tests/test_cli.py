@@ -70,3 +70,16 @@ def test_notebook_displays():
     f = realize(d, params=m.nominal, Ts=1e-3)
     assert "2 states" in f._repr_html_() and "A =" in str(f)
     assert "runtime parameters K1" in realize(d, Ts=1e-3)._repr_html_()
+
+
+def test_compare_refuses_campaign_sizes_at_once(tmp_path, capsys):
+    """Issue 20 item 9: --runs, the runs --hours needs and the samples in all are bounded before any run, one line."""
+    cases = [(["--runs", "10000000"], "--runs must be a finite number in 1 ... 1e+06"),
+             (["--hours", "1e6"], "--hours 1e+06 needs 133333334 runs of 30 s, above the limit of 1000000 runs"),
+             (["--runs", "1000000", "--duration", "3600"], "MAX_CAMPAIGN_SAMPLES")]
+    for extra, expect in cases:
+        status = main(["compare", "--no-progress", "--out", str(tmp_path / "o"), *extra])
+        err = capsys.readouterr().err
+        assert status == 2 and err.startswith("fdi-symbolic: error: ") and err.count("\n") == 1, err
+        assert expect in err, err
+    assert not (tmp_path / "o").exists() or not list((tmp_path / "o").iterdir())     # no campaign output

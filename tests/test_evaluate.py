@@ -1,10 +1,17 @@
 """The comparison campaign: metrics on cases with a known answer, reproducibility, Dask equals local."""
 
+import contextlib
 import math
+import os
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
 
+from fdi_symbolic import TransferMatrixModel
 from fdi_symbolic.errors import SimulationError
 from fdi_symbolic.evaluate import Scenario, default_scenarios, run_campaign
 from fdi_symbolic.servo import MagneticDisturbance, SensorOffset
@@ -240,3 +247,127 @@ def test_scenario_classes_and_winners(small):
     assert {"isolation rate [%]", "mean detection time [ms]", "false alarms [1/h]"} <= set(w.columns)
     assert (w.groupby("scenario class")["wins"].sum() == 1).all()
     assert "**" in small.winners_markdown()
+
+
+_ORPHAN_SCRIPT = """
+from fdi_symbolic.evaluate import Scenario, run_campaign
+run_campaign([Scenario("no_fault")], runs=2000, duration=10.0, schemes=("hardware+model",), evaluations=("fixed",),
+             progress=False, workers=2)
+"""
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as fh:
+                    stat = fh.read()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(d))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_campaign_workers_end_when_the_parent_is_killed():
+    """Issue 20 item 7: SIGKILL of the parent (no handler can run) ends its pool workers within a few seconds."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    proc = subprocess.Popen([sys.executable, "-c", _ORPHAN_SCRIPT], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    workers: list[int] = []
+    try:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and proc.poll() is None:
+            mine = open(f"/proc/{proc.pid}/cmdline", "rb").read()
+            workers = [c for c in _children(proc.pid) if _cmdline(c) == mine]
+            if len(workers) >= 2:
+                break
+            time.sleep(0.1)
+        assert len(workers) >= 2, "the campaign never started its workers"
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and any(_alive(w) for w in workers):
+            time.sleep(0.1)
+        assert not [w for w in workers if _alive(w)], "campaign workers outlived their parent"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for w in workers:
+            with contextlib.suppress(OSError):
+                if _alive(w):
+                    os.kill(w, signal.SIGKILL)
+
+
+def _cmdline(pid: int) -> bytes:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as fh:
+            return fh.read()
+    except OSError:
+        return b""
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda: run_campaign(runs=10**12, progress=False), r"above the limit of 1000000 runs .*MAX_CAMPAIGN_RUNS"),
+    (lambda: run_campaign([Scenario("no_fault")], runs=10, duration=3600.0, Ts=1e-4, progress=False),
+     r"3600000\d samples, above the limit of 10000000 \(evaluate.MAX_RUN_SAMPLES"),
+    (lambda: run_campaign([Scenario("no_fault")], runs=100_000, duration=3600.0, progress=False),
+     r"3.6e\+11 samples.*MAX_CAMPAIGN_SAMPLES"),
+    (lambda: run_campaign([Scenario("no_fault")], model=TransferMatrixModel.from_file("models/three_tank.toml"),
+                          runs=10**12, duration=1200.0, progress=False), "MAX_CAMPAIGN_RUNS"),
+])
+def test_campaign_sizes_are_refused_at_once(call, match):
+    """Issue 20 item 9: bounds checked before any task is built or run (runs=10**12 used to die of MemoryError)."""
+    with pytest.raises(SimulationError, match=match):
+        call()
+
+
+def _double(x: int) -> int:
+    return 2 * x
+
+
+def test_campaign_tasks_go_to_the_pool_in_bounded_batches():
+    """Issue 20 item 9: the pool takes tasks as earlier ones finish, a few per worker ahead, never all up front."""
+    from fdi_symbolic.evaluate import _IN_FLIGHT_PER_WORKER, _pool_map
+
+    pulled = []
+
+    def items():
+        for k in range(1000):
+            pulled.append(k)
+            yield k
+
+    results = _pool_map(_double, items(), 2)
+    first = next(results)
+    assert first == (0, 0) and len(pulled) <= _IN_FLIGHT_PER_WORKER * 2 + 1
+    assert [out for _, out in results] == [2 * k for k in range(1, 1000)]
+
+
+def test_campaign_workers_are_capped_by_cores_and_memory(monkeypatch):
+    """Issue 20 item 9: --workers 1024 is lowered to the cores, and to what the available memory holds, with a note;
+    run_campaign warns when it lowers an explicit request."""
+    import fdi_symbolic.evaluate as ev
+    from fdi_symbolic.errors import CampaignWarning
+
+    monkeypatch.setattr(ev, "_cores", lambda: 4)
+    monkeypatch.setattr(ev, "_available_memory", lambda: 64 << 30)
+    assert ev.campaign_workers(1024, 30_000) == (4, "workers = 1024 lowered to 4 (4 cores)")
+    assert ev.campaign_workers(None, 30_000) == (4, "")
+    monkeypatch.setattr(ev, "_available_memory", lambda: 1 << 30)       # 0.8 GiB / (64 MiB + 400 B x 1e6) = 1
+    n, note = ev.campaign_workers(3, 1_000_000)
+    assert n == 1 and "1.0 GiB of available memory at about 445 MiB per worker" in note
+    monkeypatch.setattr(ev, "_cores", lambda: 1)
+    with pytest.warns(CampaignWarning, match="workers = 2 lowered to 1"):
+        run_campaign([Scenario("no_fault")], runs=1, duration=4.0, schemes=("triplex-vote",), progress=False,
+                     workers=2)
