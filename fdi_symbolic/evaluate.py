@@ -40,7 +40,7 @@ import numpy as np
 from .errors import SimulationError
 from .experiments import EVALUATIONS
 from .injection import GENERIC_FAULTS
-from .runtime import _factorize
+from .runtime import _factorize, after_mask
 from .servo import (
     FAULT_TYPES,
     ActuatorGain,
@@ -268,7 +268,7 @@ def _triplex(rec: Any, seed: int, faults: Sequence[Any], mask: float, threshold:
     a, b, c = rec.y_tacho, extra[0], extra[1]
     med = np.maximum(np.minimum(a, b), np.minimum(np.maximum(a, b), c))      # the median of three, elementwise
     dev = np.abs(np.column_stack([a, b, c]) - med[:, None])
-    flags = (dev > threshold) & (rec.t >= mask)[:, None]
+    flags = (dev > threshold) & after_mask(n, rec.Ts, mask)[:, None]
     single = flags.sum(axis=1) == 1
     labels = [NO_FAULT, "f_y2", "unknown"]
     codes = np.where(~flags.any(axis=1), 0, np.where(single & flags[:, 0], 1, 2)).astype(np.intp)
@@ -279,7 +279,7 @@ def _triplex(rec: Any, seed: int, faults: Sequence[Any], mask: float, threshold:
                     np.full(3, threshold), rec, coded=(codes, labels))
     onset = rec.fault_onset
     pre = rec.t < (onset if onset is not None else np.inf)
-    pre &= rec.t >= mask
+    pre &= after_mask(n, rec.Ts, mask)
     post = (rec.t >= onset) if onset is not None else np.zeros(n, bool)
     pre_peak = float(np.max(dev[pre]) / threshold) if pre.any() else 0.0
     post_peak = float(np.max(dev[post]) / threshold) if post.any() else 0.0
@@ -312,7 +312,7 @@ def _peaks(res: Any, mask: float) -> tuple[float, float]:
     R = np.abs(np.nan_to_num(res.residuals)) / res.thresholds
     onset = res.record.fault_onset if res.record is not None else None
     t = res.t
-    pre = (t >= mask) & (t < (onset if onset is not None else np.inf))
+    pre = (t - t[0] >= mask) & (t < (onset if onset is not None else np.inf))     # the mask from the first sample
     post = (t >= onset) if onset is not None else np.zeros(len(t), bool)
     if res.extra.get("bank") is not None:
         # a bank "fires" when the fault-free mode's residual leaves its band
@@ -390,7 +390,7 @@ def _commissioned_sigma(noise: float, Ts: float) -> tuple[float, float]:
 
     rec = simulate_many(1, 20.0, Ts, [()], [777], ServoParams(), reference=_Profile(
         np.array([0.0, 10.0, 10.0, 1e9]), np.array([20.0, 20.0, 40.0, 40.0])), noise_scales=[noise])[0]
-    live = rec.t >= 3.0
+    live = after_mask(len(rec.t), rec.Ts, 3.0)
     sig = estimate_noise(np.column_stack([rec.y_encoder[live], rec.y_tacho[live]]))
     return float(sig[0]), float(sig[1])
 

@@ -301,16 +301,17 @@ def experiment2(faults: Sequence[Any] = (), duration: float = 30.0, Ts: float = 
     return res
 
 
-def _mark_time(ax: Any, onset: float | None, mask: float, first: bool = False) -> None:
-    """Shade the start-up mask and mark the fault onset (legend entries on the *first* axis only)."""
-    ax.axvspan(0, mask, color="0.88", zorder=0, label=f"mask ({mask:g} s, no flags)" if first else None)
+def _mark_time(ax: Any, onset: float | None, mask: float, first: bool = False, start: float = 0.0) -> None:
+    """Shade the start-up mask (from the record's first sample, *start*) and mark the fault onset (legend entries on
+    the *first* axis only)."""
+    ax.axvspan(start, start + mask, color="0.88", zorder=0, label=f"mask ({mask:g} s, no flags)" if first else None)
     if onset is not None:
         ax.axvline(onset, color="k", lw=0.9, ls="-.", label=f"fault onset ({onset:g} s)" if first else None)
 
 
 def _post_mask_ylim(ax: Any, t: np.ndarray, ys: Sequence[np.ndarray], mask: float) -> None:
     """Scale the axis to the data after the mask (the start-up transient would flatten everything else)."""
-    live = t >= mask
+    live = t - t[0] >= mask
     vals = np.concatenate([np.asarray(y, dtype=float)[live] for y in ys]) if live.any() else np.zeros(1)
     vals = vals[np.isfinite(vals)]
     if vals.size:
@@ -336,7 +337,7 @@ def _residual_panel(ax: Any, t: np.ndarray, r: np.ndarray, th: float, label: str
     ax.plot(t, r, lw=0.6, label=label)
     for s in (-1, 1):
         ax.axhline(s * th, color="r", lw=0.8, ls=":", label=f"threshold +-{th:.3g}{unit}" if s == 1 else None)
-    _mark_time(ax, onset, mask, first=first)
+    _mark_time(ax, onset, mask, first=first, start=t[0])
     _post_mask_ylim(ax, t, [r, np.full(len(t), th), np.full(len(t), -th)], mask)
     ax.set_ylabel(ylabel, fontsize=8)
     ax.grid(alpha=0.3)
@@ -351,10 +352,10 @@ def _binary_panels(ax: Any, t: np.ndarray, result: MonitorResult, names: Sequenc
         ax[i].set_ylim(-0.2, 1.2)
         ax[i].set_yticks([0, 1])
         ax[i].set_ylabel(name, fontsize=8)
-        _mark_time(ax[i], onset, mask, first=i == 0)
+        _mark_time(ax[i], onset, mask, first=i == 0, start=t[0])
     ax[0].legend(fontsize=7, loc="upper left")
     _decision_strip(ax[-1], t, result.decisions)
-    _mark_time(ax[-1], onset, mask)
+    _mark_time(ax[-1], onset, mask, start=t[0])
 
 
 def _residual_units(design: Any) -> list[tuple[float, str]]:
@@ -410,7 +411,7 @@ def save_bank_figures(result: MonitorResult, outdir: str | Path, prefix: str = "
     for i, m in enumerate(bank.modes):
         ax.plot(t, rec.y_tacho - result.residuals[:, i], lw=1.0, label=f"model: {m}")
     ax.plot(t, rec.reference, "k--", lw=0.7, label="reference")
-    _mark_time(ax, onset, mask, first=True)
+    _mark_time(ax, onset, mask, first=True, start=t[0])
     _post_mask_ylim(ax, t, [rec.y_tacho, rec.reference] + [rec.y_tacho - result.residuals[:, i]
                                                           for i in range(len(bank.modes))], mask)
     ax.set_xlabel("t [s]")
@@ -477,7 +478,7 @@ def save_figures(result: MonitorResult, outdir: str | Path, prefix: str = "exper
     ax[1].set_xlabel("t [s]")
     for k, a in enumerate(ax):
         a.plot(t, rec.reference, "k--", lw=0.7, label="reference")
-        _mark_time(a, onset, mask, first=k == 0)
+        _mark_time(a, onset, mask, first=k == 0, start=t[0])
         _post_mask_ylim(a, t, [rec.y_encoder if k == 0 else rec.y_tacho, rec.reference], mask)
         a.grid(alpha=0.3)
         a.legend(fontsize=7, loc="lower right", ncol=4)
@@ -485,7 +486,7 @@ def save_figures(result: MonitorResult, outdir: str | Path, prefix: str = "exper
     save(fig, "fig5_outputs")
     fig, ax = plt.subplots(figsize=(8, 3))
     ax.plot(t, rec.u, lw=0.6, label="PWM u (commanded)")
-    _mark_time(ax, onset, mask, first=True)
+    _mark_time(ax, onset, mask, first=True, start=t[0])
     _post_mask_ylim(ax, t, [rec.u], mask)
     ax.set_ylabel("PWM duty cycle u [-]")
     ax.set_xlabel("t [s]")
@@ -554,7 +555,7 @@ def save_robust_figure(result: MonitorResult, outdir: str | Path, prefix: str = 
             ax[i].axhline(sgn * result.thresholds[i] / scale, color="0.4", lw=0.7, ls=":",
                           label="noise threshold (0.1 false alarms/h)" if sgn == 1 else None)
         ax[i].set_ylabel(f"{result.residual_names[i]} [rpm of {design.faults[j]}]")
-        live = t >= mask
+        live = t - t[0] >= mask
         top = 1.15 * max(np.max(up[live, i]) / scale, np.nanmax(np.abs(result.residuals[live, i])) / scale, 1e-12)
         ax[i].set_ylim(-top, top)
         ax[i].grid(alpha=0.3)
@@ -567,10 +568,10 @@ def save_robust_figure(result: MonitorResult, outdir: str | Path, prefix: str = 
     ax[-1].set_xlabel("t [s]")
     ax[-1].grid(alpha=0.3)
     for a in ax:
-        a.axvspan(0, mask, color="0.9", zorder=0)
+        a.axvspan(t[0], t[0] + mask, color="0.9", zorder=0)
         if onset is not None:
             a.axvline(onset, color="k", lw=0.8, ls="-.")
-    ax[-1].annotate("mask (no decisions)", (mask / 2, 0), ha="center", xytext=(0, 6), textcoords="offset points",
+    ax[-1].annotate("mask (no decisions)", (t[0] + mask / 2, 0), ha="center", xytext=(0, 6), textcoords="offset points",
                     fontsize=8)
     if onset is not None:
         ax[0].annotate("fault onset", (onset, 0), xytext=(4, 4), textcoords="offset points", fontsize=8)

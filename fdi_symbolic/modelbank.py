@@ -36,7 +36,16 @@ from .errors import DesignError, SimulationError
 from .model import TransferMatrixModel
 from .parsing import exact_number, is_identifier
 from .realize import DiscreteResidualFilter, realize
-from .runtime import MonitorResult, ResidualMonitor, _factorize, calibrate_thresholds, summarize
+from .runtime import (
+    MonitorResult,
+    ResidualMonitor,
+    _check_rate,
+    _factorize,
+    _gap_lengths,
+    after_mask,
+    calibrate_thresholds,
+    summarize,
+)
 from .servo import SENSORS, ActuatorGain, ActuatorOffset, SensorGain, SensorOffset
 from .signature import NO_FAULT, FaultSignature
 
@@ -163,19 +172,26 @@ class ModelBank:
         """Residuals, flags and the diagnosis over a record (decisions are fault names: ``"no fault"``, ``"f_y2"``...).
 
         Before the mask and whenever no single mode is consistent, the decision is ``"unknown"`` after the mask
-        (``"no fault"`` before it).
+        (``"no fault"`` before it); so is every sample of a gap of non-finite data longer than the monitor's
+        ``max_gap``.  The mask and the delays count from the record's first sample.
         """
         mon = self.monitor()
+        _check_rate(record, self.filter.Ts)
         Z = self.z_of(record)
         t = np.asarray(record.t, dtype=float)
+        clock = np.arange(len(t)) * self.filter.Ts       # from the first sample: the mask and the delays
+        onset = record.fault_onset
+        onset = None if onset is None else float(clock[min(int(np.searchsorted(t, onset)), len(t) - 1)])
         R = mon.residuals(Z)
-        flags, valid = mon.flags(R, t)
+        flags, valid = mon.flags(R, clock)
         modes = mon.decisions(flags)
         codes, names = _factorize(modes)
         mapped = np.array([self.mode_faults.get(m, "unknown") if m != NO_FAULT else "unknown" for m in names],
                           dtype=object)[codes]
-        mapped[t < self.mask] = NO_FAULT
-        res = summarize(t, R, flags, mapped, valid, record.fault_onset, self.thresholds, record,
-                        tuple(self.design.residuals))
+        mapped[~after_mask(len(t), self.filter.Ts, self.mask)] = NO_FAULT
+        invalid = ~np.all(np.isfinite(Z), axis=1)    # invalid for longer than the filters bridge: no mode is known
+        mapped[invalid & (_gap_lengths(invalid) * self.filter.Ts > mon.max_gap)] = "unknown"
+        res = summarize(clock, R, flags, mapped, valid, onset, self.thresholds, record,
+                        tuple(self.design.residuals), times=t)
         res.extra["modes"] = modes
         return res

@@ -4,7 +4,9 @@ A :class:`Record` is what the monitor runs on, what thresholds are calibrated fr
 (:func:`fdi_symbolic.plant.simulate_model`, the servo's own) produce.  Its columns are named after the model's
 signals, so a monitor picks ``z = [y; u]`` by name whatever the column order of the source.  It converts from and to
 numpy arrays, pandas DataFrames and CSV files; the CSV reader is strict (header, field count, numbers, strictly
-increasing finite time stamps, a size limit), while NaN and inf are allowed in the signals (a sensor gap is data).
+increasing finite uniform time stamps, a size limit), while NaN and inf are allowed in the signals (a sensor gap is
+data).  Time stamps with a gap or a change of rate are refused everywhere (:func:`check_time_stamps`) unless the user
+asks for :meth:`Record.resampled`.
 
 Examples
 --------
@@ -30,10 +32,16 @@ from .errors import SimulationError
 from .files import MAX_RECORD_FILE_BYTES, read_text
 from .parsing import is_identifier
 
-__all__ = ["Record", "NO_FAULT_LABEL", "check_csv_time", "fill_labels"]
+__all__ = ["Record", "NO_FAULT_LABEL", "TIME_STEP_TOLERANCE", "check_csv_time", "check_time_stamps", "fill_labels",
+           "sample_time"]
 
 #: the label of a fault-free sample
 NO_FAULT_LABEL = "no fault"
+
+#: the most samples :meth:`Record.resampled` creates (10^8: 0.8 GB per signal)
+MAX_RESAMPLED = 10**8
+
+RESAMPLE_METHODS = ("linear", "hold")
 
 
 def _names(names: Any, what: str) -> tuple[str, ...]:
@@ -59,20 +67,93 @@ def fill_labels(n: int, value: str = NO_FAULT_LABEL) -> np.ndarray:
     return out
 
 
+#: a record is sampled uniformly when every time step is within this fraction of its sample time (plus the float
+#: resolution of its time stamps: a few ulps of the largest |t|, so that epoch time stamps pass); a longer or shorter
+#: step is a gap or a change of rate, which the filters (difference equations at one sample time) cannot read
+TIME_STEP_TOLERANCE = 0.01
+
+
+def _stamp_resolution(t: np.ndarray) -> float:
+    """The rounding error of a difference of two time stamps of *t*: a few ulps of its largest magnitude."""
+    return 4.0 * float(np.spacing(max(abs(float(t[0])), abs(float(t[-1])))))
+
+
+def sample_time(t: Any) -> float | None:
+    """The sample time of uniformly spaced time stamps: ``(t[-1] - t[0]) / (n - 1)`` (None for fewer than two).
+
+    The span over the sample count holds at any magnitude of the stamps: at epoch seconds (``t0 = 1.7e9``) each
+    stamp is rounded to 2.4e-7 s, which spoils a single difference (and the median of them) but not the span.
+
+    Examples
+    --------
+    >>> t = 1.7e9 + np.arange(100001) * 0.001
+    >>> round(sample_time(t), 9), float(np.median(np.diff(t))) == 0.001
+    (0.001, False)
+    """
+    t = np.asarray(t, dtype=float).reshape(-1)
+    return float((t[-1] - t[0]) / (len(t) - 1)) if len(t) > 1 else None
+
+
+def check_time_stamps(t: np.ndarray, where: str, first_line: int | None = None, uniform: bool = True) -> float | None:
+    """Time stamps must be finite, strictly increasing and uniformly sampled; returns their sample time.
+
+    The one check of every record's time axis (:class:`Record`, the servo's record, the CSV readers and the
+    monitor).  Uniform means every step within :data:`TIME_STEP_TOLERANCE` of the median step, plus the float
+    resolution of the stamps (so jitter of a few ulps at epoch magnitudes passes); a gap (missing samples) or a
+    change of rate is refused with the time of the first irregular step, and :meth:`Record.resampled` puts such
+    data on a uniform grid when that is what the user asks for.  The error names *where* the stamps come from and,
+    with *first_line* (the file line of ``t[0]``), the line; else the sample index.  ``uniform=False`` checks
+    finite and increasing only (the input of :meth:`Record.resampled`).
+
+    Examples
+    --------
+    >>> check_time_stamps(np.array([0.0, 0.5, 1.0]), "r.csv", first_line=2)
+    0.5
+    >>> check_time_stamps(np.array([0.0, 0.5, 6.0]), "record")
+    Traceback (most recent call last):
+    ...
+    fdi_symbolic.errors.SimulationError: record sample 2: the time stamps are not uniformly sampled: the step from
+    t = 0.5 to t = 6.0 (5.5 s) is not the record's sample time 0.5 s (a gap or a change of rate): ...
+    """
+    t = np.asarray(t, dtype=float).reshape(-1)
+
+    def at(k: int) -> str:
+        return f"{where} line {k + first_line}" if first_line is not None else f"{where} sample {k}"
+
+    finite = np.isfinite(t)
+    if not finite.all():
+        k = int(np.flatnonzero(~finite)[0])
+        raise SimulationError(f"{at(k)}: time stamp {float(t[k])!r} is not finite")
+    if len(t) < 2:
+        return None
+    d = np.diff(t)
+    if not np.all(d > 0):
+        k = int(np.flatnonzero(d <= 0)[0]) + 1
+        raise SimulationError(f"{at(k)}: time stamps must be strictly increasing ({float(t[k - 1])!r} then {float(t[k])!r})")
+    if not uniform:
+        return None
+    mid = (len(d) - 1) // 2
+    nominal = float(np.partition(d, mid)[mid])       # the lower median: a step of the record, robust to a gap
+    irregular = np.abs(d - nominal) > TIME_STEP_TOLERANCE * nominal + _stamp_resolution(t)
+    if irregular.any():
+        k = int(np.flatnonzero(irregular)[0])
+        raise SimulationError(
+            f"{at(k + 1)}: the time stamps are not uniformly sampled: the step from t = {float(t[k])!r} to t = "
+            f"{float(t[k + 1])!r} ({d[k]:.6g} s) is not the record's sample time {nominal:.6g} s (a gap or a change "
+            "of rate): the filters need one sample time; resample explicitly (Record.resampled, or resample=Ts when "
+            "reading a CSV) to filter it anyway")
+    return sample_time(t)
+
+
 def check_csv_time(t: np.ndarray, name: str) -> None:
-    """Time stamps read from a CSV file must be finite and strictly increasing (the error names the line).
+    """Time stamps read from a CSV file must be finite, strictly increasing and uniform (the error names the line;
+    see :func:`check_time_stamps`).
 
     Examples
     --------
     >>> check_csv_time(np.array([0.0, 0.5]), "r.csv")
     """
-    if not np.all(np.isfinite(t)):
-        k = int(np.flatnonzero(~np.isfinite(t))[0])
-        raise SimulationError(f"{name!r} line {k + 2}: time stamp {t[k]!r} is not finite")
-    if len(t) > 1 and not np.all(np.diff(t) > 0):
-        k = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
-        raise SimulationError(f"{name!r} line {k + 2}: time stamps must be strictly increasing "
-                              f"({t[k - 1]!r} then {t[k]!r})")
+    check_time_stamps(t, repr(name), first_line=2)
 
 
 @dataclass
@@ -110,12 +191,7 @@ class Record:
         except (TypeError, ValueError) as exc:
             raise SimulationError(f"record columns must be numbers of matching lengths ({exc})") from None
         n = len(self.t)
-        if not np.all(np.isfinite(self.t)):
-            raise SimulationError("record time stamps must be finite")
-        if n > 1 and not np.all(np.diff(self.t) > 0):
-            k = int(np.flatnonzero(np.diff(self.t) <= 0)[0]) + 1
-            raise SimulationError(f"record time stamps must be strictly increasing (sample {k}: {self.t[k - 1]!r} then "
-                                  f"{self.t[k]!r})")
+        check_time_stamps(self.t, "record")
         if self.fault_labels is None:
             self.fault_labels = fill_labels(n)
         self.fault_labels = np.asarray(self.fault_labels, dtype=object).reshape(-1)
@@ -130,8 +206,9 @@ class Record:
 
     @property
     def Ts(self) -> float | None:
-        """The median sample interval (None for a single sample)."""
-        return float(np.median(np.diff(self.t))) if len(self.t) > 1 else None
+        """The sample interval, ``(t[-1] - t[0]) / (N - 1)`` (None for a single sample; the time stamps are
+        uniform, see :func:`check_time_stamps`)."""
+        return sample_time(self.t)
 
     @property
     def signals(self) -> tuple[str, ...]:
@@ -204,6 +281,95 @@ class Record:
             raise SimulationError(f"model {model.name!r} has no sample time: give Ts= or [runtime] Ts in the model file")
         return cls.from_array(Z, Ts, model.outputs, model.inputs, t0, fault_labels)
 
+    @classmethod
+    def resampled(cls, t: Any, y: Any, u: Any, outputs: Sequence[str], inputs: Sequence[str], Ts: float,
+                  fault_labels: Any = None, method: str = "linear", max_gap: float | None = None) -> Record:
+        """A record on the uniform grid ``t[0] + k Ts`` (up to the last time stamp) from samples at any times.
+
+        Records whose time stamps have a gap or change rate are refused by the constructor, the CSV readers and the
+        monitor; this is the explicit way to filter them anyway.  The time stamps must be finite and increasing.
+
+        Parameters
+        ----------
+        t, y, u, outputs, inputs, fault_labels
+            As for :class:`Record` (``t`` need not be uniform).
+        Ts : float
+            The new sample time in seconds (the filter's).
+        method : {"linear", "hold"}
+            ``"linear"`` interpolates every signal between the two samples around each grid time; ``"hold"``
+            takes the last sample at or before it (what a sampled-data controller saw).  Fault labels are held.
+        max_gap : float, optional
+            Seconds: grid times strictly inside an interval between two samples longer than this get NaN signals
+            (a gap stays a gap, which the monitor bridges or diagnoses, see ``ResidualMonitor(max_gap=)``).
+            Default: every interval is filled.
+
+        Examples
+        --------
+        >>> rec = Record.resampled([0.0, 1.0, 3.0], [[0.0], [1.0], [3.0]], [[0.0]] * 3, ["y"], ["u"], Ts=0.5)
+        >>> rec.t.tolist(), rec.y[:, 0].tolist()
+        ([0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0], [0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0])
+        >>> Record.resampled([0.0, 1.0, 3.0], [[0.0], [1.0], [3.0]], [[0.0]] * 3, ["y"], ["u"], Ts=0.5,
+        ...                  method="hold", max_gap=1.0).y[:, 0].tolist()
+        [0.0, 0.0, 1.0, nan, nan, nan, 3.0]
+        """
+        if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not math.isfinite(Ts) or Ts <= 0:
+            raise SimulationError(f"Ts must be a positive number of seconds, got {Ts!r}")
+        if method not in RESAMPLE_METHODS:
+            raise SimulationError(f"method must be one of {list(RESAMPLE_METHODS)}, got {method!r}")
+        if max_gap is not None and (isinstance(max_gap, bool) or not isinstance(max_gap, (int, float))
+                                    or math.isnan(max_gap) or max_gap <= 0):
+            raise SimulationError(f"max_gap must be a positive number of seconds (or None), got {max_gap!r}")
+        outputs, inputs = _names(outputs, "outputs"), _names(inputs, "inputs")
+        try:
+            t = np.asarray(t, dtype=float).reshape(-1)
+            Y = np.asarray(y, dtype=float).reshape(len(t), len(outputs))
+            U = np.asarray(u, dtype=float).reshape(len(t), len(inputs))
+        except (TypeError, ValueError) as exc:
+            raise SimulationError(f"record columns must be numbers of matching lengths ({exc})") from None
+        if len(t) == 0:
+            raise SimulationError("resampled needs at least one sample")
+        check_time_stamps(t, "record", uniform=False)
+        labels = fill_labels(len(t)) if fault_labels is None else np.asarray(fault_labels, dtype=object).reshape(-1)
+        if len(labels) != len(t):
+            raise SimulationError(f"fault_labels has {len(labels)} entries, t has {len(t)}")
+        eps = _stamp_resolution(t) + 1e-9 * Ts
+        span = float(t[-1] - t[0])
+        if span / Ts >= MAX_RESAMPLED:
+            raise SimulationError(f"resampling {span:g} s every {Ts:g} s needs more than {MAX_RESAMPLED:.0e} samples "
+                                  "(the limit): resample a shorter record or at a longer Ts")
+        n = int(math.floor((span + eps) / Ts)) + 1
+        grid = t[0] + np.arange(n) * Ts
+        # the last sample at or before each grid time (a grid time within rounding of a stamp is that stamp)
+        left = np.clip(np.searchsorted(t, grid + eps, side="right") - 1, 0, len(t) - 1)
+        data = np.column_stack([Y, U]) if Y.shape[1] + U.shape[1] else np.zeros((len(t), 0))
+        if method == "hold" or len(t) == 1:
+            out = data[left]
+        else:
+            out = np.column_stack([np.interp(grid, t, data[:, j]) for j in range(data.shape[1])]) \
+                if data.shape[1] else np.zeros((n, 0))
+            exact = np.abs(grid - t[left]) <= eps          # on a stamp: that sample (NaN neighbours stay out)
+            out[exact] = data[left[exact]]
+        if max_gap is not None and len(t) > 1:
+            right = np.minimum(left + 1, len(t) - 1)
+            inside = (np.abs(grid - t[left]) > eps) & (t[right] - t[left] > max_gap)
+            out[inside] = np.nan
+        ny = len(outputs)
+        rec = cls(grid, out[:, :ny], out[:, ny:], outputs, inputs, labels[left])
+        rec.meta["resampled"] = {"Ts": float(Ts), "method": method, "max_gap": max_gap, "samples": len(t)}
+        return rec
+
+    def resample(self, Ts: float, method: str = "linear", max_gap: float | None = None) -> Record:
+        """This record at another sample time (see :meth:`resampled`).
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> Record.from_array(np.zeros((3, 2)), Ts=1.0, outputs=["y"], inputs=["u"]).resample(0.5).t.tolist()
+        [0.0, 0.5, 1.0, 1.5, 2.0]
+        """
+        return Record.resampled(self.t, self.y, self.u, self.outputs, self.inputs, Ts, self.fault_labels, method,
+                                max_gap)
+
     def to_frame(self) -> Any:
         """A pandas DataFrame with columns ``t``, the outputs, the inputs and ``fault_label``."""
         import pandas as pd
@@ -249,12 +415,15 @@ class Record:
         return path
 
     @classmethod
-    def from_csv(cls, path: str | Path, outputs: Sequence[str], inputs: Sequence[str]) -> Record:
+    def from_csv(cls, path: str | Path, outputs: Sequence[str], inputs: Sequence[str], resample: float | None = None,
+                 method: str = "linear", max_gap: float | None = None) -> Record:
         """Read a record CSV whose header is ``t``, then the named signals (any order), optionally ``fault_label``.
 
         Strict: the header must hold ``t`` and every named signal once, every row as many fields as the header,
-        every signal field a number and the time stamps finite and strictly increasing; the file must be a
-        regular UTF-8 file of at most ``MAX_RECORD_FILE_BYTES``.  Signal values may be NaN or inf.
+        every signal field a number and the time stamps finite, strictly increasing and uniform (no gap, one rate:
+        :func:`check_time_stamps`); the file must be a regular UTF-8 file of at most ``MAX_RECORD_FILE_BYTES``.
+        Signal values may be NaN or inf.  ``resample=Ts`` accepts any increasing time stamps and puts the samples on
+        the grid ``t[0] + k Ts`` instead (*method* and *max_gap* as for :meth:`resampled`).
 
         Examples
         --------
@@ -293,6 +462,10 @@ class Record:
                 raise SimulationError(f"{name!r} line {k + 2}: non-numeric value in {[r[i] for i in idx]}") from None
         labels = np.array([r[lab] for r in body], dtype=object) if lab is not None else None
         t = data[:, 0]
-        check_csv_time(t, name)
         ny = len(outputs)
+        if resample is not None:
+            check_time_stamps(t, repr(name), first_line=2, uniform=False)
+            return cls.resampled(t, data[:, 1:1 + ny], data[:, 1 + ny:], outputs, inputs, resample, labels, method,
+                                 max_gap)
+        check_csv_time(t, name)
         return cls(t, data[:, 1:1 + ny], data[:, 1 + ny:], outputs, inputs, labels)

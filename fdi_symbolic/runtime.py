@@ -32,12 +32,12 @@ from .codegen import CompiledFilter
 from .errors import SimulationError
 from .model import DEFAULT_SIGNAL_LIMIT
 from .realize import DiscreteResidualFilter
-from .records import Record
+from .records import Record, _stamp_resolution, check_time_stamps
 from .signature import NO_FAULT, FaultSignature
 
 UNKNOWN = "unknown"
 
-__all__ = ["ResidualMonitor", "MonitorStep", "MonitorResult", "calibrate_thresholds", "summarize"]
+__all__ = ["ResidualMonitor", "MonitorStep", "MonitorResult", "after_mask", "calibrate_thresholds", "summarize"]
 
 
 @dataclass
@@ -69,7 +69,11 @@ class MonitorResult:
     is that set.  ``isolation_time`` is the delay from the onset (from the first alarm, for a record without labels)
     to the first sample from which every alarmed sample names the final single fault; None when the final decision
     is not a single fault.  ``false_alarm_count`` counts alarm onsets before the true fault (anywhere, for a
-    fault-free record).
+    fault-free record).  Times are the record's own (``t``, ``detected_at``); delays (``detection_time``,
+    ``isolation_time``) and the mask count from its first sample, so the same data at any ``t[0]`` give the same
+    answer.  ``invalid_signals`` counts the non-finite samples of every signal that has any, and
+    ``unbridged_samples`` the samples decided on them because the signals had been invalid for longer than the
+    ``max_gap`` seconds the filters bridge (see :class:`ResidualMonitor`).
 
     Examples
     --------
@@ -95,6 +99,9 @@ class MonitorResult:
     isolation_time: float | None = None
     first_decision: str | None = None
     labelled: bool = True
+    invalid_signals: dict = field(default_factory=dict)
+    unbridged_samples: int = 0
+    max_gap: float | None = None
 
     def summary(self) -> str:
         det = "not detected" if self.detected_at is None else (
@@ -105,7 +112,15 @@ class MonitorResult:
         alarms = (f"false alarms: {self.false_alarm_count}" if self.labelled else
                   f"alarm onsets: {self.false_alarm_count} (the data carry no fault labels: false alarms cannot be "
                   "told from the fault)")
-        return f"{det}; isolated: {self.isolated}{iso}{first}; {alarms}; invalid samples: {self.invalid_samples}"
+        invalid = ""
+        if self.invalid_signals:
+            invalid = " (non-finite: " + ", ".join(f"{k} {v}" for k, v in self.invalid_signals.items())
+            if self.unbridged_samples:
+                invalid += (f"; {self.unbridged_samples} samples past the {self.max_gap:.3g} s gap the filters "
+                            "bridge, decided on the invalid signals")
+            invalid += ")"
+        return (f"{det}; isolated: {self.isolated}{iso}{first}; {alarms}; invalid samples: {self.invalid_samples}"
+                + invalid)
 
 
 def _as_thresholds(thresholds: Any, nr: int) -> np.ndarray:
@@ -186,11 +201,36 @@ def _factorize(decisions: np.ndarray) -> tuple[np.ndarray, list[str]]:
     return codes.astype(np.intp), [str(u) for u in uniques]
 
 
-def _check_rate(record: Record, Ts: float) -> None:
-    """A record sampled at another rate than the filter would be read at the wrong time scale."""
-    if record.Ts is not None and abs(record.Ts - Ts) > 1e-6 * Ts:
-        raise SimulationError(f"the record is sampled every {record.Ts:g} s, the filter every {Ts:g} s: realize the "
-                              "filter at the record's sample time")
+def _check_rate(record: Any, Ts: float) -> None:
+    """A record must be uniformly sampled (no gap, one rate: :func:`~fdi_symbolic.records.check_time_stamps`) at the
+    filter's rate, else it would be read at the wrong time scale.  The rate is the span over the sample count,
+    compared within the float resolution of the stamps (epoch seconds are rounded to 2.4e-7 s each)."""
+    t = np.asarray(record.t, dtype=float).reshape(-1)
+    check_time_stamps(t, "record")       # again: the columns of a record may have been changed since it was built
+    if len(t) < 2:
+        return
+    span, want = float(t[-1] - t[0]), (len(t) - 1) * Ts
+    if abs(span - want) > 1e-6 * want + _stamp_resolution(t):
+        raise SimulationError(f"the record is sampled every {span / (len(t) - 1):g} s, the filter every {Ts:g} s: "
+                              "realize the filter at the record's sample time")
+
+
+def after_mask(n: int, Ts: float, mask: float) -> np.ndarray:
+    """Which of *n* samples every *Ts* seconds lie at or after *mask* seconds from the first one (the first sample
+    is at 0, whatever the record's time stamps: the same data at another ``t[0]`` are masked alike).
+
+    Examples
+    --------
+    >>> after_mask(5, 0.5, 1.0).tolist()
+    [False, False, True, True, True]
+    """
+    return np.arange(n) * float(Ts) >= mask
+
+
+def _gap_lengths(invalid: np.ndarray) -> np.ndarray:
+    """For every sample, how many consecutive invalid samples end at it (0 at a valid one)."""
+    idx = np.arange(len(invalid))
+    return idx - np.maximum.accumulate(np.where(invalid, -1, idx))
 
 
 def _rising_edges(a: np.ndarray) -> int:
@@ -234,6 +274,17 @@ class ResidualMonitor:
     response_times : array (residuals x faults), optional
         Seconds a residual that sees a fault may take to respond to it (default: from the design's ``Rf``, see
         :func:`~fdi_symbolic.thresholds.response_times`).
+    max_gap : float, optional
+        Seconds of consecutive non-finite samples the filters bridge (default: ``filter.settling_time``, at least
+        one sample; ``math.inf`` bridges any gap).  A sample with NaN or inf leaves the filter state alone and
+        raises no flag; once the gap is longer than *max_gap*, the residuals say nothing about the plant any more
+        and the decision is the sensor fault of the invalid signal (``f_<signal>``) when exactly one measured output
+        is invalid and the signature has that fault, else ``"unknown"``, until a valid sample ends the gap.  A
+        sensor that is NaN throughout is thus never ``"no fault"``.
+
+    The mask, the debounce window, the response times and every delay count samples from the record's first one
+    (``t - t[0]``), never the absolute time stamps: the same data at ``t0 = 0`` or at epoch seconds give the same
+    flags, decisions and delays.
 
     Decisions are set-valued: the faults whose signature is consistent with the residuals (a residual at 1 must see
     the fault; a residual at 0 must be blind to it, or still within its response time since the alarm began),
@@ -253,7 +304,7 @@ class ResidualMonitor:
     def __init__(self, filter: DiscreteResidualFilter, thresholds: Any, mask: float | None = None,
                  signature: FaultSignature | None = None, debounce: tuple[int, int] | None = None,
                  z_offset: Sequence[float] | None = None, ranges: Any = None, upper: Any = None,
-                 response_times: Any = None) -> None:
+                 response_times: Any = None, max_gap: float | None = None) -> None:
         if not isinstance(filter, DiscreteResidualFilter):
             raise SimulationError(f"filter must be a DiscreteResidualFilter, got {type(filter).__name__}")
         if not filter.numeric:
@@ -262,6 +313,12 @@ class ResidualMonitor:
         self.nz, self.nr, self.Ts = filter.nz, filter.nr, filter.Ts
         self.thresholds = _as_thresholds(thresholds, self.nr)
         self.mask = _mask_of(filter, mask)
+        if max_gap is None:
+            max_gap = max(filter.settling_time, filter.Ts)
+        if isinstance(max_gap, bool) or not isinstance(max_gap, (int, float)) or math.isnan(max_gap) or max_gap < 0:
+            raise SimulationError(f"max_gap must be a number of seconds >= 0 (math.inf: bridge any gap), got "
+                                  f"{max_gap!r}")
+        self.max_gap = float(max_gap)
         if signature is None:
             if filter.design is None:
                 raise SimulationError("no signature: pass signature= (the filter has no design)")
@@ -476,6 +533,7 @@ class ResidualMonitor:
         """Zero the filter state, the sample counter and the debounce history."""
         self.x = [0.0] * self.filter.nx
         self.k = 0
+        self._gap = 0                           # consecutive non-finite samples up to the last one
         self._hist: deque = deque(maxlen=self.debounce[1] if self.debounce else 1)
         self._hist_hi: deque = deque(maxlen=self.debounce[1] if self.debounce else 1)
         self._episode: float | None = None      # time of the first sample of the current alarm
@@ -490,7 +548,8 @@ class ResidualMonitor:
     def step(self, y: Sequence[float], u: Sequence[float]) -> MonitorStep:
         """One sample of outputs *y* and inputs *u*; returns residuals, flags and the decision.
 
-        A sample holding NaN or inf gives NaN residuals, no new flags and an unchanged filter state.
+        A sample holding NaN or inf gives NaN residuals, no new flags and an unchanged filter state; after more than
+        ``max_gap`` seconds of such samples the decision names the invalid signal (see the class).
         """
         z = [*y, *u]
         if len(z) != self.nz:
@@ -504,10 +563,17 @@ class ResidualMonitor:
         self.k += 1
         z = [v - o for v, o in zip(raw_z, self._off)]
         if not all(math.isfinite(v) for v in z):
+            self._gap += 1
             flags = (0,) * self.nr
             bad = tuple(int(math.isfinite(v) and not lo <= v <= hi) for v, lo, hi in zip(raw_z, self.lo, self.hi))
-            return MonitorStep((math.nan,) * self.nr, flags, self._absurd(bad) if any(bad) else self._diagnose(flags),
-                               False)
+            if any(bad):
+                d = self._absurd(bad)
+            elif self._gap * self.Ts > self.max_gap:       # longer than the filters bridge: the invalid signals
+                d = self._absurd(tuple(int(not math.isfinite(v)) for v in z))
+            else:
+                d = self._diagnose(flags)
+            return MonitorStep((math.nan,) * self.nr, flags, d, False)
+        self._gap = 0
         if not all(lo <= v <= hi for v, lo, hi in zip(raw_z, self._lo, self._hi)):
             bad = tuple(int(not lo <= v <= hi) for v, lo, hi in zip(raw_z, self._lo, self._hi))
             return MonitorStep((math.nan,) * self.nr, self._zeros, self._absurd(bad), False)
@@ -583,6 +649,7 @@ class ResidualMonitor:
             return (_as_data(record.z(self.filter.inputs), self.nz, list(self.filter.inputs)), record.t,
                     record.fault_onset, record)
         if hasattr(record, "y_encoder") and hasattr(record, "t"):
+            _check_rate(record, self.Ts)
             return (_as_data(self.z_of(record), self.nz, list(self.filter.inputs)), np.asarray(record.t, dtype=float),
                     record.fault_onset, record)
         Z = _as_data(_columns(record, self.filter.inputs), self.nz, list(self.filter.inputs))
@@ -595,10 +662,11 @@ class ResidualMonitor:
     def flags(self, R: np.ndarray, t: np.ndarray, thresholds: Any = None) -> tuple[np.ndarray, np.ndarray]:
         """Binary flags (eq. 10, mask, debounce) of residuals ``R`` at times ``t``; and which samples were valid.
 
+        The mask counts from the first sample (``t[0]``, samples every ``Ts``: :func:`after_mask`), not from t = 0.
         *thresholds* (per residual, or per sample and residual) defaults to the monitor's."""
         th = self.thresholds if thresholds is None else thresholds
         valid = np.all(np.isfinite(R), axis=1)
-        raw = (np.abs(np.nan_to_num(R, nan=0.0)) > th) & valid[:, None] & (t >= self.mask)[:, None]
+        raw = (np.abs(np.nan_to_num(R, nan=0.0)) > th) & valid[:, None] & after_mask(len(R), self.Ts, self.mask)[:, None]
         if self.debounce is None:
             return raw.astype(np.int8), valid
         k, n = self.debounce
@@ -617,21 +685,28 @@ class ResidualMonitor:
     def run(self, record: Any) -> MonitorResult:
         """A whole record: a :class:`~fdi_symbolic.records.Record` (any plant; its columns picked by name, its fault
         labels giving the onset), a :class:`~fdi_symbolic.servo.Record`, or an ``N x nz`` array of ``z`` (sampled
-        at the filter's Ts from t = 0, without labels: every alarm is then counted, none can be called false)."""
+        at the filter's Ts from t = 0, without labels: every alarm is then counted, none can be called false).
+
+        The record's time stamps must be uniform at the filter's Ts; the mask and every delay count from its first
+        sample.  Signals invalid (NaN, inf) for longer than ``max_gap`` are a decision of their own (see the class).
+        """
         Z, t, onset, record = self._unpack(record)
+        n = len(t)
+        clock = np.arange(n) * self.Ts          # seconds from the first sample: mask, response times, delays
+        onset_rel = None if onset is None else float(clock[min(int(np.searchsorted(t, onset)), n - 1)])
         bad, Zs = self.screen(Z)
         R = self.residuals(Zs)
-        flags, valid = self.flags(R, t)
+        flags, valid = self.flags(R, clock)
         up = self.upper_thresholds(Zs)
         if up is None:
             state = flags
         else:
-            high, _ = self.flags(R, t, up)
+            high, _ = self.flags(R, clock, up)
             # below the noise threshold rules a fault out only where the model-error band is empty: otherwise the
             # band can hide the fault's effect as well as produce one
             zero = (flags == 0) & (np.asarray(up) <= self.thresholds[None, :])
             state = np.where(high == 1, 1, np.where(zero, 0, 2)).astype(np.int8)
-        codes, labels = self._decision_codes(state, t)
+        codes, labels = self._decision_codes(state, clock)
 
         def code_of(name: str) -> int:
             if name not in labels:
@@ -643,10 +718,20 @@ class ResidualMonitor:
         overflow = np.flatnonzero(~valid & np.all(np.isfinite(Zs), axis=1))   # finite data, non-finite residuals
         if overflow.size:
             codes[overflow] = code_of(UNKNOWN)
+        nonfinite = ~np.isfinite(Z)
+        invalid = nonfinite.any(axis=1)
+        unbridged = invalid & (_gap_lengths(invalid) * self.Ts > self.max_gap) & ~bad.any(axis=1)
+        if unbridged.any():          # invalid for longer than the filters bridge: decided on the invalid signals
+            which, inv = np.unique(nonfinite[unbridged], axis=0, return_inverse=True)
+            names = np.array([code_of(self._absurd(tuple(int(b) for b in row))) for row in which], dtype=np.intp)
+            codes[unbridged] = names[np.asarray(inv).reshape(-1)]
         decisions = np.array(labels, dtype=object)[codes]
-        res = summarize(t, R, flags, decisions, valid, onset, self.thresholds, record, tuple(self.signature.residuals),
-                        coded=(codes, labels))
+        res = summarize(clock, R, flags, decisions, valid, onset_rel, self.thresholds, record,
+                        tuple(self.signature.residuals), coded=(codes, labels), times=t)
         res.labelled = record is not None
+        counts = nonfinite.sum(axis=0)
+        res.invalid_signals = {name: int(c) for name, c in zip(self.filter.inputs, counts) if c}
+        res.unbridged_samples, res.max_gap = int(unbridged.sum()), self.max_gap
         if up is not None:
             res.extra["upper_thresholds"] = np.asarray(up)
             res.extra["states"] = state
@@ -655,8 +740,13 @@ class ResidualMonitor:
 
 def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.ndarray, valid: np.ndarray,
               onset: float | None, thresholds: np.ndarray, record: Any = None,
-              names: tuple[str, ...] = (), coded: tuple[np.ndarray, list[str]] | None = None) -> MonitorResult:
+              names: tuple[str, ...] = (), coded: tuple[np.ndarray, list[str]] | None = None,
+              times: np.ndarray | None = None) -> MonitorResult:
     """Detection time, isolated fault and false alarms from per-sample decisions (an alarm: not ``"no fault"``).
+
+    Delays are taken on *t* (and *onset* on the same axis); *times*, when given, are the record's own time stamps
+    of the same samples, reported as ``res.t`` and ``res.detected_at`` (a monitor passes the time from the first
+    sample as *t*, so that the delays do not depend on the magnitude of the stamps).
 
     Examples
     --------
@@ -668,6 +758,7 @@ def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.nda
     (0.0, 'f')
     """
     codes, labels = coded if coded is not None else _factorize(decisions)   # (codes into distinct labels)
+    shown = t if times is None else np.asarray(times, dtype=float)
     none = labels.index(NO_FAULT) if NO_FAULT in labels else -1
     alarm = codes != none
     before = alarm if onset is None else alarm & (t < onset)
@@ -677,8 +768,8 @@ def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.nda
     candidates: frozenset = frozenset()
     isolation_time = first = None
     if idx.size:
-        detected_at = float(t[idx[0]])
-        detection_time = None if onset is None else detected_at - onset
+        detected_at = float(shown[idx[0]])
+        detection_time = None if onset is None else float(t[idx[0]]) - onset
         first = labels[codes[idx[0]]]
         tail = codes[idx[0]:][alarm[idx[0]:]]
         counts = np.bincount(tail, minlength=len(labels))
@@ -693,10 +784,10 @@ def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.nda
             other = np.flatnonzero(after & (codes != final_code))
             k = 0 if not other.size else int(np.searchsorted(idx, other[-1], side="right"))
             if k < idx.size:
-                isolation_time = float(t[idx[k]]) - (onset if onset is not None else detected_at)
+                isolation_time = float(t[idx[k]]) - (onset if onset is not None else float(t[idx[0]]))
     else:
         detected_at, detection_time, isolated = None, None, NO_FAULT
-    res = MonitorResult(t, R, flags, decisions, np.asarray(thresholds).copy(), detection_time, detected_at, isolated,
+    res = MonitorResult(shown, R, flags, decisions, np.asarray(thresholds).copy(), detection_time, detected_at, isolated,
                         false_alarms, int(np.sum(~valid)), record, names, candidates=candidates,
                         isolation_time=isolation_time, first_decision=first)
     res.extra["decision_codes"] = (codes, labels)
@@ -707,7 +798,8 @@ def calibrate_thresholds(filter: DiscreteResidualFilter, records: Sequence[Any],
                          quantile: float | None = None, mask: float | None = None,
                          z_offset: Sequence[float] | None = None,
                          floor: float = 0.0, z_of: Any = None) -> np.ndarray:
-    """Thresholds from fault-free records: ``margin * max |r_i|`` (or the given quantile) after the mask.
+    """Thresholds from fault-free records: ``margin * max |r_i|`` (or the given quantile) after the mask (counted from
+    each record's first sample).
 
     Parameters
     ----------
@@ -752,12 +844,13 @@ def calibrate_thresholds(filter: DiscreteResidualFilter, records: Sequence[Any],
         elif hasattr(rec, "fault_labels"):
             if np.any(np.asarray(rec.fault_labels) != NO_FAULT):
                 raise SimulationError("calibration records must be fault-free")
+            _check_rate(rec, filter.Ts)
             Z, t = (z_of(rec) if z_of is not None else rec.z()), np.asarray(rec.t)
         else:       # an (N, nz) array or a mapping of named columns, sampled at the filter's Ts, fault-free
             Z = _as_data(_columns(rec, filter.inputs), filter.nz, list(filter.inputs))
             t = np.arange(Z.shape[0]) * filter.Ts
         R = mon.residuals(Z)
-        keep = (t >= mask) & np.all(np.isfinite(R), axis=1)
+        keep = after_mask(len(t), filter.Ts, mask) & np.all(np.isfinite(R), axis=1)
         samples.append(np.abs(R[keep]))
     A = np.vstack(samples)
     if A.size == 0:

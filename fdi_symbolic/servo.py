@@ -48,7 +48,7 @@ from .injection import (
     register_sensor_aliases,
     sensor_output,
 )
-from .records import check_csv_time
+from .records import check_csv_time, check_time_stamps, sample_time
 
 __all__ = [
     "ServoParams", "Record", "simulate", "simulate_many", "identify", "identification_run", "IdentifiedModel",
@@ -195,6 +195,7 @@ class Record:
         for name in ("u", "y_encoder", "y_tacho", "reference", "fault_labels"):
             if len(getattr(self, name)) != n:
                 raise SimulationError(f"record column {name} has {len(getattr(self, name))} samples, t has {n}")
+        check_time_stamps(self.t, "record")     # finite, increasing, uniform: no gap, one rate
 
     def __len__(self) -> int:
         return len(self.t)
@@ -228,7 +229,7 @@ class Record:
         """Read a record written by :meth:`to_csv`.
 
         Checks the header, that every row has the six fields, that the five numeric columns are numbers and the
-        time stamps finite and strictly increasing; the file must be a regular UTF-8 file of at most
+        time stamps finite, strictly increasing and uniform (no gap, one rate); the file must be a regular UTF-8 file of at most
         ``MAX_RECORD_FILE_BYTES`` (1 GiB).  Signal values may be NaN or inf (a sensor gap is data).
         """
         import io
@@ -257,7 +258,7 @@ class Record:
         t = data[:, 0]
         check_csv_time(t, name)
         labels = np.array([r[5] for r in body], dtype=object)
-        Ts = float(np.median(np.diff(t))) if len(t) > 1 else 0.001
+        Ts = sample_time(t) if len(t) > 1 else 0.001
         return cls(t, data[:, 1], data[:, 2], data[:, 3], data[:, 4], labels, Ts)
 
 
