@@ -172,3 +172,118 @@ def test_campaign_on_the_tanks():
         run_campaign(model=m, duration=t_end)
     with pytest.raises(SimulationError, match="onsets after the end"):
         run_campaign(sc, **{**kw, "duration": 500.0})
+
+
+def _shifted(rec: Record, t0: float) -> Record:
+    return Record(rec.t + t0, rec.y, rec.u, rec.outputs, rec.inputs, rec.fault_labels)
+
+
+@pytest.mark.parametrize("Ts", [0.5, 1.0])
+def test_three_tanks_at_any_start_time_give_the_same_diagnosis(tanks, Ts):
+    """Issue 20.1: the mask and every delay count from the record's first sample and the sample time holds at epoch
+    magnitudes, so the same fault-free and faulty tank records at t0 = 0, 100, -20 and 1.7e9 s (epoch seconds; at
+    the model's 0.5 s and at 1 s) give the same flags, decisions, delays and thresholds."""
+    m, _, t, U, q3 = tanks
+    f = realize(design_structured_residuals(m), params=m.nominal, Ts=Ts)
+    k = slice(None, None, int(Ts / 0.5))
+    U, q3 = U[k], q3[k]
+    cal = simulate_model(m, U, Ts=Ts, disturbances=q3, seed=1)
+    recs = [simulate_model(m, U, Ts=Ts, disturbances=q3, seed=2),
+            simulate_model(m, U, Ts=Ts, faults=[SensorOffset("h3", 0.01, 600.0)], disturbances=q3, seed=3)]
+    th = calibrate_thresholds(f, [cal])
+    ref = [ResidualMonitor(f, th).run(r) for r in recs]
+    assert ref[0].isolated == "no fault" and ref[1].isolated == "f_h3" and ref[1].detection_time < 30.0
+    for t0 in (100.0, -20.0, 1.7e9):
+        assert np.array_equal(calibrate_thresholds(f, [_shifted(cal, t0)]), th)
+        for want, rec in zip(ref, recs):
+            got = ResidualMonitor(f, th).run(_shifted(rec, t0))
+            assert np.array_equal(got.flags, want.flags) and list(got.decisions) == list(want.decisions)
+            assert (got.isolated, got.false_alarm_count, got.detection_time, got.isolation_time, got.candidates) == \
+                (want.isolated, want.false_alarm_count, want.detection_time, want.isolation_time, want.candidates)
+            assert got.t[0] == rec.t[0] + t0 and got.summary().split(";")[1:] == want.summary().split(";")[1:]
+
+
+def _irregular(kind: str) -> np.ndarray:
+    if kind == "gap":                                   # 5 s missing after 3 s
+        return np.r_[np.arange(3000) * 1e-3, 8.0 + np.arange(3000) * 1e-3]
+    return np.r_[np.arange(3000) * 1e-3, 3.0 + np.arange(300) * 1e-2]        # from 3 s on at 10 ms
+
+
+@pytest.mark.parametrize("kind, where, match", [
+    ("gap", "record", "record sample 3000: .*not uniformly sampled: the step from t = 2.999 to t = 8.0 \\(5.001 s\\)"),
+    ("rate", "record", "record sample 3001: .*from t = 3.0 to t = 3.01 \\(0.01 s\\) is not the record's sample "
+                       "time 0.001 s"),
+    ("gap", "csv", "line 3002: .*the step from t = 2.999 to t = 8.0"),
+    ("rate", "csv", "line 3003: .*from t = 3.0 to t = 3.01"),
+    ("gap", "servo", "record sample 3000: .*not uniformly sampled"),
+    ("gap", "servo csv", "line 3002: .*from t = 2.999 to t = 8.0"),
+    ("rate", "monitor", "record sample 3001: .*from t = 3.0 to t = 3.01"),
+])
+def test_gaps_and_rate_changes_are_refused_with_the_first_irregular_step(tmp_path, kind, where, match):
+    """Issue 20.3: time stamps with a 5 s gap or a second part at 10 ms pass no median-based rate check any more:
+    the record, the CSV readers (generic and the servo's) and the monitor refuse them with the first irregular step
+    (one shared check)."""
+    from fdi_symbolic import servo
+
+    t = _irregular(kind)
+    n = len(t)
+    with pytest.raises(SimulationError, match=match):
+        if where == "record":
+            Record(t, np.zeros((n, 2)), np.zeros((n, 1)), ("y1", "y2"), ("u",))
+        elif where == "csv":
+            p = tmp_path / "r.csv"
+            p.write_text("t,y1,y2,u\n" + "".join(f"{float(v)!r},0,0,0\n" for v in t))
+            Record.from_csv(p, ["y1", "y2"], ["u"])
+        elif where == "servo":
+            z = np.zeros(n)
+            servo.Record(t, z, z, z, z, np.full(n, "no fault", dtype=object))
+        elif where == "servo csv":
+            p = tmp_path / "s.csv"
+            p.write_text("t,u,y_encoder,y_tacho,reference,fault_label\n" + "".join(f"{float(v)!r},0,0,0,0,no fault\n"
+                                                                                   for v in t))
+            servo.Record.from_csv(p)
+        else:                                  # time stamps changed after the record was built
+            m = TransferMatrixModel.from_file("models/servo.toml")
+            f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=1e-3)
+            rec = Record.for_model(m, np.zeros((n, 3)))
+            rec.t = t
+            ResidualMonitor(f, 1.0, mask=0.0).run(rec)
+
+
+@pytest.mark.parametrize("Ts", [1e-3, 1e-2, 1.0])
+def test_epoch_time_stamps_with_float_jitter_are_uniform(Ts):
+    """Issue 20.1/20.3: epoch time stamps (1.7e9 s, rounded to 2.4e-7 s each, plus a few ulps of jitter) are uniform
+    at 1 ms, 10 ms and 1 s and read at the filter's rate; the sample time is the span over the count."""
+    from fdi_symbolic.records import check_time_stamps
+
+    rng = np.random.default_rng(0)
+    t = 1.7e9 + np.arange(20000) * Ts
+    t = t + rng.integers(-2, 3, len(t)) * np.spacing(t)          # a few ulps of jitter
+    assert abs(check_time_stamps(t, "r") - Ts) < 1e-9 * Ts + 1e-10
+    rec = Record(t, np.zeros((len(t), 2)), np.zeros((len(t), 1)), ("y1", "y2"), ("u",))
+    m = TransferMatrixModel.from_strings([["1/(s + 1)"], ["2/(s + 1)"]])
+    f = realize(design_structured_residuals(m), params={}, Ts=Ts)
+    res = ResidualMonitor(f, 1.0, mask=0.0).run(rec)
+    assert res.isolated == "no fault" and res.invalid_samples == 0
+    with pytest.raises(SimulationError, match="not uniformly sampled"):
+        Record(np.r_[t[:100], t[100:] + 0.05 * Ts], np.zeros((len(t), 1)), np.zeros((len(t), 1)), ("y",), ("u",))
+
+
+def test_resampling_is_explicit_and_keeps_long_gaps_as_gaps(tmp_path):
+    """Issue 20.3: Record.resampled (and from_csv(resample=Ts)) put irregular samples on a uniform grid on request,
+    by linear interpolation or hold, and leave gaps longer than max_gap as NaN for the monitor to report."""
+    t = _irregular("gap")
+    y = np.column_stack([t, 2 * t])
+    lin = Record.resampled(t, y, np.zeros((len(t), 1)), ["y1", "y2"], ["u"], Ts=1e-3)
+    assert len(lin) == 11000 and lin.Ts == pytest.approx(1e-3) and np.allclose(lin.y[:, 0], lin.t)
+    held = Record.resampled(t, y, np.zeros((len(t), 1)), ["y1", "y2"], ["u"], Ts=1e-3, method="hold", max_gap=0.1)
+    assert np.isnan(held.y[3000:8000]).all() and np.isfinite(np.delete(held.y, np.s_[3000:8000], 0)).all()
+    assert held.y[2999, 0] == pytest.approx(2.999) and held.y[8000, 0] == 8.0
+    p = tmp_path / "r.csv"
+    p.write_text("t,y1,y2,u\n" + "".join(f"{float(v)!r},{float(v)!r},{float(2 * v)!r},0\n" for v in t))
+    assert np.array_equal(Record.from_csv(p, ["y1", "y2"], ["u"], resample=1e-3).y, lin.y)
+    assert len(Record.from_array(np.zeros((3, 3)), 1.0, ["y1", "y2"], ["u"]).resample(0.25)) == 9
+    for kwargs, match in [(dict(Ts=0.0), "Ts must be"), (dict(Ts=1e-3, method="cubic"), "method must be"),
+                          (dict(Ts=1e-3, max_gap=-1.0), "max_gap must be"), (dict(Ts=1e-12), "limit")]:
+        with pytest.raises(SimulationError, match=match):
+            Record.resampled(t, y, np.zeros((len(t), 1)), ["y1", "y2"], ["u"], **kwargs)

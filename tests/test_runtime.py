@@ -216,3 +216,58 @@ def test_any_plant_records_as_arrays_and_named_columns():
     assert res.candidates == frozenset({"f_p"}) and res.detected_at == pytest.approx(20.01, abs=0.05)
     with pytest.raises(SimulationError, match="no columns \\['v'\\]"):
         mon.run({"p": p, "q": q})
+
+
+def test_same_servo_record_at_any_start_time_gives_the_same_diagnosis(setup):
+    """Issue 20.1: the mask counts from the record's first sample, not from t = 0 (at t0 = 100 a fault-free record
+    gave 57 alarms and f_y1|f_u, at t0 = -20 the 5 rpm tacho offset was missed), online, offline and in the
+    calibration, at t0 = 0, 100, -20 and epoch seconds (1.7e9, 1 ms steps rounded to 2.4e-7 s)."""
+    import dataclasses
+
+    free = simulate(duration=6.0, seed=3)
+    fault = simulate(duration=12.0, faults=[SensorOffset("tacho", 5.0, 6.0)], seed=4)
+    mon = setup.monitor()
+    ref = [mon.run(r) for r in (free, fault)]
+    assert ref[0].isolated == "no fault" and ref[0].false_alarm_count == 0 and ref[1].isolated == "f_y2"
+    th = calibrate_thresholds(setup.filter, [free], mask=3.0, z_offset=setup.z_offset)
+    for t0 in (100.0, -20.0, 1.7e9):
+        for want, rec in zip(ref, (free, fault)):
+            got = mon.run(dataclasses.replace(rec, t=rec.t + t0))
+            assert np.array_equal(got.flags, want.flags) and list(got.decisions) == list(want.decisions)
+            assert (got.isolated, got.false_alarm_count, got.detection_time, got.isolation_time) == \
+                (want.isolated, want.false_alarm_count, want.detection_time, want.isolation_time)
+            assert got.detected_at == (None if want.detected_at is None else want.detected_at + t0)
+        shifted = dataclasses.replace(free, t=free.t + t0)
+        assert np.array_equal(calibrate_thresholds(setup.filter, [shifted], mask=3.0, z_offset=setup.z_offset), th)
+
+
+def test_sensor_invalid_longer_than_the_filter_bridges_is_a_diagnosis(setup):
+    """Issue 20.2: a sensor that is NaN throughout said 'no fault'.  A gap of non-finite samples longer than max_gap
+    (default: the filter's settling time) names that sensor's fault (or 'unknown' for an input or several signals)
+    until a valid sample ends it, offline and online alike; short gaps are bridged as before."""
+    mon = setup.monitor()
+    limit = setup.filter.settling_time
+    assert mon.max_gap == limit and 3.0 < limit < 4.0
+    for col, want in (("y_tacho", "f_y2"), ("y_encoder", "f_y1"), ("u", "unknown")):
+        rec = simulate(duration=6.0, seed=5)
+        getattr(rec, col)[:] = np.nan
+        res = mon.run(rec)
+        k = int(np.argmax(np.arange(1, 6001) * 1e-3 > limit))   # the first sample past the bridged gap
+        assert set(res.decisions[:k]) == {"no fault"} and set(res.decisions[k:]) == {want}
+        assert res.isolated == want and res.unbridged_samples == 6000 - k
+        name = {"y_tacho": "y2", "y_encoder": "y1", "u": "u"}[col]
+        assert res.invalid_signals == {name: 6000} and f"non-finite: {name} 6000" in res.summary()
+        mon.reset()
+        online = [mon.step([a, b], [c]).decision for a, b, c in zip(rec.y_encoder, rec.y_tacho, rec.u)]
+        assert online == list(res.decisions)
+    rec = simulate(duration=6.0, seed=6)
+    rec.y_tacho[4000:4100] = np.nan                             # 100 ms: bridged
+    rec.y_tacho[4200:] = np.nan                                 # to the end: 1.8 s, still within the limit
+    rec.y_encoder[4200:] = np.nan
+    res = mon.run(rec)
+    assert res.isolated == "no fault" and res.unbridged_samples == 0 and res.false_alarm_count == 0
+    short = ResidualMonitor(setup.filter, setup.thresholds, mask=3.0, z_offset=setup.z_offset, max_gap=0.5).run(rec)
+    assert set(short.decisions[4701:]) == {"unknown"} and set(short.decisions[4000:4100]) == {"no fault"}
+    for bad in (-1.0, float("nan"), "1", True):
+        with pytest.raises(SimulationError, match="max_gap must be"):
+            ResidualMonitor(setup.filter, 1.0, mask=0.0, max_gap=bad)
