@@ -99,3 +99,24 @@ def test_stuck_tacho_is_unknown_to_the_bank():
 def test_bad_banks(modes, match):
     with pytest.raises(DesignError, match=match):
         ModelBank(servo_model(), modes)
+
+
+def test_bank_gives_the_same_diagnosis_at_any_start_time_and_no_mode_for_a_dead_sensor():
+    """Issue 20.1/20.2 for the bank: its mask counts from the record's first sample (t0 = 100, -20, 1.7e9 give the
+    decisions of t0 = 0), and a tacho that is NaN for longer than the filters bridge is no mode ('unknown')."""
+    import dataclasses
+
+    from fdi_symbolic.experiments import setup_experiment2
+    from fdi_symbolic.servo import simulate
+
+    bank = setup_experiment2()
+    rec = simulate(duration=10.0, faults=[SensorOffset("tacho", 5.0, 5.0)], seed=7)
+    want = bank.run(rec)
+    assert want.isolated == "f_y2" and want.false_alarm_count == 0
+    for t0 in (100.0, -20.0, 1.7e9):
+        got = bank.run(dataclasses.replace(rec, t=rec.t + t0))
+        assert list(got.decisions) == list(want.decisions) and got.detection_time == want.detection_time
+    dead = simulate(duration=6.0, seed=8)
+    dead.y_tacho[:] = np.nan
+    res = bank.run(dead)
+    assert res.isolated == "unknown" and set(res.decisions[-1000:]) == {"unknown"}
