@@ -381,8 +381,12 @@ class Record:
         return pd.DataFrame(data)
 
     @classmethod
-    def from_frame(cls, df: Any, outputs: Sequence[str], inputs: Sequence[str]) -> Record:
+    def from_frame(cls, df: Any, outputs: Sequence[str], inputs: Sequence[str], resample: float | None = None,
+                   method: str = "linear", max_gap: float | None = None) -> Record:
         """A record from a DataFrame with a ``t`` column, the named signals and an optional ``fault_label``.
+
+        The time stamps must be uniform (:func:`check_time_stamps`), unless ``resample=Ts`` asks for the samples on
+        the grid ``t[0] + k Ts`` (*method* and *max_gap* as for :meth:`resampled`).
 
         Examples
         --------
@@ -398,10 +402,13 @@ class Record:
             raise SimulationError(f"the DataFrame has no column(s) {missing}; it has {cols}")
         labels = df["fault_label"].astype(str).to_numpy(dtype=object) if "fault_label" in cols else None
         try:
-            return cls(df["t"].to_numpy(dtype=float), df[list(outputs)].to_numpy(dtype=float).reshape(len(df), -1),
-                       df[list(inputs)].to_numpy(dtype=float).reshape(len(df), -1), outputs, inputs, labels)
+            cols = (df["t"].to_numpy(dtype=float), df[list(outputs)].to_numpy(dtype=float).reshape(len(df), -1),
+                    df[list(inputs)].to_numpy(dtype=float).reshape(len(df), -1))
         except (TypeError, ValueError):
             raise SimulationError("the DataFrame's signal columns must be numbers") from None
+        if resample is not None:
+            return cls.resampled(*cols, outputs, inputs, resample, labels, method, max_gap)
+        return cls(*cols, outputs, inputs, labels)
 
     def to_csv(self, path: str | Path) -> Path:
         """Write the record as CSV: ``t, <outputs>, <inputs>, fault_label`` (a row per sample, exact floats)."""

@@ -282,6 +282,12 @@ def test_resampling_is_explicit_and_keeps_long_gaps_as_gaps(tmp_path):
     p = tmp_path / "r.csv"
     p.write_text("t,y1,y2,u\n" + "".join(f"{float(v)!r},{float(v)!r},{float(2 * v)!r},0\n" for v in t))
     assert np.array_equal(Record.from_csv(p, ["y1", "y2"], ["u"], resample=1e-3).y, lin.y)
+    import pandas as pd
+
+    df = pd.DataFrame({"t": t, "y1": y[:, 0], "y2": y[:, 1], "u": 0.0})
+    assert np.array_equal(Record.from_frame(df, ["y1", "y2"], ["u"], resample=1e-3).y, lin.y)
+    with pytest.raises(SimulationError, match="not uniformly sampled"):
+        Record.from_frame(df, ["y1", "y2"], ["u"])
     assert len(Record.from_array(np.zeros((3, 3)), 1.0, ["y1", "y2"], ["u"]).resample(0.25)) == 9
     for kwargs, match in [(dict(Ts=0.0), "Ts must be"), (dict(Ts=1e-3, method="cubic"), "method must be"),
                           (dict(Ts=1e-3, max_gap=-1.0), "max_gap must be"), (dict(Ts=1e-12), "limit")]:
