@@ -66,7 +66,7 @@ GENERATOR_MAX_INPUTS = 10
 #: sizes beyond which a design is refused at once: its cost grows like the fourth to fifth power of the outputs
 #: (one residual per fault, 2-core machine: 32 outputs 10 s, 40 outputs 39 s, 48 outputs 65 s) and linearly in the
 #: residuals (the servo: 0.07 s each; 400 rows took 29 s); symbolic parameters cost far more (a bar shows the rest)
-MAX_OUTPUTS = 32
+MAX_OUTPUTS = 48
 MAX_INPUTS = 32
 MAX_FAULTS = 64
 MAX_RESIDUALS = 64

@@ -590,8 +590,8 @@ def _wide(nu):
 @pytest.mark.parametrize(
     "make, kwargs, match",
     [
-        (lambda: TransferMatrixModel(sp.Matrix([[1 / (s + i + 1)] for i in range(33)])), {},
-         r"33 outputs: at most 32 are designed \(design.MAX_OUTPUTS\), because the exact design's time grows"),
+        (lambda: TransferMatrixModel(sp.Matrix([[1 / (s + i + 1)] for i in range(49)])), {},
+         r"49 outputs: at most 48 are designed \(design.MAX_OUTPUTS\), because the exact design's time grows"),
         (lambda: _wide(33), {}, r"33 inputs: at most 32 .*design.MAX_INPUTS"),
         (lambda: TransferMatrixModel(sp.Matrix([[1 / (s + 1)], [1 / (s + 2)]])),
          {"faults": {f"p{i}": [1 / (s + i + 1), 0] for i in range(65)}}, r"65 faults: at most 64 .*design.MAX_FAULTS"),
