@@ -604,6 +604,32 @@ def _generic_point(model) -> dict[str, float]:
     return out
 
 
+def _no_new_divisions(full, reduced, K, model) -> bool:
+    """True when every denominator of the *reduced* realization's entries (elements of ``K = QQ(params)``) divides
+    a power of the product of the *full* realization's denominators (the leading coefficients of Q's denominators,
+    which the model requires non-zero), up to factors that cannot vanish: polynomials with coefficients of one sign
+    in parameters declared positive (``J*R + b``)."""
+    positive = {K.symbols.index(p) for p in model.parameters if p.is_positive}
+    allowed = K.one.denom
+    for M in full:
+        for row in M.to_list():
+            for v in row:
+                allowed = allowed.lcm(v.denom)
+
+    def harmless(d) -> bool:
+        while not d.is_ground:
+            g = d.gcd(allowed)
+            if g.is_ground:
+                break
+            d = d.exquo(g)
+        if d.is_ground:
+            return True
+        signs = {c > 0 for c in d.coeffs()}
+        used = {k for monom in d.monoms() for k, e in enumerate(monom) if e}
+        return len(signs) == 1 and used <= positive
+    return all(harmless(v.denom) for M in reduced for row in M.to_list() for v in row)
+
+
 def _realize_symbolic(design: ResidualDesign, Ts: float, method: str) -> DiscreteResidualFilter:
     """Generic minimal realization over QQ(params) and exact Tustin, coefficients left symbolic."""
     model = design.model
@@ -619,6 +645,11 @@ def _realize_symbolic(design: ResidualDesign, Ts: float, method: str) -> Discret
         exact = full
     elif n_full <= SYMBOLIC_REDUCTION_MAX_STATES:
         exact = minimal_realization(*full)
+        if not _no_new_divisions(full, exact, K, model):
+            # the reduction divides by a parameter-dependent quantity that can vanish for valid parameter values
+            # (its pivots): the coefficients would be undefined there and lose their digits near it, so keep the
+            # column-wise realization, which divides only by the leading coefficients of Q's denominators
+            exact = full
     else:
         # the exact reduction over QQ(params) swells beyond practical sizes: keep the column-wise realization, which
         # has the same transfer function and only the filter's own (stable) poles, with n_full - n_min extra states

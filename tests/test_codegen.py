@@ -383,3 +383,37 @@ def test_readme_c_example_compiles_and_runs(tmp_path):
     out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout
     r1, r2, r3 = (float(v.split("=")[1]) for v in out.strip().split("  "))
     assert abs(r1) > 4 and abs(r2) < 0.1 and abs(r3) > 4        # the tacho fault lights r1 and r3 (Table 5)
+
+
+def _ka_model(tmp_path, a: float):
+    """G = [K/(s + a); 1/(s + 2)] with the filter pole at -1: the plant pole -a meets it at a = 1."""
+    path = tmp_path / f"ka{a:g}.toml"
+    path.write_text(f'name = "ka"\ninputs = ["u"]\noutputs = ["y1", "y2"]\n'
+                    f'[parameters.K]\nvalue = 1.5\npositive = true\n[parameters.a]\nvalue = {a!r}\npositive = true\n'
+                    '[transfer]\nG = [["K/(s + a)"], ["1/(s + 2)"]]\n[design]\npoles = [-1.0]\n')
+    m = TransferMatrixModel.from_file(path)
+    return design_structured_residuals(m, **m.design_options())
+
+
+def test_runtime_parameters_without_parameter_dependent_divisions(tmp_path):
+    """No coefficient divides by a - 1: codegen works at the nominal a = 1, and code built at a = 2 run at a = 1
+    equals code built at a = 1 (and the numeric realization there)."""
+    at1 = realize(_ka_model(tmp_path, 1.0), Ts=0.01)
+    at2 = realize(_ka_model(tmp_path, 2.0), Ts=0.01)
+    emit(at1, tmp_path / "one", "ka")
+    emit(at2, tmp_path / "two", "ka")
+    rng = np.random.default_rng(3)
+    Z = rng.normal(size=(2000, 3))
+    ref = realize(_ka_model(tmp_path, 1.0), params={"K": 1.5, "a": 1.0}, Ts=0.01).simulate(Z)
+    R1 = _load_py(tmp_path / "one" / "ka.py").ResidualFilter().run(Z)
+    R2 = _load_py(tmp_path / "two" / "ka.py").ResidualFilter({"a": 1.0}).run(Z)
+    scale = np.max(np.abs(ref), axis=0)
+    assert np.all(np.abs(R1 - ref) <= 1e-9 * scale) and np.all(np.abs(R2 - R1) <= 1e-9 * scale)
+    near = _load_py(tmp_path / "two" / "ka.py").ResidualFilter({"a": 1.0 + 1e-10}).run(Z)
+    assert np.all(np.abs(near - R1) <= 1e-9 * scale)        # no lost digits next to a = 1 either
+    if CC is not None:
+        dll = _compile_shared(tmp_path / "two", "ka")
+        x, R = np.zeros(at2.nx), np.empty((Z.shape[0], at2.nr))
+        p = np.array([1.5, 1.0])
+        assert dll["ka_run"](_ptr(x), _ptr(np.ascontiguousarray(Z)), Z.shape[0], _ptr(p), _ptr(R)) == 0
+        assert np.all(np.abs(R - R1) <= 1e-9 * scale)
