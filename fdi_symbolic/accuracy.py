@@ -186,6 +186,9 @@ def calibrated_record(model: TransferMatrixModel, filt: DiscreteResidualFilter, 
     ((30000, 3), True)
     """
     Z, ok = precision_record(model, filt, n)
+    if not np.all(np.isfinite(Z)):
+        raise CodegenError("cannot measure the single-precision error: the plant's response to the test record "
+                           "overflows double precision at its parameter values; rescale the model's units")
     ok[: min(settling_samples(filt), n // 4)] = False
     R = CompiledFilter(filt).run(Z)
     th = margin * np.max(np.abs(R[ok]), axis=0)

@@ -145,18 +145,34 @@ def interval_range(expr: sp.Expr, bounds: Mapping[sp.Symbol, tuple[float, float]
     idx = [g.reshape(-1) for g in grids]
     n = idx[0].size
     box = {p: (e[i], e[i + 1]) for p, e, i in zip(syms, edges, idx)}
+    where = ", ".join(f"{p} in [{bounds[p][0]:g}, {bounds[p][1]:g}]" for p in syms)
     try:
-        # monotonicity test: where a partial derivative keeps its sign on a sub-box, the extremes lie on the face
-        # where that parameter is at the end that lowers (raises) the expression; fixing it there is exact
-        low, high = dict(box), dict(box)
-        for p in syms:
-            g = _eval(_factored(sp.diff(expr, p)), box, n)
-            up, down = g[0] >= 0, g[1] <= 0
-            a, b = box[p]
-            low[p] = (np.where(up, a, np.where(down, b, a)), np.where(up, a, np.where(down, b, b)))
-            high[p] = (np.where(up, b, np.where(down, a, a)), np.where(up, b, np.where(down, a, b)))
-        lo = _eval(expr, low, n)[0]
-        hi = _eval(expr, high, n)[1]
+        with np.errstate(over="raise", invalid="raise", divide="raise", under="ignore"):
+            # monotonicity test: where a partial derivative keeps its sign on a sub-box, the extremes lie on the face
+            # where that parameter is at the end that lowers (raises) the expression; fixing it there is exact
+            low, high = dict(box), dict(box)
+            for p in syms:
+                g = _eval(_factored(sp.diff(expr, p)), box, n)
+                up, down = g[0] >= 0, g[1] <= 0
+                a, b = box[p]
+                low[p] = (np.where(up, a, np.where(down, b, a)), np.where(up, a, np.where(down, b, b)))
+                high[p] = (np.where(up, b, np.where(down, a, a)), np.where(up, b, np.where(down, a, b)))
+            lo = _eval(expr, low, n)[0]
+            hi = _eval(expr, high, n)[1]
     except ZeroDivisionError:
-        raise DesignError(f"{expr} has a pole inside the parameter box") from None
-    return float(lo.min()), float(hi.max())
+        raise DesignError(f"{_short(expr)} has a pole inside the parameter box ({where}), or its denominator "
+                          "underflows double precision there") from None
+    except FloatingPointError:
+        raise DesignError(f"the range of {_short(expr)} over the parameter box ({where}) overflows double precision: "
+                          "narrow the box or rescale the model's units") from None
+    lo, hi = float(lo.min()), float(hi.max())
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        raise DesignError(f"the range of {_short(expr)} over the parameter box ({where}) overflows double precision: "
+                          "narrow the box or rescale the model's units")
+    return lo, hi
+
+
+def _short(expr: sp.Expr, limit: int = 120) -> str:
+    text = str(expr)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+

@@ -44,6 +44,17 @@ TS_RANGE = (1e-7, 3600.0)
 #: default plausible range of every signal (in its own units) where the model file declares none: finite values
 #: beyond it are a fault of that signal, not data (see ResidualMonitor)
 DEFAULT_SIGNAL_LIMIT = 1e12
+#: magnitudes a parameter value (nominal, bound or run-time value) may have, besides 0: beyond them the products of
+#: parameters in the filter coefficients overflow or underflow double precision (1e308, 1e-308), and no physical
+#: constant in any unit system comes near them
+PARAMETER_RANGE = (1e-100, 1e100)
+
+
+def _check_parameter_magnitude(name: str, v: float, where: str) -> None:
+    if v != 0 and not PARAMETER_RANGE[0] <= abs(v) <= PARAMETER_RANGE[1]:
+        raise ModelError(f"{where}parameter {name!r} = {v!r} is outside the supported magnitudes {PARAMETER_RANGE[0]:g} "
+                         f"... {PARAMETER_RANGE[1]:g} (or 0): the filter coefficients, products of the parameters, would "
+                         "overflow or underflow double precision; rescale the model's units")
 
 
 def _default_names(prefix: str, n: int) -> list[str]:
@@ -241,6 +252,8 @@ def _bounds_of(name: str, value: float | None, spec: Mapping[str, Any], positive
             raise ModelError(f"{where}: parameter {name!r}: expected min <= value <= max, got {lo!r}, {value!r}, {hi!r}")
     if positive and not lo > 0:
         raise ModelError(f"{where}: parameter {name!r} is declared positive but its interval reaches {lo!r}")
+    for v in (lo, hi):
+        _check_parameter_magnitude(name, v, f"{where}: uncertainty of ")
     return (lo, hi)
 
 
@@ -477,6 +490,7 @@ class TransferMatrixModel:
                 raise ModelError(f"parameter {k!r} value {v!r} is not a number") from None
             if not math.isfinite(fv):
                 raise ModelError(f"parameter {k!r} value {v!r} is not finite")
+            _check_parameter_magnitude(k, fv, "")
             if fv <= 0 and any(p.name == k and p.is_positive for p in self.parameters):
                 raise ModelError(f"parameter {k!r} is declared positive, got {v!r}")
             out[k] = fv

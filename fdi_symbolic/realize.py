@@ -357,6 +357,9 @@ def _evaluate(mats, model, values: Mapping[str, float]) -> tuple[np.ndarray, ...
                 if not v.is_finite:
                     raise RealizationError(f"a filter coefficient is undefined at the parameter values {dict(values)}")
                 arr[i, j] = float(v)
+                if not math.isfinite(arr[i, j]):
+                    raise RealizationError(f"a filter coefficient overflows double precision at the parameter values "
+                                           f"{dict(values)}: rescale the model's units or its parameters")
         out.append(arr)
     return tuple(out)
 
@@ -504,7 +507,17 @@ def _to_float(M: DomainMatrix) -> np.ndarray:
     out = np.zeros((rows, cols))
     for i, row in enumerate(M.to_list()):
         for j, v in enumerate(row):
-            out[i, j] = float(v.numerator) / float(v.denominator) if v else 0.0
+            if not v:
+                continue
+            try:
+                out[i, j] = float(v.numerator) / float(v.denominator)
+            except OverflowError:            # numerator or denominator beyond 1e308: divide exactly, then round
+                try:
+                    out[i, j] = int(v.numerator) / int(v.denominator)
+                except OverflowError:
+                    e = len(str(abs(int(v.numerator)))) - len(str(int(v.denominator)))
+                    raise RealizationError(f"a filter coefficient (about 1e{e}) overflows double precision at these "
+                                           "parameter values: rescale the model's units or its parameters") from None
     return out
 
 
@@ -521,6 +534,21 @@ def _check_sampling(Ac: np.ndarray, Ts: float) -> None:
         raise RealizationError(f"Ts = {Ts:g} s is too small for the filter's slowest pole ({slow:.3g} rad/s): "
                                f"|pole| * Ts = {slow * Ts:.3g} < {MIN_POLE_TS:g}, the discrete coefficients would lose "
                                f"all precision; use Ts >= {MIN_POLE_TS / slow:.3g} s")
+
+
+def _check_discrete(Ad: np.ndarray, Ac: np.ndarray, Ts: float) -> None:
+    """The discrete filter in double precision must be finite and keep its poles inside the unit circle (a pole
+    far faster than the sampling, ``|pole| * Ts`` near 1e16, rounds onto ``z = -1`` under Tustin)."""
+    if not Ad.size:
+        return
+    if not np.all(np.isfinite(Ad)):
+        raise RealizationError("the discrete filter's coefficients overflow double precision at these parameter "
+                               "values: rescale the model's units or its parameters")
+    if float(np.max(np.abs(np.linalg.eigvals(Ad)))) >= 1.0:
+        fast = float(np.max(np.abs(np.linalg.eigvals(Ac))))
+        raise RealizationError(f"Ts = {Ts:g} s is too long for the filter's fastest pole ({fast:.3g} rad/s): "
+                               f"|pole| * Ts = {fast * Ts:.3g}, the discrete pole rounds onto the unit circle; use a "
+                               "shorter Ts or slower filter poles")
 
 
 def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, Ts: float | None = None,
@@ -586,6 +614,7 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
         Ad, Bd, Cd, Dd, _ = cont2discrete((Ac, Bc, Cc, Dc), Ts, method=METHODS[method])
     else:
         Ad, Bd, Cd, Dd = Ac, Bc.reshape(0, Dc.shape[1]), Cc.reshape(Dc.shape[0], 0), Dc
+    _check_discrete(np.asarray(Ad), Ac, Ts)
     z = (*model.outputs, *model.inputs)
     return DiscreteResidualFilter(np.asarray(Ad), np.asarray(Bd), np.asarray(Cd), np.asarray(Dd), float(Ts), method,
                                   z, design.residuals, values, (Ac, Bc, Cc, Dc), design)

@@ -85,10 +85,20 @@ def noise_gains(filt: DiscreteResidualFilter) -> np.ndarray:
     ny = len(_outputs(filt))
     A, B, C, D = filt.A, filt.B, filt.C, filt.D
     out = np.zeros((filt.nr, ny))
-    for j in range(ny):
-        b = B[:, j:j + 1]
-        P = solve_discrete_lyapunov(A, b @ b.T) if filt.nx else np.zeros((0, 0))
-        out[:, j] = np.sqrt(np.maximum(np.einsum("ik,kl,il->i", C, P, C) + D[:, j] ** 2, 0.0))
+    if filt.nx and not float(np.max(np.abs(np.linalg.eigvals(A)))) < 1.0:
+        raise SimulationError("the filter has a pole on or outside the unit circle: its noise gains are unbounded")
+    with np.errstate(all="ignore"):
+        for j in range(ny):
+            b = B[:, j:j + 1]
+            try:
+                P = solve_discrete_lyapunov(A, b @ b.T) if filt.nx else np.zeros((0, 0))
+            except (np.linalg.LinAlgError, ValueError):
+                raise SimulationError(f"the noise gains from {_outputs(filt)[j]} cannot be computed: the discrete "
+                                      "Lyapunov equation is singular (a filter pole next to the unit circle)") from None
+            out[:, j] = np.sqrt(np.maximum(np.einsum("ik,kl,il->i", C, P, C) + D[:, j] ** 2, 0.0))
+    if not np.all(np.isfinite(out)):
+        raise SimulationError("the filter's noise gains overflow double precision: rescale the model's units or its "
+                              "parameters")
     return out
 
 

@@ -4,6 +4,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from fdi_symbolic.cli import main
 
 
@@ -70,3 +72,34 @@ def test_notebook_displays():
     f = realize(d, params=m.nominal, Ts=1e-3)
     assert "2 states" in f._repr_html_() and "A =" in str(f)
     assert "runtime parameters K1" in realize(d, Ts=1e-3)._repr_html_()
+
+
+_SERVO = open("models/servo.toml").read()
+_PHYSICAL = open("models/servo_physical.toml").read()
+
+
+@pytest.mark.parametrize("text, args, match", [
+    (_SERVO.replace("value = 3209.7", "value = 1e308", 1), ["codegen"], "'K1' = 1e\\+308 is outside the supported"),
+    (_SERVO.replace("value = 3209.7", "value = 1e308", 1), ["design", "--gains"], "'K1' = 1e\\+308 is outside"),
+    (_SERVO.replace("value = 3209.7", "value = 3209.7\nmin = 1e-300\nmax = 1e300", 1),
+     ["design", "--uncertainty", "--operating-point", "u=0.01"], "uncertainty of parameter 'K1' = 1e-300"),
+    (_SERVO.replace("value = 0.788", "value = 1e-90", 1), ["design", "--gains"], "too long for the filter's fastest pole"),
+    (_SERVO.replace("value = 0.788", "value = 1e-90", 1), ["codegen"], "rounds onto the unit circle"),
+    (_PHYSICAL.replace("uncertainty = 0.1", "min = 1e-90\nmax = 1e90"),
+     ["design", "--uncertainty", "--operating-point", "u=0.0136", "--Ts", "0.001"], "overflows double precision"),
+])
+def test_extreme_parameter_values_give_one_error_line(tmp_path, capsys, text, args, match):
+    """Values beyond double precision's reach: the package's own error, one line, rc 2, no numpy warning first."""
+    import re
+    import warnings
+
+    path = tmp_path / "m.toml"
+    path.write_text(text)
+    cmd = [args[0], str(path), *args[1:]] + (["--out", str(tmp_path / "out")] if args[0] == "codegen" else [])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(cmd) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("fdi-symbolic: error:") and re.search(match, err), err
+    assert not [w for w in caught if issubclass(w.category, RuntimeWarning)]
+    assert not list((tmp_path / "out").glob("*")) if (tmp_path / "out").exists() else True   # nothing written
