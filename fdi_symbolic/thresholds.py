@@ -245,6 +245,54 @@ def _operating_point(design: ResidualDesign, u: Any) -> np.ndarray:
     return _named_vector(u, list(design.model.inputs), "operating-point inputs", "inputs", DesignError, default=0.0)
 
 
+#: points per parameter (at most) of the grid on which the plants of a declared box are tested for stability
+STABILITY_GRID = 11
+
+
+def _unstable_plants(design: ResidualDesign, resp: sp.Matrix, syms: list, bounds: Mapping[str, tuple]) -> str | None:
+    """Where the model-error response ``W(theta0) [G(theta) - G(theta0)]`` has a pole with ``Re >= 0`` (an unstable
+    plant) in the declared box, on a grid (vertices included, ``STABILITY_GRID`` points per parameter at most) and
+    ``RANDOM_POINTS`` Sobol points: a description of the unstable part (ranges and an example), or None."""
+    s = design.model.s
+    if not syms:
+        return None
+    n = max(2, min(STABILITY_GRID, int(2000 ** (1.0 / len(syms)))))
+    axes = [np.unique(np.concatenate([np.linspace(*bounds[p.name], n), bounds[p.name]])) for p in syms]
+    pts = np.array(list(itertools.product(*axes)), dtype=float)
+    from scipy.stats import qmc
+
+    lo = np.array([bounds[p.name][0] for p in syms])
+    hi = np.array([bounds[p.name][1] for p in syms])
+    if np.all(hi > lo):
+        pts = np.vstack([pts, qmc.scale(qmc.Sobol(len(syms), seed=0).random(RANDOM_POINTS), lo, hi)])
+    bad = np.zeros(len(pts), dtype=bool)
+    for e in resp:
+        e = sp.cancel(e)
+        den = sp.fraction(e)[1]
+        if e == 0 or not den.has(s):
+            continue
+        coeffs = sp.Poly(den, s).all_coeffs()
+        f = sp.lambdify(syms, coeffs, "numpy")
+        with np.errstate(all="ignore"):
+            c = np.array([np.broadcast_to(np.asarray(v, dtype=float), (len(pts),))
+                          for v in f(*pts.T)]).T                    # points x (degree + 1), highest power first
+            lead = c[:, 0]
+            ok = np.isfinite(c).all(axis=1) & (lead != 0)
+            comp = np.zeros((len(pts), c.shape[1] - 1, c.shape[1] - 1))
+            comp[:, 0, :] = -c[:, 1:] / np.where(lead != 0, lead, 1.0)[:, None]
+            comp[:, np.arange(1, c.shape[1] - 1), np.arange(c.shape[1] - 2)] = 1.0
+            comp[~ok] = 0.0
+            re = np.max(np.real(np.linalg.eigvals(comp)), axis=1) if c.shape[1] > 1 else np.zeros(len(pts))
+        bad |= ~ok | (re >= 0)
+    if not bad.any():
+        return None
+    where = ", ".join(f"{p} in [{pts[bad, k].min():g}, {pts[bad, k].max():g}]" for k, p in enumerate(syms))
+    example = ", ".join(f"{p} = {v:g}" for p, v in zip(syms, pts[np.argmax(bad)]))
+    box = ", ".join(f"{p} in [{bounds[p.name][0]:g}, {bounds[p.name][1]:g}]" for p in syms)
+    return (f"the declared box ({box}) contains unstable plants, about {where} (e.g. {example}): their model error "
+            "grows without bound; narrow the parameter bounds to stable plants")
+
+
 def model_error_bound(design: ResidualDesign, u: Any, params: Mapping[str, float] | None = None) -> np.ndarray:
     """Largest steady-state ``|r_i|`` of a fault-free plant in the declared parameter box, at constant inputs *u*.
 
@@ -270,12 +318,18 @@ def model_error_bound(design: ResidualDesign, u: Any, params: Mapping[str, float
     model = design.model
     u0 = _operating_point(design, u)
     s = model.s
-    resp = model_error_response(design, params).subs(s, 0)
+    full = model_error_response(design, params)
+    resp = full.subs(s, 0)
     bounds = dict(model.parameter_bounds)
     syms = [model.parameter(k) for k in sorted(bounds)]
+    free = {x for e in full for x in e.free_symbols}
+    nominal = {model.parameter(k): v for k, v in model.nominal.items()}
+    unstable = _unstable_plants(design, full.subs({p: v for p, v in nominal.items() if p not in syms or p not in free}),
+                                [p for p in syms if p in free], bounds)
+    if unstable:
+        raise DesignError(unstable)
     free = {x for e in resp for x in e.free_symbols}
     syms = [p for p in syms if p in free]
-    nominal = {model.parameter(k): v for k, v in model.nominal.items()}
     rest = {p: v for p, v in nominal.items() if p not in syms}
     static = resp.subs(rest) * sp.Matrix(u0.tolist())
     box = {p: bounds[p.name] for p in syms}
@@ -383,6 +437,9 @@ class ModelErrorEnvelope:
         syms = [model.parameter(k) for k in sorted(bounds) if model.parameter(k) in free]
         nominal = {model.parameter(k): v for k, v in model.nominal.items()}
         resp = resp.subs({p: v for p, v in nominal.items() if p not in syms})
+        unstable = _unstable_plants(design, resp, syms, bounds)
+        if unstable:
+            raise DesignError(unstable)
         nr, nu = resp.shape
         self.Ts = float(Ts)
         self.coef = np.zeros((nr, nu))

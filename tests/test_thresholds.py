@@ -198,3 +198,21 @@ def test_cli_uncertainty_needs_noise_and_Ts(tmp_path, capsys):
     assert main(["design", str(p), "--uncertainty"]) == 2
     assert "no sample time" in capsys.readouterr().err
     assert main(["design", str(p), "--uncertainty", "--Ts", "0.01"]) == 0
+
+
+def test_box_with_unstable_plants_is_refused_by_bound_and_envelope():
+    """A box reaching c <= 0 in 1/(s^2 + c s + 2) holds unstable plants: the steady-state bound (whose static gain does
+    not depend on c, so it said 0) and the envelope both refuse it, naming the unstable range."""
+    from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+    from fdi_symbolic.errors import DesignError
+    from fdi_symbolic.thresholds import ModelErrorEnvelope, model_error_bound
+
+    m = TransferMatrixModel.from_strings([["K/(s + a)"], ["1/(s^2 + c*s + 2)"]], positive=["K", "a"],
+                                         params={"K": 1.0, "a": 1.0, "c": 1.0})
+    d = design_structured_residuals(m, poles=[-1.0])
+    m.declare_uncertainty(parameters={"c": (-1.0, 1.0)})
+    for build in (lambda: model_error_bound(d, [1.0]), lambda: ModelErrorEnvelope(d, 0.01)):
+        with pytest.raises(DesignError, match=r"contains unstable plants, about c in \[-1, -0\.0[0-9]*\]"):
+            build()
+    m.declare_uncertainty(parameters={"c": (0.5, 1.5)})
+    assert model_error_bound(d, [1.0])[0] == 0.0            # stable box: r1 (blind to y2's channel) still 0
