@@ -211,10 +211,18 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from .experiments import experiment1, save_figures
     from .servo import ActuatorGain, SensorOffset
 
+    model = TransferMatrixModel.from_file(args.model)
+    servo = TransferMatrixModel.from_file(DEFAULT_MODEL)
+    if (model.G, model.outputs, model.inputs) != (servo.G, servo.outputs, servo.inputs) or model.nominal != servo.nominal:
+        # the experiments identify, simulate and monitor the paper's servo rig: another model's design printed above
+        # servo results would be a wrong answer, so the demo refuses it (the generic commands take any model)
+        raise FDIError(f"demo runs the paper's experiments on the simulated servo and needs its model "
+                       f"(models/servo.toml); {args.model!r} is model {model.name!r}: use `fdi-symbolic design`, "
+                       "`structures` and `codegen` on it, or fdi_symbolic.evaluate.run_model_campaign from Python")
     writable_dir(args.out, "--out folder")
     args.normalize, args.poles = None, None
     print("Paper section V: structured residuals of the servo model (eqs. 18-23, Table 5)\n")
-    design = _design_from_args(args)
+    design = design_structured_residuals(model, **_cli_options(model, args))
     print(design)
     design.verify()
     print("exact decoupling verified: Q [G; I] = 0 and blind entries of Rf are zero\n")
@@ -540,7 +548,9 @@ def build_parser() -> argparse.ArgumentParser:
                            "servo_physical.toml's declared set on a 10-50 rpm step/ramp profile")
     cmp_.set_defaults(func=_cmd_compare)
     demo = sub.add_parser("demo", help="the end-to-end demonstration on the paper's servo")
-    demo.add_argument("--model", default=str(DEFAULT_MODEL), help="model file (default: models/servo.toml)")
+    demo.add_argument("--model", default=str(DEFAULT_MODEL),
+                      help="the servo's model file (default: models/servo.toml; the demo simulates the servo rig, "
+                           "other models are refused)")
     demo.add_argument("--out", default="out", help="folder for the figures (default: out)")
     demo.add_argument("--seed", type=_number(int, 0, 2**32 - 1, what="--seed"), default=0, help="noise seed of the scenario runs")
     demo.set_defaults(func=_cmd_demo)

@@ -103,3 +103,11 @@ def test_extreme_parameter_values_give_one_error_line(tmp_path, capsys, text, ar
     assert err.count("\n") == 1 and err.startswith("fdi-symbolic: error:") and re.search(match, err), err
     assert not [w for w in caught if issubclass(w.category, RuntimeWarning)]
     assert not list((tmp_path / "out").glob("*")) if (tmp_path / "out").exists() else True   # nothing written
+
+
+def test_demo_refuses_a_model_other_than_the_servo(tmp_path, capsys):
+    """The demo simulates the servo rig: another model's design above servo results would be a wrong answer."""
+    assert main(["demo", "--model", "models/three_tank.toml", "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr()
+    assert "needs its model (models/servo.toml)" in err.err and "'three_tank'" in err.err and err.out == ""
+    assert not (tmp_path / "out").exists()
