@@ -26,6 +26,7 @@ Examples
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import keyword
@@ -95,7 +96,24 @@ def safe_name(name: object) -> str:
     if name.lower() in _C_HEADERS or name in sys.stdlib_module_names or name in _C_MACROS:
         raise CodegenError(f"name {name!r} would shadow the standard C header <{name}.h> or the Python module "
                            f"{name!r}: choose another name (e.g. {name}_fdi)")
+    if name.lower() in _installed_modules():
+        raise CodegenError(f"name {name!r} would shadow the installed Python package {name!r} (the generated {name}.py "
+                           f"is imported by that name): choose another name (e.g. {name}_fdi)")
     return name
+
+
+@functools.lru_cache(maxsize=1)
+def _installed_modules() -> frozenset[str]:
+    """Lower-case names of the top-level Python modules of the installed distributions (numpy, scipy, casadi,
+    control, ...) and of the packages the generated code or this project import; compared without case, for
+    case-insensitive file systems."""
+    from importlib.metadata import packages_distributions
+
+    try:
+        names = set(packages_distributions())
+    except (OSError, ValueError):         # pragma: no cover - unreadable package metadata
+        names = set()
+    return frozenset(n.lower() for n in names | {"fdi_symbolic", "numpy", "scipy", "casadi", "control", "sympy"})
 
 
 def _identifiers(names: Iterable[str], taken: Iterable[str] = ()) -> dict[str, str]:

@@ -417,3 +417,14 @@ def test_runtime_parameters_without_parameter_dependent_divisions(tmp_path):
         p = np.array([1.5, 1.0])
         assert dll["ka_run"](_ptr(x), _ptr(np.ascontiguousarray(Z)), Z.shape[0], _ptr(p), _ptr(R)) == 0
         assert np.all(np.abs(R - R1) <= 1e-9 * scale)
+
+
+@pytest.mark.parametrize("name", ["numpy", "scipy", "control", "fdi_symbolic", "sympy", "Numpy", "json"])
+def test_names_that_shadow_python_modules_refused(filt, tmp_path, capsys, name):
+    """A generated NAME.py must not shadow an installed package or a standard module it, or its user, imports."""
+    with pytest.raises(CodegenError, match=f"would shadow the (installed Python package|standard C header).*'{name}'"):
+        emit(filt, tmp_path / "x", name)
+    assert main(["codegen", str(ROOT / "models" / "servo.toml"), "--name", name, "--out", str(tmp_path / "y")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "would shadow" in err
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
