@@ -313,7 +313,7 @@ def c_source(filt: DiscreteResidualFilter, name: str, precision: str = "double",
     >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
     >>> m = TransferMatrixModel.from_file("models/servo.toml")
     >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
-    >>> "int servo_run(" in c_source(f, "servo")
+    >>> "long servo_run(" in c_source(f, "servo")
     True
     """
     import casadi as ca
@@ -352,7 +352,7 @@ def c_source(filt: DiscreteResidualFilter, name: str, precision: str = "double",
         c_arg, c_set, c_param = "", "", ""
         step_body = f"    (void)p;\n    return {name}_core(x, z, r);"
         run_prep = "    (void)p;\n"
-        run_call = f"{name}_core(x, Z + k * {N}_NZ, R + k * {N}_NR)"
+        run_call = f"{name}_core(x, Zk, Rk)"
     else:
         defaults = ", ".join(_c_num(filt.params.get(n, float("nan"))) for n in filt.runtime_parameters)
         c_arg = ", const double *c"
@@ -392,8 +392,10 @@ static const double {name}_default_p[{N}_NP] = {{ {defaults} }};
                      f"        for (i = 0; i < {N}_NR; ++i) r[i] = (double)NAN;\n        return e;\n    }}\n"
                      f"    return {name}_core(x, z, c, r);")
         run_prep = (f"    double c[{N}_NC + 1];\n    if ({name}_coefficients(p, c)) {{\n"
-                    f"        for (k = 0; k < n * {N}_NR; ++k) R[k] = (double)NAN;\n        return (int)n;\n    }}\n")
-        run_call = f"{name}_core(x, Z + k * {N}_NZ, c, R + k * {N}_NR)"
+                    f"        for (k = 0; k < n; ++k, Rk += {N}_NR) for (i = 0; i < {N}_NR; ++i) Rk[i] = (double)NAN;\n"
+                    f"        return n < 0 ? 0 : n;\n    }}\n")
+        run_call = f"{name}_core(x, Zk, c, Rk)"
+    run_i = "    int i;\n" if coeffs is not None else ""
     n_args = 3 if coeffs is not None else 2
     if form == "compensated":       # x + d with Kahan's carry: x[0..n) the states, x[n..2n) their carries
         update = (f"    for (i = 0; i < {filt.nx}; ++i) {{\n        {R} y = xn[i] - x[{filt.nx} + i];\n"
@@ -449,11 +451,12 @@ int {name}_step({R} *x, const {R} *z, const {R} *p, {R} *r)
 {step_body}
 }}
 
-int {name}_run({R} *x, const {R} *Z, long n, const {R} *p, {R} *R)
+long {name}_run({R} *x, const {R} *Z, long n, const {R} *p, {R} *R)
 {{
-    long k;
-    int bad = 0;
-{run_prep}    for (k = 0; k < n; ++k) bad += {run_call} != 0;
+    long k, bad = 0;
+    const {R} *Zk = Z;
+    {R} *Rk = R;
+{run_i}{run_prep}    for (k = 0; k < n; ++k, Zk += {N}_NZ, Rk += {N}_NR) bad += {run_call} != 0;
     return bad;
 }}
 """
@@ -568,8 +571,9 @@ void {name}_reset({R} *x);
  * Returns 0; returns 1 (r set to NaN, x unchanged) when z holds NaN or inf. */
 int {name}_step({R} *x, const {R} *z, const {R} *p, {R} *r);
 
-/* n samples: Z is n x {N}_NZ and R is n x {N}_NR, row-major. Returns the number of non-finite samples. */
-int {name}_run({R} *x, const {R} *Z, long n, const {R} *p, {R} *R);
+/* n samples: Z is n x {N}_NZ and R is n x {N}_NR, row-major. Returns the number of non-finite samples
+ * (a long, as n: it cannot overflow). */
+long {name}_run({R} *x, const {R} *Z, long n, const {R} *p, {R} *R);
 {extra}
 #ifdef __cplusplus
 }}
@@ -660,6 +664,38 @@ def schur_stable(a):
 '''
 
 
+_PY_SAMPLES = '''
+
+
+def _number(v, what):
+    """A sample value as a float: real numbers only (int, float, numpy numbers; not bool, str, None ...)."""
+    if isinstance(v, bool) or not isinstance(v, Real):
+        raise TypeError(f"{what} must hold {NZ} real numbers {list(INPUTS)}, got {type(v).__name__} {v!r}")
+    return float(v)
+
+
+def _sample(z, what):
+    """The NZ values of one sample z: a list, tuple or 1-D array of real numbers (not a str, set or dict)."""
+    if isinstance(z, (str, bytes, bytearray, set, frozenset, dict)) or not hasattr(z, "__len__") \\
+            or not hasattr(z, "__getitem__"):
+        raise TypeError(f"{what} must be a sequence of {NZ} numbers {list(INPUTS)}, got {type(z).__name__}")
+    if len(z) != NZ:
+        raise ValueError(f"{what} must have {NZ} values {list(INPUTS)}, got {len(z)}")
+    return [v if type(v) is float else _number(v, what) for v in z]
+
+
+def _rows(Z):
+    """The rows of a record Z (N x NZ): a numeric 2-D array, or a sequence of samples (each checked by _sample)."""
+    kind = getattr(getattr(Z, "dtype", None), "kind", None)
+    if kind in ("f", "i", "u") and hasattr(Z, "tolist"):
+        if len(Z.shape) != 2 or Z.shape[1] != NZ:
+            raise ValueError(f"Z must have shape (N, {NZ}) (columns {list(INPUTS)}), got {tuple(Z.shape)}")
+        return Z.tolist()
+    if isinstance(Z, (str, bytes, bytearray, set, frozenset, dict)) or not hasattr(Z, "__iter__"):
+        raise TypeError(f"Z must be an N x {NZ} array or a sequence of samples, got {type(Z).__name__}")
+    return [_sample(row, f"row {k} of Z") for k, row in enumerate(Z.tolist() if hasattr(Z, "tolist") else Z)]'''
+
+
 def python_source(filt: DiscreteResidualFilter, name: str, precision: str = "double", form: str | None = None) -> str:
     """A standalone Python module (standard library only) with ``ResidualFilter``.
 
@@ -747,11 +783,11 @@ def python_source(filt: DiscreteResidualFilter, name: str, precision: str = "dou
     if single:
         prec = ("Single precision: every value is a numpy float32 and every operation that of the generated C, in "
                 "its order,\nso the results are those of the C code bit for bit (this module needs numpy).\n")
-        imports = "from math import isfinite, nan\n\nfrom numpy import float32 as F\n"
+        imports = "from math import isfinite, nan\nfrom numbers import Real\n\nfrom numpy import float32 as F\n"
         conv, zero, rdtype = "F(v)", "F(0.0)", "numpy.float32"
     else:
         prec = "Needs only the standard library; numpy arrays are accepted by run() and returned as numpy arrays.\n"
-        imports = "from math import isfinite, nan\n"
+        imports = "from math import isfinite, nan\nfrom numbers import Real\n"
         conv, zero, rdtype = "float(v)", "0.0", "float"
     return f'''"""Residual filter '{name}' generated by fdi-symbolic from model '{filt.name}'. Do not edit.
 
@@ -777,7 +813,7 @@ PARAMS = {params!r}
 PRECISION = {precision!r}
 FORM = {form!r}
 
-__all__ = ["ResidualFilter", "NX", "NZ", "NR", "TS", "INPUTS", "RESIDUALS", "PARAMETERS", "PARAMS"]{coeff_fn}
+__all__ = ["ResidualFilter", "NX", "NZ", "NR", "TS", "INPUTS", "RESIDUALS", "PARAMETERS", "PARAMS"]{coeff_fn}{_PY_SAMPLES}
 
 
 class ResidualFilter:
@@ -792,9 +828,7 @@ class ResidualFilter:
 
     def step(self, z):
         """Residuals of one sample z (NZ values); NaN residuals and an unchanged state for non-finite z."""
-        if len(z) != NZ:
-            raise ValueError(f"z must have {{NZ}} values {{list(INPUTS)}}, got {{len(z)}}")
-        {zt} = ({conv} for v in z)
+        {zt} = ({conv} for v in _sample(z, "z"))
         if not ({fin}):
             return [nan] * NR
 {cload}{xload}        r = {rtuple}
@@ -802,13 +836,11 @@ class ResidualFilter:
 
     def run(self, Z):
         """Residuals of a whole record Z (N x NZ, rows are samples); returns N x NR."""
-        rows = Z.tolist() if hasattr(Z, "tolist") else Z
+        rows = _rows(Z)
         out = []
         append = out.append
         bad = (nan,) * NR
 {cload}{xload}        for row in rows:
-            if len(row) != NZ:
-                raise ValueError(f"each row of Z must have {{NZ}} values {{list(INPUTS)}}, got {{len(row)}}")
             {zt} = ({conv} for v in row)
             if not ({fin}):
                 append(bad)
@@ -1349,7 +1381,7 @@ class CompiledFilter:
         P = ctypes.POINTER(ctypes.c_float if self.precision == "single" else ctypes.c_double)
         fn = dll[f"{self.name}_run"]
         fn.argtypes = [P, P, ctypes.c_long, P, P]
-        fn.restype = ctypes.c_int
+        fn.restype = ctypes.c_long
         self._run_c = fn
         self._P = P
         return dll

@@ -56,7 +56,7 @@ def _compile_shared(src_dir: Path, name: str, extra=()) -> ctypes.CDLL:
     dll = ctypes.CDLL(str(lib))
     P = ctypes.POINTER(ctypes.c_double)
     dll[f"{name}_run"].argtypes = [P, P, ctypes.c_long, P, P]
-    dll[f"{name}_run"].restype = ctypes.c_int
+    dll[f"{name}_run"].restype = ctypes.c_long
     dll[f"{name}_step"].argtypes = [P, P, P, P]
     dll[f"{name}_step"].restype = ctypes.c_int
     return dll
@@ -428,3 +428,54 @@ def test_names_that_shadow_python_modules_refused(filt, tmp_path, capsys, name):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "would shadow" in err
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+@pytest.mark.parametrize("call, bad, error, match", [
+    ("step", "123", TypeError, "z must be a sequence of 3 numbers"),
+    ("step", {1.0, 2.0, 3.0}, TypeError, "got set"),
+    ("step", {"y1": 1.0, "y2": 2.0, "u": 3.0}, TypeError, "got dict"),
+    ("step", None, TypeError, "got NoneType"),
+    ("step", 3.0, TypeError, "got float"),
+    ("step", [None, 1.0, 2.0], TypeError, "real numbers .* got NoneType None"),
+    ("step", ["1", 2.0, 3.0], TypeError, "got str '1'"),
+    ("step", [True, 1.0, 2.0], TypeError, "got bool True"),
+    ("step", [1.0, 2.0], ValueError, "must have 3 values"),
+    ("run", "abc", TypeError, "Z must be an N x 3 array"),
+    ("run", None, TypeError, "got NoneType"),
+    ("run", [[1.0, 2.0, 3.0], "abc"], TypeError, "row 1 of Z must be a sequence"),
+    ("run", [[1.0, 2.0, 3.0], [1.0, None, 3.0]], TypeError, "row 1 of Z must hold 3 real numbers"),
+    ("run", np.array([["1", "2", "3"]]), TypeError, "row 0 of Z must hold .* got str"),
+    ("run", np.zeros((2, 2)), ValueError, r"shape \(N, 3\)"),
+    ("run", np.zeros(3), ValueError, r"shape \(N, 3\)"),
+])
+def test_generated_python_validates_samples(emitted, call, bad, error, match):
+    """Samples are real numbers, the right count: strings, sets, dicts and None are refused with a clear error."""
+    f = _load_py(emitted / "servo4.py").ResidualFilter()
+    with pytest.raises(error, match=match):
+        getattr(f, call)(bad)
+    assert f.x == [0.0] * len(f.x)                   # the state is untouched
+    good = [[1.0, 2.0, 0.01], [3.0, 4.0, 0.02]]
+    ref = f.run(good)
+    f.reset()
+    assert f.run([(1, 2, np.float64(0.01)), np.array([3.0, 4.0, 0.02])]) == ref
+    f.reset()
+    assert f.step(np.array([1.0, 2.0, 0.01])) == ref[0] and f.step((3, 4, 0.02)) == ref[1]
+
+
+@needs_cc
+def test_c_run_counts_in_long(tmp_path):
+    """The batch loop's count of non-finite samples has the type of n (long): no int overflow past INT_MAX."""
+    for name, filt_ in (("servo", None), ("ka", realize(_ka_model(tmp_path, 2.0), Ts=0.01))):
+        src = ROOT / "generated" / "servo" if filt_ is None else tmp_path / name
+        if filt_ is not None:
+            emit(filt_, src, name)
+        (tmp_path / "main.c").write_text(
+            f'#include <math.h>\n#include "{name}.h"\n'
+            f'_Static_assert(sizeof({name}_run(0, 0, 0, 0, 0)) == sizeof(long), "run returns a long");\n'
+            f"int main(void) {{ double x[{name.upper()}_NX], Z[4 * {name.upper()}_NZ] = {{0}}, R[4 * {name.upper()}_NR];\n"
+            f"  long bad; {name}_reset(x); Z[1] = NAN; Z[3 * {name.upper()}_NZ] = INFINITY;\n"
+            f"  bad = {name}_run(x, Z, 4L, 0, R); return bad == 2L ? 0 : 1; }}\n")
+        exe = tmp_path / f"main_{name}"
+        subprocess.run([CC, "-std=c11", "-Wall", "-Wextra", "-Wconversion", "-Werror", f"-I{src}", str(tmp_path / "main.c"),
+                        str(src / f"{name}.c"), "-o", str(exe), "-lm"], check=True, capture_output=True)
+        assert subprocess.run([str(exe)]).returncode == 0

@@ -227,11 +227,12 @@ int servo_step(double *x, const double *z, const double *p, double *r)
     return servo_core(x, z, r);
 }
 
-int servo_run(double *x, const double *Z, long n, const double *p, double *R)
+long servo_run(double *x, const double *Z, long n, const double *p, double *R)
 {
-    long k;
-    int bad = 0;
+    long k, bad = 0;
+    const double *Zk = Z;
+    double *Rk = R;
     (void)p;
-    for (k = 0; k < n; ++k) bad += servo_core(x, Z + k * SERVO_NZ, R + k * SERVO_NR) != 0;
+    for (k = 0; k < n; ++k, Zk += SERVO_NZ, Rk += SERVO_NR) bad += servo_core(x, Zk, Rk) != 0;
     return bad;
 }

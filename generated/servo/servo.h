@@ -40,8 +40,9 @@ void servo_reset(double *x);
  * Returns 0; returns 1 (r set to NaN, x unchanged) when z holds NaN or inf. */
 int servo_step(double *x, const double *z, const double *p, double *r);
 
-/* n samples: Z is n x SERVO_NZ and R is n x SERVO_NR, row-major. Returns the number of non-finite samples. */
-int servo_run(double *x, const double *Z, long n, const double *p, double *R);
+/* n samples: Z is n x SERVO_NZ and R is n x SERVO_NR, row-major. Returns the number of non-finite samples
+ * (a long, as n: it cannot overflow). */
+long servo_run(double *x, const double *Z, long n, const double *p, double *R);
 
 #ifdef __cplusplus
 }

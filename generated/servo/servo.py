@@ -11,6 +11,7 @@ True
 """
 
 from math import isfinite, nan
+from numbers import Real
 
 NX = 2
 NZ = 3
@@ -25,6 +26,35 @@ PRECISION = 'double'
 FORM = 'direct'
 
 __all__ = ["ResidualFilter", "NX", "NZ", "NR", "TS", "INPUTS", "RESIDUALS", "PARAMETERS", "PARAMS"]
+
+
+def _number(v, what):
+    """A sample value as a float: real numbers only (int, float, numpy numbers; not bool, str, None ...)."""
+    if isinstance(v, bool) or not isinstance(v, Real):
+        raise TypeError(f"{what} must hold {NZ} real numbers {list(INPUTS)}, got {type(v).__name__} {v!r}")
+    return float(v)
+
+
+def _sample(z, what):
+    """The NZ values of one sample z: a list, tuple or 1-D array of real numbers (not a str, set or dict)."""
+    if isinstance(z, (str, bytes, bytearray, set, frozenset, dict)) or not hasattr(z, "__len__") \
+            or not hasattr(z, "__getitem__"):
+        raise TypeError(f"{what} must be a sequence of {NZ} numbers {list(INPUTS)}, got {type(z).__name__}")
+    if len(z) != NZ:
+        raise ValueError(f"{what} must have {NZ} values {list(INPUTS)}, got {len(z)}")
+    return [v if type(v) is float else _number(v, what) for v in z]
+
+
+def _rows(Z):
+    """The rows of a record Z (N x NZ): a numeric 2-D array, or a sequence of samples (each checked by _sample)."""
+    kind = getattr(getattr(Z, "dtype", None), "kind", None)
+    if kind in ("f", "i", "u") and hasattr(Z, "tolist"):
+        if len(Z.shape) != 2 or Z.shape[1] != NZ:
+            raise ValueError(f"Z must have shape (N, {NZ}) (columns {list(INPUTS)}), got {tuple(Z.shape)}")
+        return Z.tolist()
+    if isinstance(Z, (str, bytes, bytearray, set, frozenset, dict)) or not hasattr(Z, "__iter__"):
+        raise TypeError(f"Z must be an N x {NZ} array or a sequence of samples, got {type(Z).__name__}")
+    return [_sample(row, f"row {k} of Z") for k, row in enumerate(Z.tolist() if hasattr(Z, "tolist") else Z)]
 
 
 class ResidualFilter:
@@ -48,9 +78,7 @@ class ResidualFilter:
 
     def step(self, z):
         """Residuals of one sample z (NZ values); NaN residuals and an unchanged state for non-finite z."""
-        if len(z) != NZ:
-            raise ValueError(f"z must have {NZ} values {list(INPUTS)}, got {len(z)}")
-        z0, z1, z2 = (float(v) for v in z)
+        z0, z1, z2 = (float(v) for v in _sample(z, "z"))
         if not (isfinite(z0) and isfinite(z1) and isfinite(z2)):
             return [nan] * NR
         x0, x1 = self.x
@@ -61,14 +89,12 @@ class ResidualFilter:
 
     def run(self, Z):
         """Residuals of a whole record Z (N x NZ, rows are samples); returns N x NR."""
-        rows = Z.tolist() if hasattr(Z, "tolist") else Z
+        rows = _rows(Z)
         out = []
         append = out.append
         bad = (nan,) * NR
         x0, x1 = self.x
         for row in rows:
-            if len(row) != NZ:
-                raise ValueError(f"each row of Z must have {NZ} values {list(INPUTS)}, got {len(row)}")
             z0, z1, z2 = (float(v) for v in row)
             if not (isfinite(z0) and isfinite(z1) and isfinite(z2)):
                 append(bad)

@@ -279,11 +279,12 @@ int three_tank_step(float *x, const float *z, const float *p, float *r)
     return three_tank_core(x, z, r);
 }
 
-int three_tank_run(float *x, const float *Z, long n, const float *p, float *R)
+long three_tank_run(float *x, const float *Z, long n, const float *p, float *R)
 {
-    long k;
-    int bad = 0;
+    long k, bad = 0;
+    const float *Zk = Z;
+    float *Rk = R;
     (void)p;
-    for (k = 0; k < n; ++k) bad += three_tank_core(x, Z + k * THREE_TANK_NZ, R + k * THREE_TANK_NR) != 0;
+    for (k = 0; k < n; ++k, Zk += THREE_TANK_NZ, Rk += THREE_TANK_NR) bad += three_tank_core(x, Zk, Rk) != 0;
     return bad;
 }

@@ -44,8 +44,9 @@ void three_tank_reset(float *x);
  * Returns 0; returns 1 (r set to NaN, x unchanged) when z holds NaN or inf. */
 int three_tank_step(float *x, const float *z, const float *p, float *r);
 
-/* n samples: Z is n x THREE_TANK_NZ and R is n x THREE_TANK_NR, row-major. Returns the number of non-finite samples. */
-int three_tank_run(float *x, const float *Z, long n, const float *p, float *R);
+/* n samples: Z is n x THREE_TANK_NZ and R is n x THREE_TANK_NR, row-major. Returns the number of non-finite samples
+ * (a long, as n: it cannot overflow). */
+long three_tank_run(float *x, const float *Z, long n, const float *p, float *R);
 
 #ifdef __cplusplus
 }
