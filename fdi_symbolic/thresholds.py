@@ -146,7 +146,12 @@ def residual_noise_std(filt: DiscreteResidualFilter, sigma: Any) -> np.ndarray:
     """
     g = noise_gains(filt)
     s = _sigma_vector(filt, sigma)
-    return np.sqrt((g ** 2) @ (s ** 2))
+    with np.errstate(all="ignore"):
+        std = np.sqrt((g ** 2) @ (s ** 2))
+    if not np.all(np.isfinite(std)):
+        raise SimulationError(f"the residuals' noise std overflows double precision for the sensor noise {s.tolist()}: "
+                              "rescale the model's units")
+    return std
 
 
 def noise_thresholds(filt: DiscreteResidualFilter, sigma: Any, false_alarms_per_hour: float,

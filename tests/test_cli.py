@@ -87,6 +87,7 @@ _PHYSICAL = open("models/servo_physical.toml").read()
     (_SERVO.replace("value = 0.788", "value = 1e-90", 1), ["codegen"], "rounds onto the unit circle"),
     (_PHYSICAL.replace("uncertainty = 0.1", "min = 1e-90\nmax = 1e90"),
      ["design", "--uncertainty", "--operating-point", "u=0.0136", "--Ts", "0.001"], "overflows double precision"),
+    (_SERVO.replace("noise = 0.2 ", "noise = 1e300 ", 1), ["design", "--uncertainty"], "noise std overflows"),
 ])
 def test_extreme_parameter_values_give_one_error_line(tmp_path, capsys, text, args, match):
     """Values beyond double precision's reach: the package's own error, one line, rc 2, no numpy warning first."""
