@@ -254,6 +254,24 @@ def _operating_point(design: ResidualDesign, u: Any) -> np.ndarray:
 STABILITY_GRID = 11
 
 
+def _hurwitz_exact(coeffs) -> bool:
+    """True when the polynomial with these (float) coefficients, highest power first, has every root in the open
+    left half-plane: the Routh array in exact rational arithmetic, every first-column entry of one strict sign."""
+    from fractions import Fraction
+
+    c = [Fraction(float(v)) for v in coeffs]
+    if c[0] < 0:
+        c = [-v for v in c]
+    rows = [c[0::2], c[1::2]]
+    while len(rows) < len(c):
+        a, b = rows[-2], rows[-1]
+        if not b or b[0] <= 0:
+            return False
+        b = b + [Fraction(0)] * (len(a) - len(b))
+        rows.append([a[j + 1] - a[0] * b[j + 1] / b[0] for j in range(len(a) - 1)] or [Fraction(0)])
+    return all(r and r[0] > 0 for r in rows)
+
+
 def _unstable_plants(design: ResidualDesign, resp: sp.Matrix, syms: list, bounds: Mapping[str, tuple]) -> str | None:
     """Where the model-error response ``W(theta0) [G(theta) - G(theta0)]`` has a pole with ``Re >= 0`` (an unstable
     plant) in the declared box, on a grid (vertices included, ``STABILITY_GRID`` points per parameter at most) and
@@ -271,29 +289,54 @@ def _unstable_plants(design: ResidualDesign, resp: sp.Matrix, syms: list, bounds
     if np.all(hi > lo):
         pts = np.vstack([pts, qmc.scale(qmc.Sobol(len(syms), seed=0).random(RANDOM_POINTS), lo, hi)])
     bad = np.zeros(len(pts), dtype=bool)
+    undefined = np.zeros(len(pts), dtype=bool)
+    factors = set()
     for e in resp:
         e = sp.cancel(e)
         den = sp.fraction(e)[1]
-        if e == 0 or not den.has(s):
-            continue
-        coeffs = sp.Poly(den, s).all_coeffs()
+        if e != 0 and den.has(s):
+            factors |= {f for f, _ in sp.factor_list(den)[1] if f.has(s)}
+    for fac in sorted(factors, key=sp.default_sort_key):
+        coeffs = sp.Poly(fac, s).all_coeffs()
         f = sp.lambdify(syms, coeffs, "numpy")
         with np.errstate(all="ignore"):
             c = np.array([np.broadcast_to(np.asarray(v, dtype=float), (len(pts),))
                           for v in f(*pts.T)]).T                    # points x (degree + 1), highest power first
-            lead = c[:, 0]
-            ok = np.isfinite(c).all(axis=1) & (lead != 0)
-            comp = np.zeros((len(pts), c.shape[1] - 1, c.shape[1] - 1))
-            comp[:, 0, :] = -c[:, 1:] / np.where(lead != 0, lead, 1.0)[:, None]
-            comp[:, np.arange(1, c.shape[1] - 1), np.arange(c.shape[1] - 2)] = 1.0
-            comp[~ok] = 0.0
-            re = np.max(np.real(np.linalg.eigvals(comp)), axis=1) if c.shape[1] > 1 else np.zeros(len(pts))
-        bad |= ~ok | (re >= 0)
+            ok = np.isfinite(c).all(axis=1) & (c[:, 0] != 0)
+            # Hurwitz needs coefficients of one strict sign (necessary; sufficient up to degree 2): a sign test,
+            # robust to any scaling, instead of roots of coefficients that span hundreds of decades
+            same = np.all(c > 0, axis=1) | np.all(c < 0, axis=1)
+            unstable = ok & ~same
+            d = c.shape[1] - 1
+            if d > 2:
+                # roots of the polynomial in s / sigma, sigma = |c_d / c_0|^(1/d): roots of magnitude about 1
+                sigma = np.abs(c[:, -1] / c[:, 0]) ** (1.0 / d)
+                cs = c / c[:, :1] * sigma[:, None] ** -np.arange(d + 1)
+                good = ok & same & np.isfinite(cs).all(axis=1)
+                comp = np.zeros((len(pts), d, d))
+                comp[:, 0, :] = -cs[:, 1:]
+                comp[:, np.arange(1, d), np.arange(d - 1)] = 1.0
+                comp[~good] = 0.0
+                re = np.max(np.real(np.linalg.eigvals(comp)), axis=1)
+                # roots in float lose their digits when their magnitudes span many decades: confirm each unstable
+                # verdict by the Routh test in exact arithmetic on the float coefficients
+                suspect = np.flatnonzero(good & (re >= 0))
+                for k in suspect:
+                    re[k] = 0.0 if not _hurwitz_exact(c[k]) else -1.0
+                unstable |= good & (re >= 0)
+                ok &= good | ~same
+        undefined |= ~ok
+        bad |= unstable
+    box = ", ".join(f"{p} in [{bounds[p.name][0]:g}, {bounds[p.name][1]:g}]" for p in syms)
+    if undefined.any() and not bad.any():
+        example = ", ".join(f"{p} = {v:g}" for p, v in zip(syms, pts[np.argmax(undefined)]))
+        return (f"the model error cannot be evaluated over the declared box ({box}): the plant's denominator "
+                f"overflows, underflows or loses its degree (e.g. at {example}); narrow the parameter bounds or rescale "
+                "the model's units")
     if not bad.any():
         return None
     where = ", ".join(f"{p} in [{pts[bad, k].min():g}, {pts[bad, k].max():g}]" for k, p in enumerate(syms))
     example = ", ".join(f"{p} = {v:g}" for p, v in zip(syms, pts[np.argmax(bad)]))
-    box = ", ".join(f"{p} in [{bounds[p.name][0]:g}, {bounds[p.name][1]:g}]" for p in syms)
     return (f"the declared box ({box}) contains unstable plants, about {where} (e.g. {example}): their model error "
             "grows without bound; narrow the parameter bounds to stable plants")
 

@@ -212,7 +212,7 @@ def test_box_with_unstable_plants_is_refused_by_bound_and_envelope():
     d = design_structured_residuals(m, poles=[-1.0])
     m.declare_uncertainty(parameters={"c": (-1.0, 1.0)})
     for build in (lambda: model_error_bound(d, [1.0]), lambda: ModelErrorEnvelope(d, 0.01)):
-        with pytest.raises(DesignError, match=r"contains unstable plants, about c in \[-1, -0\.0[0-9]*\]"):
+        with pytest.raises(DesignError, match=r"contains unstable plants, about c in \[-1, -?0(\.0[0-9]*)?\]"):
             build()
     m.declare_uncertainty(parameters={"c": (0.5, 1.5)})
     assert model_error_bound(d, [1.0])[0] == 0.0            # stable box: r1 (blind to y2's channel) still 0
