@@ -363,6 +363,9 @@ def _evaluate(mats, model, values: Mapping[str, float]) -> tuple[np.ndarray, ...
                 if not v.is_finite:
                     raise RealizationError(f"a filter coefficient is undefined at the parameter values {dict(values)}")
                 arr[i, j] = float(v)
+                if not math.isfinite(arr[i, j]):
+                    raise RealizationError(f"a filter coefficient overflows double precision at the parameter values "
+                                           f"{dict(values)}: rescale the model's units or its parameters")
         out.append(arr)
     return tuple(out)
 
@@ -510,7 +513,17 @@ def _to_float(M: DomainMatrix) -> np.ndarray:
     out = np.zeros((rows, cols))
     for i, row in enumerate(M.to_list()):
         for j, v in enumerate(row):
-            out[i, j] = float(v.numerator) / float(v.denominator) if v else 0.0
+            if not v:
+                continue
+            try:
+                out[i, j] = float(v.numerator) / float(v.denominator)
+            except OverflowError:            # numerator or denominator beyond 1e308: divide exactly, then round
+                try:
+                    out[i, j] = int(v.numerator) / int(v.denominator)
+                except OverflowError:
+                    e = len(str(abs(int(v.numerator)))) - len(str(int(v.denominator)))
+                    raise RealizationError(f"a filter coefficient (about 1e{e}) overflows double precision at these "
+                                           "parameter values: rescale the model's units or its parameters") from None
     return out
 
 
@@ -552,6 +565,21 @@ def _check_states(full: tuple, progress: bool | None) -> None:
             f"{_reduction_seconds(n):.0f} s); lower the plant's order or design fewer residuals")
     if n >= _NOTE_STATES:
         _note(f"realize: reducing {n} states exactly (up to about {_reduction_seconds(n):.0f} s)", show=progress)
+
+
+def _check_discrete(Ad: np.ndarray, Ac: np.ndarray, Ts: float) -> None:
+    """The discrete filter in double precision must be finite and keep its poles inside the unit circle (a pole
+    far faster than the sampling, ``|pole| * Ts`` near 1e16, rounds onto ``z = -1`` under Tustin)."""
+    if not Ad.size:
+        return
+    if not np.all(np.isfinite(Ad)):
+        raise RealizationError("the discrete filter's coefficients overflow double precision at these parameter "
+                               "values: rescale the model's units or its parameters")
+    if float(np.max(np.abs(np.linalg.eigvals(Ad)))) >= 1.0:
+        fast = float(np.max(np.abs(np.linalg.eigvals(Ac))))
+        raise RealizationError(f"Ts = {Ts:g} s is too long for the filter's fastest pole ({fast:.3g} rad/s): "
+                               f"|pole| * Ts = {fast * Ts:.3g}, the discrete pole rounds onto the unit circle; use a "
+                               "shorter Ts or slower filter poles")
 
 
 def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, Ts: float | None = None,
@@ -625,6 +653,7 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
         Ad, Bd, Cd, Dd, _ = cont2discrete((Ac, Bc, Cc, Dc), Ts, method=METHODS[method])
     else:
         Ad, Bd, Cd, Dd = Ac, Bc.reshape(0, Dc.shape[1]), Cc.reshape(Dc.shape[0], 0), Dc
+    _check_discrete(np.asarray(Ad), Ac, Ts)
     z = (*model.outputs, *model.inputs)
     return DiscreteResidualFilter(np.asarray(Ad), np.asarray(Bd), np.asarray(Cd), np.asarray(Dd), float(Ts), method,
                                   z, design.residuals, values, (Ac, Bc, Cc, Dc), design)
@@ -641,6 +670,32 @@ def _generic_point(model) -> dict[str, float]:
     for k, p in enumerate(model.parameters):
         out[p.name] = model.nominal.get(p.name, (1.0 + 0.37 * (k + 1)) * (1 if p.is_positive else -1) ** k)
     return out
+
+
+def _no_new_divisions(full, reduced, K, model) -> bool:
+    """True when every denominator of the *reduced* realization's entries (elements of ``K = QQ(params)``) divides
+    a power of the product of the *full* realization's denominators (the leading coefficients of Q's denominators,
+    which the model requires non-zero), up to factors that cannot vanish: polynomials with coefficients of one sign
+    in parameters declared positive (``J*R + b``)."""
+    positive = {K.symbols.index(p) for p in model.parameters if p.is_positive}
+    allowed = K.one.denom
+    for M in full:
+        for row in M.to_list():
+            for v in row:
+                allowed = allowed.lcm(v.denom)
+
+    def harmless(d) -> bool:
+        while not d.is_ground:
+            g = d.gcd(allowed)
+            if g.is_ground:
+                break
+            d = d.exquo(g)
+        if d.is_ground:
+            return True
+        signs = {c > 0 for c in d.coeffs()}
+        used = {k for monom in d.monoms() for k, e in enumerate(monom) if e}
+        return len(signs) == 1 and used <= positive
+    return all(harmless(v.denom) for M in reduced for row in M.to_list() for v in row)
 
 
 def _realize_symbolic(design: ResidualDesign, Ts: float, method: str, progress: bool | None = None
@@ -660,6 +715,11 @@ def _realize_symbolic(design: ResidualDesign, Ts: float, method: str, progress: 
         exact = full
     elif n_full <= SYMBOLIC_REDUCTION_MAX_STATES:
         exact = minimal_realization(*full)
+        if not _no_new_divisions(full, exact, K, model):
+            # the reduction divides by a parameter-dependent quantity that can vanish for valid parameter values
+            # (its pivots): the coefficients would be undefined there and lose their digits near it, so keep the
+            # column-wise realization, which divides only by the leading coefficients of Q's denominators
+            exact = full
     else:
         # the exact reduction over QQ(params) swells beyond practical sizes: keep the column-wise realization, which
         # has the same transfer function and only the filter's own (stable) poles, with n_full - n_min extra states

@@ -85,10 +85,20 @@ def noise_gains(filt: DiscreteResidualFilter) -> np.ndarray:
     ny = len(_outputs(filt))
     A, B, C, D = filt.A, filt.B, filt.C, filt.D
     out = np.zeros((filt.nr, ny))
-    for j in range(ny):
-        b = B[:, j:j + 1]
-        P = solve_discrete_lyapunov(A, b @ b.T) if filt.nx else np.zeros((0, 0))
-        out[:, j] = np.sqrt(np.maximum(np.einsum("ik,kl,il->i", C, P, C) + D[:, j] ** 2, 0.0))
+    if filt.nx and not float(np.max(np.abs(np.linalg.eigvals(A)))) < 1.0:
+        raise SimulationError("the filter has a pole on or outside the unit circle: its noise gains are unbounded")
+    with np.errstate(all="ignore"):
+        for j in range(ny):
+            b = B[:, j:j + 1]
+            try:
+                P = solve_discrete_lyapunov(A, b @ b.T) if filt.nx else np.zeros((0, 0))
+            except (np.linalg.LinAlgError, ValueError):
+                raise SimulationError(f"the noise gains from {_outputs(filt)[j]} cannot be computed: the discrete "
+                                      "Lyapunov equation is singular (a filter pole next to the unit circle)") from None
+            out[:, j] = np.sqrt(np.maximum(np.einsum("ik,kl,il->i", C, P, C) + D[:, j] ** 2, 0.0))
+    if not np.all(np.isfinite(out)):
+        raise SimulationError("the filter's noise gains overflow double precision: rescale the model's units or its "
+                              "parameters")
     return out
 
 
@@ -136,7 +146,12 @@ def residual_noise_std(filt: DiscreteResidualFilter, sigma: Any) -> np.ndarray:
     """
     g = noise_gains(filt)
     s = _sigma_vector(filt, sigma)
-    return np.sqrt((g ** 2) @ (s ** 2))
+    with np.errstate(all="ignore"):
+        std = np.sqrt((g ** 2) @ (s ** 2))
+    if not np.all(np.isfinite(std)):
+        raise SimulationError(f"the residuals' noise std overflows double precision for the sensor noise {s.tolist()}: "
+                              "rescale the model's units")
+    return std
 
 
 def noise_thresholds(filt: DiscreteResidualFilter, sigma: Any, false_alarms_per_hour: float,
@@ -235,6 +250,97 @@ def _operating_point(design: ResidualDesign, u: Any) -> np.ndarray:
     return _named_vector(u, list(design.model.inputs), "operating-point inputs", "inputs", DesignError, default=0.0)
 
 
+#: points per parameter (at most) of the grid on which the plants of a declared box are tested for stability
+STABILITY_GRID = 11
+
+
+def _hurwitz_exact(coeffs) -> bool:
+    """True when the polynomial with these (float) coefficients, highest power first, has every root in the open
+    left half-plane: the Routh array in exact rational arithmetic, every first-column entry of one strict sign."""
+    from fractions import Fraction
+
+    c = [Fraction(float(v)) for v in coeffs]
+    if c[0] < 0:
+        c = [-v for v in c]
+    rows = [c[0::2], c[1::2]]
+    while len(rows) < len(c):
+        a, b = rows[-2], rows[-1]
+        if not b or b[0] <= 0:
+            return False
+        b = b + [Fraction(0)] * (len(a) - len(b))
+        rows.append([a[j + 1] - a[0] * b[j + 1] / b[0] for j in range(len(a) - 1)] or [Fraction(0)])
+    return all(r and r[0] > 0 for r in rows)
+
+
+def _unstable_plants(design: ResidualDesign, resp: sp.Matrix, syms: list, bounds: Mapping[str, tuple]) -> str | None:
+    """Where the model-error response ``W(theta0) [G(theta) - G(theta0)]`` has a pole with ``Re >= 0`` (an unstable
+    plant) in the declared box, on a grid (vertices included, ``STABILITY_GRID`` points per parameter at most) and
+    ``RANDOM_POINTS`` Sobol points: a description of the unstable part (ranges and an example), or None."""
+    s = design.model.s
+    if not syms:
+        return None
+    n = max(2, min(STABILITY_GRID, int(2000 ** (1.0 / len(syms)))))
+    axes = [np.unique(np.concatenate([np.linspace(*bounds[p.name], n), bounds[p.name]])) for p in syms]
+    pts = np.array(list(itertools.product(*axes)), dtype=float)
+    from scipy.stats import qmc
+
+    lo = np.array([bounds[p.name][0] for p in syms])
+    hi = np.array([bounds[p.name][1] for p in syms])
+    if np.all(hi > lo):
+        pts = np.vstack([pts, qmc.scale(qmc.Sobol(len(syms), seed=0).random(RANDOM_POINTS), lo, hi)])
+    bad = np.zeros(len(pts), dtype=bool)
+    undefined = np.zeros(len(pts), dtype=bool)
+    factors = set()
+    for e in resp:
+        e = sp.cancel(e)
+        den = sp.fraction(e)[1]
+        if e != 0 and den.has(s):
+            factors |= {f for f, _ in sp.factor_list(den)[1] if f.has(s)}
+    for fac in sorted(factors, key=sp.default_sort_key):
+        coeffs = sp.Poly(fac, s).all_coeffs()
+        f = sp.lambdify(syms, coeffs, "numpy")
+        with np.errstate(all="ignore"):
+            c = np.array([np.broadcast_to(np.asarray(v, dtype=float), (len(pts),))
+                          for v in f(*pts.T)]).T                    # points x (degree + 1), highest power first
+            ok = np.isfinite(c).all(axis=1) & (c[:, 0] != 0)
+            # Hurwitz needs coefficients of one strict sign (necessary; sufficient up to degree 2): a sign test,
+            # robust to any scaling, instead of roots of coefficients that span hundreds of decades
+            same = np.all(c > 0, axis=1) | np.all(c < 0, axis=1)
+            unstable = ok & ~same
+            d = c.shape[1] - 1
+            if d > 2:
+                # roots of the polynomial in s / sigma, sigma = |c_d / c_0|^(1/d): roots of magnitude about 1
+                sigma = np.abs(c[:, -1] / c[:, 0]) ** (1.0 / d)
+                cs = c / c[:, :1] * sigma[:, None] ** -np.arange(d + 1)
+                good = ok & same & np.isfinite(cs).all(axis=1)
+                comp = np.zeros((len(pts), d, d))
+                comp[:, 0, :] = -cs[:, 1:]
+                comp[:, np.arange(1, d), np.arange(d - 1)] = 1.0
+                comp[~good] = 0.0
+                re = np.max(np.real(np.linalg.eigvals(comp)), axis=1)
+                # roots in float lose their digits when their magnitudes span many decades: confirm each unstable
+                # verdict by the Routh test in exact arithmetic on the float coefficients
+                suspect = np.flatnonzero(good & (re >= 0))
+                for k in suspect:
+                    re[k] = 0.0 if not _hurwitz_exact(c[k]) else -1.0
+                unstable |= good & (re >= 0)
+                ok &= good | ~same
+        undefined |= ~ok
+        bad |= unstable
+    box = ", ".join(f"{p} in [{bounds[p.name][0]:g}, {bounds[p.name][1]:g}]" for p in syms)
+    if undefined.any() and not bad.any():
+        example = ", ".join(f"{p} = {v:g}" for p, v in zip(syms, pts[np.argmax(undefined)]))
+        return (f"the model error cannot be evaluated over the declared box ({box}): the plant's denominator "
+                f"overflows, underflows or loses its degree (e.g. at {example}); narrow the parameter bounds or rescale "
+                "the model's units")
+    if not bad.any():
+        return None
+    where = ", ".join(f"{p} in [{pts[bad, k].min():g}, {pts[bad, k].max():g}]" for k, p in enumerate(syms))
+    example = ", ".join(f"{p} = {v:g}" for p, v in zip(syms, pts[np.argmax(bad)]))
+    return (f"the declared box ({box}) contains unstable plants, about {where} (e.g. {example}): their model error "
+            "grows without bound; narrow the parameter bounds to stable plants")
+
+
 def model_error_bound(design: ResidualDesign, u: Any, params: Mapping[str, float] | None = None) -> np.ndarray:
     """Largest steady-state ``|r_i|`` of a fault-free plant in the declared parameter box, at constant inputs *u*.
 
@@ -260,12 +366,18 @@ def model_error_bound(design: ResidualDesign, u: Any, params: Mapping[str, float
     model = design.model
     u0 = _operating_point(design, u)
     s = model.s
-    resp = model_error_response(design, params).subs(s, 0)
+    full = model_error_response(design, params)
+    resp = full.subs(s, 0)
     bounds = dict(model.parameter_bounds)
     syms = [model.parameter(k) for k in sorted(bounds)]
+    free = {x for e in full for x in e.free_symbols}
+    nominal = {model.parameter(k): v for k, v in model.nominal.items()}
+    unstable = _unstable_plants(design, full.subs({p: v for p, v in nominal.items() if p not in syms or p not in free}),
+                                [p for p in syms if p in free], bounds)
+    if unstable:
+        raise DesignError(unstable)
     free = {x for e in resp for x in e.free_symbols}
     syms = [p for p in syms if p in free]
-    nominal = {model.parameter(k): v for k, v in model.nominal.items()}
     rest = {p: v for p, v in nominal.items() if p not in syms}
     static = resp.subs(rest) * sp.Matrix(u0.tolist())
     box = {p: bounds[p.name] for p in syms}
@@ -373,6 +485,9 @@ class ModelErrorEnvelope:
         syms = [model.parameter(k) for k in sorted(bounds) if model.parameter(k) in free]
         nominal = {model.parameter(k): v for k, v in model.nominal.items()}
         resp = resp.subs({p: v for p, v in nominal.items() if p not in syms})
+        unstable = _unstable_plants(design, resp, syms, bounds)
+        if unstable:
+            raise DesignError(unstable)
         nr, nu = resp.shape
         self.Ts = float(Ts)
         self.coef = np.zeros((nr, nu))

@@ -56,7 +56,7 @@ def _compile_shared(src_dir: Path, name: str, extra=()) -> ctypes.CDLL:
     dll = ctypes.CDLL(str(lib))
     P = ctypes.POINTER(ctypes.c_double)
     dll[f"{name}_run"].argtypes = [P, P, ctypes.c_long, P, P]
-    dll[f"{name}_run"].restype = ctypes.c_int
+    dll[f"{name}_run"].restype = ctypes.c_long
     dll[f"{name}_step"].argtypes = [P, P, P, P]
     dll[f"{name}_step"].restype = ctypes.c_int
     return dll
@@ -497,3 +497,99 @@ def test_compiled_filter_pickles_and_deep_copies_with_its_state(filt, precision,
         c.reset()
         cf.reset()
         assert np.array_equal(c.run(Z), cf.run(Z))
+
+
+def _ka_model(tmp_path, a: float):
+    """G = [K/(s + a); 1/(s + 2)] with the filter pole at -1: the plant pole -a meets it at a = 1."""
+    path = tmp_path / f"ka{a:g}.toml"
+    path.write_text(f'name = "ka"\ninputs = ["u"]\noutputs = ["y1", "y2"]\n'
+                    f'[parameters.K]\nvalue = 1.5\npositive = true\n[parameters.a]\nvalue = {a!r}\npositive = true\n'
+                    '[transfer]\nG = [["K/(s + a)"], ["1/(s + 2)"]]\n[design]\npoles = [-1.0]\n')
+    m = TransferMatrixModel.from_file(path)
+    return design_structured_residuals(m, **m.design_options())
+
+
+def test_runtime_parameters_without_parameter_dependent_divisions(tmp_path):
+    """No coefficient divides by a - 1: codegen works at the nominal a = 1, and code built at a = 2 run at a = 1
+    equals code built at a = 1 (and the numeric realization there)."""
+    at1 = realize(_ka_model(tmp_path, 1.0), Ts=0.01)
+    at2 = realize(_ka_model(tmp_path, 2.0), Ts=0.01)
+    emit(at1, tmp_path / "one", "ka")
+    emit(at2, tmp_path / "two", "ka")
+    rng = np.random.default_rng(3)
+    Z = rng.normal(size=(2000, 3))
+    ref = realize(_ka_model(tmp_path, 1.0), params={"K": 1.5, "a": 1.0}, Ts=0.01).simulate(Z)
+    R1 = _load_py(tmp_path / "one" / "ka.py").ResidualFilter().run(Z)
+    R2 = _load_py(tmp_path / "two" / "ka.py").ResidualFilter({"a": 1.0}).run(Z)
+    scale = np.max(np.abs(ref), axis=0)
+    assert np.all(np.abs(R1 - ref) <= 1e-9 * scale) and np.all(np.abs(R2 - R1) <= 1e-9 * scale)
+    near = _load_py(tmp_path / "two" / "ka.py").ResidualFilter({"a": 1.0 + 1e-10}).run(Z)
+    assert np.all(np.abs(near - R1) <= 1e-9 * scale)        # no lost digits next to a = 1 either
+    if CC is not None:
+        dll = _compile_shared(tmp_path / "two", "ka")
+        x, R = np.zeros(at2.nx), np.empty((Z.shape[0], at2.nr))
+        p = np.array([1.5, 1.0])
+        assert dll["ka_run"](_ptr(x), _ptr(np.ascontiguousarray(Z)), Z.shape[0], _ptr(p), _ptr(R)) == 0
+        assert np.all(np.abs(R - R1) <= 1e-9 * scale)
+
+
+@pytest.mark.parametrize("name", ["numpy", "scipy", "control", "fdi_symbolic", "sympy", "Numpy", "json"])
+def test_names_that_shadow_python_modules_refused(filt, tmp_path, capsys, name):
+    """A generated NAME.py must not shadow an installed package or a standard module it, or its user, imports."""
+    with pytest.raises(CodegenError, match=f"would shadow the (installed Python package|standard C header).*'{name}'"):
+        emit(filt, tmp_path / "x", name)
+    assert main(["codegen", str(ROOT / "models" / "servo.toml"), "--name", name, "--out", str(tmp_path / "y")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "would shadow" in err
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+@pytest.mark.parametrize("call, bad, error, match", [
+    ("step", "123", TypeError, "z must be a sequence of 3 numbers"),
+    ("step", {1.0, 2.0, 3.0}, TypeError, "got set"),
+    ("step", {"y1": 1.0, "y2": 2.0, "u": 3.0}, TypeError, "got dict"),
+    ("step", None, TypeError, "got NoneType"),
+    ("step", 3.0, TypeError, "got float"),
+    ("step", [None, 1.0, 2.0], TypeError, "real numbers .* got NoneType None"),
+    ("step", ["1", 2.0, 3.0], TypeError, "got str '1'"),
+    ("step", [True, 1.0, 2.0], TypeError, "got bool True"),
+    ("step", [1.0, 2.0], ValueError, "must have 3 values"),
+    ("run", "abc", TypeError, "Z must be an N x 3 array"),
+    ("run", None, TypeError, "got NoneType"),
+    ("run", [[1.0, 2.0, 3.0], "abc"], TypeError, "row 1 of Z must be a sequence"),
+    ("run", [[1.0, 2.0, 3.0], [1.0, None, 3.0]], TypeError, "row 1 of Z must hold 3 real numbers"),
+    ("run", np.array([["1", "2", "3"]]), TypeError, "row 0 of Z must hold .* got str"),
+    ("run", np.zeros((2, 2)), ValueError, r"shape \(N, 3\)"),
+    ("run", np.zeros(3), ValueError, r"shape \(N, 3\)"),
+])
+def test_generated_python_validates_samples(emitted, call, bad, error, match):
+    """Samples are real numbers, the right count: strings, sets, dicts and None are refused with a clear error."""
+    f = _load_py(emitted / "servo4.py").ResidualFilter()
+    with pytest.raises(error, match=match):
+        getattr(f, call)(bad)
+    assert f.x == [0.0] * len(f.x)                   # the state is untouched
+    good = [[1.0, 2.0, 0.01], [3.0, 4.0, 0.02]]
+    ref = f.run(good)
+    f.reset()
+    assert f.run([(1, 2, np.float64(0.01)), np.array([3.0, 4.0, 0.02])]) == ref
+    f.reset()
+    assert f.step(np.array([1.0, 2.0, 0.01])) == ref[0] and f.step((3, 4, 0.02)) == ref[1]
+
+
+@needs_cc
+def test_c_run_counts_in_long(tmp_path):
+    """The batch loop's count of non-finite samples has the type of n (long): no int overflow past INT_MAX."""
+    for name, filt_ in (("servo", None), ("ka", realize(_ka_model(tmp_path, 2.0), Ts=0.01))):
+        src = ROOT / "generated" / "servo" if filt_ is None else tmp_path / name
+        if filt_ is not None:
+            emit(filt_, src, name)
+        (tmp_path / "main.c").write_text(
+            f'#include <math.h>\n#include "{name}.h"\n'
+            f'_Static_assert(sizeof({name}_run(0, 0, 0, 0, 0)) == sizeof(long), "run returns a long");\n'
+            f"int main(void) {{ double x[{name.upper()}_NX], Z[4 * {name.upper()}_NZ] = {{0}}, R[4 * {name.upper()}_NR];\n"
+            f"  long bad; {name}_reset(x); Z[1] = NAN; Z[3 * {name.upper()}_NZ] = INFINITY;\n"
+            f"  bad = {name}_run(x, Z, 4L, 0, R); return bad == 2L ? 0 : 1; }}\n")
+        exe = tmp_path / f"main_{name}"
+        subprocess.run([CC, "-std=c11", "-Wall", "-Wextra", "-Wconversion", "-Werror", f"-I{src}", str(tmp_path / "main.c"),
+                        str(src / f"{name}.c"), "-o", str(exe), "-lm"], check=True, capture_output=True)
+        assert subprocess.run([str(exe)]).returncode == 0
