@@ -60,30 +60,9 @@ def read_text(path: str | os.PathLike, what: str, limit: int, error: type[Except
     ...     print(exc)
     model file '/dev/zero' is not a regular file (a character device): expected a text file
     """
-    try:
-        p = Path(path)
-    except TypeError:
-        raise error(f"{what}: expected a file path, got {type(path).__name__}") from None
-    name = str(p)
-    try:
-        st = os.stat(p)
-    except FileNotFoundError:
-        raise error(f"{what} {name!r} not found") from None
-    except OSError as exc:
-        raise error(f"{what} {name!r} cannot be read: {exc.strerror or exc}") from None
-    if not stat.S_ISREG(st.st_mode):
-        raise error(f"{what} {name!r} is not a regular file ({_kind(st.st_mode)}): expected a text file")
-    if st.st_size > limit:
-        raise error(f"{what} {name!r} is {_mib(st.st_size)}: the limit is {_mib(limit)}")
-    try:
-        # O_NONBLOCK: if the path was swapped for a FIFO since the stat, opening it must not block
-        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
-    except OSError as exc:
-        raise error(f"{what} {name!r} cannot be read: {exc.strerror or exc}") from None
-    with os.fdopen(fd, "rb") as fh:
-        if not stat.S_ISREG(os.fstat(fh.fileno()).st_mode):
-            raise error(f"{what} {name!r} is not a regular file: expected a text file")
+    with open_binary(path, what, limit, error) as fh:
         data = fh.read(limit + 1)
+    name = str(path)
     if len(data) > limit:
         raise error(f"{what} {name!r} is larger than the limit of {_mib(limit)}")
     try:
