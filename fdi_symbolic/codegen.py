@@ -1416,7 +1416,7 @@ class CompiledFilter:
                 self._dll = None
 
     #: what a pickle or ``copy.deepcopy`` leaves out (ctypes handles): rebuilt from the filter on load
-    _UNPICKLED = ("_dll", "_run_c", "_P", "_emulated")
+    _UNPICKLED = ("_dll", "_run_c", "_P", "_emulated", "_run_scheduled_c")
 
     def __getstate__(self) -> dict:
         return {k: v for k, v in self.__dict__.items() if k not in self._UNPICKLED}
@@ -1441,6 +1441,12 @@ class CompiledFilter:
 
         src = c_source(self.filt, self.name, self.precision, self.form)
         hdr = c_header(self.filt, self.name, self.precision, self.form)
+        if self.filt.runtime_parameters:    # the batch loop with parameters per sample: _step on each row of P
+            n, N = self.name, self.name.upper()
+            src += (f"\nlong {n}_run_scheduled(double *x, const double *Z, long n, const double *P, double *R)\n{{\n"
+                    f"    long k, bad = 0;\n    for (k = 0; k < n; ++k)\n"
+                    f"        bad += {n}_step(x, Z + k * {N}_NZ, P + k * {N}_NP, R + k * {N}_NR) != 0;\n"
+                    f"    return bad;\n}}\n")
         lib = compile_cached(cc, {f"{self.name}.c": src, f"{self.name}.h": hdr}, f"{self.name}.c", self.name,
                              "compiled filter")
         dll = ctypes.CDLL(str(lib))
@@ -1450,6 +1456,11 @@ class CompiledFilter:
         fn.restype = ctypes.c_long
         self._run_c = fn
         self._P = P
+        if self.filt.runtime_parameters:
+            fs = dll[f"{self.name}_run_scheduled"]
+            fs.argtypes = [P, P, ctypes.c_long, P, P]
+            fs.restype = ctypes.c_long
+            self._run_scheduled_c = fs
         return dll
 
     @classmethod
@@ -1479,14 +1490,20 @@ class CompiledFilter:
         """Zero the state."""
         self.x = np.zeros(self.nx, dtype=self._dtype)
 
-    def run(self, Z) -> np.ndarray:
+    def run(self, Z, P=None) -> np.ndarray:
         """Residuals of a record ``Z`` (N x nz); the state carries over between calls.
 
-        Rows holding NaN or inf give NaN residuals and leave the state unchanged.
+        Rows holding NaN or inf give NaN residuals and leave the state unchanged.  *P* (N x np, a filter with
+        runtime parameters only; see ``filt.schedule``) gives the parameters per sample: the generated C's
+        ``_step(x, z, p, r)`` on each row (a linear parameter-varying filter: the state carries over, the
+        coefficients are each sample's; a sample whose parameters make the filter undefined or unstable gives NaN
+        residuals and leaves the state unchanged), or without a compiler the same in numpy.
         """
         Z = np.ascontiguousarray(Z, dtype=self._dtype)
         if Z.ndim != 2 or Z.shape[1] != self.nz:
             raise CodegenError(f"Z must have shape (N, {self.nz}) (columns {list(self.filt.inputs)}), got {Z.shape}")
+        if P is not None:
+            return self._run_scheduled(Z, P)
         R = np.empty((Z.shape[0], self.nr), dtype=self._dtype)
         if self._dll is not None:
             P = self._P
@@ -1516,9 +1533,37 @@ class CompiledFilter:
             R[good] = np.asarray(Rg).reshape(-1, self.nr)
         return R
 
-    def step(self, z) -> np.ndarray:
-        """Residuals of one sample."""
-        return self.run(np.asarray(z, dtype=self._dtype).reshape(1, self.nz))[0]
+    def _run_scheduled(self, Z: np.ndarray, P: Any) -> np.ndarray:
+        names = self.filt.runtime_parameters
+        if not names:
+            raise CodegenError("this filter has its parameters baked in: it takes no parameters per sample (P)")
+        if self.form == "compensated":
+            raise CodegenError("parameters per sample need the direct or delta form (not compensated)")
+        try:
+            P = np.ascontiguousarray(P, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise CodegenError(f"P must be an (N, {len(names)}) array of numbers {list(names)}") from None
+        if P.ndim == 1 and len(names) == 1:
+            P = P.reshape(-1, 1)
+        if P.shape != (Z.shape[0], len(names)):
+            raise CodegenError(f"P must have shape ({Z.shape[0]}, {len(names)}) (columns {list(names)}), "
+                               f"got {P.shape}")
+        if self._dll is not None:
+            R = np.empty((Z.shape[0], self.nr), dtype=np.float64)
+            ptr = self._P
+            self._run_scheduled_c(self.x.ctypes.data_as(ptr), Z.ctypes.data_as(ptr), Z.shape[0],
+                                  P.ctypes.data_as(ptr), R.ctypes.data_as(ptr))
+            return R
+        R, x = self.filt.simulate_scheduled(Z, P, x0=self.x, return_state=True)   # the same filter, in numpy
+        self.x = np.asarray(x, dtype=self._dtype)
+        return R
+
+    def step(self, z, p=None) -> np.ndarray:
+        """Residuals of one sample (*p*: its runtime parameter values, for a filter that has them)."""
+        z2 = np.asarray(z, dtype=self._dtype).reshape(1, self.nz)
+        if p is None:
+            return self.run(z2)[0]
+        return self.run(z2, np.asarray(p, dtype=np.float64).reshape(1, -1))[0]
 
 
 def compile_filter(filt: DiscreteResidualFilter, use_c: bool = True) -> CompiledFilter:

@@ -25,7 +25,7 @@ Examples
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -40,7 +40,7 @@ from .errors import ModelError, RealizationError
 from .progress import note as _note
 
 __all__ = ["realize", "DiscreteResidualFilter", "continuous_realization", "minimal_realization", "sympy_to_sx", "affine_terms",
-           "MAX_REALIZATION_STATES"]
+           "MAX_REALIZATION_STATES", "parameter_trace"]
 
 METHODS = {"tustin": "bilinear", "zoh": "zoh"}
 
@@ -89,8 +89,9 @@ class DiscreteResidualFilter:
     symbolic: tuple[sp.Matrix, sp.Matrix, sp.Matrix, sp.Matrix] | None = field(default=None, repr=False)
 
     def __getstate__(self) -> dict:
-        # the compiled library a CompiledFilter.shared keeps on the filter is a ctypes handle: built again on use
-        return {k: v for k, v in self.__dict__.items() if k != "_compiled_base"}
+        # the compiled library a CompiledFilter.shared keeps on the filter is a ctypes handle: built again on use;
+        # the numpy evaluator of the coefficients likewise
+        return {k: v for k, v in self.__dict__.items() if k not in ("_compiled_base", "_numeric_fn")}
 
     @property
     def numeric(self) -> bool:
@@ -107,6 +108,83 @@ class DiscreteResidualFilter:
         mats = _evaluate(self.symbolic, self.design.model, values)
         return DiscreteResidualFilter(*mats, self.Ts, self.method, self.inputs, self.residuals, values,
                                       self.continuous, self.design)
+
+    def schedule(self, params: Mapping[str, Any] | None, t: Any) -> np.ndarray:
+        """``N x len(runtime_parameters)``: the value of each runtime parameter at each time of *t* (seconds from
+        the record's first sample), from *params*: per name a number, an array of one value per sample, or a
+        callable of ``t`` (an array of times, or one time); names not given keep the filter's value (nominal).
+
+        Examples
+        --------
+        >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+        >>> m = TransferMatrixModel.from_strings([["1/(T*s + 1)"], ["2/(T*s + 1)"]], params={"T": 0.5},
+        ...                                      positive=["T"])
+        >>> f = realize(design_structured_residuals(m), Ts=0.01)
+        >>> f.schedule({"T": lambda t: 0.5 + t}, [0.0, 0.01]).ravel().tolist()
+        [0.5, 0.51]
+        """
+        if not self.runtime_parameters:
+            raise RealizationError("this filter has its parameters baked in: it takes no parameters per sample "
+                                   "(realize the design with params=None for runtime parameters)")
+        model = self.design.model if self.design is not None else None
+        positive = {p.name for p in model.parameters if p.is_positive} if model is not None else set()
+        return parameter_trace(self.runtime_parameters, params, self.params, t, positive, RealizationError)
+
+    def matrices_at(self, p: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(A, B, C, D)`` in double precision at the runtime parameter values *p* (in ``runtime_parameters``
+        order), from the coefficients' rational functions compiled once with numpy (fast enough for every sample
+        of a record; :meth:`at` evaluates them exactly but slowly)."""
+        if not self.runtime_parameters:
+            return self.A, self.B, self.C, self.D
+        fn = self.__dict__.get("_numeric_fn")
+        if fn is None:
+            by_name = {s.name: s for M in self.symbolic for s in M.free_symbols}
+            args = [by_name.get(n, sp.Symbol(n)) for n in self.runtime_parameters]
+            fn = sp.lambdify(args, [sp.Matrix(M) for M in self.symbolic], modules="numpy")
+            self.__dict__["_numeric_fn"] = fn
+        with np.errstate(all="ignore"):
+            mats = fn(*[float(v) for v in p])
+        return tuple(np.asarray(M, dtype=float).reshape(S.shape) for M, S in zip(mats, self.symbolic))
+
+    def simulate_scheduled(self, Z: Any, P: Any, x0: Any = None, return_state: bool = False) -> Any:
+        """Residuals of a record ``Z`` (N x nz) with the runtime parameters changing per sample (``P``: N x np, see
+        :meth:`schedule`): a linear parameter-varying filter, the state carries over and the coefficients are those
+        of each sample's parameter values (computed once per distinct row).  Rows of ``Z`` holding NaN or inf, and
+        samples whose parameters make the filter undefined or unstable, give NaN residuals and leave the state
+        unchanged (as the generated C's ``_step``).  With *return_state*, ``(R, x)``: also the final state."""
+        Z = np.asarray(Z, dtype=float)
+        if Z.ndim != 2 or Z.shape[1] != self.nz:
+            raise RealizationError(f"Z must have shape (N, {self.nz}) (columns {list(self.inputs)}), got {Z.shape}")
+        P = np.asarray(P, dtype=float).reshape(Z.shape[0], -1)
+        if P.shape[1] != len(self.runtime_parameters):
+            raise RealizationError(f"P must have {len(self.runtime_parameters)} columns {list(self.runtime_parameters)}")
+        x = np.zeros(self.nx) if x0 is None else np.asarray(x0, dtype=float).reshape(self.nx)
+        R = np.full((Z.shape[0], self.nr), np.nan)
+        cache: dict[tuple, Any] = {}
+        last_key, mats = None, None
+        for k in range(Z.shape[0]):
+            key = tuple(P[k])
+            if key != last_key:
+                mats = cache.get(key)
+                if mats is None:
+                    mats = self.matrices_at(key)
+                    ok = all(np.all(np.isfinite(M)) for M in mats) and (
+                        not self.nx or float(np.max(np.abs(np.linalg.eigvals(mats[0])))) < 1.0)
+                    mats = mats if ok else False
+                    if len(cache) > 4096:
+                        cache.clear()
+                    cache[key] = mats
+                last_key = key
+            z = Z[k]
+            if mats is False or not np.all(np.isfinite(z)):
+                continue
+            A, B, C, D = mats
+            r = C @ x + D @ z
+            xn = A @ x + B @ z
+            if np.all(np.isfinite(xn)):
+                R[k] = r
+                x = xn
+        return (R, x) if return_state else R
 
     def coefficient_entries(self) -> list[tuple[str, int, int]]:
         """Structurally non-zero entries of A, B, C, D (those the generated code computes)."""
@@ -240,6 +318,56 @@ class DiscreteResidualFilter:
     def __repr__(self) -> str:
         return (f"DiscreteResidualFilter(nx={self.nx}, nz={self.nz} {list(self.inputs)}, nr={self.nr} "
                 f"{list(self.residuals)}, Ts={self.Ts}, method={self.method!r})")
+
+
+def parameter_trace(names: Sequence[str], params: Mapping[str, Any] | None, defaults: Mapping[str, float], t: Any,
+                    positive: Any = (), error: type[Exception] = RealizationError) -> np.ndarray:
+    """``N x len(names)``: each parameter's value at each time of *t*, from *params* (per name a number, an array of
+    one value per sample, or a callable of ``t``), else from *defaults*; finite, and > 0 where declared positive."""
+    t = np.asarray(t, dtype=float).reshape(-1)
+    n = t.shape[0]
+    names = list(names)
+    if params is None:
+        params = {}
+    if not isinstance(params, Mapping):
+        raise error(f"params must be a mapping name -> number, array (one value per sample) or callable of t, "
+                    f"got {type(params).__name__}")
+    unknown = [k for k in params if k not in names]
+    if unknown:
+        raise error(f"params names unknown parameters {unknown}; the parameters given per sample are {names}")
+    P = np.empty((n, len(names)))
+    for j, name in enumerate(names):
+        v = params.get(name, defaults.get(name))
+        if v is None:
+            raise error(f"parameter {name!r} has no value: give it in params (a number, an array or a callable of t)")
+        if callable(v):
+            try:
+                with np.errstate(all="ignore"):
+                    col = np.asarray(v(t), dtype=float)
+                if col.shape == ():
+                    col = np.broadcast_to(col, (n,))
+                if col.shape != (n,):
+                    col = np.array([float(v(tk)) for tk in t])
+            except (TypeError, ValueError, ArithmeticError) as exc:
+                raise error(f"parameter {name!r}: the callable failed on the sample times ({exc})") from None
+        elif isinstance(v, bool) or isinstance(v, (str, bytes)):
+            raise error(f"parameter {name!r} must be a number, an array or a callable of t, got {v!r}")
+        else:
+            try:
+                col = np.asarray(v, dtype=float)
+            except (TypeError, ValueError):
+                raise error(f"parameter {name!r} must be a number, an array or a callable of t, got {v!r}") from None
+            if col.ndim == 0:
+                col = np.broadcast_to(col, (n,))
+            elif col.ndim != 1 or col.shape[0] != n:
+                raise error(f"parameter {name!r}: an array of one value per sample ({n}) is needed, got shape "
+                            f"{col.shape}")
+        if not np.all(np.isfinite(col)):
+            raise error(f"parameter {name!r} must be finite at every sample (NaN or inf in its values)")
+        if name in set(positive) and not np.all(col > 0):
+            raise error(f"parameter {name!r} is declared positive, got {float(col.min())!r} at some sample")
+        P[:, j] = col
+    return P
 
 
 def affine_terms(M, N, group: bool = False) -> list[list[tuple[Any, list[tuple[int, str, int]]]]]:
