@@ -627,26 +627,64 @@ _PY_INIT_RUNTIME = '''        values = dict(PARAMS)
             if unknown:
                 raise ValueError(f"unknown parameters {sorted(unknown)}; this filter's parameters are {list(PARAMETERS)}")
             values.update({k: float(v) for k, v in params.items()})
-        missing = [k for k in PARAMETERS if k not in values]
-        if missing:
-            raise ValueError(f"parameters {missing} have no values: pass them in params")
-        bad = [k for k in PARAMETERS if not isfinite(values[k])]
-        if bad:
-            raise ValueError(f"parameters {bad} are not finite: {values}")
-        bad = [k for k in POSITIVE if not values[k] > 0]
-        if bad:
-            raise ValueError(f"parameters {bad} are declared positive in the model: got {values}")
-        p = [values[k] for k in PARAMETERS]
-        try:
-            self.c = coefficients(*p)
-            factors = stability_factors(*p)
-        except (ZeroDivisionError, OverflowError):
-            raise ValueError(f"the filter is undefined for the parameters {values}") from None
-        if not all(isfinite(v) for v in self.c + tuple(a for f in factors for a in f)):
-            raise ValueError(f"the filter is undefined for the parameters {values}")
-        if not all(schur_stable(f) for f in factors):
-            raise ValueError(f"the filter is unstable for the parameters {values} (a pole on or outside the unit circle)")
+        self.c = _checked(values)
         self.params = values
+        self._key, self._kc = tuple(values[k] for k in PARAMETERS), self.c
+'''
+
+_PY_CHECKED = '''
+
+def _checked(values):
+    """The coefficients for the parameter values *values* (a dict over PARAMETERS), checked: finite, positive
+    where declared, a stable filter (ValueError otherwise)."""
+    missing = [k for k in PARAMETERS if k not in values]
+    if missing:
+        raise ValueError(f"parameters {missing} have no values: pass them in params")
+    bad = [k for k in PARAMETERS if not isfinite(values[k])]
+    if bad:
+        raise ValueError(f"parameters {bad} are not finite: {values}")
+    bad = [k for k in POSITIVE if not values[k] > 0]
+    if bad:
+        raise ValueError(f"parameters {bad} are declared positive in the model: got {values}")
+    p = [values[k] for k in PARAMETERS]
+    try:
+        c = coefficients(*p)
+        factors = stability_factors(*p)
+    except (ZeroDivisionError, OverflowError):
+        raise ValueError(f"the filter is undefined for the parameters {values}") from None
+    if not all(isfinite(v) for v in c + tuple(a for f in factors for a in f)):
+        raise ValueError(f"the filter is undefined for the parameters {values}")
+    if not all(schur_stable(f) for f in factors):
+        raise ValueError(f"the filter is unstable for the parameters {values} (a pole on or outside the unit circle)")
+    return c
+'''
+
+
+_PY_AT = '''    def _at(self, p):
+        """The checked coefficients for one sample's parameters p (the last ones are remembered)."""
+        if isinstance(p, dict):
+            unknown = set(p) - set(PARAMETERS)
+            if unknown:
+                raise ValueError(f"unknown parameters {sorted(unknown)}; this filter's parameters are {list(PARAMETERS)}")
+            values = dict(self.params)
+            values.update({k: _number(v, "p") for k, v in p.items()})
+        else:
+            if isinstance(p, (str, bytes, bytearray, set, frozenset)) or not hasattr(p, "__len__") or len(p) != NP:
+                raise ValueError(f"p must hold {NP} numbers {list(PARAMETERS)} (or be a mapping name -> value)")
+            values = dict(zip(PARAMETERS, (_number(v, "p") for v in p)))
+        key = tuple(values[k] for k in PARAMETERS)
+        if key != self._key:
+            self._kc = _checked(values)
+            self._key = key
+        return self._kc
+
+    def _schedule(self, P, n):
+        """The checked coefficients of every row of P (n rows), before any state changes."""
+        rows = P.tolist() if hasattr(P, "tolist") else list(P)
+        if len(rows) != n:
+            raise ValueError(f"P must have one row of parameters per row of Z ({n}), got {len(rows)}")
+        return [self._at(p) for p in rows]
+
 '''
 
 
@@ -748,7 +786,7 @@ def python_source(filt: DiscreteResidualFilter, name: str, precision: str = "dou
                     f'    z^n + a0 z^(n-1) + ... (factors without parameters were checked when the code was generated)."""\n'
                     f"    return ({', '.join(cp)}{',' if len(cp) == 1 else ''})\n"
                     f"\n\nPOSITIVE = {tuple(pnames[k] for k in _positive_indices(filt))!r}\n"
-                    + _PY_SCHUR)
+                    + _PY_SCHUR + _PY_CHECKED)
         init = _PY_INIT_RUNTIME
         pdoc = f"Runtime parameters {pnames} (defaults in PARAMS)."
     else:
@@ -780,6 +818,21 @@ def python_source(filt: DiscreteResidualFilter, name: str, precision: str = "dou
     xload = f"        {xt} = self.x\n" if nx else ""
     xstore = f"        self.x = [{', '.join(xs + es)}]\n" if nx else ""
     cload = f"        {', '.join(cnames)}{',' if len(cnames) == 1 else ''} = self.c\n" if cnames else ""
+    if runtime:
+        ct = f"{', '.join(cnames)}{',' if len(cnames) == 1 else ''}"
+        at_fn = _PY_AT
+        p_arg, P_arg = ", p=None", ", P=None"
+        p_doc = ("\n\n        p: this sample's parameters (NP values in PARAMETERS order, or a mapping name -> value; the "
+                 "others\n        as constructed), as the C code's _step(x, z, p, r); None: those given at construction.")
+        P_doc = ("\n\n        P: the parameters of each sample (N rows of NP values in PARAMETERS order), all checked first; "
+                 "None: those\n        given at construction.")
+        cload_step = f"        {ct} = self.c if p is None else self._at(p)\n"
+        cload_run = "        coeffs = [self.c] * len(rows) if P is None else self._schedule(P, len(rows))\n"
+        row_var = "row, cs in zip(rows, coeffs)"
+        c_row = f"            {ct} = cs\n"
+    else:
+        at_fn, p_arg, P_arg, p_doc, P_doc, c_row = "", "", "", "", "", ""
+        cload_step, cload_run, row_var = "", cload, "row in rows"
     params = {k: float(v) for k, v in filt.params.items()}
     law = ("x[k+1] = x[k] + ((A - I) x[k] + B z[k]) (delta form)" if form == "delta" else "x[k+1] = A x[k] + B z[k]")
     if single:
@@ -806,7 +859,7 @@ True
 NX = {nx + len(es)}{"  # the states, then their carries (compensated summation)" if es else ""}
 NZ = {nz}
 NR = {nr}
-TS = {_num(filt.Ts)}
+{"NP = " + str(len(pnames)) + chr(10) if runtime else ""}TS = {_num(filt.Ts)}
 METHOD = {filt.method!r}
 INPUTS = {tuple(filt.inputs)!r}
 RESIDUALS = {tuple(filt.residuals)!r}
@@ -828,22 +881,22 @@ class ResidualFilter:
         """Zero the filter state."""
         self.x = [{zero}] * NX
 
-    def step(self, z):
-        """Residuals of one sample z (NZ values); NaN residuals and an unchanged state for non-finite z."""
+{at_fn}    def step(self, z{p_arg}):
+        """Residuals of one sample z (NZ values); NaN residuals and an unchanged state for non-finite z.{p_doc}"""
         {zt} = ({conv} for v in _sample(z, "z"))
-        if not ({fin}):
+{cload_step}        if not ({fin}):
             return [nan] * NR
-{cload}{xload}        r = {rtuple}
+{xload}        r = {rtuple}
 {xupd_step}{xstore}        return list(r)
 
-    def run(self, Z):
-        """Residuals of a whole record Z (N x NZ, rows are samples); returns N x NR."""
+    def run(self, Z{P_arg}):
+        """Residuals of a whole record Z (N x NZ, rows are samples); returns N x NR.{P_doc}"""
         rows = _rows(Z)
         out = []
         append = out.append
         bad = (nan,) * NR
-{cload}{xload}        for row in rows:
-            {zt} = ({conv} for v in row)
+{cload_run}{xload}        for {row_var}:
+{c_row}            {zt} = ({conv} for v in row)
             if not ({fin}):
                 append(bad)
                 continue
