@@ -103,6 +103,118 @@ def discrete_plant(model: TransferMatrixModel, Ts: float, params: Mapping[str, f
     return np.asarray(Ad), np.asarray(Bd), np.asarray(Cd), np.asarray(Dd)
 
 
+def _varying(params: Any) -> tuple[dict, dict]:
+    """Split *params* into constant values and parameters that vary per sample (arrays, callables of t)."""
+    if params is None:
+        return {}, {}
+    if not isinstance(params, Mapping):
+        raise SimulationError(f"params must be a mapping name -> value (a number, an array of one value per sample "
+                              f"or a callable of t), got {type(params).__name__}")
+    const, vary = {}, {}
+    for k, v in params.items():
+        if callable(v) or (not isinstance(v, (str, bytes)) and np.ndim(v) > 0):
+            vary[k] = v
+        else:
+            const[k] = v
+    return const, vary
+
+
+def _expm_small(M: np.ndarray) -> np.ndarray:
+    """The matrix exponential of a small matrix: scaling and squaring with a degree-18 Taylor polynomial (truncation
+    below 1e-22 relative at norm 1/2); deterministic and fast for the few states of a plant, once per sample."""
+    norm = float(np.max(np.sum(np.abs(M), axis=1))) if M.size else 0.0
+    if not math.isfinite(norm):
+        raise SimulationError("the plant's matrices overflow double precision at a parameter value")
+    sq = max(0, math.ceil(math.log2(norm / 0.5))) if norm > 0.5 else 0
+    X = M / 2.0 ** sq
+    eye = np.eye(M.shape[0])
+    E = eye + X / 18.0
+    for k in range(17, 0, -1):
+        E = eye + (X @ E) / k
+    for _ in range(sq):
+        E = E @ E
+    return E
+
+
+class _LPVPlant:
+    """The plant with some parameters left symbolic: its column-wise controllable realization over QQ(those
+    parameters) (the same state coordinates at every value), evaluated in numpy and discretized exactly (zero-order
+    hold, the matrix exponential) once per distinct value."""
+
+    def __init__(self, model: TransferMatrixModel, values: Mapping[str, float], names: list[str],
+                 columns: Sequence[Sequence[Any]]) -> None:
+        syms = [model.parameter(n) for n in names]
+        sub = {model.parameter(k): sp.Rational(repr(float(v))) for k, v in values.items() if k not in names}
+        s = model.s
+        M = sp.Matrix.hstack(*(m for m in (model.G, model.Gd) if m.cols), *(sp.Matrix(list(c)) for c in columns))
+        K = QQ.frac_field(*syms)
+        rows = []
+        for i in range(M.rows):
+            row = []
+            for j in range(M.cols):
+                num, den = sp.fraction(sp.cancel(sp.sympify(M[i, j]).subs(sub)))
+                pn, pd = sp.Poly(num, s, domain=K), sp.Poly(den, s, domain=K)
+                if pd.is_zero or pn.degree() > pd.degree():
+                    raise SimulationError(f"entry [{i},{j}] of the plant is undefined or improper for varying {names}")
+                lc = pd.LC()
+                row.append((pn.quo_ground(lc), pd.quo_ground(lc)))
+            rows.append(row)
+        mats = continuous_realization(rows, K)
+        sym = [sp.Matrix(X.shape[0], X.shape[1], [K.to_sympy(v) for r in X.to_list() for v in r]) for X in mats]
+        self.shape = [X.shape for X in sym]
+        self.names = names
+        self._fn = sp.lambdify(syms, sym, modules="numpy")
+        self._cache: dict[tuple, tuple] = {}
+
+    def at(self, p: tuple, Ts: float) -> tuple[np.ndarray, ...]:
+        out = self._cache.get(p)
+        if out is None:
+            with np.errstate(all="ignore"):
+                Ac, Bc, Cc, Dc = (np.asarray(X, dtype=float).reshape(sh) for X, sh in zip(self._fn(*p), self.shape))
+            if not all(np.all(np.isfinite(X)) for X in (Ac, Bc, Cc, Dc)):
+                raise SimulationError(f"the plant is undefined at {dict(zip(self.names, p))}")
+            n, m = Bc.shape
+            E = _expm_small(np.block([[Ac, Bc], [np.zeros((m, n + m))]]) * Ts)
+            out = (E[:n, :n], E[:n, n:], Cc, Dc)
+            if len(self._cache) > 65536:
+                self._cache.clear()
+            self._cache[p] = out
+        return out
+
+
+def _simulate_lpv(model: TransferMatrixModel, const: Mapping[str, float], vary: Mapping[str, Any],
+                  columns: Sequence[Sequence[Any]], W: np.ndarray, t: np.ndarray, Ts: float,
+                  start: str) -> tuple[np.ndarray, np.ndarray]:
+    from .realize import parameter_trace
+
+    values = _values(model, const)
+    try:
+        names = [model.parameter(k).name for k in vary]
+    except FDIError as exc:
+        raise SimulationError(str(exc)) from None
+    positive = {p.name for p in model.parameters if p.is_positive}
+    P = parameter_trace(names, vary, values, t - t[0], positive, SimulationError)
+    plant = _LPVPlant(model, values, names, columns)
+    N = W.shape[0]
+    Y = np.empty((N, model.ny))
+    Ad, Bd, Cc, Dc = plant.at(tuple(P[0]), Ts)
+    x = np.zeros(Ad.shape[0])
+    if start == "steady" and x.size:
+        try:
+            x = np.linalg.solve(np.eye(x.size) - Ad, Bd @ W[0])
+        except np.linalg.LinAlgError:
+            raise SimulationError("start='steady' needs a plant without integrators (I - A is singular)") from None
+    last = None
+    for k in range(N):
+        key = tuple(P[k])
+        if key != last:
+            Ad, Bd, Cc, Dc = plant.at(key, Ts)
+            last = key
+        Y[k] = Cc @ x + Dc @ W[k]
+        x = Ad @ x + Bd @ W[k]
+    return Y, P
+
+
 def _array(x: Any, n: int | None, cols: int, what: str) -> np.ndarray:
     try:
         a = np.asarray(x, dtype=float)
@@ -179,7 +291,13 @@ def simulate_model(model: TransferMatrixModel, u: Any, Ts: float | None = None, 
         The model's disturbance inputs (default 0).
     seed : int
     params : mapping, optional
-        The plant's parameter values (default: nominal): a plant that differs from the design model.
+        The plant's parameter values (default: nominal): a plant that differs from the design model.  A value may
+        also vary while running: an array of one value per sample, or a callable of ``t`` (seconds from the first
+        sample; given the array of times, or one time).  The plant is then linear parameter-varying: the states of
+        its column-wise controllable realization over the varying parameters carry over, and each sample is the
+        exact zero-order-hold step of the plant at that sample's values (computed once per distinct value).  A
+        transfer matrix does not fix how a varying parameter acts between its state coordinates, so only slow
+        variation is independent of that choice.  A constant array gives the constant-parameter run.
     start : "rest" or "steady"
 
     Returns
@@ -220,8 +338,20 @@ def simulate_model(model: TransferMatrixModel, u: Any, Ts: float | None = None, 
         columns = [list(make_faults(model, {f.name: list(f.column)})[0].column) for f in process]
     except FDIError as exc:
         raise SimulationError(f"process fault column: {exc}") from None
-    A, B, C, D = discrete_plant(model, float(Ts), params, columns)
+    const, vary = _varying(params)
     t = np.arange(N) * float(Ts)
+    if vary:
+        from .realize import parameter_trace
+
+        try:
+            trace = parameter_trace(list(vary), vary, {}, t, (), SimulationError)
+        except SimulationError:
+            trace = None        # the LPV path says what is wrong, naming the parameter
+        if trace is not None and np.all(trace == trace[:1]):        # constant: the constant-parameter run
+            const.update({k: float(trace[0, j]) for j, k in enumerate(vary)})
+            vary = {}
+    if not vary:
+        A, B, C, D = discrete_plant(model, float(Ts), const or None, columns)
     applied = U.copy()
     for f in faults:
         if isinstance(f, ActuatorGain):
@@ -232,19 +362,22 @@ def simulate_model(model: TransferMatrixModel, u: Any, Ts: float | None = None, 
             applied[t >= f.t0, j] += f.size
     P = np.column_stack([np.where(t >= f.t0, f.size, 0.0) for f in process]) if process else np.zeros((N, 0))
     W = np.column_stack([applied, Dist, P])
-    n = A.shape[0]
-    x = np.zeros(n)
-    if start == "steady" and n:
-        try:
-            x = np.linalg.solve(np.eye(n) - A, B @ W[0])
-        except np.linalg.LinAlgError:
-            raise SimulationError("start='steady' needs a plant without integrators (I - A is singular)") from None
-    Y = np.empty((N, model.ny))
-    BW = W @ B.T if n else np.zeros((N, 0))
-    for k in range(N):
-        Y[k] = C @ x
-        x = A @ x + BW[k]
-    Y += W @ D.T
+    if vary:
+        Y, trace = _simulate_lpv(model, const, vary, columns, W, t, float(Ts), start)
+    else:
+        n = A.shape[0]
+        x = np.zeros(n)
+        if start == "steady" and n:
+            try:
+                x = np.linalg.solve(np.eye(n) - A, B @ W[0])
+            except np.linalg.LinAlgError:
+                raise SimulationError("start='steady' needs a plant without integrators (I - A is singular)") from None
+        Y = np.empty((N, model.ny))
+        BW = W @ B.T if n else np.zeros((N, 0))
+        for k in range(N):
+            Y[k] = C @ x
+            x = A @ x + BW[k]
+        Y += W @ D.T
     rng = np.random.default_rng(seed)
     Y += rng.standard_normal(Y.shape) * sig
     for f in faults:
@@ -269,4 +402,5 @@ def simulate_model(model: TransferMatrixModel, u: Any, Ts: float | None = None, 
         labels[t >= t0] = "+".join(sorted({f.fault for f in faults if f.t0 <= t0}))
     return Record(t, Y, U, model.outputs, model.inputs, labels,
                   meta={"model": model.name, "Ts": float(Ts), "seed": seed, "faults": [repr(f) for f in faults],
-                        "params": dict(params or {})})
+                        "params": dict(const),
+                        **({"scheduled": {k: trace[:, j].copy() for j, k in enumerate(vary)}} if vary else {})})

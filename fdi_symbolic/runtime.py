@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -307,8 +307,8 @@ class ResidualMonitor:
                  response_times: Any = None, max_gap: float | None = None) -> None:
         if not isinstance(filter, DiscreteResidualFilter):
             raise SimulationError(f"filter must be a DiscreteResidualFilter, got {type(filter).__name__}")
-        if not filter.numeric:
-            raise SimulationError("the filter has runtime parameters without values: pass filter.at(params)")
+        if not filter.numeric and not filter.runtime_parameters:
+            raise SimulationError("the filter has NaN coefficients: realize the design with numeric parameters")
         self.filter = filter
         self.nz, self.nr, self.Ts = filter.nz, filter.nr, filter.Ts
         self.thresholds = _as_thresholds(thresholds, self.nr)
@@ -351,8 +351,11 @@ class ResidualMonitor:
         def rows(M, N):
             return [[(j, float(M[i, j])) for j in range(M.shape[1]) if M[i, j] != 0]
                     + [(nx + j, float(N[i, j])) for j in range(N.shape[1]) if N[i, j] != 0] for i in range(M.shape[0])]
+        self._rows_of = rows
         self._xrows = rows(filter.A, filter.B)
         self._rrows = rows(filter.C, filter.D)
+        self._p_key: tuple | None = None                # runtime parameters of the last online sample
+        self._p_rows: tuple | None = (self._xrows, self._rrows) if filter.numeric else None
         self._th = [float(v) for v in self.thresholds]
         self._off = [float(v) for v in self.z_offset]
         self._decisions: dict[tuple, str] = {}
@@ -551,12 +554,42 @@ class ResidualMonitor:
             d = self._decisions[flags] = self.signature.diagnose(flags)
         return d
 
-    def step(self, y: Sequence[float], u: Sequence[float]) -> MonitorStep:
+    def _online_rows(self, params: Any) -> tuple | None:
+        """The sparse rows of the filter at this sample's runtime parameters (None: undefined or unstable there)."""
+        f = self.filter
+        if params is None:
+            if self._p_rows is None:
+                raise SimulationError(f"the filter's runtime parameters {list(f.runtime_parameters)} have no values: "
+                                      "pass params= (name -> value) to step")
+            return self._p_rows
+        if not f.runtime_parameters:
+            raise SimulationError("this filter has its parameters baked in: step takes no params (realize the design "
+                                  "with params=None for runtime parameters)")
+        try:
+            key = tuple(f.schedule({k: float(v) for k, v in params.items()}, [0.0])[0]) \
+                if isinstance(params, Mapping) else None
+        except (TypeError, ValueError) as exc:
+            raise SimulationError(f"params: {exc}") from None
+        if key is None:
+            raise SimulationError(f"params must be a mapping name -> value, got {type(params).__name__}")
+        if key != self._p_key:
+            A, B, C, D = f.matrices_at(key)
+            ok = all(np.all(np.isfinite(M)) for M in (A, B, C, D)) and (
+                not f.nx or float(np.max(np.abs(np.linalg.eigvals(A)))) < 1.0)
+            self._p_key = key
+            self._p_cur = (self._rows_of(A, B), self._rows_of(C, D)) if ok else None
+        return self._p_cur
+
+    def step(self, y: Sequence[float], u: Sequence[float], params: Mapping[str, float] | None = None) -> MonitorStep:
         """One sample of outputs *y* and inputs *u*; returns residuals, flags and the decision.
 
         A sample holding NaN or inf gives NaN residuals, no new flags and an unchanged filter state; after more than
-        ``max_gap`` seconds of such samples the decision names the invalid signal (see the class).
+        ``max_gap`` seconds of such samples the decision names the invalid signal (see the class).  *params*
+        (a filter with runtime parameters): this sample's parameter values, name -> value (the others nominal);
+        the filter is then linear parameter-varying, as in :meth:`run` with ``params=``.  A sample whose
+        parameters make the filter undefined or unstable gives NaN residuals and ``"unknown"``.
         """
+        rows_now = self._online_rows(params)
         z = [*y, *u]
         if len(z) != self.nz:
             raise SimulationError(f"y and u must hold {self.nz} values together ({list(self.filter.inputs)}), "
@@ -583,9 +616,11 @@ class ResidualMonitor:
         if not all(lo <= v <= hi for v, lo, hi in zip(raw_z, self._lo, self._hi)):
             bad = tuple(int(not lo <= v <= hi) for v, lo, hi in zip(raw_z, self._lo, self._hi))
             return MonitorStep((math.nan,) * self.nr, self._zeros, self._absurd(bad), False)
+        if rows_now is None:
+            return MonitorStep((math.nan,) * self.nr, self._zeros, UNKNOWN, False)
         v = self.x + z       # [x; z]: one vector, the rows hold (index, coefficient) pairs over it
-        r = _sparse_rows(self._rrows, v)
-        x = _sparse_rows(self._xrows, v)
+        r = _sparse_rows(rows_now[1], v)
+        x = _sparse_rows(rows_now[0], v)
         if not all(math.isfinite(a) for a in r) or not all(math.isfinite(a) for a in x):
             return MonitorStep((math.nan,) * self.nr, self._zeros, UNKNOWN, False)   # overflow: an alarm, not a gap
         self.x = x
@@ -641,13 +676,31 @@ class ResidualMonitor:
         return d
 
     # ------------------------------------------------------------------ offline
-    def residuals(self, Z: np.ndarray) -> np.ndarray:
-        """Residuals of a record ``Z`` (N x nz) from a zero state, through the compiled C batch loop."""
+    def residuals(self, Z: np.ndarray, params: Mapping[str, Any] | None = None) -> np.ndarray:
+        """Residuals of a record ``Z`` (N x nz) from a zero state, through the compiled C batch loop; *params*
+        (runtime parameters per sample, see :meth:`run`) through the C ``_step`` with each sample's parameters."""
         Z = _as_data(Z, self.nz, list(self.filter.inputs))
+        P = self._schedule(params, Z.shape[0])
         if self._compiled is None:
             self._compiled = CompiledFilter.shared(self.filter)
         self._compiled.reset()
-        return self._compiled.run(Z - self.z_offset)
+        return self._compiled.run(Z - self.z_offset, P)
+
+    def _schedule(self, params: Mapping[str, Any] | None, n: int) -> np.ndarray | None:
+        """The runtime parameters of each of *n* samples (None: the filter's own, constant coefficients)."""
+        f = self.filter
+        if params is None:
+            if not f.numeric:
+                raise SimulationError(f"the filter's runtime parameters {list(f.runtime_parameters)} have no values: "
+                                      "pass params= (name -> number, array per sample or callable of t)")
+            return None
+        if not f.runtime_parameters:
+            raise SimulationError("this filter has its parameters baked in: it takes no params (realize the design "
+                                  "with params=None for runtime parameters)")
+        try:
+            return f.schedule(params, np.arange(n) * self.Ts)
+        except (TypeError, ValueError) as exc:
+            raise SimulationError(f"params: {exc}") from None
 
     def _unpack(self, record: Any) -> tuple[np.ndarray, np.ndarray, float | None, Any]:
         if isinstance(record, Record):
@@ -688,20 +741,26 @@ class ResidualMonitor:
                          dtype=object)
         return names[np.asarray(inv).reshape(-1)]
 
-    def run(self, record: Any) -> MonitorResult:
+    def run(self, record: Any, params: Mapping[str, Any] | None = None) -> MonitorResult:
         """A whole record: a :class:`~fdi_symbolic.records.Record` (any plant; its columns picked by name, its fault
         labels giving the onset), a :class:`~fdi_symbolic.servo.Record`, or an ``N x nz`` array of ``z`` (sampled
         at the filter's Ts from t = 0, without labels: every alarm is then counted, none can be called false).
 
         The record's time stamps must be uniform at the filter's Ts; the mask and every delay count from its first
         sample.  Signals invalid (NaN, inf) for longer than ``max_gap`` are a decision of their own (see the class).
+
+        *params* (a filter with runtime parameters, e.g. ``realize(design)`` with ``params=None``): parameters that
+        vary while running, per name a number, an array of one value per sample or a callable of the time from the
+        record's first sample; the others nominal.  The filter is then linear parameter-varying: its state carries
+        over from sample to sample and its coefficients are those of each sample's values (the generated C's
+        ``_step(x, z, p, r)`` per sample; numpy without a compiler).  :meth:`step` with ``params=`` gives the same.
         """
         Z, t, onset, record = self._unpack(record)
         n = len(t)
         clock = np.arange(n) * self.Ts          # seconds from the first sample: mask, response times, delays
         onset_rel = None if onset is None else float(clock[min(int(np.searchsorted(t, onset)), n - 1)])
         bad, Zs = self.screen(Z)
-        R = self.residuals(Zs)
+        R = self.residuals(Zs, params)
         flags, valid = self.flags(R, clock)
         up = self.upper_thresholds(Zs)
         if up is None:
@@ -803,7 +862,7 @@ def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.nda
 def calibrate_thresholds(filter: DiscreteResidualFilter, records: Sequence[Any], margin: float = 1.5,
                          quantile: float | None = None, mask: float | None = None,
                          z_offset: Sequence[float] | None = None,
-                         floor: float = 0.0, z_of: Any = None) -> np.ndarray:
+                         floor: float = 0.0, z_of: Any = None, params: Any = None) -> np.ndarray:
     """Thresholds from fault-free records: ``margin * max |r_i|`` (or the given quantile) after the mask (counted from
     each record's first sample).
 
@@ -821,6 +880,10 @@ def calibrate_thresholds(filter: DiscreteResidualFilter, records: Sequence[Any],
         As for :class:`ResidualMonitor`.
     floor : float
         Smallest threshold.
+    params : mapping, or a sequence of mappings (one per record), optional
+        Runtime parameters that vary while running (a filter with runtime parameters): per name a number, an array
+        of one value per sample or a callable of the time from the record's first sample, as for
+        :meth:`ResidualMonitor.run`; calibrate on records over the whole scheduled range.
 
     Examples
     --------
@@ -840,8 +903,16 @@ def calibrate_thresholds(filter: DiscreteResidualFilter, records: Sequence[Any],
     mon = ResidualMonitor(filter, thresholds=1.0, mask=mask, signature=FaultSignature(
         np.ones((filter.nr, 1), dtype=int), ["any"], list(filter.residuals)), z_offset=z_offset)
     mask = mon.mask
+    if params is None or isinstance(params, Mapping):
+        per_record = [params] * len(records)
+    elif isinstance(params, Sequence) and not isinstance(params, (str, bytes)) and len(params) == len(records) \
+            and all(p is None or isinstance(p, Mapping) for p in params):
+        per_record = list(params)
+    else:
+        raise SimulationError(f"params must be a mapping (for every record) or a sequence of {len(records)} mappings "
+                              f"(one per record), got {type(params).__name__}")
     samples = []
-    for rec in records:
+    for rec, rec_params in zip(records, per_record):
         if isinstance(rec, Record):
             if np.any(rec.fault_labels != NO_FAULT):
                 raise SimulationError("calibration records must be fault-free")
@@ -855,7 +926,7 @@ def calibrate_thresholds(filter: DiscreteResidualFilter, records: Sequence[Any],
         else:       # an (N, nz) array or a mapping of named columns, sampled at the filter's Ts, fault-free
             Z = _as_data(_columns(rec, filter.inputs), filter.nz, list(filter.inputs))
             t = np.arange(Z.shape[0]) * filter.Ts
-        R = mon.residuals(Z)
+        R = mon.residuals(Z, rec_params)
         keep = after_mask(len(t), filter.Ts, mask) & np.all(np.isfinite(R), axis=1)
         samples.append(np.abs(R[keep]))
     A = np.vstack(samples)
