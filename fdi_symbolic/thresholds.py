@@ -51,12 +51,42 @@ RANDOM_POINTS = 64
 _MAX_GRID = 20_000
 
 
+#: points per runtime parameter (the ends included) of the grid over its declared range [min, max] on which the
+#: noise gains of a filter with runtime parameters are taken at their worst; fewer per parameter when several
+#: parameters have ranges, so that the grid holds at most SCHEDULE_GRID_MAX points
+SCHEDULE_GRID_POINTS = 9
+SCHEDULE_GRID_MAX = 729
+
+
 def _check_filter(filt: Any) -> DiscreteResidualFilter:
     if not isinstance(filt, DiscreteResidualFilter):
         raise SimulationError(f"expected a DiscreteResidualFilter, got {type(filt).__name__}")
     if not filt.numeric:
         raise SimulationError("the filter has runtime parameters without values: pass filter.at(params)")
     return filt
+
+
+def _schedule_grid(filt: DiscreteResidualFilter) -> list[tuple[float, ...]]:
+    """The runtime parameter values (in ``runtime_parameters`` order) over which a filter's noise gains are taken:
+    a grid over each declared range ``[min, max]`` (ends included), the filter's value for parameters without a
+    range; empty for a filter with its parameters baked in, or without a value for a parameter lacking a range."""
+    names = filt.runtime_parameters
+    if not names:
+        return []
+    bounds = dict(getattr(getattr(filt.design, "model", None), "parameter_bounds", {}) or {})
+    ranged = [n for n in names if n in bounds and bounds[n][0] < bounds[n][1]]
+    if not ranged:
+        return []
+    k = max(2, min(SCHEDULE_GRID_POINTS, int(math.floor(SCHEDULE_GRID_MAX ** (1.0 / len(ranged)) + 1e-9))))
+    axes = []
+    for n in names:
+        if n in ranged:
+            axes.append(np.linspace(bounds[n][0], bounds[n][1], k))
+        elif n in filt.params and math.isfinite(filt.params[n]):
+            axes.append(np.array([filt.params[n]]))
+        else:
+            return []
+    return [tuple(float(v) for v in p) for p in itertools.product(*axes)]
 
 
 def _outputs(filt: DiscreteResidualFilter) -> list[str]:
@@ -67,7 +97,10 @@ def _outputs(filt: DiscreteResidualFilter) -> list[str]:
 def noise_gains(filt: DiscreteResidualFilter) -> np.ndarray:
     """``nr x ny``: the H2 norm of the discrete filter from each measured output ``y_j`` to each residual ``r_i``.
 
-    For white noise of unit variance on ``y_j`` alone, ``std(r_i)`` is this gain.
+    For white noise of unit variance on ``y_j`` alone, ``std(r_i)`` is this gain.  A filter with runtime parameters
+    that have a declared range (``[parameters] min``/``max``, e.g. a speed scheduled while driving): the largest
+    gain over a grid of that range (``SCHEDULE_GRID_POINTS`` per parameter, the ends included), so the noise
+    thresholds built on it hold wherever the parameters are scheduled.
 
     Examples
     --------
@@ -79,14 +112,30 @@ def noise_gains(filt: DiscreteResidualFilter) -> np.ndarray:
            [ 1.  ,  0.  ],
            [80.83, 80.83]])
     """
+    grid = _schedule_grid(filt) if isinstance(filt, DiscreteResidualFilter) else []
+    if not grid:
+        filt = _check_filter(filt)
+    else:
+        out = None
+        for p in grid:
+            where = f" at {dict(zip(filt.runtime_parameters, p))}"
+            g = _gains_of(filt, *filt.matrices_at(p), where=where)
+            out = g if out is None else np.maximum(out, g)
+        return out
+    return _gains_of(filt, filt.A, filt.B, filt.C, filt.D)
+
+
+def _gains_of(filt: DiscreteResidualFilter, A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray,
+              where: str = "") -> np.ndarray:
     from scipy.linalg import solve_discrete_lyapunov
 
-    filt = _check_filter(filt)
     ny = len(_outputs(filt))
-    A, B, C, D = filt.A, filt.B, filt.C, filt.D
+    if not all(np.all(np.isfinite(M)) for M in (A, B, C, D)):
+        raise SimulationError(f"the filter is undefined{where}: its noise gains cannot be computed")
     out = np.zeros((filt.nr, ny))
     if filt.nx and not float(np.max(np.abs(np.linalg.eigvals(A)))) < 1.0:
-        raise SimulationError("the filter has a pole on or outside the unit circle: its noise gains are unbounded")
+        raise SimulationError(f"the filter has a pole on or outside the unit circle{where}: its noise gains are "
+                              "unbounded")
     with np.errstate(all="ignore"):
         for j in range(ny):
             b = B[:, j:j + 1]
@@ -97,8 +146,8 @@ def noise_gains(filt: DiscreteResidualFilter) -> np.ndarray:
                                       "Lyapunov equation is singular (a filter pole next to the unit circle)") from None
             out[:, j] = np.sqrt(np.maximum(np.einsum("ik,kl,il->i", C, P, C) + D[:, j] ** 2, 0.0))
     if not np.all(np.isfinite(out)):
-        raise SimulationError("the filter's noise gains overflow double precision: rescale the model's units or its "
-                              "parameters")
+        raise SimulationError(f"the filter's noise gains overflow double precision{where}: rescale the model's units "
+                              "or its parameters")
     return out
 
 
@@ -178,10 +227,14 @@ def noise_thresholds(filt: DiscreteResidualFilter, sigma: Any, false_alarms_per_
     >>> th = noise_thresholds(f, {"y1": 0.21, "y2": 0.2}, false_alarms_per_hour=1.0)
     >>> bool(th[0] > 5 * 0.2)                  # about 5.3 sigma at 1 kHz and three residuals
     True
+
+    A filter with runtime parameters that have a declared range gets the thresholds of its worst noise gains over
+    that range (:func:`noise_gains`): they hold wherever the parameters are scheduled.
     """
     from scipy.stats import norm
 
-    filt = _check_filter(filt)
+    if not (isinstance(filt, DiscreteResidualFilter) and _schedule_grid(filt)):
+        filt = _check_filter(filt)
     lam = false_alarms_per_hour
     if isinstance(lam, bool) or not isinstance(lam, (int, float)) or not (math.isfinite(lam) and lam > 0):
         raise SimulationError(f"false_alarms_per_hour must be a positive number, got {lam!r}")
