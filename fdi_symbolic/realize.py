@@ -343,11 +343,14 @@ def parameter_trace(names: Sequence[str], params: Mapping[str, Any] | None, defa
         if callable(v):
             try:
                 with np.errstate(all="ignore"):
-                    col = np.asarray(v(t), dtype=float)
-                if col.shape == ():
-                    col = np.broadcast_to(col, (n,))
-                if col.shape != (n,):
-                    col = np.array([float(v(tk)) for tk in t])
+                    try:                # a function of the array of times, else of one time
+                        col = np.asarray(v(t), dtype=float)
+                    except (TypeError, ValueError):
+                        col = None
+                    if col is not None and col.shape == ():
+                        col = np.broadcast_to(col, (n,))
+                    if col is None or col.shape != (n,):
+                        col = np.array([float(v(float(tk))) for tk in t])
             except (TypeError, ValueError, ArithmeticError) as exc:
                 raise error(f"parameter {name!r}: the callable failed on the sample times ({exc})") from None
         elif isinstance(v, bool) or isinstance(v, (str, bytes)):

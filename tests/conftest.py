@@ -31,3 +31,20 @@ def paper_symbols(paper_model):
 
 def is_zero(expr) -> bool:
     return sp.simplify(expr) == 0
+
+
+@pytest.fixture(scope="session")
+def vehicle_vx():
+    """models/vehicle.toml with every parameter but the speed vx substituted: (file model, vx model, design with
+    dc scaling, filter with vx as a runtime parameter).  Built without model.substitute, which substituted vx too
+    at the time of writing (issue 25, item 5)."""
+    from fdi_symbolic import design_structured_residuals, realize
+
+    m = TransferMatrixModel.from_file(Path(__file__).parent.parent / "models" / "vehicle.toml")
+    sub = {m.parameter(k): sp.Rational(repr(v)) for k, v in m.nominal.items() if k != "vx"}
+    mv = TransferMatrixModel(m.G.subs(sub).applyfunc(sp.cancel), m.inputs, m.outputs, m.s, params={"vx": 25.0},
+                             name=m.name, meta=m.meta)
+    mv.signal_ranges, mv.noise = dict(m.signal_ranges), dict(m.noise)
+    mv.parameter_bounds = {"vx": m.parameter_bounds["vx"]}
+    d = design_structured_residuals(mv, scaling="dc")
+    return m, mv, d, realize(d)

@@ -334,3 +334,49 @@ def test_resampling_is_explicit_and_keeps_long_gaps_as_gaps(tmp_path):
                           (dict(Ts=1e-3, max_gap=-1.0), "max_gap must be"), (dict(Ts=1e-12), "limit")]:
         with pytest.raises(SimulationError, match=match):
             Record.resampled(t, y, np.zeros((len(t), 1)), ["y1", "y2"], ["u"], **kwargs)
+
+
+# ---------------------------------------------------------------- parameters that vary while running (issue 25, 4)
+def _steering(n, Ts=0.01):
+    t = np.arange(n) * Ts
+    return (0.02 * np.sin(2 * np.pi * 0.2 * t) + 0.01 * np.sign(np.sin(2 * np.pi * 0.05 * t)))[:, None]
+
+
+def test_simulate_model_constant_schedule_equals_constant_parameter_run(vehicle_vx):
+    m = vehicle_vx[0]
+    u = _steering(1500)
+    const = simulate_model(m, u, params={"vx": 20.0}, seed=4)
+    assert np.array_equal(simulate_model(m, u, params={"vx": np.full(1500, 20.0)}, seed=4).y, const.y)
+    assert np.array_equal(simulate_model(m, u, params={"vx": lambda t: 20.0 + 0 * t}, seed=4).y, const.y)
+    # the parameter-varying path (the value changes at 10 s) equals the constant run before the change
+    step = simulate_model(m, u, params={"vx": np.where(np.arange(1500) < 1000, 20.0, 30.0)}, seed=4)
+    assert np.max(np.abs(step.y[:1000] - const.y[:1000])) < 1e-9 * np.max(np.abs(const.y))
+    assert np.max(np.abs(step.y[1000:] - const.y[1000:])) > 1e-3
+    assert step.meta["scheduled"]["vx"][-1] == 30.0
+
+
+def test_simulate_model_schedule_array_and_callable_agree(vehicle_vx):
+    m = vehicle_vx[0]
+    u = _steering(800)
+    ramp = simulate_model(m, u, params={"vx": 15.0 + 2.5 * np.arange(800) * 0.01}, noise=0)
+    fn = simulate_model(m, u, params={"vx": lambda t: 15.0 + 2.5 * t}, noise=0)
+    scalar_fn = simulate_model(m, u, params={"vx": lambda t: 15.0 + 2.5 * float(t)}, noise=0)
+    assert np.allclose(ramp.y, fn.y, rtol=0, atol=1e-12) and np.allclose(fn.y, scalar_fn.y, rtol=0, atol=1e-12)
+    # slowly varying: close to the frozen plant at the same speed at each instant (steady state of a constant input)
+    u1 = np.full((3000, 1), 0.01)
+    slow = simulate_model(m, u1, params={"vx": np.linspace(20.0, 22.0, 3000)}, noise=0)
+    frozen = simulate_model(m, u1, params={"vx": 22.0}, noise=0)
+    assert np.allclose(slow.y[-1], frozen.y[-1], rtol=0.02)
+
+
+@pytest.mark.parametrize("params, match", [
+    ({"vx": np.ones(5)}, "one value per sample"),
+    ({"vx": np.full(100, np.nan)}, "finite"),
+    ({"vx": np.linspace(-1.0, 1.0, 100)}, "declared positive"),
+    ({"vx": lambda t: t / 0}, "callable failed|finite"),
+    ({"nope": np.ones(100)}, "nope"),
+    ({"vx": "fast"}, "number"),
+])
+def test_simulate_model_bad_schedule_refused(vehicle_vx, params, match):
+    with pytest.raises(SimulationError, match=match):
+        simulate_model(vehicle_vx[0], np.zeros((100, 1)), params=params)
