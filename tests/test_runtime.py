@@ -298,3 +298,95 @@ def test_sensor_invalid_longer_than_the_filter_bridges_is_a_diagnosis(setup):
     for bad in (-1.0, float("nan"), "1", True):
         with pytest.raises(SimulationError, match="max_gap must be"):
             ResidualMonitor(setup.filter, 1.0, mask=0.0, max_gap=bad)
+
+
+# ---------------------------------------------------------------- parameters that vary while running (issue 25, 4)
+@pytest.fixture(scope="module")
+def speed_ramp(vehicle_vx):
+    """A fault-free 60 s drive with the speed ramping 15 -> 35 m/s (noise from the model file), and the same drive
+    with a 0.02 rad/s offset (10x the noise) of the second gyro from 30 s."""
+    from fdi_symbolic.injection import SensorOffset
+    from fdi_symbolic.plant import simulate_model
+
+    m = vehicle_vx[0]
+    n, Ts = 6000, 0.01
+    t = np.arange(n) * Ts
+    u = (0.02 * np.sin(2 * np.pi * 0.2 * t) + 0.01 * np.sign(np.sin(2 * np.pi * 0.05 * t)))[:, None]
+    vx = np.linspace(15.0, 35.0, n)
+    clean = simulate_model(m, u, params={"vx": vx}, seed=11)
+    faulty = simulate_model(m, u, params={"vx": vx}, seed=12, faults=[SensorOffset("r2", 0.02, 30.0)])
+    return vx, clean, faulty
+
+
+def test_speed_ramp_runtime_parameter_filter_fed_per_sample_has_no_false_alarm(vehicle_vx, speed_ramp):
+    from fdi_symbolic.thresholds import noise_thresholds
+
+    m, _, d, f = vehicle_vx
+    vx, clean, faulty = speed_ramp
+    th = noise_thresholds(f, m.noise, 0.1)          # the worst over the scheduled range 15 ... 35 m/s
+    frozen = ResidualMonitor(realize(d, params={"vx": 25.0}), th).run(clean)
+    assert frozen.false_alarm_count > 10                  # a filter frozen at 25 m/s alarms on a fault-free drive
+    scheduled = ResidualMonitor(f, th).run(clean, params={"vx": vx})
+    assert scheduled.false_alarm_count == 0 and scheduled.detected_at is None
+    hit = ResidualMonitor(f, th).run(faulty, params={"vx": vx})
+    assert hit.false_alarm_count == 0 and hit.detection_time is not None and hit.detection_time < 0.5
+    assert "f_r2" in str(hit.isolated)
+    # a callable of t gives the same as the array
+    again = ResidualMonitor(f, th).run(faulty, params={"vx": lambda t: 15.0 + 20.0 * t / 59.99})
+    assert np.allclose(again.residuals, hit.residuals, rtol=0, atol=1e-12)
+
+
+def test_monitor_step_with_params_equals_run_sample_by_sample(vehicle_vx, speed_ramp):
+    m, _, _, f = vehicle_vx
+    vx, _, faulty = speed_ramp
+    th = [1.0, 0.02, 0.02, 0.01]
+    mon = ResidualMonitor(f, th, debounce=(2, 3))
+    off = mon.run(faulty, params={"vx": vx})
+    mon.reset()
+    ks = range(2900, 3200)
+    for k in range(3200):
+        step = mon.step(faulty.y[k], faulty.u[k], params={"vx": vx[k]})
+        if k in ks:
+            assert np.allclose(step.residuals, off.residuals[k], rtol=0, atol=1e-12)
+            assert step.decision == off.decisions[k]
+    # without params the filter runs at its nominal values; a baked filter takes none
+    with pytest.raises(SimulationError, match="baked in"):
+        ResidualMonitor(f.at({"vx": 25.0}), th).run(faulty, params={"vx": vx})
+    with pytest.raises(SimulationError, match="baked in"):
+        ResidualMonitor(f.at({"vx": 25.0}), th).step(faulty.y[0], faulty.u[0], params={"vx": 20.0})
+
+
+@pytest.mark.parametrize("params, match", [
+    ({"vx": np.ones(3)}, "one value per sample"),
+    ({"vx": np.full(6000, np.inf)}, "finite"),
+    ({"vx": np.full(6000, -20.0)}, "declared positive"),
+    ({"m": 1.0}, "unknown parameters"),
+    ([25.0], "mapping"),
+])
+def test_monitor_run_bad_schedule_refused(vehicle_vx, speed_ramp, params, match):
+    with pytest.raises(SimulationError, match=match):
+        ResidualMonitor(vehicle_vx[3], 1.0).run(speed_ramp[1], params=params)
+
+
+def test_calibrate_thresholds_on_scheduled_records(vehicle_vx, speed_ramp):
+    _, _, d, f = vehicle_vx
+    vx, clean, _ = speed_ramp
+    frozen = calibrate_thresholds(realize(d, params={"vx": 25.0}), [clean], margin=1.0)
+    scheduled = calibrate_thresholds(f, [clean], margin=1.0, params={"vx": vx})
+    assert np.all(scheduled < frozen) and np.all(scheduled[1:] < 0.5 * frozen[1:])
+    per_record = calibrate_thresholds(f, [clean, clean], margin=1.0, params=[{"vx": vx}, {"vx": vx}])
+    assert np.array_equal(per_record, scheduled)
+    with pytest.raises(SimulationError, match="one per record"):
+        calibrate_thresholds(f, [clean, clean], params=[{"vx": vx}])
+
+
+def test_noise_thresholds_are_the_worst_over_the_scheduled_range(vehicle_vx):
+    from fdi_symbolic.thresholds import noise_gains, noise_thresholds
+
+    m, _, d, f = vehicle_vx
+    g = noise_gains(f)
+    ends = [noise_gains(realize(d, params={"vx": v})) for v in (15.0, 25.0, 35.0)]
+    assert np.all(g >= np.max(ends, axis=0) - 1e-12)
+    assert np.any(g > 1.2 * ends[1])      # the nominal speed is not the worst
+    th = noise_thresholds(f, m.noise, 0.1)
+    assert np.all(th >= noise_thresholds(realize(d, params={"vx": 35.0}), m.noise, 0.1) - 1e-12)
