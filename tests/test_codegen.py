@@ -593,3 +593,41 @@ def test_c_run_counts_in_long(tmp_path):
         subprocess.run([CC, "-std=c11", "-Wall", "-Wextra", "-Wconversion", "-Werror", f"-I{src}", str(tmp_path / "main.c"),
                         str(src / f"{name}.c"), "-o", str(exe), "-lm"], check=True, capture_output=True)
         assert subprocess.run([str(exe)]).returncode == 0
+
+
+def test_generated_python_parameters_per_sample_equal_the_c_step(vehicle_vx):
+    """The generated Python's step(z, p) / run(Z, P) and CompiledFilter.run(Z, P) (the C _step(x, z, p, r) per
+    sample) agree on a speed ramp; without a compiler the numpy loop gives the same (issue 25, item 4)."""
+    from fdi_symbolic.codegen import CompiledFilter, python_source
+
+    f = vehicle_vx[3]
+    rng = np.random.default_rng(5)
+    n = 400
+    Z = rng.standard_normal((n, 4)) * [0.05, 1.0, 0.05, 0.02]
+    Z[7, 1] = np.nan
+    P = f.schedule({"vx": np.linspace(15.0, 35.0, n)}, np.arange(n) * f.Ts)
+    cf = CompiledFilter(f)
+    Rc = cf.run(Z, P)
+    space: dict = {}
+    exec(compile(python_source(f, "vehicle"), "<vehicle.py>", "exec"), space)
+    py = space["ResidualFilter"]()
+    Rp = py.run(Z, P)
+    scale = np.nanmax(np.abs(Rc))
+    assert np.isnan(Rc[7]).all() and np.isnan(Rp[7]).all()
+    assert np.nanmax(np.abs(Rp - Rc)) <= 1e-12 * scale
+    py.reset()
+    Rs = np.array([py.step(z, p) for z, p in zip(Z, P)])
+    assert np.nanmax(np.abs(Rs - Rc)) <= 1e-12 * scale
+    py.reset()
+    assert np.allclose(py.step(Z[0], {"vx": float(P[0, 0])}), Rc[0], rtol=0, atol=1e-12 * scale)
+    assert np.nanmax(np.abs(CompiledFilter(f, use_c=False).run(Z, P) - Rc)) <= 1e-12 * scale
+    # constant p: the coefficients fixed at construction
+    py.reset()
+    assert np.allclose(py.run(Z[:50]), space["ResidualFilter"]({"vx": 25.0}).run(Z[:50], P[:50] * 0 + 25.0),
+                       equal_nan=True)
+    with pytest.raises(ValueError, match="declared positive"):
+        py.step(Z[0], [-3.0])
+    with pytest.raises(ValueError, match="one row of parameters per row"):
+        py.run(Z, P[:10])
+    with pytest.raises(CodegenError, match="shape"):
+        cf.run(Z, P[:10])
