@@ -238,6 +238,13 @@ def _rising_edges(a: np.ndarray) -> int:
     return int(np.sum(np.diff(np.concatenate([[0], a])) == 1))
 
 
+def _affine_rows(M: np.ndarray, N: np.ndarray) -> list:
+    """The rows of ``[M N]`` as (index into ``[x; z]``, coefficient) pairs of the non-zero entries."""
+    nx = M.shape[1]
+    return [[(j, float(M[i, j])) for j in range(M.shape[1]) if M[i, j] != 0]
+            + [(nx + j, float(N[i, j])) for j in range(N.shape[1]) if N[i, j] != 0] for i in range(M.shape[0])]
+
+
 class ResidualMonitor:
     """Residuals, binary flags and decisions, online and offline.
 
@@ -307,8 +314,9 @@ class ResidualMonitor:
                  response_times: Any = None, max_gap: float | None = None) -> None:
         if not isinstance(filter, DiscreteResidualFilter):
             raise SimulationError(f"filter must be a DiscreteResidualFilter, got {type(filter).__name__}")
-        if not filter.numeric and not filter.runtime_parameters:
-            raise SimulationError("the filter has NaN coefficients: realize the design with numeric parameters")
+        if not filter.numeric:      # response times and the mask need values: nominal ones, varied by params=
+            raise SimulationError("the filter has runtime parameters without values: pass filter.at(params), or give "
+                                  "the parameters nominal values (then run(record, params=) varies them per sample)")
         self.filter = filter
         self.nz, self.nr, self.Ts = filter.nz, filter.nr, filter.Ts
         self.thresholds = _as_thresholds(thresholds, self.nr)
@@ -346,12 +354,7 @@ class ResidualMonitor:
         self.lo, self.hi = self._ranges(filter, ranges)
         self._out_of_range: dict[tuple, str] = {}
         # sparse rows for the online step: plain Python floats are faster than numpy at this size
-        nx = filter.nx
-
-        def rows(M, N):
-            return [[(j, float(M[i, j])) for j in range(M.shape[1]) if M[i, j] != 0]
-                    + [(nx + j, float(N[i, j])) for j in range(N.shape[1]) if N[i, j] != 0] for i in range(M.shape[0])]
-        self._rows_of = rows
+        rows = _affine_rows
         self._xrows = rows(filter.A, filter.B)
         self._rrows = rows(filter.C, filter.D)
         self._p_key: tuple | None = None                # runtime parameters of the last online sample
@@ -577,7 +580,7 @@ class ResidualMonitor:
             ok = all(np.all(np.isfinite(M)) for M in (A, B, C, D)) and (
                 not f.nx or float(np.max(np.abs(np.linalg.eigvals(A)))) < 1.0)
             self._p_key = key
-            self._p_cur = (self._rows_of(A, B), self._rows_of(C, D)) if ok else None
+            self._p_cur = (_affine_rows(A, B), _affine_rows(C, D)) if ok else None
         return self._p_cur
 
     def step(self, y: Sequence[float], u: Sequence[float], params: Mapping[str, float] | None = None) -> MonitorStep:
