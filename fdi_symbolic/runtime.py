@@ -251,7 +251,8 @@ class ResidualMonitor:
     Parameters
     ----------
     filter : DiscreteResidualFilter
-        A numeric filter (``realize(..., params=...)``).
+        A numeric filter (``realize(..., params=...)``), or one with runtime parameters that have nominal values
+        (``realize(design)``): :meth:`run` and :meth:`step` then take the parameters per sample (``params=``).
     thresholds : float or sequence of float
         ``theta_i`` of eq. 10 (one per residual, or one for all); see :func:`calibrate_thresholds`.
     mask : float, optional
