@@ -28,6 +28,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+import scipy.linalg
 import sympy as sp
 from sympy import QQ
 
@@ -119,23 +120,6 @@ def _varying(params: Any) -> tuple[dict, dict]:
     return const, vary
 
 
-def _expm_small(M: np.ndarray) -> np.ndarray:
-    """The matrix exponential of a small matrix: scaling and squaring with a degree-18 Taylor polynomial (truncation
-    below 1e-22 relative at norm 1/2); deterministic and fast for the few states of a plant, once per sample."""
-    norm = float(np.max(np.sum(np.abs(M), axis=1))) if M.size else 0.0
-    if not math.isfinite(norm):
-        raise SimulationError("the plant's matrices overflow double precision at a parameter value")
-    sq = max(0, math.ceil(math.log2(norm / 0.5))) if norm > 0.5 else 0
-    X = M / 2.0 ** sq
-    eye = np.eye(M.shape[0])
-    E = eye + X / 18.0
-    for k in range(17, 0, -1):
-        E = eye + (X @ E) / k
-    for _ in range(sq):
-        E = E @ E
-    return E
-
-
 class _LPVPlant:
     """The plant with some parameters left symbolic: its column-wise controllable realization over QQ(those
     parameters) (the same state coordinates at every value), evaluated in numpy and discretized exactly (zero-order
@@ -174,7 +158,7 @@ class _LPVPlant:
             if not all(np.all(np.isfinite(X)) for X in (Ac, Bc, Cc, Dc)):
                 raise SimulationError(f"the plant is undefined at {dict(zip(self.names, p))}")
             n, m = Bc.shape
-            E = _expm_small(np.block([[Ac, Bc], [np.zeros((m, n + m))]]) * Ts)
+            E = scipy.linalg.expm(np.block([[Ac, Bc], [np.zeros((m, n + m))]]) * Ts)
             out = (E[:n, :n], E[:n, n:], Cc, Dc)
             if len(self._cache) > 65536:
                 self._cache.clear()
