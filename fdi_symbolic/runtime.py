@@ -304,7 +304,7 @@ class ResidualMonitor:
     def __init__(self, filter: DiscreteResidualFilter, thresholds: Any, mask: float | None = None,
                  signature: FaultSignature | None = None, debounce: tuple[int, int] | None = None,
                  z_offset: Sequence[float] | None = None, ranges: Any = None, upper: Any = None,
-                 response_times: Any = None, max_gap: float | None = None) -> None:
+                 response_times: Any = None, max_gap: float | None = None, hold: float | None = None) -> None:
         if not isinstance(filter, DiscreteResidualFilter):
             raise SimulationError(f"filter must be a DiscreteResidualFilter, got {type(filter).__name__}")
         if not filter.numeric:
@@ -364,7 +364,11 @@ class ResidualMonitor:
         self._S = self.signature.matrix.astype(bool)
         self._set_cache: dict[tuple, str] = {}
         self._online_cache: dict[tuple, str] = {}
-        self._rt_levels = sorted({float(v) for v in np.ravel(self.response_times) if v > 0})
+        self.hold = self._hold(hold)
+        # per residual: the distinct response times to the faults it must see (its quiet rules those out in turn)
+        self._rt_levels = [sorted({float(v) for v, s in zip(self.response_times[i], self._S[i]) if s})
+                           for i in range(self.nr)]
+        self._radix = [3 + len(lv) for lv in self._rt_levels]
         self._lo, self._hi = [float(v) for v in self.lo], [float(v) for v in self.hi]
         self.reset()
 
@@ -440,6 +444,46 @@ class ResidualMonitor:
             raise SimulationError(f"response_times must be a {shape[0]} x {shape[1]} array of seconds >= 0")
         return arr
 
+    def _hold(self, hold: Any) -> float:
+        if hold is None:        # the slowest response of the design, and at least the debounce window
+            slowest = [v for v in np.ravel(self.response_times) if math.isfinite(v)]
+            window = (self.debounce[1] if self.debounce else 1) * self.Ts
+            return float(max(max(slowest, default=0.0), window))
+        if isinstance(hold, bool) or not isinstance(hold, (int, float)) or not math.isfinite(hold) or hold < 0:
+            raise SimulationError(f"hold must be a finite number of seconds >= 0, got {hold!r}")
+        return float(hold)
+
+    def _residual_codes(self, state: Any, quiet: Any, fired: Any) -> list[int]:
+        """Per residual: 0 at 1; 1 undecided (or back at 0 for less than ``hold`` after it was not); 2 + how many
+        of its response times its quiet has covered, at 0 (online twin of the codes of :meth:`_decision_codes`)."""
+        out = []
+        for i, s in enumerate(state):
+            if s == 1:
+                out.append(0)
+            elif s != 0 or (fired[i] and quiet[i] < self.hold):
+                out.append(1)
+            else:
+                out.append(2 + sum(1 for v in self._rt_levels[i] if v <= quiet[i]))
+        return out
+
+    def _decide_codes(self, codes: Sequence[int]) -> str:
+        """The set-valued decision of per-residual codes (see :meth:`_residual_codes` and the class)."""
+        nf = self._S.shape[1]
+        hard, soft, pending = np.zeros(nf, bool), np.zeros(nf, bool), np.zeros(nf, bool)
+        for i, c in enumerate(codes):
+            if c == 0:                      # at 1: rules out the faults it is blind to
+                hard |= ~self._S[i]
+            elif c >= 2:                    # quiet: rules out the faults it must see whose response time it covered
+                covered = self._S[i] & (self.response_times[i] <= (self._rt_levels[i][c - 3] if c > 2 else -math.inf))
+                soft |= covered
+                pending |= self._S[i] & ~covered
+        consistent = ~hard & ~soft
+        if consistent.sum() == 1 and pending[consistent].any():
+            # the one fault left has a residual that is still to respond to it: not isolated until it has, so the
+            # faults that only quiet residuals ruled out stay with it
+            consistent |= soft & ~hard
+        return self._set_names(consistent)
+
     def _set_names(self, consistent: np.ndarray) -> str:
         key = tuple(bool(v) for v in consistent)
         d = self._set_cache.get(key)
@@ -463,27 +507,38 @@ class ResidualMonitor:
         idx = np.flatnonzero(alarm)
         if not idx.size:
             return codes, labels
-        start = alarm & ~np.concatenate([[False], alarm[:-1]])
-        ep = np.maximum.accumulate(np.where(start, np.arange(n), 0))[idx]
-        elapsed = np.asarray(t, dtype=float)[idx] - np.asarray(t, dtype=float)[ep]
-        # the decision depends on the residual states and on which response times have passed since the alarm
-        # began: both take few values, so decide once per distinct (states, passed) pair
-        levels = np.asarray(self._rt_levels, dtype=float)
-        passed = np.searchsorted(levels, elapsed, side="right")
-        st = state[idx].astype(np.int64)
-        code = st @ (3 ** np.arange(self.nr, dtype=np.int64)) if self.nr < 39 else \
-            np.unique(st, axis=0, return_inverse=True)[1].reshape(-1)
-        keys = code * (len(levels) + 1) + passed
+        t = np.asarray(t, dtype=float)
+        ar = np.arange(n)
+        # an alarm begins where no residual was at 1 for longer than hold (a shorter gap continues the alarm)
+        prev = np.concatenate([[-1], idx[:-1]])
+        start = np.zeros(n, dtype=bool)
+        start[idx] = (prev < 0) | ((prev < idx - 1) & (t[idx] - t[np.maximum(prev, 0)] > self.hold))
+        ep = np.maximum.accumulate(np.where(start, ar, 0))[idx]
+        st = state[idx]
+        # each residual's quiet clock: since the alarm began, or since it was last not at 0 in this alarm
+        last = np.maximum.accumulate(np.where(state != 0, ar[:, None], -1), axis=0)[idx]
+        fired = last >= ep[:, None]
+        quiet = t[idx][:, None] - t[np.where(fired, last, ep[:, None])]
+        # per residual: 0 at 1; 1 undecided, or back at 0 for less than hold; 2 + the number of its response
+        # times its quiet has covered, at 0
+        rc = np.empty(st.shape, dtype=np.int64)
+        for i in range(self.nr):
+            lv = np.asarray(self._rt_levels[i], dtype=float)
+            passed = np.searchsorted(lv, quiet[:, i], side="right")
+            rc[:, i] = np.where(st[:, i] == 1, 0, np.where((st[:, i] == 0) & ~(fired[:, i] & (quiet[:, i] < self.hold)),
+                                                          2 + passed, 1))
+        # the decision depends on these codes only, which take few distinct values: decide once per distinct row
+        radix = np.asarray(self._radix, dtype=np.int64)
+        if float(np.sum(np.log2(radix.astype(float)))) < 62:
+            weights = np.concatenate([[1], np.cumprod(radix[:-1])]).astype(np.int64)
+            keys = rc @ weights
+        else:
+            keys = np.unique(rc, axis=0, return_inverse=True)[1].reshape(-1)
         uniq, first, inv = np.unique(keys, return_index=True, return_inverse=True)
-        S = self._S
         index = {NO_FAULT: 0}
         of_key = np.empty(len(first), dtype=np.intp)
         for j, k in enumerate(first):
-            e = levels[passed[k] - 1] if passed[k] > 0 else 0.0        # a representative elapsed time
-            row = st[k]
-            pending = e < self.response_times
-            bad = ((row == 1)[:, None] & ~S) | ((row == 0)[:, None] & S & ~pending)
-            name = self._set_names(~bad.any(axis=0))
+            name = self._decide_codes(rc[k].tolist())
             if name not in index:
                 index[name] = len(labels)
                 labels.append(name)
@@ -543,6 +598,9 @@ class ResidualMonitor:
         self._hist: deque = deque(maxlen=self.debounce[1] if self.debounce else 1)
         self._hist_hi: deque = deque(maxlen=self.debounce[1] if self.debounce else 1)
         self._episode: float | None = None      # time of the first sample of the current alarm
+        self._last_active: list = [None] * self.nr   # per residual: the last sample it was not at 0 (time)
+        self._last_alarm = -math.inf            # the last sample with a residual at 1 (time)
+        self._in_alarm = False                  # whether the previous sample had a residual at 1
         self._env_state = self.upper.online() if hasattr(self.upper, "online") else None
 
     def _diagnose(self, flags: tuple) -> str:
@@ -624,20 +682,22 @@ class ResidualMonitor:
 
     def _decide(self, state: tuple, t: float) -> str:
         """The set-valued decision of one sample (online twin of :meth:`set_decisions`)."""
+        last = self._last_active
         if 1 not in state:
-            self._episode = None
+            self._in_alarm = False
+            self._last_active = [v if s == 0 else t for v, s in zip(last, state)]
             return NO_FAULT
-        if self._episode is None:
+        if self._episode is None or (not self._in_alarm and t - self._last_alarm > self.hold):
             self._episode = t
-        elapsed = t - self._episode
-        # the decision depends on the state and on which response times have passed: cache on both
-        key = (state, sum(1 for rt in self._rt_levels if elapsed >= rt))
+        self._in_alarm, self._last_alarm = True, t
+        ep = self._episode
+        fired = [v is not None and v >= ep for v in last]
+        quiet = [t - (v if f else ep) for v, f in zip(last, fired)]
+        key = tuple(self._residual_codes(state, quiet, fired))
+        self._last_active = [v if s == 0 else t for v, s in zip(last, state)]
         d = self._online_cache.get(key)
         if d is None:
-            pending = elapsed < self.response_times
-            st = np.array(state)
-            bad = ((st == 1)[:, None] & ~self._S) | ((st == 0)[:, None] & self._S & ~pending)
-            d = self._online_cache[key] = self._set_names(~bad.any(axis=0))
+            d = self._online_cache[key] = self._decide_codes(key)
         return d
 
     # ------------------------------------------------------------------ offline
