@@ -438,9 +438,9 @@ class CampaignResult:
     debounce), ``false_alarm_run_rate`` (fraction of runs with at least one), ``missed_detection_rate``,
     ``mean_detection_time`` and ``p95_detection_time`` (s, detected runs), ``isolation_rate`` (isolated == the
     true fault; for fault-free scenarios: "no fault"), ``mean_isolation_time`` (s from the onset until the decision
-    stays the final single fault), ``wrong_isolation_rate`` (runs whose isolation is a single fault other than the
+    first named the isolated fault), ``wrong_isolation_rate`` (runs whose isolation is a single fault other than the
     true one), ``wrong_decision_run_rate`` (runs in which any sample after the onset named a single wrong fault),
-    ``mean_candidates`` (size of the final candidate set, detected runs), ``sensors``, ``cost`` (tacho = 1,
+    ``mean_candidates`` (size of the verdict's candidate set, detected runs), ``sensors``, ``cost`` (tacho = 1,
     encoder = 1.5), ``errors``.
 
     Examples

@@ -62,13 +62,14 @@ class MonitorResult:
 
     ``detection_time`` is the delay in seconds from the true fault onset (from the record's labels) to the first
     alarm, or, for a record without a fault, None.  ``first_decision`` is the decision at that first alarm (what a
-    supervisor acting at once would act on).  ``candidates`` is the set of faults of the final decision (the last
-    alarmed sample's: ``{"f_y1", "f_y2"}`` for ``"f_y1|f_y2"``, empty for ``"no fault"`` and ``"unknown"``).
-    ``isolated`` is the decision that the alarmed samples after the first detection agree on most (``"no fault"``
-    when nothing fired), except that it is never a single fault when the final candidate set holds several: then it
-    is that set.  ``isolation_time`` is the delay from the onset (from the first alarm, for a record without labels)
-    to the first sample from which every alarmed sample names the final single fault; None when the final decision
-    is not a single fault.  ``false_alarm_count`` counts alarm onsets before the true fault (anywhere, for a
+    supervisor acting at once would act on).  ``isolated`` is the verdict: the decision that the alarmed samples
+    after the first detection agree on most (``"no fault"`` when nothing fired), except that when the last alarmed
+    sample is undecided between several faults (``"f_y1|f_y2"``), it is that set.  ``candidates`` is the set of
+    faults of the verdict (``{"f_y1", "f_y2"}`` for ``"f_y1|f_y2"``, ``{"f_y1"}`` for ``"f_y1"``, empty for
+    ``"no fault"`` and ``"unknown"``).  ``isolation_time`` is, for a verdict that is a single fault, the delay from
+    the onset (from the first alarm, for a record without labels) to the first sample whose (debounced) decision
+    named it, never before the detection; None otherwise.  So a fault named ``isolated`` is always its own only
+    candidate and has an isolation time.  ``false_alarm_count`` counts alarm onsets before the true fault (anywhere, for a
     fault-free record).  Times are the record's own (``t``, ``detected_at``); delays (``detection_time``,
     ``isolation_time``) and the mask count from its first sample, so the same data at any ``t[0]`` give the same
     answer.  ``invalid_signals`` counts the non-finite samples of every signal that has any, and
@@ -107,7 +108,7 @@ class MonitorResult:
         det = "not detected" if self.detected_at is None else (
             f"detected at t = {self.detected_at:.3f} s" + (f" ({self.detection_time * 1e3:.0f} ms after the onset)"
                                                            if self.detection_time is not None else ""))
-        iso = "" if self.isolation_time is None else f" (final from +{self.isolation_time * 1e3:.0f} ms)"
+        iso = "" if self.isolation_time is None else f" (named from +{self.isolation_time * 1e3:.0f} ms)"
         first = "" if self.first_decision in (None, self.isolated) else f"; first decision: {self.first_decision}"
         alarms = (f"false alarms: {self.false_alarm_count}" if self.labelled else
                   f"alarm onsets: {self.false_alarm_count} (the data carry no fault labels: false alarms cannot be "
@@ -281,15 +282,32 @@ class ResidualMonitor:
         and the decision is the sensor fault of the invalid signal (``f_<signal>``) when exactly one measured output
         is invalid and the signature has that fault, else ``"unknown"``, until a valid sample ends the gap.  A
         sensor that is NaN throughout is thus never ``"no fault"``.
+    hold : float, optional
+        Seconds a residual that was not at 0 during an alarm must stay at 0 before its quiet rules out the faults it
+        must see, and the shortest gap without a residual at 1 that ends an alarm (default: the largest finite
+        response time, at least the debounce window; 0 gives the one-sample rule).
 
     The mask, the debounce window, the response times and every delay count samples from the record's first one
     (``t - t[0]``), never the absolute time stamps: the same data at ``t0 = 0`` or at epoch seconds give the same
     flags, decisions and delays.
 
-    Decisions are set-valued: the faults whose signature is consistent with the residuals (a residual at 1 must see
-    the fault; a residual at 0 must be blind to it, or still within its response time since the alarm began),
-    written in signature order and joined by ``"|"``; ``"unknown"`` when no fault is consistent, ``"no fault"``
-    when no residual is at 1.  A single fault is named only when the data rule out every other one.
+    Decisions are set-valued: the faults whose signature is consistent with the residuals, written in signature
+    order and joined by ``"|"``; ``"unknown"`` when no fault is consistent, ``"no fault"`` when no residual is at 1.
+    A fault is ruled out only by evidence that holds:
+
+    * a residual at 1 rules out the faults it is blind to, at once (a flag is already the evidence of an alarm, at
+      the false-alarm rate its threshold and ``debounce`` were chosen for);
+    * a residual at 0 rules out a fault it must see only once it has been at 0 continuously for its response time
+      to that fault, counted from the later of the start of the alarm and the last sample it was not at 0; and a
+      residual back at 0 after it fired (or was undecided) in this alarm is undecided for ``hold`` seconds: one
+      sample under the threshold is no evidence that a fault it has just seen is absent (a threshold bounds the
+      noise, not the fault's effect);
+    * an alarm (the samples with a residual at 1) goes on through gaps shorter than ``hold``, so that a fault that
+      flickers does not restart the response-time clocks;
+    * a single fault that a residual still within its response time must yet confirm is not named alone while the
+      others were ruled out by quiet residuals only: those stay among the candidates until it has responded.
+
+    A single fault is thus named only when the data rule out every other one.
 
     Examples
     --------
@@ -841,16 +859,13 @@ def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.nda
         counts = np.bincount(tail, minlength=len(labels))
         best = counts.max()          # the most frequent decision; ties go to the first in sorted order, as np.unique's
         isolated = min(lab for lab, c in zip(labels, counts) if c == best)
-        final_code = codes[idx[-1]]
-        final = labels[final_code]
-        candidates = frozenset() if final in (NO_FAULT, UNKNOWN) else frozenset(final.split("|"))
-        if len(candidates) > 1:
+        final = labels[codes[idx[-1]]]
+        if "|" in final:                 # the data end undecided between several faults: that is the verdict
             isolated = final
-        if len(candidates) == 1:
-            other = np.flatnonzero(after & (codes != final_code))
-            k = 0 if not other.size else int(np.searchsorted(idx, other[-1], side="right"))
-            if k < idx.size:
-                isolation_time = float(t[idx[k]]) - (onset if onset is not None else float(t[idx[0]]))
+        candidates = frozenset() if isolated in (NO_FAULT, UNKNOWN) else frozenset(isolated.split("|"))
+        if len(candidates) == 1:         # when the (debounced) decision first named it
+            k = idx[int(np.argmax(codes[idx] == labels.index(isolated)))]
+            isolation_time = float(t[k]) - (onset if onset is not None else float(t[idx[0]]))
     else:
         detected_at, detection_time, isolated = None, None, NO_FAULT
     res = MonitorResult(shown, R, flags, decisions, np.asarray(thresholds).copy(), detection_time, detected_at, isolated,

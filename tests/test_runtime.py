@@ -166,7 +166,7 @@ def test_first_decision_isolation_time_and_candidates():
     assert 0.0 < res.isolation_time < 0.2
     after = res.decisions[(res.t >= 15.0) & (res.t < 15.0 + res.isolation_time)]
     assert set(after) - {"f_y2"}                      # something else was decided before the isolation time
-    assert "first decision: f_y2|f_u" in res.summary() and "final from +" in res.summary()
+    assert "first decision: f_y2|f_u" in res.summary() and "named from +" in res.summary()
 
 
 def test_indistinguishable_faults_give_a_candidate_set():
