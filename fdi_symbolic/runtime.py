@@ -285,7 +285,8 @@ class ResidualMonitor:
     hold : float, optional
         Seconds a residual that was not at 0 during an alarm must stay at 0 before its quiet rules out the faults it
         must see, and the shortest gap without a residual at 1 that ends an alarm (default: the largest finite
-        response time, at least the debounce window; 0 gives the one-sample rule).
+        response time, at least the debounce window; 0: a residual back at 0 counts as quiet at once, and any gap
+        ends an alarm).
 
     The mask, the debounce window, the response times and every delay count samples from the record's first one
     (``t - t[0]``), never the absolute time stamps: the same data at ``t0 = 0`` or at epoch seconds give the same

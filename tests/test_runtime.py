@@ -1,5 +1,7 @@
 """The runtime monitor and experiment 1 on the simulated servo (paper sections VII, Figs. 5-8)."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -298,3 +300,196 @@ def test_sensor_invalid_longer_than_the_filter_bridges_is_a_diagnosis(setup):
     for bad in (-1.0, float("nan"), "1", True):
         with pytest.raises(SimulationError, match="max_gap must be"):
             ResidualMonitor(setup.filter, 1.0, mask=0.0, max_gap=bad)
+
+
+# ---------------------------------------------------------------- issue 25 item 2: decisions on evidence that holds
+# The vehicle of models/vehicle.toml at its nominal speed (numeric: the design takes 0.1 s), a steering input within
+# range, thresholds calibrated on fault-free records; gyro and accelerometer offsets of 10x their noise, each in turn.
+# STRONG is the strong structure of today's design, given explicitly (the default structure's rows are another
+# item's work): r3 = r - r2 is static, r4 sees the gyro r only through its dynamics (the flicker of issue 25 item 2).
+STRONG = [[0, 0, 1, 1], [0, 1, 1, 0], [1, 0, 1, 0], [1, 1, 0, 1]]       # residuals x (f_r, f_ay, f_r2, f_delta)
+VEHICLE_FAULTS = [("r", 0.02), ("ay", 0.5), ("r2", 0.02)]
+
+
+def _steering(n, Ts, seed):
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * Ts
+    return sum(a * np.sin(2 * np.pi * f * t) for a, f in zip(rng.uniform(0.01, 0.04, 3), rng.uniform(0.1, 0.5, 3)))[:, None]
+
+
+@pytest.fixture(scope="module")
+def vehicle():
+    from fdi_symbolic.plant import simulate_model
+
+    m = TransferMatrixModel.from_file("models/vehicle.toml")
+    m = m.substitute(m.nominal)
+    n = int(40 / m.sample_time)
+    out = {"model": m, "n": n}
+    for name, structure in (("default", None), ("strong", STRONG)):
+        f = realize(design_structured_residuals(m, structure=structure), Ts=m.sample_time)
+        cal = [simulate_model(m, _steering(n, m.sample_time, 100 + k), seed=100 + k) for k in range(3)]
+        out[name] = (f, calibrate_thresholds(f, cal))
+    return out
+
+
+def _wrong_single(decisions, truth):
+    return [d for d in set(decisions) if d not in ("no fault", "unknown", truth) and "|" not in d]
+
+
+def _consistent_summary(res):
+    """MonitorResult's summary agrees with itself: a single isolated fault is its own only candidate, with an
+    isolation time no earlier than the detection and at a sample whose decision named it."""
+    if res.isolated in ("no fault", "unknown"):
+        return res.candidates == frozenset() and res.isolation_time is None
+    if "|" in res.isolated:
+        return res.candidates == frozenset(res.isolated.split("|")) and res.isolation_time is None
+    if res.candidates != {res.isolated} or res.isolation_time is None or res.isolation_time < res.detection_time:
+        return False
+    onset = res.record.fault_onset
+    return res.decisions[np.searchsorted(res.t, onset + res.isolation_time - 1e-9)] == res.isolated
+
+
+@pytest.mark.parametrize("debounce", [None, (3, 5)])
+@pytest.mark.parametrize("design", ["default", "strong"])
+def test_no_wrong_single_fault_on_a_flicker_vehicle(vehicle, design, debounce):
+    """Issue 25 item 2: a residual that fired and dips under its threshold for a sample (or whose alarm pauses)
+    rules nothing out, so no sample names a wrong single fault (before: up to 141 samples of f_r2 for a gyro-r
+    offset with the strong structure and debounce (3, 5), 9 samples of f_r for an accelerometer offset with the
+    default design); with the strong structure every fault is still isolated, and the summary agrees with itself."""
+    from fdi_symbolic.injection import SensorOffset
+    from fdi_symbolic.plant import simulate_model
+
+    m, n = vehicle["model"], vehicle["n"]
+    f, th = vehicle[design]
+    mon = ResidualMonitor(f, th, debounce=debounce)
+    for signal, size in VEHICLE_FAULTS:
+        for seed in range(3):
+            rec = simulate_model(m, _steering(n, m.sample_time, seed), faults=[SensorOffset(signal, size, 30.0)],
+                                 seed=seed)
+            res = mon.run(rec)
+            truth = f"f_{signal}"
+            assert _wrong_single(res.decisions, truth) == [], (signal, seed)
+            assert _consistent_summary(res), (signal, seed, res.isolated, res.candidates, res.isolation_time)
+            assert res.false_alarm_count == 0
+            if design == "strong":
+                assert res.isolated == truth and res.candidates == {truth}, (signal, seed)
+
+
+@pytest.mark.parametrize("debounce", [None, (3, 5)])
+def test_no_wrong_single_fault_servo_nominal_plant(debounce):
+    """The servo's model simulated as it is (models/servo.toml, 1 kHz): encoder and tacho offsets of 10x the noise
+    (2 rpm), four seeds each: no sample names a wrong single fault, each fault is isolated within 20 ms of the
+    onset (the first sample naming it: before, 2.46 s for the encoder, when the decision had stopped changing)."""
+    from fdi_symbolic.injection import SensorOffset
+    from fdi_symbolic.plant import simulate_model
+
+    m = TransferMatrixModel.from_file("models/servo.toml")
+    f = realize(design_structured_residuals(m, **m.design_options()), params=m.nominal, Ts=m.sample_time)
+    t = np.arange(8000) * m.sample_time
+
+    def u(seed):
+        return (0.0093 + 0.003 * np.sin(2 * np.pi * np.random.default_rng(seed).uniform(0.1, 0.5) * t))[:, None]
+    off = [0.0, 0.0, 0.0]      # the linear plant has no friction to balance
+    th = calibrate_thresholds(f, [simulate_model(m, u(50 + k), seed=50 + k) for k in range(2)], z_offset=off)
+    mon = ResidualMonitor(f, th, debounce=debounce, z_offset=off)
+    for signal in ("y1", "y2"):
+        for seed in range(4):
+            res = mon.run(simulate_model(m, u(seed), faults=[SensorOffset(signal, 2.0, 5.0)], seed=seed))
+            assert _wrong_single(res.decisions, f"f_{signal}") == []
+            assert res.isolated == f"f_{signal}" and _consistent_summary(res) and res.isolation_time < 0.02
+
+
+@pytest.mark.parametrize("debounce", [None, (3, 5)])
+def test_online_decisions_equal_offline_sample_by_sample(vehicle, debounce):
+    """step() and run() decide alike at every sample, on a gyro offset that flickers in r4 (strong structure)."""
+    from fdi_symbolic.injection import SensorOffset
+    from fdi_symbolic.plant import simulate_model
+
+    m, n = vehicle["model"], vehicle["n"]
+    f, th = vehicle["strong"]
+    mon = ResidualMonitor(f, th, debounce=debounce)
+    rec = simulate_model(m, _steering(n, m.sample_time, 1), faults=[SensorOffset("r", 0.02, 30.0)], seed=1)
+    offline = mon.run(rec).decisions
+    Z = rec.z(f.inputs)
+    mon.reset()
+    online = [mon.step(z[:3], z[3:]).decision for z in Z]
+    assert len(set(offline)) > 3 and list(online) == list(offline)
+
+
+def test_online_state_decisions_equal_offline_on_random_states(vehicle):
+    """The two decision paths on random residual states (0, 1 and undecided 2, with alarms that pause), for the
+    default hold and the one-sample rule (hold=0)."""
+    from fdi_symbolic import FaultSignature
+
+    f, _ = vehicle["strong"]
+    sig = FaultSignature(np.array(STRONG), ["f_r", "f_ay", "f_r2", "f_delta"], list(f.residuals))
+    rt = np.array([[0, 0, 0.05, 0.03], [0, 0.03, 0.06, 0], [0, 0, 0, 0], [0.02, 0.04, 0, 0.04]])
+    rng = np.random.default_rng(3)
+    state = rng.choice([0, 1, 2], size=(3000, 4), p=[0.75, 0.2, 0.05])
+    state[rng.random(3000) < 0.3] = 0                            # pauses of the alarm
+    t = np.arange(3000) * f.Ts
+    for hold in (None, 0.0):
+        mon = ResidualMonitor(f, 1.0, mask=0.0, signature=sig, response_times=rt, hold=hold)
+        offline = mon.set_decisions(state, t)
+        online = [mon._decide(tuple(int(v) for v in row), float(tk)) for row, tk in zip(state, t)]
+        assert list(online) == list(offline) and len(set(offline)) > 5
+
+
+# hand-made residual states of the strong structure (r1: f_r2, f_delta; r2: f_ay, f_r2; r3: f_r, f_r2;
+# r4: f_r, f_ay, f_delta), 10 ms samples; each row is (from sample, r1..r4 state) until the next row
+_DIP = [(0, (0, 0, 1, 1)), (30, (0, 0, 1, 0)), (31, (0, 0, 1, 1))]           # r4 dips for one sample at 0.30 s
+_QUIET = [(0, (0, 0, 1, 0))]                                                   # r3 alone: r4 never responds
+_BLIP = [(0, (0, 0, 1, 1)), (90, (0, 1, 1, 1)), (91, (0, 0, 1, 1))]          # r2, blind to f_r, fires once
+_PAUSE = [(0, (0, 0, 1, 1)), (80, (0, 0, 0, 0)), (83, (0, 0, 1, 0))]         # the alarm pauses for 30 ms
+
+
+@pytest.mark.parametrize("rows, k, want", [
+    (_DIP, 30, "f_r|f_r2"),          # a dip after firing: f_r stays (before: f_r2 named alone)
+    (_DIP, 80, "f_r"),               # isolated once r1, r2 have been quiet for their response times
+    (_QUIET, 30, "f_r|f_r2"),        # f_r ruled out by a quiet r4, f_r2 not yet confirmed: not named alone (before: f_r2)
+    (_QUIET, 80, "unknown"),         # r1, r2 quiet for their response times too: neither fault fits
+    (_BLIP, 90, "unknown"),          # a residual at 1 rules out the faults it is blind to at once
+    (_PAUSE, 109, "f_r"),            # the alarm goes on: r4 fired in it (is still undecided), r1 and r2 have been
+                                     # quiet since it began (before: the clocks restarted after the pause, f_r2)
+    (_PAUSE, 160, "unknown"),        # r4 quiet for longer than hold: f_r ruled out after all
+])
+def test_a_residual_rules_a_fault_out_only_on_evidence_that_holds(vehicle, rows, k, want):
+    from fdi_symbolic import FaultSignature
+
+    f, _ = vehicle["strong"]
+    sig = FaultSignature(np.array(STRONG), ["f_r", "f_ay", "f_r2", "f_delta"], list(f.residuals))
+    rt = np.array([[0, 0, 0.5, 0.34], [0, 0.34, 0.64, 0], [0, 0, 0, 0], [0.25, 0.41, 0, 0.41]])
+    state = np.zeros((200, 4), dtype=int)
+    for (start, row), nxt in zip(rows, [r[0] for r in rows[1:]] + [200]):
+        state[start:nxt] = row
+    mon = ResidualMonitor(f, 1.0, mask=0.0, signature=sig, response_times=rt)
+    assert mon.hold == pytest.approx(0.64)
+    t = np.arange(200) * 0.01
+    assert mon.set_decisions(state, t)[k] == want
+
+
+@pytest.mark.parametrize("decisions, isolated, candidates, isolation_time", [
+    # most samples name f_r, the record ends on "unknown": before, candidates {} and no isolation time
+    (["no fault", "f_r", "f_r", "f_r", "unknown"], "f_r", {"f_r"}, 0.0),
+    # named at once, one sample of a set later (a debounced flag dropping): before, isolated from +3 s
+    (["no fault", "f_a", "f_a", "f_a|f_b", "f_a", "f_a"], "f_a", {"f_a"}, 0.0),
+    (["no fault", "f_a|f_b", "f_a", "f_a", "f_a|f_b"], "f_a|f_b", {"f_a", "f_b"}, None),
+    # mostly unknown, ending on f_a: before, candidates {f_a} with the verdict "unknown"
+    (["no fault", "unknown", "unknown", "f_a"], "unknown", set(), None),
+    (["no fault", "no fault", "no fault"], "no fault", set(), None),
+])
+def test_summary_isolated_candidates_and_isolation_time_agree(decisions, isolated, candidates, isolation_time):
+    from fdi_symbolic.runtime import summarize
+
+    n = len(decisions)
+    t = np.arange(n) * 1.0
+    res = summarize(t, np.zeros((n, 1)), np.zeros((n, 1)), np.array(decisions, dtype=object), np.ones(n, bool), 1.0,
+                    np.ones(1))
+    assert (res.isolated, res.candidates, res.isolation_time) == (isolated, frozenset(candidates), isolation_time)
+
+
+def test_hold_must_be_seconds(vehicle):
+    f, th = vehicle["strong"]
+    for bad in (-1.0, math.nan, "1", True):
+        with pytest.raises(SimulationError, match="hold must be a finite number of seconds >= 0"):
+            ResidualMonitor(f, th, hold=bad)
