@@ -62,13 +62,14 @@ class MonitorResult:
 
     ``detection_time`` is the delay in seconds from the true fault onset (from the record's labels) to the first
     alarm, or, for a record without a fault, None.  ``first_decision`` is the decision at that first alarm (what a
-    supervisor acting at once would act on).  ``candidates`` is the set of faults of the final decision (the last
-    alarmed sample's: ``{"f_y1", "f_y2"}`` for ``"f_y1|f_y2"``, empty for ``"no fault"`` and ``"unknown"``).
-    ``isolated`` is the decision that the alarmed samples after the first detection agree on most (``"no fault"``
-    when nothing fired), except that it is never a single fault when the final candidate set holds several: then it
-    is that set.  ``isolation_time`` is the delay from the onset (from the first alarm, for a record without labels)
-    to the first sample from which every alarmed sample names the final single fault; None when the final decision
-    is not a single fault.  ``false_alarm_count`` counts alarm onsets before the true fault (anywhere, for a
+    supervisor acting at once would act on).  ``isolated`` is the verdict: the decision that the alarmed samples
+    after the first detection agree on most (``"no fault"`` when nothing fired), except that when the last alarmed
+    sample is undecided between several faults (``"f_y1|f_y2"``), it is that set.  ``candidates`` is the set of
+    faults of the verdict (``{"f_y1", "f_y2"}`` for ``"f_y1|f_y2"``, ``{"f_y1"}`` for ``"f_y1"``, empty for
+    ``"no fault"`` and ``"unknown"``).  ``isolation_time`` is, for a verdict that is a single fault, the delay from
+    the onset (from the first alarm, for a record without labels) to the first sample whose (debounced) decision
+    named it, never before the detection; None otherwise.  So a fault named ``isolated`` is always its own only
+    candidate and has an isolation time.  ``false_alarm_count`` counts alarm onsets before the true fault (anywhere, for a
     fault-free record).  Times are the record's own (``t``, ``detected_at``); delays (``detection_time``,
     ``isolation_time``) and the mask count from its first sample, so the same data at any ``t[0]`` give the same
     answer.  ``invalid_signals`` counts the non-finite samples of every signal that has any, and
@@ -107,7 +108,7 @@ class MonitorResult:
         det = "not detected" if self.detected_at is None else (
             f"detected at t = {self.detected_at:.3f} s" + (f" ({self.detection_time * 1e3:.0f} ms after the onset)"
                                                            if self.detection_time is not None else ""))
-        iso = "" if self.isolation_time is None else f" (final from +{self.isolation_time * 1e3:.0f} ms)"
+        iso = "" if self.isolation_time is None else f" (named from +{self.isolation_time * 1e3:.0f} ms)"
         first = "" if self.first_decision in (None, self.isolated) else f"; first decision: {self.first_decision}"
         alarms = (f"false alarms: {self.false_alarm_count}" if self.labelled else
                   f"alarm onsets: {self.false_alarm_count} (the data carry no fault labels: false alarms cannot be "
@@ -289,15 +290,33 @@ class ResidualMonitor:
         and the decision is the sensor fault of the invalid signal (``f_<signal>``) when exactly one measured output
         is invalid and the signature has that fault, else ``"unknown"``, until a valid sample ends the gap.  A
         sensor that is NaN throughout is thus never ``"no fault"``.
+    hold : float, optional
+        Seconds a residual that was not at 0 during an alarm must stay at 0 before its quiet rules out the faults it
+        must see, and the shortest gap without a residual at 1 that ends an alarm (default: the largest finite
+        response time, at least the debounce window; 0: a residual back at 0 counts as quiet at once, and any gap
+        ends an alarm).
 
     The mask, the debounce window, the response times and every delay count samples from the record's first one
     (``t - t[0]``), never the absolute time stamps: the same data at ``t0 = 0`` or at epoch seconds give the same
     flags, decisions and delays.
 
-    Decisions are set-valued: the faults whose signature is consistent with the residuals (a residual at 1 must see
-    the fault; a residual at 0 must be blind to it, or still within its response time since the alarm began),
-    written in signature order and joined by ``"|"``; ``"unknown"`` when no fault is consistent, ``"no fault"``
-    when no residual is at 1.  A single fault is named only when the data rule out every other one.
+    Decisions are set-valued: the faults whose signature is consistent with the residuals, written in signature
+    order and joined by ``"|"``; ``"unknown"`` when no fault is consistent, ``"no fault"`` when no residual is at 1.
+    A fault is ruled out only by evidence that holds:
+
+    * a residual at 1 rules out the faults it is blind to, at once (a flag is already the evidence of an alarm, at
+      the false-alarm rate its threshold and ``debounce`` were chosen for);
+    * a residual at 0 rules out a fault it must see only once it has been at 0 continuously for its response time
+      to that fault, counted from the later of the start of the alarm and the last sample it was not at 0; and a
+      residual back at 0 after it fired (or was undecided) in this alarm is undecided for ``hold`` seconds: one
+      sample under the threshold is no evidence that a fault it has just seen is absent (a threshold bounds the
+      noise, not the fault's effect);
+    * an alarm (the samples with a residual at 1) goes on through gaps shorter than ``hold``, so that a fault that
+      flickers does not restart the response-time clocks;
+    * a single fault that a residual still within its response time must yet confirm is not named alone while the
+      others were ruled out by quiet residuals only: those stay among the candidates until it has responded.
+
+    A single fault is thus named only when the data rule out every other one.
 
     Examples
     --------
@@ -312,7 +331,7 @@ class ResidualMonitor:
     def __init__(self, filter: DiscreteResidualFilter, thresholds: Any, mask: float | None = None,
                  signature: FaultSignature | None = None, debounce: tuple[int, int] | None = None,
                  z_offset: Sequence[float] | None = None, ranges: Any = None, upper: Any = None,
-                 response_times: Any = None, max_gap: float | None = None) -> None:
+                 response_times: Any = None, max_gap: float | None = None, hold: float | None = None) -> None:
         if not isinstance(filter, DiscreteResidualFilter):
             raise SimulationError(f"filter must be a DiscreteResidualFilter, got {type(filter).__name__}")
         if not filter.numeric:      # response times and the mask need values: nominal ones, varied by params=
@@ -371,7 +390,11 @@ class ResidualMonitor:
         self._S = self.signature.matrix.astype(bool)
         self._set_cache: dict[tuple, str] = {}
         self._online_cache: dict[tuple, str] = {}
-        self._rt_levels = sorted({float(v) for v in np.ravel(self.response_times) if v > 0})
+        self.hold = self._hold(hold)
+        # per residual: the distinct response times to the faults it must see (its quiet rules those out in turn)
+        self._rt_levels = [sorted({float(v) for v, s in zip(self.response_times[i], self._S[i]) if s})
+                           for i in range(self.nr)]
+        self._radix = [3 + len(lv) for lv in self._rt_levels]
         self._lo, self._hi = [float(v) for v in self.lo], [float(v) for v in self.hi]
         self.reset()
 
@@ -447,6 +470,46 @@ class ResidualMonitor:
             raise SimulationError(f"response_times must be a {shape[0]} x {shape[1]} array of seconds >= 0")
         return arr
 
+    def _hold(self, hold: Any) -> float:
+        if hold is None:        # the slowest response of the design, and at least the debounce window
+            slowest = [v for v in np.ravel(self.response_times) if math.isfinite(v)]
+            window = (self.debounce[1] if self.debounce else 1) * self.Ts
+            return float(max(max(slowest, default=0.0), window))
+        if isinstance(hold, bool) or not isinstance(hold, (int, float)) or not math.isfinite(hold) or hold < 0:
+            raise SimulationError(f"hold must be a finite number of seconds >= 0, got {hold!r}")
+        return float(hold)
+
+    def _residual_codes(self, state: Any, quiet: Any, fired: Any) -> list[int]:
+        """Per residual: 0 at 1; 1 undecided (or back at 0 for less than ``hold`` after it was not); 2 + how many
+        of its response times its quiet has covered, at 0 (online twin of the codes of :meth:`_decision_codes`)."""
+        out = []
+        for i, s in enumerate(state):
+            if s == 1:
+                out.append(0)
+            elif s != 0 or (fired[i] and quiet[i] < self.hold):
+                out.append(1)
+            else:
+                out.append(2 + sum(1 for v in self._rt_levels[i] if v <= quiet[i]))
+        return out
+
+    def _decide_codes(self, codes: Sequence[int]) -> str:
+        """The set-valued decision of per-residual codes (see :meth:`_residual_codes` and the class)."""
+        nf = self._S.shape[1]
+        hard, soft, pending = np.zeros(nf, bool), np.zeros(nf, bool), np.zeros(nf, bool)
+        for i, c in enumerate(codes):
+            if c == 0:                      # at 1: rules out the faults it is blind to
+                hard |= ~self._S[i]
+            elif c >= 2:                    # quiet: rules out the faults it must see whose response time it covered
+                covered = self._S[i] & (self.response_times[i] <= (self._rt_levels[i][c - 3] if c > 2 else -math.inf))
+                soft |= covered
+                pending |= self._S[i] & ~covered
+        consistent = ~hard & ~soft
+        if consistent.sum() == 1 and pending[consistent].any():
+            # the one fault left has a residual that is still to respond to it: not isolated until it has, so the
+            # faults that only quiet residuals ruled out stay with it
+            consistent |= soft & ~hard
+        return self._set_names(consistent)
+
     def _set_names(self, consistent: np.ndarray) -> str:
         key = tuple(bool(v) for v in consistent)
         d = self._set_cache.get(key)
@@ -470,27 +533,38 @@ class ResidualMonitor:
         idx = np.flatnonzero(alarm)
         if not idx.size:
             return codes, labels
-        start = alarm & ~np.concatenate([[False], alarm[:-1]])
-        ep = np.maximum.accumulate(np.where(start, np.arange(n), 0))[idx]
-        elapsed = np.asarray(t, dtype=float)[idx] - np.asarray(t, dtype=float)[ep]
-        # the decision depends on the residual states and on which response times have passed since the alarm
-        # began: both take few values, so decide once per distinct (states, passed) pair
-        levels = np.asarray(self._rt_levels, dtype=float)
-        passed = np.searchsorted(levels, elapsed, side="right")
-        st = state[idx].astype(np.int64)
-        code = st @ (3 ** np.arange(self.nr, dtype=np.int64)) if self.nr < 39 else \
-            np.unique(st, axis=0, return_inverse=True)[1].reshape(-1)
-        keys = code * (len(levels) + 1) + passed
+        t = np.asarray(t, dtype=float)
+        ar = np.arange(n)
+        # an alarm begins where no residual was at 1 for longer than hold (a shorter gap continues the alarm)
+        prev = np.concatenate([[-1], idx[:-1]])
+        start = np.zeros(n, dtype=bool)
+        start[idx] = (prev < 0) | ((prev < idx - 1) & (t[idx] - t[np.maximum(prev, 0)] > self.hold))
+        ep = np.maximum.accumulate(np.where(start, ar, 0))[idx]
+        st = state[idx]
+        # each residual's quiet clock: since the alarm began, or since it was last not at 0 in this alarm
+        last = np.maximum.accumulate(np.where(state != 0, ar[:, None], -1), axis=0)[idx]
+        fired = last >= ep[:, None]
+        quiet = t[idx][:, None] - t[np.where(fired, last, ep[:, None])]
+        # per residual: 0 at 1; 1 undecided, or back at 0 for less than hold; 2 + the number of its response
+        # times its quiet has covered, at 0
+        rc = np.empty(st.shape, dtype=np.int64)
+        for i in range(self.nr):
+            lv = np.asarray(self._rt_levels[i], dtype=float)
+            passed = np.searchsorted(lv, quiet[:, i], side="right")
+            rc[:, i] = np.where(st[:, i] == 1, 0, np.where((st[:, i] == 0) & ~(fired[:, i] & (quiet[:, i] < self.hold)),
+                                                          2 + passed, 1))
+        # the decision depends on these codes only, which take few distinct values: decide once per distinct row
+        radix = np.asarray(self._radix, dtype=np.int64)
+        if float(np.sum(np.log2(radix.astype(float)))) < 62:
+            weights = np.concatenate([[1], np.cumprod(radix[:-1])]).astype(np.int64)
+            keys = rc @ weights
+        else:
+            keys = np.unique(rc, axis=0, return_inverse=True)[1].reshape(-1)
         uniq, first, inv = np.unique(keys, return_index=True, return_inverse=True)
-        S = self._S
         index = {NO_FAULT: 0}
         of_key = np.empty(len(first), dtype=np.intp)
         for j, k in enumerate(first):
-            e = levels[passed[k] - 1] if passed[k] > 0 else 0.0        # a representative elapsed time
-            row = st[k]
-            pending = e < self.response_times
-            bad = ((row == 1)[:, None] & ~S) | ((row == 0)[:, None] & S & ~pending)
-            name = self._set_names(~bad.any(axis=0))
+            name = self._decide_codes(rc[k].tolist())
             if name not in index:
                 index[name] = len(labels)
                 labels.append(name)
@@ -550,6 +624,9 @@ class ResidualMonitor:
         self._hist: deque = deque(maxlen=self.debounce[1] if self.debounce else 1)
         self._hist_hi: deque = deque(maxlen=self.debounce[1] if self.debounce else 1)
         self._episode: float | None = None      # time of the first sample of the current alarm
+        self._last_active: list = [None] * self.nr   # per residual: the last sample it was not at 0 (time)
+        self._last_alarm = -math.inf            # the last sample with a residual at 1 (time)
+        self._in_alarm = False                  # whether the previous sample had a residual at 1
         self._env_state = self.upper.online() if hasattr(self.upper, "online") else None
 
     def _diagnose(self, flags: tuple) -> str:
@@ -663,20 +740,22 @@ class ResidualMonitor:
 
     def _decide(self, state: tuple, t: float) -> str:
         """The set-valued decision of one sample (online twin of :meth:`set_decisions`)."""
+        last = self._last_active
         if 1 not in state:
-            self._episode = None
+            self._in_alarm = False
+            self._last_active = [v if s == 0 else t for v, s in zip(last, state)]
             return NO_FAULT
-        if self._episode is None:
+        if self._episode is None or (not self._in_alarm and t - self._last_alarm > self.hold):
             self._episode = t
-        elapsed = t - self._episode
-        # the decision depends on the state and on which response times have passed: cache on both
-        key = (state, sum(1 for rt in self._rt_levels if elapsed >= rt))
+        self._in_alarm, self._last_alarm = True, t
+        ep = self._episode
+        fired = [v is not None and v >= ep for v in last]
+        quiet = [t - (v if f else ep) for v, f in zip(last, fired)]
+        key = tuple(self._residual_codes(state, quiet, fired))
+        self._last_active = [v if s == 0 else t for v, s in zip(last, state)]
         d = self._online_cache.get(key)
         if d is None:
-            pending = elapsed < self.response_times
-            st = np.array(state)
-            bad = ((st == 1)[:, None] & ~self._S) | ((st == 0)[:, None] & self._S & ~pending)
-            d = self._online_cache[key] = self._set_names(~bad.any(axis=0))
+            d = self._online_cache[key] = self._decide_codes(key)
         return d
 
     # ------------------------------------------------------------------ offline
@@ -844,16 +923,13 @@ def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.nda
         counts = np.bincount(tail, minlength=len(labels))
         best = counts.max()          # the most frequent decision; ties go to the first in sorted order, as np.unique's
         isolated = min(lab for lab, c in zip(labels, counts) if c == best)
-        final_code = codes[idx[-1]]
-        final = labels[final_code]
-        candidates = frozenset() if final in (NO_FAULT, UNKNOWN) else frozenset(final.split("|"))
-        if len(candidates) > 1:
+        final = labels[codes[idx[-1]]]
+        if "|" in final:                 # the data end undecided between several faults: that is the verdict
             isolated = final
-        if len(candidates) == 1:
-            other = np.flatnonzero(after & (codes != final_code))
-            k = 0 if not other.size else int(np.searchsorted(idx, other[-1], side="right"))
-            if k < idx.size:
-                isolation_time = float(t[idx[k]]) - (onset if onset is not None else float(t[idx[0]]))
+        candidates = frozenset() if isolated in (NO_FAULT, UNKNOWN) else frozenset(isolated.split("|"))
+        if len(candidates) == 1:         # when the (debounced) decision first named it
+            k = idx[int(np.argmax(codes[idx] == labels.index(isolated)))]
+            isolation_time = float(t[k]) - (onset if onset is not None else float(t[idx[0]]))
     else:
         detected_at, detection_time, isolated = None, None, NO_FAULT
     res = MonitorResult(shown, R, flags, decisions, np.asarray(thresholds).copy(), detection_time, detected_at, isolated,
