@@ -1062,24 +1062,37 @@ class TransferMatrixModel:
                 return p
         raise ModelError(f"unknown parameter {name!r}; the model's parameters are {[p.name for p in self.parameters]}")
 
-    def substitute(self, params: Mapping[str, float] | None = None) -> TransferMatrixModel:
-        """A numeric copy with *params* (default: the nominal values) substituted.
+    def substitute(self, params: Mapping[str, float] | None = None, *, rest: str = "symbolic") -> TransferMatrixModel:
+        """A copy with the values of *params* substituted; the other parameters stay symbolic (with their nominal
+        values and bounds), so ``m.substitute({"m": 1500.0})`` keeps every parameter but ``m``.
+
+        Parameters
+        ----------
+        params : mapping name -> value, optional
+            The values to substitute.  ``None`` (the default): every parameter at its nominal value (a numeric copy).
+        rest : {"symbolic", "nominal"}
+            What happens to the parameters *params* does not name: ``"symbolic"`` (the default) keeps them,
+            ``"nominal"`` substitutes their nominal values as well.
 
         Examples
         --------
         >>> m = TransferMatrixModel.from_strings([["K/(T*s + 1)"]], params={"K": 2, "T": 0.5})
         >>> m.substitute().G[0, 0]
         4/(s + 2)
+        >>> m.substitute({"K": 3}).G[0, 0], m.substitute({"K": 3}, rest="nominal").G[0, 0]
+        (3/(T*s + 1), 6/(s + 2))
         """
-        values = dict(self.nominal)
-        values.update(self.validate_params(params or {}))
+        if rest not in ("symbolic", "nominal"):
+            raise ModelError(f"rest must be 'symbolic' or 'nominal', got {rest!r}")
+        values = dict(self.nominal) if params is None or rest == "nominal" else {}
+        values.update(self.validate_params({} if params is None else params))
         sub = {self.parameter(k): _to_rational_number(v, k) for k, v in values.items()}
         G = self.G.subs(sub)
         Gd = self.Gd.subs(sub) if self.nd else None
-        rest = {k: v for k, v in self.nominal.items() if k not in values}
+        kept = {k: v for k, v in self.nominal.items() if k not in values}
         out = TransferMatrixModel(G.applyfunc(sp.cancel), self.inputs, self.outputs, self.s,
                                   None if Gd is None else Gd.applyfunc(sp.cancel), self.disturbances,
-                                  rest, self.name, self.description, self.meta)
+                                  kept, self.name, self.description, self.meta)
         out.signal_ranges = dict(self.signal_ranges)
         out.parameter_bounds = {k: v for k, v in self.parameter_bounds.items() if k not in values}
         out.noise, out.input_offsets = dict(self.noise), dict(self.input_offsets)

@@ -186,3 +186,17 @@ def test_model_file_refuses_a_discrete_variable(tmp_path):
     p.write_text('laplace = "z"\n[transfer]\nG = [["1/(z - 0.5)"]]\n')
     with pytest.raises(ModelError, match='laplace = "z": discrete-time models are not read from model files'):
         TransferMatrixModel.from_file(p)
+
+
+def test_substitute_replaces_only_the_given_parameters():
+    """Issue 25 item 5: substituting six of the vehicle's seven parameters keeps the seventh (vx) symbolic, with its
+    nominal value and scheduled range; rest="nominal" asks for the old "all the others at nominal"."""
+    m = TransferMatrixModel.from_file("models/vehicle.toml")
+    six = {k: v for k, v in m.nominal.items() if k != "vx"}
+    mv = m.substitute(six)
+    assert [p.name for p in mv.parameters] == ["vx"] and mv.parameter("vx").is_positive
+    assert mv.nominal == {"vx": 25.0} and mv.parameter_bounds == {"vx": (15.0, 35.0)}
+    assert m.substitute(six, rest="nominal").parameters == () and m.substitute().parameters == ()
+    assert [p.name for p in m.substitute({}).parameters] == [p.name for p in m.parameters]
+    with pytest.raises(ModelError, match="rest must be 'symbolic' or 'nominal', got 'all'"):
+        m.substitute(six, rest="all")
