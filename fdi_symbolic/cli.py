@@ -60,8 +60,8 @@ def _cli_options(model: TransferMatrixModel, args: argparse.Namespace) -> dict:
     scaling = getattr(args, "scaling", None)
     if scaling is not None:
         opts["scaling"] = None if scaling == "none" else scaling
-    elif "scaling" not in opts:
-        opts["scaling"] = None if opts.get("normalize") == "paper" else "dc"
+    elif "scaling" not in model.meta.get("design", {}):
+        opts["scaling"] = "auto"        # the default of design_structured_residuals: dc, none with normalize = paper
     return opts
 
 

@@ -36,7 +36,7 @@ import math
 import random
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import reduce
 from itertools import combinations
 from numbers import Number
@@ -48,7 +48,7 @@ import sympy as sp
 from .errors import DesignError, StabilityWarning, StructureWarning, TimeScaleWarning
 from .faults import Fault, make_faults
 from .model import TransferMatrixModel
-from .parsing import exact_number
+from .parsing import exact_number, is_identifier
 from .polyalg import RationalAlgebra, hurwitz
 from .progress import progress as _progress
 from .signature import FaultSignature
@@ -132,6 +132,39 @@ def _parse_structure(structure: Any, faults: list[str]) -> list[ResidualSpec]:
             raise DesignError(f"structure row {i} is all zeros: residual r{i + 1} would see no fault")
         specs.append(ResidualSpec(f"r{i + 1}", frozenset(faults) - sens, sens))
     return specs
+
+
+#: prefixes tried in turn for the residual names (r1, r2, ...): the first whose names are no signal or parameter
+RESIDUAL_PREFIXES = ("r", "res", "res_", "resid_")
+
+
+def _name_residuals(model: TransferMatrixModel, specs: list[ResidualSpec], names: Any) -> list[ResidualSpec]:
+    """The specs renamed: *names* when given (checked), else ``r1 ... rN``, or ``res1 ...`` where a signal or
+    parameter of the model is called like a residual (an output ``r2`` would make ``r2 = ... r2 ...`` ambiguous)."""
+    taken = {*model.outputs, *model.inputs, *model.disturbances, str(model.s), *(p.name for p in model.parameters)}
+    if names is None:
+        for prefix in RESIDUAL_PREFIXES:
+            if not any(f"{prefix}{i + 1}" in taken for i in range(len(specs))):
+                break
+        else:
+            raise DesignError(f"no free residual names: the model's signals and parameters use "
+                              f"{', '.join(p + '1' for p in RESIDUAL_PREFIXES)} ...; give residual_names=")
+        return [replace(sp_, name=f"{prefix}{i + 1}") for i, sp_ in enumerate(specs)]
+    if isinstance(names, (str, bytes)) or not isinstance(names, Sequence):
+        raise DesignError(f"residual_names must be a list of {len(specs)} names, got {names!r}")
+    names = list(names)
+    if len(names) != len(specs):
+        raise DesignError(f"residual_names has {len(names)} names for {len(specs)} residuals")
+    bad = [n for n in names if not isinstance(n, str) or not is_identifier(n)]
+    if bad:
+        raise DesignError(f"residual_names must be identifiers, got {bad}")
+    if len(set(names)) != len(names):
+        raise DesignError(f"residual_names must be distinct, got {names}")
+    clash = [n for n in names if n in taken]
+    if clash:
+        raise DesignError(f"residual_names {clash} are names of the model's signals or parameters: the equations "
+                          "would read ambiguously; choose other names")
+    return [replace(sp_, name=n) for sp_, n in zip(specs, names)]
 
 
 def _rational(x: Any, what: str) -> sp.Expr:
@@ -667,8 +700,9 @@ def design_structured_residuals(
     normalize: str | None = None,
     poles: Any = None,
     extra_faults: Any = None,
-    scaling: Any = None,
+    scaling: Any = "auto",
     progress: bool | None = None,
+    residual_names: Sequence[str] | None = None,
 ) -> ResidualDesign:
     """Design structured residuals ``r = Q [y; u] = W (y - G u)`` exactly.
 
@@ -703,16 +737,20 @@ def design_structured_residuals(
     extra_faults : mapping name -> column, optional
         Process faults **added** to *faults* (to the defaults when *faults* is None): one call keeps
         every sensor and actuator fault and adds, say, a leak.
-    scaling : None, "dc" or mapping residual -> fault name
-        ``None``: the rows as normalized.  ``"dc"``: each residual is divided by the DC gain of ``Rf`` from the
-        first fault it must see whose DC gain is not zero, so that it reads that fault in its own units (a sensor
-        offset of 1 m moves it by 1 m at steady state); the factor is exact (a rational function of the
-        parameters), so ``W``, ``Q`` and ``Rf`` stay exact and the signature does not change.  A mapping names the
-        fault per residual (``{"r1": "f_y2"}``; the others as for ``"dc"``).  ``design.scaled_to`` says which fault
-        each residual reads.
+    scaling : "auto", None, "dc" or mapping residual -> fault name
+        ``"auto"`` (the default, as the CLI's): ``"dc"``, except with ``normalize="paper"`` (the paper's rows, as
+        published), where it is ``None``.  ``None`` (or ``"none"``): the rows as normalized.  ``"dc"``: each residual
+        is divided by the DC gain of ``Rf`` from the first fault it must see whose DC gain is not zero, so that it
+        reads that fault in its own units (a sensor offset of 1 m moves it by 1 m at steady state); the factor is
+        exact (a rational function of the parameters), so ``W``, ``Q`` and ``Rf`` stay exact and the signature does
+        not change.  A mapping names the fault per residual (``{"r1": "f_y2"}``; the others as for ``"dc"``).
+        ``design.scaled_to`` says which fault each residual reads.
     progress : bool or None
         A bar on stderr with the time left, one step per residual: ``None`` in a terminal or a notebook for designs
         of ten residuals or more; ``True`` always (plain lines with an estimate in a log or a pipe); ``False`` never.
+    residual_names : list of str, optional
+        Names of the residuals, in order.  Default ``r1 ... rN``, or ``res1 ... resN`` where the model has a signal or
+        parameter called like one of those (an output ``r2``).
 
     Returns
     -------
@@ -730,7 +768,9 @@ def design_structured_residuals(
     >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
     >>> m = TransferMatrixModel.from_strings([["2/(s - 1)"], ["1/(s + 2)"]])
     >>> d = design_structured_residuals(m, poles=[-3])
-    >>> d.Q.row(2)
+    >>> d.Q.row(2)                  # scaled (the default): reads f_y1 with unit DC gain
+    Matrix([[(3 - 3*s)/(s + 3), (6*s + 12)/(s + 3), 0]])
+    >>> design_structured_residuals(m, poles=[-3], scaling=None).Q.row(2)
     Matrix([[(s - 1)/(s + 3), (-2*s - 4)/(s + 3), 0]])
     """
     if not isinstance(model, TransferMatrixModel):
@@ -739,8 +779,11 @@ def design_structured_residuals(
         raise DesignError(f"normalize must be None or 'paper', got {normalize!r}")
     if normalize == "paper" and poles not in (None, "plant"):
         raise DesignError("normalize='paper' uses the plant's own denominators: leave poles=None (or 'plant')")
-    if not (scaling is None or scaling == "dc" or isinstance(scaling, Mapping)):
-        raise DesignError(f"scaling must be None, 'dc' or a mapping residual -> fault name, got {scaling!r}")
+    if not (scaling is None or (isinstance(scaling, str) and scaling in ("auto", "dc", "none"))
+            or isinstance(scaling, Mapping)):
+        raise DesignError(f"scaling must be 'auto', None, 'dc' or a mapping residual -> fault name, got {scaling!r}")
+    if isinstance(scaling, str) and scaling != "dc":
+        scaling = None if scaling == "none" or normalize == "paper" else "dc"
     if progress is not None and not isinstance(progress, bool):
         raise DesignError(f"progress must be True, False or None, got {progress!r}")
     _check_size("outputs", model.ny, MAX_OUTPUTS, "design.MAX_OUTPUTS")
@@ -755,7 +798,7 @@ def design_structured_residuals(
             raise DesignError(f"structure must be 'strong', 'weak', None, a 0/1 matrix (residuals x faults) or a list "
                               f"of fault-name sets, got {structure!r}")
         structure = choose_structure(model, structure, faults, extra_faults=extra_faults)
-    specs = _parse_structure(structure, fault_names)
+    specs = _name_residuals(model, _parse_structure(structure, fault_names), residual_names)
     s = model.s
     ny, nu, nd = model.ny, model.nu, model.nd
     pole_note = None

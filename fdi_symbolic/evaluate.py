@@ -1084,7 +1084,7 @@ def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 10
     if not isinstance(model, TransferMatrixModel):
         raise SimulationError(f"model must be a TransferMatrixModel, got {type(model).__name__}")
     scenarios = _check_campaign(scenarios, runs, seed)
-    opts = {"scaling": "dc", **model.design_options()}
+    opts = model.design_options()
     filt = realize(design_structured_residuals(model, **opts), params=model.nominal)
     mask = ResidualMonitor(filt, 1.0).mask          # the model's [runtime] mask, or the error that asks for one
     if duration is None:

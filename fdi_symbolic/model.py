@@ -1027,23 +1027,26 @@ class TransferMatrixModel:
         return self.Gd.shape[1]
 
     def design_options(self) -> dict[str, Any]:
-        """The ``[design]`` table of the model file as keyword arguments of
-        :func:`~fdi_symbolic.design.design_structured_residuals` (``normalize``, ``poles``, ``faults``,
-        ``extra_faults`` from ``process_faults``, ``structure``; blind sets given as lists become sets).
+        """The keyword arguments of :func:`~fdi_symbolic.design.design_structured_residuals` for this model's design,
+        as the CLI's ``design`` and ``codegen`` use them: ``normalize``, ``poles`` and ``scaling`` always, with their
+        effective values (the ``[design]`` table's, else the defaults: ``None``, ``None`` for the plant's slowest
+        stable pole, ``"dc"``, or ``None`` with ``normalize = "paper"``), and ``faults``, ``extra_faults`` (from
+        ``process_faults``) and ``structure`` where the table gives them (blind sets given as lists become sets).
 
         Examples
         --------
         >>> TransferMatrixModel.from_file("models/servo.toml").design_options()
-        {'normalize': 'paper'}
+        {'normalize': 'paper', 'poles': None, 'scaling': None}
+        >>> TransferMatrixModel.from_file("models/three_tank.toml").design_options()
+        {'normalize': None, 'poles': None, 'scaling': 'dc'}
         """
         cfg = dict(self.meta.get("design", {}))
-        out: dict[str, Any] = {}
-        if "normalize" in cfg:
-            out["normalize"] = None if cfg["normalize"] == "none" else cfg["normalize"]
-        if "poles" in cfg:
-            out["poles"] = cfg["poles"]
+        normalize = None if cfg.get("normalize", "none") == "none" else cfg["normalize"]
+        out: dict[str, Any] = {"normalize": normalize, "poles": cfg.get("poles")}
         if "scaling" in cfg:
             out["scaling"] = None if cfg["scaling"] == "none" else cfg["scaling"]
+        else:
+            out["scaling"] = None if normalize == "paper" else "dc"
         if "faults" in cfg:
             out["faults"] = list(cfg["faults"])
         if "process_faults" in cfg:

@@ -54,7 +54,7 @@ NB1 = [
     "is scaled to read the first fault it sees in that fault's units (`scaling=\"dc\"`, the CLI's default too), "
     "the inflow is decoupled, and the summary says what the tanks cannot do (a tank's sensor and its pump look alike).",
     "tanks = TransferMatrixModel.from_file(\"../models/three_tank.toml\")\n"
-    "dt = design_structured_residuals(tanks, **tanks.design_options(), scaling=\"dc\")\n"
+    "dt = design_structured_residuals(tanks, **tanks.design_options())\n"
     "print(\"\\n\".join(dt.summary_lines()))\nprint()\nprint(\"\\n\".join(dt.fault_gain_lines()))\n"
     "assert dt.verify() and dt.scaled_to[1] == \"f_h1\"",
     "md:The gains at a sample time of 0.5 s and the declared 2 mm sensor noise: the smallest level offset each "

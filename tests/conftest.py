@@ -31,3 +31,24 @@ def paper_symbols(paper_model):
 
 def is_zero(expr) -> bool:
     return sp.simplify(expr) == 0
+
+
+def vehicle_vx_file(folder: Path, codegen: bool = True) -> Path:
+    """models/vehicle.toml with every parameter but the speed vx substituted (a design in 0.2 s instead of 15 s and
+    more), as a model file in *folder*: outputs r, ay, r2; vx nominal 25 m/s, scheduled 15 ... 35; Ts 10 ms."""
+    import tomllib
+
+    base = Path(__file__).resolve().parent.parent / "models" / "vehicle.toml"
+    data = tomllib.loads(base.read_text())
+    m = TransferMatrixModel.from_file(base).substitute({k: v for k, v in data["parameters"].items()
+                                                        for v in [v["value"]] if k != "vx"})
+    rows = ",\n     ".join("[" + ", ".join(f'"{sp.sstr(e)}"' for e in m.G.row(i)) + "]" for i in range(m.ny))
+    signals = "".join(f"\n[signals.{k}]\n" + "".join(f"{a} = {b!r}\n" for a, b in v.items())
+                      for k, v in data["signals"].items()).replace("'", '"')
+    text = (f'name = "vehicle_vx"\nlaplace = "s"\ninputs = ["delta"]\noutputs = ["r", "ay", "r2"]\n\n'
+            f'[parameters.vx]\nvalue = 25.0\npositive = true\nmin = 15.0\nmax = 35.0\nunit = "m/s"\n{signals}\n'
+            f'[transfer]\nG = [{rows}]\n\n[runtime]\nTs = 0.01\nmask = 2.0\n'
+            + ('\n[codegen]\nTs = 0.01\n' if codegen else ""))
+    p = Path(folder) / "vehicle_vx.toml"
+    p.write_text(text)
+    return p

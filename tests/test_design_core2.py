@@ -24,7 +24,7 @@ def test_least_order_when_the_plant_has_control_inputs():
     """The issue's reproducer: two outputs of one input through the same dynamics.  2 y1 - y2 is a static parity
     relation (order 0) that sees f_y1; the primary-residual row y1 - G1 u is of order 2."""
     m = TransferMatrixModel(sp.Matrix([[1 / ((s + 1) * (s + 2))], [2 / ((s + 1) * (s + 2))]]))
-    d = design_structured_residuals(m, faults=["f_y1"], structure=[[1]])
+    d = design_structured_residuals(m, faults=["f_y1"], structure=[[1]], scaling=None)   # the primitive row
     assert d.orders == (0,) and d.least_orders == (0,)
     assert d.Q.tolist() == [[2, -1, 0]]
     assert d.generator_indices == ((0, 2),)              # minimal indices of [[G], [I]]: a static and a 2nd-order row
@@ -313,7 +313,7 @@ def test_model_file_without_inputs(tmp_path):
     m = TransferMatrixModel.from_file(path)
     assert m.nu == 0 and m.G.shape == (3, 0)
     d = design_structured_residuals(m, structure=[[0, 1, 1], [1, 0, 1], [1, 1, 0]])
-    assert d.Q.tolist() == [[0, 2, -1], [2, 0, -1], [1, -1, 0]]
+    assert d.Q.tolist() == [[0, 1, sp.Rational(-1, 2)], [1, 0, sp.Rational(-1, 2)], [1, -1, 0]]  # dc-scaled rows
     with pytest.raises(ModelError, match="must say so with inputs=\\[\\]"):
         TransferMatrixModel(sp.zeros(3, 0))
 
@@ -335,7 +335,7 @@ def test_varga_efdp_examples(example, G, Q, Rf):
     actuator and the second sensor).  The least-order residual, normalized as in the book (Rf[0, 0](inf) = 1),
     reproduces the published Q and Rf exactly."""
     m = TransferMatrixModel.from_strings(G, Gd=[["(s-1)/(s+2)"], ["0"]])
-    d = design_structured_residuals(m, faults=["f_u", "f_y2"], structure=[[1, 1]], poles=-3)
+    d = design_structured_residuals(m, faults=["f_u", "f_y2"], structure=[[1, 1]], poles=-3, scaling=None)
     assert d.orders == (1,) == d.least_orders and d.generator_indices == ((1,),)
     assert all(sp.simplify(a - b) == 0 for a, b in zip(d.Q, Q))
     assert all(sp.simplify(a - b) == 0 for a, b in zip(d.Rf, Rf))
@@ -508,7 +508,8 @@ def test_design_table_gives_faults_process_faults_and_structure(tmp_path, capsys
                               '[design.process_faults]\nleak = ["0", "0", "1/(s+4)"]\n')
     m = TransferMatrixModel.from_file(path)
     opts = m.design_options()
-    assert opts == {"poles": -2, "faults": ["f_y1", "f_y2"], "extra_faults": {"leak": ["0", "0", "1/(s+4)"]},
+    assert opts == {"normalize": None, "poles": -2, "scaling": "dc", "faults": ["f_y1", "f_y2"],
+                    "extra_faults": {"leak": ["0", "0", "1/(s+4)"]},
                     "structure": [{"f_y1"}, {"f_y2"}, {"leak"}]}
     d = design_structured_residuals(m, **opts)
     assert d.faults == ("f_y1", "f_y2", "leak") and d.signature.isolability() == "strong"
@@ -566,7 +567,7 @@ def test_design_pickles_and_deep_copies_with_the_same_residuals(which):
         m = TransferMatrixModel.from_file(f"models/{which}.toml")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        d = design_structured_residuals(m, scaling="dc", **({} if which == "symbolic" else m.design_options()))
+        d = design_structured_residuals(m, **{**({} if which == "symbolic" else m.design_options()), "scaling": "dc"})
     for c in _pickle_and_deepcopy(d):
         assert c is not d and c.algebra is not d.algebra
         assert c.residual_equations() == d.residual_equations()
@@ -625,3 +626,42 @@ def test_many_inputs_use_the_primary_residual_rows_and_a_long_design_reports_pro
     assert capfd.readouterr().err == ""
     with pytest.raises(DesignError, match="progress must be True, False or None"):
         design_structured_residuals(m, progress="yes")
+
+
+def test_residual_names_never_collide_with_signal_names(tmp_path):
+    """Issue 25 item 5: the vehicle has an output r2; its residuals are named res1 ... res4 (r1 ... r4 would read
+    "r2 = ... r2 ..."), in the equations, the signature and the generated code; names can be given, and a given
+    name that is a signal's is refused."""
+    from fdi_symbolic import realize
+    from fdi_symbolic.codegen import python_source
+
+    from .conftest import vehicle_vx_file
+
+    m = TransferMatrixModel.from_file(vehicle_vx_file(tmp_path))
+    d = design_structured_residuals(m)
+    assert d.residuals == ("res1", "res2", "res3", "res4") and d.signature.residuals == d.residuals
+    lhs = [str(e.lhs) for e in d.residual_equations()]
+    assert lhs == list(d.residuals) and not set(lhs) & {*m.outputs, *m.inputs}
+    assert "res1: blind to f_r;" in str(d) and "\nr2 = " not in str(d)
+    src = python_source(realize(d, params=m.nominal), "veh")
+    assert "RESIDUALS = ('res1', 'res2', 'res3', 'res4')" in src
+    paper = TransferMatrixModel.from_file("models/servo.toml")
+    assert design_structured_residuals(paper, normalize="paper").residuals == ("r1", "r2", "r3")   # no collision
+    named = design_structured_residuals(m, residual_names=["yaw", "lat", "gyro", "steer"])
+    assert named.residuals == ("yaw", "lat", "gyro", "steer")
+
+
+@pytest.mark.parametrize("names, match", [
+    (["a", "b", "c"], "residual_names has 3 names for 4 residuals"),
+    (["a", "b", "c", "r2"], r"residual_names \['r2'\] are names of the model's signals or parameters"),
+    (["a", "b", "c", "vx"], r"residual_names \['vx'\] are names of the model's signals"),
+    (["a", "b", "a", "c"], "residual_names must be distinct"),
+    (["a", "b", "c", "2x"], r"residual_names must be identifiers, got \['2x'\]"),
+    ("abcd", "residual_names must be a list of 4 names"),
+])
+def test_bad_residual_names(tmp_path, names, match):
+    from .conftest import vehicle_vx_file
+
+    m = TransferMatrixModel.from_file(vehicle_vx_file(tmp_path))
+    with pytest.raises(DesignError, match=match):
+        design_structured_residuals(m, residual_names=names)

@@ -73,7 +73,7 @@ def test_Rf_entries(paper_design, paper_symbols):
 
 def test_default_normalisation_is_proper_stable_and_monic(paper_model, paper_symbols):
     s, K1, K2, T1, T2 = paper_symbols
-    d = design_structured_residuals(paper_model)
+    d = design_structured_residuals(paper_model, scaling=None)       # the rows as normalized (unscaled)
     assert d.orders == (1, 1, 1)
     assert d.minimal_indices == ((0,), (0,), (1,))
     # r3 = [K2 (T1 s + 1), -K1 (T2 s + 1), 0] / (s + 1): the minimal-degree polynomial row

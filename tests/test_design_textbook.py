@@ -21,7 +21,7 @@ def test_varga_example_5_3_disturbance_decoupling():
     a scalar filter with its pole at -3: Q = [0, 1, -(s+2)/(s+3)], Rf = [(s+2)/(s+3), 1]."""
     m = TransferMatrixModel.from_strings([["(s+1)/(s+2)"], ["(s+2)/(s+3)"]], Gd=[["(s-1)/(s+2)"], ["0"]])
     s = m.s
-    d = design_structured_residuals(m, faults=["f_u", "f_y2"], structure=[[1, 1]], poles=[-3])
+    d = design_structured_residuals(m, faults=["f_u", "f_y2"], structure=[[1, 1]], poles=[-3], scaling=None)
     assert list(d.Q.row(0)[:2]) == [0, 1]
     assert is_zero(d.Q[0, 2] + (s + 2) / (s + 3))
     assert is_zero(d.Rf[0, 0] - (s + 2) / (s + 3)) and d.Rf[0, 1] == 1
@@ -35,7 +35,7 @@ def test_varga_example_5_4_unstable_plant_gives_stable_filter():
     Q = [0, (s-3)/(s+3), -(s+2)/(s+3)] is stable although Gu is not; Rf = [(s+2)/(s+3), (s-3)/(s+3)]."""
     m = TransferMatrixModel.from_strings([["(s+1)/(s-2)"], ["(s+2)/(s-3)"]], Gd=[["(s-1)/(s+2)"], ["0"]])
     s = m.s
-    d = design_structured_residuals(m, faults=["f_u", "f_y2"], structure=[[1, 1]], poles=[-3])
+    d = design_structured_residuals(m, faults=["f_u", "f_y2"], structure=[[1, 1]], poles=[-3], scaling=None)
     assert d.Q[0, 0] == 0
     assert is_zero(d.Q[0, 1] - (s - 3) / (s + 3))
     assert is_zero(d.Q[0, 2] + (s + 2) / (s + 3))
@@ -49,7 +49,7 @@ def test_unstable_plant_default_structure_is_stable():
     to u is w = [s-1, -2(s+2)], and m = s + a makes every filter stable."""
     m = TransferMatrixModel.from_strings([["2/(s - 1)"], ["1/(s + 2)"]])
     s = m.s
-    d = design_structured_residuals(m, poles=[-3])
+    d = design_structured_residuals(m, poles=[-3], scaling=None)      # the unscaled row of the note
     assert is_zero(d.W[2, 0] - (s - 1) / (s + 3)) and is_zero(d.W[2, 1] + 2 * (s + 2) / (s + 3))
     for q in d.Q:
         assert all(sp.re(p) < 0 for p in _poles(q, s))

@@ -94,7 +94,7 @@ def test_cli_default_scaling_and_overrides(capsys, tmp_path):
     p = tmp_path / "t.toml"
     assert "[design]" not in text
     p.write_text(text + '\n[design]\nscaling = "none"\n')
-    assert TransferMatrixModel.from_file(p).design_options() == {"scaling": None}
+    assert TransferMatrixModel.from_file(p).design_options() == {"normalize": None, "poles": None, "scaling": None}
     assert main(["design", str(p)]) == 0
     assert "scaled to" not in capsys.readouterr().out
     p.write_text(text + '\n[design]\nscaling = "peak"\n')
