@@ -665,3 +665,25 @@ def test_bad_residual_names(tmp_path, names, match):
     m = TransferMatrixModel.from_file(vehicle_vx_file(tmp_path))
     with pytest.raises(DesignError, match=match):
         design_structured_residuals(m, residual_names=names)
+
+
+def test_python_default_scaling_is_the_clis(capsys):
+    """Issue 25 item 5: one default for the Python API and the CLI: dc scaling, except with normalize="paper";
+    model.design_options() gives the effective options, and designing with them is the CLI's design."""
+    from fdi_symbolic.cli import main
+
+    tanks = TransferMatrixModel.from_file("models/three_tank.toml")
+    assert tanks.design_options() == {"normalize": None, "poles": None, "scaling": "dc"}
+    d = design_structured_residuals(tanks)
+    assert d.scaling == "dc" and d.scaled_to[0] == "f_h2"
+    assert d.Q == design_structured_residuals(tanks, **tanks.design_options()).Q
+    assert design_structured_residuals(tanks, scaling="none").scaling is None
+    assert main(["design", "models/three_tank.toml"]) == 0
+    out = capsys.readouterr().out
+    assert "scaled to unit DC gain: " + ", ".join(f"{r} in {f} [m]" for r, f in zip(d.residuals, d.scaled_to)) in out
+    servo = TransferMatrixModel.from_file("models/servo.toml")
+    paper = design_structured_residuals(servo, normalize="paper")
+    assert paper.scaling is None and servo.design_options()["scaling"] is None
+    assert str(paper.residual_equations()[0]) == "Eq(r1, -K2*u/(T2*s + 1) + y2)"
+    with pytest.raises(DesignError, match="scaling must be 'auto', None, 'dc' or a mapping"):
+        design_structured_residuals(tanks, scaling="peak")
