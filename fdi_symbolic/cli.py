@@ -103,7 +103,13 @@ def _cmd_structures(args: argparse.Namespace) -> int:
 
 
 def _cmd_design(args: argparse.Namespace) -> int:
-    design = _design_from_args(args)
+    model = TransferMatrixModel.from_file(args.model)
+    given = _param_values(model, args)          # checked before the design
+    if given and args.uncertainty:
+        raise FDIError("--param with --uncertainty: the model-error bound is taken about the file's nominal values "
+                       "(its declared box); change the values in the model file, or leave out --param")
+    design = design_structured_residuals(model, **_cli_options(model, args))
+    values = {**model.nominal, **given}
     if args.uncertainty:
         return _print_uncertainty(design, args)
     if args.gains:
@@ -112,7 +118,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
         Ts = args.Ts if args.Ts is not None else design.model.meta.get("codegen", {}).get("Ts")
         if Ts is None:
             raise FDIError("no sample time for the noise gains: give --Ts or a [codegen] Ts in the model file")
-        print(gains_report(design, float(Ts), false_alarms_per_hour=args.false_alarms).table())
+        print(gains_report(design, float(Ts), false_alarms_per_hour=args.false_alarms, params=values).table())
         return 0
     if args.json:
         print(json.dumps(design.to_dict(), indent=2))
@@ -121,17 +127,56 @@ def _cmd_design(args: argparse.Namespace) -> int:
         print()
         print(design.signature_latex())
     else:
-        text = str(design).split("\n    no fault")[0]
-        print(text)
+        for line in _design_lines(design, given, args.show_W):
+            print(line)
         _print_signature(design.signature)
         for line in design.summary_lines():
             print(line)
-        gains = design.fault_gain_lines()
+        gains = design.fault_gain_lines(values)
         if gains:
             print()
             print("\n".join(gains))
             print("(design --gains adds the sensor noise gains and the smallest fault each residual sees)")
     return 0
+
+
+def _design_lines(design, given: dict[str, float], show_W: bool = False) -> list[str]:
+    """The text form of a design for ``fdi-symbolic design``: the residual equations one per line (at the --param
+    values where given), and W one entry per line with --show-W (never a wrapped matrix drawing)."""
+    import sympy as sp
+
+    from .design import _MAX_EQUATION_CHARS, _factor_small
+
+    model = design.model
+    lines = [f"Structured residuals for model {model.name!r} ({len(design.residuals)} residuals)"]
+    sub = {model.parameter(k): sp.Rational(repr(float(v))) for k, v in given.items()}
+    if given:
+        from .codegen import _num
+
+        lines.append(f"at {', '.join(f'{k} = {_num(v)}' for k, v in given.items())} (--param; the design, and a pole "
+                     "that follows the plant, are those of the file's nominal values)")
+
+    def at(q):
+        return _factor_small(sp.cancel(q.subs(sub))) if sub and q != 0 else q
+
+    z = design.signals
+    for i, r in enumerate(design.residuals):
+        rhs = sp.Add(*(at(q) * zj for q, zj in zip(design.Q.row(i), z) if q != 0)) if sub else \
+            design.residual_equations()[i].rhs
+        text = f"{r} = {rhs}"
+        lines.append(text if len(text) <= _MAX_EQUATION_CHARS else
+                     f"{r} = (an expression of {len(text)} characters: see design.residual_equations(), --latex or "
+                     "--json)")
+    if show_W:
+        W = design.W
+        lines.append("W (r = W (y - G u)), one entry per line:")
+        for i, r in enumerate(design.residuals):
+            for j, y in enumerate(model.outputs):
+                if W[i, j] != 0:
+                    lines.append(f"  W[{r}, {y}] = {at(W[i, j])}")
+    else:
+        lines.append("(r = W (y - G u): --show-W prints W entry by entry; --latex and --json give everything)")
+    return lines
 
 
 def _operating_point_arg(text: str | None, inputs: Sequence[str]) -> dict[str, float]:
@@ -302,11 +347,37 @@ def _demo_adaptive(args: argparse.Namespace, out: Path, paths: list) -> bool:
     return ok
 
 
+def _param_values(model: TransferMatrixModel, args: argparse.Namespace | None) -> dict[str, float]:
+    """The ``--param NAME=VALUE`` values (repeatable, or comma-separated), checked against the model's parameters."""
+    texts = getattr(args, "param", None) or []
+    out: dict[str, str] = {}
+    for text in texts:
+        for part in text.split(","):
+            name, eq, value = (x.strip() for x in part.partition("="))
+            if not eq or not name or not value:
+                raise FDIError(f"--param must be NAME=VALUE (repeatable, or comma-separated), got {text!r}")
+            if name in out:
+                raise FDIError(f"--param {name} is given twice")
+            out[name] = value
+    try:
+        return model.validate_params(out)
+    except FDIError as exc:
+        raise FDIError(f"--param: {exc}") from None
+
+
+def _evaluation_point(model: TransferMatrixModel, args: argparse.Namespace | None) -> dict[str, float]:
+    """The file's nominal values updated by --param (the design itself, and its default pole, stay those of the
+    file's nominal values: the code at these values is the runtime-parameter code evaluated there)."""
+    return {**model.nominal, **_param_values(model, args)}
+
+
 def codegen_filter(model: TransferMatrixModel, Ts: float | None = None, method: str | None = None,
                    runtime: bool | None = None, args: argparse.Namespace | None = None):
     """The filter ``codegen`` emits for *model*, and its precision: the design with the file's (or the CLI's)
     options, realized with ``[codegen] Ts, method, runtime_parameters``; the precision from ``--precision`` or
-    ``[codegen] precision`` (default double).
+    ``[codegen] precision`` (default double).  ``--param NAME=VALUE`` bakes those values in (the others at their
+    nominal values); the design and its default pole are those of the file's nominal values, so the code equals the
+    runtime-parameter code evaluated at the same values.
 
     Examples
     --------
@@ -315,16 +386,25 @@ def codegen_filter(model: TransferMatrixModel, Ts: float | None = None, method: 
     >>> filt.Ts, precision
     (0.5, 'single')
     """
+    from .codegen import _check_single_runtime
+
     cfg = model.meta.get("codegen", {})
-    design = design_structured_residuals(model, **_cli_options(model, args or argparse.Namespace()))
+    params = _param_values(model, args)
+    if params and runtime:
+        raise FDIError("--param bakes parameter values into the code; with --runtime-parameters give them at run time "
+                       "(p of <name>_step, or ResidualFilter(params=...)), or leave out --runtime-parameters")
     Ts = float(cfg.get("Ts", 0.001)) if Ts is None else Ts
     method = cfg.get("method", "tustin") if method is None else method
-    runtime = bool(cfg.get("runtime_parameters", False)) if runtime is None else runtime
+    runtime = bool(cfg.get("runtime_parameters", False)) and not params if runtime is None else runtime
     precision = getattr(args, "precision", None) or cfg.get("precision", "double")
     if precision not in PRECISIONS:
         raise FDIError(f"precision must be one of {list(PRECISIONS)} ([codegen] precision or --precision), "
                        f"got {precision!r}")
-    return realize(design, params=None if runtime else model.nominal, Ts=Ts, method=method), precision
+    if runtime:         # before any design: refused at once, not after the design's seconds
+        _check_single_runtime(precision, [p.name for p in model.parameters])
+    design = design_structured_residuals(model, **_cli_options(model, args or argparse.Namespace()))
+    values = {**model.nominal, **params}
+    return realize(design, params=None if runtime else values, Ts=Ts, method=method), precision
 
 
 def _generate(model_path: str | Path, out: str | Path | None, Ts: float | None, method: str | None,
@@ -529,6 +609,11 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--operating-point", help="with --uncertainty: constant inputs, e.g. u=0.0136 (default: all 0)")
     d.add_argument("--Ts", type=_number(float, *TS_RANGE, what="--Ts"),
                    help="with --uncertainty or --gains: sample time in s (default: the file's [codegen] Ts)")
+    d.add_argument("--param", action="append", metavar="NAME=VALUE",
+                   help="evaluate at these parameter values, e.g. vx=10 (repeatable, or comma-separated; the others at "
+                        "the file's values; the design and its default pole stay those of the file's values)")
+    d.add_argument("--show-W", dest="show_W", action="store_true",
+                   help="also print W (r = W (y - G u)), one entry per line")
     d.set_defaults(func=_cmd_design)
     st = sub.add_parser("structures", help="every achievable signature row of a model file, and the smallest "
                                            "structures with strong and weak isolability")
@@ -547,6 +632,9 @@ def build_parser() -> argparse.ArgumentParser:
     cg.add_argument("--normalize", choices=["paper", "none"], help="override the file's [design] normalize")
     cg.add_argument("--poles", help="'plant' or comma-separated filter poles, e.g. -5,-5 (as for design)")
     cg.add_argument("--scaling", choices=["dc", "none"], help="as for design (default dc, none with normalize = paper)")
+    cg.add_argument("--param", action="append", metavar="NAME=VALUE",
+                    help="bake these parameter values into the code, e.g. vx=10 (repeatable, or comma-separated; the "
+                         "others at the file's values): the runtime-parameter code evaluated there, same design and poles")
     cg.add_argument("--precision", choices=PRECISIONS,
                     help="arithmetic of the generated code (default: the file's [codegen] precision, else double); "
                          "single: float everywhere, for microcontrollers with a single-precision FPU")

@@ -48,8 +48,8 @@ from .files import write_files
 from .precision import check_precision, delta_form, float32_literal
 from .realize import DiscreteResidualFilter
 
-__all__ = ["emit", "generated_files", "c_source", "c_header", "python_source", "safe_name", "LANGS", "CompiledFilter",
-           "compile_filter"]
+__all__ = ["emit", "generated_files", "c_source", "c_header", "python_source", "safe_name", "pole_rule", "LANGS",
+           "CompiledFilter", "compile_filter"]
 
 LANGS = ("c", "python")
 _C_KEYWORDS = {
@@ -466,13 +466,47 @@ long {name}_run({R} *x, const {R} *Z, long n, const {R} *p, {R} *R)
     return head + casadi_code + wrapper
 
 
+def pole_rule(filt: DiscreteResidualFilter) -> str:
+    """How the filter's poles were chosen, and at which parameter values (one line, written into the headers and the
+    manifest): a pole that follows the plant follows it at the design's nominal values, not at the values baked in
+    or given at run time.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> m = TransferMatrixModel.from_file("models/three_tank.toml")
+    >>> print(pole_rule(realize(design_structured_residuals(m), params=m.nominal)))   # doctest: +NORMALIZE_WHITESPACE
+    filter poles at s = -0.0454 (the plant's slowest stable pole; pass poles= to choose), at Ar = 1.5, c13 = 0.5,
+    c32 = 0.4, c20 = 0.3
+    """
+    design = filt.design
+    if design is None:
+        return "filter poles: not recorded (a filter without its design)"
+    model = design.model
+    at = ", ".join(f"{k} = {_num(v)}" for k, v in model.nominal.items())
+    if design.normalize == "paper":
+        return "filter denominators: the plant's own (normalize = paper), as the parameters give them"
+    if design.poles == "plant":
+        return "filter poles: the plant's stable poles (poles = plant), as the parameters give them"
+    if design.poles is not None:
+        return f"filter poles: given ({design.poles}), fixed for every parameter value"
+    note = design.pole_note or "filter poles: the default"
+    return note + (f", at {at}" if at and "slowest stable pole" in note else "")
+
+
+def _check_single_runtime(precision: object, runtime_parameters: Iterable[str]) -> None:
+    """Single precision needs the parameters baked in (checked before any design by the CLI)."""
+    runtime_parameters = list(runtime_parameters)
+    if precision == "single" and runtime_parameters:
+        raise CodegenError("single precision needs the parameters baked in: computing the coefficients from "
+                           f"{list(runtime_parameters)} in float on the target loses the digits of poles near "
+                           "z = 1; generate without --runtime-parameters (regenerate for new values), or use double")
+
+
 def _check_form(filt: DiscreteResidualFilter, precision: object, form: object) -> tuple[str, str]:
     """Validated (precision, form) for this filter: single precision needs the parameters baked in."""
     precision, form = check_precision(precision, form)
-    if precision == "single" and filt.runtime_parameters:
-        raise CodegenError("single precision needs the parameters baked in: computing the coefficients from "
-                           f"{list(filt.runtime_parameters)} in float on the target loses the digits of poles near "
-                           "z = 1; generate without --runtime-parameters (regenerate for new values), or use double")
+    _check_single_runtime(precision, filt.runtime_parameters)
     return precision, form
 
 
@@ -540,6 +574,7 @@ def c_header(filt: DiscreteResidualFilter, name: str, precision: str = "double",
  * Ts = {_num(filt.Ts)} s ({filt.method}), {prec}
  * z = [{zdoc}]   (measured outputs, then inputs, in the model's units)
  * r = [{rdoc}]
+ * {pole_rule(filt)}
  *
  * Usage:  {name}_real x[{N}_NX]; {name}_reset(x);  every sample: {name}_step(x, z, p, r);
 {pdoc}
@@ -795,6 +830,7 @@ def python_source(filt: DiscreteResidualFilter, name: str, precision: str = "dou
 
 {law},  r[k] = C x[k] + D z[k],  Ts = {_num(filt.Ts)} s ({filt.method}).
 z = {list(filt.inputs)}; r = {list(filt.residuals)}.
+{pole_rule(filt)}.
 {pdoc}
 {prec}
 >>> f = ResidualFilter()
@@ -1184,6 +1220,7 @@ def _manifest(filt: DiscreteResidualFilter, name: str, files: dict[str, str], ex
         info["signature"] = design.signature.to_dict()
         info["signature_table"] = design.signature.table().splitlines()
         info["normalize"] = design.normalize
+        info["pole_rule"] = pole_rule(filt)
     return json.dumps(info, indent=2, sort_keys=False) + "\n"
 
 

@@ -620,9 +620,9 @@ class ResidualDesign:
                 peak[i, j], wpk[i, j] = _peak(b, a)
         return dc, peak, wpk
 
-    def fault_gain_lines(self) -> list[str]:
-        """The table of fault gains ``|Rf|`` (DC / peak at rad/s) at the nominal parameters, as text lines (empty
-        when a parameter has no value).
+    def fault_gain_lines(self, params: Mapping[str, float] | None = None) -> list[str]:
+        """The table of fault gains ``|Rf|`` (DC / peak at rad/s) at the nominal parameters updated by *params*, as
+        text lines (empty when a parameter has no value).
 
         Examples
         --------
@@ -632,7 +632,7 @@ class ResidualDesign:
         fault gains |Rf| (DC / peak at rad/s):
         """
         try:
-            dc, peak, wpk = self.fault_gains()
+            dc, peak, wpk = self.fault_gains(params)
         except DesignError:
             return []
         return _gain_table(self.residuals, self.faults, dc, peak, wpk)

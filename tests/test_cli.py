@@ -125,3 +125,30 @@ def test_demo_refuses_a_model_other_than_the_servo(tmp_path, capsys):
     err = capsys.readouterr()
     assert "needs its model (models/servo.toml)" in err.err and "'three_tank'" in err.err and err.out == ""
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("which", ["vehicle", "three_tank"])
+def test_design_printout_has_no_matrix_drawing(tmp_path, capsys, which):
+    """Issue 25 item 5: `design` printed W as a wrapped sympy drawing (~250 lines off a wide terminal); now the
+    residual equations one per line, W one entry per line only with --show-W, and no other line above 130 characters."""
+    import re
+
+    from .conftest import vehicle_vx_file
+
+    path = str(vehicle_vx_file(tmp_path)) if which == "vehicle" else "models/three_tank.toml"
+    assert main(["design", path]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    equation = re.compile(r"^\s*(r|res)\d+ = |^\s*W\[")
+    assert len(lines) < 50 and not any(line.startswith("W =") for line in lines)
+    assert [line for line in lines if len(line) > 130 and not equation.match(line)] == []
+    assert sum(bool(re.match(r"^(r|res)\d+ = ", line)) for line in lines) in (4, 5)
+    assert main(["design", path, "--show-W"]) == 0
+    shown = capsys.readouterr().out.splitlines()
+    entries = [line for line in shown if line.startswith("  W[")]
+    assert entries and all(line.count(" = ") == 1 for line in entries)
+    assert [line for line in shown if len(line) > 130 and not equation.match(line)] == []
+    if which == "vehicle":
+        assert "  W[res1, ay] = 181/(25*s + 181)" in entries
+        assert main(["design", path, "--param", "vx=10"]) == 0
+        at10 = capsys.readouterr().out
+        assert "at vx = 10.0 (--param" in at10 and "res3 = 543*ay/(196*(25*s + 181))" in at10

@@ -593,3 +593,61 @@ def test_c_run_counts_in_long(tmp_path):
         subprocess.run([CC, "-std=c11", "-Wall", "-Wextra", "-Wconversion", "-Werror", f"-I{src}", str(tmp_path / "main.c"),
                         str(src / f"{name}.c"), "-o", str(exe), "-lm"], check=True, capture_output=True)
         assert subprocess.run([str(exe)]).returncode == 0
+
+
+def test_cli_param_bakes_the_runtime_parameter_code_at_that_value(tmp_path, capsys):
+    """Issue 25 item 5: `codegen --param vx=10` is the runtime-parameter code evaluated at vx = 10 (same design, same
+    pole, which followed the file's nominal 25 m/s), to 1e-9 of each residual's scale; the headers say which pole and
+    at which values it followed."""
+    from .conftest import vehicle_vx_file
+
+    path = vehicle_vx_file(tmp_path)
+    assert main(["codegen", str(path), "--param", "vx=10", "--langs", "c,python", "--out", str(tmp_path / "fixed")]) == 0
+    assert main(["codegen", str(path), "--runtime-parameters", "--langs", "python", "--out", str(tmp_path / "rt")]) == 0
+    fixed = _load_py(tmp_path / "fixed" / "vehicle_vx.py")
+    rt = _load_py(tmp_path / "rt" / "vehicle_vx.py")
+    assert fixed.PARAMS == {"vx": 10.0} and fixed.PARAMETERS == () and rt.PARAMETERS == ("vx",)
+    rng = np.random.default_rng(0)
+    Z = np.cumsum(rng.normal(size=(2000, 4)), axis=0) * [0.01, 0.1, 0.01, 0.002]      # r, ay, r2, delta
+    a = np.asarray(fixed.ResidualFilter().run(Z))
+    b = np.asarray(rt.ResidualFilter(params={"vx": 10.0}).run(Z))
+    scale = np.max(np.abs(b), axis=0)
+    assert np.all(scale > 0) and np.max(np.abs(a - b) / scale) < 1e-9
+    b25 = np.asarray(rt.ResidualFilter().run(Z))                  # at the nominal 25 m/s: another filter
+    assert np.max(np.abs(a - b25) / scale) > 1e-3
+    rule = "filter poles at s = -7.24 (the plant's slowest stable pole; pass poles= to choose), at vx = 25.0"
+    assert rule in (tmp_path / "fixed" / "vehicle_vx.h").read_text() and rule in fixed.__doc__
+    assert rule in (tmp_path / "rt" / "vehicle_vx.py").read_text()
+    capsys.readouterr()
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--param", "vx"], "--param must be NAME=VALUE"),
+    (["--param", "speed=10"], "--param: unknown parameter 'speed'; the model's parameters are \\['vx'\\]"),
+    (["--param", "vx=0"], "--param: parameter 'vx' is declared positive"),
+    (["--param", "vx=10,vx=12"], "--param vx is given twice"),
+    (["--param", "vx=10", "--runtime-parameters"], "--param bakes parameter values into the code"),
+])
+def test_cli_bad_param(tmp_path, capsys, argv, match):
+    import re
+
+    from .conftest import vehicle_vx_file
+
+    path = vehicle_vx_file(tmp_path)
+    assert main(["codegen", str(path), "--out", str(tmp_path / "g"), *argv]) == 2
+    err = capsys.readouterr().err
+    assert re.search(match, err) and err.count("\n") == 1 and not (tmp_path / "g" / "vehicle_vx.py").exists()
+
+
+def test_single_precision_with_runtime_parameters_is_refused_before_the_design(tmp_path, capsys, monkeypatch):
+    """Issue 25 item 5: refused at once (it took 8.4 s of design first on the vehicle), with the same message."""
+    import fdi_symbolic.cli as cli
+
+    def no_design(*a, **k):
+        raise AssertionError("designed before refusing")
+
+    monkeypatch.setattr(cli, "design_structured_residuals", no_design)
+    assert main(["codegen", "models/vehicle.toml", "--runtime-parameters", "--precision", "single",
+                 "--out", str(tmp_path / "g")]) == 2
+    err = capsys.readouterr().err
+    assert "single precision needs the parameters baked in" in err and "'vx'" in err

@@ -4,6 +4,7 @@
  * Ts = 0.001 s (tustin), double precision
  * z = [y1, y2, u]   (measured outputs, then inputs, in the model's units)
  * r = [r1, r2, r3]
+ * filter denominators: the plant's own (normalize = paper), as the parameters give them
  *
  * Usage:  servo_real x[SERVO_NX]; servo_reset(x);  every sample: servo_step(x, z, p, r);
  * The parameters are baked into the code (SERVO_NP = 0): pass p = NULL.

@@ -2,6 +2,7 @@
 
 x[k+1] = A x[k] + B z[k],  r[k] = C x[k] + D z[k],  Ts = 0.001 s (tustin).
 z = ['y1', 'y2', 'u']; r = ['r1', 'r2', 'r3'].
+filter denominators: the plant's own (normalize = paper), as the parameters give them.
 Parameters baked in (PARAMS).
 Needs only the standard library; numpy arrays are accepted by run() and returned as numpy arrays.
 

@@ -5,6 +5,7 @@
  * Ts = 0.5 s (tustin), single precision (IEEE binary32 float): every array, constant and operation is float
  * z = [h1, h2, h3, q1, q2]   (measured outputs, then inputs, in the model's units)
  * r = [r1, r2, r3, r4, r5]
+ * filter poles at s = -0.0454 (the plant's slowest stable pole; pass poles= to choose), at Ar = 1.5, c13 = 0.5, c32 = 0.4, c20 = 0.3
  *
  * Usage:  three_tank_real x[THREE_TANK_NX]; three_tank_reset(x);  every sample: three_tank_step(x, z, p, r);
  * The parameters are baked into the code (THREE_TANK_NP = 0): pass p = NULL.
