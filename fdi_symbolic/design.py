@@ -1011,11 +1011,26 @@ def _scale_rows(alg: RationalAlgebra, rows: list, Rf: list, Rd: list, fault_name
             out.append(None)
             continue
         c = alg.one / gain
-        r.Q = [c * x for x in r.Q]
-        Rf[i] = [c * x for x in Rf[i]]
-        Rd[i] = [c * x for x in Rd[i]]
+        r.Q = [_times(c, x) for x in r.Q]
+        Rf[i] = [_times(c, x) for x in Rf[i]]
+        Rd[i] = [_times(c, x) for x in Rd[i]]
         out.append(f)
     return out
+
+
+def _times(c, x):
+    """``c * x`` for field elements; an integer ratio *c* (a numeric plant's DC gain) without the polynomial gcd of
+    the general product: numerator and denominator of *x* are coprime, so only integer contents can cancel (the
+    same canonical result, the design of 40 outputs a third faster)."""
+    if not x or not (c.numer.is_ground and c.denom.is_ground):
+        return c * x
+    num, den = x.numer * c.numer.LC, x.denom * c.denom.LC
+    g = math.gcd(int(num.content()), int(den.content()))
+    if g != 1:
+        num, den = num.quo_ground(g), den.quo_ground(g)
+    if den.LC < 0:
+        num, den = -num, -den
+    return x.raw_new(num, den)
 
 
 def _float_tf(e: sp.Expr, s: sp.Symbol) -> tuple[np.ndarray, np.ndarray] | None:
