@@ -108,6 +108,9 @@ def _cmd_design(args: argparse.Namespace) -> int:
     if given and args.uncertainty:
         raise FDIError("--param with --uncertainty: the model-error bound is taken about the file's nominal values "
                        "(its declared box); change the values in the model file, or leave out --param")
+    if given and (args.json or args.latex):
+        raise FDIError("--param with --json or --latex: those give the design with its parameters symbolic; leave out "
+                       "--param (the text form and --gains evaluate at the given values)")
     design = design_structured_residuals(model, **_cli_options(model, args))
     values = {**model.nominal, **given}
     if args.uncertainty:

@@ -152,3 +152,17 @@ def test_design_printout_has_no_matrix_drawing(tmp_path, capsys, which):
         assert main(["design", path, "--param", "vx=10"]) == 0
         at10 = capsys.readouterr().out
         assert "at vx = 10.0 (--param" in at10 and "res3 = 543*ay/(196*(25*s + 181))" in at10
+
+
+@pytest.mark.parametrize("extra, match", [
+    (["--param", "vx=10", "--uncertainty"], "--param with --uncertainty"),
+    (["--param", "vx=10", "--json"], "--param with --json or --latex"),
+    (["--param", "vx"], "--param must be NAME=VALUE"),
+    (["--param", "m=1500"], "--param: unknown parameter 'm'"),
+])
+def test_design_param_refusals(tmp_path, capsys, extra, match):
+    from .conftest import vehicle_vx_file
+
+    assert main(["design", str(vehicle_vx_file(tmp_path)), *extra]) == 2
+    err = capsys.readouterr().err
+    assert match in err and err.count("\n") == 1
