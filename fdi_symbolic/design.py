@@ -777,6 +777,8 @@ def design_structured_residuals(
                               f"times away from the plant's slowest stable pole ({float(a):g} rad/s): faults may "
                               "hide in the filter's time scale", TimeScaleWarning, stacklevel=2)
 
+    # the filter denominator the combination weights are judged with (the plant's own poles for poles="plant")
+    proxy_factors = pole_factors if pole_factors is not None else ([s + _default_pole(model)[0]], True)
     alg = RationalAlgebra(s, model.parameters)
     G = [[alg.to_field(x) for x in model.G.row(i)] for i in range(ny)]
     Gd_cols = [[alg.to_field(model.Gd[i, j]) for i in range(ny)] for j in range(nd)]
@@ -850,7 +852,7 @@ def design_structured_residuals(
             order = alg.s_degree(reduce(lambda a, b: a.lcm(b), (q.denom for q in Qrow), alg.ring.one))
         else:
             # least order: combine the generator basis rows of lowest degree that see every target fault
-            galpha = _combine(gsens, target, len(gen), spec.name)
+            galpha = _weighted_combine(alg, model, gen, gsens, target, spec.name, proxy_factors)
             v = [sum((a * vec[i] for a, (_, vec) in zip(galpha, gen) if a), alg.ring.zero) for i in range(ny + nu)]
             q = alg.primitive(v)
             q, order = _stable_internal_form(alg, model, q, [(f, gcols[f.name]) for f in fault_list])
@@ -1197,3 +1199,181 @@ def _check_stable(alg: RationalAlgebra, dens: list, rname: str) -> set[str]:
     return undecided
 
 
+
+
+#: above this many faults in a residual's objective, the sign patterns of the fault gains are not all tried
+_MAX_WEIGHT_FAULTS = 12
+
+
+def _numeric_coeff(alg: RationalAlgebra, c: Any, values: Sequence[float]) -> float:
+    """A coefficient of ``ZZ[params]`` (or an integer) as a float at the parameter *values* (in ``alg.params``)."""
+    if alg.pring is None:
+        return float(c)
+    total = 0.0
+    for monom, k in c.terms():
+        term = float(k)
+        for v, e in zip(values, monom):
+            term *= v ** e
+        total += term
+    return total
+
+
+def _numeric_poly(alg: RationalAlgebra, p: Any, values: Sequence[float]) -> np.ndarray:
+    """A ring element as float coefficients in s at the parameter *values*, lowest power first."""
+    coeffs = alg.s_coeffs(p) if p else {}
+    out = np.zeros(max(coeffs, default=0) + 1)
+    for k, c in coeffs.items():
+        out[k] = _numeric_coeff(alg, c, values)
+    return out
+
+
+def _numeric_dc(alg: RationalAlgebra, x: Any, values: Sequence[float]) -> float | None:
+    """``x(0)`` of a field element as a float at the parameter *values*; None for a pole at 0 or a non-number."""
+    if not x:
+        return 0.0
+    n0 = _numeric_poly(alg, x.numer, values)[0]
+    d0 = _numeric_poly(alg, x.denom, values)[0]
+    if d0 == 0 or not math.isfinite(n0 / d0):
+        return None
+    return float(n0 / d0)
+
+
+def _noise_gram(rows: list[np.ndarray], den: np.ndarray, sigma: np.ndarray, Ts: float) -> np.ndarray:
+    """``N[k, l] = sum_y sigma_y^2 <F_ky, F_lk>``: the H2 inner products of the Tustin-discretized filters
+    ``v_ky(s) / den(s)`` from each output ``y`` (white noise of std ``sigma_y``) to the combination's residual.
+
+    *rows*: per basis row, an ``ny x (L+1)`` array of numerator coefficients (lowest power first); *den*: monic,
+    degree ``L``, lowest power first."""
+    from scipy.linalg import solve_discrete_lyapunov
+    from scipy.signal import cont2discrete
+
+    L = den.size - 1
+    nb = len(rows)
+    N = np.zeros((nb, nb))
+    for y, sig in enumerate(sigma):
+        if sig == 0:
+            continue
+        nums = np.array([np.pad(r[y], (0, L + 1 - r[y].size)) for r in rows])      # nb x (L+1)
+        D = nums[:, L:L + 1].copy()                       # the feedthrough (den is monic)
+        if L == 0:
+            N += sig**2 * (D @ D.T)
+            continue
+        rest = nums[:, :L] - D * den[:L]                 # n - d den: degree < L
+        A = np.zeros((L, L))                              # companion form of 1/den: x_k' = x_{k+1}, ...
+        A[:-1, 1:] = np.eye(L - 1)
+        A[-1, :] = -den[:L]
+        B = np.zeros((L, 1))
+        B[-1, 0] = 1.0
+        Ad, Bd, Cd, Dd, _ = cont2discrete((A, B, rest, D), Ts, method="bilinear")
+        P = solve_discrete_lyapunov(Ad, Bd @ Bd.T)
+        N += sig**2 * (Cd @ P @ Cd.T + Dd @ Dd.T)
+    return (N + N.T) / 2
+
+
+def _max_min_ratio(c: np.ndarray, N: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """Coefficients ``a`` maximising ``min_f |c_f . a| / sqrt(a' N a)`` (*c*: faults x rows) and that ratio.
+
+    With ``N = R' R`` and ``b = R a`` the ratio is ``min_f |d_f . b| / |b|`` for ``d_f = R^-T c_f``; for one sign
+    pattern ``sigma`` of the gains its maximum is the distance from 0 to the convex hull of ``sigma_f d_f`` (the
+    minimum-norm point ``p`` there, found by non-negative least squares; then ``b = p``).  Every pattern is tried
+    (the first sign fixed)."""
+    from scipy.optimize import nnls
+
+    diag = np.sqrt(np.diag(N))
+    if not np.all(diag > 0):
+        return None
+    N = N / np.outer(diag, diag)                      # rows of unit noise (their scales differ by decades)
+    c = c / diag
+    try:
+        R = np.linalg.cholesky(N + 1e-12 * np.eye(N.shape[0])).T
+    except np.linalg.LinAlgError:
+        return None
+    d = np.linalg.solve(R.T, c.T)                     # rows x faults
+    best_each = np.linalg.norm(d, axis=0)             # the best ratio of each fault alone (a = N^-1 c_f)
+    if not (np.all(best_each > 0) and np.all(np.isfinite(best_each))):
+        return None
+    d = d / best_each                                 # each fault relative to what the noise lets it see
+    m = d.shape[1]
+    best: tuple[float, np.ndarray] | None = None
+    for signs in range(2 ** (m - 1)):
+        sg = np.array([1.0] + [(-1.0 if signs >> k & 1 else 1.0) for k in range(m - 1)])
+        M = d * sg
+        big = 1e3
+        theta, _ = nnls(np.vstack([M, big * np.ones((1, m))]), np.concatenate([np.zeros(M.shape[0]), [big]]))
+        p = M @ theta
+        val = float(np.min(np.abs(d.T @ p)) / np.linalg.norm(p)) if np.linalg.norm(p) > 0 else 0.0
+        if best is None or val > best[0] * (1 + 1e-9):
+            best = (val, p)
+    if best is None or best[0] <= 0:
+        return None
+    a = np.linalg.solve(R, best[1]) / diag
+    return a, best[0]
+
+
+def _round_weights(a: np.ndarray, digits: int) -> list[int]:
+    """Integers proportional to *a* rounded to *digits* significant digits (the largest entry first)."""
+    a = a / a[np.argmax(np.abs(a))]                   # the largest weight becomes +1
+    q = [sp.Rational(f"{x:.{digits}g}") if abs(x) > 0 else sp.Integer(0) for x in a]
+    den = reduce(sp.ilcm, (x.q for x in q), 1)
+    return [int(x * den) for x in q]
+
+
+def _weighted_combine(alg: RationalAlgebra, model: TransferMatrixModel, gen: list, gsens: dict[str, list],
+                      target: list[str], rname: str, den_factors: tuple[list[sp.Expr], bool]) -> list[int]:
+    """Integer coefficients of the generator basis rows *gen* (on ``[y; u]``) whose combination sees every target
+    fault with the largest smallest fault-to-noise ratio.
+
+    The rows of degree up to the least order that sees every target fault (the ones :func:`_combine` picks) are
+    combined with constant weights; the ratio of a fault is its DC gain over the residual's noise std, both at the
+    nominal parameter values, the noise from the declared sensor noise (unit noise on every output without it)
+    through the Tustin-discretized filter ``row / (s + a)^order`` at the model's sample time (or a tenth of the
+    filter's time constant).  The weights are rounded to 3 significant digits (exact integers after scaling); a
+    model without nominal values, a single row, or no fault with a steady effect keeps :func:`_combine`'s."""
+    alpha0 = _combine(gsens, target, len(gen), rname)
+    chosen = [j for j, a in enumerate(alpha0) if a]
+    order = max((gen[j][0] for j in chosen), default=0)
+    cand = [j for j, (deg, _) in enumerate(gen) if deg <= order]
+    values, missing = model.parameter_values(None)
+    if len(cand) < 2 or missing:
+        return alpha0
+    vals = [float(values[p.name]) for p in alg.params]
+    den = _poles_denominator(alg, den_factors, order, rname)
+    den_c = _numeric_poly(alg, den.numer, vals)
+    den_c = den_c / den_c[-1]
+    ny = model.ny
+    rows = [np.array([np.pad(r, (0, order + 1 - r.size)) for r in
+                      (_numeric_poly(alg, gen[j][1][y], vals) for y in range(ny))], dtype=float) for j in cand]
+    noise = model.noise
+    sigma = np.array([noise[y] for y in model.outputs] if all(y in noise for y in model.outputs) else [1.0] * ny)
+    Ts = model.sample_time
+    if Ts is None:
+        roots = np.roots(den_c[::-1]) if order else np.array([1.0])
+        Ts = 0.1 / max(float(np.max(np.abs(roots))), 1e-12)
+    c, names = [], []
+    for f in target:
+        g = [_numeric_dc(alg, gsens[f][j], vals) for j in cand]
+        if any(x is None for x in g) or not any(g):
+            continue          # a pole at s = 0 (seen anyway) or no steady effect: left to the structural check
+        c.append(np.array(g, dtype=float) / den_c[0])
+        names.append(f)
+    if not c or len(c) > _MAX_WEIGHT_FAULTS:
+        return alpha0
+    with np.errstate(all="ignore"):
+        try:
+            N = _noise_gram(rows, den_c, sigma, float(Ts))
+        except (ValueError, np.linalg.LinAlgError):
+            return alpha0
+        if not np.all(np.isfinite(N)):
+            return alpha0
+        best = _max_min_ratio(np.array(c), N)
+    if best is None:
+        return alpha0
+    a = best[0]
+    for digits in (3, 6, 12):
+        w = _round_weights(a, digits)
+        alpha = [0] * len(gen)
+        for j, x in zip(cand, w):
+            alpha[j] = x
+        if all(sum((x * v for x, v in zip(alpha, gsens[f]) if x), alg.zero) for f in target):
+            return alpha
+    return alpha0
