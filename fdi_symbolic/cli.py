@@ -131,7 +131,26 @@ def _cmd_design(args: argparse.Namespace) -> int:
             print()
             print("\n".join(gains))
             print("(design --gains adds the sensor noise gains and the smallest fault each residual sees)")
+        _print_practical(design, args.Ts, args.false_alarms)
     return 0
+
+
+def _print_practical(design, Ts: float | None, false_alarms: float) -> None:
+    """The practical detectability of the signature entries and the isolability verdict on both (the gains report's
+    section), or why it is not judged."""
+    from .gains import gains_report
+
+    Ts = Ts if Ts is not None else design.model.sample_time
+    print()
+    if Ts is None:
+        print("practical detectability: not judged (no sample time: give --Ts or [runtime] Ts in the model file)")
+        return
+    try:
+        report = gains_report(design, float(Ts), false_alarms_per_hour=false_alarms)
+    except FDIError as exc:
+        print(f"practical detectability: not judged ({_one_line(exc)})")
+        return
+    print(report.practical_table())
 
 
 def _operating_point_arg(text: str | None, inputs: Sequence[str]) -> dict[str, float]:
