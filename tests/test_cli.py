@@ -125,3 +125,18 @@ def test_demo_refuses_a_model_other_than_the_servo(tmp_path, capsys):
     err = capsys.readouterr()
     assert "needs its model (models/servo.toml)" in err.err and "'three_tank'" in err.err and err.out == ""
     assert not (tmp_path / "out").exists()
+
+
+def test_design_prints_practical_detectability(capsys, tmp_path):
+    """Issue 25, item 1: the design printout judges every signature entry against a fault of plausible size (at the
+    model's sample time), or says why it cannot."""
+    assert main(["design", "models/servo.toml"]) == 0
+    out = capsys.readouterr().out
+    assert "practical detectability (x: seen, but a fault of 1x its signal's range span" in out
+    assert "isolability: strong (min distance 2), also in practice" in out
+    bare = tmp_path / "bare.toml"
+    bare.write_text('inputs = ["u"]\noutputs = ["y1", "y2"]\n[transfer]\nG = [["1/(s+1)"], ["1/(s+2)"]]\n')
+    assert main(["design", str(bare)]) == 0
+    assert "practical detectability: not judged (no sample time" in capsys.readouterr().out
+    assert main(["design", str(bare), "--Ts", "0.01"]) == 0
+    assert "not judged (no sensor noise declared)" in capsys.readouterr().out

@@ -625,3 +625,78 @@ def test_many_inputs_use_the_primary_residual_rows_and_a_long_design_reports_pro
     assert capfd.readouterr().err == ""
     with pytest.raises(DesignError, match="progress must be True, False or None"):
         design_structured_residuals(m, progress="yes")
+
+
+# ---------------------------------------------------------------- issue 25, item 1: basis rows weighted by the noise
+def _unit_weights(monkeypatch):
+    """The old default: the generator basis rows combined with weight 1 each."""
+    import fdi_symbolic.design as design_mod
+
+    monkeypatch.setattr(design_mod, "_weighted_combine",
+                        lambda alg, model, gen, gsens, target, rname, pf: design_mod._combine(gsens, target, len(gen),
+                                                                                              rname))
+
+
+@pytest.fixture(scope="module")
+def vehicle():
+    return TransferMatrixModel.from_file("models/vehicle.toml").substitute()     # at the nominal speed, 25 m/s
+
+
+def _isolate_gyro_offset(model, design, debounce):
+    """A 0.02 rad/s (10x the noise) offset of the second gyro at 10 s, steering step at 3 s, declared noise."""
+    from fdi_symbolic import realize
+    from fdi_symbolic.injection import SensorOffset
+    from fdi_symbolic.plant import simulate_model
+    from fdi_symbolic.runtime import ResidualMonitor
+    from fdi_symbolic.thresholds import noise_thresholds, response_times
+
+    f = realize(design, Ts=0.01)
+    th = noise_thresholds(f, model.noise, 0.1)
+    t = np.arange(2000) * 0.01
+    u = np.where(t[:, None] > 3.0, 0.02, 0.0)
+    after = int((10.0 + response_times(design).max()) / 0.01) + 5      # past every response time and the debounce
+    out = []
+    for seed in range(3):
+        rec = simulate_model(model, u, faults=[SensorOffset("r2", 0.02, 10.0)], seed=seed)
+        res = ResidualMonitor(f, th, debounce=debounce).run(rec)
+        out.append((res.isolated, set(res.decisions[after:].tolist()), res.false_alarm_count))
+    return out
+
+
+def test_default_design_weights_basis_rows_by_fault_to_noise_ratio(vehicle):
+    """Issue 25, item 1: the residual blind to the accelerometer, [Den r - Num delta] + [r - r2] with weight 1 each,
+    saw the second gyro's offset ~1e-5 of what it could (smallest step fault 1044 rad/s); weighted by the noise it
+    sees every fault it must at a few noise levels, and a 0.02 rad/s r2 offset is isolated after the response time,
+    on every seed (with debounce (3, 5) on every sample; without it r1 dips under its threshold a few % of them)."""
+    from fdi_symbolic.gains import gains_report
+
+    d = design_structured_residuals(vehicle)
+    g = gains_report(d, Ts=0.01)
+    j = d.faults.index("f_r2")
+    assert g.smallest[1, j] < 0.005 and g.smallest[3, j] < 0.005            # r2 and r4 read the gyro offset
+    required = d.signature.matrix > 0
+    assert np.all(g.smallest[required] < 0.5)                                  # every entry at a few noise levels
+    for isolated, later, false_alarms in _isolate_gyro_offset(vehicle, d, (3, 5)):
+        assert isolated == "f_r2" and later == {"f_r2"} and false_alarms == 0
+    for isolated, later, _ in _isolate_gyro_offset(vehicle, d, None):
+        assert isolated == "f_r2" and later <= {"f_r2", "unknown"}
+
+
+def test_unit_weight_vehicle_design_only_detects_the_gyro_offset(vehicle, monkeypatch):
+    """The old combination (weight 1 each) on the same data: never isolated (the check above fails on it)."""
+    from fdi_symbolic.gains import gains_report
+
+    _unit_weights(monkeypatch)
+    d = design_structured_residuals(vehicle)
+    assert gains_report(d, Ts=0.01).smallest[1, d.faults.index("f_r2")] > 100
+    assert all(isolated != "f_r2" for isolated, _, _ in _isolate_gyro_offset(vehicle, d, (3, 5)))
+
+
+def test_weighted_combination_keeps_paper_rows_and_explicit_servo_rows(monkeypatch):
+    """normalize="paper" (eqs. 18-23) is not weighted, and the servo's default rows (one basis row each) are those
+    of the unit weights."""
+    m = TransferMatrixModel.from_file("models/servo.toml")
+    paper, default = design_structured_residuals(m, normalize="paper"), design_structured_residuals(m)
+    _unit_weights(monkeypatch)
+    assert paper.Q == design_structured_residuals(m, normalize="paper").Q
+    assert default.Q == design_structured_residuals(m).Q

@@ -67,3 +67,64 @@ def test_cli_gains_and_errors(capsys, tmp_path):
     sym = design_structured_residuals(TransferMatrixModel.from_strings([["K/(s+1)"], ["1/(s+2)"]]))
     with pytest.raises(DesignError, match=r"parameters \['K'\] have no value"):
         gains_report(sym, Ts=0.01)
+
+
+# ---------------------------------------------------------------- issue 25, item 1: practical detectability
+def _own_vehicle():
+    """A single-track model of other parameters (a smaller car at 20 m/s), ranges and noise from the file."""
+    m = TransferMatrixModel.from_file("models/vehicle.toml")
+    return m.substitute({"m": 1200.0, "Iz": 1800.0, "lf": 1.1, "lr": 1.5, "cf": 60000.0, "cr": 75000.0, "vx": 20.0})
+
+
+@pytest.mark.parametrize("name", ["vehicle", "servo"])
+def test_practical_detectability_of_every_signature_entry(name):
+    """Every entry of the signature is judged: the smallest fault that residual sees against the plausible fault
+    size (1x its signal's range span); both default designs are practically as isolating as on paper."""
+    from fdi_symbolic.gains import isolability_report, practical_signature
+
+    m = _own_vehicle() if name == "vehicle" else TransferMatrixModel.from_file("models/servo.toml")
+    d = design_structured_residuals(m)
+    g = gains_report(d, Ts=m.sample_time)
+    seen = d.signature.matrix > 0
+    assert np.all(np.isfinite(g.needed[seen])) and np.all(g.needed[seen] <= g.plausible[None, :].repeat(len(seen), 0)[seen])
+    spans = {f.name: m.signal_ranges[f.signal][1] - m.signal_ranges[f.signal][0] for f in d.fault_columns}
+    assert g.plausible.tolist() == [spans[f] for f in d.faults]
+    assert g.practical_signature() == d.signature == practical_signature(d)
+    assert g.isolability_report().startswith("strong (min distance 2), also in practice")
+    assert isolability_report(d) == g.isolability_report()
+    assert "practical detectability (x: seen, but" in g.table()
+
+
+def test_weak_entries_make_the_verdict_practically_weak(monkeypatch):
+    """The old vehicle default (basis rows with weight 1 each) sees f_r2 in r2 and r4 only on paper: the report
+    says so, names the fault size each needs, and the practical signature drops those entries."""
+    import fdi_symbolic.design as design_mod
+
+    monkeypatch.setattr(design_mod, "_weighted_combine",
+                        lambda alg, model, gen, gsens, target, rname, pf: design_mod._combine(gsens, target, len(gen),
+                                                                                              rname))
+    m = TransferMatrixModel.from_file("models/vehicle.toml").substitute()
+    g = gains_report(design_structured_residuals(m), Ts=0.01)
+    text = g.isolability_report()
+    assert text.startswith("structurally strong, practically weak (min distance 1)")
+    assert "f_r2 needs 1,044 rad/s in r2" in text and "f_r2 needs 76.2 rad/s in r4" in text
+    assert [(r, f) for r, f, _ in g.weak_entries()] == [("r2", "f_r2"), ("r4", "f_r2")]
+    P = g.practical_signature()
+    assert P.column("f_r2") == (1, 0, 0, 0) and P.isolability() == "weak"
+    assert "r2    1     0     x        1" in g.table()
+
+
+def test_practical_detectability_not_judged_without_noise_or_range():
+    """No declared noise: nothing to judge against (the verdict says so); no declared range: the entry counts."""
+    from fdi_symbolic.gains import practical_signature
+
+    m = TransferMatrixModel.from_strings([["1/(s+1)"], ["1/(s+2)"]])
+    d = design_structured_residuals(m)
+    g = gains_report(d, Ts=0.01)
+    assert "not judged (no sensor noise declared)" in g.isolability_report()
+    assert g.practical_signature() == d.signature
+    assert practical_signature(d, Ts=0.01, sigma=[0.1, 0.1]) == d.signature      # ranges +-1e12: not judged
+    with pytest.raises(DesignError, match="no sample time"):
+        practical_signature(d)
+    with pytest.raises(DesignError, match="design must be a ResidualDesign"):
+        practical_signature("r1")
