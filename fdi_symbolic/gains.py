@@ -116,8 +116,8 @@ class GainsReport:
         --------
         >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
         >>> m = TransferMatrixModel.from_file("models/servo.toml")
-        >>> gains_report(design_structured_residuals(m), Ts=0.001).isolability_report()
-        'strong (min distance 2), also in practice: every entry sees a fault of 1x its signal's range span'
+        >>> print(gains_report(design_structured_residuals(m), Ts=0.001).isolability_report())
+        strong (min distance 2), also in practice: every entry sees a fault of 1x its signal's range span
         """
         sig = self.signature
         if sig is None:
