@@ -1336,7 +1336,29 @@ def _weighted_combine(alg: RationalAlgebra, model: TransferMatrixModel, gen: lis
     values, missing = model.parameter_values(None)
     if len(cand) < 2 or missing:
         return alpha0
-    vals = [float(values[p.name]) for p in alg.params]
+    try:
+        with np.errstate(all="ignore"):
+            best = _optimal_weights(alg, model, gen, gsens, target, cand, order, den_factors, rname,
+                                    [float(values[p.name]) for p in alg.params])
+    except (OverflowError, ZeroDivisionError, ValueError, FloatingPointError, np.linalg.LinAlgError):
+        best = None          # values out of double range: the unit weights
+    if best is None or not np.all(np.isfinite(best[0])):
+        return alpha0
+    a = best[0]
+    for digits in (3, 6, 12):
+        w = _round_weights(a, digits)
+        alpha = [0] * len(gen)
+        for j, x in zip(cand, w):
+            alpha[j] = x
+        if all(sum((x * v for x, v in zip(alpha, gsens[f]) if x), alg.zero) for f in target):
+            return alpha
+    return alpha0
+
+
+def _optimal_weights(alg: RationalAlgebra, model: TransferMatrixModel, gen: list, gsens: dict[str, list],
+                     target: list[str], cand: list[int], order: int, den_factors: tuple[list[sp.Expr], bool],
+                     rname: str, vals: list[float]) -> tuple[np.ndarray, float] | None:
+    """The float weights of :func:`_weighted_combine` on the rows *cand* and the ratio they reach (None: none)."""
     den = _poles_denominator(alg, den_factors, order, rname)
     den_c = _numeric_poly(alg, den.numer, vals)
     den_c = den_c / den_c[-1]
@@ -1349,31 +1371,15 @@ def _weighted_combine(alg: RationalAlgebra, model: TransferMatrixModel, gen: lis
     if Ts is None:
         roots = np.roots(den_c[::-1]) if order else np.array([1.0])
         Ts = 0.1 / max(float(np.max(np.abs(roots))), 1e-12)
-    c, names = [], []
+    c = []
     for f in target:
         g = [_numeric_dc(alg, gsens[f][j], vals) for j in cand]
         if any(x is None for x in g) or not any(g):
             continue          # a pole at s = 0 (seen anyway) or no steady effect: left to the structural check
         c.append(np.array(g, dtype=float) / den_c[0])
-        names.append(f)
     if not c or len(c) > _MAX_WEIGHT_FAULTS:
-        return alpha0
-    with np.errstate(all="ignore"):
-        try:
-            N = _noise_gram(rows, den_c, sigma, float(Ts))
-        except (ValueError, np.linalg.LinAlgError):
-            return alpha0
-        if not np.all(np.isfinite(N)):
-            return alpha0
-        best = _max_min_ratio(np.array(c), N)
-    if best is None:
-        return alpha0
-    a = best[0]
-    for digits in (3, 6, 12):
-        w = _round_weights(a, digits)
-        alpha = [0] * len(gen)
-        for j, x in zip(cand, w):
-            alpha[j] = x
-        if all(sum((x * v for x, v in zip(alpha, gsens[f]) if x), alg.zero) for f in target):
-            return alpha
-    return alpha0
+        return None
+    N = _noise_gram(rows, den_c, sigma, float(Ts))
+    if not np.all(np.isfinite(N)) or not np.all(np.isfinite(c)):
+        return None
+    return _max_min_ratio(np.array(c), N)
