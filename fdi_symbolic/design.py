@@ -5,7 +5,8 @@ disturbances).  Its row ``w`` on the primary residual ``e = y - G u`` lies in th
 left null space of ``N_B = [Gd, g_k for k in B]`` over the field of rational
 functions in ``s`` and the parameters.  The null space is computed exactly as a
 minimal-degree polynomial basis (:meth:`RationalAlgebra.left_minimal_basis`), a
-combination of basis rows sensitive to every other fault is chosen, and the row
+combination of basis rows sensitive to every other fault is chosen (weighted so that the smallest fault-to-noise
+ratio is largest, see :func:`_weighted_combine`), and the row
 ``[w, -w G]`` on ``[y; u]`` is divided by a stable polynomial so that the filter
 is proper and stable, also for unstable plants.
 
