@@ -140,6 +140,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
             print()
             print("\n".join(gains))
             print("(design --gains adds the sensor noise gains and the smallest fault each residual sees)")
+        _print_practical(design, args.Ts, args.false_alarms, values)
     return 0
 
 
@@ -180,6 +181,24 @@ def _design_lines(design, given: dict[str, float], show_W: bool = False) -> list
     else:
         lines.append("(r = W (y - G u): --show-W prints W entry by entry; --latex and --json give everything)")
     return lines
+
+
+def _print_practical(design, Ts: float | None, false_alarms: float, values: dict[str, float] | None = None) -> None:
+    """The practical detectability of the signature entries and the isolability verdict on both (the gains report's
+    section), or why it is not judged."""
+    from .gains import gains_report
+
+    Ts = Ts if Ts is not None else design.model.sample_time
+    print()
+    if Ts is None:
+        print("practical detectability: not judged (no sample time: give --Ts or [runtime] Ts in the model file)")
+        return
+    try:
+        report = gains_report(design, float(Ts), false_alarms_per_hour=false_alarms, params=values)
+    except FDIError as exc:
+        print(f"practical detectability: not judged ({_one_line(exc)})")
+        return
+    print(report.practical_table())
 
 
 def _operating_point_arg(text: str | None, inputs: Sequence[str]) -> dict[str, float]:
