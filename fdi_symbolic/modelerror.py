@@ -114,8 +114,8 @@ class ModelErrorBound:
     >>> b.terms                           # r1 = y2 - u/(s + 2) does not see K
     [[], ['s^0/d u'], ['s^0/d u']]
     >>> J = b.bound(np.column_stack([np.zeros(800), np.zeros(800), np.ones(800)]))   # u = 1
-    >>> [round(float(v), 4) for v in J[-1]]       # r2 = (K - 2)/(s + 3) u: at most 0.2 / 3 at steady state
-    [0.0, 0.0667, 0.0667]
+    >>> [round(float(v), 4) for v in J[-1]]       # r2 = 3 (K - 2)/(s + 3) u (dc-scaled): at most 0.2
+    [0.0, 0.2, 0.2]
     """
 
     uses_outputs = True

@@ -323,7 +323,15 @@ class DiscreteResidualFilter:
 def parameter_trace(names: Sequence[str], params: Mapping[str, Any] | None, defaults: Mapping[str, float], t: Any,
                     positive: Any = (), error: type[Exception] = RealizationError) -> np.ndarray:
     """``N x len(names)``: each parameter's value at each time of *t*, from *params* (per name a number, an array of
-    one value per sample, or a callable of ``t``), else from *defaults*; finite, and > 0 where declared positive."""
+    one value per sample, or a callable of ``t``), else from *defaults*; finite, and > 0 where declared positive.
+
+    Examples
+    --------
+    >>> parameter_trace(["vx", "m"], {"vx": lambda t: 15.0 + 10.0 * t}, {"m": 1500.0}, [0.0, 0.5, 1.0], {"vx"})
+    array([[  15., 1500.],
+           [  20., 1500.],
+           [  25., 1500.]])
+    """
     t = np.asarray(t, dtype=float).reshape(-1)
     n = t.shape[0]
     names = list(names)

@@ -77,7 +77,7 @@ def model_error_response(design: ResidualDesign, params: Mapping[str, float] | N
     >>> m = TransferMatrixModel.from_strings([["K/(s + 1)"], ["1/(s + 2)"]], params={"K": 2.0})
     >>> d = design_structured_residuals(m, poles=[-3])
     >>> d.residuals, [sp.factor(e) for e in model_error_response(d)]
-    (('r1', 'r2', 'r3'), [0, (K - 2)/(s + 3), (K - 2)/(s + 3)])
+    (('r1', 'r2', 'r3'), [0, 3*(K - 2)/(s + 3), 3*(K - 2)/(s + 3)])
     """
     _check(design)
     nominal = _nominal(design, params)
@@ -105,7 +105,7 @@ def sensitivities(design: ResidualDesign, parameters: Iterable[str] | None = Non
     >>> m = TransferMatrixModel.from_strings([["K/(s + 1)"], ["1/(s + 2)"]], params={"K": 2.0})
     >>> d = design_structured_residuals(m, poles=[-3])
     >>> sensitivities(d)["K"].T
-    Matrix([[0, 1/(s + 3), 1/(s + 3)]])
+    Matrix([[0, 3/(s + 3), 3/(s + 3)]])
     """
     _check(design)
     syms = _parameters(design, parameters)

@@ -107,11 +107,11 @@ def test_weak_entries_make_the_verdict_practically_weak(monkeypatch):
     g = gains_report(design_structured_residuals(m), Ts=0.01)
     text = g.isolability_report()
     assert text.startswith("structurally strong, practically weak (min distance 1)")
-    assert "f_r2 needs 1,044 rad/s in r2" in text and "f_r2 needs 76.2 rad/s in r4" in text
-    assert [(r, f) for r, f, _ in g.weak_entries()] == [("r2", "f_r2"), ("r4", "f_r2")]
+    assert "f_r2 needs 1,044 rad/s in res2" in text and "f_r2 needs 76.2 rad/s in res4" in text
+    assert [(r, f) for r, f, _ in g.weak_entries()] == [("res2", "f_r2"), ("res4", "f_r2")]
     P = g.practical_signature()
     assert P.column("f_r2") == (1, 0, 0, 0) and P.isolability() == "weak"
-    assert "r2    1     0     x        1" in g.table()
+    assert "res2    1     0     x        1" in g.table()
 
 
 def test_practical_detectability_not_judged_without_noise_or_range():

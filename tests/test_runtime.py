@@ -375,7 +375,7 @@ def test_calibrate_thresholds_on_scheduled_records(vehicle_vx, speed_ramp):
     vx, clean, _ = speed_ramp
     frozen = calibrate_thresholds(realize(d, params={"vx": 25.0}), [clean], margin=1.0)
     scheduled = calibrate_thresholds(f, [clean], margin=1.0, params={"vx": vx})
-    assert np.all(scheduled < frozen) and np.all(scheduled[1:] < 0.5 * frozen[1:])
+    assert np.all(scheduled < 0.7 * frozen)          # the frozen filter's thresholds carry its model error
     per_record = calibrate_thresholds(f, [clean, clean], margin=1.0, params=[{"vx": vx}, {"vx": vx}])
     assert np.array_equal(per_record, scheduled)
     with pytest.raises(SimulationError, match="one per record"):
