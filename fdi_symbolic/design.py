@@ -48,7 +48,7 @@ import sympy as sp
 from .errors import DesignError, StabilityWarning, StructureWarning, TimeScaleWarning
 from .faults import Fault, make_faults
 from .model import TransferMatrixModel
-from .parsing import exact_number
+from .parsing import exact_floats, exact_number
 from .polyalg import RationalAlgebra, hurwitz
 from .progress import progress as _progress
 from .signature import FaultSignature
@@ -412,7 +412,7 @@ class ResidualDesign:
         ([[0]], [[1]])
         """
         try:
-            s0 = sp.nsimplify(sp.sympify(s0))
+            s0 = exact_floats(s0)
         except (sp.SympifyError, TypeError, ValueError):
             raise DesignError(f"s0 must be a number (0, or I*w for a sinusoid), got {s0!r}") from None
         if not s0.is_number or s0.has(sp.zoo, sp.oo, sp.nan):

@@ -23,7 +23,7 @@ import sympy as sp
 
 from .errors import DesignError, ModelError
 from .model import TransferMatrixModel
-from .parsing import is_identifier, parse_rational
+from .parsing import exact_floats, is_identifier, parse_rational
 
 __all__ = ["Fault", "default_faults", "make_faults"]
 
@@ -98,7 +98,7 @@ def _column(model: TransferMatrixModel, name: str, spec: Any) -> sp.ImmutableMat
     try:
         # reuse the model's entry validation (rational, real)
         probe = TransferMatrixModel([[sp.sympify(r[0]) / scale if not isinstance(r[0], (int, float)) else
-                                      sp.nsimplify(r[0]) / scale] for r in parsed],
+                                      exact_floats(r[0]) / scale] for r in parsed],
                                     s=s, outputs=model.outputs, inputs=["fault_input"])
     except ModelError as exc:
         msg = str(exc)

@@ -59,6 +59,7 @@ from sympy import QQ
 from .design import ResidualDesign
 from .errors import DesignError, SimulationError
 from .intervals import MAX_BOXES, interval_range
+from .parsing import exact_floats
 from .realize import _to_float, _tustin_exact, continuous_realization, minimal_realization
 
 __all__ = ["ModelErrorBound"]
@@ -165,7 +166,10 @@ class ModelErrorBound:
             norm = self._normalizer(dc, bounds, rname)
             dc = [sp.cancel(c / norm) for c in dc]
             nc = [[sp.cancel(c / norm) for c in row] for row in nc]
-            dhat_c = [sp.nsimplify(c.subs(nominal)) for c in dc]
+            dhat_c = [exact_floats(sp.cancel(c.subs(nominal))) for c in dc]     # exact: never nsimplify a Rational
+            if not all(isinstance(c, sp.Rational) for c in dhat_c):
+                raise DesignError(f"cannot bound the model error of {rname}: its nominal denominator has non-rational "
+                                  f"coefficients {[c for c in dhat_c if not isinstance(c, sp.Rational)]}")
             dhat = sp.Poly(list(reversed(dhat_c)), s, domain=QQ)
             deg = dhat.degree()
             if deg != len(dc) - 1 or any(len(row) > deg + 1 for row in nc):

@@ -41,7 +41,7 @@ import sympy as sp
 
 from .errors import ParseError
 
-__all__ = ["parse_rational", "is_identifier", "exact_number", "MAX_LENGTH", "MAX_DEPTH", "MAX_EXPONENT",
+__all__ = ["parse_rational", "is_identifier", "exact_number", "exact_floats", "MAX_LENGTH", "MAX_DEPTH", "MAX_EXPONENT",
            "MAX_DEGREE", "MAX_TERMS", "MAX_BITS", "RESERVED_NAMES"]
 
 MAX_LENGTH = 10_000
@@ -178,7 +178,32 @@ def exact_number(x: object, where: str, error: type[Exception] = ParseError) -> 
         return sp.Rational(repr(x))
     if isinstance(x, sp.Number) and not x.is_finite:
         raise error(f"{where}: non-finite number {x!r}")
+    if isinstance(x, sp.Rational):
+        return x
     return sp.nsimplify(x, rational=True)
+
+
+def exact_floats(e: object) -> sp.Expr:
+    """*e* with every float replaced by the rational of its decimal repr (as :func:`exact_number`); exact numbers are
+    never touched.
+
+    ``sp.nsimplify`` without ``rational=True`` looks for a closed form and, on sympy 1.14, turns some exact
+    rationals into irrational products (``17904265/33376392``) and some floats into surds (``0.7071067811865476``
+    into ``sqrt(2)/2``): the model, the filters and the bounds must stay exactly rational.
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> exact_floats(sp.Rational(17904265, 33376392)), exact_floats(0.7071067811865476), exact_floats(0.5 * sp.I)
+    (17904265/33376392, 1767766952966369/2500000000000000, I/2)
+    """
+    if isinstance(e, float):
+        return sp.Rational(repr(e))
+    e = sp.sympify(e)
+    if not e.has(sp.Float):
+        return e
+    return e.xreplace({f: sp.Rational(repr(float(f))) if f._prec <= 53 else sp.nsimplify(f, rational=True)
+                       for f in e.atoms(sp.Float)})
 
 
 def _tokenize(text: str, where: str) -> list[tuple[str, str, int]]:

@@ -286,3 +286,57 @@ def test_generated_code_with_the_bound_equals_the_monitor(physical, tmp_path):
     got = np.array([[float(v) for v in line.split()] for line in run.stdout.splitlines()])
     assert got.shape == expect.shape and np.allclose(got, expect, rtol=1e-9, atol=0)
     assert "srvbnd_thresholds" in (tmp_path / "srvbnd.h").read_text()
+
+
+# ------------------------------------------------------------------------------ issue 25, item 3: the vehicle
+def vehicle_model(mass=1300.0, box=("cf", "cr"), keep=("vx", "cf", "cr")):
+    """``models/vehicle.toml`` with the parameters outside *keep* substituted (a 1300 kg car of our own) and a
+    +-10 % box on *box* (vx keeps its declared scheduled range when it is in *box*)."""
+    m0 = TransferMatrixModel.from_file(ROOT / "models" / "vehicle.toml")
+    nom = {**m0.nominal, "m": mass}
+    sub = {m0.parameter(k): sp.Rational(repr(v)) for k, v in nom.items() if k not in keep}
+    m = TransferMatrixModel(m0.G.subs(sub), inputs=m0.inputs, outputs=m0.outputs, name="vehicle1300",
+                            params={k: nom[k] for k in keep})
+    m.set_signal_ranges({k: v for k, v in m0.signal_ranges.items()})
+    m.declare_uncertainty(parameters={k: (m0.parameter_bounds[k] if k in m0.parameter_bounds else 0.1) for k in box},
+                          noise=dict(m0.noise))
+    return m
+
+
+@pytest.fixture(scope="module")
+def vehicle():
+    m = vehicle_model()
+    d = design_structured_residuals(m)
+    return m, d, ModelErrorBound(d, 0.01)
+
+
+def test_exact_nominal_coefficient_is_not_mangled_by_nsimplify(vehicle):
+    """A filter pole 33376392/17904265 makes a nominal denominator coefficient 17904265/33376392, which sympy 1.14's
+    nsimplify turned into an irrational product (a raw CoercionFailed before the fix): exact rationals stay exact.
+    The default design of the car builds its bound too."""
+    m = TransferMatrixModel.from_strings([["K/(s + 1)"], ["1/(s + 1)"]], params={"K": 2.0})
+    m.declare_uncertainty(parameters={"K": 0.1})
+    b = ModelErrorBound(design_structured_residuals(m, poles=[-sp.Rational(33376392, 17904265)]), 0.01)
+    assert b.terms == [[], ["s^0/d u"], ["s^0/d u"]]
+    _, d, vb = vehicle
+    assert vb.residuals == d.residuals and vb.C.shape[0] > 0 and np.all(np.isfinite(vb.weights))
+
+
+@pytest.mark.parametrize("value, expected", [
+    (sp.Rational(17904265, 33376392), sp.Rational(17904265, 33376392)),
+    (0.7071067811865476, sp.Rational("0.7071067811865476")),          # nsimplify: sqrt(2)/2
+    (sp.Float(0.5) * sp.I, sp.I / 2),
+])
+def test_exact_floats_never_approximates(value, expected):
+    from fdi_symbolic.parsing import exact_floats
+
+    assert exact_floats(value) == expected
+
+
+def test_numeric_fault_column_stays_rational():
+    """A fault column given as a float (0.7071067811865476) used to become sqrt(2)/2."""
+    from fdi_symbolic.faults import make_faults
+
+    m = TransferMatrixModel.from_strings([["1/(s + 1)"], ["1/(s + 2)"]])
+    f = make_faults(m, {"leak": [0.7071067811865476, 0]})[0]
+    assert f.column[0] == sp.Rational("0.7071067811865476")
