@@ -59,6 +59,7 @@ from sympy import QQ
 from .design import ResidualDesign
 from .errors import DesignError, SimulationError
 from .intervals import MAX_BOXES, interval_range
+from .model import DEFAULT_SIGNAL_LIMIT
 from .parsing import exact_floats
 from .realize import _to_float, _tustin_exact, continuous_realization, minimal_realization
 
@@ -122,7 +123,7 @@ class ModelErrorBound:
     uses_outputs = True
 
     def __init__(self, design: ResidualDesign, Ts: float, params: Mapping[str, float] | None = None,
-                 max_boxes: int = MAX_BOXES) -> None:
+                 max_boxes: int = MAX_BOXES, plant: str = "tustin", input_steps: Mapping[str, float] | None = None) -> None:
         from .uncertainty import _nominal
 
         if not isinstance(design, ResidualDesign):
@@ -131,7 +132,11 @@ class ModelErrorBound:
             raise DesignError(f"Ts must be a positive number of seconds, got {Ts!r}")
         if isinstance(max_boxes, bool) or not isinstance(max_boxes, int) or max_boxes < 1:
             raise DesignError(f"max_boxes must be a positive integer, got {max_boxes!r}")
+        if plant not in ("zoh", "tustin"):
+            raise DesignError(f"plant must be 'zoh' (a continuous plant, inputs held between samples) or 'tustin', "
+                              f"got {plant!r}")
         model = design.model
+        steps = _input_steps(model, input_steps) if plant == "zoh" else {}
         s = model.s
         nominal = _nominal(design, params)
         bounds = {model.parameter(k): v for k, v in model.parameter_bounds.items()}
@@ -152,8 +157,10 @@ class ModelErrorBound:
         offset_terms: list[tuple[int, int, float, int, sp.Poly]] = []  # (residual, input, max |n_mj|, j, dhat)
         zero = sp.Poly(0, s, domain=QQ)
         one = sp.Poly(1, s, domain=QQ)
+        zoh_parts: list[tuple[list[sp.Expr], list[sp.Expr], sp.Poly | None]] = []   # (q, d coefficients, dhat)
         for i, rname in enumerate(design.residuals):
             q = [sp.cancel(W0[i, l]) for l in range(ny)]
+            zoh_parts.append((q, [sp.Integer(1)], None))
             T = [sp.cancel(sum((q[l] * G[l, m] for l in range(ny)), sp.Integer(0))) for m in range(nu)]
             if not any(e.free_symbols & set(bounds) for e in T) and not any(offsets):
                 continue
@@ -177,6 +184,7 @@ class ModelErrorBound:
             if not _hurwitz(dhat):
                 raise DesignError(f"the model-error response of {rname} is not stable for every plant in the declared "
                                   "box: it cannot be bounded")
+            zoh_parts[i] = (q, dc, dhat)
             qp = [sp.fraction(sp.cancel(e)) for e in q]
             point = {p: sp.Rational(repr(float(v))) for p, v in nominal.items() if p in bounds}
 
@@ -231,6 +239,14 @@ class ModelErrorBound:
         self.offset = np.zeros(nr)
         for i, mcol, nmax, j, dhat in offset_terms:
             self.offset[i] += nmax * _l1(sp.Poly(s ** j, s, domain=QQ), dhat, self.Ts) * offsets[mcol]
+        self.plant = plant
+        self.input_steps = {k: float(v) for k, v in steps.items()}
+        self.step_gains = np.zeros((nr, nu))
+        if plant == "zoh" and nu:
+            self.step_gains = _zoh_step_gains(model, G, nominal, bounds, zoh_parts, self.Ts)
+        du = np.array([steps.get(x, 0.0) for x in model.inputs])
+        self.discretization = self.step_gains @ du if nu else np.zeros(nr)
+        self.offset = self.offset + self.discretization
         self._sos = self._sections(rows)
 
     @staticmethod
@@ -347,9 +363,19 @@ class ModelErrorBound:
             var += sig[j] ** 2 * (np.einsum("ik,kl,il->i", self.C, P, self.C) + self.D[:, j] ** 2)
         return self.weights * np.sqrt(np.maximum(var, 0.0))[None, :]
 
+    @property
+    def assumption(self) -> str:
+        """What the bound assumes about the plant between samples (print it with the bound)."""
+        if self.plant == "tustin":
+            return ("plant assumed Tustin-discretized (not covered: the zero-order-hold discretization error of a "
+                    "continuous plant; give plant='zoh')")
+        steps = ", ".join(f"|d{k}| <= {v:g}" for k, v in self.input_steps.items())
+        return (f"continuous plant, inputs held between samples (zoh), input changes per sample {steps}; "
+                f"discretization term: sampled maximum over the box x {ZOH_MARGIN:g}")
+
     def __repr__(self) -> str:
         return (f"ModelErrorBound({len(self.residuals)} residuals, {self.C.shape[0]} terms, {self.A.shape[0]} states, "
-                f"Ts={self.Ts:g})")
+                f"Ts={self.Ts:g}, plant={self.plant!r})")
 
 
 class _BoundState:
@@ -371,6 +397,134 @@ class _BoundState:
         w = self.M @ v
         v[:self.nx] = w[self.m:]
         return self.b.offset + self.b.weights @ np.abs(w[:self.m])
+
+
+#: the sampled maximum of the zero-order-hold discretization term is multiplied by this (a stated margin: the term
+#: is a maximum over the vertices, a grid and the nominal point of the box, not an interval enclosure)
+ZOH_MARGIN = 1.25
+
+
+_UNDECLARED = (-DEFAULT_SIGNAL_LIMIT, DEFAULT_SIGNAL_LIMIT)
+
+
+def _input_steps(model: Any, given: Mapping[str, float] | None) -> dict[str, float]:
+    """``max |u(k) - u(k-1)|`` per input: *given*, else the width of the input's declared ``[signals]`` range."""
+    if given is not None and not isinstance(given, Mapping):
+        raise DesignError(f"input_steps must be a mapping input -> largest change per sample, got {given!r}")
+    given = dict(given or {})
+    unknown = [k for k in given if k not in model.inputs]
+    if unknown:
+        raise DesignError(f"input_steps names unknown inputs {unknown}; the inputs are {list(model.inputs)}")
+    out = {}
+    for x in model.inputs:
+        if x in given:
+            v = given[x]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
+                raise DesignError(f"input_steps[{x!r}] must be a finite number >= 0, got {v!r}")
+            out[x] = float(v)
+        elif model.signal_ranges.get(x, _UNDECLARED) != _UNDECLARED:
+            lo, hi = model.signal_ranges[x]
+            out[x] = float(max(hi, 0.0) - min(lo, 0.0))     # any step in the range, the first one from rest included
+        else:
+            raise DesignError(f"plant='zoh' needs the largest change per sample of input {x!r}: give input_steps="
+                              f"{{{x!r}: ...}} or a [signals.{x}] min/max in the model")
+    return out
+
+
+def _box_points(bounds: Mapping[sp.Symbol, tuple[float, float]], nominal: Mapping[sp.Symbol, sp.Expr],
+                syms: list[sp.Symbol]) -> list[dict[sp.Symbol, float]]:
+    """The nominal point, the vertices and (up to 4 parameters) the 3-point grid of the box over *syms*."""
+    import itertools
+
+    pts = [{p: float(nominal[p]) for p in syms}]
+    if not syms:
+        return pts
+    per = 3 if len(syms) <= 4 else 2
+    if len(syms) > 8:                              # too many vertices: the nominal point and the extremes per axis
+        for p in syms:
+            for v in bounds[p]:
+                pts.append({**pts[0], p: float(v)})
+        return pts
+    axes = [np.linspace(*bounds[p], per) for p in syms]
+    pts += [dict(zip(syms, map(float, c))) for c in itertools.product(*axes)]
+    return pts
+
+
+def _zoh_step_gains(model: Any, G: sp.Matrix, nominal: Mapping[sp.Symbol, sp.Expr],
+                    bounds: Mapping[sp.Symbol, tuple[float, float]], parts: list, Ts: float) -> np.ndarray:
+    """``nr x nu``: ``ZOH_MARGIN`` times the largest, over sampled plants of the box, l1 norm of the step response of
+    ``(d_i(theta)/dhat_i) q_i [G_zoh(theta) - G_tustin(theta)]`` (see :class:`ModelErrorBound`)."""
+    from scipy.signal import cont2discrete, lfilter
+
+    from .thresholds import _tustin_tf
+
+    s = model.s
+    ny, nu, nr = model.ny, model.nu, len(parts)
+
+    def coeffs(expr):
+        num, den = sp.fraction(sp.cancel(expr))
+        b = np.array([float(c) for c in sp.Poly(num, s).all_coeffs()])
+        a = np.array([float(c) for c in sp.Poly(den, s).all_coeffs()])
+        return b / a[0], a / a[0]
+
+    qf, slow = [], []
+    for q, _, dhat in parts:
+        row = []
+        for e in q:
+            if e == 0:
+                row.append(None)
+                continue
+            b, a = coeffs(e)
+            slow.extend(np.roots(a))
+            row.append(_tustin_tf(b, a, Ts))
+        qf.append(row)
+        if dhat is not None:
+            slow.extend(np.roots([float(c) for c in dhat.all_coeffs()]))
+    syms = [p for p in bounds if p in G.free_symbols or any(c.has(p) for _, dc, _ in parts for c in dc)]
+    out = np.zeros((nr, nu))
+    for point in _box_points(bounds, nominal, syms):
+        vals = {p: sp.Rational(repr(v)) for p, v in point.items()}
+        Gt = G.subs(vals)
+        ents, poles = {}, list(slow)
+        for l in range(ny):
+            for m in range(nu):
+                if Gt[l, m] != 0:
+                    b, a = coeffs(Gt[l, m])
+                    ents[l, m] = (b, a)
+                    poles.extend(np.roots(a))
+        F = []
+        for _, dc, dhat in parts:
+            if dhat is None:
+                F.append(None)
+                continue
+            dt = np.array([float(c.subs(vals)) for c in reversed(dc)])
+            dh = np.array([float(c) for c in dhat.all_coeffs()])
+            F.append(_tustin_tf(dt, dh, Ts))
+        rates = [-r.real for r in poles if -r.real > 1e-9 * max(1.0, abs(r))]
+        if any(r.real > 1e-9 * max(1.0, abs(r)) for r in poles):
+            raise DesignError("the zero-order-hold discretization error needs a stable plant: give plant='tustin'")
+        tau = 1.0 / min(rates) if rates else Ts
+        N = int(min(max(60.0 * tau / Ts, 400), 400_000))
+        ones = np.ones(N)
+        for m in range(nu):
+            err = []
+            for l in range(ny):
+                if (l, m) not in ents:
+                    err.append(None)
+                    continue
+                b, a = ents[l, m]
+                bz, az, _ = cont2discrete((b, a), Ts, method="zoh")
+                bt, at = _tustin_tf(b, a, Ts)
+                err.append(lfilter(np.ravel(bz), az, ones) - lfilter(bt, at, ones))
+            for i in range(nr):
+                v = np.zeros(N)
+                for l in range(ny):
+                    if err[l] is not None and qf[i][l] is not None:
+                        v += lfilter(*qf[i][l], err[l])
+                if F[i] is not None:
+                    v = lfilter(*F[i], v)
+                out[i, m] = max(out[i, m], float(np.sum(np.abs(v))))
+    return ZOH_MARGIN * out
 
 
 def _sampled_max(expr: sp.Expr, bounds: Mapping[sp.Symbol, tuple[float, float]], max_boxes: int) -> float:

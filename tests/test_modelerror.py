@@ -23,6 +23,7 @@ from fdi_symbolic import TransferMatrixModel, design_structured_residuals, reali
 from fdi_symbolic.errors import DesignError, SimulationError
 from fdi_symbolic.intervals import interval_range
 from fdi_symbolic.modelerror import ModelErrorBound
+from fdi_symbolic.plant import simulate_model
 from fdi_symbolic.runtime import ResidualMonitor
 from fdi_symbolic.thresholds import _tustin_tf, noise_thresholds
 
@@ -303,11 +304,28 @@ def vehicle_model(mass=1300.0, box=("cf", "cr"), keep=("vx", "cf", "cr")):
     return m
 
 
+VEHICLE_STEP = 0.05            # rad: the largest steering change per 10 ms sample of the test records
+
+
 @pytest.fixture(scope="module")
 def vehicle():
-    m = vehicle_model()
+    """The car with cf, cr +-10 % and vx over its declared scheduled range 15-35 m/s (filter frozen at 25 m/s); the
+    bound includes the zero-order-hold discretization term for steering steps up to VEHICLE_STEP."""
+    m = vehicle_model(box=("vx", "cf", "cr"))
     d = design_structured_residuals(m)
-    return m, d, ModelErrorBound(d, 0.01)
+    return m, d, ModelErrorBound(d, 0.01, plant="zoh", input_steps={"delta": VEHICLE_STEP})
+
+
+def _steps_and_ramps(seed, n, amp, Ts):
+    """Steps (at most amp/2 each), a ramp and a slow sine: |u(k) - u(k-1)| <= amp (from rest included)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * Ts
+    T = t[-1]
+    u = np.zeros(n)
+    for t0 in np.sort(rng.uniform(0.05 * T, 0.9 * T, 4)):
+        u += rng.uniform(-0.5, 0.5) * amp * (t >= t0)
+    u += 0.2 * amp * np.sin(2 * np.pi * t / T * rng.uniform(1, 3)) + 2 * amp * (t / T)
+    return u
 
 
 def test_exact_nominal_coefficient_is_not_mangled_by_nsimplify(vehicle):
@@ -340,3 +358,63 @@ def test_numeric_fault_column_stays_rational():
     m = TransferMatrixModel.from_strings([["1/(s + 1)"], ["1/(s + 2)"]])
     f = make_faults(m, {"leak": [0.7071067811865476, 0]})[0]
     assert f.column[0] == sp.Rational("0.7071067811865476")
+
+
+def _zoh_check(m, f, b, Ts, n, amp, seeds):
+    """Fault-free plants simulated exactly (ZOH) at the corners, the nominal point and random points of the box:
+    max over samples of |r| - J (must be <= 0) and of |r| - (J - discretization term) (the Tustin assumption)."""
+    names = sorted(m.parameter_bounds)
+    corners = [dict(zip(names, c)) for c in itertools.product(*[m.parameter_bounds[k] for k in names])]
+    worst, tustin = -np.inf, -np.inf
+    for seed in seeds:
+        rng = np.random.default_rng(seed)
+        for vals in corners[:2] + [{k: rng.uniform(*m.parameter_bounds[k]) for k in names}] + corners[-2:]:
+            u = _steps_and_ramps(seed, n, amp, Ts)
+            assert np.max(np.abs(np.diff(np.r_[0.0, u]))) <= amp
+            rec = simulate_model(m, u[:, None], Ts=Ts, noise=0, params={**m.nominal, **vals})
+            Z = np.column_stack([rec.y, rec.u])
+            R, J = f.simulate(Z), b.bound(Z)
+            scale = 1e-9 * np.abs(R).max(axis=0)                              # round-off of the simulation
+            worst = max(worst, float(np.max((np.abs(R) - J - scale) / b.discretization.clip(1e-300))))
+            tustin = max(tustin, float(np.max((np.abs(R) - (J - b.discretization)) / b.discretization.clip(1e-300))))
+    return worst, tustin
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_zoh_plants_in_the_box_never_exceed_the_bound_vehicle(vehicle, seed):
+    """Issue 25, item 3: exactly discretized (ZOH) cars anywhere in the box (cf, cr +-10 %, vx 15-35 m/s, the filter
+    frozen at 25 m/s) stay within J with plant='zoh'; the Tustin-plant bound alone is exceeded."""
+    m, d, b = vehicle
+    f = realize(d, params=m.nominal, Ts=0.01)
+    assert b.plant == "zoh" and np.all(b.discretization > 0) and "zoh" in repr(b)
+    worst, tustin = _zoh_check(m, f, b, 0.01, 1500, VEHICLE_STEP, [seed])
+    assert worst <= 0
+    assert tustin > 0            # without the discretization term the bound does not hold on these plants
+
+
+def test_zoh_plants_in_the_box_never_exceed_the_bound_servo(physical):
+    m, d, f, _ = physical
+    b = ModelErrorBound(d, TS, plant="zoh", input_steps={"u": 0.004})
+    worst, _ = _zoh_check(m, f, b, TS, 4000, 0.004, [2, 3])
+    assert worst <= 0 and np.all(b.discretization[:2] > 0)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(plant="euler"), "plant must be 'zoh'"),
+    (dict(plant="zoh", input_steps={"v": 1.0}), "unknown inputs"),
+    (dict(plant="zoh", input_steps={"u": -1.0}), "finite number >= 0"),
+    (dict(plant="zoh", input_steps=[1.0]), "input_steps must be a mapping"),
+])
+def test_bad_plant_arguments(physical, kwargs, match):
+    _, d, _, _ = physical
+    with pytest.raises(DesignError, match=match):
+        ModelErrorBound(d, TS, **kwargs)
+
+
+def test_zoh_needs_an_input_step_bound():
+    m = TransferMatrixModel.from_strings([["K/(s + 1)"], ["1/(s + 2)"]], params={"K": 2.0})
+    m.declare_uncertainty(parameters={"K": 0.1})
+    d = design_structured_residuals(m, poles=[-3])
+    with pytest.raises(DesignError, match=r"largest change per sample of input 'u'"):
+        ModelErrorBound(d, 0.01, plant="zoh")
+    assert ModelErrorBound(d, 0.01).plant == "tustin"
