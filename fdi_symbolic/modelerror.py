@@ -29,9 +29,27 @@ response to any input bounded by ``offset_m``).  ``d_i`` is normalized by its lo
 ``s`` (the static one, for a plant without integrators), so the uncertain coefficients are the physical gain and
 time constants and their intervals stay tight.
 
-What it relies on: the plant between samples behaves as its Tustin discretization at ``Ts`` (the same approximation
-the residual filter makes; realize the filter with ``method="tustin"``), and it starts at rest with the filters (the
-monitor's mask covers the start).  Sensor noise on ``y`` enters ``psi`` too: :meth:`ModelErrorBound.noise_terms`
+What it relies on: by default (``plant="tustin"``) the plant between samples behaves as its Tustin discretization at
+``Ts`` (the same approximation the residual filter makes; realize the filter with ``method="tustin"``), and it starts
+at rest with the filters (the monitor's mask covers the start).  A continuous plant whose inputs are held between
+samples (zero-order hold, what :func:`~fdi_symbolic.plant.simulate_model` simulates) differs from it: with
+``e = y_zoh - y_tustin = [G_zoh(theta) - G_tustin(theta)] u`` the identity above becomes, exactly,
+
+    r_i = (Dn u - Dd xi_i) / dhat + (d_i(theta) / dhat) q_i e,
+
+and the first part is what ``J`` bounds from the measured signals.  Both discretizations keep the static gain, so the
+second part is ``sum_k s_theta(k) Du(t - k)`` with ``s_theta`` its step response and ``Du`` the input's change per
+sample: ``plant="zoh"`` adds ``sum_m L_im input_steps_m`` to ``offset`` (``discretization``), ``L_im`` the l1 norm of
+``s_theta`` (``step_gains``), maximized over the nominal point, the vertices and a grid of the box and multiplied by
+``ZOH_MARGIN`` (a sampled maximum with a stated margin, not an interval enclosure), ``input_steps`` the largest
+``|u(k) - u(k-1)|`` (default: the width of the input's declared ``[signals]`` range, a step from rest included).  It
+holds for any input with such steps, so it is conservative for inputs that change rarely.
+
+Parameters that vary while running (a ``[parameters] min/max``, e.g. a vehicle's speed ``vx``) belong to the box:
+the bound then covers a filter frozen at the nominal value on a plant at any *constant* value in the range.  It does
+not cover a plant whose parameter changes during the record, nor a filter evaluated at the actual value per sample.
+
+Sensor noise on ``y`` enters ``psi`` too: :meth:`ModelErrorBound.noise_terms`
 gives the standard deviation it adds to each residual's test, which
 :func:`~fdi_symbolic.thresholds.noise_thresholds` takes as ``allowance``.
 
@@ -92,6 +110,12 @@ class ModelErrorBound:
         Nominal values overriding the model's (the filter's design point).
     max_boxes : int
         Sub-boxes for the interval enclosures (more: tighter, slower).
+    plant : {"tustin", "zoh"}
+        What the plant between samples is: its Tustin discretization (the default, as before) or a continuous plant
+        with inputs held between samples, whose discretization error is then added (see the module).
+    input_steps : mapping input -> float, optional
+        With ``plant="zoh"``: the largest change of each input per sample (default: the width of its declared
+        ``[signals]`` range; an input with neither is refused).
 
     Attributes
     ----------
@@ -102,7 +126,13 @@ class ModelErrorBound:
     inner : numpy.ndarray
         ``nr x m``: the largest coefficient error actually reached at the vertices and sub-box centres.
     offset : numpy.ndarray
-        ``nr``: the bound on the response to the declared input offsets.
+        ``nr``: the bound on the response to the declared input offsets, plus ``discretization``.
+    discretization : numpy.ndarray
+        ``nr``: the zero-order-hold discretization term (0 for ``plant="tustin"``).
+    step_gains : numpy.ndarray
+        ``nr x nu``: the l1 norms ``L_im`` of the discretization error's step responses (times ``ZOH_MARGIN``).
+    assumption : str
+        What the bound assumes about the plant between samples: print it with the bound.
     A, B, C, D : numpy.ndarray
         The discrete filters ``phi = C x + D z``, ``x+ = A x + B z`` on ``z = [y; u]``.
 
