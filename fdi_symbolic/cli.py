@@ -296,9 +296,10 @@ def _demo_adaptive(args: argparse.Namespace, out: Path, paths: list) -> bool:
         if size == 10.0:
             ok = ok and res.isolated == "f_y2"
             paths.append(save_robust_figure(res, out, "experiment1_adaptive_tacho10"))
-    print("  (J(t) provably covers every plant in the declared box; a 5 rpm tacho offset is at times inside the model "
-          "error of r1,\n  so only r3, which compares the sensors, is sure of it, and the answer is then 'one of "
-          "the two sensors')")
+    print("  (J(t) provably covers every plant in the declared box, discretized like the filter (Tustin; "
+          "ModelErrorBound(plant='zoh')\n  adds the error of a continuous plant with held inputs); a 5 rpm tacho "
+          "offset is at times inside the model error of r1,\n  so only r3, which compares the sensors, is sure of it, "
+          "and the answer is then 'one of the two sensors')")
     return ok
 
 
