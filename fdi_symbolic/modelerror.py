@@ -39,11 +39,12 @@ samples (zero-order hold, what :func:`~fdi_symbolic.plant.simulate_model` simula
 
 and the first part is what ``J`` bounds from the measured signals.  Both discretizations keep the static gain, so the
 second part is ``sum_k s_theta(k) Du(t - k)`` with ``s_theta`` its step response and ``Du`` the input's change per
-sample: ``plant="zoh"`` adds ``sum_m L_im input_steps_m`` to ``offset`` (``discretization``), ``L_im`` the l1 norm of
-``s_theta`` (``step_gains``), maximized over the nominal point, the vertices and a grid of the box and multiplied by
-``ZOH_MARGIN`` (a sampled maximum with a stated margin, not an interval enclosure), ``input_steps`` the largest
-``|u(k) - u(k-1)|`` (default: the width of the input's declared ``[signals]`` range, a step from rest included).  It
-holds for any input with such steps, so it is conservative for inputs that change rarely.
+sample.  ``plant="zoh"`` bounds it by ``sum_k S(k) |Du(t - k)|``, ``S(k)`` the largest ``|s_theta(k)|`` over the
+nominal point, the vertices and a grid of the box times ``ZOH_MARGIN`` (a sampled maximum with a stated margin, not
+an interval enclosure): the first taps (up to ``ZOH_TAPS``, until the rest is below ``ZOH_TAIL`` of the l1 norm) are
+terms ``|Du(t - k)|`` of the bound (a shift register per input), the rest is the constant ``discretization`` in
+``offset``, for changes up to ``input_steps`` (the largest ``|u(k) - u(k-1)|``; default: the width of the input's
+declared ``[signals]`` range, a step from rest included).  ``step_gains`` are the l1 norms of ``S``.
 
 Parameters that vary while running (a ``[parameters] min/max``, e.g. a vehicle's speed ``vx``) belong to the box:
 the bound then covers a filter frozen at the nominal value on a plant at any *constant* value in the range.  It does
@@ -128,7 +129,7 @@ class ModelErrorBound:
     offset : numpy.ndarray
         ``nr``: the bound on the response to the declared input offsets, plus ``discretization``.
     discretization : numpy.ndarray
-        ``nr``: the zero-order-hold discretization term (0 for ``plant="tustin"``).
+        ``nr``: the constant tail of the zero-order-hold discretization term (0 for ``plant="tustin"``).
     step_gains : numpy.ndarray
         ``nr x nu``: the l1 norms ``L_im`` of the discretization error's step responses (times ``ZOH_MARGIN``).
     assumption : str
@@ -272,12 +273,73 @@ class ModelErrorBound:
         self.plant = plant
         self.input_steps = {k: float(v) for k, v in steps.items()}
         self.step_gains = np.zeros((nr, nu))
-        if plant == "zoh" and nu:
-            self.step_gains = _zoh_step_gains(model, G, nominal, bounds, zoh_parts, self.Ts)
-        du = np.array([steps.get(x, 0.0) for x in model.inputs])
-        self.discretization = self.step_gains @ du if nu else np.zeros(nr)
-        self.offset = self.offset + self.discretization
+        self.discretization = np.zeros(nr)
+        self._fir: list[tuple[int, int]] = []            # (input column of z, lag): phi = Du(t - lag)
         self._sos = self._sections(rows)
+        if plant == "zoh" and nu:
+            env = _zoh_step_envelopes(model, G, nominal, bounds, zoh_parts, self.Ts)    # nr x nu x N, with margin
+            self.step_gains = env.sum(axis=2)
+            du = np.array([steps.get(x, 0.0) for x in model.inputs])
+            self._add_fir(env, du)
+
+    def _add_fir(self, env: np.ndarray, du: np.ndarray) -> None:
+        """The first taps of the discretization error's step responses as terms ``|Du(t - k)|`` (exact per lag: a
+        rare step costs only its own response), the rest as the constant ``tail * input_steps``."""
+        nr, nu, N = env.shape
+        total = env.sum(axis=2)
+        K = 0
+        while K < min(N, ZOH_TAPS) and np.any(env[:, :, K:].sum(axis=2) > ZOH_TAIL * total):
+            K += 1
+        self.discretization = env[:, :, K:].sum(axis=2) @ du
+        self.offset = self.offset + self.discretization
+        ny = self._ny
+        cols, Wn = [], []
+        for mcol in range(nu):
+            for k in range(K):
+                if np.any(env[:, mcol, k] > 0):
+                    cols.append((ny + mcol, k))
+                    Wn.append(env[:, mcol, k])
+        if not cols:
+            return
+        self._fir = cols
+        W = np.array(Wn).T
+        for i in range(nr):
+            self.terms[i].extend(f"d{self.inputs[c]}(t-{k})" for (c, k), w in zip(cols, W[i]) if w > 0)
+        self.weights = np.hstack([self.weights, W])
+        self.inner = np.hstack([self.inner, W / ZOH_MARGIN])
+        # a shift register per input: x_j = u(t - 1 - j), phi_k = x_(k-1) - x_k (phi_0 = u - x_0)
+        nz = self.B.shape[1]
+        used = sorted({c for c, _ in cols})
+        Kc = {c: max(k for cc, k in cols if cc == c) + 1 for c in used}
+        off = {}
+        n0 = self.A.shape[0]
+        pos = n0
+        for c in used:
+            off[c] = pos
+            pos += Kc[c]
+        nx = pos
+        A = np.zeros((nx, nx))
+        A[:n0, :n0] = self.A
+        B = np.zeros((nx, nz))
+        B[:n0] = self.B
+        for c in used:
+            o, k = off[c], Kc[c]
+            B[o, c] = 1.0
+            for j in range(1, k):
+                A[o + j, o + j - 1] = 1.0
+        C = np.zeros((self.C.shape[0] + len(cols), nx))
+        C[:self.C.shape[0], :n0] = self.C
+        D = np.vstack([self.D, np.zeros((len(cols), nz))])
+        for r, (c, k) in enumerate(cols):
+            row = self.C.shape[0] + r
+            o = off[c]
+            if k == 0:
+                D[row, c] = 1.0
+            else:
+                C[row, o + k - 1] = 1.0
+            if k < Kc[c]:
+                C[row, o + k] -= 1.0
+        self.A, self.B, self.C, self.D = A, B, C, D
 
     @staticmethod
     def _normalizer(dc: list[sp.Expr], bounds: Mapping[sp.Symbol, tuple[float, float]], rname: str) -> sp.Expr:
@@ -333,11 +395,21 @@ class ModelErrorBound:
                 if sec is None:
                     continue
                 out[:, t] += sec * Z[:, j] if isinstance(sec, float) else sosfilt(sec, Z[:, j])
+        first = len(self._sos)
+        for t, (c, k) in enumerate(self._fir):             # the discretization taps: Du(t - k), from rest
+            du = np.diff(Z[:, c], prepend=0.0)
+            out[k:, first + t] = du[:Z.shape[0] - k]
         return out
 
     def bound(self, Z: Any) -> np.ndarray:
         """``J(t) - noise`` (N x nr): the model-error bound for a record ``Z = [y, u]`` (filter input), from rest."""
         return self.offset[None, :] + np.abs(self.phi(Z)) @ self.weights.T
+
+    def discretization_bound(self, Z: Any) -> np.ndarray:
+        """The part of :meth:`bound` (N x nr) that covers the zero-order-hold discretization error (taps and tail;
+        0 for ``plant="tustin"``)."""
+        first = len(self._sos)
+        return self.discretization[None, :] + np.abs(self.phi(Z)[:, first:]) @ self.weights[:, first:].T
 
     def as_filter(self):
         """The filters ``phi`` as a :class:`~fdi_symbolic.realize.DiscreteResidualFilter` on ``z = [y; u]`` (one
@@ -432,6 +504,10 @@ class _BoundState:
 #: the sampled maximum of the zero-order-hold discretization term is multiplied by this (a stated margin: the term
 #: is a maximum over the vertices, a grid and the nominal point of the box, not an interval enclosure)
 ZOH_MARGIN = 1.25
+#: at most this many taps of each input's discretization error are exact terms ``|Du(t - k)|``; the rest of the step
+#: response (at most ZOH_TAIL of its l1 norm, or what lies beyond ZOH_TAPS) is a constant for the largest input change
+ZOH_TAPS = 200
+ZOH_TAIL = 0.02
 
 
 _UNDECLARED = (-DEFAULT_SIGNAL_LIMIT, DEFAULT_SIGNAL_LIMIT)
@@ -480,10 +556,10 @@ def _box_points(bounds: Mapping[sp.Symbol, tuple[float, float]], nominal: Mappin
     return pts
 
 
-def _zoh_step_gains(model: Any, G: sp.Matrix, nominal: Mapping[sp.Symbol, sp.Expr],
-                    bounds: Mapping[sp.Symbol, tuple[float, float]], parts: list, Ts: float) -> np.ndarray:
-    """``nr x nu``: ``ZOH_MARGIN`` times the largest, over sampled plants of the box, l1 norm of the step response of
-    ``(d_i(theta)/dhat_i) q_i [G_zoh(theta) - G_tustin(theta)]`` (see :class:`ModelErrorBound`)."""
+def _zoh_step_envelopes(model: Any, G: sp.Matrix, nominal: Mapping[sp.Symbol, sp.Expr],
+                        bounds: Mapping[sp.Symbol, tuple[float, float]], parts: list, Ts: float) -> np.ndarray:
+    """``nr x nu x N``: ``ZOH_MARGIN`` times the largest, over sampled plants of the box, ``|s_theta(k)|``, the step
+    response of ``(d_i(theta)/dhat_i) q_i [G_zoh(theta) - G_tustin(theta)]`` (see :class:`ModelErrorBound`)."""
     from scipy.signal import cont2discrete, lfilter
 
     from .thresholds import _tustin_tf
@@ -511,7 +587,7 @@ def _zoh_step_gains(model: Any, G: sp.Matrix, nominal: Mapping[sp.Symbol, sp.Exp
         if dhat is not None:
             slow.extend(np.roots([float(c) for c in dhat.all_coeffs()]))
     syms = [p for p in bounds if p in G.free_symbols or any(c.has(p) for _, dc, _ in parts for c in dc)]
-    out = np.zeros((nr, nu))
+    out = np.zeros((nr, nu, 0))
     for point in _box_points(bounds, nominal, syms):
         vals = {p: sp.Rational(repr(v)) for p, v in point.items()}
         Gt = G.subs(vals)
@@ -536,6 +612,8 @@ def _zoh_step_gains(model: Any, G: sp.Matrix, nominal: Mapping[sp.Symbol, sp.Exp
         tau = 1.0 / min(rates) if rates else Ts
         N = int(min(max(60.0 * tau / Ts, 400), 400_000))
         ones = np.ones(N)
+        if out.shape[2] < N:
+            out = np.concatenate([out, np.zeros((nr, nu, N - out.shape[2]))], axis=2)
         for m in range(nu):
             err = []
             for l in range(ny):
@@ -553,7 +631,7 @@ def _zoh_step_gains(model: Any, G: sp.Matrix, nominal: Mapping[sp.Symbol, sp.Exp
                         v += lfilter(*qf[i][l], err[l])
                 if F[i] is not None:
                     v = lfilter(*F[i], v)
-                out[i, m] = max(out[i, m], float(np.sum(np.abs(v))))
+                out[i, m, :N] = np.maximum(out[i, m, :N], np.abs(v))
     return ZOH_MARGIN * out
 
 

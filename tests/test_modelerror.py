@@ -374,9 +374,10 @@ def _zoh_check(m, f, b, Ts, n, amp, seeds):
             rec = simulate_model(m, u[:, None], Ts=Ts, noise=0, params={**m.nominal, **vals})
             Z = np.column_stack([rec.y, rec.u])
             R, J = f.simulate(Z), b.bound(Z)
-            scale = 1e-9 * np.abs(R).max(axis=0)                              # round-off of the simulation
-            worst = max(worst, float(np.max((np.abs(R) - J - scale) / b.discretization.clip(1e-300))))
-            tustin = max(tustin, float(np.max((np.abs(R) - (J - b.discretization)) / b.discretization.clip(1e-300))))
+            scale = J.max(axis=0).clip(1e-300)
+            excess = (np.abs(R) - J) / scale - 1e-9                           # round-off of the simulation
+            worst = max(worst, float(np.max(excess)))
+            tustin = max(tustin, float(np.max((np.abs(R) - (J - b.discretization_bound(Z))) / scale)))
     return worst, tustin
 
 
@@ -386,7 +387,8 @@ def test_zoh_plants_in_the_box_never_exceed_the_bound_vehicle(vehicle, seed):
     frozen at 25 m/s) stay within J with plant='zoh'; the Tustin-plant bound alone is exceeded."""
     m, d, b = vehicle
     f = realize(d, params=m.nominal, Ts=0.01)
-    assert b.plant == "zoh" and np.all(b.discretization > 0) and "zoh" in repr(b)
+    assert b.plant == "zoh" and np.all(b.step_gains > 0) and "zoh" in repr(b)
+    assert any(k.startswith("ddelta(t-") for k in b.terms[0])               # exact taps for a rare step
     worst, tustin = _zoh_check(m, f, b, 0.01, 1500, VEHICLE_STEP, [seed])
     assert worst <= 0
     assert tustin > 0            # without the discretization term the bound does not hold on these plants
@@ -396,7 +398,15 @@ def test_zoh_plants_in_the_box_never_exceed_the_bound_servo(physical):
     m, d, f, _ = physical
     b = ModelErrorBound(d, TS, plant="zoh", input_steps={"u": 0.004})
     worst, _ = _zoh_check(m, f, b, TS, 4000, 0.004, [2, 3])
-    assert worst <= 0 and np.all(b.discretization[:2] > 0)
+    assert worst <= 0 and np.all(b.step_gains[:2] > 0)
+    # the taps are states of the bound's filter: the online twin and the monitor's compiled loop agree with bound()
+    u = _steps_and_ramps(4, 1500, 0.004, TS)
+    Z = np.column_stack([*_plant_outputs(m, m.nominal, u), u])
+    st = b.online()
+    assert np.allclose([st.update(z) for z in Z], b.bound(Z), rtol=1e-9, atol=0)
+    th = noise_thresholds(f, m.noise, 0.1, allowance=b.noise_terms(m.noise))
+    mon = ResidualMonitor(f, th, mask=0.5, upper=b)
+    assert np.allclose(mon.upper_thresholds(Z), th + b.bound(Z), rtol=1e-9)
 
 
 @pytest.mark.parametrize("kwargs, match", [
