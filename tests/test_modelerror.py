@@ -394,7 +394,11 @@ def test_zoh_plants_in_the_box_never_exceed_the_bound_vehicle(vehicle, seed):
     assert tustin > 0            # without the discretization term the bound does not hold on these plants
 
 
-def test_zoh_plants_in_the_box_never_exceed_the_bound_servo(physical):
+def test_zoh_plants_in_the_box_never_exceed_the_bound_servo(physical, tmp_path):
+    import importlib.util
+
+    from fdi_symbolic.codegen import emit
+
     m, d, f, _ = physical
     b = ModelErrorBound(d, TS, plant="zoh", input_steps={"u": 0.004})
     worst, _ = _zoh_check(m, f, b, TS, 4000, 0.004, [2, 3])
@@ -407,6 +411,11 @@ def test_zoh_plants_in_the_box_never_exceed_the_bound_servo(physical):
     th = noise_thresholds(f, m.noise, 0.1, allowance=b.noise_terms(m.noise))
     mon = ResidualMonitor(f, th, mask=0.5, upper=b)
     assert np.allclose(mon.upper_thresholds(Z), th + b.bound(Z), rtol=1e-9)
+    emit(f, tmp_path, "srvzoh", thresholds=th, envelope=b)                    # and the generated thresholds
+    spec = importlib.util.spec_from_file_location("srvzoh_gen", tmp_path / "srvzoh.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert np.allclose(np.array(mod.Thresholds().run(Z[:800])), (th + b.bound(Z))[:800], rtol=1e-9, atol=0)
 
 
 @pytest.mark.parametrize("kwargs, match", [
