@@ -539,13 +539,13 @@ def _input_steps(model: Any, given: Mapping[str, float] | None) -> dict[str, flo
 
 def _box_points(bounds: Mapping[sp.Symbol, tuple[float, float]], nominal: Mapping[sp.Symbol, sp.Expr],
                 syms: list[sp.Symbol]) -> list[dict[sp.Symbol, float]]:
-    """The nominal point, the vertices and (up to 4 parameters) the 3-point grid of the box over *syms*."""
+    """The nominal point, the vertices and (up to 3 parameters) the 3-point grid of the box over *syms*."""
     import itertools
 
     pts = [{p: float(nominal[p]) for p in syms}]
     if not syms:
         return pts
-    per = 3 if len(syms) <= 4 else 2
+    per = 3 if len(syms) <= 3 else 2
     if len(syms) > 8:                              # too many vertices: the nominal point and the extremes per axis
         for p in syms:
             for v in bounds[p]:

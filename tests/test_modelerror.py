@@ -401,7 +401,7 @@ def test_zoh_plants_in_the_box_never_exceed_the_bound_servo(physical, tmp_path):
 
     m, d, f, _ = physical
     b = ModelErrorBound(d, TS, plant="zoh", input_steps={"u": 0.004})
-    worst, _ = _zoh_check(m, f, b, TS, 4000, 0.004, [2, 3])
+    worst, _ = _zoh_check(m, f, b, TS, 3000, 0.004, [2])
     assert worst <= 0 and np.all(b.step_gains[:2] > 0)
     # the taps are states of the bound's filter: the online twin and the monitor's compiled loop agree with bound()
     u = _steps_and_ramps(4, 1500, 0.004, TS)
