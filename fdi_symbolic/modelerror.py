@@ -29,9 +29,28 @@ response to any input bounded by ``offset_m``).  ``d_i`` is normalized by its lo
 ``s`` (the static one, for a plant without integrators), so the uncertain coefficients are the physical gain and
 time constants and their intervals stay tight.
 
-What it relies on: the plant between samples behaves as its Tustin discretization at ``Ts`` (the same approximation
-the residual filter makes; realize the filter with ``method="tustin"``), and it starts at rest with the filters (the
-monitor's mask covers the start).  Sensor noise on ``y`` enters ``psi`` too: :meth:`ModelErrorBound.noise_terms`
+What it relies on: by default (``plant="tustin"``) the plant between samples behaves as its Tustin discretization at
+``Ts`` (the same approximation the residual filter makes; realize the filter with ``method="tustin"``), and it starts
+at rest with the filters (the monitor's mask covers the start).  A continuous plant whose inputs are held between
+samples (zero-order hold, what :func:`~fdi_symbolic.plant.simulate_model` simulates) differs from it: with
+``e = y_zoh - y_tustin = [G_zoh(theta) - G_tustin(theta)] u`` the identity above becomes, exactly,
+
+    r_i = (Dn u - Dd xi_i) / dhat + (d_i(theta) / dhat) q_i e,
+
+and the first part is what ``J`` bounds from the measured signals.  Both discretizations keep the static gain, so the
+second part is ``sum_k s_theta(k) Du(t - k)`` with ``s_theta`` its step response and ``Du`` the input's change per
+sample.  ``plant="zoh"`` bounds it by ``sum_k S(k) |Du(t - k)|``, ``S(k)`` the largest ``|s_theta(k)|`` over the
+nominal point, the vertices and a grid of the box times ``ZOH_MARGIN`` (a sampled maximum with a stated margin, not
+an interval enclosure): the first taps (up to ``ZOH_TAPS``, until the rest is below ``ZOH_TAIL`` of the l1 norm) are
+terms ``|Du(t - k)|`` of the bound (a shift register per input), the rest is the constant ``discretization`` in
+``offset``, for changes up to ``input_steps`` (the largest ``|u(k) - u(k-1)|``; default: the width of the input's
+declared ``[signals]`` range, a step from rest included).  ``step_gains`` are the l1 norms of ``S``.
+
+Parameters that vary while running (a ``[parameters] min/max``, e.g. a vehicle's speed ``vx``) belong to the box:
+the bound then covers a filter frozen at the nominal value on a plant at any *constant* value in the range.  It does
+not cover a plant whose parameter changes during the record, nor a filter evaluated at the actual value per sample.
+
+Sensor noise on ``y`` enters ``psi`` too: :meth:`ModelErrorBound.noise_terms`
 gives the standard deviation it adds to each residual's test, which
 :func:`~fdi_symbolic.thresholds.noise_thresholds` takes as ``allowance``.
 
@@ -59,6 +78,8 @@ from sympy import QQ
 from .design import ResidualDesign
 from .errors import DesignError, SimulationError
 from .intervals import MAX_BOXES, interval_range
+from .model import DEFAULT_SIGNAL_LIMIT
+from .parsing import exact_floats
 from .realize import _to_float, _tustin_exact, continuous_realization, minimal_realization
 
 __all__ = ["ModelErrorBound"]
@@ -90,6 +111,12 @@ class ModelErrorBound:
         Nominal values overriding the model's (the filter's design point).
     max_boxes : int
         Sub-boxes for the interval enclosures (more: tighter, slower).
+    plant : {"tustin", "zoh"}
+        What the plant between samples is: its Tustin discretization (the default, as before) or a continuous plant
+        with inputs held between samples, whose discretization error is then added (see the module).
+    input_steps : mapping input -> float, optional
+        With ``plant="zoh"``: the largest change of each input per sample (default: the width of its declared
+        ``[signals]`` range; an input with neither is refused).
 
     Attributes
     ----------
@@ -100,7 +127,13 @@ class ModelErrorBound:
     inner : numpy.ndarray
         ``nr x m``: the largest coefficient error actually reached at the vertices and sub-box centres.
     offset : numpy.ndarray
-        ``nr``: the bound on the response to the declared input offsets.
+        ``nr``: the bound on the response to the declared input offsets, plus ``discretization``.
+    discretization : numpy.ndarray
+        ``nr``: the constant tail of the zero-order-hold discretization term (0 for ``plant="tustin"``).
+    step_gains : numpy.ndarray
+        ``nr x nu``: the l1 norms ``L_im`` of the discretization error's step responses (times ``ZOH_MARGIN``).
+    assumption : str
+        What the bound assumes about the plant between samples: print it with the bound.
     A, B, C, D : numpy.ndarray
         The discrete filters ``phi = C x + D z``, ``x+ = A x + B z`` on ``z = [y; u]``.
 
@@ -121,7 +154,7 @@ class ModelErrorBound:
     uses_outputs = True
 
     def __init__(self, design: ResidualDesign, Ts: float, params: Mapping[str, float] | None = None,
-                 max_boxes: int = MAX_BOXES) -> None:
+                 max_boxes: int = MAX_BOXES, plant: str = "tustin", input_steps: Mapping[str, float] | None = None) -> None:
         from .uncertainty import _nominal
 
         if not isinstance(design, ResidualDesign):
@@ -130,7 +163,11 @@ class ModelErrorBound:
             raise DesignError(f"Ts must be a positive number of seconds, got {Ts!r}")
         if isinstance(max_boxes, bool) or not isinstance(max_boxes, int) or max_boxes < 1:
             raise DesignError(f"max_boxes must be a positive integer, got {max_boxes!r}")
+        if plant not in ("zoh", "tustin"):
+            raise DesignError(f"plant must be 'zoh' (a continuous plant, inputs held between samples) or 'tustin', "
+                              f"got {plant!r}")
         model = design.model
+        steps = _input_steps(model, input_steps) if plant == "zoh" else {}
         s = model.s
         nominal = _nominal(design, params)
         bounds = {model.parameter(k): v for k, v in model.parameter_bounds.items()}
@@ -151,8 +188,10 @@ class ModelErrorBound:
         offset_terms: list[tuple[int, int, float, int, sp.Poly]] = []  # (residual, input, max |n_mj|, j, dhat)
         zero = sp.Poly(0, s, domain=QQ)
         one = sp.Poly(1, s, domain=QQ)
+        zoh_parts: list[tuple[list[sp.Expr], list[sp.Expr], sp.Poly | None]] = []   # (q, d coefficients, dhat)
         for i, rname in enumerate(design.residuals):
             q = [sp.cancel(W0[i, l]) for l in range(ny)]
+            zoh_parts.append((q, [sp.Integer(1)], None))
             T = [sp.cancel(sum((q[l] * G[l, m] for l in range(ny)), sp.Integer(0))) for m in range(nu)]
             if not any(e.free_symbols & set(bounds) for e in T) and not any(offsets):
                 continue
@@ -165,7 +204,10 @@ class ModelErrorBound:
             norm = self._normalizer(dc, bounds, rname)
             dc = [sp.cancel(c / norm) for c in dc]
             nc = [[sp.cancel(c / norm) for c in row] for row in nc]
-            dhat_c = [sp.nsimplify(c.subs(nominal)) for c in dc]
+            dhat_c = [exact_floats(sp.cancel(c.subs(nominal))) for c in dc]     # exact: never nsimplify a Rational
+            if not all(isinstance(c, sp.Rational) for c in dhat_c):
+                raise DesignError(f"cannot bound the model error of {rname}: its nominal denominator has non-rational "
+                                  f"coefficients {[c for c in dhat_c if not isinstance(c, sp.Rational)]}")
             dhat = sp.Poly(list(reversed(dhat_c)), s, domain=QQ)
             deg = dhat.degree()
             if deg != len(dc) - 1 or any(len(row) > deg + 1 for row in nc):
@@ -173,6 +215,7 @@ class ModelErrorBound:
             if not _hurwitz(dhat):
                 raise DesignError(f"the model-error response of {rname} is not stable for every plant in the declared "
                                   "box: it cannot be bounded")
+            zoh_parts[i] = (q, dc, dhat)
             qp = [sp.fraction(sp.cancel(e)) for e in q]
             point = {p: sp.Rational(repr(float(v))) for p, v in nominal.items() if p in bounds}
 
@@ -227,7 +270,76 @@ class ModelErrorBound:
         self.offset = np.zeros(nr)
         for i, mcol, nmax, j, dhat in offset_terms:
             self.offset[i] += nmax * _l1(sp.Poly(s ** j, s, domain=QQ), dhat, self.Ts) * offsets[mcol]
+        self.plant = plant
+        self.input_steps = {k: float(v) for k, v in steps.items()}
+        self.step_gains = np.zeros((nr, nu))
+        self.discretization = np.zeros(nr)
+        self._fir: list[tuple[int, int]] = []            # (input column of z, lag): phi = Du(t - lag)
         self._sos = self._sections(rows)
+        if plant == "zoh" and nu:
+            env = _zoh_step_envelopes(model, G, nominal, bounds, zoh_parts, self.Ts)    # nr x nu x N, with margin
+            self.step_gains = env.sum(axis=2)
+            du = np.array([steps.get(x, 0.0) for x in model.inputs])
+            self._add_fir(env, du)
+
+    def _add_fir(self, env: np.ndarray, du: np.ndarray) -> None:
+        """The first taps of the discretization error's step responses as terms ``|Du(t - k)|`` (exact per lag: a
+        rare step costs only its own response), the rest as the constant ``tail * input_steps``."""
+        nr, nu, N = env.shape
+        total = env.sum(axis=2)
+        K = 0
+        while K < min(N, ZOH_TAPS) and np.any(env[:, :, K:].sum(axis=2) > ZOH_TAIL * total):
+            K += 1
+        self.discretization = env[:, :, K:].sum(axis=2) @ du
+        self.offset = self.offset + self.discretization
+        ny = self._ny
+        cols, Wn = [], []
+        for mcol in range(nu):
+            for k in range(K):
+                if np.any(env[:, mcol, k] > 0):
+                    cols.append((ny + mcol, k))
+                    Wn.append(env[:, mcol, k])
+        if not cols:
+            return
+        self._fir = cols
+        W = np.array(Wn).T
+        for i in range(nr):
+            self.terms[i].extend(f"d{self.inputs[c]}(t-{k})" for (c, k), w in zip(cols, W[i]) if w > 0)
+        self.weights = np.hstack([self.weights, W])
+        self.inner = np.hstack([self.inner, W / ZOH_MARGIN])
+        # a shift register per input: x_j = u(t - 1 - j), phi_k = x_(k-1) - x_k (phi_0 = u - x_0)
+        nz = self.B.shape[1]
+        used = sorted({c for c, _ in cols})
+        Kc = {c: max(k for cc, k in cols if cc == c) + 1 for c in used}
+        off = {}
+        n0 = self.A.shape[0]
+        pos = n0
+        for c in used:
+            off[c] = pos
+            pos += Kc[c]
+        nx = pos
+        A = np.zeros((nx, nx))
+        A[:n0, :n0] = self.A
+        B = np.zeros((nx, nz))
+        B[:n0] = self.B
+        for c in used:
+            o, k = off[c], Kc[c]
+            B[o, c] = 1.0
+            for j in range(1, k):
+                A[o + j, o + j - 1] = 1.0
+        C = np.zeros((self.C.shape[0] + len(cols), nx))
+        C[:self.C.shape[0], :n0] = self.C
+        D = np.vstack([self.D, np.zeros((len(cols), nz))])
+        for r, (c, k) in enumerate(cols):
+            row = self.C.shape[0] + r
+            o = off[c]
+            if k == 0:
+                D[row, c] = 1.0
+            else:
+                C[row, o + k - 1] = 1.0
+            if k < Kc[c]:
+                C[row, o + k] -= 1.0
+        self.A, self.B, self.C, self.D = A, B, C, D
 
     @staticmethod
     def _normalizer(dc: list[sp.Expr], bounds: Mapping[sp.Symbol, tuple[float, float]], rname: str) -> sp.Expr:
@@ -283,11 +395,21 @@ class ModelErrorBound:
                 if sec is None:
                     continue
                 out[:, t] += sec * Z[:, j] if isinstance(sec, float) else sosfilt(sec, Z[:, j])
+        first = len(self._sos)
+        for t, (c, k) in enumerate(self._fir):             # the discretization taps: Du(t - k), from rest
+            du = np.diff(Z[:, c], prepend=0.0)
+            out[k:, first + t] = du[:Z.shape[0] - k]
         return out
 
     def bound(self, Z: Any) -> np.ndarray:
         """``J(t) - noise`` (N x nr): the model-error bound for a record ``Z = [y, u]`` (filter input), from rest."""
         return self.offset[None, :] + np.abs(self.phi(Z)) @ self.weights.T
+
+    def discretization_bound(self, Z: Any) -> np.ndarray:
+        """The part of :meth:`bound` (N x nr) that covers the zero-order-hold discretization error (taps and tail;
+        0 for ``plant="tustin"``)."""
+        first = len(self._sos)
+        return self.discretization[None, :] + np.abs(self.phi(Z)[:, first:]) @ self.weights[:, first:].T
 
     def as_filter(self):
         """The filters ``phi`` as a :class:`~fdi_symbolic.realize.DiscreteResidualFilter` on ``z = [y; u]`` (one
@@ -343,9 +465,19 @@ class ModelErrorBound:
             var += sig[j] ** 2 * (np.einsum("ik,kl,il->i", self.C, P, self.C) + self.D[:, j] ** 2)
         return self.weights * np.sqrt(np.maximum(var, 0.0))[None, :]
 
+    @property
+    def assumption(self) -> str:
+        """What the bound assumes about the plant between samples (print it with the bound)."""
+        if self.plant == "tustin":
+            return ("plant assumed Tustin-discretized (not covered: the zero-order-hold discretization error of a "
+                    "continuous plant; give plant='zoh')")
+        steps = ", ".join(f"|d{k}| <= {v:g}" for k, v in self.input_steps.items())
+        return (f"continuous plant, inputs held between samples (zoh), input changes per sample {steps}; "
+                f"discretization term: sampled maximum over the box x {ZOH_MARGIN:g}")
+
     def __repr__(self) -> str:
         return (f"ModelErrorBound({len(self.residuals)} residuals, {self.C.shape[0]} terms, {self.A.shape[0]} states, "
-                f"Ts={self.Ts:g})")
+                f"Ts={self.Ts:g}, plant={self.plant!r})")
 
 
 class _BoundState:
@@ -367,6 +499,140 @@ class _BoundState:
         w = self.M @ v
         v[:self.nx] = w[self.m:]
         return self.b.offset + self.b.weights @ np.abs(w[:self.m])
+
+
+#: the sampled maximum of the zero-order-hold discretization term is multiplied by this (a stated margin: the term
+#: is a maximum over the vertices, a grid and the nominal point of the box, not an interval enclosure)
+ZOH_MARGIN = 1.25
+#: at most this many taps of each input's discretization error are exact terms ``|Du(t - k)|``; the rest of the step
+#: response (at most ZOH_TAIL of its l1 norm, or what lies beyond ZOH_TAPS) is a constant for the largest input change
+ZOH_TAPS = 200
+ZOH_TAIL = 0.02
+
+
+_UNDECLARED = (-DEFAULT_SIGNAL_LIMIT, DEFAULT_SIGNAL_LIMIT)
+
+
+def _input_steps(model: Any, given: Mapping[str, float] | None) -> dict[str, float]:
+    """``max |u(k) - u(k-1)|`` per input: *given*, else the width of the input's declared ``[signals]`` range."""
+    if given is not None and not isinstance(given, Mapping):
+        raise DesignError(f"input_steps must be a mapping input -> largest change per sample, got {given!r}")
+    given = dict(given or {})
+    unknown = [k for k in given if k not in model.inputs]
+    if unknown:
+        raise DesignError(f"input_steps names unknown inputs {unknown}; the inputs are {list(model.inputs)}")
+    out = {}
+    for x in model.inputs:
+        if x in given:
+            v = given[x]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
+                raise DesignError(f"input_steps[{x!r}] must be a finite number >= 0, got {v!r}")
+            out[x] = float(v)
+        elif model.signal_ranges.get(x, _UNDECLARED) != _UNDECLARED:
+            lo, hi = model.signal_ranges[x]
+            out[x] = float(max(hi, 0.0) - min(lo, 0.0))     # any step in the range, the first one from rest included
+        else:
+            raise DesignError(f"plant='zoh' needs the largest change per sample of input {x!r}: give input_steps="
+                              f"{{{x!r}: ...}} or a [signals.{x}] min/max in the model")
+    return out
+
+
+def _box_points(bounds: Mapping[sp.Symbol, tuple[float, float]], nominal: Mapping[sp.Symbol, sp.Expr],
+                syms: list[sp.Symbol]) -> list[dict[sp.Symbol, float]]:
+    """The nominal point, the vertices and (up to 3 parameters) the 3-point grid of the box over *syms*."""
+    import itertools
+
+    pts = [{p: float(nominal[p]) for p in syms}]
+    if not syms:
+        return pts
+    per = 3 if len(syms) <= 3 else 2
+    if len(syms) > 8:                              # too many vertices: the nominal point and the extremes per axis
+        for p in syms:
+            for v in bounds[p]:
+                pts.append({**pts[0], p: float(v)})
+        return pts
+    axes = [np.linspace(*bounds[p], per) for p in syms]
+    pts += [dict(zip(syms, map(float, c))) for c in itertools.product(*axes)]
+    return pts
+
+
+def _zoh_step_envelopes(model: Any, G: sp.Matrix, nominal: Mapping[sp.Symbol, sp.Expr],
+                        bounds: Mapping[sp.Symbol, tuple[float, float]], parts: list, Ts: float) -> np.ndarray:
+    """``nr x nu x N``: ``ZOH_MARGIN`` times the largest, over sampled plants of the box, ``|s_theta(k)|``, the step
+    response of ``(d_i(theta)/dhat_i) q_i [G_zoh(theta) - G_tustin(theta)]`` (see :class:`ModelErrorBound`)."""
+    from scipy.signal import cont2discrete, lfilter
+
+    from .thresholds import _tustin_tf
+
+    s = model.s
+    ny, nu, nr = model.ny, model.nu, len(parts)
+
+    def coeffs(expr):
+        num, den = sp.fraction(sp.cancel(expr))
+        b = np.array([float(c) for c in sp.Poly(num, s).all_coeffs()])
+        a = np.array([float(c) for c in sp.Poly(den, s).all_coeffs()])
+        return b / a[0], a / a[0]
+
+    qf, slow = [], []
+    for q, _, dhat in parts:
+        row = []
+        for e in q:
+            if e == 0:
+                row.append(None)
+                continue
+            b, a = coeffs(e)
+            slow.extend(np.roots(a))
+            row.append(_tustin_tf(b, a, Ts))
+        qf.append(row)
+        if dhat is not None:
+            slow.extend(np.roots([float(c) for c in dhat.all_coeffs()]))
+    syms = [p for p in bounds if p in G.free_symbols or any(c.has(p) for _, dc, _ in parts for c in dc)]
+    out = np.zeros((nr, nu, 0))
+    for point in _box_points(bounds, nominal, syms):
+        vals = {p: sp.Rational(repr(v)) for p, v in point.items()}
+        Gt = G.subs(vals)
+        ents, poles = {}, list(slow)
+        for l in range(ny):
+            for m in range(nu):
+                if Gt[l, m] != 0:
+                    b, a = coeffs(Gt[l, m])
+                    ents[l, m] = (b, a)
+                    poles.extend(np.roots(a))
+        F = []
+        for _, dc, dhat in parts:
+            if dhat is None:
+                F.append(None)
+                continue
+            dt = np.array([float(c.subs(vals)) for c in reversed(dc)])
+            dh = np.array([float(c) for c in dhat.all_coeffs()])
+            F.append(_tustin_tf(dt, dh, Ts))
+        rates = [-r.real for r in poles if -r.real > 1e-9 * max(1.0, abs(r))]
+        if any(r.real > 1e-9 * max(1.0, abs(r)) for r in poles):
+            raise DesignError("the zero-order-hold discretization error needs a stable plant: give plant='tustin'")
+        tau = 1.0 / min(rates) if rates else Ts
+        N = int(min(max(60.0 * tau / Ts, 400), 400_000))
+        ones = np.ones(N)
+        if out.shape[2] < N:
+            out = np.concatenate([out, np.zeros((nr, nu, N - out.shape[2]))], axis=2)
+        for m in range(nu):
+            err = []
+            for l in range(ny):
+                if (l, m) not in ents:
+                    err.append(None)
+                    continue
+                b, a = ents[l, m]
+                bz, az, _ = cont2discrete((b, a), Ts, method="zoh")
+                bt, at = _tustin_tf(b, a, Ts)
+                err.append(lfilter(np.ravel(bz), az, ones) - lfilter(bt, at, ones))
+            for i in range(nr):
+                v = np.zeros(N)
+                for l in range(ny):
+                    if err[l] is not None and qf[i][l] is not None:
+                        v += lfilter(*qf[i][l], err[l])
+                if F[i] is not None:
+                    v = lfilter(*F[i], v)
+                out[i, m, :N] = np.maximum(out[i, m, :N], np.abs(v))
+    return ZOH_MARGIN * out
 
 
 def _sampled_max(expr: sp.Expr, bounds: Mapping[sp.Symbol, tuple[float, float]], max_boxes: int) -> float:
