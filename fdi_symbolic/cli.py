@@ -612,7 +612,8 @@ def _one_line(text: object) -> str:
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="fdi-symbolic", description="Structured residuals for fault detection and isolation")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    d = sub.add_parser("design", help="design structured residuals for a model file and print W, equations, signature")
+    d = sub.add_parser("design", help="design structured residuals for a model file and print the residual equations, "
+                                      "signature, gains and practical detectability (W with --show-W)")
     d.add_argument("model", help="model file (TOML), e.g. models/servo.toml")
     fmt = d.add_mutually_exclusive_group()
     fmt.add_argument("--latex", action="store_true", help="print LaTeX")
