@@ -19,3 +19,21 @@ def test_public_api_has_examples(name):
             if "Examples" not in doc or ">>>" not in doc:
                 missing.append(attr)
     assert not missing, f"{name}: public names without a docstring example: {missing}"
+
+
+def test_readme_vehicle_example_runs_with_the_stated_results():
+    """The README's 'Parameters that vary while running' block, run as written: the filter fed vx(t) per sample has
+    no false alarm on the speed ramp, the one frozen at 25 m/s has the 156 the README states."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    section = text[text.index("## Parameters that vary while running"):]
+    block = re.search(r"```python\n(.*?)```", section, flags=re.S).group(1)
+    lines = block.splitlines()
+    lines[-2] = "fed = " + lines[-2]
+    lines[-1] = "frozen = " + lines[-1]
+    space: dict = {}
+    exec(compile("\n".join(lines), "README-vehicle", "exec"), space)
+    assert space["fed"].false_alarm_count == 0
+    assert space["frozen"].false_alarm_count == 156
