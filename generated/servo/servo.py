@@ -55,7 +55,11 @@ def _rows(Z):
         return Z.tolist()
     if isinstance(Z, (str, bytes, bytearray, set, frozenset, dict)) or not hasattr(Z, "__iter__"):
         raise TypeError(f"Z must be an N x {NZ} array or a sequence of samples, got {type(Z).__name__}")
-    return [_sample(row, f"row {k} of Z") for k, row in enumerate(Z.tolist() if hasattr(Z, "tolist") else Z)]
+    rows = Z.tolist() if hasattr(Z, "tolist") else Z
+    if type(rows) is list and {type(r) for r in rows} <= {list, tuple} and {len(r) for r in rows} <= {NZ} \
+            and {type(v) for r in rows for v in r} <= {float}:
+        return rows                          # rows of plain floats: checked in one pass, no per-row message
+    return [_sample(row, f"row {k} of Z") for k, row in enumerate(rows)]
 
 
 class ResidualFilter:
