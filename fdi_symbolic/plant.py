@@ -81,27 +81,34 @@ def discrete_plant(model: TransferMatrixModel, Ts: float, params: Mapping[str, f
         raise SimulationError(f"model must be a TransferMatrixModel, got {type(model).__name__}")
     values = _values(model, params)
     sub = {model.parameter(k): sp.Rational(repr(float(v))) for k, v in values.items()}
-    s = model.s
     M = sp.Matrix.hstack(*(m for m in (model.G, model.Gd) if m.cols), *(sp.Matrix(list(c)) for c in columns)) \
         if (model.nu or model.nd or columns) else sp.zeros(model.ny, 0)
     if M.cols == 0:
         return np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((model.ny, 0)), np.zeros((model.ny, 0))
-    rows = []
-    for i in range(M.rows):
-        row = []
-        for j in range(M.cols):
-            num, den = sp.fraction(sp.cancel(sp.sympify(M[i, j]).subs(sub)))
-            pn, pd = sp.Poly(num, s, domain=QQ), sp.Poly(den, s, domain=QQ)
-            if pd.is_zero or pn.degree() > pd.degree():
-                raise SimulationError(f"entry [{i},{j}] of the plant is undefined or improper at {values}")
-            lc = pd.LC()
-            row.append((pn.quo_ground(lc), pd.quo_ground(lc)))
-        rows.append(row)
+    rows = _monic_rows(M, sub, model.s, QQ, f"at {values}")
     Ac, Bc, Cc, Dc = (_to_float(X) for X in minimal_realization(*continuous_realization(rows)))
     if Ac.size == 0:
         return np.zeros((0, 0)), np.zeros((0, M.cols)), np.zeros((M.rows, 0)), Dc
     Ad, Bd, Cd, Dd, _ = cont2discrete((Ac, Bc, Cc, Dc), float(Ts), method="zoh")
     return np.asarray(Ad), np.asarray(Bd), np.asarray(Cd), np.asarray(Dd)
+
+
+def _monic_rows(M: sp.Matrix, sub: Mapping, s: sp.Symbol, domain: Any, where: str) -> list:
+    """The entries of *M* at the values *sub* as (numerator, denominator) polynomials in *s* over *domain* with a
+    monic denominator (what :func:`~fdi_symbolic.realize.continuous_realization` takes); an undefined or improper
+    entry is refused, naming it and *where*."""
+    rows = []
+    for i in range(M.rows):
+        row = []
+        for j in range(M.cols):
+            num, den = sp.fraction(sp.cancel(sp.sympify(M[i, j]).subs(sub)))
+            pn, pd = sp.Poly(num, s, domain=domain), sp.Poly(den, s, domain=domain)
+            if pd.is_zero or pn.degree() > pd.degree():
+                raise SimulationError(f"entry [{i},{j}] of the plant is undefined or improper {where}")
+            lc = pd.LC()
+            row.append((pn.quo_ground(lc), pd.quo_ground(lc)))
+        rows.append(row)
+    return rows
 
 
 def _varying(params: Any) -> tuple[dict, dict]:
@@ -129,20 +136,9 @@ class _LPVPlant:
                  columns: Sequence[Sequence[Any]]) -> None:
         syms = [model.parameter(n) for n in names]
         sub = {model.parameter(k): sp.Rational(repr(float(v))) for k, v in values.items() if k not in names}
-        s = model.s
         M = sp.Matrix.hstack(*(m for m in (model.G, model.Gd) if m.cols), *(sp.Matrix(list(c)) for c in columns))
         K = QQ.frac_field(*syms)
-        rows = []
-        for i in range(M.rows):
-            row = []
-            for j in range(M.cols):
-                num, den = sp.fraction(sp.cancel(sp.sympify(M[i, j]).subs(sub)))
-                pn, pd = sp.Poly(num, s, domain=K), sp.Poly(den, s, domain=K)
-                if pd.is_zero or pn.degree() > pd.degree():
-                    raise SimulationError(f"entry [{i},{j}] of the plant is undefined or improper for varying {names}")
-                lc = pd.LC()
-                row.append((pn.quo_ground(lc), pd.quo_ground(lc)))
-            rows.append(row)
+        rows = _monic_rows(M, sub, model.s, K, f"for varying {names}")
         mats = continuous_realization(rows, K)
         sym = [sp.Matrix(X.shape[0], X.shape[1], [K.to_sympy(v) for r in X.to_list() for v in r]) for X in mats]
         self.shape = [X.shape for X in sym]
