@@ -635,6 +635,15 @@ class ResidualMonitor:
             d = self._decisions[flags] = self.signature.diagnose(flags)
         return d
 
+    def _check_bound_unscheduled(self) -> None:
+        """A model-error bound or envelope (``upper=``) is built for the filter at fixed parameter values: it does not
+        bound the residuals of the filter scheduled per sample, so the two are not combined (a wrong band is worse
+        than none)."""
+        if self.upper is not None and not isinstance(self.upper, np.ndarray):
+            raise SimulationError("upper= is a model-error bound of the filter at fixed parameter values; it does not "
+                                  "cover the filter scheduled per sample with params=: leave out one of the two "
+                                  "(constant upper thresholds, a list of numbers, can be combined with params=)")
+
     def _online_rows(self, params: Any) -> tuple | None:
         """The sparse rows of the filter at this sample's runtime parameters (None: undefined or unstable there)."""
         f = self.filter
@@ -646,6 +655,7 @@ class ResidualMonitor:
         if not f.runtime_parameters:
             raise SimulationError("this filter has its parameters baked in: step takes no params (realize the design "
                                   "with params=None for runtime parameters)")
+        self._check_bound_unscheduled()
         try:
             key = tuple(f.schedule({k: float(v) for k, v in params.items()}, [0.0])[0]) \
                 if isinstance(params, Mapping) else None
@@ -780,6 +790,7 @@ class ResidualMonitor:
         if not f.runtime_parameters:
             raise SimulationError("this filter has its parameters baked in: it takes no params (realize the design "
                                   "with params=None for runtime parameters)")
+        self._check_bound_unscheduled()
         try:
             return f.schedule(params, np.arange(n) * self.Ts)
         except (TypeError, ValueError) as exc:

@@ -585,3 +585,18 @@ def test_hold_must_be_seconds(vehicle):
     for bad in (-1.0, math.nan, "1", True):
         with pytest.raises(SimulationError, match="hold must be a finite number of seconds >= 0"):
             ResidualMonitor(f, th, hold=bad)
+
+
+def test_model_error_bound_is_not_combined_with_a_schedule(vehicle_vx):
+    """A model-error bound (upper=) is built for the filter at fixed parameter values: run/step with params= per
+    sample refuse it (its band would not cover the scheduled filter); constant upper thresholds still combine."""
+    from fdi_symbolic.modelerror import ModelErrorBound
+
+    _, _, d, f = vehicle_vx
+    mon = ResidualMonitor(f, [1.0] * 4, upper=ModelErrorBound(d, Ts=0.01))
+    Z = np.zeros((10, 4))
+    with pytest.raises(SimulationError, match="does not cover the filter scheduled per sample"):
+        mon.run(Z, params={"vx": np.full(10, 20.0)})
+    with pytest.raises(SimulationError, match="does not cover the filter scheduled per sample"):
+        mon.step([0.0, 0.0, 0.0], [0.0], params={"vx": 20.0})
+    assert ResidualMonitor(f, [1.0] * 4, upper=[2.0] * 4).run(Z, params={"vx": np.full(10, 20.0)}).isolated == "no fault"
