@@ -879,7 +879,8 @@ class ResidualMonitor:
             codes[overflow] = code_of(UNKNOWN)
         nonfinite = ~np.isfinite(Z)
         invalid = nonfinite.any(axis=1)
-        unbridged = invalid & (_gap_lengths(invalid) * self.Ts > self.max_gap) & ~bad.any(axis=1)
+        unbridged = invalid & (_gap_lengths(invalid) * self.Ts > self.max_gap) & ~bad.any(axis=1) if invalid.any() \
+            else invalid          # the common case, a record without gaps: nothing to measure
         if unbridged.any():          # invalid for longer than the filters bridge: decided on the invalid signals
             which, inv = np.unique(nonfinite[unbridged], axis=0, return_inverse=True)
             names = np.array([code_of(self._absurd(tuple(int(b) for b in row))) for row in which], dtype=np.intp)
