@@ -48,7 +48,9 @@ declared ``[signals]`` range, a step from rest included).  ``step_gains`` are th
 
 Parameters that vary while running (a ``[parameters] min/max``, e.g. a vehicle's speed ``vx``) belong to the box:
 the bound then covers a filter frozen at the nominal value on a plant at any *constant* value in the range.  It does
-not cover a plant whose parameter changes during the record, nor a filter evaluated at the actual value per sample.
+not cover a plant whose parameter changes during the record, nor a filter evaluated at the actual value per sample:
+:class:`ScheduledModelErrorBound` is the bound of that filter (a frozen-parameter bound on a grid, for changes up to
+a stated rate).
 
 Sensor noise on ``y`` enters ``psi`` too: :meth:`ModelErrorBound.noise_terms`
 gives the standard deviation it adds to each residual's test, which
@@ -68,6 +70,7 @@ Examples
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -82,7 +85,7 @@ from .model import DEFAULT_SIGNAL_LIMIT
 from .parsing import exact_floats
 from .realize import _to_float, _tustin_exact, continuous_realization, minimal_realization
 
-__all__ = ["ModelErrorBound"]
+__all__ = ["ModelErrorBound", "ScheduledModelErrorBound"]
 
 
 # -------------------------------------------------------------------------------------------------- the bound
@@ -117,6 +120,9 @@ class ModelErrorBound:
     input_steps : mapping input -> float, optional
         With ``plant="zoh"``: the largest change of each input per sample (default: the width of its declared
         ``[signals]`` range; an input with neither is refused).
+    known : sequence of str
+        Parameters whose plant value is known (measured, e.g. a speed fed to the filter): held at their value in
+        *params* instead of ranging over their declared box.  :class:`ScheduledModelErrorBound` uses it per grid point.
 
     Attributes
     ----------
@@ -154,8 +160,9 @@ class ModelErrorBound:
     uses_outputs = True
 
     def __init__(self, design: ResidualDesign, Ts: float, params: Mapping[str, float] | None = None,
-                 max_boxes: int = MAX_BOXES, plant: str = "tustin", input_steps: Mapping[str, float] | None = None) -> None:
-        from .uncertainty import _nominal
+                 max_boxes: int = MAX_BOXES, plant: str = "tustin", input_steps: Mapping[str, float] | None = None,
+                 known: Sequence[str] = ()) -> None:
+        from .uncertainty import _nominal, _parameters
 
         if not isinstance(design, ResidualDesign):
             raise DesignError(f"design must be a ResidualDesign, got {type(design).__name__}")
@@ -167,10 +174,15 @@ class ModelErrorBound:
             raise DesignError(f"plant must be 'zoh' (a continuous plant, inputs held between samples) or 'tustin', "
                               f"got {plant!r}")
         model = design.model
+        if isinstance(known, str) or not isinstance(known, Sequence):
+            raise DesignError(f"known must be a sequence of parameter names, got {known!r}")
+        known_syms = set(_parameters(design, list(known)))
         steps = _input_steps(model, input_steps) if plant == "zoh" else {}
         s = model.s
         nominal = _nominal(design, params)
-        bounds = {model.parameter(k): v for k, v in model.parameter_bounds.items()}
+        bounds = {model.parameter(k): v for k, v in model.parameter_bounds.items()
+                  if model.parameter(k) not in known_syms}      # a measured parameter: the plant's value is known
+        self.known = tuple(p.name for p in known_syms)
         fixed = {p: v for p, v in nominal.items() if p not in bounds}
         W0 = sp.Matrix(design.W).subs(nominal)
         G = sp.Matrix(model.G).subs(fixed)
@@ -499,6 +511,289 @@ class _BoundState:
         w = self.M @ v
         v[:self.nx] = w[self.m:]
         return self.b.offset + self.b.weights @ np.abs(w[:self.m])
+
+
+class ScheduledModelErrorBound:
+    """The model-error bound of a filter scheduled per sample: parameters that are measured and fed to the filter
+    while running (``ResidualMonitor.run/step(params=...)``, e.g. a vehicle's speed ``vx``), the other declared
+    parameters uncertain in their box.
+
+    For each point ``v_k`` of a grid over the scheduled parameters' declared ranges it builds the
+    :class:`ModelErrorBound` of the filter frozen at ``v_k`` on every plant with the scheduled parameters *at*
+    ``v_k`` (known, ``known=``) and the others anywhere in their box.  At sample ``t`` the bound is the largest
+    ``J_k(t)`` over the grid points of the cell that holds every value the scheduled parameters took over the last
+    ``memory`` seconds (the bound's own filters' settling time by default), so a parameter that moved during the
+    filter's memory is covered by every frozen point it passed.
+
+    What it relies on: besides each point's assumption (:attr:`assumption`), the parameters change slowly against
+    the filter's settling time (the frozen-parameter view of a linear parameter-varying filter), and between grid
+    points the bound is the larger of the neighbouring points' (sampled in the scheduled parameters, not an interval
+    enclosure).  Values outside the grid are refused.  How slowly is slow is stated, not guessed: ``max_rate`` (per
+    parameter, units per second) is the fastest change the bound is claimed for; wherever the scheduled values
+    changed faster within the memory window the bound is infinite (no residual is then called above it, so no fault
+    is named from it), and :meth:`too_fast` says where.  Checked by tests on the car (``models/vehicle.toml``, cornering
+    stiffnesses +-10 %, exactly discretized plants): speed ramps 15 -> 35 m/s at 0.33 m/s^2 stay inside the bound; at
+    0.67 m/s^2 a residual exceeds it by 6 %, so there the rate must be below that.
+
+    Parameters
+    ----------
+    design : ResidualDesign
+        The design whose filter is scheduled; its model declares the box of the uncertain parameters and the range
+        (``[parameters] min/max``) of the scheduled ones.
+    Ts : float
+        Sample time of the residual filter.
+    schedule : str, sequence of str, or mapping name -> grid values
+        The parameters fed per sample; with a mapping, the grid of each (increasing, at least 2 values), else
+        *points* values evenly over its declared range.
+    params : mapping, optional
+        Values of the other (not scheduled) parameters in the filter (default: the model's nominal values).
+    points : int
+        Grid points per scheduled parameter when no grid is given.
+    max_rate : float or mapping name -> float
+        The fastest change (units per second) of each scheduled parameter the bound is claimed for (see above).
+    memory : float, optional
+        Seconds over which the scheduled values are remembered (default: the bound's filters' 0.1 % settling time).
+    max_boxes, plant, input_steps
+        As for :class:`ModelErrorBound`, at every grid point.
+
+    Attributes
+    ----------
+    names : tuple of str
+        The scheduled parameters.
+    grid : dict name -> numpy.ndarray
+        Their grid values.
+    bounds : list of ModelErrorBound
+        One per grid point (the product of the grids, the last name fastest).
+    memory : float
+        The window (seconds) of scheduled values each sample's bound covers.
+    max_rate : dict name -> float
+        The fastest change per second each scheduled parameter may have within the window.
+    params : dict name -> float
+        The values of the parameters that are not scheduled (those of the filter it bounds).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+    >>> m = TransferMatrixModel.from_strings([["K/(T*s + 1)"], ["1/(s + 2)"]], params={"K": 2.0, "T": 1.0})
+    >>> m.declare_uncertainty(parameters={"K": 0.1, "T": (0.5, 1.5)})
+    >>> d = design_structured_residuals(m, poles=[-3])
+    >>> b = ScheduledModelErrorBound(d, 0.01, schedule="T", max_rate=0.05, points=3)
+    >>> b.grid["T"].tolist()
+    [0.5, 1.0, 1.5]
+    >>> u = np.sin(0.03 * np.arange(800))
+    >>> Z = np.column_stack([2 * u, u / 2, u])
+    >>> [round(float(v), 2) for v in b.bound(Z, np.full(800, 1.0)).max(axis=0)]   # T measured at 1: K's error
+    [0.0, 0.15, 0.15]
+    >>> [round(float(v), 2) for v in ModelErrorBound(d, 0.01).bound(Z).max(axis=0)]  # T unknown in 0.5 ... 1.5
+    [0.0, 2.33, 1.91]
+    """
+
+    scheduled = True
+
+    def __init__(self, design: ResidualDesign, Ts: float, schedule: Any, max_rate: Any,
+                 params: Mapping[str, float] | None = None, points: int = 5, memory: float | None = None,
+                 max_boxes: int = MAX_BOXES, plant: str = "tustin", input_steps: Mapping[str, float] | None = None) -> None:
+        import itertools
+
+        if not isinstance(design, ResidualDesign):
+            raise DesignError(f"design must be a ResidualDesign, got {type(design).__name__}")
+        if isinstance(points, bool) or not isinstance(points, int) or points < 2:
+            raise DesignError(f"points must be an integer >= 2 (grid values per scheduled parameter), got {points!r}")
+        if params is not None and not isinstance(params, Mapping):
+            raise DesignError(f"params must be a mapping name -> value, got {type(params).__name__}")
+        model = design.model
+        names = [p.name for p in model.parameters]
+        if isinstance(schedule, str):
+            schedule = [schedule]
+        if isinstance(schedule, Mapping):
+            given = dict(schedule)
+        elif isinstance(schedule, Sequence) and schedule and all(isinstance(k, str) for k in schedule):
+            given = {k: None for k in schedule}
+        else:
+            raise DesignError(f"schedule must name the parameters fed per sample (a name, a list of names, or a "
+                              f"mapping name -> grid values), got {schedule!r}")
+        unknown = [k for k in given if k not in names]
+        if unknown:
+            raise DesignError(f"schedule names unknown parameters {unknown}; the model's parameters are {names}")
+        grid: dict[str, np.ndarray] = {}
+        for k, g in given.items():
+            if g is None:
+                if k not in model.parameter_bounds:
+                    raise DesignError(f"scheduled parameter {k!r} has no declared range ([parameters.{k}] min/max or "
+                                      f"declare_uncertainty): give its grid, schedule={{{k!r}: [...]}}")
+                g = np.linspace(*model.parameter_bounds[k], points)
+            try:
+                g = np.asarray(g, dtype=float).reshape(-1)
+            except (TypeError, ValueError):
+                raise DesignError(f"the grid of {k!r} must be numbers, got {g!r}") from None
+            if g.size < 2 or not np.all(np.isfinite(g)) or np.any(np.diff(g) <= 0):
+                raise DesignError(f"the grid of {k!r} must be at least 2 finite, increasing values, got {g.tolist()}")
+            grid[k] = g
+        if params and set(params) & set(grid):
+            raise DesignError(f"params gives scheduled parameters {sorted(set(params) & set(grid))}: their values "
+                              f"come from the grid")
+        self.names = tuple(grid)
+        self.grid = grid
+        rates = max_rate if isinstance(max_rate, Mapping) else {k: max_rate for k in self.names}
+        if set(rates) != set(self.names):
+            raise DesignError(f"max_rate must give every scheduled parameter {list(self.names)}, got {sorted(rates)}")
+        for k, v in rates.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
+                raise DesignError(f"max_rate of {k!r} must be a finite number >= 0 (units per second), got {v!r}")
+        self.max_rate = {k: float(rates[k]) for k in self.names}
+        self._index = list(itertools.product(*[range(len(g)) for g in grid.values()]))
+        base = dict(params or {})
+        self.bounds = [ModelErrorBound(design, Ts, params={**base, **{k: float(grid[k][i])
+                                                                      for k, i in zip(self.names, idx)}},
+                                       max_boxes=max_boxes, plant=plant, input_steps=input_steps, known=self.names)
+                       for idx in self._index]
+        first = self.bounds[0]
+        self.Ts, self.inputs, self.residuals, self.plant = first.Ts, first.inputs, first.residuals, plant
+        values, _ = model.parameter_values(base)
+        self.params = {k: float(v) for k, v in values.items() if k not in grid}
+        if memory is None:
+            rho = max((float(np.max(np.abs(np.linalg.eigvals(b.A)))) for b in self.bounds if b.A.size), default=0.0)
+            n = 1 if rho <= 0 else int(min(math.ceil(math.log(1e-3) / math.log(min(rho, 1 - 1e-12))), 10**7))
+        else:
+            if isinstance(memory, bool) or not isinstance(memory, (int, float)) or not (math.isfinite(memory)
+                                                                                         and memory >= 0):
+                raise DesignError(f"memory must be a number of seconds >= 0, got {memory!r}")
+            n = int(math.ceil(memory / self.Ts - 1e-9))
+        self._window = max(n, 1)
+        self.memory = self._window * self.Ts
+        self.offset = np.max([b.offset for b in self.bounds], axis=0)
+
+    # ------------------------------------------------------------------------------------------------- evaluation
+    def _check_P(self, P: Any, n: int) -> np.ndarray:
+        if isinstance(P, Mapping):
+            missing = [k for k in self.names if k not in P]
+            if missing:
+                raise SimulationError(f"the scheduled bound needs the values of {missing} per sample")
+            P = np.column_stack([np.broadcast_to(np.asarray(P[k], dtype=float), (n,)) for k in self.names])
+        try:
+            P = np.asarray(P, dtype=float)
+        except (TypeError, ValueError):
+            raise SimulationError(f"P must hold the values of {list(self.names)} per sample") from None
+        if P.ndim == 1 and len(self.names) == 1:
+            P = P[:, None]
+        if P.shape != (n, len(self.names)):
+            raise SimulationError(f"P must have shape ({n}, {len(self.names)}) (columns {list(self.names)}), got "
+                                  f"{P.shape}")
+        if not np.all(np.isfinite(P)):
+            raise SimulationError(f"the scheduled values of {list(self.names)} must be finite")
+        for j, k in enumerate(self.names):
+            g = self.grid[k]
+            tol = 1e-9 * max(1.0, abs(g[0]), abs(g[-1]))
+            out = np.flatnonzero((P[:, j] < g[0] - tol) | (P[:, j] > g[-1] + tol))
+            if out.size:
+                i = int(out[0])
+                raise SimulationError(f"scheduled parameter {k!r} = {P[i, j]:g} at sample {i} is outside the bound's "
+                                      f"grid [{g[0]:g}, {g[-1]:g}]: the bound does not cover it")
+        return P
+
+    def _cells(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """``points x N`` booleans: grid points inside the cell that holds ``[lo, hi]`` (per parameter)."""
+        sel = np.ones((len(self._index), lo.shape[0]), dtype=bool)
+        for j, k in enumerate(self.names):
+            g = self.grid[k]
+            a = np.clip(np.searchsorted(g, lo[:, j], side="right") - 1, 0, len(g) - 1)
+            b = np.clip(np.searchsorted(g, hi[:, j], side="left"), 0, len(g) - 1)
+            idx = np.array([ix[j] for ix in self._index])[:, None]
+            sel &= (idx >= a[None, :]) & (idx <= b[None, :])
+        return sel
+
+    def bound(self, Z: Any, P: Any) -> np.ndarray:
+        """``J(t) - noise`` (N x nr) for a record ``Z = [y, u]`` (filter input) with the scheduled parameters' values
+        ``P`` (N x len(names), or name -> array), from rest."""
+        from scipy.ndimage import maximum_filter1d, minimum_filter1d
+
+        Z = self.bounds[0]._check_Z(Z)
+        P = self._check_P(P, Z.shape[0])
+        n = self._window
+        lo = minimum_filter1d(P, size=n, axis=0, origin=(n - 1) // 2, mode="nearest")
+        hi = maximum_filter1d(P, size=n, axis=0, origin=(n - 1) // 2, mode="nearest")
+        sel = self._cells(lo, hi)
+        J = np.stack([b.bound(Z) for b in self.bounds])                  # points x N x nr
+        J = np.where(sel[:, :, None], J, -np.inf).max(axis=0)
+        J[self._too_fast(P)] = np.inf
+        return J
+
+    def _too_fast(self, P: np.ndarray) -> np.ndarray:
+        from scipy.ndimage import maximum_filter1d
+
+        n = self._window
+        rate = np.abs(np.diff(P, axis=0, prepend=P[:1])) / self.Ts
+        rate = maximum_filter1d(rate, size=n, axis=0, origin=(n - 1) // 2, mode="nearest")
+        limit = np.array([self.max_rate[k] for k in self.names]) * (1 + 1e-9)
+        return np.any(rate > limit[None, :], axis=1)
+
+    def too_fast(self, P: Any) -> np.ndarray:
+        """Per sample (N booleans): whether the scheduled values ``P`` (N x len(names), or name -> array) changed
+        faster than ``max_rate`` within the memory window (the bound is infinite there)."""
+        P = np.asarray(P, dtype=float) if not isinstance(P, Mapping) else P
+        n = len(next(iter(P.values()))) if isinstance(P, Mapping) else P.shape[0]
+        return self._too_fast(self._check_P(P, n))
+
+    def online(self) -> _ScheduledBoundState:
+        """A state for sample-by-sample evaluation, ``update(z, p)`` (equal to :meth:`bound` on the same record)."""
+        return _ScheduledBoundState(self)
+
+    def noise_terms(self, sigma: Any) -> np.ndarray:
+        """``nr x 1``: the largest, over the grid, standard deviation that white sensor noise adds to each
+        residual's bound (pass it to ``noise_thresholds(..., allowance=)``)."""
+        return np.max([b.noise_terms(sigma).sum(axis=1) for b in self.bounds], axis=0)[:, None]
+
+    @property
+    def assumption(self) -> str:
+        """What the bound assumes (print it with the bound)."""
+        grid = "; ".join(f"{k} at {', '.join(f'{v:g}' for v in g)}" for k, g in self.grid.items())
+        rates = ", ".join(f"|d{k}/dt| <= {v:g}/s" for k, v in self.max_rate.items())
+        return (f"frozen-parameter bound of a filter scheduled on {list(self.names)}: claimed for {rates} (infinite "
+                f"where faster within {self.memory:g} s, the filters' settling time); sampled on the grid ({grid}), "
+                f"the larger of the neighbouring points' bounds in between; at each point: {self.bounds[0].assumption}")
+
+    def __repr__(self) -> str:
+        return (f"ScheduledModelErrorBound({len(self.residuals)} residuals, schedule {list(self.names)}, "
+                f"{len(self.bounds)} grid points, memory {self.memory:g} s, Ts={self.Ts:g}, plant={self.plant!r})")
+
+
+class _ScheduledBoundState:
+    """Sample-by-sample twin of :meth:`ScheduledModelErrorBound.bound`: one state per grid point and the running
+    minimum and maximum of the scheduled values over the window (monotonic queues)."""
+
+    def __init__(self, b: ScheduledModelErrorBound) -> None:
+        self.b = b
+        self.states = [x.online() for x in b.bounds]
+        self.k = 0
+        self.lo: list[deque] = [deque() for _ in b.names]
+        self.hi: list[deque] = [deque() for _ in b.names]
+        self.rate: list[deque] = [deque() for _ in b.names]
+        self.last: np.ndarray | None = None
+
+    def update(self, z: Sequence[float], p: Any) -> np.ndarray:
+        b = self.b
+        if isinstance(p, Mapping):
+            p = [p[k] for k in b.names]
+        P = b._check_P(np.asarray(p, dtype=float).reshape(1, -1), 1)[0]
+        k, n = self.k, b._window
+        self.k += 1
+        rate = np.zeros(len(P)) if self.last is None else np.abs(P - self.last) / b.Ts
+        self.last = P
+        lo, hi, fast = np.empty(len(P)), np.empty(len(P)), False
+        for j, v in enumerate(P):
+            for q, val, worse in ((self.lo[j], v, lambda a, c: a >= c), (self.hi[j], v, lambda a, c: a <= c),
+                                  (self.rate[j], rate[j], lambda a, c: a <= c)):
+                while q and worse(q[-1][1], val):
+                    q.pop()
+                q.append((k, val))
+                while q[0][0] <= k - n:
+                    q.popleft()
+            lo[j], hi[j] = self.lo[j][0][1], self.hi[j][0][1]
+            fast = fast or self.rate[j][0][1] > b.max_rate[b.names[j]] * (1 + 1e-9)
+        sel = b._cells(lo[None, :], hi[None, :])[:, 0]
+        J = np.max([x for x, s in zip([st.update(z) for st in self.states], sel) if s], axis=0)
+        return np.full_like(J, np.inf) if fast else J
 
 
 #: the sampled maximum of the zero-order-hold discretization term is multiplied by this (a stated margin: the term

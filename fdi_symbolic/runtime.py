@@ -272,9 +272,10 @@ class ResidualMonitor:
         fault: the sample is kept out of the filter (its state is unchanged) and the decision names the sensor
         fault of that signal (``f_<signal>``) when exactly one measured output is out of range and the signature
         has that fault, else ``"unknown"``.  Finite data whose residuals overflow is likewise ``"unknown"``.
-    upper : sequence of float, ModelErrorBound or ModelErrorEnvelope, optional
+    upper : sequence of float, ModelErrorBound, ScheduledModelErrorBound or ModelErrorEnvelope, optional
         Robust thresholds: constant ones (each >= its threshold), a
-        :class:`~fdi_symbolic.modelerror.ModelErrorBound` (provable, from the measured ``z``) or a
+        :class:`~fdi_symbolic.modelerror.ModelErrorBound` (provable, from the measured ``z``), a
+        :class:`~fdi_symbolic.modelerror.ScheduledModelErrorBound` (a filter fed ``params=`` per sample) or a
         :class:`~fdi_symbolic.thresholds.ModelErrorEnvelope` (sampled, from the inputs) whose bound ``J(t)`` is
         added to the thresholds (``thresholds`` is then the noise part).  A residual is 1 above its robust threshold; 0 below its
         threshold only where the robust threshold equals it (no model-error band: a band can hide a fault's effect
@@ -431,14 +432,20 @@ class ResidualMonitor:
 
         if upper is None:
             return None
+        if getattr(upper, "scheduled", False):
+            self._check_bound_signals(upper)
+            f = self.filter
+            missing = [k for k in upper.names if k not in f.runtime_parameters]
+            if missing:
+                raise SimulationError(f"the scheduled model-error bound schedules {missing}, which this filter does not "
+                                      f"take per sample (its runtime parameters: {list(f.runtime_parameters)})")
+            for k, v in upper.params.items():
+                if k in f.runtime_parameters and not math.isclose(float(f.params.get(k, math.nan)), v, rel_tol=1e-12):
+                    raise SimulationError(f"the scheduled model-error bound holds {k} = {v:g}, the filter's value is "
+                                          f"{f.params.get(k)!r}: build both at the same values")
+            return upper
         if getattr(upper, "uses_outputs", False):
-            if tuple(upper.inputs) != tuple(self.filter.inputs) or len(upper.residuals) != self.nr:
-                raise SimulationError(f"the model-error bound is for signals {list(upper.inputs)} and "
-                                      f"{len(upper.residuals)} residuals; this filter has {list(self.filter.inputs)} "
-                                      f"and {self.nr}")
-            if abs(float(upper.Ts) - self.filter.Ts) > 1e-12 * self.filter.Ts:
-                raise SimulationError(f"the model-error bound was computed for Ts = {upper.Ts:g} s, the filter has "
-                                      f"{self.filter.Ts:g} s")
+            self._check_bound_signals(upper)
             return upper
         if isinstance(upper, ModelErrorEnvelope):
             nu = self.nz - (self.filter.design.model.ny if self.filter.design is not None else 0)
@@ -451,6 +458,15 @@ class ResidualMonitor:
             raise SimulationError(f"upper thresholds {up.tolist()} must not be below the thresholds "
                                   f"{self.thresholds.tolist()}")
         return up
+
+    def _check_bound_signals(self, upper: Any) -> None:
+        if tuple(upper.inputs) != tuple(self.filter.inputs) or len(upper.residuals) != self.nr:
+            raise SimulationError(f"the model-error bound is for signals {list(upper.inputs)} and "
+                                  f"{len(upper.residuals)} residuals; this filter has {list(self.filter.inputs)} "
+                                  f"and {self.nr}")
+        if abs(float(upper.Ts) - self.filter.Ts) > 1e-12 * self.filter.Ts:
+            raise SimulationError(f"the model-error bound was computed for Ts = {upper.Ts:g} s, the filter has "
+                                  f"{self.filter.Ts:g} s")
 
     def _response_times(self, rt: Any) -> np.ndarray:
         from .thresholds import response_times
@@ -572,12 +588,21 @@ class ResidualMonitor:
         codes[idx] = of_key[np.asarray(inv).reshape(-1)]
         return codes, labels
 
-    def upper_thresholds(self, Z: np.ndarray) -> np.ndarray | None:
-        """Robust thresholds per sample (N x nr) for the filter input ``Z``, or None without ``upper``."""
+    def upper_thresholds(self, Z: np.ndarray, params: Mapping[str, Any] | None = None) -> np.ndarray | None:
+        """Robust thresholds per sample (N x nr) for the filter input ``Z``, or None without ``upper``; *params*:
+        the runtime parameters per sample (as for :meth:`run`), needed by a scheduled bound."""
         from .thresholds import ModelErrorEnvelope
 
         if self.upper is None:
             return None
+        if getattr(self.upper, "scheduled", False):
+            P = self._schedule(params, Z.shape[0])
+            if P is None:
+                raise SimulationError("the scheduled model-error bound needs the runtime parameters per sample: pass "
+                                      "params=")
+            cols = [self.filter.runtime_parameters.index(k) for k in self.upper.names]
+            Zc = np.nan_to_num(Z - self.z_offset, nan=0.0, posinf=0.0, neginf=0.0)
+            return self.thresholds[None, :] + self.upper.bound(Zc, P[:, cols])
         if getattr(self.upper, "uses_outputs", False):
             if not self.upper.C.shape[0]:
                 return self.thresholds[None, :] + self.upper.offset[None, :]
@@ -635,19 +660,31 @@ class ResidualMonitor:
             d = self._decisions[flags] = self.signature.diagnose(flags)
         return d
 
-    def _check_bound_unscheduled(self) -> None:
-        """A model-error bound or envelope (``upper=``) is built for the filter at fixed parameter values: it does not
-        bound the residuals of the filter scheduled per sample, so the two are not combined (a wrong band is worse
-        than none)."""
+    def _check_bound_unscheduled(self, params: Any = None) -> None:
+        """A model-error bound or envelope (``upper=``) built for the filter at fixed parameter values does not bound
+        the residuals of the filter scheduled per sample, so the two are not combined (a wrong band is worse than
+        none); a :class:`~fdi_symbolic.modelerror.ScheduledModelErrorBound` is, for the parameters it schedules."""
+        if getattr(self.upper, "scheduled", False):
+            extra = sorted(k for k in (params or {}) if k not in self.upper.names) if isinstance(params, Mapping) \
+                else []
+            if extra:
+                raise SimulationError(f"params= schedules {extra}, which the model-error bound holds at "
+                                      f"{ {k: self.upper.params.get(k) for k in extra} }: build the bound with "
+                                      f"schedule={[*self.upper.names, *extra]}")
+            return
         if self.upper is not None and not isinstance(self.upper, np.ndarray):
             raise SimulationError("upper= is a model-error bound of the filter at fixed parameter values; it does not "
-                                  "cover the filter scheduled per sample with params=: leave out one of the two "
-                                  "(constant upper thresholds, a list of numbers, can be combined with params=)")
+                                  "cover the filter scheduled per sample with params=: leave out one of the two, or "
+                                  "use a ScheduledModelErrorBound (constant upper thresholds, a list of numbers, can "
+                                  "be combined with params=)")
 
     def _online_rows(self, params: Any) -> tuple | None:
         """The sparse rows of the filter at this sample's runtime parameters (None: undefined or unstable there)."""
         f = self.filter
         if params is None:
+            if getattr(self.upper, "scheduled", False):
+                raise SimulationError("the scheduled model-error bound needs this sample's runtime parameters: pass "
+                                      "params= to step")
             if self._p_rows is None:
                 raise SimulationError(f"the filter's runtime parameters {list(f.runtime_parameters)} have no values: "
                                       "pass params= (name -> value) to step")
@@ -655,7 +692,7 @@ class ResidualMonitor:
         if not f.runtime_parameters:
             raise SimulationError("this filter has its parameters baked in: step takes no params (realize the design "
                                   "with params=None for runtime parameters)")
-        self._check_bound_unscheduled()
+        self._check_bound_unscheduled(params)
         try:
             key = tuple(f.schedule({k: float(v) for k, v in params.items()}, [0.0])[0]) \
                 if isinstance(params, Mapping) else None
@@ -721,7 +758,7 @@ class ResidualMonitor:
             raw = self._zeros
         raw = self._debounced(self._hist, raw)
         state = raw
-        up = self._upper_now(z)
+        up = self._upper_now(z, params)
         if up is not None:
             hi = tuple([1 if abs(a) > th else 0 for a, th in zip(r, up)]) if t >= self.mask else self._zeros
             hi = self._debounced(self._hist_hi, hi)
@@ -736,13 +773,16 @@ class ResidualMonitor:
         k = self.debounce[0]
         return tuple(int(sum(col) >= k) for col in zip(*hist))
 
-    def _upper_now(self, z: list[float]) -> list[float] | None:
+    def _upper_now(self, z: list[float], params: Mapping[str, float] | None = None) -> list[float] | None:
         """The robust thresholds for this sample (online twin of :meth:`upper_thresholds`)."""
         if self.upper is None:
             return None
         if self._env_state is None:
             return list(self.upper)
-        if getattr(self.upper, "uses_outputs", False):
+        if getattr(self.upper, "scheduled", False):
+            f = self.filter
+            J = self._env_state.update(z, [float(params.get(k, f.params.get(k))) for k in self.upper.names])
+        elif getattr(self.upper, "uses_outputs", False):
             J = self._env_state.update(z)
         else:
             J = self._env_state.update(z[self.nz - self.upper.gain.shape[1]:])
@@ -783,6 +823,9 @@ class ResidualMonitor:
         """The runtime parameters of each of *n* samples (None: the filter's own, constant coefficients)."""
         f = self.filter
         if params is None:
+            if getattr(self.upper, "scheduled", False):
+                raise SimulationError("the scheduled model-error bound needs the runtime parameters per sample: pass "
+                                      "params=")
             if not f.numeric:
                 raise SimulationError(f"the filter's runtime parameters {list(f.runtime_parameters)} have no values: "
                                       "pass params= (name -> number, array per sample or callable of t)")
@@ -790,7 +833,7 @@ class ResidualMonitor:
         if not f.runtime_parameters:
             raise SimulationError("this filter has its parameters baked in: it takes no params (realize the design "
                                   "with params=None for runtime parameters)")
-        self._check_bound_unscheduled()
+        self._check_bound_unscheduled(params)
         try:
             return f.schedule(params, np.arange(n) * self.Ts)
         except (TypeError, ValueError) as exc:
@@ -856,7 +899,7 @@ class ResidualMonitor:
         bad, Zs = self.screen(Z)
         R = self.residuals(Zs, params)
         flags, valid = self.flags(R, clock)
-        up = self.upper_thresholds(Zs)
+        up = self.upper_thresholds(Zs, params)
         if up is None:
             state = flags
         else:

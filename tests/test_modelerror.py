@@ -22,7 +22,7 @@ from scipy.signal import lfilter
 from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
 from fdi_symbolic.errors import DesignError, SimulationError
 from fdi_symbolic.intervals import interval_range
-from fdi_symbolic.modelerror import ModelErrorBound
+from fdi_symbolic.modelerror import ModelErrorBound, ScheduledModelErrorBound
 from fdi_symbolic.plant import simulate_model
 from fdi_symbolic.runtime import ResidualMonitor
 from fdi_symbolic.thresholds import _tustin_tf, noise_thresholds
@@ -437,3 +437,177 @@ def test_zoh_needs_an_input_step_bound():
     with pytest.raises(DesignError, match=r"largest change per sample of input 'u'"):
         ModelErrorBound(d, 0.01, plant="zoh")
     assert ModelErrorBound(d, 0.01).plant == "tustin"
+
+
+# ------------------------------------------------- issue 25, item 4: the bound of a filter scheduled per sample
+SCHED_STEP = 0.02             # rad: the largest steering change per sample of these records (ay stays in range)
+SCHED_RATE = 0.4              # m/s^2: the speed change the scheduled bound is claimed for
+
+
+@pytest.fixture(scope="module")
+def scheduled():
+    """The car with cf, cr +-10 % and the filter scheduled on the measured speed vx (15-35 m/s, grid 15, 25, 35)."""
+    m = vehicle_model(box=("vx", "cf", "cr"))
+    d = design_structured_residuals(m)
+    b = ScheduledModelErrorBound(d, 0.01, schedule="vx", max_rate=SCHED_RATE, points=3, plant="zoh",
+                                 input_steps={"delta": SCHED_STEP})
+    return m, d, realize(d, Ts=0.01), b
+
+
+def _speed(kind, n, Ts=0.01):
+    t = np.arange(n) * Ts
+    return {"ramp": np.clip(15 + 20 * (t - 2) / 56, 15, 35),          # 0.36 m/s^2 over the whole range
+            "fast": np.clip(15 + 20 * (t - 20) / 10, 15, 35),         # 2 m/s^2: faster than claimed
+            "between": np.full(n, 20.0), "top": np.full(n, 35.0)}[kind]
+
+
+def _corners(m):
+    return [dict(zip(("cf", "cr"), c)) for c in itertools.product(*[m.parameter_bounds[k] for k in ("cf", "cr")])]
+
+
+def _excess(m, f, b, vx, vals, seed, n):
+    """Noise-free exactly discretized plant at *vals* with speed *vx*: (|r| - J) / max J per sample and residual."""
+    u = _steps_and_ramps(seed, n, SCHED_STEP, 0.01)
+    rec = simulate_model(m, u[:, None], Ts=0.01, noise=0, params={"vx": vx, **vals})
+    Z = np.column_stack([rec.y, rec.u])
+    R = ResidualMonitor(f, [1.0] * f.nr, mask=2.0).residuals(Z, {"vx": vx})
+    J = b.bound(Z, vx)
+    return (np.abs(R) - J) / np.where(np.isfinite(J), J, 0).max(axis=0).clip(1e-300) - 1e-9
+
+
+@pytest.mark.parametrize("kind", ["ramp", "between", "top"])
+def test_scheduled_bound_holds_on_speed_ramps_and_between_grid_points(scheduled, kind):
+    """Cars anywhere in the cf, cr box, exactly discretized, driven at a speed that ramps over the whole scheduled
+    range at 0.36 m/s^2 (within max_rate), or held between grid points or at the top: |r| <= J at every sample, for
+    the filter fed vx per sample."""
+    m, _, f, b = scheduled
+    n = 6000
+    vx = _speed(kind, n)
+    assert not b.too_fast(vx).any()
+    rng = np.random.default_rng(3)
+    plants = _corners(m) + [{k: rng.uniform(*m.parameter_bounds[k]) for k in ("cf", "cr")}]
+    worst = max(float(np.max(_excess(m, f, b, vx, vals, seed, n)[200:])) for seed in (0, 1) for vals in plants)
+    assert worst <= 0
+
+
+def test_scheduled_bound_is_infinite_where_the_speed_changes_faster_than_stated(scheduled):
+    """At 2 m/s^2 (five times max_rate) the frozen-parameter view does not hold (a residual exceeds a frozen bound by
+    a third): the bound is infinite from the ramp's start until its memory has passed, and holds elsewhere."""
+    m, _, f, b = scheduled
+    n = 6000
+    vx = _speed("fast", n)
+    fast = b.too_fast(vx)
+    t = np.arange(n) * 0.01
+    assert fast[(t > 20.05) & (t < 30)].all() and not fast[(t < 19.9) | (t > 30.05 + b.memory)].any()
+    ex = _excess(m, f, b, vx, _corners(m)[0], 0, n)
+    assert np.all(np.isinf(b.bound(np.zeros((n, 4)), vx)[fast]))
+    assert float(np.max(ex[200:][~fast[200:]])) <= 0
+    import copy
+
+    frozen = copy.copy(b)                   # the same grid without the rate rule: exceeded during the fast ramp
+    frozen.max_rate = {"vx": np.inf}
+    assert float(np.max(_excess(m, f, frozen, vx, _corners(m)[0], 0, n)[fast])) > 0.05
+
+
+def test_monitor_with_a_scheduled_bound_never_false_alarms_where_fixed_thresholds_do(scheduled):
+    """Off-nominal cars (cf, cr at the corners of +-10 %), noisy sensors, the speed ramping 15 -> 35 m/s and the
+    filter fed vx per sample: noise thresholds alone name faults on every record; with the scheduled model-error
+    bound (noise thresholds widened by its noise terms) every decision is 'no fault'."""
+    m, _, f, b = scheduled
+    n = 6000
+    vx = _speed("ramp", n)
+    th0 = noise_thresholds(f, m.noise, 0.1)
+    th = noise_thresholds(f, m.noise, 0.1, allowance=b.noise_terms(m.noise))
+    assert np.all(th > th0) and b.noise_terms(m.noise).shape == (4, 1)
+    for seed in (0, 1):
+        for vals in _corners(m)[::3]:
+            u = _steps_and_ramps(seed, n, SCHED_STEP, 0.01)
+            rec = simulate_model(m, u[:, None], Ts=0.01, params={"vx": vx, **vals}, seed=seed)
+            fixed = ResidualMonitor(f, th0, mask=2.0).run(rec, params={"vx": vx})
+            robust = ResidualMonitor(f, th, mask=2.0, upper=b).run(rec, params={"vx": vx})
+            assert set(fixed.decisions.tolist()) != {"no fault"}
+            assert set(robust.decisions.tolist()) == {"no fault"} and robust.isolated == "no fault"
+
+
+def test_monitor_with_a_scheduled_bound_names_no_wrong_fault(scheduled):
+    """A second-gyro offset (0.02 rad/s, 10x its noise) during the ramp on an off-nominal car: detected, and every
+    decision after it keeps f_r2 among the candidates (the bound may keep others open, never a wrong single fault)."""
+    from fdi_symbolic.injection import SensorOffset
+
+    m, _, f, b = scheduled
+    n = 6000
+    vx = _speed("ramp", n)
+    th = noise_thresholds(f, m.noise, 0.1, allowance=b.noise_terms(m.noise))
+    for seed in (0, 1):
+        u = _steps_and_ramps(seed, n, SCHED_STEP, 0.01)
+        rec = simulate_model(m, u[:, None], Ts=0.01, params={"vx": vx, **_corners(m)[3]}, seed=seed,
+                             faults=[SensorOffset("r2", 0.02, t0=30.0)])
+        res = ResidualMonitor(f, th, mask=2.0, upper=b).run(rec, params={"vx": vx})
+        named = [d for d in res.decisions.tolist() if d != "no fault"]
+        assert named and all("f_r2" in d.split("|") for d in named)
+
+
+def test_scheduled_bound_online_equals_offline(scheduled):
+    """``online().update(z, p)`` gives bound(Z, P) sample by sample, and ResidualMonitor.step with params= gives the
+    decisions and robust thresholds of run(record, params=)."""
+    m, _, f, b = scheduled
+    n = 1500
+    vx = np.clip(15 + 20 * np.arange(n) * 0.01 / 10, 15, 35)             # crosses max_rate: inf in the middle
+    u = _steps_and_ramps(5, n, SCHED_STEP, 0.01)
+    rec = simulate_model(m, u[:, None], Ts=0.01, params={"vx": vx, **_corners(m)[1]}, seed=5)
+    Z = np.column_stack([rec.y, rec.u])
+    st = b.online()
+    on = np.array([st.update(z, [v]) for z, v in zip(Z, vx)])
+    off = b.bound(Z, vx)
+    assert np.array_equal(np.isinf(on), np.isinf(off)) and np.isinf(off).any()
+    assert np.allclose(on[np.isfinite(off)], off[np.isfinite(off)], rtol=1e-9, atol=0)
+    th = noise_thresholds(f, m.noise, 0.1, allowance=b.noise_terms(m.noise))
+    mon = ResidualMonitor(f, th, mask=2.0, upper=b)
+    res = mon.run(rec, params={"vx": vx})
+    mon.reset()
+    steps = [mon.step(y, uu, params={"vx": v}) for y, uu, v in zip(rec.y, rec.u, vx)]
+    assert [s.decision for s in steps] == res.decisions.tolist()
+    assert np.array_equal(np.array([s.flags for s in steps]), res.flags)
+
+
+def _small_scheduled():
+    m = TransferMatrixModel.from_strings([["K/(T*s + 1)"], ["1/(s + 2)"]], params={"K": 2.0, "T": 1.0})
+    m.declare_uncertainty(parameters={"K": 0.1, "T": (0.5, 1.5)})
+    return m, design_structured_residuals(m, poles=[-3])
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(schedule="nope", max_rate=1.0), "unknown parameters \\['nope'\\]"),
+    (dict(schedule=[], max_rate=1.0), "schedule must name the parameters"),
+    (dict(schedule={"T": [1.0]}, max_rate=1.0), "at least 2 finite, increasing"),
+    (dict(schedule={"T": [1.0, 0.5]}, max_rate=1.0), "at least 2 finite, increasing"),
+    (dict(schedule="T", max_rate=-1.0), "max_rate of 'T' must be a finite number >= 0"),
+    (dict(schedule="T", max_rate={"K": 1.0}), "max_rate must give every scheduled parameter"),
+    (dict(schedule="T", max_rate=1.0, points=1), "points must be an integer >= 2"),
+    (dict(schedule="T", max_rate=1.0, params={"T": 1.0}), "come from the grid"),
+    (dict(schedule="T", max_rate=1.0, memory=-1.0), "memory must be a number of seconds"),
+])
+def test_scheduled_bound_refuses_bad_specifications(kwargs, match):
+    _, d = _small_scheduled()
+    with pytest.raises(DesignError, match=match):
+        ScheduledModelErrorBound(d, 0.01, **kwargs)
+
+
+def test_monitor_refuses_a_scheduled_bound_used_without_its_schedule():
+    m, d = _small_scheduled()
+    b = ScheduledModelErrorBound(d, 0.01, schedule="T", max_rate=0.1, points=3)
+    assert "frozen-parameter" in b.assumption and "|dT/dt| <= 0.1/s" in b.assumption
+    f = realize(d, Ts=0.01)
+    mon = ResidualMonitor(f, [1.0] * 3, mask=0.5, upper=b)
+    Z = np.zeros((50, 3))
+    with pytest.raises(SimulationError, match="needs the runtime parameters per sample"):
+        mon.run(Z)
+    with pytest.raises(SimulationError, match="needs this sample's runtime parameters"):
+        mon.step([0.0, 0.0], [0.0])
+    with pytest.raises(SimulationError, match="schedules \\['K'\\], which the model-error bound holds"):
+        mon.run(Z, params={"T": np.ones(50), "K": 2.0})
+    with pytest.raises(SimulationError, match="'T' = 2 at sample 10 is outside the bound's grid \\[0.5, 1.5\\]"):
+        mon.run(Z, params={"T": np.r_[np.ones(10), np.full(40, 2.0)]})
+    with pytest.raises(SimulationError, match="which this filter does not take per sample"):
+        ResidualMonitor(realize(d, params=m.nominal, Ts=0.01), [1.0] * 3, mask=0.5, upper=b)
+    assert mon.run(Z, params={"T": np.ones(50)}).isolated == "no fault"
