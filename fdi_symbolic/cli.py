@@ -501,7 +501,7 @@ def _cmd_codegen_all(args: argparse.Namespace) -> int:
 
 def _workers(args: argparse.Namespace) -> int | None:
     """``--workers`` within the cores and the memory (a note on stderr when lowered); None for a Dask scheduler."""
-    from .evaluate import campaign_workers
+    from .campaign import campaign_workers
 
     if args.scheduler not in (None, "local"):
         return args.workers
@@ -514,7 +514,8 @@ def _workers(args: argparse.Namespace) -> int | None:
 def _false_alarm_hours(args: argparse.Namespace, evaluations: tuple, out: Path) -> int:
     """``compare --hours H``: H hours of fault-free operation per scheme, the false-alarm rate per hour with its
     exact 95 % Poisson interval."""
-    from .evaluate import MAX_CAMPAIGN_RUNS, Scenario, false_alarm_rates, run_campaign
+    from .campaign import MAX_CAMPAIGN_RUNS, false_alarm_rates
+    from .servo_campaign import Scenario, run_campaign
 
     live = args.duration - 3.0                      # fault-free seconds per run, after the 3 s mask
     runs = max(1, math.ceil(args.hours * 3600.0 / live))
@@ -543,8 +544,9 @@ def _false_alarm_hours(args: argparse.Namespace, evaluations: tuple, out: Path) 
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from .evaluate import default_scenarios, late_scenarios, robust_scenarios, run_campaign
+    from .campaign import late_scenarios
     from .experiments import EVALUATIONS
+    from .servo_campaign import default_scenarios, robust_scenarios, run_campaign
 
     evaluations = tuple(x.strip() for x in args.evaluations.split(",") if x.strip())
     bad = [x for x in evaluations if x not in EVALUATIONS]

@@ -357,7 +357,7 @@ def test_campaign_tasks_go_to_the_pool_in_bounded_batches():
 def test_campaign_workers_are_capped_by_cores_and_memory(monkeypatch):
     """Issue 20 item 9: --workers 1024 is lowered to the cores, and to what the available memory holds, with a note;
     run_campaign warns when it lowers an explicit request."""
-    import fdi_symbolic.evaluate as ev
+    import fdi_symbolic.campaign as ev
     from fdi_symbolic.errors import CampaignWarning
 
     monkeypatch.setattr(ev, "_cores", lambda: 4)

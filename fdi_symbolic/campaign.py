@@ -1,0 +1,1076 @@
+"""Monte-Carlo campaigns for any model: scenarios, the worker pool and Dask, summaries, tables and plots.
+
+This module owns what every campaign shares: :class:`Scenario` (faults, their onset spread, noise and model error),
+:func:`run_model_campaign` (a campaign on an engineer's own model, its structured residuals run on
+:func:`~fdi_symbolic.plant.simulate_model` records), :class:`CampaignResult` (per-run rows, the per-(scheme,
+scenario) summary with the quality factors, Markdown tables and plots in the campaign's own units, see
+:class:`CampaignLabels`), :func:`false_alarm_rates`, :func:`late_scenarios`, the size limits (``MAX_*``), the local
+worker pool (:func:`campaign_workers`, ``_pool_map``) and the Dask client.  A plant's own campaign (its schemes,
+scenarios and simulator) builds on these in its own module.
+
+It may import the generic layers below it (errors, files, injection, signature, model, design, realize, plant,
+runtime); nothing of one plant, and no module above it.
+
+Examples
+--------
+>>> from fdi_symbolic import TransferMatrixModel
+>>> from fdi_symbolic.injection import SensorOffset
+>>> m = TransferMatrixModel.from_file("models/three_tank.toml")
+>>> res = run_model_campaign(m, [Scenario("no_fault"), Scenario("h3_1cm", (SensorOffset("h3", 0.01, 600.0),),
+...                          onset_spread=60.0)], runs=2, duration=1200.0, progress=False)
+>>> res.summary[["scenario", "false_alarm_rate"]].values.tolist()
+[['h3_1cm', 0.0], ['no_fault', 0.0]]
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import functools
+import hashlib
+import itertools
+import math
+import os
+import re
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from .errors import SimulationError
+from .files import save_figure, writable_dir, write_file
+from .injection import GENERIC_FAULTS
+from .runtime import _factorize
+from .signature import NO_FAULT
+
+__all__ = ["Scenario", "run_model_campaign", "late_scenarios", "CampaignResult", "CampaignLabels", "false_alarm_rates",
+           "campaign_workers", "run_tasks", "MODEL_SCHEME", "MAX_CAMPAIGN_RUNS", "MAX_CAMPAIGN_SAMPLES",
+           "MAX_RUN_SAMPLES"]
+
+#: most runs of one campaign: every run's result rows (about 4 kB for five scheme/evaluation rows) are held in memory
+#: until the summary, about 4 GB at this bound
+MAX_CAMPAIGN_RUNS = 1_000_000
+#: most samples simulated in one campaign (runs x duration / Ts): about a week of one core at 2e5 samples per second
+#: and core (the rate measured on the paper's rig with its three schemes)
+MAX_CAMPAIGN_SAMPLES = 10**11
+#: most samples of one run: a worker holds a run's record, residuals and decisions (about 400 bytes per sample for
+#: three schemes), 4 GB at this bound
+MAX_RUN_SAMPLES = 10**7
+#: memory of one campaign worker process: a forked worker's own pages, then bytes per sample of the run it holds
+WORKER_BASE_BYTES = 64 << 20
+WORKER_BYTES_PER_SAMPLE = 400
+#: runs per task sent to a worker, and tasks in flight per worker (the rest are built as earlier ones finish)
+_CHUNK = 10
+_IN_FLIGHT_PER_WORKER = 4
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One Monte-Carlo scenario.
+
+    Parameters
+    ----------
+    name : str
+    faults : tuple of fault objects (their ``t0`` is the nominal onset; runs draw it within +-``onset_spread``)
+    model_error : float
+        Relative spread of the plant away from the design model (0.1 = +-10 %): in :func:`run_model_campaign` every
+        parameter with a nominal value is drawn, per run, uniformly within +-``model_error`` of it.  A plant's own
+        campaign says which of its parameters it spreads.
+    noise : float
+        Factor on the sensor noise the model declares.
+    onset_spread : float
+        Seconds: each run moves the onset uniformly within +-onset_spread.
+
+    Examples
+    --------
+    >>> from fdi_symbolic.injection import SensorOffset
+    >>> Scenario("h3", (SensorOffset("h3", 0.01, 600.0),), onset_spread=60.0).truth
+    'f_h3'
+    """
+
+    name: str
+    faults: tuple = ()
+    model_error: float = 0.0
+    noise: float = 1.0
+    onset_spread: float = 3.0
+    #: the fault classes a scenario takes (a plant with faults of its own extends them in its scenario class)
+    fault_types: ClassVar[tuple] = GENERIC_FAULTS
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise SimulationError(f"scenario name must be a non-empty string, got {self.name!r}")
+        if isinstance(self.faults, (str, bytes)) or not hasattr(self.faults, "__iter__"):
+            raise SimulationError(f"scenario {self.name!r}: faults must be a sequence of fault objects, got {self.faults!r}")
+        object.__setattr__(self, "faults", tuple(self.faults))
+        for f in self.faults:
+            if not isinstance(f, self.fault_types):
+                raise SimulationError(f"scenario {self.name!r}: {f!r} is not a fault; expected one of "
+                                      f"{sorted({c.__name__ for c in self.fault_types})}")
+        for what, v in (("model_error", self.model_error), ("noise", self.noise), ("onset_spread", self.onset_spread)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise SimulationError(f"scenario {self.name!r}: {what} = {v!r} must be a finite number >= 0")
+        if self.model_error >= 0.5:
+            raise SimulationError(f"scenario {self.name!r}: model_error {self.model_error} must be below 0.5")
+
+    @property
+    def truth(self) -> str:
+        """The fault name a correct isolation reports (``"no fault"`` for a fault-free scenario)."""
+        names = sorted({f.fault for f in self.faults})
+        return "+".join(names) if names else NO_FAULT
+
+    @property
+    def size(self) -> float | None:
+        f = self.faults[0] if self.faults else None
+        for attr in ("size", "rate", "factor"):
+            if f is not None and hasattr(f, attr):
+                return float(getattr(f, attr))
+        return None
+
+
+def _seed(base: int, scenario: str, run: int) -> int:
+    h = hashlib.sha256(f"{base}/{scenario}/{run}".encode()).digest()
+    return int.from_bytes(h[:4], "little")
+
+
+def _shift(fault: Any, dt: float) -> Any:
+    return dataclasses.replace(fault, t0=max(0.0, fault.t0 + dt)) if hasattr(fault, "t0") else fault
+
+
+def _single_fault(decision: str) -> bool:
+    return decision not in (NO_FAULT, "unknown") and "|" not in decision
+
+
+def _result_row(res: Any, truth: str, pre: float, post: float) -> dict:
+    """The per-run columns of one scheme's MonitorResult.
+
+    ``wrong_decision``: some sample after the onset named a single fault other than the true one (what a supervisor
+    acting on every decision could have been misled by, even for one sample).
+    """
+    onset = res.record.fault_onset if res.record is not None else None
+    wrong = False
+    if truth != NO_FAULT and onset is not None:
+        codes, labels = res.extra.get("decision_codes") or _factorize(res.decisions)
+        after = {labels[c] for c in np.unique(codes[res.t >= onset])}
+        wrong = any(_single_fault(d) and d != truth for d in after)
+    return dict(isolated=res.isolated, detection_time=res.detection_time, false_alarms=res.false_alarm_count,
+                pre_peak=pre, post_peak=post, first_decision=res.first_decision, isolation_time=res.isolation_time,
+                n_candidates=len(res.candidates), wrong_decision=wrong)
+
+
+def _peaks(res: Any, mask: float) -> tuple[float, float]:
+    """Largest |r_i| / theta_i before the onset (after the mask) and after it: for the threshold sweep."""
+    R = np.abs(np.nan_to_num(res.residuals)) / res.thresholds
+    onset = res.record.fault_onset if res.record is not None else None
+    t = res.t
+    pre = (t - t[0] >= mask) & (t < (onset if onset is not None else np.inf))     # the mask from the first sample
+    post = (t >= onset) if onset is not None else np.zeros(len(t), bool)
+    if res.extra.get("bank") is not None:
+        # a bank "fires" when the fault-free mode's residual leaves its band
+        R = R[:, :1]
+    return (float(R[pre].max()) if pre.any() else 0.0, float(R[post].max()) if post.any() else 0.0)
+
+
+def _check_samples(res: Any) -> None:
+    if res.invalid_samples >= len(res.t):
+        raise SimulationError(f"every one of the {len(res.t)} samples was invalid (non-finite data or residuals)")
+
+
+def _run_chunk(run_task: Callable[[Any], list[dict]], tasks: list, blas_threads: int | None = 1) -> list[dict]:
+    """The rows of the runs of a chunk (``run_task(task)`` each); in a worker, with one BLAS thread (two workers each
+    spinning two OpenBLAS threads on two cores made the parallel campaign slower than the serial one)."""
+    from threadpoolctl import threadpool_limits
+
+    out = []
+    with threadpool_limits(blas_threads) if blas_threads else contextlib.nullcontext():
+        for task in tasks:
+            out.extend(run_task(task))
+    return out
+
+
+@dataclass(frozen=True)
+class CampaignLabels:
+    """How a campaign's tables and figures name its times, fault sizes and scenario classes.
+
+    The defaults fit any model: times in seconds, fault sizes as plain numbers, every scenario its own class.  A
+    campaign on a model passes the unit its faults' signals declare (``[signals] unit``); a plant's own campaign
+    passes its own.
+
+    Parameters
+    ----------
+    time_unit : str
+        Unit of the times in :meth:`CampaignResult.winners` and the figures.
+    time_scale : float
+        Factor from seconds to *time_unit* (1e3 for ms).
+    size_label : str
+        The x-axis label of the detection time against fault size.
+    sized, unsized : str, optional
+        Regular expressions on the scenario names: the scenarios plotted against their size (default: every faulty
+        scenario with a size), less those matching *unsized*.
+    sized_title : str
+        Appended to the title of that figure (what its scenarios are).
+    scenario_class : callable, optional
+        ``name -> class`` of a scenario for the winners and the threshold sweep ("other": a class of its own in the
+        winners); default: every scenario "other".
+
+    Examples
+    --------
+    >>> CampaignLabels().time_unit, CampaignLabels(size_label="offset [m]").size_label
+    ('s', 'offset [m]')
+    """
+
+    time_unit: str = "s"
+    time_scale: float = 1.0
+    size_label: str = "fault size"
+    sized: str | None = None
+    unsized: str | None = None
+    sized_title: str = ""
+    scenario_class: Callable[[str], str] | None = None
+
+    def __post_init__(self) -> None:
+        for what in ("time_unit", "size_label", "sized_title"):
+            if not isinstance(getattr(self, what), str):
+                raise SimulationError(f"CampaignLabels {what} must be a string, got {getattr(self, what)!r}")
+        ts = self.time_scale
+        if isinstance(ts, bool) or not isinstance(ts, (int, float)) or not (math.isfinite(ts) and ts > 0):
+            raise SimulationError(f"CampaignLabels time_scale must be a positive number, got {ts!r}")
+        for what in ("sized", "unsized"):
+            v = getattr(self, what)
+            if v is not None:
+                try:
+                    re.compile(v)
+                except (TypeError, re.error):
+                    raise SimulationError(f"CampaignLabels {what} must be a regular expression, got {v!r}") from None
+        if self.scenario_class is not None and not callable(self.scenario_class):
+            raise SimulationError(f"CampaignLabels scenario_class must be a function of the scenario name, got "
+                                  f"{self.scenario_class!r}")
+
+    def classify(self, name: str) -> str:
+        """The class of the scenario *name* ("other" without a *scenario_class*)."""
+        return self.scenario_class(name) if self.scenario_class is not None else "other"
+
+
+@dataclass
+class CampaignResult:
+    """``.runs`` (one row per run and scheme) and ``.summary`` (one row per scheme and scenario), pandas DataFrames.
+
+    Summary columns: ``false_alarm_rate`` (alarm onsets per hour of fault-free operation after the mask, no
+    debounce), ``false_alarm_run_rate`` (fraction of runs with at least one), ``missed_detection_rate``,
+    ``mean_detection_time`` and ``p95_detection_time`` (s, detected runs), ``isolation_rate`` (isolated == the
+    true fault; for fault-free scenarios: "no fault"), ``mean_isolation_time`` (s from the onset until the decision
+    first named the isolated fault), ``wrong_isolation_rate`` (runs whose isolation is a single fault other than the
+    true one), ``wrong_decision_run_rate`` (runs in which any sample after the onset named a single wrong fault),
+    ``mean_candidates`` (size of the verdict's candidate set, detected runs), ``sensors`` and ``cost`` (per scheme,
+    as the campaign states them; 0 where it states none), ``errors``.
+
+    Parameters
+    ----------
+    runs, summary : pandas.DataFrame
+    meta : dict
+        What the campaign ran (runs, seed, duration, schemes, scenarios, ...).
+    labels : CampaignLabels
+        The units and names of its tables and figures.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel
+    >>> m = TransferMatrixModel.from_file("models/three_tank.toml")
+    >>> res = run_model_campaign(m, [Scenario("no_fault")], runs=1, duration=600.0, progress=False)
+    >>> res.to_markdown().splitlines()[0].startswith("| scheme")
+    True
+    """
+
+    runs: Any
+    summary: Any
+    meta: dict = field(default_factory=dict)
+    labels: CampaignLabels = field(default_factory=CampaignLabels)
+
+    def to_markdown(self) -> str:
+        cols = ["scheme", "evaluation", "scenario", "runs", "false_alarm_rate", "false_alarm_run_rate", "missed_detection_rate",
+                "mean_detection_time", "p95_detection_time", "isolation_rate", "mean_isolation_time",
+                "wrong_isolation_rate", "wrong_decision_run_rate", "mean_candidates", "sensors", "cost", "errors"]
+        df = self.summary[cols]
+        lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+        for _, r in df.iterrows():
+            cells = []
+            for c in cols:
+                v = r[c]
+                if isinstance(v, float):
+                    cells.append("-" if math.isnan(v) else f"{v:.3g}")
+                else:
+                    cells.append(str(v))
+            lines.append("| " + " | ".join(cells) + " |")
+        return "\n".join(lines) + "\n"
+
+    def to_csv(self, path: str | Path) -> Path:
+        """Write :attr:`summary` as CSV, atomically (a link at *path* is replaced, never written through)."""
+        return write_file(path, self.summary.to_csv(index=False), SimulationError)
+
+    def winners(self) -> Any:
+        """Which scheme wins where: per scenario class (a scenario whose name names no class is its own class),
+        every scheme's isolation rate, mean detection time and false-alarm rate (units in the column names), and
+        the winner: among the schemes with at most ``WIN_MAX_FALSE_ALARMS`` false alarms per hour (all, when none
+        has so few), the highest isolation rate, then the fewest false alarms, then the fastest detection.
+
+        Examples
+        --------
+        >>> from fdi_symbolic import TransferMatrixModel
+        >>> m = TransferMatrixModel.from_file("models/three_tank.toml")
+        >>> res = run_model_campaign(m, [Scenario("no_fault")], runs=1, duration=600.0, progress=False)
+        >>> list(res.winners().columns)[:4]
+        ['scenario class', 'scheme', 'isolation rate [%]', 'mean detection time [s]']
+        """
+        import pandas as pd
+
+        s = self.summary.copy()
+        s["label"] = _label(s)
+        classify = self.labels.classify
+        s["class"] = [c if c != "other" else n for n, c in zip(s["scenario"], s["scenario"].map(classify))]
+        det = f"mean detection time [{self.labels.time_unit}]"
+        rows = []
+        for cls, g in s.groupby("class", sort=True):
+            for lab, h in g.groupby("label", sort=True):
+                rows.append({"scenario class": cls, "scheme": lab,
+                             "isolation rate [%]": 100 * float(h["isolation_rate"].mean()),
+                             det: self.labels.time_scale * float(h["mean_detection_time"].mean()),
+                             "false alarms [1/h]": float(h["false_alarm_rate"].mean())})
+        df = pd.DataFrame(rows)
+        if df.empty:
+            return df
+        df["wins"] = False
+        for _, g in df.groupby("scenario class"):
+            fa = g["false alarms [1/h]"].fillna(np.inf)
+            key = g.assign(noisy=fa > WIN_MAX_FALSE_ALARMS, fa=fa, dt=g[det].fillna(np.inf))
+            best = key.sort_values(["noisy", "isolation rate [%]", "fa", "dt"],
+                                   ascending=[True, False, True, True]).index[0]
+            df.loc[best, "wins"] = True
+        return df
+
+    def winners_markdown(self) -> str:
+        """:meth:`winners` as a Markdown table (the winner of each class in bold)."""
+        df = self.winners()
+        cols = [c for c in df.columns if c != "wins"]
+        lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+        for _, r in df.iterrows():
+            cells = [f"{r[c]:.3g}" if isinstance(r[c], float) else str(r[c]) for c in cols]
+            if r["wins"]:
+                cells[1] = f"**{cells[1]}**"
+            lines.append("| " + " | ".join(cells) + " |")
+        return "\n".join(lines)
+
+    def plot(self, outdir: str | Path) -> list[Path]:
+        """Detection and isolation time against fault size (log scale, per scheme), and the threshold sweep per
+        scenario class (false-alarm runs against detected runs as every threshold is scaled by 0.3 ... 5), in the
+        units of :attr:`labels`; the paths of the two PNG files written into *outdir*."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        out = writable_dir(outdir, "output folder", SimulationError)
+        runs = self.runs[self.runs["error"] == ""]
+        colors = {s: f"C{k}" for k, s in enumerate(sorted(set(_label(runs))))}     # one colour per scheme
+        paths = []
+        for draw, name in ((self._plot_time_vs_size, "campaign_detection_time_vs_size.png"),
+                           (self._plot_threshold_sweep, "campaign_threshold_sweep.png")):
+            fig = draw(plt, runs, colors)
+            paths.append(save_figure(fig, out / name, 110, SimulationError))
+            plt.close(fig)
+        return paths
+
+    def _sized_runs(self, runs: Any) -> Any:
+        """The runs plotted against their fault size (:attr:`labels` ``sized`` / ``unsized``)."""
+        lab = self.labels
+        if lab.sized is None:
+            sized = runs[(runs["truth"] != NO_FAULT) & runs["size"].notna()]
+        else:
+            sized = runs[runs["scenario"].str.contains(lab.sized)]
+        if lab.unsized is not None:
+            sized = sized[~sized["scenario"].str.contains(lab.unsized)]
+        return sized
+
+    def _plot_time_vs_size(self, plt: Any, runs: Any, colors: dict) -> Any:
+        """Mean detection and isolation time after the onset against the fault size, one line per scheme (and per
+        fault, when the sized scenarios have several)."""
+        lab = self.labels
+        sized = self._sized_runs(runs)
+        per_fault = sized["truth"].nunique() > 1
+        keys = [_label(sized), sized["truth"]] if per_fault else _label(sized)
+        fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+        for ax, col, what in ((axes[0], "detection_time", "detection"), (axes[1], "isolation_time", "isolation")):
+            for key, g in sized.groupby(keys):
+                s, name = (key[0], f"{key[0]}: {key[1]}") if per_fault else (key, key)
+                agg = g.groupby("size")[col].mean().dropna()
+                if len(agg):
+                    ax.plot(agg.index, agg.values * lab.time_scale, "o-", label=name, color=colors[s])
+            ax.set_yscale("symlog", linthresh=1.0)        # log above 1 time unit; a detection at the onset is 0
+            ax.set_xlabel(lab.size_label)
+            ax.set_title(f"mean {what} time after the onset")
+            ax.grid(alpha=0.3, which="both")
+            if ax.get_lines():
+                ax.legend(fontsize=7)
+        axes[0].set_ylabel(f"time after the fault onset [{lab.time_unit}] (log above 1 {lab.time_unit})")
+        fig.suptitle(f"Detection and isolation time against fault size{lab.sized_title}")
+        fig.tight_layout()
+        return fig
+
+    def _plot_threshold_sweep(self, plt: Any, runs: Any, colors: dict) -> Any:
+        """Per scenario class: the fraction of fault-free runs with a false alarm against the fraction of faulty
+        runs detected, as every threshold is scaled by 0.3 ... 5 (from the runs' peaks)."""
+        classify = self.labels.classify
+        lam = np.geomspace(0.3, 5.0, 40)
+        classes = sorted({classify(s) for s in runs["scenario"]} - {"fault-free"})
+        free_all = runs[runs["truth"] == NO_FAULT]
+        n = max(1, len(classes))
+        fig, axes = plt.subplots(1, n, figsize=(3.6 * n + 1, 3.8), sharey=True, squeeze=False)
+        for ax, cls in zip(axes[0], classes):
+            faulty_all = runs[(runs["truth"] != NO_FAULT) & (runs["scenario"].map(classify) == cls)]
+            for s in sorted(set(_label(runs))):
+                free = free_all[_label(free_all) == s]["pre_peak"].to_numpy(dtype=float)
+                faulty = faulty_all[_label(faulty_all) == s]["post_peak"].to_numpy(dtype=float)
+                if not len(free) or not len(faulty):
+                    continue
+                ax.plot([np.mean(free > v) for v in lam], [np.mean(faulty > v) for v in lam], ".-", ms=3,
+                        label=f"{s}", color=colors[s])
+            ax.set_title(f"scenario class: {cls}", fontsize=9)
+            ax.set_xlabel("fault-free runs with a false alarm [-]")
+            ax.grid(alpha=0.3)
+            if ax.get_lines():
+                ax.legend(fontsize=6, title=cls, title_fontsize=7)
+        axes[0][0].set_ylabel("faulty runs detected [-]")
+        fig.suptitle("Threshold sweep per scenario class (every threshold x 0.3 ... 5)")
+        fig.tight_layout()
+        return fig
+
+
+#: false alarms per hour above which a scheme cannot win a scenario class (an operator stops trusting it)
+WIN_MAX_FALSE_ALARMS = 1.0
+
+
+def _label(df):
+    """Scheme names for the legends, with the evaluation when it is not the scheme's own ("fixed")."""
+    ev = df["evaluation"] if "evaluation" in df else None
+    if ev is None:
+        return df["scheme"]
+    return df["scheme"].where(ev == "fixed", df["scheme"] + " (" + ev.astype(str) + ")")
+
+
+def _summarize(rows: list[dict], duration: float, sensors: Mapping[str, int] | None = None,
+               cost: Mapping[str, float] | None = None):
+    """(runs, summary) DataFrames of a campaign's rows; *sensors* and *cost* per scheme as the campaign states them."""
+    import pandas as pd
+
+    sensors, cost = sensors or {}, cost or {}
+
+    df = pd.DataFrame(rows)
+    for c in ("isolated", "detection_time", "false_alarms", "pre_peak", "post_peak", "fault_free_s", "first_decision",
+              "isolation_time", "n_candidates", "wrong_decision"):
+        if c not in df:
+            df[c] = np.nan
+    if "evaluation" not in df:
+        df["evaluation"] = "fixed"
+    df["evaluation"] = df["evaluation"].fillna("fixed")
+    df = df.sort_values(["scheme", "evaluation", "scenario", "run"], kind="stable").reset_index(drop=True)
+    out = []
+    for (scheme, evaluation, scen), g in df.groupby(["scheme", "evaluation", "scenario"], sort=True):
+        ok = g[g["error"] == ""]
+        truth = g["truth"].iloc[0]
+        hours = ok["fault_free_s"].sum() / 3600.0
+        fa_rate = float(ok["false_alarms"].sum() / hours) if hours > 0 else float("nan")
+        faulty = truth != NO_FAULT
+        det = ok["detection_time"].dropna().astype(float)
+        missed = float(ok["detection_time"].isna().mean()) if faulty and len(ok) else float("nan")
+        iso = float((ok["isolated"] == truth).mean()) if len(ok) else float("nan")
+        out.append({
+            "scheme": scheme, "evaluation": evaluation, "scenario": scen, "runs": len(g),
+            "errors": int((g["error"] != "").sum()),
+            "false_alarm_rate": fa_rate,
+            "false_alarm_run_rate": float((ok["false_alarms"] > 0).mean()) if len(ok) else float("nan"),
+            "missed_detection_rate": missed,
+            "mean_detection_time": float(det.mean()) if faulty and len(det) else float("nan"),
+            "p95_detection_time": float(np.percentile(det, 95)) if faulty and len(det) else float("nan"),
+            "isolation_rate": iso, "sensors": sensors.get(scheme, 0), "cost": cost.get(scheme, 0.0),
+            "wrong_isolation_rate": float(np.mean([_single_fault(str(d)) and d != truth for d in ok["isolated"]]))
+            if faulty and len(ok) else float("nan"),
+            "wrong_decision_run_rate": float(ok["wrong_decision"].astype(bool).mean()) if faulty and len(ok) else float("nan"),
+            "mean_candidates": float(ok.loc[ok["detection_time"].notna(), "n_candidates"].mean())
+            if faulty and ok["detection_time"].notna().any() else float("nan"),
+            "mean_isolation_time": float(ok["isolation_time"].dropna().astype(float).mean())
+            if faulty and ok["isolation_time"].notna().any() else float("nan"),
+        })
+    return df, pd.DataFrame(out)
+
+
+@contextlib.contextmanager
+def _main_hidden():
+    """Start worker processes without the user's ``__main__``.
+
+    The spawn start method re-runs the main script in every worker unless it is guarded by
+    ``if __name__ == "__main__":``, and it cannot re-run a script read from stdin at all: the workers then die
+    and are started again for ever.  The campaign's workers need nothing from ``__main__`` (tasks and faults are
+    fdi_symbolic objects), so the main module's file and spec are hidden while the workers start.
+    """
+    main = sys.modules.get("__main__")
+    saved = {k: main.__dict__[k] for k in ("__file__", "__spec__") if main is not None and k in main.__dict__}
+    try:
+        if main is not None:
+            main.__dict__.pop("__file__", None)
+            main.__dict__["__spec__"] = None
+        yield
+    finally:
+        if main is not None:
+            main.__dict__.pop("__spec__", None)
+            main.__dict__.update(saved)
+
+
+def _batches(items: Iterable, size: int) -> Iterator[list]:
+    """Lists of *size* consecutive items (the last one shorter), built lazily.
+
+    Examples
+    --------
+    >>> list(_batches(range(5), 2))
+    [[0, 1], [2, 3], [4]]
+    """
+    it = iter(items)
+    while batch := list(itertools.islice(it, size)):
+        yield batch
+
+
+PR_SET_PDEATHSIG = 1          # linux/prctl.h
+
+
+def _worker_init(parent: int) -> None:
+    """First thing in every campaign worker: end with the parent process, however it ends (SIGKILL included).
+
+    On Linux the kernel kills the worker when its parent dies (``prctl(PR_SET_PDEATHSIG, SIGKILL)``); the parent may
+    have died before that call, so the parent's pid is checked right after it.  Elsewhere, or when prctl is not
+    available, a daemon thread exits the worker as soon as its parent pid changes (the orphan is re-parented).
+    """
+    if os.getppid() != parent:
+        os._exit(1)
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+            import signal
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            if libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0:
+                if os.getppid() != parent:
+                    os._exit(1)
+                return
+        except (OSError, AttributeError):
+            pass
+    threading.Thread(target=_watch_parent, args=(parent,), name="fdi-symbolic-parent-watch", daemon=True).start()
+
+
+def _watch_parent(parent: int, period: float = 0.5) -> None:
+    while os.getppid() == parent:
+        time.sleep(period)
+    os._exit(1)
+
+
+def _pool_map(fn: Any, items: Iterable, n: int):
+    """``(item, fn(item))`` in order, over *n* worker processes; a worker that dies fails the campaign at once.
+
+    At most ``_IN_FLIGHT_PER_WORKER * n`` items are submitted ahead of the results (items are taken from *items* as
+    earlier ones finish); the workers end with this process, however it ends (:func:`_worker_init`).
+    """
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    # fork where the platform has it: the workers inherit the setups the parent built (_warm), instead of each
+    # identifying, calibrating and compiling them again; spawn elsewhere
+    method = "fork" if "fork" in mp.get_all_start_methods() and sys.platform.startswith("linux") else "spawn"
+    pool = ProcessPoolExecutor(n, mp_context=mp.get_context(method), initializer=_worker_init,
+                               initargs=(os.getpid(),))
+    it = iter(items)
+    pending: deque = deque()
+
+    def submit(count: int) -> None:
+        with _main_hidden():     # the executor starts its processes during these submits
+            for item in itertools.islice(it, count):
+                pending.append((item, pool.submit(fn, item)))
+
+    try:
+        submit(_IN_FLIGHT_PER_WORKER * n)
+        while pending:
+            item, f = pending.popleft()
+            out = f.result()
+            submit(1)
+            yield item, out
+    except BrokenProcessPool:
+        raise SimulationError("a campaign worker process died (out of memory, or killed); run again with workers=1 "
+                              "to see why") from None
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+_ADDRESS = re.compile(r"(tcp|tls)://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):([0-9]{1,5})\Z")
+
+
+def _dask_client(scheduler: Any, timeout: float = 5.0):
+    """(client, owned): a ``distributed.Client`` as given, or connected to the ``tcp://host:port`` address after
+    checking that a Dask scheduler answers there (a short raw probe first: a non-Dask service on the port would
+    make the client read garbage as a message length)."""
+    from distributed import Client
+
+    if isinstance(scheduler, Client):
+        return scheduler, False
+    if not isinstance(scheduler, str):
+        raise SimulationError(f"scheduler must be None, 'local', a 'tcp://host:port' address or a distributed.Client, "
+                              f"got {type(scheduler).__name__}")
+    m = _ADDRESS.match(scheduler)
+    if m is None or not 0 < int(m.group(3)) < 65536:
+        raise SimulationError(f"scheduler address {scheduler!r} is not of the form tcp://host:port")
+    _probe_scheduler(m.group(2).strip("[]"), int(m.group(3)), scheduler, timeout)
+    try:
+        return Client(scheduler, timeout=timeout), True
+    except (OSError, TimeoutError) as exc:
+        raise SimulationError(f"cannot connect to the Dask scheduler at {scheduler}: {exc}") from None
+
+
+def _probe_scheduler(host: str, port: int, address: str, timeout: float) -> None:
+    """A Dask scheduler greets a new connection with a handshake whose first 8 bytes are its length (small)."""
+    import socket
+    import struct
+
+    try:
+        with socket.create_connection((host, port), timeout=timeout) as sock:
+            head = b""
+            while len(head) < 8:
+                chunk = sock.recv(8 - len(head))
+                if not chunk:
+                    break
+                head += chunk
+    except TimeoutError:
+        raise SimulationError(f"no Dask scheduler answered at {address} within {timeout:g} s") from None
+    except OSError as exc:
+        raise SimulationError(f"cannot connect to the Dask scheduler at {address}: {exc.strerror or exc}") from None
+    if len(head) < 8 or not 0 < struct.unpack("<Q", head)[0] < (1 << 20):
+        raise SimulationError(f"the service at {address} is not a Dask scheduler (unexpected greeting {head[:8]!r})")
+
+
+class _LineProgress:
+    """Progress for a log file or pipe: a plain line at every tenth, no carriage-return frames."""
+
+    def __init__(self, total: int, desc: str, stream: Any) -> None:
+        self.total, self.desc, self.stream, self.done, self.shown = total, desc, stream, 0, 0
+
+    def update(self, n: int) -> None:
+        self.done = min(self.total, self.done + n)
+        tenth = self.done * 10 // max(self.total, 1)
+        if tenth > self.shown:
+            self.shown = tenth
+            print(f"{self.desc}: {self.done}/{self.total}", file=self.stream, flush=True)
+
+    def close(self) -> None:
+        pass
+
+
+def _progress_bar(total: int, desc: str) -> Any:
+    """tqdm in a terminal or a notebook (a widget), plain lines otherwise."""
+    import sys
+
+    if "ipykernel" in sys.modules or sys.stderr.isatty():
+        from tqdm.auto import tqdm
+
+        return tqdm(total=total, desc=desc, unit="run")
+    return _LineProgress(total, desc, sys.stderr)
+
+
+def false_alarm_rates(result: CampaignResult, confidence: float = 0.95) -> Any:
+    """Per scheme and evaluation: false alarms, fault-free hours, the rate per hour and its exact (Garwood) Poisson
+    confidence interval, over every run of the campaign (fault-free time: after the mask and before any onset).
+
+    Examples
+    --------
+    >>> res = run_campaign([Scenario("no_fault")], runs=2, duration=6.0, schemes=("triplex-vote",), progress=False,
+    ...                    workers=1)
+    >>> false_alarm_rates(res)[["scheme", "false_alarms", "hours"]].values.tolist()
+    [['triplex-vote', 0, 0.00166...]]
+    """
+    import pandas as pd
+    from scipy.stats import chi2
+
+    if not isinstance(result, CampaignResult):
+        raise SimulationError(f"result must be a CampaignResult, got {type(result).__name__}")
+    if not 0 < confidence < 1:
+        raise SimulationError(f"confidence must be in (0, 1), got {confidence!r}")
+    a = 1 - confidence
+    out = []
+    df = result.runs[result.runs["error"] == ""]
+    for (scheme, evaluation), g in df.groupby(["scheme", "evaluation"], sort=True):
+        k = int(g["false_alarms"].sum())
+        hours = float(g["fault_free_s"].sum()) / 3600.0
+        lo = 0.0 if k == 0 else chi2.ppf(a / 2, 2 * k) / 2
+        hi = chi2.ppf(1 - a / 2, 2 * k + 2) / 2
+        out.append({"scheme": scheme, "evaluation": evaluation, "false_alarms": k, "hours": hours,
+                    "rate_per_hour": k / hours if hours else float("nan"),
+                    "ci_low": lo / hours if hours else float("nan"), "ci_high": hi / hours if hours else float("nan")})
+    return pd.DataFrame(out)
+
+
+def late_scenarios(scenarios: Sequence[Scenario], duration: float) -> list[tuple[str, float]]:
+    """``(name, latest onset)`` of the scenarios whose fault onsets (nominal onset + ``onset_spread``) can fall at or
+    after the end of a run of *duration* seconds: those faults could not be seen at all.
+
+    Examples
+    --------
+    >>> from fdi_symbolic.injection import SensorOffset
+    >>> late_scenarios([Scenario("h3", (SensorOffset("h3", 0.01, 15.0),))], duration=10.0)
+    [('h3', 18.0)]
+    """
+    out = []
+    for sc in scenarios:
+        if sc.faults:
+            latest = max(float(f.t0) for f in sc.faults) + float(sc.onset_spread)
+            if latest >= duration:
+                out.append((sc.name, latest))
+    return out
+
+
+#: the scheme of a campaign on an engineer's own model: its structured residuals
+MODEL_SCHEME = "structured-residuals"
+
+
+def _signals_over(names: Sequence[str], given: Any, t: np.ndarray, what: str) -> np.ndarray:
+    """An (N, len(names)) array from *given* (an array, or a function of the time vector); zeros for None."""
+    if given is None:
+        return np.zeros((len(t), len(names)))
+    U = given(t) if callable(given) else given
+    try:
+        return np.asarray(U, dtype=float).reshape(len(t), len(names))
+    except (TypeError, ValueError):
+        raise SimulationError(f"{what} must give an ({len(t)}, {len(names)}) array of {list(names)} (an array, or a "
+                              "function of the time vector)") from None
+
+
+def _model_run(model: Any, mon: Any, scenario: Scenario, run: int, seed: int, duration: float, inputs: Any,
+               disturbances: Any) -> dict:
+    """One run of one scenario on the model's own plant (simulate_model), through its monitor."""
+    from .plant import simulate_model
+
+    rng = np.random.default_rng(seed)
+    dt = rng.uniform(-scenario.onset_spread, scenario.onset_spread) if scenario.faults else 0.0
+    faults = tuple(_shift(f, dt) for f in scenario.faults)
+    e = scenario.model_error
+    params = {k: v * float(rng.uniform(1 - e, 1 + e)) for k, v in model.nominal.items()} if e > 0 else None
+    Ts = mon.Ts
+    t = np.arange(int(round(duration / Ts))) * Ts
+    base = {"scenario": scenario.name, "run": run, "seed": seed, "truth": scenario.truth,
+            "onset": (faults[0].t0 if faults else None), "size": scenario.size, "scheme": MODEL_SCHEME,
+            "evaluation": "fixed", "error": ""}
+    try:
+        noise = {k: v * scenario.noise for k, v in model.noise.items()}
+        rec = simulate_model(model, _signals_over(model.inputs, inputs, t, "inputs"), Ts, faults, noise,
+                             _signals_over(model.disturbances, disturbances, t, "disturbances"), seed, params)
+        res = mon.run(rec)
+        _check_samples(res)
+        pre, post = _peaks(res, mon.mask)
+    except Exception as exc:  # a failing scenario is reported, not dropped
+        return {**base, "error": f"{type(exc).__name__}: {exc}"}
+    onset = rec.fault_onset if rec.fault_onset is not None else duration
+    return {**base, "fault_free_s": max(0.0, onset - mon.mask), **_result_row(res, scenario.truth, pre, post)}
+
+
+def _check_size(per: int, n_scenarios: int, duration: float, Ts: float) -> int:
+    """Refuse a campaign beyond MAX_RUN_SAMPLES or MAX_CAMPAIGN_SAMPLES before any work; the samples of one run."""
+    total = per * n_scenarios
+    samples = int(round(duration / Ts))
+    if samples > MAX_RUN_SAMPLES:
+        raise SimulationError(f"a run of {duration:g} s at Ts = {Ts:g} s has {samples} samples, above the limit of "
+                              f"{MAX_RUN_SAMPLES} (evaluate.MAX_RUN_SAMPLES: about {WORKER_BYTES_PER_SAMPLE} bytes per "
+                              "sample in memory); shorten the duration or lengthen Ts")
+    if total * samples > MAX_CAMPAIGN_SAMPLES:
+        raise SimulationError(f"{total} runs of {samples} samples ({total * samples:.3g} samples) are above the limit "
+                              f"of {MAX_CAMPAIGN_SAMPLES:.0e} samples per campaign (evaluate.MAX_CAMPAIGN_SAMPLES: "
+                              "about a week of one core); fewer or shorter runs")
+    return samples
+
+
+def run_tasks(run_task: Callable[[Any], list[dict]], tasks: Iterable, total: int, samples_per_run: int,
+              scheduler: Any = None, workers: int | None = None, progress: bool = True,
+              warm: Callable[[], Any] | None = None) -> list[dict]:
+    """The rows of every task, ``run_task(task)`` each, run in chunks of ``_CHUNK`` tasks: in this process, over a
+    local pool of worker processes, or on a Dask cluster.
+
+    Parameters
+    ----------
+    run_task : callable
+        ``task -> list of row dicts``; a module-level function (workers receive it by reference).
+    tasks : iterable
+        The tasks, taken lazily as workers finish earlier ones (never all built at once).
+    total : int
+        How many tasks *tasks* holds (the progress bar and the number of chunks).
+    samples_per_run : int
+        Samples of one run (the memory each local worker needs, :func:`campaign_workers`).
+    scheduler : None, "local", a ``tcp://host:port`` address or a ``distributed.Client``
+        ``None``/``"local"``: a process pool over *workers* cores (default all; lowered with a
+        :class:`~fdi_symbolic.errors.CampaignWarning` to what the cores and memory hold).
+    workers : int, optional
+    progress : bool
+        A progress bar (tqdm in a terminal or notebook, plain lines otherwise).
+    warm : callable, optional
+        Called once before a local pool starts: what it builds in this process, forked workers inherit.
+
+    Examples
+    --------
+    >>> run_tasks(lambda k: [{"task": k}], range(3), 3, 10, workers=1, progress=False)
+    [{'task': 0}, {'task': 1}, {'task': 2}]
+    """
+    import warnings
+
+    from .errors import CampaignWarning
+
+    if not callable(run_task):
+        raise SimulationError(f"run_task must be a function of a task, got {run_task!r}")
+    if isinstance(total, bool) or not isinstance(total, int) or total < 0:
+        raise SimulationError(f"total must be a number of tasks >= 0, got {total!r}")
+    chunks = _batches(tasks, _CHUNK)
+    local = scheduler is None or scheduler == "local"
+    n = 1
+    if local:
+        n, note = campaign_workers(workers, samples_per_run)
+        if note:
+            warnings.warn(note, CampaignWarning, stacklevel=3)
+        n = min(n, math.ceil(total / _CHUNK))
+    client, own = (None, False) if local else _dask_client(scheduler)
+    bar = _progress_bar(total, "campaign runs") if progress else None
+    try:
+        if not local:
+            return _dask_rows(run_task, chunks, client, own, bar)
+        if n <= 1:
+            return _serial_rows(run_task, chunks, bar)
+        if warm is not None:
+            warm()
+        return _pool_rows(run_task, chunks, n, bar)
+    finally:
+        if bar:
+            bar.close()
+
+
+def _serial_rows(run_task: Callable, chunks: Iterable[list], bar: Any) -> list[dict]:
+    """The rows of every chunk, in this process (with the caller's BLAS threads)."""
+    rows: list[dict] = []
+    for ch in chunks:
+        rows.extend(_run_chunk(run_task, ch, blas_threads=None))
+        if bar:
+            bar.update(len(ch))
+    return rows
+
+
+def _pool_rows(run_task: Callable, chunks: Iterable[list], n: int, bar: Any) -> list[dict]:
+    """The rows of every chunk, over *n* local worker processes, in order."""
+    rows: list[dict] = []
+    for ch, out in _pool_map(functools.partial(_run_chunk, run_task), chunks, n):
+        rows.extend(out)
+        if bar:
+            bar.update(len(ch))
+    return rows
+
+
+def _dask_rows(run_task: Callable, chunks: Iterator[list], client: Any, own: bool, bar: Any) -> list[dict]:
+    """The rows of every chunk, on a Dask cluster: a window of chunks in flight, the next one submitted as each
+    finishes (rows in completion order); the client is closed if this campaign opened it."""
+    try:
+        from distributed import as_completed
+
+        window = max(64, _IN_FLIGHT_PER_WORKER * len(client.scheduler_info().get("workers", {})))
+        rows: list[dict] = []
+        sizes = {}
+        first = []
+        for ch in itertools.islice(chunks, window):
+            fut = client.submit(_run_chunk, run_task, ch, pure=False)
+            sizes[fut.key] = len(ch)
+            first.append(fut)
+        pending = as_completed(first)
+        for fut in pending:
+            rows.extend(fut.result())
+            if bar:
+                bar.update(sizes.pop(fut.key))
+            nxt = next(chunks, None)
+            if nxt is not None:
+                new = client.submit(_run_chunk, run_task, nxt, pure=False)
+                sizes[new.key] = len(nxt)
+                pending.add(new)
+        return rows
+    finally:
+        if own:
+            client.close()
+
+
+def _cores() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def _available_memory() -> int | None:
+    """Bytes of memory available to new processes (MemAvailable on Linux), or None when unknown."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def campaign_workers(workers: int | None, samples_per_run: int) -> tuple[int, str]:
+    """Local worker processes for a campaign: *workers* (default: all cores), at most the cores and as many as the
+    available memory holds (``WORKER_BASE_BYTES`` + ``WORKER_BYTES_PER_SAMPLE`` per sample of a run, within 80 % of
+    the available memory); and a note when the request was lowered ("" otherwise).
+
+    Examples
+    --------
+    >>> n, note = campaign_workers(1, 30_000)
+    >>> n, note
+    (1, '')
+    """
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise SimulationError(f"workers must be a positive integer, got {workers!r}")
+    cores = _cores()
+    want = cores if workers is None else workers
+    per_worker = WORKER_BASE_BYTES + WORKER_BYTES_PER_SAMPLE * max(0, int(samples_per_run))
+    avail = _available_memory()
+    by_memory = max(1, int(0.8 * avail) // per_worker) if avail is not None else want
+    n = max(1, min(want, cores, by_memory))
+    if workers is None or n >= workers:
+        return n, ""
+    why = []
+    if n == cores and workers > cores:
+        why.append(f"{cores} cores")
+    if n == by_memory and avail is not None:
+        why.append(f"{avail / 2**30:.1f} GiB of available memory at about {per_worker / 2**20:.0f} MiB per worker")
+    return n, f"workers = {workers} lowered to {n} ({' and '.join(why)})"
+
+
+def _check_campaign(scenarios: Any, runs: Any, seed: Any) -> list[Scenario]:
+    """The checks every campaign makes of its scenarios, run count and seed; the scenarios as a list."""
+    scenarios = list(scenarios)
+    if not scenarios or not all(isinstance(s, Scenario) for s in scenarios):
+        raise SimulationError("scenarios must be a non-empty sequence of Scenario")
+    if len({s.name for s in scenarios}) != len(scenarios):
+        raise SimulationError("scenario names must be unique")
+    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+        raise SimulationError(f"runs must be a positive integer, got {runs!r}")
+    total = max(1, math.ceil(runs / len(scenarios))) * len(scenarios)
+    if total > MAX_CAMPAIGN_RUNS:
+        raise SimulationError(f"runs = {runs} ({total} over {len(scenarios)} scenario(s)) is above the limit of "
+                              f"{MAX_CAMPAIGN_RUNS} runs per campaign (evaluate.MAX_CAMPAIGN_RUNS: every run's result "
+                              "rows are held in memory); split the campaign over seeds")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise SimulationError(f"seed must be an integer >= 0, got {seed!r}")
+    return scenarios
+
+
+def _refuse_late(scenarios: Sequence[Scenario], duration: float) -> None:
+    late = late_scenarios(scenarios, duration)
+    if late:
+        raise SimulationError(f"fault onsets after the end of the {float(duration):g} s run (onset + spread): "
+                              + ", ".join(f"{n} (up to {t:g} s)" for n, t in late)
+                              + "; lengthen the duration or move the onsets, or every such fault counts as missed")
+
+
+def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 100, seed: int = 0,
+                       duration: float | None = None, inputs: Any = None, disturbances: Any = None,
+                       thresholds: Any = None, margin: float = 1.5, progress: bool = True) -> CampaignResult:
+    """A Monte-Carlo campaign on an engineer's own model: its default design (the model file's ``[design]``, residuals
+    in the units of the faults they read), realized at the model's ``[runtime] Ts``, with its ``[runtime] mask``,
+    run on :func:`~fdi_symbolic.plant.simulate_model` records of every scenario.
+
+    Each run draws the fault onsets within ``+-onset_spread``, every parameter with a nominal value within
+    ``+-model_error`` of it (a plant that differs from the design model), and sensor noise of ``noise`` times the
+    model's declared ``[signals] noise``.  Thresholds are *thresholds*, or ``margin`` times the largest fault-free
+    residual of a nominal run (seed 0 of the campaign's seed stream, as in the paper's experiment 1).  The runs are
+    simulated in this process (a linear plant simulates a 20-minute run in milliseconds).
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel
+    >>> from fdi_symbolic.injection import SensorOffset
+    >>> m = TransferMatrixModel.from_file("models/three_tank.toml")
+    >>> res = run_model_campaign(m, [Scenario("h3_1cm", (SensorOffset("h3", 0.01, 600.0),), onset_spread=60.0)],
+    ...                          runs=2, duration=1200.0, progress=False)
+    >>> res.summary[["scenario", "missed_detection_rate", "isolation_rate"]].values.tolist()
+    [['h3_1cm', 0.0, 1.0]]
+    """
+    from .design import design_structured_residuals
+    from .model import TransferMatrixModel
+    from .plant import simulate_model
+    from .realize import realize
+    from .runtime import ResidualMonitor, calibrate_thresholds
+
+    if not isinstance(model, TransferMatrixModel):
+        raise SimulationError(f"model must be a TransferMatrixModel, got {type(model).__name__}")
+    scenarios = _check_campaign(scenarios, runs, seed)
+    opts = model.design_options()
+    filt = realize(design_structured_residuals(model, **opts), params=model.nominal)
+    mask = ResidualMonitor(filt, 1.0).mask          # the model's [runtime] mask, or the error that asks for one
+    if duration is None:
+        raise SimulationError("duration: give the seconds of each run")
+    if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not (mask < duration <= 1e7):
+        raise SimulationError(f"duration must be a number of seconds above the {mask:g} s mask, got {duration!r}")
+    _refuse_late(scenarios, duration)
+    per = max(1, math.ceil(runs / len(scenarios)))
+    _check_size(per, len(scenarios), float(duration), float(filt.Ts))
+    if thresholds is None:
+        t = np.arange(int(round(duration / filt.Ts))) * filt.Ts
+        cal = simulate_model(model, _signals_over(model.inputs, inputs, t, "inputs"), filt.Ts, (), dict(model.noise),
+                             _signals_over(model.disturbances, disturbances, t, "disturbances"),
+                             _seed(seed, "calibration", 0))
+        thresholds = calibrate_thresholds(filt, [cal], margin=margin)
+    mon = ResidualMonitor(filt, thresholds)
+    bar = _progress_bar(per * len(scenarios), "campaign runs") if progress else None
+    rows = []
+    for sc in scenarios:
+        for r in range(per):
+            rows.append(_model_run(model, mon, sc, r, _seed(seed, sc.name, r), float(duration), inputs, disturbances))
+            if bar:
+                bar.update(1)
+    if bar:
+        bar.close()
+    df, summary = _summarize(rows, duration)
+    return CampaignResult(df, summary, {"runs_per_scenario": per, "runs_requested": runs,
+                                        "runs_total": per * len(scenarios), "seed": seed, "duration": duration,
+                                        "schemes": [MODEL_SCHEME], "scenarios": [s.name for s in scenarios],
+                                        "model": model.name, "thresholds": np.asarray(thresholds).tolist()},
+                          CampaignLabels(size_label=_size_label(model.units, scenarios)))
+
+
+def _size_unit(units: Mapping[str, str], fault: Any) -> str | None:
+    """The unit of a fault's size in the model's declared units ("-" for a factor), None where unknown."""
+    signal = getattr(fault, "output", None) or getattr(fault, "input", None)
+    if hasattr(fault, "factor"):
+        return "-"
+    unit = units.get(signal) if signal is not None else None
+    if unit is None:
+        return None
+    return f"{unit}/s" if hasattr(fault, "rate") else unit
+
+
+def _size_label(units: Mapping[str, str], scenarios: Sequence[Scenario]) -> str:
+    """The x label of a model campaign's size figure: "fault size", with the unit when every sized scenario's fault
+    has the same declared one.
+
+    Examples
+    --------
+    >>> from fdi_symbolic.injection import SensorOffset
+    >>> _size_label({"h3": "m"}, [Scenario("a", (SensorOffset("h3", 0.01, 9.0),))])
+    'fault size [m]'
+    """
+    found = {_size_unit(units, sc.faults[0]) for sc in scenarios if sc.faults and sc.size is not None}
+    return f"fault size [{found.pop()}]" if len(found) == 1 and None not in found else "fault size"
+
+
