@@ -11,15 +11,7 @@ scenarios and simulator) builds on these in its own module.
 It may import the generic layers below it (errors, files, injection, signature, model, design, realize, plant,
 runtime); nothing of one plant, and no module above it.
 
-Examples
---------
->>> from fdi_symbolic import TransferMatrixModel
->>> from fdi_symbolic.injection import SensorOffset
->>> m = TransferMatrixModel.from_file("models/three_tank.toml")
->>> res = run_model_campaign(m, [Scenario("no_fault"), Scenario("h3_1cm", (SensorOffset("h3", 0.01, 600.0),),
-...                          onset_spread=60.0)], runs=2, duration=1200.0, progress=False)
->>> res.summary[["scenario", "false_alarm_rate"]].values.tolist()
-[['h3_1cm', 0.0], ['no_fault', 0.0]]
+See :func:`run_model_campaign` for a campaign on ``models/three_tank.toml``.
 """
 
 from __future__ import annotations
@@ -278,9 +270,9 @@ class CampaignResult:
 
     Examples
     --------
-    >>> from fdi_symbolic import TransferMatrixModel
-    >>> m = TransferMatrixModel.from_file("models/three_tank.toml")
-    >>> res = run_model_campaign(m, [Scenario("no_fault")], runs=1, duration=600.0, progress=False)
+    >>> rows = [dict(scenario="no_fault", run=0, seed=0, truth="no fault", size=None, scheme="s", error="",
+    ...              fault_free_s=1800.0, false_alarms=1, isolated="no fault")] * 2     # two runs, as a campaign gives them
+    >>> res = CampaignResult(*_summarize(rows, 1800.0))
     >>> res.to_markdown().splitlines()[0].startswith("| scheme")
     True
     """
@@ -319,9 +311,9 @@ class CampaignResult:
 
         Examples
         --------
-        >>> from fdi_symbolic import TransferMatrixModel
-        >>> m = TransferMatrixModel.from_file("models/three_tank.toml")
-        >>> res = run_model_campaign(m, [Scenario("no_fault")], runs=1, duration=600.0, progress=False)
+        >>> rows = [dict(scenario="no_fault", run=0, seed=0, truth="no fault", size=None, scheme="s", error="",
+        ...              fault_free_s=1800.0, false_alarms=1, isolated="no fault")] * 2     # two runs, as a campaign gives them
+        >>> res = CampaignResult(*_summarize(rows, 1800.0))
         >>> list(res.winners().columns)[:4]
         ['scenario class', 'scheme', 'isolation rate [%]', 'mean detection time [s]']
         """
@@ -690,10 +682,11 @@ def false_alarm_rates(result: CampaignResult, confidence: float = 0.95) -> Any:
 
     Examples
     --------
-    >>> res = run_campaign([Scenario("no_fault")], runs=2, duration=6.0, schemes=("triplex-vote",), progress=False,
-    ...                    workers=1)
-    >>> false_alarm_rates(res)[["scheme", "false_alarms", "hours"]].values.tolist()
-    [['triplex-vote', 0, 0.00166...]]
+    >>> rows = [dict(scenario="no_fault", run=0, seed=0, truth="no fault", size=None, scheme="s", error="",
+    ...              fault_free_s=1800.0, false_alarms=1, isolated="no fault")] * 2     # two runs, as a campaign gives them
+    >>> res = CampaignResult(*_summarize(rows, 1800.0))
+    >>> false_alarm_rates(res)[["scheme", "false_alarms", "hours", "rate_per_hour"]].values.tolist()
+    [['s', 2, 1.0, 2.0]]
     """
     import pandas as pd
     from scipy.stats import chi2

@@ -371,3 +371,81 @@ def test_campaign_workers_are_capped_by_cores_and_memory(monkeypatch):
     with pytest.warns(CampaignWarning, match="workers = 2 lowered to 1"):
         run_campaign([Scenario("no_fault")], runs=1, duration=4.0, schemes=("triplex-vote",), progress=False,
                      workers=2)
+
+
+def _figure_texts(monkeypatch):
+    """Record every title and axis label of the figures a campaign saves (the PNG files hold no text)."""
+    import fdi_symbolic.campaign as campaign
+
+    texts, save = [], campaign.save_figure
+
+    def recording(fig, path, *args):
+        texts.append(fig._suptitle.get_text() if fig._suptitle else "")
+        texts.extend(t for ax in fig.axes for t in (ax.get_xlabel(), ax.get_ylabel(), ax.get_title()))
+        return save(fig, path, *args)
+
+    monkeypatch.setattr(campaign, "save_figure", recording)
+    return texts
+
+
+def test_model_campaign_tables_and_figures_are_in_the_models_units(tmp_path, monkeypatch):
+    """Issue 21 (H3): a campaign on models/three_tank.toml writes tables and figures in the model's units (seconds,
+    metres), with none of the servo's ms, rpm or tacho; the servo's campaign keeps its own labels."""
+    import re
+
+    from fdi_symbolic.campaign import Scenario as ModelScenario
+    from fdi_symbolic.campaign import run_model_campaign
+    from fdi_symbolic.injection import SensorOffset as Offset
+
+    m = TransferMatrixModel.from_file("models/three_tank.toml")
+    sc = [ModelScenario("no_fault"), *(ModelScenario(f"h3_{k}cm", (Offset("h3", k / 100, 600.0),), onset_spread=60.0)
+                                       for k in (1, 2))]
+    res = run_model_campaign(m, sc, runs=3, duration=1200.0, progress=False)
+    texts = _figure_texts(monkeypatch)
+    assert len(res.plot(tmp_path)) == 2
+    res.to_csv(tmp_path / "summary.csv")
+    written = [res.to_markdown(), res.winners_markdown(), (tmp_path / "summary.csv").read_text().splitlines()[0]]
+    servo_words = re.compile(r"\bms\b|rpm|tacho|encoder", re.IGNORECASE)
+    assert texts and not [t for t in texts + written if servo_words.search(t)]
+    assert "mean detection time [s]" in res.winners_markdown()
+    assert "fault size [m]" in texts and "time after the fault onset [s] (log above 1 s)" in texts
+    assert res.winners().set_index("scenario class").loc["h3_2cm", "mean detection time [s]"] < 60.0
+    servo_texts = _figure_texts(monkeypatch)
+    small_res = run_campaign([Scenario("no_fault"), Scenario("tacho_offset_10rpm", (SensorOffset("tacho", 10.0, 8.0),),
+                                                             onset_spread=1.0)],
+                             runs=2, duration=12.0, schemes=("triplex-vote",), progress=False, workers=1)
+    small_res.plot(tmp_path / "servo")
+    assert "tacho offset [rpm]" in servo_texts and "time after the fault onset [ms] (log above 1 ms)" in servo_texts
+    assert "mean detection time [ms]" in small_res.winners_markdown()
+
+
+def test_campaign_module_names_no_servo():
+    """Issue 21 (H3): the generic campaign module names no servo, rpm, encoder or tachogenerator (code, strings and
+    docstrings) and imports nothing of the servo's; the servo's campaign builds on it."""
+    import ast
+    import re
+    from pathlib import Path
+
+    import fdi_symbolic.campaign as campaign
+
+    src = Path(campaign.__file__).read_text()
+    assert not re.findall(r"servo|rpm|tacho|encoder", src, re.IGNORECASE)
+    imported = {n.module for n in ast.walk(ast.parse(src)) if isinstance(n, ast.ImportFrom) and n.module}
+    assert not {m for m in imported if "servo" in m or "experiments" in m or "modelbank" in m}
+
+
+@pytest.mark.parametrize("name, home", [
+    ("run_campaign", "servo_campaign"), ("Scenario", "servo_campaign"), ("default_scenarios", "servo_campaign"),
+    ("MAX_DURATION", "servo_campaign"), ("run_model_campaign", "campaign"), ("CampaignResult", "campaign"),
+    ("campaign_workers", "campaign"), ("_pool_map", "campaign"), ("MAX_RUN_SAMPLES", "campaign"),
+])
+def test_evaluate_forwards_old_names_to_their_new_home(name, home):
+    """Issue 21 (H3): fdi_symbolic.evaluate is a forwarding module: old names are the new homes' objects; an unknown
+    name fails with one line saying where the names went."""
+    import importlib
+
+    import fdi_symbolic.evaluate as ev
+
+    assert getattr(ev, name) is getattr(importlib.import_module(f"fdi_symbolic.{home}"), name)
+    with pytest.raises(AttributeError, match=r"^fdi_symbolic.evaluate.nothing does not exist; .* moved to "):
+        ev.nothing
