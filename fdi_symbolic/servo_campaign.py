@@ -271,15 +271,9 @@ def _triplex(rec: Any, seed: int, faults: Sequence[Any], mask: float, threshold:
     return res, pre_peak, post_peak
 
 
-def _run_task(task: tuple) -> list[dict]:
-    """One run of one scenario for every scheme (executed in a worker process or on a Dask worker)."""
-    scenario, run, seed, duration, Ts, schemes, evaluations = task
-    from .experiments import setup_experiment1, setup_experiment2, setup_robust
-
-    rng = np.random.default_rng(seed)
-    dt = rng.uniform(-scenario.onset_spread, scenario.onset_spread) if scenario.faults else 0.0
-    faults = tuple(_shift(f, dt) for f in scenario.faults)
-    p = ServoParams()
+def _draw_plant(rng: np.random.Generator, p: ServoParams, scenario: _Scenario) -> tuple[ServoParams, float]:
+    """The run's plant (J, b, k within +-model_error of *p*) and tacho gain (within +-tacho_error, default
+    +-model_error); *p* and 1.0 without model error."""
     e = scenario.model_error
     plant, gain = p, 1.0
     tacho_error = getattr(scenario, "tacho_error", None)      # a generic Scenario has none
@@ -290,6 +284,19 @@ def _run_task(task: tuple) -> list[dict]:
         if tacho_error is not None:     # the same draw, scaled to the tacho's own spread
             te = tacho_error
             gain = 1.0 + (fg - 1.0) / e * te if e > 0 else float(rng.uniform(1 - te, 1 + te))
+    return plant, gain
+
+
+def _run_task(task: tuple) -> list[dict]:
+    """One run of one scenario for every scheme (executed in a worker process or on a Dask worker)."""
+    scenario, run, seed, duration, Ts, schemes, evaluations = task
+    from .experiments import setup_experiment1, setup_experiment2, setup_robust
+
+    rng = np.random.default_rng(seed)
+    dt = rng.uniform(-scenario.onset_spread, scenario.onset_spread) if scenario.faults else 0.0
+    faults = tuple(_shift(f, dt) for f in scenario.faults)
+    p = ServoParams()
+    plant, gain = _draw_plant(rng, p, scenario)
     rows = []
     base = {"scenario": scenario.name, "run": run, "seed": seed, "truth": scenario.truth,
             "onset": (faults[0].t0 if faults else None), "size": scenario.size}

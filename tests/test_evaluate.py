@@ -448,4 +448,4 @@ def test_evaluate_forwards_old_names_to_their_new_home(name, home):
 
     assert getattr(ev, name) is getattr(importlib.import_module(f"fdi_symbolic.{home}"), name)
     with pytest.raises(AttributeError, match=r"^fdi_symbolic.evaluate.nothing does not exist; .* moved to "):
-        ev.nothing
+        _ = ev.nothing
