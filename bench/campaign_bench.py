@@ -13,7 +13,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from fdi_symbolic.evaluate import run_campaign  # noqa: E402
+from fdi_symbolic.servo_campaign import run_campaign  # noqa: E402
 
 
 def run(runs: int = 1000) -> list[str]:

@@ -285,7 +285,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         # servo results would be a wrong answer, so the demo refuses it (the generic commands take any model)
         raise FDIError(f"demo runs the paper's experiments on the simulated servo and needs its model "
                        f"(models/servo.toml); {args.model!r} is model {model.name!r}: use `fdi-symbolic design`, "
-                       "`structures` and `codegen` on it, or fdi_symbolic.evaluate.run_model_campaign from Python")
+                       "`structures` and `codegen` on it, or fdi_symbolic.campaign.run_model_campaign from Python")
     writable_dir(args.out, "--out folder")
     args.normalize, args.poles = None, None
     print("Paper section V: structured residuals of the servo model (eqs. 18-23, Table 5)\n")
