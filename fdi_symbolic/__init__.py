@@ -2,7 +2,6 @@
 
 from .design import ResidualDesign, design_structured_residuals
 from .errors import DesignError, FDIError, ModelError, ParseError, RealizationError, SignatureError, StabilityWarning
-from .experiments import experiment1, experiment2
 from .model import TransferMatrixModel
 from .realize import DiscreteResidualFilter, realize
 from .signature import FaultSignature
@@ -25,3 +24,13 @@ __all__ = [
     "StabilityWarning",
 ]
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    """The paper's experiments (:mod:`fdi_symbolic.servo`), imported on first use: importing the package does not
+    import the servo rig."""
+    if name in ("experiment1", "experiment2"):
+        from . import servo
+
+        return getattr(servo, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -275,8 +275,7 @@ def _print_signature(sig) -> None:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from .experiments import experiment1, save_figures
-    from .servo import ActuatorGain, SensorOffset
+    from .servo import ActuatorGain, SensorOffset, experiment1, save_figures
 
     model = TransferMatrixModel.from_file(args.model)
     servo = TransferMatrixModel.from_file(DEFAULT_MODEL)
@@ -321,8 +320,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def _demo_bank(args: argparse.Namespace, out: Path, paths: list) -> bool:
     """Paper section VII, experiment 2: the tachogenerator alone with a bank of two models (Figs. 10-12)."""
-    from .experiments import experiment2, save_bank_figures
-    from .servo import SensorOffset
+    from .servo import SensorOffset, experiment2, save_bank_figures
 
     print("\nPaper section VII, experiment 2: tachogenerator only, a bank of two models (nominal, tacho +5 rpm)")
     res = experiment2([SensorOffset("tacho", 5.0, 15.0)], duration=30.0, seed=args.seed)
@@ -337,8 +335,7 @@ def _demo_adaptive(args: argparse.Namespace, out: Path, paths: list) -> bool:
 
     import numpy as np
 
-    from .experiments import experiment1, save_robust_figure
-    from .servo import SensorOffset, ServoParams
+    from .servo import SensorOffset, ServoParams, experiment1, save_robust_figure
 
     p = ServoParams()
     plant = dataclasses.replace(p, J=p.J * 1.1, b=p.b * 0.9, k=p.k * 1.08)
@@ -544,7 +541,7 @@ def _false_alarm_hours(args: argparse.Namespace, evaluations: tuple, out: Path) 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     from .evaluate import default_scenarios, late_scenarios, robust_scenarios, run_campaign
-    from .experiments import EVALUATIONS
+    from .servo.experiments import EVALUATIONS
 
     evaluations = tuple(x.strip() for x in args.evaluations.split(",") if x.strip())
     bad = [x for x in evaluations if x not in EVALUATIONS]

@@ -43,11 +43,11 @@ from typing import Any
 import numpy as np
 
 from .errors import CampaignWarning, SimulationError
-from .experiments import EVALUATIONS
+from .servo.experiments import EVALUATIONS
 from .files import save_figure, writable_dir, write_file
 from .injection import GENERIC_FAULTS
 from .runtime import _factorize, after_mask
-from .servo import (
+from .servo.plant import (
     FAULT_TYPES,
     ActuatorGain,
     ActuatorOffset,
@@ -344,7 +344,7 @@ def _peaks(res: Any, mask: float) -> tuple[float, float]:
 def _run_task(task: tuple) -> list[dict]:
     """One run of one scenario for every scheme (executed in a worker process or on a Dask worker)."""
     scenario, run, seed, duration, Ts, schemes, evaluations = task
-    from .experiments import setup_experiment1, setup_experiment2, setup_robust
+    from .servo.experiments import setup_experiment1, setup_experiment2, setup_robust
 
     rng = np.random.default_rng(seed)
     dt = rng.uniform(-scenario.onset_spread, scenario.onset_spread) if scenario.faults else 0.0
@@ -695,7 +695,7 @@ def _main_hidden():
 
 def _warm(scenarios: Sequence[Scenario], schemes: Sequence[str], evaluations: Sequence[str], Ts: float) -> None:
     """Build in this process what every run needs (setups, compiled loops), so that forked workers inherit it."""
-    from .experiments import setup_experiment1, setup_experiment2, setup_robust
+    from .servo.experiments import setup_experiment1, setup_experiment2, setup_robust
 
     if "hardware+model" in schemes:
         setup_experiment1(Ts).monitor().residuals(np.zeros((2, 3)))

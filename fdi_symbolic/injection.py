@@ -3,8 +3,14 @@
 Sensor faults take an output name (``SensorOffset("h1", 0.01, t0=600.0)``), actuator faults an input name
 (``ActuatorGain(0.5, t0=100.0, input="q1")``), and a :class:`ProcessFault` gives its own column (how a step of its
 size enters the outputs, like a design's ``extra_faults``).  Each fault's ``fault`` is the name of the design fault
-it causes (``f_<signal>``, or the process fault's name), which is the record's fault label.  A plant may register
-aliases for its outputs: the servo names its ``y1``/``y2`` ``"encoder"``/``"tacho"`` (:func:`register_sensor_aliases`).
+it causes (``f_<signal>``, or the process fault's name), which is the record's fault label.
+
+A plant may give its outputs other names (aliases), and those belong to the plant, not to this module: a model
+file declares them (``[signals.y2] alias = "level"``, :attr:`~fdi_symbolic.model.TransferMatrixModel.sensor_aliases`),
+a plant's own simulator declares its own, and a fault class may be bound to a plant's names (a subclass with
+``aliases``).  :func:`resolve_sensor` names a sensor fault by the plant's output where the fault is applied; a name
+that is neither an output nor one of the plant's aliases is refused there.  There is no process-wide alias table
+that importing a plant fills (:func:`register_sensor_aliases` is kept, deprecated).
 
 Examples
 --------
@@ -16,46 +22,143 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, replace
+from typing import Any, ClassVar
 
 from .errors import SimulationError
 from .parsing import is_identifier
 
 __all__ = ["SensorOffset", "SensorDrift", "SensorGain", "SensorStuck", "SensorDropout", "ActuatorGain",
-           "ActuatorOffset", "ProcessFault", "register_sensor_aliases", "sensor_output", "GENERIC_FAULTS"]
+           "ActuatorOffset", "ProcessFault", "register_sensor_aliases", "sensor_output", "resolve_sensor", "check_aliases",
+           "GENERIC_FAULTS"]
 
-#: alias -> output name, registered by plants that name their sensors (the servo: encoder -> y1, tacho -> y2)
+#: deprecated fallback: aliases registered process-wide by :func:`register_sensor_aliases` (no plant of this package
+#: registers any; plants declare their own aliases)
 _ALIASES: dict[str, str] = {}
 
 
-def register_sensor_aliases(aliases: Mapping[str, str]) -> None:
-    """Let faults name a plant's outputs by these aliases (``{"tacho": "y2"}``): the fault label is then that of the
-    output (``f_y2``).
+def check_aliases(aliases: Any, outputs: Sequence[str] | None = None, where: str = "sensor aliases") -> dict[str, str]:
+    """A plant's aliases (alias -> output name) checked: both names identifiers, each output one of *outputs*
+    (when given) and no alias the name of an output.
+
+    Parameters
+    ----------
+    aliases : mapping alias -> output name
+    outputs : sequence of str, optional
+        The plant's outputs.
+    where : str
+        What declares them, for the messages.
+
+    Returns
+    -------
+    dict
 
     Examples
     --------
-    >>> register_sensor_aliases({"tacho": "y2"})
-    >>> SensorStuck("tacho", 1.0).fault
-    'f_y2'
+    >>> check_aliases({"level": "h1"}, ["h1", "h2"])
+    {'level': 'h1'}
     """
+    if not isinstance(aliases, Mapping):
+        raise SimulationError(f"{where} must be a mapping alias -> output name, got {aliases!r}")
+    out = {}
     for k, v in aliases.items():
-        if not (is_identifier(k) and is_identifier(v)):
-            raise SimulationError(f"sensor alias {k!r} -> {v!r}: both must be signal names")
+        if not (isinstance(k, str) and is_identifier(k) and isinstance(v, str) and is_identifier(v)):
+            raise SimulationError(f"{where}: alias {k!r} -> {v!r}: both must be signal names")
+        if outputs is not None and v not in outputs:
+            raise SimulationError(f"{where}: alias {k!r} names {v!r}, not an output (outputs {list(outputs)})")
+        if outputs is not None and k in outputs:
+            raise SimulationError(f"{where}: alias {k!r} is already the name of an output")
+        out[k] = v
+    return out
+
+
+def register_sensor_aliases(aliases: Mapping[str, str]) -> None:
+    """Deprecated: let faults name outputs by these aliases in the whole process (``{"level": "h1"}``).
+
+    Aliases now belong to the plant that declares them (a model file's ``[signals.NAME] alias``, a plant's own
+    simulator, a fault class bound to a plant's names), resolved where a fault is applied
+    (:func:`resolve_sensor`); no plant of this package registers any.  Kept so that code calling it keeps working:
+    the aliases registered here are the fallback of every plant.
+
+    Parameters
+    ----------
+    aliases : mapping alias -> output name
+
+    Examples
+    --------
+    >>> register_sensor_aliases({"level_one": "h1"})
+    >>> SensorStuck("level_one", 1.0).fault
+    'f_h1'
+    """
+    new = check_aliases(aliases)
+    for k, v in new.items():
         if _ALIASES.get(k, v) != v:
             raise SimulationError(f"sensor alias {k!r} already names output {_ALIASES[k]!r}")
-    _ALIASES.update(aliases)
+    _ALIASES.update(new)
 
 
-def sensor_output(sensor: str) -> str:
-    """The output a sensor name stands for (itself unless it is a registered alias).
+def sensor_output(sensor: str, aliases: Mapping[str, str] | None = None) -> str:
+    """The output a sensor name stands for on a plant with these *aliases* (alias -> output): the alias's output,
+    else a deprecated registered alias's, else the name itself.
+
+    Parameters
+    ----------
+    sensor : str
+    aliases : mapping alias -> output name, optional
+        The plant's aliases.
+
+    Returns
+    -------
+    str
 
     Examples
     --------
-    >>> sensor_output("h1")
-    'h1'
+    >>> sensor_output("h1"), sensor_output("level", {"level": "h1"})
+    ('h1', 'h1')
     """
+    if aliases and sensor in aliases:
+        return aliases[sensor]
     return _ALIASES.get(sensor, sensor)
+
+
+def resolve_sensor(fault: Any, outputs: Sequence[str], aliases: Mapping[str, str] | None = None,
+                   plant: str = "the plant") -> Any:
+    """*fault* as it acts on a plant with these *outputs* and *aliases*: a sensor fault renamed to the output its
+    sensor stands for (the fault class's own aliases first, then the plant's); other faults unchanged.
+
+    Parameters
+    ----------
+    fault : fault object
+    outputs : sequence of str
+        The plant's outputs.
+    aliases : mapping alias -> output name, optional
+        The plant's aliases of its outputs.
+    plant : str
+        The plant's name, for the message.
+
+    Returns
+    -------
+    fault object
+        A sensor fault names an output of the plant (``fault.sensor in outputs``).
+
+    Raises
+    ------
+    SimulationError
+        If the sensor is neither an output nor an alias of the plant (the message names its outputs).
+
+    Examples
+    --------
+    >>> resolve_sensor(SensorOffset("level", 0.1, 5.0), ["h1", "h2"], {"level": "h1"}).fault
+    'f_h1'
+    """
+    if not isinstance(fault, _SensorFault):
+        return fault
+    out = fault.sensor if fault.sensor in outputs else sensor_output(fault.sensor, {**(aliases or {}), **fault.aliases})
+    if out not in outputs:
+        known = f" or its aliases {sorted(aliases)}" if aliases else ""
+        raise SimulationError(f"{type(fault).__name__} on {fault.sensor!r}: not an output of {plant} "
+                              f"(outputs {list(outputs)}{known})")
+    return fault if out == fault.sensor else replace(fault, sensor=out)
 
 
 def _check_time(t0: Any, what: str) -> float:
@@ -88,15 +191,17 @@ class _Fault:
 
 class _SensorFault(_Fault):
     sensor: str
+    #: the sensor names of the plant this fault class is bound to (alias -> output); none for the generic classes
+    aliases: ClassVar[Mapping[str, str]] = {}
 
     @property
     def fault(self) -> str:
-        return f"f_{sensor_output(self.sensor)}"
+        return f"f_{self.output}"
 
     @property
     def output(self) -> str:
-        """The output this fault corrupts."""
-        return sensor_output(self.sensor)
+        """The output this fault corrupts (its sensor, or the output its class's aliases name by it)."""
+        return sensor_output(self.sensor, self.aliases)
 
 
 @dataclass(frozen=True, init=False)

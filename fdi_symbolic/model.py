@@ -35,7 +35,7 @@ __all__ = ["TransferMatrixModel", "TS_RANGE", "DEFAULT_SIGNAL_LIMIT"]
 _FILE_KEYS = {"name", "description", "laplace", "inputs", "outputs", "disturbances",
               "parameters", "transfer", "design", "codegen", "runtime", "signals"}
 _PARAM_KEYS = {"value", "positive", "unit", "description", "source", "uncertainty", "min", "max"}
-_SIGNAL_KEYS = {"min", "max", "unit", "description", "noise", "offset"}
+_SIGNAL_KEYS = {"min", "max", "unit", "description", "noise", "offset", "alias"}
 _DESIGN_KEYS = {"normalize", "poles", "scaling", "faults", "process_faults", "structure"}
 _CODEGEN_KEYS = {"Ts", "method", "runtime_parameters", "precision"}
 _RUNTIME_KEYS = {"Ts", "mask", "operating_point"}
@@ -206,7 +206,7 @@ def _signal_table(tbl: Any, where: str) -> tuple[dict[str, tuple[float, float]],
                 dest[name] = v
         lo = _file_number(spec.get("min", -DEFAULT_SIGNAL_LIMIT), f"{where}: [signals.{name}] min")
         hi = _file_number(spec.get("max", DEFAULT_SIGNAL_LIMIT), f"{where}: [signals.{name}] max")
-        for k in ("unit", "description"):
+        for k in ("unit", "description", "alias"):
             if k in spec and not isinstance(spec[k], str):
                 raise ModelError(f"{where}: [signals.{name}] {k} = {spec[k]!r} must be a string")
         if "min" in spec or "max" in spec:
@@ -382,6 +382,8 @@ class TransferMatrixModel:
         self.parameter_bounds: dict[str, tuple[float, float]] = {}
         self.noise: dict[str, float] = {}
         self.input_offsets: dict[str, float] = {}
+        #: other names of outputs (alias -> output) that faults may use on this plant (``[signals.NAME] alias``)
+        self.sensor_aliases: dict[str, str] = {}
 
     # ----------------------------------------------------------------- validation
     @staticmethod
@@ -537,6 +539,38 @@ class TransferMatrixModel:
                 raise ModelError(f"signal {name!r}: range min {lo:g} must be below max {hi:g}")
             new[name] = (lo, hi)
         self.signal_ranges = new
+
+    def declare_sensor_aliases(self, aliases: Mapping[str, str]) -> TransferMatrixModel:
+        """Other names of outputs that faults on this plant may use (``{"level": "h1"}``: ``SensorOffset("level",
+        ...)`` corrupts ``h1``); a model file declares them as ``[signals.h1] alias = "level"``.
+
+        Parameters
+        ----------
+        aliases : mapping alias -> output name
+            Added to those declared before.
+
+        Returns
+        -------
+        TransferMatrixModel
+            The model itself.
+
+        Examples
+        --------
+        >>> m = TransferMatrixModel.from_strings([["1/(s + 1)"]], outputs=["h1"])
+        >>> m.declare_sensor_aliases({"level": "h1"}).sensor_aliases
+        {'level': 'h1'}
+        """
+        from .injection import check_aliases
+
+        try:
+            new = check_aliases(aliases, self.outputs, f"model {self.name!r}: sensor aliases")
+        except ValueError as exc:
+            raise ModelError(str(exc)) from None
+        clash = [k for k in new if k in (*self.inputs, *self.disturbances)]
+        if clash:
+            raise ModelError(f"model {self.name!r}: sensor alias {clash[0]!r} is already a signal name")
+        self.sensor_aliases = {**self.sensor_aliases, **new}
+        return self
 
     def declare_uncertainty(self, parameters: Mapping[str, Any] | None = None, noise: Mapping[str, float] | None = None,
                             input_offsets: Mapping[str, float] | None = None) -> None:
@@ -955,6 +989,8 @@ class TransferMatrixModel:
                                  f"{[*model.outputs, *model.inputs]}")
             model.set_signal_ranges(signals)
             model.declare_uncertainty(parameters=bounds, noise=noise, input_offsets=offsets)
+            model.declare_sensor_aliases({spec["alias"]: n for n, spec in (data.get("signals") or {}).items()
+                                          if isinstance(spec, Mapping) and "alias" in spec})
         except ModelError as exc:
             raise type(exc)(f"{where}: {exc}") from None
         return model
@@ -1099,6 +1135,7 @@ class TransferMatrixModel:
         out.signal_ranges = dict(self.signal_ranges)
         out.parameter_bounds = {k: v for k, v in self.parameter_bounds.items() if k not in values}
         out.noise, out.input_offsets = dict(self.noise), dict(self.input_offsets)
+        out.sensor_aliases = dict(self.sensor_aliases)
         return out
 
     def __repr__(self) -> str:

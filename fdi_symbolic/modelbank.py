@@ -13,8 +13,7 @@ monitor runs them through the generated C.
 Examples
 --------
 >>> from fdi_symbolic.modelbank import ModelBank
->>> from fdi_symbolic.experiments import servo_model
->>> from fdi_symbolic.servo import SensorOffset
+>>> from fdi_symbolic.servo import SensorOffset, servo_model
 >>> bank = ModelBank(servo_model(), {"nominal": None, "tacho_offset_5rpm": SensorOffset("tacho", 5.0, 0.0)},
 ...                  params={"K1": 3200.0, "T1": 0.79, "K2": 3200.0, "T2": 0.79})
 >>> bank.design.W
@@ -46,7 +45,7 @@ from .runtime import (
     calibrate_thresholds,
     summarize,
 )
-from .servo import SENSORS, ActuatorGain, ActuatorOffset, SensorGain, SensorOffset
+from .injection import ActuatorGain, ActuatorOffset, SensorGain, SensorOffset, resolve_sensor
 from .signature import NO_FAULT, FaultSignature
 
 __all__ = ["ModelBank"]
@@ -78,8 +77,7 @@ class ModelBank:
 
     Examples
     --------
-    >>> from fdi_symbolic.experiments import servo_model
-    >>> from fdi_symbolic.servo import SensorOffset
+    >>> from fdi_symbolic.servo import SensorOffset, servo_model
     >>> bank = ModelBank(servo_model(), {"nominal": None, "offset": SensorOffset("tacho", 5.0, 0.0)})
     >>> bank.modes, bank.filter.nz
     (('nominal', 'offset'), 4)
@@ -96,8 +94,8 @@ class ModelBank:
             raise DesignError(f"unknown output {output!r}; the model's outputs are {list(model.outputs)}")
         if not isinstance(modes, Mapping) or len(modes) < 2:
             raise DesignError("modes must map at least two mode names to a fault (or None for fault-free)")
-        self.sensor = {v: k for k, v in SENSORS.items()}.get(f"f_{output}") if output.startswith("y") else None
-        self.sensor = {"y1": "encoder", "y2": "tacho"}.get(output, self.sensor)
+        # the measured output's sensor name: its alias on the plant, if the model declares one (else the output)
+        self.sensor = next((a for a, o in model.sensor_aliases.items() if o == output), output)
         G = model.G[model.outputs.index(output), 0]
         K = sp.limit(G, model.s, 0) if G.has(model.s) else G
         rows, self.mode_faults = [], {}
@@ -111,8 +109,13 @@ class ModelBank:
                 raise DesignError(f"mode {name!r}: {type(spec).__name__} is not a predetermined mode the bank can model; "
                                   f"use one of {[c.__name__ for c in _SUPPORTED]}")
             else:
-                if isinstance(spec, (SensorOffset, SensorGain)) and spec.sensor != self.sensor:
-                    raise DesignError(f"mode {name!r}: a {spec.sensor} fault is invisible on output {output!r}")
+                if isinstance(spec, (SensorOffset, SensorGain)):
+                    try:
+                        seen = resolve_sensor(spec, model.outputs, model.sensor_aliases, f"model {model.name!r}")
+                    except SimulationError as exc:
+                        raise DesignError(f"mode {name!r}: {exc}") from None
+                    if seen.sensor != output:
+                        raise DesignError(f"mode {name!r}: a {spec.sensor} fault is invisible on output {output!r}")
                 if isinstance(spec, SensorOffset):
                     c = exact_number(spec.size, f"mode {name!r}", DesignError)
                 elif isinstance(spec, SensorGain):
@@ -125,6 +128,7 @@ class ModelBank:
             rows.append([g * a * G, sp.cancel(g * G * b + c)])
         self.modes = tuple(modes)
         self.output = output
+        self.input = model.inputs[0]
         self.bank_model = TransferMatrixModel(rows, inputs=[model.inputs[0], "one"],
                                               outputs=[f"y_{m}" for m in self.modes], s=model.s,
                                               params={k: v for k, v in model.nominal.items()
@@ -146,10 +150,11 @@ class ModelBank:
         self.thresholds = None if thresholds is None else np.asarray(thresholds, dtype=float)
 
     def z_of(self, record: Any) -> np.ndarray:
-        """``[y, y, ..., u - u_offset, 1]``: the measured output once per mode, the input, the constant."""
-        y = record.y_tacho if self.output == "y2" else record.y_encoder
+        """``[y, y, ..., u - u_offset, 1]``: the measured output once per mode, the input, the constant (from any
+        record with ``z(names)``, by the model's signal names)."""
+        y, u = np.asarray(record.z([self.output, self.input]), dtype=float).T
         n = len(self.modes)
-        return np.column_stack([*([y] * n), record.u - self.u_offset, np.ones(len(y))])
+        return np.column_stack([*([y] * n), u - self.u_offset, np.ones(len(y))])
 
     def calibrate(self, records: Sequence[Any], margin: float = 1.5) -> np.ndarray:
         """Thresholds from fault-free records: ``margin * max |y - y_hat_nominal|`` for every mode."""

@@ -44,7 +44,7 @@ from .injection import (
     SensorGain,
     SensorOffset,
     SensorStuck,
-    sensor_output,
+    resolve_sensor,
 )
 from .model import TransferMatrixModel
 from .realize import _to_float, continuous_realization, minimal_realization
@@ -232,13 +232,12 @@ def _sigmas(model: TransferMatrixModel, noise: Any) -> np.ndarray:
 def _check_faults(model: TransferMatrixModel, faults: Sequence[Any]) -> list[Any]:
     if isinstance(faults, (str, bytes)) or not isinstance(faults, Sequence):
         raise SimulationError(f"faults must be a list of fault objects, got {faults!r}")
-    seen = set()
+    seen, resolved = set(), []
     for f in faults:
         if not isinstance(f, GENERIC_FAULTS):
             raise SimulationError(f"unknown fault {f!r}; expected one of {[c.__name__ for c in GENERIC_FAULTS]}")
-        if hasattr(f, "sensor") and sensor_output(f.sensor) not in model.outputs:
-            raise SimulationError(f"{type(f).__name__} on {f.sensor!r}: not an output of model {model.name!r} "
-                                  f"(outputs {list(model.outputs)})")
+        f = resolve_sensor(f, model.outputs, model.sensor_aliases, f"model {model.name!r}")   # the plant's aliases
+        resolved.append(f)
         if isinstance(f, (ActuatorGain, ActuatorOffset)) and f.input not in model.inputs:
             raise SimulationError(f"{type(f).__name__} on {f.input!r}: not an input of model {model.name!r} "
                                   f"(inputs {list(model.inputs)})")
@@ -249,7 +248,7 @@ def _check_faults(model: TransferMatrixModel, faults: Sequence[Any]) -> list[Any
         if slot in seen:
             raise SimulationError(f"two {slot[0]} faults on {slot[1]!r} in one run: combine them into one")
         seen.add(slot)
-    return list(faults)
+    return resolved
 
 
 def simulate_model(model: TransferMatrixModel, u: Any, Ts: float | None = None, faults: Sequence[Any] = (),

@@ -5,35 +5,80 @@ from pathlib import Path
 
 import pytest
 
-# lowest first; a module may import only modules listed before it
-ORDER = ["errors", "progress",
+# lowest first; a module may import only modules listed before it.  The servo rig's package (servo.*) sits above
+# every generic module and below the CLI: a module inside it may import any generic module and the servo modules
+# listed before it; no generic module may import it.
+ORDER = ["errors", "progress", "_moved",
          "files", "parsing", "records", "injection", "roundoff", "model", "polyalg", "intervals", "signature",
          "faults", "structures", "design",
          "uncertainty",
-         "realize", "precision", "plant", "thresholds", "gains", "modelerror", "codegen", "servo",
-         "runtime", "accuracy", "modelbank", "experiments", "evaluate", "cli"]
+         "realize", "precision", "plant", "thresholds", "gains", "modelerror", "codegen",
+         "runtime", "accuracy", "modelbank",
+         "servo.plant", "servo.identification", "servo.experiments", "servo.figures", "servo",
+         "evaluate", "cli"]
+# old import paths kept by a module that only forwards names to their new home (fdi_symbolic._moved)
+FORWARDING = {"experiments"}
+# generic modules that still import the servo rig, until its part of them moves into the servo package
+SERVO_PENDING = {"evaluate"}
 PKG = Path(__file__).resolve().parent.parent / "fdi_symbolic"
 
 
+def _name(path: Path) -> str:
+    """The module's dotted name inside the package (``servo.plant``; a package is its ``__init__``)."""
+    rel = path.relative_to(PKG).with_suffix("")
+    parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+    return ".".join(parts)
+
+
+def _path(name: str) -> Path:
+    base = PKG.joinpath(*name.split("."))
+    return base / "__init__.py" if base.is_dir() else base.with_suffix(".py")
+
+
 def _imports(path: Path) -> set[str]:
+    """The package modules *path* imports, by dotted name (a subpackage's module, else the top-level module)."""
     tree = ast.parse(path.read_text())
+    here = _name(path).split(".")
+    package = here if path.name == "__init__.py" else here[:-1]
+    known = {_name(p) for p in PKG.rglob("*.py")}
     out = set()
     for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom) and node.level == 1 and node.module:
-            out.add(node.module.split(".")[0])
-        elif isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("fdi_symbolic."):
-            out.add(node.module.split(".")[1])
-    return out
+        if not isinstance(node, ast.ImportFrom):
+            continue
+        if node.level:
+            base = package[: len(package) - (node.level - 1)] if node.level > 1 else package
+            dotted = [*base, *(node.module.split(".") if node.module else [])]
+        elif node.module and node.module.startswith("fdi_symbolic."):
+            dotted = node.module.split(".")[1:]
+        else:
+            continue
+        targets = [[*dotted, a.name] for a in node.names] if not node.module or not dotted else [dotted]
+        for target in targets:
+            while target and ".".join(target) not in known:
+                target = target[:-1]
+            if target:
+                out.add(".".join(target))
+    return out - {_name(path)}
 
 
 def test_every_module_is_placed():
-    mods = {p.stem for p in PKG.glob("*.py")} - {"__init__", "__main__"}
-    assert mods <= set(ORDER), f"place new modules in ORDER: {sorted(mods - set(ORDER))}"
+    mods = {_name(p) for p in PKG.rglob("*.py")} - {"", "__main__"}
+    placed = set(ORDER) | FORWARDING
+    assert mods <= placed, f"place new modules in ORDER: {sorted(mods - placed)}"
+
+
+def test_no_generic_module_imports_the_servo_rig():
+    """The servo package sits on top: a module outside it never imports it (forwarding modules excepted)."""
+    generic = [n for n in ORDER if not (n == "servo" or n.startswith("servo.")) and n != "cli"]
+    bad = {n: sorted(i for i in _imports(_path(n)) if i == "servo" or i.startswith("servo."))
+           for n in generic if _path(n).exists()}
+    bad = {n: v for n, v in bad.items() if v and n not in SERVO_PENDING}
+    assert not bad, f"generic modules import the servo rig: {bad}"
 
 
 @pytest.mark.parametrize("name", ORDER)
 def test_no_upward_imports(name):
-    path = PKG / f"{name}.py"
+    path = _path(name)
     if not path.exists():
         pytest.skip("not written yet")
     allowed = set(ORDER[: ORDER.index(name)])

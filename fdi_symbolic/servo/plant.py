@@ -10,6 +10,10 @@ hold of the voltage and of the friction torque, ``scipy.linalg.expm``), which ha
 constant at Ts = 1 ms without sub-steps.  Coulomb friction sticks the rotor when the driving torque cannot
 overcome it.  Many runs are simulated at once, vectorized over runs (``simulate_many``).
 
+Owns the rig's physics (:class:`ServoParams`), its sensor names (:data:`SENSOR_ALIASES`: ``"encoder"`` is ``y1``,
+``"tacho"`` is ``y2``), the fault specific to the rig (:class:`MagneticDisturbance`), its :class:`Record` and the
+simulator backends (:data:`DEFAULT_BACKEND`).  May import the generic modules only (it is the lowest servo module).
+
 Examples
 --------
 >>> from fdi_symbolic.servo import simulate, SensorOffset
@@ -25,36 +29,26 @@ import csv
 import functools
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
 
-from .errors import SimulationError
-from .files import write_file
-from .injection import (
-    ActuatorGain,
-    ActuatorOffset,
-    SensorDrift,
-    SensorDropout,
-    SensorGain,
-    SensorOffset,
-    SensorStuck,
-    _check_time,
-    _check_value,
-    _Fault,
-    register_sensor_aliases,
-    sensor_output,
-)
-from .records import check_csv_time, check_time_stamps, sample_time
+from .. import injection
+from ..errors import SimulationError
+from ..files import write_file
+from ..injection import ActuatorGain, ActuatorOffset, _check_time, _check_value, _Fault, sensor_output
+from ..records import check_csv_time, check_time_stamps, sample_time
 
 __all__ = [
-    "ServoParams", "Record", "simulate", "simulate_many", "identify", "identification_run", "IdentifiedModel",
+    "ServoParams", "Record", "simulate", "simulate_many",
     "SensorOffset", "SensorDrift", "SensorGain", "SensorStuck", "SensorDropout", "ActuatorGain", "ActuatorOffset",
-    "MagneticDisturbance", "SENSORS", "FAULT_NAMES", "RPM_PER_RAD_S",
+    "MagneticDisturbance", "SENSORS", "SENSOR_ALIASES", "FAULT_NAMES", "RPM_PER_RAD_S", "DEFAULT_BACKEND",
+    "BACKENDS",
 ]
 
 RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
@@ -121,14 +115,57 @@ class ServoParams:
 
 
 # ----------------------------------------------------------------------------------------------- faults
-# the fault classes are every plant's (fdi_symbolic.injection); the servo names its outputs y1, y2 after the sensors
-register_sensor_aliases({"encoder": "y1", "tacho": "y2"})
+#: the servo's names of its outputs: the encoder reads y1, the tachogenerator y2 (the plant's own aliases)
+SENSOR_ALIASES: Mapping[str, str] = MappingProxyType({"encoder": "y1", "tacho": "y2"})
 _CHANNELS = {"y1": "e", "y2": "t"}
+
+
+class SensorOffset(injection.SensorOffset):
+    """:class:`fdi_symbolic.injection.SensorOffset` that knows the servo's sensor names (``"encoder"``: y1,
+    ``"tacho"``: y2), so that its ``fault`` is the output's (``SensorOffset("tacho", 5.0, 15.0).fault == "f_y2"``).
+
+    Examples
+    --------
+    >>> SensorOffset("tacho", 5.0, 15.0).fault
+    'f_y2'
+    """
+
+    aliases = SENSOR_ALIASES
+
+
+class SensorDrift(injection.SensorDrift):
+    """:class:`fdi_symbolic.injection.SensorDrift` that knows the servo's sensor names (see :class:`SensorOffset`)."""
+
+    aliases = SENSOR_ALIASES
+
+
+class SensorGain(injection.SensorGain):
+    """:class:`fdi_symbolic.injection.SensorGain` that knows the servo's sensor names (see :class:`SensorOffset`)."""
+
+    aliases = SENSOR_ALIASES
+
+
+class SensorStuck(injection.SensorStuck):
+    """:class:`fdi_symbolic.injection.SensorStuck` that knows the servo's sensor names (see :class:`SensorOffset`)."""
+
+    aliases = SENSOR_ALIASES
+
+
+class SensorDropout(injection.SensorDropout):
+    """:class:`fdi_symbolic.injection.SensorDropout` that knows the servo's sensor names (see
+    :class:`SensorOffset`)."""
+
+    aliases = SENSOR_ALIASES
+
+
+def _output(f: Any) -> str:
+    """The servo output a sensor fault corrupts (its sensor name, resolved by the servo's aliases)."""
+    return sensor_output(f.sensor, {**SENSOR_ALIASES, **f.aliases})
 
 
 def _channel(f: Any) -> str:
     """The servo's sensor channel of a sensor fault ("e" encoder / y1, "t" tacho / y2)."""
-    ch = _CHANNELS.get(sensor_output(f.sensor))
+    ch = _CHANNELS.get(_output(f))
     if ch is None:
         raise SimulationError(f"{type(f).__name__} on {f.sensor!r}: the servo's sensors are 'encoder' (y1) and "
                               "'tacho' (y2)")
@@ -165,8 +202,8 @@ def magnetic_field(t: np.ndarray, size: float, t0: float) -> np.ndarray:
     return np.where(t >= t0, size * (0.6 + 0.4 * np.sin(2 * math.pi * 5.0 * t)), 0.0)
 
 
-FAULT_TYPES = (SensorOffset, SensorDrift, SensorGain, SensorStuck, SensorDropout, ActuatorGain, ActuatorOffset,
-               MagneticDisturbance)
+FAULT_TYPES = (injection.SensorOffset, injection.SensorDrift, injection.SensorGain, injection.SensorStuck,
+               injection.SensorDropout, ActuatorGain, ActuatorOffset, MagneticDisturbance)
 
 
 # ----------------------------------------------------------------------------------------------- record
@@ -211,9 +248,46 @@ class Record:
             self.__dict__["_onset"] = cached = (key, float(self.t[idx[0]]) if idx.size else None)
         return cached[1]
 
-    def z(self, u_offset: float = 0.0) -> np.ndarray:
-        """Residual-filter input ``[y1, y2, u - u_offset]`` (N x 3)."""
-        return np.column_stack([self.y_encoder, self.y_tacho, self.u - u_offset])
+    #: the record's signals by the servo model's names (the filter inputs): encoder y1, tacho y2, PWM u
+    signals = ("y1", "y2", "u")
+
+    def z(self, names: Sequence[str] | None = None, u_offset: float = 0.0) -> np.ndarray:
+        """The signals *names* as columns (N x len(names)), by the servo model's names ``y1``, ``y2``, ``u`` or the
+        sensors' (``"encoder"``, ``"tacho"``); without names the residual-filter input ``[y1, y2, u - u_offset]``
+        (N x 3).  Any record with ``t`` and this ``z(names)`` is one the monitor reads.
+
+        Parameters
+        ----------
+        names : sequence of str, optional
+            A filter's inputs (``filter.inputs``).
+        u_offset : float
+            Subtracted from ``u`` (a number given in place of *names* is taken as *u_offset*, as before).
+
+        Returns
+        -------
+        numpy.ndarray
+
+        Examples
+        --------
+        >>> rec = simulate(duration=0.01)
+        >>> rec.z(["u", "tacho"]).shape, bool((rec.z(["y2"])[:, 0] == rec.y_tacho).all())
+        ((10, 2), True)
+        """
+        if isinstance(names, (int, float)) and not isinstance(names, bool):   # the earlier z(u_offset)
+            names, u_offset = None, names
+        u = self.u - u_offset if u_offset else self.u
+        if names is None:
+            return np.column_stack([self.y_encoder, self.y_tacho, u])
+        if isinstance(names, str) or not isinstance(names, Sequence):
+            raise SimulationError(f"record signal names must be a list of names, got {names!r}")
+        columns = {"y1": self.y_encoder, "y2": self.y_tacho, "u": u}
+        bad = [n for n in names if not isinstance(n, str) or sensor_output(n, SENSOR_ALIASES) not in columns]
+        if bad:
+            raise SimulationError(f"the servo record has no signal(s) {bad}; it has {list(self.signals)} "
+                                  f"(or {sorted(SENSOR_ALIASES)})")
+        if not names:
+            return np.zeros((len(self.t), 0))
+        return np.column_stack([columns[sensor_output(n, SENSOR_ALIASES)] for n in names])
 
     def to_csv(self, path: str | Path) -> Path:
         """Write the record as CSV (one row per sample)."""
@@ -233,7 +307,7 @@ class Record:
         time stamps finite, strictly increasing and uniform (no gap, one rate); the file must be a regular UTF-8 file of at most
         ``MAX_RECORD_FILE_BYTES`` (1 GiB).  Signal values may be NaN or inf (a sensor gap is data).
         """
-        from .records import read_csv_columns
+        from ..records import read_csv_columns
 
         name = str(path)
         header = ["t", "u", "y_encoder", "y_tacho", "reference", "fault_label"]
@@ -289,22 +363,22 @@ def _fault_vector(faults: Sequence[Any], p: ServoParams, tacho_gain: float, Ts: 
     for f in faults:
         if not isinstance(f, FAULT_TYPES):
             raise SimulationError(f"unknown fault {f!r}; expected one of {[c.__name__ for c in FAULT_TYPES]}")
-        slot = (type(f).__name__, sensor_output(f.sensor) if hasattr(f, "sensor") else None)
+        slot = (type(f).__name__, _output(f) if hasattr(f, "sensor") else None)
         if slot in seen:
             raise SimulationError(f"two {slot[0]} faults on the same channel in one run: combine them into one")
         seen.add(slot)
         ch = _channel(f) if hasattr(f, "sensor") else ""
         if isinstance(f, (ActuatorGain, ActuatorOffset)) and f.input != "u":
             raise SimulationError(f"{type(f).__name__} on {f.input!r}: the servo's only input is 'u' (the PWM)")
-        if isinstance(f, SensorOffset):
+        if isinstance(f, injection.SensorOffset):
             v[f"{ch}_off"], v[f"{ch}_off_t0"] = f.size, f.t0
-        elif isinstance(f, SensorDrift):
+        elif isinstance(f, injection.SensorDrift):
             v[f"{ch}_drift"], v[f"{ch}_drift_t0"] = f.rate, f.t0
-        elif isinstance(f, SensorGain):
+        elif isinstance(f, injection.SensorGain):
             v[f"{ch}_gain"], v[f"{ch}_gain_t0"] = f.factor, f.t0
-        elif isinstance(f, SensorStuck):
+        elif isinstance(f, injection.SensorStuck):
             v[f"{ch}_stuck_t0"] = f.t0
-        elif isinstance(f, SensorDropout):
+        elif isinstance(f, injection.SensorDropout):
             v[f"{ch}_drop_t0"] = f.t0
         elif isinstance(f, ActuatorGain):
             v["a_gain"], v["a_gain_t0"] = f.factor, f.t0
@@ -313,7 +387,7 @@ def _fault_vector(faults: Sequence[Any], p: ServoParams, tacho_gain: float, Ts: 
         else:
             v["mag"], v["mag_t0"] = f.size, f.t0
     if faults:
-        names = sorted({f.fault for f in faults})
+        names = sorted({f"f_{_output(f)}" if hasattr(f, "sensor") else f.fault for f in faults})
         return np.array([v[k] for k in _P_NAMES]), "+".join(names), min(f.t0 for f in faults)
     return np.array([v[k] for k in _P_NAMES]), "no fault", math.inf
 
@@ -468,9 +542,13 @@ def _encoder(counts: np.ndarray, t: np.ndarray, p: ServoParams, Ts: float, q: di
 
 
 _JIT = True  # compile the chunk with the system C compiler through CasADi's JIT (else CasADi's SX VM)
-#: the simulator's backend: "c" (the generated C batch loop over runs and samples, compiled once and cached),
+#: the simulator's backends: "c" (the generated C batch loop over runs and samples, compiled once and cached),
 #: "jit" (CasADi's JIT of a mapaccum, the earlier simulator) or "vm" (CasADi's virtual machine, no compiler)
-BACKEND = "c"
+BACKENDS = ("c", "jit", "vm")
+#: the backend of :func:`simulate` and :func:`simulate_many` when they are given none (``backend=``)
+DEFAULT_BACKEND = "c"
+#: read-only, the earlier name of :data:`DEFAULT_BACKEND` (the simulators take ``backend=``; setting this changes nothing)
+BACKEND = DEFAULT_BACKEND
 
 _C_DRIVER = """
 #include <string.h>
@@ -501,7 +579,7 @@ int servo_sim_run(long runs, long n, const double *t, const double *ref, const d
 """
 
 
-def _inline_helpers(src: str) -> str:
+def _inline_casadi_helpers(src: str) -> str:
     """CasADi's generated step with its helpers (fmin, fmax, fabs, sign) static inline, so the compiler inlines
     them instead of calling each through the shared library's PLT, and fmin/fmax as comparisons instead of libm
     calls: the simulator's signals are finite (its inputs are checked), where the two agree exactly."""
@@ -523,7 +601,7 @@ def _c_simulator(p: ServoParams, Ts: float):
 
     import casadi as ca
 
-    from .codegen import _compiler, compile_cached
+    from ..codegen import _compiler, compile_cached
 
     cc = _compiler()
     if cc is None:
@@ -534,7 +612,7 @@ def _c_simulator(p: ServoParams, Ts: float):
     cg = ca.CodeGenerator("servo_sim", {"with_header": False, "casadi_real": "double",
                                         "casadi_int": "long long int", "with_mem": False})
     cg.add(step)
-    src = (_inline_helpers(cg.dump())
+    src = (_inline_casadi_helpers(cg.dump())
            + _C_DRIVER.replace("SZ_IW", str(int(step.sz_iw()))).replace("SZ_W", str(int(step.sz_w())))
            .replace("NP", str(len(_P_NAMES))).replace("NW", str(nw)).replace("SCALE", repr(scale)))
     try:
@@ -563,12 +641,12 @@ def _mapped(p: ServoParams, Ts: float, n: int, runs: int, jit: bool):
 
 
 def _run_batch(p: ServoParams, Ts: float, n: int, ref: np.ndarray, noises: np.ndarray, Ps: np.ndarray,
-               t: np.ndarray | None = None) -> np.ndarray:
+               t: np.ndarray | None = None, backend: str = DEFAULT_BACKEND) -> np.ndarray:
     """Closed-loop outputs of B runs at once: noises (B x n), Ps (npar x B) -> (B, 4, n), and whether row 1 is the
     encoder's window speed (the compiled loop) rather than its counts."""
     B = noises.shape[0]
     t = np.arange(n) * Ts if t is None else t
-    sim = _c_simulator(p, Ts) if BACKEND == "c" else None
+    sim = _c_simulator(p, Ts) if backend == "c" else None
     if sim is not None:
         _, fn, D = sim
         out = np.empty((B, 4, n))
@@ -580,7 +658,7 @@ def _run_batch(p: ServoParams, Ts: float, n: int, ref: np.ndarray, noises: np.nd
             raise SimulationError("the compiled simulator failed")
         return out, True
     out = np.empty((B, 4, n))
-    jit = _JIT and _have_compiler() and BACKEND != "vm"
+    jit = _JIT and _have_compiler() and backend != "vm"
     x = np.zeros((5, B))
     k = 0
     while k < n:
@@ -598,7 +676,8 @@ def _run_batch(p: ServoParams, Ts: float, n: int, ref: np.ndarray, noises: np.nd
 def simulate_many(n_runs: int, duration: float = 30.0, Ts: float = 0.001, faults: Sequence[Sequence[Any]] | None = None,
                   seeds: Sequence[int] | None = None, params: ServoParams | None = None,
                   reference: Any = None, tacho_gains: Sequence[float] | None = None,
-                  plants: Sequence[ServoParams] | None = None, noise_scales: Sequence[float] | None = None) -> list[Record]:
+                  plants: Sequence[ServoParams] | None = None, noise_scales: Sequence[float] | None = None,
+                  backend: str | None = None) -> list[Record]:
     """Simulate *n_runs* closed-loop runs (each with its own faults, seed and tacho gain).
 
     The closed loop is one CasADi SX step (no Python per sample), ``mapaccum``-ed over chunks of 1000 samples
@@ -617,6 +696,9 @@ def simulate_many(n_runs: int, duration: float = 30.0, Ts: float = 0.001, faults
     tacho_gains : per-run tachogenerator gain (model error), optional
     plants : per-run ServoParams differing from *params* only in R, L, k, J, b, brake_damping (model error), optional
     noise_scales : per-run factor on the tacho noise, optional
+    backend : {"c", "jit", "vm"}, optional
+        The simulator (default :data:`DEFAULT_BACKEND`, ``"c"``): the generated C batch loop, CasADi's JIT of the
+        step, or CasADi's VM; all give the same records.
 
     Examples
     --------
@@ -626,6 +708,9 @@ def simulate_many(n_runs: int, duration: float = 30.0, Ts: float = 0.001, faults
     """
     if isinstance(n_runs, bool) or not isinstance(n_runs, int) or n_runs < 1:
         raise SimulationError(f"n_runs must be a positive integer, got {n_runs!r}")
+    backend = DEFAULT_BACKEND if backend is None else backend
+    if backend not in BACKENDS:
+        raise SimulationError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
     for what, v in (("duration", duration), ("Ts", Ts)):
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
             raise SimulationError(f"{what} must be a positive finite number of seconds, got {v!r}")
@@ -684,7 +769,7 @@ def simulate_many(n_runs: int, duration: float = 30.0, Ts: float = 0.001, faults
     for b0 in range(0, n_runs, _BATCH):
         idx = list(range(b0, min(n_runs, b0 + _BATCH)))
         outs, speed = _run_batch(p, float(Ts), n, ref, noises[idx[0]][None, :] if len(idx) == 1 else
-                          np.vstack([noises[m] for m in idx]), np.column_stack([Ps[m] for m in idx]), t)
+                          np.vstack([noises[m] for m in idx]), np.column_stack([Ps[m] for m in idx]), t, backend)
         for j, m in enumerate(idx):
             out = outs[j]
             ye = _encoder(out[1], t, p, Ts, dict(zip(_P_NAMES, Ps[m])), speed)
@@ -699,7 +784,7 @@ def simulate_many(n_runs: int, duration: float = 30.0, Ts: float = 0.001, faults
 
 
 def simulate(duration: float = 30.0, Ts: float = 0.001, faults: Sequence[Any] = (), seed: int = 0,
-             params: ServoParams | None = None, reference: Any = None) -> Record:
+             params: ServoParams | None = None, reference: Any = None, backend: str | None = None) -> Record:
     """Simulate one closed-loop run of the servo (the paper's scenario by default: 30 rpm for 30 s).
 
     Parameters
@@ -710,6 +795,8 @@ def simulate(duration: float = 30.0, Ts: float = 0.001, faults: Sequence[Any] = 
         Seed of the tachogenerator noise.
     params : ServoParams, optional
     reference : None, float or callable ``t -> rpm``
+    backend : {"c", "jit", "vm"}, optional
+        The simulator (default :data:`DEFAULT_BACKEND`); see :func:`simulate_many`.
 
     Examples
     --------
@@ -719,107 +806,4 @@ def simulate(duration: float = 30.0, Ts: float = 0.001, faults: Sequence[Any] = 
     """
     if isinstance(faults, _Fault):
         faults = [faults]
-    return simulate_many(1, duration, Ts, [tuple(faults)], [seed], params, reference)[0]
-
-
-# ----------------------------------------------------------------------------------------------- identification
-@dataclass(frozen=True)
-class IdentifiedModel:
-    """First-order models ``y_i = K_i / (T_i s + 1) (u - u0)`` of both sensors, fitted by output error.
-
-    ``u0`` is the PWM that balances Coulomb friction at positive speed: with it the linear model is exact at
-    every positive operating point (Coulomb friction is a constant torque there), not at one only.
-
-    Examples
-    --------
-    >>> IdentifiedModel(3200.0, 0.8, 3210.0, 0.79, 0.004, 0.7, 0.2).params["K2"]
-    3210.0
-    """
-
-    K1: float
-    T1: float
-    K2: float
-    T2: float
-    u0: float
-    rms_encoder: float
-    rms_tacho: float
-
-    @property
-    def params(self) -> dict[str, float]:
-        """``{"K1", "T1", "K2", "T2"}`` for the design model (models/servo.toml)."""
-        return {"K1": self.K1, "T1": self.T1, "K2": self.K2, "T2": self.T2}
-
-
-def identification_run(duration: float = 60.0, Ts: float = 0.001, seed: int = 1000,
-                       params: ServoParams | None = None) -> Record:
-    """A fault-free run with reference steps across the operating range (10-50 rpm) that excites the loop.
-
-    Examples
-    --------
-    >>> rec = identification_run(duration=10.0)
-    >>> sorted(set(rec.reference.tolist()))[:3]
-    [10.0, 12.0, 15.0]
-    """
-    levels = np.array([10.0, 30.0, 50.0, 20.0, 40.0, 15.0, 45.0, 25.0, 35.0, 12.0])
-    step = duration / len(levels)
-
-    def ref(t):
-        return levels[np.minimum((t // step).astype(int), len(levels) - 1)]
-
-    return simulate(duration, Ts, (), seed, params, reference=ref)
-
-
-def _fit_first_order(u: np.ndarray, y: np.ndarray, Ts: float) -> tuple[float, float, float, float]:
-    from scipy.optimize import least_squares
-
-    # equation-error (ARX) start: y[k+1] = a y[k] + b u[k] + c
-    X = np.column_stack([y[:-1], u[:-1], np.ones(len(u) - 1)])
-    a, b, c = np.linalg.lstsq(X, y[1:], rcond=None)[0]
-    a = float(np.clip(a, 1e-6, 1 - 1e-9))
-    K0 = b / (1 - a)
-    T0 = -Ts / math.log(a)
-    u00 = -c / b if b else 0.0
-
-    def sim(theta):
-        K, T, u0 = theta
-        ad = math.exp(-Ts / T)
-        bd = K * (1 - ad)
-        from scipy.signal import lfilter
-
-        out = lfilter([0.0, bd], [1.0, -ad], u - u0, zi=[ad * y[0]])[0]
-        return out + 0.0
-
-    def res(theta):
-        return sim(theta) - y
-
-    fit = least_squares(res, x0=[K0, max(T0, 1e-3), u00], bounds=([1.0, 1e-3, -0.5], [1e5, 100.0, 0.5]),
-                        x_scale=[max(abs(K0), 1.0), max(T0, 1e-3), 0.01])
-    K, T, u0 = fit.x
-    return float(K), float(T), float(u0), float(np.sqrt(np.mean(fit.fun**2)))
-
-
-def identify(record: Record, skip: float = 1.0) -> IdentifiedModel:
-    """Fit ``K/(T s + 1)`` models of both sensors to a fault-free record (output-error fit with scipy).
-
-    The first *skip* seconds (start from standstill, where the rotor sticks) are left out.
-
-    Examples
-    --------
-    >>> m = identify(identification_run(duration=20.0))
-    >>> abs(m.T2 - ServoParams().time_constant()) < 0.05
-    True
-    """
-    if not isinstance(record, Record):
-        raise SimulationError(f"identify needs a Record, got {type(record).__name__}")
-    if np.any(record.fault_labels != "no fault"):
-        raise SimulationError("identify needs a fault-free record")
-    k0 = int(round(skip / record.Ts))
-    u = record.u[k0:]
-    if len(u) < 100:
-        raise SimulationError("record too short to identify a model (need at least 100 samples after skip)")
-    for name in ("u", "y_encoder", "y_tacho"):
-        if not np.all(np.isfinite(getattr(record, name)[k0:])):
-            raise SimulationError(f"record column {name} holds NaN or inf")
-    K1, T1, u01, e1 = _fit_first_order(u, record.y_encoder[k0:], record.Ts)
-    K2, T2, u02, e2 = _fit_first_order(u, record.y_tacho[k0:], record.Ts)
-    return IdentifiedModel(K1, T1, K2, T2, 0.5 * (u01 + u02), e1, e2)
+    return simulate_many(1, duration, Ts, [tuple(faults)], [seed], params, reference, backend=backend)[0]
