@@ -11,7 +11,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from fdi_symbolic.experiments import setup_experiment1, setup_robust  # noqa: E402
+from fdi_symbolic.servo.experiments import setup_experiment1, setup_robust  # noqa: E402
 from fdi_symbolic.servo import simulate, simulate_many  # noqa: E402
 
 
@@ -22,16 +22,14 @@ def _timed(fn) -> float:
 
 
 def run() -> list[str]:
-    import fdi_symbolic.servo as sv
-
     Ts = 0.001
 
     def speeds(backend: str) -> tuple[float, float]:
         """Best of 5 one-run and of 3 twenty-run simulations, in samples/s."""
-        sv.BACKEND = backend
-        simulate(duration=1.0)                   # build (and compile) the step once
-        one = min(_timed(lambda: simulate(duration=30.0)) for _ in range(5))
-        twenty = min(_timed(lambda: simulate_many(20, duration=30.0, seeds=list(range(20)))) for _ in range(3))
+        simulate(duration=1.0, backend=backend)  # build (and compile) the step once
+        one = min(_timed(lambda: simulate(duration=30.0, backend=backend)) for _ in range(5))
+        twenty = min(_timed(lambda: simulate_many(20, duration=30.0, seeds=list(range(20)), backend=backend))
+                     for _ in range(3))
         return 30_000 / one, 20 * 30_000 / twenty
 
     jit_single, jit_many = speeds("jit")         # the earlier simulator (CasADi JIT of a mapaccum), same run

@@ -380,3 +380,45 @@ def test_simulate_model_schedule_array_and_callable_agree(vehicle_vx):
 def test_simulate_model_bad_schedule_refused(vehicle_vx, params, match):
     with pytest.raises(SimulationError, match=match):
         simulate_model(vehicle_vx[0], np.zeros((100, 1)), params=params)
+
+
+_ALIAS_PROBE = r"""
+import sys, numpy as np
+from fdi_symbolic import injection
+from fdi_symbolic.errors import SimulationError
+from fdi_symbolic.injection import SensorOffset
+from fdi_symbolic.model import TransferMatrixModel
+from fdi_symbolic.plant import simulate_model
+tank = TransferMatrixModel.from_file("models/three_tank.toml")
+try:
+    simulate_model(tank, np.zeros((20, tank.nu)), Ts=1.0, faults=[SensorOffset("tacho", 5.0, 1.0)], noise=0)
+    print("accepted")
+except SimulationError as exc:
+    print("refused:", exc)
+servo = TransferMatrixModel.from_file("models/servo.toml")
+rec = simulate_model(servo, np.full((3000, 1), 0.01), faults=[SensorOffset("tacho", 5.0, 1.0)], noise=0)
+free = simulate_model(servo, np.full((3000, 1), 0.01), noise=0)
+print("label:", rec.fault_labels[-1], "offset:", (rec.y[-1] - free.y[-1]).round(9).tolist())
+print("servo imported:", "fdi_symbolic.servo" in sys.modules, "table:", injection._ALIASES)
+import fdi_symbolic.servo
+print("table after importing the servo:", injection._ALIASES)
+"""
+
+
+def test_sensor_aliases_belong_to_the_plant_not_to_a_process_wide_table():
+    """Issue 21 (H1): "tacho" names y2 on the servo because models/servo.toml declares it ([signals.y2] alias),
+    without any import of the servo package; a plant without that alias (the three-tank) refuses it naming its
+    outputs, and importing the servo registers nothing process-wide."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    out = subprocess.run([sys.executable, "-c", _ALIAS_PROBE], cwd=root, capture_output=True, text=True, timeout=120,
+                         env={**__import__("os").environ, "PYTHONPATH": str(root)})
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert lines[0].startswith("refused: SensorOffset on 'tacho': not an output of model 'three_tank' (outputs ['h1',")
+    assert lines[1] == "label: f_y2 offset: [0.0, 5.0]"
+    assert lines[2] == "servo imported: False table: {}"
+    assert lines[3] == "table after importing the servo: {}"

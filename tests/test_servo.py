@@ -156,7 +156,7 @@ def test_record_shape_mismatch():
         Record(np.zeros(3), np.zeros(2), np.zeros(3), np.zeros(3), np.zeros(3), np.array(["no fault"] * 3))
 
 
-def test_c_simulator_equals_the_jit_simulator():
+def test_c_simulator_equals_the_jit_simulator(monkeypatch):
     """Issue 13 point 3: the closed loop generated as C in a batch loop gives the records of the earlier CasADi JIT
     mapaccum simulator on the same seeds (to 1e-9), with every kind of fault, and a campaign gives the same table."""
     import fdi_symbolic.servo as sv
@@ -168,19 +168,58 @@ def test_c_simulator_equals_the_jit_simulator():
     faults = [[SensorOffset("tacho", 5.0, 1.0)], [SensorDrift("encoder", 2.0, 1.5)], [SensorStuck("tacho", 1.0)],
               [ActuatorGain(0.7, 1.2), ActuatorOffset(3.0, 1.4)], [MagneticDisturbance(4.0, 1.0)], []]
     kw = dict(duration=3.0, faults=faults, seeds=[11, 12, 13, 14, 15, 16], tacho_gains=[1.0, 1.01, 0.99, 1.0, 1.0, 1.02])
-    old = sv.BACKEND
-    try:
-        sv.BACKEND = "jit"
-        ref = sv.simulate_many(6, **kw)
-        sc = [Scenario("t5", (SensorOffset("tacho", 5.0, 5.0),), onset_spread=1.0), Scenario("free")]
-        table_jit = run_campaign(sc, runs=4, duration=8.0, progress=False, workers=1, evaluations=("fixed",)).to_markdown()
-        sv.BACKEND = "c"
-        new = sv.simulate_many(6, **kw)
-        table_c = run_campaign(sc, runs=4, duration=8.0, progress=False, workers=1, evaluations=("fixed",)).to_markdown()
-    finally:
-        sv.BACKEND = old
+    ref = sv.simulate_many(6, **kw, backend="jit")
+    sc = [Scenario("t5", (SensorOffset("tacho", 5.0, 5.0),), onset_spread=1.0), Scenario("free")]
+    new = sv.simulate_many(6, **kw, backend="c")
+    table_c = run_campaign(sc, runs=4, duration=8.0, progress=False, workers=1, evaluations=("fixed",)).to_markdown()
+    monkeypatch.setattr(sv.plant, "DEFAULT_BACKEND", "jit")      # the campaign's simulator (it passes no backend)
+    table_jit = run_campaign(sc, runs=4, duration=8.0, progress=False, workers=1, evaluations=("fixed",)).to_markdown()
     for a, b in zip(ref, new):
         for name in ("u", "y_encoder", "y_tacho", "speed"):
             assert np.allclose(getattr(a, name), getattr(b, name), rtol=0, atol=1e-9), name
         assert list(a.fault_labels) == list(b.fault_labels)
     assert table_c == table_jit
+
+
+def test_record_z_gives_the_named_signals_by_the_filters_names_or_the_sensors():
+    """Issue 21 (H1): the servo record is a monitor record like any other: ``z(names)`` gives the columns by the
+    filter's signal names (or the sensors' aliases); without names ``[y1, y2, u]`` as before; unknown names are
+    refused naming the record's signals."""
+    rec = simulate(duration=0.05, faults=[SensorOffset("tacho", 5.0, 0.01)], seed=3)
+    assert np.array_equal(rec.z(["u", "y2", "y1"]), np.column_stack([rec.u, rec.y_tacho, rec.y_encoder]))
+    assert np.array_equal(rec.z(["tacho", "encoder"]), rec.z(["y2", "y1"]))
+    assert np.array_equal(rec.z(), np.column_stack([rec.y_encoder, rec.y_tacho, rec.u]))
+    assert np.array_equal(rec.z(u_offset=0.25)[:, 2], rec.u - 0.25) and np.array_equal(rec.z(0.25), rec.z(u_offset=0.25))
+    with pytest.raises(SimulationError, match=r"no signal\(s\) \['h1'\]; it has \['y1', 'y2', 'u'\]"):
+        rec.z(["y1", "h1"])
+
+
+def test_simulate_takes_the_backend_as_an_argument():
+    """Issue 21 (H1): the simulator's backend is an argument (no mutable global): the VM gives the C loop's
+    record, and an unknown backend is refused naming the known ones."""
+    from fdi_symbolic.servo import BACKEND, DEFAULT_BACKEND
+
+    a = simulate(duration=0.2, faults=[SensorOffset("encoder", 2.0, 0.1)], seed=5, backend="vm")
+    b = simulate(duration=0.2, faults=[SensorOffset("encoder", 2.0, 0.1)], seed=5)
+    assert np.allclose(a.y_tacho, b.y_tacho, rtol=0, atol=1e-9) and list(a.fault_labels) == list(b.fault_labels)
+    assert BACKEND == DEFAULT_BACKEND == "c"
+    with pytest.raises(SimulationError, match=r"backend must be one of \['c', 'jit', 'vm'\], got 'gpu'"):
+        simulate(duration=0.2, backend="gpu")
+
+
+def test_old_import_paths_of_the_servo_and_the_experiments_keep_working():
+    """Issue 21 (H1): fdi_symbolic.servo is a package re-exporting the earlier module's names (and the experiments);
+    fdi_symbolic.experiments forwards to fdi_symbolic.servo.experiments/figures; a name that is not there fails
+    with one line saying where the names went."""
+    import fdi_symbolic
+    import fdi_symbolic.experiments as old
+    import fdi_symbolic.servo as sv
+    from fdi_symbolic.servo import experiments, figures, identification, plant
+
+    assert old.setup_experiment1 is experiments.setup_experiment1 and old.save_figures is figures.save_figures
+    assert sv.identify is identification.identify and sv._c_simulator is plant._c_simulator
+    assert fdi_symbolic.experiment1 is sv.experiment1 is experiments.experiment1
+    assert experiments.PHYSICAL_MODEL.is_file()
+    with pytest.raises(AttributeError, match="fdi_symbolic.experiments.nothing does not exist; .* moved to "
+                                             "fdi_symbolic.servo.experiments"):
+        old.nothing  # noqa: B018
