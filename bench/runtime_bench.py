@@ -11,8 +11,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from fdi_symbolic.servo.experiments import setup_experiment1, setup_robust  # noqa: E402
 from fdi_symbolic.servo import simulate, simulate_many  # noqa: E402
+from fdi_symbolic.servo.experiments import setup_experiment1, setup_robust  # noqa: E402
 
 
 def _timed(fn) -> float:

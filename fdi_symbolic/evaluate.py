@@ -43,10 +43,10 @@ from typing import Any
 import numpy as np
 
 from .errors import CampaignWarning, SimulationError
-from .servo.experiments import EVALUATIONS
 from .files import save_figure, writable_dir, write_file
 from .injection import GENERIC_FAULTS
 from .runtime import _factorize, after_mask
+from .servo.experiments import EVALUATIONS
 from .servo.plant import (
     FAULT_TYPES,
     ActuatorGain,

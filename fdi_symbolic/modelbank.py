@@ -32,6 +32,7 @@ import sympy as sp
 
 from .design import ResidualDesign, design_structured_residuals
 from .errors import DesignError, SimulationError
+from .injection import ActuatorGain, ActuatorOffset, SensorGain, SensorOffset, resolve_sensor
 from .model import TransferMatrixModel
 from .parsing import exact_number, is_identifier
 from .realize import DiscreteResidualFilter, realize
@@ -45,7 +46,6 @@ from .runtime import (
     calibrate_thresholds,
     summarize,
 )
-from .injection import ActuatorGain, ActuatorOffset, SensorGain, SensorOffset, resolve_sensor
 from .signature import NO_FAULT, FaultSignature
 
 __all__ = ["ModelBank"]

@@ -36,7 +36,7 @@ from .plant import (
     SensorOffset,
     SensorStuck,
     ServoParams,
-    magnetic_field,
+    magnetic_field,  # noqa: F401 (the earlier module had it; evaluate uses it)
     simulate,
     simulate_many,
 )
@@ -45,7 +45,7 @@ __all__ = [
     "ServoParams", "Record", "simulate", "simulate_many", "identify", "identification_run", "IdentifiedModel",
     "SensorOffset", "SensorDrift", "SensorGain", "SensorStuck", "SensorDropout", "ActuatorGain", "ActuatorOffset",
     "MagneticDisturbance", "SENSORS", "SENSOR_ALIASES", "FAULT_NAMES", "FAULT_TYPES", "RPM_PER_RAD_S", "BACKEND",
-    "BACKENDS", "DEFAULT_BACKEND", "magnetic_field", "experiment1", "experiment2",
+    "BACKENDS", "DEFAULT_BACKEND", "experiment1", "experiment2",
 ]
 
 _LAZY = {name: "fdi_symbolic.servo.experiments" for name in (

@@ -134,26 +134,50 @@ class SensorOffset(injection.SensorOffset):
 
 
 class SensorDrift(injection.SensorDrift):
-    """:class:`fdi_symbolic.injection.SensorDrift` that knows the servo's sensor names (see :class:`SensorOffset`)."""
+    """:class:`fdi_symbolic.injection.SensorDrift` that knows the servo's sensor names (see :class:`SensorOffset`).
+
+    Examples
+    --------
+    >>> SensorDrift("encoder", 2.0, 10.0).fault
+    'f_y1'
+    """
 
     aliases = SENSOR_ALIASES
 
 
 class SensorGain(injection.SensorGain):
-    """:class:`fdi_symbolic.injection.SensorGain` that knows the servo's sensor names (see :class:`SensorOffset`)."""
+    """:class:`fdi_symbolic.injection.SensorGain` that knows the servo's sensor names (see :class:`SensorOffset`).
+
+    Examples
+    --------
+    >>> SensorGain("tacho", 1.25, 15.0).fault
+    'f_y2'
+    """
 
     aliases = SENSOR_ALIASES
 
 
 class SensorStuck(injection.SensorStuck):
-    """:class:`fdi_symbolic.injection.SensorStuck` that knows the servo's sensor names (see :class:`SensorOffset`)."""
+    """:class:`fdi_symbolic.injection.SensorStuck` that knows the servo's sensor names (see :class:`SensorOffset`).
+
+    Examples
+    --------
+    >>> SensorStuck("encoder", 20.0).fault
+    'f_y1'
+    """
 
     aliases = SENSOR_ALIASES
 
 
 class SensorDropout(injection.SensorDropout):
     """:class:`fdi_symbolic.injection.SensorDropout` that knows the servo's sensor names (see
-    :class:`SensorOffset`)."""
+    :class:`SensorOffset`).
+
+    Examples
+    --------
+    >>> SensorDropout("tacho", 3.0).fault
+    'f_y2'
+    """
 
     aliases = SENSOR_ALIASES
 
@@ -198,7 +222,13 @@ class MagneticDisturbance(_Fault):
 
 
 def magnetic_field(t: np.ndarray, size: float, t0: float) -> np.ndarray:
-    """The tacho corruption of :class:`MagneticDisturbance`: ``size * (0.6 + 0.4 sin(2 pi 5 t))`` from ``t0``."""
+    """The tacho corruption of :class:`MagneticDisturbance`: ``size * (0.6 + 0.4 sin(2 pi 5 t))`` from ``t0``.
+
+    Examples
+    --------
+    >>> magnetic_field(np.array([0.0, 1.0]), 5.0, 0.5).round(9).tolist()
+    [0.0, 3.0]
+    """
     return np.where(t >= t0, size * (0.6 + 0.4 * np.sin(2 * math.pi * 5.0 * t)), 0.0)
 
 
