@@ -1,6 +1,6 @@
 """Analytical-only fault diagnosis with a bank of models (paper experiment 2, section VIII, Figs. 9-12).
 
-One measured output (the tachogenerator) is compared with the outputs of several models of the plant, each under
+One measured output (on the paper's servo: the tachogenerator) is compared with the outputs of several models of the plant, each under
 one predetermined operating mode: ``r_i = y - y_hat_i``.  The mode whose residual stays below its threshold while
 all others exceed theirs is the diagnosis; no single such mode is ``"unknown"`` (a fault outside the bank).
 
@@ -64,7 +64,7 @@ class ModelBank:
         ``None`` is the fault-free mode; faults are ``SensorOffset``/``SensorGain`` on the measured sensor,
         ``ActuatorGain`` or ``ActuatorOffset`` (predetermined faults; their onset time is ignored).
     output : str
-        The measured output (default ``"y2"``, the tachogenerator).
+        The measured output (default ``"y2"``).
     params : mapping, optional
         Parameter values (default: the model's nominal values).
     Ts : float

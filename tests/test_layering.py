@@ -1,6 +1,7 @@
 """Lower layers never import higher ones (data flows one way)."""
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -84,3 +85,38 @@ def test_no_upward_imports(name):
     allowed = set(ORDER[: ORDER.index(name)])
     bad = _imports(path) - allowed
     assert not bad, f"{name} imports higher layers {sorted(bad)}"
+
+
+_SERVO_WORDS = re.compile(r"servo|rpm|encoder|tacho", re.IGNORECASE)
+# generic modules whose servo parts other steps of issue 21 move out (the monitor's servo record branch, the servo
+# campaign); empty this set as they land
+SERVO_WORDS_PENDING = {"runtime", "evaluate"}
+
+
+def _servo_words(path: Path) -> list[tuple[int, str]]:
+    """Names, imports and string constants (docstrings excepted) of *path* that speak of the servo rig."""
+    tree = ast.parse(path.read_text())
+    docs = {id(node.body[0].value) for node in ast.walk(tree)
+            if isinstance(node, (ast.Module, ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)) and node.body
+            and isinstance(node.body[0], ast.Expr) and isinstance(node.body[0].value, ast.Constant)}
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Constant) and isinstance(node.value, str):
+            text = "" if id(node) in docs else node.value
+        else:
+            text = {ast.Name: "id", ast.Attribute: "attr", ast.arg: "arg", ast.FunctionDef: "name",
+                    ast.ClassDef: "name", ast.alias: "name", ast.ImportFrom: "module"}.get(type(node), "")
+            text = (getattr(node, text, None) or "") if text else ""
+        if _SERVO_WORDS.search(text):
+            out.append((node.lineno, text[:60]))
+    return out
+
+
+@pytest.mark.parametrize("name", [n for n in ORDER if not (n == "servo" or n.startswith("servo.") or n == "cli")])
+def test_generic_code_does_not_speak_of_the_servo(name):
+    """Issue 21 item 1: outside fdi_symbolic/servo/ (and the CLI above it) no name, import, default or message refers
+    to the servo, rpm, the encoder or the tachogenerator (docstrings may use the servo's model file as an example)."""
+    if name in SERVO_WORDS_PENDING or not _path(name).exists():
+        pytest.skip("its servo part moves in another step of issue 21")
+    found = _servo_words(_path(name))
+    assert not found, f"{name} speaks of the servo rig at {found}"
