@@ -1,8 +1,9 @@
 """Analytical-only fault diagnosis with a bank of models (paper experiment 2, section VIII, Figs. 9-12).
 
-One measured output (on the paper's servo: the tachogenerator) is compared with the outputs of several models of the plant, each under
-one predetermined operating mode: ``r_i = y - y_hat_i``.  The mode whose residual stays below its threshold while
-all others exceed theirs is the diagnosis; no single such mode is ``"unknown"`` (a fault outside the bank).
+One measured output (on the paper's servo: the tachogenerator) is compared with the outputs of several models of
+the plant, each under one predetermined operating mode: ``r_i = y - y_hat_i``.  The mode whose residual stays below
+its threshold while all others exceed theirs is the diagnosis; no single such mode is ``"unknown"`` (a fault outside
+the bank).  The bank is generic (any single-input model, any output, any record with ``z(names)``).
 
 The bank is built through the same path as experiment 1: the modes become the outputs of one transfer-matrix model
 ``y_hat_i = g_i G(s) (a_i u + b_i) + c_i`` on the inputs ``[u, 1]`` (gain and offset of the sensor and of the
@@ -116,6 +117,7 @@ class ModelBank:
                         raise DesignError(f"mode {name!r}: {exc}") from None
                     if seen.sensor != output:
                         raise DesignError(f"mode {name!r}: a {spec.sensor} fault is invisible on output {output!r}")
+                    spec = seen                       # named by the output: its fault is the output's
                 if isinstance(spec, SensorOffset):
                     c = exact_number(spec.size, f"mode {name!r}", DesignError)
                 elif isinstance(spec, SensorGain):

@@ -120,3 +120,20 @@ def test_bank_gives_the_same_diagnosis_at_any_start_time_and_no_mode_for_a_dead_
     dead.y_tacho[:] = np.nan
     res = bank.run(dead)
     assert res.isolated == "unknown" and set(res.decisions[-1000:]) == {"unknown"}
+
+
+def test_bank_modes_name_the_sensor_by_the_plants_alias_or_its_output():
+    """Issue 21 (H1): the bank resolves a mode's sensor with the model's own aliases (servo_model declares
+    encoder/tacho), so a generic fault on "tacho", on "y2" and the servo's bound fault give the same bank; a sensor
+    the model does not know is refused naming its outputs."""
+    from fdi_symbolic import injection
+
+    nominal = {"K1": 3200.0, "T1": 0.79, "K2": 3200.0, "T2": 0.79}
+    banks = [ModelBank(servo_model(), {"nominal": None, "off": f}, params=nominal)
+             for f in (SensorOffset("tacho", 5.0, 0.0), injection.SensorOffset("tacho", 5.0, 0.0),
+                       injection.SensorOffset("y2", 5.0, 0.0))]
+    assert [b.mode_faults["off"] for b in banks] == ["f_y2"] * 3
+    assert banks[0].sensor == "tacho"
+    with pytest.raises(DesignError, match=r"mode 'off': SensorOffset on 'h1': not an output of model 'servo' "
+                                          r"\(outputs \['y1', 'y2'\]"):
+        ModelBank(servo_model(), {"nominal": None, "off": injection.SensorOffset("h1", 5.0, 0.0)})
