@@ -989,8 +989,12 @@ class TransferMatrixModel:
                                  f"{[*model.outputs, *model.inputs]}")
             model.set_signal_ranges(signals)
             model.declare_uncertainty(parameters=bounds, noise=noise, input_offsets=offsets)
-            model.declare_sensor_aliases({spec["alias"]: n for n, spec in (data.get("signals") or {}).items()
-                                          if isinstance(spec, Mapping) and "alias" in spec})
+            named = [(spec["alias"], n) for n, spec in (data.get("signals") or {}).items()
+                     if isinstance(spec, Mapping) and "alias" in spec]
+            twice = sorted({a for a, _ in named if [b for b, _ in named].count(a) > 1})
+            if twice:
+                raise ModelError(f"[signals] alias {twice[0]!r} names two signals: one alias names one output")
+            model.declare_sensor_aliases(dict(named))
         except ModelError as exc:
             raise type(exc)(f"{where}: {exc}") from None
         return model

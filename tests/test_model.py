@@ -200,3 +200,23 @@ def test_substitute_replaces_only_the_given_parameters():
     assert [p.name for p in m.substitute({}).parameters] == [p.name for p in m.parameters]
     with pytest.raises(ModelError, match="rest must be 'symbolic' or 'nominal', got 'all'"):
         m.substitute(six, rest="all")
+
+
+@pytest.mark.parametrize("signals, match", [
+    ('[signals.y1]\nalias = "level"\n[signals.y2]\nalias = "level"\n', "alias 'level' names two signals"),
+    ('[signals.u]\nalias = "valve"\n', "alias 'valve' names 'u', not an output"),
+    ('[signals.y1]\nalias = "y2"\n', "alias 'y2' is already the name of an output"),
+    ('[signals.y1]\nalias = "u"\n', "sensor alias 'u' is already a signal name"),
+    ('[signals.y1]\nalias = 3\n', r"\[signals.y1\] alias = 3 must be a string"),
+])
+def test_model_file_declares_sensor_aliases_of_its_outputs(tmp_path, signals, match):
+    """Issue 21 (H1): a model file names its outputs' sensors (``[signals.y2] alias = "tacho"``): the aliases belong
+    to the model (``sensor_aliases``); an alias shared by two outputs, of an input, or that is already a signal's
+    name is refused."""
+    head = 'inputs = ["u"]\noutputs = ["y1", "y2"]\n[transfer]\nG = [["1/(s + 1)"], ["2/(s + 1)"]]\n'
+    p = tmp_path / "m.toml"
+    p.write_text(head + '[signals.y2]\nalias = "level"\n')
+    assert TransferMatrixModel.from_file(p).sensor_aliases == {"level": "y2"}
+    p.write_text(head + signals)
+    with pytest.raises(ModelError, match=match):
+        TransferMatrixModel.from_file(p)
