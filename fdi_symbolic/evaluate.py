@@ -1,8 +1,8 @@
 """Moved: campaigns for any model live in :mod:`fdi_symbolic.campaign`, the servo's campaign (its schemes, scenarios
-and triplex voting) in :mod:`fdi_symbolic.servo_campaign`.  This module forwards the old names."""
+and triplex voting) in :mod:`fdi_symbolic.servo.campaign`.  This module forwards the old names."""
 from ._moved import forward
 
-_SERVO = "fdi_symbolic.servo_campaign"
+_SERVO = "fdi_symbolic.servo.campaign"
 __getattr__ = forward(__name__, {name: _SERVO for name in (
     "Scenario", "ServoScenario", "default_scenarios", "robust_scenarios", "run_campaign", "scenario_class", "SCHEMES",
     "SENSORS_PER_SCHEME", "COST_PER_SCHEME", "MAX_DURATION", "SERVO_LABELS", "LOW_SPEED_ONSET", "STEP_RAMP_PROFILE",

@@ -435,8 +435,8 @@ def test_campaign_module_names_no_servo():
 
 
 @pytest.mark.parametrize("name, home", [
-    ("run_campaign", "servo_campaign"), ("Scenario", "servo_campaign"), ("default_scenarios", "servo_campaign"),
-    ("MAX_DURATION", "servo_campaign"), ("run_model_campaign", "campaign"), ("CampaignResult", "campaign"),
+    ("run_campaign", "servo.campaign"), ("Scenario", "servo.campaign"), ("default_scenarios", "servo.campaign"),
+    ("MAX_DURATION", "servo.campaign"), ("run_model_campaign", "campaign"), ("CampaignResult", "campaign"),
     ("campaign_workers", "campaign"), ("_pool_map", "campaign"), ("MAX_RUN_SAMPLES", "campaign"),
 ])
 def test_evaluate_forwards_old_names_to_their_new_home(name, home):

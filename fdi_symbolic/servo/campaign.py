@@ -35,7 +35,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .campaign import (
+from ..campaign import (
     CampaignLabels,
     CampaignResult,
     _check_campaign,
@@ -50,12 +50,13 @@ from .campaign import (
     run_model_campaign,
     run_tasks,
 )
-from .campaign import Scenario as _Scenario
-from .errors import SimulationError
+from ..campaign import Scenario as _Scenario
+from ..errors import SimulationError
+from ..injection import GENERIC_FAULTS
+from ..runtime import after_mask
+from ..signature import NO_FAULT
 from .experiments import EVALUATIONS
-from .injection import GENERIC_FAULTS
-from .runtime import after_mask
-from .servo import (
+from .plant import (
     FAULT_TYPES,
     ActuatorGain,
     ActuatorOffset,
@@ -70,7 +71,6 @@ from .servo import (
     magnetic_field,
     simulate_many,
 )
-from .signature import NO_FAULT
 
 __all__ = ["Scenario", "ServoScenario", "default_scenarios", "robust_scenarios", "run_campaign", "scenario_class",
            "SCHEMES", "SENSORS_PER_SCHEME", "COST_PER_SCHEME", "SERVO_LABELS", "MAX_DURATION"]
@@ -258,7 +258,7 @@ def _triplex(rec: Any, seed: int, faults: Sequence[Any], mask: float, threshold:
     labels = [NO_FAULT, "f_y2", "unknown"]
     codes = np.where(~flags.any(axis=1), 0, np.where(single & flags[:, 0], 1, 2)).astype(np.intp)
     decisions = np.array(labels, dtype=object)[codes]
-    from .runtime import summarize
+    from ..runtime import summarize
 
     res = summarize(rec.t, dev, flags.astype(np.int8), decisions, np.ones(n, bool), rec.fault_onset,
                     np.full(3, threshold), rec, coded=(codes, labels))
@@ -341,7 +341,7 @@ _TRIPLEX_THRESHOLD = 1.5
 @functools.lru_cache(maxsize=8)
 def _commissioned_sigma(noise: float, Ts: float) -> tuple[float, float]:
     """Sensor noise estimated from a fault-free commissioning run at this noise level (steps between 20 and 40 rpm)."""
-    from .thresholds import estimate_noise
+    from ..thresholds import estimate_noise
 
     rec = simulate_many(1, 20.0, Ts, [()], [777], ServoParams(), reference=_Profile(
         np.array([0.0, 10.0, 10.0, 1e9]), np.array([20.0, 20.0, 40.0, 40.0])), noise_scales=[noise])[0]
