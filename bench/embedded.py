@@ -28,10 +28,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from fdi_symbolic import TransferMatrixModel  # noqa: E402
-from fdi_symbolic.accuracy import calibrated_record, measure_precision  # noqa: E402
 from fdi_symbolic.cli import _generate, codegen_filter  # noqa: E402
+from fdi_symbolic.codegen.accuracy import calibrated_record, measure_precision  # noqa: E402
+from fdi_symbolic.codegen.precision import float32_literal  # noqa: E402
 from fdi_symbolic.files import write_file  # noqa: E402
-from fdi_symbolic.precision import float32_literal  # noqa: E402
 
 OUT = ROOT / "bench" / "results.md"
 ARCH = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]

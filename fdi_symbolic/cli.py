@@ -21,11 +21,11 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .codegen import LANGS, generated_files
+from .codegen.precision import PRECISIONS
 from .design import design_structured_residuals
 from .errors import CodegenError, DesignError, FDIError
 from .files import writable_dir, write_file_sets, write_files
 from .model import TS_RANGE, TransferMatrixModel
-from .precision import PRECISIONS
 from .realize import realize
 
 __all__ = ["main"]
@@ -155,7 +155,7 @@ def _design_lines(design, given: dict[str, float], show_W: bool = False) -> list
     lines = [f"Structured residuals for model {model.name!r} ({len(design.residuals)} residuals)"]
     sub = {model.parameter(k): sp.Rational(repr(float(v))) for k, v in given.items()}
     if given:
-        from .codegen import _num
+        from .codegen.names import _num
 
         lines.append(f"at {', '.join(f'{k} = {_num(v)}' for k, v in given.items())} (--param; the design, and a pole "
                      "that follows the plant, are those of the file's nominal values)")
@@ -409,7 +409,7 @@ def codegen_filter(model: TransferMatrixModel, Ts: float | None = None, method: 
     >>> filt.Ts, precision
     (0.5, 'single')
     """
-    from .codegen import _check_single_runtime
+    from .codegen.structure import _check_single_runtime
 
     cfg = model.meta.get("codegen", {})
     params = _param_values(model, args)
@@ -450,7 +450,7 @@ def _generated(model_path: str | Path | TransferMatrixModel, out: str | Path | N
     filt, precision = codegen_filter(model, Ts, method, runtime, args)
     report = None
     if precision == "single":
-        from .accuracy import standard_report
+        from .codegen.accuracy import standard_report
 
         report = standard_report(model, filt, "single")     # what single precision costs, stated in the header
     return out, generated_files(filt, name, langs, precision=precision, accuracy=report)

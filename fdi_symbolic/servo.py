@@ -523,7 +523,7 @@ def _c_simulator(p: ServoParams, Ts: float):
 
     import casadi as ca
 
-    from .codegen import _compiler, compile_cached
+    from .codegen.compiled import _compiler, compile_cached
 
     cc = _compiler()
     if cc is None:

@@ -239,7 +239,7 @@ def test_failed_emit_leaves_previous_output(filt, tmp_path, monkeypatch):
     out = tmp_path / "keep"
     emit(filt, out, "servo4")
     before = {p.name: p.read_bytes() for p in out.iterdir()}
-    import fdi_symbolic.codegen as cg
+    import fdi_symbolic.codegen.generate as cg
 
     def boom(*a, **k):
         raise RuntimeError("disk full")
@@ -333,7 +333,7 @@ def test_compile_cache_never_changes_an_existing_folders_mode(tmp_path, monkeypa
     """FDI_SYMBOLIC_CACHE naming an existing folder others may use: a private subfolder inside it, its mode kept."""
     import stat
 
-    from fdi_symbolic.codegen import _private_cache, compile_cached
+    from fdi_symbolic.codegen.compiled import _private_cache, compile_cached
 
     shared = tmp_path / "shared"
     shared.mkdir()

@@ -25,7 +25,8 @@ from hypothesis import strategies as st
 
 from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
 from fdi_symbolic.cli import main
-from fdi_symbolic.codegen import CompiledFilter, _identifiers, emit, safe_name
+from fdi_symbolic.codegen import CompiledFilter, emit, safe_name
+from fdi_symbolic.codegen.names import _identifiers
 from fdi_symbolic.errors import CodegenError, FDIError, ModelError, ParseError, SimulationError, StabilityWarning
 from fdi_symbolic.evaluate import Scenario, run_campaign
 from fdi_symbolic.files import read_text
@@ -173,7 +174,7 @@ def test_outputs_replace_planted_links_and_never_write_through_them(tmp_path, ca
 
         raw = re.compile(r"\.write_text\(|\.write_bytes\(|\bopen\([^)]*[\"'][wax]b?\+?[\"']|savefig\((?!buf\b)"
                          r"|(?<!def )\bto_csv\((?!index=|self)|np\.save|json\.dump\(|shutil\.copy")
-        bad = [f"{p.relative_to(ROOT)}:{k}: {line.strip()}" for p in [*(ROOT / "fdi_symbolic").glob("*.py"),
+        bad = [f"{p.relative_to(ROOT)}:{k}: {line.strip()}" for p in [*(ROOT / "fdi_symbolic").rglob("*.py"),
                                                                       *(ROOT / "bench").glob("*.py")]
                if p.name != "files.py" for k, line in enumerate(p.read_text().splitlines(), 1)
                if raw.search(line.split("#")[0]) and ">>>" not in line]
@@ -576,7 +577,7 @@ def test_runtime_parameters_checked_for_sign_and_stability(tmp_path):
 
 @pytest.mark.parametrize("seed", range(6))
 def test_schur_test_agrees_with_roots(tmp_path, seed):
-    from fdi_symbolic.codegen import _PY_SCHUR
+    from fdi_symbolic.codegen.python import _PY_SCHUR
 
     ns: dict = {}
     exec(_PY_SCHUR, ns)  # the function the generated modules carry

@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
-from fdi_symbolic.accuracy import measure_precision, precision_record, standard_report
 from fdi_symbolic.cli import main
 from fdi_symbolic.codegen import CompiledFilter, c_source, emit, python_source
+from fdi_symbolic.codegen.accuracy import measure_precision, precision_record, standard_report
+from fdi_symbolic.codegen.precision import check_precision, delta_form, float32_literal
 from fdi_symbolic.errors import CodegenError, ModelError
-from fdi_symbolic.precision import check_precision, delta_form, float32_literal
 
 ROOT = Path(__file__).resolve().parent.parent
 CC = shutil.which("cc") or shutil.which("gcc")

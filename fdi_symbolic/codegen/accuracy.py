@@ -7,6 +7,10 @@ reports the worst difference of each residual, absolute and as a fraction of its
 samples with its inputs stepping between random levels of their declared range, the declared sensor noise, and a
 sensor offset on every output in turn, so the residuals see steps, noise and faults.
 
+Owns: measured accuracy of generated code.  May import: the generic layers below codegen (:mod:`fdi_symbolic.plant`,
+:mod:`fdi_symbolic.injection`, :mod:`fdi_symbolic.model`, ...) and the codegen modules before it
+(``precision``, ``compiled``); the package's ``__init__`` does not import it.
+
 Examples
 --------
 >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
@@ -26,13 +30,13 @@ from typing import Any
 
 import numpy as np
 
-from .codegen import CompiledFilter
-from .errors import CodegenError
-from .injection import SensorOffset
-from .model import DEFAULT_SIGNAL_LIMIT, TransferMatrixModel
-from .plant import simulate_model
+from ..errors import CodegenError
+from ..injection import SensorOffset
+from ..model import DEFAULT_SIGNAL_LIMIT, TransferMatrixModel
+from ..plant import simulate_model
+from ..realize import DiscreteResidualFilter
+from .compiled import CompiledFilter
 from .precision import check_precision
-from .realize import DiscreteResidualFilter
 
 __all__ = ["PrecisionReport", "calibrated_record", "measure_precision", "precision_record", "settling_samples",
            "standard_report"]
@@ -191,6 +195,7 @@ def calibrated_record(model: TransferMatrixModel, filt: DiscreteResidualFilter, 
                            "overflows double precision at its parameter values; rescale the model's units")
     ok[: min(settling_samples(filt), n // 4)] = False
     R = CompiledFilter(filt).run(Z)
+    # TODO(integrator): use thresholds.<rule> (the one margin x max rule of fdi_symbolic.thresholds, issue 21 H2)
     th = margin * np.max(np.abs(R[ok]), axis=0)
     return Z, np.where(th > 0, th, 1.0), R
 

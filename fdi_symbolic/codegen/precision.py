@@ -9,7 +9,9 @@ Two more things matter in single precision: an input entering with equal and opp
 compares two sensors) is subtracted before it is multiplied (see :func:`fdi_symbolic.realize.affine_terms`), and the delta form's
 addition ``x + d`` loses ``u |x|`` per sample, a bias that the filter integrates over its time constant; the
 ``compensated`` form (the default in single precision) carries that rounding error to the next sample (Kahan's
-compensated summation).  :mod:`fdi_symbolic.accuracy` measures what each form costs on long records.
+compensated summation).  :mod:`fdi_symbolic.codegen.accuracy` measures what each form costs on long records.
+
+Owns: precision and form of generated code.  May import: :mod:`fdi_symbolic.errors` and :mod:`fdi_symbolic.realize`.
 
 Examples
 --------
@@ -30,8 +32,8 @@ import math
 import numpy as np
 import sympy as sp
 
-from .errors import CodegenError
-from .realize import DiscreteResidualFilter
+from ..errors import CodegenError
+from ..realize import DiscreteResidualFilter
 
 __all__ = ["PRECISIONS", "FORMS", "check_precision", "float32_literal", "delta_form"]
 

@@ -1,0 +1,153 @@
+"""The generated set of files: :func:`generated_files` (``<name>.c``, ``<name>.h``, ``<name>.py`` and
+``manifest.json`` as texts) and :func:`emit`, which writes them into a folder as one set, atomically.
+
+Owns: which files a generation makes and the manifest.  May import: :mod:`fdi_symbolic.errors`,
+:mod:`fdi_symbolic.files`, :mod:`fdi_symbolic.realize` and the codegen emitters (``names``, ``structure``, ``c``,
+``python``, ``thresholds``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+from ..errors import CodegenError
+from ..files import write_files
+from ..realize import DiscreteResidualFilter
+from .c import c_header, c_source
+from .names import safe_name
+from .python import python_source
+from .structure import _check_filter, _check_form, pole_rule
+from .thresholds import _c_thresholds, _py_thresholds, _threshold_spec
+
+__all__ = ["LANGS", "emit", "generated_files"]
+
+LANGS = ("c", "python")
+
+
+def _manifest(filt: DiscreteResidualFilter, name: str, files: dict[str, str], extra: dict | None = None) -> str:
+    import casadi as ca
+
+    design = filt.design
+    info = {
+        "name": name,
+        "generator": "fdi-symbolic",
+        "casadi": ca.__version__,
+        "model": filt.name,
+        "inputs": list(filt.inputs),
+        "residuals": list(filt.residuals),
+        "parameters": {k: float(v) for k, v in filt.params.items()},
+        "runtime_parameters": list(filt.runtime_parameters),
+        "Ts": float(filt.Ts),
+        "method": filt.method,
+        "nx": filt.nx, "nz": filt.nz, "nr": filt.nr,
+        "A": filt.A.tolist(), "B": filt.B.tolist(), "C": filt.C.tolist(), "D": filt.D.tolist(),
+        **(extra or {}),
+        "sha256": {k: hashlib.sha256(v.encode()).hexdigest() for k, v in sorted(files.items())},
+    }
+    if design is not None:
+        info["residual_equations"] = [f"{e.lhs} = {e.rhs}" for e in design.residual_equations()]
+        info["faults"] = list(design.faults)
+        info["signature"] = design.signature.to_dict()
+        info["signature_table"] = design.signature.table().splitlines()
+        info["normalize"] = design.normalize
+        info["pole_rule"] = pole_rule(filt)
+    return json.dumps(info, indent=2, sort_keys=False) + "\n"
+
+
+def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | None = None,
+         langs: Iterable[str] = LANGS, thresholds: Any = None, envelope: Any = None, precision: str = "double",
+         form: str | None = None, accuracy: Any = None) -> list[Path]:
+    """Write the generated filter into *outdir* as one set, atomically; return the written paths.
+
+    The files (:func:`generated_files`) are staged as hidden temporary files and swapped in together: a failure
+    part-way restores the files already replaced, so *outdir* holds the previous set or the new one, never a mix.
+
+    Parameters
+    ----------
+    filt : DiscreteResidualFilter
+    outdir : path
+        Target folder (created if needed).  Only ``<name>.c``, ``<name>.h``, ``<name>.py`` and ``manifest.json``
+        are replaced, each atomically; other files in the folder are left alone.
+    name : str, optional
+        Identifier for files and C symbols (default: the model name).
+    langs : iterable of {"c", "python"}
+    thresholds : sequence of float, optional
+        Noise thresholds (one per residual): with them the code also computes the robust thresholds
+        ``J = thresholds + model-error bound`` sample by sample (C ``<name>_thresholds``, Python ``Thresholds``).
+    envelope : ModelErrorBound or ModelErrorEnvelope, optional
+        The model-error bound: :class:`fdi_symbolic.modelerror.ModelErrorBound` (from z, provable over the declared
+        box) or :class:`fdi_symbolic.thresholds.ModelErrorEnvelope` (from the inputs, sampled); without it
+        J = thresholds.
+    precision : {"double", "single"}
+        The arithmetic of the C code (``float`` everywhere in single precision) and of the Python module (numpy
+        float32 in single precision, bit for bit the C code's).
+    form : {"direct", "delta", "compensated"}, optional
+        The realization the code computes (default: compensated in single, direct in double precision; see
+        :mod:`fdi_symbolic.precision`).
+    accuracy : PrecisionReport, optional
+        The measured cost of the precision (:func:`fdi_symbolic.accuracy.measure_precision`): stated in the header
+        and the manifest.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+    >>> [p.name for p in emit(f, pathlib.Path(tempfile.mkdtemp()) / "s", "servo", langs=("python",))]
+    ['servo.py', 'manifest.json']
+    """
+    return write_files(outdir, generated_files(filt, name, langs, thresholds, envelope, precision, form, accuracy),
+                       CodegenError)
+
+
+def generated_files(filt: DiscreteResidualFilter, name: str | None = None, langs: Iterable[str] = LANGS,
+                    thresholds: Any = None, envelope: Any = None, precision: str = "double", form: str | None = None,
+                    accuracy: Any = None) -> dict[str, str]:
+    """The files :func:`emit` writes, as ``{file name: text}``, without writing anything (same arguments).
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+    >>> list(generated_files(f, "servo", langs=("c",)))
+    ['servo.c', 'servo.h', 'manifest.json']
+    """
+    _check_filter(filt)
+    name = safe_name(filt.name if name is None else name)
+    langs = tuple(langs)
+    bad = [x for x in langs if x not in LANGS]
+    if bad or not langs:
+        raise CodegenError(f"langs must be a non-empty subset of {list(LANGS)}, got {list(langs)}")
+    precision, form = _check_form(filt, precision, form)
+    spec = _threshold_spec(filt, thresholds, envelope)
+    if accuracy is not None and not (hasattr(accuracy, "lines") and getattr(accuracy, "form", None) == form
+                                     and getattr(accuracy, "precision", None) == precision):
+        raise CodegenError(f"accuracy must be the PrecisionReport of this precision ({precision}) and form ({form})")
+    note = "\n".join(accuracy.lines()) if accuracy is not None else ""
+    files: dict[str, str] = {}
+    if "c" in langs:
+        c_text, h_text = c_source(filt, name, precision, form), c_header(filt, name, precision, form, note)
+        if spec is not None:
+            c_th, h_th = _c_thresholds(spec, name, precision)
+            c_text += c_th
+            end = f"\n#ifdef __cplusplus\n}}\n#endif\n\n#endif /* {name.upper()}_H */\n"
+            h_text = h_text[: -len(end)] + h_th + end if h_text.endswith(end) else h_text + h_th
+        files[f"{name}.c"] = c_text
+        files[f"{name}.h"] = h_text
+    if "python" in langs:
+        files[f"{name}.py"] = (python_source(filt, name, precision, form)
+                               + (_py_thresholds(spec, precision) if spec is not None else ""))
+    measured = None if accuracy is None else {
+        "samples": accuracy.samples,
+        "thresholds": {r: float(f"{v:.3g}") for r, v in zip(filt.residuals, accuracy.thresholds)},
+        "worst_fraction_of_threshold_at_most": {r: v for r, v in zip(filt.residuals, accuracy.bounds())}}
+    files["manifest.json"] = _manifest(filt, name, files, {"precision": precision, "form": form,
+                                                           "measured_precision": measured})
+    return files
