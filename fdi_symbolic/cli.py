@@ -21,7 +21,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .codegen import LANGS, generated_files
-from .codegen.precision import PRECISIONS
+from .codegen.precision import PRECISIONS, check_precision
 from .design import design_structured_residuals
 from .errors import CodegenError, DesignError, FDIError
 from .files import writable_dir, write_file_sets, write_files
@@ -419,10 +419,8 @@ def codegen_filter(model: TransferMatrixModel, Ts: float | None = None, method: 
     Ts = float(cfg.get("Ts", 0.001)) if Ts is None else Ts
     method = cfg.get("method", "tustin") if method is None else method
     runtime = bool(cfg.get("runtime_parameters", False)) and not params if runtime is None else runtime
-    precision = getattr(args, "precision", None) or cfg.get("precision", "double")
-    if precision not in PRECISIONS:
-        raise FDIError(f"precision must be one of {list(PRECISIONS)} ([codegen] precision or --precision), "
-                       f"got {precision!r}")
+    precision, _ = check_precision(getattr(args, "precision", None) or cfg.get("precision", "double"),
+                                   where="[codegen] precision or --precision")
     if runtime:         # before any design: refused at once, not after the design's seconds
         _check_single_runtime(precision, [p.name for p in model.parameters])
     design = design_structured_residuals(model, **_cli_options(model, args or argparse.Namespace()))

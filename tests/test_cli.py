@@ -181,3 +181,19 @@ def test_design_prints_practical_detectability(capsys, tmp_path):
     assert "practical detectability: not judged (no sample time" in capsys.readouterr().out
     assert main(["design", str(bare), "--Ts", "0.01"]) == 0
     assert "not judged (no sensor noise declared)" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("precision", ["half", "float", 32])
+def test_codegen_precision_is_checked_by_the_one_precision_check(precision):
+    """codegen_filter checks the precision with codegen.precision.check_precision: the same CodegenError as
+    emit() and CompiledFilter, naming where the precision came from."""
+    import argparse
+
+    from fdi_symbolic import TransferMatrixModel
+    from fdi_symbolic.cli import codegen_filter
+    from fdi_symbolic.errors import CodegenError
+
+    m = TransferMatrixModel.from_file("models/three_tank.toml")
+    with pytest.raises(CodegenError, match=r"precision must be one of \['double', 'single'\] \(\[codegen\] precision "
+                                           rf"or --precision\), got {precision!r}"):
+        codegen_filter(m, args=argparse.Namespace(precision=precision))

@@ -43,9 +43,16 @@ PRECISIONS = ("double", "single")
 FORMS = ("direct", "delta", "compensated")
 
 
-def check_precision(precision: object, form: object = None) -> tuple[str, str]:
+def check_precision(precision: object, form: object = None, where: str = "") -> tuple[str, str]:
     """Validated ``(precision, form)``; the form defaults to ``compensated`` in single and ``direct`` in double
-    precision.
+    precision.  The one check of a precision (the CLI's ``--precision`` and ``[codegen] precision`` included).
+
+    Parameters
+    ----------
+    precision : {"double", "single"}
+    form : {"direct", "delta", "compensated"}, optional
+    where : str
+        Where the precision came from, named in the error (e.g. ``"--precision"``); empty: not named.
 
     Examples
     --------
@@ -53,7 +60,8 @@ def check_precision(precision: object, form: object = None) -> tuple[str, str]:
     ('single', 'compensated')
     """
     if precision not in PRECISIONS:
-        raise CodegenError(f"precision must be one of {list(PRECISIONS)}, got {precision!r}")
+        src = f" ({where})" if where else ""
+        raise CodegenError(f"precision must be one of {list(PRECISIONS)}{src}, got {precision!r}")
     if form is None:
         form = "compensated" if precision == "single" else "direct"
     if form not in FORMS:
