@@ -341,6 +341,49 @@ long {name}_run({R} *x, const {R} *Z, long n, const {R} *p, {R} *R)
 """
 
 
+def _c_params_struct(filt: DiscreteResidualFilter, names: list[str], precision: str) -> tuple[str, str, str]:
+    """(fields of ``<name>_params``, its default initializer, the ``<math.h>`` include where a default is NaN)."""
+    R, F, _ = _c_real(precision)
+    ident = _identifiers(names, ("unused",))
+    fields = "\n".join(f"    {R} {ident[k]};" + (f"   /* {k} */" if ident[k] != k else "") for k in names) \
+        or f"    {R} unused;"
+    values = [filt.params.get(k, float("nan")) for k in names]
+    init = ", ".join(_c_num(v, precision) for v in values) or f"0.0{F}"
+    math_h = "#include <math.h>   /* NAN: runtime parameters without a default value */\n\n" \
+        if any(v != v for v in values) else ""
+    return fields, init, math_h
+
+
+def _c_parameter_docs(filt: DiscreteResidualFilter, name: str, names: list[str],
+                      runtime: bool) -> tuple[int, int, str, str, str]:
+    """(NC, NP, the header's lines on the parameters, the declaration of ``<name>_coefficients`` or "", what the
+    parameter struct's values are)."""
+    N = name.upper()
+    if not runtime:
+        return 0, 0, f" * The parameters are baked into the code ({N}_NP = 0): pass p = NULL.", "", \
+            "the values baked into the code"
+    pdoc = (f" * Runtime parameters p = [{', '.join(names)}] ({N}_NP values, the fields of {name}_params in order):\n"
+            f" * pass p (an array, or a {name}_params cast to const double *), or NULL for the defaults.\n"
+            f" * {name}_run evaluates the coefficients once per call, {name}_step on every call.")
+    extra = (f"\n/* The {N}_NC non-zero coefficients of [A B; C D] for parameters p (NULL: defaults).\n"
+             f" * Returns 0; 2 when a parameter or a coefficient is not finite; 3 when a parameter declared\n"
+             f" * positive in the model is not; 4 when the filter would be unstable for these parameters\n"
+             f" * (Schur-Cohn-Jury test of det(zI - A)). {name}_step returns the same code and {name}_run\n"
+             f" * returns n (r set to NaN) when the coefficients are refused. */\n"
+             f"int {name}_coefficients(const double *p, double *c);\n")
+    return len(filt.coefficient_entries()), len(names), pdoc, extra, "defaults of the runtime parameters"
+
+
+def _c_law(form: str) -> str:
+    """The filter's law in the header's comment, for a form."""
+    if form == "compensated":
+        return ("x[k+1] = x[k] + ((A - I) x[k] + B z[k]) (delta form; the addition carries its rounding error, Kahan),\n"
+                " * r[k] = C x[k] + D z[k]")
+    if form == "delta":
+        return "x[k+1] = x[k] + ((A - I) x[k] + B z[k]) (delta form),  r[k] = C x[k] + D z[k]"
+    return "x[k+1] = A x[k] + B z[k],  r[k] = C x[k] + D z[k]"
+
+
 def c_header(filt: DiscreteResidualFilter, name: str, precision: str = "double", form: str | None = None,
              accuracy: str = "") -> str:
     """The hand-readable header ``<name>.h`` (*accuracy*: lines on the rounding error, written into its comment).
@@ -360,40 +403,11 @@ def c_header(filt: DiscreteResidualFilter, name: str, precision: str = "double",
     N = name.upper()
     runtime = bool(filt.runtime_parameters)
     names = list(filt.runtime_parameters) if runtime else list(filt.params)
-    ident = _identifiers(names, ("unused",))
-    fields = "\n".join(f"    {R} {ident[k]};" + (f"   /* {k} */" if ident[k] != k else "") for k in names) \
-        or f"    {R} unused;"
-    values = [filt.params.get(k, float("nan")) for k in names]
-    init = ", ".join(_c_num(v, precision) for v in values) or f"0.0{F}"
-    math_h = "#include <math.h>   /* NAN: runtime parameters without a default value */\n\n" \
-        if any(v != v for v in values) else ""
+    fields, init, math_h = _c_params_struct(filt, names, precision)
     zdoc = ", ".join(filt.inputs)
     rdoc = ", ".join(filt.residuals)
-    if runtime:
-        nc = len(filt.coefficient_entries())
-        np_ = len(names)
-        pdoc = (f" * Runtime parameters p = [{', '.join(names)}] ({N}_NP values, the fields of {name}_params in order):\n"
-                f" * pass p (an array, or a {name}_params cast to const double *), or NULL for the defaults.\n"
-                f" * {name}_run evaluates the coefficients once per call, {name}_step on every call.")
-        extra = (f"\n/* The {N}_NC non-zero coefficients of [A B; C D] for parameters p (NULL: defaults).\n"
-                 f" * Returns 0; 2 when a parameter or a coefficient is not finite; 3 when a parameter declared\n"
-                 f" * positive in the model is not; 4 when the filter would be unstable for these parameters\n"
-                 f" * (Schur-Cohn-Jury test of det(zI - A)). {name}_step returns the same code and {name}_run\n"
-                 f" * returns n (r set to NaN) when the coefficients are refused. */\n"
-                 f"int {name}_coefficients(const double *p, double *c);\n")
-        what = "defaults of the runtime parameters"
-    else:
-        nc = np_ = 0
-        pdoc = f" * The parameters are baked into the code ({N}_NP = 0): pass p = NULL."
-        extra = ""
-        what = "the values baked into the code"
-    if form == "compensated":
-        law = ("x[k+1] = x[k] + ((A - I) x[k] + B z[k]) (delta form; the addition carries its rounding error, Kahan),\n"
-               " * r[k] = C x[k] + D z[k]")
-    elif form == "delta":
-        law = "x[k+1] = x[k] + ((A - I) x[k] + B z[k]) (delta form),  r[k] = C x[k] + D z[k]"
-    else:
-        law = "x[k+1] = A x[k] + B z[k],  r[k] = C x[k] + D z[k]"
+    nc, np_, pdoc, extra, what = _c_parameter_docs(filt, name, names, runtime)
+    law = _c_law(form)
     prec = ("single precision (IEEE binary32 float): every array, constant and operation is float"
             if precision == "single" else "double precision")
     acc = "".join(f" * {line}\n" if line else " *\n" for line in accuracy.splitlines())
