@@ -174,6 +174,86 @@ def _rows(Z):
     return [_sample(row, f"row {k} of Z") for k, row in enumerate(rows)]'''
 
 
+def _py_coefficients_fn(filt: DiscreteResidualFilter) -> tuple[tuple, list[str], str]:
+    """For a filter with runtime parameters: (A, B, C, D with coefficient names ``c<k>`` at the non-zero entries,
+    those names, the module's ``coefficients``, ``stability_factors``, ``POSITIVE``, Schur test and ``_checked``)."""
+    import sympy as sp
+
+    pnames = list(filt.runtime_parameters)
+    entries = filt.coefficient_entries()
+    g = _coefficient_grid(filt, lambda k: f"c{k}")
+    symmats = dict(zip("ABCD", filt.symbolic))
+    ident = _identifiers(pnames, [f"c{k}" for k in range(len(entries))] + ["a"])
+    rename = {sym: sp.Symbol(ident[sym.name]) for M in filt.symbolic for sym in M.free_symbols}
+
+    def code(e) -> str:
+        return sp.pycode(sp.sympify(e).xreplace(rename))
+    exprs = [code(symmats[m][i, j]) for m, i, j in entries]
+    cnames = [f"c{k}" for k in range(len(entries))]
+    comma = "," if len(exprs) == 1 else ""
+    args = ", ".join(ident[n] for n in pnames)
+    factors = _stability_factors(filt)
+    cp = ["(" + "".join(code(a) + ", " for a in f) + ")" for f in factors]
+    coeff_fn = (f"\n\n\ndef coefficients({args}):\n"
+                f'    """The non-zero coefficients of [A B; C D] for these parameter values (in PARAMETERS order)."""\n'
+                f"    return ({', '.join(exprs)}{comma})\n"
+                f"\n\ndef stability_factors({args}):\n"
+                f'    """The parameter-dependent square-free factors of det(zI - A), monic: (a0, a1, ...) for\n'
+                f'    z^n + a0 z^(n-1) + ... (factors without parameters were checked when the code was generated)."""\n'
+                f"    return ({', '.join(cp)}{',' if len(cp) == 1 else ''})\n"
+                f"\n\nPOSITIVE = {tuple(pnames[k] for k in _positive_indices(filt))!r}\n"
+                + _PY_SCHUR + _PY_CHECKED)
+    return (g["A"], g["B"], g["C"], g["D"]), cnames, coeff_fn
+
+
+def _py_state_update(xs: list[str], xexpr: list[str], form: str, indent: str) -> str:
+    """The Python lines that store the new state (in the compensated form x + d with Kahan's carries e<i>)."""
+    nx = len(xs)
+    if not nx:
+        return ""
+    if form != "compensated":
+        return f"{indent}{', '.join(xs)}{',' if nx == 1 else ''} = {', '.join(xexpr)}{',' if nx == 1 else ''}\n"
+    ds = [f"d{i}" for i in range(nx)]
+    out = f"{indent}{', '.join(ds)}{',' if nx == 1 else ''} = {', '.join(xexpr)}{',' if nx == 1 else ''}\n"
+    for i in range(nx):
+        out += f"{indent}y = d{i} - e{i}; s = x{i} + y; e{i} = (s - x{i}) - y; x{i} = s\n"
+    return out
+
+
+def _py_schedule(cnames: list[str], runtime: bool) -> dict[str, str]:
+    """The pieces of ``step`` and ``run`` that load the coefficients: fixed (``self.c``), or with runtime parameters
+    also those of one sample (``p``) or of every row (``P``)."""
+    cload = f"        {', '.join(cnames)}{',' if len(cnames) == 1 else ''} = self.c\n" if cnames else ""
+    if not runtime:
+        return {"at_fn": "", "p_arg": "", "P_arg": "", "p_doc": "", "P_doc": "", "c_row": "", "cload_step": "",
+                "cload_run": cload, "row_var": "row in rows"}
+    ct = f"{', '.join(cnames)}{',' if len(cnames) == 1 else ''}"
+    return {
+        "at_fn": _PY_AT,
+        "p_arg": ", p=None", "P_arg": ", P=None",
+        "p_doc": ("\n\n        p: this sample's parameters (NP values in PARAMETERS order, or a mapping name -> value; the "
+                  "others\n        as constructed), as the C code's _step(x, z, p, r); None: those given at construction."),
+        "P_doc": ("\n\n        P: the parameters of each sample (N rows of NP values in PARAMETERS order), all checked "
+                  "first; None: those\n        given at construction."),
+        "cload_step": f"        {ct} = self.c if p is None else self._at(p)\n",
+        "cload_run": "        coeffs = [self.c] * len(rows) if P is None else self._schedule(P, len(rows))\n",
+        "row_var": "row, cs in zip(rows, coeffs)",
+        "c_row": f"            {ct} = cs\n",
+    }
+
+
+def _py_precision(single: bool) -> tuple[str, str, str, str, str]:
+    """(the module docstring's line on precision, its imports, how a sample value is converted, the zero, the dtype of
+    run()'s numpy result) of a precision."""
+    if single:
+        prec = ("Single precision: every value is a numpy float32 and every operation that of the generated C, in "
+                "its order,\nso the results are those of the C code bit for bit (this module needs numpy).\n")
+        imports = "from math import isfinite, nan\nfrom numbers import Real\n\nfrom numpy import float32 as F\n"
+        return prec, imports, "F(v)", "F(0.0)", "numpy.float32"
+    prec = "Needs only the standard library; numpy arrays are accepted by run() and returned as numpy arrays.\n"
+    return prec, "from math import isfinite, nan\nfrom numbers import Real\n", "float(v)", "0.0", "float"
+
+
 def python_source(filt: DiscreteResidualFilter, name: str, precision: str = "double", form: str | None = None) -> str:
     """A standalone Python module (standard library only) with ``ResidualFilter``.
 
@@ -188,8 +268,6 @@ def python_source(filt: DiscreteResidualFilter, name: str, precision: str = "dou
     >>> "class ResidualFilter" in python_source(f, "servo")
     True
     """
-    import sympy as sp
-
     _check_filter(filt)
     name = safe_name(name)
     precision, form = _check_form(filt, precision, form)
@@ -201,32 +279,8 @@ def python_source(filt: DiscreteResidualFilter, name: str, precision: str = "dou
     zs = [f"z{i}" for i in range(nz)]
     pnames = list(filt.runtime_parameters)
     if runtime:
-        entries = filt.coefficient_entries()
-        g = _coefficient_grid(filt, lambda k: f"c{k}")
-        A, B, C, D = g["A"], g["B"], g["C"], g["D"]
-        symmats = dict(zip("ABCD", filt.symbolic))
-        ident = _identifiers(pnames, [f"c{k}" for k in range(len(entries))] + ["a"])
-        rename = {sym: sp.Symbol(ident[sym.name]) for M in filt.symbolic for sym in M.free_symbols}
-
-        def code(e) -> str:
-            return sp.pycode(sp.sympify(e).xreplace(rename))
-        exprs = [code(symmats[m][i, j]) for m, i, j in entries]
-        cnames = [f"c{k}" for k in range(len(entries))]
-        comma = "," if len(exprs) == 1 else ""
-        args = ", ".join(ident[n] for n in pnames)
-        factors = _stability_factors(filt)
-        cp = ["(" + "".join(code(a) + ", " for a in f) + ")" for f in factors]
-        coeff_fn = (f"\n\n\ndef coefficients({args}):\n"
-                    f'    """The non-zero coefficients of [A B; C D] for these parameter values (in PARAMETERS order)."""\n'
-                    f"    return ({', '.join(exprs)}{comma})\n"
-                    f"\n\ndef stability_factors({args}):\n"
-                    f'    """The parameter-dependent square-free factors of det(zI - A), monic: (a0, a1, ...) for\n'
-                    f'    z^n + a0 z^(n-1) + ... (factors without parameters were checked when the code was generated)."""\n'
-                    f"    return ({', '.join(cp)}{',' if len(cp) == 1 else ''})\n"
-                    f"\n\nPOSITIVE = {tuple(pnames[k] for k in _positive_indices(filt))!r}\n"
-                    + _PY_SCHUR + _PY_CHECKED)
-        init = _PY_INIT_RUNTIME
-        pdoc = f"Runtime parameters {pnames} (defaults in PARAMS)."
+        (A, B, C, D), cnames, coeff_fn = _py_coefficients_fn(filt)
+        init, pdoc = _PY_INIT_RUNTIME, f"Runtime parameters {pnames} (defaults in PARAMS)."
     else:
         A, B, C, D = (M.tolist() for M in (filt.A, filt.B, filt.C, filt.D))
         cnames, coeff_fn, init = [], "", _PY_INIT_BAKED
@@ -240,48 +294,16 @@ def python_source(filt: DiscreteResidualFilter, name: str, precision: str = "dou
     xt = ", ".join(xs + es) + ("," if nx + len(es) == 1 else "")
     fin = " and ".join(f"isfinite({z})" for z in zs)
     rtuple = "(" + ", ".join(rexpr) + ("," if nr == 1 else "") + ")"
-
-    def update(indent: str) -> str:
-        if not nx:
-            return ""
-        if form != "compensated":
-            return f"{indent}{', '.join(xs)}{',' if nx == 1 else ''} = {', '.join(xexpr)}{',' if nx == 1 else ''}\n"
-        ds = [f"d{i}" for i in range(nx)]
-        out = f"{indent}{', '.join(ds)}{',' if nx == 1 else ''} = {', '.join(xexpr)}{',' if nx == 1 else ''}\n"
-        for i in range(nx):
-            out += f"{indent}y = d{i} - e{i}; s = x{i} + y; e{i} = (s - x{i}) - y; x{i} = s\n"
-        return out
-    xupd = update("            ")
-    xupd_step = update("        ")
+    xupd = _py_state_update(xs, xexpr, form, "            ")
+    xupd_step = _py_state_update(xs, xexpr, form, "        ")
     xload = f"        {xt} = self.x\n" if nx else ""
     xstore = f"        self.x = [{', '.join(xs + es)}]\n" if nx else ""
-    cload = f"        {', '.join(cnames)}{',' if len(cnames) == 1 else ''} = self.c\n" if cnames else ""
-    if runtime:
-        ct = f"{', '.join(cnames)}{',' if len(cnames) == 1 else ''}"
-        at_fn = _PY_AT
-        p_arg, P_arg = ", p=None", ", P=None"
-        p_doc = ("\n\n        p: this sample's parameters (NP values in PARAMETERS order, or a mapping name -> value; the "
-                 "others\n        as constructed), as the C code's _step(x, z, p, r); None: those given at construction.")
-        P_doc = ("\n\n        P: the parameters of each sample (N rows of NP values in PARAMETERS order), all checked first; "
-                 "None: those\n        given at construction.")
-        cload_step = f"        {ct} = self.c if p is None else self._at(p)\n"
-        cload_run = "        coeffs = [self.c] * len(rows) if P is None else self._schedule(P, len(rows))\n"
-        row_var = "row, cs in zip(rows, coeffs)"
-        c_row = f"            {ct} = cs\n"
-    else:
-        at_fn, p_arg, P_arg, p_doc, P_doc, c_row = "", "", "", "", "", ""
-        cload_step, cload_run, row_var = "", cload, "row in rows"
+    sched = _py_schedule(cnames, runtime)
+    at_fn, p_arg, P_arg, p_doc, P_doc = sched["at_fn"], sched["p_arg"], sched["P_arg"], sched["p_doc"], sched["P_doc"]
+    cload_step, cload_run, row_var, c_row = sched["cload_step"], sched["cload_run"], sched["row_var"], sched["c_row"]
     params = {k: float(v) for k, v in filt.params.items()}
     law = ("x[k+1] = x[k] + ((A - I) x[k] + B z[k]) (delta form)" if form == "delta" else "x[k+1] = A x[k] + B z[k]")
-    if single:
-        prec = ("Single precision: every value is a numpy float32 and every operation that of the generated C, in "
-                "its order,\nso the results are those of the C code bit for bit (this module needs numpy).\n")
-        imports = "from math import isfinite, nan\nfrom numbers import Real\n\nfrom numpy import float32 as F\n"
-        conv, zero, rdtype = "F(v)", "F(0.0)", "numpy.float32"
-    else:
-        prec = "Needs only the standard library; numpy arrays are accepted by run() and returned as numpy arrays.\n"
-        imports = "from math import isfinite, nan\nfrom numbers import Real\n"
-        conv, zero, rdtype = "float(v)", "0.0", "float"
+    prec, imports, conv, zero, rdtype = _py_precision(single)
     return f'''"""Residual filter '{name}' generated by fdi-symbolic from model '{filt.name}'. Do not edit.
 
 {law},  r[k] = C x[k] + D z[k],  Ts = {_num(filt.Ts)} s ({filt.method}).
