@@ -689,3 +689,66 @@ def test_single_precision_with_runtime_parameters_is_refused_before_the_design(t
                  "--out", str(tmp_path / "g")]) == 2
     err = capsys.readouterr().err
     assert "single precision needs the parameters baked in" in err and "'vx'" in err
+
+
+def test_tidy_casadi_is_the_one_rewriter_of_casadi_c(tmp_path):
+    """codegen.c.tidy_casadi: warning-free kernels, inlined kernels, and (what the servo simulator needs) CasADi's
+    helpers static inline with fmin/fmax as comparisons; the rewritten code still compiles."""
+    import shutil
+    import subprocess
+
+    import casadi as ca
+
+    from fdi_symbolic.codegen import tidy_casadi
+
+    x = ca.SX.sym("x", 2)
+    cg = ca.CodeGenerator("k", {"with_header": False, "casadi_real": "double", "casadi_int": "long long int",
+                                "with_mem": False})
+    cg.add(ca.Function("f", [x], [ca.fmax(x[0], x[1]) + ca.fmin(x[0], 0.1) * ca.fabs(x[1])]))
+    raw = cg.dump()
+    code = tidy_casadi(raw, kernels=1, helpers=True, finite_minmax=True)
+    assert "(void)arg; (void)res; (void)iw; (void)w; (void)mem;" in code
+    assert "static inline int casadi_f0(" in code and "static int casadi_f0(" not in code
+    assert "static inline casadi_real casadi_fmax(" in code and "return x>y ? x : y;" in code
+    assert "return fmin(x, y);" not in code
+    assert tidy_casadi(raw) == tidy_casadi(raw, "double", kernels=0)       # defaults: only the warning fixes
+    assert "static int casadi_f0(" in tidy_casadi(raw)
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc:
+        (tmp_path / "k.c").write_text(code)
+        subprocess.run([cc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-c", str(tmp_path / "k.c"), "-o",
+                        str(tmp_path / "k.o")], check=True, capture_output=True)
+
+
+@pytest.mark.parametrize("args, kwargs, match", [
+    ((b"code",), {}, "code must be CasADi's generated C as a str, got bytes"),
+    (("code", "half"), {}, r"precision must be one of \['double', 'single'\], got 'half'"),
+    (("code",), {"kernels": -1}, "kernels must be a count of kernels"),
+    (("code",), {"kernels": True}, "kernels must be a count of kernels"),
+    (("code",), {"kernels": 1}, "unexpected CasADi code layout"),
+])
+def test_tidy_casadi_validates_its_input(args, kwargs, match):
+    from fdi_symbolic.codegen import tidy_casadi
+    from fdi_symbolic.errors import CodegenError
+
+    with pytest.raises(CodegenError, match=match):
+        tidy_casadi(*args, **kwargs)
+
+
+def test_old_codegen_import_paths_forward_to_the_package():
+    """fdi_symbolic.precision and fdi_symbolic.accuracy forward to fdi_symbolic.codegen.precision / .accuracy, the
+    private names of the former codegen.py come from their new module, and an unknown name fails in one line."""
+    import fdi_symbolic.accuracy as old_accuracy
+    import fdi_symbolic.codegen as cg
+    import fdi_symbolic.precision as old_precision
+    from fdi_symbolic.codegen import accuracy, compiled, names, precision, structure
+
+    assert old_precision.check_precision is precision.check_precision and old_precision.FORMS is precision.FORMS
+    assert old_accuracy.measure_precision is accuracy.measure_precision
+    assert cg._identifiers is names._identifiers and cg._stability_factors is structure._stability_factors
+    assert cg._compiler is compiled._compiler and cg.delta_form is precision.delta_form
+    with pytest.raises(AttributeError, match="fdi_symbolic.precision.nothing does not exist; fdi_symbolic.precision's "
+                                             "names moved to fdi_symbolic.codegen.precision"):
+        old_precision.nothing  # noqa: B018
+    with pytest.raises(AttributeError, match="has no attribute 'nothing'"):
+        cg.nothing  # noqa: B018
