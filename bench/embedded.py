@@ -7,7 +7,7 @@ with ``arm-none-eabi-gcc -O2 -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-a
 flags.  Reported: code size of the step function, its stack (``-fstack-usage``), double-precision or library
 calls, the instructions executed per sample (a bare-metal image run 100 samples on QEMU's ``mps2-an386``, a
 Cortex-M4 board, counting the instructions of the translated blocks inside the step function), and the accuracy of
-both against double precision on the standard record of ``fdi_symbolic.accuracy`` (the hand loop compiled for the
+both against double precision on the standard record of ``fdi_symbolic.codegen.accuracy`` (the hand loop compiled for the
 host: the same IEEE binary32 operations).  Without the toolchain it says so and writes nothing.
 """
 

@@ -389,7 +389,7 @@ def affine_terms(M, N, group: bool = False) -> list[list[tuple[Any, list[tuple[i
     *group* (numbers only), inputs whose coefficients are equal or opposite share one product, ``c * (z_a - z_b)``:
     a residual that compares two sensors then rounds their difference (exact when they are close) instead of two
     large products whose rounding errors, the same sample after sample for a slowly varying signal, add up in the
-    filter state (what single precision needs; see :mod:`fdi_symbolic.precision`).
+    filter state (what single precision needs; see :mod:`fdi_symbolic.codegen.precision`).
 
     Examples
     --------

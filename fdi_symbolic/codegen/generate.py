@@ -88,9 +88,9 @@ def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | No
         float32 in single precision, bit for bit the C code's).
     form : {"direct", "delta", "compensated"}, optional
         The realization the code computes (default: compensated in single, direct in double precision; see
-        :mod:`fdi_symbolic.precision`).
+        :mod:`fdi_symbolic.codegen.precision`).
     accuracy : PrecisionReport, optional
-        The measured cost of the precision (:func:`fdi_symbolic.accuracy.measure_precision`): stated in the header
+        The measured cost of the precision (:func:`fdi_symbolic.codegen.accuracy.measure_precision`): stated in the header
         and the manifest.
 
     Examples
