@@ -7,7 +7,7 @@ with ``arm-none-eabi-gcc -O2 -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-a
 flags.  Reported: code size of the step function, its stack (``-fstack-usage``), double-precision or library
 calls, the instructions executed per sample (a bare-metal image run 100 samples on QEMU's ``mps2-an386``, a
 Cortex-M4 board, counting the instructions of the translated blocks inside the step function), and the accuracy of
-both against double precision on the standard record of ``fdi_symbolic.accuracy`` (the hand loop compiled for the
+both against double precision on the standard record of ``fdi_symbolic.codegen.accuracy`` (the hand loop compiled for the
 host: the same IEEE binary32 operations).  Without the toolchain it says so and writes nothing.
 """
 
@@ -28,10 +28,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from fdi_symbolic import TransferMatrixModel  # noqa: E402
-from fdi_symbolic.accuracy import calibrated_record, measure_precision  # noqa: E402
 from fdi_symbolic.cli import _generate, codegen_filter  # noqa: E402
+from fdi_symbolic.codegen.accuracy import calibrated_record, measure_precision  # noqa: E402
+from fdi_symbolic.codegen.precision import float32_literal  # noqa: E402
 from fdi_symbolic.files import write_file  # noqa: E402
-from fdi_symbolic.precision import float32_literal  # noqa: E402
 
 OUT = ROOT / "bench" / "results.md"
 ARCH = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]

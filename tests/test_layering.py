@@ -13,12 +13,14 @@ ORDER = ["errors", "progress", "_moved",
          "files", "parsing", "records", "injection", "roundoff", "model", "polyalg", "intervals", "signature",
          "faults", "structures", "design",
          "uncertainty",
-         "realize", "precision", "plant", "thresholds", "gains", "modelerror", "codegen",
-         "runtime", "accuracy", "modelbank", "campaign",
+         "realize", "plant", "thresholds", "gains", "modelerror",
+         "codegen.precision", "codegen.names", "codegen.structure", "codegen.c", "codegen.python",
+         "codegen.thresholds", "codegen.generate", "codegen.compiled", "codegen", "codegen.accuracy",
+         "runtime", "modelbank", "campaign",
          "servo.plant", "servo.identification", "servo.experiments", "servo.figures", "servo.campaign", "servo",
          "cli"]
 # old import paths kept by a module that only forwards names to their new home (fdi_symbolic._moved)
-FORWARDING = {"experiments", "evaluate"}
+FORWARDING = {"experiments", "evaluate", "precision", "accuracy"}
 # generic modules that still import the servo rig, until its part of them moves into the servo package
 SERVO_PENDING: set[str] = set()
 PKG = Path(__file__).resolve().parent.parent / "fdi_symbolic"
@@ -123,5 +125,9 @@ def test_generic_code_does_not_speak_of_the_servo(name):
 
 
 @pytest.mark.parametrize("name", sorted(FORWARDING))
-def test_forwarding_modules_import_only_the_forwarder(name):
-    assert _imports(_path(name)) <= {"_moved"}
+def test_forwarding_modules_only_forward(name):
+    """A forwarding module imports only _moved (its names come from their new home on first use), and nothing
+    inside the package imports it (internal code imports from the new home)."""
+    assert _imports(_path(name)) <= {"_moved"}, f"{name} should only forward its names"
+    users = [_name(p) for p in PKG.rglob("*.py") if name in _imports(p)]
+    assert not users, f"{users} import the forwarding module {name}: import from its new home"

@@ -609,16 +609,6 @@ int servo_sim_run(long runs, long n, const double *t, const double *ref, const d
 """
 
 
-def _inline_casadi_helpers(src: str) -> str:
-    """CasADi's generated step with its helpers (fmin, fmax, fabs, sign) static inline, so the compiler inlines
-    them instead of calling each through the shared library's PLT, and fmin/fmax as comparisons instead of libm
-    calls: the simulator's signals are finite (its inputs are checked), where the two agree exactly."""
-    src = src.replace("static int casadi_f0(", "static inline int casadi_f0(")
-    for h in ("fmax", "fmin", "fabs", "sign"):
-        src = src.replace(f"\ncasadi_real casadi_{h}(", f"\nstatic inline casadi_real casadi_{h}(")
-    return src.replace("return fmax(x, y);", "return x>y ? x : y;").replace("return fmin(x, y);", "return x<y ? x : y;")
-
-
 def _c_simulator(p: ServoParams, Ts: float):
     """The closed-loop step generated as C (CasADi's code generator, as the residual filters are) inside a batch loop
     over runs and samples, compiled once per (parameters, Ts) and cached like :class:`~fdi_symbolic.codegen.
@@ -631,7 +621,8 @@ def _c_simulator(p: ServoParams, Ts: float):
 
     import casadi as ca
 
-    from ..codegen import _compiler, compile_cached
+    from ..codegen.c import tidy_casadi
+    from ..codegen.compiled import _compiler, compile_cached
 
     cc = _compiler()
     if cc is None:
@@ -642,7 +633,7 @@ def _c_simulator(p: ServoParams, Ts: float):
     cg = ca.CodeGenerator("servo_sim", {"with_header": False, "casadi_real": "double",
                                         "casadi_int": "long long int", "with_mem": False})
     cg.add(step)
-    src = (_inline_casadi_helpers(cg.dump())
+    src = (tidy_casadi(cg.dump(), kernels=1, helpers=True, finite_minmax=True)
            + _C_DRIVER.replace("SZ_IW", str(int(step.sz_iw()))).replace("SZ_W", str(int(step.sz_w())))
            .replace("NP", str(len(_P_NAMES))).replace("NW", str(nw)).replace("SCALE", repr(scale)))
     try:

@@ -1,0 +1,71 @@
+"""Code generation: C (through CasADi's CodeGenerator) and standalone Python residual filters.
+
+The package, one concept per module (each may import only those before it, and the generic layers below codegen):
+
+* :mod:`~fdi_symbolic.codegen.precision` — single or double precision, the realization form (direct, delta,
+  compensated), binary32 literals;
+* :mod:`~fdi_symbolic.codegen.names` — safe identifiers, keyword and macro tables, number literals;
+* :mod:`~fdi_symbolic.codegen.structure` — the input checks and what every emitter reads from a filter
+  (runtime-parameter coefficients, stability factors, the pole rule);
+* :mod:`~fdi_symbolic.codegen.c` — the C source and header, and :func:`tidy_casadi` (the one rewriter of CasADi's C);
+* :mod:`~fdi_symbolic.codegen.python` — the standalone Python module;
+* :mod:`~fdi_symbolic.codegen.thresholds` — the generated robust thresholds (noise + model-error bound);
+* :mod:`~fdi_symbolic.codegen.generate` — :func:`generated_files`, :func:`emit` and the manifest;
+* :mod:`~fdi_symbolic.codegen.compiled` — the private compile cache and :class:`CompiledFilter`;
+* :mod:`~fdi_symbolic.codegen.accuracy` — the measured cost of single precision on long records (imported on use,
+  not by this package).
+
+:func:`emit` writes, into ``outdir``:
+
+* ``<name>.c`` — the CasADi-generated step function plus a small wrapper:
+  ``<name>_reset``, ``<name>_step`` and the batch loop ``<name>_run`` (C99, no heap, no mutable globals),
+* ``<name>.h`` — the hand-readable header (sizes, parameter struct, functions),
+* ``<name>.py`` — a standalone module (standard library only; numpy arrays are accepted and returned),
+* ``manifest.json`` — model, parameters, Ts, method, residual equations, signature, content hashes.
+
+Each file is written to a hidden temporary file in ``outdir`` and renamed over its target only when all of them
+are complete (:func:`fdi_symbolic.files.write_files`): a failure leaves the previous output untouched and never a
+half-written file, and any other file in ``outdir`` is left alone.
+
+Examples
+--------
+>>> import tempfile, pathlib
+>>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+>>> from fdi_symbolic.codegen import emit
+>>> m = TransferMatrixModel.from_file("models/servo.toml")
+>>> filt = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+>>> out = pathlib.Path(tempfile.mkdtemp()) / "servo"
+>>> sorted(p.name for p in emit(filt, out, "servo"))
+['manifest.json', 'servo.c', 'servo.h', 'servo.py']
+"""
+
+from __future__ import annotations
+
+from .._moved import forward
+from .c import c_header, c_source, tidy_casadi
+from .compiled import CompiledFilter, compile_cached, compile_filter
+from .generate import LANGS, emit, generated_files
+from .names import safe_name
+from .python import python_source
+from .structure import pole_rule
+
+__all__ = ["emit", "generated_files", "c_source", "c_header", "python_source", "safe_name", "pole_rule", "LANGS",
+           "CompiledFilter", "compile_filter", "tidy_casadi", "compile_cached"]
+
+# the private names of the former single module fdi_symbolic/codegen.py, imported from their home on first use
+__getattr__ = forward(__name__, {
+    **dict.fromkeys(["_C_KEYWORDS", "_CXX_KEYWORDS", "_C_MACROS", "_C_MACRO_PREFIX", "_C_HEADERS", "_PY_KEYWORDS",
+                     "_installed_modules", "_identifiers", "_num", "_c_num", "_c_real"], "fdi_symbolic.codegen.names"),
+    **dict.fromkeys(["_check_filter", "_check_form", "_coefficients", "_stability_factors", "_positive_indices",
+                     "_coefficient_grid", "_check_single_runtime"], "fdi_symbolic.codegen.structure"),
+    **dict.fromkeys(["_F_LITERAL", "_KERNEL_SIG", "_casadi_functions", "_C_SCHUR"], "fdi_symbolic.codegen.c"),
+    **dict.fromkeys(["_py_affine", "_PY_INIT_BAKED", "_PY_INIT_RUNTIME", "_PY_CHECKED", "_PY_AT", "_PY_SAMPLES",
+                     "_PY_SCHUR"],
+                    "fdi_symbolic.codegen.python"),
+    **dict.fromkeys(["_threshold_spec", "_c_bound", "_py_consts", "_py_bound", "_c_thresholds", "_py_thresholds"],
+                    "fdi_symbolic.codegen.thresholds"),
+    **dict.fromkeys(["_cache_dir", "_private_cache", "_verified", "_compiler"], "fdi_symbolic.codegen.compiled"),
+    "_manifest": "fdi_symbolic.codegen.generate",
+    **dict.fromkeys(["check_precision", "delta_form", "float32_literal", "PRECISIONS", "FORMS"],
+                    "fdi_symbolic.codegen.precision"),
+})
