@@ -204,7 +204,7 @@ def main() -> int:
     work = Path(tempfile.mkdtemp(prefix="fdi-embedded-"))
     for path in sorted((ROOT / "models").glob("*.toml")):
         model = TransferMatrixModel.from_file(path)
-        if "codegen" not in model.meta:
+        if not model.options.codegen.declared:
             continue
         gen = work / model.name
         single = argparse.Namespace(precision="single")

@@ -24,12 +24,15 @@ from .codegen import LANGS, generated_files
 from .design import design_structured_residuals
 from .errors import CodegenError, DesignError, FDIError
 from .files import writable_dir, write_file_sets, write_files
-from .model import TS_RANGE, TransferMatrixModel
+from .model import TransferMatrixModel
+from .modelfile import TS_RANGE
 from .precision import PRECISIONS
 from .realize import realize
 
 __all__ = ["main"]
 
+#: the CLI's default model, the paper's servo (``demo --model``; ``compare`` runs the servo's campaign): a documented
+#: default, said in --help; design, structures and codegen take the model file as a required argument
 DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "servo.toml"
 
 
@@ -60,7 +63,7 @@ def _cli_options(model: TransferMatrixModel, args: argparse.Namespace) -> dict:
     scaling = getattr(args, "scaling", None)
     if scaling is not None:
         opts["scaling"] = None if scaling == "none" else scaling
-    elif "scaling" not in model.meta.get("design", {}):
+    elif model.options.design.scaling is None:
         opts["scaling"] = "auto"        # the default of design_structured_residuals: dc, none with normalize = paper
     return opts
 
@@ -118,7 +121,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
     if args.gains:
         from .gains import gains_report
 
-        Ts = args.Ts if args.Ts is not None else design.model.meta.get("codegen", {}).get("Ts")
+        Ts = args.Ts if args.Ts is not None else design.model.options.codegen.Ts
         if Ts is None:
             raise FDIError("no sample time for the noise gains: give --Ts or a [codegen] Ts in the model file")
         print(gains_report(design, float(Ts), false_alarms_per_hour=args.false_alarms, params=values).table())
@@ -227,7 +230,7 @@ def _print_uncertainty(design, args: argparse.Namespace) -> int:
     missing = [y for y in model.outputs if y not in model.noise]
     if missing:
         raise FDIError(f"no sensor noise declared for {missing}: add [signals.NAME] noise = sigma to the model file")
-    Ts = args.Ts if args.Ts is not None else model.meta.get("codegen", {}).get("Ts")
+    Ts = args.Ts if args.Ts is not None else model.options.codegen.Ts
     if Ts is None:
         raise FDIError("no sample time: give --Ts or a [codegen] Ts in the model file")
     u = _operating_point_arg(args.operating_point, model.inputs)
@@ -398,9 +401,11 @@ def codegen_filter(model: TransferMatrixModel, Ts: float | None = None, method: 
                    runtime: bool | None = None, args: argparse.Namespace | None = None):
     """The filter ``codegen`` emits for *model*, and its precision: the design with the file's (or the CLI's)
     options, realized with ``[codegen] Ts, method, runtime_parameters``; the precision from ``--precision`` or
-    ``[codegen] precision`` (default double).  ``--param NAME=VALUE`` bakes those values in (the others at their
-    nominal values); the design and its default pole are those of the file's nominal values, so the code equals the
-    runtime-parameter code evaluated at the same values.
+    ``[codegen] precision`` (default double).  The sample time is *Ts*, else ``[codegen] Ts``, else
+    ``[runtime] Ts``; a model without any is refused (no default sample time fits every plant).
+    ``--param NAME=VALUE`` bakes those values in (the others at their nominal values); the design and its default
+    pole are those of the file's nominal values, so the code equals the runtime-parameter code evaluated at the same
+    values.
 
     Examples
     --------
@@ -411,15 +416,20 @@ def codegen_filter(model: TransferMatrixModel, Ts: float | None = None, method: 
     """
     from .codegen import _check_single_runtime
 
-    cfg = model.meta.get("codegen", {})
+    cfg = model.options.codegen
     params = _param_values(model, args)
     if params and runtime:
         raise FDIError("--param bakes parameter values into the code; with --runtime-parameters give them at run time "
                        "(p of <name>_step, or ResidualFilter(params=...)), or leave out --runtime-parameters")
-    Ts = float(cfg.get("Ts", 0.001)) if Ts is None else Ts
-    method = cfg.get("method", "tustin") if method is None else method
-    runtime = bool(cfg.get("runtime_parameters", False)) and not params if runtime is None else runtime
-    precision = getattr(args, "precision", None) or cfg.get("precision", "double")
+    if Ts is None:
+        Ts = cfg.Ts if cfg.Ts is not None else model.options.runtime.Ts
+        if Ts is None:
+            raise CodegenError(f"model {model.name!r} has no sample time: give --Ts (seconds), or Ts in the model "
+                               "file's [codegen] (or [runtime]) table")
+        Ts = float(Ts)
+    method = (cfg.method or "tustin") if method is None else method
+    runtime = bool(cfg.runtime_parameters) and not params if runtime is None else runtime
+    precision = getattr(args, "precision", None) or cfg.precision or "double"
     if precision not in PRECISIONS:
         raise FDIError(f"precision must be one of {list(PRECISIONS)} ([codegen] precision or --precision), "
                        f"got {precision!r}")
@@ -482,7 +492,7 @@ def _cmd_codegen_all(args: argparse.Namespace) -> int:
     models, seen = [], {}
     for path in paths:      # read and check every file before writing anything
         model = TransferMatrixModel.from_file(path)
-        if "codegen" not in model.meta:
+        if not model.options.codegen.declared:
             print(f"skipping {path} (no [codegen] table)")
             continue
         if model.name in seen:
@@ -511,12 +521,22 @@ def _workers(args: argparse.Namespace) -> int | None:
     return n if args.workers is not None else None
 
 
+def _servo_mask() -> float:
+    """The start-up mask of the servo's campaign (``compare``), seconds: the servo model file's ``[runtime] mask``
+    (the paper's 3 s), the one place it is declared."""
+    mask = TransferMatrixModel.from_file(DEFAULT_MODEL).mask
+    if mask is None:        # pragma: no cover - the servo's model file declares it
+        raise FDIError(f"{DEFAULT_MODEL} declares no [runtime] mask")
+    return mask
+
+
 def _false_alarm_hours(args: argparse.Namespace, evaluations: tuple, out: Path) -> int:
     """``compare --hours H``: H hours of fault-free operation per scheme, the false-alarm rate per hour with its
     exact 95 % Poisson interval."""
     from .evaluate import MAX_CAMPAIGN_RUNS, Scenario, false_alarm_rates, run_campaign
 
-    live = args.duration - 3.0                      # fault-free seconds per run, after the 3 s mask
+    mask = _servo_mask()
+    live = args.duration - mask                     # fault-free seconds per run, after the servo's start-up mask
     runs = max(1, math.ceil(args.hours * 3600.0 / live))
     if runs > MAX_CAMPAIGN_RUNS:
         raise FDIError(f"--hours {args.hours:g} needs {runs} runs of {args.duration:g} s, above the limit of "
@@ -529,7 +549,7 @@ def _false_alarm_hours(args: argparse.Namespace, evaluations: tuple, out: Path) 
     write_files(out, {"false_alarms.csv": rates.to_csv(index=False),
                       "false_alarm_runs.csv": res.runs.to_csv(index=False)})
     print(f"false alarms in {runs} fault-free runs of {args.duration:g} s ({runs * live / 3600:.1f} hours after the "
-          "3 s mask) per scheme:")
+          f"{mask:g} s mask) per scheme:")
     print(f"{'scheme':<16}{'evaluation':<14}{'false alarms':>14}{'hours':>9}{'per hour':>11}  95 % interval (Poisson)")
     for _, r in rates.iterrows():
         print(f"{r['scheme']:<16}{r['evaluation']:<14}{int(r['false_alarms']):>14}{r['hours']:>9.1f}"
@@ -610,7 +630,9 @@ def _one_line(text: object) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="fdi-symbolic", description="Structured residuals for fault detection and isolation")
+    p = _Parser(prog="fdi-symbolic", description="Structured residuals for fault detection and isolation",
+                epilog="design, structures, codegen and codegen-all take any model file; demo and compare run the "
+                       "paper's servo rig, whose model models/servo.toml is the default model (demo --model)")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     d = sub.add_parser("design", help="design structured residuals for a model file and print the residual equations, "
                                       "signature, gains and practical detectability (W with --show-W)")
@@ -646,7 +668,7 @@ def build_parser() -> argparse.ArgumentParser:
     cg = sub.add_parser("codegen", help="emit C and Python residual filters for a model file")
     cg.add_argument("model", help="model file (TOML)")
     cg.add_argument("--Ts", type=_number(float, *TS_RANGE, what="--Ts"),
-                    help="sample time in s (default: the file's [codegen] Ts, else 0.001)")
+                    help="sample time in s (default: the file's [codegen] Ts, else its [runtime] Ts; without any, refused)")
     cg.add_argument("--method", choices=["tustin", "zoh"], help="discretization (default: the file's, else tustin)")
     cg.add_argument("--out", help="output folder (default: generated/<name>)")
     cg.add_argument("--name", help="identifier for files and C symbols (default: the model name)")

@@ -922,7 +922,7 @@ def design_structured_residuals(
             sensitive = frozenset(f for f in others if sum((a * v for a, v in zip(galpha, gsens[f]) if a), alg.zero))
         rows.append(_Row(spec, [d for d, _ in basis], w, Qrow, order, sensitive, [d for d, _ in gen], least))
 
-    order_bound = model.meta.get("mcmillan_degree")
+    order_bound = model.options.mcmillan_degree
     high = [f"{r.spec.name} ({r.order})" for r in rows if order_bound is not None and r.order > order_bound]
     if high and all(f.kind != "process" for f in fault_list):
         warnings.warn(f"residual order above the plant's McMillan degree {order_bound}: {', '.join(high)}; round-off in "

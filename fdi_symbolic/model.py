@@ -4,7 +4,8 @@ A :class:`TransferMatrixModel` holds ``y(s) = G(s) u(s) + Gd(s) d(s)`` with ever
 entry a proper rational function of the Laplace variable ``s`` and of real
 parameters (gains, time constants).  Models come from sympy matrices, from strings
 (parsed by the whitelist parser of :mod:`fdi_symbolic.parsing`), from
-python-control systems, or from TOML model files (``models/*.toml``).
+python-control systems, or from TOML model files (``models/*.toml``, whose schema and typed options
+:class:`~fdi_symbolic.modelfile.ModelOptions` live in :mod:`fdi_symbolic.modelfile`).
 
 Examples
 --------
@@ -18,43 +19,40 @@ Examples
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import sympy as sp
 
 from .errors import ModelError, ParseError
-from .files import MAX_MODEL_FILE_BYTES, read_text
+from .modelfile import (
+    DEFAULT_SIGNAL_LIMIT,
+    PARAMETER_RANGE,
+    TS_RANGE,
+    CodegenOptions,
+    ModelFileContents,
+    ModelOptions,
+    check_parameter_magnitude,
+    file_number,
+    parameter_interval,
+    read_model_data,
+    read_model_file,
+)
 from .parsing import RESERVED_NAMES, exact_number, is_identifier, parse_rational
 from .roundoff import DEFAULT_TOL, clean_transfer_matrix, mcmillan_degree
 
-__all__ = ["TransferMatrixModel", "TS_RANGE", "DEFAULT_SIGNAL_LIMIT"]
+__all__ = ["TransferMatrixModel", "TS_RANGE", "DEFAULT_SIGNAL_LIMIT", "PARAMETER_RANGE"]
 
-_FILE_KEYS = {"name", "description", "laplace", "inputs", "outputs", "disturbances",
-              "parameters", "transfer", "design", "codegen", "runtime", "signals"}
-_PARAM_KEYS = {"value", "positive", "unit", "description", "source", "uncertainty", "min", "max"}
-_SIGNAL_KEYS = {"min", "max", "unit", "description", "noise", "offset"}
-_DESIGN_KEYS = {"normalize", "poles", "scaling", "faults", "process_faults", "structure"}
-_CODEGEN_KEYS = {"Ts", "method", "runtime_parameters", "precision"}
-_RUNTIME_KEYS = {"Ts", "mask", "operating_point"}
-#: sample times a model file may ask for, in seconds
-TS_RANGE = (1e-7, 3600.0)
-#: default plausible range of every signal (in its own units) where the model file declares none: finite values
-#: beyond it are a fault of that signal, not data (see ResidualMonitor)
-DEFAULT_SIGNAL_LIMIT = 1e12
-#: magnitudes a parameter value (nominal, bound or run-time value) may have, besides 0: beyond them the products of
-#: parameters in the filter coefficients overflow or underflow double precision (1e308, 1e-308), and no physical
-#: constant in any unit system comes near them
-PARAMETER_RANGE = (1e-100, 1e100)
-
-
-def _check_parameter_magnitude(name: str, v: float, where: str) -> None:
-    if v != 0 and not PARAMETER_RANGE[0] <= abs(v) <= PARAMETER_RANGE[1]:
-        raise ModelError(f"{where}parameter {name!r} = {v!r} is outside the supported magnitudes {PARAMETER_RANGE[0]:g} "
-                         f"... {PARAMETER_RANGE[1]:g} (or 0): the filter coefficients, products of the parameters, would "
-                         "overflow or underflow double precision; rescale the model's units")
+def _options(meta: Mapping[str, Any] | None, options: ModelOptions | None) -> ModelOptions:
+    if options is None:
+        return ModelOptions.from_meta(meta)
+    if meta is not None:
+        raise ModelError("give either options= or meta= (its older dict form), not both")
+    if not isinstance(options, ModelOptions):
+        raise ModelError(f"options must be a ModelOptions, got {type(options).__name__}")
+    return options
 
 
 def _default_names(prefix: str, n: int) -> list[str]:
@@ -95,125 +93,6 @@ def _as_matrix(G: Any, what: str) -> sp.Matrix:
     raise ModelError(f"{what} must be a sympy Matrix or a list of rows, got {type(G).__name__}")
 
 
-def _file_number(v: Any, where: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ModelError(f"{where} = {v!r} must be a number")
-    if not math.isfinite(float(v)):
-        raise ModelError(f"{where} = {v!r} must be finite")
-    return float(v)
-
-
-def _check_table(tbl: Any, name: str, keys: set[str], where: str) -> Mapping[str, Any]:
-    if tbl is None:
-        return {}
-    if not isinstance(tbl, Mapping):
-        raise ModelError(f"{where}: [{name}] must be a table, got {tbl!r}")
-    bad = set(tbl) - keys
-    if bad:
-        raise ModelError(f"{where}: unknown keys {sorted(bad)} in [{name}]; allowed: {sorted(keys)}")
-    return tbl
-
-
-def _check_design_table(tbl: Any, where: str) -> None:
-    tbl = _check_table(tbl, "design", _DESIGN_KEYS, where)
-    if "normalize" in tbl and tbl["normalize"] not in ("paper", "none"):
-        raise ModelError(f"{where}: [design] normalize = {tbl['normalize']!r} must be \"paper\" or \"none\"")
-    if "scaling" in tbl and tbl["scaling"] not in ("dc", "none"):
-        raise ModelError(f"{where}: [design] scaling = {tbl['scaling']!r} must be \"dc\" (each residual in the units "
-                         "of the first fault it sees) or \"none\"")
-    if "poles" in tbl:
-        poles = tbl["poles"]
-        items = poles if isinstance(poles, list) else [poles]
-        if poles != "plant" and (not items or not all(isinstance(p, (int, float)) and not isinstance(p, bool)
-                                                      and math.isfinite(p) for p in items)):
-            raise ModelError(f"{where}: [design] poles = {poles!r} must be \"plant\", a number or a non-empty list of "
-                             "finite numbers (real poles, each < 0)")
-        if poles != "plant" and any(p >= 0 for p in items):
-            raise ModelError(f"{where}: [design] poles = {poles!r}: every pole must be negative (a stable filter)")
-    if "faults" in tbl:
-        f = tbl["faults"]
-        if not isinstance(f, list) or not f or not all(isinstance(x, str) and x for x in f):
-            raise ModelError(f"{where}: [design] faults = {f!r} must be a non-empty list of fault names, "
-                             'e.g. ["f_h1", "f_q1"]')
-    if "process_faults" in tbl:
-        pf = tbl["process_faults"]
-        if not isinstance(pf, dict) or not pf or not all(
-                isinstance(v, list) and v and all(isinstance(e, (str, int, float)) and not isinstance(e, bool) for e in v)
-                for v in pf.values()):
-            raise ModelError(f"{where}: [design] process_faults must be a table name = [one entry per output], "
-                             'e.g. leak = ["1/(Ar*s)", "0", "0"]')
-    if "structure" in tbl:
-        st = tbl["structure"]
-        ok = st in ("strong", "weak") or (
-            isinstance(st, list) and st and all(isinstance(r, list) for r in st) and (
-                all(all(v in (0, 1) and not isinstance(v, bool) for v in r) and r for r in st)
-                or all(all(isinstance(v, str) for v in r) for r in st)))
-        if not ok:
-            raise ModelError(f"{where}: [design] structure = {st!r} must be \"strong\", \"weak\", a 0/1 matrix "
-                             "(residuals x faults) or a list of blind fault-name lists")
-
-
-def _check_codegen_table(tbl: Any, where: str) -> None:
-    tbl = _check_table(tbl, "codegen", _CODEGEN_KEYS, where)
-    if "Ts" in tbl:
-        Ts = _file_number(tbl["Ts"], f"{where}: [codegen] Ts")
-        if not TS_RANGE[0] <= Ts <= TS_RANGE[1]:
-            raise ModelError(f"{where}: [codegen] Ts = {tbl['Ts']!r} s is outside {TS_RANGE[0]:g} ... {TS_RANGE[1]:g} s")
-    if "method" in tbl and tbl["method"] not in ("tustin", "zoh"):
-        raise ModelError(f"{where}: [codegen] method = {tbl['method']!r} must be \"tustin\" or \"zoh\"")
-    if "runtime_parameters" in tbl and not isinstance(tbl["runtime_parameters"], bool):
-        raise ModelError(f"{where}: [codegen] runtime_parameters = {tbl['runtime_parameters']!r} must be true or false")
-    if "precision" in tbl and tbl["precision"] not in ("double", "single"):
-        raise ModelError(f"{where}: [codegen] precision = {tbl['precision']!r} must be \"double\" or \"single\"")
-    if tbl.get("precision") == "single" and tbl.get("runtime_parameters"):
-        raise ModelError(f"{where}: [codegen] precision = \"single\" needs the parameters baked in "
-                         "(runtime_parameters = false): computing the coefficients in float loses poles near z = 1")
-
-
-def _check_runtime_table(tbl: Any, where: str) -> None:
-    tbl = _check_table(tbl, "runtime", _RUNTIME_KEYS, where)
-    if "Ts" in tbl:
-        Ts = _file_number(tbl["Ts"], f"{where}: [runtime] Ts")
-        if not TS_RANGE[0] <= Ts <= TS_RANGE[1]:
-            raise ModelError(f"{where}: [runtime] Ts = {tbl['Ts']!r} s is outside {TS_RANGE[0]:g} ... {TS_RANGE[1]:g} s")
-    if "mask" in tbl:
-        mask = _file_number(tbl["mask"], f"{where}: [runtime] mask")
-        if mask < 0:
-            raise ModelError(f"{where}: [runtime] mask = {tbl['mask']!r} must be >= 0 seconds")
-    if "operating_point" in tbl:
-        op = tbl["operating_point"]
-        if not isinstance(op, Mapping) or not op:
-            raise ModelError(f"{where}: [runtime] operating_point must be a table signal = value, e.g. "
-                             "operating_point = { u = 0.0043 }")
-        for k, v in op.items():
-            _file_number(v, f"{where}: [runtime] operating_point.{k}")
-
-
-def _signal_table(tbl: Any, where: str) -> tuple[dict[str, tuple[float, float]], dict[str, float], dict[str, float]]:
-    """(ranges, noise sigmas, input-offset bounds) from the [signals] table."""
-    if tbl is None:
-        return {}, {}, {}
-    if not isinstance(tbl, Mapping):
-        raise ModelError(f"{where}: [signals] must be a table of signal tables, e.g. [signals.y1] min = -10, max = 10")
-    out, noise, offsets = {}, {}, {}
-    for name, spec in tbl.items():
-        _check_table(spec, f"signals.{name}", _SIGNAL_KEYS, where)
-        for key, dest in (("noise", noise), ("offset", offsets)):
-            if key in spec:
-                v = _file_number(spec[key], f"{where}: [signals.{name}] {key}")
-                if v < 0:
-                    raise ModelError(f"{where}: [signals.{name}] {key} = {v!r} must be >= 0")
-                dest[name] = v
-        lo = _file_number(spec.get("min", -DEFAULT_SIGNAL_LIMIT), f"{where}: [signals.{name}] min")
-        hi = _file_number(spec.get("max", DEFAULT_SIGNAL_LIMIT), f"{where}: [signals.{name}] max")
-        for k in ("unit", "description"):
-            if k in spec and not isinstance(spec[k], str):
-                raise ModelError(f"{where}: [signals.{name}] {k} = {spec[k]!r} must be a string")
-        if "min" in spec or "max" in spec:
-            out[name] = (lo, hi)
-    return out, noise, offsets
-
-
 def _nonnegative_by_name(old: Mapping[str, float], new: Mapping[str, Any] | None, allowed: Sequence[str],
                          what: str, kind: str) -> dict[str, float]:
     """*old* updated with the values of *new*, each a finite number >= 0 named after one of *allowed*."""
@@ -221,40 +100,11 @@ def _nonnegative_by_name(old: Mapping[str, float], new: Mapping[str, Any] | None
     for name, value in (new or {}).items():
         if name not in allowed:
             raise ModelError(f"{what} for {name!r}: expected one of the {kind} {list(allowed)}")
-        v = _file_number(value, f"{what} of {name!r}")
+        v = file_number(value, f"{what} of {name!r}")
         if v < 0:
             raise ModelError(f"{what} of {name!r} = {v!r} must be >= 0")
         out[name] = v
     return out
-
-
-def _bounds_of(name: str, value: float | None, spec: Mapping[str, Any], positive: bool, where: str) -> tuple | None:
-    """The declared interval of a parameter: ``uncertainty = r`` (relative, value * (1 +- r)) or ``min``/``max``."""
-    has_rel, has_abs = "uncertainty" in spec, "min" in spec or "max" in spec
-    if not (has_rel or has_abs):
-        return None
-    if value is None:
-        raise ModelError(f"{where}: parameter {name!r} declares an uncertainty but no value")
-    if has_rel and has_abs:
-        raise ModelError(f"{where}: parameter {name!r}: give either uncertainty (relative) or min/max, not both")
-    if has_rel:
-        r = _file_number(spec["uncertainty"], f"{where}: parameter {name!r} uncertainty")
-        if not 0 <= r < 1:
-            raise ModelError(f"{where}: parameter {name!r}: uncertainty = {r!r} must be a fraction in [0, 1) "
-                             "(0.1 = +-10 %)")
-        lo, hi = sorted((value * (1 - r), value * (1 + r)))
-    else:
-        if not ("min" in spec and "max" in spec):
-            raise ModelError(f"{where}: parameter {name!r}: give both min and max")
-        lo = _file_number(spec["min"], f"{where}: parameter {name!r} min")
-        hi = _file_number(spec["max"], f"{where}: parameter {name!r} max")
-        if not lo <= value <= hi:
-            raise ModelError(f"{where}: parameter {name!r}: expected min <= value <= max, got {lo!r}, {value!r}, {hi!r}")
-    if positive and not lo > 0:
-        raise ModelError(f"{where}: parameter {name!r} is declared positive but its interval reaches {lo!r}")
-    for v in (lo, hi):
-        _check_parameter_magnitude(name, v, f"{where}: uncertainty of ")
-    return (lo, hi)
 
 
 def _exact_matrix(M: Any, what: str) -> sp.Matrix:
@@ -310,6 +160,11 @@ class TransferMatrixModel:
         Model name (an identifier; used for generated code).
     description : str
         Free text.
+    meta : mapping, optional
+        The older form of *options*: ``{"codegen": {"Ts": 0.001}, "runtime": {...}, "design": {...},
+        "mcmillan_degree": 3, ...}``, its tables checked as a model file's (:meth:`ModelOptions.from_meta`).
+    options : ModelOptions, optional
+        The model file's option tables and what the constructors learn (``model.options``); not with *meta*.
 
     Raises
     ------
@@ -336,6 +191,7 @@ class TransferMatrixModel:
         name: str = "model",
         description: str = "",
         meta: Mapping[str, Any] | None = None,
+        options: ModelOptions | None = None,
     ) -> None:
         rows = _as_matrix(G, "G")
         s = self._find_laplace(rows, Gd, s)
@@ -376,7 +232,7 @@ class TransferMatrixModel:
                     raise ModelError(f"{kind} name {n!r} is already used as {seen[n]} name: names must be unique")
                 seen[n] = kind
         self.nominal: dict[str, float] = self.validate_params(params or {})
-        self.meta: dict[str, Any] = dict(meta or {})
+        self.options: ModelOptions = _options(meta, options)
         self.signal_ranges: dict[str, tuple[float, float]] = {
             n: (-DEFAULT_SIGNAL_LIMIT, DEFAULT_SIGNAL_LIMIT) for n in (*self.outputs, *self.inputs)}
         self.parameter_bounds: dict[str, tuple[float, float]] = {}
@@ -490,7 +346,7 @@ class TransferMatrixModel:
                 raise ModelError(f"parameter {k!r} value {v!r} is not a number") from None
             if not math.isfinite(fv):
                 raise ModelError(f"parameter {k!r} value {v!r} is not finite")
-            _check_parameter_magnitude(k, fv, "")
+            check_parameter_magnitude(k, fv, "")
             if fv <= 0 and any(p.name == k and p.is_positive for p in self.parameters):
                 raise ModelError(f"parameter {k!r} is declared positive, got {v!r}")
             out[k] = fv
@@ -532,7 +388,7 @@ class TransferMatrixModel:
                 raise ModelError(f"signal range for unknown signal {name!r}; the signals are {list(new)}")
             if isinstance(rng, (str, bytes)) or not isinstance(rng, Sequence) or len(rng) != 2:
                 raise ModelError(f"signal {name!r}: range must be (min, max), got {rng!r}")
-            lo, hi = (_file_number(v, f"signal {name!r} range") for v in rng)
+            lo, hi = (file_number(v, f"signal {name!r} range") for v in rng)
             if not lo < hi:
                 raise ModelError(f"signal {name!r}: range min {lo:g} must be below max {hi:g}")
             new[name] = (lo, hi)
@@ -566,9 +422,9 @@ class TransferMatrixModel:
                 raise ModelError(f"parameter {name!r} has no nominal value: an uncertainty needs one")
             v = self.nominal[name]
             if isinstance(spec, (int, float)) and not isinstance(spec, bool):
-                b = _bounds_of(name, v, {"uncertainty": spec}, bool(sym.is_positive), "uncertainty")
+                b = parameter_interval(name, v, {"uncertainty": spec}, bool(sym.is_positive), "uncertainty")
             elif isinstance(spec, Sequence) and not isinstance(spec, (str, bytes)) and len(spec) == 2:
-                b = _bounds_of(name, v, {"min": spec[0], "max": spec[1]}, bool(sym.is_positive), "uncertainty")
+                b = parameter_interval(name, v, {"min": spec[0], "max": spec[1]}, bool(sym.is_positive), "uncertainty")
             else:
                 raise ModelError(f"uncertainty of {name!r} must be a fraction or (min, max), got {spec!r}")
             new_bounds[name] = b
@@ -592,6 +448,7 @@ class TransferMatrixModel:
         name: str = "model",
         description: str = "",
         meta: Mapping[str, Any] | None = None,
+        options: ModelOptions | None = None,
     ) -> TransferMatrixModel:
         """Build a model from strings such as ``"K1/(T1*s + 1)"``.
 
@@ -648,7 +505,7 @@ class TransferMatrixModel:
         Gm = parse_matrix(G, "G")
         Gdm = None if Gd is None else parse_matrix(Gd, "Gd")
         return cls(Gm, inputs=inputs, outputs=outputs, s=table[laplace], Gd=Gdm, disturbances=disturbances,
-                   params=params, name=name, description=description, meta=meta)
+                   params=params, name=name, description=description, meta=meta, options=options)
 
     @classmethod
     def from_control(
@@ -667,13 +524,13 @@ class TransferMatrixModel:
         decimal representation); no round-off enters.  A ``TransferFunction``'s coefficients may carry round-off
         (from ``ss2tf``, say): with *tol* (relative, default ``1e-9``) tiny coefficients are dropped, poles and zeros
         closer than ``sqrt(tol)`` cancel and shared poles are made equal (:mod:`fdi_symbolic.roundoff`) before the
-        entries become exact; ``tol=None`` takes the coefficients as they are.  ``meta["mcmillan_degree"]`` records
+        entries become exact; ``tol=None`` takes the coefficients as they are.  ``options.mcmillan_degree`` records
         the system's order (the numerical McMillan degree of a transfer function, the state dimension of a state
         space): a residual of higher order gives a ``StructureWarning``.
 
         A **discrete-time** system (``dt > 0``) is refused unless ``discrete="tustin"``: the design's stability and
         properness tests and the realization are continuous-time, so the model becomes its exact continuous-time
-        Tustin equivalent ``G(s) = Gd((2 + s Ts)/(2 - s Ts))``, and ``meta["codegen"]`` holds ``Ts = dt`` and
+        Tustin equivalent ``G(s) = Gd((2 + s Ts)/(2 - s Ts))``, and ``options.codegen`` holds ``Ts = dt`` and
         ``method = "tustin"``: realized that way, the filter acts on the discrete plant exactly.  A pole at
         ``z = -1`` has no such equivalent and is refused.
 
@@ -714,7 +571,7 @@ class TransferMatrixModel:
                 inputs=inputs if inputs is not None else (list(sys.input_labels) if labels_ok else None),
                 outputs=outputs if outputs is not None else (list(sys.output_labels) if labels_ok else None),
                 name=name if name != "model" or not is_identifier(sys_name) else sys_name)
-            model.meta["mcmillan_degree"] = int(sys.nstates)
+            model.options = replace(model.options, mcmillan_degree=int(sys.nstates))
             return model
         s = sp.Symbol("s")
         entries = []
@@ -751,7 +608,7 @@ class TransferMatrixModel:
         sys_name = getattr(sys, "name", "") or ""
         model = cls(rows, inputs=in_names, outputs=out_names, s=s,
                     name=name if name != "model" or not is_identifier(sys_name) else sys_name)
-        model.meta["mcmillan_degree"] = mcmillan_degree(entries)
+        model.options = replace(model.options, mcmillan_degree=mcmillan_degree(entries))
         return model
 
     @classmethod
@@ -781,9 +638,7 @@ class TransferMatrixModel:
                 row.append(e)
             G.append(row)
         model = cls(G, inputs=zmodel.inputs, outputs=zmodel.outputs, s=s, name=zmodel.name)
-        model.meta.update(zmodel.meta)
-        model.meta["codegen"] = {"Ts": Ts, "method": "tustin"}
-        model.meta["discrete_Ts"] = Ts
+        model.options = replace(zmodel.options, codegen=CodegenOptions(True, Ts=Ts, method="tustin"), discrete_Ts=Ts)
         return model
 
     @classmethod
@@ -866,95 +721,30 @@ class TransferMatrixModel:
         >>> m.name, m.outputs
         ('servo', ('y1', 'y2'))
         """
-        text = read_text(path, "model file", MAX_MODEL_FILE_BYTES, ModelError)
-        try:
-            data = tomllib.loads(text)
-        except (tomllib.TOMLDecodeError, RecursionError) as exc:
-            raise ModelError(f"model file {str(path)!r} is not valid TOML: {exc}") from None
-        return cls.from_dict(data, where=str(path))
+        return cls._from_contents(read_model_file(path), str(path))
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], where: str = "model") -> TransferMatrixModel:
-        """Build a model from the parsed contents of a model file."""
-        if not isinstance(data, Mapping):
-            raise ModelError(f"{where}: expected a table of keys")
-        unknown = set(data) - _FILE_KEYS
-        if unknown:
-            raise ModelError(f"{where}: unknown keys {sorted(unknown)}; allowed: {sorted(_FILE_KEYS)}")
-        transfer = data.get("transfer")
-        if not isinstance(transfer, Mapping) or "G" not in transfer:
-            raise ModelError(f"{where}: missing [transfer] table with the matrix G")
-        bad = set(transfer) - {"G", "Gd"}
-        if bad:
-            raise ModelError(f"{where}: unknown keys {sorted(bad)} in [transfer]; allowed: ['G', 'Gd']")
-        params_tbl = data.get("parameters", {})
-        if not isinstance(params_tbl, Mapping):
-            raise ModelError(f"{where}: [parameters] must be a table")
-        for key in ("name", "description", "laplace"):
-            if key in data and not isinstance(data[key], str):
-                raise ModelError(f"{where}: {key} = {data[key]!r} must be a string")
-        if data.get("laplace") == "z":
-            raise ModelError(f"{where}: laplace = \"z\": discrete-time models are not read from model files (the design "
-                             "and realization are continuous-time); give the continuous-time model, or in Python "
-                             "TransferMatrixModel.from_control(sys_z, discrete=\"tustin\") for its exact Tustin "
-                             "equivalent")
-        for key in ("inputs", "outputs", "disturbances"):
-            v = data.get(key)
-            if v is not None and not (isinstance(v, list) and all(isinstance(x, str) for x in v)):
-                raise ModelError(f"{where}: {key} = {v!r} must be a list of names, e.g. {key} = [\"a\", \"b\"]")
-        positive, nominal, info, bounds = [], {}, {}, {}
-        for pname, spec in params_tbl.items():
-            if isinstance(spec, Mapping):
-                bad = set(spec) - _PARAM_KEYS
-                if bad:
-                    raise ModelError(f"{where}: parameter {pname!r} has unknown keys {sorted(bad)}; "
-                                     f"allowed: {sorted(_PARAM_KEYS)}")
-                pos = spec.get("positive", False)
-                if not isinstance(pos, bool):
-                    raise ModelError(f"{where}: parameter {pname!r}: positive = {pos!r} must be true or false")
-                if pos:
-                    positive.append(pname)
-                if "value" in spec:
-                    nominal[pname] = _file_number(spec["value"], f"{where}: parameter {pname!r} value")
-                    if pos and not nominal[pname] > 0:
-                        raise ModelError(f"{where}: parameter {pname!r} is declared positive but its value is "
-                                         f"{spec['value']!r}")
-                for k in ("unit", "description", "source"):
-                    if k in spec and not isinstance(spec[k], str):
-                        raise ModelError(f"{where}: parameter {pname!r}: {k} = {spec[k]!r} must be a string")
-                info[pname] = {k: v for k, v in spec.items() if k in ("unit", "description", "source")}
-                b = _bounds_of(pname, nominal.get(pname), spec, pos, where)
-                if b is not None:
-                    bounds[pname] = b
-            elif isinstance(spec, (int, float)) and not isinstance(spec, bool):
-                nominal[pname] = _file_number(spec, f"{where}: parameter {pname!r}")
-            else:
-                raise ModelError(f"{where}: parameter {pname!r} must be a number or a table with 'value', got {spec!r}")
-        _check_design_table(data.get("design"), where)
-        _check_codegen_table(data.get("codegen"), where)
-        _check_runtime_table(data.get("runtime"), where)
-        signals, noise, offsets = _signal_table(data.get("signals"), where)
-        meta = {k: dict(data[k]) for k in ("design", "codegen", "runtime") if k in data}
-        meta["parameter_info"] = info
-        units = {n: spec["unit"] for n, spec in (data.get("signals") or {}).items()
-                 if isinstance(spec, Mapping) and isinstance(spec.get("unit"), str)}
-        if units:
-            meta["signal_units"] = units
+        """Build a model from the parsed contents of a model file (checked by :mod:`fdi_symbolic.modelfile`)."""
+        return cls._from_contents(read_model_data(data, where), where)
+
+    @classmethod
+    def _from_contents(cls, f: ModelFileContents, where: str) -> TransferMatrixModel:
+        """The model of a checked model file: the transfer matrices parsed, the signals' ranges and the declared
+        uncertainty set; a model error names the file (*where*)."""
         try:
             model = cls.from_strings(
-                transfer["G"], inputs=data.get("inputs"), outputs=data.get("outputs"),
-                laplace=data.get("laplace", "s"), Gd=transfer.get("Gd"),
-                disturbances=data.get("disturbances"), positive=positive, params=nominal,
-                parameters=list(params_tbl),
-                name=data.get("name", "model"), description=data.get("description", ""), meta=meta,
+                f.G, inputs=f.inputs, outputs=f.outputs, laplace=f.laplace, Gd=f.Gd, disturbances=f.disturbances,
+                positive=f.positive, params=f.nominal, parameters=f.parameters, name=f.name,
+                description=f.description, options=f.options,
             )
-            op = meta.get("runtime", {}).get("operating_point", {})
+            op = f.options.runtime.operating_point or {}
             unknown = [k for k in op if k not in (*model.outputs, *model.inputs)]
             if unknown:
                 raise ModelError(f"[runtime] operating_point names unknown signals {unknown}; the signals are "
                                  f"{[*model.outputs, *model.inputs]}")
-            model.set_signal_ranges(signals)
-            model.declare_uncertainty(parameters=bounds, noise=noise, input_offsets=offsets)
+            model.set_signal_ranges(f.signal_ranges)
+            model.declare_uncertainty(parameters=f.bounds, noise=f.noise, input_offsets=f.input_offsets)
         except ModelError as exc:
             raise type(exc)(f"{where}: {exc}") from None
         return model
@@ -974,9 +764,9 @@ class TransferMatrixModel:
         >>> TransferMatrixModel.from_file("models/servo.toml").sample_time
         0.001
         """
-        for table in ("runtime", "codegen"):
-            if "Ts" in self.meta.get(table, {}):
-                return float(self.meta[table]["Ts"])
+        for table in (self.options.runtime, self.options.codegen):
+            if table.Ts is not None:
+                return float(table.Ts)
         return None
 
     @property
@@ -988,7 +778,7 @@ class TransferMatrixModel:
         >>> TransferMatrixModel.from_file("models/servo.toml").mask
         3.0
         """
-        m = self.meta.get("runtime", {}).get("mask")
+        m = self.options.runtime.mask
         return None if m is None else float(m)
 
     @property
@@ -1001,7 +791,7 @@ class TransferMatrixModel:
         >>> TransferMatrixModel.from_file("models/servo.toml").operating_point
         {'u': 0.00426}
         """
-        return {k: float(v) for k, v in self.meta.get("runtime", {}).get("operating_point", {}).items()}
+        return {k: float(v) for k, v in (self.options.runtime.operating_point or {}).items()}
 
     @property
     def units(self) -> dict[str, str]:
@@ -1012,7 +802,24 @@ class TransferMatrixModel:
         >>> TransferMatrixModel.from_file("models/three_tank.toml").units["h1"]
         'm'
         """
-        return dict(self.meta.get("signal_units", {}))
+        return dict(self.options.signal_units or {})
+
+    @property
+    def meta(self) -> Mapping[str, Any]:
+        """A read-only view of :attr:`options` in the older dict form (``meta["codegen"]["Ts"]``, the tables the
+        model file declares with the keys it gives, ``meta["mcmillan_degree"]`` ...); the package reads
+        :attr:`options`.  Assigning a whole mapping sets the options from it.
+
+        Examples
+        --------
+        >>> dict(TransferMatrixModel.from_file("models/servo.toml").meta["codegen"])
+        {'Ts': 0.001, 'method': 'tustin'}
+        """
+        return self.options.as_meta()
+
+    @meta.setter
+    def meta(self, value: Mapping[str, Any]) -> None:
+        self.options = ModelOptions.from_meta(value)
 
     @property
     def ny(self) -> int:
@@ -1040,19 +847,19 @@ class TransferMatrixModel:
         >>> TransferMatrixModel.from_file("models/three_tank.toml").design_options()
         {'normalize': None, 'poles': None, 'scaling': 'dc'}
         """
-        cfg = dict(self.meta.get("design", {}))
-        normalize = None if cfg.get("normalize", "none") == "none" else cfg["normalize"]
-        out: dict[str, Any] = {"normalize": normalize, "poles": cfg.get("poles")}
-        if "scaling" in cfg:
-            out["scaling"] = None if cfg["scaling"] == "none" else cfg["scaling"]
+        cfg = self.options.design
+        normalize = None if cfg.normalize in (None, "none") else cfg.normalize
+        out: dict[str, Any] = {"normalize": normalize, "poles": cfg.poles}
+        if cfg.scaling is not None:
+            out["scaling"] = None if cfg.scaling == "none" else cfg.scaling
         else:
             out["scaling"] = None if normalize == "paper" else "dc"
-        if "faults" in cfg:
-            out["faults"] = list(cfg["faults"])
-        if "process_faults" in cfg:
-            out["extra_faults"] = {k: [str(e) for e in v] for k, v in cfg["process_faults"].items()}
-        if "structure" in cfg:
-            st = cfg["structure"]
+        if cfg.faults is not None:
+            out["faults"] = list(cfg.faults)
+        if cfg.process_faults is not None:
+            out["extra_faults"] = {k: [str(e) for e in v] for k, v in cfg.process_faults.items()}
+        if cfg.structure is not None:
+            st = cfg.structure
             if isinstance(st, list) and st and isinstance(st[0], list) and (not st[0] or isinstance(st[0][0], str)):
                 st = [set(r) for r in st]
             out["structure"] = st
@@ -1095,7 +902,7 @@ class TransferMatrixModel:
         kept = {k: v for k, v in self.nominal.items() if k not in values}
         out = TransferMatrixModel(G.applyfunc(sp.cancel), self.inputs, self.outputs, self.s,
                                   None if Gd is None else Gd.applyfunc(sp.cancel), self.disturbances,
-                                  kept, self.name, self.description, self.meta)
+                                  kept, self.name, self.description, options=self.options)
         out.signal_ranges = dict(self.signal_ranges)
         out.parameter_bounds = {k: v for k, v in self.parameter_bounds.items() if k not in values}
         out.noise, out.input_offsets = dict(self.noise), dict(self.input_offsets)
