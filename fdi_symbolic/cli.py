@@ -515,19 +515,19 @@ def _workers(args: argparse.Namespace) -> int | None:
 
     if args.scheduler not in (None, "local"):
         return args.workers
-    n, note = campaign_workers(args.workers, int(round(args.duration / 0.001)))
+    n, note = campaign_workers(args.workers, int(round(args.duration / _servo_runtime()[0])))
     if note:
         print(f"fdi-symbolic: note: {note}", file=sys.stderr)
     return n if args.workers is not None else None
 
 
-def _servo_mask() -> float:
-    """The start-up mask of the servo's campaign (``compare``), seconds: the servo model file's ``[runtime] mask``
-    (the paper's 3 s), the one place it is declared."""
-    mask = TransferMatrixModel.from_file(DEFAULT_MODEL).mask
-    if mask is None:        # pragma: no cover - the servo's model file declares it
-        raise FDIError(f"{DEFAULT_MODEL} declares no [runtime] mask")
-    return mask
+def _servo_runtime() -> tuple[float, float]:
+    """``(Ts, mask)`` of the servo's campaign (``compare``), seconds: the servo model file's ``[runtime]`` table (the
+    paper's 1 ms and 3 s start-up mask), the one place they are declared."""
+    servo = TransferMatrixModel.from_file(DEFAULT_MODEL)
+    if servo.sample_time is None or servo.mask is None:     # pragma: no cover - the servo's model file declares both
+        raise FDIError(f"{DEFAULT_MODEL} declares no [runtime] Ts and mask")
+    return servo.sample_time, servo.mask
 
 
 def _false_alarm_hours(args: argparse.Namespace, evaluations: tuple, out: Path) -> int:
@@ -535,7 +535,7 @@ def _false_alarm_hours(args: argparse.Namespace, evaluations: tuple, out: Path) 
     exact 95 % Poisson interval."""
     from .evaluate import MAX_CAMPAIGN_RUNS, Scenario, false_alarm_rates, run_campaign
 
-    mask = _servo_mask()
+    mask = _servo_runtime()[1]
     live = args.duration - mask                     # fault-free seconds per run, after the servo's start-up mask
     runs = max(1, math.ceil(args.hours * 3600.0 / live))
     if runs > MAX_CAMPAIGN_RUNS:

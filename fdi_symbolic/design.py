@@ -32,6 +32,7 @@ r3         0     1     1    0
 from __future__ import annotations
 
 import cmath
+import enum
 import html
 import math
 import random
@@ -304,7 +305,7 @@ class ResidualDesign:
 
     def __init__(self, model, faults, fault_columns, residuals, specs, minimal_indices, orders,
                  normalize, poles, algebra, Q_rows, Rf_rows, Rd_rows, generator_indices=(), least_orders=(),
-                 pole_note=None, scaling=None, scaled_to=None) -> None:
+                 pole_note=None, scaling=None, scaled_to=None, pole_rule=None) -> None:
         self.model: TransferMatrixModel = model
         self.faults: tuple[str, ...] = tuple(faults)
         self.fault_columns: tuple[Fault, ...] = tuple(fault_columns)
@@ -315,6 +316,7 @@ class ResidualDesign:
         self.generator_indices: tuple[tuple[int, ...], ...] = tuple(generator_indices)
         self.least_orders: tuple[int, ...] = tuple(least_orders)
         self.pole_note: str | None = pole_note
+        self.pole_rule: PoleRule | None = pole_rule
         self.scaling = scaling
         self.scaled_to: tuple[str | None, ...] = tuple(scaled_to or (None,) * len(residuals))
         self.normalize = normalize
@@ -774,6 +776,40 @@ def design_structured_residuals(
     >>> design_structured_residuals(m, poles=[-3], scaling=None).Q.row(2)
     Matrix([[(s - 1)/(s + 3), (-2*s - 4)/(s + 3), 0]])
     """
+    scaling = _validate_options(model, normalize, poles, scaling, progress)
+    fault_list, specs = _residual_specs(model, faults, structure, extra_faults, residual_names)
+    pole_choice = _resolve_poles(model, normalize, poles)
+    if pole_choice.far:
+        warnings.warn(f"filter poles of magnitude {', '.join(f'{g:g}' for g in pole_choice.far)} rad/s are more than "
+                      f"100 times away from the plant's slowest stable pole ({float(pole_choice.default.value):g} "
+                      "rad/s): faults may hide in the filter's time scale", TimeScaleWarning, stacklevel=2)
+    P = _problem(model, fault_list)
+    rows: list[_Row] = []
+    undecided: set[str] = set()
+    cache: dict[str, Any] = {}
+    # a progress bar for big designs (ten residuals or more), in a terminal or a notebook (no frames in a log);
+    # plain lines with the time left when asked
+    shown = progress if progress is not None else (False if len(specs) < 10 else None)
+    for spec in _progress(specs, len(specs), "design", "residual", show=shown):
+        row, unsure = _design_row(P, spec, pole_choice, cache)
+        rows.append(row)
+        undecided |= unsure
+    _warn_rows(P, rows, undecided)
+    Rf, Rd = _responses(P, rows, pole_choice.mode)
+    scaled_to = _scale_rows(P.alg, rows, Rf, Rd, P.fault_names, scaling) if scaling is not None else [None] * len(rows)
+    return ResidualDesign(
+        model=model, faults=P.fault_names, fault_columns=fault_list, residuals=[r.spec.name for r in rows],
+        specs=[r.spec for r in rows], minimal_indices=[tuple(r.basis_degrees) for r in rows],
+        orders=[r.order for r in rows], normalize=normalize, poles=poles,
+        generator_indices=[tuple(r.generator_degrees) for r in rows], least_orders=[r.least for r in rows],
+        pole_note=pole_choice.note, scaling=scaling, scaled_to=scaled_to,
+        algebra=P.alg, Q_rows=[r.Q for r in rows], Rf_rows=Rf, Rd_rows=Rd, pole_rule=pole_choice.rule,
+    )
+
+
+# ------------------------------------------------------------------------------------------- the design's steps
+def _validate_options(model: Any, normalize: Any, poles: Any, scaling: Any, progress: Any) -> Any:
+    """Step 1: the model and the options checked; returns *scaling* resolved ("auto", "none" become "dc" or None)."""
     if not isinstance(model, TransferMatrixModel):
         raise DesignError(f"model must be a TransferMatrixModel, got {type(model).__name__}")
     if normalize not in (None, "paper"):
@@ -789,6 +825,12 @@ def design_structured_residuals(
         raise DesignError(f"progress must be True, False or None, got {progress!r}")
     _check_size("outputs", model.ny, MAX_OUTPUTS, "design.MAX_OUTPUTS")
     _check_size("inputs", model.nu, MAX_INPUTS, "design.MAX_INPUTS")
+    return scaling
+
+
+def _residual_specs(model: TransferMatrixModel, faults: Any, structure: Any, extra_faults: Any,
+                    residual_names: Any) -> tuple[list[Fault], list[ResidualSpec]]:
+    """Step 2: the faults, and one specification (blind set, required faults, name) per residual."""
     fault_list = make_faults(model, faults, extra_faults)
     fault_names = [f.name for f in fault_list]
     _check_size("faults", len(fault_names), MAX_FAULTS, "design.MAX_FAULTS")
@@ -799,30 +841,118 @@ def design_structured_residuals(
             raise DesignError(f"structure must be 'strong', 'weak', None, a 0/1 matrix (residuals x faults) or a list "
                               f"of fault-name sets, got {structure!r}")
         structure = choose_structure(model, structure, faults, extra_faults=extra_faults)
-    specs = _name_residuals(model, _parse_structure(structure, fault_names), residual_names)
-    s = model.s
-    ny, nu, nd = model.ny, model.nu, model.nd
-    pole_note = None
-    if poles is not None and poles != "plant":
-        pole_factors = _pole_factors(poles, s)
-    else:
-        pole_factors = None
-    mode = "paper" if normalize == "paper" else ("plant" if poles == "plant" else "poles")
-    if mode == "poles" and poles is None:
-        a, pole_note = _default_pole(model)
-        pole_factors = ([s + a], True)
-    elif mode == "poles" and pole_factors is not None:
-        a, why = _default_pole(model)
-        if "slowest stable pole" in why:
-            given = [abs(complex(r)) for f in pole_factors[0] for r in sp.Poly(f, s).all_roots()]
-            far = [g for g in given if g > 100 * float(a) or g < float(a) / 100]
-            if far:
-                warnings.warn(f"filter poles of magnitude {', '.join(f'{g:g}' for g in far)} rad/s are more than 100 "
-                              f"times away from the plant's slowest stable pole ({float(a):g} rad/s): faults may "
-                              "hide in the filter's time scale", TimeScaleWarning, stacklevel=2)
+    return fault_list, _name_residuals(model, _parse_structure(structure, fault_names), residual_names)
 
-    # the filter denominator the combination weights are judged with (the plant's own poles for poles="plant")
-    proxy_factors = pole_factors if pole_factors is not None else ([s + _default_pole(model)[0]], True)
+
+class PoleRule(enum.Enum):
+    """Where a design's filter poles come from (``design.pole_rule``)."""
+
+    #: ``poles=`` numbers
+    GIVEN = "given"
+    #: ``poles="plant"``: the plant's own stable denominators
+    PLANT = "plant"
+    #: ``normalize="paper"``: the plant denominators of the decoupled columns
+    PAPER = "paper"
+    #: the default: every pole at the plant's slowest stable pole (at the nominal values)
+    SLOWEST_STABLE = "slowest stable pole"
+    #: the default where the plant has no stable pole, or parameters without nominal values: ``s = -1``
+    UNIT = "s = -1"
+
+
+@dataclass(frozen=True)
+class DefaultPole:
+    """The filter pole that follows the plant, ``s = -value``.
+
+    Parameters
+    ----------
+    value : sympy.Rational
+        The pole's magnitude, rad/s.
+    follows_plant : bool
+        True: the plant's slowest stable pole (rounded to 3 digits); False: the fallback ``s = -1``.
+    note : str
+        What a design says about it (``design.pole_note``).
+    """
+
+    value: sp.Rational
+    follows_plant: bool
+    note: str
+
+
+@dataclass(frozen=True)
+class PoleResolution:
+    """Step 3, the filter poles: how the rows are normalized and where their poles come from.
+
+    Parameters
+    ----------
+    mode : {"paper", "plant", "poles"}
+        The normalization: the paper's, the plant's own denominators, or monic rows over chosen poles.
+    rule : PoleRule
+        Where the poles come from.
+    factors : (list of factors, repeat) or None
+        The filter's pole factors (mode "poles"); ``repeat``: a single pole, repeated to each order.
+    proxy : (list of factors, repeat)
+        The pole factors the combination weights are judged with (the default pole where *factors* is None).
+    default : DefaultPole
+        The plant's default pole.
+    note : str or None
+        ``design.pole_note`` (the default rule only).
+    far : list of float
+        Given pole magnitudes more than 100 times away from the plant's slowest stable pole (a warning).
+    """
+
+    mode: str
+    rule: PoleRule
+    factors: tuple[list[sp.Expr], bool] | None
+    proxy: tuple[list[sp.Expr], bool]
+    default: DefaultPole
+    note: str | None = None
+    far: tuple[float, ...] = ()
+
+
+def _resolve_poles(model: TransferMatrixModel, normalize: str | None, poles: Any) -> PoleResolution:
+    """Step 3: the filter poles of the design (given, the plant's, the paper's, or the default that follows the
+    plant), with the rule they follow as a flag."""
+    s = model.s
+    factors = _pole_factors(poles, s) if poles is not None and poles != "plant" else None
+    default = _default_pole(model)
+    if normalize == "paper" or poles == "plant":
+        mode = "paper" if normalize == "paper" else "plant"
+        rule = PoleRule.PAPER if mode == "paper" else PoleRule.PLANT
+        return PoleResolution(mode, rule, None, ([s + default.value], True), default)
+    if factors is None:
+        rule = PoleRule.SLOWEST_STABLE if default.follows_plant else PoleRule.UNIT
+        factors = ([s + default.value], True)
+        return PoleResolution("poles", rule, factors, factors, default, note=default.note)
+    far: tuple[float, ...] = ()
+    if default.follows_plant:
+        given = [abs(complex(r)) for f in factors[0] for r in sp.Poly(f, s).all_roots()]
+        far = tuple(g for g in given if g > 100 * float(default.value) or g < float(default.value) / 100)
+    return PoleResolution("poles", PoleRule.GIVEN, factors, factors, default, far=far)
+
+
+@dataclass(frozen=True)
+class _Problem:
+    """Step 4's input: the plant and the fault columns in the exact algebra, and the stacked columns whose left
+    null space is the residual generators' (Varga's formulation)."""
+
+    model: TransferMatrixModel
+    alg: RationalAlgebra
+    fault_list: list[Fault]
+    fault_names: list[str]
+    G: list
+    Gd_cols: list
+    gcols: dict
+    poly_gd: list
+    poly_g: dict
+    col_dens: dict
+    gd_dens: list
+    stack_g: list
+    stack_gd: list
+    stack_f: dict
+
+
+def _problem(model: TransferMatrixModel, fault_list: list[Fault]) -> _Problem:
+    s, ny, nu, nd = model.s, model.ny, model.nu, model.nd
     alg = RationalAlgebra(s, model.parameters)
     G = [[alg.to_field(x) for x in model.G.row(i)] for i in range(ny)]
     Gd_cols = [[alg.to_field(model.Gd[i, j]) for i in range(ny)] for j in range(nd)]
@@ -831,128 +961,165 @@ def design_structured_residuals(
     poly_g = {k: alg.clear_column(c) for k, c in gcols.items()}
     col_dens = {k: reduce(lambda a, b: a.lcm(b), (e.denom for e in c), alg.ring.one) for k, c in gcols.items()}
     gd_dens = [reduce(lambda a, b: a.lcm(b), (e.denom for e in c), alg.ring.one) for c in Gd_cols]
-    plant_factors = None
-    plant_fill = None
-
     # Varga's formulation: every residual generator Q = [Q_y, Q_u] on [y; u] is a left null vector of
     # [[G, Gd, G_B], [I, 0, 0]]; the minimal basis of that space gives residuals of least McMillan order
     ident = [[alg.one if k == j else alg.zero for k in range(nu)] for j in range(nu)]
     stack_g = [alg.clear_column([G[i][j] for i in range(ny)] + ident[j]) for j in range(nu)]
     stack_gd = [alg.clear_column(list(c) + [alg.zero] * nu) for c in Gd_cols if any(c)]
     stack_f = {k: alg.clear_column(list(c) + [alg.zero] * nu) for k, c in gcols.items() if any(c)}
+    return _Problem(model, alg, fault_list, [f.name for f in fault_list], G, Gd_cols, gcols, poly_gd, poly_g,
+                    col_dens, gd_dens, stack_g, stack_gd, stack_f)
 
-    rows: list[_Row] = []
-    undecided: set[str] = set()
-    # a progress bar for big designs (ten residuals or more), in a terminal or a notebook (no frames in a log);
-    # plain lines with the time left when asked
-    shown = progress if progress is not None else (False if len(specs) < 10 else None)
-    for spec in _progress(specs, len(specs), "design", "residual", show=shown):
-        blind_sorted = [f for f in fault_names if f in spec.blind]
-        cols = poly_gd + [poly_g[f] for f in blind_sorted]
-        basis = alg.left_minimal_basis(cols, ny)
-        if not basis:
-            what = ", ".join(blind_sorted) or "nothing"
-            extra = f" and the {nd} disturbance(s)" if nd else ""
+
+@dataclass(frozen=True)
+class _Primary:
+    """A residual's primary basis: the minimal basis of the rows blind to its faults (and the disturbances), the
+    faults it must see, and the primary residual row ``w`` that sees them."""
+
+    blind: list[str]
+    others: list[str]
+    basis: list
+    sens: dict
+    target: list[str]
+    alpha: list[int]
+    w: list
+
+
+def _primary_residual(P: _Problem, spec: ResidualSpec) -> _Primary:
+    """Step 4: the minimal basis of the rows blind to *spec*'s faults and the disturbances, and the primary row."""
+    alg, fault_names, ny, nd = P.alg, P.fault_names, P.model.ny, P.model.nd
+    blind_sorted = [f for f in fault_names if f in spec.blind]
+    cols = P.poly_gd + [P.poly_g[f] for f in blind_sorted]
+    basis = alg.left_minimal_basis(cols, ny)
+    if not basis:
+        what = ", ".join(blind_sorted) or "nothing"
+        extra = f" and the {nd} disturbance(s)" if nd else ""
+        raise DesignError(
+            f"residual {spec.name} cannot be blind to {what}{extra}: those columns have rank "
+            f"{alg.rank(cols)} = number of outputs {ny}, so no residual exists (it needs rank < {ny})")
+    bF = [[alg.poly(x) for x in vec] for _, vec in basis]
+    others = [f for f in fault_names if f not in spec.blind]
+    sens = {f: [alg.dot(b, P.gcols[f]) for b in bF] for f in others}
+    seeable = {f for f in others if any(sens[f])}
+    if spec.required is not None:
+        missing = sorted(spec.required - seeable, key=fault_names.index)
+        if missing:
             raise DesignError(
-                f"residual {spec.name} cannot be blind to {what}{extra}: those columns have rank "
-                f"{alg.rank(cols)} = number of outputs {ny}, so no residual exists (it needs rank < {ny})")
-        bF = [[alg.poly(x) for x in vec] for _, vec in basis]
-        others = [f for f in fault_names if f not in spec.blind]
-        sens = {f: [alg.dot(b, gcols[f]) for b in bF] for f in others}
-        seeable = {f for f in others if any(sens[f])}
-        if spec.required is not None:
-            missing = sorted(spec.required - seeable, key=fault_names.index)
-            if missing:
-                raise DesignError(
-                    f"residual {spec.name} cannot see {', '.join(missing)} while blind to "
-                    f"{', '.join(blind_sorted) or 'nothing'}{' and the disturbances' if nd else ''}: "
-                    "every residual blind to those is blind to these as well")
-            target = [f for f in fault_names if f in spec.required]
-        else:
-            target = [f for f in fault_names if f in seeable]
-        # the residual-generator space: its minimal basis, and the least order this specification admits
-        alpha = _combine(sens, target, len(bF), spec.name)
-        w = [sum((a * vec[i] for a, (_, vec) in zip(alpha, basis) if a), alg.ring.zero) for i in range(ny)]
-        w = alg.primitive(w)
-        if ny + nu <= GENERATOR_MAX_SIGNALS and nu <= GENERATOR_MAX_INPUTS:
-            gen = alg.left_minimal_basis(stack_g + stack_gd + [stack_f[f] for f in blind_sorted if f in stack_f],
-                                         ny + nu)
-            gsens = {f.name: [_row_response(alg, model, vec, f, gcols[f.name]) for _, vec in gen]
-                     for f in fault_list if f.name in others}
-            least = _least_order(gen, gsens, target)
-        else:   # too many signals for the generator basis: the primary-residual row [w, -w G], not proven least
-            wr = [alg.poly(x) for x in w]
-            q0 = alg.clear_row(wr + [-alg.dot(wr, [G[i][j] for i in range(ny)]) for j in range(nu)])
-            gen = [(max(alg.s_degree(x) for x in q0), q0)]
-            gsens = {f.name: [_row_response(alg, model, q0, f, gcols[f.name])] for f in fault_list if f.name in others}
-            least = None
-        wF = [alg.poly(x) for x in w]
-        wG = [alg.dot(wF, [G[i][j] for i in range(ny)]) for j in range(nu)]
-        if mode == "paper":
-            den = reduce(lambda a, b: a * b, [col_dens[f] for f in blind_sorted] + gd_dens, alg.ring.one)
-            denF = alg.poly(den)
-            Wrow = [x / denF for x in wF]
-            Qrow = Wrow + [-(x / denF) for x in wG]
-            order = alg.s_degree(reduce(lambda a, b: a.lcm(b), (q.denom for q in Qrow), alg.ring.one))
-        else:
-            # least order: combine the generator basis rows of lowest degree that see every target fault
-            galpha = _weighted_combine(alg, model, gen, gsens, target, spec.name, proxy_factors)
-            v = [sum((a * vec[i] for a, (_, vec) in zip(galpha, gen) if a), alg.ring.zero) for i in range(ny + nu)]
-            q = alg.primitive(v)
-            q, order = _stable_internal_form(alg, model, q, [(f, gcols[f.name]) for f in fault_list])
-            w = q[:ny]
-            if mode == "plant":
-                if plant_factors is None:
-                    plant_factors = _plant_factors(alg, model)
-                # the plant poles this residual decouples (from the primary-residual row w) come first
-                rowden = reduce(lambda a, b: a.lcm(b), (x.denom for x in wG), alg.ring.one)
-                if plant_fill is None:
-                    a, why = _default_pole(model)
-                    plant_fill = a if "slowest stable pole" in why else False
-                mden = _choose_plant_factors(alg, rowden, plant_factors, order, spec.name, plant_fill or None)
-            else:
-                mden = _poles_denominator(alg, pole_factors, order, spec.name)
-            mF = mden  # a field element (monic stable polynomial)
-            Qrow = [alg.poly(x) / mF for x in q]
-        if mode in ("paper", "plant"):
-            undecided |= _check_stable(alg, [x.denom for x in Qrow], spec.name)
-        if mode == "paper":
-            sensitive = frozenset(f for f in others if sum((a * v for a, v in zip(alpha, sens[f]) if a), alg.zero))
-        else:
-            sensitive = frozenset(f for f in others if sum((a * v for a, v in zip(galpha, gsens[f]) if a), alg.zero))
-        rows.append(_Row(spec, [d for d, _ in basis], w, Qrow, order, sensitive, [d for d, _ in gen], least))
+                f"residual {spec.name} cannot see {', '.join(missing)} while blind to "
+                f"{', '.join(blind_sorted) or 'nothing'}{' and the disturbances' if nd else ''}: "
+                "every residual blind to those is blind to these as well")
+        target = [f for f in fault_names if f in spec.required]
+    else:
+        target = [f for f in fault_names if f in seeable]
+    # the residual-generator space: its minimal basis, and the least order this specification admits
+    alpha = _combine(sens, target, len(bF), spec.name)
+    w = [sum((a * vec[i] for a, (_, vec) in zip(alpha, basis) if a), alg.ring.zero) for i in range(ny)]
+    return _Primary(blind_sorted, others, basis, sens, target, alpha, alg.primitive(w))
 
-    order_bound = model.options.mcmillan_degree
+
+def _generator_basis(P: _Problem, prim: _Primary) -> tuple[list, dict, int | None]:
+    """Step 5: the minimal basis of the residual generators on ``[y; u]`` blind to the residual's faults, the fault
+    responses of its rows and the least order that sees the targets (or, for too many signals, the primary row
+    ``[w, -w G]`` alone, with no least order)."""
+    alg, model, ny, nu = P.alg, P.model, P.model.ny, P.model.nu
+    if ny + nu <= GENERATOR_MAX_SIGNALS and nu <= GENERATOR_MAX_INPUTS:
+        gen = alg.left_minimal_basis(P.stack_g + P.stack_gd + [P.stack_f[f] for f in prim.blind if f in P.stack_f],
+                                     ny + nu)
+        gsens = {f.name: [_row_response(alg, model, vec, f, P.gcols[f.name]) for _, vec in gen]
+                 for f in P.fault_list if f.name in prim.others}
+        return gen, gsens, _least_order(gen, gsens, prim.target)
+    # too many signals for the generator basis: the primary-residual row [w, -w G], not proven least
+    wr = [alg.poly(x) for x in prim.w]
+    q0 = alg.clear_row(wr + [-alg.dot(wr, [P.G[i][j] for i in range(ny)]) for j in range(nu)])
+    gen = [(max(alg.s_degree(x) for x in q0), q0)]
+    gsens = {f.name: [_row_response(alg, model, q0, f, P.gcols[f.name])] for f in P.fault_list if f.name in prim.others}
+    return gen, gsens, None
+
+
+def _design_row(P: _Problem, spec: ResidualSpec, poles: PoleResolution, cache: dict) -> tuple[_Row, set[str]]:
+    """Steps 4-6 for one residual: the primary basis, the generator basis, and the row normalized over its poles;
+    with the plant denominators whose stability could not be decided."""
+    alg, model, ny, nu = P.alg, P.model, P.model.ny, P.model.nu
+    prim = _primary_residual(P, spec)
+    gen, gsens, least = _generator_basis(P, prim)
+    wF = [alg.poly(x) for x in prim.w]
+    wG = [alg.dot(wF, [P.G[i][j] for i in range(ny)]) for j in range(nu)]
+    if poles.mode == "paper":
+        w = prim.w
+        den = reduce(lambda a, b: a * b, [P.col_dens[f] for f in prim.blind] + P.gd_dens, alg.ring.one)
+        denF = alg.poly(den)
+        Qrow = [x / denF for x in wF] + [-(x / denF) for x in wG]
+        order = alg.s_degree(reduce(lambda a, b: a.lcm(b), (q.denom for q in Qrow), alg.ring.one))
+        weights, responses = prim.alpha, prim.sens
+    else:
+        # least order: combine the generator basis rows of lowest degree that see every target fault
+        weights = _weighted_combine(alg, model, gen, gsens, prim.target, spec.name, poles.proxy)
+        v = [sum((a * vec[i] for a, (_, vec) in zip(weights, gen) if a), alg.ring.zero) for i in range(ny + nu)]
+        q, order = _stable_internal_form(alg, model, alg.primitive(v), [(f, P.gcols[f.name]) for f in P.fault_list])
+        w = q[:ny]
+        mden = _row_denominator(P, poles, wG, order, spec.name, cache)
+        Qrow = [alg.poly(x) / mden for x in q]
+        responses = gsens
+    undecided = _check_stable(alg, [x.denom for x in Qrow], spec.name) if poles.mode in ("paper", "plant") else set()
+    sensitive = frozenset(f for f in prim.others
+                          if sum((a * v for a, v in zip(weights, responses[f]) if a), alg.zero))
+    row = _Row(spec, [d for d, _ in prim.basis], w, Qrow, order, sensitive, [d for d, _ in gen], least)
+    return row, undecided
+
+
+def _row_denominator(P: _Problem, poles: PoleResolution, wG: list, order: int, rname: str, cache: dict):
+    """Step 6: the monic stable denominator of a row of *order*: from the plant's factors (the poles this residual
+    decouples first, topped up at the plant's slowest stable pole) or from the chosen poles."""
+    alg = P.alg
+    if poles.mode != "plant":
+        return _poles_denominator(alg, poles.factors, order, rname)
+    if "plant_factors" not in cache:
+        cache["plant_factors"] = _plant_factors(alg, P.model)
+    # the plant poles this residual decouples (from the primary-residual row w) come first
+    rowden = reduce(lambda a, b: a.lcm(b), (x.denom for x in wG), alg.ring.one)
+    fill = poles.default.value if poles.default.follows_plant else None
+    return _choose_plant_factors(alg, rowden, cache["plant_factors"], order, rname, fill)
+
+
+def _warn_rows(P: _Problem, rows: list[_Row], undecided: set[str]) -> None:
+    """Step 7: warn about the rows (order above the plant's, undecided stability, faults no residual sees), at the
+    caller of design_structured_residuals; a fault no residual can see at all is refused."""
+    order_bound = P.model.options.mcmillan_degree
     high = [f"{r.spec.name} ({r.order})" for r in rows if order_bound is not None and r.order > order_bound]
-    if high and all(f.kind != "process" for f in fault_list):
-        warnings.warn(f"residual order above the plant's McMillan degree {order_bound}: {', '.join(high)}; round-off in "
-                      "the model's coefficients may have become structure (convert a state space exactly with "
+    if high and all(f.kind != "process" for f in P.fault_list):
+        warnings.warn(f"residual order above the plant's McMillan degree {order_bound}: {', '.join(high)}; round-off "
+                      "in the model's coefficients may have become structure (convert a state space exactly with "
                       "from_statespace, or clean a transfer function with from_control(..., tol=...))",
-                      StructureWarning, stacklevel=2)
+                      StructureWarning, stacklevel=3)
     if undecided:
-        warnings.warn(
-            f"cannot prove the plant denominators {', '.join(sorted(undecided))} stable for all parameter values "
-            "(declare the parameters positive); assuming they are", StabilityWarning, stacklevel=2)
+        warnings.warn(f"cannot prove the plant denominators {', '.join(sorted(undecided))} stable for all parameter "
+                      "values (declare the parameters positive); assuming they are", StabilityWarning, stacklevel=3)
     seen = set().union(*(r.sensitive for r in rows))
-    unseen = [f for f in fault_names if f not in seen]
+    unseen = [f for f in P.fault_names if f not in seen]
     if unseen:
-        gd_rank = alg.rank(poly_gd)
-        truly = [f for f in unseen if alg.rank(poly_gd + [poly_g[f]]) == gd_rank]
+        alg = P.alg
+        gd_rank = alg.rank(P.poly_gd)
+        truly = [f for f in unseen if alg.rank(P.poly_gd + [P.poly_g[f]]) == gd_rank]
         if truly:
             raise DesignError(
                 f"fault(s) {', '.join(truly)} undetectable: no residual can see them "
                 "(they act like a decoupled disturbance or input); remove them or change the structure")
         warnings.warn(f"fault(s) {', '.join(unseen)} are seen by no residual of this structure, although they are "
                       "detectable (a residual blind only to the disturbances sees them): the signature cannot "
-                      "detect them", StructureWarning, stacklevel=2)
+                      "detect them", StructureWarning, stacklevel=3)
 
+
+def _responses(P: _Problem, rows: list[_Row], mode: str) -> tuple[list, list]:
+    """Step 8: each row's responses to the faults (Rf) and the disturbances (Rd); with the paper's normalization a
+    fault response that is unstable or improper is refused."""
+    alg, model, ny, s = P.alg, P.model, P.model.ny, P.model.s
     Rf, Rd = [], []
     for r in rows:
         qy = r.Q[:ny]
-        Rf.append([_fault_response(alg, model, r.Q, f, gcols[f.name]) for f in fault_list])
-        Rd.append([alg.dot(qy, c) for c in Gd_cols])
+        Rf.append([_fault_response(alg, model, r.Q, f, P.gcols[f.name]) for f in P.fault_list])
+        Rd.append([alg.dot(qy, c) for c in P.Gd_cols])
         if mode == "paper":
-            for f, rf in zip(fault_names, Rf[-1]):
+            for f, rf in zip(P.fault_names, Rf[-1]):
                 if rf and hurwitz(sp.Poly(alg.to_sympy(rf.denom), s), s) is False:
                     raise DesignError(f"residual {r.spec.name}: its response to {f} is unstable with the paper's "
                                       "normalization (the fault column has poles the row does not cancel); use "
@@ -961,15 +1128,7 @@ def design_structured_residuals(
                     raise DesignError(f"residual {r.spec.name}: its response to {f} is improper with the paper's "
                                       "normalization (the fault enters through s); use normalize=None (--normalize none), which "
                                       "raises the filter's order until it is proper")
-    scaled_to = _scale_rows(alg, rows, Rf, Rd, fault_names, scaling) if scaling is not None else [None] * len(rows)
-    return ResidualDesign(
-        model=model, faults=fault_names, fault_columns=fault_list, residuals=[r.spec.name for r in rows],
-        specs=[r.spec for r in rows], minimal_indices=[tuple(r.basis_degrees) for r in rows],
-        orders=[r.order for r in rows], normalize=normalize, poles=poles,
-        generator_indices=[tuple(r.generator_degrees) for r in rows], least_orders=[r.least for r in rows],
-        pole_note=pole_note, scaling=scaling, scaled_to=scaled_to,
-        algebra=alg, Q_rows=[r.Q for r in rows], Rf_rows=Rf, Rd_rows=Rd,
-    )
+    return Rf, Rd
 
 
 def _dc_value(alg: RationalAlgebra, x):
@@ -1146,25 +1305,27 @@ def _combine(sens: dict[str, list], target: list[str], nb: int, rname: str) -> l
     raise DesignError(f"residual {rname}: no small-integer combination of null-space rows sees {target}")  # pragma: no cover
 
 
-def _default_pole(model: TransferMatrixModel) -> tuple[sp.Rational, str]:
+def _default_pole(model: TransferMatrixModel) -> DefaultPole:
     """The filter pole that follows the plant: at the plant's slowest stable pole (at the nominal parameter values),
     rounded to 3 significant digits, so that a filter is as fast as the plant and no faster; ``s = -1`` when the
-    plant has no stable pole or parameters without values."""
+    plant has no stable pole or parameters without values (``follows_plant`` False)."""
     s = model.s
     values = {model.parameter(k): sp.Rational(repr(float(v))) for k, v in model.nominal.items()}
     mags = []
     for e in list(model.G) + list(model.Gd):
         den = sp.fraction(sp.cancel(sp.sympify(e).subs(values)))[1]
         if den.free_symbols - {s}:
-            return sp.Integer(1), "filter poles at s = -1 (the plant has parameters without nominal values)"
+            return DefaultPole(sp.Integer(1), False,
+                               "filter poles at s = -1 (the plant has parameters without nominal values)")
         if sp.Poly(den, s).degree() < 1:
             continue
         roots = np.roots([float(c) for c in sp.Poly(den, s).all_coeffs()])
         mags += [abs(r) for r in roots if r.real < -1e-12]
     if not mags:
-        return sp.Integer(1), "filter poles at s = -1 (the plant has no stable pole to follow)"
+        return DefaultPole(sp.Integer(1), False, "filter poles at s = -1 (the plant has no stable pole to follow)")
     a = sp.Rational(f"{min(mags):.3g}")
-    return a, f"filter poles at s = -{float(a):g} (the plant's slowest stable pole; pass poles= to choose)"
+    return DefaultPole(a, True, f"filter poles at s = -{float(a):g} (the plant's slowest stable pole; pass poles= to "
+                                "choose)")
 
 
 def _poles_denominator(alg: RationalAlgebra, factors: tuple[list[sp.Expr], bool] | None, order: int, rname: str):

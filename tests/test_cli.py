@@ -181,3 +181,36 @@ def test_design_prints_practical_detectability(capsys, tmp_path):
     assert "practical detectability: not judged (no sample time" in capsys.readouterr().out
     assert main(["design", str(bare), "--Ts", "0.01"]) == 0
     assert "not judged (no sensor noise declared)" in capsys.readouterr().out
+
+
+def test_codegen_refuses_a_model_without_a_sample_time(tmp_path, capsys):
+    """No --Ts, no [codegen] Ts and no [runtime] Ts: codegen refuses with one line naming the model and how to give
+    a sample time (there is no default that fits every plant); a [runtime] Ts alone is taken."""
+    from fdi_symbolic.cli import codegen_filter
+    from fdi_symbolic.model import TransferMatrixModel
+
+    path = tmp_path / "slow.toml"
+    path.write_text('name = "slow"\n[transfer]\nG = [["1/(60*s + 1)"], ["2/(90*s + 1)"]]\n[codegen]\nmethod = "tustin"\n')
+    out = tmp_path / "g"
+    assert main(["codegen", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "model 'slow' has no sample time: give --Ts" in err and "[runtime]" in err
+    assert not out.exists() or not any(out.iterdir())
+    assert main(["codegen", str(path), "--out", str(out), "--Ts", "0.5", "--langs", "python"]) == 0
+    path.write_text(path.read_text() + "[runtime]\nTs = 2.0\n")
+    filt, _ = codegen_filter(TransferMatrixModel.from_file(path))
+    assert filt.Ts == 2.0
+
+
+def test_cli_has_no_servo_constants():
+    """The servo's 1 ms and 3 s mask live in its model file: the CLI reads them from there for the servo's campaign
+    (compare), and no generic command falls back to them."""
+    import ast
+    from pathlib import Path
+
+    from fdi_symbolic import cli
+
+    tree = ast.parse(Path(cli.__file__).read_text())
+    consts = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, float)}
+    assert not consts & {0.001, 3.0}
+    assert cli._servo_runtime() == (0.001, 3.0)

@@ -762,3 +762,24 @@ def test_weighted_combination_keeps_paper_rows_and_explicit_servo_rows(monkeypat
     _unit_weights(monkeypatch)
     assert paper.Q == design_structured_residuals(m, normalize="paper").Q
     assert default.Q == design_structured_residuals(m).Q
+
+
+def test_pole_rule_is_a_flag_not_a_sentence():
+    """The design's pole resolution says which rule its poles follow as a flag (design.pole_rule, PoleRule), not in
+    a sentence to match: the default at the plant's slowest stable pole, given poles, the plant's, the paper's, and
+    the s = -1 fallback of a model without values."""
+    from fdi_symbolic.design import PoleRule, _resolve_poles
+
+    tanks = TransferMatrixModel.from_file("models/three_tank.toml")
+    servo = TransferMatrixModel.from_file("models/servo.toml")
+    d = design_structured_residuals(tanks)
+    assert d.pole_rule is PoleRule.SLOWEST_STABLE and "slowest stable pole" in d.pole_note
+    given = _resolve_poles(tanks, None, [-0.05])
+    assert given.rule is PoleRule.GIVEN and given.default.follows_plant and given.note is None and not given.far
+    assert _resolve_poles(tanks, None, -5).far == (5.0,)
+    assert design_structured_residuals(servo, poles=[-5.0]).pole_rule is PoleRule.GIVEN
+    assert design_structured_residuals(servo, poles="plant").pole_rule is PoleRule.PLANT
+    assert design_structured_residuals(servo, normalize="paper").pole_rule is PoleRule.PAPER
+    sym = TransferMatrixModel.from_strings([["K/(T*s+1)"], ["1/(s+2)"]], positive=["K", "T"])
+    unit = _resolve_poles(sym, None, None)
+    assert unit.rule is PoleRule.UNIT and not unit.default.follows_plant and unit.default.value == 1

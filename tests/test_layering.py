@@ -7,7 +7,7 @@ import pytest
 
 # lowest first; a module may import only modules listed before it
 ORDER = ["errors", "progress",
-         "files", "parsing", "records", "injection", "roundoff", "model", "polyalg", "intervals", "signature",
+         "files", "parsing", "records", "injection", "roundoff", "modelfile", "model", "polyalg", "intervals", "signature",
          "faults", "structures", "design",
          "uncertainty",
          "realize", "precision", "plant", "thresholds", "gains", "modelerror", "codegen", "servo",
@@ -39,3 +39,15 @@ def test_no_upward_imports(name):
     allowed = set(ORDER[: ORDER.index(name)])
     bad = _imports(path) - allowed
     assert not bad, f"{name} imports higher layers {sorted(bad)}"
+
+
+def test_package_exports_the_names_users_need():
+    """``import fdi_symbolic`` gives the monitor, thresholds, the model-error bound, the simulator and emit beside
+    the design (imported on first use); an unknown name is an AttributeError."""
+    import fdi_symbolic
+
+    for name in ("ResidualMonitor", "simulate_model", "noise_thresholds", "ModelErrorBound", "emit", "ModelOptions",
+                 "TransferMatrixModel", "design_structured_residuals", "realize", "experiment1"):
+        assert name in fdi_symbolic.__all__ and callable(getattr(fdi_symbolic, name)), name
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        fdi_symbolic.nope  # noqa: B018

@@ -200,3 +200,45 @@ def test_substitute_replaces_only_the_given_parameters():
     assert [p.name for p in m.substitute({}).parameters] == [p.name for p in m.parameters]
     with pytest.raises(ModelError, match="rest must be 'symbolic' or 'nominal', got 'all'"):
         m.substitute(six, rest="all")
+
+
+@pytest.mark.parametrize("path, codegen, runtime, design", [
+    ("models/servo.toml", {"Ts": 0.001, "method": "tustin", "precision": None},
+     {"Ts": 0.001, "mask": 3.0, "operating_point": {"u": 0.00426}}, {"normalize": "paper", "poles": None}),
+    ("models/three_tank.toml", {"Ts": 0.5, "method": "tustin", "precision": "single"},
+     {"Ts": 0.5, "mask": 120.0, "operating_point": None}, {"normalize": None, "poles": None}),
+])
+def test_model_file_options_are_typed(path, codegen, runtime, design):
+    """The model file's [codegen], [runtime] and [design] tables are typed options (model.options); model.meta is
+    a read-only view of them in the older dict form, and meta= builds the same options."""
+    import dataclasses
+
+    from fdi_symbolic.modelfile import CodegenOptions, ModelOptions, RuntimeOptions
+
+    m = TransferMatrixModel.from_file(path)
+    opts = m.options
+    assert isinstance(opts, ModelOptions) and isinstance(opts.codegen, CodegenOptions)
+    assert isinstance(opts.runtime, RuntimeOptions) and opts.codegen.declared and opts.runtime.declared
+    assert {k: getattr(opts.codegen, k) for k in codegen} == codegen
+    assert {k: getattr(opts.runtime, k) for k in runtime} == runtime
+    assert {k: getattr(opts.design, k) for k in design} == design
+    assert m.sample_time == runtime["Ts"] and m.mask == runtime["mask"]
+    assert m.meta["codegen"] == {k: v for k, v in codegen.items() if v is not None}
+    with pytest.raises(TypeError, match="read-only view of model.options"):
+        m.meta["codegen"] = {}
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        opts.codegen.Ts = 1.0           # type: ignore[misc]
+    again = TransferMatrixModel(m.G, m.inputs, m.outputs, m.s, params=m.nominal, name=m.name, meta=m.meta)
+    assert again.options == opts and again.design_options() == m.design_options()
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"meta": {"codegen": {"Ts": -1.0}}}, r"\[codegen\] Ts = -1.0 s is outside"),
+    ({"meta": {"runtime": {"mask": "3"}}}, r"\[runtime\] mask = '3' must be a number"),
+    ({"meta": 3}, "meta must be a mapping"),
+    ({"options": {"codegen": {}}}, "options must be a ModelOptions"),
+    ({"meta": {}, "options": "x"}, "either options= or meta="),
+])
+def test_model_options_are_checked(kwargs, match):
+    with pytest.raises(ModelError, match=match):
+        TransferMatrixModel.from_strings([["1/(s + 1)"]], **kwargs)
