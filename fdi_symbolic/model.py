@@ -68,6 +68,48 @@ def _exact_poly(coeffs: Sequence[Any], s: sp.Symbol) -> sp.Expr:
     return sum((sp.Rational(c.numerator, c.denominator) * s**k for k, c in enumerate(coeffs[::-1])), sp.Integer(0))
 
 
+def _tf_coefficients(sys: Any) -> list[list[tuple[Any, Any]]]:
+    """The (numerator, denominator) float coefficient arrays of a python-control transfer function, checked finite,
+    non-zero and proper."""
+    import numpy as np
+
+    entries = []
+    for i in range(sys.noutputs):
+        row = []
+        for j in range(sys.ninputs):
+            num = np.atleast_1d(np.asarray(sys.num[i][j], dtype=float))
+            den = np.atleast_1d(np.asarray(sys.den[i][j], dtype=float))
+            if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))):
+                raise ModelError(f"G[{i},{j}] has non-finite coefficients")
+            if not np.any(den):
+                raise ModelError(f"G[{i},{j}] has a zero denominator")
+            if np.any(num) and np.trim_zeros(num, "f").size > np.trim_zeros(den, "f").size:
+                raise ModelError(f"G[{i},{j}] is improper: numerator degree above denominator degree")
+            row.append((num, den))
+        entries.append(row)
+    return entries
+
+
+def _exact_entries(entries: list[list[tuple[Any, Any]]], tol: float | None, s: sp.Symbol) -> list[list[sp.Expr]]:
+    """The exact rational entries of float coefficient arrays: cleaned of round-off with *tol* first (None: the
+    decimal values as they are)."""
+    cleaned = clean_transfer_matrix(entries, tol) if tol is not None else None
+    rows = []
+    for i, row in enumerate(entries):
+        out_row = []
+        for j, (num, den) in enumerate(row):
+            where = f"G[{i},{j}]"
+            if cleaned is not None:
+                e = cleaned[i][j]
+                out_row.append(sp.Integer(0) if e is None else _exact_poly(e[0], s) / _exact_poly(e[1], s))
+                continue
+            n = sum(_to_rational_number(float(c), where) * s ** k for k, c in enumerate(num[::-1]))
+            d = sum(_to_rational_number(float(c), where) * s ** k for k, c in enumerate(den[::-1]))
+            out_row.append(n / d)
+        rows.append(out_row)
+    return rows
+
+
 def _as_matrix(G: Any, what: str) -> sp.Matrix:
     if isinstance(G, sp.MatrixBase):
         return sp.Matrix(G)
@@ -574,34 +616,8 @@ class TransferMatrixModel:
             model.options = replace(model.options, mcmillan_degree=int(sys.nstates))
             return model
         s = sp.Symbol("s")
-        entries = []
-        for i in range(sys.noutputs):
-            row = []
-            for j in range(sys.ninputs):
-                num = np.atleast_1d(np.asarray(sys.num[i][j], dtype=float))
-                den = np.atleast_1d(np.asarray(sys.den[i][j], dtype=float))
-                if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))):
-                    raise ModelError(f"G[{i},{j}] has non-finite coefficients")
-                if not np.any(den):
-                    raise ModelError(f"G[{i},{j}] has a zero denominator")
-                if np.any(num) and np.trim_zeros(num, "f").size > np.trim_zeros(den, "f").size:
-                    raise ModelError(f"G[{i},{j}] is improper: numerator degree above denominator degree")
-                row.append((num, den))
-            entries.append(row)
-        cleaned = clean_transfer_matrix(entries, tol) if tol is not None else None
-        rows = []
-        for i, row in enumerate(entries):
-            out_row = []
-            for j, (num, den) in enumerate(row):
-                where = f"G[{i},{j}]"
-                if cleaned is not None:
-                    e = cleaned[i][j]
-                    out_row.append(sp.Integer(0) if e is None else _exact_poly(e[0], s) / _exact_poly(e[1], s))
-                    continue
-                n = sum(_to_rational_number(float(c), where) * s ** k for k, c in enumerate(num[::-1]))
-                d = sum(_to_rational_number(float(c), where) * s ** k for k, c in enumerate(den[::-1]))
-                out_row.append(n / d)
-            rows.append(out_row)
+        entries = _tf_coefficients(sys)
+        rows = _exact_entries(entries, tol, s)
         labels_ok = all(is_identifier(x) for x in (*sys.input_labels, *sys.output_labels))
         in_names = inputs if inputs is not None else (list(sys.input_labels) if labels_ok else None)
         out_names = outputs if outputs is not None else (list(sys.output_labels) if labels_ok else None)
