@@ -69,6 +69,11 @@ class DesignOptions:
     faults : list of str or None
     process_faults : mapping name -> list of entries, or None
     structure : "strong", "weak", 0/1 matrix, list of blind fault-name lists, or None
+
+    Examples
+    --------
+    >>> read_model_file("models/servo.toml").options.design
+    DesignOptions(declared=True, normalize='paper', poles=None, scaling=None, faults=None, process_faults=None, structure=None)
     """
 
     declared: bool = False
@@ -94,6 +99,11 @@ class CodegenOptions:
     method : {"tustin", "zoh"} or None
     runtime_parameters : bool or None
     precision : {"double", "single"} or None
+
+    Examples
+    --------
+    >>> read_model_file("models/three_tank.toml").options.codegen.precision
+    'single'
     """
 
     declared: bool = False
@@ -118,6 +128,11 @@ class RuntimeOptions:
         Seconds from the start without flags while the filters settle.
     operating_point : mapping signal -> value, or None
         Subtracted from the signals before filtering.
+
+    Examples
+    --------
+    >>> read_model_file("models/servo.toml").options.runtime
+    RuntimeOptions(declared=True, Ts=0.001, mask=3.0, operating_point={'u': 0.00426})
     """
 
     declared: bool = False
@@ -476,6 +491,12 @@ class ModelFileContents:
     signal_ranges : dict signal -> (min, max)
     noise, input_offsets : dict signal -> float
     options : ModelOptions
+
+    Examples
+    --------
+    >>> f = read_model_file("models/servo.toml")
+    >>> f.G, f.parameters
+    ([['K1/(T1*s + 1)'], ['K2/(T2*s + 1)']], ['K1', 'T1', 'K2', 'T2'])
     """
 
     G: Any
