@@ -56,7 +56,7 @@ from .progress import progress as _progress
 from .signature import FaultSignature
 from .structures import _least_order, _row_response, choose_structure
 
-__all__ = ["design_structured_residuals", "ResidualDesign", "ResidualSpec", "GENERATOR_MAX_SIGNALS",
+__all__ = ["design_structured_residuals", "ResidualDesign", "ResidualSpec", "PoleRule", "GENERATOR_MAX_SIGNALS",
            "GENERATOR_MAX_INPUTS", "MAX_OUTPUTS", "MAX_INPUTS", "MAX_FAULTS", "MAX_RESIDUALS"]
 
 #: up to this many signals (outputs + inputs) the residual-generator space's minimal basis is computed and every
@@ -294,6 +294,11 @@ class ResidualDesign:
         poles become zeros of the filter so that ``Rf`` is stable.  ``None`` for a model with more than
         ``GENERATOR_MAX_SIGNALS`` outputs and inputs or more than ``GENERATOR_MAX_INPUTS`` inputs, whose rows are the
         primary-residual rows ``[w, -w G]``.
+    pole_note : str or None
+        With the default poles: where they are and why (the plant's slowest stable pole, or ``s = -1``).
+    pole_rule : PoleRule
+        Where the filter poles come from, as a flag (given, the plant's, the paper's, the default at the plant's
+        slowest stable pole, or the ``s = -1`` fallback).
 
     Examples
     --------
@@ -845,7 +850,15 @@ def _residual_specs(model: TransferMatrixModel, faults: Any, structure: Any, ext
 
 
 class PoleRule(enum.Enum):
-    """Where a design's filter poles come from (``design.pole_rule``)."""
+    """Where a design's filter poles come from (``design.pole_rule``).
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+    >>> m = TransferMatrixModel.from_strings([["2/(s + 4)"], ["1/(s + 2)"]])
+    >>> design_structured_residuals(m).pole_rule, design_structured_residuals(m, poles=[-3]).pole_rule
+    (<PoleRule.SLOWEST_STABLE: 'slowest stable pole'>, <PoleRule.GIVEN: 'given'>)
+    """
 
     #: ``poles=`` numbers
     GIVEN = "given"
