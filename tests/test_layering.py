@@ -10,7 +10,7 @@ import pytest
 # every generic module and below the CLI: a module inside it may import any generic module and the servo modules
 # listed before it; no generic module may import it.
 ORDER = ["errors", "progress", "_moved",
-         "files", "parsing", "records", "injection", "roundoff", "model", "polyalg", "intervals", "signature",
+         "files", "parsing", "records", "injection", "roundoff", "modelfile", "model", "polyalg", "intervals", "signature",
          "faults", "structures", "design",
          "uncertainty",
          "realize", "plant", "thresholds", "gains", "modelerror",
@@ -131,3 +131,15 @@ def test_forwarding_modules_only_forward(name):
     assert _imports(_path(name)) <= {"_moved"}, f"{name} should only forward its names"
     users = [_name(p) for p in PKG.rglob("*.py") if name in _imports(p)]
     assert not users, f"{users} import the forwarding module {name}: import from its new home"
+
+
+def test_package_exports_the_names_users_need():
+    """``import fdi_symbolic`` gives the monitor, thresholds, the model-error bound, the simulator and emit beside
+    the design (imported on first use); an unknown name is an AttributeError."""
+    import fdi_symbolic
+
+    for name in ("ResidualMonitor", "simulate_model", "noise_thresholds", "ModelErrorBound", "emit", "ModelOptions",
+                 "TransferMatrixModel", "design_structured_residuals", "realize", "experiment1"):
+        assert name in fdi_symbolic.__all__ and callable(getattr(fdi_symbolic, name)), name
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        fdi_symbolic.nope  # noqa: B018
