@@ -132,5 +132,8 @@ def pole_rule(filt: DiscreteResidualFilter) -> str:
         return "filter poles: the plant's stable poles (poles = plant), as the parameters give them"
     if design.poles is not None:
         return f"filter poles: given ({design.poles}), fixed for every parameter value"
+    from ..design import PoleRule
+
     note = design.pole_note or "filter poles: the default"
-    return note + (f", at {at}" if at and "slowest stable pole" in note else "")
+    follows = getattr(design, "pole_rule", None) is PoleRule.SLOWEST_STABLE
+    return note + (f", at {at}" if at and follows else "")
