@@ -4,6 +4,7 @@ from .design import ResidualDesign, design_structured_residuals
 from .errors import DesignError, FDIError, ModelError, ParseError, RealizationError, SignatureError, StabilityWarning
 from .experiments import experiment1, experiment2
 from .model import TransferMatrixModel
+from .monitor import ResidualMonitor
 from .realize import DiscreteResidualFilter, realize
 from .signature import FaultSignature
 
@@ -16,6 +17,7 @@ __all__ = [
     "experiment1",
     "experiment2",
     "DiscreteResidualFilter",
+    "ResidualMonitor",
     "RealizationError",
     "FDIError",
     "ModelError",

@@ -221,7 +221,8 @@ def _operating_point_arg(text: str | None, inputs: Sequence[str]) -> dict[str, f
 
 def _print_uncertainty(design, args: argparse.Namespace) -> int:
     """Noise thresholds for a stated false-alarm rate, model-error bounds at an operating point, smallest faults."""
-    from .thresholds import minimal_detectable_faults, model_error_bound, noise_thresholds, residual_noise_std
+    from .modelerror import model_error_bound
+    from .thresholds import minimal_detectable_faults, noise_thresholds, residual_noise_std
 
     model = design.model
     missing = [y for y in model.outputs if y not in model.noise]

@@ -46,7 +46,7 @@ from .errors import CampaignWarning, SimulationError
 from .experiments import EVALUATIONS
 from .files import save_figure, writable_dir, write_file
 from .injection import GENERIC_FAULTS
-from .runtime import _factorize, after_mask
+from .monitor import _factorize, after_mask
 from .servo import (
     FAULT_TYPES,
     ActuatorGain,
@@ -294,7 +294,7 @@ def _triplex(rec: Any, seed: int, faults: Sequence[Any], mask: float, threshold:
     labels = [NO_FAULT, "f_y2", "unknown"]
     codes = np.where(~flags.any(axis=1), 0, np.where(single & flags[:, 0], 1, 2)).astype(np.intp)
     decisions = np.array(labels, dtype=object)[codes]
-    from .runtime import summarize
+    from .monitor import summarize
 
     res = summarize(rec.t, dev, flags.astype(np.int8), decisions, np.ones(n, bool), rec.fault_onset,
                     np.full(3, threshold), rec, coded=(codes, labels))
@@ -1077,9 +1077,10 @@ def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 10
     """
     from .design import design_structured_residuals
     from .model import TransferMatrixModel
+    from .monitor import ResidualMonitor
     from .plant import simulate_model
     from .realize import realize
-    from .runtime import ResidualMonitor, calibrate_thresholds
+    from .thresholds import calibrate_thresholds
 
     if not isinstance(model, TransferMatrixModel):
         raise SimulationError(f"model must be a TransferMatrixModel, got {type(model).__name__}")

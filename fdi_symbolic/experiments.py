@@ -29,9 +29,10 @@ from .errors import SimulationError
 from .files import save_figure, writable_dir
 from .model import TransferMatrixModel
 from .modelbank import ModelBank
+from .monitor import MonitorResult, ResidualMonitor
 from .realize import DiscreteResidualFilter, realize
-from .runtime import MonitorResult, ResidualMonitor, calibrate_thresholds
 from .servo import IdentifiedModel, SensorOffset, ServoParams, identification_run, identify, simulate, simulate_many
+from .thresholds import calibrate_thresholds
 
 DEFAULT_MODES = {"nominal": None, "tacho_offset_5rpm": SensorOffset("tacho", 5.0, 0.0)}
 
@@ -181,8 +182,7 @@ def setup_robust(Ts: float = 0.001, params: ServoParams | None = None, false_ala
 def _robust_parts(Ts: float, p: ServoParams) -> tuple:
     """The physical model at the rig's values, its design, filter, model-error bound and envelope (cached: the
     envelope samples the box and takes seconds)."""
-    from .modelerror import ModelErrorBound
-    from .thresholds import ModelErrorEnvelope
+    from .modelerror import ModelErrorBound, ModelErrorEnvelope
 
     model = TransferMatrixModel.from_file(PHYSICAL_MODEL)
     model.nominal.update({"R": p.R, "k": p.k, "J": p.J, "b": p.b, "vmax": p.v_max, "gt": p.tacho_gain, "ge": 1.0,

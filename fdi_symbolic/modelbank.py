@@ -34,20 +34,20 @@ import sympy as sp
 from .design import ResidualDesign, design_structured_residuals
 from .errors import DesignError, SimulationError
 from .model import TransferMatrixModel
-from .parsing import exact_number, is_identifier
-from .realize import DiscreteResidualFilter, realize
-from .runtime import (
+from .monitor import (
     MonitorResult,
     ResidualMonitor,
     _check_rate,
     _factorize,
     _gap_lengths,
     after_mask,
-    calibrate_thresholds,
     summarize,
 )
+from .parsing import exact_number, is_identifier
+from .realize import DiscreteResidualFilter, realize
 from .servo import SENSORS, ActuatorGain, ActuatorOffset, SensorGain, SensorOffset
 from .signature import NO_FAULT, FaultSignature
+from .thresholds import calibrate_thresholds
 
 __all__ = ["ModelBank"]
 

@@ -69,6 +69,7 @@ Examples
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import deque
 from collections.abc import Mapping, Sequence
@@ -82,23 +83,19 @@ from .design import ResidualDesign
 from .errors import DesignError, SimulationError
 from .intervals import MAX_BOXES, interval_range
 from .model import DEFAULT_SIGNAL_LIMIT
+from .numerics import impulse_response, l1_norm, named_vector, tustin_sos, tustin_tf
 from .parsing import exact_floats
+from .polyalg import hurwitz
 from .realize import _to_float, _tustin_exact, continuous_realization, minimal_realization
 
-__all__ = ["ModelErrorBound", "ScheduledModelErrorBound"]
+__all__ = ["ModelErrorBound", "ScheduledModelErrorBound", "ModelErrorEnvelope", "steady_state_error_bound",
+           "model_error_bound", "GRID_POINTS"]
 
 
 # -------------------------------------------------------------------------------------------------- the bound
 def _coeffs(expr: sp.Expr, s: sp.Symbol) -> list[sp.Expr]:
     """Coefficients of the polynomial *expr* in s, lowest power first."""
     return list(reversed(sp.Poly(expr, s).all_coeffs()))
-
-
-def _hurwitz(p: sp.Poly) -> bool:
-    if p.degree() <= 0:
-        return True
-    roots = np.roots([float(c) for c in p.all_coeffs()])
-    return bool(np.all(roots.real < 0))
 
 
 class ModelErrorBound:
@@ -224,7 +221,7 @@ class ModelErrorBound:
             deg = dhat.degree()
             if deg != len(dc) - 1 or any(len(row) > deg + 1 for row in nc):
                 raise DesignError(f"cannot bound the model error of {rname}: its plant degree changes inside the box")
-            if not _hurwitz(dhat):
+            if hurwitz(dhat, s) is not True:
                 raise DesignError(f"the model-error response of {rname} is not stable for every plant in the declared "
                                   "box: it cannot be bounded")
             zoh_parts[i] = (q, dc, dhat)
@@ -281,7 +278,8 @@ class ModelErrorBound:
             self.C, self.D = np.zeros((0, 0)), np.zeros((0, ny + nu))
         self.offset = np.zeros(nr)
         for i, mcol, nmax, j, dhat in offset_terms:
-            self.offset[i] += nmax * _l1(sp.Poly(s ** j, s, domain=QQ), dhat, self.Ts) * offsets[mcol]
+            l1 = l1_norm(sp.Poly(s ** j, s, domain=QQ).all_coeffs(), dhat.all_coeffs(), self.Ts)
+            self.offset[i] += nmax * l1 * offsets[mcol]
         self.plant = plant
         self.input_steps = {k: float(v) for k, v in steps.items()}
         self.step_gains = np.zeros((nr, nu))
@@ -370,8 +368,6 @@ class ModelErrorBound:
 
     def _sections(self, rows: list[list[tuple[sp.Poly, sp.Poly]]]) -> list[list[Any]]:
         """Per term and column of z, the Tustin second-order sections of the exact entry (None where zero)."""
-        from .thresholds import _tustin_sos
-
         out = []
         for row in rows:
             secs = []
@@ -381,7 +377,7 @@ class ModelErrorBound:
                     continue
                 b = np.array([float(c) for c in num.all_coeffs()])
                 a = np.array([float(c) for c in den.all_coeffs()])
-                secs.append(_tustin_sos(b, a, self.Ts)[0] if den.degree() > 0 else float(b[0] / a[0]))
+                secs.append(tustin_sos(b, a, self.Ts)[0] if den.degree() > 0 else float(b[0] / a[0]))
             out.append(secs)
         return out
 
@@ -463,11 +459,9 @@ class ModelErrorBound:
         """
         from scipy.linalg import solve_discrete_lyapunov
 
-        from .thresholds import _named_vector
-
         ny = self._ny
         names = list(self.inputs[:ny])
-        sig = _named_vector(sigma, names, "noise level", "outputs", SimulationError)
+        sig = named_vector(sigma, names, "noise level", "outputs", SimulationError)
         if np.any(sig < 0):
             raise SimulationError(f"noise levels must be >= 0, got {sig.tolist()}")
         var = np.zeros(self.C.shape[0])
@@ -594,8 +588,6 @@ class ScheduledModelErrorBound:
     def __init__(self, design: ResidualDesign, Ts: float, schedule: Any, max_rate: Any,
                  params: Mapping[str, float] | None = None, points: int = 5, memory: float | None = None,
                  max_boxes: int = MAX_BOXES, plant: str = "tustin", input_steps: Mapping[str, float] | None = None) -> None:
-        import itertools
-
         if not isinstance(design, ResidualDesign):
             raise DesignError(f"design must be a ResidualDesign, got {type(design).__name__}")
         if isinstance(points, bool) or not isinstance(points, int) or points < 2:
@@ -835,8 +827,6 @@ def _input_steps(model: Any, given: Mapping[str, float] | None) -> dict[str, flo
 def _box_points(bounds: Mapping[sp.Symbol, tuple[float, float]], nominal: Mapping[sp.Symbol, sp.Expr],
                 syms: list[sp.Symbol]) -> list[dict[sp.Symbol, float]]:
     """The nominal point, the vertices and (up to 3 parameters) the 3-point grid of the box over *syms*."""
-    import itertools
-
     pts = [{p: float(nominal[p]) for p in syms}]
     if not syms:
         return pts
@@ -857,8 +847,6 @@ def _zoh_step_envelopes(model: Any, G: sp.Matrix, nominal: Mapping[sp.Symbol, sp
     response of ``(d_i(theta)/dhat_i) q_i [G_zoh(theta) - G_tustin(theta)]`` (see :class:`ModelErrorBound`)."""
     from scipy.signal import cont2discrete, lfilter
 
-    from .thresholds import _tustin_tf
-
     s = model.s
     ny, nu, nr = model.ny, model.nu, len(parts)
 
@@ -877,7 +865,7 @@ def _zoh_step_envelopes(model: Any, G: sp.Matrix, nominal: Mapping[sp.Symbol, sp
                 continue
             b, a = coeffs(e)
             slow.extend(np.roots(a))
-            row.append(_tustin_tf(b, a, Ts))
+            row.append(tustin_tf(b, a, Ts))
         qf.append(row)
         if dhat is not None:
             slow.extend(np.roots([float(c) for c in dhat.all_coeffs()]))
@@ -900,7 +888,7 @@ def _zoh_step_envelopes(model: Any, G: sp.Matrix, nominal: Mapping[sp.Symbol, sp
                 continue
             dt = np.array([float(c.subs(vals)) for c in reversed(dc)])
             dh = np.array([float(c) for c in dhat.all_coeffs()])
-            F.append(_tustin_tf(dt, dh, Ts))
+            F.append(tustin_tf(dt, dh, Ts))
         rates = [-r.real for r in poles if -r.real > 1e-9 * max(1.0, abs(r))]
         if any(r.real > 1e-9 * max(1.0, abs(r)) for r in poles):
             raise DesignError("the zero-order-hold discretization error needs a stable plant: give plant='tustin'")
@@ -917,7 +905,7 @@ def _zoh_step_envelopes(model: Any, G: sp.Matrix, nominal: Mapping[sp.Symbol, sp
                     continue
                 b, a = ents[l, m]
                 bz, az, _ = cont2discrete((b, a), Ts, method="zoh")
-                bt, at = _tustin_tf(b, a, Ts)
+                bt, at = tustin_tf(b, a, Ts)
                 err.append(lfilter(np.ravel(bz), az, ones) - lfilter(bt, at, ones))
             for i in range(nr):
                 v = np.zeros(N)
@@ -942,12 +930,344 @@ def _sampled_max(expr: sp.Expr, bounds: Mapping[sp.Symbol, tuple[float, float]],
     return float(np.max(np.abs(np.asarray(f(*[g.reshape(-1) for g in pts]), dtype=float))))
 
 
-def _l1(num: sp.Poly, den: sp.Poly, Ts: float) -> float:
-    """The l1 norm of the Tustin discretization of num/den (impulse response summed until it has decayed)."""
-    from .thresholds import _impulse, _tustin_sos
+# ------------------------------------------------------------------------- steady state and sampled envelope
+def _check_design(design: Any) -> ResidualDesign:
+    if not isinstance(design, ResidualDesign):
+        raise DesignError(f"design must be a ResidualDesign, got {type(design).__name__}")
+    return design
 
-    b = np.array([float(c) for c in num.all_coeffs()])
-    a = np.array([float(c) for c in den.all_coeffs()])
-    sos, _ = _tustin_sos(b, a, Ts)
-    return float(np.sum(np.abs(_impulse(sos, 10_000_000))))
 
+#: points per parameter of the grid that the model-error envelope adds to the vertices of the parameter box
+GRID_POINTS = 3
+#: quasi-random interior points the model-error envelope adds to the vertices and the grid
+RANDOM_POINTS = 64
+_MAX_GRID = 20_000
+
+def _operating_point(design: ResidualDesign, u: Any) -> np.ndarray:
+    return named_vector(u, list(design.model.inputs), "operating-point inputs", "inputs", DesignError, default=0.0)
+
+
+#: points per parameter (at most) of the grid on which the plants of a declared box are tested for stability
+STABILITY_GRID = 11
+
+
+def _hurwitz_exact(coeffs) -> bool:
+    """True when the polynomial with these (float) coefficients, highest power first, has every root in the open
+    left half-plane: the Routh array in exact rational arithmetic, every first-column entry of one strict sign."""
+    from fractions import Fraction
+
+    c = [Fraction(float(v)) for v in coeffs]
+    if c[0] < 0:
+        c = [-v for v in c]
+    rows = [c[0::2], c[1::2]]
+    while len(rows) < len(c):
+        a, b = rows[-2], rows[-1]
+        if not b or b[0] <= 0:
+            return False
+        b = b + [Fraction(0)] * (len(a) - len(b))
+        rows.append([a[j + 1] - a[0] * b[j + 1] / b[0] for j in range(len(a) - 1)] or [Fraction(0)])
+    return all(r and r[0] > 0 for r in rows)
+
+
+def _unstable_plants(design: ResidualDesign, resp: sp.Matrix, syms: list, bounds: Mapping[str, tuple]) -> str | None:
+    """Where the model-error response ``W(theta0) [G(theta) - G(theta0)]`` has a pole with ``Re >= 0`` (an unstable
+    plant) in the declared box, on a grid (vertices included, ``STABILITY_GRID`` points per parameter at most) and
+    ``RANDOM_POINTS`` Sobol points: a description of the unstable part (ranges and an example), or None."""
+    s = design.model.s
+    if not syms:
+        return None
+    n = max(2, min(STABILITY_GRID, int(2000 ** (1.0 / len(syms)))))
+    axes = [np.unique(np.concatenate([np.linspace(*bounds[p.name], n), bounds[p.name]])) for p in syms]
+    pts = np.array(list(itertools.product(*axes)), dtype=float)
+    from scipy.stats import qmc
+
+    lo = np.array([bounds[p.name][0] for p in syms])
+    hi = np.array([bounds[p.name][1] for p in syms])
+    if np.all(hi > lo):
+        pts = np.vstack([pts, qmc.scale(qmc.Sobol(len(syms), seed=0).random(RANDOM_POINTS), lo, hi)])
+    bad = np.zeros(len(pts), dtype=bool)
+    undefined = np.zeros(len(pts), dtype=bool)
+    factors = set()
+    for e in resp:
+        e = sp.cancel(e)
+        den = sp.fraction(e)[1]
+        if e != 0 and den.has(s):
+            factors |= {f for f, _ in sp.factor_list(den)[1] if f.has(s)}
+    for fac in sorted(factors, key=sp.default_sort_key):
+        coeffs = sp.Poly(fac, s).all_coeffs()
+        f = sp.lambdify(syms, coeffs, "numpy")
+        with np.errstate(all="ignore"):
+            c = np.array([np.broadcast_to(np.asarray(v, dtype=float), (len(pts),))
+                          for v in f(*pts.T)]).T                    # points x (degree + 1), highest power first
+            ok = np.isfinite(c).all(axis=1) & (c[:, 0] != 0)
+            # Hurwitz needs coefficients of one strict sign (necessary; sufficient up to degree 2): a sign test,
+            # robust to any scaling, instead of roots of coefficients that span hundreds of decades
+            same = np.all(c > 0, axis=1) | np.all(c < 0, axis=1)
+            unstable = ok & ~same
+            d = c.shape[1] - 1
+            if d > 2:
+                # roots of the polynomial in s / sigma, sigma = |c_d / c_0|^(1/d): roots of magnitude about 1
+                sigma = np.abs(c[:, -1] / c[:, 0]) ** (1.0 / d)
+                cs = c / c[:, :1] * sigma[:, None] ** -np.arange(d + 1)
+                good = ok & same & np.isfinite(cs).all(axis=1)
+                comp = np.zeros((len(pts), d, d))
+                comp[:, 0, :] = -cs[:, 1:]
+                comp[:, np.arange(1, d), np.arange(d - 1)] = 1.0
+                comp[~good] = 0.0
+                re = np.max(np.real(np.linalg.eigvals(comp)), axis=1)
+                # roots in float lose their digits when their magnitudes span many decades: confirm each unstable
+                # verdict by the Routh test in exact arithmetic on the float coefficients
+                suspect = np.flatnonzero(good & (re >= 0))
+                for k in suspect:
+                    re[k] = 0.0 if not _hurwitz_exact(c[k]) else -1.0
+                unstable |= good & (re >= 0)
+                ok &= good | ~same
+        undefined |= ~ok
+        bad |= unstable
+    box = ", ".join(f"{p} in [{bounds[p.name][0]:g}, {bounds[p.name][1]:g}]" for p in syms)
+    if undefined.any() and not bad.any():
+        example = ", ".join(f"{p} = {v:g}" for p, v in zip(syms, pts[np.argmax(undefined)]))
+        return (f"the model error cannot be evaluated over the declared box ({box}): the plant's denominator "
+                f"overflows, underflows or loses its degree (e.g. at {example}); narrow the parameter bounds or rescale "
+                "the model's units")
+    if not bad.any():
+        return None
+    where = ", ".join(f"{p} in [{pts[bad, k].min():g}, {pts[bad, k].max():g}]" for k, p in enumerate(syms))
+    example = ", ".join(f"{p} = {v:g}" for p, v in zip(syms, pts[np.argmax(bad)]))
+    return (f"the declared box ({box}) contains unstable plants, about {where} (e.g. {example}): their model error "
+            "grows without bound; narrow the parameter bounds to stable plants")
+
+
+def steady_state_error_bound(design: ResidualDesign, u: Any,
+                             params: Mapping[str, float] | None = None) -> np.ndarray:
+    """Largest steady-state ``|r_i|`` of a fault-free plant in the declared parameter box, at constant inputs *u*.
+
+    The steady-state residual is ``W(theta0, 0) [G(theta, 0) - G(theta0, 0)] u``, a rational function of the
+    parameters (exact, from the symbolic design).  Its largest magnitude over the box ``model.parameter_bounds`` is
+    enclosed by interval arithmetic (:func:`fdi_symbolic.intervals.interval_range`): a bound for every plant in the
+    box, exact where the function is monotone in each parameter (gains of first-order channels, products and
+    quotients of positive parameters).  Only the static gain matters at steady state: time constants drop out,
+    transients are not bounded here (:class:`ModelErrorBound` bounds them).  Plus the
+    effect of the declared input offsets, ``max over the box |W(theta0, 0) G(theta, 0)| offsets``.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> m.declare_uncertainty(parameters={"K1": 0.1, "K2": 0.1})
+    >>> [round(float(v), 1) for v in steady_state_error_bound(design_structured_residuals(m, normalize="paper"), [0.01])]
+    [3.2, 3.2, 20604.3]
+    """
+    from .uncertainty import model_error_response
+
+    design = _check_design(design)
+    model = design.model
+    u0 = _operating_point(design, u)
+    s = model.s
+    full = model_error_response(design, params)
+    resp = full.subs(s, 0)
+    bounds = dict(model.parameter_bounds)
+    syms = [model.parameter(k) for k in sorted(bounds)]
+    free = {x for e in full for x in e.free_symbols}
+    nominal = {model.parameter(k): v for k, v in model.nominal.items()}
+    unstable = _unstable_plants(design, full.subs({p: v for p, v in nominal.items() if p not in syms or p not in free}),
+                                [p for p in syms if p in free], bounds)
+    if unstable:
+        raise DesignError(unstable)
+    free = {x for e in resp for x in e.free_symbols}
+    syms = [p for p in syms if p in free]
+    rest = {p: v for p, v in nominal.items() if p not in syms}
+    static = resp.subs(rest) * sp.Matrix(u0.tolist())
+    box = {p: bounds[p.name] for p in syms}
+    out = np.zeros(design.W.shape[0])
+    for i, e in enumerate(static):
+        e = sp.cancel(e)
+        if e != 0:
+            lo, hi = interval_range(e, box) if e.free_symbols else (float(e), float(e))
+            out[i] = max(abs(lo), abs(hi))
+    offsets = np.array([model.input_offsets.get(n, 0.0) for n in model.inputs])
+    if np.any(offsets):
+        WG = (sp.Matrix(design.W).subs(nominal) * sp.Matrix(model.G).subs(rest)).subs(s, 0)
+        for i in range(WG.rows):
+            for j in range(WG.cols):
+                e = sp.cancel(WG[i, j])
+                if offsets[j] and e != 0:
+                    lo, hi = interval_range(e, box) if e.free_symbols else (float(e), float(e))
+                    out[i] += max(abs(lo), abs(hi)) * offsets[j]
+    return out
+
+
+#: the old name of :func:`steady_state_error_bound` (kept: it reads like the class :class:`ModelErrorBound`)
+model_error_bound = steady_state_error_bound
+
+
+class ModelErrorEnvelope:
+    """A time-varying bound on the model-error part of every residual, from the inputs: ``J(t)``.
+
+    For a plant ``theta`` in the declared box the fault-free residual is ``r_i = sum_j (e_ij,theta * u_j)``, with
+    ``e_ij,theta`` the impulse response of ``W(theta0) [G(theta) - G(theta0)]`` (discretized with Tustin at the
+    filter's sample time).  With ``ebar_ij(k) = max over theta |e_ij,theta(k)|`` (taken over the vertices, a grid
+    of the box (``GRID_POINTS`` per parameter) and ``RANDOM_POINTS`` Sobol points inside it: a sampled maximum, exact
+    where the response is monotone in each parameter, not a proof in general; the provable bound is
+    :class:`ModelErrorBound`), ``|r_i(t)| <= sum_j sum_k ebar_ij(k)
+    |u_j(t - k)|``.  The envelope is then
+    dominated by one exponential, ``ebar_ij(k) <= c_ij rho_ij^k`` (``rho`` a little above the slowest discrete pole
+    of the box, ``c`` the smallest constant that covers the computed envelope) or, for the double poles a model
+    error of a filtered residual has, by ``c_ij (k + 1) rho_ij^k`` (whichever bound is smaller), so that
+
+        J_i(t) = offset_i + sum_j c_ij s_ij(t),    s_ij = |u_j| filtered by 1 / (1 - rho_ij z^-1)^order_ij,
+
+    one or two first-order filters per input that the online monitor runs at no cost, and the offline run computes
+    identically.  ``points="vertices"`` samples the 2^n vertices only: enough where the response is monotone in
+    each parameter (what :func:`fdi_symbolic.intervals.interval_range` shows when its enclosure equals the
+    vertices' values), and many times faster.  It covers the transient after any input change and decays with the plant.
+    ``offset`` is the steady effect of the declared input offsets; ``gain = c / (1 - rho)^order`` is the bound per
+    unit constant input.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> m.declare_uncertainty(parameters={"K2": 0.1})
+    >>> env = ModelErrorEnvelope(design_structured_residuals(m, normalize="paper"), Ts=0.001)
+    >>> [round(float(g)) for g in env.gain[:, 0]]    # r1 = y2 - G2 u: 10 % of K2 = 321 rpm per unit u
+    [321, 0, 1031273]
+    """
+
+    def __init__(self, design: ResidualDesign, Ts: float, params: Mapping[str, float] | None = None,
+                 max_horizon: int = 200_000, points: str = "box") -> None:
+        from .uncertainty import model_error_response
+
+        design = _check_design(design)
+        if points not in ("box", "vertices"):
+            raise DesignError(f"points must be 'box' (vertices, grid and Sobol points) or 'vertices', got {points!r}")
+        if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not (math.isfinite(Ts) and Ts > 0):
+            raise DesignError(f"Ts must be a positive number of seconds, got {Ts!r}")
+        model = design.model
+        s = model.s
+        resp = model_error_response(design, params)
+        bounds = dict(model.parameter_bounds)
+        free = {x for e in resp for x in e.free_symbols} - {s}
+        syms = [model.parameter(k) for k in sorted(bounds) if model.parameter(k) in free]
+        nominal = {model.parameter(k): v for k, v in model.nominal.items()}
+        resp = resp.subs({p: v for p, v in nominal.items() if p not in syms})
+        unstable = _unstable_plants(design, resp, syms, bounds)
+        if unstable:
+            raise DesignError(unstable)
+        nr, nu = resp.shape
+        self.Ts = float(Ts)
+        self.coef = np.zeros((nr, nu))
+        self.rho = np.zeros((nr, nu))
+        self.order = np.ones((nr, nu), dtype=int)
+        if syms:
+            n = GRID_POINTS if GRID_POINTS ** len(syms) <= _MAX_GRID else max(2, int(_MAX_GRID ** (1 / len(syms))))
+            axes = [np.unique(np.concatenate([np.linspace(*bounds[p.name], n), bounds[p.name]])) for p in syms]
+            if points == "vertices":
+                pts = list(itertools.product(*[bounds[p.name] for p in syms]))
+            else:
+                pts = list(itertools.product(*axes))
+                # plus quasi-random interior points (a Sobol sequence), for envelopes whose maximum falls between
+                from scipy.stats import qmc
+
+                lo = np.array([bounds[p.name][0] for p in syms])
+                hi = np.array([bounds[p.name][1] for p in syms])
+                pts += [tuple(x) for x in qmc.scale(qmc.Sobol(len(syms), seed=0).random(RANDOM_POINTS), lo, hi)]
+            for i in range(nr):
+                for j in range(nu):
+                    e = sp.cancel(resp[i, j])
+                    if e == 0:
+                        continue
+                    num, den = sp.fraction(e)
+                    fn = sp.lambdify(syms, sp.Poly(num, s).all_coeffs(), "numpy")
+                    fd = sp.lambdify(syms, sp.Poly(den, s).all_coeffs(), "numpy")
+                    envs, slowest = [], 0.0
+                    for pt in pts:
+                        b = np.array(fn(*pt), dtype=float).reshape(-1)
+                        a = np.array(fd(*pt), dtype=float).reshape(-1)
+                        if not np.any(b):
+                            continue
+                        sos, radius = tustin_sos(b, a, self.Ts)
+                        slowest = max(slowest, radius)
+                        envs.append(impulse_response(sos, max_horizon))
+                    if not envs:
+                        continue
+                    if not slowest < 1:
+                        raise DesignError(f"the model-error response of {design.residuals[i]} is not stable for every "
+                                          "plant in the declared box: narrow the parameter bounds")
+                    L = max(len(h) for h in envs)
+                    env = np.max([np.pad(np.abs(h), (0, L - len(h))) for h in envs], axis=0)
+                    self.coef[i, j], self.rho[i, j], self.order[i, j] = _dominate(env, slowest)
+        self.gain = self.coef / (1.0 - self.rho) ** self.order
+        offsets = np.array([model.input_offsets.get(x, 0.0) for x in model.inputs])
+        self.offset = np.zeros(nr)
+        if np.any(offsets):
+            Q0 = (sp.Matrix(design.W).subs(nominal) * sp.Matrix(model.G).subs(nominal)).subs(s, 0)
+            self.offset = np.abs(np.array(Q0.evalf(), dtype=float)) @ offsets
+        self.inputs = tuple(model.inputs)
+
+    def bound(self, U: Any) -> np.ndarray:
+        """``J(t)`` (N x nr) for the inputs ``U`` (N x nu) of a record, from a zero past."""
+        from scipy.signal import lfilter
+
+        try:
+            A = np.abs(np.asarray(U, dtype=float).reshape(len(U), -1))
+        except (TypeError, ValueError):
+            raise SimulationError("U must be an N x inputs array of numbers") from None
+        if A.shape[1] != self.gain.shape[1]:
+            raise SimulationError(f"U must have {self.gain.shape[1]} columns {list(self.inputs)}, got {A.shape[1]}")
+        A = np.nan_to_num(A, nan=0.0, posinf=0.0)
+        out = np.tile(self.offset, (A.shape[0], 1))
+        for i in range(self.coef.shape[0]):
+            for j in range(self.coef.shape[1]):
+                if self.coef[i, j]:
+                    x = A[:, j]
+                    for _ in range(self.order[i, j]):
+                        x = lfilter([1.0], [1.0, -self.rho[i, j]], x)
+                    out[:, i] += self.coef[i, j] * x
+        return out
+
+    def online(self) -> _EnvelopeState:
+        """A state for sample-by-sample evaluation (equal to :meth:`bound` on the same inputs)."""
+        return _EnvelopeState(self)
+
+
+class _EnvelopeState:
+    def __init__(self, env: ModelErrorEnvelope) -> None:
+        self.env = env
+        self.s1 = np.zeros_like(env.coef)
+        self.s2 = np.zeros_like(env.coef)
+
+    def update(self, u: Sequence[float]) -> np.ndarray:
+        a = np.abs(np.nan_to_num(np.asarray(u, dtype=float), nan=0.0, posinf=0.0))
+        rho = self.env.rho
+        self.s1 = rho * self.s1 + a[None, :]
+        self.s2 = rho * self.s2 + self.s1
+        s = np.where(self.env.order == 2, self.s2, self.s1)
+        return self.env.offset + np.sum(self.env.coef * s, axis=1)
+
+
+def _dominate(env: np.ndarray, slowest: float) -> tuple[float, float, int]:
+    """(c, rho, order) with env(k) <= c rho^k (order 1) or c (k + 1) rho^k (order 2) on the whole envelope, with the
+    smallest steady-state sum c / (1 - rho)^order; rho is a little above the slowest pole so the bound keeps
+    decaying faster than the envelope beyond its computed length."""
+    k = np.arange(env.size)
+    if slowest <= 0:
+        return float(env[0]), 0.0, 1
+    best, best_total = (math.inf, 0.0, 1), math.inf
+    for order in (1, 2):
+        for q in (0.8, 0.9, 0.95, 0.98, 0.99, 0.995, 0.999):
+            rho = slowest ** q
+            with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+                basis = np.power(rho, k) * (k + 1 if order == 2 else 1)
+                ratio = np.where(env > 0, env / basis, 0.0)
+            if not np.all(np.isfinite(ratio)):
+                continue
+            peak = int(np.argmax(ratio))
+            if peak > 0.9 * env.size:     # still rising at the end: not a bound beyond it
+                continue
+            total = float(ratio[peak]) / (1.0 - rho) ** order
+            if total < best_total:
+                best, best_total = (float(ratio[peak]), rho, order), total
+    if not math.isfinite(best_total):  # pragma: no cover - an envelope that no candidate dominates
+        raise DesignError("cannot bound the model-error envelope by a decaying exponential: narrow the parameter box")
+    return best

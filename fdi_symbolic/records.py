@@ -8,6 +8,11 @@ increasing finite uniform time stamps, a size limit), while NaN and inf are allo
 data).  Time stamps with a gap or a change of rate are refused everywhere (:func:`check_time_stamps`) unless the user
 asks for :meth:`Record.resampled`.
 
+What a filter reads from a record (:func:`filter_input`, used by the monitor and the calibration) is a protocol, not
+a class: a :class:`Record`, or any object with a time vector ``t`` and a method ``z(names)`` giving the N x len(names)
+array of the named signals (and optionally ``fault_onset``, seconds or None), or plain data (an (N, nz) array or a
+mapping of named columns) taken as sampled at the filter's rate from t = 0.
+
 Examples
 --------
 >>> import numpy as np
@@ -36,7 +41,7 @@ from .files import MAX_RECORD_ARRAY_BYTES, MAX_RECORD_FILE_BYTES, open_binary, w
 from .parsing import is_identifier
 
 __all__ = ["Record", "NO_FAULT_LABEL", "TIME_STEP_TOLERANCE", "check_csv_time", "check_time_stamps", "fill_labels",
-           "read_csv_columns", "sample_time"]
+           "read_csv_columns", "sample_time", "check_sample_rate", "signal_array", "is_record", "record_signals", "filter_input"]
 
 #: the label of a fault-free sample
 NO_FAULT_LABEL = "no fault"
@@ -570,3 +575,129 @@ class Record:
                                  max_gap)
         check_csv_time(t, name)
         return cls(t, data[:, 1:1 + ny], data[:, 1 + ny:], outputs, inputs, labels)
+
+
+# ------------------------------------------------------------------------------------- what a filter reads
+def check_sample_rate(record: Any, Ts: float) -> None:
+    """Refuse a record that is not uniformly sampled (:func:`check_time_stamps`) at *Ts*: it would be read at the
+    wrong time scale.
+
+    The rate is the span over the sample count, compared within the float resolution of the stamps (epoch seconds
+    are rounded to 2.4e-7 s each).
+
+    Parameters
+    ----------
+    record : object with a time vector ``t``
+        A :class:`Record` or any record of the protocol (see the module).
+    Ts : float
+        The filter's sample time in seconds.
+
+    Examples
+    --------
+    >>> rec = Record.from_array(np.zeros((3, 1)), Ts=0.5, outputs=["y"], inputs=[])
+    >>> check_sample_rate(rec, 0.1)
+    Traceback (most recent call last):
+    ...
+    fdi_symbolic.errors.SimulationError: the record is sampled every 0.5 s, the filter every 0.1 s: ...
+    """
+    t = np.asarray(record.t, dtype=float).reshape(-1)
+    check_time_stamps(t, "record")       # again: the columns of a record may have been changed since it was built
+    if len(t) < 2:
+        return
+    span, want = float(t[-1] - t[0]), (len(t) - 1) * Ts
+    if abs(span - want) > 1e-6 * want + _stamp_resolution(t):
+        raise SimulationError(f"the record is sampled every {span / (len(t) - 1):g} s, the filter every {Ts:g} s: "
+                              "realize the filter at the record's sample time")
+
+
+def _columns(data: Any, names: Sequence[str]) -> Any:
+    """A mapping of named columns (dict, pandas DataFrame) in the filter's signal order; anything else as it is."""
+    if hasattr(data, "keys") and not isinstance(data, np.ndarray):
+        keys = list(data.keys())
+        missing = [n for n in names if n not in keys]
+        if missing:
+            raise SimulationError(f"data has no columns {missing}; expected the signals {list(names)}, got {keys}")
+        return np.column_stack([np.asarray(data[n], dtype=float) for n in names])
+    return data
+
+
+def signal_array(Z: Any, nz: int, names: list[str]) -> np.ndarray:
+    """*Z* as a float (N, nz) array; ragged, non-numeric or wrongly shaped data is a SimulationError.
+
+    Parameters
+    ----------
+    Z : array-like
+        The data, one row per sample.
+    nz : int
+        The number of columns expected.
+    names : list of str
+        The columns' names (for the message).
+
+    Examples
+    --------
+    >>> signal_array([[1, 2]], 2, ["y", "u"]).dtype
+    dtype('float64')
+    """
+    try:
+        A = np.asarray(Z, dtype=float)
+    except (TypeError, ValueError):
+        raise SimulationError(f"data must be an (N, {nz}) array of numbers (columns {names}); got ragged or "
+                              "non-numeric values") from None
+    if A.ndim != 2 or A.shape[1] != nz:
+        raise SimulationError(f"data must be an (N, {nz}) array (columns {names}), got shape {A.shape}")
+    return A
+
+
+def is_record(obj: Any) -> bool:
+    """Whether *obj* is a record of the protocol: a :class:`Record`, or an object with ``t`` and a method ``z``."""
+    return isinstance(obj, Record) or (hasattr(obj, "t") and callable(getattr(obj, "z", None))
+                                       and not isinstance(obj, np.ndarray))
+
+
+def record_signals(record: Any, names: Sequence[str]) -> Any:
+    """``record.z(names)``: the named signals of a record of the protocol, in the order of *names*."""
+    try:
+        return record.z(list(names))
+    except TypeError:            # until servo.Record.z(names): its z() takes no names
+        return record.z()
+
+
+def filter_input(record: Any, inputs: Sequence[str], Ts: float,
+                 z_of: Any = None) -> tuple[np.ndarray, np.ndarray, float | None, Any]:
+    """``(Z, t, fault_onset, record)``: what a filter on the signals *inputs* at *Ts* reads from *record*.
+
+    Parameters
+    ----------
+    record : Record, record of the protocol, (N, nz) array or mapping of named columns
+        See the module.  A record must be uniformly sampled at *Ts*; plain data is taken as sampled at *Ts* from
+        t = 0, without labels (``fault_onset`` and ``record`` are then None).
+    inputs : sequence of str
+        The filter's signals, in its order.
+    Ts : float
+        The filter's sample time in seconds.
+    z_of : callable, optional
+        Maps a record of the protocol that is not a :class:`Record` to its (N, nz) data instead of ``z(inputs)``.
+
+    Examples
+    --------
+    >>> class Plain:                       # any object with t and z(names)
+    ...     t = np.arange(3) * 0.5
+    ...     def z(self, names):
+    ...         return np.ones((3, len(names)))
+    >>> Z, t, onset, rec = filter_input(Plain(), ["y", "u"], 0.5)
+    >>> Z.shape, onset
+    ((3, 2), None)
+    >>> filter_input([[1.0, 2.0]], ["y", "u"], 0.5)[1].tolist()
+    [0.0]
+    """
+    names = list(inputs)
+    if isinstance(record, Record):
+        check_sample_rate(record, Ts)
+        return signal_array(record.z(names), len(names), names), record.t, record.fault_onset, record
+    if is_record(record) or (z_of is not None and hasattr(record, "t")):
+        check_sample_rate(record, Ts)
+        Z = z_of(record) if z_of is not None else record_signals(record, names)
+        return (signal_array(Z, len(names), names), np.asarray(record.t, dtype=float),
+                getattr(record, "fault_onset", None), record)
+    Z = signal_array(_columns(record, names), len(names), names)
+    return Z, np.arange(Z.shape[0]) * Ts, None, None

@@ -12,8 +12,10 @@ The paper's eq. 10 leaves the threshold ``theta_i`` to the engineer.  Here it is
   (linearity of expectation and the union bound, valid for any correlation), and every alarm onset is such a sample.
   :func:`noise_thresholds` chooses ``p`` so that this bound equals the stated false-alarm rate: the actual rate is
   lower (correlated samples cluster their exceedances into fewer onsets).
-* **Model-error part** at an operating point (constant inputs): :func:`model_error_bound` bounds the steady-state
-  residual of every plant in the declared parameter box.
+* **Calibration** on fault-free records: :func:`calibrate_thresholds`, ``margin * max |r_i|`` after the mask
+  (:func:`after_mask`); :func:`margin_thresholds` is that rule, the only one.
+* The **model-error part** (steady state, sampled envelope, provable bound) lives in :mod:`fdi_symbolic.modelerror`;
+  ``model_error_bound`` and ``ModelErrorEnvelope`` are still importable from here.
 * :func:`minimal_detectable_faults` turns thresholds into the smallest step fault that crosses them for certain at
   steady state.
 
@@ -36,19 +38,23 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
+from ._moved import forward
+from .codegen import CompiledFilter
 from .design import ResidualDesign, _float_tf, _numeric_Rf
 from .errors import DesignError, SimulationError
-from .intervals import interval_range
+from .numerics import named_vector
 from .realize import DiscreteResidualFilter
+from .records import Record, filter_input
+from .signature import NO_FAULT
 
-__all__ = ["noise_gains", "residual_noise_std", "noise_thresholds", "estimate_noise", "model_error_bound",
-           "minimal_detectable_faults", "ModelErrorEnvelope", "response_times", "GRID_POINTS"]
+__all__ = ["noise_gains", "residual_noise_std", "noise_thresholds", "estimate_noise", "minimal_detectable_faults",
+           "response_times", "after_mask", "mask_of", "z_offset_of", "margin_thresholds",
+           "calibrate_thresholds"]
 
-#: points per parameter of the grid that the model-error envelope adds to the vertices of the parameter box
-GRID_POINTS = 3
-#: quasi-random interior points the model-error envelope adds to the vertices and the grid
-RANDOM_POINTS = 64
-_MAX_GRID = 20_000
+#: the model-error bounds moved to :mod:`fdi_symbolic.modelerror`; their old names here keep working
+__getattr__ = forward(__name__, {name: "fdi_symbolic.modelerror" for name in (
+    "model_error_bound", "steady_state_error_bound", "ModelErrorEnvelope", "GRID_POINTS", "RANDOM_POINTS",
+    "STABILITY_GRID")})
 
 
 #: points per runtime parameter (the ends included) of the grid over its declared range [min, max] on which the
@@ -151,32 +157,8 @@ def _gains_of(filt: DiscreteResidualFilter, A: np.ndarray, B: np.ndarray, C: np.
     return out
 
 
-def _named_vector(values: Any, names: list[str], what: str, kind: str, error: type[Exception],
-                  default: float | None = None) -> np.ndarray:
-    """Finite floats, one per name, from a mapping (missing names take *default*) or a sequence in *names* order."""
-    if isinstance(values, Mapping):
-        unknown = set(values) - set(names)
-        if unknown:
-            raise error(f"{what} given for unknown {kind} {sorted(unknown)}; the {kind} are {names}")
-        missing = [n for n in names if n not in values]
-        if missing and default is None:
-            raise error(f"no {what} for {kind} {missing}: give one for each")
-        vals = [values.get(n, default) for n in names]
-    else:
-        vals = list(np.atleast_1d(values)) if not isinstance(values, (str, bytes)) else [values]
-        if len(vals) != len(names):
-            raise error(f"{len(vals)} values of {what} for {len(names)} {kind} {names}")
-    try:
-        out = np.array([float(v) for v in vals])
-    except (TypeError, ValueError):
-        raise error(f"{what} must be numbers, got {vals!r}") from None
-    if not np.all(np.isfinite(out)):
-        raise error(f"{what} must be finite, got {out.tolist()}")
-    return out
-
-
 def _sigma_vector(filt: DiscreteResidualFilter, sigma: Any) -> np.ndarray:
-    out = _named_vector(sigma, _outputs(filt), "noise level", "outputs", SimulationError)
+    out = named_vector(sigma, _outputs(filt), "noise level", "outputs", SimulationError)
     if np.any(out < 0):
         raise SimulationError(f"noise levels must be >= 0, got {out.tolist()}")
     return out
@@ -299,159 +281,6 @@ def _check_design(design: Any) -> ResidualDesign:
     return design
 
 
-def _operating_point(design: ResidualDesign, u: Any) -> np.ndarray:
-    return _named_vector(u, list(design.model.inputs), "operating-point inputs", "inputs", DesignError, default=0.0)
-
-
-#: points per parameter (at most) of the grid on which the plants of a declared box are tested for stability
-STABILITY_GRID = 11
-
-
-def _hurwitz_exact(coeffs) -> bool:
-    """True when the polynomial with these (float) coefficients, highest power first, has every root in the open
-    left half-plane: the Routh array in exact rational arithmetic, every first-column entry of one strict sign."""
-    from fractions import Fraction
-
-    c = [Fraction(float(v)) for v in coeffs]
-    if c[0] < 0:
-        c = [-v for v in c]
-    rows = [c[0::2], c[1::2]]
-    while len(rows) < len(c):
-        a, b = rows[-2], rows[-1]
-        if not b or b[0] <= 0:
-            return False
-        b = b + [Fraction(0)] * (len(a) - len(b))
-        rows.append([a[j + 1] - a[0] * b[j + 1] / b[0] for j in range(len(a) - 1)] or [Fraction(0)])
-    return all(r and r[0] > 0 for r in rows)
-
-
-def _unstable_plants(design: ResidualDesign, resp: sp.Matrix, syms: list, bounds: Mapping[str, tuple]) -> str | None:
-    """Where the model-error response ``W(theta0) [G(theta) - G(theta0)]`` has a pole with ``Re >= 0`` (an unstable
-    plant) in the declared box, on a grid (vertices included, ``STABILITY_GRID`` points per parameter at most) and
-    ``RANDOM_POINTS`` Sobol points: a description of the unstable part (ranges and an example), or None."""
-    s = design.model.s
-    if not syms:
-        return None
-    n = max(2, min(STABILITY_GRID, int(2000 ** (1.0 / len(syms)))))
-    axes = [np.unique(np.concatenate([np.linspace(*bounds[p.name], n), bounds[p.name]])) for p in syms]
-    pts = np.array(list(itertools.product(*axes)), dtype=float)
-    from scipy.stats import qmc
-
-    lo = np.array([bounds[p.name][0] for p in syms])
-    hi = np.array([bounds[p.name][1] for p in syms])
-    if np.all(hi > lo):
-        pts = np.vstack([pts, qmc.scale(qmc.Sobol(len(syms), seed=0).random(RANDOM_POINTS), lo, hi)])
-    bad = np.zeros(len(pts), dtype=bool)
-    undefined = np.zeros(len(pts), dtype=bool)
-    factors = set()
-    for e in resp:
-        e = sp.cancel(e)
-        den = sp.fraction(e)[1]
-        if e != 0 and den.has(s):
-            factors |= {f for f, _ in sp.factor_list(den)[1] if f.has(s)}
-    for fac in sorted(factors, key=sp.default_sort_key):
-        coeffs = sp.Poly(fac, s).all_coeffs()
-        f = sp.lambdify(syms, coeffs, "numpy")
-        with np.errstate(all="ignore"):
-            c = np.array([np.broadcast_to(np.asarray(v, dtype=float), (len(pts),))
-                          for v in f(*pts.T)]).T                    # points x (degree + 1), highest power first
-            ok = np.isfinite(c).all(axis=1) & (c[:, 0] != 0)
-            # Hurwitz needs coefficients of one strict sign (necessary; sufficient up to degree 2): a sign test,
-            # robust to any scaling, instead of roots of coefficients that span hundreds of decades
-            same = np.all(c > 0, axis=1) | np.all(c < 0, axis=1)
-            unstable = ok & ~same
-            d = c.shape[1] - 1
-            if d > 2:
-                # roots of the polynomial in s / sigma, sigma = |c_d / c_0|^(1/d): roots of magnitude about 1
-                sigma = np.abs(c[:, -1] / c[:, 0]) ** (1.0 / d)
-                cs = c / c[:, :1] * sigma[:, None] ** -np.arange(d + 1)
-                good = ok & same & np.isfinite(cs).all(axis=1)
-                comp = np.zeros((len(pts), d, d))
-                comp[:, 0, :] = -cs[:, 1:]
-                comp[:, np.arange(1, d), np.arange(d - 1)] = 1.0
-                comp[~good] = 0.0
-                re = np.max(np.real(np.linalg.eigvals(comp)), axis=1)
-                # roots in float lose their digits when their magnitudes span many decades: confirm each unstable
-                # verdict by the Routh test in exact arithmetic on the float coefficients
-                suspect = np.flatnonzero(good & (re >= 0))
-                for k in suspect:
-                    re[k] = 0.0 if not _hurwitz_exact(c[k]) else -1.0
-                unstable |= good & (re >= 0)
-                ok &= good | ~same
-        undefined |= ~ok
-        bad |= unstable
-    box = ", ".join(f"{p} in [{bounds[p.name][0]:g}, {bounds[p.name][1]:g}]" for p in syms)
-    if undefined.any() and not bad.any():
-        example = ", ".join(f"{p} = {v:g}" for p, v in zip(syms, pts[np.argmax(undefined)]))
-        return (f"the model error cannot be evaluated over the declared box ({box}): the plant's denominator "
-                f"overflows, underflows or loses its degree (e.g. at {example}); narrow the parameter bounds or rescale "
-                "the model's units")
-    if not bad.any():
-        return None
-    where = ", ".join(f"{p} in [{pts[bad, k].min():g}, {pts[bad, k].max():g}]" for k, p in enumerate(syms))
-    example = ", ".join(f"{p} = {v:g}" for p, v in zip(syms, pts[np.argmax(bad)]))
-    return (f"the declared box ({box}) contains unstable plants, about {where} (e.g. {example}): their model error "
-            "grows without bound; narrow the parameter bounds to stable plants")
-
-
-def model_error_bound(design: ResidualDesign, u: Any, params: Mapping[str, float] | None = None) -> np.ndarray:
-    """Largest steady-state ``|r_i|`` of a fault-free plant in the declared parameter box, at constant inputs *u*.
-
-    The steady-state residual is ``W(theta0, 0) [G(theta, 0) - G(theta0, 0)] u``, a rational function of the
-    parameters (exact, from the symbolic design).  Its largest magnitude over the box ``model.parameter_bounds`` is
-    enclosed by interval arithmetic (:func:`fdi_symbolic.intervals.interval_range`): a bound for every plant in the
-    box, exact where the function is monotone in each parameter (gains of first-order channels, products and
-    quotients of positive parameters).  Only the static gain matters at steady state: time constants drop out,
-    transients are not bounded here (:class:`~fdi_symbolic.modelerror.ModelErrorBound` bounds them).  Plus the
-    effect of the declared input offsets, ``max over the box |W(theta0, 0) G(theta, 0)| offsets``.
-
-    Examples
-    --------
-    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
-    >>> m = TransferMatrixModel.from_file("models/servo.toml")
-    >>> m.declare_uncertainty(parameters={"K1": 0.1, "K2": 0.1})
-    >>> [round(float(v), 1) for v in model_error_bound(design_structured_residuals(m, normalize="paper"), [0.01])]
-    [3.2, 3.2, 20604.3]
-    """
-    from .uncertainty import model_error_response
-
-    design = _check_design(design)
-    model = design.model
-    u0 = _operating_point(design, u)
-    s = model.s
-    full = model_error_response(design, params)
-    resp = full.subs(s, 0)
-    bounds = dict(model.parameter_bounds)
-    syms = [model.parameter(k) for k in sorted(bounds)]
-    free = {x for e in full for x in e.free_symbols}
-    nominal = {model.parameter(k): v for k, v in model.nominal.items()}
-    unstable = _unstable_plants(design, full.subs({p: v for p, v in nominal.items() if p not in syms or p not in free}),
-                                [p for p in syms if p in free], bounds)
-    if unstable:
-        raise DesignError(unstable)
-    free = {x for e in resp for x in e.free_symbols}
-    syms = [p for p in syms if p in free]
-    rest = {p: v for p, v in nominal.items() if p not in syms}
-    static = resp.subs(rest) * sp.Matrix(u0.tolist())
-    box = {p: bounds[p.name] for p in syms}
-    out = np.zeros(design.W.shape[0])
-    for i, e in enumerate(static):
-        e = sp.cancel(e)
-        if e != 0:
-            lo, hi = interval_range(e, box) if e.free_symbols else (float(e), float(e))
-            out[i] = max(abs(lo), abs(hi))
-    offsets = np.array([model.input_offsets.get(n, 0.0) for n in model.inputs])
-    if np.any(offsets):
-        WG = (sp.Matrix(design.W).subs(nominal) * sp.Matrix(model.G).subs(rest)).subs(s, 0)
-        for i in range(WG.rows):
-            for j in range(WG.cols):
-                e = sp.cancel(WG[i, j])
-                if offsets[j] and e != 0:
-                    lo, hi = interval_range(e, box) if e.free_symbols else (float(e), float(e))
-                    out[i] += max(abs(lo), abs(hi)) * offsets[j]
-    return out
-
-
 def minimal_detectable_faults(design: ResidualDesign, thresholds: Any,
                               params: Mapping[str, float] | None = None) -> dict[str, dict[str, float]]:
     """``{fault: {residual: size}}``: the smallest constant (step) fault that makes each residual cross its
@@ -486,229 +315,6 @@ def minimal_detectable_faults(design: ResidualDesign, thresholds: Any,
         row["isolate"] = max(seen) if seen else math.inf
         out[f] = row
     return out
-
-
-class ModelErrorEnvelope:
-    """A time-varying bound on the model-error part of every residual, from the inputs: ``J(t)``.
-
-    For a plant ``theta`` in the declared box the fault-free residual is ``r_i = sum_j (e_ij,theta * u_j)``, with
-    ``e_ij,theta`` the impulse response of ``W(theta0) [G(theta) - G(theta0)]`` (discretized with Tustin at the
-    filter's sample time).  With ``ebar_ij(k) = max over theta |e_ij,theta(k)|`` (taken over the vertices, a grid
-    of the box (``GRID_POINTS`` per parameter) and ``RANDOM_POINTS`` Sobol points inside it: a sampled maximum, exact
-    where the response is monotone in each parameter, not a proof in general; the provable bound is
-    :class:`~fdi_symbolic.modelerror.ModelErrorBound`), ``|r_i(t)| <= sum_j sum_k ebar_ij(k)
-    |u_j(t - k)|``.  The envelope is then
-    dominated by one exponential, ``ebar_ij(k) <= c_ij rho_ij^k`` (``rho`` a little above the slowest discrete pole
-    of the box, ``c`` the smallest constant that covers the computed envelope) or, for the double poles a model
-    error of a filtered residual has, by ``c_ij (k + 1) rho_ij^k`` (whichever bound is smaller), so that
-
-        J_i(t) = offset_i + sum_j c_ij s_ij(t),    s_ij = |u_j| filtered by 1 / (1 - rho_ij z^-1)^order_ij,
-
-    one or two first-order filters per input that the online monitor runs at no cost, and the offline run computes
-    identically.  ``points="vertices"`` samples the 2^n vertices only: enough where the response is monotone in
-    each parameter (what :func:`fdi_symbolic.intervals.interval_range` shows when its enclosure equals the
-    vertices' values), and many times faster.  It covers the transient after any input change and decays with the plant.
-    ``offset`` is the steady effect of the declared input offsets; ``gain = c / (1 - rho)^order`` is the bound per
-    unit constant input.
-
-    Examples
-    --------
-    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
-    >>> m = TransferMatrixModel.from_file("models/servo.toml")
-    >>> m.declare_uncertainty(parameters={"K2": 0.1})
-    >>> env = ModelErrorEnvelope(design_structured_residuals(m, normalize="paper"), Ts=0.001)
-    >>> [round(float(g)) for g in env.gain[:, 0]]    # r1 = y2 - G2 u: 10 % of K2 = 321 rpm per unit u
-    [321, 0, 1031273]
-    """
-
-    def __init__(self, design: ResidualDesign, Ts: float, params: Mapping[str, float] | None = None,
-                 max_horizon: int = 200_000, points: str = "box") -> None:
-        from .uncertainty import model_error_response
-
-        design = _check_design(design)
-        if points not in ("box", "vertices"):
-            raise DesignError(f"points must be 'box' (vertices, grid and Sobol points) or 'vertices', got {points!r}")
-        if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not (math.isfinite(Ts) and Ts > 0):
-            raise DesignError(f"Ts must be a positive number of seconds, got {Ts!r}")
-        model = design.model
-        s = model.s
-        resp = model_error_response(design, params)
-        bounds = dict(model.parameter_bounds)
-        free = {x for e in resp for x in e.free_symbols} - {s}
-        syms = [model.parameter(k) for k in sorted(bounds) if model.parameter(k) in free]
-        nominal = {model.parameter(k): v for k, v in model.nominal.items()}
-        resp = resp.subs({p: v for p, v in nominal.items() if p not in syms})
-        unstable = _unstable_plants(design, resp, syms, bounds)
-        if unstable:
-            raise DesignError(unstable)
-        nr, nu = resp.shape
-        self.Ts = float(Ts)
-        self.coef = np.zeros((nr, nu))
-        self.rho = np.zeros((nr, nu))
-        self.order = np.ones((nr, nu), dtype=int)
-        if syms:
-            n = GRID_POINTS if GRID_POINTS ** len(syms) <= _MAX_GRID else max(2, int(_MAX_GRID ** (1 / len(syms))))
-            axes = [np.unique(np.concatenate([np.linspace(*bounds[p.name], n), bounds[p.name]])) for p in syms]
-            if points == "vertices":
-                pts = list(itertools.product(*[bounds[p.name] for p in syms]))
-            else:
-                pts = list(itertools.product(*axes))
-                # plus quasi-random interior points (a Sobol sequence), for envelopes whose maximum falls between
-                from scipy.stats import qmc
-
-                lo = np.array([bounds[p.name][0] for p in syms])
-                hi = np.array([bounds[p.name][1] for p in syms])
-                pts += [tuple(x) for x in qmc.scale(qmc.Sobol(len(syms), seed=0).random(RANDOM_POINTS), lo, hi)]
-            for i in range(nr):
-                for j in range(nu):
-                    e = sp.cancel(resp[i, j])
-                    if e == 0:
-                        continue
-                    num, den = sp.fraction(e)
-                    fn = sp.lambdify(syms, sp.Poly(num, s).all_coeffs(), "numpy")
-                    fd = sp.lambdify(syms, sp.Poly(den, s).all_coeffs(), "numpy")
-                    envs, slowest = [], 0.0
-                    for pt in pts:
-                        b = np.array(fn(*pt), dtype=float).reshape(-1)
-                        a = np.array(fd(*pt), dtype=float).reshape(-1)
-                        if not np.any(b):
-                            continue
-                        sos, radius = _tustin_sos(b, a, self.Ts)
-                        slowest = max(slowest, radius)
-                        envs.append(_impulse(sos, max_horizon))
-                    if not envs:
-                        continue
-                    if not slowest < 1:
-                        raise DesignError(f"the model-error response of {design.residuals[i]} is not stable for every "
-                                          "plant in the declared box: narrow the parameter bounds")
-                    L = max(len(h) for h in envs)
-                    env = np.max([np.pad(np.abs(h), (0, L - len(h))) for h in envs], axis=0)
-                    self.coef[i, j], self.rho[i, j], self.order[i, j] = _dominate(env, slowest)
-        self.gain = self.coef / (1.0 - self.rho) ** self.order
-        offsets = np.array([model.input_offsets.get(x, 0.0) for x in model.inputs])
-        self.offset = np.zeros(nr)
-        if np.any(offsets):
-            Q0 = (sp.Matrix(design.W).subs(nominal) * sp.Matrix(model.G).subs(nominal)).subs(s, 0)
-            self.offset = np.abs(np.array(Q0.evalf(), dtype=float)) @ offsets
-        self.inputs = tuple(model.inputs)
-
-    def bound(self, U: Any) -> np.ndarray:
-        """``J(t)`` (N x nr) for the inputs ``U`` (N x nu) of a record, from a zero past."""
-        from scipy.signal import lfilter
-
-        try:
-            A = np.abs(np.asarray(U, dtype=float).reshape(len(U), -1))
-        except (TypeError, ValueError):
-            raise SimulationError("U must be an N x inputs array of numbers") from None
-        if A.shape[1] != self.gain.shape[1]:
-            raise SimulationError(f"U must have {self.gain.shape[1]} columns {list(self.inputs)}, got {A.shape[1]}")
-        A = np.nan_to_num(A, nan=0.0, posinf=0.0)
-        out = np.tile(self.offset, (A.shape[0], 1))
-        for i in range(self.coef.shape[0]):
-            for j in range(self.coef.shape[1]):
-                if self.coef[i, j]:
-                    x = A[:, j]
-                    for _ in range(self.order[i, j]):
-                        x = lfilter([1.0], [1.0, -self.rho[i, j]], x)
-                    out[:, i] += self.coef[i, j] * x
-        return out
-
-    def online(self) -> _EnvelopeState:
-        """A state for sample-by-sample evaluation (equal to :meth:`bound` on the same inputs)."""
-        return _EnvelopeState(self)
-
-
-class _EnvelopeState:
-    def __init__(self, env: ModelErrorEnvelope) -> None:
-        self.env = env
-        self.s1 = np.zeros_like(env.coef)
-        self.s2 = np.zeros_like(env.coef)
-
-    def update(self, u: Sequence[float]) -> np.ndarray:
-        a = np.abs(np.nan_to_num(np.asarray(u, dtype=float), nan=0.0, posinf=0.0))
-        rho = self.env.rho
-        self.s1 = rho * self.s1 + a[None, :]
-        self.s2 = rho * self.s2 + self.s1
-        s = np.where(self.env.order == 2, self.s2, self.s1)
-        return self.env.offset + np.sum(self.env.coef * s, axis=1)
-
-
-def _dominate(env: np.ndarray, slowest: float) -> tuple[float, float, int]:
-    """(c, rho, order) with env(k) <= c rho^k (order 1) or c (k + 1) rho^k (order 2) on the whole envelope, with the
-    smallest steady-state sum c / (1 - rho)^order; rho is a little above the slowest pole so the bound keeps
-    decaying faster than the envelope beyond its computed length."""
-    k = np.arange(env.size)
-    if slowest <= 0:
-        return float(env[0]), 0.0, 1
-    best, best_total = (math.inf, 0.0, 1), math.inf
-    for order in (1, 2):
-        for q in (0.8, 0.9, 0.95, 0.98, 0.99, 0.995, 0.999):
-            rho = slowest ** q
-            with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
-                basis = np.power(rho, k) * (k + 1 if order == 2 else 1)
-                ratio = np.where(env > 0, env / basis, 0.0)
-            if not np.all(np.isfinite(ratio)):
-                continue
-            peak = int(np.argmax(ratio))
-            if peak > 0.9 * env.size:     # still rising at the end: not a bound beyond it
-                continue
-            total = float(ratio[peak]) / (1.0 - rho) ** order
-            if total < best_total:
-                best, best_total = (float(ratio[peak]), rho, order), total
-    if not math.isfinite(best_total):  # pragma: no cover - an envelope that no candidate dominates
-        raise DesignError("cannot bound the model-error envelope by a decaying exponential: narrow the parameter box")
-    return best
-
-
-def _tustin_tf(b: np.ndarray, a: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """b(s)/a(s) (highest power first) with s = (2/Ts)(z - 1)/(z + 1), as polynomials in z (highest power first).
-
-    Done on the polynomials directly: scipy's cont2discrete goes through a state space and back, which loses a small
-    numerator to cancellation (a model-error response can be 1e-12 of its denominator's scale)."""
-    n = len(a) - 1
-    b = np.concatenate([np.zeros(n + 1 - len(b)), b])
-    zm1, zp1 = np.array([1.0, -1.0]), np.array([1.0, 1.0])
-    num, den = np.zeros(n + 1), np.zeros(n + 1)
-    for k in range(n + 1):                     # coefficient of s^(n-k)
-        p = n - k
-        term = np.array([(2.0 / Ts) ** p])
-        for _ in range(p):
-            term = np.polymul(term, zm1)
-        for _ in range(n - p):
-            term = np.polymul(term, zp1)
-        num += b[k] * term
-        den += a[k] * term
-    return num / den[0], den / den[0]
-
-
-def _tustin_sos(b: np.ndarray, a: np.ndarray, Ts: float) -> tuple[np.ndarray, float]:
-    """Tustin of b(s)/a(s) as second-order sections (through poles, zeros and gain: well conditioned even for
-    repeated poles near z = 1, where polynomial coefficients in z lose every digit), and the largest pole modulus."""
-    from scipy.signal import bilinear_zpk, zpk2sos
-
-    b = np.trim_zeros(np.asarray(b, dtype=float), "f")
-    a = np.asarray(a, dtype=float)
-    z, p, k = np.roots(b), np.roots(a), b[0] / a[0]
-    zd, pd, kd = bilinear_zpk(z, p, k, 1.0 / Ts)
-    radius = float(np.max(np.abs(pd))) if pd.size else 0.0
-    return zpk2sos(zd, pd, kd), radius
-
-
-def _impulse(sos: np.ndarray, max_horizon: int) -> np.ndarray:
-    """Impulse response of the sections *sos* until it has decayed to 1e-9 of its peak."""
-    from scipy.signal import sosfilt
-
-    n = 1024
-    while True:
-        x = np.zeros(n)
-        x[0] = 1.0
-        h = sosfilt(sos, x)
-        peak = np.max(np.abs(h)) if h.size else 0.0
-        tail = np.max(np.abs(h[-n // 8:])) if h.size else 0.0
-        if peak == 0 or tail <= 1e-9 * peak or n >= max_horizon:
-            nz = np.flatnonzero(np.abs(h) > 1e-9 * peak) if peak else np.array([0])
-            return h[: int(nz[-1]) + 1] if nz.size else h[:1]
-        n = min(4 * n, max_horizon)
 
 
 def response_times(design: ResidualDesign, params: Mapping[str, float] | None = None,
@@ -759,3 +365,207 @@ def response_times(design: ResidualDesign, params: Mapping[str, float] | None = 
             else:
                 out[i, j] = float(T[int(np.argmax(np.abs(y)))])
     return out
+
+
+# ------------------------------------------------------------------------------ calibration on fault-free records
+def after_mask(n: int, Ts: float, mask: float) -> np.ndarray:
+    """Which of *n* samples every *Ts* seconds lie at or after *mask* seconds from the first one (the first sample
+    is at 0, whatever the record's time stamps: the same data at another ``t[0]`` are masked alike).
+
+    Parameters
+    ----------
+    n : int
+        Number of samples.
+    Ts : float
+        Sample time in seconds.
+    mask : float
+        Seconds from the first sample without flags (while the filters settle).
+
+    Examples
+    --------
+    >>> after_mask(5, 0.5, 1.0).tolist()
+    [False, False, True, True, True]
+    """
+    return np.arange(n) * float(Ts) >= mask
+
+
+def mask_of(filter: DiscreteResidualFilter, mask: Any = None) -> float:
+    """*mask* (seconds), else the model file's ``[runtime] mask``; an error that says the filter's settling time
+    when neither is given.
+
+    Parameters
+    ----------
+    filter : DiscreteResidualFilter
+        The filter whose model may declare the mask.
+    mask : float, optional
+        Seconds from the first sample without flags.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> m = TransferMatrixModel.from_file("models/three_tank.toml")
+    >>> mask_of(realize(design_structured_residuals(m), params=m.nominal), 12.0)
+    12.0
+    """
+    if mask is None:
+        model = getattr(getattr(filter, "design", None), "model", None)
+        mask = None if model is None else model.mask
+        if mask is None:
+            raise SimulationError(
+                f"no mask: give mask= (seconds from the start without flags, while the filters settle; this filter "
+                f"settles to 1 % in {filter.settling_time:.3g} s) or [runtime] mask in the model file")
+    if isinstance(mask, bool) or not isinstance(mask, (int, float)) or not math.isfinite(mask) or mask < 0:
+        raise SimulationError(f"mask must be a finite number of seconds >= 0, got {mask!r}")
+    return float(mask)
+
+
+def _check_margin(margin: Any, quantile: Any) -> None:
+    if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not math.isfinite(margin) or margin <= 0:
+        raise SimulationError(f"margin must be a positive number, got {margin!r}")
+    if quantile is not None and not (0 < quantile <= 1):
+        raise SimulationError(f"quantile must be in (0, 1], got {quantile!r}")
+
+
+def margin_thresholds(samples: Any, margin: float = 1.5, quantile: float | None = None,
+                      floor: float = 0.0) -> np.ndarray:
+    """The calibration rule: ``max(margin * max_k |r_i(k)|, floor)`` per residual (or the given quantile of
+    ``|r_i|`` instead of the maximum), over fault-free residual samples after the mask.
+
+    Parameters
+    ----------
+    samples : array (N x nr)
+        Finite residual samples of fault-free data, the masked samples left out.
+    margin : float
+        Multiplies the statistic (>= 1 keeps the calibration samples below threshold).
+    quantile : float in (0, 1], optional
+        Use this quantile of ``|r_i|`` instead of the maximum.
+    floor : float
+        Smallest threshold.
+
+    Examples
+    --------
+    >>> margin_thresholds([[0.5, -2.0], [1.0, 0.0]], margin=2.0).tolist()
+    [2.0, 4.0]
+    """
+    _check_margin(margin, quantile)
+    A = np.abs(np.asarray(samples, dtype=float))
+    if A.ndim != 2 or A.shape[0] == 0:
+        raise SimulationError("no calibration samples after the mask")
+    stat = A.max(axis=0) if quantile is None else np.quantile(A, quantile, axis=0)
+    return np.maximum(stat * margin, floor)
+
+
+def z_offset_of(filter: DiscreteResidualFilter, z_offset: Any = None) -> np.ndarray:
+    """*z_offset*, else the model file's ``[runtime] operating_point`` over the filter's inputs (0 for the others):
+    what is subtracted from ``z`` before filtering.
+
+    Parameters
+    ----------
+    filter : DiscreteResidualFilter
+        The filter whose model may declare the operating point.
+    z_offset : sequence of float, optional
+        One number per filter input.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> m = TransferMatrixModel.from_file("models/three_tank.toml")
+    >>> z_offset_of(realize(design_structured_residuals(m), params=m.nominal)).shape
+    (5,)
+    """
+    if z_offset is None:
+        model = getattr(filter.design, "model", None)
+        op = {} if model is None else model.operating_point
+        z_offset = [op.get(name, 0.0) for name in filter.inputs]
+    try:
+        off = np.asarray(z_offset, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise SimulationError(f"z_offset must be {filter.nz} finite numbers, got {z_offset!r}") from None
+    if off.shape != (filter.nz,) or not np.all(np.isfinite(off)):
+        raise SimulationError(f"z_offset must be {filter.nz} finite numbers")
+    return off
+
+
+def _calibration_schedule(filter: DiscreteResidualFilter, params: Any, n: int) -> np.ndarray | None:
+    """The runtime parameters of each of *n* samples (None: the filter's own, constant coefficients)."""
+    if params is None:
+        return None
+    if not filter.runtime_parameters:
+        raise SimulationError("this filter has its parameters baked in: it takes no params (realize the design "
+                              "with params=None for runtime parameters)")
+    try:
+        return filter.schedule(params, np.arange(n) * filter.Ts)
+    except (TypeError, ValueError) as exc:
+        raise SimulationError(f"params: {exc}") from None
+
+
+def calibrate_thresholds(filter: DiscreteResidualFilter, records: Sequence[Any], margin: float = 1.5,
+                         quantile: float | None = None, mask: float | None = None,
+                         z_offset: Sequence[float] | None = None,
+                         floor: float = 0.0, z_of: Any = None, params: Any = None) -> np.ndarray:
+    """Thresholds from fault-free records: ``margin * max |r_i|`` (or the given quantile) after the mask (counted from
+    each record's first sample): :func:`margin_thresholds` on the residuals of the records.
+
+    Parameters
+    ----------
+    filter : DiscreteResidualFilter
+        A numeric filter (or one whose runtime parameters have values, varied by *params*).
+    records : sequence of records
+        Fault-free: :class:`~fdi_symbolic.records.Record` of any plant, any object with ``t`` and ``z(names)``
+        (:func:`~fdi_symbolic.records.filter_input`), (N, nz) arrays or mappings of named columns (arrays and
+        mappings are taken as sampled at the filter's Ts from t = 0).
+    margin : float
+        Multiplies the statistic (>= 1 keeps the calibration records below threshold).
+    quantile : float in (0, 1], optional
+        Use this quantile of ``|r_i|`` instead of the maximum.
+    mask, z_offset
+        As for :class:`~fdi_symbolic.monitor.ResidualMonitor`.
+    floor : float
+        Smallest threshold.
+    z_of : callable, optional
+        Maps a record that is not a :class:`~fdi_symbolic.records.Record` to the filter input (N x nz).
+    params : mapping, or a sequence of mappings (one per record), optional
+        Runtime parameters that vary while running (a filter with runtime parameters): per name a number, an array
+        of one value per sample or a callable of the time from the record's first sample, as for
+        :meth:`~fdi_symbolic.monitor.ResidualMonitor.run`; calibrate on records over the whole scheduled range.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> from fdi_symbolic.plant import simulate_model
+    >>> m = TransferMatrixModel.from_file("models/three_tank.toml")
+    >>> f = realize(design_structured_residuals(m), params=m.nominal)
+    >>> calibrate_thresholds(f, [simulate_model(m, {"q1": 1e-5, "q2": 1e-5}, duration=300.0, seed=1)]).shape
+    (5,)
+    """
+    if not records:
+        raise SimulationError("calibrate_thresholds needs at least one fault-free record")
+    _check_margin(margin, quantile)
+    if not isinstance(filter, DiscreteResidualFilter):
+        raise SimulationError(f"filter must be a DiscreteResidualFilter, got {type(filter).__name__}")
+    if not filter.numeric:
+        raise SimulationError("the filter has runtime parameters without values: pass filter.at(params), or give "
+                              "the parameters nominal values (then run(record, params=) varies them per sample)")
+    mask = mask_of(filter, mask)
+    off = z_offset_of(filter, z_offset)
+    if params is None or isinstance(params, Mapping):
+        per_record = [params] * len(records)
+    elif isinstance(params, Sequence) and not isinstance(params, (str, bytes)) and len(params) == len(records) \
+            and all(p is None or isinstance(p, Mapping) for p in params):
+        per_record = list(params)
+    else:
+        raise SimulationError(f"params must be a mapping (for every record) or a sequence of {len(records)} mappings "
+                              f"(one per record), got {type(params).__name__}")
+    compiled = CompiledFilter.shared(filter)
+    samples = []
+    for rec, rec_params in zip(records, per_record):
+        labels = getattr(rec, "fault_labels", None) if isinstance(rec, Record) or hasattr(rec, "t") else None
+        if labels is not None and np.any(np.asarray(labels) != NO_FAULT):
+            raise SimulationError("calibration records must be fault-free")
+        Z, t, _, _ = filter_input(rec, filter.inputs, filter.Ts, z_of=z_of)
+        P = _calibration_schedule(filter, rec_params, Z.shape[0])
+        compiled.reset()
+        R = compiled.run(Z - off, P)
+        keep = after_mask(len(t), filter.Ts, mask) & np.all(np.isfinite(R), axis=1)
+        samples.append(R[keep])
+    return margin_thresholds(np.vstack(samples), margin, quantile, floor=max(floor, 1e-12))

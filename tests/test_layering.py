@@ -6,12 +6,14 @@ from pathlib import Path
 import pytest
 
 # lowest first; a module may import only modules listed before it
-ORDER = ["errors", "progress",
+ORDER = ["_moved", "errors", "progress", "numerics",
          "files", "parsing", "records", "injection", "roundoff", "model", "polyalg", "intervals", "signature",
          "faults", "structures", "design",
          "uncertainty",
-         "realize", "precision", "plant", "thresholds", "gains", "modelerror", "codegen", "servo",
-         "runtime", "accuracy", "modelbank", "experiments", "evaluate", "cli"]
+         "realize", "precision", "plant", "modelerror", "codegen", "thresholds", "gains", "servo",
+         "monitor", "accuracy", "modelbank", "experiments", "evaluate", "cli"]
+# old paths kept by a forwarding module (fdi_symbolic._moved.forward): they import nothing of the package
+FORWARDING = {"runtime"}
 PKG = Path(__file__).resolve().parent.parent / "fdi_symbolic"
 
 
@@ -28,7 +30,7 @@ def _imports(path: Path) -> set[str]:
 
 def test_every_module_is_placed():
     mods = {p.stem for p in PKG.glob("*.py")} - {"__init__", "__main__"}
-    assert mods <= set(ORDER), f"place new modules in ORDER: {sorted(mods - set(ORDER))}"
+    assert mods <= set(ORDER) | FORWARDING, f"place new modules in ORDER: {sorted(mods - set(ORDER) - FORWARDING)}"
 
 
 @pytest.mark.parametrize("name", ORDER)
@@ -39,3 +41,8 @@ def test_no_upward_imports(name):
     allowed = set(ORDER[: ORDER.index(name)])
     bad = _imports(path) - allowed
     assert not bad, f"{name} imports higher layers {sorted(bad)}"
+
+
+@pytest.mark.parametrize("name", sorted(FORWARDING))
+def test_forwarding_modules_import_only_the_forwarder(name):
+    assert _imports(PKG / f"{name}.py") <= {"_moved"}

@@ -9,8 +9,9 @@ import sympy as sp
 from scipy.signal import lfilter
 
 from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+from fdi_symbolic.numerics import tustin_tf as _tustin_tf
 from fdi_symbolic.runtime import ResidualMonitor
-from fdi_symbolic.thresholds import _tustin_tf, noise_thresholds
+from fdi_symbolic.thresholds import noise_thresholds
 
 TS = 0.5
 

@@ -1,0 +1,915 @@
+"""The monitor: residual evaluation online and offline, flags (paper eq. 10), masking, debounce and decisions.
+
+:class:`ResidualMonitor` evaluates a :class:`~fdi_symbolic.realize.DiscreteResidualFilter` online
+(:meth:`~ResidualMonitor.step`, one sample) or offline (:meth:`~ResidualMonitor.run`, a whole record through the
+compiled C batch loop), turns residuals into binary flags ``|r_i| > theta_i`` after an initial mask (the paper
+masks 3 s), optionally debounces them (k of the last n samples), and matches the binary vector to the fault
+signature: the isolated fault, ``"no fault"`` or ``"unknown"``.
+
+It reads any plant's data through the record protocol of :func:`~fdi_symbolic.records.filter_input` (a
+:class:`~fdi_symbolic.records.Record`, any object with ``t`` and ``z(names)``, or plain data); thresholds, their
+calibration and the mask rule come from :mod:`fdi_symbolic.thresholds`, the model-error bands from
+:mod:`fdi_symbolic.modelerror`.  It may import every generic module below it (codegen for the compiled loop), never
+a plant's own package.
+
+Examples
+--------
+>>> import numpy as np
+>>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+>>> from fdi_symbolic.monitor import ResidualMonitor
+>>> m = TransferMatrixModel.from_file("models/servo.toml")
+>>> filt = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+>>> mon = ResidualMonitor(filt, thresholds=[1.0, 1.0, 1.0], mask=0.0)
+>>> mon.step([0.0, 5.0], [0.0]).decision        # y2 = 5 with no input: r1 and r3 fire
+'f_y2'
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .codegen import CompiledFilter
+from .errors import SimulationError
+from .model import DEFAULT_SIGNAL_LIMIT
+from .modelerror import ModelErrorEnvelope
+from .realize import DiscreteResidualFilter
+from .records import check_sample_rate, filter_input, is_record, record_signals, signal_array
+from .signature import NO_FAULT, FaultSignature
+from .thresholds import after_mask, mask_of, response_times, z_offset_of
+
+UNKNOWN = "unknown"
+
+__all__ = ["ResidualMonitor", "MonitorStep", "MonitorResult", "after_mask", "summarize"]
+
+#: the old private name of :func:`~fdi_symbolic.records.check_sample_rate` (imported through fdi_symbolic.runtime)
+_check_rate = check_sample_rate
+
+
+@dataclass
+class MonitorStep:
+    """One online sample: residuals, binary flags (eq. 10), the decision, and whether the sample was valid.
+
+    Examples
+    --------
+    >>> MonitorStep((0.1, 2.0), (0, 1), "f_y1", True).decision
+    'f_y1'
+    """
+
+    residuals: tuple[float, ...]
+    flags: tuple[int, ...]
+    decision: str
+    valid: bool
+
+
+@dataclass
+class MonitorResult:
+    """A whole record through the monitor.
+
+    ``detection_time`` is the delay in seconds from the true fault onset (from the record's labels) to the first
+    alarm, or, for a record without a fault, None.  ``first_decision`` is the decision at that first alarm (what a
+    supervisor acting at once would act on).  ``isolated`` is the verdict: the decision that the alarmed samples
+    after the first detection agree on most (``"no fault"`` when nothing fired), except that when the last alarmed
+    sample is undecided between several faults (``"f_y1|f_y2"``), it is that set.  ``candidates`` is the set of
+    faults of the verdict (``{"f_y1", "f_y2"}`` for ``"f_y1|f_y2"``, ``{"f_y1"}`` for ``"f_y1"``, empty for
+    ``"no fault"`` and ``"unknown"``).  ``isolation_time`` is, for a verdict that is a single fault, the delay from
+    the onset (from the first alarm, for a record without labels) to the first sample whose (debounced) decision
+    named it, never before the detection; None otherwise.  So a fault named ``isolated`` is always its own only
+    candidate and has an isolation time.  ``false_alarm_count`` counts alarm onsets before the true fault (anywhere, for a
+    fault-free record).  Times are the record's own (``t``, ``detected_at``); delays (``detection_time``,
+    ``isolation_time``) and the mask count from its first sample, so the same data at any ``t[0]`` give the same
+    answer.  ``invalid_signals`` counts the non-finite samples of every signal that has any, and
+    ``unbridged_samples`` the samples decided on them because the signals had been invalid for longer than the
+    ``max_gap`` seconds the filters bridge (see :class:`ResidualMonitor`).
+
+    Examples
+    --------
+    >>> from fdi_symbolic import experiment1
+    >>> experiment1(duration=5.0).isolated
+    'no fault'
+    """
+
+    t: np.ndarray
+    residuals: np.ndarray
+    flags: np.ndarray
+    decisions: np.ndarray
+    thresholds: np.ndarray
+    detection_time: float | None
+    detected_at: float | None
+    isolated: str
+    false_alarm_count: int
+    invalid_samples: int
+    record: Any = None
+    residual_names: tuple[str, ...] = ()
+    extra: dict = field(default_factory=dict)
+    candidates: frozenset = frozenset()
+    isolation_time: float | None = None
+    first_decision: str | None = None
+    labelled: bool = True
+    invalid_signals: dict = field(default_factory=dict)
+    unbridged_samples: int = 0
+    max_gap: float | None = None
+
+    def summary(self) -> str:
+        det = "not detected" if self.detected_at is None else (
+            f"detected at t = {self.detected_at:.3f} s" + (f" ({self.detection_time * 1e3:.0f} ms after the onset)"
+                                                           if self.detection_time is not None else ""))
+        iso = "" if self.isolation_time is None else f" (named from +{self.isolation_time * 1e3:.0f} ms)"
+        first = "" if self.first_decision in (None, self.isolated) else f"; first decision: {self.first_decision}"
+        alarms = (f"false alarms: {self.false_alarm_count}" if self.labelled else
+                  f"alarm onsets: {self.false_alarm_count} (the data carry no fault labels: false alarms cannot be "
+                  "told from the fault)")
+        invalid = ""
+        if self.invalid_signals:
+            invalid = " (non-finite: " + ", ".join(f"{k} {v}" for k, v in self.invalid_signals.items())
+            if self.unbridged_samples:
+                invalid += (f"; {self.unbridged_samples} samples past the {self.max_gap:.3g} s gap the filters "
+                            "bridge, decided on the invalid signals")
+            invalid += ")"
+        return (f"{det}; isolated: {self.isolated}{iso}{first}; {alarms}; invalid samples: {self.invalid_samples}"
+                + invalid)
+
+
+def _as_thresholds(thresholds: Any, nr: int) -> np.ndarray:
+    th = np.asarray(thresholds, dtype=float).reshape(-1)
+    if th.size == 1:
+        th = np.full(nr, float(th[0]))
+    if th.size != nr:
+        raise SimulationError(f"{th.size} thresholds for {nr} residuals: expected {nr} (or one for all)")
+    if not np.all(np.isfinite(th)) or np.any(th <= 0):
+        raise SimulationError(f"thresholds must be positive finite numbers, got {th.tolist()}")
+    return th
+
+
+def _sparse_rows(rows: list, v: list) -> list[float]:
+    out = []
+    for row in rows:
+        acc = 0.0
+        for j, c in row:
+            acc += c * v[j]
+        out.append(acc)
+    return out
+
+
+def _factorize(decisions: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """Integer codes of a decision array and the decisions they stand for (hash-based: a record's decisions are a
+    handful of strings repeated, and comparing object arrays string by string is slow)."""
+    import pandas as pd
+
+    codes, uniques = pd.factorize(np.asarray(decisions, dtype=object))
+    return codes.astype(np.intp), [str(u) for u in uniques]
+
+
+def _gap_lengths(invalid: np.ndarray) -> np.ndarray:
+    """For every sample, how many consecutive invalid samples end at it (0 at a valid one)."""
+    idx = np.arange(len(invalid))
+    return idx - np.maximum.accumulate(np.where(invalid, -1, idx))
+
+
+def _rising_edges(a: np.ndarray) -> int:
+    a = a.astype(np.int8)
+    return int(np.sum(np.diff(np.concatenate([[0], a])) == 1))
+
+
+def _affine_rows(M: np.ndarray, N: np.ndarray) -> list:
+    """The rows of ``[M N]`` as (index into ``[x; z]``, coefficient) pairs of the non-zero entries."""
+    nx = M.shape[1]
+    return [[(j, float(M[i, j])) for j in range(M.shape[1]) if M[i, j] != 0]
+            + [(nx + j, float(N[i, j])) for j in range(N.shape[1]) if N[i, j] != 0] for i in range(M.shape[0])]
+
+
+class ResidualMonitor:
+    """Residuals, binary flags and decisions, online and offline.
+
+    Parameters
+    ----------
+    filter : DiscreteResidualFilter
+        A numeric filter (``realize(..., params=...)``), or one with runtime parameters that have nominal values
+        (``realize(design)``): :meth:`run` and :meth:`step` then take the parameters per sample (``params=``).
+    thresholds : float or sequence of float
+        ``theta_i`` of eq. 10 (one per residual, or one for all); see :func:`~fdi_symbolic.thresholds.calibrate_thresholds`.
+    mask : float, optional
+        Seconds from the start during which no flag is raised (the paper: 3 s).  Default: the model file's
+        ``[runtime] mask``; without one it must be given (the error says how long this filter takes to settle).
+    signature : FaultSignature, optional
+        Default: the design's signature.
+    debounce : (k, n), optional
+        A flag is raised when ``|r_i| > theta_i`` in at least k of the last n samples.
+    z_offset : sequence of float, optional
+        Subtracted from ``z = [y; u]`` before filtering (an operating-point correction, e.g. the PWM that
+        balances Coulomb friction).  Default: the model file's ``[runtime] operating_point`` (0 for the others).
+    ranges : mapping name -> (min, max), optional
+        Plausible range of each signal of ``z`` in its own units (default: the model's ``signal_ranges``, from the
+        model file's ``[signals]`` table, else +-1e12).  A finite sample outside its range is not data but a
+        fault: the sample is kept out of the filter (its state is unchanged) and the decision names the sensor
+        fault of that signal (``f_<signal>``) when exactly one measured output is out of range and the signature
+        has that fault, else ``"unknown"``.  Finite data whose residuals overflow is likewise ``"unknown"``.
+    upper : sequence of float, ModelErrorBound, ScheduledModelErrorBound or ModelErrorEnvelope, optional
+        Robust thresholds: constant ones (each >= its threshold), a
+        :class:`~fdi_symbolic.modelerror.ModelErrorBound` (provable, from the measured ``z``), a
+        :class:`~fdi_symbolic.modelerror.ScheduledModelErrorBound` (a filter fed ``params=`` per sample) or a
+        :class:`~fdi_symbolic.modelerror.ModelErrorEnvelope` (sampled, from the inputs) whose bound ``J(t)`` is
+        added to the thresholds (``thresholds`` is then the noise part).  A residual is 1 above its robust threshold; 0 below its
+        threshold only where the robust threshold equals it (no model-error band: a band can hide a fault's effect
+        as well as produce one, so a quiet residual with a band rules nothing out); undecided otherwise.
+        Undecided residuals are don't-cares of the isolation.  Default: none (every residual 0 or 1).
+    response_times : array (residuals x faults), optional
+        Seconds a residual that sees a fault may take to respond to it (default: from the design's ``Rf``, see
+        :func:`~fdi_symbolic.thresholds.response_times`).
+    max_gap : float, optional
+        Seconds of consecutive non-finite samples the filters bridge (default: ``filter.settling_time``, at least
+        one sample; ``math.inf`` bridges any gap).  A sample with NaN or inf leaves the filter state alone and
+        raises no flag; once the gap is longer than *max_gap*, the residuals say nothing about the plant any more
+        and the decision is the sensor fault of the invalid signal (``f_<signal>``) when exactly one measured output
+        is invalid and the signature has that fault, else ``"unknown"``, until a valid sample ends the gap.  A
+        sensor that is NaN throughout is thus never ``"no fault"``.
+    hold : float, optional
+        Seconds a residual that was not at 0 during an alarm must stay at 0 before its quiet rules out the faults it
+        must see, and the shortest gap without a residual at 1 that ends an alarm (default: the largest finite
+        response time, at least the debounce window; 0: a residual back at 0 counts as quiet at once, and any gap
+        ends an alarm).
+
+    The mask, the debounce window, the response times and every delay count samples from the record's first one
+    (``t - t[0]``), never the absolute time stamps: the same data at ``t0 = 0`` or at epoch seconds give the same
+    flags, decisions and delays.
+
+    Decisions are set-valued: the faults whose signature is consistent with the residuals, written in signature
+    order and joined by ``"|"``; ``"unknown"`` when no fault is consistent, ``"no fault"`` when no residual is at 1.
+    A fault is ruled out only by evidence that holds:
+
+    * a residual at 1 rules out the faults it is blind to, at once (a flag is already the evidence of an alarm, at
+      the false-alarm rate its threshold and ``debounce`` were chosen for);
+    * a residual at 0 rules out a fault it must see only once it has been at 0 continuously for its response time
+      to that fault, counted from the later of the start of the alarm and the last sample it was not at 0; and a
+      residual back at 0 after it fired (or was undecided) in this alarm is undecided for ``hold`` seconds: one
+      sample under the threshold is no evidence that a fault it has just seen is absent (a threshold bounds the
+      noise, not the fault's effect);
+    * an alarm (the samples with a residual at 1) goes on through gaps shorter than ``hold``, so that a fault that
+      flickers does not restart the response-time clocks;
+    * a single fault that a residual still within its response time must yet confirm is not named alone while the
+      others were ruled out by quiet residuals only: those stay among the candidates until it has responded.
+
+    A single fault is thus named only when the data rule out every other one.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+    >>> mon = ResidualMonitor(f, thresholds=[1.0, 1.0, 1.0], mask=0.0, debounce=(1, 2))
+    >>> mon.step([5.0, 0.0], [0.0]).decision
+    'f_y1'
+    """
+
+    def __init__(self, filter: DiscreteResidualFilter, thresholds: Any, mask: float | None = None,
+                 signature: FaultSignature | None = None, debounce: tuple[int, int] | None = None,
+                 z_offset: Sequence[float] | None = None, ranges: Any = None, upper: Any = None,
+                 response_times: Any = None, max_gap: float | None = None, hold: float | None = None) -> None:
+        if not isinstance(filter, DiscreteResidualFilter):
+            raise SimulationError(f"filter must be a DiscreteResidualFilter, got {type(filter).__name__}")
+        if not filter.numeric:      # response times and the mask need values: nominal ones, varied by params=
+            raise SimulationError("the filter has runtime parameters without values: pass filter.at(params), or give "
+                                  "the parameters nominal values (then run(record, params=) varies them per sample)")
+        self.filter = filter
+        self.nz, self.nr, self.Ts = filter.nz, filter.nr, filter.Ts
+        self.thresholds = _as_thresholds(thresholds, self.nr)
+        self.mask = mask_of(filter, mask)
+        if max_gap is None:
+            max_gap = max(filter.settling_time, filter.Ts)
+        if isinstance(max_gap, bool) or not isinstance(max_gap, (int, float)) or math.isnan(max_gap) or max_gap < 0:
+            raise SimulationError(f"max_gap must be a number of seconds >= 0 (math.inf: bridge any gap), got "
+                                  f"{max_gap!r}")
+        self.max_gap = float(max_gap)
+        if signature is None:
+            if filter.design is None:
+                raise SimulationError("no signature: pass signature= (the filter has no design)")
+            signature = filter.design.signature
+        if not isinstance(signature, FaultSignature) or len(signature.residuals) != self.nr:
+            raise SimulationError(f"signature must be a FaultSignature with {self.nr} residuals")
+        self.signature = signature
+        if debounce is not None:
+            ok = (isinstance(debounce, (tuple, list)) and len(debounce) == 2
+                  and all(isinstance(v, int) and not isinstance(v, bool) for v in debounce)
+                  and 1 <= debounce[0] <= debounce[1])
+            if not ok:
+                raise SimulationError(f"debounce must be (k, n) with 1 <= k <= n, got {debounce!r}")
+            debounce = (int(debounce[0]), int(debounce[1]))
+        self.debounce = debounce
+        self.z_offset = z_offset_of(filter, z_offset)
+        self.lo, self.hi = self._ranges(filter, ranges)
+        self._out_of_range: dict[tuple, str] = {}
+        # sparse rows for the online step: plain Python floats are faster than numpy at this size
+        rows = _affine_rows
+        self._xrows = rows(filter.A, filter.B)
+        self._rrows = rows(filter.C, filter.D)
+        self._p_key: tuple | None = None                # runtime parameters of the last online sample
+        self._p_rows: tuple | None = (self._xrows, self._rrows) if filter.numeric else None
+        self._th = [float(v) for v in self.thresholds]
+        self._off = [float(v) for v in self.z_offset]
+        self._decisions: dict[tuple, str] = {}
+        self._zeros = (0,) * self.nr
+        self._compiled: CompiledFilter | None = None
+        self.upper = self._upper(upper)
+        self._bound_filter = None
+        self.response_times = self._response_times(response_times)
+        self._S = self.signature.matrix.astype(bool)
+        self._set_cache: dict[tuple, str] = {}
+        self._online_cache: dict[tuple, str] = {}
+        self.hold = self._hold(hold)
+        # per residual: the distinct response times to the faults it must see (its quiet rules those out in turn)
+        self._rt_levels = [sorted({float(v) for v, s in zip(self.response_times[i], self._S[i]) if s})
+                           for i in range(self.nr)]
+        self._radix = [3 + len(lv) for lv in self._rt_levels]
+        self._lo, self._hi = [float(v) for v in self.lo], [float(v) for v in self.hi]
+        self.reset()
+
+    def __getstate__(self) -> dict:
+        # the compiled filters are ctypes handles, made again on first use (CompiledFilter.shared)
+        state = dict(self.__dict__)
+        state["_compiled"] = state["_bound_filter"] = None
+        return state
+
+    def _ranges(self, filter: DiscreteResidualFilter, ranges: Any) -> tuple[np.ndarray, np.ndarray]:
+        declared = dict(getattr(getattr(filter.design, "model", None), "signal_ranges", {}) or {})
+        if ranges is not None:
+            if not isinstance(ranges, dict):
+                raise SimulationError(f"ranges must be a mapping signal name -> (min, max), got {type(ranges).__name__}")
+            unknown = set(ranges) - set(filter.inputs)
+            if unknown:
+                raise SimulationError(f"ranges for unknown signals {sorted(unknown)}; the signals are {list(filter.inputs)}")
+            declared.update(ranges)
+        lo = np.full(self.nz, -DEFAULT_SIGNAL_LIMIT)
+        hi = np.full(self.nz, DEFAULT_SIGNAL_LIMIT)
+        for j, name in enumerate(filter.inputs):
+            if name in declared:
+                try:
+                    a, b = (float(v) for v in declared[name])
+                except (TypeError, ValueError):
+                    raise SimulationError(f"range of {name!r} must be (min, max), got {declared[name]!r}") from None
+                if not (math.isfinite(a) and math.isfinite(b) and a < b):
+                    raise SimulationError(f"range of {name!r} must be finite with min < max, got {declared[name]!r}")
+                lo[j], hi[j] = a, b
+        return lo, hi
+
+    def _upper(self, upper: Any) -> Any:
+        if upper is None:
+            return None
+        if getattr(upper, "scheduled", False):
+            self._check_bound_signals(upper)
+            f = self.filter
+            missing = [k for k in upper.names if k not in f.runtime_parameters]
+            if missing:
+                raise SimulationError(f"the scheduled model-error bound schedules {missing}, which this filter does not "
+                                      f"take per sample (its runtime parameters: {list(f.runtime_parameters)})")
+            for k, v in upper.params.items():
+                if k in f.runtime_parameters and not math.isclose(float(f.params.get(k, math.nan)), v, rel_tol=1e-12):
+                    raise SimulationError(f"the scheduled model-error bound holds {k} = {v:g}, the filter's value is "
+                                          f"{f.params.get(k)!r}: build both at the same values")
+            return upper
+        if getattr(upper, "uses_outputs", False):
+            self._check_bound_signals(upper)
+            return upper
+        if isinstance(upper, ModelErrorEnvelope):
+            nu = self.nz - (self.filter.design.model.ny if self.filter.design is not None else 0)
+            if upper.gain.shape != (self.nr, nu):
+                raise SimulationError(f"the envelope bounds {upper.gain.shape[0]} residuals of {upper.gain.shape[1]} "
+                                      f"inputs; this filter has {self.nr} residuals and {nu} inputs")
+            return upper
+        up = _as_thresholds(upper, self.nr)
+        if np.any(up < self.thresholds):
+            raise SimulationError(f"upper thresholds {up.tolist()} must not be below the thresholds "
+                                  f"{self.thresholds.tolist()}")
+        return up
+
+    def _check_bound_signals(self, upper: Any) -> None:
+        if tuple(upper.inputs) != tuple(self.filter.inputs) or len(upper.residuals) != self.nr:
+            raise SimulationError(f"the model-error bound is for signals {list(upper.inputs)} and "
+                                  f"{len(upper.residuals)} residuals; this filter has {list(self.filter.inputs)} "
+                                  f"and {self.nr}")
+        if abs(float(upper.Ts) - self.filter.Ts) > 1e-12 * self.filter.Ts:
+            raise SimulationError(f"the model-error bound was computed for Ts = {upper.Ts:g} s, the filter has "
+                                  f"{self.filter.Ts:g} s")
+
+    def _response_times(self, rt: Any) -> np.ndarray:
+        shape = self.signature.matrix.shape
+        if rt is None:
+            design = self.filter.design
+            if design is None or tuple(design.faults) != tuple(self.signature.faults) \
+                    or tuple(design.residuals) != tuple(self.signature.residuals):
+                return np.zeros(shape)
+            key = ("response_times", tuple(sorted(self.filter.params.items())))
+            if key not in design._cache:
+                design._cache[key] = response_times(design, self.filter.params)
+            return design._cache[key]
+        arr = np.asarray(rt, dtype=float)
+        if arr.shape != shape or np.any(np.isnan(arr)) or np.any(arr < 0):
+            raise SimulationError(f"response_times must be a {shape[0]} x {shape[1]} array of seconds >= 0")
+        return arr
+
+    def _hold(self, hold: Any) -> float:
+        if hold is None:        # the slowest response of the design, and at least the debounce window
+            slowest = [v for v in np.ravel(self.response_times) if math.isfinite(v)]
+            window = (self.debounce[1] if self.debounce else 1) * self.Ts
+            return float(max(max(slowest, default=0.0), window))
+        if isinstance(hold, bool) or not isinstance(hold, (int, float)) or not math.isfinite(hold) or hold < 0:
+            raise SimulationError(f"hold must be a finite number of seconds >= 0, got {hold!r}")
+        return float(hold)
+
+    def _residual_codes(self, state: Any, quiet: Any, fired: Any) -> list[int]:
+        """Per residual: 0 at 1; 1 undecided (or back at 0 for less than ``hold`` after it was not); 2 + how many
+        of its response times its quiet has covered, at 0 (online twin of the codes of :meth:`_decision_codes`)."""
+        out = []
+        for i, s in enumerate(state):
+            if s == 1:
+                out.append(0)
+            elif s != 0 or (fired[i] and quiet[i] < self.hold):
+                out.append(1)
+            else:
+                out.append(2 + sum(1 for v in self._rt_levels[i] if v <= quiet[i]))
+        return out
+
+    def _decide_codes(self, codes: Sequence[int]) -> str:
+        """The set-valued decision of per-residual codes (see :meth:`_residual_codes` and the class)."""
+        nf = self._S.shape[1]
+        hard, soft, pending = np.zeros(nf, bool), np.zeros(nf, bool), np.zeros(nf, bool)
+        for i, c in enumerate(codes):
+            if c == 0:                      # at 1: rules out the faults it is blind to
+                hard |= ~self._S[i]
+            elif c >= 2:                    # quiet: rules out the faults it must see whose response time it covered
+                covered = self._S[i] & (self.response_times[i] <= (self._rt_levels[i][c - 3] if c > 2 else -math.inf))
+                soft |= covered
+                pending |= self._S[i] & ~covered
+        consistent = ~hard & ~soft
+        if consistent.sum() == 1 and pending[consistent].any():
+            # the one fault left has a residual that is still to respond to it: not isolated until it has, so the
+            # faults that only quiet residuals ruled out stay with it
+            consistent |= soft & ~hard
+        return self._set_names(consistent)
+
+    def _set_names(self, consistent: np.ndarray) -> str:
+        key = tuple(bool(v) for v in consistent)
+        d = self._set_cache.get(key)
+        if d is None:
+            names = [f for f, c in zip(self.signature.faults, key) if c]
+            d = self._set_cache[key] = "|".join(names) if names else UNKNOWN
+        return d
+
+    def set_decisions(self, state: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Set-valued decisions (see the class) of residual states (N x nr: 0, 1, or 2 = undecided) at times t."""
+        codes, labels = self._decision_codes(state, t)
+        return np.array(labels, dtype=object)[codes]
+
+    def _decision_codes(self, state: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, list[str]]:
+        """:meth:`set_decisions` as integer codes into a list of distinct decisions (code 0: ``"no fault"``)."""
+        state = np.asarray(state)
+        n = state.shape[0]
+        codes = np.zeros(n, dtype=np.intp)
+        labels = [NO_FAULT]
+        alarm = (state == 1).any(axis=1)
+        idx = np.flatnonzero(alarm)
+        if not idx.size:
+            return codes, labels
+        t = np.asarray(t, dtype=float)
+        ar = np.arange(n)
+        # an alarm begins where no residual was at 1 for longer than hold (a shorter gap continues the alarm)
+        prev = np.concatenate([[-1], idx[:-1]])
+        start = np.zeros(n, dtype=bool)
+        start[idx] = (prev < 0) | ((prev < idx - 1) & (t[idx] - t[np.maximum(prev, 0)] > self.hold))
+        ep = np.maximum.accumulate(np.where(start, ar, 0))[idx]
+        st = state[idx]
+        # each residual's quiet clock: since the alarm began, or since it was last not at 0 in this alarm
+        last = np.maximum.accumulate(np.where(state != 0, ar[:, None], -1), axis=0)[idx]
+        fired = last >= ep[:, None]
+        quiet = t[idx][:, None] - t[np.where(fired, last, ep[:, None])]
+        # per residual: 0 at 1; 1 undecided, or back at 0 for less than hold; 2 + the number of its response
+        # times its quiet has covered, at 0
+        rc = np.empty(st.shape, dtype=np.int64)
+        for i in range(self.nr):
+            lv = np.asarray(self._rt_levels[i], dtype=float)
+            passed = np.searchsorted(lv, quiet[:, i], side="right")
+            rc[:, i] = np.where(st[:, i] == 1, 0, np.where((st[:, i] == 0) & ~(fired[:, i] & (quiet[:, i] < self.hold)),
+                                                          2 + passed, 1))
+        # the decision depends on these codes only, which take few distinct values: decide once per distinct row
+        radix = np.asarray(self._radix, dtype=np.int64)
+        if float(np.sum(np.log2(radix.astype(float)))) < 62:
+            weights = np.concatenate([[1], np.cumprod(radix[:-1])]).astype(np.int64)
+            keys = rc @ weights
+        else:
+            keys = np.unique(rc, axis=0, return_inverse=True)[1].reshape(-1)
+        uniq, first, inv = np.unique(keys, return_index=True, return_inverse=True)
+        index = {NO_FAULT: 0}
+        of_key = np.empty(len(first), dtype=np.intp)
+        for j, k in enumerate(first):
+            name = self._decide_codes(rc[k].tolist())
+            if name not in index:
+                index[name] = len(labels)
+                labels.append(name)
+            of_key[j] = index[name]
+        codes[idx] = of_key[np.asarray(inv).reshape(-1)]
+        return codes, labels
+
+    def upper_thresholds(self, Z: np.ndarray, params: Mapping[str, Any] | None = None) -> np.ndarray | None:
+        """Robust thresholds per sample (N x nr) for the filter input ``Z``, or None without ``upper``; *params*:
+        the runtime parameters per sample (as for :meth:`run`), needed by a scheduled bound."""
+        if self.upper is None:
+            return None
+        if getattr(self.upper, "scheduled", False):
+            P = self._schedule(params, Z.shape[0])
+            if P is None:
+                raise SimulationError("the scheduled model-error bound needs the runtime parameters per sample: pass "
+                                      "params=")
+            cols = [self.filter.runtime_parameters.index(k) for k in self.upper.names]
+            Zc = np.nan_to_num(Z - self.z_offset, nan=0.0, posinf=0.0, neginf=0.0)
+            return self.thresholds[None, :] + self.upper.bound(Zc, P[:, cols])
+        if getattr(self.upper, "uses_outputs", False):
+            if not self.upper.C.shape[0]:
+                return self.thresholds[None, :] + self.upper.offset[None, :]
+            if self._bound_filter is None:      # the bound's filters through the compiled C batch loop
+                self._bound_filter = CompiledFilter.shared(self.upper.as_filter())
+            self._bound_filter.reset()
+            Zc = np.nan_to_num(Z - self.z_offset, nan=0.0, posinf=0.0, neginf=0.0)
+            phi = self._bound_filter.run(Zc)
+            return self.thresholds[None, :] + self.upper.offset[None, :] + np.abs(phi) @ self.upper.weights.T
+        if isinstance(self.upper, ModelErrorEnvelope):
+            ny = self.nz - self.upper.gain.shape[1]
+            return self.thresholds[None, :] + self.upper.bound(Z[:, ny:] - self.z_offset[ny:])
+        return np.broadcast_to(self.upper, (Z.shape[0], self.nr))
+
+    def _absurd(self, bad: tuple) -> str:
+        """The decision for a sample whose signals *bad* (a 0/1 tuple over z) are out of range."""
+        d = self._out_of_range.get(bad)
+        if d is None:
+            model = getattr(self.filter.design, "model", None)
+            ny = model.ny if model is not None else self.nz
+            names = [self.filter.inputs[j] for j, b in enumerate(bad) if b]
+            fault = f"f_{names[0]}" if len(names) == 1 else None
+            single_output = len(names) == 1 and bad.index(1) < ny
+            d = fault if single_output and fault in self.signature.faults else UNKNOWN
+            self._out_of_range[bad] = d
+        return d
+
+    def screen(self, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rows of ``Z`` with a finite value outside its range: a 0/1 matrix (N x nz) of the culprits, and a copy of
+        ``Z`` with those rows set to NaN (so that they leave the filter state alone)."""
+        finite = np.isfinite(Z)
+        bad = finite & ((Z < self.lo) | (Z > self.hi))
+        if bad.any():
+            Z = Z.copy()
+            Z[bad.any(axis=1)] = np.nan
+        return bad, Z
+
+    # ------------------------------------------------------------------ online
+    def reset(self) -> None:
+        """Zero the filter state, the sample counter and the debounce history."""
+        self.x = [0.0] * self.filter.nx
+        self.k = 0
+        self._gap = 0                           # consecutive non-finite samples up to the last one
+        self._hist: deque = deque(maxlen=self.debounce[1] if self.debounce else 1)
+        self._hist_hi: deque = deque(maxlen=self.debounce[1] if self.debounce else 1)
+        self._episode: float | None = None      # time of the first sample of the current alarm
+        self._last_active: list = [None] * self.nr   # per residual: the last sample it was not at 0 (time)
+        self._last_alarm = -math.inf            # the last sample with a residual at 1 (time)
+        self._in_alarm = False                  # whether the previous sample had a residual at 1
+        self._env_state = self.upper.online() if hasattr(self.upper, "online") else None
+
+    def _diagnose(self, flags: tuple) -> str:
+        d = self._decisions.get(flags)
+        if d is None:
+            d = self._decisions[flags] = self.signature.diagnose(flags)
+        return d
+
+    def _check_bound_unscheduled(self, params: Any = None) -> None:
+        """A model-error bound or envelope (``upper=``) built for the filter at fixed parameter values does not bound
+        the residuals of the filter scheduled per sample, so the two are not combined (a wrong band is worse than
+        none); a :class:`~fdi_symbolic.modelerror.ScheduledModelErrorBound` is, for the parameters it schedules."""
+        if getattr(self.upper, "scheduled", False):
+            extra = sorted(k for k in (params or {}) if k not in self.upper.names) if isinstance(params, Mapping) \
+                else []
+            if extra:
+                raise SimulationError(f"params= schedules {extra}, which the model-error bound holds at "
+                                      f"{ {k: self.upper.params.get(k) for k in extra} }: build the bound with "
+                                      f"schedule={[*self.upper.names, *extra]}")
+            return
+        if self.upper is not None and not isinstance(self.upper, np.ndarray):
+            raise SimulationError("upper= is a model-error bound of the filter at fixed parameter values; it does not "
+                                  "cover the filter scheduled per sample with params=: leave out one of the two, or "
+                                  "use a ScheduledModelErrorBound (constant upper thresholds, a list of numbers, can "
+                                  "be combined with params=)")
+
+    def _online_rows(self, params: Any) -> tuple | None:
+        """The sparse rows of the filter at this sample's runtime parameters (None: undefined or unstable there)."""
+        f = self.filter
+        if params is None:
+            if getattr(self.upper, "scheduled", False):
+                raise SimulationError("the scheduled model-error bound needs this sample's runtime parameters: pass "
+                                      "params= to step")
+            if self._p_rows is None:
+                raise SimulationError(f"the filter's runtime parameters {list(f.runtime_parameters)} have no values: "
+                                      "pass params= (name -> value) to step")
+            return self._p_rows
+        if not f.runtime_parameters:
+            raise SimulationError("this filter has its parameters baked in: step takes no params (realize the design "
+                                  "with params=None for runtime parameters)")
+        self._check_bound_unscheduled(params)
+        try:
+            key = tuple(f.schedule({k: float(v) for k, v in params.items()}, [0.0])[0]) \
+                if isinstance(params, Mapping) else None
+        except (TypeError, ValueError) as exc:
+            raise SimulationError(f"params: {exc}") from None
+        if key is None:
+            raise SimulationError(f"params must be a mapping name -> value, got {type(params).__name__}")
+        if key != self._p_key:
+            A, B, C, D = f.matrices_at(key)
+            ok = all(np.all(np.isfinite(M)) for M in (A, B, C, D)) and (
+                not f.nx or float(np.max(np.abs(np.linalg.eigvals(A)))) < 1.0)
+            self._p_key = key
+            self._p_cur = (_affine_rows(A, B), _affine_rows(C, D)) if ok else None
+        return self._p_cur
+
+    def step(self, y: Sequence[float], u: Sequence[float], params: Mapping[str, float] | None = None) -> MonitorStep:
+        """One sample of outputs *y* and inputs *u*; returns residuals, flags and the decision.
+
+        A sample holding NaN or inf gives NaN residuals, no new flags and an unchanged filter state; after more than
+        ``max_gap`` seconds of such samples the decision names the invalid signal (see the class).  *params*
+        (a filter with runtime parameters): this sample's parameter values, name -> value (the others nominal);
+        the filter is then linear parameter-varying, as in :meth:`run` with ``params=``.  A sample whose
+        parameters make the filter undefined or unstable gives NaN residuals and ``"unknown"``.
+        """
+        rows_now = self._online_rows(params)
+        z = [*y, *u]
+        if len(z) != self.nz:
+            raise SimulationError(f"y and u must hold {self.nz} values together ({list(self.filter.inputs)}), "
+                                  f"got {len(z)}")
+        try:
+            raw_z = [float(v) for v in z]
+        except (TypeError, ValueError):
+            raise SimulationError(f"y and u must be numbers, got {list(y)!r}, {list(u)!r}") from None
+        t = self.k * self.Ts
+        self.k += 1
+        z = [v - o for v, o in zip(raw_z, self._off)]
+        if not all(math.isfinite(v) for v in z):
+            self._gap += 1
+            flags = (0,) * self.nr
+            bad = tuple(int(math.isfinite(v) and not lo <= v <= hi) for v, lo, hi in zip(raw_z, self.lo, self.hi))
+            if any(bad):
+                d = self._absurd(bad)
+            elif self._gap * self.Ts > self.max_gap:       # longer than the filters bridge: the invalid signals
+                d = self._absurd(tuple(int(not math.isfinite(v)) for v in z))
+            else:
+                d = self._diagnose(flags)
+            return MonitorStep((math.nan,) * self.nr, flags, d, False)
+        self._gap = 0
+        if not all(lo <= v <= hi for v, lo, hi in zip(raw_z, self._lo, self._hi)):
+            bad = tuple(int(not lo <= v <= hi) for v, lo, hi in zip(raw_z, self._lo, self._hi))
+            return MonitorStep((math.nan,) * self.nr, self._zeros, self._absurd(bad), False)
+        if rows_now is None:
+            return MonitorStep((math.nan,) * self.nr, self._zeros, UNKNOWN, False)
+        v = self.x + z       # [x; z]: one vector, the rows hold (index, coefficient) pairs over it
+        r = _sparse_rows(rows_now[1], v)
+        x = _sparse_rows(rows_now[0], v)
+        if not all(math.isfinite(a) for a in r) or not all(math.isfinite(a) for a in x):
+            return MonitorStep((math.nan,) * self.nr, self._zeros, UNKNOWN, False)   # overflow: an alarm, not a gap
+        self.x = x
+        if t >= self.mask:
+            raw = tuple([1 if abs(a) > th else 0 for a, th in zip(r, self._th)])
+        else:
+            raw = self._zeros
+        raw = self._debounced(self._hist, raw)
+        state = raw
+        up = self._upper_now(z, params)
+        if up is not None:
+            hi = tuple([1 if abs(a) > th else 0 for a, th in zip(r, up)]) if t >= self.mask else self._zeros
+            hi = self._debounced(self._hist_hi, hi)
+            state = tuple(1 if h else (0 if not lo and u <= th else 2)
+                          for h, lo, u, th in zip(hi, raw, up, self._th))
+        return MonitorStep(tuple(r), raw, self._decide(state, t), True)
+
+    def _debounced(self, hist: deque, raw: tuple) -> tuple:
+        if self.debounce is None:
+            return raw
+        hist.append(raw)
+        k = self.debounce[0]
+        return tuple(int(sum(col) >= k) for col in zip(*hist))
+
+    def _upper_now(self, z: list[float], params: Mapping[str, float] | None = None) -> list[float] | None:
+        """The robust thresholds for this sample (online twin of :meth:`upper_thresholds`)."""
+        if self.upper is None:
+            return None
+        if self._env_state is None:
+            return list(self.upper)
+        if getattr(self.upper, "scheduled", False):
+            f = self.filter
+            J = self._env_state.update(z, [float(params.get(k, f.params.get(k))) for k in self.upper.names])
+        elif getattr(self.upper, "uses_outputs", False):
+            J = self._env_state.update(z)
+        else:
+            J = self._env_state.update(z[self.nz - self.upper.gain.shape[1]:])
+        return [float(a + b) for a, b in zip(self._th, J)]
+
+    def _decide(self, state: tuple, t: float) -> str:
+        """The set-valued decision of one sample (online twin of :meth:`set_decisions`)."""
+        last = self._last_active
+        if 1 not in state:
+            self._in_alarm = False
+            self._last_active = [v if s == 0 else t for v, s in zip(last, state)]
+            return NO_FAULT
+        if self._episode is None or (not self._in_alarm and t - self._last_alarm > self.hold):
+            self._episode = t
+        self._in_alarm, self._last_alarm = True, t
+        ep = self._episode
+        fired = [v is not None and v >= ep for v in last]
+        quiet = [t - (v if f else ep) for v, f in zip(last, fired)]
+        key = tuple(self._residual_codes(state, quiet, fired))
+        self._last_active = [v if s == 0 else t for v, s in zip(last, state)]
+        d = self._online_cache.get(key)
+        if d is None:
+            d = self._online_cache[key] = self._decide_codes(key)
+        return d
+
+    # ------------------------------------------------------------------ offline
+    def residuals(self, Z: np.ndarray, params: Mapping[str, Any] | None = None) -> np.ndarray:
+        """Residuals of a record ``Z`` (N x nz) from a zero state, through the compiled C batch loop; *params*
+        (runtime parameters per sample, see :meth:`run`) through the C ``_step`` with each sample's parameters."""
+        Z = signal_array(Z, self.nz, list(self.filter.inputs))
+        P = self._schedule(params, Z.shape[0])
+        if self._compiled is None:
+            self._compiled = CompiledFilter.shared(self.filter)
+        self._compiled.reset()
+        return self._compiled.run(Z - self.z_offset, P)
+
+    def _schedule(self, params: Mapping[str, Any] | None, n: int) -> np.ndarray | None:
+        """The runtime parameters of each of *n* samples (None: the filter's own, constant coefficients)."""
+        f = self.filter
+        if params is None:
+            if getattr(self.upper, "scheduled", False):
+                raise SimulationError("the scheduled model-error bound needs the runtime parameters per sample: pass "
+                                      "params=")
+            if not f.numeric:
+                raise SimulationError(f"the filter's runtime parameters {list(f.runtime_parameters)} have no values: "
+                                      "pass params= (name -> number, array per sample or callable of t)")
+            return None
+        if not f.runtime_parameters:
+            raise SimulationError("this filter has its parameters baked in: it takes no params (realize the design "
+                                  "with params=None for runtime parameters)")
+        self._check_bound_unscheduled(params)
+        try:
+            return f.schedule(params, np.arange(n) * self.Ts)
+        except (TypeError, ValueError) as exc:
+            raise SimulationError(f"params: {exc}") from None
+
+    def _unpack(self, record: Any) -> tuple[np.ndarray, np.ndarray, float | None, Any]:
+        """``(Z, t, fault_onset, record)`` through the record protocol (:func:`~fdi_symbolic.records.filter_input`);
+        a :meth:`z_of` replaced on the instance or in a subclass maps the records that are not a
+        :class:`~fdi_symbolic.records.Record`."""
+        z_of = self.z_of if is_record(record) else None
+        return filter_input(record, self.filter.inputs, self.Ts, z_of=z_of)
+
+    def z_of(self, record: Any) -> np.ndarray:
+        """Deprecated: the filter input of a record, ``record.z(filter.inputs)`` (the record protocol of
+        :func:`~fdi_symbolic.records.filter_input`); a subclass or an instance may still replace it to map other
+        layouts."""
+        return record_signals(record, self.filter.inputs)
+
+    def flags(self, R: np.ndarray, t: np.ndarray, thresholds: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """Binary flags (eq. 10, mask, debounce) of residuals ``R`` at times ``t``; and which samples were valid.
+
+        The mask counts from the first sample (``t[0]``, samples every ``Ts``: :func:`after_mask`), not from t = 0.
+        *thresholds* (per residual, or per sample and residual) defaults to the monitor's."""
+        th = self.thresholds if thresholds is None else thresholds
+        valid = np.all(np.isfinite(R), axis=1)
+        raw = (np.abs(np.nan_to_num(R, nan=0.0)) > th) & valid[:, None] & after_mask(len(R), self.Ts, self.mask)[:, None]
+        if self.debounce is None:
+            return raw.astype(np.int8), valid
+        k, n = self.debounce
+        c = np.cumsum(np.vstack([np.zeros((1, self.nr)), raw]), axis=0)
+        window = c[1:] - c[np.maximum(np.arange(1, len(raw) + 1) - n, 0)]
+        return (window >= k).astype(np.int8), valid
+
+    def decisions(self, flags: np.ndarray) -> np.ndarray:
+        """The signature's decision for every row of *flags*."""
+        codes = flags.astype(np.int64) @ (1 << np.arange(self.nr))
+        uniq, inv = np.unique(codes, return_inverse=True)
+        names = np.array([self.signature.diagnose([(int(c) >> i) & 1 for i in range(self.nr)]) for c in uniq],
+                         dtype=object)
+        return names[np.asarray(inv).reshape(-1)]
+
+    def run(self, record: Any, params: Mapping[str, Any] | None = None) -> MonitorResult:
+        """A whole record: a :class:`~fdi_symbolic.records.Record` (any plant; its columns picked by name, its fault
+        labels giving the onset), any object with a time vector ``t`` and a method ``z(names)`` (and optionally
+        ``fault_onset``), or an ``N x nz`` array of ``z`` or a mapping of named columns (sampled at the filter's Ts
+        from t = 0, without labels: every alarm is then counted, none can be called false).
+
+        The record's time stamps must be uniform at the filter's Ts; the mask and every delay count from its first
+        sample.  Signals invalid (NaN, inf) for longer than ``max_gap`` are a decision of their own (see the class).
+
+        *params* (a filter with runtime parameters, e.g. ``realize(design)`` with ``params=None``): parameters that
+        vary while running, per name a number, an array of one value per sample or a callable of the time from the
+        record's first sample; the others nominal.  The filter is then linear parameter-varying: its state carries
+        over from sample to sample and its coefficients are those of each sample's values (the generated C's
+        ``_step(x, z, p, r)`` per sample; numpy without a compiler).  :meth:`step` with ``params=`` gives the same.
+        """
+        Z, t, onset, record = self._unpack(record)
+        n = len(t)
+        clock = np.arange(n) * self.Ts          # seconds from the first sample: mask, response times, delays
+        onset_rel = None if onset is None else float(clock[min(int(np.searchsorted(t, onset)), n - 1)])
+        bad, Zs = self.screen(Z)
+        R = self.residuals(Zs, params)
+        flags, valid = self.flags(R, clock)
+        up = self.upper_thresholds(Zs, params)
+        if up is None:
+            state = flags
+        else:
+            high, _ = self.flags(R, clock, up)
+            # below the noise threshold rules a fault out only where the model-error band is empty: otherwise the
+            # band can hide the fault's effect as well as produce one
+            zero = (flags == 0) & (np.asarray(up) <= self.thresholds[None, :])
+            state = np.where(high == 1, 1, np.where(zero, 0, 2)).astype(np.int8)
+        codes, labels = self._decision_codes(state, clock)
+
+        def code_of(name: str) -> int:
+            if name not in labels:
+                labels.append(name)
+            return labels.index(name)
+        rows = np.flatnonzero(bad.any(axis=1))
+        for i in rows:
+            codes[i] = code_of(self._absurd(tuple(int(b) for b in bad[i])))
+        overflow = np.flatnonzero(~valid & np.all(np.isfinite(Zs), axis=1))   # finite data, non-finite residuals
+        if overflow.size:
+            codes[overflow] = code_of(UNKNOWN)
+        nonfinite = ~np.isfinite(Z)
+        invalid = nonfinite.any(axis=1)
+        unbridged = invalid & (_gap_lengths(invalid) * self.Ts > self.max_gap) & ~bad.any(axis=1) if invalid.any() \
+            else invalid          # the common case, a record without gaps: nothing to measure
+        if unbridged.any():          # invalid for longer than the filters bridge: decided on the invalid signals
+            which, inv = np.unique(nonfinite[unbridged], axis=0, return_inverse=True)
+            names = np.array([code_of(self._absurd(tuple(int(b) for b in row))) for row in which], dtype=np.intp)
+            codes[unbridged] = names[np.asarray(inv).reshape(-1)]
+        decisions = np.array(labels, dtype=object)[codes]
+        res = summarize(clock, R, flags, decisions, valid, onset_rel, self.thresholds, record,
+                        tuple(self.signature.residuals), coded=(codes, labels), times=t)
+        res.labelled = record is not None
+        counts = nonfinite.sum(axis=0)
+        res.invalid_signals = {name: int(c) for name, c in zip(self.filter.inputs, counts) if c}
+        res.unbridged_samples, res.max_gap = int(unbridged.sum()), self.max_gap
+        if up is not None:
+            res.extra["upper_thresholds"] = np.asarray(up)
+            res.extra["states"] = state
+        return res
+
+
+def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.ndarray, valid: np.ndarray,
+              onset: float | None, thresholds: np.ndarray, record: Any = None,
+              names: tuple[str, ...] = (), coded: tuple[np.ndarray, list[str]] | None = None,
+              times: np.ndarray | None = None) -> MonitorResult:
+    """Detection time, isolated fault and false alarms from per-sample decisions (an alarm: not ``"no fault"``).
+
+    Delays are taken on *t* (and *onset* on the same axis); *times*, when given, are the record's own time stamps
+    of the same samples, reported as ``res.t`` and ``res.detected_at`` (a monitor passes the time from the first
+    sample as *t*, so that the delays do not depend on the magnitude of the stamps).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t = np.arange(4) * 1.0
+    >>> res = summarize(t, np.zeros((4, 1)), np.zeros((4, 1)), np.array(["no fault", "no fault", "f", "f"], dtype=object),
+    ...                 np.ones(4, bool), 2.0, np.ones(1))
+    >>> res.detection_time, res.isolated
+    (0.0, 'f')
+    """
+    codes, labels = coded if coded is not None else _factorize(decisions)   # (codes into distinct labels)
+    shown = t if times is None else np.asarray(times, dtype=float)
+    none = labels.index(NO_FAULT) if NO_FAULT in labels else -1
+    alarm = codes != none
+    before = alarm if onset is None else alarm & (t < onset)
+    false_alarms = _rising_edges(before)
+    after = alarm if onset is None else alarm & (t >= onset)
+    idx = np.flatnonzero(after)
+    candidates: frozenset = frozenset()
+    isolation_time = first = None
+    if idx.size:
+        detected_at = float(shown[idx[0]])
+        detection_time = None if onset is None else float(t[idx[0]]) - onset
+        first = labels[codes[idx[0]]]
+        tail = codes[idx[0]:][alarm[idx[0]:]]
+        counts = np.bincount(tail, minlength=len(labels))
+        best = counts.max()          # the most frequent decision; ties go to the first in sorted order, as np.unique's
+        isolated = min(lab for lab, c in zip(labels, counts) if c == best)
+        final = labels[codes[idx[-1]]]
+        if "|" in final:                 # the data end undecided between several faults: that is the verdict
+            isolated = final
+        candidates = frozenset() if isolated in (NO_FAULT, UNKNOWN) else frozenset(isolated.split("|"))
+        if len(candidates) == 1:         # when the (debounced) decision first named it
+            k = idx[int(np.argmax(codes[idx] == labels.index(isolated)))]
+            isolation_time = float(t[k]) - (onset if onset is not None else float(t[idx[0]]))
+    else:
+        detected_at, detection_time, isolated = None, None, NO_FAULT
+    res = MonitorResult(shown, R, flags, decisions, np.asarray(thresholds).copy(), detection_time, detected_at, isolated,
+                        false_alarms, int(np.sum(~valid)), record, names, candidates=candidates,
+                        isolation_time=isolation_time, first_decision=first)
+    res.extra["decision_codes"] = (codes, labels)
+    return res

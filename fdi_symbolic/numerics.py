@@ -1,0 +1,203 @@
+"""Shared numerics of the discrete filters: Tustin discretization, impulse responses, l1 norms, named vectors.
+
+Owns the small numerical steps that several modules take on the same objects (the noise thresholds and every
+model-error bound): a transfer function ``b(s)/a(s)`` through Tustin as polynomials in z or as second-order
+sections, the impulse response of sections until it has decayed, its l1 norm, and a vector of numbers given by
+name or in order.  It knows no model, design or filter; it may import only :mod:`fdi_symbolic.errors` (and numpy,
+scipy).
+
+Examples
+--------
+>>> import numpy as np
+>>> b, a = tustin_tf(np.array([1.0]), np.array([1.0, 1.0]), 0.1)      # 1/(s + 1) at Ts = 0.1 s
+>>> [round(float(v), 4) for v in b], [round(float(v), 4) for v in a]
+([0.0476, 0.0476], [1.0, -0.9048])
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+__all__ = ["tustin_tf", "tustin_sos", "impulse_response", "l1_norm", "named_vector"]
+
+
+def tustin_tf(b: np.ndarray, a: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """``b(s)/a(s)`` with ``s = (2/Ts)(z - 1)/(z + 1)``, as polynomials in z (highest power first, ``a`` monic).
+
+    Done on the polynomials directly: scipy's cont2discrete goes through a state space and back, which loses a small
+    numerator to cancellation (a model-error response can be 1e-12 of its denominator's scale).
+
+    Parameters
+    ----------
+    b, a : numpy.ndarray
+        Numerator and denominator coefficients in s, highest power first (``len(b) <= len(a)``).
+    Ts : float
+        Sample time in seconds.
+
+    Returns
+    -------
+    (numpy.ndarray, numpy.ndarray)
+        Numerator and denominator in z, divided by the denominator's leading coefficient.
+
+    Examples
+    --------
+    >>> num, den = tustin_tf(np.array([2.0]), np.array([1.0]), 0.5)      # a static gain stays one
+    >>> num.tolist(), den.tolist()
+    ([2.0], [1.0])
+    """
+    n = len(a) - 1
+    b = np.concatenate([np.zeros(n + 1 - len(b)), b])
+    zm1, zp1 = np.array([1.0, -1.0]), np.array([1.0, 1.0])
+    num, den = np.zeros(n + 1), np.zeros(n + 1)
+    for k in range(n + 1):                     # coefficient of s^(n-k)
+        p = n - k
+        term = np.array([(2.0 / Ts) ** p])
+        for _ in range(p):
+            term = np.polymul(term, zm1)
+        for _ in range(n - p):
+            term = np.polymul(term, zp1)
+        num += b[k] * term
+        den += a[k] * term
+    return num / den[0], den / den[0]
+
+
+def tustin_sos(b: np.ndarray, a: np.ndarray, Ts: float) -> tuple[np.ndarray, float]:
+    """Tustin of ``b(s)/a(s)`` as second-order sections, and the largest pole modulus in z.
+
+    Through poles, zeros and gain: well conditioned even for repeated poles near z = 1, where polynomial
+    coefficients in z lose every digit.
+
+    Parameters
+    ----------
+    b, a : numpy.ndarray
+        Numerator and denominator coefficients in s, highest power first.
+    Ts : float
+        Sample time in seconds.
+
+    Returns
+    -------
+    (numpy.ndarray, float)
+        The sections (scipy's ``sos`` layout) and the spectral radius of the discrete poles (0 without poles).
+
+    Examples
+    --------
+    >>> sos, radius = tustin_sos(np.array([1.0]), np.array([1.0, 1.0]), 0.1)
+    >>> sos.shape, round(radius, 4)
+    ((1, 6), 0.9048)
+    """
+    from scipy.signal import bilinear_zpk, zpk2sos
+
+    b = np.trim_zeros(np.asarray(b, dtype=float), "f")
+    a = np.asarray(a, dtype=float)
+    z, p, k = np.roots(b), np.roots(a), b[0] / a[0]
+    zd, pd, kd = bilinear_zpk(z, p, k, 1.0 / Ts)
+    radius = float(np.max(np.abs(pd))) if pd.size else 0.0
+    return zpk2sos(zd, pd, kd), radius
+
+
+def impulse_response(sos: np.ndarray, max_horizon: int) -> np.ndarray:
+    """The impulse response of the sections *sos* until it has decayed to 1e-9 of its peak.
+
+    Parameters
+    ----------
+    sos : numpy.ndarray
+        Second-order sections (as from :func:`tustin_sos`).
+    max_horizon : int
+        The most samples computed (for a response that decays slowly, or not at all).
+
+    Returns
+    -------
+    numpy.ndarray
+        The response, cut after its last sample above 1e-9 of the peak.
+
+    Examples
+    --------
+    >>> h = impulse_response(tustin_sos(np.array([1.0]), np.array([1.0, 1.0]), 0.1)[0], 100_000)
+    >>> len(h) < 400, round(float(h.sum()), 3)          # it sums to the static gain, 1
+    (True, 1.0)
+    """
+    from scipy.signal import sosfilt
+
+    n = 1024
+    while True:
+        x = np.zeros(n)
+        x[0] = 1.0
+        h = sosfilt(sos, x)
+        peak = np.max(np.abs(h)) if h.size else 0.0
+        tail = np.max(np.abs(h[-n // 8:])) if h.size else 0.0
+        if peak == 0 or tail <= 1e-9 * peak or n >= max_horizon:
+            nz = np.flatnonzero(np.abs(h) > 1e-9 * peak) if peak else np.array([0])
+            return h[: int(nz[-1]) + 1] if nz.size else h[:1]
+        n = min(4 * n, max_horizon)
+
+
+def l1_norm(b: Sequence[float], a: Sequence[float], Ts: float, max_horizon: int = 10_000_000) -> float:
+    """The l1 norm of the Tustin discretization of ``b(s)/a(s)`` (its impulse response summed until it has decayed):
+    the largest output for any input bounded by 1.
+
+    Parameters
+    ----------
+    b, a : sequence of float
+        Numerator and denominator coefficients in s, highest power first.
+    Ts : float
+        Sample time in seconds.
+    max_horizon : int
+        The most samples of the impulse response summed.
+
+    Examples
+    --------
+    >>> round(l1_norm([1.0], [1.0, 1.0], 0.1), 3)          # 1/(s + 1): a positive response, its static gain
+    1.0
+    """
+    sos, _ = tustin_sos(np.array([float(c) for c in b]), np.array([float(c) for c in a]), Ts)
+    return float(np.sum(np.abs(impulse_response(sos, max_horizon))))
+
+
+def named_vector(values: Any, names: list[str], what: str, kind: str, error: type[Exception],
+                 default: float | None = None) -> np.ndarray:
+    """Finite floats, one per name, from a mapping (missing names take *default*) or a sequence in *names* order.
+
+    Parameters
+    ----------
+    values : mapping name -> number, or sequence of numbers
+        The values.
+    names : list of str
+        The names, in the order of the result.
+    what, kind : str
+        What the values are and what the names are, for the messages (``"noise level"``, ``"outputs"``).
+    error : type of Exception
+        The error raised for bad values (the caller's error class).
+    default : float, optional
+        The value of a name a mapping leaves out (without one, every name must be given).
+
+    Examples
+    --------
+    >>> named_vector({"b": 2}, ["a", "b"], "offset", "inputs", ValueError, default=0.0).tolist()
+    [0.0, 2.0]
+    >>> named_vector([1, 2, 3], ["a", "b"], "offset", "inputs", ValueError)
+    Traceback (most recent call last):
+    ...
+    ValueError: 3 values of offset for 2 inputs ['a', 'b']
+    """
+    if isinstance(values, Mapping):
+        unknown = set(values) - set(names)
+        if unknown:
+            raise error(f"{what} given for unknown {kind} {sorted(unknown)}; the {kind} are {names}")
+        missing = [n for n in names if n not in values]
+        if missing and default is None:
+            raise error(f"no {what} for {kind} {missing}: give one for each")
+        vals = [values.get(n, default) for n in names]
+    else:
+        vals = list(np.atleast_1d(values)) if not isinstance(values, (str, bytes)) else [values]
+        if len(vals) != len(names):
+            raise error(f"{len(vals)} values of {what} for {len(names)} {kind} {names}")
+    try:
+        out = np.array([float(v) for v in vals])
+    except (TypeError, ValueError):
+        raise error(f"{what} must be numbers, got {vals!r}") from None
+    if not np.all(np.isfinite(out)):
+        raise error(f"{what} must be finite, got {out.tolist()}")
+    return out
