@@ -73,6 +73,7 @@ import itertools
 import math
 from collections import deque
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -96,6 +97,18 @@ __all__ = ["ModelErrorBound", "ScheduledModelErrorBound", "ModelErrorEnvelope", 
 def _coeffs(expr: sp.Expr, s: sp.Symbol) -> list[sp.Expr]:
     """Coefficients of the polynomial *expr* in s, lowest power first."""
     return list(reversed(sp.Poly(expr, s).all_coeffs()))
+
+
+@dataclass
+class _Terms:
+    """The terms of a :class:`ModelErrorBound` while they are collected, one entry per term over ``z = [y; u]``."""
+
+    rows: list = field(default_factory=list)          # per term: (numerator, denominator) per column of z
+    owner: list = field(default_factory=list)         # per term: its residual
+    weights: list = field(default_factory=list)       # per term: the bound on its coefficient error
+    inner: list = field(default_factory=list)         # per term: the largest coefficient error reached
+    offset_terms: list = field(default_factory=list)  # (residual, input, max |n_mj|, j, dhat)
+    zoh_parts: list = field(default_factory=list)     # per residual: (q, d coefficients, dhat)
 
 
 class ModelErrorBound:
@@ -161,6 +174,43 @@ class ModelErrorBound:
                  known: Sequence[str] = ()) -> None:
         from .uncertainty import _nominal, _parameters
 
+        self._check_arguments(design, Ts, max_boxes, plant, known)
+        model = design.model
+        known_syms = set(_parameters(design, list(known)))
+        steps = _input_steps(model, input_steps) if plant == "zoh" else {}
+        nominal = _nominal(design, params)
+        bounds = {model.parameter(k): v for k, v in model.parameter_bounds.items()
+                  if model.parameter(k) not in known_syms}      # a measured parameter: the plant's value is known
+        self.known = tuple(p.name for p in known_syms)
+        fixed = {p: v for p, v in nominal.items() if p not in bounds}
+        W0 = sp.Matrix(design.W).subs(nominal)
+        G = sp.Matrix(model.G).subs(fixed)
+        self.Ts = float(Ts)
+        self._ny = model.ny
+        self.inputs = tuple(model.outputs) + tuple(model.inputs)
+        self.residuals = tuple(design.residuals)
+        offsets = [float(model.input_offsets.get(x, 0.0)) for x in model.inputs]
+        self.terms: list[list[str]] = [[] for _ in design.residuals]
+        acc = _Terms()
+        for i, rname in enumerate(design.residuals):
+            self._residual_terms(acc, i, rname, model, W0, G, bounds, nominal, offsets, max_boxes)
+        self._realize_terms(acc, len(design.residuals), model.ny + model.nu)
+        self._offset_bound(acc, len(design.residuals), model.s, offsets)
+        self.plant = plant
+        self.input_steps = {k: float(v) for k, v in steps.items()}
+        self.step_gains = np.zeros((len(design.residuals), model.nu))
+        self.discretization = np.zeros(len(design.residuals))
+        self._fir: list[tuple[int, int]] = []            # (input column of z, lag): phi = Du(t - lag)
+        self._sos = self._sections(acc.rows)
+        if plant == "zoh" and model.nu:
+            env = _zoh_step_envelopes(model, G, nominal, bounds, acc.zoh_parts, self.Ts)   # nr x nu x N, with margin
+            self.step_gains = env.sum(axis=2)
+            du = np.array([steps.get(x, 0.0) for x in model.inputs])
+            self._add_fir(env, du)
+
+    @staticmethod
+    def _check_arguments(design: Any, Ts: Any, max_boxes: Any, plant: Any, known: Any) -> None:
+        """Step 1: the arguments, each refused with a DesignError that names it."""
         if not isinstance(design, ResidualDesign):
             raise DesignError(f"design must be a ResidualDesign, got {type(design).__name__}")
         if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not (math.isfinite(Ts) and Ts > 0):
@@ -170,127 +220,112 @@ class ModelErrorBound:
         if plant not in ("zoh", "tustin"):
             raise DesignError(f"plant must be 'zoh' (a continuous plant, inputs held between samples) or 'tustin', "
                               f"got {plant!r}")
-        model = design.model
         if isinstance(known, str) or not isinstance(known, Sequence):
             raise DesignError(f"known must be a sequence of parameter names, got {known!r}")
-        known_syms = set(_parameters(design, list(known)))
-        steps = _input_steps(model, input_steps) if plant == "zoh" else {}
-        s = model.s
-        nominal = _nominal(design, params)
-        bounds = {model.parameter(k): v for k, v in model.parameter_bounds.items()
-                  if model.parameter(k) not in known_syms}      # a measured parameter: the plant's value is known
-        self.known = tuple(p.name for p in known_syms)
-        fixed = {p: v for p, v in nominal.items() if p not in bounds}
-        W0 = sp.Matrix(design.W).subs(nominal)
-        G = sp.Matrix(model.G).subs(fixed)
-        ny, nu = model.ny, model.nu
-        self.Ts = float(Ts)
-        self._ny = ny
-        self.inputs = tuple(model.outputs) + tuple(model.inputs)
-        self.residuals = tuple(design.residuals)
-        offsets = [float(model.input_offsets.get(x, 0.0)) for x in model.inputs]
-        rows: list[list[tuple[sp.Poly, sp.Poly]]] = []      # one per term, over z = [y; u]
-        owner: list[int] = []
-        weights: list[float] = []
-        inner: list[float] = []
-        self.terms: list[list[str]] = [[] for _ in design.residuals]
-        offset_terms: list[tuple[int, int, float, int, sp.Poly]] = []  # (residual, input, max |n_mj|, j, dhat)
+
+    def _residual_terms(self, acc: _Terms, i: int, rname: str, model: Any, W0: sp.Matrix, G: sp.Matrix,
+                        bounds: Mapping[sp.Symbol, tuple[float, float]], nominal: Mapping[sp.Symbol, Any],
+                        offsets: list[float], max_boxes: int) -> None:
+        """Step 2, per residual: ``q_i G(theta) = n_i / d_i`` over one denominator, normalized, and a term (filter
+        row, weight, sampled inner value, label) per uncertain coefficient of ``Dn`` and ``Dd`` (see the module)."""
+        s, ny, nu = model.s, model.ny, model.nu
         zero = sp.Poly(0, s, domain=QQ)
         one = sp.Poly(1, s, domain=QQ)
-        zoh_parts: list[tuple[list[sp.Expr], list[sp.Expr], sp.Poly | None]] = []   # (q, d coefficients, dhat)
-        for i, rname in enumerate(design.residuals):
-            q = [sp.cancel(W0[i, l]) for l in range(ny)]
-            zoh_parts.append((q, [sp.Integer(1)], None))
-            T = [sp.cancel(sum((q[l] * G[l, m] for l in range(ny)), sp.Integer(0))) for m in range(nu)]
-            if not any(e.free_symbols & set(bounds) for e in T) and not any(offsets):
-                continue
-            fr = [sp.fraction(e) for e in T]
-            d = sp.Integer(1)
-            for _, den in fr:
-                d = sp.lcm(d, den)
-            n_m = [sp.cancel(num * d / den) for num, den in fr]
-            dc, nc = _coeffs(d, s), [_coeffs(e, s) if e != 0 else [] for e in n_m]
-            norm = self._normalizer(dc, bounds, rname)
-            dc = [sp.cancel(c / norm) for c in dc]
-            nc = [[sp.cancel(c / norm) for c in row] for row in nc]
-            dhat_c = [exact_floats(sp.cancel(c.subs(nominal))) for c in dc]     # exact: never nsimplify a Rational
-            if not all(isinstance(c, sp.Rational) for c in dhat_c):
-                raise DesignError(f"cannot bound the model error of {rname}: its nominal denominator has non-rational "
-                                  f"coefficients {[c for c in dhat_c if not isinstance(c, sp.Rational)]}")
-            dhat = sp.Poly(list(reversed(dhat_c)), s, domain=QQ)
-            deg = dhat.degree()
-            if deg != len(dc) - 1 or any(len(row) > deg + 1 for row in nc):
-                raise DesignError(f"cannot bound the model error of {rname}: its plant degree changes inside the box")
-            if hurwitz(dhat, s) is not True:
-                raise DesignError(f"the model-error response of {rname} is not stable for every plant in the declared "
-                                  "box: it cannot be bounded")
-            zoh_parts[i] = (q, dc, dhat)
-            qp = [sp.fraction(sp.cancel(e)) for e in q]
-            point = {p: sp.Rational(repr(float(v))) for p, v in nominal.items() if p in bounds}
+        q = [sp.cancel(W0[i, l]) for l in range(ny)]
+        acc.zoh_parts.append((q, [sp.Integer(1)], None))
+        T = [sp.cancel(sum((q[l] * G[l, m] for l in range(ny)), sp.Integer(0))) for m in range(nu)]
+        if not any(e.free_symbols & set(bounds) for e in T) and not any(offsets):
+            return
+        dc, nc, dhat = self._common_denominator(T, s, bounds, nominal, rname)
+        acc.zoh_parts[i] = (q, dc, dhat)
+        qp = [sp.fraction(sp.cancel(e)) for e in q]
+        point = {p: sp.Rational(repr(float(v))) for p, v in nominal.items() if p in bounds}
 
-            def add(coef, col_polys, label, i=i, point=point):
-                c0 = coef.subs(point)
-                if sp.cancel(coef - c0) == 0:
-                    return
-                lo, hi = interval_range(coef, bounds, max_boxes)   # the coefficient's own range: no cancellation
-                c0 = float(c0)
-                rows.append(col_polys)
-                owner.append(i)
-                weights.append(max(abs(lo - c0), abs(hi - c0)) * (1 + 4 * np.finfo(float).eps))
-                inner.append(_sampled_max(coef - c0, bounds, max_boxes))
-                self.terms[i].append(label)
+        def add(coef, col_polys, label):
+            c0 = coef.subs(point)
+            if sp.cancel(coef - c0) == 0:
+                return
+            lo, hi = interval_range(coef, bounds, max_boxes)   # the coefficient's own range: no cancellation
+            c0 = float(c0)
+            acc.rows.append(col_polys)
+            acc.owner.append(i)
+            acc.weights.append(max(abs(lo - c0), abs(hi - c0)) * (1 + 4 * np.finfo(float).eps))
+            acc.inner.append(_sampled_max(coef - c0, bounds, max_boxes))
+            self.terms[i].append(label)
 
-            for m in range(nu):
-                for j, c in enumerate(nc[m]):
-                    polys = [(zero, one)] * (ny + nu)
-                    polys[ny + m] = (sp.Poly(s ** j, s, domain=QQ), dhat)
-                    add(c, polys, f"s^{j}/d {model.inputs[m]}")
-                    if offsets[m]:
-                        lo, hi = interval_range(c, bounds, max_boxes)
-                        offset_terms.append((i, m, max(abs(lo), abs(hi)), j, dhat))
-            for j, c in enumerate(dc):
+        for m in range(nu):
+            for j, c in enumerate(nc[m]):
                 polys = [(zero, one)] * (ny + nu)
-                for l in range(ny):
-                    num, den = qp[l]
-                    if num == 0:
-                        continue
-                    nn = sp.Poly(num * s ** j, s, domain=QQ)
-                    dd = sp.Poly(den, s, domain=QQ) * dhat
-                    g = nn.gcd(dd)
-                    nn, dd = nn.quo(g), dd.quo(g)
-                    if nn.degree() > dd.degree():
-                        raise DesignError(f"cannot bound the model error of {rname}: s^{j} q/d is improper")
-                    polys[l] = (nn, dd)
-                add(-c, polys, f"s^{j}/d xi")
-        nr = len(design.residuals)
-        m = len(rows)
+                polys[ny + m] = (sp.Poly(s ** j, s, domain=QQ), dhat)
+                add(c, polys, f"s^{j}/d {model.inputs[m]}")
+                if offsets[m]:
+                    lo, hi = interval_range(c, bounds, max_boxes)
+                    acc.offset_terms.append((i, m, max(abs(lo), abs(hi)), j, dhat))
+        for j, c in enumerate(dc):
+            polys = [(zero, one)] * (ny + nu)
+            for l in range(ny):
+                num, den = qp[l]
+                if num == 0:
+                    continue
+                nn = sp.Poly(num * s ** j, s, domain=QQ)
+                dd = sp.Poly(den, s, domain=QQ) * dhat
+                g = nn.gcd(dd)
+                nn, dd = nn.quo(g), dd.quo(g)
+                if nn.degree() > dd.degree():
+                    raise DesignError(f"cannot bound the model error of {rname}: s^{j} q/d is improper")
+                polys[l] = (nn, dd)
+            add(-c, polys, f"s^{j}/d xi")
+
+    def _common_denominator(self, T: list[sp.Expr], s: sp.Symbol, bounds: Mapping[sp.Symbol, tuple[float, float]],
+                            nominal: Mapping[sp.Symbol, Any], rname: str) -> tuple[list, list, sp.Poly]:
+        """``(d coefficients, n coefficients per input, dhat)`` of one residual's ``q_i G(theta)`` (lowest power
+        first, normalized by :meth:`_normalizer`); refused where the nominal denominator is not rational, the degree
+        changes inside the box or ``dhat`` is not Hurwitz (exactly: :func:`~fdi_symbolic.polyalg.hurwitz`)."""
+        fr = [sp.fraction(e) for e in T]
+        d = sp.Integer(1)
+        for _, den in fr:
+            d = sp.lcm(d, den)
+        n_m = [sp.cancel(num * d / den) for num, den in fr]
+        dc, nc = _coeffs(d, s), [_coeffs(e, s) if e != 0 else [] for e in n_m]
+        norm = self._normalizer(dc, bounds, rname)
+        dc = [sp.cancel(c / norm) for c in dc]
+        nc = [[sp.cancel(c / norm) for c in row] for row in nc]
+        dhat_c = [exact_floats(sp.cancel(c.subs(nominal))) for c in dc]     # exact: never nsimplify a Rational
+        if not all(isinstance(c, sp.Rational) for c in dhat_c):
+            raise DesignError(f"cannot bound the model error of {rname}: its nominal denominator has non-rational "
+                              f"coefficients {[c for c in dhat_c if not isinstance(c, sp.Rational)]}")
+        dhat = sp.Poly(list(reversed(dhat_c)), s, domain=QQ)
+        deg = dhat.degree()
+        if deg != len(dc) - 1 or any(len(row) > deg + 1 for row in nc):
+            raise DesignError(f"cannot bound the model error of {rname}: its plant degree changes inside the box")
+        if hurwitz(dhat, s) is not True:
+            raise DesignError(f"the model-error response of {rname} is not stable for every plant in the declared "
+                              "box: it cannot be bounded")
+        return dc, nc, dhat
+
+    def _realize_terms(self, acc: _Terms, nr: int, nz: int) -> None:
+        """Step 3: ``weights``, ``inner`` (nr x terms) and one minimal state space of every term's filter row,
+        discretized exactly with Tustin (``A, B, C, D`` on ``z = [y; u]``)."""
+        m = len(acc.rows)
         self.weights = np.zeros((nr, m))
         self.inner = np.zeros((nr, m))
-        for t, (i, w, v) in enumerate(zip(owner, weights, inner)):
+        for t, (i, w, v) in enumerate(zip(acc.owner, acc.weights, acc.inner)):
             self.weights[i, t], self.inner[i, t] = w, v
         if m:
-            rows_q = [[(nn.quo_ground(dd.LC()), dd.monic()) for nn, dd in row] for row in rows]
+            rows_q = [[(nn.quo_ground(dd.LC()), dd.monic()) for nn, dd in row] for row in acc.rows]
             Ac, Bc, Cc, Dc = minimal_realization(*continuous_realization(rows_q))
             Ad, Bd, Cd, Dd = _tustin_exact(Ac, Bc, Cc, Dc, sp.Rational(repr(self.Ts)))
             self.A, self.B, self.C, self.D = (_to_float(M) for M in (Ad, Bd, Cd, Dd))
         else:
-            self.A, self.B = np.zeros((0, 0)), np.zeros((0, ny + nu))
-            self.C, self.D = np.zeros((0, 0)), np.zeros((0, ny + nu))
+            self.A, self.B = np.zeros((0, 0)), np.zeros((0, nz))
+            self.C, self.D = np.zeros((0, 0)), np.zeros((0, nz))
+
+    def _offset_bound(self, acc: _Terms, nr: int, s: sp.Symbol, offsets: list[float]) -> None:
+        """Step 4: ``offset``, the bound on the response to the declared input offsets (l1 norms of ``s^j/dhat``)."""
         self.offset = np.zeros(nr)
-        for i, mcol, nmax, j, dhat in offset_terms:
+        for i, mcol, nmax, j, dhat in acc.offset_terms:
             l1 = l1_norm(sp.Poly(s ** j, s, domain=QQ).all_coeffs(), dhat.all_coeffs(), self.Ts)
             self.offset[i] += nmax * l1 * offsets[mcol]
-        self.plant = plant
-        self.input_steps = {k: float(v) for k, v in steps.items()}
-        self.step_gains = np.zeros((nr, nu))
-        self.discretization = np.zeros(nr)
-        self._fir: list[tuple[int, int]] = []            # (input column of z, lag): phi = Du(t - lag)
-        self._sos = self._sections(rows)
-        if plant == "zoh" and nu:
-            env = _zoh_step_envelopes(model, G, nominal, bounds, zoh_parts, self.Ts)    # nr x nu x N, with margin
-            self.step_gains = env.sum(axis=2)
-            du = np.array([steps.get(x, 0.0) for x in model.inputs])
-            self._add_fir(env, du)
 
     def _add_fir(self, env: np.ndarray, du: np.ndarray) -> None:
         """The first taps of the discretization error's step responses as terms ``|Du(t - k)|`` (exact per lag: a

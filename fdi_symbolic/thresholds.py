@@ -44,7 +44,7 @@ from .design import ResidualDesign, _float_tf, _numeric_Rf
 from .errors import DesignError, SimulationError
 from .numerics import named_vector
 from .realize import DiscreteResidualFilter
-from .records import Record, filter_input
+from .records import Record, filter_input, is_record
 from .signature import NO_FAULT
 
 __all__ = ["noise_gains", "residual_noise_std", "noise_thresholds", "estimate_noise", "minimal_detectable_faults",
@@ -560,7 +560,9 @@ def calibrate_thresholds(filter: DiscreteResidualFilter, records: Sequence[Any],
     samples = []
     for rec, rec_params in zip(records, per_record):
         labels = getattr(rec, "fault_labels", None) if isinstance(rec, Record) or hasattr(rec, "t") else None
-        if labels is not None and np.any(np.asarray(labels) != NO_FAULT):
+        faulty = np.any(np.asarray(labels) != NO_FAULT) if labels is not None else \
+            is_record(rec) and getattr(rec, "fault_onset", None) is not None
+        if faulty:
             raise SimulationError("calibration records must be fault-free")
         Z, t, _, _ = filter_input(rec, filter.inputs, filter.Ts, z_of=z_of)
         P = _calibration_schedule(filter, rec_params, Z.shape[0])

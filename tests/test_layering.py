@@ -46,3 +46,14 @@ def test_no_upward_imports(name):
 @pytest.mark.parametrize("name", sorted(FORWARDING))
 def test_forwarding_modules_import_only_the_forwarder(name):
     assert _imports(PKG / f"{name}.py") <= {"_moved"}
+
+
+@pytest.mark.parametrize("name", ["monitor", "thresholds", "modelerror", "numerics", "uncertainty"])
+def test_shared_numerics_are_public_no_private_imports_among_these_modules(name):
+    """Tustin sections, impulse responses, l1 norms and named vectors have one public home (numerics)."""
+    tree = ast.parse((PKG / f"{name}.py").read_text())
+    own = {"monitor", "thresholds", "modelerror", "numerics"}
+    bad = [f"{node.module}.{a.name}" for node in ast.walk(tree)
+           if isinstance(node, ast.ImportFrom) and node.level == 1 and node.module in own
+           for a in node.names if a.name.startswith("_")]
+    assert not bad, f"{name} imports private names {bad}"

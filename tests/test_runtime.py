@@ -600,3 +600,62 @@ def test_model_error_bound_is_not_combined_with_a_schedule(vehicle_vx):
     with pytest.raises(SimulationError, match="does not cover the filter scheduled per sample"):
         mon.step([0.0, 0.0, 0.0], [0.0], params={"vx": 20.0})
     assert ResidualMonitor(f, [1.0] * 4, upper=[2.0] * 4).run(Z, params={"vx": np.full(10, 20.0)}).isolated == "no fault"
+
+
+# ------------------------------------------------------------------ issue 21: the monitor's home and its protocol
+def test_old_runtime_path_gives_the_same_objects_as_the_new_homes():
+    import fdi_symbolic.monitor as monitor
+    import fdi_symbolic.runtime as runtime
+    import fdi_symbolic.thresholds as thresholds
+
+    assert runtime.ResidualMonitor is monitor.ResidualMonitor
+    assert runtime.MonitorResult is monitor.MonitorResult and runtime.summarize is monitor.summarize
+    assert runtime.calibrate_thresholds is thresholds.calibrate_thresholds
+    assert runtime.after_mask is thresholds.after_mask is monitor.after_mask
+
+
+@pytest.mark.parametrize("module, name, match", [
+    ("fdi_symbolic.runtime", "no_such_name",
+     r"^fdi_symbolic\.runtime\.no_such_name does not exist; fdi_symbolic\.runtime's names moved to fdi_symbolic\.monitor$"),
+    ("fdi_symbolic.thresholds", "no_such_name", r"^module 'fdi_symbolic\.thresholds' has no attribute 'no_such_name'$"),
+])
+def test_unknown_old_name_fails_with_one_line_saying_where_names_went(module, name, match):
+    import importlib
+
+    with pytest.raises(AttributeError, match=match):
+        getattr(importlib.import_module(module), name)
+
+
+class _PlainRecord:
+    """Not a Record: a time vector ``t``, ``z(names)`` and ``fault_onset``, nothing else."""
+
+    def __init__(self, columns, Ts, onset=None):
+        self.columns, self.fault_onset, self.asked = columns, onset, []
+        self.t = 100.0 + np.arange(len(next(iter(columns.values())))) * Ts
+
+    def z(self, names):
+        self.asked.append(list(names))
+        return np.column_stack([self.columns[n] for n in names])
+
+
+def test_monitor_runs_a_plain_object_with_t_and_z_names():
+    from fdi_symbolic.records import Record
+
+    m = TransferMatrixModel.from_strings([["K/(s + 1)"], ["1/(s + 2)"]], params={"K": 2.0})
+    f = realize(design_structured_residuals(m, poles=[-3]), params=m.nominal, Ts=0.01)
+    n = 600
+    u = np.ones(n)
+    y1 = 2.0 * (1 - np.exp(-0.01 * np.arange(n))) + 0.5 * (np.arange(n) >= 300)       # an offset on y1 at 3 s
+    y2 = 0.5 * (1 - np.exp(-0.02 * np.arange(n)))
+    plain = _PlainRecord({"u": u, "y2": y2, "y1": y1}, 0.01, onset=103.0)
+    mon = ResidualMonitor(f, thresholds=0.2, mask=1.0)
+    res = mon.run(plain)
+    assert plain.asked == [list(f.inputs)]                   # asked once, by name, in the filter's order
+    rec = Record.from_array(np.column_stack([y1, y2, u]), Ts=0.01, outputs=["y1", "y2"], inputs=["u"], t0=100.0)
+    ref = mon.run(rec)
+    assert np.array_equal(res.residuals, ref.residuals) and list(res.decisions) == list(ref.decisions)
+    assert res.detected_at is not None and res.detection_time == pytest.approx(res.detected_at - 103.0)
+    with pytest.raises(SimulationError, match="fault-free"):
+        calibrate_thresholds(f, [plain], mask=1.0)
+    plain.fault_onset = None
+    assert calibrate_thresholds(f, [plain], mask=1.0).shape == (f.nr,)

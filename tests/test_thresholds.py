@@ -216,3 +216,38 @@ def test_box_with_unstable_plants_is_refused_by_bound_and_envelope():
             build()
     m.declare_uncertainty(parameters={"c": (0.5, 1.5)})
     assert model_error_bound(d, [1.0])[0] == 0.0            # stable box: r1 (blind to y2's channel) still 0
+
+
+# ------------------------------------------------------------------ issue 21: one home per concept
+def test_model_error_bounds_moved_to_modelerror_old_paths_are_the_same_objects():
+    import fdi_symbolic.modelerror as modelerror
+    import fdi_symbolic.thresholds as thresholds
+
+    assert thresholds.ModelErrorEnvelope is modelerror.ModelErrorEnvelope
+    assert thresholds.model_error_bound is modelerror.model_error_bound is modelerror.steady_state_error_bound
+    assert thresholds.GRID_POINTS == modelerror.GRID_POINTS
+    from fdi_symbolic.thresholds import ModelErrorEnvelope, model_error_bound    # from-imports too
+
+    assert ModelErrorEnvelope is modelerror.ModelErrorEnvelope and model_error_bound is modelerror.model_error_bound
+
+
+def test_margin_thresholds_is_the_calibration_rule():
+    from fdi_symbolic.thresholds import margin_thresholds
+
+    R = np.array([[0.5, -2.0, 0.0], [1.0, 0.0, 0.0]])
+    assert margin_thresholds(R, 2.0).tolist() == [2.0, 4.0, 0.0]
+    assert margin_thresholds(R, 2.0, floor=1e-12).tolist() == [2.0, 4.0, 1e-12]
+    assert margin_thresholds(R, 1.0, quantile=0.5).tolist() == [0.75, 1.0, 0.0]
+
+
+@pytest.mark.parametrize("samples, margin, quantile, match", [
+    (np.zeros((0, 2)), 1.5, None, "no calibration samples after the mask"),
+    (np.ones((3, 2)), 0.0, None, "margin must be a positive number, got 0.0"),
+    (np.ones((3, 2)), True, None, "margin must be a positive number, got True"),
+    (np.ones((3, 2)), 1.5, 1.5, r"quantile must be in \(0, 1\], got 1.5"),
+])
+def test_margin_thresholds_refuses_bad_input(samples, margin, quantile, match):
+    from fdi_symbolic.thresholds import margin_thresholds
+
+    with pytest.raises(SimulationError, match=match):
+        margin_thresholds(samples, margin, quantile)
