@@ -47,7 +47,7 @@ UNKNOWN = "unknown"
 
 __all__ = ["ResidualMonitor", "MonitorStep", "MonitorResult", "after_mask", "summarize"]
 
-#: the old private name of :func:`~fdi_symbolic.records.check_sample_rate` (imported through fdi_symbolic.runtime)
+#: the old private name of :func:`~fdi_symbolic.records.check_sample_rate` (modelbank still imports it)
 _check_rate = check_sample_rate
 
 

@@ -535,7 +535,8 @@ def calibrate_thresholds(filter: DiscreteResidualFilter, records: Sequence[Any],
     >>> from fdi_symbolic.plant import simulate_model
     >>> m = TransferMatrixModel.from_file("models/three_tank.toml")
     >>> f = realize(design_structured_residuals(m), params=m.nominal)
-    >>> calibrate_thresholds(f, [simulate_model(m, {"q1": 1e-5, "q2": 1e-5}, duration=300.0, seed=1)]).shape
+    >>> U = np.column_stack([np.full(600, 0.02), np.full(600, 0.01)])       # 5 minutes of the two pumps
+    >>> calibrate_thresholds(f, [simulate_model(m, U, seed=1)]).shape        # the file's mask: 120 s
     (5,)
     """
     if not records:
