@@ -226,7 +226,7 @@ def test_model_error_bounds_moved_to_modelerror_old_paths_are_the_same_objects()
     assert thresholds.ModelErrorEnvelope is modelerror.ModelErrorEnvelope
     assert thresholds.model_error_bound is modelerror.model_error_bound is modelerror.steady_state_error_bound
     assert thresholds.GRID_POINTS == modelerror.GRID_POINTS
-    from fdi_symbolic.thresholds import ModelErrorEnvelope, model_error_bound    # from-imports too
+    from fdi_symbolic.thresholds import ModelErrorEnvelope, model_error_bound  # from-imports too
 
     assert ModelErrorEnvelope is modelerror.ModelErrorEnvelope and model_error_bound is modelerror.model_error_bound
 
