@@ -18,7 +18,7 @@ from .signature import FaultSignature
 
 #: names imported on first use: name -> the module that owns it
 _LAZY = {
-    "ResidualMonitor": ".runtime",
+    "ResidualMonitor": ".monitor",
     "simulate_model": ".plant",
     "noise_thresholds": ".thresholds",
     "ModelErrorBound": ".modelerror",
@@ -42,6 +42,7 @@ __all__ = [
     "experiment1",
     "experiment2",
     "DiscreteResidualFilter",
+    "ResidualMonitor",
     "RealizationError",
     "FDIError",
     "ModelError",

@@ -38,7 +38,7 @@ import numpy as np
 from .errors import SimulationError
 from .files import save_figure, writable_dir, write_file
 from .injection import GENERIC_FAULTS
-from .runtime import _factorize
+from .monitor import _factorize
 from .signature import NO_FAULT
 
 __all__ = ["Scenario", "run_model_campaign", "late_scenarios", "CampaignResult", "CampaignLabels", "false_alarm_rates",
@@ -1001,9 +1001,10 @@ def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 10
     """
     from .design import design_structured_residuals
     from .model import TransferMatrixModel
+    from .monitor import ResidualMonitor
     from .plant import simulate_model
     from .realize import realize
-    from .runtime import ResidualMonitor, calibrate_thresholds
+    from .thresholds import calibrate_thresholds
 
     if not isinstance(model, TransferMatrixModel):
         raise SimulationError(f"model must be a TransferMatrixModel, got {type(model).__name__}")

@@ -35,19 +35,19 @@ from .design import ResidualDesign, design_structured_residuals
 from .errors import DesignError, SimulationError
 from .injection import ActuatorGain, ActuatorOffset, SensorGain, SensorOffset, resolve_sensor
 from .model import TransferMatrixModel
-from .parsing import exact_number, is_identifier
-from .realize import DiscreteResidualFilter, realize
-from .runtime import (
+from .monitor import (
     MonitorResult,
     ResidualMonitor,
-    _check_rate,
     _factorize,
     _gap_lengths,
     after_mask,
-    calibrate_thresholds,
     summarize,
 )
+from .parsing import exact_number, is_identifier
+from .realize import DiscreteResidualFilter, realize
+from .records import check_sample_rate
 from .signature import NO_FAULT, FaultSignature
+from .thresholds import calibrate_thresholds
 
 __all__ = ["ModelBank"]
 
@@ -183,7 +183,7 @@ class ModelBank:
         ``max_gap``.  The mask and the delays count from the record's first sample.
         """
         mon = self.monitor()
-        _check_rate(record, self.filter.Ts)
+        check_sample_rate(record, self.filter.Ts)
         Z = self.z_of(record)
         t = np.asarray(record.t, dtype=float)
         clock = np.arange(len(t)) * self.filter.Ts       # from the first sample: the mask and the delays

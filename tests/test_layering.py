@@ -9,18 +9,18 @@ import pytest
 # lowest first; a module may import only modules listed before it.  The servo rig's package (servo.*) sits above
 # every generic module and below the CLI: a module inside it may import any generic module and the servo modules
 # listed before it; no generic module may import it.
-ORDER = ["errors", "progress", "_moved",
+ORDER = ["errors", "progress", "_moved", "numerics",
          "files", "parsing", "records", "injection", "roundoff", "modelfile", "model", "polyalg", "intervals", "signature",
          "faults", "structures", "design",
          "uncertainty",
-         "realize", "plant", "thresholds", "gains", "modelerror",
+         "realize", "plant", "modelerror",
          "codegen.precision", "codegen.names", "codegen.structure", "codegen.c", "codegen.python",
          "codegen.thresholds", "codegen.generate", "codegen.compiled", "codegen", "codegen.accuracy",
-         "runtime", "modelbank", "campaign",
+         "thresholds", "gains", "monitor", "modelbank", "campaign",
          "servo.plant", "servo.identification", "servo.experiments", "servo.figures", "servo.campaign", "servo",
          "cli"]
 # old import paths kept by a module that only forwards names to their new home (fdi_symbolic._moved)
-FORWARDING = {"experiments", "evaluate", "precision", "accuracy"}
+FORWARDING = {"runtime", "experiments", "evaluate", "precision", "accuracy"}
 # generic modules that still import the servo rig, until its part of them moves into the servo package
 SERVO_PENDING: set[str] = set()
 PKG = Path(__file__).resolve().parent.parent / "fdi_symbolic"
@@ -92,7 +92,7 @@ def test_no_upward_imports(name):
 _SERVO_WORDS = re.compile(r"servo|rpm|encoder|tacho", re.IGNORECASE)
 # generic modules whose servo parts other steps of issue 21 move out (the monitor's servo record branch, the servo
 # campaign); empty this set as they land
-SERVO_WORDS_PENDING = {"runtime"}
+SERVO_WORDS_PENDING: set[str] = set()
 
 
 def _servo_words(path: Path) -> list[tuple[int, str]]:
@@ -143,3 +143,14 @@ def test_package_exports_the_names_users_need():
         assert name in fdi_symbolic.__all__ and callable(getattr(fdi_symbolic, name)), name
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         fdi_symbolic.nope  # noqa: B018
+
+
+@pytest.mark.parametrize("name", ["monitor", "thresholds", "modelerror", "numerics", "uncertainty"])
+def test_shared_numerics_are_public_no_private_imports_among_these_modules(name):
+    """Tustin sections, impulse responses, l1 norms and named vectors have one public home (numerics)."""
+    tree = ast.parse((PKG / f"{name}.py").read_text())
+    own = {"monitor", "thresholds", "modelerror", "numerics"}
+    bad = [f"{node.module}.{a.name}" for node in ast.walk(tree)
+           if isinstance(node, ast.ImportFrom) and node.level == 1 and node.module in own
+           for a in node.names if a.name.startswith("_")]
+    assert not bad, f"{name} imports private names {bad}"

@@ -33,6 +33,7 @@ import numpy as np
 from ..errors import CodegenError
 from ..injection import SensorOffset
 from ..model import DEFAULT_SIGNAL_LIMIT, TransferMatrixModel
+from ..numerics import margin_thresholds
 from ..plant import simulate_model
 from ..realize import DiscreteResidualFilter
 from .compiled import CompiledFilter
@@ -195,8 +196,7 @@ def calibrated_record(model: TransferMatrixModel, filt: DiscreteResidualFilter, 
                            "overflows double precision at its parameter values; rescale the model's units")
     ok[: min(settling_samples(filt), n // 4)] = False
     R = CompiledFilter(filt).run(Z)
-    # TODO(integrator): use thresholds.<rule> (the one margin x max rule of fdi_symbolic.thresholds, issue 21 H2)
-    th = margin * np.max(np.abs(R[ok]), axis=0)
+    th = margin_thresholds(R[ok], margin)           # the one calibration rule (margin x max |r|)
     return Z, np.where(th > 0, th, 1.0), R
 
 

@@ -53,8 +53,8 @@ from ..campaign import (
 from ..campaign import Scenario as _Scenario
 from ..errors import SimulationError
 from ..injection import GENERIC_FAULTS
-from ..runtime import after_mask
 from ..signature import NO_FAULT
+from ..thresholds import after_mask
 from .experiments import EVALUATIONS
 from .plant import (
     FAULT_TYPES,
@@ -258,7 +258,7 @@ def _triplex(rec: Any, seed: int, faults: Sequence[Any], mask: float, threshold:
     labels = [NO_FAULT, "f_y2", "unknown"]
     codes = np.where(~flags.any(axis=1), 0, np.where(single & flags[:, 0], 1, 2)).astype(np.intp)
     decisions = np.array(labels, dtype=object)[codes]
-    from ..runtime import summarize
+    from ..monitor import summarize
 
     res = summarize(rec.t, dev, flags.astype(np.int8), decisions, np.ones(n, bool), rec.fault_onset,
                     np.full(3, threshold), rec, coded=(codes, labels))

@@ -33,8 +33,9 @@ from ..design import ResidualDesign, design_structured_residuals
 from ..errors import SimulationError
 from ..model import TransferMatrixModel
 from ..modelbank import ModelBank
+from ..monitor import MonitorResult, ResidualMonitor
 from ..realize import DiscreteResidualFilter, realize
-from ..runtime import MonitorResult, ResidualMonitor, calibrate_thresholds
+from ..thresholds import calibrate_thresholds
 from .identification import IdentifiedModel, identification_run, identify
 from .plant import SENSOR_ALIASES, SensorOffset, ServoParams, simulate, simulate_many
 

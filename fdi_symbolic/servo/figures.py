@@ -15,7 +15,7 @@ import numpy as np
 
 from ..errors import SimulationError
 from ..files import save_figure, writable_dir
-from ..runtime import MonitorResult
+from ..monitor import MonitorResult
 
 __all__ = ["save_figures", "save_bank_figures", "save_robust_figure"]
 
