@@ -24,7 +24,7 @@ import numpy as np
 
 from .errors import SimulationError
 
-__all__ = ["tustin_tf", "tustin_sos", "impulse_response", "l1_norm", "named_vector", "margin_thresholds"]
+__all__ = ["tustin_tf", "tustin_sos", "impulse_response", "l1_norm", "named_vector", "margin_thresholds", "check_margin"]
 
 
 def tustin_tf(b: np.ndarray, a: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
@@ -206,7 +206,20 @@ def named_vector(values: Any, names: list[str], what: str, kind: str, error: typ
     return out
 
 
-def _check_margin(margin: Any, quantile: Any) -> None:
+def check_margin(margin: Any, quantile: Any) -> None:
+    """Refuse a calibration margin that is not a positive number, or a quantile outside (0, 1].
+
+    Parameters
+    ----------
+    margin : float
+        The factor on the fault-free statistic.
+    quantile : float or None
+        The quantile of ``|r|`` used instead of the maximum, or None.
+
+    Examples
+    --------
+    >>> check_margin(1.5, None)
+    """
     if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not math.isfinite(margin) or margin <= 0:
         raise SimulationError(f"margin must be a positive number, got {margin!r}")
     if quantile is not None and not (0 < quantile <= 1):
@@ -234,7 +247,7 @@ def margin_thresholds(samples: Any, margin: float = 1.5, quantile: float | None 
     >>> margin_thresholds([[0.5, -2.0], [1.0, 0.0]], margin=2.0).tolist()
     [2.0, 4.0]
     """
-    _check_margin(margin, quantile)
+    check_margin(margin, quantile)
     A = np.abs(np.asarray(samples, dtype=float))
     if A.ndim != 2 or A.shape[0] == 0:
         raise SimulationError("no calibration samples after the mask")

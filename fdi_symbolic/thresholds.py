@@ -43,7 +43,7 @@ from ._moved import forward
 from .codegen import CompiledFilter
 from .design import ResidualDesign, _float_tf, _numeric_Rf
 from .errors import DesignError, SimulationError
-from .numerics import _check_margin, margin_thresholds, named_vector
+from .numerics import check_margin, margin_thresholds, named_vector
 from .realize import DiscreteResidualFilter
 from .records import Record, filter_input, is_record
 from .signature import NO_FAULT
@@ -506,7 +506,7 @@ def calibrate_thresholds(filter: DiscreteResidualFilter, records: Sequence[Any],
     """
     if not records:
         raise SimulationError("calibrate_thresholds needs at least one fault-free record")
-    _check_margin(margin, quantile)
+    check_margin(margin, quantile)
     if not isinstance(filter, DiscreteResidualFilter):
         raise SimulationError(f"filter must be a DiscreteResidualFilter, got {type(filter).__name__}")
     if not filter.numeric:
