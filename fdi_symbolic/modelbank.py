@@ -69,6 +69,7 @@ class ModelBank:
     params : mapping, optional
         Parameter values (default: the model's nominal values).
     Ts : float
+        Sample time of the bank's discrete filter, in seconds (default 0.001).
     thresholds : sequence of float, optional
         Per mode; else call :meth:`calibrate`.
     mask : float

@@ -85,8 +85,18 @@ def clean_transfer_matrix(entries: Sequence[Sequence[Entry]], tol: float = DEFAU
                           ) -> list[list[tuple[list[Fraction], list[Fraction], bool] | None]]:
     """Clean a matrix of float ``(num, den)`` coefficient arrays (highest power first), see the module.
 
-    Returns, per entry, ``None`` for a zero entry, else ``(num, den, changed)``: exact coefficients (fractions,
-    highest power first) and whether a coefficient was dropped or a pole cancelled.
+    Parameters
+    ----------
+    entries : sequence of sequences of (numpy.ndarray, numpy.ndarray)
+        The matrix, row by row: each entry a float ``(num, den)`` pair of coefficient arrays, highest power first.
+    tol : float, default DEFAULT_TOL (1e-9)
+        Relative tolerance in (0, 0.01): coefficients below it are zero, poles and zeros cancel within its root.
+
+    Returns
+    -------
+    list of lists of (list of Fraction, list of Fraction, bool) or None
+        Per entry, ``None`` for a zero entry, else ``(num, den, changed)``: exact coefficients (fractions,
+        highest power first) and whether a coefficient was dropped or a pole cancelled.
 
     Examples
     --------
@@ -146,6 +156,18 @@ def _markov(num: np.ndarray, den: np.ndarray, count: int, w0: float) -> np.ndarr
 def mcmillan_degree(entries: Sequence[Sequence[Entry]], tol: float = 1e-8) -> int:
     """The numerical McMillan degree of a proper matrix of ``(num, den)`` float arrays: the rank (singular values
     above *tol* times the largest) of its block Hankel matrix of Markov parameters, in the time scale ``w0``.
+
+    Parameters
+    ----------
+    entries : sequence of sequences of (numpy.ndarray, numpy.ndarray)
+        The proper matrix, row by row: each entry a float ``(num, den)`` pair, highest power first.
+    tol : float, default 1e-8
+        Singular values above *tol* times the largest count towards the rank.
+
+    Returns
+    -------
+    int
+        The estimated McMillan degree (0 for an empty or zero matrix).
 
     Examples
     --------

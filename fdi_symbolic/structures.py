@@ -47,6 +47,17 @@ class AchievableRow:
     """One achievable signature row: ``pattern`` over the faults (1 = sees), the blind set, the number of
     independent residuals with this row, and the least McMillan order of one of them.
 
+    Parameters
+    ----------
+    pattern : tuple of int
+        The 0/1 row over the table's faults (1: the residual sees the fault).
+    blind : frozenset of str
+        The faults the residual is blind to (those with a 0 in *pattern*).
+    count : int
+        The number of independent residuals with this row, ``ny - rank [Gd, G_B]``.
+    least_order : int
+        The least McMillan order of one residual with this row.
+
     Examples
     --------
     >>> AchievableRow((0, 1), frozenset({"f_a"}), 1, 0).pattern
@@ -62,6 +73,13 @@ class AchievableRow:
 @dataclass(frozen=True)
 class StructureTable:
     """All achievable rows of a model, as a table.
+
+    Parameters
+    ----------
+    faults : tuple of str
+        The fault names, in the order of the patterns' columns.
+    rows : tuple of AchievableRow
+        The achievable rows, fewest seen faults first.
 
     Examples
     --------
@@ -144,7 +162,16 @@ def achievable_structures(model: TransferMatrixModel, faults: Any = None, extra_
     Parameters
     ----------
     model : TransferMatrixModel
-    faults, extra_faults : as in :func:`~fdi_symbolic.design.design_structured_residuals`
+        The model whose achievable rows are enumerated.
+    faults : None, list of str, or mapping name -> column
+        The faults, as in :func:`~fdi_symbolic.design.design_structured_residuals` (``None``: the defaults).
+    extra_faults : mapping name -> column, optional
+        Process faults added to *faults*, as in :func:`~fdi_symbolic.design.design_structured_residuals`.
+
+    Returns
+    -------
+    StructureTable
+        The achievable rows, at most ``2**nf`` blind sets enumerated (nf at most ``MAX_STRUCTURE_FAULTS``).
 
     Examples
     --------
@@ -214,6 +241,24 @@ def choose_structure(model: TransferMatrixModel, isolability: str = "strong", fa
     """A smallest set of achievable rows whose signature has the requested *isolability* (the paper's sense:
     ``"weak"`` every two columns, "no fault" included, differ; ``"strong"`` they differ in at least two rows),
     with the least total order among the smallest sets.  Returns the 0/1 structure (rows x faults).
+
+    Parameters
+    ----------
+    model : TransferMatrixModel
+        The model whose achievable rows are chosen from.
+    isolability : {"strong", "weak"}, default "strong"
+        The isolability the chosen signature must have.
+    faults : None, list of str, or mapping name -> column
+        The faults, as in :func:`~fdi_symbolic.design.design_structured_residuals` (``None``: the defaults).
+    max_rows : int, default 8
+        The most rows tried; a :class:`~fdi_symbolic.errors.DesignError` when no set that small suffices.
+    extra_faults : mapping name -> column, optional
+        Process faults added to *faults*, as in :func:`~fdi_symbolic.design.design_structured_residuals`.
+
+    Returns
+    -------
+    list of list of int
+        The 0/1 structure, rows x faults.
 
     Examples
     --------
