@@ -64,11 +64,17 @@ class DesignOptions:
     declared : bool
         Whether the model file has a ``[design]`` table.
     normalize : {"paper", "none"} or None
+        The design's row normalization (``"paper"``: the paper's rows, eqs. 18-23).
     poles : "plant", number, list of numbers or None
+        The filter poles (``"plant"``: the plant's own denominators; numbers: real poles, each < 0).
     scaling : {"dc", "none"} or None
+        ``"dc"``: each residual in the units of the first fault it sees; ``"none"``: the rows as normalized.
     faults : list of str or None
+        The default faults to keep (``None``: all of them).
     process_faults : mapping name -> list of entries, or None
+        Process-fault columns added to the faults (the design's ``extra_faults``).
     structure : "strong", "weak", 0/1 matrix, list of blind fault-name lists, or None
+        The structure to design (``None``: one residual per fault, blind to it).
 
     Examples
     --------
@@ -97,8 +103,11 @@ class CodegenOptions:
     Ts : float or None
         Sample time of the generated code, seconds.
     method : {"tustin", "zoh"} or None
+        The discretization of the generated filters.
     runtime_parameters : bool or None
+        Whether the generated code takes the parameters at run time (else they are compiled in).
     precision : {"double", "single"} or None
+        The floating-point type of the generated C code.
 
     Examples
     --------
@@ -154,6 +163,7 @@ class ModelOptions:
     parameter_info : mapping name -> {"unit", "description", "source"}, or None
         What the model file says about each parameter besides its value.
     signal_units : mapping signal -> unit, or None
+        The ``unit`` of each signal the model file's ``[signals]`` table gives one for.
     mcmillan_degree : int or None
         The order of the system a model was converted from (a residual of higher order warns).
     discrete_Ts : float or None
@@ -290,6 +300,20 @@ def _runtime_options(tbl: Any, where: str) -> RuntimeOptions:
 def check_parameter_magnitude(name: str, v: float, where: str) -> None:
     """Refuse a parameter value outside :data:`PARAMETER_RANGE` (0 allowed); *where* prefixes the message.
 
+    Parameters
+    ----------
+    name : str
+        The parameter's name, for the message.
+    v : float
+        The value checked.
+    where : str
+        Prefix of the message (e.g. ``"m.toml: "``; may be empty).
+
+    Raises
+    ------
+    ModelError
+        *v* is not zero and its magnitude is outside :data:`PARAMETER_RANGE`.
+
     Examples
     --------
     >>> check_parameter_magnitude("K", 1e200, "")  # doctest: +ELLIPSIS
@@ -305,6 +329,17 @@ def check_parameter_magnitude(name: str, v: float, where: str) -> None:
 
 def file_number(v: Any, where: str) -> float:
     """*v* as a float: a finite int or float (not a bool), else a ``ModelError`` naming *where*.
+
+    Parameters
+    ----------
+    v : Any
+        The value read from the file.
+    where : str
+        What the message names (e.g. ``"m.toml: [runtime] Ts"``).
+
+    Returns
+    -------
+    float
 
     Examples
     --------
@@ -437,6 +472,24 @@ def parameter_interval(name: str, value: float | None, spec: Mapping[str, Any], 
     """The declared interval of a parameter: ``uncertainty = r`` (relative, value * (1 +- r)) or ``min``/``max``;
     None when *spec* declares neither.
 
+    Parameters
+    ----------
+    name : str
+        The parameter's name, for the messages.
+    value : float or None
+        Its nominal value (``None``: none given, an error where an interval is declared).
+    spec : mapping
+        The parameter's table (``uncertainty``, ``min``, ``max``).
+    positive : bool
+        Whether the parameter is declared positive (its interval must then stay above 0).
+    where : str
+        What the messages name (the file's path).
+
+    Returns
+    -------
+    tuple of (float, float) or None
+        ``(lo, hi)``, or None when no interval is declared.
+
     Examples
     --------
     >>> parameter_interval("K", 2.0, {"uncertainty": 0.1}, True, "m.toml")
@@ -479,18 +532,25 @@ class ModelFileContents:
     G, Gd : list of rows of str, or None
         The ``[transfer]`` matrices as written.
     laplace : str
+        The name of the Laplace variable in the expressions (default ``"s"``).
     inputs, outputs, disturbances : list of str or None
+        The signal names (``None``: not given; the model's defaults ``u``, ``y1`` ... apply).
     name, description : str
+        The model's name (default ``"model"``) and description (default empty).
     parameters : list of str
         Every declared parameter name, in file order.
     positive : list of str
         The parameters declared positive.
     nominal : dict name -> float
+        The parameters' nominal values (only those that give one).
     bounds : dict name -> (min, max)
         The declared parameter intervals.
     signal_ranges : dict signal -> (min, max)
+        The declared signal ranges (only the signals that give ``min`` or ``max``).
     noise, input_offsets : dict signal -> float
+        The sensor-noise standard deviations (``noise``) and input-offset bounds (``offset``), each >= 0.
     options : ModelOptions
+        The option tables and the parameters' and signals' information.
     sensor_aliases : dict alias -> output
         Other names of outputs (``[signals.NAME] alias``) that faults on this plant may use.
 
