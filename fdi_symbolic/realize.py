@@ -49,10 +49,12 @@ METHODS = {"tustin": "bilinear", "zoh": "zoh"}
 class DiscreteResidualFilter:
     """A discrete-time residual filter on ``z = [y; u]``.
 
-    Attributes
+    Built by :func:`realize`; the constructor's parameters are also its attributes.
+
+    Parameters
     ----------
     A, B, C, D : numpy.ndarray
-        ``x[k+1] = A x[k] + B z[k]``, ``r[k] = C x[k] + D z[k]``.
+        ``x[k+1] = A x[k] + B z[k]``, ``r[k] = C x[k] + D z[k]`` (NaN where runtime parameters have no values).
     Ts : float
         Sample time in seconds.
     method : str
@@ -60,10 +62,17 @@ class DiscreteResidualFilter:
     inputs : tuple of str
         Names of ``z`` (outputs then inputs of the model).
     residuals : tuple of str
+        Names of the residuals, the rows of ``r``.
     params : dict
         Parameter values used.
     continuous : tuple of numpy.ndarray
         The minimal continuous-time ``(A, B, C, D)`` it was discretized from.
+    design : ResidualDesign or None, default None
+        The design it realizes (``None``: not kept).
+    runtime_parameters : tuple of str, default ()
+        The parameters the coefficients are functions of, given at run time (empty: all baked in).
+    symbolic : tuple of sympy.Matrix or None, default None
+        The discrete ``(A, B, C, D)`` as rational functions of the runtime parameters (``None`` without them).
 
     Examples
     --------
@@ -325,6 +334,26 @@ def parameter_trace(names: Sequence[str], params: Mapping[str, Any] | None, defa
     """``N x len(names)``: each parameter's value at each time of *t*, from *params* (per name a number, an array of
     one value per sample, or a callable of ``t``), else from *defaults*; finite, and > 0 where declared positive.
 
+    Parameters
+    ----------
+    names : sequence of str
+        The parameters, the columns of the result.
+    params : mapping or None
+        Per name a number, an array of one value per sample, or a callable of ``t`` (``None``: all from *defaults*).
+    defaults : mapping name -> float
+        The value of a parameter *params* does not give.
+    t : array_like
+        The sample times, seconds (one row per time).
+    positive : collection of str, default ()
+        Names whose values must be > 0.
+    error : type of Exception, default RealizationError
+        The exception raised on a bad value.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``N x len(names)`` values.
+
     Examples
     --------
     >>> parameter_trace(["vx", "m"], {"vx": lambda t: 15.0 + 10.0 * t}, {"m": 1500.0}, [0.0, 0.5, 1.0], {"vx"})
@@ -391,6 +420,20 @@ def affine_terms(M, N, group: bool = False) -> list[list[tuple[Any, list[tuple[i
     large products whose rounding errors, the same sample after sample for a slowly varying signal, add up in the
     filter state (what single precision needs; see :mod:`fdi_symbolic.codegen.precision`).
 
+    Parameters
+    ----------
+    M : sequence of sequences
+        The coefficients of ``x``, row by row (numbers, CasADi SX or names).
+    N : sequence of sequences
+        The coefficients of ``z``, row by row, as *M*.
+    group : bool, default False
+        Let inputs with equal or opposite numeric coefficients share one product.
+
+    Returns
+    -------
+    list of lists of (coefficient, list of (int, str, int))
+        Per row, its terms: a coefficient and the ``(sign, "x" or "z", index)`` it multiplies.
+
     Examples
     --------
     >>> affine_terms([[0.5]], [[2.0, -2.0]], group=True)
@@ -445,6 +488,17 @@ def _sx_affine(M, N, x, z, group: bool = False):
 
 def sympy_to_sx(expr: sp.Expr, table: dict):
     """Convert a rational sympy expression in named symbols to CasADi SX (no callbacks, no eval).
+
+    Parameters
+    ----------
+    expr : sympy.Expr
+        A rational expression (sums, products, integer powers) in named symbols.
+    table : dict str -> casadi.SX
+        The SX expression of each symbol, by name; an unknown symbol raises :class:`RealizationError`.
+
+    Returns
+    -------
+    casadi.SX
 
     Examples
     --------
@@ -544,6 +598,18 @@ def _dm(rows: list[list], shape: tuple[int, int], dom=QQ) -> DomainMatrix:
 def continuous_realization(rows: list[list[tuple[sp.Poly, sp.Poly]]], dom=QQ) -> tuple[DomainMatrix, ...]:
     """Exact column-wise controllable-form realization (not minimal) of a rational matrix over *dom*.
 
+    Parameters
+    ----------
+    rows : list of lists of (sympy.Poly, sympy.Poly)
+        The rational matrix, row by row: each entry a proper ``(num, den)`` pair of polynomials in ``s``.
+    dom : sympy domain, default QQ
+        The field of the coefficients (``QQ``, or a fraction field of the parameters).
+
+    Returns
+    -------
+    tuple of DomainMatrix
+        ``(A, B, C, D)``, one controllable block per column.
+
     Examples
     --------
     >>> import sympy as sp
@@ -618,6 +684,16 @@ def _observable_part(A: DomainMatrix, B: DomainMatrix, C: DomainMatrix):
 
 def minimal_realization(A: DomainMatrix, B: DomainMatrix, C: DomainMatrix, D: DomainMatrix):
     """Exact minimal realization over QQ: observable quotient, then controllable part (by duality).
+
+    Parameters
+    ----------
+    A, B, C, D : DomainMatrix
+        A continuous-time realization (e.g. from :func:`continuous_realization`), exact over one field.
+
+    Returns
+    -------
+    tuple of DomainMatrix
+        The minimal ``(A, B, C, D)`` (``D`` unchanged).
 
     Examples
     --------
@@ -728,6 +804,7 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
     Parameters
     ----------
     design : ResidualDesign
+        The design whose residual filters are realized.
     params : mapping, optional
         Values of the model parameters (missing ones fall back to the model's nominal values): they are
         baked into the filter.  ``None`` keeps every parameter symbolic: the filter's coefficients are then
@@ -737,6 +814,7 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
         Sample time in seconds, > 0.  Default: the model file's ``[runtime] Ts``, else its ``[codegen] Ts``; a model
         without either needs it (there is no sample time that fits every plant).
     method : {"tustin", "zoh"}
+        The discretization (default ``"tustin"``; runtime parameters need Tustin).
     progress : bool or None
         A line on stderr before a long exact reduction (24 states or more) with an estimate of its time: ``None`` in
         a terminal or a notebook, ``True`` always, ``False`` never.
