@@ -69,7 +69,10 @@ class Scenario:
     Parameters
     ----------
     name : str
-    faults : tuple of fault objects (their ``t0`` is the nominal onset; runs draw it within +-``onset_spread``)
+        The scenario's name (non-empty, unique within a campaign).
+    faults : tuple of fault objects
+        The faults injected (none: fault-free); their ``t0`` is the nominal onset, runs draw it within
+        +-``onset_spread``.
     model_error : float
         Relative spread of the plant away from the design model (0.1 = +-10 %): in :func:`run_model_campaign` every
         parameter with a nominal value is drawn, per run, uniformly within +-``model_error`` of it.  A plant's own
@@ -263,6 +266,7 @@ class CampaignResult:
     Parameters
     ----------
     runs, summary : pandas.DataFrame
+        One row per run and scheme; one row per scheme and scenario (the columns above).
     meta : dict
         What the campaign ran (runs, seed, duration, schemes, scenarios, ...).
     labels : CampaignLabels
@@ -680,6 +684,18 @@ def false_alarm_rates(result: CampaignResult, confidence: float = 0.95) -> Any:
     """Per scheme and evaluation: false alarms, fault-free hours, the rate per hour and its exact (Garwood) Poisson
     confidence interval, over every run of the campaign (fault-free time: after the mask and before any onset).
 
+    Parameters
+    ----------
+    result : CampaignResult
+        The campaign; runs that ended in an error are left out.
+    confidence : float, default 0.95
+        The confidence level of the interval, in (0, 1).
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``scheme``, ``evaluation``, ``false_alarms``, ``hours``, ``rate_per_hour``, ``ci_low``, ``ci_high``.
+
     Examples
     --------
     >>> rows = [dict(scenario="no_fault", run=0, seed=0, truth="no fault", size=None, scheme="s", error="",
@@ -712,6 +728,18 @@ def false_alarm_rates(result: CampaignResult, confidence: float = 0.95) -> Any:
 def late_scenarios(scenarios: Sequence[Scenario], duration: float) -> list[tuple[str, float]]:
     """``(name, latest onset)`` of the scenarios whose fault onsets (nominal onset + ``onset_spread``) can fall at or
     after the end of a run of *duration* seconds: those faults could not be seen at all.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+        The scenarios checked.
+    duration : float
+        Seconds of each run.
+
+    Returns
+    -------
+    list of (str, float)
+        The late scenarios' names and latest onsets (seconds), empty when none is late.
 
     Examples
     --------
@@ -807,6 +835,7 @@ def run_tasks(run_task: Callable[[Any], list[dict]], tasks: Iterable, total: int
         ``None``/``"local"``: a process pool over *workers* cores (default all; lowered with a
         :class:`~fdi_symbolic.errors.CampaignWarning` to what the cores and memory hold).
     workers : int, optional
+        Local worker processes (default: all cores), lowered to what the cores and memory hold.
     progress : bool
         A progress bar (tqdm in a terminal or notebook, plain lines otherwise).
     warm : callable, optional
@@ -925,6 +954,18 @@ def campaign_workers(workers: int | None, samples_per_run: int) -> tuple[int, st
     available memory holds (``WORKER_BASE_BYTES`` + ``WORKER_BYTES_PER_SAMPLE`` per sample of a run, within 80 % of
     the available memory); and a note when the request was lowered ("" otherwise).
 
+    Parameters
+    ----------
+    workers : int or None
+        The processes asked for, a positive integer (``None``: all cores).
+    samples_per_run : int
+        Samples of one run (the memory a worker needs).
+
+    Returns
+    -------
+    tuple of (int, str)
+        The number of workers and the note.
+
     Examples
     --------
     >>> n, note = campaign_workers(1, 30_000)
@@ -988,6 +1029,33 @@ def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 10
     model's declared ``[signals] noise``.  Thresholds are *thresholds*, or ``margin`` times the largest fault-free
     residual of a nominal run (seed 0 of the campaign's seed stream, as in the paper's experiment 1).  The runs are
     simulated in this process (a linear plant simulates a 20-minute run in milliseconds).
+
+    Parameters
+    ----------
+    model : TransferMatrixModel
+        The model, with nominal parameter values and a ``[runtime]`` sample time and mask.
+    scenarios : sequence of Scenario
+        The scenarios, with unique names.
+    runs : int, default 100
+        Runs in all, split evenly over the scenarios (rounded up per scenario).
+    seed : int, default 0
+        Base of every run's seed (>= 0): the same seed gives the same campaign.
+    duration : float
+        Seconds of each run, above the mask; required (``None`` is refused).
+    inputs : array_like or callable, optional
+        The model's inputs, an ``(N, nu)`` array or a function of the time vector (``None``: zeros).
+    disturbances : array_like or callable, optional
+        The model's disturbances, as *inputs* (``None``: zeros).
+    thresholds : sequence of float, optional
+        One threshold per residual (``None``: calibrated on a nominal fault-free run).
+    margin : float, default 1.5
+        Factor on the largest fault-free residual when the thresholds are calibrated.
+    progress : bool, default True
+        A progress bar over the runs.
+
+    Returns
+    -------
+    CampaignResult
 
     Examples
     --------
