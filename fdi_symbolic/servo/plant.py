@@ -65,6 +65,41 @@ class ServoParams:
     tachogenerator tolerance/noise and encoder window are assumptions of this simulation, chosen so that the
     linear model is exact at one operating point only (as on the rig).
 
+    Parameters
+    ----------
+    R : float, default 2.71
+        Armature resistance [ohm], > 0.
+    L : float, default 1.0e-3
+        Armature inductance [H], > 0 (electrical time constant L/R = 0.37 ms).
+    k : float, default 0.053
+        Back-EMF constant = torque constant [V s/rad] = [N m/A], > 0.
+    J : float, default 1.1e-3
+        Inertia of rotor and inertia module [kg m^2], > 0.
+    b : float, default 3.6e-4
+        Viscous friction [N m s/rad], >= 0.
+    coulomb : float, default 2.0e-3
+        Coulomb friction torque [N m], >= 0 (assumed; the dead zone of the PWM).
+    brake_damping : float, default 0.0
+        Magnetic brake as extra viscous damping [N m s/rad], >= 0 (0: brake off).
+    brake_torque : float, default 0.0
+        Magnetic brake constant load torque [N m], >= 0.
+    v_max : float, default 24.0
+        PWM full-scale voltage [V], > 0.
+    pulses : int, default 4096
+        Encoder pulses per revolution.
+    encoder_window : float, default 0.02
+        The encoder speed is counts over this window [s] (quantum 60/(4096 W) = 0.73 rpm).
+    tacho_gain : float, default 1.0
+        Tachogenerator gain (1 = exact; a tolerance of +-1 % is typical).
+    tacho_noise : float, default 0.2
+        Tachogenerator noise standard deviation [rpm], >= 0.
+    Kp : float, default 0.06
+        Proportional gain of the PI controller on the tacho reading (paper section VII) [1/rpm].
+    Ki : float, default 0.03
+        Integral gain of the PI controller [1/(rpm s)].
+    reference : float, default 30.0
+        Speed reference [rpm].
+
     Examples
     --------
     >>> round(ServoParams().steady_gain_rpm(), 1), round(ServoParams().time_constant(), 3)
@@ -124,6 +159,14 @@ class SensorOffset(injection.SensorOffset):
     """:class:`fdi_symbolic.injection.SensorOffset` that knows the servo's sensor names (``"encoder"``: y1,
     ``"tacho"``: y2), so that its ``fault`` is the output's (``SensorOffset("tacho", 5.0, 15.0).fault == "f_y2"``).
 
+    Parameters
+    ----------
+    sensor : str
+        The sensor: ``"encoder"`` (y1), ``"tacho"`` (y2), or an output's name.
+    size : float
+        The offset, rpm.
+    t0 : float
+        Onset time, seconds.
     Examples
     --------
     >>> SensorOffset("tacho", 5.0, 15.0).fault
@@ -136,6 +179,14 @@ class SensorOffset(injection.SensorOffset):
 class SensorDrift(injection.SensorDrift):
     """:class:`fdi_symbolic.injection.SensorDrift` that knows the servo's sensor names (see :class:`SensorOffset`).
 
+    Parameters
+    ----------
+    sensor : str
+        The sensor: ``"encoder"`` (y1), ``"tacho"`` (y2), or an output's name.
+    rate : float
+        The drift, rpm per second.
+    t0 : float
+        Onset time, seconds.
     Examples
     --------
     >>> SensorDrift("encoder", 2.0, 10.0).fault
@@ -148,6 +199,14 @@ class SensorDrift(injection.SensorDrift):
 class SensorGain(injection.SensorGain):
     """:class:`fdi_symbolic.injection.SensorGain` that knows the servo's sensor names (see :class:`SensorOffset`).
 
+    Parameters
+    ----------
+    sensor : str
+        The sensor: ``"encoder"`` (y1), ``"tacho"`` (y2), or an output's name.
+    factor : float
+        The factor on the reading (1: no fault).
+    t0 : float
+        Onset time, seconds.
     Examples
     --------
     >>> SensorGain("tacho", 1.25, 15.0).fault
@@ -160,6 +219,12 @@ class SensorGain(injection.SensorGain):
 class SensorStuck(injection.SensorStuck):
     """:class:`fdi_symbolic.injection.SensorStuck` that knows the servo's sensor names (see :class:`SensorOffset`).
 
+    Parameters
+    ----------
+    sensor : str
+        The sensor: ``"encoder"`` (y1), ``"tacho"`` (y2), or an output's name.
+    t0 : float
+        Onset time, seconds: the reading stays at its value then.
     Examples
     --------
     >>> SensorStuck("encoder", 20.0).fault
@@ -173,6 +238,12 @@ class SensorDropout(injection.SensorDropout):
     """:class:`fdi_symbolic.injection.SensorDropout` that knows the servo's sensor names (see
     :class:`SensorOffset`).
 
+    Parameters
+    ----------
+    sensor : str
+        The sensor: ``"encoder"`` (y1), ``"tacho"`` (y2), or an output's name.
+    t0 : float
+        Onset time, seconds: the reading is zero from then on.
     Examples
     --------
     >>> SensorDropout("tacho", 3.0).fault
@@ -202,6 +273,13 @@ class MagneticDisturbance(_Fault):
 
     It enters exactly like a tacho fault (``f_y2``): experiment 1 isolates it as such; a model bank that only
     knows a constant offset is fooled by it (issue 5).
+
+    Parameters
+    ----------
+    size : float
+        Amplitude of the corruption, rpm.
+    t0 : float, default 15.0
+        Onset time, seconds.
 
     Examples
     --------
@@ -240,6 +318,27 @@ FAULT_TYPES = (injection.SensorOffset, injection.SensorDrift, injection.SensorGa
 @dataclass
 class Record:
     """A recorded (simulated) run: time, commanded PWM, both speeds in rpm, reference, true fault labels.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Sample times, seconds (finite, increasing, uniform).
+    u : numpy.ndarray
+        Commanded PWM (fraction of full scale), one value per sample.
+    y_encoder : numpy.ndarray
+        Encoder speed reading (y1), rpm.
+    y_tacho : numpy.ndarray
+        Tachogenerator speed reading (y2), rpm.
+    reference : numpy.ndarray
+        Speed reference, rpm.
+    fault_labels : numpy.ndarray
+        True fault label per sample (``"no fault"`` before any onset).
+    Ts : float, default 0.001
+        Sample time, seconds.
+    meta : dict
+        What produced the record (free-form; empty by default).
+    speed : numpy.ndarray or None, default None
+        True rotor speed in rpm (simulation only; not saved to CSV).
 
     Examples
     --------
@@ -707,16 +806,23 @@ def simulate_many(n_runs: int, duration: float = 30.0, Ts: float = 0.001, faults
     Parameters
     ----------
     n_runs : int
+        Number of runs, >= 1.
     duration, Ts : float
-        Seconds; Ts is the controller and sensor sample time.
+        Seconds (default 30 s and 0.001 s); Ts is the controller and sensor sample time.
     faults : sequence (one per run) of sequences of fault objects, optional
+        The faults of each run (default: none).
     seeds : sequence of int, optional
         One seed per run (default 0, 1, ...): the tacho noise of a run depends on its seed only.
     params : ServoParams, optional
+        The rig's parameters (default ``ServoParams()``).
     reference : None, float, or callable ``t -> rpm`` (vectorized over a time array)
-    tacho_gains : per-run tachogenerator gain (model error), optional
-    plants : per-run ServoParams differing from *params* only in R, L, k, J, b, brake_damping (model error), optional
-    noise_scales : per-run factor on the tacho noise, optional
+        The speed reference, rpm (``None``: ``params.reference``).
+    tacho_gains : sequence of float, optional
+        Per-run tachogenerator gain, each > 0 (model error; default ``params.tacho_gain``).
+    plants : sequence of ServoParams, optional
+        Per-run plants differing from *params* only in R, L, k, J, b, brake_damping (model error; default *params*).
+    noise_scales : sequence of float, optional
+        Per-run factor on the tacho noise, each >= 0 (default 1).
     backend : {"c", "jit", "vm"}, optional
         The simulator (default :data:`DEFAULT_BACKEND`, ``"c"``): the generated C batch loop, CasADi's JIT of the
         step, or CasADi's VM; all give the same records.
@@ -811,11 +917,15 @@ def simulate(duration: float = 30.0, Ts: float = 0.001, faults: Sequence[Any] = 
     Parameters
     ----------
     duration, Ts : float
-    faults : sequence of fault objects (``SensorOffset("tacho", 5.0, 15.0)`` ...)
+        Seconds (default 30 s and 0.001 s); Ts is the controller and sensor sample time.
+    faults : sequence of fault objects
+        The faults injected (``SensorOffset("tacho", 5.0, 15.0)`` ...; a single fault is taken as one); default none.
     seed : int
         Seed of the tachogenerator noise.
     params : ServoParams, optional
+        The rig's parameters (default ``ServoParams()``).
     reference : None, float or callable ``t -> rpm``
+        The speed reference, rpm (``None``: ``params.reference``).
     backend : {"c", "jit", "vm"}, optional
         The simulator (default :data:`DEFAULT_BACKEND`); see :func:`simulate_many`.
 
