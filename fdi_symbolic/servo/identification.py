@@ -24,6 +24,17 @@ class IdentifiedModel:
     ``u0`` is the PWM that balances Coulomb friction at positive speed: with it the linear model is exact at
     every positive operating point (Coulomb friction is a constant torque there), not at one only.
 
+    Parameters
+    ----------
+    K1, T1 : float
+        Encoder channel (y1): gain [rpm per unit PWM] and time constant [s].
+    K2, T2 : float
+        Tacho channel (y2): gain [rpm per unit PWM] and time constant [s].
+    u0 : float
+        PWM offset that balances the Coulomb friction (the mean of both channels' fits).
+    rms_encoder, rms_tacho : float
+        RMS output error of each channel's fit, rpm.
+
     Examples
     --------
     >>> IdentifiedModel(3200.0, 0.8, 3210.0, 0.79, 0.004, 0.7, 0.2).params["K2"]
@@ -47,6 +58,21 @@ class IdentifiedModel:
 def identification_run(duration: float = 60.0, Ts: float = 0.001, seed: int = 1000,
                        params: ServoParams | None = None) -> Record:
     """A fault-free run with reference steps across the operating range (10-50 rpm) that excites the loop.
+
+    Parameters
+    ----------
+    duration : float, default 60.0
+        Seconds of the run, split evenly over ten reference levels.
+    Ts : float, default 0.001
+        Sample time, seconds.
+    seed : int, default 1000
+        Seed of the tachogenerator noise.
+    params : ServoParams, optional
+        The rig's parameters (default ``ServoParams()``).
+
+    Returns
+    -------
+    Record
 
     Examples
     --------
@@ -96,6 +122,17 @@ def identify(record: Record, skip: float = 1.0) -> IdentifiedModel:
     """Fit ``K/(T s + 1)`` models of both sensors to a fault-free record (output-error fit with scipy).
 
     The first *skip* seconds (start from standstill, where the rotor sticks) are left out.
+
+    Parameters
+    ----------
+    record : Record
+        A fault-free record with finite ``u`` and sensor readings (at least 100 samples after *skip*).
+    skip : float, default 1.0
+        Seconds left out at the start.
+
+    Returns
+    -------
+    IdentifiedModel
 
     Examples
     --------
