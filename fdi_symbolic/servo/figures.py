@@ -101,6 +101,20 @@ def save_bank_figures(result: MonitorResult, outdir: str | Path, prefix: str = "
     """Figures like the paper's Figs. 10-12: system and model outputs, residuals with their thresholds, binary
     residuals with the decision over time; the mask shaded and the fault onset marked on each.
 
+    Parameters
+    ----------
+    result : MonitorResult
+        The result of :func:`~fdi_symbolic.servo.experiment2` (its record and its ``extra["bank"]``).
+    outdir : str or Path
+        The folder the PNG files are written to (created if missing).
+    prefix : str, default "experiment2"
+        Start of the file names (``PREFIX_fig10_models.png`` ... ``PREFIX_fig12_binary.png``).
+
+    Returns
+    -------
+    list of Path
+        The three files written.
+
     Examples
     --------
     >>> import tempfile
@@ -158,6 +172,20 @@ def save_figures(result: MonitorResult, outdir: str | Path, prefix: str = "exper
     """Figures like the paper's Figs. 5-8: sensor outputs, control signal, residuals with their thresholds (each in
     the units of the fault it reads first), binary residuals with the decision over time; the mask shaded and the
     fault onset marked on each.
+
+    Parameters
+    ----------
+    result : MonitorResult
+        The result of :func:`~fdi_symbolic.servo.experiment1`, computed from a Record.
+    outdir : str or Path
+        The folder the PNG files are written to (created if missing).
+    prefix : str, default "experiment1"
+        Start of the file names (``PREFIX_fig5_outputs.png`` ... ``PREFIX_fig8_binary.png``).
+
+    Returns
+    -------
+    list of Path
+        The four files written.
 
     Examples
     --------
@@ -235,6 +263,20 @@ def save_robust_figure(result: MonitorResult, outdir: str | Path, prefix: str = 
 
     Each residual is drawn in rpm of the sensor fault it sees first (divided by the steady-state gain of ``Rf``), so
     that the paper-normalized sensor comparison r3 reads in rpm too; the fault onset is marked.
+
+    Parameters
+    ----------
+    result : MonitorResult
+        An adaptive result of :func:`~fdi_symbolic.servo.experiment1` (``evaluation="adaptive"``), from a Record.
+    outdir : str or Path
+        The folder the PNG files are written to (created if missing).
+    prefix : str, default "experiment1_adaptive"
+        Start of the file names (``PREFIX_thresholds.png``).
+
+    Returns
+    -------
+    Path
+        The file written.
 
     Examples
     --------
