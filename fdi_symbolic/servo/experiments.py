@@ -69,6 +69,21 @@ def servo_model() -> TransferMatrixModel:
 class Experiment1Setup:
     """Everything experiment 1 derives before the scenario runs (cached per Ts and plant parameters).
 
+    Parameters
+    ----------
+    identified : IdentifiedModel
+        The first-order models identified from a fault-free run.
+    design : ResidualDesign
+        The paper's structured residuals on :func:`servo_model`.
+    filter : DiscreteResidualFilter
+        The design realized at the identified parameters.
+    thresholds : numpy.ndarray
+        One threshold per residual, calibrated on fault-free runs.
+    z_offset : tuple of float
+        Subtracted from ``z = [y1, y2, u]`` (the identified friction PWM on ``u``).
+    mask : float
+        Seconds from the start without flags.
+
     Examples
     --------
     >>> setup_experiment1().filter.nx
@@ -94,6 +109,21 @@ def setup_experiment1(Ts: float = 0.001, params: ServoParams | None = None, marg
     Thresholds are ``margin`` times the largest fault-free residual over runs at the nominal 30 rpm and at the
     operating points a fault moves the speed to (+-25 %: 22.5 and 37.5 rpm), so the model error that Coulomb
     friction leaves away from the identified operating point is covered.
+
+    Parameters
+    ----------
+    Ts : float, default 0.001
+        Sample time, seconds.
+    params : ServoParams, optional
+        The simulated rig (default ``ServoParams()``).
+    margin : float, default 1.5
+        Factor on the largest fault-free residual.
+    mask : float, default 3.0
+        Seconds from the start without flags.
+
+    Returns
+    -------
+    Experiment1Setup
 
     Examples
     --------
@@ -127,6 +157,25 @@ class RobustSetup:
     the measured outputs); ``envelope`` the input-only impulse-response envelope and ``robust`` one constant threshold
     per residual from it that covers the declared box over the whole 10-50 rpm profile (``"fixed-robust"``).
 
+    Parameters
+    ----------
+    design : ResidualDesign
+        The paper-normalized design on ``models/servo_physical.toml``.
+    filter : DiscreteResidualFilter
+        The design realized at the rig's nominal values.
+    thresholds : numpy.ndarray
+        The noise thresholds (with the noise ``bound`` picks up), one per residual.
+    envelope : ModelErrorEnvelope
+        The input-only impulse-response envelope of the model error.
+    robust : numpy.ndarray
+        One constant threshold per residual covering the declared box over the profile.
+    z_offset : tuple of float
+        Subtracted from ``z = [y1, y2, u]`` (the friction PWM on ``u``).
+    mask : float
+        Seconds from the start without flags.
+    bound : ModelErrorBound or None, default None
+        The model-error bound ``J(t)`` (``None``: the adaptive monitor uses *envelope*).
+
     Examples
     --------
     >>> setup_robust().design.model.name
@@ -158,6 +207,23 @@ def setup_robust(Ts: float = 0.001, params: ServoParams | None = None, false_ala
     The nominal values are those of the design rig *params* (its R, k, J, b, supply voltage, tacho gain and encoder
     window); the declared uncertainty is the model file's.  *noise_sigma* ``(encoder, tacho)`` replaces the declared
     sensor noise (e.g. estimated at commissioning with :func:`~fdi_symbolic.thresholds.estimate_noise`).
+
+    Parameters
+    ----------
+    Ts : float, default 0.001
+        Sample time, seconds.
+    params : ServoParams, optional
+        The design rig (default ``ServoParams()``).
+    false_alarms_per_hour : float, default 0.1
+        The false-alarm rate the noise thresholds are set for.
+    mask : float, default 3.0
+        Seconds from the start without flags.
+    noise_sigma : (float, float), optional
+        ``(encoder, tacho)`` noise standard deviations, rpm, each > 0 (default: the model file's).
+
+    Returns
+    -------
+    RobustSetup
 
     Examples
     --------
@@ -211,12 +277,15 @@ def experiment1(faults: Sequence[Any] = (), duration: float = 30.0, Ts: float = 
     Parameters
     ----------
     faults : sequence of fault objects from :mod:`fdi_symbolic.servo`
+        The faults of the scenario run (a single fault is taken as one); default none.
     duration, Ts : float
+        Seconds of the run (default 30) and sample time (default 0.001).
     seed : int
         Noise seed of the scenario run (calibration uses other seeds).
     params : ServoParams, optional
         The design rig (the identified model, or the physical model's nominal values, come from it).
     debounce : (k, n), optional
+        A flag needs ``|r_i| > theta_i`` in k of the last n samples (``evaluation="fixed"`` only).
     tacho_gain : float, optional
         Tachogenerator gain of the scenario run only (model error against the identified model).
     evaluation : {"fixed", "fixed-robust", "adaptive"}
@@ -271,6 +340,21 @@ def setup_experiment2(Ts: float = 0.001, params: ServoParams | None = None, marg
                       mask: float = 3.0) -> ModelBank:
     """The model bank of experiment 2 (fault-free and +5 rpm tacho offset modes), identified and calibrated.
 
+    Parameters
+    ----------
+    Ts : float, default 0.001
+        Sample time, seconds.
+    params : ServoParams, optional
+        The simulated rig (default ``ServoParams()``).
+    margin : float, default 1.5
+        Factor on the largest fault-free residual of each mode.
+    mask : float, default 3.0
+        Seconds from the start without flags.
+
+    Returns
+    -------
+    ModelBank
+
     Examples
     --------
     >>> setup_experiment2().modes
@@ -291,6 +375,26 @@ def experiment2(faults: Sequence[Any] = (), duration: float = 30.0, Ts: float = 
 
     ``.isolated`` is a fault name (``"no fault"``, ``"f_y2"``) or ``"unknown"`` (no single mode consistent);
     ``.extra["modes"]`` holds the per-sample mode decisions.
+
+    Parameters
+    ----------
+    faults : sequence of fault objects from :mod:`fdi_symbolic.servo`
+        The faults of the scenario run (a single fault is taken as one); default none.
+    duration : float, default 30.0
+        Seconds of the run.
+    Ts : float, default 0.001
+        Sample time, seconds.
+    seed : int, default 0
+        Noise seed of the scenario run (calibration uses other seeds).
+    params : ServoParams, optional
+        The rig the bank is identified on and the run simulated with (default ``ServoParams()``).
+    tacho_gain : float, optional
+        Tachogenerator gain of the scenario run only (model error against the identified model).
+
+    Returns
+    -------
+    MonitorResult
+        With ``.extra["bank"]`` the bank.
 
     Examples
     --------
