@@ -84,7 +84,10 @@ class ServoScenario(_Scenario):
     Parameters
     ----------
     name : str
-    faults : tuple of fault objects (their ``t0`` is the nominal onset; runs draw it within +-``onset_spread``)
+        The scenario's name (non-empty, unique within a campaign; :func:`scenario_class` reads its class from it).
+    faults : tuple of fault objects
+        The faults injected (none: fault-free); their ``t0`` is the nominal onset, runs draw it within
+        +-``onset_spread``.
     model_error : float
         Relative spread of the plant's J, b and k away from the design model (0.1 = +-10 %), and of the tacho gain
         unless *tacho_error* is given.
@@ -353,6 +356,17 @@ def _commissioned_sigma(noise: float, Ts: float) -> tuple[float, float]:
 def scenario_class(name: str) -> str:
     """The class of a scenario, from its name: fault-free, model error, tacho, encoder, actuator or magnetic faults.
 
+    Parameters
+    ----------
+    name : str
+        The scenario's name (a ``robust_`` prefix is ignored).
+
+    Returns
+    -------
+    str
+        ``"fault-free"``, ``"model error"``, ``"tacho faults"``, ``"encoder faults"``, ``"actuator faults"``,
+        ``"magnetic field"`` or ``"other"``.
+
     Examples
     --------
     >>> scenario_class("tacho_offset_5rpm_model10"), scenario_class("robust_actuator_gain_0.6")
@@ -404,15 +418,20 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
     scenarios : sequence of Scenario, optional
         Default :func:`default_scenarios`.
     schemes : subset of ``("hardware+model", "model-bank", "triplex-vote")``
+        The FDI schemes every run is seen by (default all three).
     runs : int
         Total number of runs (at least one per scenario).
     seed : int
         Base seed: the same seed gives an identical table, locally or on a cluster.
     duration, Ts : float
+        Seconds of each run (above the 3 s mask, at most ``MAX_DURATION``; default 30) and the sample time
+        (1e-5 ... 0.1 s; default 0.001).
     scheduler : None, "local", a ``tcp://host:port`` address or a ``distributed.Client``
         ``None``/``"local"``: a process pool over *workers* cores (default all).
     progress : bool
         A tqdm progress bar.
+    workers : int, optional
+        Local worker processes (default: all cores), lowered to what the cores and memory hold.
     evaluations : subset of ``("fixed", "fixed-robust", "adaptive")``
         How the hardware+model scheme evaluates its residuals (see :func:`~fdi_symbolic.experiments.experiment1`);
         each is a row of the summary (column ``evaluation``).  The other schemes have their own thresholds
@@ -420,6 +439,12 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
     model : TransferMatrixModel, optional
         A campaign on this model's own plant instead of the servo: :func:`run_model_campaign` (with
         *model_options*: ``inputs``, ``disturbances``, ``thresholds``, ``margin``).
+    **model_options : Any
+        Keyword arguments of :func:`run_model_campaign`, with *model* only (refused without it).
+
+    Returns
+    -------
+    CampaignResult
 
     Examples
     --------
