@@ -302,6 +302,20 @@ class MagneticDisturbance(_Fault):
 def magnetic_field(t: np.ndarray, size: float, t0: float) -> np.ndarray:
     """The tacho corruption of :class:`MagneticDisturbance`: ``size * (0.6 + 0.4 sin(2 pi 5 t))`` from ``t0``.
 
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Times, seconds.
+    size : float
+        Amplitude, rpm.
+    t0 : float
+        Onset time, seconds (zero before it).
+
+    Returns
+    -------
+    numpy.ndarray
+        The corruption at each time, rpm.
+
     Examples
     --------
     >>> magnetic_field(np.array([0.0, 1.0]), 5.0, 0.5).round(9).tolist()
