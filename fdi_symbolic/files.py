@@ -52,6 +52,22 @@ def read_text(path: str | os.PathLike, what: str, limit: int, error: type[Except
 
     Raises *error* (an :class:`~fdi_symbolic.errors.FDIError` subclass) naming the file and what was expected.
 
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to read.
+    what : str
+        What the file is, for messages (``"model file"``).
+    limit : int
+        The largest size accepted, in bytes.
+    error : type of Exception
+        The exception class raised on a refusal (default :class:`~fdi_symbolic.errors.FDIError`).
+
+    Returns
+    -------
+    str
+        The file's text.
+
     Examples
     --------
     >>> try:
@@ -74,6 +90,22 @@ def read_text(path: str | os.PathLike, what: str, limit: int, error: type[Except
 def open_binary(path: str | os.PathLike, what: str, limit: int, error: type[Exception] = FDIError) -> BinaryIO:
     """The regular file *path* opened for binary reading, after the checks of :func:`read_text` (a regular file of at
     most *limit* bytes); for readers that stream a large file instead of holding its text.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to open.
+    what : str
+        What the file is, for messages (``"record file"``).
+    limit : int
+        The largest size accepted, in bytes.
+    error : type of Exception
+        The exception class raised on a refusal (default :class:`~fdi_symbolic.errors.FDIError`).
+
+    Returns
+    -------
+    binary file object
+        Open for reading; the caller closes it.
 
     Examples
     --------
@@ -126,6 +158,22 @@ def writable_dir(path: str | os.PathLike, what: str, error: type[Exception] = FD
     user named may be a symbolic link to a folder (it is followed, as any path the user gives); with
     ``link=False`` (a folder the project names itself, such as ``codegen-all``'s ``OUT/<name>``) a link is refused.
 
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The folder (created, with its parents, when missing).
+    what : str
+        What the folder is, for messages (``"output folder"``).
+    error : type of Exception
+        The exception class raised when it cannot be used (default :class:`~fdi_symbolic.errors.FDIError`).
+    link : bool
+        Whether *path* may be a symbolic link to a folder (default True: followed); False refuses a link.
+
+    Returns
+    -------
+    pathlib.Path
+        The folder.
+
     Examples
     --------
     >>> import tempfile
@@ -167,6 +215,20 @@ def write_files(folder: str | os.PathLike, files: Mapping[str, FileData],
     previous set, never a mix.  A symbolic link at a target name is replaced by the regular file: its destination
     is never opened or written.
 
+    Parameters
+    ----------
+    folder : str or os.PathLike
+        The folder written into.
+    files : mapping of str to str, bytes or callable
+        File name (inside *folder*) -> contents: text, bytes, or a function that writes text into an open file.
+    error : type of Exception
+        The exception class raised on a failure (default :class:`~fdi_symbolic.errors.FDIError`).
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written, in the order of *files*.
+
     Examples
     --------
     >>> import tempfile, pathlib
@@ -182,6 +244,15 @@ def write_files(folder: str | os.PathLike, files: Mapping[str, FileData],
 
 def write_file(path: str | os.PathLike, data: FileData, error: type[Exception] = FDIError) -> Path:
     """Write one file atomically (:func:`write_files` with a set of one); return its path.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file written (its folder is created if needed).
+    data : str, bytes or callable
+        The contents: text, bytes, or a function that writes text into an open file.
+    error : type of Exception
+        The exception class raised on a failure (default :class:`~fdi_symbolic.errors.FDIError`).
 
     Examples
     --------
@@ -202,6 +273,22 @@ def write_file(path: str | os.PathLike, data: FileData, error: type[Exception] =
 def save_figure(fig: Any, path: str | os.PathLike, dpi: int = 110, error: type[Exception] = FDIError) -> Path:
     """Save a matplotlib figure through :func:`write_file`: rendered into memory (the format from the suffix,
     default PNG), then written atomically; a link at *path* is replaced, never written through.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure saved.
+    path : str or os.PathLike
+        The file written; its suffix picks the format (PNG when it has none).
+    dpi : int
+        Resolution, in dots per inch (default 110).
+    error : type of Exception
+        The exception class raised on a failure (default :class:`~fdi_symbolic.errors.FDIError`).
+
+    Returns
+    -------
+    pathlib.Path
+        The file written.
 
     Examples
     --------
@@ -227,6 +314,18 @@ def write_file_sets(sets: Mapping[str | os.PathLike, Mapping[str, FileData]],
 
     Every folder is checked (created if needed) and every file staged before any target is replaced; a failure
     restores every target already replaced, in every folder, as :func:`write_files` does for one.
+
+    Parameters
+    ----------
+    sets : mapping of path to mapping of str to str, bytes or callable
+        Folder -> {file name: contents}, each set as for :func:`write_files`.
+    error : type of Exception
+        The exception class raised on a failure (default :class:`~fdi_symbolic.errors.FDIError`).
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written, folder by folder.
 
     Examples
     --------

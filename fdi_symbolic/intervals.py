@@ -124,6 +124,20 @@ def interval_range(expr: sp.Expr, bounds: Mapping[sp.Symbol, tuple[float, float]
     lowers, or raises, the expression): every value the expression takes in the box lies in ``[lo, hi]``, and the
     enclosure is exact, up to rounding, where the expression is monotone in each parameter.
 
+    Parameters
+    ----------
+    expr : sympy.Expr
+        A rational expression of the parameters in *bounds*.
+    bounds : mapping of sympy.Symbol to (float, float)
+        Each parameter's interval ``(lo, hi)``.
+    max_boxes : int
+        The most sub-boxes the box is cut into (default ``MAX_BOXES``, 4096).
+
+    Returns
+    -------
+    (float, float)
+        ``(lo, hi)``, an outward-rounded enclosure of the range.
+
     Examples
     --------
     >>> import sympy as sp

@@ -149,6 +149,11 @@ def is_identifier(name: object) -> bool:
 
     A safe name starts with a letter and holds letters, digits and underscores.
 
+    Parameters
+    ----------
+    name : object
+        The candidate name (anything not a str is not safe).
+
     Examples
     --------
     >>> is_identifier("T1"), is_identifier("__import__"), is_identifier("2x")
@@ -161,6 +166,20 @@ def exact_number(x: object, where: str, error: type[Exception] = ParseError) -> 
     """Exact rational of a Python or sympy number; floats go through their decimal repr (0.1 -> 1/10).
 
     Raises *error* for bools, non-numbers and non-finite values.
+
+    Parameters
+    ----------
+    x : int, float, or sympy number
+        The number.
+    where : str
+        Where it comes from, for the error message (a key of the model file).
+    error : type of Exception
+        The exception class raised (default :class:`~fdi_symbolic.errors.ParseError`).
+
+    Returns
+    -------
+    sympy.Rational
+        Its exact value (other exact sympy numbers made rational by ``nsimplify(rational=True)``).
 
     Examples
     --------
@@ -190,6 +209,16 @@ def exact_floats(e: object) -> sp.Expr:
     ``sp.nsimplify`` without ``rational=True`` looks for a closed form and, on sympy 1.14, turns some exact
     rationals into irrational products (``17904265/33376392``) and some floats into surds (``0.7071067811865476``
     into ``sqrt(2)/2``): the model, the filters and the bounds must stay exactly rational.
+
+    Parameters
+    ----------
+    e : object
+        A sympy expression (or anything ``sympify`` takes).
+
+    Returns
+    -------
+    sympy.Expr
+        *e* with rational numbers where it had floats.
 
     Examples
     --------

@@ -309,6 +309,13 @@ def hurwitz(poly: sp.Poly, s: sp.Symbol) -> bool | None:
     Works on each irreducible factor with the Routh table.  Symbolic coefficients are
     decided through sympy's assumptions (declare gains and time constants positive).
 
+    Parameters
+    ----------
+    poly : sympy.Poly
+        The polynomial in *s* (its coefficients may hold symbols).
+    s : sympy.Symbol
+        The Laplace variable.
+
     Returns
     -------
     True, False, or None when it cannot be decided.

@@ -57,6 +57,7 @@ def progress(items: Iterable, total: int, desc: str, unit: str = "item", show: b
     Parameters
     ----------
     items : iterable
+        What is consumed (each item is yielded unchanged).
     total : int
         How many there are (for the estimate).
     desc, unit : str
@@ -89,6 +90,15 @@ def progress(items: Iterable, total: int, desc: str, unit: str = "item", show: b
 
 def note(message: str, show: bool | None = None, stream: TextIO | None = None) -> None:
     """One line on stderr (before a long step that has no parts to count), where someone watches or when asked.
+
+    Parameters
+    ----------
+    message : str
+        The line to print (a newline is added).
+    show : bool or None
+        ``None``: print only where someone watches (:func:`interactive`); ``True``: always; ``False``: never.
+    stream : file, optional
+        Where the line goes (default stderr).
 
     Examples
     --------
