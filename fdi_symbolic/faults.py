@@ -32,6 +32,17 @@ __all__ = ["Fault", "default_faults", "make_faults"]
 class Fault:
     """One additive fault: its name, kind and the ``ny x 1`` column it enters ``y`` through.
 
+    Parameters
+    ----------
+    name : str
+        The fault's name (``f_y1``, ``f_u``, ``leak``).
+    kind : str
+        ``"sensor"``, ``"actuator"`` or ``"process"``.
+    column : sympy.ImmutableMatrix
+        The ``ny x 1`` transfer column from the fault to the outputs.
+    signal : str or None
+        The output (sensor fault) or input (actuator fault) it acts on; None for a process fault.
+
     Examples
     --------
     >>> from fdi_symbolic import TransferMatrixModel
@@ -48,6 +59,16 @@ class Fault:
 
 def default_faults(model: TransferMatrixModel) -> list[Fault]:
     """A sensor fault on every output, then an actuator fault on every input.
+
+    Parameters
+    ----------
+    model : TransferMatrixModel
+        The plant model (its outputs and inputs name the faults).
+
+    Returns
+    -------
+    list of Fault
+        ``f_<output>`` for every output, then ``f_<input>`` for every input.
 
     Examples
     --------
@@ -118,6 +139,7 @@ def make_faults(model: TransferMatrixModel, faults: Any = None, extra: Mapping[s
     Parameters
     ----------
     model : TransferMatrixModel
+        The plant model (fault columns are parsed against its Laplace variable and parameters).
     faults : None, sequence of str, or mapping
         ``None``: :func:`default_faults`.  A sequence of names selects default faults
         (``["f_y2", "f_u"]``).  A mapping ``name -> column`` defines *the* faults (it replaces

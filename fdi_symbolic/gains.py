@@ -50,6 +50,33 @@ PLAUSIBLE_MULTIPLE = 1.0
 class GainsReport:
     """DC and peak fault gains, sensor noise gains and the smallest faults seen (see the module).
 
+    Parameters
+    ----------
+    residuals, faults, outputs : tuple of str
+        The names of the residuals, the faults and the sensors (outputs).
+    dc : ndarray (nr, nf)
+        DC gains ``|Rf_ij(0)|``.
+    peak : ndarray (nr, nf)
+        Peak gains ``max_w |Rf_ij(jw)|``.
+    peak_frequency : ndarray (nr, nf)
+        Where each peak is, in rad/s.
+    noise : ndarray (nr, ny)
+        Noise gains: the H2 norm of the discrete filter from each sensor to each residual.
+    smallest : ndarray (nr, nf) or None
+        The smallest step fault each residual sees at steady state (inf: never); None without sensor noise.
+    Ts : float
+        Sample time of the realized filter, in seconds.
+    false_alarms_per_hour : float
+        The false-alarm rate the thresholds behind *smallest* are set for.
+    plausible : ndarray (nf,) or None
+        Per fault, the largest plausible fault (inf: not judged).
+    needed : ndarray (nr, nf) or None
+        The smallest fault seen (*smallest*, or threshold over peak gain where the DC gain is 0).
+    signature : FaultSignature or None
+        The exact structural signature of the design.
+    units : tuple of str
+        Per fault, the unit of its signal (``""`` without one).
+
     Examples
     --------
     >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
@@ -180,12 +207,14 @@ def gains_report(design: ResidualDesign, Ts: float, sigma: Any = None, false_ala
     Parameters
     ----------
     design : ResidualDesign
+        The design whose gains are reported.
     Ts : float
         Sample time of the realized filter (noise gains are those of the discrete filter).
     sigma : mapping or sequence, optional
         Sensor noise standard deviations (default: the model's declared ``[signals.NAME] noise``); without any, the
         smallest-fault table is left out.
     false_alarms_per_hour : float
+        The false-alarm rate the noise thresholds are set for (default 0.1 per hour).
     params : mapping, optional
         Parameter values (default: the model's nominal ones).
 
@@ -244,6 +273,24 @@ def practical_signature(design: ResidualDesign, Ts: float | None = None, sigma: 
     the module): :meth:`GainsReport.practical_signature` of :func:`gains_report` at *Ts* (default: the model's
     sample time).
 
+    Parameters
+    ----------
+    design : ResidualDesign
+        The design judged.
+    Ts : float, optional
+        Sample time of the realized filter (default: the model's sample time).
+    sigma : mapping or sequence, optional
+        Sensor noise standard deviations (default: the model's declared noise).
+    false_alarms_per_hour : float
+        The false-alarm rate the noise thresholds are set for (default 0.1 per hour).
+    params : mapping, optional
+        Parameter values (default: the model's nominal ones).
+
+    Returns
+    -------
+    FaultSignature
+        The practically detectable entries.
+
     Examples
     --------
     >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
@@ -257,6 +304,24 @@ def isolability_report(design: ResidualDesign, Ts: float | None = None, sigma: A
                        false_alarms_per_hour: float = 0.1, params: Mapping[str, float] | None = None) -> str:
     """The structural and practical isolability of *design* in one line (:meth:`GainsReport.isolability_report`),
     at *Ts* (default: the model's sample time).
+
+    Parameters
+    ----------
+    design : ResidualDesign
+        The design judged.
+    Ts : float, optional
+        Sample time of the realized filter (default: the model's sample time).
+    sigma : mapping or sequence, optional
+        Sensor noise standard deviations (default: the model's declared noise).
+    false_alarms_per_hour : float
+        The false-alarm rate the noise thresholds are set for (default 0.1 per hour).
+    params : mapping, optional
+        Parameter values (default: the model's nominal ones).
+
+    Returns
+    -------
+    str
+        The verdict, one line.
 
     Examples
     --------

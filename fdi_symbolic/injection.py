@@ -44,6 +44,7 @@ def check_aliases(aliases: Any, outputs: Sequence[str] | None = None, where: str
     Parameters
     ----------
     aliases : mapping alias -> output name
+        The aliases declared (names that faults may use for outputs).
     outputs : sequence of str, optional
         The plant's outputs.
     where : str
@@ -52,6 +53,7 @@ def check_aliases(aliases: Any, outputs: Sequence[str] | None = None, where: str
     Returns
     -------
     dict
+        The aliases, as a new dict.
 
     Examples
     --------
@@ -83,6 +85,7 @@ def register_sensor_aliases(aliases: Mapping[str, str]) -> None:
     Parameters
     ----------
     aliases : mapping alias -> output name
+        The aliases added to the process-wide fallback (checked as :func:`check_aliases` does).
 
     Examples
     --------
@@ -104,6 +107,7 @@ def sensor_output(sensor: str, aliases: Mapping[str, str] | None = None) -> str:
     Parameters
     ----------
     sensor : str
+        The sensor name a fault gives (an output or an alias).
     aliases : mapping alias -> output name, optional
         The plant's aliases.
 
@@ -129,6 +133,7 @@ def resolve_sensor(fault: Any, outputs: Sequence[str], aliases: Mapping[str, str
     Parameters
     ----------
     fault : fault object
+        A fault of :data:`GENERIC_FAULTS` (or a plant's own class); only sensor faults are renamed.
     outputs : sequence of str
         The plant's outputs.
     aliases : mapping alias -> output name, optional
@@ -208,6 +213,15 @@ class _SensorFault(_Fault):
 class SensorOffset(_SensorFault):
     """Additive offset of ``size`` (the output's units) on a sensor from ``t0``.
 
+    Parameters
+    ----------
+    sensor : str
+        The sensor: an output name, or an alias the plant resolves (:func:`resolve_sensor`).
+    size : float
+        The offset, in the output's units (finite).
+    t0 : float
+        Onset time, in seconds (finite, >= 0).
+
     Examples
     --------
     >>> SensorOffset("y2", 5.0, 15.0).fault
@@ -227,6 +241,15 @@ class SensorOffset(_SensorFault):
 @dataclass(frozen=True, init=False)
 class SensorDrift(_SensorFault):
     """Drift of ``rate`` (output units per second) on a sensor from ``t0``.
+
+    Parameters
+    ----------
+    sensor : str
+        The sensor: an output name, or an alias the plant resolves (:func:`resolve_sensor`).
+    rate : float
+        The drift rate, in output units per second (finite).
+    t0 : float
+        Onset time, in seconds (finite, >= 0).
 
     Examples
     --------
@@ -248,6 +271,15 @@ class SensorDrift(_SensorFault):
 class SensorGain(_SensorFault):
     """Sensor gain multiplied by ``factor`` from ``t0``.
 
+    Parameters
+    ----------
+    sensor : str
+        The sensor: an output name, or an alias the plant resolves (:func:`resolve_sensor`).
+    factor : float
+        What the sensor's gain is multiplied by (finite).
+    t0 : float
+        Onset time, in seconds (finite, >= 0).
+
     Examples
     --------
     >>> SensorGain("y1", 1.25, 15.0).factor
@@ -268,6 +300,13 @@ class SensorGain(_SensorFault):
 class SensorStuck(_SensorFault):
     """Sensor output frozen at its value at ``t0``.
 
+    Parameters
+    ----------
+    sensor : str
+        The sensor: an output name, or an alias the plant resolves (:func:`resolve_sensor`).
+    t0 : float
+        Onset time, in seconds (finite, >= 0).
+
     Examples
     --------
     >>> SensorStuck("y1", 20.0).t0
@@ -286,6 +325,13 @@ class SensorStuck(_SensorFault):
 class SensorDropout(_SensorFault):
     """Sensor output drops to zero from ``t0``.
 
+    Parameters
+    ----------
+    sensor : str
+        The sensor: an output name, or an alias the plant resolves (:func:`resolve_sensor`).
+    t0 : float
+        Onset time, in seconds (finite, >= 0).
+
     Examples
     --------
     >>> SensorDropout("y1", 3.0).fault
@@ -303,6 +349,15 @@ class SensorDropout(_SensorFault):
 @dataclass(frozen=True, init=False)
 class ActuatorGain(_Fault):
     """The applied input is the commanded one times ``factor`` from ``t0`` (gain loss: factor < 1).
+
+    Parameters
+    ----------
+    factor : float
+        What the commanded input is multiplied by (finite; gain loss: < 1).
+    t0 : float
+        Onset time, in seconds (finite, >= 0).
+    input : str
+        The input it acts on (default ``"u"``, the name of a single input).
 
     Examples
     --------
@@ -329,6 +384,15 @@ class ActuatorOffset(_Fault):
     """An additive offset of ``size`` on the applied input from ``t0``, in the input's units (the servo's own
     simulator reads it in rpm of steady speed, converted with the rig's gain: its historical unit).
 
+    Parameters
+    ----------
+    size : float
+        The offset, in the input's units (finite).
+    t0 : float
+        Onset time, in seconds (finite, >= 0).
+    input : str
+        The input it acts on (default ``"u"``, the name of a single input).
+
     Examples
     --------
     >>> ActuatorOffset(0.002, 50.0, input="q1").fault
@@ -353,6 +417,17 @@ class ActuatorOffset(_Fault):
 class ProcessFault(_Fault):
     """A process fault named *name*: a step of ``size`` from ``t0`` entering the outputs through *column* (one
     transfer-function entry per output, strings or sympy expressions, as a design's ``extra_faults``).
+
+    Parameters
+    ----------
+    name : str
+        The fault's name (an identifier; the fault it causes).
+    column : sequence
+        One transfer-function entry per output (strings or sympy expressions), as a design's extra_faults.
+    size : float
+        The step's size (finite).
+    t0 : float
+        Onset time, in seconds (finite, >= 0).
 
     Examples
     --------

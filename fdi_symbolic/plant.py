@@ -68,6 +68,22 @@ def discrete_plant(model: TransferMatrixModel, Ts: float, params: Mapping[str, f
     """``(A, B, C, D)``: the zero-order-hold discretization at *Ts* of a minimal realization of ``[G, Gd, columns]``
     at the parameter values (nominal, updated by *params*); its inputs are ``u``, then ``d``, then one per column.
 
+    Parameters
+    ----------
+    model : TransferMatrixModel
+        The model (``G`` from the inputs, ``Gd`` from the disturbances).
+    Ts : float
+        Sample time, in seconds.
+    params : mapping, optional
+        Parameter values updating the nominal ones.
+    columns : sequence of columns
+        Extra input columns (one transfer-function entry per output each: process faults), default none.
+
+    Returns
+    -------
+    tuple of ndarray
+        ``(A, B, C, D)`` of the discrete state-space plant.
+
     Examples
     --------
     >>> from fdi_symbolic import TransferMatrixModel
@@ -259,16 +275,19 @@ def simulate_model(model: TransferMatrixModel, u: Any, Ts: float | None = None, 
     Parameters
     ----------
     model : TransferMatrixModel
+        The model whose plant is simulated (``G``, ``Gd`` and its declared signals).
     u : array (N, nu)
         Commanded inputs, held between samples (for ``nu = 0``: an ``(N, 0)`` array).
     Ts : float, optional
         Sample time in seconds (default: the model's ``[runtime] Ts``).
     faults : sequence of :mod:`fdi_symbolic.injection` faults
+        The faults injected (default none).
     noise : None, number, sequence or mapping output -> sigma
         Sensor noise standard deviations (default: the model's declared ``[signals] noise``; 0 for none).
     disturbances : array (N, nd), optional
         The model's disturbance inputs (default 0).
     seed : int
+        Seed of the noise generator (an integer >= 0, default 0).
     params : mapping, optional
         The plant's parameter values (default: nominal): a plant that differs from the design model.  A value may
         also vary while running: an array of one value per sample, or a callable of ``t`` (seconds from the first
@@ -278,10 +297,12 @@ def simulate_model(model: TransferMatrixModel, u: Any, Ts: float | None = None, 
         transfer matrix does not fix how a varying parameter acts between its state coordinates, so only slow
         variation is independent of that choice.  A constant array gives the constant-parameter run.
     start : "rest" or "steady"
+        ``"rest"`` (default): ``x = 0``; ``"steady"``: the steady state of the first input sample (stable plants).
 
     Returns
     -------
     Record
+        The simulated record (outputs, commanded inputs, fault labels and onset).
 
     Examples
     --------
