@@ -80,6 +80,15 @@ _MAX_EQUATION_CHARS = 2000
 class ResidualSpec:
     """What one residual must do: faults it is blind to and faults it must see (None: all it can).
 
+    Parameters
+    ----------
+    name : str
+        The residual's name (``r1``).
+    blind : frozenset of str
+        The faults it must not respond to.
+    required : frozenset of str or None
+        The faults it must respond to; None (default): every fault it can see.
+
     Examples
     --------
     >>> ResidualSpec("r1", frozenset({"f_y1"})).blind
@@ -258,6 +267,43 @@ class ResidualDesign:
 
     The design is held exactly as elements of the field ``ZZ(s, params)``; the sympy
     matrices below are built from them on first access.
+
+    Parameters
+    ----------
+    model : TransferMatrixModel
+        The model designed for.
+    faults : sequence of str
+        The fault names, in column order.
+    fault_columns : sequence of Fault
+        The faults, in the same order.
+    residuals : sequence of str
+        The residual names, in row order.
+    specs : sequence of ResidualSpec
+        What each residual is blind to and must see.
+    minimal_indices : sequence of tuple of int
+        Per residual, the left minimal indices of ``N_B`` (see ``minimal_indices`` below).
+    orders : sequence of int
+        Per residual, the McMillan degree of its filter row.
+    normalize : None or "paper"
+        The row normalization used (as :func:`design_structured_residuals`'s).
+    poles : None, "plant", number or list of numbers
+        The *poles* argument the design was made with.
+    algebra : RationalAlgebra
+        The field ``ZZ(s, params)`` the rows are elements of.
+    Q_rows, Rf_rows, Rd_rows : list of list of field elements
+        Per residual, the rows of ``Q``, ``Rf`` and ``Rd`` as elements of *algebra*'s field.
+    generator_indices : sequence of tuple of int
+        Per residual, the left minimal indices of Varga's generator basis (default empty).
+    least_orders : sequence of int
+        Per residual, the least order meeting its structure (default empty; see ``least_orders`` below).
+    pole_note : str or None
+        With the default poles: where they are and why (default None).
+    scaling : None, "dc" or mapping residual -> fault name
+        The resolved *scaling* the rows were scaled with (default None: unscaled).
+    scaled_to : sequence of str or None, optional
+        Per residual, the fault whose units it reads (default: None for every residual).
+    pole_rule : PoleRule or None
+        Where the filter poles come from (default None).
 
     Attributes
     ----------
@@ -717,6 +763,7 @@ def design_structured_residuals(
     Parameters
     ----------
     model : TransferMatrixModel
+        The plant model (``y = G u + Gd d``; its outputs, inputs and parameters).
     faults : None, list of names, or mapping name -> column
         Default: a sensor fault on every output (``f_y1`` ...) and an actuator fault
         on every input (``f_u`` ...).  A list selects some of those; a mapping defines the
