@@ -404,6 +404,25 @@ def codegen_filter(model: TransferMatrixModel, Ts: float | None = None, method: 
     pole are those of the file's nominal values, so the code equals the runtime-parameter code evaluated at the same
     values.
 
+    Parameters
+    ----------
+    model : TransferMatrixModel
+        The model, with its file's ``[codegen]``, ``[runtime]`` and design options.
+    Ts : float, optional
+        Sample time in seconds (default: ``[codegen] Ts``, else ``[runtime] Ts``).
+    method : str, optional
+        Discretization method (default: ``[codegen] method``, else ``"tustin"``).
+    runtime : bool, optional
+        Keep the parameters as run-time inputs of the code (default: ``[codegen] runtime_parameters``, unless
+        ``--param`` bakes values in).
+    args : argparse.Namespace, optional
+        The parsed command line (``--param``, ``--precision`` and the design options); None: the file's options.
+
+    Returns
+    -------
+    (DiscreteResidualFilter, str)
+        The realized filter and the precision (``"single"`` or ``"double"``).
+
     Examples
     --------
     >>> m = TransferMatrixModel.from_file("models/three_tank.toml")
@@ -718,6 +737,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit status (2 on a user error, with a one-line message).
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The arguments after the program name (default: ``sys.argv[1:]``).
 
     Examples
     --------

@@ -423,7 +423,7 @@ class ProcessFault(_Fault):
     name : str
         The fault's name (an identifier; the fault it causes).
     column : sequence
-        One transfer-function entry per output (strings or sympy expressions), as a design's extra_faults.
+        One transfer-function entry per output (strings or sympy expressions), as a design's ``extra_faults``.
     size : float
         The step's size (finite).
     t0 : float

@@ -46,16 +46,20 @@ __all__ = ["PrecisionReport", "calibrated_record", "measure_precision", "precisi
 class PrecisionReport:
     """Worst difference between the single-precision and the double-precision residuals of one record.
 
-    Attributes
+    Parameters
     ----------
     precision, form : str
+        The precision and realization form measured.
     samples : int
+        Length of the record.
     worst : numpy.ndarray
         Worst ``|r_single - r_double|`` of each residual (its own units).
     thresholds : numpy.ndarray
+        The residuals' thresholds.
     fraction : numpy.ndarray
         ``worst / thresholds``.
     residuals : tuple of str
+        The residual names.
     backend : str
         ``"c"`` (the compiled single-precision C) or ``"python"`` (the generated module's float32 emulation).
 
@@ -129,10 +133,13 @@ def measure_precision(filt: DiscreteResidualFilter, Z: Any, thresholds: Any, pre
     Parameters
     ----------
     filt : DiscreteResidualFilter
+        The realized residual filter (parameters baked in).
     Z : array (N, nz)
         The record (``z = [y; u]`` as the filter takes it), finite.
     thresholds : sequence of nr positive numbers
-    precision, form : as for :func:`fdi_symbolic.codegen.emit`
+        The residuals' thresholds: the worst differences are stated as fractions of them.
+    precision, form : str
+        As for :func:`fdi_symbolic.codegen.emit` (default single precision; form: its precision's default).
     use_c : bool
         Compile the generated C when a compiler exists (else the generated Python module's float32 emulation).
     reference : array (N, nr), optional
@@ -180,6 +187,17 @@ def calibrated_record(model: TransferMatrixModel, filt: DiscreteResidualFilter, 
     times the largest ``|r|`` once the filter has settled, as a monitor would calibrate them) and the
     double-precision residuals ``R``.
 
+    Parameters
+    ----------
+    model : TransferMatrixModel
+        The model the record is simulated from.
+    filt : DiscreteResidualFilter
+        The realized residual filter (parameters baked in).
+    n : int
+        Samples in the record (default 1,000,000).
+    margin : float
+        The thresholds' multiple of the largest settled fault-free ``|r|`` (default 1.5).
+
     Examples
     --------
     >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
@@ -204,6 +222,21 @@ def standard_report(model: TransferMatrixModel, filt: DiscreteResidualFilter, pr
                     form: str | None = None, n: int = 1_000_000, margin: float = 1.5) -> PrecisionReport:
     """:func:`measure_precision` on :func:`calibrated_record` (the thresholds calibrated on its fault-free half).
 
+    Parameters
+    ----------
+    model : TransferMatrixModel
+        The model the record is simulated from.
+    filt : DiscreteResidualFilter
+        The realized residual filter (parameters baked in).
+    precision : {"single", "double"}
+        The precision measured (default single).
+    form : {"direct", "delta", "compensated"}, optional
+        The realization measured (default: the precision's default form).
+    n : int
+        Samples in the record (default 1,000,000).
+    margin : float
+        The thresholds' multiple of the largest settled fault-free ``|r|`` (default 1.5).
+
     Examples
     --------
     >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
@@ -218,6 +251,11 @@ def standard_report(model: TransferMatrixModel, filt: DiscreteResidualFilter, pr
 
 def settling_samples(filt: DiscreteResidualFilter) -> int:
     """Samples for the slowest mode of the filter to decay to 1e-3 (at least 1).
+
+    Parameters
+    ----------
+    filt : DiscreteResidualFilter
+        The realized residual filter.
 
     Examples
     --------
@@ -238,6 +276,17 @@ def precision_record(model: TransferMatrixModel, filt: DiscreteResidualFilter, n
     where none is declared) every two settling times of the filter; the outputs carry the declared sensor noise;
     from the middle of the record on, each output in turn has an offset of ten noise sigmas (of 1 % of its range
     where no noise is declared).  ``fault_free`` is a boolean mask of the samples before the first fault.
+
+    Parameters
+    ----------
+    model : TransferMatrixModel
+        The model simulated (its declared signal ranges and sensor noise).
+    filt : DiscreteResidualFilter
+        The filter whose settling time paces the input steps.
+    n : int
+        Samples in the record (default 1,000,000).
+    seed : int
+        Seed of the random levels and the noise (default 0).
 
     Examples
     --------

@@ -148,6 +148,22 @@ def c_source(filt: DiscreteResidualFilter, name: str, precision: str = "double",
     ``x + ((A - I) x + B z)``, ``"direct"`` (the default in double) ``A x + B z``
     (:mod:`fdi_symbolic.codegen.precision`).
 
+    Parameters
+    ----------
+    filt : DiscreteResidualFilter
+        The realized residual filter.
+    name : str
+        Identifier for the C symbols (``<name>_step``) and files (a safe C and Python name).
+    precision : {"double", "single"}
+        The arithmetic of the code (default double).
+    form : {"direct", "delta", "compensated"}, optional
+        The realization computed (default: compensated in single, direct in double precision).
+
+    Returns
+    -------
+    str
+        The text of ``<name>.c``.
+
     Examples
     --------
     >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
@@ -387,6 +403,24 @@ def _c_law(form: str) -> str:
 def c_header(filt: DiscreteResidualFilter, name: str, precision: str = "double", form: str | None = None,
              accuracy: str = "") -> str:
     """The hand-readable header ``<name>.h`` (*accuracy*: lines on the rounding error, written into its comment).
+
+    Parameters
+    ----------
+    filt : DiscreteResidualFilter
+        The realized residual filter.
+    name : str
+        Identifier for the C symbols (``<name>_step``) and files (a safe C and Python name).
+    precision : {"double", "single"}
+        The arithmetic of the code (default double).
+    form : {"direct", "delta", "compensated"}, optional
+        The realization computed (default: compensated in single, direct in double precision).
+    accuracy : str
+        Lines on the rounding error written into the header's comment (default none).
+
+    Returns
+    -------
+    str
+        The text of ``<name>.h``.
 
     Examples
     --------

@@ -97,6 +97,24 @@ def compile_cached(cc: str, files: dict[str, str], main: str, stem: str, what: s
     keyed by the hash of the sources; the library's SHA-256 is recorded beside it and checked before every use, and a
     library that does not match is rebuilt.  Raises ``OSError``/``CalledProcessError`` for a broken toolchain.
 
+    Parameters
+    ----------
+    cc : str
+        The C compiler's command (path or name).
+    files : dict of str to str
+        The sources, file name -> text.
+    main : str
+        The file of *files* that is compiled (it includes the others).
+    stem : str
+        The library's name stem (``lib<stem>_<hash>.so``).
+    what : str
+        What the library is, for the error message.
+
+    Returns
+    -------
+    pathlib.Path
+        The verified shared library in the cache.
+
     Examples
     --------
     >>> cc = _compiler()
@@ -133,6 +151,19 @@ class CompiledFilter:
     source; the SHA-256 of the library is recorded beside it and checked before every load, and a library that does
     not match is rebuilt.  Without a C compiler (or with ``use_c=False``) the same interface runs on
     ``scipy.signal.dlsim`` instead; ``backend`` says which is in use.
+
+    Parameters
+    ----------
+    filt : DiscreteResidualFilter
+        The realized residual filter.
+    name : str
+        Identifier for the generated C symbols (default ``"fdi_filter"``).
+    use_c : bool
+        Compile the generated C when a compiler exists (default True); False: the scipy or Python path.
+    precision : {"double", "single"}
+        The arithmetic of the code (default double).
+    form : {"direct", "delta", "compensated"}, optional
+        The realization computed (default: compensated in single, direct in double precision).
 
     Examples
     --------
@@ -318,6 +349,18 @@ class CompiledFilter:
 
 def compile_filter(filt: DiscreteResidualFilter, use_c: bool = True) -> CompiledFilter:
     """Shorthand for :class:`CompiledFilter` (compiled C batch loop, scipy fallback).
+
+    Parameters
+    ----------
+    filt : DiscreteResidualFilter
+        The realized residual filter.
+    use_c : bool
+        Compile the generated C when a compiler exists (default True); False: ``scipy.signal.dlsim``.
+
+    Returns
+    -------
+    CompiledFilter
+        The filter in double precision, direct form.
 
     Examples
     --------

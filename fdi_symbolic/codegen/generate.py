@@ -70,12 +70,14 @@ def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | No
     Parameters
     ----------
     filt : DiscreteResidualFilter
+        The realized residual filter.
     outdir : path
         Target folder (created if needed).  Only ``<name>.c``, ``<name>.h``, ``<name>.py`` and ``manifest.json``
         are replaced, each atomically; other files in the folder are left alone.
     name : str, optional
         Identifier for files and C symbols (default: the model name).
     langs : iterable of {"c", "python"}
+        The languages generated (default both).
     thresholds : sequence of float, optional
         Noise thresholds (one per residual): with them the code also computes the robust thresholds
         ``J = thresholds + model-error bound`` sample by sample (C ``<name>_thresholds``, Python ``Thresholds``).
@@ -110,6 +112,30 @@ def generated_files(filt: DiscreteResidualFilter, name: str | None = None, langs
                     thresholds: Any = None, envelope: Any = None, precision: str = "double", form: str | None = None,
                     accuracy: Any = None) -> dict[str, str]:
     """The files :func:`emit` writes, as ``{file name: text}``, without writing anything (same arguments).
+
+    Parameters
+    ----------
+    filt : DiscreteResidualFilter
+        The realized residual filter.
+    name : str, optional
+        Identifier for files and C symbols (default: the model name).
+    langs : iterable of {"c", "python"}
+        The languages generated (default both).
+    thresholds : sequence of float, optional
+        Noise thresholds, one per residual: the code then also computes the robust thresholds.
+    envelope : ModelErrorBound or ModelErrorEnvelope, optional
+        The model-error bound added to *thresholds* (without it J = thresholds).
+    precision : {"double", "single"}
+        The arithmetic of the code (default double).
+    form : {"direct", "delta", "compensated"}, optional
+        The realization computed (default: compensated in single, direct in double precision).
+    accuracy : PrecisionReport, optional
+        The measured cost of the precision, stated in the header and the manifest.
+
+    Returns
+    -------
+    dict of str to str
+        File name -> text.
 
     Examples
     --------

@@ -62,6 +62,16 @@ _PY_KEYWORDS = {"False", "None", "True", "and", "as", "assert", "async", "await"
 def safe_name(name: object) -> str:
     """Return *name* when it is a safe C and Python identifier, else raise :class:`CodegenError`.
 
+    Parameters
+    ----------
+    name : object
+        The candidate name (a str to be accepted).
+
+    Returns
+    -------
+    str
+        *name*, unchanged.
+
     Examples
     --------
     >>> safe_name("servo")

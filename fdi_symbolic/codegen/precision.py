@@ -50,7 +50,9 @@ def check_precision(precision: object, form: object = None, where: str = "") -> 
     Parameters
     ----------
     precision : {"double", "single"}
+        The precision to check.
     form : {"direct", "delta", "compensated"}, optional
+        The realization form; None: the precision's default.
     where : str
         Where the precision came from, named in the error (e.g. ``"--precision"``); empty: not named.
 
@@ -72,6 +74,16 @@ def check_precision(precision: object, form: object = None, where: str = "") -> 
 def float32_literal(v: float) -> str:
     """The shortest decimal that reads back as the binary32 nearest to *v*, as a C ``float`` literal (NAN for NaN).
 
+    Parameters
+    ----------
+    v : float
+        The value (any double; NaN and infinities allowed).
+
+    Returns
+    -------
+    str
+        The C literal (``0.9987318f``).
+
     Examples
     --------
     >>> float32_literal(0.9987317691819911), float32_literal(3.0), float32_literal(float("nan"))
@@ -91,6 +103,16 @@ def float32_literal(v: float) -> str:
 def delta_form(filt: DiscreteResidualFilter) -> DiscreteResidualFilter:
     """A copy of *filt* whose ``A`` is ``A - I`` (numeric and, for runtime parameters, symbolic and cancelled), for
     code that computes ``x + ((A - I) x + B z)``.  The copy remembers the filter it came from (its poles).
+
+    Parameters
+    ----------
+    filt : DiscreteResidualFilter
+        The realized residual filter.
+
+    Returns
+    -------
+    DiscreteResidualFilter
+        The copy with ``A - I`` in place of ``A``.
 
     Examples
     --------

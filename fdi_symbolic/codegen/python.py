@@ -260,6 +260,22 @@ def python_source(filt: DiscreteResidualFilter, name: str, precision: str = "dou
     In single precision it emulates the generated C exactly: every value is a numpy ``float32`` and every operation
     is the C code's, in its order (the module then needs numpy).
 
+    Parameters
+    ----------
+    filt : DiscreteResidualFilter
+        The realized residual filter.
+    name : str
+        The module's name (a safe C and Python identifier), written into its text.
+    precision : {"double", "single"}
+        The arithmetic of the code (default double).
+    form : {"direct", "delta", "compensated"}, optional
+        The realization computed (default: compensated in single, direct in double precision).
+
+    Returns
+    -------
+    str
+        The text of ``<name>.py``.
+
     Examples
     --------
     >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize

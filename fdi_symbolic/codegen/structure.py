@@ -113,6 +113,16 @@ def pole_rule(filt: DiscreteResidualFilter) -> str:
     manifest): a pole that follows the plant follows it at the design's nominal values, not at the values baked in
     or given at run time.
 
+    Parameters
+    ----------
+    filt : DiscreteResidualFilter
+        The realized residual filter.
+
+    Returns
+    -------
+    str
+        The sentence, one line.
+
     Examples
     --------
     >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
