@@ -9,7 +9,28 @@ from typing import Any
 
 def forward(old: str, homes: Mapping[str, str], default: str | None = None) -> Callable[[str], Any]:
     """A module ``__getattr__`` for the old module *old*: name -> the module that now owns it (*homes*, else
-    *default*), imported on first use; an unknown name fails with one line saying where names went."""
+    *default*), imported on first use; an unknown name fails with one line saying where names went.
+
+    Parameters
+    ----------
+    old : str
+        The old module's dotted name (``__name__`` of the forwarding module).
+    homes : mapping name -> module
+        The dotted name of the module that now owns each forwarded name.
+    default : str, optional
+        The module of every name not in *homes* (None: such names are unknown).
+
+    Returns
+    -------
+    callable
+        The ``__getattr__(name)`` to assign in the forwarding module.
+
+    Examples
+    --------
+    >>> get = forward("old.place", {"sqrt": "math"})
+    >>> get("sqrt")(4.0)
+    2.0
+    """
 
     def __getattr__(name: str) -> Any:
         home = homes.get(name, default)
