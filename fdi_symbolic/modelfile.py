@@ -404,12 +404,17 @@ def _check_design_table(tbl: Any, where: str) -> Mapping[str, Any]:
     return tbl
 
 
+def _check_sample_time(tbl: Mapping[str, Any], table: str, where: str) -> None:
+    """A table's ``Ts``: a number of seconds within :data:`TS_RANGE`."""
+    if "Ts" in tbl:
+        Ts = file_number(tbl["Ts"], f"{where}: [{table}] Ts")
+        if not TS_RANGE[0] <= Ts <= TS_RANGE[1]:
+            raise ModelError(f"{where}: [{table}] Ts = {tbl['Ts']!r} s is outside {TS_RANGE[0]:g} ... {TS_RANGE[1]:g} s")
+
+
 def _check_codegen_table(tbl: Any, where: str) -> Mapping[str, Any]:
     tbl = _check_table(tbl, "codegen", CODEGEN_KEYS, where)
-    if "Ts" in tbl:
-        Ts = file_number(tbl["Ts"], f"{where}: [codegen] Ts")
-        if not TS_RANGE[0] <= Ts <= TS_RANGE[1]:
-            raise ModelError(f"{where}: [codegen] Ts = {tbl['Ts']!r} s is outside {TS_RANGE[0]:g} ... {TS_RANGE[1]:g} s")
+    _check_sample_time(tbl, "codegen", where)
     if "method" in tbl and tbl["method"] not in ("tustin", "zoh"):
         raise ModelError(f"{where}: [codegen] method = {tbl['method']!r} must be \"tustin\" or \"zoh\"")
     if "runtime_parameters" in tbl and not isinstance(tbl["runtime_parameters"], bool):
@@ -424,10 +429,7 @@ def _check_codegen_table(tbl: Any, where: str) -> Mapping[str, Any]:
 
 def _check_runtime_table(tbl: Any, where: str) -> Mapping[str, Any]:
     tbl = _check_table(tbl, "runtime", RUNTIME_KEYS, where)
-    if "Ts" in tbl:
-        Ts = file_number(tbl["Ts"], f"{where}: [runtime] Ts")
-        if not TS_RANGE[0] <= Ts <= TS_RANGE[1]:
-            raise ModelError(f"{where}: [runtime] Ts = {tbl['Ts']!r} s is outside {TS_RANGE[0]:g} ... {TS_RANGE[1]:g} s")
+    _check_sample_time(tbl, "runtime", where)
     if "mask" in tbl:
         mask = file_number(tbl["mask"], f"{where}: [runtime] mask")
         if mask < 0:
