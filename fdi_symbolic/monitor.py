@@ -2,8 +2,9 @@
 
 :class:`ResidualMonitor` evaluates a :class:`~fdi_symbolic.realize.DiscreteResidualFilter` online
 (:meth:`~ResidualMonitor.step`, one sample) or offline (:meth:`~ResidualMonitor.run`, a whole record through the
-compiled C batch loop), turns residuals into binary flags ``|r_i| > theta_i`` after an initial mask (the paper
-masks 3 s), optionally debounces them (k of the last n samples), and matches the binary vector to the fault
+compiled C batch loop), turns residuals into binary flags ``|r_i| > theta_i`` after an initial mask (the
+seconds from the first sample during which no flag is raised while the filters settle: given, or the model file's
+``[runtime] mask``), optionally debounces them (k of the last n samples), and matches the binary vector to the fault
 signature: the isolated fault, ``"no fault"`` or ``"unknown"``.
 
 It reads any plant's data through the record protocol of :func:`~fdi_symbolic.records.filter_input` (a
@@ -54,6 +55,17 @@ __all__ = ["ResidualMonitor", "MonitorStep", "MonitorResult", "after_mask", "sum
 class MonitorStep:
     """One online sample: residuals, binary flags (eq. 10), the decision, and whether the sample was valid.
 
+    Parameters
+    ----------
+    residuals : tuple of float
+        The residuals ``r_i`` of the sample (NaN for a sample that was not filtered).
+    flags : tuple of int
+        The binary flags (0 or 1 per residual, after the mask and the debounce).
+    decision : str
+        The set-valued decision: a fault, faults joined by ``"|"``, ``"no fault"`` or ``"unknown"``.
+    valid : bool
+        Whether the sample was finite, in range and filtered (False: the filter state was left alone).
+
     Examples
     --------
     >>> MonitorStep((0.1, 2.0), (0, 1), "f_y1", True).decision
@@ -85,6 +97,52 @@ class MonitorResult:
     answer.  ``invalid_signals`` counts the non-finite samples of every signal that has any, and
     ``unbridged_samples`` the samples decided on them because the signals had been invalid for longer than the
     ``max_gap`` seconds the filters bridge (see :class:`ResidualMonitor`).
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        The record's time stamps (N,), seconds.
+    residuals : numpy.ndarray
+        The residuals (N x nr).
+    flags : numpy.ndarray
+        The binary flags (N x nr, int8) after the mask and the debounce.
+    decisions : numpy.ndarray
+        The decision of every sample (N, object array of str).
+    thresholds : numpy.ndarray
+        The thresholds ``theta_i`` (nr,).
+    detection_time : float or None
+        Seconds from the true fault onset to the first alarm; None without a fault onset or without an alarm.
+    detected_at : float or None
+        Time stamp (the record's own) of the first alarm (after the onset, for a labelled record); None when
+        nothing fired.
+    isolated : str
+        The verdict (see above).
+    false_alarm_count : int
+        Alarm onsets before the true fault (anywhere, for a fault-free or unlabelled record).
+    invalid_samples : int
+        Samples whose residuals are not finite.
+    record : object, optional
+        The record that was run (None for plain data).
+    residual_names : tuple of str, optional
+        The residuals' names, in order.
+    extra : dict, optional
+        Further per-sample arrays (``"decision_codes"``, and ``"upper_thresholds"`` and ``"states"`` with robust
+        thresholds).
+    candidates : frozenset of str, optional
+        The faults of the verdict (empty for ``"no fault"`` and ``"unknown"``).
+    isolation_time : float or None, optional
+        Seconds from the onset (or from the first alarm, without labels) until the decision first named the single
+        fault of the verdict; None otherwise.
+    first_decision : str or None, optional
+        The decision at the first alarm; None when nothing fired.
+    labelled : bool, optional
+        Whether the data carried fault labels (False: alarm onsets cannot be told false from the fault).
+    invalid_signals : dict, optional
+        Signal name -> number of its non-finite samples, for the signals that have any.
+    unbridged_samples : int, optional
+        Samples decided on invalid signals because their gap was longer than *max_gap*.
+    max_gap : float or None, optional
+        The seconds of non-finite samples the filters bridge (None when not set by a monitor).
 
     Examples
     --------
@@ -193,7 +251,8 @@ class ResidualMonitor:
     thresholds : float or sequence of float
         ``theta_i`` of eq. 10 (one per residual, or one for all); see :func:`~fdi_symbolic.thresholds.calibrate_thresholds`.
     mask : float, optional
-        Seconds from the start during which no flag is raised (the paper: 3 s).  Default: the model file's
+        Seconds from the first sample during which no flag is raised, so that the filters' start-up transient is
+        not taken for a fault (choose it at least the filter's settling time).  Default: the model file's
         ``[runtime] mask``; without one it must be given (the error says how long this filter takes to settle).
     signature : FaultSignature, optional
         Default: the design's signature.
@@ -870,6 +929,37 @@ def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.nda
     Delays are taken on *t* (and *onset* on the same axis); *times*, when given, are the record's own time stamps
     of the same samples, reported as ``res.t`` and ``res.detected_at`` (a monitor passes the time from the first
     sample as *t*, so that the delays do not depend on the magnitude of the stamps).
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Sample times (N,), seconds, on which the delays are taken.
+    R : numpy.ndarray
+        Residuals (N x nr).
+    flags : numpy.ndarray
+        Binary flags (N x nr).
+    decisions : numpy.ndarray
+        Decision per sample (N, str); every one but ``"no fault"`` is an alarm.
+    valid : numpy.ndarray
+        Whether each sample's residuals are finite (N, bool); the others are counted as invalid samples.
+    onset : float or None
+        The true fault onset on the axis of *t*; None for a record without a fault (every alarm is then counted).
+    thresholds : numpy.ndarray
+        The thresholds (nr,), copied into the result.
+    record : object, optional
+        The record, kept in the result.
+    names : tuple of str, optional
+        The residuals' names.
+    coded : (numpy.ndarray, list of str), optional
+        *decisions* already as integer codes into a list of distinct decisions (default: computed from
+        *decisions*).
+    times : numpy.ndarray, optional
+        The record's own time stamps of the same samples, reported as ``res.t`` and ``res.detected_at`` (default:
+        *t*).
+
+    Returns
+    -------
+    MonitorResult
 
     Examples
     --------
