@@ -109,6 +109,16 @@ def noise_gains(filt: DiscreteResidualFilter) -> np.ndarray:
     gain over a grid of that range (``SCHEDULE_GRID_POINTS`` per parameter, the ends included), so the noise
     thresholds built on it hold wherever the parameters are scheduled.
 
+    Parameters
+    ----------
+    filt : DiscreteResidualFilter
+        A numeric filter, or one whose runtime parameters have values or a declared range.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``nr x ny`` gains, in residual units per unit of sensor noise.
+
     Examples
     --------
     >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
@@ -168,6 +178,19 @@ def _sigma_vector(filt: DiscreteResidualFilter, sigma: Any) -> np.ndarray:
 def residual_noise_std(filt: DiscreteResidualFilter, sigma: Any) -> np.ndarray:
     """``std(r_i)`` for independent white sensor noise of standard deviations *sigma* (mapping or sequence).
 
+    Parameters
+    ----------
+    filt : DiscreteResidualFilter
+        The realized filter (see :func:`noise_gains`).
+    sigma : mapping or sequence of float
+        White-noise standard deviation per measured output, in the output's units (a mapping by output name, or
+        one number per output in the model's order); each >= 0.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``std(r_i)`` per residual (nr,).
+
     Examples
     --------
     >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
@@ -193,9 +216,11 @@ def noise_thresholds(filt: DiscreteResidualFilter, sigma: Any, false_alarms_per_
     Parameters
     ----------
     filt : DiscreteResidualFilter
+        The realized filter (numeric, or with runtime parameters over a declared range).
     sigma : mapping or sequence
         White-noise standard deviation per measured output.
     false_alarms_per_hour : float
+        The stated rate: expected false-alarm onsets per hour of running at the filter's Ts (> 0).
     allowance : array, optional
         ``nr x m`` standard deviations of further Gaussian terms each residual's test must stand (the noise a
         :class:`~fdi_symbolic.modelerror.ModelErrorBound` picks up from the measured outputs:
@@ -247,6 +272,18 @@ def estimate_noise(Y: Any, names: Sequence[str] | None = None) -> dict[str, floa
     ``sqrt(6) sigma``; steps and ramps of the signal cancel or show up as a few outliers, which the median ignores.
     Returns a dict when *names* are given.
 
+    Parameters
+    ----------
+    Y : array_like
+        Fault-free record, N x ny (N >= 10, finite), one column per sensor; a 1-D array is one sensor.
+    names : sequence of str, optional
+        One name per column; without names the result is an array.
+
+    Returns
+    -------
+    dict or numpy.ndarray
+        Noise standard deviation per sensor, in the column's units: ``{name: sigma}`` with *names*, else an array.
+
     Examples
     --------
     >>> rng = np.random.default_rng(0)
@@ -289,6 +326,20 @@ def minimal_detectable_faults(design: ResidualDesign, thresholds: Any,
     fault at steady state).  ``"detect"`` is the smallest over the residuals, ``"isolate"`` the size at which every
     residual of the fault's signature fires.
 
+    Parameters
+    ----------
+    design : ResidualDesign
+        The symbolic design whose ``Rf`` gives the steady-state gains.
+    thresholds : sequence of float
+        One positive threshold per residual, in residual units.
+    params : mapping, optional
+        Parameter values that replace the model's nominal ones (default: the nominal values).
+
+    Returns
+    -------
+    dict
+        ``{fault: {residual: size, "detect": size, "isolate": size}}``, sizes in the fault's units.
+
     Examples
     --------
     >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
@@ -325,6 +376,20 @@ def response_times(design: ResidualDesign, params: Mapping[str, float] | None = 
 
     A residual that sees a fault may still read zero until this time after the onset; the monitor uses it to keep
     such faults among the candidates.  Static responses give 0.
+
+    Parameters
+    ----------
+    design : ResidualDesign
+        The symbolic design whose ``Rf`` gives the step responses.
+    params : mapping, optional
+        Parameter values that replace the model's nominal ones (default: the nominal values).
+    level : float
+        Fraction of the final value within which a response counts as settled, in (0, 1) (default 0.95).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``nr x nf`` seconds (``inf`` for a response with a pole on the imaginary axis).
 
     Examples
     --------
@@ -483,8 +548,12 @@ def calibrate_thresholds(filter: DiscreteResidualFilter, records: Sequence[Any],
         Multiplies the statistic (>= 1 keeps the calibration records below threshold).
     quantile : float in (0, 1], optional
         Use this quantile of ``|r_i|`` instead of the maximum.
-    mask, z_offset
-        As for :class:`~fdi_symbolic.monitor.ResidualMonitor`.
+    mask : float, optional
+        Seconds from each record's first sample whose residuals are left out (while the filters settle).  Default:
+        the model file's ``[runtime] mask`` (see :func:`mask_of`).
+    z_offset : sequence of float, optional
+        Subtracted from ``z`` before filtering, one number per filter input.  Default: the model file's
+        ``[runtime] operating_point`` (see :func:`z_offset_of`).
     floor : float
         Smallest threshold.
     z_of : callable, optional
