@@ -119,7 +119,7 @@ class ModelErrorBound:
     design : ResidualDesign
         A design whose model declares parameter bounds (``model.declare_uncertainty`` or the model file).
     Ts : float
-        Sample time of the residual filter (realized with Tustin).
+        Sample time of the residual filter in seconds (realized with Tustin).
     params : mapping, optional
         Nominal values overriding the model's (the filter's design point).
     max_boxes : int
@@ -582,8 +582,13 @@ class ScheduledModelErrorBound:
         The fastest change (units per second) of each scheduled parameter the bound is claimed for (see above).
     memory : float, optional
         Seconds over which the scheduled values are remembered (default: the bound's filters' 0.1 % settling time).
-    max_boxes, plant, input_steps
-        As for :class:`ModelErrorBound`, at every grid point.
+    max_boxes : int
+        Sub-boxes for the interval enclosures at every grid point (as for :class:`ModelErrorBound`).
+    plant : {"tustin", "zoh"}
+        What the plant between samples is, at every grid point (as for :class:`ModelErrorBound`; default
+        ``"tustin"``).
+    input_steps : mapping input -> float, optional
+        With ``plant="zoh"``: the largest change of each input per sample (as for :class:`ModelErrorBound`).
 
     Attributes
     ----------
@@ -1085,6 +1090,21 @@ def steady_state_error_bound(design: ResidualDesign, u: Any,
     transients are not bounded here (:class:`ModelErrorBound` bounds them).  Plus the
     effect of the declared input offsets, ``max over the box |W(theta0, 0) G(theta, 0)| offsets``.
 
+    Parameters
+    ----------
+    design : ResidualDesign
+        A design whose model declares parameter bounds (``model.declare_uncertainty`` or the model file).
+    u : mapping input -> float, or sequence of float
+        The constant inputs (the operating point), in the inputs' units: a mapping by name (inputs left out are 0)
+        or one number per input in the model's order.
+    params : mapping, optional
+        Nominal values overriding the model's (the filter's design point).
+
+    Returns
+    -------
+    numpy.ndarray
+        The bound per residual (nr,), in residual units.
+
     Examples
     --------
     >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
@@ -1158,6 +1178,29 @@ class ModelErrorEnvelope:
     vertices' values), and many times faster.  It covers the transient after any input change and decays with the plant.
     ``offset`` is the steady effect of the declared input offsets; ``gain = c / (1 - rho)^order`` is the bound per
     unit constant input.
+
+    Parameters
+    ----------
+    design : ResidualDesign
+        A design whose model declares parameter bounds (``model.declare_uncertainty`` or the model file).
+    Ts : float
+        Sample time of the residual filter in seconds (the responses are discretized with Tustin at it).
+    params : mapping, optional
+        Nominal values overriding the model's (the filter's design point).
+    max_horizon : int
+        The most samples of each sampled impulse response (default 200000).
+    points : {"box", "vertices"}
+        Where the box is sampled: its vertices, a grid and Sobol points (``"box"``, the default), or the vertices
+        only (faster; enough where the response is monotone in each parameter).
+
+    Attributes
+    ----------
+    coef, rho, order : numpy.ndarray
+        ``nr x nu``: the dominating exponential ``c (k + 1)^(order - 1) rho^k`` of each envelope.
+    gain : numpy.ndarray
+        ``nr x nu``: the bound per unit constant input, ``coef / (1 - rho)^order``.
+    offset : numpy.ndarray
+        ``nr``: the steady effect of the declared input offsets.
 
     Examples
     --------

@@ -169,8 +169,10 @@ def named_vector(values: Any, names: list[str], what: str, kind: str, error: typ
         The values.
     names : list of str
         The names, in the order of the result.
-    what, kind : str
-        What the values are and what the names are, for the messages (``"noise level"``, ``"outputs"``).
+    what : str
+        What the values are, for the messages (e.g. ``"noise level"``).
+    kind : str
+        What the names are, for the messages (e.g. ``"outputs"``).
     error : type of Exception
         The error raised for bad values (the caller's error class).
     default : float, optional

@@ -71,6 +71,18 @@ def model_error_response(design: ResidualDesign, params: Mapping[str, float] | N
 
     The plant parameters stay symbols; the filter is at the nominal values (or *params*).
 
+    Parameters
+    ----------
+    design : ResidualDesign
+        The symbolic design (its ``W`` and its model's ``G``).
+    params : mapping, optional
+        Values of the filter's design point that replace the model's nominal ones (every parameter needs a value).
+
+    Returns
+    -------
+    sympy.Matrix
+        ``nr x nu`` rational functions of ``s`` and of the plant parameters.
+
     Examples
     --------
     >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
@@ -94,6 +106,7 @@ def sensitivities(design: ResidualDesign, parameters: Iterable[str] | None = Non
     Parameters
     ----------
     design : ResidualDesign
+        The symbolic design (its ``W`` and its model's ``G``).
     parameters : iterable of str, optional
         Which parameters (default: all of the model's).
     params : mapping, optional
@@ -121,6 +134,18 @@ def immune_parameters(design: ResidualDesign, params: Mapping[str, float] | None
     A residual is immune to parameter ``theta_k`` when ``W(theta0) G(theta)`` with every other parameter at its
     nominal value does not depend on ``theta_k`` at all: no error of that parameter alone, of any size, moves
     the fault-free residual.
+
+    Parameters
+    ----------
+    design : ResidualDesign
+        The symbolic design (its ``W`` and its model's ``G``).
+    params : mapping, optional
+        Nominal values overriding the model's (the filter's design point and the other parameters' values).
+
+    Returns
+    -------
+    dict
+        Residual name -> set of parameter names (every residual present, possibly with an empty set).
 
     Examples
     --------
