@@ -65,6 +65,18 @@ def _names(names: Any, what: str) -> tuple[str, ...]:
 def fill_labels(n: int, value: str = NO_FAULT_LABEL) -> np.ndarray:
     """An object array of *n* copies of *value* (``np.full`` is ten times slower for objects).
 
+    Parameters
+    ----------
+    n : int
+        Number of samples.
+    value : str
+        The label of every sample (default ``"no fault"``).
+
+    Returns
+    -------
+    numpy.ndarray
+        Object array of shape (n,).
+
     Examples
     --------
     >>> fill_labels(2).tolist()
@@ -92,6 +104,16 @@ def sample_time(t: Any) -> float | None:
     The span over the sample count holds at any magnitude of the stamps: at epoch seconds (``t0 = 1.7e9``) each
     stamp is rounded to 2.4e-7 s, which spoils a single difference (and the median of them) but not the span.
 
+    Parameters
+    ----------
+    t : array_like
+        Time stamps in seconds (not checked here: see :func:`check_time_stamps`).
+
+    Returns
+    -------
+    float or None
+        Seconds per sample; None for fewer than two stamps.
+
     Examples
     --------
     >>> t = 1.7e9 + np.arange(100001) * 0.001
@@ -112,6 +134,22 @@ def check_time_stamps(t: np.ndarray, where: str, first_line: int | None = None, 
     data on a uniform grid when that is what the user asks for.  The error names *where* the stamps come from and,
     with *first_line* (the file line of ``t[0]``), the line; else the sample index.  ``uniform=False`` checks
     finite and increasing only (the input of :meth:`Record.resampled`).
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Time stamps in seconds.
+    where : str
+        Where the stamps come from (a file name, ``"record"``), for the error message.
+    first_line : int, optional
+        The file line of ``t[0]``: errors then name the line (default: the sample index).
+    uniform : bool
+        Whether to require uniform sampling too (default True); False checks finite and strictly increasing only.
+
+    Returns
+    -------
+    float or None
+        The sample time (:func:`sample_time`); None for fewer than two stamps or with ``uniform=False``.
 
     Examples
     --------
@@ -157,6 +195,13 @@ def check_csv_time(t: np.ndarray, name: str) -> None:
     """Time stamps read from a CSV file must be finite, strictly increasing and uniform (the error names the line;
     see :func:`check_time_stamps`).
 
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Time stamps in seconds, the first from line 2 of the file (after the header).
+    name : str
+        The file's name, for the error message.
+
     Examples
     --------
     >>> check_csv_time(np.array([0.0, 0.5]), "r.csv")
@@ -178,6 +223,22 @@ def read_csv_columns(path: str | Path, columns: Sequence[str], label: str | None
     (8 bytes per numeric field and row, 8 per label) is estimated from the file's line count and checked against
     ``MAX_RECORD_ARRAY_BYTES`` before any value is read; the values are read column-wise by numpy's C reader
     (peak memory a small multiple of the arrays, not of the text), labels shared between equal rows.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The CSV file.
+    columns : sequence of str
+        The numeric columns to read, in the order of the result's columns.
+    label : str or None
+        The label column (default ``"fault_label"``); a file without it, or None, gives no labels.
+    header : sequence of str, optional
+        The exact header the file must have (default: any header holding every name of *columns* once).
+
+    Returns
+    -------
+    (numpy.ndarray, numpy.ndarray or None)
+        The ``(N, len(columns))`` float64 data, and the labels (object array of str) or None.
 
     Examples
     --------
@@ -284,6 +345,23 @@ def _locate_csv_error(path: str | Path, head: list[str], idx: list[int]) -> None
 class Record:
     """One run of a plant: ``t`` (N), outputs ``y`` (N x ny) and inputs ``u`` (N x nu), named, and the true fault
     label of every sample (``"no fault"`` or a fault name such as ``"f_h1"``; all ``"no fault"`` by default).
+
+    Parameters
+    ----------
+    t : array_like
+        Time stamps in seconds (N), finite, strictly increasing and uniform (:func:`check_time_stamps`).
+    y : array_like
+        Measured outputs, N x ny, in the signals' own units (NaN and inf allowed: a sensor gap is data).
+    u : array_like
+        Inputs, N x nu.
+    outputs : sequence of str
+        The outputs' names (identifiers), in the order of the columns of *y*.
+    inputs : sequence of str
+        The inputs' names (identifiers, none shared with *outputs*), in the order of the columns of *u*.
+    fault_labels : array_like of str, optional
+        The true fault label of every sample (N non-empty strings); None: all ``"no fault"``.
+    meta : dict, optional
+        Free-form notes about the record (e.g. ``"resampled"``, set by :meth:`resampled`); default empty.
 
     Examples
     --------
@@ -649,13 +727,36 @@ def signal_array(Z: Any, nz: int, names: list[str]) -> np.ndarray:
 
 
 def is_record(obj: Any) -> bool:
-    """Whether *obj* is a record of the protocol: a :class:`Record`, or an object with ``t`` and a method ``z``."""
+    """Whether *obj* is a record of the protocol: a :class:`Record`, or an object with ``t`` and a method ``z``.
+
+    Parameters
+    ----------
+    obj : object
+        Anything (a numpy array is never a record of the protocol).
+
+    Returns
+    -------
+    bool
+    """
     return isinstance(obj, Record) or (hasattr(obj, "t") and callable(getattr(obj, "z", None))
                                        and not isinstance(obj, np.ndarray))
 
 
 def record_signals(record: Any, names: Sequence[str]) -> Any:
-    """``record.z(names)``: the named signals of a record of the protocol, in the order of *names*."""
+    """``record.z(names)``: the named signals of a record of the protocol, in the order of *names*.
+
+    Parameters
+    ----------
+    record : Record or record of the protocol
+        Any object with a method ``z(names)``.
+    names : sequence of str
+        The signals to pick, in the order of the result's columns.
+
+    Returns
+    -------
+    array_like
+        What ``record.z`` returns, N x len(names).
+    """
     return record.z(list(names))
 
 
