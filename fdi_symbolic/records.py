@@ -737,6 +737,12 @@ def is_record(obj: Any) -> bool:
     Returns
     -------
     bool
+
+    Examples
+    --------
+    >>> rec = Record.from_array(np.zeros((2, 2)), Ts=0.5, outputs=["y"], inputs=["u"])
+    >>> is_record(rec), is_record(np.zeros((2, 2))), is_record({"y": [0.0], "u": [0.0]})
+    (True, False, False)
     """
     return isinstance(obj, Record) or (hasattr(obj, "t") and callable(getattr(obj, "z", None))
                                        and not isinstance(obj, np.ndarray))
@@ -756,6 +762,12 @@ def record_signals(record: Any, names: Sequence[str]) -> Any:
     -------
     array_like
         What ``record.z`` returns, N x len(names).
+
+    Examples
+    --------
+    >>> rec = Record.from_array(np.array([[1.0, 2.0]]), Ts=0.5, outputs=["y"], inputs=["u"])
+    >>> record_signals(rec, ["u", "y"]).tolist()
+    [[2.0, 1.0]]
     """
     return record.z(list(names))
 
