@@ -259,8 +259,9 @@ class ResidualMonitor:
     debounce : (k, n), optional
         A flag is raised when ``|r_i| > theta_i`` in at least k of the last n samples.
     z_offset : sequence of float, optional
-        Subtracted from ``z = [y; u]`` before filtering (an operating-point correction, e.g. the PWM that
-        balances Coulomb friction).  Default: the model file's ``[runtime] operating_point`` (0 for the others).
+        Subtracted from ``z = [y; u]`` before filtering, one number per filter input (an operating-point
+        correction: the signals' values at the point the model describes deviations from).  Default: the model
+        file's ``[runtime] operating_point`` (0 for the others).
     ranges : mapping name -> (min, max), optional
         Plausible range of each signal of ``z`` in its own units (default: the model's ``signal_ranges``, from the
         model file's ``[signals]`` table, else +-1e12).  A finite sample outside its range is not data but a
