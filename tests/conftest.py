@@ -3,7 +3,7 @@ from pathlib import Path
 import pytest
 import sympy as sp
 
-from fdi_symbolic import TransferMatrixModel
+from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
 
 
 def patched_model_file(folder: Path, base: Path, old: str, new: str) -> Path:
@@ -69,3 +69,41 @@ def vehicle_vx_file(folder: Path, codegen: bool = True) -> Path:
     p = Path(folder) / "vehicle_vx.toml"
     p.write_text(text)
     return p
+
+
+# The three tanks in a row as a model file with runtime parameters (the plant of several codegen, model-error
+# and envelope tests): G's entries over the common denominator THREE_TANK_D.
+THREE_TANK = """name = "threetank"
+inputs = ["q1", "q2"]
+outputs = ["h1", "h2", "h3"]
+[parameters.c13]
+value = 0.5
+positive = true
+[parameters.c32]
+value = 0.4
+positive = true
+[parameters.c20]
+value = 0.3
+positive = true
+[parameters.Ar]
+value = 1.5
+positive = true
+[transfer]
+G = [["(Ar^2*s^2 + Ar*c13*s + Ar*c20*s + 2*Ar*c32*s + c13*c20 + c13*c32 + c20*c32)/D", "c13*c32/D"],
+     ["c13*c32/D", "(Ar^2*s^2 + 2*Ar*c13*s + Ar*c32*s + c13*c32)/D"],
+     ["c13*(Ar*s + c20 + c32)/D", "c32*(Ar*s + c13)/D"]]
+[codegen]
+Ts = 0.01
+runtime_parameters = true
+"""
+THREE_TANK_D = "(Ar^3*s^3 + 2*Ar^2*c13*s^2 + Ar^2*c20*s^2 + 2*Ar^2*c32*s^2 + 2*Ar*c13*c20*s + 3*Ar*c13*c32*s + " \
+               "Ar*c20*c32*s + c13*c20*c32)"
+
+
+SERVO = Path(__file__).resolve().parent.parent / "models" / "servo.toml"
+
+
+@pytest.fixture(scope="module")
+def servo_filter():
+    m = TransferMatrixModel.from_file(SERVO)
+    return realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=1e-3)

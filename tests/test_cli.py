@@ -1,12 +1,18 @@
 """The command-line interface."""
 
+from __future__ import annotations
+
 import json
 import subprocess
 import sys
+import time
+from pathlib import Path
 
 import pytest
 
 from fdi_symbolic.cli import main
+from tests.conftest import patched_model_file
+from tests.test_files import _fifo
 
 
 def test_design_text(capsys):
@@ -231,3 +237,125 @@ def test_cli_has_no_servo_constants():
     consts = {n.value for f in funcs for n in ast.walk(f) if isinstance(n, ast.Constant) and isinstance(n.value, float)}
     assert not consts & {0.001, 3.0}
     assert cli._servo_runtime() == (0.001, 3.0)
+
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+SERVO = ROOT / "models" / "servo.toml"
+
+
+def _model_with(tmp_path: Path, old: str, new: str) -> str:
+    return str(patched_model_file(tmp_path, SERVO, old, new))
+
+
+CLI_ROWS = [
+    # (argv builder, text expected in the one line)
+    (lambda d: ["design", str(d)], "not a regular file"),
+    (lambda d: ["design", "/dev/zero"], "character device"),
+    (lambda d: ["design", str(d / "nope.toml")], "not found"),
+    (lambda d: ["design", _model_with(d, "K1/(T1*s + 1)", "1/(s*(s+1)-s^2-s)")], "division by zero"),
+    (lambda d: ["design", _model_with(d, "K1/(T1*s + 1)", "K1/(T1*s + 1)^99999")], "exponent"),
+    (lambda d: ["design", _model_with(d, "K1/(T1*s + 1)", "1e99999999/(T1*s+1)")], "too large"),
+    (lambda d: ["design", _model_with(d, "K1/(T1*s + 1)", "(" * 100 + "s" + ")" * 100)], "nested deeper"),
+    (lambda d: ["design", _model_with(d, "K1/(T1*s + 1)", "nan")], "not a finite number"),
+    (lambda d: ["design", _model_with(d, "K1/(T1*s + 1)", "\u0663/(T1*s+1)")], "unexpected character"),
+    (lambda d: ["design", _model_with(d, "inputs = [\"u\"]", "inputs = 5")], "must be a list of names"),
+    (lambda d: ["design", _model_with(d, "[transfer]", "[transfer")], "not valid TOML"),
+    (lambda d: ["design", _model_with(d, "Ts = 0.001", "Ts = 'abc'")], "must be a number"),
+    (lambda d: ["design", str(SERVO), "--poles", "abc"], "--poles"),
+    (lambda d: ["design", str(SERVO), "--normalize", "none", "--poles", "1"], "stable"),
+    (lambda d: ["design", str(SERVO), "--normalize", "none", "--poles", "nan"], "finite"),
+    (lambda d: ["design", str(SERVO), "--normalize", "none", "--poles=-1e300"], "outside 1e-06 ... 1e+08 rad/s"),
+    (lambda d: ["design", str(SERVO), "--normalize", "none", "--poles=-1e-300"], "outside 1e-06 ... 1e+08 rad/s"),
+    (lambda d: ["design", _model_with(d, "normalize = \"paper\"", "poles = [-1e300]")], "rad/s"),
+    (lambda d: ["design", _model_with(d, "outputs = [\"y1\", \"y2\"]", "outputs = [\"y1\", \"nan\"]")], "reserved"),
+    (lambda d: ["design", _model_with(d, "[parameters.K1]", "[parameters.Inf]")], "reserved"),
+    (lambda d: ["design", _model_with(d, "G = [[\"K1/(T1*s + 1)\"], [\"K2/(T2*s + 1)\"]]", "G = \"K1\"")], "list of rows"),
+    (lambda d: ["design", _model_with(d, "G = [[\"K1/(T1*s + 1)\"], [\"K2/(T2*s + 1)\"]]", "G = [[{a=1}], [\"K2\"]]")],
+     "expected a string"),
+    (lambda d: ["design", _model_with(d, "laplace = \"s\"", "laplace = [\"s\"]")], "must be a string"),
+    (lambda d: ["design"], "required"),
+    (lambda d: ["desing", str(SERVO)], "invalid choice"),
+    (lambda d: ["codegen", str(SERVO), "--Ts", "abc"], "--Ts"),
+    (lambda d: ["codegen", str(SERVO), "--Ts", "1e-300"], "--Ts"),
+    (lambda d: ["codegen", str(SERVO), "--Ts", "inf"], "--Ts"),
+    (lambda d: ["codegen", str(SERVO), "--name", "math", "--out", str(d / "o")], "shadow"),
+    (lambda d: ["codegen", str(SERVO), "--name", "my name", "--out", str(d / "o")], "safe identifier"),
+    (lambda d: ["codegen", str(SERVO), "--langs", "fortran", "--out", str(d / "o")], "--langs"),
+    (lambda d: ["codegen", str(SERVO), "--out", str(SERVO)], "not a folder"),
+    (lambda d: ["codegen", str(SERVO), "--method", "euler"], "invalid choice"),
+    (lambda d: ["codegen-all", str(d / "none"), str(d / "o")], "not a folder"),
+    (lambda d: ["codegen-all", str(d), str(d / "o")], "no model files"),
+    (lambda d: ["compare", "--workers", "-1"], "--workers"),
+    (lambda d: ["compare", "--runs", "0"], "--runs"),
+    (lambda d: ["compare", "--duration", "inf"], "--duration"),
+    (lambda d: ["compare", "--duration", "2"], "--duration"),
+    (lambda d: ["compare", "--seed", "-1"], "--seed"),
+    (lambda d: ["compare", "--runs", "1", "--duration", "30", "--scheduler", "localhost", "--out", str(d / "o")],
+     "tcp://host:port"),
+    (lambda d: ["demo", "--seed", "x"], "--seed"),
+    (lambda d: ["compare", "--evaluations", "fast", "--out", str(d / "o")], "--evaluations"),
+    (lambda d: ["compare", "--scenarios", "all"], "invalid choice"),
+]
+
+
+def test_codegen_all_refuses_two_models_with_one_name(tmp_path, capsys):
+    models = tmp_path / "models"
+    models.mkdir()
+    text = SERVO.read_text()
+    (models / "a.toml").write_text(text)
+    (models / "b.toml").write_text(text.replace("T1 s + 1", "T1 s+1"))
+    assert main(["codegen-all", str(models), str(tmp_path / "gen")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "both have name = 'servo'" in err
+    assert not (tmp_path / "gen").exists()
+
+
+@pytest.mark.parametrize("cmd", [["demo"], ["compare", "--runs", "1", "--duration", "4"]])
+def test_demo_and_compare_check_out_first(tmp_path, capsys, cmd):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    t = time.perf_counter()
+    assert main([*cmd, "--out", str(blocker)]) == 2
+    assert time.perf_counter() - t < 5.0         # refused before any simulation
+    err = capsys.readouterr().err
+    assert err.startswith("fdi-symbolic: error:") and "not a folder" in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("row", range(len(CLI_ROWS)))
+def test_cli_walk_one_line_errors(tmp_path, capsys, row):
+    build, expect = CLI_ROWS[row]
+    status = main(build(tmp_path))
+    captured = capsys.readouterr()
+    err = captured.err
+    assert status == 2, err
+    assert err.startswith("fdi-symbolic: error: ") and err.count("\n") == 1, err
+    assert expect in err, err
+    assert "Traceback" not in err + captured.out
+
+
+def test_cli_fifo_model_does_not_block(tmp_path):
+    fifo = _fifo(tmp_path)
+    proc = subprocess.run([sys.executable, "-m", "fdi_symbolic.cli", "design", str(fifo)], capture_output=True,
+                          text=True, timeout=60, cwd=ROOT)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "FIFO" in proc.stderr
+
+
+def test_cli_poles_with_a_leading_minus(capsys):
+    from fdi_symbolic.cli import main
+
+    assert main(["design", "models/servo.toml", "--normalize", "none", "--poles", "-5,-5"]) == 0
+    assert "s + 5" in capsys.readouterr().out
+
+
+
+def test_codegen_takes_the_design_options(tmp_path, capsys):
+    import json
+
+    from fdi_symbolic.cli import main
+
+    assert main(["codegen", "models/servo.toml", "--normalize", "none", "--poles", "-5", "--out",
+                 str(tmp_path / "g"), "--langs", "python"]) == 0
+    info = json.loads((tmp_path / "g" / "manifest.json").read_text())
+    assert info["normalize"] is None and any("s + 5" in e for e in info["residual_equations"])

@@ -1,10 +1,13 @@
 """Generated code: C compiled with the system compiler, the standalone Python module, atomic emission."""
 
+from __future__ import annotations
+
 import ctypes
 import importlib.util
 import os
 import shutil
 import subprocess
+import time
 from pathlib import Path
 
 import casadi as ca
@@ -15,12 +18,15 @@ import scipy.signal as sig
 
 from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
 from fdi_symbolic.cli import main
-from fdi_symbolic.codegen import emit, safe_name
-from fdi_symbolic.errors import CodegenError
+from fdi_symbolic.codegen import CompiledFilter, emit, safe_name
+from fdi_symbolic.codegen.names import _identifiers
+from fdi_symbolic.errors import CodegenError, StabilityWarning
+from tests.conftest import THREE_TANK, THREE_TANK_D
 
 ROOT = Path(__file__).resolve().parent.parent
 CC = shutil.which("cc") or shutil.which("gcc")
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler")
+needs_plain_cc = pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler named cc")  # tests that run cc itself
 DISTINCT = {"K1": 300.0, "T1": 0.5, "K2": 310.0, "T2": 0.6}
 
 
@@ -752,3 +758,191 @@ def test_old_codegen_import_paths_forward_to_the_package():
         old_precision.nothing  # noqa: B018
     with pytest.raises(AttributeError, match="has no attribute 'nothing'"):
         cg.nothing  # noqa: B018
+
+
+SERVO = ROOT / "models" / "servo.toml"
+
+
+
+
+
+
+AWKWARD = ["int", "NULL", "lambda", "double", "class", "HUGE_VAL", "EOF", "errno", "EDOM", "M_PI", "SERVO_NX", "isfinite",
+           "match", "c0", "inf_", "None_", "I"]
+
+
+
+def _p(a: np.ndarray):
+    return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+
+
+
+def _compile(folder: Path, name: str):
+    lib = folder / f"lib{name}.so"
+    subprocess.run(["cc", "-O1", "-std=c99", "-shared", "-fPIC", str(folder / f"{name}.c"), "-o", str(lib), "-lm"],
+                   check=True, capture_output=True)
+    dll = ctypes.CDLL(str(lib))
+    P = ctypes.POINTER(ctypes.c_double)
+    for fn in ("run",):
+        f = dll[f"{name}_{fn}"]
+        f.argtypes = [P, P, ctypes.c_long, P, P]
+        f.restype = ctypes.c_int
+    try:
+        f = dll[f"{name}_coefficients"]
+        f.argtypes = [P, P]
+        f.restype = ctypes.c_int
+    except AttributeError:
+        pass
+    return dll
+
+
+
+def _load(path: Path):
+    spec = importlib.util.spec_from_file_location(f"gen_{path.stem}_{abs(hash(str(path)))}", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+
+@needs_plain_cc
+def test_three_tank_runtime_parameter_codegen_is_fast_and_correct(tmp_path):
+    """The three-tank plant (h1, h2, h3 from pump flows q1, q2) with runtime parameters: under a minute, and the
+    generated C equals the filter realized with the values baked in."""
+    path = tmp_path / "threetank.toml"
+    path.write_text(THREE_TANK.replace("/D", "/" + THREE_TANK_D))
+    t = time.perf_counter()
+    assert main(["codegen", str(path), "--out", str(tmp_path / "gen")]) == 0
+    assert time.perf_counter() - t < 60.0
+    m = TransferMatrixModel.from_file(path)
+    d = design_structured_residuals(m, scaling="dc")          # the CLI's default scaling
+    ref = realize(d, params=m.nominal, Ts=0.01)
+    lib = _compile(tmp_path / "gen", "threetank")
+    rng = np.random.default_rng(3)
+    Z = np.ascontiguousarray(rng.normal(size=(3000, 5)))
+    nx = int(open(tmp_path / "gen" / "threetank.h").read().split("#define THREETANK_NX ")[1].split()[0])
+    x, R = np.zeros(nx), np.empty((3000, ref.nr))
+    assert lib.threetank_run(_p(x), _p(Z), 3000, None, _p(R)) == 0
+    expect = ref.simulate(Z)
+    assert np.allclose(R, expect, rtol=1e-8, atol=1e-8 * np.abs(expect).max())
+
+
+
+@needs_plain_cc
+@pytest.mark.parametrize("runtime", [False, True])
+@pytest.mark.parametrize("chunk", range(5))
+def test_awkward_parameter_names_compile_and_import(tmp_path, runtime, chunk):
+    names = AWKWARD[4 * chunk: 4 * chunk + 4]
+    terms = " + ".join(f"{n}" for n in names)
+    m = TransferMatrixModel.from_strings([[f"({terms})/(s + 2)"], ["1/(s + 3)"]], name="servo",
+                                         params={n: 1.0 + k for k, n in enumerate(names)})
+    filt = realize(design_structured_residuals(m), params=None if runtime else m.nominal, Ts=0.01)
+    out = tmp_path / "g"
+    emit(filt, out, "awk")
+    subprocess.run(["cc", "-std=c99", "-Wall", "-Werror", "-c", str(out / "awk.c"), "-o", str(tmp_path / "a.o")],
+                   check=True, capture_output=True)
+    subprocess.run(["c++", "-fsyntax-only", "-x", "c++", str(out / "awk.h")], check=True, capture_output=True) \
+        if shutil.which("c++") else None
+    mod = _load(out / "awk.py")
+    f = mod.ResidualFilter()
+    assert len(f.step([0.0] * filt.nz)) == filt.nr
+
+
+
+def test_identifiers_are_unique_and_safe():
+    ids = _identifiers(["int", "int_", "lambda", "K1", "NAN"])
+    assert len(set(ids.values())) == 5 and ids["K1"] == "K1" and ids["int"] != "int" and ids["int_"] != ids["int"]
+
+
+
+@pytest.mark.parametrize("name", ["math", "stdio", "string", "os", "json", "Math", "time", "class", "template",
+                                  "NAN", "casadi"])
+def test_names_that_shadow_headers_or_modules(servo_filter, tmp_path, name):
+    with pytest.raises(CodegenError, match="shadow|reserved|safe identifier"):
+        emit(servo_filter, tmp_path, name)
+    assert list(tmp_path.iterdir()) == []
+    assert safe_name("servo_math") == "servo_math"
+
+
+
+@needs_plain_cc
+def test_runtime_parameter_without_value_builds(tmp_path):
+    m = TransferMatrixModel.from_strings([["K/(s + 2)"], ["1/(s + 3)"]], params={})
+    filt = realize(design_structured_residuals(m), params=None, Ts=0.01)
+    emit(filt, tmp_path, "noval")
+    assert "{ (double)NAN }" in (tmp_path / "noval.h").read_text()
+    lib = _compile(tmp_path, "noval")
+    c = np.zeros(64)
+    assert lib.noval_coefficients(None, _p(c)) == 2                  # no default value: not finite
+    assert lib.noval_coefficients(_p(np.array([2.0])), _p(c)) == 0
+
+
+
+@needs_plain_cc
+def test_runtime_parameters_checked_for_sign_and_stability(tmp_path):
+    """Servo with T1 = T2 = -0.001: refused (declared positive, code 3).  A plant whose parameters are not declared
+    positive but make the filter unstable: code 4 from the Schur-Cohn-Jury test, ValueError in Python."""
+    m = TransferMatrixModel.from_file(SERVO)
+    filt = realize(design_structured_residuals(m, normalize="paper"), params=None, Ts=1e-3)
+    emit(filt, tmp_path / "a", "srv")
+    lib = _compile(tmp_path / "a", "srv")
+    c = np.zeros(64)
+    order = list(filt.runtime_parameters)
+    good = {"K1": 3209.7, "K2": 3209.7, "T1": 0.788, "T2": 0.788}
+    bad = {**good, "T1": -0.001, "T2": -0.001}
+    assert lib.srv_coefficients(_p(np.array([good[k] for k in order])), _p(c)) == 0
+    assert lib.srv_coefficients(_p(np.array([bad[k] for k in order])), _p(c)) == 3
+    mod = _load(tmp_path / "a" / "srv.py")
+    with pytest.raises(ValueError, match="declared positive"):
+        mod.ResidualFilter(bad)
+    # the same plant with a parameter of free sign in the pole: a = -2 makes s - 2 the "stable" pole
+    m2 = TransferMatrixModel.from_strings([["1/(s + a)"], ["2/(s + 3)"]], params={"a": 1.0})
+    with pytest.warns(StabilityWarning, match="cannot prove"):
+        f2 = realize(design_structured_residuals(m2, normalize="paper"), params=None, Ts=0.01)
+    emit(f2, tmp_path / "b", "freea")
+    lib2 = _compile(tmp_path / "b", "freea")
+    assert lib2.freea_coefficients(_p(np.array([1.0])), _p(c)) == 0
+    assert lib2.freea_coefficients(_p(np.array([-2.0])), _p(c)) == 4
+    Z = np.ascontiguousarray(np.ones((50, f2.nz)))
+    x, R = np.zeros(f2.nx), np.empty((50, f2.nr))
+    assert lib2.freea_run(_p(x), _p(Z), 50, _p(np.array([-2.0])), _p(R)) == 50 and np.isnan(R).all()
+    mod2 = _load(tmp_path / "b" / "freea.py")
+    with pytest.raises(ValueError, match="unstable"):
+        mod2.ResidualFilter({"a": -2.0})
+
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_schur_test_agrees_with_roots(tmp_path, seed):
+    from fdi_symbolic.codegen.python import _PY_SCHUR
+
+    ns: dict = {}
+    exec(_PY_SCHUR, ns)  # the function the generated modules carry
+    rng = np.random.default_rng(seed)
+    for _ in range(200):
+        n = int(rng.integers(1, 7))
+        roots = rng.uniform(0.3, 1.2, n) * np.exp(1j * rng.uniform(0, np.pi, n))
+        poly = np.real(np.poly(np.concatenate([roots, roots.conj()])))[1:]
+        expect = bool(np.all(np.abs(np.roots(np.concatenate([[1.0], poly]))) < 1))
+        assert ns["schur_stable"](list(poly)) == expect
+
+
+
+@needs_plain_cc
+def test_compiled_filter_cache_is_verified(servo_filter, tmp_path, monkeypatch):
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("FDI_SYMBOLIC_CACHE", str(cache))
+    CompiledFilter(servo_filter, name="vf")
+    assert (os.stat(cache).st_mode & 0o777) == 0o700
+    libs = list(cache.glob("libvf_*.so"))
+    assert len(libs) == 1 and libs[0].with_suffix(".so.sha256").exists()
+    planted = cache / "planted"
+    planted.write_bytes(b"\x7fELF not the library we built")
+    os.replace(planted, libs[0])                                   # a planted file of the right name (new inode)
+    cf = CompiledFilter(servo_filter, name="vf")                   # rebuilt, not loaded
+    assert libs[0].read_bytes()[:4] == b"\x7fELF" and b"not the library" not in libs[0].read_bytes()
+    assert cf.backend == "c" and cf.run(np.zeros((3, 3))).shape == (3, 3)
+    cache.chmod(0o777)                                             # opened to others: its mode is left alone,
+    CompiledFilter(servo_filter, name="vf")                        # the libraries go to a private subfolder
+    assert (os.stat(cache).st_mode & 0o777) == 0o777
+    assert (os.stat(cache / f"fdi-symbolic-{os.getuid()}").st_mode & 0o777) == 0o700

@@ -8,6 +8,7 @@ be blind to), and a minimal polynomial basis of that space gives filters of leas
 from __future__ import annotations
 
 import itertools
+import time
 import warnings
 
 import numpy as np
@@ -159,101 +160,6 @@ def test_bad_fault_columns_name_the_fault(column, match):
 
 
 # ---------------------------------------------------------------------------------- state-space models
-def test_from_statespace_symbolic_is_exact():
-    K, T = sp.symbols("K T", positive=True)
-    m = TransferMatrixModel.from_statespace([[-1 / T]], [[K / T]], [[1], [2]])
-    assert sp.simplify(m.G[0, 0] - K / (T * m.s + 1)) == 0 and sp.simplify(m.G[1, 0] - 2 * K / (T * m.s + 1)) == 0
-    assert m.parameters == (K, T)
-
-
-def test_from_statespace_descriptor_with_an_algebraic_state():
-    """E = diag(1, 0): x2 = u is algebraic, so y = x1 + x2 has a feedthrough: G = 1/(s+1) + 1 = (s+2)/(s+1)."""
-    m = TransferMatrixModel.from_statespace([[-1, 0], [0, -1]], [[1], [1]], [[1, 1]], E=[[1, 0], [0, 0]])
-    assert sp.simplify(m.G[0, 0] - (m.s + 2) / (m.s + 1)) == 0
-
-
-def test_from_statespace_disturbance_input():
-    m = TransferMatrixModel.from_statespace([[-2]], [[1]], [[1], [1]], Bd=[[3]], Dd=[[0], [1]])
-    assert sp.simplify(m.Gd[0, 0] - 3 / (m.s + 2)) == 0 and sp.simplify(m.Gd[1, 0] - (3 / (m.s + 2) + 1)) == 0
-
-
-def test_from_control_statespace_is_exact_and_keeps_names():
-    """A 3-state, 2x2 plant with decimal coefficients: through floating-point ss2tf the transfer functions carry
-    round-off that the design reads as structure (orders 3, 3, 5, 5); the exact conversion gives 3, 3, 2, 2."""
-    import control
-
-    A = np.array([[-0.3, 1.7, 0], [0, -1.1, 0.4], [0.2, 0, -2.3]])
-    B = np.array([[1.0, 0], [0, 0.5], [0.3, 1]])
-    C = np.array([[1.0, 0, 0], [0, 1, 1]])
-    sys = control.ss(A, B, C, np.zeros((2, 2)), inputs=["q1", "q2"], outputs=["h1", "h2"], name="tank")
-    m = TransferMatrixModel.from_control(sys)
-    assert m.name == "tank" and m.outputs == ("h1", "h2") and m.inputs == ("q1", "q2")
-    G = (sp.Matrix(C) * (m.s * sp.eye(3) - sp.Matrix(A).applyfunc(sp.nsimplify)).inv()
-         * sp.Matrix(B).applyfunc(sp.nsimplify))
-    assert all(sp.simplify(a - sp.nsimplify(b)) == 0 for a, b in zip(m.G, G.applyfunc(sp.nsimplify)))
-    assert design_structured_residuals(m).orders == (3, 3, 2, 2)
-
-
-def test_from_control_transfer_function_cleans_roundoff():
-    """Issue 12 point 4: the same plant through floating-point ss2tf.  Taken as it is (tol=None) the round-off is
-    structure: orders 3, 3, 5, 5 above the McMillan degree 3, and a StructureWarning says so.  Cleaned (the default
-    tol = 1e-9: tiny coefficients dropped, near pole/zero pairs cancelled, coefficients the simplest rationals within
-    tol) the model is exactly C (sI - A)^-1 B again, the orders are 3, 3, 2, 2 and the names are kept."""
-    import warnings
-
-    import control
-
-    from fdi_symbolic.errors import StructureWarning
-
-    A = np.array([[-0.3, 1.7, 0], [0, -1.1, 0.4], [0.2, 0, -2.3]])
-    B = np.array([[1.0, 0], [0, 0.5], [0.3, 1]])
-    C = np.array([[1.0, 0, 0], [0, 1, 1]])
-    tf = control.ss2tf(control.ss(A, B, C, np.zeros((2, 2))))
-    tf = control.tf(tf.num, tf.den, inputs=["q1", "q2"], outputs=["h1", "h2"], name="tank")
-    raw = TransferMatrixModel.from_control(tf, tol=None)
-    assert raw.meta["mcmillan_degree"] == 3
-    with pytest.warns(StructureWarning, match="above the plant's McMillan degree 3"):
-        assert max(design_structured_residuals(raw).orders) > 3
-    m = TransferMatrixModel.from_control(tf)
-    assert m.name == "tank" and m.outputs == ("h1", "h2") and m.inputs == ("q1", "q2")
-    G = (sp.Matrix(C) * (m.s * sp.eye(3) - sp.Matrix(A).applyfunc(sp.nsimplify)).inv()
-         * sp.Matrix(B).applyfunc(sp.nsimplify))
-    assert all(sp.simplify(a - b) == 0 for a, b in zip(m.G, G))
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", StructureWarning)
-        assert design_structured_residuals(m).orders == (3, 3, 2, 2)
-
-
-def test_roundoff_cleaning_cancels_near_pole_zero_pairs():
-    from fdi_symbolic.errors import ModelError
-    from fdi_symbolic.roundoff import clean_transfer_matrix, mcmillan_degree
-
-    # (s + 1.0000000001)(s + 3) / ((s + 1)(s + 2)(s + 3)): both pairs cancel, 1/(s + 2) is left
-    num, den = np.poly([-1.0000000001, -3.0]), np.poly([-1.0, -2.0, -3.0])
-    n, d, changed = clean_transfer_matrix([[(num, den)]])[0][0]
-    assert (n, d, changed) == ([1], [1, 2], True)
-    n, d, changed = clean_transfer_matrix([[(np.array([1.0, 1.1]), np.array([1.0, 3.0, 2.0]))]])[0][0]
-    assert not changed and d == [1, 3, 2]              # a zero at -1.1 is not a pole at -1
-    assert mcmillan_degree([[(num, den)]]) == 1
-    with pytest.raises(ModelError, match="tol must be"):
-        clean_transfer_matrix([[(num, den)]], tol=0.5)
-
-
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(A=[[1, 2]], B=[[1]], C=[[1]]), "A must be square"),
-    (dict(A=[[0]], B=[[1], [2]], C=[[1]]), "B has 2 rows, expected 1"),
-    (dict(A=[[0]], B=[[1]], C=[[1, 2]]), "C has 2 columns, expected 1"),
-    (dict(A=[[0]], B=[[1]], C=[[1]], D=[[1, 2]]), r"D has shape \(1, 2\), expected \(1, 1\)"),
-    (dict(A=[[0]], B=[[1]], C=[[1]], E=[[0]]), "pencil s E - A is singular"),
-    (dict(A=[[float("nan")]], B=[[1]], C=[[1]]), r"A\[0,0\]: non-finite"),
-    (dict(A=[["x"]], B=[[1]], C=[[1]]), r"A\[0,0\]: expected a number or a sympy expression"),
-    (dict(A=[[1, 0], [0, 1]], B=[[0], [1]], C=[[1, 0]], E=[[0, 1], [0, 0]]), "improper"),    # G = -s
-])
-def test_from_statespace_bad_input(kwargs, match):
-    from fdi_symbolic.errors import ModelError
-
-    with pytest.raises(ModelError, match=match):
-        TransferMatrixModel.from_statespace(**kwargs)
 
 
 # ------------------------------------------------------------------- strong detectability at a frequency
@@ -302,20 +208,6 @@ def test_model_without_inputs_triplex_level_sensors(tmp_path):
     Y[50:, 1] = 1.0
     mon = ResidualMonitor(f, [0.1, 0.1, 0.1], mask=0.0)
     assert mon.run(Y).isolated == "f_h2" and mon.step([0.0, 0.0, 0.0], []).decision == "no fault"
-
-
-def test_model_file_without_inputs(tmp_path):
-    from fdi_symbolic.errors import ModelError
-
-    path = tmp_path / "level.toml"
-    path.write_text('name = "level"\ninputs = []\noutputs = ["h1", "h2", "h3"]\n[transfer]\nG = [[], [], []]\n'
-                    'Gd = [["1/(s+2)"], ["1/(s+2)"], ["2/(s+2)"]]\n')
-    m = TransferMatrixModel.from_file(path)
-    assert m.nu == 0 and m.G.shape == (3, 0)
-    d = design_structured_residuals(m, structure=[[0, 1, 1], [1, 0, 1], [1, 1, 0]])
-    assert d.Q.tolist() == [[0, 1, sp.Rational(-1, 2)], [1, 0, sp.Rational(-1, 2)], [1, -1, 0]]  # dc-scaled rows
-    with pytest.raises(ModelError, match="must say so with inputs=\\[\\]"):
-        TransferMatrixModel(sp.zeros(3, 0))
 
 
 # ------------------------------------------------------------------------------ Varga's book examples
@@ -370,7 +262,7 @@ def test_generated_filter_is_the_least_order_one(tmp_path):
     the three-tank default design (orders 3, 3, 3, 1, 1 before this issue) realizes in at most 2+2+1+1+1 states."""
     from fdi_symbolic import realize
     from fdi_symbolic.codegen import emit
-    from tests.test_hardening import THREE_TANK, THREE_TANK_D
+    from tests.conftest import THREE_TANK, THREE_TANK_D
 
     m = TransferMatrixModel(sp.Matrix([[1 / ((s + 1) * (s + 2))], [2 / ((s + 1) * (s + 2))]]))
     f = realize(design_structured_residuals(m, faults=["f_y1"], structure=[[1]]), Ts=0.01)
@@ -411,13 +303,6 @@ def test_residual_generator_and_filter_as_python_control_systems():
     assert y[-1] == pytest.approx(float(control.dcgain(Q)[0, 2]), rel=1e-2)
 
 
-def test_cli_poles_with_a_leading_minus(capsys):
-    from fdi_symbolic.cli import main
-
-    assert main(["design", "models/servo.toml", "--normalize", "none", "--poles", "-5,-5"]) == 0
-    assert "s + 5" in capsys.readouterr().out
-
-
 def test_design_summary_names_blind_sets_duplicates_and_indistinguishable_faults(tmp_path, capsys):
     """A leak that enters exactly like the y1 sensor fault: the residual blind to it is r1 again, and the two
     faults cannot be told apart; the summary (repr and CLI) says so instead of only 'isolability: none'."""
@@ -438,7 +323,7 @@ def test_design_summary_names_blind_sets_duplicates_and_indistinguishable_faults
 def test_long_equations_are_summarized_and_latex_has_a_signature_table(tmp_path, capsys, monkeypatch):
     import fdi_symbolic.design as design_module
     from fdi_symbolic.cli import main
-    from tests.test_hardening import THREE_TANK, THREE_TANK_D
+    from tests.conftest import THREE_TANK, THREE_TANK_D
 
     monkeypatch.setattr(design_module, "_MAX_EQUATION_CHARS", 500)     # the tanks' r4, r5 are about 590 long
 
@@ -457,7 +342,7 @@ def test_default_poles_follow_the_plant_and_far_poles_warn(tmp_path):
     plant's slowest stable pole (0.0454 rad/s) instead of s = -1, said in pole_note; poles far from the plant's
     time scale give a TimeScaleWarning.  A symbolic model without values keeps s = -1 (and says why)."""
     from fdi_symbolic.errors import TimeScaleWarning
-    from tests.test_hardening import THREE_TANK, THREE_TANK_D
+    from tests.conftest import THREE_TANK, THREE_TANK_D
 
     path = tmp_path / "tanks.toml"
     path.write_text(THREE_TANK.replace("/D", "/" + THREE_TANK_D))
@@ -478,7 +363,7 @@ def test_plant_poles_on_an_irreducible_cubic(tmp_path):
     """Issue 12: poles="plant" failed on the tanks ("0 suitable pole(s)"): their common denominator is an
     irreducible cubic, of higher degree than the rows.  The rows now take the plant factors that fit and the rest
     at the plant's slowest stable pole."""
-    from tests.test_hardening import THREE_TANK, THREE_TANK_D
+    from tests.conftest import THREE_TANK, THREE_TANK_D
 
     path = tmp_path / "tanks.toml"
     path.write_text(THREE_TANK.replace("/D", "/" + THREE_TANK_D))
@@ -490,61 +375,6 @@ def test_plant_poles_on_an_irreducible_cubic(tmp_path):
 
 
 # ------------------------------------------------------------------------ the design in the model file
-_TRIPLE = '''name = "triple"
-inputs = ["u"]
-outputs = ["y1", "y2", "y3"]
-[transfer]
-G = [["1/(s+1)"], ["1/(s+2)"], ["1/(s+3)"]]
-[design]
-poles = -2
-'''
-
-
-def test_design_table_gives_faults_process_faults_and_structure(tmp_path, capsys):
-    from fdi_symbolic.cli import main
-
-    path = tmp_path / "triple.toml"
-    path.write_text(_TRIPLE + 'faults = ["f_y1", "f_y2"]\nstructure = [["f_y1"], ["f_y2"], ["leak"]]\n'
-                              '[design.process_faults]\nleak = ["0", "0", "1/(s+4)"]\n')
-    m = TransferMatrixModel.from_file(path)
-    opts = m.design_options()
-    assert opts == {"normalize": None, "poles": -2, "scaling": "dc", "faults": ["f_y1", "f_y2"],
-                    "extra_faults": {"leak": ["0", "0", "1/(s+4)"]},
-                    "structure": [{"f_y1"}, {"f_y2"}, {"leak"}]}
-    d = design_structured_residuals(m, **opts)
-    assert d.faults == ("f_y1", "f_y2", "leak") and d.signature.isolability() == "strong"
-    assert main(["design", str(path)]) == 0
-    assert "r3: blind to leak; order" in capsys.readouterr().out
-    path.write_text(_TRIPLE + 'structure = "strong"\n')
-    assert design_structured_residuals(TransferMatrixModel.from_file(path),
-                                       **TransferMatrixModel.from_file(path).design_options()
-                                       ).signature.isolability() == "strong"
-
-
-@pytest.mark.parametrize("extra, match", [
-    ('faults = "f_y1"\n', "faults = 'f_y1' must be a non-empty list"),
-    ('structure = "best"\n', "structure = 'best' must be"),
-    ('structure = [[1, 2]]\n', r"structure = \[\[1, 2\]\] must be"),
-    ('[design.process_faults]\nleak = "1"\n', "process_faults must be a table"),
-])
-def test_bad_design_tables(tmp_path, extra, match):
-    from fdi_symbolic.errors import ModelError
-
-    path = tmp_path / "bad.toml"
-    path.write_text(_TRIPLE + extra)
-    with pytest.raises(ModelError, match=match):
-        TransferMatrixModel.from_file(path)
-
-
-def test_codegen_takes_the_design_options(tmp_path, capsys):
-    import json
-
-    from fdi_symbolic.cli import main
-
-    assert main(["codegen", "models/servo.toml", "--normalize", "none", "--poles", "-5", "--out",
-                 str(tmp_path / "g"), "--langs", "python"]) == 0
-    info = json.loads((tmp_path / "g" / "manifest.json").read_text())
-    assert info["normalize"] is None and any("s + 5" in e for e in info["residual_equations"])
 
 
 def _pickle_and_deepcopy(obj):
@@ -783,3 +613,19 @@ def test_pole_rule_is_a_flag_not_a_sentence():
     sym = TransferMatrixModel.from_strings([["K/(T*s+1)"], ["1/(s+2)"]], positive=["K", "T"])
     unit = _resolve_poles(sym, None, None)
     assert unit.rule is PoleRule.UNIT and not unit.default.follows_plant and unit.default.value == 1
+
+
+def test_big_single_input_model_designs_in_bounded_time():
+    """40 outputs, one input (567 bytes): the design finishes (progress bar shown) instead of running for minutes."""
+    rows = [[f"1/(s+{k})"] for k in range(1, 41)]
+    m = TransferMatrixModel.from_strings(rows)
+    t = time.perf_counter()
+    d = design_structured_residuals(m)
+    assert time.perf_counter() - t < 60.0
+    assert d.signature.isolability() == "strong"
+
+
+def test_large_design_is_summarized_not_drawn():
+    m = TransferMatrixModel.from_strings([[f"1/(s+{k})"] for k in range(1, 10)])
+    text = str(design_structured_residuals(m))
+    assert "W = (10 x 9 matrix, too large to display" in text and "r10 = " in text

@@ -1,10 +1,15 @@
 """TransferMatrixModel construction and validation."""
 
+from __future__ import annotations
+
 import control
+import numpy as np
 import pytest
 import sympy as sp
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
-from fdi_symbolic import ModelError, TransferMatrixModel
+from fdi_symbolic import ModelError, TransferMatrixModel, design_structured_residuals
 
 
 def test_from_strings_names_and_symbols(paper_model):
@@ -262,3 +267,113 @@ def test_model_file_options_are_typed(path, codegen, runtime, design):
 def test_model_options_are_checked(kwargs, match):
     with pytest.raises(ModelError, match=match):
         TransferMatrixModel.from_strings([["1/(s + 1)"]], **kwargs)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.text(max_size=40))
+def test_model_fuzz_gives_model_errors(text):
+    try:
+        TransferMatrixModel.from_strings([[text]])
+    except ModelError:
+        pass
+
+
+
+@pytest.mark.parametrize("rows, match", [
+    ([["1/(s*(s+1)-s^2-s)"]], "division by zero"),
+    ([["nan"]], "not a finite number"),
+    ([["inf/(s+1)"]], "not a finite number"),
+    ([[float("nan")]], "not a finite number"),
+    ([["\u0663/(s+1)"]], "unexpected character"),
+    ([["1/(s+1)", "x"]], "unknown name|ModelError|not"),
+])
+def test_model_entries_refused(rows, match):
+    with pytest.raises(ModelError, match=match):
+        TransferMatrixModel.from_strings(rows, parameters=[])
+
+
+def test_from_statespace_symbolic_is_exact():
+    K, T = sp.symbols("K T", positive=True)
+    m = TransferMatrixModel.from_statespace([[-1 / T]], [[K / T]], [[1], [2]])
+    assert sp.simplify(m.G[0, 0] - K / (T * m.s + 1)) == 0 and sp.simplify(m.G[1, 0] - 2 * K / (T * m.s + 1)) == 0
+    assert m.parameters == (K, T)
+
+
+
+def test_from_statespace_descriptor_with_an_algebraic_state():
+    """E = diag(1, 0): x2 = u is algebraic, so y = x1 + x2 has a feedthrough: G = 1/(s+1) + 1 = (s+2)/(s+1)."""
+    m = TransferMatrixModel.from_statespace([[-1, 0], [0, -1]], [[1], [1]], [[1, 1]], E=[[1, 0], [0, 0]])
+    assert sp.simplify(m.G[0, 0] - (m.s + 2) / (m.s + 1)) == 0
+
+
+
+def test_from_statespace_disturbance_input():
+    m = TransferMatrixModel.from_statespace([[-2]], [[1]], [[1], [1]], Bd=[[3]], Dd=[[0], [1]])
+    assert sp.simplify(m.Gd[0, 0] - 3 / (m.s + 2)) == 0 and sp.simplify(m.Gd[1, 0] - (3 / (m.s + 2) + 1)) == 0
+
+
+
+def test_from_control_statespace_is_exact_and_keeps_names():
+    """A 3-state, 2x2 plant with decimal coefficients: through floating-point ss2tf the transfer functions carry
+    round-off that the design reads as structure (orders 3, 3, 5, 5); the exact conversion gives 3, 3, 2, 2."""
+    import control
+
+    A = np.array([[-0.3, 1.7, 0], [0, -1.1, 0.4], [0.2, 0, -2.3]])
+    B = np.array([[1.0, 0], [0, 0.5], [0.3, 1]])
+    C = np.array([[1.0, 0, 0], [0, 1, 1]])
+    sys = control.ss(A, B, C, np.zeros((2, 2)), inputs=["q1", "q2"], outputs=["h1", "h2"], name="tank")
+    m = TransferMatrixModel.from_control(sys)
+    assert m.name == "tank" and m.outputs == ("h1", "h2") and m.inputs == ("q1", "q2")
+    G = (sp.Matrix(C) * (m.s * sp.eye(3) - sp.Matrix(A).applyfunc(sp.nsimplify)).inv()
+         * sp.Matrix(B).applyfunc(sp.nsimplify))
+    assert all(sp.simplify(a - sp.nsimplify(b)) == 0 for a, b in zip(m.G, G.applyfunc(sp.nsimplify)))
+    assert design_structured_residuals(m).orders == (3, 3, 2, 2)
+
+
+
+def test_from_control_transfer_function_cleans_roundoff():
+    """Issue 12 point 4: the same plant through floating-point ss2tf.  Taken as it is (tol=None) the round-off is
+    structure: orders 3, 3, 5, 5 above the McMillan degree 3, and a StructureWarning says so.  Cleaned (the default
+    tol = 1e-9: tiny coefficients dropped, near pole/zero pairs cancelled, coefficients the simplest rationals within
+    tol) the model is exactly C (sI - A)^-1 B again, the orders are 3, 3, 2, 2 and the names are kept."""
+    import warnings
+
+    import control
+
+    from fdi_symbolic.errors import StructureWarning
+
+    A = np.array([[-0.3, 1.7, 0], [0, -1.1, 0.4], [0.2, 0, -2.3]])
+    B = np.array([[1.0, 0], [0, 0.5], [0.3, 1]])
+    C = np.array([[1.0, 0, 0], [0, 1, 1]])
+    tf = control.ss2tf(control.ss(A, B, C, np.zeros((2, 2))))
+    tf = control.tf(tf.num, tf.den, inputs=["q1", "q2"], outputs=["h1", "h2"], name="tank")
+    raw = TransferMatrixModel.from_control(tf, tol=None)
+    assert raw.meta["mcmillan_degree"] == 3
+    with pytest.warns(StructureWarning, match="above the plant's McMillan degree 3"):
+        assert max(design_structured_residuals(raw).orders) > 3
+    m = TransferMatrixModel.from_control(tf)
+    assert m.name == "tank" and m.outputs == ("h1", "h2") and m.inputs == ("q1", "q2")
+    G = (sp.Matrix(C) * (m.s * sp.eye(3) - sp.Matrix(A).applyfunc(sp.nsimplify)).inv()
+         * sp.Matrix(B).applyfunc(sp.nsimplify))
+    assert all(sp.simplify(a - b) == 0 for a, b in zip(m.G, G))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", StructureWarning)
+        assert design_structured_residuals(m).orders == (3, 3, 2, 2)
+
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(A=[[1, 2]], B=[[1]], C=[[1]]), "A must be square"),
+    (dict(A=[[0]], B=[[1], [2]], C=[[1]]), "B has 2 rows, expected 1"),
+    (dict(A=[[0]], B=[[1]], C=[[1, 2]]), "C has 2 columns, expected 1"),
+    (dict(A=[[0]], B=[[1]], C=[[1]], D=[[1, 2]]), r"D has shape \(1, 2\), expected \(1, 1\)"),
+    (dict(A=[[0]], B=[[1]], C=[[1]], E=[[0]]), "pencil s E - A is singular"),
+    (dict(A=[[float("nan")]], B=[[1]], C=[[1]]), r"A\[0,0\]: non-finite"),
+    (dict(A=[["x"]], B=[[1]], C=[[1]]), r"A\[0,0\]: expected a number or a sympy expression"),
+    (dict(A=[[1, 0], [0, 1]], B=[[0], [1]], C=[[1, 0]], E=[[0, 1], [0, 0]]), "improper"),    # G = -s
+])
+def test_from_statespace_bad_input(kwargs, match):
+    from fdi_symbolic.errors import ModelError
+
+    with pytest.raises(ModelError, match=match):
+        TransferMatrixModel.from_statespace(**kwargs)

@@ -220,7 +220,7 @@ def test_monitor_and_codegen_refuse_a_mismatched_bound(physical, tmp_path):
 
 def test_three_tank_plant_bound():
     """Any plant: three tanks with an uncertain outflow coefficient, nominal plant quiet, corners covered."""
-    from tests.test_hardening import THREE_TANK, THREE_TANK_D
+    from tests.conftest import THREE_TANK, THREE_TANK_D
 
     text = THREE_TANK.replace("/D", "/" + THREE_TANK_D)
     text = text.replace("[parameters.c13]\nvalue = 0.5", "[parameters.c13]\nvalue = 0.5\nuncertainty = 0.1")

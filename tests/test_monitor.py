@@ -1,5 +1,7 @@
 """The runtime monitor and experiment 1 on the simulated servo (paper sections VII, Figs. 5-8)."""
 
+from __future__ import annotations
+
 import math
 
 import numpy as np
@@ -659,3 +661,38 @@ def test_monitor_runs_a_plain_object_with_t_and_z_names():
         calibrate_thresholds(f, [plain], mask=1.0)
     plain.fault_onset = None
     assert calibrate_thresholds(f, [plain], mask=1.0).shape == (f.nr,)
+
+
+@pytest.mark.parametrize("data", [
+    [[1.0, 2.0, 3.0], [1.0, 2.0]],
+    [["a", "b", "c"]],
+    np.zeros((4, 2)),
+    "abc",
+])
+def test_monitor_run_on_bad_data(servo_filter, data):
+    mon = ResidualMonitor(servo_filter, thresholds=1.0, mask=0.0)
+    with pytest.raises(SimulationError, match="data must be"):
+        mon.run(data)
+
+
+
+def test_absurd_sensor_reading_is_a_fault_of_that_sensor(servo_filter):
+    rec = simulate(duration=8.0)
+    rec.y_tacho[5000:] = 1e308
+    mon = ResidualMonitor(servo_filter, thresholds=[1e6, 1e6, 1e6], mask=0.0)
+    res = mon.run(rec.z())
+    assert set(res.decisions[5000:]) == {"f_y2"} and res.detected_at == pytest.approx(5.0)
+    assert mon.step([0.0, 1e308], [0.0]).decision == "f_y2"
+    assert mon.step([0.0, 20000.0], [0.0]).decision == "f_y2"     # servo.toml: |y2| <= 10000 rpm
+    assert mon.step([1e300, 1e300], [0.0]).decision == "unknown"   # two sensors at once: no single culprit
+    assert mon.step([0.0, 0.0], [5.0]).decision == "unknown"       # PWM outside [-1, 1]
+    assert mon.step([0.0, 0.0], [0.0]).valid                      # and the state was not corrupted
+
+
+
+def test_default_ranges_for_a_plant_without_signals_table():
+    m = TransferMatrixModel.from_strings([["1/(s + 1)"], ["2/(s + 1)"]])
+    f = realize(design_structured_residuals(m), params={}, Ts=0.01)
+    mon = ResidualMonitor(f, thresholds=1.0, mask=0.0)
+    assert mon.step([1e200, 0.0], [0.0]).decision == "f_y1"
+    assert mon.step([1e11, 0.0], [0.0]).valid                     # large but within the default 1e12

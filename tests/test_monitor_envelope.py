@@ -239,7 +239,7 @@ def test_envelope_for_a_three_tank_plant():
     """A 3x2 plant (three tanks, two pumps) whose default residuals have triple filter poles near z = 1 and a slow
     plant pole: the envelope is built through poles and zeros (polynomial coefficients in z lose every digit here
     and once reported an unstable response), and the adaptive monitor stays quiet on the nominal plant."""
-    from tests.test_hardening import THREE_TANK, THREE_TANK_D
+    from tests.conftest import THREE_TANK, THREE_TANK_D
 
     text = THREE_TANK.replace("/D", "/" + THREE_TANK_D)
     text = text.replace("[parameters.c13]\nvalue = 0.5", "[parameters.c13]\nvalue = 0.5\nuncertainty = 0.1")

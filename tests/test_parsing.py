@@ -1,12 +1,17 @@
 """The whitelist parser: accepted grammar and refused text (never evaluated)."""
 
+from __future__ import annotations
+
 import os
+import time
 
 import pytest
 import sympy as sp
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from fdi_symbolic.errors import ParseError
-from fdi_symbolic.parsing import is_identifier, parse_rational
+from fdi_symbolic.parsing import MAX_BITS, MAX_DEGREE, MAX_TERMS, is_identifier, parse_rational
 
 
 def test_parses_rational_grammar():
@@ -80,3 +85,45 @@ def test_non_string_and_too_long():
 @pytest.mark.parametrize("name, ok", [("K1", True), ("T_2", True), ("2x", False), ("_a", False), ("a-b", False), ("", False)])
 def test_is_identifier(name, ok):
     assert is_identifier(name) is ok
+
+
+@pytest.mark.parametrize("text, match", [
+    ("((((2^64)^64)^64)^64)^64", "bits"),
+    ("1/(((s+1)^64)^64)^64", "degree"),
+    ("(s+1)^64*(s+2)^64", "degree"),
+    ("1e99999999", "too large"),
+    ("1e-99999999/(s+1)", "too large"),
+    ("1" + "0" * 800, "too large"),
+    ("1e" + "9" * 5000, "too large"),
+    ("(a+b+c+d+s)^60", "terms"),
+    ("(" * 70 + "s" + ")" * 70, "nested deeper"),
+    ("-" * 200 + "s", "nested deeper"),
+    ("2^" * 200 + "2", "nested deeper"),
+    ("s" * 10_001, "longer than the limit"),
+])
+def test_parser_limits(text, match):
+    t = time.perf_counter()
+    with pytest.raises(ParseError, match=match):
+        parse_rational(text)
+    assert time.perf_counter() - t < 2.0
+
+
+
+def test_parser_limits_leave_real_models_alone():
+    # a 12th-order entry with four parameters, well inside every limit
+    parse_rational("K*(s+1)^6/((T1*s+1)^6*(T2*s+1)^6)")
+    parse_rational("(s+1)^64/(s+2)^36")
+    assert MAX_DEGREE >= 64 and MAX_TERMS >= 1000 and MAX_BITS >= 1000
+
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.text(alphabet="s()+-*/^.0123456789eKT ", max_size=60))
+def test_parser_fuzz_is_bounded(text):
+    """Any short string over the grammar's alphabet parses or raises ParseError, quickly."""
+    t = time.perf_counter()
+    try:
+        parse_rational(text)
+    except ParseError:
+        pass
+    assert time.perf_counter() - t < 2.0

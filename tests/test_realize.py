@@ -1,5 +1,7 @@
 """Minimal joint realization and discretization (issue 3, first part)."""
 
+from __future__ import annotations
+
 import control
 import numpy as np
 import pytest
@@ -199,3 +201,12 @@ def test_long_reduction_says_so_on_stderr_when_asked(capfd):
     assert capfd.readouterr().err.startswith("realize: reducing 24 states exactly (up to about")
     with pytest.raises(RealizationError, match="progress must be"):
         realize(design_structured_residuals(m), params={}, Ts=1e-3, progress=1)
+
+
+def test_tiny_sample_time_refused(servo_filter):
+    from fdi_symbolic.errors import RealizationError
+
+    design = servo_filter.design
+    for params in (design.model.nominal, None):
+        with pytest.raises(RealizationError, match="too small for the filter's slowest pole"):
+            realize(design, params=params, Ts=1e-300)

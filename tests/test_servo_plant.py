@@ -18,7 +18,6 @@ from fdi_symbolic.servo import (
     SensorOffset,
     SensorStuck,
     ServoParams,
-    identification_run,
     identify,
     simulate,
     simulate_many,
@@ -48,17 +47,6 @@ def test_open_loop_time_constant_and_gain():
     # closed loop with Kp = 0 and Ki = 0 is open loop at u = 0: the rotor stays still (Coulomb friction holds it)
     still = simulate(duration=1.0, params=ServoParams(Kp=0.0, Ki=0.0))
     assert np.all(still.y_encoder == 0.0)
-
-
-def test_identification_recovers_the_linear_model():
-    """Output-error fit on reference steps (10-50 rpm): K, T within a few % of the physics, u0 = friction PWM."""
-    p = ServoParams()
-    m = identify(identification_run(duration=40.0))
-    assert m.K2 == pytest.approx(p.steady_gain_rpm(), rel=0.03)
-    assert m.T2 == pytest.approx(p.time_constant(), rel=0.05)
-    assert m.K1 == pytest.approx(p.steady_gain_rpm(), rel=0.03)
-    assert m.T1 == pytest.approx(p.time_constant(), rel=0.08)       # the encoder window adds a small lag
-    assert m.u0 == pytest.approx(p.friction_offset(), rel=0.05)
 
 
 def test_encoder_quantization_step(nominal):

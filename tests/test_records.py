@@ -1,0 +1,174 @@
+"""TODO docstring."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+from fdi_symbolic.errors import SimulationError
+from fdi_symbolic.runtime import ResidualMonitor
+from fdi_symbolic.servo import Record, simulate
+
+
+@pytest.mark.parametrize("text, match", [
+    (b"\xff\xfe garbage", "UTF-8"),
+    (b"t,u,y_encoder,y_tacho,reference,fault_label\n0.0,0,0,0\n", "missing"),
+    (b"t,u,y_encoder,y_tacho,reference,fault_label\n0.0,0,0,0,0,no fault,extra\n", "6 fields"),
+    (b"t,u,y_encoder,y_tacho,reference,fault_label\nnan,0,0,0,0,no fault\n", "time"),
+    (b"t,u,y_encoder,y_tacho,reference,fault_label\n0.001,0,0,0,0,no fault\n0.0,0,0,0,0,no fault\n", "increasing"),
+    (b"t,u,y_encoder,y_tacho,reference,fault_label\n0.0,x,0,0,0,no fault\n", "non-numeric"),
+    (b"t,u\n", "header"),
+    (b"", "header"),
+])
+def test_bad_csv_records(tmp_path, text, match):
+    p = tmp_path / "rec.csv"
+    p.write_bytes(text)
+    with pytest.raises(SimulationError, match=match):
+        Record.from_csv(p)
+
+
+
+def test_csv_round_trip(tmp_path):
+    rec = simulate(duration=0.5)
+    back = Record.from_csv(rec.to_csv(tmp_path / "r.csv"))
+    assert np.array_equal(back.y_tacho, rec.y_tacho) and back.Ts == pytest.approx(rec.Ts)
+
+
+def _irregular(kind: str) -> np.ndarray:
+    if kind == "gap":                                   # 5 s missing after 3 s
+        return np.r_[np.arange(3000) * 1e-3, 8.0 + np.arange(3000) * 1e-3]
+    return np.r_[np.arange(3000) * 1e-3, 3.0 + np.arange(300) * 1e-2]        # from 3 s on at 10 ms
+
+
+
+def test_wide_csv_header_is_checked_in_linear_time(tmp_path):
+    # 20000 columns: a count per column (quadratic) took many seconds; a Counter takes milliseconds
+    cols = ["t", "h1", "q1"] + [f"extra_column_{k}" for k in range(20000)]
+    dup = tmp_path / "dup.csv"
+    dup.write_text(",".join(cols) + ",q1\n")
+    with pytest.raises(SimulationError, match=r"20004 columns.*repeats \[.q1.\]"):
+        Record.from_csv(dup, ["h1"], ["q1"])
+    ok = tmp_path / "ok.csv"
+    ok.write_text(",".join(cols) + "\n" + ",".join(["0"] * len(cols)) + "\n" + ",".join(["1"] * len(cols)) + "\n")
+    assert Record.from_csv(ok, ["h1"], ["q1"]).z().tolist() == [[0.0, 0.0], [1.0, 1.0]]
+
+
+
+def test_csv_record_beyond_the_memory_limit_is_refused_before_reading(tmp_path, monkeypatch):
+    import fdi_symbolic.records as records
+
+    rec = Record.from_array(np.ones((1000, 3)), Ts=0.5, outputs=["h1", "h2"], inputs=["q1"])
+    p = rec.to_csv(tmp_path / "r.csv")
+    monkeypatch.setattr(records, "MAX_RECORD_ARRAY_BYTES", 10_000)
+    with pytest.raises(SimulationError, match=r"about 1001 rows of 4 numbers would need 0.03.* MiB of memory; the limit "
+                                              r"is 0.009537 MiB \(MAX_RECORD_ARRAY_BYTES\)"):
+        Record.from_csv(p, ["h1", "h2"], ["q1"])
+
+
+
+def test_csv_reader_memory_is_a_small_multiple_of_the_arrays(tmp_path):
+    import tracemalloc
+
+    n = 20000
+    rec = Record.from_array(np.random.default_rng(0).standard_normal((n, 3)), Ts=0.5, outputs=["h1", "h2"],
+                            inputs=["q1"])
+    p = rec.to_csv(tmp_path / "r.csv")
+    arrays = n * (4 * 8 + 8)                       # t, h1, h2, q1 as float64 and a label pointer per row
+    tracemalloc.start()
+    try:
+        back = Record.from_csv(p, ["h1", "h2"], ["q1"])
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert np.array_equal(back.z(), rec.z()) and list(back.fault_labels) == list(rec.fault_labels)
+    assert peak < 4 * arrays, (peak, arrays, p.stat().st_size)       # the text-and-lists reader: about 30 x
+
+
+
+@pytest.mark.parametrize("kind, where, match", [
+    ("gap", "record", "record sample 3000: .*not uniformly sampled: the step from t = 2.999 to t = 8.0 \\(5.001 s\\)"),
+    ("rate", "record", "record sample 3001: .*from t = 3.0 to t = 3.01 \\(0.01 s\\) is not the record's sample "
+                       "time 0.001 s"),
+    ("gap", "csv", "line 3002: .*the step from t = 2.999 to t = 8.0"),
+    ("rate", "csv", "line 3003: .*from t = 3.0 to t = 3.01"),
+    ("gap", "servo", "record sample 3000: .*not uniformly sampled"),
+    ("gap", "servo csv", "line 3002: .*from t = 2.999 to t = 8.0"),
+    ("rate", "monitor", "record sample 3001: .*from t = 3.0 to t = 3.01"),
+])
+def test_gaps_and_rate_changes_are_refused_with_the_first_irregular_step(tmp_path, kind, where, match):
+    """Issue 20.3: time stamps with a 5 s gap or a second part at 10 ms pass no median-based rate check any more:
+    the record, the CSV readers (generic and the servo's) and the monitor refuse them with the first irregular step
+    (one shared check)."""
+    from fdi_symbolic import servo
+
+    t = _irregular(kind)
+    n = len(t)
+    with pytest.raises(SimulationError, match=match):
+        if where == "record":
+            Record(t, np.zeros((n, 2)), np.zeros((n, 1)), ("y1", "y2"), ("u",))
+        elif where == "csv":
+            p = tmp_path / "r.csv"
+            p.write_text("t,y1,y2,u\n" + "".join(f"{float(v)!r},0,0,0\n" for v in t))
+            Record.from_csv(p, ["y1", "y2"], ["u"])
+        elif where == "servo":
+            z = np.zeros(n)
+            servo.Record(t, z, z, z, z, np.full(n, "no fault", dtype=object))
+        elif where == "servo csv":
+            p = tmp_path / "s.csv"
+            p.write_text("t,u,y_encoder,y_tacho,reference,fault_label\n" + "".join(f"{float(v)!r},0,0,0,0,no fault\n"
+                                                                                   for v in t))
+            servo.Record.from_csv(p)
+        else:                                  # time stamps changed after the record was built
+            m = TransferMatrixModel.from_file("models/servo.toml")
+            f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=1e-3)
+            rec = Record.for_model(m, np.zeros((n, 3)))
+            rec.t = t
+            ResidualMonitor(f, 1.0, mask=0.0).run(rec)
+
+
+
+@pytest.mark.parametrize("Ts", [1e-3, 1e-2, 1.0])
+def test_epoch_time_stamps_with_float_jitter_are_uniform(Ts):
+    """Issue 20.1/20.3: epoch time stamps (1.7e9 s, rounded to 2.4e-7 s each, plus a few ulps of jitter) are uniform
+    at 1 ms, 10 ms and 1 s and read at the filter's rate; the sample time is the span over the count."""
+    from fdi_symbolic.records import check_time_stamps
+
+    rng = np.random.default_rng(0)
+    t = 1.7e9 + np.arange(20000) * Ts
+    t = t + rng.integers(-2, 3, len(t)) * np.spacing(t)          # a few ulps of jitter
+    assert abs(check_time_stamps(t, "r") - Ts) < 1e-9 * Ts + 1e-10
+    rec = Record(t, np.zeros((len(t), 2)), np.zeros((len(t), 1)), ("y1", "y2"), ("u",))
+    m = TransferMatrixModel.from_strings([["1/(s + 1)"], ["2/(s + 1)"]])
+    f = realize(design_structured_residuals(m), params={}, Ts=Ts)
+    res = ResidualMonitor(f, 1.0, mask=0.0).run(rec)
+    assert res.isolated == "no fault" and res.invalid_samples == 0
+    with pytest.raises(SimulationError, match="not uniformly sampled"):
+        Record(np.r_[t[:100], t[100:] + 0.05 * Ts], np.zeros((len(t), 1)), np.zeros((len(t), 1)), ("y",), ("u",))
+
+
+
+def test_resampling_is_explicit_and_keeps_long_gaps_as_gaps(tmp_path):
+    """Issue 20.3: Record.resampled (and from_csv(resample=Ts)) put irregular samples on a uniform grid on request,
+    by linear interpolation or hold, and leave gaps longer than max_gap as NaN for the monitor to report."""
+    t = _irregular("gap")
+    y = np.column_stack([t, 2 * t])
+    lin = Record.resampled(t, y, np.zeros((len(t), 1)), ["y1", "y2"], ["u"], Ts=1e-3)
+    assert len(lin) == 11000 and lin.Ts == pytest.approx(1e-3) and np.allclose(lin.y[:, 0], lin.t)
+    held = Record.resampled(t, y, np.zeros((len(t), 1)), ["y1", "y2"], ["u"], Ts=1e-3, method="hold", max_gap=0.1)
+    assert np.isnan(held.y[3000:8000]).all() and np.isfinite(np.delete(held.y, np.s_[3000:8000], 0)).all()
+    assert held.y[2999, 0] == pytest.approx(2.999) and held.y[8000, 0] == 8.0
+    p = tmp_path / "r.csv"
+    p.write_text("t,y1,y2,u\n" + "".join(f"{float(v)!r},{float(v)!r},{float(2 * v)!r},0\n" for v in t))
+    assert np.array_equal(Record.from_csv(p, ["y1", "y2"], ["u"], resample=1e-3).y, lin.y)
+    import pandas as pd
+
+    df = pd.DataFrame({"t": t, "y1": y[:, 0], "y2": y[:, 1], "u": 0.0})
+    assert np.array_equal(Record.from_frame(df, ["y1", "y2"], ["u"], resample=1e-3).y, lin.y)
+    with pytest.raises(SimulationError, match="not uniformly sampled"):
+        Record.from_frame(df, ["y1", "y2"], ["u"])
+    assert len(Record.from_array(np.zeros((3, 3)), 1.0, ["y1", "y2"], ["u"]).resample(0.25)) == 9
+    for kwargs, match in [(dict(Ts=0.0), "Ts must be"), (dict(Ts=1e-3, method="cubic"), "method must be"),
+                          (dict(Ts=1e-3, max_gap=-1.0), "max_gap must be"), (dict(Ts=1e-12), "limit")]:
+        with pytest.raises(SimulationError, match=match):
+            Record.resampled(t, y, np.zeros((len(t), 1)), ["y1", "y2"], ["u"], **kwargs)
