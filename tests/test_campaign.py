@@ -1,4 +1,7 @@
-"""The comparison campaign: metrics on cases with a known answer, reproducibility, Dask equals local."""
+"""Campaigns for any model (``fdi_symbolic.campaign``): the worker pool, its bounded batches and its cap by cores
+and memory, workers that end with their parent, scripts without a main guard, Dask addresses, a campaign on the
+three tanks with tables and figures in the model's units, and the old ``evaluate`` path forwarding names.
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,6 @@
-"""The command-line interface."""
+"""The command-line interface (``fdi_symbolic.cli``): commands and options, and every refused input as one
+``fdi-symbolic: error:`` line with exit status 2 (the CLI walk).
+"""
 
 from __future__ import annotations
 
@@ -347,7 +349,6 @@ def test_cli_poles_with_a_leading_minus(capsys):
 
     assert main(["design", "models/servo.toml", "--normalize", "none", "--poles", "-5,-5"]) == 0
     assert "s + 5" in capsys.readouterr().out
-
 
 
 def test_codegen_takes_the_design_options(tmp_path, capsys):

@@ -1,4 +1,6 @@
-"""Generated code: C compiled with the system compiler, the standalone Python module, atomic emission."""
+"""Generated code (``fdi_symbolic.codegen``): C compiled with the system compiler, the standalone Python module,
+atomic emission, awkward and shadowing names, runtime parameters checked for sign and stability, the compile cache.
+"""
 
 from __future__ import annotations
 
@@ -763,18 +765,12 @@ def test_old_codegen_import_paths_forward_to_the_package():
 SERVO = ROOT / "models" / "servo.toml"
 
 
-
-
-
-
 AWKWARD = ["int", "NULL", "lambda", "double", "class", "HUGE_VAL", "EOF", "errno", "EDOM", "M_PI", "SERVO_NX", "isfinite",
            "match", "c0", "inf_", "None_", "I"]
 
 
-
 def _p(a: np.ndarray):
     return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
-
 
 
 def _compile(folder: Path, name: str):
@@ -796,13 +792,11 @@ def _compile(folder: Path, name: str):
     return dll
 
 
-
 def _load(path: Path):
     spec = importlib.util.spec_from_file_location(f"gen_{path.stem}_{abs(hash(str(path)))}", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
-
 
 
 @needs_plain_cc
@@ -827,7 +821,6 @@ def test_three_tank_runtime_parameter_codegen_is_fast_and_correct(tmp_path):
     assert np.allclose(R, expect, rtol=1e-8, atol=1e-8 * np.abs(expect).max())
 
 
-
 @needs_plain_cc
 @pytest.mark.parametrize("runtime", [False, True])
 @pytest.mark.parametrize("chunk", range(5))
@@ -848,11 +841,9 @@ def test_awkward_parameter_names_compile_and_import(tmp_path, runtime, chunk):
     assert len(f.step([0.0] * filt.nz)) == filt.nr
 
 
-
 def test_identifiers_are_unique_and_safe():
     ids = _identifiers(["int", "int_", "lambda", "K1", "NAN"])
     assert len(set(ids.values())) == 5 and ids["K1"] == "K1" and ids["int"] != "int" and ids["int_"] != ids["int"]
-
 
 
 @pytest.mark.parametrize("name", ["math", "stdio", "string", "os", "json", "Math", "time", "class", "template",
@@ -862,7 +853,6 @@ def test_names_that_shadow_headers_or_modules(servo_filter, tmp_path, name):
         emit(servo_filter, tmp_path, name)
     assert list(tmp_path.iterdir()) == []
     assert safe_name("servo_math") == "servo_math"
-
 
 
 @needs_plain_cc
@@ -875,7 +865,6 @@ def test_runtime_parameter_without_value_builds(tmp_path):
     c = np.zeros(64)
     assert lib.noval_coefficients(None, _p(c)) == 2                  # no default value: not finite
     assert lib.noval_coefficients(_p(np.array([2.0])), _p(c)) == 0
-
 
 
 @needs_plain_cc
@@ -911,7 +900,6 @@ def test_runtime_parameters_checked_for_sign_and_stability(tmp_path):
         mod2.ResidualFilter({"a": -2.0})
 
 
-
 @pytest.mark.parametrize("seed", range(6))
 def test_schur_test_agrees_with_roots(tmp_path, seed):
     from fdi_symbolic.codegen.python import _PY_SCHUR
@@ -925,7 +913,6 @@ def test_schur_test_agrees_with_roots(tmp_path, seed):
         poly = np.real(np.poly(np.concatenate([roots, roots.conj()])))[1:]
         expect = bool(np.all(np.abs(np.roots(np.concatenate([[1.0], poly]))) < 1))
         assert ns["schur_stable"](list(poly)) == expect
-
 
 
 @needs_plain_cc

@@ -1,5 +1,7 @@
-"""Single-precision generated code (issue 14): float C, its float32 Python emulation, accuracy against double on
-long records, warning-free builds under strict flags, and the Cortex-M4F cross build (no double-precision calls)."""
+"""Single-precision generated code (``fdi_symbolic.codegen.precision``): float C, its float32 Python emulation,
+accuracy against double on long records, warning-free builds under strict flags, and the Cortex-M4F cross build
+(no double-precision calls).
+"""
 
 import ctypes
 import importlib.util
@@ -33,7 +35,7 @@ def servo():
 
 @pytest.fixture(scope="module")
 def tanks():
-    """The 3-output, 2-input three-tank model with a disturbance (tests/test_three_tank.py's plant)."""
+    """The 3-output, 2-input three-tank model with a disturbance (tests/test_example_three_tank.py's plant)."""
     m = TransferMatrixModel.from_file(ROOT / "models" / "three_tank.toml")
     assert m.nd >= 1 and len(m.outputs) == 3
     return m, realize(design_structured_residuals(m), params=m.nominal)

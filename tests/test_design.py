@@ -1,4 +1,6 @@
-"""Issue 11, points 1-3: least-order residuals, stable fault responses, structures that leave a fault unseen.
+"""The residual design (``fdi_symbolic.design``): least-order residuals, stable fault responses, structures that
+leave a fault unseen, models without control inputs, design summaries, default poles, pickling, size limits,
+residual names, noise-weighted basis rows and the pole-rule flag.
 
 Least order follows Varga, *Solving Fault Diagnosis Problems* (Springer, 2017), section 5.2: every residual
 generator ``Q = [Q_y, Q_u]`` is a left null vector of ``[[G, Gd], [I, 0]]`` (plus the columns of the faults it must

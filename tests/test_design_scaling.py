@@ -1,6 +1,7 @@
-"""Issue 12 point 2: residuals in physical units.  ``scaling="dc"`` divides each residual by the DC gain of ``Rf``
+"""Residuals in physical units (``design``'s ``scaling="dc"``): each residual divided by the DC gain of ``Rf``
 from the first fault it must see, exactly (a rational function of the parameters), so that a residual reads that
-fault in its own units; the signature, the decoupling and the paper's normalization stay as they are."""
+fault in its own units; the signature, the decoupling and the paper's normalization stay as they are.
+"""
 
 from __future__ import annotations
 

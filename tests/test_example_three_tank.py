@@ -1,6 +1,7 @@
-"""Issue 12: an engineer's own plant, models/three_tank.toml (three tanks in a row, two pumps, an unmeasured
+"""End to end on an engineer's own plant, models/three_tank.toml (three tanks in a row, two pumps, an unmeasured
 inflow into tank 3 as a disturbance), designed with the defaults: a 1 cm level-sensor offset is detected against
-the plant's own declared sensor noise (2 mm), and the disturbance raises no alarm."""
+the plant's own declared sensor noise (2 mm), and the disturbance raises no alarm.
+"""
 
 from __future__ import annotations
 

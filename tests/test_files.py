@@ -1,4 +1,7 @@
-"""TODO docstring."""
+"""Files the user owns (``fdi_symbolic.files``): generated code and other outputs keep the user's files, never
+write through planted links, leave the previous files on a failed write; reads are bounded (size, FIFOs, devices,
+encoding).
+"""
 
 from __future__ import annotations
 
@@ -19,9 +22,7 @@ from fdi_symbolic.servo import simulate
 ROOT = Path(__file__).resolve().parent.parent
 
 
-
 SERVO = ROOT / "models" / "servo.toml"
-
 
 
 def _link_outputs(tmp_path, writer):
@@ -67,12 +68,10 @@ def _link_outputs(tmp_path, writer):
     return victim, out, names
 
 
-
 def _fifo(d: Path) -> Path:
     p = d / "fifo.toml"
     os.mkfifo(p)
     return p
-
 
 
 def _big(d: Path) -> Path:
@@ -81,12 +80,10 @@ def _big(d: Path) -> Path:
     return p
 
 
-
 def _bytes(d: Path, data: bytes) -> Path:
     p = d / "b.toml"
     p.write_bytes(data)
     return p
-
 
 
 def test_codegen_into_a_folder_with_user_files_keeps_them(tmp_path):
@@ -102,7 +99,6 @@ def test_codegen_into_a_folder_with_user_files_keeps_them(tmp_path):
     assert sorted(p.name for p in proj.iterdir()) == names                  # no hidden leftovers
 
 
-
 def test_codegen_out_dot(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "mine.txt").write_text("x")
@@ -110,13 +106,11 @@ def test_codegen_out_dot(tmp_path, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["manifest.json", "mine.txt", "servo.c", "servo.h", "servo.py"]
 
 
-
 def test_generated_file_name_that_is_a_user_folder_is_refused(servo_filter, tmp_path):
     (tmp_path / "servo.c").mkdir()
     with pytest.raises(CodegenError, match="is a folder"):
         emit(servo_filter, tmp_path, "servo")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["servo.c"]
-
 
 
 def test_failed_write_keeps_previous_files_and_leaves_nothing(servo_filter, tmp_path, monkeypatch):
@@ -134,7 +128,6 @@ def test_failed_write_keeps_previous_files_and_leaves_nothing(servo_filter, tmp_
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
 
 
-
 @pytest.mark.skipif(os.geteuid() == 0 if hasattr(os, "geteuid") else True, reason="root ignores permissions")
 def test_unwritable_folder_is_one_error(servo_filter, tmp_path):  # pragma: no cover - CI runs as root
     tmp_path.chmod(0o500)
@@ -143,7 +136,6 @@ def test_unwritable_folder_is_one_error(servo_filter, tmp_path):  # pragma: no c
             emit(servo_filter, tmp_path / "x", "servo")
     finally:
         tmp_path.chmod(0o700)
-
 
 
 @pytest.mark.parametrize("writer", ["compare", "demo figures", "records", "codegen", "every writer in the source"])
@@ -170,7 +162,6 @@ def test_outputs_replace_planted_links_and_never_write_through_them(tmp_path, ca
         assert "is a symbolic link" in capsys.readouterr().err
 
 
-
 @pytest.mark.parametrize("make, match", [
     (lambda d: d, "is not a regular file \\(a folder\\)"),
     (lambda d: Path("/dev/zero"), "character device"),
@@ -184,7 +175,6 @@ def test_model_file_reads_are_bounded(tmp_path, make, match):
     with pytest.raises(ModelError, match=match):
         TransferMatrixModel.from_file(make(tmp_path))
     assert time.perf_counter() - t < 2.0
-
 
 
 def test_read_text_refuses_oversize_files(tmp_path):

@@ -1,4 +1,4 @@
-"""Issue 12, point 3: the gains report (DC and peak fault gains, noise gains, smallest faults seen)."""
+"""The gains report (``fdi_symbolic.gains``): DC and peak fault gains, noise gains, smallest faults seen."""
 
 from __future__ import annotations
 

@@ -1,4 +1,6 @@
-"""TransferMatrixModel construction and validation."""
+"""TransferMatrixModel (``fdi_symbolic.model``): construction from strings, state space and python-control,
+validation, refused entries and fuzzed text.
+"""
 
 from __future__ import annotations
 
@@ -278,7 +280,6 @@ def test_model_fuzz_gives_model_errors(text):
         pass
 
 
-
 @pytest.mark.parametrize("rows, match", [
     ([["1/(s*(s+1)-s^2-s)"]], "division by zero"),
     ([["nan"]], "not a finite number"),
@@ -299,18 +300,15 @@ def test_from_statespace_symbolic_is_exact():
     assert m.parameters == (K, T)
 
 
-
 def test_from_statespace_descriptor_with_an_algebraic_state():
     """E = diag(1, 0): x2 = u is algebraic, so y = x1 + x2 has a feedthrough: G = 1/(s+1) + 1 = (s+2)/(s+1)."""
     m = TransferMatrixModel.from_statespace([[-1, 0], [0, -1]], [[1], [1]], [[1, 1]], E=[[1, 0], [0, 0]])
     assert sp.simplify(m.G[0, 0] - (m.s + 2) / (m.s + 1)) == 0
 
 
-
 def test_from_statespace_disturbance_input():
     m = TransferMatrixModel.from_statespace([[-2]], [[1]], [[1], [1]], Bd=[[3]], Dd=[[0], [1]])
     assert sp.simplify(m.Gd[0, 0] - 3 / (m.s + 2)) == 0 and sp.simplify(m.Gd[1, 0] - (3 / (m.s + 2) + 1)) == 0
-
 
 
 def test_from_control_statespace_is_exact_and_keeps_names():
@@ -328,7 +326,6 @@ def test_from_control_statespace_is_exact_and_keeps_names():
          * sp.Matrix(B).applyfunc(sp.nsimplify))
     assert all(sp.simplify(a - sp.nsimplify(b)) == 0 for a, b in zip(m.G, G.applyfunc(sp.nsimplify)))
     assert design_structured_residuals(m).orders == (3, 3, 2, 2)
-
 
 
 def test_from_control_transfer_function_cleans_roundoff():
@@ -359,7 +356,6 @@ def test_from_control_transfer_function_cleans_roundoff():
     with warnings.catch_warnings():
         warnings.simplefilter("error", StructureWarning)
         assert design_structured_residuals(m).orders == (3, 3, 2, 2)
-
 
 
 @pytest.mark.parametrize("kwargs, match", [

@@ -1,4 +1,4 @@
-"""Issue 10, point 3: a model-error bound that provably covers every plant in the declared box.
+"""Model-error bounds (``fdi_symbolic.modelerror``): a bound that provably covers every plant in the declared box.
 
 ``ModelErrorBound`` rests on the identity ``dhat r = (n(theta) - n0) u - (d(theta) - d0) xi`` (module docstring of
 ``fdi_symbolic.modelerror``) and on interval enclosures of the coefficient errors.  These tests check the identity

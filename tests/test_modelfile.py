@@ -1,4 +1,6 @@
-"""TODO docstring."""
+"""Model files (``fdi_symbolic.modelfile``): the strict schema (unknown keys, typed options, signals), the
+``[design]`` table, and models without control inputs.
+"""
 
 from __future__ import annotations
 
@@ -14,9 +16,7 @@ from tests.conftest import patched_model_file
 ROOT = Path(__file__).resolve().parent.parent
 
 
-
 SERVO = ROOT / "models" / "servo.toml"
-
 
 
 @pytest.mark.parametrize("patch, match", [
@@ -59,7 +59,6 @@ poles = -2
 '''
 
 
-
 def test_model_file_without_inputs(tmp_path):
     from fdi_symbolic.errors import ModelError
 
@@ -72,7 +71,6 @@ def test_model_file_without_inputs(tmp_path):
     assert d.Q.tolist() == [[0, 1, sp.Rational(-1, 2)], [1, 0, sp.Rational(-1, 2)], [1, -1, 0]]  # dc-scaled rows
     with pytest.raises(ModelError, match="must say so with inputs=\\[\\]"):
         TransferMatrixModel(sp.zeros(3, 0))
-
 
 
 def test_design_table_gives_faults_process_faults_and_structure(tmp_path, capsys):
@@ -94,7 +92,6 @@ def test_design_table_gives_faults_process_faults_and_structure(tmp_path, capsys
     assert design_structured_residuals(TransferMatrixModel.from_file(path),
                                        **TransferMatrixModel.from_file(path).design_options()
                                        ).signature.isolability() == "strong"
-
 
 
 @pytest.mark.parametrize("extra, match", [

@@ -1,4 +1,8 @@
-"""The runtime monitor and experiment 1 on the simulated servo (paper sections VII, Figs. 5-8)."""
+"""The residual monitor (``fdi_symbolic.monitor``) on the simulated servo (paper section VII, Figs. 5-8) and the
+vehicle: no false alarms, online equals offline, non-finite and absurd samples, debounce and decisions on evidence
+that holds, isolation times and candidate sets, scheduled parameters, plain record objects, the old ``runtime``
+path.
+"""
 
 from __future__ import annotations
 
@@ -7,15 +11,11 @@ import math
 import numpy as np
 import pytest
 
-from fdi_symbolic import FaultSignature, TransferMatrixModel, design_structured_residuals, experiment1, realize
+from fdi_symbolic import FaultSignature, TransferMatrixModel, design_structured_residuals, realize
 from fdi_symbolic.errors import SimulationError
 from fdi_symbolic.experiments import setup_experiment1
 from fdi_symbolic.runtime import ResidualMonitor, calibrate_thresholds
 from fdi_symbolic.servo import (
-    ActuatorGain,
-    MagneticDisturbance,
-    SensorDropout,
-    SensorGain,
     SensorOffset,
     SensorStuck,
     simulate,
@@ -34,34 +34,6 @@ def test_twenty_fault_free_runs_give_no_false_alarm(setup):
     for rec in recs:
         res = mon.run(rec)
         assert res.false_alarm_count == 0 and res.isolated == "no fault" and res.detection_time is None
-
-
-# detection-time bounds stated for the paper-size faults (documented in the README)
-@pytest.mark.parametrize(
-    "fault, expected, within",
-    [
-        (SensorOffset("tacho", 5.0, 15.0), "f_y2", 0.05),       # the paper's fault
-        (SensorOffset("encoder", 5.0, 15.0), "f_y1", 0.05),
-        (ActuatorGain(0.8, 15.0), "f_u", 0.5),
-        (SensorGain("tacho", 1.25, 15.0), "f_y2", 0.05),         # moves the speed by 25 %
-        (SensorDropout("encoder", 15.0), "f_y1", 0.05),
-        (MagneticDisturbance(5.0, 15.0), "f_y2", 0.05),
-    ],
-)
-def test_faults_are_detected_and_isolated(fault, expected, within):
-    res = experiment1([fault], duration=25.0, seed=7)
-    assert res.isolated == expected
-    assert res.false_alarm_count == 0
-    assert res.detection_time is not None and 0 <= res.detection_time <= within
-
-
-def test_tacho_fault_pattern_matches_table5():
-    """r1 and r3 fire, r2 stays silent (Fig. 8), for as long as the fault lasts."""
-    res = experiment1([SensorOffset("tacho", 5.0, 15.0)], duration=30.0, seed=0)
-    after = res.t >= 16.0
-    assert np.all(res.flags[after][:, 0] == 1) and np.all(res.flags[after][:, 2] == 1)
-    assert np.mean(res.flags[after][:, 1]) < 0.01
-    assert np.all(res.flags[res.t < 3.0] == 0)                   # the 3 s mask
 
 
 def test_online_step_equals_batch_run(setup):
@@ -675,7 +647,6 @@ def test_monitor_run_on_bad_data(servo_filter, data):
         mon.run(data)
 
 
-
 def test_absurd_sensor_reading_is_a_fault_of_that_sensor(servo_filter):
     rec = simulate(duration=8.0)
     rec.y_tacho[5000:] = 1e308
@@ -687,7 +658,6 @@ def test_absurd_sensor_reading_is_a_fault_of_that_sensor(servo_filter):
     assert mon.step([1e300, 1e300], [0.0]).decision == "unknown"   # two sensors at once: no single culprit
     assert mon.step([0.0, 0.0], [5.0]).decision == "unknown"       # PWM outside [-1, 1]
     assert mon.step([0.0, 0.0], [0.0]).valid                      # and the state was not corrupted
-
 
 
 def test_default_ranges_for_a_plant_without_signals_table():

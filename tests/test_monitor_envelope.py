@@ -1,4 +1,5 @@
-"""Issue 10, third part: the model-error envelope J(t), three-valued residuals and set-valued isolation.
+"""The monitor with a model-error envelope J(t) (``fdi_symbolic.monitor`` and ``thresholds``): three-valued
+residuals, set-valued isolation, and the envelope's thresholds in generated code.
 
 The worked example is the physical servo model (J, b, k +-10 %, tacho gain +-1 %) monitoring a simulated rig whose
 J, b and k are 10 %, -10 % and 8 % off the model: the plant the paper's fixed thresholds cannot stand.
@@ -12,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import sympy as sp
-from scipy.signal import cont2discrete, lfilter
+from scipy.signal import lfilter
 
 from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
 from fdi_symbolic.errors import SimulationError
@@ -42,16 +43,6 @@ def _run(faults, seed=0):
     p = ServoParams()
     plant = dataclasses.replace(p, J=p.J * 1.1, b=p.b * 0.9, k=p.k * 1.08)
     return simulate_many(1, 30.0, 1e-3, [faults], [seed], p, plants=[plant])[0]
-
-
-def test_tustin_of_polynomials_matches_scipy_where_scipy_is_accurate():
-    b, a = np.array([2.0, 1.0]), np.array([1.0, 3.0, 2.0])
-    bd, ad, _ = cont2discrete((b, a), 0.01, method="bilinear")
-    ours = _tustin_tf(b, a, 0.01)
-    assert np.allclose(ours[0], np.ravel(bd)) and np.allclose(ours[1], np.ravel(ad))
-    # and keeps a tiny numerator that scipy's state-space round trip loses
-    tiny = _tustin_tf(np.array([-1.2e14]), np.array([8.9e24, 2.3e25, 1.4e25]), 1e-3)
-    assert tiny[0].sum() / tiny[1].sum() == pytest.approx(-1.2e14 / 1.4e25, rel=1e-6)
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -131,54 +122,38 @@ def test_constant_upper_thresholds_and_bad_arguments(setup):
         ResidualMonitor(f, th, mask=0.0, z_offset=[ServoParams().friction_offset, 0.0, 0.0])
 
 
-def _moving_reference(t):
-    t = np.asarray(t)
-    return 20.0 + 20.0 * (t > 10) - 10.0 * (t > 20)
+def test_envelope_for_a_three_tank_plant():
+    """A 3x2 plant (three tanks, two pumps) whose default residuals have triple filter poles near z = 1 and a slow
+    plant pole: the envelope is built through poles and zeros (polynomial coefficients in z lose every digit here
+    and once reported an unstable response), and the adaptive monitor stays quiet on the nominal plant."""
+    from tests.conftest import THREE_TANK, THREE_TANK_D
 
+    text = THREE_TANK.replace("/D", "/" + THREE_TANK_D)
+    text = text.replace("[parameters.c13]\nvalue = 0.5", "[parameters.c13]\nvalue = 0.5\nuncertainty = 0.1")
+    text = text.replace("[transfer]", "[signals.h1]\nnoise = 0.01\n[signals.h2]\nnoise = 0.01\n[signals.h3]\n"
+                                      "noise = 0.01\n[transfer]")
+    import tempfile
 
-@pytest.fixture(scope="module")
-def off_plant():
-    p = ServoParams()
-    return dataclasses.replace(p, J=p.J * 1.1, b=p.b * 0.9, k=p.k * 1.08)
-
-
-def test_experiment1_evaluations_on_a_plant_ten_percent_off(off_plant):
-    """Setpoint steps 20 -> 40 -> 30 rpm on a rig 10 % off its model: the paper's fixed thresholds false-alarm,
-    the robust ones do not, and the robust monitors isolate a tacho fault without naming another fault.
-
-    From t = 20 s the reference is 30 rpm and the tacho reads 30 rpm too much: the loop stalls the motor, and at
-    standstill Coulomb friction holds it (stiction), which no linear model with a constant friction offset
-    describes.  The adaptive monitor, whose bound is tight, then finds the data consistent with no single fault
-    and says "unknown" rather than a name; the fixed-robust thresholds are loose enough to keep "f_y2"."""
-    from fdi_symbolic import experiment1
-
-    fixed = experiment1(duration=30.0, plant=off_plant, reference=_moving_reference)
-    assert fixed.false_alarm_count > 0
-    for ev in ("fixed-robust", "adaptive"):
-        free = experiment1(duration=30.0, plant=off_plant, reference=_moving_reference, evaluation=ev)
-        assert free.false_alarm_count == 0 and free.isolated == "no fault"
-        res = experiment1([SensorOffset("tacho", 30.0, 15.0)], duration=30.0, plant=off_plant,
-                          reference=_moving_reference, evaluation=ev)
-        moving = (res.t >= 15.5) & (res.t < 20.0)
-        assert set(res.decisions[moving].astype(str)) == {"f_y2"} and res.detection_time < 0.05
-        assert not (set(res.decisions[res.t >= 15.0].astype(str)) & {"f_y1", "f_u"})
-        if ev == "fixed-robust":
-            assert res.isolated == "f_y2" and res.candidates == frozenset({"f_y2"})
-        else:
-            assert res.isolated in ("f_y2", "unknown")
-        assert res.extra["evaluation"] == ev
-
-
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(evaluation="robust"), "evaluation must be one of"),
-    (dict(plant="heavy"), "plant must be a ServoParams"),
-    (dict(evaluation="adaptive", debounce=(2, 3)), "debounce applies"),
-])
-def test_experiment1_bad_evaluation_arguments(kwargs, match):
-    from fdi_symbolic import experiment1
-
-    with pytest.raises(SimulationError, match=match):
-        experiment1(duration=4.0, **kwargs)
+    path = Path(tempfile.mkdtemp()) / "tanks.toml"
+    path.write_text(text)
+    m = TransferMatrixModel.from_file(path)
+    d = design_structured_residuals(m)
+    f = realize(d, params=m.nominal, Ts=0.01)
+    env = ModelErrorEnvelope(d, 0.01)
+    assert np.all(np.isfinite(env.gain)) and np.all(env.rho < 1) and env.gain.max() > 0
+    mon = ResidualMonitor(f, noise_thresholds(f, m.noise, 0.1), mask=5.0, upper=env)
+    n = 3000
+    U = np.column_stack([np.full(n, 0.1), np.full(n, 0.05)])
+    G = m.G.subs({m.parameter(k): sp.Rational(repr(v)) for k, v in m.nominal.items()})
+    Y = np.zeros((n, m.ny))
+    for i in range(m.ny):                                 # the nominal plant's outputs (Tustin, as the filter)
+        for j in range(m.nu):
+            num, den = sp.fraction(sp.cancel(G[i, j]))
+            if num != 0:
+                b, a = _tustin_tf(np.array(sp.Poly(num, m.s).all_coeffs(), float),
+                                  np.array(sp.Poly(den, m.s).all_coeffs(), float), 0.01)
+                Y[:, i] += lfilter(b, a, U[:, j])
+    assert mon.run(np.column_stack([Y, U])).false_alarm_count == 0
 
 
 @pytest.mark.skipif(__import__("shutil").which("cc") is None, reason="no C compiler")
@@ -233,37 +208,3 @@ def test_emit_threshold_arguments_checked(setup, tmp_path):
     with pytest.raises(CodegenError, match="Ts"):
         emit(other, tmp_path, "x4", thresholds=th, envelope=env)
     assert list(tmp_path.iterdir()) == []
-
-
-def test_envelope_for_a_three_tank_plant():
-    """A 3x2 plant (three tanks, two pumps) whose default residuals have triple filter poles near z = 1 and a slow
-    plant pole: the envelope is built through poles and zeros (polynomial coefficients in z lose every digit here
-    and once reported an unstable response), and the adaptive monitor stays quiet on the nominal plant."""
-    from tests.conftest import THREE_TANK, THREE_TANK_D
-
-    text = THREE_TANK.replace("/D", "/" + THREE_TANK_D)
-    text = text.replace("[parameters.c13]\nvalue = 0.5", "[parameters.c13]\nvalue = 0.5\nuncertainty = 0.1")
-    text = text.replace("[transfer]", "[signals.h1]\nnoise = 0.01\n[signals.h2]\nnoise = 0.01\n[signals.h3]\n"
-                                      "noise = 0.01\n[transfer]")
-    import tempfile
-
-    path = Path(tempfile.mkdtemp()) / "tanks.toml"
-    path.write_text(text)
-    m = TransferMatrixModel.from_file(path)
-    d = design_structured_residuals(m)
-    f = realize(d, params=m.nominal, Ts=0.01)
-    env = ModelErrorEnvelope(d, 0.01)
-    assert np.all(np.isfinite(env.gain)) and np.all(env.rho < 1) and env.gain.max() > 0
-    mon = ResidualMonitor(f, noise_thresholds(f, m.noise, 0.1), mask=5.0, upper=env)
-    n = 3000
-    U = np.column_stack([np.full(n, 0.1), np.full(n, 0.05)])
-    G = m.G.subs({m.parameter(k): sp.Rational(repr(v)) for k, v in m.nominal.items()})
-    Y = np.zeros((n, m.ny))
-    for i in range(m.ny):                                 # the nominal plant's outputs (Tustin, as the filter)
-        for j in range(m.nu):
-            num, den = sp.fraction(sp.cancel(G[i, j]))
-            if num != 0:
-                b, a = _tustin_tf(np.array(sp.Poly(num, m.s).all_coeffs(), float),
-                                  np.array(sp.Poly(den, m.s).all_coeffs(), float), 0.01)
-                Y[:, i] += lfilter(b, a, U[:, j])
-    assert mon.run(np.column_stack([Y, U])).false_alarm_count == 0

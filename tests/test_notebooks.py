@@ -1,4 +1,4 @@
-"""Every notebook runs top to bottom on a fresh kernel, within 60 s (issue 6)."""
+"""Every notebook runs top to bottom on a fresh kernel, within 60 s."""
 
 import os
 import sys

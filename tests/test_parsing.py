@@ -1,4 +1,6 @@
-"""The whitelist parser: accepted grammar and refused text (never evaluated)."""
+"""The whitelist parser (``fdi_symbolic.parsing``): accepted grammar, refused text (never evaluated) and bounded
+work on hostile text.
+"""
 
 from __future__ import annotations
 
@@ -108,13 +110,11 @@ def test_parser_limits(text, match):
     assert time.perf_counter() - t < 2.0
 
 
-
 def test_parser_limits_leave_real_models_alone():
     # a 12th-order entry with four parameters, well inside every limit
     parse_rational("K*(s+1)^6/((T1*s+1)^6*(T2*s+1)^6)")
     parse_rational("(s+1)^64/(s+2)^36")
     assert MAX_DEGREE >= 64 and MAX_TERMS >= 1000 and MAX_BITS >= 1000
-
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])

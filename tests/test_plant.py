@@ -1,6 +1,7 @@
-"""Issue 13 points 1-2: records and a linear simulator for any model, and the monitor on an engineer's own plant
-(the three tanks of models/three_tank.toml: three level sensors, two pumps, ~90 s time constants, an unmeasured
-inflow as a disturbance)."""
+"""Records and a linear simulator for any model (``fdi_symbolic.plant``), and the monitor on an engineer's own
+plant (the three tanks of models/three_tank.toml: three level sensors, two pumps, ~90 s time constants, an
+unmeasured inflow as a disturbance), scheduled parameters, plant-owned sensor aliases.
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Minimal joint realization and discretization (issue 3, first part)."""
+"""Minimal joint realization and discretization (``fdi_symbolic.realize``)."""
 
 from __future__ import annotations
 

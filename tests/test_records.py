@@ -1,4 +1,6 @@
-"""TODO docstring."""
+"""Records (``fdi_symbolic.records``): CSV reading (strict header, bounded memory, wide headers, round trip),
+time stamps (gaps, rate changes, epoch jitter) and explicit resampling.
+"""
 
 from __future__ import annotations
 
@@ -28,7 +30,6 @@ def test_bad_csv_records(tmp_path, text, match):
         Record.from_csv(p)
 
 
-
 def test_csv_round_trip(tmp_path):
     rec = simulate(duration=0.5)
     back = Record.from_csv(rec.to_csv(tmp_path / "r.csv"))
@@ -39,7 +40,6 @@ def _irregular(kind: str) -> np.ndarray:
     if kind == "gap":                                   # 5 s missing after 3 s
         return np.r_[np.arange(3000) * 1e-3, 8.0 + np.arange(3000) * 1e-3]
     return np.r_[np.arange(3000) * 1e-3, 3.0 + np.arange(300) * 1e-2]        # from 3 s on at 10 ms
-
 
 
 def test_wide_csv_header_is_checked_in_linear_time(tmp_path):
@@ -54,7 +54,6 @@ def test_wide_csv_header_is_checked_in_linear_time(tmp_path):
     assert Record.from_csv(ok, ["h1"], ["q1"]).z().tolist() == [[0.0, 0.0], [1.0, 1.0]]
 
 
-
 def test_csv_record_beyond_the_memory_limit_is_refused_before_reading(tmp_path, monkeypatch):
     import fdi_symbolic.records as records
 
@@ -64,7 +63,6 @@ def test_csv_record_beyond_the_memory_limit_is_refused_before_reading(tmp_path, 
     with pytest.raises(SimulationError, match=r"about 1001 rows of 4 numbers would need 0.03.* MiB of memory; the limit "
                                               r"is 0.009537 MiB \(MAX_RECORD_ARRAY_BYTES\)"):
         Record.from_csv(p, ["h1", "h2"], ["q1"])
-
 
 
 def test_csv_reader_memory_is_a_small_multiple_of_the_arrays(tmp_path):
@@ -83,7 +81,6 @@ def test_csv_reader_memory_is_a_small_multiple_of_the_arrays(tmp_path):
         tracemalloc.stop()
     assert np.array_equal(back.z(), rec.z()) and list(back.fault_labels) == list(rec.fault_labels)
     assert peak < 4 * arrays, (peak, arrays, p.stat().st_size)       # the text-and-lists reader: about 30 x
-
 
 
 @pytest.mark.parametrize("kind, where, match", [
@@ -127,7 +124,6 @@ def test_gaps_and_rate_changes_are_refused_with_the_first_irregular_step(tmp_pat
             ResidualMonitor(f, 1.0, mask=0.0).run(rec)
 
 
-
 @pytest.mark.parametrize("Ts", [1e-3, 1e-2, 1.0])
 def test_epoch_time_stamps_with_float_jitter_are_uniform(Ts):
     """Issue 20.1/20.3: epoch time stamps (1.7e9 s, rounded to 2.4e-7 s each, plus a few ulps of jitter) are uniform
@@ -145,7 +141,6 @@ def test_epoch_time_stamps_with_float_jitter_are_uniform(Ts):
     assert res.isolated == "no fault" and res.invalid_samples == 0
     with pytest.raises(SimulationError, match="not uniformly sampled"):
         Record(np.r_[t[:100], t[100:] + 0.05 * Ts], np.zeros((len(t), 1)), np.zeros((len(t), 1)), ("y",), ("u",))
-
 
 
 def test_resampling_is_explicit_and_keeps_long_gaps_as_gaps(tmp_path):

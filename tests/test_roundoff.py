@@ -1,4 +1,4 @@
-"""TODO docstring."""
+"""Round-off cleaning of float transfer functions (``fdi_symbolic.roundoff``)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,7 @@
-"""TODO docstring."""
+"""The servo's campaign (``fdi_symbolic.servo.campaign``): the paper's schemes on scenarios with a known answer,
+reproducibility, pool and Dask equal to serial, robust and adaptive evaluations, scenario checks, the compare
+command.
+"""
 
 from __future__ import annotations
 
@@ -16,12 +19,10 @@ SMALL = [Scenario("no_fault"), Scenario("huge_offset", (SensorOffset("tacho", 15
          Scenario("magnetic", (MagneticDisturbance(5.0, 8.0),), onset_spread=1.0)]
 
 
-
 @pytest.fixture(scope="module")
 def small():
     """The paper's schemes as they were: the fixed evaluation (the robust ones have their own tests)."""
     return run_campaign(SMALL, runs=6, duration=14.0, progress=False, workers=1, seed=3, evaluations=("fixed",))
-
 
 
 def _row(res, scheme, scenario):
@@ -29,13 +30,11 @@ def _row(res, scheme, scenario):
     return s[(s.scheme == scheme) & (s.scenario == scenario)].iloc[0]
 
 
-
 def test_no_fault_gives_no_detections(small):
     for scheme in ("hardware+model", "model-bank", "triplex-vote"):
         r = _row(small, scheme, "no_fault")
         assert r.false_alarm_rate == 0.0 and r.isolation_rate == 1.0 and r.errors == 0
         assert math.isnan(r.missed_detection_rate)
-
 
 
 def test_huge_offset_is_always_detected(small):
@@ -47,12 +46,10 @@ def test_huge_offset_is_always_detected(small):
     assert _row(small, "model-bank", "huge_offset").isolation_rate == 0.0      # outside the bank: "unknown"
 
 
-
 def test_common_mode_field_defeats_identical_sensors(small):
     """Three identical tachos see one magnetic field alike: voting misses it; diverse sensors do not."""
     assert _row(small, "triplex-vote", "magnetic").missed_detection_rate == 1.0
     assert _row(small, "hardware+model", "magnetic").isolation_rate == 1.0
-
 
 
 def test_sensor_counts_and_run_rows(small):
@@ -60,7 +57,6 @@ def test_sensor_counts_and_run_rows(small):
                                                                      "triplex-vote": 3}
     assert len(small.runs) == 3 * 2 * 3
     assert "| scheme | evaluation | scenario |" in small.to_markdown()
-
 
 
 def test_same_seed_same_table_and_other_seed_differs(small):
@@ -72,12 +68,10 @@ def test_same_seed_same_table_and_other_seed_differs(small):
                            small.runs[small.runs.scenario == "huge_offset"]["onset"].to_numpy(dtype=float)[:6])
 
 
-
 def test_process_pool_equals_serial(small):
     pooled = run_campaign(SMALL, runs=6, duration=14.0, progress=False, workers=2, seed=3, evaluations=("fixed",))
     cols = ["scheme", "scenario", "run", "isolated", "detection_time", "false_alarms"]
     assert pooled.runs[cols].equals(small.runs[cols])
-
 
 
 def test_dask_local_cluster_equals_local_run(small):
@@ -91,12 +85,10 @@ def test_dask_local_cluster_equals_local_run(small):
     assert remote.summary.equals(small.summary)
 
 
-
 def test_failing_scenario_is_reported_not_dropped():
     bad = Scenario("bad", (SensorOffset("tacho", 5.0, 8.0), SensorOffset("tacho", 1.0, 9.0)))
     res = run_campaign([bad], runs=1, duration=13.0, progress=False, workers=1)
     assert int(res.summary["errors"].sum()) == 3 and "two SensorOffset" in res.runs["error"].iloc[0]
-
 
 
 def test_plots(small, tmp_path):
@@ -104,13 +96,11 @@ def test_plots(small, tmp_path):
     assert len(paths) == 2 and all(p.stat().st_size > 1000 for p in paths)
 
 
-
 def test_default_scenarios_cover_the_list():
     names = {s.name for s in default_scenarios()}
     for key in ("no_fault", "tacho_offset_5rpm", "tacho_drift", "tacho_gain", "tacho_stuck", "encoder", "actuator",
                 "magnetic", "model10", "noise2"):
         assert any(key in n for n in names), key
-
 
 
 @pytest.mark.parametrize(
@@ -128,7 +118,6 @@ def test_bad_campaign_arguments(kwargs, match):
         run_campaign(**{"scenarios": SMALL[:1], "progress": False, **kwargs})
 
 
-
 def test_onsets_after_the_end_are_refused_and_the_cli_says_so(capsys):
     """Issue 13 point 5: a 10 s run cannot see a fault that starts at 15 +- 3 s; the API refuses, the CLI leaves those
     scenarios out with a warning (or fails when none is left) and says when runs are rounded up."""
@@ -142,13 +131,11 @@ def test_onsets_after_the_end_are_refused_and_the_cli_says_so(capsys):
     assert err.count("\n") == 1 and "every fault scenario starts after the end of the 10 s run" in err
 
 
-
 def test_bad_scenarios():
     with pytest.raises(SimulationError, match="model_error"):
         Scenario("x", model_error=-0.1)
     with pytest.raises(SimulationError, match="below 0.5"):
         Scenario("x", model_error=0.7)
-
 
 
 def test_campaign_reports_wrong_single_fault_decisions():
@@ -162,7 +149,6 @@ def test_campaign_reports_wrong_single_fault_decisions():
     assert s.loc["hardware+model", "wrong_decision_run_rate"] == 1.0
     assert 0.0 < s.loc["hardware+model", "mean_isolation_time"] < 0.2
     assert s.loc["model-bank", "wrong_decision_run_rate"] == 0.0 and s.loc["model-bank", "mean_candidates"] == 1.0
-
 
 
 def test_robust_campaign_evaluations():
@@ -184,7 +170,6 @@ def test_robust_campaign_evaluations():
     assert res.to_markdown().startswith("| scheme | evaluation | scenario |")
 
 
-
 @pytest.mark.parametrize("kwargs, match", [
     (dict(reference="fast"), "reference must be None"),
     (dict(reference=((1.0, 10.0), (0.0, 20.0))), "non-decreasing"),
@@ -196,11 +181,9 @@ def test_bad_scenario_references(kwargs, match):
         Scenario("x", **kwargs)
 
 
-
 def test_unknown_evaluation_refused():
     with pytest.raises(SimulationError, match="unknown evaluations"):
         run_campaign([Scenario("no_fault")], runs=1, progress=False, evaluations=("magic",))
-
 
 
 def test_profile_reference_steps_and_ramps():
@@ -210,7 +193,6 @@ def test_profile_reference_steps_and_ramps():
     v = f(np.array([0.0, 5.9, 6.0, 8.0, 10.5, 12.0, 15.0, 16.0, 19.0, 29.0]))
     assert np.allclose(v, [30, 30, 10, 10, 30, 50, 50, 20, 30, 40])
     assert v.min() >= 10 and v.max() <= 50
-
 
 
 def test_adaptive_detects_half_the_gain_loss_of_fixed_robust_after_a_low_speed_onset():
@@ -229,7 +211,6 @@ def test_adaptive_detects_half_the_gain_loss_of_fixed_robust_after_a_low_speed_o
     assert s.loc["adaptive", "wrong_decision_run_rate"] == 0.0 and s.loc["adaptive", "false_alarm_run_rate"] == 0.0
 
 
-
 def test_compare_hours_gives_false_alarm_rates_with_poisson_intervals(tmp_path, capsys):
     """Issue 13 point 3: ``compare --hours H`` runs H hours of fault-free operation; the interval is Garwood's exact
     Poisson interval (for 0 alarms in T hours: [0, 3.689 / T] at 95 %)."""
@@ -246,7 +227,6 @@ def test_compare_hours_gives_false_alarm_rates_with_poisson_intervals(tmp_path, 
     assert r["false_alarms"] == 0 and r["ci_low"] == 0.0 and r["ci_high"] == pytest.approx(3.6889 / r["hours"], rel=1e-4)
 
 
-
 def test_scenario_classes_and_winners(small):
     """Issue 13 point 4: the "which scheme wins where" table names its units and one winner per class."""
     from fdi_symbolic.evaluate import scenario_class
@@ -258,7 +238,6 @@ def test_scenario_classes_and_winners(small):
     assert {"isolation rate [%]", "mean detection time [ms]", "false alarms [1/h]"} <= set(w.columns)
     assert (w.groupby("scenario class")["wins"].sum() == 1).all()
     assert "**" in small.winners_markdown()
-
 
 
 @pytest.mark.parametrize("call, match", [
@@ -276,7 +255,6 @@ def test_campaign_sizes_are_refused_at_once(call, match):
         call()
 
 
-
 @pytest.mark.parametrize("kwargs, match", [
     ({"duration": math.inf}, "duration"),
     ({"duration": float("nan")}, "duration"),
@@ -290,12 +268,10 @@ def test_campaign_arguments_refused_up_front(kwargs, match):
         run_campaign([Scenario("no_fault")], runs=1, progress=False, **kwargs)
 
 
-
 @pytest.mark.parametrize("faults", [("tacho offset",), (3.0,), "tacho", (None,)])
 def test_scenario_with_non_fault_refused(faults):
     with pytest.raises(SimulationError, match="not a fault|sequence of fault"):
         Scenario("bad", faults)
-
 
 
 def test_scenario_accepts_faults():

@@ -1,4 +1,4 @@
-"""TODO docstring."""
+"""Identification of the servo's linear model from a record (``fdi_symbolic.servo.identification``)."""
 
 import pytest
 

@@ -1,4 +1,6 @@
-"""The simulated servo: physics, sensors, faults, records, identification."""
+"""The simulated servo (``fdi_symbolic.servo.plant``): physics, sensors, faults, records, the C and JIT
+simulators, old import paths.
+"""
 
 import math
 

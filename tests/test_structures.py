@@ -1,4 +1,5 @@
-"""Issue 11: achievable structures (FDITools' fdigenspec) and the choice of a structure (fdisspec), exactly.
+"""Achievable structures (``fdi_symbolic.structures``; FDITools' fdigenspec) and the choice of a structure
+(fdisspec), exactly.
 
 Reference: Varga, *Solving Fault Diagnosis Problems* (Springer, 2017), section 5.4 (fdigenspec: the achievable
 specifications are the patterns of the faults seen by residuals blind to each fault subset) and Example 5.10

@@ -1,5 +1,6 @@
-"""Issue 10, second part: thresholds from sensor noise and a stated false-alarm rate, steady-state model-error
-bounds over the declared parameter box, and the smallest detectable faults."""
+"""Thresholds (``fdi_symbolic.thresholds``): from sensor noise and a stated false-alarm rate, steady-state
+model-error bounds over the declared parameter box, and the smallest detectable faults.
+"""
 
 from __future__ import annotations
 

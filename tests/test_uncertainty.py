@@ -1,5 +1,6 @@
-"""Issue 10, first part: declared uncertainty (model files and Python), the physical servo model, and exact
-model-error sensitivities of the residuals."""
+"""Declared uncertainty (``fdi_symbolic.uncertainty``): model files and Python, the physical servo model, and
+exact model-error sensitivities of the residuals.
+"""
 
 from __future__ import annotations
 

@@ -1,0 +1,19 @@
+"""Numerics (``fdi_symbolic.numerics``): Tustin images of polynomials against scipy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.signal import cont2discrete
+
+from fdi_symbolic.numerics import tustin_tf as _tustin_tf
+
+
+def test_tustin_of_polynomials_matches_scipy_where_scipy_is_accurate():
+    b, a = np.array([2.0, 1.0]), np.array([1.0, 3.0, 2.0])
+    bd, ad, _ = cont2discrete((b, a), 0.01, method="bilinear")
+    ours = _tustin_tf(b, a, 0.01)
+    assert np.allclose(ours[0], np.ravel(bd)) and np.allclose(ours[1], np.ravel(ad))
+    # and keeps a tiny numerator that scipy's state-space round trip loses
+    tiny = _tustin_tf(np.array([-1.2e14]), np.array([8.9e24, 2.3e25, 1.4e25]), 1e-3)
+    assert tiny[0].sum() / tiny[1].sum() == pytest.approx(-1.2e14 / 1.4e25, rel=1e-6)
