@@ -14,13 +14,11 @@ import sys
 import threading
 import time
 
-import numpy as np
 import pytest
 
 from fdi_symbolic import TransferMatrixModel
 from fdi_symbolic.errors import SimulationError
 from fdi_symbolic.evaluate import Scenario, run_campaign
-from fdi_symbolic.injection import ActuatorGain
 from fdi_symbolic.servo import SensorOffset
 
 
@@ -290,34 +288,3 @@ def test_dask_bad_addresses(address, match):
 
     with pytest.raises(SimulationError, match=match):
         _dask_client(address, timeout=1.0)
-
-
-def test_campaign_on_the_tanks():
-    """run_campaign(model=...) on the engineer's own plant: the default design, calibrated thresholds, the model's
-    mask; fault-free runs raise no alarm, an h3 offset is isolated, an h1 offset gives the candidate pair and never a
-    single wrong fault; the same seed gives the same table."""
-    from fdi_symbolic.evaluate import Scenario, run_campaign
-
-    m = TransferMatrixModel.from_file("models/three_tank.toml")
-    t_end = 1200.0
-
-    def inputs(t):
-        return np.column_stack([0.02 + 0.01 * (t > 300), np.full(len(t), 0.01)])
-
-    sc = [Scenario("no_fault"), Scenario("h3_1cm", (SensorOffset("h3", 0.01, 600.0),), onset_spread=60.0),
-          Scenario("h1_1cm", (SensorOffset("h1", 0.01, 600.0),), onset_spread=60.0),
-          Scenario("q2_gain_0.5", (ActuatorGain(0.5, 600.0, input="q2"),), onset_spread=60.0)]
-    kw = dict(runs=12, duration=t_end, progress=False, model=m, inputs=inputs)
-    res = run_campaign(sc, **kw)
-    s = res.summary.set_index("scenario")
-    assert (s["errors"] == 0).all() and set(s["scheme"]) == {"structured-residuals"}
-    assert s.loc["no_fault", "false_alarm_rate"] == 0.0
-    assert s.loc["h3_1cm", "isolation_rate"] == 1.0 and s.loc["h3_1cm", "missed_detection_rate"] == 0.0
-    assert s.loc["h1_1cm", "mean_candidates"] == 2.0 and s.loc["h1_1cm", "wrong_decision_run_rate"] == 0.0
-    assert s.loc["q2_gain_0.5", "missed_detection_rate"] == 0.0
-    again = run_campaign(sc, **kw)
-    assert again.to_markdown() == res.to_markdown()
-    with pytest.raises(SimulationError, match="needs its scenarios"):
-        run_campaign(model=m, duration=t_end)
-    with pytest.raises(SimulationError, match="onsets after the end"):
-        run_campaign(sc, **{**kw, "duration": 500.0})

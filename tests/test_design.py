@@ -161,9 +161,6 @@ def test_bad_fault_columns_name_the_fault(column, match):
         design_structured_residuals(m, faults={"f": column})
 
 
-# ---------------------------------------------------------------------------------- state-space models
-
-
 # ------------------------------------------------------------------- strong detectability at a frequency
 def test_rate_fault_is_seen_only_transiently_by_steps():
     """A fault entering through s/(s+3) (a rate): Rf(0) = 0, so a step of it fades from the residual. The signature
@@ -277,7 +274,7 @@ def test_generated_filter_is_the_least_order_one(tmp_path):
     assert realize(d, params=tanks.nominal, Ts=1.0).nx <= 7
 
 
-# ------------------------------------------------------------------------- issue 12 pieces done early
+# ------------------------------------------------ process faults, python-control systems, summaries, poles
 def test_extra_faults_add_process_faults_to_the_defaults():
     m = TransferMatrixModel.from_strings([["1/(s+1)"], ["1/(s+2)"], ["1/(s+3)"]])
     d = design_structured_residuals(m, extra_faults={"leak": ["1/(s+1)", "0", "0"]}, poles=-2)
@@ -376,7 +373,7 @@ def test_plant_poles_on_an_irreducible_cubic(tmp_path):
         assert sp.Poly(den, s).degree() <= 2
 
 
-# ------------------------------------------------------------------------ the design in the model file
+# ------------------------------------------------------------------- pickling, size limits, residual names
 
 
 def _pickle_and_deepcopy(obj):
