@@ -100,7 +100,7 @@ NB3 = [
     "schemes: hardware+model (exp. 1, the paper's fixed thresholds), model-bank (exp. 2) and triplex-vote (three "
     "identical tachos). 30 runs per scenario (240 in all, a few seconds with the compiled simulator): enough for "
     "rates to 1/30, not for rare events (`fdi-symbolic compare --hours H` measures false alarms per hour).",
-    "from IPython.display import Image, Markdown, display\nfrom fdi_symbolic.evaluate import Scenario, run_campaign\n"
+    "from IPython.display import Image, Markdown, display\nfrom fdi_symbolic.servo.campaign import Scenario, run_campaign\n"
     "from fdi_symbolic.servo import ActuatorGain, MagneticDisturbance, SensorOffset\n\n"
     "scenarios = [Scenario(\"no_fault\"), Scenario(\"tacho_offset_2rpm\", (SensorOffset(\"tacho\", 2.0, 8.0),)),\n"
     "             Scenario(\"tacho_offset_5rpm\", (SensorOffset(\"tacho\", 5.0, 8.0),)),\n"
@@ -155,7 +155,7 @@ NB4 = [
     "and Python, compile the C, and check both against the Python runtime on a simulated record.",
     "import ctypes, subprocess, tempfile\nfrom pathlib import Path\nimport numpy as np\n"
     "from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize\n"
-    "from fdi_symbolic.codegen import emit\nfrom fdi_symbolic.runtime import ResidualMonitor\n"
+    "from fdi_symbolic.codegen import emit\nfrom fdi_symbolic.monitor import ResidualMonitor\n"
     "from fdi_symbolic.servo import SensorOffset, simulate\n\n"
     "m = TransferMatrixModel.from_file(\"../models/servo.toml\")\n"
     "filt = realize(design_structured_residuals(m, normalize=\"paper\"), params=m.nominal, Ts=0.001)\nfilt",
@@ -189,8 +189,9 @@ NB5 = [
     "import dataclasses\nimport numpy as np\nimport matplotlib.pyplot as plt\n"
     "from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize, experiment1\n"
     "from fdi_symbolic.uncertainty import immune_parameters, sensitivities\n"
-    "from fdi_symbolic.thresholds import noise_thresholds, model_error_bound, minimal_detectable_faults\n"
-    "from fdi_symbolic.experiments import save_robust_figure\nfrom fdi_symbolic.servo import SensorOffset, ServoParams\n\n"
+    "from fdi_symbolic.thresholds import noise_thresholds, minimal_detectable_faults
+from fdi_symbolic.modelerror import model_error_bound\n"
+    "from fdi_symbolic.servo import save_robust_figure\nfrom fdi_symbolic.servo import SensorOffset, ServoParams\n\n"
     "m = TransferMatrixModel.from_file(\"../models/servo_physical.toml\")\nd = design_structured_residuals(m, normalize=\"paper\")\n"
     "for eq in d.residual_equations():\n    display(eq)",
     "md:## Which residual sees which model error\n\nExactly: `W(theta0) G(theta)` with one parameter free at a time. "
