@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 import sympy as sp
+from sympy.polys.matrices import DomainMatrix
 
 from .errors import DesignError, StabilityWarning, StructureWarning, TimeScaleWarning
 from .faults import Fault, make_faults
@@ -259,7 +260,8 @@ class _Row:
     order: int
     sensitive: frozenset[str]
     generator_degrees: list[int]
-    least: int
+    least: int | None        # the least degree of a generator row that sees the targets
+    realizable: int | None   # the least order of a residual with a stable, proper Rf
 
 
 class ResidualDesign:
@@ -356,7 +358,7 @@ class ResidualDesign:
 
     def __init__(self, model, faults, fault_columns, residuals, specs, minimal_indices, orders,
                  normalize, poles, algebra, Q_rows, Rf_rows, Rd_rows, generator_indices=(), least_orders=(),
-                 pole_note=None, scaling=None, scaled_to=None, pole_rule=None) -> None:
+                 pole_note=None, scaling=None, scaled_to=None, pole_rule=None, generator_orders=None) -> None:
         self.model: TransferMatrixModel = model
         self.faults: tuple[str, ...] = tuple(faults)
         self.fault_columns: tuple[Fault, ...] = tuple(fault_columns)
@@ -366,6 +368,7 @@ class ResidualDesign:
         self.orders: tuple[int, ...] = tuple(orders)
         self.generator_indices: tuple[tuple[int, ...], ...] = tuple(generator_indices)
         self.least_orders: tuple[int, ...] = tuple(least_orders)
+        self.generator_orders: tuple[int, ...] = tuple(least_orders if generator_orders is None else generator_orders)
         self.pole_note: str | None = pole_note
         self.pole_rule: PoleRule | None = pole_rule
         self.scaling = scaling
@@ -846,6 +849,9 @@ def design_structured_residuals(
         row, unsure = _design_row(P, spec, pole_choice, cache)
         rows.append(row)
         undecided |= unsure
+    for row in rows if structure is None else ():
+        if not row.sensitive:
+            _refuse_blind_residual(P, row.spec)
     _warn_rows(P, rows, undecided)
     Rf, Rd = _responses(P, rows, pole_choice.mode)
     scaled_to = _scale_rows(P.alg, rows, Rf, Rd, P.fault_names, scaling) if scaling is not None else [None] * len(rows)
@@ -853,7 +859,8 @@ def design_structured_residuals(
         model=model, faults=P.fault_names, fault_columns=fault_list, residuals=[r.spec.name for r in rows],
         specs=[r.spec for r in rows], minimal_indices=[tuple(r.basis_degrees) for r in rows],
         orders=[r.order for r in rows], normalize=normalize, poles=poles,
-        generator_indices=[tuple(r.generator_degrees) for r in rows], least_orders=[r.least for r in rows],
+        generator_indices=[tuple(r.generator_degrees) for r in rows], least_orders=[r.realizable for r in rows],
+        generator_orders=[r.least for r in rows],
         pole_note=pole_choice.note, scaling=scaling, scaled_to=scaled_to,
         algebra=P.alg, Q_rows=[r.Q for r in rows], Rf_rows=Rf, Rd_rows=Rd, pole_rule=pole_choice.rule,
     )
@@ -1115,16 +1122,45 @@ def _design_row(P: _Problem, spec: ResidualSpec, poles: PoleResolution, cache: d
         # least order: combine the generator basis rows of lowest degree that see every target fault
         weights = _weighted_combine(alg, model, gen, gsens, prim.target, spec.name, poles.proxy)
         v = [sum((a * vec[i] for a, (_, vec) in zip(weights, gen) if a), alg.ring.zero) for i in range(ny + nu)]
-        q, order = _stable_internal_form(alg, model, alg.primitive(v), [(f, P.gcols[f.name]) for f in P.fault_list])
+        cols = [(f, P.gcols[f.name]) for f in P.fault_list]
+        q, order = _stable_internal_form(alg, model, alg.primitive(v), cols)
+        constraining = _constraining_faults(P) if least is not None and order > least else []
+        better = _realizable_row(P, gen, prim.target, least, order, constraining, spec.name) if constraining else None
+        if better is not None:      # a row of higher degree that cancels the unstable fault poles itself
+            q, order = _stable_internal_form(alg, model, better[1], cols)
+            weights = None
         w = q[:ny]
         mden = _row_denominator(P, poles, wG, order, spec.name, cache)
         Qrow = [alg.poly(x) / mden for x in q]
         responses = gsens
     undecided = _check_stable(alg, [x.denom for x in Qrow], spec.name) if poles.mode in ("paper", "plant") else set()
-    sensitive = frozenset(f for f in prim.others
-                          if sum((a * v for a, v in zip(weights, responses[f]) if a), alg.zero))
-    row = _Row(spec, [d for d, _ in prim.basis], w, Qrow, order, sensitive, [d for d, _ in gen], least)
+    if weights is None:
+        sensitive = frozenset(f.name for f in P.fault_list if f.name in prim.others
+                              and _row_response(alg, model, q, f, P.gcols[f.name]))
+    else:
+        sensitive = frozenset(f for f in prim.others
+                              if sum((a * v for a, v in zip(weights, responses[f]) if a), alg.zero))
+    if least is None:
+        realizable = None
+    elif poles.mode == "paper":
+        realizable = _paper_least(P, gen, gsens, prim, least, spec.name)
+    else:                           # the row built is of least order unless chosen weights raised it
+        realizable = order if order > least and constraining else least
+    row = _Row(spec, [d for d, _ in prim.basis], w, Qrow, order, sensitive, [d for d, _ in gen], least, realizable)
     return row, undecided
+
+
+def _paper_least(P: _Problem, gen: list, gsens: dict, prim: _Primary, least: int, rname: str) -> int:
+    """With ``normalize="paper"``: the least order of a realizable residual (what ``normalize=None`` would build)."""
+    alg, model = P.alg, P.model
+    constraining = _constraining_faults(P)
+    if not constraining:
+        return least
+    alpha = _combine(gsens, prim.target, len(gen), rname)
+    v = [sum((a * vec[i] for a, (_, vec) in zip(alpha, gen) if a), alg.ring.zero) for i in range(model.ny + model.nu)]
+    _, order = _stable_internal_form(alg, model, alg.primitive(v), [(f, P.gcols[f.name]) for f in P.fault_list])
+    better = _realizable_row(P, gen, prim.target, least, order, constraining, rname) if order > least else None
+    return order if better is None else better[0]
 
 
 def _row_denominator(P: _Problem, poles: PoleResolution, wG: list, order: int, rname: str, cache: dict):
@@ -1139,6 +1175,23 @@ def _row_denominator(P: _Problem, poles: PoleResolution, wG: list, order: int, r
     rowden = reduce(lambda a, b: a.lcm(b), (x.denom for x in wG), alg.ring.one)
     fill = poles.default.value if poles.default.follows_plant else None
     return _choose_plant_factors(alg, rowden, cache["plant_factors"], order, rname, fill)
+
+
+def _refuse_blind_residual(P: _Problem, spec: ResidualSpec) -> None:
+    """``structure=None``: a residual blind to its fault that sees no other fault either is refused (it would detect
+    nothing); the error names it and the faults whose columns its blindness takes along.  Where those are
+    undetectable altogether, :func:`_warn_rows` says so instead."""
+    alg = P.alg
+    gd_rank = alg.rank(P.poly_gd)
+    blind = [f for f in P.fault_names if f in spec.blind]
+    others = [f for f in P.fault_names if f not in spec.blind]
+    if others and all(alg.rank(P.poly_gd + [P.poly_g[f]]) == gd_rank for f in others):
+        return
+    dist = " and the disturbances" if P.model.nd else ""
+    why = (f"every residual blind to {', '.join(blind)}{dist} is blind to {', '.join(others)} as well"
+           if others else f"{', '.join(blind)} is the only fault")
+    raise DesignError(f"residual {spec.name} (one per fault, blind to {', '.join(blind)}) would see no fault: {why}; "
+                      "remove the faults that enter alike, or give a structure")
 
 
 def _warn_rows(P: _Problem, rows: list[_Row], undecided: set[str]) -> None:
@@ -1343,6 +1396,96 @@ def _stable_internal_form(alg: RationalAlgebra, model: TransferMatrixModel, q: l
         if rf:
             order = max(order, alg.s_degree(rf.numer) - alg.s_degree(rf.denom))
     return q, order
+
+
+def _constraining_faults(P: _Problem) -> list[tuple[Fault, sp.Poly, list, sp.Poly]]:
+    """The process faults whose columns constrain a realizable filter beyond the generator row's degree: those with
+    unstable poles (the row must cancel them) or improper entries; per fault ``(fault, d, n, u)`` with ``g = n / d``
+    over ``K[s]`` (``K`` the parameters' rational field) and ``u`` the unstable factor of ``d``."""
+    alg, s = P.alg, P.alg.s
+    K = sp.QQ.frac_field(*alg.params) if alg.params else sp.QQ
+    out = []
+    for f in P.fault_list:
+        col = P.gcols[f.name]
+        if f.kind in ("sensor", "actuator") or not any(col):
+            continue
+        den = P.col_dens[f.name]
+        unstable = alg.ring.one
+        for fac, mult in den.factor_list()[1]:
+            if alg.s_degree(fac) >= 1 and hurwitz(sp.Poly(alg.to_sympy(fac), s), s) is False:
+                unstable = unstable * fac ** mult
+        D = sp.Poly(alg.to_sympy(den), s, domain=K)
+        n = [sp.Poly(sp.cancel(alg.to_sympy(x) * D.as_expr()), s, domain=K) for x in col]
+        if unstable != alg.ring.one or max(x.degree() for x in n) > D.degree():
+            out.append((f, D, n, sp.Poly(alg.to_sympy(unstable), s, domain=K)))
+    return out
+
+
+def _realizable_row(P: _Problem, gen: list, target: list[str], start: int, stop: int, constraining: list,
+                    rname: str):
+    """The least order ``k`` in ``start ... stop - 1`` of a residual ``q / e`` (``e`` stable of degree ``k``) with a
+    stable, proper ``Rf`` that sees every *target* fault, and its polynomial row ``q``; None when there is none
+    below *stop*.
+
+    Every generator row of degree at most ``k`` is ``q = sum a_i v_i`` over the minimal basis rows ``v_i`` with
+    ``deg a_i <= k - deg v_i`` (predictable degree), so the rows of degree ``k`` whose fault responses
+    ``q_y n_f / d_f`` keep no unstable pole (``u_f`` divides ``q_y n_f``) and are proper over ``e``
+    (``deg q_y n_f <= k + deg d_f``) are the null space of one exact linear system in the coefficients of the
+    ``a_i``; a generic element of it sees a fault as soon as one of its basis vectors does.
+    """
+    alg, model, s, ny = P.alg, P.model, P.alg.s, P.model.ny
+    K = sp.QQ.frac_field(*alg.params) if alg.params else sp.QQ
+    V = [[sp.Poly(alg.to_sympy(x), s, domain=K) for x in vec] for _, vec in gen]
+    zero = sp.Poly(0, s, domain=K)
+    prods = [[sum((v[r] * n[r] for r in range(ny)), zero) for v in V] for _, _, n, _ in constraining]
+
+    def numerators(f):          # n = d g, a polynomial column
+        D = sp.Poly(alg.to_sympy(P.col_dens[f.name]), s, domain=K)
+        return [sp.Poly(sp.cancel(alg.to_sympy(x) * D.as_expr()), s, domain=K) for x in P.gcols[f.name]]
+    proc = {f.name: numerators(f) for f in P.fault_list if f.kind not in ("sensor", "actuator")}
+
+    def response(q, f):         # the fault response's numerator (zero exactly when the residual is blind to f)
+        if f.kind == "sensor":
+            return q[model.outputs.index(f.signal)]
+        if f.kind == "actuator":
+            return q[ny + model.inputs.index(f.signal)]
+        return sum((q[r] * proc[f.name][r] for r in range(ny)), zero)
+    faults = {f.name: f for f in P.fault_list}
+    for k in range(start, stop):
+        unknowns = [(i, j) for i, (d, _) in enumerate(gen) for j in range(k - d + 1)]
+        if not unknowns:
+            continue
+        rows = []
+        for (f, D, n, u), pr in zip(constraining, prods):
+            cols = []
+            for i, j in unknowns:
+                p = pr[i] * sp.Poly(s ** j, s, domain=K)
+                if p.is_zero:
+                    cols.append([])
+                    continue
+                rem = p.rem(u) if u.degree() > 0 else zero
+                stab = [rem.coeff_monomial(s ** m) for m in range(u.degree())]
+                high = [p.coeff_monomial(s ** m) for m in range(k + D.degree() + 1, p.degree() + 1)]
+                cols.append(stab + high)
+            for m in range(max(len(c) for c in cols)):  # one equation per coefficient (the high ones align by degree)
+                rows.append([c[m] if m < len(c) else sp.S.Zero for c in cols])
+        rows = [r for r in rows if any(r)]
+        if rows:
+            null = DomainMatrix([[K.from_sympy(sp.sympify(x)) for x in r] for r in rows], (len(rows), len(unknowns)), K)
+            basis = null.nullspace().to_list()
+        else:
+            basis = [[K.one if a == b else K.zero for a in range(len(unknowns))] for b in range(len(unknowns))]
+        if not basis:
+            continue
+        qs = [[sum((sp.Poly(s ** j, s, domain=K) * V[i][c] * x[t] for t, (i, j) in enumerate(unknowns) if x[t]),
+                   zero) for c in range(len(V[0]))] for x in basis]
+        sees = {f: [not response(q, faults[f]).is_zero for q in qs] for f in target}
+        if not all(any(v) for v in sees.values()):
+            continue
+        alpha = _combine(sees, target, len(qs), rname)
+        q = [sum((a * qq[c] for a, qq in zip(alpha, qs) if a), zero) for c in range(len(V[0]))]
+        return k, alg.clear_row([alg.to_field(x.as_expr()) for x in q])
+    return None
 
 
 def _combine(sens: dict[str, list], target: list[str], nb: int, rname: str) -> list[int]:
