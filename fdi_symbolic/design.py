@@ -1456,7 +1456,7 @@ def _realizable_row(P: _Problem, gen: list, target: list[str], start: int, stop:
         if not unknowns:
             continue
         rows = []
-        for (f, D, n, u), pr in zip(constraining, prods):
+        for (_f, D, _n, u), pr in zip(constraining, prods):
             cols = []
             for i, j in unknowns:
                 p = pr[i] * sp.Poly(s ** j, s, domain=K)

@@ -53,12 +53,49 @@ def test_unstable_fault_mode_is_stabilised_jointly():
     m = TransferMatrixModel(sp.Matrix([[1 / (s + 1)], [1 / (s + 2)]]))
     d = design_structured_residuals(m, faults={"f": [1 / (s - 1), 0]}, structure=[[1]])
     assert sp.simplify(d.Rf[0, 0] - 1 / (s + 1)) == 0
-    assert d.orders == (2,) and d.least_orders == (1,)
+    assert d.orders == (2,) == d.least_orders and d.generator_orders == (1,)   # the zero at s = 1 costs an order
     assert d.verify()
     for q in d.Q:
         assert all(sp.re(p) < 0 for p in sp.roots(sp.Poly(sp.fraction(sp.cancel(q))[1], s), multiple=True))
     with pytest.raises(DesignError, match="response to f is unstable with the paper's normalization"):
         design_structured_residuals(m, faults={"f": [1 / (s - 1), 0]}, structure=[[1]], normalize="paper")
+
+
+def test_least_order_is_that_of_a_filter_with_stable_rf():
+    """The issue's reproducer: no inputs, a process fault [1/(s^2+1), 1/s].  Every constant row is a generator
+    (generator order 0), but its Rf keeps the poles at 0 and +-i; multiplying by them (the old construction) gave
+    order 3.  The least realizable residual is s y2 / (s + p), order 1 (Rf = 1/(s + p)), and it is built."""
+    m = TransferMatrixModel(sp.zeros(2, 0), inputs=[], outputs=["y1", "y2"])
+    d = design_structured_residuals(m, faults={"f": [1 / (s**2 + 1), 1 / s]}, structure=[[1]], poles=-2,
+                                    scaling=None)
+    assert d.orders == (1,) == d.least_orders and d.generator_orders == (0,)
+    assert d.Q.tolist() == [[0, s / (s + 2)]] and sp.simplify(d.Rf[0, 0] - 1 / (s + 2)) == 0 and d.verify()
+    assert "order 1" in d.summary_lines()[0] and "least order" not in d.summary_lines()[0]
+
+
+def test_least_order_of_an_improper_fault_column():
+    """A process fault entering through s: the generator row (s+1) y1 - u is of order 1, but Rf = s (s+1)/e needs
+    e of degree 2; no row of order 1 has a proper Rf."""
+    m = TransferMatrixModel(sp.Matrix([[1 / (s + 1)], [1 / (s + 2)]]))
+    d = design_structured_residuals(m, faults={"f": [s, 0]}, structure=[[1]], scaling=None, poles=-3)
+    assert d.orders == (2,) == d.least_orders and d.generator_orders == (1,) and d.verify()
+
+
+def test_one_residual_per_fault_that_sees_no_fault_is_refused():
+    """The issue's reproducer: f1 and f2 both enter y1 only, so the residual blind to one is blind to the other
+    (before: two identical residuals [0, 1, -1] that saw nothing, and a warning)."""
+    m = TransferMatrixModel.from_strings([["0"], ["1"]])
+    faults = {"f1": ["1/(s**2+1)", "0"], "f2": ["1/s", "0"]}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(DesignError, match=r"residual r1 \(one per fault, blind to f1\) would see no fault: "
+                                              r"every residual blind to f1 is blind to f2 as well"):
+            design_structured_residuals(m, faults=faults)
+    with pytest.raises(DesignError, match=r"residual r1 .* f_y1 is the only fault"):
+        design_structured_residuals(m, faults=["f_y1"])
+    with pytest.warns(StructureWarning, match="f1, f2 are seen by no residual"):   # a structure given: a warning
+        d = design_structured_residuals(m, faults=faults, structure=[{"f2"}])
+    assert d.signature.matrix.tolist() == [[0, 0]]
 
 
 def test_verify_rejects_an_unstable_fault_response():
