@@ -297,7 +297,8 @@ class ResidualDesign:
     generator_indices : sequence of tuple of int
         Per residual, the left minimal indices of Varga's generator basis (default empty).
     least_orders : sequence of int
-        Per residual, the least order meeting its structure (default empty; see ``least_orders`` below).
+        Per residual, the least order of a realizable residual meeting its structure (default empty; see
+        ``least_orders`` below).
     pole_note : str or None
         With the default poles: where they are and why (default None).
     scaling : None, "dc" or mapping residual -> fault name
@@ -306,6 +307,8 @@ class ResidualDesign:
         Per residual, the fault whose units it reads (default: None for every residual).
     pole_rule : PoleRule or None
         Where the filter poles come from (default None).
+    generator_orders : sequence of int, optional
+        Per residual, the least degree of a generator row that sees its faults (default: *least_orders*).
 
     Attributes
     ----------
@@ -336,12 +339,21 @@ class ResidualDesign:
     scaled_to : tuple of str or None
         With ``scaling``: the fault whose units each residual reads (unit DC gain from it); None where unscaled.
     least_orders : tuple of int
-        The least McMillan order of a residual that meets each specification's structure (the smallest basis
-        degree at which generator rows see every fault the residual must see).  A fault column with unstable
-        poles that the row does not cancel needs more: ``orders`` then exceeds it by their number, since those
-        poles become zeros of the filter so that ``Rf`` is stable.  ``None`` for a model with more than
-        ``GENERATOR_MAX_SIGNALS`` outputs and inputs or more than ``GENERATOR_MAX_INPUTS`` inputs, whose rows are the
-        primary-residual rows ``[w, -w G]``.
+        The least McMillan order of a **realizable** residual that meets each specification's structure: a filter
+        ``Q = q / e`` (``e`` stable, ``Q`` proper) whose fault responses ``Rf`` are stable and proper too, as
+        ``normalize=None`` builds it (its ``orders`` equal these).  It is at least ``generator_orders``; a process
+        fault with unstable poles (which the row must cancel) or an improper column can need more, found exactly:
+        per degree ``k`` from ``generator_orders`` up, the generator rows of degree ``k`` with a stable, proper
+        ``Rf`` are the null space of one linear system in the coefficients of the minimal basis's combination.
+        With ``normalize="paper"`` the paper's rows are kept and ``orders`` can exceed it.  ``None`` for a model with
+        more than ``GENERATOR_MAX_SIGNALS`` outputs and inputs or more than ``GENERATOR_MAX_INPUTS`` inputs, whose
+        rows are the primary-residual rows ``[w, -w G]``.
+    generator_orders : tuple of int
+        The least degree of a polynomial residual generator row ``[Q_y, Q_u]`` that sees every fault the residual
+        must see (the smallest minimal-basis degree at which generator rows do), ignoring the stability and
+        properness of ``Rf``: equal to ``least_orders`` except for such process faults.  Example: no inputs and a
+        fault ``[1/(s^2+1), 1/s]``: ``generator_orders`` 0 (the row ``[1, 0]``), ``least_orders`` 1
+        (``s y2 / (s + p)``, ``Rf = 1 / (s + p)``).  ``None`` where ``least_orders`` is.
     pole_note : str or None
         With the default poles: where they are and why (the plant's slowest stable pole, or ``s = -1``).
     pole_rule : PoleRule
@@ -354,6 +366,8 @@ class ResidualDesign:
     >>> d = design_structured_residuals(TransferMatrixModel.from_file("models/servo.toml"), normalize="paper")
     >>> d.residuals, d.orders, d.signature.isolability()
     (('r1', 'r2', 'r3'), (1, 1, 2), 'strong')
+    >>> d.least_orders, d.generator_orders          # the paper's r3 is of order 2 where order 1 suffices
+    ((1, 1, 1), (1, 1, 1))
     """
 
     def __init__(self, model, faults, fault_columns, residuals, specs, minimal_indices, orders,
@@ -818,7 +832,8 @@ def design_structured_residuals(
     ------
     DesignError
         Infeasible structures (no residual exists, a required fault cannot be seen, a
-        fault no residual sees), unknown fault names, bad or unstable poles; models or structures beyond
+        fault no residual sees; with ``structure=None`` a residual that would see no fault, its fault's column
+        taking the others' along), unknown fault names, bad or unstable poles; models or structures beyond
         ``MAX_OUTPUTS``, ``MAX_INPUTS``, ``MAX_FAULTS``, ``MAX_RESIDUALS`` (refused before any work).
 
     Examples
