@@ -65,6 +65,8 @@ def _cli_options(model: TransferMatrixModel, args: argparse.Namespace) -> dict:
         opts["scaling"] = None if scaling == "none" else scaling
     elif model.options.design.scaling is None:
         opts["scaling"] = "auto"        # the default of design_structured_residuals: dc, none with normalize = paper
+    if getattr(args, "progress", False):
+        opts["progress"] = True         # --progress: the design's progress on stderr even in a log or a pipe
     return opts
 
 
@@ -452,7 +454,8 @@ def codegen_filter(model: TransferMatrixModel, Ts: float | None = None, method: 
         _check_single_runtime(precision, [p.name for p in model.parameters])
     design = design_structured_residuals(model, **_cli_options(model, args or argparse.Namespace()))
     values = {**model.nominal, **params}
-    return realize(design, params=None if runtime else values, Ts=Ts, method=method), precision
+    return realize(design, params=None if runtime else values, Ts=Ts, method=method,
+                   progress=True if getattr(args, "progress", False) else None), precision
 
 
 def _generate(model_path: str | Path, out: str | Path | None, Ts: float | None, method: str | None,
@@ -677,6 +680,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "the file's values; the design and its default pole stay those of the file's values)")
     d.add_argument("--show-W", dest="show_W", action="store_true",
                    help="also print W (r = W (y - G u)), one entry per line")
+    d.add_argument("--progress", action="store_true",
+                   help="show the design's progress on stderr (per residual, with the time left) even in a log or a "
+                        "pipe; without it, only in a terminal and once the design runs longer than 2 s")
     d.set_defaults(func=_cmd_design)
     st = sub.add_parser("structures", help="every achievable signature row of a model file, and the smallest "
                                            "structures with strong and weak isolability")
@@ -701,6 +707,7 @@ def build_parser() -> argparse.ArgumentParser:
     cg.add_argument("--precision", choices=PRECISIONS,
                     help="arithmetic of the generated code (default: the file's [codegen] precision, else double); "
                          "single: float everywhere, for microcontrollers with a single-precision FPU")
+    cg.add_argument("--progress", action="store_true", help="as for design (and the reduction's estimate)")
     cg.set_defaults(func=_cmd_codegen)
     cga = sub.add_parser("codegen-all", help="regenerate OUT/<name>/ for every models/*.toml with a [codegen] table")
     cga.add_argument("models", help="folder of model files")

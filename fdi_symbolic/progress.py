@@ -1,8 +1,9 @@
 """Progress of long computations on stderr: a tqdm bar in a terminal or a notebook, plain lines when asked.
 
-A bar (with its estimate of the time left) is drawn where someone watches: stderr a terminal, or a Jupyter kernel.
-In a log or a pipe nothing is written unless asked (``show=True``); then a plain line at every tenth, with the
-elapsed time and an estimate of the time left, and no carriage-return frames.
+A bar (with its estimate of the time left) is drawn where someone watches: stderr a terminal, or a Jupyter kernel;
+with ``delay`` it appears only once the work has run that long (short work stays silent).  In a log or a pipe
+nothing is written unless asked (``show=True``); then a plain line at every tenth (or every item, ``every=1``), with
+the elapsed time and an estimate of the time left from the items done, and no carriage-return frames.
 
 Examples
 --------
@@ -23,6 +24,9 @@ from typing import TextIO
 
 __all__ = ["interactive", "progress", "note"]
 
+#: the clock of the plain lines' elapsed time and estimate (a module attribute, so that tests can fake it)
+clock = time.perf_counter
+
 
 def interactive() -> bool:
     """Whether someone watches stderr: a terminal, or a Jupyter kernel (a widget).
@@ -35,23 +39,39 @@ def interactive() -> bool:
     return "ipykernel" in sys.modules or bool(getattr(sys.stderr, "isatty", lambda: False)())
 
 
-def _lines(items: Iterable, total: int, desc: str, unit: str, stream: TextIO) -> Iterator:
-    start = time.perf_counter()
+def _lines(items: Iterable, total: int, desc: str, unit: str, stream: TextIO, every: int | None) -> Iterator:
+    start = clock()
     shown = 0
     done = 0
     for item in items:
         yield item
         done += 1
-        tenth = done * 10 // max(total, 1)
-        if tenth > shown:
-            shown = tenth
-            spent = time.perf_counter() - start
+        step = done // every if every else done * 10 // max(total, 1)
+        if step > shown or done == total:
+            shown = step
+            spent = clock() - start
             left = spent / done * (total - done)
-            print(f"{desc}: {done}/{total} {unit}s, {spent:.1f} s, about {left:.0f} s left", file=stream, flush=True)
+            print(f"{desc}: {done}/{total} {unit}s, {spent:.1f} s, about {_duration(left)} left", file=stream,
+                  flush=True)
+
+
+def _duration(seconds: float) -> str:
+    """*seconds* for a person: ``"12 s"``, ``"4 min"``, ``"2.5 h"``.
+
+    Examples
+    --------
+    >>> _duration(12.4), _duration(240), _duration(9000)
+    ('12 s', '4 min', '2.5 h')
+    """
+    if seconds < 100:
+        return f"{seconds:.0f} s"
+    if seconds < 6000:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
 
 
 def progress(items: Iterable, total: int, desc: str, unit: str = "item", show: bool | None = None,
-             stream: TextIO | None = None) -> Iterable:
+             stream: TextIO | None = None, delay: float = 0.0, every: int | None = None) -> Iterable:
     """*items*, reporting progress as they are consumed.
 
     Parameters
@@ -67,6 +87,11 @@ def progress(items: Iterable, total: int, desc: str, unit: str = "item", show: b
         lines with an estimate otherwise; ``False``: nothing.
     stream : file, optional
         Where plain lines go (default stderr).
+    delay : float
+        With ``show=None``, the bar appears only once the work has run *delay* seconds (tqdm's ``delay``); asked for
+        (``show=True``), it is shown from the start.
+    every : int or None
+        Plain lines every *every* items (and at the last); ``None``: at every tenth.
 
     Examples
     --------
@@ -78,14 +103,19 @@ def progress(items: Iterable, total: int, desc: str, unit: str = "item", show: b
     (10, True)
     >>> list(progress([1, 2], 2, "runs", show=False))
     [1, 2]
+    >>> out = io.StringIO()
+    >>> list(progress("abc", 3, "design", "residual", show=True, stream=out, every=1))
+    ['a', 'b', 'c']
+    >>> len(out.getvalue().splitlines())
+    3
     """
     if show is False or (show is None and not interactive()):
         return items
     if stream is None and interactive():
         from tqdm.auto import tqdm
 
-        return tqdm(items, total=total, desc=desc, unit=unit, leave=False)
-    return _lines(items, total, desc, unit, stream or sys.stderr)
+        return tqdm(items, total=total, desc=desc, unit=unit, leave=False, delay=delay if show is None else 0.0)
+    return _lines(items, total, desc, unit, stream or sys.stderr, every)
 
 
 def note(message: str, show: bool | None = None, stream: TextIO | None = None) -> None:
