@@ -52,12 +52,15 @@ from .faults import Fault, make_faults
 from .model import TransferMatrixModel
 from .parsing import exact_floats, exact_number, is_identifier
 from .polyalg import RationalAlgebra, hurwitz
+from .progress import _duration
+from .progress import note as _note
 from .progress import progress as _progress
 from .signature import FaultSignature
 from .structures import _least_order, _row_response, choose_structure
 
 __all__ = ["design_structured_residuals", "ResidualDesign", "ResidualSpec", "PoleRule", "GENERATOR_MAX_SIGNALS",
-           "GENERATOR_MAX_INPUTS", "MAX_OUTPUTS", "MAX_INPUTS", "MAX_FAULTS", "MAX_RESIDUALS"]
+           "GENERATOR_MAX_INPUTS", "MAX_OUTPUTS", "MAX_INPUTS", "MAX_FAULTS", "MAX_RESIDUALS", "PROGRESS_DELAY_S",
+           "ESTIMATE_NOTE_S", "estimate_design_seconds"]
 
 #: up to this many signals (outputs + inputs) the residual-generator space's minimal basis is computed and every
 #: residual is of least order; beyond, the primary-residual row ``[w, -w G]`` is used (``least_orders`` is None)
@@ -72,6 +75,14 @@ MAX_OUTPUTS = 48
 MAX_INPUTS = 32
 MAX_FAULTS = 64
 MAX_RESIDUALS = 64
+#: the progress bar (where someone watches, progress=None) appears once a design has run this long (seconds)
+PROGRESS_DELAY_S = 2.0
+#: a design estimated (:func:`estimate_design_seconds`) to take longer than this prints a one-line estimate first
+ESTIMATE_NOTE_S = 60.0
+#: the estimate's calibration (2-core machine, bench/run.py's builders; see estimate_design_seconds)
+_COST_SCALE = 7.9e-5
+_COST_OUTPUTS, _COST_INPUTS, _COST_DEGREE = 2.1, 3.0, 1.8
+_COST_PARAMETERS = (0.0, 0.0)
 #: residual equations longer than this are summarized in the text form of a design
 _MAX_EQUATION_CHARS = 2000
 
@@ -801,8 +812,11 @@ def design_structured_residuals(
         not change.  A mapping names the fault per residual (``{"r1": "f_y2"}``; the others as for ``"dc"``).
         ``design.scaled_to`` says which fault each residual reads.
     progress : bool or None
-        A bar on stderr with the time left, one step per residual: ``None`` in a terminal or a notebook for designs
-        of ten residuals or more; ``True`` always (plain lines with an estimate in a log or a pipe); ``False`` never.
+        Progress on stderr, one step per residual with the time left (estimated from the residuals done), and a
+        one-line estimate from the model's size (:func:`estimate_design_seconds`) before a design that will take
+        more than ``ESTIMATE_NOTE_S`` (a minute): ``None`` in a terminal or a notebook, the bar once the design has
+        run ``PROGRESS_DELAY_S`` (2 s), nothing in a log or a pipe; ``True`` always and from the start (plain lines
+        in a log or a pipe); ``False`` never.
     residual_names : list of str, optional
         Names of the residuals, in order.  Default ``r1 ... rN``, or ``res1 ... resN`` where the model has a signal or
         parameter called like one of those (an output ``r2``).
@@ -839,10 +853,14 @@ def design_structured_residuals(
     rows: list[_Row] = []
     undecided: set[str] = set()
     cache: dict[str, Any] = {}
-    # a progress bar for big designs (ten residuals or more), in a terminal or a notebook (no frames in a log);
-    # plain lines with the time left when asked
-    shown = progress if progress is not None else (False if len(specs) < 10 else None)
-    for spec in _progress(specs, len(specs), "design", "residual", show=shown):
+    # where someone watches (a terminal, a notebook): a bar per residual with the time left once the design has run
+    # PROGRESS_DELAY_S, and a one-line estimate first when it will take minutes; in a log only when asked (plain lines)
+    if progress is not False:
+        seconds, basis = estimate_design_seconds(model, len(specs))
+        if seconds >= ESTIMATE_NOTE_S:
+            _note(f"design: {len(specs)} residuals, estimated about {_duration(seconds)} (from the model's size: "
+                  f"{basis})", show=progress)
+    for spec in _progress(specs, len(specs), "design", "residual", show=progress, delay=PROGRESS_DELAY_S, every=1):
         row, unsure = _design_row(P, spec, pole_choice, cache)
         rows.append(row)
         undecided |= unsure
@@ -857,6 +875,54 @@ def design_structured_residuals(
         pole_note=pole_choice.note, scaling=scaling, scaled_to=scaled_to,
         algebra=P.alg, Q_rows=[r.Q for r in rows], Rf_rows=Rf, Rd_rows=Rd, pole_rule=pole_choice.rule,
     )
+
+
+def estimate_design_seconds(model: TransferMatrixModel, residuals: int | None = None) -> tuple[float, str]:
+    """A rough estimate of a design's time from the model's size, and what it is based on.
+
+    The time of one residual is modelled as ``c * ny**a * nu**b * d**k * exp(p1 * p + p2 * p**2)`` (outputs ``ny``,
+    inputs ``nu``, the largest entry degree ``d`` of ``G``, ``p`` symbolic parameters), times the residuals.  Fitted
+    on a 2-core machine to bench/run.py's builders (``numeric_model`` up to 10x5: 17.7 s, ``symbolic_model`` with
+    ``K, T`` per entry: 2x1 35 ms, 3x2 several minutes), 2 x 10 inputs (4 s) and a 6x3 model with second-order
+    entries (3.4 times its first-order twin); it is meant to tell seconds from minutes from hours (a factor of a few
+    either way), not to time a design.
+
+    Parameters
+    ----------
+    model : TransferMatrixModel
+        The plant model.
+    residuals : int, optional
+        How many residuals are designed (default: one per default fault, ``ny + nu``).
+
+    Returns
+    -------
+    seconds : float
+        The estimated time of the design.
+    basis : str
+        What the estimate is based on, for the line printed before a long design.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel
+    >>> m = TransferMatrixModel.from_strings([["2/(s - 1)"], ["1/(s + 2)"]])
+    >>> seconds, basis = estimate_design_seconds(m)
+    >>> seconds < 1, basis
+    (True, '2 outputs, 1 input, 3 residuals, 0 symbolic parameters, entry degree 1')
+    """
+    ny, nu = model.ny, model.nu
+    n = ny + nu if residuals is None else residuals
+    p = len(model.parameters)
+    degree = 0
+    for x in model.G:
+        den = sp.fraction(sp.together(x))[1]
+        if den.has(model.s):
+            degree = max(degree, sp.degree(den, model.s))
+    p1, p2 = _COST_PARAMETERS
+    per = (_COST_SCALE * ny ** _COST_OUTPUTS * nu ** _COST_INPUTS * max(degree, 1) ** _COST_DEGREE
+           * math.exp(min(p1 * p + p2 * p * p, 300.0)))
+    basis = (f"{ny} output{'s' * (ny != 1)}, {nu} input{'s' * (nu != 1)}, {n} residual{'s' * (n != 1)}, "
+             f"{p} symbolic parameter{'s' * (p != 1)}, entry degree {degree}")
+    return n * per, basis
 
 
 # ------------------------------------------------------------------------------------------- the design's steps

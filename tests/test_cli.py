@@ -360,3 +360,24 @@ def test_codegen_takes_the_design_options(tmp_path, capsys):
                  str(tmp_path / "g"), "--langs", "python"]) == 0
     info = json.loads((tmp_path / "g" / "manifest.json").read_text())
     assert info["normalize"] is None and any("s + 5" in e for e in info["residual_equations"])
+
+
+def test_design_progress_flag_forces_the_lines_in_a_log(capsys):
+    """Issue 22 item 4: ``design --progress`` shows the design's progress (a line per residual with the time left)
+    on stderr although stderr is not a terminal; without it nothing is written there."""
+    assert main(["design", "models/servo.toml"]) == 0
+    assert capsys.readouterr().err == ""
+    assert main(["design", "models/servo.toml", "--progress"]) == 0
+    captured = capsys.readouterr()
+    err = captured.err.splitlines()
+    assert [x.split(",")[0] for x in err] == [f"design: {k}/3 residuals" for k in (1, 2, 3)]
+    assert all(x.endswith(" s left") for x in err) and "r3 = " in captured.out
+
+
+def test_design_progress_flag_of_codegen(tmp_path, capsys):
+    assert main(["codegen", "models/servo.toml", "--out", str(tmp_path / "g"), "--langs", "python"]) == 0
+    assert capsys.readouterr().err == ""
+    assert main(["codegen", "models/servo.toml", "--out", str(tmp_path / "h"), "--langs", "python",
+                 "--progress"]) == 0
+    assert capsys.readouterr().err.splitlines()[-1].startswith("design: 3/3 residuals, ")
+    assert (tmp_path / "g" / "servo.py").read_text() == (tmp_path / "h" / "servo.py").read_text()

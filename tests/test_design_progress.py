@@ -1,0 +1,137 @@
+"""The design's progress (issue 22 item 4): a line or a bar per residual with the time left, a bar only where someone
+watches and once the design has run ``PROGRESS_DELAY_S``, and a one-line estimate from the model's size before a
+design of minutes (``estimate_design_seconds``).  No timing: a fake clock, a fake tqdm, a patched calibration."""
+
+from __future__ import annotations
+
+import io
+import itertools
+import random
+
+import pytest
+import sympy as sp
+
+import fdi_symbolic.design as design_mod
+import fdi_symbolic.progress as progress_mod
+from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+from fdi_symbolic.design import ESTIMATE_NOTE_S, PROGRESS_DELAY_S, estimate_design_seconds
+from fdi_symbolic.progress import _duration, progress
+
+SERVO = "models/servo.toml"
+
+
+def numeric_model(ny: int, nu: int, seed: int = 0) -> TransferMatrixModel:
+    """bench/run.py's numeric builder (not imported: bench/run.py silences warnings when imported)."""
+    s, rng = sp.Symbol("s"), random.Random(seed)
+    return TransferMatrixModel([[sp.Integer(rng.randint(1, 9)) / (s + rng.randint(1, 40)) for _ in range(nu)]
+                                for _ in range(ny)])
+
+
+def symbolic_model(ny: int, nu: int) -> TransferMatrixModel:
+    """bench/run.py's symbolic builder: K, T per entry."""
+    names = [f"{c}{i}{j}" for c in "KT" for i in range(1, ny + 1) for j in range(1, nu + 1)]
+    G = [[f"K{i}{j}/(T{i}{j}*s + 1)" for j in range(1, nu + 1)] for i in range(1, ny + 1)]
+    return TransferMatrixModel.from_strings(G, positive=names)
+
+
+@pytest.fixture
+def fake_clock(monkeypatch):
+    """A clock that advances 1.5 s at every reading."""
+    ticks = itertools.count()
+    monkeypatch.setattr(progress_mod, "clock", lambda: 1.5 * next(ticks))
+
+
+class FakeTqdm:
+    """Records the keywords tqdm is called with and yields the items."""
+
+    calls: list = []
+
+    def __init__(self, items, **kw):
+        FakeTqdm.calls.append(kw)
+        self.items = items
+
+    def __iter__(self):
+        return iter(self.items)
+
+
+@pytest.fixture
+def watched(monkeypatch):
+    """As if stderr were a terminal: progress.interactive() true, tqdm replaced by FakeTqdm."""
+    import tqdm.auto
+
+    FakeTqdm.calls = []
+    monkeypatch.setattr(progress_mod, "interactive", lambda: True)
+    monkeypatch.setattr(tqdm.auto, "tqdm", FakeTqdm)
+    return FakeTqdm.calls
+
+
+def test_lines_every_item_with_the_time_left_from_the_items_done(fake_clock):
+    out = io.StringIO()
+    assert list(progress(range(3), 3, "design", "residual", show=True, stream=out, every=1)) == [0, 1, 2]
+    assert out.getvalue().splitlines() == ["design: 1/3 residuals, 1.5 s, about 3 s left",
+                                           "design: 2/3 residuals, 3.0 s, about 2 s left",
+                                           "design: 3/3 residuals, 4.5 s, about 0 s left"]
+
+
+def test_time_left_in_minutes_and_hours():
+    assert [_duration(x) for x in (0.4, 99, 100, 5999, 6000, 36000)] == ["0 s", "99 s", "2 min", "100 min", "1.7 h",
+                                                                          "10.0 h"]
+
+
+def test_design_asked_prints_a_line_per_residual_with_the_time_left(fake_clock, capsys):
+    d = design_structured_residuals(TransferMatrixModel.from_file(SERVO), progress=True)
+    assert d.verify()
+    assert capsys.readouterr().err.splitlines() == ["design: 1/3 residuals, 1.5 s, about 3 s left",
+                                                    "design: 2/3 residuals, 3.0 s, about 2 s left",
+                                                    "design: 3/3 residuals, 4.5 s, about 0 s left"]
+
+
+def test_watched_design_of_few_residuals_gets_a_bar_after_the_delay(watched, capsys):
+    """Before, a design under ten residuals never had a bar; now any design has one where someone watches, shown
+    once it has run PROGRESS_DELAY_S (tqdm's delay), and from the start when asked."""
+    m = TransferMatrixModel.from_file(SERVO)
+    design_structured_residuals(m)
+    assert watched == [dict(total=3, desc="design", unit="residual", leave=False, delay=PROGRESS_DELAY_S)]
+    assert PROGRESS_DELAY_S == 2.0
+    design_structured_residuals(m, progress=True)
+    assert watched[1]["delay"] == 0.0
+    design_structured_residuals(m, progress=False)
+    assert len(watched) == 2 and capsys.readouterr().err == ""
+
+
+def test_a_design_of_minutes_says_so_first(monkeypatch, watched, capsys):
+    """The calibration scaled up 10^7 times: the servo's estimate is minutes, and one line says so, on what it is
+    based, before the bar."""
+    m = TransferMatrixModel.from_file(SERVO)
+    seconds, basis = estimate_design_seconds(m)
+    assert basis == "2 outputs, 1 input, 3 residuals, 4 symbolic parameters, entry degree 1" and seconds < 1
+    monkeypatch.setattr(design_mod, "_COST_SCALE", design_mod._COST_SCALE * 1e7)
+    big, _ = estimate_design_seconds(m)
+    assert big == pytest.approx(seconds * 1e7) and big >= ESTIMATE_NOTE_S
+    design_structured_residuals(m)
+    assert capsys.readouterr().err == (f"design: 3 residuals, estimated about {_duration(big)} (from the model's "
+                                       f"size: {basis})\n")
+    assert len(watched) == 1
+
+
+def test_no_estimate_line_in_a_log_unless_asked(monkeypatch, capsys):
+    monkeypatch.setattr(design_mod, "_COST_SCALE", design_mod._COST_SCALE * 1e7)
+    m = TransferMatrixModel.from_file(SERVO)
+    design_structured_residuals(m)
+    assert capsys.readouterr().err == ""
+    design_structured_residuals(m, progress=True)
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("design: 3 residuals, estimated about ") and err[-1].startswith("design: 3/3 residuals")
+
+
+def test_estimate_on_the_bench_builders():
+    """The calibration models: seconds for the 10x5 numeric model (17.7 s measured), minutes or more for the
+    symbolic 3x2 and 4x2 models (K, T per entry), under a second for the small ones."""
+    est = {name: estimate_design_seconds(m)[0] for name, m in [
+        ("2x1", numeric_model(2, 1)), ("10x5", numeric_model(10, 5)),
+        ("sym2x1", symbolic_model(2, 1)), ("sym3x2", symbolic_model(3, 2)), ("sym4x2", symbolic_model(4, 2))]}
+    assert est["2x1"] < 0.1 and est["sym2x1"] < 1
+    assert 5 < est["10x5"] < ESTIMATE_NOTE_S
+    assert ESTIMATE_NOTE_S < est["sym3x2"] < est["sym4x2"]
+    assert estimate_design_seconds(numeric_model(3, 2), residuals=10)[1].endswith("10 residuals, 0 symbolic "
+                                                                                   "parameters, entry degree 1")
