@@ -80,9 +80,9 @@ PROGRESS_DELAY_S = 2.0
 #: a design estimated (:func:`estimate_design_seconds`) to take longer than this prints a one-line estimate first
 ESTIMATE_NOTE_S = 60.0
 #: the estimate's calibration (2-core machine, bench/run.py's builders; see estimate_design_seconds)
-_COST_SCALE = 7.9e-5
+_COST_BASE, _COST_SCALE = 0.006, 7.9e-5
 _COST_OUTPUTS, _COST_INPUTS, _COST_DEGREE = 2.1, 3.0, 1.8
-_COST_PARAMETERS = (0.0, 0.0)
+_COST_PER_PARAMETER, _COST_FREE_PARAMETERS = 1.07, 5.1
 #: residual equations longer than this are summarized in the text form of a design
 _MAX_EQUATION_CHARS = 2000
 
@@ -880,12 +880,14 @@ def design_structured_residuals(
 def estimate_design_seconds(model: TransferMatrixModel, residuals: int | None = None) -> tuple[float, str]:
     """A rough estimate of a design's time from the model's size, and what it is based on.
 
-    The time of one residual is modelled as ``c * ny**a * nu**b * d**k * exp(p1 * p + p2 * p**2)`` (outputs ``ny``,
-    inputs ``nu``, the largest entry degree ``d`` of ``G``, ``p`` symbolic parameters), times the residuals.  Fitted
-    on a 2-core machine to bench/run.py's builders (``numeric_model`` up to 10x5: 17.7 s, ``symbolic_model`` with
-    ``K, T`` per entry: 2x1 35 ms, 3x2 several minutes), 2 x 10 inputs (4 s) and a 6x3 model with second-order
-    entries (3.4 times its first-order twin); it is meant to tell seconds from minutes from hours (a factor of a few
-    either way), not to time a design.
+    The time of one residual is modelled as ``(b + c * ny**2.1 * nu**3 * d**1.8) * exp(1.07 * max(p - 5.1, 0))``
+    (outputs ``ny``, inputs ``nu``, the largest entry degree ``d`` of ``G``, ``p`` symbolic parameters), times the
+    residuals.  Fitted on this project's 2-core machine to bench/run.py's builders (``numeric_model`` 6x3 0.7 s, 8x4
+    4.6 s, 10x5 17.7 s; ``symbolic_model``, ``K, T`` per entry, against the numeric model of its size: 3x1 2.6
+    times, 2x2 14 times, 3x2 about 1600 times, its two actuator-fault residuals 5 minutes each), 2 outputs x 10
+    inputs (4 s) and a 6x3 model with second-order entries (3.4 times its first-order twin).  It is meant to tell
+    seconds from minutes from hours (a factor of a few either way), not to time a design; a faster design
+    algorithm needs the constants (``design._COST_*``) refitted.
 
     Parameters
     ----------
@@ -916,13 +918,12 @@ def estimate_design_seconds(model: TransferMatrixModel, residuals: int | None = 
     for x in model.G:
         den = sp.fraction(sp.together(x))[1]
         if den.has(model.s):
-            degree = max(degree, sp.degree(den, model.s))
-    p1, p2 = _COST_PARAMETERS
-    per = (_COST_SCALE * ny ** _COST_OUTPUTS * nu ** _COST_INPUTS * max(degree, 1) ** _COST_DEGREE
-           * math.exp(min(p1 * p + p2 * p * p, 300.0)))
+            degree = max(degree, int(sp.degree(den, model.s)))
+    symbolic = math.exp(min(_COST_PER_PARAMETER * max(p - _COST_FREE_PARAMETERS, 0.0), 300.0))
+    per = (_COST_BASE + _COST_SCALE * ny ** _COST_OUTPUTS * nu ** _COST_INPUTS * max(degree, 1) ** _COST_DEGREE) * symbolic
     basis = (f"{ny} output{'s' * (ny != 1)}, {nu} input{'s' * (nu != 1)}, {n} residual{'s' * (n != 1)}, "
              f"{p} symbolic parameter{'s' * (p != 1)}, entry degree {degree}")
-    return n * per, basis
+    return float(n * per), basis
 
 
 # ------------------------------------------------------------------------------------------- the design's steps

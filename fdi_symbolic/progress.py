@@ -3,7 +3,8 @@
 A bar (with its estimate of the time left) is drawn where someone watches: stderr a terminal, or a Jupyter kernel;
 with ``delay`` it appears only once the work has run that long (short work stays silent).  In a log or a pipe
 nothing is written unless asked (``show=True``); then a plain line at every tenth (or every item, ``every=1``), with
-the elapsed time and an estimate of the time left from the items done, and no carriage-return frames.
+the elapsed time and an estimate of the time left from the items done (their mean time; the slowest one's with
+``every``, for items of unequal cost), and no carriage-return frames.
 
 Examples
 --------
@@ -40,17 +41,22 @@ def interactive() -> bool:
 
 
 def _lines(items: Iterable, total: int, desc: str, unit: str, stream: TextIO, every: int | None) -> Iterator:
-    start = clock()
+    start = last = clock()
+    slowest = 0.0
     shown = 0
     done = 0
     for item in items:
         yield item
         done += 1
+        now = clock()
+        slowest, last = max(slowest, now - last), now
         step = done // every if every else done * 10 // max(total, 1)
         if step > shown or done == total:
             shown = step
-            spent = clock() - start
-            left = spent / done * (total - done)
+            spent = now - start
+            # the items left at the mean of those done, or at the slowest one's time where items differ (the
+            # residuals of a symbolic design: seconds for some, minutes for others); with lines every item
+            left = (slowest if every else spent / done) * (total - done)
             print(f"{desc}: {done}/{total} {unit}s, {spent:.1f} s, about {_duration(left)} left", file=stream,
                   flush=True)
 
@@ -91,7 +97,8 @@ def progress(items: Iterable, total: int, desc: str, unit: str = "item", show: b
         With ``show=None``, the bar appears only once the work has run *delay* seconds (tqdm's ``delay``); asked for
         (``show=True``), it is shown from the start.
     every : int or None
-        Plain lines every *every* items (and at the last); ``None``: at every tenth.
+        Plain lines every *every* items (and at the last), the time left at the slowest item's time so far;
+        ``None``: at every tenth, the time left at the mean time of the items done.
 
     Examples
     --------

@@ -73,6 +73,19 @@ def test_lines_every_item_with_the_time_left_from_the_items_done(fake_clock):
                                            "design: 3/3 residuals, 4.5 s, about 0 s left"]
 
 
+def test_time_left_at_the_slowest_item_where_items_differ(monkeypatch):
+    """Residuals of a symbolic design differ (3x2 K, T per entry: 0.8 s for a sensor fault's, 5 minutes for an
+    actuator fault's): after a slow one the time left is counted at its time, not at the mean."""
+    readings = iter([0.0, 1.0, 2.0, 302.0, 602.0])
+    monkeypatch.setattr(progress_mod, "clock", lambda: next(readings))
+    out = io.StringIO()
+    list(progress(range(4), 4, "design", "residual", show=True, stream=out, every=1))
+    assert out.getvalue().splitlines() == ["design: 1/4 residuals, 1.0 s, about 3 s left",
+                                           "design: 2/4 residuals, 2.0 s, about 2 s left",
+                                           "design: 3/4 residuals, 302.0 s, about 5 min left",
+                                           "design: 4/4 residuals, 602.0 s, about 0 s left"]
+
+
 def test_time_left_in_minutes_and_hours():
     assert [_duration(x) for x in (0.4, 99, 100, 5999, 6000, 36000)] == ["0 s", "99 s", "2 min", "100 min", "1.7 h",
                                                                           "10.0 h"]
@@ -106,6 +119,7 @@ def test_a_design_of_minutes_says_so_first(monkeypatch, watched, capsys):
     seconds, basis = estimate_design_seconds(m)
     assert basis == "2 outputs, 1 input, 3 residuals, 4 symbolic parameters, entry degree 1" and seconds < 1
     monkeypatch.setattr(design_mod, "_COST_SCALE", design_mod._COST_SCALE * 1e7)
+    monkeypatch.setattr(design_mod, "_COST_BASE", design_mod._COST_BASE * 1e7)
     big, _ = estimate_design_seconds(m)
     assert big == pytest.approx(seconds * 1e7) and big >= ESTIMATE_NOTE_S
     design_structured_residuals(m)
@@ -133,5 +147,11 @@ def test_estimate_on_the_bench_builders():
     assert est["2x1"] < 0.1 and est["sym2x1"] < 1
     assert 5 < est["10x5"] < ESTIMATE_NOTE_S
     assert ESTIMATE_NOTE_S < est["sym3x2"] < est["sym4x2"]
+    s = sp.Symbol("s")
+    first = TransferMatrixModel([[1 / (s + 1)], [2 / (s + 3)]])
+    second = TransferMatrixModel([[1 / (s + 1) ** 2], [2 / ((s + 3) * (s + 4))]])
+    (t1, _), (t2, basis) = estimate_design_seconds(first), estimate_design_seconds(second)
+    c = 3 * design_mod._COST_SCALE * 2 ** design_mod._COST_OUTPUTS
+    assert basis.endswith("entry degree 2") and t2 - t1 == pytest.approx(c * (2 ** design_mod._COST_DEGREE - 1))
     assert estimate_design_seconds(numeric_model(3, 2), residuals=10)[1].endswith("10 residuals, 0 symbolic "
                                                                                    "parameters, entry degree 1")
