@@ -856,7 +856,7 @@ def design_structured_residuals(
     # where someone watches (a terminal, a notebook): a bar per residual with the time left once the design has run
     # PROGRESS_DELAY_S, and a one-line estimate first when it will take minutes; in a log only when asked (plain lines)
     if progress is not False:
-        seconds, basis = estimate_design_seconds(model, len(specs))
+        seconds, basis = _estimate(model, len(specs), P.G)
         if seconds >= ESTIMATE_NOTE_S:
             _note(f"design: {len(specs)} residuals, estimated about {_duration(seconds)} (from the model's size: "
                   f"{basis})", show=progress)
@@ -903,6 +903,11 @@ def estimate_design_seconds(model: TransferMatrixModel, residuals: int | None = 
     basis : str
         What the estimate is based on, for the line printed before a long design.
 
+    Raises
+    ------
+    DesignError
+        *model* not a TransferMatrixModel, *residuals* not a positive integer.
+
     Examples
     --------
     >>> from fdi_symbolic import TransferMatrixModel
@@ -911,14 +916,20 @@ def estimate_design_seconds(model: TransferMatrixModel, residuals: int | None = 
     >>> seconds < 1, basis
     (True, '2 outputs, 1 input, 3 residuals, 0 symbolic parameters, entry degree 1')
     """
+    if not isinstance(model, TransferMatrixModel):
+        raise DesignError(f"model must be a TransferMatrixModel, got {type(model).__name__}")
+    if residuals is not None and (isinstance(residuals, bool) or not isinstance(residuals, int) or residuals < 1):
+        raise DesignError(f"residuals must be a positive integer (how many residuals are designed), got {residuals!r}")
+    n = model.ny + model.nu if residuals is None else residuals
+    alg = RationalAlgebra(model.s, model.parameters)
+    return _estimate(model, n, [[alg.to_field(x) for x in model.G.row(i)] for i in range(model.ny)])
+
+
+def _estimate(model: TransferMatrixModel, n: int, G: list) -> tuple[float, str]:
+    """:func:`estimate_design_seconds` for *n* residuals, with *G* already in the exact field (the design's)."""
     ny, nu = model.ny, model.nu
-    n = ny + nu if residuals is None else residuals
+    degree = max((max(m[0] for m in x.denom.monoms()) for row in G for x in row), default=0)
     p = len(model.parameters)
-    degree = 0
-    for x in model.G:
-        den = sp.fraction(sp.together(x))[1]
-        if den.has(model.s):
-            degree = max(degree, int(sp.degree(den, model.s)))
     symbolic = math.exp(min(_COST_PER_PARAMETER * max(p - _COST_FREE_PARAMETERS, 0.0), 300.0))
     per = (_COST_BASE + _COST_SCALE * ny ** _COST_OUTPUTS * nu ** _COST_INPUTS * max(degree, 1) ** _COST_DEGREE) * symbolic
     basis = (f"{ny} output{'s' * (ny != 1)}, {nu} input{'s' * (nu != 1)}, {n} residual{'s' * (n != 1)}, "

@@ -15,6 +15,7 @@ import fdi_symbolic.design as design_mod
 import fdi_symbolic.progress as progress_mod
 from fdi_symbolic import TransferMatrixModel, design_structured_residuals
 from fdi_symbolic.design import ESTIMATE_NOTE_S, PROGRESS_DELAY_S, estimate_design_seconds
+from fdi_symbolic.errors import DesignError
 from fdi_symbolic.progress import _duration, progress
 
 SERVO = "models/servo.toml"
@@ -155,3 +156,11 @@ def test_estimate_on_the_bench_builders():
     assert basis.endswith("entry degree 2") and t2 - t1 == pytest.approx(c * (2 ** design_mod._COST_DEGREE - 1))
     assert estimate_design_seconds(numeric_model(3, 2), residuals=10)[1].endswith("10 residuals, 0 symbolic "
                                                                                    "parameters, entry degree 1")
+
+
+@pytest.mark.parametrize("bad", [0, -2, 1.5, True, "3"])
+def test_estimate_refuses_a_bad_count_of_residuals(bad):
+    with pytest.raises(DesignError, match="residuals must be a positive integer"):
+        estimate_design_seconds(numeric_model(2, 1), residuals=bad)
+    with pytest.raises(DesignError, match="model must be a TransferMatrixModel, got list"):
+        estimate_design_seconds([[1]])
