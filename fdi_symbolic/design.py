@@ -56,6 +56,7 @@ from .polyalg import RationalAlgebra, hurwitz
 from .progress import _duration
 from .progress import note as _note
 from .progress import progress as _progress
+from .roundoff import simplest_rational
 from .signature import FaultSignature
 from .structures import _least_order, _row_response, choose_structure
 
@@ -196,6 +197,19 @@ def _rational(x: Any, what: str) -> sp.Expr:
 
 #: filter poles are accepted with magnitudes in this range (rad/s)
 POLE_RANGE = (1e-6, 1e8)
+#: a pole given as a float is the shortest rational within this relative tolerance (-0.011111111111111112 is -1/90,
+#: not a 17-digit decimal; exact values, ints and sympy numbers are taken as they are)
+POLE_TOLERANCE = 1e-9
+
+
+def _pole_rational(p: Any) -> sp.Expr:
+    """A pole's exact value: a float is the shortest rational within POLE_TOLERANCE (the value it was written
+    from), anything else exactly."""
+    r = _rational(p, "pole")                     # validates (finite, a number)
+    if isinstance(p, float) and r != 0:
+        q = simplest_rational(p, POLE_TOLERANCE)
+        return sp.Rational(q.numerator, q.denominator)
+    return r
 
 
 def _check_pole_size(p: Any, mag: float) -> None:
@@ -238,10 +252,10 @@ def _list_factors(poles: Sequence, s: sp.Symbol) -> list[sp.Expr]:
                 if pc.real >= 0:
                     raise DesignError(f"pole {p!r} is not stable: expected Re(p) < 0")
                 _check_pole_size(p, abs(pc))
-                re, mod2 = _rational(pc.real, "pole"), _rational(abs(pc) ** 2, "pole")
+                re, mod2 = _pole_rational(pc.real), _pole_rational(abs(pc) ** 2)
                 factors.append(s**2 - 2 * re * s + mod2)
                 continue
-        r = _rational(p, "pole")
+        r = _pole_rational(p)
         if not r < 0:
             raise DesignError(f"pole {p!r} is not stable: expected a negative real part")
         _check_pole_size(p, abs(float(r)))

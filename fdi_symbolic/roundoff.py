@@ -36,7 +36,7 @@ import numpy as np
 
 from .errors import ModelError
 
-__all__ = ["clean_transfer_matrix", "mcmillan_degree", "DEFAULT_TOL"]
+__all__ = ["clean_transfer_matrix", "mcmillan_degree", "DEFAULT_TOL", "simplest_rational"]
 
 #: relative tolerance of :func:`clean_transfer_matrix` (coefficients; poles and zeros cancel within its square root)
 DEFAULT_TOL = 1e-9
@@ -61,8 +61,26 @@ def _strip(c: np.ndarray, w0: float, tol: float) -> np.ndarray:
     return c[nz[0]:] if nz.size else np.zeros(1)
 
 
-def _simplest(x: float, tol: float) -> Fraction:
-    """The first continued-fraction convergent of *x* within relative *tol*: 0.0592592592592593 -> 8/135."""
+def simplest_rational(x: float, tol: float) -> Fraction:
+    """The first continued-fraction convergent of *x* within relative *tol*: the shortest fraction that a float
+    written from it stands for.
+
+    Parameters
+    ----------
+    x : float
+        The number.
+    tol : float
+        Relative tolerance: the result ``q`` has ``|q - x| <= tol |x|``.
+
+    Returns
+    -------
+    fractions.Fraction
+
+    Examples
+    --------
+    >>> simplest_rational(0.0592592592592593, 1e-9), simplest_rational(-0.011111111111111112, 1e-9)
+    (Fraction(8, 135), Fraction(-1, 90))
+    """
     if x == 0:
         return Fraction(0)
     target = Fraction(x)
@@ -131,7 +149,7 @@ def clean_transfer_matrix(entries: Sequence[Sequence[Entry]], tol: float = DEFAU
                     n, d = np.polydiv(n, fz)[0], np.polydiv(d, fp)[0]
                     changed = True
             n, d = n / d[0], d / d[0]               # monic denominators: coefficients on one scale for every entry
-            orow.append(([_simplest(float(c), tol) for c in n], [_simplest(float(c), tol) for c in d], changed))
+            orow.append(([simplest_rational(float(c), tol) for c in n], [simplest_rational(float(c), tol) for c in d], changed))
         out.append(orow)
     return out
 

@@ -665,3 +665,26 @@ def test_large_design_is_summarized_not_drawn():
     m = TransferMatrixModel.from_strings([[f"1/(s+{k})"] for k in range(1, 10)])
     text = str(design_structured_residuals(m))
     assert "W = (10 x 9 matrix, too large to display" in text and "r10 = " in text
+
+
+@pytest.mark.parametrize("given, exact", [
+    (-0.011111111111111112, sp.Rational(-1, 90)),        # -1/90 as a float: not a 17-digit decimal
+    (-1 / 3, sp.Rational(-1, 3)),
+    (-0.05, sp.Rational(-1, 20)),
+    (-0.0454, sp.Rational(-227, 5000)),                  # a 3-digit decimal stays what it says
+    (sp.Rational(-17904265, 33376392), sp.Rational(-17904265, 33376392)),   # exact values are taken as they are
+    (-3, sp.Integer(-3)),
+])
+def test_float_poles_are_the_shortest_rational_within_the_tolerance(given, exact):
+    """Issue 23, item 1: a pole given as a decimal becomes the shortest rational within design.POLE_TOLERANCE
+    (relative 1e-9), so that --poles=-0.011111111111111112 is the exact -1/90 (before: a 31-digit rational whose
+    single-precision coefficients overflowed)."""
+    from fdi_symbolic.design import POLE_TOLERANCE
+
+    m = TransferMatrixModel.from_strings([["1/(90*s + 1)"], ["2/(90*s + 1)"]])
+    d = design_structured_residuals(m, poles=given)
+    s = m.s
+    dens = {sp.Poly(sp.fraction(sp.cancel(e))[1], s).monic() for e in d.Q if e != 0}
+    dens = [p for p in dens if p.degree() > 0]
+    assert dens and all(set(sp.roots(p.as_expr(), s)) == {exact} for p in dens)
+    assert POLE_TOLERANCE == 1e-9
