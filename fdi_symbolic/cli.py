@@ -224,6 +224,38 @@ def _operating_point_arg(text: str | None, inputs: Sequence[str]) -> dict[str, f
     return out
 
 
+#: the steady-state bound is taken at every vertex of the declared input box up to this many inputs (else at each
+#: input's largest magnitude, the others at 0)
+UNCERTAINTY_MAX_VERTICES = 256
+
+
+def _worst_over_input_ranges(design, bound_at) -> tuple:
+    """The steady-state model-error bound without --operating-point: its largest value over the inputs' declared
+    ``[signals]`` ranges (every vertex of the box; the bound at u = 0 is 0 on a model in deviations, which says
+    nothing), and the text saying so; u = 0 for inputs without a declared range."""
+    from itertools import product
+
+    import numpy as np
+
+    from .modelfile import DEFAULT_SIGNAL_LIMIT
+
+    model = design.model
+    declared = {k: model.signal_ranges[k] for k in model.inputs
+                if k in model.signal_ranges and model.signal_ranges[k] != (-DEFAULT_SIGNAL_LIMIT, DEFAULT_SIGNAL_LIMIT)}
+    if not declared:
+        return bound_at(design, {}), (", ".join(f"{k} = 0" for k in model.inputs)
+                                      + " (no [signals] range of the inputs: the model error at u = 0; give "
+                                        "--operating-point)")
+    names = list(declared)
+    if 2 ** len(names) <= UNCERTAINTY_MAX_VERTICES:
+        points = [dict(zip(names, v)) for v in product(*[declared[k] for k in names])]
+    else:
+        points = [{k: max(declared[k], key=abs)} for k in names]
+    bound = np.max([bound_at(design, pt) for pt in points], axis=0)
+    ranges = ", ".join(f"{k} in [{lo:g}, {hi:g}]" for k, (lo, hi) in declared.items())
+    return bound, f"the worst over the declared input ranges {ranges}"
+
+
 def _print_uncertainty(design, args: argparse.Namespace) -> int:
     """Noise thresholds for a stated false-alarm rate, model-error bounds at an operating point, smallest faults."""
     from .modelerror import model_error_bound
@@ -234,15 +266,19 @@ def _print_uncertainty(design, args: argparse.Namespace) -> int:
     if missing:
         raise FDIError(f"no sensor noise declared for {missing}: add [signals.NAME] noise = sigma to the model file")
     Ts = args.Ts if args.Ts is not None else model.options.codegen.Ts
+    Ts = Ts if Ts is not None else model.options.runtime.Ts
     if Ts is None:
-        raise FDIError("no sample time: give --Ts or a [codegen] Ts in the model file")
+        raise FDIError("no sample time: give --Ts, or Ts in the model file's [codegen] (or [runtime]) table")
     u = _operating_point_arg(args.operating_point, model.inputs)
     filt = realize(design, params=model.nominal, Ts=float(Ts))
     std = residual_noise_std(filt, model.noise)
     th_noise = noise_thresholds(filt, model.noise, args.false_alarms)
-    bound = model_error_bound(design, u)
+    if args.operating_point:
+        bound = model_error_bound(design, u)
+        op = ", ".join(f"{k} = {u.get(k, 0.0):g}" for k in model.inputs)
+    else:
+        bound, op = _worst_over_input_ranges(design, model_error_bound)
     robust = th_noise + bound
-    op = ", ".join(f"{k} = {u.get(k, 0.0):g}" for k in model.inputs)
     print(f"Thresholds of model {model.name!r}: Ts = {float(Ts):g} s, at most {args.false_alarms:g} false alarms per "
           f"hour from noise, operating point {op}")
     declared = ", ".join(f"{k} in [{lo:g}, {hi:g}]" for k, (lo, hi) in sorted(model.parameter_bounds.items()))
@@ -672,7 +708,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="DC and peak fault gains, sensor noise gains and the smallest fault each residual sees")
     d.add_argument("--false-alarms", type=_number(float, 1e-9, 1e9, what="--false-alarms"), default=0.1,
                    help="with --uncertainty or --gains: false alarms per hour from noise (default 0.1)")
-    d.add_argument("--operating-point", help="with --uncertainty: constant inputs, e.g. u=0.0136 (default: all 0)")
+    d.add_argument("--operating-point", help="with --uncertainty: constant inputs, e.g. u=0.0136 (default: the worst "
+                   "over the inputs' declared [signals] ranges; 0 for inputs without one)")
     d.add_argument("--Ts", type=_number(float, *TS_RANGE, what="--Ts"),
                    help="with --uncertainty or --gains: sample time in s (default: the file's [codegen] Ts)")
     d.add_argument("--param", action="append", metavar="NAME=VALUE",

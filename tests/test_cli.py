@@ -381,3 +381,31 @@ def test_design_progress_flag_of_codegen(tmp_path, capsys):
                  "--progress"]) == 0
     assert capsys.readouterr().err.splitlines()[-1].startswith("design: 3/3 residuals, ")
     assert (tmp_path / "g" / "servo.py").read_text() == (tmp_path / "h" / "servo.py").read_text()
+
+
+def test_uncertainty_defaults_to_the_worst_over_the_declared_input_ranges(tmp_path, capsys):
+    """Issue 24: ``design --uncertainty`` without --operating-point took u = 0, where a model in deviations has no
+    model error at all; it now takes the worst over the inputs' declared [signals] ranges (every vertex) and says so,
+    and without a declared range it says that the figure is the one at u = 0.  The sample time falls back to
+    [runtime] Ts as codegen's does."""
+    import numpy as np
+
+    from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+    from fdi_symbolic.modelerror import model_error_bound
+
+    path = "models/servo_physical.toml"
+    assert main(["design", path, "--uncertainty", "--Ts", "0.001"]) == 0
+    out = capsys.readouterr().out
+    assert "operating point the worst over the declared input ranges u in [-1, 1]" in out
+    m = TransferMatrixModel.from_file(path)
+    d = design_structured_residuals(m, **m.design_options())          # the file's [design], as the CLI does
+    worst = np.max([model_error_bound(d, {"u": v}) for v in (-1.0, 1.0)], axis=0)
+    rows = [line.split() for line in out.splitlines() if line.split()[:1] in (["r1"], ["r2"], ["r3"])]
+    assert [float(r[3]) for r in rows] == pytest.approx(worst, rel=1e-3, abs=1e-9)
+    assert worst[0] > 100 * float(model_error_bound(d, {"u": 0.0})[0] + 1e-12)      # u = 0 said nothing
+    p = tmp_path / "m.toml"
+    p.write_text('[transfer]\nG = [["K/(s+1)"], ["2/(s+1)"]]\n[parameters.K]\nvalue = 1.0\nuncertainty = 0.1\n'
+                 '[signals.y1]\nnoise = 0.1\n[signals.y2]\nnoise = 0.1\n[runtime]\nTs = 0.01\n')
+    assert main(["design", str(p), "--uncertainty"]) == 0
+    assert "u = 0 (no [signals] range of the inputs: the model error at u = 0; give --operating-point)" in \
+        capsys.readouterr().out
