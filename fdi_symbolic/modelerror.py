@@ -675,6 +675,7 @@ class ScheduledModelErrorBound:
                 raise DesignError(f"max_rate of {k!r} must be a finite number >= 0 (units per second), got {v!r}")
         self.max_rate = {k: float(rates[k]) for k in self.names}
         self._index = list(itertools.product(*[range(len(g)) for g in grid.values()]))
+        self._index_arr = np.array(self._index, dtype=int).reshape(len(self._index), len(grid))  # points x names
         base = dict(params or {})
         self.bounds = [ModelErrorBound(design, Ts, params={**base, **{k: float(grid[k][i])
                                                                       for k, i in zip(self.names, idx)}},
@@ -731,7 +732,7 @@ class ScheduledModelErrorBound:
             g = self.grid[k]
             a = np.clip(np.searchsorted(g, lo[:, j], side="right") - 1, 0, len(g) - 1)
             b = np.clip(np.searchsorted(g, hi[:, j], side="left"), 0, len(g) - 1)
-            idx = np.array([ix[j] for ix in self._index])[:, None]
+            idx = self._index_arr[:, j:j + 1]
             sel &= (idx >= a[None, :]) & (idx <= b[None, :])
         return sel
 
