@@ -397,6 +397,8 @@ class CampaignResult:
         sized = self._sized_runs(runs)
         per_fault = sized["truth"].nunique() > 1
         keys = [_label(sized), sized["truth"]] if per_fault else _label(sized)
+        from matplotlib.ticker import FuncFormatter, SymmetricalLogLocator
+
         fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
         for ax, col, what in ((axes[0], "detection_time", "detection"), (axes[1], "isolation_time", "isolation")):
             for key, g in sized.groupby(keys):
@@ -405,6 +407,8 @@ class CampaignResult:
                 if len(agg):
                     ax.plot(agg.index, agg.values * lab.time_scale, "o-", label=name, color=colors[s])
             ax.set_yscale("symlog", linthresh=1.0)        # log above 1 time unit; a detection at the onset is 0
+            ax.yaxis.set_major_locator(SymmetricalLogLocator(base=10, linthresh=1.0, subs=[1.0, 2.0, 5.0]))
+            ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))   # readable within one decade too
             ax.set_xlabel(lab.size_label)
             ax.set_title(f"mean {what} time after the onset")
             ax.grid(alpha=0.3, which="both")
@@ -439,7 +443,7 @@ class CampaignResult:
             if ax.get_lines():
                 ax.legend(fontsize=6, title=cls, title_fontsize=7)
         axes[0][0].set_ylabel("faulty runs detected [-]")
-        fig.suptitle("Threshold sweep per scenario class (every threshold x 0.3 ... 5)")
+        fig.suptitle("Threshold sweep per scenario class" + ("\n" if n < 3 else " ") + "(every threshold x 0.3 ... 5)")
         fig.tight_layout()
         return fig
 
