@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import cmath
 import enum
+import functools
 import html
 import math
 import random
@@ -64,11 +65,9 @@ __all__ = ["design_structured_residuals", "ResidualDesign", "ResidualSpec", "Pol
            "GENERATOR_MAX_INPUTS", "MAX_OUTPUTS", "MAX_INPUTS", "MAX_FAULTS", "MAX_RESIDUALS", "PROGRESS_DELAY_S",
            "ESTIMATE_NOTE_S", "estimate_design_seconds"]
 
-#: up to this many signals (outputs + inputs) the residual-generator space's minimal basis is computed and every
-#: residual is of least order; beyond, the primary-residual row ``[w, -w G]`` is used (``least_orders`` is None)
+#: no longer limits anything (issue 22): every model size gets least-order residuals from the primary basis
+#: (:meth:`~fdi_symbolic.polyalg.RationalAlgebra.generator_minimal_basis`); kept so that old imports work
 GENERATOR_MAX_SIGNALS = 16
-#: ... and up to this many inputs: the generator basis's cost grows steeply with them (2 outputs, 2-core machine:
-#: 10 inputs 4 s, 11 inputs 17 s, 12 inputs 33 s, 13 inputs over 3 minutes); beyond, the primary-residual rows
 GENERATOR_MAX_INPUTS = 10
 #: sizes beyond which a design is refused at once: its cost grows like the fourth to fifth power of the outputs
 #: (one residual per fault, 2-core machine: 32 outputs 10 s, 40 outputs 39 s, 48 outputs 65 s) and linearly in the
@@ -357,7 +356,10 @@ class ResidualDesign:
     generator_indices : tuple of tuple of int
         Per residual, the left minimal indices of ``[[G, Gd, G_B], [I, 0, 0]]`` (Varga's formulation): the row
         degrees of a minimal polynomial basis of every residual generator ``[Q_y, Q_u]`` on ``[y; u]`` blind to
-        the disturbances and to ``B``.  Each is the McMillan order of that basis row as a filter.
+        the disturbances and to ``B``.  Each is the McMillan order of that basis row as a filter.  The rows up to
+        the residual's ``generator_orders`` are computed exactly (the ones the design combines); the indices above
+        it come from the same systems at a random integer point of the parameters (exact for a numeric model; for
+        a symbolic one the generic values, except on a set of parameter values of measure zero).
     orders : tuple of int
         Degree of each residual filter row (its McMillan degree as a 1-row system).  With ``normalize=None`` it
         is the least order, ``least_orders``; ``normalize="paper"`` keeps the paper's rows, which can be higher.
@@ -370,15 +372,13 @@ class ResidualDesign:
         fault with unstable poles (which the row must cancel) or an improper column can need more, found exactly:
         per degree ``k`` from ``generator_orders`` up, the generator rows of degree ``k`` with a stable, proper
         ``Rf`` are the null space of one linear system in the coefficients of the minimal basis's combination.
-        With ``normalize="paper"`` the paper's rows are kept and ``orders`` can exceed it.  ``None`` for a model with
-        more than ``GENERATOR_MAX_SIGNALS`` outputs and inputs or more than ``GENERATOR_MAX_INPUTS`` inputs, whose
-        rows are the primary-residual rows ``[w, -w G]``.
+        With ``normalize="paper"`` the paper's rows are kept and ``orders`` can exceed it.
     generator_orders : tuple of int
         The least degree of a polynomial residual generator row ``[Q_y, Q_u]`` that sees every fault the residual
         must see (the smallest minimal-basis degree at which generator rows do), ignoring the stability and
         properness of ``Rf``: equal to ``least_orders`` except for such process faults.  Example: no inputs and a
         fault ``[1/(s^2+1), 1/s]``: ``generator_orders`` 0 (the row ``[1, 0]``), ``least_orders`` 1
-        (``s y2 / (s + p)``, ``Rf = 1 / (s + p)``).  ``None`` where ``least_orders`` is.
+        (``s y2 / (s + p)``, ``Rf = 1 / (s + p)``).
     pole_note : str or None
         With the default poles: where they are and why (the plant's slowest stable pole, or ``s = -1``).
     pole_rule : PoleRule
@@ -1106,8 +1106,7 @@ def _resolve_poles(model: TransferMatrixModel, normalize: str | None, poles: Any
 
 @dataclass(frozen=True)
 class _Problem:
-    """Step 4's input: the plant and the fault columns in the exact algebra, and the stacked columns whose left
-    null space is the residual generators' (Varga's formulation)."""
+    """Step 4's input: the plant and the fault columns in the exact algebra."""
 
     model: TransferMatrixModel
     alg: RationalAlgebra
@@ -1120,29 +1119,25 @@ class _Problem:
     poly_g: dict
     col_dens: dict
     gd_dens: list
-    stack_g: list
-    stack_gd: list
-    stack_f: dict
+
+    @functools.cached_property
+    def constraining(self) -> list:
+        """The process faults that constrain a realizable row (:func:`_constraining_faults`)."""
+        return _constraining_faults(self)
 
 
 def _problem(model: TransferMatrixModel, fault_list: list[Fault]) -> _Problem:
-    s, ny, nu, nd = model.s, model.ny, model.nu, model.nd
+    s, ny, nd = model.s, model.ny, model.nd
     alg = RationalAlgebra(s, model.parameters)
     G = [[alg.to_field(x) for x in model.G.row(i)] for i in range(ny)]
     Gd_cols = [[alg.to_field(model.Gd[i, j]) for i in range(ny)] for j in range(nd)]
     gcols = {f.name: [alg.to_field(f.column[i]) for i in range(ny)] for f in fault_list}
     poly_gd = [alg.clear_column(c) for c in Gd_cols if any(c)]
     poly_g = {k: alg.clear_column(c) for k, c in gcols.items()}
-    col_dens = {k: reduce(lambda a, b: a.lcm(b), (e.denom for e in c), alg.ring.one) for k, c in gcols.items()}
-    gd_dens = [reduce(lambda a, b: a.lcm(b), (e.denom for e in c), alg.ring.one) for c in Gd_cols]
-    # Varga's formulation: every residual generator Q = [Q_y, Q_u] on [y; u] is a left null vector of
-    # [[G, Gd, G_B], [I, 0, 0]]; the minimal basis of that space gives residuals of least McMillan order
-    ident = [[alg.one if k == j else alg.zero for k in range(nu)] for j in range(nu)]
-    stack_g = [alg.clear_column([G[i][j] for i in range(ny)] + ident[j]) for j in range(nu)]
-    stack_gd = [alg.clear_column(list(c) + [alg.zero] * nu) for c in Gd_cols if any(c)]
-    stack_f = {k: alg.clear_column(list(c) + [alg.zero] * nu) for k, c in gcols.items() if any(c)}
+    col_dens = {k: alg.lcm_all(e.denom for e in c) for k, c in gcols.items()}
+    gd_dens = [alg.lcm_all(e.denom for e in c) for c in Gd_cols]
     return _Problem(model, alg, fault_list, [f.name for f in fault_list], G, Gd_cols, gcols, poly_gd, poly_g,
-                    col_dens, gd_dens, stack_g, stack_gd, stack_f)
+                    col_dens, gd_dens)
 
 
 @dataclass(frozen=True)
@@ -1153,6 +1148,7 @@ class _Primary:
     blind: list[str]
     others: list[str]
     basis: list
+    blind_cols: list
     sens: dict
     target: list[str]
     alpha: list[int]
@@ -1173,7 +1169,14 @@ def _primary_residual(P: _Problem, spec: ResidualSpec) -> _Primary:
             f"{alg.rank(cols)} = number of outputs {ny}, so no residual exists (it needs rank < {ny})")
     bF = [[alg.poly(x) for x in vec] for _, vec in basis]
     others = [f for f in fault_names if f not in spec.blind]
-    sens = {f: [alg.dot(b, P.gcols[f]) for b in bF] for f in others}
+    kinds = {f.name: f for f in P.fault_list}
+
+    def response(b: list, f: str):        # a sensor fault's column is a unit vector: no product needed
+        fault = kinds[f]
+        if fault.kind == "sensor":
+            return b[P.model.outputs.index(fault.signal)]
+        return alg.dot(b, P.gcols[f])
+    sens = {f: [response(b, f) for b in bF] for f in others}
     seeable = {f for f in others if any(sens[f])}
     if spec.required is not None:
         missing = sorted(spec.required - seeable, key=fault_names.index)
@@ -1186,28 +1189,33 @@ def _primary_residual(P: _Problem, spec: ResidualSpec) -> _Primary:
     else:
         target = [f for f in fault_names if f in seeable]
     # the residual-generator space: its minimal basis, and the least order this specification admits
-    alpha = _combine(sens, target, len(bF), spec.name)
+    alpha = _combine(sens, target, len(bF), spec.name, alg)
     w = [sum((a * vec[i] for a, (_, vec) in zip(alpha, basis) if a), alg.ring.zero) for i in range(ny)]
-    return _Primary(blind_sorted, others, basis, sens, target, alpha, alg.primitive(w))
+    return _Primary(blind_sorted, others, basis, cols, sens, target, alpha, alg.primitive(w))
 
 
-def _generator_basis(P: _Problem, prim: _Primary) -> tuple[list, dict, int | None]:
-    """Step 5: the minimal basis of the residual generators on ``[y; u]`` blind to the residual's faults, the fault
-    responses of its rows and the least order that sees the targets (or, for too many signals, the primary row
-    ``[w, -w G]`` alone, with no least order)."""
-    alg, model, ny, nu = P.alg, P.model, P.model.ny, P.model.nu
-    if ny + nu <= GENERATOR_MAX_SIGNALS and nu <= GENERATOR_MAX_INPUTS:
-        gen = alg.left_minimal_basis(P.stack_g + P.stack_gd + [P.stack_f[f] for f in prim.blind if f in P.stack_f],
-                                     ny + nu)
-        gsens = {f.name: [_row_response(alg, model, vec, f, P.gcols[f.name]) for _, vec in gen]
-                 for f in P.fault_list if f.name in prim.others}
-        return gen, gsens, _least_order(gen, gsens, prim.target)
-    # too many signals for the generator basis: the primary-residual row [w, -w G], not proven least
-    wr = [alg.poly(x) for x in prim.w]
-    q0 = alg.clear_row(wr + [-alg.dot(wr, [P.G[i][j] for i in range(ny)]) for j in range(nu)])
-    gen = [(max(alg.s_degree(x) for x in q0), q0)]
-    gsens = {f.name: [_row_response(alg, model, q0, f, P.gcols[f.name])] for f in P.fault_list if f.name in prim.others}
-    return gen, gsens, None
+def _generator_basis(P: _Problem, prim: _Primary) -> tuple[list, dict, int, list[int]]:
+    """Step 5: the minimal basis of the residual generators on ``[y; u]`` blind to the residual's faults (from the
+    primary basis: :meth:`~fdi_symbolic.polyalg.RationalAlgebra.generator_minimal_basis`), the fault responses of
+    its rows and the least order that sees the targets."""
+    alg, model = P.alg, P.model
+    faults = {f.name: f for f in P.fault_list}
+    seen: set[str] = set()
+
+    def enough(rows: list) -> bool:         # every target seen by a row found: the least order is reached
+        for _, vec in rows[len(enough.done):]:
+            seen.update(f for f in prim.target if f not in seen
+                        and _row_response(alg, model, vec, faults[f], P.gcols[f]))
+        enough.done = list(rows)
+        return seen >= set(prim.target)
+    enough.done = []
+    # a process fault with unstable poles or an improper column may need rows above the least order (see
+    # _realizable_row): then the whole basis
+    gen, indices = alg.generator_basis_and_indices(prim.basis, P.G, None if P.constraining else enough,
+                                                   prim.blind_cols)
+    gsens = {f.name: [_row_response(alg, model, vec, f, P.gcols[f.name]) for _, vec in gen]
+             for f in P.fault_list if f.name in prim.others}
+    return gen, gsens, _least_order(gen, gsens, prim.target), indices
 
 
 def _design_row(P: _Problem, spec: ResidualSpec, poles: PoleResolution, cache: dict) -> tuple[_Row, set[str]]:
@@ -1215,7 +1223,7 @@ def _design_row(P: _Problem, spec: ResidualSpec, poles: PoleResolution, cache: d
     with the plant denominators whose stability could not be decided."""
     alg, model, ny, nu = P.alg, P.model, P.model.ny, P.model.nu
     prim = _primary_residual(P, spec)
-    gen, gsens, least = _generator_basis(P, prim)
+    gen, gsens, least, indices = _generator_basis(P, prim)
     wF = [alg.poly(x) for x in prim.w]
     wG = [alg.dot(wF, [P.G[i][j] for i in range(ny)]) for j in range(nu)]
     if poles.mode == "paper":
@@ -1223,7 +1231,7 @@ def _design_row(P: _Problem, spec: ResidualSpec, poles: PoleResolution, cache: d
         den = reduce(lambda a, b: a * b, [P.col_dens[f] for f in prim.blind] + P.gd_dens, alg.ring.one)
         denF = alg.poly(den)
         Qrow = [x / denF for x in wF] + [-(x / denF) for x in wG]
-        order = alg.s_degree(reduce(lambda a, b: a.lcm(b), (q.denom for q in Qrow), alg.ring.one))
+        order = alg.s_degree(alg.lcm_all(q.denom for q in Qrow))
         weights, responses = prim.alpha, prim.sens
     else:
         # least order: combine the generator basis rows of lowest degree that see every target fault
@@ -1231,7 +1239,7 @@ def _design_row(P: _Problem, spec: ResidualSpec, poles: PoleResolution, cache: d
         v = [sum((a * vec[i] for a, (_, vec) in zip(weights, gen) if a), alg.ring.zero) for i in range(ny + nu)]
         cols = [(f, P.gcols[f.name]) for f in P.fault_list]
         q, order = _stable_internal_form(alg, model, alg.primitive(v), cols)
-        constraining = _constraining_faults(P) if least is not None and order > least else []
+        constraining = P.constraining if order > least else []
         better = _realizable_row(P, gen, prim.target, least, order, constraining, spec.name) if constraining else None
         if better is not None:      # a row of higher degree that cancels the unstable fault poles itself
             q, order = _stable_internal_form(alg, model, better[1], cols)
@@ -1247,23 +1255,21 @@ def _design_row(P: _Problem, spec: ResidualSpec, poles: PoleResolution, cache: d
     else:
         sensitive = frozenset(f for f in prim.others
                               if sum((a * v for a, v in zip(weights, responses[f]) if a), alg.zero))
-    if least is None:
-        realizable = None
-    elif poles.mode == "paper":
+    if poles.mode == "paper":
         realizable = _paper_least(P, gen, gsens, prim, least, spec.name)
     else:                           # the row built is of least order unless chosen weights raised it
         realizable = order if order > least and constraining else least
-    row = _Row(spec, [d for d, _ in prim.basis], w, Qrow, order, sensitive, [d for d, _ in gen], least, realizable)
+    row = _Row(spec, [d for d, _ in prim.basis], w, Qrow, order, sensitive, indices, least, realizable)
     return row, undecided
 
 
 def _paper_least(P: _Problem, gen: list, gsens: dict, prim: _Primary, least: int, rname: str) -> int:
     """With ``normalize="paper"``: the least order of a realizable residual (what ``normalize=None`` would build)."""
     alg, model = P.alg, P.model
-    constraining = _constraining_faults(P)
+    constraining = P.constraining
     if not constraining:
         return least
-    alpha = _combine(gsens, prim.target, len(gen), rname)
+    alpha = _combine(gsens, prim.target, len(gen), rname, alg)
     v = [sum((a * vec[i] for a, (_, vec) in zip(alpha, gen) if a), alg.ring.zero) for i in range(model.ny + model.nu)]
     _, order = _stable_internal_form(alg, model, alg.primitive(v), [(f, P.gcols[f.name]) for f in P.fault_list])
     better = _realizable_row(P, gen, prim.target, least, order, constraining, rname) if order > least else None
@@ -1279,7 +1285,7 @@ def _row_denominator(P: _Problem, poles: PoleResolution, wG: list, order: int, r
     if "plant_factors" not in cache:
         cache["plant_factors"] = _plant_factors(alg, P.model)
     # the plant poles this residual decouples (from the primary-residual row w) come first
-    rowden = reduce(lambda a, b: a.lcm(b), (x.denom for x in wG), alg.ring.one)
+    rowden = alg.lcm_all(x.denom for x in wG)
     fill = poles.default.value if poles.default.follows_plant else None
     return _choose_plant_factors(alg, rowden, cache["plant_factors"], order, rname, fill)
 
@@ -1595,8 +1601,31 @@ def _realizable_row(P: _Problem, gen: list, target: list[str], start: int, stop:
     return None
 
 
-def _combine(sens: dict[str, list], target: list[str], nb: int, rname: str) -> list[int]:
-    """Small integer coefficients of basis rows whose combination sees every target fault."""
+def _point_values(alg: RationalAlgebra, sens: dict[str, list], target: list[str]) -> dict[str, list]:
+    """The fault responses of basis rows at a random point (``RationalAlgebra.value_at``), per target fault."""
+    value = alg.value_at()
+    return {f: [value(v) if v else 0 for v in sens[f]] for f in target}
+
+
+def _sees_all(alg: RationalAlgebra | None, alpha: list[int], sens: dict[str, list], target: list[str],
+              vals: dict[str, list] | None = None) -> bool:
+    """Whether the combination *alpha* of basis rows sees every target fault: non-zero at a random point proves it
+    (no arithmetic on the responses), else the exact sum decides."""
+    if vals is None and alg is not None:
+        vals = _point_values(alg, sens, target)
+    for f in target:
+        v = (vals or {}).get(f)
+        if v is not None and all(x is not None for x in v) and sum(a * x for a, x in zip(alpha, v) if a):
+            continue
+        if not sum((a * x for a, x in zip(alpha, sens[f]) if a), sens[f][0] * 0):
+            return False
+    return True
+
+
+def _combine(sens: dict[str, list], target: list[str], nb: int, rname: str,
+             alg: RationalAlgebra | None = None) -> list[int]:
+    """Small integer coefficients of basis rows whose combination sees every target fault (with *alg*, the
+    responses are field elements, tried at a random point first)."""
     chosen = []
     covered: set[str] = set()
     for j in range(nb):
@@ -1605,12 +1634,13 @@ def _combine(sens: dict[str, list], target: list[str], nb: int, rname: str) -> l
             chosen.append(j)
             covered |= new
     rng = random.Random(1234)
+    vals = _point_values(alg, sens, target) if alg is not None else {}
     for attempt in range(200):
         if attempt == 0:
             alpha = [1 if j in chosen else 0 for j in range(nb)]
         else:
             alpha = [rng.choice([1, 2, 3, -1, -2]) if j in chosen else 0 for j in range(nb)]
-        if all(sum((a * v for a, v in zip(alpha, sens[f]) if a), sens[f][0] * 0) for f in target):
+        if _sees_all(alg, alpha, sens, target, vals):
             return alpha
     raise DesignError(f"residual {rname}: no small-integer combination of null-space rows sees {target}")  # pragma: no cover
 
@@ -1859,7 +1889,7 @@ def _weighted_combine(alg: RationalAlgebra, model: TransferMatrixModel, gen: lis
     through the Tustin-discretized filter ``row / (s + a)^order`` at the model's sample time (or a tenth of the
     filter's time constant).  The weights are rounded to 3 significant digits (exact integers after scaling); a
     model without nominal values, a single row, or no fault with a steady effect keeps :func:`_combine`'s."""
-    alpha0 = _combine(gsens, target, len(gen), rname)
+    alpha0 = _combine(gsens, target, len(gen), rname, alg)
     chosen = [j for j, a in enumerate(alpha0) if a]
     order = max((gen[j][0] for j in chosen), default=0)
     cand = [j for j, (deg, _) in enumerate(gen) if deg <= order]
@@ -1880,7 +1910,7 @@ def _weighted_combine(alg: RationalAlgebra, model: TransferMatrixModel, gen: lis
         alpha = [0] * len(gen)
         for j, x in zip(cand, w):
             alpha[j] = x
-        if all(sum((x * v for x, v in zip(alpha, gsens[f]) if x), alg.zero) for f in target):
+        if _sees_all(alg, alpha, gsens, target):
             return alpha
     return alpha0
 

@@ -23,8 +23,13 @@ Examples
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import itertools
+import math
+import random as _random
+from collections.abc import Callable, Sequence
+from fractions import Fraction
 from functools import reduce
+from typing import Any
 
 import sympy as sp
 from sympy import ZZ
@@ -32,7 +37,11 @@ from sympy.polys.matrices import DomainMatrix
 
 from .errors import DesignError
 
-__all__ = ["RationalAlgebra", "hurwitz"]
+__all__ = ["RationalAlgebra", "hurwitz", "MAX_SUBSETS"]
+
+#: the most subsets of basis rows (or supports of rows of ``N``) tried at the random point per degree for sparse
+#: rows, before the whole system is solved exactly at that degree
+MAX_SUBSETS = 400
 
 
 class RationalAlgebra:
@@ -127,11 +136,25 @@ class RationalAlgebra:
         L = terms[0][1]
         for _, d in terms[1:]:
             if d != L:
-                L = L.lcm(d)
+                L = self.lcm(L, d)
         num = self.ring.zero
         for n, d in terms:
             num += n if d == L else n * L.exquo(d)
         return self.field.new(num, L)
+
+    def lcm(self, a, b):
+        """The lcm of two ring elements as ``a * (b / gcd)``: sympy's ``a.lcm(b)`` divides the whole product by the
+        gcd, which is slow for large multivariate polynomials."""
+        if a == b or not b:
+            return a
+        if a == self.ring.one:
+            return b
+        g = a.gcd(b)
+        return a * b if g == self.ring.one else a * b.exquo(g)
+
+    def lcm_all(self, items):
+        """The lcm of ring elements (one for none)."""
+        return reduce(self.lcm, items, self.ring.one)
 
     # ------------------------------------------------------------------ polynomial
     def s_degree(self, p) -> int:
@@ -167,7 +190,7 @@ class RationalAlgebra:
 
         Returns a list of ring elements spanning the same left null space.
         """
-        den = reduce(lambda a, b: a.lcm(b), (e.denom for e in col), self.ring.one)
+        den = self.lcm_all(e.denom for e in col)
         out = []
         for e in col:
             q, r = (e.numer * den).div(e.denom)
@@ -214,7 +237,7 @@ class RationalAlgebra:
         M = DomainMatrix([[self.poly(c[i]) for c in cols] for i in range(len(cols[0]))], (len(cols[0]), len(cols)), self.F)
         return M.rank()
 
-    def left_minimal_basis(self, cols: Sequence[Sequence], ny: int) -> list[tuple[int, list]]:
+    def left_minimal_basis(self, cols: Sequence[Sequence], ny: int, exact_search: bool = False) -> list[tuple[int, list]]:
         """Minimal polynomial basis of ``{w(s) : w(s) N(s) = 0}``.
 
         Parameters
@@ -223,6 +246,10 @@ class RationalAlgebra:
             Columns of the polynomial matrix ``N`` (each a list of *ny* ring elements).
         ny : int
             Number of rows of ``N``.
+        exact_search : bool, default False
+            Solve every degree's system exactly over the parameters (the reference).  By default, with parameters,
+            sparse rows on ``rank + 1`` rows of ``N`` are tried first where a random integer point of the
+            parameters proves them minimal (the same degrees, faster).
 
         Returns
         -------
@@ -235,44 +262,395 @@ class RationalAlgebra:
         need = ny - self.rank(cols)
         if need <= 0:
             return []
-        coeffs = [[self.s_coeffs(p) for p in c] for c in cols]
-        degs = [max((self.s_degree(p) for p in c), default=-1) for c in cols]
-        bound = sum(max(d, 0) for d in degs) + 1
-        Pdom = self.P
+        exact = _SylvesterSystem(self, cols, ny)
+        if self.params and ny > 2 and need < ny and not exact_search:
+            guided = self._left_basis_guided(cols, ny, need, exact)
+            if guided is not None:
+                return guided
         basis: list[tuple[int, list]] = []
-        leads: list[list] = []
-        zero = Pdom.zero
-        for d in range(bound + 1):
-            nunk = (d + 1) * ny
-            rows = []
-            for c, cc in enumerate(coeffs):
-                for k in range(d + degs[c] + 1):
-                    row = [zero] * nunk
-                    for j in range(d + 1):
-                        e = k - j
-                        if 0 <= e <= degs[c]:
-                            for i in range(ny):
-                                v = cc[i].get(e)
-                                if v:
-                                    row[j * ny + i] = v
-                    if any(row):
-                        rows.append(row)
-            if rows:
-                M = DomainMatrix(rows, (len(rows), nunk), Pdom)
-                null = M.nullspace().to_list()
-            else:
-                null = [[Pdom.one if a == b else zero for a in range(nunk)] for b in range(nunk)]
-            for x in null:
-                lead = x[d * ny:(d + 1) * ny]
-                if not any(lead):
-                    continue
-                if self._extends(leads, lead):
-                    leads.append(lead)
-                    vec = [self.from_s_coeffs({j: x[j * ny + i] for j in range(d + 1)}) for i in range(ny)]
+        leads = _Echelon(self.P)
+        for d in range(exact.bound + 1):
+            for vec in exact.rows(d):
+                if leads.add(self._lead(vec, d)):
                     basis.append((d, self.primitive(vec)))
                     if len(basis) == need:
                         return basis
         raise DesignError("internal error: minimal basis search did not terminate; please report this model")
+
+    def _lead(self, vec: list, d: int) -> list:
+        """The coefficients of ``s**d`` of a row of ring elements (its leading coefficients at degree *d*)."""
+        return [self.s_coeffs(x).get(d, self.P.zero) if x else self.P.zero for x in vec]
+
+    def _den_factors(self, G: Sequence[Sequence]) -> list:
+        """The irreducible factors (of positive degree in s) of the denominators of *G*'s entries, once each."""
+        cache = self.__dict__.setdefault("_factor_cache", {})
+        out: list = []
+        for row in G:
+            for x in row:
+                if not x or self.s_degree(x.denom) <= 0:
+                    continue
+                if x.denom not in cache:
+                    cache[x.denom] = [f for f, _ in x.denom.factor_list()[1] if self.s_degree(f) > 0]
+                for f in cache[x.denom]:
+                    if f not in out and -f not in out:
+                        out.append(f)
+        return out
+
+    def _split(self, e, factors: list) -> list:
+        """*e* as coprime powers ``f**mult`` of the known *factors* (and what is left, if it has degree in s)."""
+        out = []
+        for f in factors:
+            if self.s_degree(e) < self.s_degree(f):
+                break
+            mult = 0
+            while True:
+                q, r = e.div(f)
+                if r:
+                    break
+                e, mult = q, mult + 1
+            if mult:
+                out.append(f ** mult)
+        if self.s_degree(e) > 0:
+            out.append(e)
+        return out
+
+    def _point(self, seed: int = 20261217):
+        """A random integer point of the parameters, the algebra without parameters, and the map of ring elements
+        to that point (the Laplace variable kept)."""
+        rng = _random.Random(seed)
+        alg0 = RationalAlgebra(self.s)
+        values = [rng.randint(1_000, 1_000_000) for _ in self.params]
+        return alg0, _specializer(alg0, values)
+
+    def value_at(self, seed: int = 1):
+        """A map of field (or ring) elements to their exact value (a ``fractions.Fraction``) at a random integer
+        point of ``s`` and the parameters, None where the denominator vanishes there: a value other than zero
+        proves an element non-zero without the element's arithmetic."""
+        rng = _random.Random(seed)
+        values = [rng.randint(1_000, 1_000_000) for _ in range(1 + len(self.params))]
+        cache: dict = {}
+
+        def ev(p) -> int:
+            if not p:
+                return 0
+            key = id(p)
+            if key in cache and cache[key][0] is p:
+                return cache[key][1]
+            v = sum(int(c) * math.prod(x ** e for x, e in zip(values, m) if e) for m, c in p.terms())
+            cache[key] = (p, v)
+            return v
+
+        def value(x) -> Fraction | None:
+            if hasattr(x, "numer") and hasattr(x, "denom"):
+                d = ev(x.denom)
+                return None if d == 0 else Fraction(ev(x.numer), d)
+            return Fraction(ev(x))
+        return value
+
+    def _left_basis_guided(self, cols: Sequence[Sequence], ny: int, need: int, exact: _SylvesterSystem):
+        """:meth:`left_minimal_basis` from sparse rows: on ``rank + 1`` rows of ``N`` the null space has one row,
+        found exactly on that small matrix; a specialized system's rank can only drop, so the dimensions at a random
+        integer point of the parameters bound the generic ones from above, and rows whose degrees give exactly the
+        point's dimensions at every degree (with leading coefficients independent at the point) are a minimal basis.
+        Degrees where sparse rows do not suffice are searched exactly; None (search it all exactly) where the point
+        is degenerate or there are too many supports to try."""
+        rank = ny - need
+        if math.comb(ny, rank + 1) > MAX_SUBSETS:
+            return None
+        alg0, at = self._point()
+        cols0 = [[at(x) for x in c] for c in cols]
+        ref = _SylvesterSystem(alg0, cols0, ny, degs=exact.degs)     # the specialized system (same shape)
+        found: list[tuple[int, list]] = []
+        ech0, state = _Echelon(alg0.P), {"exact": None}
+        small: dict[tuple[int, ...], Any] = {}
+
+        def accept(d: int, vec: list) -> bool:
+            if state["exact"] is None:
+                if ech0.add(alg0._lead([at(x) for x in vec], d)):
+                    found.append((d, vec))
+                    return True
+                state["exact"] = _Echelon(self.P)
+                for e, r in found:
+                    state["exact"].add(self._lead(r, e))
+            if state["exact"].add(self._lead(vec, d)):
+                found.append((d, vec))
+                return True
+            return False
+
+        def sparse_row(S: tuple[int, ...]):
+            """The degree and lead at the point of the one null row on the rows *S*, or None."""
+            if S not in small:
+                sub0 = [[c[i] for i in S] for c in cols0]
+                basis0 = alg0.left_minimal_basis(sub0, len(S)) if alg0.rank(sub0) == rank else []
+                small[S] = basis0[0] if len(basis0) == 1 else None
+            return small[S]
+
+        for d in range(exact.bound + 1):
+            new = ref.dim(d) - sum(max(0, d - e + 1) for e, _ in found)
+            if new > 0:
+                for S in itertools.combinations(range(ny), rank + 1):
+                    if new <= 0:
+                        break
+                    r0 = sparse_row(S)
+                    if r0 is None or r0[0] != d:
+                        continue
+                    full0 = [alg0.ring.zero] * ny
+                    for i, x in zip(S, r0[1]):
+                        full0[i] = x
+                    if not ech0.independent(alg0._lead(full0, d)):
+                        continue
+                    sub = [[c[i] for i in S] for c in cols]
+                    rows = _SylvesterSystem(self, sub, len(S)).rows(d)
+                    for v in rows:
+                        full = [self.ring.zero] * ny
+                        for i, x in zip(S, v):
+                            full[i] = x
+                        if new > 0 and accept(d, full):
+                            new -= 1
+            if new > 0:
+                for vec in exact.rows(d):
+                    if new > 0 and accept(d, vec):
+                        new -= 1
+            if len(found) == need:
+                return [(e, self.primitive(v)) for e, v in found]
+        return None  # pragma: no cover
+
+    def generator_minimal_basis(self, basis: Sequence[tuple[int, list]], G: Sequence[Sequence],
+                                enough: Callable[[list], bool] | None = None,
+                                blind: Sequence[Sequence] | None = None) -> list[tuple[int, list]]:
+        """Minimal polynomial basis of the residual generators ``q = [q_y, q_u]`` on ``[y; u]`` (``q_y G + q_u = 0``)
+        whose output part lies in the space spanned by a minimal basis *basis* of rows ``w_i``.
+
+        Every polynomial ``q_y`` in that space is ``a W`` with ``a`` polynomial and ``deg a_i <= deg q_y - deg w_i``
+        (predictable degree of the minimal basis ``W``), so the generators of degree at most ``d`` are the vectors
+        ``a`` of that degree for which ``a (W G)`` is polynomial of degree at most ``d``: one exact linear system in
+        the ``a_i``'s coefficients per degree (each column of ``W G`` over its common denominator ``e_j``: the
+        remainder of ``sum a_i n_ij`` by ``e_j`` vanishes, and so do its coefficients above ``d + deg e_j``).  Rows
+        are taken degree by degree while their leading coefficient vectors stay independent, which gives a minimal
+        basis (the same degrees as :meth:`left_minimal_basis` of ``[[G, ...], [I, 0]]``) from systems in
+        ``len(basis) * (d + 1)`` unknowns instead of ``(ny + nu) * (d + 1)``.
+
+        With parameters, the same systems are first solved at a random integer point of the parameters (over
+        ``QQ``, fast).  A specialized system's rank can only drop, so the point's dimensions bound the generic ones
+        from above: a degree at which the point shows no new row is skipped, and the single rows
+        ``L_i [w_i, -w_i G]`` (``L_i`` the denominators of ``w_i G``) are taken where the point shows they suffice;
+        only the remaining degrees are solved exactly.  Every row returned is exact and the degrees are proven.
+
+        Parameters
+        ----------
+        basis : sequence of (degree, row)
+            A minimal basis (e.g. from :meth:`left_minimal_basis`) of the admissible ``q_y``: rows of *ny* ring
+            elements sorted by degree.
+        G : sequence of rows
+            The plant ``G`` as *ny* rows of *nu* field elements.
+        enough : callable, optional
+            Called with the rows found so far after each degree; when it returns True the search stops there
+            (every row of that degree and below is then found).  None: the whole basis.
+        blind : sequence of columns, optional
+            The polynomial columns (*ny* ring elements each) whose left null space *basis* spans.  With them, the
+            rows decoupled per output (``q_y = c diag(L_r)``, ``L_r`` the denominators of ``G``'s row ``r``, ``c``
+            from the minimal basis of ``diag(L_r)`` times these columns) are tried first: often sparse and of least
+            degree, and small where the combinations of *basis* rows are large.
+
+        Returns
+        -------
+        list of (degree, row)
+            Rows of ``ny + nu`` ring elements sorted by degree: the degrees are the least orders of the generators.
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> s = sp.Symbol("s")
+        >>> alg = RationalAlgebra(s)
+        >>> G = [[alg.to_field(1 / (s + 1))], [alg.to_field(2 / (s + 3))]]
+        >>> W = [(0, [alg.ring.one, alg.ring.zero]), (0, [alg.ring.zero, alg.ring.one])]
+        >>> [(d, [alg.to_sympy(x) for x in v]) for d, v in alg.generator_minimal_basis(W, G)]
+        [(1, [s + 1, 0, -1]), (1, [0, s + 3, -2])]
+        """
+        return self.generator_basis_and_indices(basis, G, enough, blind)[0]
+
+    def generator_basis_and_indices(self, basis: Sequence[tuple[int, list]], G: Sequence[Sequence],
+                                    enough: Callable[[list], bool] | None = None,
+                                    blind: Sequence[Sequence] | None = None) -> tuple[list, list[int]]:
+        """:meth:`generator_minimal_basis` and all the minimal indices of the generator space: exact for the rows
+        found; beyond where *enough* stopped the search, those at the random integer point of the parameters (the
+        generic ones except on a set of parameter values of measure zero).
+
+        Parameters
+        ----------
+        basis : sequence of (degree, row)
+            As for :meth:`generator_minimal_basis`.
+        G : sequence of rows
+            As for :meth:`generator_minimal_basis`.
+        enough : callable, optional
+            As for :meth:`generator_minimal_basis`.
+        blind : sequence of columns, optional
+            As for :meth:`generator_minimal_basis`.
+
+        Returns
+        -------
+        tuple
+            ``(rows, indices)``.
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> s = sp.Symbol("s")
+        >>> alg = RationalAlgebra(s)
+        >>> G = [[alg.to_field(1 / (s + 1))], [alg.to_field(2 / (s + 3))]]
+        >>> W = [(0, [alg.ring.one, alg.ring.zero]), (0, [alg.ring.zero, alg.ring.one])]
+        >>> alg.generator_basis_and_indices(W, G, enough=lambda rows: True)[1]
+        [1, 1]
+        """
+        basis = list(basis)
+        if not basis:
+            return [], []
+        ny = len(basis[0][1])
+        nu = len(G[0]) if G else 0
+        if nu == 0:
+            return [(d, list(v)) for d, v in basis], [d for d, _ in basis]
+        degs = [d for d, _ in basis]
+        rows_w = [list(v) for _, v in basis]
+        ring = self.ring
+        k = len(rows_w)
+        # the columns of W G over their common denominators: n_ij / e_j
+        cols, C = [], []
+        for j in range(nu):
+            Gj = [G[r][j] for r in range(ny)]
+            c = [self.dot([self.poly(x) for x in w], Gj) for w in rows_w]
+            C.append(c)
+            e = self.lcm_all(x.denom for x in c if x)
+            cols.append((e, [x.numer * e.exquo(x.denom) if x else ring.zero for x in c]))
+        known = self._den_factors(G)
+        cols = [(e, n, self._split(e, known)) for e, n in cols]
+        exact = _GeneratorSystem(self, rows_w, degs, cols)
+        point = self._at_point(rows_w, degs, cols) if self.params else None
+        at = point[1] if point else (lambda p: p)
+        ref = point[0] if point else exact           # the dimensions that bound the generic ones
+        alg0 = ref.alg
+        cand = []                                    # single rows L_i [w_i, -w_i G], by degree
+        for i, w in enumerate(rows_w):
+            L = self.lcm_all(C[j][i].denom for j in range(nu) if C[j][i])
+            q = [x * L for x in w] + [-(C[j][i].numer * L.exquo(C[j][i].denom)) if C[j][i] else ring.zero
+                                      for j in range(nu)]
+            cand.append((max(self.s_degree(x) for x in q), i, q))
+        if blind is not None:                        # rows decoupled per output, first at each degree
+            Lr = [self.lcm_all(G[r][j].denom for j in range(nu) if G[r][j]) for r in range(ny)]
+            LG = [[G[r][j].numer * Lr[r].exquo(G[r][j].denom) if G[r][j] else ring.zero for j in range(nu)]
+                  for r in range(ny)]
+            M = []
+            for col in blind:
+                m = [Lr[r] * col[r] for r in range(ny)]
+                g = reduce(lambda a, b: a.gcd(b), m, ring.zero)
+                if g:
+                    M.append([x.exquo(g) for x in m])
+            for _dc, c in self.left_minimal_basis(M, ny):
+                q = [c[r] * Lr[r] for r in range(ny)] + [-sum((c[r] * LG[r][j] for r in range(ny) if c[r]), ring.zero)
+                                                         for j in range(nu)]
+                cand.append((max(self.s_degree(x) for x in q), -1, q))
+        cand.sort(key=lambda c: (c[0], c[1]))
+        found: list[tuple[int, list]] = []
+        bound = max(degs) + sum(self.s_degree(e) for e, *_ in cols)     # the lcm's degree at most
+        ech0 = _Echelon(alg0.P)                      # the found rows' leading coefficients at the point
+        state: dict[str, Any] = {"exact": None}      # and exactly, once a lead is dependent at the point
+
+        def lead_of(alg: RationalAlgebra, q: list, d: int) -> list:
+            return [alg.s_coeffs(x).get(d, alg.P.zero) if x else alg.P.zero for x in q]
+
+        def accept(d: int, q: list) -> bool:
+            """Take *q* (degree *d*) if its leading coefficients extend the found rows': at the point while every
+            lead so far was independent there (independent at a point, independent generically), else exactly."""
+            if state["exact"] is None:
+                if ech0.add(lead_of(alg0, [at(x) for x in q], d)):
+                    found.append((d, q))
+                    return True
+                if point is None:                    # without parameters the point is the model itself
+                    return False
+                state["exact"] = _Echelon(self.P)
+                for e, r in found:
+                    state["exact"].add(lead_of(self, r, e))
+            if state["exact"].add(lead_of(self, q, d)):
+                found.append((d, q))
+                return True
+            return False
+
+        def extends0(d: int, q0: list) -> bool:      # a row at the point that would add a lead there
+            return ech0.independent(lead_of(alg0, q0, d))
+
+        C0 = [[alg0.field.new(at(x.numer), at(x.denom)) if x else alg0.zero for x in c] for c in C]
+
+        def columns(alg: RationalAlgebra, CC: list, idx: tuple[int, ...]) -> list:
+            out = []
+            for j in range(nu):
+                c = [CC[j][i] for i in idx]
+                e = alg.lcm_all(x.denom for x in c if x)
+                n = [x.numer * e.exquo(x.denom) if x else alg.ring.zero for x in c]
+                out.append((e, n, alg._split(e, known)) if alg is self else (e, n))
+            return out
+
+        subs0: dict[tuple[int, ...], _GeneratorSystem] = {}
+
+        def subsystem0(idx: tuple[int, ...]) -> _GeneratorSystem:
+            """The system at the point of the rows on the basis rows *idx* alone (a filter: cheap)."""
+            if idx not in subs0:
+                subs0[idx] = _GeneratorSystem(alg0, [[at(x) for x in rows_w[i]] for i in idx], [degs[i] for i in idx],
+                                              columns(alg0, C0, idx))
+            return subs0[idx]
+
+        d = min(degs)
+        stopped = None
+        while d <= bound and len(found) < k:
+            new = ref.dim(d) - sum(max(0, d - e + 1) for e, _ in found)
+            if new > 0:
+                for dc, _i, q in cand:
+                    if dc == d and new > 0 and accept(d, q):
+                        new -= 1
+            tried = 0                                # rows on a few basis rows (sparse, small) where the point has them
+            for z in range(2, k) if point else ():
+                for idx in itertools.combinations(range(k), z):
+                    if new <= 0 or tried >= MAX_SUBSETS:
+                        break
+                    tried += 1
+                    sub0 = subsystem0(idx)
+                    if sub0.dim(d) == 0 or not any(extends0(d, q) for q in sub0.rows(d)):
+                        continue
+                    sub = _GeneratorSystem(self, [rows_w[i] for i in idx], [degs[i] for i in idx], columns(self, C, idx))
+                    for q in sub.rows(d):
+                        if new > 0 and accept(d, q):
+                            new -= 1
+            if new > 0:
+                for q in exact.rows(d):
+                    if new > 0 and accept(d, q):
+                        new -= 1
+            if enough is not None and enough(found):
+                stopped = d
+                break
+            d += 1
+        if len(found) < k and stopped is None:       # pragma: no cover
+            raise DesignError("internal error: generator basis search did not terminate; please report this model")
+        rows = [(dd, self.primitive(q)) for dd, q in found]
+        indices = [dd for dd, _ in rows]
+        if len(indices) < k:                          # the rest at the point (or exactly without parameters)
+            d = stopped + 1
+            while len(indices) < k and d <= bound:
+                new = ref.dim(d) - sum(max(0, d - e + 1) for e in indices)
+                indices += [d] * max(0, min(new, k - len(indices)))
+                d += 1
+        return rows, sorted(indices)
+
+    def _at_point(self, rows_w: list, degs: list[int], cols: list):
+        """The generator system at a random integer point of the parameters where no ``e_j`` loses degree, and the
+        map of ring elements to that point; None when three points fail."""
+        ring = self.ring
+        rng = _random.Random(20261217)
+        alg0 = RationalAlgebra(self.s)
+        for _ in range(3):
+            at = _specializer(alg0, [rng.randint(1_000, 1_000_000) for _ in ring.gens[1:]])
+            cols0 = [(at(e), [at(x) for x in n]) for e, n, *_ in cols]
+            if all(alg0.s_degree(e0) == self.s_degree(e) for (e0, _), (e, *_) in zip(cols0, cols)):
+                rows0 = [[at(x) for x in w] for w in rows_w]
+                return _GeneratorSystem(alg0, rows0, degs, cols0), at
+        return None  # pragma: no cover
 
     def _extends(self, leads: list[list], lead: list) -> bool:
         Pdom = self.P
@@ -285,6 +663,237 @@ class RationalAlgebra:
     def is_hurwitz(self, p) -> bool | None:
         """Whether a ring element (polynomial in s) has all roots in Re s < 0."""
         return hurwitz(sp.Poly(self.to_sympy(p), self.s) if p else sp.Poly(0, self.s), self.s)
+
+
+def _specializer(alg0: RationalAlgebra, values: list[int]):
+    """The map of ring elements of ``ZZ[s, params]`` to ``ZZ[s]`` (*alg0*'s ring) at integer parameter *values*, by
+    one pass over the terms (sympy's ``evaluate`` builds a ring per parameter dropped)."""
+    ring0 = alg0.ring
+    pows: list[dict[int, int]] = [{} for _ in values]
+
+    def power(i: int, e: int) -> int:
+        p = pows[i].get(e)
+        if p is None:
+            p = pows[i][e] = values[i] ** e
+        return p
+
+    def at(p):
+        if not p:
+            return ring0.zero
+        out: dict[tuple[int], int] = {}
+        for m, c in p.terms():
+            v = int(c)
+            for i, e in enumerate(m[1:]):
+                if e:
+                    v *= power(i, e)
+            out[(m[0],)] = out.get((m[0],), 0) + v
+        return ring0.from_dict({k: v for k, v in out.items() if v}) if any(out.values()) else ring0.zero
+    return at
+
+
+class _SylvesterSystem:
+    """The block-Toeplitz (Sylvester) systems of :meth:`RationalAlgebra.left_minimal_basis`: per degree ``d``, the
+    coefficients of rows ``w`` of degree at most ``d`` with ``w N = 0``, over the parameters' polynomial ring."""
+
+    def __init__(self, alg: RationalAlgebra, cols: Sequence[Sequence], ny: int, degs: list[int] | None = None) -> None:
+        self.alg, self.ny = alg, ny
+        self.coeffs = [[alg.s_coeffs(p) if p else {} for p in c] for c in cols]
+        self.degs = degs if degs is not None else [max((alg.s_degree(p) for p in c), default=-1) for c in cols]
+        self.bound = sum(max(d, 0) for d in self.degs) + 1
+        self.nulls: dict[int, list] = {}
+
+    def _null(self, d: int) -> list:
+        if d in self.nulls:
+            return self.nulls[d]
+        P, ny = self.alg.P, self.ny
+        zero = P.zero
+        nunk = (d + 1) * ny
+        rows = []
+        for c, cc in enumerate(self.coeffs):
+            for k in range(d + self.degs[c] + 1):
+                row = [zero] * nunk
+                for j in range(d + 1):
+                    e = k - j
+                    if 0 <= e <= self.degs[c]:
+                        for i in range(ny):
+                            v = cc[i].get(e)
+                            if v:
+                                row[j * ny + i] = v
+                if any(row):
+                    rows.append(row)
+        if rows:
+            null = DomainMatrix(rows, (len(rows), nunk), P).nullspace().to_list()
+        else:
+            null = [[P.one if a == b else zero for a in range(nunk)] for b in range(nunk)]
+        self.nulls[d] = null
+        return null
+
+    def dim(self, d: int) -> int:
+        """The dimension of the null rows of degree at most *d*."""
+        return len(self._null(d))
+
+    def rows(self, d: int) -> list[list]:
+        """Null rows of degree at most *d* spanning them, those of degree exactly *d* (a non-zero lead) only."""
+        ny = self.ny
+        out = []
+        for x in self._null(d):
+            if any(x[d * ny:(d + 1) * ny]):
+                out.append([self.alg.from_s_coeffs({j: x[j * ny + i] for j in range(d + 1)}) for i in range(ny)])
+        return out
+
+
+class _Echelon:
+    """Vectors over a field kept in reduced echelon form, to test whether one more is independent of them in one
+    pass (instead of a rank of the whole set each time)."""
+
+    def __init__(self, P) -> None:
+        self.P = P
+        self.K = P.get_field() if not P.is_Field else P
+        self.rows: list[tuple[int, list]] = []           # (pivot column, row with 1 at the pivot)
+
+    def _reduce(self, vec: list) -> list:
+        K = self.K
+        v = [K.convert_from(x, self.P) if x else K.zero for x in vec]
+        for piv, row in self.rows:
+            c = v[piv]
+            if c:
+                v = [a - c * b if b else a for a, b in zip(v, row)]
+        return v
+
+    def independent(self, vec: list) -> bool:
+        """Whether *vec* is independent of the vectors added."""
+        return any(self._reduce(vec))
+
+    def add(self, vec: list) -> bool:
+        """Add *vec* if it is independent of the vectors added; whether it was."""
+        v = self._reduce(vec)
+        piv = next((i for i, x in enumerate(v) if x), None)
+        if piv is None:
+            return False
+        inv = self.K.one / v[piv]
+        self.rows.append((piv, [x * inv if x else x for x in v]))
+        return True
+
+
+class _GeneratorSystem:
+    """The linear systems of :meth:`RationalAlgebra.generator_minimal_basis`: per degree ``d``, the vectors ``a``
+    (``deg a_i <= d - deg w_i``) with ``e_j | sum_i a_i n_ij`` and ``deg(sum_i a_i n_ij) <= d + deg e_j``, in the
+    coefficients of the ``a_i`` over the parameters' polynomial ring.  ``e_j`` is split into coprime factors where
+    they are known (*cols* entries ``(e, n, factors)``): a linear factor ``a s + b`` gives one equation, the
+    homogenized value at ``s = -b/a``; others the remainder by fraction-free pseudo-division, each equation scaled
+    by powers of the factor's leading coefficient."""
+
+    def __init__(self, alg: RationalAlgebra, rows_w: list, degs: list[int], cols: list) -> None:
+        self.alg, self.rows_w, self.degs = alg, rows_w, degs
+        self.cols = [(c[0], c[1]) for c in cols]
+        P = alg.P
+        self.P = P
+
+        def coeffs(p) -> list:
+            cf = alg.s_coeffs(p) if p else {}
+            return [cf.get(t, P.zero) for t in range(alg.s_degree(p) + 1)]
+        self.edeg = [alg.s_degree(c[0]) for c in cols]
+        self.mods = [[coeffs(f) for f in (c[2] if len(c) > 2 else [c[0]]) if alg.s_degree(f) > 0] for c in cols]
+        self.ncoef = [[coeffs(x) for x in c[1]] for c in cols]
+        self.hvals: dict[tuple[int, int, int], Any] = {}
+        self.rems: dict[tuple[int, int, int], list] = {}
+        self.nulls: dict[int, tuple[list, list]] = {}
+
+    def _hval(self, i: int, j: int, f: int):
+        """``a^deg n * n_ij(-b/a)`` for the linear factor ``a s + b``."""
+        key = (i, j, f)
+        if key not in self.hvals:
+            b, a = self.mods[j][f]
+            n = self.ncoef[j][i]
+            dn = len(n) - 1
+            self.hvals[key] = sum((c * (-b) ** t * a ** (dn - t) for t, c in enumerate(n) if c), self.P.zero)
+        return self.hvals[key]
+
+    def _reduce(self, p: list, e: list, k: int) -> tuple[list, int]:
+        """``lc^steps * p mod e`` (fraction-free), with the power of ``lc`` it carries."""
+        de = len(e) - 1
+        lc = e[de]
+        p = list(p)
+        for t in range(len(p) - 1, de - 1, -1):
+            c = p[t]
+            if c:
+                p = [lc * x for x in p]
+                for r in range(de + 1):
+                    p[t - de + r] -= c * e[r]
+                k += 1
+        return (p[:de] + [self.P.zero] * de)[:de], k
+
+    def _rem(self, i: int, j: int, f: int, m: int) -> tuple[list, int]:
+        lst = self.rems.setdefault((i, j, f), [])
+        e = self.mods[j][f]
+        while len(lst) <= m:
+            if not lst:
+                lst.append(self._reduce(self.ncoef[j][i], e, 0))
+            else:
+                prev, k = lst[-1]
+                lst.append(self._reduce([self.P.zero] + prev, e, k))
+        return lst[m]
+
+    def _null(self, d: int) -> tuple[list, list]:
+        if d in self.nulls:
+            return self.nulls[d]
+        P, k, degs = self.P, len(self.rows_w), self.degs
+        unknowns = [(i, m) for i in range(k) for m in range(d - degs[i] + 1)]
+        if not unknowns:
+            self.nulls[d] = ([], [])
+            return self.nulls[d]
+        eqs = []
+        for j in range(len(self.cols)):
+            nc = self.ncoef[j]
+            for f, e in enumerate(self.mods[j]):       # each factor of e_j divides sum a_i n_ij
+                if len(e) == 2:
+                    b, a = e
+                    D = max(m + len(nc[i]) - 1 for i, m in unknowns)
+                    eqs.append([self._hval(i, j, f) * (-b) ** m * a ** (D - m - len(nc[i]) + 1) if nc[i] else P.zero
+                                for i, m in unknowns])
+                    continue
+                rem = [self._rem(i, j, f, m) for i, m in unknowns]
+                top = max(kk for _, kk in rem)
+                lc = e[-1]
+                scale = [lc ** (top - kk) for _, kk in rem]
+                for t in range(len(e) - 1):
+                    eqs.append([r[t] * sc if r[t] else P.zero for (r, _), sc in zip(rem, scale)])
+            de = self.edeg[j]
+            top = max((len(nc[i]) - 1 + d - degs[i] for i in range(k)), default=-1)
+            for t in range(d + de + 1, top + 1):     # and the quotient has degree at most d
+                eqs.append([nc[i][t - m] if 0 <= t - m < len(nc[i]) else P.zero for i, m in unknowns])
+        eqs = [r for r in eqs if any(r)]
+        if eqs:
+            null = DomainMatrix(eqs, (len(eqs), len(unknowns)), P).nullspace().to_list()
+        else:
+            null = [[P.one if a == b else P.zero for a in range(len(unknowns))] for b in range(len(unknowns))]
+        self.nulls[d] = (unknowns, null)
+        return self.nulls[d]
+
+    def dim(self, d: int) -> int:
+        """The dimension of the generators of degree at most *d*."""
+        return len(self._null(d)[1])
+
+    def rows(self, d: int) -> list[list]:
+        """Generator rows ``[a W, -a W G]`` of degree at most *d* spanning them (a null-space basis)."""
+        alg, ring, k, ny = self.alg, self.alg.ring, len(self.rows_w), len(self.rows_w[0])
+        unknowns, null = self._null(d)
+        out = []
+        for x in null:
+            a: list = [{} for _ in range(k)]
+            for (i, m), v in zip(unknowns, x):
+                if v:
+                    a[i][m] = v
+            a = [alg.from_s_coeffs(ai) if ai else ring.zero for ai in a]
+            qy = [sum((a[i] * self.rows_w[i][r] for i in range(k) if a[i]), ring.zero) for r in range(ny)]
+            qu = []
+            for e, n in self.cols:
+                p = sum((a[i] * n[i] for i in range(k) if a[i]), ring.zero)
+                qq, rr = p.div(e)
+                assert not rr
+                qu.append(-qq)
+            out.append(qy + qu)
+        return out
 
 
 def _sign_positive(x: sp.Expr) -> bool | None:

@@ -188,7 +188,7 @@ def achievable_structures(model: TransferMatrixModel, faults: Any = None, extra_
     if len(names) > MAX_STRUCTURE_FAULTS:
         raise DesignError(f"{len(names)} faults give 2^{len(names)} blind sets; at most {MAX_STRUCTURE_FAULTS} "
                           "are enumerated: choose the faults to compare")
-    ny, nu = model.ny, model.nu
+    ny = model.ny
     alg = RationalAlgebra(model.s, model.parameters)
     G = [[alg.to_field(x) for x in model.G.row(i)] for i in range(ny)]
     gd = [[alg.to_field(model.Gd[i, j]) for i in range(ny)] for j in range(model.nd)]
@@ -221,14 +221,19 @@ def achievable_structures(model: TransferMatrixModel, faults: Any = None, extra_
             if not any(seen) or seen in found:
                 continue
             found[seen] = (frozenset(f for f, v in zip(names, seen) if not v), ny - rb)
-    ident = [[alg.one if c == j else alg.zero for c in range(nu)] for j in range(nu)]
-    stack_g = [alg.clear_column([G[i][j] for i in range(ny)] + ident[j]) for j in range(nu)]
-    stack_gd = [alg.clear_column(list(c) + [alg.zero] * nu) for c in gd if any(c)]
     rows = []
     for pattern, (blind, count) in found.items():
-        cols = stack_g + stack_gd + [alg.clear_column(list(gcols[f]) + [alg.zero] * nu) for f in names if f in blind]
-        gen = alg.left_minimal_basis(cols, ny + nu)
         target = [f for f, v in zip(names, pattern) if v]
+        bcols = list(poly_cols["gd"]) + [poly_cols[f] for f in names if f in blind and f in poly_cols]
+        basis = alg.left_minimal_basis(bcols, ny)
+        seen: set[str] = set()
+
+        def enough(rows_found: list, target=target, seen=seen) -> bool:
+            for _, vec in rows_found:
+                seen.update(f.name for f in fault_list if f.name in target and f.name not in seen
+                            and _row_response(alg, model, vec, f, gcols[f.name]))
+            return seen >= set(target)
+        gen = alg.generator_minimal_basis(basis, G, enough, bcols)
         gsens = {f.name: [_row_response(alg, model, vec, f, gcols[f.name]) for _, vec in gen]
                  for f in fault_list if f.name in target}
         rows.append(AchievableRow(pattern, blind, count, _least_order(gen, gsens, target)))

@@ -476,16 +476,15 @@ def test_design_refuses_sizes_beyond_its_limits_at_once(make, kwargs, match):
         design_structured_residuals(m, **kwargs)
 
 
-def test_many_inputs_use_the_primary_residual_rows_and_a_long_design_reports_progress(capfd):
-    """Issue 20 item 10: the generator basis is skipped beyond design.GENERATOR_MAX_INPUTS inputs (2 x 12: 33 s
-    before, about 1 s now; least_orders None as beyond GENERATOR_MAX_SIGNALS), and progress=True writes plain lines
-    with the time left on stderr in a log (nothing without it)."""
-    from fdi_symbolic.design import GENERATOR_MAX_INPUTS
-
-    m = TransferMatrixModel(sp.Matrix([[1 / (s + i + j + 1) for j in range(GENERATOR_MAX_INPUTS + 2)]
-                                       for i in range(2)]))
+def test_many_inputs_get_least_order_rows_and_a_long_design_reports_progress(capfd):
+    """Issue 22 item 2: no size cliff -- 2 x 12 (beyond the old GENERATOR_MAX_INPUTS = 10, where the design used
+    to fall back to the primary-residual rows with least_orders None) gets least-order rows: every residual
+    reads one output, y_i - G_i u of order 12 (the row's 12 distinct poles).  progress=True writes plain lines with
+    the time left on stderr in a log (nothing without it)."""
+    m = TransferMatrixModel(sp.Matrix([[1 / (s + i + j + 1) for j in range(12)] for i in range(2)]))
     d = design_structured_residuals(m, progress=True)
-    assert d.least_orders == (None,) * len(d.residuals) and d.verify()
+    assert None not in d.least_orders and d.least_orders == d.orders and d.verify()
+    assert set(d.orders) <= {11, 12}
     err = capfd.readouterr().err.splitlines()
     assert err[-1].startswith(f"design: {len(d.residuals)}/{len(d.residuals)} residuals") and "s left" in err[-1]
     design_structured_residuals(TransferMatrixModel.from_file("models/servo.toml"))

@@ -1,5 +1,6 @@
 """Property test: random rational matrices with integer coefficients decouple exactly."""
 
+import pytest
 import sympy as sp
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -84,3 +85,103 @@ def test_random_single_blind_sets(G, data):
         return
     assert d.Rf[0, names.index(blind)] == 0
     _independent_check(G, d)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Issue 22: least order from the primary basis equals the stacked (Varga) minimal basis
+
+
+def _stacked_least_orders(m, d):
+    """The reference: per residual, the minimal basis of the stacked ``[[G, Gd, G_B], [I, 0, 0]]`` by the exact
+    degree-by-degree search over the parameters (what the design computed before issue 22) and the least degree
+    of a combination of its rows that sees the residual's targets; with all its minimal indices."""
+    from fdi_symbolic import design as dz
+    from fdi_symbolic.structures import _least_order, _row_response
+
+    P = dz._problem(m, d.fault_columns)
+    alg, ny, nu = P.alg, m.ny, m.nu
+    ident = [[alg.one if k == j else alg.zero for k in range(nu)] for j in range(nu)]
+    stack_g = [alg.clear_column([P.G[i][j] for i in range(ny)] + ident[j]) for j in range(nu)]
+    stack_gd = [alg.clear_column(list(c) + [alg.zero] * nu) for c in P.Gd_cols if any(c)]
+    out = []
+    for spec in d.specs:
+        prim = dz._primary_residual(P, spec)
+        cols = stack_g + stack_gd + [alg.clear_column(list(P.gcols[f]) + [alg.zero] * nu)
+                                     for f in prim.blind if any(P.gcols[f])]
+        gen = alg.left_minimal_basis(cols, ny + nu, exact_search=True)
+        gsens = {f.name: [_row_response(alg, m, v, f, P.gcols[f.name]) for _, v in gen]
+                 for f in P.fault_list if f.name in prim.target}
+        out.append((_least_order(gen, gsens, prim.target), tuple(dd for dd, _ in gen)))
+    return out
+
+
+@st.composite
+def plants(draw):
+    """Random numeric plants: unstable poles included, with a disturbance or a process fault at times."""
+    ny = draw(st.integers(2, 3))
+    nu = draw(st.integers(0, 2))
+    G = sp.Matrix(ny, nu, lambda i, j: draw(entries()))
+    if nu and G.is_zero_matrix:
+        G[0, 0] = 1 / (s + 1)
+    kind = draw(st.sampled_from(["plain", "disturbance", "process"]))
+    col = sp.Matrix(ny, 1, lambda i, j: draw(entries()))
+    if col.is_zero_matrix:
+        col[0] = 1 / (s + 2)
+    return G, kind, col
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(plants())
+def test_least_orders_equal_the_stacked_minimal_basis_on_random_plants(case):
+    """Issue 22 tests: on 60 random numeric plants (unstable poles, disturbances, process faults) the least order
+    (``generator_orders``) and every minimal index equal the stacked basis's, found by the old exact search."""
+    G, kind, col = case
+    ny, nu = G.shape
+    if nu == 0:
+        G = sp.zeros(ny, 0)
+    Gd = col if kind == "disturbance" else None
+    extra = {"f_p": list(col)} if kind == "process" else None
+    m = TransferMatrixModel(G, Gd=Gd, inputs=None if nu else [])
+    try:
+        d = design_structured_residuals(m, poles=-2, extra_faults=extra)
+    except DesignError:
+        return                  # infeasible specifications are test_random_models_decouple_exactly's subject
+    ref = _stacked_least_orders(m, d)
+    assert d.generator_orders == tuple(r[0] for r in ref)
+    assert d.generator_indices == tuple(r[1] for r in ref)
+
+
+#: the 3 x 2 plant is checked against the numeric design only: the old stacked search takes 7 minutes on it
+SYMBOLIC = [
+    (["K1/(T1*s + 1)", "K2/(T2*s + 1)", "K3/(T3*s + 1)"], None),
+    pytest.param([["K11/(T11*s + 1)", "K12/(T12*s + 1)"], ["K21/(T21*s + 1)", "K22/(T22*s + 1)"],
+                  ["K31/(T31*s + 1)", "K32/(T32*s + 1)"]], None, id="3x2-numeric-only"),
+    ([["K1/(T1*s + 1)", "0"], ["K2/(s*(T2*s + 1))", "K3/(T3*s + 1)"], ["0", "K4/(T4*s - 1)"]], ["1/(T1*s + 1)", "1", "0"]),
+    ([["K1/(s**2 + a*s + b)"], ["K2*s/(s**2 + a*s + b)"], ["K3/(T3*s + 1)"]], ["0", "1/(T3*s + 1)", "1"]),
+]
+
+
+@pytest.mark.parametrize("G, Gd", SYMBOLIC)
+def test_symbolic_least_orders_equal_the_stacked_basis_and_the_numeric_design(G, Gd):
+    """Issue 22 tests: on small symbolic plants (an unstable and an integrating entry, disturbances) the least
+    orders equal the stacked basis's exact search, and the symbolic design equals the numeric design at random
+    parameter values (orders, least orders, signature)."""
+    import random
+
+    rows = [g if isinstance(g, list) else [g] for g in G]
+    names = sorted({str(x) for r in rows for e in r for x in sp.sympify(e).free_symbols} - {"s"}
+                   | ({str(x) for e in Gd for x in sp.sympify(e).free_symbols} - {"s"} if Gd else set()))
+    m = TransferMatrixModel.from_strings(rows, Gd=[[x] for x in Gd] if Gd else None, positive=names)
+    d = design_structured_residuals(m, poles=-2)
+    if m.ny * max(m.nu, 1) < 6:
+        ref = _stacked_least_orders(m, d)
+        assert d.generator_orders == tuple(r[0] for r in ref)
+        assert d.generator_indices == tuple(r[1] for r in ref)
+    rng = random.Random(7)
+    for _ in range(2):
+        vals = {sp.Symbol(n, positive=True): sp.Rational(rng.randint(11, 99), rng.randint(3, 17)) for n in names}
+        Gn = m.G.subs(vals)
+        mn = (TransferMatrixModel(Gn, Gd=m.Gd.subs(vals)) if Gd else TransferMatrixModel(Gn))
+        dn = design_structured_residuals(mn, poles=-2)
+        assert dn.orders == d.orders and dn.least_orders == d.least_orders
+        assert (dn.signature.matrix == d.signature.matrix).all()
