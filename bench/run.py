@@ -71,7 +71,8 @@ def _design_child(model, kw, repeat, conn) -> None:
         d = design_structured_residuals(model, **kw)
         d.signature  # noqa: B018
         best = min(best, time.perf_counter() - t)
-    conn.send((best, (len(d.residuals), max(d.orders))))
+    proven = None not in d.least_orders and (kw.get("normalize") == "paper" or d.orders == d.least_orders)
+    conn.send((best, (len(d.residuals), max(d.orders), "yes" if proven else "no")))
 
 
 def _design_timed(model, kw, repeat):
@@ -104,15 +105,18 @@ def _ours_nullspace(model: TransferMatrixModel) -> None:
 def main() -> None:
     rows = []
     servo = TransferMatrixModel.from_file(ROOT / "models" / "servo.toml")
-    cases = [("paper servo (symbolic)", servo, dict(normalize="paper"), 0.05)]
-    for ny, nu in [(2, 1), (3, 2), (4, 2), (6, 3), (8, 4), (10, 5)]:
-        cases.append((f"{ny}x{nu} numeric", numeric_model(ny, nu), dict(poles=-1), 2.0 if (ny, nu) == (10, 5) else None))
-    for ny, nu in [(2, 1), (3, 2), (4, 2)]:
-        cases.append((f"{ny}x{nu} symbolic K,T per entry", symbolic_model(ny, nu), {}, 5.0 if (ny, nu) == (4, 2) else None))
+    # issue 22's targets (whole design, this 2-core machine)
+    cases = [("paper servo (symbolic)", servo, dict(normalize="paper"), 0.03)]
+    numeric_targets = {(10, 5): 2.0, (40, 1): 5.0}
+    for ny, nu in [(2, 1), (3, 2), (4, 2), (6, 3), (8, 4), (10, 5), (40, 1)]:
+        cases.append((f"{ny}x{nu} numeric", numeric_model(ny, nu), dict(poles=-1), numeric_targets.get((ny, nu))))
+    symbolic_targets = {(3, 2): 0.5, (4, 2): 2.0, (5, 2): 5.0, (6, 3): 30.0}
+    for ny, nu in [(2, 1), (3, 2), (4, 2), (5, 2), (6, 3)]:
+        cases.append((f"{ny}x{nu} symbolic K,T per entry", symbolic_model(ny, nu), {}, symbolic_targets.get((ny, nu))))
     for name, model, kw, target in cases:
         # the whole design in a child process, stopped after DESIGN_LIMIT_S: a case that has grown slow must not
         # stop the other benchmarks
-        t, d = _design_timed(model, kw, 3 if model.ny <= 6 else 1)
+        t, d = _design_timed(model, kw, 3 if model.ny <= 6 and len(model.parameters) < 30 else 1)
         ours = timed(_ours_nullspace, (model,))
         base = timed(_sympy_nullspace, (sp.Matrix(model.G),))
         if ours and base:
@@ -124,9 +128,10 @@ def main() -> None:
         ok = "" if target is None else ("met" if t is not None and t <= target else "MISSED")
         stopped = "> 20000 (stopped)"
         whole = f"{t * 1e3:.1f}" if t is not None else f"> {DESIGN_LIMIT_S * 1e3:.0f} (stopped)"
-        rows.append((name, d[0] if d else "-", d[1] if d else "-", whole, f"{ours * 1e3:.0f}" if ours else stopped,
+        info = d if d else ("-", "-", "-")
+        rows.append((name, *info, whole, f"{ours * 1e3:.0f}" if ours else stopped,
                      f"{base * 1e3:.0f}" if base else stopped, ratio,
-                     f"< {target * 1e3:.0f} ms {ok}" if target else ""))
+                     f"<= {target * 1e3:.0f} ms {ok}" if target else ""))
         print(rows[-1], flush=True)
     lines = [
         "# Benchmarks",
@@ -135,15 +140,17 @@ def main() -> None:
         "",
         "## Design (`design_structured_residuals`: minimal basis, properness, signature)",
         "",
-        "Whole design: best of 3 runs (1 for 8x4 and larger), in a child process stopped after 60 s per run.",
+        "Whole design: best of 3 runs (1 for 8x4 and larger and for 6x3 symbolic), in a child process stopped after",
+        "60 s per run.  Least order: every residual of the proven least order (`least_orders`, the filter built has",
+        "it; the paper's rows keep their own orders).",
         "Null space alone: the left null space of [G; I]",
         "(every residual generator), ours = minimal polynomial basis with DomainMatrix, baseline = sympy",
         "`Matrix.nullspace` in the same run, each in a child process (stopped after 20 s, wall time including",
         "the fork); ratio = baseline / ours.",
         "",
-        "| model | residuals | max filter order | whole design [ms] | null space, ours [ms] | null space, "
-        "Matrix.nullspace [ms] | ratio | target (whole design) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| model | residuals | max filter order | least order | whole design [ms] | null space, ours [ms] | null "
+        "space, Matrix.nullspace [ms] | ratio | target (whole design) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
     import filters  # bench/filters.py: the residual-filter speed table

@@ -212,9 +212,15 @@ class RationalAlgebra:
     def primitive(self, row: Sequence) -> list:
         """Divide a ring row by the gcd of its entries and fix the sign."""
         row = list(row)
-        g = reduce(lambda a, b: a.gcd(b), row, self.ring.zero)
-        if not g:
+        nz = sorted((x for x in row if x), key=len)      # the gcd of the shortest entries first: often 1 at once
+        if not nz:
             return row
+        g = nz[0]
+        one = self.ring.one
+        for x in nz[1:]:
+            if g == one or g == -one:
+                break
+            g = g.gcd(x)
         row = [x.exquo(g) for x in row]
         for x in row:
             if x:
@@ -940,6 +946,23 @@ def hurwitz(poly: sp.Poly, s: sp.Symbol) -> bool | None:
         return False
     if poly.degree() <= 0:
         return True
+    key = (poly.as_expr(), s)
+    if key not in _HURWITZ:
+        if len(_HURWITZ) > 4096:
+            _HURWITZ.clear()
+        _HURWITZ[key] = _hurwitz(poly, s)
+    return _HURWITZ[key]
+
+
+#: the verdicts of :func:`hurwitz` (a pure function of the polynomial, its symbols' assumptions included): a design
+#: asks the same plant denominators several times
+_HURWITZ: dict = {}
+
+
+def _hurwitz(poly: sp.Poly, s: sp.Symbol) -> bool | None:
+    if poly.degree() == 1:                      # a s + b: Hurwitz when a and b have the same strict sign
+        a, b = poly.all_coeffs()
+        return _sign_positive(b / a)
     _, factors = sp.factor_list(poly.as_expr(), s)
     result: bool | None = True
     for f, _mult in factors:

@@ -484,7 +484,10 @@ def test_many_inputs_get_least_order_rows_and_a_long_design_reports_progress(cap
     m = TransferMatrixModel(sp.Matrix([[1 / (s + i + j + 1) for j in range(12)] for i in range(2)]))
     d = design_structured_residuals(m, progress=True)
     assert None not in d.least_orders and d.least_orders == d.orders and d.verify()
-    assert set(d.orders) <= {11, 12}
+    # a sensor fault's residual reads the other output: y_i - G_i u, its 12 distinct poles; an actuator fault's
+    # decouples u_j with w = [s + j + 2, -(s + j + 1)] (order 1) and keeps the poles of w G: 1..13 but j + 1 for
+    # j = 0 and j + 2 for j = 11, all 13 otherwise
+    assert d.orders == (12, 12, 13) + (14,) * 10 + (13,)
     err = capfd.readouterr().err.splitlines()
     assert err[-1].startswith(f"design: {len(d.residuals)}/{len(d.residuals)} residuals") and "s left" in err[-1]
     design_structured_residuals(TransferMatrixModel.from_file("models/servo.toml"))

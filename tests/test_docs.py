@@ -36,4 +36,4 @@ def test_readme_vehicle_example_runs_with_the_stated_results():
     space: dict = {}
     exec(compile("\n".join(lines), "README-vehicle", "exec"), space)
     assert space["fed"].false_alarm_count == 0
-    assert space["frozen"].false_alarm_count == 156
+    assert space["frozen"].false_alarm_count == 116     # 156 before issue 22 gave other least-order rows
