@@ -81,9 +81,9 @@ PROGRESS_DELAY_S = 2.0
 #: a design estimated (:func:`estimate_design_seconds`) to take longer than this prints a one-line estimate first
 ESTIMATE_NOTE_S = 60.0
 #: the estimate's calibration (2-core machine, bench/run.py's builders; see estimate_design_seconds)
-_COST_BASE, _COST_SCALE = 0.006, 7.9e-5
-_COST_OUTPUTS, _COST_INPUTS, _COST_DEGREE = 2.1, 3.0, 1.8
-_COST_PER_PARAMETER, _COST_FREE_PARAMETERS = 1.07, 5.1
+_COST_BASE, _COST_SCALE = 0.001, 0.0014
+_COST_OUTPUTS, _COST_INPUTS, _COST_DEGREE = 1.32, 0.92, 0.74
+_COST_PER_PARAMETER, _COST_FREE_PARAMETERS = 0.12, 0.0
 #: residual equations longer than this are summarized in the text form of a design
 _MAX_EQUATION_CHARS = 2000
 
@@ -916,14 +916,14 @@ def design_structured_residuals(
 def estimate_design_seconds(model: TransferMatrixModel, residuals: int | None = None) -> tuple[float, str]:
     """A rough estimate of a design's time from the model's size, and what it is based on.
 
-    The time of one residual is modelled as ``(b + c * ny**2.1 * nu**3 * d**1.8) * exp(1.07 * max(p - 5.1, 0))``
-    (outputs ``ny``, inputs ``nu``, the largest entry degree ``d`` of ``G``, ``p`` symbolic parameters), times the
-    residuals.  Fitted on this project's 2-core machine to bench/run.py's builders (``numeric_model`` 6x3 0.7 s, 8x4
-    4.6 s, 10x5 17.7 s; ``symbolic_model``, ``K, T`` per entry, against the numeric model of its size: 3x1 2.6
-    times, 2x2 14 times, 3x2 about 1600 times, its two actuator-fault residuals 5 minutes each), 2 outputs x 10
-    inputs (4 s) and a 6x3 model with second-order entries (3.4 times its first-order twin).  It is meant to tell
-    seconds from minutes from hours (a factor of a few either way), not to time a design; a faster design
-    algorithm needs the constants (``design._COST_*``) refitted.
+    The time of one residual is modelled as ``(b + c * ny**1.32 * nu**0.92 * d**0.74) * exp(0.12 * p)`` (outputs
+    ``ny``, inputs ``nu``, the largest entry degree ``d`` of ``G``, ``p`` symbolic parameters), times the residuals.
+    Fitted on this project's 2-core machine after the design's speed-up (issue 22) to bench/run.py's builders
+    (``numeric_model`` 2x1 to 10x5 and 40x1: 10x5 2.0 s, 40x1 11 s; ``symbolic_model``, ``K, T`` per entry, 2x1
+    to 6x3: 3x2 0.31 s, 5x2 1.5 s, 6x3 22 s), 2 outputs x 10 inputs (0.43 s) and a 6x3 model with second-order
+    entries (1.7 times its first-order twin).  It is meant to tell seconds from minutes from hours (a factor of
+    two or three either way on those models), not to time a design; a faster design algorithm needs the constants
+    (``design._COST_*``) refitted.
 
     Parameters
     ----------
@@ -1923,6 +1923,16 @@ def _optimal_weights(alg: RationalAlgebra, model: TransferMatrixModel, gen: list
     den_c = _numeric_poly(alg, den.numer, vals)
     den_c = den_c / den_c[-1]
     ny = model.ny
+    c = []
+    for f in target:
+        g = [_numeric_dc(alg, gsens[f][j], vals) for j in cand]
+        if any(x is None for x in g) or not any(g):
+            continue          # a pole at s = 0 (seen anyway) or no steady effect: left to the structural check
+        c.append(np.array(g, dtype=float) / den_c[0])
+        if len(c) > _MAX_WEIGHT_FAULTS:
+            return None
+    if not c:
+        return None
     rows = [np.array([np.pad(r, (0, order + 1 - r.size)) for r in
                       (_numeric_poly(alg, gen[j][1][y], vals) for y in range(ny))], dtype=float) for j in cand]
     noise = model.noise
@@ -1931,14 +1941,6 @@ def _optimal_weights(alg: RationalAlgebra, model: TransferMatrixModel, gen: list
     if Ts is None:
         roots = np.roots(den_c[::-1]) if order else np.array([1.0])
         Ts = 0.1 / max(float(np.max(np.abs(roots))), 1e-12)
-    c = []
-    for f in target:
-        g = [_numeric_dc(alg, gsens[f][j], vals) for j in cand]
-        if any(x is None for x in g) or not any(g):
-            continue          # a pole at s = 0 (seen anyway) or no steady effect: left to the structural check
-        c.append(np.array(g, dtype=float) / den_c[0])
-    if not c or len(c) > _MAX_WEIGHT_FAULTS:
-        return None
     N = _noise_gram(rows, den_c, sigma, float(Ts))
     if not np.all(np.isfinite(N)) or not np.all(np.isfinite(c)):
         return None

@@ -523,7 +523,10 @@ class RationalAlgebra:
         cols, C = [], []
         for j in range(nu):
             Gj = [G[r][j] for r in range(ny)]
-            c = [self.dot([self.poly(x) for x in w], Gj) for w in rows_w]
+            c = []
+            for w in rows_w:                          # the basis rows are sparse (unit rows for sensor faults)
+                nz = [r for r in range(ny) if w[r] and Gj[r]]
+                c.append(self.dot([self.poly(w[r]) for r in nz], [Gj[r] for r in nz]) if nz else self.zero)
             C.append(c)
             e = self.lcm_all(x.denom for x in c if x)
             cols.append((e, [x.numer * e.exquo(x.denom) if x else ring.zero for x in c]))

@@ -140,14 +140,16 @@ def test_no_estimate_line_in_a_log_unless_asked(monkeypatch, capsys):
 
 
 def test_estimate_on_the_bench_builders():
-    """The calibration models: seconds for the 10x5 numeric model (17.7 s measured), minutes or more for the
-    symbolic 3x2 and 4x2 models (K, T per entry), under a second for the small ones."""
+    """The calibration models (measured after issue 22): seconds for the 10x5 numeric model (2.0 s) and the 40x1
+    one (11 s), under a second for the small ones and the symbolic 3x2 (0.31 s), tens of seconds for the symbolic
+    6x3 (22 s), and minutes for a symbolic 8x4 (64 parameters): the one-line estimate is printed there only."""
     est = {name: estimate_design_seconds(m)[0] for name, m in [
-        ("2x1", numeric_model(2, 1)), ("10x5", numeric_model(10, 5)),
-        ("sym2x1", symbolic_model(2, 1)), ("sym3x2", symbolic_model(3, 2)), ("sym4x2", symbolic_model(4, 2))]}
-    assert est["2x1"] < 0.1 and est["sym2x1"] < 1
-    assert 5 < est["10x5"] < ESTIMATE_NOTE_S
-    assert ESTIMATE_NOTE_S < est["sym3x2"] < est["sym4x2"]
+        ("2x1", numeric_model(2, 1)), ("10x5", numeric_model(10, 5)), ("40x1", numeric_model(40, 1)),
+        ("sym2x1", symbolic_model(2, 1)), ("sym3x2", symbolic_model(3, 2)), ("sym6x3", symbolic_model(6, 3)),
+        ("sym8x4", symbolic_model(8, 4))]}
+    assert est["2x1"] < 0.1 and est["sym2x1"] < 0.1 and est["sym3x2"] < 1
+    assert 0.7 < est["10x5"] < 6 and 4 < est["40x1"] < 30
+    assert 8 < est["sym6x3"] < ESTIMATE_NOTE_S < est["sym8x4"]
     s = sp.Symbol("s")
     first = TransferMatrixModel([[1 / (s + 1)], [2 / (s + 3)]])
     second = TransferMatrixModel([[1 / (s + 1) ** 2], [2 / ((s + 3) * (s + 4))]])
