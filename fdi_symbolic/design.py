@@ -482,6 +482,10 @@ class ResidualDesign:
                 if not x:
                     vals.append(0)
                     continue
+                if s0 == 0:             # in the exact algebra: the terms free of s (numerator and denominator coprime)
+                    at0 = [any(m[0] == 0 for m in p.monoms()) for p in (x.numer, x.denom)]
+                    vals.append(1 if not at0[1] or at0[0] else 0)
+                    continue
                 e = sp.cancel(self.algebra.to_sympy(x))
                 num, den = sp.fraction(e)
                 vals.append(1 if sp.expand(den.subs(self.model.s, s0)) == 0

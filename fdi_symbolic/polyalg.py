@@ -32,12 +32,15 @@ from functools import reduce
 from typing import Any
 
 import sympy as sp
-from sympy import ZZ
+from sympy import GF, ZZ
 from sympy.polys.matrices import DomainMatrix
 
 from .errors import DesignError
 
 __all__ = ["RationalAlgebra", "hurwitz", "MAX_SUBSETS"]
+
+#: the field of the modular ranks that bound the dimensions of integer systems from above
+_GF_P = GF(2_147_483_647)
 
 #: the most subsets of basis rows (or supports of rows of ``N``) tried at the random point per degree for sparse
 #: rows, before the whole system is solved exactly at that degree
@@ -77,6 +80,7 @@ class RationalAlgebra:
             self.pring = None
         self.zero = self.field.zero
         self.one = self.field.one
+        self._one = self.ring.one
 
     def __reduce__(self):
         # sympy's rings and fields do not pickle (PolyRing.__getstate__ raises): rebuild them from the generators
@@ -122,8 +126,8 @@ class RationalAlgebra:
         return el.as_expr()
 
     def poly(self, p):
-        """A ring element as a field element."""
-        return self.field.new(p, self.ring.one)
+        """A ring element as a field element (over the denominator one: already canonical, no cancellation)."""
+        return self.field.raw_new(p, self._one)
 
     def frac(self, num, den):
         return self.field.new(num, den)
@@ -144,7 +148,27 @@ class RationalAlgebra:
 
     def lcm(self, a, b):
         """The lcm of two ring elements as ``a * (b / gcd)``: sympy's ``a.lcm(b)`` divides the whole product by the
-        gcd, which is slow for large multivariate polynomials."""
+        gcd, which is slow for large multivariate polynomials.
+
+        Parameters
+        ----------
+        a, b : ring elements
+            Polynomials of this algebra's ring.
+
+        Returns
+        -------
+        ring element
+            A least common multiple (up to a unit).
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> s = sp.Symbol("s")
+        >>> alg = RationalAlgebra(s)
+        >>> p, q = alg.to_field(s + 1).numer, alg.to_field((s + 1) * (s + 2)).numer
+        >>> alg.to_sympy(alg.lcm(p, q)).factor()
+        (s + 1)*(s + 2)
+        """
         if a == b or not b:
             return a
         if a == self.ring.one:
@@ -153,7 +177,44 @@ class RationalAlgebra:
         return a * b if g == self.ring.one else a * b.exquo(g)
 
     def lcm_all(self, items):
-        """The lcm of ring elements (one for none)."""
+        """The lcm of ring elements (one for none).
+
+        Parameters
+        ----------
+        items : iterable of ring elements
+            The polynomials.
+
+        Returns
+        -------
+        ring element
+            Their least common multiple, built with :meth:`lcm`.
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> s = sp.Symbol("s")
+        >>> alg = RationalAlgebra(s)
+        >>> alg.to_sympy(alg.lcm_all([alg.to_field(s + 1).numer, alg.to_field(s + 2).numer])).expand()
+        s**2 + 3*s + 2
+        """
+        items = list({x for x in items if x and x != self.ring.one and x != -self.ring.one})
+        if len(items) > 2 and all(self.s_degree(x) <= 2 for x in items):
+            # many small denominators: the product of the largest powers of their (cached) irreducible factors,
+            # instead of a gcd of a growing product with each
+            cache = self.__dict__.setdefault("_factored", {})
+            coef, powers = 1, {}
+            for x in items:
+                if x not in cache:
+                    c, fl = x.factor_list()
+                    cache[x] = (abs(int(c)), [(f if self.leading_sign(f) > 0 else -f, k) for f, k in fl])
+                c, fl = cache[x]
+                coef = math.lcm(coef, c)
+                for f, k in fl:
+                    powers[f] = max(powers.get(f, 0), k)
+            out = self.ring.one * coef
+            for f, k in powers.items():
+                out = out * f ** k
+            return out
         return reduce(self.lcm, items, self.ring.one)
 
     # ------------------------------------------------------------------ polynomial
@@ -221,7 +282,10 @@ class RationalAlgebra:
             if g == one or g == -one:
                 break
             g = g.gcd(x)
-        row = [x.exquo(g) for x in row]
+        if g == -one:
+            row = [-x for x in row]
+        elif g != one:
+            row = [x.exquo(g) for x in row]
         for x in row:
             if x:
                 if self.leading_sign(x) < 0:
@@ -331,7 +395,27 @@ class RationalAlgebra:
     def value_at(self, seed: int = 1):
         """A map of field (or ring) elements to their exact value (a ``fractions.Fraction``) at a random integer
         point of ``s`` and the parameters, None where the denominator vanishes there: a value other than zero
-        proves an element non-zero without the element's arithmetic."""
+        proves an element non-zero without the element's arithmetic.
+
+        Parameters
+        ----------
+        seed : int, default 1
+            The seed of the random point.
+
+        Returns
+        -------
+        callable
+            ``value(x) -> Fraction | None``.
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> s = sp.Symbol("s")
+        >>> alg = RationalAlgebra(s)
+        >>> value = alg.value_at()
+        >>> value(alg.to_field(s - s)) == 0, value(alg.to_field(1 / (s + 1))) > 0
+        (True, True)
+        """
         rng = _random.Random(seed)
         values = [rng.randint(1_000, 1_000_000) for _ in range(1 + len(self.params))]
         cache: dict = {}
@@ -806,6 +890,7 @@ class _GeneratorSystem:
         self.ncoef = [[coeffs(x) for x in c[1]] for c in cols]
         self.hvals: dict[tuple[int, int, int], Any] = {}
         self.rems: dict[tuple[int, int, int], list] = {}
+        self.eqs: dict[int, tuple[list, list]] = {}
         self.nulls: dict[int, tuple[list, list]] = {}
 
     def _hval(self, i: int, j: int, f: int):
@@ -843,14 +928,14 @@ class _GeneratorSystem:
                 lst.append(self._reduce([self.P.zero] + prev, e, k))
         return lst[m]
 
-    def _null(self, d: int) -> tuple[list, list]:
-        if d in self.nulls:
-            return self.nulls[d]
+    def _equations(self, d: int) -> tuple[list, list]:
+        if d in self.eqs:
+            return self.eqs[d]
         P, k, degs = self.P, len(self.rows_w), self.degs
         unknowns = [(i, m) for i in range(k) for m in range(d - degs[i] + 1)]
         if not unknowns:
-            self.nulls[d] = ([], [])
-            return self.nulls[d]
+            self.eqs[d] = ([], [])
+            return self.eqs[d]
         eqs = []
         for j in range(len(self.cols)):
             nc = self.ncoef[j]
@@ -871,7 +956,14 @@ class _GeneratorSystem:
             top = max((len(nc[i]) - 1 + d - degs[i] for i in range(k)), default=-1)
             for t in range(d + de + 1, top + 1):     # and the quotient has degree at most d
                 eqs.append([nc[i][t - m] if 0 <= t - m < len(nc[i]) else P.zero for i, m in unknowns])
-        eqs = [r for r in eqs if any(r)]
+        self.eqs[d] = (unknowns, [r for r in eqs if any(r)])
+        return self.eqs[d]
+
+    def _null(self, d: int) -> tuple[list, list]:
+        if d in self.nulls:
+            return self.nulls[d]
+        P = self.P
+        unknowns, eqs = self._equations(d)
         if eqs:
             null = DomainMatrix(eqs, (len(eqs), len(unknowns)), P).nullspace().to_list()
         else:
@@ -880,8 +972,16 @@ class _GeneratorSystem:
         return self.nulls[d]
 
     def dim(self, d: int) -> int:
-        """The dimension of the generators of degree at most *d*."""
-        return len(self._null(d)[1])
+        """An upper bound of the dimension of the generators of degree at most *d*: over the integers, the nullity
+        modulo a 31-bit prime (the rank can only drop modulo a prime, and equals the rational one but for primes
+        dividing some minor), else exactly."""
+        if d in self.nulls or self.P != ZZ:
+            return len(self._null(d)[1])
+        unknowns, eqs = self._equations(d)
+        if not eqs:
+            return len(unknowns)
+        M = DomainMatrix(eqs, (len(eqs), len(unknowns)), ZZ).convert_to(_GF_P)
+        return len(unknowns) - M.rank()
 
     def rows(self, d: int) -> list[list]:
         """Generator rows ``[a W, -a W G]`` of degree at most *d* spanning them (a null-space basis)."""
