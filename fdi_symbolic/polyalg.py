@@ -831,7 +831,12 @@ class _SylvesterSystem:
         out = []
         for x in self._null(d):
             if any(x[d * ny:(d + 1) * ny]):
-                out.append([self.alg.from_s_coeffs({j: x[j * ny + i] for j in range(d + 1)}) for i in range(ny)])
+                zero = self.alg.ring.zero
+                row = []
+                for i in range(ny):
+                    cf = {j: x[j * ny + i] for j in range(d + 1) if x[j * ny + i]}
+                    row.append(self.alg.from_s_coeffs(cf) if cf else zero)
+                out.append(row)
         return out
 
 
