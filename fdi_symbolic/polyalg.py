@@ -32,15 +32,15 @@ from functools import reduce
 from typing import Any
 
 import sympy as sp
-from sympy import GF, ZZ
+from sympy import ZZ
 from sympy.polys.matrices import DomainMatrix
 
 from .errors import DesignError
 
 __all__ = ["RationalAlgebra", "hurwitz", "MAX_SUBSETS"]
 
-#: the field of the modular ranks that bound the dimensions of integer systems from above
-_GF_P = GF(2_147_483_647)
+#: the prime of the modular ranks that bound the dimensions of integer systems from above
+_P = 2_147_483_647
 
 #: the most subsets of basis rows (or supports of rows of ``N``) tried at the random point per degree for sparse
 #: rows, before the whole system is solved exactly at that degree
@@ -758,6 +758,31 @@ class RationalAlgebra:
         return hurwitz(sp.Poly(self.to_sympy(p), self.s) if p else sp.Poly(0, self.s), self.s)
 
 
+def _rank_mod_p(rows: list[list], p: int) -> int:
+    """The rank of an integer matrix modulo the prime *p* (Gaussian elimination on machine-size residues): at most
+    its rational rank."""
+    work = [[int(x) % p for x in r] for r in rows]
+    work = [r for r in work if any(r)]
+    rank, ncol = 0, len(work[0]) if work else 0
+    for c in range(ncol):
+        piv = next((i for i in range(rank, len(work)) if work[i][c]), None)
+        if piv is None:
+            continue
+        work[rank], work[piv] = work[piv], work[rank]
+        pr = work[rank]
+        inv = pow(pr[c], p - 2, p)
+        pr = work[rank] = [x * inv % p for x in pr]
+        for i in range(rank + 1, len(work)):
+            f = work[i][c]
+            if f:
+                ri = work[i]
+                work[i] = [(a - f * b) % p for a, b in zip(ri, pr)]
+        rank += 1
+        if rank == len(work):
+            break
+    return rank
+
+
 def _specializer(alg0: RationalAlgebra, values: list[int]):
     """The map of ring elements of ``ZZ[s, params]`` to ``ZZ[s]`` (*alg0*'s ring) at integer parameter *values*, by
     one pass over the terms (sympy's ``evaluate`` builds a ring per parameter dropped)."""
@@ -985,8 +1010,7 @@ class _GeneratorSystem:
         unknowns, eqs = self._equations(d)
         if not eqs:
             return len(unknowns)
-        M = DomainMatrix(eqs, (len(eqs), len(unknowns)), ZZ).convert_to(_GF_P)
-        return len(unknowns) - M.rank()
+        return len(unknowns) - _rank_mod_p(eqs, _P)
 
     def rows(self, d: int) -> list[list]:
         """Generator rows ``[a W, -a W G]`` of degree at most *d* spanning them (a null-space basis)."""

@@ -185,3 +185,20 @@ def test_symbolic_least_orders_equal_the_stacked_basis_and_the_numeric_design(G,
         dn = design_structured_residuals(mn, poles=-2)
         assert dn.orders == d.orders and dn.least_orders == d.least_orders
         assert (dn.signature.matrix == d.signature.matrix).all()
+
+
+def test_modular_rank_bounds_the_dimensions_from_above():
+    """The design's dimension bounds of integer systems: the rank modulo its 31-bit prime equals sympy's rational
+    rank on random small matrices, and is lower where the prime divides the only minor (rank can only drop)."""
+    import random
+
+    from fdi_symbolic.polyalg import _P, _rank_mod_p
+
+    rng = random.Random(1)
+    for _ in range(200):
+        n, m = rng.randint(1, 7), rng.randint(1, 7)
+        M = [[rng.randint(-3, 3) if rng.random() < 0.6 else 0 for _ in range(m)] for _ in range(n)]
+        if n > 1 and rng.random() < 0.3:
+            M[-1] = [a + b for a, b in zip(M[0], M[1])]
+        assert _rank_mod_p(M, _P) == sp.Matrix(M).rank()
+    assert sp.Matrix([[_P, 0], [0, 1]]).rank() == 2 and _rank_mod_p([[_P, 0], [0, 1]], _P) == 1
