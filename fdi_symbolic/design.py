@@ -1194,8 +1194,19 @@ def _primary_residual(P: _Problem, spec: ResidualSpec) -> _Primary:
         target = [f for f in fault_names if f in seeable]
     # the residual-generator space: its minimal basis, and the least order this specification admits
     alpha = _combine(sens, target, len(bF), spec.name, alg)
-    w = [sum((a * vec[i] for a, (_, vec) in zip(alpha, basis) if a), alg.ring.zero) for i in range(ny)]
+    w = _combination(alg, alpha, [vec for _, vec in basis], ny)
     return _Primary(blind_sorted, others, basis, cols, sens, target, alpha, alg.primitive(w))
+
+
+def _combination(alg: RationalAlgebra, weights: Sequence, rows: Sequence[Sequence], n: int) -> list:
+    """``sum_k weights[k] * rows[k]`` (ring rows of length *n*), over the non-zero products only."""
+    out = [alg.ring.zero] * n
+    for a, vec in zip(weights, rows):
+        if a:
+            for i, x in enumerate(vec):
+                if x:
+                    out[i] = out[i] + a * x
+    return out
 
 
 def _generator_basis(P: _Problem, prim: _Primary) -> tuple[list, dict, int, list[int]]:
@@ -1229,7 +1240,9 @@ def _design_row(P: _Problem, spec: ResidualSpec, poles: PoleResolution, cache: d
     prim = _primary_residual(P, spec)
     gen, gsens, least, indices = _generator_basis(P, prim)
     wF = [alg.poly(x) for x in prim.w]
-    wG = [alg.dot(wF, [P.G[i][j] for i in range(ny)]) for j in range(nu)]
+    # w G (the primary row's input part): only the paper's normalization and the plant's poles read it
+    wG = ([alg.dot(wF, [P.G[i][j] for i in range(ny)]) for j in range(nu)] if poles.mode in ("paper", "plant")
+          else None)
     if poles.mode == "paper":
         w = prim.w
         den = reduce(lambda a, b: a * b, [P.col_dens[f] for f in prim.blind] + P.gd_dens, alg.ring.one)
@@ -1240,7 +1253,7 @@ def _design_row(P: _Problem, spec: ResidualSpec, poles: PoleResolution, cache: d
     else:
         # least order: combine the generator basis rows of lowest degree that see every target fault
         weights = _weighted_combine(alg, model, gen, gsens, prim.target, spec.name, poles.proxy)
-        v = [sum((a * vec[i] for a, (_, vec) in zip(weights, gen) if a), alg.ring.zero) for i in range(ny + nu)]
+        v = _combination(alg, weights, [vec for _, vec in gen], ny + nu)
         cols = [(f, P.gcols[f.name]) for f in P.fault_list]
         q, order = _stable_internal_form(alg, model, alg.primitive(v), cols)
         constraining = P.constraining if order > least else []
@@ -1258,7 +1271,7 @@ def _design_row(P: _Problem, spec: ResidualSpec, poles: PoleResolution, cache: d
                               and _row_response(alg, model, q, f, P.gcols[f.name]))
     else:
         sensitive = frozenset(f for f in prim.others
-                              if sum((a * v for a, v in zip(weights, responses[f]) if a), alg.zero))
+                              if sum((a * v for a, v in zip(weights, responses[f]) if a and v), alg.zero))
     if poles.mode == "paper":
         realizable = _paper_least(P, gen, gsens, prim, least, spec.name)
     else:                           # the row built is of least order unless chosen weights raised it

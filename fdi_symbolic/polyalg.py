@@ -278,7 +278,15 @@ class RationalAlgebra:
             return row
         g = nz[0]
         one = self.ring.one
-        for x in nz[1:]:
+        if g.is_ground:                                  # a constant entry: the gcd of the integer contents
+            c = abs(int(g.LC))
+            for x in nz[1:]:
+                for v in x.values():
+                    if c == 1:
+                        break
+                    c = math.gcd(c, int(v))
+            g = one * c
+        for x in nz[1:] if not g.is_ground else ():
             if g == one or g == -one:
                 break
             g = g.gcd(x)
@@ -602,6 +610,7 @@ class RationalAlgebra:
         degs = [d for d, _ in basis]
         rows_w = [list(v) for _, v in basis]
         ring = self.ring
+        zero = ring.zero
         k = len(rows_w)
         # the columns of W G over their common denominators: n_ij / e_j
         cols, C = [], []
@@ -624,10 +633,15 @@ class RationalAlgebra:
         cand = []                                    # single rows L_i [w_i, -w_i G], by degree
         for i, w in enumerate(rows_w):
             L = self.lcm_all(C[j][i].denom for j in range(nu) if C[j][i])
-            q = [x * L for x in w] + [-(C[j][i].numer * L.exquo(C[j][i].denom)) if C[j][i] else ring.zero
-                                      for j in range(nu)]
+            q = [x * L if x else zero for x in w] + [-(C[j][i].numer * L.exquo(C[j][i].denom)) if C[j][i] else zero
+                                                     for j in range(nu)]
             cand.append((max(self.s_degree(x) for x in q), i, q))
-        if blind is not None:                        # rows decoupled per output, first at each degree
+        # rows decoupled per output, first at each degree; where the blind columns are unit vectors (sensor faults
+        # only) and so are the rows of W, those are the single rows already
+        if blind is not None and all(sum(1 for x in col if x) == 1 for col in blind) \
+                and all(sum(1 for x in w if x) == 1 for w in rows_w):
+            blind = None
+        if blind is not None:
             Lr = [self.lcm_all(G[r][j].denom for j in range(nu) if G[r][j]) for r in range(ny)]
             LG = [[G[r][j].numer * Lr[r].exquo(G[r][j].denom) if G[r][j] else ring.zero for j in range(nu)]
                   for r in range(ny)]
@@ -638,8 +652,8 @@ class RationalAlgebra:
                 if g:
                     M.append([x.exquo(g) for x in m])
             for _dc, c in self.left_minimal_basis(M, ny):
-                q = [c[r] * Lr[r] for r in range(ny)] + [-sum((c[r] * LG[r][j] for r in range(ny) if c[r]), ring.zero)
-                                                         for j in range(nu)]
+                q = [c[r] * Lr[r] if c[r] else zero for r in range(ny)] + [
+                    -sum((c[r] * LG[r][j] for r in range(ny) if c[r] and LG[r][j]), zero) for j in range(nu)]
                 cand.append((max(self.s_degree(x) for x in q), -1, q))
         cand.sort(key=lambda c: (c[0], c[1]))
         found: list[tuple[int, list]] = []
@@ -759,28 +773,27 @@ class RationalAlgebra:
 
 
 def _rank_mod_p(rows: list[list], p: int) -> int:
-    """The rank of an integer matrix modulo the prime *p* (Gaussian elimination on machine-size residues): at most
-    its rational rank."""
-    work = [[int(x) % p for x in r] for r in rows]
-    work = [r for r in work if any(r)]
-    rank, ncol = 0, len(work[0]) if work else 0
-    for c in range(ncol):
-        piv = next((i for i in range(rank, len(work)) if work[i][c]), None)
-        if piv is None:
-            continue
-        work[rank], work[piv] = work[piv], work[rank]
-        pr = work[rank]
-        inv = pow(pr[c], p - 2, p)
-        pr = work[rank] = [x * inv % p for x in pr]
-        for i in range(rank + 1, len(work)):
-            f = work[i][c]
-            if f:
-                ri = work[i]
-                work[i] = [(a - f * b) % p for a, b in zip(ri, pr)]
-        rank += 1
-        if rank == len(work):
-            break
-    return rank
+    """The rank of an integer matrix modulo the prime *p* (Gaussian elimination on machine-size residues, the rows
+    kept sparse: the generator systems have a few non-zero entries per equation): at most its rational rank."""
+    pivots: dict[int, dict[int, int]] = {}          # column -> row with 1 there and nothing in earlier columns
+    for r in rows:
+        v = {c: int(x) % p for c, x in enumerate(r) if x}
+        v = {c: x for c, x in v.items() if x}
+        while v:
+            c = min(v)
+            pr = pivots.get(c)
+            if pr is None:
+                inv = pow(v[c], p - 2, p)
+                pivots[c] = {k: x * inv % p for k, x in v.items()}
+                break
+            f = v[c]
+            for k, x in pr.items():
+                y = (v.get(k, 0) - f * x) % p
+                if y:
+                    v[k] = y
+                else:
+                    v.pop(k, None)
+    return len(pivots)
 
 
 def _specializer(alg0: RationalAlgebra, values: list[int]):
