@@ -1171,7 +1171,7 @@ def _primary_residual(P: _Problem, spec: ResidualSpec) -> _Primary:
         raise DesignError(
             f"residual {spec.name} cannot be blind to {what}{extra}: those columns have rank "
             f"{alg.rank(cols)} = number of outputs {ny}, so no residual exists (it needs rank < {ny})")
-    bF = [[alg.poly(x) for x in vec] for _, vec in basis]
+    bF = [[alg.poly(x) if x else alg.zero for x in vec] for _, vec in basis]
     others = [f for f in fault_names if f not in spec.blind]
     kinds = {f.name: f for f in P.fault_list}
 
@@ -1263,7 +1263,7 @@ def _design_row(P: _Problem, spec: ResidualSpec, poles: PoleResolution, cache: d
             weights = None
         w = q[:ny]
         mden = _row_denominator(P, poles, wG, order, spec.name, cache)
-        Qrow = [alg.poly(x) / mden for x in q]
+        Qrow = [alg.poly(x) / mden if x else alg.zero for x in q]
         responses = gsens
     undecided = _check_stable(alg, [x.denom for x in Qrow], spec.name) if poles.mode in ("paper", "plant") else set()
     if weights is None:

@@ -134,7 +134,10 @@ class RationalAlgebra:
 
     def dot(self, xs: Sequence, ys: Sequence):
         """``sum(x * y)`` over the field with one common denominator and a single cancellation."""
-        terms = [(x.numer * y.numer, x.denom * y.denom) for x, y in zip(xs, ys) if x and y]
+        pairs = [(x, y) for x, y in zip(xs, ys) if x and y]
+        if len(pairs) == 1 and pairs[0][0] == self.one:     # a unit row's entry: the other factor itself
+            return pairs[0][1]
+        terms = [(x.numer * y.numer, x.denom * y.denom) for x, y in pairs]
         if not terms:
             return self.zero
         L = terms[0][1]
@@ -197,6 +200,11 @@ class RationalAlgebra:
         >>> alg.to_sympy(alg.lcm_all([alg.to_field(s + 1).numer, alg.to_field(s + 2).numer])).expand()
         s**2 + 3*s + 2
         """
+        return self._lcm_factored(items)[0]
+
+    def _lcm_factored(self, items) -> tuple[Any, tuple[int, dict] | None]:
+        """:meth:`lcm_all` and, for many small denominators, its content and factors ``(c, {factor: multiplicity})``
+        (the lcm is ``c * prod factor**multiplicity``, each factor of positive leading sign); else None."""
         items = list({x for x in items if x and x != self.ring.one and x != -self.ring.one})
         if len(items) > 2 and all(self.s_degree(x) <= 2 for x in items):
             # many small denominators: the product of the largest powers of their (cached) irreducible factors,
@@ -214,8 +222,8 @@ class RationalAlgebra:
             out = self.ring.one * coef
             for f, k in powers.items():
                 out = out * f ** k
-            return out
-        return reduce(self.lcm, items, self.ring.one)
+            return out, (coef, powers)
+        return reduce(self.lcm, items, self.ring.one), None
 
     # ------------------------------------------------------------------ polynomial
     def s_degree(self, p) -> int:
@@ -293,11 +301,11 @@ class RationalAlgebra:
         if g == -one:
             row = [-x for x in row]
         elif g != one:
-            row = [x.exquo(g) for x in row]
+            row = [x.exquo(g) if x else x for x in row]
         for x in row:
             if x:
                 if self.leading_sign(x) < 0:
-                    row = [-y for y in row]
+                    row = [-y if y else y for y in row]
                 break
         return row
 
@@ -337,6 +345,12 @@ class RationalAlgebra:
         """
         if not cols:
             return [(0, [self.ring.one if i == j else self.ring.zero for j in range(ny)]) for i in range(ny)]
+        supports = [[i for i, x in enumerate(c) if x] for c in cols]
+        if all(len(sp_) == 1 for sp_ in supports) and not exact_search:
+            # unit columns (sensor faults): the unit rows of the other outputs, what the systems below give
+            hit = {sp_[0] for sp_ in supports}
+            one, zero = self.ring.one, self.ring.zero
+            return [(0, [one if j == i else zero for j in range(ny)]) for i in range(ny) if i not in hit]
         need = ny - self.rank(cols)
         if need <= 0:
             return []
@@ -362,6 +376,10 @@ class RationalAlgebra:
     def _den_factors(self, G: Sequence[Sequence]) -> list:
         """The irreducible factors (of positive degree in s) of the denominators of *G*'s entries, once each."""
         cache = self.__dict__.setdefault("_factor_cache", {})
+        key = tuple(x.denom if x else None for row in G for x in row)
+        known = self.__dict__.setdefault("_den_factors_of", {})
+        if key in known:
+            return list(known[key])
         out: list = []
         for row in G:
             for x in row:
@@ -372,10 +390,22 @@ class RationalAlgebra:
                 for f in cache[x.denom]:
                     if f not in out and -f not in out:
                         out.append(f)
+        known[key] = list(out)
         return out
 
-    def _split(self, e, factors: list) -> list:
-        """*e* as coprime powers ``f**mult`` of the known *factors* (and what is left, if it has degree in s)."""
+    def _split(self, e, factors: list, powers: dict | None = None) -> list:
+        """*e* as coprime powers ``f**mult`` of the known *factors* (and what is left, if it has degree in s); from
+        *powers* (``{factor: multiplicity}`` of *e*, signs normalized) without division where they account for the
+        whole degree of *e*."""
+        if powers is not None:
+            out, deg = [], 0
+            for f in factors:
+                mult = powers.get(f) or powers.get(-f)
+                if mult:
+                    out.append(f ** mult)
+                    deg += mult * self.s_degree(f)
+            if deg == self.s_degree(e):
+                return out
         out = []
         for f in factors:
             if self.s_degree(e) < self.s_degree(f):
@@ -612,8 +642,8 @@ class RationalAlgebra:
         ring = self.ring
         zero = ring.zero
         k = len(rows_w)
-        # the columns of W G over their common denominators: n_ij / e_j
-        cols, C = [], []
+        # the columns of W G: C[j][i] = w_i G_j, as n_ij / e_j over their common denominators
+        C = []
         for j in range(nu):
             Gj = [G[r][j] for r in range(ny)]
             c = []
@@ -621,10 +651,19 @@ class RationalAlgebra:
                 nz = [r for r in range(ny) if w[r] and Gj[r]]
                 c.append(self.dot([self.poly(w[r]) for r in nz], [Gj[r] for r in nz]) if nz else self.zero)
             C.append(c)
-            e = self.lcm_all(x.denom for x in c if x)
-            cols.append((e, [x.numer * e.exquo(x.denom) if x else ring.zero for x in c]))
         known = self._den_factors(G)
-        cols = [(e, n, self._split(e, known)) for e, n in cols]
+        known_set = set(known) | {-f for f in known}
+
+        def columns(alg: RationalAlgebra, CC: list, idx: Sequence[int]) -> list:
+            """``(e_j, n_j, factors of e_j)`` of the basis rows *idx* (the factors only in this algebra)."""
+            out = []
+            for j in range(nu):
+                c = [CC[j][i] for i in idx]
+                e, fact = alg._lcm_factored([x.denom for x in c if x])
+                n = _Numerators(alg, e, c, known_set if alg is self else None, fact)
+                out.append((e, n, alg._split(e, known, fact[1] if fact else None)) if alg is self else (e, n))
+            return out
+        cols = columns(self, C, range(k))
         exact = _GeneratorSystem(self, rows_w, degs, cols)
         point = self._at_point(rows_w, degs, cols) if self.params else None
         at = point[1] if point else (lambda p: p)
@@ -685,15 +724,6 @@ class RationalAlgebra:
             return ech0.independent(lead_of(alg0, q0, d))
 
         C0 = [[alg0.field.new(at(x.numer), at(x.denom)) if x else alg0.zero for x in c] for c in C]
-
-        def columns(alg: RationalAlgebra, CC: list, idx: tuple[int, ...]) -> list:
-            out = []
-            for j in range(nu):
-                c = [CC[j][i] for i in idx]
-                e = alg.lcm_all(x.denom for x in c if x)
-                n = [x.numer * e.exquo(x.denom) if x else alg.ring.zero for x in c]
-                out.append((e, n, alg._split(e, known)) if alg is self else (e, n))
-            return out
 
         subs0: dict[tuple[int, ...], _GeneratorSystem] = {}
 
@@ -911,6 +941,117 @@ class _Echelon:
         return True
 
 
+class _Numerators:
+    """The numerators ``n_i = x_i e`` of a column of field elements *x* over their common denominator *e*, each
+    computed when first read (a generator system reads few of them: the linear factors of ``e`` need only the
+    rows whose own denominator carries the factor)."""
+
+    def __init__(self, alg: RationalAlgebra, e, xs: list, known: set | None = None,
+                 factored: tuple[int, dict] | None = None) -> None:
+        self.alg, self.e, self.xs = alg, e, xs
+        self.known, self.factored = known, factored
+        self.partial: dict[Any, Any] = {}            # H_f(e / f) per linear factor f
+        self.cache: dict[int, Any] = {}
+
+    def __len__(self) -> int:
+        return len(self.xs)
+
+    def __getitem__(self, i: int):
+        if i not in self.cache:
+            x = self.xs[i]
+            self.cache[i] = x.numer * self.e.exquo(x.denom) if x else self.alg.ring.zero
+        return self.cache[i]
+
+    def __iter__(self):
+        return (self[i] for i in range(len(self.xs)))
+
+    def degree(self, i: int) -> int:
+        """The degree in s of ``n_i`` (-1 for zero) without computing it."""
+        x = self.xs[i]
+        if not x:
+            return -1
+        if i in self.cache:
+            return self.alg.s_degree(self.cache[i])
+        return self.alg.s_degree(x.numer) + self.alg.s_degree(self.e) - self.alg.s_degree(x.denom)
+
+    def _index(self) -> tuple[dict, set]:
+        """``{factor: rows whose denominator has it}`` (factors of positive leading sign) and the rows whose
+        denominator's factors are not known (:meth:`RationalAlgebra.lcm_all` keeps those of small denominators)."""
+        if not hasattr(self, "_idx"):
+            cache = self.alg.__dict__.get("_factored", {})
+            idx: dict[Any, set[int]] = {}
+            unknown: set[int] = set()
+            for i, x in enumerate(self.xs):
+                if not x:
+                    continue
+                fl = cache.get(x.denom)
+                if fl is None:
+                    unknown.add(i)
+                    continue
+                for g, _ in fl[1]:
+                    idx.setdefault(g, set()).add(i)
+            self._idx = (idx, unknown)
+        return self._idx
+
+    def rows_with(self, f) -> set[int] | None:
+        """The rows whose denominator may have the factor *f*, one of the irreducible factors *known* (a set with
+        both signs of each): those that have it and those whose factors are not known; None where *f* is not one
+        of the known factors."""
+        if self.known is None or f not in self.known:
+            return None
+        idx, unknown = self._index()
+        fn = f if self.alg.leading_sign(f) > 0 else -f
+        return idx.get(fn, set()) | unknown
+
+    def carries(self, i: int, f) -> bool | None:
+        """Whether the denominator of row *i* has the known factor *f*; None where that is not known."""
+        if not self.xs[i]:
+            return False
+        if self.known is None or f not in self.known:
+            return None
+        idx, unknown = self._index()
+        if i in unknown:
+            return None
+        return i in idx.get(f if self.alg.leading_sign(f) > 0 else -f, ())
+
+    def hval(self, i: int, f, b, a, P):
+        """The homogenized value ``a^deg n_i * n_i(-b/a)`` at the linear factor ``f = a s + b`` of ``e`` (one of the
+        *known* factors, of multiplicity one, carried by the row's denominator) from the factors of ``e`` and of
+        the denominator, without ``n_i``; None where those factors are not known."""
+        if self.factored is None or self.carries(i, f) is not True:
+            return None
+        alg, x = self.alg, self.xs[i]
+        c_i, fl = alg._factored[x.denom]
+        coef, powers = self.factored
+        fn = f if alg.leading_sign(f) > 0 else -f
+        hcache = alg.__dict__.setdefault("_hvals", {})
+
+        def H(g):                                   # a^deg g * g(-b/a), cached per (f, g)
+            key = (f, g)
+            if key not in hcache:
+                cf = alg.s_coeffs(g)
+                hcache[key] = _GeneratorSystem._homogenized([cf.get(t, P.zero) for t in range(alg.s_degree(g) + 1)],
+                                                            b, a, P.zero)
+            return hcache[key]
+        if f not in self.partial:                   # H_f(e / f) = coef * prod_{g != f} H_f(g)^k
+            v = P.convert(coef)
+            for g, k in powers.items():
+                if g != fn:
+                    v *= H(g) ** k
+            self.partial[f] = v
+        v = self.partial[f]
+        den = P.one * c_i                           # H_f(den / f) with den = sign * c_i * prod g^m
+        for g, m in fl:
+            if g != fn:
+                den *= H(g) ** m
+        if alg.leading_sign(x.denom) < 0:
+            den = -den
+        v = P.exquo(v, den)
+        cf = alg.s_coeffs(x.numer)
+        return v * _GeneratorSystem._homogenized([cf.get(t, P.zero) for t in range(alg.s_degree(x.numer) + 1)],
+                                                 b, a, P.zero)
+
+
 class _GeneratorSystem:
     """The linear systems of :meth:`RationalAlgebra.generator_minimal_basis`: per degree ``d``, the vectors ``a``
     (``deg a_i <= d - deg w_i``) with ``e_j | sum_i a_i n_ij`` and ``deg(sum_i a_i n_ij) <= d + deg e_j``, in the
@@ -925,25 +1066,46 @@ class _GeneratorSystem:
         P = alg.P
         self.P = P
 
-        def coeffs(p) -> list:
-            cf = alg.s_coeffs(p) if p else {}
-            return [cf.get(t, P.zero) for t in range(alg.s_degree(p) + 1)]
         self.edeg = [alg.s_degree(c[0]) for c in cols]
-        self.mods = [[coeffs(f) for f in (c[2] if len(c) > 2 else [c[0]]) if alg.s_degree(f) > 0] for c in cols]
-        self.ncoef = [[coeffs(x) for x in c[1]] for c in cols]
+        self.factors = [[f for f in (c[2] if len(c) > 2 else [c[0]]) if alg.s_degree(f) > 0] for c in cols]
+        self.mods = [[self._coeffs(f) for f in fs] for fs in self.factors]
+        # len(coefficients of n_ij), without computing n_ij where the column knows its degree
+        self.nlen = [[(n.degree(i) if isinstance(n, _Numerators) else alg.s_degree(n[i])) + 1 for i in range(len(n))]
+                     for _, n in self.cols]
+        self.ncoefs: dict[tuple[int, int], list] = {}
         self.hvals: dict[tuple[int, int, int], Any] = {}
         self.rems: dict[tuple[int, int, int], list] = {}
         self.eqs: dict[int, tuple[list, list]] = {}
         self.nulls: dict[int, tuple[list, list]] = {}
 
+    def _coeffs(self, p) -> list:
+        cf = self.alg.s_coeffs(p) if p else {}
+        return [cf.get(t, self.P.zero) for t in range(self.alg.s_degree(p) + 1)]
+
+    def _nc(self, j: int, i: int) -> list:
+        """The coefficients of ``n_ij`` in s, lowest first."""
+        key = (j, i)
+        if key not in self.ncoefs:
+            self.ncoefs[key] = self._coeffs(self.cols[j][1][i])
+        return self.ncoefs[key]
+
+    @staticmethod
+    def _homogenized(n: list, b, a, zero):
+        dn = len(n) - 1
+        return sum((c * (-b) ** t * a ** (dn - t) for t, c in enumerate(n) if c), zero)
+
     def _hval(self, i: int, j: int, f: int):
-        """``a^deg n * n_ij(-b/a)`` for the linear factor ``a s + b``."""
+        """``a^deg n * n_ij(-b/a)`` for the linear factor ``a s + b`` (a factor of ``e_j`` of multiplicity one: the
+        value is zero where the row's own denominator does not vanish there, for ``e_j / den`` then carries it)."""
         key = (i, j, f)
         if key not in self.hvals:
             b, a = self.mods[j][f]
-            n = self.ncoef[j][i]
-            dn = len(n) - 1
-            self.hvals[key] = sum((c * (-b) ** t * a ** (dn - t) for t, c in enumerate(n) if c), self.P.zero)
+            n = self.cols[j][1]
+            h = None
+            if isinstance(n, _Numerators):
+                fac = self.factors[j][f]
+                h = self.P.zero if n.carries(i, fac) is False else n.hval(i, fac, b, a, self.P)
+            self.hvals[key] = h if h is not None else self._homogenized(self._nc(j, i), b, a, self.P.zero)
         return self.hvals[key]
 
     def _reduce(self, p: list, e: list, k: int) -> tuple[list, int]:
@@ -965,7 +1127,7 @@ class _GeneratorSystem:
         e = self.mods[j][f]
         while len(lst) <= m:
             if not lst:
-                lst.append(self._reduce(self.ncoef[j][i], e, 0))
+                lst.append(self._reduce(self._nc(j, i), e, 0))
             else:
                 prev, k = lst[-1]
                 lst.append(self._reduce([self.P.zero] + prev, e, k))
@@ -981,13 +1143,19 @@ class _GeneratorSystem:
             return self.eqs[d]
         eqs = []
         for j in range(len(self.cols)):
-            nc = self.ncoef[j]
+            nl = self.nlen[j]
             for f, e in enumerate(self.mods[j]):       # each factor of e_j divides sum a_i n_ij
                 if len(e) == 2:
                     b, a = e
-                    D = max(m + len(nc[i]) - 1 for i, m in unknowns)
-                    eqs.append([self._hval(i, j, f) * (-b) ** m * a ** (D - m - len(nc[i]) + 1) if nc[i] else P.zero
-                                for i, m in unknowns])
+                    D = max(m + nl[i] - 1 for i, m in unknowns)
+                    n = self.cols[j][1]
+                    # rows whose own denominator lacks the factor: zero (e_j / den carries it)
+                    may = n.rows_with(self.factors[j][f]) if isinstance(n, _Numerators) else None
+                    eq = []
+                    for i, m in unknowns:
+                        h = self._hval(i, j, f) if nl[i] and (may is None or i in may) else None
+                        eq.append(h * (-b) ** m * a ** (D - m - nl[i] + 1) if h else P.zero)
+                    eqs.append(eq)
                     continue
                 rem = [self._rem(i, j, f, m) for i, m in unknowns]
                 top = max(kk for _, kk in rem)
@@ -996,9 +1164,9 @@ class _GeneratorSystem:
                 for t in range(len(e) - 1):
                     eqs.append([r[t] * sc if r[t] else P.zero for (r, _), sc in zip(rem, scale)])
             de = self.edeg[j]
-            top = max((len(nc[i]) - 1 + d - degs[i] for i in range(k)), default=-1)
+            top = max((nl[i] - 1 + d - degs[i] for i in range(k)), default=-1)
             for t in range(d + de + 1, top + 1):     # and the quotient has degree at most d
-                eqs.append([nc[i][t - m] if 0 <= t - m < len(nc[i]) else P.zero for i, m in unknowns])
+                eqs.append([self._nc(j, i)[t - m] if 0 <= t - m < nl[i] else P.zero for i, m in unknowns])
         self.eqs[d] = (unknowns, [r for r in eqs if any(r)])
         return self.eqs[d]
 
@@ -1036,10 +1204,21 @@ class _GeneratorSystem:
                 if v:
                     a[i][m] = v
             a = [alg.from_s_coeffs(ai) if ai else ring.zero for ai in a]
-            qy = [sum((a[i] * self.rows_w[i][r] for i in range(k) if a[i]), ring.zero) for r in range(ny)]
+            used = [i for i in range(k) if a[i]]
+            qy = [ring.zero] * ny
+            for i in used:
+                for r, x in enumerate(self.rows_w[i]):
+                    if x:
+                        qy[r] = qy[r] + a[i] * x
             qu = []
             for e, n in self.cols:
-                p = sum((a[i] * n[i] for i in range(k) if a[i]), ring.zero)
+                if isinstance(n, _Numerators):       # sum a_i x_i over the rows' own (small) denominators
+                    terms = [i for i in used if n.xs[i]]
+                    v = alg.dot([alg.poly(a[i]) for i in terms], [n.xs[i] for i in terms]) if terms else alg.zero
+                    if v.denom == ring.one:
+                        qu.append(-v.numer)
+                        continue
+                p = sum((a[i] * n[i] for i in used if n[i]), ring.zero)
                 qq, rr = p.div(e)
                 assert not rr
                 qu.append(-qq)
