@@ -723,7 +723,7 @@ class RationalAlgebra:
         def extends0(d: int, q0: list) -> bool:      # a row at the point that would add a lead there
             return ech0.independent(lead_of(alg0, q0, d))
 
-        C0 = [[alg0.field.new(at(x.numer), at(x.denom)) if x else alg0.zero for x in c] for c in C]
+        C0 = [[alg0.field.new(at(x.numer), at(x.denom)) if x else alg0.zero for x in c] for c in C] if point else C
 
         subs0: dict[tuple[int, ...], _GeneratorSystem] = {}
 
@@ -800,6 +800,17 @@ class RationalAlgebra:
     def is_hurwitz(self, p) -> bool | None:
         """Whether a ring element (polynomial in s) has all roots in Re s < 0."""
         return hurwitz(sp.Poly(self.to_sympy(p), self.s) if p else sp.Poly(0, self.s), self.s)
+
+
+def _primitive_int(row: list) -> list:
+    """An integer row (ZZ elements) divided by the gcd of its entries."""
+    g = 0
+    for x in row:
+        if x:
+            g = math.gcd(g, int(x))
+            if g == 1:
+                return row
+    return [ZZ(int(x) // g) if x else x for x in row] if g > 1 else row
 
 
 def _rank_mod_p(rows: list[list], p: int) -> int:
@@ -1073,6 +1084,7 @@ class _GeneratorSystem:
         self.nlen = [[(n.degree(i) if isinstance(n, _Numerators) else alg.s_degree(n[i])) + 1 for i in range(len(n))]
                      for _, n in self.cols]
         self.ncoefs: dict[tuple[int, int], list] = {}
+        self.mays: dict[tuple[int, int], set[int] | None] = {}
         self.hvals: dict[tuple[int, int, int], Any] = {}
         self.rems: dict[tuple[int, int, int], list] = {}
         self.eqs: dict[int, tuple[list, list]] = {}
@@ -1133,6 +1145,15 @@ class _GeneratorSystem:
                 lst.append(self._reduce([self.P.zero] + prev, e, k))
         return lst[m]
 
+    def _may(self, j: int, f: int) -> set[int] | None:
+        """The rows whose value at the linear factor *f* of ``e_j`` may be non-zero (the others' own denominator
+        lacks the factor, and ``e_j / den`` carries it); None for all."""
+        key = (j, f)
+        if key not in self.mays:
+            n = self.cols[j][1]
+            self.mays[key] = n.rows_with(self.factors[j][f]) if isinstance(n, _Numerators) else None
+        return self.mays[key]
+
     def _equations(self, d: int) -> tuple[list, list]:
         if d in self.eqs:
             return self.eqs[d]
@@ -1142,19 +1163,23 @@ class _GeneratorSystem:
             self.eqs[d] = ([], [])
             return self.eqs[d]
         eqs = []
+        pos: dict[int, list[tuple[int, int]]] = {}   # row i -> (place of its unknown, power m)
+        for idx, (i, m) in enumerate(unknowns):
+            pos.setdefault(i, []).append((idx, m))
         for j in range(len(self.cols)):
             nl = self.nlen[j]
+            D = max(m + nl[i] - 1 for i, m in unknowns)
             for f, e in enumerate(self.mods[j]):       # each factor of e_j divides sum a_i n_ij
                 if len(e) == 2:
                     b, a = e
-                    D = max(m + nl[i] - 1 for i, m in unknowns)
-                    n = self.cols[j][1]
-                    # rows whose own denominator lacks the factor: zero (e_j / den carries it)
-                    may = n.rows_with(self.factors[j][f]) if isinstance(n, _Numerators) else None
-                    eq = []
-                    for i, m in unknowns:
-                        h = self._hval(i, j, f) if nl[i] and (may is None or i in may) else None
-                        eq.append(h * (-b) ** m * a ** (D - m - nl[i] + 1) if h else P.zero)
+                    eq = [P.zero] * len(unknowns)
+                    may = self._may(j, f)
+                    for i in pos if may is None else may:
+                        if i in pos and nl[i]:
+                            h = self._hval(i, j, f)
+                            if h:
+                                for idx, m in pos[i]:
+                                    eq[idx] = h * (-b) ** m * a ** (D - m - nl[i] + 1)
                     eqs.append(eq)
                     continue
                 rem = [self._rem(i, j, f, m) for i, m in unknowns]
@@ -1167,7 +1192,10 @@ class _GeneratorSystem:
             top = max((nl[i] - 1 + d - degs[i] for i in range(k)), default=-1)
             for t in range(d + de + 1, top + 1):     # and the quotient has degree at most d
                 eqs.append([self._nc(j, i)[t - m] if 0 <= t - m < nl[i] else P.zero for i, m in unknowns])
-        self.eqs[d] = (unknowns, [r for r in eqs if any(r)])
+        eqs = [r for r in eqs if any(r)]
+        if P == ZZ:                                  # each equation over its integer content: smaller numbers
+            eqs = [_primitive_int(r) for r in eqs]
+        self.eqs[d] = (unknowns, eqs)
         return self.eqs[d]
 
     def _null(self, d: int) -> tuple[list, list]:
@@ -1212,7 +1240,7 @@ class _GeneratorSystem:
                         qy[r] = qy[r] + a[i] * x
             qu = []
             for e, n in self.cols:
-                if isinstance(n, _Numerators):       # sum a_i x_i over the rows' own (small) denominators
+                if isinstance(n, _Numerators) and sum(1 for i in used if n.xs[i]) <= 2:   # over the rows' denominators
                     terms = [i for i in used if n.xs[i]]
                     v = alg.dot([alg.poly(a[i]) for i in terms], [n.xs[i] for i in terms]) if terms else alg.zero
                     if v.denom == ring.one:
