@@ -512,12 +512,56 @@ def _generated(model_path: str | Path | TransferMatrixModel, out: str | Path | N
     out = Path("generated") / name if out is None else Path(out)
     writable_dir(out, "output folder", link=not named_here)
     filt, precision = codegen_filter(model, Ts, method, runtime, args)
-    report = None
-    if precision == "single":
-        from .codegen.accuracy import standard_report
+    check = _accuracy_checked(model, filt, precision, bool(getattr(args, "allow_inaccurate", False)))
+    report = check.single
+    if report is not None:                   # what single precision costs, and double against long double
+        report = _HeaderReport(report, check.double_line())
+    warning = None
+    if check.failures():
+        r, prec, frac = check.failures()[0]
+        warning = (f"WARNING: INACCURATE (written with --allow-inaccurate): residual {r} in {prec} precision is off by "
+                   f"{frac:.1e} of its threshold (measured)")
+    return out, generated_files(filt, name, langs, precision=precision, accuracy=report, warning=warning)
 
-        report = standard_report(model, filt, "single")     # what single precision costs, stated in the header
-    return out, generated_files(filt, name, langs, precision=precision, accuracy=report)
+
+class _HeaderReport:
+    """A single-precision report with the double-precision measurement added to its header lines."""
+
+    def __init__(self, report, extra: str) -> None:
+        self._report, self._extra = report, extra
+
+    def __getattr__(self, name: str):
+        return getattr(self._report, name)
+
+    def lines(self) -> list[str]:
+        lines = self._report.lines()
+        return lines[:2] + [self._extra] + lines[2:]
+
+
+def _accuracy_checked(model: TransferMatrixModel, filt, precision: str, allow: bool):
+    """Measure the generated code's accuracy (:func:`fdi_symbolic.codegen.accuracy.check_accuracy`); refuse code off
+    by more than ``ACCURACY_LIMIT`` of a threshold unless *allow*, with one line naming the residual, the error, the
+    cause found and the fix."""
+    from .codegen.accuracy import ACCURACY_LIMIT, check_accuracy
+    from .realize import near_cancellations
+
+    check = check_accuracy(model, filt, precision)
+    bad = check.failures()
+    if not bad or allow:
+        return check
+    r, prec, frac = bad[0]
+    close = [c for c in near_cancellations(filt.design, filt.params, rel=1e-2) if c[0] == r] \
+        if filt.design is not None and not filt.runtime_parameters else []
+    if close:
+        _, sig, p, z, dist = close[0]
+        cause = (f"its filter pole s = {p.real:.6g} is within {dist:.0e} (relative) of the zero s = {z.real:.6g} of "
+                 f"its {sig} entry (a plant pole it nearly cancels)")
+    else:
+        cause = "its realization is ill-conditioned at this sample time"
+    raise CodegenError(f"residual {r} in {prec} precision is off by {frac:.1e} of its threshold (limit "
+                       f"{ACCURACY_LIMIT:g}; measured on {check.double.samples:,} samples against {check.reference}): "
+                       f"{cause}; use --poles plant (or poles farther from the plant's), or --allow-inaccurate to "
+                       "write it with a warning")
 
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
@@ -745,6 +789,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="arithmetic of the generated code (default: the file's [codegen] precision, else double); "
                          "single: float everywhere, for microcontrollers with a single-precision FPU")
     cg.add_argument("--progress", action="store_true", help="as for design (and the reduction's estimate)")
+    cg.add_argument("--allow-inaccurate", action="store_true",
+                    help="write code whose measured error exceeds 1e-2 of a threshold (refused by default), with a "
+                         "warning in the first line of each file")
     cg.set_defaults(func=_cmd_codegen)
     cga = sub.add_parser("codegen-all", help="regenerate OUT/<name>/ for every models/*.toml with a [codegen] table")
     cga.add_argument("models", help="folder of model files")

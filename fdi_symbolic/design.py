@@ -1046,7 +1046,8 @@ class DefaultPole:
     value : sympy.Rational
         The pole's magnitude, rad/s.
     follows_plant : bool
-        True: the plant's slowest stable pole (rounded to 3 digits); False: the fallback ``s = -1``.
+        True: the plant's slowest stable pole (exact where rational, else rounded to 3 digits); False: the fallback
+        ``s = -1``.
     note : str
         What a design says about it (``design.pole_note``).
     """
@@ -1664,25 +1665,43 @@ def _combine(sens: dict[str, list], target: list[str], nb: int, rname: str,
 
 def _default_pole(model: TransferMatrixModel) -> DefaultPole:
     """The filter pole that follows the plant: at the plant's slowest stable pole (at the nominal parameter values),
-    rounded to 3 significant digits, so that a filter is as fast as the plant and no faster; ``s = -1`` when the
-    plant has no stable pole or parameters without values (``follows_plant`` False)."""
+    so that a filter is as fast as the plant and no faster; ``s = -1`` when the plant has no stable pole or
+    parameters without values (``follows_plant`` False).
+
+    A real pole of a rational linear factor is taken exactly (``-1/90`` for ``90 s + 1``): a residual whose numerator
+    carries that factor then cancels it exactly, and its realization loses the state, instead of keeping a pole that
+    nearly cancels a zero (a realization that amplifies a state by 1e13 and reads it back by 1e-6).  A pole that is
+    not rational (a root of an irreducible quadratic or cubic) cannot be matched exactly: it is rounded to 3
+    significant digits, and the realization is balanced where that leaves it ill-conditioned
+    (:func:`fdi_symbolic.realize.balanced_realization`)."""
     s = model.s
     values = {model.parameter(k): sp.Rational(repr(float(v))) for k, v in model.nominal.items()}
-    mags = []
+    best: tuple[float, sp.Rational | None] | None = None
     for e in list(model.G) + list(model.Gd):
         den = sp.fraction(sp.cancel(sp.sympify(e).subs(values)))[1]
         if den.free_symbols - {s}:
             return DefaultPole(sp.Integer(1), False,
                                "filter poles at s = -1 (the plant has parameters without nominal values)")
-        if sp.Poly(den, s).degree() < 1:
+        poly = sp.Poly(den, s)
+        if poly.degree() < 1:
             continue
-        roots = np.roots([float(c) for c in sp.Poly(den, s).all_coeffs()])
-        mags += [abs(r) for r in roots if r.real < -1e-12]
-    if not mags:
+        for f, _ in poly.factor_list()[1]:
+            if f.degree() == 1:
+                a, b = f.all_coeffs()
+                root = -sp.Rational(b) / sp.Rational(a)
+                if root < 0 and (best is None or -root < best[0]):
+                    best = (float(-root), -root)
+                continue
+            for r in np.roots([float(c) for c in f.all_coeffs()]):
+                if r.real < -1e-12 and (best is None or abs(r) < best[0]):
+                    best = (float(abs(r)), None)
+    if best is None:
         return DefaultPole(sp.Integer(1), False, "filter poles at s = -1 (the plant has no stable pole to follow)")
-    a = sp.Rational(f"{min(mags):.3g}")
-    return DefaultPole(a, True, f"filter poles at s = -{float(a):g} (the plant's slowest stable pole; pass poles= to "
-                                "choose)")
+    exact = best[1] is not None
+    a = best[1] if exact else sp.Rational(f"{best[0]:.3g}")
+    how = "exactly" if exact else "to 3 digits"
+    return DefaultPole(a, True, f"filter poles at s = -{float(a):g} (the plant's slowest stable pole, {how}; pass "
+                                "poles= to choose)")
 
 
 def _poles_denominator(alg: RationalAlgebra, factors: tuple[list[sp.Expr], bool] | None, order: int, rname: str):

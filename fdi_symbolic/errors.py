@@ -22,6 +22,7 @@ __all__ = [
     "StabilityWarning",
     "StructureWarning",
     "TimeScaleWarning",
+    "NumericsWarning",
     "CampaignWarning",
     "RealizationError",
     "CodegenError",
@@ -114,6 +115,17 @@ class TimeScaleWarning(UserWarning):
     Examples
     --------
     >>> issubclass(TimeScaleWarning, UserWarning)
+    True
+    """
+
+
+class NumericsWarning(UserWarning):
+    """A computation that loses precision: a filter pole that nearly cancels a zero it does not cancel, a
+    realization whose measured accuracy is below what its use needs.
+
+    Examples
+    --------
+    >>> issubclass(NumericsWarning, UserWarning)
     True
     """
 

@@ -25,6 +25,7 @@ Examples
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -36,11 +37,12 @@ from sympy import QQ
 from sympy.polys.matrices import DomainMatrix
 
 from .design import ResidualDesign
-from .errors import ModelError, RealizationError
+from .errors import ModelError, NumericsWarning, RealizationError
 from .progress import note as _note
 
 __all__ = ["realize", "DiscreteResidualFilter", "continuous_realization", "minimal_realization", "sympy_to_sx", "affine_terms",
-           "MAX_REALIZATION_STATES", "parameter_trace"]
+           "MAX_REALIZATION_STATES", "parameter_trace", "near_cancellations", "balanced_realization",
+           "BALANCE_CONDITION", "NEAR_CANCELLATION"]
 
 METHODS = {"tustin": "bilinear", "zoh": "zoh"}
 
@@ -73,6 +75,13 @@ class DiscreteResidualFilter:
         The parameters the coefficients are functions of, given at run time (empty: all baked in).
     symbolic : tuple of sympy.Matrix or None, default None
         The discrete ``(A, B, C, D)`` as rational functions of the runtime parameters (``None`` without them).
+    exact : tuple or None, default None
+        The discrete ``(A, B, C, D)`` exactly, as lists of rows of ``fractions.Fraction``, where the
+        discretization is exact (Tustin with the parameters baked in): the reference of the measured
+        double-precision error (:func:`fdi_symbolic.codegen.accuracy.extended_reference`).
+    balancing : numpy.ndarray or None, default None
+        The similarity ``x = T x_balanced`` that balanced an ill-conditioned realization
+        (:func:`balanced_realization`); None where the realization was kept.
 
     Examples
     --------
@@ -96,6 +105,11 @@ class DiscreteResidualFilter:
     design: ResidualDesign | None = field(default=None, repr=False)
     runtime_parameters: tuple[str, ...] = ()
     symbolic: tuple[sp.Matrix, sp.Matrix, sp.Matrix, sp.Matrix] | None = field(default=None, repr=False)
+    #: the discrete (A, B, C, D) exactly (lists of rows of ``fractions.Fraction``), where the discretization is exact
+    #: (Tustin with the parameters baked in): the reference of the measured double-precision error
+    exact: tuple | None = field(default=None, repr=False)
+    #: the similarity that balanced the realization (``x = T x_balanced``), None where it was well conditioned
+    balancing: np.ndarray | None = field(default=None, repr=False)
 
     def __getstate__(self) -> dict:
         # the compiled library a CompiledFilter.shared keeps on the filter is a ctypes handle: built again on use;
@@ -723,6 +737,159 @@ def _tustin_exact(A, B, C, D, Ts: sp.Rational):
     return Ad, Bd, Cd, Dd
 
 
+#: a realization is balanced when the similarity that balances it has a condition number above this: its states are
+#: then amplified and read back at scales far apart (single precision, and double on slow plants, lose the difference)
+BALANCE_CONDITION = 1e3
+#: a filter pole within this relative distance of an uncancelled zero of its own entry is reported by name
+NEAR_CANCELLATION = 1e-6
+
+
+def _pow2_scaling(Ac: np.ndarray, Bc: np.ndarray, Cc: np.ndarray) -> np.ndarray:
+    """Diagonal powers of two that bring each state's input gain and output weight to the same size (exact in
+    binary floating point)."""
+    b = np.max(np.abs(Bc), axis=1) if Bc.size else np.ones(Ac.shape[0])
+    c = np.max(np.abs(Cc), axis=0) if Cc.size else np.ones(Ac.shape[0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        e = np.where((b > 0) & (c > 0), np.round(0.5 * np.log2(np.where(b > 0, b, 1.0) / np.where(c > 0, c, 1.0))),
+                     0.0)
+    return np.diag(2.0 ** e)
+
+
+def _gramian_balancing(Ac: np.ndarray, Bc: np.ndarray, Cc: np.ndarray) -> np.ndarray | None:
+    """The square-root balancing similarity ``T`` (``x = T x_b``: equal, diagonal Gramians), None where the
+    Gramians are not positive definite in double precision."""
+    from scipy.linalg import LinAlgError, cholesky, solve_continuous_lyapunov, svd
+
+    try:
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore")         # scipy's notes on nearly singular Lyapunov equations
+            Wc = solve_continuous_lyapunov(Ac, -Bc @ Bc.T)
+            Wo = solve_continuous_lyapunov(Ac.T, -Cc.T @ Cc)
+            Lc = cholesky((Wc + Wc.T) / 2, lower=True)
+            Lo = cholesky((Wo + Wo.T) / 2, lower=True)
+            U, S, Vt = svd(Lo.T @ Lc)
+            if not np.all(S > 0):
+                return None
+            T = Lc @ Vt.T @ np.diag(S ** -0.5)
+    except (LinAlgError, ValueError):
+        return None
+    return T if np.all(np.isfinite(T)) else None
+
+
+def balanced_realization(A: DomainMatrix, B: DomainMatrix, C: DomainMatrix, D: DomainMatrix
+                         ) -> tuple[tuple[DomainMatrix, ...], np.ndarray | None]:
+    """The exact minimal continuous realization in balanced coordinates where its own are ill-conditioned.
+
+    A similarity ``x = T x_b`` leaves the filter's transfer function unchanged.  ``T`` is found in double
+    precision (diagonal powers of two that equalize each state's input and output gains, then square-root balancing
+    of the Gramians), rounded to a rational matrix and applied exactly, so the realization stays exact and the
+    transfer function is the designed one.  Where ``cond(T) <= BALANCE_CONDITION`` the realization is kept as it is
+    (the generated code of well-conditioned filters does not change).  Balanced coordinates mix the states: a
+    response that is exactly zero (a residual blind to a signal) is then zero only to the rounding of the
+    coefficients (about 1e-16 of the residual's other gains).
+
+    Parameters
+    ----------
+    A, B, C, D : DomainMatrix
+        A stable minimal continuous-time realization over QQ.
+
+    Returns
+    -------
+    ((A, B, C, D), T)
+        The realization (balanced or as given) and ``T`` (None where it was kept).
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> s = sp.Symbol("s")
+    >>> row = [(sp.Poly(1, s, domain="QQ"), sp.Poly((90*s + 1)**3, s, domain="QQ"))]   # time constants of 90 s
+    >>> (A, B, C, D), T = balanced_realization(*minimal_realization(*continuous_realization([row])))
+    >>> T is not None                       # the companion form reads its states back by 1/90^3
+    True
+    """
+    n = A.shape[0]
+    if n == 0:
+        return (A, B, C, D), None
+    try:
+        Ac, Bc, Cc = (_to_float(M) for M in (A, B, C))
+    except RealizationError:                        # coefficients beyond double precision: refused later
+        return (A, B, C, D), None
+    with np.errstate(all="ignore"):
+        if not (np.all(np.isfinite(Ac)) and np.all(np.isfinite(Bc)) and np.all(np.isfinite(Cc))
+                and np.max(np.real(np.linalg.eigvals(Ac))) < 0):
+            return (A, B, C, D), None
+        S = _pow2_scaling(Ac, Bc, Cc)
+        Si = np.diag(1.0 / np.diag(S))
+        Tb = _gramian_balancing(Si @ Ac @ S, Si @ Bc, Cc @ S)
+        T = S @ Tb if Tb is not None else S
+        if not np.all(np.isfinite(T)) or np.linalg.cond(T) <= BALANCE_CONDITION:
+            return (A, B, C, D), None
+    K = A.domain
+    Tq = DomainMatrix([[K.convert(sp.Rational(f"{v:.15g}")) for v in row] for row in T], (n, n), K)
+    try:
+        Ti = Tq.inv()
+    except Exception:                               # pragma: no cover - a rounded T that is singular
+        return (A, B, C, D), None
+    return (Ti * A * Tq, Ti * B, C * Tq, D), T
+
+
+def near_cancellations(design: ResidualDesign, params: Mapping[str, float] | None = None,
+                       rel: float = NEAR_CANCELLATION) -> list[tuple[str, str, complex, complex, float]]:
+    """The filter poles that nearly cancel a zero of their own entry of ``Q`` (uncancelled: the exact entries are in
+    lowest terms), at the parameter values *params* (default nominal).
+
+    Parameters
+    ----------
+    design : ResidualDesign
+        The design.
+    params : mapping, optional
+        Parameter values (default: the model's nominal values).
+    rel : float
+        The relative distance ``|pole - zero| / |pole|`` at or below which a pair is reported (default 1e-6).
+
+    Returns
+    -------
+    list of (residual, signal, pole, zero, distance)
+        The pairs, closest first.
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+    >>> m = TransferMatrixModel.from_strings([["1/(90*s + 1)"], ["2/(90*s + 1)"]])
+    >>> d = design_structured_residuals(m, poles=[-0.0111])
+    >>> sorted({r for r, *_ in near_cancellations(d, rel=1e-2)})
+    ['r1', 'r2']
+    """
+    if not isinstance(design, ResidualDesign):
+        raise RealizationError(f"design must be a ResidualDesign, got {type(design).__name__}")
+    if isinstance(rel, bool) or not isinstance(rel, (int, float)) or not (0 < rel < 1):
+        raise RealizationError(f"rel must be a number in (0, 1), got {rel!r}")
+    values = _bind(design.model, params, design.model.nominal)
+    z = (*design.model.outputs, *design.model.inputs)
+    out = []
+    for name, row in zip(design.residuals, _exact_rows(design, values)):
+        for sig, (num, den) in zip(z, row):
+            if den.degree() < 1 or num.degree() < 1:
+                continue
+            with np.errstate(all="ignore"):
+                dc, nc = [float(c) for c in den.all_coeffs()], [float(c) for c in num.all_coeffs()]
+                if not (np.all(np.isfinite(dc)) and np.all(np.isfinite(nc))):
+                    continue
+                poles, zeros = np.roots(dc), np.roots(nc)
+            for p in poles:
+                dist = float(np.min(np.abs(zeros - p))) / max(abs(p), 1e-300)
+                if dist <= rel:
+                    zz = zeros[int(np.argmin(np.abs(zeros - p)))]
+                    out.append((name, sig, complex(p), complex(zz), dist))
+    return sorted(out, key=lambda c: c[4])
+
+
+def _fractions(M: DomainMatrix) -> list[list]:
+    from fractions import Fraction
+
+    return [[Fraction(int(v.numerator), int(v.denominator)) for v in row] for row in M.to_list()]
+
+
 def _to_float(M: DomainMatrix) -> np.ndarray:
     rows, cols = M.shape
     out = np.zeros((rows, cols))
@@ -864,8 +1031,21 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
         raise RealizationError("the residual filter is not stable for these parameter values "
                                f"(continuous poles {np.linalg.eigvals(Ac)})")
     _check_sampling(Ac, Ts)
+    close = near_cancellations(design, values)
+    if close:
+        r, sig, p, zz, dist = close[0]
+        warnings.warn(f"residual {r}: its filter pole s = {_fmt_root(p)} is within {dist:.1e} (relative) of the zero "
+                      f"s = {_fmt_root(zz)} of its {sig} entry, which it does not cancel: the realization nearly "
+                      "cancels them and loses precision; choose poles that are the plant's exact values or farther "
+                      "from them (poles=...)", NumericsWarning, stacklevel=2)
+    exact, T = balanced_realization(*exact)
+    if T is not None:
+        Ac, Bc, Cc, Dc = (_to_float(M) for M in exact)
+    disc_exact = None
     if Ac.size and method == "tustin":
-        Ad, Bd, Cd, Dd = (_to_float(M) for M in _tustin_exact(*exact, sp.Rational(repr(float(Ts)))))
+        disc = _tustin_exact(*exact, sp.Rational(repr(float(Ts))))
+        Ad, Bd, Cd, Dd = (_to_float(M) for M in disc)
+        disc_exact = tuple(_fractions(M) for M in disc)
     elif Ac.size:
         Ad, Bd, Cd, Dd, _ = cont2discrete((Ac, Bc, Cc, Dc), Ts, method=METHODS[method])
     else:
@@ -873,7 +1053,11 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
     _check_discrete(np.asarray(Ad), Ac, Ts)
     z = (*model.outputs, *model.inputs)
     return DiscreteResidualFilter(np.asarray(Ad), np.asarray(Bd), np.asarray(Cd), np.asarray(Dd), float(Ts), method,
-                                  z, design.residuals, values, (Ac, Bc, Cc, Dc), design)
+                                  z, design.residuals, values, (Ac, Bc, Cc, Dc), design, exact=disc_exact, balancing=T)
+
+
+def _fmt_root(p: complex) -> str:
+    return f"{p.real:.6g}" if abs(p.imag) <= 1e-12 * max(abs(p), 1e-300) else f"{p.real:.6g} {p.imag:+.6g}j"
 
 
 #: largest non-minimal realization that runtime-parameter realization reduces exactly over QQ(params); above it the

@@ -661,7 +661,7 @@ def test_cli_param_bakes_the_runtime_parameter_code_at_that_value(tmp_path, caps
     assert np.all(scale > 0) and np.max(np.abs(a - b) / scale) < 1e-9
     b25 = np.asarray(rt.ResidualFilter().run(Z))                  # at the nominal 25 m/s: another filter
     assert np.max(np.abs(a - b25) / scale) > 1e-3
-    rule = "filter poles at s = -7.24 (the plant's slowest stable pole; pass poles= to choose), at vx = 25.0"
+    rule = "filter poles at s = -7.24 (the plant's slowest stable pole, to 3 digits; pass poles= to choose), at vx = 25.0"
     assert rule in (tmp_path / "fixed" / "vehicle_vx.h").read_text() and rule in fixed.__doc__
     assert rule in (tmp_path / "rt" / "vehicle_vx.py").read_text()
     capsys.readouterr()

@@ -362,10 +362,14 @@ def test_noise_thresholds_are_the_worst_over_the_scheduled_range(vehicle_vx):
     m, _, d, f = vehicle_vx
     g = noise_gains(f)
     ends = [noise_gains(realize(d, params={"vx": v})) for v in (15.0, 25.0, 35.0)]
-    assert np.all(g >= np.max(ends, axis=0) - 1e-12)
+    # the baked filters are balanced (realize.balanced_realization): a blind signal's gain is zero there only to the
+    # rounding of the coefficients, about 1e-10 of the largest gain
+    tol = 1e-9 * float(np.max(ends))
+    assert np.all(g >= np.max(ends, axis=0) - tol)
     assert np.any(g > 1.2 * ends[1])      # the nominal speed is not the worst
     th = noise_thresholds(f, m.noise, 0.1)
-    assert np.all(th >= noise_thresholds(realize(d, params={"vx": 35.0}), m.noise, 0.1) - 1e-12)
+    worst = noise_thresholds(realize(d, params={"vx": 35.0}), m.noise, 0.1)
+    assert np.all(th >= worst - 1e-9 * float(np.max(worst)))
 
 
 # ---------------------------------------------------------------- issue 25 item 2: decisions on evidence that holds

@@ -187,7 +187,7 @@ def test_realization_beyond_its_state_limit_is_refused_before_the_reduction(entr
     refused at once with the limit and why (the exact reduction of 48 states took 32 s, 96 hours), with numeric
     and runtime parameters; codegen goes through realize."""
     m = TransferMatrixModel.from_strings([[entry], ["1/(s + 2)"]], positive=["K"] if "K" in entry else ())
-    d = design_structured_residuals(m)
+    d = design_structured_residuals(m, poles=[-3])      # poles apart from the plant's: nothing cancels exactly
     with pytest.raises(RealizationError, match=r"realization of \d+ states before reduction: at most 40 are reduced "
                                                 r"exactly \(realize.MAX_REALIZATION_STATES\), because"):
         realize(d, params=params, Ts=1e-3)
@@ -196,7 +196,7 @@ def test_realization_beyond_its_state_limit_is_refused_before_the_reduction(entr
 def test_long_reduction_says_so_on_stderr_when_asked(capfd):
     """Issue 20 item 10: from 24 states on, progress=True writes one line with the estimated time first."""
     m = TransferMatrixModel.from_strings([["1/(s+1)^8"], ["1/(s + 2)"]])
-    f = realize(design_structured_residuals(m), params={}, Ts=1e-3, progress=True)
+    f = realize(design_structured_residuals(m, poles=[-3]), params={}, Ts=1e-3, progress=True)
     assert f.nx == 16
     assert capfd.readouterr().err.startswith("realize: reducing 24 states exactly (up to about")
     with pytest.raises(RealizationError, match="progress must be"):

@@ -40,7 +40,57 @@ from .compiled import CompiledFilter
 from .precision import check_precision
 
 __all__ = ["PrecisionReport", "calibrated_record", "measure_precision", "precision_record", "settling_samples",
-           "standard_report"]
+           "standard_report", "extended_reference", "AccuracyCheck", "check_accuracy", "ACCURACY_LIMIT"]
+
+#: the largest measured error of generated code, as a fraction of a residual's threshold, that codegen accepts
+ACCURACY_LIMIT = 1e-2
+
+_LD_SOURCE = r"""
+#include <stdlib.h>
+/* x[k+1] = A x[k] + B z[k], r[k] = C x[k] + D z[k] in long double; coefficients as decimal strings (A, B, C, D
+   row-major).  Returns 0, or -1 when memory runs out. */
+int fdi_ld_run(int nx, int nz, int nr, long n, const char *const *coef, const double *Z, double *R) {
+    long na = (long)nx * nx, nb = (long)nx * nz, nc = (long)nr * nx, nd = (long)nr * nz, i, j, k;
+    long double *M = malloc(sizeof(long double) * (na + nb + nc + nd + 2 * nx + 1));
+    if (!M) return -1;
+    for (i = 0; i < na + nb + nc + nd; i++) M[i] = strtold(coef[i], NULL);
+    long double *A = M, *B = M + na, *C = B + nb, *D = C + nc, *x = D + nd, *xn = x + nx;
+    for (i = 0; i < nx; i++) x[i] = 0.0L;
+    for (k = 0; k < n; k++) {
+        const double *z = Z + k * nz;
+        for (i = 0; i < nr; i++) {
+            long double acc = 0.0L;
+            for (j = 0; j < nx; j++) acc += C[i * nx + j] * x[j];
+            for (j = 0; j < nz; j++) acc += D[i * nz + j] * (long double)z[j];
+            R[k * nr + i] = (double)acc;
+        }
+        for (i = 0; i < nx; i++) {
+            long double acc = 0.0L;
+            for (j = 0; j < nx; j++) acc += A[i * nx + j] * x[j];
+            for (j = 0; j < nz; j++) acc += B[i * nz + j] * (long double)z[j];
+            xn[i] = acc;
+        }
+        long double *tmp = x; x = xn; xn = tmp;
+    }
+    free(M);
+    return 0;
+}
+"""
+
+
+def _decimal(v: Any, digits: int = 30) -> str:
+    """A decimal string of *v* (a ``Fraction`` exactly rounded to *digits* significant digits, or a float's repr)."""
+    from fractions import Fraction
+
+    if not isinstance(v, Fraction):
+        return repr(float(v))
+    if v == 0:
+        return "0"
+    sign = "-" if v < 0 else ""
+    v = abs(v)
+    e = math.floor(math.log10(v.numerator) - math.log10(v.denominator))
+    q = round(v * Fraction(10) ** (digits - 1 - e))
+    return f"{sign}{q}e{e - digits + 1}"
 
 
 @dataclass(frozen=True)
@@ -182,6 +232,179 @@ def measure_precision(filt: DiscreteResidualFilter, Z: Any, thresholds: Any, pre
                            low.backend)
 
 
+def extended_reference(filt: DiscreteResidualFilter, Z: Any) -> tuple[np.ndarray, str]:
+    """The residuals of the record *Z* computed in extended precision (C ``long double``, 64-bit mantissa on x86),
+    from the filter's exact coefficients where the discretization is exact (Tustin with the parameters baked in),
+    else from its double coefficients: ``(R, what)``, *what* saying which.
+
+    Parameters
+    ----------
+    filt : DiscreteResidualFilter
+        The realized residual filter (parameters baked in).
+    Z : array (N, nz)
+        The record, finite.
+
+    Returns
+    -------
+    (numpy.ndarray, str)
+        ``R`` (N, nr), rounded to double at the end, and a description of the reference.
+
+    Raises
+    ------
+    CodegenError
+        No C compiler (the reference needs one), or a record of the wrong shape.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+    >>> R, what = extended_reference(f, np.ones((100, 3)))
+    >>> R.shape, what.startswith("long double")
+    ((100, 3), True)
+    """
+    import ctypes
+
+    from .compiled import _compiler, compile_cached
+
+    if not isinstance(filt, DiscreteResidualFilter) or not filt.numeric:
+        raise CodegenError("extended_reference needs a numeric DiscreteResidualFilter")
+    Z = np.ascontiguousarray(np.asarray(Z, dtype=float))
+    if Z.ndim != 2 or Z.shape[1] != filt.nz or not np.all(np.isfinite(Z)):
+        raise CodegenError(f"Z must be a finite (N, {filt.nz}) array, got shape {Z.shape}")
+    if filt.exact is not None:
+        mats, what = filt.exact, "long double from the exact rational coefficients"
+    else:
+        mats, what = (filt.A.tolist(), filt.B.tolist(), filt.C.tolist(), filt.D.tolist()), \
+            "long double from the double coefficients (a discretization that is not exact)"
+    coef = [_decimal(v).encode() for M in mats for row in M for v in row]
+    cc = _compiler()
+    if cc is None:                                    # numpy's long double, one sample at a time (slow)
+        ld = np.longdouble
+        A, B, C, D = (np.array([[ld(c.decode()) for c in coef[o:o + r * k][i * k:(i + 1) * k]] for i in range(r)],
+                               dtype=ld).reshape(r, k)
+                      for o, r, k in _blocks(filt))
+        x = np.zeros(filt.nx, dtype=ld)
+        R = np.zeros((Z.shape[0], filt.nr))
+        for n, z in enumerate(Z.astype(ld)):
+            R[n] = (C @ x + D @ z).astype(float)
+            x = A @ x + B @ z
+        return R, what.replace("long double", "numpy long double")
+    lib = ctypes.CDLL(str(compile_cached(cc, {"ld.c": _LD_SOURCE}, "ld.c", "fdi_ld", "the long-double reference")))
+    arr = (ctypes.c_char_p * max(len(coef), 1))(*coef)
+    R = np.zeros((Z.shape[0], filt.nr))
+    fn = lib.fdi_ld_run
+    fn.restype = ctypes.c_int
+    dp = ctypes.POINTER(ctypes.c_double)
+    rc = fn(ctypes.c_int(filt.nx), ctypes.c_int(filt.nz), ctypes.c_int(filt.nr), ctypes.c_long(Z.shape[0]), arr,
+            Z.ctypes.data_as(dp), R.ctypes.data_as(dp))
+    if rc != 0:                                       # pragma: no cover - out of memory
+        raise CodegenError("the extended-precision reference ran out of memory")
+    return R, what
+
+
+@dataclass(frozen=True)
+class AccuracyCheck:
+    """What :func:`check_accuracy` measured: the double-precision residuals against the extended-precision
+    reference, and (for single-precision code) the single-precision ones against double.
+
+    Parameters
+    ----------
+    double : PrecisionReport
+        ``|r double - r long double|`` per residual (the C in double precision, direct form).
+    single : PrecisionReport or None
+        ``|r single - r double|`` per residual (the generated single-precision code); None for double-precision code.
+    reference : str
+        How the extended-precision reference was computed.
+    ranges : numpy.ndarray
+        Each residual's range on the record (``max r - min r``).
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+    >>> check_accuracy(m, f, "double", n=20_000).failures()
+    []
+    """
+
+    double: PrecisionReport
+    single: PrecisionReport | None
+    reference: str
+    ranges: np.ndarray
+
+    def failures(self, limit: float = ACCURACY_LIMIT) -> list[tuple[str, str, float]]:
+        """``(residual, precision, fraction of its threshold)`` of each measured error above *limit*, worst first."""
+        out = [(r, "double", float(v)) for r, v in zip(self.double.residuals, self.double.fraction) if not v <= limit]
+        if self.single is not None:
+            out += [(r, "single", float(v)) for r, v in zip(self.single.residuals, self.single.fraction)
+                    if not v <= limit]
+        return sorted(out, key=lambda x: -x[2] if math.isfinite(x[2]) else -math.inf)
+
+    def double_line(self) -> str:
+        """The double-precision measurement as one header line."""
+        return ("  worst |r double - r long double| as a fraction of the threshold: "
+                + ", ".join(f"{r}: <= {v:.0e}" for r, v in zip(self.double.residuals, self.double.bounds())))
+
+
+def check_accuracy(model: TransferMatrixModel, filt: DiscreteResidualFilter, precision: str = "single",
+                   n: int | None = None) -> AccuracyCheck:
+    """Measure generated code's accuracy on the standard record of *model* (:func:`calibrated_record`): the
+    double-precision C against :func:`extended_reference`, and single-precision code against double.
+
+    Parameters
+    ----------
+    model : TransferMatrixModel
+        The model the record is simulated from.
+    filt : DiscreteResidualFilter
+        The realized residual filter (parameters baked in: a filter with runtime parameters is measured at its
+        nominal values).
+    precision : {"single", "double"}
+        The precision of the code generated.
+    n : int, optional
+        Samples in the record (default 1,000,000 for single-precision code, 200,000 for double: its errors are
+        those of a few roundings, not of a drift that needs a long record to show).
+
+    Returns
+    -------
+    AccuracyCheck
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    >>> m = TransferMatrixModel.from_file("models/servo.toml")
+    >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+    >>> bool(check_accuracy(m, f, "single", n=20_000).single.fraction.max() < 1e-2)
+    True
+    """
+    precision, _ = check_precision(precision)
+    if n is None:
+        n = 1_000_000 if precision == "single" else 200_000
+    if not isinstance(filt, DiscreteResidualFilter):
+        raise CodegenError(f"filt must be a DiscreteResidualFilter, got {type(filt).__name__}")
+    if not filt.numeric or filt.runtime_parameters:
+        filt = filt.at(None) if filt.runtime_parameters else filt
+    Z, th, R = calibrated_record(model, filt, n)
+    Rx, what = extended_reference(filt, Z)
+    worst = np.max(np.abs(R - Rx), axis=0)
+    double = PrecisionReport("double", "direct", int(Z.shape[0]), worst, th, worst / th, tuple(filt.residuals), "c")
+    single = measure_precision(filt, Z, th, "single", reference=R) if precision == "single" else None
+    ranges = np.ptp(Rx, axis=0)
+    return AccuracyCheck(double, single, what, ranges)
+
+
+def _blocks(filt: DiscreteResidualFilter) -> list[tuple[int, int, int]]:
+    """(offset, rows, columns) of A, B, C, D in the flat coefficient list."""
+    nx, nz, nr = filt.nx, filt.nz, filt.nr
+    shapes = [(nx, nx), (nx, nz), (nr, nx), (nr, nz)]
+    out, o = [], 0
+    for r, k in shapes:
+        out.append((o, r, k))
+        o += r * k
+    return out
+
+
 def calibrated_record(model: TransferMatrixModel, filt: DiscreteResidualFilter, n: int = 1_000_000,
                       margin: float = 1.5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(Z, thresholds, R)``: :func:`precision_record`, thresholds calibrated on its fault-free half (``margin``
@@ -321,7 +544,9 @@ def precision_record(model: TransferMatrixModel, filt: DiscreteResidualFilter, n
     sig = model.noise
     for i, name in enumerate(model.outputs):
         lo, hi = model.signal_ranges.get(name, (-1.0, 1.0))
-        size = 10.0 * sig[name] if sig.get(name) else 0.01 * min(hi - lo, 2 * DEFAULT_SIGNAL_LIMIT)
+        if max(abs(lo), abs(hi)) >= DEFAULT_SIGNAL_LIMIT:     # no declared range: 1 % of +-1, as for the inputs
+            lo, hi = -1.0, 1.0
+        size = 10.0 * sig[name] if sig.get(name) else 0.01 * (hi - lo)
         faults.append(SensorOffset(name, float(size), t0=(half + i * per) * Ts))
     rec = simulate_model(model, U, Ts=Ts, faults=faults[:1], seed=seed)
     Y = rec.y.copy()

@@ -110,7 +110,7 @@ def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | No
 
 def generated_files(filt: DiscreteResidualFilter, name: str | None = None, langs: Iterable[str] = LANGS,
                     thresholds: Any = None, envelope: Any = None, precision: str = "double", form: str | None = None,
-                    accuracy: Any = None) -> dict[str, str]:
+                    accuracy: Any = None, warning: str | None = None) -> dict[str, str]:
     """The files :func:`emit` writes, as ``{file name: text}``, without writing anything (same arguments).
 
     Parameters
@@ -131,6 +131,8 @@ def generated_files(filt: DiscreteResidualFilter, name: str | None = None, langs
         The realization computed (default: compensated in single, direct in double precision).
     accuracy : PrecisionReport, optional
         The measured cost of the precision, stated in the header and the manifest.
+    warning : str, optional
+        One line written first in every file (code written although measured inaccurate).
 
     Returns
     -------
@@ -174,6 +176,13 @@ def generated_files(filt: DiscreteResidualFilter, name: str | None = None, langs
         "samples": accuracy.samples,
         "thresholds": {r: float(f"{v:.3g}") for r, v in zip(filt.residuals, accuracy.thresholds)},
         "worst_fraction_of_threshold_at_most": {r: v for r, v in zip(filt.residuals, accuracy.bounds())}}
-    files["manifest.json"] = _manifest(filt, name, files, {"precision": precision, "form": form,
-                                                           "measured_precision": measured})
+    if warning is not None:
+        if not isinstance(warning, str) or "\n" in warning or "*/" in warning:
+            raise CodegenError("warning must be one line of text")
+        for k in list(files):
+            files[k] = (f"/* {warning} */\n" if k.endswith((".c", ".h")) else f"# {warning}\n") + files[k]
+    extra = {"precision": precision, "form": form, "measured_precision": measured}
+    if warning is not None:
+        extra["warning"] = warning
+    files["manifest.json"] = _manifest(filt, name, files, extra)
     return files

@@ -128,7 +128,7 @@ def pole_rule(filt: DiscreteResidualFilter) -> str:
     >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
     >>> m = TransferMatrixModel.from_file("models/three_tank.toml")
     >>> print(pole_rule(realize(design_structured_residuals(m), params=m.nominal)))   # doctest: +NORMALIZE_WHITESPACE
-    filter poles at s = -0.0454 (the plant's slowest stable pole; pass poles= to choose), at Ar = 1.5, c13 = 0.5,
+    filter poles at s = -0.0454 (the plant's slowest stable pole, to 3 digits; pass poles= to choose), at Ar = 1.5, c13 = 0.5,
     c32 = 0.4, c20 = 0.3
     """
     design = filt.design

@@ -5,12 +5,13 @@
  * Ts = 0.5 s (tustin), single precision (IEEE binary32 float): every array, constant and operation is float
  * z = [h1, h2, h3, q1, q2]   (measured outputs, then inputs, in the model's units)
  * r = [r1, r2, r3, r4, r5]
- * filter poles at s = -0.0454 (the plant's slowest stable pole; pass poles= to choose), at Ar = 1.5, c13 = 0.5, c32 = 0.4, c20 = 0.3
+ * filter poles at s = -0.0454 (the plant's slowest stable pole, to 3 digits; pass poles= to choose), at Ar = 1.5, c13 = 0.5, c32 = 0.4, c20 = 0.3
  *
  * Usage:  three_tank_real x[THREE_TANK_NX]; three_tank_reset(x);  every sample: three_tank_step(x, z, p, r);
  * The parameters are baked into the code (THREE_TANK_NP = 0): pass p = NULL.
  * Measured against double precision on 1,000,000 samples of steps, noise and sensor offsets (compensated form, fdi_symbolic.accuracy):
  *   worst |r single - r double| as a fraction of the threshold: r1: <= 2e-05, r2: <= 2e-05, r3: <= 2e-05, r4: <= 2e-05, r5: <= 2e-05
+ *   worst |r double - r long double| as a fraction of the threshold: r1: <= 1e-13, r2: <= 5e-13, r3: <= 2e-13, r4: <= 1e-13, r5: <= 5e-13
  *   (thresholds r1 0.00346, r2 0.00414, r3 0.00785, r4 0.00346, r5 0.00414)
  */
 #ifndef THREE_TANK_H

@@ -2,7 +2,7 @@
 
 x[k+1] = A x[k] + B z[k],  r[k] = C x[k] + D z[k],  Ts = 0.5 s (tustin).
 z = ['h1', 'h2', 'h3', 'q1', 'q2']; r = ['r1', 'r2', 'r3', 'r4', 'r5'].
-filter poles at s = -0.0454 (the plant's slowest stable pole; pass poles= to choose), at Ar = 1.5, c13 = 0.5, c32 = 0.4, c20 = 0.3.
+filter poles at s = -0.0454 (the plant's slowest stable pole, to 3 digits; pass poles= to choose), at Ar = 1.5, c13 = 0.5, c32 = 0.4, c20 = 0.3.
 Parameters baked in (PARAMS).
 Single precision: every value is a numpy float32 and every operation that of the generated C, in its order,
 so the results are those of the C code bit for bit (this module needs numpy).
