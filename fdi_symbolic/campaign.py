@@ -81,12 +81,19 @@ class Scenario:
         Factor on the sensor noise the model declares.
     onset_spread : float
         Seconds: each run moves the onset uniformly within +-onset_spread.
+    declared_box : bool, keyword only
+        In :func:`run_model_campaign`: draw each run's plant inside the model's declared uncertainty box (the
+        parameters with declared bounds only: ``[parameters.X] uncertainty`` or ``min``/``max``; the others stay
+        nominal): the first ``DECLARED_CORNERS`` runs of the scenario at corners of the box (all of them for three
+        parameters or fewer, else corners drawn at random), the others uniformly inside.  Not with ``model_error``.
 
     Examples
     --------
     >>> from fdi_symbolic.injection import SensorOffset
     >>> Scenario("h3", (SensorOffset("h3", 0.01, 600.0),), onset_spread=60.0).truth
     'f_h3'
+    >>> Scenario("off_nominal", declared_box=True).declared_box
+    True
     """
 
     name: str
@@ -94,6 +101,7 @@ class Scenario:
     model_error: float = 0.0
     noise: float = 1.0
     onset_spread: float = 3.0
+    declared_box: bool = field(default=False, kw_only=True)
     #: the fault classes a scenario takes (a plant with faults of its own extends them in its scenario class)
     fault_types: ClassVar[tuple] = GENERIC_FAULTS
 
@@ -112,6 +120,11 @@ class Scenario:
                 raise SimulationError(f"scenario {self.name!r}: {what} = {v!r} must be a finite number >= 0")
         if self.model_error >= 0.5:
             raise SimulationError(f"scenario {self.name!r}: model_error {self.model_error} must be below 0.5")
+        if not isinstance(self.declared_box, bool):
+            raise SimulationError(f"scenario {self.name!r}: declared_box must be True or False, got "
+                                  f"{self.declared_box!r}")
+        if self.declared_box and self.model_error:
+            raise SimulationError(f"scenario {self.name!r}: give model_error or declared_box, not both")
 
     @property
     def truth(self) -> str:
@@ -786,6 +799,8 @@ def _model_run(model: Any, mon: Any, scenario: Scenario, run: int, seed: int, du
     faults = tuple(_shift(f, dt) for f in scenario.faults)
     e = scenario.model_error
     params = {k: v * float(rng.uniform(1 - e, 1 + e)) for k, v in model.nominal.items()} if e > 0 else None
+    if scenario.declared_box:
+        params = declared_plant(model, run, rng)
     Ts = mon.Ts
     t = np.arange(int(round(duration / Ts))) * Ts
     base = {"scenario": scenario.name, "run": run, "seed": seed, "truth": scenario.truth,
@@ -802,6 +817,55 @@ def _model_run(model: Any, mon: Any, scenario: Scenario, run: int, seed: int, du
         return {**base, "error": f"{type(exc).__name__}: {exc}"}
     onset = rec.fault_onset if rec.fault_onset is not None else duration
     return {**base, "fault_free_s": max(0.0, onset - mon.mask), **_result_row(res, scenario.truth, pre, post)}
+
+
+#: runs of a ``declared_box`` scenario at corners of the declared uncertainty box (the rest inside it)
+DECLARED_CORNERS = 8
+
+
+def declared_plant(model: Any, run: int, rng: np.random.Generator) -> dict[str, float]:
+    """The parameters of run *run* of a ``declared_box`` scenario: the declared parameters at a corner of their box
+    for the first ``DECLARED_CORNERS`` runs (every corner in turn for three parameters or fewer, else corners drawn
+    with *rng*), uniformly inside it after; the others nominal.
+
+    Parameters
+    ----------
+    model : TransferMatrixModel
+        A model with declared parameter bounds (``model.parameter_bounds``).
+    run : int
+        The run's index within its scenario.
+    rng : numpy.random.Generator
+        The run's random generator.
+
+    Returns
+    -------
+    dict of str to float
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fdi_symbolic import TransferMatrixModel
+    >>> m = TransferMatrixModel.from_strings([["K/(T*s + 1)"]], params={"K": 2.0, "T": 5.0}, positive=["K", "T"])
+    >>> m.declare_uncertainty(parameters={"K": 0.1})
+    >>> [declared_plant(m, r, np.random.default_rng(0))["K"] for r in (0, 1)], declared_plant(m, 0, None)["T"]
+    ([1.8, 2.2], 5.0)
+    """
+    bounds = dict(model.parameter_bounds)
+    if not bounds:
+        raise SimulationError(f"model {model.name!r} declares no parameter uncertainty: a declared_box scenario needs "
+                              "[parameters.X] uncertainty (or min/max) in the model file, or "
+                              "model.declare_uncertainty(...)")
+    names = sorted(bounds)
+    out = {k: float(v) for k, v in model.nominal.items()}
+    corners = min(DECLARED_CORNERS, 2 ** len(names))
+    if run < corners:
+        bits = run if len(names) <= 3 else int(rng.integers(0, 2 ** min(len(names), 62)))
+        for i, k in enumerate(names):
+            out[k] = float(bounds[k][(bits >> i) & 1])
+    else:
+        for k in names:
+            out[k] = float(rng.uniform(*bounds[k]))
+    return out
 
 
 def _check_size(per: int, n_scenarios: int, duration: float, Ts: float) -> int:
@@ -1023,7 +1087,8 @@ def _refuse_late(scenarios: Sequence[Scenario], duration: float) -> None:
 
 def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 100, seed: int = 0,
                        duration: float | None = None, inputs: Any = None, disturbances: Any = None,
-                       thresholds: Any = None, margin: float = 1.5, progress: bool = True) -> CampaignResult:
+                       thresholds: Any = None, margin: float = 1.5, progress: bool = True,
+                       mask: float | None = None) -> CampaignResult:
     """A Monte-Carlo campaign on an engineer's own model: its default design (the model file's ``[design]``, residuals
     in the units of the faults they read), realized at the model's ``[runtime] Ts``, with its ``[runtime] mask``,
     run on :func:`~fdi_symbolic.plant.simulate_model` records of every scenario.
@@ -1056,6 +1121,9 @@ def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 10
         Factor on the largest fault-free residual when the thresholds are calibrated.
     progress : bool, default True
         A progress bar over the runs.
+    mask : float, optional
+        Seconds from each run's first sample without flags (default: the model file's ``[runtime] mask``; a model
+        without one needs it).
 
     Returns
     -------
@@ -1083,7 +1151,7 @@ def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 10
     scenarios = _check_campaign(scenarios, runs, seed)
     opts = model.design_options()
     filt = realize(design_structured_residuals(model, **opts), params=model.nominal)
-    mask = ResidualMonitor(filt, 1.0).mask          # the model's [runtime] mask, or the error that asks for one
+    mask = ResidualMonitor(filt, 1.0, mask=mask).mask     # given, else the model's [runtime] mask, else refused
     if duration is None:
         raise SimulationError("duration: give the seconds of each run")
     if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not (mask < duration <= 1e7):
@@ -1096,8 +1164,10 @@ def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 10
         cal = simulate_model(model, _signals_over(model.inputs, inputs, t, "inputs"), filt.Ts, (), dict(model.noise),
                              _signals_over(model.disturbances, disturbances, t, "disturbances"),
                              _seed(seed, "calibration", 0))
-        thresholds = calibrate_thresholds(filt, [cal], margin=margin)
-    mon = ResidualMonitor(filt, thresholds)
+        thresholds = calibrate_thresholds(filt, [cal], margin=margin, mask=mask)
+    if any(sc.declared_box for sc in scenarios):
+        declared_plant(model, 0, np.random.default_rng(0))      # refused at once without declared uncertainty
+    mon = ResidualMonitor(filt, thresholds, mask=mask)
     bar = _progress_bar(per * len(scenarios), "campaign runs") if progress else None
     rows = []
     for sc in scenarios:

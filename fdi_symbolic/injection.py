@@ -211,7 +211,7 @@ class _SensorFault(_Fault):
 
 @dataclass(frozen=True, init=False)
 class SensorOffset(_SensorFault):
-    """Additive offset of ``size`` (the output's units) on a sensor from ``t0``.
+    """Additive offset of ``size`` (the output's units) on a sensor's absolute reading from ``t0``.
 
     Parameters
     ----------
@@ -269,7 +269,8 @@ class SensorDrift(_SensorFault):
 
 @dataclass(frozen=True, init=False)
 class SensorGain(_SensorFault):
-    """Sensor gain multiplied by ``factor`` from ``t0``.
+    """Sensor gain multiplied by ``factor`` from ``t0``: the absolute reading is scaled (a level sensor at 90 %
+    reads 90 % of the level, not of its deviation from the operating point).
 
     Parameters
     ----------
@@ -298,7 +299,7 @@ class SensorGain(_SensorFault):
 
 @dataclass(frozen=True, init=False)
 class SensorStuck(_SensorFault):
-    """Sensor output frozen at its value at ``t0``.
+    """Sensor output frozen at its absolute reading at ``t0``.
 
     Parameters
     ----------
@@ -323,7 +324,7 @@ class SensorStuck(_SensorFault):
 
 @dataclass(frozen=True, init=False)
 class SensorDropout(_SensorFault):
-    """Sensor output drops to zero from ``t0``.
+    """Sensor output drops to zero (an absolute reading of 0) from ``t0``.
 
     Parameters
     ----------
@@ -348,7 +349,9 @@ class SensorDropout(_SensorFault):
 
 @dataclass(frozen=True, init=False)
 class ActuatorGain(_Fault):
-    """The applied input is the commanded one times ``factor`` from ``t0`` (gain loss: factor < 1).
+    """The applied input is the commanded one times ``factor`` from ``t0`` (gain loss: factor < 1), on the
+    absolute input: a pump at 70 % delivers 70 % of its absolute flow, also when held at the operating point
+    (:func:`fdi_symbolic.plant.simulate_model` subtracts the operating point after the fault).
 
     Parameters
     ----------
@@ -381,7 +384,7 @@ class ActuatorGain(_Fault):
 
 @dataclass(frozen=True, init=False)
 class ActuatorOffset(_Fault):
-    """An additive offset of ``size`` on the applied input from ``t0``, in the input's units (the servo's own
+    """An additive offset of ``size`` on the applied (absolute) input from ``t0``, in the input's units (the servo's own
     simulator reads it in rpm of steady speed, converted with the rig's gain: its historical unit).
 
     Parameters

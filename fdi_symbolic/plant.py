@@ -7,7 +7,16 @@ sensor faults corrupt the readings, actuator faults the applied inputs (the reco
 is what a monitor sees), process faults enter through their own columns.  Sensor noise is white and Gaussian, per
 output.  The result is a :class:`~fdi_symbolic.records.Record` labelled with the faults active at each sample.
 
-The plant starts at rest (``x = 0``, the model's operating point) unless ``start="steady"``, which starts it at the
+Signals are physical at the edges and deviations inside: the inputs given and the outputs recorded are the absolute
+values the actuators take and the sensors read; the model's operating point (``[runtime] operating_point``: the
+inputs and outputs the linear model is taken about) is subtracted from the inputs before the plant and added to its
+outputs, as :class:`~fdi_symbolic.monitor.ResidualMonitor` subtracts it again, so that a record from
+:func:`simulate_model` looks like one from the plant.  A model without an operating point is taken about zero
+(absolute and deviation signals are the same).  Faults act on the physical signals: an actuator gain scales the
+absolute input (a pump at 70 % delivers 70 % of its absolute flow), a sensor gain the absolute reading, a stuck
+sensor holds its absolute reading, a dropout reads 0.
+
+The plant starts at rest at the operating point (``x = 0``) unless ``start="steady"``, which starts it at the
 steady state of the first input sample (stable plants).
 
 Examples
@@ -277,7 +286,8 @@ def simulate_model(model: TransferMatrixModel, u: Any, Ts: float | None = None, 
     model : TransferMatrixModel
         The model whose plant is simulated (``G``, ``Gd`` and its declared signals).
     u : array (N, nu)
-        Commanded inputs, held between samples (for ``nu = 0``: an ``(N, 0)`` array).
+        Commanded inputs in absolute units (the model's operating point is subtracted inside), held between samples
+        (for ``nu = 0``: an ``(N, 0)`` array).
     Ts : float, optional
         Sample time in seconds (default: the model's ``[runtime] Ts``).
     faults : sequence of :mod:`fdi_symbolic.injection` faults
@@ -302,7 +312,7 @@ def simulate_model(model: TransferMatrixModel, u: Any, Ts: float | None = None, 
     Returns
     -------
     Record
-        The simulated record (outputs, commanded inputs, fault labels and onset).
+        The simulated record (absolute outputs, commanded absolute inputs, fault labels and onset).
 
     Examples
     --------
@@ -352,7 +362,11 @@ def simulate_model(model: TransferMatrixModel, u: Any, Ts: float | None = None, 
             vary = {}
     if not vary:
         A, B, C, D = discrete_plant(model, float(Ts), const or None, columns)
-    applied = U.copy()
+    # physical signals at the edges, deviations inside: the plant is linear about the operating point
+    op = model.operating_point
+    u0 = np.array([op.get(name, 0.0) for name in model.inputs], dtype=float)
+    y0 = np.array([op.get(name, 0.0) for name in model.outputs], dtype=float)
+    applied = U.copy()                  # the absolute inputs the actuators deliver
     for f in faults:
         if isinstance(f, ActuatorGain):
             j = model.inputs.index(f.input)
@@ -361,7 +375,7 @@ def simulate_model(model: TransferMatrixModel, u: Any, Ts: float | None = None, 
             j = model.inputs.index(f.input)
             applied[t >= f.t0, j] += f.size
     P = np.column_stack([np.where(t >= f.t0, f.size, 0.0) for f in process]) if process else np.zeros((N, 0))
-    W = np.column_stack([applied, Dist, P])
+    W = np.column_stack([applied - u0, Dist, P])
     if vary:
         Y, trace = _simulate_lpv(model, const, vary, columns, W, t, float(Ts), start)
     else:
@@ -378,6 +392,7 @@ def simulate_model(model: TransferMatrixModel, u: Any, Ts: float | None = None, 
             Y[k] = C @ x
             x = A @ x + BW[k]
         Y += W @ D.T
+    Y += y0                             # the absolute levels the sensors read
     rng = np.random.default_rng(seed)
     Y += rng.standard_normal(Y.shape) * sig
     for f in faults:

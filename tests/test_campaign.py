@@ -288,3 +288,44 @@ def test_dask_bad_addresses(address, match):
 
     with pytest.raises(SimulationError, match=match):
         _dask_client(address, timeout=1.0)
+
+
+# ---------------------------------------------------------------- issue 24 item 3: plants inside the declared box, mask=
+def test_declared_box_draws_corners_then_interior_of_the_declared_parameters_only():
+    import numpy as np
+
+    from fdi_symbolic.campaign import DECLARED_CORNERS, declared_plant
+    from fdi_symbolic.errors import SimulationError
+
+    m = TransferMatrixModel.from_file("models/three_tank.toml")
+    with pytest.raises(SimulationError, match="declares no parameter uncertainty"):
+        declared_plant(m, 0, np.random.default_rng(0))
+    m.declare_uncertainty(parameters={"c13": 0.05, "c20": (0.28, 0.31)})
+    box = {"c13": (0.475, 0.525), "c20": (0.28, 0.31)}
+    plants = [declared_plant(m, r, np.random.default_rng(r)) for r in range(12)]
+    corners = {(p["c13"], p["c20"]) for p in plants[:4]}
+    assert corners == {(a, b) for a in box["c13"] for b in box["c20"]}      # 2 parameters: all 4 corners first
+    assert DECLARED_CORNERS >= 4
+    for p in plants:
+        assert p["Ar"] == m.nominal["Ar"] and p["c32"] == m.nominal["c32"]     # undeclared: nominal
+        for k, (lo, hi) in box.items():
+            assert lo - 1e-12 <= p[k] <= hi + 1e-12
+    assert all(lo < p[k] < hi for p in plants[4:] for k, (lo, hi) in box.items())
+
+
+def test_model_campaign_inside_the_declared_box_with_its_own_mask():
+    import numpy as np
+
+    from fdi_symbolic.campaign import Scenario as ModelScenario
+    from fdi_symbolic.campaign import run_model_campaign
+
+    m = TransferMatrixModel.from_file("models/three_tank.toml")
+    m.declare_uncertainty(parameters={"c13": 0.05, "c32": 0.05})
+    res = run_model_campaign(m, [ModelScenario("off_nominal", declared_box=True)], runs=6, duration=1500.0,
+                             progress=False, mask=300.0, inputs=lambda t: np.column_stack([0.02 + 0 * t, 0.01 + 0 * t]))
+    assert res.runs["error"].eq("").all()
+    assert len(res.runs) == 6
+    with pytest.raises(SimulationError, match="model_error or declared_box"):
+        ModelScenario("both", model_error=0.1, declared_box=True)
+    with pytest.raises(SimulationError, match="above the 300 s mask"):
+        run_model_campaign(m, [ModelScenario("x")], runs=1, duration=200.0, progress=False, mask=300.0)

@@ -459,9 +459,10 @@ def test_no_wrong_single_fault_servo_nominal_plant(debounce):
 
     def u(seed):
         return (0.0093 + 0.003 * np.sin(2 * np.pi * np.random.default_rng(seed).uniform(0.1, 0.5) * t))[:, None]
-    off = [0.0, 0.0, 0.0]      # the linear plant has no friction to balance
-    th = calibrate_thresholds(f, [simulate_model(m, u(50 + k), seed=50 + k) for k in range(2)], z_offset=off)
-    mon = ResidualMonitor(f, th, debounce=debounce, z_offset=off)
+    # records in absolute PWM: simulate_model subtracts the model's operating point (u0 = 0.00426) before the plant,
+    # the monitor and the calibration subtract it again (issue 24: physical signals at the edges)
+    th = calibrate_thresholds(f, [simulate_model(m, u(50 + k), seed=50 + k) for k in range(2)])
+    mon = ResidualMonitor(f, th, debounce=debounce)
     for signal in ("y1", "y2"):
         for seed in range(4):
             res = mon.run(simulate_model(m, u(seed), faults=[SensorOffset(signal, 2.0, 5.0)], seed=seed))

@@ -554,7 +554,9 @@ def precision_record(model: TransferMatrixModel, filt: DiscreteResidualFilter, n
         k0 = half + i * per
         Y[k0:, i] += f.size
         Y[k0:, i - 1] -= faults[i - 1].size
-    Z = np.hstack([Y, rec.u])
+    # what the filter takes: the absolute record less the operating point (as the monitor subtracts it)
+    z0 = np.array([op.get(name, 0.0) for name in (*model.outputs, *model.inputs)], dtype=float)
+    Z = np.hstack([Y, rec.u]) - z0
     fault_free = np.zeros(n, dtype=bool)
     fault_free[:half] = True
     return Z, fault_free
