@@ -39,45 +39,36 @@ def four_tank(point: str) -> TransferMatrixModel:
     return TransferMatrixModel.from_strings(four_tank_strings(point), outputs=["h1", "h2"], inputs=["v1", "v2"])
 
 
-def four_tank_file(tmp_path, point: str = "minimum_phase") -> str:
-    G = four_tank_strings(point)
-    rows = ",\n     ".join("[" + ", ".join(f'"{e}"' for e in row) + "]" for row in G)
-    text = f"""name = "four_tank"
+def four_tank_text(point: str = "minimum_phase", name: str = "four_tank", level_max: float = 20.0,
+                   tail: str = "[codegen]\nTs = 1.0\nprecision = \"single\"\n") -> str:
+    """A model file of the four tanks: levels and pumps in V with their ranges and the level sensors' noise."""
+    rows = ",\n     ".join("[" + ", ".join(f'"{e}"' for e in row) + "]" for row in four_tank_strings(point))
+    signals = "".join(f"""
+[signals.{y}]
+min = 0.0
+max = {level_max}
+noise = 0.005
+unit = "V"
+""" for y in ("h1", "h2")) + "".join(f"""
+[signals.{u}]
+min = 0.0
+max = 6.0
+unit = "V"
+""" for u in ("v1", "v2"))
+    return f"""name = "{name}"
 laplace = "s"
 inputs = ["v1", "v2"]
 outputs = ["h1", "h2"]
-
-[signals.h1]
-min = 0.0
-max = 20.0
-noise = 0.005
-unit = "V"
-
-[signals.h2]
-min = 0.0
-max = 20.0
-noise = 0.005
-unit = "V"
-
-[signals.v1]
-min = 0.0
-max = 6.0
-unit = "V"
-
-[signals.v2]
-min = 0.0
-max = 6.0
-unit = "V"
-
+{signals}
 [transfer]
 G = [{rows}]
 
-[codegen]
-Ts = 1.0
-precision = "single"
-"""
+{tail}"""
+
+
+def four_tank_file(tmp_path, point: str = "minimum_phase") -> str:
     path = tmp_path / "four_tank.toml"
-    path.write_text(text)
+    path.write_text(four_tank_text(point))
     return str(path)
 
 

@@ -18,51 +18,19 @@ from fdi_symbolic.injection import ActuatorGain, SensorGain, SensorOffset, Senso
 from fdi_symbolic.monitor import ResidualMonitor
 from fdi_symbolic.plant import simulate_model
 from fdi_symbolic.thresholds import calibrate_thresholds
-from tests.test_codegen_accuracy_plants import four_tank_strings
+from tests.test_codegen_accuracy_plants import four_tank_text
 
 Y0 = {"h1": 6.2, "h2": 6.35}
 U0 = {"v1": 3.0, "v2": 3.0}
 
 
 def four_tank_at_operating_point(tmp_path) -> TransferMatrixModel:
-    rows = ",\n     ".join("[" + ", ".join(f'"{e}"' for e in row) + "]" for row in four_tank_strings("minimum_phase"))
-    text = f"""name = "four_tank_op"
-laplace = "s"
-inputs = ["v1", "v2"]
-outputs = ["h1", "h2"]
-
-[signals.h1]
-min = 0.0
-max = 10.0
-noise = 0.005
-unit = "V"
-
-[signals.h2]
-min = 0.0
-max = 10.0
-noise = 0.005
-unit = "V"
-
-[signals.v1]
-min = 0.0
-max = 6.0
-unit = "V"
-
-[signals.v2]
-min = 0.0
-max = 6.0
-unit = "V"
-
-[transfer]
-G = [{rows}]
-
-[runtime]
+    path = tmp_path / "four_tank_op.toml"
+    path.write_text(four_tank_text("minimum_phase", "four_tank_op", 10.0, """[runtime]
 Ts = 1.0
 mask = 600.0
-operating_point = {{ h1 = 6.2, h2 = 6.35, v1 = 3.0, v2 = 3.0 }}
-"""
-    path = tmp_path / "four_tank_op.toml"
-    path.write_text(text)
+operating_point = { h1 = 6.2, h2 = 6.35, v1 = 3.0, v2 = 3.0 }
+"""))
     return TransferMatrixModel.from_file(path)
 
 

@@ -252,7 +252,8 @@ def extended_reference(filt: DiscreteResidualFilter, Z: Any) -> tuple[np.ndarray
     Raises
     ------
     CodegenError
-        No C compiler (the reference needs one), or a record of the wrong shape.
+        A record of the wrong shape or with NaN or inf (without a C compiler the reference runs in numpy's long
+        double, a sample at a time: slower, the same numbers).
 
     Examples
     --------
