@@ -100,6 +100,9 @@ class ServoScenario(_Scenario):
         a step.
     tacho_error : float, optional
         Relative spread of the tacho gain (default: *model_error*).
+    declared_box : bool, keyword only
+        Only False: the servo's campaign spreads its plant by *model_error* (a declared box is for
+        :func:`fdi_symbolic.campaign.run_model_campaign`).
 
     Examples
     --------
@@ -114,6 +117,9 @@ class ServoScenario(_Scenario):
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.declared_box:
+            raise SimulationError(f"scenario {self.name!r}: declared_box is for campaigns on a model file "
+                                  "(run_campaign(model=...)); the servo's campaign spreads its plant by model_error")
         te = self.tacho_error
         if te is not None and (isinstance(te, bool) or not isinstance(te, (int, float)) or not 0 <= te < 0.5):
             raise SimulationError(f"scenario {self.name!r}: tacho_error = {te!r} must be a number in [0, 0.5)")
