@@ -317,9 +317,21 @@ class RationalAlgebra:
 
     # ------------------------------------------------------------------ null space
     def rank(self, cols: Sequence[Sequence]) -> int:
-        """Rank over the rational-function field of a matrix given by columns."""
+        """Rank over the rational-function field of a matrix given by columns: full where the matrix has full rank
+        at a random point of ``s`` and the parameters modulo a prime (a specialized rank can only drop, so that
+        proves it), else exactly."""
         if not cols:
             return 0
+        n, m = len(cols[0]), len(cols)
+        value = self.value_at(7)
+        vals = [[value(c[i]) if c[i] else Fraction(0) for c in cols] for i in range(n)]
+        if all(v is not None for row in vals for v in row):
+            ints = []
+            for row in vals:
+                den = math.lcm(*[v.denominator for v in row]) if row else 1
+                ints.append([int(v * den) for v in row])
+            if _rank_mod_p(ints, _P) == min(n, m):
+                return min(n, m)
         M = DomainMatrix([[self.poly(c[i]) for c in cols] for i in range(len(cols[0]))], (len(cols[0]), len(cols)), self.F)
         return M.rank()
 

@@ -7,8 +7,8 @@ set, and enumerating the blind sets by their ranks, without designing anything, 
 the number of independent residuals is ``ny - rank [Gd, G_B]`` and the least order comes from the minimal basis of
 the residual-generator space ``[[G, Gd, G_B], [I, 0, 0]]`` (as :func:`~fdi_symbolic.design.design_structured_residuals` does).
 
-Ranks are exact ranks over ``QQ(s, parameters)``.  To be fast they are first taken at two random rational points
-(evaluation can only lower a rank): a full rank found there is the exact rank; a lower one is confirmed by the exact
+Ranks are exact ranks over ``QQ(s, parameters)``.  To be fast they are first taken at two random rational points, modulo a prime
+(evaluation and the prime can only lower a rank): a full rank found there is the exact rank; a lower one is confirmed by the exact
 symbolic rank.  The least orders are computed symbolically.
 
 Examples
@@ -22,18 +22,18 @@ Examples
 from __future__ import annotations
 
 import itertools
+import math
 import random
 from dataclasses import dataclass
 from typing import Any
 
 import sympy as sp
 from sympy import QQ
-from sympy.polys.matrices import DomainMatrix
 
 from .errors import DesignError
 from .faults import Fault, make_faults
 from .model import TransferMatrixModel
-from .polyalg import RationalAlgebra
+from .polyalg import _P, RationalAlgebra, _rank_mod_p
 from .signature import FaultSignature
 
 __all__ = ["achievable_structures", "choose_structure", "AchievableRow", "StructureTable", "MAX_STRUCTURE_FAULTS"]
@@ -150,10 +150,16 @@ def _evaluator(alg: RationalAlgebra, model: TransferMatrixModel, seed: int):
 
 
 def _rank(cols: list[list], ny: int) -> int:
+    """The rank of rational point values modulo a prime (at most their rational rank: a rank below full is
+    confirmed exactly by the caller)."""
     if not cols:
         return 0
-    M = DomainMatrix([[c[i] for c in cols] for i in range(ny)], (ny, len(cols)), QQ)
-    return M.rank()
+    rows = []
+    for i in range(ny):
+        row = [c[i] for c in cols]
+        den = math.lcm(*[int(v.denominator) for v in row])
+        rows.append([int(v.numerator) * (den // int(v.denominator)) for v in row])
+    return _rank_mod_p(rows, _P)
 
 
 def achievable_structures(model: TransferMatrixModel, faults: Any = None, extra_faults: Any = None) -> StructureTable:
