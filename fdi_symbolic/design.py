@@ -1093,7 +1093,9 @@ def _resolve_poles(model: TransferMatrixModel, normalize: str | None, poles: Any
     plant), with the rule they follow as a flag."""
     s = model.s
     factors = _pole_factors(poles, s) if poles is not None and poles != "plant" else None
-    default = _default_pole(model)
+    # the paper's normalization reads no default pole (its rows keep the plant's denominators and its weights)
+    default = (DefaultPole(sp.Integer(1), False, "") if normalize == "paper" and poles != "plant"
+               else _default_pole(model))
     if normalize == "paper" or poles == "plant":
         mode = "paper" if normalize == "paper" else "plant"
         rule = PoleRule.PAPER if mode == "paper" else PoleRule.PLANT
