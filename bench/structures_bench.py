@@ -48,7 +48,7 @@ def run() -> list[str]:
     lines = ["## Achievable structures (8 faults incl. 2 process faults, 4 outputs, 2 inputs: 255 patterns)", "",
              "| method | achievable rows | wall [s] | ratio | target |", "|---|---|---|---|---|",
              f"| achievable_structures (ranks, then least orders) | {len(table.rows)} | {ours:.2f} | 1.00 | "
-             f"< 5 s: {'met' if ours < 5 else 'MISSED'} |",
+             f"<= 1 s (issue 22): {'met' if ours <= 1 else 'MISSED'} |",
              f"| baseline: one design call per pattern | {ok} | {base:.2f} | {base / ours:.1f} | |"]
     for line in lines[-2:]:
         print(line, flush=True)
