@@ -865,9 +865,14 @@ def near_cancellations(design: ResidualDesign, params: Mapping[str, float] | Non
     if isinstance(rel, bool) or not isinstance(rel, (int, float)) or not (0 < rel < 1):
         raise RealizationError(f"rel must be a number in (0, 1), got {rel!r}")
     values = _bind(design.model, params, design.model.nominal)
+    return _near_cancellations(design, _exact_rows(design, values), rel)
+
+
+def _near_cancellations(design: ResidualDesign, rows: list, rel: float) -> list[tuple[str, str, complex, complex, float]]:
+    """:func:`near_cancellations` on the exact entries *rows* (``_exact_rows``) already at hand."""
     z = (*design.model.outputs, *design.model.inputs)
     out = []
-    for name, row in zip(design.residuals, _exact_rows(design, values)):
+    for name, row in zip(design.residuals, rows):
         for sig, (num, den) in zip(z, row):
             if den.degree() < 1 or num.degree() < 1:
                 continue
@@ -1023,7 +1028,8 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
     if params is None and model.parameters:
         return _realize_symbolic(design, float(Ts), method, progress)
     values = _bind(model, params, model.nominal)
-    full = continuous_realization(_exact_rows(design, values))
+    rows = _exact_rows(design, values)
+    full = continuous_realization(rows)
     _check_states(full, progress)
     exact = minimal_realization(*full)
     Ac, Bc, Cc, Dc = (_to_float(M) for M in exact)
@@ -1031,7 +1037,7 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
         raise RealizationError("the residual filter is not stable for these parameter values "
                                f"(continuous poles {np.linalg.eigvals(Ac)})")
     _check_sampling(Ac, Ts)
-    close = near_cancellations(design, values)
+    close = _near_cancellations(design, rows, NEAR_CANCELLATION)
     if close:
         r, sig, p, zz, dist = close[0]
         warnings.warn(f"residual {r}: its filter pole s = {_fmt_root(p)} is within {dist:.1e} (relative) of the zero "
