@@ -53,7 +53,7 @@ from .errors import DesignError, StabilityWarning, StructureWarning, TimeScaleWa
 from .faults import Fault, make_faults
 from .model import TransferMatrixModel
 from .parsing import exact_floats, exact_number, is_identifier
-from .polyalg import RationalAlgebra, hurwitz
+from .polyalg import RationalAlgebra
 from .progress import _duration
 from .progress import note as _note
 from .progress import progress as _progress
@@ -611,12 +611,12 @@ class ResidualDesign:
                     problems.append(f"{r} must see {f.name} but does not")
                 if rf and alg.s_degree(rf.numer) > alg.s_degree(rf.denom):
                     problems.append(f"Rf[{r},{f.name}] is improper")
-                if rf and hurwitz(sp.Poly(alg.to_sympy(rf.denom), m.s), m.s) is False:
+                if rf and alg.is_hurwitz(rf.denom) is False:
                     problems.append(f"Rf[{r},{f.name}] has an unstable pole")
             for j, q in enumerate(Q[i]):
                 if alg.s_degree(q.numer) > alg.s_degree(q.denom):
                     problems.append(f"{r} entry {j} is improper")
-                if q and hurwitz(sp.Poly(alg.to_sympy(q.denom), m.s), m.s) is False:
+                if q and alg.is_hurwitz(q.denom) is False:
                     problems.append(f"{r} entry {j} has an unstable pole")
         if problems:
             raise DesignError("design verification failed: " + "; ".join(problems))
@@ -1358,7 +1358,7 @@ def _warn_rows(P: _Problem, rows: list[_Row], undecided: set[str]) -> None:
 def _responses(P: _Problem, rows: list[_Row], mode: str) -> tuple[list, list]:
     """Step 8: each row's responses to the faults (Rf) and the disturbances (Rd); with the paper's normalization a
     fault response that is unstable or improper is refused."""
-    alg, model, ny, s = P.alg, P.model, P.model.ny, P.model.s
+    alg, model, ny = P.alg, P.model, P.model.ny
     Rf, Rd = [], []
     for r in rows:
         qy = r.Q[:ny]
@@ -1366,7 +1366,7 @@ def _responses(P: _Problem, rows: list[_Row], mode: str) -> tuple[list, list]:
         Rd.append([alg.dot(qy, c) for c in P.Gd_cols])
         if mode == "paper":
             for f, rf in zip(P.fault_names, Rf[-1]):
-                if rf and hurwitz(sp.Poly(alg.to_sympy(rf.denom), s), s) is False:
+                if rf and alg.is_hurwitz(rf.denom) is False:
                     raise DesignError(f"residual {r.spec.name}: its response to {f} is unstable with the paper's "
                                       "normalization (the fault column has poles the row does not cancel); use "
                                       "normalize=None (--normalize none), which stabilises [Q, Rf] jointly")
@@ -1519,7 +1519,7 @@ def _stable_internal_form(alg: RationalAlgebra, model: TransferMatrixModel, q: l
         if not rf or alg.s_degree(rf.denom) <= 0:
             continue
         for fac, mult in rf.denom.factor_list()[1]:
-            if alg.s_degree(fac) >= 1 and hurwitz(sp.Poly(alg.to_sympy(fac), alg.s), alg.s) is False:
+            if alg.s_degree(fac) >= 1 and alg.is_hurwitz(fac) is False:
                 unstable = unstable * fac ** mult
     if unstable != alg.ring.one:
         q = [x * unstable for x in q]       # a common factor on purpose: its zeros cancel the poles of Rf
@@ -1545,7 +1545,7 @@ def _constraining_faults(P: _Problem) -> list[tuple[Fault, sp.Poly, list, sp.Pol
         den = P.col_dens[f.name]
         unstable = alg.ring.one
         for fac, mult in den.factor_list()[1]:
-            if alg.s_degree(fac) >= 1 and hurwitz(sp.Poly(alg.to_sympy(fac), s), s) is False:
+            if alg.s_degree(fac) >= 1 and alg.is_hurwitz(fac) is False:
                 unstable = unstable * fac ** mult
         D = sp.Poly(alg.to_sympy(den), s, domain=K)
         n = [sp.Poly(sp.cancel(alg.to_sympy(x) * D.as_expr()), s, domain=K) for x in col]
@@ -1787,7 +1787,7 @@ def _check_stable(alg: RationalAlgebra, dens: list, rname: str) -> set[str]:
     for d in dens:
         if alg.s_degree(d) <= 0:
             continue
-        verdict = hurwitz(sp.Poly(alg.to_sympy(d), alg.s), alg.s)
+        verdict = alg.is_hurwitz(d)
         if verdict is False:
             raise DesignError(
                 f"residual {rname}: the plant denominator {alg.to_sympy(d)} is not stable, so the plant's "

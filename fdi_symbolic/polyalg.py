@@ -32,8 +32,9 @@ from functools import reduce
 from typing import Any
 
 import sympy as sp
-from sympy import ZZ
+from sympy import QQ, ZZ
 from sympy.polys.matrices import DomainMatrix
+from sympy.polys.matrices.sdm import sdm_irref
 
 from .errors import DesignError
 
@@ -176,8 +177,33 @@ class RationalAlgebra:
             return a
         if a == self.ring.one:
             return b
-        g = a.gcd(b)
+        g = self.gcd(a, b)
         return a * b if g == self.ring.one else a * b.exquo(g)
+
+    def gcd(self, a, b):
+        """``a.gcd(b)``, remembered per pair: the design and the structures enumeration take the gcds of the same
+        denominators and entries many times.
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> s = sp.Symbol("s")
+        >>> alg = RationalAlgebra(s)
+        >>> p, q = alg.to_field(s**2 - 1).numer, alg.to_field(s**2 + 2*s + 1).numer
+        >>> alg.to_sympy(alg.gcd(p, q))
+        s + 1
+        """
+        cache = self.__dict__.setdefault("_gcd_cache", {})
+        key = (a, b)
+        g = cache.get(key)
+        if g is None:
+            if len(cache) > 100_000:
+                cache.clear()
+            g = _constant_gcd(self.ring, a, b)
+            if g is None:
+                g = a.gcd(b)
+            cache[key] = g
+        return g
 
     def lcm_all(self, items):
         """The lcm of ring elements (one for none).
@@ -265,7 +291,7 @@ class RationalAlgebra:
             q, r = (e.numer * den).div(e.denom)
             assert not r
             out.append(q)
-        g = reduce(lambda a, b: a.gcd(b), out, self.ring.zero)
+        g = reduce(self.gcd, out, self.ring.zero)
         if g and g != self.ring.one:
             out = [x.exquo(g) for x in out]
         return out
@@ -297,7 +323,7 @@ class RationalAlgebra:
         for x in nz[1:] if not g.is_ground else ():
             if g == one or g == -one:
                 break
-            g = g.gcd(x)
+            g = self.gcd(g, x)
         if g == -one:
             row = [-x for x in row]
         elif g != one:
@@ -699,7 +725,7 @@ class RationalAlgebra:
             M = []
             for col in blind:
                 m = [Lr[r] * col[r] for r in range(ny)]
-                g = reduce(lambda a, b: a.gcd(b), m, ring.zero)
+                g = reduce(self.gcd, m, ring.zero)
                 if g:
                     M.append([x.exquo(g) for x in m])
             for _dc, c in self.left_minimal_basis(M, ny):
@@ -811,7 +837,10 @@ class RationalAlgebra:
     # ------------------------------------------------------------------ stability
     def is_hurwitz(self, p) -> bool | None:
         """Whether a ring element (polynomial in s) has all roots in Re s < 0."""
-        return hurwitz(sp.Poly(self.to_sympy(p), self.s) if p else sp.Poly(0, self.s), self.s)
+        cache = self.__dict__.setdefault("_hurwitz_cache", {})
+        if p not in cache:                           # the plant's denominators recur in every residual
+            cache[p] = hurwitz(sp.Poly(self.to_sympy(p), self.s) if p else sp.Poly(0, self.s), self.s)
+        return cache[p]
 
 
 def _primitive_int(row: list) -> list:
@@ -823,6 +852,95 @@ def _primitive_int(row: list) -> list:
             if g == 1:
                 return row
     return [ZZ(int(x) // g) if x else x for x in row] if g > 1 else row
+
+
+def _univariate_at(p, v: int, values: Sequence[int]) -> dict[int, int]:
+    """*p* (a multivariate ring element) as ``{exponent of generator v: integer}`` with every other generator at
+    its integer value (*values* indexed by generator)."""
+    out: dict[int, int] = {}
+    for m, c in p.terms():
+        x = int(c)
+        for i, e in enumerate(m):
+            if e and i != v:
+                x *= values[i] ** e
+        out[m[v]] = out.get(m[v], 0) + x
+    return {k: x for k, x in out.items() if x}
+
+
+def _constant_gcd(ring, a, b):
+    """``a.gcd(b)`` where it is proven an integer (the gcd of the contents), else None (then sympy's gcd decides).
+
+    For multivariate ``a, b``: a common factor ``g`` of positive degree in a generator ``v`` stays a common factor of
+    positive degree in ``v`` after every other generator is set to integers where ``a``'s leading coefficient in
+    ``v`` does not vanish (``g``'s divides it).  So if those univariate gcds are constant for every generator in
+    which both have positive degree, ``g`` has degree 0 in all of them.  Most gcds of a design are of coprime
+    polynomials, for which sympy's heuristic multivariate gcd takes about a millisecond each."""
+    n = ring.ngens
+    if n < 2 or not a or not b or a.is_ground or b.is_ground:
+        return None
+    R1 = _univariate_ring()
+    rng = _random.Random(len(a) * 1_000_003 + len(b))
+    for v in range(n):
+        da, db = a.degree(v), b.degree(v)
+        if da <= 0 or db <= 0:
+            continue
+        values = [rng.randint(2, 1_000_003) for _ in range(n)]
+        ua, ub = _univariate_at(a, v, values), _univariate_at(b, v, values)
+        if max(ua, default=-1) != da or max(ub, default=-1) != db:
+            return None                              # a leading coefficient vanished there: let sympy decide
+        if R1.from_dict({(k,): x for k, x in ua.items()}).gcd(R1.from_dict({(k,): x for k, x in ub.items()})).degree() > 0:
+            return None
+    c = 0
+    for p in (a, b):
+        for x in p.itercoeffs():
+            c = math.gcd(c, int(x))
+    return ring.ground_new(c)
+
+
+_R1: list = []
+
+
+def _univariate_ring():
+    """``ZZ[x]``, built once."""
+    if not _R1:
+        from sympy.polys.rings import ring as _ring
+        _R1.append(_ring("x", ZZ)[0])
+    return _R1[0]
+
+
+def _nullspace(rows: list[list], ncols: int, P) -> list[list]:
+    """A basis of the right null space of a matrix over *P* (rows of *ncols* entries): for an integer matrix the
+    reduced echelon form over QQ on sparse rows (sympy's ``sdm_irref``, without ``DomainMatrix``'s conversions),
+    each vector cleared of its denominators; the vectors are positive multiples of ``DomainMatrix.nullspace``'s,
+    one per free column in increasing order."""
+    if P != ZZ:
+        return DomainMatrix(rows, (len(rows), ncols), P).nullspace().to_list()
+    A = {}
+    for i, r in enumerate(rows):
+        d = {j: QQ(int(x)) for j, x in enumerate(r) if x}
+        if d:
+            A[i] = d
+    if not A:
+        return [[ZZ(1) if a == b else ZZ(0) for a in range(ncols)] for b in range(ncols)]
+    rref, _, _ = sdm_irref(A)
+    prow = {min(r): r for r in rref.values()}        # each row's pivot: its first column (a 1 there)
+    out = []
+    for j in range(ncols):
+        if j in prow:
+            continue
+        v = {j: QQ(1)}
+        for piv, row in prow.items():
+            x = row.get(j)
+            if x:
+                v[piv] = -x
+        den = 1
+        for x in v.values():
+            den = math.lcm(den, int(x.denominator))
+        vec = [ZZ(0)] * ncols
+        for c, x in v.items():
+            vec[c] = ZZ(int(x.numerator) * (den // int(x.denominator)))
+        out.append(vec)
+    return out
 
 
 def _rank_mod_p(rows: list[list], p: int) -> int:
@@ -906,7 +1024,7 @@ class _SylvesterSystem:
                 if any(row):
                     rows.append(row)
         if rows:
-            null = DomainMatrix(rows, (len(rows), nunk), P).nullspace().to_list()
+            null = _nullspace(rows, nunk, P)
         else:
             null = [[P.one if a == b else zero for a in range(nunk)] for b in range(nunk)]
         self.nulls[d] = null
@@ -1216,7 +1334,7 @@ class _GeneratorSystem:
         P = self.P
         unknowns, eqs = self._equations(d)
         if eqs:
-            null = DomainMatrix(eqs, (len(eqs), len(unknowns)), P).nullspace().to_list()
+            null = _nullspace(eqs, len(unknowns), P)
         else:
             null = [[P.one if a == b else P.zero for a in range(len(unknowns))] for b in range(len(unknowns))]
         self.nulls[d] = (unknowns, null)
