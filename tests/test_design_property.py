@@ -202,3 +202,78 @@ def test_modular_rank_bounds_the_dimensions_from_above():
             M[-1] = [a + b for a, b in zip(M[0], M[1])]
         assert _rank_mod_p(M, _P) == sp.Matrix(M).rank()
     assert sp.Matrix([[_P, 0], [0, 1]]).rank() == 2 and _rank_mod_p([[_P, 0], [0, 1]], _P) == 1
+
+
+def test_integer_null_space_is_domainmatrix_s_up_to_positive_scaling():
+    """The sparse integer null space (``polyalg._nullspace``) gives, per free column, a positive multiple of
+    ``DomainMatrix.nullspace``'s vector (the same reduced echelon form; the rows are made primitive later), on
+    random integer matrices with repeated rows, zero rows and large entries."""
+    import random
+
+    from sympy import QQ, ZZ
+    from sympy.polys.matrices import DomainMatrix
+
+    from fdi_symbolic.polyalg import _nullspace
+
+    rng = random.Random(7)
+    for _ in range(400):
+        n, m = rng.randint(1, 6), rng.randint(1, 8)
+        rows = [[ZZ(rng.choice([0, 0, 1, -1, 2, -5, rng.randint(-10**6, 10**6)])) for _ in range(m)] for _ in range(n)]
+        if rng.random() < 0.3:
+            rows.append(list(rows[0]))
+        if rng.random() < 0.1:
+            rows.append([ZZ(0)] * m)
+        ref = DomainMatrix(rows, (len(rows), m), ZZ).nullspace().to_list()
+        ours = _nullspace(rows, m, ZZ)
+        assert len(ours) == len(ref)
+        for x, y in zip(ref, ours):
+            k = next(i for i, v in enumerate(x) if v)
+            ratio = QQ(int(y[k]), int(x[k]))
+            assert ratio > 0 and all(QQ(int(b)) == ratio * QQ(int(a)) for a, b in zip(x, y))
+    assert _nullspace([[ZZ(0), ZZ(0)]], 2, ZZ) == [[1, 0], [0, 1]]
+
+
+def test_constant_gcd_is_sympys_where_it_answers():
+    """``polyalg._constant_gcd`` proves a multivariate gcd constant from univariate specializations (sound: a common
+    factor of positive degree survives a specialization that keeps the leading coefficient), and then equals
+    sympy's ``gcd`` (the integer gcd of the contents); it declines (None) whenever a factor is shared."""
+    import random
+
+    from sympy import ZZ
+    from sympy.polys.rings import ring
+
+    from fdi_symbolic.polyalg import _constant_gcd
+
+    R, s, K, T, c = ring("s,K,T,c", ZZ)
+    rng = random.Random(11)
+    gens = [s, K, T, c]
+
+    def poly():
+        p = R(0)
+        for _ in range(rng.randint(1, 4)):
+            mono = R(rng.choice([1, -1, 2, -3, 5]))
+            for g in gens:
+                mono *= g ** rng.choice([0, 0, 1, 2])
+            p += mono
+        return p
+
+    answered = declined = 0
+    for _ in range(3000):
+        a, b = poly(), poly()
+        shared = rng.random() < 0.4
+        if shared:
+            f = poly()
+            a, b = a * f, b * f
+        if rng.random() < 0.3:
+            a, b = a * rng.choice([2, -4, 6]), b * rng.choice([3, -6, 4])
+        if not a or not b:
+            continue
+        g = _constant_gcd(R, a, b)
+        if g is None:
+            declined += 1
+            continue
+        answered += 1
+        assert g == a.gcd(b) and g.is_ground
+    assert answered > 500 and declined > 500
+    assert _constant_gcd(R, K * T * s + K, K * c * s + K) is None           # K is a common factor
+    assert _constant_gcd(R, T * s + 1, c * s + 1) == R(1)
