@@ -172,8 +172,10 @@ def _result_row(res: Any, truth: str, pre: float, post: float) -> dict:
 
 
 def _peaks(res: Any, mask: float) -> tuple[float, float]:
-    """Largest |r_i| / theta_i before the onset (after the mask) and after it: for the threshold sweep."""
-    R = np.abs(np.nan_to_num(res.residuals)) / res.thresholds
+    """Largest |r_i| / theta_i before the onset (after the mask) and after it: for the threshold sweep (theta_i(t)
+    of a robust evaluation with a model-error bound)."""
+    upper = res.extra.get("upper_thresholds")
+    R = np.abs(np.nan_to_num(res.residuals)) / (res.thresholds if upper is None else upper)
     onset = res.record.fault_onset if res.record is not None else None
     t = res.t
     pre = (t - t[0] >= mask) & (t < (onset if onset is not None else np.inf))     # the mask from the first sample
@@ -274,7 +276,7 @@ class CampaignResult:
     first named the isolated fault), ``wrong_isolation_rate`` (runs whose isolation is a single fault other than the
     true one), ``wrong_decision_run_rate`` (runs in which any sample after the onset named a single wrong fault),
     ``mean_candidates`` (size of the verdict's candidate set, detected runs), ``sensors`` and ``cost`` (per scheme,
-    as the campaign states them; 0 where it states none), ``errors``.
+    only where the campaign states them, per scheme), ``errors``.
 
     Parameters
     ----------
@@ -303,6 +305,7 @@ class CampaignResult:
         cols = ["scheme", "evaluation", "scenario", "runs", "false_alarm_rate", "false_alarm_run_rate", "missed_detection_rate",
                 "mean_detection_time", "p95_detection_time", "isolation_rate", "mean_isolation_time",
                 "wrong_isolation_rate", "wrong_decision_run_rate", "mean_candidates", "sensors", "cost", "errors"]
+        cols = [c for c in cols if c in self.summary]     # sensors and cost only where the campaign states them
         df = self.summary[cols]
         lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
         for _, r in df.iterrows():
@@ -413,12 +416,14 @@ class CampaignResult:
         from matplotlib.ticker import FuncFormatter, SymmetricalLogLocator
 
         fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+        styles = {f: ("o-", "s--", "^:", "D-.", "v-", "P--")[k % 6] for k, f in enumerate(sorted(set(sized["truth"])))}
         for ax, col, what in ((axes[0], "detection_time", "detection"), (axes[1], "isolation_time", "isolation")):
             for key, g in sized.groupby(keys):
                 s, name = (key[0], f"{key[0]}: {key[1]}") if per_fault else (key, key)
                 agg = g.groupby("size")[col].mean().dropna()
-                if len(agg):
-                    ax.plot(agg.index, agg.values * lab.time_scale, "o-", label=name, color=colors[s])
+                if len(agg):       # a colour per scheme, a line style per fault
+                    ax.plot(agg.index, agg.values * lab.time_scale, styles[key[1]] if per_fault else "o-",
+                            label=name, color=colors[s])
             ax.set_yscale("symlog", linthresh=1.0)        # log above 1 time unit; a detection at the onset is 0
             ax.yaxis.set_major_locator(SymmetricalLogLocator(base=10, linthresh=1.0, subs=[1.0, 2.0, 5.0]))
             ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))   # readable within one decade too
@@ -466,11 +471,12 @@ WIN_MAX_FALSE_ALARMS = 1.0
 
 
 def _label(df):
-    """Scheme names for the legends, with the evaluation when it is not the scheme's own ("fixed")."""
+    """Scheme names for the legends, with the evaluation when it is not the scheme's own ("fixed"; a model
+    campaign's one scheme always names its evaluation)."""
     ev = df["evaluation"] if "evaluation" in df else None
     if ev is None:
         return df["scheme"]
-    return df["scheme"].where(ev == "fixed", df["scheme"] + " (" + ev.astype(str) + ")")
+    return df["scheme"].where((ev == "fixed") & (df["scheme"] != MODEL_SCHEME), df["scheme"] + " (" + ev.astype(str) + ")")
 
 
 def _summarize(rows: list[dict], duration: float, sensors: Mapping[str, int] | None = None,
@@ -507,7 +513,8 @@ def _summarize(rows: list[dict], duration: float, sensors: Mapping[str, int] | N
             "missed_detection_rate": missed,
             "mean_detection_time": float(det.mean()) if faulty and len(det) else float("nan"),
             "p95_detection_time": float(np.percentile(det, 95)) if faulty and len(det) else float("nan"),
-            "isolation_rate": iso, "sensors": sensors.get(scheme, 0), "cost": cost.get(scheme, 0.0),
+            "isolation_rate": iso,
+            **({"sensors": sensors.get(scheme, 0)} if sensors else {}), **({"cost": cost.get(scheme, 0.0)} if cost else {}),
             "wrong_isolation_rate": float(np.mean([_single_fault(str(d)) and d != truth for d in ok["isolated"]]))
             if faulty and len(ok) else float("nan"),
             "wrong_decision_run_rate": float(ok["wrong_decision"].astype(bool).mean()) if faulty and len(ok) else float("nan"),
@@ -789,10 +796,11 @@ def _signals_over(names: Sequence[str], given: Any, t: np.ndarray, what: str) ->
                               "function of the time vector)") from None
 
 
-def _model_run(model: Any, mon: Any, scenario: Scenario, run: int, seed: int, duration: float, inputs: Any,
-               disturbances: Any) -> dict:
-    """One run of one scenario on the model's own plant (simulate_model), through its monitor."""
+def _model_run(model: Any, monitors: Mapping[str, Any], scenario: Scenario, run: int, seed: int, duration: float,
+               inputs: Any, disturbances: Any) -> list[dict]:
+    """One run of one scenario on the model's own plant (simulate_model), seen by the monitor of every evaluation."""
     from .plant import simulate_model
+    from .robust import input_profile
 
     rng = np.random.default_rng(seed)
     dt = rng.uniform(-scenario.onset_spread, scenario.onset_spread) if scenario.faults else 0.0
@@ -801,22 +809,31 @@ def _model_run(model: Any, mon: Any, scenario: Scenario, run: int, seed: int, du
     params = {k: v * float(rng.uniform(1 - e, 1 + e)) for k, v in model.nominal.items()} if e > 0 else None
     if scenario.declared_box:
         params = declared_plant(model, run, rng)
-    Ts = mon.Ts
+    first = next(iter(monitors.values()))
+    Ts, mask = first.Ts, first.mask
     t = np.arange(int(round(duration / Ts))) * Ts
     base = {"scenario": scenario.name, "run": run, "seed": seed, "truth": scenario.truth,
             "onset": (faults[0].t0 if faults else None), "size": scenario.size, "scheme": MODEL_SCHEME,
             "evaluation": "fixed", "error": ""}
     try:
         noise = {k: v * scenario.noise for k, v in model.noise.items()}
-        rec = simulate_model(model, _signals_over(model.inputs, inputs, t, "inputs"), Ts, faults, noise,
+        rec = simulate_model(model, input_profile(model, inputs, t), Ts, faults, noise,
                              _signals_over(model.disturbances, disturbances, t, "disturbances"), seed, params)
-        res = mon.run(rec)
-        _check_samples(res)
-        pre, post = _peaks(res, mon.mask)
     except Exception as exc:  # a failing scenario is reported, not dropped
-        return {**base, "error": f"{type(exc).__name__}: {exc}"}
+        return [{**base, "evaluation": ev, "error": f"{type(exc).__name__}: {exc}"} for ev in monitors]
     onset = rec.fault_onset if rec.fault_onset is not None else duration
-    return {**base, "fault_free_s": max(0.0, onset - mon.mask), **_result_row(res, scenario.truth, pre, post)}
+    out = []
+    for ev, mon in monitors.items():
+        row = {**base, "evaluation": ev}
+        try:
+            res = mon.run(rec)
+            _check_samples(res)
+            pre, post = _peaks(res, mask)
+        except Exception as exc:  # a failing scenario is reported, not dropped
+            out.append({**row, "error": f"{type(exc).__name__}: {exc}"})
+            continue
+        out.append({**row, "fault_free_s": max(0.0, onset - mask), **_result_row(res, scenario.truth, pre, post)})
+    return out
 
 
 #: runs of a ``declared_box`` scenario at corners of the declared uncertainty box (the rest inside it)
@@ -1088,16 +1105,20 @@ def _refuse_late(scenarios: Sequence[Scenario], duration: float) -> None:
 def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 100, seed: int = 0,
                        duration: float | None = None, inputs: Any = None, disturbances: Any = None,
                        thresholds: Any = None, margin: float = 1.5, progress: bool = True,
-                       mask: float | None = None) -> CampaignResult:
+                       mask: float | None = None, evaluations: Sequence[str] | None = None,
+                       input_range: Any = None) -> CampaignResult:
     """A Monte-Carlo campaign on an engineer's own model: its default design (the model file's ``[design]``, residuals
     in the units of the faults they read), realized at the model's ``[runtime] Ts``, with its ``[runtime] mask``,
-    run on :func:`~fdi_symbolic.plant.simulate_model` records of every scenario.
+    run on :func:`~fdi_symbolic.plant.simulate_model` records of every scenario, each record seen by the monitor of
+    every evaluation (:mod:`fdi_symbolic.robust`: ``fixed``, ``fixed-robust``, ``adaptive``).
 
-    Each run draws the fault onsets within ``+-onset_spread``, every parameter with a nominal value within
-    ``+-model_error`` of it (a plant that differs from the design model), and sensor noise of ``noise`` times the
-    model's declared ``[signals] noise``.  Thresholds are *thresholds*, or ``margin`` times the largest fault-free
-    residual of a nominal run (seed 0 of the campaign's seed stream, as in the paper's experiment 1).  The runs are
-    simulated in this process (a linear plant simulates a 20-minute run in milliseconds).
+    Each run draws the fault onsets within ``+-onset_spread``, the plant (``model_error``: every parameter with a
+    nominal value within ``+-model_error`` of it; ``declared_box``: the declared parameters inside their declared
+    box), and sensor noise of ``noise`` times the model's declared ``[signals] noise``.  The ``fixed`` thresholds are
+    *thresholds*, or ``margin`` times the largest fault-free residual of a nominal run (seed 0 of the campaign's seed
+    stream, as in the paper's experiment 1).  The runs are simulated in this process (a linear plant simulates a
+    20-minute run in milliseconds).  Signals are absolute: the model's ``[runtime] operating_point`` is added by the
+    simulator and subtracted by the monitors.
 
     Parameters
     ----------
@@ -1109,14 +1130,15 @@ def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 10
         Runs in all, split evenly over the scenarios (rounded up per scenario).
     seed : int, default 0
         Base of every run's seed (>= 0): the same seed gives the same campaign.
-    duration : float
-        Seconds of each run, above the mask; required (``None`` is refused).
+    duration : float, optional
+        Seconds of each run, above the mask (default: the model file's ``[campaign] duration``, else 20 masks).
     inputs : array_like or callable, optional
-        The model's inputs, an ``(N, nu)`` array or a function of the time vector (``None``: zeros).
+        The model's absolute inputs, an ``(N, nu)`` array or a function of the time vector (``None``: held at the
+        operating point, 0 for inputs without one).
     disturbances : array_like or callable, optional
         The model's disturbances, as *inputs* (``None``: zeros).
     thresholds : sequence of float, optional
-        One threshold per residual (``None``: calibrated on a nominal fault-free run).
+        The ``fixed`` thresholds, one per residual (``None``: calibrated on a nominal fault-free run).
     margin : float, default 1.5
         Factor on the largest fault-free residual when the thresholds are calibrated.
     progress : bool, default True
@@ -1124,6 +1146,11 @@ def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 10
     mask : float, optional
         Seconds from each run's first sample without flags (default: the model file's ``[runtime] mask``; a model
         without one needs it).
+    evaluations : sequence of str, optional
+        Subset of ``("fixed", "fixed-robust", "adaptive")`` (default: all three where the model declares its
+        uncertainty and sensor noise, else ``fixed``); one row of the summary each (column ``evaluation``).
+    input_range : mapping input -> (min, max), optional
+        The absolute inputs the ``fixed-robust`` thresholds hold over (default: the range of *inputs*).
 
     Returns
     -------
@@ -1135,44 +1162,42 @@ def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 10
     >>> from fdi_symbolic.injection import SensorOffset
     >>> m = TransferMatrixModel.from_file("models/three_tank.toml")
     >>> res = run_model_campaign(m, [Scenario("h3_1cm", (SensorOffset("h3", 0.01, 600.0),), onset_spread=60.0)],
-    ...                          runs=2, duration=1200.0, progress=False)
+    ...                          runs=2, duration=1200.0, progress=False, evaluations=["fixed"])
     >>> res.summary[["scenario", "missed_detection_rate", "isolation_rate"]].values.tolist()
     [['h3_1cm', 0.0, 1.0]]
     """
-    from .design import design_structured_residuals
     from .model import TransferMatrixModel
-    from .monitor import ResidualMonitor
-    from .plant import simulate_model
-    from .realize import realize
-    from .thresholds import calibrate_thresholds
+    from .robust import _check_evaluations, model_monitors
 
     if not isinstance(model, TransferMatrixModel):
         raise SimulationError(f"model must be a TransferMatrixModel, got {type(model).__name__}")
     scenarios = _check_campaign(scenarios, runs, seed)
-    opts = model.design_options()
-    filt = realize(design_structured_residuals(model, **opts), params=model.nominal)
-    mask = ResidualMonitor(filt, 1.0, mask=mask).mask     # given, else the model's [runtime] mask, else refused
+    if evaluations is not None:
+        evaluations = _check_evaluations(evaluations)
+    if any(sc.declared_box for sc in scenarios):
+        declared_plant(model, 0, np.random.default_rng(0))      # refused at once without declared uncertainty
+    mask = _model_mask(model, mask)
     if duration is None:
-        raise SimulationError("duration: give the seconds of each run")
+        duration = model.options.campaign.duration or 20.0 * mask
     if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not (mask < duration <= 1e7):
         raise SimulationError(f"duration must be a number of seconds above the {mask:g} s mask, got {duration!r}")
     _refuse_late(scenarios, duration)
     per = max(1, math.ceil(runs / len(scenarios)))
-    _check_size(per, len(scenarios), float(duration), float(filt.Ts))
-    if thresholds is None:
-        t = np.arange(int(round(duration / filt.Ts))) * filt.Ts
-        cal = simulate_model(model, _signals_over(model.inputs, inputs, t, "inputs"), filt.Ts, (), dict(model.noise),
-                             _signals_over(model.disturbances, disturbances, t, "disturbances"),
-                             _seed(seed, "calibration", 0))
-        thresholds = calibrate_thresholds(filt, [cal], margin=margin, mask=mask)
-    if any(sc.declared_box for sc in scenarios):
-        declared_plant(model, 0, np.random.default_rng(0))      # refused at once without declared uncertainty
-    mon = ResidualMonitor(filt, thresholds, mask=mask)
+    Ts = model.sample_time
+    if Ts is None:
+        raise SimulationError(f"model {model.name!r} has no sample time: add [runtime] Ts to the model file")
+    _check_size(per, len(scenarios), float(duration), float(Ts))
+    mons = model_monitors(model, inputs, float(duration), margin, mask=mask, seed=_seed(seed, "calibration", 0),
+                          evaluations=evaluations, fixed=thresholds, disturbances=disturbances,
+                          input_range=input_range)
+    evs = mons.evaluations if evaluations is None else evaluations
+    monitors = {ev: mons.monitor(ev) for ev in evs}
     bar = _progress_bar(per * len(scenarios), "campaign runs") if progress else None
     rows = []
     for sc in scenarios:
         for r in range(per):
-            rows.append(_model_run(model, mon, sc, r, _seed(seed, sc.name, r), float(duration), inputs, disturbances))
+            rows.extend(_model_run(model, monitors, sc, r, _seed(seed, sc.name, r), float(duration), inputs,
+                                   disturbances))
             if bar:
                 bar.update(1)
     if bar:
@@ -1181,8 +1206,220 @@ def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 10
     return CampaignResult(df, summary, {"runs_per_scenario": per, "runs_requested": runs,
                                         "runs_total": per * len(scenarios), "seed": seed, "duration": duration,
                                         "schemes": [MODEL_SCHEME], "scenarios": [s.name for s in scenarios],
-                                        "model": model.name, "thresholds": np.asarray(thresholds).tolist()},
-                          CampaignLabels(size_label=_size_label(model.units, scenarios)))
+                                        "model": model.name, "evaluations": list(evs),
+                                        "thresholds": {ev: mons.thresholds(ev).tolist() for ev in evs},
+                                        "mask": mask},
+                          model_labels(model, scenarios, mask))
+
+
+#: multiples of each sensor's smallest detectable offset in the default scenarios of a model campaign
+DEFAULT_OFFSET_MULTIPLES = (2.0, 4.0, 8.0)
+#: the actuator gain of the default scenarios (a pump or motor at 70 % of its absolute output)
+DEFAULT_ACTUATOR_GAIN = 0.7
+#: the default input profile steps each input by this fraction of its declared range about its mid-range (or of
+#: its operating point, 0.1 = +-10 %), every DEFAULT_STEP_MASKS masks
+DEFAULT_STEP_FRACTION = 0.1
+DEFAULT_STEP_MASKS = 4.0
+
+
+def default_input_profile(model: Any, mask: float | None = None) -> Callable[[np.ndarray], np.ndarray]:
+    """The input profile of a model campaign without one: each input a square wave of +-``DEFAULT_STEP_FRACTION``
+    (``[campaign] step``) about its centre (the operating point, else the middle of its declared ``[signals]``
+    range; the amplitude a fraction of that range, else of the operating point, else 1), one period every
+    ``2 * DEFAULT_STEP_MASKS`` masks (``[campaign] period`` seconds), input ``j`` delayed by ``j / nu`` of a
+    half-period so that steps of different inputs do not coincide.  Absolute units, a function of the time vector.
+
+    Parameters
+    ----------
+    model : TransferMatrixModel
+        The model (its inputs' operating point and declared ranges, its ``[campaign]`` table).
+    mask : float, optional
+        Seconds without flags (default: the model's ``[runtime] mask``).
+
+    Returns
+    -------
+    callable
+        ``U = profile(t)``: the ``(len(t), nu)`` absolute inputs at the times *t*.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fdi_symbolic import TransferMatrixModel
+    >>> m = TransferMatrixModel.from_file("models/three_tank.toml")       # q1, q2 in [0, 0.1] m^3/s
+    >>> U = default_input_profile(m)(np.array([0.0, 300.0, 500.0]))    # [campaign] period = 960 s
+    >>> [[round(float(x), 3) for x in row] for row in U]
+    [[0.06, 0.06], [0.06, 0.04], [0.04, 0.04]]
+    """
+    from .modelfile import DEFAULT_SIGNAL_LIMIT
+
+    mask = _model_mask(model, mask)
+    opts = model.options.campaign
+    half = 0.5 * opts.period if opts.period is not None else DEFAULT_STEP_MASKS * max(mask, 10 * (model.sample_time or 0.0))
+    frac = DEFAULT_STEP_FRACTION if opts.step is None else opts.step
+    centre, amp = [], []
+    for k in model.inputs:
+        lo, hi = model.signal_ranges.get(k, (-DEFAULT_SIGNAL_LIMIT, DEFAULT_SIGNAL_LIMIT))
+        declared = (lo, hi) != (-DEFAULT_SIGNAL_LIMIT, DEFAULT_SIGNAL_LIMIT)
+        u0 = model.operating_point.get(k)
+        c = u0 if u0 is not None else (0.5 * (lo + hi) if declared else 0.0)
+        a = frac * ((hi - lo) if declared else (abs(u0) if u0 else 1.0))
+        if declared:                                  # inside the declared range
+            a = min(a, c - lo, hi - c) if lo < c < hi else a
+        centre.append(c)
+        amp.append(a)
+    nu = len(centre)
+
+    def profile(t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        cols = [centre[j] + amp[j] * np.where(((t / half + j / max(nu, 1)) // 1) % 2 == 0, 1.0, -1.0)
+                for j in range(nu)]
+        return np.column_stack(cols) if cols else np.zeros((len(t), 0))
+    return profile
+
+
+def default_model_scenarios(model: Any, monitors: Any, duration: float) -> list[Scenario]:
+    """The scenarios of a model campaign without its own: fault-free on the nominal plant, fault-free inside the
+    declared box (where the model declares uncertainty), each sensor offset at ``DEFAULT_OFFSET_MULTIPLES``
+    (``[campaign] offsets``) of its smallest detectable size (steady state, against the most robust thresholds
+    *monitors* have), each actuator at gain ``DEFAULT_ACTUATOR_GAIN`` (``[campaign] gain``); the faults from the
+    middle of the run (``[campaign] onset``, +- a quarter mask), on plants inside the declared box where there is
+    one.
+
+    Parameters
+    ----------
+    model : TransferMatrixModel
+        The model (its outputs, inputs, declared box and ``[campaign]`` table).
+    monitors : ModelMonitors
+        The model's monitors (:func:`~fdi_symbolic.robust.model_monitors`).
+    duration : float
+        Seconds of each run.
+
+    Returns
+    -------
+    list of Scenario
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel
+    >>> from fdi_symbolic.robust import model_monitors
+    >>> m = TransferMatrixModel.from_strings([["1/(s + 1)"], ["2/(s + 3)"]])
+    >>> mons = model_monitors(m, mask=5.0, Ts=0.1, fixed=[0.1, 0.1, 0.1])
+    >>> [sc.name for sc in default_model_scenarios(m, mons, 60.0)][:3]
+    ['no_fault', 'offset_y1_x2', 'offset_y1_x4']
+    """
+    from .injection import ActuatorGain, SensorOffset
+    from .thresholds import minimal_detectable_faults
+
+    box = bool(model.parameter_bounds)
+    th = monitors.thresholds("fixed-robust" if "fixed-robust" in monitors.evaluations else "fixed")
+    sizes = minimal_detectable_faults(monitors.design, th, params=model.nominal)
+    opts = model.options.campaign
+    t0 = 0.5 * float(duration) if opts.onset is None else float(opts.onset)
+    if t0 >= duration:
+        raise SimulationError(f"[campaign] onset {t0:g} s is after the end of the {duration:g} s run")
+    spread = min(0.25 * monitors.mask, t0)
+    multiples = DEFAULT_OFFSET_MULTIPLES if opts.offsets is None else tuple(opts.offsets)
+    gain = DEFAULT_ACTUATOR_GAIN if opts.gain is None else opts.gain
+    out = [Scenario("no_fault")]
+    if box:
+        out.append(Scenario("off_nominal", declared_box=True))
+    for y in model.outputs:
+        smallest = sizes.get(f"f_{y}", {}).get("detect", math.inf)
+        if not math.isfinite(smallest):
+            continue
+        for k in multiples:
+            out.append(Scenario(f"offset_{y}_x{k:g}", (SensorOffset(y, float(f"{k * smallest:.3g}"), t0),),
+                                onset_spread=spread, declared_box=box))
+    for u in model.inputs:
+        if f"f_{u}" in monitors.design.signature.faults:
+            out.append(Scenario(f"gain_{u}_{gain:g}", (ActuatorGain(gain, t0, u),),
+                                onset_spread=spread, declared_box=box))
+    return out
+
+
+def _model_mask(model: Any, mask: Any) -> float:
+    """*mask* checked, else the model file's ``[runtime] mask``; refused without either."""
+    if mask is None:
+        mask = model.options.runtime.mask
+        if mask is None:
+            raise SimulationError(f"model {model.name!r} has no [runtime] mask: give mask= (seconds from the start "
+                                  "without flags, about the filters' settling time)")
+    if isinstance(mask, bool) or not isinstance(mask, (int, float)) or not (math.isfinite(mask) and mask >= 0):
+        raise SimulationError(f"mask must be a number of seconds >= 0, got {mask!r}")
+    return float(mask)
+
+
+def time_unit_of(seconds: float) -> tuple[str, float]:
+    """The unit a campaign states times in, from its model's time scale (*seconds*: the mask, about the filters'
+    settling time): ``("ms", 1e3)`` below 1 s, else ``("s", 1.0)``.
+
+    Parameters
+    ----------
+    seconds : float
+        The model's time scale.
+
+    Returns
+    -------
+    tuple
+        ``(unit, factor from seconds)``.
+
+    Examples
+    --------
+    >>> time_unit_of(120.0), time_unit_of(0.3)
+    (('s', 1.0), ('ms', 1000.0))
+    """
+    return ("ms", 1e3) if seconds < 1.0 else ("s", 1.0)
+
+
+def model_labels(model: Any, scenarios: Sequence[Scenario], mask: float) -> CampaignLabels:
+    """The labels of a model campaign's tables and figures: times in the unit of the model's time scale
+    (:func:`time_unit_of` its mask), fault sizes in the units its model file declares.
+
+    Parameters
+    ----------
+    model : TransferMatrixModel
+        The model (its signals' units).
+    scenarios : sequence of Scenario
+        The campaign's scenarios (their classes by fault kind; the size figure plots the most frequent sized kind).
+    mask : float
+        The campaign's mask, seconds: its time scale.
+
+    Returns
+    -------
+    CampaignLabels
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel
+    >>> from fdi_symbolic.injection import SensorOffset
+    >>> m = TransferMatrixModel.from_file("models/three_tank.toml")
+    >>> lab = model_labels(m, [Scenario("h3", (SensorOffset("h3", 0.01, 600.0),))], 120.0)
+    >>> lab.time_unit, lab.size_label, lab.classify("h3")
+    ('s', 'sensor offset [m]', 'sensor offset')
+    """
+    unit, scale = time_unit_of(mask)
+    classes = {sc.name: _fault_class(sc) for sc in scenarios}
+    # the size figure plots one kind of fault (sizes of different kinds share no axis): the most frequent sized one
+    kinds = [classes[sc.name] for sc in scenarios if sc.faults and sc.size is not None]
+    kind = max(sorted(set(kinds)), key=kinds.count) if kinds else None
+    sized = [sc for sc in scenarios if kind is not None and classes[sc.name] == kind and sc.size is not None]
+    names = "|".join(re.escape(sc.name) for sc in sized)
+    label = _size_label(model.units, sized)
+    return CampaignLabels(time_unit=unit, time_scale=scale,
+                          size_label=label.replace("fault size", kind or "fault size", 1),
+                          sized=f"^(?:{names})$" if names else None, sized_title=f" ({kind}s)" if kind else "",
+                          scenario_class=functools.partial(_class_of, classes))
+
+
+def _fault_class(sc: Scenario) -> str:
+    """A scenario's class in a model campaign: "fault-free", else its first fault's kind ("sensor offset", ...)."""
+    if not sc.faults:
+        return "fault-free"
+    return re.sub(r"(?<!^)(?=[A-Z])", " ", type(sc.faults[0]).__name__).lower()
+
+
+def _class_of(classes: Mapping[str, str], name: str) -> str:
+    return classes.get(name, "other")
 
 
 def _size_unit(units: Mapping[str, str], fault: Any) -> str | None:

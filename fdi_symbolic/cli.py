@@ -231,8 +231,9 @@ UNCERTAINTY_MAX_VERTICES = 256
 
 def _worst_over_input_ranges(design, bound_at) -> tuple:
     """The steady-state model-error bound without --operating-point: its largest value over the inputs' declared
-    ``[signals]`` ranges (every vertex of the box; the bound at u = 0 is 0 on a model in deviations, which says
-    nothing), and the text saying so; u = 0 for inputs without a declared range."""
+    ``[signals]`` ranges (every vertex of the box, as deviations from the model's operating point: the bound at the
+    operating point itself is 0, which says nothing), and the text saying so; the operating point for inputs without
+    a declared range."""
     from itertools import product
 
     import numpy as np
@@ -240,20 +241,28 @@ def _worst_over_input_ranges(design, bound_at) -> tuple:
     from .modelfile import DEFAULT_SIGNAL_LIMIT
 
     model = design.model
+    op = model.operating_point
     declared = {k: model.signal_ranges[k] for k in model.inputs
                 if k in model.signal_ranges and model.signal_ranges[k] != (-DEFAULT_SIGNAL_LIMIT, DEFAULT_SIGNAL_LIMIT)}
+    at = ", ".join(f"{k} = {op.get(k, 0.0):g}" for k in model.inputs)
     if not declared:
-        return bound_at(design, {}), (", ".join(f"{k} = 0" for k in model.inputs)
-                                      + " (no [signals] range of the inputs: the model error at u = 0; give "
-                                        "--operating-point)")
+        return bound_at(design, {}), (at + " (the operating point; no [signals] range of the inputs: the model error "
+                                           "there is 0; give --operating-point)")
     names = list(declared)
     if 2 ** len(names) <= UNCERTAINTY_MAX_VERTICES:
         points = [dict(zip(names, v)) for v in product(*[declared[k] for k in names])]
     else:
-        points = [{k: max(declared[k], key=abs)} for k in names]
-    bound = np.max([bound_at(design, pt) for pt in points], axis=0)
+        points = [{k: max(declared[k], key=lambda v, k=k: abs(v - op.get(k, 0.0)))} for k in names]
+    bound = np.max([bound_at(design, _deviations(pt, op)) for pt in points], axis=0)
     ranges = ", ".join(f"{k} in [{lo:g}, {hi:g}]" for k, (lo, hi) in declared.items())
-    return bound, f"the worst over the declared input ranges {ranges}"
+    about = f" about the operating point {', '.join(f'{k} = {v:g}' for k, v in op.items())}" if op else ""
+    return bound, f"the worst over the declared input ranges {ranges}{about}"
+
+
+def _deviations(u: dict, op: dict) -> dict:
+    """Absolute inputs *u* as deviations from the model's operating point (what the linear model and its bound
+    take)."""
+    return {k: v - op.get(k, 0.0) for k, v in u.items()}
 
 
 def _print_uncertainty(design, args: argparse.Namespace) -> int:
@@ -273,9 +282,10 @@ def _print_uncertainty(design, args: argparse.Namespace) -> int:
     filt = realize(design, params=model.nominal, Ts=float(Ts))
     std = residual_noise_std(filt, model.noise)
     th_noise = noise_thresholds(filt, model.noise, args.false_alarms)
-    if args.operating_point:
-        bound = model_error_bound(design, u)
-        op = ", ".join(f"{k} = {u.get(k, 0.0):g}" for k in model.inputs)
+    if args.operating_point:          # absolute inputs; the model is about its [runtime] operating point
+        point = {**{k: v for k, v in model.operating_point.items() if k in model.inputs}, **u}
+        bound = model_error_bound(design, _deviations(point, model.operating_point))
+        op = ", ".join(f"{k} = {point.get(k, 0.0):g}" for k in model.inputs)
     else:
         bound, op = _worst_over_input_ranges(design, model_error_bound)
     robust = th_noise + bound
@@ -661,17 +671,76 @@ def _false_alarm_hours(args: argparse.Namespace, evaluations: tuple, out: Path) 
     return 0
 
 
+def _write_campaign(res, out: Path) -> list:
+    """The campaign's tables (Markdown, CSV) and figures in *out*; their paths."""
+    write_files(out, {"campaign.md": "## Which scheme wins where\n\n" + res.winners_markdown()
+                      + "\n\n## Every scenario\n\n" + res.to_markdown() + "\n",
+                      "campaign.csv": res.summary.to_csv(index=False),
+                      "campaign_runs.csv": res.runs.to_csv(index=False)})
+    return res.plot(out)
+
+
+def _compare_model(args: argparse.Namespace, model: TransferMatrixModel, evaluations: tuple | None,
+                   out: Path) -> int:
+    """``compare MODEL.toml``: the model's campaign (its [campaign] table, else defaults derived from the model)."""
+    from .campaign import default_input_profile, default_model_scenarios, run_model_campaign
+    from .robust import model_monitors
+
+    if args.hours is not None or args.scenarios != "default":
+        raise FDIError("--hours and --scenarios are the servo's campaign options; a model campaign takes its "
+                       "scenarios from the model file's [campaign] table (or defaults derived from the model)")
+    if model.sample_time is None or model.mask is None:
+        raise FDIError(f"model {model.name!r} needs [runtime] Ts and mask in its model file for a campaign")
+    opts = model.options.campaign
+    duration = args.duration if args.duration is not None else (opts.duration or 20.0 * model.mask)
+    if not duration > model.mask:
+        raise FDIError(f"--duration {duration:g} s must be above the model's {model.mask:g} s mask")
+    runs = args.runs if args.runs is not None else (opts.runs or 1000)
+    profile = default_input_profile(model)
+    print(f"fdi-symbolic: model {model.name!r}: building the monitors (the model-error bound samples the declared "
+          "box: seconds to a minute) ...", file=sys.stderr)
+    mons = model_monitors(model, profile, duration, evaluations=evaluations)
+    scenarios = default_model_scenarios(model, mons, duration)
+    res = run_model_campaign(model, scenarios, runs=runs, seed=args.seed, duration=duration, inputs=profile,
+                             progress=not args.no_progress, evaluations=mons.evaluations if evaluations is None
+                             else evaluations, thresholds=mons.fixed)
+    paths = _write_campaign(res, out)
+    unit = res.labels.time_unit
+    print(f"campaign on model {model.name!r}: {len(scenarios)} scenarios, {res.meta['runs_total']} runs of "
+          f"{duration:g} s (times in {unit}; faults from {scenarios[-1].faults[0].t0:g} s)" if scenarios[-1].faults
+          else f"campaign on model {model.name!r}")
+    print(res.to_markdown())
+    print()
+    print("which evaluation wins where (the winner in bold):")
+    print(res.winners_markdown())
+    print(f"wrote {out / 'campaign.md'}, {out / 'campaign.csv'}, {out / 'campaign_runs.csv'} and {len(paths)} plots")
+    errors = int(res.summary["errors"].sum())
+    if errors:
+        print(f"fdi-symbolic: error: {errors} run(s) failed: see the error column of {out / 'campaign_runs.csv'}",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
 def _cmd_compare(args: argparse.Namespace) -> int:
     from .campaign import late_scenarios
+    from .robust import EVALUATIONS
     from .servo.campaign import default_scenarios, robust_scenarios, run_campaign
-    from .servo.experiments import EVALUATIONS
 
-    evaluations = tuple(x.strip() for x in args.evaluations.split(",") if x.strip())
-    bad = [x for x in evaluations if x not in EVALUATIONS]
-    if bad or not evaluations:
+    evaluations = None if args.evaluations is None else tuple(x.strip() for x in args.evaluations.split(",")
+                                                               if x.strip())
+    bad = [x for x in evaluations or () if x not in EVALUATIONS]
+    if bad or evaluations == ():
         raise FDIError(f"--evaluations must be a comma-separated subset of {','.join(EVALUATIONS)}, "
                        f"got {args.evaluations!r}")
     out = writable_dir(args.out, "--out folder")
+    if args.model is not None and Path(args.model).resolve() != Path(DEFAULT_MODEL).resolve():
+        return _compare_model(args, TransferMatrixModel.from_file(args.model), evaluations, out)
+    evaluations = EVALUATIONS if evaluations is None else evaluations
+    args.runs = 1000 if args.runs is None else args.runs
+    args.duration = 30.0 if args.duration is None else args.duration
+    if not 3.001 <= args.duration <= 3600.0:
+        raise FDIError(f"--duration {args.duration:g}: the servo's campaign takes 3.001 ... 3600 s")
     if args.hours is not None:
         return _false_alarm_hours(args, evaluations, out)
     scenarios = robust_scenarios() if args.scenarios == "robust" else default_scenarios()
@@ -687,11 +756,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         scenarios = [sc for sc in scenarios if sc.name not in late]
     res = run_campaign(scenarios, runs=args.runs, seed=args.seed, duration=args.duration, scheduler=args.scheduler,
                        progress=not args.no_progress, workers=_workers(args), evaluations=evaluations)
-    write_files(out, {"campaign.md": "## Which scheme wins where\n\n" + res.winners_markdown()
-                      + "\n\n## Every scenario\n\n" + res.to_markdown() + "\n",
-                      "campaign.csv": res.summary.to_csv(index=False),
-                      "campaign_runs.csv": res.runs.to_csv(index=False)})
-    paths = res.plot(out)
+    paths = _write_campaign(res, out)
     print(res.to_markdown())
     print()
     print("which scheme wins where (the winner in bold):")
@@ -752,7 +817,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="DC and peak fault gains, sensor noise gains and the smallest fault each residual sees")
     d.add_argument("--false-alarms", type=_number(float, 1e-9, 1e9, what="--false-alarms"), default=0.1,
                    help="with --uncertainty or --gains: false alarms per hour from noise (default 0.1)")
-    d.add_argument("--operating-point", help="with --uncertainty: constant inputs, e.g. u=0.0136 (default: the worst "
+    d.add_argument("--operating-point", help="with --uncertainty: constant absolute inputs, e.g. u=0.0136 (default: the worst "
                    "over the inputs' declared [signals] ranges; 0 for inputs without one)")
     d.add_argument("--Ts", type=_number(float, *TS_RANGE, what="--Ts"),
                    help="with --uncertainty or --gains: sample time in s (default: the file's [codegen] Ts)")
@@ -797,12 +862,17 @@ def build_parser() -> argparse.ArgumentParser:
     cga.add_argument("models", help="folder of model files")
     cga.add_argument("out", help="output folder (e.g. generated)")
     cga.set_defaults(func=_cmd_codegen_all)
-    cmp_ = sub.add_parser("compare", help="Monte-Carlo comparison of hardware+model, model-bank and triplex-vote")
-    cmp_.add_argument("--runs", type=_number(int, 1, 1_000_000, what="--runs"), default=1000,      # MAX_CAMPAIGN_RUNS
-                      help="total runs, spread over the scenarios (default 1000)")
+    cmp_ = sub.add_parser("compare", help="Monte-Carlo comparison: on the servo of hardware+model, model-bank and "
+                                          "triplex-vote; on any MODEL.toml of its fixed, fixed-robust and adaptive "
+                                          "evaluations")
+    cmp_.add_argument("model", nargs="?", help="a model file (default: the servo's campaign); its [campaign] table, "
+                                              "else defaults derived from the model, gives the scenarios")
+    cmp_.add_argument("--runs", type=_number(int, 1, 1_000_000, what="--runs"), default=None,      # MAX_CAMPAIGN_RUNS
+                      help="total runs, spread over the scenarios (default: [campaign] runs, else 1000)")
     cmp_.add_argument("--seed", type=_number(int, 0, 2**32 - 1, what="--seed"), default=0)
-    cmp_.add_argument("--duration", type=_number(float, 3.001, 3600.0, what="--duration"), default=30.0,
-                      help="seconds per run (default 30)")
+    cmp_.add_argument("--duration", type=_number(float, 1e-3, 1e7, what="--duration"), default=None,
+                      help="seconds per run (servo: 3.001 ... 3600, default 30; a model: [campaign] duration, else "
+                           "20 of its masks)")
     cmp_.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786 (default: local cores)")
     cmp_.add_argument("--workers", type=_number(int, 1, 1024, what="--workers"),
                       help="local worker processes (default: all cores)")
@@ -811,8 +881,9 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--hours", type=_number(float, 0.001, 1e6, what="--hours"),
                       help="instead of the scenarios: this many hours of fault-free operation, for the false-alarm "
                            "rate per hour of every scheme with its 95 %% Poisson interval (100 hours: a few minutes)")
-    cmp_.add_argument("--evaluations", default="fixed,fixed-robust,adaptive",
-                      help="how hardware+model evaluates its residuals (default: all three)")
+    cmp_.add_argument("--evaluations", default=None,
+                      help="fixed,fixed-robust,adaptive: how the residuals are evaluated (default: all three; a model "
+                           "without declared uncertainty and noise: fixed)")
     cmp_.add_argument("--scenarios", choices=["default", "robust"], default="default",
                       help="default: the paper's fault and model-error scenarios; robust: plants inside "
                            "servo_physical.toml's declared set on a 10-50 rpm step/ramp profile")

@@ -32,16 +32,17 @@ from .errors import ModelError
 from .files import MAX_MODEL_FILE_BYTES, read_text
 
 __all__ = ["TS_RANGE", "DEFAULT_SIGNAL_LIMIT", "PARAMETER_RANGE", "DesignOptions", "CodegenOptions",
-           "RuntimeOptions", "ModelOptions", "ModelFileContents", "read_model_file", "read_model_data",
+           "RuntimeOptions", "CampaignOptions", "ModelOptions", "ModelFileContents", "read_model_file", "read_model_data",
            "file_number", "check_parameter_magnitude", "parameter_interval"]
 
 FILE_KEYS = {"name", "description", "laplace", "inputs", "outputs", "disturbances",
-             "parameters", "transfer", "design", "codegen", "runtime", "signals"}
+             "parameters", "transfer", "design", "codegen", "runtime", "signals", "campaign"}
 PARAM_KEYS = {"value", "positive", "unit", "description", "source", "uncertainty", "min", "max"}
 SIGNAL_KEYS = {"min", "max", "unit", "description", "noise", "offset", "alias"}
 DESIGN_KEYS = {"normalize", "poles", "scaling", "faults", "process_faults", "structure"}
 CODEGEN_KEYS = {"Ts", "method", "runtime_parameters", "precision"}
 RUNTIME_KEYS = {"Ts", "mask", "operating_point"}
+CAMPAIGN_KEYS = {"duration", "runs", "onset", "offsets", "gain", "step", "period"}
 #: sample times a model file may ask for, in seconds
 TS_RANGE = (1e-7, 3600.0)
 #: default plausible range of every signal (in its own units) where the model file declares none: finite values
@@ -152,6 +153,47 @@ class RuntimeOptions:
 
 
 @dataclass(frozen=True)
+class CampaignOptions:
+    """The ``[campaign]`` table: what ``fdi-symbolic compare MODEL.toml`` runs (``None``: the default derived from
+    the model, see :func:`fdi_symbolic.campaign.default_model_scenarios`).
+
+    Parameters
+    ----------
+    declared : bool
+        Whether the model file has a ``[campaign]`` table.
+    duration : float or None
+        Seconds of each run (default: 20 masks).
+    runs : int or None
+        Runs in all (default: the command's ``--runs``).
+    onset : float or None
+        Seconds from the start of each run to the fault onsets (default: half the run).
+    offsets : list of float or None
+        Sensor offsets as multiples of each sensor's smallest detectable offset (default 2, 4, 8).
+    gain : float or None
+        The actuator gain of the actuator-fault scenarios (default 0.7).
+    step : float or None
+        The input profile's square wave: amplitude as a fraction of each input's declared range (default 0.1).
+    period : float or None
+        Seconds of one period of that square wave (default: 8 masks).
+
+    Examples
+    --------
+    >>> read_model_file("models/three_tank.toml").options.campaign.offsets
+    [2.0, 4.0, 8.0]
+    """
+
+    declared: bool = False
+    duration: float | None = None
+    runs: int | None = None
+    onset: float | None = None
+    offsets: list[float] | None = None
+    gain: float | None = None
+    step: float | None = None
+    period: float | None = None
+    _KEYS = ("duration", "runs", "onset", "offsets", "gain", "step", "period")
+
+
+@dataclass(frozen=True)
 class ModelOptions:
     """Everything a model carries beside its transfer matrices: the model file's option tables, and what the
     constructors learn (the McMillan degree of a python-control system, the sample time of a discrete one).
@@ -170,6 +212,8 @@ class ModelOptions:
         The sample time of the discrete-time system a model is the Tustin equivalent of.
     extra : mapping
         Any other entries of a ``meta=`` mapping given to the constructor, kept as given.
+    campaign : CampaignOptions
+        The model file's ``[campaign]`` table (empty, ``declared=False``, where absent).
 
     Examples
     --------
@@ -185,6 +229,7 @@ class ModelOptions:
     mcmillan_degree: int | None = None
     discrete_Ts: float | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    campaign: CampaignOptions = field(default_factory=CampaignOptions)
 
     @classmethod
     def from_tables(cls, data: Mapping[str, Any], where: str = "model") -> ModelOptions:
@@ -197,7 +242,8 @@ class ModelOptions:
                 for p, spec in (data.get("parameters") or {}).items() if isinstance(spec, Mapping)}
         units = {n: spec["unit"] for n, spec in (data.get("signals") or {}).items()
                  if isinstance(spec, Mapping) and isinstance(spec.get("unit"), str)}
-        return cls(design, codegen, runtime, parameter_info=info, signal_units=units or None)
+        return cls(design, codegen, runtime, parameter_info=info, signal_units=units or None,
+                   campaign=_campaign_options(data.get("campaign"), where))
 
     @classmethod
     def from_meta(cls, meta: Mapping[str, Any] | None, where: str = "meta") -> ModelOptions:
@@ -211,7 +257,8 @@ class ModelOptions:
             raise ModelError(f"meta must be a mapping (e.g. {{'codegen': {{'Ts': 0.001}}}}), got {type(meta).__name__}")
         kw: dict[str, Any] = {"design": _design_options(meta.get("design"), where),
                               "codegen": _codegen_options(meta.get("codegen"), where),
-                              "runtime": _runtime_options(meta.get("runtime"), where)}
+                              "runtime": _runtime_options(meta.get("runtime"), where),
+                              "campaign": _campaign_options(meta.get("campaign"), where)}
         for key in ("parameter_info", "signal_units"):
             if meta.get(key) is not None:
                 if not isinstance(meta[key], Mapping):
@@ -224,7 +271,8 @@ class ModelOptions:
             kw["mcmillan_degree"] = n
         if meta.get("discrete_Ts") is not None:
             kw["discrete_Ts"] = file_number(meta["discrete_Ts"], f"{where}: discrete_Ts")
-        known = {"design", "codegen", "runtime", "parameter_info", "signal_units", "mcmillan_degree", "discrete_Ts"}
+        known = {"design", "codegen", "runtime", "campaign", "parameter_info", "signal_units", "mcmillan_degree",
+                 "discrete_Ts"}
         kw["extra"] = {k: v for k, v in meta.items() if k not in known}
         return cls(**kw)
 
@@ -238,7 +286,7 @@ class ModelOptions:
         {'Ts': 0.1, 'method': 'tustin'}
         """
         out: dict[str, Any] = {}
-        for key in ("design", "codegen", "runtime"):
+        for key in ("design", "codegen", "runtime", "campaign"):
             tbl = getattr(self, key)
             if tbl.declared:
                 out[key] = _ReadOnly({k: getattr(tbl, k) for k in tbl._KEYS if getattr(tbl, k) is not None})
@@ -286,6 +334,42 @@ def _codegen_options(tbl: Any, where: str) -> CodegenOptions:
         return CodegenOptions()
     tbl = _check_codegen_table(tbl, where)
     return CodegenOptions(True, **{k: tbl[k] for k in CodegenOptions._KEYS if k in tbl})
+
+
+def _campaign_options(tbl: Any, where: str) -> CampaignOptions:
+    if tbl is None:
+        return CampaignOptions()
+    tbl = _check_table(tbl, "campaign", CAMPAIGN_KEYS, where)
+    out: dict[str, Any] = {}
+    for k in ("duration", "onset", "period"):
+        if k in tbl:
+            out[k] = file_number(tbl[k], f"{where}: [campaign] {k}")
+            if out[k] < 0 or (k != "onset" and out[k] == 0):
+                raise ModelError(f"{where}: [campaign] {k} = {tbl[k]!r} must be a positive number of seconds")
+    if "runs" in tbl:
+        n = tbl["runs"]
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 1_000_000:
+            raise ModelError(f"{where}: [campaign] runs = {n!r} must be an integer in 1 ... 1000000")
+        out["runs"] = n
+    if "offsets" in tbl:
+        v = tbl["offsets"]
+        if not isinstance(v, list) or not v:
+            raise ModelError(f"{where}: [campaign] offsets must be a list of multiples, e.g. offsets = [2, 4, 8]")
+        out["offsets"] = [file_number(x, f"{where}: [campaign] offsets") for x in v]
+        if any(x <= 0 for x in out["offsets"]):
+            raise ModelError(f"{where}: [campaign] offsets = {v!r} must be positive multiples")
+    if "gain" in tbl:
+        out["gain"] = file_number(tbl["gain"], f"{where}: [campaign] gain")
+        if not 0 <= out["gain"] < 1:
+            raise ModelError(f"{where}: [campaign] gain = {tbl['gain']!r} must be in [0, 1) (a gain loss)")
+    if "step" in tbl:
+        out["step"] = file_number(tbl["step"], f"{where}: [campaign] step")
+        if not 0 <= out["step"] <= 0.5:
+            raise ModelError(f"{where}: [campaign] step = {tbl['step']!r} must be a fraction in [0, 0.5]")
+    if "duration" in out and "onset" in out and out["onset"] >= out["duration"]:
+        raise ModelError(f"{where}: [campaign] onset = {out['onset']:g} s must be before the end of the "
+                         f"{out['duration']:g} s run")
+    return CampaignOptions(True, **out)
 
 
 def _runtime_options(tbl: Any, where: str) -> RuntimeOptions:

@@ -174,9 +174,9 @@ class MonitorResult:
 
     def summary(self) -> str:
         det = "not detected" if self.detected_at is None else (
-            f"detected at t = {self.detected_at:.3f} s" + (f" ({self.detection_time * 1e3:.0f} ms after the onset)"
+            f"detected at t = {self.detected_at:.3f} s" + (f" ({_span(self.detection_time)} after the onset)"
                                                            if self.detection_time is not None else ""))
-        iso = "" if self.isolation_time is None else f" (named from +{self.isolation_time * 1e3:.0f} ms)"
+        iso = "" if self.isolation_time is None else f" (named from +{_span(self.isolation_time)})"
         first = "" if self.first_decision in (None, self.isolated) else f"; first decision: {self.first_decision}"
         alarms = (f"false alarms: {self.false_alarm_count}" if self.labelled else
                   f"alarm onsets: {self.false_alarm_count} (the data carry no fault labels: false alarms cannot be "
@@ -190,6 +190,20 @@ class MonitorResult:
             invalid += ")"
         return (f"{det}; isolated: {self.isolated}{iso}{first}; {alarms}; invalid samples: {self.invalid_samples}"
                 + invalid)
+
+
+def _span(seconds: float) -> str:
+    """A time after an onset in the unit of its size: ``"250 ms"`` below 1 s, ``"11.5 s"`` above (a 90 s plant is
+    not told its detection times in thousands of milliseconds).
+
+    Examples
+    --------
+    >>> _span(0.25), _span(11.5), _span(1087.0)
+    ('250 ms', '11.5 s', '1087 s')
+    """
+    if seconds < 1.0:
+        return f"{seconds * 1e3:.0f} ms"
+    return f"{seconds:.3g} s" if seconds < 1000 else f"{seconds:.0f} s"
 
 
 def _as_thresholds(thresholds: Any, nr: int) -> np.ndarray:

@@ -77,7 +77,7 @@ NB2 = [
     "md:# 2. Reproducing the paper's experiments on the simulated servo\n\nExperiment 1 (section VII): encoder + "
     "tachogenerator with the model; a +5 rpm tacho offset at t = 15 s.",
     "%matplotlib inline\nimport matplotlib.pyplot as plt\nfrom IPython.display import Image, display\n"
-    "from fdi_symbolic import experiment1, experiment2\nfrom fdi_symbolic.experiments import save_figures, "
+    "from fdi_symbolic import experiment1, experiment2\nfrom fdi_symbolic.servo import save_figures, "
     "save_bank_figures\nfrom fdi_symbolic.servo import SensorOffset\n\n"
     "res1 = experiment1([SensorOffset(\"tacho\", 5.0, 15.0)])\nprint(res1.summary())\nres1.extra[\"setup\"].identified",
     "for p in save_figures(res1, \"out\", \"nb_experiment1\"):\n    display(Image(filename=str(p)))",
@@ -189,8 +189,7 @@ NB5 = [
     "import dataclasses\nimport numpy as np\nimport matplotlib.pyplot as plt\n"
     "from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize, experiment1\n"
     "from fdi_symbolic.uncertainty import immune_parameters, sensitivities\n"
-    "from fdi_symbolic.thresholds import noise_thresholds, minimal_detectable_faults
-from fdi_symbolic.modelerror import model_error_bound\n"
+    "from fdi_symbolic.thresholds import noise_thresholds, minimal_detectable_faults\nfrom fdi_symbolic.modelerror import model_error_bound\n"
     "from fdi_symbolic.servo import save_robust_figure\nfrom fdi_symbolic.servo import SensorOffset, ServoParams\n\n"
     "m = TransferMatrixModel.from_file(\"../models/servo_physical.toml\")\nd = design_structured_residuals(m, normalize=\"paper\")\n"
     "for eq in d.residual_equations():\n    display(eq)",
@@ -243,8 +242,80 @@ from fdi_symbolic.modelerror import model_error_bound\n"
     "residuals, so it must be larger than the plant error to be detected at all.",
 ]
 
+
+NB6 = [
+    "md:# 6. Your own plant at run time: the three tanks from their model file\n\n"
+    "Everything here comes from `models/three_tank.toml`: the plant (levels in m, flows in m^3/s, time constants "
+    "of minutes), its declared uncertainty (+-5 % on the three conductances), sensor noise, `[runtime]` sample time "
+    "and mask, and the `[campaign]` table. Signals are absolute, as the sensors read them; a model with a "
+    "`[runtime] operating_point` has it added by the simulator and subtracted inside the monitor.",
+    "import numpy as np\nimport matplotlib.pyplot as plt\nfrom fdi_symbolic import TransferMatrixModel\n"
+    "from fdi_symbolic.plant import simulate_model\nfrom fdi_symbolic.robust import model_monitors\n"
+    "from fdi_symbolic.campaign import (Scenario, declared_plant, default_input_profile, default_model_scenarios,\n"
+    "                                   run_model_campaign)\nfrom fdi_symbolic.injection import SensorOffset\n\n"
+    "m = TransferMatrixModel.from_file(\"../models/three_tank.toml\")\n"
+    "print(\"inputs\", m.inputs, \"outputs\", m.outputs, \"units\", m.units)\n"
+    "print(\"declared box\", m.parameter_bounds, \"noise\", m.noise)\n"
+    "print(\"Ts\", m.sample_time, \"s, mask\", m.mask, \"s, operating point\", m.operating_point or \"none (absolute model)\")",
+    "md:## A record from the model's plant\n\nThe default input profile steps each pump by +-10 % of its declared "
+    "range about mid-range (`[campaign] step` and `period`); `simulate_model` returns absolute levels.",
+    "Ts, dur = m.sample_time, m.options.campaign.duration\nt = np.arange(int(dur / Ts)) * Ts\n"
+    "profile = default_input_profile(m)\nrec = simulate_model(m, profile(t), Ts, seed=1)\n"
+    "fig, ax = plt.subplots(2, 1, figsize=(8, 4.5), sharex=True)\n"
+    "ax[0].plot(rec.t, rec.u); ax[0].set_ylabel(\"pump flow [m^3/s]\"); ax[0].legend(m.inputs, fontsize=8)\n"
+    "ax[1].plot(rec.t, rec.y); ax[1].set_ylabel(\"level [m]\"); ax[1].set_xlabel(\"time [s]\"); ax[1].legend(m.outputs, fontsize=8)\n"
+    "for a in ax: a.grid(alpha=0.3)\nfig.suptitle(\"Fault-free nominal record (absolute signals)\"); fig.tight_layout()",
+    "md:## The three evaluations, from the model file alone\n\n`fixed`: 1.5 x the largest residual of a nominal "
+    "fault-free run (the paper's rule). `fixed-robust`: noise for 0.1 false alarms per hour plus the model error of "
+    "every plant in the box over the profile's inputs. `adaptive`: the noise part plus `J(t)`, a provable bound "
+    "computed from the measured u and y.",
+    "mons = model_monitors(m, profile, dur)\nfor ev in mons.evaluations:\n"
+    "    print(f\"{ev:>13}:\", \" \".join(f\"{x * 1e3:6.2f}\" for x in mons.thresholds(ev)), \"mm\")",
+    "md:## A plant at a corner of the declared box, fault-free",
+    "corner = declared_plant(m, 5, np.random.default_rng(0))\nprint({k: round(v, 4) for k, v in corner.items()})\n"
+    "rec_off = simulate_model(m, profile(t), Ts, seed=2, params=corner)\n"
+    "counts = {ev: mons.monitor(ev).run(rec_off).false_alarm_count for ev in mons.evaluations}\nprint(counts)\n"
+    "assert counts[\"adaptive\"] == 0 and counts[\"fixed-robust\"] == 0",
+    "md:## A level sensor offset on that plant\n\nAn offset of h3 at four times its smallest detectable size, from "
+    "half-way through the run: the adaptive monitor's residuals against their thresholds `noise + J(t)`.",
+    "scen = {s.name: s for s in default_model_scenarios(m, mons, dur)}\nfault = scen[\"offset_h3_x4\"].faults[0]\n"
+    "print(fault)\nrec_f = simulate_model(m, profile(t), Ts, faults=[fault], seed=3, params=corner)\n"
+    "res = mons.monitor(\"adaptive\").run(rec_f)\nprint(res.summary())\nassert res.isolated == \"f_h3\"\n"
+    "up = res.extra[\"upper_thresholds\"]\nfig, axes = plt.subplots(len(res.residual_names), 1, figsize=(8, 7), sharex=True)\n"
+    "for i, (a, name) in enumerate(zip(axes, res.residual_names)):\n"
+    "    a.plot(res.t, res.residuals[:, i] * 1e3, lw=0.6, label=name)\n"
+    "    a.plot(res.t, up[:, i] * 1e3, \"r\", lw=0.8, label=\"noise + J(t)\"); a.plot(res.t, -up[:, i] * 1e3, \"r\", lw=0.8)\n"
+    "    a.axvline(fault.t0, color=\"k\", ls=\"--\", lw=0.8, label=\"onset\"); a.axvspan(0, mons.mask, color=\"0.9\")\n"
+    "    a.set_ylabel(f\"{name} [mm]\"); a.legend(fontsize=6, loc=\"upper left\"); a.grid(alpha=0.3)\n"
+    "axes[-1].set_xlabel(\"time [s] (grey: the mask)\")\n"
+    "fig.suptitle(f\"Adaptive monitor, h3 offset of {fault.size * 1e3:.0f} mm at {fault.t0:g} s, plant at a box corner\")\n"
+    "fig.tight_layout()",
+    "md:## A campaign: every evaluation on plants drawn inside the box\n\nThe scenarios are the model's defaults "
+    "(`[campaign]` table); a few runs each here (`fdi-symbolic compare ../models/three_tank.toml` runs 1000).",
+    "names = [\"no_fault\", \"off_nominal\", \"offset_h1_x4\", \"offset_h3_x4\", \"gain_q1_0.7\"]\n"
+    "camp = run_model_campaign(m, [scen[n] for n in names], runs=8 * len(names), duration=dur, inputs=profile,\n"
+    "                          progress=False, thresholds=mons.fixed)\n"
+    "cols = [\"evaluation\", \"scenario\", \"false_alarm_run_rate\", \"missed_detection_rate\", \"mean_detection_time\",\n"
+    "        \"isolation_rate\", \"wrong_decision_run_rate\", \"mean_candidates\"]\ncamp.summary[cols]",
+    "print(camp.winners_markdown())\nfrom IPython.display import Image, display\n"
+    "for p in camp.plot(\"../out/notebook06\"):\n    display(Image(filename=str(p)))",
+    "md:## What the table says (computed from it)",
+    "s = camp.summary.set_index([\"evaluation\", \"scenario\"])\n"
+    "fa = {ev: float(s.loc[ev][\"false_alarm_run_rate\"].max()) for ev in mons.evaluations}\n"
+    "wrong = {ev: float(s.loc[ev][\"wrong_decision_run_rate\"].max()) for ev in mons.evaluations}\n"
+    "print(f\"runs with a false alarm, worst scenario: {fa}\")\nprint(f\"runs that named a wrong single fault: {wrong}\")\n"
+    "print(f\"fixed thresholds false-alarm in {s.loc[('fixed', 'off_nominal'), 'false_alarm_run_rate']:.0%} of the \"\n"
+    "      \"fault-free runs inside the box; adaptive in {:.0%}\".format(s.loc[('adaptive', 'off_nominal'), 'false_alarm_run_rate']))\n"
+    "assert fa[\"adaptive\"] == 0 and wrong[\"adaptive\"] == 0",
+    "md:Read as an engineer: thresholds calibrated on the nominal plant are too tight for a plant 5 % off; the "
+    "robust evaluations never raise a false alarm inside the declared box and never name a wrong single fault. "
+    "Where the design cannot tell two faults apart (h1 and pump q1 have the same signature here) they report the "
+    "set `f_h1|f_q1`, not a guess.",
+]
+
 for name, cells in (("01_design_walkthrough", NB1), ("02_paper_reproduction", NB2),
-                    ("03_hardware_vs_analytical", NB3), ("04_codegen", NB4), ("05_robust_thresholds", NB5)):
+                    ("03_hardware_vs_analytical", NB3), ("04_codegen", NB4), ("05_robust_thresholds", NB5),
+                    ("06_your_own_plant", NB6)):
     book, path = nb(cells), HERE / f"{name}.ipynb"
     if path.exists():               # keep the ids of unchanged cells: small diffs
         old = {c.source: c.get("id") for c in nbf.read(path, as_version=4).cells}

@@ -174,8 +174,9 @@ def test_model_campaign_tables_and_figures_are_in_the_models_units(tmp_path, mon
     servo_words = re.compile(r"\bms\b|rpm|tacho|encoder", re.IGNORECASE)
     assert texts and not [t for t in texts + written if servo_words.search(t)]
     assert "mean detection time [s]" in res.winners_markdown()
-    assert "fault size [m]" in texts and "time after the fault onset [s] (log above 1 s)" in texts
-    assert res.winners().set_index("scenario class").loc["h3_2cm", "mean detection time [s]"] < 60.0
+    assert "sensor offset [m]" in texts and "time after the fault onset [s] (log above 1 s)" in texts
+    win = res.winners().set_index(["scenario class", "scheme"])     # classes by fault kind, a row per evaluation
+    assert win.loc[("sensor offset", "structured-residuals (fixed)"), "mean detection time [s]"] < 60.0
     servo_texts = _figure_texts(monkeypatch)
     small_res = run_campaign([Scenario("no_fault"), Scenario("tacho_offset_10rpm", (SensorOffset("tacho", 10.0, 8.0),),
                                                              onset_spread=1.0)],
@@ -298,6 +299,7 @@ def test_declared_box_draws_corners_then_interior_of_the_declared_parameters_onl
     from fdi_symbolic.errors import SimulationError
 
     m = TransferMatrixModel.from_file("models/three_tank.toml")
+    m.parameter_bounds = {}                  # the file declares c13, c32, c20: start from none
     with pytest.raises(SimulationError, match="declares no parameter uncertainty"):
         declared_plant(m, 0, np.random.default_rng(0))
     m.declare_uncertainty(parameters={"c13": 0.05, "c20": (0.28, 0.31)})
@@ -320,11 +322,13 @@ def test_model_campaign_inside_the_declared_box_with_its_own_mask():
     from fdi_symbolic.campaign import run_model_campaign
 
     m = TransferMatrixModel.from_file("models/three_tank.toml")
+    m.parameter_bounds = {}
     m.declare_uncertainty(parameters={"c13": 0.05, "c32": 0.05})
     res = run_model_campaign(m, [ModelScenario("off_nominal", declared_box=True)], runs=6, duration=1500.0,
-                             progress=False, mask=300.0, inputs=lambda t: np.column_stack([0.02 + 0 * t, 0.01 + 0 * t]))
+                             progress=False, mask=300.0, inputs=lambda t: np.column_stack([0.02 + 0 * t, 0.01 + 0 * t]),
+                             evaluations=["fixed"])
     assert res.runs["error"].eq("").all()
-    assert len(res.runs) == 6
+    assert len(res.runs) == 6 and res.meta["mask"] == 300.0
     with pytest.raises(SimulationError, match="model_error or declared_box"):
         ModelScenario("both", model_error=0.1, declared_box=True)
     with pytest.raises(SimulationError, match="above the 300 s mask"):

@@ -409,5 +409,5 @@ def test_uncertainty_defaults_to_the_worst_over_the_declared_input_ranges(tmp_pa
     p.write_text('[transfer]\nG = [["K/(s+1)"], ["2/(s+1)"]]\n[parameters.K]\nvalue = 1.0\nuncertainty = 0.1\n'
                  '[signals.y1]\nnoise = 0.1\n[signals.y2]\nnoise = 0.1\n[runtime]\nTs = 0.01\n')
     assert main(["design", str(p), "--uncertainty"]) == 0
-    assert "u = 0 (no [signals] range of the inputs: the model error at u = 0; give --operating-point)" in \
-        capsys.readouterr().out
+    assert ("u = 0 (the operating point; no [signals] range of the inputs: the model error there is 0; give "
+            "--operating-point)") in capsys.readouterr().out

@@ -77,7 +77,7 @@ def test_campaign_on_the_tanks():
     sc = [Scenario("no_fault"), Scenario("h3_1cm", (SensorOffset("h3", 0.01, 600.0),), onset_spread=60.0),
           Scenario("h1_1cm", (SensorOffset("h1", 0.01, 600.0),), onset_spread=60.0),
           Scenario("q2_gain_0.5", (ActuatorGain(0.5, 600.0, input="q2"),), onset_spread=60.0)]
-    kw = dict(runs=12, duration=t_end, progress=False, model=m, inputs=inputs)
+    kw = dict(runs=12, duration=t_end, progress=False, model=m, inputs=inputs, evaluations=["fixed"])
     res = run_campaign(sc, **kw)
     s = res.summary.set_index("scenario")
     assert (s["errors"] == 0).all() and set(s["scheme"]) == {"structured-residuals"}

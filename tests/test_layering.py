@@ -16,7 +16,7 @@ ORDER = ["errors", "progress", "_moved", "numerics",
          "realize", "plant", "modelerror",
          "codegen.precision", "codegen.names", "codegen.structure", "codegen.c", "codegen.python",
          "codegen.thresholds", "codegen.generate", "codegen.compiled", "codegen", "codegen.accuracy",
-         "thresholds", "gains", "monitor", "modelbank", "campaign",
+         "thresholds", "gains", "monitor", "robust", "modelbank", "campaign",
          "servo.plant", "servo.identification", "servo.experiments", "servo.figures", "servo.campaign", "servo",
          "cli"]
 # old import paths kept by a module that only forwards names to their new home (fdi_symbolic._moved)

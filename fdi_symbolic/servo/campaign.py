@@ -413,9 +413,9 @@ def _warm(scenarios: Sequence[Scenario], schemes: Sequence[str], evaluations: Se
 
 
 def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[str] = SCHEMES, runs: int = 100,
-                 seed: int = 0, duration: float = 30.0, scheduler: str | Any | None = None, progress: bool = True,
-                 workers: int | None = None, Ts: float = 0.001,
-                 evaluations: Sequence[str] = ("fixed", "fixed-robust", "adaptive"), model: Any = None,
+                 seed: int = 0, duration: float | None = None, scheduler: str | Any | None = None,
+                 progress: bool = True, workers: int | None = None, Ts: float = 0.001,
+                 evaluations: Sequence[str] | None = None, model: Any = None,
                  **model_options: Any) -> CampaignResult:
     """Monte-Carlo campaign: *runs* runs in total, spread evenly over the scenarios, each run seen by every scheme.
 
@@ -430,21 +430,22 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
     seed : int
         Base seed: the same seed gives an identical table, locally or on a cluster.
     duration, Ts : float
-        Seconds of each run (above the 3 s mask, at most ``MAX_DURATION``; default 30) and the sample time
-        (1e-5 ... 0.1 s; default 0.001).
+        Seconds of each run (above the 3 s mask, at most ``MAX_DURATION``; default 30; with *model*: 20 of its
+        masks) and the sample time (1e-5 ... 0.1 s; default 0.001; a *model* runs at its ``[runtime] Ts``).
     scheduler : None, "local", a ``tcp://host:port`` address or a ``distributed.Client``
         ``None``/``"local"``: a process pool over *workers* cores (default all).
     progress : bool
         A tqdm progress bar.
     workers : int, optional
         Local worker processes (default: all cores), lowered to what the cores and memory hold.
-    evaluations : subset of ``("fixed", "fixed-robust", "adaptive")``
+    evaluations : subset of ``("fixed", "fixed-robust", "adaptive")``, optional
         How the hardware+model scheme evaluates its residuals (see :func:`~fdi_symbolic.experiments.experiment1`);
         each is a row of the summary (column ``evaluation``).  The other schemes have their own thresholds
-        (``evaluation = "fixed"``).
+        (``evaluation = "fixed"``).  Default: all three (with *model*: all three where it declares its uncertainty
+        and sensor noise, else ``fixed``; :mod:`fdi_symbolic.robust`).
     model : TransferMatrixModel, optional
         A campaign on this model's own plant instead of the servo: :func:`run_model_campaign` (with
-        *model_options*: ``inputs``, ``disturbances``, ``thresholds``, ``margin``).
+        *model_options*: ``inputs``, ``disturbances``, ``thresholds``, ``margin``, ``mask``, ``input_range``).
     **model_options : Any
         Keyword arguments of :func:`run_model_campaign`, with *model* only (refused without it).
 
@@ -463,9 +464,11 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
         if scenarios is None:
             raise SimulationError("a campaign on a model needs its scenarios (the servo's default ones name its sensors)")
         return run_model_campaign(model, scenarios, runs=runs, seed=seed, duration=duration, progress=progress,
-                                  **model_options)
+                                  evaluations=evaluations, **model_options)
     if model_options:
         raise SimulationError(f"unexpected arguments {sorted(model_options)} (they belong to a campaign on a model=)")
+    duration = 30.0 if duration is None else duration
+    evaluations = EVALUATIONS if evaluations is None else evaluations
     scenarios = _check_campaign(default_scenarios() if scenarios is None else scenarios, runs, seed)
     schemes = tuple(schemes)
     evaluations = tuple(evaluations) if not isinstance(evaluations, str) else (evaluations,)

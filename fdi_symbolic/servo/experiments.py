@@ -35,6 +35,7 @@ from ..model import TransferMatrixModel
 from ..modelbank import ModelBank
 from ..monitor import MonitorResult, ResidualMonitor
 from ..realize import DiscreteResidualFilter, realize
+from ..robust import EVALUATIONS
 from ..thresholds import calibrate_thresholds
 from .identification import IdentifiedModel, identification_run, identify
 from .plant import SENSOR_ALIASES, SensorOffset, ServoParams, simulate, simulate_many
@@ -143,7 +144,6 @@ def setup_experiment1(Ts: float = 0.001, params: ServoParams | None = None, marg
 
 
 PHYSICAL_MODEL = Path(__file__).resolve().parents[2] / "models" / "servo_physical.toml"
-EVALUATIONS = ("fixed", "fixed-robust", "adaptive")
 #: the reference profile the fixed-robust thresholds must hold over (rpm)
 PROFILE_RPM = (10.0, 50.0)
 
