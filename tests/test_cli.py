@@ -385,6 +385,37 @@ def test_design_progress_flag_of_codegen(tmp_path, capsys):
     assert (tmp_path / "g" / "servo.py").read_text() == (tmp_path / "h" / "servo.py").read_text()
 
 
+def test_uncertainty_is_about_the_models_operating_point(tmp_path, capsys):
+    """Issue 24 item 3: with a ``[runtime] operating_point`` the declared input range is absolute and the model error
+    is that of the deviations from the operating point: the worst over ``u in [0, 4]`` about ``u0 = 3`` is the bound
+    at a deviation of 3 (not 4), and ``--operating-point u=3.5`` is absolute (a deviation of 0.5)."""
+    import numpy as np
+
+    from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+    from fdi_symbolic.modelerror import model_error_bound
+
+    p = tmp_path / "m.toml"
+    p.write_text('[transfer]\nG = [["K/(s+1)"], ["2/(s+1)"]]\n[parameters.K]\nvalue = 1.0\nuncertainty = 0.1\n'
+                 '[signals.y1]\nnoise = 0.1\n[signals.y2]\nnoise = 0.1\n[signals.u]\nmin = 0.0\nmax = 4.0\n'
+                 '[runtime]\nTs = 0.01\noperating_point = { u = 3.0 }\n')
+    m = TransferMatrixModel.from_file(p)
+    d = design_structured_residuals(m, **m.design_options())
+
+    def column(out):
+        return [float(r[3]) for r in (line.split() for line in out.splitlines()) if r[:1] in (["r1"], ["r2"], ["r3"])]
+
+    assert main(["design", str(p), "--uncertainty"]) == 0
+    out = capsys.readouterr().out
+    assert "the worst over the declared input ranges u in [0, 4] about the operating point u = 3" in out
+    worst = np.max([model_error_bound(d, {"u": v}) for v in (-3.0, 1.0)], axis=0)
+    assert column(out) == pytest.approx(worst, rel=1e-3) and max(worst) > 0
+    assert max(worst) < 0.99 * max(model_error_bound(d, {"u": 4.0}))          # the absolute 4 would overstate it
+    assert main(["design", str(p), "--uncertainty", "--operating-point", "u=3.5"]) == 0
+    out = capsys.readouterr().out
+    assert "operating point u = 3.5" in out
+    assert column(out) == pytest.approx(model_error_bound(d, {"u": 0.5}), rel=1e-3)
+
+
 def test_uncertainty_defaults_to_the_worst_over_the_declared_input_ranges(tmp_path, capsys):
     """Issue 24: ``design --uncertainty`` without --operating-point took u = 0, where a model in deviations has no
     model error at all; it now takes the worst over the inputs' declared [signals] ranges (every vertex) and says so,
