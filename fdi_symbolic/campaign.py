@@ -369,7 +369,7 @@ class CampaignResult:
         cols = [c for c in df.columns if c != "wins"]
         lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
         for _, r in df.iterrows():
-            cells = [f"{r[c]:.3g}" if isinstance(r[c], float) else str(r[c]) for c in cols]
+            cells = [("-" if math.isnan(r[c]) else f"{r[c]:.3g}") if isinstance(r[c], float) else str(r[c]) for c in cols]
             if r["wins"]:
                 cells[1] = f"**{cells[1]}**"
             lines.append("| " + " | ".join(cells) + " |")
@@ -411,6 +411,7 @@ class CampaignResult:
         fault, when the sized scenarios have several)."""
         lab = self.labels
         sized = self._sized_runs(runs)
+        sized = sized[sized["false_alarms"].fillna(0) == 0]    # already alarming before the onset: no detection time
         per_fault = sized["truth"].nunique() > 1
         keys = [_label(sized), sized["truth"]] if per_fault else _label(sized)
         from matplotlib.ticker import FuncFormatter, SymmetricalLogLocator
@@ -433,7 +434,8 @@ class CampaignResult:
             if ax.get_lines():
                 ax.legend(fontsize=7)
         axes[0].set_ylabel(f"time after the fault onset [{lab.time_unit}] (log above 1 {lab.time_unit})")
-        fig.suptitle(f"Detection and isolation time against fault size{lab.sized_title}")
+        fig.suptitle(f"Detection and isolation time against fault size{lab.sized_title}\n"
+                     "(runs without a false alarm before the onset)", fontsize=10)
         fig.tight_layout()
         return fig
 
@@ -446,6 +448,7 @@ class CampaignResult:
         free_all = runs[runs["truth"] == NO_FAULT]
         n = max(1, len(classes))
         fig, axes = plt.subplots(1, n, figsize=(3.6 * n + 1, 3.8), sharey=True, squeeze=False)
+        styles = {s: (".-", "x--", "+:", "s-.")[k % 4] for k, s in enumerate(sorted(set(_label(runs))))}
         for ax, cls in zip(axes[0], classes):
             faulty_all = runs[(runs["truth"] != NO_FAULT) & (runs["scenario"].map(classify) == cls)]
             for s in sorted(set(_label(runs))):
@@ -453,9 +456,11 @@ class CampaignResult:
                 faulty = faulty_all[_label(faulty_all) == s]["post_peak"].to_numpy(dtype=float)
                 if not len(free) or not len(faulty):
                     continue
-                ax.plot([np.mean(free > v) for v in lam], [np.mean(faulty > v) for v in lam], ".-", ms=3,
+                ax.plot([np.mean(free > v) for v in lam], [np.mean(faulty > v) for v in lam], styles[s], ms=4,
                         label=f"{s}", color=colors[s])
             ax.set_title(f"scenario class: {cls}", fontsize=9)
+            ax.set_xlim(-0.03, 1.03)
+            ax.set_ylim(-0.03, 1.03)
             ax.set_xlabel("fault-free runs with a false alarm [-]")
             ax.grid(alpha=0.3)
             if ax.get_lines():
@@ -502,7 +507,10 @@ def _summarize(rows: list[dict], duration: float, sensors: Mapping[str, int] | N
         hours = ok["fault_free_s"].sum() / 3600.0
         fa_rate = float(ok["false_alarms"].sum() / hours) if hours > 0 else float("nan")
         faulty = truth != NO_FAULT
-        det = ok["detection_time"].dropna().astype(float)
+        # a run that was already alarming before the onset has no detection time to speak of (its "detection" at the
+        # onset is the false alarm still on): detection times come from the runs without a false alarm before it
+        clean = ok[ok["false_alarms"].fillna(0) == 0] if faulty else ok
+        det = clean["detection_time"].dropna().astype(float)
         missed = float(ok["detection_time"].isna().mean()) if faulty and len(ok) else float("nan")
         iso = float((ok["isolated"] == truth).mean()) if len(ok) else float("nan")
         out.append({
@@ -1208,7 +1216,8 @@ def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 10
                                         "schemes": [MODEL_SCHEME], "scenarios": [s.name for s in scenarios],
                                         "model": model.name, "evaluations": list(evs),
                                         "thresholds": {ev: mons.thresholds(ev).tolist() for ev in evs},
-                                        "mask": mask},
+                                        "mask": mask, "scenario_faults": {sc.name: _describe(sc, model.units)
+                                                                          for sc in scenarios}},
                           model_labels(model, scenarios, mask))
 
 
@@ -1335,6 +1344,28 @@ def default_model_scenarios(model: Any, monitors: Any, duration: float) -> list[
             out.append(Scenario(f"gain_{u}_{gain:g}", (ActuatorGain(gain, t0, u),),
                                 onset_spread=spread, declared_box=box))
     return out
+
+
+def _describe(sc: Scenario, units: Mapping[str, str]) -> str:
+    """A scenario's faults in words, with their units and onsets (``±`` the onset spread)."""
+    if not sc.faults:
+        plant = ", plants inside the declared box" if sc.declared_box else ""
+        return f"fault-free{plant}"
+    out = []
+    for f in sc.faults:
+        signal = getattr(f, "sensor", None) or getattr(f, "input", None) or getattr(f, "name", "")
+        unit = units.get(signal, "")
+        if hasattr(f, "factor"):
+            what = f"gain {f.factor:g}"
+        elif hasattr(f, "rate"):
+            what = f"drift {f.rate:.3g} {unit}/s".rstrip()
+        elif hasattr(f, "size"):
+            what = f"offset {f.size:.3g} {unit}".rstrip()
+        else:
+            what = type(f).__name__
+        t0 = f" from {f.t0:g} s" + (f" ± {sc.onset_spread:g} s" if sc.onset_spread else "") if hasattr(f, "t0") else ""
+        out.append(f"{type(f).__name__} {signal}: {what}{t0}")
+    return "; ".join(out) + (" (plants inside the declared box)" if sc.declared_box else "")
 
 
 def _model_mask(model: Any, mask: Any) -> float:

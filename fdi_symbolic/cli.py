@@ -284,6 +284,11 @@ def _print_uncertainty(design, args: argparse.Namespace) -> int:
     th_noise = noise_thresholds(filt, model.noise, args.false_alarms)
     if args.operating_point:          # absolute inputs; the model is about its [runtime] operating point
         point = {**{k: v for k, v in model.operating_point.items() if k in model.inputs}, **u}
+        for k, v in u.items():
+            lo, hi = model.signal_ranges.get(k, (-math.inf, math.inf))
+            if not lo <= v <= hi:
+                print(f"fdi-symbolic: warning: --operating-point {k}={v:g} is outside its declared range "
+                      f"[{lo:g}, {hi:g}]", file=sys.stderr)
         bound = model_error_bound(design, _deviations(point, model.operating_point))
         op = ", ".join(f"{k} = {point.get(k, 0.0):g}" for k in model.inputs)
     else:
@@ -671,13 +676,30 @@ def _false_alarm_hours(args: argparse.Namespace, evaluations: tuple, out: Path) 
     return 0
 
 
-def _write_campaign(res, out: Path) -> list:
-    """The campaign's tables (Markdown, CSV) and figures in *out*; their paths."""
-    write_files(out, {"campaign.md": "## Which scheme wins where\n\n" + res.winners_markdown()
-                      + "\n\n## Every scenario\n\n" + res.to_markdown() + "\n",
+def _write_campaign(res, out: Path, what: str, runs: int, n_scenarios: int) -> int:
+    """The campaign's tables (Markdown, CSV) and figures in *out*, printed with the winners of *what* ("scheme",
+    "evaluation") and a note where *runs* were rounded up; the exit status (1 when runs failed)."""
+    scen = res.meta.get("scenario_faults")
+    listed = ("\n\n## The scenarios\n\n" + "\n".join(f"- `{k}`: {v}" for k, v in scen.items())) if scen else ""
+    write_files(out, {"campaign.md": f"## Which {what} wins where\n\n" + res.winners_markdown()
+                      + "\n\n## Every scenario\n\n" + res.to_markdown() + listed + "\n",
                       "campaign.csv": res.summary.to_csv(index=False),
                       "campaign_runs.csv": res.runs.to_csv(index=False)})
-    return res.plot(out)
+    paths = res.plot(out)
+    print(res.to_markdown())
+    print()
+    print(f"which {what} wins where (the winner in bold):")
+    print(res.winners_markdown())
+    print(f"wrote {out / 'campaign.md'}, {out / 'campaign.csv'}, {out / 'campaign_runs.csv'} and {len(paths)} plots")
+    if res.meta["runs_total"] != runs:
+        print(f"note: --runs {runs} over {n_scenarios} scenarios was rounded up to {res.meta['runs_per_scenario']} per "
+              f"scenario, {res.meta['runs_total']} runs in all")
+    errors = int(res.summary["errors"].sum())
+    if errors:
+        print(f"fdi-symbolic: error: {errors} run(s) failed: see the error column of {out / 'campaign_runs.csv'}",
+              file=sys.stderr)
+        return 1
+    return 0
 
 
 def _compare_model(args: argparse.Namespace, model: TransferMatrixModel, evaluations: tuple | None,
@@ -687,39 +709,36 @@ def _compare_model(args: argparse.Namespace, model: TransferMatrixModel, evaluat
     from .robust import model_monitors
 
     if args.hours is not None or args.scenarios != "default":
-        raise FDIError("--hours and --scenarios are the servo's campaign options; a model campaign takes its "
-                       "scenarios from the model file's [campaign] table (or defaults derived from the model)")
+        given = "--hours" if args.hours is not None else f"--scenarios {args.scenarios}"
+        raise FDIError(f"{given} is an option of the servo's campaign; a model campaign takes its scenarios from the "
+                       "model file's [campaign] table (or defaults derived from the model)")
     if model.sample_time is None or model.mask is None:
         raise FDIError(f"model {model.name!r} needs [runtime] Ts and mask in its model file for a campaign")
     opts = model.options.campaign
     duration = args.duration if args.duration is not None else (opts.duration or 20.0 * model.mask)
+    source = ("--duration" if args.duration is not None else
+              "[campaign] duration" if opts.duration else "the default of 20 masks")
     if not duration > model.mask:
-        raise FDIError(f"--duration {duration:g} s must be above the model's {model.mask:g} s mask")
+        raise FDIError(f"the run's {duration:g} s ({source}) must be above the model's {model.mask:g} s mask")
+    if opts.onset is not None and opts.onset >= duration:
+        raise FDIError(f"[campaign] onset {opts.onset:g} s is after the end of the {duration:g} s run ({source})")
     runs = args.runs if args.runs is not None else (opts.runs or 1000)
     profile = default_input_profile(model)
-    print(f"fdi-symbolic: model {model.name!r}: building the monitors (the model-error bound samples the declared "
-          "box: seconds to a minute) ...", file=sys.stderr)
+    if not args.no_progress:
+        print(f"fdi-symbolic: model {model.name!r}: building the monitors (the model-error bound samples the "
+              "declared box: seconds to a minute) ...", file=sys.stderr)
     mons = model_monitors(model, profile, duration, evaluations=evaluations)
     scenarios = default_model_scenarios(model, mons, duration)
     res = run_model_campaign(model, scenarios, runs=runs, seed=args.seed, duration=duration, inputs=profile,
                              progress=not args.no_progress, evaluations=mons.evaluations if evaluations is None
                              else evaluations, thresholds=mons.fixed)
-    paths = _write_campaign(res, out)
-    unit = res.labels.time_unit
+    onsets = [(sc.faults[0].t0, sc.onset_spread) for sc in scenarios if sc.faults]
     print(f"campaign on model {model.name!r}: {len(scenarios)} scenarios, {res.meta['runs_total']} runs of "
-          f"{duration:g} s (times in {unit}; faults from {scenarios[-1].faults[0].t0:g} s)" if scenarios[-1].faults
-          else f"campaign on model {model.name!r}")
-    print(res.to_markdown())
-    print()
-    print("which evaluation wins where (the winner in bold):")
-    print(res.winners_markdown())
-    print(f"wrote {out / 'campaign.md'}, {out / 'campaign.csv'}, {out / 'campaign_runs.csv'} and {len(paths)} plots")
-    errors = int(res.summary["errors"].sum())
-    if errors:
-        print(f"fdi-symbolic: error: {errors} run(s) failed: see the error column of {out / 'campaign_runs.csv'}",
-              file=sys.stderr)
-        return 1
-    return 0
+          f"{duration:g} s (times in {res.labels.time_unit}"
+          + (f"; faults from {onsets[0][0]:g} s ± {onsets[0][1]:g} s" if onsets else "") + ")")
+    for name, text in res.meta["scenario_faults"].items():
+        print(f"  {name}: {text}")
+    return _write_campaign(res, out, "evaluation", runs, len(scenarios))
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
@@ -731,8 +750,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
                                                                if x.strip())
     bad = [x for x in evaluations or () if x not in EVALUATIONS]
     if bad or evaluations == ():
-        raise FDIError(f"--evaluations must be a comma-separated subset of {','.join(EVALUATIONS)}, "
-                       f"got {args.evaluations!r}")
+        raise FDIError(f"--evaluations: {', '.join(repr(x) for x in bad) or 'nothing'} is not an evaluation; give a "
+                       f"comma-separated subset of {','.join(EVALUATIONS)}")
     out = writable_dir(args.out, "--out folder")
     if args.model is not None and Path(args.model).resolve() != Path(DEFAULT_MODEL).resolve():
         return _compare_model(args, TransferMatrixModel.from_file(args.model), evaluations, out)
@@ -756,22 +775,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         scenarios = [sc for sc in scenarios if sc.name not in late]
     res = run_campaign(scenarios, runs=args.runs, seed=args.seed, duration=args.duration, scheduler=args.scheduler,
                        progress=not args.no_progress, workers=_workers(args), evaluations=evaluations)
-    paths = _write_campaign(res, out)
-    print(res.to_markdown())
-    print()
-    print("which scheme wins where (the winner in bold):")
-    print(res.winners_markdown())
-    print(f"wrote {out / 'campaign.md'}, {out / 'campaign.csv'}, {out / 'campaign_runs.csv'} and {len(paths)} plots")
-    per = res.meta["runs_per_scenario"]
-    if res.meta["runs_total"] != args.runs:
-        print(f"note: --runs {args.runs} over {len(scenarios)} scenarios was rounded up to {per} per scenario, "
-              f"{res.meta['runs_total']} runs in all")
-    errors = int(res.summary["errors"].sum())
-    if errors:
-        print(f"fdi-symbolic: error: {errors} run(s) failed: see the error column of {out / 'campaign_runs.csv'}",
-              file=sys.stderr)
-        return 1
-    return 0
+    return _write_campaign(res, out, "scheme", args.runs, len(scenarios))
 
 
 class _Parser(argparse.ArgumentParser):

@@ -172,11 +172,19 @@ class MonitorResult:
     unbridged_samples: int = 0
     max_gap: float | None = None
 
+    def _dt(self) -> float:
+        """The record's sample interval (seconds; 1 ms where it has fewer than two samples)."""
+        return float(self.t[1] - self.t[0]) if len(self.t) > 1 else 1e-3
+
+    def _digits(self) -> int:
+        """Decimals that resolve the sample interval: 3 at 1 ms, 0 at 1 s."""
+        return max(0, min(6, -math.floor(math.log10(self._dt()) + 1e-9)))
+
     def summary(self) -> str:
         det = "not detected" if self.detected_at is None else (
-            f"detected at t = {self.detected_at:.3f} s" + (f" ({_span(self.detection_time)} after the onset)"
-                                                           if self.detection_time is not None else ""))
-        iso = "" if self.isolation_time is None else f" (named from +{_span(self.isolation_time)})"
+            f"detected at t = {self.detected_at:.{self._digits()}f} s"
+            + (f" ({_span(self.detection_time, self._dt())} after the onset)" if self.detection_time is not None else ""))
+        iso = "" if self.isolation_time is None else f" (named from +{_span(self.isolation_time, self._dt())})"
         first = "" if self.first_decision in (None, self.isolated) else f"; first decision: {self.first_decision}"
         alarms = (f"false alarms: {self.false_alarm_count}" if self.labelled else
                   f"alarm onsets: {self.false_alarm_count} (the data carry no fault labels: false alarms cannot be "
@@ -192,16 +200,17 @@ class MonitorResult:
                 + invalid)
 
 
-def _span(seconds: float) -> str:
-    """A time after an onset in the unit of its size: ``"250 ms"`` below 1 s, ``"11.5 s"`` above (a 90 s plant is
-    not told its detection times in thousands of milliseconds).
+def _span(seconds: float, dt: float = 1e-3) -> str:
+    """A time after an onset in the unit of its size and of the sample interval *dt*: ``"250 ms"`` below 1 s at a
+    sample interval below 0.1 s, else seconds (a 90 s plant sampled every second is not told its detection times in
+    thousands of milliseconds).
 
     Examples
     --------
-    >>> _span(0.25), _span(11.5), _span(1087.0)
-    ('250 ms', '11.5 s', '1087 s')
+    >>> _span(0.25), _span(11.5), _span(1087.0), _span(0.0, dt=1.0)
+    ('250 ms', '11.5 s', '1087 s', '0 s')
     """
-    if seconds < 1.0:
+    if seconds < 1.0 and dt < 0.1:
         return f"{seconds * 1e3:.0f} ms"
     return f"{seconds:.3g} s" if seconds < 1000 else f"{seconds:.0f} s"
 

@@ -83,6 +83,11 @@ def test_adaptive_campaign_inside_the_declared_box_has_no_false_alarm_and_no_wro
     # the fixed thresholds, calibrated on the nominal plant, false-alarm inside the box: in the table
     assert s.loc[("fixed", "off_nominal"), "false_alarm_run_rate"] > 0.5
     assert s.loc[("fixed", "no_fault"), "false_alarm_run_rate"] == 0.0
+    # a run already alarming before the onset has no detection time: not a "0 s" that would read as the fastest
+    runs = res.runs[(res.runs["evaluation"] == "fixed") & (res.runs["scenario"] == "gain_q1_0.7")]
+    clean = runs[runs["false_alarms"] == 0]["detection_time"].dropna()
+    got = s.loc[("fixed", "gain_q1_0.7"), "mean_detection_time"]
+    assert (np.isnan(got) and clean.empty) or got == pytest.approx(clean.mean())
     # the model campaign states no sensors or cost (the servo's schemes do), and times in the model's seconds
     assert "sensors" not in res.summary and "cost" not in res.summary
     assert "mean detection time [s]" in res.winners_markdown()
@@ -151,8 +156,38 @@ def test_compare_on_the_three_tanks_writes_tables_in_seconds_and_metres(tmp_path
         assert (out / png).stat().st_size > 10_000
     runs = (out / "campaign_runs.csv").read_text()
     assert "offset_h3_x4" in runs and "gain_q2_0.7" in runs
+    # every scenario in words, with its size in the sensor's unit and its onset
+    assert "## The scenarios" in md and "- `gain_q1_0.7`: ActuatorGain q1: gain 0.7 from 1200 s ± 30 s" in md
+    assert "offset_h3_x2`: SensorOffset h3: offset" in md and " m from 1200 s" in md
+    assert "faults from 1200 s ± 30 s" in proc.stdout
     # the size figure's axis is in the sensors' metres
     from fdi_symbolic.campaign import model_labels
     m = TransferMatrixModel.from_file(TANKS)
     lab = model_labels(m, default_model_scenarios(m, model_monitors(m, evaluations=["fixed"]), 2400.0), m.mask)
     assert lab.size_label == "sensor offset [m]" and lab.time_unit == "s"
+
+
+def test_compare_on_a_model_refuses_the_servo_options_and_names_a_bad_evaluation(capsys):
+    from fdi_symbolic.cli import main
+
+    assert main(["compare", str(TANKS), "--scenarios", "robust", "--runs", "1"]) == 2
+    assert "--scenarios robust is an option of the servo's campaign" in capsys.readouterr().err
+    assert main(["compare", str(TANKS), "--evaluations", "fixed,adaptve", "--runs", "1"]) == 2
+    assert "--evaluations: 'adaptve' is not an evaluation" in capsys.readouterr().err
+    assert main(["compare", str(TANKS), "--duration", "100", "--runs", "1"]) == 2
+    assert "the run's 100 s (--duration) must be above the model's 120 s mask" in capsys.readouterr().err
+    assert main(["compare", str(TANKS), "--duration", "1000", "--runs", "1"]) == 2
+    assert "[campaign] onset 1200 s is after the end of the 1000 s run (--duration)" in capsys.readouterr().err
+
+
+def test_monitor_summary_states_times_in_the_records_resolution():
+    """A plant sampled every 0.5 s is told its delays in seconds, a 1 ms servo record in ms."""
+    m = TransferMatrixModel.from_file(TANKS)
+    mons = model_monitors(m, evaluations=["fixed"])
+    from fdi_symbolic.plant import simulate_model
+
+    t = np.arange(2400) * m.sample_time
+    rec = simulate_model(m, default_input_profile(m)(t), faults=[SensorOffset("h3", 0.2, 600.0)], seed=1)
+    text = mons.monitor("fixed").run(rec).summary()
+    assert "detected at t = 600.5 s (0.5 s after the onset)" in text and "ms after" not in text
+    assert "named from +0.5 s" in text

@@ -431,7 +431,8 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
         Base seed: the same seed gives an identical table, locally or on a cluster.
     duration, Ts : float
         Seconds of each run (above the 3 s mask, at most ``MAX_DURATION``; default 30; with *model*: its
-        ``[campaign] duration``, else 20 of its masks) and the sample time (1e-5 ... 0.1 s; default 0.001; a *model* runs at its ``[runtime] Ts``).
+        ``[campaign] duration``, else 20 of its masks) and the sample time (1e-5 ... 0.1 s; default 0.001; a
+        *model* runs at its ``[runtime] Ts``).
     scheduler : None, "local", a ``tcp://host:port`` address or a ``distributed.Client``
         ``None``/``"local"``: a process pool over *workers* cores (default all).
     progress : bool
