@@ -792,23 +792,11 @@ def late_scenarios(scenarios: Sequence[Scenario], duration: float) -> list[tuple
 MODEL_SCHEME = "structured-residuals"
 
 
-def _signals_over(names: Sequence[str], given: Any, t: np.ndarray, what: str) -> np.ndarray:
-    """An (N, len(names)) array from *given* (an array, or a function of the time vector); zeros for None."""
-    if given is None:
-        return np.zeros((len(t), len(names)))
-    U = given(t) if callable(given) else given
-    try:
-        return np.asarray(U, dtype=float).reshape(len(t), len(names))
-    except (TypeError, ValueError):
-        raise SimulationError(f"{what} must give an ({len(t)}, {len(names)}) array of {list(names)} (an array, or a "
-                              "function of the time vector)") from None
-
-
 def _model_run(model: Any, monitors: Mapping[str, Any], scenario: Scenario, run: int, seed: int, duration: float,
                inputs: Any, disturbances: Any) -> list[dict]:
     """One run of one scenario on the model's own plant (simulate_model), seen by the monitor of every evaluation."""
     from .plant import simulate_model
-    from .robust import input_profile
+    from .robust import input_profile, signals_over
 
     rng = np.random.default_rng(seed)
     dt = rng.uniform(-scenario.onset_spread, scenario.onset_spread) if scenario.faults else 0.0
@@ -826,7 +814,7 @@ def _model_run(model: Any, monitors: Mapping[str, Any], scenario: Scenario, run:
     try:
         noise = {k: v * scenario.noise for k, v in model.noise.items()}
         rec = simulate_model(model, input_profile(model, inputs, t), Ts, faults, noise,
-                             _signals_over(model.disturbances, disturbances, t, "disturbances"), seed, params)
+                             signals_over(disturbances, t, model.nd, "disturbances"), seed, params)
     except Exception as exc:  # a failing scenario is reported, not dropped
         return [{**base, "evaluation": ev, "error": f"{type(exc).__name__}: {exc}"} for ev in monitors]
     onset = rec.fault_onset if rec.fault_onset is not None else duration
@@ -1353,12 +1341,12 @@ def _describe(sc: Scenario, units: Mapping[str, str]) -> str:
         return f"fault-free{plant}"
     out = []
     for f in sc.faults:
-        signal = getattr(f, "sensor", None) or getattr(f, "input", None) or getattr(f, "name", "")
-        unit = units.get(signal, "")
+        signal = getattr(f, "output", None) or getattr(f, "input", None) or getattr(f, "name", "")
+        unit = _size_unit(units, f) or ""
         if hasattr(f, "factor"):
             what = f"gain {f.factor:g}"
         elif hasattr(f, "rate"):
-            what = f"drift {f.rate:.3g} {unit}/s".rstrip()
+            what = f"drift {f.rate:.3g} {unit}".rstrip()
         elif hasattr(f, "size"):
             what = f"offset {f.size:.3g} {unit}".rstrip()
         else:

@@ -23,6 +23,7 @@ Examples
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import random as _random
@@ -897,15 +898,12 @@ def _constant_gcd(ring, a, b):
     return ring.ground_new(c)
 
 
-_R1: list = []
-
-
+@functools.lru_cache(maxsize=1)
 def _univariate_ring():
     """``ZZ[x]``, built once."""
-    if not _R1:
-        from sympy.polys.rings import ring as _ring
-        _R1.append(_ring("x", ZZ)[0])
-    return _R1[0]
+    from sympy.polys.rings import ring as _ring
+
+    return _ring("x", ZZ)[0]
 
 
 def _nullspace(rows: list[list], ncols: int, P) -> list[list]:

@@ -30,7 +30,7 @@ import numpy as np
 from .errors import SimulationError
 
 __all__ = ["EVALUATIONS", "ROBUST_FALSE_ALARMS_PER_HOUR", "ModelMonitors", "available_evaluations", "input_profile",
-           "model_monitors"]
+           "model_monitors", "signals_over"]
 
 #: the evaluations of a model's residuals, as for the servo's experiment 1
 EVALUATIONS = ("fixed", "fixed-robust", "adaptive")
@@ -245,9 +245,10 @@ def model_monitors(model: Any, inputs: Any = None, duration: float | None = None
     """
     from .design import design_structured_residuals
     from .model import TransferMatrixModel
+    from .monitor import _as_thresholds
     from .plant import simulate_model
     from .realize import realize
-    from .thresholds import calibrate_thresholds, noise_thresholds
+    from .thresholds import calibrate_thresholds, mask_of, noise_thresholds
 
     if not isinstance(model, TransferMatrixModel):
         raise SimulationError(f"model must be a TransferMatrixModel, got {type(model).__name__}")
@@ -262,9 +263,7 @@ def model_monitors(model: Any, inputs: Any = None, duration: float | None = None
     if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not (math.isfinite(margin) and margin > 0):
         raise SimulationError(f"margin must be a positive number, got {margin!r}")
     filt = realize(design_structured_residuals(model, **model.design_options()), params=model.nominal, Ts=Ts)
-    from .monitor import ResidualMonitor
-
-    mask = ResidualMonitor(filt, 1.0, mask=mask).mask      # given, else the model's [runtime] mask, else refused
+    mask = mask_of(filt, mask)                 # given, else the model's [runtime] mask, else refused
     if duration is None:
         duration = max(10.0 * mask, 100 * filt.Ts)
     if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not (mask < duration <= 1e7):
@@ -272,11 +271,11 @@ def model_monitors(model: Any, inputs: Any = None, duration: float | None = None
     t = np.arange(max(2, int(round(duration / filt.Ts)))) * filt.Ts
     U = input_profile(model, inputs, t)
     if fixed is None:
-        D = None if disturbances is None else _over(disturbances, t, model.nd, "disturbances")
+        D = None if disturbances is None else signals_over(disturbances, t, model.nd, "disturbances")
         cal = simulate_model(model, U, filt.Ts, (), dict(model.noise), D, seed)
         fixed = calibrate_thresholds(filt, [cal], margin=margin, mask=mask)
-    fixed = np.asarray(ResidualMonitor(filt, fixed, mask=mask).thresholds, dtype=float)
-    if wanted == ("fixed",) or set(wanted) == {"fixed"}:
+    fixed = _as_thresholds(fixed, filt.nr)
+    if set(wanted) == {"fixed"}:
         return ModelMonitors(filt.design, filt, mask, fixed)
     bound, env = _robust_parts(model, filt.design, filt)
     sigma = dict(model.noise)
@@ -316,10 +315,36 @@ def input_profile(model: Any, inputs: Any, t: np.ndarray) -> np.ndarray:
     if inputs is None:
         op = model.operating_point
         return np.tile([float(op.get(k, 0.0)) for k in model.inputs], (len(t), 1)).reshape(len(t), model.nu)
-    return _over(inputs, t, model.nu, "inputs")
+    return signals_over(inputs, t, model.nu, "inputs")
 
 
-def _over(given: Any, t: np.ndarray, n: int, what: str) -> np.ndarray:
+def signals_over(given: Any, t: np.ndarray, n: int, what: str) -> np.ndarray:
+    """An ``(len(t), n)`` array of signals from *given* (an array, or a function of the time vector), finite; zeros
+    for None.
+
+    Parameters
+    ----------
+    given : array_like, callable or None
+        The signals.
+    t : numpy.ndarray
+        The sample times, seconds.
+    n : int
+        The number of signals.
+    what : str
+        Their name in the error messages.
+
+    Returns
+    -------
+    numpy.ndarray
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> signals_over(None, np.arange(3.0), 2, "disturbances").shape
+    (3, 2)
+    """
+    if given is None:
+        return np.zeros((len(t), n))
     U = given(t) if callable(given) else given
     try:
         U = np.asarray(U, dtype=float).reshape(len(t), n)
