@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: all venv test demo lint bench codegen embedded notebooks lab clean
+.PHONY: all venv test demo lint bench codegen embedded notebooks lab clean fuzz
 
 all: test
 
@@ -19,6 +19,16 @@ venv: $(STAMP)
 # the whole suite; it includes the notebooks (tests/test_notebooks.py), which `make notebooks` runs alone
 test: $(STAMP)
 	$(PY) -m pytest
+
+# the design on 2,000 random plants of every family up to 10x5 (symbolic up to 4x2), checked independently of the
+# design code (tests/fuzz_plants.py); FUZZ_EXAMPLES and FUZZ_SEED override the count and the seed it prints
+FUZZ_EXAMPLES ?= 2000
+fuzz: $(STAMP)
+	@seed=$${FUZZ_SEED:-$$(date +%s)}; \
+	echo "fuzz: $(FUZZ_EXAMPLES) plants up to 10x5 (symbolic up to 4x2), hypothesis seed $$seed"; \
+	FDI_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) FDI_FUZZ_MAX=10x5 FDI_FUZZ_MAX_SYMBOLIC=4x2 \
+	  $(PY) -m pytest tests/test_design_fuzz.py -k every_family --hypothesis-seed=$$seed --hypothesis-show-statistics \
+	  -p no:cacheprovider; status=$$?; echo "fuzz: seed $$seed, exit $$status"; exit $$status
 
 notebooks: $(STAMP)
 	$(PY) -m pytest tests/test_notebooks.py

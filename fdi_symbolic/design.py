@@ -36,6 +36,7 @@ import enum
 import functools
 import html
 import math
+import os
 import random
 import warnings
 from collections.abc import Mapping, Sequence
@@ -49,7 +50,7 @@ import numpy as np
 import sympy as sp
 from sympy.polys.matrices import DomainMatrix
 
-from .errors import DesignError, StabilityWarning, StructureWarning, TimeScaleWarning
+from .errors import DesignError, InternalError, StabilityWarning, StructureWarning, TimeScaleWarning
 from .faults import Fault, make_faults
 from .model import TransferMatrixModel
 from .parsing import exact_floats, exact_number, is_identifier
@@ -897,7 +898,10 @@ def design_structured_residuals(
             _note(f"design: {len(specs)} residuals, estimated about {_duration(seconds)} (from the model's size: "
                   f"{basis})", show=progress)
     for spec in _progress(specs, len(specs), "design", "residual", show=progress, delay=PROGRESS_DELAY_S, every=1):
-        row, unsure = _design_row(P, spec, pole_choice, cache)
+        try:
+            row, unsure = _design_row(P, spec, pole_choice, cache)
+        except InternalError as exc:
+            raise _internal(model, f"residual {spec.name}", exc) from (exc if os.environ.get("FDI_SYMBOLIC_DEBUG") else None)
         rows.append(row)
         undecided |= unsure
     for row in rows if structure is None else ():
@@ -906,6 +910,7 @@ def design_structured_residuals(
     _warn_rows(P, rows, undecided)
     Rf, Rd = _responses(P, rows, pole_choice.mode)
     scaled_to = _scale_rows(P.alg, rows, Rf, Rd, P.fault_names, scaling) if scaling is not None else [None] * len(rows)
+    _prove(P, rows, Rf, Rd)
     return ResidualDesign(
         model=model, faults=P.fault_names, fault_columns=fault_list, residuals=[r.spec.name for r in rows],
         specs=[r.spec for r in rows], minimal_indices=[tuple(r.basis_degrees) for r in rows],
@@ -915,6 +920,13 @@ def design_structured_residuals(
         pole_note=pole_choice.note, scaling=scaling, scaled_to=scaled_to,
         algebra=P.alg, Q_rows=[r.Q for r in rows], Rf_rows=Rf, Rd_rows=Rd, pole_rule=pole_choice.rule,
     )
+
+
+def _internal(model: TransferMatrixModel, step: str, exc: Exception | str) -> InternalError:
+    """An :class:`InternalError` that names the model and the step (the traceback is chained only with
+    ``FDI_SYMBOLIC_DEBUG=1``)."""
+    return InternalError(f"model {model.name!r}, {step}: {exc}; this is a defect of fdi-symbolic, please report it "
+                         "with the model (FDI_SYMBOLIC_DEBUG=1 shows the traceback)")
 
 
 def estimate_design_seconds(model: TransferMatrixModel, residuals: int | None = None) -> tuple[float, str]:
@@ -1375,6 +1387,46 @@ def _responses(P: _Problem, rows: list[_Row], mode: str) -> tuple[list, list]:
                                       "normalization (the fault enters through s); use normalize=None (--normalize none), which "
                                       "raises the filter's order until it is proper")
     return Rf, Rd
+
+
+#: the seeds of the random points at which every design is checked (:func:`_prove`)
+PROOF_SEEDS = (20261223, 977)
+
+
+def _prove(P: _Problem, rows: list[_Row], Rf: list, Rd: list) -> None:
+    """The design's own check, run on every design whatever the interpreter's flags: each row is blind to the
+    disturbances and to the faults its specification names (exactly: ``Rd`` and those ``Rf`` entries are the exact
+    products), sees the faults it must, and ``Q_y G + Q_u`` and ``Rf - Q_y g`` vanish at random integer points of s
+    and the parameters (a non-zero value there proves a wrong row; a wrong row that vanishes at both points lies on
+    a set of measure zero).  Raises :class:`InternalError`, never returns a wrong design."""
+    alg, model, ny, nu = P.alg, P.model, P.model.ny, P.model.nu
+    for r, rf, rd in zip(rows, Rf, Rd):
+        name = r.spec.name
+        if any(rd):
+            raise _internal(model, f"check of residual {name}", "it is not blind to the disturbances")
+        for f, x in zip(P.fault_names, rf):
+            if f in r.spec.blind and x:
+                raise _internal(model, f"check of residual {name}", f"it must be blind to {f} but is not")
+            if r.spec.required is not None and f in r.spec.required and not x:
+                raise _internal(model, f"check of residual {name}", f"it must see {f} but does not")
+    for seed in PROOF_SEEDS:
+        value = alg.value_at(seed)
+        Gv = [[value(x) for x in row] for row in P.G]
+        cols = {f: [value(x) for x in c] for f, c in P.gcols.items()}
+        for r, rf in zip(rows, Rf):
+            q = [value(x) for x in r.Q]
+            if any(v is None for v in q) or any(v is None for row in Gv for v in row):
+                break                                # a pole at this point: the next seed
+            for j in range(nu):
+                if sum(q[i] * Gv[i][j] for i in range(ny)) + q[ny + j] != 0:
+                    raise _internal(model, f"check of residual {r.spec.name}",
+                                    f"Q_y G + Q_u is not zero for input {model.inputs[j]}")
+            for f, x in zip(P.fault_names, rf):
+                if any(v is None for v in cols[f]):
+                    continue
+                v = value(x)
+                if v is not None and v != sum(q[i] * cols[f][i] for i in range(ny)):
+                    raise _internal(model, f"check of residual {r.spec.name}", f"its response to {f} differs from W g")
 
 
 def _dc_value(alg: RationalAlgebra, x):

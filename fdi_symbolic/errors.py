@@ -27,6 +27,7 @@ __all__ = [
     "RealizationError",
     "CodegenError",
     "SimulationError",
+    "InternalError",
 ]
 
 
@@ -166,5 +167,18 @@ class SimulationError(FDIError, ValueError):
     Examples
     --------
     >>> issubclass(SimulationError, ValueError)
+    True
+    """
+
+
+class InternalError(FDIError, RuntimeError):
+    """A mathematical invariant of the toolkit's own computation failed: a defect of fdi-symbolic, not of the input.
+
+    The message names the model and the step; please report it with the model.  The command line prints it on one
+    line (the traceback with ``FDI_SYMBOLIC_DEBUG=1``).
+
+    Examples
+    --------
+    >>> issubclass(InternalError, RuntimeError)
     True
     """

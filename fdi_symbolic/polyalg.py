@@ -37,7 +37,7 @@ from sympy import QQ, ZZ
 from sympy.polys.matrices import DomainMatrix
 from sympy.polys.matrices.sdm import sdm_irref
 
-from .errors import DesignError
+from .errors import InternalError
 
 __all__ = ["RationalAlgebra", "hurwitz", "MAX_SUBSETS"]
 
@@ -290,7 +290,9 @@ class RationalAlgebra:
         out = []
         for e in col:
             q, r = (e.numer * den).div(e.denom)
-            assert not r
+            if r:
+                raise InternalError(f"clearing a column: the lcm of its denominators {self.to_sympy(den)} is not a "
+                                    f"multiple of {self.to_sympy(e.denom)}")
             out.append(q)
         g = reduce(self.gcd, out, self.ring.zero)
         if g and g != self.ring.one:
@@ -406,7 +408,7 @@ class RationalAlgebra:
                     basis.append((d, self.primitive(vec)))
                     if len(basis) == need:
                         return basis
-        raise DesignError("internal error: minimal basis search did not terminate; please report this model")
+        raise InternalError("minimal basis search: no basis within the degree bound")
 
     def _lead(self, vec: list, d: int) -> list:
         """The coefficients of ``s**d`` of a row of ring elements (its leading coefficients at degree *d*)."""
@@ -803,7 +805,7 @@ class RationalAlgebra:
                 break
             d += 1
         if len(found) < k and stopped is None:       # pragma: no cover
-            raise DesignError("internal error: generator basis search did not terminate; please report this model")
+            raise InternalError("generator basis search: no basis within the degree bound")
         rows = [(dd, self.primitive(q)) for dd, q in found]
         indices = [dd for dd, _ in rows]
         if len(indices) < k:                          # the rest at the point (or exactly without parameters)
@@ -1376,10 +1378,36 @@ class _GeneratorSystem:
                         continue
                 p = sum((a[i] * n[i] for i in used if n[i]), ring.zero)
                 qq, rr = p.div(e)
-                assert not rr
+                if rr:                               # e_j | p over QQ(params)[s] only: e_j's content is not 1
+                    v = alg.field.new(p, e)
+                    if alg.s_degree(v.denom) > 0:
+                        raise InternalError(f"generator system: w G column {len(qu) + 1} is not polynomial at "
+                                            f"degree {d} (its denominator keeps {alg.to_sympy(v.denom)})")
+                    qu.append(-v)
+                    continue
                 qu.append(-qq)
-            out.append(qy + qu)
+            out.append(_integral_row(alg, qy + qu))
         return out
+
+
+def _integral_row(alg: RationalAlgebra, row: list) -> list:
+    """A row of ring elements and field elements whose denominators are free of s (constants, or polynomials of the
+    parameters) times the lcm of those denominators: a row of ring elements, the same generator up to that factor.
+
+    By Gauss's lemma ``e_j`` divides ``sum a_i n_ij`` over ``ZZ[params][s]`` exactly where its content in s does;
+    a plant entry ``1/(2 s + 2)`` (or ``1/(T s + T)``) gives ``e_j`` a content other than 1, and the quotient then
+    has that content as a denominator."""
+    dens = [x.denom for x in row if hasattr(x, "denom") and x.denom != alg.ring.one]
+    if not dens:
+        return [x.numer if hasattr(x, "denom") else x for x in row]
+    L = alg.lcm_all(dens)
+    out = []
+    for x in row:
+        if hasattr(x, "denom"):
+            out.append(x.numer * L.exquo(x.denom) if x else alg.ring.zero)
+        else:
+            out.append(x * L if x else x)
+    return out
 
 
 def _sign_positive(x: sp.Expr) -> bool | None:

@@ -1,0 +1,176 @@
+"""The design on every family of rational plants (tests/fuzz_plants.py), checked independently of the design code.
+
+``make test`` runs a sized draw (``FDI_FUZZ_EXAMPLES``, default 120, about a minute and a half on one core);
+``make fuzz`` a larger one (2,000 plants up to 10 x 5, its count and seed printed).
+"""
+
+from __future__ import annotations
+
+import ast
+import os
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import sympy as sp
+from hypothesis import HealthCheck, given, settings
+
+from fdi_symbolic import DesignError, TransferMatrixModel, design_structured_residuals
+from fdi_symbolic import design as dz
+from fdi_symbolic.errors import InternalError
+
+from .fuzz_plants import FAMILIES, NUMERIC, SYMBOLIC, Case, cases, check_design
+
+ROOT = Path(__file__).resolve().parent.parent
+s = sp.Symbol("s")
+
+EXAMPLES = int(os.environ.get("FDI_FUZZ_EXAMPLES", "120"))
+MAX_NY, MAX_NU = (int(x) for x in os.environ.get("FDI_FUZZ_MAX", "6x3").split("x"))
+MAX_SYM = tuple(int(x) for x in os.environ.get("FDI_FUZZ_MAX_SYMBOLIC", "3x2").split("x"))
+
+#: the issue's smallest reproducer: one root in two forms (s + 1 and 2 s + 2)
+REPRODUCER = [["3/(s+3)", "3/(s+2)"], ["1/(2*s+2)", "3/(s+1)"], ["2/(s+3)", "1/(s+1)"]]
+
+
+def _design_or_refusal(case: Case):
+    m = case.model()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            return m, design_structured_residuals(m, progress=False, **case.kwargs())
+        except DesignError as exc:        # a legitimate refusal is an answer; it must say why
+            assert str(exc) and "internal" not in str(exc).lower()
+            return m, None
+
+
+@settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck))
+@given(cases(families=FAMILIES, max_ny=MAX_NY, max_nu=MAX_NU, max_symbolic=MAX_SYM))
+def test_every_family_designs_exactly_right(case):
+    """Plants from every family (non-monic, one root in several forms, repeated roots, lightly damped modes, zeros
+    near poles, unstable poles, three symbolic families), with disturbances, process faults, given poles and given
+    structures: a design or a DesignError, never another exception; every design decoupled, blind where its
+    signature says 0 and only there, proper and stable, checked by sympy at random points from the plant alone."""
+    m, d = _design_or_refusal(case)
+    if d is not None:
+        check_design(case, m, d)
+
+
+@settings(max_examples=max(10, EXAMPLES // 6), deadline=None, suppress_health_check=list(HealthCheck))
+@given(cases(families=NUMERIC, max_ny=3, max_nu=2))
+def test_least_orders_equal_the_stacked_search_on_small_plants(case):
+    """On small numeric plants of every numeric family the least orders and minimal indices equal those of the
+    exact stacked search (the minimal basis of ``[[G, Gd, g_blind], [I, 0, 0]]``, degree by degree)."""
+    from .test_design_property import _stacked_least_orders
+
+    m, d = _design_or_refusal(case)
+    if d is None:
+        return
+    ref = _stacked_least_orders(m, d)
+    assert d.generator_orders == tuple(r[0] for r in ref)
+    assert d.generator_indices == tuple(r[1] for r in ref)
+
+
+def test_the_reproducer_designs_and_verifies():
+    """The 3 x 2 plant with ``1/(2 s + 2)`` beside ``3/(s + 1)`` (a bare AssertionError before): it designs with the
+    default options, passes ``verify()`` and the independent check."""
+    m = TransferMatrixModel.from_strings(REPRODUCER)
+    d = design_structured_residuals(m, progress=False)
+    assert d.verify()
+    check_design(Case("shared-root", m.G), m, d, points=3)
+    from .test_design_property import _stacked_least_orders
+
+    ref = _stacked_least_orders(m, d)
+    assert d.generator_orders == tuple(r[0] for r in ref)
+
+
+def test_the_three_tank_plant_from_a_control_statespace():
+    """The three tanks at their nominal values through a python-control ``StateSpace`` (floats: denominators that
+    are not monic), the plant of the issue that crashed: it designs and verifies."""
+    import control
+
+    Ar, c13, c32, c20 = 1.5, 0.5, 0.4, 0.3
+    A = np.array([[-c13, 0, c13], [0, -c32 - c20, c32], [c13, c32, -c13 - c32]]) / Ar
+    B = np.array([[1, 0], [0, 1], [0, 0]]) / Ar
+    m = TransferMatrixModel.from_control(control.ss(A, B, np.eye(3), 0), name="tanks")
+    d = design_structured_residuals(m, progress=False)
+    assert d.verify()
+    check_design(Case("nonmonic", m.G), m, d)
+
+
+def test_the_reproducer_under_python_O():
+    """``python -O`` removes asserts: the design is the same (no assert guards it) and still verified."""
+    code = ("from fdi_symbolic import TransferMatrixModel, design_structured_residuals as D;"
+            f"d = D(TransferMatrixModel.from_strings({REPRODUCER!r}), progress=False); print(d.verify(), d.orders)")
+    out = subprocess.run([sys.executable, "-O", "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert out.returncode == 0, out.stderr
+    same = design_structured_residuals(TransferMatrixModel.from_strings(REPRODUCER), progress=False)
+    assert out.stdout.strip() == f"True {same.orders}"
+
+
+def test_a_wrong_row_is_refused_by_the_design_s_own_check(monkeypatch):
+    """The check every design runs (``design._prove``): a row that is not decoupled from the input, under any
+    interpreter flag, raises InternalError naming the model and the residual, never returns."""
+    real = dz._stable_internal_form
+
+    def broken(alg, model, q, cols):
+        q, order = real(alg, model, q, cols)
+        q = list(q)
+        q[-1] = q[-1] + alg.ring.one              # Q_u off by one
+        return q, order
+    monkeypatch.setattr(dz, "_stable_internal_form", broken)
+    m = TransferMatrixModel.from_strings(REPRODUCER, name="repro")
+    with pytest.raises(InternalError, match=r"model .repro., check of residual r[0-9]: (Q_y G \+ Q_u is not zero|it must be blind)"):
+        design_structured_residuals(m, progress=False)
+
+
+def test_an_internal_failure_names_the_model_and_the_residual(monkeypatch):
+    """An invariant that fails inside the algebra reaches the user as InternalError with the model and the step
+    (a RuntimeError, not a bare AssertionError), and the CLI prints it on one line."""
+    from fdi_symbolic import polyalg
+
+    def broken(self, *args, **kwargs):
+        raise InternalError("generator system: test")
+    monkeypatch.setattr(polyalg.RationalAlgebra, "generator_basis_and_indices", broken)
+    m = TransferMatrixModel.from_strings(REPRODUCER, name="repro")
+    with pytest.raises(InternalError, match=r"model 'repro', residual r1: generator system: test; this is a defect"):
+        design_structured_residuals(m, progress=False)
+    assert issubclass(InternalError, RuntimeError)
+
+
+def test_library_code_has_no_assert_statements():
+    """No ``assert`` guards an invariant in library code (``python -O`` drops them): every check raises."""
+    found = []
+    for path in (ROOT / "fdi_symbolic").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Assert):
+                found.append(f"{path.relative_to(ROOT)}:{node.lineno}")
+    assert not found, found
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_each_family_is_drawn(family):
+    """The strategy reaches every family (a family it never drew would be a family never checked)."""
+    from hypothesis import find
+
+    c = find(cases(families=(family,)), lambda c: True, settings=settings(database=None))
+    assert c.family == family
+    if family in SYMBOLIC:
+        assert c.G.free_symbols - {s}
+    else:
+        assert not (c.G.free_symbols - {s})
+
+
+def test_the_shared_root_family_writes_one_root_in_several_forms():
+    """The family the old property test missed: across its draws one root appears as ``s + 1`` and ``2 s + 2``."""
+    from hypothesis import find
+
+    def two_forms(c: Case) -> bool:
+        dens = [sp.Poly(sp.fraction(sp.cancel(x))[1], s) for x in c.G if x != 0]
+        lin = {(p.LC(), p.monic()) for p in dens if p.degree() == 1}
+        return any(a != b and m == n for a, m in lin for b, n in lin)
+    c = find(cases(families=("shared-root",)), two_forms, settings=settings(database=None, max_examples=500))
+    assert two_forms(c)
+
