@@ -692,6 +692,7 @@ class RationalAlgebra:
                 nz = [r for r in range(ny) if w[r] and Gj[r]]
                 c.append(self.dot([self.poly(w[r]) for r in nz], [Gj[r] for r in nz]) if nz else self.zero)
             C.append(c)
+        rows_w, degs = self._absorb_private_factors(rows_w, degs, C)
         known = self._den_factors(G)
         known_set = set(known) | {-f for f in known}
 
@@ -815,6 +816,45 @@ class RationalAlgebra:
                 indices += [d] * max(0, min(new, k - len(indices)))
                 d += 1
         return rows, sorted(indices)
+
+    def _absorb_private_factors(self, rows_w: list, degs: list[int], C: list) -> tuple[list, list[int]]:
+        """Rows ``f^M w_i`` for the factors ``f`` that only row *i* of a column of ``W G`` has in its denominator.
+
+        ``e_j`` divides ``sum_k a_k n_kj`` and ``f^M`` (its power in ``e_j``) divides every ``n_kj`` but ``n_ij``,
+        which it does not meet: so ``f^M`` divides ``a_i`` in every generator, and the generators are the same on the
+        basis rows ``f^M w_i`` (still row reduced: the leading row is scaled by ``f``'s leading coefficient), with
+        ``f^M`` gone from ``e_j``.  The systems then lose those unknowns and the factor's equations, whose
+        coefficients (``n_kj`` at the root of ``f``) are the largest of a symbolic plant with a time constant per
+        output.  *C* (the columns of ``W G``) is updated in place."""
+        rows_w, degs = list(rows_w), list(degs)
+        cache = self.__dict__.setdefault("_den_factor_lists", {})
+
+        def factors(den) -> dict:
+            if den not in cache:
+                cache[den] = {(f if self.leading_sign(f) > 0 else -f): m for f, m in den.factor_list()[1]
+                              if self.s_degree(f) > 0}
+            return cache[den]
+        while True:                                  # each pass takes a factor out of a denominator: it ends
+            hit = None
+            for Cj in C:
+                owners: dict[Any, list[tuple[int, int]]] = {}
+                for i, x in enumerate(Cj):
+                    if x:
+                        for f, m in factors(x.denom).items():
+                            owners.setdefault(f, []).append((i, m))
+                hit = next(((f, own[0]) for f, own in owners.items() if len(own) == 1), None)
+                if hit is not None:
+                    break
+            if hit is None:
+                break
+            f, (i, m) = hit
+            fm = self.poly(f ** m)
+            rows_w[i] = [x * f ** m if x else x for x in rows_w[i]]
+            degs[i] += m * self.s_degree(f)
+            for Cj in C:
+                if Cj[i]:
+                    Cj[i] = Cj[i] * fm
+        return rows_w, degs
 
     def _at_point(self, rows_w: list, degs: list[int], cols: list):
         """The generator system at a random integer point of the parameters where no ``e_j`` loses degree, and the
@@ -1371,10 +1411,9 @@ class _GeneratorSystem:
             qu = []
             for e, n in self.cols:
                 if isinstance(n, _Numerators) and sum(1 for i in used if n.xs[i]) <= 2:   # over the rows' denominators
-                    terms = [i for i in used if n.xs[i]]
-                    v = alg.dot([alg.poly(a[i]) for i in terms], [n.xs[i] for i in terms]) if terms else alg.zero
-                    if v.denom == ring.one:
-                        qu.append(-v.numer)
+                    v = _polynomial_sum(ring, [(a[i], n.xs[i]) for i in used if n.xs[i]])
+                    if v is not None:
+                        qu.append(-v)
                         continue
                 p = sum((a[i] * n[i] for i in used if n[i]), ring.zero)
                 qq, rr = p.div(e)
@@ -1388,6 +1427,27 @@ class _GeneratorSystem:
                 qu.append(-qq)
             out.append(_integral_row(alg, qy + qu))
         return out
+
+
+def _polynomial_sum(ring, terms: list):
+    """``sum a x`` for ring elements ``a`` and at most two field elements ``x`` where it is a ring element, by one
+    exact division by the product of the distinct denominators (no gcd: the cancellation of a field sum takes
+    multivariate gcds); None where it is not (then the caller divides by the column's own denominator)."""
+    if not terms:
+        return ring.zero
+    dens = []
+    for _, x in terms:
+        if x.denom not in dens:
+            dens.append(x.denom)
+    L = reduce(lambda p, q: p * q, dens, ring.one)
+    num = ring.zero
+    for a, x in terms:
+        rest = reduce(lambda p, q: p * q, [d for d in dens if d != x.denom], ring.one)
+        num += a * x.numer * rest
+    if L == ring.one:
+        return num
+    q, r = num.div(L)
+    return None if r else q
 
 
 def _integral_row(alg: RationalAlgebra, row: list) -> list:
