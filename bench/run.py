@@ -153,6 +153,9 @@ def main() -> None:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    import families_bench  # bench/families_bench.py: the design on families it was not tuned on
+
+    lines += [""] + families_bench.run()
     import filters  # bench/filters.py: the residual-filter speed table
 
     lines += [""] + filters.run()

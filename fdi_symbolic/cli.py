@@ -98,7 +98,7 @@ def _cmd_structures(args: argparse.Namespace) -> int:
     print(table.table())
     for iso in ("strong", "weak"):
         try:
-            chosen = choose_structure(model, iso)
+            chosen = choose_structure(model, iso, table=table)
         except DesignError:
             print(f"{iso} isolability: not achievable with these faults")
             continue

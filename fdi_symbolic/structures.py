@@ -27,10 +27,12 @@ import random
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import sympy as sp
 from sympy import QQ
 
 from .errors import DesignError
+from .progress import progress as _progress
 from .faults import Fault, make_faults
 from .model import TransferMatrixModel
 from .polyalg import _P, RationalAlgebra, _rank_mod_p
@@ -162,7 +164,8 @@ def _rank(cols: list[list], ny: int) -> int:
     return _rank_mod_p(rows, _P)
 
 
-def achievable_structures(model: TransferMatrixModel, faults: Any = None, extra_faults: Any = None) -> StructureTable:
+def achievable_structures(model: TransferMatrixModel, faults: Any = None, extra_faults: Any = None,
+                          progress: bool | None = None) -> StructureTable:
     """Every 0/1 row an exact residual can realize (see the module), with its count and least order.
 
     Parameters
@@ -173,11 +176,15 @@ def achievable_structures(model: TransferMatrixModel, faults: Any = None, extra_
         The faults, as in :func:`~fdi_symbolic.design.design_structured_residuals` (``None``: the defaults).
     extra_faults : mapping name -> column, optional
         Process faults added to *faults*, as in :func:`~fdi_symbolic.design.design_structured_residuals`.
+    progress : bool or None
+        Progress on stderr over the blind sets' ranks and the rows' least orders, as for
+        :func:`~fdi_symbolic.design.design_structured_residuals` (``None``: where someone watches, after 2 s).
 
     Returns
     -------
     StructureTable
-        The achievable rows, at most ``2**nf`` blind sets enumerated (nf at most ``MAX_STRUCTURE_FAULTS``).
+        The achievable rows, at most ``2**nf`` blind sets enumerated (nf at most ``MAX_STRUCTURE_FAULTS``), each
+        set's rank computed once.
 
     Examples
     --------
@@ -206,7 +213,15 @@ def achievable_structures(model: TransferMatrixModel, faults: Any = None, extra_
     poly_cols = {"gd": [alg.clear_column(c) for c in gd if any(c)],
                  **{f: alg.clear_column(gcols[f]) for f in names if any(gcols[f])}}
 
+    ranks: dict[frozenset[str], int] = {}
+
     def rank(blind: tuple[str, ...], extra: str | None = None) -> int:
+        key = frozenset(blind) | ({extra} if extra else set())
+        if key not in ranks:                 # rank(B, f) is rank(B + {f}): each set once
+            ranks[key] = _set_rank(tuple(f for f in names if f in key))
+        return ranks[key]
+
+    def _set_rank(blind: tuple[str, ...], extra: str | None = None) -> int:
         out = 0
         for tab in num:
             cols = list(tab["gd"]) + [tab[f][0] for f in blind] + ([tab[extra][0]] if extra else [])
@@ -218,17 +233,18 @@ def achievable_structures(model: TransferMatrixModel, faults: Any = None, extra_
         return out
 
     found: dict[tuple[int, ...], tuple[frozenset[str], int]] = {}
-    for k in range(len(names) + 1):
-        for blind in itertools.combinations(names, k):
-            rb = rank(blind)
-            if rb >= ny:
-                continue
-            seen = tuple(0 if f in blind else int(rank(blind, f) > rb) for f in names)
-            if not any(seen) or seen in found:
-                continue
-            found[seen] = (frozenset(f for f, v in zip(names, seen) if not v), ny - rb)
+    sets = (blind for k in range(len(names) + 1) for blind in itertools.combinations(names, k))
+    for blind in _progress(sets, 2 ** len(names), "structures: ranks", "blind set", show=progress, delay=2.0):
+        rb = rank(blind)
+        if rb >= ny:
+            continue
+        seen = tuple(0 if f in blind else int(rank(blind, f) > rb) for f in names)
+        if not any(seen) or seen in found:
+            continue
+        found[seen] = (frozenset(f for f, v in zip(names, seen) if not v), ny - rb)
     rows = []
-    for pattern, (blind, count) in found.items():
+    for pattern, (blind, count) in _progress(list(found.items()), len(found), "structures: least orders", "row",
+                                             show=progress, delay=2.0):
         target = [f for f, v in zip(names, pattern) if v]
         bcols = list(poly_cols["gd"]) + [poly_cols[f] for f in names if f in blind and f in poly_cols]
         basis = alg.left_minimal_basis(bcols, ny)
@@ -248,10 +264,15 @@ def achievable_structures(model: TransferMatrixModel, faults: Any = None, extra_
 
 
 def choose_structure(model: TransferMatrixModel, isolability: str = "strong", faults: Any = None,
-                     max_rows: int = 8, extra_faults: Any = None) -> list[list[int]]:
+                     max_rows: int = 8, extra_faults: Any = None, table: StructureTable | None = None,
+                     progress: bool | None = None) -> list[list[int]]:
     """A smallest set of achievable rows whose signature has the requested *isolability* (the paper's sense:
     ``"weak"`` every two columns, "no fault" included, differ; ``"strong"`` they differ in at least two rows),
-    with the least total order among the smallest sets.  Returns the 0/1 structure (rows x faults).
+    with the least total order among the smallest sets (the first such set of row indices in lexicographic order
+    among equals).  Returns the 0/1 structure (rows x faults).
+
+    The choice is a set multicover (every pair of columns told apart once, or twice for strong isolability),
+    solved exactly as a few small integer programs (scipy's ``milp``): no enumeration of row combinations.
 
     Parameters
     ----------
@@ -265,6 +286,10 @@ def choose_structure(model: TransferMatrixModel, isolability: str = "strong", fa
         The most rows tried; a :class:`~fdi_symbolic.errors.DesignError` when no set that small suffices.
     extra_faults : mapping name -> column, optional
         Process faults added to *faults*, as in :func:`~fdi_symbolic.design.design_structured_residuals`.
+    table : StructureTable, optional
+        The model's :func:`achievable_structures` with these faults, where it is at hand (not computed again).
+    progress : bool or None
+        Progress of :func:`achievable_structures` when it is computed here.
 
     Returns
     -------
@@ -281,18 +306,62 @@ def choose_structure(model: TransferMatrixModel, isolability: str = "strong", fa
         raise DesignError(f"isolability must be 'weak' or 'strong', got {isolability!r}")
     if isinstance(max_rows, bool) or not isinstance(max_rows, int) or max_rows < 1:
         raise DesignError(f"max_rows must be a positive integer, got {max_rows!r}")
-    table = achievable_structures(model, faults, extra_faults)
-    need = {"weak": ("weak", "strong"), "strong": ("strong",)}[isolability]
+    if table is not None and not isinstance(table, StructureTable):
+        raise DesignError(f"table must be a StructureTable (achievable_structures), got {type(table).__name__}")
+    if table is None:
+        table = achievable_structures(model, faults, extra_faults, progress=progress)
     rows = list(table.rows)
-    for k in range(1, min(max_rows, len(rows)) + 1):
-        best = None
-        for combo in itertools.combinations(range(len(rows)), k):
-            M = [list(rows[i].pattern) for i in combo]
-            if FaultSignature(M, table.faults, [f"r{j + 1}" for j in range(k)]).isolability() in need:
-                cost = sum(rows[i].least_order for i in combo)
-                if best is None or cost < best[0]:
-                    best = (cost, M)
-        if best is not None:
-            return best[1]
-    raise DesignError(f"no structure of at most {max_rows} achievable rows gives {isolability} isolability of "
-                      f"{list(table.faults)}; the achievable rows are:\n{table.table()}")
+    chosen = _smallest_cover([r.pattern for r in rows], [r.least_order for r in rows],
+                             2 if isolability == "strong" else 1, max_rows)
+    if chosen is None:
+        raise DesignError(f"no structure of at most {max_rows} achievable rows gives {isolability} isolability of "
+                          f"{list(table.faults)}; the achievable rows are:\n{table.table()}")
+    return [list(rows[i].pattern) for i in chosen]
+
+
+def _smallest_cover(patterns: list[tuple[int, ...]], costs: list[int], times: int, max_rows: int) -> tuple | None:
+    """The row indices of a smallest set whose columns (a zero column added: "no fault") differ pairwise in at
+    least *times* rows, of least total cost among those, lexicographically first among equals; None if none of at
+    most *max_rows* rows exists.
+
+    A set multicover, solved exactly as integer programs (scipy's ``milp``, HiGHS): the least size, then the least
+    cost at that size, then each row in turn kept where a set of that size and cost still exists with it."""
+    from scipy.optimize import Bounds, LinearConstraint, milp
+
+    n = len(patterns)
+    if not n:
+        return None
+    nf = len(patterns[0])
+    cols = [[p[c] for p in patterns] for c in range(nf)] + [[0] * n]
+    A = np.array([[1.0 if cols[a][r] != cols[b][r] else 0.0 for r in range(n)]
+                  for a in range(nf + 1) for b in range(a + 1, nf + 1)])
+    if (A.sum(axis=1) < times).any():
+        return None
+    ones, cost = np.ones(n), np.array(costs, dtype=float)
+    cover = LinearConstraint(A, lb=times, ub=np.inf)
+    lo, hi = np.zeros(n), np.ones(n)
+
+    def solve(c, extra: list) -> Any:
+        res = milp(c, constraints=[cover, *extra], integrality=ones, bounds=Bounds(lo, hi))
+        return res if res.status == 0 else None
+    res = solve(ones, [])
+    if res is None:
+        return None
+    size = int(round(res.fun))
+    if size > max_rows:
+        return None
+    fixed = [LinearConstraint(ones, lb=size, ub=size)]
+    best = solve(cost, fixed)
+    if best is None:                                 # pragma: no cover - the size was just found feasible
+        return None
+    fixed.append(LinearConstraint(cost, lb=round(best.fun), ub=round(best.fun)))
+    chosen: list[int] = []
+    for r in range(n):
+        if len(chosen) == size:
+            break
+        lo[r] = 1.0
+        if solve(ones, fixed) is None:
+            lo[r], hi[r] = 0.0, 0.0
+        else:
+            chosen.append(r)
+    return tuple(chosen)

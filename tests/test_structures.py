@@ -109,3 +109,67 @@ def test_bad_arguments():
     with pytest.raises(DesignError, match="at most 16 are enumerated"):
         achievable_structures(big)
     _ = sp
+
+
+def _brute_force_choice(patterns, costs, isolability, max_rows):
+    """The reference: every combination of rows by size, in lexicographic order, the least total order first."""
+    import itertools
+
+    from fdi_symbolic.signature import FaultSignature
+
+    need = {"weak": ("weak", "strong"), "strong": ("strong",)}[isolability]
+    names = [f"f{i}" for i in range(len(patterns[0]))]
+    for k in range(1, min(max_rows, len(patterns)) + 1):
+        best = None
+        for combo in itertools.combinations(range(len(patterns)), k):
+            M = [list(patterns[i]) for i in combo]
+            if FaultSignature(M, names, [f"r{j}" for j in range(k)]).isolability() in need:
+                cost = sum(costs[i] for i in combo)
+                if best is None or cost < best[0]:
+                    best = (cost, combo)
+        if best is not None:
+            return best[1]
+    return None
+
+
+def test_the_structure_choice_equals_the_exhaustive_search_on_random_tables():
+    """choose_structure's integer programs give the exhaustive search's answer (smallest set, least total order,
+    lexicographically first among equals) on 300 random tables of achievable rows, feasible or not."""
+    import random
+
+    from fdi_symbolic.structures import _smallest_cover
+
+    rng = random.Random(5)
+    hits = 0
+    for _ in range(300):
+        nf, n = rng.randint(2, 5), rng.randint(1, 9)
+        patterns = list({tuple(rng.randint(0, 1) for _ in range(nf)) for _ in range(n)} - {(0,) * nf})
+        if not patterns:
+            continue
+        costs = [rng.randint(0, 3) for _ in patterns]
+        for iso, times in (("weak", 1), ("strong", 2)):
+            max_rows = rng.randint(1, 6)
+            ref = _brute_force_choice(patterns, costs, iso, max_rows)
+            assert _smallest_cover(patterns, costs, times, max_rows) == ref, (patterns, costs, iso, max_rows)
+            hits += ref is not None
+    assert hits > 100
+
+
+def test_nine_faults_and_169_rows_are_chosen_from_without_enumeration():
+    """Nine faults and 169 achievable rows (C(169, 5) = 1.1e9 combinations, what the wind turbine has): the strong
+    and weak structures come from the integer programs, with strong isolability in 5 rows and weak in 4 (the fewest:
+    10 columns need 2^(k-1) >= 10 codewords of distance 2, and 2^k >= 10 of distance 1)."""
+    import random
+
+    from fdi_symbolic.signature import FaultSignature
+    from fdi_symbolic.structures import AchievableRow, StructureTable
+
+    rng = random.Random(3)
+    faults = tuple(f"f{i}" for i in range(9))
+    pats = sorted({tuple(rng.randint(0, 1) for _ in range(9)) for _ in range(400)} - {(0,) * 9})[:169]
+    table = StructureTable(faults, tuple(AchievableRow(p, frozenset(), 1, rng.randint(1, 3)) for p in pats))
+    for iso, size in (("strong", 5), ("weak", 4)):
+        M = choose_structure(None, iso, table=table)
+        assert len(M) == size
+        assert FaultSignature(M, list(faults), [f"r{i}" for i in range(size)]).isolability() in (
+            ("strong",) if iso == "strong" else ("weak", "strong"))
