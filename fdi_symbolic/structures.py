@@ -32,11 +32,10 @@ import sympy as sp
 from sympy import QQ
 
 from .errors import DesignError
-from .progress import progress as _progress
 from .faults import Fault, make_faults
 from .model import TransferMatrixModel
 from .polyalg import _P, RationalAlgebra, _rank_mod_p
-from .signature import FaultSignature
+from .progress import progress as _progress
 
 __all__ = ["achievable_structures", "choose_structure", "AchievableRow", "StructureTable", "MAX_STRUCTURE_FAULTS"]
 

@@ -122,7 +122,8 @@ def test_a_wrong_row_is_refused_by_the_design_s_own_check(monkeypatch):
         return q, order
     monkeypatch.setattr(dz, "_stable_internal_form", broken)
     m = TransferMatrixModel.from_strings(REPRODUCER, name="repro")
-    with pytest.raises(InternalError, match=r"model .repro., check of residual r[0-9]: (Q_y G \+ Q_u is not zero|it must be blind)"):
+    wrong = r"model .repro., check of residual r[0-9]: (Q_y G \+ Q_u is not zero|it must be blind)"
+    with pytest.raises(InternalError, match=wrong):
         design_structured_residuals(m, progress=False)
 
 
