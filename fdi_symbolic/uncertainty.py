@@ -31,6 +31,7 @@ import sympy as sp
 from .design import ResidualDesign
 from .errors import DesignError
 from .parsing import exact_number
+from .polyalg import RationalAlgebra
 
 __all__ = ["model_error_response", "sensitivities", "immune_parameters"]
 
@@ -94,9 +95,18 @@ def model_error_response(design: ResidualDesign, params: Mapping[str, float] | N
     _check(design)
     nominal = _nominal(design, params)
     model = design.model
-    W0 = sp.Matrix(design.W).subs(nominal)
-    G = sp.Matrix(model.G)
-    return (W0 * (G - G.subs(nominal))).applyfunc(sp.cancel)
+    key = ("model_error_response", tuple(sorted((str(k), v) for k, v in nominal.items())))
+    cache = design.__dict__.setdefault("_cache", {})
+    if key not in cache:                   # in the exact algebra: sympy's cancel of these products takes minutes
+        alg = RationalAlgebra(model.s, model.parameters)
+        W0 = sp.Matrix(design.W).subs(nominal)
+        W = [[alg.to_field(x) for x in W0.row(i)] for i in range(W0.rows)]
+        G = [[alg.to_field(x) for x in model.G.row(i)] for i in range(model.ny)]
+        G0 = [[alg.to_field(x) for x in model.G.subs(nominal).row(i)] for i in range(model.ny)]
+        D = [[a - b for a, b in zip(r, r0)] for r, r0 in zip(G, G0)]
+        cache[key] = sp.ImmutableMatrix(W0.rows, model.nu, lambda i, j: alg.to_sympy(
+            alg.dot(W[i], [D[k][j] for k in range(model.ny)])))
+    return sp.Matrix(cache[key])
 
 
 def sensitivities(design: ResidualDesign, parameters: Iterable[str] | None = None,

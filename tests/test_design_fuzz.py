@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import sympy as sp
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 
 from fdi_symbolic import DesignError, TransferMatrixModel, design_structured_residuals
 from fdi_symbolic import design as dz
@@ -54,6 +54,7 @@ def test_every_family_designs_exactly_right(case):
     structures: a design or a DesignError, never another exception; every design decoupled, blind where its
     signature says 0 and only there, proper and stable, checked by sympy at random points from the plant alone."""
     m, d = _design_or_refusal(case)
+    event(f"{case.family}: {'designed and checked' if d is not None else 'refused (DesignError)'}")
     if d is not None:
         check_design(case, m, d)
 
@@ -175,3 +176,19 @@ def test_the_shared_root_family_writes_one_root_in_several_forms():
     c = find(cases(families=("shared-root",)), two_forms, settings=settings(database=None, max_examples=500))
     assert two_forms(c)
 
+
+
+def test_the_wind_turbine_designs_with_its_aerodynamic_torque_decoupled():
+    """models/wind_turbine.toml (7 outputs, 2 inputs, the aerodynamic torque as a disturbance, 11 positive
+    parameters): the default design is exact (its own check and ``verify()``), blind to the torque, one residual per
+    fault, each blind to its own fault, and checked independently at random points."""
+    m = TransferMatrixModel.from_file(ROOT / "models" / "wind_turbine.toml")
+    assert (m.ny, m.nu, m.nd, len(m.parameters)) == (7, 2, 1, 11)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        d = design_structured_residuals(m, progress=False)
+    assert d.verify()
+    assert all(x == 0 for x in d.Rd)
+    assert len(d.residuals) == 9
+    assert all(d.signature.matrix[i, i] == 0 and d.signature.matrix[i].sum() == 8 for i in range(9))
+    check_design(Case("sym-entry", sp.Matrix(m.G), Gd=sp.Matrix(m.Gd), params=dict(m.nominal)), m, d, points=1)
