@@ -23,7 +23,7 @@ from pathlib import Path
 from .codegen import LANGS, generated_files
 from .codegen.precision import PRECISIONS, check_precision
 from .design import design_structured_residuals
-from .errors import CodegenError, DesignError, FDIError
+from .errors import CodegenError, DesignError, FDIError, InternalError
 from .files import writable_dir, write_file_sets, write_files
 from .model import TransferMatrixModel
 from .modelfile import TS_RANGE
@@ -923,6 +923,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     try:
         return args.func(args)
+    except InternalError as exc:         # a defect of ours, not a user error: status 1, the traceback when debugging
+        if os.environ.get("FDI_SYMBOLIC_DEBUG"):
+            raise
+        return _fail(f"internal error: {exc}", 1)
     except FDIError as exc:
         return _fail(exc)
     except OSError as exc:

@@ -923,10 +923,8 @@ def design_structured_residuals(
 
 
 def _internal(model: TransferMatrixModel, step: str, exc: Exception | str) -> InternalError:
-    """An :class:`InternalError` that names the model and the step (the traceback is chained only with
-    ``FDI_SYMBOLIC_DEBUG=1``)."""
-    return InternalError(f"model {model.name!r}, {step}: {exc}; this is a defect of fdi-symbolic, please report it "
-                         "with the model (FDI_SYMBOLIC_DEBUG=1 shows the traceback)")
+    """:meth:`InternalError.at` for *model*."""
+    return InternalError.at(model.name, step, exc)
 
 
 def estimate_design_seconds(model: TransferMatrixModel, residuals: int | None = None) -> tuple[float, str]:

@@ -181,4 +181,12 @@ class InternalError(FDIError, RuntimeError):
     --------
     >>> issubclass(InternalError, RuntimeError)
     True
+    >>> str(InternalError.at("servo", "residual r1", "a test"))  # doctest: +ELLIPSIS
+    "model 'servo', residual r1: a test; this is a defect of fdi-symbolic, please report it with the model ..."
     """
+
+    @classmethod
+    def at(cls, model: str, step: str, detail: object) -> InternalError:
+        """The error of model *model* at *step* (what failed: *detail*), with the request to report it."""
+        return cls(f"model {model!r}, {step}: {detail}; this is a defect of fdi-symbolic, please report it with the "
+                   "model (FDI_SYMBOLIC_DEBUG=1 shows the traceback)")

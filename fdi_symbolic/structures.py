@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
 import random
 from dataclasses import dataclass
 from typing import Any
@@ -31,7 +32,7 @@ import numpy as np
 import sympy as sp
 from sympy import QQ
 
-from .errors import DesignError
+from .errors import DesignError, InternalError
 from .faults import Fault, make_faults
 from .model import TransferMatrixModel
 from .polyalg import _P, RationalAlgebra, _rank_mod_p
@@ -246,7 +247,6 @@ def achievable_structures(model: TransferMatrixModel, faults: Any = None, extra_
                                              show=progress, delay=2.0):
         target = [f for f, v in zip(names, pattern) if v]
         bcols = list(poly_cols["gd"]) + [poly_cols[f] for f in names if f in blind and f in poly_cols]
-        basis = alg.left_minimal_basis(bcols, ny)
         seen: set[str] = set()
 
         def enough(rows_found: list, target=target, seen=seen) -> bool:
@@ -254,7 +254,12 @@ def achievable_structures(model: TransferMatrixModel, faults: Any = None, extra_
                 seen.update(f.name for f in fault_list if f.name in target and f.name not in seen
                             and _row_response(alg, model, vec, f, gcols[f.name]))
             return seen >= set(target)
-        gen = alg.generator_minimal_basis(basis, G, enough, bcols)
+        try:
+            basis = alg.left_minimal_basis(bcols, ny)
+            gen = alg.generator_minimal_basis(basis, G, enough, bcols)
+        except InternalError as exc:
+            raise InternalError.at(model.name, f"structures, the row blind to {sorted(blind)}", exc) from (
+                exc if os.environ.get("FDI_SYMBOLIC_DEBUG") else None)
         gsens = {f.name: [_row_response(alg, model, vec, f, gcols[f.name]) for _, vec in gen]
                  for f in fault_list if f.name in target}
         rows.append(AchievableRow(pattern, blind, count, _least_order(gen, gsens, target)))

@@ -192,3 +192,40 @@ def test_the_wind_turbine_designs_with_its_aerodynamic_torque_decoupled():
     assert len(d.residuals) == 9
     assert all(d.signature.matrix[i, i] == 0 and d.signature.matrix[i].sum() == 8 for i in range(9))
     check_design(Case("sym-entry", sp.Matrix(m.G), Gd=sp.Matrix(m.Gd), params=dict(m.nominal)), m, d, points=1)
+
+
+def test_the_cli_reports_an_internal_error_on_one_line_with_status_1(monkeypatch, capsys):
+    """A defect inside the design reaches the command line as one line ``internal error: model ..., step: ...``
+    with exit status 1 (a user error is 2), the traceback only with FDI_SYMBOLIC_DEBUG=1."""
+    from fdi_symbolic import cli, polyalg
+
+    def broken(self, *args, **kwargs):
+        raise InternalError("generator system: test")
+    monkeypatch.setattr(polyalg.RationalAlgebra, "generator_basis_and_indices", broken)
+    monkeypatch.delenv("FDI_SYMBOLIC_DEBUG", raising=False)
+    assert cli.main(["design", str(ROOT / "models" / "servo.toml")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("fdi-symbolic: error: internal error: model 'servo', residual r1:")
+    monkeypatch.setenv("FDI_SYMBOLIC_DEBUG", "1")
+    with pytest.raises(InternalError):
+        cli.main(["design", str(ROOT / "models" / "servo.toml")])
+
+
+@pytest.mark.parametrize("ny", [3, 4])
+def test_the_row_column_family_equals_its_numeric_designs(ny):
+    """``K_ij / ((a_i s + 1)(b_j s + 1))`` (the family whose output time constants are taken into the basis rows):
+    the symbolic design has the orders, least orders and signature of the numeric designs at random parameter
+    values, and passes the independent check."""
+    import random
+
+    p = lambda n: sp.Symbol(n, positive=True)          # noqa: E731
+    G = sp.Matrix(ny, 2, lambda i, j: p(f"K{i + 1}{j + 1}") / ((p(f"a{i + 1}") * s + 1) * (p(f"b{j + 1}") * s + 1)))
+    m = TransferMatrixModel(G)
+    d = design_structured_residuals(m, progress=False)
+    check_design(Case("sym-rowcol", G), m, d, points=1)
+    rng = random.Random(11)
+    for _ in range(2):
+        vals = {x: sp.Rational(rng.randint(11, 99), rng.randint(3, 17)) for x in G.free_symbols - {s}}
+        dn = design_structured_residuals(TransferMatrixModel(G.subs(vals)), progress=False)
+        assert dn.orders == d.orders and dn.least_orders == d.least_orders
+        assert (dn.signature.matrix == d.signature.matrix).all()
