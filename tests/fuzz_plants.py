@@ -91,7 +91,7 @@ def _quadratic(draw) -> sp.Expr:
 def _numeric_entry(draw, family: str, roots: list[Fraction]) -> sp.Expr:
     if draw(st.integers(0, 5)) == 0:
         return sp.Integer(0)
-    k = draw(st.integers(-9, 9).filter(bool))
+    k = draw(st.sampled_from([k for k in range(-9, 10) if k]))
     if family == "shared-root":
         den = _linear(draw, draw(st.sampled_from(roots)))
         if draw(st.booleans()):
@@ -116,7 +116,7 @@ def _numeric_entry(draw, family: str, roots: list[Fraction]) -> sp.Expr:
 
 def _roots(draw, stable: bool) -> list[Fraction]:
     lo = 1 if stable else -3
-    return [Fraction(-draw(st.integers(lo, 9).filter(bool)), draw(st.integers(1, 4)))
+    return [Fraction(-draw(st.sampled_from([b for b in range(lo, 10) if b])), draw(st.integers(1, 4)))
             for _ in range(draw(st.integers(2, 3)))]
 
 
