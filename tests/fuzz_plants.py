@@ -145,7 +145,7 @@ def _symbolic_G(draw, family: str, ny: int, nu: int) -> tuple[sp.Matrix, dict]:
             elif family == "sym-shared":
                 G[i, j] = par(f"c{i + 1}", 2, 40) * par(f"k{j + 1}", 2, 40) / (par(f"T{j + 1}", 1, 40) * s + 1)
             else:                                   # sym-mixed: a time constant per row, numeric non-monic elsewhere
-                if draw(st.booleans()):
+                if i + j == 0 or draw(st.booleans()):       # the first entry symbolic: the family is symbolic
                     G[i, j] = draw(st.integers(1, 9)) / (par(f"T{i + 1}", 1, 40) * s + 1)
                 else:
                     G[i, j] = sp.Integer(draw(st.integers(1, 9))) / _linear(draw)
