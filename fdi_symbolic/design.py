@@ -580,6 +580,24 @@ class ResidualDesign:
             out.append(sp.Eq(sp.Symbol(r), sp.Add(*terms)))
         return out
 
+    def check(self) -> bool:
+        """The check every design runs before it is returned, again (cheap: exact products and two random points):
+        ``realize`` (and so code generation) calls it, so a design changed or loaded since is refused.
+
+        Raises :class:`~fdi_symbolic.errors.InternalError` naming the residual and what failed; returns True.
+
+        Examples
+        --------
+        >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+        >>> design_structured_residuals(TransferMatrixModel.from_file("models/servo.toml")).check()
+        True
+        """
+        m, alg = self.model, self.algebra
+        G = [[alg.to_field(x) for x in m.G.row(i)] for i in range(m.ny)]
+        gcols = {f.name: [alg.to_field(f.column[i]) for i in range(m.ny)] for f in self.fault_columns}
+        _prove_rows(m, alg, G, self.specs, self.faults, gcols, self.Q_rows, self.Rf_rows, self.Rd_rows)
+        return True
+
     def verify(self) -> bool:
         """Re-check the design exactly; raise :class:`DesignError` on any violation.
 
@@ -1392,39 +1410,45 @@ PROOF_SEEDS = (20261223, 977)
 
 
 def _prove(P: _Problem, rows: list[_Row], Rf: list, Rd: list) -> None:
-    """The design's own check, run on every design whatever the interpreter's flags: each row is blind to the
-    disturbances and to the faults its specification names (exactly: ``Rd`` and those ``Rf`` entries are the exact
-    products), sees the faults it must, and ``Q_y G + Q_u`` and ``Rf - Q_y g`` vanish at random integer points of s
-    and the parameters (a non-zero value there proves a wrong row; a wrong row that vanishes at both points lies on
-    a set of measure zero).  Raises :class:`InternalError`, never returns a wrong design."""
-    alg, model, ny, nu = P.alg, P.model, P.model.ny, P.model.nu
-    for r, rf, rd in zip(rows, Rf, Rd):
-        name = r.spec.name
+    """The design's own check of its rows (:func:`_prove_rows`), run on every design whatever the interpreter's
+    flags."""
+    _prove_rows(P.model, P.alg, P.G, [r.spec for r in rows], P.fault_names, P.gcols, [r.Q for r in rows], Rf, Rd)
+
+
+def _prove_rows(model: TransferMatrixModel, alg: RationalAlgebra, G: list, specs: Sequence[ResidualSpec],
+                fault_names: Sequence[str], gcols: Mapping[str, list], Q: list, Rf: list, Rd: list) -> None:
+    """Each row is blind to the disturbances and to the faults its specification names (exactly: ``Rd`` and those
+    ``Rf`` entries are the exact products), sees the faults it must, and ``Q_y G + Q_u`` and ``Rf - Q_y g`` vanish at
+    random integer points of s and the parameters (a non-zero value there proves a wrong row; a wrong row that
+    vanishes at both points lies on a set of measure zero).  Raises :class:`InternalError`."""
+    ny, nu = model.ny, model.nu
+    for spec, rf, rd in zip(specs, Rf, Rd):
+        name = spec.name
         if any(rd):
             raise _internal(model, f"check of residual {name}", "it is not blind to the disturbances")
-        for f, x in zip(P.fault_names, rf):
-            if f in r.spec.blind and x:
+        for f, x in zip(fault_names, rf):
+            if f in spec.blind and x:
                 raise _internal(model, f"check of residual {name}", f"it must be blind to {f} but is not")
-            if r.spec.required is not None and f in r.spec.required and not x:
+            if spec.required is not None and f in spec.required and not x:
                 raise _internal(model, f"check of residual {name}", f"it must see {f} but does not")
     for seed in PROOF_SEEDS:
         value = alg.value_at(seed)
-        Gv = [[value(x) for x in row] for row in P.G]
-        cols = {f: [value(x) for x in c] for f, c in P.gcols.items()}
-        for r, rf in zip(rows, Rf):
-            q = [value(x) for x in r.Q]
+        Gv = [[value(x) for x in row] for row in G]
+        cols = {f: [value(x) for x in c] for f, c in gcols.items()}
+        for spec, q_row, rf in zip(specs, Q, Rf):
+            q = [value(x) for x in q_row]
             if any(v is None for v in q) or any(v is None for row in Gv for v in row):
                 break                                # a pole at this point: the next seed
             for j in range(nu):
                 if sum(q[i] * Gv[i][j] for i in range(ny)) + q[ny + j] != 0:
-                    raise _internal(model, f"check of residual {r.spec.name}",
+                    raise _internal(model, f"check of residual {spec.name}",
                                     f"Q_y G + Q_u is not zero for input {model.inputs[j]}")
-            for f, x in zip(P.fault_names, rf):
+            for f, x in zip(fault_names, rf):
                 if any(v is None for v in cols[f]):
                     continue
                 v = value(x)
                 if v is not None and v != sum(q[i] * cols[f][i] for i in range(ny)):
-                    raise _internal(model, f"check of residual {r.spec.name}", f"its response to {f} differs from W g")
+                    raise _internal(model, f"check of residual {spec.name}", f"its response to {f} differs from W g")
 
 
 def _dc_value(alg: RationalAlgebra, x):

@@ -1024,6 +1024,7 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
         raise RealizationError(f"method must be one of {sorted(METHODS)}, got {method!r}")
     if progress is not None and not isinstance(progress, bool):
         raise RealizationError(f"progress must be True, False or None, got {progress!r}")
+    design.check()                           # a design changed or loaded since it was made is refused here
     model = design.model
     if params is None and model.parameters:
         return _realize_symbolic(design, float(Ts), method, progress)

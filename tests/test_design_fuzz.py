@@ -229,3 +229,43 @@ def test_the_row_column_family_equals_its_numeric_designs(ny):
         dn = design_structured_residuals(TransferMatrixModel(G.subs(vals)), progress=False)
         assert dn.orders == d.orders and dn.least_orders == d.least_orders
         assert (dn.signature.matrix == d.signature.matrix).all()
+
+
+def test_realize_refuses_a_design_changed_since_it_was_made():
+    """``realize`` (every route to generated code) repeats the design's own check: a design whose row was changed
+    after it was made, or such a design pickled and loaded, is refused with InternalError, never realized."""
+    import pickle
+
+    from fdi_symbolic import realize
+
+    m = TransferMatrixModel.from_strings(REPRODUCER, name="repro")
+    d = design_structured_residuals(m, progress=False)
+    assert d.check() and realize(d, Ts=0.01).nx > 0
+    alg = d.algebra
+    d.Q_rows[0][-1] = d.Q_rows[0][-1] + alg.one
+    with pytest.raises(InternalError, match=r"model 'repro', check of residual r1: Q_y G \+ Q_u is not zero"):
+        realize(d, Ts=0.01)
+    with pytest.raises(InternalError, match="check of residual r1"):
+        realize(pickle.loads(pickle.dumps(d)), Ts=0.01)
+
+
+def test_generated_code_under_python_O_is_decoupled():
+    """``python -O`` (no asserts anywhere): the plant that used to crash designs right, and its realized filter on
+    fault-free, noise-free data of its own simulated plant (slow inputs held between samples) stays far below the
+    outputs (under -O the old code gave |r| up to 9.3 for |y| up to 7.8)."""
+    code = f"""
+import numpy as np
+from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+from fdi_symbolic.plant import simulate_model
+m = TransferMatrixModel.from_strings({REPRODUCER!r})
+f = realize(design_structured_residuals(m, progress=False), Ts=0.01)
+t = np.arange(0, 30, 0.01)
+u = np.column_stack([np.sin(0.2 * t), np.cos(0.1 * t)])
+rec = simulate_model(m, u, Ts=0.01, noise=0)
+r = f.simulate(np.hstack([rec.y, rec.u]))
+print(float(np.max(np.abs(r[500:]))), float(np.max(np.abs(rec.y))))
+"""
+    out = subprocess.run([sys.executable, "-O", "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    r, y = (float(v) for v in out.stdout.split()[-2:])
+    assert y > 0.5 and r < 1e-2 * y          # the hold between samples against the Tustin filter: about 1e-3
