@@ -28,6 +28,7 @@ Examples
 from __future__ import annotations
 
 import math
+import numbers
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -213,6 +214,31 @@ def _span(seconds: float, dt: float = 1e-3) -> str:
     if seconds < 1.0 and dt < 0.1:
         return f"{seconds * 1e3:.0f} ms"
     return f"{seconds:.3g} s" if seconds < 1000 else f"{seconds:.0f} s"
+
+
+def _sample_values(x: Any, what: str) -> list[float]:
+    """One sample's values of *what* (``y`` or ``u``) as floats: a list, tuple or 1-D array of real numbers, or one
+    real number for a single signal.  Text, bytes, sets and mappings are refused (a string ``"12"`` is not the
+    two values 1 and 2), and so are None, booleans and complex numbers."""
+    def refuse(got: str) -> SimulationError:
+        return SimulationError(f"{what} must be a sequence of real numbers (a list, tuple or 1-D array; one number "
+                               f"for a single signal), got {got}")
+    if x is None or isinstance(x, (str, bytes, bytearray, set, frozenset, Mapping, bool, np.bool_)):
+        raise refuse(f"{type(x).__name__} {x!r}"[:120])
+    if isinstance(x, numbers.Real):
+        return [float(x)]
+    if isinstance(x, np.ndarray):
+        if x.ndim > 1 or x.dtype.kind not in "iuf":
+            raise refuse(f"an array of shape {x.shape} and dtype {x.dtype}")
+        return [float(v) for v in x.reshape(-1)]
+    if not isinstance(x, Sequence):
+        raise refuse(type(x).__name__)
+    out = []
+    for v in x:
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real):
+            raise refuse(f"an element {v!r} ({type(v).__name__})"[:120])
+        out.append(float(v))
+    return out
 
 
 def _as_thresholds(thresholds: Any, nr: int) -> np.ndarray:
@@ -722,15 +748,11 @@ class ResidualMonitor:
         the filter is then linear parameter-varying, as in :meth:`run` with ``params=``.  A sample whose
         parameters make the filter undefined or unstable gives NaN residuals and ``"unknown"``.
         """
-        rows_now = self._online_rows(params)
-        z = [*y, *u]
-        if len(z) != self.nz:
+        raw_z = [*_sample_values(y, "y"), *_sample_values(u, "u")]
+        if len(raw_z) != self.nz:
             raise SimulationError(f"y and u must hold {self.nz} values together ({list(self.filter.inputs)}), "
-                                  f"got {len(z)}")
-        try:
-            raw_z = [float(v) for v in z]
-        except (TypeError, ValueError):
-            raise SimulationError(f"y and u must be numbers, got {list(y)!r}, {list(u)!r}") from None
+                                  f"got {len(raw_z)}")
+        rows_now = self._online_rows(params)
         t = self.k * self.Ts
         self.k += 1
         z = [v - o for v, o in zip(raw_z, self._off)]

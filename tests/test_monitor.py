@@ -671,3 +671,32 @@ def test_default_ranges_for_a_plant_without_signals_table():
     mon = ResidualMonitor(f, thresholds=1.0, mask=0.0)
     assert mon.step([1e200, 0.0], [0.0]).decision == "f_y1"
     assert mon.step([1e11, 0.0], [0.0]).valid                     # large but within the default 1e12
+
+
+@pytest.mark.parametrize("y, u, match", [
+    ("12", [0.0], r"y must be a sequence of real numbers .*got str '12'"),
+    (b"12", [0.0], r"y must be .*got bytes"),
+    ({1.0, 2.0}, [0.0], r"y must be .*got set"),
+    (None, [0.0], r"y must be .*got NoneType None"),
+    ([1.0, "2"], [0.0], r"y must be .*an element '2' \(str\)"),
+    ([1.0, True], [0.0], r"y must be .*an element True \(bool\)"),
+    ([1.0, 2.0], {"u": 1.0}, r"u must be .*got dict"),
+    ([1.0, 2.0], [1 + 2j], r"u must be .*\(complex\)"),
+    (np.zeros((2, 1)), [0.0], r"y must be .*an array of shape \(2, 1\)"),
+    (1.0, [0.0], r"y and u must hold 3 values together"),
+])
+def test_step_reads_only_sequences_of_real_numbers(y, u, match):
+    """A sample as text, bytes, a set, a mapping, None, booleans or complex numbers is refused with the culprit named,
+    never read character by character or in a set's order; a wrong count says how many it needs."""
+    from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    from fdi_symbolic.errors import SimulationError
+    from fdi_symbolic.monitor import ResidualMonitor
+
+    m = TransferMatrixModel.from_file("models/servo.toml")
+    mon = ResidualMonitor(realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001),
+                          thresholds=[1.0, 1.0, 1.0])
+    before = list(mon.x)
+    with pytest.raises(SimulationError, match=match):
+        mon.step(y, u)
+    assert list(mon.x) == before and mon.k == 0
+    assert mon.step(np.array([0.0, 0.0]), 0.0).valid        # an array, and one number for the single input
