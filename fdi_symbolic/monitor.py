@@ -41,7 +41,7 @@ from .errors import SimulationError
 from .model import DEFAULT_SIGNAL_LIMIT
 from .modelerror import ModelErrorEnvelope
 from .realize import DiscreteResidualFilter
-from .records import filter_input, is_record, record_signals, signal_array
+from .records import FAULT_FREE_LABELS, filter_input, is_record, record_signals, signal_array
 from .signature import NO_FAULT, FaultSignature
 from .thresholds import after_mask, mask_of, response_times, z_offset_of
 
@@ -214,6 +214,17 @@ def _span(seconds: float, dt: float = 1e-3) -> str:
     if seconds < 1.0 and dt < 0.1:
         return f"{seconds * 1e3:.0f} ms"
     return f"{seconds:.3g} s" if seconds < 1000 else f"{seconds:.0f} s"
+
+
+def _check_labels(labels: Any, faults: Sequence[str]) -> None:
+    """Every distinct label of a record is ``"no fault"`` or faults of the design joined by ``"+"`` (the labels as
+    :func:`~fdi_symbolic.records.normalize_label` reads them): a label that is neither would silently count every
+    sample as faulty."""
+    known = set(faults)
+    for lab in set(np.asarray(labels, dtype=object).tolist()):
+        if lab != NO_FAULT and not all(part in known for part in str(lab).split("+")):
+            raise SimulationError(f"record label {lab!r} is neither 'no fault' (or one of "
+                                  f"{sorted(FAULT_FREE_LABELS)}) nor faults of the design {list(faults)} joined by '+'")
 
 
 def _sample_values(x: Any, what: str) -> list[float]:
@@ -871,7 +882,11 @@ class ResidualMonitor:
         a :meth:`z_of` replaced on the instance or in a subclass maps the records that are not a
         :class:`~fdi_symbolic.records.Record`."""
         z_of = self.z_of if is_record(record) else None
-        return filter_input(record, self.filter.inputs, self.Ts, z_of=z_of)
+        out = filter_input(record, self.filter.inputs, self.Ts, z_of=z_of)
+        labels = getattr(out[3], "fault_labels", None)
+        if labels is not None and self.signature is not None:
+            _check_labels(labels, self.signature.faults)
+        return out
 
     def z_of(self, record: Any) -> np.ndarray:
         """Deprecated: the filter input of a record, ``record.z(filter.inputs)`` (the record protocol of

@@ -40,7 +40,7 @@ from .errors import SimulationError
 from .files import MAX_RECORD_ARRAY_BYTES, MAX_RECORD_FILE_BYTES, open_binary, write_file
 from .parsing import is_identifier
 
-__all__ = ["Record", "NO_FAULT_LABEL", "TIME_STEP_TOLERANCE", "check_csv_time", "check_time_stamps", "fill_labels",
+__all__ = ["Record", "NO_FAULT_LABEL", "FAULT_FREE_LABELS", "normalize_label", "TIME_STEP_TOLERANCE", "check_csv_time", "check_time_stamps", "fill_labels",
            "read_csv_columns", "sample_time", "check_sample_rate", "signal_array", "is_record", "record_signals", "filter_input"]
 
 #: the label of a fault-free sample
@@ -60,6 +60,27 @@ def _names(names: Any, what: str) -> tuple[str, ...]:
     if bad:
         raise SimulationError(f"{what}: {bad} are not signal names (identifiers such as y1 or q_in)")
     return out
+
+
+#: labels read as ``"no fault"`` (after stripping white space, without regard to case), the ways tools and people
+#: write a fault-free sample
+FAULT_FREE_LABELS = frozenset({"no fault", "no_fault", "no-fault", "nofault", "none", "ok", "healthy", "normal",
+                               "fault-free", "fault free", "fault_free", "0"})
+
+
+def normalize_label(label: str) -> str:
+    """The one reading of a fault label: white space stripped; a fault-free label (:data:`FAULT_FREE_LABELS`, any
+    case: ``"No fault"``, ``"none"``, ``"ok"``, ``"0"``) becomes ``"no fault"``; a fault name keeps its spelling.
+
+    Examples
+    --------
+    >>> [normalize_label(x) for x in ["No fault", "no fault ", "none", "0", "OK", " f_y2"]]
+    ['no fault', 'no fault', 'no fault', 'no fault', 'no fault', 'f_y2']
+    """
+    if not isinstance(label, str):
+        raise SimulationError(f"a fault label must be a string, got {type(label).__name__} {label!r}")
+    out = label.strip()
+    return NO_FAULT_LABEL if out.casefold() in FAULT_FREE_LABELS else out
 
 
 def fill_labels(n: int, value: str = NO_FAULT_LABEL) -> np.ndarray:
@@ -399,8 +420,12 @@ class Record:
         self.fault_labels = np.asarray(self.fault_labels, dtype=object).reshape(-1)
         if len(self.fault_labels) != n:
             raise SimulationError(f"fault_labels has {len(self.fault_labels)} entries, t has {n}")
-        if not all(isinstance(v, str) and v for v in self.fault_labels):
+        if not all(isinstance(v, str) and v.strip() for v in self.fault_labels):
             raise SimulationError("fault labels must be non-empty strings ('no fault' or a fault name)")
+        distinct = set(self.fault_labels.tolist())
+        if any(normalize_label(v) != v for v in distinct):   # one reading of every label (normalize_label)
+            table = {v: normalize_label(v) for v in distinct}
+            self.fault_labels = np.array([table[v] for v in self.fault_labels], dtype=object)
 
     # ----------------------------------------------------------------- queries
     def __len__(self) -> int:

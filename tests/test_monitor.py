@@ -700,3 +700,43 @@ def test_step_reads_only_sequences_of_real_numbers(y, u, match):
         mon.step(y, u)
     assert list(mon.x) == before and mon.k == 0
     assert mon.step(np.array([0.0, 0.0]), 0.0).valid        # an array, and one number for the single input
+
+
+@pytest.mark.parametrize("label", ["no fault", "No fault", "no fault ", "none", "0", "ok", "NO_FAULT"])
+def test_fault_free_labels_as_tools_write_them_count_false_alarms(label):
+    """A fault-free record labelled ``No fault``, ``no fault `` (a CSV reader keeps the space), ``none``, ``0`` or
+    ``ok`` is read as fault-free (records.normalize_label): the same false alarms and no fault onset as ``no fault``,
+    never every sample a fault."""
+    from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    from fdi_symbolic.monitor import ResidualMonitor
+    from fdi_symbolic.records import Record
+
+    m = TransferMatrixModel.from_file("models/servo.toml")
+    f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
+    rng = np.random.default_rng(0)
+    n = 3000
+    y, u = rng.normal(0, 1.0, (n, 2)), np.zeros((n, 1))
+    rec = Record(np.arange(n) * 0.001, y, u, m.outputs, m.inputs, [label] * n)
+    assert rec.fault_onset is None and set(rec.fault_labels) == {"no fault"}
+    ref = Record(np.arange(n) * 0.001, y, u, m.outputs, m.inputs)
+    mon = ResidualMonitor(f, thresholds=[0.5, 0.5, 0.5], mask=0.1)
+    a, b = mon.run(rec), mon.run(ref)
+    assert a.false_alarm_count == b.false_alarm_count > 0
+
+
+def test_a_label_that_is_no_fault_of_the_design_is_refused():
+    """A label that is neither fault-free nor faults of the design (a typo, a tool's own code) is refused by the
+    monitor with the label and the design's faults named; ``f_y1+f_y2`` (a double fault) is accepted."""
+    from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    from fdi_symbolic.errors import SimulationError
+    from fdi_symbolic.monitor import ResidualMonitor
+    from fdi_symbolic.records import Record
+
+    m = TransferMatrixModel.from_file("models/servo.toml")
+    mon = ResidualMonitor(realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001),
+                          thresholds=[0.5, 0.5, 0.5])
+    t, y, u = np.arange(100) * 0.001, np.zeros((100, 2)), np.zeros((100, 1))
+    with pytest.raises(SimulationError, match=r"record label 'f_tacho' is neither 'no fault' .* nor faults of the "
+                                              r"design \['f_y1', 'f_y2', 'f_u'\]"):
+        mon.run(Record(t, y, u, m.outputs, m.inputs, ["no fault"] * 50 + ["f_tacho"] * 50))
+    assert mon.run(Record(t, y, u, m.outputs, m.inputs, ["ok"] * 50 + ["f_y1+f_y2"] * 50)).labelled
