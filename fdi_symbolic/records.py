@@ -40,7 +40,8 @@ from .errors import SimulationError
 from .files import MAX_RECORD_ARRAY_BYTES, MAX_RECORD_FILE_BYTES, open_binary, write_file
 from .parsing import is_identifier
 
-__all__ = ["Record", "NO_FAULT_LABEL", "FAULT_FREE_LABELS", "normalize_label", "TIME_STEP_TOLERANCE", "check_csv_time", "check_time_stamps", "fill_labels",
+__all__ = ["Record", "NO_FAULT_LABEL", "FAULT_FREE_LABELS", "normalize_label", "TIME_STEP_TOLERANCE", "check_csv_time",
+           "check_time_stamps", "fill_labels",
            "read_csv_columns", "sample_time", "check_sample_rate", "signal_array", "is_record", "record_signals", "filter_input"]
 
 #: the label of a fault-free sample
