@@ -267,13 +267,19 @@ def _list_factors(poles: Sequence, s: sp.Symbol) -> list[sp.Expr]:
 _MAX_PRETTY_ENTRIES = 64
 #: entries are shown factored up to this degree (factoring a degree-40 entry takes seconds)
 _MAX_FACTOR_DEGREE = 12
+#: and up to this many terms of numerator and denominator together (a 192-term entry of 21 parameters takes 4 s):
+#: larger ones are shown with their common factors pulled out (``sympy.factor_terms``, linear in their size)
+_MAX_FACTOR_TERMS = 48
 
 
 def _factor_small(q: sp.Expr) -> sp.Expr:
+    """*q* factored where that is cheap (bounded degree and size), else with its common factors pulled out."""
     num, den = sp.fraction(q)
     syms = q.free_symbols
+    if sum(len(sp.Add.make_args(e)) for e in (num, den)) > _MAX_FACTOR_TERMS:
+        return sp.factor_terms(q)
     deg = max((sp.Poly(e, *syms).total_degree() for e in (num, den) if syms), default=0)
-    return sp.factor(q) if deg <= _MAX_FACTOR_DEGREE else q
+    return sp.factor(q) if deg <= _MAX_FACTOR_DEGREE else sp.factor_terms(q)
 
 
 @dataclass
@@ -573,12 +579,15 @@ class ResidualDesign:
         >>> design_structured_residuals(m, normalize="paper").residual_equations()[0]
         Eq(r1, -K2*u/(T2*s + 1) + y2)
         """
-        z = self.signals
-        out = []
-        for i, r in enumerate(self.residuals):
-            terms = [(_factor_small(q) if factor else q) * zj for q, zj in zip(self.Q.row(i), z) if q != 0]
-            out.append(sp.Eq(sp.Symbol(r), sp.Add(*terms)))
-        return out
+        key = ("residual_equations", bool(factor))
+        if key not in self._cache:           # the CLI, JSON, LaTeX and the manifest all print them: factored once
+            z = self.signals
+            out = []
+            for i, r in enumerate(self.residuals):
+                terms = [(_factor_small(q) if factor else q) * zj for q, zj in zip(self.Q.row(i), z) if q != 0]
+                out.append(sp.Eq(sp.Symbol(r), sp.Add(*terms)))
+            self._cache[key] = out
+        return list(self._cache[key])
 
     def check(self) -> bool:
         """The check every design runs before it is returned, again (cheap: exact products and two random points):

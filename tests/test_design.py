@@ -690,3 +690,25 @@ def test_float_poles_are_the_shortest_rational_within_the_tolerance(given, exact
     dens = [p for p in dens if p.degree() > 0]
     assert dens and all(set(sp.roots(p.as_expr(), s)) == {exact} for p in dens)
     assert POLE_TOLERANCE == 1e-9
+
+
+def test_large_entries_are_printed_without_unbounded_factoring():
+    """An entry of more than ``_MAX_FACTOR_TERMS`` terms (a 4x3 plant of 24 parameters has 192-term entries, which
+    sympy.factor takes seconds each on) is shown with its common factors pulled out, equal to itself; small entries
+    are factored as before; the equations are computed once per design."""
+    import random
+
+    from fdi_symbolic import design as dz
+
+    rng = random.Random(2)
+    xs = sp.symbols("a0:12", positive=True)
+    s = sp.Symbol("s")
+    num = sp.Add(*[rng.randint(1, 9) * xs[rng.randrange(12)] * xs[rng.randrange(12)] * s ** rng.randint(0, 3)
+                   for _ in range(80)])
+    q = 6 * num / (3 * s + 3)
+    out = dz._factor_small(q)
+    assert sp.cancel(out - q) == 0 and out.has(sp.Integer(2))          # the content 2 pulled out, not expanded away
+    assert dz._factor_small((2 * s + 2) / (s**2 + 3 * s + 2)) == 2 / (s + 2)
+    m = TransferMatrixModel.from_file("models/servo.toml")
+    d = design_structured_residuals(m)
+    assert d.residual_equations() == d.residual_equations() and d.residual_equations() is not d.residual_equations()
