@@ -752,9 +752,11 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     if bad or evaluations == ():
         raise FDIError(f"--evaluations: {', '.join(repr(x) for x in bad) or 'nothing'} is not an evaluation; give a "
                        f"comma-separated subset of {','.join(EVALUATIONS)}")
+    own = args.model is not None and Path(args.model).resolve() != Path(DEFAULT_MODEL).resolve()
+    model = TransferMatrixModel.from_file(args.model) if own else None     # read before --out is created
     out = writable_dir(args.out, "--out folder")
-    if args.model is not None and Path(args.model).resolve() != Path(DEFAULT_MODEL).resolve():
-        return _compare_model(args, TransferMatrixModel.from_file(args.model), evaluations, out)
+    if own:
+        return _compare_model(args, model, evaluations, out)
     evaluations = EVALUATIONS if evaluations is None else evaluations
     args.runs = 1000 if args.runs is None else args.runs
     args.duration = 30.0 if args.duration is None else args.duration

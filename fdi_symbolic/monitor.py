@@ -37,9 +37,10 @@ from typing import Any
 import numpy as np
 
 from .codegen import CompiledFilter
-from .errors import SimulationError
+from .errors import ModelError, SimulationError
 from .model import DEFAULT_SIGNAL_LIMIT
 from .modelerror import ModelErrorEnvelope
+from .modelfile import check_parameter_magnitude
 from .realize import DiscreteResidualFilter
 from .records import FAULT_FREE_LABELS, filter_input, is_record, record_signals, signal_array
 from .signature import NO_FAULT, FaultSignature
@@ -742,7 +743,12 @@ class ResidualMonitor:
             raise SimulationError(f"params: {exc}") from None
         if key is None:
             raise SimulationError(f"params must be a mapping name -> value, got {type(params).__name__}")
-        if key != self._p_key:
+        if key != self._p_key:                # new values: within the magnitudes realize and codegen take
+            for k, v in params.items():
+                try:
+                    check_parameter_magnitude(str(k), float(v), "params: ")
+                except ModelError as exc:
+                    raise SimulationError(str(exc)) from None
             A, B, C, D = f.matrices_at(key)
             ok = all(np.all(np.isfinite(M)) for M in (A, B, C, D)) and (
                 not f.nx or float(np.max(np.abs(np.linalg.eigvals(A)))) < 1.0)

@@ -278,7 +278,7 @@ def read_csv_columns(path: str | Path, columns: Sequence[str], label: str | None
         while block := fb.read(1 << 20):
             lines += block.count(b"\n")
         fb.seek(0)
-        fh = io.TextIOWrapper(fb, encoding="utf-8", errors="strict", newline="")
+        fh = io.TextIOWrapper(fb, encoding="utf-8-sig", errors="strict", newline="")
         try:
             try:
                 head = next(csv.reader(fh), None)
@@ -286,7 +286,7 @@ def read_csv_columns(path: str | Path, columns: Sequence[str], label: str | None
                 raise SimulationError(f"{name!r} is not a valid CSV file: {exc}") from None
             if head is None:
                 raise SimulationError(f"{name!r} is empty: expected a header {','.join(header or columns)}")
-            _check_header(name, head, columns, header)
+            _check_header(name, _named(head), columns, header)
             idx = [head.index(c) for c in columns]
             lab = head.index(label) if label is not None and label in head else None
             per_row = 8 * len(columns) + (8 if lab is not None else 0)
@@ -312,6 +312,8 @@ def read_csv_columns(path: str | Path, columns: Sequence[str], label: str | None
                 for j, k in enumerate(idx):
                     data[:, j] = table[f"c{k}"]
                 labels = table[f"c{lab}"].copy() if lab is not None else None
+                if np.isinf(data).any():
+                    _check_infinities(path, idx, set(np.flatnonzero(np.isinf(data).any(axis=1)).tolist()))
                 return data, labels
         except UnicodeDecodeError as exc:
             raise SimulationError(f"record file {name!r} is not UTF-8 text ({exc.reason})") from None
@@ -336,11 +338,44 @@ def _check_header(name: str, head: list[str], columns: list[str], exact: Sequenc
                               + f"; expected {columns}")
 
 
+def _named(head: list[str]) -> list[str]:
+    """The header without its trailing empty names (``t,y,,,``: a spreadsheet's empty columns)."""
+    n = len(head)
+    while n and not head[n - 1].strip():
+        n -= 1
+    return head[:n]
+
+
+def _check_infinities(path: str | Path, idx: list[int], rows: set[int]) -> None:
+    """Raise where an infinite value of the data rows *rows* was written as a finite number that overflows double
+    precision (``1e400``): only ``inf`` (``infinity``, signed, any case) means an infinite value."""
+    name = str(path)
+    with open_binary(path, "record file", MAX_RECORD_FILE_BYTES, SimulationError) as fb:
+        fh = io.TextIOWrapper(fb, encoding="utf-8-sig", errors="strict", newline="")
+        try:
+            reader = csv.reader(fh)
+            next(reader)
+            k = -1
+            for line, r in enumerate(reader, start=2):
+                if not r:
+                    continue
+                k += 1
+                if k not in rows:
+                    continue
+                for i in idx:
+                    text = r[i].strip()
+                    if math.isinf(float(text)) and text.lower().lstrip("+-") not in ("inf", "infinity"):
+                        raise SimulationError(f"{name!r} line {line}: {text!r} overflows double precision "
+                                              "(|x| > 1.8e308); write inf for an infinite value")
+        finally:
+            fh.detach()
+
+
 def _locate_csv_error(path: str | Path, head: list[str], idx: list[int]) -> None:
     """Stream the file row by row (constant memory) and raise the first field-count or number error, by line."""
     name = str(path)
     with open_binary(path, "record file", MAX_RECORD_FILE_BYTES, SimulationError) as fb:
-        fh = io.TextIOWrapper(fb, encoding="utf-8", errors="strict", newline="")
+        fh = io.TextIOWrapper(fb, encoding="utf-8-sig", errors="strict", newline="")
         try:
             rows = csv.reader(fh)
             next(rows)

@@ -442,3 +442,13 @@ def test_uncertainty_defaults_to_the_worst_over_the_declared_input_ranges(tmp_pa
     assert main(["design", str(p), "--uncertainty"]) == 0
     assert ("u = 0 (the operating point; no [signals] range of the inputs: the model error there is 0; give "
             "--operating-point)") in capsys.readouterr().out
+
+
+def test_compare_on_a_missing_or_bad_model_creates_no_out_folder(tmp_path):
+    """``compare`` reads the model file before it creates ``--out``: a missing or malformed model leaves nothing."""
+    out = tmp_path / "out"
+    assert main(["compare", str(tmp_path / "missing.toml"), "--out", str(out)]) == 2
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = 3\n")
+    assert main(["compare", str(bad), "--out", str(out)]) == 2
+    assert not out.exists()

@@ -933,3 +933,18 @@ def test_compiled_filter_cache_is_verified(servo_filter, tmp_path, monkeypatch):
     CompiledFilter(servo_filter, name="vf")                        # the libraries go to a private subfolder
     assert (os.stat(cache).st_mode & 0o777) == 0o777
     assert (os.stat(cache / f"fdi-symbolic-{os.getuid()}").st_mode & 0o777) == 0o700
+
+
+@pytest.mark.parametrize("name, match", [
+    ("x" * 64, r"it has 64 characters, at most 63"),
+    ("con", r"reserved device name on Windows"),
+    ("AUX", r"reserved device name on Windows"),
+    ("com1", r"reserved device name on Windows"),
+])
+def test_names_too_long_or_reserved_by_a_file_system_are_refused_with_the_reason(filt, tmp_path, name, match):
+    """A name over 63 characters says its length; Windows' device names (con, aux, nul, com1 ...) are refused in
+    any case, before anything is written."""
+    with pytest.raises(CodegenError, match=match):
+        emit(filt, tmp_path / "x", name)
+    assert not (tmp_path / "x").exists()
+    assert safe_name("x" * 63) == "x" * 63 and safe_name("console") == "console"

@@ -740,3 +740,20 @@ def test_a_label_that_is_no_fault_of_the_design_is_refused():
                                               r"design \['f_y1', 'f_y2', 'f_u'\]"):
         mon.run(Record(t, y, u, m.outputs, m.inputs, ["no fault"] * 50 + ["f_tacho"] * 50))
     assert mon.run(Record(t, y, u, m.outputs, m.inputs, ["ok"] * 50 + ["f_y1+f_y2"] * 50)).labelled
+
+
+@pytest.mark.parametrize("value", [1e101, 1e300, 1e-120])
+def test_step_refuses_runtime_parameters_realize_would_refuse(value):
+    """``step(..., params=)`` takes the magnitudes ``realize`` and codegen take (modelfile.PARAMETER_RANGE): 1e101
+    ... 1e300 are refused with the parameter named, the state untouched."""
+    from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
+    from fdi_symbolic.errors import SimulationError
+    from fdi_symbolic.monitor import ResidualMonitor
+
+    m = TransferMatrixModel.from_file("models/servo.toml")
+    mon = ResidualMonitor(realize(design_structured_residuals(m, normalize="paper"), Ts=0.001),
+                          thresholds=[1.0, 1.0, 1.0])
+    assert mon.step([0.0, 0.0], [0.0], params=dict(m.nominal)).valid
+    with pytest.raises(SimulationError, match=r"parameter 'K1' = .* is outside the supported magnitudes"):
+        mon.step([0.0, 0.0], [0.0], params={**m.nominal, "K1": value})
+    assert mon.k == 1

@@ -144,3 +144,28 @@ def test_resampling_is_explicit_and_keeps_long_gaps_as_gaps(tmp_path):
                           (dict(Ts=1e-3, max_gap=-1.0), "max_gap must be"), (dict(Ts=1e-12), "limit")]:
         with pytest.raises(SimulationError, match=match):
             Record.resampled(t, y, np.zeros((len(t), 1)), ["y1", "y2"], ["u"], **kwargs)
+
+
+def test_csv_files_as_spreadsheets_write_them(tmp_path):
+    """Excel's "CSV UTF-8" starts with a byte-order mark, and spreadsheets add empty trailing columns (``t,y,,,``):
+    both read as the plain file; a number that overflows double precision (``1e400``) is refused by line, where
+    ``inf`` and ``-Infinity`` are infinite values as written."""
+    from fdi_symbolic.errors import SimulationError
+    from fdi_symbolic.records import read_csv_columns
+
+    plain = tmp_path / "plain.csv"
+    plain.write_text("t,y\n0,1\n1,2\n")
+    ref = read_csv_columns(plain, ["t", "y"])[0]
+    bom = tmp_path / "bom.csv"
+    bom.write_bytes(b"\xef\xbb\xbf" + plain.read_bytes())
+    trailing = tmp_path / "trailing.csv"
+    trailing.write_text("t,y,,,\n0,1,,,\n1,2,,,\n")
+    for p in (bom, trailing):
+        assert read_csv_columns(p, ["t", "y"])[0].tolist() == ref.tolist()
+    big = tmp_path / "big.csv"
+    big.write_text("t,y\n0,1\n1,1e400\n")
+    with pytest.raises(SimulationError, match=r"line 3: '1e400' overflows double precision"):
+        read_csv_columns(big, ["t", "y"])
+    inf = tmp_path / "inf.csv"
+    inf.write_text("t,y\n0,inf\n1,-Infinity\n")
+    assert read_csv_columns(inf, ["t", "y"])[0][:, 1].tolist() == [np.inf, -np.inf]

@@ -59,6 +59,10 @@ _PY_KEYWORDS = {"False", "None", "True", "and", "as", "assert", "async", "await"
                 "is", "lambda", "nonlocal", "not", "or", "pass", "raise", "return", "try", "while", "with", "yield"}
 
 
+#: file names Windows reserves whatever their extension, compared without case
+_DEVICE_NAMES = frozenset({"con", "prn", "aux", "nul", *(f"com{i}" for i in range(10)), *(f"lpt{i}" for i in range(10))})
+
+
 def safe_name(name: object) -> str:
     """Return *name* when it is a safe C and Python identifier, else raise :class:`CodegenError`.
 
@@ -77,8 +81,14 @@ def safe_name(name: object) -> str:
     >>> safe_name("servo")
     'servo'
     """
+    if isinstance(name, str) and len(name) > 63 and re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", name):
+        raise CodegenError(f"name {name[:20]!r}... is not a safe identifier: it has {len(name)} characters, at most 63 "
+                           "(C99 guarantees 63 significant characters of an internal identifier)")
     if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]{0,62}", name):
         raise CodegenError(f"name {name!r} is not a safe identifier: use letters, digits and '_', starting with a letter")
+    if name.lower() in _DEVICE_NAMES:
+        raise CodegenError(f"name {name!r} is a reserved device name on Windows (a file {name}.c cannot exist there): "
+                           f"choose another name (e.g. {name}_fdi)")
     if name in _C_KEYWORDS or name in _PY_KEYWORDS or name in _CXX_KEYWORDS or name.startswith("casadi"):
         raise CodegenError(f"name {name!r} is a reserved word in C, C++ or Python")
     if name.lower() in _C_HEADERS or name in sys.stdlib_module_names or name in _C_MACROS:
