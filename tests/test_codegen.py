@@ -948,3 +948,18 @@ def test_names_too_long_or_reserved_by_a_file_system_are_refused_with_the_reason
         emit(filt, tmp_path / "x", name)
     assert not (tmp_path / "x").exists()
     assert safe_name("x" * 63) == "x" * 63 and safe_name("console") == "console"
+
+
+@pytest.mark.skipif(CC is None, reason="no C compiler")
+@pytest.mark.parametrize("flag", ["-ffast-math", "-ffinite-math-only"])
+def test_generated_c_refuses_to_compile_where_its_nan_guard_would_be_removed(emitted, tmp_path, flag):
+    """-ffast-math and -ffinite-math-only let the compiler remove the test that returns 1 at a NaN or inf sample
+    (every later residual would then be NaN): the generated .c stops with #error saying why; without the flag it
+    compiles."""
+    src = emitted / "servo4.c"
+    bad = subprocess.run([CC, "-std=c99", "-O2", flag, "-c", str(src), "-o", str(tmp_path / "a.o")],
+                         capture_output=True, text=True)
+    assert bad.returncode != 0 and "without -ffast-math / -ffinite-math-only" in bad.stderr
+    ok = subprocess.run([CC, "-std=c99", "-O2", "-c", str(src), "-o", str(tmp_path / "b.o")], capture_output=True,
+                        text=True)
+    assert ok.returncode == 0, ok.stderr

@@ -302,6 +302,12 @@ def _c_wrapper(filt: DiscreteResidualFilter, name: str, precision: str, form: st
 /* fdi-symbolic wrapper: see {name}.h. C99, no heap allocation, no mutable globals.                   */
 #include "{name}.h"
 
+/* The guard against NaN and inf samples needs IEEE arithmetic: -ffast-math (or -ffinite-math-only) lets the
+   compiler assume every value finite and remove it, and every residual after a bad sample would be NaN. */
+#if defined(__FAST_MATH__) || (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__)
+#error "{name}.c: compile it without -ffast-math / -ffinite-math-only: its NaN/inf guard needs IEEE arithmetic"
+#endif
+
 /* Inline the CasADi kernel into the loops (its pointer checks then fold away). */
 #if defined(__GNUC__) || defined(__clang__)
 #define {N}_INLINE static inline __attribute__((always_inline))
@@ -484,7 +490,8 @@ typedef struct {{
 void {name}_reset({R} *x);
 
 /* One sample: updates x ({N}_NX) in place and writes r ({N}_NR) from z ({N}_NZ).
- * Returns 0; returns 1 (r set to NaN, x unchanged) when z holds NaN or inf. */
+ * Returns 0; returns 1 (r set to NaN, x unchanged) when z holds NaN or inf (IEEE arithmetic: the .c refuses to
+ * compile under -ffast-math or -ffinite-math-only, which would remove that test). */
 int {name}_step({R} *x, const {R} *z, const {R} *p, {R} *r);
 
 /* n samples: Z is n x {N}_NZ and R is n x {N}_NR, row-major. Returns the number of non-finite samples

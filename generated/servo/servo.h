@@ -38,7 +38,8 @@ typedef struct {
 void servo_reset(double *x);
 
 /* One sample: updates x (SERVO_NX) in place and writes r (SERVO_NR) from z (SERVO_NZ).
- * Returns 0; returns 1 (r set to NaN, x unchanged) when z holds NaN or inf. */
+ * Returns 0; returns 1 (r set to NaN, x unchanged) when z holds NaN or inf (IEEE arithmetic: the .c refuses to
+ * compile under -ffast-math or -ffinite-math-only, which would remove that test). */
 int servo_step(double *x, const double *z, const double *p, double *r);
 
 /* n samples: Z is n x SERVO_NZ and R is n x SERVO_NR, row-major. Returns the number of non-finite samples

@@ -229,6 +229,12 @@ CASADI_SYMBOL_EXPORT int three_tank_casadi_step_work_bytes(casadi_int *sz_arg, c
 /* fdi-symbolic wrapper: see three_tank.h. C99, no heap allocation, no mutable globals.                   */
 #include "three_tank.h"
 
+/* The guard against NaN and inf samples needs IEEE arithmetic: -ffast-math (or -ffinite-math-only) lets the
+   compiler assume every value finite and remove it, and every residual after a bad sample would be NaN. */
+#if defined(__FAST_MATH__) || (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__)
+#error "three_tank.c: compile it without -ffast-math / -ffinite-math-only: its NaN/inf guard needs IEEE arithmetic"
+#endif
+
 /* Inline the CasADi kernel into the loops (its pointer checks then fold away). */
 #if defined(__GNUC__) || defined(__clang__)
 #define THREE_TANK_INLINE static inline __attribute__((always_inline))

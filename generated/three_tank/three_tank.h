@@ -43,7 +43,8 @@ typedef struct {
 void three_tank_reset(float *x);
 
 /* One sample: updates x (THREE_TANK_NX) in place and writes r (THREE_TANK_NR) from z (THREE_TANK_NZ).
- * Returns 0; returns 1 (r set to NaN, x unchanged) when z holds NaN or inf. */
+ * Returns 0; returns 1 (r set to NaN, x unchanged) when z holds NaN or inf (IEEE arithmetic: the .c refuses to
+ * compile under -ffast-math or -ffinite-math-only, which would remove that test). */
 int three_tank_step(float *x, const float *z, const float *p, float *r);
 
 /* n samples: Z is n x THREE_TANK_NZ and R is n x THREE_TANK_NR, row-major. Returns the number of non-finite samples
