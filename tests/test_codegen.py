@@ -963,3 +963,17 @@ def test_generated_c_refuses_to_compile_where_its_nan_guard_would_be_removed(emi
     ok = subprocess.run([CC, "-std=c99", "-O2", "-c", str(src), "-o", str(tmp_path / "b.o")], capture_output=True,
                         text=True)
     assert ok.returncode == 0, ok.stderr
+
+
+def test_renamed_parameters_never_take_another_parameters_name(tmp_path):
+    """Parameters ``int`` and ``int_``: ``int_`` keeps its own name in C and Python, ``int`` (a C keyword) becomes
+    ``int__``, and the header's struct says which field holds which parameter (``p.int_ = 7`` sets ``int_``)."""
+    import re
+
+    m = TransferMatrixModel.from_strings([["int/(s + 2)"], ["int_/(s + 3)"]], params={"int": 2.0, "int_": 5.0})
+    filt = realize(design_structured_residuals(m), params=None, Ts=0.01)
+    emit(filt, tmp_path, "pnames")
+    header = (tmp_path / "pnames.h").read_text()
+    fields = dict(re.findall(r"^\s+double (\w+);(?:\s+/\* (\w+) \*/)?", header, flags=re.M))
+    assert fields["int_"] == "" and fields["int__"] == "int"
+    assert _identifiers(["int_", "int"]) == {"int_": "int_", "int": "int__"}

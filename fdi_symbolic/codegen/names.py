@@ -116,27 +116,35 @@ def _installed_modules() -> frozenset[str]:
 
 def _identifiers(names: Iterable[str], taken: Iterable[str] = ()) -> dict[str, str]:
     """C and Python identifiers for parameter names: a name that is a keyword or macro in C, C++ or Python, or
-    that a C header may define, gets a trailing ``_`` (repeated until unique).
+    that a C header may define (or one of *taken*), gets a trailing ``_``, repeated until it is no other
+    parameter's own name and no other identifier: every other name keeps its spelling, so ``int`` and ``int_``
+    become ``int__`` and ``int_`` (never ``int_`` for ``int``), and no two parameters share an identifier.
 
     Examples
     --------
     >>> _identifiers(["K1", "int", "NAN", "lambda"])
     {'K1': 'K1', 'int': 'int_', 'NAN': 'NAN_', 'lambda': 'lambda_'}
+    >>> _identifiers(["int", "int_"])
+    {'int': 'int__', 'int_': 'int_'}
     """
-    used = set(taken)
-    out = {}
+    names = list(names)
+    taken = set(taken)
+
+    def reserved(n: str) -> bool:
+        return (n in _C_KEYWORDS or n in _CXX_KEYWORDS or n in _PY_KEYWORDS or keyword.issoftkeyword(n)
+                or n in _C_MACROS or n.isupper() and len(n) > 2 and _C_MACRO_PREFIX.match(n) is not None
+                or n.startswith("casadi") or n in ("nan", "inf", "isfinite", "coefficients") or n in taken)
+    out = {n: n for n in names if not reserved(n)}
+    used = taken | set(out)
     for n in names:
-        ident = n
-        reserved = (n in _C_KEYWORDS or n in _CXX_KEYWORDS or n in _PY_KEYWORDS or keyword.issoftkeyword(n)
-                    or n in _C_MACROS or n.isupper() and len(n) > 2 and _C_MACRO_PREFIX.match(n) is not None
-                    or n.startswith("casadi") or n in ("nan", "inf", "isfinite", "coefficients"))
-        if reserved:
-            ident = n + "_"
+        if n in out:
+            continue
+        ident = n + "_"
         while ident in used:
             ident += "_"
         used.add(ident)
         out[n] = ident
-    return out
+    return {n: out[n] for n in names}
 
 
 def _num(v: float) -> str:
