@@ -21,6 +21,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .codegen import LANGS, generated_files
+from .codegen.generate import check_case_clash
 from .codegen.precision import PRECISIONS, check_precision
 from .design import design_structured_residuals
 from .errors import CodegenError, DesignError, FDIError, InternalError
@@ -513,6 +514,7 @@ def _generate(model_path: str | Path, out: str | Path | None, Ts: float | None, 
               name: str | None, langs: tuple[str, ...], runtime: bool | None = None,
               args: argparse.Namespace | None = None) -> list[Path]:
     out, files = _generated(model_path, out, Ts, method, name, langs, runtime, args)
+    check_case_clash(Path(out), next(k for k in files if k.endswith(".manifest.json")).split(".", 1)[0])
     return write_files(out, files, CodegenError)
 
 
@@ -608,10 +610,11 @@ def _cmd_codegen_all(args: argparse.Namespace) -> int:
         if not model.options.codegen.declared:
             print(f"skipping {path} (no [codegen] table)")
             continue
-        if model.name in seen:
-            raise FDIError(f"{path} and {seen[model.name]} both have name = {model.name!r}: each model needs its own "
-                           f"name (it names the output folder {Path(args.out) / model.name})")
-        seen[model.name] = path
+        if model.name.lower() in seen:          # folders that differ only in case are one on macOS and Windows
+            raise FDIError(f"{path} and {seen[model.name.lower()]} both have name = {model.name!r} (without regard to "
+                           f"case): each model needs its own name (it names the output folder "
+                           f"{Path(args.out) / model.name})")
+        seen[model.name.lower()] = path
         models.append(model)
     writable_dir(args.out, "output folder")
     for model in models:        # folders the CLI names itself: a link there is refused before anything is computed

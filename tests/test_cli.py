@@ -360,7 +360,7 @@ def test_codegen_takes_the_design_options(tmp_path, capsys):
 
     assert main(["codegen", "models/servo.toml", "--normalize", "none", "--poles", "-5", "--out",
                  str(tmp_path / "g"), "--langs", "python"]) == 0
-    info = json.loads((tmp_path / "g" / "manifest.json").read_text())
+    info = json.loads((tmp_path / "g" / "servo.manifest.json").read_text())
     assert info["normalize"] is None and any("s + 5" in e for e in info["residual_equations"])
 
 

@@ -236,7 +236,7 @@ def test_manifest_contents(emitted):
     import hashlib
     import json
 
-    man = json.loads((emitted / "manifest.json").read_text())
+    man = json.loads((emitted / "servo4.manifest.json").read_text())
     assert man["Ts"] == 1e-3 and man["method"] == "tustin" and man["parameters"]["K1"] == 300.0
     assert man["signature"]["isolability"] == "strong" and len(man["residual_equations"]) == 3
     for fname, digest in man["sha256"].items():
@@ -977,3 +977,35 @@ def test_renamed_parameters_never_take_another_parameters_name(tmp_path):
     fields = dict(re.findall(r"^\s+double (\w+);(?:\s+/\* (\w+) \*/)?", header, flags=re.M))
     assert fields["int_"] == "" and fields["int__"] == "int"
     assert _identifiers(["int_", "int"]) == {"int_": "int_", "int": "int__"}
+
+
+@pytest.mark.skipif(CC is None, reason="no C compiler")
+def test_a_c_file_refuses_a_header_of_another_generation(filt, tmp_path):
+    """The header defines NAME_GENERATION (from both texts) and the .c checks it: ``make`` during a code generation
+    cannot compile a new .c against an old .h; the same filter gives the same number (reproducible)."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    emit(filt, a, "gen")
+    other = realize(design_structured_residuals(TransferMatrixModel.from_file(SERVO), normalize="paper"),
+                    params=DISTINCT, Ts=2e-3)
+    emit(other, b, "gen")
+    assert (a / "gen.h").read_text() != (b / "gen.h").read_text()
+    emit(filt, tmp_path / "again", "gen")
+    assert (tmp_path / "again" / "gen.h").read_text() == (a / "gen.h").read_text()
+    (b / "gen.h").replace(a / "gen.h")                       # the old header beside the new source
+    out = subprocess.run([CC, "-std=c99", "-c", str(a / "gen.c"), "-o", str(tmp_path / "x.o")], capture_output=True,
+                         text=True)
+    assert out.returncode != 0 and "from different code generations" in out.stderr
+
+
+def test_two_models_in_one_folder_keep_their_manifests_and_names_differing_in_case_are_refused(filt, tmp_path):
+    """One manifest per model (``NAME.manifest.json``): a second model generated into the folder leaves the first's;
+    a name that differs from a model's in the folder only in case (same include guard, the same files on a
+    case-insensitive file system) is refused before anything is written."""
+    emit(filt, tmp_path, "servo_a")
+    emit(filt, tmp_path, "servo_b")
+    assert {p.name for p in tmp_path.glob("*.manifest.json")} == {"servo_a.manifest.json", "servo_b.manifest.json"}
+    before = sorted(p.name for p in tmp_path.iterdir())
+    with pytest.raises(CodegenError, match=r"holds servo_a\.\w+ of the model 'servo_a': 'SERVO_A' differs from it only "
+                                           r"in case"):
+        emit(filt, tmp_path, "SERVO_A")
+    assert sorted(p.name for p in tmp_path.iterdir()) == before

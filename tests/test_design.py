@@ -239,7 +239,7 @@ def test_model_without_inputs_triplex_level_sensors(tmp_path):
     assert d.verify() and d.orders == (0, 0, 0)
     f = realize(d, Ts=0.01)
     assert f.nz == 3 and f.nx == 0
-    assert [p.name for p in emit(f, tmp_path, "tri")] == ["tri.c", "tri.h", "tri.py", "manifest.json"]
+    assert [p.name for p in emit(f, tmp_path, "tri")] == ["tri.c", "tri.h", "tri.py", "tri.manifest.json"]
     Y = np.zeros((100, 3))
     Y[50:, 1] = 1.0
     mon = ResidualMonitor(f, [0.1, 0.1, 0.1], mask=0.0)

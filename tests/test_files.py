@@ -93,7 +93,7 @@ def test_codegen_into_a_folder_with_user_files_keeps_them(tmp_path):
     (proj / "src" / "main.c").write_text("int main(void){return 0;}")
     assert main(["codegen", str(SERVO), "--out", str(proj)]) == 0
     names = sorted(p.name for p in proj.iterdir())
-    assert names == ["manifest.json", "notes.txt", "servo.c", "servo.h", "servo.py", "src"]
+    assert names == ["notes.txt", "servo.c", "servo.h", "servo.manifest.json", "servo.py", "src"]
     assert (proj / "notes.txt").read_text() == "keep" and (proj / "src" / "main.c").exists()
     assert main(["codegen", str(SERVO), "--out", str(proj)]) == 0            # regenerate in place
     assert sorted(p.name for p in proj.iterdir()) == names                  # no hidden leftovers
@@ -103,7 +103,7 @@ def test_codegen_out_dot(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "mine.txt").write_text("x")
     assert main(["codegen", str(SERVO), "--out", "."]) == 0
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["manifest.json", "mine.txt", "servo.c", "servo.h", "servo.py"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mine.txt", "servo.c", "servo.h", "servo.manifest.json", "servo.py"]
 
 
 def test_generated_file_name_that_is_a_user_folder_is_refused(servo_filter, tmp_path):

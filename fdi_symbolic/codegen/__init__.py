@@ -21,7 +21,7 @@ The package, one concept per module (each may import only those before it, and t
   ``<name>_reset``, ``<name>_step`` and the batch loop ``<name>_run`` (C99, no heap, no mutable globals),
 * ``<name>.h`` — the hand-readable header (sizes, parameter struct, functions),
 * ``<name>.py`` — a standalone module (standard library only; numpy arrays are accepted and returned),
-* ``manifest.json`` — model, parameters, Ts, method, residual equations, signature, content hashes.
+* ``<name>.manifest.json`` — model, parameters, Ts, method, residual equations, signature, content hashes.
 
 Each file is written to a hidden temporary file in ``outdir`` and renamed over its target only when all of them
 are complete (:func:`fdi_symbolic.files.write_files`): a failure leaves the previous output untouched and never a
@@ -36,7 +36,7 @@ Examples
 >>> filt = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
 >>> out = pathlib.Path(tempfile.mkdtemp()) / "servo"
 >>> sorted(p.name for p in emit(filt, out, "servo"))
-['manifest.json', 'servo.c', 'servo.h', 'servo.py']
+['servo.c', 'servo.h', 'servo.manifest.json', 'servo.py']
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """The generated set of files: :func:`generated_files` (``<name>.c``, ``<name>.h``, ``<name>.py`` and
-``manifest.json`` as texts) and :func:`emit`, which writes them into a folder as one set, atomically.
+``<name>.manifest.json`` as texts) and :func:`emit`, which writes them into a folder as one set, atomically.
 
 Owns: which files a generation makes and the manifest.  May import: :mod:`fdi_symbolic.errors`,
 :mod:`fdi_symbolic.files`, :mod:`fdi_symbolic.realize` and the codegen emitters (``names``, ``structure``, ``c``,
@@ -72,7 +72,7 @@ def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | No
     filt : DiscreteResidualFilter
         The realized residual filter.
     outdir : path
-        Target folder (created if needed).  Only ``<name>.c``, ``<name>.h``, ``<name>.py`` and ``manifest.json``
+        Target folder (created if needed).  Only ``<name>.c``, ``<name>.h``, ``<name>.py`` and ``<name>.manifest.json``
         are replaced, each atomically; other files in the folder are left alone.
     name : str, optional
         Identifier for files and C symbols (default: the model name).
@@ -102,10 +102,31 @@ def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | No
     >>> m = TransferMatrixModel.from_file("models/servo.toml")
     >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
     >>> [p.name for p in emit(f, pathlib.Path(tempfile.mkdtemp()) / "s", "servo", langs=("python",))]
-    ['servo.py', 'manifest.json']
+    ['servo.py', 'servo.manifest.json']
     """
-    return write_files(outdir, generated_files(filt, name, langs, thresholds, envelope, precision, form, accuracy),
-                       CodegenError)
+    files = generated_files(filt, name, langs, thresholds, envelope, precision, form, accuracy)
+    check_case_clash(Path(outdir), safe_name(filt.name if name is None else name))
+    return write_files(outdir, files, CodegenError)
+
+
+def check_case_clash(folder: Path, name: str) -> None:
+    """Raise :class:`CodegenError` where *folder* holds another model's generated files whose name differs from
+    *name* only in case: both would have the include guard ``NAME_H`` and macros ``NAME_...``, and on a
+    case-insensitive file system (macOS, Windows) the same files.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> check_case_clash(pathlib.Path(tempfile.mkdtemp()), "servo")     # an empty folder: nothing to refuse
+    """
+    if not folder.is_dir():
+        return
+    for p in folder.iterdir():
+        stem = p.name.split(".", 1)[0]
+        if stem != name and stem.lower() == name.lower() and p.name.endswith((".c", ".h", ".py", ".manifest.json")):
+            raise CodegenError(f"{str(folder)!r} holds {p.name} of the model {stem!r}: {name!r} differs from it only in "
+                               f"case, so both would have the include guard {name.upper()}_H and, on a "
+                               "case-insensitive file system, the same files; choose another name or folder")
 
 
 def generated_files(filt: DiscreteResidualFilter, name: str | None = None, langs: Iterable[str] = LANGS,
@@ -145,7 +166,7 @@ def generated_files(filt: DiscreteResidualFilter, name: str | None = None, langs
     >>> m = TransferMatrixModel.from_file("models/servo.toml")
     >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
     >>> list(generated_files(f, "servo", langs=("c",)))
-    ['servo.c', 'servo.h', 'manifest.json']
+    ['servo.c', 'servo.h', 'servo.manifest.json']
     """
     _check_filter(filt)
     name = safe_name(filt.name if name is None else name)
@@ -167,6 +188,7 @@ def generated_files(filt: DiscreteResidualFilter, name: str | None = None, langs
             c_text += c_th
             end = f"\n#ifdef __cplusplus\n}}\n#endif\n\n#endif /* {name.upper()}_H */\n"
             h_text = h_text[: -len(end)] + h_th + end if h_text.endswith(end) else h_text + h_th
+        c_text, h_text = _generation_marked(name, c_text, h_text)
         files[f"{name}.c"] = c_text
         files[f"{name}.h"] = h_text
     if "python" in langs:
@@ -184,5 +206,32 @@ def generated_files(filt: DiscreteResidualFilter, name: str | None = None, langs
     extra = {"precision": precision, "form": form, "measured_precision": measured}
     if warning is not None:
         extra["warning"] = warning
-    files["manifest.json"] = _manifest(filt, name, files, extra)
+    files[manifest_name(name)] = _manifest(filt, name, files, extra)
     return files
+
+
+def manifest_name(name: str) -> str:
+    """The manifest's file name of the model *name*: one per model, so models generated into one folder keep theirs.
+
+    Examples
+    --------
+    >>> manifest_name("servo")
+    'servo.manifest.json'
+    """
+    return f"{safe_name(name)}.manifest.json"
+
+
+def _generation_marked(name: str, c_text: str, h_text: str) -> tuple[str, str]:
+    """The header defines ``<NAME>_GENERATION`` (32 bits of the SHA-256 of both texts) and the source refuses to
+    compile against a header of another generation: ``make`` during a code generation cannot build a new ``.c``
+    with an old ``.h``.  The same texts give the same number (``generated/`` stays reproducible)."""
+    N = name.upper()
+    gen = hashlib.sha256((c_text + "\0" + h_text).encode()).hexdigest()[:8]
+    guard = f"#define {N}_H\n"
+    if guard not in h_text or f'#include "{name}.h"\n' not in c_text:  # pragma: no cover - the templates have both
+        raise CodegenError(f"internal: the generated texts of {name!r} lack the include guard or the include")
+    h_text = h_text.replace(guard, f"{guard}#define {N}_GENERATION 0x{gen}UL   /* the .c checks it */\n", 1)
+    check = (f'#include "{name}.h"\n#if !defined({N}_GENERATION) || {N}_GENERATION != 0x{gen}UL\n'
+             f'#error "{name}.c and {name}.h are from different code generations: generate them again together"\n'
+             "#endif\n")
+    return c_text.replace(f'#include "{name}.h"\n', check, 1), h_text

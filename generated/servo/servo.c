@@ -181,6 +181,9 @@ CASADI_SYMBOL_EXPORT int servo_casadi_step_work_bytes(casadi_int *sz_arg, casadi
 /* ------------------------------------------------------------------------------------------------ */
 /* fdi-symbolic wrapper: see servo.h. C99, no heap allocation, no mutable globals.                   */
 #include "servo.h"
+#if !defined(SERVO_GENERATION) || SERVO_GENERATION != 0x124d712eUL
+#error "servo.c and servo.h are from different code generations: generate them again together"
+#endif
 
 /* The guard against NaN and inf samples needs IEEE arithmetic: -ffast-math (or -ffinite-math-only) lets the
    compiler assume every value finite and remove it, and every residual after a bad sample would be NaN. */

@@ -11,6 +11,7 @@
  */
 #ifndef SERVO_H
 #define SERVO_H
+#define SERVO_GENERATION 0x124d712eUL   /* the .c checks it */
 
 #ifdef __cplusplus
 extern "C" {

@@ -228,6 +228,9 @@ CASADI_SYMBOL_EXPORT int three_tank_casadi_step_work_bytes(casadi_int *sz_arg, c
 /* ------------------------------------------------------------------------------------------------ */
 /* fdi-symbolic wrapper: see three_tank.h. C99, no heap allocation, no mutable globals.                   */
 #include "three_tank.h"
+#if !defined(THREE_TANK_GENERATION) || THREE_TANK_GENERATION != 0x53bf6fe8UL
+#error "three_tank.c and three_tank.h are from different code generations: generate them again together"
+#endif
 
 /* The guard against NaN and inf samples needs IEEE arithmetic: -ffast-math (or -ffinite-math-only) lets the
    compiler assume every value finite and remove it, and every residual after a bad sample would be NaN. */

@@ -16,6 +16,7 @@
  */
 #ifndef THREE_TANK_H
 #define THREE_TANK_H
+#define THREE_TANK_GENERATION 0x53bf6fe8UL   /* the .c checks it */
 
 #ifdef __cplusplus
 extern "C" {
