@@ -1009,3 +1009,19 @@ def test_two_models_in_one_folder_keep_their_manifests_and_names_differing_in_ca
                                            r"in case"):
         emit(filt, tmp_path, "SERVO_A")
     assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def test_readers_of_a_generated_folder_never_take_a_mixed_set(filt, tmp_path):
+    """``read_generated`` checks every file against the manifest's SHA-256: a folder caught half-way through a
+    replacement (a new .c beside the old manifest) is refused, a whole set is read."""
+    from fdi_symbolic.codegen.generate import read_generated
+
+    emit(filt, tmp_path / "a", "mix")
+    emit(realize(design_structured_residuals(TransferMatrixModel.from_file(SERVO), normalize="paper"),
+                 params=DISTINCT, Ts=2e-3), tmp_path / "b", "mix")
+    assert set(read_generated(tmp_path / "a", "mix")) == {"mix.c", "mix.h", "mix.py", "mix.manifest.json"}
+    (tmp_path / "b" / "mix.c").replace(tmp_path / "a" / "mix.c")
+    with pytest.raises(CodegenError, match=r"mix\.c differ from the manifest of 'mix'"):
+        read_generated(tmp_path / "a", "mix")
+    with pytest.raises(CodegenError, match="no complete generated set"):
+        read_generated(tmp_path / "none", "mix")

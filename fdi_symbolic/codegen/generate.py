@@ -24,7 +24,7 @@ from .python import python_source
 from .structure import _check_filter, _check_form, pole_rule
 from .thresholds import _c_thresholds, _py_thresholds, _threshold_spec
 
-__all__ = ["LANGS", "emit", "generated_files"]
+__all__ = ["LANGS", "emit", "generated_files", "read_generated", "manifest_name", "check_case_clash"]
 
 LANGS = ("c", "python")
 
@@ -208,6 +208,33 @@ def generated_files(filt: DiscreteResidualFilter, name: str | None = None, langs
         extra["warning"] = warning
     files[manifest_name(name)] = _manifest(filt, name, files, extra)
     return files
+
+
+def read_generated(folder: str | os.PathLike, name: str) -> dict[str, str]:
+    """The generated set of model *name* in *folder* as ``{file name: text}``, checked whole: every file the manifest
+    lists has the SHA-256 it states.  A reader that takes its files through this never uses a mix of two code
+    generations (a ``.c`` read while :func:`emit` replaced the folder, beside the manifest of the set before):
+    it gets :class:`CodegenError` and reads again.
+
+    Examples
+    --------
+    >>> sorted(read_generated("generated/servo", "servo"))
+    ['servo.c', 'servo.h', 'servo.manifest.json', 'servo.py']
+    """
+    folder = Path(folder)
+    man = folder / manifest_name(name)
+    try:
+        text = man.read_text(encoding="utf-8")
+        hashes = json.loads(text)["sha256"]
+        out = {k: (folder / k).read_text(encoding="utf-8") for k in hashes}
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise CodegenError(f"{str(folder)!r} holds no complete generated set of {name!r}: {exc}") from None
+    bad = [k for k, h in hashes.items() if hashlib.sha256(out[k].encode()).hexdigest() != h]
+    if bad:
+        raise CodegenError(f"{str(folder)!r}: {', '.join(bad)} differ from the manifest of {name!r} (a code generation "
+                           "in progress, or files edited by hand): read them again")
+    out[man.name] = text
+    return out
 
 
 def manifest_name(name: str) -> str:
