@@ -52,6 +52,7 @@ from sympy.polys.matrices import DomainMatrix
 
 from .errors import DesignError, InternalError, StabilityWarning, StructureWarning, TimeScaleWarning
 from .faults import Fault, make_faults
+from .intervals import interval_range
 from .model import TransferMatrixModel
 from .parsing import exact_floats, exact_number, is_identifier
 from .polyalg import RationalAlgebra
@@ -62,7 +63,7 @@ from .roundoff import simplest_rational
 from .signature import FaultSignature
 from .structures import _least_order, _row_response, choose_structure
 
-__all__ = ["design_structured_residuals", "ResidualDesign", "ResidualSpec", "PoleRule", "GENERATOR_MAX_SIGNALS",
+__all__ = ["design_structured_residuals", "ResidualDesign", "ResidualSpec", "PoleRule", "Condition", "GENERATOR_MAX_SIGNALS",
            "GENERATOR_MAX_INPUTS", "MAX_OUTPUTS", "MAX_INPUTS", "MAX_FAULTS", "MAX_RESIDUALS", "PROGRESS_DELAY_S",
            "ESTIMATE_NOTE_S", "estimate_design_seconds"]
 
@@ -426,6 +427,21 @@ class ResidualDesign:
         self.Rf_rows = Rf_rows
         self.Rd_rows = Rd_rows
         self._cache: dict[str, Any] = {}
+        #: where the symbolic design does not hold as its signature says (:class:`Condition`), empty for a numeric one
+        self.conditions: tuple[Condition, ...] = ()
+
+    def conditions_at(self, values: Mapping[str, float]) -> list[Condition]:
+        """The :attr:`conditions` that hold at parameter *values* (name -> value; others nominal): where the design
+        loses a fault or is undefined.
+
+        Examples
+        --------
+        >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+        >>> design_structured_residuals(TransferMatrixModel.from_file("models/servo.toml")).conditions_at({})
+        []
+        """
+        full = {**self.model.nominal, **dict(values)}
+        return [c for c in self.conditions if c.holds_at(full)]
 
     #: the attributes that hold elements of the algebra's field (sympy's rings do not pickle)
     _FIELD_ROWS = ("Q_rows", "Rf_rows", "Rd_rows")
@@ -443,6 +459,7 @@ class ResidualDesign:
 
     def __setstate__(self, state: dict) -> None:
         state = dict(state)
+        state.setdefault("conditions", ())
         alg = RationalAlgebra(*state["algebra"])
         state["algebra"] = alg
         for key in self._FIELD_ROWS:
@@ -806,6 +823,10 @@ class ResidualDesign:
                 unit = units.get(col.signal, "") if col is not None and col.signal else ""
                 read.append(f"{r} in {f}" + (f" [{unit}]" if unit else "") if f else f"{r} unscaled (no steady effect)")
             lines.append("scaled to unit DC gain: " + ", ".join(read))
+        for c in self.conditions:
+            where = (" -- which holds at the nominal values" if c.at_nominal else
+                     " -- possibly inside the declared parameter box" if c.in_box else "")
+            lines.append(f"condition: {c.sentence()}{where}")
         dup = self.duplicates()
         if dup:
             lines.append("duplicate residuals: " + ", ".join(f"{a} = {b}" for a, b in dup))
@@ -938,7 +959,9 @@ def design_structured_residuals(
     Rf, Rd = _responses(P, rows, pole_choice.mode)
     scaled_to = _scale_rows(P.alg, rows, Rf, Rd, P.fault_names, scaling) if scaling is not None else [None] * len(rows)
     _prove(P, rows, Rf, Rd)
-    return ResidualDesign(
+    conditions = _conditions(P, rows, Rf)
+    _warn_conditions(model, conditions)
+    design = ResidualDesign(
         model=model, faults=P.fault_names, fault_columns=fault_list, residuals=[r.spec.name for r in rows],
         specs=[r.spec for r in rows], minimal_indices=[tuple(r.basis_degrees) for r in rows],
         orders=[r.order for r in rows], normalize=normalize, poles=poles,
@@ -947,6 +970,8 @@ def design_structured_residuals(
         pole_note=pole_choice.note, scaling=scaling, scaled_to=scaled_to,
         algebra=P.alg, Q_rows=[r.Q for r in rows], Rf_rows=Rf, Rd_rows=Rd, pole_rule=pole_choice.rule,
     )
+    design.conditions = tuple(conditions)
+    return design
 
 
 def _internal(model: TransferMatrixModel, step: str, exc: Exception | str) -> InternalError:
@@ -1458,6 +1483,115 @@ def _prove_rows(model: TransferMatrixModel, alg: RationalAlgebra, G: list, specs
                 v = value(x)
                 if v is not None and v != sum(q[i] * cols[f][i] for i in range(ny)):
                     raise _internal(model, f"check of residual {spec.name}", f"its response to {f} differs from W g")
+
+
+@dataclass(frozen=True)
+class Condition:
+    """Where a symbolic design does not hold as its signature says: residual *residual* loses *fault* (or, with
+    *fault* None, is undefined: a denominator of its filter vanishes) wherever the polynomial *factor* of the
+    parameters is 0.  :attr:`ResidualDesign.conditions` lists them; ``at_nominal`` is True where the model's nominal
+    values make *factor* 0.
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> T1, T2 = sp.symbols("T1 T2")
+    >>> Condition("r4", "f_y3", T1 - T2, False).sentence()
+    'r4 loses f_y3 where T1 - T2 = 0'
+    """
+
+    residual: str
+    fault: str | None
+    factor: sp.Expr
+    at_nominal: bool
+    #: whether *factor* may vanish in the model's declared parameter box (an interval enclosure holds 0; False:
+    #: proven not to; None: no box declared for its parameters)
+    in_box: bool | None = None
+
+    def sentence(self) -> str:
+        what = f"loses {self.fault}" if self.fault else "is undefined (a denominator of its filter vanishes)"
+        return f"{self.residual} {what} where {self.factor} = 0"
+
+    def holds_at(self, values: Mapping[str, float]) -> bool:
+        """Whether *factor* is 0 at *values* (name -> value; exactly for rational values, else to 1e-12 relative)."""
+        syms = {x: values[str(x)] for x in self.factor.free_symbols if str(x) in values}
+        if len(syms) < len(self.factor.free_symbols):
+            return False
+        v = self.factor.xreplace({x: sp.nsimplify(val, rational=True) for x, val in syms.items()})
+        return bool(v == 0)
+
+
+def _content_factors(alg: RationalAlgebra, p) -> list:
+    """The irreducible factors, of positive degree in the parameters, of the content of *p* in s (the gcd of its
+    coefficients of each power of s): where one of them is 0, *p* is 0 for every s."""
+    if not alg.params or not p:
+        return []
+    coeffs = [c for c in alg.s_coeffs(p).values() if c]
+    ring = alg.ring
+    g = ring.zero
+    for c in sorted((alg.from_s_coeffs({0: c}) for c in coeffs), key=len):
+        g = alg.gcd(g, c) if g else c
+        if g.is_ground:
+            return []
+    # a product of parameters: its factors without a dense factorization (slow with tens of parameters)
+    monom = tuple(min(e) for e in zip(*g.monoms()))
+    h = ring.from_dict({tuple(a - b for a, b in zip(m, monom)): c for m, c in g.terms()})
+    out = [ring.gens[k] for k, e in enumerate(monom) if e]
+    if h.is_ground:
+        return out
+    if len(h) > _MAX_CONTENT_TERMS:          # sympy's dense factorization takes seconds there: the product as one
+        return out + [h]
+    return out + [f for f, _ in h.factor_list()[1] if not f.is_ground]
+
+
+#: a content of more terms is reported as one condition, not factored
+_MAX_CONTENT_TERMS = 12
+
+
+def _conditions(P: _Problem, rows: list[_Row], Rf: list) -> list[Condition]:
+    """The conditions of a symbolic design (:class:`Condition`): the content factors of each non-zero ``Rf`` entry's
+    numerator (the residual loses that fault where one vanishes) and of each filter denominator (undefined there),
+    each checked at the model's nominal values."""
+    alg, model = P.alg, P.model
+    if not model.parameters:
+        return []
+    nominal = {k: v for k, v in model.nominal.items()}
+    out: list[Condition] = []
+    seen: set = set()
+
+    bounds = dict(model.parameter_bounds)
+
+    def add(r: str, f: str | None, fac) -> None:
+        e = alg.to_sympy(fac)                # an irreducible factor already (or a large content, kept whole)
+        if (r, f, e) in seen or e.is_positive or e.is_negative:    # a positive parameter (or sum) never vanishes
+            return
+        seen.add((r, f, e))
+        in_box = None
+        if all(str(x) in bounds for x in e.free_symbols):
+            lo, hi = interval_range(e, {x: bounds[str(x)] for x in e.free_symbols})
+            in_box = bool(lo <= 0.0 <= hi)
+        out.append(Condition(r, f, e, Condition(r, f, e, False).holds_at(nominal), in_box))
+    for r, rf in zip(rows, Rf):
+        for f, x in zip(P.fault_names, rf):
+            if x:
+                for fac in _content_factors(alg, x.numer):
+                    add(r.spec.name, f, fac)
+        for q in r.Q:
+            if q:
+                for fac in _content_factors(alg, q.denom):
+                    add(r.spec.name, None, fac)
+    return out
+
+
+def _warn_conditions(model: TransferMatrixModel, conditions: list[Condition]) -> None:
+    at = [c for c in conditions if c.at_nominal]
+    if at:
+        values = ", ".join(f"{k} = {v:g}" for k, v in sorted(model.nominal.items())
+                           if any(str(x) == k for c in at for x in c.factor.free_symbols))
+        warnings.warn("the symbolic design does not hold at the model's nominal values (" + values + "): "
+                      + "; ".join(c.sentence() for c in at) + ". Realizing or generating code there is refused; "
+                      "design the model with those values substituted (model.substitute) for residuals that hold there",
+                      StructureWarning, stacklevel=3)
 
 
 def _dc_value(alg: RationalAlgebra, x):

@@ -969,6 +969,18 @@ def _check_discrete(Ad: np.ndarray, Ac: np.ndarray, Ts: float) -> None:
                                "shorter Ts or slower filter poles")
 
 
+def _refuse_conditions(design: ResidualDesign, values: Mapping[str, Any], where: str) -> None:
+    """Refuse values at which the symbolic design does not hold as its signature says (its conditions)."""
+    try:
+        bad = design.conditions_at({k: float(v) for k, v in values.items()})
+    except (TypeError, ValueError):
+        return                               # values that are not numbers: _bind says so
+    if bad:
+        raise RealizationError(f"the design of {design.model.name!r} does not hold at {where}: "
+                               + "; ".join(c.sentence() for c in bad)
+                               + "; design the model with these values substituted (model.substitute) instead")
+
+
 def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, Ts: float | None = None,
             method: str = "tustin", progress: bool | None = None) -> DiscreteResidualFilter:
     """Minimal joint discrete-time realization of all residual filters of *design*.
@@ -1027,8 +1039,10 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
     design.check()                           # a design changed or loaded since it was made is refused here
     model = design.model
     if params is None and model.parameters:
+        _refuse_conditions(design, model.nominal, "the nominal values (the generated code's defaults)")
         return _realize_symbolic(design, float(Ts), method, progress)
     values = _bind(model, params, model.nominal)
+    _refuse_conditions(design, values, "these parameter values")
     rows = _exact_rows(design, values)
     full = continuous_realization(rows)
     _check_states(full, progress)

@@ -269,3 +269,64 @@ print(float(np.max(np.abs(r[500:]))), float(np.max(np.abs(rec.y))))
     assert out.returncode == 0, out.stderr[-2000:]
     r, y = (float(v) for v in out.stdout.split()[-2:])
     assert y > 0.5 and r < 1e-2 * y          # the hold between samples against the Tustin filter: about 1e-3
+
+
+def _tie_model(ties: dict):
+    p = lambda n: sp.Symbol(n, positive=True)          # noqa: E731
+    G = sp.Matrix(3, 2, lambda i, j: p(f"K{i + 1}{j + 1}") / (p(f"T{i + 1}{j + 1}") * s + 1))
+    vals = {f"K{i + 1}{j + 1}": 1.0 + i + 0.5 * j for i in range(3) for j in range(2)}
+    vals.update({f"T{i + 1}{j + 1}": 1.0 + 0.3 * i + 0.7 * j for i in range(3) for j in range(2)})
+    vals.update(ties)
+    return TransferMatrixModel(G, params=vals, name="ties")
+
+
+def test_a_symbolic_design_says_where_it_does_not_hold_and_refuses_those_values():
+    """``K_ij/(T_ij s + 1)`` with nominal ``T12 = T22 = 3``: ``Rf[r4, f_y3]`` carries ``T12 - T22``.  The design
+    records the condition, warns that it holds at the nominal values (StructureWarning naming the residual, the fault
+    and the factor), prints it in the summary, and realize (so codegen) refuses those values with that sentence;
+    at other values it realizes.  Positive parameters alone (``K11 = 0``) are no condition."""
+    from fdi_symbolic import realize
+    from fdi_symbolic.errors import RealizationError, StructureWarning
+
+    m = _tie_model({"T12": 3.0, "T22": 3.0})
+    with pytest.warns(StructureWarning, match=r"does not hold at the model's nominal values \(T12 = 3, T22 = 3\): "
+                                              r"r4 loses f_y3 where T12 - T22 = 0"):
+        d = design_structured_residuals(m, progress=False)
+    at = [c for c in d.conditions if c.at_nominal]
+    assert [(c.residual, c.fault, str(c.factor)) for c in at] == [("r4", "f_y3", "T12 - T22")]
+    assert not any(c.factor.is_positive for c in d.conditions)
+    assert any("condition: r4 loses f_y3 where T12 - T22 = 0 -- which holds at the nominal values" in line
+               for line in d.summary_lines())
+    with pytest.raises(RealizationError, match=r"does not hold at these parameter values: r4 loses f_y3 where "
+                                               r"T12 - T22 = 0"):
+        realize(d, params=m.nominal, Ts=0.01)
+    with pytest.raises(RealizationError, match="nominal values"):
+        realize(d, Ts=0.01)                                    # runtime parameters whose defaults are the nominal ones
+    assert realize(d, params={**m.nominal, "T22": 3.5}, Ts=0.01).nx > 0
+    assert d.conditions_at({"T22": 3.5}) == []
+
+
+def test_a_vanishing_denominator_at_the_nominal_values_is_named():
+    """Nominal ``T22 = T32``: a residual's filter divides by ``T22 - T32``; the design says so (undefined there) and
+    realize refuses it, instead of a design that succeeds and a realization that fails for another reason."""
+    from fdi_symbolic import realize
+    from fdi_symbolic.errors import RealizationError, StructureWarning
+
+    m = _tie_model({"T22": 3.5, "T32": 3.5})
+    with pytest.warns(StructureWarning, match=r"is undefined \(a denominator of its filter vanishes\) where T22 - T32 = 0"):
+        d = design_structured_residuals(m, progress=False)
+    with pytest.raises(RealizationError, match=r"is undefined .* where T22 - T32 = 0"):
+        realize(d, params=m.nominal, Ts=0.01)
+
+
+def test_conditions_inside_the_declared_box_are_marked():
+    """A condition whose factor may vanish inside the declared parameter box is marked ``in_box`` (interval
+    enclosure holding 0) and said so in the summary; one the box excludes is not."""
+    m = _tie_model({"T12": 3.0, "T22": 3.2})
+    m.declare_uncertainty(parameters={"T12": 0.1, "T22": 0.1, "T32": 0.01})
+    d = design_structured_residuals(m, progress=False)
+    c = next(c for c in d.conditions if str(c.factor) == "T12 - T22")
+    assert c.in_box is True and not c.at_nominal
+    assert any("T12 - T22 = 0 -- possibly inside the declared parameter box" in line for line in d.summary_lines())
+    far = next(c for c in d.conditions if str(c.factor) == "T12 - T32")
+    assert far.in_box is False
