@@ -1492,6 +1492,19 @@ class Condition:
     parameters is 0.  :attr:`ResidualDesign.conditions` lists them; ``at_nominal`` is True where the model's nominal
     values make *factor* 0.
 
+    Parameters
+    ----------
+    residual : str
+        The residual's name.
+    fault : str or None
+        The fault it loses where *factor* vanishes; None: its filter is undefined there.
+    factor : sympy.Expr
+        A polynomial of the parameters.
+    at_nominal : bool
+        Whether *factor* is 0 at the model's nominal values.
+    in_box : bool or None
+        Whether *factor* may vanish in the declared parameter box (None: no box for its parameters).
+
     Examples
     --------
     >>> import sympy as sp

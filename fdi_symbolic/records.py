@@ -73,6 +73,16 @@ def normalize_label(label: str) -> str:
     """The one reading of a fault label: white space stripped; a fault-free label (:data:`FAULT_FREE_LABELS`, any
     case: ``"No fault"``, ``"none"``, ``"ok"``, ``"0"``) becomes ``"no fault"``; a fault name keeps its spelling.
 
+    Parameters
+    ----------
+    label : str
+        A fault label as written.
+
+    Returns
+    -------
+    str
+        ``"no fault"`` or the fault name.
+
     Examples
     --------
     >>> [normalize_label(x) for x in ["No fault", "no fault ", "none", "0", "OK", " f_y2"]]
@@ -346,56 +356,49 @@ def _named(head: list[str]) -> list[str]:
     return head[:n]
 
 
-def _check_infinities(path: str | Path, idx: list[int], rows: set[int]) -> None:
-    """Raise where an infinite value of the data rows *rows* was written as a finite number that overflows double
-    precision (``1e400``): only ``inf`` (``infinity``, signed, any case) means an infinite value."""
-    name = str(path)
-    with open_binary(path, "record file", MAX_RECORD_FILE_BYTES, SimulationError) as fb:
-        fh = io.TextIOWrapper(fb, encoding="utf-8-sig", errors="strict", newline="")
-        try:
-            reader = csv.reader(fh)
-            next(reader)
-            k = -1
-            for line, r in enumerate(reader, start=2):
-                if not r:
-                    continue
-                k += 1
-                if k not in rows:
-                    continue
-                for i in idx:
-                    text = r[i].strip()
-                    if math.isinf(float(text)) and text.lower().lstrip("+-") not in ("inf", "infinity"):
-                        raise SimulationError(f"{name!r} line {line}: {text!r} overflows double precision "
-                                              "(|x| > 1.8e308); write inf for an infinite value")
-        finally:
-            fh.detach()
-
-
-def _locate_csv_error(path: str | Path, head: list[str], idx: list[int]) -> None:
-    """Stream the file row by row (constant memory) and raise the first field-count or number error, by line."""
+def _data_rows(path: str | Path):
+    """``(line number, fields)`` of every non-empty row after the header, streamed (constant memory)."""
     name = str(path)
     with open_binary(path, "record file", MAX_RECORD_FILE_BYTES, SimulationError) as fb:
         fh = io.TextIOWrapper(fb, encoding="utf-8-sig", errors="strict", newline="")
         try:
             rows = csv.reader(fh)
-            next(rows)
-            n = len(head)
-            for k, r in enumerate(rows):
-                if not r:
-                    continue
-                if len(r) != n:
-                    raise SimulationError(f"{name!r} line {k + 2}: {len(r)} fields, expected {n} fields "
-                                          f"({'fields missing' if len(r) < n else 'extra fields'})")
-                try:
-                    [float(r[i]) for i in idx]
-                except ValueError:
-                    raise SimulationError(f"{name!r} line {k + 2}: non-numeric value in {[r[i] for i in idx]}") from None
+            next(rows, None)                     # the header (read and checked by the caller)
+            for line, r in enumerate(rows, start=2):
+                if r:
+                    yield line, r
         except csv.Error as exc:
             raise SimulationError(f"{name!r} is not a valid CSV file: {exc}") from None
         except UnicodeDecodeError as exc:
             raise SimulationError(f"record file {name!r} is not UTF-8 text ({exc.reason})") from None
         finally:
             fh.detach()
+
+
+def _check_infinities(path: str | Path, idx: list[int], rows: set[int]) -> None:
+    """Raise where an infinite value of the data rows *rows* was written as a finite number that overflows double
+    precision (``1e400``): only ``inf`` (``infinity``, signed, any case) means an infinite value."""
+    for k, (line, r) in enumerate(_data_rows(path)):
+        if k not in rows:
+            continue
+        for i in idx:
+            text = r[i].strip()
+            if math.isinf(float(text)) and text.lower().lstrip("+-") not in ("inf", "infinity"):
+                raise SimulationError(f"{str(path)!r} line {line}: {text!r} overflows double precision "
+                                      "(|x| > 1.8e308); write inf for an infinite value")
+
+
+def _locate_csv_error(path: str | Path, head: list[str], idx: list[int]) -> None:
+    """Stream the file row by row (constant memory) and raise the first field-count or number error, by line."""
+    name, n = str(path), len(head)
+    for line, r in _data_rows(path):
+        if len(r) != n:
+            raise SimulationError(f"{name!r} line {line}: {len(r)} fields, expected {n} fields "
+                                  f"({'fields missing' if len(r) < n else 'extra fields'})")
+        try:
+            [float(r[i]) for i in idx]
+        except ValueError:
+            raise SimulationError(f"{name!r} line {line}: non-numeric value in {[r[i] for i in idx]}") from None
 
 
 @dataclass

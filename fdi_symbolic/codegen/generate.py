@@ -114,6 +114,13 @@ def check_case_clash(folder: Path, name: str) -> None:
     *name* only in case: both would have the include guard ``NAME_H`` and macros ``NAME_...``, and on a
     case-insensitive file system (macOS, Windows) the same files.
 
+    Parameters
+    ----------
+    folder : pathlib.Path
+        The output folder (nothing to check where it does not exist yet).
+    name : str
+        The name the new files are generated under.
+
     Examples
     --------
     >>> import tempfile, pathlib
@@ -216,6 +223,18 @@ def read_generated(folder: str | os.PathLike, name: str) -> dict[str, str]:
     generations (a ``.c`` read while :func:`emit` replaced the folder, beside the manifest of the set before):
     it gets :class:`CodegenError` and reads again.
 
+    Parameters
+    ----------
+    folder : path
+        The folder the set was generated into.
+    name : str
+        The model's generated name (``<name>.c`` ...).
+
+    Returns
+    -------
+    dict of str to str
+        File name -> text, the manifest included.
+
     Examples
     --------
     >>> sorted(read_generated("generated/servo", "servo"))
@@ -239,6 +258,16 @@ def read_generated(folder: str | os.PathLike, name: str) -> dict[str, str]:
 
 def manifest_name(name: str) -> str:
     """The manifest's file name of the model *name*: one per model, so models generated into one folder keep theirs.
+
+    Parameters
+    ----------
+    name : str
+        The model's generated name.
+
+    Returns
+    -------
+    str
+        ``<name>.manifest.json``.
 
     Examples
     --------
