@@ -221,15 +221,12 @@ def achievable_structures(model: TransferMatrixModel, faults: Any = None, extra_
             ranks[key] = _set_rank(tuple(f for f in names if f in key))
         return ranks[key]
 
-    def _set_rank(blind: tuple[str, ...], extra: str | None = None) -> int:
+    def _set_rank(blind: tuple[str, ...]) -> int:
         out = 0
         for tab in num:
-            cols = list(tab["gd"]) + [tab[f][0] for f in blind] + ([tab[extra][0]] if extra else [])
-            out = max(out, _rank(cols, ny))
-        ncols = len(gd) + len(blind) + (1 if extra else 0)
-        if out < min(ny, ncols):         # a rank below full may be a point's drop: confirm it exactly
-            cols = list(poly_cols["gd"]) + [poly_cols[f] for f in (*blind, *((extra,) if extra else ())) if f in poly_cols]
-            out = alg.rank(cols)
+            out = max(out, _rank(list(tab["gd"]) + [tab[f][0] for f in blind], ny))
+        if out < min(ny, len(gd) + len(blind)):      # a rank below full may be a point's drop: confirm it exactly
+            out = alg.rank(list(poly_cols["gd"]) + [poly_cols[f] for f in blind if f in poly_cols])
         return out
 
     found: dict[tuple[int, ...], tuple[frozenset[str], int]] = {}
