@@ -325,11 +325,14 @@ def _print_signature(sig) -> None:
     table.add_column("")
     for name in ("no fault", *sig.faults):
         table.add_column(name, justify="center")
-    for i, r in enumerate(sig.residuals):
-        table.add_row(r, "0", *(("[bold red]1[/]" if v else "0") for v in sig.matrix[i]))
-    console = Console(highlight=False)
+    for i in range(len(sig.residuals)):
+        cells = (sig._cell(i, k) for k in range(len(sig.faults)))
+        table.add_row(sig._row_name(i), "0", *((f"[bold red]{c}[/]" if c != "0" else c) for c in cells))
+    console = Console(highlight=False, soft_wrap=True)
     console.print(table)
     console.print(f"isolability: {sig.isolability()} (min distance {sig.min_distance()})")
+    for line in sig.legend():
+        console.print(line, markup=False)
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:

@@ -494,8 +494,18 @@ class ResidualDesign:
         if "signature" not in self._cache:
             M = [[1 if x else 0 for x in row] for row in self.Rf_rows]
             P = self._nonzero_at(sp.Integer(0))
-            self._cache["signature"] = FaultSignature(M, self.faults, self.residuals, persistent=P)
+            self._cache["signature"] = FaultSignature(M, self.faults, self.residuals, persistent=P,
+                                                      conditions=self._signature_conditions())
         return self._cache["signature"]
+
+    def _signature_conditions(self) -> dict[tuple[str, str | None], str]:
+        """The :attr:`conditions` as the signature marks them: (residual, fault) -> where (several joined by "or")."""
+        out: dict[tuple[str, str | None], list[str]] = {}
+        for c in self.conditions:
+            where = f"{c.factor} = 0" + (" (at the nominal values)" if c.at_nominal else
+                                         " (possibly in the declared box)" if c.in_box else "")
+            out.setdefault((c.residual, c.fault), []).append(where)
+        return {k: " or ".join(v) for k, v in out.items()}
 
     def _nonzero_at(self, s0: sp.Expr) -> list[list[int]]:
         """0/1: ``Rf(s0) != 0`` identically in the parameters (a pole at s0 counts as seen)."""
@@ -707,9 +717,10 @@ class ResidualDesign:
         lines = [r"\begin{tabular}{l" + "c" * (len(sig.faults) + 1) + "}", r"\hline",
                  "& no fault & " + " & ".join(name(f) for f in sig.faults) + r" \\", r"\hline"]
         for i, r in enumerate(sig.residuals):
-            cells = [("1*" if v and not p else str(int(v))) for v, p in zip(sig.matrix[i], sig.persistent[i])]
+            cells = [sig._cell(i, k).replace("1c", r"1$^c$") for k in range(len(sig.faults))]
             lines.append(f"${r[0]}_{{{r[1:]}}}$ & 0 & " + " & ".join(cells) + r" \\")
         lines += [r"\hline", r"\end{tabular}"]
+        lines += [f"% {x}" for x in sig.legend()]
         return "\n".join(lines)
 
     def _repr_latex_(self) -> str:

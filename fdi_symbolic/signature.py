@@ -21,7 +21,8 @@ Examples
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import html
+from collections.abc import Mapping, Sequence
 from itertools import combinations
 from typing import Any
 
@@ -49,6 +50,11 @@ class FaultSignature:
         ``nr x nf``: the entries that persist for a step (constant) fault, ``Rf(0) != 0`` (strong detectability at
         frequency 0).  An entry in ``matrix`` but not here sees a step fault only transiently; the table marks it
         ``1*`` and ``isolability(frequency=0)`` uses this matrix.  Default: every entry persists.
+    conditions : mapping, optional
+        ``(residual, fault) -> where``: entries that are 1 for almost all parameter values but 0 where the text
+        *where* (e.g. ``"T1 - T2 = 0"``) holds (a symbolic design's :attr:`~fdi_symbolic.design.ResidualDesign.conditions`);
+        with *fault* None the residual itself is undefined there.  The table marks such an entry ``1c`` (a row
+        ``r?``) and lists the conditions under it.
 
     Examples
     --------
@@ -58,10 +64,15 @@ class FaultSignature:
     >>> t = FaultSignature([[1, 1], [0, 1]], ["fa", "fb"], persistent=[[1, 0], [0, 1]])
     >>> t.isolability(), t.isolability(frequency=0)     # r1 sees a step of fb only while it settles
     ('weak', 'weak')
+    >>> print(FaultSignature([[1, 1]], ["fa", "fb"], conditions={("r1", "fb"): "T1 - T2 = 0"}).table())
+        no fault  fa  fb
+    r1         0   1  1c
+    1c = lost where a condition holds:
+      r1 loses fb where T1 - T2 = 0
     """
 
     def __init__(self, matrix: Any, faults: Sequence[str], residuals: Sequence[str] | None = None,
-                 persistent: Any = None) -> None:
+                 persistent: Any = None, conditions: Mapping[tuple[str, str | None], str] | None = None) -> None:
         try:
             M = np.array(matrix, dtype=object)
         except Exception as exc:  # pragma: no cover - numpy rarely fails here
@@ -98,6 +109,25 @@ class FaultSignature:
             if np.any(P.astype(np.int8) > self.matrix):
                 raise SignatureError("persistent entries must be a subset of the signature's entries")
             self.persistent = P.astype(np.int8)
+        self.conditions: dict[tuple[str, str | None], str] = self._check_conditions(conditions)
+
+    def _check_conditions(self, conditions: Any) -> dict[tuple[str, str | None], str]:
+        if conditions is None:
+            return {}
+        if not isinstance(conditions, Mapping):
+            raise SignatureError(f"conditions must map (residual, fault) to a text, got {type(conditions).__name__}")
+        out: dict[tuple[str, str | None], str] = {}
+        for key, where in conditions.items():
+            if not (isinstance(key, tuple) and len(key) == 2 and key[0] in self.residuals
+                    and (key[1] is None or key[1] in self.faults)):
+                raise SignatureError(f"condition key {key!r} is not (residual, fault or None) of this table; the "
+                                     f"residuals are {list(self.residuals)}, the faults {list(self.faults)}")
+            if not isinstance(where, str) or not where:
+                raise SignatureError(f"condition of {key!r} must be a non-empty text, got {where!r}")
+            if key[1] is not None and not self.matrix[self.residuals.index(key[0]), self.faults.index(key[1])]:
+                raise SignatureError(f"condition of {key!r}: that entry is 0, so there is nothing to lose")
+            out[key] = where
+        return out
 
     @classmethod
     def from_design(cls, design: Any) -> FaultSignature:
@@ -170,22 +200,46 @@ class FaultSignature:
         return "|".join(hits) if hits else "unknown"
 
     # ---------------------------------------------------------------- display
+    def _cell(self, i: int, k: int) -> str:
+        """An entry as the tables show it: 0, 1, ``1*`` (transient for a step fault), ``1c`` (lost under a condition)."""
+        v = self.matrix[i, k]
+        if not v:
+            return "0"
+        if (self.residuals[i], self.faults[k]) in self.conditions:
+            return "1c"
+        return "1" if self.persistent[i, k] else "1*"
+
+    def _row_name(self, i: int) -> str:
+        r = self.residuals[i]
+        return f"{r}?" if (r, None) in self.conditions else r
+
+    def legend(self) -> list[str]:
+        """The lines that explain the table's marks (``1*``, ``1c``, ``r?``), empty when it has none."""
+        out = []
+        if any(self._cell(i, k) == "1*" for i in range(len(self.residuals)) for k in range(len(self.faults))):
+            out.append("1* = seen only transiently by a step fault (Rf(0) = 0)")
+        lost = [f"  {r} loses {f} where {w}" for (r, f), w in self.conditions.items() if f is not None]
+        if lost:
+            out += ["1c = lost where a condition holds:", *lost]
+        undefined = [f"  {r} where {w}" for (r, f), w in self.conditions.items() if f is None]
+        if undefined:
+            out += ["r? = undefined (a denominator of its filter vanishes):", *undefined]
+        return out
+
     def table(self) -> str:
-        """Plain-text table with a ``no fault`` column, like the paper's Tables 1-5."""
+        """Plain-text table with a ``no fault`` column, like the paper's Tables 1-5 (marks: :meth:`legend`)."""
         header = ["", NO_FAULT, *self.faults]
-        rows = [[r, "0", *(("1*" if v and not p else str(int(v))) for v, p in zip(self.matrix[i], self.persistent[i]))]
-                for i, r in enumerate(self.residuals)]
+        rows = [[self._row_name(i), "0", *(self._cell(i, k) for k in range(len(self.faults)))]
+                for i in range(len(self.residuals))]
         widths = [max(len(x[c]) for x in [header, *rows]) for c in range(len(header))]
         line = lambda cells: "  ".join(c.rjust(w) if k else c.ljust(w) for k, (c, w) in enumerate(zip(cells, widths)))  # noqa: E731
-        out = [line(header), *(line(r) for r in rows)]
-        if np.any(self.matrix != self.persistent):
-            out.append("1* = seen only transiently by a step fault (Rf(0) = 0)")
-        return "\n".join(out)
+        return "\n".join([line(header), *(line(r) for r in rows), *self.legend()])
 
     def to_dict(self) -> dict[str, Any]:
         return {"faults": list(self.faults), "residuals": list(self.residuals),
                 "matrix": self.matrix.tolist(), "isolability": self.isolability(),
-                "min_distance": self.min_distance()}
+                "min_distance": self.min_distance(),
+                "conditions": [{"residual": r, "fault": f, "where": w} for (r, f), w in self.conditions.items()]}
 
     def __str__(self) -> str:
         return f"{self.table()}\nisolability: {self.isolability()} (min distance {self.min_distance()})"
@@ -203,10 +257,12 @@ class FaultSignature:
     def _repr_html_(self) -> str:
         head = "".join(f"<th>{h}</th>" for h in ["", NO_FAULT, *self.faults])
         body = ""
-        for i, r in enumerate(self.residuals):
+        for i in range(len(self.residuals)):
+            marks = ["0", *(self._cell(i, k) for k in range(len(self.faults)))]
             cells = "".join(
-                f'<td style="background:{"#f4a6a6" if v else "#e8f4e8"};text-align:center">{int(v)}</td>'
-                for v in [0, *self.matrix[i]])
-            body += f"<tr><th>{r}</th>{cells}</tr>"
+                f'<td style="background:{"#f4a6a6" if m != "0" else "#e8f4e8"};text-align:center">{m}</td>'
+                for m in marks)
+            body += f"<tr><th>{html.escape(self._row_name(i))}</th>{cells}</tr>"
         verdict = f"<p>isolability: <b>{self.isolability()}</b> (min distance {self.min_distance()})</p>"
-        return f"<table><tr>{head}</tr>{body}</table>{verdict}"
+        legend = "".join(f"<p>{html.escape(x)}</p>" for x in self.legend())
+        return f"<table><tr>{head}</tr>{body}</table>{verdict}{legend}"

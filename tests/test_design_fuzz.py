@@ -330,3 +330,53 @@ def test_conditions_inside_the_declared_box_are_marked():
     assert any("T12 - T22 = 0 -- possibly inside the declared parameter box" in line for line in d.summary_lines())
     far = next(c for c in d.conditions if str(c.factor) == "T12 - T32")
     assert far.in_box is False
+
+
+def test_the_signature_marks_the_entries_a_condition_takes_away():
+    """The signature itself says which entry is conditional: ``Rf[r4, f_y3]`` is printed ``1c`` with the condition
+    under the table (text, HTML, LaTeX, JSON), a residual whose filter is undefined somewhere is ``r?``, and the
+    entries a design holds unconditionally stay plain 1s."""
+    from fdi_symbolic.errors import StructureWarning
+
+    with pytest.warns(StructureWarning):
+        d = design_structured_residuals(_tie_model({"T12": 3.0, "T22": 3.0}), progress=False)
+    sig = d.signature
+    k = sig.faults.index("f_y3")
+    i = sig.residuals.index("r4")
+    assert sig._cell(i, k) == "1c"
+    assert ("r4", "f_y3") in sig.conditions and "T12 - T22 = 0 (at the nominal values)" in sig.conditions["r4", "f_y3"]
+    marked = {key for key in sig.conditions if key[1] is not None}
+    assert marked == {(c.residual, c.fault) for c in d.conditions if c.fault}
+    table = sig.table()
+    assert "\n1c = lost where a condition holds:\n" in table and "\n  r4 loses f_y3 where T12 - T22 = 0" in table
+    plain = [(r, f) for r in sig.residuals for f in sig.faults
+             if sig.matrix[sig.residuals.index(r), sig.faults.index(f)] and (r, f) not in sig.conditions]
+    assert plain and all(sig._cell(sig.residuals.index(r), sig.faults.index(f)) in ("1", "1*") for r, f in plain)
+    assert "1c" in sig._repr_html_() and "1$^c$" in d.signature_latex()
+    js = d.to_dict()["signature"]["conditions"]
+    assert {"residual": "r4", "fault": "f_y3", "where": sig.conditions["r4", "f_y3"]} in js
+
+    with pytest.warns(StructureWarning):
+        d2 = design_structured_residuals(_tie_model({"T22": 3.5, "T32": 3.5}), progress=False)
+    undefined = [key for key in d2.signature.conditions if key[1] is None]
+    assert undefined and f"{undefined[0][0]}?" in d2.signature.table()
+    assert "r? = undefined (a denominator of its filter vanishes):" in d2.signature.table()
+
+
+def test_the_cli_prints_the_conditional_entries(tmp_path, capsys):
+    """``fdi-symbolic design`` on a model file whose nominal values tie ``T12 = T22``: the table shows ``1c`` and
+    the legend line names the residual, the fault and the factor."""
+    from fdi_symbolic import cli
+
+    p = tmp_path / "ties.toml"
+    rows = ", ".join(f'["K{i + 1}1/(T{i + 1}1*s + 1)", "K{i + 1}2/(T{i + 1}2*s + 1)"]' for i in range(3))
+    vals = {f"K{i + 1}{j + 1}": 1.0 + i + 0.5 * j for i in range(3) for j in range(2)}
+    vals.update({f"T{i + 1}{j + 1}": 1.0 + 0.3 * i + 0.7 * j for i in range(3) for j in range(2)})
+    vals.update({"T12": 3.0, "T22": 3.0})
+    params = "\n".join(f"[parameters.{k}]\nvalue = {v}\npositive = true\n" for k, v in vals.items())
+    p.write_text(f'name = "ties"\ninputs = ["u1", "u2"]\noutputs = ["y1", "y2", "y3"]\n\n{params}\n'
+                 f'[transfer]\nG = [{rows}]\n')
+    with pytest.warns(Warning):
+        assert cli.main(["design", str(p)]) == 0
+    out = capsys.readouterr().out
+    assert "1c" in out and "1c = lost where a condition holds:" in out and "r4 loses f_y3 where T12 - T22 = 0" in out

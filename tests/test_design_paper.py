@@ -1,5 +1,7 @@
 """The paper's SITO example, section V: eqs. (16)-(23) and Table 5, exactly and symbolically."""
 
+from pathlib import Path
+
 import pytest
 import sympy as sp
 
@@ -60,7 +62,15 @@ def test_table5_signature(paper_design):
     assert sig.diagnose([1, 0, 1]) == "f_y2"        # the paper's tacho fault (Fig. 8)
     table = sig.table().splitlines()
     assert table[0].split() == ["no", "fault", "f_y1", "f_y2", "f_u"]
-    assert table[1].split() == ["r1", "0", "0", "1", "1"]
+    # the symbols are real, not positive: r1 sees f_u through K2/(T2 s + 1), lost where K2 = 0 (marked 1c)
+    assert table[1].split() == ["r1", "0", "0", "1", "1c"]
+    assert "  r1 loses f_u where K2 = 0" in table and "  r3 loses f_y2 where K1 = 0" in table
+
+
+def test_table5_signature_with_positive_gains_is_unconditional():
+    """The servo model file declares K1, K2, T1, T2 positive: Table 5 holds for every valid value, no mark."""
+    d = design_structured_residuals(TransferMatrixModel.from_file(Path(__file__).resolve().parents[1] / "models" / "servo.toml"), normalize="paper")
+    assert d.conditions == () and d.signature.table().splitlines()[1].split() == ["r1", "0", "0", "1", "1"]
 
 
 def test_Rf_entries(paper_design, paper_symbols):
