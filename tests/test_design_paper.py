@@ -69,7 +69,8 @@ def test_table5_signature(paper_design):
 
 def test_table5_signature_with_positive_gains_is_unconditional():
     """The servo model file declares K1, K2, T1, T2 positive: Table 5 holds for every valid value, no mark."""
-    d = design_structured_residuals(TransferMatrixModel.from_file(Path(__file__).resolve().parents[1] / "models" / "servo.toml"), normalize="paper")
+    servo = Path(__file__).resolve().parents[1] / "models" / "servo.toml"
+    d = design_structured_residuals(TransferMatrixModel.from_file(servo), normalize="paper")
     assert d.conditions == () and d.signature.table().splitlines()[1].split() == ["r1", "0", "0", "1", "1"]
 
 
