@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 import sympy as sp
 from sympy.polys.matrices import DomainMatrix
+from sympy.polys.polyerrors import ExactQuotientFailed
 
 from .errors import DesignError, InternalError, StabilityWarning, StructureWarning, TimeScaleWarning
 from .faults import Fault, make_faults
@@ -1545,27 +1546,55 @@ class Condition:
         return bool(v == 0)
 
 
-def _content_factors(alg: RationalAlgebra, p) -> list:
+def _content_factors(alg: RationalAlgebra, p, memo: dict | None = None) -> list:
     """The irreducible factors, of positive degree in the parameters, of the content of *p* in s (the gcd of its
-    coefficients of each power of s): where one of them is 0, *p* is 0 for every s."""
+    coefficients of each power of s): where one of them is 0, *p* is 0 for every s.  *memo* (a dict) keeps the
+    answers of one design (its filters share denominators)."""
     if not alg.params or not p:
         return []
-    coeffs = [c for c in alg.s_coeffs(p).values() if c]
-    ring = alg.ring
-    g = ring.zero
-    for c in sorted((alg.from_s_coeffs({0: c}) for c in coeffs), key=len):
-        g = alg.gcd(g, c) if g else c
-        if g.is_ground:
-            return []
+    key = frozenset(p.terms())
+    if memo is not None and key in memo:
+        return memo[key]
+    out = _content_factors_of(alg, p)
+    if memo is not None:
+        memo[key] = out
+    return out
+
+
+def _content_factors_of(alg: RationalAlgebra, p) -> list:
+    coeffs = sorted((c for c in alg.s_coeffs(p).values() if c), key=len)      # over ZZ[params]
+    lift = lambda c: alg.from_s_coeffs({0: c})                                   # noqa: E731 (into ZZ[s, params])
+    if any(len(c) == 1 for c in coeffs):
+        # a coefficient that is one term: the content divides it, so it is the monomial of the smallest exponent of
+        # each parameter over every term (no polynomial gcd needed)
+        monom = tuple(min(e) for e in zip(*(m for c in coeffs for m in c.monoms())))
+        return [lift(x) for x, e in zip(alg.pring.gens, monom) if e]
+    g = coeffs[0]
+    if len(coeffs) > 1:
+        # the gcd of the first coefficient and a combination of the others is a multiple of the content; where it
+        # divides every coefficient it is the content (one gcd, not one per power of s), else the gcds one by one
+        mix = sum((c * (k + 2) for k, c in enumerate(coeffs[2:])), coeffs[1])
+        g = g.gcd(mix).primitive()[1]
+        try:
+            for c in coeffs[1:]:
+                c.exquo(g)
+        except ExactQuotientFailed:
+            g = coeffs[0]
+            for c in coeffs[1:]:
+                g = g.gcd(c)
+                if g.is_ground:
+                    break
+    if g.is_ground:
+        return []
     # a product of parameters: its factors without a dense factorization (slow with tens of parameters)
     monom = tuple(min(e) for e in zip(*g.monoms()))
-    h = ring.from_dict({tuple(a - b for a, b in zip(m, monom)): c for m, c in g.terms()})
-    out = [ring.gens[k] for k, e in enumerate(monom) if e]
+    h = g.ring.from_dict({tuple(a - b for a, b in zip(m, monom)): c for m, c in g.terms()})
+    out = [lift(x) for x, e in zip(alg.pring.gens, monom) if e]
     if h.is_ground:
         return out
     if len(h) > _MAX_CONTENT_TERMS:          # sympy's dense factorization takes seconds there: the product as one
-        return out + [h]
-    return out + [f for f, _ in h.factor_list()[1] if not f.is_ground]
+        return out + [lift(h)]
+    return out + [lift(f) for f, _ in h.factor_list()[1] if not f.is_ground]
 
 
 #: a content of more terms is reported as one condition, not factored
@@ -1582,6 +1611,7 @@ def _conditions(P: _Problem, rows: list[_Row], Rf: list) -> list[Condition]:
     nominal = {k: v for k, v in model.nominal.items()}
     out: list[Condition] = []
     seen: set = set()
+    memo: dict = {}
 
     bounds = dict(model.parameter_bounds)
 
@@ -1598,11 +1628,11 @@ def _conditions(P: _Problem, rows: list[_Row], Rf: list) -> list[Condition]:
     for r, rf in zip(rows, Rf):
         for f, x in zip(P.fault_names, rf):
             if x:
-                for fac in _content_factors(alg, x.numer):
+                for fac in _content_factors(alg, x.numer, memo):
                     add(r.spec.name, f, fac)
         for q in r.Q:
             if q:
-                for fac in _content_factors(alg, q.denom):
+                for fac in _content_factors(alg, q.denom, memo):
                     add(r.spec.name, None, fac)
     return out
 
