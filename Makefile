@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: all venv test demo lint bench codegen embedded notebooks lab clean fuzz
+.PHONY: all venv test demo lint bench codegen embedded notebooks lab clean fuzz docs
 
 all: test
 
@@ -46,6 +46,15 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/run.py
 
+# the documentation (docs/): Sphinx with numpydoc and myst-nb, the notebooks rendered as committed; warnings are
+# errors.  The docs extra goes into the same .venv.
+DOCS_STAMP := $(VENV)/.installed-docs
+$(DOCS_STAMP): $(STAMP)
+	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[dev,docs]'
+	touch $(DOCS_STAMP)
+
+docs: $(DOCS_STAMP)
+	$(PY) -m sphinx -W --keep-going -b html docs docs/_build/html
 
 codegen: $(STAMP)
 	$(VENV)/bin/fdi-symbolic codegen-all models generated
@@ -59,4 +68,4 @@ embedded: $(STAMP)
 	$(PY) bench/embedded.py
 
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis out build *.egg-info
+	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis out build *.egg-info docs/_build docs/api/generated docs/notebooks

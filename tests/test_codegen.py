@@ -469,8 +469,9 @@ def test_static_filter_without_states(tmp_path):
 
 
 @needs_cc
-def test_readme_c_example_compiles_and_runs(tmp_path):
-    text = (ROOT / "README.md").read_text()
+def test_guide_c_example_compiles_and_runs(tmp_path):
+    """The complete C program of the user guide (docs/guide/codegen.md), against the committed generated/servo."""
+    text = (ROOT / "docs" / "guide" / "codegen.md").read_text()
     block = text.split("```c\n", 1)[1].split("```", 1)[0]
     (tmp_path / "main.c").write_text(block)
     exe = tmp_path / "main"

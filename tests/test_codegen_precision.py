@@ -286,10 +286,10 @@ def test_python_source_single_mentions_numpy(servo):
 
 
 @pytest.mark.skipif(ARM is None and CC is None, reason="no C compiler")
-def test_readme_interrupt_example_compiles(servo, tmp_path):
-    """The README's 1 kHz SysTick handler, against the single-precision servo, under the strict flags (for the
-    Cortex-M4F when its toolchain is installed, else for the host)."""
-    text = (ROOT / "README.md").read_text()
+def test_guide_interrupt_example_compiles(servo, tmp_path):
+    """The user guide's 1 kHz SysTick handler (docs/guide/codegen.md), against the single-precision servo, under the
+    strict flags (for the Cortex-M4F when its toolchain is installed, else for the host)."""
+    text = (ROOT / "docs" / "guide" / "codegen.md").read_text()
     block = text[text.index("A 1 kHz timer interrupt"):]
     code = block[block.index("```c\n") + 5: block.index("\n```", block.index("```c\n"))]
     emit(servo[1], tmp_path, "servo", precision="single", langs=("c",))
