@@ -16,9 +16,18 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
-# the whole suite; it includes the notebooks (tests/test_notebooks.py), which `make notebooks` runs alone
-test: $(STAMP)
+# the documentation (docs/): Sphinx with numpydoc and myst-nb, the notebooks rendered as committed; warnings are
+# errors.  The docs extra goes into the same .venv.
+DOCS_STAMP := $(VENV)/.installed-docs
+$(DOCS_STAMP): $(STAMP)
+	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[dev,docs]'
+	touch $(DOCS_STAMP)
+
+# the whole suite; it includes the notebooks (tests/test_notebooks.py), which `make notebooks` runs alone, and the
+# wheel installed into a fresh environment (tests/test_wheel.py); then the documentation, warnings as errors
+test: $(DOCS_STAMP)
 	$(PY) -m pytest
+	$(PY) -m sphinx -W --keep-going -q -b html docs docs/_build/html
 
 # the design on 2,000 random plants of every family up to 10x5 (symbolic up to 4x2), checked independently of the
 # design code (tests/fuzz_plants.py); FUZZ_EXAMPLES and FUZZ_SEED override the count and the seed it prints
@@ -45,13 +54,6 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) bench/run.py
-
-# the documentation (docs/): Sphinx with numpydoc and myst-nb, the notebooks rendered as committed; warnings are
-# errors.  The docs extra goes into the same .venv.
-DOCS_STAMP := $(VENV)/.installed-docs
-$(DOCS_STAMP): $(STAMP)
-	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[dev,docs]'
-	touch $(DOCS_STAMP)
 
 docs: $(DOCS_STAMP)
 	$(PY) -m sphinx -W --keep-going -b html docs docs/_build/html
