@@ -27,14 +27,14 @@ from .design import design_structured_residuals
 from .errors import CodegenError, DesignError, FDIError, InternalError
 from .files import writable_dir, write_file_sets, write_files
 from .model import TransferMatrixModel
-from .modelfile import TS_RANGE
+from .modelfile import TS_RANGE, bundled_model
 from .realize import realize
 
 __all__ = ["main"]
 
 #: the CLI's default model, the paper's servo (``demo --model``; ``compare`` runs the servo's campaign): a documented
 #: default, said in --help; design, structures and codegen take the model file as a required argument
-DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "servo.toml"
+DEFAULT_MODEL = bundled_model("servo")
 
 
 def _parse_poles(text: str | None):

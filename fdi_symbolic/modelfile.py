@@ -21,6 +21,7 @@ Examples
 
 from __future__ import annotations
 
+import importlib.resources
 import math
 import tomllib
 from collections.abc import Iterator, Mapping
@@ -31,9 +32,9 @@ from typing import Any
 from .errors import ModelError
 from .files import MAX_MODEL_FILE_BYTES, read_text
 
-__all__ = ["TS_RANGE", "DEFAULT_SIGNAL_LIMIT", "PARAMETER_RANGE", "DesignOptions", "CodegenOptions",
-           "RuntimeOptions", "CampaignOptions", "ModelOptions", "ModelFileContents", "read_model_file", "read_model_data",
-           "file_number", "check_parameter_magnitude", "parameter_interval"]
+__all__ = ["bundled_model", "bundled_models", "TS_RANGE", "DEFAULT_SIGNAL_LIMIT", "PARAMETER_RANGE", "DesignOptions",
+           "CodegenOptions", "RuntimeOptions", "CampaignOptions", "ModelOptions", "ModelFileContents", "read_model_file",
+           "read_model_data", "file_number", "check_parameter_magnitude", "parameter_interval"]
 
 FILE_KEYS = {"name", "description", "laplace", "inputs", "outputs", "disturbances",
              "parameters", "transfer", "design", "codegen", "runtime", "signals", "campaign"}
@@ -664,6 +665,47 @@ class ModelFileContents:
     input_offsets: dict[str, float]
     options: ModelOptions
     sensor_aliases: dict[str, str] = field(default_factory=dict)
+
+
+def bundled_models() -> list[str]:
+    """The names of the model files shipped with the package (``fdi_symbolic/models/*.toml``).
+
+    Examples
+    --------
+    >>> "servo" in bundled_models()
+    True
+    """
+    folder = importlib.resources.files("fdi_symbolic").joinpath("models")
+    return sorted(p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def bundled_model(name: str) -> Path:
+    """The path of the model file *name* shipped with the package (the servo's models the demo and the paper's
+    experiments read, and the worked examples), wherever the package is installed.
+
+    Parameters
+    ----------
+    name : str
+        The model's file name without ``.toml`` (one of :func:`bundled_models`).
+
+    Returns
+    -------
+    pathlib.Path
+        The installed file.
+
+    Examples
+    --------
+    >>> bundled_model("servo").name
+    'servo.toml'
+    """
+    names = bundled_models()
+    if not isinstance(name, str) or name not in names:
+        raise ModelError(f"no bundled model {name!r}; the package ships {names}")
+    path = importlib.resources.files("fdi_symbolic").joinpath("models", f"{name}.toml")
+    if not isinstance(path, Path):               # a zipped install: the files are not on the file system
+        raise ModelError(f"the bundled model {name!r} is not a file on disk ({path}); install the package "
+                             "unzipped (pip installs wheels unzipped)")
+    return path
 
 
 def read_model_file(path: str | Path) -> ModelFileContents:

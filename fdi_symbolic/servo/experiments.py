@@ -24,7 +24,6 @@ from __future__ import annotations
 import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -33,6 +32,7 @@ from ..design import ResidualDesign, design_structured_residuals
 from ..errors import SimulationError
 from ..model import TransferMatrixModel
 from ..modelbank import ModelBank
+from ..modelfile import bundled_model
 from ..monitor import MonitorResult, ResidualMonitor
 from ..realize import DiscreteResidualFilter, realize
 from ..robust import EVALUATIONS
@@ -143,7 +143,7 @@ def setup_experiment1(Ts: float = 0.001, params: ServoParams | None = None, marg
     return Experiment1Setup(ident, design, filt, th, off, mask)
 
 
-PHYSICAL_MODEL = Path(__file__).resolve().parents[2] / "models" / "servo_physical.toml"
+PHYSICAL_MODEL = bundled_model("servo_physical")
 #: the reference profile the fixed-robust thresholds must hold over (rpm)
 PROFILE_RPM = (10.0, 50.0)
 
