@@ -940,7 +940,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as exc:
         return _fail(f"{exc.strerror or exc}" + (f": {exc.filename!r}" if exc.filename else ""))
     except (MemoryError, RecursionError) as exc:
-        return _fail(f"input too large for this machine ({type(exc).__name__}); see the README's Limits")
+        return _fail(f"input too large for this machine ({type(exc).__name__}); see the documentation's Limits page "
+                     "(docs/guide/limits.md)")
     except KeyboardInterrupt:
         return _fail("interrupted", 130)
     except Exception as exc:

@@ -763,7 +763,7 @@ class TransferMatrixModel:
 
     @classmethod
     def from_file(cls, path: str | Path) -> TransferMatrixModel:
-        """Read a TOML model file (see ``models/servo.toml`` and the README).
+        """Read a TOML model file (see ``models/servo.toml`` and the model-file guide, docs/guide/modelfiles.md).
 
         Examples
         --------

@@ -709,7 +709,7 @@ def bundled_model(name: str) -> Path:
 
 
 def read_model_file(path: str | Path) -> ModelFileContents:
-    """Read and check a TOML model file (see ``models/servo.toml`` and the README's "Model files").
+    """Read and check a TOML model file (see ``models/servo.toml`` and the model-file guide, docs/guide/modelfiles.md).
 
     Parameters
     ----------
