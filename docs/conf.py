@@ -65,9 +65,3 @@ html_theme_options = {
 }
 html_static_path: list[str] = []
 
-# A few docstrings write absolute values as |x| in running text, which reStructuredText reads as substitution
-# references (fdi_symbolic.modelerror's module docstring and ModelErrorEnvelope, records.TIME_STEP_TOLERANCE).
-# Each is defined here as itself, so that the page shows |x| as written; a new one fails the build, so that it is
-# written in double backquotes instead.
-_ABSOLUTE_VALUES = ["r_i(t)", "phi_mj(t)", "psi_j(t)", "u_j", "t"]
-rst_prolog = "\n".join(f".. |{v}| replace:: \\|{v}\\|" for v in _ABSOLUTE_VALUES) + "\n"

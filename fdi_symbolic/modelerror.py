@@ -16,7 +16,7 @@ an identity, not an approximation.  Expanding ``Dn`` and ``Dd`` in powers of ``s
     phi_mj = s^j / dhat u_m,   psi_j = s^j / dhat xi_i,
 
 fixed, stable filters of the measured signals, and coefficients that are rational functions of theta.  Hence, for
-every theta in the box,
+every theta in the box, ::
 
     |r_i(t)| <= offset_i + sum_jm w_mj |phi_mj(t)| + sum_j v_j |psi_j(t)| = J_i(t),
 
@@ -1165,11 +1165,10 @@ class ModelErrorEnvelope:
     filter's sample time).  With ``ebar_ij(k) = max over theta |e_ij,theta(k)|`` (taken over the vertices, a grid
     of the box (``GRID_POINTS`` per parameter) and ``RANDOM_POINTS`` Sobol points inside it: a sampled maximum, exact
     where the response is monotone in each parameter, not a proof in general; the provable bound is
-    :class:`ModelErrorBound`), ``|r_i(t)| <= sum_j sum_k ebar_ij(k)
-    |u_j(t - k)|``.  The envelope is then
+    :class:`ModelErrorBound`), ``|r_i(t)| <= sum_j sum_k ebar_ij(k) |u_j(t - k)|``.  The envelope is then
     dominated by one exponential, ``ebar_ij(k) <= c_ij rho_ij^k`` (``rho`` a little above the slowest discrete pole
     of the box, ``c`` the smallest constant that covers the computed envelope) or, for the double poles a model
-    error of a filtered residual has, by ``c_ij (k + 1) rho_ij^k`` (whichever bound is smaller), so that
+    error of a filtered residual has, by ``c_ij (k + 1) rho_ij^k`` (whichever bound is smaller), so that ::
 
         J_i(t) = offset_i + sum_j c_ij s_ij(t),    s_ij = |u_j| filtered by 1 / (1 - rho_ij z^-1)^order_ij,
 

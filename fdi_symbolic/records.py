@@ -120,7 +120,7 @@ def fill_labels(n: int, value: str = NO_FAULT_LABEL) -> np.ndarray:
 
 
 #: a record is sampled uniformly when every time step is within this fraction of its sample time (plus the float
-#: resolution of its time stamps: a few ulps of the largest |t|, so that epoch time stamps pass); a longer or shorter
+#: resolution of its time stamps: a few ulps of the largest ``|t|``, so that epoch time stamps pass); a longer or shorter
 #: step is a gap or a change of rate, which the filters (difference equations at one sample time) cannot read
 TIME_STEP_TOLERANCE = 0.01
 
