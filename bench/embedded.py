@@ -237,7 +237,7 @@ def main() -> int:
              "-Werror`. Instructions per sample: executed inside the step function on QEMU's mps2-an386 "
              "(Cortex-M4), 100 samples; on a Cortex-M4F most of these take one cycle (loads and stores two, "
              "pipelined when consecutive). Accuracy: worst |r float - r double| over 10^6 samples of "
-             "`fdi_symbolic.accuracy.precision_record`, as a fraction of the thresholds the header states.", "",
+             "`fdi_symbolic.codegen.accuracy.precision_record`, as a fraction of the thresholds the header states.", "",
              "| filter | step function [B] | object .text [B] | stack | calls | instructions / sample | "
              "worst error / threshold |",
              "|---|---|---|---|---|---|---|", *rows, ""]

@@ -887,11 +887,11 @@ def _check_size(per: int, n_scenarios: int, duration: float, Ts: float) -> int:
     samples = int(round(duration / Ts))
     if samples > MAX_RUN_SAMPLES:
         raise SimulationError(f"a run of {duration:g} s at Ts = {Ts:g} s has {samples} samples, above the limit of "
-                              f"{MAX_RUN_SAMPLES} (evaluate.MAX_RUN_SAMPLES: about {WORKER_BYTES_PER_SAMPLE} bytes per "
+                              f"{MAX_RUN_SAMPLES} (campaign.MAX_RUN_SAMPLES: about {WORKER_BYTES_PER_SAMPLE} bytes per "
                               "sample in memory); shorten the duration or lengthen Ts")
     if total * samples > MAX_CAMPAIGN_SAMPLES:
         raise SimulationError(f"{total} runs of {samples} samples ({total * samples:.3g} samples) are above the limit "
-                              f"of {MAX_CAMPAIGN_SAMPLES:.0e} samples per campaign (evaluate.MAX_CAMPAIGN_SAMPLES: "
+                              f"of {MAX_CAMPAIGN_SAMPLES:.0e} samples per campaign (campaign.MAX_CAMPAIGN_SAMPLES: "
                               "about a week of one core); fewer or shorter runs")
     return samples
 
@@ -1083,7 +1083,7 @@ def _check_campaign(scenarios: Any, runs: Any, seed: Any) -> list[Scenario]:
     total = max(1, math.ceil(runs / len(scenarios))) * len(scenarios)
     if total > MAX_CAMPAIGN_RUNS:
         raise SimulationError(f"runs = {runs} ({total} over {len(scenarios)} scenario(s)) is above the limit of "
-                              f"{MAX_CAMPAIGN_RUNS} runs per campaign (evaluate.MAX_CAMPAIGN_RUNS: every run's result "
+                              f"{MAX_CAMPAIGN_RUNS} runs per campaign (campaign.MAX_CAMPAIGN_RUNS: every run's result "
                               "rows are held in memory); split the campaign over seeds")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise SimulationError(f"seed must be an integer >= 0, got {seed!r}")

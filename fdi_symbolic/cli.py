@@ -268,7 +268,7 @@ def _deviations(u: dict, op: dict) -> dict:
 
 def _print_uncertainty(design, args: argparse.Namespace) -> int:
     """Noise thresholds for a stated false-alarm rate, model-error bounds at an operating point, smallest faults."""
-    from .modelerror import model_error_bound
+    from .modelerror import steady_state_error_bound
     from .thresholds import minimal_detectable_faults, noise_thresholds, residual_noise_std
 
     model = design.model
@@ -290,10 +290,10 @@ def _print_uncertainty(design, args: argparse.Namespace) -> int:
             if not lo <= v <= hi:
                 print(f"fdi-symbolic: warning: --operating-point {k}={v:g} is outside its declared range "
                       f"[{lo:g}, {hi:g}]", file=sys.stderr)
-        bound = model_error_bound(design, _deviations(point, model.operating_point))
+        bound = steady_state_error_bound(design, _deviations(point, model.operating_point))
         op = ", ".join(f"{k} = {point.get(k, 0.0):g}" for k in model.inputs)
     else:
-        bound, op = _worst_over_input_ranges(design, model_error_bound)
+        bound, op = _worst_over_input_ranges(design, steady_state_error_bound)
     robust = th_noise + bound
     print(f"Thresholds of model {model.name!r}: Ts = {float(Ts):g} s, at most {args.false_alarms:g} false alarms per "
           f"hour from noise, operating point {op}")
@@ -653,16 +653,16 @@ def _false_alarm_hours(args: argparse.Namespace, evaluations: tuple, out: Path) 
     """``compare --hours H``: H hours of fault-free operation per scheme, the false-alarm rate per hour with its
     exact 95 % Poisson interval."""
     from .campaign import MAX_CAMPAIGN_RUNS, false_alarm_rates
-    from .servo.campaign import Scenario, run_campaign
+    from .servo.campaign import ServoScenario, run_campaign
 
     mask = _servo_runtime()[1]
     live = args.duration - mask                     # fault-free seconds per run, after the servo's start-up mask
     runs = max(1, math.ceil(args.hours * 3600.0 / live))
     if runs > MAX_CAMPAIGN_RUNS:
         raise FDIError(f"--hours {args.hours:g} needs {runs} runs of {args.duration:g} s, above the limit of "
-                       f"{MAX_CAMPAIGN_RUNS} runs per campaign (evaluate.MAX_CAMPAIGN_RUNS): at most "
+                       f"{MAX_CAMPAIGN_RUNS} runs per campaign (campaign.MAX_CAMPAIGN_RUNS): at most "
                        f"{MAX_CAMPAIGN_RUNS * live / 3600:.0f} hours with --duration {args.duration:g}")
-    res = run_campaign([Scenario("no_fault")], runs=runs, seed=args.seed, duration=args.duration,
+    res = run_campaign([ServoScenario("no_fault")], runs=runs, seed=args.seed, duration=args.duration,
                        scheduler=args.scheduler, progress=not args.no_progress, workers=_workers(args),
                        evaluations=evaluations)
     rates = false_alarm_rates(res)

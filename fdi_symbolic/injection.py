@@ -10,7 +10,7 @@ file declares them (``[signals.y2] alias = "level"``, :attr:`~fdi_symbolic.model
 a plant's own simulator declares its own, and a fault class may be bound to a plant's names (a subclass with
 ``aliases``).  :func:`resolve_sensor` names a sensor fault by the plant's output where the fault is applied; a name
 that is neither an output nor one of the plant's aliases is refused there.  There is no process-wide alias table
-that importing a plant fills (:func:`register_sensor_aliases` is kept, deprecated).
+that importing a plant fills.
 
 Examples
 --------
@@ -29,12 +29,8 @@ from .errors import SimulationError
 from .parsing import is_identifier
 
 __all__ = ["SensorOffset", "SensorDrift", "SensorGain", "SensorStuck", "SensorDropout", "ActuatorGain",
-           "ActuatorOffset", "ProcessFault", "register_sensor_aliases", "sensor_output", "resolve_sensor", "check_aliases",
+           "ActuatorOffset", "ProcessFault", "sensor_output", "resolve_sensor", "check_aliases",
            "GENERIC_FAULTS"]
-
-#: deprecated fallback: aliases registered process-wide by :func:`register_sensor_aliases` (no plant of this package
-#: registers any; plants declare their own aliases)
-_ALIASES: dict[str, str] = {}
 
 
 def check_aliases(aliases: Any, outputs: Sequence[str] | None = None, where: str = "sensor aliases") -> dict[str, str]:
@@ -74,35 +70,9 @@ def check_aliases(aliases: Any, outputs: Sequence[str] | None = None, where: str
     return out
 
 
-def register_sensor_aliases(aliases: Mapping[str, str]) -> None:
-    """Deprecated: let faults name outputs by these aliases in the whole process (``{"level": "h1"}``).
-
-    Aliases now belong to the plant that declares them (a model file's ``[signals.NAME] alias``, a plant's own
-    simulator, a fault class bound to a plant's names), resolved where a fault is applied
-    (:func:`resolve_sensor`); no plant of this package registers any.  Kept so that code calling it keeps working:
-    the aliases registered here are the fallback of every plant.
-
-    Parameters
-    ----------
-    aliases : mapping alias -> output name
-        The aliases added to the process-wide fallback (checked as :func:`check_aliases` does).
-
-    Examples
-    --------
-    >>> register_sensor_aliases({"level_one": "h1"})
-    >>> SensorStuck("level_one", 1.0).fault
-    'f_h1'
-    """
-    new = check_aliases(aliases)
-    for k, v in new.items():
-        if _ALIASES.get(k, v) != v:
-            raise SimulationError(f"sensor alias {k!r} already names output {_ALIASES[k]!r}")
-    _ALIASES.update(new)
-
-
 def sensor_output(sensor: str, aliases: Mapping[str, str] | None = None) -> str:
     """The output a sensor name stands for on a plant with these *aliases* (alias -> output): the alias's output,
-    else a deprecated registered alias's, else the name itself.
+    else the name itself.
 
     Parameters
     ----------
@@ -122,7 +92,7 @@ def sensor_output(sensor: str, aliases: Mapping[str, str] | None = None) -> str:
     """
     if aliases and sensor in aliases:
         return aliases[sensor]
-    return _ALIASES.get(sensor, sensor)
+    return sensor
 
 
 def resolve_sensor(fault: Any, outputs: Sequence[str], aliases: Mapping[str, str] | None = None,

@@ -1,6 +1,6 @@
 """Interval arithmetic with outward rounding: guaranteed enclosures of the range of a rational expression over a box.
 
-The model-error bounds (:mod:`fdi_symbolic.modelerror`, :func:`fdi_symbolic.thresholds.model_error_bound`) need
+The model-error bounds (:mod:`fdi_symbolic.modelerror`, :func:`fdi_symbolic.modelerror.steady_state_error_bound`) need
 ``max |c(theta)|`` over the declared parameter box for coefficients ``c`` that are rational functions of the
 parameters.  Sampling the box gives a value that is reached, not a bound.  Here every operation is evaluated on
 intervals and rounded outwards (``numpy.nextafter``; IEEE operations are correctly rounded, so one ulp each way

@@ -172,9 +172,7 @@ class ModelBank:
     def monitor(self) -> ResidualMonitor:
         if self.thresholds is None:
             raise SimulationError("no thresholds: pass thresholds= or call calibrate(records)")
-        mon = ResidualMonitor(self.filter, self.thresholds, mask=self.mask, signature=self.signature)
-        mon.z_of = self.z_of  # type: ignore[method-assign]
-        return mon
+        return ResidualMonitor(self.filter, self.thresholds, mask=self.mask, signature=self.signature, z_of=self.z_of)
 
     def run(self, record: Any) -> MonitorResult:
         """Residuals, flags and the diagnosis over a record (decisions are fault names: ``"no fault"``, ``"f_y2"``...).

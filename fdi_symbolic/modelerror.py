@@ -90,7 +90,7 @@ from .polyalg import hurwitz
 from .realize import _to_float, _tustin_exact, continuous_realization, minimal_realization
 
 __all__ = ["ModelErrorBound", "ScheduledModelErrorBound", "ModelErrorEnvelope", "steady_state_error_bound",
-           "model_error_bound", "GRID_POINTS"]
+           "GRID_POINTS"]
 
 
 # -------------------------------------------------------------------------------------------------- the bound
@@ -1151,10 +1151,6 @@ def steady_state_error_bound(design: ResidualDesign, u: Any,
                     lo, hi = interval_range(e, box) if e.free_symbols else (float(e), float(e))
                     out[i] += max(abs(lo), abs(hi)) * offsets[j]
     return out
-
-
-#: the old name of :func:`steady_state_error_bound` (kept: it reads like the class :class:`ModelErrorBound`)
-model_error_bound = steady_state_error_bound
 
 
 class ModelErrorEnvelope:

@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 import numbers
 from collections import deque
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -42,16 +42,13 @@ from .model import DEFAULT_SIGNAL_LIMIT
 from .modelerror import ModelErrorEnvelope
 from .modelfile import check_parameter_magnitude
 from .realize import DiscreteResidualFilter
-from .records import FAULT_FREE_LABELS, filter_input, is_record, record_signals, signal_array
+from .records import FAULT_FREE_LABELS, filter_input, is_record, signal_array
 from .signature import NO_FAULT, FaultSignature
 from .thresholds import after_mask, mask_of, response_times, z_offset_of
 
 UNKNOWN = "unknown"
 
-__all__ = ["ResidualMonitor", "MonitorStep", "MonitorResult", "after_mask", "summarize"]
-
-#: the old private name of :func:`~fdi_symbolic.records.check_sample_rate` (modelbank still imports it)
-
+__all__ = ["ResidualMonitor", "MonitorStep", "MonitorResult", "summarize"]
 
 @dataclass
 class MonitorStep:
@@ -148,7 +145,7 @@ class MonitorResult:
 
     Examples
     --------
-    >>> from fdi_symbolic import experiment1
+    >>> from fdi_symbolic.servo import experiment1
     >>> experiment1(duration=5.0).isolated
     'no fault'
     """
@@ -353,6 +350,9 @@ class ResidualMonitor:
         must see, and the shortest gap without a residual at 1 that ends an alarm (default: the largest finite
         response time, at least the debounce window; 0: a residual back at 0 counts as quiet at once, and any gap
         ends an alarm).
+    z_of : callable, optional
+        Maps a record of the protocol to its (N, nz) filter input, for records whose columns are not the filter's
+        inputs by name (a model bank's monitor: one output per mode); default ``record.z(filter.inputs)``.
 
     The mask, the debounce window, the response times and every delay count samples from the record's first one
     (``t - t[0]``), never the absolute time stamps: the same data at ``t0 = 0`` or at epoch seconds give the same
@@ -389,13 +389,17 @@ class ResidualMonitor:
     def __init__(self, filter: DiscreteResidualFilter, thresholds: Any, mask: float | None = None,
                  signature: FaultSignature | None = None, debounce: tuple[int, int] | None = None,
                  z_offset: Sequence[float] | None = None, ranges: Any = None, upper: Any = None,
-                 response_times: Any = None, max_gap: float | None = None, hold: float | None = None) -> None:
+                 response_times: Any = None, max_gap: float | None = None, hold: float | None = None,
+                 z_of: Callable[[Any], Any] | None = None) -> None:
         if not isinstance(filter, DiscreteResidualFilter):
             raise SimulationError(f"filter must be a DiscreteResidualFilter, got {type(filter).__name__}")
         if not filter.numeric:      # response times and the mask need values: nominal ones, varied by params=
             raise SimulationError("the filter has runtime parameters without values: pass filter.at(params), or give "
                                   "the parameters nominal values (then run(record, params=) varies them per sample)")
+        if z_of is not None and not callable(z_of):
+            raise SimulationError(f"z_of must be a callable record -> filter input, got {z_of!r}")
         self.filter = filter
+        self.z_of = z_of
         self.nz, self.nr, self.Ts = filter.nz, filter.nr, filter.Ts
         self.thresholds = _as_thresholds(thresholds, self.nr)
         self.mask = mask_of(filter, mask)
@@ -885,20 +889,13 @@ class ResidualMonitor:
 
     def _unpack(self, record: Any) -> tuple[np.ndarray, np.ndarray, float | None, Any]:
         """``(Z, t, fault_onset, record)`` through the record protocol (:func:`~fdi_symbolic.records.filter_input`);
-        a :meth:`z_of` replaced on the instance or in a subclass maps the records that are not a
-        :class:`~fdi_symbolic.records.Record`."""
+        the monitor's ``z_of`` maps the records that are not a :class:`~fdi_symbolic.records.Record`."""
         z_of = self.z_of if is_record(record) else None
         out = filter_input(record, self.filter.inputs, self.Ts, z_of=z_of)
         labels = getattr(out[3], "fault_labels", None)
         if labels is not None and self.signature is not None:
             _check_labels(labels, self.signature.faults)
         return out
-
-    def z_of(self, record: Any) -> np.ndarray:
-        """Deprecated: the filter input of a record, ``record.z(filter.inputs)`` (the record protocol of
-        :func:`~fdi_symbolic.records.filter_input`); a subclass or an instance may still replace it to map other
-        layouts."""
-        return record_signals(record, self.filter.inputs)
 
     def flags(self, R: np.ndarray, t: np.ndarray, thresholds: Any = None) -> tuple[np.ndarray, np.ndarray]:
         """Binary flags (eq. 10, mask, debounce) of residuals ``R`` at times ``t``; and which samples were valid.

@@ -175,8 +175,7 @@ def _input_range(model: Any, given: Any, profile: np.ndarray | None) -> dict[str
 
 def _robust_parts(model: Any, design: Any, filt: Any) -> tuple[Any, Any]:
     """The model-error bound and envelope of *design* at the filter's Ts (cached: each samples the declared box)."""
-    from .modelerror import ModelErrorBound
-    from .thresholds import ModelErrorEnvelope
+    from .modelerror import ModelErrorBound, ModelErrorEnvelope
 
     key = (model.name, str(model.G), str(model.Gd), tuple(sorted(model.nominal.items())),
            tuple(sorted(model.parameter_bounds.items())), tuple(sorted(model.input_offsets.items())),

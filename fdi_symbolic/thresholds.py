@@ -15,8 +15,7 @@ The paper's eq. 10 leaves the threshold ``theta_i`` to the engineer.  Here it is
 * **Calibration** on fault-free records: :func:`calibrate_thresholds`, ``margin * max |r_i|`` after the mask
   (:func:`after_mask`); :func:`margin_thresholds` is that rule, the only one (defined in :mod:`fdi_symbolic.numerics`,
   so that the code generator's accuracy check uses it too).
-* The **model-error part** (steady state, sampled envelope, provable bound) lives in :mod:`fdi_symbolic.modelerror`;
-  ``model_error_bound`` and ``ModelErrorEnvelope`` are still importable from here.
+* The **model-error part** (steady state, sampled envelope, provable bound) lives in :mod:`fdi_symbolic.modelerror`.
 * :func:`minimal_detectable_faults` turns thresholds into the smallest step fault that crosses them for certain at
   steady state.
 
@@ -39,7 +38,6 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
-from ._moved import forward
 from .codegen import CompiledFilter
 from .design import ResidualDesign, _float_tf, _numeric_Rf
 from .errors import DesignError, SimulationError
@@ -49,14 +47,7 @@ from .records import Record, filter_input, is_record
 from .signature import NO_FAULT
 
 __all__ = ["noise_gains", "residual_noise_std", "noise_thresholds", "estimate_noise", "minimal_detectable_faults",
-           "response_times", "after_mask", "mask_of", "z_offset_of", "margin_thresholds",
-           "calibrate_thresholds"]
-
-#: the model-error bounds moved to :mod:`fdi_symbolic.modelerror`; their old names here keep working
-__getattr__ = forward(__name__, {name: "fdi_symbolic.modelerror" for name in (
-    "model_error_bound", "steady_state_error_bound", "ModelErrorEnvelope", "GRID_POINTS", "RANDOM_POINTS",
-    "STABILITY_GRID")})
-
+           "response_times", "after_mask", "mask_of", "z_offset_of", "calibrate_thresholds"]
 
 #: points per runtime parameter (the ends included) of the grid over its declared range [min, max] on which the
 #: noise gains of a filter with runtime parameters are taken at their worst; fewer per parameter when several

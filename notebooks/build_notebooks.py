@@ -77,7 +77,7 @@ NB2 = [
     "md:# 2. Reproducing the paper's experiments on the simulated servo\n\nExperiment 1 (section VII): encoder + "
     "tachogenerator with the model; a +5 rpm tacho offset at t = 15 s.",
     "%matplotlib inline\nimport matplotlib.pyplot as plt\nfrom IPython.display import Image, display\n"
-    "from fdi_symbolic import experiment1, experiment2\nfrom fdi_symbolic.servo import save_figures, "
+    "from fdi_symbolic.servo import experiment1, experiment2\nfrom fdi_symbolic.servo import save_figures, "
     "save_bank_figures\nfrom fdi_symbolic.servo import SensorOffset\n\n"
     "res1 = experiment1([SensorOffset(\"tacho\", 5.0, 15.0)])\nprint(res1.summary())\nres1.extra[\"setup\"].identified",
     "for p in save_figures(res1, \"out\", \"nb_experiment1\"):\n    display(Image(filename=str(p)))",
@@ -100,16 +100,16 @@ NB3 = [
     "schemes: hardware+model (exp. 1, the paper's fixed thresholds), model-bank (exp. 2) and triplex-vote (three "
     "identical tachos). 30 runs per scenario (240 in all, a few seconds with the compiled simulator): enough for "
     "rates to 1/30, not for rare events (`fdi-symbolic compare --hours H` measures false alarms per hour).",
-    "from IPython.display import Image, Markdown, display\nfrom fdi_symbolic.servo.campaign import Scenario, run_campaign\n"
+    "from IPython.display import Image, Markdown, display\nfrom fdi_symbolic.servo.campaign import ServoScenario, run_campaign\n"
     "from fdi_symbolic.servo import ActuatorGain, MagneticDisturbance, SensorOffset\n\n"
-    "scenarios = [Scenario(\"no_fault\"), Scenario(\"tacho_offset_2rpm\", (SensorOffset(\"tacho\", 2.0, 8.0),)),\n"
-    "             Scenario(\"tacho_offset_5rpm\", (SensorOffset(\"tacho\", 5.0, 8.0),)),\n"
-    "             Scenario(\"tacho_offset_10rpm\", (SensorOffset(\"tacho\", 10.0, 8.0),)),\n"
-    "             Scenario(\"actuator_gain_0.8\", (ActuatorGain(0.8, 8.0),)),\n"
-    "             Scenario(\"magnetic_5rpm\", (MagneticDisturbance(5.0, 8.0),)),\n"
+    "scenarios = [ServoScenario(\"no_fault\"), ServoScenario(\"tacho_offset_2rpm\", (SensorOffset(\"tacho\", 2.0, 8.0),)),\n"
+    "             ServoScenario(\"tacho_offset_5rpm\", (SensorOffset(\"tacho\", 5.0, 8.0),)),\n"
+    "             ServoScenario(\"tacho_offset_10rpm\", (SensorOffset(\"tacho\", 10.0, 8.0),)),\n"
+    "             ServoScenario(\"actuator_gain_0.8\", (ActuatorGain(0.8, 8.0),)),\n"
+    "             ServoScenario(\"magnetic_5rpm\", (MagneticDisturbance(5.0, 8.0),)),\n"
     "             # model error: the rig's J, b, k within +-10 % (the tachos exact), then also the loop tacho's gain\n"
-    "             Scenario(\"no_fault_plant_error_10\", model_error=0.1, tacho_error=0.0),\n"
-    "             Scenario(\"no_fault_tacho_gain_error_10\", model_error=0.1)]\n"
+    "             ServoScenario(\"no_fault_plant_error_10\", model_error=0.1, tacho_error=0.0),\n"
+    "             ServoScenario(\"no_fault_tacho_gain_error_10\", model_error=0.1)]\n"
     "camp = run_campaign(scenarios, runs=240, duration=15.0, workers=1, progress=True, evaluations=(\"fixed\",))\n"
     "display(Markdown(camp.winners_markdown()))",
     "display(Markdown(camp.to_markdown()))",
@@ -187,10 +187,10 @@ NB5 = [
     "faults that can be detected and isolated, and an adaptive monitor that never names a fault the data cannot "
     "tell apart.",
     "import dataclasses\nimport numpy as np\nimport matplotlib.pyplot as plt\n"
-    "from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize, experiment1\n"
+    "from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize\n"
     "from fdi_symbolic.uncertainty import immune_parameters, sensitivities\n"
-    "from fdi_symbolic.thresholds import noise_thresholds, minimal_detectable_faults\nfrom fdi_symbolic.modelerror import model_error_bound\n"
-    "from fdi_symbolic.servo import save_robust_figure\nfrom fdi_symbolic.servo import SensorOffset, ServoParams\n\n"
+    "from fdi_symbolic.thresholds import noise_thresholds, minimal_detectable_faults\nfrom fdi_symbolic.modelerror import steady_state_error_bound\n"
+    "from fdi_symbolic.servo import save_robust_figure\nfrom fdi_symbolic.servo import SensorOffset, ServoParams, experiment1\n\n"
     "m = TransferMatrixModel.from_file(\"../models/servo_physical.toml\")\nd = design_structured_residuals(m, normalize=\"paper\")\n"
     "for eq in d.residual_equations():\n    display(eq)",
     "md:## Which residual sees which model error\n\nExactly: `W(theta0) G(theta)` with one parameter free at a time. "
@@ -199,7 +199,7 @@ NB5 = [
     "assert {\"J\", \"b\", \"k\"} <= imm[\"r3\"]\nsensitivities(d, [\"J\", \"gt\"])[\"J\"]",
     "md:## Thresholds at 30 rpm: noise for 0.1 false alarms per hour, plus the model error of the declared box",
     "f = realize(d, params=m.nominal, Ts=1e-3)\nu30 = 30 / ServoParams().steady_gain_rpm()\n"
-    "th = noise_thresholds(f, m.noise, 0.1)\nbound = model_error_bound(d, [u30])\nrobust = th + bound\n"
+    "th = noise_thresholds(f, m.noise, 0.1)\nbound = steady_state_error_bound(d, [u30])\nrobust = th + bound\n"
     "for i, r in enumerate(d.residuals):\n    print(f\"{r}: noise {th[i]:.3g}, model error {bound[i]:.3g}, robust {robust[i]:.3g}\")\n"
     "table = minimal_detectable_faults(d, robust)\nfor fault, row in table.items():\n"
     "    print(f\"{fault}: detected from {row['detect']:.3g}, isolated from {row['isolate']:.3g}\")",
@@ -208,7 +208,7 @@ NB5 = [
     "    mx = TransferMatrixModel.from_file(\"../models/servo_physical.toml\")\n"
     "    mx.declare_uncertainty(parameters={k: max(x, 1e-12) for k in (\"J\", \"b\", \"k\")})\n"
     "    dx = design_structured_residuals(mx, normalize=\"paper\")\n"
-    "    t = minimal_detectable_faults(dx, th + model_error_bound(dx, [u30]))[\"f_y2\"]\n"
+    "    t = minimal_detectable_faults(dx, th + steady_state_error_bound(dx, [u30]))[\"f_y2\"]\n"
     "    detect.append(t[\"detect\"]); isolate.append(t[\"isolate\"])\n"
     "fig, ax = plt.subplots(figsize=(6, 3.5))\nax.plot(np.array(sizes) * 100, detect, \"o-\", label=\"detected (r3, the sensor comparison)\")\n"
     "ax.plot(np.array(sizes) * 100, isolate, \"s-\", label=\"isolated as f_y2 (r1 must fire too)\")\n"
@@ -233,7 +233,7 @@ NB5 = [
     "md:## What a +-20 % model can and cannot isolate\n\nAt 30 rpm with J, b, k within +-20 %:",
     "m20 = TransferMatrixModel.from_file(\"../models/servo_physical.toml\")\n"
     "m20.declare_uncertainty(parameters={\"J\": 0.2, \"b\": 0.2, \"k\": 0.2})\nd20 = design_structured_residuals(m20, normalize=\"paper\")\n"
-    "t20 = minimal_detectable_faults(d20, th + model_error_bound(d20, [u30]))\n"
+    "t20 = minimal_detectable_faults(d20, th + steady_state_error_bound(d20, [u30]))\n"
     "for fault, row in t20.items():\n    print(f\"{fault}: detected from {row['detect']:.3g}, told apart from the others from {row['isolate']:.3g}\")",
     "md:Read as a control engineer: a sensor fault of a few tenths of an rpm is *detected* at once, since r3 "
     "compares the two sensors and no plant error reaches it. Telling *which* sensor failed needs r1 or r2, the "

@@ -1,6 +1,6 @@
 """Campaigns for any model (``fdi_symbolic.campaign``): the worker pool, its bounded batches and its cap by cores
 and memory, workers that end with their parent, scripts without a main guard, Dask addresses, a campaign on the
-three tanks with tables and figures in the model's units, and the old ``evaluate`` path forwarding names.
+three tanks with tables and figures in the model's units.
 """
 
 from __future__ import annotations
@@ -18,21 +18,21 @@ import pytest
 
 from fdi_symbolic import TransferMatrixModel
 from fdi_symbolic.errors import SimulationError
-from fdi_symbolic.evaluate import Scenario, run_campaign
 from fdi_symbolic.servo import SensorOffset
+from fdi_symbolic.servo.campaign import ServoScenario, run_campaign
 
 
 def test_progress_without_a_terminal_writes_lines_not_frames(capsys):
     """Issue 13 point 5: in a log file (stderr not a terminal) progress is a plain line per tenth, no carriage
     returns."""
-    run_campaign([Scenario("no_fault")], runs=3, duration=4.0, schemes=("triplex-vote",), workers=1)
+    run_campaign([ServoScenario("no_fault")], runs=3, duration=4.0, schemes=("triplex-vote",), workers=1)
     err = capsys.readouterr().err
     assert "\r" not in err and "campaign runs: 3/3" in err.splitlines()
 
 
 _ORPHAN_SCRIPT = """
-from fdi_symbolic.evaluate import Scenario, run_campaign
-run_campaign([Scenario("no_fault")], runs=2000, duration=10.0, schemes=("hardware+model",), evaluations=("fixed",),
+from fdi_symbolic.servo.campaign import ServoScenario, run_campaign
+run_campaign([ServoScenario("no_fault")], runs=2000, duration=10.0, schemes=("hardware+model",), evaluations=("fixed",),
              progress=False, workers=2)
 """
 
@@ -105,7 +105,7 @@ def _double(x: int) -> int:
 
 def test_campaign_tasks_go_to_the_pool_in_bounded_batches():
     """Issue 20 item 9: the pool takes tasks as earlier ones finish, a few per worker ahead, never all up front."""
-    from fdi_symbolic.evaluate import _IN_FLIGHT_PER_WORKER, _pool_map
+    from fdi_symbolic.campaign import _IN_FLIGHT_PER_WORKER, _pool_map
 
     pulled = []
 
@@ -135,7 +135,7 @@ def test_campaign_workers_are_capped_by_cores_and_memory(monkeypatch):
     assert n == 1 and "1.0 GiB of available memory at about 445 MiB per worker" in note
     monkeypatch.setattr(ev, "_cores", lambda: 1)
     with pytest.warns(CampaignWarning, match="workers = 2 lowered to 1"):
-        run_campaign([Scenario("no_fault")], runs=1, duration=4.0, schemes=("triplex-vote",), progress=False,
+        run_campaign([ServoScenario("no_fault")], runs=1, duration=4.0, schemes=("triplex-vote",), progress=False,
                      workers=2)
 
 
@@ -178,8 +178,8 @@ def test_model_campaign_tables_and_figures_are_in_the_models_units(tmp_path, mon
     win = res.winners().set_index(["scenario class", "scheme"])     # classes by fault kind, a row per evaluation
     assert win.loc[("sensor offset", "structured-residuals (fixed)"), "mean detection time [s]"] < 60.0
     servo_texts = _figure_texts(monkeypatch)
-    small_res = run_campaign([Scenario("no_fault"), Scenario("tacho_offset_10rpm", (SensorOffset("tacho", 10.0, 8.0),),
-                                                             onset_spread=1.0)],
+    small_res = run_campaign([ServoScenario("no_fault"),
+                              ServoScenario("tacho_offset_10rpm", (SensorOffset("tacho", 10.0, 8.0),), onset_spread=1.0)],
                              runs=2, duration=12.0, schemes=("triplex-vote",), progress=False, workers=1)
     small_res.plot(tmp_path / "servo")
     assert "tacho offset [rpm]" in servo_texts and "time after the fault onset [ms] (log above 1 ms)" in servo_texts
@@ -199,23 +199,6 @@ def test_campaign_module_names_no_servo():
     assert not re.findall(r"servo|rpm|tacho|encoder", src, re.IGNORECASE)
     imported = {n.module for n in ast.walk(ast.parse(src)) if isinstance(n, ast.ImportFrom) and n.module}
     assert not {m for m in imported if "servo" in m or "experiments" in m or "modelbank" in m}
-
-
-@pytest.mark.parametrize("name, home", [
-    ("run_campaign", "servo.campaign"), ("Scenario", "servo.campaign"), ("default_scenarios", "servo.campaign"),
-    ("MAX_DURATION", "servo.campaign"), ("run_model_campaign", "campaign"), ("CampaignResult", "campaign"),
-    ("campaign_workers", "campaign"), ("_pool_map", "campaign"), ("MAX_RUN_SAMPLES", "campaign"),
-])
-def test_evaluate_forwards_old_names_to_their_new_home(name, home):
-    """Issue 21 (H3): fdi_symbolic.evaluate is a forwarding module: old names are the new homes' objects; an unknown
-    name fails with one line saying where the names went."""
-    import importlib
-
-    import fdi_symbolic.evaluate as ev
-
-    assert getattr(ev, name) is getattr(importlib.import_module(f"fdi_symbolic.{home}"), name)
-    with pytest.raises(AttributeError, match=r"^fdi_symbolic.evaluate.nothing does not exist; .* moved to "):
-        _ = ev.nothing
 
 
 def _listener(greeting: bytes | None):
@@ -247,8 +230,8 @@ def _listener(greeting: bytes | None):
 
 @pytest.mark.parametrize("how", ["script", "stdin"])
 def test_campaign_without_main_guard_finishes(tmp_path, how):
-    script = ("from fdi_symbolic.evaluate import Scenario, run_campaign\n"
-              "res = run_campaign([Scenario('no_fault')], runs=2, duration=4.0, progress=False, workers=2)\n"
+    script = ("from fdi_symbolic.servo.campaign import ServoScenario, run_campaign\n"
+              "res = run_campaign([ServoScenario('no_fault')], runs=2, duration=4.0, progress=False, workers=2)\n"
               "print('errors', int(res.summary['errors'].sum()))\n")
     path = tmp_path / "campaign_script.py"
     path.write_text(script)
@@ -266,7 +249,7 @@ def test_campaign_without_main_guard_finishes(tmp_path, how):
     (None, "no Dask scheduler answered"),
 ])
 def test_dask_address_of_another_service(greeting, match):
-    from fdi_symbolic.evaluate import _dask_client
+    from fdi_symbolic.campaign import _dask_client
 
     port, stop = _listener(greeting)
     try:
@@ -285,7 +268,7 @@ def test_dask_address_of_another_service(greeting, match):
     ("tcp://a b:1", "form tcp://host:port"),
 ])
 def test_dask_bad_addresses(address, match):
-    from fdi_symbolic.evaluate import _dask_client
+    from fdi_symbolic.campaign import _dask_client
 
     with pytest.raises(SimulationError, match=match):
         _dask_client(address, timeout=1.0)

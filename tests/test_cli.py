@@ -392,7 +392,7 @@ def test_uncertainty_is_about_the_models_operating_point(tmp_path, capsys):
     import numpy as np
 
     from fdi_symbolic import TransferMatrixModel, design_structured_residuals
-    from fdi_symbolic.modelerror import model_error_bound
+    from fdi_symbolic.modelerror import steady_state_error_bound
 
     p = tmp_path / "m.toml"
     p.write_text('[transfer]\nG = [["K/(s+1)"], ["2/(s+1)"]]\n[parameters.K]\nvalue = 1.0\nuncertainty = 0.1\n'
@@ -407,13 +407,13 @@ def test_uncertainty_is_about_the_models_operating_point(tmp_path, capsys):
     assert main(["design", str(p), "--uncertainty"]) == 0
     out = capsys.readouterr().out
     assert "the worst over the declared input ranges u in [0, 4] about the operating point u = 3" in out
-    worst = np.max([model_error_bound(d, {"u": v}) for v in (-3.0, 1.0)], axis=0)
+    worst = np.max([steady_state_error_bound(d, {"u": v}) for v in (-3.0, 1.0)], axis=0)
     assert column(out) == pytest.approx(worst, rel=1e-3) and max(worst) > 0
-    assert max(worst) < 0.99 * max(model_error_bound(d, {"u": 4.0}))          # the absolute 4 would overstate it
+    assert max(worst) < 0.99 * max(steady_state_error_bound(d, {"u": 4.0}))          # the absolute 4 would overstate it
     assert main(["design", str(p), "--uncertainty", "--operating-point", "u=3.5"]) == 0
     out = capsys.readouterr().out
     assert "operating point u = 3.5" in out
-    assert column(out) == pytest.approx(model_error_bound(d, {"u": 0.5}), rel=1e-3)
+    assert column(out) == pytest.approx(steady_state_error_bound(d, {"u": 0.5}), rel=1e-3)
 
 
 def test_uncertainty_defaults_to_the_worst_over_the_declared_input_ranges(tmp_path, capsys):
@@ -424,7 +424,7 @@ def test_uncertainty_defaults_to_the_worst_over_the_declared_input_ranges(tmp_pa
     import numpy as np
 
     from fdi_symbolic import TransferMatrixModel, design_structured_residuals
-    from fdi_symbolic.modelerror import model_error_bound
+    from fdi_symbolic.modelerror import steady_state_error_bound
 
     path = "models/servo_physical.toml"
     assert main(["design", path, "--uncertainty", "--Ts", "0.001"]) == 0
@@ -432,10 +432,10 @@ def test_uncertainty_defaults_to_the_worst_over_the_declared_input_ranges(tmp_pa
     assert "operating point the worst over the declared input ranges u in [-1, 1]" in out
     m = TransferMatrixModel.from_file(path)
     d = design_structured_residuals(m, **m.design_options())          # the file's [design], as the CLI does
-    worst = np.max([model_error_bound(d, {"u": v}) for v in (-1.0, 1.0)], axis=0)
+    worst = np.max([steady_state_error_bound(d, {"u": v}) for v in (-1.0, 1.0)], axis=0)
     rows = [line.split() for line in out.splitlines() if line.split()[:1] in (["r1"], ["r2"], ["r3"])]
     assert [float(r[3]) for r in rows] == pytest.approx(worst, rel=1e-3, abs=1e-9)
-    assert worst[0] > 100 * float(model_error_bound(d, {"u": 0.0})[0] + 1e-12)      # u = 0 said nothing
+    assert worst[0] > 100 * float(steady_state_error_bound(d, {"u": 0.0})[0] + 1e-12)      # u = 0 said nothing
     p = tmp_path / "m.toml"
     p.write_text('[transfer]\nG = [["K/(s+1)"], ["2/(s+1)"]]\n[parameters.K]\nvalue = 1.0\nuncertainty = 0.1\n'
                  '[signals.y1]\nnoise = 0.1\n[signals.y2]\nnoise = 0.1\n[runtime]\nTs = 0.01\n')

@@ -743,25 +743,6 @@ def test_tidy_casadi_validates_its_input(args, kwargs, match):
         tidy_casadi(*args, **kwargs)
 
 
-def test_old_codegen_import_paths_forward_to_the_package():
-    """fdi_symbolic.precision and fdi_symbolic.accuracy forward to fdi_symbolic.codegen.precision / .accuracy, the
-    private names of the former codegen.py come from their new module, and an unknown name fails in one line."""
-    import fdi_symbolic.accuracy as old_accuracy
-    import fdi_symbolic.codegen as cg
-    import fdi_symbolic.precision as old_precision
-    from fdi_symbolic.codegen import accuracy, compiled, names, precision, structure
-
-    assert old_precision.check_precision is precision.check_precision and old_precision.FORMS is precision.FORMS
-    assert old_accuracy.measure_precision is accuracy.measure_precision
-    assert cg._identifiers is names._identifiers and cg._stability_factors is structure._stability_factors
-    assert cg._compiler is compiled._compiler and cg.delta_form is precision.delta_form
-    with pytest.raises(AttributeError, match="fdi_symbolic.precision.nothing does not exist; fdi_symbolic.precision's "
-                                             "names moved to fdi_symbolic.codegen.precision"):
-        old_precision.nothing  # noqa: B018
-    with pytest.raises(AttributeError, match="has no attribute 'nothing'"):
-        cg.nothing  # noqa: B018
-
-
 SERVO = ROOT / "models" / "servo.toml"
 
 

@@ -128,7 +128,7 @@ def test_servo_single_precision_accuracy_on_the_paper_faults(servo):
     steps), thresholds of experiment 1: the compensated form stays below 1e-3 of every threshold; the direct form
     (what a plain float loop computes) does not, and the plain delta form lies between."""
     from fdi_symbolic import servo as sv
-    from fdi_symbolic.experiments import setup_experiment1
+    from fdi_symbolic.servo.experiments import setup_experiment1
 
     _, f = servo
     faults = [[sv.SensorOffset("tacho", 5.0, t0=100.0)], [sv.SensorOffset("encoder", 5.0, t0=100.0)],
@@ -146,7 +146,7 @@ def test_servo_single_precision_accuracy_on_the_paper_faults(servo):
 
 @needs_cc
 def test_servo_at_full_scale_and_tanks_meet_the_target(servo, tanks):
-    """The standard record of fdi_symbolic.accuracy (inputs over their whole declared range: the servo up to
+    """The standard record of fdi_symbolic.codegen.accuracy (inputs over their whole declared range: the servo up to
     3,200 rpm) for the servo and the three tanks with their disturbance."""
     for m, f in (servo, tanks):
         rep = standard_report(m, f, n=400_000)

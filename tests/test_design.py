@@ -230,7 +230,7 @@ def test_model_without_inputs_triplex_level_sensors(tmp_path):
     are the sensor comparisons; they realize, generate code and monitor like any other."""
     from fdi_symbolic import realize
     from fdi_symbolic.codegen import emit
-    from fdi_symbolic.runtime import ResidualMonitor
+    from fdi_symbolic.monitor import ResidualMonitor
 
     m = TransferMatrixModel(sp.zeros(3, 0), inputs=[], outputs=["h1", "h2", "h3"], Gd=sp.Matrix([[1 / (s + 1)]] * 3))
     assert (m.ny, m.nu, m.inputs) == (3, 0, ())
@@ -576,8 +576,8 @@ def _isolate_gyro_offset(model, design, debounce):
     """A 0.02 rad/s (10x the noise) offset of the second gyro at 10 s, steering step at 3 s, declared noise."""
     from fdi_symbolic import realize
     from fdi_symbolic.injection import SensorOffset
+    from fdi_symbolic.monitor import ResidualMonitor
     from fdi_symbolic.plant import simulate_model
-    from fdi_symbolic.runtime import ResidualMonitor
     from fdi_symbolic.thresholds import noise_thresholds, response_times
 
     f = realize(design, Ts=0.01)

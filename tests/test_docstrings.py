@@ -3,7 +3,6 @@
 A public function or class of a module (listed in the module's ``__all__``, or not starting with ``_``, and defined
 in that module) whose signature has parameters (besides ``self``/``cls``; a class: its ``__init__``'s) has a
 ``Parameters`` section naming each one, as ``name : type`` followed by an indented line saying what it means.
-Forwarding modules (a module ``__getattr__``: old import paths, lazy packages) are skipped: they define nothing.
 """
 
 from __future__ import annotations
@@ -100,7 +99,5 @@ def test_the_walk_finds_the_package():
 @pytest.mark.parametrize("module", _MODULES)
 def test_public_callables_document_their_parameters(module):
     mod = importlib.import_module(module)
-    if "__getattr__" in vars(mod):
-        pytest.skip("forwarding module")
     bad = {name: probs for name, obj in _public(mod).items() if (probs := _problems(obj))}
     assert not bad, f"{module}: " + "; ".join(f"{name} ({', '.join(p)})" for name, p in bad.items())

@@ -13,8 +13,8 @@ from scipy.signal import lfilter
 from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
 from fdi_symbolic.errors import SimulationError
 from fdi_symbolic.injection import ActuatorGain, SensorOffset
+from fdi_symbolic.monitor import ResidualMonitor
 from fdi_symbolic.numerics import tustin_tf as _tustin_tf
-from fdi_symbolic.runtime import ResidualMonitor
 from fdi_symbolic.thresholds import noise_thresholds
 
 TS = 0.5
@@ -66,7 +66,7 @@ def test_campaign_on_the_tanks():
     """run_campaign(model=...) on the engineer's own plant: the default design, calibrated thresholds, the model's
     mask; fault-free runs raise no alarm, an h3 offset is isolated, an h1 offset gives the candidate pair and never a
     single wrong fault; the same seed gives the same table."""
-    from fdi_symbolic.evaluate import Scenario, run_campaign
+    from fdi_symbolic.servo.campaign import ServoScenario, run_campaign
 
     m = TransferMatrixModel.from_file("models/three_tank.toml")
     t_end = 1200.0
@@ -74,9 +74,9 @@ def test_campaign_on_the_tanks():
     def inputs(t):
         return np.column_stack([0.02 + 0.01 * (t > 300), np.full(len(t), 0.01)])
 
-    sc = [Scenario("no_fault"), Scenario("h3_1cm", (SensorOffset("h3", 0.01, 600.0),), onset_spread=60.0),
-          Scenario("h1_1cm", (SensorOffset("h1", 0.01, 600.0),), onset_spread=60.0),
-          Scenario("q2_gain_0.5", (ActuatorGain(0.5, 600.0, input="q2"),), onset_spread=60.0)]
+    sc = [ServoScenario("no_fault"), ServoScenario("h3_1cm", (SensorOffset("h3", 0.01, 600.0),), onset_spread=60.0),
+          ServoScenario("h1_1cm", (SensorOffset("h1", 0.01, 600.0),), onset_spread=60.0),
+          ServoScenario("q2_gain_0.5", (ActuatorGain(0.5, 600.0, input="q2"),), onset_spread=60.0)]
     kw = dict(runs=12, duration=t_end, progress=False, model=m, inputs=inputs, evaluations=["fixed"])
     res = run_campaign(sc, **kw)
     s = res.summary.set_index("scenario")

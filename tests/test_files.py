@@ -39,7 +39,7 @@ def _link_outputs(tmp_path, writer):
         assert main(["compare", "--hours", "0.001", "--duration", "4", "--workers", "1", "--no-progress",
                      "--evaluations", "fixed", "--out", str(out)]) == 0
     elif writer == "demo figures":
-        from fdi_symbolic.experiments import experiment1, save_figures
+        from fdi_symbolic.servo import experiment1, save_figures
 
         names = ["experiment1_tacho_offset_fig5_outputs.png", "experiment1_tacho_offset_fig7_residuals.png"]
         for n in names:

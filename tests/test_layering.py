@@ -9,7 +9,7 @@ import pytest
 # lowest first; a module may import only modules listed before it.  The servo rig's package (servo.*) sits above
 # every generic module and below the CLI: a module inside it may import any generic module and the servo modules
 # listed before it; no generic module may import it.
-ORDER = ["errors", "progress", "_moved", "numerics",
+ORDER = ["errors", "progress", "numerics",
          "files", "parsing", "records", "injection", "roundoff", "modelfile", "model", "polyalg", "intervals", "signature",
          "faults", "structures", "design",
          "uncertainty",
@@ -19,8 +19,6 @@ ORDER = ["errors", "progress", "_moved", "numerics",
          "thresholds", "gains", "monitor", "robust", "modelbank", "campaign",
          "servo.plant", "servo.identification", "servo.experiments", "servo.figures", "servo.campaign", "servo",
          "cli"]
-# old import paths kept by a module that only forwards names to their new home (fdi_symbolic._moved)
-FORWARDING = {"runtime", "experiments", "evaluate", "precision", "accuracy"}
 # generic modules that still import the servo rig, until its part of them moves into the servo package
 SERVO_PENDING: set[str] = set()
 PKG = Path(__file__).resolve().parent.parent / "fdi_symbolic"
@@ -66,12 +64,12 @@ def _imports(path: Path) -> set[str]:
 
 def test_every_module_is_placed():
     mods = {_name(p) for p in PKG.rglob("*.py")} - {"", "__main__"}
-    placed = set(ORDER) | FORWARDING
+    placed = set(ORDER)
     assert mods <= placed, f"place new modules in ORDER: {sorted(mods - placed)}"
 
 
 def test_no_generic_module_imports_the_servo_rig():
-    """The servo package sits on top: a module outside it never imports it (forwarding modules excepted)."""
+    """The servo package sits on top: a module outside it never imports it."""
     generic = [n for n in ORDER if not (n == "servo" or n.startswith("servo.")) and n != "cli"]
     bad = {n: sorted(i for i in _imports(_path(n)) if i == "servo" or i.startswith("servo."))
            for n in generic if _path(n).exists()}
@@ -124,25 +122,32 @@ def test_generic_code_does_not_speak_of_the_servo(name):
     assert not found, f"{name} speaks of the servo rig at {found}"
 
 
-@pytest.mark.parametrize("name", sorted(FORWARDING))
-def test_forwarding_modules_only_forward(name):
-    """A forwarding module imports only _moved (its names come from their new home on first use), and nothing
-    inside the package imports it (internal code imports from the new home)."""
-    assert _imports(_path(name)) <= {"_moved"}, f"{name} should only forward its names"
-    users = [_name(p) for p in PKG.rglob("*.py") if name in _imports(p)]
-    assert not users, f"{users} import the forwarding module {name}: import from its new home"
-
-
 def test_package_exports_the_names_users_need():
-    """``import fdi_symbolic`` gives the monitor, thresholds, the model-error bound, the simulator and emit beside
-    the design (imported on first use); an unknown name is an AttributeError."""
-    import fdi_symbolic
+    """``import fdi_symbolic`` gives what a script needs from the model file to a campaign, each name once in
+    ``__all__`` (the run-time ones imported on first use, casadi, matplotlib and dask not at all); not the paper's
+    experiments (:mod:`fdi_symbolic.servo`); an unknown name is an AttributeError."""
+    import subprocess
+    import sys
 
-    for name in ("ResidualMonitor", "simulate_model", "noise_thresholds", "ModelErrorBound", "emit", "ModelOptions",
-                 "TransferMatrixModel", "design_structured_residuals", "realize", "experiment1"):
-        assert name in fdi_symbolic.__all__ and callable(getattr(fdi_symbolic, name)), name
-    with pytest.raises(AttributeError, match="no attribute 'nope'"):
-        fdi_symbolic.nope  # noqa: B018
+    import fdi_symbolic
+    from fdi_symbolic import errors, injection
+
+    names = ("TransferMatrixModel", "ModelOptions", "design_structured_residuals", "ResidualDesign", "FaultSignature",
+             "realize", "DiscreteResidualFilter", "emit", "Record", "simulate_model", "calibrate_thresholds",
+             "noise_thresholds", "ResidualMonitor", "model_monitors", "ModelErrorBound", "Scenario",
+             "run_model_campaign", *(f.__name__ for f in injection.GENERIC_FAULTS), *errors.__all__)
+    assert len(fdi_symbolic.__all__) == len(set(fdi_symbolic.__all__)), "a name listed twice in __all__"
+    assert set(fdi_symbolic.__all__) == set(names)
+    for name in names:
+        assert callable(getattr(fdi_symbolic, name)), name
+    assert fdi_symbolic.Record is fdi_symbolic.records.Record and fdi_symbolic.Scenario is fdi_symbolic.campaign.Scenario
+    for name in ("experiment1", "experiment2", "nope"):
+        with pytest.raises(AttributeError, match=f"no attribute '{name}'"):
+            getattr(fdi_symbolic, name)
+    code = ("import sys, fdi_symbolic; print(sorted(m for m in ('casadi', 'matplotlib', 'dask', 'control', "
+            "'fdi_symbolic.codegen', 'fdi_symbolic.monitor', 'fdi_symbolic.campaign') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]", f"import fdi_symbolic imports {out.strip()}"
 
 
 @pytest.mark.parametrize("name", ["monitor", "thresholds", "modelerror", "numerics", "uncertainty"])

@@ -9,8 +9,6 @@ from pathlib import Path
 
 import pytest
 
-from .test_layering import FORWARDING
-
 TESTS = Path(__file__).resolve().parent
 PKG = TESTS.parent / "fdi_symbolic"
 MODELS = TESTS.parent / "models"
@@ -26,12 +24,12 @@ CROSS_CUTTING = {
 
 
 def modules() -> set[str]:
-    """The package's modules that are a home (not the forwarding ones), as test-file stems: ``codegen_precision``."""
+    """The package's modules, as test-file stems: ``codegen_precision``."""
     out = set()
     for p in PKG.rglob("*.py"):
         rel = p.relative_to(PKG).with_suffix("")
         parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
-        if parts and not parts[-1].startswith("_") and ".".join(parts) not in FORWARDING:
+        if parts and not parts[-1].startswith("_"):
             out.add("_".join(parts))
     return out
 
@@ -46,7 +44,6 @@ def covers(stem: str, homes: set[str]) -> bool:
 def test_modules_are_found():
     homes = modules()
     assert {"design", "monitor", "campaign", "codegen", "codegen_precision", "servo_plant", "servo_campaign"} <= homes
-    assert not homes & FORWARDING
 
 
 @pytest.mark.parametrize("path", sorted(TESTS.glob("test_*.py")), ids=lambda p: p.name)

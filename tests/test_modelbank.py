@@ -3,8 +3,7 @@
 import numpy as np
 import pytest
 
-from fdi_symbolic import DesignError, experiment1, experiment2
-from fdi_symbolic.experiments import servo_model
+from fdi_symbolic import DesignError
 from fdi_symbolic.modelbank import ModelBank
 from fdi_symbolic.servo import (
     ActuatorGain,
@@ -14,6 +13,7 @@ from fdi_symbolic.servo import (
     SensorStuck,
     simulate_many,
 )
+from fdi_symbolic.servo.experiments import experiment1, experiment2, servo_model
 
 from .conftest import is_zero
 
@@ -49,7 +49,7 @@ def test_figs_11_12_behaviour():
 
 
 def test_no_false_alarms_over_ten_seeds():
-    from fdi_symbolic.experiments import setup_experiment2
+    from fdi_symbolic.servo.experiments import setup_experiment2
 
     bank = setup_experiment2()
     for rec in simulate_many(10, duration=30.0, seeds=list(range(200, 210))):
@@ -106,8 +106,8 @@ def test_bank_gives_the_same_diagnosis_at_any_start_time_and_no_mode_for_a_dead_
     decisions of t0 = 0), and a tacho that is NaN for longer than the filters bridge is no mode ('unknown')."""
     import dataclasses
 
-    from fdi_symbolic.experiments import setup_experiment2
     from fdi_symbolic.servo import simulate
+    from fdi_symbolic.servo.experiments import setup_experiment2
 
     bank = setup_experiment2()
     rec = simulate(duration=10.0, faults=[SensorOffset("tacho", 5.0, 5.0)], seed=7)

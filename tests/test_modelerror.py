@@ -23,9 +23,9 @@ from fdi_symbolic import TransferMatrixModel, design_structured_residuals, reali
 from fdi_symbolic.errors import DesignError, SimulationError
 from fdi_symbolic.intervals import interval_range
 from fdi_symbolic.modelerror import ModelErrorBound, ScheduledModelErrorBound
+from fdi_symbolic.monitor import ResidualMonitor
 from fdi_symbolic.numerics import tustin_tf as _tustin_tf
 from fdi_symbolic.plant import simulate_model
-from fdi_symbolic.runtime import ResidualMonitor
 from fdi_symbolic.thresholds import noise_thresholds
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -1,7 +1,6 @@
 """The residual monitor (``fdi_symbolic.monitor``) on the simulated servo (paper section VII, Figs. 5-8) and the
 vehicle: no false alarms, online equals offline, non-finite and absurd samples, debounce and decisions on evidence
-that holds, isolation times and candidate sets, scheduled parameters, plain record objects, the old ``runtime``
-path.
+that holds, isolation times and candidate sets, scheduled parameters, plain record objects.
 """
 
 from __future__ import annotations
@@ -13,14 +12,15 @@ import pytest
 
 from fdi_symbolic import FaultSignature, TransferMatrixModel, design_structured_residuals, realize
 from fdi_symbolic.errors import SimulationError
-from fdi_symbolic.experiments import setup_experiment1
-from fdi_symbolic.runtime import ResidualMonitor, calibrate_thresholds
+from fdi_symbolic.monitor import ResidualMonitor
 from fdi_symbolic.servo import (
     SensorOffset,
     SensorStuck,
     simulate,
     simulate_many,
 )
+from fdi_symbolic.servo.experiments import setup_experiment1
+from fdi_symbolic.thresholds import calibrate_thresholds
 
 
 @pytest.fixture(scope="module")
@@ -134,7 +134,7 @@ def test_stuck_encoder_at_a_regulated_speed_is_invisible(setup):
 def test_first_decision_isolation_time_and_candidates():
     """The tacho offset is detected at once; while r3 (a filtered comparison) has not responded yet the decision is
     the candidate set f_y2|f_u, not a single fault; the final single fault f_y2 holds from about 20 ms on."""
-    from fdi_symbolic import experiment1
+    from fdi_symbolic.servo import experiment1
 
     res = experiment1([SensorOffset("tacho", 5.0, 15.0)], duration=20.0)
     assert res.candidates == frozenset({"f_y2"}) and res.isolated == "f_y2"
@@ -148,7 +148,7 @@ def test_first_decision_isolation_time_and_candidates():
 def test_indistinguishable_faults_give_a_candidate_set():
     import numpy as np
 
-    from fdi_symbolic.runtime import summarize
+    from fdi_symbolic.monitor import summarize
 
     t = np.arange(6) * 1.0
     dec = np.array(["no fault", "no fault", "f_a|f_b", "f_a", "f_a|f_b", "f_a|f_b"], dtype=object)
@@ -159,7 +159,7 @@ def test_indistinguishable_faults_give_a_candidate_set():
 def test_isolation_time_when_the_first_alarm_is_already_final():
     import numpy as np
 
-    from fdi_symbolic.runtime import summarize
+    from fdi_symbolic.monitor import summarize
 
     t = np.arange(6) * 1.0
     dec = np.array(["no fault", "no fault", "no fault", "f_a", "f_a", "f_a"], dtype=object)
@@ -172,7 +172,7 @@ def test_any_plant_records_as_arrays_and_named_columns():
     import numpy as np
     import pandas as pd
 
-    from fdi_symbolic.runtime import calibrate_thresholds
+    from fdi_symbolic.thresholds import calibrate_thresholds
 
     m = TransferMatrixModel.from_strings([["2/(s + 1)"], ["1/(s + 3)"]], outputs=["p", "q"], inputs=["v"])
     f = realize(design_structured_residuals(m, poles=-4), params={}, Ts=0.01)
@@ -550,7 +550,7 @@ def test_a_residual_rules_a_fault_out_only_on_evidence_that_holds(vehicle, rows,
     (["no fault", "no fault", "no fault"], "no fault", set(), None),
 ])
 def test_summary_isolated_candidates_and_isolation_time_agree(decisions, isolated, candidates, isolation_time):
-    from fdi_symbolic.runtime import summarize
+    from fdi_symbolic.monitor import summarize
 
     n = len(decisions)
     t = np.arange(n) * 1.0
@@ -582,29 +582,6 @@ def test_model_error_bound_is_not_combined_with_a_schedule(vehicle_vx):
 
 
 # ------------------------------------------------------------------ issue 21: the monitor's home and its protocol
-def test_old_runtime_path_gives_the_same_objects_as_the_new_homes():
-    import fdi_symbolic.monitor as monitor
-    import fdi_symbolic.runtime as runtime
-    import fdi_symbolic.thresholds as thresholds
-
-    assert runtime.ResidualMonitor is monitor.ResidualMonitor
-    assert runtime.MonitorResult is monitor.MonitorResult and runtime.summarize is monitor.summarize
-    assert runtime.calibrate_thresholds is thresholds.calibrate_thresholds
-    assert runtime.after_mask is thresholds.after_mask is monitor.after_mask
-
-
-@pytest.mark.parametrize("module, name, match", [
-    ("fdi_symbolic.runtime", "no_such_name",
-     r"^fdi_symbolic\.runtime\.no_such_name does not exist; fdi_symbolic\.runtime's names moved to fdi_symbolic\.monitor$"),
-    ("fdi_symbolic.thresholds", "no_such_name", r"^module 'fdi_symbolic\.thresholds' has no attribute 'no_such_name'$"),
-])
-def test_unknown_old_name_fails_with_one_line_saying_where_names_went(module, name, match):
-    import importlib
-
-    with pytest.raises(AttributeError, match=match):
-        getattr(importlib.import_module(module), name)
-
-
 class _PlainRecord:
     """Not a Record: a time vector ``t``, ``z(names)`` and ``fault_onset``, nothing else."""
 

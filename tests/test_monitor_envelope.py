@@ -17,10 +17,11 @@ from scipy.signal import lfilter
 
 from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
 from fdi_symbolic.errors import SimulationError
+from fdi_symbolic.modelerror import ModelErrorEnvelope
+from fdi_symbolic.monitor import ResidualMonitor
 from fdi_symbolic.numerics import tustin_tf as _tustin_tf
-from fdi_symbolic.runtime import ResidualMonitor
 from fdi_symbolic.servo import SensorOffset, ServoParams, simulate_many
-from fdi_symbolic.thresholds import ModelErrorEnvelope, noise_thresholds
+from fdi_symbolic.thresholds import noise_thresholds
 
 ROOT = Path(__file__).resolve().parent.parent
 SINGLE = {"f_y1", "f_y2", "f_u"}

@@ -20,9 +20,10 @@ from fdi_symbolic.injection import (
     SensorOffset,
     SensorStuck,
 )
+from fdi_symbolic.monitor import ResidualMonitor
 from fdi_symbolic.plant import simulate_model
 from fdi_symbolic.records import Record
-from fdi_symbolic.runtime import ResidualMonitor, calibrate_thresholds
+from fdi_symbolic.thresholds import calibrate_thresholds
 
 
 @pytest.fixture(scope="module")
@@ -221,7 +222,6 @@ def test_simulate_model_bad_schedule_refused(vehicle_vx, params, match):
 
 _ALIAS_PROBE = r"""
 import sys, numpy as np
-from fdi_symbolic import injection
 from fdi_symbolic.errors import SimulationError
 from fdi_symbolic.injection import SensorOffset
 from fdi_symbolic.model import TransferMatrixModel
@@ -236,9 +236,13 @@ servo = TransferMatrixModel.from_file("models/servo.toml")
 rec = simulate_model(servo, np.full((3000, 1), 0.01), faults=[SensorOffset("tacho", 5.0, 1.0)], noise=0)
 free = simulate_model(servo, np.full((3000, 1), 0.01), noise=0)
 print("label:", rec.fault_labels[-1], "offset:", (rec.y[-1] - free.y[-1]).round(9).tolist())
-print("servo imported:", "fdi_symbolic.servo" in sys.modules, "table:", injection._ALIASES)
+print("servo imported:", "fdi_symbolic.servo" in sys.modules)
 import fdi_symbolic.servo
-print("table after importing the servo:", injection._ALIASES)
+try:
+    simulate_model(tank, np.zeros((20, tank.nu)), Ts=1.0, faults=[SensorOffset("tacho", 5.0, 1.0)], noise=0)
+    print("after importing the servo: accepted")
+except SimulationError:
+    print("after importing the servo: refused")
 """
 
 
@@ -257,5 +261,5 @@ def test_sensor_aliases_belong_to_the_plant_not_to_a_process_wide_table():
     lines = out.stdout.splitlines()
     assert lines[0].startswith("refused: SensorOffset on 'tacho': not an output of model 'three_tank' (outputs ['h1',")
     assert lines[1] == "label: f_y2 offset: [0.0, 5.0]"
-    assert lines[2] == "servo imported: False table: {}"
-    assert lines[3] == "table after importing the servo: {}"
+    assert lines[2] == "servo imported: False"
+    assert lines[3] == "after importing the servo: refused"

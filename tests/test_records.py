@@ -9,8 +9,8 @@ import pytest
 
 from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
 from fdi_symbolic.errors import SimulationError
+from fdi_symbolic.monitor import ResidualMonitor
 from fdi_symbolic.records import Record
-from fdi_symbolic.runtime import ResidualMonitor
 
 
 def _irregular(kind: str) -> np.ndarray:

@@ -12,11 +12,12 @@ import pytest
 
 from fdi_symbolic import TransferMatrixModel
 from fdi_symbolic.errors import SimulationError
-from fdi_symbolic.evaluate import Scenario, default_scenarios, run_campaign
 from fdi_symbolic.servo import MagneticDisturbance, SensorOffset
+from fdi_symbolic.servo.campaign import ServoScenario, default_scenarios, run_campaign
 
-SMALL = [Scenario("no_fault"), Scenario("huge_offset", (SensorOffset("tacho", 15.0, 8.0),), onset_spread=1.0),
-         Scenario("magnetic", (MagneticDisturbance(5.0, 8.0),), onset_spread=1.0)]
+SMALL = [ServoScenario("no_fault"),
+         ServoScenario("huge_offset", (SensorOffset("tacho", 15.0, 8.0),), onset_spread=1.0),
+         ServoScenario("magnetic", (MagneticDisturbance(5.0, 8.0),), onset_spread=1.0)]
 
 
 @pytest.fixture(scope="module")
@@ -86,7 +87,7 @@ def test_dask_local_cluster_equals_local_run(small):
 
 
 def test_failing_scenario_is_reported_not_dropped():
-    bad = Scenario("bad", (SensorOffset("tacho", 5.0, 8.0), SensorOffset("tacho", 1.0, 9.0)))
+    bad = ServoScenario("bad", (SensorOffset("tacho", 5.0, 8.0), SensorOffset("tacho", 1.0, 9.0)))
     res = run_campaign([bad], runs=1, duration=13.0, progress=False, workers=1)
     assert int(res.summary["errors"].sum()) == 3 and "two SensorOffset" in res.runs["error"].iloc[0]
 
@@ -107,7 +108,7 @@ def test_default_scenarios_cover_the_list():
     "kwargs, match",
     [
         (dict(scenarios=[]), "non-empty"),
-        (dict(scenarios=[Scenario("a"), Scenario("a")]), "unique"),
+        (dict(scenarios=[ServoScenario("a"), ServoScenario("a")]), "unique"),
         (dict(schemes=("magic",)), "unknown schemes"),
         (dict(runs=0), "positive integer"),
         (dict(duration=2.0), "above the 3 s mask"),
@@ -123,7 +124,7 @@ def test_onsets_after_the_end_are_refused_and_the_cli_says_so(capsys):
     scenarios out with a warning (or fails when none is left) and says when runs are rounded up."""
     from fdi_symbolic.cli import main
 
-    late = Scenario("tacho", (SensorOffset("tacho", 5.0, 15.0),))
+    late = ServoScenario("tacho", (SensorOffset("tacho", 5.0, 15.0),))
     with pytest.raises(SimulationError, match=r"onsets after the end of the 10 s run .*tacho \(up to 18 s\)"):
         run_campaign([late], runs=1, duration=10.0, progress=False)
     assert main(["compare", "--duration", "10", "--runs", "3", "--no-progress"]) == 2
@@ -133,15 +134,15 @@ def test_onsets_after_the_end_are_refused_and_the_cli_says_so(capsys):
 
 def test_bad_scenarios():
     with pytest.raises(SimulationError, match="model_error"):
-        Scenario("x", model_error=-0.1)
+        ServoScenario("x", model_error=-0.1)
     with pytest.raises(SimulationError, match="below 0.5"):
-        Scenario("x", model_error=0.7)
+        ServoScenario("x", model_error=0.7)
 
 
 def test_campaign_reports_wrong_single_fault_decisions():
     """The paper's tacho offset: isolated correctly, but the transient names f_u for some milliseconds in every
     run (issue 10): the campaign measures it instead of hiding it in the majority vote."""
-    res = run_campaign([Scenario("tacho", (SensorOffset("tacho", 5.0, 10.0),), onset_spread=0.0)], runs=2,
+    res = run_campaign([ServoScenario("tacho", (SensorOffset("tacho", 5.0, 10.0),), onset_spread=0.0)], runs=2,
                        duration=14.0, progress=False, workers=1, schemes=("hardware+model", "model-bank"),
                        evaluations=("fixed",))
     s = res.summary.set_index("scheme")
@@ -154,7 +155,7 @@ def test_campaign_reports_wrong_single_fault_decisions():
 def test_robust_campaign_evaluations():
     """Issue 10's campaign in miniature: plants inside the declared set on the 10-50 rpm profile. The paper's
     fixed thresholds false-alarm in every run; the robust evaluations never do, and never name a wrong fault."""
-    from fdi_symbolic.evaluate import robust_scenarios
+    from fdi_symbolic.servo.campaign import robust_scenarios
 
     pick = {s.name: s for s in robust_scenarios()}
     scen = [pick["robust_no_fault_noise2"], pick["robust_tacho_offset_30rpm"]]
@@ -178,18 +179,18 @@ def test_robust_campaign_evaluations():
 ])
 def test_bad_scenario_references(kwargs, match):
     with pytest.raises(SimulationError, match=match):
-        Scenario("x", **kwargs)
+        ServoScenario("x", **kwargs)
 
 
 def test_unknown_evaluation_refused():
     with pytest.raises(SimulationError, match="unknown evaluations"):
-        run_campaign([Scenario("no_fault")], runs=1, progress=False, evaluations=("magic",))
+        run_campaign([ServoScenario("no_fault")], runs=1, progress=False, evaluations=("magic",))
 
 
 def test_profile_reference_steps_and_ramps():
-    from fdi_symbolic.evaluate import STEP_RAMP_PROFILE, _reference_function
+    from fdi_symbolic.servo.campaign import STEP_RAMP_PROFILE, _reference_function
 
-    f = _reference_function(Scenario("p", reference=STEP_RAMP_PROFILE).reference)
+    f = _reference_function(ServoScenario("p", reference=STEP_RAMP_PROFILE).reference)
     v = f(np.array([0.0, 5.9, 6.0, 8.0, 10.5, 12.0, 15.0, 16.0, 19.0, 29.0]))
     assert np.allclose(v, [30, 30, 10, 10, 30, 50, 50, 20, 30, 40])
     assert v.min() >= 10 and v.max() <= 50
@@ -199,11 +200,11 @@ def test_adaptive_detects_half_the_gain_loss_of_fixed_robust_after_a_low_speed_o
     """Issue 10: a PWM gain loss starting in the profile's 10 rpm phase.  Measured with 20 runs per size (README):
     the smallest loss detected in >= 95 % of runs is 0.15 adaptive, 0.4 fixed-robust.  Here 4 runs per case:
     a 0.2 loss is detected by the adaptive monitor in every run and missed by the fixed-robust one in every run."""
-    from fdi_symbolic.evaluate import LOW_SPEED_ONSET, STEP_RAMP_PROFILE, Scenario
     from fdi_symbolic.servo import ActuatorGain
+    from fdi_symbolic.servo.campaign import LOW_SPEED_ONSET, STEP_RAMP_PROFILE
 
     kw = dict(model_error=0.1, tacho_error=0.01, reference=STEP_RAMP_PROFILE)
-    scen = [Scenario("gain_0.8_low", (ActuatorGain(0.8, LOW_SPEED_ONSET),), **kw)]
+    scen = [ServoScenario("gain_0.8_low", (ActuatorGain(0.8, LOW_SPEED_ONSET),), **kw)]
     res = run_campaign(scen, schemes=("hardware+model",), runs=4, progress=False, workers=2,
                        evaluations=("fixed-robust", "adaptive"))
     s = res.summary.set_index("evaluation")
@@ -214,14 +215,14 @@ def test_adaptive_detects_half_the_gain_loss_of_fixed_robust_after_a_low_speed_o
 def test_compare_hours_gives_false_alarm_rates_with_poisson_intervals(tmp_path, capsys):
     """Issue 13 point 3: ``compare --hours H`` runs H hours of fault-free operation; the interval is Garwood's exact
     Poisson interval (for 0 alarms in T hours: [0, 3.689 / T] at 95 %)."""
+    from fdi_symbolic.campaign import false_alarm_rates
     from fdi_symbolic.cli import main
-    from fdi_symbolic.evaluate import false_alarm_rates
 
     assert main(["compare", "--hours", "0.01", "--duration", "6", "--evaluations", "fixed", "--no-progress",
                  "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "false alarms in 12 fault-free runs of 6 s (0.0 hours" in out and "triplex-vote" in out
-    res = run_campaign([Scenario("no_fault")], runs=4, duration=6.0, schemes=("triplex-vote",), progress=False,
+    res = run_campaign([ServoScenario("no_fault")], runs=4, duration=6.0, schemes=("triplex-vote",), progress=False,
                        workers=1)
     r = false_alarm_rates(res).iloc[0]
     assert r["false_alarms"] == 0 and r["ci_low"] == 0.0 and r["ci_high"] == pytest.approx(3.6889 / r["hours"], rel=1e-4)
@@ -229,7 +230,7 @@ def test_compare_hours_gives_false_alarm_rates_with_poisson_intervals(tmp_path, 
 
 def test_scenario_classes_and_winners(small):
     """Issue 13 point 4: the "which scheme wins where" table names its units and one winner per class."""
-    from fdi_symbolic.evaluate import scenario_class
+    from fdi_symbolic.servo.campaign import scenario_class
 
     assert [scenario_class(n) for n in ("no_fault", "tacho_offset_5rpm", "tacho_offset_5rpm_model10",
                                         "robust_encoder_offset_5rpm", "magnetic_5rpm", "actuator_gain_0.8")] == \
@@ -242,11 +243,11 @@ def test_scenario_classes_and_winners(small):
 
 @pytest.mark.parametrize("call, match", [
     (lambda: run_campaign(runs=10**12, progress=False), r"above the limit of 1000000 runs .*MAX_CAMPAIGN_RUNS"),
-    (lambda: run_campaign([Scenario("no_fault")], runs=10, duration=3600.0, Ts=1e-4, progress=False),
-     r"3600000\d samples, above the limit of 10000000 \(evaluate.MAX_RUN_SAMPLES"),
-    (lambda: run_campaign([Scenario("no_fault")], runs=100_000, duration=3600.0, progress=False),
+    (lambda: run_campaign([ServoScenario("no_fault")], runs=10, duration=3600.0, Ts=1e-4, progress=False),
+     r"3600000\d samples, above the limit of 10000000 \(campaign.MAX_RUN_SAMPLES"),
+    (lambda: run_campaign([ServoScenario("no_fault")], runs=100_000, duration=3600.0, progress=False),
      r"3.6e\+11 samples.*MAX_CAMPAIGN_SAMPLES"),
-    (lambda: run_campaign([Scenario("no_fault")], model=TransferMatrixModel.from_file("models/three_tank.toml"),
+    (lambda: run_campaign([ServoScenario("no_fault")], model=TransferMatrixModel.from_file("models/three_tank.toml"),
                           runs=10**12, duration=1200.0, progress=False), "MAX_CAMPAIGN_RUNS"),
 ])
 def test_campaign_sizes_are_refused_at_once(call, match):
@@ -265,14 +266,14 @@ def test_campaign_sizes_are_refused_at_once(call, match):
 ])
 def test_campaign_arguments_refused_up_front(kwargs, match):
     with pytest.raises(SimulationError, match=match):
-        run_campaign([Scenario("no_fault")], runs=1, progress=False, **kwargs)
+        run_campaign([ServoScenario("no_fault")], runs=1, progress=False, **kwargs)
 
 
 @pytest.mark.parametrize("faults", [("tacho offset",), (3.0,), "tacho", (None,)])
 def test_scenario_with_non_fault_refused(faults):
     with pytest.raises(SimulationError, match="not a fault|sequence of fault"):
-        Scenario("bad", faults)
+        ServoScenario("bad", faults)
 
 
 def test_scenario_accepts_faults():
-    assert Scenario("ok", (SensorOffset("tacho", 5.0, 10.0),)).truth == "f_y2"
+    assert ServoScenario("ok", (SensorOffset("tacho", 5.0, 10.0),)).truth == "f_y2"

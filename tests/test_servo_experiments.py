@@ -9,9 +9,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from fdi_symbolic import experiment1
 from fdi_symbolic.errors import SimulationError
 from fdi_symbolic.servo import ActuatorGain, MagneticDisturbance, SensorDropout, SensorGain, SensorOffset, ServoParams
+from fdi_symbolic.servo.experiments import experiment1
 
 
 # detection-time bounds stated for the paper-size faults (documented in the README)
@@ -61,7 +61,7 @@ def test_experiment1_evaluations_on_a_plant_ten_percent_off(off_plant):
     standstill Coulomb friction holds it (stiction), which no linear model with a constant friction offset
     describes.  The adaptive monitor, whose bound is tight, then finds the data consistent with no single fault
     and says "unknown" rather than a name; the fixed-robust thresholds are loose enough to keep "f_y2"."""
-    from fdi_symbolic import experiment1
+    from fdi_symbolic.servo.experiments import experiment1
 
     fixed = experiment1(duration=30.0, plant=off_plant, reference=_moving_reference)
     assert fixed.false_alarm_count > 0
@@ -86,7 +86,7 @@ def test_experiment1_evaluations_on_a_plant_ten_percent_off(off_plant):
     (dict(evaluation="adaptive", debounce=(2, 3)), "debounce applies"),
 ])
 def test_experiment1_bad_evaluation_arguments(kwargs, match):
-    from fdi_symbolic import experiment1
+    from fdi_symbolic.servo.experiments import experiment1
 
     with pytest.raises(SimulationError, match=match):
         experiment1(duration=4.0, **kwargs)

@@ -150,16 +150,17 @@ def test_c_simulator_equals_the_jit_simulator(monkeypatch):
     """Issue 13 point 3: the closed loop generated as C in a batch loop gives the records of the earlier CasADi JIT
     mapaccum simulator on the same seeds (to 1e-9), with every kind of fault, and a campaign gives the same table."""
     import fdi_symbolic.servo as sv
-    from fdi_symbolic.evaluate import Scenario, run_campaign
     from fdi_symbolic.servo import ActuatorGain, ActuatorOffset, MagneticDisturbance, SensorDrift, SensorStuck
+    from fdi_symbolic.servo.campaign import ServoScenario, run_campaign
+    from fdi_symbolic.servo.plant import _c_simulator
 
-    if sv._c_simulator(sv.ServoParams().validate(), 0.001) is None:
+    if _c_simulator(sv.ServoParams().validate(), 0.001) is None:
         pytest.skip("no C compiler")
     faults = [[SensorOffset("tacho", 5.0, 1.0)], [SensorDrift("encoder", 2.0, 1.5)], [SensorStuck("tacho", 1.0)],
               [ActuatorGain(0.7, 1.2), ActuatorOffset(3.0, 1.4)], [MagneticDisturbance(4.0, 1.0)], []]
     kw = dict(duration=3.0, faults=faults, seeds=[11, 12, 13, 14, 15, 16], tacho_gains=[1.0, 1.01, 0.99, 1.0, 1.0, 1.02])
     ref = sv.simulate_many(6, **kw, backend="jit")
-    sc = [Scenario("t5", (SensorOffset("tacho", 5.0, 5.0),), onset_spread=1.0), Scenario("free")]
+    sc = [ServoScenario("t5", (SensorOffset("tacho", 5.0, 5.0),), onset_spread=1.0), ServoScenario("free")]
     new = sv.simulate_many(6, **kw, backend="c")
     table_c = run_campaign(sc, runs=4, duration=8.0, progress=False, workers=1, evaluations=("fixed",)).to_markdown()
     monkeypatch.setattr(sv.plant, "DEFAULT_BACKEND", "jit")      # the campaign's simulator (it passes no backend)
@@ -187,29 +188,26 @@ def test_record_z_gives_the_named_signals_by_the_filters_names_or_the_sensors():
 def test_simulate_takes_the_backend_as_an_argument():
     """Issue 21 (H1): the simulator's backend is an argument (no mutable global): the VM gives the C loop's
     record, and an unknown backend is refused naming the known ones."""
-    from fdi_symbolic.servo import BACKEND, DEFAULT_BACKEND
+    from fdi_symbolic.servo import DEFAULT_BACKEND
 
     a = simulate(duration=0.2, faults=[SensorOffset("encoder", 2.0, 0.1)], seed=5, backend="vm")
     b = simulate(duration=0.2, faults=[SensorOffset("encoder", 2.0, 0.1)], seed=5)
     assert np.allclose(a.y_tacho, b.y_tacho, rtol=0, atol=1e-9) and list(a.fault_labels) == list(b.fault_labels)
-    assert BACKEND == DEFAULT_BACKEND == "c"
+    assert DEFAULT_BACKEND == "c"
     with pytest.raises(SimulationError, match=r"backend must be one of \['c', 'jit', 'vm'\], got 'gpu'"):
         simulate(duration=0.2, backend="gpu")
 
 
-def test_old_import_paths_of_the_servo_and_the_experiments_keep_working():
-    """Issue 21 (H1): fdi_symbolic.servo is a package re-exporting the earlier module's names (and the experiments);
-    fdi_symbolic.experiments forwards to fdi_symbolic.servo.experiments/figures; a name that is not there fails
-    with one line saying where the names went."""
-    import fdi_symbolic
-    import fdi_symbolic.experiments as old
+def test_the_servo_package_gathers_the_public_names_of_its_modules():
+    """fdi_symbolic.servo is the servo package's facade: each name of its ``__all__`` is the object of the module
+    that defines it (plant, identification, experiments, figures), and it forwards nothing else."""
     import fdi_symbolic.servo as sv
     from fdi_symbolic.servo import experiments, figures, identification, plant
 
-    assert old.setup_experiment1 is experiments.setup_experiment1 and old.save_figures is figures.save_figures
-    assert sv.identify is identification.identify and sv._c_simulator is plant._c_simulator
-    assert fdi_symbolic.experiment1 is sv.experiment1 is experiments.experiment1
+    homes = (plant, identification, experiments, figures)
+    for name in sv.__all__:
+        assert any(getattr(m, name, None) is getattr(sv, name) for m in homes), name
+    assert len(sv.__all__) == len(set(sv.__all__)) and "__getattr__" not in vars(sv)
+    with pytest.raises(AttributeError):
+        sv._c_simulator  # noqa: B018
     assert experiments.PHYSICAL_MODEL.is_file()
-    with pytest.raises(AttributeError, match="fdi_symbolic.experiments.nothing does not exist; .* moved to "
-                                             "fdi_symbolic.servo.experiments"):
-        old.nothing  # noqa: B018

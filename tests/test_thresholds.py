@@ -13,10 +13,10 @@ import scipy.signal as sig
 
 from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize
 from fdi_symbolic.errors import DesignError, SimulationError
+from fdi_symbolic.modelerror import steady_state_error_bound
 from fdi_symbolic.thresholds import (
     estimate_noise,
     minimal_detectable_faults,
-    model_error_bound,
     noise_gains,
     noise_thresholds,
     residual_noise_std,
@@ -83,25 +83,25 @@ def test_estimate_noise_ignores_steps_and_ramps():
     assert s["a"] == pytest.approx(0.3, rel=0.03) and s["b"] == pytest.approx(0.05, rel=0.03)
 
 
-def test_model_error_bound_lumped_servo(servo):
+def test_steady_state_error_bound_lumped_servo(servo):
     """r1 = y2 - G2(K2_0) u: at steady state (K2 - K2_0) u, so the bound is exactly 0.1 K2_0 u for +-10 %."""
     m, _, _ = servo
     m2 = TransferMatrixModel.from_file(ROOT / "models" / "servo.toml")
     m2.declare_uncertainty(parameters={"K2": 0.1, "T2": 0.3})
     d = design_structured_residuals(m2, normalize="paper")
-    b = model_error_bound(d, {"u": 0.01})
+    b = steady_state_error_bound(d, {"u": 0.01})
     assert b[0] == pytest.approx(0.1 * m.nominal["K2"] * 0.01, rel=1e-9)
     assert b[1] == 0.0                               # r2 uses the encoder channel only
-    assert np.all(model_error_bound(d, [0.0]) == 0)  # no input, no model error at steady state
+    assert np.all(steady_state_error_bound(d, [0.0]) == 0)  # no input, no model error at steady state
 
 
-def test_model_error_bound_covers_random_plants(physical):
+def test_steady_state_error_bound_covers_random_plants(physical):
     """Soundness spot check: 2000 random plants in the physical model's box never exceed the bound."""
     from fdi_symbolic.uncertainty import model_error_response
 
     m, d, _ = physical
     u = 0.01
-    bound = model_error_bound(d, [u])
+    bound = steady_state_error_bound(d, [u])
     resp = model_error_response(d).subs(m.s, 0)
     syms = [m.parameter(k) for k in m.parameter_bounds]
     import sympy as sp
@@ -117,11 +117,11 @@ def test_model_error_bound_covers_random_plants(physical):
 
 def test_sensor_comparison_bound_comes_from_the_tacho_gain_only(physical):
     m, d, _ = physical
-    b = model_error_bound(d, [0.01])
+    b = steady_state_error_bound(d, [0.01])
     exact = TransferMatrixModel.from_file(ROOT / "models" / "servo_physical.toml")
     exact.parameter_bounds.pop("gt")                 # the same plant with an exact tacho gain
     exact.input_offsets.clear()
-    b_exact = model_error_bound(design_structured_residuals(exact, normalize="paper"), [0.01])
+    b_exact = steady_state_error_bound(design_structured_residuals(exact, normalize="paper"), [0.01])
     assert b[2] > 0 and b_exact[2] == 0.0            # J, b, k errors never reach r3
     assert b_exact[0] > 0 and b_exact[1] > 0         # they do reach the model residuals
 
@@ -148,9 +148,9 @@ def test_minimal_detectable_faults(servo):
     (lambda f, d: estimate_noise([[1.0, 2.0]] * 5), "N >= 10"),
     (lambda f, d: estimate_noise(np.full((20, 1), np.nan)), "NaN"),
     (lambda f, d: estimate_noise([["a"]] * 20), "numbers"),
-    (lambda f, d: model_error_bound(d, [1.0, 2.0]), "for 1 inputs"),
-    (lambda f, d: model_error_bound(d, {"w": 1.0}), "unknown inputs"),
-    (lambda f, d: model_error_bound(d, [float("nan")]), "finite"),
+    (lambda f, d: steady_state_error_bound(d, [1.0, 2.0]), "for 1 inputs"),
+    (lambda f, d: steady_state_error_bound(d, {"w": 1.0}), "unknown inputs"),
+    (lambda f, d: steady_state_error_bound(d, [float("nan")]), "finite"),
     (lambda f, d: minimal_detectable_faults(d, [1.0, 1.0]), "3 positive finite"),
     (lambda f, d: minimal_detectable_faults(d, [1.0, 1.0, 0.0]), "3 positive finite"),
 ])
@@ -206,34 +206,21 @@ def test_box_with_unstable_plants_is_refused_by_bound_and_envelope():
     not depend on c, so it said 0) and the envelope both refuse it, naming the unstable range."""
     from fdi_symbolic import TransferMatrixModel, design_structured_residuals
     from fdi_symbolic.errors import DesignError
-    from fdi_symbolic.thresholds import ModelErrorEnvelope, model_error_bound
+    from fdi_symbolic.modelerror import ModelErrorEnvelope
 
     m = TransferMatrixModel.from_strings([["K/(s + a)"], ["1/(s^2 + c*s + 2)"]], positive=["K", "a"],
                                          params={"K": 1.0, "a": 1.0, "c": 1.0})
     d = design_structured_residuals(m, poles=[-1.0])
     m.declare_uncertainty(parameters={"c": (-1.0, 1.0)})
-    for build in (lambda: model_error_bound(d, [1.0]), lambda: ModelErrorEnvelope(d, 0.01)):
+    for build in (lambda: steady_state_error_bound(d, [1.0]), lambda: ModelErrorEnvelope(d, 0.01)):
         with pytest.raises(DesignError, match=r"contains unstable plants, about c in \[-1, -?0(\.0[0-9]*)?\]"):
             build()
     m.declare_uncertainty(parameters={"c": (0.5, 1.5)})
-    assert model_error_bound(d, [1.0])[0] == 0.0            # stable box: r1 (blind to y2's channel) still 0
-
-
-# ------------------------------------------------------------------ issue 21: one home per concept
-def test_model_error_bounds_moved_to_modelerror_old_paths_are_the_same_objects():
-    import fdi_symbolic.modelerror as modelerror
-    import fdi_symbolic.thresholds as thresholds
-
-    assert thresholds.ModelErrorEnvelope is modelerror.ModelErrorEnvelope
-    assert thresholds.model_error_bound is modelerror.model_error_bound is modelerror.steady_state_error_bound
-    assert thresholds.GRID_POINTS == modelerror.GRID_POINTS
-    from fdi_symbolic.thresholds import ModelErrorEnvelope, model_error_bound  # from-imports too
-
-    assert ModelErrorEnvelope is modelerror.ModelErrorEnvelope and model_error_bound is modelerror.model_error_bound
+    assert steady_state_error_bound(d, [1.0])[0] == 0.0            # stable box: r1 (blind to y2's channel) still 0
 
 
 def test_margin_thresholds_is_the_calibration_rule():
-    from fdi_symbolic.thresholds import margin_thresholds
+    from fdi_symbolic.numerics import margin_thresholds
 
     R = np.array([[0.5, -2.0, 0.0], [1.0, 0.0, 0.0]])
     assert margin_thresholds(R, 2.0).tolist() == [2.0, 4.0, 0.0]
@@ -248,7 +235,7 @@ def test_margin_thresholds_is_the_calibration_rule():
     (np.ones((3, 2)), 1.5, 1.5, r"quantile must be in \(0, 1\], got 1.5"),
 ])
 def test_margin_thresholds_refuses_bad_input(samples, margin, quantile, match):
-    from fdi_symbolic.thresholds import margin_thresholds
+    from fdi_symbolic.numerics import margin_thresholds
 
     with pytest.raises(SimulationError, match=match):
         margin_thresholds(samples, margin, quantile)

@@ -41,7 +41,6 @@ Examples
 
 from __future__ import annotations
 
-from .._moved import forward
 from .c import c_header, c_source, tidy_casadi
 from .compiled import CompiledFilter, compile_cached, compile_filter
 from .generate import LANGS, emit, generated_files
@@ -51,21 +50,3 @@ from .structure import pole_rule
 
 __all__ = ["emit", "generated_files", "c_source", "c_header", "python_source", "safe_name", "pole_rule", "LANGS",
            "CompiledFilter", "compile_filter", "tidy_casadi", "compile_cached"]
-
-# the private names of the former single module fdi_symbolic/codegen.py, imported from their home on first use
-__getattr__ = forward(__name__, {
-    **dict.fromkeys(["_C_KEYWORDS", "_CXX_KEYWORDS", "_C_MACROS", "_C_MACRO_PREFIX", "_C_HEADERS", "_PY_KEYWORDS",
-                     "_installed_modules", "_identifiers", "_num", "_c_num", "_c_real"], "fdi_symbolic.codegen.names"),
-    **dict.fromkeys(["_check_filter", "_check_form", "_coefficients", "_stability_factors", "_positive_indices",
-                     "_coefficient_grid", "_check_single_runtime"], "fdi_symbolic.codegen.structure"),
-    **dict.fromkeys(["_F_LITERAL", "_KERNEL_SIG", "_casadi_functions", "_C_SCHUR"], "fdi_symbolic.codegen.c"),
-    **dict.fromkeys(["_py_affine", "_PY_INIT_BAKED", "_PY_INIT_RUNTIME", "_PY_CHECKED", "_PY_AT", "_PY_SAMPLES",
-                     "_PY_SCHUR"],
-                    "fdi_symbolic.codegen.python"),
-    **dict.fromkeys(["_threshold_spec", "_c_bound", "_py_consts", "_py_bound", "_c_thresholds", "_py_thresholds"],
-                    "fdi_symbolic.codegen.thresholds"),
-    **dict.fromkeys(["_cache_dir", "_private_cache", "_verified", "_compiler"], "fdi_symbolic.codegen.compiled"),
-    "_manifest": "fdi_symbolic.codegen.generate",
-    **dict.fromkeys(["check_precision", "delta_form", "float32_literal", "PRECISIONS", "FORMS"],
-                    "fdi_symbolic.codegen.precision"),
-})

@@ -160,7 +160,7 @@ class PrecisionReport:
         True
         """
         return [f"Measured against double precision on {self.samples:,} samples of steps, noise and sensor offsets "
-                f"({self.form} form, fdi_symbolic.accuracy):",
+                f"({self.form} form, fdi_symbolic.codegen.accuracy):",
                 "  worst |r single - r double| as a fraction of the threshold: "
                 + ", ".join(f"{r}: <= {v:.0e}" for r, v in zip(self.residuals, self.bounds())),
                 "  (thresholds " + ", ".join(f"{r} {v:.3g}" for r, v in zip(self.residuals, self.thresholds)) + ")"]

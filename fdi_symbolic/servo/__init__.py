@@ -2,10 +2,11 @@
 
 :mod:`~fdi_symbolic.servo.plant` (physics, the servo's sensor names and faults, its record, the simulators),
 :mod:`~fdi_symbolic.servo.identification` (first-order models fitted to a run),
-:mod:`~fdi_symbolic.servo.experiments` (the paper's experiments 1 and 2 and the robust variant) and
-:mod:`~fdi_symbolic.servo.figures` (their figures).  The package sits above every generic module (it may import
-any of them) and below the CLI; no generic module imports it.  This module re-exports the names of the earlier
-``fdi_symbolic.servo`` module and the experiments (these, and the figures, imported on first use).
+:mod:`~fdi_symbolic.servo.experiments` (the paper's experiments 1 and 2 and the robust variant),
+:mod:`~fdi_symbolic.servo.figures` (their figures) and :mod:`~fdi_symbolic.servo.campaign` (the servo's Monte-Carlo
+campaign).  The package sits above every generic module (it may import any of them) and below the CLI; no generic
+module imports it.  This module gathers the public names of the plant, the identification, the experiments and the
+figures (the campaign's stay in :mod:`~fdi_symbolic.servo.campaign`).
 
 Examples
 --------
@@ -15,10 +16,20 @@ Examples
 ((2000,), 'f_y2')
 """
 
-from .._moved import forward
+from .experiments import (
+    DEFAULT_MODES,
+    Experiment1Setup,
+    RobustSetup,
+    experiment1,
+    experiment2,
+    servo_model,
+    setup_experiment1,
+    setup_experiment2,
+    setup_robust,
+)
+from .figures import save_bank_figures, save_figures, save_robust_figure
 from .identification import IdentifiedModel, identification_run, identify
 from .plant import (
-    BACKEND,
     BACKENDS,
     DEFAULT_BACKEND,
     FAULT_NAMES,
@@ -36,7 +47,6 @@ from .plant import (
     SensorOffset,
     SensorStuck,
     ServoParams,
-    magnetic_field,  # noqa: F401 (the earlier module had it; evaluate uses it)
     simulate,
     simulate_many,
 )
@@ -44,15 +54,9 @@ from .plant import (
 __all__ = [
     "ServoParams", "Record", "simulate", "simulate_many", "identify", "identification_run", "IdentifiedModel",
     "SensorOffset", "SensorDrift", "SensorGain", "SensorStuck", "SensorDropout", "ActuatorGain", "ActuatorOffset",
-    "MagneticDisturbance", "SENSORS", "SENSOR_ALIASES", "FAULT_NAMES", "FAULT_TYPES", "RPM_PER_RAD_S", "BACKEND",
-    "BACKENDS", "DEFAULT_BACKEND", "experiment1", "experiment2",
-]
-
-_LAZY = {name: "fdi_symbolic.servo.experiments" for name in (
+    "MagneticDisturbance", "SENSORS", "SENSOR_ALIASES", "FAULT_NAMES", "FAULT_TYPES", "RPM_PER_RAD_S",
+    "BACKENDS", "DEFAULT_BACKEND",
     "experiment1", "experiment2", "Experiment1Setup", "setup_experiment1", "setup_experiment2", "servo_model",
-    "DEFAULT_MODES", "RobustSetup", "setup_robust", "EVALUATIONS", "CALIBRATION_SEEDS", "PHYSICAL_MODEL",
-    "PROFILE_RPM")}
-_LAZY.update(dict.fromkeys(("save_figures", "save_bank_figures", "save_robust_figure"), "fdi_symbolic.servo.figures"))
-# the experiments and figures on first use (they import the monitor and the design); any other name (the simulator's
-# private parts, e.g. _c_simulator) from the plant, where the earlier module had it
-__getattr__ = forward(__name__, _LAZY, default="fdi_symbolic.servo.plant")
+    "DEFAULT_MODES", "RobustSetup", "setup_robust",
+    "save_figures", "save_bank_figures", "save_robust_figure",
+]

@@ -19,7 +19,7 @@ generic campaign never imports it.
 
 Examples
 --------
->>> res = run_campaign([Scenario("no_fault")], runs=2, duration=10.0, progress=False, workers=1)
+>>> res = run_campaign([ServoScenario("no_fault")], runs=2, duration=10.0, progress=False, workers=1)
 >>> res.summary[["scheme", "false_alarm_rate"]].to_dict("records")[0]
 {'scheme': 'hardware+model', 'false_alarm_rate': 0.0}
 """
@@ -53,9 +53,9 @@ from ..campaign import (
 from ..campaign import Scenario as _Scenario
 from ..errors import SimulationError
 from ..injection import GENERIC_FAULTS
+from ..robust import EVALUATIONS
 from ..signature import NO_FAULT
 from ..thresholds import after_mask
-from .experiments import EVALUATIONS
 from .plant import (
     FAULT_TYPES,
     ActuatorGain,
@@ -72,7 +72,7 @@ from .plant import (
     simulate_many,
 )
 
-__all__ = ["Scenario", "ServoScenario", "default_scenarios", "robust_scenarios", "run_campaign", "scenario_class",
+__all__ = ["ServoScenario", "default_scenarios", "robust_scenarios", "run_campaign", "scenario_class",
            "SCHEMES", "SENSORS_PER_SCHEME", "COST_PER_SCHEME", "SERVO_LABELS", "MAX_DURATION"]
 
 
@@ -107,7 +107,7 @@ class ServoScenario(_Scenario):
     Examples
     --------
     >>> from fdi_symbolic.servo import SensorOffset
-    >>> Scenario("tacho", (SensorOffset("tacho", 5.0, 15.0),)).truth
+    >>> ServoScenario("tacho", (SensorOffset("tacho", 5.0, 15.0),)).truth
     'f_y2'
     """
 
@@ -125,9 +125,6 @@ class ServoScenario(_Scenario):
             raise SimulationError(f"scenario {self.name!r}: tacho_error = {te!r} must be a number in [0, 0.5)")
         object.__setattr__(self, "reference", _check_reference(self.reference, self.name))
 
-
-#: the old name of the servo's scenario (``fdi_symbolic.evaluate.Scenario``)
-Scenario = ServoScenario
 
 SCHEMES = ("hardware+model", "model-bank", "triplex-vote")
 #: longest run the servo campaign simulates, in seconds (an hour at 1 ms is 3.6 million samples per run)
@@ -193,7 +190,7 @@ STEP_RAMP_PROFILE = ((0.0, 30.0), (6.0, 30.0), (6.0, 10.0), (9.0, 10.0), (12.0, 
                      (22.0, 40.0), (1e9, 40.0))
 
 
-def robust_scenarios() -> list[Scenario]:
+def robust_scenarios() -> list[ServoScenario]:
     """Issue 10's campaign: plants inside the declared set of ``models/servo_physical.toml`` (J, b, k +-10 %,
     tacho gain +-1 %), the 10-50 rpm step and ramp profile, noise x1 and x2 (sigma estimated at commissioning).
 
@@ -205,21 +202,21 @@ def robust_scenarios() -> list[Scenario]:
     kw: dict[str, Any] = dict(model_error=0.1, tacho_error=0.01, reference=STEP_RAMP_PROFILE)
     t0 = 15.0
     return [
-        Scenario("robust_no_fault", **kw), Scenario("robust_no_fault_noise2", noise=2.0, **kw),
-        Scenario("robust_tacho_offset_30rpm", (SensorOffset("tacho", 30.0, t0),), **kw),
-        Scenario("robust_tacho_offset_10rpm", (SensorOffset("tacho", 10.0, t0),), **kw),
-        Scenario("robust_tacho_offset_5rpm", (SensorOffset("tacho", 5.0, t0),), **kw),
-        Scenario("robust_encoder_offset_30rpm", (SensorOffset("encoder", 30.0, t0),), **kw),
-        Scenario("robust_encoder_offset_5rpm", (SensorOffset("encoder", 5.0, t0),), **kw),
-        Scenario("robust_actuator_gain_0.5", (ActuatorGain(0.5, t0),), **kw),
-        Scenario("robust_actuator_gain_0.6", (ActuatorGain(0.6, t0),), **kw),
+        ServoScenario("robust_no_fault", **kw), ServoScenario("robust_no_fault_noise2", noise=2.0, **kw),
+        ServoScenario("robust_tacho_offset_30rpm", (SensorOffset("tacho", 30.0, t0),), **kw),
+        ServoScenario("robust_tacho_offset_10rpm", (SensorOffset("tacho", 10.0, t0),), **kw),
+        ServoScenario("robust_tacho_offset_5rpm", (SensorOffset("tacho", 5.0, t0),), **kw),
+        ServoScenario("robust_encoder_offset_30rpm", (SensorOffset("encoder", 30.0, t0),), **kw),
+        ServoScenario("robust_encoder_offset_5rpm", (SensorOffset("encoder", 5.0, t0),), **kw),
+        ServoScenario("robust_actuator_gain_0.5", (ActuatorGain(0.5, t0),), **kw),
+        ServoScenario("robust_actuator_gain_0.6", (ActuatorGain(0.6, t0),), **kw),
         # the profile is at 10 rpm from 6 s to 9 s: a gain loss there moves u, and so the residuals, least
-        Scenario("robust_actuator_gain_0.6_low_speed", (ActuatorGain(0.6, LOW_SPEED_ONSET),), **kw),
-        Scenario("robust_tacho_offset_30rpm_noise2", (SensorOffset("tacho", 30.0, t0),), noise=2.0, **kw),
+        ServoScenario("robust_actuator_gain_0.6_low_speed", (ActuatorGain(0.6, LOW_SPEED_ONSET),), **kw),
+        ServoScenario("robust_tacho_offset_30rpm_noise2", (SensorOffset("tacho", 30.0, t0),), noise=2.0, **kw),
     ]
 
 
-def default_scenarios() -> list[Scenario]:
+def default_scenarios() -> list[ServoScenario]:
     """The campaign of issue 5: fault types and sizes, noise levels and model errors.
 
     Examples
@@ -228,20 +225,20 @@ def default_scenarios() -> list[Scenario]:
     16
     """
     t0 = 15.0
-    sc = [Scenario("no_fault"), Scenario("no_fault_noise2", noise=2.0), Scenario("no_fault_model10", model_error=0.1),
-          Scenario("no_fault_model20", model_error=0.2)]
+    sc = [ServoScenario("no_fault"), ServoScenario("no_fault_noise2", noise=2.0),
+          ServoScenario("no_fault_model10", model_error=0.1), ServoScenario("no_fault_model20", model_error=0.2)]
     for size in (2.0, 5.0, 10.0):
-        sc.append(Scenario(f"tacho_offset_{size:g}rpm", (SensorOffset("tacho", size, t0),)))
+        sc.append(ServoScenario(f"tacho_offset_{size:g}rpm", (SensorOffset("tacho", size, t0),)))
     sc += [
-        Scenario("tacho_offset_5rpm_model10", (SensorOffset("tacho", 5.0, t0),), model_error=0.1),
-        Scenario("tacho_drift_1rpm_s", (SensorDrift("tacho", 1.0, t0),)),
-        Scenario("tacho_gain_1.25", (SensorGain("tacho", 1.25, t0),)),
-        Scenario("tacho_stuck", (SensorStuck("tacho", t0),)),
-        Scenario("tacho_dropout", (SensorDropout("tacho", t0),)),
-        Scenario("encoder_offset_5rpm", (SensorOffset("encoder", 5.0, t0),)),
-        Scenario("actuator_gain_0.8", (ActuatorGain(0.8, t0),)),
-        Scenario("actuator_offset_5rpm", (ActuatorOffset(5.0, t0),)),
-        Scenario("magnetic_5rpm", (MagneticDisturbance(5.0, t0),)),
+        ServoScenario("tacho_offset_5rpm_model10", (SensorOffset("tacho", 5.0, t0),), model_error=0.1),
+        ServoScenario("tacho_drift_1rpm_s", (SensorDrift("tacho", 1.0, t0),)),
+        ServoScenario("tacho_gain_1.25", (SensorGain("tacho", 1.25, t0),)),
+        ServoScenario("tacho_stuck", (SensorStuck("tacho", t0),)),
+        ServoScenario("tacho_dropout", (SensorDropout("tacho", t0),)),
+        ServoScenario("encoder_offset_5rpm", (SensorOffset("encoder", 5.0, t0),)),
+        ServoScenario("actuator_gain_0.8", (ActuatorGain(0.8, t0),)),
+        ServoScenario("actuator_offset_5rpm", (ActuatorOffset(5.0, t0),)),
+        ServoScenario("magnetic_5rpm", (MagneticDisturbance(5.0, t0),)),
     ]
     return sc
 
@@ -397,7 +394,7 @@ SERVO_LABELS = CampaignLabels(time_unit="ms", time_scale=1e3, size_label="tacho 
                               scenario_class=scenario_class)
 
 
-def _warm(scenarios: Sequence[Scenario], schemes: Sequence[str], evaluations: Sequence[str], Ts: float) -> None:
+def _warm(scenarios: Sequence[ServoScenario], schemes: Sequence[str], evaluations: Sequence[str], Ts: float) -> None:
     """Build in this process what every run needs (setups, compiled loops), so that forked workers inherit it."""
     from .experiments import setup_experiment1, setup_experiment2, setup_robust
 
@@ -412,7 +409,7 @@ def _warm(scenarios: Sequence[Scenario], schemes: Sequence[str], evaluations: Se
     _c_simulator(ServoParams().validate(), Ts)
 
 
-def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[str] = SCHEMES, runs: int = 100,
+def run_campaign(scenarios: Sequence[ServoScenario] | None = None, schemes: Sequence[str] = SCHEMES, runs: int = 100,
                  seed: int = 0, duration: float | None = None, scheduler: str | Any | None = None,
                  progress: bool = True, workers: int | None = None, Ts: float = 0.001,
                  evaluations: Sequence[str] | None = None, model: Any = None,
@@ -421,7 +418,7 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
 
     Parameters
     ----------
-    scenarios : sequence of Scenario, optional
+    scenarios : sequence of ServoScenario, optional
         Default :func:`default_scenarios`.
     schemes : subset of ``("hardware+model", "model-bank", "triplex-vote")``
         The FDI schemes every run is seen by (default all three).
@@ -440,7 +437,7 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
     workers : int, optional
         Local worker processes (default: all cores), lowered to what the cores and memory hold.
     evaluations : subset of ``("fixed", "fixed-robust", "adaptive")``, optional
-        How the hardware+model scheme evaluates its residuals (see :func:`~fdi_symbolic.experiments.experiment1`);
+        How the hardware+model scheme evaluates its residuals (see :func:`~fdi_symbolic.servo.experiments.experiment1`);
         each is a row of the summary (column ``evaluation``).  The other schemes have their own thresholds
         (``evaluation = "fixed"``).  Default: all three (with *model*: all three where it declares its uncertainty
         and sensor noise, else ``fixed``; :mod:`fdi_symbolic.robust`).
@@ -456,7 +453,7 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
 
     Examples
     --------
-    >>> res = run_campaign([Scenario("no_fault")], runs=1, duration=6.0, progress=False, workers=1)
+    >>> res = run_campaign([ServoScenario("no_fault")], runs=1, duration=6.0, progress=False, workers=1)
     >>> list(zip(res.summary.scheme, res.summary.evaluation))       # doctest: +NORMALIZE_WHITESPACE
     [('hardware+model', 'adaptive'), ('hardware+model', 'fixed'), ('hardware+model', 'fixed-robust'),
      ('model-bank', 'fixed'), ('triplex-vote', 'fixed')]

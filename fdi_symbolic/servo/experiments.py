@@ -12,7 +12,7 @@ modules and the servo modules before it (:mod:`~fdi_symbolic.servo.plant`, :mod:
 
 Examples
 --------
->>> from fdi_symbolic import experiment1
+>>> from fdi_symbolic.servo import experiment1
 >>> from fdi_symbolic.servo import SensorOffset
 >>> res = experiment1([SensorOffset("tacho", 5.0, 15.0)], duration=20.0)
 >>> res.isolated
@@ -43,8 +43,7 @@ from .plant import SENSOR_ALIASES, SensorOffset, ServoParams, simulate, simulate
 DEFAULT_MODES = {"nominal": None, "tacho_offset_5rpm": SensorOffset("tacho", 5.0, 0.0)}
 
 __all__ = ["experiment1", "experiment2", "Experiment1Setup", "setup_experiment1", "setup_experiment2", "servo_model",
-           "DEFAULT_MODES", "RobustSetup", "setup_robust",
-           "EVALUATIONS"]
+           "DEFAULT_MODES", "RobustSetup", "setup_robust"]
 
 CALIBRATION_SEEDS = (5000, 5001, 5002, 5003)
 
@@ -254,8 +253,7 @@ def setup_robust(Ts: float = 0.001, params: ServoParams | None = None, false_ala
 def _robust_parts(Ts: float, p: ServoParams) -> tuple:
     """The physical model at the rig's values, its design, filter, model-error bound and envelope (cached: the
     envelope samples the box and takes seconds)."""
-    from ..modelerror import ModelErrorBound
-    from ..thresholds import ModelErrorEnvelope
+    from ..modelerror import ModelErrorBound, ModelErrorEnvelope
 
     model = TransferMatrixModel.from_file(PHYSICAL_MODEL)
     model.nominal.update({"R": p.R, "k": p.k, "J": p.J, "b": p.b, "vmax": p.v_max, "gt": p.tacho_gain, "ge": 1.0,

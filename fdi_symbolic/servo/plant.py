@@ -690,8 +690,6 @@ _JIT = True  # compile the chunk with the system C compiler through CasADi's JIT
 BACKENDS = ("c", "jit", "vm")
 #: the backend of :func:`simulate` and :func:`simulate_many` when they are given none (``backend=``)
 DEFAULT_BACKEND = "c"
-#: read-only, the earlier name of :data:`DEFAULT_BACKEND` (the simulators take ``backend=``; setting this changes nothing)
-BACKEND = DEFAULT_BACKEND
 
 _C_DRIVER = """
 #include <string.h>

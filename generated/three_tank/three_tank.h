@@ -9,14 +9,14 @@
  *
  * Usage:  three_tank_real x[THREE_TANK_NX]; three_tank_reset(x);  every sample: three_tank_step(x, z, p, r);
  * The parameters are baked into the code (THREE_TANK_NP = 0): pass p = NULL.
- * Measured against double precision on 1,000,000 samples of steps, noise and sensor offsets (compensated form, fdi_symbolic.accuracy):
+ * Measured against double precision on 1,000,000 samples of steps, noise and sensor offsets (compensated form, fdi_symbolic.codegen.accuracy):
  *   worst |r single - r double| as a fraction of the threshold: r1: <= 2e-05, r2: <= 2e-05, r3: <= 2e-05, r4: <= 2e-05, r5: <= 2e-05
  *   worst |r double - r long double| as a fraction of the threshold: r1: <= 1e-13, r2: <= 5e-13, r3: <= 2e-13, r4: <= 1e-13, r5: <= 5e-13
  *   (thresholds r1 0.00346, r2 0.00414, r3 0.00785, r4 0.00346, r5 0.00414)
  */
 #ifndef THREE_TANK_H
 #define THREE_TANK_H
-#define THREE_TANK_GENERATION 0x53bf6fe8UL   /* the .c checks it */
+#define THREE_TANK_GENERATION 0x3fac0391UL   /* the .c checks it */
 
 #ifdef __cplusplus
 extern "C" {
