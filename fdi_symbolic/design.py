@@ -63,14 +63,9 @@ from .roundoff import simplest_rational
 from .signature import FaultSignature
 from .structures import _least_order, _row_response, choose_structure
 
-__all__ = ["design_structured_residuals", "ResidualDesign", "ResidualSpec", "PoleRule", "Condition", "GENERATOR_MAX_SIGNALS",
-           "GENERATOR_MAX_INPUTS", "MAX_OUTPUTS", "MAX_INPUTS", "MAX_FAULTS", "MAX_RESIDUALS", "PROGRESS_DELAY_S",
-           "ESTIMATE_NOTE_S", "estimate_design_seconds"]
+__all__ = ["design_structured_residuals", "ResidualDesign", "ResidualSpec", "PoleRule", "Condition", "MAX_OUTPUTS",
+           "MAX_INPUTS", "MAX_FAULTS", "MAX_RESIDUALS", "PROGRESS_DELAY_S", "ESTIMATE_NOTE_S", "estimate_design_seconds"]
 
-#: no longer limits anything (issue 22): every model size gets least-order residuals from the primary basis
-#: (:meth:`~fdi_symbolic.polyalg.RationalAlgebra.generator_minimal_basis`); kept so that old imports work
-GENERATOR_MAX_SIGNALS = 16
-GENERATOR_MAX_INPUTS = 10
 #: sizes beyond which a design is refused at once: its cost grows like the fourth to fifth power of the outputs
 #: (one residual per fault, 2-core machine: 32 outputs 10 s, 40 outputs 39 s, 48 outputs 65 s) and linearly in the
 #: residuals (the servo: 0.07 s each; 400 rows took 29 s); symbolic parameters cost far more (a bar shows the rest)

@@ -1,5 +1,5 @@
 """The simulated servo (``fdi_symbolic.servo.plant``): physics, sensors, faults, records, the C and JIT
-simulators, old import paths.
+simulators, the servo package's names.
 """
 
 import math
