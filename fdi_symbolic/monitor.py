@@ -50,6 +50,7 @@ UNKNOWN = "unknown"
 
 __all__ = ["ResidualMonitor", "MonitorStep", "MonitorResult", "summarize"]
 
+
 @dataclass
 class MonitorStep:
     """One online sample: residuals, binary flags (eq. 10), the decision, and whether the sample was valid.
