@@ -35,7 +35,7 @@ import numpy as np
 
 from .design import ResidualDesign, _gain_table
 from .errors import DesignError
-from .model import DEFAULT_SIGNAL_LIMIT
+from .modelfile import DEFAULT_SIGNAL_LIMIT
 from .realize import realize
 from .signature import FaultSignature
 from .thresholds import noise_gains, noise_thresholds

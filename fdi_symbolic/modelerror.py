@@ -83,7 +83,7 @@ from sympy import QQ
 from .design import ResidualDesign
 from .errors import DesignError, SimulationError
 from .intervals import MAX_BOXES, interval_range
-from .model import DEFAULT_SIGNAL_LIMIT
+from .modelfile import DEFAULT_SIGNAL_LIMIT
 from .numerics import impulse_response, l1_norm, named_vector, tustin_sos, tustin_tf
 from .parsing import exact_floats
 from .polyalg import hurwitz

@@ -38,9 +38,8 @@ import numpy as np
 
 from .codegen import CompiledFilter
 from .errors import ModelError, SimulationError
-from .model import DEFAULT_SIGNAL_LIMIT
 from .modelerror import ModelErrorEnvelope
-from .modelfile import check_parameter_magnitude
+from .modelfile import DEFAULT_SIGNAL_LIMIT, check_parameter_magnitude
 from .realize import DiscreteResidualFilter
 from .records import FAULT_FREE_LABELS, filter_input, is_record, signal_array
 from .signature import NO_FAULT, FaultSignature

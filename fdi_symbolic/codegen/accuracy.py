@@ -32,7 +32,8 @@ import numpy as np
 
 from ..errors import CodegenError
 from ..injection import SensorOffset
-from ..model import DEFAULT_SIGNAL_LIMIT, TransferMatrixModel
+from ..model import TransferMatrixModel
+from ..modelfile import DEFAULT_SIGNAL_LIMIT
 from ..numerics import margin_thresholds
 from ..plant import simulate_model
 from ..realize import DiscreteResidualFilter
