@@ -16,6 +16,7 @@ Examples
 ((2000,), 'f_y2')
 """
 
+from ..injection import ActuatorGain, ActuatorOffset
 from .experiments import (
     DEFAULT_MODES,
     Experiment1Setup,
@@ -37,8 +38,6 @@ from .plant import (
     RPM_PER_RAD_S,
     SENSOR_ALIASES,
     SENSORS,
-    ActuatorGain,
-    ActuatorOffset,
     MagneticDisturbance,
     Record,
     SensorDrift,

@@ -52,14 +52,12 @@ from ..campaign import (
 )
 from ..campaign import Scenario as _Scenario
 from ..errors import SimulationError
-from ..injection import GENERIC_FAULTS
+from ..injection import GENERIC_FAULTS, ActuatorGain, ActuatorOffset
 from ..robust import EVALUATIONS
 from ..signature import NO_FAULT
 from ..thresholds import after_mask
 from .plant import (
     FAULT_TYPES,
-    ActuatorGain,
-    ActuatorOffset,
     MagneticDisturbance,
     SensorDrift,
     SensorDropout,

@@ -46,7 +46,7 @@ from ..records import check_csv_time, check_time_stamps, sample_time
 
 __all__ = [
     "ServoParams", "Record", "simulate", "simulate_many",
-    "SensorOffset", "SensorDrift", "SensorGain", "SensorStuck", "SensorDropout", "ActuatorGain", "ActuatorOffset",
+    "SensorOffset", "SensorDrift", "SensorGain", "SensorStuck", "SensorDropout",
     "MagneticDisturbance", "SENSORS", "SENSOR_ALIASES", "FAULT_NAMES", "RPM_PER_RAD_S", "DEFAULT_BACKEND",
     "BACKENDS",
 ]
