@@ -1,7 +1,7 @@
-"""Campaign speed (issues 5, 13): 1,000 runs of 30 s at Ts = 1 ms (3e7 samples) on all cores, every scheme.
+"""Campaign speed: 1,000 runs of 30 s at Ts = 1 ms (3e7 samples) on all cores, every scheme.
 
-Issue 13's target: the three schemes (hardware+model with its fixed thresholds, the model bank, triplex voting) in
-under 15 s; with hardware+model's robust evaluations as well, the earlier 120 s target."""
+Targets: the three schemes (hardware+model with its fixed thresholds, the model bank, triplex voting) in
+under 15 s; with hardware+model's robust evaluations as well, under 120 s."""
 
 from __future__ import annotations
 

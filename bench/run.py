@@ -105,7 +105,7 @@ def _ours_nullspace(model: TransferMatrixModel) -> None:
 def main() -> None:
     rows = []
     servo = TransferMatrixModel.from_file(ROOT / "models" / "servo.toml")
-    # issue 22's targets (whole design, this 2-core machine)
+    # targets in seconds (whole design, this 2-core machine)
     cases = [("paper servo (symbolic)", servo, dict(normalize="paper"), 0.03)]
     numeric_targets = {(10, 5): 2.0, (40, 1): 5.0}
     for ny, nu in [(2, 1), (3, 2), (4, 2), (6, 3), (8, 4), (10, 5), (40, 1)]:

@@ -1,4 +1,4 @@
-"""Simulator and monitor speed (issue 4): samples per second and the ratio to real time at Ts = 1 ms."""
+"""Simulator and monitor speed: samples per second and the ratio to real time at Ts = 1 ms."""
 
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ def run() -> list[str]:
                      for _ in range(3))
         return 30_000 / one, 20 * 30_000 / twenty
 
-    jit_single, jit_many = speeds("jit")         # the earlier simulator (CasADi JIT of a mapaccum), same run
+    jit_single, jit_many = speeds("jit")         # the baseline simulator (CasADi JIT of a mapaccum), same run
     single, many = speeds("c")
     recs = simulate_many(20, duration=30.0, seeds=list(range(20)))
     setup = setup_experiment1()
@@ -95,9 +95,8 @@ def run() -> list[str]:
     lines = ["## Simulator and runtime monitor (experiment 1 setup, Ts = 1 ms)", "",
              "| what | samples/s | x real time | target |", "|---|---|---|---|"]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
-    lines += ["", "(The baseline runs the same Python around its step loop (noise, plant discretization, encoder, labels),",
-              "which issue 13 made faster as well, so the ratio is that of the step loops; the simulator at the start of",
-              "issue 13 ran 1.48-1.70 M samples/s for one run on this machine, and the issue quoted 0.97 M.)"]
+    lines += ["", "(The baseline, the CasADi JIT backend, runs the same Python around its step loop (noise, plant",
+              "discretization, encoder, labels), so the ratio is that of the step loops.)"]
     for r in rows:
         print(r, flush=True)
     return lines

@@ -1,4 +1,4 @@
-"""Achievable structures (issue 11): all patterns of an 8-fault, 4-output model with process faults, by ranks,
+"""Achievable structures: all patterns of an 8-fault, 4-output model with process faults, by ranks,
 against the baseline of one design call per candidate pattern (255 of them) in the same run."""
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ def run() -> list[str]:
     lines = ["## Achievable structures (8 faults incl. 2 process faults, 4 outputs, 2 inputs: 255 patterns)", "",
              "| method | achievable rows | wall [s] | ratio | target |", "|---|---|---|---|---|",
              f"| achievable_structures (ranks, then least orders) | {len(table.rows)} | {ours:.2f} | 1.00 | "
-             f"<= 1 s (issue 22): {'met' if ours <= 1 else 'MISSED'} |",
+             f"<= 1 s: {'met' if ours <= 1 else 'MISSED'} |",
              f"| baseline: one design call per pattern | {ok} | {base:.2f} | {base / ours:.1f} | |"]
     for line in lines[-2:]:
         print(line, flush=True)

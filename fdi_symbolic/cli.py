@@ -391,7 +391,7 @@ def _demo_bank(args: argparse.Namespace, out: Path, paths: list) -> bool:
 
 
 def _demo_adaptive(args: argparse.Namespace, out: Path, paths: list) -> bool:
-    """Issue 10's demonstration: the physical model with declared uncertainty on a rig 10 % off, moving reference."""
+    """The adaptive demonstration: the physical model with declared uncertainty on a rig 10 % off, moving reference."""
     import dataclasses
 
     import numpy as np

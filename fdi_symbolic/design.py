@@ -69,7 +69,7 @@ __all__ = ["design_structured_residuals", "ResidualDesign", "ResidualSpec", "Pol
 
 #: sizes beyond which a design is refused at once: its cost grows like the fourth to fifth power of the outputs
 #: (one residual per fault, 2-core machine: 32 outputs 10 s, 40 outputs 39 s, 48 outputs 65 s) and linearly in the
-#: residuals (the servo: 0.07 s each; 400 rows took 29 s); symbolic parameters cost far more (a bar shows the rest)
+#: residuals (the servo: 0.07 s each; 400 rows take 29 s); symbolic parameters cost far more (a bar shows the rest)
 MAX_OUTPUTS = 48
 MAX_INPUTS = 32
 MAX_FAULTS = 64
@@ -991,7 +991,7 @@ def estimate_design_seconds(model: TransferMatrixModel, residuals: int | None = 
 
     The time of one residual is modelled as ``(b + c * ny**1.32 * nu**0.92 * d**0.74) * exp(0.12 * p)`` (outputs
     ``ny``, inputs ``nu``, the largest entry degree ``d`` of ``G``, ``p`` symbolic parameters), times the residuals.
-    Fitted on this project's 2-core machine after the design's speed-up (issue 22) to bench/run.py's builders
+    Fitted on this project's 2-core machine to bench/run.py's builders
     (``numeric_model`` 2x1 to 10x5 and 40x1: 10x5 2.0 s, 40x1 11 s; ``symbolic_model``, ``K, T`` per entry, 2x1
     to 6x3: 3x2 0.31 s, 5x2 1.5 s, 6x3 22 s), 2 outputs x 10 inputs (0.43 s) and a 6x3 model with second-order
     entries (1.7 times its first-order twin).  It is meant to tell seconds from minutes from hours (a factor of

@@ -125,7 +125,7 @@ class ModelErrorBound:
     max_boxes : int
         Sub-boxes for the interval enclosures (more: tighter, slower).
     plant : {"tustin", "zoh"}
-        What the plant between samples is: its Tustin discretization (the default, as before) or a continuous plant
+        What the plant between samples is: its Tustin discretization (the default) or a continuous plant
         with inputs held between samples, whose discretization error is then added (see the module).
     input_steps : mapping input -> float, optional
         With ``plant="zoh"``: the largest change of each input per sample (default: the width of its declared

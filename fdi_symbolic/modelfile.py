@@ -248,7 +248,7 @@ class ModelOptions:
 
     @classmethod
     def from_meta(cls, meta: Mapping[str, Any] | None, where: str = "meta") -> ModelOptions:
-        """The options of an old-style ``meta`` mapping (``{"codegen": {"Ts": 0.001}, "mcmillan_degree": 3, ...}``),
+        """The options of a ``meta`` mapping (``{"codegen": {"Ts": 0.001}, "mcmillan_degree": 3, ...}``),
         its tables checked as a model file's; other keys are kept in :attr:`extra`."""
         if meta is None:
             return cls()
@@ -299,7 +299,7 @@ class ModelOptions:
 
 
 class _ReadOnly(Mapping):
-    """A read-only mapping (``model.meta``): a write says where the options live now."""
+    """A read-only mapping (``model.meta``): a write is refused with a TypeError that says where the options live."""
 
     def __init__(self, data: dict[str, Any]) -> None:
         self._data = data

@@ -36,8 +36,8 @@ def is_zero(expr) -> bool:
 @pytest.fixture(scope="session")
 def vehicle_vx():
     """models/vehicle.toml with every parameter but the speed vx substituted: (file model, vx model, design with
-    dc scaling, filter with vx as a runtime parameter).  Built without model.substitute, which substituted vx too
-    at the time of writing (issue 25, item 5)."""
+    dc scaling, filter with vx as a runtime parameter).  Built by substituting G's entries directly, so that the
+    fixture does not depend on model.substitute (which test_model checks on its own)."""
     from fdi_symbolic import design_structured_residuals, realize
 
     m = TransferMatrixModel.from_file(Path(__file__).parent.parent / "models" / "vehicle.toml")

@@ -23,7 +23,7 @@ from fdi_symbolic.servo.campaign import ServoScenario, run_campaign
 
 
 def test_progress_without_a_terminal_writes_lines_not_frames(capsys):
-    """Issue 13 point 5: in a log file (stderr not a terminal) progress is a plain line per tenth, no carriage
+    """In a log file (stderr not a terminal) progress is a plain line per tenth, no carriage
     returns."""
     run_campaign([ServoScenario("no_fault")], runs=3, duration=4.0, schemes=("triplex-vote",), workers=1)
     err = capsys.readouterr().err
@@ -61,7 +61,7 @@ def _alive(pid: int) -> bool:
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_campaign_workers_end_when_the_parent_is_killed():
-    """Issue 20 item 7: SIGKILL of the parent (no handler can run) ends its pool workers within a few seconds."""
+    """SIGKILL of the parent (no handler can run) ends its pool workers within a few seconds."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
     proc = subprocess.Popen([sys.executable, "-c", _ORPHAN_SCRIPT], env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
@@ -104,7 +104,7 @@ def _double(x: int) -> int:
 
 
 def test_campaign_tasks_go_to_the_pool_in_bounded_batches():
-    """Issue 20 item 9: the pool takes tasks as earlier ones finish, a few per worker ahead, never all up front."""
+    """The pool takes tasks as earlier ones finish, a few per worker ahead, never all up front."""
     from fdi_symbolic.campaign import _IN_FLIGHT_PER_WORKER, _pool_map
 
     pulled = []
@@ -121,7 +121,7 @@ def test_campaign_tasks_go_to_the_pool_in_bounded_batches():
 
 
 def test_campaign_workers_are_capped_by_cores_and_memory(monkeypatch):
-    """Issue 20 item 9: --workers 1024 is lowered to the cores, and to what the available memory holds, with a note;
+    """--workers 1024 is lowered to the cores, and to what the available memory holds, with a note;
     run_campaign warns when it lowers an explicit request."""
     import fdi_symbolic.campaign as ev
     from fdi_symbolic.errors import CampaignWarning
@@ -155,7 +155,7 @@ def _figure_texts(monkeypatch):
 
 
 def test_model_campaign_tables_and_figures_are_in_the_models_units(tmp_path, monkeypatch):
-    """Issue 21 (H3): a campaign on models/three_tank.toml writes tables and figures in the model's units (seconds,
+    """A campaign on models/three_tank.toml writes tables and figures in the model's units (seconds,
     metres), with none of the servo's ms, rpm or tacho; the servo's campaign keeps its own labels."""
     import re
 
@@ -187,7 +187,7 @@ def test_model_campaign_tables_and_figures_are_in_the_models_units(tmp_path, mon
 
 
 def test_campaign_module_names_no_servo():
-    """Issue 21 (H3): the generic campaign module names no servo, rpm, encoder or tachogenerator (code, strings and
+    """The generic campaign module names no servo, rpm, encoder or tachogenerator (code, strings and
     docstrings) and imports nothing of the servo's; the servo's campaign builds on it."""
     import ast
     import re
@@ -274,7 +274,7 @@ def test_dask_bad_addresses(address, match):
         _dask_client(address, timeout=1.0)
 
 
-# ---------------------------------------------------------------- issue 24 item 3: plants inside the declared box, mask=
+# ---------------------------------------------------------------- plants inside the declared box, mask=
 def test_declared_box_draws_corners_then_interior_of_the_declared_parameters_only():
     import numpy as np
 

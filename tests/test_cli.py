@@ -83,7 +83,7 @@ def test_notebook_displays():
 
 
 def test_compare_refuses_campaign_sizes_at_once(tmp_path, capsys):
-    """Issue 20 item 9: --runs, the runs --hours needs and the samples in all are bounded before any run, one line."""
+    """--runs, the runs --hours needs and the samples in all are bounded before any run, one line."""
     cases = [(["--runs", "10000000"], "--runs must be a finite number in 1 ... 1e+06"),
              (["--hours", "1e6"], "--hours 1e+06 needs 133333334 runs of 30 s, above the limit of 1000000 runs"),
              (["--runs", "1000000", "--duration", "3600"], "MAX_CAMPAIGN_SAMPLES")]
@@ -137,8 +137,8 @@ def test_demo_refuses_a_model_other_than_the_servo(tmp_path, capsys):
 
 @pytest.mark.parametrize("which", ["vehicle", "three_tank"])
 def test_design_printout_has_no_matrix_drawing(tmp_path, capsys, which):
-    """Issue 25 item 5: `design` printed W as a wrapped sympy drawing (~250 lines off a wide terminal); now the
-    residual equations one per line, W one entry per line only with --show-W, and no other line above 130 characters."""
+    """`design` prints no wrapped sympy drawing of W (~250 lines off a wide terminal): the residual equations
+    one per line, W one entry per line only with --show-W, and no other line above 130 characters."""
     import re
 
     from .conftest import vehicle_vx_file
@@ -156,7 +156,7 @@ def test_design_printout_has_no_matrix_drawing(tmp_path, capsys, which):
     assert entries and all(line.count(" = ") == 1 for line in entries)
     assert [line for line in shown if len(line) > 130 and not equation.match(line)] == []
     if which == "vehicle":
-        # weighted rows (issue 25 item 1): a first-order row in vx (its least-order rows changed with issue 22)
+        # weighted rows: a first-order row in vx (the vehicle's least-order rows, weighted by the noise)
         w1 = next(line for line in entries if line.startswith("  W[res1, ay] = "))
         assert "vx" in w1 and "*s" in w1
         assert main(["design", path, "--param", "vx=10"]) == 0
@@ -179,7 +179,7 @@ def test_design_param_refusals(tmp_path, capsys, extra, match):
 
 
 def test_design_prints_practical_detectability(capsys, tmp_path):
-    """Issue 25, item 1: the design printout judges every signature entry against a fault of plausible size (at the
+    """The design printout judges every signature entry against a fault of plausible size (at the
     model's sample time), or says why it cannot."""
     assert main(["design", "models/servo.toml"]) == 0
     out = capsys.readouterr().out
@@ -365,7 +365,7 @@ def test_codegen_takes_the_design_options(tmp_path, capsys):
 
 
 def test_design_progress_flag_forces_the_lines_in_a_log(capsys):
-    """Issue 22 item 4: ``design --progress`` shows the design's progress (a line per residual with the time left)
+    """``design --progress`` shows the design's progress (a line per residual with the time left)
     on stderr although stderr is not a terminal; without it nothing is written there."""
     assert main(["design", "models/servo.toml"]) == 0
     assert capsys.readouterr().err == ""
@@ -386,7 +386,7 @@ def test_design_progress_flag_of_codegen(tmp_path, capsys):
 
 
 def test_uncertainty_is_about_the_models_operating_point(tmp_path, capsys):
-    """Issue 24 item 3: with a ``[runtime] operating_point`` the declared input range is absolute and the model error
+    """With a ``[runtime] operating_point`` the declared input range is absolute and the model error
     is that of the deviations from the operating point: the worst over ``u in [0, 4]`` about ``u0 = 3`` is the bound
     at a deviation of 3 (not 4), and ``--operating-point u=3.5`` is absolute (a deviation of 0.5)."""
     import numpy as np
@@ -417,8 +417,8 @@ def test_uncertainty_is_about_the_models_operating_point(tmp_path, capsys):
 
 
 def test_uncertainty_defaults_to_the_worst_over_the_declared_input_ranges(tmp_path, capsys):
-    """Issue 24: ``design --uncertainty`` without --operating-point took u = 0, where a model in deviations has no
-    model error at all; it now takes the worst over the inputs' declared [signals] ranges (every vertex) and says so,
+    """``design --uncertainty`` without --operating-point does not take u = 0 (where a model in deviations has no
+    model error at all): it takes the worst over the inputs' declared [signals] ranges (every vertex) and says so,
     and without a declared range it says that the figure is the one at u = 0.  The sample time falls back to
     [runtime] Ts as codegen's does."""
     import numpy as np

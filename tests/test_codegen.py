@@ -485,7 +485,7 @@ def test_guide_c_example_compiles_and_runs(tmp_path):
 @pytest.mark.parametrize("precision", ["double", "single"])
 @pytest.mark.parametrize("use_c", [True, False])
 def test_compiled_filter_pickles_and_deep_copies_with_its_state(filt, precision, use_c):
-    """Issue 20 item 11: a CompiledFilter (a ctypes library) round-trips through pickle and deepcopy in the middle
+    """A CompiledFilter (a ctypes library) round-trips through pickle and deepcopy in the middle
     of a record: the copy loads the library again (same backend) and continues from the same state with the same
     outputs, bit for bit."""
     import copy
@@ -606,7 +606,7 @@ def test_c_run_counts_in_long(tmp_path):
 
 def test_generated_python_parameters_per_sample_equal_the_c_step(vehicle_vx):
     """The generated Python's step(z, p) / run(Z, P) and CompiledFilter.run(Z, P) (the C _step(x, z, p, r) per
-    sample) agree on a speed ramp; without a compiler the numpy loop gives the same (issue 25, item 4)."""
+    sample) agree on a speed ramp; without a compiler the numpy loop gives the same."""
     from fdi_symbolic.codegen import CompiledFilter, python_source
 
     f = vehicle_vx[3]
@@ -643,7 +643,7 @@ def test_generated_python_parameters_per_sample_equal_the_c_step(vehicle_vx):
 
 
 def test_cli_param_bakes_the_runtime_parameter_code_at_that_value(tmp_path, capsys):
-    """Issue 25 item 5: `codegen --param vx=10` is the runtime-parameter code evaluated at vx = 10 (same design, same
+    """`codegen --param vx=10` is the runtime-parameter code evaluated at vx = 10 (same design, same
     pole, which followed the file's nominal 25 m/s), to 1e-9 of each residual's scale; the headers say which pole and
     at which values it followed."""
     from .conftest import vehicle_vx_file
@@ -687,7 +687,7 @@ def test_cli_bad_param(tmp_path, capsys, argv, match):
 
 
 def test_single_precision_with_runtime_parameters_is_refused_before_the_design(tmp_path, capsys, monkeypatch):
-    """Issue 25 item 5: refused at once (it took 8.4 s of design first on the vehicle), with the same message."""
+    """Refused at once, before the vehicle's design (8.4 s) runs, with the same message."""
     import fdi_symbolic.cli as cli
 
     def no_design(*a, **k):

@@ -1,4 +1,4 @@
-"""Generated filters stay accurate on every plant's time scale, and codegen refuses code it measured wrong (issue 23).
+"""Generated filters stay accurate on every plant's time scale, and codegen refuses code it measured wrong.
 
 The quadruple-tank process is K. H. Johansson, "The quadruple-tank process: a multivariable laboratory process with
 an adjustable zero", IEEE Trans. Control Systems Technology 8(3), 2000: eq. (5) for G(s) and Table I/II for the

@@ -24,7 +24,7 @@ s = sp.Symbol("s")
 
 
 def test_least_order_when_the_plant_has_control_inputs():
-    """The issue's reproducer: two outputs of one input through the same dynamics.  2 y1 - y2 is a static parity
+    """Two outputs of one input through the same dynamics.  2 y1 - y2 is a static parity
     relation (order 0) that sees f_y1; the primary-residual row y1 - G1 u is of order 2."""
     m = TransferMatrixModel(sp.Matrix([[1 / ((s + 1) * (s + 2))], [2 / ((s + 1) * (s + 2))]]))
     d = design_structured_residuals(m, faults=["f_y1"], structure=[[1]], scaling=None)   # the primitive row
@@ -48,7 +48,7 @@ def test_paper_design_keeps_eqs_18_to_23_and_reports_least_orders():
 
 
 def test_unstable_fault_mode_is_stabilised_jointly():
-    """The issue's reproducer: a process fault exciting an unstable mode not driven by u.  The residual's zero
+    """A process fault exciting an unstable mode not driven by u.  The residual's zero
     at s = 1 cancels it, so Rf is stable; verify() checks Rf too."""
     m = TransferMatrixModel(sp.Matrix([[1 / (s + 1)], [1 / (s + 2)]]))
     d = design_structured_residuals(m, faults={"f": [1 / (s - 1), 0]}, structure=[[1]])
@@ -62,8 +62,8 @@ def test_unstable_fault_mode_is_stabilised_jointly():
 
 
 def test_least_order_is_that_of_a_filter_with_stable_rf():
-    """The issue's reproducer: no inputs, a process fault [1/(s^2+1), 1/s].  Every constant row is a generator
-    (generator order 0), but its Rf keeps the poles at 0 and +-i; multiplying by them (the old construction) gave
+    """No inputs, a process fault [1/(s^2+1), 1/s].  Every constant row is a generator
+    (generator order 0), but its Rf keeps the poles at 0 and +-i; multiplying by them would give
     order 3.  The least realizable residual is s y2 / (s + p), order 1 (Rf = 1/(s + p)), and it is built."""
     m = TransferMatrixModel(sp.zeros(2, 0), inputs=[], outputs=["y1", "y2"])
     d = design_structured_residuals(m, faults={"f": [1 / (s**2 + 1), 1 / s]}, structure=[[1]], poles=-2,
@@ -82,8 +82,8 @@ def test_least_order_of_an_improper_fault_column():
 
 
 def test_one_residual_per_fault_that_sees_no_fault_is_refused():
-    """The issue's reproducer: f1 and f2 both enter y1 only, so the residual blind to one is blind to the other
-    (before: two identical residuals [0, 1, -1] that saw nothing, and a warning)."""
+    """f1 and f2 both enter y1 only, so the residual blind to one is blind to the other: a DesignError, not two
+    identical residuals [0, 1, -1] that see nothing, and no warning."""
     m = TransferMatrixModel.from_strings([["0"], ["1"]])
     faults = {"f1": ["1/(s**2+1)", "0"], "f2": ["1/s", "0"]}
     with warnings.catch_warnings():
@@ -294,8 +294,8 @@ def test_rf_stable_whenever_verify_passes(seed):
 
 
 def test_generated_filter_is_the_least_order_one(tmp_path):
-    """The code generator emits what the design chose: the reproducer's static parity relation has no state, and
-    the three-tank default design (orders 3, 3, 3, 1, 1 before this issue) realizes in at most 2+2+1+1+1 states."""
+    """The code generator emits what the design chose: the static parity relation of the two-output plant above has
+    no state, and the three-tank default design realizes in at most 2+2+1+1+1 states."""
     from fdi_symbolic import realize
     from fdi_symbolic.codegen import emit
     from tests.conftest import THREE_TANK, THREE_TANK_D
@@ -374,7 +374,7 @@ def test_long_equations_are_summarized_and_latex_has_a_signature_table(tmp_path,
 
 
 def test_default_poles_follow_the_plant_and_far_poles_warn(tmp_path):
-    """Issue 12, point 1: the tanks' time constants are near 90 s; the default filter poles now sit at the
+    """The tanks' time constants are near 90 s; the default filter poles sit at the
     plant's slowest stable pole (0.0454 rad/s) instead of s = -1, said in pole_note; poles far from the plant's
     time scale give a TimeScaleWarning.  A symbolic model without values keeps s = -1 (and says why)."""
     from fdi_symbolic.errors import TimeScaleWarning
@@ -396,8 +396,8 @@ def test_default_poles_follow_the_plant_and_far_poles_warn(tmp_path):
 
 
 def test_plant_poles_on_an_irreducible_cubic(tmp_path):
-    """Issue 12: poles="plant" failed on the tanks ("0 suitable pole(s)"): their common denominator is an
-    irreducible cubic, of higher degree than the rows.  The rows now take the plant factors that fit and the rest
+    """poles="plant" on the tanks, whose common denominator is an irreducible cubic of higher degree than the
+    rows (not "0 suitable pole(s)"): the rows take the plant factors that fit and the rest
     at the plant's slowest stable pole."""
     from tests.conftest import THREE_TANK, THREE_TANK_D
 
@@ -422,7 +422,7 @@ def _pickle_and_deepcopy(obj):
 
 @pytest.mark.parametrize("which", ["servo", "three_tank", "symbolic"])
 def test_design_pickles_and_deep_copies_with_the_same_residuals(which):
-    """Issue 20 item 11: sympy's rings do not pickle (RuntimeError from PolyRing.__getstate__); a design round-trips
+    """sympy's rings do not pickle (RuntimeError from PolyRing.__getstate__); a design round-trips
     through pickle and deepcopy, and the copy holds working field elements that give the same residuals and the
     same realization (Dask, multiprocessing, notebook caches)."""
     from fdi_symbolic import realize
@@ -469,16 +469,16 @@ def _wide(nu):
     ],
 )
 def test_design_refuses_sizes_beyond_its_limits_at_once(make, kwargs, match):
-    """Issue 20 item 10: models and structures beyond the stated sizes are refused before any work, with one
-    DesignError naming the limit and why (48 outputs took a minute; 400 structure rows 29 s; 200 outputs hours)."""
+    """Models and structures beyond the stated sizes are refused before any work, with one
+    DesignError naming the limit and why (unbounded, 48 outputs take a minute; 400 structure rows 29 s; 200 outputs hours)."""
     m = make()
     with pytest.raises(DesignError, match=match):
         design_structured_residuals(m, **kwargs)
 
 
 def test_many_inputs_get_least_order_rows_and_a_long_design_reports_progress(capfd):
-    """Issue 22 item 2: no size cliff -- 2 x 12 (beyond the old GENERATOR_MAX_INPUTS = 10, where the design used
-    to fall back to the primary-residual rows with least_orders None) gets least-order rows: every residual
+    """No size cliff -- 2 x 12 (more than 10 inputs) gets least-order rows, not the primary-residual rows with
+    least_orders None: every residual
     reads one output, y_i - G_i u of order 12 (the row's 12 distinct poles).  progress=True writes plain lines with
     the time left on stderr in a log (nothing without it)."""
     m = TransferMatrixModel(sp.Matrix([[1 / (s + i + j + 1) for j in range(12)] for i in range(2)]))
@@ -497,7 +497,7 @@ def test_many_inputs_get_least_order_rows_and_a_long_design_reports_progress(cap
 
 
 def test_residual_names_never_collide_with_signal_names(tmp_path):
-    """Issue 25 item 5: the vehicle has an output r2; its residuals are named res1 ... res4 (r1 ... r4 would read
+    """The vehicle has an output r2; its residuals are named res1 ... res4 (r1 ... r4 would read
     "r2 = ... r2 ..."), in the equations, the signature and the generated code; names can be given, and a given
     name that is a signal's is refused."""
     from fdi_symbolic import realize
@@ -536,7 +536,7 @@ def test_bad_residual_names(tmp_path, names, match):
 
 
 def test_python_default_scaling_is_the_clis(capsys):
-    """Issue 25 item 5: one default for the Python API and the CLI: dc scaling, except with normalize="paper";
+    """One default for the Python API and the CLI: dc scaling, except with normalize="paper";
     model.design_options() gives the effective options, and designing with them is the CLI's design."""
     from fdi_symbolic.cli import main
 
@@ -557,9 +557,9 @@ def test_python_default_scaling_is_the_clis(capsys):
         design_structured_residuals(tanks, scaling="peak")
 
 
-# ---------------------------------------------------------------- issue 25, item 1: basis rows weighted by the noise
+# ---------------------------------------------------------------- basis rows weighted by the noise
 def _unit_weights(monkeypatch):
-    """The old default: the generator basis rows combined with weight 1 each."""
+    """Unit weights: the generator basis rows combined with weight 1 each, without the noise weighting."""
     import fdi_symbolic.design as design_mod
 
     monkeypatch.setattr(design_mod, "_weighted_combine",
@@ -594,8 +594,8 @@ def _isolate_gyro_offset(model, design, debounce):
 
 
 def test_default_design_weights_basis_rows_by_fault_to_noise_ratio(vehicle):
-    """Issue 25, item 1: the residual blind to the accelerometer, [Den r - Num delta] + [r - r2] with weight 1 each,
-    saw the second gyro's offset ~1e-5 of what it could (smallest step fault 1044 rad/s); weighted by the noise it
+    """The residual blind to the accelerometer, [Den r - Num delta] + [r - r2] with weight 1 each,
+    sees the second gyro's offset at ~1e-5 of what it could (smallest step fault 1044 rad/s); weighted by the noise it
     sees every fault it must at a few noise levels, and a 0.02 rad/s r2 offset is isolated after the response time,
     on every seed (with debounce (3, 5) on every sample; without it r1 dips under its threshold a few % of them)."""
     from fdi_symbolic.gains import gains_report
@@ -613,7 +613,7 @@ def test_default_design_weights_basis_rows_by_fault_to_noise_ratio(vehicle):
 
 
 def test_unit_weight_vehicle_design_only_detects_the_gyro_offset(vehicle, monkeypatch):
-    """The old combination (weight 1 each) on the same data: never isolated (the check above fails on it)."""
+    """The unit-weight combination (weight 1 each) on the same data: never isolated (the check above fails on it)."""
     from fdi_symbolic.gains import gains_report
 
     _unit_weights(monkeypatch)
@@ -678,9 +678,9 @@ def test_large_design_is_summarized_not_drawn():
     (-3, sp.Integer(-3)),
 ])
 def test_float_poles_are_the_shortest_rational_within_the_tolerance(given, exact):
-    """Issue 23, item 1: a pole given as a decimal becomes the shortest rational within design.POLE_TOLERANCE
-    (relative 1e-9), so that --poles=-0.011111111111111112 is the exact -1/90 (before: a 31-digit rational whose
-    single-precision coefficients overflowed)."""
+    """A pole given as a decimal becomes the shortest rational within design.POLE_TOLERANCE
+    (relative 1e-9), so that --poles=-0.011111111111111112 is the exact -1/90 (not a 31-digit rational, whose
+    single-precision coefficients overflow)."""
     from fdi_symbolic.design import POLE_TOLERANCE
 
     m = TransferMatrixModel.from_strings([["1/(90*s + 1)"], ["2/(90*s + 1)"]])
@@ -695,7 +695,7 @@ def test_float_poles_are_the_shortest_rational_within_the_tolerance(given, exact
 def test_large_entries_are_printed_without_unbounded_factoring():
     """An entry of more than ``_MAX_FACTOR_TERMS`` terms (a 4x3 plant of 24 parameters has 192-term entries, which
     sympy.factor takes seconds each on) is shown with its common factors pulled out, equal to itself; small entries
-    are factored as before; the equations are computed once per design."""
+    are factored in full; the equations are computed once per design."""
     import random
 
     from fdi_symbolic import design as dz

@@ -31,7 +31,7 @@ EXAMPLES = int(os.environ.get("FDI_FUZZ_EXAMPLES", "120"))
 MAX_NY, MAX_NU = (int(x) for x in os.environ.get("FDI_FUZZ_MAX", "6x3").split("x"))
 MAX_SYM = tuple(int(x) for x in os.environ.get("FDI_FUZZ_MAX_SYMBOLIC", "3x2").split("x"))
 
-#: the issue's smallest reproducer: one root in two forms (s + 1 and 2 s + 2)
+#: the smallest plant with one root in two forms (s + 1 and 2 s + 2)
 REPRODUCER = [["3/(s+3)", "3/(s+2)"], ["1/(2*s+2)", "3/(s+1)"], ["2/(s+3)", "1/(s+1)"]]
 
 
@@ -75,7 +75,7 @@ def test_least_orders_equal_the_stacked_search_on_small_plants(case):
 
 
 def test_the_reproducer_designs_and_verifies():
-    """The 3 x 2 plant with ``1/(2 s + 2)`` beside ``3/(s + 1)`` (a bare AssertionError before): it designs with the
+    """The 3 x 2 plant with ``1/(2 s + 2)`` beside ``3/(s + 1)`` (one root in two forms): it designs with the
     default options, passes ``verify()`` and the independent check."""
     m = TransferMatrixModel.from_strings(REPRODUCER)
     d = design_structured_residuals(m, progress=False)
@@ -89,7 +89,7 @@ def test_the_reproducer_designs_and_verifies():
 
 def test_the_three_tank_plant_from_a_control_statespace():
     """The three tanks at their nominal values through a python-control ``StateSpace`` (floats: denominators that
-    are not monic), the plant of the issue that crashed: it designs and verifies."""
+    are not monic): it designs and verifies."""
     import control
 
     Ar, c13, c32, c20 = 1.5, 0.5, 0.4, 0.3
@@ -166,7 +166,8 @@ def test_each_family_is_drawn(family):
 
 
 def test_the_shared_root_family_writes_one_root_in_several_forms():
-    """The family the old property test missed: across its draws one root appears as ``s + 1`` and ``2 s + 2``."""
+    """The shared-root family writes one root in several forms: across its draws one root appears as ``s + 1`` and
+    ``2 s + 2``."""
     from hypothesis import find
 
     def two_forms(c: Case) -> bool:
@@ -250,9 +251,9 @@ def test_realize_refuses_a_design_changed_since_it_was_made():
 
 
 def test_generated_code_under_python_O_is_decoupled():
-    """``python -O`` (no asserts anywhere): the plant that used to crash designs right, and its realized filter on
+    """``python -O`` (no asserts anywhere): the shared-root plant designs right, and its realized filter on
     fault-free, noise-free data of its own simulated plant (slow inputs held between samples) stays far below the
-    outputs (under -O the old code gave |r| up to 9.3 for |y| up to 7.8)."""
+    outputs (|y| up to 7.8)."""
     code = f"""
 import numpy as np
 from fdi_symbolic import TransferMatrixModel, design_structured_residuals, realize

@@ -1,4 +1,4 @@
-"""The design's progress (issue 22 item 4): a line or a bar per residual with the time left, a bar only where someone
+"""The design's progress: a line or a bar per residual with the time left, a bar only where someone
 watches and once the design has run ``PROGRESS_DELAY_S``, and a one-line estimate from the model's size before a
 design of minutes (``estimate_design_seconds``).  No timing: a fake clock, a fake tqdm, a patched calibration."""
 
@@ -101,7 +101,7 @@ def test_design_asked_prints_a_line_per_residual_with_the_time_left(fake_clock, 
 
 
 def test_watched_design_of_few_residuals_gets_a_bar_after_the_delay(watched, capsys):
-    """Before, a design under ten residuals never had a bar; now any design has one where someone watches, shown
+    """A design of any number of residuals (here three) has a bar where someone watches, shown
     once it has run PROGRESS_DELAY_S (tqdm's delay), and from the start when asked."""
     m = TransferMatrixModel.from_file(SERVO)
     design_structured_residuals(m)
@@ -140,7 +140,7 @@ def test_no_estimate_line_in_a_log_unless_asked(monkeypatch, capsys):
 
 
 def test_estimate_on_the_bench_builders():
-    """The calibration models (measured after issue 22): seconds for the 10x5 numeric model (2.0 s) and the 40x1
+    """The calibration models (measured on this project's 2-core machine): seconds for the 10x5 numeric model (2.0 s) and the 40x1
     one (11 s), under a second for the small ones and the symbolic 3x2 (0.31 s), tens of seconds for the symbolic
     6x3 (22 s), and minutes for a symbolic 8x4 (64 parameters): the one-line estimate is printed there only."""
     est = {name: estimate_design_seconds(m)[0] for name, m in [

@@ -88,12 +88,12 @@ def test_random_single_blind_sets(G, data):
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# Issue 22: least order from the primary basis equals the stacked (Varga) minimal basis
+# least order from the primary basis equals the stacked (Varga) minimal basis
 
 
 def _stacked_least_orders(m, d):
     """The reference: per residual, the minimal basis of the stacked ``[[G, Gd, G_B], [I, 0, 0]]`` by the exact
-    degree-by-degree search over the parameters (what the design computed before issue 22) and the least degree
+    degree-by-degree search over the parameters (independent of the design's primary basis) and the least degree
     of a combination of its rows that sees the residual's targets; with all its minimal indices."""
     from fdi_symbolic import design as dz
     from fdi_symbolic.structures import _least_order, _row_response
@@ -133,8 +133,8 @@ def plants(draw):
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(plants())
 def test_least_orders_equal_the_stacked_minimal_basis_on_random_plants(case):
-    """Issue 22 tests: on 60 random numeric plants (unstable poles, disturbances, process faults) the least order
-    (``generator_orders``) and every minimal index equal the stacked basis's, found by the old exact search."""
+    """On 60 random numeric plants (unstable poles, disturbances, process faults) the least order
+    (``generator_orders``) and every minimal index equal the stacked basis's, found by the exact search."""
     G, kind, col = case
     ny, nu = G.shape
     if nu == 0:
@@ -151,7 +151,7 @@ def test_least_orders_equal_the_stacked_minimal_basis_on_random_plants(case):
     assert d.generator_indices == tuple(r[1] for r in ref)
 
 
-#: the 3 x 2 plant is checked against the numeric design only: the old stacked search takes 7 minutes on it
+#: the 3 x 2 plant is checked against the numeric design only: the exact stacked search takes 7 minutes on it
 SYMBOLIC = [
     (["K1/(T1*s + 1)", "K2/(T2*s + 1)", "K3/(T3*s + 1)"], None),
     pytest.param([["K11/(T11*s + 1)", "K12/(T12*s + 1)"], ["K21/(T21*s + 1)", "K22/(T22*s + 1)"],
@@ -163,7 +163,7 @@ SYMBOLIC = [
 
 @pytest.mark.parametrize("G, Gd", SYMBOLIC)
 def test_symbolic_least_orders_equal_the_stacked_basis_and_the_numeric_design(G, Gd):
-    """Issue 22 tests: on small symbolic plants (an unstable and an integrating entry, disturbances) the least
+    """On small symbolic plants (an unstable and an integrating entry, disturbances) the least
     orders equal the stacked basis's exact search, and the symbolic design equals the numeric design at random
     parameter values (orders, least orders, signature)."""
     import random

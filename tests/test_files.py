@@ -140,7 +140,7 @@ def test_unwritable_folder_is_one_error(servo_filter, tmp_path):  # pragma: no c
 
 @pytest.mark.parametrize("writer", ["compare", "demo figures", "records", "codegen", "every writer in the source"])
 def test_outputs_replace_planted_links_and_never_write_through_them(tmp_path, capsys, writer):
-    """Issue 20, item 4: a link ``out/false_alarms.csv -> ~/victim`` in a shared folder is replaced by the new
+    """A link ``out/false_alarms.csv -> ~/victim`` in a shared folder is replaced by the new
     regular file; the victim is never written.  Every writer of the package and the benchmarks uses files.py."""
     if writer == "every writer in the source":
         import re

@@ -69,7 +69,7 @@ def test_cli_gains_and_errors(capsys, tmp_path):
         gains_report(sym, Ts=0.01)
 
 
-# ---------------------------------------------------------------- issue 25, item 1: practical detectability
+# ---------------------------------------------------------------- practical detectability
 def _own_vehicle():
     """A single-track model of other parameters (a smaller car at 20 m/s), ranges and noise from the file."""
     m = TransferMatrixModel.from_file("models/vehicle.toml")
@@ -96,7 +96,7 @@ def test_practical_detectability_of_every_signature_entry(name):
 
 
 def test_weak_entries_make_the_verdict_practically_weak(monkeypatch):
-    """The old vehicle default (basis rows with weight 1 each) sees f_r2 in r2 and r4 only on paper: the report
+    """The vehicle design with unit weights (basis rows with weight 1 each) sees f_r2 in r2 and r4 only on paper: the report
     says so, names the fault size each needs, and the practical signature drops those entries."""
     import fdi_symbolic.design as design_mod
 

@@ -19,7 +19,7 @@ ORDER = ["errors", "progress", "numerics",
          "thresholds", "gains", "monitor", "robust", "modelbank", "campaign",
          "servo.plant", "servo.identification", "servo.experiments", "servo.figures", "servo.campaign", "servo",
          "cli"]
-# generic modules that still import the servo rig, until its part of them moves into the servo package
+# generic modules exempt from the servo check below (allowed to import the servo rig); kept empty
 SERVO_PENDING: set[str] = set()
 PKG = Path(__file__).resolve().parent.parent / "fdi_symbolic"
 
@@ -88,8 +88,7 @@ def test_no_upward_imports(name):
 
 
 _SERVO_WORDS = re.compile(r"servo|rpm|encoder|tacho", re.IGNORECASE)
-# generic modules whose servo parts other steps of issue 21 move out (the monitor's servo record branch, the servo
-# campaign); empty this set as they land
+# generic modules exempt from the servo-words check (allowed to speak of the servo rig); kept empty
 SERVO_WORDS_PENDING: set[str] = set()
 
 
@@ -114,10 +113,10 @@ def _servo_words(path: Path) -> list[tuple[int, str]]:
 
 @pytest.mark.parametrize("name", [n for n in ORDER if not (n == "servo" or n.startswith("servo.") or n == "cli")])
 def test_generic_code_does_not_speak_of_the_servo(name):
-    """Issue 21 item 1: outside fdi_symbolic/servo/ (and the CLI above it) no name, import, default or message refers
+    """Outside fdi_symbolic/servo/ (and the CLI above it) no name, import, default or message refers
     to the servo, rpm, the encoder or the tachogenerator (docstrings may use the servo's model file as an example)."""
     if name in SERVO_WORDS_PENDING or not _path(name).exists():
-        pytest.skip("its servo part moves in another step of issue 21")
+        pytest.skip("exempt (SERVO_WORDS_PENDING) or not in the package")
     found = _servo_words(_path(name))
     assert not found, f"{name} speaks of the servo rig at {found}"
 

@@ -145,7 +145,7 @@ def test_from_control_rejects_discrete_and_other_types():
 
 
 def test_discrete_plant_through_its_exact_tustin_equivalent():
-    """Issue 12 point 8: a discrete-time plant (here the Tustin images at Ts = 0.1 s of 2/(s+1) and 1/(s+4), as a
+    """A discrete-time plant (here the Tustin images at Ts = 0.1 s of 2/(s+1) and 1/(s+4), as a
     transfer function and as a state space) designs on its exact continuous-time Tustin equivalent; realized at the
     same Ts by Tustin, the filter's residuals on the discrete plant's own output are zero to round-off."""
     import numpy as np
@@ -174,7 +174,7 @@ def test_discrete_plant_through_its_exact_tustin_equivalent():
 
 
 def test_model_file_names_must_be_declared(tmp_path):
-    """Issue 12 point 7: a model file without [parameters] cannot use a parameter it never declares (the README's
+    """A model file without [parameters] cannot use a parameter it never declares (the README's
     rule), and the message says where to declare it."""
     p = tmp_path / "m.toml"
     p.write_text('inputs = ["u"]\noutputs = ["y1", "y2"]\n[transfer]\nG = [["K/(T*s+1)"], ["1/(s+1)"]]\n')
@@ -196,8 +196,8 @@ def test_model_file_refuses_a_discrete_variable(tmp_path):
 
 
 def test_substitute_replaces_only_the_given_parameters():
-    """Issue 25 item 5: substituting six of the vehicle's seven parameters keeps the seventh (vx) symbolic, with its
-    nominal value and scheduled range; rest="nominal" asks for the old "all the others at nominal"."""
+    """Substituting six of the vehicle's seven parameters keeps the seventh (vx) symbolic, with its
+    nominal value and scheduled range; rest="nominal" asks for "all the others at nominal"."""
     m = TransferMatrixModel.from_file("models/vehicle.toml")
     six = {k: v for k, v in m.nominal.items() if k != "vx"}
     mv = m.substitute(six)
@@ -217,7 +217,7 @@ def test_substitute_replaces_only_the_given_parameters():
     ('[signals.y1]\nalias = 3\n', r"\[signals.y1\] alias = 3 must be a string"),
 ])
 def test_model_file_declares_sensor_aliases_of_its_outputs(tmp_path, signals, match):
-    """Issue 21 (H1): a model file names its outputs' sensors (``[signals.y2] alias = "tacho"``): the aliases belong
+    """A model file names its outputs' sensors (``[signals.y2] alias = "tacho"``): the aliases belong
     to the model (``sensor_aliases``); an alias shared by two outputs, of an input, or that is already a signal's
     name is refused."""
     head = 'inputs = ["u"]\noutputs = ["y1", "y2"]\n[transfer]\nG = [["1/(s + 1)"], ["2/(s + 1)"]]\n'
@@ -329,7 +329,7 @@ def test_from_control_statespace_is_exact_and_keeps_names():
 
 
 def test_from_control_transfer_function_cleans_roundoff():
-    """Issue 12 point 4: the same plant through floating-point ss2tf.  Taken as it is (tol=None) the round-off is
+    """The same plant through floating-point ss2tf.  Taken as it is (tol=None) the round-off is
     structure: orders 3, 3, 5, 5 above the McMillan degree 3, and a StructureWarning says so.  Cleaned (the default
     tol = 1e-9: tiny coefficients dropped, near pole/zero pairs cancelled, coefficients the simplest rationals within
     tol) the model is exactly C (sI - A)^-1 B again, the orders are 3, 3, 2, 2 and the names are kept."""

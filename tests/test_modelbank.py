@@ -102,7 +102,7 @@ def test_bad_banks(modes, match):
 
 
 def test_bank_gives_the_same_diagnosis_at_any_start_time_and_no_mode_for_a_dead_sensor():
-    """Issue 20.1/20.2 for the bank: its mask counts from the record's first sample (t0 = 100, -20, 1.7e9 give the
+    """The bank's mask counts from the record's first sample (t0 = 100, -20, 1.7e9 give the
     decisions of t0 = 0), and a tacho that is NaN for longer than the filters bridge is no mode ('unknown')."""
     import dataclasses
 
@@ -123,7 +123,7 @@ def test_bank_gives_the_same_diagnosis_at_any_start_time_and_no_mode_for_a_dead_
 
 
 def test_bank_modes_name_the_sensor_by_the_plants_alias_or_its_output():
-    """Issue 21 (H1): the bank resolves a mode's sensor with the model's own aliases (servo_model declares
+    """The bank resolves a mode's sensor with the model's own aliases (servo_model declares
     encoder/tacho), so a generic fault on "tacho", on "y2" and the servo's bound fault give the same bank; a sensor
     the model does not know is refused naming its outputs."""
     from fdi_symbolic import injection

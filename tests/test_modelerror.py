@@ -290,7 +290,7 @@ def test_generated_code_with_the_bound_equals_the_monitor(physical, tmp_path):
     assert "srvbnd_thresholds" in (tmp_path / "srvbnd.h").read_text()
 
 
-# ------------------------------------------------------------------------------ issue 25, item 3: the vehicle
+# ------------------------------------------------------------------------------ the vehicle
 def vehicle_model(mass=1300.0, box=("cf", "cr"), keep=("vx", "cf", "cr")):
     """``models/vehicle.toml`` with the parameters outside *keep* substituted (a 1300 kg car of our own) and a
     +-10 % box on *box* (vx keeps its declared scheduled range when it is in *box*)."""
@@ -331,7 +331,7 @@ def _steps_and_ramps(seed, n, amp, Ts):
 
 def test_exact_nominal_coefficient_is_not_mangled_by_nsimplify(vehicle):
     """A filter pole 33376392/17904265 makes a nominal denominator coefficient 17904265/33376392, which sympy 1.14's
-    nsimplify turned into an irrational product (a raw CoercionFailed before the fix): exact rationals stay exact.
+    nsimplify turns into an irrational product (and then a raw CoercionFailed): exact rationals stay exact.
     The default design of the car builds its bound too."""
     m = TransferMatrixModel.from_strings([["K/(s + 1)"], ["1/(s + 1)"]], params={"K": 2.0})
     m.declare_uncertainty(parameters={"K": 0.1})
@@ -353,7 +353,7 @@ def test_exact_floats_never_approximates(value, expected):
 
 
 def test_numeric_fault_column_stays_rational():
-    """A fault column given as a float (0.7071067811865476) used to become sqrt(2)/2."""
+    """A fault column given as a float (0.7071067811865476) stays that rational, not nsimplify's sqrt(2)/2."""
     from fdi_symbolic.faults import make_faults
 
     m = TransferMatrixModel.from_strings([["1/(s + 1)"], ["1/(s + 2)"]])
@@ -384,7 +384,7 @@ def _zoh_check(m, f, b, Ts, n, amp, seeds):
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_zoh_plants_in_the_box_never_exceed_the_bound_vehicle(vehicle, seed):
-    """Issue 25, item 3: exactly discretized (ZOH) cars anywhere in the box (cf, cr +-10 %, vx 15-35 m/s, the filter
+    """Exactly discretized (ZOH) cars anywhere in the box (cf, cr +-10 %, vx 15-35 m/s, the filter
     frozen at 25 m/s) stay within J with plant='zoh'; the Tustin-plant bound alone is exceeded."""
     m, d, b = vehicle
     f = realize(d, params=m.nominal, Ts=0.01)
@@ -440,7 +440,7 @@ def test_zoh_needs_an_input_step_bound():
     assert ModelErrorBound(d, 0.01).plant == "tustin"
 
 
-# ------------------------------------------------- issue 25, item 4: the bound of a filter scheduled per sample
+# ------------------------------------------------- the bound of a filter scheduled per sample
 SCHED_STEP = 0.02             # rad: the largest steering change per sample of these records (ay stays in range)
 SCHED_RATE = 0.4              # m/s^2: the speed change the scheduled bound is claimed for
 

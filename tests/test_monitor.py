@@ -195,7 +195,7 @@ def test_any_plant_records_as_arrays_and_named_columns():
 
 
 def test_monitor_pickles_and_deep_copies_mid_record(setup):
-    """Issue 20 item 11: a monitor that has run a record (its compiled filter, a ctypes library, in use) and is in
+    """A monitor that has run a record (its compiled filter, a ctypes library, in use) and is in
     the middle of an online record round-trips through pickle and deepcopy; the copy continues the online record
     with the same residuals and decisions, and runs a whole record with the same result."""
     import copy
@@ -222,8 +222,8 @@ def test_monitor_pickles_and_deep_copies_mid_record(setup):
 
 
 def test_same_servo_record_at_any_start_time_gives_the_same_diagnosis(setup):
-    """Issue 20.1: the mask counts from the record's first sample, not from t = 0 (at t0 = 100 a fault-free record
-    gave 57 alarms and f_y1|f_u, at t0 = -20 the 5 rpm tacho offset was missed), online, offline and in the
+    """The mask counts from the record's first sample, not from t = 0 (counted from t = 0, a fault-free record at
+    t0 = 100 gives 57 alarms and f_y1|f_u, and at t0 = -20 the 5 rpm tacho offset is missed), online, offline and in the
     calibration, at t0 = 0, 100, -20 and epoch seconds (1.7e9, 1 ms steps rounded to 2.4e-7 s)."""
     import dataclasses
 
@@ -245,9 +245,9 @@ def test_same_servo_record_at_any_start_time_gives_the_same_diagnosis(setup):
 
 
 def test_sensor_invalid_longer_than_the_filter_bridges_is_a_diagnosis(setup):
-    """Issue 20.2: a sensor that is NaN throughout said 'no fault'.  A gap of non-finite samples longer than max_gap
+    """A sensor that is NaN throughout does not read as 'no fault'.  A gap of non-finite samples longer than max_gap
     (default: the filter's settling time) names that sensor's fault (or 'unknown' for an input or several signals)
-    until a valid sample ends it, offline and online alike; short gaps are bridged as before."""
+    until a valid sample ends it, offline and online alike; short gaps are bridged."""
     mon = setup.monitor()
     limit = setup.filter.settling_time
     assert mon.max_gap == limit and 3.0 < limit < 4.0
@@ -276,7 +276,7 @@ def test_sensor_invalid_longer_than_the_filter_bridges_is_a_diagnosis(setup):
             ResidualMonitor(setup.filter, 1.0, mask=0.0, max_gap=bad)
 
 
-# ---------------------------------------------------------------- parameters that vary while running (issue 25, 4)
+# ---------------------------------------------------------------- parameters that vary while running
 @pytest.fixture(scope="module")
 def speed_ramp(vehicle_vx):
     """A fault-free 60 s drive with the speed ramping 15 -> 35 m/s (noise from the model file), and the same drive
@@ -372,11 +372,11 @@ def test_noise_thresholds_are_the_worst_over_the_scheduled_range(vehicle_vx):
     assert np.all(th >= worst - 1e-9 * float(np.max(worst)))
 
 
-# ---------------------------------------------------------------- issue 25 item 2: decisions on evidence that holds
+# ---------------------------------------------------------------- decisions on evidence that holds
 # The vehicle of models/vehicle.toml at its nominal speed (numeric: the design takes 0.1 s), a steering input within
 # range, thresholds calibrated on fault-free records; gyro and accelerometer offsets of 10x their noise, each in turn.
-# STRONG is the strong structure of today's design, given explicitly (the default structure's rows are another
-# item's work): r3 = r - r2 is static, r4 sees the gyro r only through its dynamics (the flicker of issue 25 item 2).
+# STRONG is a strong structure given explicitly, so that these tests do not depend on the default structure's rows:
+# r3 = r - r2 is static, r4 sees the gyro r only through its dynamics (so it flickers: fires, dips, fires again).
 STRONG = [[0, 0, 1, 1], [0, 1, 1, 0], [1, 0, 1, 0], [1, 1, 0, 1]]       # residuals x (f_r, f_ay, f_r2, f_delta)
 VEHICLE_FAULTS = [("r", 0.02), ("ay", 0.5), ("r2", 0.02)]
 
@@ -422,10 +422,10 @@ def _consistent_summary(res):
 @pytest.mark.parametrize("debounce", [None, (3, 5)])
 @pytest.mark.parametrize("design", ["default", "strong"])
 def test_no_wrong_single_fault_on_a_flicker_vehicle(vehicle, design, debounce):
-    """Issue 25 item 2: a residual that fired and dips under its threshold for a sample (or whose alarm pauses)
-    rules nothing out, so no sample names a wrong single fault (before: up to 141 samples of f_r2 for a gyro-r
-    offset with the strong structure and debounce (3, 5), 9 samples of f_r for an accelerometer offset with the
-    default design); with the strong structure every fault is still isolated, and the summary agrees with itself."""
+    """A residual that fired and dips under its threshold for a sample (or whose alarm pauses)
+    rules nothing out, so no sample names a wrong single fault (a rule that trusts every dip names f_r2 on up to 141
+    samples for a gyro-r offset with the strong structure and debounce (3, 5), f_r on 9 samples for an accelerometer
+    offset with the default design); with the strong structure every fault is isolated, and the summary agrees with itself."""
     from fdi_symbolic.injection import SensorOffset
     from fdi_symbolic.plant import simulate_model
 
@@ -449,7 +449,7 @@ def test_no_wrong_single_fault_on_a_flicker_vehicle(vehicle, design, debounce):
 def test_no_wrong_single_fault_servo_nominal_plant(debounce):
     """The servo's model simulated as it is (models/servo.toml, 1 kHz): encoder and tacho offsets of 10x the noise
     (2 rpm), four seeds each: no sample names a wrong single fault, each fault is isolated within 20 ms of the
-    onset (the first sample naming it: before, 2.46 s for the encoder, when the decision had stopped changing)."""
+    onset (the first sample naming it, not 2.46 s for the encoder, when the decision has stopped changing)."""
     from fdi_symbolic.injection import SensorOffset
     from fdi_symbolic.plant import simulate_model
 
@@ -460,7 +460,7 @@ def test_no_wrong_single_fault_servo_nominal_plant(debounce):
     def u(seed):
         return (0.0093 + 0.003 * np.sin(2 * np.pi * np.random.default_rng(seed).uniform(0.1, 0.5) * t))[:, None]
     # records in absolute PWM: simulate_model subtracts the model's operating point (u0 = 0.00426) before the plant,
-    # the monitor and the calibration subtract it again (issue 24: physical signals at the edges)
+    # the monitor and the calibration subtract it again (physical signals at the edges, deviations inside)
     th = calibrate_thresholds(f, [simulate_model(m, u(50 + k), seed=50 + k) for k in range(2)])
     mon = ResidualMonitor(f, th, debounce=debounce)
     for signal in ("y1", "y2"):
@@ -515,13 +515,13 @@ _PAUSE = [(0, (0, 0, 1, 1)), (80, (0, 0, 0, 0)), (83, (0, 0, 1, 0))]         # t
 
 
 @pytest.mark.parametrize("rows, k, want", [
-    (_DIP, 30, "f_r|f_r2"),          # a dip after firing: f_r stays (before: f_r2 named alone)
+    (_DIP, 30, "f_r|f_r2"),          # a dip after firing: f_r stays (not f_r2 named alone)
     (_DIP, 80, "f_r"),               # isolated once r1, r2 have been quiet for their response times
-    (_QUIET, 30, "f_r|f_r2"),        # f_r ruled out by a quiet r4, f_r2 not yet confirmed: not named alone (before: f_r2)
+    (_QUIET, 30, "f_r|f_r2"),        # f_r ruled out by a quiet r4, f_r2 not yet confirmed: not named alone (not f_r2)
     (_QUIET, 80, "unknown"),         # r1, r2 quiet for their response times too: neither fault fits
     (_BLIP, 90, "unknown"),          # a residual at 1 rules out the faults it is blind to at once
     (_PAUSE, 109, "f_r"),            # the alarm goes on: r4 fired in it (is still undecided), r1 and r2 have been
-                                     # quiet since it began (before: the clocks restarted after the pause, f_r2)
+                                     # quiet since it began (the clocks do not restart after the pause: not f_r2)
     (_PAUSE, 160, "unknown"),        # r4 quiet for longer than hold: f_r ruled out after all
 ])
 def test_a_residual_rules_a_fault_out_only_on_evidence_that_holds(vehicle, rows, k, want):
@@ -540,12 +540,12 @@ def test_a_residual_rules_a_fault_out_only_on_evidence_that_holds(vehicle, rows,
 
 
 @pytest.mark.parametrize("decisions, isolated, candidates, isolation_time", [
-    # most samples name f_r, the record ends on "unknown": before, candidates {} and no isolation time
+    # most samples name f_r, the record ends on "unknown": candidates {f_r} and an isolation time, not {} and None
     (["no fault", "f_r", "f_r", "f_r", "unknown"], "f_r", {"f_r"}, 0.0),
-    # named at once, one sample of a set later (a debounced flag dropping): before, isolated from +3 s
+    # named at once, one sample of a set later (a debounced flag dropping): isolation time 0, not +3 s
     (["no fault", "f_a", "f_a", "f_a|f_b", "f_a", "f_a"], "f_a", {"f_a"}, 0.0),
     (["no fault", "f_a|f_b", "f_a", "f_a", "f_a|f_b"], "f_a|f_b", {"f_a", "f_b"}, None),
-    # mostly unknown, ending on f_a: before, candidates {f_a} with the verdict "unknown"
+    # mostly unknown, ending on f_a: the verdict "unknown" with no candidates (not candidates {f_a})
     (["no fault", "unknown", "unknown", "f_a"], "unknown", set(), None),
     (["no fault", "no fault", "no fault"], "no fault", set(), None),
 ])
@@ -581,7 +581,7 @@ def test_model_error_bound_is_not_combined_with_a_schedule(vehicle_vx):
     assert ResidualMonitor(f, [1.0] * 4, upper=[2.0] * 4).run(Z, params={"vx": np.full(10, 20.0)}).isolated == "no fault"
 
 
-# ------------------------------------------------------------------ issue 21: the monitor's home and its protocol
+# ------------------------------------------------------------------ the monitor's home and its protocol
 class _PlainRecord:
     """Not a Record: a time vector ``t``, ``z(names)`` and ``fault_onset``, nothing else."""
 

@@ -151,7 +151,7 @@ def _shifted(rec: Record, t0: float) -> Record:
 
 @pytest.mark.parametrize("Ts", [0.5, 1.0])
 def test_three_tanks_at_any_start_time_give_the_same_diagnosis(tanks, Ts):
-    """Issue 20.1: the mask and every delay count from the record's first sample and the sample time holds at epoch
+    """The mask and every delay count from the record's first sample and the sample time holds at epoch
     magnitudes, so the same fault-free and faulty tank records at t0 = 0, 100, -20 and 1.7e9 s (epoch seconds; at
     the model's 0.5 s and at 1 s) give the same flags, decisions, delays and thresholds."""
     m, _, t, U, q3 = tanks
@@ -174,7 +174,7 @@ def test_three_tanks_at_any_start_time_give_the_same_diagnosis(tanks, Ts):
             assert got.t[0] == rec.t[0] + t0 and got.summary().split(";")[1:] == want.summary().split(";")[1:]
 
 
-# ---------------------------------------------------------------- parameters that vary while running (issue 25, 4)
+# ---------------------------------------------------------------- parameters that vary while running
 def _steering(n, Ts=0.01):
     t = np.arange(n) * Ts
     return (0.02 * np.sin(2 * np.pi * 0.2 * t) + 0.01 * np.sign(np.sin(2 * np.pi * 0.05 * t)))[:, None]
@@ -247,7 +247,7 @@ except SimulationError:
 
 
 def test_sensor_aliases_belong_to_the_plant_not_to_a_process_wide_table():
-    """Issue 21 (H1): "tacho" names y2 on the servo because models/servo.toml declares it ([signals.y2] alias),
+    """"tacho" names y2 on the servo because models/servo.toml declares it ([signals.y2] alias),
     without any import of the servo package; a plant without that alias (the three-tank) refuses it naming its
     outputs, and importing the servo registers nothing process-wide."""
     import subprocess

@@ -1,4 +1,4 @@
-"""Physical signals at the edges, deviations inside; faults on the physical signals (issue 24 items 1-2).
+"""Physical signals at the edges, deviations inside; faults on the physical signals.
 
 The plant is the quadruple-tank process of K. H. Johansson (IEEE Trans. Control Systems Technology 8(3), 2000) at
 its minimum-phase operating point P-: levels h1 = 12.4 cm, h2 = 12.7 cm read in V (kc = 0.5 V/cm: 6.2 V and

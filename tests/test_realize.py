@@ -158,7 +158,7 @@ def test_runtime_parameters_generic_mcmillan_degree(servo):
 
 @pytest.mark.parametrize("runtime", [False, True])
 def test_filter_pickles_and_deep_copies_with_the_same_outputs(servo, runtime):
-    """Issue 20 item 11: a filter (with its design, and after CompiledFilter.shared has cached a ctypes library on
+    """A filter (with its design, and after CompiledFilter.shared has cached a ctypes library on
     it) round-trips through pickle and deepcopy; the copy gives the same residuals on a record, and a copy with
     runtime parameters binds them like the original."""
     import copy
@@ -183,8 +183,8 @@ def test_filter_pickles_and_deep_copies_with_the_same_outputs(servo, runtime):
 
 @pytest.mark.parametrize("entry, params", [("1/(s+1)^14", {}), ("K/(s+1)^14", None), ("1/s^64", {})])
 def test_realization_beyond_its_state_limit_is_refused_before_the_reduction(entry, params):
-    """Issue 20 item 10: a realization of more than realize.MAX_REALIZATION_STATES states before reduction is
-    refused at once with the limit and why (the exact reduction of 48 states took 32 s, 96 hours), with numeric
+    """A realization of more than realize.MAX_REALIZATION_STATES states before reduction is
+    refused at once with the limit and why (the exact reduction of 48 states takes 32 s, of 96 states hours), with numeric
     and runtime parameters; codegen goes through realize."""
     m = TransferMatrixModel.from_strings([[entry], ["1/(s + 2)"]], positive=["K"] if "K" in entry else ())
     d = design_structured_residuals(m, poles=[-3])      # poles apart from the plant's: nothing cancels exactly
@@ -194,7 +194,7 @@ def test_realization_beyond_its_state_limit_is_refused_before_the_reduction(entr
 
 
 def test_long_reduction_says_so_on_stderr_when_asked(capfd):
-    """Issue 20 item 10: from 24 states on, progress=True writes one line with the estimated time first."""
+    """From 24 states on, progress=True writes one line with the estimated time first."""
     m = TransferMatrixModel.from_strings([["1/(s+1)^8"], ["1/(s + 2)"]])
     f = realize(design_structured_residuals(m, poles=[-3]), params={}, Ts=1e-3, progress=True)
     assert f.nx == 16

@@ -20,7 +20,7 @@ def _irregular(kind: str) -> np.ndarray:
 
 
 def test_wide_csv_header_is_checked_in_linear_time(tmp_path):
-    # 20000 columns: a count per column (quadratic) took many seconds; a Counter takes milliseconds
+    # 20000 columns: a count per column (quadratic) takes many seconds; a Counter takes milliseconds
     cols = ["t", "h1", "q1"] + [f"extra_column_{k}" for k in range(20000)]
     dup = tmp_path / "dup.csv"
     dup.write_text(",".join(cols) + ",q1\n")
@@ -71,7 +71,7 @@ def test_csv_reader_memory_is_a_small_multiple_of_the_arrays(tmp_path):
     ("rate", "monitor", "record sample 3001: .*from t = 3.0 to t = 3.01"),
 ])
 def test_gaps_and_rate_changes_are_refused_with_the_first_irregular_step(tmp_path, kind, where, match):
-    """Issue 20.3: time stamps with a 5 s gap or a second part at 10 ms pass no median-based rate check any more:
+    """Time stamps with a 5 s gap or a second part at 10 ms (which a median-based rate check lets through):
     the record, the CSV readers (generic and the servo's) and the monitor refuse them with the first irregular step
     (one shared check)."""
     from fdi_symbolic import servo
@@ -103,7 +103,7 @@ def test_gaps_and_rate_changes_are_refused_with_the_first_irregular_step(tmp_pat
 
 @pytest.mark.parametrize("Ts", [1e-3, 1e-2, 1.0])
 def test_epoch_time_stamps_with_float_jitter_are_uniform(Ts):
-    """Issue 20.1/20.3: epoch time stamps (1.7e9 s, rounded to 2.4e-7 s each, plus a few ulps of jitter) are uniform
+    """Epoch time stamps (1.7e9 s, rounded to 2.4e-7 s each, plus a few ulps of jitter) are uniform
     at 1 ms, 10 ms and 1 s and read at the filter's rate; the sample time is the span over the count."""
     from fdi_symbolic.records import check_time_stamps
 
@@ -121,7 +121,7 @@ def test_epoch_time_stamps_with_float_jitter_are_uniform(Ts):
 
 
 def test_resampling_is_explicit_and_keeps_long_gaps_as_gaps(tmp_path):
-    """Issue 20.3: Record.resampled (and from_csv(resample=Ts)) put irregular samples on a uniform grid on request,
+    """Record.resampled (and from_csv(resample=Ts)) put irregular samples on a uniform grid on request,
     by linear interpolation or hold, and leave gaps longer than max_gap as NaN for the monitor to report."""
     t = _irregular("gap")
     y = np.column_stack([t, 2 * t])

@@ -3,8 +3,7 @@ campaigns with ``evaluations=`` on plants inside the declared box, ``fdi-symboli
 model's units and time scale in its tables and figures.
 
 The plant is the three-tank benchmark of ``models/three_tank.toml`` (Blanke et al., *Diagnosis and Fault-Tolerant
-Control*, 2016, ch. 2): time constants of minutes, levels in m, declared +-5 % on its three conductances (issue 24,
-items 3-5)."""
+Control*, 2016, ch. 2): time constants of minutes, levels in m, declared +-5 % on its three conductances."""
 
 import subprocess
 import sys
@@ -62,7 +61,7 @@ def test_robust_evaluations_are_refused_without_declared_uncertainty():
 
 
 def test_adaptive_campaign_inside_the_declared_box_has_no_false_alarm_and_no_wrong_decision(tanks):
-    """The issue's acceptance test: plants drawn inside the declared box (all 8 corners, then inside), the default
+    """Acceptance test: plants drawn inside the declared box (all 8 corners, then inside), the default
     input profile; the adaptive evaluation has 0 false-alarm runs and 0 runs whose decision named a wrong single
     fault for even one sample; the fixed evaluation's false alarms are reported, not hidden."""
     m, profile, duration, mons = tanks

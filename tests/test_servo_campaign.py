@@ -22,7 +22,7 @@ SMALL = [ServoScenario("no_fault"),
 
 @pytest.fixture(scope="module")
 def small():
-    """The paper's schemes as they were: the fixed evaluation (the robust ones have their own tests)."""
+    """The paper's schemes as published: the fixed evaluation (the robust ones have their own tests)."""
     return run_campaign(SMALL, runs=6, duration=14.0, progress=False, workers=1, seed=3, evaluations=("fixed",))
 
 
@@ -120,7 +120,7 @@ def test_bad_campaign_arguments(kwargs, match):
 
 
 def test_onsets_after_the_end_are_refused_and_the_cli_says_so(capsys):
-    """Issue 13 point 5: a 10 s run cannot see a fault that starts at 15 +- 3 s; the API refuses, the CLI leaves those
+    """A 10 s run cannot see a fault that starts at 15 +- 3 s; the API refuses, the CLI leaves those
     scenarios out with a warning (or fails when none is left) and says when runs are rounded up."""
     from fdi_symbolic.cli import main
 
@@ -141,7 +141,7 @@ def test_bad_scenarios():
 
 def test_campaign_reports_wrong_single_fault_decisions():
     """The paper's tacho offset: isolated correctly, but the transient names f_u for some milliseconds in every
-    run (issue 10): the campaign measures it instead of hiding it in the majority vote."""
+    run: the campaign measures it instead of hiding it in the majority vote."""
     res = run_campaign([ServoScenario("tacho", (SensorOffset("tacho", 5.0, 10.0),), onset_spread=0.0)], runs=2,
                        duration=14.0, progress=False, workers=1, schemes=("hardware+model", "model-bank"),
                        evaluations=("fixed",))
@@ -153,8 +153,8 @@ def test_campaign_reports_wrong_single_fault_decisions():
 
 
 def test_robust_campaign_evaluations():
-    """Issue 10's campaign in miniature: plants inside the declared set on the 10-50 rpm profile. The paper's
-    fixed thresholds false-alarm in every run; the robust evaluations never do, and never name a wrong fault."""
+    """The robust campaign (``robust_scenarios``) in miniature: plants inside the declared set on the 10-50 rpm profile.
+    The paper's fixed thresholds false-alarm in every run; the robust evaluations never do, and never name a wrong fault."""
     from fdi_symbolic.servo.campaign import robust_scenarios
 
     pick = {s.name: s for s in robust_scenarios()}
@@ -197,7 +197,7 @@ def test_profile_reference_steps_and_ramps():
 
 
 def test_adaptive_detects_half_the_gain_loss_of_fixed_robust_after_a_low_speed_onset():
-    """Issue 10: a PWM gain loss starting in the profile's 10 rpm phase.  Measured with 20 runs per size (README):
+    """A PWM gain loss starting in the profile's 10 rpm phase.  Measured with 20 runs per size (README):
     the smallest loss detected in >= 95 % of runs is 0.15 adaptive, 0.4 fixed-robust.  Here 4 runs per case:
     a 0.2 loss is detected by the adaptive monitor in every run and missed by the fixed-robust one in every run."""
     from fdi_symbolic.servo import ActuatorGain
@@ -213,7 +213,7 @@ def test_adaptive_detects_half_the_gain_loss_of_fixed_robust_after_a_low_speed_o
 
 
 def test_compare_hours_gives_false_alarm_rates_with_poisson_intervals(tmp_path, capsys):
-    """Issue 13 point 3: ``compare --hours H`` runs H hours of fault-free operation; the interval is Garwood's exact
+    """``compare --hours H`` runs H hours of fault-free operation; the interval is Garwood's exact
     Poisson interval (for 0 alarms in T hours: [0, 3.689 / T] at 95 %)."""
     from fdi_symbolic.campaign import false_alarm_rates
     from fdi_symbolic.cli import main
@@ -229,7 +229,7 @@ def test_compare_hours_gives_false_alarm_rates_with_poisson_intervals(tmp_path, 
 
 
 def test_scenario_classes_and_winners(small):
-    """Issue 13 point 4: the "which scheme wins where" table names its units and one winner per class."""
+    """The "which scheme wins where" table names its units and one winner per class."""
     from fdi_symbolic.servo.campaign import scenario_class
 
     assert [scenario_class(n) for n in ("no_fault", "tacho_offset_5rpm", "tacho_offset_5rpm_model10",
@@ -251,7 +251,7 @@ def test_scenario_classes_and_winners(small):
                           runs=10**12, duration=1200.0, progress=False), "MAX_CAMPAIGN_RUNS"),
 ])
 def test_campaign_sizes_are_refused_at_once(call, match):
-    """Issue 20 item 9: bounds checked before any task is built or run (runs=10**12 used to die of MemoryError)."""
+    """Bounds checked before any task is built or run (unchecked, runs=10**12 dies of MemoryError)."""
     with pytest.raises(SimulationError, match=match):
         call()
 

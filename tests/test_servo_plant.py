@@ -147,7 +147,7 @@ def test_record_shape_mismatch():
 
 
 def test_c_simulator_equals_the_jit_simulator(monkeypatch):
-    """Issue 13 point 3: the closed loop generated as C in a batch loop gives the records of the earlier CasADi JIT
+    """The closed loop generated as C in a batch loop gives the records of the CasADi JIT
     mapaccum simulator on the same seeds (to 1e-9), with every kind of fault, and a campaign gives the same table."""
     import fdi_symbolic.servo as sv
     from fdi_symbolic.servo import ActuatorGain, ActuatorOffset, MagneticDisturbance, SensorDrift, SensorStuck
@@ -173,8 +173,8 @@ def test_c_simulator_equals_the_jit_simulator(monkeypatch):
 
 
 def test_record_z_gives_the_named_signals_by_the_filters_names_or_the_sensors():
-    """Issue 21 (H1): the servo record is a monitor record like any other: ``z(names)`` gives the columns by the
-    filter's signal names (or the sensors' aliases); without names ``[y1, y2, u]`` as before; unknown names are
+    """The servo record is a monitor record like any other: ``z(names)`` gives the columns by the
+    filter's signal names (or the sensors' aliases); without names ``[y1, y2, u]``; unknown names are
     refused naming the record's signals."""
     rec = simulate(duration=0.05, faults=[SensorOffset("tacho", 5.0, 0.01)], seed=3)
     assert np.array_equal(rec.z(["u", "y2", "y1"]), np.column_stack([rec.u, rec.y_tacho, rec.y_encoder]))
@@ -186,7 +186,7 @@ def test_record_z_gives_the_named_signals_by_the_filters_names_or_the_sensors():
 
 
 def test_simulate_takes_the_backend_as_an_argument():
-    """Issue 21 (H1): the simulator's backend is an argument (no mutable global): the VM gives the C loop's
+    """The simulator's backend is an argument (no mutable global): the VM gives the C loop's
     record, and an unknown backend is refused naming the known ones."""
     from fdi_symbolic.servo import DEFAULT_BACKEND
 

@@ -181,7 +181,7 @@ class _Profile:
         return np.where(t >= self.ts[-1], self.vs[-1], np.where(t < self.ts[0], self.vs[0], out))
 
 
-#: steps and ramps between 10 and 50 rpm (issue 10's campaign profile)
+#: steps and ramps between 10 and 50 rpm (the profile of :func:`robust_scenarios`)
 #: an onset inside the profile's 10 rpm phase (6-9 s)
 LOW_SPEED_ONSET = 6.5
 
@@ -191,7 +191,7 @@ STEP_RAMP_PROFILE = ((0.0, 30.0), (6.0, 30.0), (6.0, 10.0), (9.0, 10.0), (12.0, 
 
 
 def robust_scenarios() -> list[ServoScenario]:
-    """Issue 10's campaign: plants inside the declared set of ``models/servo_physical.toml`` (J, b, k +-10 %,
+    """The robust campaign: plants inside the declared set of ``models/servo_physical.toml`` (J, b, k +-10 %,
     tacho gain +-1 %), the 10-50 rpm step and ramp profile, noise x1 and x2 (sigma estimated at commissioning).
 
     Examples
@@ -217,7 +217,7 @@ def robust_scenarios() -> list[ServoScenario]:
 
 
 def default_scenarios() -> list[ServoScenario]:
-    """The campaign of issue 5: fault types and sizes, noise levels and model errors.
+    """The default campaign: fault types and sizes, noise levels and model errors.
 
     Examples
     --------

@@ -149,7 +149,7 @@ PROFILE_RPM = (10.0, 50.0)
 
 @dataclass(frozen=True)
 class RobustSetup:
-    """Experiment 1 with the physical model and its declared uncertainty (issue 10).
+    """Experiment 1 with the physical model and its declared uncertainty.
 
     ``bound`` is the model-error bound ``J(t)`` that provably covers every plant in the declared box
     (:class:`~fdi_symbolic.modelerror.ModelErrorBound`, from the measured u and y), ``thresholds`` the noise part
@@ -289,7 +289,7 @@ def experiment1(faults: Sequence[Any] = (), duration: float = 30.0, Ts: float = 
         Tachogenerator gain of the scenario run only (model error against the identified model).
     evaluation : {"fixed", "fixed-robust", "adaptive"}
         ``"fixed"``: the paper's lumped model identified from data, thresholds 1.5 x the largest fault-free
-        residual (as before).  ``"fixed-robust"``: the physical model (``models/servo_physical.toml``), one
+        residual.  ``"fixed-robust"``: the physical model (``models/servo_physical.toml``), one
         constant threshold per residual large enough for its whole declared uncertainty over the 10-50 rpm
         profile.  ``"adaptive"``: the physical model with noise thresholds for 0.1 false alarms per hour and the
         model-error bound J(t) from the input: residuals are 0, 1 or undecided, decisions are candidate sets.

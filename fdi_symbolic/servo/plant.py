@@ -60,7 +60,7 @@ FAULT_NAMES = ("f_y1", "f_y2", "f_u")
 class ServoParams:
     """Physical parameters of the simulated rig (SI units unless stated).
 
-    Sources: motor data of the Inteco modular servo (MSS) manual as summarized in the issue
+    Sources: motor data of the Inteco modular servo (MSS) manual
     (R, L, k, J, b, v_max, 4096-pulse encoder) and the paper (PI gains, 30 rpm reference); the Coulomb friction,
     tachogenerator tolerance/noise and encoder window are assumptions of this simulation, chosen so that the
     linear model is exact at one operating point only (as on the rig).
@@ -272,7 +272,7 @@ class MagneticDisturbance(_Fault):
     """External magnetic field corrupting the tacho reading from ``t0``: ``size * (0.6 + 0.4 sin(2 pi 5 t))`` rpm.
 
     It enters exactly like a tacho fault (``f_y2``): experiment 1 isolates it as such; a model bank that only
-    knows a constant offset is fooled by it (issue 5).
+    knows a constant offset is fooled by it.
 
     Parameters
     ----------
@@ -404,7 +404,7 @@ class Record:
         names : sequence of str, optional
             A filter's inputs (``filter.inputs``).
         u_offset : float
-            Subtracted from ``u`` (a number given in place of *names* is taken as *u_offset*, as before).
+            Subtracted from ``u`` (a number given in place of *names* is taken as *u_offset*).
 
         Returns
         -------
@@ -416,7 +416,7 @@ class Record:
         >>> rec.z(["u", "tacho"]).shape, bool((rec.z(["y2"])[:, 0] == rec.y_tacho).all())
         ((10, 2), True)
         """
-        if isinstance(names, (int, float)) and not isinstance(names, bool):   # the earlier z(u_offset)
+        if isinstance(names, (int, float)) and not isinstance(names, bool):   # z(u_offset): a number for names
             names, u_offset = None, names
         u = self.u - u_offset if u_offset else self.u
         if names is None:
@@ -629,8 +629,8 @@ def _step_function(p: ServoParams, Ts: float):
 
 
 def _compiled_step(p: ServoParams, Ts: float, n: int, jit: bool = False):
-    """The step ``mapaccum``-ed over *n* samples, through CasADi's JIT or expanded for its VM (the simulator before
-    the C batch loop; kept for machines without a C compiler and as the reference of the tests)."""
+    """The step ``mapaccum``-ed over *n* samples, through CasADi's JIT or expanded for its VM (the backends "jit"
+    and "vm": for machines without a C compiler and as the reference of the tests)."""
     key = (p, Ts, n, jit)
     if key in _STEP_CACHE:
         return _STEP_CACHE[key]
@@ -686,7 +686,7 @@ def _encoder(counts: np.ndarray, t: np.ndarray, p: ServoParams, Ts: float, q: di
 
 _JIT = True  # compile the chunk with the system C compiler through CasADi's JIT (else CasADi's SX VM)
 #: the simulator's backends: "c" (the generated C batch loop over runs and samples, compiled once and cached),
-#: "jit" (CasADi's JIT of a mapaccum, the earlier simulator) or "vm" (CasADi's virtual machine, no compiler)
+#: "jit" (CasADi's JIT of a mapaccum, the C loop's reference) or "vm" (CasADi's virtual machine, no compiler)
 BACKENDS = ("c", "jit", "vm")
 #: the backend of :func:`simulate` and :func:`simulate_many` when they are given none (``backend=``)
 DEFAULT_BACKEND = "c"
