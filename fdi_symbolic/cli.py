@@ -27,7 +27,7 @@ from .design import design_structured_residuals
 from .errors import CodegenError, DesignError, FDIError, InternalError
 from .files import writable_dir, write_file_sets, write_files
 from .model import TransferMatrixModel
-from .modelfile import TS_RANGE
+from .numerics import SAMPLE_TIME_RANGE
 from .realize import realize
 
 __all__ = ["main"]
@@ -831,7 +831,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --uncertainty or --gains: false alarms per hour from noise (default 0.1)")
     d.add_argument("--operating-point", help="with --uncertainty: constant absolute inputs, e.g. u=0.0136 (default: the worst "
                    "over the inputs' declared [signals] ranges; 0 for inputs without one)")
-    d.add_argument("--Ts", type=_number(float, *TS_RANGE, what="--Ts"),
+    d.add_argument("--Ts", type=_number(float, *SAMPLE_TIME_RANGE, what="--Ts"),
                    help="with --uncertainty or --gains: sample time in s (default: the file's [codegen] Ts)")
     d.add_argument("--param", action="append", metavar="NAME=VALUE",
                    help="evaluate at these parameter values, e.g. vx=10 (repeatable, or comma-separated; the others at "
@@ -848,7 +848,7 @@ def build_parser() -> argparse.ArgumentParser:
     st.set_defaults(func=_cmd_structures)
     cg = sub.add_parser("codegen", help="emit C and Python residual filters for a model file")
     cg.add_argument("model", help="model file (TOML)")
-    cg.add_argument("--Ts", type=_number(float, *TS_RANGE, what="--Ts"),
+    cg.add_argument("--Ts", type=_number(float, *SAMPLE_TIME_RANGE, what="--Ts"),
                     help="sample time in s (default: the file's [codegen] Ts, else its [runtime] Ts; without any, refused)")
     cg.add_argument("--method", choices=["tustin", "zoh"], help="discretization (default: the file's, else tustin)")
     cg.add_argument("--out", help="output folder (default: generated/<name>)")

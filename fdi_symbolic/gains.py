@@ -36,6 +36,7 @@ import numpy as np
 from .design import ResidualDesign, _gain_table
 from .errors import DesignError
 from .model import DEFAULT_SIGNAL_LIMIT
+from .numerics import check_sample_time
 from .realize import realize
 from .signature import FaultSignature
 from .thresholds import noise_gains, noise_thresholds
@@ -228,8 +229,7 @@ def gains_report(design: ResidualDesign, Ts: float, sigma: Any = None, false_ala
     """
     if not isinstance(design, ResidualDesign):
         raise DesignError(f"design must be a ResidualDesign, got {type(design).__name__}")
-    if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not (math.isfinite(Ts) and Ts > 0):
-        raise DesignError(f"Ts must be a positive number of seconds, got {Ts!r}")
+    check_sample_time(Ts, error=DesignError)
     model = design.model
     values = design._values(params)
     dc, peak, wpk = design.fault_gains(values)

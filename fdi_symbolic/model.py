@@ -30,7 +30,6 @@ from .errors import ModelError, ParseError
 from .modelfile import (
     DEFAULT_SIGNAL_LIMIT,
     PARAMETER_RANGE,
-    TS_RANGE,
     CodegenOptions,
     ModelFileContents,
     ModelOptions,
@@ -43,7 +42,7 @@ from .modelfile import (
 from .parsing import RESERVED_NAMES, exact_number, is_identifier, parse_rational
 from .roundoff import DEFAULT_TOL, clean_transfer_matrix, mcmillan_degree
 
-__all__ = ["TransferMatrixModel", "TS_RANGE", "DEFAULT_SIGNAL_LIMIT", "PARAMETER_RANGE"]
+__all__ = ["TransferMatrixModel", "DEFAULT_SIGNAL_LIMIT", "PARAMETER_RANGE"]
 
 def _options(meta: Mapping[str, Any] | None, options: ModelOptions | None) -> ModelOptions:
     if options is None:

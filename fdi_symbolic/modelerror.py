@@ -84,7 +84,7 @@ from .design import ResidualDesign
 from .errors import DesignError, SimulationError
 from .intervals import MAX_BOXES, interval_range
 from .model import DEFAULT_SIGNAL_LIMIT
-from .numerics import impulse_response, l1_norm, named_vector, tustin_sos, tustin_tf
+from .numerics import check_sample_time, impulse_response, l1_norm, named_vector, tustin_sos, tustin_tf
 from .parsing import exact_floats
 from .polyalg import hurwitz
 from .realize import _to_float, _tustin_exact, continuous_realization, minimal_realization
@@ -213,8 +213,7 @@ class ModelErrorBound:
         """Step 1: the arguments, each refused with a DesignError that names it."""
         if not isinstance(design, ResidualDesign):
             raise DesignError(f"design must be a ResidualDesign, got {type(design).__name__}")
-        if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not (math.isfinite(Ts) and Ts > 0):
-            raise DesignError(f"Ts must be a positive number of seconds, got {Ts!r}")
+        check_sample_time(Ts, error=DesignError)
         if isinstance(max_boxes, bool) or not isinstance(max_boxes, int) or max_boxes < 1:
             raise DesignError(f"max_boxes must be a positive integer, got {max_boxes!r}")
         if plant not in ("zoh", "tustin"):
@@ -1220,8 +1219,7 @@ class ModelErrorEnvelope:
         design = _check_design(design)
         if points not in ("box", "vertices"):
             raise DesignError(f"points must be 'box' (vertices, grid and Sobol points) or 'vertices', got {points!r}")
-        if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not (math.isfinite(Ts) and Ts > 0):
-            raise DesignError(f"Ts must be a positive number of seconds, got {Ts!r}")
+        check_sample_time(Ts, error=DesignError)
         model = design.model
         s = model.s
         resp = model_error_response(design, params)

@@ -1,15 +1,16 @@
 """The model file's schema: reading a TOML model file, checking every table, and the typed options a model carries.
 
 This module owns what a model file may say and how it is checked: the top-level keys, ``[parameters]``,
-``[transfer]``, ``[signals]``, ``[design]``, ``[codegen]`` and ``[runtime]``, the sample-time range
-:data:`TS_RANGE`, the parameter magnitudes :data:`PARAMETER_RANGE` and the default signal range
+``[transfer]``, ``[signals]``, ``[design]``, ``[codegen]`` and ``[runtime]`` (a ``Ts`` is checked by
+:func:`fdi_symbolic.numerics.check_sample_time`), the parameter magnitudes :data:`PARAMETER_RANGE` and the default signal range
 :data:`DEFAULT_SIGNAL_LIMIT`.  It turns a file into a :class:`ModelFileContents` (the strings of the transfer
 matrices, the parameter declarations and the typed :class:`ModelOptions`), which
 :meth:`fdi_symbolic.model.TransferMatrixModel.from_dict` builds the model from.  The options are frozen
 dataclasses (:class:`DesignOptions`, :class:`CodegenOptions`, :class:`RuntimeOptions`), read as
 ``model.options.codegen.Ts`` and so on; ``model.meta`` is a read-only view of them for older code.
 
-It may import only :mod:`fdi_symbolic.errors`, :mod:`fdi_symbolic.files` and :mod:`fdi_symbolic.parsing`: it
+It may import only :mod:`fdi_symbolic.errors`, :mod:`fdi_symbolic.numerics`, :mod:`fdi_symbolic.files` and
+:mod:`fdi_symbolic.parsing`: it
 knows no model, design or filter.
 
 Examples
@@ -30,8 +31,9 @@ from typing import Any
 
 from .errors import ModelError
 from .files import MAX_MODEL_FILE_BYTES, read_text
+from .numerics import check_sample_time
 
-__all__ = ["TS_RANGE", "DEFAULT_SIGNAL_LIMIT", "PARAMETER_RANGE", "DesignOptions", "CodegenOptions",
+__all__ = ["DEFAULT_SIGNAL_LIMIT", "PARAMETER_RANGE", "DesignOptions", "CodegenOptions",
            "RuntimeOptions", "CampaignOptions", "ModelOptions", "ModelFileContents", "read_model_file", "read_model_data",
            "file_number", "check_parameter_magnitude", "parameter_interval"]
 
@@ -43,8 +45,6 @@ DESIGN_KEYS = {"normalize", "poles", "scaling", "faults", "process_faults", "str
 CODEGEN_KEYS = {"Ts", "method", "runtime_parameters", "precision"}
 RUNTIME_KEYS = {"Ts", "mask", "operating_point"}
 CAMPAIGN_KEYS = {"duration", "runs", "onset", "offsets", "gain", "step", "period"}
-#: sample times a model file may ask for, in seconds
-TS_RANGE = (1e-7, 3600.0)
 #: default plausible range of every signal (in its own units) where the model file declares none: finite values
 #: beyond it are a fault of that signal, not data (see ResidualMonitor)
 DEFAULT_SIGNAL_LIMIT = 1e12
@@ -489,11 +489,10 @@ def _check_design_table(tbl: Any, where: str) -> Mapping[str, Any]:
 
 
 def _check_sample_time(tbl: Mapping[str, Any], table: str, where: str) -> None:
-    """A table's ``Ts``: a number of seconds within :data:`TS_RANGE`."""
+    """A table's ``Ts``: a sample time (:func:`~fdi_symbolic.numerics.check_sample_time`)."""
     if "Ts" in tbl:
-        Ts = file_number(tbl["Ts"], f"{where}: [{table}] Ts")
-        if not TS_RANGE[0] <= Ts <= TS_RANGE[1]:
-            raise ModelError(f"{where}: [{table}] Ts = {tbl['Ts']!r} s is outside {TS_RANGE[0]:g} ... {TS_RANGE[1]:g} s")
+        check_sample_time(file_number(tbl["Ts"], f"{where}: [{table}] Ts"), where=f"{where}: [{table}] Ts",
+                          error=ModelError)
 
 
 def _check_codegen_table(tbl: Any, where: str) -> Mapping[str, Any]:

@@ -24,7 +24,57 @@ import numpy as np
 
 from .errors import SimulationError
 
-__all__ = ["tustin_tf", "tustin_sos", "impulse_response", "l1_norm", "named_vector", "margin_thresholds", "check_margin"]
+__all__ = ["SAMPLE_TIME_RANGE", "check_sample_time", "tustin_tf", "tustin_sos", "impulse_response", "l1_norm",
+           "named_vector", "margin_thresholds", "check_margin"]
+
+#: sample times the toolkit accepts, in seconds: from 1 ns (a 1 GHz converter, faster than any sampled monitor runs)
+#: to a little more than a day (daily samples of slow process, hydrological or logistic plants).  The range is a
+#: plausibility check on the unit (a sample time given in ms or in hours is refused, not silently realized), not a
+#: numerical limit: whether a realization holds at a sample time is checked where it is made.
+SAMPLE_TIME_RANGE = (1e-9, 1e5)
+
+
+def check_sample_time(Ts: Any, where: str = "Ts", error: type[Exception] = SimulationError) -> float:
+    """Refuse a sample time that is not a finite number of seconds within :data:`SAMPLE_TIME_RANGE`.
+
+    The one check of every sample time the toolkit takes (a model file's ``Ts``, ``realize``, the simulators, the
+    records, the noise gains and model-error bounds, the campaigns); one range fits every plant.
+
+    Parameters
+    ----------
+    Ts : Any
+        The sample time, seconds (an int or a float; a bool is refused).
+    where : str
+        What the value is, for the message (``"Ts"``, ``"model.toml: [codegen] Ts"``).
+    error : type of Exception
+        The error class raised (the caller's layer: :class:`~fdi_symbolic.errors.SimulationError` by default,
+        ``RealizationError`` in ``realize``, ``ModelError`` for a model file, ``DesignError`` for a bound).
+
+    Returns
+    -------
+    float
+        *Ts* as a float.
+
+    Examples
+    --------
+    >>> check_sample_time(0.001)
+    0.001
+    >>> try:
+    ...     check_sample_time(0.0, where="[runtime] Ts")
+    ... except SimulationError as exc:
+    ...     print(exc)
+    [runtime] Ts must be a sample time in 1e-9 ... 1e5 s (a finite number of seconds), got 0.0
+    """
+    lo, hi = SAMPLE_TIME_RANGE
+    if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not (math.isfinite(Ts) and lo <= Ts <= hi):
+        raise error(f"{where} must be a sample time in {_short(lo)} ... {_short(hi)} s (a finite number of seconds), "
+                    f"got {Ts!r}")
+    return float(Ts)
+
+
+def _short(x: float) -> str:
+    """A power of ten as written by hand (``1e-9``, ``1e5``)."""
+    return f"{x:.0e}".replace("e+", "e").replace("e0", "e").replace("e-0", "e-")
 
 
 def tustin_tf(b: np.ndarray, a: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:

@@ -32,7 +32,6 @@ Examples
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -56,6 +55,7 @@ from .injection import (
     resolve_sensor,
 )
 from .model import TransferMatrixModel
+from .numerics import check_sample_time
 from .realize import _to_float, continuous_realization, minimal_realization
 from .records import Record, fill_labels
 
@@ -330,8 +330,7 @@ def simulate_model(model: TransferMatrixModel, u: Any, Ts: float | None = None, 
         Ts = model.sample_time
         if Ts is None:
             raise SimulationError(f"model {model.name!r} has no sample time: give Ts= or [runtime] Ts in the model file")
-    if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not math.isfinite(Ts) or Ts <= 0:
-        raise SimulationError(f"Ts must be a positive number of seconds, got {Ts!r}")
+    check_sample_time(Ts)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise SimulationError(f"seed must be an integer >= 0, got {seed!r}")
     if start not in ("rest", "steady"):

@@ -38,6 +38,7 @@ from sympy.polys.matrices import DomainMatrix
 
 from .design import ResidualDesign
 from .errors import ModelError, NumericsWarning, RealizationError
+from .numerics import check_sample_time
 from .progress import note as _note
 
 __all__ = ["realize", "DiscreteResidualFilter", "continuous_realization", "minimal_realization", "sympy_to_sx", "affine_terms",
@@ -1030,8 +1031,7 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
         if Ts is None:
             raise RealizationError(f"model {design.model.name!r} has no sample time: give Ts= (seconds), or [runtime] "
                                    "Ts in the model file")
-    if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not math.isfinite(Ts) or Ts <= 0:
-        raise RealizationError(f"Ts must be a positive finite number of seconds, got {Ts!r}")
+    check_sample_time(Ts, error=RealizationError)
     if method not in METHODS:
         raise RealizationError(f"method must be one of {sorted(METHODS)}, got {method!r}")
     if progress is not None and not isinstance(progress, bool):

@@ -38,6 +38,7 @@ import numpy as np
 
 from .errors import SimulationError
 from .files import MAX_RECORD_ARRAY_BYTES, MAX_RECORD_FILE_BYTES, open_binary, write_file
+from .numerics import check_sample_time
 from .parsing import is_identifier
 
 __all__ = ["Record", "NO_FAULT_LABEL", "FAULT_FREE_LABELS", "normalize_label", "TIME_STEP_TOLERANCE", "check_csv_time",
@@ -516,8 +517,7 @@ class Record:
         >>> Record.from_array([[0.0, 1.0]], Ts=0.1, outputs=["y"], inputs=["u"]).u.tolist()
         [[1.0]]
         """
-        if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not math.isfinite(Ts) or Ts <= 0:
-            raise SimulationError(f"Ts must be a positive number of seconds, got {Ts!r}")
+        check_sample_time(Ts)
         outputs, inputs = _names(outputs, "outputs"), _names(inputs, "inputs")
         try:
             Z = np.asarray(Z, dtype=float)
@@ -578,8 +578,7 @@ class Record:
         ...                  method="hold", max_gap=1.0).y[:, 0].tolist()
         [0.0, 0.0, 1.0, nan, nan, nan, 3.0]
         """
-        if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not math.isfinite(Ts) or Ts <= 0:
-            raise SimulationError(f"Ts must be a positive number of seconds, got {Ts!r}")
+        check_sample_time(Ts)
         if method not in RESAMPLE_METHODS:
             raise SimulationError(f"method must be one of {list(RESAMPLE_METHODS)}, got {method!r}")
         if max_gap is not None and (isinstance(max_gap, bool) or not isinstance(max_gap, (int, float))

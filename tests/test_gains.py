@@ -62,7 +62,7 @@ def test_cli_gains_and_errors(capsys, tmp_path):
     out = capsys.readouterr().out
     assert "fault gains |Rf| (DC / peak at rad/s):" in out and "noise gains (H2 norm" in out
     assert "smallest step fault each residual sees for certain" in out
-    with pytest.raises(DesignError, match="Ts must be a positive number"):
+    with pytest.raises(DesignError, match="Ts must be a sample time in 1e-9 ... 1e5 s"):
         gains_report(design_structured_residuals(TransferMatrixModel.from_file("models/servo.toml")), Ts=0)
     sym = design_structured_residuals(TransferMatrixModel.from_strings([["K/(s+1)"], ["1/(s+2)"]]))
     with pytest.raises(DesignError, match=r"parameters \['K'\] have no value"):

@@ -260,7 +260,7 @@ def test_model_file_options_are_typed(path, codegen, runtime, design):
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    ({"meta": {"codegen": {"Ts": -1.0}}}, r"\[codegen\] Ts = -1.0 s is outside"),
+    ({"meta": {"codegen": {"Ts": -1.0}}}, r"\[codegen\] Ts must be a sample time in 1e-9 \.\.\. 1e5 s .*, got -1.0"),
     ({"meta": {"runtime": {"mask": "3"}}}, r"\[runtime\] mask = '3' must be a number"),
     ({"meta": 3}, "meta must be a mapping"),
     ({"options": {"codegen": {}}}, "options must be a ModelOptions"),

@@ -172,8 +172,8 @@ def test_noise_allowance_raises_thresholds_and_counts_events(physical):
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    (dict(Ts=0.0), "Ts must be a positive number"),
-    (dict(Ts=True), "Ts must be a positive number"),
+    (dict(Ts=0.0), "Ts must be a sample time in 1e-9 ... 1e5 s"),
+    (dict(Ts=True), "Ts must be a sample time in 1e-9 ... 1e5 s"),
     (dict(max_boxes=0), "max_boxes must be a positive integer"),
 ])
 def test_bad_arguments(physical, kwargs, match):

@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 from scipy.signal import cont2discrete
 
+from fdi_symbolic.errors import ModelError, SimulationError
+from fdi_symbolic.numerics import SAMPLE_TIME_RANGE, check_sample_time
 from fdi_symbolic.numerics import tustin_tf as _tustin_tf
 
 
@@ -17,3 +19,14 @@ def test_tustin_of_polynomials_matches_scipy_where_scipy_is_accurate():
     # and keeps a tiny numerator that scipy's state-space round trip loses
     tiny = _tustin_tf(np.array([-1.2e14]), np.array([8.9e24, 2.3e25, 1.4e25]), 1e-3)
     assert tiny[0].sum() / tiny[1].sum() == pytest.approx(-1.2e14 / 1.4e25, rel=1e-6)
+
+
+def test_one_sample_time_range_with_the_culprit_and_the_range_in_the_message():
+    lo, hi = SAMPLE_TIME_RANGE
+    assert (lo, hi) == (1e-9, 1e5)
+    assert check_sample_time(lo) == lo and check_sample_time(hi) == hi and check_sample_time(1) == 1.0
+    for bad in (0.0, -1e-3, lo / 2, hi * 2, float("nan"), float("inf"), True, "0.001", None):
+        with pytest.raises(SimulationError, match=r"^Ts must be a sample time in 1e-9 \.\.\. 1e5 s .*, got "):
+            check_sample_time(bad)
+    with pytest.raises(ModelError, match=r"^m.toml: \[runtime\] Ts must be a sample time .*, got 0.0$"):
+        check_sample_time(0.0, where="m.toml: [runtime] Ts", error=ModelError)

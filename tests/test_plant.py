@@ -103,7 +103,7 @@ def test_zero_order_hold_is_exact_and_faults_act_as_named():
     (dict(noise={"x": 1.0}), "noise names unknown outputs"),
     (dict(noise=-1.0), "finite and >= 0"),
     (dict(disturbances=np.zeros((5, 1))), r"disturbances must be an \(10, 1\) array"),
-    (dict(Ts=0.0), "Ts must be a positive"),
+    (dict(Ts=0.0), "Ts must be a sample time in 1e-9 ... 1e5 s"),
     (dict(start="hot"), "start must be"),
     (dict(params={"Ar": -1.0}), "parameter .Ar. is declared positive"),
 ])

@@ -94,9 +94,9 @@ def test_unstable_plant_filter_is_realized_stable():
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        (dict(Ts=0.0), "Ts must be a positive"),
-        (dict(Ts=-1e-3), "Ts must be a positive"),
-        (dict(Ts=float("nan")), "Ts must be a positive"),
+        (dict(Ts=0.0), "Ts must be a sample time in 1e-9 ... 1e5 s"),
+        (dict(Ts=-1e-3), "Ts must be a sample time in 1e-9 ... 1e5 s"),
+        (dict(Ts=float("nan")), "Ts must be a sample time in 1e-9 ... 1e5 s"),
         (dict(method="euler"), "method must be one of"),
         (dict(params={"K9": 1.0}), "unknown parameter 'K9'"),
         (dict(params={"K1": float("inf")}), "not finite"),
@@ -207,6 +207,9 @@ def test_tiny_sample_time_refused(servo_filter):
     from fdi_symbolic.errors import RealizationError
 
     design = servo_filter.design
+    with pytest.raises(RealizationError, match="Ts must be a sample time in 1e-9 ... 1e5 s"):
+        realize(design, params=design.model.nominal, Ts=1e-300)
+    slow = design_structured_residuals(design.model, poles=[-0.05])      # within the range, below the slowest pole
     for params in (design.model.nominal, None):
         with pytest.raises(RealizationError, match="too small for the filter's slowest pole"):
-            realize(design, params=params, Ts=1e-300)
+            realize(slow, params=params, Ts=1e-9)

@@ -140,8 +140,9 @@ def test_resampling_is_explicit_and_keeps_long_gaps_as_gaps(tmp_path):
     with pytest.raises(SimulationError, match="not uniformly sampled"):
         Record.from_frame(df, ["y1", "y2"], ["u"])
     assert len(Record.from_array(np.zeros((3, 3)), 1.0, ["y1", "y2"], ["u"]).resample(0.25)) == 9
-    for kwargs, match in [(dict(Ts=0.0), "Ts must be"), (dict(Ts=1e-3, method="cubic"), "method must be"),
-                          (dict(Ts=1e-3, max_gap=-1.0), "max_gap must be"), (dict(Ts=1e-12), "limit")]:
+    for kwargs, match in [(dict(Ts=0.0), "Ts must be a sample time in 1e-9 ... 1e5 s"),
+                          (dict(Ts=1e-12), "Ts must be a sample time"), (dict(Ts=1e-3, method="cubic"), "method must be"),
+                          (dict(Ts=1e-3, max_gap=-1.0), "max_gap must be"), (dict(Ts=1e-9), "limit")]:
         with pytest.raises(SimulationError, match=match):
             Record.resampled(t, y, np.zeros((len(t), 1)), ["y1", "y2"], ["u"], **kwargs)
 

@@ -123,7 +123,7 @@ def test_csv_round_trip(tmp_path):
         (lambda: SensorDrift("tacho", float("inf"), 1.0), "rate = inf"),
         (lambda: ActuatorGain("half", 1.0), "factor = 'half'"),
         (lambda: simulate(duration=-1.0), "duration must be a positive"),
-        (lambda: simulate(Ts=0.0), "Ts must be a positive"),
+        (lambda: simulate(Ts=0.0), "Ts must be a sample time in 1e-9 ... 1e5 s"),
         (lambda: simulate(duration=0.001), "fewer than 2 samples"),
         (lambda: simulate(duration=1.0, faults=["f_y2"]), "unknown fault 'f_y2'"),
         (lambda: simulate(duration=1.0, faults=[SensorOffset("tacho", 1, 0), SensorOffset("tacho", 2, 0)]), "two SensorOffset"),

@@ -53,6 +53,7 @@ from ..campaign import (
 from ..campaign import Scenario as _Scenario
 from ..errors import SimulationError
 from ..injection import GENERIC_FAULTS
+from ..numerics import check_sample_time
 from ..signature import NO_FAULT
 from ..thresholds import after_mask
 from .experiments import EVALUATIONS
@@ -431,8 +432,8 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
         Base seed: the same seed gives an identical table, locally or on a cluster.
     duration, Ts : float
         Seconds of each run (above the 3 s mask, at most ``MAX_DURATION``; default 30; with *model*: its
-        ``[campaign] duration``, else 20 of its masks) and the sample time (1e-5 ... 0.1 s; default 0.001; a
-        *model* runs at its ``[runtime] Ts``).
+        ``[campaign] duration``, else 20 of its masks) and the sample time
+        (:func:`~fdi_symbolic.numerics.check_sample_time`; default 0.001; a *model* runs at its ``[runtime] Ts``).
     scheduler : None, "local", a ``tcp://host:port`` address or a ``distributed.Client``
         ``None``/``"local"``: a process pool over *workers* cores (default all).
     progress : bool
@@ -484,8 +485,7 @@ def run_campaign(scenarios: Sequence[Scenario] | None = None, schemes: Sequence[
                               f"got {duration!r}")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise SimulationError(f"workers must be a positive integer, got {workers!r}")
-    if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not (1e-5 <= Ts <= 0.1):
-        raise SimulationError(f"Ts must be a sample time in 1e-5 ... 0.1 s, got {Ts!r}")
+    check_sample_time(Ts)
     _refuse_late(scenarios, duration)
     per = max(1, math.ceil(runs / len(scenarios)))
     samples = _check_size(per, len(scenarios), float(duration), float(Ts))

@@ -42,6 +42,7 @@ from .. import injection
 from ..errors import SimulationError
 from ..files import write_file
 from ..injection import ActuatorGain, ActuatorOffset, _check_time, _check_value, _Fault, sensor_output
+from ..numerics import check_sample_time
 from ..records import check_csv_time, check_time_stamps, sample_time
 
 __all__ = [
@@ -852,9 +853,9 @@ def simulate_many(n_runs: int, duration: float = 30.0, Ts: float = 0.001, faults
     backend = DEFAULT_BACKEND if backend is None else backend
     if backend not in BACKENDS:
         raise SimulationError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
-    for what, v in (("duration", duration), ("Ts", Ts)):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-            raise SimulationError(f"{what} must be a positive finite number of seconds, got {v!r}")
+    if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not math.isfinite(duration) or duration <= 0:
+        raise SimulationError(f"duration must be a positive finite number of seconds, got {duration!r}")
+    check_sample_time(Ts)
     n = int(round(duration / Ts))
     if n < 2:
         raise SimulationError(f"duration {duration} s holds fewer than 2 samples of Ts = {Ts} s")
