@@ -84,9 +84,9 @@ from .design import ResidualDesign
 from .errors import DesignError, SimulationError
 from .intervals import MAX_BOXES, interval_range
 from .model import DEFAULT_SIGNAL_LIMIT
-from .numerics import check_sample_time, impulse_response, l1_norm, named_vector, tustin_sos, tustin_tf
+from .numerics import check_sample_time, impulse_response, l1_norm, named_vector, spectral_radius, tustin_sos, tustin_tf
 from .parsing import exact_floats
-from .polyalg import hurwitz
+from .polyalg import hurwitz, routh_hurwitz
 from .realize import _to_float, _tustin_exact, continuous_realization, minimal_realization
 
 __all__ = ["ModelErrorBound", "ScheduledModelErrorBound", "ModelErrorEnvelope", "steady_state_error_bound",
@@ -685,7 +685,7 @@ class ScheduledModelErrorBound:
         values, _ = model.parameter_values(base)
         self.params = {k: float(v) for k, v in values.items() if k not in grid}
         if memory is None:
-            rho = max((float(np.max(np.abs(np.linalg.eigvals(b.A)))) for b in self.bounds if b.A.size), default=0.0)
+            rho = max((spectral_radius(b.A) for b in self.bounds), default=0.0)
             n = 1 if rho <= 0 else int(min(math.ceil(math.log(1e-3) / math.log(min(rho, 1 - 1e-12))), 10**7))
         else:
             if isinstance(memory, bool) or not isinstance(memory, (int, float)) or not (math.isfinite(memory)
@@ -991,24 +991,6 @@ def _operating_point(design: ResidualDesign, u: Any) -> np.ndarray:
 STABILITY_GRID = 11
 
 
-def _hurwitz_exact(coeffs) -> bool:
-    """True when the polynomial with these (float) coefficients, highest power first, has every root in the open
-    left half-plane: the Routh array in exact rational arithmetic, every first-column entry of one strict sign."""
-    from fractions import Fraction
-
-    c = [Fraction(float(v)) for v in coeffs]
-    if c[0] < 0:
-        c = [-v for v in c]
-    rows = [c[0::2], c[1::2]]
-    while len(rows) < len(c):
-        a, b = rows[-2], rows[-1]
-        if not b or b[0] <= 0:
-            return False
-        b = b + [Fraction(0)] * (len(a) - len(b))
-        rows.append([a[j + 1] - a[0] * b[j + 1] / b[0] for j in range(len(a) - 1)] or [Fraction(0)])
-    return all(r and r[0] > 0 for r in rows)
-
-
 def _unstable_plants(design: ResidualDesign, resp: sp.Matrix, syms: list, bounds: Mapping[str, tuple]) -> str | None:
     """Where the model-error response ``W(theta0) [G(theta) - G(theta0)]`` has a pole with ``Re >= 0`` (an unstable
     plant) in the declared box, on a grid (vertices included, ``STABILITY_GRID`` points per parameter at most) and
@@ -1059,7 +1041,7 @@ def _unstable_plants(design: ResidualDesign, resp: sp.Matrix, syms: list, bounds
                 # verdict by the Routh test in exact arithmetic on the float coefficients
                 suspect = np.flatnonzero(good & (re >= 0))
                 for k in suspect:
-                    re[k] = 0.0 if not _hurwitz_exact(c[k]) else -1.0
+                    re[k] = -1.0 if routh_hurwitz([sp.Rational(float(v)) for v in c[k]]) is True else 0.0
                 unstable |= good & (re >= 0)
                 ok &= good | ~same
         undefined |= ~ok

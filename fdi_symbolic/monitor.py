@@ -41,6 +41,7 @@ from .errors import ModelError, SimulationError
 from .model import DEFAULT_SIGNAL_LIMIT
 from .modelerror import ModelErrorEnvelope
 from .modelfile import check_parameter_magnitude
+from .numerics import schur_stable
 from .realize import DiscreteResidualFilter
 from .records import FAULT_FREE_LABELS, filter_input, is_record, record_signals, signal_array
 from .signature import NO_FAULT, FaultSignature
@@ -750,8 +751,7 @@ class ResidualMonitor:
                 except ModelError as exc:
                     raise SimulationError(str(exc)) from None
             A, B, C, D = f.matrices_at(key)
-            ok = all(np.all(np.isfinite(M)) for M in (A, B, C, D)) and (
-                not f.nx or float(np.max(np.abs(np.linalg.eigvals(A)))) < 1.0)
+            ok = all(np.all(np.isfinite(M)) for M in (A, B, C, D)) and schur_stable(A)
             self._p_key = key
             self._p_cur = (_affine_rows(A, B), _affine_rows(C, D)) if ok else None
         return self._p_cur

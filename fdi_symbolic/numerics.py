@@ -1,10 +1,12 @@
-"""Shared numerics of the discrete filters: Tustin discretization, impulse responses, l1 norms, named vectors.
+"""Shared numerics of the discrete filters: the sample-time check, the discrete stability test, Tustin
+discretization, impulse responses, l1 norms, named vectors.
 
 Owns the small numerical steps that several modules take on the same objects (the noise thresholds and every
-model-error bound): a transfer function ``b(s)/a(s)`` through Tustin as polynomials in z or as second-order
-sections, the impulse response of sections until it has decayed, its l1 norm, and a vector of numbers given by
-name or in order.  It knows no model, design or filter; it may import only :mod:`fdi_symbolic.errors` (and numpy,
-scipy).
+model-error bound): the one check of a sample time (:func:`check_sample_time`), the spectral radius and the
+discrete-time stability test (:func:`schur_stable`), a transfer function ``b(s)/a(s)`` through Tustin as
+polynomials in z or as second-order sections, the impulse response of sections until it has decayed, its l1 norm,
+and a vector of numbers given by name or in order.  It knows no model, design or filter; it may import only
+:mod:`fdi_symbolic.errors` (and numpy, scipy).
 
 Examples
 --------
@@ -24,8 +26,8 @@ import numpy as np
 
 from .errors import SimulationError
 
-__all__ = ["SAMPLE_TIME_RANGE", "check_sample_time", "tustin_tf", "tustin_sos", "impulse_response", "l1_norm",
-           "named_vector", "margin_thresholds", "check_margin"]
+__all__ = ["SAMPLE_TIME_RANGE", "check_sample_time", "spectral_radius", "schur_stable", "tustin_tf", "tustin_sos",
+           "impulse_response", "l1_norm", "named_vector", "margin_thresholds", "check_margin"]
 
 #: sample times the toolkit accepts, in seconds: from 1 ns (a 1 GHz converter, faster than any sampled monitor runs)
 #: to a little more than a day (daily samples of slow process, hydrological or logistic plants).  The range is a
@@ -70,6 +72,49 @@ def check_sample_time(Ts: Any, where: str = "Ts", error: type[Exception] = Simul
         raise error(f"{where} must be a sample time in {_short(lo)} ... {_short(hi)} s (a finite number of seconds), "
                     f"got {Ts!r}")
     return float(Ts)
+
+
+def spectral_radius(A: Any) -> float:
+    """The largest magnitude of the eigenvalues of the square matrix *A* (0 for a matrix without rows).
+
+    Parameters
+    ----------
+    A : array (n x n)
+        The state matrix of a discrete-time system.
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> spectral_radius([[0.5, 1.0], [0.0, -0.9]]), spectral_radius(np.zeros((0, 0)))
+    (0.9, 0.0)
+    """
+    A = np.asarray(A, dtype=float)
+    return float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0
+
+
+def schur_stable(A: Any) -> bool:
+    """The discrete-time stability test: ``x(k+1) = A x(k)`` decays from every state, every eigenvalue of *A*
+    strictly inside the unit circle (:func:`spectral_radius` below 1); a matrix with a non-finite entry is not.
+
+    Parameters
+    ----------
+    A : array (n x n)
+        The state matrix (a matrix without rows is stable).
+
+    Returns
+    -------
+    bool
+
+    Examples
+    --------
+    >>> schur_stable([[0.5, 1.0], [0.0, -0.9]]), schur_stable([[1.0]]), schur_stable([[np.nan]])
+    (True, False, False)
+    """
+    A = np.asarray(A, dtype=float)
+    return bool(np.all(np.isfinite(A))) and spectral_radius(A) < 1.0
 
 
 def _short(x: float) -> str:

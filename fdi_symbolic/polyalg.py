@@ -39,7 +39,7 @@ from sympy.polys.matrices.sdm import sdm_irref
 
 from .errors import InternalError
 
-__all__ = ["RationalAlgebra", "hurwitz", "MAX_SUBSETS"]
+__all__ = ["RationalAlgebra", "hurwitz", "routh_hurwitz", "MAX_SUBSETS"]
 
 #: the prime of the modular ranks that bound the dimensions of integer systems from above
 _P = 2_147_483_647
@@ -1537,7 +1537,7 @@ def _hurwitz(poly: sp.Poly, s: sp.Symbol) -> bool | None:
         fp = sp.Poly(f, s)
         if fp.degree() <= 0:
             continue
-        verdict = _routh(fp.all_coeffs())
+        verdict = routh_hurwitz(fp.all_coeffs())
         if verdict is False:
             return False
         if verdict is None:
@@ -1545,7 +1545,33 @@ def _hurwitz(poly: sp.Poly, s: sp.Symbol) -> bool | None:
     return result
 
 
-def _routh(coeffs: list) -> bool | None:
+def routh_hurwitz(coeffs: Sequence) -> bool | None:
+    """The Routh-Hurwitz test: whether the polynomial with these coefficients (highest power first) has every root
+    strictly in the left half-plane, from the signs of the first column of its Routh array.
+
+    The one Routh test of the toolkit: exact when the coefficients are exact (integers, sympy rationals, or floats
+    turned into rationals with ``sympy.Rational(x)``, which is exact), and symbolic coefficients are decided through
+    sympy's assumptions.  A zero in the first column is a root on or right of the imaginary axis: not Hurwitz.
+
+    Parameters
+    ----------
+    coeffs : sequence
+        The coefficients, highest power first (the leading one non-zero); numbers or sympy expressions.
+
+    Returns
+    -------
+    True, False, or None when a sign cannot be decided.
+
+    Examples
+    --------
+    >>> routh_hurwitz([1, 3, 3, 1]), routh_hurwitz([1, 0, 1]), routh_hurwitz([-1, -2, -5])    # (s+1)^3, s^2+1
+    (True, False, True)
+    >>> import sympy as sp
+    >>> k = sp.Symbol("k", positive=True)
+    >>> routh_hurwitz([1, k, 1]), routh_hurwitz([1, sp.Symbol("a"), 1])
+    (True, None)
+    """
+    coeffs = list(coeffs)
     n = len(coeffs) - 1
     first = [coeffs[0]]
     r0 = list(coeffs[0::2])

@@ -38,7 +38,7 @@ from sympy.polys.matrices import DomainMatrix
 
 from .design import ResidualDesign
 from .errors import ModelError, NumericsWarning, RealizationError
-from .numerics import check_sample_time
+from .numerics import check_sample_time, schur_stable, spectral_radius
 from .progress import note as _note
 
 __all__ = ["realize", "DiscreteResidualFilter", "continuous_realization", "minimal_realization", "sympy_to_sx", "affine_terms",
@@ -192,8 +192,7 @@ class DiscreteResidualFilter:
                 mats = cache.get(key)
                 if mats is None:
                     mats = self.matrices_at(key)
-                    ok = all(np.all(np.isfinite(M)) for M in mats) and (
-                        not self.nx or float(np.max(np.abs(np.linalg.eigvals(mats[0])))) < 1.0)
+                    ok = all(np.all(np.isfinite(M)) for M in mats) and schur_stable(mats[0])
                     mats = mats if ok else False
                     if len(cache) > 4096:
                         cache.clear()
@@ -235,7 +234,7 @@ class DiscreteResidualFilter:
         return self.C.shape[0]
 
     def spectral_radius(self) -> float:
-        return float(max(abs(np.linalg.eigvals(self.A)))) if self.nx else 0.0
+        return spectral_radius(self.A)
 
     @property
     def settling_time(self) -> float:
@@ -251,7 +250,7 @@ class DiscreteResidualFilter:
         """
         if not self.numeric or self.nx == 0:
             return 0.0
-        rho = float(np.max(np.abs(np.linalg.eigvals(self.A))))
+        rho = spectral_radius(self.A)
         return 0.0 if rho == 0 else float(-math.log(100.0) * self.Ts / math.log(rho))
 
     def simulate(self, Z: Any, x0: Any = None) -> np.ndarray:
@@ -963,7 +962,7 @@ def _check_discrete(Ad: np.ndarray, Ac: np.ndarray, Ts: float) -> None:
     if not np.all(np.isfinite(Ad)):
         raise RealizationError("the discrete filter's coefficients overflow double precision at these parameter "
                                "values: rescale the model's units or its parameters")
-    if float(np.max(np.abs(np.linalg.eigvals(Ad)))) >= 1.0:
+    if not schur_stable(Ad):
         fast = float(np.max(np.abs(np.linalg.eigvals(Ac))))
         raise RealizationError(f"Ts = {Ts:g} s is too long for the filter's fastest pole ({fast:.3g} rad/s): "
                                f"|pole| * Ts = {fast * Ts:.3g}, the discrete pole rounds onto the unit circle; use a "

@@ -43,7 +43,7 @@ from ._moved import forward
 from .codegen import CompiledFilter
 from .design import ResidualDesign, _float_tf, _numeric_Rf
 from .errors import DesignError, SimulationError
-from .numerics import check_margin, margin_thresholds, named_vector
+from .numerics import check_margin, margin_thresholds, named_vector, schur_stable
 from .realize import DiscreteResidualFilter
 from .records import Record, filter_input, is_record
 from .signature import NO_FAULT
@@ -150,7 +150,7 @@ def _gains_of(filt: DiscreteResidualFilter, A: np.ndarray, B: np.ndarray, C: np.
     if not all(np.all(np.isfinite(M)) for M in (A, B, C, D)):
         raise SimulationError(f"the filter is undefined{where}: its noise gains cannot be computed")
     out = np.zeros((filt.nr, ny))
-    if filt.nx and not float(np.max(np.abs(np.linalg.eigvals(A)))) < 1.0:
+    if not schur_stable(A):
         raise SimulationError(f"the filter has a pole on or outside the unit circle{where}: its noise gains are "
                               "unbounded")
     with np.errstate(all="ignore"):

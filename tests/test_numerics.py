@@ -30,3 +30,25 @@ def test_one_sample_time_range_with_the_culprit_and_the_range_in_the_message():
             check_sample_time(bad)
     with pytest.raises(ModelError, match=r"^m.toml: \[runtime\] Ts must be a sample time .*, got 0.0$"):
         check_sample_time(0.0, where="m.toml: [runtime] Ts", error=ModelError)
+
+
+def test_one_discrete_stability_test():
+    from fdi_symbolic.numerics import schur_stable, spectral_radius
+
+    assert spectral_radius(np.diag([0.5, -0.99])) == pytest.approx(0.99) and spectral_radius(np.zeros((0, 0))) == 0.0
+    assert schur_stable(np.diag([0.5, -0.99])) and schur_stable(np.zeros((0, 0)))
+    assert not schur_stable([[0.0, 1.0], [-1.0, 0.0]])                     # poles on the unit circle
+    assert not schur_stable(np.diag([0.5, 1.01])) and not schur_stable([[np.inf]])
+
+
+def test_one_routh_test_exact_on_float_coefficients():
+    import sympy as sp
+
+    from fdi_symbolic.polyalg import routh_hurwitz
+
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        roots = rng.normal(size=rng.integers(1, 7)) * 10 ** rng.uniform(-2, 2) - 0.05
+        c = np.poly(roots)
+        assert routh_hurwitz([sp.Rational(float(v)) for v in c]) is bool(np.all(roots < 0))
+    assert routh_hurwitz([1, 1, 0]) is False and routh_hurwitz([1, 0, 1]) is False     # a root at 0, roots +-j

@@ -33,7 +33,7 @@ import numpy as np
 from ..errors import CodegenError
 from ..injection import SensorOffset
 from ..model import DEFAULT_SIGNAL_LIMIT, TransferMatrixModel
-from ..numerics import margin_thresholds
+from ..numerics import margin_thresholds, spectral_radius
 from ..plant import simulate_model
 from ..realize import DiscreteResidualFilter
 from .compiled import CompiledFilter
@@ -488,7 +488,7 @@ def settling_samples(filt: DiscreteResidualFilter) -> int:
     >>> settling_samples(realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001))
     5444
     """
-    rho = float(max(abs(np.linalg.eigvals(filt.A)))) if filt.nx else 0.0
+    rho = spectral_radius(filt.A)
     return 1 if rho <= 0 else max(1, int(math.ceil(math.log(1e-3) / math.log(rho))))
 
 
