@@ -39,6 +39,7 @@ from .errors import SimulationError
 from .files import save_figure, writable_dir, write_file
 from .injection import GENERIC_FAULTS
 from .monitor import _factorize
+from .progress import progress_bar
 from .signature import NO_FAULT
 
 __all__ = ["Scenario", "run_model_campaign", "late_scenarios", "CampaignResult", "CampaignLabels", "false_alarm_rates",
@@ -684,34 +685,6 @@ def _probe_scheduler(host: str, port: int, address: str, timeout: float) -> None
         raise SimulationError(f"the service at {address} is not a Dask scheduler (unexpected greeting {head[:8]!r})")
 
 
-class _LineProgress:
-    """Progress for a log file or pipe: a plain line at every tenth, no carriage-return frames."""
-
-    def __init__(self, total: int, desc: str, stream: Any) -> None:
-        self.total, self.desc, self.stream, self.done, self.shown = total, desc, stream, 0, 0
-
-    def update(self, n: int) -> None:
-        self.done = min(self.total, self.done + n)
-        tenth = self.done * 10 // max(self.total, 1)
-        if tenth > self.shown:
-            self.shown = tenth
-            print(f"{self.desc}: {self.done}/{self.total}", file=self.stream, flush=True)
-
-    def close(self) -> None:
-        pass
-
-
-def _progress_bar(total: int, desc: str) -> Any:
-    """tqdm in a terminal or a notebook (a widget), plain lines otherwise."""
-    import sys
-
-    if "ipykernel" in sys.modules or sys.stderr.isatty():
-        from tqdm.auto import tqdm
-
-        return tqdm(total=total, desc=desc, unit="run")
-    return _LineProgress(total, desc, sys.stderr)
-
-
 def false_alarm_rates(result: CampaignResult, confidence: float = 0.95) -> Any:
     """Per scheme and evaluation: false alarms, fault-free hours, the rate per hour and its exact (Garwood) Poisson
     confidence interval, over every run of the campaign (fault-free time: after the mask and before any onset).
@@ -918,7 +891,8 @@ def run_tasks(run_task: Callable[[Any], list[dict]], tasks: Iterable, total: int
     workers : int, optional
         Local worker processes (default: all cores), lowered to what the cores and memory hold.
     progress : bool
-        A progress bar (tqdm in a terminal or notebook, plain lines otherwise).
+        A progress bar (:func:`fdi_symbolic.progress.progress_bar`: tqdm in a terminal or notebook, plain lines
+        otherwise).
     warm : callable, optional
         Called once before a local pool starts: what it builds in this process, forked workers inherit.
 
@@ -944,7 +918,7 @@ def run_tasks(run_task: Callable[[Any], list[dict]], tasks: Iterable, total: int
             warnings.warn(note, CampaignWarning, stacklevel=3)
         n = min(n, math.ceil(total / _CHUNK))
     client, own = (None, False) if local else _dask_client(scheduler)
-    bar = _progress_bar(total, "campaign runs") if progress else None
+    bar = progress_bar(total, "campaign runs", "run", show=True, leave=True) if progress else None
     try:
         if not local:
             return _dask_rows(run_task, chunks, client, own, bar)
@@ -1188,7 +1162,7 @@ def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 10
                           input_range=input_range)
     evs = mons.evaluations if evaluations is None else evaluations
     monitors = {ev: mons.monitor(ev) for ev in evs}
-    bar = _progress_bar(per * len(scenarios), "campaign runs") if progress else None
+    bar = progress_bar(per * len(scenarios), "campaign runs", "run", show=True, leave=True) if progress else None
     rows = []
     for sc in scenarios:
         for r in range(per):

@@ -4,7 +4,8 @@ A bar (with its estimate of the time left) is drawn where someone watches: stder
 with ``delay`` it appears only once the work has run that long (short work stays silent).  In a log or a pipe
 nothing is written unless asked (``show=True``); then a plain line at every tenth (or every item, ``every=1``), with
 the elapsed time and an estimate of the time left from the items done (their mean time; the slowest one's with
-``every``, for items of unequal cost), and no carriage-return frames.
+``every``, for items of unequal cost), and no carriage-return frames.  :func:`progress` wraps an iterable;
+:func:`progress_bar` is the same bar for work counted as it completes (``update(n)``: the chunks of a campaign).
 
 Examples
 --------
@@ -21,9 +22,9 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Iterable, Iterator
-from typing import TextIO
+from typing import Any, TextIO
 
-__all__ = ["interactive", "progress", "note"]
+__all__ = ["interactive", "progress", "progress_bar", "note"]
 
 #: the clock of the plain lines' elapsed time and estimate (a module attribute, so that tests can fake it)
 clock = time.perf_counter
@@ -40,25 +41,49 @@ def interactive() -> bool:
     return "ipykernel" in sys.modules or bool(getattr(sys.stderr, "isatty", lambda: False)())
 
 
-def _lines(items: Iterable, total: int, desc: str, unit: str, stream: TextIO, every: int | None) -> Iterator:
-    start = last = clock()
-    slowest = 0.0
-    shown = 0
-    done = 0
-    for item in items:
-        yield item
-        done += 1
+class _Lines:
+    """Plain progress lines (a log or a pipe): at every tenth, or every *every* items, and at the last."""
+
+    def __init__(self, total: int, desc: str, unit: str, stream: TextIO, every: int | None) -> None:
+        self.total, self.desc, self.unit, self.stream, self.every = total, desc, unit, stream, every
+        self.start = self.last = clock()
+        self.slowest = 0.0
+        self.shown = self.done = 0
+
+    def update(self, n: int = 1) -> None:
+        self.done += n
         now = clock()
-        slowest, last = max(slowest, now - last), now
+        self.slowest, self.last = max(self.slowest, (now - self.last) / max(n, 1)), now
+        done, total, every = self.done, self.total, self.every
         step = done // every if every else done * 10 // max(total, 1)
-        if step > shown or done == total:
-            shown = step
-            spent = now - start
+        if step > self.shown or done == total:
+            self.shown = step
+            spent = now - self.start
             # the items left at the mean of those done, or at the slowest one's time where items differ (the
             # residuals of a symbolic design: seconds for some, minutes for others); with lines every item
-            left = (slowest if every else spent / done) * (total - done)
-            print(f"{desc}: {done}/{total} {unit}s, {spent:.1f} s, about {_duration(left)} left", file=stream,
-                  flush=True)
+            left = (self.slowest if every else spent / done) * (total - done)
+            print(f"{self.desc}: {done}/{total} {self.unit}s, {spent:.1f} s, about {_duration(left)} left",
+                  file=self.stream, flush=True)
+
+    def close(self) -> None:
+        pass
+
+
+class _Silent:
+    """No progress at all (not watched, not asked)."""
+
+    def update(self, n: int = 1) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _lines(items: Iterable, total: int, desc: str, unit: str, stream: TextIO, every: int | None) -> Iterator:
+    lines = _Lines(total, desc, unit, stream, every)
+    for item in items:
+        yield item
+        lines.update(1)
 
 
 def _duration(seconds: float) -> str:
@@ -123,6 +148,54 @@ def progress(items: Iterable, total: int, desc: str, unit: str = "item", show: b
 
         return tqdm(items, total=total, desc=desc, unit=unit, leave=False, delay=delay if show is None else 0.0)
     return _lines(items, total, desc, unit, stream or sys.stderr, every)
+
+
+def progress_bar(total: int, desc: str, unit: str = "item", show: bool | None = None, stream: TextIO | None = None,
+                 every: int | None = None, leave: bool = False) -> Any:
+    """A progress bar for work counted as it completes: ``bar.update(n)`` after *n* more items, ``bar.close()``.
+
+    The same bar as :func:`progress` (a tqdm bar where someone watches, plain lines when asked elsewhere), for work
+    that is not one iterable consumed in order (chunks finishing in worker processes).
+
+    Parameters
+    ----------
+    total : int
+        How many items there are.
+    desc, unit : str
+        What is being done, and what one item is.
+    show : bool or None
+        As for :func:`progress`: ``None`` a bar only where someone watches; ``True`` plain lines elsewhere too;
+        ``False`` nothing.
+    stream : file, optional
+        Where plain lines go (default stderr).
+    every : int or None
+        As for :func:`progress`.
+    leave : bool
+        Keep the tqdm bar on screen once closed.
+
+    Returns
+    -------
+    object
+        With ``update(n=1)`` and ``close()``.
+
+    Examples
+    --------
+    >>> import io
+    >>> out = io.StringIO()
+    >>> bar = progress_bar(3, "campaign runs", "run", show=True, stream=out)
+    >>> for n in (2, 1):
+    ...     bar.update(n)
+    >>> bar.close()
+    >>> [line.split(",")[0] for line in out.getvalue().splitlines()]
+    ['campaign runs: 2/3 runs', 'campaign runs: 3/3 runs']
+    """
+    if show is False or (show is None and not interactive()):
+        return _Silent()
+    if stream is None and interactive():
+        from tqdm.auto import tqdm
+
+        return tqdm(total=total, desc=desc, unit=unit, leave=leave)
+    return _Lines(total, desc, unit, stream or sys.stderr, every)
 
 
 def note(message: str, show: bool | None = None, stream: TextIO | None = None) -> None:

@@ -27,7 +27,9 @@ def test_progress_without_a_terminal_writes_lines_not_frames(capsys):
     returns."""
     run_campaign([Scenario("no_fault")], runs=3, duration=4.0, schemes=("triplex-vote",), workers=1)
     err = capsys.readouterr().err
-    assert "\r" not in err and "campaign runs: 3/3" in err.splitlines()
+    lines = err.splitlines()
+    assert "\r" not in err and any(line.startswith("campaign runs: 3/3 runs, ") for line in lines)
+    assert all(line.endswith(" left") for line in lines if line.startswith("campaign runs: "))      # progress.py's lines
 
 
 _ORPHAN_SCRIPT = """

@@ -166,3 +166,25 @@ def test_estimate_refuses_a_bad_count_of_residuals(bad):
         estimate_design_seconds(numeric_model(2, 1), residuals=bad)
     with pytest.raises(DesignError, match="model must be a TransferMatrixModel, got list"):
         estimate_design_seconds([[1]])
+
+
+def test_one_progress_bar_for_work_counted_in_chunks(fake_clock, monkeypatch):
+    """progress.progress_bar (the campaign's bar): progress's lines, counted by update(n); tqdm where watched; off in
+    a log unless asked."""
+    import tqdm.auto
+
+    out = io.StringIO()
+    bar = progress_mod.progress_bar(10, "campaign runs", "run", show=True, stream=out)
+    bar.update(2)
+    bar.update(8)
+    bar.close()
+    assert out.getvalue().splitlines() == ["campaign runs: 2/10 runs, 1.5 s, about 6 s left",
+                                           "campaign runs: 10/10 runs, 3.0 s, about 0 s left"]
+    monkeypatch.setattr(progress_mod, "interactive", lambda: False)
+    bar = progress_mod.progress_bar(4, "campaign runs", "run")
+    bar.update(4)
+    calls = []
+    monkeypatch.setattr(progress_mod, "interactive", lambda: True)
+    monkeypatch.setattr(tqdm.auto, "tqdm", lambda **kw: calls.append(kw))
+    progress_mod.progress_bar(4, "campaign runs", "run", show=True, leave=True)
+    assert calls == [dict(total=4, desc="campaign runs", unit="run", leave=True)]
