@@ -65,7 +65,7 @@ from .structures import _least_order, _row_response, choose_structure
 
 __all__ = ["design_structured_residuals", "ResidualDesign", "ResidualSpec", "PoleRule", "Condition", "GENERATOR_MAX_SIGNALS",
            "GENERATOR_MAX_INPUTS", "MAX_OUTPUTS", "MAX_INPUTS", "MAX_FAULTS", "MAX_RESIDUALS", "PROGRESS_DELAY_S",
-           "ESTIMATE_NOTE_S", "estimate_design_seconds"]
+           "ESTIMATE_NOTE_S", "estimate_design_seconds", "check_design"]
 
 #: no longer limits anything (issue 22): every model size gets least-order residuals from the primary basis
 #: (:meth:`~fdi_symbolic.polyalg.RationalAlgebra.generator_minimal_basis`); kept so that old imports work
@@ -851,6 +851,33 @@ class ResidualDesign:
             if weak:
                 lines.append("told apart by one residual only: " + ", ".join(f"{a} / {b}" for a, b in weak))
         return lines
+
+
+def check_design(design: Any, error: type[Exception] = DesignError) -> ResidualDesign:
+    """*design* if it is a :class:`ResidualDesign`, else an *error* naming what was given instead.
+
+    Parameters
+    ----------
+    design : Any
+        What a function that takes a design was given.
+    error : type of Exception
+        The error class raised (the caller's layer: ``DesignError``, or ``RealizationError`` in ``realize``).
+
+    Returns
+    -------
+    ResidualDesign
+
+    Examples
+    --------
+    >>> try:
+    ...     check_design("servo.toml")
+    ... except DesignError as exc:
+    ...     print(exc)
+    design must be a ResidualDesign, got str
+    """
+    if not isinstance(design, ResidualDesign):
+        raise error(f"design must be a ResidualDesign, got {type(design).__name__}")
+    return design
 
 
 def design_structured_residuals(

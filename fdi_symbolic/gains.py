@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from .design import ResidualDesign, _gain_table
+from .design import ResidualDesign, _gain_table, check_design
 from .errors import DesignError
 from .model import DEFAULT_SIGNAL_LIMIT
 from .numerics import check_sample_time
@@ -227,8 +227,7 @@ def gains_report(design: ResidualDesign, Ts: float, sigma: Any = None, false_ala
     >>> g.noise.round(2)[2]                          # r3 compares the sensors through first-order filters
     array([80.83, 80.83])
     """
-    if not isinstance(design, ResidualDesign):
-        raise DesignError(f"design must be a ResidualDesign, got {type(design).__name__}")
+    check_design(design)
     check_sample_time(Ts, error=DesignError)
     model = design.model
     values = design._values(params)
@@ -333,8 +332,7 @@ def isolability_report(design: ResidualDesign, Ts: float | None = None, sigma: A
 
 
 def _sample_time(design: Any, Ts: float | None) -> float:
-    if not isinstance(design, ResidualDesign):
-        raise DesignError(f"design must be a ResidualDesign, got {type(design).__name__}")
+    check_design(design)
     if Ts is None:
         Ts = design.model.sample_time
         if Ts is None:

@@ -80,7 +80,7 @@ import numpy as np
 import sympy as sp
 from sympy import QQ
 
-from .design import ResidualDesign
+from .design import ResidualDesign, check_design
 from .errors import DesignError, SimulationError
 from .intervals import MAX_BOXES, interval_range
 from .model import DEFAULT_SIGNAL_LIMIT
@@ -211,8 +211,7 @@ class ModelErrorBound:
     @staticmethod
     def _check_arguments(design: Any, Ts: Any, max_boxes: Any, plant: Any, known: Any) -> None:
         """Step 1: the arguments, each refused with a DesignError that names it."""
-        if not isinstance(design, ResidualDesign):
-            raise DesignError(f"design must be a ResidualDesign, got {type(design).__name__}")
+        check_design(design)
         check_sample_time(Ts, error=DesignError)
         if isinstance(max_boxes, bool) or not isinstance(max_boxes, int) or max_boxes < 1:
             raise DesignError(f"max_boxes must be a positive integer, got {max_boxes!r}")
@@ -627,8 +626,7 @@ class ScheduledModelErrorBound:
     def __init__(self, design: ResidualDesign, Ts: float, schedule: Any, max_rate: Any,
                  params: Mapping[str, float] | None = None, points: int = 5, memory: float | None = None,
                  max_boxes: int = MAX_BOXES, plant: str = "tustin", input_steps: Mapping[str, float] | None = None) -> None:
-        if not isinstance(design, ResidualDesign):
-            raise DesignError(f"design must be a ResidualDesign, got {type(design).__name__}")
+        check_design(design)
         if isinstance(points, bool) or not isinstance(points, int) or points < 2:
             raise DesignError(f"points must be an integer >= 2 (grid values per scheduled parameter), got {points!r}")
         if params is not None and not isinstance(params, Mapping):
@@ -971,12 +969,6 @@ def _sampled_max(expr: sp.Expr, bounds: Mapping[sp.Symbol, tuple[float, float]],
 
 
 # ------------------------------------------------------------------------- steady state and sampled envelope
-def _check_design(design: Any) -> ResidualDesign:
-    if not isinstance(design, ResidualDesign):
-        raise DesignError(f"design must be a ResidualDesign, got {type(design).__name__}")
-    return design
-
-
 #: points per parameter of the grid that the model-error envelope adds to the vertices of the parameter box
 GRID_POINTS = 3
 #: quasi-random interior points the model-error envelope adds to the vertices and the grid
@@ -1097,7 +1089,7 @@ def steady_state_error_bound(design: ResidualDesign, u: Any,
     """
     from .uncertainty import model_error_response
 
-    design = _check_design(design)
+    design = check_design(design)
     model = design.model
     u0 = _operating_point(design, u)
     s = model.s
@@ -1198,7 +1190,7 @@ class ModelErrorEnvelope:
                  max_horizon: int = 200_000, points: str = "box") -> None:
         from .uncertainty import model_error_response
 
-        design = _check_design(design)
+        design = check_design(design)
         if points not in ("box", "vertices"):
             raise DesignError(f"points must be 'box' (vertices, grid and Sobol points) or 'vertices', got {points!r}")
         check_sample_time(Ts, error=DesignError)

@@ -36,7 +36,7 @@ from scipy.signal import cont2discrete
 from sympy import QQ
 from sympy.polys.matrices import DomainMatrix
 
-from .design import ResidualDesign
+from .design import ResidualDesign, check_design
 from .errors import ModelError, NumericsWarning, RealizationError
 from .numerics import check_sample_time, schur_stable, spectral_radius
 from .progress import note as _note
@@ -860,8 +860,7 @@ def near_cancellations(design: ResidualDesign, params: Mapping[str, float] | Non
     >>> sorted({r for r, *_ in near_cancellations(d, rel=1e-2)})
     ['r1', 'r2']
     """
-    if not isinstance(design, ResidualDesign):
-        raise RealizationError(f"design must be a ResidualDesign, got {type(design).__name__}")
+    check_design(design, error=RealizationError)
     if isinstance(rel, bool) or not isinstance(rel, (int, float)) or not (0 < rel < 1):
         raise RealizationError(f"rel must be a number in (0, 1), got {rel!r}")
     values = _bind(design.model, params, design.model.nominal)
@@ -1023,8 +1022,7 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
     >>> realize(d, Ts=0.001).runtime_parameters     # params=None: symbolic, evaluated at run time
     ('K1', 'K2', 'T1', 'T2')
     """
-    if not isinstance(design, ResidualDesign):
-        raise RealizationError(f"design must be a ResidualDesign, got {type(design).__name__}")
+    check_design(design, error=RealizationError)
     if Ts is None:
         Ts = design.model.sample_time
         if Ts is None:

@@ -41,7 +41,7 @@ import sympy as sp
 
 from ._moved import forward
 from .codegen import CompiledFilter
-from .design import ResidualDesign, _float_tf, _numeric_Rf
+from .design import ResidualDesign, _float_tf, _numeric_Rf, check_design
 from .errors import DesignError, SimulationError
 from .numerics import check_margin, margin_thresholds, named_vector, schur_stable
 from .realize import DiscreteResidualFilter
@@ -313,12 +313,6 @@ def estimate_noise(Y: Any, names: Sequence[str] | None = None) -> dict[str, floa
     return {n: float(v) for n, v in zip(names, sigma)}
 
 
-def _check_design(design: Any) -> ResidualDesign:
-    if not isinstance(design, ResidualDesign):
-        raise DesignError(f"design must be a ResidualDesign, got {type(design).__name__}")
-    return design
-
-
 def minimal_detectable_faults(design: ResidualDesign, thresholds: Any,
                               params: Mapping[str, float] | None = None) -> dict[str, dict[str, float]]:
     """``{fault: {residual: size}}``: the smallest constant (step) fault that makes each residual cross its
@@ -348,7 +342,7 @@ def minimal_detectable_faults(design: ResidualDesign, thresholds: Any,
     >>> round(t["f_y2"]["detect"], 3), round(t["f_y2"]["isolate"], 3)     # r3 first, r1 at 1 rpm
     (0.031, 1.0)
     """
-    design = _check_design(design)
+    design = check_design(design)
     th = np.asarray(thresholds, dtype=float).reshape(-1)
     nr = design.W.shape[0]
     if th.size != nr or not np.all(np.isfinite(th)) or np.any(th <= 0):
@@ -402,7 +396,7 @@ def response_times(design: ResidualDesign, params: Mapping[str, float] | None = 
     """
     from scipy.signal import step
 
-    design = _check_design(design)
+    design = check_design(design)
     if not 0 < level < 1:
         raise DesignError(f"level must be in (0, 1), got {level!r}")
     model = design.model

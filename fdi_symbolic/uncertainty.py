@@ -28,17 +28,12 @@ from collections.abc import Iterable, Mapping
 
 import sympy as sp
 
-from .design import ResidualDesign
+from .design import ResidualDesign, check_design
 from .errors import DesignError
 from .parsing import exact_number
 from .polyalg import RationalAlgebra
 
 __all__ = ["model_error_response", "sensitivities", "immune_parameters"]
-
-
-def _check(design: ResidualDesign) -> None:
-    if not isinstance(design, ResidualDesign):
-        raise DesignError(f"design must be a ResidualDesign, got {type(design).__name__}")
 
 
 def _nominal(design: ResidualDesign, params: Mapping[str, float] | None) -> dict[sp.Symbol, sp.Expr]:
@@ -92,7 +87,7 @@ def model_error_response(design: ResidualDesign, params: Mapping[str, float] | N
     >>> d.residuals, [sp.factor(e) for e in model_error_response(d)]
     (('r1', 'r2', 'r3'), [0, 3*(K - 2)/(s + 3), 3*(K - 2)/(s + 3)])
     """
-    _check(design)
+    check_design(design)
     nominal = _nominal(design, params)
     model = design.model
     key = ("model_error_response", tuple(sorted((str(k), v) for k, v in nominal.items())))
@@ -130,7 +125,7 @@ def sensitivities(design: ResidualDesign, parameters: Iterable[str] | None = Non
     >>> sensitivities(d)["K"].T
     Matrix([[0, 3/(s + 3), 3/(s + 3)]])
     """
-    _check(design)
+    check_design(design)
     syms = _parameters(design, parameters)
     nominal = _nominal(design, params)
     W0 = sp.Matrix(design.W).subs(nominal)
@@ -164,7 +159,7 @@ def immune_parameters(design: ResidualDesign, params: Mapping[str, float] | None
     >>> sorted(immune_parameters(design_structured_residuals(m, normalize="paper"))["r1"])
     ['K1', 'T1']
     """
-    _check(design)
+    check_design(design)
     nominal = _nominal(design, params)
     W0 = sp.Matrix(design.W).subs(nominal)
     G = sp.Matrix(design.model.G)
