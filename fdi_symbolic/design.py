@@ -65,7 +65,8 @@ from .signature import FaultSignature
 from .structures import _least_order, _row_response, choose_structure
 
 __all__ = ["design_structured_residuals", "ResidualDesign", "ResidualSpec", "PoleRule", "Condition", "MAX_OUTPUTS",
-           "MAX_INPUTS", "MAX_FAULTS", "MAX_RESIDUALS", "PROGRESS_DELAY_S", "ESTIMATE_NOTE_S", "estimate_design_seconds"]
+           "MAX_INPUTS", "MAX_FAULTS", "MAX_RESIDUALS", "PROGRESS_DELAY_S", "ESTIMATE_NOTE_S", "estimate_design_seconds",
+           "check_design"]
 
 #: sizes beyond which a design is refused at once: its cost grows like the fourth to fifth power of the outputs
 #: (one residual per fault, 2-core machine: 32 outputs 10 s, 40 outputs 39 s, 48 outputs 65 s) and linearly in the
@@ -847,6 +848,33 @@ class ResidualDesign:
             if weak:
                 lines.append("told apart by one residual only: " + ", ".join(f"{a} / {b}" for a, b in weak))
         return lines
+
+
+def check_design(design: Any, error: type[Exception] = DesignError) -> ResidualDesign:
+    """*design* if it is a :class:`ResidualDesign`, else an *error* naming what was given instead.
+
+    Parameters
+    ----------
+    design : Any
+        What a function that takes a design was given.
+    error : type of Exception
+        The error class raised (the caller's layer: ``DesignError``, or ``RealizationError`` in ``realize``).
+
+    Returns
+    -------
+    ResidualDesign
+
+    Examples
+    --------
+    >>> try:
+    ...     check_design("servo.toml")
+    ... except DesignError as exc:
+    ...     print(exc)
+    design must be a ResidualDesign, got str
+    """
+    if not isinstance(design, ResidualDesign):
+        raise error(f"design must be a ResidualDesign, got {type(design).__name__}")
+    return design
 
 
 def design_structured_residuals(

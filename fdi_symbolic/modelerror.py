@@ -80,13 +80,13 @@ import numpy as np
 import sympy as sp
 from sympy import QQ
 
-from .design import ResidualDesign
+from .design import ResidualDesign, check_design
 from .errors import DesignError, SimulationError
 from .intervals import MAX_BOXES, interval_range
 from .modelfile import DEFAULT_SIGNAL_LIMIT
-from .numerics import impulse_response, l1_norm, named_vector, tustin_sos, tustin_tf
+from .numerics import check_sample_time, impulse_response, l1_norm, named_vector, spectral_radius, tustin_sos, tustin_tf
 from .parsing import exact_floats
-from .polyalg import hurwitz
+from .polyalg import hurwitz, routh_hurwitz
 from .realize import _to_float, _tustin_exact, continuous_realization, minimal_realization
 
 __all__ = ["ModelErrorBound", "ScheduledModelErrorBound", "ModelErrorEnvelope", "steady_state_error_bound",
@@ -211,10 +211,8 @@ class ModelErrorBound:
     @staticmethod
     def _check_arguments(design: Any, Ts: Any, max_boxes: Any, plant: Any, known: Any) -> None:
         """Step 1: the arguments, each refused with a DesignError that names it."""
-        if not isinstance(design, ResidualDesign):
-            raise DesignError(f"design must be a ResidualDesign, got {type(design).__name__}")
-        if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not (math.isfinite(Ts) and Ts > 0):
-            raise DesignError(f"Ts must be a positive number of seconds, got {Ts!r}")
+        check_design(design)
+        check_sample_time(Ts, error=DesignError)
         if isinstance(max_boxes, bool) or not isinstance(max_boxes, int) or max_boxes < 1:
             raise DesignError(f"max_boxes must be a positive integer, got {max_boxes!r}")
         if plant not in ("zoh", "tustin"):
@@ -628,8 +626,7 @@ class ScheduledModelErrorBound:
     def __init__(self, design: ResidualDesign, Ts: float, schedule: Any, max_rate: Any,
                  params: Mapping[str, float] | None = None, points: int = 5, memory: float | None = None,
                  max_boxes: int = MAX_BOXES, plant: str = "tustin", input_steps: Mapping[str, float] | None = None) -> None:
-        if not isinstance(design, ResidualDesign):
-            raise DesignError(f"design must be a ResidualDesign, got {type(design).__name__}")
+        check_design(design)
         if isinstance(points, bool) or not isinstance(points, int) or points < 2:
             raise DesignError(f"points must be an integer >= 2 (grid values per scheduled parameter), got {points!r}")
         if params is not None and not isinstance(params, Mapping):
@@ -686,7 +683,7 @@ class ScheduledModelErrorBound:
         values, _ = model.parameter_values(base)
         self.params = {k: float(v) for k, v in values.items() if k not in grid}
         if memory is None:
-            rho = max((float(np.max(np.abs(np.linalg.eigvals(b.A)))) for b in self.bounds if b.A.size), default=0.0)
+            rho = max((spectral_radius(b.A) for b in self.bounds), default=0.0)
             n = 1 if rho <= 0 else int(min(math.ceil(math.log(1e-3) / math.log(min(rho, 1 - 1e-12))), 10**7))
         else:
             if isinstance(memory, bool) or not isinstance(memory, (int, float)) or not (math.isfinite(memory)
@@ -972,12 +969,6 @@ def _sampled_max(expr: sp.Expr, bounds: Mapping[sp.Symbol, tuple[float, float]],
 
 
 # ------------------------------------------------------------------------- steady state and sampled envelope
-def _check_design(design: Any) -> ResidualDesign:
-    if not isinstance(design, ResidualDesign):
-        raise DesignError(f"design must be a ResidualDesign, got {type(design).__name__}")
-    return design
-
-
 #: points per parameter of the grid that the model-error envelope adds to the vertices of the parameter box
 GRID_POINTS = 3
 #: quasi-random interior points the model-error envelope adds to the vertices and the grid
@@ -990,24 +981,6 @@ def _operating_point(design: ResidualDesign, u: Any) -> np.ndarray:
 
 #: points per parameter (at most) of the grid on which the plants of a declared box are tested for stability
 STABILITY_GRID = 11
-
-
-def _hurwitz_exact(coeffs) -> bool:
-    """True when the polynomial with these (float) coefficients, highest power first, has every root in the open
-    left half-plane: the Routh array in exact rational arithmetic, every first-column entry of one strict sign."""
-    from fractions import Fraction
-
-    c = [Fraction(float(v)) for v in coeffs]
-    if c[0] < 0:
-        c = [-v for v in c]
-    rows = [c[0::2], c[1::2]]
-    while len(rows) < len(c):
-        a, b = rows[-2], rows[-1]
-        if not b or b[0] <= 0:
-            return False
-        b = b + [Fraction(0)] * (len(a) - len(b))
-        rows.append([a[j + 1] - a[0] * b[j + 1] / b[0] for j in range(len(a) - 1)] or [Fraction(0)])
-    return all(r and r[0] > 0 for r in rows)
 
 
 def _unstable_plants(design: ResidualDesign, resp: sp.Matrix, syms: list, bounds: Mapping[str, tuple]) -> str | None:
@@ -1060,7 +1033,7 @@ def _unstable_plants(design: ResidualDesign, resp: sp.Matrix, syms: list, bounds
                 # verdict by the Routh test in exact arithmetic on the float coefficients
                 suspect = np.flatnonzero(good & (re >= 0))
                 for k in suspect:
-                    re[k] = 0.0 if not _hurwitz_exact(c[k]) else -1.0
+                    re[k] = -1.0 if routh_hurwitz([sp.Rational(float(v)) for v in c[k]]) is True else 0.0
                 unstable |= good & (re >= 0)
                 ok &= good | ~same
         undefined |= ~ok
@@ -1116,7 +1089,7 @@ def steady_state_error_bound(design: ResidualDesign, u: Any,
     """
     from .uncertainty import model_error_response
 
-    design = _check_design(design)
+    design = check_design(design)
     model = design.model
     u0 = _operating_point(design, u)
     s = model.s
@@ -1212,11 +1185,10 @@ class ModelErrorEnvelope:
                  max_horizon: int = 200_000, points: str = "box") -> None:
         from .uncertainty import model_error_response
 
-        design = _check_design(design)
+        design = check_design(design)
         if points not in ("box", "vertices"):
             raise DesignError(f"points must be 'box' (vertices, grid and Sobol points) or 'vertices', got {points!r}")
-        if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not (math.isfinite(Ts) and Ts > 0):
-            raise DesignError(f"Ts must be a positive number of seconds, got {Ts!r}")
+        check_sample_time(Ts, error=DesignError)
         model = design.model
         s = model.s
         resp = model_error_response(design, params)

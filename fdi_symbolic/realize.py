@@ -36,8 +36,9 @@ from scipy.signal import cont2discrete
 from sympy import QQ
 from sympy.polys.matrices import DomainMatrix
 
-from .design import ResidualDesign
+from .design import ResidualDesign, check_design
 from .errors import ModelError, NumericsWarning, RealizationError
+from .numerics import check_sample_time, schur_stable, spectral_radius
 from .progress import note as _note
 
 __all__ = ["realize", "DiscreteResidualFilter", "continuous_realization", "minimal_realization", "sympy_to_sx", "affine_terms",
@@ -191,8 +192,7 @@ class DiscreteResidualFilter:
                 mats = cache.get(key)
                 if mats is None:
                     mats = self.matrices_at(key)
-                    ok = all(np.all(np.isfinite(M)) for M in mats) and (
-                        not self.nx or float(np.max(np.abs(np.linalg.eigvals(mats[0])))) < 1.0)
+                    ok = all(np.all(np.isfinite(M)) for M in mats) and schur_stable(mats[0])
                     mats = mats if ok else False
                     if len(cache) > 4096:
                         cache.clear()
@@ -234,7 +234,7 @@ class DiscreteResidualFilter:
         return self.C.shape[0]
 
     def spectral_radius(self) -> float:
-        return float(max(abs(np.linalg.eigvals(self.A)))) if self.nx else 0.0
+        return spectral_radius(self.A)
 
     @property
     def settling_time(self) -> float:
@@ -250,7 +250,7 @@ class DiscreteResidualFilter:
         """
         if not self.numeric or self.nx == 0:
             return 0.0
-        rho = float(np.max(np.abs(np.linalg.eigvals(self.A))))
+        rho = spectral_radius(self.A)
         return 0.0 if rho == 0 else float(-math.log(100.0) * self.Ts / math.log(rho))
 
     def simulate(self, Z: Any, x0: Any = None) -> np.ndarray:
@@ -860,8 +860,7 @@ def near_cancellations(design: ResidualDesign, params: Mapping[str, float] | Non
     >>> sorted({r for r, *_ in near_cancellations(d, rel=1e-2)})
     ['r1', 'r2']
     """
-    if not isinstance(design, ResidualDesign):
-        raise RealizationError(f"design must be a ResidualDesign, got {type(design).__name__}")
+    check_design(design, error=RealizationError)
     if isinstance(rel, bool) or not isinstance(rel, (int, float)) or not (0 < rel < 1):
         raise RealizationError(f"rel must be a number in (0, 1), got {rel!r}")
     values = _bind(design.model, params, design.model.nominal)
@@ -962,7 +961,7 @@ def _check_discrete(Ad: np.ndarray, Ac: np.ndarray, Ts: float) -> None:
     if not np.all(np.isfinite(Ad)):
         raise RealizationError("the discrete filter's coefficients overflow double precision at these parameter "
                                "values: rescale the model's units or its parameters")
-    if float(np.max(np.abs(np.linalg.eigvals(Ad)))) >= 1.0:
+    if not schur_stable(Ad):
         fast = float(np.max(np.abs(np.linalg.eigvals(Ac))))
         raise RealizationError(f"Ts = {Ts:g} s is too long for the filter's fastest pole ({fast:.3g} rad/s): "
                                f"|pole| * Ts = {fast * Ts:.3g}, the discrete pole rounds onto the unit circle; use a "
@@ -1023,15 +1022,13 @@ def realize(design: ResidualDesign, params: Mapping[str, float] | None = None, T
     >>> realize(d, Ts=0.001).runtime_parameters     # params=None: symbolic, evaluated at run time
     ('K1', 'K2', 'T1', 'T2')
     """
-    if not isinstance(design, ResidualDesign):
-        raise RealizationError(f"design must be a ResidualDesign, got {type(design).__name__}")
+    check_design(design, error=RealizationError)
     if Ts is None:
         Ts = design.model.sample_time
         if Ts is None:
             raise RealizationError(f"model {design.model.name!r} has no sample time: give Ts= (seconds), or [runtime] "
                                    "Ts in the model file")
-    if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not math.isfinite(Ts) or Ts <= 0:
-        raise RealizationError(f"Ts must be a positive finite number of seconds, got {Ts!r}")
+    check_sample_time(Ts, error=RealizationError)
     if method not in METHODS:
         raise RealizationError(f"method must be one of {sorted(METHODS)}, got {method!r}")
     if progress is not None and not isinstance(progress, bool):

@@ -39,9 +39,9 @@ import numpy as np
 import sympy as sp
 
 from .codegen import CompiledFilter
-from .design import ResidualDesign, _float_tf, _numeric_Rf
+from .design import ResidualDesign, _float_tf, _numeric_Rf, check_design
 from .errors import DesignError, SimulationError
-from .numerics import check_margin, margin_thresholds, named_vector
+from .numerics import check_margin, margin_thresholds, named_vector, schur_stable
 from .realize import DiscreteResidualFilter
 from .records import Record, filter_input, is_record
 from .signature import NO_FAULT
@@ -141,7 +141,7 @@ def _gains_of(filt: DiscreteResidualFilter, A: np.ndarray, B: np.ndarray, C: np.
     if not all(np.all(np.isfinite(M)) for M in (A, B, C, D)):
         raise SimulationError(f"the filter is undefined{where}: its noise gains cannot be computed")
     out = np.zeros((filt.nr, ny))
-    if filt.nx and not float(np.max(np.abs(np.linalg.eigvals(A)))) < 1.0:
+    if not schur_stable(A):
         raise SimulationError(f"the filter has a pole on or outside the unit circle{where}: its noise gains are "
                               "unbounded")
     with np.errstate(all="ignore"):
@@ -304,12 +304,6 @@ def estimate_noise(Y: Any, names: Sequence[str] | None = None) -> dict[str, floa
     return {n: float(v) for n, v in zip(names, sigma)}
 
 
-def _check_design(design: Any) -> ResidualDesign:
-    if not isinstance(design, ResidualDesign):
-        raise DesignError(f"design must be a ResidualDesign, got {type(design).__name__}")
-    return design
-
-
 def minimal_detectable_faults(design: ResidualDesign, thresholds: Any,
                               params: Mapping[str, float] | None = None) -> dict[str, dict[str, float]]:
     """``{fault: {residual: size}}``: the smallest constant (step) fault that makes each residual cross its
@@ -339,7 +333,7 @@ def minimal_detectable_faults(design: ResidualDesign, thresholds: Any,
     >>> round(t["f_y2"]["detect"], 3), round(t["f_y2"]["isolate"], 3)     # r3 first, r1 at 1 rpm
     (0.031, 1.0)
     """
-    design = _check_design(design)
+    design = check_design(design)
     th = np.asarray(thresholds, dtype=float).reshape(-1)
     nr = design.W.shape[0]
     if th.size != nr or not np.all(np.isfinite(th)) or np.any(th <= 0):
@@ -393,7 +387,7 @@ def response_times(design: ResidualDesign, params: Mapping[str, float] | None = 
     """
     from scipy.signal import step
 
-    design = _check_design(design)
+    design = check_design(design)
     if not 0 < level < 1:
         raise DesignError(f"level must be in (0, 1), got {level!r}")
     model = design.model
