@@ -1204,8 +1204,9 @@ def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 10
                                         "schemes": [MODEL_SCHEME], "scenarios": [s.name for s in scenarios],
                                         "model": model.name, "evaluations": list(evs),
                                         "thresholds": {ev: mons.thresholds(ev).tolist() for ev in evs},
-                                        "mask": mask, "scenario_faults": {sc.name: _describe(sc, model.units)
-                                                                          for sc in scenarios}},
+                                        "mask": mask,
+                                        "scenario_faults": {sc.name: _describe(sc, model.units, _parameter_units(model))
+                                                            for sc in scenarios}},
                           model_labels(model, scenarios, mask))
 
 
@@ -1280,7 +1281,7 @@ def default_model_scenarios(model: Any, monitors: Any, duration: float) -> list[
     (``[campaign] offsets``) of its smallest detectable size (steady state, against the most robust thresholds
     *monitors* have), each actuator at gain ``DEFAULT_ACTUATOR_GAIN`` (``[campaign] gain``); the faults from the
     middle of the run (``[campaign] onset``, +- a quarter mask), on plants inside the declared box where there is
-    one.
+    one; then the model file's own scenarios (:func:`declared_scenarios`).
 
     Parameters
     ----------
@@ -1331,11 +1332,65 @@ def default_model_scenarios(model: Any, monitors: Any, duration: float) -> list[
         if f"f_{u}" in monitors.design.signature.faults:
             out.append(Scenario(f"gain_{u}_{gain:g}", (ActuatorGain(gain, t0, u),),
                                 onset_spread=spread, declared_box=box))
+    return out + declared_scenarios(model, duration)
+
+
+def _parameter_units(model: Any) -> dict[str, tuple[float | None, str]]:
+    """``name -> (nominal value, unit)`` of the model's parameters (unit "" where the model file gives none)."""
+    info = model.options.parameter_info or {}
+    return {p.name: (model.nominal.get(p.name), info.get(p.name, {}).get("unit", "")) for p in model.parameters}
+
+
+def declared_scenarios(model: Any, duration: float) -> list[Scenario]:
+    """The scenarios the model file declares (``[campaign.scenarios.NAME]``, see
+    :class:`~fdi_symbolic.modelfile.CampaignOptions`), each fault built from its inline table (``t0`` default: the
+    campaign's ``onset``, else half the run).
+
+    Parameters
+    ----------
+    model : TransferMatrixModel
+        The model (its ``[campaign]`` table).
+    duration : float
+        Seconds of each run.
+
+    Returns
+    -------
+    list of Scenario
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel
+    >>> m = TransferMatrixModel.from_dict({"transfer": {"G": [["1/(T*s + 1)"]]}, "parameters": {"T": {"value": 2.0}},
+    ...     "campaign": {"scenarios": {"slow": {"faults": [{"type": "ParameterChange", "parameter": "T", "value": 4.0}]}}}})
+    >>> declared_scenarios(m, 100.0)[0].faults
+    (ParameterChange(parameter='T', value=4.0, t0=50.0, label=None),)
+    """
+    from . import injection
+
+    opts = model.options.campaign
+    t0 = 0.5 * float(duration) if opts.onset is None else float(opts.onset)
+    out = []
+    for name, spec in (opts.scenarios or {}).items():
+        faults = []
+        for f in spec.get("faults", []):
+            args = {k: v for k, v in f.items() if k != "type"}
+            args.setdefault("t0", t0)
+            try:
+                faults.append(getattr(injection, f["type"])(**args))
+            except TypeError as exc:
+                raise SimulationError(f"[campaign.scenarios.{name}]: {f['type']} {args}: {exc}") from None
+            except SimulationError as exc:
+                raise SimulationError(f"[campaign.scenarios.{name}]: {exc}") from None
+        extra = {k: spec[k] for k in ("onset_spread", "model_error", "noise", "declared_box") if k in spec}
+        out.append(Scenario(name, tuple(faults), **extra))
     return out
 
 
-def _describe(sc: Scenario, units: Mapping[str, str]) -> str:
-    """A scenario's faults in words, with their units and onsets (``±`` the onset spread)."""
+def _describe(sc: Scenario, units: Mapping[str, str], parameters: Mapping[str, tuple] | None = None) -> str:
+    """A scenario's faults in words, with their units and onsets (``±`` the onset spread); *parameters*:
+    ``name -> (nominal, unit)`` for the parameter changes."""
+    from .injection import ParameterChange, SensorStuck
+
     if not sc.faults:
         plant = ", plants inside the declared box" if sc.declared_box else ""
         return f"fault-free{plant}"
@@ -1343,7 +1398,13 @@ def _describe(sc: Scenario, units: Mapping[str, str]) -> str:
     for f in sc.faults:
         signal = getattr(f, "output", None) or getattr(f, "input", None) or getattr(f, "name", "")
         unit = _size_unit(units, f) or ""
-        if hasattr(f, "factor"):
+        if isinstance(f, ParameterChange):
+            signal = f.parameter
+            nominal, unit = (parameters or {}).get(f.parameter, (None, ""))
+            what = (f"{nominal:g} -> " if nominal is not None else "-> ") + f"{f.value:g} {unit}".rstrip()
+        elif isinstance(f, SensorStuck):
+            what = "stuck at its reading" if f.value is None else f"stuck at {f.value:g} {unit}".rstrip()
+        elif hasattr(f, "factor"):
             what = f"gain {f.factor:g}"
         elif hasattr(f, "rate"):
             what = f"drift {f.rate:.3g} {unit}".rstrip()

@@ -29,7 +29,7 @@ from .errors import SimulationError
 from .parsing import is_identifier
 
 __all__ = ["SensorOffset", "SensorDrift", "SensorGain", "SensorStuck", "SensorDropout", "ActuatorGain",
-           "ActuatorOffset", "ProcessFault", "sensor_output", "resolve_sensor", "check_aliases",
+           "ActuatorOffset", "ProcessFault", "ParameterChange", "sensor_output", "resolve_sensor", "check_aliases",
            "GENERIC_FAULTS"]
 
 
@@ -269,7 +269,13 @@ class SensorGain(_SensorFault):
 
 @dataclass(frozen=True, init=False)
 class SensorStuck(_SensorFault):
-    """Sensor output frozen at its absolute reading at ``t0``.
+    """Sensor output stuck from ``t0``: at ``value`` (the output's units, on the absolute reading the record holds),
+    or at its own reading at ``t0`` when ``value`` is None.
+
+    A value is a reading in the record's units: absolute where the model declares an operating point (the
+    simulator adds it to the outputs), else the model's own signals (a model linear about an operating point it does
+    not declare, as ``models/wind_turbine.toml``, reads deviations from it; a benchmark's absolute value is then
+    given less that operating point).
 
     Parameters
     ----------
@@ -277,19 +283,23 @@ class SensorStuck(_SensorFault):
         The sensor: an output name, or an alias the plant resolves (:func:`resolve_sensor`).
     t0 : float
         Onset time, in seconds (finite, >= 0).
+    value : float or None
+        The reading it is stuck at (finite), or None: its own reading at ``t0`` (noise included).
 
     Examples
     --------
-    >>> SensorStuck("y1", 20.0).t0
-    20.0
+    >>> SensorStuck("y1", 20.0).t0, SensorStuck("wr1", 10.0, value=1.4).value
+    (20.0, 1.4)
     """
 
     sensor: str
     t0: float
+    value: float | None = None
 
-    def __init__(self, sensor: str, t0: float) -> None:
+    def __init__(self, sensor: str, t0: float, value: float | None = None) -> None:
         object.__setattr__(self, "sensor", _check_signal(sensor, "SensorStuck sensor"))
         object.__setattr__(self, "t0", _check_time(t0, "SensorStuck"))
+        object.__setattr__(self, "value", None if value is None else _check_value(value, "SensorStuck value"))
 
 
 @dataclass(frozen=True, init=False)
@@ -426,6 +436,56 @@ class ProcessFault(_Fault):
         return self.name
 
 
+@dataclass(frozen=True, init=False)
+class ParameterChange(_Fault):
+    """A parameter of the model takes ``value`` from ``t0`` (an abrupt change of the plant itself: a hydraulic
+    pressure drop in an actuator, an efficiency loss), its state carried continuously through the change.
+
+    :func:`fdi_symbolic.plant.simulate_model` checks the parameter against the model (one of its parameters, the
+    value positive where declared positive and of a supported magnitude; a fault may leave the declared uncertainty
+    box) and carries the plant's outputs and their derivatives through the change (see there).  Its ``fault`` (the
+    record's label) is *label*, else ``f_<parameter>``; a monitor reads labels that are faults of its design, so a
+    change seen as an actuator's fault is labelled so (``label="f_beta_ref"``: the pitch actuator's dynamics).
+
+    Parameters
+    ----------
+    parameter : str
+        The parameter's name (one of the model's parameters).
+    value : float
+        Its value from ``t0`` (finite).
+    t0 : float
+        Onset time, in seconds (finite, >= 0).
+    label : str, optional, keyword only
+        The fault name it is recorded as (an identifier; default ``f_<parameter>``).
+
+    Examples
+    --------
+    >>> ParameterChange("wn", 5.73, 10.0).fault, ParameterChange("wn", 5.73, 10.0, label="f_beta_ref").fault
+    ('f_wn', 'f_beta_ref')
+    """
+
+    parameter: str
+    value: float
+    t0: float
+    label: str | None = None
+
+    def __init__(self, parameter: str, value: float, t0: float, *, label: str | None = None) -> None:
+        if not (isinstance(parameter, str) and is_identifier(parameter)):
+            raise SimulationError(f"ParameterChange parameter: {parameter!r} is not a parameter name (an identifier "
+                                  "of the model's parameters, e.g. 'wn')")
+        object.__setattr__(self, "parameter", parameter)
+        object.__setattr__(self, "value", _check_value(value, f"ParameterChange {parameter!r} value"))
+        object.__setattr__(self, "t0", _check_time(t0, f"ParameterChange {parameter!r}"))
+        if label is not None and not (isinstance(label, str) and is_identifier(label)):
+            raise SimulationError(f"ParameterChange {parameter!r} label: {label!r} is not a fault name (an identifier, "
+                                  "e.g. 'f_beta_ref')")
+        object.__setattr__(self, "label", label)
+
+    @property
+    def fault(self) -> str:
+        return self.label or f"f_{self.parameter}"
+
+
 #: the fault classes every plant's simulator understands
 GENERIC_FAULTS = (SensorOffset, SensorDrift, SensorGain, SensorStuck, SensorDropout, ActuatorGain, ActuatorOffset,
-                  ProcessFault)
+                  ProcessFault, ParameterChange)

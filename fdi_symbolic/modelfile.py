@@ -31,6 +31,8 @@ from typing import Any
 
 from .errors import ModelError
 from .files import MAX_MODEL_FILE_BYTES, read_text
+from .injection import GENERIC_FAULTS, ProcessFault
+from .parsing import is_identifier
 
 __all__ = ["bundled_model", "bundled_models", "TS_RANGE", "DEFAULT_SIGNAL_LIMIT", "PARAMETER_RANGE", "DesignOptions",
            "CodegenOptions", "RuntimeOptions", "CampaignOptions", "ModelOptions", "ModelFileContents", "read_model_file",
@@ -43,7 +45,10 @@ SIGNAL_KEYS = {"min", "max", "unit", "description", "noise", "offset", "alias"}
 DESIGN_KEYS = {"normalize", "poles", "scaling", "faults", "process_faults", "structure"}
 CODEGEN_KEYS = {"Ts", "method", "runtime_parameters", "precision"}
 RUNTIME_KEYS = {"Ts", "mask", "operating_point"}
-CAMPAIGN_KEYS = {"duration", "runs", "onset", "offsets", "gain", "step", "period"}
+CAMPAIGN_KEYS = {"duration", "runs", "onset", "offsets", "gain", "step", "period", "scenarios"}
+#: the keys of one ``[campaign.scenarios.NAME]`` table, and the fault types its ``faults`` may name
+SCENARIO_KEYS = {"faults", "onset_spread", "model_error", "noise", "declared_box"}
+SCENARIO_FAULT_TYPES = tuple(c.__name__ for c in GENERIC_FAULTS if c is not ProcessFault)
 #: sample times a model file may ask for, in seconds
 TS_RANGE = (1e-7, 3600.0)
 #: default plausible range of every signal (in its own units) where the model file declares none: finite values
@@ -176,6 +181,11 @@ class CampaignOptions:
         The input profile's square wave: amplitude as a fraction of each input's declared range (default 0.1).
     period : float or None
         Seconds of one period of that square wave (default: 8 masks).
+    scenarios : dict or None
+        Scenarios of the model's own (``[campaign.scenarios.NAME]``: ``faults``, a list of inline tables with a
+        ``type`` of :data:`SCENARIO_FAULT_TYPES` and that class's arguments, ``t0`` optional: the campaign's onset;
+        ``onset_spread``, ``model_error``, ``noise``, ``declared_box`` as :class:`fdi_symbolic.campaign.Scenario`),
+        run beside the default ones (:func:`fdi_symbolic.campaign.declared_scenarios`).
 
     Examples
     --------
@@ -191,7 +201,8 @@ class CampaignOptions:
     gain: float | None = None
     step: float | None = None
     period: float | None = None
-    _KEYS = ("duration", "runs", "onset", "offsets", "gain", "step", "period")
+    scenarios: dict[str, dict[str, Any]] | None = None
+    _KEYS = ("duration", "runs", "onset", "offsets", "gain", "step", "period", "scenarios")
 
 
 @dataclass(frozen=True)
@@ -367,10 +378,38 @@ def _campaign_options(tbl: Any, where: str) -> CampaignOptions:
         out["step"] = file_number(tbl["step"], f"{where}: [campaign] step")
         if not 0 <= out["step"] <= 0.5:
             raise ModelError(f"{where}: [campaign] step = {tbl['step']!r} must be a fraction in [0, 0.5]")
+    if "scenarios" in tbl:
+        out["scenarios"] = _campaign_scenarios(tbl["scenarios"], where)
     if "duration" in out and "onset" in out and out["onset"] >= out["duration"]:
         raise ModelError(f"{where}: [campaign] onset = {out['onset']:g} s must be before the end of the "
                          f"{out['duration']:g} s run")
     return CampaignOptions(True, **out)
+
+
+def _campaign_scenarios(tbl: Any, where: str) -> dict[str, dict[str, Any]]:
+    """The ``[campaign.scenarios]`` tables checked for their shape (the faults' arguments are checked where the
+    scenarios are built, :func:`fdi_symbolic.campaign.declared_scenarios`)."""
+    if not isinstance(tbl, Mapping) or not tbl:
+        raise ModelError(f"{where}: [campaign] scenarios must be tables [campaign.scenarios.NAME] with faults = [...]")
+    out = {}
+    for name, spec in tbl.items():
+        what = f"{where}: [campaign.scenarios.{name}]"
+        if not is_identifier(name):
+            raise ModelError(f"{what}: the scenario name must be an identifier")
+        if not isinstance(spec, Mapping):
+            raise ModelError(f"{what} must be a table with faults = [...]")
+        unknown = sorted(set(spec) - SCENARIO_KEYS)
+        if unknown:
+            raise ModelError(f"{what}: unknown keys {unknown}; expected some of {sorted(SCENARIO_KEYS)}")
+        faults = spec.get("faults", [])
+        if not isinstance(faults, list) or not all(isinstance(f, Mapping) for f in faults):
+            raise ModelError(f"{what}: faults must be a list of inline tables, e.g. "
+                             '[{ type = "SensorStuck", sensor = "y1", value = 1.4 }]')
+        for f in faults:
+            if f.get("type") not in SCENARIO_FAULT_TYPES:
+                raise ModelError(f"{what}: fault type {f.get('type')!r} is not one of {list(SCENARIO_FAULT_TYPES)}")
+        out[name] = {**spec, "faults": [dict(f) for f in faults]}
+    return out
 
 
 def _runtime_options(tbl: Any, where: str) -> RuntimeOptions:

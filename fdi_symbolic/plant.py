@@ -47,6 +47,7 @@ from .injection import (
     GENERIC_FAULTS,
     ActuatorGain,
     ActuatorOffset,
+    ParameterChange,
     ProcessFault,
     SensorDrift,
     SensorDropout,
@@ -100,22 +101,86 @@ def discrete_plant(model: TransferMatrixModel, Ts: float, params: Mapping[str, f
     >>> round(float(A[0, 0]), 6)                       # exp(-0.1)
     0.904837
     """
-    from scipy.signal import cont2discrete
-
     if not isinstance(model, TransferMatrixModel):
         raise SimulationError(f"model must be a TransferMatrixModel, got {type(model).__name__}")
-    values = _values(model, params)
+    exact = _exact_plant(model, _values(model, params), columns)
+    if exact is None:
+        return np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((model.ny, 0)), np.zeros((model.ny, 0))
+    return _zoh(exact, float(Ts))
+
+
+def _zoh(exact: Any, Ts: float) -> tuple[np.ndarray, ...]:
+    """The zero-order-hold discretization of an exact realization (its states kept)."""
+    from scipy.signal import cont2discrete
+
+    Ac, Bc, Cc, Dc = (_to_float(X) for X in exact)
+    if Ac.size == 0:
+        return np.zeros((0, 0)), np.zeros((0, Bc.shape[1])), np.zeros((Cc.shape[0], 0)), Dc
+    Ad, Bd, Cd, Dd, _ = cont2discrete((Ac, Bc, Cc, Dc), Ts, method="zoh")
+    return np.asarray(Ad), np.asarray(Bd), np.asarray(Cd), np.asarray(Dd)
+
+
+def _exact_plant(model: TransferMatrixModel, values: Mapping[str, float], columns: Sequence[Sequence[Any]]) -> Any:
+    """The exact minimal realization over QQ of ``[G, Gd, columns]`` at *values* (DomainMatrices ``A, B, C, D``), or
+    None for a plant without inputs."""
     sub = {model.parameter(k): sp.Rational(repr(float(v))) for k, v in values.items()}
     M = sp.Matrix.hstack(*(m for m in (model.G, model.Gd) if m.cols), *(sp.Matrix(list(c)) for c in columns)) \
         if (model.nu or model.nd or columns) else sp.zeros(model.ny, 0)
     if M.cols == 0:
-        return np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((model.ny, 0)), np.zeros((model.ny, 0))
+        return None
     rows = _monic_rows(M, sub, model.s, QQ, f"at {values}")
-    Ac, Bc, Cc, Dc = (_to_float(X) for X in minimal_realization(*continuous_realization(rows)))
-    if Ac.size == 0:
-        return np.zeros((0, 0)), np.zeros((0, M.cols)), np.zeros((M.rows, 0)), Dc
-    Ad, Bd, Cd, Dd, _ = cont2discrete((Ac, Bc, Cc, Dc), float(Ts), method="zoh")
-    return np.asarray(Ad), np.asarray(Bd), np.asarray(Cd), np.asarray(Dd)
+    return minimal_realization(*continuous_realization(rows))
+
+
+def _observability_rows(A: Any, C: Any) -> list[tuple[int, int]]:
+    """Luenberger's selection: ``(k, i)`` of the rows ``C_i A^k`` that form a basis of the observable space, taken
+    in the order of ``k`` (every output's reading, then every first derivative, ...), each row kept when it is
+    independent of those before it (exact rank over QQ)."""
+    n, ny = A.shape[0], C.shape[0]
+    chosen: list[tuple[int, int]] = []
+    basis = None
+    power = C
+    for k in range(n):
+        for i in range(ny):
+            row = power[i:i + 1, :]
+            trial = row if basis is None else basis.vstack(row)
+            if trial.rank() > (0 if basis is None else basis.shape[0]):
+                basis = trial
+                chosen.append((k, i))
+        if basis is not None and basis.shape[0] == n:
+            break
+        power = power * A
+    return chosen
+
+
+def _carry_map(before: Any, after: Any) -> np.ndarray:
+    """The matrix taking the state of the realization *before* a parameter change to that of the realization *after*
+    it, so that the outputs and their derivatives that determine the state after (:func:`_observability_rows` of
+    *after*: ``C_i A^k x``, the part the state gives) are continuous through the change.  Exact over QQ."""
+    A1, _, C1, _ = before
+    A2, _, C2, _ = after
+    n1, n2 = A1.shape[0], A2.shape[0]
+    if n2 == 0:
+        return np.zeros((0, n1))
+    chosen = _observability_rows(A2, C2)
+    if len(chosen) < n2:       # a minimal realization is observable: every state is read through some output
+        raise SimulationError("the plant after a parameter change is not observable from its outputs")
+    top = max(k for k, _ in chosen)
+
+    def rows(A: Any, C: Any) -> Any:
+        powers, P = [], C
+        for _ in range(top + 1):
+            powers.append(P)
+            P = P * A
+        out = powers[chosen[0][0]][chosen[0][1]:chosen[0][1] + 1, :]
+        for k, i in chosen[1:]:
+            out = out.vstack(powers[k][i:i + 1, :])
+        return out
+
+    O2 = rows(A2, C2)
+    if n1 == 0:
+        return np.zeros((n2, 0))
+    return _to_float(O2.inv() * rows(A1, C1))
 
 
 def _monic_rows(M: sp.Matrix, sub: Mapping, s: sp.Symbol, domain: Any, where: str) -> list:
@@ -220,6 +285,29 @@ def _simulate_lpv(model: TransferMatrixModel, const: Mapping[str, float], vary: 
     return Y, P
 
 
+def _segments(model: TransferMatrixModel, const: Mapping[str, float], changes: Sequence[ParameterChange],
+              columns: Sequence[Sequence[Any]], t: np.ndarray, Ts: float) -> list[tuple]:
+    """The plant between parameter changes: ``(first sample, A, B, C, D, T)`` per segment, ``T`` the map of the
+    state from the segment before (:func:`_carry_map`; None for the first).  The changes at one sample are one
+    switch; a change from ``t0`` acts from the first sample at or after it."""
+    base = dict(const)
+    exact = _exact_plant(model, _values(model, base), columns) if changes else None
+    if exact is None:           # no change, or a plant without inputs (no state)
+        return [(0, *discrete_plant(model, Ts, const or None, columns), None)]
+    out = [(0, *_zoh(exact, Ts), None)]
+    starts = sorted({int(np.argmax(t >= f.t0)) for f in changes if t[-1] >= f.t0})
+    for k0 in starts:
+        base.update({f.parameter: f.value for f in changes if t[-1] >= f.t0 and int(np.argmax(t >= f.t0)) == k0})
+        new = _exact_plant(model, _values(model, base), columns)
+        T = _carry_map(exact, new)
+        if k0 == 0:             # a change from the first sample: the plant from the start
+            out = []
+            T = None
+        out.append((k0, *_zoh(new, Ts), T))
+        exact = new
+    return out
+
+
 def _array(x: Any, n: int | None, cols: int, what: str) -> np.ndarray:
     try:
         a = np.asarray(x, dtype=float)
@@ -254,6 +342,21 @@ def _sigmas(model: TransferMatrixModel, noise: Any) -> np.ndarray:
     return sig
 
 
+def _check_change(model: TransferMatrixModel, f: ParameterChange) -> None:
+    """Refuse a parameter change of a parameter the model does not have, or to a value it cannot take."""
+    names = [p.name for p in model.parameters]
+    if f.parameter not in names:
+        raise SimulationError(f"ParameterChange of {f.parameter!r}: not a parameter of model {model.name!r} "
+                              f"(its parameters: {sorted(names)})")
+    if f.value <= 0 and any(p.name == f.parameter and p.is_positive for p in model.parameters):
+        raise SimulationError(f"ParameterChange of {f.parameter!r} to {f.value!r}: the parameter is declared "
+                              "positive (a value > 0 expected)")
+    try:
+        model.validate_params({f.parameter: f.value})
+    except FDIError as exc:
+        raise SimulationError(f"ParameterChange of {f.parameter!r}: {exc}") from None
+
+
 def _check_faults(model: TransferMatrixModel, faults: Sequence[Any]) -> list[Any]:
     if isinstance(faults, (str, bytes)) or not isinstance(faults, Sequence):
         raise SimulationError(f"faults must be a list of fault objects, got {faults!r}")
@@ -266,10 +369,13 @@ def _check_faults(model: TransferMatrixModel, faults: Sequence[Any]) -> list[Any
         if isinstance(f, (ActuatorGain, ActuatorOffset)) and f.input not in model.inputs:
             raise SimulationError(f"{type(f).__name__} on {f.input!r}: not an input of model {model.name!r} "
                                   f"(inputs {list(model.inputs)})")
+        if isinstance(f, ParameterChange):
+            _check_change(model, f)
         if isinstance(f, ProcessFault) and len(f.column) != model.ny:
             raise SimulationError(f"ProcessFault {f.name!r}: column has {len(f.column)} entries, the model "
                                   f"{model.ny} outputs")
-        slot = (type(f).__name__, getattr(f, "output", None) or getattr(f, "input", None) or getattr(f, "name", None))
+        slot = (type(f).__name__, getattr(f, "output", None) or getattr(f, "input", None) or getattr(f, "name", None)
+                or getattr(f, "parameter", None))
         if slot in seen:
             raise SimulationError(f"two {slot[0]} faults on {slot[1]!r} in one run: combine them into one")
         seen.add(slot)
@@ -291,7 +397,16 @@ def simulate_model(model: TransferMatrixModel, u: Any, Ts: float | None = None, 
     Ts : float, optional
         Sample time in seconds (default: the model's ``[runtime] Ts``).
     faults : sequence of :mod:`fdi_symbolic.injection` faults
-        The faults injected (default none).
+        The faults injected (default none).  A :class:`~fdi_symbolic.injection.ParameterChange` switches the plant
+        at the first sample at or after its ``t0`` (changes at one sample are one switch) with its state carried
+        through: the outputs and the derivatives that determine the state after the change (Luenberger's
+        selection: every output's reading, then every first derivative, ... while independent; the part the state
+        gives, ``C_i A^k x``) are continuous.  That is the physical state where the parameter acts on the highest
+        of those derivatives only: a natural frequency or damping of a second-order loop whose position is read, a
+        stiffness seen through a position, an efficiency or a bandwidth on the side of the reading; on the wind
+        turbine the pitch hydraulics, ``eta_dt`` and ``alpha_gc`` follow its physical equations to 1e-13, while a
+        change of ``Kdt`` (which acts on the rotor acceleration, a derivative held continuous) is off by 0.5 % of
+        the generator speed.  A transfer matrix alone does not say more.
     noise : None, number, sequence or mapping output -> sigma
         Sensor noise standard deviations (default: the model's declared ``[signals] noise``; 0 for none).
     disturbances : array (N, nd), optional
@@ -360,8 +475,12 @@ def simulate_model(model: TransferMatrixModel, u: Any, Ts: float | None = None, 
         if trace is not None and np.all(trace == trace[:1]):        # constant: the constant-parameter run
             const.update({k: float(trace[0, j]) for j, k in enumerate(vary)})
             vary = {}
+    changes = sorted((f for f in faults if isinstance(f, ParameterChange)), key=lambda f: f.t0)
+    if changes and vary:
+        raise SimulationError(f"ParameterChange of {changes[0].parameter!r} in a run whose params= vary while "
+                              "running: give the change in the schedule, or constant params=")
     if not vary:
-        A, B, C, D = discrete_plant(model, float(Ts), const or None, columns)
+        segments = _segments(model, const, changes, columns, t, float(Ts))
     # physical signals at the edges, deviations inside: the plant is linear about the operating point
     op = model.operating_point
     u0 = np.array([op.get(name, 0.0) for name in model.inputs], dtype=float)
@@ -379,6 +498,7 @@ def simulate_model(model: TransferMatrixModel, u: Any, Ts: float | None = None, 
     if vary:
         Y, trace = _simulate_lpv(model, const, vary, columns, W, t, float(Ts), start)
     else:
+        A, B = segments[0][1], segments[0][2]
         n = A.shape[0]
         x = np.zeros(n)
         if start == "steady" and n:
@@ -387,11 +507,15 @@ def simulate_model(model: TransferMatrixModel, u: Any, Ts: float | None = None, 
             except np.linalg.LinAlgError:
                 raise SimulationError("start='steady' needs a plant without integrators (I - A is singular)") from None
         Y = np.empty((N, model.ny))
-        BW = W @ B.T if n else np.zeros((N, 0))
-        for k in range(N):
-            Y[k] = C @ x
-            x = A @ x + BW[k]
-        Y += W @ D.T
+        for j, (k0, A, B, C, D, T) in enumerate(segments):
+            k1 = segments[j + 1][0] if j + 1 < len(segments) else N
+            if T is not None:
+                x = T @ x               # the state carried through the parameter change
+            BW = W[k0:k1] @ B.T if A.shape[0] else np.zeros((k1 - k0, 0))
+            for k in range(k0, k1):
+                Y[k] = C @ x
+                x = A @ x + BW[k - k0]
+            Y[k0:k1] += W[k0:k1] @ D.T
     Y += y0                             # the absolute levels the sensors read
     rng = np.random.default_rng(seed)
     Y += rng.standard_normal(Y.shape) * sig
@@ -409,7 +533,7 @@ def simulate_model(model: TransferMatrixModel, u: Any, Ts: float | None = None, 
         elif isinstance(f, SensorStuck):
             k0 = int(np.argmax(on)) if on.any() else None
             if k0 is not None:
-                Y[on, i] = Y[k0, i]
+                Y[on, i] = Y[k0, i] if f.value is None else f.value
         elif isinstance(f, SensorDropout):
             Y[on, i] = 0.0
     labels = fill_labels(N)

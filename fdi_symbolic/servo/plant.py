@@ -225,6 +225,8 @@ class SensorStuck(injection.SensorStuck):
         The sensor: ``"encoder"`` (y1), ``"tacho"`` (y2), or an output's name.
     t0 : float
         Onset time, seconds: the reading stays at its value then.
+    value : None
+        The servo's simulator holds a sensor at its own reading only (a value is refused there).
     Examples
     --------
     >>> SensorStuck("encoder", 20.0).fault
@@ -520,6 +522,9 @@ def _fault_vector(faults: Sequence[Any], p: ServoParams, tacho_gain: float, Ts: 
         elif isinstance(f, injection.SensorGain):
             v[f"{ch}_gain"], v[f"{ch}_gain_t0"] = f.factor, f.t0
         elif isinstance(f, injection.SensorStuck):
+            if f.value is not None:
+                raise SimulationError(f"SensorStuck on {f.sensor!r} at value {f.value!r}: the servo's simulator "
+                                      "holds a sensor at its own reading only (value=None)")
             v[f"{ch}_stuck_t0"] = f.t0
         elif isinstance(f, injection.SensorDropout):
             v[f"{ch}_drop_t0"] = f.t0
