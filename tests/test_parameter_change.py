@@ -116,7 +116,7 @@ def test_mass_spring_stiffness_change_matches_the_ode():
                         rtol=1e-12, atol=1e-14)
         x = sol.y[:, -1]
     err = np.abs(rec.y[:, 0] - ref).max()
-    assert err <= 1e-7 * np.abs(ref).max()                                    # measured: about 1e-13 of the peak
+    assert err <= 1e-7 * np.abs(ref).max()                                    # measured: 8e-15 of the peak
     # a schedule of params= (controllable coordinates: the position is k/m times a state) jumps at t0
     jump = simulate_model(model, u[:, None], Ts_, noise=0, params={"k": np.where(t >= t0, k2, k1)})
     k0 = int(t0 / Ts_)
