@@ -39,7 +39,7 @@ from .errors import SimulationError
 from .files import save_figure, writable_dir, write_file
 from .injection import GENERIC_FAULTS
 from .monitor import _factorize
-from .signature import NO_FAULT
+from .signature import MULTIPLE_FAULTS, NO_FAULT, decision_sets
 
 __all__ = ["Scenario", "run_model_campaign", "late_scenarios", "CampaignResult", "CampaignLabels", "false_alarm_rates",
            "campaign_workers", "run_tasks", "MODEL_SCHEME", "MAX_CAMPAIGN_RUNS", "MAX_CAMPAIGN_SAMPLES",
@@ -151,7 +151,15 @@ def _shift(fault: Any, dt: float) -> Any:
 
 
 def _single_fault(decision: str) -> bool:
-    return decision not in (NO_FAULT, "unknown") and "|" not in decision
+    return decision not in (NO_FAULT, "unknown") and "|" not in decision and not decision.startswith(MULTIPLE_FAULTS)
+
+
+def _correct(decision: str, truth: str) -> bool:
+    """Whether *decision* isolates *truth*: the fault itself, or for several faults (``"f_a+f_b"``) a
+    multiple-fault decision whose one set is exactly them."""
+    if "+" not in truth:
+        return decision == truth
+    return decision_sets(decision) == [frozenset(truth.split("+"))] and decision.startswith(MULTIPLE_FAULTS)
 
 
 def _result_row(res: Any, truth: str, pre: float, post: float) -> dict:
@@ -165,7 +173,7 @@ def _result_row(res: Any, truth: str, pre: float, post: float) -> dict:
     if truth != NO_FAULT and onset is not None:
         codes, labels = res.extra.get("decision_codes") or _factorize(res.decisions)
         after = {labels[c] for c in np.unique(codes[res.t >= onset])}
-        wrong = any(_single_fault(d) and d != truth for d in after)
+        wrong = any(_single_fault(d) and d != truth for d in after)       # several faults: any single name is wrong
     return dict(isolated=res.isolated, detection_time=res.detection_time, false_alarms=res.false_alarm_count,
                 pre_peak=pre, post_peak=post, first_decision=res.first_decision, isolation_time=res.isolation_time,
                 n_candidates=len(res.candidates), wrong_decision=wrong)
@@ -272,7 +280,8 @@ class CampaignResult:
     Summary columns: ``false_alarm_rate`` (alarm onsets per hour of fault-free operation after the mask, no
     debounce), ``false_alarm_run_rate`` (fraction of runs with at least one), ``missed_detection_rate``,
     ``mean_detection_time`` and ``p95_detection_time`` (s, detected runs), ``isolation_rate`` (isolated == the
-    true fault; for fault-free scenarios: "no fault"), ``mean_isolation_time`` (s from the onset until the decision
+    true fault; for several faults ``"f_a+f_b"``, the decision ``"more than one fault: {f_a, f_b}"``; for
+    fault-free scenarios: "no fault"), ``mean_isolation_time`` (s from the onset until the decision
     first named the isolated fault), ``wrong_isolation_rate`` (runs whose isolation is a single fault other than the
     true one), ``wrong_decision_run_rate`` (runs in which any sample after the onset named a single wrong fault),
     ``mean_candidates`` (size of the verdict's candidate set, detected runs), ``sensors`` and ``cost`` (per scheme,
@@ -512,7 +521,7 @@ def _summarize(rows: list[dict], duration: float, sensors: Mapping[str, int] | N
         clean = ok[ok["false_alarms"].fillna(0) == 0] if faulty else ok
         det = clean["detection_time"].dropna().astype(float)
         missed = float(ok["detection_time"].isna().mean()) if faulty and len(ok) else float("nan")
-        iso = float((ok["isolated"] == truth).mean()) if len(ok) else float("nan")
+        iso = float(np.mean([_correct(str(d), truth) for d in ok["isolated"]])) if len(ok) else float("nan")
         out.append({
             "scheme": scheme, "evaluation": evaluation, "scenario": scen, "runs": len(g),
             "errors": int((g["error"] != "").sum()),

@@ -130,7 +130,9 @@ def _cmd_design(args: argparse.Namespace) -> int:
         print(gains_report(design, float(Ts), false_alarms_per_hour=args.false_alarms, params=values).table())
         return 0
     if args.json:
-        print(json.dumps(design.to_dict(), indent=2))
+        out = design.to_dict()
+        out["practical"] = _practical_dict(design, args.Ts, args.false_alarms, values)
+        print(json.dumps(out, indent=2))
     elif args.latex:
         print(design.latex())
         print()
@@ -205,6 +207,24 @@ def _print_practical(design, Ts: float | None, false_alarms: float, values: dict
         print(f"practical detectability: not judged ({_one_line(exc)})")
         return
     print(report.practical_table())
+
+
+def _practical_dict(design, Ts: float | None, false_alarms: float, values: dict[str, float] | None = None) -> dict:
+    """The practical detectability for ``--json``: the practical signature, its verdict and the weak entries (or
+    why it is not judged)."""
+    from .gains import gains_report
+
+    Ts = Ts if Ts is not None else design.model.sample_time
+    if Ts is None:
+        return {"judged": False, "why": "no sample time (--Ts or [runtime] Ts)"}
+    try:
+        report = gains_report(design, float(Ts), false_alarms_per_hour=false_alarms, params=values)
+    except FDIError as exc:
+        return {"judged": False, "why": _one_line(exc)}
+    prac = report.practical_signature()
+    return {"judged": report.needed is not None, "matrix": prac.matrix.tolist(), "isolability": prac.isolability(),
+            "min_distance": prac.min_distance(), "verdict": report.isolability_report(),
+            "weak": [{"residual": r, "fault": f, "needs": v} for r, f, v in report.weak_entries()]}
 
 
 def _operating_point_arg(text: str | None, inputs: Sequence[str]) -> dict[str, float]:
@@ -328,9 +348,10 @@ def _print_signature(sig) -> None:
     for i in range(len(sig.residuals)):
         cells = (sig._cell(i, k) for k in range(len(sig.faults)))
         table.add_row(sig._row_name(i), "0", *((f"[bold red]{c}[/]" if c != "0" else c) for c in cells))
-    console = Console(highlight=False, soft_wrap=True)
+    # in a pipe (not a terminal) nothing limits the width: the table is never cut to 80 columns
+    console = Console(highlight=False, soft_wrap=True, width=None if sys.stdout.isatty() else 100_000)
     console.print(table)
-    console.print(f"isolability: {sig.isolability()} (min distance {sig.min_distance()})")
+    console.print(f"isolability: {sig.verdict()}")
     for line in sig.legend():
         console.print(line, markup=False)
 

@@ -149,7 +149,7 @@ class GainsReport:
         sig = self.signature
         if sig is None:
             return "isolability: no signature"
-        structural = f"{sig.isolability()} (min distance {sig.min_distance()})"
+        structural = sig.verdict()
         if self.needed is None or self.plausible is None:
             return f"{structural}; practical detectability not judged (no sensor noise declared)"
         weak = self.weak_entries()
@@ -161,7 +161,7 @@ class GainsReport:
         needs = "; ".join(f"{f} needs {_size(v)}{(' ' + units[f]) if units[f] else ''} in {r}" for r, f, v in weak)
         lost = [f for f in self.faults if sig.is_detectable(f) and not prac.is_detectable(f)]
         tail = f" ({', '.join(lost)} undetectable in practice)" if lost else ""
-        return (f"structurally {sig.isolability()}, practically {prac.isolability()} (min distance "
+        return (f"structurally {structural}, practically {prac.isolability()} (min distance "
                 f"{prac.min_distance()}){tail}: {needs} (plausible: {PLAUSIBLE_MULTIPLE:g}x the range span)")
 
     def table(self) -> str:

@@ -43,10 +43,8 @@ from .modelerror import ModelErrorEnvelope
 from .modelfile import check_parameter_magnitude
 from .realize import DiscreteResidualFilter
 from .records import FAULT_FREE_LABELS, filter_input, is_record, signal_array
-from .signature import NO_FAULT, FaultSignature
+from .signature import MULTIPLE_FAULTS, NO_FAULT, UNKNOWN, FaultSignature, decision_sets, multiple_faults, smallest_fault_sets
 from .thresholds import after_mask, mask_of, response_times, z_offset_of
-
-UNKNOWN = "unknown"
 
 __all__ = ["ResidualMonitor", "MonitorStep", "MonitorResult", "summarize"]
 
@@ -62,7 +60,8 @@ class MonitorStep:
     flags : tuple of int
         The binary flags (0 or 1 per residual, after the mask and the debounce).
     decision : str
-        The set-valued decision: a fault, faults joined by ``"|"``, ``"no fault"`` or ``"unknown"``.
+        The set-valued decision: a fault, faults joined by ``"|"``, ``"more than one fault: {f_a, f_b}"``,
+        ``"no fault"`` or ``"unknown"``.
     valid : bool
         Whether the sample was finite, in range and filtered (False: the filter state was left alone).
 
@@ -86,12 +85,14 @@ class MonitorResult:
     alarm, or, for a record without a fault, None.  ``first_decision`` is the decision at that first alarm (what a
     supervisor acting at once would act on).  ``isolated`` is the verdict: the decision that the alarmed samples
     after the first detection agree on most (``"no fault"`` when nothing fired), except that when the last alarmed
-    sample is undecided between several faults (``"f_y1|f_y2"``), it is that set.  ``candidates`` is the set of
-    faults of the verdict (``{"f_y1", "f_y2"}`` for ``"f_y1|f_y2"``, ``{"f_y1"}`` for ``"f_y1"``, empty for
-    ``"no fault"`` and ``"unknown"``).  ``isolation_time`` is, for a verdict that is a single fault, the delay from
-    the onset (from the first alarm, for a record without labels) to the first sample whose (debounced) decision
-    named it, never before the detection; None otherwise.  So a fault named ``isolated`` is always its own only
-    candidate and has an isolation time.  ``false_alarm_count`` counts alarm onsets before the true fault (anywhere, for a
+    sample is undecided between several faults (``"f_y1|f_y2"``) or shows more than one fault
+    (``"more than one fault: {f_y1, f_y2}"``), it is that decision.  ``candidates`` is the set of faults of the
+    verdict (``{"f_y1", "f_y2"}`` for ``"f_y1|f_y2"`` and for ``"more than one fault: {f_y1, f_y2}"``, ``{"f_y1"}``
+    for ``"f_y1"``, empty for ``"no fault"`` and ``"unknown"``).  ``isolation_time`` is, for a verdict that is a
+    single fault, the delay from the onset (from the first alarm, for a record without labels) to the first sample
+    whose (debounced) decision named it, never before the detection; None otherwise.  So a fault named ``isolated``
+    is always its own only candidate and has an isolation time.  ``false_alarm_count`` counts alarm onsets before
+    the true fault (anywhere, for a
     fault-free record).  Times are the record's own (``t``, ``detected_at``); delays (``detection_time``,
     ``isolation_time``) and the mask count from its first sample, so the same data at any ``t[0]`` give the same
     answer.  ``invalid_signals`` counts the non-finite samples of every signal that has any, and
@@ -354,6 +355,12 @@ class ResidualMonitor:
     z_of : callable, optional
         Maps a record of the protocol to its (N, nz) filter input, for records whose columns are not the filter's
         inputs by name (a model bank's monitor: one output per mode); default ``record.z(filter.inputs)``.
+    practical : array (residuals x faults) of 0/1, optional
+        The signature entries a fault must show above the thresholds, so that a quiet residual rules it out (a
+        subset of the signature's).  Default: from the design, the entries that persist for a step fault (not
+        ``1*``: a transient depends on the fault's size and shape) and that a fault of plausible size moves over
+        this monitor's thresholds, as :mod:`fdi_symbolic.gains` judges it (1x its signal's declared range span,
+        through the DC gain); every persistent entry without a design or without declared ranges.
 
     The mask, the debounce window, the response times and every delay count samples from the record's first one
     (``t - t[0]``), never the absolute time stamps: the same data at ``t0 = 0`` or at epoch seconds give the same
@@ -365,7 +372,9 @@ class ResidualMonitor:
 
     * a residual at 1 rules out the faults it is blind to, at once (a flag is already the evidence of an alarm, at
       the false-alarm rate its threshold and ``debounce`` were chosen for);
-    * a residual at 0 rules out a fault it must see only once it has been at 0 continuously for its response time
+    * a residual at 0 rules out only the faults it must see in practice (``practical``: a residual whose
+      threshold a plausible fault stays under, or that sees a step fault only transiently, says nothing by being
+      quiet), and those only once it has been at 0 continuously for its response time
       to that fault, counted from the later of the start of the alarm and the last sample it was not at 0; and a
       residual back at 0 after it fired (or was undecided) in this alarm is undecided for ``hold`` seconds: one
       sample under the threshold is no evidence that a fault it has just seen is absent (a threshold bounds the
@@ -375,7 +384,11 @@ class ResidualMonitor:
     * a single fault that a residual still within its response time must yet confirm is not named alone while the
       others were ruled out by quiet residuals only: those stay among the candidates until it has responded.
 
-    A single fault is thus named only when the data rule out every other one.
+    A single fault is thus named only when the data rule out every other one.  When the data rule out every single
+    fault, the decision is ``"more than one fault: {f_a, f_b}"`` (:func:`~fdi_symbolic.signature.multiple_faults`):
+    the smallest sets of faults not ruled out by a quiet residual that together reach every residual at 1 (several
+    sets joined by ``" or "``); ``"unknown"`` when no such set exists either (e.g. two faults whose effects cancel
+    in a residual that must see both).
 
     Examples
     --------
@@ -391,7 +404,7 @@ class ResidualMonitor:
                  signature: FaultSignature | None = None, debounce: tuple[int, int] | None = None,
                  z_offset: Sequence[float] | None = None, ranges: Any = None, upper: Any = None,
                  response_times: Any = None, max_gap: float | None = None, hold: float | None = None,
-                 z_of: Callable[[Any], Any] | None = None) -> None:
+                 z_of: Callable[[Any], Any] | None = None, practical: Any = None) -> None:
         if not isinstance(filter, DiscreteResidualFilter):
             raise SimulationError(f"filter must be a DiscreteResidualFilter, got {type(filter).__name__}")
         if not filter.numeric:      # response times and the mask need values: nominal ones, varied by params=
@@ -443,6 +456,7 @@ class ResidualMonitor:
         self._bound_filter = None
         self.response_times = self._response_times(response_times)
         self._S = self.signature.matrix.astype(bool)
+        self._P = self._practical(practical)
         self._set_cache: dict[tuple, str] = {}
         self._online_cache: dict[tuple, str] = {}
         self.hold = self._hold(hold)
@@ -536,6 +550,31 @@ class ResidualMonitor:
             raise SimulationError(f"response_times must be a {shape[0]} x {shape[1]} array of seconds >= 0")
         return arr
 
+    def _practical(self, practical: Any) -> np.ndarray:
+        """The entries a fault of plausible size must show (see the class), as a boolean residuals x faults array."""
+        S = self._S
+        if practical is not None:
+            P = np.asarray(practical)
+            if P.shape != S.shape or not np.all(np.isin(P, (0, 1))) or np.any(P.astype(bool) & ~S):
+                raise SimulationError(f"practical must be a 0/1 array of shape {S.shape} whose entries are entries of "
+                                      "the signature")
+            return P.astype(bool)
+        design = self.filter.design
+        if design is None or tuple(design.faults) != tuple(self.signature.faults) \
+                or tuple(design.residuals) != tuple(self.signature.residuals):
+            return S & self.signature.persistent.astype(bool)
+        from .gains import _plausible
+
+        key = ("fault_gains", tuple(sorted(self.filter.params.items())))
+        if key not in design._cache:
+            design._cache[key] = design.fault_gains(self.filter.params)
+        dc, peak, _ = design._cache[key]
+        plausible = np.array([_plausible(design.model, f) for f in design.fault_columns])
+        gain = np.where(dc > 0, dc, peak)
+        with np.errstate(divide="ignore"):
+            needed = np.where(gain > 0, self.thresholds[:, None] / np.where(gain > 0, gain, 1.0), math.inf)
+        return S & (needed <= plausible[None, :]) & self.signature.persistent.astype(bool)
+
     def _hold(self, hold: Any) -> float:
         if hold is None:        # the slowest response of the design, and at least the debounce window
             slowest = [v for v in np.ravel(self.response_times) if math.isfinite(v)]
@@ -565,15 +604,18 @@ class ResidualMonitor:
         for i, c in enumerate(codes):
             if c == 0:                      # at 1: rules out the faults it is blind to
                 hard |= ~self._S[i]
-            elif c >= 2:                    # quiet: rules out the faults it must see whose response time it covered
-                covered = self._S[i] & (self.response_times[i] <= (self._rt_levels[i][c - 3] if c > 2 else -math.inf))
+            elif c >= 2:                    # quiet: rules out the faults it must see (in practice) whose response
+                # time it covered
+                covered = self._P[i] & (self.response_times[i] <= (self._rt_levels[i][c - 3] if c > 2 else -math.inf))
                 soft |= covered
-                pending |= self._S[i] & ~covered
+                pending |= self._P[i] & ~covered
         consistent = ~hard & ~soft
         if consistent.sum() == 1 and pending[consistent].any():
             # the one fault left has a residual that is still to respond to it: not isolated until it has, so the
             # faults that only quiet residuals ruled out stay with it
             consistent |= soft & ~hard
+        if not consistent.any():            # no single fault fits: the smallest sets that do
+            return self._multiple(tuple(c == 0 for c in codes), tuple(bool(v) for v in ~soft))
         return self._set_names(consistent)
 
     def _set_names(self, consistent: np.ndarray) -> str:
@@ -582,6 +624,17 @@ class ResidualMonitor:
         if d is None:
             names = [f for f, c in zip(self.signature.faults, key) if c]
             d = self._set_cache[key] = "|".join(names) if names else UNKNOWN
+        return d
+
+    def _multiple(self, fired: tuple, allowed: tuple) -> str:
+        """The decision when no single fault fits: the smallest sets of *allowed* faults reaching every *fired*
+        residual, or ``"unknown"``."""
+        key = ("multiple", fired, allowed)
+        d = self._set_cache.get(key)
+        if d is None:
+            sets = smallest_fault_sets(self._S, fired, allowed)
+            d = self._set_cache[key] = multiple_faults([[self.signature.faults[k] for k in c] for c in sets]) \
+                if sets else UNKNOWN
         return d
 
     def set_decisions(self, state: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -1054,9 +1107,9 @@ def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.nda
         best = counts.max()          # the most frequent decision; ties go to the first in sorted order, as np.unique's
         isolated = min(lab for lab, c in zip(labels, counts) if c == best)
         final = labels[codes[idx[-1]]]
-        if "|" in final:                 # the data end undecided between several faults: that is the verdict
-            isolated = final
-        candidates = frozenset() if isolated in (NO_FAULT, UNKNOWN) else frozenset(isolated.split("|"))
+        if "|" in final or final.startswith(MULTIPLE_FAULTS):
+            isolated = final             # the data end undecided between faults, or with several: that is the verdict
+        candidates = frozenset().union(*decision_sets(isolated))
         if len(candidates) == 1:         # when the (debounced) decision first named it
             k = idx[int(np.argmax(codes[idx] == labels.index(isolated)))]
             isolation_time = float(t[k]) - (onset if onset is not None else float(t[idx[0]]))

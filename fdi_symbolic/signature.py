@@ -30,9 +30,83 @@ import numpy as np
 
 from .errors import SignatureError
 
-__all__ = ["FaultSignature", "NO_FAULT"]
+__all__ = ["FaultSignature", "MULTIPLE_FAULTS", "NO_FAULT", "UNKNOWN", "decision_sets", "multiple_faults",
+           "smallest_fault_sets"]
 
 NO_FAULT = "no fault"
+UNKNOWN = "unknown"
+#: the decision text of a residual pattern that no single fault fits: ``"more than one fault: {f_a, f_b}"``
+MULTIPLE_FAULTS = "more than one fault"
+
+
+def multiple_faults(sets: Sequence[Sequence[str]]) -> str:
+    """The decision text for a pattern that only sets of faults fit: ``"more than one fault: {f_a, f_b}"``, the
+    smallest consistent sets joined by ``" or "`` (faults in the order given).
+
+    Examples
+    --------
+    >>> multiple_faults([("f_wr2", "f_wg2")])
+    'more than one fault: {f_wr2, f_wg2}'
+    >>> multiple_faults([("a", "b"), ("a", "c")])
+    'more than one fault: {a, b} or {a, c}'
+    """
+    if not sets:
+        raise SignatureError("multiple_faults needs at least one set of faults")
+    return MULTIPLE_FAULTS + ": " + " or ".join("{" + ", ".join(s) + "}" for s in sets)
+
+
+def decision_sets(decision: str) -> list[frozenset]:
+    """The fault sets a decision text stands for: one set per alternative.
+
+    A single fault ``"f_a"`` gives ``[{f_a}]``, faults undecided between ``"f_a|f_b"`` give ``[{f_a}, {f_b}]``, a
+    multiple-fault decision (:func:`multiple_faults`) its sets; ``"no fault"`` and ``"unknown"`` give ``[]``.
+
+    Examples
+    --------
+    >>> decision_sets("more than one fault: {f_wr2, f_wg2}") == [frozenset({"f_wr2", "f_wg2"})]
+    True
+    >>> decision_sets("f_a|f_b") == [frozenset({"f_a"}), frozenset({"f_b"})]
+    True
+    """
+    decision = str(decision)
+    if decision in (NO_FAULT, UNKNOWN):
+        return []
+    if decision.startswith(MULTIPLE_FAULTS + ": "):
+        body = decision[len(MULTIPLE_FAULTS) + 2:]
+        return [frozenset(x.strip() for x in part.strip()[1:-1].split(",")) for part in body.split(" or ")]
+    return [frozenset([f]) for f in decision.split("|")]
+
+
+def smallest_fault_sets(matrix: Any, fired: Sequence[bool], allowed: Sequence[bool],
+                        budget: int = 200_000) -> list[tuple[int, ...]]:
+    """The smallest sets (two faults or more) of *allowed* faults that together reach every *fired* residual.
+
+    A set fits when each fired residual sees (``matrix[i, k] = 1``) at least one of its faults; the faults that a
+    quiet residual rules out are left out of *allowed* by the caller.  Sets are searched by size and the first size
+    with any is returned (column indices in increasing order); empty when none fits or more than *budget* sets would
+    be tried.
+
+    Examples
+    --------
+    >>> smallest_fault_sets([[1, 0, 0], [0, 1, 0], [1, 1, 1]], [1, 1, 1], [1, 1, 1])
+    [(0, 1)]
+    """
+    from math import comb
+
+    S = np.asarray(matrix, dtype=bool)
+    rows = np.flatnonzero(np.asarray(fired, dtype=bool))
+    cand = [k for k in np.flatnonzero(np.asarray(allowed, dtype=bool)) if S[rows, k].any()]
+    if not rows.size:
+        return []
+    tried = 0
+    for size in range(2, len(cand) + 1):
+        tried += comb(len(cand), size)
+        if tried > budget:
+            return []
+        found = [c for c in combinations(cand, size) if S[np.ix_(rows, list(c))].any(axis=1).all()]
+        if found:
+            return [tuple(int(k) for k in c) for c in found]
+    return []
 
 
 class FaultSignature:
@@ -184,20 +258,45 @@ class FaultSignature:
         return "strong" if d >= 2 else ("weak" if d == 1 else "none")
 
     def diagnose(self, flags: Sequence[int]) -> str:
-        """The fault whose column equals the binary residual vector, ``"no fault"``, or ``"unknown"``.
+        """The fault whose column equals the binary residual vector, ``"no fault"``, or, when no single column does,
+        the smallest sets of faults whose columns together equal it (:func:`multiple_faults`), else ``"unknown"``.
 
         With indistinguishable faults the names are joined with ``"|"``.
 
         Examples
         --------
-        >>> FaultSignature([[0, 1, 1], [1, 0, 1], [1, 1, 0]], ["f_y1", "f_y2", "f_u"]).diagnose([1, 0, 1])
+        >>> t = FaultSignature([[0, 1, 1], [1, 0, 1], [1, 1, 0]], ["f_y1", "f_y2", "f_u"])
+        >>> t.diagnose([1, 0, 1])
         'f_y2'
+        >>> FaultSignature([[1, 0], [0, 1]], ["fa", "fb"]).diagnose([1, 1])
+        'more than one fault: {fa, fb}'
         """
         flags = tuple(int(bool(v)) for v in flags)
         if len(flags) != len(self.residuals):
             raise SignatureError(f"{len(flags)} flags for {len(self.residuals)} residuals")
         hits = [name for name, col in self._columns() if col == flags]
-        return "|".join(hits) if hits else "unknown"
+        if hits:
+            return "|".join(hits)
+        inside = [not np.any(self.matrix[:, k] & ~np.array(flags, dtype=np.int8)) for k in range(len(self.faults))]
+        sets = smallest_fault_sets(self.matrix, flags, inside)
+        return multiple_faults([[self.faults[k] for k in c] for c in sets]) if sets else UNKNOWN
+
+    def verdict(self) -> str:
+        """The isolability in one line: of the signature, and for constant (step) faults where that differs.
+
+        Examples
+        --------
+        >>> FaultSignature([[1, 1], [0, 1]], ["fa", "fb"], persistent=[[1, 0], [0, 1]]).verdict()
+        'weak (min distance 1); for constant faults weak (min distance 1: fb seen only transiently by r1)'
+        """
+        head = f"{self.isolability()} (min distance {self.min_distance()})"
+        if np.array_equal(self.persistent, self.matrix):
+            return head
+        d0 = FaultSignature(self.persistent, self.faults, self.residuals).min_distance()
+        only = self.matrix.astype(bool) & ~self.persistent.astype(bool)
+        trans = "; ".join(f"{f} seen only transiently by " + ", ".join(r for i, r in enumerate(self.residuals) if only[i, k])
+                          for k, f in enumerate(self.faults) if only[:, k].any())
+        return f"{head}; for constant faults {self.isolability(frequency=0)} (min distance {d0}: {trans})"
 
     # ---------------------------------------------------------------- display
     def _cell(self, i: int, k: int) -> str:
@@ -239,10 +338,12 @@ class FaultSignature:
         return {"faults": list(self.faults), "residuals": list(self.residuals),
                 "matrix": self.matrix.tolist(), "isolability": self.isolability(),
                 "min_distance": self.min_distance(),
+                "persistent": self.persistent.tolist(), "isolability_constant": self.isolability(frequency=0),
+                "min_distance_constant": FaultSignature(self.persistent, self.faults, self.residuals).min_distance(),
                 "conditions": [{"residual": r, "fault": f, "where": w} for (r, f), w in self.conditions.items()]}
 
     def __str__(self) -> str:
-        return f"{self.table()}\nisolability: {self.isolability()} (min distance {self.min_distance()})"
+        return f"{self.table()}\nisolability: {self.verdict()}"
 
     def __repr__(self) -> str:
         return f"FaultSignature(matrix={self.matrix.tolist()}, faults={list(self.faults)}, residuals={list(self.residuals)})"

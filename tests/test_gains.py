@@ -106,7 +106,7 @@ def test_weak_entries_make_the_verdict_practically_weak(monkeypatch):
     m = TransferMatrixModel.from_file("models/vehicle.toml").substitute()
     g = gains_report(design_structured_residuals(m), Ts=0.01)
     text = g.isolability_report()
-    assert text.startswith("structurally strong, practically weak (min distance 1)")
+    assert text.startswith("structurally strong (min distance 2), practically weak (min distance 1)")
     assert "f_r2 needs 1,044 rad/s in res2" in text and "f_r2 needs 76.2 rad/s in res4" in text
     assert [(r, f) for r, f, _ in g.weak_entries()] == [("res2", "f_r2"), ("res4", "f_r2")]
     P = g.practical_signature()

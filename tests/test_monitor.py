@@ -84,11 +84,15 @@ def test_unknown_pattern_is_reported_as_unknown():
     sig = FaultSignature([[0, 1, 1], [1, 0, 1], [1, 1, 0]], ["f_y1", "f_y2", "f_u"])
     m = TransferMatrixModel.from_file("models/servo.toml")
     f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=1e-3)
-    mon = ResidualMonitor(f, [1.0, 1.0, 1e9], mask=0.0, signature=sig, response_times=np.zeros((3, 3)))
+    mon = ResidualMonitor(f, [1.0, 1.0, 1e9], mask=0.0, signature=sig, response_times=np.zeros((3, 3)),
+                          practical=sig.matrix)
     assert mon.step([5.0, 0.0], [0.0]).decision == "unknown"     # only r2 fires: no column matches
+    # at a threshold of 1e9, r3 sees no fault of plausible size: its quiet rules nothing out, and f_y1 fits
+    mon = ResidualMonitor(f, [1.0, 1.0, 1e9], mask=0.0, signature=sig, response_times=np.zeros((3, 3)))
+    assert mon.step([5.0, 0.0], [0.0]).decision == "f_y1"
     # with the design's response times, r1 and r3 (first-order, 2.36 s) may not have responded yet: both faults that
     # r2 sees stay candidates, and no single one is named
-    mon = ResidualMonitor(f, [1.0, 1.0, 1e9], mask=0.0, signature=sig)
+    mon = ResidualMonitor(f, [1.0, 1.0, 1e9], mask=0.0, signature=sig, practical=sig.matrix)
     assert mon.step([5.0, 0.0], [0.0]).decision == "f_y1|f_u"
 
 
@@ -403,7 +407,8 @@ def vehicle():
 
 
 def _wrong_single(decisions, truth):
-    return [d for d in set(decisions) if d not in ("no fault", "unknown", truth) and "|" not in d]
+    return [d for d in set(decisions) if d not in ("no fault", "unknown", truth) and "|" not in d
+            and not d.startswith("more than one fault")]
 
 
 def _consistent_summary(res):
@@ -519,7 +524,8 @@ _PAUSE = [(0, (0, 0, 1, 1)), (80, (0, 0, 0, 0)), (83, (0, 0, 1, 0))]         # t
     (_DIP, 80, "f_r"),               # isolated once r1, r2 have been quiet for their response times
     (_QUIET, 30, "f_r|f_r2"),        # f_r ruled out by a quiet r4, f_r2 not yet confirmed: not named alone (before: f_r2)
     (_QUIET, 80, "unknown"),         # r1, r2 quiet for their response times too: neither fault fits
-    (_BLIP, 90, "unknown"),          # a residual at 1 rules out the faults it is blind to at once
+    (_BLIP, 90, "more than one fault: {f_r, f_ay}"),   # a residual at 1 rules out the faults it is blind to at
+                                     # once: no single fault fits, r1 quiet rules out f_r2 and f_delta
     (_PAUSE, 109, "f_r"),            # the alarm goes on: r4 fired in it (is still undecided), r1 and r2 have been
                                      # quiet since it began (before: the clocks restarted after the pause, f_r2)
     (_PAUSE, 160, "unknown"),        # r4 quiet for longer than hold: f_r ruled out after all

@@ -13,7 +13,7 @@ def test_distance_and_detectability():
     assert sig.isolability() == "none"
     assert sig.distance("f1", "f2") == 2
     assert sig.diagnose([0, 0]) == "no fault|f3"
-    assert sig.diagnose([1, 1]) == "unknown"
+    assert sig.diagnose([1, 1]) == "more than one fault: {f1, f2}"      # f1 and f2 together, no single fault
 
 
 def test_numpy_and_bool_input():
