@@ -129,3 +129,25 @@ def test_turbine_double_gain_fault_is_never_one_fault(turbine):
     assert res.detection_time is not None and res.detection_time <= 0.1
     assert not _single_fault(res.isolated)
     assert "f_wr2" not in res.isolated.split("|") and "f_wg2" not in res.isolated.split("|")
+
+
+@pytest.mark.filterwarnings("ignore")
+def test_cli_turbine_in_a_pipe_is_never_cut(capsys):
+    """``fdi-symbolic design models/wind_turbine.toml | cat``: 7 outputs, 9 faults; the signature table prints every
+    fault name whole, with the constant-fault and the practical verdicts; ``--json`` carries both."""
+    import json
+
+    from fdi_symbolic.cli import main
+
+    assert main(["design", "models/wind_turbine.toml"]) == 0
+    out = capsys.readouterr().out
+    header = next(line for line in out.splitlines() if "no fault" in line and "f_beta_ref" in line)
+    assert all(f in header for f in ("f_wr1", "f_wr2", "f_wg1", "f_wg2", "f_Tg_ref", "f_beta_ref")) and "…" not in out
+    assert ("isolability: strong (min distance 2); for constant faults none (min distance 0: f_Tg seen only "
+            "transiently by r8; f_Tg_ref seen only transiently by r5)") in out
+    assert "structurally strong (min distance 2); for constant faults none" in out and "practically none" in out
+    assert main(["design", "models/wind_turbine.toml", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["signature"]["isolability"] == "strong" and data["signature"]["isolability_constant"] == "none"
+    assert data["practical"]["isolability"] == "none"
+    assert {(w["residual"], w["fault"]) for w in data["practical"]["weak"]} == {("r5", "f_Tg_ref"), ("r8", "f_Tg")}
