@@ -227,6 +227,9 @@ class CampaignLabels:
     scenario_class : callable, optional
         ``name -> class`` of a scenario for the winners and the threshold sweep ("other": a class of its own in the
         winners); default: every scenario "other".
+    size_axis : callable, optional
+        ``name -> x-axis label`` of a sized scenario's row of panels in the size figure (one row per label, so that
+        sizes in different units never share an axis); default: *size_label* for every scenario.
 
     Examples
     --------
@@ -241,6 +244,7 @@ class CampaignLabels:
     unsized: str | None = None
     sized_title: str = ""
     scenario_class: Callable[[str], str] | None = None
+    size_axis: Callable[[str], str] | None = None
 
     def __post_init__(self) -> None:
         for what in ("time_unit", "size_label", "sized_title"):
@@ -256,9 +260,10 @@ class CampaignLabels:
                     re.compile(v)
                 except (TypeError, re.error):
                     raise SimulationError(f"CampaignLabels {what} must be a regular expression, got {v!r}") from None
-        if self.scenario_class is not None and not callable(self.scenario_class):
-            raise SimulationError(f"CampaignLabels scenario_class must be a function of the scenario name, got "
-                                  f"{self.scenario_class!r}")
+        for what in ("scenario_class", "size_axis"):
+            v = getattr(self, what)
+            if v is not None and not callable(v):
+                raise SimulationError(f"CampaignLabels {what} must be a function of the scenario name, got {v!r}")
 
     def classify(self, name: str) -> str:
         """The class of the scenario *name* ("other" without a *scenario_class*)."""
@@ -275,8 +280,11 @@ class CampaignResult:
     true fault; for fault-free scenarios: "no fault"), ``mean_isolation_time`` (s from the onset until the decision
     first named the isolated fault), ``wrong_isolation_rate`` (runs whose isolation is a single fault other than the
     true one), ``wrong_decision_run_rate`` (runs in which any sample after the onset named a single wrong fault),
-    ``mean_candidates`` (size of the verdict's candidate set, detected runs), ``sensors`` and ``cost`` (per scheme,
-    only where the campaign states them, per scheme), ``errors``.
+    ``mean_candidates`` (size of the verdict's candidate set, detected runs), ``out_of_range`` and
+    ``out_of_range_run_rate`` (samples per run, and the fraction of runs, with a reading outside its declared
+    ``[signals]`` range after the mask and before the onset: where the campaign checks them), ``sensors`` and
+    ``cost`` (per scheme, only where the campaign states them, per scheme), ``errors``.  :meth:`notes` says where
+    false alarms coincide with readings out of range and which evaluations the figures have no usable run of.
 
     Parameters
     ----------
@@ -304,8 +312,9 @@ class CampaignResult:
     def to_markdown(self) -> str:
         cols = ["scheme", "evaluation", "scenario", "runs", "false_alarm_rate", "false_alarm_run_rate", "missed_detection_rate",
                 "mean_detection_time", "p95_detection_time", "isolation_rate", "mean_isolation_time",
-                "wrong_isolation_rate", "wrong_decision_run_rate", "mean_candidates", "sensors", "cost", "errors"]
-        cols = [c for c in cols if c in self.summary]     # sensors and cost only where the campaign states them
+                "wrong_isolation_rate", "wrong_decision_run_rate", "mean_candidates", "out_of_range", "sensors", "cost",
+                "errors"]
+        cols = [c for c in cols if c in self.summary]     # out_of_range, sensors and cost only where the campaign states them
         df = self.summary[cols]
         lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
         for _, r in df.iterrows():
@@ -376,9 +385,11 @@ class CampaignResult:
         return "\n".join(lines)
 
     def plot(self, outdir: str | Path) -> list[Path]:
-        """Detection and isolation time against fault size (log scale, per scheme), and the threshold sweep per
-        scenario class (false-alarm runs against detected runs as every threshold is scaled by 0.3 ... 5), in the
-        units of :attr:`labels`; the paths of the two PNG files written into *outdir*."""
+        """Detection and isolation time against fault size (log scale, per scheme; one row of panels per size unit,
+        :attr:`CampaignLabels.size_axis`), and the threshold sweep per scenario class (false-alarm runs against
+        detected runs as every threshold is scaled by 0.3 ... 5, the nominal thresholds marked), in the units of
+        :attr:`labels`; a scheme or evaluation without a usable run is named in the figure (and in :meth:`notes`).
+        The paths of the two PNG files written into *outdir*."""
         import matplotlib
 
         matplotlib.use("Agg")
@@ -395,6 +406,35 @@ class CampaignResult:
             plt.close(fig)
         return paths
 
+    def notes(self) -> list[str]:
+        """What the tables and figures do not show by themselves: the scenarios whose false alarms coincide with
+        readings outside their declared ranges (the monitor reads such a reading as a fault of that signal), and
+        every scheme or evaluation a figure has no usable run of, with the reason.
+
+        Examples
+        --------
+        >>> rows = [dict(scenario="no_fault", run=0, seed=0, truth="no fault", size=None, scheme="s", error="",
+        ...              fault_free_s=1800.0, false_alarms=1, isolated="no fault")] * 2     # two runs, as a campaign gives them
+        >>> CampaignResult(*_summarize(rows, 1800.0)).notes()
+        ['detection time against fault size: no scenario with a fault size', 'threshold sweep: no faulty scenario']
+        """
+        runs = self.runs[self.runs["error"] == ""]
+        out = []
+        if "alarms_out_of_range" in runs:
+            for (lab, scen), g in runs.groupby([_label(runs), runs["scenario"]], sort=True):
+                hit = g[g["alarms_out_of_range"].fillna(False).astype(bool)]
+                if len(hit):
+                    names = sorted({n for s in hit["out_of_range_signals"] for n in str(s).split(", ") if n})
+                    out.append(f"{scen}, {lab}: the false alarms of {len(hit)} of {len(g)} runs coincide with readings "
+                               f"outside their declared [signals] range ({', '.join(names)}; "
+                               f"{hit['out_of_range'].mean():.3g} samples per run): the monitor takes such a reading "
+                               "for a fault of that signal; keep the inputs inside the ranges, or declare the ranges "
+                               "the plant really has")
+        size = self._unusable_sized(runs)
+        out += [f"detection time against fault size: {n}" for n in size]
+        out += [f"threshold sweep: {n}" for n in self._unusable_sweep(runs)]
+        return out
+
     def _sized_runs(self, runs: Any) -> Any:
         """The runs plotted against their fault size (:attr:`labels` ``sized`` / ``unsized``)."""
         lab = self.labels
@@ -406,48 +446,101 @@ class CampaignResult:
             sized = sized[~sized["scenario"].str.contains(lab.unsized)]
         return sized
 
+    def _unusable_sized(self, runs: Any) -> list[str]:
+        """The schemes (and evaluations) without a point in the size figure, each with its reason."""
+        sized = self._sized_runs(runs)
+        if not len(sized):
+            return ["no scenario with a fault size"]
+        out = []
+        for s in sorted(set(_label(runs))):
+            g = sized[_label(sized) == s]
+            clean = g[g["false_alarms"].fillna(0) == 0]
+            if not len(g):
+                out.append(f"no usable run of {s} (no sized run)")
+            elif not len(clean):
+                out.append(f"no usable run of {s} (each of its {len(g)} runs false-alarmed before the onset)")
+            elif clean["detection_time"].isna().all():
+                out.append(f"no usable run of {s} (none of its {len(clean)} runs without a false alarm detected "
+                           "the fault)")
+        return out
+
+    def _unusable_sweep(self, runs: Any) -> list[str]:
+        """The schemes (and evaluations) without a curve in a panel of the threshold sweep, each with its reason."""
+        classify = self.labels.classify
+        classes = sorted({classify(s) for s in runs["scenario"]} - {"fault-free"})
+        faulty_runs = runs[runs["truth"] != NO_FAULT]
+        if not len(faulty_runs):
+            return ["no faulty scenario"]
+        free_all = runs[runs["truth"] == NO_FAULT]
+        out = []
+        for s in sorted(set(_label(runs))):
+            if not (_label(free_all) == s).any():
+                out.append(f"no usable run of {s} (no fault-free run)")
+                continue
+            for cls in classes:
+                faulty = faulty_runs[faulty_runs["scenario"].map(classify) == cls]
+                if len(faulty) and not (_label(faulty) == s).any():
+                    out.append(f"scenario class {cls}: no usable run of {s} (no faulty run)")
+        return out
+
     def _plot_time_vs_size(self, plt: Any, runs: Any, colors: dict) -> Any:
         """Mean detection and isolation time after the onset against the fault size, one line per scheme (and per
-        fault, when the sized scenarios have several)."""
+        fault, when the sized scenarios have several), one row of panels per size axis (a unit never shares an axis
+        with another); the schemes without a usable run named in the figure."""
         lab = self.labels
-        sized = self._sized_runs(runs)
-        sized = sized[sized["false_alarms"].fillna(0) == 0]    # already alarming before the onset: no detection time
-        per_fault = sized["truth"].nunique() > 1
-        keys = [_label(sized), sized["truth"]] if per_fault else _label(sized)
         from matplotlib.ticker import FuncFormatter, SymmetricalLogLocator
 
-        fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
-        styles = {f: ("o-", "s--", "^:", "D-.", "v-", "P--")[k % 6] for k, f in enumerate(sorted(set(sized["truth"])))}
-        for ax, col, what in ((axes[0], "detection_time", "detection"), (axes[1], "isolation_time", "isolation")):
-            for key, g in sized.groupby(keys):
-                s, name = (key[0], f"{key[0]}: {key[1]}") if per_fault else (key, key)
-                agg = g.groupby("size")[col].mean().dropna()
-                if len(agg):       # a colour per scheme, a line style per fault
-                    ax.plot(agg.index, agg.values * lab.time_scale, styles[key[1]] if per_fault else "o-",
-                            label=name, color=colors[s])
-            ax.set_yscale("symlog", linthresh=1.0)        # log above 1 time unit; a detection at the onset is 0
-            ax.yaxis.set_major_locator(SymmetricalLogLocator(base=10, linthresh=1.0, subs=[1.0, 2.0, 5.0]))
-            ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))   # readable within one decade too
-            ax.set_xlabel(lab.size_label)
-            ax.set_title(f"mean {what} time after the onset")
-            ax.grid(alpha=0.3, which="both")
-            if ax.get_lines():
-                ax.legend(fontsize=7)
-        axes[0].set_ylabel(f"time after the fault onset [{lab.time_unit}] (log above 1 {lab.time_unit})")
+        sized_all = self._sized_runs(runs)
+        axis_of = lab.size_axis or (lambda _name: lab.size_label)
+        groups = sorted({axis_of(n) for n in sized_all["scenario"]}) or [lab.size_label]
+        notes = self._unusable_sized(runs)
+        rows = len(groups)
+        fig, axes = plt.subplots(rows, 2, figsize=(10, 3.4 * rows + 0.4 + 0.22 * len(notes)), sharey=True,
+                                 squeeze=False)
+        for row, group in zip(axes, groups):
+            in_group = sized_all[sized_all["scenario"].map(axis_of) == group]
+            sized = in_group[in_group["false_alarms"].fillna(0) == 0]    # already alarming before the onset: no time
+            per_fault = sized["truth"].nunique() > 1
+            keys = [_label(sized), sized["truth"]] if per_fault else _label(sized)
+            styles = {f: ("o-", "s--", "^:", "D-.", "v-", "P--")[k % 6] for k, f in enumerate(sorted(set(sized["truth"])))}
+            for ax, col, what in ((row[0], "detection_time", "detection"), (row[1], "isolation_time", "isolation")):
+                for key, g in sized.groupby(keys) if len(sized) else ():
+                    s, name = (key[0], f"{key[0]}: {key[1]}") if per_fault else (key, key)
+                    agg = g.groupby("size")[col].mean().dropna()
+                    if len(agg):       # a colour per scheme, a line style per fault
+                        ax.plot(agg.index, agg.values * lab.time_scale, styles[key[1]] if per_fault else "o-",
+                                label=name, color=colors[s])
+                ax.set_yscale("symlog", linthresh=1.0)        # log above 1 time unit; a detection at the onset is 0
+                ax.yaxis.set_major_locator(SymmetricalLogLocator(base=10, linthresh=1.0, subs=[1.0, 2.0, 5.0]))
+                ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))   # readable within one decade too
+                ax.set_xlabel(group)
+                ax.set_title(f"mean {what} time after the onset", fontsize=9)
+                ax.grid(alpha=0.3, which="both")
+                if ax.get_lines():
+                    ax.legend(fontsize=7)
+                else:
+                    why = (f"no run {'detected' if what == 'detection' else 'isolated'} the fault\n({len(sized)} runs "
+                           "without a false alarm)" if len(sized) else
+                           f"no usable run\n(each of the {len(in_group)} runs false-alarmed before the onset)"
+                           if len(in_group) else "no run")
+                    ax.text(0.5, 0.5, why, transform=ax.transAxes, ha="center", va="center", color="0.4", fontsize=8)
+            row[0].set_ylabel(f"time after the onset [{lab.time_unit}]\n(log above 1 {lab.time_unit})")
         fig.suptitle(f"Detection and isolation time against fault size{lab.sized_title}\n"
                      "(runs without a false alarm before the onset)", fontsize=10)
-        fig.tight_layout()
+        _note_figure(fig, notes)
         return fig
 
     def _plot_threshold_sweep(self, plt: Any, runs: Any, colors: dict) -> Any:
         """Per scenario class: the fraction of fault-free runs with a false alarm against the fraction of faulty
-        runs detected, as every threshold is scaled by 0.3 ... 5 (from the runs' peaks)."""
+        runs detected, as every threshold is scaled by 0.3 ... 5 (from the runs' peaks), the nominal thresholds
+        (x 1) marked; the schemes without a usable run named in the figure."""
         classify = self.labels.classify
         lam = np.geomspace(0.3, 5.0, 40)
         classes = sorted({classify(s) for s in runs["scenario"]} - {"fault-free"})
         free_all = runs[runs["truth"] == NO_FAULT]
+        notes = self._unusable_sweep(runs)
         n = max(1, len(classes))
-        fig, axes = plt.subplots(1, n, figsize=(3.6 * n + 1, 3.8), sharey=True, squeeze=False)
+        fig, axes = plt.subplots(1, n, figsize=(3.6 * n + 1, 4.0 + 0.22 * len(notes)), sharey=True, squeeze=False)
         styles = {s: (".-", "x--", "+:", "s-.")[k % 4] for k, s in enumerate(sorted(set(_label(runs))))}
         for ax, cls in zip(axes[0], classes):
             faulty_all = runs[(runs["truth"] != NO_FAULT) & (runs["scenario"].map(classify) == cls)]
@@ -458,6 +551,9 @@ class CampaignResult:
                     continue
                 ax.plot([np.mean(free > v) for v in lam], [np.mean(faulty > v) for v in lam], styles[s], ms=4,
                         label=f"{s}", color=colors[s])
+                ax.plot([np.mean(free > 1.0)], [np.mean(faulty > 1.0)], "o", ms=9, mfc="none", mec=colors[s], mew=1.5)
+            if ax.get_lines():
+                ax.plot([], [], "o", ms=9, mfc="none", mec="k", mew=1.5, label="nominal thresholds (x 1)")
             ax.set_title(f"scenario class: {cls}", fontsize=9)
             ax.set_xlim(-0.03, 1.03)
             ax.set_ylim(-0.03, 1.03)
@@ -465,10 +561,24 @@ class CampaignResult:
             ax.grid(alpha=0.3)
             if ax.get_lines():
                 ax.legend(fontsize=6, title=cls, title_fontsize=7)
+            else:
+                ax.text(0.5, 0.5, "no usable run", transform=ax.transAxes, ha="center", va="center", color="0.4")
         axes[0][0].set_ylabel("faulty runs detected [-]")
         fig.suptitle("Threshold sweep per scenario class" + ("\n" if n < 3 else " ") + "(every threshold x 0.3 ... 5)")
-        fig.tight_layout()
+        _note_figure(fig, notes)
         return fig
+
+
+def _note_figure(fig: Any, notes: Sequence[str]) -> None:
+    """Lay *fig* out with *notes* (what it cannot show) written under its panels."""
+    import textwrap
+
+    lines = [line for note in notes for line in textwrap.wrap(note, 150)]
+    height = fig.get_figheight()
+    bottom = min(0.4, (0.22 * len(lines) + 0.15) / height) if lines else 0.0
+    if lines:
+        fig.text(0.01, 0.01, "\n".join(lines), fontsize=7, va="bottom", ha="left", color="0.25")
+    fig.tight_layout(rect=(0, bottom, 1, 1))
 
 
 #: false alarms per hour above which a scheme cannot win a scenario class (an operator stops trusting it)
@@ -492,6 +602,7 @@ def _summarize(rows: list[dict], duration: float, sensors: Mapping[str, int] | N
     sensors, cost = sensors or {}, cost or {}
 
     df = pd.DataFrame(rows)
+    ranges = "out_of_range" in df          # readings against the declared ranges, where the campaign checks them
     for c in ("isolated", "detection_time", "false_alarms", "pre_peak", "post_peak", "fault_free_s", "first_decision",
               "isolation_time", "n_candidates", "wrong_decision"):
         if c not in df:
@@ -530,6 +641,9 @@ def _summarize(rows: list[dict], duration: float, sensors: Mapping[str, int] | N
             if faulty and ok["detection_time"].notna().any() else float("nan"),
             "mean_isolation_time": float(ok["isolation_time"].dropna().astype(float).mean())
             if faulty and ok["isolation_time"].notna().any() else float("nan"),
+            **({"out_of_range": float(ok["out_of_range"].mean()) if len(ok) else float("nan"),
+                "out_of_range_run_rate": float((ok["out_of_range"] > 0).mean()) if len(ok) else float("nan")}
+               if ranges else {}),
         })
     return df, pd.DataFrame(out)
 
@@ -818,6 +932,8 @@ def _model_run(model: Any, monitors: Mapping[str, Any], scenario: Scenario, run:
     except Exception as exc:  # a failing scenario is reported, not dropped
         return [{**base, "evaluation": ev, "error": f"{type(exc).__name__}: {exc}"} for ev in monitors]
     onset = rec.fault_onset if rec.fault_onset is not None else duration
+    window = (rec.t - rec.t[0] >= mask) & (rec.t < onset)        # where false alarms are counted
+    outside, names = _out_of_range(model, rec, window)
     out = []
     for ev, mon in monitors.items():
         row = {**base, "evaluation": ev}
@@ -828,8 +944,30 @@ def _model_run(model: Any, monitors: Mapping[str, Any], scenario: Scenario, run:
         except Exception as exc:  # a failing scenario is reported, not dropped
             out.append({**row, "error": f"{type(exc).__name__}: {exc}"})
             continue
-        out.append({**row, "fault_free_s": max(0.0, onset - mask), **_result_row(res, scenario.truth, pre, post)})
+        codes, labels = res.extra.get("decision_codes") or _factorize(res.decisions)
+        alarmed = np.asarray([lab != NO_FAULT for lab in labels], bool)[codes]
+        out.append({**row, "fault_free_s": max(0.0, onset - mask), **_result_row(res, scenario.truth, pre, post),
+                    "out_of_range": int(outside.sum()), "out_of_range_signals": ", ".join(names),
+                    "alarms_out_of_range": bool((alarmed & outside).any())})
     return out
+
+
+def _out_of_range(model: Any, rec: Any, window: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """The samples of *window* at which some reading (output or input) of *rec* is outside its declared ``[signals]``
+    range, and the names of those signals."""
+    outside = np.zeros(len(rec.t), bool)
+    names = []
+    for data, signals in ((rec.y, model.outputs), (rec.u, model.inputs)):
+        for j, k in enumerate(signals):
+            declared = _declared(model, k)
+            if declared is None:
+                continue
+            x = np.asarray(data[:, j], dtype=float)
+            bad = window & np.isfinite(x) & ((x < declared[0]) | (x > declared[1]))
+            if bad.any():
+                outside |= bad
+                names.append(k)
+    return outside, names
 
 
 #: runs of a ``declared_box`` scenario at corners of the declared uncertainty box (the rest inside it)
@@ -1217,14 +1355,50 @@ DEFAULT_ACTUATOR_GAIN = 0.7
 #: its operating point, 0.1 = +-10 %), every DEFAULT_STEP_MASKS masks
 DEFAULT_STEP_FRACTION = 0.1
 DEFAULT_STEP_MASKS = 4.0
+#: the default input profile keeps every input, and every output of the nominal plant, this fraction of its declared
+#: range inside each edge (half the way to an edge where the operating point is nearer to it), and the outputs also
+#: RANGE_NOISE_SIGMAS of their declared noise
+DEFAULT_RANGE_MARGIN = 0.1
+RANGE_NOISE_SIGMAS = 4.0
 
 
-def default_input_profile(model: Any, mask: float | None = None) -> Callable[[np.ndarray], np.ndarray]:
+def _inside(lo: float, hi: float, centre: float, sigma: float = 0.0) -> tuple[float, float]:
+    """The band a default profile keeps a signal in: ``DEFAULT_RANGE_MARGIN`` of its range ``(lo, hi)`` inside each
+    edge, or half the way from *centre* to an edge nearer than that, and ``RANGE_NOISE_SIGMAS`` *sigma* inside
+    the edges (never beyond *centre*).
+
+    Examples
+    --------
+    >>> _inside(-10.0, 90.0, 40.0), _inside(-2.0, 90.0, 0.0, sigma=0.2)
+    ((0.0, 80.0), (-1.0, 80.8))
+    """
+    m = DEFAULT_RANGE_MARGIN * (hi - lo)
+    low = max(min(lo + m, 0.5 * (centre + lo)), lo + RANGE_NOISE_SIGMAS * sigma)
+    high = min(max(hi - m, 0.5 * (centre + hi)), hi - RANGE_NOISE_SIGMAS * sigma)
+    return min(low, centre), max(high, centre)
+
+
+def _declared(model: Any, name: str) -> tuple[float, float] | None:
+    """The declared ``[signals]`` range of *name*, None where the model declares none."""
+    from .modelfile import DEFAULT_SIGNAL_LIMIT
+
+    r = model.signal_ranges.get(name)
+    return None if r is None or tuple(r) == (-DEFAULT_SIGNAL_LIMIT, DEFAULT_SIGNAL_LIMIT) else (float(r[0]), float(r[1]))
+
+
+def default_input_profile(model: Any, mask: float | None = None,
+                          duration: float | None = None) -> Callable[[np.ndarray], np.ndarray]:
     """The input profile of a model campaign without one: each input a square wave of +-``DEFAULT_STEP_FRACTION``
     (``[campaign] step``) about its centre (the operating point, else the middle of its declared ``[signals]``
     range; the amplitude a fraction of that range, else of the operating point, else 1), one period every
     ``2 * DEFAULT_STEP_MASKS`` masks (``[campaign] period`` seconds), input ``j`` delayed by ``j / nu`` of a
     half-period so that steps of different inputs do not coincide.  Absolute units, a function of the time vector.
+
+    The profile stays inside the declared ranges with margin (:data:`DEFAULT_RANGE_MARGIN`): each input's
+    amplitude is cut to its band, and the profile is simulated on the nominal plant (from rest, without noise, for
+    *duration*); where an output would leave its band (less ``RANGE_NOISE_SIGMAS`` of its declared noise), the
+    inputs that drive it are scaled towards their operating point (0 without one) until it stays inside.  Readings
+    outside their declared range are faults to the monitor, so a profile that reaches them false-alarms.
 
     Parameters
     ----------
@@ -1232,6 +1406,9 @@ def default_input_profile(model: Any, mask: float | None = None) -> Callable[[np
         The model (its inputs' operating point and declared ranges, its ``[campaign]`` table).
     mask : float, optional
         Seconds without flags (default: the model's ``[runtime] mask``).
+    duration : float, optional
+        Seconds over which the outputs are kept in range (default: the model's ``[campaign] duration``, else 20
+        masks, as :func:`run_model_campaign`); no output check for a model without a sample time.
 
     Returns
     -------
@@ -1247,31 +1424,79 @@ def default_input_profile(model: Any, mask: float | None = None) -> Callable[[np
     >>> [[round(float(x), 3) for x in row] for row in U]
     [[0.06, 0.06], [0.06, 0.04], [0.04, 0.04]]
     """
-    from .modelfile import DEFAULT_SIGNAL_LIMIT
-
     mask = _model_mask(model, mask)
     opts = model.options.campaign
     half = 0.5 * opts.period if opts.period is not None else DEFAULT_STEP_MASKS * max(mask, 10 * (model.sample_time or 0.0))
     frac = DEFAULT_STEP_FRACTION if opts.step is None else opts.step
+    op = model.operating_point
     centre, amp = [], []
     for k in model.inputs:
-        lo, hi = model.signal_ranges.get(k, (-DEFAULT_SIGNAL_LIMIT, DEFAULT_SIGNAL_LIMIT))
-        declared = (lo, hi) != (-DEFAULT_SIGNAL_LIMIT, DEFAULT_SIGNAL_LIMIT)
-        u0 = model.operating_point.get(k)
-        c = u0 if u0 is not None else (0.5 * (lo + hi) if declared else 0.0)
-        a = frac * ((hi - lo) if declared else (abs(u0) if u0 else 1.0))
-        if declared:                                  # inside the declared range
-            a = min(a, c - lo, hi - c) if lo < c < hi else a
+        declared = _declared(model, k)
+        u0 = op.get(k)
+        c = u0 if u0 is not None else (0.5 * sum(declared) if declared else 0.0)
+        a = frac * ((declared[1] - declared[0]) if declared else (abs(u0) if u0 else 1.0))
+        if declared and declared[0] < c < declared[1]:      # inside the declared range, with margin
+            low, high = _inside(*declared, c)
+            a = min(a, c - low, high - c)
         centre.append(c)
         amp.append(a)
     nu = len(centre)
 
-    def profile(t: np.ndarray) -> np.ndarray:
+    def square(t: np.ndarray) -> np.ndarray:
         t = np.asarray(t, dtype=float)
         cols = [centre[j] + amp[j] * np.where(((t / half + j / max(nu, 1)) // 1) % 2 == 0, 1.0, -1.0)
                 for j in range(nu)]
         return np.column_stack(cols) if cols else np.zeros((len(t), 0))
+
+    u0 = np.array([float(op.get(k, 0.0)) for k in model.inputs])
+    scale = _output_scale(model, square, u0, mask, duration)
+
+    def profile(t: np.ndarray) -> np.ndarray:
+        return u0 + (square(t) - u0) * scale
     return profile
+
+
+def _output_scale(model: Any, square: Callable[[np.ndarray], np.ndarray], u0: np.ndarray, mask: float,
+                  duration: float | None) -> np.ndarray:
+    """Per input, the factor on the profile's deviation from the operating point *u0* that keeps the nominal
+    plant's outputs inside their bands (:func:`_inside`) for *duration* (ones where they stay inside)."""
+    from .plant import simulate_model
+
+    scale = np.ones(model.nu)
+    Ts = model.sample_time
+    if Ts is None or not model.nu:
+        return scale
+    if duration is None:
+        duration = model.options.campaign.duration or 20.0 * mask
+    t = np.arange(max(2, int(round(float(duration) / Ts)))) * Ts
+    dev = square(t) - u0
+    y0 = np.array([float(model.operating_point.get(k, 0.0)) for k in model.outputs])
+    # the response to each input's deviation alone (the plant is linear: the responses add, scaled)
+    Y = []
+    for j in range(model.nu):
+        U = np.tile(u0, (len(t), 1))
+        U[:, j] += dev[:, j]
+        Y.append(simulate_model(model, U, Ts, noise=0).y - y0)
+    Y = np.stack(Y)                                           # nu x N x ny
+    noise = model.noise
+    bands = []
+    for i, k in enumerate(model.outputs):
+        declared = _declared(model, k)
+        if declared is not None and declared[0] < y0[i] < declared[1]:
+            bands.append((i, *_inside(*declared, y0[i], float(noise.get(k, 0.0)))))
+    for _ in range(4):                    # per-input factors interact only where outputs mix inputs of both signs
+        y = np.einsum("j,jnk->nk", scale, Y)
+        cut = np.ones(model.nu)
+        for i, low, high in bands:
+            top, bottom = float(y[:, i].max()), float(y[:, i].min())
+            r = min(1.0, (high - y0[i]) / top if top > 0 else 1.0, (low - y0[i]) / bottom if bottom < 0 else 1.0)
+            if r < 1.0:
+                drives = np.abs(Y[:, :, i]).max(axis=1) > 0
+                cut[drives] = np.minimum(cut[drives], r)
+        if np.all(cut >= 1.0):
+            break
+        scale *= cut
+    return scale
 
 
 def default_model_scenarios(model: Any, monitors: Any, duration: float) -> list[Scenario]:
@@ -1399,7 +1624,8 @@ def model_labels(model: Any, scenarios: Sequence[Scenario], mask: float) -> Camp
     model : TransferMatrixModel
         The model (its signals' units).
     scenarios : sequence of Scenario
-        The campaign's scenarios (their classes by fault kind; the size figure plots the most frequent sized kind).
+        The campaign's scenarios (their classes by fault kind; the size figure plots every sized one, a row of
+        panels per kind and unit of size).
     mask : float
         The campaign's mask, seconds: its time scale.
 
@@ -1418,16 +1644,42 @@ def model_labels(model: Any, scenarios: Sequence[Scenario], mask: float) -> Camp
     """
     unit, scale = time_unit_of(mask)
     classes = {sc.name: _fault_class(sc) for sc in scenarios}
-    # the size figure plots one kind of fault (sizes of different kinds share no axis): the most frequent sized one
-    kinds = [classes[sc.name] for sc in scenarios if sc.faults and sc.size is not None]
-    kind = max(sorted(set(kinds)), key=kinds.count) if kinds else None
-    sized = [sc for sc in scenarios if kind is not None and classes[sc.name] == kind and sc.size is not None]
-    names = "|".join(re.escape(sc.name) for sc in sized)
+    # every sized scenario, one row of panels per kind and unit of size (sizes of different units share no axis)
+    sized = [sc for sc in scenarios if sc.faults and sc.size is not None]
+    axes = {sc.name: _size_label(model.units, [sc]).replace("fault size", classes[sc.name], 1) for sc in sized}
+    kinds = sorted({classes[sc.name] for sc in sized})
     label = _size_label(model.units, sized)
+    names = "|".join(re.escape(sc.name) for sc in sized)
     return CampaignLabels(time_unit=unit, time_scale=scale,
-                          size_label=label.replace("fault size", kind or "fault size", 1),
-                          sized=f"^(?:{names})$" if names else None, sized_title=f" ({kind}s)" if kind else "",
-                          scenario_class=functools.partial(_class_of, classes))
+                          size_label=label.replace("fault size", kinds[0], 1) if len(kinds) == 1 else label,
+                          sized=f"^(?:{names})$" if names else None,
+                          sized_title=f" ({'; '.join(_conditions(sized, kinds))})" if sized else "",
+                          scenario_class=functools.partial(_class_of, classes),
+                          size_axis=functools.partial(_class_of, axes))
+
+
+def _conditions(scenarios: Sequence[Scenario], kinds: Sequence[str]) -> list[str]:
+    """The conditions *scenarios* run under, in words: their fault kinds, the plants (nominal, inside the declared
+    box, or within the model error) and the noise.
+
+    Examples
+    --------
+    >>> _conditions([Scenario("a", model_error=0.1), Scenario("b", model_error=0.1, noise=2.0)], ["sensor offset"])
+    ['sensor offsets', 'plants within ±10 % of nominal', 'noise x1 ... x2']
+    """
+    out = [", ".join(f"{k}s" for k in kinds)] if kinds else []
+    spread = sorted({sc.model_error for sc in scenarios} - {0.0})
+    plants = ["nominal"] if any(not sc.declared_box and not sc.model_error for sc in scenarios) else []
+    if any(sc.declared_box for sc in scenarios):
+        plants.append("inside the declared box")
+    if spread:
+        plants.append("within " + " ... ".join(f"±{100 * e:g} %" for e in sorted({spread[0], spread[-1]})) + " of nominal")
+    out.append("nominal plant" if plants == ["nominal"] else "plants " + ", ".join(plants))
+    noises = sorted({sc.noise for sc in scenarios})
+    if noises != [1.0]:
+        out.append("noise " + " ... ".join(f"x{v:g}" for v in (noises[0], noises[-1])) if len(noises) > 1
+                   else f"noise x{noises[0]:g}")
+    return out
 
 
 def _fault_class(sc: Scenario) -> str:

@@ -328,7 +328,8 @@ def _print_signature(sig) -> None:
     for i in range(len(sig.residuals)):
         cells = (sig._cell(i, k) for k in range(len(sig.faults)))
         table.add_row(sig._row_name(i), "0", *((f"[bold red]{c}[/]" if c != "0" else c) for c in cells))
-    console = Console(highlight=False, soft_wrap=True)
+    # in a pipe or a file, as wide as the table needs (rich's default of 80 columns would cut the fault names)
+    console = Console(highlight=False, soft_wrap=True, width=None if sys.stdout.isatty() else 100_000)
     console.print(table)
     console.print(f"isolability: {sig.isolability()} (min distance {sig.min_distance()})")
     for line in sig.legend():
@@ -687,8 +688,10 @@ def _write_campaign(res, out: Path, what: str, runs: int, n_scenarios: int) -> i
     "evaluation") and a note where *runs* were rounded up; the exit status (1 when runs failed)."""
     scen = res.meta.get("scenario_faults")
     listed = ("\n\n## The scenarios\n\n" + "\n".join(f"- `{k}`: {v}" for k, v in scen.items())) if scen else ""
+    notes = res.notes()
+    noted = ("\n\n## Notes\n\n" + "\n".join(f"- {n}" for n in notes)) if notes else ""
     write_files(out, {"campaign.md": f"## Which {what} wins where\n\n" + res.winners_markdown()
-                      + "\n\n## Every scenario\n\n" + res.to_markdown() + listed + "\n",
+                      + "\n\n## Every scenario\n\n" + res.to_markdown() + listed + noted + "\n",
                       "campaign.csv": res.summary.to_csv(index=False),
                       "campaign_runs.csv": res.runs.to_csv(index=False)})
     paths = res.plot(out)
@@ -696,6 +699,8 @@ def _write_campaign(res, out: Path, what: str, runs: int, n_scenarios: int) -> i
     print()
     print(f"which {what} wins where (the winner in bold):")
     print(res.winners_markdown())
+    for n in notes:
+        print(f"note: {n}")
     print(f"wrote {out / 'campaign.md'}, {out / 'campaign.csv'}, {out / 'campaign_runs.csv'} and {len(paths)} plots")
     if res.meta["runs_total"] != runs:
         print(f"note: --runs {runs} over {n_scenarios} scenarios was rounded up to {res.meta['runs_per_scenario']} per "
@@ -729,7 +734,7 @@ def _compare_model(args: argparse.Namespace, model: TransferMatrixModel, evaluat
     if opts.onset is not None and opts.onset >= duration:
         raise FDIError(f"[campaign] onset {opts.onset:g} s is after the end of the {duration:g} s run ({source})")
     runs = args.runs if args.runs is not None else (opts.runs or 1000)
-    profile = default_input_profile(model)
+    profile = default_input_profile(model, duration=duration)
     if not args.no_progress:
         print(f"fdi-symbolic: model {model.name!r}: building the monitors (the model-error bound samples the "
               "declared box: seconds to a minute) ...", file=sys.stderr)

@@ -29,6 +29,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -73,7 +74,7 @@ from .plant import (
 )
 
 __all__ = ["ServoScenario", "default_scenarios", "robust_scenarios", "run_campaign", "scenario_class",
-           "SCHEMES", "SENSORS_PER_SCHEME", "COST_PER_SCHEME", "SERVO_LABELS", "MAX_DURATION"]
+           "SCHEMES", "SENSORS_PER_SCHEME", "COST_PER_SCHEME", "SERVO_LABELS", "servo_labels", "MAX_DURATION"]
 
 
 @dataclass(frozen=True)
@@ -388,10 +389,46 @@ def scenario_class(name: str) -> str:
 
 
 #: the servo campaign's tables and figures: times in ms, the detection time against the tacho offset in rpm (the
-#: tacho offsets without model error or extra noise), scenario classes from the names (:func:`scenario_class`)
+#: tacho offsets without a model-error class or extra noise in their names), scenario classes from the names
+#: (:func:`scenario_class`); :func:`servo_labels` titles the size figure with the plants those scenarios run on
 SERVO_LABELS = CampaignLabels(time_unit="ms", time_scale=1e3, size_label="tacho offset [rpm]", sized="tacho_offset_",
-                              unsized="model|noise", sized_title=" (tacho offsets, no model error)",
-                              scenario_class=scenario_class)
+                              unsized="model|noise", scenario_class=scenario_class)
+
+
+def servo_labels(scenarios: Sequence[ServoScenario]) -> CampaignLabels:
+    """:data:`SERVO_LABELS`, the size figure titled with the conditions its scenarios run under (the spread of J, b
+    and k, of the tacho gain, the noise).
+
+    Parameters
+    ----------
+    scenarios : sequence of ServoScenario
+        The campaign's scenarios.
+
+    Returns
+    -------
+    CampaignLabels
+
+    Examples
+    --------
+    >>> servo_labels(default_scenarios()).sized_title, servo_labels(robust_scenarios()).sized_title
+    (' (tacho offsets, no model error)', ' (tacho offsets; J, b, k ±10 %, tacho gain ±1 %)')
+    """
+    lab = SERVO_LABELS
+    sized = [sc for sc in scenarios if re.search(lab.sized, sc.name) and not re.search(lab.unsized, sc.name)]
+    if not sized:
+        return lab
+
+    def spread(values: set) -> str:
+        return " ... ".join(f"±{100 * v:g} %" for v in sorted({min(values), max(values)}))
+
+    plant = {sc.model_error for sc in sized}
+    tacho = {sc.model_error if sc.tacho_error is None else sc.tacho_error for sc in sized}
+    noise = {sc.noise for sc in sized}
+    said = [] if plant == {0.0} else [f"J, b, k {spread(plant)}"]
+    said += [] if tacho == {0.0} else [f"tacho gain {spread(tacho)}"]
+    said += [] if noise == {1.0} else ["noise " + " ... ".join(f"x{v:g}" for v in sorted({min(noise), max(noise)}))]
+    title = " (tacho offsets, no model error)" if not said else f" (tacho offsets; {', '.join(said)})"
+    return dataclasses.replace(lab, sized_title=title)
 
 
 def _warm(scenarios: Sequence[ServoScenario], schemes: Sequence[str], evaluations: Sequence[str], Ts: float) -> None:
@@ -495,4 +532,4 @@ def run_campaign(scenarios: Sequence[ServoScenario] | None = None, schemes: Sequ
     return CampaignResult(df, summary, {"runs_per_scenario": per, "runs_requested": runs,
                                         "runs_total": per * len(scenarios), "seed": seed, "duration": duration,
                                         "schemes": list(schemes), "scenarios": [s.name for s in scenarios]},
-                          SERVO_LABELS)
+                          servo_labels(scenarios))
