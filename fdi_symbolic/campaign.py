@@ -421,12 +421,14 @@ class CampaignResult:
         runs = self.runs[self.runs["error"] == ""]
         out = []
         if "alarms_out_of_range" in runs:
-            for (lab, scen), g in runs.groupby([_label(runs), runs["scenario"]], sort=True):
+            for lab, g in runs.groupby(_label(runs), sort=True):
                 hit = g[g["alarms_out_of_range"].fillna(False).astype(bool)]
                 if len(hit):
                     names = sorted({n for s in hit["out_of_range_signals"] for n in str(s).split(", ") if n})
-                    out.append(f"{scen}, {lab}: the false alarms of {len(hit)} of {len(g)} runs coincide with readings "
-                               f"outside their declared [signals] range ({', '.join(names)}; "
+                    scen = sorted(set(hit["scenario"]))
+                    where = ", ".join(scen[:3]) + (f" and {len(scen) - 3} more" if len(scen) > 3 else "")
+                    out.append(f"{lab}: the false alarms of {len(hit)} of {len(g)} runs ({where}) coincide with "
+                               f"readings outside their declared [signals] range ({', '.join(names)}; "
                                f"{hit['out_of_range'].mean():.3g} samples per run): the monitor takes such a reading "
                                "for a fault of that signal; keep the inputs inside the ranges, or declare the ranges "
                                "the plant really has")
@@ -524,7 +526,7 @@ class CampaignResult:
                            f"no usable run\n(each of the {len(in_group)} runs false-alarmed before the onset)"
                            if len(in_group) else "no run")
                     ax.text(0.5, 0.5, why, transform=ax.transAxes, ha="center", va="center", color="0.4", fontsize=8)
-            row[0].set_ylabel(f"time after the onset [{lab.time_unit}]\n(log above 1 {lab.time_unit})")
+            row[0].set_ylabel(f"time after the fault onset [{lab.time_unit}]\n(log above 1 {lab.time_unit})")
         fig.suptitle(f"Detection and isolation time against fault size{lab.sized_title}\n"
                      "(runs without a false alarm before the onset)", fontsize=10)
         _note_figure(fig, notes)
@@ -1647,11 +1649,12 @@ def model_labels(model: Any, scenarios: Sequence[Scenario], mask: float) -> Camp
     # every sized scenario, one row of panels per kind and unit of size (sizes of different units share no axis)
     sized = [sc for sc in scenarios if sc.faults and sc.size is not None]
     axes = {sc.name: _size_label(model.units, [sc]).replace("fault size", classes[sc.name], 1) for sc in sized}
-    kinds = sorted({classes[sc.name] for sc in sized})
-    label = _size_label(model.units, sized)
+    kinds = [classes[sc.name] for sc in sized]
+    kind = max(sorted(set(kinds)), key=kinds.count) if kinds else None      # the most frequent: the default label
+    label = _size_label(model.units, [sc for sc in sized if classes[sc.name] == kind])
     names = "|".join(re.escape(sc.name) for sc in sized)
-    return CampaignLabels(time_unit=unit, time_scale=scale,
-                          size_label=label.replace("fault size", kinds[0], 1) if len(kinds) == 1 else label,
+    kinds = sorted(set(kinds))
+    return CampaignLabels(time_unit=unit, time_scale=scale, size_label=label.replace("fault size", kind or "fault size", 1),
                           sized=f"^(?:{names})$" if names else None,
                           sized_title=f" ({'; '.join(_conditions(sized, kinds))})" if sized else "",
                           scenario_class=functools.partial(_class_of, classes),

@@ -174,7 +174,7 @@ def test_model_campaign_tables_and_figures_are_in_the_models_units(tmp_path, mon
     servo_words = re.compile(r"\bms\b|rpm|tacho|encoder", re.IGNORECASE)
     assert texts and not [t for t in texts + written if servo_words.search(t)]
     assert "mean detection time [s]" in res.winners_markdown()
-    assert "sensor offset [m]" in texts and "time after the fault onset [s] (log above 1 s)" in texts
+    assert "sensor offset [m]" in texts and "time after the fault onset [s]\n(log above 1 s)" in texts
     win = res.winners().set_index(["scenario class", "scheme"])     # classes by fault kind, a row per evaluation
     assert win.loc[("sensor offset", "structured-residuals (fixed)"), "mean detection time [s]"] < 60.0
     servo_texts = _figure_texts(monkeypatch)
@@ -182,7 +182,7 @@ def test_model_campaign_tables_and_figures_are_in_the_models_units(tmp_path, mon
                               ServoScenario("tacho_offset_10rpm", (SensorOffset("tacho", 10.0, 8.0),), onset_spread=1.0)],
                              runs=2, duration=12.0, schemes=("triplex-vote",), progress=False, workers=1)
     small_res.plot(tmp_path / "servo")
-    assert "tacho offset [rpm]" in servo_texts and "time after the fault onset [ms] (log above 1 ms)" in servo_texts
+    assert "tacho offset [rpm]" in servo_texts and "time after the fault onset [ms]\n(log above 1 ms)" in servo_texts
     assert "mean detection time [ms]" in small_res.winners_markdown()
 
 

@@ -131,8 +131,8 @@ def test_readings_out_of_range_are_in_the_table_and_explained(fault_free_runs):
     assert "out_of_range" in header.split(" | ")
     assert res.summary["out_of_range"].iloc[0] == pytest.approx(res.runs["out_of_range"].mean())
     assert res.summary["out_of_range_run_rate"].iloc[0] == 1.0
-    notes = [n for n in res.notes() if n.startswith("no_fault, structured-residuals (fixed)")]
-    assert len(notes) == 1 and "4 of 4 runs" in notes[0] and "beta1, beta2" in notes[0]
+    notes = [n for n in res.notes() if n.startswith("structured-residuals (fixed):")]
+    assert len(notes) == 1 and "4 of 4 runs (no_fault)" in notes[0] and "(beta1, beta2;" in notes[0]
     assert not [n for n in fault_free_runs["default"].notes() if "declared [signals] range" in n]
 
 
