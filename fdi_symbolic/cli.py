@@ -152,10 +152,12 @@ def _cmd_design(args: argparse.Namespace) -> int:
 
 def _design_lines(design, given: dict[str, float], show_W: bool = False) -> list[str]:
     """The text form of a design for ``fdi-symbolic design``: the residual equations one per line (at the --param
-    values where given), and W one entry per line with --show-W (never a wrapped matrix drawing)."""
+    values where given), and W one entry per line with --show-W (never a wrapped matrix drawing); numbers of more
+    than ``design._DISPLAY_DIGITS`` significant digits, or of a million or more, printed to that many (the design
+    itself stays exact)."""
     import sympy as sp
 
-    from .design import _MAX_EQUATION_CHARS, _factor_small
+    from .design import _DISPLAY_DIGITS, _MAX_EQUATION_CHARS, _bounded_digits, _factor_small
 
     model = design.model
     lines = [f"Structured residuals for model {model.name!r} ({len(design.residuals)} residuals)"]
@@ -171,8 +173,8 @@ def _design_lines(design, given: dict[str, float], show_W: bool = False) -> list
 
     z = design.signals
     for i, r in enumerate(design.residuals):
-        rhs = sp.Add(*(at(q) * zj for q, zj in zip(design.Q.row(i), z) if q != 0)) if sub else \
-            design.residual_equations()[i].rhs
+        rhs = _bounded_digits(sp.Add(*(at(q) * zj for q, zj in zip(design.Q.row(i), z) if q != 0))) if sub else \
+            design.residual_equations(digits=_DISPLAY_DIGITS)[i].rhs
         text = f"{r} = {rhs}"
         lines.append(text if len(text) <= _MAX_EQUATION_CHARS else
                      f"{r} = (an expression of {len(text)} characters: see design.residual_equations(), --latex or "
@@ -183,7 +185,7 @@ def _design_lines(design, given: dict[str, float], show_W: bool = False) -> list
         for i, r in enumerate(design.residuals):
             for j, y in enumerate(model.outputs):
                 if W[i, j] != 0:
-                    lines.append(f"  W[{r}, {y}] = {at(W[i, j])}")
+                    lines.append(f"  W[{r}, {y}] = {_bounded_digits(at(W[i, j]))}")
     else:
         lines.append("(r = W (y - G u): --show-W prints W entry by entry; --latex and --json give everything)")
     return lines

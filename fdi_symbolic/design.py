@@ -40,7 +40,7 @@ import os
 import random
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import reduce
 from itertools import combinations
 from numbers import Number
@@ -84,6 +84,14 @@ _COST_OUTPUTS, _COST_INPUTS, _COST_DEGREE = 1.32, 0.92, 0.74
 _COST_PER_PARAMETER, _COST_FREE_PARAMETERS = 0.12, 0.0
 #: residual equations longer than this are summarized in the text form of a design
 _MAX_EQUATION_CHARS = 2000
+#: the default filter poles settle to 1 % of their initial transient (4.6 time constants of the slowest pole, as
+#: ResidualFilter.settling_time) within the detection time the model asks, and are never faster than this fraction
+#: of the Nyquist frequency pi / Ts (Tustin's frequency warping, and a filter as fast as the samples reads noise)
+_SETTLE_TIME_CONSTANTS = math.log(100.0)
+_FASTEST_POLE_NYQUIST = 0.1
+#: the text forms of a design (its str, the CLI's equations and W) print numbers of more than this many significant
+#: digits, or of a million or more, as floats of this many digits; the design itself stays exact
+_DISPLAY_DIGITS = 4
 
 
 @dataclass(frozen=True)
@@ -269,6 +277,24 @@ _MAX_FACTOR_DEGREE = 12
 _MAX_FACTOR_TERMS = 48
 
 
+def _bounded_digits(e: sp.Expr, digits: int = _DISPLAY_DIGITS) -> sp.Expr:
+    """*e* for display: its numbers of more than *digits* significant digits (a rational's numerator or denominator
+    of more), or of magnitude 1e6 or more, as floats of *digits* significant digits; exponents stay integers."""
+    def long(n: int) -> bool:
+        n = abs(n)
+        return n >= 10**6 or len(str(n).rstrip("0")) > digits
+
+    def visit(x: sp.Expr) -> sp.Expr:
+        if x.is_Rational:
+            return sp.Float(x, digits) if long(x.p) or long(x.q) else x
+        if x.is_Pow:
+            return sp.Pow(visit(x.base), x.exp)
+        if x.is_Atom:
+            return x
+        return x.func(*(visit(a) for a in x.args))
+    return visit(sp.sympify(e))
+
+
 def _factor_small(q: sp.Expr) -> sp.Expr:
     """*q* factored where that is cheap (bounded degree and size), else with its common factors pulled out."""
     num, den = sp.fraction(q)
@@ -384,10 +410,13 @@ class ResidualDesign:
         fault ``[1/(s^2+1), 1/s]``: ``generator_orders`` 0 (the row ``[1, 0]``), ``least_orders`` 1
         (``s y2 / (s + p)``, ``Rf = 1 / (s + p)``).
     pole_note : str or None
-        With the default poles: where they are and why (the plant's slowest stable pole, or ``s = -1``).
+        With the default poles: where they are and why (the plant's slowest stable pole, ``s = -1``, or faster to
+        settle within the model's detection time).
     pole_rule : PoleRule
-        Where the filter poles come from, as a flag (given, the plant's, the paper's, the default at the plant's
-        slowest stable pole, or the ``s = -1`` fallback).
+        Where the filter poles come from, as a flag (given, per residual, the plant's, the paper's, the default at
+        the plant's slowest stable pole, raised to the detection time, or the ``s = -1`` fallback).
+    blocks : tuple of tuple of str
+        The plant's independent parts, as groups of outputs (one group for a plant whose outputs are all tied).
 
     Examples
     --------
@@ -425,6 +454,8 @@ class ResidualDesign:
         self._cache: dict[str, Any] = {}
         #: where the symbolic design does not hold as its signature says (:class:`Condition`), empty for a numeric one
         self.conditions: tuple[Condition, ...] = ()
+        #: the plant's independent parts (groups of outputs)
+        self.blocks: tuple[tuple[str, ...], ...] = (tuple(model.outputs),)
 
     def conditions_at(self, values: Mapping[str, float]) -> list[Condition]:
         """The :attr:`conditions` that hold at parameter *values* (name -> value; others nominal): where the design
@@ -456,6 +487,7 @@ class ResidualDesign:
     def __setstate__(self, state: dict) -> None:
         state = dict(state)
         state.setdefault("conditions", ())
+        state.setdefault("blocks", (tuple(state["model"].outputs),))
         alg = RationalAlgebra(*state["algebra"])
         state["algebra"] = alg
         for key in self._FIELD_ROWS:
@@ -498,7 +530,7 @@ class ResidualDesign:
         """The :attr:`conditions` as the signature marks them: (residual, fault) -> where (several joined by "or")."""
         out: dict[tuple[str, str | None], list[str]] = {}
         for c in self.conditions:
-            where = f"{c.factor} = 0" + (" (at the nominal values)" if c.at_nominal else
+            where = f"{_bounded_digits(c.factor)} = 0" + (" (at the nominal values)" if c.at_nominal else
                                          " (possibly in the declared box)" if c.in_box else "")
             out.setdefault((c.residual, c.fault), []).append(where)
         return {k: " or ".join(v) for k, v in out.items()}
@@ -592,8 +624,16 @@ class ResidualDesign:
         """Symbols of ``z = [y; u]`` named after the model's signals."""
         return tuple(sp.Symbol(n) for n in (*self.model.outputs, *self.model.inputs))
 
-    def residual_equations(self, factor: bool = True) -> list[sp.Eq]:
+    def residual_equations(self, factor: bool = True, digits: int | None = None) -> list[sp.Eq]:
         """``r_i = Q_i [y; u]`` as sympy equations (paper eqs. 21-23).
+
+        Parameters
+        ----------
+        factor : bool
+            Each entry with its small factors drawn out (default True).
+        digits : int, optional
+            For display: numbers of more than *digits* significant digits, or of a million or more, become floats
+            of *digits* digits (``2.125e+19`` for ``21252100000000000000``).  Default None: exact.
 
         Examples
         --------
@@ -601,7 +641,13 @@ class ResidualDesign:
         >>> m = TransferMatrixModel.from_file("models/servo.toml")
         >>> design_structured_residuals(m, normalize="paper").residual_equations()[0]
         Eq(r1, -K2*u/(T2*s + 1) + y2)
+        >>> m = TransferMatrixModel.from_strings([["1/(s + 1)"], ["1234567/(s + 2)"]])
+        >>> d = design_structured_residuals(m, poles=-3, scaling=None)
+        >>> d.residual_equations()[2], d.residual_equations(digits=3)[2]
+        (Eq(r3, 1234567*y1*(s + 1)/(s + 3) - y2*(s + 2)/(s + 3)), Eq(r3, 1.23e+6*y1*(s + 1)/(s + 3) - y2*(s + 2)/(s + 3)))
         """
+        if digits is not None and (isinstance(digits, bool) or not isinstance(digits, int) or digits < 1):
+            raise DesignError(f"digits must be None or a positive integer, got {digits!r}")
         key = ("residual_equations", bool(factor))
         if key not in self._cache:           # the CLI, JSON, LaTeX and the manifest all print them: factored once
             z = self.signals
@@ -610,7 +656,8 @@ class ResidualDesign:
                 terms = [(_factor_small(q) if factor else q) * zj for q, zj in zip(self.Q.row(i), z) if q != 0]
                 out.append(sp.Eq(sp.Symbol(r), sp.Add(*terms)))
             self._cache[key] = out
-        return list(self._cache[key])
+        eqs = list(self._cache[key])
+        return eqs if digits is None else [sp.Eq(e.lhs, _bounded_digits(e.rhs, digits)) for e in eqs]
 
     def check(self) -> bool:
         """The check every design runs before it is returned, again (cheap: exact products and two random points):
@@ -733,10 +780,10 @@ class ResidualDesign:
         W = sp.Matrix(self.W)
         if W.rows * W.cols <= _MAX_PRETTY_ENTRIES:
             lines.append("W =")
-            lines.append(sp.pretty(W, use_unicode=False))
+            lines.append(sp.pretty(W.applyfunc(_bounded_digits), use_unicode=False))
         else:
             lines.append(f"W = ({W.rows} x {W.cols} matrix, too large to display: see design.W or --json)")
-        for e in self.residual_equations():
+        for e in self.residual_equations(digits=_DISPLAY_DIGITS):
             text = f"{e.lhs} = {e.rhs}"
             lines.append(text if len(text) <= _MAX_EQUATION_CHARS else
                          f"{e.lhs} = (an expression of {len(text)} characters: see design.residual_equations(), "
@@ -873,8 +920,10 @@ def design_structured_residuals(
         "leak": [...]}``).
     structure : None, "strong", "weak", 0/1 matrix, or list of fault-name sets
         ``None``: one residual per fault, each blind to exactly that fault (paper
-        Tables 4/5).  ``"strong"`` / ``"weak"``: the smallest set of achievable rows with that
-        isolability and least total order (:func:`~fdi_symbolic.structures.choose_structure`).
+        Tables 4/5); where the plant falls into independent parts (outputs that no input, disturbance or process
+        fault ties together: a pitch loop beside a drive train), each residual is blind to the faults of the other
+        parts as well, so that it reads one part only (``design.blocks``).  ``"strong"`` / ``"weak"``: the smallest
+        set of achievable rows with that isolability and least total order (:func:`~fdi_symbolic.structures.choose_structure`).
         A 0/1 matrix (residuals x faults, 1 = must be sensitive,
         0 = must be blind).  A list of sets: faults each residual must be blind to
         (it is made sensitive to every other fault it can see).
@@ -884,12 +933,18 @@ def design_structured_residuals(
         entry has a positive leading coefficient.  ``"paper"``: ``W`` rows are the
         minimal polynomial null vectors divided by the plant denominators of the
         decoupled columns, which reproduces the paper's eqs. 18-23 (stable plants only).
-    poles : None, "plant", number or list of numbers
-        Filter poles for ``normalize=None``.  ``None``: all at the plant's slowest stable pole
-        (at the nominal values; ``s = -1`` without them), said in ``design.pole_note``; given
-        poles more than 100 times away from it give a ``TimeScaleWarning``.  ``"plant"``: the plant's own
-        (stable) denominators.  Numbers: those poles, the first ``order`` of them per
-        residual; a single pole (a number or a one-element list) is repeated, several must cover each order.
+    poles : None, "plant", number, list of numbers, or mapping residual name -> number or list
+        Filter poles for ``normalize=None``.  ``None``: all at the plant's slowest stable pole (at the nominal
+        values; ``s = -1`` without them), raised where the model asks for a detection time (its ``[design] settle``,
+        else its ``[runtime] mask``, seconds ``T``) to ``s = -4.61 / T`` (rounded up to 3 digits), so that the
+        filters settle to 1 % (4.6 time constants) within ``T``, but never beyond a tenth of the Nyquist frequency,
+        ``0.1 pi / Ts`` at the model's sample time; said in ``design.pole_note``.  Given poles more than 100 times
+        away from the plant's slowest stable pole give a ``TimeScaleWarning``.  ``"plant"``: the plant's own (stable)
+        denominators.  Numbers: those poles, the first ``order`` of them per residual; a single pole (a number or a
+        one-element list) is repeated, several must cover each order.  A mapping gives the poles of the residuals
+        it names (``{"r1": -2, "r3": [-1, -3]}``), the default rule for the others.  Over chosen poles (not
+        ``"plant"``, not ``normalize="paper"``), residual filters that settle to 1 % slower than the model's
+        ``[runtime] mask`` (else its ``[design] settle``) give one ``TimeScaleWarning`` naming them.
 
     extra_faults : mapping name -> column, optional
         Process faults **added** to *faults* (to the defaults when *faults* is None): one call keeps
@@ -936,7 +991,11 @@ def design_structured_residuals(
     """
     scaling = _validate_options(model, normalize, poles, scaling, progress)
     fault_list, specs = _residual_specs(model, faults, structure, extra_faults, residual_names)
-    pole_choice = _resolve_poles(model, normalize, poles)
+    blocks = _blocks(model, fault_list)
+    plant_wide = {sp_.name: sp_ for sp_ in specs}
+    if structure is None and len(blocks) > 1:
+        specs = _block_specs(specs, fault_list, blocks)
+    pole_choice = _resolve_poles(model, normalize, poles, [sp_.name for sp_ in specs])
     if pole_choice.far:
         warnings.warn(f"filter poles of magnitude {', '.join(f'{g:g}' for g in pole_choice.far)} rad/s are more than "
                       f"100 times away from the plant's slowest stable pole ({float(pole_choice.default.value):g} "
@@ -954,7 +1013,16 @@ def design_structured_residuals(
                   f"{basis})", show=progress)
     for spec in _progress(specs, len(specs), "design", "residual", show=progress, delay=PROGRESS_DELAY_S, every=1):
         try:
-            row, unsure = _design_row(P, spec, pole_choice, cache)
+            try:
+                row, unsure = _design_row(P, spec, pole_choice.for_residual(spec.name), cache)
+            except DesignError:
+                if spec == plant_wide[spec.name]:
+                    raise
+                row = None
+            if spec != plant_wide[spec.name] and (row is None or not row.sensitive):
+                # its part of the plant leaves it nothing to see: the plant-wide residual
+                spec = plant_wide[spec.name]
+                row, unsure = _design_row(P, spec, pole_choice.for_residual(spec.name), cache)
         except InternalError as exc:
             raise _internal(model, f"residual {spec.name}", exc) from (exc if os.environ.get("FDI_SYMBOLIC_DEBUG") else None)
         rows.append(row)
@@ -963,6 +1031,8 @@ def design_structured_residuals(
         if not row.sensitive:
             _refuse_blind_residual(P, row.spec)
     _warn_rows(P, rows, undecided)
+    if pole_choice.mode == "poles":
+        _warn_settling(P, rows)
     Rf, Rd = _responses(P, rows, pole_choice.mode)
     scaled_to = _scale_rows(P.alg, rows, Rf, Rd, P.fault_names, scaling) if scaling is not None else [None] * len(rows)
     _prove(P, rows, Rf, Rd)
@@ -978,6 +1048,7 @@ def design_structured_residuals(
         algebra=P.alg, Q_rows=[r.Q for r in rows], Rf_rows=Rf, Rd_rows=Rd, pole_rule=pole_choice.rule,
     )
     design.conditions = tuple(conditions)
+    design.blocks = tuple(tuple(model.outputs[i] for i in b) for b in blocks)
     return design
 
 
@@ -1104,6 +1175,10 @@ class PoleRule(enum.Enum):
     SLOWEST_STABLE = "slowest stable pole"
     #: the default where the plant has no stable pole, or parameters without nominal values: ``s = -1``
     UNIT = "s = -1"
+    #: the default raised so that the filters settle within the model's ``[design] settle`` or ``[runtime] mask``
+    DETECTION_TIME = "detection time"
+    #: ``poles=`` a mapping: given for the residuals it names, the default rule for the others
+    PER_RESIDUAL = "per residual"
 
 
 @dataclass(frozen=True)
@@ -1146,6 +1221,8 @@ class PoleResolution:
         ``design.pole_note`` (the default rule only).
     far : list of float
         Given pole magnitudes more than 100 times away from the plant's slowest stable pole (a warning).
+    per_residual : mapping residual name -> (list of factors, repeat)
+        The pole factors of the residuals ``poles=`` names (a mapping); the others take *factors*.
     """
 
     mode: str
@@ -1155,13 +1232,35 @@ class PoleResolution:
     default: DefaultPole
     note: str | None = None
     far: tuple[float, ...] = ()
+    per_residual: Mapping[str, tuple[list[sp.Expr], bool]] = field(default_factory=dict)
+
+    def for_residual(self, name: str) -> PoleResolution:
+        """The resolution one residual is designed with (its own poles where ``poles=`` names it)."""
+        if name not in self.per_residual:
+            return self
+        own = self.per_residual[name]
+        return replace(self, factors=own, proxy=own)
 
 
-def _resolve_poles(model: TransferMatrixModel, normalize: str | None, poles: Any) -> PoleResolution:
-    """Step 3: the filter poles of the design (given, the plant's, the paper's, or the default that follows the
-    plant), with the rule they follow as a flag."""
+def _resolve_poles(model: TransferMatrixModel, normalize: str | None, poles: Any,
+                   residuals: Sequence[str] = ()) -> PoleResolution:
+    """Step 3: the filter poles of the design (given, per residual, the plant's, the paper's, or the default that
+    follows the plant and the detection time the model asks), with the rule they follow as a flag."""
     s = model.s
-    factors = _pole_factors(poles, s) if poles is not None and poles != "plant" else None
+    per: dict[str, tuple[list[sp.Expr], bool]] = {}
+    if isinstance(poles, Mapping):
+        unknown = [k for k in poles if k not in residuals]
+        if unknown:
+            raise DesignError(f"poles names {unknown}, which are not residuals of this design; its residuals are "
+                              f"{list(residuals)}")
+        for k, v in poles.items():
+            if v is None or isinstance(v, (str, bytes, Mapping)):
+                raise DesignError(f"poles[{k!r}] must be a number or a list of numbers (the poles of residual {k}), "
+                                  f"got {v!r}")
+            per[k] = _pole_factors(v, s)
+        factors = None
+    else:
+        factors = _pole_factors(poles, s) if poles is not None and poles != "plant" else None
     # the paper's normalization reads no default pole (its rows keep the plant's denominators and its weights)
     default = (DefaultPole(sp.Integer(1), False, "") if normalize == "paper" and poles != "plant"
                else _default_pole(model))
@@ -1169,15 +1268,125 @@ def _resolve_poles(model: TransferMatrixModel, normalize: str | None, poles: Any
         mode = "paper" if normalize == "paper" else "plant"
         rule = PoleRule.PAPER if mode == "paper" else PoleRule.PLANT
         return PoleResolution(mode, rule, None, ([s + default.value], True), default)
-    if factors is None:
-        rule = PoleRule.SLOWEST_STABLE if default.follows_plant else PoleRule.UNIT
-        factors = ([s + default.value], True)
-        return PoleResolution("poles", rule, factors, factors, default, note=default.note)
     far: tuple[float, ...] = ()
     if default.follows_plant:
-        given = [abs(complex(r)) for f in factors[0] for r in sp.Poly(f, s).all_roots()]
+        given = [abs(complex(r)) for fs in ([factors] if factors else []) + list(per.values())
+                 for f in fs[0] for r in sp.Poly(f, s).all_roots()]
         far = tuple(g for g in given if g > 100 * float(default.value) or g < float(default.value) / 100)
+    if factors is None:
+        chosen, rule = _default_filter_pole(model, default)
+        factors = ([s + chosen.value], True)
+        everyone = bool(per) and all(r in per for r in residuals)
+        note = None if everyone else chosen.note
+        if per:
+            rule = PoleRule.GIVEN if everyone else PoleRule.PER_RESIDUAL
+            note = None if everyone else f"{chosen.note}, except {', '.join(per)} (poles= given)"
+        return PoleResolution("poles", rule, factors, factors, default, note=note, far=far, per_residual=per)
     return PoleResolution("poles", PoleRule.GIVEN, factors, factors, default, far=far)
+
+
+def _detection_time(model: TransferMatrixModel) -> tuple[float, str] | None:
+    """The seconds within which the model asks its filters to settle, and where it says so: ``[design] settle``,
+    else a non-zero ``[runtime] mask``; None without either."""
+    settle = model.options.design.settle
+    if settle is not None:
+        return float(settle), "[design] settle"
+    mask = model.options.runtime.mask
+    if mask:
+        return float(mask), "[runtime] mask"
+    return None
+
+
+def _default_filter_pole(model: TransferMatrixModel, plant: DefaultPole) -> tuple[DefaultPole, PoleRule]:
+    """The default filter pole: the plant's (:func:`_default_pole`), raised where the model asks for a detection
+    time ``T`` (:func:`_detection_time`) to ``4.61 / T`` (rounded up to 3 significant digits: 1 % in ``T``), but
+    not beyond ``0.1 pi / Ts`` (a tenth of the Nyquist frequency at the model's sample time); the plant's pole
+    where it is already as fast (or faster than the sample time allows)."""
+    base_rule = PoleRule.SLOWEST_STABLE if plant.follows_plant else PoleRule.UNIT
+    asked = _detection_time(model)
+    if asked is None:
+        return plant, base_rule
+    T, where = asked
+    need = _SETTLE_TIME_CONSTANTS / T
+    Ts = model.sample_time
+    cap = _FASTEST_POLE_NYQUIST * math.pi / Ts if Ts else math.inf
+    base = float(plant.value)
+    if base >= min(need, cap):
+        return plant, base_rule
+    if need <= cap:
+        value = _round_up(need)
+        why = (f"so that they settle to 1 % (4.6 time constants) in {_SETTLE_TIME_CONSTANTS / float(value):.3g} s, "
+               f"within the {where} of {T:g} s")
+    else:
+        value = sp.Rational(f"{cap:.3g}")
+        value = value if float(value) <= cap else value - sp.Rational(1, 10 ** max(0, 2 - math.floor(math.log10(cap))))
+        why = (f"a tenth of the Nyquist frequency at Ts = {Ts:g} s, the fastest this rule takes: they settle to 1 % "
+               f"in {_SETTLE_TIME_CONSTANTS / float(value):.3g} s, longer than the {where} of {T:g} s")
+    slowest = (f"the plant's slowest stable pole, s = -{base:g}, would take {_SETTLE_TIME_CONSTANTS / base:.3g} s"
+               if plant.follows_plant else "the plant has no numeric stable pole to follow")
+    return DefaultPole(value, False, f"filter poles at s = -{float(value):g} ({why}; {slowest}; pass poles= or "
+                                     "[design] settle to choose)"), PoleRule.DETECTION_TIME
+
+
+def _round_up(x: float) -> sp.Rational:
+    """*x* > 0 rounded up to 3 significant digits, as an exact rational."""
+    e = math.floor(math.log10(x)) - 2
+    return sp.Rational(math.ceil(round(x / 10.0 ** e, 9)), 1) * sp.Rational(10) ** e
+
+
+def _blocks(model: TransferMatrixModel, fault_list: Sequence[Fault]) -> list[list[int]]:
+    """The plant's independent parts: groups of output indices that no column of ``G``, ``Gd`` or a process fault
+    ties to another group (connected components), in the order of their first output; outputs no column reaches
+    join the first group."""
+    ny = model.ny
+    parent = list(range(ny))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+    cols = [list(model.G.col(j)) for j in range(model.nu)] + [list(model.Gd.col(j)) for j in range(model.nd)]
+    cols += [list(f.column) for f in fault_list if f.kind not in ("sensor", "actuator")]
+    touched: set[int] = set()
+    for col in cols:
+        rows = [i for i, x in enumerate(col) if x != 0]
+        touched.update(rows)
+        for i in rows[1:]:
+            parent[root(i)] = root(rows[0])
+    groups: dict[int, list[int]] = {}
+    for i in range(ny):
+        groups.setdefault(root(i), []).append(i)
+    out = list(groups.values())
+    lone = [g for g in out if not touched & set(g)]
+    if lone and len(out) > len(lone):
+        out = [g for g in out if touched & set(g)]
+        out[0] = sorted(out[0] + [i for g in lone for i in g])
+    return out
+
+
+def _block_specs(specs: list[ResidualSpec], fault_list: Sequence[Fault], blocks: list[list[int]]) -> list[ResidualSpec]:
+    """One residual per fault on a plant of independent parts: each blind to the faults of the other parts too,
+    where its part has another fault for it to see (else it keeps the plant-wide specification)."""
+    part = {f.name: _fault_block(f, blocks) for f in fault_list}
+    out = []
+    for spec in specs:
+        own = list(spec.blind)
+        k = part[own[0]] if len(own) == 1 and spec.required is None else None
+        if k is None or not any(b == k and n != own[0] for n, b in part.items()):
+            out.append(spec)
+            continue
+        out.append(replace(spec, blind=frozenset(n for n, b in part.items() if b != k) | spec.blind))
+    return out
+
+
+def _fault_block(fault: Fault, blocks: list[list[int]]) -> int | None:
+    """The part of the plant (index into *blocks*) a fault acts on; None when its column is zero."""
+    rows = {i for i, x in enumerate(fault.column) if x != 0}
+    for k, b in enumerate(blocks):
+        if rows & set(b):
+            return k
+    return None
 
 
 @dataclass(frozen=True)
@@ -1396,6 +1605,39 @@ def _refuse_blind_residual(P: _Problem, spec: ResidualSpec) -> None:
                       "remove the faults that enter alike, or give a structure")
 
 
+def _warn_settling(P: _Problem, rows: list[_Row]) -> None:
+    """One ``TimeScaleWarning`` naming the residuals whose filters settle to 1 % (4.6 time constants of the
+    slowest pole, at the nominal values) slower than the model's ``[runtime] mask`` (else its ``[design] settle``)."""
+    model, alg = P.model, P.alg
+    mask = model.options.runtime.mask
+    T, where = ((float(mask), "[runtime] mask") if mask else
+                (float(model.options.design.settle), "[design] settle") if model.options.design.settle else (None, ""))
+    values, missing = model.parameter_values(None)
+    if T is None or missing:
+        return
+    vals = [float(values[p.name]) for p in alg.params]
+    slow = []
+    for r in rows:
+        if not r.order:
+            continue
+        den = alg.lcm_all(x.denom for x in r.Q if x)
+        try:
+            with np.errstate(all="ignore"):
+                roots = np.roots(_numeric_poly(alg, den, vals)[::-1])
+        except (OverflowError, ZeroDivisionError, ValueError, FloatingPointError, np.linalg.LinAlgError):
+            continue
+        decay = [-z.real for z in roots if z.real < 0]
+        if decay and _SETTLE_TIME_CONSTANTS / min(decay) > T * (1 + 1e-9):
+            slow.append((r.spec.name, _SETTLE_TIME_CONSTANTS / min(decay), min(decay)))
+    if slow:
+        worst = max(slow, key=lambda x: x[1])
+        warnings.warn(f"residual{'s' * (len(slow) > 1)} {', '.join(n for n, _, _ in slow)} settle{'s' * (len(slow) == 1)} "
+                      f"to 1 % slower than the {where} of {T:g} s (up to {worst[1]:.3g} s, {worst[0]}: its slowest "
+                      f"filter pole is s = -{worst[2]:.3g}): a fault within the first {worst[1]:.3g} s may be taken "
+                      "for the start-up transient, or the transient for a fault; give faster poles= or a longer mask",
+                      TimeScaleWarning, stacklevel=3)
+
+
 def _warn_rows(P: _Problem, rows: list[_Row], undecided: set[str]) -> None:
     """Step 7: warn about the rows (order above the plant's, undecided stability, faults no residual sees), at the
     caller of design_structured_residuals; a fault no residual can see at all is refused."""
@@ -1530,7 +1772,7 @@ class Condition:
 
     def sentence(self) -> str:
         what = f"loses {self.fault}" if self.fault else "is undefined (a denominator of its filter vanishes)"
-        return f"{self.residual} {what} where {self.factor} = 0"
+        return f"{self.residual} {what} where {_bounded_digits(self.factor)} = 0"
 
     def holds_at(self, values: Mapping[str, float]) -> bool:
         """Whether *factor* is 0 at *values* (name -> value; exactly for rational values, else to 1e-12 relative)."""

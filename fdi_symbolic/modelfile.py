@@ -40,7 +40,7 @@ FILE_KEYS = {"name", "description", "laplace", "inputs", "outputs", "disturbance
              "parameters", "transfer", "design", "codegen", "runtime", "signals", "campaign"}
 PARAM_KEYS = {"value", "positive", "unit", "description", "source", "uncertainty", "min", "max"}
 SIGNAL_KEYS = {"min", "max", "unit", "description", "noise", "offset", "alias"}
-DESIGN_KEYS = {"normalize", "poles", "scaling", "faults", "process_faults", "structure"}
+DESIGN_KEYS = {"normalize", "poles", "scaling", "faults", "process_faults", "structure", "settle"}
 CODEGEN_KEYS = {"Ts", "method", "runtime_parameters", "precision"}
 RUNTIME_KEYS = {"Ts", "mask", "operating_point"}
 CAMPAIGN_KEYS = {"duration", "runs", "onset", "offsets", "gain", "step", "period"}
@@ -67,8 +67,9 @@ class DesignOptions:
         Whether the model file has a ``[design]`` table.
     normalize : {"paper", "none"} or None
         The design's row normalization (``"paper"``: the paper's rows, eqs. 18-23).
-    poles : "plant", number, list of numbers or None
-        The filter poles (``"plant"``: the plant's own denominators; numbers: real poles, each < 0).
+    poles : "plant", number, list of numbers, mapping residual -> number or list, or None
+        The filter poles (``"plant"``: the plant's own denominators; numbers: real poles, each < 0; a table
+        ``{ r1 = -2.0 }``: those residuals' poles, the default rule for the others).
     scaling : {"dc", "none"} or None
         ``"dc"``: each residual in the units of the first fault it sees; ``"none"``: the rows as normalized.
     faults : list of str or None
@@ -77,11 +78,15 @@ class DesignOptions:
         Process-fault columns added to the faults (the design's ``extra_faults``).
     structure : "strong", "weak", 0/1 matrix, list of blind fault-name lists, or None
         The structure to design (``None``: one residual per fault, blind to it).
+    settle : float or None
+        Seconds within which the default filter poles settle to 1 % (else the ``[runtime] mask``'s; see
+        :func:`~fdi_symbolic.design.design_structured_residuals`).
 
     Examples
     --------
-    >>> read_model_file("models/servo.toml").options.design
-    DesignOptions(declared=True, normalize='paper', poles=None, scaling=None, faults=None, process_faults=None, structure=None)
+    >>> options = read_model_file("models/servo.toml").options.design
+    >>> options.normalize, options.poles, options.settle
+    ('paper', None, None)
     """
 
     declared: bool = False
@@ -91,7 +96,8 @@ class DesignOptions:
     faults: list[str] | None = None
     process_faults: dict[str, list] | None = None
     structure: Any = None
-    _KEYS = ("normalize", "poles", "scaling", "faults", "process_faults", "structure")
+    settle: float | None = None
+    _KEYS = ("normalize", "poles", "scaling", "faults", "process_faults", "structure", "settle")
 
 
 @dataclass(frozen=True)
@@ -458,13 +464,19 @@ def _check_design_table(tbl: Any, where: str) -> Mapping[str, Any]:
                          "of the first fault it sees) or \"none\"")
     if "poles" in tbl:
         poles = tbl["poles"]
-        items = poles if isinstance(poles, list) else [poles]
-        if poles != "plant" and (not items or not all(isinstance(p, (int, float)) and not isinstance(p, bool)
-                                                      and math.isfinite(p) for p in items)):
-            raise ModelError(f"{where}: [design] poles = {poles!r} must be \"plant\", a number or a non-empty list of "
-                             "finite numbers (real poles, each < 0)")
-        if poles != "plant" and any(p >= 0 for p in items):
-            raise ModelError(f"{where}: [design] poles = {poles!r}: every pole must be negative (a stable filter)")
+        if isinstance(poles, Mapping):
+            if not poles:
+                raise ModelError(f"{where}: [design] poles = {{}}: a table of poles names at least one residual, "
+                                 "e.g. poles = { r1 = -2.0 }")
+            for name, value in poles.items():
+                _check_file_poles(value, f"{where}: [design] poles.{name}")
+        elif poles != "plant":
+            _check_file_poles(poles, f"{where}: [design] poles")
+    if "settle" in tbl:
+        settle = file_number(tbl["settle"], f"{where}: [design] settle")
+        if settle <= 0:
+            raise ModelError(f"{where}: [design] settle = {tbl['settle']!r} must be > 0 seconds (the time within "
+                             "which the default filters settle to 1 %)")
     if "faults" in tbl:
         f = tbl["faults"]
         if not isinstance(f, list) or not f or not all(isinstance(x, str) and x for x in f):
@@ -487,6 +499,16 @@ def _check_design_table(tbl: Any, where: str) -> Mapping[str, Any]:
             raise ModelError(f"{where}: [design] structure = {st!r} must be \"strong\", \"weak\", a 0/1 matrix "
                              "(residuals x faults) or a list of blind fault-name lists")
     return tbl
+
+
+def _check_file_poles(poles: Any, where: str) -> None:
+    """Filter poles of a model file: a negative number or a non-empty list of them."""
+    items = poles if isinstance(poles, list) else [poles]
+    if not items or not all(isinstance(p, (int, float)) and not isinstance(p, bool) and math.isfinite(p) for p in items):
+        raise ModelError(f"{where} = {poles!r} must be \"plant\", a number, a non-empty list of finite numbers (real "
+                         "poles, each < 0) or a table residual = poles")
+    if any(p >= 0 for p in items):
+        raise ModelError(f"{where} = {poles!r}: every pole must be negative (a stable filter)")
 
 
 def _check_sample_time(tbl: Mapping[str, Any], table: str, where: str) -> None:

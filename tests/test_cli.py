@@ -161,7 +161,7 @@ def test_design_printout_has_no_matrix_drawing(tmp_path, capsys, which):
         assert "vx" in w1 and "*s" in w1
         assert main(["design", path, "--param", "vx=10"]) == 0
         at10 = capsys.readouterr().out
-        assert "at vx = 10.0 (--param" in at10 and "res3 = 543*ay*(279*s + 80000)/(14923352*(25*s + 181))" in at10
+        assert "at vx = 10.0 (--param" in at10 and "res3 = 3.639e-5*ay*(279*s + 80000)/(25*s + 181)" in at10
 
 
 @pytest.mark.parametrize("extra, match", [

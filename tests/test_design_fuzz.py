@@ -181,7 +181,8 @@ def test_the_shared_root_family_writes_one_root_in_several_forms():
 def test_the_wind_turbine_designs_with_its_aerodynamic_torque_decoupled():
     """models/wind_turbine.toml (7 outputs, 2 inputs, the aerodynamic torque as a disturbance, 11 positive
     parameters): the default design is exact (its own check and ``verify()``), blind to the torque, one residual per
-    fault, each blind to its own fault, and checked independently at random points."""
+    fault, each blind to its own fault and seeing the other faults of its part of the plant (the drive train with the
+    converter: 6 faults; the pitch loop: 3), and checked independently at random points."""
     m = TransferMatrixModel.from_file(ROOT / "models" / "wind_turbine.toml")
     assert (m.ny, m.nu, m.nd, len(m.parameters)) == (7, 2, 1, 11)
     with warnings.catch_warnings():
@@ -190,7 +191,8 @@ def test_the_wind_turbine_designs_with_its_aerodynamic_torque_decoupled():
     assert d.verify()
     assert all(x == 0 for x in d.Rd)
     assert len(d.residuals) == 9
-    assert all(d.signature.matrix[i, i] == 0 and d.signature.matrix[i].sum() == 8 for i in range(9))
+    assert all(d.signature.matrix[i, i] == 0 for i in range(9))
+    assert [int(d.signature.matrix[i].sum()) for i in range(9)] == [5, 5, 5, 5, 5, 2, 2, 5, 2]
     check_design(Case("sym-entry", sp.Matrix(m.G), Gd=sp.Matrix(m.Gd), params=dict(m.nominal)), m, d, points=1)
 
 
