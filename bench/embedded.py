@@ -28,8 +28,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from fdi_symbolic import TransferMatrixModel  # noqa: E402
-from fdi_symbolic.cli import _generate, codegen_filter  # noqa: E402
 from fdi_symbolic.codegen.accuracy import calibrated_record, measure_precision  # noqa: E402
+from fdi_symbolic.codegen.generate import codegen_filter, write_model_code  # noqa: E402
 from fdi_symbolic.codegen.precision import float32_literal  # noqa: E402
 from fdi_symbolic.files import write_file  # noqa: E402
 
@@ -207,9 +207,8 @@ def main() -> int:
         if not model.options.codegen.declared:
             continue
         gen = work / model.name
-        single = argparse.Namespace(precision="single")
-        _generate(model, gen, None, None, None, ("c",), args=single)
-        filt, _ = codegen_filter(model, runtime=False, args=single)
+        write_model_code(model, out=gen, langs=("c",), precision="single")
+        filt, _ = codegen_filter(model, runtime=False, precision="single")
         hand = work / f"{model.name}_hand.c"
         write_file(hand, hand_loop(filt, f"{model.name}_hand"))
         ours = cross(gen / f"{model.name}.c", work, model.name, 2 * filt.nx, filt.nz, filt.nr, qemu)

@@ -20,9 +20,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from .codegen import LANGS, generated_files
-from .codegen.generate import check_case_clash
-from .codegen.precision import PRECISIONS, check_precision
+from .codegen import LANGS
+from .codegen.generate import model_code_files, write_model_code
+from .codegen.precision import PRECISIONS
 from .design import design_structured_residuals
 from .errors import CodegenError, DesignError, FDIError, InternalError
 from .files import writable_dir, write_file_sets, write_files
@@ -336,96 +336,9 @@ def _print_signature(sig) -> None:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from .servo import ActuatorGain, SensorOffset, experiment1, save_figures
+    from .servo.demo import run_demo
 
-    model = TransferMatrixModel.from_file(args.model)
-    servo = TransferMatrixModel.from_file(DEFAULT_MODEL)
-    if (model.G, model.outputs, model.inputs) != (servo.G, servo.outputs, servo.inputs) or model.nominal != servo.nominal:
-        # the experiments identify, simulate and monitor the paper's servo rig: another model's design printed above
-        # servo results would be a wrong answer, so the demo refuses it (the generic commands take any model)
-        raise FDIError(f"demo runs the paper's experiments on the simulated servo and needs its model "
-                       f"(models/servo.toml); {args.model!r} is model {model.name!r}: use `fdi-symbolic design`, "
-                       "`structures` and `codegen` on it, or fdi_symbolic.campaign.run_model_campaign from Python")
-    writable_dir(args.out, "--out folder")
-    args.normalize, args.poles = None, None
-    print("Paper section V: structured residuals of the servo model (eqs. 18-23, Table 5)\n")
-    design = design_structured_residuals(model, **_cli_options(model, args))
-    print(design)
-    design.verify()
-    print("exact decoupling verified: Q [G; I] = 0 and blind entries of Rf are zero\n")
-    print("Paper section VII, experiment 1 on the simulated servo (30 rpm, fault at t = 15 s)")
-    res = experiment1([SensorOffset("tacho", 5.0, 15.0)], duration=30.0, seed=args.seed)
-    setup = res.extra["setup"]
-    idm = setup.identified
-    print(f"  identified: K1 = {idm.K1:.1f}, T1 = {idm.T1:.3f} s (encoder), K2 = {idm.K2:.1f}, T2 = {idm.T2:.3f} s "
-          f"(tacho), friction PWM u0 = {idm.u0:.5f}")
-    print(f"  filter: {setup.filter!r}")
-    print(f"  thresholds: {', '.join(f'{v:.3g}' for v in setup.thresholds)}")
-    out = Path(args.out)
-    paths = save_figures(res, out, "experiment1_tacho_offset")
-    fired = [n for n, f in zip(res.residual_names, res.flags[-1]) if f]
-    print(f"  tacho +5 rpm offset: {res.summary()}; residuals firing at the end: {', '.join(fired) or 'none'}")
-    ok = res.isolated == "f_y2" and fired == ["r1", "r3"]
-    for label, faults, expect in (("encoder +5 rpm offset", [SensorOffset("encoder", 5.0, 15.0)], "f_y1"),
-                                  ("actuator gain 0.8", [ActuatorGain(0.8, 15.0)], "f_u")):
-        r = experiment1(faults, duration=30.0, seed=args.seed)
-        paths += save_figures(r, out, "experiment1_" + label.split()[0])
-        print(f"  {label}: {r.summary()}")
-        ok = ok and r.isolated == expect
-    ok = _demo_bank(args, out, paths) and ok
-    ok = _demo_adaptive(args, out, paths) and ok
-    print(f"figures: {len(paths)} files in {out}/")
-    print("all faults isolated as the signature predicts" if ok else "ISOLATION MISMATCH")
-    return 0 if ok else 1
-
-
-def _demo_bank(args: argparse.Namespace, out: Path, paths: list) -> bool:
-    """Paper section VII, experiment 2: the tachogenerator alone with a bank of two models (Figs. 10-12)."""
-    from .servo import SensorOffset, experiment2, save_bank_figures
-
-    print("\nPaper section VII, experiment 2: tachogenerator only, a bank of two models (nominal, tacho +5 rpm)")
-    res = experiment2([SensorOffset("tacho", 5.0, 15.0)], duration=30.0, seed=args.seed)
-    paths += save_bank_figures(res, out, "experiment2_tacho_offset")
-    print(f"  tacho +5 rpm offset: {res.summary()}")
-    return res.isolated == "f_y2"
-
-
-def _demo_adaptive(args: argparse.Namespace, out: Path, paths: list) -> bool:
-    """Issue 10's demonstration: the physical model with declared uncertainty on a rig 10 % off, moving reference."""
-    import dataclasses
-
-    import numpy as np
-
-    from .servo import SensorOffset, ServoParams, experiment1, save_robust_figure
-
-    p = ServoParams()
-    plant = dataclasses.replace(p, J=p.J * 1.1, b=p.b * 0.9, k=p.k * 1.08)
-
-    def reference(t):
-        t = np.asarray(t)
-        return 20.0 + 20.0 * (t > 8) - 10.0 * (t > 12)
-
-    print("\nRobust evaluation (models/servo_physical.toml: J, b, k +-10 %, tacho gain +-1 %), on a rig with J +10 %, "
-          "b -10 %, k +8 %,\nreference 20 -> 40 -> 30 rpm:")
-    fixed = experiment1(duration=30.0, seed=args.seed, plant=plant, reference=reference)
-    free = experiment1(duration=30.0, seed=args.seed, plant=plant, reference=reference, evaluation="adaptive")
-    print(f"  fault-free, paper's fixed thresholds: {fixed.false_alarm_count} false alarms; adaptive thresholds: "
-          f"{free.false_alarm_count}")
-    ok = free.false_alarm_count == 0
-    for size in (10.0, 5.0):
-        res = experiment1([SensorOffset("tacho", size, 18.0)], duration=30.0, seed=args.seed, plant=plant,
-                          reference=reference, evaluation="adaptive")
-        seen = sorted(set(res.decisions[res.t >= 18.0].astype(str)) - {"no fault"})
-        print(f"  tacho +{size:g} rpm at 18 s, adaptive: {res.summary()}; decisions after the onset: {', '.join(seen)}")
-        ok = ok and res.false_alarm_count == 0 and not ({"f_y1", "f_u"} & set(seen))
-        if size == 10.0:
-            ok = ok and res.isolated == "f_y2"
-            paths.append(save_robust_figure(res, out, "experiment1_adaptive_tacho10"))
-    print("  (J(t) provably covers every plant in the declared box, discretized like the filter (Tustin; "
-          "ModelErrorBound(plant='zoh')\n  adds the error of a continuous plant with held inputs); a 5 rpm tacho "
-          "offset is at times inside the model error of r1,\n  so only r3, which compares the sensors, is sure of it, "
-          "and the answer is then 'one of the two sensors')")
-    return ok
+    return 0 if run_demo(args.model, args.out, seed=args.seed) else 1
 
 
 def _param_values(model: TransferMatrixModel, args: argparse.Namespace | None) -> dict[str, float]:
@@ -446,142 +359,14 @@ def _param_values(model: TransferMatrixModel, args: argparse.Namespace | None) -
         raise FDIError(f"--param: {exc}") from None
 
 
-def _evaluation_point(model: TransferMatrixModel, args: argparse.Namespace | None) -> dict[str, float]:
-    """The file's nominal values updated by --param (the design itself, and its default pole, stay those of the
-    file's nominal values: the code at these values is the runtime-parameter code evaluated there)."""
-    return {**model.nominal, **_param_values(model, args)}
-
-
-def codegen_filter(model: TransferMatrixModel, Ts: float | None = None, method: str | None = None,
-                   runtime: bool | None = None, args: argparse.Namespace | None = None):
-    """The filter ``codegen`` emits for *model*, and its precision: the design with the file's (or the CLI's)
-    options, realized with ``[codegen] Ts, method, runtime_parameters``; the precision from ``--precision`` or
-    ``[codegen] precision`` (default double).  The sample time is *Ts*, else ``[codegen] Ts``, else
-    ``[runtime] Ts``; a model without any is refused (no default sample time fits every plant).
-    ``--param NAME=VALUE`` bakes those values in (the others at their nominal values); the design and its default
-    pole are those of the file's nominal values, so the code equals the runtime-parameter code evaluated at the same
-    values.
-
-    Parameters
-    ----------
-    model : TransferMatrixModel
-        The model, with its file's ``[codegen]``, ``[runtime]`` and design options.
-    Ts : float, optional
-        Sample time in seconds (default: ``[codegen] Ts``, else ``[runtime] Ts``).
-    method : str, optional
-        Discretization method (default: ``[codegen] method``, else ``"tustin"``).
-    runtime : bool, optional
-        Keep the parameters as run-time inputs of the code (default: ``[codegen] runtime_parameters``, unless
-        ``--param`` bakes values in).
-    args : argparse.Namespace, optional
-        The parsed command line (``--param``, ``--precision`` and the design options); None: the file's options.
-
-    Returns
-    -------
-    (DiscreteResidualFilter, str)
-        The realized filter and the precision (``"single"`` or ``"double"``).
-
-    Examples
-    --------
-    >>> m = TransferMatrixModel.from_file("models/three_tank.toml")
-    >>> filt, precision = codegen_filter(m)
-    >>> filt.Ts, precision
-    (0.5, 'single')
-    """
-    from .codegen.structure import _check_single_runtime
-
-    cfg = model.options.codegen
-    params = _param_values(model, args)
-    if params and runtime:
-        raise FDIError("--param bakes parameter values into the code; with --runtime-parameters give them at run time "
-                       "(p of <name>_step, or ResidualFilter(params=...)), or leave out --runtime-parameters")
-    if Ts is None:
-        Ts = cfg.Ts if cfg.Ts is not None else model.options.runtime.Ts
-        if Ts is None:
-            raise CodegenError(f"model {model.name!r} has no sample time: give --Ts (seconds), or Ts in the model "
-                               "file's [codegen] (or [runtime]) table")
-        Ts = float(Ts)
-    method = (cfg.method or "tustin") if method is None else method
-    runtime = bool(cfg.runtime_parameters) and not params if runtime is None else runtime
-    precision, _ = check_precision(getattr(args, "precision", None) or cfg.precision or "double",
-                                   where="[codegen] precision or --precision")
-    if runtime:         # before any design: refused at once, not after the design's seconds
-        _check_single_runtime(precision, [p.name for p in model.parameters])
-    design = design_structured_residuals(model, **_cli_options(model, args or argparse.Namespace()))
-    values = {**model.nominal, **params}
-    return realize(design, params=None if runtime else values, Ts=Ts, method=method,
-                   progress=True if getattr(args, "progress", False) else None), precision
-
-
-def _generate(model_path: str | Path, out: str | Path | None, Ts: float | None, method: str | None,
-              name: str | None, langs: tuple[str, ...], runtime: bool | None = None,
-              args: argparse.Namespace | None = None) -> list[Path]:
-    out, files = _generated(model_path, out, Ts, method, name, langs, runtime, args)
-    check_case_clash(Path(out), next(k for k in files if k.endswith(".manifest.json")).split(".", 1)[0])
-    return write_files(out, files, CodegenError)
-
-
-def _generated(model_path: str | Path | TransferMatrixModel, out: str | Path | None, Ts: float | None,
-               method: str | None, name: str | None, langs: tuple[str, ...], runtime: bool | None = None,
-               args: argparse.Namespace | None = None) -> tuple[Path, dict[str, str]]:
-    """The output folder and the files ``codegen`` writes there (nothing written yet); a folder the CLI names
-    itself (``generated/<name>``) must not be a symbolic link."""
-    model = TransferMatrixModel.from_file(model_path) if not isinstance(model_path, TransferMatrixModel) else model_path
-    name = name or model.name
-    named_here = out is None
-    out = Path("generated") / name if out is None else Path(out)
-    writable_dir(out, "output folder", link=not named_here)
-    filt, precision = codegen_filter(model, Ts, method, runtime, args)
-    check = _accuracy_checked(model, filt, precision, bool(getattr(args, "allow_inaccurate", False)))
-    report = check.single
-    if report is not None:                   # what single precision costs, and double against long double
-        report = _HeaderReport(report, check.double_line())
-    warning = None
-    if check.failures():
-        r, prec, frac = check.failures()[0]
-        warning = (f"WARNING: INACCURATE (written with --allow-inaccurate): residual {r} in {prec} precision is off by "
-                   f"{frac:.1e} of its threshold (measured)")
-    return out, generated_files(filt, name, langs, precision=precision, accuracy=report, warning=warning)
-
-
-class _HeaderReport:
-    """A single-precision report with the double-precision measurement added to its header lines."""
-
-    def __init__(self, report, extra: str) -> None:
-        self._report, self._extra = report, extra
-
-    def __getattr__(self, name: str):
-        return getattr(self._report, name)
-
-    def lines(self) -> list[str]:
-        lines = self._report.lines()
-        return lines[:2] + [self._extra] + lines[2:]
-
-
-def _accuracy_checked(model: TransferMatrixModel, filt, precision: str, allow: bool):
-    """Measure the generated code's accuracy (:func:`fdi_symbolic.codegen.accuracy.check_accuracy`); refuse code off
-    by more than ``ACCURACY_LIMIT`` of a threshold unless *allow*, with one line naming the residual, the error, the
-    cause found and the fix."""
-    from .codegen.accuracy import ACCURACY_LIMIT, check_accuracy
-    from .realize import near_cancellations
-
-    check = check_accuracy(model, filt, precision)
-    bad = check.failures()
-    if not bad or allow:
-        return check
-    r, prec, frac = bad[0]
-    close = [c for c in near_cancellations(filt.design, filt.params, rel=1e-2) if c[0] == r] \
-        if filt.design is not None and not filt.runtime_parameters else []
-    if close:
-        _, sig, p, z, dist = close[0]
-        cause = (f"its filter pole s = {p.real:.6g} is within {dist:.0e} (relative) of the zero s = {z.real:.6g} of "
-                 f"its {sig} entry (a plant pole it nearly cancels)")
-    else:
-        cause = "its realization is ill-conditioned at this sample time"
-    raise CodegenError(f"residual {r} in {prec} precision is off by {frac:.1e} of its threshold (limit "
-                       f"{ACCURACY_LIMIT:g}; measured on {check.double.samples:,} samples against {check.reference}): "
-                       f"{cause}; use --poles plant (or poles farther from the plant's), or --allow-inaccurate to "
-                       "write it with a warning")
+def _codegen_options(args: argparse.Namespace | None, model: TransferMatrixModel) -> dict:
+    """The keywords of :func:`fdi_symbolic.codegen.generate.codegen_filter` that the command line gives: --Ts,
+    --method, --runtime-parameters, --param, --precision, --progress and the design options."""
+    args = args or argparse.Namespace()
+    return dict(Ts=getattr(args, "Ts", None), method=getattr(args, "method", None),
+                runtime=True if getattr(args, "runtime_parameters", False) else None,
+                params=_param_values(model, args), precision=getattr(args, "precision", None),
+                design_options=_cli_options(model, args), progress=True if getattr(args, "progress", False) else None)
 
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
@@ -593,8 +378,9 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
         from .codegen import safe_name
 
         safe_name(args.name)
-    paths = _generate(args.model, args.out, args.Ts, args.method, args.name, langs,
-                      True if args.runtime_parameters else None, args)
+    model = TransferMatrixModel.from_file(args.model)
+    paths = write_model_code(model, out=args.out, name=args.name, langs=langs,
+                             allow_inaccurate=bool(args.allow_inaccurate), **_codegen_options(args, model))
     for p in paths:
         print(p)
     return 0
@@ -622,7 +408,8 @@ def _cmd_codegen_all(args: argparse.Namespace) -> int:
     writable_dir(args.out, "output folder")
     for model in models:        # folders the CLI names itself: a link there is refused before anything is computed
         writable_dir(Path(args.out) / model.name, "output folder", link=False)
-    sets = dict(_generated(model, Path(args.out) / model.name, None, None, None, LANGS) for model in models)
+    sets = dict(model_code_files(model, out=Path(args.out) / model.name, **_codegen_options(None, model))
+                for model in models)
     for p in write_file_sets(sets, CodegenError):  # every model's folder at once: all new, or all as they were
         print(p)
     return 0

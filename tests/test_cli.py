@@ -197,22 +197,20 @@ def test_design_prints_practical_detectability(capsys, tmp_path):
 def test_codegen_precision_is_checked_by_the_one_precision_check(precision):
     """codegen_filter checks the precision with codegen.precision.check_precision: the same CodegenError as
     emit() and CompiledFilter, naming where the precision came from."""
-    import argparse
-
     from fdi_symbolic import TransferMatrixModel
-    from fdi_symbolic.cli import codegen_filter
+    from fdi_symbolic.codegen.generate import codegen_filter
     from fdi_symbolic.errors import CodegenError
 
     m = TransferMatrixModel.from_file("models/three_tank.toml")
     with pytest.raises(CodegenError, match=r"precision must be one of \['double', 'single'\] \(\[codegen\] precision "
                                            rf"or --precision\), got {precision!r}"):
-        codegen_filter(m, args=argparse.Namespace(precision=precision))
+        codegen_filter(m, precision=precision)
 
 
 def test_codegen_refuses_a_model_without_a_sample_time(tmp_path, capsys):
     """No --Ts, no [codegen] Ts and no [runtime] Ts: codegen refuses with one line naming the model and how to give
     a sample time (there is no default that fits every plant); a [runtime] Ts alone is taken."""
-    from fdi_symbolic.cli import codegen_filter
+    from fdi_symbolic.codegen.generate import codegen_filter
     from fdi_symbolic.model import TransferMatrixModel
 
     path = tmp_path / "slow.toml"

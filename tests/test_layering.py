@@ -15,9 +15,10 @@ ORDER = ["errors", "progress", "_moved", "numerics",
          "uncertainty",
          "realize", "plant", "modelerror",
          "codegen.precision", "codegen.names", "codegen.structure", "codegen.c", "codegen.python",
-         "codegen.thresholds", "codegen.generate", "codegen.compiled", "codegen", "codegen.accuracy",
+         "codegen.thresholds", "codegen.compiled", "codegen.accuracy", "codegen.generate", "codegen",
          "thresholds", "gains", "monitor", "robust", "modelbank", "campaign",
-         "servo.plant", "servo.identification", "servo.experiments", "servo.figures", "servo.campaign", "servo",
+         "servo.plant", "servo.identification", "servo.experiments", "servo.figures", "servo.campaign", "servo.demo",
+         "servo",
          "cli"]
 # old import paths kept by a module that only forwards names to their new home (fdi_symbolic._moved)
 FORWARDING = {"runtime", "experiments", "evaluate", "precision", "accuracy"}

@@ -10,10 +10,12 @@ The package, one concept per module (each may import only those before it, and t
 * :mod:`~fdi_symbolic.codegen.c` — the C source and header, and :func:`tidy_casadi` (the one rewriter of CasADi's C);
 * :mod:`~fdi_symbolic.codegen.python` — the standalone Python module;
 * :mod:`~fdi_symbolic.codegen.thresholds` — the generated robust thresholds (noise + model-error bound);
-* :mod:`~fdi_symbolic.codegen.generate` — :func:`generated_files`, :func:`emit` and the manifest;
 * :mod:`~fdi_symbolic.codegen.compiled` — the private compile cache and :class:`CompiledFilter`;
 * :mod:`~fdi_symbolic.codegen.accuracy` — the measured cost of single precision on long records (imported on use,
-  not by this package).
+  not by this package);
+* :mod:`~fdi_symbolic.codegen.generate` — :func:`generated_files`, :func:`emit`, the manifest, and a model file's
+  code (:func:`~fdi_symbolic.codegen.generate.codegen_filter`, ``model_code_files``, ``write_model_code``: what
+  ``fdi-symbolic codegen`` runs; it measures the accuracy through ``accuracy``, imported on use).
 
 :func:`emit` writes, into ``outdir``:
 

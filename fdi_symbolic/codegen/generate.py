@@ -1,9 +1,13 @@
 """The generated set of files: :func:`generated_files` (``<name>.c``, ``<name>.h``, ``<name>.py`` and
-``<name>.manifest.json`` as texts) and :func:`emit`, which writes them into a folder as one set, atomically.
+``<name>.manifest.json`` as texts) and :func:`emit`, which writes them into a folder as one set, atomically; and
+the path from a model file to its code (what ``fdi-symbolic codegen`` does): :func:`codegen_filter` (the design
+and realization with the file's ``[codegen]`` options), :func:`model_code_files` (the files, measured for accuracy)
+and :func:`write_model_code`.
 
-Owns: which files a generation makes and the manifest.  May import: :mod:`fdi_symbolic.errors`,
-:mod:`fdi_symbolic.files`, :mod:`fdi_symbolic.realize` and the codegen emitters (``names``, ``structure``, ``c``,
-``python``, ``thresholds``).
+Owns: which files a generation makes, the manifest, and how a model file's options become code.  May import:
+:mod:`fdi_symbolic.errors`, :mod:`fdi_symbolic.files`, :mod:`fdi_symbolic.model`, :mod:`fdi_symbolic.design`,
+:mod:`fdi_symbolic.realize` and the codegen modules before it (``precision``, ``names``, ``structure``, ``c``,
+``python``, ``thresholds``, ``compiled``, ``accuracy``; the accuracy check is imported on use).
 """
 
 from __future__ import annotations
@@ -11,20 +15,24 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-from ..errors import CodegenError
-from ..files import write_files
-from ..realize import DiscreteResidualFilter
+from ..design import design_structured_residuals
+from ..errors import CodegenError, FDIError
+from ..files import writable_dir, write_files
+from ..model import TransferMatrixModel
+from ..realize import DiscreteResidualFilter, realize
 from .c import c_header, c_source
 from .names import safe_name
+from .precision import check_precision
 from .python import python_source
-from .structure import _check_filter, _check_form, pole_rule
+from .structure import _check_filter, _check_form, _check_single_runtime, pole_rule
 from .thresholds import _c_thresholds, _py_thresholds, _threshold_spec
 
-__all__ = ["LANGS", "emit", "generated_files", "read_generated", "manifest_name", "check_case_clash"]
+__all__ = ["LANGS", "emit", "generated_files", "read_generated", "manifest_name", "check_case_clash",
+           "codegen_filter", "model_code_files", "write_model_code"]
 
 LANGS = ("c", "python")
 
@@ -291,3 +299,199 @@ def _generation_marked(name: str, c_text: str, h_text: str) -> tuple[str, str]:
              f'#error "{name}.c and {name}.h are from different code generations: generate them again together"\n'
              "#endif\n")
     return c_text.replace(f'#include "{name}.h"\n', check, 1), h_text
+
+
+# --------------------------------------------------------------------------------------- a model file's code
+def codegen_filter(model: TransferMatrixModel, *, Ts: float | None = None, method: str | None = None,
+                   runtime: bool | None = None, params: Mapping[str, float] | None = None,
+                   precision: str | None = None, design_options: Mapping[str, Any] | None = None,
+                   progress: bool | None = None) -> tuple[DiscreteResidualFilter, str]:
+    """The filter the code of *model* is generated from, and its precision: the design with the file's ``[design]``
+    options (updated by *design_options*), realized with ``[codegen] Ts, method, runtime_parameters``; the precision
+    *precision*, else ``[codegen] precision`` (default double).  The sample time is *Ts*, else ``[codegen] Ts``,
+    else ``[runtime] Ts``; a model without any is refused (no default sample time fits every plant).  *params* bakes
+    those values in (the others at their nominal values); the design and its default pole are those of the file's
+    nominal values, so the code equals the runtime-parameter code evaluated at the same values.
+
+    The messages name the command-line options beside the model file's keys (``--Ts`` is *Ts*, ``--param`` is
+    *params*), as ``fdi-symbolic codegen`` prints them.
+
+    Parameters
+    ----------
+    model : TransferMatrixModel
+        The model, with its file's ``[codegen]``, ``[runtime]`` and design options.
+    Ts : float, optional
+        Sample time in seconds (default: ``[codegen] Ts``, else ``[runtime] Ts``).
+    method : str, optional
+        Discretization method (default: ``[codegen] method``, else ``"tustin"``).
+    runtime : bool, optional
+        Keep the parameters as run-time inputs of the code (default: ``[codegen] runtime_parameters``, unless
+        *params* bakes values in).
+    params : mapping of str to float, optional
+        Parameter values baked into the code (checked by :meth:`TransferMatrixModel.validate_params`).
+    precision : {"double", "single"}, optional
+        The code's arithmetic (default: ``[codegen] precision``, else double).
+    design_options : mapping, optional
+        Keywords of :func:`~fdi_symbolic.design.design_structured_residuals` that replace the file's ``[design]``
+        ones (``normalize``, ``poles``, ``scaling``, ``progress``).
+    progress : bool, optional
+        The realization's progress (:func:`~fdi_symbolic.realize.realize`).
+
+    Returns
+    -------
+    (DiscreteResidualFilter, str)
+        The realized filter and the precision (``"single"`` or ``"double"``).
+
+    Examples
+    --------
+    >>> m = TransferMatrixModel.from_file("models/three_tank.toml")
+    >>> filt, precision = codegen_filter(m)
+    >>> filt.Ts, precision
+    (0.5, 'single')
+    """
+    cfg = model.options.codegen
+    params = model.validate_params(dict(params)) if params else {}
+    if params and runtime:
+        raise FDIError("--param bakes parameter values into the code; with --runtime-parameters give them at run time "
+                       "(p of <name>_step, or ResidualFilter(params=...)), or leave out --runtime-parameters")
+    if Ts is None:
+        Ts = cfg.Ts if cfg.Ts is not None else model.options.runtime.Ts
+        if Ts is None:
+            raise CodegenError(f"model {model.name!r} has no sample time: give --Ts (seconds), or Ts in the model "
+                               "file's [codegen] (or [runtime]) table")
+        Ts = float(Ts)
+    method = (cfg.method or "tustin") if method is None else method
+    runtime = bool(cfg.runtime_parameters) and not params if runtime is None else runtime
+    precision, _ = check_precision(precision or cfg.precision or "double", where="[codegen] precision or --precision")
+    if runtime:         # before any design: refused at once, not after the design's seconds
+        _check_single_runtime(precision, [p.name for p in model.parameters])
+    opts = model.design_options()
+    if model.options.design.scaling is None:
+        opts["scaling"] = "auto"        # the default of design_structured_residuals: dc, none with normalize = paper
+    opts.update(design_options or {})
+    design = design_structured_residuals(model, **opts)
+    values = {**model.nominal, **params}
+    return realize(design, params=None if runtime else values, Ts=Ts, method=method, progress=progress), precision
+
+
+class _HeaderReport:
+    """A single-precision report with the double-precision measurement added to its header lines."""
+
+    def __init__(self, report, extra: str) -> None:
+        self._report, self._extra = report, extra
+
+    def __getattr__(self, name: str):
+        return getattr(self._report, name)
+
+    def lines(self) -> list[str]:
+        lines = self._report.lines()
+        return lines[:2] + [self._extra] + lines[2:]
+
+
+def _accuracy_checked(model: TransferMatrixModel, filt: DiscreteResidualFilter, precision: str, allow: bool):
+    """Measure the generated code's accuracy (:func:`fdi_symbolic.codegen.accuracy.check_accuracy`); refuse code off
+    by more than ``ACCURACY_LIMIT`` of a threshold unless *allow*, with one line naming the residual, the error, the
+    cause found and the fix."""
+    from ..realize import near_cancellations
+    from .accuracy import ACCURACY_LIMIT, check_accuracy
+
+    check = check_accuracy(model, filt, precision)
+    bad = check.failures()
+    if not bad or allow:
+        return check
+    r, prec, frac = bad[0]
+    close = [c for c in near_cancellations(filt.design, filt.params, rel=1e-2) if c[0] == r] \
+        if filt.design is not None and not filt.runtime_parameters else []
+    if close:
+        _, sig, p, z, dist = close[0]
+        cause = (f"its filter pole s = {p.real:.6g} is within {dist:.0e} (relative) of the zero s = {z.real:.6g} of "
+                 f"its {sig} entry (a plant pole it nearly cancels)")
+    else:
+        cause = "its realization is ill-conditioned at this sample time"
+    raise CodegenError(f"residual {r} in {prec} precision is off by {frac:.1e} of its threshold (limit "
+                       f"{ACCURACY_LIMIT:g}; measured on {check.double.samples:,} samples against {check.reference}): "
+                       f"{cause}; use --poles plant (or poles farther from the plant's), or --allow-inaccurate to "
+                       "write it with a warning")
+
+
+def model_code_files(model: str | os.PathLike | TransferMatrixModel, *, out: str | os.PathLike | None = None,
+                     name: str | None = None, langs: Iterable[str] = LANGS, allow_inaccurate: bool = False,
+                     **filter_options: Any) -> tuple[Path, dict[str, str]]:
+    """The output folder and the files the code of *model* (a model file or a model) is, nothing written yet: the
+    filter of :func:`codegen_filter`, its accuracy in its precision measured
+    (:func:`~fdi_symbolic.codegen.accuracy.check_accuracy`) and stated in the header, code off by more than
+    ``ACCURACY_LIMIT`` of a threshold refused unless *allow_inaccurate* (then written with a warning line).
+
+    Parameters
+    ----------
+    model : str, path or TransferMatrixModel
+        The model file, or the model.
+    out : str or path, optional
+        The output folder (created, checked writable); default ``generated/<name>``, which must not be a symbolic
+        link.
+    name : str, optional
+        Identifier of the files and C symbols (default: the model's name).
+    langs : iterable of {"c", "python"}
+        The languages generated (default both).
+    allow_inaccurate : bool
+        Write code measured inaccurate, with a warning line first in every file.
+    **filter_options : Any
+        Keywords of :func:`codegen_filter` (``Ts``, ``method``, ``runtime``, ``params``, ``precision``,
+        ``design_options``, ``progress``).
+
+    Returns
+    -------
+    (pathlib.Path, dict of str to str)
+        The folder and ``{file name: text}``.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> folder, files = model_code_files("models/servo.toml", out=pathlib.Path(tempfile.mkdtemp()) / "s",
+    ...                                  langs=("python",))
+    >>> sorted(files)
+    ['servo.manifest.json', 'servo.py']
+    """
+    model = model if isinstance(model, TransferMatrixModel) else TransferMatrixModel.from_file(model)
+    name = name or model.name
+    named_here = out is None
+    out = Path("generated") / name if out is None else Path(out)
+    writable_dir(out, "output folder", link=not named_here)
+    filt, precision = codegen_filter(model, **filter_options)
+    check = _accuracy_checked(model, filt, precision, bool(allow_inaccurate))
+    report = check.single
+    if report is not None:                   # what single precision costs, and double against long double
+        report = _HeaderReport(report, check.double_line())
+    warning = None
+    if check.failures():
+        r, prec, frac = check.failures()[0]
+        warning = (f"WARNING: INACCURATE (written with --allow-inaccurate): residual {r} in {prec} precision is off by "
+                   f"{frac:.1e} of its threshold (measured)")
+    return out, generated_files(filt, name, langs, precision=precision, accuracy=report, warning=warning)
+
+
+def write_model_code(model: str | os.PathLike | TransferMatrixModel, **options: Any) -> list[Path]:
+    """Write the code of *model* (:func:`model_code_files`, same keywords) into its folder as one set; returns the
+    paths written.
+
+    Parameters
+    ----------
+    model : str, path or TransferMatrixModel
+        The model file, or the model.
+    **options : Any
+        Keywords of :func:`model_code_files` and :func:`codegen_filter`.
+
+    Returns
+    -------
+    list of pathlib.Path
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> [p.name for p in write_model_code("models/servo.toml", out=pathlib.Path(tempfile.mkdtemp()) / "s",
+    ...                                   langs=("python",))]
+    ['servo.py', 'servo.manifest.json']
+    """
+    out, files = model_code_files(model, **options)
+    check_case_clash(Path(out), next(k for k in files if k.endswith(".manifest.json")).split(".", 1)[0])
+    return write_files(out, files, CodegenError)
