@@ -15,9 +15,10 @@ ORDER = ["errors", "progress", "numerics",
          "uncertainty",
          "realize", "plant", "modelerror",
          "codegen.precision", "codegen.names", "codegen.structure", "codegen.c", "codegen.python",
-         "codegen.thresholds", "codegen.generate", "codegen.compiled", "codegen", "codegen.accuracy",
+         "codegen.thresholds", "codegen.compiled", "codegen.accuracy", "codegen.generate", "codegen",
          "thresholds", "gains", "monitor", "robust", "modelbank", "campaign",
-         "servo.plant", "servo.identification", "servo.experiments", "servo.figures", "servo.campaign", "servo",
+         "servo.plant", "servo.identification", "servo.experiments", "servo.figures", "servo.campaign", "servo.demo",
+         "servo",
          "cli"]
 # generic modules exempt from the servo check below (allowed to import the servo rig); kept empty
 SERVO_PENDING: set[str] = set()
