@@ -43,7 +43,7 @@ from .modelfile import DEFAULT_SIGNAL_LIMIT, check_parameter_magnitude
 from .numerics import schur_stable
 from .realize import DiscreteResidualFilter
 from .records import FAULT_FREE_LABELS, filter_input, is_record, signal_array
-from .signature import MULTIPLE_FAULTS, NO_FAULT, UNKNOWN, FaultSignature, decision_sets, multiple_faults, smallest_fault_sets
+from .signature import NO_FAULT, UNKNOWN, FaultSignature, decision_sets, multiple_faults, smallest_fault_sets
 from .thresholds import after_mask, mask_of, response_times, z_offset_of
 
 __all__ = ["ResidualMonitor", "MonitorStep", "MonitorResult", "summarize"]
@@ -83,16 +83,16 @@ class MonitorResult:
 
     ``detection_time`` is the delay in seconds from the true fault onset (from the record's labels) to the first
     alarm, or, for a record without a fault, None.  ``first_decision`` is the decision at that first alarm (what a
-    supervisor acting at once would act on).  ``isolated`` is the verdict: the decision that the alarmed samples
-    after the first detection agree on most (``"no fault"`` when nothing fired), except that when the last alarmed
-    sample is undecided between several faults (``"f_y1|f_y2"``) or shows more than one fault
-    (``"more than one fault: {f_y1, f_y2}"``), it is that decision.  ``candidates`` is the set of faults of the
-    verdict (``{"f_y1", "f_y2"}`` for ``"f_y1|f_y2"`` and for ``"more than one fault: {f_y1, f_y2}"``, ``{"f_y1"}``
-    for ``"f_y1"``, empty for ``"no fault"`` and ``"unknown"``).  ``isolation_time`` is, for a verdict that is a
-    single fault, the delay from the onset (from the first alarm, for a record without labels) to the first sample
-    whose (debounced) decision named it, never before the detection; None otherwise.  So a fault named ``isolated``
-    is always its own only candidate and has an isolation time.  ``false_alarm_count`` counts alarm onsets before
-    the true fault (anywhere, for a
+    supervisor acting at once would act on).  ``isolated`` is the verdict: the decision that the alarmed samples after
+    the first detection agree on most (``"no fault"`` when nothing fired), except that when the last alarmed sample is
+    undecided between several faults (``"f_y1|f_y2"``), it is that decision (a verdict of more than one fault, ``"more
+    than one fault: {f_y1, f_y2}"``, is the decision most alarmed samples agree on).  ``candidates`` is the set of
+    faults of the verdict (``{"f_y1", "f_y2"}`` for ``"f_y1|f_y2"`` and for ``"more than one fault: {f_y1, f_y2}"``,
+    ``{"f_y1"}`` for ``"f_y1"``, empty for ``"no fault"`` and ``"unknown"``).  ``isolation_time`` is, for a verdict
+    that is a single fault, the delay from the onset (from the first alarm, for a record without labels) to the first
+    sample whose (debounced) decision named it, never before the detection; None otherwise.  So a fault named
+    ``isolated`` is always its own only candidate and has an isolation time.  ``false_alarm_count`` counts alarm
+    onsets before the true fault (anywhere, for a
     fault-free record).  Times are the record's own (``t``, ``detected_at``); delays (``detection_time``,
     ``isolation_time``) and the mask count from its first sample, so the same data at any ``t[0]`` give the same
     answer.  ``invalid_signals`` counts the non-finite samples of every signal that has any, and
@@ -1106,8 +1106,10 @@ def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.nda
         best = counts.max()          # the most frequent decision; ties go to the first in sorted order, as np.unique's
         isolated = min(lab for lab, c in zip(labels, counts) if c == best)
         final = labels[codes[idx[-1]]]
-        if "|" in final or final.startswith(MULTIPLE_FAULTS):
-            isolated = final             # the data end undecided between faults, or with several: that is the verdict
+        if "|" in final:
+            isolated = final             # the data end undecided between faults: that is the verdict
+        # (a last sample that shows more than one fault is not: with model error every residual may fire for a while
+        # after a large single fault; "more than one fault" is the verdict where it is the decision most samples agree on)
         candidates = frozenset().union(*decision_sets(isolated))
         if len(candidates) == 1:         # when the (debounced) decision first named it
             k = idx[int(np.argmax(codes[idx] == labels.index(isolated)))]

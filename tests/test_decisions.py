@@ -145,9 +145,11 @@ def test_cli_turbine_in_a_pipe_is_never_cut(capsys):
     assert all(f in header for f in ("f_wr1", "f_wr2", "f_wg1", "f_wg2", "f_Tg_ref", "f_beta_ref")) and "…" not in out
     assert ("isolability: strong (min distance 2); for constant faults none (min distance 0: f_Tg seen only "
             "transiently by r8; f_Tg_ref seen only transiently by r5)") in out
-    assert "structurally strong (min distance 2); for constant faults none" in out and "practically none" in out
+    # the default design (poles for the 1 s mask, one residual set per independent part): r8 sees f_Tg only for a
+    # converter fault as large as the torque range, so the practical verdict is weak
+    assert "structurally strong (min distance 2); for constant faults none" in out and "practically weak" in out
     assert main(["design", "models/wind_turbine.toml", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["signature"]["isolability"] == "strong" and data["signature"]["isolability_constant"] == "none"
-    assert data["practical"]["isolability"] == "none"
-    assert {(w["residual"], w["fault"]) for w in data["practical"]["weak"]} == {("r5", "f_Tg_ref"), ("r8", "f_Tg")}
+    assert data["practical"]["isolability"] == "weak"
+    assert {(w["residual"], w["fault"]) for w in data["practical"]["weak"]} == {("r8", "f_Tg")}

@@ -60,8 +60,10 @@ def test_experiment1_evaluations_on_a_plant_ten_percent_off(off_plant):
     From t = 20 s the reference is 30 rpm and the tacho reads 30 rpm too much: the loop stalls the motor, and at
     standstill Coulomb friction holds it (stiction), which no linear model with a constant friction offset
     describes.  The adaptive monitor, whose bound is tight, then finds the data consistent with no single fault
-    and says "unknown" rather than a name; the fixed-robust thresholds are loose enough to keep "f_y2"."""
+    and says so ("unknown", or the sets of several faults that would fit) rather than a name; the fixed-robust
+    thresholds are loose enough to keep "f_y2"."""
     from fdi_symbolic.servo.experiments import experiment1
+    from fdi_symbolic.signature import MULTIPLE_FAULTS, decision_sets
 
     fixed = experiment1(duration=30.0, plant=off_plant, reference=_moving_reference)
     assert fixed.false_alarm_count > 0
@@ -76,7 +78,10 @@ def test_experiment1_evaluations_on_a_plant_ten_percent_off(off_plant):
         if ev == "fixed-robust":
             assert res.isolated == "f_y2" and res.candidates == frozenset({"f_y2"})
         else:
-            assert res.isolated in ("f_y2", "unknown")
+            # no single fault fits the stalled motor: "unknown", or the smallest sets that would fit it (a pattern of
+            # several faults), never a wrong single name
+            assert res.isolated in ("f_y2", "unknown") or (res.isolated.startswith(MULTIPLE_FAULTS)
+                                                           and any("f_y2" in c for c in decision_sets(res.isolated)))
         assert res.extra["evaluation"] == ev
 
 
