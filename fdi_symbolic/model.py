@@ -833,6 +833,19 @@ class TransferMatrixModel:
         return None if m is None else float(m)
 
     @property
+    def input_sampling(self) -> str:
+        """How the plant's inputs act between samples (``[runtime] inputs``): ``"hold"`` (a sampled controller holds
+        them, the default, as :func:`~fdi_symbolic.plant.simulate_model` simulates) or ``"tustin"`` (the plant behaves
+        as its Tustin discretization).  The model-error bounds follow it (``plant="zoh"`` or ``"tustin"``).
+
+        Examples
+        --------
+        >>> TransferMatrixModel.from_file("models/wind_turbine.toml").input_sampling
+        'hold'
+        """
+        return self.options.runtime.inputs or "hold"
+
+    @property
     def operating_point(self) -> dict[str, float]:
         """The values the linear model is taken about (``[runtime] operating_point``), subtracted from the measured
         signals before filtering: e.g. the PWM that balances the servo's Coulomb friction.

@@ -29,10 +29,13 @@ response to any input bounded by ``offset_m``).  ``d_i`` is normalized by its lo
 ``s`` (the static one, for a plant without integrators), so the uncertain coefficients are the physical gain and
 time constants and their intervals stay tight.
 
-What it relies on: by default (``plant="tustin"``) the plant between samples behaves as its Tustin discretization at
-``Ts`` (the same approximation the residual filter makes; realize the filter with ``method="tustin"``), and it starts
-at rest with the filters (the monitor's mask covers the start).  A continuous plant whose inputs are held between
-samples (zero-order hold, what :func:`~fdi_symbolic.plant.simulate_model` simulates) differs from it: with
+What it relies on: the residual filter is realized with Tustin at ``Ts`` (``method="tustin"``), the plant starts at
+rest with the filters (the monitor's mask covers the start), and the plant is sampled as the model file states
+(``[runtime] inputs``, :attr:`~fdi_symbolic.model.TransferMatrixModel.input_sampling`; ``plant=`` overrides it):
+``"hold"`` (the default: a sampled controller holds its inputs between samples, what
+:func:`~fdi_symbolic.plant.simulate_model` simulates) is ``plant="zoh"``; ``"tustin"`` is a plant that behaves as its
+Tustin discretization (the same approximation the filter makes), ``plant="tustin"``.  The held plant differs from
+the Tustin one: with
 ``e = y_zoh - y_tustin = [G_zoh(theta) - G_tustin(theta)] u`` the identity above becomes, exactly,
 
     r_i = (Dn u - Dd xi_i) / dhat + (d_i(theta) / dhat) q_i e,
@@ -60,7 +63,7 @@ Examples
 --------
 >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
 >>> m = TransferMatrixModel.from_file("models/servo_physical.toml")
->>> b = ModelErrorBound(design_structured_residuals(m, normalize="paper"), Ts=0.001)
+>>> b = ModelErrorBound(design_structured_residuals(m, normalize="paper"), Ts=0.001, plant="tustin")
 >>> b.terms[0]                     # r1 = y2 - K u/(T s + 1): the error of the gain K and of the time constant T
 ['s^0/d u', 's^1/d xi']
 >>> [round(float(w), 3) for w in b.weights[0, :2]]       # |K - K0| <= 292 rpm per unit u, |T - T0| <= 0.252 s
@@ -71,6 +74,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import warnings
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -90,7 +94,7 @@ from .polyalg import hurwitz
 from .realize import _to_float, _tustin_exact, continuous_realization, minimal_realization
 
 __all__ = ["ModelErrorBound", "ScheduledModelErrorBound", "ModelErrorEnvelope", "steady_state_error_bound",
-           "GRID_POINTS"]
+           "sampled_plant", "PLANTS", "GRID_POINTS"]
 
 
 # -------------------------------------------------------------------------------------------------- the bound
@@ -124,9 +128,11 @@ class ModelErrorBound:
         Nominal values overriding the model's (the filter's design point).
     max_boxes : int
         Sub-boxes for the interval enclosures (more: tighter, slower).
-    plant : {"tustin", "zoh"}
-        What the plant between samples is: its Tustin discretization (the default, as before) or a continuous plant
-        with inputs held between samples, whose discretization error is then added (see the module).
+    plant : {"zoh", "tustin"}, optional
+        What the plant between samples is: a continuous plant with inputs held between samples (``"zoh"``), whose
+        discretization error is then added (see the module), or its Tustin discretization (``"tustin"``).  Default:
+        the model's :attr:`~fdi_symbolic.model.TransferMatrixModel.input_sampling` (``[runtime] inputs``: ``"hold"``,
+        the default, is ``"zoh"``).
     input_steps : mapping input -> float, optional
         With ``plant="zoh"``: the largest change of each input per sample (default: the width of its declared
         ``[signals]`` range; an input with neither is refused).
@@ -159,7 +165,7 @@ class ModelErrorBound:
     >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
     >>> m = TransferMatrixModel.from_strings([["K/(s + 1)"], ["1/(s + 2)"]], params={"K": 2.0})
     >>> m.declare_uncertainty(parameters={"K": 0.1})
-    >>> b = ModelErrorBound(design_structured_residuals(m, poles=[-3]), Ts=0.01)
+    >>> b = ModelErrorBound(design_structured_residuals(m, poles=[-3]), Ts=0.01, plant="tustin")
     >>> b.terms                           # r1 = y2 - u/(s + 2) does not see K
     [[], ['s^0/d u'], ['s^0/d u']]
     >>> J = b.bound(np.column_stack([np.zeros(800), np.zeros(800), np.ones(800)]))   # u = 1
@@ -170,12 +176,13 @@ class ModelErrorBound:
     uses_outputs = True
 
     def __init__(self, design: ResidualDesign, Ts: float, params: Mapping[str, float] | None = None,
-                 max_boxes: int = MAX_BOXES, plant: str = "tustin", input_steps: Mapping[str, float] | None = None,
+                 max_boxes: int = MAX_BOXES, plant: str | None = None, input_steps: Mapping[str, float] | None = None,
                  known: Sequence[str] = ()) -> None:
         from .uncertainty import _nominal, _parameters
 
         self._check_arguments(design, Ts, max_boxes, plant, known)
         model = design.model
+        plant = sampled_plant(model, plant)
         known_syms = set(_parameters(design, list(known)))
         steps = _input_steps(model, input_steps) if plant == "zoh" else {}
         nominal = _nominal(design, params)
@@ -217,7 +224,7 @@ class ModelErrorBound:
             raise DesignError(f"Ts must be a positive number of seconds, got {Ts!r}")
         if isinstance(max_boxes, bool) or not isinstance(max_boxes, int) or max_boxes < 1:
             raise DesignError(f"max_boxes must be a positive integer, got {max_boxes!r}")
-        if plant not in ("zoh", "tustin"):
+        if plant is not None and plant not in PLANTS:
             raise DesignError(f"plant must be 'zoh' (a continuous plant, inputs held between samples) or 'tustin', "
                               f"got {plant!r}")
         if isinstance(known, str) or not isinstance(known, Sequence):
@@ -462,7 +469,7 @@ class ModelErrorBound:
         --------
         >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
         >>> m = TransferMatrixModel.from_file("models/servo_physical.toml")
-        >>> ModelErrorBound(design_structured_residuals(m, normalize="paper"), Ts=0.001).as_filter().nr
+        >>> ModelErrorBound(design_structured_residuals(m, normalize="paper"), Ts=0.001, plant="tustin").as_filter().nr
         11
         """
         from .realize import DiscreteResidualFilter
@@ -510,8 +517,8 @@ class ModelErrorBound:
     def assumption(self) -> str:
         """What the bound assumes about the plant between samples (print it with the bound)."""
         if self.plant == "tustin":
-            return ("plant assumed Tustin-discretized (not covered: the zero-order-hold discretization error of a "
-                    "continuous plant; give plant='zoh')")
+            return ("plant assumed Tustin-discretized ([runtime] inputs = \"tustin\"; not covered: the zero-order-hold "
+                    "discretization error of a plant whose inputs are held between samples, plant='zoh')")
         steps = ", ".join(f"|d{k}| <= {v:g}" for k, v in self.input_steps.items())
         return (f"continuous plant, inputs held between samples (zoh), input changes per sample {steps}; "
                 f"discretization term: sampled maximum over the box x {ZOH_MARGIN:g}")
@@ -584,9 +591,9 @@ class ScheduledModelErrorBound:
         Seconds over which the scheduled values are remembered (default: the bound's filters' 0.1 % settling time).
     max_boxes : int
         Sub-boxes for the interval enclosures at every grid point (as for :class:`ModelErrorBound`).
-    plant : {"tustin", "zoh"}
-        What the plant between samples is, at every grid point (as for :class:`ModelErrorBound`; default
-        ``"tustin"``).
+    plant : {"zoh", "tustin"}, optional
+        What the plant between samples is, at every grid point (as for :class:`ModelErrorBound`; default: the
+        model's ``[runtime] inputs``).
     input_steps : mapping input -> float, optional
         With ``plant="zoh"``: the largest change of each input per sample (as for :class:`ModelErrorBound`).
 
@@ -612,14 +619,14 @@ class ScheduledModelErrorBound:
     >>> m = TransferMatrixModel.from_strings([["K/(T*s + 1)"], ["1/(s + 2)"]], params={"K": 2.0, "T": 1.0})
     >>> m.declare_uncertainty(parameters={"K": 0.1, "T": (0.5, 1.5)})
     >>> d = design_structured_residuals(m, poles=[-3])
-    >>> b = ScheduledModelErrorBound(d, 0.01, schedule="T", max_rate=0.05, points=3)
+    >>> b = ScheduledModelErrorBound(d, 0.01, schedule="T", max_rate=0.05, points=3, plant="tustin")
     >>> b.grid["T"].tolist()
     [0.5, 1.0, 1.5]
     >>> u = np.sin(0.03 * np.arange(800))
     >>> Z = np.column_stack([2 * u, u / 2, u])
     >>> [round(float(v), 2) for v in b.bound(Z, np.full(800, 1.0)).max(axis=0)]   # T measured at 1: K's error
     [0.0, 0.15, 0.15]
-    >>> [round(float(v), 2) for v in ModelErrorBound(d, 0.01).bound(Z).max(axis=0)]  # T unknown in 0.5 ... 1.5
+    >>> [round(float(v), 2) for v in ModelErrorBound(d, 0.01, plant="tustin").bound(Z).max(axis=0)]  # T in 0.5 ... 1.5
     [0.0, 2.33, 1.91]
     """
 
@@ -627,7 +634,7 @@ class ScheduledModelErrorBound:
 
     def __init__(self, design: ResidualDesign, Ts: float, schedule: Any, max_rate: Any,
                  params: Mapping[str, float] | None = None, points: int = 5, memory: float | None = None,
-                 max_boxes: int = MAX_BOXES, plant: str = "tustin", input_steps: Mapping[str, float] | None = None) -> None:
+                 max_boxes: int = MAX_BOXES, plant: str | None = None, input_steps: Mapping[str, float] | None = None) -> None:
         if not isinstance(design, ResidualDesign):
             raise DesignError(f"design must be a ResidualDesign, got {type(design).__name__}")
         if isinstance(points, bool) or not isinstance(points, int) or points < 2:
@@ -682,7 +689,7 @@ class ScheduledModelErrorBound:
                                        max_boxes=max_boxes, plant=plant, input_steps=input_steps, known=self.names)
                        for idx in self._index]
         first = self.bounds[0]
-        self.Ts, self.inputs, self.residuals, self.plant = first.Ts, first.inputs, first.residuals, plant
+        self.Ts, self.inputs, self.residuals, self.plant = first.Ts, first.inputs, first.residuals, first.plant
         values, _ = model.parameter_values(base)
         self.params = {k: float(v) for k, v in values.items() if k not in grid}
         if memory is None:
@@ -840,6 +847,40 @@ ZOH_TAIL = 0.02
 
 _UNDECLARED = (-DEFAULT_SIGNAL_LIMIT, DEFAULT_SIGNAL_LIMIT)
 
+#: what the plant between samples is, for the bounds' ``plant=``: inputs held (``"zoh"``) or Tustin-discretized
+PLANTS = ("zoh", "tustin")
+
+
+def sampled_plant(model: Any, plant: str | None = None) -> str:
+    """The bounds' ``plant=`` value: *plant* if given, else the model's ``[runtime] inputs`` (``"hold"``, the default,
+    is ``"zoh"``; ``"tustin"`` is ``"tustin"``).
+
+    Parameters
+    ----------
+    model : TransferMatrixModel
+        The model (its :attr:`~fdi_symbolic.model.TransferMatrixModel.input_sampling`).
+    plant : {"zoh", "tustin"}, optional
+        An explicit choice, returned as given.
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> from fdi_symbolic import TransferMatrixModel
+    >>> sampled_plant(TransferMatrixModel.from_file("models/wind_turbine.toml"))
+    'zoh'
+    >>> sampled_plant(TransferMatrixModel.from_file("models/wind_turbine.toml"), "tustin")
+    'tustin'
+    """
+    if plant is None:
+        return "zoh" if model.input_sampling == "hold" else "tustin"
+    if plant not in PLANTS:
+        raise DesignError(f"plant must be 'zoh' (a continuous plant, inputs held between samples) or 'tustin', "
+                          f"got {plant!r}")
+    return plant
+
 
 def _input_steps(model: Any, given: Mapping[str, float] | None) -> dict[str, float]:
     """``max |u(k) - u(k-1)|`` per input: *given*, else the width of the input's declared ``[signals]`` range."""
@@ -860,8 +901,38 @@ def _input_steps(model: Any, given: Mapping[str, float] | None) -> dict[str, flo
             lo, hi = model.signal_ranges[x]
             out[x] = float(max(hi, 0.0) - min(lo, 0.0))     # any step in the range, the first one from rest included
         else:
-            raise DesignError(f"plant='zoh' needs the largest change per sample of input {x!r}: give input_steps="
-                              f"{{{x!r}: ...}} or a [signals.{x}] min/max in the model")
+            raise DesignError(f"plant='zoh' (inputs held between samples, the default of [runtime] inputs = \"hold\") "
+                              f"needs the largest change per sample of input {x!r}: give input_steps={{{x!r}: ...}} or a "
+                              f"[signals.{x}] min/max in the model, or plant='tustin' for a plant that behaves as its "
+                              "Tustin discretization")
+    return out
+
+
+def _input_amplitudes(model: Any, given: Mapping[str, float] | None) -> dict[str, float]:
+    """``max |u - u0|`` per input: *given*, else the farthest end of its declared ``[signals]`` range from the
+    operating point."""
+    if given is not None and not isinstance(given, Mapping):
+        raise DesignError(f"input_bounds must be a mapping input -> largest |u - u0|, got {given!r}")
+    given = dict(given or {})
+    unknown = [k for k in given if k not in model.inputs]
+    if unknown:
+        raise DesignError(f"input_bounds names unknown inputs {unknown}; the inputs are {list(model.inputs)}")
+    op = model.operating_point
+    out = {}
+    for x in model.inputs:
+        if x in given:
+            v = given[x]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
+                raise DesignError(f"input_bounds[{x!r}] must be a finite number >= 0, got {v!r}")
+            out[x] = float(v)
+        elif model.signal_ranges.get(x, _UNDECLARED) != _UNDECLARED:
+            lo, hi = model.signal_ranges[x]
+            out[x] = float(max(abs(lo - op.get(x, 0.0)), abs(hi - op.get(x, 0.0))))
+        else:
+            raise DesignError(f"plant='zoh' (inputs held between samples, the default of [runtime] inputs = \"hold\") "
+                              f"needs the largest |u - u0| of input {x!r}: give input_bounds={{{x!r}: ...}} or a "
+                              f"[signals.{x}] min/max in the model, or plant='tustin' for a plant that behaves as its "
+                              "Tustin discretization")
     return out
 
 
@@ -957,6 +1028,86 @@ def _zoh_step_envelopes(model: Any, G: sp.Matrix, nominal: Mapping[sp.Symbol, sp
                     v = lfilter(*F[i], v)
                 out[i, m, :N] = np.maximum(out[i, m, :N], np.abs(v))
     return ZOH_MARGIN * out
+
+
+def _zoh_impulse_envelopes(model: Any, W0: sp.Matrix, G: sp.Matrix, nominal: Mapping[sp.Symbol, Any],
+                           bounds: Mapping[sp.Symbol, tuple[float, float]], Ts: float,
+                           max_horizon: int) -> tuple[np.ndarray, float]:
+    """``(nr x nu x N, radius)``: ``ZOH_MARGIN`` times the largest, over the nominal point, the vertices and a grid of
+    the box (:func:`_box_points`), ``|d_theta(k)|``, the impulse response of the discretization error
+    ``W_t(theta0) [G_zoh(theta) - G_t(theta)]`` (see :class:`ModelErrorEnvelope`), and the largest discrete pole
+    modulus it has.  Through poles, zeros and gain (second-order sections), as :func:`~fdi_symbolic.numerics.tustin_sos`."""
+    from scipy.signal import BadCoefficients, cont2discrete, sosfilt, ss2zpk, tf2ss, zpk2sos
+
+    s = model.s
+    ny, nu, nr = model.ny, model.nu, W0.rows
+
+    def coeffs(expr):
+        num, den = sp.fraction(sp.cancel(expr))
+        b = np.array([float(c) for c in sp.Poly(num, s).all_coeffs()])
+        a = np.array([float(c) for c in sp.Poly(den, s).all_coeffs()])
+        return b / a[0], a / a[0]
+
+    def apply(f, x):
+        return f * x if isinstance(f, float) else sosfilt(f, x)
+
+    q: list[list[Any]] = [[None] * ny for _ in range(nr)]
+    radius = 0.0
+    for i in range(nr):
+        for l in range(ny):
+            e = sp.cancel(W0[i, l])
+            if e == 0:
+                continue
+            b, a = coeffs(e)
+            if len(a) == 1:
+                q[i][l] = float(b[0])
+            else:
+                q[i][l], rq = tustin_sos(b, a, Ts)
+                radius = max(radius, rq)
+    fixed = {p: v for p, v in nominal.items() if p not in bounds}
+    Gf = G.subs(fixed)
+    syms = [p for p in bounds if p in Gf.free_symbols]
+    out = np.zeros((nr, nu, 0))
+    for point in _box_points(bounds, nominal, syms):
+        Gt = Gf.subs({p: sp.Rational(repr(v)) for p, v in point.items()})
+        ents, rates = {}, []
+        for l in range(ny):
+            for m in range(nu):
+                if Gt[l, m] != 0:
+                    b, a = coeffs(Gt[l, m])
+                    poles = np.roots(a)
+                    if np.any(poles.real > 1e-9 * np.maximum(1.0, np.abs(poles))):
+                        raise DesignError("the zero-order-hold discretization error needs a stable plant: give "
+                                          "plant='tustin'")
+                    rates.extend(-r.real for r in poles if -r.real > 1e-9 * max(1.0, abs(r)))
+                    radius = max([radius] + [float(abs(np.exp(r * Ts))) for r in poles])
+                    ents[l, m] = (b, a)
+        tau = 1.0 / min(rates) if rates else Ts
+        N = int(min(max(60.0 * tau / Ts, 400), max_horizon))
+        imp = np.zeros(N)
+        imp[0] = 1.0
+        if out.shape[2] < N:
+            out = np.concatenate([out, np.zeros((nr, nu, N - out.shape[2]))], axis=2)
+        for m in range(nu):
+            err = {}
+            for l in range(ny):
+                if (l, m) not in ents:
+                    continue
+                b, a = ents[l, m]
+                if len(a) == 1:
+                    continue                           # a static gain: both discretizations equal it
+                with warnings.catch_warnings():      # a numerator with vanishing leading terms: trimmed, as it is
+                    warnings.simplefilter("ignore", BadCoefficients)
+                    Ad, Bd, Cd, Dd, _ = cont2discrete(tf2ss(b, a), Ts, method="zoh")
+                    h_zoh = sosfilt(zpk2sos(*ss2zpk(Ad, Bd, Cd, Dd)), imp)
+                err[l] = h_zoh - sosfilt(tustin_sos(b, a, Ts)[0], imp)
+            for i in range(nr):
+                v = np.zeros(N)
+                for l, e in err.items():
+                    if q[i][l] is not None:
+                        v += apply(q[i][l], e)
+                out[i, m, :N] = np.maximum(out[i, m, :N], np.abs(v))
+    return ZOH_MARGIN * out, radius
 
 
 def _sampled_max(expr: sp.Expr, bounds: Mapping[sp.Symbol, tuple[float, float]], max_boxes: int) -> float:
@@ -1157,8 +1308,16 @@ class ModelErrorEnvelope:
     """A time-varying bound on the model-error part of every residual, from the inputs: ``J(t)``.
 
     For a plant ``theta`` in the declared box the fault-free residual is ``r_i = sum_j (e_ij,theta * u_j)``, with
-    ``e_ij,theta`` the impulse response of ``W(theta0) [G(theta) - G(theta0)]`` (discretized with Tustin at the
-    filter's sample time).  With ``ebar_ij(k) = max over theta |e_ij,theta(k)|`` (taken over the vertices, a grid
+    ``e_ij,theta`` the impulse response of the residual filter (Tustin at ``Ts``) on the plant as it is sampled.  For
+    a Tustin plant (``plant="tustin"``) that is ``W(theta0) [G(theta) - G(theta0)]`` discretized with Tustin.  For a
+    plant whose inputs are held between samples (``plant="zoh"``) it is ``W_t(theta0) [G_zoh(theta) - G_t(theta0)]``
+    (``_t``: Tustin, ``_zoh``: the zero-order-hold discretization), the Tustin response plus the discretization error
+    ``W_t(theta0) [G_zoh(theta) - G_t(theta)]``, which does not vanish on the nominal plant.  That part is bounded
+    apart, by ``sum_j L_ij max |u_j - u0_j|`` (``L_ij`` the l1 norm of the largest ``|.|`` of its impulse response
+    over the nominal point, the vertices and a grid of the box, times ``ZOH_MARGIN``, as for
+    :class:`ModelErrorBound`; the largest input ``input_bounds``, by default the declared ``[signals]`` range), a
+    constant added to ``offset``: a sharp response at the sample rate, which one slow exponential would cover only
+    many times over.  For the Tustin part, with ``ebar_ij(k) = max over theta |e_ij,theta(k)|`` (taken over the vertices, a grid
     of the box (``GRID_POINTS`` per parameter) and ``RANDOM_POINTS`` Sobol points inside it: a sampled maximum, exact
     where the response is monotone in each parameter, not a proof in general; the provable bound is
     :class:`ModelErrorBound`), ``|r_i(t)| <= sum_j sum_k ebar_ij(k) |u_j(t - k)|``.  The envelope is then
@@ -1180,7 +1339,7 @@ class ModelErrorEnvelope:
     design : ResidualDesign
         A design whose model declares parameter bounds (``model.declare_uncertainty`` or the model file).
     Ts : float
-        Sample time of the residual filter in seconds (the responses are discretized with Tustin at it).
+        Sample time of the residual filter in seconds (the filter is discretized with Tustin at it).
     params : mapping, optional
         Nominal values overriding the model's (the filter's design point).
     max_horizon : int
@@ -1188,6 +1347,12 @@ class ModelErrorEnvelope:
     points : {"box", "vertices"}
         Where the box is sampled: its vertices, a grid and Sobol points (``"box"``, the default), or the vertices
         only (faster; enough where the response is monotone in each parameter).
+    plant : {"zoh", "tustin"}, optional
+        What the plant between samples is (as for :class:`ModelErrorBound`; default: the model's ``[runtime]
+        inputs``, ``"hold"`` being ``"zoh"``).
+    input_bounds : mapping input -> float, optional
+        With ``plant="zoh"``: the largest ``|u - u0|`` of each input (default: the farthest end of its declared
+        ``[signals]`` range from the operating point; an input with neither is refused).
 
     Attributes
     ----------
@@ -1197,20 +1362,30 @@ class ModelErrorEnvelope:
         ``nr x nu``: the bound per unit constant input, ``coef / (1 - rho)^order``.
     offset : numpy.ndarray
         ``nr``: the steady effect of the declared input offsets.
+    plant : str
+        ``"zoh"`` or ``"tustin"``: the plant the envelope covers.
+    discretization : numpy.ndarray
+        ``nr x nu``: the l1 norms ``L_ij`` of the discretization error's impulse responses (times ``ZOH_MARGIN``; 0 for
+        ``plant="tustin"``), per unit input.
+    input_bounds : dict input -> float
+        With ``plant="zoh"``: the largest ``|u - u0|`` the discretization term holds for.
+    discretization_offset : numpy.ndarray
+        ``nr``: ``discretization @ input_bounds``, the part of ``offset`` that covers the discretization error.
 
     Examples
     --------
     >>> from fdi_symbolic import TransferMatrixModel, design_structured_residuals
     >>> m = TransferMatrixModel.from_file("models/servo.toml")
     >>> m.declare_uncertainty(parameters={"K2": 0.1})
-    >>> env = ModelErrorEnvelope(design_structured_residuals(m, normalize="paper"), Ts=0.001)
+    >>> env = ModelErrorEnvelope(design_structured_residuals(m, normalize="paper"), Ts=0.001, plant="tustin")
     >>> [round(float(g)) for g in env.gain[:, 0]]    # r1 = y2 - G2 u: 10 % of K2 = 321 rpm per unit u
     [321, 0, 1031273]
     """
 
     def __init__(self, design: ResidualDesign, Ts: float, params: Mapping[str, float] | None = None,
-                 max_horizon: int = 200_000, points: str = "box") -> None:
-        from .uncertainty import model_error_response
+                 max_horizon: int = 200_000, points: str = "box", plant: str | None = None,
+                 input_bounds: Mapping[str, float] | None = None) -> None:
+        from .uncertainty import _nominal, model_error_response
 
         design = _check_design(design)
         if points not in ("box", "vertices"):
@@ -1218,6 +1393,7 @@ class ModelErrorEnvelope:
         if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not (math.isfinite(Ts) and Ts > 0):
             raise DesignError(f"Ts must be a positive number of seconds, got {Ts!r}")
         model = design.model
+        self.plant = sampled_plant(model, plant)
         s = model.s
         resp = model_error_response(design, params)
         bounds = dict(model.parameter_bounds)
@@ -1233,6 +1409,15 @@ class ModelErrorEnvelope:
         self.coef = np.zeros((nr, nu))
         self.rho = np.zeros((nr, nu))
         self.order = np.ones((nr, nu), dtype=int)
+        self.discretization = np.zeros((nr, nu))
+        zoh = None
+        if self.plant == "zoh" and nu:
+            nom = _nominal(design, params)
+            box = {model.parameter(k): v for k, v in bounds.items()}
+            zoh, _ = _zoh_impulse_envelopes(model, sp.Matrix(design.W).subs(nom), sp.Matrix(model.G), nom, box, self.Ts,
+                                            max_horizon)
+            self.discretization = zoh.sum(axis=2)
+        tustin_env: dict[tuple[int, int], tuple[np.ndarray, float]] = {}
         if syms:
             n = GRID_POINTS if GRID_POINTS ** len(syms) <= _MAX_GRID else max(2, int(_MAX_GRID ** (1 / len(syms))))
             axes = [np.unique(np.concatenate([np.linspace(*bounds[p.name], n), bounds[p.name]])) for p in syms]
@@ -1269,14 +1454,19 @@ class ModelErrorEnvelope:
                         raise DesignError(f"the model-error response of {design.residuals[i]} is not stable for every "
                                           "plant in the declared box: narrow the parameter bounds")
                     L = max(len(h) for h in envs)
-                    env = np.max([np.pad(np.abs(h), (0, L - len(h))) for h in envs], axis=0)
-                    self.coef[i, j], self.rho[i, j], self.order[i, j] = _dominate(env, slowest)
+                    tustin_env[i, j] = (np.max([np.pad(np.abs(h), (0, L - len(h))) for h in envs], axis=0), slowest)
+        for (i, j), (env, slowest) in tustin_env.items():
+            self.coef[i, j], self.rho[i, j], self.order[i, j] = _dominate(env, slowest)
         self.gain = self.coef / (1.0 - self.rho) ** self.order
         offsets = np.array([model.input_offsets.get(x, 0.0) for x in model.inputs])
         self.offset = np.zeros(nr)
         if np.any(offsets):
             Q0 = (sp.Matrix(design.W).subs(nominal) * sp.Matrix(model.G).subs(nominal)).subs(s, 0)
             self.offset = np.abs(np.array(Q0.evalf(), dtype=float)) @ offsets
+        self.input_bounds = _input_amplitudes(model, input_bounds) if zoh is not None else {}
+        amp = np.array([self.input_bounds.get(x, 0.0) for x in model.inputs])
+        self.discretization_offset = self.discretization @ amp if nu else np.zeros(nr)
+        self.offset = self.offset + self.discretization_offset
         self.inputs = tuple(model.inputs)
 
     def bound(self, U: Any) -> np.ndarray:
@@ -1303,6 +1493,15 @@ class ModelErrorEnvelope:
     def online(self) -> _EnvelopeState:
         """A state for sample-by-sample evaluation (equal to :meth:`bound` on the same inputs)."""
         return _EnvelopeState(self)
+
+    @property
+    def assumption(self) -> str:
+        """What the envelope assumes about the plant between samples (print it with the thresholds)."""
+        if self.plant == "tustin":
+            return ("plant assumed Tustin-discretized ([runtime] inputs = \"tustin\"; not covered: the zero-order-hold "
+                    "discretization error of a plant whose inputs are held between samples, plant='zoh')")
+        return (f"continuous plant, inputs held between samples (zoh); discretization error: sampled maximum over the "
+                f"box x {ZOH_MARGIN:g}; the model error: sampled maximum over the box")
 
 
 class _EnvelopeState:

@@ -34,7 +34,7 @@ from .files import MAX_MODEL_FILE_BYTES, read_text
 
 __all__ = ["bundled_model", "bundled_models", "TS_RANGE", "DEFAULT_SIGNAL_LIMIT", "PARAMETER_RANGE", "DesignOptions",
            "CodegenOptions", "RuntimeOptions", "CampaignOptions", "ModelOptions", "ModelFileContents", "read_model_file",
-           "read_model_data", "file_number", "check_parameter_magnitude", "parameter_interval"]
+           "read_model_data", "file_number", "check_parameter_magnitude", "parameter_interval", "INPUT_SAMPLINGS"]
 
 FILE_KEYS = {"name", "description", "laplace", "inputs", "outputs", "disturbances",
              "parameters", "transfer", "design", "codegen", "runtime", "signals", "campaign"}
@@ -42,7 +42,9 @@ PARAM_KEYS = {"value", "positive", "unit", "description", "source", "uncertainty
 SIGNAL_KEYS = {"min", "max", "unit", "description", "noise", "offset", "alias"}
 DESIGN_KEYS = {"normalize", "poles", "scaling", "faults", "process_faults", "structure"}
 CODEGEN_KEYS = {"Ts", "method", "runtime_parameters", "precision"}
-RUNTIME_KEYS = {"Ts", "mask", "operating_point"}
+RUNTIME_KEYS = {"Ts", "mask", "operating_point", "inputs"}
+#: how the plant's inputs act between samples (``[runtime] inputs``): held by a sampled controller, or as Tustin
+INPUT_SAMPLINGS = ("hold", "tustin")
 CAMPAIGN_KEYS = {"duration", "runs", "onset", "offsets", "gain", "step", "period"}
 #: sample times a model file may ask for, in seconds
 TS_RANGE = (1e-7, 3600.0)
@@ -139,18 +141,23 @@ class RuntimeOptions:
         Seconds from the start without flags while the filters settle.
     operating_point : mapping signal -> value, or None
         Subtracted from the signals before filtering.
+    inputs : {"hold", "tustin"} or None
+        How the plant's inputs act between samples: ``"hold"`` (a sampled controller holds each input until the next
+        sample, as :func:`~fdi_symbolic.plant.simulate_model` simulates; what None means) or ``"tustin"`` (the plant
+        behaves as its Tustin discretization).  The model-error bounds cover the plant so sampled.
 
     Examples
     --------
     >>> read_model_file("models/servo.toml").options.runtime
-    RuntimeOptions(declared=True, Ts=0.001, mask=3.0, operating_point={'u': 0.00426})
+    RuntimeOptions(declared=True, Ts=0.001, mask=3.0, operating_point={'u': 0.00426}, inputs=None)
     """
 
     declared: bool = False
     Ts: float | None = None
     mask: float | None = None
     operating_point: dict[str, float] | None = None
-    _KEYS = ("Ts", "mask", "operating_point")
+    inputs: str | None = None
+    _KEYS = ("Ts", "mask", "operating_point", "inputs")
 
 
 @dataclass(frozen=True)
@@ -526,6 +533,9 @@ def _check_runtime_table(tbl: Any, where: str) -> Mapping[str, Any]:
                              "operating_point = { u = 0.0043 }")
         for k, v in op.items():
             file_number(v, f"{where}: [runtime] operating_point.{k}")
+    if "inputs" in tbl and tbl["inputs"] not in INPUT_SAMPLINGS:
+        raise ModelError(f"{where}: [runtime] inputs = {tbl['inputs']!r} must be \"hold\" (a sampled controller holds "
+                         "its inputs between samples) or \"tustin\" (the plant behaves as its Tustin discretization)")
     return tbl
 
 

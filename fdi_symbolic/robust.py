@@ -6,10 +6,15 @@
   model error: a plant inside the declared uncertainty may false-alarm.
 - ``fixed-robust``: one constant threshold per residual that covers noise (``false_alarms_per_hour``) and the
   model error of every plant in the declared box for inputs within ``input_range``
-  (:class:`~fdi_symbolic.modelerror.ModelErrorEnvelope`: ``noise + offset + gain @ max |u - u0|``).
+  (:class:`~fdi_symbolic.modelerror.ModelErrorEnvelope`: ``noise + offset + gain @ max |u - u0|``, its ``offset``
+  holding the discretization term of a plant with held inputs at the same ``|u - u0|``).
 - ``adaptive``: noise thresholds plus the model-error bound ``J(t)`` computed from the measured inputs and
   outputs (:class:`~fdi_symbolic.modelerror.ModelErrorBound`, provable over the declared box), the noise that
   ``J`` picks up from the outputs included in the noise part.
+
+Both bounds cover the plant as it is sampled: the model file's ``[runtime] inputs`` (``"hold"``, the default: a
+sampled controller holds its inputs between samples, as :func:`~fdi_symbolic.plant.simulate_model` simulates; or
+``"tustin"``), or ``model_monitors(plant=...)``.
 
 The robust evaluations need the model's declared parameter uncertainty (``[parameters.X] uncertainty`` or
 ``min``/``max``) and sensor noise (``[signals.Y] noise``); a model without them has ``fixed`` only.
@@ -75,7 +80,7 @@ class ModelMonitors:
     Parameters
     ----------
     design : ResidualDesign
-        The model's default design (its model file's ``[design]``).
+        The design monitored (the model's default design, its model file's ``[design]``, unless one was given).
     filter : DiscreteResidualFilter
         The design realized at the nominal values and the model's ``[runtime] Ts``.
     mask : float
@@ -92,6 +97,9 @@ class ModelMonitors:
         The input-only model-error envelope behind ``robust``.
     input_range : dict
         Per input, the absolute ``(min, max)`` the ``fixed-robust`` thresholds hold over.
+    plant : str or None
+        The plant the robust evaluations cover: ``"zoh"`` (inputs held between samples) or ``"tustin"``; None with
+        ``fixed`` alone.
 
     Examples
     --------
@@ -110,6 +118,7 @@ class ModelMonitors:
     bound: Any = None
     envelope: Any = None
     input_range: Mapping[str, tuple[float, float]] | None = None
+    plant: str | None = None
 
     @property
     def evaluations(self) -> tuple[str, ...]:
@@ -173,19 +182,23 @@ def _input_range(model: Any, given: Any, profile: np.ndarray | None) -> dict[str
     return out
 
 
-def _robust_parts(model: Any, design: Any, filt: Any) -> tuple[Any, Any]:
-    """The model-error bound and envelope of *design* at the filter's Ts (cached: each samples the declared box)."""
+def _robust_parts(model: Any, design: Any, filt: Any, plant: str, steps: Mapping[str, float],
+                  amplitudes: Mapping[str, float]) -> tuple[Any, Any]:
+    """The model-error bound and envelope of *design* at the filter's Ts for *plant*, the held plant's input changes
+    per sample *steps* and largest ``|u - u0|`` *amplitudes* (cached: each samples the declared box)."""
     from .modelerror import ModelErrorBound, ModelErrorEnvelope
 
     key = (model.name, str(model.G), str(model.Gd), tuple(sorted(model.nominal.items())),
            tuple(sorted(model.parameter_bounds.items())), tuple(sorted(model.input_offsets.items())),
-           str(design.Q), float(filt.Ts))
+           str(design.Q), float(filt.Ts), plant, tuple(sorted(steps.items())), tuple(sorted(amplitudes.items())))
     if key not in _CACHE:
-        bound = ModelErrorBound(design, filt.Ts, params=model.nominal)
+        bound = ModelErrorBound(design, filt.Ts, params=model.nominal, plant=plant, input_steps=steps)
         # coefficients monotone over the box (the bound's enclosures equal the vertex values): the envelope's maximum
-        # is at the vertices, which are then enough
-        points = "vertices" if np.all(bound.weights <= bound.inner * (1 + 1e-9) + 1e-300) else "box"
-        env = ModelErrorEnvelope(design, filt.Ts, params=model.nominal, points=points)
+        # is at the vertices, which are then enough (the discretization taps are sampled maxima: left out)
+        k = len(bound._sos)
+        points = "vertices" if np.all(bound.weights[:, :k] <= bound.inner[:, :k] * (1 + 1e-9) + 1e-300) else "box"
+        env = ModelErrorEnvelope(design, filt.Ts, params=model.nominal, points=points, plant=plant,
+                                 input_bounds=amplitudes)
         if len(_CACHE) >= _CACHE_SIZE:
             _CACHE.pop(next(iter(_CACHE)))
         _CACHE[key] = (bound, env)
@@ -196,9 +209,9 @@ def model_monitors(model: Any, inputs: Any = None, duration: float | None = None
                    false_alarms_per_hour: float = ROBUST_FALSE_ALARMS_PER_HOUR, input_range: Any = None,
                    mask: float | None = None, Ts: float | None = None, seed: int = 0,
                    evaluations: Sequence[str] | None = None, fixed: Any = None,
-                   disturbances: Any = None) -> ModelMonitors:
-    """The monitors of a model's default design for every evaluation it supports (see the module), from the model
-    file alone.
+                   disturbances: Any = None, design: Any = None, plant: str | None = None) -> ModelMonitors:
+    """The monitors of a model's default design (or of *design*) for every evaluation it supports (see the module),
+    from the model file alone.
 
     Parameters
     ----------
@@ -215,7 +228,8 @@ def model_monitors(model: Any, inputs: Any = None, duration: float | None = None
         The noise part of the robust thresholds.
     input_range : mapping input -> (min, max), optional
         Absolute inputs the ``fixed-robust`` thresholds must hold over (default: the range of *inputs*, else the
-        declared ``[signals]`` range, else the operating point).
+        declared ``[signals]`` range, else the operating point); with held inputs both robust evaluations cover the
+        discretization error of inputs in it (changes per sample up to its width).
     mask, Ts : float, optional
         Seconds without flags and the sample time (default: the model's ``[runtime]`` values).
     seed : int, default 0
@@ -226,6 +240,12 @@ def model_monitors(model: Any, inputs: Any = None, duration: float | None = None
         The ``fixed`` thresholds (instead of calibrating them).
     disturbances : array_like or callable, optional
         The disturbances of the calibration run, as *inputs* (default 0).
+    design : ResidualDesign, optional
+        The design to monitor, of *model* (default: the model's default design, its ``[design]`` table).
+    plant : {"zoh", "tustin"}, optional
+        The plant the robust evaluations cover (:class:`~fdi_symbolic.modelerror.ModelErrorBound`'s ``plant=``):
+        default, the model file's ``[runtime] inputs`` (``"hold"``, the default, is ``"zoh"``: a sampled controller
+        holds its inputs between samples, as the calibration run simulates).
 
     Returns
     -------
@@ -241,9 +261,12 @@ def model_monitors(model: Any, inputs: Any = None, duration: float | None = None
     ('fixed', 'fixed-robust', 'adaptive')
     >>> bool(mons.robust[1] > mons.noise[1])       # r2 sees K: its constant threshold covers 10 % of K at u = 2
     True
+    >>> mons.plant           # a plant whose inputs are held between samples ([runtime] inputs = "hold", the default)
+    'zoh'
     """
-    from .design import design_structured_residuals
+    from .design import ResidualDesign, design_structured_residuals
     from .model import TransferMatrixModel
+    from .modelerror import sampled_plant
     from .monitor import _as_thresholds
     from .plant import simulate_model
     from .realize import realize
@@ -261,7 +284,18 @@ def model_monitors(model: Any, inputs: Any = None, duration: float | None = None
             f"{sorted(model.noise) or 'no output'} ([parameters.X] uncertainty and [signals.Y] noise in the model file)")
     if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not (math.isfinite(margin) and margin > 0):
         raise SimulationError(f"margin must be a positive number, got {margin!r}")
-    filt = realize(design_structured_residuals(model, **model.design_options()), params=model.nominal, Ts=Ts)
+    if design is None:
+        design = design_structured_residuals(model, **model.design_options())
+    elif not isinstance(design, ResidualDesign):
+        raise SimulationError(f"design must be a ResidualDesign, got {type(design).__name__}")
+    elif design.model is not model:
+        raise SimulationError(f"design is a design of model {design.model.name!r}, not of {model.name!r}: design it "
+                              "on the model given")
+    try:
+        plant = sampled_plant(model, plant)
+    except ValueError as e:
+        raise SimulationError(str(e)) from None
+    filt = realize(design, params=model.nominal, Ts=Ts)
     mask = mask_of(filt, mask)                 # given, else the model's [runtime] mask, else refused
     if duration is None:
         duration = max(10.0 * mask, 100 * filt.Ts)
@@ -276,14 +310,19 @@ def model_monitors(model: Any, inputs: Any = None, duration: float | None = None
     fixed = _as_thresholds(fixed, filt.nr)
     if set(wanted) == {"fixed"}:
         return ModelMonitors(filt.design, filt, mask, fixed)
-    bound, env = _robust_parts(model, filt.design, filt)
-    sigma = dict(model.noise)
-    noise = noise_thresholds(filt, sigma, false_alarms_per_hour, allowance=bound.noise_terms(sigma))
     rng = _input_range(model, input_range, U if inputs is not None else None)
     op = model.operating_point
-    du = np.array([max(abs(lo - op.get(k, 0.0)), abs(hi - op.get(k, 0.0))) for k, (lo, hi) in rng.items()])
+    dev = {k: (lo - op.get(k, 0.0), hi - op.get(k, 0.0)) for k, (lo, hi) in rng.items()}
+    # the held plant's discretization error holds for inputs in the same range: changes per sample up to its width
+    # (a step from the operating point included), |u - u0| up to its farthest end
+    steps = {k: max(hi, 0.0) - min(lo, 0.0) for k, (lo, hi) in dev.items()}
+    amplitudes = {k: max(abs(lo), abs(hi)) for k, (lo, hi) in dev.items()}
+    bound, env = _robust_parts(model, filt.design, filt, plant, steps, amplitudes)
+    sigma = dict(model.noise)
+    noise = noise_thresholds(filt, sigma, false_alarms_per_hour, allowance=bound.noise_terms(sigma))
+    du = np.array([amplitudes[k] for k in model.inputs])
     robust = noise_thresholds(filt, sigma, false_alarms_per_hour) + env.offset + (env.gain @ du if len(du) else 0.0)
-    return ModelMonitors(filt.design, filt, mask, fixed, noise, robust, bound, env, rng)
+    return ModelMonitors(filt.design, filt, mask, fixed, noise, robust, bound, env, rng, plant)
 
 
 def input_profile(model: Any, inputs: Any, t: np.ndarray) -> np.ndarray:

@@ -37,7 +37,7 @@ def physical():
     m = TransferMatrixModel.from_file(ROOT / "models" / "servo_physical.toml")
     d = design_structured_residuals(m, normalize="paper")
     f = realize(d, params=m.nominal, Ts=TS)
-    return m, d, f, ModelErrorBound(d, TS)
+    return m, d, f, ModelErrorBound(d, TS, plant="tustin")      # its records are Tustin plants (_plant_outputs)
 
 
 def _plant_outputs(m, values, u, Ts=TS):
@@ -109,7 +109,7 @@ def test_sensor_comparison_bound_is_the_tacho_gain_only(physical):
     path.write_text(text)
     m2 = TransferMatrixModel.from_file(path)
     assert "gt" not in m2.parameter_bounds
-    b2 = ModelErrorBound(design_structured_residuals(m2, normalize="paper"), TS)
+    b2 = ModelErrorBound(design_structured_residuals(m2, normalize="paper"), TS, plant="tustin")
     assert b2.terms[2] == [] and not np.any(b2.weights[2]) and b2.offset[2] == 0
 
 
@@ -190,7 +190,7 @@ def test_integrator_cancelled_by_the_filter_is_bounded():
     stable response and the bound exists."""
     m = TransferMatrixModel.from_strings([["K/(s*(s + 1))"], ["1/(s + 1)"]], params={"K": 2.0})
     m.declare_uncertainty(parameters={"K": 0.1})
-    b = ModelErrorBound(design_structured_residuals(m, poles=[-2, -3]), 0.01)
+    b = ModelErrorBound(design_structured_residuals(m, poles=[-2, -3]), 0.01, plant="tustin")
     assert b.terms == [[], ["s^0/d u"], ["s^0/d u"]]
 
 
@@ -201,7 +201,7 @@ def test_unstable_plant_error_cannot_be_bounded():
     m.declare_uncertainty(parameters={"a": 0.1})
     d = design_structured_residuals(m, poles=[-2, -3])
     with pytest.raises(DesignError, match="not stable for every plant"):
-        ModelErrorBound(d, 0.01)
+        ModelErrorBound(d, 0.01, plant="tustin")
 
 
 def test_monitor_and_codegen_refuse_a_mismatched_bound(physical, tmp_path):
@@ -230,7 +230,7 @@ def test_three_tank_plant_bound():
     d = design_structured_residuals(m)
     Ts = 0.5
     f = realize(d, params=m.nominal, Ts=Ts)
-    b = ModelErrorBound(d, Ts)
+    b = ModelErrorBound(d, Ts, plant="tustin")                  # the records below are Tustin plants
     n = 4000
     U = np.column_stack([0.1 + 0.05 * (np.arange(n) > 1000), 0.05 * np.ones(n)])
     for c in m.parameter_bounds["c13"]:
@@ -335,7 +335,7 @@ def test_exact_nominal_coefficient_is_not_mangled_by_nsimplify(vehicle):
     The default design of the car builds its bound too."""
     m = TransferMatrixModel.from_strings([["K/(s + 1)"], ["1/(s + 1)"]], params={"K": 2.0})
     m.declare_uncertainty(parameters={"K": 0.1})
-    b = ModelErrorBound(design_structured_residuals(m, poles=[-sp.Rational(33376392, 17904265)]), 0.01)
+    b = ModelErrorBound(design_structured_residuals(m, poles=[-sp.Rational(33376392, 17904265)]), 0.01, plant="tustin")
     assert b.terms == [[], ["s^0/d u"], ["s^0/d u"]]
     _, d, vb = vehicle
     assert vb.residuals == d.residuals and vb.C.shape[0] > 0 and np.all(np.isfinite(vb.weights))
@@ -437,7 +437,9 @@ def test_zoh_needs_an_input_step_bound():
     d = design_structured_residuals(m, poles=[-3])
     with pytest.raises(DesignError, match=r"largest change per sample of input 'u'"):
         ModelErrorBound(d, 0.01, plant="zoh")
-    assert ModelErrorBound(d, 0.01).plant == "tustin"
+    with pytest.raises(DesignError, match=r"\[runtime\] inputs = \"hold\".*plant='tustin'"):
+        ModelErrorBound(d, 0.01)                 # held inputs by default: the step bound is needed
+    assert ModelErrorBound(d, 0.01, plant="tustin").plant == "tustin"
 
 
 # ------------------------------------------------- issue 25, item 4: the bound of a filter scheduled per sample

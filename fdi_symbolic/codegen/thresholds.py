@@ -39,7 +39,7 @@ def _threshold_spec(filt: DiscreteResidualFilter, thresholds: Any, envelope: Any
         mats = {k: np.asarray(getattr(envelope, k), float) for k in ("A", "B", "C", "D", "weights", "offset")}
         if not all(np.all(np.isfinite(v)) for v in mats.values()):
             raise CodegenError("the model-error bound holds non-finite coefficients")
-        return {"kind": "bound", "noise": th, "ny": ny, "nu": nu, **mats}
+        return {"kind": "bound", "noise": th, "ny": ny, "nu": nu, "assumption": _assumption(envelope), **mats}
     if envelope is None:
         c, rho, order, offset = np.zeros((filt.nr, nu)), np.zeros((filt.nr, nu)), np.ones((filt.nr, nu), int), \
             np.zeros(filt.nr)
@@ -53,7 +53,24 @@ def _threshold_spec(filt: DiscreteResidualFilter, thresholds: Any, envelope: Any
                                f"{filt.nr} residuals and {nu} inputs")
         if abs(float(envelope.Ts) - filt.Ts) > 1e-12 * filt.Ts:
             raise CodegenError(f"the envelope was computed for Ts = {envelope.Ts:g} s, the filter has {filt.Ts:g} s")
-    return {"kind": "envelope", "noise": th, "offset": offset, "c": c, "rho": rho, "order": order, "ny": ny, "nu": nu}
+    return {"kind": "envelope", "noise": th, "offset": offset, "c": c, "rho": rho, "order": order, "ny": ny, "nu": nu,
+            "assumption": _assumption(envelope)}
+
+
+def _assumption(envelope: Any) -> str:
+    """The plant as sampled that the bound covers (its ``assumption``), or "" without one."""
+    text = getattr(envelope, "assumption", "") if envelope is not None else ""
+    return text if isinstance(text, str) else ""
+
+
+def _comment_lines(spec: dict, lead: str) -> str:
+    """The bound's assumption as comment lines starting with *lead* (``" * "`` in C, ``"# "`` in Python), or ""."""
+    import textwrap
+
+    text = spec.get("assumption", "").replace("*/", "* /")
+    if not text:
+        return ""
+    return "\n".join(textwrap.wrap("Plant as sampled: " + text, 110, initial_indent=lead, subsequent_indent=lead)) + "\n"
 
 
 def _c_bound(spec: dict, name: str, precision: str = "double") -> tuple[str, str]:
@@ -76,7 +93,8 @@ def _c_bound(spec: dict, name: str, precision: str = "double") -> tuple[str, str
     c_text = f"""
 /* Robust thresholds (fdi_symbolic.modelerror.ModelErrorBound): J = noise + offset + W |phi|, with phi = C s + D z
  * and {law}: fixed filters of the measured z whose weighted magnitudes bound the fault-free residual of
- * every plant in the declared parameter box.  A residual is at 1 above J, undecided between noise and J. */
+ * every plant in the declared parameter box.  A residual is at 1 above J, undecided between noise and J.
+{_comment_lines(spec, " * ")} */
 static const {R} {name}_th_noise[{nr}] = {{ {arr(spec["noise"])} }};
 static const {R} {name}_th_offset[{nr}] = {{ {arr(spec["offset"])} }};
 static const {R} {name}_th_A[{max(nx * nx, 1)}] = {{ {arr(Ak)} }};
@@ -155,7 +173,7 @@ TH_D = {lists(D)}
 TH_W = {lists(Wt)}
 
 
-class Thresholds:
+{_comment_lines(spec, "# ")}class Thresholds:
     """Robust thresholds J (noise + model-error bound) per sample, from z (as ResidualFilter.step)."""
 
     def __init__(self):
@@ -218,7 +236,8 @@ def _c_thresholds(spec: dict, name: str, precision: str = "double") -> tuple[str
     c_text = f"""
 /* Robust thresholds (fdi_symbolic.thresholds): J = noise + offset + sum_j c_ij s_ij, s_ij = |u_j| through
  * 1 / (1 - rho_ij z^-1)^order_ij ({name}_th_rho holds {what}).  A residual is at 1 above J, undecided between
- * noise and J. */
+ * noise and J.
+{_comment_lines(spec, " * ")} */
 static const {R} {name}_th_noise[{nr}] = {{ {arr(spec["noise"])} }};
 static const {R} {name}_th_offset[{nr}] = {{ {arr(spec["offset"])} }};
 static const {R} {name}_th_c[{nr * nu}] = {{ {arr(spec["c"])} }};
@@ -286,7 +305,7 @@ TH_ORDER = {[[int(v) for v in row] for row in spec["order"]]!r}
 TH_NY = {spec["ny"]}
 
 
-class Thresholds:
+{_comment_lines(spec, "# ")}class Thresholds:
     """Robust thresholds J (noise + model-error bound) per sample, from the inputs of z (as ResidualFilter.step)."""
 
     def __init__(self):

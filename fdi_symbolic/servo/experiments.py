@@ -260,11 +260,12 @@ def _robust_parts(Ts: float, p: ServoParams) -> tuple:
                           "W": p.encoder_window})
     design = design_structured_residuals(model, normalize="paper")
     filt = realize(design, params=model.nominal, Ts=Ts)
-    bound = ModelErrorBound(design, Ts)
+    # the paper's experiment: the plant taken as Tustin-discretized, as the filter (the bound's assumption says so)
+    bound = ModelErrorBound(design, Ts, plant="tustin")
     # the physical coefficients are monotone in J, b, k, gt (the bound's enclosures equal their vertex values), so
     # the envelope's maximum is at the vertices: sampling them alone gives the same envelope ten times faster
     points = "vertices" if np.all(bound.weights <= bound.inner * (1 + 1e-9) + 1e-300) else "box"
-    return model, design, filt, bound, ModelErrorEnvelope(design, Ts, points=points)
+    return model, design, filt, bound, ModelErrorEnvelope(design, Ts, points=points, plant="tustin")
 
 
 def experiment1(faults: Sequence[Any] = (), duration: float = 30.0, Ts: float = 0.001, seed: int = 0,

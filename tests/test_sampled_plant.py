@@ -1,0 +1,181 @@
+"""The robust evaluations on the plant as it is sampled: the model file's ``[runtime] inputs`` (``"hold"``, the
+default, as ``simulate_model`` simulates, or ``"tustin"``), followed by ``ModelErrorBound``, ``ModelErrorEnvelope``,
+``model_monitors``, the model campaign and the generated thresholds.
+
+The bounds are checked on held plants (``simulate_model``): steps of every input between the extremes of its declared
+range on the nominal wind turbine and at corners of its declared box raise no false alarm of ``fixed-robust`` and
+``adaptive``; on the three tanks a step-rich input stays under ``J(t)`` at every sample.  With ``inputs = "tustin"``
+the bounds are those of a Tustin plant, which a held torque-reference step of the wind turbine exceeds.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fdi_symbolic import TransferMatrixModel, design_structured_residuals
+from fdi_symbolic.errors import DesignError, ModelError, SimulationError
+from fdi_symbolic.modelerror import ModelErrorBound, ModelErrorEnvelope, sampled_plant
+from fdi_symbolic.plant import simulate_model
+from fdi_symbolic.robust import model_monitors
+from tests.conftest import patched_model_file
+
+ROOT = Path(__file__).resolve().parent.parent
+WIND = ROOT / "models" / "wind_turbine.toml"
+TANKS = ROOT / "models" / "three_tank.toml"
+
+
+def _with_inputs(tmp_path, path, value):
+    """A copy of the model file *path* with ``[runtime] inputs = value``."""
+    return patched_model_file(tmp_path, path, "[runtime]", f"[runtime]\ninputs = {value}")
+
+
+# ------------------------------------------------------------------------------------------------ the model file
+def test_runtime_inputs_default_and_read(tmp_path):
+    m = TransferMatrixModel.from_file(WIND)
+    assert m.options.runtime.inputs is None and m.input_sampling == "hold" and sampled_plant(m) == "zoh"
+    t = TransferMatrixModel.from_file(_with_inputs(tmp_path, WIND, '"tustin"'))
+    assert t.options.runtime.inputs == "tustin" and t.input_sampling == "tustin" and sampled_plant(t) == "tustin"
+    assert dict(t.options.as_meta()["runtime"])["inputs"] == "tustin"
+    assert sampled_plant(t, "zoh") == "zoh"             # an explicit choice wins over the file
+    with pytest.raises(DesignError, match="plant must be 'zoh'"):
+        sampled_plant(t, "hold")
+
+
+@pytest.mark.parametrize("value", ['"zoh"', '"Hold"', "1", "true"])
+def test_runtime_inputs_refused(tmp_path, value):
+    with pytest.raises(ModelError, match=r"\.toml: \[runtime\] inputs = .* must be \"hold\" .* or \"tustin\""):
+        TransferMatrixModel.from_file(_with_inputs(tmp_path, WIND, value))
+
+
+# --------------------------------------------------------------------------------------- the bounds follow it
+def test_bounds_follow_the_model_file(tmp_path):
+    held = TransferMatrixModel.from_file(TANKS)
+    tust = TransferMatrixModel.from_file(_with_inputs(tmp_path, TANKS, '"tustin"'))
+    Ts = held.sample_time
+    dh = design_structured_residuals(held, **held.design_options())
+    dt = design_structured_residuals(tust, **tust.design_options())
+    bh, bt = ModelErrorBound(dh, Ts), ModelErrorBound(dt, Ts)
+    assert bh.plant == "zoh" and bt.plant == "tustin"
+    assert "held between samples" in bh.assumption and "Tustin-discretized" in bt.assumption
+    assert np.any(bh.discretization > 0) and not np.any(bt.discretization)
+    old = ModelErrorBound(dh, Ts, plant="tustin")                       # the Tustin bound, unchanged
+    assert np.array_equal(old.weights, bt.weights) and np.array_equal(old.offset, bt.offset)
+    eh = ModelErrorEnvelope(dh, Ts, points="vertices")
+    et = ModelErrorEnvelope(dt, Ts, points="vertices")
+    assert eh.plant == "zoh" and et.plant == "tustin" and "held" in eh.assumption
+    assert np.array_equal(et.gain, ModelErrorEnvelope(dh, Ts, points="vertices", plant="tustin").gain)
+    assert np.array_equal(eh.gain, et.gain)          # the Tustin part is the same; the hold term is apart:
+    assert np.all(eh.discretization > 0) and not np.any(et.discretization)
+    amp = np.array([eh.input_bounds[x] for x in held.inputs])          # the declared ranges about the operating point
+    assert np.allclose(eh.offset - et.offset, eh.discretization @ amp) and np.all(eh.offset > et.offset)
+
+
+def test_model_monitors_take_a_design_and_a_plant():
+    m = TransferMatrixModel.from_file(TANKS)
+    d = design_structured_residuals(m, **m.design_options())
+    with pytest.raises(SimulationError, match="design must be a ResidualDesign"):
+        model_monitors(m, design="dedicated")
+    other = TransferMatrixModel.from_file(TANKS)
+    with pytest.raises(SimulationError, match="design is a design of model"):
+        model_monitors(m, design=design_structured_residuals(other), evaluations=["fixed"])
+    with pytest.raises(SimulationError, match="plant must be 'zoh'"):
+        model_monitors(m, plant="hold")
+    mons = model_monitors(m, design=d, evaluations=["fixed"])
+    assert mons.design is d and mons.filter.nr == d.W.shape[0]
+
+
+# ----------------------------------------------------------------------- no false alarm at any input step (held)
+def _steps(model, j, L, high_first=True):
+    """Inputs at the operating point, then input *j* stepping between the extremes of its declared range (L samples
+    per level)."""
+    op = model.operating_point
+    lo, hi = model.signal_ranges[model.inputs[j]]
+    levels = [hi, lo, hi, lo] if high_first else [lo, hi, lo, hi]
+    U = np.tile([float(op.get(k, 0.0)) for k in model.inputs], (5 * L, 1))
+    U[:, j] = np.repeat([float(op.get(model.inputs[j], 0.0))] + levels, L)
+    return U
+
+
+def _corners(model, n_random=2, seed=3):
+    names = sorted(model.parameter_bounds)
+    rng = np.random.default_rng(seed)
+    out = [None, {p: model.parameter_bounds[p][0] for p in names}, {p: model.parameter_bounds[p][1] for p in names}]
+    out += [{p: model.parameter_bounds[p][int(rng.integers(2))] for p in names} for _ in range(n_random)]
+    return out
+
+
+@pytest.fixture(scope="module")
+def wind():
+    m = TransferMatrixModel.from_file(WIND)
+    return m, model_monitors(m)
+
+
+def test_wind_turbine_no_false_alarm_at_input_steps(wind):
+    """Every input steps between the extremes of its declared range on the held plant: nominal and at corners of the
+    declared box, with the declared sensor noise, neither robust evaluation alarms."""
+    m, mons = wind
+    assert mons.plant == "zoh" and "held between samples" in mons.bound.assumption
+    Ts = mons.filter.Ts
+    L = int(round(4 * mons.mask / Ts))
+    for c, params in enumerate(_corners(m)):
+        for j in range(m.nu):
+            rec = simulate_model(m, _steps(m, j, L, high_first=c % 2 == 0), Ts, (), dict(m.noise), None, c,
+                                 params=params)
+            for ev in ("fixed-robust", "adaptive"):
+                res = mons.monitor(ev).run(rec)
+                assert res.false_alarm_count == 0, (ev, params, m.inputs[j])
+
+
+def test_wind_turbine_tustin_bounds_miss_the_held_converter(wind, tmp_path):
+    """With ``inputs = "tustin"`` the bounds are those of a Tustin plant (the old behaviour): a held step of the
+    torque reference then lifts the converter's residual above its fixed-robust threshold on the nominal plant,
+    which the held plant's bound covers."""
+    m, held = wind
+    t = TransferMatrixModel.from_file(_with_inputs(tmp_path, WIND, '"tustin"'))
+    mons = model_monitors(t)
+    assert mons.plant == "tustin" and np.array_equal(mons.robust, model_monitors(m, plant="tustin").robust)
+    Ts = mons.filter.Ts
+    j = m.inputs.index("Tg_ref")
+    rec = simulate_model(m, _steps(m, j, int(round(4 * mons.mask / Ts))), Ts, (), None, None, 0)
+    r = np.abs(mons.monitor("fixed-robust").run(rec).residuals)
+    assert np.any(r.max(axis=0) > mons.robust)                          # the Tustin bound is exceeded
+    assert np.all(r.max(axis=0) <= held.robust)                         # the held plant's bound covers it
+    assert mons.monitor("fixed-robust").run(rec).false_alarm_count > 0
+
+
+# ------------------------------------------------------------------------ J(t) covers the residual sample by sample
+def test_three_tank_bound_covers_a_step_rich_input_sample_by_sample():
+    """Random steps of both pumps between the extremes of their declared ranges (a new level every 1 to 20 samples)
+    on the held plant, noise-free, nominal and at corners of the box: ``max_t |r(t)| - J(t) <= 0`` for the bound of
+    the adaptive evaluation and for the envelope."""
+    from fdi_symbolic.monitor import ResidualMonitor
+
+    m = TransferMatrixModel.from_file(TANKS)
+    mons = model_monitors(m)
+    assert mons.plant == "zoh"
+    Ts = mons.filter.Ts
+    rng = np.random.default_rng(7)
+    N = int(round(12 * mons.mask / Ts))
+    U = np.empty((N, m.nu))
+    for j, name in enumerate(m.inputs):
+        lo, hi = m.signal_ranges[name]
+        k, col = 0, []
+        while k < N:
+            n = int(rng.integers(1, 21))
+            col += [lo if rng.random() < 0.5 else hi] * n
+            k += n
+        U[:, j] = col[:N]
+    env_monitor = ResidualMonitor(mons.filter, mons.noise, mask=mons.mask, upper=mons.envelope)
+    after = np.arange(N) * Ts >= mons.mask
+    for c, params in enumerate(_corners(m)):
+        rec = simulate_model(m, U, Ts, (), None, None, c, params=params)
+        ad = mons.monitor("adaptive").run(rec)
+        r = np.abs(ad.residuals)
+        J = ad.extra["upper_thresholds"] - mons.noise
+        assert np.max((r - J)[after]) <= 0, params
+        Je = env_monitor.run(rec).extra["upper_thresholds"] - mons.noise
+        assert np.max((r - Je)[after]) <= 0, params
+        assert np.max(r[after]) <= np.max(mons.robust)
