@@ -23,15 +23,17 @@ import numpy as np
 from ..design import design_structured_residuals
 from ..errors import FDIError
 from ..files import writable_dir
+from ..injection import ActuatorGain
 from ..model import TransferMatrixModel
+from ..modelfile import bundled_model
 from .experiments import experiment1, experiment2
 from .figures import save_bank_figures, save_figures, save_robust_figure
-from .plant import ActuatorGain, SensorOffset, ServoParams
+from .plant import SensorOffset, ServoParams
 
 __all__ = ["SERVO_MODEL", "run_demo"]
 
 #: the paper's servo model, the only model the demonstration runs on (it simulates the servo rig)
-SERVO_MODEL = Path(__file__).resolve().parents[2] / "models" / "servo.toml"
+SERVO_MODEL = bundled_model("servo")
 
 
 def run_demo(model: str | os.PathLike = SERVO_MODEL, out: str | os.PathLike = "out", *, seed: int = 0,
