@@ -593,12 +593,12 @@ def _small_scheduled():
 def test_scheduled_bound_refuses_bad_specifications(kwargs, match):
     _, d = _small_scheduled()
     with pytest.raises(DesignError, match=match):
-        ScheduledModelErrorBound(d, 0.01, **kwargs)
+        ScheduledModelErrorBound(d, 0.01, plant="tustin", **kwargs)
 
 
 def test_monitor_refuses_a_scheduled_bound_used_without_its_schedule():
     m, d = _small_scheduled()
-    b = ScheduledModelErrorBound(d, 0.01, schedule="T", max_rate=0.1, points=3)
+    b = ScheduledModelErrorBound(d, 0.01, schedule="T", max_rate=0.1, points=3, plant="tustin")
     assert "frozen-parameter" in b.assumption and "|dT/dt| <= 0.1/s" in b.assumption
     f = realize(d, Ts=0.01)
     mon = ResidualMonitor(f, [1.0] * 3, mask=0.5, upper=b)

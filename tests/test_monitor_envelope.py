@@ -32,7 +32,8 @@ def setup():
     m = TransferMatrixModel.from_file(ROOT / "models" / "servo_physical.toml")
     d = design_structured_residuals(m, normalize="paper")
     f = realize(d, params=m.nominal, Ts=1e-3)
-    return m, d, f, noise_thresholds(f, m.noise, 0.1), ModelErrorEnvelope(d, 1e-3)
+    # the plant taken as Tustin-discretized, as the servo's paper experiment does (servo.experiments)
+    return m, d, f, noise_thresholds(f, m.noise, 0.1), ModelErrorEnvelope(d, 1e-3, plant="tustin")
 
 
 def _monitor(setup, **kw):
@@ -140,7 +141,7 @@ def test_envelope_for_a_three_tank_plant():
     m = TransferMatrixModel.from_file(path)
     d = design_structured_residuals(m)
     f = realize(d, params=m.nominal, Ts=0.01)
-    env = ModelErrorEnvelope(d, 0.01)
+    env = ModelErrorEnvelope(d, 0.01, plant="tustin")            # no declared input ranges: a Tustin plant
     assert np.all(np.isfinite(env.gain)) and np.all(env.rho < 1) and env.gain.max() > 0
     mon = ResidualMonitor(f, noise_thresholds(f, m.noise, 0.1), mask=5.0, upper=env)
     n = 3000
