@@ -43,6 +43,16 @@ def multiple_faults(sets: Sequence[Sequence[str]]) -> str:
     """The decision text for a pattern that only sets of faults fit: ``"more than one fault: {f_a, f_b}"``, the
     smallest consistent sets joined by ``" or "`` (faults in the order given).
 
+    Parameters
+    ----------
+    sets : sequence of sequences of str
+        The fault sets (at least one), each a sequence of fault names.
+
+    Returns
+    -------
+    str
+        The decision text.
+
     Examples
     --------
     >>> multiple_faults([("f_wr2", "f_wg2")])
@@ -60,6 +70,16 @@ def decision_sets(decision: str) -> list[frozenset]:
 
     A single fault ``"f_a"`` gives ``[{f_a}]``, faults undecided between ``"f_a|f_b"`` give ``[{f_a}, {f_b}]``, a
     multiple-fault decision (:func:`multiple_faults`) its sets; ``"no fault"`` and ``"unknown"`` give ``[]``.
+
+    Parameters
+    ----------
+    decision : str
+        A monitor decision text.
+
+    Returns
+    -------
+    list of frozenset
+        One set of fault names per alternative.
 
     Examples
     --------
@@ -85,6 +105,22 @@ def smallest_fault_sets(matrix: Any, fired: Sequence[bool], allowed: Sequence[bo
     quiet residual rules out are left out of *allowed* by the caller.  Sets are searched by size and the first size
     with any is returned (column indices in increasing order); empty when none fits or more than *budget* sets would
     be tried.
+
+    Parameters
+    ----------
+    matrix : array_like of 0/1
+        The signature (residuals x faults) the sets are read from.
+    fired : sequence of bool
+        Per residual, whether it fired.
+    allowed : sequence of bool
+        Per fault, whether it may be in a set (not ruled out by a quiet residual).
+    budget : int, default 200000
+        The most sets tried before giving up (an empty answer).
+
+    Returns
+    -------
+    list of tuple of int
+        The smallest fitting sets, as column indices.
 
     Examples
     --------

@@ -613,13 +613,17 @@ def test_default_design_weights_basis_rows_by_fault_to_noise_ratio(vehicle):
 
 
 def test_unit_weight_vehicle_design_only_detects_the_gyro_offset(vehicle, monkeypatch):
-    """The unit-weight combination (weight 1 each) on the same data: never isolated (the check above fails on it)."""
+    """The unit-weight combination (weight 1 each) on the same data: the residual blind to the accelerometer needs an
+    offset over 100x the noise to see f_r2 (the weighting above brings it into reach); the monitor, which rules out
+    only faults a quiet residual must see in practice, then names f_r2 at best among others, never a wrong fault."""
     from fdi_symbolic.gains import gains_report
 
     _unit_weights(monkeypatch)
     d = design_structured_residuals(vehicle)
     assert gains_report(d, Ts=0.01).smallest[1, d.faults.index("f_r2")] > 100
-    assert all(isolated != "f_r2" for isolated, _, _ in _isolate_gyro_offset(vehicle, d, (3, 5)))
+    for isolated, _, false_alarms in _isolate_gyro_offset(vehicle, d, (3, 5)):
+        assert isolated == "no fault" or "f_r2" in isolated.split("|") or "f_r2" in isolated, isolated
+        assert false_alarms == 0
 
 
 def test_weighted_combination_keeps_paper_rows_and_explicit_servo_rows(monkeypatch):

@@ -134,7 +134,7 @@ def test_two_part_plant_designs_per_part(tmp_path):
     assert d.specs[0].blind == frozenset({"f_y1", "f_y3", "f_y4", "f_u2"})
     assert d.signature.isolability() == "strong"
     assert [_slowest_decay(d, i, {}) for i in range(6) if d.orders[i]] == pytest.approx([2.31] * sum(map(bool, d.orders)))
-    # without a mask: the plant's slowest stable pole, as before
+    # without a mask or settle time: the plant's slowest stable pole
     plain = design_structured_residuals(_two_parts(tmp_path), progress=False)
     assert plain.pole_rule is PoleRule.SLOWEST_STABLE and plain.pole_note.startswith("filter poles at s = -1 ")
     # a structure given: the user's, across the parts

@@ -20,6 +20,8 @@ CROSS_CUTTING = {
     "test_notebooks.py": "every notebook runs top to bottom",
     "test_layering.py": "lower layers never import higher ones",
     "test_layout.py": "test files are named after what they cover (this file)",
+    "test_house.py": "no tracker references or change narration in docstrings, comments and pages",
+    "test_wheel.py": "the wheel and sdist, installed into a fresh environment and run from an empty folder",
 }
 
 
