@@ -881,53 +881,40 @@ def sampled_plant(model: Any, plant: str | None = None) -> str:
 
 def _input_steps(model: Any, given: Mapping[str, float] | None) -> dict[str, float]:
     """``max |u(k) - u(k-1)|`` per input: *given*, else the width of the input's declared ``[signals]`` range."""
-    if given is not None and not isinstance(given, Mapping):
-        raise DesignError(f"input_steps must be a mapping input -> largest change per sample, got {given!r}")
-    given = dict(given or {})
-    unknown = [k for k in given if k not in model.inputs]
-    if unknown:
-        raise DesignError(f"input_steps names unknown inputs {unknown}; the inputs are {list(model.inputs)}")
-    out = {}
-    for x in model.inputs:
-        if x in given:
-            v = given[x]
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
-                raise DesignError(f"input_steps[{x!r}] must be a finite number >= 0, got {v!r}")
-            out[x] = float(v)
-        elif model.signal_ranges.get(x, _UNDECLARED) != _UNDECLARED:
-            lo, hi = model.signal_ranges[x]
-            out[x] = float(max(hi, 0.0) - min(lo, 0.0))     # any step in the range, the first one from rest included
-        else:
-            raise DesignError(f"plant='zoh' (inputs held between samples, the default of [runtime] inputs = \"hold\") "
-                              f"needs the largest change per sample of input {x!r}: give input_steps={{{x!r}: ...}} or a "
-                              f"[signals.{x}] min/max in the model, or plant='tustin' for a plant that behaves as its "
-                              "Tustin discretization")
-    return out
+    return _per_input(model, given, "input_steps", "largest change per sample",
+                      lambda x, lo, hi: max(hi, 0.0) - min(lo, 0.0))    # any step in the range, the first from rest
 
 
 def _input_amplitudes(model: Any, given: Mapping[str, float] | None) -> dict[str, float]:
     """``max |u - u0|`` per input: *given*, else the farthest end of its declared ``[signals]`` range from the
     operating point."""
+    op = model.operating_point
+    return _per_input(model, given, "input_bounds", "largest |u - u0|",
+                      lambda x, lo, hi: max(abs(lo - op.get(x, 0.0)), abs(hi - op.get(x, 0.0))))
+
+
+def _per_input(model: Any, given: Mapping[str, float] | None, arg: str, what: str, from_range: Any) -> dict[str, float]:
+    """A number >= 0 per input for the held-plant bounds: *given* (the argument *arg*), else ``from_range(input, lo,
+    hi)`` of its declared ``[signals]`` range; refused, naming *what* it is, where neither says."""
     if given is not None and not isinstance(given, Mapping):
-        raise DesignError(f"input_bounds must be a mapping input -> largest |u - u0|, got {given!r}")
+        raise DesignError(f"{arg} must be a mapping input -> {what}, got {given!r}")
     given = dict(given or {})
     unknown = [k for k in given if k not in model.inputs]
     if unknown:
-        raise DesignError(f"input_bounds names unknown inputs {unknown}; the inputs are {list(model.inputs)}")
-    op = model.operating_point
+        raise DesignError(f"{arg} names unknown inputs {unknown}; the inputs are {list(model.inputs)}")
     out = {}
     for x in model.inputs:
         if x in given:
             v = given[x]
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
-                raise DesignError(f"input_bounds[{x!r}] must be a finite number >= 0, got {v!r}")
+                raise DesignError(f"{arg}[{x!r}] must be a finite number >= 0, got {v!r}")
             out[x] = float(v)
         elif model.signal_ranges.get(x, _UNDECLARED) != _UNDECLARED:
             lo, hi = model.signal_ranges[x]
-            out[x] = float(max(abs(lo - op.get(x, 0.0)), abs(hi - op.get(x, 0.0))))
+            out[x] = float(from_range(x, lo, hi))
         else:
             raise DesignError(f"plant='zoh' (inputs held between samples, the default of [runtime] inputs = \"hold\") "
-                              f"needs the largest |u - u0| of input {x!r}: give input_bounds={{{x!r}: ...}} or a "
+                              f"needs the {what} of input {x!r}: give {arg}={{{x!r}: ...}} or a "
                               f"[signals.{x}] min/max in the model, or plant='tustin' for a plant that behaves as its "
                               "Tustin discretization")
     return out
