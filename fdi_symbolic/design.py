@@ -967,10 +967,10 @@ def design_structured_residuals(
         else its ``[runtime] mask``, seconds ``T``) to ``s = -4.61 / T`` (rounded up to 3 digits), so that the
         filters settle to 1 % (4.6 time constants) within ``T``, but never beyond a tenth of the Nyquist frequency,
         ``0.1 pi / Ts`` at the model's sample time; said in ``design.pole_note``.  Given poles more than 100 times
-        away from the plant's slowest stable pole give a ``TimeScaleWarning``.  ``"plant"``: the plant's own (stable)
-        denominators.  Numbers: those poles, the first ``order`` of them per residual; a single pole (a number or a
-        one-element list) is repeated, several must cover each order.  A mapping gives the poles of the residuals
-        it names (``{"r1": -2, "r3": [-1, -3]}``), the default rule for the others.  Over chosen poles (not
+        below the plant's slowest stable pole or above its fastest give a ``TimeScaleWarning``.  ``"plant"``: the
+        plant's own (stable) denominators.  Numbers: those poles, the first ``order`` of them per residual; a single
+        pole (a number or a one-element list) is repeated, several must cover each order.  A mapping gives the
+        poles of the residuals it names (``{"r1": -2, "r3": [-1, -3]}``), the default rule for the others.  Over chosen poles (not
         ``"plant"``, not ``normalize="paper"``), residual filters that settle to 1 % slower than the model's
         ``[runtime] mask`` (else its ``[design] settle``) give one ``TimeScaleWarning`` naming them.
 
@@ -1026,8 +1026,9 @@ def design_structured_residuals(
     pole_choice = _resolve_poles(model, normalize, poles, [sp_.name for sp_ in specs])
     if pole_choice.far:
         warnings.warn(f"filter poles of magnitude {', '.join(f'{g:g}' for g in pole_choice.far)} rad/s are more than "
-                      f"100 times away from the plant's slowest stable pole ({float(pole_choice.default.value):g} "
-                      "rad/s): faults may hide in the filter's time scale", TimeScaleWarning, stacklevel=2)
+                      f"100 times away from the plant's stable poles ({float(pole_choice.default.value):g} to "
+                      f"{_fastest_pole(model):.3g} rad/s): faults may hide in the filter's time scale", TimeScaleWarning,
+                      stacklevel=2)
     P = _problem(model, fault_list)
     rows: list[_Row] = []
     undecided: set[str] = set()
@@ -1248,7 +1249,8 @@ class PoleResolution:
     note : str or None
         ``design.pole_note`` (the default rule only).
     far : list of float
-        Given pole magnitudes more than 100 times away from the plant's slowest stable pole (a warning).
+        Given pole magnitudes more than 100 times below the plant's slowest stable pole or above its fastest (a
+        warning).
     per_residual : mapping residual name -> (list of factors, repeat)
         The pole factors of the residuals ``poles=`` names (a mapping); the others take *factors*.
     """
@@ -1300,7 +1302,8 @@ def _resolve_poles(model: TransferMatrixModel, normalize: str | None, poles: Any
     if default.follows_plant:
         given = [abs(complex(r)) for fs in ([factors] if factors else []) + list(per.values())
                  for f in fs[0] for r in sp.Poly(f, s).all_roots()]
-        far = tuple(g for g in given if g > 100 * float(default.value) or g < float(default.value) / 100)
+        fastest = _fastest_pole(model)
+        far = tuple(g for g in given if g > 100 * fastest or g < float(default.value) / 100)
     if factors is None:
         chosen, rule = _default_filter_pole(model, default)
         factors = ([s + chosen.value], True)
@@ -2199,6 +2202,21 @@ def _combine(sens: dict[str, list], target: list[str], nb: int, rname: str,
         if _sees_all(alg, alpha, sens, target, vals):
             return alpha
     raise DesignError(f"residual {rname}: no small-integer combination of null-space rows sees {target}")  # pragma: no cover
+
+
+def _fastest_pole(model: TransferMatrixModel) -> float:
+    """The largest magnitude of the plant's stable poles at the nominal values (0 without one): with the slowest
+    (:func:`_default_pole`), the time scales a given filter pole is judged against."""
+    s = model.s
+    values = {model.parameter(k): sp.Rational(repr(float(v))) for k, v in model.nominal.items()}
+    best = 0.0
+    for e in list(model.G) + list(model.Gd):
+        den = sp.fraction(sp.cancel(sp.sympify(e).subs(values)))[1]
+        if den.free_symbols - {s} or sp.Poly(den, s).degree() < 1:
+            continue
+        roots = np.roots([float(c) for c in sp.Poly(den, s).all_coeffs()])
+        best = max([best] + [float(abs(r)) for r in roots if r.real < -1e-12])
+    return best
 
 
 def _default_pole(model: TransferMatrixModel) -> DefaultPole:

@@ -46,8 +46,10 @@ sample.  ``plant="zoh"`` bounds it by ``sum_k S(k) |Du(t - k)|``, ``S(k)`` the l
 nominal point, the vertices and a grid of the box times ``ZOH_MARGIN`` (a sampled maximum with a stated margin, not
 an interval enclosure): the first taps (up to ``ZOH_TAPS``, until the rest is below ``ZOH_TAIL`` of the l1 norm) are
 terms ``|Du(t - k)|`` of the bound (a shift register per input), the rest is the constant ``discretization`` in
-``offset``, for changes up to ``input_steps`` (the largest ``|u(k) - u(k-1)|``; default: the width of the input's
-declared ``[signals]`` range, a step from rest included).  ``step_gains`` are the l1 norms of ``S``.
+``offset``: the smaller of its sum times ``input_steps`` (the largest ``|u(k) - u(k-1)|``; default: the width of the
+input's declared ``[signals]`` range, a step from rest included) and, after summation by parts, ``|s(K)|`` plus the
+variation of ``s`` beyond ``K`` times ``input_bounds`` (the largest ``|u - u0|``; default: from the declared range),
+so a slow mode's long tail costs its variation, not its sum.  ``step_gains`` are the l1 norms of ``S``.
 
 Parameters that vary while running (a ``[parameters] min/max``, e.g. a vehicle's speed ``vx``) belong to the box:
 the bound then covers a filter frozen at the nominal value on a plant at any *constant* value in the range.  It does
@@ -88,7 +90,7 @@ from .design import ResidualDesign, check_design
 from .errors import DesignError, SimulationError
 from .intervals import MAX_BOXES, interval_range
 from .modelfile import DEFAULT_SIGNAL_LIMIT
-from .numerics import check_sample_time, impulse_response, l1_norm, named_vector, spectral_radius, tustin_sos, tustin_tf
+from .numerics import check_sample_time, impulse_response, l1_norm, named_vector, spectral_radius, tustin_sos
 from .parsing import exact_floats
 from .polyalg import hurwitz, routh_hurwitz
 from .realize import _to_float, _tustin_exact, continuous_realization, minimal_realization
@@ -139,6 +141,10 @@ class ModelErrorBound:
     known : sequence of str
         Parameters whose plant value is known (measured, e.g. a speed fed to the filter): held at their value in
         *params* instead of ranging over their declared box.  :class:`ScheduledModelErrorBound` uses it per grid point.
+    input_bounds : mapping input -> float, optional
+        With ``plant="zoh"``: the largest ``|u - u0|`` of each input (default: the farthest end of its declared
+        ``[signals]`` range from the operating point; none for an input without one).  It bounds the tail of the
+        discretization term after summation by parts, where that is smaller than the steps' bound.
 
     Attributes
     ----------
@@ -152,6 +158,9 @@ class ModelErrorBound:
         ``nr``: the bound on the response to the declared input offsets, plus ``discretization``.
     discretization : numpy.ndarray
         ``nr``: the constant tail of the zero-order-hold discretization term (0 for ``plant="tustin"``).
+    input_steps, input_bounds : dict
+        The largest change per sample and the largest ``|u - u0|`` of each input the held-plant term assumes (inf:
+        not bounded; empty for ``plant="tustin"``).
     step_gains : numpy.ndarray
         ``nr x nu``: the l1 norms ``L_im`` of the discretization error's step responses (times ``ZOH_MARGIN``).
     assumption : str
@@ -177,7 +186,7 @@ class ModelErrorBound:
 
     def __init__(self, design: ResidualDesign, Ts: float, params: Mapping[str, float] | None = None,
                  max_boxes: int = MAX_BOXES, plant: str | None = None, input_steps: Mapping[str, float] | None = None,
-                 known: Sequence[str] = ()) -> None:
+                 known: Sequence[str] = (), input_bounds: Mapping[str, float] | None = None) -> None:
         from .uncertainty import _nominal, _parameters
 
         self._check_arguments(design, Ts, max_boxes, plant, known)
@@ -185,6 +194,7 @@ class ModelErrorBound:
         plant = sampled_plant(model, plant)
         known_syms = set(_parameters(design, list(known)))
         steps = _input_steps(model, input_steps) if plant == "zoh" else {}
+        amplitudes = _tail_amplitudes(model, input_bounds) if plant == "zoh" else {}
         nominal = _nominal(design, params)
         bounds = {model.parameter(k): v for k, v in model.parameter_bounds.items()
                   if model.parameter(k) not in known_syms}      # a measured parameter: the plant's value is known
@@ -205,15 +215,17 @@ class ModelErrorBound:
         self._offset_bound(acc, len(design.residuals), model.s, offsets)
         self.plant = plant
         self.input_steps = {k: float(v) for k, v in steps.items()}
+        self.input_bounds = {k: float(v) for k, v in amplitudes.items()}
         self.step_gains = np.zeros((len(design.residuals), model.nu))
         self.discretization = np.zeros(len(design.residuals))
         self._fir: list[tuple[int, int]] = []            # (input column of z, lag): phi = Du(t - lag)
         self._sos = self._sections(acc.rows)
         if plant == "zoh" and model.nu:
-            env = _zoh_step_envelopes(model, G, nominal, bounds, acc.zoh_parts, self.Ts)   # nr x nu x N, with margin
+            env, var = _zoh_step_envelopes(model, G, nominal, bounds, acc.zoh_parts, self.Ts)   # with margin
             self.step_gains = env.sum(axis=2)
             du = np.array([steps.get(x, 0.0) for x in model.inputs])
-            self._add_fir(env, du)
+            amp = np.array([amplitudes.get(x, math.inf) for x in model.inputs])
+            self._add_fir(env, var, du, amp)
 
     @staticmethod
     def _check_arguments(design: Any, Ts: Any, max_boxes: Any, plant: Any, known: Any) -> None:
@@ -332,15 +344,23 @@ class ModelErrorBound:
             l1 = l1_norm(sp.Poly(s ** j, s, domain=QQ).all_coeffs(), dhat.all_coeffs(), self.Ts)
             self.offset[i] += nmax * l1 * offsets[mcol]
 
-    def _add_fir(self, env: np.ndarray, du: np.ndarray) -> None:
+    def _add_fir(self, env: np.ndarray, var: np.ndarray, du: np.ndarray, amp: np.ndarray) -> None:
         """The first taps of the discretization error's step responses as terms ``|Du(t - k)|`` (exact per lag: a
-        rare step costs only its own response), the rest as the constant ``tail * input_steps``."""
+        rare step costs only its own response), the rest as a constant: per input the smaller of ``sum_{k >= K}
+        |s(k)| input_steps`` and, after summation by parts (``sum_{k >= K} s(k) Du(t - k) = s(K) u~(t - K) + sum_{k >
+        K} (s(k) - s(k-1)) u~(t - k)``, ``u~ = u - u0`` and 0 before the start), ``var(K) input_bounds``: a slow
+        tail that sums to many times its first value costs its variation, not its sum."""
         nr, nu, N = env.shape
         total = env.sum(axis=2)
         K = 0
         while K < min(N, ZOH_TAPS) and np.any(env[:, :, K:].sum(axis=2) > ZOH_TAIL * total):
             K += 1
-        self.discretization = env[:, :, K:].sum(axis=2) @ du
+        by_steps = env[:, :, K:].sum(axis=2) * du[None, :]
+        by_parts = np.zeros_like(by_steps)
+        if K < N:
+            with np.errstate(invalid="ignore"):      # an input without bounds (inf) where its tail is 0
+                by_parts = np.where(var[:, :, K] > 0, var[:, :, K] * amp[None, :], 0.0)
+        self.discretization = np.minimum(by_steps, by_parts).sum(axis=1)
         self.offset = self.offset + self.discretization
         ny = self._ny
         cols, Wn = [], []
@@ -518,7 +538,9 @@ class ModelErrorBound:
             return ("plant assumed Tustin-discretized ([runtime] inputs = \"tustin\"; not covered: the zero-order-hold "
                     "discretization error of a plant whose inputs are held between samples, plant='zoh')")
         steps = ", ".join(f"|d{k}| <= {v:g}" for k, v in self.input_steps.items())
-        return (f"continuous plant, inputs held between samples (zoh), input changes per sample {steps}; "
+        bounds = ", ".join(f"|{k} - {k}0| <= {v:g}" for k, v in self.input_bounds.items() if math.isfinite(v))
+        return (f"continuous plant, inputs held between samples (zoh), input changes per sample {steps}"
+                + (f", inputs {bounds}" if bounds else "") + "; "
                 f"discretization term: sampled maximum over the box x {ZOH_MARGIN:g}")
 
     def __repr__(self) -> str:
@@ -885,6 +907,14 @@ def _input_steps(model: Any, given: Mapping[str, float] | None) -> dict[str, flo
                       lambda x, lo, hi: max(hi, 0.0) - min(lo, 0.0))    # any step in the range, the first from rest
 
 
+def _tail_amplitudes(model: Any, given: Mapping[str, float] | None) -> dict[str, float]:
+    """``max |u - u0|`` per input for the held-plant tail: *given*, else from the declared range, else inf (the
+    tail then takes the input's steps alone)."""
+    op = model.operating_point
+    return _per_input(model, given, "input_bounds", "largest |u - u0|",
+                      lambda x, lo, hi: max(abs(lo - op.get(x, 0.0)), abs(hi - op.get(x, 0.0))), missing=math.inf)
+
+
 def _input_amplitudes(model: Any, given: Mapping[str, float] | None) -> dict[str, float]:
     """``max |u - u0|`` per input: *given*, else the farthest end of its declared ``[signals]`` range from the
     operating point."""
@@ -893,9 +923,11 @@ def _input_amplitudes(model: Any, given: Mapping[str, float] | None) -> dict[str
                       lambda x, lo, hi: max(abs(lo - op.get(x, 0.0)), abs(hi - op.get(x, 0.0))))
 
 
-def _per_input(model: Any, given: Mapping[str, float] | None, arg: str, what: str, from_range: Any) -> dict[str, float]:
+def _per_input(model: Any, given: Mapping[str, float] | None, arg: str, what: str, from_range: Any,
+               missing: float | None = None) -> dict[str, float]:
     """A number >= 0 per input for the held-plant bounds: *given* (the argument *arg*), else ``from_range(input, lo,
-    hi)`` of its declared ``[signals]`` range; refused, naming *what* it is, where neither says."""
+    hi)`` of its declared ``[signals]`` range; where neither says, *missing* if given, else refused, naming *what*
+    it is."""
     if given is not None and not isinstance(given, Mapping):
         raise DesignError(f"{arg} must be a mapping input -> {what}, got {given!r}")
     given = dict(given or {})
@@ -912,6 +944,8 @@ def _per_input(model: Any, given: Mapping[str, float] | None, arg: str, what: st
         elif model.signal_ranges.get(x, _UNDECLARED) != _UNDECLARED:
             lo, hi = model.signal_ranges[x]
             out[x] = float(from_range(x, lo, hi))
+        elif missing is not None:
+            out[x] = missing
         else:
             raise DesignError(f"plant='zoh' (inputs held between samples, the default of [runtime] inputs = \"hold\") "
                               f"needs the {what} of input {x!r}: give {arg}={{{x!r}: ...}} or a "
@@ -937,29 +971,81 @@ def _box_points(bounds: Mapping[sp.Symbol, tuple[float, float]], nominal: Mappin
     return pts
 
 
-def _zoh_step_envelopes(model: Any, G: sp.Matrix, nominal: Mapping[sp.Symbol, sp.Expr],
-                        bounds: Mapping[sp.Symbol, tuple[float, float]], parts: list, Ts: float) -> np.ndarray:
-    """``nr x nu x N``: ``ZOH_MARGIN`` times the largest, over sampled plants of the box, ``|s_theta(k)|``, the step
-    response of ``(d_i(theta)/dhat_i) q_i [G_zoh(theta) - G_tustin(theta)]`` (see :class:`ModelErrorBound`), over
-    60 of the slowest time constants (at most 400000 samples; what lies beyond is not bounded).  The plant's part mode by mode
-    (:func:`_hold_minus_tustin`), the filters as second-order sections: through polynomials in z the converter
-    residual's of the wind turbine came out 1e4 times too large."""
-    from scipy.signal import cont2discrete, lfilter, sosfilt
+def _float_coeffs(expr: sp.Expr, s: sp.Symbol) -> tuple[np.ndarray, np.ndarray]:
+    """``(b, a)``: a rational function of *s* as float coefficients, highest power first, ``a`` monic."""
+    num, den = sp.fraction(sp.cancel(expr))
+    b = np.array([float(c) for c in sp.Poly(num, s).all_coeffs()])
+    a = np.array([float(c) for c in sp.Poly(den, s).all_coeffs()])
+    return b / a[0], a / a[0]
+
+
+def _apply(f: Any, x: np.ndarray) -> np.ndarray:
+    """A filter that is a gain (a float) or second-order sections, applied to *x* from rest."""
+    from scipy.signal import sosfilt
+
+    return f * x if isinstance(f, float) else sosfilt(f, x)
+
+
+def _held_minus_tustin_plants(model: Any, G: sp.Matrix, nominal: Mapping[sp.Symbol, Any],
+                              bounds: Mapping[sp.Symbol, tuple[float, float]], syms: list[sp.Symbol], Ts: float,
+                              max_horizon: int, slow: Sequence[complex] = ()) -> Any:
+    """For each sampled plant of the box (:func:`_box_points` over *syms*): ``(values, N, err, poles)``, with
+    ``err[m][l] = (delta, modes)`` the first *N* samples of the impulse response of ``G_zoh - G_tustin`` of the
+    non-static entry ``G[l, m]`` and its modes (:func:`_hold_minus_tustin`; None where two poles coincide: then
+    through poles, zeros and gain as second-order sections), over 60 of the slowest time constants of the plant and
+    of *slow* (at least 400 samples, at most *max_horizon*).  The one place both held-plant bounds compute the
+    discretization error of the plant (:func:`_zoh_step_envelopes`, :func:`_zoh_impulse_envelopes`)."""
+    from scipy.signal import BadCoefficients, cont2discrete, sosfilt, ss2zpk, tf2ss, zpk2sos
 
     s = model.s
-    ny, nu, nr = model.ny, model.nu, len(parts)
+    for point in _box_points(bounds, nominal, syms):
+        vals = {p: sp.Rational(repr(v)) for p, v in point.items()}
+        Gt = G.subs(vals)
+        ents, poles = {}, []
+        for l in range(model.ny):
+            for m in range(model.nu):
+                if Gt[l, m] != 0:
+                    b, a = _float_coeffs(Gt[l, m], s)
+                    ents[l, m] = (b, a)
+                    poles.extend(np.roots(a))
+        if any(r.real > 1e-9 * max(1.0, abs(r)) for r in poles):
+            raise DesignError("the zero-order-hold discretization error needs a stable plant: give plant='tustin'")
+        rates = [-r.real for r in list(poles) + list(slow) if -r.real > 1e-9 * max(1.0, abs(r))]
+        tau = 1.0 / min(rates) if rates else Ts
+        N = int(min(max(60.0 * tau / Ts, 400), max_horizon))
+        imp = np.zeros(N)
+        imp[0] = 1.0
+        err: list[dict[int, tuple[np.ndarray, Any]]] = [{} for _ in range(model.nu)]
+        for (l, m), (b, a) in ents.items():
+            if len(a) == 1:
+                continue                               # a static gain: both discretizations equal it
+            modal = _hold_minus_tustin(b, a, Ts, N)
+            if modal is not None:
+                err[m][l] = (modal[0], modal[1:])
+                continue
+            with warnings.catch_warnings():          # a numerator with vanishing leading terms: trimmed, as it is
+                warnings.simplefilter("ignore", BadCoefficients)
+                Ad, Bd, Cd, Dd, _ = cont2discrete(tf2ss(b, a), Ts, method="zoh")
+                h_zoh = sosfilt(zpk2sos(*ss2zpk(Ad, Bd, Cd, Dd)), imp)
+            err[m][l] = (h_zoh - sosfilt(tustin_sos(b, a, Ts)[0], imp), None)
+        yield vals, N, err, poles
 
-    def coeffs(expr):
-        num, den = sp.fraction(sp.cancel(expr))
-        b = np.array([float(c) for c in sp.Poly(num, s).all_coeffs()])
-        a = np.array([float(c) for c in sp.Poly(den, s).all_coeffs()])
-        return b / a[0], a / a[0]
+
+def _zoh_step_envelopes(model: Any, G: sp.Matrix, nominal: Mapping[sp.Symbol, sp.Expr],
+                        bounds: Mapping[sp.Symbol, tuple[float, float]], parts: list,
+                        Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(env, var)``, each ``nr x nu x N`` and ``ZOH_MARGIN`` times the largest over sampled plants of the box:
+    ``env(k) = |s_theta(k)|``, the step response of ``(d_i(theta)/dhat_i) q_i [G_zoh(theta) - G_tustin(theta)]``
+    (see :class:`ModelErrorBound`), and ``var(K) = |s_theta(K)| + sum_{k > K} |s_theta(k) - s_theta(k - 1)|``, what
+    multiplies ``max |u - u0|`` in the tail beyond lag ``K`` after summation by parts; over 60 of the slowest time
+    constants (at most 400000 samples; what lies beyond is not bounded).  The plant's part from
+    :func:`_held_minus_tustin_plants`, the filters as second-order sections: through polynomials in z the converter
+    residual's of the wind turbine came out 1e4 times too large."""
+    s = model.s
+    nu, nr = model.nu, len(parts)
 
     def sections(b, a):
         return float(b[-1] / a[-1]) if len(a) == 1 else tustin_sos(b, a, Ts)[0]
-
-    def apply(f, x):
-        return f * x if isinstance(f, float) else sosfilt(f, x)
 
     qf, slow = [], []
     for q, _, dhat in parts:
@@ -968,7 +1054,7 @@ def _zoh_step_envelopes(model: Any, G: sp.Matrix, nominal: Mapping[sp.Symbol, sp
             if e == 0:
                 row.append(None)
                 continue
-            b, a = coeffs(e)
+            b, a = _float_coeffs(e, s)
             slow.extend(np.roots(a))
             row.append(sections(b, a))
         qf.append(row)
@@ -976,16 +1062,8 @@ def _zoh_step_envelopes(model: Any, G: sp.Matrix, nominal: Mapping[sp.Symbol, sp
             slow.extend(np.roots([float(c) for c in dhat.all_coeffs()]))
     syms = [p for p in bounds if p in G.free_symbols or any(c.has(p) for _, dc, _ in parts for c in dc)]
     out = np.zeros((nr, nu, 0))
-    for point in _box_points(bounds, nominal, syms):
-        vals = {p: sp.Rational(repr(v)) for p, v in point.items()}
-        Gt = G.subs(vals)
-        ents, poles = {}, list(slow)
-        for l in range(ny):
-            for m in range(nu):
-                if Gt[l, m] != 0:
-                    b, a = coeffs(Gt[l, m])
-                    ents[l, m] = (b, a)
-                    poles.extend(np.roots(a))
+    var = np.zeros((nr, nu, 0))
+    for vals, N, err, _ in _held_minus_tustin_plants(model, G, nominal, bounds, syms, Ts, 400_000, slow):
         F = []
         for _, dc, dhat in parts:
             if dhat is None:
@@ -994,39 +1072,23 @@ def _zoh_step_envelopes(model: Any, G: sp.Matrix, nominal: Mapping[sp.Symbol, sp
             dt = np.array([float(c.subs(vals)) for c in reversed(dc)])
             dh = np.array([float(c) for c in dhat.all_coeffs()])
             F.append(sections(dt, dh))
-        rates = [-r.real for r in poles if -r.real > 1e-9 * max(1.0, abs(r))]
-        if any(r.real > 1e-9 * max(1.0, abs(r)) for r in poles):
-            raise DesignError("the zero-order-hold discretization error needs a stable plant: give plant='tustin'")
-        tau = 1.0 / min(rates) if rates else Ts
-        N = int(min(max(60.0 * tau / Ts, 400), 400_000))
-        imp = np.zeros(N)
-        imp[0] = 1.0
         if out.shape[2] < N:
-            out = np.concatenate([out, np.zeros((nr, nu, N - out.shape[2]))], axis=2)
+            grow = np.zeros((nr, nu, N - out.shape[2]))
+            out, var = np.concatenate([out, grow], axis=2), np.concatenate([var, grow], axis=2)
         for m in range(nu):
-            err = {}
-            for l in range(ny):
-                if (l, m) not in ents:
-                    continue
-                b, a = ents[l, m]
-                if len(a) == 1:
-                    continue                           # a static gain: both discretizations equal it
-                modal = _hold_minus_tustin(b, a, Ts, N)
-                if modal is not None:
-                    err[l] = modal[0]
-                    continue
-                bz, az, _ = cont2discrete((b, a), Ts, method="zoh")
-                bt, at = tustin_tf(b, a, Ts)
-                err[l] = lfilter(np.ravel(bz), az, imp) - lfilter(bt, at, imp)
             for i in range(nr):
                 v = np.zeros(N)
-                for l, e in err.items():
+                for l, (e, _) in err[m].items():
                     if qf[i][l] is not None:
-                        v += apply(qf[i][l], e)
+                        v += _apply(qf[i][l], e)
                 if F[i] is not None:
-                    v = apply(F[i], v)
-                out[i, m, :N] = np.maximum(out[i, m, :N], np.abs(np.cumsum(v)))
-    return ZOH_MARGIN * out
+                    v = _apply(F[i], v)
+                step = np.cumsum(v)
+                # sum_{k > K} |s(k) - s(k-1)|: the reverse running sum of |v(k)|, k > K
+                later = np.concatenate([np.cumsum(np.abs(v[:0:-1]))[::-1], [0.0]])
+                out[i, m, :N] = np.maximum(out[i, m, :N], np.abs(step))
+                var[i, m, :N] = np.maximum(var[i, m, :N], np.abs(step) + later)
+    return ZOH_MARGIN * out, ZOH_MARGIN * var
 
 
 def _hold_minus_tustin(b: np.ndarray, a: np.ndarray, Ts: float,
@@ -1114,23 +1176,10 @@ def _zoh_impulse_envelopes(model: Any, W0: sp.Matrix, G: sp.Matrix, nominal: Map
     """``(nr x nu x N, radius)``: ``ZOH_MARGIN`` times the largest, over the nominal point, the vertices and a grid of
     the box (:func:`_box_points`), ``|d_theta(k)|``, the impulse response of the discretization error
     ``W_t(theta0) [G_zoh(theta) - G_t(theta)]`` (see :class:`ModelErrorEnvelope`), and the largest discrete pole
-    modulus it has.  The plant's part mode by mode (:func:`_hold_minus_tustin`; through poles, zeros and gain where
-    two poles coincide), the filters as second-order sections; the last sample also holds the bound
-    :func:`_modal_tail` on what lies beyond the computed horizon."""
-    from scipy.signal import BadCoefficients, cont2discrete, sosfilt, ss2zpk, tf2ss, zpk2sos
-
+    modulus it has.  The plant's part from :func:`_held_minus_tustin_plants`, the filters as second-order sections;
+    the last sample also holds the bound :func:`_modal_tail` on what lies beyond the computed horizon."""
     s = model.s
     ny, nu, nr = model.ny, model.nu, W0.rows
-
-    def coeffs(expr):
-        num, den = sp.fraction(sp.cancel(expr))
-        b = np.array([float(c) for c in sp.Poly(num, s).all_coeffs()])
-        a = np.array([float(c) for c in sp.Poly(den, s).all_coeffs()])
-        return b / a[0], a / a[0]
-
-    def apply(f, x):
-        return f * x if isinstance(f, float) else sosfilt(f, x)
-
     q: list[list[Any]] = [[None] * ny for _ in range(nr)]
     radius = 0.0
     for i in range(nr):
@@ -1138,7 +1187,7 @@ def _zoh_impulse_envelopes(model: Any, W0: sp.Matrix, G: sp.Matrix, nominal: Map
             e = sp.cancel(W0[i, l])
             if e == 0:
                 continue
-            b, a = coeffs(e)
+            b, a = _float_coeffs(e, s)
             if len(a) == 1:
                 q[i][l] = float(b[0])
             else:
@@ -1148,50 +1197,19 @@ def _zoh_impulse_envelopes(model: Any, W0: sp.Matrix, G: sp.Matrix, nominal: Map
     Gf = G.subs(fixed)
     syms = [p for p in bounds if p in Gf.free_symbols]
     out = np.zeros((nr, nu, 0))
-    for point in _box_points(bounds, nominal, syms):
-        Gt = Gf.subs({p: sp.Rational(repr(v)) for p, v in point.items()})
-        ents, rates = {}, []
-        for l in range(ny):
-            for m in range(nu):
-                if Gt[l, m] != 0:
-                    b, a = coeffs(Gt[l, m])
-                    poles = np.roots(a)
-                    if np.any(poles.real > 1e-9 * np.maximum(1.0, np.abs(poles))):
-                        raise DesignError("the zero-order-hold discretization error needs a stable plant: give "
-                                          "plant='tustin'")
-                    rates.extend(-r.real for r in poles if -r.real > 1e-9 * max(1.0, abs(r)))
-                    radius = max([radius] + [float(abs(np.exp(r * Ts))) for r in poles])
-                    ents[l, m] = (b, a)
-        tau = 1.0 / min(rates) if rates else Ts
-        N = int(min(max(60.0 * tau / Ts, 400), max_horizon))
-        imp = np.zeros(N)
-        imp[0] = 1.0
+    for _, N, err, poles in _held_minus_tustin_plants(model, Gf, nominal, bounds, syms, Ts, max_horizon):
+        radius = max([radius] + [float(abs(np.exp(r * Ts))) for r in poles])
         if out.shape[2] < N:
             out = np.concatenate([out, np.zeros((nr, nu, N - out.shape[2]))], axis=2)
         for m in range(nu):
-            err, modes = {}, {}
-            for l in range(ny):
-                if (l, m) not in ents:
-                    continue
-                b, a = ents[l, m]
-                if len(a) == 1:
-                    continue                           # a static gain: both discretizations equal it
-                modal = _hold_minus_tustin(b, a, Ts, N)
-                if modal is not None:
-                    err[l], modes[l] = modal[0], modal[1:]
-                    continue
-                with warnings.catch_warnings():      # a numerator with vanishing leading terms: trimmed, as it is
-                    warnings.simplefilter("ignore", BadCoefficients)
-                    Ad, Bd, Cd, Dd, _ = cont2discrete(tf2ss(b, a), Ts, method="zoh")
-                    h_zoh = sosfilt(zpk2sos(*ss2zpk(Ad, Bd, Cd, Dd)), imp)
-                err[l] = h_zoh - sosfilt(tustin_sos(b, a, Ts)[0], imp)
             for i in range(nr):
                 v = np.zeros(N)
-                for l, e in err.items():
+                for l, (e, _) in err[m].items():
                     if q[i][l] is not None:
-                        v += apply(q[i][l], e)
+                        v += _apply(q[i][l], e)
                 v = np.abs(v)
-                v[-1] += _modal_tail([(q[i][l], *modes[l]) for l in modes if q[i][l] is not None], N)
+                v[-1] += _modal_tail([(q[i][l], *modes) for l, (_, modes) in err[m].items()
+                                      if modes is not None and q[i][l] is not None], N)
                 out[i, m, :N] = np.maximum(out[i, m, :N], v)
     return ZOH_MARGIN * out, radius
 

@@ -375,8 +375,9 @@ def test_long_equations_are_summarized_and_latex_has_a_signature_table(tmp_path,
 
 def test_default_poles_follow_the_plant_and_far_poles_warn(tmp_path):
     """The tanks' time constants are near 90 s; the default filter poles sit at the
-    plant's slowest stable pole (0.0454 rad/s) instead of s = -1, said in pole_note; poles far from the plant's
-    time scale give a TimeScaleWarning.  A symbolic model without values keeps s = -1 (and says why)."""
+    plant's slowest stable pole (0.0454 rad/s) instead of s = -1, said in pole_note; poles more than 100 times
+    below the slowest stable pole or above the fastest (0.936 rad/s) give a TimeScaleWarning.  A symbolic model
+    without values keeps s = -1 (and says why)."""
     from fdi_symbolic.errors import TimeScaleWarning
     from tests.conftest import THREE_TANK, THREE_TANK_D
 
@@ -388,8 +389,14 @@ def test_default_poles_follow_the_plant_and_far_poles_warn(tmp_path):
     assert d.summary_lines()[0] == d.pole_note
     den = sp.fraction(sp.cancel(d.Q[0, 1]))[1]
     assert all(abs(complex(r) + 0.0454) < 1e-9 for r in sp.Poly(den, s).all_roots())
+    with pytest.warns(TimeScaleWarning, match=r"more than 100 times away from the plant's stable poles \(0\.0454 to "
+                      r"0\.936 rad/s\)"):
+        design_structured_residuals(tanks, poles=-200)       # 200 rad/s: 214 times the fastest pole
     with pytest.warns(TimeScaleWarning, match="more than 100 times away"):
-        design_structured_residuals(tanks, poles=-5)
+        design_structured_residuals(tanks, poles=-0.0004)    # 113 times below the slowest
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", TimeScaleWarning)
+        design_structured_residuals(tanks, poles=-5)         # 5 times the fastest pole: the plant's time scale
     sym = design_structured_residuals(TransferMatrixModel.from_strings([["K/(T*s+1)"], ["1/(s+2)"]],
                                                                        positive=["K", "T"]))
     assert "s = -1 (the plant has parameters without nominal values)" in sym.pole_note

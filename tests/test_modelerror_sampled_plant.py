@@ -163,17 +163,8 @@ def test_three_tank_bound_covers_a_step_rich_input_sample_by_sample():
     mons = model_monitors(m)
     assert mons.plant == "zoh"
     Ts = mons.filter.Ts
-    rng = np.random.default_rng(7)
     N = int(round(12 * mons.mask / Ts))
-    U = np.empty((N, m.nu))
-    for j, name in enumerate(m.inputs):
-        lo, hi = m.signal_ranges[name]
-        k, col = 0, []
-        while k < N:
-            n = int(rng.integers(1, 21))
-            col += [lo if rng.random() < 0.5 else hi] * n
-            k += n
-        U[:, j] = col[:N]
+    U = _step_rich(m, N, 7)
     env_monitor = ResidualMonitor(mons.filter, mons.noise, mask=mons.mask, upper=mons.envelope)
     after = np.arange(N) * Ts >= mons.mask
     for c, params in enumerate(_corners(m)):
@@ -185,6 +176,49 @@ def test_three_tank_bound_covers_a_step_rich_input_sample_by_sample():
         Je = env_monitor.run(rec).extra["upper_thresholds"] - mons.noise
         assert np.max((r - Je)[after]) <= 0, params
         assert np.max(r[after]) <= np.max(mons.robust)
+
+
+def _step_rich(model, N, seed, inputs=None):
+    """Each input (of *inputs*, default all; the others at the operating point) at the extremes of its declared range,
+    a new level every 1 to 20 samples."""
+    rng = np.random.default_rng(seed)
+    op = model.operating_point
+    U = np.tile([float(op.get(k, 0.0)) for k in model.inputs], (N, 1))
+    for j, name in enumerate(model.inputs):
+        if inputs is not None and name not in inputs:
+            continue
+        lo, hi = model.signal_ranges[name]
+        k, col = 0, []
+        while k < N:
+            n = int(rng.integers(1, 21))
+            col += [lo if rng.random() < 0.5 else hi] * n
+            k += n
+        U[:, j] = col[:N]
+    return U
+
+
+def test_wind_turbine_bound_covers_the_held_drive_train_sample_by_sample(wind):
+    """The drive train's discretization error decays with its slow modes (0.007 rad/s) and rings with the torsion
+    mode (28 rad/s, zeta 0.002) long after the bound's 200 taps: the tail beyond them is bounded after summation by
+    parts (the variation of the step response times ``max |u - u0|``), 3 to 20 times below its sum times the largest
+    step.  Random full-range steps of the torque reference on the held plant, noise-free, nominal and at corners of
+    the box: ``|r(t)| <= J(t)`` at every sample after the mask, for every residual."""
+    m, mons = wind
+    d = mons.design
+    wide = ModelErrorBound(d, mons.filter.Ts, params=m.nominal, input_steps=mons.bound.input_steps,
+                           input_bounds={k: 1e300 for k in m.inputs})     # the tail by the steps alone
+    tail = mons.bound.discretization
+    drive = [d.residuals.index(k) for k in ("r3", "r4")]
+    assert np.all(tail[drive] > 0) and np.all(3 * tail[drive] < wide.discretization[drive])
+    assert np.all(tail <= wide.discretization)
+    Ts = mons.filter.Ts
+    N = int(round(12 * mons.mask / Ts))
+    U = _step_rich(m, N, 11, inputs=["Tg_ref"])
+    after = np.arange(N) * Ts >= mons.mask
+    for c, params in enumerate(_corners(m)):
+        ad = mons.monitor("adaptive").run(simulate_model(m, U, Ts, (), 0, None, c, params=params))
+        J = ad.extra["upper_thresholds"] - mons.noise
+        assert np.max((np.abs(ad.residuals) - J)[after]) <= 0, params
 
 
 def test_the_held_minus_tustin_response_keeps_its_digits_on_the_drive_train():
