@@ -1117,10 +1117,14 @@ def _hold_minus_tustin(b: np.ndarray, a: np.ndarray, Ts: float,
         return None
     out = np.empty(N)
     out[0] = -float(np.real(np.sum(r * beta)))
-    k = np.arange(N - 1, dtype=float)
-    for s0 in range(0, N - 1, 65536):
-        kk = k[s0:s0 + 65536, None]
-        out[1 + s0:1 + s0 + len(kk)] = np.real(np.sum(r * g * mu ** kk - r * beta * (1 + lam) * lam ** kk, axis=1))
+    # the powers chunk by chunk: one table of nu^j (j < chunk) times nu^s0 per chunk, not a complex power per sample
+    chunk = min(N - 1, 65536)
+    table_mu = mu[None, :] ** np.arange(chunk, dtype=float)[:, None]
+    table_lam = lam[None, :] ** np.arange(chunk, dtype=float)[:, None]
+    a_mu, a_lam = r * g, -r * beta * (1 + lam)
+    for s0 in range(0, N - 1, chunk):
+        n = min(chunk, N - 1 - s0)
+        out[1 + s0:1 + s0 + n] = np.real(table_mu[:n] @ (a_mu * mu ** s0) + table_lam[:n] @ (a_lam * lam ** s0))
     return out, np.concatenate([mu, lam]), np.concatenate([r * g / mu, -r * beta * (1 + lam) / lam])
 
 

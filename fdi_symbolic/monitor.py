@@ -374,7 +374,10 @@ class ResidualMonitor:
       the false-alarm rate its threshold and ``debounce`` were chosen for);
     * a residual at 0 rules out only the faults it must see in practice (``practical``: a residual whose
       threshold a plausible fault stays under, or that sees a step fault only transiently, says nothing by being
-      quiet), and those only once it has been at 0 continuously for its response time
+      quiet; where that leaves neither a fault nor a set of faults, a quiet residual also says nothing about a fault
+      it needs a larger size to cross its threshold for, threshold over gain, than every residual at 1 that sees
+      it: a small fault fires the sensitive residual alone), and those only once it has been at 0 continuously for
+      its response time
       to that fault, counted from the later of the start of the alarm and the last sample it was not at 0; and a
       residual back at 0 after it fired (or was undecided) in this alarm is undecided for ``hold`` seconds: one
       sample under the threshold is no evidence that a fault it has just seen is absent (a threshold bounds the
@@ -456,6 +459,7 @@ class ResidualMonitor:
         self._bound_filter = None
         self.response_times = self._response_times(response_times)
         self._S = self.signature.matrix.astype(bool)
+        self._needed = np.zeros(self._S.shape)      # the smallest fault each residual sees (set by _practical)
         self._P = self._practical(practical)
         self._set_cache: dict[tuple, str] = {}
         self._online_cache: dict[tuple, str] = {}
@@ -573,6 +577,7 @@ class ResidualMonitor:
         gain = np.where(dc > 0, dc, peak)
         with np.errstate(divide="ignore"):
             needed = np.where(gain > 0, self.thresholds[:, None] / np.where(gain > 0, gain, 1.0), math.inf)
+        self._needed = needed
         return S & (needed <= plausible[None, :]) & self.signature.persistent.astype(bool)
 
     def _hold(self, hold: Any) -> float:
@@ -598,17 +603,32 @@ class ResidualMonitor:
         return out
 
     def _decide_codes(self, codes: Sequence[int]) -> str:
-        """The set-valued decision of per-residual codes (see :meth:`_residual_codes` and the class)."""
+        """The set-valued decision of per-residual codes (see :meth:`_residual_codes` and the class): first with
+        every quiet residual's practical entries; where that leaves neither a fault nor a set of faults, again with
+        only the entries a quiet residual sees at the size the residuals at 1 imply."""
+        d = self._decide_with(codes, False)
+        return self._decide_with(codes, True) if d == UNKNOWN else d
+
+    def _decide_with(self, codes: Sequence[int], by_size: bool) -> str:
         nf = self._S.shape[1]
         hard, soft, pending = np.zeros(nf, bool), np.zeros(nf, bool), np.zeros(nf, bool)
+        implied = np.full(nf, -math.inf)
+        if by_size:
+            # per fault, the smallest size the residuals at 1 that see it imply (threshold over gain): a quiet
+            # residual less sensitive to it than one that fired says nothing (a small fault fires the sensitive
+            # residual alone)
+            for i, c in enumerate(codes):
+                if c == 0:
+                    implied = np.maximum(implied, np.where(self._S[i], self._needed[i], -math.inf))
         for i, c in enumerate(codes):
             if c == 0:                      # at 1: rules out the faults it is blind to
                 hard |= ~self._S[i]
             elif c >= 2:                    # quiet: rules out the faults it must see (in practice) whose response
                 # time it covered
-                covered = self._P[i] & (self.response_times[i] <= (self._rt_levels[i][c - 3] if c > 2 else -math.inf))
+                sees = self._P[i] & (self._needed[i] <= implied * (1 + 1e-9)) if by_size else self._P[i]
+                covered = sees & (self.response_times[i] <= (self._rt_levels[i][c - 3] if c > 2 else -math.inf))
                 soft |= covered
-                pending |= self._P[i] & ~covered
+                pending |= sees & ~covered
         consistent = ~hard & ~soft
         if consistent.sum() == 1 and pending[consistent].any():
             # the one fault left has a residual that is still to respond to it: not isolated until it has, so the

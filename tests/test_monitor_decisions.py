@@ -79,6 +79,22 @@ def test_monitor_quiet_residual_rules_out_only_what_it_sees_in_practice(servo_fi
         ResidualMonitor(servo_filter, [1.0] * 3, practical=[[1, 1], [1, 1], [1, 1]], **opts)
 
 
+def test_monitor_quiet_residual_less_sensitive_than_the_fired_one_rules_nothing_out(servo_filter):
+    """The paper's design (Table 5: f_y1 -> r2 r3, f_u -> r1 r2).  r2 at 1 alone: a fault f_y1 just over r2's
+    threshold (size 1, as threshold over gain judges it) moves r3 by 3210 x 1 = 3210, under r3's threshold of 32097:
+    r3's quiet says nothing about it, and f_y1 is the decision; r1 (threshold 0.5, gain 3210 to f_u) would see any
+    f_u that fires r2 (size 1/3210), so its quiet rules f_u out.  With r3 as sensitive as r2 to f_y1 its quiet rules
+    f_y1 out too: nothing fits."""
+    dc, _, _ = servo_filter.design.fault_gains(servo_filter.params)
+    g = float(dc[2, 0])                                 # r3 per unit f_y1 (the paper's units), also r1 per unit f_u
+    assert abs(g - 3209.7) < 0.1 and dc[1, 0] == 1.0
+    opts = dict(mask=0.0, response_times=np.zeros((3, 3)), hold=0.0)
+    weak = ResidualMonitor(servo_filter, [0.5, 1.0, 10 * g], **opts)
+    assert _decide(weak, [[0, 1, 0]]) == ["f_y1"]
+    sharp = ResidualMonitor(servo_filter, [0.5, 1.0, 0.5 * g], **opts)
+    assert _decide(sharp, [[0, 1, 0]]) == ["unknown"]
+
+
 # -------------------------------------------------------------------------- the wind turbine
 @pytest.fixture(scope="module")
 def turbine(tmp_path_factory):
