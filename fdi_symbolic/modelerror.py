@@ -1119,13 +1119,25 @@ def _hold_minus_tustin(b: np.ndarray, a: np.ndarray, Ts: float,
     out[0] = -float(np.real(np.sum(r * beta)))
     # the powers chunk by chunk: one table of nu^j (j < chunk) times nu^s0 per chunk, not a complex power per sample
     chunk = min(N - 1, 65536)
-    table_mu = mu[None, :] ** np.arange(chunk, dtype=float)[:, None]
-    table_lam = lam[None, :] ** np.arange(chunk, dtype=float)[:, None]
+    table_mu, table_lam = _power_table(mu, chunk), _power_table(lam, chunk)
     a_mu, a_lam = r * g, -r * beta * (1 + lam)
     for s0 in range(0, N - 1, chunk):
         n = min(chunk, N - 1 - s0)
         out[1 + s0:1 + s0 + n] = np.real(table_mu[:n] @ (a_mu * mu ** s0) + table_lam[:n] @ (a_lam * lam ** s0))
     return out, np.concatenate([mu, lam]), np.concatenate([r * g / mu, -r * beta * (1 + lam) / lam])
+
+
+def _power_table(nu: np.ndarray, n: int) -> np.ndarray:
+    """``n x len(nu)``: ``nu^k`` for ``k < n``, by doubling (``nu^(k + m) = nu^k nu^m``: about log2(n) products per
+    entry, not a complex power per entry)."""
+    out = np.empty((max(n, 1), len(nu)), dtype=complex)
+    out[0] = 1.0
+    k = 1
+    while k < n:
+        m = min(k, n - k)
+        out[k:k + m] = out[:m] * (out[k - 1] * nu)[None, :]
+        k += m
+    return out[:n]
 
 
 def _sos_at(sos: np.ndarray, z: np.ndarray) -> np.ndarray:

@@ -680,12 +680,16 @@ def _observable_part(A: DomainMatrix, B: DomainMatrix, C: DomainMatrix):
     n = A.shape[0]
     if n == 0:
         return A, B, C
-    blocks, Mk = [], C
+    # the row space of [C; C A; C A^2; ...]: the smallest space V with C in it and V A in V, grown V <- V + V A
+    # until its rank stops growing (a few steps, not n blocks of C A^k: the same reduced echelon basis R)
+    R = _row_basis(C)
     for _ in range(n):
-        blocks.append(Mk)
-        Mk = Mk * A
-    O = blocks[0].vstack(*blocks[1:]) if len(blocks) > 1 else blocks[0]
-    R = _row_basis(O)
+        if R.shape[0] in (0, n):
+            break
+        grown = _row_basis(R.vstack(R * A))
+        if grown.shape[0] == R.shape[0]:
+            break
+        R = grown
     r = R.shape[0]
     if r == n:
         return A, B, C
