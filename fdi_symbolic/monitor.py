@@ -374,10 +374,10 @@ class ResidualMonitor:
       the false-alarm rate its threshold and ``debounce`` were chosen for);
     * a residual at 0 rules out only the faults it must see in practice (``practical``: a residual whose
       threshold a plausible fault stays under, or that sees a step fault only transiently, says nothing by being
-      quiet; where that leaves neither a fault nor a set of faults, a quiet residual also says nothing about a fault
-      it needs a larger size to cross its threshold for, threshold over gain, than every residual at 1 that sees
-      it: a small fault fires the sensitive residual alone), and those only once it has been at 0 continuously for
-      its response time
+      quiet; nor does a residual about a fault that it needs a larger size to show, threshold over steady gain, than
+      the smallest size that could have fired the residuals at 1 that see it, threshold over peak gain: a small
+      fault fires the sensitive residual alone), and those only once it has been at 0 continuously for its response
+      time
       to that fault, counted from the later of the start of the alarm and the last sample it was not at 0; and a
       residual back at 0 after it fired (or was undecided) in this alarm is undecided for ``hold`` seconds: one
       sample under the threshold is no evidence that a fault it has just seen is absent (a threshold bounds the
@@ -459,7 +459,9 @@ class ResidualMonitor:
         self._bound_filter = None
         self.response_times = self._response_times(response_times)
         self._S = self.signature.matrix.astype(bool)
-        self._needed = np.zeros(self._S.shape)      # the smallest fault each residual sees (set by _practical)
+        # the smallest fault each residual shows persistently (threshold over steady gain) and the smallest that
+        # could fire it (over peak gain); set by _practical, 0 (not judged) without a design
+        self._needed = self._fires = np.zeros(self._S.shape)
         self._P = self._practical(practical)
         self._set_cache: dict[tuple, str] = {}
         self._online_cache: dict[tuple, str] = {}
@@ -577,7 +579,8 @@ class ResidualMonitor:
         gain = np.where(dc > 0, dc, peak)
         with np.errstate(divide="ignore"):
             needed = np.where(gain > 0, self.thresholds[:, None] / np.where(gain > 0, gain, 1.0), math.inf)
-        self._needed = needed
+            fires = np.where(peak > 0, self.thresholds[:, None] / np.where(peak > 0, peak, 1.0), math.inf)
+        self._needed, self._fires = needed, np.minimum(fires, needed)
         return S & (needed <= plausible[None, :]) & self.signature.persistent.astype(bool)
 
     def _hold(self, hold: Any) -> float:
@@ -603,29 +606,23 @@ class ResidualMonitor:
         return out
 
     def _decide_codes(self, codes: Sequence[int]) -> str:
-        """The set-valued decision of per-residual codes (see :meth:`_residual_codes` and the class): first with
-        every quiet residual's practical entries; where that leaves neither a fault nor a set of faults, again with
-        only the entries a quiet residual sees at the size the residuals at 1 imply."""
-        d = self._decide_with(codes, False)
-        return self._decide_with(codes, True) if d == UNKNOWN else d
-
-    def _decide_with(self, codes: Sequence[int], by_size: bool) -> str:
+        """The set-valued decision of per-residual codes (see :meth:`_residual_codes` and the class)."""
         nf = self._S.shape[1]
         hard, soft, pending = np.zeros(nf, bool), np.zeros(nf, bool), np.zeros(nf, bool)
+        # per fault, the smallest size that could have fired the residuals at 1 that see it (threshold over peak
+        # gain): a quiet residual rules the fault out only if that size holds it over its threshold (threshold over
+        # steady gain), not a residual less sensitive to it than one that fired (a small fault fires the sensitive
+        # residual alone)
         implied = np.full(nf, -math.inf)
-        if by_size:
-            # per fault, the smallest size the residuals at 1 that see it imply (threshold over gain): a quiet
-            # residual less sensitive to it than one that fired says nothing (a small fault fires the sensitive
-            # residual alone)
-            for i, c in enumerate(codes):
-                if c == 0:
-                    implied = np.maximum(implied, np.where(self._S[i], self._needed[i], -math.inf))
+        for i, c in enumerate(codes):
+            if c == 0:
+                implied = np.maximum(implied, np.where(self._S[i], self._fires[i], -math.inf))
         for i, c in enumerate(codes):
             if c == 0:                      # at 1: rules out the faults it is blind to
                 hard |= ~self._S[i]
-            elif c >= 2:                    # quiet: rules out the faults it must see (in practice) whose response
-                # time it covered
-                sees = self._P[i] & (self._needed[i] <= implied * (1 + 1e-9)) if by_size else self._P[i]
+            elif c >= 2:                    # quiet: rules out the faults it must see (in practice, at that size)
+                # whose response time it covered
+                sees = self._P[i] & (self._needed[i] <= implied * (1 + 1e-9))
                 covered = sees & (self.response_times[i] <= (self._rt_levels[i][c - 3] if c > 2 else -math.inf))
                 soft |= covered
                 pending |= sees & ~covered

@@ -432,7 +432,10 @@ def test_no_wrong_single_fault_on_a_flicker_vehicle(vehicle, design, debounce):
     """A residual that fired and dips under its threshold for a sample (or whose alarm pauses)
     rules nothing out, so no sample names a wrong single fault (a rule that trusts every dip names f_r2 on up to 141
     samples for a gyro-r offset with the strong structure and debounce (3, 5), f_r on 9 samples for an accelerometer
-    offset with the default design); with the strong structure every fault is isolated, and the summary agrees with itself."""
+    offset with the default design); with the strong structure the yaw-rate faults are isolated and the accelerometer
+    offset (0.5 m/s^2, at 1.006 times the smallest res4 shows) is f_ay or, while res4 dips, f_ay|f_r2: res2 alone
+    also fits an f_r2 of 0.007 rad/s, which res1 and res3 (needing 0.013 and 0.017) would not show; the summary
+    agrees with itself."""
     from fdi_symbolic.injection import SensorOffset
     from fdi_symbolic.plant import simulate_model
 
@@ -449,7 +452,10 @@ def test_no_wrong_single_fault_on_a_flicker_vehicle(vehicle, design, debounce):
             assert _consistent_summary(res), (signal, seed, res.isolated, res.candidates, res.isolation_time)
             assert res.false_alarm_count == 0
             if design == "strong":
-                assert res.isolated == truth and res.candidates == {truth}, (signal, seed)
+                if signal == "ay":        # 0.5 against res4's 0.497: while res4 dips, res2 alone also fits a small
+                    assert truth in res.candidates and res.candidates <= {truth, "f_r2"}, (seed, res.isolated)
+                else:
+                    assert res.isolated == truth and res.candidates == {truth}, (signal, seed)
 
 
 @pytest.mark.parametrize("debounce", [None, (3, 5)])
