@@ -604,7 +604,8 @@ def test_default_design_weights_basis_rows_by_fault_to_noise_ratio(vehicle):
     """The residual blind to the accelerometer, [Den r - Num delta] + [r - r2] with weight 1 each,
     sees the second gyro's offset at ~1e-5 of what it could (smallest step fault 1044 rad/s); weighted by the noise it
     sees every fault it must at a few noise levels, and a 0.02 rad/s r2 offset is isolated after the response time,
-    on every seed (with debounce (3, 5) on every sample; without it r1 dips under its threshold a few % of them)."""
+    on every seed (with debounce (3, 5) on every sample; without it r1 dips under its threshold a few % of them, and
+    those samples are f_r|f_r2: r1 is less sensitive to both than the residuals at 1, so its quiet rules out neither)."""
     from fdi_symbolic.gains import gains_report
 
     d = design_structured_residuals(vehicle)
@@ -616,7 +617,7 @@ def test_default_design_weights_basis_rows_by_fault_to_noise_ratio(vehicle):
     for isolated, later, false_alarms in _isolate_gyro_offset(vehicle, d, (3, 5)):
         assert isolated == "f_r2" and later == {"f_r2"} and false_alarms == 0
     for isolated, later, _ in _isolate_gyro_offset(vehicle, d, None):
-        assert isolated == "f_r2" and later <= {"f_r2", "unknown"}
+        assert isolated == "f_r2" and later <= {"f_r2", "f_r|f_r2"}    # an r1 dip: r1 quiet says nothing
 
 
 def test_unit_weight_vehicle_design_only_detects_the_gyro_offset(vehicle, monkeypatch):
@@ -655,7 +656,7 @@ def test_pole_rule_is_a_flag_not_a_sentence():
     assert d.pole_rule is PoleRule.SLOWEST_STABLE and "slowest stable pole" in d.pole_note
     given = _resolve_poles(tanks, None, [-0.05])
     assert given.rule is PoleRule.GIVEN and given.default.follows_plant and given.note is None and not given.far
-    assert _resolve_poles(tanks, None, -5).far == (5.0,)
+    assert _resolve_poles(tanks, None, -200).far == (200.0,) and not _resolve_poles(tanks, None, -5).far
     assert design_structured_residuals(servo, poles=[-5.0]).pole_rule is PoleRule.GIVEN
     assert design_structured_residuals(servo, poles="plant").pole_rule is PoleRule.PLANT
     assert design_structured_residuals(servo, normalize="paper").pole_rule is PoleRule.PAPER

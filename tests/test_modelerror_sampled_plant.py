@@ -107,6 +107,15 @@ def _corners(model, n_random=2, seed=3):
     return out
 
 
+def _box_plants(model, seed=5):
+    """The nominal plant, corners of the box and plants drawn uniformly inside it: the bound's discretization term
+    is a maximum over a grid of the box, so plants off that grid check it."""
+    names = sorted(model.parameter_bounds)
+    rng = np.random.default_rng(seed)
+    inside = [{p: float(rng.uniform(*model.parameter_bounds[p])) for p in names} for _ in range(4)]
+    return _corners(model) + inside
+
+
 @pytest.fixture(scope="module")
 def wind():
     m = TransferMatrixModel.from_file(WIND)
@@ -155,7 +164,7 @@ def test_wind_turbine_tustin_bounds_miss_the_held_converter(wind, tmp_path):
 # ------------------------------------------------------------------------ J(t) covers the residual sample by sample
 def test_three_tank_bound_covers_a_step_rich_input_sample_by_sample():
     """Random steps of both pumps between the extremes of their declared ranges (a new level every 1 to 20 samples)
-    on the held plant, noise-free, nominal and at corners of the box: ``max_t |r(t)| - J(t) <= 0`` for the bound of
+    on the held plant, noise-free, nominal, at corners of the box and inside it: ``max_t |r(t)| - J(t) <= 0`` for the bound of
     the adaptive evaluation and for the envelope."""
     from fdi_symbolic.monitor import ResidualMonitor
 
@@ -167,7 +176,7 @@ def test_three_tank_bound_covers_a_step_rich_input_sample_by_sample():
     U = _step_rich(m, N, 7)
     env_monitor = ResidualMonitor(mons.filter, mons.noise, mask=mons.mask, upper=mons.envelope)
     after = np.arange(N) * Ts >= mons.mask
-    for c, params in enumerate(_corners(m)):
+    for c, params in enumerate(_box_plants(m)):
         rec = simulate_model(m, U, Ts, (), None, None, c, params=params)
         ad = mons.monitor("adaptive").run(rec)
         r = np.abs(ad.residuals)
@@ -201,8 +210,8 @@ def test_wind_turbine_bound_covers_the_held_drive_train_sample_by_sample(wind):
     """The drive train's discretization error decays with its slow modes (0.007 rad/s) and rings with the torsion
     mode (28 rad/s, zeta 0.002) long after the bound's 200 taps: the tail beyond them is bounded after summation by
     parts (the variation of the step response times ``max |u - u0|``), 3 to 20 times below its sum times the largest
-    step.  Random full-range steps of the torque reference on the held plant, noise-free, nominal and at corners of
-    the box: ``|r(t)| <= J(t)`` at every sample after the mask, for every residual."""
+    step.  Random full-range steps of the torque reference on the held plant, noise-free, nominal, at corners of the
+    box and at plants drawn inside it: ``|r(t)| <= J(t)`` at every sample after the mask, for every residual."""
     m, mons = wind
     d = mons.design
     wide = ModelErrorBound(d, mons.filter.Ts, params=m.nominal, input_steps=mons.bound.input_steps,
@@ -215,7 +224,7 @@ def test_wind_turbine_bound_covers_the_held_drive_train_sample_by_sample(wind):
     N = int(round(12 * mons.mask / Ts))
     U = _step_rich(m, N, 11, inputs=["Tg_ref"])
     after = np.arange(N) * Ts >= mons.mask
-    for c, params in enumerate(_corners(m)):
+    for c, params in enumerate(_box_plants(m)):
         ad = mons.monitor("adaptive").run(simulate_model(m, U, Ts, (), 0, None, c, params=params))
         J = ad.extra["upper_thresholds"] - mons.noise
         assert np.max((np.abs(ad.residuals) - J)[after]) <= 0, params
