@@ -2204,17 +2204,24 @@ def _combine(sens: dict[str, list], target: list[str], nb: int, rname: str,
     raise DesignError(f"residual {rname}: no small-integer combination of null-space rows sees {target}")  # pragma: no cover
 
 
+def _nominal_denominators(model: TransferMatrixModel) -> Any:
+    """The denominator of every entry of ``G`` and ``Gd`` at the nominal values, as a polynomial in s, or None for
+    an entry with parameters left without a value."""
+    s = model.s
+    values = {model.parameter(k): sp.Rational(repr(float(v))) for k, v in model.nominal.items()}
+    for e in list(model.G) + list(model.Gd):
+        den = sp.fraction(sp.cancel(sp.sympify(e).subs(values)))[1]
+        yield None if den.free_symbols - {s} else sp.Poly(den, s)
+
+
 def _fastest_pole(model: TransferMatrixModel) -> float:
     """The largest magnitude of the plant's stable poles at the nominal values (0 without one): with the slowest
     (:func:`_default_pole`), the time scales a given filter pole is judged against."""
-    s = model.s
-    values = {model.parameter(k): sp.Rational(repr(float(v))) for k, v in model.nominal.items()}
     best = 0.0
-    for e in list(model.G) + list(model.Gd):
-        den = sp.fraction(sp.cancel(sp.sympify(e).subs(values)))[1]
-        if den.free_symbols - {s} or sp.Poly(den, s).degree() < 1:
+    for poly in _nominal_denominators(model):
+        if poly is None or poly.degree() < 1:
             continue
-        roots = np.roots([float(c) for c in sp.Poly(den, s).all_coeffs()])
+        roots = np.roots([float(c) for c in poly.all_coeffs()])
         best = max([best] + [float(abs(r)) for r in roots if r.real < -1e-12])
     return best
 
@@ -2230,15 +2237,11 @@ def _default_pole(model: TransferMatrixModel) -> DefaultPole:
     not rational (a root of an irreducible quadratic or cubic) cannot be matched exactly: it is rounded to 3
     significant digits, and the realization is balanced where that leaves it ill-conditioned
     (:func:`fdi_symbolic.realize.balanced_realization`)."""
-    s = model.s
-    values = {model.parameter(k): sp.Rational(repr(float(v))) for k, v in model.nominal.items()}
     best: tuple[float, sp.Rational | None] | None = None
-    for e in list(model.G) + list(model.Gd):
-        den = sp.fraction(sp.cancel(sp.sympify(e).subs(values)))[1]
-        if den.free_symbols - {s}:
+    for poly in _nominal_denominators(model):
+        if poly is None:
             return DefaultPole(sp.Integer(1), False,
                                "filter poles at s = -1 (the plant has parameters without nominal values)")
-        poly = sp.Poly(den, s)
         if poly.degree() < 1:
             continue
         for f, _ in poly.factor_list()[1]:

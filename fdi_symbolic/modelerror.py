@@ -194,7 +194,7 @@ class ModelErrorBound:
         plant = sampled_plant(model, plant)
         known_syms = set(_parameters(design, list(known)))
         steps = _input_steps(model, input_steps) if plant == "zoh" else {}
-        amplitudes = _tail_amplitudes(model, input_bounds) if plant == "zoh" else {}
+        amplitudes = _input_amplitudes(model, input_bounds, missing=math.inf) if plant == "zoh" else {}
         nominal = _nominal(design, params)
         bounds = {model.parameter(k): v for k, v in model.parameter_bounds.items()
                   if model.parameter(k) not in known_syms}      # a measured parameter: the plant's value is known
@@ -907,20 +907,13 @@ def _input_steps(model: Any, given: Mapping[str, float] | None) -> dict[str, flo
                       lambda x, lo, hi: max(hi, 0.0) - min(lo, 0.0))    # any step in the range, the first from rest
 
 
-def _tail_amplitudes(model: Any, given: Mapping[str, float] | None) -> dict[str, float]:
-    """``max |u - u0|`` per input for the held-plant tail: *given*, else from the declared range, else inf (the
-    tail then takes the input's steps alone)."""
-    op = model.operating_point
-    return _per_input(model, given, "input_bounds", "largest |u - u0|",
-                      lambda x, lo, hi: max(abs(lo - op.get(x, 0.0)), abs(hi - op.get(x, 0.0))), missing=math.inf)
-
-
-def _input_amplitudes(model: Any, given: Mapping[str, float] | None) -> dict[str, float]:
+def _input_amplitudes(model: Any, given: Mapping[str, float] | None,
+                      missing: float | None = None) -> dict[str, float]:
     """``max |u - u0|`` per input: *given*, else the farthest end of its declared ``[signals]`` range from the
-    operating point."""
+    operating point, else *missing* (the held-plant tail: inf, it then takes the input's steps alone) or refused."""
     op = model.operating_point
     return _per_input(model, given, "input_bounds", "largest |u - u0|",
-                      lambda x, lo, hi: max(abs(lo - op.get(x, 0.0)), abs(hi - op.get(x, 0.0))))
+                      lambda x, lo, hi: max(abs(lo - op.get(x, 0.0)), abs(hi - op.get(x, 0.0))), missing=missing)
 
 
 def _per_input(model: Any, given: Mapping[str, float] | None, arg: str, what: str, from_range: Any,
