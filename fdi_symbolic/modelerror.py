@@ -538,9 +538,9 @@ class ModelErrorBound:
             return ("plant assumed Tustin-discretized ([runtime] inputs = \"tustin\"; not covered: the zero-order-hold "
                     "discretization error of a plant whose inputs are held between samples, plant='zoh')")
         steps = ", ".join(f"|d{k}| <= {v:g}" for k, v in self.input_steps.items())
-        bounds = ", ".join(f"|{k} - {k}0| <= {v:g}" for k, v in self.input_bounds.items() if math.isfinite(v))
+        bounds = ", ".join(f"|{k} - {k}_0| <= {v:g}" for k, v in self.input_bounds.items() if math.isfinite(v))
         return (f"continuous plant, inputs held between samples (zoh), input changes per sample {steps}"
-                + (f", inputs {bounds}" if bounds else "") + "; "
+                + (f", inputs about the operating point {bounds}" if bounds else "") + "; "
                 f"discretization term: sampled maximum over the box x {ZOH_MARGIN:g}")
 
     def __repr__(self) -> str:
