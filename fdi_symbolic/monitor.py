@@ -1197,20 +1197,29 @@ class ResidualMonitor:
                              best[0] + best[1], unit)
 
     def _sequential_flags(self, Zs: np.ndarray, R: np.ndarray, up: Any) -> tuple[np.ndarray, np.ndarray]:
-        """``(fired, g / h)`` of the sequential test over a record (batch twin of the online step)."""
+        """``(fired, g / h)`` of the sequential test over a record (batch twin of the online step): a sample with a
+        non-finite signal or residual changes nothing (as :meth:`step`, which skips it), fires nothing and keeps
+        the last ``g``."""
         T = self.sequential
         n = len(R)
         after = after_mask(n, self.Ts, self.mask)
-        start = int(np.argmax(after)) if after.any() else n
+        ok = np.all(np.isfinite(Zs), axis=1) & np.all(np.isfinite(R), axis=1)
+        keep = np.flatnonzero(ok)
+        start = int(np.count_nonzero(ok & ~after))      # the valid samples inside the mask
         if self._zone is not None:
-            Jw = self._zone.batch(np.nan_to_num(Zs - self.z_offset, nan=0.0, posinf=0.0, neginf=0.0))
+            Jw = self._zone.batch(Zs[keep] - self.z_offset)
         elif up is not None:
-            Jw = T.dead_zone(np.asarray(up) - self.thresholds[None, :], n)
+            Jw = T.dead_zone((np.asarray(up) - self.thresholds[None, :])[keep], keep.size)
         else:
-            Jw = np.zeros((n, self.nr))
-        gp, gm = T.statistics(T.whiten(R), Jw, start)
-        g = np.maximum(gp, gm) / T.h
-        return (g >= 1.0).astype(np.int8), g
+            Jw = np.zeros((keep.size, self.nr))
+        gp, gm = T.statistics(T.whiten(R[keep]), Jw, start)
+        gk = np.maximum(gp, gm) / T.h
+        g = np.zeros((n, self.nr))
+        if keep.size:
+            last = np.maximum.accumulate(np.where(ok, np.arange(n), -1))     # the last valid sample so far
+            g = np.where((last >= 0)[:, None], gk[np.searchsorted(keep, np.maximum(last, 0))], 0.0)
+        fired = ((g >= 1.0) & ok[:, None]).astype(np.int8)
+        return fired, g
 
 
 def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.ndarray, valid: np.ndarray,

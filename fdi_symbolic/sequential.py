@@ -443,7 +443,8 @@ class CusumTest:
 
     # ------------------------------------------------------------------ evaluation
     def whiten(self, R: np.ndarray) -> np.ndarray:
-        """The whitened residuals (N x nr, unit variance on fault-free data) of residuals *R* from rest."""
+        """The whitened residuals (N x nr, unit variance on fault-free data) of residuals *R* from rest (NaN where
+        *R* is not finite: such a sample leaves the residual's predictor as it is)."""
         R = np.asarray(R, dtype=float)
         out = np.zeros_like(R)
         for i in range(self.nr):
@@ -451,9 +452,10 @@ class CusumTest:
         return out
 
     def _whiten_one(self, i: int, r: np.ndarray) -> np.ndarray:
-        ok = np.isfinite(r)
-        e = _apply_tf(_whitening_tf(*self._w[i]), np.where(ok, r, 0.0))
-        return np.where(ok, e, np.nan) / math.sqrt(self.S[i])
+        ok = np.isfinite(r)            # a non-finite sample leaves the predictor as it is (as the online twin)
+        e = np.full(r.shape, np.nan)
+        e[ok] = _apply_tf(_whitening_tf(*self._w[i]), r[ok])
+        return e / math.sqrt(self.S[i])
 
     def dead_zone(self, J: np.ndarray | None, n: int) -> np.ndarray:
         """``J_w`` (N x nr): the model-error bound *J* (N x nr, residual units) through the whitening filters (see

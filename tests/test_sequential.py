@@ -196,6 +196,40 @@ def test_monitor_online_equals_offline(servo_cusum):
     assert res.detection_time is not None and "f_y2" in res.isolated.split("|")
 
 
+def test_gaps_and_time_stamps_give_the_same_answer_online_and_offline(servo_cusum):
+    """A record with a 30 ms tacho gap, a single NaN sample and an encoder spike out of range, before and after a
+    10 rpm tacho offset at 5 s: ``run`` and ``step`` agree sample by sample (a skipped sample changes no state), and the
+    same data stamped from 1.7e9 s (Unix time) gives the same flags, decisions, detection delay and estimate."""
+    from fdi_symbolic.records import Record
+    from fdi_symbolic.servo import SensorOffset, ServoParams
+    from fdi_symbolic.servo.plant import simulate_many
+
+    rec = simulate_many(1, 9.0, 1e-3, [(SensorOffset("tacho", 10.0, 5.0),)], [7], None,
+                        plants=[dataclasses.replace(ServoParams(), J=ServoParams().J * 1.1)])[0]
+    y = rec.y.copy()
+    col = list(rec.outputs).index("y2")
+    y[4200:4230, col] = np.nan                   # a tacho gap, shorter than the monitor bridges
+    y[6500, col] = np.inf
+    y[7000, 1 - col] = 1e12                      # absurd: out of the signal's range
+    rec = Record(rec.t, y, rec.u, rec.outputs, rec.inputs, rec.fault_labels)
+    mon = servo_cusum.monitor("cusum")
+    res = mon.run(rec)
+    Z = rec.z(mon.filter.inputs)
+    mon.reset()
+    online = [mon.step(z[:2], z[2:]) for z in Z]
+    assert [s.decision for s in online] == list(res.decisions)
+    assert np.array_equal(np.array([s.flags for s in online]), res.flags)
+    late = Record(rec.t + 1.7e9, y, rec.u, rec.outputs, rec.inputs, rec.fault_labels)
+    other = mon.run(late)
+    assert list(other.decisions) == list(res.decisions) and np.array_equal(other.flags, res.flags)
+    assert res.detection_time is not None and other.detection_time == pytest.approx(res.detection_time, abs=1e-9)
+    assert other.detected_at - 1.7e9 == pytest.approx(res.detected_at, abs=1e-6)
+    assert res.isolated == other.isolated
+    assert res.isolated == "f_y2" and res.fault_estimate.low <= 10.0 <= res.fault_estimate.high
+    assert other.fault_estimate.onset - 1.7e9 == pytest.approx(res.fault_estimate.onset, abs=1e-6)
+    assert other.fault_estimate.size == pytest.approx(res.fault_estimate.size, rel=1e-12)
+
+
 @pytest.mark.parametrize(("kwargs", "match"), [
     ({"hours": 0.0}, "hours must be a finite number > 0"),
     ({"hours": float("nan")}, "hours must be a finite number > 0"),
