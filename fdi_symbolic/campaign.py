@@ -163,11 +163,25 @@ def _correct(decision: str, truth: str) -> bool:
     return decision_sets(decision) == [frozenset(truth.split("+"))] and decision.startswith(MULTIPLE_FAULTS)
 
 
-def _result_row(res: Any, truth: str, pre: float, post: float) -> dict:
+def _step_size(scenario: Any) -> float | None:
+    """The size of a scenario's one additive step fault (a sensor or actuator offset, a process step) in its own
+    units, what a fault estimate states; None for any other scenario."""
+    from .injection import ActuatorOffset, ProcessFault, SensorOffset
+
+    faults = getattr(scenario, "faults", ())
+    if len(faults) == 1 and isinstance(faults[0], (SensorOffset, ActuatorOffset, ProcessFault)):
+        return float(faults[0].size)
+    return None
+
+
+def _result_row(res: Any, truth: str, pre: float, post: float, size: float | None = None) -> dict:
     """The per-run columns of one scheme's MonitorResult.
 
     ``wrong_decision``: some sample after the onset named a single fault other than the true one (what a supervisor
-    acting on every decision could have been misled by, even for one sample).
+    acting on every decision could have been misled by, even for one sample).  A sequential monitor's estimate of
+    the isolated fault (``res.fault_estimate``) gives ``estimate`` (its size), and against the true *size* of an
+    additive step fault (:func:`_step_size`) ``estimate_error`` and ``estimate_covers`` (whether its interval holds
+    the true size), and ``onset_error`` (s, against the record's true onset).
     """
     onset = res.record.fault_onset if res.record is not None else None
     wrong = False
@@ -175,9 +189,18 @@ def _result_row(res: Any, truth: str, pre: float, post: float) -> dict:
         codes, labels = res.extra.get("decision_codes") or _factorize(res.decisions)
         after = {labels[c] for c in np.unique(codes[res.t >= onset])}
         wrong = any(_single_fault(d) and d != truth for d in after)       # several faults: any single name is wrong
-    return dict(isolated=res.isolated, detection_time=res.detection_time, false_alarms=res.false_alarm_count,
-                pre_peak=pre, post_peak=post, first_decision=res.first_decision, isolation_time=res.isolation_time,
-                n_candidates=len(res.candidates), wrong_decision=wrong)
+    row = dict(isolated=res.isolated, detection_time=res.detection_time, false_alarms=res.false_alarm_count,
+               pre_peak=pre, post_peak=post, first_decision=res.first_decision, isolation_time=res.isolation_time,
+               n_candidates=len(res.candidates), wrong_decision=wrong)
+    est = getattr(res, "fault_estimate", None)
+    if est is not None and est.fault == truth:
+        row["estimate"] = est.size
+        if size is not None:
+            row["estimate_error"] = est.size - size
+            row["estimate_covers"] = bool(est.low <= size <= est.high)
+        if onset is not None:
+            row["onset_error"] = est.onset - onset
+    return row
 
 
 def _peaks(res: Any, mask: float) -> tuple[float, float]:
@@ -290,7 +313,10 @@ class CampaignResult:
     fault-free scenarios: "no fault"), ``mean_isolation_time`` (s from the onset until the decision
     first named the isolated fault), ``wrong_isolation_rate`` (runs whose isolation is a single fault other than the
     true one), ``wrong_decision_run_rate`` (runs in which any sample after the onset named a single wrong fault),
-    ``mean_candidates`` (size of the verdict's candidate set, detected runs), ``out_of_range`` and
+    ``mean_candidates`` (size of the verdict's candidate set, detected runs), where a sequential monitor states
+    fault estimates ``estimated_run_rate`` (runs with an estimate of the true fault), ``estimate_coverage`` (of
+    those, for an additive step fault, the fraction whose stated interval holds the true size),
+    ``mean_abs_estimate_error`` (fault units) and ``mean_abs_onset_error`` (s), ``out_of_range`` and
     ``out_of_range_run_rate`` (samples per run, and the fraction of runs, with a reading outside its declared
     ``[signals]`` range after the mask and before the onset: where the campaign checks them), ``sensors`` and
     ``cost`` (per scheme, only where the campaign states them, per scheme), ``errors``.  :meth:`notes` says where
@@ -322,7 +348,8 @@ class CampaignResult:
     def to_markdown(self) -> str:
         cols = ["scheme", "evaluation", "scenario", "runs", "false_alarm_rate", "false_alarm_run_rate", "missed_detection_rate",
                 "mean_detection_time", "p95_detection_time", "isolation_rate", "mean_isolation_time",
-                "wrong_isolation_rate", "wrong_decision_run_rate", "mean_candidates", "out_of_range", "sensors", "cost",
+                "wrong_isolation_rate", "wrong_decision_run_rate", "mean_candidates", "estimated_run_rate",
+                "estimate_coverage", "mean_abs_estimate_error", "mean_abs_onset_error", "out_of_range", "sensors", "cost",
                 "errors"]
         cols = [c for c in cols if c in self.summary]     # out_of_range, sensors and cost only where the campaign states them
         df = self.summary[cols]
@@ -606,6 +633,18 @@ def _label(df):
     return df["scheme"].where((ev == "fixed") & (df["scheme"] != MODEL_SCHEME), df["scheme"] + " (" + ev.astype(str) + ")")
 
 
+def _estimate_columns(ok: Any) -> dict:
+    """Per scenario: ``estimated_run_rate`` (runs whose monitor stated an estimate of the true fault),
+    ``estimate_coverage`` (of those with a known true size, the fraction whose interval holds it),
+    ``mean_abs_estimate_error`` (fault units) and ``mean_abs_onset_error`` (s)."""
+    def mean(col: str, f=abs) -> float:
+        v = ok[col].dropna().astype(float) if col in ok else ()
+        return float(np.mean([f(x) for x in v])) if len(v) else float("nan")
+    return {"estimated_run_rate": float(ok["estimate"].notna().mean()) if len(ok) else float("nan"),
+            "estimate_coverage": mean("estimate_covers", float), "mean_abs_estimate_error": mean("estimate_error"),
+            "mean_abs_onset_error": mean("onset_error")}
+
+
 def _summarize(rows: list[dict], duration: float, sensors: Mapping[str, int] | None = None,
                cost: Mapping[str, float] | None = None):
     """(runs, summary) DataFrames of a campaign's rows; *sensors* and *cost* per scheme as the campaign states them."""
@@ -615,6 +654,7 @@ def _summarize(rows: list[dict], duration: float, sensors: Mapping[str, int] | N
 
     df = pd.DataFrame(rows)
     ranges = "out_of_range" in df          # readings against the declared ranges, where the campaign checks them
+    estimates = "estimate" in df           # fault estimates, where a sequential monitor stated one
     for c in ("isolated", "detection_time", "false_alarms", "pre_peak", "post_peak", "fault_free_s", "first_decision",
               "isolation_time", "n_candidates", "wrong_decision"):
         if c not in df:
@@ -653,6 +693,7 @@ def _summarize(rows: list[dict], duration: float, sensors: Mapping[str, int] | N
             if faulty and ok["detection_time"].notna().any() else float("nan"),
             "mean_isolation_time": float(ok["isolation_time"].dropna().astype(float).mean())
             if faulty and ok["isolation_time"].notna().any() else float("nan"),
+            **(_estimate_columns(ok) if estimates else {}),
             **({"out_of_range": float(ok["out_of_range"].mean()) if len(ok) else float("nan"),
                 "out_of_range_run_rate": float((ok["out_of_range"] > 0).mean()) if len(ok) else float("nan")}
                if ranges else {}),
@@ -930,7 +971,8 @@ def _model_run(model: Any, monitors: Mapping[str, Any], scenario: Scenario, run:
             continue
         codes, labels = res.extra.get("decision_codes") or _factorize(res.decisions)
         alarmed = np.asarray([lab != NO_FAULT for lab in labels], bool)[codes]
-        out.append({**row, "fault_free_s": max(0.0, onset - mask), **_result_row(res, scenario.truth, pre, post),
+        out.append({**row, "fault_free_s": max(0.0, onset - mask),
+                    **_result_row(res, scenario.truth, pre, post, _step_size(scenario)),
                     "out_of_range": int(outside.sum()), "out_of_range_signals": ", ".join(names),
                     "alarms_out_of_range": bool((alarmed & outside).any())})
     return out

@@ -64,6 +64,10 @@ class MonitorStep:
         ``"no fault"`` or ``"unknown"``.
     valid : bool
         Whether the sample was finite, in range and filtered (False: the filter state was left alone).
+    estimate : FaultEstimate or None
+        A sequential monitor's estimate of the isolated fault's onset and size from the samples so far (see
+        :class:`FaultEstimate`; its onset in seconds from the first sample); None while the decision is not a
+        single fault, or without a sequential test.
 
     Examples
     --------
@@ -75,6 +79,7 @@ class MonitorStep:
     flags: tuple[int, ...]
     decision: str
     valid: bool
+    estimate: FaultEstimate | None = None
 
 
 @dataclass(frozen=True)
@@ -789,27 +794,42 @@ class ResidualMonitor:
         the runtime parameters per sample (as for :meth:`run`), needed by a scheduled bound."""
         if self.upper is None:
             return None
+        if not getattr(self.upper, "scheduled", False) and not getattr(self.upper, "uses_outputs", False) \
+                and not isinstance(self.upper, ModelErrorEnvelope):
+            return np.broadcast_to(self.upper, (Z.shape[0], self.nr))
+        # the bound's filters take the samples the residual filter takes: a sample with a non-finite signal leaves
+        # their state alone (as step does) and holds the last bound
+        ok = np.all(np.isfinite(Z), axis=1)
+        keep = np.flatnonzero(ok)
+        Zk = Z[keep] - self.z_offset
         if getattr(self.upper, "scheduled", False):
             P = self._schedule(params, Z.shape[0])
             if P is None:
                 raise SimulationError("the scheduled model-error bound needs the runtime parameters per sample: pass "
                                       "params=")
             cols = [self.filter.runtime_parameters.index(k) for k in self.upper.names]
-            Zc = np.nan_to_num(Z - self.z_offset, nan=0.0, posinf=0.0, neginf=0.0)
-            return self.thresholds[None, :] + self.upper.bound(Zc, P[:, cols])
-        if getattr(self.upper, "uses_outputs", False):
+            Jk = self.upper.bound(Zk, P[keep][:, cols])
+        elif getattr(self.upper, "uses_outputs", False):
             if not self.upper.C.shape[0]:
-                return self.thresholds[None, :] + self.upper.offset[None, :]
+                return self.thresholds[None, :] + np.broadcast_to(self.upper.offset, (Z.shape[0], self.nr))
             if self._bound_filter is None:      # the bound's filters through the compiled C batch loop
                 self._bound_filter = CompiledFilter.shared(self.upper.as_filter())
             self._bound_filter.reset()
-            Zc = np.nan_to_num(Z - self.z_offset, nan=0.0, posinf=0.0, neginf=0.0)
-            phi = self._bound_filter.run(Zc)
-            return self.thresholds[None, :] + self.upper.offset[None, :] + np.abs(phi) @ self.upper.weights.T
-        if isinstance(self.upper, ModelErrorEnvelope):
+            phi = self._bound_filter.run(Zk)
+            Jk = self.upper.offset[None, :] + np.abs(phi) @ self.upper.weights.T
+        else:
             ny = self.nz - self.upper.gain.shape[1]
-            return self.thresholds[None, :] + self.upper.bound(Z[:, ny:] - self.z_offset[ny:])
-        return np.broadcast_to(self.upper, (Z.shape[0], self.nr))
+            Jk = self.upper.bound(Zk[:, ny:])
+        if keep.size == Z.shape[0]:
+            return self.thresholds[None, :] + Jk
+        out = np.empty((Z.shape[0], self.nr))
+        if not keep.size:
+            out[:] = np.nan
+            return out
+        last = np.maximum.accumulate(np.where(ok, np.arange(Z.shape[0]), -1))
+        out[:] = Jk[np.searchsorted(keep, np.maximum(last, 0))]
+        out[last < 0] = Jk[0]               # before the first valid sample: the bound at its first sample
+        return self.thresholds[None, :] + out
 
     def _absurd(self, bad: tuple) -> str:
         """The decision for a sample whose signals *bad* (a 0/1 tuple over z) are out of range."""
@@ -852,6 +872,7 @@ class ResidualMonitor:
 
             self._seq_state = self.sequential.online()
             self._zone_state = self._zone.online() if self._zone is not None else _GenericZone(self.sequential)
+            self._est_state = _EstimateState(self, self._estimate_parts()) if self._estimate_parts() else None
 
     def _diagnose(self, flags: tuple) -> str:
         d = self._decisions.get(flags)
@@ -963,10 +984,16 @@ class ResidualMonitor:
                 jw = self._zone_state.update(z)
             else:
                 jw = self._zone_state.update([a - b for a, b in zip(up, self._th)]) if up is not None else None
-            fired, _ = self._seq_state.update(r, jw, active=t >= self.mask)
+            fired, g = self._seq_state.update(r, jw, active=t >= self.mask)
             band = [False] * self.nr if up is None else [u > th for u, th in zip(up, self._th)]
             state = tuple(1 if f else (2 if b else 0) for f, b in zip(fired, band))
-            return MonitorStep(tuple(r), fired, self._decide(state, t), True)
+            decision = self._decide(state, t)
+            est = None
+            if self._est_state is not None:
+                J = [0.0] * self.nr if up is None else [u - th for u, th in zip(up, self._th)]
+                self._est_state.update(self.k - 1, r, J, g, fired)
+                est = self._est_state.estimate(decision)
+            return MonitorStep(tuple(r), fired, decision, True, est)
         if up is not None:
             hi = tuple([1 if abs(a) > th else 0 for a, th in zip(r, up)]) if t >= self.mask else self._zeros
             hi = self._debounced(self._hist_hi, hi)
@@ -1148,53 +1175,78 @@ class ResidualMonitor:
             res.extra["states"] = state
         if g is not None:
             res.extra["cusum"] = g
-            res.fault_estimate = self._fault_estimate(res, R, up, g, t)
+            ok = np.all(np.isfinite(Zs), axis=1) & np.all(np.isfinite(R), axis=1)
+            res.fault_estimate = self._fault_estimate(res, R, up, g, t, ok)
         return res
 
-    def _fault_estimate(self, res: MonitorResult, R: np.ndarray, up: Any, g: np.ndarray,
-                        t: np.ndarray) -> FaultEstimate | None:
-        """The isolated fault's onset and size (see :class:`FaultEstimate`), or None."""
+    def _estimate_parts(self) -> dict | None:
+        """Per fault (by index): the signed DC gains ``Rf(0)`` of every residual and the samples each residual's
+        filter takes to respond to it, and the fault's unit; None without a design (cached)."""
+        if getattr(self, "_est_parts", False) is not False:
+            return self._est_parts
         design = self.filter.design
-        if design is None or len(res.candidates) != 1 or res.isolated not in design.faults:
+        self._est_parts = None
+        if design is None:
             return None
         from .design import _float_tf, _numeric_Rf
 
-        f = list(design.faults).index(res.isolated)
         Rf = _numeric_Rf(design, design._values(self.filter.params))
-        dc = np.zeros(self.nr)                          # the signed DC gains Rf(0) of the fault
+        nf = len(design.faults)
+        dc = np.zeros((self.nr, nf))
         for i in range(self.nr):
-            tf = _float_tf(Rf[i, f], design.model.s)
-            if tf is not None and tf[1][-1] != 0:
-                dc[i] = float(tf[0][-1] / tf[1][-1])
+            for f in range(nf):
+                tf = _float_tf(Rf[i, f], design.model.s)
+                if tf is not None and tf[1][-1] != 0:
+                    dc[i, f] = float(tf[0][-1] / tf[1][-1])
+        dc[~np.isfinite(dc)] = 0.0
+        dc[~self._S] = 0.0
+        lag = np.ceil(np.asarray(self._filter_rt) / self.Ts).astype(int)
+        units = []
+        for col in design.fault_columns:
+            units.append(design.model.units.get(col.signal, "") if getattr(col, "signal", None) else "")
+        self._est_parts = {"faults": list(design.faults), "dc": dc, "lag": lag, "units": units}
+        return self._est_parts
+
+    def _interval(self, i: int, f: int, n: int, total: float, jmax: float) -> tuple[float, float]:
+        """``(estimate, half width)`` of fault *f*'s size from *n* samples of residual *i* summing to *total* and
+        the largest model-error bound *jmax* over them."""
+        dc = float(self._est_parts["dc"][i, f])
+        half = (1.96 / (abs(float(self.sequential.gain[i])) * math.sqrt(n)) + jmax) / abs(dc)
+        return total / n / dc, half
+
+    def _fault_estimate(self, res: MonitorResult, R: np.ndarray, up: Any, g: np.ndarray,
+                        t: np.ndarray, ok: np.ndarray) -> FaultEstimate | None:
+        """The isolated fault's onset and size (see :class:`FaultEstimate`), or None; *ok* marks the samples the
+        test took (the online twin: :class:`_EstimateState`)."""
+        parts = self._estimate_parts()
+        if parts is None or len(res.candidates) != 1 or res.isolated not in parts["faults"]:
+            return None
+        f = parts["faults"].index(res.isolated)
         fired = res.flags.astype(bool)
         seen = [i for i in range(self.nr) if self._S[i, f] and fired[:, i].any()]
         if not seen:
             return None
         first = min(seen, key=lambda i: int(np.argmax(fired[:, i])))
         cross = int(np.argmax(fired[:, first]))
-        zero = np.flatnonzero(g[:cross, first] <= 0.0)
+        zero = np.flatnonzero((g[:cross, first] <= 0.0) & ok[:cross])
         k0 = int(zero[-1]) + 1 if zero.size else 0
-        T = self.sequential
         J = np.zeros_like(R) if up is None else np.asarray(up) - self.thresholds[None, :]
         best = None
         for i in range(self.nr):
-            if not self._S[i, f] or not dc[i] or not math.isfinite(dc[i]):
+            if not parts["dc"][i, f]:
                 continue
-            start = k0 + int(math.ceil(self._filter_rt[i, f] / self.Ts))
-            window = R[start:, i]
-            window = window[np.isfinite(window)]
-            if window.size < 10:
+            start = k0 + int(parts["lag"][i, f])
+            use = ok[start:]
+            window = R[start:, i][use]
+            if window.size < ESTIMATE_SAMPLES:
                 continue
-            half = (1.96 / (abs(T.gain[i]) * math.sqrt(window.size)) + float(np.max(J[start:, i]))) / abs(dc[i])
-            est = float(np.mean(window)) / float(dc[i])
+            est, half = self._interval(i, f, window.size, float(np.sum(window)), float(np.max(J[start:, i][use])))
             if best is None or half < best[1]:
                 best = (est, half)
         if best is None:
             return None
-        col = design.fault_columns[f]
-        unit = design.model.units.get(col.signal, "") if getattr(col, "signal", None) else ""
         return FaultEstimate(res.isolated, float(t[min(k0, len(t) - 1)]), best[0], best[0] - best[1],
-                             best[0] + best[1], unit)
+                             best[0] + best[1], parts["units"][f])
 
     def _sequential_flags(self, Zs: np.ndarray, R: np.ndarray, up: Any) -> tuple[np.ndarray, np.ndarray]:
         """``(fired, g / h)`` of the sequential test over a record (batch twin of the online step): a sample with a
@@ -1220,6 +1272,73 @@ class ResidualMonitor:
             g = np.where((last >= 0)[:, None], gk[np.searchsorted(keep, np.maximum(last, 0))], 0.0)
         fired = ((g >= 1.0) & ok[:, None]).astype(np.int8)
         return fired, g
+
+
+#: the fewest samples of a residual a fault estimate is taken from
+ESTIMATE_SAMPLES = 10
+
+
+class _EstimateState:
+    """The online twin of :meth:`ResidualMonitor._fault_estimate`: per residual *j*, the sample after its
+    statistic last stood at 0 (frozen when it first fires), and from there, per residual *i* that a fault seen by
+    both reads, the count, sum and largest ``J`` of *i*'s samples from that onset plus *i*'s response lag on (a
+    fixed number of sums per residual pair: no history is kept)."""
+
+    def __init__(self, mon: ResidualMonitor, parts: dict) -> None:
+        self.mon, self.parts = mon, parts
+        S, dc, lag = mon._S, parts["dc"], parts["lag"]
+        nr = mon.nr
+        self.cross: list[int | None] = [None] * nr
+        self.k0 = [0] * nr
+        # (j, i, lag) -> [start, n, sum, jmax]
+        self.acc: dict[tuple[int, int, int], list] = {}
+        for f in range(S.shape[1]):
+            for j in range(nr):
+                for i in range(nr):
+                    if S[j, f] and dc[i, f]:
+                        self.acc.setdefault((j, i, int(lag[i, f])), [int(lag[i, f]), 0, 0.0, -math.inf])
+        self.by_j = {j: [key for key in self.acc if key[0] == j] for j in range(nr)}
+
+    def update(self, k: int, r: Sequence[float], J: Sequence[float], g: np.ndarray, fired: Sequence[int]) -> None:
+        """Sample *k* (from the first), taken by the test: residuals, model-error bounds, statistics over h, flags."""
+        for (_, i, _), a in self.acc.items():
+            if k >= a[0]:
+                a[1] += 1
+                a[2] += float(r[i])
+                a[3] = max(a[3], float(J[i]))
+        for j in range(self.mon.nr):
+            if self.cross[j] is not None:
+                continue
+            if fired[j]:
+                self.cross[j] = k
+            elif g[j] <= 0.0:
+                self.k0[j] = k + 1
+                for key in self.by_j[j]:
+                    self.acc[key] = [k + 1 + key[2], 0, 0.0, -math.inf]
+
+    def estimate(self, decision: str) -> FaultEstimate | None:
+        parts = self.parts
+        if decision not in parts["faults"]:
+            return None
+        f = parts["faults"].index(decision)
+        seen = [j for j in range(self.mon.nr) if self.mon._S[j, f] and self.cross[j] is not None]
+        if not seen:
+            return None
+        first = min(seen, key=lambda j: self.cross[j])
+        best = None
+        for i in range(self.mon.nr):
+            if not parts["dc"][i, f]:
+                continue
+            _, n, total, jmax = self.acc[(first, i, int(parts["lag"][i, f]))]
+            if n < ESTIMATE_SAMPLES:
+                continue
+            est, half = self.mon._interval(i, f, n, total, jmax)
+            if best is None or half < best[1]:
+                best = (est, half)
+        if best is None:
+            return None
+        return FaultEstimate(decision, self.k0[first] * self.mon.Ts, best[0], best[0] - best[1], best[0] + best[1],
+                             parts["units"][f])
 
 
 def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.ndarray, valid: np.ndarray,

@@ -226,6 +226,12 @@ def test_gaps_and_time_stamps_give_the_same_answer_online_and_offline(servo_cusu
     assert other.detected_at - 1.7e9 == pytest.approx(res.detected_at, abs=1e-6)
     assert res.isolated == other.isolated
     assert res.isolated == "f_y2" and res.fault_estimate.low <= 10.0 <= res.fault_estimate.high
+    # the online step states the same estimate from the samples so far (its onset in seconds from the first sample)
+    last = online[-1].estimate
+    assert last is not None and last.fault == "f_y2" and last.onset == pytest.approx(res.fault_estimate.onset, abs=1e-9)
+    assert (last.size, last.low, last.high) == pytest.approx(
+        (res.fault_estimate.size, res.fault_estimate.low, res.fault_estimate.high), rel=1e-9)
+    assert all(s.estimate is None for s in online if s.decision != "f_y2")
     assert other.fault_estimate.onset - 1.7e9 == pytest.approx(res.fault_estimate.onset, abs=1e-6)
     assert other.fault_estimate.size == pytest.approx(res.fault_estimate.size, rel=1e-12)
 
@@ -312,3 +318,31 @@ def test_fault_estimate_onset_and_size(servo_cusum, sensor, size):
     small = experiment1([SensorOffset("tacho", 3.0, 18.0)], duration=30.0, plant=plant, reference=ref,
                         evaluation="cusum")
     assert small.isolated == "f_y1|f_y2" and small.fault_estimate is None
+
+
+def test_campaign_tables_state_the_estimate_error_per_scenario():
+    """A model campaign on the three tanks with the cusum evaluation: a 0.03 m offset of h3 at 1200 s (the model's
+    own default input profile), 4 runs: every run isolates f_h3 and states an estimate; the summary's
+    ``estimate_coverage``, ``mean_abs_estimate_error`` and ``mean_abs_onset_error`` follow from the runs' own
+    columns (computed here independently), and the errors are small against the size."""
+    from fdi_symbolic.campaign import Scenario, default_input_profile, run_model_campaign
+    from fdi_symbolic.injection import SensorOffset
+    from fdi_symbolic.robust import model_monitors
+
+    m = TransferMatrixModel.from_file(ROOT / "models" / "three_tank.toml")
+    duration = 2400.0
+    profile = default_input_profile(m, duration=duration)
+    mons = model_monitors(m, profile, duration, evaluations=("cusum",))
+    sc = [Scenario("h3_offset", (SensorOffset("h3", 0.03, 1200.0),), onset_spread=20.0)]
+    res = run_model_campaign(m, sc, runs=4, seed=3, duration=duration, inputs=profile, progress=False,
+                             evaluations=("cusum",), thresholds=mons.fixed)
+    runs = res.runs[res.runs["evaluation"] == "cusum"]
+    assert (runs["error"] == "").all() and (runs["isolated"] == "f_h3").all() and runs["estimate"].notna().all()
+    row = res.summary[res.summary["evaluation"] == "cusum"].iloc[0]
+    assert row["estimated_run_rate"] == 1.0
+    assert row["estimate_coverage"] == pytest.approx(np.mean(runs["estimate_covers"].astype(float)))
+    assert row["mean_abs_estimate_error"] == pytest.approx(np.mean(np.abs(runs["estimate"] - 0.03)))
+    assert row["mean_abs_onset_error"] == pytest.approx(np.mean(np.abs(runs["onset_error"])))
+    assert row["mean_abs_estimate_error"] < 0.1 * 0.03
+    assert row["mean_abs_onset_error"] <= 3 * m.sample_time
+    assert "estimate_coverage" in res.to_markdown()

@@ -47,6 +47,7 @@ from ..campaign import (
     _result_row,
     _seed,
     _shift,
+    _step_size,
     _summarize,
     run_model_campaign,
     run_tasks,
@@ -335,7 +336,7 @@ def _run_task(task: tuple) -> list[dict]:
                     raise SimulationError(f"unknown scheme {s!r}")
                 _check_samples(res)
                 pre, post = _peaks(res, 3.0)
-            row.update(_result_row(res, scenario.truth, pre, post))
+            row.update(_result_row(res, scenario.truth, pre, post, _step_size(scenario)))
         except Exception as exc:
             row["error"] = f"{type(exc).__name__}: {exc}"
         rows.append(row)
