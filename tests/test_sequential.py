@@ -346,3 +346,20 @@ def test_campaign_tables_state_the_estimate_error_per_scenario():
     assert row["mean_abs_estimate_error"] < 0.1 * 0.03
     assert row["mean_abs_onset_error"] <= 3 * m.sample_time
     assert "estimate_coverage" in res.to_markdown()
+
+
+def test_robust_figure_of_a_cusum_result_shows_statistics_and_estimate(tmp_path):
+    """The residual figure of a sequential result has a panel more (the statistics over their thresholds) and names
+    the estimate; an adaptive result's figure does not."""
+    from matplotlib.image import imread
+
+    from fdi_symbolic.servo import SensorOffset, experiment1, save_robust_figure
+
+    faults = [SensorOffset("tacho", 10.0, 4.0)]
+    seq = experiment1(faults, duration=6.0, evaluation="cusum")
+    ada = experiment1(faults, duration=6.0, evaluation="adaptive")
+    assert seq.fault_estimate is not None and seq.fault_estimate.low <= 10.0 <= seq.fault_estimate.high
+    a = imread(save_robust_figure(seq, tmp_path, "seq"))
+    b = imread(save_robust_figure(ada, tmp_path, "ada"))
+    # panels: 3 residuals + statistics + decisions against 3 residuals + decisions, 2 inches each at 110 dpi
+    assert a.shape[0] - b.shape[0] == pytest.approx(2.0 * 110, abs=2)

@@ -142,6 +142,20 @@ def _adaptive(seed: int, out: Path, paths: list, write: Callable[[str], object])
         if size == 10.0:
             ok = ok and res.isolated == "f_y2"
             paths.append(save_robust_figure(res, out, "experiment1_adaptive_tacho10"))
+    quiet = experiment1(duration=30.0, seed=seed, plant=plant, reference=reference, evaluation="cusum")
+    write(f"  sequential (CUSUM, 10 h between false alarms per residual), fault-free: {quiet.false_alarm_count} false "
+          "alarms")
+    ok = ok and quiet.false_alarm_count == 0
+    for size in (10.0, 5.0):
+        res = experiment1([SensorOffset("tacho", size, 18.0)], duration=30.0, seed=seed, plant=plant,
+                          reference=reference, evaluation="cusum")
+        seen = sorted(set(res.decisions[res.t >= 18.0].astype(str)) - {"no fault"})
+        write(f"  tacho +{size:g} rpm at 18 s, cusum: {res.summary()}; decisions after the onset: {', '.join(seen)}")
+        ok = ok and res.false_alarm_count == 0 and not ({"f_y1", "f_u"} & set(seen))
+        if size == 10.0:
+            est = res.fault_estimate
+            ok = ok and res.isolated == "f_y2" and est is not None and est.low <= size <= est.high
+            paths.append(save_robust_figure(res, out, "experiment1_cusum_tacho10"))
     write("  (J(t) provably covers every plant in the declared box that behaves as its Tustin discretization, the "
           "paper's assumption;\n  the simulated rig holds its PWM between samples, and ModelErrorBound(plant='zoh') "
           "that covers it too raises J at steady state\n  from about 5 to 12.5 rpm here, from the worst case of the "

@@ -265,12 +265,17 @@ def save_robust_figure(result: MonitorResult, outdir: str | Path, prefix: str = 
     """Residuals against their noise thresholds and robust thresholds ``theta_i + J_i(t)``, with the decisions.
 
     Each residual is drawn in rpm of the sensor fault it sees first (divided by the steady-state gain of ``Rf``), so
-    that the paper-normalized sensor comparison r3 reads in rpm too; the fault onset is marked.
+    that the paper-normalized sensor comparison r3 reads in rpm too; the fault onset is marked.  For a sequential
+    result (``evaluation="cusum"``) a panel shows the CUSUM statistics over their thresholds (a residual is at 1 from
+    1 on; they are capped at 2), and where the monitor states a fault estimate, the level it implies on every
+    residual that sees the fault (the estimate times the residual's DC gain, with its 95 % interval) from the
+    estimated onset, and the estimate in the title.
 
     Parameters
     ----------
     result : MonitorResult
-        An adaptive result of :func:`~fdi_symbolic.servo.experiment1` (``evaluation="adaptive"``), from a Record.
+        A robust result of :func:`~fdi_symbolic.servo.experiment1` (``evaluation="adaptive"`` or ``"cusum"``), from
+        a Record.
     outdir : str or Path
         The folder the PNG files are written to (created if missing).
     prefix : str, default "experiment1_adaptive"
@@ -298,13 +303,17 @@ def save_robust_figure(result: MonitorResult, outdir: str | Path, prefix: str = 
     rec = result.record
     up = result.extra.get("upper_thresholds")
     if rec is None or up is None:
-        raise SimulationError("save_robust_figure needs an adaptive result computed from a Record")
+        raise SimulationError("save_robust_figure needs an adaptive or cusum result computed from a Record")
     design = result.extra["setup"].design
     model = design.model
     Rf0 = sp.Matrix(design.Rf).subs({model.parameter(k): v for k, v in model.nominal.items()}).subs(model.s, 0)
     t = rec.t
     nr = result.residuals.shape[1]
-    fig, ax = plt.subplots(nr + 1, 1, figsize=(9, 2.0 * nr + 2.4), sharex=True)
+    g = result.extra.get("cusum")
+    est = result.fault_estimate
+    fe = list(design.faults).index(est.fault) if est is not None else None
+    panels = nr + (2 if g is not None else 1)
+    fig, ax = plt.subplots(panels, 1, figsize=(9, 2.0 * panels + 0.4), sharex=True)
     onset = rec.fault_onset
     mask = result.extra["setup"].mask
     for i in range(nr):
@@ -319,9 +328,25 @@ def save_robust_figure(result: MonitorResult, outdir: str | Path, prefix: str = 
         ax[i].set_ylabel(f"{result.residual_names[i]} [rpm of {design.faults[j]}]")
         live = t - t[0] >= mask
         top = 1.15 * max(np.max(up[live, i]) / scale, np.nanmax(np.abs(result.residuals[live, i])) / scale, 1e-12)
-        ax[i].set_ylim(-top, top)
+        if est is not None and Rf0[i, fe] != 0:
+            level = float(Rf0[i, fe]) / scale
+            lo, hi = sorted((est.low * level, est.high * level))
+            after = t >= est.onset
+            ax[i].fill_between(t[after], lo, hi, color="tab:green", alpha=0.25, lw=0,
+                               label=f"estimate {est.size:.3g} {est.unit} of {est.fault} (95 %)")
+            top = max(top, 1.15 * max(abs(lo), abs(hi)))
+        ax[i].set_ylim(-top, top * (1.55 if g is not None else 1.0))     # room for the legend above the data
         ax[i].grid(alpha=0.3)
         ax[i].legend(loc="upper left", fontsize=7, ncol=3)
+    if g is not None:
+        stat = ax[nr]
+        for i in range(nr):
+            stat.plot(t, g[:, i], lw=1.6 - 0.4 * i, label=result.residual_names[i])
+        stat.axhline(1.0, color="k", lw=0.7, ls=":", label="threshold h (at 1 from here)")
+        stat.set_ylim(-0.05, 2.25)
+        stat.set_ylabel("CUSUM / h")
+        stat.grid(alpha=0.3)
+        stat.legend(loc="center left", fontsize=7, ncol=2)
     labels = sorted(set(result.decisions.astype(str)), key=lambda d: (d != "no fault", "|" in d, d))
     code = {d: k for k, d in enumerate(labels)}
     ax[-1].step(t, [code[str(d)] for d in result.decisions], where="post", lw=0.9)
@@ -337,7 +362,11 @@ def save_robust_figure(result: MonitorResult, outdir: str | Path, prefix: str = 
                     fontsize=8)
     if onset is not None:
         ax[0].annotate("fault onset", (onset, 0), xytext=(4, 4), textcoords="offset points", fontsize=8)
-    ax[0].set_title("Adaptive evaluation: residuals, noise thresholds and model-error-robust thresholds")
+    if g is None:
+        ax[0].set_title("Adaptive evaluation: residuals, noise thresholds and model-error-robust thresholds")
+    else:
+        ax[0].set_title("Sequential (CUSUM) evaluation: residuals, thresholds and the statistics over theirs"
+                        + (f"\nestimate: {est}" if est is not None else ""), fontsize=10)
     fig.tight_layout()
     out = writable_dir(outdir, "output folder", SimulationError)
     path = save_figure(fig, out / f"{prefix}_thresholds.png", 110, SimulationError)
