@@ -102,12 +102,21 @@ class FaultEstimate:
         The interval: the estimate +- (1.96 standard deviations of the mean, from the residual's long-run noise
         variance, plus the largest model-error bound ``J`` over the samples used), over the DC gain.
     unit : str
-        The fault's unit (``""`` where the model declares none).
+        The fault's unit (``""`` where the model declares none, and for a gain).
+    kind : {"offset", "gain"}
+        ``"offset"``: *size* is an additive step.  ``"gain"`` (an actuator fault whose residuals follow the input
+        better than a constant): *size* is the factor the applied input is the commanded one times
+        (:class:`~fdi_symbolic.injection.ActuatorGain`), from the least-squares fit of the residual to its exact
+        response to ``(factor - 1) u(t)`` from the onset; its interval from the long-run noise over the fit's
+        energy and ``J`` over the fit.  Under a constant input the two cannot be told apart and the offset is
+        stated.
 
     Examples
     --------
     >>> FaultEstimate("f_y2", 18.0, 5.1, 4.6, 5.6, "rpm").size
     5.1
+    >>> str(FaultEstimate("f_u", 15.0, 0.8, 0.78, 0.82, kind="gain"))
+    'f_u from t = 15 s, gain 0.8 (95 % interval 0.78 ... 0.82)'
     """
 
     fault: str
@@ -116,10 +125,12 @@ class FaultEstimate:
     low: float
     high: float
     unit: str = ""
+    kind: str = "offset"
 
     def __str__(self) -> str:
         unit = f" {self.unit}" if self.unit else ""
-        return (f"{self.fault} from t = {self.onset:g} s, size {self.size:.4g}{unit} "
+        what = "gain" if self.kind == "gain" else "size"
+        return (f"{self.fault} from t = {self.onset:g} s, {what} {self.size:.4g}{unit} "
                 f"(95 % interval {self.low:.4g} ... {self.high:.4g}{unit})")
 
 
@@ -991,7 +1002,7 @@ class ResidualMonitor:
             est = None
             if self._est_state is not None:
                 J = [0.0] * self.nr if up is None else [u - th for u, th in zip(up, self._th)]
-                self._est_state.update(self.k - 1, r, J, g, fired)
+                self._est_state.update(self.k - 1, r, J, self._seq_state.cusum, fired, raw_z)
                 est = self._est_state.estimate(decision)
             return MonitorStep(tuple(r), fired, decision, True, est)
         if up is not None:
@@ -1132,7 +1143,7 @@ class ResidualMonitor:
         up = self.upper_thresholds(Zs, params)
         g = None
         if self.sequential is not None:
-            flags, g = self._sequential_flags(Zs, R, up)
+            flags, g, gc = self._sequential_flags(Zs, R, up)
             state = flags if up is None else np.where(
                 flags == 1, 1, np.where(np.asarray(up) <= self.thresholds[None, :], 0, 2)).astype(np.int8)
         elif up is None:
@@ -1176,7 +1187,7 @@ class ResidualMonitor:
         if g is not None:
             res.extra["cusum"] = g
             ok = np.all(np.isfinite(Zs), axis=1) & np.all(np.isfinite(R), axis=1)
-            res.fault_estimate = self._fault_estimate(res, R, up, g, t, ok)
+            res.fault_estimate = self._fault_estimate(res, Zs, R, up, gc, t, ok)
         return res
 
     def _estimate_parts(self) -> dict | None:
@@ -1201,10 +1212,26 @@ class ResidualMonitor:
         dc[~np.isfinite(dc)] = 0.0
         dc[~self._S] = 0.0
         lag = np.ceil(np.asarray(self._filter_rt) / self.Ts).astype(int)
-        units = []
-        for col in design.fault_columns:
+        units, inputs, resp = [], [], {}
+        for f, col in enumerate(design.fault_columns):
             units.append(design.model.units.get(col.signal, "") if getattr(col, "signal", None) else "")
-        self._est_parts = {"faults": list(design.faults), "dc": dc, "lag": lag, "units": units}
+            # an actuator fault: the filter column of its input, and each residual's exact (zero-order-hold)
+            # response to it, for a gain fault (f = (factor - 1) u)
+            sig = getattr(col, "signal", None) if getattr(col, "kind", "") == "actuator" else None
+            inputs.append(list(self.filter.inputs).index(sig) if sig in self.filter.inputs else None)
+            if inputs[-1] is None:
+                continue
+            from scipy.signal import cont2discrete
+
+            for i in range(self.nr):
+                tf = _float_tf(Rf[i, f], design.model.s) if dc[i, f] else None
+                if tf is not None and len(tf[0]) <= len(tf[1]):
+                    bz, az, _ = cont2discrete((tf[0], tf[1]), self.Ts, method="zoh")
+                    bz = np.ravel(bz)
+                    bz = np.concatenate([np.zeros(max(len(az) - len(bz), 0)), bz])
+                    resp[(i, f)] = (bz / az[0], np.asarray(az, float) / az[0])
+        self._est_parts = {"faults": list(design.faults), "dc": dc, "lag": lag, "units": units, "inputs": inputs,
+                           "response": resp}
         return self._est_parts
 
     def _interval(self, i: int, f: int, n: int, total: float, jmax: float) -> tuple[float, float]:
@@ -1214,7 +1241,19 @@ class ResidualMonitor:
         half = (1.96 / (abs(float(self.sequential.gain[i])) * math.sqrt(n)) + jmax) / abs(dc)
         return total / n / dc, half
 
-    def _fault_estimate(self, res: MonitorResult, R: np.ndarray, up: Any, g: np.ndarray,
+    def _gain_interval(self, i: int, sums: Sequence[float]) -> tuple[float, float, bool]:
+        """``(factor, half width, better)`` of a gain fault from residual *i*'s window sums ``(n, sum r, sum r^2,
+        sum q^2, sum r q, sum |q|, jmax)`` (``q`` its response to ``u`` from the onset): the least-squares factor,
+        its interval, and whether the fit to ``q`` leaves less than the fit to a constant."""
+        n, sr, srr, sqq, srq, sabs, jmax = sums
+        if not sqq > 0 or n < ESTIMATE_SAMPLES:
+            return math.nan, math.inf, False
+        gamma = srq / sqq
+        half = 1.96 / (abs(float(self.sequential.gain[i])) * math.sqrt(sqq)) + jmax * sabs / sqq
+        better = srr - srq * srq / sqq < srr - sr * sr / n
+        return 1.0 + gamma, half, bool(better)
+
+    def _fault_estimate(self, res: MonitorResult, Zs: np.ndarray, R: np.ndarray, up: Any, g: np.ndarray,
                         t: np.ndarray, ok: np.ndarray) -> FaultEstimate | None:
         """The isolated fault's onset and size (see :class:`FaultEstimate`), or None; *ok* marks the samples the
         test took (the online twin: :class:`_EstimateState`)."""
@@ -1231,7 +1270,9 @@ class ResidualMonitor:
         zero = np.flatnonzero((g[:cross, first] <= 0.0) & ok[:cross])
         k0 = int(zero[-1]) + 1 if zero.size else 0
         J = np.zeros_like(R) if up is None else np.asarray(up) - self.thresholds[None, :]
-        best = None
+        best, gains = None, []
+        col = parts["inputs"][f]
+        rows = np.flatnonzero(ok & (np.arange(len(R)) >= k0))       # the samples the test took from the onset
         for i in range(self.nr):
             if not parts["dc"][i, f]:
                 continue
@@ -1240,18 +1281,37 @@ class ResidualMonitor:
             window = R[start:, i][use]
             if window.size < ESTIMATE_SAMPLES:
                 continue
-            est, half = self._interval(i, f, window.size, float(np.sum(window)), float(np.max(J[start:, i][use])))
+            jmax = float(np.max(J[start:, i][use]))
+            est, half = self._interval(i, f, window.size, float(np.sum(window)), jmax)
             if best is None or half < best[1]:
-                best = (est, half)
+                best = (est, half, i)
+            if col is not None and (i, f) in parts["response"]:
+                from scipy.signal import lfilter
+
+                b, a = parts["response"][(i, f)]
+                q = lfilter(b, a, Zs[rows, col])[rows >= start]
+                r = R[rows[rows >= start], i]
+                sums = (r.size, float(r.sum()), float(r @ r), float(q @ q), float(r @ q), float(np.abs(q).sum()), jmax)
+                gains.append((i, *self._gain_interval(i, sums)))
         if best is None:
             return None
-        return FaultEstimate(res.isolated, float(t[min(k0, len(t) - 1)]), best[0], best[0] - best[1],
-                             best[0] + best[1], parts["units"][f])
+        onset = float(t[min(k0, len(t) - 1)])
+        return self._estimate_of(res.isolated, f, onset, best, gains)
 
-    def _sequential_flags(self, Zs: np.ndarray, R: np.ndarray, up: Any) -> tuple[np.ndarray, np.ndarray]:
-        """``(fired, g / h)`` of the sequential test over a record (batch twin of the online step): a sample with a
-        non-finite signal or residual changes nothing (as :meth:`step`, which skips it), fires nothing and keeps
-        the last ``g``."""
+    def _estimate_of(self, fault: str, f: int, onset: float, best: tuple, gains: list) -> FaultEstimate:
+        """The estimate of *fault*: a gain where the residual with the narrowest offset interval follows the input
+        better than a constant (from the residual with the narrowest gain interval), else the offset."""
+        by = {g[0]: g for g in gains}
+        if best[2] in by and by[best[2]][3]:
+            _, factor, half, _ = min(gains, key=lambda g: g[2])
+            return FaultEstimate(fault, onset, factor, factor - half, factor + half, "", "gain")
+        est, half = best[0], best[1]
+        return FaultEstimate(fault, onset, est, est - half, est + half, self._est_parts["units"][f])
+
+    def _sequential_flags(self, Zs: np.ndarray, R: np.ndarray, up: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(fired, g, g_cusum)`` of the sequential test over a record (:meth:`CusumTest.evaluate`; batch twin of
+        the online step): a sample with a non-finite signal or residual changes nothing (as :meth:`step`, which
+        skips it), fires nothing and keeps the last ``g``."""
         T = self.sequential
         n = len(R)
         after = after_mask(n, self.Ts, self.mask)
@@ -1264,14 +1324,15 @@ class ResidualMonitor:
             Jw = T.dead_zone((np.asarray(up) - self.thresholds[None, :])[keep], keep.size)
         else:
             Jw = np.zeros((keep.size, self.nr))
-        gp, gm = T.statistics(T.whiten(R[keep]), Jw, start)
-        gk = np.maximum(gp, gm) / T.h
-        g = np.zeros((n, self.nr))
+        gk, ck = T.evaluate(T.whiten(R[keep]), Jw, start)
+        g, gc = np.zeros((n, self.nr)), np.zeros((n, self.nr))
         if keep.size:
             last = np.maximum.accumulate(np.where(ok, np.arange(n), -1))     # the last valid sample so far
-            g = np.where((last >= 0)[:, None], gk[np.searchsorted(keep, np.maximum(last, 0))], 0.0)
+            at = np.searchsorted(keep, np.maximum(last, 0))
+            g = np.where((last >= 0)[:, None], gk[at], 0.0)
+            gc = np.where((last >= 0)[:, None], ck[at], 0.0)
         fired = ((g >= 1.0) & ok[:, None]).astype(np.int8)
-        return fired, g
+        return fired, g, gc
 
 
 #: the fewest samples of a residual a fault estimate is taken from
@@ -1281,8 +1342,9 @@ ESTIMATE_SAMPLES = 10
 class _EstimateState:
     """The online twin of :meth:`ResidualMonitor._fault_estimate`: per residual *j*, the sample after its
     statistic last stood at 0 (frozen when it first fires), and from there, per residual *i* that a fault seen by
-    both reads, the count, sum and largest ``J`` of *i*'s samples from that onset plus *i*'s response lag on (a
-    fixed number of sums per residual pair: no history is kept)."""
+    both reads, the count, sum and largest ``J`` of *i*'s samples from that onset plus *i*'s response lag on, and
+    for an actuator fault *i*'s response ``q`` to the input from the onset with the sums of its fit (a fixed
+    number of sums and filter states per residual pair: no history is kept)."""
 
     def __init__(self, mon: ResidualMonitor, parts: dict) -> None:
         self.mon, self.parts = mon, parts
@@ -1290,22 +1352,55 @@ class _EstimateState:
         nr = mon.nr
         self.cross: list[int | None] = [None] * nr
         self.k0 = [0] * nr
-        # (j, i, lag) -> [start, n, sum, jmax]
+        # (j, i, lag) -> [start, n, sum, jmax]; (j, i, f) -> [start, filter state, n, sum r, sum r^2, sum q^2,
+        # sum r q, sum |q|, jmax]
         self.acc: dict[tuple[int, int, int], list] = {}
+        self.gacc: dict[tuple[int, int, int], list] = {}
         for f in range(S.shape[1]):
             for j in range(nr):
                 for i in range(nr):
                     if S[j, f] and dc[i, f]:
-                        self.acc.setdefault((j, i, int(lag[i, f])), [int(lag[i, f]), 0, 0.0, -math.inf])
+                        self.acc.setdefault((j, i, int(lag[i, f])), self._fresh(int(lag[i, f])))
+                        if (i, f) in parts["response"]:
+                            self.gacc[(j, i, f)] = self._fresh_gain(0, i, f)
         self.by_j = {j: [key for key in self.acc if key[0] == j] for j in range(nr)}
+        self.gain_by_j = {j: [key for key in self.gacc if key[0] == j] for j in range(nr)}
 
-    def update(self, k: int, r: Sequence[float], J: Sequence[float], g: np.ndarray, fired: Sequence[int]) -> None:
-        """Sample *k* (from the first), taken by the test: residuals, model-error bounds, statistics over h, flags."""
+    @staticmethod
+    def _fresh(start: int) -> list:
+        return [start, 0, 0.0, -math.inf]
+
+    def _fresh_gain(self, k0: int, i: int, f: int) -> list:
+        a = self.parts["response"][(i, f)][1]
+        return [k0 + int(self.parts["lag"][i, f]), np.zeros(len(a) - 1), 0, 0.0, 0.0, 0.0, 0.0, 0.0, -math.inf]
+
+    def update(self, k: int, r: Sequence[float], J: Sequence[float], g: np.ndarray, fired: Sequence[int],
+               raw: Sequence[float]) -> None:
+        """Sample *k* (from the first), taken by the test: residuals, model-error bounds, the CUSUM statistics over
+        h, flags, and the sample's absolute signals *raw* (the inputs of actuator faults)."""
         for (_, i, _), a in self.acc.items():
             if k >= a[0]:
                 a[1] += 1
                 a[2] += float(r[i])
                 a[3] = max(a[3], float(J[i]))
+        for (_, i, f), a in self.gacc.items():
+            b, den = self.parts["response"][(i, f)]
+            x = float(raw[self.parts["inputs"][f]])
+            z = a[1]
+            q = b[0] * x + (z[0] if z.size else 0.0)          # direct form II transposed, as lfilter
+            for m in range(z.size - 1):
+                z[m] = b[m + 1] * x + z[m + 1] - den[m + 1] * q
+            if z.size:
+                z[-1] = (b[z.size] if len(b) > z.size else 0.0) * x - den[z.size] * q
+            if k >= a[0]:
+                v = float(r[i])
+                a[2] += 1
+                a[3] += v
+                a[4] += v * v
+                a[5] += q * q
+                a[6] += v * q
+                a[7] += abs(q)
+                a[8] = max(a[8], float(J[i]))
         for j in range(self.mon.nr):
             if self.cross[j] is not None:
                 continue
@@ -1314,7 +1409,9 @@ class _EstimateState:
             elif g[j] <= 0.0:
                 self.k0[j] = k + 1
                 for key in self.by_j[j]:
-                    self.acc[key] = [k + 1 + key[2], 0, 0.0, -math.inf]
+                    self.acc[key] = self._fresh(k + 1 + key[2])
+                for key in self.gain_by_j[j]:
+                    self.gacc[key] = self._fresh_gain(k + 1, key[1], key[2])
 
     def estimate(self, decision: str) -> FaultEstimate | None:
         parts = self.parts
@@ -1325,7 +1422,7 @@ class _EstimateState:
         if not seen:
             return None
         first = min(seen, key=lambda j: self.cross[j])
-        best = None
+        best, gains = None, []
         for i in range(self.mon.nr):
             if not parts["dc"][i, f]:
                 continue
@@ -1334,11 +1431,12 @@ class _EstimateState:
                 continue
             est, half = self.mon._interval(i, f, n, total, jmax)
             if best is None or half < best[1]:
-                best = (est, half)
+                best = (est, half, i)
+            if (first, i, f) in self.gacc:
+                gains.append((i, *self.mon._gain_interval(i, self.gacc[(first, i, f)][2:])))
         if best is None:
             return None
-        return FaultEstimate(decision, self.k0[first] * self.mon.Ts, best[0], best[0] - best[1], best[0] + best[1],
-                             parts["units"][f])
+        return self.mon._estimate_of(decision, f, self.k0[first] * self.mon.Ts, best, gains)
 
 
 def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.ndarray, valid: np.ndarray,

@@ -26,6 +26,11 @@ Both are capped at :data:`CAP` times ``h``, so that a residual returns to 0 soon
   noise is computed exactly enough by the Markov chain of Brook and Evans (1972) (:func:`cusum_arl`, checked in the
   tests against Montgomery's table); :func:`cusum_threshold` gives the ``h`` for a stated mean time between false
   alarms.  :meth:`CusumTest.delay` states the mean detection delay of a step of a given size in residual units.
+* **A change of unknown size.**  ``CusumTest(..., window=M)`` adds a window-limited GLR test (Basseville and
+  Nikiforov 1993, sec. 2.4): ``G(t) = max over n <= M of (|sum of the last n w| - sum of their J_w)+^2 / (2 n)``,
+  with the dead zone subtracted from the window's sum, which by the triangle inequality is at most the noise-only
+  statistic.  Its threshold (:func:`glr_threshold`) bounds the false-alarm rate by Bonferroni over the windows;
+  the two tests share the stated rate, each at twice the ARL.
 
 What it relies on: Gaussian white sensor noise of the declared standard deviations (what ``[noise]`` declares and
 the simulators draw), a fault that is a step of the residual's mean, and the first samples masked while the filter
@@ -50,7 +55,7 @@ import numpy as np
 
 from .errors import SimulationError
 
-__all__ = ["CusumTest", "WhitenedBound", "cusum_arl", "cusum_threshold"]
+__all__ = ["CusumTest", "WhitenedBound", "cusum_arl", "cusum_threshold", "glr_threshold"]
 
 #: states of the Brook-Evans Markov chain over ``[0, h)``
 ARL_STATES = 200
@@ -63,6 +68,8 @@ WHITE_FLOOR = 1e-6
 CAP = 2.0
 #: the longest memory of a whitening filter the dead zone spans, in samples
 MEMORY = 200_000
+#: the longest window of the GLR test, samples
+MAX_WINDOW = 10_000
 #: the default smallest change of each residual's mean of interest: this fraction of the smallest change the
 #: per-sample test at the same false-alarm rate sees (its threshold, ``z sigma`` of the raw residual)
 DEFAULT_CHANGE = 0.5
@@ -176,6 +183,41 @@ def cusum_threshold(arl0: float, k: float) -> float:
     return hi
 
 
+def glr_threshold(arl0: float, window: int) -> float:
+    """The threshold ``h`` of the window-limited GLR test of a change of mean of unknown size on unit white Gaussian
+    noise, ``G(t) = max over n <= window of S_n(t)^2 / (2 n)`` (``S_n`` the sum of the last *n* samples), for at
+    least *arl0* samples between false alarms: each ``S_n / sqrt(n)`` is a standard normal, so a sample is in
+    alarm with probability at most ``window * 2 Q(sqrt(2 h))`` (Bonferroni), set to ``1 / arl0`` (a bound: the
+    windows overlap and the true rate is lower).
+
+    Parameters
+    ----------
+    arl0 : float
+        The stated mean number of samples between false alarms (> 1).
+    window : int
+        The longest window, samples (>= 1).
+
+    Returns
+    -------
+    float
+        The threshold on ``G``.
+
+    Examples
+    --------
+    >>> round(glr_threshold(1e6, 1), 2)            # one window: |w| above 4.89 sigma, 1e-6 two-sided
+    11.96
+    """
+    from scipy.special import ndtri
+
+    arl0 = _check_positive(arl0, "arl0")
+    if arl0 <= 1.0:
+        raise SimulationError(f"arl0 must be more than one sample, got {arl0!r}")
+    if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1:
+        raise SimulationError(f"window must be a whole number of samples >= 1, got {window!r}")
+    z = float(ndtri(1.0 - 0.5 / (arl0 * int(window))))
+    return 0.5 * z * z
+
+
 def _grown_basis(V: np.ndarray, A: np.ndarray) -> np.ndarray:
     """An orthonormal basis (columns) of the smallest A-invariant space holding the columns of *V*."""
     from scipy.linalg import orth
@@ -286,6 +328,11 @@ class CusumTest:
         default.  The drift is half of its whitened step.  Default: :data:`DEFAULT_CHANGE` times the threshold of
         the per-sample test at the same false-alarm rate (``per_sample``), so that the test is set for faults of
         half the size a threshold on each sample sees.
+    window : int, optional
+        Samples of a window-limited GLR test beside the CUSUM (Basseville and Nikiforov 1993, sec. 2.4; Lai 1995),
+        for a change of unknown size: ``G(t) = max over n <= window of (|sum of the last n w| - sum of their J_w)+^2
+        / (2 n)``, at 1 where ``G >= h_glr`` (:func:`glr_threshold`).  The two tests then share the stated rate,
+        each at twice the ARL.  Default: the CUSUM alone.
 
     Attributes
     ----------
@@ -305,6 +352,8 @@ class CusumTest:
         ARL (``z sigma``).
     change : numpy.ndarray
         The smallest change of each residual's mean the test is set for, in the residual's units.
+    h_glr : float
+        The GLR's threshold (inf without a window).
 
     Examples
     --------
@@ -317,7 +366,7 @@ class CusumTest:
     """
 
     def __init__(self, filter: Any, noise: Mapping[str, float], hours: float,
-                 change: Any = None) -> None:
+                 change: Any = None, window: int | None = None) -> None:
         from .realize import DiscreteResidualFilter
 
         if not isinstance(filter, DiscreteResidualFilter) or not filter.numeric:
@@ -334,6 +383,10 @@ class CusumTest:
         if not np.any(sig > 0):
             raise SimulationError("noise must give a positive standard deviation for at least one signal")
         self.hours = _check_positive(hours, "hours")
+        if window is not None and (isinstance(window, bool) or not isinstance(window, (int, np.integer))
+                                   or not 1 <= int(window) <= MAX_WINDOW):
+            raise SimulationError(f"window must be a whole number of samples in 1 ... {MAX_WINDOW}, got {window!r}")
+        self.window = None if window is None else int(window)
         self.filter = filter
         self.nr, self.Ts = filter.nr, filter.Ts
         self.arl0 = self.hours * 3600.0 / self.Ts
@@ -365,7 +418,10 @@ class CusumTest:
         self.per_sample = float(ndtri(1.0 - 0.5 / self.arl0)) * self.sigma
         self.change = self._change(change)
         self.k = np.abs(self.change * self.gain) / 2.0
-        self.h = np.array([cusum_threshold(self.arl0, float(k)) for k in self.k])
+        # with a GLR beside the CUSUM, each takes half of the false-alarm budget: twice the ARL each
+        each = self.arl0 if self.window is None else 2.0 * self.arl0
+        self.h = np.array([cusum_threshold(each, float(k)) for k in self.k])
+        self.h_glr = math.inf if self.window is None else glr_threshold(each, self.window)
 
     @staticmethod
     def _l1(Aw: np.ndarray, K: np.ndarray, C: np.ndarray) -> tuple[float, int, float]:
@@ -493,17 +549,51 @@ class CusumTest:
             gp[t], gm[t] = p, m
         return gp, gm
 
+    def glr(self, W: np.ndarray, Jw: np.ndarray, start: int = 0) -> np.ndarray:
+        """The window-limited GLR statistics ``G`` (N x nr) of whitened residuals *W* (finite) with dead zone *Jw*,
+        from sample *start* (zeros without a window, and before *start*)."""
+        n = W.shape[0]
+        G = np.zeros((n, self.nr))
+        if self.window is None or n <= start:
+            return G
+        C = np.vstack([np.zeros((1, self.nr)), np.cumsum(W[start:], axis=0)])
+        D = np.vstack([np.zeros((1, self.nr)), np.cumsum(Jw[start:], axis=0)])
+        m = n - start
+        out = np.zeros((m, self.nr))
+        for lag in range(1, min(self.window, m) + 1):
+            ev = np.maximum(np.abs(C[lag:] - C[:-lag]) - (D[lag:] - D[:-lag]), 0.0)
+            out[lag - 1:] = np.maximum(out[lag - 1:], ev * ev / (2.0 * lag))
+        G[start:] = out
+        return G
+
+    def evaluate(self, W: np.ndarray, Jw: np.ndarray, start: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """``(g, g_cusum)`` (N x nr) of whitened residuals *W* (finite) with dead zone *Jw* from sample *start*:
+        the larger of the CUSUM over ``h`` and the GLR over ``h_glr`` (a residual is at 1 from 1 on), and the
+        CUSUM's part alone (whose last zero before a crossing dates the change)."""
+        gp, gm = self.statistics(W, Jw, start)
+        gc = np.maximum(gp, gm) / self.h
+        if self.window is None:
+            return gc, gc
+        return np.maximum(gc, self.glr(W, Jw, start) / self.h_glr), gc
+
     def run(self, R: np.ndarray, J: np.ndarray | None = None, start: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """``(fired, g)``: per sample and residual, 1 where the two-sided test is at or above its threshold, and the
-        larger of ``g+`` and ``g-`` over ``h`` (the statistic in units of its threshold), for residuals *R* (N x nr)
-        and the model-error bound *J* (N x nr, or None), started at sample *start*."""
+        larger of ``g+`` and ``g-`` over ``h`` (the statistic in units of its threshold; with a window, the larger of
+        that and the GLR over ``h_glr``), for residuals *R* (N x nr) and the model-error bound *J* (N x nr, or
+        None), started at sample *start*.  A sample with a non-finite residual changes nothing, fires nothing and
+        keeps the last ``g``."""
         R = np.asarray(R, dtype=float)
         if R.ndim != 2 or R.shape[1] != self.nr:
             raise SimulationError(f"R must be an N x {self.nr} array of residuals, got shape {R.shape}")
-        W = self.whiten(R)
-        gp, gm = self.statistics(W, self.dead_zone(J, R.shape[0]), start)
-        g = np.maximum(gp, gm) / self.h
-        return (g >= 1.0).astype(np.int8), g
+        ok = np.all(np.isfinite(R), axis=1)      # a sample with a non-finite residual changes nothing
+        keep = np.flatnonzero(ok)
+        Jw = self.dead_zone(None if J is None else np.asarray(J, dtype=float)[keep], keep.size)
+        gk, _ = self.evaluate(self.whiten(R[keep]), Jw, int(np.count_nonzero(ok[:start])))
+        g = np.zeros((R.shape[0], self.nr))
+        if keep.size:
+            last = np.maximum.accumulate(np.where(ok, np.arange(R.shape[0]), -1))
+            g = np.where((last >= 0)[:, None], gk[np.searchsorted(keep, np.maximum(last, 0))], 0.0)
+        return ((g >= 1.0) & ok[:, None]).astype(np.int8), g
 
     def online(self) -> _CusumState:
         """A streaming twin of :meth:`statistics`: ``update(r, jw, active)`` per sample (residuals, the dead zone
@@ -595,25 +685,26 @@ class _WhitenedBoundState:
     def __init__(self, wb: WhitenedBound) -> None:
         self.wb = wb
         self.state = wb.bound.online()
-        self.x = [[np.zeros(wb.test._w[i][0].shape[0]) for _ in cols] for i, cols in enumerate(wb.terms)]
+        # per residual: the whitening predictor's state of every term, one column each
+        self.x = [np.zeros((wb.test._w[i][0].shape[0], len(cols))) for i, cols in enumerate(wb.terms)]
+        self.w = [wb.bound.weights[i, cols] / math.sqrt(wb.test.S[i]) for i, cols in enumerate(wb.terms)]
 
     def update(self, z: Sequence[float]) -> np.ndarray:
         wb = self.wb
         phi = self.state.phi(z)
         out = wb.offset.copy()
         for i, cols in enumerate(wb.terms):
+            if not len(cols):
+                continue
             Aw, K, c = wb.test._w[i]
-            acc = 0.0
-            for n, j in enumerate(cols):
-                v = float(phi[j])
-                x = self.x[i][n]
-                if x.size:
-                    e = v - float(c @ x)
-                    self.x[i][n] = Aw @ x + K * v
-                else:
-                    e = v
-                acc += float(wb.bound.weights[i, j]) * abs(e)
-            out[i] += acc / math.sqrt(wb.test.S[i])
+            v = phi[cols]
+            X = self.x[i]
+            if X.shape[0]:
+                e = v - c @ X
+                self.x[i] = Aw @ X + np.outer(K, v)
+            else:
+                e = v
+            out[i] += float(self.w[i] @ np.abs(e))
         return out
 
 
@@ -643,6 +734,9 @@ class _CusumState:
         self.x = [np.zeros(Aw.shape[0]) for Aw, _, _ in test._w]
         self.p = np.zeros(test.nr)
         self.m = np.zeros(test.nr)
+        self.cusum = np.zeros(test.nr)           # the CUSUM's part of g (its zeros date a change)
+        M = test.window or 1
+        self.hist = [deque(maxlen=M) for _ in range(test.nr)]      # the last increments and dead zones (GLR)
 
     def update(self, r: Sequence[float], jw: Sequence[float] | None = None,
                active: bool = True) -> tuple[tuple[int, ...], np.ndarray]:
@@ -661,7 +755,20 @@ class _CusumState:
                 cap = CAP * t.h[i]
                 self.p[i] = min(max(0.0, self.p[i] + w - j - t.k[i]), cap)
                 self.m[i] = min(max(0.0, self.m[i] - w - j - t.k[i]), cap)
+                if t.window is not None:
+                    self.hist[i].append((w, j))
         g = np.maximum(self.p, self.m) / t.h
+        self.cusum = g
+        if t.window is not None:
+            G = np.zeros(t.nr)
+            for i, hist in enumerate(self.hist):
+                sw = sj = 0.0
+                for n, (w, j) in enumerate(reversed(hist), start=1):
+                    sw += w
+                    sj += j
+                    ev = max(abs(sw) - sj, 0.0)
+                    G[i] = max(G[i], ev * ev / (2.0 * n))
+            g = np.maximum(g, G / t.h_glr)
         return tuple(int(v >= 1.0) for v in g), g
 
 

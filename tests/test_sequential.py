@@ -312,7 +312,7 @@ def test_fault_estimate_onset_and_size(servo_cusum, sensor, size):
         est = res.fault_estimate
         assert est is not None and est.fault == res.isolated == {"tacho": "f_y2", "encoder": "f_y1"}[sensor]
         assert abs(est.onset - 18.0) <= 3e-3
-        assert est.low <= size <= est.high and est.unit == "rpm"
+        assert est.low <= size <= est.high and est.unit == "rpm" and est.kind == "offset"
         assert est.high - est.low < 0.6 * size
         assert "estimate: " in res.summary()
     small = experiment1([SensorOffset("tacho", 3.0, 18.0)], duration=30.0, plant=plant, reference=ref,
@@ -363,3 +363,104 @@ def test_robust_figure_of_a_cusum_result_shows_statistics_and_estimate(tmp_path)
     b = imread(save_robust_figure(ada, tmp_path, "ada"))
     # panels: 3 residuals + statistics + decisions against 3 residuals + decisions, 2 inches each at 110 dpi
     assert a.shape[0] - b.shape[0] == pytest.approx(2.0 * 110, abs=2)
+
+
+def test_glr_threshold_is_the_bonferroni_bound():
+    """One window: the two-sided normal quantile, ``|w| > 4.8916`` for 1e-6 (``h = z^2 / 2``); M windows share
+    the budget."""
+    from scipy.stats import norm
+
+    from fdi_symbolic.sequential import glr_threshold
+
+    assert glr_threshold(1e6, 1) == pytest.approx(0.5 * norm.isf(0.5e-6) ** 2, rel=1e-9)
+    assert glr_threshold(1e6, 1) == pytest.approx(0.5 * 4.8916 ** 2, rel=1e-4)
+    assert glr_threshold(1e4, 100) == pytest.approx(0.5 * norm.isf(0.5e-6) ** 2, rel=1e-9)
+    with pytest.raises(SimulationError, match="window must be a whole number"):
+        glr_threshold(1e4, 0)
+
+
+def test_glr_rate_delay_and_dead_zone_on_white_noise():
+    """The window-limited GLR beside the CUSUM on unit white noise (statistics on W directly, independent of the
+    whitening): (a) alarm episodes over 4e5 samples at most the stated rate (1 per 2000 samples, shared with the
+    CUSUM: the GLR's part at most 1 per 4000); (b) a 4-sigma step is found within 3 samples by the GLR where the
+    CUSUM set for 0.5 sigma takes longer; (c) with a model-error part bounded by the dead zone, the statistic never
+    exceeds the noise-only one."""
+    _, _, f = _servo()
+    T = CusumTest(f, {"y1": 0.5, "y2": 0.5}, hours=2000 * 1e-3 / 3600, change=None, window=50)
+    T.k[:] = 0.25
+    from fdi_symbolic.sequential import cusum_threshold, glr_threshold
+
+    T.h[:] = cusum_threshold(4000.0, 0.25)
+    T.h_glr = glr_threshold(4000.0, 50)
+    rng = np.random.default_rng(11)
+    n = 400_000
+    W = rng.standard_normal((n, 3))
+    Jw = np.zeros_like(W)
+    G = T.glr(W, Jw) / T.h_glr
+    episodes = int(np.sum((G[1:] >= 1) & (G[:-1] < 1), axis=0).max())
+    assert episodes <= n / 4000 + 3 * np.sqrt(n / 4000)          # at most the GLR's half of the budget
+    g, gc = T.evaluate(W, Jw)
+    both = int(np.sum((g[1:] >= 1) & (g[:-1] < 1), axis=0).max())
+    assert both <= n / 2000 + 3 * np.sqrt(n / 2000)
+    step = np.zeros((400, 3))
+    step[200:] = 4.0
+    Ws = rng.standard_normal((400, 3)) * 0.0 + step
+    g, gc = T.evaluate(Ws, np.zeros_like(Ws))
+    first_glr = int(np.argmax(T.glr(Ws, np.zeros_like(Ws))[:, 0] >= T.h_glr))
+    first_cusum = int(np.argmax(gc[:, 0] >= 1.0))
+    assert 200 <= first_glr <= 203 and first_cusum > first_glr
+    # (c) a model-error part |m| <= Jw cannot raise the statistic above the noise-only one
+    Jz = np.abs(rng.normal(size=(20_000, 3))) * 0.5
+    m = rng.uniform(-1, 1, size=Jz.shape) * Jz
+    Wn = rng.standard_normal(Jz.shape)
+    assert np.all(T.glr(Wn + m, Jz) <= T.glr(Wn, np.zeros_like(Wn)) + 1e-9)
+
+
+def test_glr_online_equals_offline_on_the_servo():
+    """With ``window=``, the monitor's ``step`` and ``run`` agree sample by sample (a 3 rpm tacho offset)."""
+    from fdi_symbolic.servo import SensorOffset, ServoParams
+    from fdi_symbolic.servo.experiments import setup_robust
+    from fdi_symbolic.servo.plant import simulate_many
+
+    s = setup_robust()
+    base = s.monitor("cusum")
+    m = TransferMatrixModel.from_file(SERVO)
+    T = CusumTest(base.filter, m.noise, hours=base.sequential.hours, window=40)
+    mon = ResidualMonitor(base.filter, base.thresholds, mask=base.mask, upper=base.upper, sequential=T)
+    rec = simulate_many(1, 6.0, 1e-3, [(SensorOffset("tacho", 3.0, 4.0),)], [2], None,
+                        plants=[dataclasses.replace(ServoParams(), J=ServoParams().J * 1.1)])[0]
+    res = mon.run(rec)
+    mon.reset()
+    Z = rec.z(mon.filter.inputs)
+    online = [mon.step(z[:2], z[2:]) for z in Z]
+    assert [o.decision for o in online] == list(res.decisions)
+    assert np.array_equal(np.array([o.flags for o in online]), res.flags)
+    assert res.detection_time is not None
+
+
+@pytest.mark.parametrize("factor", [0.7, 1.2])
+def test_actuator_gain_fault_is_estimated_as_a_gain(servo_cusum, factor):
+    """An actuator gain fault on the servo (the PWM times 0.7 or 1.2 from 18 s, rig 10 % off its model, the
+    reference stepping 20 -> 40 -> 30 -> 45 rpm): isolated as f_u and stated as a gain whose interval holds the
+    factor, the online step's estimate equal to the batch one; a sensor offset stays an offset."""
+    from fdi_symbolic.injection import ActuatorGain
+    from fdi_symbolic.servo import ServoParams, experiment1
+
+    p = ServoParams()
+    plant = dataclasses.replace(p, J=p.J * 1.1, b=p.b * 0.9, k=p.k * 1.08)
+
+    def ref(t):
+        t = np.asarray(t)
+        return 20.0 + 20.0 * (t > 8) - 10.0 * (t > 12) + 15.0 * (t > 22)
+
+    res = experiment1([ActuatorGain(factor, 18.0, "u")], duration=30.0, plant=plant, reference=ref,
+                      evaluation="cusum", seed=1)
+    est = res.fault_estimate
+    assert res.isolated == "f_u" and est is not None and est.kind == "gain" and est.unit == ""
+    assert est.low <= factor <= est.high and abs(est.size - factor) < 0.02
+    assert "gain" in str(est)
+    mon = servo_cusum.monitor("cusum")
+    Z = res.record.z(mon.filter.inputs)
+    online = [mon.step(z[:2], z[2:]) for z in Z][-1].estimate
+    assert online.kind == "gain" and online.onset == pytest.approx(est.onset - res.record.t[0], abs=1e-9)
+    assert (online.size, online.low, online.high) == pytest.approx((est.size, est.low, est.high), rel=1e-9)
