@@ -2,7 +2,9 @@
 
 Variants side by side in one run: hand-written C over the non-zero terms (the baseline), the CasADi-generated
 step in a C loop, the compiled batch loop from Python (ctypes), scipy.signal.lfilter per channel, chunked
-mapaccum from Python, one CasADi call per sample, dlsim, and the standalone pure-Python module.
+mapaccum from Python, one CasADi call per sample, dlsim, and the standalone pure-Python module.  :func:`run_cusum`
+(``python bench/filters.py cusum`` alone): the generated C per sample of the physical servo's filter, beside its
+robust thresholds and its sequential test (``emit(..., sequential=...)``).
 """
 
 from __future__ import annotations
@@ -233,5 +235,93 @@ def run() -> list[str]:
     return lines
 
 
+CUSUM_CALLS = {
+    "none": "(void)z",
+    "filter": "srvn_step(x, z, NULL, r)",
+    "filter + thresholds": "srvb_step(x, z, NULL, r); srvb_thresholds(s, z, J)",
+    "filter + cusum (no dead zone)": "srvn_step(x, z, NULL, r); srvn_cusum(q, z, r, 1, fired, g)",
+    "filter + thresholds + cusum (bound as dead zone)":
+        "srvb_step(x, z, NULL, r); srvb_thresholds(s, z, J); srvb_cusum(qb, z, r, 1, fired, g)",
+}
+
+
+def cusum_driver(call: str) -> str:
+    return f"""
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "srvn.h"
+#include "srvb.h"
+int main(int argc, char **argv) {{
+    long n = atol(argv[1]), k; int i;
+    double *Z = malloc(sizeof(double) * n * SRVN_NZ), x[SRVN_NX + 1] = {{0}}, r[SRVN_NR] = {{0}}, J[SRVN_NR] = {{0}};
+    double g[SRVN_NR] = {{0}}, s[SRVB_NS], q[SRVN_CUSUM_NQ], qb[SRVB_CUSUM_NQ], sum = 0; int fired[SRVN_NR] = {{0}};
+    struct timespec t0, t1;
+    for (k = 0; k < n * SRVN_NZ; ++k) Z[k] = (double)((k * 7919) % 1000) * 0.001 + (k % 3 == 2 ? 0.0 : 0.5);
+    srvb_thresholds_reset(s); srvn_cusum_reset(q); srvb_cusum_reset(qb);
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    for (k = 0; k < n; ++k) {{
+        const double *z = Z + k * SRVN_NZ;
+        {call};
+        sum += r[0] + J[0] + g[0] + fired[0];
+    }}
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    for (i = 0; i < SRVN_NX; ++i) sum += x[i];
+    printf("%.3f %g\\n", ((t1.tv_sec - t0.tv_sec) * 1e9 + (t1.tv_nsec - t0.tv_nsec)) / n, sum);
+    free(Z); return 0;
+}}
+"""
+
+
+def run_cusum() -> list[str]:
+    """The physical servo's generated C per sample: the filter alone, with its robust thresholds, with its
+    sequential test (without and with the model-error bound as dead zone); callgrind instructions of the loop
+    body (the driver without calls subtracted) and ns per sample."""
+    from fdi_symbolic.modelerror import ModelErrorBound
+    from fdi_symbolic.sequential import CusumTest
+    from fdi_symbolic.thresholds import noise_thresholds
+
+    m = TransferMatrixModel.from_file(ROOT / "models" / "servo_physical.toml")
+    d = design_structured_residuals(m, normalize="paper")
+    filt = realize(d, params=m.nominal, Ts=0.001)
+    bound = ModelErrorBound(d, 0.001, plant="tustin")
+    test = CusumTest(filt, m.noise, hours=30.0)
+    th = noise_thresholds(filt, m.noise, 0.1, allowance=bound.noise_terms(m.noise))
+    work = Path(tempfile.mkdtemp())
+    emit(filt, work, "srvn", langs=("c",), sequential=test)
+    emit(filt, work, "srvb", langs=("c",), thresholds=th, envelope=bound, sequential=test)
+    res = {}
+    for i, (label, call) in enumerate(CUSUM_CALLS.items()):
+        write_file(work / f"drv{i}.c", cusum_driver(call))
+        exe = work / f"cusum{i}"
+        subprocess.run(["cc", "-O2", "-std=c99", f"-I{work}", str(work / f"drv{i}.c"), str(work / "srvn.c"),
+                        str(work / "srvb.c"), "-o", str(exe), "-lm"], check=True)
+        ns = min(float(subprocess.run([str(exe), str(N_C)], capture_output=True, text=True, check=True).stdout.split()[0])
+                 for _ in range(3))
+        res[label] = (ns, callgrind_per_sample(exe, 100_000))
+    shutil.rmtree(work, ignore_errors=True)
+    base_ns, base_ir = res.pop("none")
+    _, filt_ir = res["filter"]
+    lines = [
+        "## Sequential test in the generated C (models/servo_physical.toml: 3 residuals, 6 filter states, Ts = 1 ms)",
+        "",
+        "Per sample, `-O2`: callgrind instructions of the loop body (difference of 2e5 and 1e5 samples, minus the",
+        "same driver without calls) and ns (best of 3 over 1e6 samples, minus the driver).  The sequential test",
+        f"whitens r3 with a 3-state predictor; its dead zone runs the bound's {bound.A.shape[0]} states and "
+        f"{bound.C.shape[0]} terms, each whitened.",
+        "",
+        "| code per sample | instructions/sample | ratio to the filter | ns/sample |",
+        "|---|---|---|---|",
+    ]
+    for label, (ns, ir) in res.items():
+        irs = f"{ir - base_ir:.0f}" if ir is not None and base_ir is not None else "-"
+        ratio = f"{(ir - base_ir) / (filt_ir - base_ir):.1f}" if ir is not None and base_ir is not None else "-"
+        lines.append(f"| {label} | {irs} | {ratio} | {ns - base_ns:.1f} |")
+    for line in lines:
+        print(line, flush=True)
+    return lines
+
+
 if __name__ == "__main__":
-    print("\n".join(run()))
+    print("\n".join(run_cusum() if sys.argv[1:] == ["cusum"] else run()))

@@ -159,6 +159,7 @@ def main() -> None:
     import filters  # bench/filters.py: the residual-filter speed table
 
     lines += [""] + filters.run()
+    lines += [""] + filters.run_cusum()
     import runtime_bench  # bench/runtime_bench.py: simulator and monitor speed
 
     lines += [""] + runtime_bench.run()

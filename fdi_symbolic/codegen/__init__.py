@@ -10,6 +10,8 @@ The package, one concept per module (each may import only those before it, and t
 * :mod:`~fdi_symbolic.codegen.c` — the C source and header, and :func:`tidy_casadi` (the one rewriter of CasADi's C);
 * :mod:`~fdi_symbolic.codegen.python` — the standalone Python module;
 * :mod:`~fdi_symbolic.codegen.thresholds` — the generated robust thresholds (noise + model-error bound);
+* :mod:`~fdi_symbolic.codegen.sequential` — the generated sequential test (CUSUM statistics and decisions, with the
+  model-error bound as its dead zone);
 * :mod:`~fdi_symbolic.codegen.compiled` — the private compile cache and :class:`CompiledFilter`;
 * :mod:`~fdi_symbolic.codegen.accuracy` — the measured cost of single precision on long records (imported on use,
   not by this package);

@@ -7,7 +7,7 @@ and :func:`write_model_code`.
 Owns: which files a generation makes, the manifest, and how a model file's options become code.  May import:
 :mod:`fdi_symbolic.errors`, :mod:`fdi_symbolic.files`, :mod:`fdi_symbolic.model`, :mod:`fdi_symbolic.design`,
 :mod:`fdi_symbolic.realize` and the codegen modules before it (``precision``, ``names``, ``structure``, ``c``,
-``python``, ``thresholds``, ``compiled``, ``accuracy``; the accuracy check is imported on use).
+``python``, ``thresholds``, ``sequential``, ``compiled``, ``accuracy``; the accuracy check is imported on use).
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ from .c import c_header, c_source
 from .names import safe_name
 from .precision import check_precision
 from .python import python_source
+from .sequential import _c_cusum, _cusum_spec, _manifest_entry, _py_cusum
 from .structure import _check_filter, _check_form, _check_single_runtime, pole_rule
 from .thresholds import _c_thresholds, _py_thresholds, _threshold_spec
 
@@ -69,7 +70,7 @@ def _manifest(filt: DiscreteResidualFilter, name: str, files: dict[str, str], ex
 
 def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | None = None,
          langs: Iterable[str] = LANGS, thresholds: Any = None, envelope: Any = None, precision: str = "double",
-         form: str | None = None, accuracy: Any = None) -> list[Path]:
+         form: str | None = None, accuracy: Any = None, sequential: Any = None) -> list[Path]:
     """Write the generated filter into *outdir* as one set, atomically; return the written paths.
 
     The files (:func:`generated_files`) are staged as hidden temporary files and swapped in together: a failure
@@ -102,6 +103,13 @@ def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | No
     accuracy : PrecisionReport, optional
         The measured cost of the precision (:func:`fdi_symbolic.codegen.accuracy.measure_precision`): stated in the header
         and the manifest.
+    sequential : CusumTest, optional
+        A sequential test of this filter (:class:`fdi_symbolic.sequential.CusumTest`): the code then also computes
+        its statistics and decisions sample by sample (C ``<name>_cusum_reset`` / ``<name>_cusum``, Python
+        ``Cusum``), the residuals whitened and, with *envelope* a ``ModelErrorBound``, the bound through the
+        whitening filters as the dead zone (:class:`fdi_symbolic.sequential.WhitenedBound`); the same statistics
+        as ``ResidualMonitor(..., sequential=test, upper=envelope).step``.  Any other envelope is refused.  Without
+        *thresholds* the envelope is the dead zone only.
 
     Examples
     --------
@@ -111,8 +119,18 @@ def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | No
     >>> f = realize(design_structured_residuals(m, normalize="paper"), params=m.nominal, Ts=0.001)
     >>> [p.name for p in emit(f, pathlib.Path(tempfile.mkdtemp()) / "s", "servo", langs=("python",))]
     ['servo.py', 'servo.manifest.json']
+
+    With a sequential test (the cusum in C and Python beside the filter):
+
+    >>> from fdi_symbolic.sequential import CusumTest
+    >>> test = CusumTest(f, {"y1": 0.5, "y2": 0.5}, hours=10.0)
+    >>> out = pathlib.Path(tempfile.mkdtemp()) / "s"
+    >>> _ = emit(f, out, "servo", sequential=test)
+    >>> "void servo_cusum(double *q, const double *z, const double *r, int active, int *fired, double *g);" in (
+    ...     out / "servo.h").read_text()
+    True
     """
-    files = generated_files(filt, name, langs, thresholds, envelope, precision, form, accuracy)
+    files = generated_files(filt, name, langs, thresholds, envelope, precision, form, accuracy, sequential=sequential)
     check_case_clash(Path(outdir), safe_name(filt.name if name is None else name))
     return write_files(outdir, files, CodegenError)
 
@@ -146,7 +164,7 @@ def check_case_clash(folder: Path, name: str) -> None:
 
 def generated_files(filt: DiscreteResidualFilter, name: str | None = None, langs: Iterable[str] = LANGS,
                     thresholds: Any = None, envelope: Any = None, precision: str = "double", form: str | None = None,
-                    accuracy: Any = None, warning: str | None = None) -> dict[str, str]:
+                    accuracy: Any = None, warning: str | None = None, sequential: Any = None) -> dict[str, str]:
     """The files :func:`emit` writes, as ``{file name: text}``, without writing anything (same arguments).
 
     Parameters
@@ -169,6 +187,8 @@ def generated_files(filt: DiscreteResidualFilter, name: str | None = None, langs
         The measured cost of the precision, stated in the header and the manifest.
     warning : str, optional
         One line written first in every file (code written although measured inaccurate).
+    sequential : CusumTest, optional
+        A sequential test of this filter: the code also computes its statistics and decisions (see :func:`emit`).
 
     Returns
     -------
@@ -190,7 +210,8 @@ def generated_files(filt: DiscreteResidualFilter, name: str | None = None, langs
     if bad or not langs:
         raise CodegenError(f"langs must be a non-empty subset of {list(LANGS)}, got {list(langs)}")
     precision, form = _check_form(filt, precision, form)
-    spec = _threshold_spec(filt, thresholds, envelope)
+    spec = _threshold_spec(filt, thresholds, envelope) if thresholds is not None or sequential is None else None
+    seq = None if sequential is None else _cusum_spec(filt, sequential, envelope)
     if accuracy is not None and not (hasattr(accuracy, "lines") and getattr(accuracy, "form", None) == form
                                      and getattr(accuracy, "precision", None) == precision):
         raise CodegenError(f"accuracy must be the PrecisionReport of this precision ({precision}) and form ({form})")
@@ -198,17 +219,18 @@ def generated_files(filt: DiscreteResidualFilter, name: str | None = None, langs
     files: dict[str, str] = {}
     if "c" in langs:
         c_text, h_text = c_source(filt, name, precision, form), c_header(filt, name, precision, form, note)
-        if spec is not None:
-            c_th, h_th = _c_thresholds(spec, name, precision)
-            c_text += c_th
-            end = f"\n#ifdef __cplusplus\n}}\n#endif\n\n#endif /* {name.upper()}_H */\n"
-            h_text = h_text[: -len(end)] + h_th + end if h_text.endswith(end) else h_text + h_th
+        end = f"\n#ifdef __cplusplus\n}}\n#endif\n\n#endif /* {name.upper()}_H */\n"
+        for part in ([_c_thresholds(spec, name, precision)] if spec is not None else []) + \
+                ([_c_cusum(seq, name, precision)] if seq is not None else []):
+            c_text += part[0]
+            h_text = h_text[: -len(end)] + part[1] + end if h_text.endswith(end) else h_text + part[1]
         c_text, h_text = _generation_marked(name, c_text, h_text)
         files[f"{name}.c"] = c_text
         files[f"{name}.h"] = h_text
     if "python" in langs:
         files[f"{name}.py"] = (python_source(filt, name, precision, form)
-                               + (_py_thresholds(spec, precision) if spec is not None else ""))
+                               + (_py_thresholds(spec, precision) if spec is not None else "")
+                               + (_py_cusum(seq, precision) if seq is not None else ""))
     measured = None if accuracy is None else {
         "samples": accuracy.samples,
         "thresholds": {r: float(f"{v:.3g}") for r, v in zip(filt.residuals, accuracy.thresholds)},
@@ -219,6 +241,8 @@ def generated_files(filt: DiscreteResidualFilter, name: str | None = None, langs
         for k in list(files):
             files[k] = (f"/* {warning} */\n" if k.endswith((".c", ".h")) else f"# {warning}\n") + files[k]
     extra = {"precision": precision, "form": form, "measured_precision": measured}
+    if seq is not None:
+        extra["sequential"] = _manifest_entry(seq, name)
     if warning is not None:
         extra["warning"] = warning
     files[manifest_name(name)] = _manifest(filt, name, files, extra)
