@@ -38,7 +38,7 @@ from ..errors import CodegenError
 from ..realize import DiscreteResidualFilter
 from ..sequential import CAP, CusumTest, WhitenedBound
 from .names import _c_num, _c_real, _num
-from .thresholds import _assumption
+from .thresholds import _assumption, _check_bound_signals
 
 __all__ = []
 
@@ -62,12 +62,7 @@ def _cusum_spec(filt: DiscreteResidualFilter, test: Any, envelope: Any) -> dict:
         if not getattr(envelope, "uses_outputs", False) or getattr(envelope, "scheduled", False):
             raise CodegenError(f"a sequential test takes a ModelErrorBound or none as envelope (its dead zone), got "
                                f"{type(envelope).__name__}")
-        if tuple(envelope.inputs) != tuple(filt.inputs) or len(envelope.residuals) != filt.nr:
-            raise CodegenError(f"the model-error bound is for signals {list(envelope.inputs)} and "
-                               f"{len(envelope.residuals)} residuals; the filter has {list(filt.inputs)} and {filt.nr}")
-        if abs(float(envelope.Ts) - filt.Ts) > 1e-12 * filt.Ts:
-            raise CodegenError(f"the model-error bound was computed for Ts = {envelope.Ts:g} s, the filter has "
-                               f"{filt.Ts:g} s")
+        _check_bound_signals(filt, envelope)
         A, B, C, D, W = (np.asarray(getattr(envelope, k), float) for k in ("A", "B", "C", "D", "weights"))
         nb = A.shape[0]
         if B.shape != (nb, filt.nz) or C.shape[1:] != (nb,) or D.shape != (C.shape[0], filt.nz) \

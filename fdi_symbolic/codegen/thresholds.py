@@ -30,12 +30,7 @@ def _threshold_spec(filt: DiscreteResidualFilter, thresholds: Any, envelope: Any
     ny = len(filt.design.model.outputs) if filt.design is not None else filt.nz
     nu = filt.nz - ny
     if getattr(envelope, "uses_outputs", False):
-        if tuple(envelope.inputs) != tuple(filt.inputs) or len(envelope.residuals) != filt.nr:
-            raise CodegenError(f"the model-error bound is for signals {list(envelope.inputs)} and "
-                               f"{len(envelope.residuals)} residuals; the filter has {list(filt.inputs)} and {filt.nr}")
-        if abs(float(envelope.Ts) - filt.Ts) > 1e-12 * filt.Ts:
-            raise CodegenError(f"the model-error bound was computed for Ts = {envelope.Ts:g} s, the filter has "
-                               f"{filt.Ts:g} s")
+        _check_bound_signals(filt, envelope)
         mats = {k: np.asarray(getattr(envelope, k), float) for k in ("A", "B", "C", "D", "weights", "offset")}
         if not all(np.all(np.isfinite(v)) for v in mats.values()):
             raise CodegenError("the model-error bound holds non-finite coefficients")
@@ -55,6 +50,16 @@ def _threshold_spec(filt: DiscreteResidualFilter, thresholds: Any, envelope: Any
             raise CodegenError(f"the envelope was computed for Ts = {envelope.Ts:g} s, the filter has {filt.Ts:g} s")
     return {"kind": "envelope", "noise": th, "offset": offset, "c": c, "rho": rho, "order": order, "ny": ny, "nu": nu,
             "assumption": _assumption(envelope)}
+
+
+def _check_bound_signals(filt: DiscreteResidualFilter, bound: Any) -> None:
+    """A model-error bound of *filt*'s signals, residuals and sample time, else a CodegenError naming the mismatch."""
+    if tuple(bound.inputs) != tuple(filt.inputs) or len(bound.residuals) != filt.nr:
+        raise CodegenError(f"the model-error bound is for signals {list(bound.inputs)} and "
+                           f"{len(bound.residuals)} residuals; the filter has {list(filt.inputs)} and {filt.nr}")
+    if abs(float(bound.Ts) - filt.Ts) > 1e-12 * filt.Ts:
+        raise CodegenError(f"the model-error bound was computed for Ts = {bound.Ts:g} s, the filter has "
+                           f"{filt.Ts:g} s")
 
 
 def _assumption(envelope: Any) -> str:

@@ -130,32 +130,24 @@ def _adaptive(seed: int, out: Path, paths: list, write: Callable[[str], object])
           "b -10 %, k +8 %,\nreference 20 -> 40 -> 30 rpm:")
     fixed = experiment1(duration=30.0, seed=seed, plant=plant, reference=reference)
     free = experiment1(duration=30.0, seed=seed, plant=plant, reference=reference, evaluation="adaptive")
-    write(f"  fault-free, paper's fixed thresholds: {fixed.false_alarm_count} false alarms; adaptive thresholds: "
-          f"{free.false_alarm_count}")
-    ok = free.false_alarm_count == 0
-    for size in (10.0, 5.0):
-        res = experiment1([SensorOffset("tacho", size, 18.0)], duration=30.0, seed=seed, plant=plant,
-                          reference=reference, evaluation="adaptive")
-        seen = sorted(set(res.decisions[res.t >= 18.0].astype(str)) - {"no fault"})
-        write(f"  tacho +{size:g} rpm at 18 s, adaptive: {res.summary()}; decisions after the onset: {', '.join(seen)}")
-        ok = ok and res.false_alarm_count == 0 and not ({"f_y1", "f_u"} & set(seen))
-        if size == 10.0:
-            ok = ok and res.isolated == "f_y2"
-            paths.append(save_robust_figure(res, out, "experiment1_adaptive_tacho10"))
     quiet = experiment1(duration=30.0, seed=seed, plant=plant, reference=reference, evaluation="cusum")
-    write(f"  sequential (CUSUM, 10 h between false alarms per residual), fault-free: {quiet.false_alarm_count} false "
-          "alarms")
-    ok = ok and quiet.false_alarm_count == 0
-    for size in (10.0, 5.0):
-        res = experiment1([SensorOffset("tacho", size, 18.0)], duration=30.0, seed=seed, plant=plant,
-                          reference=reference, evaluation="cusum")
-        seen = sorted(set(res.decisions[res.t >= 18.0].astype(str)) - {"no fault"})
-        write(f"  tacho +{size:g} rpm at 18 s, cusum: {res.summary()}; decisions after the onset: {', '.join(seen)}")
-        ok = ok and res.false_alarm_count == 0 and not ({"f_y1", "f_u"} & set(seen))
-        if size == 10.0:
-            est = res.fault_estimate
-            ok = ok and res.isolated == "f_y2" and est is not None and est.low <= size <= est.high
-            paths.append(save_robust_figure(res, out, "experiment1_cusum_tacho10"))
+    write(f"  fault-free, paper's fixed thresholds: {fixed.false_alarm_count} false alarms; adaptive thresholds: "
+          f"{free.false_alarm_count}; sequential (CUSUM, 10 h between false alarms per residual): "
+          f"{quiet.false_alarm_count}")
+    ok = free.false_alarm_count == 0 and quiet.false_alarm_count == 0
+    for evaluation in ("adaptive", "cusum"):
+        for size in (10.0, 5.0):
+            res = experiment1([SensorOffset("tacho", size, 18.0)], duration=30.0, seed=seed, plant=plant,
+                              reference=reference, evaluation=evaluation)
+            seen = sorted(set(res.decisions[res.t >= 18.0].astype(str)) - {"no fault"})
+            write(f"  tacho +{size:g} rpm at 18 s, {evaluation}: {res.summary()}; decisions after the onset: "
+                  f"{', '.join(seen)}")
+            ok = ok and res.false_alarm_count == 0 and not ({"f_y1", "f_u"} & set(seen))
+            if size == 10.0:
+                est = res.fault_estimate
+                ok = ok and res.isolated == "f_y2" and (evaluation != "cusum" or (est is not None and
+                                                                                   est.low <= size <= est.high))
+                paths.append(save_robust_figure(res, out, f"experiment1_{evaluation}_tacho10"))
     write("  (J(t) provably covers every plant in the declared box that behaves as its Tustin discretization, the "
           "paper's assumption;\n  the simulated rig holds its PWM between samples, and ModelErrorBound(plant='zoh') "
           "that covers it too raises J at steady state\n  from about 5 to 12.5 rpm here, from the worst case of the "
