@@ -163,25 +163,29 @@ def _correct(decision: str, truth: str) -> bool:
     return decision_sets(decision) == [frozenset(truth.split("+"))] and decision.startswith(MULTIPLE_FAULTS)
 
 
-def _step_size(scenario: Any) -> float | None:
-    """The size of a scenario's one additive step fault (a sensor or actuator offset, a process step) in its own
-    units, what a fault estimate states; None for any other scenario."""
-    from .injection import ActuatorOffset, ProcessFault, SensorOffset
+def _true_size(scenario: Any) -> tuple[float, str] | None:
+    """``(size, kind)`` of a scenario's one fault as a fault estimate states it: an additive step (a sensor or
+    actuator offset, a process step) by its size (``"offset"``), an actuator gain fault by its factor
+    (``"gain"``); None for any other scenario."""
+    from .injection import ActuatorGain, ActuatorOffset, ProcessFault, SensorOffset
 
     faults = getattr(scenario, "faults", ())
     if len(faults) == 1 and isinstance(faults[0], (SensorOffset, ActuatorOffset, ProcessFault)):
-        return float(faults[0].size)
+        return float(faults[0].size), "offset"
+    if len(faults) == 1 and isinstance(faults[0], ActuatorGain):
+        return float(faults[0].factor), "gain"
     return None
 
 
-def _result_row(res: Any, truth: str, pre: float, post: float, size: float | None = None) -> dict:
+def _result_row(res: Any, truth: str, pre: float, post: float, size: tuple[float, str] | None = None) -> dict:
     """The per-run columns of one scheme's MonitorResult.
 
     ``wrong_decision``: some sample after the onset named a single fault other than the true one (what a supervisor
     acting on every decision could have been misled by, even for one sample).  A sequential monitor's estimate of
-    the isolated fault (``res.fault_estimate``) gives ``estimate`` (its size), and against the true *size* of an
-    additive step fault (:func:`_step_size`) ``estimate_error`` and ``estimate_covers`` (whether its interval holds
-    the true size), and ``onset_error`` (s, against the record's true onset).
+    the isolated fault (``res.fault_estimate``) gives ``estimate`` (its size, or its gain), and against the true
+    *size* ``(value, kind)`` (:func:`_true_size`) ``estimate_error`` and ``estimate_covers`` (whether its interval
+    holds the true value; an estimate of the other kind holds nothing), and ``onset_error`` (s, against the
+    record's true onset).
     """
     onset = res.record.fault_onset if res.record is not None else None
     wrong = False
@@ -196,8 +200,10 @@ def _result_row(res: Any, truth: str, pre: float, post: float, size: float | Non
     if est is not None and est.fault == truth:
         row["estimate"] = est.size
         if size is not None:
-            row["estimate_error"] = est.size - size
-            row["estimate_covers"] = bool(est.low <= size <= est.high)
+            value, kind = size
+            same = getattr(est, "kind", "offset") == kind
+            row["estimate_error"] = est.size - value if same else float("nan")
+            row["estimate_covers"] = bool(same and est.low <= value <= est.high)
         if onset is not None:
             row["onset_error"] = est.onset - onset
     return row
@@ -972,7 +978,7 @@ def _model_run(model: Any, monitors: Mapping[str, Any], scenario: Scenario, run:
         codes, labels = res.extra.get("decision_codes") or _factorize(res.decisions)
         alarmed = np.asarray([lab != NO_FAULT for lab in labels], bool)[codes]
         out.append({**row, "fault_free_s": max(0.0, onset - mask),
-                    **_result_row(res, scenario.truth, pre, post, _step_size(scenario)),
+                    **_result_row(res, scenario.truth, pre, post, _true_size(scenario)),
                     "out_of_range": int(outside.sum()), "out_of_range_signals": ", ".join(names),
                     "alarms_out_of_range": bool((alarmed & outside).any())})
     return out

@@ -47,8 +47,8 @@ from ..campaign import (
     _result_row,
     _seed,
     _shift,
-    _step_size,
     _summarize,
+    _true_size,
     run_model_campaign,
     run_tasks,
 )
@@ -336,7 +336,7 @@ def _run_task(task: tuple) -> list[dict]:
                     raise SimulationError(f"unknown scheme {s!r}")
                 _check_samples(res)
                 pre, post = _peaks(res, 3.0)
-            row.update(_result_row(res, scenario.truth, pre, post, _step_size(scenario)))
+            row.update(_result_row(res, scenario.truth, pre, post, _true_size(scenario)))
         except Exception as exc:
             row["error"] = f"{type(exc).__name__}: {exc}"
         rows.append(row)
