@@ -43,7 +43,7 @@ from .progress import progress_bar
 from .signature import MULTIPLE_FAULTS, NO_FAULT, decision_sets
 
 __all__ = ["Scenario", "run_model_campaign", "late_scenarios", "CampaignResult", "CampaignLabels", "false_alarm_rates",
-           "campaign_workers", "run_tasks", "MODEL_SCHEME", "MAX_CAMPAIGN_RUNS", "MAX_CAMPAIGN_SAMPLES",
+           "rate_verdict", "campaign_workers", "run_tasks", "MODEL_SCHEME", "MAX_CAMPAIGN_RUNS", "MAX_CAMPAIGN_SAMPLES",
            "MAX_RUN_SAMPLES"]
 
 #: most runs of one campaign: every run's result rows (about 4 kB for five scheme/evaluation rows) are held in memory
@@ -810,9 +810,11 @@ def _probe_scheduler(host: str, port: int, address: str, timeout: float) -> None
         raise SimulationError(f"the service at {address} is not a Dask scheduler (unexpected greeting {head[:8]!r})")
 
 
-def false_alarm_rates(result: CampaignResult, confidence: float = 0.95) -> Any:
-    """Per scheme and evaluation: false alarms, fault-free hours, the rate per hour and its exact (Garwood) Poisson
-    confidence interval, over every run of the campaign (fault-free time: after the mask and before any onset).
+def false_alarm_rates(result: CampaignResult, confidence: float = 0.95, by: Sequence[str] = ("scheme", "evaluation"),
+                      stated: Callable[[dict], float | None] | None = None) -> Any:
+    """Per scheme and evaluation (or the columns *by* of the runs): false alarms, fault-free hours, the rate per hour
+    and its exact (Garwood) Poisson confidence interval, over every run of the campaign (fault-free time: after the
+    mask and before any onset); with *stated*, the stated rate of each row and its :func:`rate_verdict`.
 
     Parameters
     ----------
@@ -820,11 +822,17 @@ def false_alarm_rates(result: CampaignResult, confidence: float = 0.95) -> Any:
         The campaign; runs that ended in an error are left out.
     confidence : float, default 0.95
         The confidence level of the interval, in (0, 1).
+    by : sequence of str, default ("scheme", "evaluation")
+        The columns of ``result.runs`` the rows group by (e.g. ``("scheme", "evaluation", "scenario")``).
+    stated : callable, optional
+        The stated false-alarm rate per hour of a row, from a mapping of the *by* columns to its values (None where
+        the row states none).
 
     Returns
     -------
     pandas.DataFrame
-        Columns ``scheme``, ``evaluation``, ``false_alarms``, ``hours``, ``rate_per_hour``, ``ci_low``, ``ci_high``.
+        Columns *by*, ``false_alarms``, ``hours``, ``rate_per_hour``, ``ci_low``, ``ci_high`` (and with *stated*:
+        ``stated_per_hour``, NaN where none is stated, and ``verdict``).
 
     Examples
     --------
@@ -833,26 +841,90 @@ def false_alarm_rates(result: CampaignResult, confidence: float = 0.95) -> Any:
     >>> res = CampaignResult(*_summarize(rows, 1800.0))
     >>> false_alarm_rates(res)[["scheme", "false_alarms", "hours", "rate_per_hour"]].values.tolist()
     [['s', 2, 1.0, 2.0]]
+    >>> false_alarm_rates(res, stated=lambda row: 0.1)["verdict"].tolist()
+    ['ABOVE the stated rate']
     """
     import pandas as pd
-    from scipy.stats import chi2
 
     if not isinstance(result, CampaignResult):
         raise SimulationError(f"result must be a CampaignResult, got {type(result).__name__}")
     if not 0 < confidence < 1:
         raise SimulationError(f"confidence must be in (0, 1), got {confidence!r}")
-    a = 1 - confidence
+    by = [by] if isinstance(by, str) else list(by)
+    missing = [c for c in by if c not in result.runs.columns]
+    if not by or missing:
+        raise SimulationError(f"by must name columns of the campaign's runs, got {by!r} (missing {missing})")
     out = []
     df = result.runs[result.runs["error"] == ""]
-    for (scheme, evaluation), g in df.groupby(["scheme", "evaluation"], sort=True):
+    for key, g in df.groupby(by, sort=True):
+        key = key if isinstance(key, tuple) else (key,)
         k = int(g["false_alarms"].sum())
         hours = float(g["fault_free_s"].sum()) / 3600.0
-        lo = 0.0 if k == 0 else chi2.ppf(a / 2, 2 * k) / 2
-        hi = chi2.ppf(1 - a / 2, 2 * k + 2) / 2
-        out.append({"scheme": scheme, "evaluation": evaluation, "false_alarms": k, "hours": hours,
-                    "rate_per_hour": k / hours if hours else float("nan"),
-                    "ci_low": lo / hours if hours else float("nan"), "ci_high": hi / hours if hours else float("nan")})
+        lo, hi = _poisson_interval(k, hours, confidence)
+        row = {**dict(zip(by, key)), "false_alarms": k, "hours": hours,
+               "rate_per_hour": k / hours if hours else float("nan"), "ci_low": lo, "ci_high": hi}
+        if stated is not None:
+            rate = stated(dict(zip(by, key)))
+            row["stated_per_hour"] = float("nan") if rate is None else float(rate)
+            row["verdict"] = rate_verdict(k, hours, rate, confidence)
+        out.append(row)
     return pd.DataFrame(out)
+
+
+def _poisson_interval(k: int, hours: float, confidence: float = 0.95) -> tuple[float, float]:
+    """The exact (Garwood) two-sided interval of a Poisson rate per hour, *k* events in *hours* (NaN for no hours)."""
+    from scipy.stats import chi2
+
+    if not hours > 0:
+        return float("nan"), float("nan")
+    a = 1 - confidence
+    lo = 0.0 if k == 0 else float(chi2.ppf(a / 2, 2 * k)) / 2
+    hi = float(chi2.ppf(1 - a / 2, 2 * k + 2)) / 2
+    return lo / hours, hi / hours
+
+
+#: the verdicts of :func:`rate_verdict`
+VERDICT_CONFIRMED, VERDICT_BELOW, VERDICT_ABOVE = "confirmed", "below (conservative)", "ABOVE the stated rate"
+
+
+def rate_verdict(false_alarms: int, hours: float, stated: float | None, confidence: float = 0.95) -> str:
+    """The verdict on a stated false-alarm rate from *false_alarms* counted in *hours*: ``"confirmed"`` where the
+    stated rate lies in the exact Poisson interval of the measured one, ``"below (conservative)"`` where the interval
+    lies below it (a robust monitor's stated rate is an upper bound), ``"ABOVE the stated rate"`` where the interval
+    lies above it; ``""`` where nothing is stated (or no hours were run).
+
+    Parameters
+    ----------
+    false_alarms : int
+        False alarms counted (>= 0).
+    hours : float
+        The fault-free hours they were counted in.
+    stated : float or None
+        The stated rate per hour (None: none stated).
+    confidence : float, default 0.95
+        The confidence level of the interval, in (0, 1).
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> [rate_verdict(k, 100.0, 0.1) for k in (10, 0, 30)]
+    ['confirmed', 'below (conservative)', 'ABOVE the stated rate']
+    """
+    if isinstance(false_alarms, bool) or int(false_alarms) != false_alarms or false_alarms < 0:
+        raise SimulationError(f"false_alarms must be an integer >= 0, got {false_alarms!r}")
+    if not 0 < confidence < 1:
+        raise SimulationError(f"confidence must be in (0, 1), got {confidence!r}")
+    if stated is None or not math.isfinite(float(stated)) or not hours > 0:
+        return ""
+    lo, hi = _poisson_interval(int(false_alarms), float(hours), confidence)
+    if hi < stated:
+        return VERDICT_BELOW
+    if lo > stated:
+        return VERDICT_ABOVE
+    return VERDICT_CONFIRMED
 
 
 def late_scenarios(scenarios: Sequence[Scenario], duration: float) -> list[tuple[str, float]]:

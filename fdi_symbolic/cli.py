@@ -460,37 +460,129 @@ def _servo_runtime() -> tuple[float, float]:
     return servo.sample_time, servo.mask
 
 
+#: the plant kinds of ``compare --hours`` (``--plants``)
+PLANTS = ("nominal", "box", "both")
+
+
+def _plant_kinds(plants: str) -> tuple[str, ...]:
+    return ("nominal", "box") if plants == "both" else (plants,)
+
+
+def _hours_runs(args: argparse.Namespace, live: float, duration: float, kinds: Sequence[str]) -> int:
+    """The runs per plant kind of ``compare --hours`` (*live* fault-free seconds per run), refused above
+    MAX_CAMPAIGN_RUNS in all."""
+    from .campaign import MAX_CAMPAIGN_RUNS
+
+    runs = max(1, math.ceil(args.hours * 3600.0 / live))
+    per = max(1, math.ceil(runs / len(kinds)))
+    if per * len(kinds) > MAX_CAMPAIGN_RUNS:
+        raise FDIError(f"--hours {args.hours:g} needs {per * len(kinds)} runs of {duration:g} s, above the limit of "
+                       f"{MAX_CAMPAIGN_RUNS} runs per campaign (campaign.MAX_CAMPAIGN_RUNS): at most "
+                       f"{MAX_CAMPAIGN_RUNS * live / 3600:.0f} hours with --duration {duration:g}")
+    return per
+
+
 def _false_alarm_hours(args: argparse.Namespace, evaluations: tuple, out: Path) -> int:
-    """``compare --hours H``: H hours of fault-free operation per scheme, the false-alarm rate per hour with its
-    exact 95 % Poisson interval."""
-    from .campaign import MAX_CAMPAIGN_RUNS, false_alarm_rates
-    from .servo.campaign import ServoScenario, run_campaign
+    """``compare --hours H``: H hours of fault-free operation per scheme (the servo's nominal rig; with --plants box
+    or both, plants inside servo_physical.toml's declared set too), the false-alarm rate per hour with its exact
+    95 % Poisson interval, the stated rate and the verdict on it."""
+    import inspect
+
+    from .campaign import false_alarm_rates
+    from .servo.campaign import ServoScenario, robust_scenarios, run_campaign
+    from .servo.experiments import setup_robust
 
     mask = _servo_runtime()[1]
     live = args.duration - mask                     # fault-free seconds per run, after the servo's start-up mask
-    runs = max(1, math.ceil(args.hours * 3600.0 / live))
-    if runs > MAX_CAMPAIGN_RUNS:
-        raise FDIError(f"--hours {args.hours:g} needs {runs} runs of {args.duration:g} s, above the limit of "
-                       f"{MAX_CAMPAIGN_RUNS} runs per campaign (campaign.MAX_CAMPAIGN_RUNS): at most "
-                       f"{MAX_CAMPAIGN_RUNS * live / 3600:.0f} hours with --duration {args.duration:g}")
-    res = run_campaign([ServoScenario("no_fault")], runs=runs, seed=args.seed, duration=args.duration,
+    kinds = _plant_kinds(args.plants or "nominal")
+    per = _hours_runs(args, live, args.duration, kinds)
+    # the robust scenarios' fault-free one: plants inside servo_physical.toml's declared set, its 10-50 rpm profile
+    scenario = {"nominal": ServoScenario("no_fault"),
+                "box": next(sc for sc in robust_scenarios() if not sc.faults and sc.noise == 1.0)}
+    res = run_campaign([scenario[k] for k in kinds], runs=per * len(kinds), seed=args.seed, duration=args.duration,
                        scheduler=args.scheduler, progress=not args.no_progress, workers=_workers(args),
                        evaluations=evaluations)
-    rates = false_alarm_rates(res)
+    # the robust evaluations of hardware+model state the rate of setup_robust; the paper's fixed thresholds, the
+    # model bank and the triplex vote state none
+    rate = float(inspect.signature(setup_robust).parameters["false_alarms_per_hour"].default)
+    res.runs["plant"] = res.runs["scenario"].map({sc.name: k for k, sc in scenario.items()})
+    rates = false_alarm_rates(res, by=("scheme", "evaluation", "plant"), stated=lambda row: rate if (
+        row["scheme"] == "hardware+model" and row["evaluation"] != "fixed") else None)
+    runs = per * len(kinds)
+    split = f"; {per} on the nominal rig and {per} on plants inside its declared set" if len(kinds) == 2 else \
+        ("; on plants inside servo_physical.toml's declared set" if kinds == ("box",) else "")
+    print(f"false alarms in {runs} fault-free runs of {args.duration:g} s ({runs * live / 3600:.1f} hours after the "
+          f"{mask:g} s mask{split}) per scheme:")
+    return _report_rates(rates, res, out)
+
+
+def _report_rates(rates, res, out: Path) -> int:
+    """Print and write the false-alarm table of ``compare --hours``; the exit status (1 when runs failed or a rate
+    is above the stated one)."""
+    from .campaign import VERDICT_ABOVE
+
     write_files(out, {"false_alarms.csv": rates.to_csv(index=False),
                       "false_alarm_runs.csv": res.runs.to_csv(index=False)})
-    print(f"false alarms in {runs} fault-free runs of {args.duration:g} s ({runs * live / 3600:.1f} hours after the "
-          f"{mask:g} s mask) per scheme:")
-    print(f"{'scheme':<16}{'evaluation':<14}{'false alarms':>14}{'hours':>9}{'per hour':>11}  95 % interval (Poisson)")
+    print(f"{'scheme':<22}{'evaluation':<14}{'plant':<9}{'false alarms':>13}{'hours':>9}{'per hour':>10}  "
+          f"{'95 % interval (Poisson)':<24}{'stated':>7}  verdict")
     for _, r in rates.iterrows():
-        print(f"{r['scheme']:<16}{r['evaluation']:<14}{int(r['false_alarms']):>14}{r['hours']:>9.1f}"
-              f"{r['rate_per_hour']:>11.3g}  [{r['ci_low']:.3g}, {r['ci_high']:.3g}]")
+        ci = f"[{r['ci_low']:.3g}, {r['ci_high']:.3g}]"
+        stated = "-" if not math.isfinite(r["stated_per_hour"]) else f"{r['stated_per_hour']:g}"
+        print(f"{r['scheme']:<22}{r['evaluation']:<14}{r['plant']:<9}{int(r['false_alarms']):>13}{r['hours']:>9.3g}"
+              f"{r['rate_per_hour']:>10.3g}  {ci:<24}{stated:>7}  {r['verdict'] or '-'}")
+    print("(stated: the false-alarm onsets per hour the evaluation is set for, an upper bound on the declared box; "
+          "verdict: where it lies against the 95 % interval)")
     print(f"wrote {out / 'false_alarms.csv'} and {out / 'false_alarm_runs.csv'}")
+    status = 0
     errors = int((res.runs["error"] != "").sum())
     if errors:
         print(f"fdi-symbolic: error: {errors} run(s) failed: see {out / 'false_alarm_runs.csv'}", file=sys.stderr)
-        return 1
-    return 0
+        status = 1
+    above = rates[rates["verdict"] == VERDICT_ABOVE]
+    if len(above):
+        rows = "; ".join(f"{r['scheme']} {r['evaluation']} on the {r['plant']} plant ({int(r['false_alarms'])} in "
+                         f"{r['hours']:.1f} h, stated {r['stated_per_hour']:g} per hour)" for _, r in above.iterrows())
+        print(f"fdi-symbolic: error: false-alarm rate above the stated rate (95 % interval): {rows}", file=sys.stderr)
+        status = 1
+    return status
+
+
+def _model_false_alarm_hours(args: argparse.Namespace, model: TransferMatrixModel, evaluations: tuple | None,
+                             out: Path, duration: float, profile) -> int:
+    """``compare MODEL.toml --hours H``: H fault-free hours per evaluation of the model's monitors, half on the
+    nominal plant and half on plants inside the declared box (--plants), with the stated rate and the verdict."""
+    from .campaign import MODEL_SCHEME, Scenario, _check_size, false_alarm_rates, run_model_campaign
+    from .robust import ROBUST_FALSE_ALARMS_PER_HOUR, model_monitors
+
+    plants = args.plants or ("both" if model.parameter_bounds else "nominal")
+    if plants != "nominal" and not model.parameter_bounds:
+        raise FDIError(f"--plants {plants}: model {model.name!r} declares no parameter uncertainty (no box to draw "
+                       "plants from: [parameters.X] uncertainty or min/max in the model file); give --plants nominal")
+    kinds = _plant_kinds(plants)
+    live = duration - model.mask
+    per = _hours_runs(args, live, duration, kinds)
+    _check_size(per, len(kinds), float(duration), float(model.sample_time))
+    scenario = {"nominal": Scenario("no_fault"), "box": Scenario("no_fault_box", declared_box=True)}
+    rate = ROBUST_FALSE_ALARMS_PER_HOUR
+    if not args.no_progress:
+        print(f"fdi-symbolic: model {model.name!r}: building the monitors (the model-error bound samples the "
+              "declared box: seconds to a minute) ...", file=sys.stderr)
+    mons = model_monitors(model, profile, duration, evaluations=evaluations, false_alarms_per_hour=rate)
+    res = run_model_campaign(model, [scenario[k] for k in kinds], runs=per * len(kinds), seed=args.seed,
+                             duration=duration, inputs=profile, progress=not args.no_progress,
+                             evaluations=mons.evaluations if evaluations is None else evaluations,
+                             thresholds=mons.fixed, false_alarms_per_hour=rate)
+    res.runs["plant"] = res.runs["scenario"].map({sc.name: k for k, sc in scenario.items()})
+    # the robust evaluations are set for the stated rate (the noise part of their thresholds, the cusum's mean time
+    # between false alarms shared out over the residuals); the calibrated fixed thresholds state none
+    rates = false_alarm_rates(res, by=("scheme", "evaluation", "plant"),
+                              stated=lambda row: None if row["evaluation"] == "fixed" else rate)
+    runs = per * len(kinds)
+    split = {"both": f"; {per} on the nominal plant and {per} on plants in the declared box",
+             "box": "; on plants in the declared box", "nominal": "; on the nominal plant"}[plants]
+    print(f"false alarms of model {model.name!r} ({MODEL_SCHEME}) in {runs} fault-free runs of {duration:g} s "
+          f"({runs * live / 3600:.1f} hours after the {model.mask:g} s mask{split}) per evaluation:")
+    return _report_rates(rates, res, out)
 
 
 def _write_campaign(res, out: Path, what: str, runs: int, n_scenarios: int) -> int:
@@ -529,10 +621,9 @@ def _compare_model(args: argparse.Namespace, model: TransferMatrixModel, evaluat
     from .campaign import default_input_profile, default_model_scenarios, run_model_campaign
     from .robust import model_monitors
 
-    if args.hours is not None or args.scenarios != "default":
-        given = "--hours" if args.hours is not None else f"--scenarios {args.scenarios}"
-        raise FDIError(f"{given} is an option of the servo's campaign; a model campaign takes its scenarios from the "
-                       "model file's [campaign] table (or defaults derived from the model)")
+    if args.scenarios != "default":
+        raise FDIError(f"--scenarios {args.scenarios} is an option of the servo's campaign; a model campaign takes its "
+                       "scenarios from the model file's [campaign] table (or defaults derived from the model)")
     if model.sample_time is None or model.mask is None:
         raise FDIError(f"model {model.name!r} needs [runtime] Ts and mask in its model file for a campaign")
     opts = model.options.campaign
@@ -541,6 +632,9 @@ def _compare_model(args: argparse.Namespace, model: TransferMatrixModel, evaluat
               "[campaign] duration" if opts.duration else "the default of 20 masks")
     if not duration > model.mask:
         raise FDIError(f"the run's {duration:g} s ({source}) must be above the model's {model.mask:g} s mask")
+    if args.hours is not None:
+        return _model_false_alarm_hours(args, model, evaluations, out, duration,
+                                        default_input_profile(model, duration=duration))
     if opts.onset is not None and opts.onset >= duration:
         raise FDIError(f"[campaign] onset {opts.onset:g} s is after the end of the {duration:g} s run ({source})")
     runs = args.runs if args.runs is not None else (opts.runs or 1000)
@@ -573,6 +667,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     if bad or evaluations == ():
         raise FDIError(f"--evaluations: {', '.join(repr(x) for x in bad) or 'nothing'} is not an evaluation; give a "
                        f"comma-separated subset of {','.join(EVALUATIONS)}")
+    if args.plants is not None and args.hours is None:
+        raise FDIError(f"--plants {args.plants} takes --hours (the plants of the fault-free hours)")
     own = args.model is not None and Path(args.model).resolve() != Path(DEFAULT_MODEL).resolve()
     model = TransferMatrixModel.from_file(args.model) if own else None     # read before --out is created
     out = writable_dir(args.out, "--out folder")
@@ -690,8 +786,8 @@ def build_parser() -> argparse.ArgumentParser:
     cga.add_argument("out", help="output folder (e.g. generated)")
     cga.set_defaults(func=_cmd_codegen_all)
     cmp_ = sub.add_parser("compare", help="Monte-Carlo comparison: on the servo of hardware+model, model-bank and "
-                                          "triplex-vote; on any MODEL.toml of its fixed, fixed-robust and adaptive "
-                                          "evaluations")
+                                          "triplex-vote; on any MODEL.toml of its fixed, fixed-robust, adaptive and "
+                                          "cusum evaluations; --hours: false alarms per hour against the stated rate")
     cmp_.add_argument("model", nargs="?", help="a model file (default: the servo's campaign); its [campaign] table, "
                                               "else defaults derived from the model, gives the scenarios")
     cmp_.add_argument("--runs", type=_number(int, 1, 1_000_000, what="--runs"), default=None,      # MAX_CAMPAIGN_RUNS
@@ -707,7 +803,14 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--no-progress", action="store_true", help="no progress bar")
     cmp_.add_argument("--hours", type=_number(float, 0.001, 1e6, what="--hours"),
                       help="instead of the scenarios: this many hours of fault-free operation, for the false-alarm "
-                           "rate per hour of every scheme with its 95 %% Poisson interval (100 hours: a few minutes)")
+                           "rate per hour of every scheme (a model: every evaluation) and plant with its 95 %% Poisson "
+                           "interval, the rate the evaluation states and the verdict on it (exit status 1 when above "
+                           "it); the servo and a model file alike (100 hours: minutes)")
+    cmp_.add_argument("--plants", choices=PLANTS, default=None,
+                      help="with --hours: nominal, box (plants inside the declared uncertainty: corners, the others "
+                           "uniform; the servo: servo_physical.toml's declared set) or both, half the hours each "
+                           "(default: both for a model file with declared uncertainty, nominal for the servo and a "
+                           "model without)")
     cmp_.add_argument("--evaluations", default=None,
                       help="fixed,fixed-robust,adaptive,cusum: how the residuals are evaluated (default: all four; a "
                            "model without declared uncertainty and noise: fixed)")
