@@ -290,7 +290,8 @@ def _deviations(u: dict, op: dict) -> dict:
 
 
 def _print_uncertainty(design, args: argparse.Namespace) -> int:
-    """Noise thresholds for a stated false-alarm rate, model-error bounds at an operating point, smallest faults."""
+    """Noise thresholds for a stated false-alarm rate, model-error bounds at an operating point, smallest faults (of
+    the thresholds, and of the sequential test at the same rate)."""
     from .modelerror import steady_state_error_bound
     from .thresholds import minimal_detectable_faults, noise_thresholds, residual_noise_std
 
@@ -336,7 +337,90 @@ def _print_uncertainty(design, args: argparse.Namespace) -> int:
     for f, row in table.items():
         print(f"{f:<12}{row['detect']:>12.4g}{row['isolate']:>12.4g}")
     print("(model error: steady state only, an interval enclosure over the declared box)")
+    _print_sequential_faults(design, filt, bound, args.false_alarms)
     return 0
+
+
+def _sequential_smallest_faults(design, filt, bound, false_alarms_per_hour: float) -> dict[str, dict]:
+    """Per fault, the smallest step the sequential (cusum) test detects at *false_alarms_per_hour* per monitor (each
+    residual's test at ``hours = residuals / rate``, as :class:`~fdi_symbolic.robust.ModelMonitors` sets it), at
+    steady state, with the steady-state model-error bound *bound* (residual units) as its dead zone.
+
+    With ``a = |g| s`` the residual step of a fault of size ``s`` (``g`` the DC gain), ``gain`` the whitened step of
+    a unit residual step, ``k`` the drift and ``D`` the dead zone in whitened units (*bound* through the whitening
+    filter, :meth:`~fdi_symbolic.sequential.CusumTest.dead_zone`): the statistic's increments have the mean
+    ``a |gain| - D - k`` on the nominal plant, positive from ``a = (D + k) / |gain|`` (``"size"``); a plant in the
+    box adds at steady state a whitened part of at most ``|gain| bound``, so the mean is positive on every plant of
+    the box from ``a = bound + (D + k) / |gain|`` (``"box_size"``).  The mean delays (seconds, from the settled
+    response) are those of :meth:`~fdi_symbolic.sequential.CusumTest.delay` at the step left after the dead zone:
+    at the size itself (``"delay"``, the increments then at zero mean beyond the drift) and at twice it
+    (``"delay_2x"``; ``"box_delay_2x"``: twice ``box_size`` on the worst plant of the box).
+
+    Returns
+    -------
+    dict
+        ``{fault: {"residual", "size", "delay", "delay_2x", "box_residual", "box_size", "box_delay_2x"}}`` (sizes in
+        the fault's units; ``inf`` and an empty residual where no residual of the fault's signature sees it at DC).
+    """
+    import numpy as np
+
+    from .sequential import CusumTest
+
+    test = CusumTest(filt, design.model.noise, hours=filt.nr / float(false_alarms_per_hour))
+    J = np.asarray(bound, dtype=float).reshape(1, -1)
+    D = test.dead_zone(np.vstack([J, J]), 2)[-1]         # constant J: the whitening filter's l1 norm times J
+    gain = np.abs(test.gain)
+    dc = design.fault_gains(design._values(filt.params))[0]
+    sig = design.signature.matrix
+    with np.errstate(divide="ignore", invalid="ignore"):
+        need = np.where(gain > 0, (D + test.k) / gain, np.inf)          # residual step where the mean turns positive
+    box_need = need + J[0]
+    out: dict[str, dict] = {}
+    for j, f in enumerate(design.faults):
+        seen = [i for i in range(filt.nr) if sig[i, j] and dc[i, j] > 0 and np.isfinite(need[i])]
+        row: dict = {"residual": "", "size": math.inf, "delay": math.inf, "delay_2x": math.inf, "box_residual": "",
+                     "box_size": math.inf, "box_delay_2x": math.inf}
+        if seen:
+            i = min(seen, key=lambda i: need[i] / dc[i, j])
+            b = min(seen, key=lambda i: box_need[i] / dc[i, j])
+            left = np.zeros(filt.nr)                 # the residual step left after the dead zone, residual units
+            left[i] = need[i] - D[i] / gain[i]
+            left2 = left.copy()
+            left2[i] = 2.0 * need[i] - D[i] / gain[i]
+            leftb = np.zeros(filt.nr)
+            leftb[b] = 2.0 * box_need[b] - J[0, b] - D[b] / gain[b]
+            row.update(residual=filt.residuals[i], size=float(need[i] / dc[i, j]),
+                       delay=float(test.delay(left)[i] * filt.Ts), delay_2x=float(test.delay(left2)[i] * filt.Ts),
+                       box_residual=filt.residuals[b], box_size=float(box_need[b] / dc[b, j]),
+                       box_delay_2x=float(test.delay(leftb)[b] * filt.Ts))
+        out[f] = row
+    return out
+
+
+def _print_sequential_faults(design, filt, bound, false_alarms: float) -> None:
+    """The table of :func:`_sequential_smallest_faults` for ``design --uncertainty``, with what it assumes."""
+    print()
+    try:
+        table = _sequential_smallest_faults(design, filt, bound, false_alarms)
+    except FDIError as exc:
+        print(f"sequential test (cusum): not judged ({_one_line(exc)})")
+        return
+    print(f"smallest step fault the sequential test (cusum, evaluation 'cusum') detects at the same {false_alarms:g} "
+          "false alarms per hour (in the fault's units; delays in s):")
+    print(f"{'fault':<12}{'residual':>9}{'size':>12}{'mean delay':>12}{'at 2x size':>12}{'residual':>10}"
+          f"{'box size':>12}{'at 2x (box)':>13}")
+
+    def num(v: float) -> str:
+        return f"{v:.4g}" if math.isfinite(v) else "-"
+
+    for f, r in table.items():
+        print(f"{f:<12}{r['residual'] or '-':>9}{num(r['size']):>12}{num(r['delay']):>12}{num(r['delay_2x']):>12}"
+              f"{r['box_residual'] or '-':>10}{num(r['box_size']):>12}{num(r['box_delay_2x']):>13}")
+    print("(assumes a step fault, the filter and the whitening settled, Gaussian white sensor noise of the declared "
+          "standard deviations and the model error above as the dead zone (the monitor's J(t) from the measured "
+          "signals can be larger: then so is the size); size: the statistic's increments have a positive mean beyond "
+          "the drift on the nominal plant, box size: on every plant in the declared box; the mean delay at the size "
+          "is that of increments of zero mean, larger faults are found faster)")
 
 
 def _print_signature(sig) -> None:
@@ -735,7 +819,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "normalize = paper); none: as normalized")
     d.add_argument("--uncertainty", action="store_true",
                    help="thresholds from the declared noise and a false-alarm rate, model-error bounds over the declared "
-                        "parameter box, and the smallest detectable faults")
+                        "parameter box, and the smallest detectable faults (of the thresholds, and of the sequential cusum "
+                        "test at the same rate, with its mean delay)")
     d.add_argument("--gains", action="store_true",
                    help="DC and peak fault gains, sensor noise gains and the smallest fault each residual sees")
     d.add_argument("--false-alarms", type=_number(float, 1e-9, 1e9, what="--false-alarms"), default=0.1,

@@ -167,7 +167,8 @@ def test_cli_uncertainty_table(capsys):
                  "u=0.0136", "--Ts", "0.001", "--false-alarms", "0.1"]) == 0
     out = capsys.readouterr().out
     assert "declared parameter box: J in [0.00099, 0.00121]" in out
-    rows = {line.split()[0]: line.split()[1:] for line in out.splitlines() if line.startswith(("r1 ", "r3 ", "f_y2 "))}
+    robust = out.split("smallest step fault the sequential test")[0]       # the thresholds' tables
+    rows = {line.split()[0]: line.split()[1:] for line in robust.splitlines() if line.startswith(("r1 ", "r3 ", "f_y2 "))}
     # +-10 % plant at 43.6 rpm: 3.97 rpm, plus the +-0.0005 PWM offset through the largest gain in the box (3502)
     assert float(rows["r1"][2]) == pytest.approx(5.722, rel=1e-3)
     # r3 compares the sensors: only the tacho gain's 1 % reaches it, so it detects a 0.58 rpm tacho offset
