@@ -347,11 +347,12 @@ def _sequential_smallest_faults(design, filt, bound, false_alarms_per_hour: floa
     steady state, with the steady-state model-error bound *bound* (residual units) as its dead zone.
 
     With ``a = |g| s`` the residual step of a fault of size ``s`` (``g`` the DC gain), ``gain`` the whitened step of
-    a unit residual step, ``k`` the drift and ``D`` the dead zone in whitened units (*bound* through the whitening
-    filter, :meth:`~fdi_symbolic.sequential.CusumTest.dead_zone`): the statistic's increments have the mean
-    ``a |gain| - D - k`` on the nominal plant, positive from ``a = (D + k) / |gain|`` (``"size"``); a plant in the
-    box adds at steady state a whitened part of at most ``|gain| bound``, so the mean is positive on every plant of
-    the box from ``a = bound + (D + k) / |gain|`` (``"box_size"``).  The mean delays (seconds, from the settled
+    a unit residual step, ``k`` the drift and ``D = |gain| bound`` the dead zone in whitened units (at steady state
+    the model error is a constant, which the settled whitening filter passes at its DC gain, as the monitor's
+    whitened bound does with ``J``'s filtered terms): the statistic's increments have the mean ``a |gain| - D - k``
+    on the nominal plant, positive from ``a = (D + k) / |gain|`` (``"size"``); a plant in the box adds at steady
+    state a whitened part of at most ``|gain| bound``, so the mean is positive on every plant of the box from
+    ``a = bound + (D + k) / |gain|`` (``"box_size"``).  The mean delays (seconds, from the settled
     response) are those of :meth:`~fdi_symbolic.sequential.CusumTest.delay` at the step left after the dead zone:
     at the size itself (``"delay"``, the increments then at zero mean beyond the drift) and at twice it
     (``"delay_2x"``; ``"box_delay_2x"``: twice ``box_size`` on the worst plant of the box).
@@ -368,8 +369,8 @@ def _sequential_smallest_faults(design, filt, bound, false_alarms_per_hour: floa
 
     test = CusumTest(filt, design.model.noise, hours=filt.nr / float(false_alarms_per_hour))
     J = np.asarray(bound, dtype=float).reshape(1, -1)
-    D = test.dead_zone(np.vstack([J, J]), 2)[-1]         # constant J: the whitening filter's l1 norm times J
     gain = np.abs(test.gain)
+    D = gain * J[0]            # a constant model error m, once the whitening has settled: the constant W(1) m / sqrt(S)
     dc = design.fault_gains(design._values(filt.params))[0]
     sig = design.signature.matrix
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -418,7 +419,8 @@ def _print_sequential_faults(design, filt, bound, false_alarms: float) -> None:
               f"{r['box_residual'] or '-':>10}{num(r['box_size']):>12}{num(r['box_delay_2x']):>13}")
     print("(assumes a step fault, the filter and the whitening settled, Gaussian white sensor noise of the declared "
           "standard deviations and the model error above as the dead zone (the monitor's J(t) from the measured "
-          "signals can be larger: then so is the size); size: the statistic's increments have a positive mean beyond "
+          "signals is larger in transients, and its constant terms pass the whole whitening filter: then so is the "
+          "size); size: the statistic's increments have a positive mean beyond "
           "the drift on the nominal plant, box size: on every plant in the declared box; the mean delay at the size "
           "is that of increments of zero mean, larger faults are found faster)")
 

@@ -53,12 +53,12 @@ def test_three_tank_sequential_sizes_and_delays_match_the_cusum_test(capsys):
         for res, kind in ((r, "nominal"), (rb, "box")):
             i = names.index(res)
             g, k, h = abs(float(test.gain[i])), float(test.k[i]), float(test.h[i])
-            D = float(test.jgain[i]) * bound[i]     # the dead zone of a constant J (the l1 tail left out: 1e-9)
+            D = g * bound[i]              # a constant model error through the settled whitening filter
             a = row["size" if kind == "nominal" else "box_size"] * dc[i, j]       # its residual step
             # a plant in the box adds at most |gain| J of whitened model error against the fault
             worst = g * bound[i] if kind == "box" else 0.0
             # the size is where the statistic's increments turn positive beyond the drift
-            assert a * g - worst - D == pytest.approx(k, abs=1e-8 * D), (f, kind)      # the tail: 1e-9 of D
+            assert a * g - worst - D == pytest.approx(k, abs=1e-9 * D), (f, kind)
             if kind == "nominal":
                 assert row["delay"] == pytest.approx(cusum_arl(k, h, mu=a * g - D) * test.Ts, rel=1e-5)
                 assert row["delay_2x"] == pytest.approx(cusum_arl(k, h, mu=2 * a * g - D) * test.Ts, rel=1e-5)
@@ -66,5 +66,21 @@ def test_three_tank_sequential_sizes_and_delays_match_the_cusum_test(capsys):
                 assert row["box_delay_2x"] == pytest.approx(cusum_arl(k, h, mu=2 * a * g - worst - D) * test.Ts,
                                                             rel=1e-5)
         assert box > size and delay > d2
-    # the cusum's steady-state dead zone is its whitening filter's l1 norm times J: many times the whitened DC error
-    assert all(float(test.jgain[i] / abs(test.gain[i])) > 5 for i in range(test.nr))
+    # against the monitor itself, on the nominal plant at constant inputs: an h3 offset of half the printed size is
+    # never detected, one of twice the size always, within a few times the stated mean delay
+    import numpy as np
+
+    from fdi_symbolic.injection import SensorOffset
+    from fdi_symbolic.plant import simulate_model
+
+    mon = mons.monitor("cusum")
+    size, d2 = seq["f_h3"][1], seq["f_h3"][3]
+    U = np.full((int(2400 / m.sample_time), 2), 0.05)
+    for seed in range(3):
+        for factor, found in ((0.5, False), (2.0, True)):
+            rec = simulate_model(m, U, m.sample_time, (SensorOffset("h3", factor * size, 1200.0),), m.noise, None,
+                                 seed, None)
+            res = mon.run(rec)
+            assert res.false_alarm_count == 0 and (res.detection_time is not None) == found, (seed, factor)
+            if found:
+                assert res.detection_time < 4 * d2 and "f_h3" in res.isolated.split("|")
