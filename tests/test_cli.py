@@ -64,9 +64,13 @@ def test_demo_runs_experiment1_end_to_end(tmp_path, capsys):
     assert "tacho +5 rpm offset: detected" in out and "isolated: f_y2" in out
     assert "residuals firing at the end: r1, r3" in out
     assert "all faults isolated as the signature predicts" in out
-    assert len(list(tmp_path.glob("*.png"))) == 16
+    assert len(list(tmp_path.glob("*.png"))) == 17
     assert "fault-free, paper's fixed thresholds:" in out and "adaptive thresholds: 0" in out
     assert "tacho +10 rpm at 18 s, adaptive:" in out and "isolated: f_y1|f_y2" in out
+    # the sequential evaluation on the same rig: no false alarm, the 10 rpm offset isolated with its estimate
+    assert "sequential (CUSUM, 10 h between false alarms per residual): 0" in out
+    assert "tacho +10 rpm at 18 s, cusum:" in out and "estimate: f_y2 from t = 18" in out
+    assert (tmp_path / "experiment1_cusum_tacho10_thresholds.png").exists()
 
 
 def test_notebook_displays():
