@@ -130,7 +130,7 @@ class FaultEstimate:
     def __str__(self) -> str:
         unit = f" {self.unit}" if self.unit else ""
         what = "gain" if self.kind == "gain" else "size"
-        return (f"{self.fault} from t = {self.onset:g} s, {what} {self.size:.4g}{unit} "
+        return (f"{self.fault} from t = {self.onset:.12g} s, {what} {self.size:.4g}{unit} "
                 f"(95 % interval {self.low:.4g} ... {self.high:.4g}{unit})")
 
 
@@ -833,14 +833,10 @@ class ResidualMonitor:
             Jk = self.upper.bound(Zk[:, ny:])
         if keep.size == Z.shape[0]:
             return self.thresholds[None, :] + Jk
-        out = np.empty((Z.shape[0], self.nr))
-        if not keep.size:
-            out[:] = np.nan
-            return out
-        last = np.maximum.accumulate(np.where(ok, np.arange(Z.shape[0]), -1))
-        out[:] = Jk[np.searchsorted(keep, np.maximum(last, 0))]
-        out[last < 0] = Jk[0]               # before the first valid sample: the bound at its first sample
-        return self.thresholds[None, :] + out
+        from .sequential import _held_rows
+
+        # before the first valid sample: the bound at that sample (NaN without any)
+        return self.thresholds[None, :] + _held_rows(ok, Jk, Jk[0] if keep.size else np.nan)
 
     def _absurd(self, bad: tuple) -> str:
         """The decision for a sample whose signals *bad* (a 0/1 tuple over z) are out of range."""
@@ -1312,6 +1308,8 @@ class ResidualMonitor:
         """``(fired, g, g_cusum)`` of the sequential test over a record (:meth:`CusumTest.evaluate`; batch twin of
         the online step): a sample with a non-finite signal or residual changes nothing (as :meth:`step`, which
         skips it), fires nothing and keeps the last ``g``."""
+        from .sequential import _held_rows
+
         T = self.sequential
         n = len(R)
         after = after_mask(n, self.Ts, self.mask)
@@ -1325,12 +1323,7 @@ class ResidualMonitor:
         else:
             Jw = np.zeros((keep.size, self.nr))
         gk, ck = T.evaluate(T.whiten(R[keep]), Jw, start)
-        g, gc = np.zeros((n, self.nr)), np.zeros((n, self.nr))
-        if keep.size:
-            last = np.maximum.accumulate(np.where(ok, np.arange(n), -1))     # the last valid sample so far
-            at = np.searchsorted(keep, np.maximum(last, 0))
-            g = np.where((last >= 0)[:, None], gk[at], 0.0)
-            gc = np.where((last >= 0)[:, None], ck[at], 0.0)
+        g, gc = _held_rows(ok, gk, 0.0), _held_rows(ok, ck, 0.0)
         fired = ((g >= 1.0) & ok[:, None]).astype(np.int8)
         return fired, g, gc
 

@@ -218,6 +218,26 @@ def glr_threshold(arl0: float, window: int) -> float:
     return 0.5 * z * z
 
 
+def _held_rows(ok: np.ndarray, kept: np.ndarray, before: Any) -> np.ndarray:
+    """Rows *kept* (one per true entry of *ok*, in order) spread over all ``len(ok)`` samples: a sample where *ok*
+    is false holds the last kept row, and samples before the first kept row take *before* (a number or a row).
+
+    Examples
+    --------
+    >>> _held_rows(np.array([False, True, False, True]), np.array([[1.0], [2.0]]), 0.0).ravel().tolist()
+    [0.0, 1.0, 1.0, 2.0]
+    """
+    ok = np.asarray(ok, dtype=bool)
+    kept = np.asarray(kept, dtype=float)
+    out = np.empty((ok.size, *kept.shape[1:]))
+    out[:] = before
+    if kept.shape[0]:
+        last = np.maximum.accumulate(np.where(ok, np.arange(ok.size), -1))     # the last kept sample so far
+        seen = last >= 0
+        out[seen] = kept[np.searchsorted(np.flatnonzero(ok), last[seen])]
+    return out
+
+
 def _grown_basis(V: np.ndarray, A: np.ndarray) -> np.ndarray:
     """An orthonormal basis (columns) of the smallest A-invariant space holding the columns of *V*."""
     from scipy.linalg import orth
@@ -589,10 +609,7 @@ class CusumTest:
         keep = np.flatnonzero(ok)
         Jw = self.dead_zone(None if J is None else np.asarray(J, dtype=float)[keep], keep.size)
         gk, _ = self.evaluate(self.whiten(R[keep]), Jw, int(np.count_nonzero(ok[:start])))
-        g = np.zeros((R.shape[0], self.nr))
-        if keep.size:
-            last = np.maximum.accumulate(np.where(ok, np.arange(R.shape[0]), -1))
-            g = np.where((last >= 0)[:, None], gk[np.searchsorted(keep, np.maximum(last, 0))], 0.0)
+        g = _held_rows(ok, gk, 0.0)
         return ((g >= 1.0) & ok[:, None]).astype(np.int8), g
 
     def online(self) -> _CusumState:

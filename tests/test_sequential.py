@@ -171,6 +171,17 @@ def test_the_dead_zone_of_the_whitened_bound_covers_the_model_error():
     assert np.median(Jw[after, 2]) < 1e-2 * np.median(worst[after, 2])
 
 
+def _online_equals_offline(mon, rec):
+    """``(run's result, the steps)`` of *mon* on *rec* (two outputs first), after checking that ``step`` gives
+    ``run``'s decisions and flags sample by sample."""
+    res = mon.run(rec)
+    mon.reset()
+    online = [mon.step(z[:2], z[2:]) for z in rec.z(mon.filter.inputs)]
+    assert [s.decision for s in online] == list(res.decisions)
+    assert np.array_equal(np.array([s.flags for s in online]), res.flags)
+    return res, online
+
+
 @pytest.fixture(scope="module")
 def servo_cusum():
     from fdi_symbolic.servo.experiments import setup_robust
@@ -187,12 +198,7 @@ def test_monitor_online_equals_offline(servo_cusum):
     rec = simulate_many(1, 8.0, 1e-3, [(SensorOffset("tacho", 3.0, 5.0),)], [5], None,
                         plants=[dataclasses.replace(ServoParams(), J=ServoParams().J * 1.1)])[0]
     mon = servo_cusum.monitor("cusum")
-    res = mon.run(rec)
-    Z = rec.z(mon.filter.inputs)
-    mon.reset()
-    online = [mon.step(z[:2], z[2:]) for z in Z]
-    assert [s.decision for s in online] == list(res.decisions)
-    assert np.array_equal(np.array([s.flags for s in online]), res.flags)
+    res, online = _online_equals_offline(mon, rec)
     assert res.detection_time is not None and "f_y2" in res.isolated.split("|")
 
 
@@ -213,12 +219,7 @@ def test_gaps_and_time_stamps_give_the_same_answer_online_and_offline(servo_cusu
     y[7000, 1 - col] = 1e12                      # absurd: out of the signal's range
     rec = Record(rec.t, y, rec.u, rec.outputs, rec.inputs, rec.fault_labels)
     mon = servo_cusum.monitor("cusum")
-    res = mon.run(rec)
-    Z = rec.z(mon.filter.inputs)
-    mon.reset()
-    online = [mon.step(z[:2], z[2:]) for z in Z]
-    assert [s.decision for s in online] == list(res.decisions)
-    assert np.array_equal(np.array([s.flags for s in online]), res.flags)
+    res, online = _online_equals_offline(mon, rec)
     late = Record(rec.t + 1.7e9, y, rec.u, rec.outputs, rec.inputs, rec.fault_labels)
     other = mon.run(late)
     assert list(other.decisions) == list(res.decisions) and np.array_equal(other.flags, res.flags)
@@ -233,6 +234,7 @@ def test_gaps_and_time_stamps_give_the_same_answer_online_and_offline(servo_cusu
         (res.fault_estimate.size, res.fault_estimate.low, res.fault_estimate.high), rel=1e-9)
     assert all(s.estimate is None for s in online if s.decision != "f_y2")
     assert other.fault_estimate.onset - 1.7e9 == pytest.approx(res.fault_estimate.onset, abs=1e-6)
+    assert f"from t = {1.7e9 + res.fault_estimate.onset:.12g} s" in other.summary()       # Unix stamps in full
     assert other.fault_estimate.size == pytest.approx(res.fault_estimate.size, rel=1e-12)
 
 
@@ -429,12 +431,7 @@ def test_glr_online_equals_offline_on_the_servo():
     mon = ResidualMonitor(base.filter, base.thresholds, mask=base.mask, upper=base.upper, sequential=T)
     rec = simulate_many(1, 6.0, 1e-3, [(SensorOffset("tacho", 3.0, 4.0),)], [2], None,
                         plants=[dataclasses.replace(ServoParams(), J=ServoParams().J * 1.1)])[0]
-    res = mon.run(rec)
-    mon.reset()
-    Z = rec.z(mon.filter.inputs)
-    online = [mon.step(z[:2], z[2:]) for z in Z]
-    assert [o.decision for o in online] == list(res.decisions)
-    assert np.array_equal(np.array([o.flags for o in online]), res.flags)
+    res, _ = _online_equals_offline(mon, rec)
     assert res.detection_time is not None
 
 
