@@ -569,7 +569,7 @@ class RationalAlgebra:
                     if not ech0.independent(alg0._lead(full0, d)):
                         continue
                     sub = [[c[i] for i in S] for c in cols]
-                    rows = _SylvesterSystem(self, sub, len(S)).rows(d)
+                    rows = self._null_row_by_minors(sub, [[c[i] for i in S] for c in cols0], rank, d)
                     for v in rows:
                         full = [self.ring.zero] * ny
                         for i, x in zip(S, v):
@@ -583,6 +583,53 @@ class RationalAlgebra:
             if len(found) == need:
                 return [(e, self.primitive(v)) for e, v in found]
         return None  # pragma: no cover
+
+    def _null_row_by_minors(self, sub: list, sub0: list, rank: int, d: int) -> list[list]:
+        """The rows of degree *d* of the left null space of ``rank + 1`` rows of ``N`` whose rank is *rank* (one
+        dimension): its minimal row is the vector of signed maximal minors of *rank* independent columns (chosen at
+        the point, columns *sub0*: independent there, so independent generically), divided by their gcd (Gauss's
+        lemma: a common factor over the parameters' field can be taken in the ring).  Exact without the Sylvester
+        system, whose fraction-free elimination over many parameters grows without bound; ``[]`` where the row's
+        degree is not *d* (the exact search of that degree then decides)."""
+        alg0 = RationalAlgebra(self.s)
+        keep: list[int] = []
+        for j in range(len(sub)):
+            if alg0.rank([sub0[k] for k in keep + [j]]) == len(keep) + 1:
+                keep.append(j)
+            if len(keep) == rank:
+                break
+        if len(keep) != rank:
+            return []
+        n = rank + 1
+        A = [[sub[j][i] for j in keep] for i in range(n)]            # n x rank, rows of N
+        row = [self._det([A[k] for k in range(n) if k != i]) * (-1 if i % 2 else 1) for i in range(n)]
+        if not any(row):
+            return []
+        row = self.primitive(row)
+        if max(self.s_degree(x) for x in row if x) != d:
+            return []
+        return [row]
+
+    def _det(self, M: list[list]):
+        """The determinant of a square matrix of ring elements (Bareiss's fraction-free elimination: every division
+        exact)."""
+        n = len(M)
+        if n == 0:
+            return self.ring.one
+        M = [list(r) for r in M]
+        sign, prev = 1, self.ring.one
+        for k in range(n - 1):
+            piv = next((i for i in range(k, n) if M[i][k]), None)
+            if piv is None:
+                return self.ring.zero
+            if piv != k:
+                M[k], M[piv] = M[piv], M[k]
+                sign = -sign
+            for i in range(k + 1, n):
+                for j in range(k + 1, n):
+                    M[i][j] = (M[i][j] * M[k][k] - M[i][k] * M[k][j]).exquo(prev)
+            prev = M[k][k]
+        return M[n - 1][n - 1] * sign
 
     def generator_minimal_basis(self, basis: Sequence[tuple[int, list]], G: Sequence[Sequence],
                                 enough: Callable[[list], bool] | None = None,
