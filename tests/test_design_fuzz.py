@@ -87,6 +87,52 @@ def test_the_reproducer_designs_and_verifies():
     assert d.generator_orders == tuple(r[0] for r in ref)
 
 
+#: the fuzz draw on which the guided basis search ran for minutes: twelve symbolic parameters and a given structure
+SYMBOLIC_STRUCTURE = {"K11": 7.75, "T11": 5.501, "K12": 0.502, "T12": 5.753, "K21": 3.754, "T21": 9.755,
+                      "K22": 3.256, "T22": 4.257, "K31": 5.758, "T31": 8.759, "K32": 7.51, "T32": 3.511}
+
+
+def test_a_symbolic_plant_with_a_given_structure_designs_and_checks():
+    """The 3 x 2 plant ``K_ij / (T_ij s + 1)`` with all twelve parameters symbolic and the structure
+    ``[{f_y1, f_y2}, {f_y1, f_u1}, {f_u2, f_u1}]`` (a fuzz draw whose one null row on the three outputs came from a
+    Sylvester system over the parameters' ring): it designs, and the independent check passes at random points."""
+    G = sp.Matrix(3, 2, lambda i, j: sp.Symbol(f"K{i + 1}{j + 1}", positive=True)
+                  / (sp.Symbol(f"T{i + 1}{j + 1}", positive=True) * s + 1))
+    structure = [{"f_y1", "f_y2"}, {"f_y1", "f_u1"}, {"f_u2", "f_u1"}]
+    case = Case("sym-entry", G, params=dict(SYMBOLIC_STRUCTURE), options={"structure": structure})
+    m, d = _design_or_refusal(case)
+    assert d is not None
+    check_design(case, m, d)
+    # r2 is blind to f_y1 and f_u1: on y2, y3 alone, the two outputs' responses to u1 cancel
+    K21, K31, T21, T31 = (sp.Symbol(n, positive=True) for n in ("K21", "K31", "T21", "T31"))
+    q = d.Q[1, :3]
+    assert q[0] == 0
+    assert sp.simplify(q[1] * K21 / (T21 * s + 1) + q[2] * K31 / (T31 * s + 1)) == 0
+
+
+def test_the_null_row_from_minors_equals_the_sylvester_system():
+    """On ``rank + 1`` rows the one null row from the signed maximal minors over their gcd equals (after
+    normalization) the row of the exact Sylvester system of the same degree, on a plant with two parameters."""
+    from fdi_symbolic.polyalg import RationalAlgebra, _specializer, _SylvesterSystem
+
+    a, b = sp.symbols("a b", positive=True)
+    alg = RationalAlgebra(s, (a, b))
+    ring = alg.ring
+    cols = [[ring(1), ring(0), ring(0)],
+            [ring(a * (s + b) * (s + 2)), ring(b * (s + 1) * (s + 2)), ring((a + b) * (s + 1) * (s + b))]]
+    sub = [[c[1], c[2]] for c in cols]
+    alg0, _ = alg._point()
+    at = _specializer(alg0, [3, 5])
+    sub0 = [[at(x) for x in c] for c in sub]
+    ref = _SylvesterSystem(alg, sub, 2)
+    d = next(d for d in range(ref.bound + 1) if ref.rows(d))
+    mine = alg._null_row_by_minors(sub, sub0, 1, d)
+    assert len(mine) == 1
+    want = alg.primitive(ref.rows(d)[0])
+    assert [alg.to_sympy(x) for x in mine[0]] == [alg.to_sympy(x) for x in want]
+    assert alg._null_row_by_minors(sub, sub0, 1, d + 1) == []
+
+
 def test_the_three_tank_plant_from_a_control_statespace():
     """The three tanks at their nominal values through a python-control ``StateSpace`` (floats: denominators that
     are not monic): it designs and verifies."""
