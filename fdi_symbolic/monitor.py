@@ -991,7 +991,8 @@ class ResidualMonitor:
                 jw = self._zone_state.update(z)
             else:
                 jw = self._zone_state.update([a - b for a, b in zip(up, self._th)]) if up is not None else None
-            fired, g = self._seq_state.update(r, jw, active=t >= self.mask)
+            terms = self._zone_state.terms if self._zone is not None else None
+            fired, g = self._seq_state.update(r, jw, active=t >= self.mask, terms=terms)
             band = [False] * self.nr if up is None else [u > th for u, th in zip(up, self._th)]
             state = tuple(1 if f else (2 if b else 0) for f, b in zip(fired, band))
             decision = self._decide(state, t)
@@ -1316,13 +1317,14 @@ class ResidualMonitor:
         ok = np.all(np.isfinite(Zs), axis=1) & np.all(np.isfinite(R), axis=1)
         keep = np.flatnonzero(ok)
         start = int(np.count_nonzero(ok & ~after))      # the valid samples inside the mask
+        terms = None
         if self._zone is not None:
-            Jw = self._zone.batch(Zs[keep] - self.z_offset)
+            Jw, terms = self._zone.batch(Zs[keep] - self.z_offset, signed=True)
         elif up is not None:
             Jw = T.dead_zone((np.asarray(up) - self.thresholds[None, :])[keep], keep.size)
         else:
             Jw = np.zeros((keep.size, self.nr))
-        gk, ck = T.evaluate(T.whiten(R[keep]), Jw, start)
+        gk, ck = T.evaluate(T.whiten(R[keep]), Jw, start, terms)
         g, gc = _held_rows(ok, gk, 0.0), _held_rows(ok, ck, 0.0)
         fired = ((g >= 1.0) & ok[:, None]).astype(np.int8)
         return fired, g, gc

@@ -31,6 +31,16 @@ Both are capped at :data:`CAP` times ``h``, so that a residual returns to 0 soon
   with the dead zone subtracted from the window's sum, which by the triangle inequality is at most the noise-only
   statistic.  Its threshold (:func:`glr_threshold`) bounds the false-alarm rate by Bonferroni over the windows;
   the two tests share the stated rate, each at twice the ARL.
+* **The model error as a nuisance.**  ``J`` bounds the model error term by term, ``m = sum_j c_j phi_j`` plus a
+  small rest, with the coefficients ``c_j`` fixed by the plant (an identity, :mod:`~fdi_symbolic.modelerror`), so the
+  whitened error is ``sum_j c_j e_j`` with ``e_j`` the whitened terms, known from the data.  ``CusumTest(...,
+  nuisance=N)`` adds GLR windows of up to *N* samples (log-spaced from :data:`NUISANCE_SHORTEST`) in which the change
+  of mean is fitted beside every ``c_j`` as an unknown: with ``r`` the window's constant made orthogonal to the
+  ``e_j``, the statistic is ``(|sum r w| - dead zone)+^2 / (2 sum r^2)``, whose noise part is exactly ``chi^2_1 / 2``
+  whatever the ``c_j`` (the whole term, not only its bound, drops out), and whose dead zone covers only the rest
+  (the offset terms: ``sqrt(sum r^2 sum J_rest^2)``, Cauchy-Schwarz).  A constant speed makes a gain error look
+  like an offset; a window that spans a change of speed tells them apart, which the per-sample dead zone cannot.
+  Its windows join the GLR's in the Bonferroni count.
 
 What it relies on: Gaussian white sensor noise of the declared standard deviations (what ``[noise]`` declares and
 the simulators draw), a fault that is a step of the residual's mean, and the first samples masked while the filter
@@ -70,6 +80,10 @@ CAP = 2.0
 MEMORY = 200_000
 #: the longest window of the GLR test, samples
 MAX_WINDOW = 10_000
+#: the shortest window of the GLR with the model error's coefficients as nuisance parameters, samples, and the
+#: ratio of one window to the next
+NUISANCE_SHORTEST = 16
+NUISANCE_RATIO = math.sqrt(2.0)
 #: the default smallest change of each residual's mean of interest: this fraction of the smallest change the
 #: per-sample test at the same false-alarm rate sees (its threshold, ``z sigma`` of the raw residual)
 DEFAULT_CHANGE = 0.5
@@ -329,6 +343,56 @@ def _innovations(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray,
     return A - K @ C, K / sigma, sigma * C[0], sigma ** 2 * Ss
 
 
+def _nuisance_windows(longest: int) -> np.ndarray:
+    """The windows of the nuisance GLR: from :data:`NUISANCE_SHORTEST` (or *longest*, if shorter) to *longest*
+    samples, each :data:`NUISANCE_RATIO` times the last."""
+    out = [min(NUISANCE_SHORTEST, longest)]
+    while out[-1] < longest:
+        out.append(min(longest, max(out[-1] + 1, int(round(out[-1] * NUISANCE_RATIO)))))
+    return np.array(out, dtype=int)
+
+
+def _nuisance_vectors(w: np.ndarray, E: np.ndarray, J: np.ndarray) -> np.ndarray:
+    """Per sample (rows), what the nuisance GLR sums over a window: ``e`` (k), ``e e^T`` (k^2), ``w``, ``e w`` (k),
+    ``J``, ``J^2`` and ``|e| J`` (k), for whitened residual samples *w* (n), whitened terms *E* (n x k) and the
+    rest of the dead zone *J* (n)."""
+    n, k = E.shape
+    return np.concatenate([E, (E[:, :, None] * E[:, None, :]).reshape(n, k * k), w[:, None], E * w[:, None],
+                           J[:, None], (J * J)[:, None], np.abs(E) * J[:, None]], axis=1)
+
+
+def _nuisance_glr(D: np.ndarray, k: int, n: Any) -> np.ndarray:
+    """The nuisance GLR statistic of windows of *n* samples (a number, or one per row) from their sums *D* (rows of
+    :func:`_nuisance_vectors` summed over each window), with *k* terms.
+
+    ``beta`` fits the window's constant by the terms (``B beta = a``, ``B = sum e e^T``, ``a = sum e``; a ridge of
+    1e-9 of ``B``'s mean eigenvalue keeps it defined where a term vanishes), ``r = 1 - e beta``.  The statistic is
+    ``(|sum r w| - dz)+^2 / (2 sum r^2)`` with ``sum r w = sum w - beta . sum e w``, ``sum r^2 = n - 2 beta . a +
+    beta . B beta``, and ``dz`` the bound on ``|sum r m|`` for a model error ``m = sum_j c_j e_j + rest`` with ``|c_j|
+    <= 1`` (the terms are weighted by their bounds) and ``|rest| <= J``: ``sum |a - B beta|`` (what the ridge leaves
+    of the terms) plus the smaller of ``sqrt(sum r^2 sum J^2)`` and ``sum J + |beta| . sum |e| J``."""
+    n = np.asarray(n, dtype=float)
+    a = D[:, :k]
+    o = k + k * k
+    sw, ew = D[:, o], D[:, o + 1:o + 1 + k]
+    sJ, sJ2, eJ = D[:, o + 1 + k], D[:, o + 2 + k], D[:, o + 3 + k:o + 3 + 2 * k]
+    if k:
+        B = D[:, k:o].reshape(-1, k, k)
+        tr = np.trace(B, axis1=1, axis2=2)
+        ridge = (1e-9 * tr / k + 1e-300)[:, None, None] * np.eye(k)
+        beta = np.linalg.solve(B + ridge, a[:, :, None])[:, :, 0]
+        Bb = np.einsum("nij,nj->ni", B, beta)
+        num = sw - np.einsum("ni,ni->n", beta, ew)
+        den = np.maximum(n - 2.0 * np.einsum("ni,ni->n", beta, a) + np.einsum("ni,ni->n", beta, Bb), 0.0)
+        dz = np.abs(a - Bb).sum(axis=1) + np.minimum(np.sqrt(den * sJ2),
+                                                    sJ + np.einsum("ni,ni->n", np.abs(beta), eJ))
+    else:
+        num, den, dz = sw, n + 0.0 * sw, sJ
+    ev = np.maximum(np.abs(num) - dz, 0.0)
+    ok = den > 1e-6 * n
+    return np.where(ok, ev * ev / (2.0 * np.where(ok, den, 1.0)), 0.0)
+
+
 class CusumTest:
     """Two-sided CUSUM tests of every residual of a filter, whitened by the residual's own noise model, with a dead
     zone of the model-error bound (see the module).
@@ -353,6 +417,13 @@ class CusumTest:
         for a change of unknown size: ``G(t) = max over n <= window of (|sum of the last n w| - sum of their J_w)+^2
         / (2 n)``, at 1 where ``G >= h_glr`` (:func:`glr_threshold`).  The two tests then share the stated rate,
         each at twice the ARL.  Default: the CUSUM alone.
+    nuisance : int, optional
+        The longest window, samples, of a GLR test with the model-error bound's terms as nuisance parameters (see
+        the module): log-spaced windows from :data:`NUISANCE_SHORTEST` samples, in which the change of mean is fitted
+        beside each term's unknown coefficient.  Set it to span the changes of the operating point that tell a
+        model error from a fault (seconds of a speed profile).  It needs the bound's terms (a monitor with a
+        :class:`~fdi_symbolic.modelerror.ModelErrorBound`); without them its windows are those of the plain GLR.
+        Its windows join the GLR's threshold.  Default: none.
 
     Attributes
     ----------
@@ -373,7 +444,9 @@ class CusumTest:
     change : numpy.ndarray
         The smallest change of each residual's mean the test is set for, in the residual's units.
     h_glr : float
-        The GLR's threshold (inf without a window).
+        The GLR's threshold (inf without a window or nuisance windows).
+    nuisance_windows : numpy.ndarray
+        The windows of the nuisance GLR, samples (empty without ``nuisance``).
 
     Examples
     --------
@@ -386,7 +459,7 @@ class CusumTest:
     """
 
     def __init__(self, filter: Any, noise: Mapping[str, float], hours: float,
-                 change: Any = None, window: int | None = None) -> None:
+                 change: Any = None, window: int | None = None, nuisance: int | None = None) -> None:
         from .realize import DiscreteResidualFilter
 
         if not isinstance(filter, DiscreteResidualFilter) or not filter.numeric:
@@ -407,6 +480,11 @@ class CusumTest:
                                    or not 1 <= int(window) <= MAX_WINDOW):
             raise SimulationError(f"window must be a whole number of samples in 1 ... {MAX_WINDOW}, got {window!r}")
         self.window = None if window is None else int(window)
+        if nuisance is not None and (isinstance(nuisance, bool) or not isinstance(nuisance, (int, np.integer))
+                                     or not 1 <= int(nuisance) <= MAX_WINDOW):
+            raise SimulationError(f"nuisance must be a whole number of samples in 1 ... {MAX_WINDOW}, got {nuisance!r}")
+        self.nuisance = None if nuisance is None else int(nuisance)
+        self.nuisance_windows = _nuisance_windows(self.nuisance) if self.nuisance else np.zeros(0, dtype=int)
         self.filter = filter
         self.nr, self.Ts = filter.nr, filter.Ts
         self.arl0 = self.hours * 3600.0 / self.Ts
@@ -439,9 +517,10 @@ class CusumTest:
         self.change = self._change(change)
         self.k = np.abs(self.change * self.gain) / 2.0
         # with a GLR beside the CUSUM, each takes half of the false-alarm budget: twice the ARL each
-        each = self.arl0 if self.window is None else 2.0 * self.arl0
+        windows = (self.window or 0) + len(self.nuisance_windows)
+        each = self.arl0 if not windows else 2.0 * self.arl0
         self.h = np.array([cusum_threshold(each, float(k)) for k in self.k])
-        self.h_glr = math.inf if self.window is None else glr_threshold(each, self.window)
+        self.h_glr = math.inf if not windows else glr_threshold(each, windows)
 
     @staticmethod
     def _l1(Aw: np.ndarray, K: np.ndarray, C: np.ndarray) -> tuple[float, int, float]:
@@ -569,12 +648,21 @@ class CusumTest:
             gp[t], gm[t] = p, m
         return gp, gm
 
-    def glr(self, W: np.ndarray, Jw: np.ndarray, start: int = 0) -> np.ndarray:
+    def glr(self, W: np.ndarray, Jw: np.ndarray, start: int = 0, terms: Sequence[tuple] | None = None) -> np.ndarray:
         """The window-limited GLR statistics ``G`` (N x nr) of whitened residuals *W* (finite) with dead zone *Jw*,
-        from sample *start* (zeros without a window, and before *start*)."""
+        from sample *start* (zeros without a window, and before *start*); with nuisance windows, the larger of that
+        and the nuisance GLR, whose terms are *terms* (per residual ``(E, J_rest)``: the whitened terms, N x k, and
+        the rest of the dead zone, N; :meth:`WhitenedBound.batch`), or none (then its windows are the plain
+        GLR's)."""
         n = W.shape[0]
         G = np.zeros((n, self.nr))
-        if self.window is None or n <= start:
+        if n <= start:
+            return G
+        if len(self.nuisance_windows):
+            for i in range(self.nr):
+                E, J = terms[i] if terms is not None else (np.zeros((n, 0)), Jw[:, i])
+                G[start:, i] = self._nuisance_batch(W[start:, i], np.asarray(E)[start:], np.asarray(J)[start:])
+        if self.window is None:
             return G
         C = np.vstack([np.zeros((1, self.nr)), np.cumsum(W[start:], axis=0)])
         D = np.vstack([np.zeros((1, self.nr)), np.cumsum(Jw[start:], axis=0)])
@@ -583,18 +671,30 @@ class CusumTest:
         for lag in range(1, min(self.window, m) + 1):
             ev = np.maximum(np.abs(C[lag:] - C[:-lag]) - (D[lag:] - D[:-lag]), 0.0)
             out[lag - 1:] = np.maximum(out[lag - 1:], ev * ev / (2.0 * lag))
-        G[start:] = out
+        G[start:] = np.maximum(G[start:], out)
         return G
 
-    def evaluate(self, W: np.ndarray, Jw: np.ndarray, start: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    def _nuisance_batch(self, w: np.ndarray, E: np.ndarray, J: np.ndarray) -> np.ndarray:
+        """The nuisance GLR of one residual over a record (samples *w*, terms *E*, rest of the dead zone *J*)."""
+        n, k = E.shape
+        out = np.zeros(n)
+        C = np.concatenate([np.zeros((1, 3 * k + k * k + 3)), np.cumsum(_nuisance_vectors(w, E, J), axis=0)])
+        for L in self.nuisance_windows:
+            if L > n:
+                break
+            out[L - 1:] = np.maximum(out[L - 1:], _nuisance_glr(C[L:] - C[:-L], k, int(L)))
+        return out
+
+    def evaluate(self, W: np.ndarray, Jw: np.ndarray, start: int = 0,
+                 terms: Sequence[tuple] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """``(g, g_cusum)`` (N x nr) of whitened residuals *W* (finite) with dead zone *Jw* from sample *start*:
         the larger of the CUSUM over ``h`` and the GLR over ``h_glr`` (a residual is at 1 from 1 on), and the
-        CUSUM's part alone (whose last zero before a crossing dates the change)."""
+        CUSUM's part alone (whose last zero before a crossing dates the change); *terms* as for :meth:`glr`."""
         gp, gm = self.statistics(W, Jw, start)
         gc = np.maximum(gp, gm) / self.h
-        if self.window is None:
+        if not math.isfinite(self.h_glr):
             return gc, gc
-        return np.maximum(gc, self.glr(W, Jw, start) / self.h_glr), gc
+        return np.maximum(gc, self.glr(W, Jw, start, terms) / self.h_glr), gc
 
     def run(self, R: np.ndarray, J: np.ndarray | None = None, start: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """``(fired, g)``: per sample and residual, 1 where the two-sided test is at or above its threshold, and the
@@ -684,15 +784,22 @@ class WhitenedBound:
         disc = getattr(bound, "discretization", np.zeros(test.nr))
         self.offset = off / np.sqrt(test.S) + test.jgain * disc
 
-    def batch(self, Z: np.ndarray) -> np.ndarray:
-        """``J_w`` (N x nr) for a record ``Z`` (the bound's input), from rest."""
+    def batch(self, Z: np.ndarray, signed: bool = False) -> Any:
+        """``J_w`` (N x nr) for a record ``Z`` (the bound's input), from rest; with *signed*, ``(J_w, terms)``,
+        *terms* per residual ``(E, J_rest)``: its whitened terms times their bounds (N x k, signed) and the rest of
+        its dead zone (N; the constant :attr:`offset`), what :meth:`CusumTest.glr`'s nuisance windows take."""
         phi = self.bound.phi(Z)
-        out = np.tile(self.offset, (phi.shape[0], 1))
+        n = phi.shape[0]
+        out = np.tile(self.offset, (n, 1))
+        terms = []
         for i, cols in enumerate(self.terms):
+            E = np.zeros((n, 0))
             if len(cols):
                 e = _apply_tf(self.tf[i], phi[:, cols])          # every term of residual i through its whitening
-                out[:, i] += np.abs(e) @ self.bound.weights[i, cols] / math.sqrt(self.test.S[i])
-        return out
+                E = e * (self.bound.weights[i, cols] / math.sqrt(self.test.S[i]))
+                out[:, i] += np.abs(E).sum(axis=1)
+            terms.append((E, np.full(n, self.offset[i])))
+        return (out, terms) if signed else out
 
     def online(self) -> _WhitenedBoundState:
         return _WhitenedBoundState(self)
@@ -705,6 +812,9 @@ class _WhitenedBoundState:
         # per residual: the whitening predictor's state of every term, one column each
         self.x = [np.zeros((wb.test._w[i][0].shape[0], len(cols))) for i, cols in enumerate(wb.terms)]
         self.w = [wb.bound.weights[i, cols] / math.sqrt(wb.test.S[i]) for i, cols in enumerate(wb.terms)]
+        #: per residual, the last sample's whitened terms times their bounds and the rest of the dead zone
+        self.terms: list[tuple[np.ndarray, float]] = [(np.zeros(len(cols)), float(wb.offset[i]))
+                                                      for i, cols in enumerate(wb.terms)]
 
     def update(self, z: Sequence[float]) -> np.ndarray:
         wb = self.wb
@@ -721,7 +831,9 @@ class _WhitenedBoundState:
                 self.x[i] = Aw @ X + np.outer(K, v)
             else:
                 e = v
-            out[i] += float(self.w[i] @ np.abs(e))
+            e = self.w[i] * e
+            self.terms[i] = (e, float(wb.offset[i]))
+            out[i] += float(np.abs(e).sum())
         return out
 
 
@@ -754,9 +866,36 @@ class _CusumState:
         self.cusum = np.zeros(test.nr)           # the CUSUM's part of g (its zeros date a change)
         M = test.window or 1
         self.hist = [deque(maxlen=M) for _ in range(test.nr)]      # the last increments and dead zones (GLR)
+        # the nuisance GLR: per residual the running sums (:func:`_nuisance_vectors`), a ring of their past values
+        # (the sums before each of the last samples) and the samples summed
+        size = int(test.nuisance_windows[-1]) + 1 if len(test.nuisance_windows) else 0
+        self.sums: list[np.ndarray | None] = [None] * test.nr
+        self.ring: list[np.ndarray | None] = [None] * test.nr
+        self.count = np.zeros(test.nr, dtype=int)
+        self._size = size
+        self.G = np.zeros(test.nr)
 
-    def update(self, r: Sequence[float], jw: Sequence[float] | None = None,
-               active: bool = True) -> tuple[tuple[int, ...], np.ndarray]:
+    def _nuisance(self, i: int, w: float, e: np.ndarray, j: float) -> float:
+        k = e.size
+        v = _nuisance_vectors(np.array([w]), e[None, :], np.array([j]))[0]
+        if self.sums[i] is None:
+            self.sums[i] = np.zeros(v.size)
+            self.ring[i] = np.zeros((self._size, v.size))
+        self.sums[i] = self.sums[i] + v
+        self.count[i] += 1
+        n = int(self.count[i])
+        self.ring[i][n % self._size] = self.sums[i]
+        L = self.t.nuisance_windows[self.t.nuisance_windows <= n]
+        if not L.size:
+            return 0.0
+        D = self.sums[i][None, :] - self.ring[i][(n - L) % self._size]
+        return float(np.max(_nuisance_glr(D, k, L)))
+
+    def update(self, r: Sequence[float], jw: Sequence[float] | None = None, active: bool = True,
+               terms: Sequence[tuple] | None = None) -> tuple[tuple[int, ...], np.ndarray]:
+        """One sample: residuals *r*, the dead zone *jw* (whitened), whether the test runs (after the mask), and
+        for the nuisance GLR the bound's terms per residual ``(e, j_rest)`` (None: none, its windows then the plain
+        GLR's); returns the fired flags and ``g``."""
         t = self.t
         for i, (Aw, K, c) in enumerate(t._w):
             v = float(r[i])
@@ -774,8 +913,13 @@ class _CusumState:
                 self.m[i] = min(max(0.0, self.m[i] - w - j - t.k[i]), cap)
                 if t.window is not None:
                     self.hist[i].append((w, j))
+                if self._size:
+                    e, jr = terms[i] if terms is not None else (np.zeros(0), j)
+                    self.G[i] = self._nuisance(i, w, np.asarray(e, dtype=float), float(jr))
         g = np.maximum(self.p, self.m) / t.h
         self.cusum = g
+        if self._size:
+            g = np.maximum(g, self.G / t.h_glr)
         if t.window is not None:
             G = np.zeros(t.nr)
             for i, hist in enumerate(self.hist):

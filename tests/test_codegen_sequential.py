@@ -325,6 +325,8 @@ def test_refused_pairs(servo, tanks):
         (f, dict(sequential=test, envelope=[1.0, 1.0, 1.0]), "takes a ModelErrorBound or none as envelope"),
         (f, dict(sequential=CusumTest(f, m.noise, hours=1.0, window=20)), "holds the CUSUM alone; this test has a "
                                                                           "GLR window of 20 samples"),
+        (f, dict(sequential=CusumTest(f, m.noise, hours=1.0, nuisance=64)), "holds the CUSUM alone; this test has "
+                                                                            "nuisance GLR windows of up to 64"),
     ]
     for filt, kw, match in cases:
         with pytest.raises(CodegenError, match=match):

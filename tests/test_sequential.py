@@ -247,6 +247,10 @@ def test_gaps_and_time_stamps_give_the_same_answer_online_and_offline(servo_cusu
     ({"hours": 1.0, "noise": {"q": 1.0}}, "noise names signals the filter does not take"),
     ({"hours": 1.0, "noise": {"y1": -1.0}}, "must be a finite number >= 0"),
     ({"hours": 1.0, "noise": {"y1": 0.0, "y2": 0.0}}, "at least one signal"),
+    ({"hours": 1.0, "nuisance": 0}, r"nuisance must be a whole number of samples in 1 \.\.\. 10000, got 0"),
+    ({"hours": 1.0, "nuisance": True}, "nuisance must be a whole number"),
+    ({"hours": 1.0, "nuisance": 1.5}, "nuisance must be a whole number"),
+    ({"hours": 1.0, "nuisance": 10_001}, "nuisance must be a whole number"),
 ])
 def test_cusum_test_validates_its_input(kwargs, match):
     m, _, f = _servo()
@@ -461,3 +465,122 @@ def test_actuator_gain_fault_is_estimated_as_a_gain(servo_cusum, factor):
     online = [mon.step(z[:2], z[2:]) for z in Z][-1].estimate
     assert online.kind == "gain" and online.onset == pytest.approx(est.onset - res.record.t[0], abs=1e-9)
     assert (online.size, online.low, online.high) == pytest.approx((est.size, est.low, est.high), rel=1e-9)
+
+
+# --------------------------------------------------------------------------------------------- the nuisance GLR
+def _speed_terms(n: int, rng) -> np.ndarray:
+    """Two whitened model-error terms: a piecewise-constant speed (steps at a third and two thirds) and a slow
+    sine, as the servo's gain and time-constant terms look."""
+    t = np.arange(n)
+    speed = np.where(t < n // 3, 2.0, np.where(t < 2 * n // 3, 5.0, 3.0))
+    return np.column_stack([speed, 0.5 * np.sin(2 * np.pi * t / 700.0)]) + 0.0 * rng.standard_normal((n, 2))
+
+
+def test_nuisance_windows_and_threshold():
+    """Log-spaced windows from 16 samples to the longest, each about sqrt(2) times the last; they join the GLR's
+    Bonferroni count, and the test then shares the rate with the CUSUM (each at twice the ARL)."""
+    from fdi_symbolic.sequential import NUISANCE_SHORTEST, glr_threshold
+
+    m, _, f = _servo()
+    T = CusumTest(f, m.noise, hours=10.0, nuisance=4000)
+    w = T.nuisance_windows
+    assert w[0] == NUISANCE_SHORTEST and w[-1] == 4000 and np.all(np.diff(w) > 0)
+    assert np.all(w[1:-1] / w[:-2] == pytest.approx(np.sqrt(2.0), rel=0.05))
+    assert T.h_glr == pytest.approx(glr_threshold(2 * T.arl0, len(w)))
+    both = CusumTest(f, m.noise, hours=10.0, window=50, nuisance=4000)
+    assert both.h_glr == pytest.approx(glr_threshold(2 * T.arl0, 50 + len(w)))
+    assert np.allclose(both.h, T.h) and np.all(T.h > CusumTest(f, m.noise, hours=10.0).h)
+
+
+def test_nuisance_statistic_equals_least_squares():
+    """For one window, without a dead zone, the statistic is ``mu_hat^2 sum r^2 / 2`` of the least-squares fit of
+    ``w`` on ``[1, E]`` (numpy's lstsq, independent of the sums the test keeps)."""
+    from fdi_symbolic.sequential import _nuisance_glr, _nuisance_vectors
+
+    rng = np.random.default_rng(3)
+    E = _speed_terms(600, rng)[200:500] + rng.standard_normal((300, 2)) * 0.1
+    w = 0.3 + E @ np.array([0.7, -0.4]) + rng.standard_normal(300)
+    D = _nuisance_vectors(w, E, np.zeros(300)).sum(axis=0)[None, :]
+    G = float(_nuisance_glr(D, 2, 300)[0])
+    X = np.column_stack([np.ones(300), E])
+    coef = np.linalg.lstsq(X, w, rcond=None)[0]
+    r = np.ones(300) - E @ np.linalg.lstsq(E, np.ones(300), rcond=None)[0]
+    assert G == pytest.approx(coef[0] ** 2 * float(r @ r) / 2.0, rel=1e-6)
+
+
+def test_nuisance_statistic_is_chi_square_whatever_the_coefficients():
+    """On white noise plus any multiple of the terms (coefficients up to 50 times their bound: the terms drop out
+    whole), twice the statistic of disjoint 64-sample windows exceeds chi^2_1's 95 % point in 5 % of them."""
+    from fdi_symbolic.sequential import _nuisance_glr, _nuisance_vectors
+
+    rng = np.random.default_rng(5)
+    n, L = 64 * 4000, 64
+    t = np.arange(n)
+    E = np.column_stack([2.0 + 3.0 * (t % 97) / 97.0, np.sin(2 * np.pi * t / 53.0)])     # a sawtooth speed
+    w = rng.standard_normal(n) + E @ np.array([50.0, -30.0])
+    V = _nuisance_vectors(w, E, np.zeros(n)).reshape(n // L, L, -1).sum(axis=1)
+    G = _nuisance_glr(V, 2, L)
+    frac = float(np.mean(2.0 * G > 3.841458820694124))
+    assert abs(frac - 0.05) < 4 * np.sqrt(0.05 * 0.95 / (n // L))
+
+
+def test_nuisance_dead_zone_covers_the_model_error():
+    """With a model error ``sum_j c_j e_j + rest``, ``|c_j| <= 1`` and ``|rest| <= J``, the nuisance statistic is
+    at every sample at most the noise-only one (no dead zone), over all windows."""
+    m, _, f = _servo()
+    T = CusumTest(f, m.noise, hours=10.0, nuisance=2000)
+    rng = np.random.default_rng(7)
+    n = 6000
+    E = _speed_terms(n, rng)
+    J = np.full(n, 0.05)
+    c = rng.uniform(-1, 1, size=2)
+    noise = rng.standard_normal(n)
+    err = E @ c + rng.uniform(-1, 1, size=n) * J
+    with_error = T._nuisance_batch(noise + err, E, J)
+    alone = T._nuisance_batch(noise, E, np.zeros(n))
+    assert np.all(with_error <= alone + 1e-9)
+    assert np.max(with_error) < T.h_glr
+
+
+def test_nuisance_glr_finds_an_offset_a_gain_error_hides():
+    """A 0.6-sigma offset from sample 1000 under a gain error as large as its bound (``w = noise + offset + e``,
+    ``e`` the speed term, 2 sigma before the speed step at 2000 and 5 after): the CUSUM with the term in its dead zone
+    never fires, the nuisance GLR fires within 600 samples of the speed step, and nothing fires without the offset."""
+    m, _, f = _servo()
+    T = CusumTest(f, m.noise, hours=10.0, nuisance=2000)
+    rng = np.random.default_rng(9)
+    n = 6000
+    E = _speed_terms(n, rng)[:, :1]
+    Jw = np.abs(E[:, 0]) + 0.05
+    noise = rng.standard_normal(n)
+    step = np.where(np.arange(n) >= 1000, 0.6, 0.0)
+    for offset, fires in ((step, True), (0.0 * step, False)):
+        w = noise + offset + E[:, 0]
+        W = np.repeat(w[:, None], 3, axis=1)
+        Jz = np.repeat(Jw[:, None], 3, axis=1)
+        terms = [(E, np.full(n, 0.05))] * 3
+        g, gc = T.evaluate(W, Jz, 0, terms)
+        assert not np.any(gc[:, 0] >= 1.0)                       # the dead zone hides the offset from the CUSUM
+        hit = np.flatnonzero(g[:, 0] >= 1.0)
+        if fires:
+            assert hit.size and 2000 <= hit[0] <= 2600, hit[:3]
+        else:
+            assert not hit.size
+
+
+def test_servo_cusum_monitor_has_nuisance_windows(servo_cusum):
+    """The servo's ``"cusum"`` monitor holds the nuisance GLR over 4 s windows (the robust profile's speed changes),
+    and its online step and batch run agree on a 0.5 rpm tacho offset at 50 rpm under a tacho gain 1 % low (at 50 rpm
+    the two cancel): it is detected after the step to 20 rpm, which only that GLR tells from the gain error."""
+    from fdi_symbolic.servo import SensorOffset, ServoParams
+    from fdi_symbolic.servo.plant import simulate_many
+
+    assert servo_cusum.sequential.nuisance == 4000
+    ref = lambda t: np.where(np.asarray(t) < 6.0, 50.0, 20.0)          # noqa: E731
+    rec = simulate_many(1, 8.0, 1e-3, [(SensorOffset("tacho", 0.5, 5.0),)], [4], None, reference=ref,
+                        tacho_gains=[0.99], plants=[dataclasses.replace(ServoParams(), J=ServoParams().J * 1.1)])[0]
+    mon = servo_cusum.monitor("cusum")
+    res, _ = _online_equals_offline(mon, rec)
+    assert res.detection_time is not None and 6.0 <= res.detected_at <= 8.0
+    plain = CusumTest(mon.filter, TransferMatrixModel.from_file(SERVO).noise, hours=servo_cusum.sequential.hours)
+    assert dataclasses.replace(servo_cusum, sequential=plain).monitor("cusum").run(rec).detection_time is None

@@ -48,6 +48,9 @@ def _cusum_spec(filt: DiscreteResidualFilter, test: Any, envelope: Any) -> dict:
     *envelope* (a :class:`~fdi_symbolic.modelerror.ModelErrorBound` of the same filter, or None)."""
     if not isinstance(test, CusumTest):
         raise CodegenError(f"sequential must be a CusumTest of this filter, got {type(test).__name__}")
+    if getattr(test, "nuisance", None) is not None:
+        raise CodegenError(f"the generated code holds the CUSUM alone; this test has nuisance GLR windows of up to "
+                           f"{test.nuisance} samples beside it: generate the test without nuisance=")
     if getattr(test, "window", None) is not None:
         raise CodegenError(f"the generated code holds the CUSUM alone; this test has a GLR window of {test.window} "
                            "samples beside it: generate the test without window=")

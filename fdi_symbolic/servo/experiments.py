@@ -145,6 +145,9 @@ def setup_experiment1(Ts: float = 0.001, params: ServoParams | None = None, marg
 PHYSICAL_MODEL = bundled_model("servo_physical")
 #: the reference profile the fixed-robust thresholds must hold over (rpm)
 PROFILE_RPM = (10.0, 50.0)
+#: the longest window of the cusum monitor's nuisance GLR, seconds: long enough to span a change of the robust
+#: profile's speed (a step and a ramp over 6 s), which tells the tacho's gain error from an offset
+NUISANCE_SECONDS = 4.0
 
 
 @dataclass(frozen=True)
@@ -256,11 +259,11 @@ def setup_robust(Ts: float = 0.001, params: ServoParams | None = None, false_ala
     th = noise_thresholds(filt, sigma, false_alarms_per_hour, allowance=bound.noise_terms(sigma))
     u_max = PROFILE_RPM[1] / p.steady_gain_rpm() + p.friction_offset()
     robust = noise_thresholds(filt, sigma, false_alarms_per_hour) + env.offset + env.gain @ np.array([u_max])
-    from ..sequential import CusumTest
+    from ..sequential import MAX_WINDOW, CusumTest
 
     # the stated rate per monitor shared out over its residuals: each test's mean time between false alarms
     hours = filt.nr / float(false_alarms_per_hour)
-    seq = CusumTest(filt, sigma, hours=hours)
+    seq = CusumTest(filt, sigma, hours=hours, nuisance=min(int(round(NUISANCE_SECONDS / Ts)), MAX_WINDOW))
     return RobustSetup(design, filt, th, env, robust, (0.0, 0.0, p.friction_offset()), mask, bound, seq)
 
 
