@@ -83,7 +83,7 @@ int main(int argc, char **argv) {{
     long n = atol(argv[1]), k; int i;
     double *Z = malloc(sizeof(double) * n * SERVO_NZ), *R = malloc(sizeof(double) * n * SERVO_NR);
     double x[SERVO_NX + 1] = {{0}}, sum = 0; struct timespec t0, t1;
-    for (k = 0; k < n * SERVO_NZ; ++k) Z[k] = (double)((k * 7919) % 1000) * 0.01;
+    for (k = 0; k < n * SERVO_NZ; ++k) Z[k] = (double)((k * 7919) % 1000) * (k % SERVO_NZ == 2 ? 0.0009 : 0.01);
     for (k = 0; k < n * SERVO_NR; ++k) R[k] = 0.0;   /* touch the pages before timing */
     clock_gettime(CLOCK_MONOTONIC, &t0);
     {call};
@@ -141,6 +141,7 @@ def run() -> list[str]:
     hand_ns, hand_ir = c_results["hand"]
     rng = np.random.default_rng(0)
     Z = rng.normal(size=(N_C, 3))
+    Z[:, 2] = np.clip(0.3 * Z[:, 2], -0.9, 0.9)     # u within its declared range: the generated code filters it
 
     cf = compile_filter(filt)
     batch_ns = per_sample(lambda: cf.run(Z), N_C)

@@ -164,6 +164,7 @@ def test_python_module_rejects_bad_input(emitted):
 def test_c_nonfinite_input_is_flagged_and_does_not_poison(filt, emitted):
     dll = _compile_shared(emitted, "servo4")
     Z = np.ones((10, 3))
+    Z[:, 2] = 0.5                       # u within its declared range [-1, 1] less z0
     Z[4, 1] = np.nan
     Z[6, 0] = np.inf
     R, x, bad = _c_run(dll, "servo4", Z, filt.nx, filt.nr)
@@ -185,10 +186,10 @@ int main(void) {
     servo4_reset(x);
     for (k = 0; k < 200000; ++k) {
         for (i = 0; i < SERVO4_NZ; ++i) { s = s * 6364136223846793005ULL + 1442695040888963407ULL;
-                                          z[i] = ((double)(s >> 11) / 9007199254740992.0 - 0.5) * 60.0; }
+                                          z[i] = ((double)(s >> 11) / 9007199254740992.0 - 0.5) * (i == 2 ? 1.9 : 60.0); }
         bad += servo4_step(x, z, NULL, r);
     }
-    for (i = 0; i < 64 * SERVO4_NZ; ++i) Z[i] = (double)i;
+    for (i = 0; i < 64 * SERVO4_NZ; ++i) Z[i] = i % SERVO4_NZ == 2 ? 0.001 * i : (double)i;   /* u within its range */
     Z[7] = NAN;
     bad += servo4_run(x, Z, 64, NULL, R);
     for (i = 0; i < SERVO4_NX; ++i) if (!isfinite(x[i])) return 3;

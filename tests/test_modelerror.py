@@ -254,7 +254,8 @@ def test_three_tank_plant_bound():
 @pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
 def test_generated_code_with_the_bound_equals_the_monitor(physical, tmp_path):
     """emit(..., envelope=ModelErrorBound): the C thresholds (built with ASan/UBSan) and the Python Thresholds class
-    give the monitor's noise + J(t) within 1e-9, sample by sample, NaN samples included."""
+    give the monitor's noise + J(t) within 1e-9, sample by sample, NaN samples included (skipped: the bound's state
+    and J held, as the monitor holds them)."""
     import importlib.util
 
     from fdi_symbolic.codegen import emit
@@ -265,7 +266,8 @@ def test_generated_code_with_the_bound_equals_the_monitor(physical, tmp_path):
     u = _input(3, 4000)
     Z = np.column_stack([*_plant_outputs(m, m.nominal, u), u])
     Z[1000, 1] = np.nan
-    expect = th + b.bound(Z)
+    expect = ResidualMonitor(f, th, mask=0.5, upper=b).upper_thresholds(Z)
+    assert np.array_equal(expect[1000], expect[999]) and not np.allclose(expect[1001:1500], (th + b.bound(Z))[1001:1500])
     spec = importlib.util.spec_from_file_location("srvbnd_gen", tmp_path / "srvbnd.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

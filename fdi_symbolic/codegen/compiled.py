@@ -220,8 +220,9 @@ class CompiledFilter:
     def _build(self, cc: str):
         import ctypes
 
-        src = c_source(self.filt, self.name, self.precision, self.form)
-        hdr = c_header(self.filt, self.name, self.precision, self.form)
+        # the filter alone, without the model's signal ranges: the monitor screens the samples itself (its ranges=)
+        src = c_source(self.filt, self.name, self.precision, self.form, ranges=False)
+        hdr = c_header(self.filt, self.name, self.precision, self.form, ranges=False)
         if self.filt.runtime_parameters:    # the batch loop with parameters per sample: _step on each row of P
             n, N = self.name, self.name.upper()
             src += (f"\nlong {n}_run_scheduled(double *x, const double *Z, long n, const double *P, double *R)\n{{\n"
@@ -293,8 +294,8 @@ class CompiledFilter:
         if self.precision == "single":      # no compiler: the generated Python module, float32 bit for bit
             if self._emulated is None:
                 space: dict = {}
-                exec(compile(python_source(self.filt, self.name, "single", self.form), f"<{self.name}.py>", "exec"),
-                     space)   # our own generated code, not user text
+                src = python_source(self.filt, self.name, "single", self.form, ranges=False)
+                exec(compile(src, f"<{self.name}.py>", "exec"), space)   # our own generated code, not user text
                 self._emulated = space["ResidualFilter"]()
             self._emulated.x = [np.float32(v) for v in self.x]
             R = self._emulated.run(Z) if len(Z) else R

@@ -27,9 +27,9 @@ from ..realize import DiscreteResidualFilter, realize
 from .c import c_header, c_source
 from .names import safe_name
 from .precision import check_precision
-from .python import python_source
+from .python import _with_exports, python_source
 from .sequential import _c_cusum, _cusum_spec, _manifest_entry, _py_cusum
-from .structure import _check_filter, _check_form, _check_single_runtime, pole_rule
+from .structure import _check_filter, _check_form, _check_single_runtime, _declared_bounds, pole_rule
 from .thresholds import _c_thresholds, _py_thresholds, _threshold_spec
 
 __all__ = ["LANGS", "emit", "generated_files", "read_generated", "manifest_name", "check_case_clash",
@@ -75,6 +75,14 @@ def emit(filt: DiscreteResidualFilter, outdir: str | os.PathLike, name: str | No
 
     The files (:func:`generated_files`) are staged as hidden temporary files and swapped in together: a failure
     part-way restores the files already replaced, so *outdir* holds the previous set or the new one, never a mix.
+
+    The code treats an invalid sample as :meth:`~fdi_symbolic.monitor.ResidualMonitor.step` does: a ``z`` holding
+    NaN or inf, or a finite value outside its signal's declared range (the model's ``signal_ranges``, from the
+    model file's ``[signals]`` table, baked in as ``<NAME>_ZMIN``/``<NAME>_ZMAX`` and ``ZMIN``/``ZMAX``, less the
+    operating point z0), is skipped: the filter's step returns 1 in C and NaN residuals in both languages (the
+    monitor's ``valid`` False), its state unchanged; the thresholds keep their state and J, the sequential test its
+    state and g, and fires nothing.  A model without declared ranges gets the finite check alone.  The Python
+    module's ``__all__`` lists every public name it defines (``Thresholds`` and ``Cusum`` where emitted).
 
     Parameters
     ----------
@@ -212,6 +220,10 @@ def generated_files(filt: DiscreteResidualFilter, name: str | None = None, langs
     precision, form = _check_form(filt, precision, form)
     spec = _threshold_spec(filt, thresholds, envelope) if thresholds is not None or sequential is None else None
     seq = None if sequential is None else _cusum_spec(filt, sequential, envelope)
+    bounds = _declared_bounds(filt)       # the declared signal ranges every part checks z against (or None)
+    for part in (spec, seq):
+        if part is not None:
+            part["bounds"] = bounds
     if accuracy is not None and not (hasattr(accuracy, "lines") and getattr(accuracy, "form", None) == form
                                      and getattr(accuracy, "precision", None) == precision):
         raise CodegenError(f"accuracy must be the PrecisionReport of this precision ({precision}) and form ({form})")
@@ -228,9 +240,9 @@ def generated_files(filt: DiscreteResidualFilter, name: str | None = None, langs
         files[f"{name}.c"] = c_text
         files[f"{name}.h"] = h_text
     if "python" in langs:
-        files[f"{name}.py"] = (python_source(filt, name, precision, form)
-                               + (_py_thresholds(spec, precision) if spec is not None else "")
-                               + (_py_cusum(seq, precision) if seq is not None else ""))
+        files[f"{name}.py"] = _with_exports(python_source(filt, name, precision, form)
+                                            + (_py_thresholds(spec, precision) if spec is not None else "")
+                                            + (_py_cusum(seq, precision) if seq is not None else ""))
     measured = None if accuracy is None else {
         "samples": accuracy.samples,
         "thresholds": {r: float(f"{v:.3g}") for r, v in zip(filt.residuals, accuracy.thresholds)},

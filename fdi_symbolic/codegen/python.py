@@ -1,14 +1,17 @@
 """The Python emitter: a standalone module ``<name>.py`` with ``ResidualFilter`` (standard library only; numpy
 float32 in single precision, bit for bit the C code's arithmetic).
 
-Owns: Python source text of a residual filter.  May import: :mod:`fdi_symbolic.realize` and the codegen modules
-``precision``, ``names`` and ``structure``.
+Owns: Python source text of a residual filter.  May import: :mod:`fdi_symbolic.errors`, :mod:`fdi_symbolic.realize`
+and the codegen modules ``precision``, ``names`` and ``structure``.
 """
 
 from __future__ import annotations
 
+import ast
+
 import numpy as np
 
+from ..errors import CodegenError
 from ..realize import DiscreteResidualFilter
 from .names import _identifiers, _num, safe_name
 from .precision import delta_form
@@ -16,6 +19,7 @@ from .structure import (
     _check_filter,
     _check_form,
     _coefficient_grid,
+    _declared_bounds,
     _positive_indices,
     _stability_factors,
     operating_point,
@@ -262,11 +266,46 @@ def _py_precision(single: bool) -> tuple[str, str, str, str, str]:
     return prec, "from math import isfinite, nan\nfrom numbers import Real\n", "float(v)", "0.0", "float"
 
 
-def python_source(filt: DiscreteResidualFilter, name: str, precision: str = "double", form: str | None = None) -> str:
+def _with_exports(source: str) -> str:
+    """*source* (a generated module) with its ``__all__`` listing every public name it defines at the top level
+    (classes, functions, constants): the names already listed first, then the others in the order of definition."""
+    tree = ast.parse(source)
+    names, node_all = [], None
+    for node in tree.body:
+        if isinstance(node, (ast.FunctionDef, ast.ClassDef)):
+            names.append(node.name)
+        elif isinstance(node, ast.Assign):
+            for t in node.targets:
+                if isinstance(t, ast.Name):
+                    names.append(t.id)
+                    if t.id == "__all__":
+                        node_all = node
+    if node_all is None:  # pragma: no cover - the template has one
+        raise CodegenError("internal: the generated module has no __all__")
+    listed = list(ast.literal_eval(node_all.value))
+    listed += [n for n in names if not n.startswith("_") and n not in listed]
+    lines, row = [], "__all__ = ["
+    for k, n in enumerate(listed):
+        item = f'"{n}"' + ("]" if k == len(listed) - 1 else ",")
+        if len(row) + 1 + len(item) > 117 and row.strip():
+            lines.append(row)
+            row = "           " + item
+        else:
+            row += ("" if row.endswith("[") else " ") + item
+    lines.append(row)
+    text = source.split("\n")
+    text[node_all.lineno - 1: node_all.end_lineno] = lines
+    return "\n".join(text)
+
+
+def python_source(filt: DiscreteResidualFilter, name: str, precision: str = "double", form: str | None = None,
+                  ranges: bool = True) -> str:
     """A standalone Python module (standard library only) with ``ResidualFilter``.
 
     In single precision it emulates the generated C exactly: every value is a numpy ``float32`` and every operation
-    is the C code's, in its order (the module then needs numpy).
+    is the C code's, in its order (the module then needs numpy).  Where the model declares signal ranges (and
+    *ranges*), a sample outside them is skipped as :meth:`~fdi_symbolic.monitor.ResidualMonitor.step` skips it:
+    NaN residuals, the state unchanged (the bounds in ``ZMIN``, ``ZMAX``: the ranges less ``Z0``).
 
     Parameters
     ----------
@@ -278,6 +317,9 @@ def python_source(filt: DiscreteResidualFilter, name: str, precision: str = "dou
         The arithmetic of the code (default double).
     form : {"direct", "delta", "compensated"}, optional
         The realization computed (default: compensated in single, direct in double precision).
+    ranges : bool
+        Check each sample against the model's declared signal ranges (default True; without declared ranges, or
+        False, only that it is finite).
 
     Returns
     -------
@@ -316,7 +358,18 @@ def python_source(filt: DiscreteResidualFilter, name: str, precision: str = "dou
     zt = ", ".join(zs) + ("," if nz == 1 else "")
     es = [f"e{i}" for i in range(nx)] if form == "compensated" else []      # Kahan's carries, after the states
     xt = ", ".join(xs + es) + ("," if nx + len(es) == 1 else "")
-    fin = " and ".join(f"isfinite({z})" for z in zs)
+    bounds = _declared_bounds(filt) if ranges else None
+    if bounds is None:
+        fin, bload, zlim, zdoc, skip = " and ".join(f"isfinite({z})" for z in zs), "", "", "", "non-finite z"
+    else:
+        fin = " and ".join(f"lo[{j}] <= {z} <= hi[{j}]" for j, z in enumerate(zs))
+        bload = "        lo, hi = ZMIN, ZMAX\n"
+        wrap = (lambda v: f"tuple(F(v) for v in {tuple(v)!r})") if single else (lambda v: repr(tuple(v)))
+        zlim = (f"ZMIN = {wrap(bounds[0])}  # the declared ranges less Z0: a z outside is skipped\n"
+                f"ZMAX = {wrap(bounds[1])}\n")
+        zdoc = ("A sample outside [ZMIN, ZMAX] (the model's declared [signals] ranges less Z0) or not finite is skipped, "
+                "as\nResidualMonitor.step skips it: NaN residuals, the state unchanged.\n")
+        skip = "a z outside [ZMIN, ZMAX] or not\n        finite (the sample skipped, as ResidualMonitor.step skips it)"
     rtuple = "(" + ", ".join(rexpr) + ("," if nr == 1 else "") + ")"
     xupd = _py_state_update(xs, xexpr, form, "            ")
     xupd_step = _py_state_update(xs, xexpr, form, "        ")
@@ -329,14 +382,14 @@ def python_source(filt: DiscreteResidualFilter, name: str, precision: str = "dou
     law = ("x[k+1] = x[k] + ((A - I) x[k] + B z[k]) (delta form)" if form == "delta" else "x[k+1] = A x[k] + B z[k]")
     prec, imports, conv, zero, rdtype = _py_precision(single)
     z0, z0_doc = operating_point(filt)
-    return f'''"""Residual filter '{name}' generated by fdi-symbolic from model '{filt.name}'. Do not edit.
+    return _with_exports(f'''"""Residual filter '{name}' generated by fdi-symbolic from model '{filt.name}'. Do not edit.
 
 {law},  r[k] = C x[k] + D z[k],  Ts = {_num(filt.Ts)} s ({filt.method}).
 z = {list(filt.inputs)}; r = {list(filt.residuals)}.
 {z0_doc} (Z0 holds z0).
 {pole_rule(filt)}.
 {pdoc}
-{prec}
+{prec}{zdoc}
 >>> f = ResidualFilter()
 >>> len(f.step([0.0] * NZ)) == NR
 True
@@ -350,7 +403,7 @@ NR = {nr}
 METHOD = {filt.method!r}
 INPUTS = {tuple(filt.inputs)!r}
 Z0 = {tuple(z0)!r}  # the operating point: step() takes z - Z0
-RESIDUALS = {tuple(filt.residuals)!r}
+{zlim}RESIDUALS = {tuple(filt.residuals)!r}
 PARAMETERS = {tuple(pnames)!r}
 PARAMS = {params!r}
 PRECISION = {precision!r}
@@ -370,9 +423,9 @@ class ResidualFilter:
         self.x = [{zero}] * NX
 
 {at_fn}    def step(self, z{p_arg}):
-        """Residuals of one sample z (NZ values); NaN residuals and an unchanged state for non-finite z.{p_doc}"""
+        """Residuals of one sample z (NZ values); NaN residuals and an unchanged state for {skip}.{p_doc}"""
         {zt} = ({conv} for v in _sample(z, "z"))
-{cload_step}        if not ({fin}):
+{cload_step}{bload}        if not ({fin}):
             return [nan] * NR
 {xload}        r = {rtuple}
 {xupd_step}{xstore}        return list(r)
@@ -383,7 +436,7 @@ class ResidualFilter:
         out = []
         append = out.append
         bad = (nan,) * NR
-{cload_run}{xload}        for {row_var}:
+{cload_run}{bload}{xload}        for {row_var}:
 {c_row}            {zt} = ({conv} for v in row)
             if not ({fin}):
                 append(bad)
@@ -394,4 +447,4 @@ class ResidualFilter:
 
             return numpy.array(out, dtype={rdtype}).reshape(len(out), NR)
         return [list(r) for r in out]
-'''
+''')

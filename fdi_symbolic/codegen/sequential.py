@@ -9,9 +9,10 @@ operations: the bound's filter ``s+ = A s + B z``, ``phi = C s + D z``; every te
 residual ``i``'s whitening filter, ``J_w,i = offset_i + sum_j w_ij |F_i phi_j| / sqrt(S_i)``; the residual through
 it, ``e = r - c x``, ``x+ = Aw x + K r``, ``w = e / sqrt(S)``; ``p = min(max(0, p + w - J_w - k), cap)``,
 ``m = min(max(0, m - w - J_w - k), cap)``, ``g = max(p, m) / h``, fired where ``g >= 1``.  A sample whose ``z``
-holds NaN or inf changes nothing (the monitor skips it); a non-finite ``r_i`` leaves residual ``i``'s whitening
-state and statistics as they are.  In single precision every filter is computed in delta form
-(``x + ((A - I) x + B u)``), as the residual filter and the thresholds are.
+holds NaN or inf, or (where the model declares signal ranges) a value outside them, changes nothing (the monitor
+skips it); a non-finite ``r_i`` leaves residual ``i``'s whitening state and statistics as they are.  In single
+precision every filter is computed in delta form (``x + ((A - I) x + B u)``), as the residual filter and the
+thresholds are.
 
 Owns: generated sequential-test code.  May import: :mod:`fdi_symbolic.errors`, :mod:`fdi_symbolic.realize`,
 :mod:`fdi_symbolic.sequential` and the codegen modules ``names`` and ``thresholds``.
@@ -38,7 +39,7 @@ from ..errors import CodegenError
 from ..realize import DiscreteResidualFilter
 from ..sequential import CAP, CusumTest, WhitenedBound
 from .names import _c_num, _c_real, _num
-from .thresholds import _assumption, _check_bound_signals
+from .thresholds import _assumption, _c_valid, _check_bound_signals, _py_invalid, _skip_doc
 
 __all__ = []
 
@@ -260,7 +261,7 @@ void {name}_cusum({R} *q, const {R} *z, const {R} *r, int active, int *fired, {R
     {R} jw[{nr}];
     int i, j, t;
     for (j = 0; j < {nz}; ++j) {{
-        if (!isfinite(z[j])) {{
+        if (!{_c_valid(spec, name)}) {{
             for (i = 0; i < {nr}; ++i) fired[i] = 0;
             return;
         }}
@@ -288,10 +289,12 @@ void {name}_cusum({R} *q, const {R} *z, const {R} *r, int active, int *fired, {R
 """
     if b is None:
         c_text = c_text.replace("    int i, j, t;\n    for (j = 0;", "    int i, j;\n    for (j = 0;", 1)
+    skip_c = "A z holding NaN or inf" if spec.get("bounds") is None else \
+        f"A z that {name}_step skips (NaN, inf, or outside [{N}_ZMIN, {N}_ZMAX])"
     usage = (f"Sequential test (two-sided CUSUM) of every residual, sample by sample: z as {name}_step takes it, r "
              f"the residuals {name}_step wrote; active: 0 while the filter settles (the monitor's mask: statistics "
              f"held at their values, the whitening filters run), 1 after.  Writes fired ({N}_NR values, 1 where the "
-             f"statistic is at or above its threshold) and g ({N}_NR values, max(p, m) / h).  A z holding NaN or inf "
+             f"statistic is at or above its threshold) and g ({N}_NR values, max(p, m) / h).  {skip_c} "
              f"changes nothing (fired = 0, g unchanged); a non-finite r[i] leaves residual i's state as it is.  q "
              f"holds {N}_CUSUM_NQ values: {zone_doc}the whitening states, then p and m.")
     usage = "\n".join(textwrap.wrap(usage, 113, initial_indent="/* ", subsequent_indent=" * "))
@@ -374,6 +377,8 @@ CU_OFF = {vec(b["offset"])}
         zone = f"        jw = [{zero}] * {nr}\n"
         reset_zone = ""
     doc = "\n".join("    " + s for s in _comment(spec, "").splitlines())
+    skip_py = "A z holding NaN or inf" if spec.get("bounds") is None else \
+        f"A z that\n        ResidualFilter.step skips ({_skip_doc(spec)})"
     lines += f'''
 
 def _whiten(x, i, v):
@@ -410,10 +415,10 @@ class Cusum:
 
     def step(self, z, r, active=True):
         """(fired, g) for one sample: z (NZ values, as ResidualFilter.step takes it) and r (the NR residuals it
-        returned); active: False while the filter settles (the statistics held).  A z holding NaN or inf changes
+        returned); active: False while the filter settles (the statistics held).  {skip_py} changes
         nothing (fired all 0, g unchanged); a non-finite r[i] leaves residual i as it is."""
         zz = [{conv} for v in z]
-        if len(zz) != {nz} or not all(isfinite(float(v)) for v in zz):
+        if len(zz) != {nz} or {_py_invalid(spec)}:
             if len(zz) != {nz}:
                 raise ValueError(f"z must hold {nz} values, got {{len(zz)}}")
             return [0] * {nr}, list(self.g)

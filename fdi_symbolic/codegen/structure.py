@@ -1,9 +1,10 @@
 """What every emitter reads from a filter: the input checks (filter, precision and form), the coefficients of a
 filter with runtime parameters and the square-free factors of its characteristic polynomial (CasADi/sympy), and
-the one-line rule of its poles written into headers and manifests.
+the one-line rule of its poles written into headers and manifests, and the declared signal ranges the generated
+code checks each sample against.
 
-Owns: the filter as the generators see it.  May import: :mod:`fdi_symbolic.errors`, :mod:`fdi_symbolic.realize`,
-:mod:`fdi_symbolic.codegen.precision` and :mod:`fdi_symbolic.codegen.names`.
+Owns: the filter as the generators see it.  May import: :mod:`fdi_symbolic.errors`, :mod:`fdi_symbolic.modelfile`,
+:mod:`fdi_symbolic.realize`, :mod:`fdi_symbolic.codegen.precision` and :mod:`fdi_symbolic.codegen.names`.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from ..errors import CodegenError
+from ..modelfile import DEFAULT_SIGNAL_LIMIT
 from ..realize import DiscreteResidualFilter
 from .names import _num
 from .precision import check_precision
@@ -141,6 +143,22 @@ def operating_point(filt: DiscreteResidualFilter) -> tuple[list[float], str]:
     others = ", 0 for the others" if len(named) < len(z0) else ""
     return z0, ("z is the measurement less the operating point z0 ([runtime] operating_point: " + ", ".join(named)
                 + others + "): the code subtracts nothing, pass z - z0")
+
+
+def _declared_bounds(filt: DiscreteResidualFilter) -> tuple[list[float], list[float]] | None:
+    """The bounds the generated code checks every sample's z against: per filter input the model's declared range
+    (``signal_ranges``, from the model file's ``[signals]`` table; +-``DEFAULT_SIGNAL_LIMIT`` for a signal without
+    one, as :class:`~fdi_symbolic.monitor.ResidualMonitor` takes it) less the operating point z0 (the code takes
+    ``z - z0``); None where the model declares no range (a filter without its design too): the code then checks
+    only that z is finite."""
+    model = getattr(filt.design, "model", None)
+    ranges = dict(getattr(model, "signal_ranges", {}) or {})
+    default = (-DEFAULT_SIGNAL_LIMIT, DEFAULT_SIGNAL_LIMIT)
+    declared = [tuple(float(v) for v in ranges.get(n, default)) for n in filt.inputs]
+    if all(r == default for r in declared):
+        return None
+    z0, _ = operating_point(filt)
+    return [lo - o for (lo, _), o in zip(declared, z0)], [hi - o for (_, hi), o in zip(declared, z0)]
 
 
 def pole_rule(filt: DiscreteResidualFilter) -> str:

@@ -1,5 +1,7 @@
 """Emitters of the robust thresholds ``J = noise + model-error bound`` beside a filter: the validated constants of
-a noise threshold and a model-error bound or envelope, and their C and Python code.
+a noise threshold and a model-error bound or envelope, and their C and Python code.  A sample the filter's step
+skips (a z not finite or, where the model declares ranges, outside them) changes nothing and gives the last J, as
+:meth:`~fdi_symbolic.monitor.ResidualMonitor.step` leaves the bound's state alone on it.
 
 Owns: generated threshold code.  May import: :mod:`fdi_symbolic.errors`, :mod:`fdi_symbolic.realize` and
 :mod:`fdi_symbolic.codegen.names`.
@@ -50,6 +52,30 @@ def _threshold_spec(filt: DiscreteResidualFilter, thresholds: Any, envelope: Any
             raise CodegenError(f"the envelope was computed for Ts = {envelope.Ts:g} s, the filter has {filt.Ts:g} s")
     return {"kind": "envelope", "noise": th, "offset": offset, "c": c, "rho": rho, "order": order, "ny": ny, "nu": nu,
             "assumption": _assumption(envelope)}
+
+
+def _c_valid(spec: dict, name: str, v: str = "z[j]") -> str:
+    """The C condition that the value *v* of z (index ``j``) is one the filter's step takes: in its declared range
+    (``spec["bounds"]``, the arrays ``<name>_zmin``/``<name>_zmax``), else finite."""
+    j = v[v.index("[") + 1: v.index("]")]
+    if spec.get("bounds") is None:
+        return f"isfinite({v})"
+    return f"({v} >= {name}_zmin[{j}] && {v} <= {name}_zmax[{j}])"
+
+
+def _py_invalid(spec: dict, zz: str = "zz") -> str:
+    """The Python condition that the sample *zz* is one ResidualFilter.step skips (not finite, or outside
+    [ZMIN, ZMAX] where the model declares ranges)."""
+    if spec.get("bounds") is None:
+        return f"not all(isfinite(float(v)) for v in {zz})"
+    return f"not all(lo <= v <= hi for v, lo, hi in zip({zz}, ZMIN, ZMAX))"
+
+
+def _skip_doc(spec: dict, N: str = "") -> str:
+    """What a skipped sample is, for the generated docstrings (and with *N*, the C name's prefix, its comments)."""
+    if spec.get("bounds") is None:
+        return "not finite"
+    return f"not finite or outside [{N}_ZMIN, {N}_ZMAX]" if N else "not finite or outside [ZMIN, ZMAX]"
 
 
 def _check_bound_signals(filt: DiscreteResidualFilter, bound: Any) -> None:
@@ -116,21 +142,22 @@ void {name}_thresholds_reset({R} *s)
 
 void {name}_thresholds({R} *s, const {R} *z, {R} *J)
 {{
-    {R} zz[{nz}], xn[{ns}];
+    {R} xn[{ns}];
     int i, j, t;
-    for (j = 0; j < {nz}; ++j) zz[j] = isfinite(z[j]) ? z[j] : 0.0{F};
+    /* a z that {name}_step skips changes nothing: s and J as they were */
+    for (j = 0; j < {nz}; ++j) if (!{_c_valid(spec, name)}) return;
     for (i = 0; i < {nr}; ++i) J[i] = {name}_th_noise[i] + {name}_th_offset[i];
     for (t = 0; t < {m}; ++t) {{
         {R} phi = 0.0{F};
         for (j = 0; j < {nx}; ++j) phi += {name}_th_C[t * {nx} + j] * s[j];
-        for (j = 0; j < {nz}; ++j) phi += {name}_th_D[t * {nz} + j] * zz[j];
+        for (j = 0; j < {nz}; ++j) phi += {name}_th_D[t * {nz} + j] * z[j];
         phi = fabs{M}(phi);
         for (i = 0; i < {nr}; ++i) J[i] += {name}_th_W[i * {m} + t] * phi;
     }}
     for (i = 0; i < {nx}; ++i) {{
         {R} acc = 0.0{F};
         for (j = 0; j < {nx}; ++j) acc += {name}_th_A[i * {nx} + j] * s[j];
-        for (j = 0; j < {nz}; ++j) acc += {name}_th_B[i * {nz} + j] * zz[j];
+        for (j = 0; j < {nz}; ++j) acc += {name}_th_B[i * {nz} + j] * z[j];
         xn[i] = {start} + acc;
     }}
     for (i = 0; i < {nx}; ++i) s[i] = xn[i];
@@ -138,7 +165,8 @@ void {name}_thresholds({R} *s, const {R} *z, {R} *J)
 """.replace("xn[i] = 0.0 + acc;", "xn[i] = acc;")
     h_text = f"""
 /* Robust thresholds for every residual, sample by sample, from z (same z as {name}_step):
- * J ({N}_NR values) = noise threshold + model-error bound.  s holds {N}_NS values of state. */
+ * J ({N}_NR values) = noise threshold + model-error bound.  s holds {N}_NS values of state.  A z that
+ * {name}_step skips ({_skip_doc(spec, N)}) changes nothing: s and J as they were. */
 #define {N}_NS {ns}
 void {name}_thresholds_reset({R} *s);
 void {name}_thresholds({R} *s, const {R} *z, {R} *J);
@@ -187,10 +215,14 @@ TH_W = {lists(Wt)}
     def reset(self):
         """Zero the bound's filter state."""
         self.s = [{zero}] * {nx}
+        self.J = [TH_NOISE[i] + TH_OFFSET[i] for i in range({nr})]
 
     def step(self, z):
-        """J for one sample z (NZ values); non-finite values count as 0."""
-        zz = [{conv} if isfinite(float(v)) else {zero} for v in z]
+        """J for one sample z (NZ values); a z that ResidualFilter.step skips
+        ({_skip_doc(spec)}) changes nothing and gives the last J."""
+        zz = [{conv} for v in z]
+        if {_py_invalid(spec)}:
+            return list(self.J)
         out = [TH_NOISE[i] + TH_OFFSET[i] for i in range({nr})]
         for t in range({m}):
             phi = {zero}
@@ -210,7 +242,8 @@ TH_W = {lists(Wt)}
                 acc += b * v
             new.append({start + " + acc" if start else "acc"})
         self.s = new
-        return out
+        self.J = out
+        return list(out)
 
     def run(self, Z):
         """J for a whole record (N x NZ)."""
@@ -258,12 +291,13 @@ void {name}_thresholds_reset({R} *s)
 void {name}_thresholds({R} *s, const {R} *z, {R} *J)
 {{
     int i, j;
+    /* a z that {name}_step skips changes nothing: s and J as they were */
+    for (j = 0; j < {N}_NZ; ++j) if (!{_c_valid(spec, name)}) return;
     for (i = 0; i < {N}_NR; ++i) {{
         {R} acc = {name}_th_noise[i] + {name}_th_offset[i];
         for (j = 0; j < {nu}; ++j) {{
             int k = i * {nu} + j;
             {R} a = fabs{M}(z[{spec["ny"]} + j]);
-            if (!isfinite(a)) a = 0.0{F};
             {rec1}
             {rec2}
             acc += {name}_th_c[k] * ({name}_th_order[k] == 2 ? s[2 * k + 1] : s[2 * k]);
@@ -274,7 +308,8 @@ void {name}_thresholds({R} *s, const {R} *z, {R} *J)
 """
     h_text = f"""
 /* Robust thresholds for every residual, sample by sample, from the inputs in z (same z as {name}_step):
- * J ({N}_NR values) = noise threshold + model-error bound.  s holds {N}_NS values of state. */
+ * J ({N}_NR values) = noise threshold + model-error bound.  s holds {N}_NS values of state.  A z that
+ * {name}_step skips ({_skip_doc(spec, N)}) changes nothing: s and J as they were. */
 #define {N}_NS {2 * nr * nu}
 void {name}_thresholds_reset({R} *s);
 void {name}_thresholds({R} *s, const {R} *z, {R} *J);
@@ -298,7 +333,7 @@ def _py_thresholds(spec: dict, precision: str = "double") -> str:
     else:
         rec1 = "self.s1[i][j] = rho * self.s1[i][j] + a"
         rec2 = "self.s2[i][j] = rho * self.s2[i][j] + self.s1[i][j]"
-    conv = "F(z[TH_NY + j])" if single else "float(z[TH_NY + j])"
+    conv = "F(v)" if single else "float(v)"
     return f'''
 
 
@@ -320,22 +355,26 @@ TH_NY = {spec["ny"]}
         """Zero the envelope state."""
         self.s1 = [[{zero}] * {nu} for _ in range({nr})]
         self.s2 = [[{zero}] * {nu} for _ in range({nr})]
+        self.J = [TH_NOISE[i] + TH_OFFSET[i] for i in range({nr})]
 
     def step(self, z):
-        """J for one sample z (NZ values); non-finite inputs count as 0."""
+        """J for one sample z (NZ values); a z that ResidualFilter.step skips
+        ({_skip_doc(spec)}) changes nothing and gives the last J."""
+        zz = [{conv} for v in z]
+        if {_py_invalid(spec)}:
+            return list(self.J)
         out = []
         for i in range({nr}):
             acc = TH_NOISE[i] + TH_OFFSET[i]
             for j in range({nu}):
-                a = abs({conv})
-                if not isfinite(a):
-                    a = {zero}
+                a = abs(zz[TH_NY + j])
                 rho = TH_RHO[i][j]
                 {rec1}
                 {rec2}
                 acc += TH_C[i][j] * (self.s2[i][j] if TH_ORDER[i][j] == 2 else self.s1[i][j])
             out.append(acc)
-        return out
+        self.J = out
+        return list(out)
 
     def run(self, Z):
         """J for a whole record (N x NZ)."""

@@ -181,7 +181,7 @@ CASADI_SYMBOL_EXPORT int servo_casadi_step_work_bytes(casadi_int *sz_arg, casadi
 /* ------------------------------------------------------------------------------------------------ */
 /* fdi-symbolic wrapper: see servo.h. C99, no heap allocation, no mutable globals.                   */
 #include "servo.h"
-#if !defined(SERVO_GENERATION) || SERVO_GENERATION != 0xfea8f551UL
+#if !defined(SERVO_GENERATION) || SERVO_GENERATION != 0x6bf51ecfUL
 #error "servo.c and servo.h are from different code generations: generate them again together"
 #endif
 
@@ -197,6 +197,10 @@ CASADI_SYMBOL_EXPORT int servo_casadi_step_work_bytes(casadi_int *sz_arg, casadi
 #else
 #define SERVO_INLINE static inline
 #endif
+
+/* The declared ranges less z0 (SERVO_ZMIN, SERVO_ZMAX of servo.h): a z outside them is skipped. */
+static const double servo_zmin[SERVO_NZ] = SERVO_ZMIN;
+static const double servo_zmax[SERVO_NZ] = SERVO_ZMAX;
 
 void servo_reset(double *x)
 {
@@ -216,6 +220,12 @@ SERVO_INLINE int servo_core(double *x, const double *z, double *r)
     if (x == 0 || z == 0 || r == 0) __builtin_unreachable();   /* lets the kernel's null checks fold */
 #endif
     double t;
+    for (i = 0; i < SERVO_NZ; ++i) {   /* outside its declared range, or NaN: the sample is skipped */
+        if (!(z[i] >= servo_zmin[i] && z[i] <= servo_zmax[i])) {
+            for (i = 0; i < SERVO_NR; ++i) r[i] = (double)NAN;
+            return 1;
+        }
+    }
     arg[0] = x;
     arg[1] = z;
     res[0] = xn;

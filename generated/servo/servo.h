@@ -15,7 +15,7 @@
  */
 #ifndef SERVO_H
 #define SERVO_H
-#define SERVO_GENERATION 0xfea8f551UL   /* the .c checks it */
+#define SERVO_GENERATION 0x6bf51ecfUL   /* the .c checks it */
 
 #ifdef __cplusplus
 extern "C" {
@@ -29,6 +29,8 @@ extern "C" {
 #define SERVO_TS 0.001
 #define SERVO_SINGLE 0   /* 1: float arithmetic, 0: double */
 #define SERVO_Z0 { 0.0, 0.0, 0.00426 }   /* the operating point: step() takes z - z0 */
+#define SERVO_ZMIN { -10000.0, -10000.0, -1.00426 }   /* the declared [signals] ranges less z0: lower */
+#define SERVO_ZMAX { 10000.0, 10000.0, 0.99574 }   /* and upper bounds; step() skips a z outside them */
 typedef double servo_real;
 
 /* Parameter values: the values baked into the code. */
@@ -43,13 +45,14 @@ typedef struct {
 /* Set the state to zero (call before the first sample). */
 void servo_reset(double *x);
 
-/* One sample: updates x (SERVO_NX) in place and writes r (SERVO_NR) from z (SERVO_NZ).
- * Returns 0; returns 1 (r set to NaN, x unchanged) when z holds NaN or inf (IEEE arithmetic: the .c refuses to
- * compile under -ffast-math or -ffinite-math-only, which would remove that test). */
+/* One sample: updates x (SERVO_NX) in place and writes r (SERVO_NR) from z (SERVO_NZ).  Returns 0; returns 1 (r
+ * set to NaN, x unchanged: the sample skipped, as ResidualMonitor.step skips it, valid False) when z holds NaN
+ * or inf or a value outside [SERVO_ZMIN, SERVO_ZMAX], the model's declared [signals] ranges less z0 (IEEE
+ * arithmetic: the .c refuses to compile under -ffast-math or -ffinite-math-only, which would remove that test). */
 int servo_step(double *x, const double *z, const double *p, double *r);
 
-/* n samples: Z is n x SERVO_NZ and R is n x SERVO_NR, row-major. Returns the number of non-finite samples
- * (a long, as n: it cannot overflow). */
+/* n samples: Z is n x SERVO_NZ and R is n x SERVO_NR, row-major. Returns the number of skipped samples (non-
+ * finite or out of range; a long, as n: it cannot overflow). */
 long servo_run(double *x, const double *Z, long n, const double *p, double *R);
 
 #ifdef __cplusplus

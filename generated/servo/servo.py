@@ -6,6 +6,8 @@ z is the measurement less the operating point z0 ([runtime] operating_point: u =
 filter denominators: the plant's own (normalize = paper), as the parameters give them.
 Parameters baked in (PARAMS).
 Needs only the standard library; numpy arrays are accepted by run() and returned as numpy arrays.
+A sample outside [ZMIN, ZMAX] (the model's declared [signals] ranges less Z0) or not finite is skipped, as
+ResidualMonitor.step skips it: NaN residuals, the state unchanged.
 
 >>> f = ResidualFilter()
 >>> len(f.step([0.0] * NZ)) == NR
@@ -22,13 +24,16 @@ TS = 0.001
 METHOD = 'tustin'
 INPUTS = ('y1', 'y2', 'u')
 Z0 = (0.0, 0.0, 0.00426)  # the operating point: step() takes z - Z0
+ZMIN = (-10000.0, -10000.0, -1.00426)  # the declared ranges less Z0: a z outside is skipped
+ZMAX = (10000.0, 10000.0, 0.99574)
 RESIDUALS = ('r1', 'r2', 'r3')
 PARAMETERS = ()
 PARAMS = {'K1': 3209.7, 'T1': 0.788, 'K2': 3209.7, 'T2': 0.788}
 PRECISION = 'double'
 FORM = 'direct'
 
-__all__ = ["ResidualFilter", "NX", "NZ", "NR", "TS", "INPUTS", "Z0", "RESIDUALS", "PARAMETERS", "PARAMS"]
+__all__ = ["ResidualFilter", "NX", "NZ", "NR", "TS", "INPUTS", "Z0", "RESIDUALS", "PARAMETERS", "PARAMS", "METHOD",
+           "ZMIN", "ZMAX", "PRECISION", "FORM"]
 
 
 def _number(v, what):
@@ -84,9 +89,11 @@ class ResidualFilter:
         self.x = [0.0] * NX
 
     def step(self, z):
-        """Residuals of one sample z (NZ values); NaN residuals and an unchanged state for non-finite z."""
+        """Residuals of one sample z (NZ values); NaN residuals and an unchanged state for a z outside [ZMIN, ZMAX] or not
+        finite (the sample skipped, as ResidualMonitor.step skips it)."""
         z0, z1, z2 = (float(v) for v in _sample(z, "z"))
-        if not (isfinite(z0) and isfinite(z1) and isfinite(z2)):
+        lo, hi = ZMIN, ZMAX
+        if not (lo[0] <= z0 <= hi[0] and lo[1] <= z1 <= hi[1] and lo[2] <= z2 <= hi[2]):
             return [nan] * NR
         x0, x1 = self.x
         r = (-4070.6404565630946 * x1 + z1 + -2.0353202282815475 * z2, -4070.6404565630946 * x1 + z0 + -2.0353202282815475 * z2, 4070.6404565630946 * x0 + 2.0353202282815475 * z0 + -2.0353202282815475 * z1)
@@ -100,10 +107,11 @@ class ResidualFilter:
         out = []
         append = out.append
         bad = (nan,) * NR
+        lo, hi = ZMIN, ZMAX
         x0, x1 = self.x
         for row in rows:
             z0, z1, z2 = (float(v) for v in row)
-            if not (isfinite(z0) and isfinite(z1) and isfinite(z2)):
+            if not (lo[0] <= z0 <= hi[0] and lo[1] <= z1 <= hi[1] and lo[2] <= z2 <= hi[2]):
                 append(bad)
                 continue
             append((-4070.6404565630946 * x1 + z1 + -2.0353202282815475 * z2, -4070.6404565630946 * x1 + z0 + -2.0353202282815475 * z2, 4070.6404565630946 * x0 + 2.0353202282815475 * z0 + -2.0353202282815475 * z1))

@@ -228,7 +228,7 @@ CASADI_SYMBOL_EXPORT int three_tank_casadi_step_work_bytes(casadi_int *sz_arg, c
 /* ------------------------------------------------------------------------------------------------ */
 /* fdi-symbolic wrapper: see three_tank.h. C99, no heap allocation, no mutable globals.                   */
 #include "three_tank.h"
-#if !defined(THREE_TANK_GENERATION) || THREE_TANK_GENERATION != 0x8418006eUL
+#if !defined(THREE_TANK_GENERATION) || THREE_TANK_GENERATION != 0x611c5553UL
 #error "three_tank.c and three_tank.h are from different code generations: generate them again together"
 #endif
 
@@ -244,6 +244,10 @@ CASADI_SYMBOL_EXPORT int three_tank_casadi_step_work_bytes(casadi_int *sz_arg, c
 #else
 #define THREE_TANK_INLINE static inline
 #endif
+
+/* The declared ranges less z0 (THREE_TANK_ZMIN, THREE_TANK_ZMAX of three_tank.h): a z outside them is skipped. */
+static const float three_tank_zmin[THREE_TANK_NZ] = THREE_TANK_ZMIN;
+static const float three_tank_zmax[THREE_TANK_NZ] = THREE_TANK_ZMAX;
 
 void three_tank_reset(float *x)
 {
@@ -263,6 +267,12 @@ THREE_TANK_INLINE int three_tank_core(float *x, const float *z, float *r)
     if (x == 0 || z == 0 || r == 0) __builtin_unreachable();   /* lets the kernel's null checks fold */
 #endif
     float t;
+    for (i = 0; i < THREE_TANK_NZ; ++i) {   /* outside its declared range, or NaN: the sample is skipped */
+        if (!(z[i] >= three_tank_zmin[i] && z[i] <= three_tank_zmax[i])) {
+            for (i = 0; i < THREE_TANK_NR; ++i) r[i] = NAN;
+            return 1;
+        }
+    }
     arg[0] = x;
     arg[1] = z;
     res[0] = xn;

@@ -17,7 +17,7 @@
  */
 #ifndef THREE_TANK_H
 #define THREE_TANK_H
-#define THREE_TANK_GENERATION 0x8418006eUL   /* the .c checks it */
+#define THREE_TANK_GENERATION 0x611c5553UL   /* the .c checks it */
 
 #ifdef __cplusplus
 extern "C" {
@@ -31,6 +31,8 @@ extern "C" {
 #define THREE_TANK_TS 0.5f
 #define THREE_TANK_SINGLE 1   /* 1: float arithmetic, 0: double */
 #define THREE_TANK_Z0 { 0.0f, 0.0f, 0.0f, 0.0f, 0.0f }   /* the operating point: step() takes z - z0 */
+#define THREE_TANK_ZMIN { -0.5f, -0.5f, -0.5f, 0.0f, 0.0f }   /* the declared [signals] ranges less z0: lower */
+#define THREE_TANK_ZMAX { 2.0f, 2.0f, 2.0f, 0.1f, 0.1f }   /* and upper bounds; step() skips a z outside them */
 typedef float three_tank_real;
 
 /* Parameter values: the values baked into the code. */
@@ -45,13 +47,15 @@ typedef struct {
 /* Set the state to zero (call before the first sample). */
 void three_tank_reset(float *x);
 
-/* One sample: updates x (THREE_TANK_NX) in place and writes r (THREE_TANK_NR) from z (THREE_TANK_NZ).
- * Returns 0; returns 1 (r set to NaN, x unchanged) when z holds NaN or inf (IEEE arithmetic: the .c refuses to
- * compile under -ffast-math or -ffinite-math-only, which would remove that test). */
+/* One sample: updates x (THREE_TANK_NX) in place and writes r (THREE_TANK_NR) from z (THREE_TANK_NZ).  Returns
+ * 0; returns 1 (r set to NaN, x unchanged: the sample skipped, as ResidualMonitor.step skips it, valid False)
+ * when z holds NaN or inf or a value outside [THREE_TANK_ZMIN, THREE_TANK_ZMAX], the model's declared [signals]
+ * ranges less z0 (IEEE arithmetic: the .c refuses to compile under -ffast-math or -ffinite-math-only, which
+ * would remove that test). */
 int three_tank_step(float *x, const float *z, const float *p, float *r);
 
-/* n samples: Z is n x THREE_TANK_NZ and R is n x THREE_TANK_NR, row-major. Returns the number of non-finite samples
- * (a long, as n: it cannot overflow). */
+/* n samples: Z is n x THREE_TANK_NZ and R is n x THREE_TANK_NR, row-major. Returns the number of skipped samples
+ * (non-finite or out of range; a long, as n: it cannot overflow). */
 long three_tank_run(float *x, const float *Z, long n, const float *p, float *R);
 
 #ifdef __cplusplus

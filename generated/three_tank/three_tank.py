@@ -7,6 +7,8 @@ filter poles at s = -0.0454 (the plant's slowest stable pole, to 3 digits; pass 
 Parameters baked in (PARAMS).
 Single precision: every value is a numpy float32 and every operation that of the generated C, in its order,
 so the results are those of the C code bit for bit (this module needs numpy).
+A sample outside [ZMIN, ZMAX] (the model's declared [signals] ranges less Z0) or not finite is skipped, as
+ResidualMonitor.step skips it: NaN residuals, the state unchanged.
 
 >>> f = ResidualFilter()
 >>> len(f.step([0.0] * NZ)) == NR
@@ -25,13 +27,16 @@ TS = 0.5
 METHOD = 'tustin'
 INPUTS = ('h1', 'h2', 'h3', 'q1', 'q2')
 Z0 = (0.0, 0.0, 0.0, 0.0, 0.0)  # the operating point: step() takes z - Z0
+ZMIN = tuple(F(v) for v in (-0.5, -0.5, -0.5, 0.0, 0.0))  # the declared ranges less Z0: a z outside is skipped
+ZMAX = tuple(F(v) for v in (2.0, 2.0, 2.0, 0.1, 0.1))
 RESIDUALS = ('r1', 'r2', 'r3', 'r4', 'r5')
 PARAMETERS = ()
 PARAMS = {'Ar': 1.5, 'c13': 0.5, 'c32': 0.4, 'c20': 0.3}
 PRECISION = 'single'
 FORM = 'compensated'
 
-__all__ = ["ResidualFilter", "NX", "NZ", "NR", "TS", "INPUTS", "Z0", "RESIDUALS", "PARAMETERS", "PARAMS"]
+__all__ = ["ResidualFilter", "NX", "NZ", "NR", "TS", "INPUTS", "Z0", "RESIDUALS", "PARAMETERS", "PARAMS", "METHOD",
+           "ZMIN", "ZMAX", "PRECISION", "FORM"]
 
 
 def _number(v, what):
@@ -87,9 +92,11 @@ class ResidualFilter:
         self.x = [F(0.0)] * NX
 
     def step(self, z):
-        """Residuals of one sample z (NZ values); NaN residuals and an unchanged state for non-finite z."""
+        """Residuals of one sample z (NZ values); NaN residuals and an unchanged state for a z outside [ZMIN, ZMAX] or not
+        finite (the sample skipped, as ResidualMonitor.step skips it)."""
         z0, z1, z2, z3, z4 = (F(v) for v in _sample(z, "z"))
-        if not (isfinite(z0) and isfinite(z1) and isfinite(z2) and isfinite(z3) and isfinite(z4)):
+        lo, hi = ZMIN, ZMAX
+        if not (lo[0] <= z0 <= hi[0] and lo[1] <= z1 <= hi[1] and lo[2] <= z2 <= hi[2] and lo[3] <= z3 <= hi[3] and lo[4] <= z4 <= hi[4]):
             return [nan] * NR
         x0, x1, e0, e1 = self.x
         r = (F(0.04052329) * x1 + F(0.10741653) * z1 + F(-0.0064129275) * z2 + F(-0.01603232) * z4, F(0.03877641) * x0 + F(0.1458941) * z0 + F(-0.011222623) * z2 + F(-0.022445247) * z3, F(0.03877641) * x0 + F(-0.07091576) * x1 + F(0.1458941) * z0 + F(-0.18797894) * z1 + F(-0.022445247) * z3 + F(0.028056558) * z4, F(0.04052329) * x1 + F(0.10741653) * z1 + F(-0.0064129275) * z2 + F(-0.01603232) * z4, F(0.03877641) * x0 + F(0.1458941) * z0 + F(-0.011222623) * z2 + F(-0.022445247) * z3)
@@ -105,10 +112,11 @@ class ResidualFilter:
         out = []
         append = out.append
         bad = (nan,) * NR
+        lo, hi = ZMIN, ZMAX
         x0, x1, e0, e1 = self.x
         for row in rows:
             z0, z1, z2, z3, z4 = (F(v) for v in row)
-            if not (isfinite(z0) and isfinite(z1) and isfinite(z2) and isfinite(z3) and isfinite(z4)):
+            if not (lo[0] <= z0 <= hi[0] and lo[1] <= z1 <= hi[1] and lo[2] <= z2 <= hi[2] and lo[3] <= z3 <= hi[3] and lo[4] <= z4 <= hi[4]):
                 append(bad)
                 continue
             append((F(0.04052329) * x1 + F(0.10741653) * z1 + F(-0.0064129275) * z2 + F(-0.01603232) * z4, F(0.03877641) * x0 + F(0.1458941) * z0 + F(-0.011222623) * z2 + F(-0.022445247) * z3, F(0.03877641) * x0 + F(-0.07091576) * x1 + F(0.1458941) * z0 + F(-0.18797894) * z1 + F(-0.022445247) * z3 + F(0.028056558) * z4, F(0.04052329) * x1 + F(0.10741653) * z1 + F(-0.0064129275) * z2 + F(-0.01603232) * z4, F(0.03877641) * x0 + F(0.1458941) * z0 + F(-0.011222623) * z2 + F(-0.022445247) * z3))
