@@ -216,7 +216,8 @@ def model_monitors(model: Any, inputs: Any = None, duration: float | None = None
                    false_alarms_per_hour: float = ROBUST_FALSE_ALARMS_PER_HOUR, input_range: Any = None,
                    mask: float | None = None, Ts: float | None = None, seed: int = 0,
                    evaluations: Sequence[str] | None = None, fixed: Any = None,
-                   disturbances: Any = None, design: Any = None, plant: str | None = None) -> ModelMonitors:
+                   disturbances: Any = None, design: Any = None, plant: str | None = None,
+                   nuisance: float | None = None) -> ModelMonitors:
     """The monitors of a model's default design (or of *design*) for every evaluation it supports (see the module),
     from the model file alone.
 
@@ -253,6 +254,11 @@ def model_monitors(model: Any, inputs: Any = None, duration: float | None = None
         The plant the robust evaluations cover (:class:`~fdi_symbolic.modelerror.ModelErrorBound`'s ``plant=``):
         default, the model file's ``[runtime] inputs`` (``"hold"``, the default, is ``"zoh"``: a sampled controller
         holds its inputs between samples, as the calibration run simulates).
+    nuisance : float, optional
+        Seconds of the longest window of the ``"cusum"`` evaluation's GLR with the model-error bound's terms as
+        nuisance parameters (:class:`~fdi_symbolic.sequential.CusumTest`'s ``nuisance``): long enough to span the
+        changes of the operating point that tell a model error from a fault (e.g. a step of the input profile).
+        Default: none (the CUSUM alone).
 
     Returns
     -------
@@ -291,6 +297,9 @@ def model_monitors(model: Any, inputs: Any = None, duration: float | None = None
             f"{sorted(model.noise) or 'no output'} ([parameters.X] uncertainty and [signals.Y] noise in the model file)")
     if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not (math.isfinite(margin) and margin > 0):
         raise SimulationError(f"margin must be a positive number, got {margin!r}")
+    if nuisance is not None and (isinstance(nuisance, bool) or not isinstance(nuisance, (int, float))
+                                 or not (math.isfinite(nuisance) and nuisance > 0)):
+        raise SimulationError(f"nuisance must be a positive number of seconds, got {nuisance!r}")
     if design is None:
         design = design_structured_residuals(model, **model.design_options())
     elif not isinstance(design, ResidualDesign):
@@ -329,9 +338,15 @@ def model_monitors(model: Any, inputs: Any = None, duration: float | None = None
     noise = noise_thresholds(filt, sigma, false_alarms_per_hour, allowance=bound.noise_terms(sigma))
     du = np.array([amplitudes[k] for k in model.inputs])
     robust = noise_thresholds(filt, sigma, false_alarms_per_hour) + env.offset + (env.gain @ du if len(du) else 0.0)
-    from .sequential import CusumTest
+    from .sequential import MAX_WINDOW, CusumTest
 
-    seq = CusumTest(filt, sigma, hours=filt.nr / float(false_alarms_per_hour))
+    windows = None
+    if nuisance is not None:
+        windows = int(round(nuisance / filt.Ts))
+        if not 1 <= windows <= MAX_WINDOW:
+            raise SimulationError(f"nuisance = {nuisance:g} s is {windows} samples at Ts = {filt.Ts:g} s; the windows "
+                                  f"take 1 ... {MAX_WINDOW} samples")
+    seq = CusumTest(filt, sigma, hours=filt.nr / float(false_alarms_per_hour), nuisance=windows)
     return ModelMonitors(filt.design, filt, mask, fixed, noise, robust, bound, env, rng, plant, seq)
 
 

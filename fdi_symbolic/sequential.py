@@ -40,7 +40,9 @@ Both are capped at :data:`CAP` times ``h``, so that a residual returns to 0 soon
   whatever the ``c_j`` (the whole term, not only its bound, drops out), and whose dead zone covers only the rest
   (the offset terms: ``sqrt(sum r^2 sum J_rest^2)``, Cauchy-Schwarz).  A constant speed makes a gain error look
   like an offset; a window that spans a change of speed tells them apart, which the per-sample dead zone cannot.
-  Its windows join the GLR's in the Bonferroni count.
+  Its windows join the GLR's in the Bonferroni count.  It fits the bound's filtered signals, at most
+  :data:`NUISANCE_TERMS` per residual; the zero-order-hold discretization taps (hundreds, on a slow plant) stay in
+  its dead zone.
 
 What it relies on: Gaussian white sensor noise of the declared standard deviations (what ``[noise]`` declares and
 the simulators draw), a fault that is a step of the residual's mean, and the first samples masked while the filter
@@ -84,6 +86,9 @@ MAX_WINDOW = 10_000
 #: ratio of one window to the next
 NUISANCE_SHORTEST = 16
 NUISANCE_RATIO = math.sqrt(2.0)
+#: the most terms of one residual's bound the nuisance GLR fits (the filtered signals, lowest powers of s first; the
+#: zero-order-hold discretization taps and any further terms stay in its dead zone)
+NUISANCE_TERMS = 12
 #: the default smallest change of each residual's mean of interest: this fraction of the smallest change the
 #: per-sample test at the same false-alarm rate sees (its threshold, ``z sigma`` of the raw residual)
 DEFAULT_CHANGE = 0.5
@@ -774,6 +779,13 @@ class WhitenedBound:
             raise SimulationError(f"the bound has {bound.weights.shape[0]} residuals, the test {test.nr}")
         self.test, self.bound = test, bound
         self.terms = [np.flatnonzero(bound.weights[i] > 0) for i in range(test.nr)]
+        # the terms the nuisance GLR fits: the filtered signals (not the discretization taps), at most NUISANCE_TERMS
+        nsos = len(getattr(bound, "_sos", ()))
+        self.fitted = []
+        for cols in self.terms:
+            keep = np.zeros(len(cols), dtype=bool)
+            keep[np.flatnonzero(cols < nsos)[:NUISANCE_TERMS]] = True
+            self.fitted.append(keep)
         self.tf = [_whitening_tf(*w) for w in test._w]
         off = np.zeros(test.nr)
         imp = np.zeros(MEMORY)
@@ -786,19 +798,22 @@ class WhitenedBound:
 
     def batch(self, Z: np.ndarray, signed: bool = False) -> Any:
         """``J_w`` (N x nr) for a record ``Z`` (the bound's input), from rest; with *signed*, ``(J_w, terms)``,
-        *terms* per residual ``(E, J_rest)``: its whitened terms times their bounds (N x k, signed) and the rest of
-        its dead zone (N; the constant :attr:`offset`), what :meth:`CusumTest.glr`'s nuisance windows take."""
+        *terms* per residual ``(E, J_rest)``: the whitened terms the nuisance GLR fits times their bounds (N x k,
+        signed; at most :data:`NUISANCE_TERMS`, not the discretization taps) and the rest of its dead zone (N: the
+        constant :attr:`offset` and the other terms), what :meth:`CusumTest.glr`'s nuisance windows take."""
         phi = self.bound.phi(Z)
         n = phi.shape[0]
         out = np.tile(self.offset, (n, 1))
         terms = []
         for i, cols in enumerate(self.terms):
-            E = np.zeros((n, 0))
+            E, rest = np.zeros((n, 0)), np.full(n, self.offset[i])
             if len(cols):
                 e = _apply_tf(self.tf[i], phi[:, cols])          # every term of residual i through its whitening
-                E = e * (self.bound.weights[i, cols] / math.sqrt(self.test.S[i]))
-                out[:, i] += np.abs(E).sum(axis=1)
-            terms.append((E, np.full(n, self.offset[i])))
+                Ea = e * (self.bound.weights[i, cols] / math.sqrt(self.test.S[i]))
+                out[:, i] += np.abs(Ea).sum(axis=1)
+                E = Ea[:, self.fitted[i]]
+                rest = rest + np.abs(Ea[:, ~self.fitted[i]]).sum(axis=1)
+            terms.append((E, rest))
         return (out, terms) if signed else out
 
     def online(self) -> _WhitenedBoundState:
@@ -813,8 +828,8 @@ class _WhitenedBoundState:
         self.x = [np.zeros((wb.test._w[i][0].shape[0], len(cols))) for i, cols in enumerate(wb.terms)]
         self.w = [wb.bound.weights[i, cols] / math.sqrt(wb.test.S[i]) for i, cols in enumerate(wb.terms)]
         #: per residual, the last sample's whitened terms times their bounds and the rest of the dead zone
-        self.terms: list[tuple[np.ndarray, float]] = [(np.zeros(len(cols)), float(wb.offset[i]))
-                                                      for i, cols in enumerate(wb.terms)]
+        self.terms: list[tuple[np.ndarray, float]] = [(np.zeros(int(np.count_nonzero(wb.fitted[i]))),
+                                                       float(wb.offset[i])) for i in range(len(wb.terms))]
 
     def update(self, z: Sequence[float]) -> np.ndarray:
         wb = self.wb
@@ -832,8 +847,10 @@ class _WhitenedBoundState:
             else:
                 e = v
             e = self.w[i] * e
-            self.terms[i] = (e, float(wb.offset[i]))
-            out[i] += float(np.abs(e).sum())
+            a = np.abs(e)
+            keep = wb.fitted[i]
+            self.terms[i] = (e[keep], float(wb.offset[i]) + float(a[~keep].sum()))
+            out[i] += float(a.sum())
         return out
 
 

@@ -60,6 +60,48 @@ def test_robust_evaluations_are_refused_without_declared_uncertainty():
         model_monitors(m2, mask=5.0, Ts=0.1, input_range={"v": (0, 1)})
 
 
+@pytest.mark.parametrize(("nuisance", "match"), [
+    (0.0, "nuisance must be a positive number of seconds, got 0.0"),
+    (True, "nuisance must be a positive number of seconds"),
+    (float("nan"), "nuisance must be a positive number of seconds"),
+    (1e6, r"nuisance = 1e\+06 s is 10000000 samples at Ts = 0.1 s; the windows take 1 ... 10000 samples"),
+])
+def test_model_monitors_checks_the_nuisance_window(nuisance, match):
+    m = TransferMatrixModel.from_strings([["K/(s + 1)"], ["1/(s + 2)"]], params={"K": 1.0})
+    m.declare_uncertainty(parameters={"K": 0.1}, noise={"y1": 0.01, "y2": 0.01})
+    with pytest.raises(SimulationError, match=match):
+        model_monitors(m, mask=5.0, Ts=0.1, nuisance=nuisance)
+
+
+def test_the_cusum_monitor_of_a_model_takes_nuisance_windows():
+    """``model_monitors(..., nuisance=seconds)``: the cusum test's nuisance windows span that many seconds, and the
+    monitor fits the bound's filtered terms (at most NUISANCE_TERMS per residual), leaving the rest in the dead zone:
+    on a fault-free record inside the box nothing fires, and a step of y2 that the input's step reveals is found."""
+    from fdi_symbolic.plant import simulate_model
+    from fdi_symbolic.sequential import NUISANCE_TERMS
+
+    m = TransferMatrixModel.from_strings([["K/(s + 1)"], ["1/(s + 2)"]], params={"K": 1.0})
+    m.declare_uncertainty(parameters={"K": 0.2}, noise={"y1": 0.01, "y2": 0.01})
+    u = lambda t: 1.0 + 2.0 * (t > 40)                 # noqa: E731
+    mons = model_monitors(m, inputs=u, mask=5.0, Ts=0.05, nuisance=20.0)
+    mon = mons.monitor("cusum")
+    assert mon.sequential.nuisance == 400 and mon.sequential.nuisance_windows[-1] == 400
+    assert all(int(k.sum()) <= NUISANCE_TERMS for k in mon._zone.fitted)
+    t = np.arange(1600) * 0.05
+    U = u(t)[:, None]
+    box = m.substitute({"K": 1.2})
+    clean = simulate_model(box, U, 0.05, (), dict(m.noise), None, 3)
+    assert not mon.run(clean).flags.any()
+    # K 10 % low and a y1 offset of 0.1 from 30 s: at u = 1 the two cancel, at u = 3 they are inside the dead zone
+    from fdi_symbolic.injection import SensorOffset
+
+    low = m.substitute({"K": 0.9})
+    rec = simulate_model(low, U, 0.05, (SensorOffset("y1", 0.1, 30.0),), dict(m.noise), None, 4)
+    res = mon.run(rec)
+    assert res.detection_time is not None and 40.0 <= res.detected_at <= 45.0
+    assert model_monitors(m, inputs=u, mask=5.0, Ts=0.05).monitor("cusum").run(rec).detection_time is None
+
+
 def test_adaptive_campaign_inside_the_declared_box_has_no_false_alarm_and_no_wrong_decision(tanks):
     """Acceptance test: plants drawn inside the declared box (all 8 corners, then inside), the default
     input profile; the adaptive evaluation has 0 false-alarm runs and 0 runs whose decision named a wrong single
