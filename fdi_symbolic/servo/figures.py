@@ -8,6 +8,7 @@ its ``__init__`` (figures are output, not computation).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -342,9 +343,11 @@ def save_robust_figure(result: MonitorResult, outdir: str | Path, prefix: str = 
         stat = ax[nr]
         for i in range(nr):
             stat.plot(t, g[:, i], lw=1.6 - 0.4 * i, label=result.residual_names[i])
-        stat.axhline(1.0, color="k", lw=0.7, ls=":", label="threshold h (at 1 from here)")
+        test = result.extra["setup"].sequential
+        glr = test is not None and math.isfinite(float(getattr(test, "h_glr", math.inf)))
+        stat.axhline(1.0, color="k", lw=0.7, ls=":", label="threshold (at 1 from here)")
         stat.set_ylim(-0.05, 2.25)
-        stat.set_ylabel("CUSUM / h")
+        stat.set_ylabel("CUSUM / h, GLR / h_glr" if glr else "CUSUM / h")
         stat.grid(alpha=0.3)
         stat.legend(loc="center left", fontsize=7, ncol=2)
     labels = sorted(set(result.decisions.astype(str)), key=lambda d: (d != "no fault", "|" in d, d))
@@ -365,7 +368,8 @@ def save_robust_figure(result: MonitorResult, outdir: str | Path, prefix: str = 
     if g is None:
         ax[0].set_title("Adaptive evaluation: residuals, noise thresholds and model-error-robust thresholds")
     else:
-        ax[0].set_title("Sequential (CUSUM) evaluation: residuals, thresholds and the statistics over theirs"
+        ax[0].set_title(f"Sequential ({'CUSUM and GLR' if glr else 'CUSUM'}) evaluation: residuals, thresholds and "
+                        "the statistics over theirs"
                         + (f"\nestimate: {est}" if est is not None else ""), fontsize=10)
     fig.tight_layout()
     out = writable_dir(outdir, "output folder", SimulationError)
