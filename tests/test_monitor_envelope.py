@@ -178,9 +178,12 @@ def test_generated_code_computes_the_robust_thresholds(setup, tmp_path):
     lib = ctypes.CDLL(str(lib_path))
     P = ctypes.POINTER(ctypes.c_double)
     rec = _run([SensorOffset("tacho", 30.0, 5.0)])
-    mon = _monitor(setup)
-    Z = rec.z()[:7000] - mon.z_offset
-    expect = mon.upper_thresholds(Z + mon.z_offset)
+    # the code takes z less the model's operating point (none here): the monitor then subtracts nothing either, so
+    # that both check the declared ranges on the same values (the PWM saturates at its range's end, -1)
+    mon = ResidualMonitor(f, th, mask=3.0, upper=env)
+    Z = rec.z()[:7000]
+    assert np.min(Z[:, 2]) == -1.0
+    expect = mon.upper_thresholds(Z)
     s = np.zeros(6)
     J = np.zeros(3)
     got = np.empty_like(expect)

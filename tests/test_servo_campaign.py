@@ -155,7 +155,7 @@ def test_campaign_reports_wrong_single_fault_decisions():
 def test_robust_campaign_evaluations():
     """The robust campaign (``robust_scenarios``) in miniature: plants inside the declared set on the 10-50 rpm profile.
     The paper's fixed thresholds false-alarm in every run; the robust and sequential evaluations never do, and never
-    name a wrong fault."""
+    name a wrong single fault."""
     from fdi_symbolic.servo.campaign import robust_scenarios
 
     pick = {s.name: s for s in robust_scenarios()}
@@ -167,8 +167,12 @@ def test_robust_campaign_evaluations():
         assert s.loc[(ev, "robust_no_fault_noise2"), "false_alarm_run_rate"] == 0.0
         assert s.loc[(ev, "robust_tacho_offset_30rpm"), "wrong_decision_run_rate"] == 0.0
         assert s.loc[(ev, "robust_tacho_offset_30rpm"), "missed_detection_rate"] == 0.0
-    for ev in ("adaptive", "cusum"):
-        assert s.loc[(ev, "robust_tacho_offset_30rpm"), "isolation_rate"] == 1.0
+    assert s.loc[("adaptive", "robust_tacho_offset_30rpm"), "isolation_rate"] == 1.0
+    # the 30 rpm offset drives the motor through standstill, where Coulomb friction leaves the model: r2 (blind to
+    # the tacho) sees it, and the cusum monitor's 4 s nuisance windows keep that evidence: more than one fault,
+    # never a wrong single one
+    runs = res.runs[(res.runs["evaluation"] == "cusum") & (res.runs["scenario"] == "robust_tacho_offset_30rpm")]
+    assert all(d == "f_y2" or d.startswith("more than one fault") for d in runs["isolated"])
     assert set(res.summary["evaluation"]) == {"fixed", "fixed-robust", "adaptive", "cusum"}
     assert res.to_markdown().startswith("| scheme | evaluation | scenario |")
 
