@@ -2425,6 +2425,10 @@ def _noise_gram(rows: list[np.ndarray], den: np.ndarray, sigma: np.ndarray, Ts: 
     return (N + N.T) / 2
 
 
+#: iterations of the non-negative least squares per unknown (scipy's default is 3)
+NNLS_ITERATIONS = 30
+
+
 def _max_min_ratio(c: np.ndarray, N: np.ndarray) -> tuple[np.ndarray, float] | None:
     """Coefficients ``a`` maximising ``min_f |c_f . a| / sqrt(a' N a)`` (*c*: faults x rows) and that ratio.
 
@@ -2454,7 +2458,11 @@ def _max_min_ratio(c: np.ndarray, N: np.ndarray) -> tuple[np.ndarray, float] | N
         sg = np.array([1.0] + [(-1.0 if signs >> k & 1 else 1.0) for k in range(m - 1)])
         M = d * sg
         big = 1e3
-        theta, _ = nnls(np.vstack([M, big * np.ones((1, m))]), np.concatenate([np.zeros(M.shape[0]), [big]]))
+        try:
+            theta, _ = nnls(np.vstack([M, big * np.ones((1, m))]), np.concatenate([np.zeros(M.shape[0]), [big]]),
+                            maxiter=NNLS_ITERATIONS * (M.shape[0] + m))
+        except RuntimeError:        # scipy's active-set loop did not converge: that pattern is not the answer
+            continue
         p = M @ theta
         val = float(np.min(np.abs(d.T @ p)) / np.linalg.norm(p)) if np.linalg.norm(p) > 0 else 0.0
         if best is None or val > best[0] * (1 + 1e-9):

@@ -110,6 +110,36 @@ def test_a_symbolic_plant_with_a_given_structure_designs_and_checks():
     assert sp.simplify(q[1] * K21 / (T21 * s + 1) + q[2] * K31 / (T31 * s + 1)) == 0
 
 
+def test_a_second_order_plant_whose_weights_stalled_scipy_nnls_designs_and_checks():
+    """The 8 x 4 plant of lightly damped second-order entries (a ``make fuzz`` draw) on which scipy's non-negative
+    least squares, in the choice of a residual's weights, stopped at its iteration limit with a RuntimeError: it
+    designs, and the independent check passes."""
+    rows = [
+        ["3/(25*s^2 + 54*s + 900)", "1/(250*s^2 + 540*s + 9000)", "3/(125*s^2 + 40*s + 125)", "-8/(125*s^2 + 80*s + 2000)"],
+        ["1/(125*s^2 + 90*s + 500)", "-2/(125*s^2 + 10*s + 125)", "-5/(s + 8)", "1/(s + 2)"],
+        ["6/(125*s^2 + 60*s + 500)", "-3/(25*s^2 + 24*s + 900)", "3/(50*s^2 + 28*s + 200)", "-2/(125*s^2 + 200*s + 3125)"],
+        ["7/(25*s^2 + 50*s + 625)", "-8/(25*s^2 + 4*s + 100)", "0", "-1/(25*s^2 + 16*s + 100)"],
+        ["3/(125*s^2 + 150*s + 3125)", "8/(4*s + 7)", "3/(s + 8)", "7/(s + 8)"],
+        ["0", "3/(125*s^2 + 105*s + 1125)", "-2/(s + 8)", "0"],
+        ["0", "0", "2/(s + 8)", "4/(125*s^2 + 120*s + 4500)"],
+        ["8/(s + 2)", "3/(4*s + 7)", "6/(125*s^2 + 80*s + 2000)", "-1/(125*s^2 + 60*s + 1125)"]]
+    m = TransferMatrixModel.from_strings(rows)
+    d = design_structured_residuals(m, progress=False)
+    check_design(Case("second-order", m.G), m, d, points=1)
+
+
+def test_weights_without_a_converged_nnls_are_none(monkeypatch):
+    """Where scipy's NNLS fails for every sign pattern, the max-min weights are None (the design then keeps its
+    other choice), not a RuntimeError."""
+    import scipy.optimize
+
+    def stalls(*args, **kwargs):
+        raise RuntimeError("Maximum number of iterations reached.")
+
+    monkeypatch.setattr(scipy.optimize, "nnls", stalls)
+    assert dz._max_min_ratio(np.array([[1.0, 0.5], [0.2, 1.0]]), np.eye(2)) is None
+
+
 def test_the_null_row_from_minors_equals_the_sylvester_system():
     """On ``rank + 1`` rows the one null row from the signed maximal minors over their gcd equals (after
     normalization) the row of the exact Sylvester system of the same degree, on a plant with two parameters."""
