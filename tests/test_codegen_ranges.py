@@ -29,6 +29,8 @@ from fdi_symbolic.numerics import tustin_tf
 from fdi_symbolic.sequential import CusumTest
 from fdi_symbolic.thresholds import noise_thresholds
 
+from .test_codegen_sequential import sanitized_build
+
 ROOT = Path(__file__).resolve().parent.parent
 CC = shutil.which("cc")
 TS = 0.5
@@ -141,13 +143,7 @@ int main(void) {{
     }}
 }}
 """)
-    exe = tmp_path / f"run_{name}"
-    build = subprocess.run([CC, "-O1", "-g", "-std=c99", "-Wall", "-Wextra", "-Werror", "-fsanitize=address,undefined",
-                            "-fno-sanitize-recover=all", str(main), str(tmp_path / f"{name}.c"), "-I", str(tmp_path),
-                            "-o", str(exe), "-lm"], capture_output=True, text=True)
-    if build.returncode and "sanitize" in build.stderr:
-        pytest.skip(f"no sanitizer runtime: {build.stderr[-200:]}")
-    assert build.returncode == 0, build.stderr
+    exe = sanitized_build(main, tmp_path, name, f"run_{name}")
     text = "\n".join(" ".join(repr(float(v)) if np.isfinite(v) else str(v) for v in z) for z in Z) + "\n"
     run = subprocess.run([str(exe)], input=text, capture_output=True, text=True, check=True)
     vals = np.array([[float(v) for v in line.split()] for line in run.stdout.splitlines()])

@@ -38,6 +38,19 @@ SINGLE_TOL = 1e-4
 SERVO_SINGLE_TOL = 1e-2
 
 
+def sanitized_build(main: Path, folder: Path, name: str, exe: str) -> Path:
+    """The driver *main* and the generated ``<name>.c`` in *folder*, built with ASan and UBSan into *folder/exe*
+    (skipped where the compiler has no sanitizer runtime)."""
+    out = folder / exe
+    build = subprocess.run([CC, "-O1", "-g", "-std=c99", "-Wall", "-Wextra", "-Werror", "-fsanitize=address,undefined",
+                            "-fno-sanitize-recover=all", str(main), str(folder / f"{name}.c"), "-I", str(folder),
+                            "-o", str(out), "-lm"], capture_output=True, text=True)
+    if build.returncode and "sanitize" in build.stderr:
+        pytest.skip(f"no sanitizer runtime: {build.stderr[-200:]}")
+    assert build.returncode == 0, build.stderr
+    return out
+
+
 @pytest.fixture(scope="module")
 def servo():
     m = TransferMatrixModel.from_file(ROOT / "models" / "servo_physical.toml")
@@ -177,13 +190,7 @@ int main(int argc, char **argv) {{
     }}
 }}
 """)
-    exe = tmp_path / f"cu_{name}"
-    build = subprocess.run([CC, "-O1", "-g", "-std=c99", "-Wall", "-Wextra", "-Werror", "-fsanitize=address,undefined",
-                            "-fno-sanitize-recover=all", str(main), str(tmp_path / f"{name}.c"), "-I", str(tmp_path),
-                            "-o", str(exe), "-lm"], capture_output=True, text=True)
-    if build.returncode and "sanitize" in build.stderr:
-        pytest.skip(f"no sanitizer runtime: {build.stderr[-200:]}")
-    assert build.returncode == 0, build.stderr
+    exe = sanitized_build(main, tmp_path, name, f"cu_{name}")
     text = "\n".join(" ".join("nan" if not np.isfinite(v) else repr(float(v)) for v in (*z, *r)) + f" {int(a)}"
                      for z, r, a in zip(Z, R, active)) + "\n"
     run = subprocess.run([str(exe), "chain" if chain else "given"], input=text, capture_output=True, text=True,
