@@ -36,8 +36,9 @@ Both are capped at :data:`CAP` times ``h``, so that a residual returns to 0 soon
   whitened error is ``sum_j c_j e_j`` with ``e_j`` the whitened terms, known from the data.  ``CusumTest(...,
   nuisance=N)`` adds GLR windows of up to *N* samples (log-spaced from :data:`NUISANCE_SHORTEST`) in which the change
   of mean is fitted beside every ``c_j`` as an unknown: with ``r`` the window's constant made orthogonal to the
-  ``e_j``, the statistic is ``(|sum r w| - dead zone)+^2 / (2 sum r^2)``, whose noise part is exactly ``chi^2_1 / 2``
-  whatever the ``c_j`` (the whole term, not only its bound, drops out), and whose dead zone covers only the rest
+  ``e_j``, the statistic is ``(|sum r w| - dead zone)+^2 / (2 sum r^2)``, whose noise part is ``chi^2_1 / 2`` whatever
+  the ``c_j`` (the whole term, not only its bound, drops out; exactly so for terms of the inputs, closely for terms
+  of the filtered outputs, which carry a little of the sensor noise), and whose dead zone covers only the rest
   (the offset terms: ``sqrt(sum r^2 sum J_rest^2)``, Cauchy-Schwarz).  A constant speed makes a gain error look
   like an offset; a window that spans a change of speed tells them apart, which the per-sample dead zone cannot.
   Its windows join the GLR's in the Bonferroni count.  It fits the bound's filtered signals, at most
