@@ -27,6 +27,7 @@ Examples
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import numbers
 from collections import deque
@@ -92,7 +93,12 @@ class FaultEstimate:
         The fault (the monitor's single verdict).
     onset : float
         The estimated onset, in the record's time: the sample after the first firing residual's sequential
-        statistic last stood at 0 before it crossed its threshold.
+        statistic last stood at 0 before it crossed its threshold.  For a gain fault, whose effect grows with the
+        plant's response (so that the statistic leaves 0 late), once a quarter of a span has passed after the
+        crossing: the maximum-likelihood change time of the residuals' exact responses to ``(factor - 1) u(t)``
+        from each candidate sample, with the size, the model-error bound's fitted terms and the noise level as
+        nuisance parameters (:func:`_change_time`), searched over a span before that reset (the slowest fault
+        response's 90 % time, 32 to 2048 samples).
     size : float
         The estimated size in the fault's own units (a sensor offset in its signal's unit; an actuator fault as
         the additive input change it makes): the mean of a residual that sees the fault over the samples from the
@@ -999,7 +1005,8 @@ class ResidualMonitor:
             est = None
             if self._est_state is not None:
                 J = [0.0] * self.nr if up is None else [u - th for u, th in zip(up, self._th)]
-                self._est_state.update(self.k - 1, r, J, self._seq_state.cusum, fired, raw_z)
+                self._est_state.update(self.k - 1, r, J, self._seq_state.cusum, fired, raw_z, self._seq_state.w,
+                                       self._zone_state.terms if self._zone is not None else None)
                 est = self._est_state.estimate(decision)
             return MonitorStep(tuple(r), fired, decision, True, est)
         if up is not None:
@@ -1140,7 +1147,7 @@ class ResidualMonitor:
         up = self.upper_thresholds(Zs, params)
         g = None
         if self.sequential is not None:
-            flags, g, gc = self._sequential_flags(Zs, R, up)
+            flags, g, gc, fit = self._sequential_flags(Zs, R, up)
             state = flags if up is None else np.where(
                 flags == 1, 1, np.where(np.asarray(up) <= self.thresholds[None, :], 0, 2)).astype(np.int8)
         elif up is None:
@@ -1184,7 +1191,7 @@ class ResidualMonitor:
         if g is not None:
             res.extra["cusum"] = g
             ok = np.all(np.isfinite(Zs), axis=1) & np.all(np.isfinite(R), axis=1)
-            res.fault_estimate = self._fault_estimate(res, Zs, R, up, gc, t, ok)
+            res.fault_estimate = self._fault_estimate(res, Zs, R, up, gc, t, ok, fit)
         return res
 
     def _estimate_parts(self) -> dict | None:
@@ -1227,9 +1234,74 @@ class ResidualMonitor:
                     bz = np.ravel(bz)
                     bz = np.concatenate([np.zeros(max(len(az) - len(bz), 0)), bz])
                     resp[(i, f)] = (bz / az[0], np.asarray(az, float) / az[0])
+        span, impulse = self._onset_parts(Rf, dc)
         self._est_parts = {"faults": list(design.faults), "dc": dc, "lag": lag, "units": units, "inputs": inputs,
-                           "response": resp}
+                           "response": resp, "span": span, "impulse": impulse}
         return self._est_parts
+
+    def _onset_parts(self, Rf: Any, dc: np.ndarray) -> tuple[int, dict]:
+        """``(span, impulse)`` of the change-time fit (:func:`_change_time`): the samples searched before the
+        CUSUM's last reset (:data:`ONSET_SPAN` of the slowest fault response's 90 % time, within
+        :data:`ONSET_SHORTEST` ... :data:`ONSET_LONGEST`), and per ``(residual, fault)`` the residual's exact
+        (zero-order-hold) response to a unit impulse of the fault, whitened as the test whitens the residual, over
+        :data:`ONSET_HISTORY` spans."""
+        from scipy.signal import cont2discrete, lfilter
+
+        from .design import _float_tf
+
+        T = self.sequential
+        if T is None:
+            return ONSET_SHORTEST, {}
+        raw, t90 = {}, 0
+        horizon = ONSET_HISTORY * ONSET_LONGEST
+        for (i, f), v in np.ndenumerate(dc):
+            tf = _float_tf(Rf[i, f], self.filter.design.model.s) if v else None
+            if tf is None or len(tf[0]) > len(tf[1]):
+                continue
+            bz, az, _ = cont2discrete((tf[0], tf[1]), self.Ts, method="zoh")
+            bz = np.ravel(bz)
+            imp = np.zeros(horizon)
+            imp[0] = 1.0
+            h = lfilter(bz / az[0], np.asarray(az, float) / az[0], imp)
+            if not np.all(np.isfinite(h)):
+                continue
+            raw[(i, f)] = h
+            away = np.flatnonzero(np.abs(np.cumsum(h) - v) > 0.1 * abs(v))
+            t90 = max(t90, int(away[-1]) + 1 if away.size else 0)
+        span = int(min(max(math.ceil(ONSET_SPAN * t90), ONSET_SHORTEST), ONSET_LONGEST))
+        n = ONSET_HISTORY * span
+        impulse = {}
+        for (i, f), h in raw.items():
+            h = np.concatenate([h, np.zeros(max(0, n - h.size))])[:n]
+            impulse[(i, f)] = T._whiten_one(i, h)
+        return span, impulse
+
+    def _onset(self, f: int, kind: str, ks: np.ndarray, W: np.ndarray, E: Sequence[np.ndarray] | None,
+               D: np.ndarray, k0: int, cross: int) -> int | None:
+        """The sample of fault *f*'s onset that the change-time fit gives (None: nothing to fit), from the taken
+        samples *ks* (absolute indices, the last ``ONSET_HISTORY`` spans up to :func:`_onset_after` samples after the
+        crossing), their
+        whitened residuals *W*, the bound's whitened terms per residual *E* (None: none), their absolute signals
+        *D*, the CUSUM's last reset *k0* and its crossing *cross* (batch and online alike)."""
+        parts = self._est_parts
+        span = int(parts["span"])
+        col = parts["inputs"][f]
+        drive = D[:, col] if kind == "gain" and col is not None else np.ones(len(ks))
+        use = ks >= k0 - span
+        ks, W, d = ks[use], W[use], drive[use]
+        cand = np.flatnonzero(ks <= cross)
+        if not cand.size:
+            return None
+        total = np.zeros(cand.size)
+        for i in range(self.nr):            # the residuals that see the fault, as independent evidence
+            h = parts["impulse"].get((i, f))
+            if h is None:
+                continue
+            e = np.zeros((len(ks), 0)) if E is None else np.asarray(E[i])[use]
+            total += _change_time(W[:, i], e, d, h, int(cand[0]), int(cand[-1]))
+        if not np.any(total > 0):
+            return None
+        return int(ks[cand[0] + int(np.argmax(total))])
 
     def _interval(self, i: int, f: int, n: int, total: float, jmax: float) -> tuple[float, float]:
         """``(estimate, half width)`` of fault *f*'s size from *n* samples of residual *i* summing to *total* and
@@ -1251,9 +1323,10 @@ class ResidualMonitor:
         return 1.0 + gamma, half, bool(better)
 
     def _fault_estimate(self, res: MonitorResult, Zs: np.ndarray, R: np.ndarray, up: Any, g: np.ndarray,
-                        t: np.ndarray, ok: np.ndarray) -> FaultEstimate | None:
+                        t: np.ndarray, ok: np.ndarray, fit: tuple) -> FaultEstimate | None:
         """The isolated fault's onset and size (see :class:`FaultEstimate`), or None; *ok* marks the samples the
-        test took (the online twin: :class:`_EstimateState`)."""
+        test took, *fit* is ``(W, terms)`` over them (whitened residuals, the bound's terms or None) (the online
+        twin: :class:`_EstimateState`)."""
         parts = self._estimate_parts()
         if parts is None or len(res.candidates) != 1 or res.isolated not in parts["faults"]:
             return None
@@ -1292,8 +1365,18 @@ class ResidualMonitor:
                 gains.append((i, *self._gain_interval(i, sums)))
         if best is None:
             return None
-        onset = float(t[min(k0, len(t) - 1)])
-        return self._estimate_of(res.isolated, f, onset, best, gains)
+        est = self._estimate_of(res.isolated, f, float(t[min(k0, len(t) - 1)]), best, gains)
+        keep = np.flatnonzero(ok)
+        span = int(parts["span"])
+        end = int(np.searchsorted(keep, cross + _onset_after(span)))
+        if est.kind == "gain" and end < keep.size:      # a span after the crossing: the change-time fit
+            sl = slice(max(0, end + 1 - ONSET_HISTORY * span), end + 1)
+            W, terms = fit
+            E = None if terms is None else [E[sl] for E, _ in terms]
+            k = self._onset(f, est.kind, keep[sl], W[sl], E, Zs[keep[sl]], k0, cross)
+            if k is not None:
+                est = dataclasses.replace(est, onset=float(t[k]))
+        return est
 
     def _estimate_of(self, fault: str, f: int, onset: float, best: tuple, gains: list) -> FaultEstimate:
         """The estimate of *fault*: a gain where the residual with the narrowest offset interval follows the input
@@ -1305,10 +1388,12 @@ class ResidualMonitor:
         est, half = best[0], best[1]
         return FaultEstimate(fault, onset, est, est - half, est + half, self._est_parts["units"][f])
 
-    def _sequential_flags(self, Zs: np.ndarray, R: np.ndarray, up: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(fired, g, g_cusum)`` of the sequential test over a record (:meth:`CusumTest.evaluate`; batch twin of
-        the online step): a sample with a non-finite signal or residual changes nothing (as :meth:`step`, which
-        skips it), fires nothing and keeps the last ``g``."""
+    def _sequential_flags(self, Zs: np.ndarray, R: np.ndarray, up: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                                              tuple]:
+        """``(fired, g, g_cusum, fit)`` of the sequential test over a record (:meth:`CusumTest.evaluate`; batch twin
+        of the online step): a sample with a non-finite signal or residual changes nothing (as :meth:`step`, which
+        skips it), fires nothing and keeps the last ``g``; *fit* is ``(W, terms)`` over the samples taken, the
+        whitened residuals and the bound's terms (None without a bound's zone)."""
         from .sequential import _held_rows
 
         T = self.sequential
@@ -1324,14 +1409,67 @@ class ResidualMonitor:
             Jw = T.dead_zone((np.asarray(up) - self.thresholds[None, :])[keep], keep.size)
         else:
             Jw = np.zeros((keep.size, self.nr))
-        gk, ck = T.evaluate(T.whiten(R[keep]), Jw, start, terms)
+        W = T.whiten(R[keep])
+        gk, ck = T.evaluate(W, Jw, start, terms)
         g, gc = _held_rows(ok, gk, 0.0), _held_rows(ok, ck, 0.0)
         fired = ((g >= 1.0) & ok[:, None]).astype(np.int8)
-        return fired, g, gc
+        return fired, g, gc, (W, terms)
 
 
 #: the fewest samples of a residual a fault estimate is taken from
 ESTIMATE_SAMPLES = 10
+
+#: the change-time fit of a gain fault searches the onset this multiple of the slowest fault response's 90 % time
+#: before the CUSUM's last reset (at least ONSET_SHORTEST, at most ONSET_LONGEST samples: the span), over the last
+#: ONSET_HISTORY spans of samples up to ONSET_AFTER of a span after the crossing
+ONSET_SPAN = 1.0
+ONSET_SHORTEST = 32
+ONSET_LONGEST = 2048
+ONSET_HISTORY = 4
+#: the fit takes this fraction of a span after the crossing (at least ONSET_SHORTEST samples): the model error the
+#: fit leaves grows with the samples after the change, the evidence of its time does not
+ONSET_AFTER = 0.25
+
+
+def _onset_after(span: int) -> int:
+    """The samples after the crossing the change-time fit waits for (and takes)."""
+    return max(ONSET_SHORTEST, int(ONSET_AFTER * span))
+
+
+def _change_time(w: np.ndarray, E: np.ndarray, d: np.ndarray, h: np.ndarray, lo: int, hi: int) -> np.ndarray:
+    """The change-time statistic of a fault whose whitened residual response is ``q_c(t) = sum_{c <= s <= t}
+    h(t - s) d(s)`` (a change at sample *c*: *h* the whitened impulse response, *d* the fault's drive: 1 for an
+    offset, the input for a gain), per candidate ``c`` in ``lo ... hi``, for whitened residual samples *w* (n) with
+    the bound's whitened terms *E* (n x k) as nuisance regressors: the profile log-likelihood of the change time
+    with the size, the terms' coefficients and the noise level unknown (Basseville and Nikiforov 1993, sec. 2.4 and
+    7.2), ``-n log(1 - (q_c' P w)^2 / ((q_c' P q_c) (w' P w)))``, ``P`` the projection off the terms' span.  The
+    noise level is fitted because the model error the terms leave adds to it: a residual the fit explains worse
+    weighs less."""
+    from scipy.signal import fftconvolve
+
+    n = w.size
+    cands = np.arange(lo, hi + 1)
+    q = fftconvolve(np.where(np.arange(n) > hi, d, 0.0), h[:n])[:n] if hi + 1 < n else np.zeros(n)
+    num, den = np.zeros(cands.size), np.zeros(cands.size)
+    QE = np.zeros((cands.size, E.shape[1]))
+    for j in range(cands.size - 1, -1, -1):       # q_c = q_{c+1} + d(c) h shifted to c: one vector at a time
+        c = int(cands[j])
+        q[c:] += d[c] * h[:n - c]
+        num[j], den[j] = q @ w, q @ q
+        QE[j] = q @ E
+    base = float(w @ w)
+    if E.shape[1]:
+        A = E.T @ E
+        A = A + (1e-9 * np.trace(A) / A.shape[0] + 1e-300) * np.eye(A.shape[0])
+        sol = np.linalg.solve(A, np.column_stack([E.T @ w, QE.T]))
+        num = num - QE @ sol[:, 0]
+        den = den - np.einsum("ij,ji->i", QE, sol[:, 1:])
+        base -= float((E.T @ w) @ sol[:, 0])
+    ok = den > 1e-12 * max(float(np.max(den)), 1e-300)
+    val = np.where(ok, num * num / np.where(ok, den, 1.0), 0.0)
+    if not base > 0:
+        return np.zeros(cands.size)
+    return -n * np.log(np.maximum(1.0 - val / base, 1e-300))
 
 
 class _EstimateState:
@@ -1360,6 +1498,12 @@ class _EstimateState:
                             self.gacc[(j, i, f)] = self._fresh_gain(0, i, f)
         self.by_j = {j: [key for key in self.acc if key[0] == j] for j in range(nr)}
         self.gain_by_j = {j: [key for key in self.gacc if key[0] == j] for j in range(nr)}
+        # the change-time fit: the last ONSET_HISTORY spans of taken samples (index, whitened residuals, the bound's
+        # terms, absolute signals), and per residual the copy taken a span after its crossing, and the fits made
+        span = int(parts["span"])
+        self.hist: deque = deque(maxlen=ONSET_HISTORY * span)
+        self.snapshot: list[tuple | None] = [None] * nr
+        self.onsets: dict[tuple[int, int, str], int | None] = {}
 
     @staticmethod
     def _fresh(start: int) -> list:
@@ -1370,9 +1514,16 @@ class _EstimateState:
         return [k0 + int(self.parts["lag"][i, f]), np.zeros(len(a) - 1), 0, 0.0, 0.0, 0.0, 0.0, 0.0, -math.inf]
 
     def update(self, k: int, r: Sequence[float], J: Sequence[float], g: np.ndarray, fired: Sequence[int],
-               raw: Sequence[float]) -> None:
+               raw: Sequence[float], w: Sequence[float], terms: Sequence[tuple] | None = None) -> None:
         """Sample *k* (from the first), taken by the test: residuals, model-error bounds, the CUSUM statistics over
-        h, flags, and the sample's absolute signals *raw* (the inputs of actuator faults)."""
+        h, flags, the sample's absolute signals *raw* (the inputs of actuator faults), the whitened residuals *w*
+        and the bound's terms per residual ``(e, rest)`` (None: none)."""
+        self.hist.append((k, np.array(w, dtype=float), None if terms is None else [e for e, _ in terms],
+                          np.array(raw, dtype=float)))
+        after = _onset_after(int(self.parts["span"]))
+        for j, c in enumerate(self.cross):
+            if c is not None and self.snapshot[j] is None and k >= c + after:
+                self.snapshot[j] = tuple(self.hist)
         for (_, i, _), a in self.acc.items():
             if k >= a[0]:
                 a[1] += 1
@@ -1431,7 +1582,19 @@ class _EstimateState:
                 gains.append((i, *self.mon._gain_interval(i, self.gacc[(first, i, f)][2:])))
         if best is None:
             return None
-        return self.mon._estimate_of(decision, f, self.k0[first] * self.mon.Ts, best, gains)
+        est = self.mon._estimate_of(decision, f, self.k0[first] * self.mon.Ts, best, gains)
+        snap = self.snapshot[first]
+        if est.kind == "gain" and snap is not None:
+            key = (first, f, est.kind)
+            if key not in self.onsets:
+                ks = np.array([h[0] for h in snap])
+                W = np.array([h[1] for h in snap])
+                E = None if snap[0][2] is None else [np.array([h[2][i] for h in snap]) for i in range(self.mon.nr)]
+                D = np.array([h[3] for h in snap])
+                self.onsets[key] = self.mon._onset(f, est.kind, ks, W, E, D, self.k0[first], int(self.cross[first]))
+            if self.onsets[key] is not None:
+                est = dataclasses.replace(est, onset=self.onsets[key] * self.mon.Ts)
+        return est
 
 
 def summarize(t: np.ndarray, R: np.ndarray, flags: np.ndarray, decisions: np.ndarray, valid: np.ndarray,

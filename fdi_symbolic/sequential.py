@@ -892,6 +892,8 @@ class _CusumState:
         self.count = np.zeros(test.nr, dtype=int)
         self._size = size
         self.G = np.zeros(test.nr)
+        #: the last sample's whitened residuals (NaN where it was not finite)
+        self.w = np.full(test.nr, np.nan)
 
     def _nuisance(self, i: int, w: float, e: np.ndarray, j: float) -> float:
         k = e.size
@@ -915,6 +917,7 @@ class _CusumState:
         for the nuisance GLR the bound's terms per residual ``(e, j_rest)`` (None: none, its windows then the plain
         GLR's); returns the fired flags and ``g``."""
         t = self.t
+        self.w[:] = np.nan
         for i, (Aw, K, c) in enumerate(t._w):
             v = float(r[i])
             if not math.isfinite(v):
@@ -923,8 +926,9 @@ class _CusumState:
             e = v - float(c @ x) if x.size else v
             if x.size:
                 self.x[i] = Aw @ x + K * v
+            w = e / math.sqrt(t.S[i])
+            self.w[i] = w
             if active:
-                w = e / math.sqrt(t.S[i])
                 j = 0.0 if jw is None else float(jw[i])
                 cap = CAP * t.h[i]
                 self.p[i] = min(max(0.0, self.p[i] + w - j - t.k[i]), cap)

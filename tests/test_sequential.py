@@ -443,7 +443,7 @@ def test_glr_online_equals_offline_on_the_servo():
 def test_actuator_gain_fault_is_estimated_as_a_gain(servo_cusum, factor):
     """An actuator gain fault on the servo (the PWM times 0.7 or 1.2 from 18 s, rig 10 % off its model, the
     reference stepping 20 -> 40 -> 30 -> 45 rpm): isolated as f_u and stated as a gain whose interval holds the
-    factor, the online step's estimate equal to the batch one; a sensor offset stays an offset."""
+    factor, its onset within 8 samples, the online step's estimate equal to the batch one."""
     from fdi_symbolic.injection import ActuatorGain
     from fdi_symbolic.servo import ServoParams, experiment1
 
@@ -464,7 +464,42 @@ def test_actuator_gain_fault_is_estimated_as_a_gain(servo_cusum, factor):
     Z = res.record.z(mon.filter.inputs)
     online = [mon.step(z[:2], z[2:]) for z in Z][-1].estimate
     assert online.kind == "gain" and online.onset == pytest.approx(est.onset - res.record.t[0], abs=1e-9)
+    # the onset from the change-time fit on the exact response, not the CUSUM's last reset (0.29 s and 0.57 s late
+    # here): within 8 samples of the truth on this rig 10 % off its model (5-7 samples late for 0.7, 0-4 for 1.2 in
+    # three seeds: the plant's own errors shift it)
+    assert 0.0 <= est.onset - 18.0 <= 8e-3
     assert (online.size, online.low, online.high) == pytest.approx((est.size, est.low, est.high), rel=1e-9)
+
+
+def test_change_time_statistic_is_the_profile_likelihood_of_least_squares():
+    """``_change_time`` against numpy's least squares: for each candidate onset ``c``, regress the whitened residual
+    on the fault's response from ``c`` (a first-order lag's impulse response, time constant 4.5 samples, times a
+    drive) and the nuisance
+    terms; the statistic is ``-n log(SSR(c) / SSR_0)``, ``SSR_0`` without the fault.  On data made from ``c = 137``
+    with terms of unknown weight and noise of 0.3, its largest value is at 137."""
+    from fdi_symbolic.monitor import _change_time
+
+    rng = np.random.default_rng(0)
+    n = 400
+    h = 0.2 * 0.8 ** np.arange(n)
+    d = 1.0 + 0.5 * np.sin(np.arange(n) / 30.0)               # a gain fault's drive: the input
+    E = np.column_stack([np.sin(np.arange(n) / 50.0), np.cos(np.arange(n) / 17.0)])
+
+    def response(c):
+        x = np.where(np.arange(n) >= c, d, 0.0)
+        return np.convolve(x, h)[:n]
+
+    w = 6.0 * response(137) + E @ np.array([3.0, -2.0]) + 0.3 * rng.standard_normal(n)
+    stat = _change_time(w, E, d, h, 100, 180)
+    assert stat.shape == (81,) and int(np.argmax(stat)) + 100 == 137
+    ssr0 = np.sum((w - E @ np.linalg.lstsq(E, w, rcond=None)[0]) ** 2)
+    for c in (100, 137, 150, 180):
+        X = np.column_stack([response(c), E])
+        ssr = np.sum((w - X @ np.linalg.lstsq(X, w, rcond=None)[0]) ** 2)
+        assert stat[c - 100] == pytest.approx(-n * np.log(ssr / ssr0), rel=1e-6)
+    # without terms: the same with the constant regressor set empty
+    stat0 = _change_time(w - E @ np.array([3.0, -2.0]), np.zeros((n, 0)), d, h, 100, 180)
+    assert int(np.argmax(stat0)) + 100 == 137
 
 
 # --------------------------------------------------------------------------------------------- the nuisance GLR
