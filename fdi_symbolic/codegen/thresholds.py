@@ -54,10 +54,10 @@ def _threshold_spec(filt: DiscreteResidualFilter, thresholds: Any, envelope: Any
             "assumption": _assumption(envelope)}
 
 
-def _c_valid(spec: dict, name: str, v: str = "z[j]") -> str:
-    """The C condition that the value *v* of z (index ``j``) is one the filter's step takes: in its declared range
+def _c_valid(spec: dict, name: str, z: str = "z", j: str = "j") -> str:
+    """The C condition that the value ``z[j]`` is one the filter's step takes: in its declared range
     (``spec["bounds"]``, the arrays ``<name>_zmin``/``<name>_zmax``), else finite."""
-    j = v[v.index("[") + 1: v.index("]")]
+    v = f"{z}[{j}]"
     if spec.get("bounds") is None:
         return f"isfinite({v})"
     return f"({v} >= {name}_zmin[{j}] && {v} <= {name}_zmax[{j}])"
