@@ -1346,7 +1346,7 @@ def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 10
                        thresholds: Any = None, margin: float = 1.5, progress: bool = True,
                        mask: float | None = None, evaluations: Sequence[str] | None = None,
                        input_range: Any = None,
-                       false_alarms_per_hour: float | None = None) -> CampaignResult:
+                       false_alarms_per_hour: float | None = None, nuisance: float | None = None) -> CampaignResult:
     """A Monte-Carlo campaign on an engineer's own model: its default design (the model file's ``[design]``, residuals
     in the units of the faults they read), realized at the model's ``[runtime] Ts``, with its ``[runtime] mask``,
     run on :func:`~fdi_symbolic.plant.simulate_model` records of every scenario, each record seen by the monitor of
@@ -1394,6 +1394,9 @@ def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 10
     false_alarms_per_hour : float, optional
         The false-alarm onsets per hour of the whole monitor the noise part of the robust thresholds is set for
         (default: :data:`~fdi_symbolic.robust.ROBUST_FALSE_ALARMS_PER_HOUR`, as :func:`~fdi_symbolic.robust.model_monitors`).
+    nuisance : float, optional
+        Seconds: the cusum monitor's GLR windows with the model-error bound's terms as nuisance parameters
+        (:func:`~fdi_symbolic.robust.model_monitors`'s ``nuisance``); default: none.
 
     Returns
     -------
@@ -1437,7 +1440,8 @@ def run_model_campaign(model: Any, scenarios: Sequence[Scenario], runs: int = 10
     _check_size(per, len(scenarios), float(duration), float(Ts))
     mons = model_monitors(model, inputs, float(duration), margin, mask=mask, seed=_seed(seed, "calibration", 0),
                           evaluations=evaluations, fixed=thresholds, disturbances=disturbances,
-                          input_range=input_range, false_alarms_per_hour=float(false_alarms_per_hour))
+                          input_range=input_range, false_alarms_per_hour=float(false_alarms_per_hour),
+                          nuisance=nuisance)
     evs = mons.evaluations if evaluations is None else evaluations
     monitors = {ev: mons.monitor(ev) for ev in evs}
     bar = progress_bar(per * len(scenarios), "campaign runs", "run", show=True, leave=True) if progress else None

@@ -653,11 +653,12 @@ def _model_false_alarm_hours(args: argparse.Namespace, model: TransferMatrixMode
     if not args.no_progress:
         print(f"fdi-symbolic: model {model.name!r}: building the monitors (the model-error bound samples the "
               "declared box: seconds to a minute) ...", file=sys.stderr)
-    mons = model_monitors(model, profile, duration, evaluations=evaluations, false_alarms_per_hour=rate)
+    mons = model_monitors(model, profile, duration, evaluations=evaluations, false_alarms_per_hour=rate,
+                          nuisance=args.nuisance)
     res = run_model_campaign(model, [scenario[k] for k in kinds], runs=per * len(kinds), seed=args.seed,
                              duration=duration, inputs=profile, progress=not args.no_progress,
                              evaluations=mons.evaluations if evaluations is None else evaluations,
-                             thresholds=mons.fixed, false_alarms_per_hour=rate)
+                             thresholds=mons.fixed, false_alarms_per_hour=rate, nuisance=args.nuisance)
     res.runs["plant"] = res.runs["scenario"].map({sc.name: k for k, sc in scenario.items()})
     # the robust evaluations are set for the stated rate (the noise part of their thresholds, the cusum's mean time
     # between false alarms shared out over the residuals); the calibrated fixed thresholds state none
@@ -728,11 +729,11 @@ def _compare_model(args: argparse.Namespace, model: TransferMatrixModel, evaluat
     if not args.no_progress:
         print(f"fdi-symbolic: model {model.name!r}: building the monitors (the model-error bound samples the "
               "declared box: seconds to a minute) ...", file=sys.stderr)
-    mons = model_monitors(model, profile, duration, evaluations=evaluations)
+    mons = model_monitors(model, profile, duration, evaluations=evaluations, nuisance=args.nuisance)
     scenarios = default_model_scenarios(model, mons, duration)
     res = run_model_campaign(model, scenarios, runs=runs, seed=args.seed, duration=duration, inputs=profile,
                              progress=not args.no_progress, evaluations=mons.evaluations if evaluations is None
-                             else evaluations, thresholds=mons.fixed)
+                             else evaluations, thresholds=mons.fixed, nuisance=args.nuisance)
     onsets = [(sc.faults[0].t0, sc.onset_spread) for sc in scenarios if sc.faults]
     print(f"campaign on model {model.name!r}: {len(scenarios)} scenarios, {res.meta['runs_total']} runs of "
           f"{duration:g} s (times in {res.labels.time_unit}"
@@ -756,6 +757,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     if args.plants is not None and args.hours is None:
         raise FDIError(f"--plants {args.plants} takes --hours (the plants of the fault-free hours)")
     own = args.model is not None and Path(args.model).resolve() != Path(DEFAULT_MODEL).resolve()
+    if args.nuisance is not None and not own:
+        raise FDIError("--nuisance is an option of a model file's campaign; the servo's cusum monitor holds its own "
+                       "nuisance windows (fdi_symbolic.servo.experiments.NUISANCE_SECONDS)")
     model = TransferMatrixModel.from_file(args.model) if own else None     # read before --out is created
     out = writable_dir(args.out, "--out folder")
     if own:
@@ -898,6 +902,10 @@ def build_parser() -> argparse.ArgumentParser:
                            "uniform; the servo: servo_physical.toml's declared set) or both, half the hours each "
                            "(default: both for a model file with declared uncertainty, nominal for the servo and a "
                            "model without)")
+    cmp_.add_argument("--nuisance", type=_number(float, 1e-9, 1e7, what="--nuisance"), default=None,
+                      help="a model file: seconds of the cusum monitor's GLR windows with the model-error bound's "
+                           "terms as nuisance parameters, long enough to span a change of the operating point "
+                           "(default: none)")
     cmp_.add_argument("--evaluations", default=None,
                       help="fixed,fixed-robust,adaptive,cusum: how the residuals are evaluated (default: all four; a "
                            "model without declared uncertainty and noise: fixed)")

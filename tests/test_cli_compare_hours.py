@@ -96,6 +96,8 @@ def test_vehicle_hours_on_the_box_alone(tmp_path, capsys):
     (["models/three_tank.toml", "--hours", "1", "--plants", "bxo"], "argument --plants: invalid choice: 'bxo'"),
     (["models/three_tank.toml", "--plants", "box"], "--plants box takes --hours"),
     (["--plants", "nominal"], "--plants nominal takes --hours"),
+    (["--nuisance", "4"], "--nuisance is an option of a model file's campaign"),
+    (["models/vehicle.toml", "--nuisance", "0"], "--nuisance"),
 ])
 def test_hours_refusals_are_one_line(tmp_path, capsys, argv, expect):
     status = main(["compare", *argv, "--no-progress", "--out", str(tmp_path / "o")])

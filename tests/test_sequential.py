@@ -619,3 +619,23 @@ def test_servo_cusum_monitor_has_nuisance_windows(servo_cusum):
     assert res.detection_time is not None and 6.0 <= res.detected_at <= 8.0
     plain = CusumTest(mon.filter, TransferMatrixModel.from_file(SERVO).noise, hours=servo_cusum.sequential.hours)
     assert dataclasses.replace(servo_cusum, sequential=plain).monitor("cusum").run(rec).detection_time is None
+
+
+def test_model_campaign_with_nuisance_windows_finds_what_the_bound_hides():
+    """``run_model_campaign(..., nuisance=10)`` on the vehicle (a plant of our own, not the servo): a 0.1 m/s^2
+    offset of the lateral accelerometer on plants in the declared box, which the plain cusum monitor never finds
+    (its dead zone, the model-error bound, is larger), is found in every run once the bound's terms are fitted
+    across the steering steps; the fault-free box plants raise no alarm either way."""
+    from fdi_symbolic.campaign import Scenario, default_input_profile, run_model_campaign
+    from fdi_symbolic.injection import SensorOffset
+
+    m = TransferMatrixModel.from_file("models/vehicle.toml")
+    prof = default_input_profile(m, duration=40.0)
+    sc = [Scenario("box", declared_box=True),
+          Scenario("ay_0.1", (SensorOffset("ay", 0.1, 20.0),), onset_spread=5.0, declared_box=True)]
+    kw = dict(runs=4, duration=40.0, inputs=prof, progress=False, evaluations=("cusum",))
+    plain = run_model_campaign(m, sc, **kw).summary.set_index("scenario")
+    fitted = run_model_campaign(m, sc, nuisance=10.0, **kw).summary.set_index("scenario")
+    assert plain.loc["ay_0.1", "missed_detection_rate"] == 1.0
+    assert fitted.loc["ay_0.1", "missed_detection_rate"] == 0.0
+    assert plain.loc["box", "false_alarm_run_rate"] == fitted.loc["box", "false_alarm_run_rate"] == 0.0
