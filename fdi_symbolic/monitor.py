@@ -1279,10 +1279,9 @@ class ResidualMonitor:
     def _onset(self, f: int, kind: str, ks: np.ndarray, W: np.ndarray, E: Sequence[np.ndarray] | None,
                D: np.ndarray, k0: int, cross: int) -> int | None:
         """The sample of fault *f*'s onset that the change-time fit gives (None: nothing to fit), from the taken
-        samples *ks* (absolute indices, the last ``ONSET_HISTORY`` spans up to :func:`_onset_after` samples after the
-        crossing), their
-        whitened residuals *W*, the bound's whitened terms per residual *E* (None: none), their absolute signals
-        *D*, the CUSUM's last reset *k0* and its crossing *cross* (batch and online alike)."""
+        samples *ks* (absolute indices, the last ``ONSET_HISTORY`` spans up to :func:`_onset_after` samples after
+        the crossing), their whitened residuals *W*, the bound's whitened terms per residual *E* (None: none), their
+        absolute signals *D*, the CUSUM's last reset *k0* and its crossing *cross* (batch and online alike)."""
         parts = self._est_parts
         span = int(parts["span"])
         col = parts["inputs"][f]
@@ -1369,7 +1368,7 @@ class ResidualMonitor:
         keep = np.flatnonzero(ok)
         span = int(parts["span"])
         end = int(np.searchsorted(keep, cross + _onset_after(span)))
-        if est.kind == "gain" and end < keep.size:      # a span after the crossing: the change-time fit
+        if est.kind == "gain" and end < keep.size:      # a quarter span after the crossing: the change-time fit
             sl = slice(max(0, end + 1 - ONSET_HISTORY * span), end + 1)
             W, terms = fit
             E = None if terms is None else [E[sl] for E, _ in terms]
